@@ -1,0 +1,27 @@
+"""stochtp: stochastic linear-quadratic optimal control through polynomial chaos, for turnpike studies.
+
+The data flow: distributions → basis → problem → transcription → solution frames → analysis.
+
+>>> import stochtp as st
+>>> sol = st.solve(st.examples.scalar_noise(), 12)
+>>> sol.moments.query("variable == 'x'").shape[0]
+13
+"""
+
+from . import examples
+from .distributions import Beta, Chaos, Deterministic, Gamma, MultivariateNormal, Normal, Uniform
+from .errors import InfeasibleError, ProblemError, SolveError, UnboundedError
+from .problem import Chance, StochasticLQ, Variance
+from .solution import Solution
+from .solve import solve
+from .sweep import Sweep, sweep
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "Beta", "Chaos", "Deterministic", "Gamma", "MultivariateNormal", "Normal", "Uniform",
+    "Chance", "StochasticLQ", "Variance",
+    "Solution", "solve", "Sweep", "sweep",
+    "ProblemError", "SolveError", "InfeasibleError", "UnboundedError",
+    "examples", "__version__",
+]

@@ -1,0 +1,455 @@
+"""Random inputs and their orthonormal polynomial chaos.
+
+A scalar random input ``X`` is a polynomial of one standard germ ``ζ`` of a
+:class:`~stochtp.basis.Family`: ``X = Σ_n x_n ψ_n(ζ)``.  The classical laws map onto
+the Wiener–Askey family of their germ by an increasing affine map, so their chaos
+has degree one and ``x_1`` is the standard deviation.  :class:`Chaos` takes the
+coefficients directly, of any degree.
+
+Random *vectors* (the initial state, the noise of one step) are represented by
+:class:`VectorChaos`: a mean and a list of independent germs, each with a
+coefficient matrix ``(dimension, degree)`` on ``ψ_1..ψ_degree`` of that germ.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike
+from scipy import stats
+
+from .basis import Family, family
+from .errors import ProblemError
+
+__all__ = [
+    "Distribution",
+    "Normal",
+    "Uniform",
+    "Beta",
+    "Gamma",
+    "Deterministic",
+    "Chaos",
+    "MultivariateNormal",
+    "Germ",
+    "VectorChaos",
+    "vector_chaos",
+    "distribution_from_spec",
+]
+
+
+def _finite(name: str, value) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ProblemError(f"{name}: expected a real number, got {value!r}") from None
+    if not np.isfinite(v):
+        raise ProblemError(f"{name}: expected a finite number, got {v}")
+    return v
+
+
+class Distribution:
+    """A scalar random input: a chaos of one germ (or none, if deterministic)."""
+
+    #: family of the germ (``None`` for a deterministic value)
+    family: Family | None
+    #: orthonormal chaos coefficients ``x_0 .. x_degree``
+    coefficients: np.ndarray
+
+    @property
+    def degree(self) -> int:
+        return len(self.coefficients) - 1
+
+    @property
+    def mean(self) -> float:
+        return float(self.coefficients[0])
+
+    @property
+    def variance(self) -> float:
+        return float(np.sum(self.coefficients[1:] ** 2))
+
+    @property
+    def std(self) -> float:
+        return float(np.sqrt(self.variance))
+
+    def from_germ(self, z: ArrayLike) -> np.ndarray:
+        """The value of the random variable at germ value(s) ``z``."""
+        z = np.asarray(z, dtype=float)
+        if self.family is None:
+            return np.full(z.shape, self.mean)
+        return self.family.evaluate(self.degree, z) @ self.coefficients
+
+    def sample(self, size=None, rng: np.random.Generator | int | None = None) -> np.ndarray:
+        """Draw realisations (through the germ, so that they match the chaos exactly)."""
+        rng = np.random.default_rng(rng)
+        if self.family is None:
+            return np.full(size if size is not None else (), self.mean)
+        return self.from_germ(self.family.sample(size, rng))
+
+    def to_germ(self, value: ArrayLike) -> np.ndarray:
+        """The germ value ``ζ`` whose realisation is ``value`` (the chaos must be invertible)."""
+        value = np.asarray(value, dtype=float)
+        if self.family is None:
+            return np.zeros(value.shape)
+        c = self.coefficients
+        if self.degree == 1:
+            # ψ_1 = (ζ - E ζ) / std ζ with positive leading coefficient
+            mu, sd = self.family.germ.mean(), self.family.germ.std()
+            return mu + sd * (value - c[0]) / c[1]
+        lo, hi = self.family.support
+        grid = np.linspace(max(lo, -12.0), min(hi, 60.0), 4001)
+        vals = self.from_germ(grid)
+        if not (np.all(np.diff(vals) > 0) or np.all(np.diff(vals) < 0)):
+            raise ProblemError("value: this chaos is not monotone in its germ, a realisation "
+                               "does not determine the germ")
+        order = np.argsort(vals)
+        z0 = np.interp(value, vals[order], grid[order])
+        # polish by Newton steps on the polynomial
+        dpoly = np.polynomial.Polynomial(self._power_coefficients()).deriv()
+        poly = np.polynomial.Polynomial(self._power_coefficients())
+        for _ in range(30):
+            step = (poly(z0) - value) / dpoly(z0)
+            z0 = z0 - step
+            if np.all(np.abs(step) < 1e-14 * (1 + np.abs(z0))):
+                break
+        return z0
+
+    def _power_coefficients(self) -> np.ndarray:
+        d = self.degree
+        nodes, _ = self.family.quadrature(d + 1)
+        vals = self.from_germ(nodes)
+        return np.polynomial.polynomial.polyfit(nodes, vals, d)
+
+    def pdf(self, x: ArrayLike) -> np.ndarray:
+        """Density of the random variable (exact for the classical laws)."""
+        raise NotImplementedError
+
+    def to_spec(self) -> dict:
+        """A plain, JSON/TOML-compatible description (``distribution_from_spec`` inverts it)."""
+        raise NotImplementedError
+
+    def __repr__(self) -> str:
+        args = ", ".join(f"{k}={v!r}" for k, v in self.to_spec().items() if k != "dist")
+        return f"{type(self).__name__}({args})"
+
+    def __eq__(self, other) -> bool:
+        return type(self) is type(other) and self.to_spec() == other.to_spec()
+
+    def __hash__(self) -> int:
+        return hash(repr(self))
+
+
+class _Affine(Distribution):
+    """A law that is an increasing affine image of its family's germ."""
+
+    def __init__(self, law, fam: Family):
+        self._law = law
+        self.family = fam
+        self.coefficients = np.array([float(law.mean()), float(law.std())])
+        self.coefficients.setflags(write=False)
+
+    @property
+    def law(self):
+        """The law as a frozen :mod:`scipy.stats` distribution."""
+        return self._law
+
+    def pdf(self, x):
+        return self._law.pdf(x)
+
+
+class Normal(_Affine):
+    """Gaussian ``N(mean, std²)``; germ: Hermite.
+
+    Examples
+    --------
+    >>> import stochtp as st
+    >>> st.Normal(0.0, 0.5).coefficients
+    array([0. , 0.5])
+    """
+
+    def __init__(self, mean: float = 0.0, std: float = 1.0):
+        self.mean_, self.std_ = _finite("Normal mean", mean), _finite("Normal std", std)
+        if self.std_ < 0:
+            raise ProblemError(f"Normal std: expected >= 0, got {self.std_}")
+        super().__init__(stats.norm(self.mean_, self.std_), family("hermite"))
+
+    def to_spec(self):
+        return {"dist": "normal", "mean": self.mean_, "std": self.std_}
+
+
+class Uniform(_Affine):
+    """Uniform on ``[low, high]``; germ: Legendre."""
+
+    def __init__(self, low: float = 0.0, high: float = 1.0):
+        self.low, self.high = _finite("Uniform low", low), _finite("Uniform high", high)
+        if not self.low < self.high:
+            raise ProblemError(f"Uniform: expected low < high, got low={self.low}, high={self.high}")
+        super().__init__(stats.uniform(self.low, self.high - self.low), family("legendre"))
+
+    def to_spec(self):
+        return {"dist": "uniform", "low": self.low, "high": self.high}
+
+
+class Beta(_Affine):
+    """Beta law with shapes ``a, b`` on ``[low, high]``; germ: Jacobi(α = b-1, β = a-1)."""
+
+    def __init__(self, a: float, b: float, low: float = 0.0, high: float = 1.0):
+        self.a, self.b = _finite("Beta a", a), _finite("Beta b", b)
+        self.low, self.high = _finite("Beta low", low), _finite("Beta high", high)
+        if self.a <= 0 or self.b <= 0:
+            raise ProblemError(f"Beta: expected shapes a > 0 and b > 0, got a={self.a}, b={self.b}")
+        if not self.low < self.high:
+            raise ProblemError(f"Beta: expected low < high, got low={self.low}, high={self.high}")
+        super().__init__(stats.beta(self.a, self.b, loc=self.low, scale=self.high - self.low),
+                         family("jacobi", alpha=self.b - 1.0, beta=self.a - 1.0))
+
+    def to_spec(self):
+        return {"dist": "beta", "a": self.a, "b": self.b, "low": self.low, "high": self.high}
+
+
+class Gamma(_Affine):
+    """Gamma law ``loc + scale·G`` with ``G ~ Gamma(shape, 1)``; germ: Laguerre(α = shape-1)."""
+
+    def __init__(self, shape: float, scale: float = 1.0, loc: float = 0.0):
+        self.shape = _finite("Gamma shape", shape)
+        self.scale, self.loc = _finite("Gamma scale", scale), _finite("Gamma loc", loc)
+        if self.shape <= 0:
+            raise ProblemError(f"Gamma shape: expected > 0, got {self.shape}")
+        if self.scale <= 0:
+            raise ProblemError(f"Gamma scale: expected > 0, got {self.scale}")
+        super().__init__(stats.gamma(self.shape, loc=self.loc, scale=self.scale),
+                         family("laguerre", alpha=self.shape - 1.0))
+
+    def to_spec(self):
+        return {"dist": "gamma", "shape": self.shape, "scale": self.scale, "loc": self.loc}
+
+
+class Deterministic(Distribution):
+    """A known value: no germ, zero variance."""
+
+    def __init__(self, value: float):
+        self.value = _finite("Deterministic value", value)
+        self.family = None
+        self.coefficients = np.array([self.value])
+        self.coefficients.setflags(write=False)
+
+    def pdf(self, x):
+        raise ProblemError("a Deterministic value has no density")
+
+    def to_spec(self):
+        return {"dist": "deterministic", "value": self.value}
+
+
+class Chaos(Distribution):
+    """A random variable given by its orthonormal chaos on one standard germ.
+
+    Parameters
+    ----------
+    family : {"hermite", "legendre", "laguerre", "jacobi"}
+    coefficients : sequence of float
+        ``x_0, x_1, ...`` on the orthonormal polynomials of the germ (any degree).
+    alpha, beta : float
+        Parameters of the Laguerre (``alpha``) or Jacobi (``alpha``, ``beta``) germ.
+
+    Examples
+    --------
+    The non-Gaussian noise ``0.05 (ξ + ξ²)`` with ``ξ ~ N(0, 1)``:
+
+    >>> import stochtp as st
+    >>> w = st.Chaos("hermite", [0.05, 0.05, 0.05 * 2 ** 0.5])
+    >>> round(w.mean, 12), round(w.variance, 12)
+    (0.05, 0.0075)
+    """
+
+    def __init__(self, family_name: str, coefficients: Sequence[float], *, alpha: float = 0.0,
+                 beta: float = 0.0):
+        try:
+            self.family = family(family_name, alpha, beta)
+        except ValueError as exc:
+            raise ProblemError(f"Chaos family: {exc}") from None
+        c = np.atleast_1d(np.asarray(coefficients, dtype=float))
+        if c.ndim != 1 or c.size == 0:
+            raise ProblemError(f"Chaos coefficients: expected a non-empty 1-D sequence, got shape {c.shape}")
+        if not np.all(np.isfinite(c)):
+            raise ProblemError("Chaos coefficients: expected finite numbers")
+        self.coefficients = c
+        self.coefficients.setflags(write=False)
+
+    def pdf(self, x):
+        from .density import chaos_pdf  # noqa: PLC0415  (density builds on this module)
+
+        return chaos_pdf(self, x)
+
+    def to_spec(self):
+        return {"dist": "chaos", **self.family.to_spec(), "coefficients": [float(v) for v in self.coefficients]}
+
+
+# --- random vectors ---------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Germ:
+    """One independent germ of a random vector and its coefficients on ``ψ_1..ψ_degree``."""
+
+    family: Family
+    coefficients: np.ndarray  # (dimension, degree)
+    component: int  # the vector component (or the germ's index for a correlated law)
+
+    @property
+    def degree(self) -> int:
+        return self.coefficients.shape[1]
+
+
+@dataclass(frozen=True)
+class VectorChaos:
+    """A random vector ``V = mean + Σ_g Σ_d C_g[:, d-1] ψ_d(ζ_g)`` with independent germs."""
+
+    mean: np.ndarray
+    germs: tuple[Germ, ...] = field(default_factory=tuple)
+
+    @property
+    def dimension(self) -> int:
+        return self.mean.shape[0]
+
+    @property
+    def covariance(self) -> np.ndarray:
+        cov = np.zeros((self.dimension, self.dimension))
+        for g in self.germs:
+            cov += g.coefficients @ g.coefficients.T
+        return cov
+
+    def sample_germs(self, size: int, rng: np.random.Generator) -> list[np.ndarray]:
+        return [g.family.sample(size, rng) for g in self.germs]
+
+    def from_germs(self, germ_values: Sequence[np.ndarray]) -> np.ndarray:
+        """Realisations ``(size, dimension)`` at the given germ values (one array per germ)."""
+        size = np.shape(germ_values[0])[0] if germ_values else 1
+        out = np.tile(self.mean, (size, 1))
+        for g, z in zip(self.germs, germ_values):
+            out += g.family.evaluate(g.degree, z)[:, 1:] @ g.coefficients.T
+        return out
+
+
+class MultivariateNormal:
+    """Gaussian random vector ``N(mean, cov)`` (e.g. for a correlated initial state).
+
+    The chaos uses one Hermite germ per nonzero eigenvalue of ``cov``: ``X = mean + L ζ``
+    with ``L L' = cov``.
+    """
+
+    def __init__(self, mean: ArrayLike, cov: ArrayLike):
+        mean = np.atleast_1d(np.asarray(mean, dtype=float))
+        cov = np.atleast_2d(np.asarray(cov, dtype=float))
+        if mean.ndim != 1:
+            raise ProblemError(f"MultivariateNormal mean: expected a vector, got shape {mean.shape}")
+        n = mean.shape[0]
+        if cov.shape != (n, n):
+            raise ProblemError(f"MultivariateNormal cov: expected shape ({n}, {n}), got {cov.shape}")
+        if not (np.all(np.isfinite(mean)) and np.all(np.isfinite(cov))):
+            raise ProblemError("MultivariateNormal: mean and cov must be finite")
+        if not np.allclose(cov, cov.T, rtol=1e-10, atol=1e-14 * max(1.0, np.abs(cov).max())):
+            raise ProblemError("MultivariateNormal cov: expected a symmetric matrix")
+        cov = 0.5 * (cov + cov.T)
+        evals, evecs = np.linalg.eigh(cov)
+        tol = 1e-12 * max(1.0, np.abs(evals).max())
+        if evals.min() < -tol:
+            raise ProblemError(f"MultivariateNormal cov: expected positive semidefinite, smallest "
+                               f"eigenvalue {evals.min():.3g}")
+        keep = evals > tol
+        self.mean = mean
+        self.cov = cov
+        self.factor = evecs[:, keep] * np.sqrt(evals[keep])
+
+    @property
+    def dimension(self) -> int:
+        return self.mean.shape[0]
+
+    def chaos(self) -> VectorChaos:
+        h = family("hermite")
+        germs = tuple(Germ(h, self.factor[:, [j]], j) for j in range(self.factor.shape[1]))
+        return VectorChaos(self.mean.copy(), germs)
+
+    def sample(self, size=None, rng=None) -> np.ndarray:
+        return np.random.default_rng(rng).multivariate_normal(self.mean, self.cov, size=size)
+
+    def to_spec(self) -> dict:
+        return {"dist": "mvnormal", "mean": self.mean.tolist(), "cov": self.cov.tolist()}
+
+    def __repr__(self):
+        return f"MultivariateNormal(mean={self.mean.tolist()}, cov={self.cov.tolist()})"
+
+
+def vector_chaos(dists, dimension: int, argname: str) -> VectorChaos:
+    """Turn one scalar distribution per component (or a :class:`MultivariateNormal`) into a
+    :class:`VectorChaos`; ``argname`` names the argument in error messages."""
+    if isinstance(dists, MultivariateNormal):
+        if dists.dimension != dimension:
+            raise ProblemError(f"{argname}: expected a MultivariateNormal of dimension {dimension}, "
+                               f"got {dists.dimension}")
+        return dists.chaos()
+    if isinstance(dists, (Distribution, int, float)):
+        dists = [dists]
+    try:
+        dists = list(dists)
+    except TypeError:
+        raise ProblemError(f"{argname}: expected a list of {dimension} distributions or a "
+                           f"MultivariateNormal, got {type(dists).__name__}") from None
+    if len(dists) != dimension:
+        raise ProblemError(f"{argname}: expected {dimension} distributions (one per component), got {len(dists)}")
+    mean = np.zeros(dimension)
+    germs = []
+    for i, d in enumerate(dists):
+        if isinstance(d, (int, float, np.floating, np.integer)) and not isinstance(d, bool):
+            d = Deterministic(float(d))
+        if not isinstance(d, Distribution):
+            raise ProblemError(f"{argname}[{i}]: expected a stochtp distribution or a number, got {d!r}")
+        mean[i] = d.mean
+        if d.family is not None and d.degree >= 1 and np.any(d.coefficients[1:] != 0):
+            coef = np.zeros((dimension, d.degree))
+            coef[i] = d.coefficients[1:]
+            germs.append(Germ(d.family, coef, i))
+    return VectorChaos(mean, tuple(germs))
+
+
+_SPEC_KEYS = {
+    "normal": (Normal, {"mean", "std"}),
+    "uniform": (Uniform, {"low", "high"}),
+    "beta": (Beta, {"a", "b", "low", "high"}),
+    "gamma": (Gamma, {"shape", "scale", "loc"}),
+    "deterministic": (Deterministic, {"value"}),
+}
+
+
+def distribution_from_spec(spec: dict, where: str = "distribution") -> Distribution | MultivariateNormal:
+    """Build a distribution from its plain description (the inverse of ``to_spec``)."""
+    if not isinstance(spec, dict):
+        raise ProblemError(f"{where}: expected a table such as {{dist = \"normal\", mean = 0, std = 1}}, got {spec!r}")
+    spec = dict(spec)
+    kind = spec.pop("dist", None)
+    if kind == "chaos":
+        allowed = {"family", "coefficients", "alpha", "beta"}
+        unknown = set(spec) - allowed
+        if unknown:
+            raise ProblemError(f"{where}: unknown key(s) {sorted(unknown)} for dist = \"chaos\"; expected {sorted(allowed)}")
+        if "family" not in spec or "coefficients" not in spec:
+            raise ProblemError(f"{where}: dist = \"chaos\" needs keys 'family' and 'coefficients'")
+        return Chaos(spec.pop("family"), spec.pop("coefficients"), **spec)
+    if kind == "mvnormal":
+        unknown = set(spec) - {"mean", "cov"}
+        if unknown:
+            raise ProblemError(f"{where}: unknown key(s) {sorted(unknown)} for dist = \"mvnormal\"")
+        return MultivariateNormal(spec.get("mean"), spec.get("cov"))
+    if kind not in _SPEC_KEYS:
+        raise ProblemError(f"{where}: key 'dist' must be one of "
+                           f"{sorted([*_SPEC_KEYS, 'chaos', 'mvnormal'])}, got {kind!r}")
+    cls, allowed = _SPEC_KEYS[kind]
+    unknown = set(spec) - allowed
+    if unknown:
+        raise ProblemError(f"{where}: unknown key(s) {sorted(unknown)} for dist = {kind!r}; expected {sorted(allowed)}")
+    for key, value in spec.items():
+        if isinstance(value, (bool, str)) or not isinstance(value, (int, float)):
+            raise ProblemError(f"{where}: key {key!r} must be a number, got {value!r}")
+    try:
+        return cls(**spec)
+    except TypeError as exc:
+        raise ProblemError(f"{where}: {exc}") from None

@@ -1,0 +1,486 @@
+"""The stochastic LQ problem: validated once at the door, immutable afterwards.
+
+.. math::
+
+    \\min \\sum_{k=0}^{N-1} \\mathbb E[x'Qx + u'Ru + 2x'Su + q'x + r'u]
+          + \\sum_v w_v \\mathbb V[c_v'x + d_v'u]
+          + \\mathbb E[x(N)'Q_f x(N) + q_f'x(N)]
+
+subject to ``X(k+1) = A X(k) + B U(k) + E W(k)``, ``X(0) = X0`` and the chance
+constraints ``P[lower ≤ c'X + d'U ≤ upper] ≥ prob``, tightened to
+``lower ≤ mean ± λ·std ≤ upper``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from functools import cached_property
+from typing import Callable, Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike
+from scipy import stats
+
+from .distributions import Distribution, MultivariateNormal, VectorChaos, vector_chaos
+from .errors import ProblemError
+
+__all__ = ["Variance", "Chance", "StochasticLQ", "tightening_factor"]
+
+_RULES = ("cantelli", "gaussian")
+
+
+def tightening_factor(risk: float, rule: str) -> float:
+    """``λ`` such that ``mean + λ·std ≤ b`` implies ``P[Y > b] ≤ risk``.
+
+    ``"cantelli"`` is distribution-free: ``P[Y - μ ≥ λσ] ≤ 1/(1+λ²)``, so ``λ = sqrt((1-risk)/risk)``;
+    ``"gaussian"`` uses the normal quantile ``Φ⁻¹(1 - risk)``.
+    """
+    if rule == "cantelli":
+        return float(np.sqrt((1.0 - risk) / risk))
+    return float(stats.norm.ppf(1.0 - risk))
+
+
+def _resolve_index(value, names: Sequence[str], what: str, argname: str) -> int:
+    if isinstance(value, str):
+        if value not in names:
+            raise ProblemError(f"{argname}: unknown {what} name {value!r}; expected one of {list(names)}")
+        return list(names).index(value)
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise ProblemError(f"{argname}: expected a {what} index or name, got {value!r}")
+    if not 0 <= int(value) < len(names):
+        raise ProblemError(f"{argname}: {what} index {value} out of range 0..{len(names) - 1}")
+    return int(value)
+
+
+def _resolve_row(owner, n: int, m: int, state_names, input_names, argname: str):
+    """The output row ``(c, d)`` of a :class:`Variance` or :class:`Chance`."""
+    given = [owner.state is not None, owner.input is not None, owner.c is not None or owner.d is not None]
+    if sum(given) != 1:
+        raise ProblemError(f"{argname}: give exactly one of state=, input= or c=/d=")
+    c, d = np.zeros(n), np.zeros(m)
+    if owner.state is not None:
+        c[_resolve_index(owner.state, state_names, "state", f"{argname}.state")] = 1.0
+    elif owner.input is not None:
+        d[_resolve_index(owner.input, input_names, "input", f"{argname}.input")] = 1.0
+    else:
+        if owner.c is not None:
+            c = _vector(owner.c, n, f"{argname}.c")
+        if owner.d is not None:
+            d = _vector(owner.d, m, f"{argname}.d")
+        if not (np.any(c) or np.any(d)):
+            raise ProblemError(f"{argname}: c and d are both zero")
+    return c, d
+
+
+def _output_label(c, d, state_names, input_names) -> str:
+    terms = []
+    for coef, name in [*zip(c, state_names), *zip(d, input_names)]:
+        if coef == 0:
+            continue
+        terms.append(name if coef == 1 else f"{coef:g}·{name}")
+    return " + ".join(terms)
+
+
+@dataclass(frozen=True)
+class Variance:
+    """A variance penalty ``weight · V[c'x + d'u]`` in every stage cost.
+
+    Give the output as ``state=`` (index or name), ``input=``, or ``c=``/``d=``.
+    """
+
+    state: int | str | None = None
+    input: int | str | None = None
+    c: ArrayLike | None = None
+    d: ArrayLike | None = None
+    weight: float = 1.0
+
+    def __post_init__(self):
+        try:
+            w = float(self.weight)
+        except (TypeError, ValueError):
+            raise ProblemError(f"Variance weight: expected a number, got {self.weight!r}") from None
+        if not np.isfinite(w) or w < 0:
+            raise ProblemError(f"Variance weight: expected a finite number >= 0, got {self.weight!r}")
+
+
+@dataclass(frozen=True)
+class Chance:
+    """A chance constraint ``P[lower ≤ c'x + d'u ≤ upper] ≥ prob``.
+
+    It is tightened to ``lower ≤ mean - λ·std`` and ``mean + λ·std ≤ upper``.  A
+    two-sided constraint splits the risk ``1 - prob`` equally between its sides
+    (Cantelli then gives the paper's ``λ = sqrt((1+p)/(1-p))``, 3 at p = 0.8); a
+    one-sided one takes all of it.  ``rule="gaussian"`` uses the normal quantile.
+
+    Examples
+    --------
+    >>> import stochtp as st
+    >>> st.Chance(state=0, lower=-2, upper=2, prob=0.8).tightening
+    3.0000000000000004
+    """
+
+    state: int | str | None = None
+    input: int | str | None = None
+    c: ArrayLike | None = None
+    d: ArrayLike | None = None
+    lower: float | None = None
+    upper: float | None = None
+    prob: float = 0.8
+    rule: str = "cantelli"
+
+    def __post_init__(self):
+        try:
+            p = float(self.prob)
+        except (TypeError, ValueError):
+            raise ProblemError(f"Chance prob: expected a number in (0, 1), got {self.prob!r}") from None
+        if not 0.0 < p < 1.0:
+            raise ProblemError(f"Chance prob: expected a probability in (0, 1), got {self.prob!r}")
+        if self.rule not in _RULES:
+            raise ProblemError(f"Chance rule: expected one of {list(_RULES)}, got {self.rule!r}")
+        for side in ("lower", "upper"):
+            v = getattr(self, side)
+            if v is not None:
+                try:
+                    fv = float(v)
+                except (TypeError, ValueError):
+                    raise ProblemError(f"Chance {side}: expected a number, got {v!r}") from None
+                if not np.isfinite(fv):
+                    raise ProblemError(f"Chance {side}: expected a finite number, got {v!r} (leave it None for no bound)")
+        if self.lower is None and self.upper is None:
+            raise ProblemError("Chance: give lower=, upper= or both")
+        if self.lower is not None and self.upper is not None and not float(self.lower) < float(self.upper):
+            raise ProblemError(f"Chance: expected lower < upper, got lower={self.lower}, upper={self.upper}")
+
+    @property
+    def two_sided(self) -> bool:
+        return self.lower is not None and self.upper is not None
+
+    @property
+    def risk_per_side(self) -> float:
+        risk = 1.0 - float(self.prob)
+        return risk / 2.0 if self.two_sided else risk
+
+    @property
+    def tightening(self) -> float:
+        """The factor ``λ`` of the tightened constraint ``mean ± λ·std``."""
+        return tightening_factor(self.risk_per_side, self.rule)
+
+
+@dataclass(frozen=True)
+class ChanceRow:
+    """A chance constraint resolved against a problem: vectors, bounds, time range."""
+
+    index: int
+    c: np.ndarray
+    d: np.ndarray
+    lower: float | None
+    upper: float | None
+    tightening: float
+    prob: float
+    rule: str
+    label: str
+
+    @property
+    def two_sided(self) -> bool:
+        return self.lower is not None and self.upper is not None
+
+    @property
+    def involves_input(self) -> bool:
+        return bool(np.any(self.d))
+
+    def steps(self, N: int) -> range:
+        """``k = 0..N`` for state constraints, ``0..N-1`` when an input enters."""
+        return range(N) if self.involves_input else range(N + 1)
+
+    @property
+    def sides(self) -> list[tuple[str, float]]:
+        return [(s, b) for s, b in (("lower", self.lower), ("upper", self.upper)) if b is not None]
+
+
+def _matrix(value, shape, name) -> np.ndarray:
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ProblemError(f"{name}: expected a numeric matrix of shape {shape}, got {value!r}") from None
+    if a.ndim == 0 and shape == (1, 1):
+        a = a.reshape(1, 1)
+    if a.shape != shape:
+        raise ProblemError(f"{name}: expected shape {shape}, got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ProblemError(f"{name}: expected finite numbers (no NaN or inf)")
+    a = a.copy()
+    a.setflags(write=False)
+    return a
+
+
+def _vector(value, n, name) -> np.ndarray:
+    try:
+        a = np.atleast_1d(np.asarray(value, dtype=float))
+    except (TypeError, ValueError):
+        raise ProblemError(f"{name}: expected a numeric vector of length {n}, got {value!r}") from None
+    if a.shape == (n, 1) or a.shape == (1, n):
+        a = a.ravel()
+    if a.shape != (n,):
+        raise ProblemError(f"{name}: expected shape ({n},), got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ProblemError(f"{name}: expected finite numbers (no NaN or inf)")
+    a = a.copy()
+    a.setflags(write=False)
+    return a
+
+
+def _check_psd(M, name, *, definite=False, hint=""):
+    scale = max(1.0, float(np.abs(M).max()))
+    if not np.allclose(M, M.T, rtol=0, atol=1e-10 * scale):
+        raise ProblemError(f"{name}: expected a symmetric matrix")
+    ev = np.linalg.eigvalsh(0.5 * (M + M.T))
+    if definite and ev.min() <= 1e-12 * scale:
+        raise ProblemError(f"{name}: expected positive definite, smallest eigenvalue {ev.min():.3g}{hint}")
+    if ev.min() < -1e-10 * scale:
+        raise ProblemError(f"{name}: expected positive semidefinite, smallest eigenvalue {ev.min():.3g}")
+
+
+def _names(names, count, prefix, argname):
+    if names is None:
+        return tuple(f"{prefix}{i + 1}" for i in range(count))
+    if isinstance(names, str):
+        names = [names]
+    names = tuple(names)
+    if len(names) != count or not all(isinstance(s, str) and s for s in names):
+        raise ProblemError(f"{argname}: expected {count} non-empty strings, got {list(names)}")
+    if len(set(names)) != count:
+        raise ProblemError(f"{argname}: names must be unique, got {list(names)}")
+    return names
+
+
+class StochasticLQ:
+    """A stochastic linear-quadratic optimal control problem.
+
+    Parameters
+    ----------
+    A : (n, n) array_like
+    B : (n, m) array_like (a length-n vector is one input)
+    E : (n, n_w) array_like, optional
+        Noise input matrix, the identity by default.
+    x0 : list of distributions (one per state), a :class:`~stochtp.MultivariateNormal`,
+        or one distribution / number when ``n = 1``.
+    w : list of distributions (one per noise component, i.i.d. over time), a
+        :class:`~stochtp.MultivariateNormal`, or a callable ``k -> list`` for
+        non-i.i.d. noise.
+    Q, R, S, q, r, Qf, qf : array_like, optional
+        Stage cost ``E[x'Qx + u'Ru + 2x'Su + q'x + r'u]`` and terminal cost
+        ``E[x'Qf x + qf'x]``; zero by default.  ``R`` must be positive definite.
+    variance : sequence of :class:`Variance`
+    chance : sequence of :class:`Chance`
+    state_names, input_names : sequence of str, optional
+        Default ``x1.., u1..``.
+
+    Examples
+    --------
+    The paper's Example 1 (x+ = 2x + u + w):
+
+    >>> import stochtp as st
+    >>> p = st.StochasticLQ(2.0, 1.0, x0=[st.Uniform(0.6, 1.4)], w=[st.Normal(0, 0.5)],
+    ...                     R=1.0, chance=[st.Chance(state=0, lower=-2, upper=2, prob=0.8)],
+    ...                     state_names=["x"], input_names=["u"])
+    >>> p.n, p.m
+    (1, 1)
+    """
+
+    def __init__(self, A: ArrayLike, B: ArrayLike, E: ArrayLike | None = None, *, x0, w,
+                 Q: ArrayLike | None = None, R: ArrayLike | None = None, S: ArrayLike | None = None,
+                 q: ArrayLike | None = None, r: ArrayLike | None = None, Qf: ArrayLike | None = None,
+                 qf: ArrayLike | None = None, variance: Sequence[Variance] | Variance = (),
+                 chance: Sequence[Chance] | Chance = (), state_names: Sequence[str] | None = None,
+                 input_names: Sequence[str] | None = None):
+        A_arr = np.atleast_2d(np.asarray(A, dtype=float)) if _is_numeric(A) else None
+        if A_arr is None or A_arr.ndim != 2 or A_arr.shape[0] != A_arr.shape[1]:
+            raise ProblemError(f"A: expected a square (n, n) matrix, got "
+                               f"{np.shape(A) if A_arr is not None else repr(A)}")
+        n = A_arr.shape[0]
+        self.A = _matrix(A_arr, (n, n), "A")
+        B_arr = np.asarray(B, dtype=float) if _is_numeric(B) else None
+        if B_arr is None:
+            raise ProblemError(f"B: expected a numeric (n, m) matrix, got {B!r}")
+        if B_arr.ndim <= 1:
+            B_arr = B_arr.reshape(n, 1) if B_arr.size == n else B_arr.reshape(1, -1)
+        m = B_arr.shape[1]
+        self.B = _matrix(B_arr, (n, m), "B")
+        if E is None:
+            E_arr = np.eye(n)
+        else:
+            E_arr = np.asarray(E, dtype=float) if _is_numeric(E) else None
+            if E_arr is None:
+                raise ProblemError(f"E: expected a numeric (n, n_w) matrix, got {E!r}")
+            if E_arr.ndim <= 1:
+                E_arr = E_arr.reshape(n, -1) if E_arr.size % n == 0 and E_arr.size > 0 else E_arr.reshape(1, -1)
+        self.E = _matrix(E_arr, (n, E_arr.shape[1] if E_arr.ndim == 2 else 0), "E")
+        if self.E.shape[0] != n:
+            raise ProblemError(f"E: expected {n} rows, got shape {self.E.shape}")
+        nw = self.E.shape[1]
+        self.n, self.m, self.nw = n, m, nw
+
+        self.state_names = _names(state_names, n, "x", "state_names")
+        self.input_names = _names(input_names, m, "u", "input_names")
+        if set(self.state_names) & set(self.input_names):
+            raise ProblemError("state_names and input_names must not share a name")
+
+        self.Q = _matrix(np.zeros((n, n)) if Q is None else np.atleast_2d(Q), (n, n), "Q")
+        self.R = _matrix(np.zeros((m, m)) if R is None else np.atleast_2d(R), (m, m), "R")
+        self.S = _matrix(np.zeros((n, m)) if S is None else np.reshape(S, (n, m)) if np.size(S) == n * m else S, (n, m), "S")
+        self.q = _vector(np.zeros(n) if q is None else q, n, "q")
+        self.r = _vector(np.zeros(m) if r is None else r, m, "r")
+        self.Qf = _matrix(np.zeros((n, n)) if Qf is None else np.atleast_2d(Qf), (n, n), "Qf")
+        self.qf = _vector(np.zeros(n) if qf is None else qf, n, "qf")
+        _check_psd(self.Q, "Q")
+        _check_psd(self.Qf, "Qf")
+        _check_psd(self.R, "R", definite=True,
+                   hint=" (without a positive definite R the expected-value cost is unbounded below "
+                        "or its minimiser is not unique)")
+        _check_psd(np.block([[self.Q, self.S], [self.S.T, self.R]]), "[[Q, S], [S', R]] (joint stage cost)")
+
+        if isinstance(variance, Variance):
+            variance = [variance]
+        if isinstance(chance, Chance):
+            chance = [chance]
+        self.variance = tuple(variance)
+        self.chance = tuple(chance)
+        self.variance_rows = []
+        for i, v in enumerate(self.variance):
+            if not isinstance(v, Variance):
+                raise ProblemError(f"variance[{i}]: expected st.Variance, got {v!r}")
+            c, d = _resolve_row(v, n, m, self.state_names, self.input_names, f"variance[{i}]")
+            self.variance_rows.append((c, d, float(v.weight)))
+        self.chance_rows: list[ChanceRow] = []
+        for i, ch in enumerate(self.chance):
+            if not isinstance(ch, Chance):
+                raise ProblemError(f"chance[{i}]: expected st.Chance, got {ch!r}")
+            c, d = _resolve_row(ch, n, m, self.state_names, self.input_names, f"chance[{i}]")
+            label = _output_label(c, d, self.state_names, self.input_names)
+            lo = "" if ch.lower is None else f"{float(ch.lower):g} ≤ "
+            hi = "" if ch.upper is None else f" ≤ {float(ch.upper):g}"
+            self.chance_rows.append(ChanceRow(
+                i, c, d, None if ch.lower is None else float(ch.lower),
+                None if ch.upper is None else float(ch.upper), ch.tightening, float(ch.prob), ch.rule,
+                f"P[{lo}{label}{hi}] ≥ {float(ch.prob):g}"))
+
+        self._x0_input = x0
+        self.x0 = vector_chaos(x0 if not (n == 1 and isinstance(x0, (Distribution, int, float))) else [x0], n, "x0")
+        self._w_input = w
+        self._noise_cache: dict[int, VectorChaos] = {}
+        if callable(w) and not isinstance(w, (Distribution, MultivariateNormal)):
+            self._noise_fn: Callable | None = w
+            self._noise_iid = None
+            self.noise(0)  # validate the first step at the door
+        else:
+            self._noise_fn = None
+            w_list = w if not (nw == 1 and isinstance(w, (Distribution, int, float))) else [w]
+            self._noise_iid = vector_chaos(w_list, nw, "w")
+
+    # -- noise -------------------------------------------------------------------------------
+    @property
+    def iid(self) -> bool:
+        """Whether the noise is i.i.d. over time."""
+        return self._noise_fn is None
+
+    def noise(self, k: int) -> VectorChaos:
+        """The chaos of ``W(k)``."""
+        if self._noise_iid is not None:
+            return self._noise_iid
+        if k not in self._noise_cache:
+            self._noise_cache[k] = vector_chaos(self._noise_fn(k), self.nw, f"w({k})")
+        return self._noise_cache[k]
+
+    # -- derived weights ---------------------------------------------------------------------
+    @cached_property
+    def fluctuation_weights(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(Q̃, R̃, S̃)``: the stage weights of the zero-mean part, variance penalties included."""
+        Qt, Rt, St = self.Q.copy(), self.R.copy(), self.S.copy()
+        for c, d, w in self.variance_rows:
+            Qt += w * np.outer(c, c)
+            Rt += w * np.outer(d, d)
+            St += w * np.outer(c, d)
+        return Qt, Rt, St
+
+    @property
+    def variables(self) -> tuple[str, ...]:
+        return self.state_names + self.input_names
+
+    # -- copies and identity -----------------------------------------------------------------
+    def replace(self, **changes) -> "StochasticLQ":
+        """A new problem with some arguments changed (validated again)."""
+        args = dict(A=self.A, B=self.B, E=self.E, x0=self._x0_input, w=self._w_input, Q=self.Q, R=self.R,
+                    S=self.S, q=self.q, r=self.r, Qf=self.Qf, qf=self.qf, variance=self.variance,
+                    chance=self.chance, state_names=self.state_names, input_names=self.input_names)
+        unknown = set(changes) - set(args)
+        if unknown:
+            raise ProblemError(f"replace: unknown argument(s) {sorted(unknown)}")
+        args.update(changes)
+        A, B, E = args.pop("A"), args.pop("B"), args.pop("E")
+        return StochasticLQ(A, B, E, **args)
+
+    def to_spec(self) -> dict:
+        """A plain description of the problem (JSON-compatible); raises for callable noise."""
+        if self._noise_fn is not None:
+            raise ProblemError("w: a problem with callable (non-i.i.d.) noise has no plain spec")
+
+        def dist_spec(d):
+            if isinstance(d, MultivariateNormal):
+                return d.to_spec()
+            if isinstance(d, (list, tuple)):
+                return [dist_spec(x) for x in d]
+            if isinstance(d, Distribution):
+                return d.to_spec()
+            return {"dist": "deterministic", "value": float(d)}
+
+        def row(obj):
+            out = {}
+            for key in ("state", "input", "c", "d", "weight", "lower", "upper", "prob", "rule"):
+                if hasattr(obj, key):
+                    v = getattr(obj, key)
+                    if v is None:
+                        continue
+                    out[key] = np.asarray(v).tolist() if key in ("c", "d") else v
+            return out
+
+        return {
+            "A": self.A.tolist(), "B": self.B.tolist(), "E": self.E.tolist(),
+            "x0": dist_spec(self._x0_input), "w": dist_spec(self._w_input),
+            "Q": self.Q.tolist(), "R": self.R.tolist(), "S": self.S.tolist(), "q": self.q.tolist(),
+            "r": self.r.tolist(), "Qf": self.Qf.tolist(), "qf": self.qf.tolist(),
+            "variance": [row(v) for v in self.variance], "chance": [row(c) for c in self.chance],
+            "state_names": list(self.state_names), "input_names": list(self.input_names),
+        }
+
+    def spec_hash(self) -> str:
+        """A hash of :meth:`to_spec`, stable across processes and sessions."""
+        text = json.dumps(self.to_spec(), sort_keys=True, default=float)
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+    def __reduce__(self):
+        # Ship problems between processes as their plain spec, never as live objects.
+        if self._noise_fn is None:
+            from .spec import problem_from_dict  # noqa: PLC0415
+
+            return (problem_from_dict, (self.to_spec(),))
+        return (_from_state, (self.__dict__.copy(),))
+
+    def __repr__(self) -> str:
+        return (f"StochasticLQ(n={self.n}, m={self.m}, nw={self.nw}, states={list(self.state_names)}, "
+                f"inputs={list(self.input_names)}, variance={len(self.variance)}, chance={len(self.chance)})")
+
+
+def _from_state(state: dict) -> StochasticLQ:
+    obj = StochasticLQ.__new__(StochasticLQ)
+    obj.__dict__.update(state)
+    return obj
+
+
+def _is_numeric(value) -> bool:
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        return False
+    return a.size > 0

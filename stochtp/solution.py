@@ -1,0 +1,264 @@
+"""The :class:`Solution` of one horizon: coefficient arrays and the tidy frames built from them."""
+
+from __future__ import annotations
+
+from functools import cached_property
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from numpy.typing import ArrayLike
+
+from .distributions import Distribution, MultivariateNormal, VectorChaos
+from .errors import SUCCESS_STATUSES, ProblemError
+from .lifting import Lifting
+from .problem import StochasticLQ
+
+__all__ = ["Solution", "stage_costs"]
+
+
+def stage_costs(problem: StochasticLQ, X: np.ndarray, U: np.ndarray) -> np.ndarray:
+    """Expected stage costs ``ℓ(k)``, ``k = 0..N-1``, and the terminal cost as entry ``N``.
+
+    Evaluated from orthonormal coefficients: ``E[x'Qx] = Σ_b x_b'Q x_b`` and
+    ``V[y] = Σ_{b≥1} y_b²``.
+    """
+    P = problem
+    Xs, Xn = X[:-1], X[-1]
+    quad = (np.einsum("kib,ij,kjb->k", Xs, P.Q, Xs) + np.einsum("kib,ij,kjb->k", U, P.R, U)
+            + 2 * np.einsum("kib,ij,kjb->k", Xs, P.S, U))
+    lin = Xs[:, :, 0] @ P.q + U[:, :, 0] @ P.r
+    var = np.zeros(len(quad))
+    for c, d, w in P.variance_rows:
+        y = np.einsum("i,kib->kb", c, Xs[:, :, 1:]) + np.einsum("i,kib->kb", d, U[:, :, 1:])
+        var += w * np.sum(y * y, axis=1)
+    terminal = np.einsum("ib,ij,jb->", Xn, P.Qf, Xn) + Xn[:, 0] @ P.qf
+    return np.concatenate([quad + lin + var, [terminal]])
+
+
+class Solution:
+    """Optimal solution of one horizon.
+
+    Attributes
+    ----------
+    problem : StochasticLQ
+    N : int
+    cost : float
+        Optimal objective (expected costs plus variance penalties).
+    status : str
+        The solver's return status (``"closed_form"`` for the Riccati path).
+    success : bool
+    stats : dict
+        ``iterations``, ``build_s``, ``solve_s``, ``method`` and the a-posteriori
+        check's residuals.
+    lifting : Lifting
+        The joint basis.
+    X, U : ndarray
+        Orthonormal coefficients, shapes ``(N+1, n, L)`` and ``(N, m, L)``.
+
+    Examples
+    --------
+    >>> import stochtp as st
+    >>> sol = st.solve(st.examples.scalar_noise(), 6)
+    >>> sol.success, sorted(sol.moments.columns)
+    (True, ['k', 'mean', 'variable', 'variance'])
+    """
+
+    def __init__(self, problem: StochasticLQ, N: int, lifting: Lifting, X: np.ndarray, U: np.ndarray, *,
+                 status: str, stats: dict[str, Any], cost: float | None = None):
+        self.problem, self.N, self.lifting = problem, N, lifting
+        self.X, self.U = X, U
+        self.status = status
+        self.stats = dict(stats)
+        self.cost = float(self.stage_costs.sum()) if cost is None else float(cost)
+
+    @property
+    def success(self) -> bool:
+        return self.status in SUCCESS_STATUSES or self.status == "closed_form"
+
+    @cached_property
+    def stage_costs(self) -> np.ndarray:
+        """Expected stage costs ``k = 0..N-1`` followed by the terminal cost."""
+        return stage_costs(self.problem, self.X, self.U)
+
+    # -- moments -----------------------------------------------------------------------------
+    @property
+    def state_mean(self) -> np.ndarray:
+        """``E[X(k)]``, shape ``(N+1, n)``."""
+        return self.X[:, :, 0]
+
+    @property
+    def input_mean(self) -> np.ndarray:
+        """``E[U(k)]``, shape ``(N, m)``."""
+        return self.U[:, :, 0]
+
+    @property
+    def state_variance(self) -> np.ndarray:
+        return np.sum(self.X[:, :, 1:] ** 2, axis=2)
+
+    @property
+    def input_variance(self) -> np.ndarray:
+        return np.sum(self.U[:, :, 1:] ** 2, axis=2)
+
+    def covariance(self, k: int) -> np.ndarray:
+        """Joint covariance of ``(X(k), U(k))`` (states only at ``k = N``)."""
+        k = self._check_k(k, self.N)
+        Z = self.X[k, :, 1:] if k == self.N else np.vstack([self.X[k, :, 1:], self.U[k, :, 1:]])
+        return Z @ Z.T
+
+    def _check_k(self, k, kmax) -> int:
+        if isinstance(k, (bool, np.bool_)) or not isinstance(k, (int, np.integer)) or not 0 <= k <= kmax:
+            raise ProblemError(f"k: expected an integer step in 0..{kmax}, got {k!r}")
+        return int(k)
+
+    @cached_property
+    def moments(self) -> pd.DataFrame:
+        """Tidy frame ``k, variable, mean, variance`` (states k = 0..N, inputs k = 0..N-1)."""
+        P = self.problem
+        frames = []
+        for names, mean, var in ((P.state_names, self.state_mean, self.state_variance),
+                                 (P.input_names, self.input_mean, self.input_variance)):
+            K = mean.shape[0]
+            frames.append(pd.DataFrame({
+                "k": np.repeat(np.arange(K), len(names)),
+                "variable": np.tile(np.asarray(names, dtype=object), K),
+                "mean": mean.ravel(), "variance": var.ravel()}))
+        return pd.concat(frames, ignore_index=True)
+
+    def to_pandas(self) -> pd.DataFrame:
+        """The :attr:`moments` frame."""
+        return self.moments
+
+    @property
+    def basis(self) -> pd.DataFrame:
+        """The joint basis: ``basis, source, time, component, degree, family, norm``.
+
+        ``norm`` is ``⟨φ, φ⟩`` of the basis function in the paper's monic convention
+        (a monic coefficient is an orthonormal one divided by ``sqrt(norm)``).
+        """
+        return self.lifting.frame
+
+    def coefficient_frame(self, convention: str = "orthonormal") -> pd.DataFrame:
+        """Long frame ``k, variable, basis, value`` of the causal coefficients.
+
+        ``convention="monic"`` gives the coefficients on the paper's monic polynomials
+        (PolyChaos' default, e.g. ``φ_1 = ξ - 0.5`` for a uniform germ on [0, 1]).
+        """
+        if convention not in ("orthonormal", "monic"):
+            raise ProblemError(f"convention: expected 'orthonormal' or 'monic', got {convention!r}")
+        P, lf = self.problem, self.lifting
+        scale = 1.0 if convention == "orthonormal" else 1.0 / np.sqrt(lf.monic_norm)
+        frames = []
+        for names, C in ((P.state_names, self.X), (P.input_names, self.U)):
+            K = C.shape[0]
+            kk, bb = np.nonzero(lf.birth[None, :] <= np.arange(K)[:, None])
+            vals = (C[kk, :, bb] * (scale if np.isscalar(scale) else scale[bb][:, None]))
+            frames.append(pd.DataFrame({
+                "k": np.repeat(kk, len(names)),
+                "variable": np.tile(np.asarray(names, dtype=object), kk.size),
+                "basis": np.repeat(bb, len(names)), "value": vals.ravel()}))
+        return pd.concat(frames, ignore_index=True)
+
+    @cached_property
+    def coefficients(self) -> pd.DataFrame:
+        """Long frame ``k, variable, basis, value`` (orthonormal basis, causal entries only)."""
+        return self.coefficient_frame("orthonormal")
+
+    # -- realisations ------------------------------------------------------------------------
+    def _realise(self, basis_values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """States ``(S, N+1, n)`` and inputs ``(S, N, m)`` at basis values ``(S, L)``."""
+        return (np.einsum("kib,sb->ski", self.X, basis_values),
+                np.einsum("kib,sb->ski", self.U, basis_values))
+
+    def _long(self, Xs: np.ndarray, Us: np.ndarray, index_name: str) -> pd.DataFrame:
+        P = self.problem
+        frames = []
+        for names, V in ((P.state_names, Xs), (P.input_names, Us)):
+            S, K, d = V.shape
+            frames.append(pd.DataFrame({
+                index_name: np.repeat(np.arange(S), K * d),
+                "k": np.tile(np.repeat(np.arange(K), d), S),
+                "variable": np.tile(np.asarray(names, dtype=object), S * K),
+                "value": V.ravel()}))
+        return pd.concat(frames, ignore_index=True)
+
+    def sample_arrays(self, n: int, seed: int | np.random.Generator | None = None):
+        """Realisations as arrays: states ``(n, N+1, n_x)`` and inputs ``(n, N, n_u)``."""
+        if isinstance(n, (bool, np.bool_)) or not isinstance(n, (int, np.integer)) or n < 1:
+            raise ProblemError(f"n: expected a positive number of samples, got {n!r}")
+        rng = np.random.default_rng(seed)
+        germs = [g.family.sample(n, rng) for g in self.lifting.germs]
+        return self._realise(self.lifting.germ_values(germs))
+
+    def sample(self, n: int, seed: int | np.random.Generator | None = None) -> pd.DataFrame:
+        """``n`` realisations of the optimal trajectories: frame ``sample, k, variable, value``.
+
+        Germs are drawn from their laws and the chaos is evaluated (vectorised), so the
+        samples follow the PCE solution exactly.
+        """
+        Xs, Us = self.sample_arrays(n, seed)
+        return self._long(Xs, Us, "sample")
+
+    def simulate(self, x0: ArrayLike, w: ArrayLike) -> pd.DataFrame:
+        """The realised trajectory for one initial state and one noise sequence.
+
+        Each realisation is mapped to its germ, the causal policy ``U(k)`` is evaluated
+        at those germs, and the real system ``x(k+1) = A x + B u + E w(k)`` is simulated.
+
+        Parameters
+        ----------
+        x0 : (n,) array_like
+        w : (N, n_w) array_like (at least ``N`` steps; extra steps are ignored)
+
+        Returns
+        -------
+        DataFrame ``k, variable, value``.
+        """
+        P, lf, N = self.problem, self.lifting, self.N
+        x0 = np.atleast_1d(np.asarray(x0, dtype=float))
+        if x0.shape != (P.n,):
+            raise ProblemError(f"x0: expected shape ({P.n},), got {x0.shape}")
+        w = np.asarray(w, dtype=float)
+        if w.ndim == 1 and P.nw == 1:
+            w = w[:, None]
+        if w.ndim != 2 or w.shape[1] != P.nw or w.shape[0] < N:
+            raise ProblemError(f"w: expected shape ({N}, {P.nw}) (one row per step), got {w.shape}")
+        germs = _germs_of(P.x0, P._x0_input, x0, "x0")
+        for j in range(N):
+            wj = P.noise(j)
+            src = P._w_input if P.iid else P._noise_fn(j)
+            germs += _germs_of(wj, src, w[j], f"w[{j}]")
+        phi = lf.germ_values([np.array([g]) for g in germs])
+        _, Us = self._realise(phi)
+        u = Us[0]
+        x = np.empty((N + 1, P.n))
+        x[0] = x0
+        for k in range(N):
+            x[k + 1] = P.A @ x[k] + P.B @ u[k] + P.E @ w[k]
+        return self._long(x[None], u[None], "sample").drop(columns="sample")
+
+
+def _germs_of(vc: VectorChaos, source, value: np.ndarray, argname: str) -> list[float]:
+    """Germ values of a random vector whose realisation is ``value``."""
+    if not vc.germs:
+        return []
+    if all(g.degree == 1 for g in vc.germs):
+        C = np.column_stack([g.coefficients[:, 0] for g in vc.germs])
+        psi, *_ = np.linalg.lstsq(C, value - vc.mean, rcond=None)
+        if not np.allclose(C @ psi, value - vc.mean, atol=1e-9 * (1 + np.abs(value).max())):
+            raise ProblemError(f"{argname}: the realisation {value} is outside the support of the "
+                               "distribution's chaos")
+        out = []
+        for g, ps in zip(vc.germs, psi):
+            germ = g.family.germ
+            out.append(float(germ.mean() + germ.std() * ps))
+        return out
+    if isinstance(source, MultivariateNormal) or not isinstance(source, (list, tuple)):
+        raise ProblemError(f"{argname}: cannot map a realisation to germs for this distribution")
+    out = []
+    for g in vc.germs:
+        dist = source[g.component]
+        if not isinstance(dist, Distribution):
+            raise ProblemError(f"{argname}: cannot map a realisation to germs for {dist!r}")
+        out.append(float(dist.to_germ(value[g.component])))
+    return out

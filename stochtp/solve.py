@@ -1,0 +1,141 @@
+"""``st.solve``: pick a method, run it, check the answer, wrap it in a :class:`Solution`."""
+
+from __future__ import annotations
+
+import weakref
+from typing import Callable
+
+import numpy as np
+
+from .checks import check_data_feasibility, verify
+from .errors import ProblemError, SolveError, classify_status
+from .lifting import Lifting, lift
+from .problem import StochasticLQ
+from .solution import Solution
+from .transcribe.pce import PCETranscription, RawSolution
+
+__all__ = ["solve", "METHODS", "check_horizon", "compiled"]
+
+
+def check_horizon(N, argname: str = "N") -> int:
+    """Validate a horizon: a positive integer."""
+    if isinstance(N, (bool, np.bool_)) or not isinstance(N, (int, np.integer)) or N < 1:
+        raise ProblemError(f"{argname}: expected a positive integer horizon, got {N!r}")
+    return int(N)
+
+
+# Compiled NLPs, kept per problem object (weakly) and keyed by horizon and options, so that
+# re-solves (sweeps with warm starts, closed-loop MPC) never rebuild.
+_COMPILED: "weakref.WeakKeyDictionary[StochasticLQ, dict]" = weakref.WeakKeyDictionary()
+
+
+def _options_key(ipopt_options: dict | None, casadi_options: dict | None) -> tuple:
+    def freeze(d):
+        return tuple(sorted((k, repr(v)) for k, v in (d or {}).items()))
+
+    return freeze(ipopt_options), freeze(casadi_options)
+
+
+def compiled(problem: StochasticLQ, N: int, ipopt_options: dict | None = None,
+             casadi_options: dict | None = None, lifting: Lifting | None = None) -> tuple[PCETranscription, bool]:
+    """The (cached) full-PCE transcription of ``problem`` over horizon ``N``, and whether it
+    was built by this call."""
+    per_problem = _COMPILED.setdefault(problem, {})
+    key = (N, *_options_key(ipopt_options, casadi_options))
+    built = key not in per_problem
+    if built:
+        per_problem[key] = PCETranscription(problem, N, lifting=lifting, ipopt_options=ipopt_options,
+                                            casadi_options=casadi_options)
+    return per_problem[key], built
+
+
+def _solve_pce(problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mean, solver_options, casadi_options,
+               warm) -> RawSolution:
+    nlp, built = compiled(problem, N, solver_options, casadi_options, lifting)
+    raw = nlp.solve(x0_mean, warm=warm)
+    if not built:
+        raw.build_s = 0.0
+    return raw
+
+
+#: The solution methods: name -> callable(problem, N, lifting, **kw) -> RawSolution.
+METHODS: dict[str, Callable[..., RawSolution]] = {"pce": _solve_pce}
+
+
+def _auto_method(problem: StochasticLQ) -> str:
+    for name in ("riccati", "moment"):
+        if name in METHODS and (name != "riccati" or not problem.chance_rows):
+            return name
+    return "pce"
+
+
+def solve(problem: StochasticLQ, N: int, *, method: str = "auto", solver_options: dict | None = None,
+          casadi_options: dict | None = None, x0_mean=None, warm_start: dict | None = None,
+          check: bool = True) -> Solution:
+    """Solve the stochastic LQ problem over horizon ``N``.
+
+    Parameters
+    ----------
+    problem : StochasticLQ
+    N : int
+        Horizon (positive integer).
+    method : {"auto", "pce", "moment", "riccati"}
+        ``"pce"`` is the full causal PCE NLP; ``"auto"`` picks the fastest exact path.
+    solver_options : dict, optional
+        IPOPT options (e.g. ``{"print_level": 5}`` to see IPOPT's output).
+    casadi_options : dict, optional
+        CasADi ``nlpsol`` plugin options.
+    x0_mean : array_like, optional
+        Replace the mean of ``X(0)`` (the NLP's parameter; used by closed-loop MPC).
+    warm_start : dict, optional
+        A primal-dual point from an earlier solve of the same NLP (``Solution.stats["warm"]``).
+    check : bool
+        Verify the solution a posteriori (dynamics, causality, constraints).
+
+    Returns
+    -------
+    Solution
+
+    Raises
+    ------
+    ProblemError
+        Bad arguments.
+    InfeasibleError
+        The data violate a tightened chance constraint, or IPOPT detects infeasibility.
+    SolveError
+        Any other failure, with IPOPT's status.
+
+    Examples
+    --------
+    >>> import stochtp as st
+    >>> sol = st.solve(st.examples.scalar_noise(), 24)
+    >>> sol.success, round(float(sol.state_variance[12, 0]), 4)  # the turnpike: Var x → 1/3
+    (True, 0.3333)
+    """
+    if not isinstance(problem, StochasticLQ):
+        raise ProblemError(f"problem: expected a st.StochasticLQ, got {type(problem).__name__}")
+    N = check_horizon(N)
+    name = _auto_method(problem) if method == "auto" else method
+    if name not in METHODS:
+        raise ProblemError(f"method: expected 'auto' or one of {sorted(METHODS)}, got {method!r}")
+    if x0_mean is not None:
+        x0_mean = np.atleast_1d(np.asarray(x0_mean, dtype=float))
+        if x0_mean.shape != (problem.n,) or not np.all(np.isfinite(x0_mean)):
+            raise ProblemError(f"x0_mean: expected a finite vector of shape ({problem.n},), got {x0_mean}")
+    lifting = lift(problem, N)
+    check_data_feasibility(problem, lifting, x0_mean)
+    raw = METHODS[name](problem, N, lifting, x0_mean=x0_mean, solver_options=solver_options,
+                        casadi_options=casadi_options, warm=warm_start)
+    error = classify_status(raw.status) if raw.status != "closed_form" else None
+    if error is not None:
+        raise error(f"{name} solve of horizon N = {N} failed: IPOPT returned {raw.status!r} after "
+                    f"{raw.iterations} iterations", status=raw.status, iterations=raw.iterations, horizon=N)
+    if not (np.all(np.isfinite(raw.X)) and np.all(np.isfinite(raw.U))):
+        raise SolveError(f"{name} solve of horizon N = {N} returned non-finite coefficients",
+                         status="non_finite", iterations=raw.iterations, horizon=N)
+    stats = {"method": name, "iterations": raw.iterations, "build_s": raw.build_s, "solve_s": raw.solve_s,
+             "warm": raw.warm}
+    if check:
+        stats["check"] = verify(problem, lifting, raw.X, raw.U, x0_mean=x0_mean, status=raw.status,
+                                iterations=raw.iterations)
+    return Solution(problem, N, lifting, raw.X, raw.U, status=raw.status, stats=stats)

@@ -1,0 +1,257 @@
+"""The full causal PCE path against independent references: DARE/Lyapunov, Riccati, Monte Carlo,
+scipy.optimize, and the paper's closed forms."""
+
+import numpy as np
+import pytest
+from scipy import optimize, stats
+
+import stochtp as st
+from conftest import closed_loop_covariance, lqr
+
+CSTR_A = np.array([[0.76, 0.0], [0.12, 0.88]])
+CSTR_B = np.array([[0.005], [-0.005]])
+W_UNIFORM = np.eye(2) * 0.2 ** 2 / 12  # variance of U[-0.1, 0.1]
+
+
+def cstr_steady_state():
+    """min q'x + r'u + u'Ru s.t. x = Ax + Bu, by its KKT system (independent of stochtp)."""
+    q, r, R = np.array([1.0, 24.0]), np.array([-0.5]), np.array([[0.1]])
+    n, m = 2, 1
+    K = np.zeros((n + m + n, n + m + n))
+    K[n:n + m, n:n + m] = 2 * R
+    G = np.hstack([np.eye(n) - CSTR_A, -CSTR_B])
+    K[:n + m, n + m:] = G.T
+    K[n + m:, :n + m] = G
+    sol = np.linalg.solve(K, np.concatenate([-q, -r, np.zeros(n)]))
+    return sol[:n], sol[n:n + m]
+
+
+def test_example1_middle_is_the_dare_stationary_pair(scalar_noise):
+    K, _ = lqr(np.array([[2.0]]), np.array([[1.0]]), np.zeros((1, 1)), np.eye(1))
+    assert np.isclose(K[0, 0], 1.5)
+    var_x = closed_loop_covariance(np.array([[2.0]]), np.array([[1.0]]), K, np.array([[0.25]]))[0, 0]
+    assert np.isclose(var_x, 1 / 3)
+    sol = st.solve(scalar_noise, 40)
+    m = sol.moments.set_index(["variable", "k"])
+    assert abs(m.loc[("x", 20), "variance"] - var_x) < 1e-7
+    assert abs(m.loc[("u", 20), "variance"] - K[0, 0] ** 2 * var_x) < 1e-7
+    assert abs(m.loc[("x", 20), "mean"]) < 1e-5
+    # no terminal cost: the control switches off and Var x(N) rises to the constraint's edge (2/3)²
+    assert abs(m.loc[("x", 40), "variance"] - 4 / 9) < 1e-6
+    assert abs(m.loc[("x", 40), "mean"]) + 3 * np.sqrt(m.loc[("x", 40), "variance"]) <= 2 + 1e-6
+
+
+def test_cstr_middle_is_steady_state_and_lyapunov(cstr):
+    xs, us = cstr_steady_state()
+    P = closed_loop_covariance(CSTR_A, CSTR_B, np.zeros((1, 2)), W_UNIFORM)
+    # the slow mode 0.88 sets the turnpike's rate: 0.88^100 ≈ 3e-6 in the middle of N = 200
+    sol = st.solve(cstr, 200)
+    k = 100
+    np.testing.assert_allclose(sol.state_mean[k], xs, rtol=1e-4)
+    np.testing.assert_allclose(sol.input_mean[k], us, rtol=1e-6)
+    np.testing.assert_allclose(sol.covariance(k)[:2, :2], P, rtol=1e-8)
+    # and the distance to the stationary mean shrinks as the horizon grows
+    short = st.solve(cstr, 80)
+    assert np.abs(short.state_mean[40] - xs).max() > 10 * np.abs(sol.state_mean[k] - xs).max()
+    assert sol.input_variance[k, 0] < 1e-12  # no variance term: deterministic input
+
+
+def test_cstr_variance_uses_the_lqr_of_the_penalty(cstr_variance):
+    K, _ = lqr(CSTR_A, CSTR_B, np.diag([1e4, 0.0]), np.array([[0.1]]))
+    Sigma = closed_loop_covariance(CSTR_A, CSTR_B, K, W_UNIFORM)
+    xs, us = cstr_steady_state()
+    sol = st.solve(cstr_variance, 200)
+    k = 100
+    cov = sol.covariance(k)
+    np.testing.assert_allclose(cov[:2, :2], Sigma, rtol=1e-7)
+    np.testing.assert_allclose(cov[2, 2], (K @ Sigma @ K.T)[0, 0], rtol=1e-7)
+    np.testing.assert_allclose(sol.state_mean[k], xs, rtol=1e-4)
+    # variance penalty narrows xA and widens xB and u (the paper's observation)
+    plain = st.solve(st.examples.cstr(), 200).covariance(k)
+    assert cov[0, 0] < plain[0, 0] and cov[1, 1] > plain[1, 1] and cov[2, 2] > plain[2, 2]
+
+
+def riccati_lqg_cost(A, B, E, Q, R, Qf, mu0, Sigma0, Wcov, N):
+    """Finite-horizon LQG optimal cost by the backward Riccati recursion (full state information)."""
+    P = Qf
+    noise = 0.0
+    for _ in range(N):
+        noise += np.trace(P @ E @ Wcov @ E.T)
+        K = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+        P = Q + A.T @ P @ (A - B @ K)
+    return mu0 @ P @ mu0 + np.trace(P @ Sigma0) + noise
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_gaussian_problem_matches_classical_lqg(seed):
+    rng = np.random.default_rng(seed)
+    n, m, N = 3, 2, 15
+    A = rng.normal(size=(n, n)) * 0.7
+    B = rng.normal(size=(n, m))
+    E = rng.normal(size=(n, 2))
+    Q = np.diag(rng.uniform(0.5, 2, n))
+    R = np.diag(rng.uniform(0.5, 2, m))
+    mu0 = rng.normal(size=n)
+    cov0 = np.diag(rng.uniform(0.1, 0.5, n))
+    prob = st.StochasticLQ(A, B, E, x0=st.MultivariateNormal(mu0, cov0), w=[st.Normal(0, 0.3), st.Normal(0, 0.6)],
+                           Q=Q, R=R, Qf=2 * Q)
+    ref = riccati_lqg_cost(A, B, E, Q, R, 2 * Q, mu0, cov0, np.diag([0.09, 0.36]), N)
+    sol = st.solve(prob, N, method="pce")
+    assert np.isclose(sol.cost, ref, rtol=1e-7)
+
+
+def test_motivating_example_against_scipy():
+    N = 8
+    sol = st.solve(st.examples.motivating(), N)
+
+    # independent: in the states, u(k) = x(k+1) - 2x(k) makes it a bound-constrained least-squares
+    # problem  min ||D x - b||²  s.t. -2 ≤ x(1..N) ≤ 2  (scipy.optimize.lsq_linear)
+    D = np.eye(N) - 2 * np.eye(N, k=-1)
+    b = np.zeros(N)
+    b[0] = 2.0  # u(0) = x(1) - 2·x0
+    ref = optimize.lsq_linear(D, b, bounds=(-2, 2), tol=1e-14, lsmr_tol="auto", method="bvls")
+    assert ref.success
+    assert np.isclose(sol.cost, 2 * ref.cost, rtol=1e-7)  # lsq_linear reports ½||r||²
+    np.testing.assert_allclose(sol.state_mean[1:, 0], ref.x, atol=1e-6)
+    assert np.all(sol.state_variance < 1e-20)
+
+
+def realise_closed_loop(sol, n_samples, seed):
+    """Monte Carlo of the real system: sample X0 and W, evaluate U(k) at the sampled germs and
+    simulate x(k+1) = A x + B u + E w (the chaos of X is not used)."""
+    P, lf = sol.problem, sol.lifting
+    rng = np.random.default_rng(seed)
+    germs = [g.family.sample(n_samples, rng) for g in lf.germs]
+    phi = lf.germ_values(germs)
+    U = np.einsum("kib,sb->ski", sol.U, phi)
+    x = np.empty((n_samples, sol.N + 1, P.n))
+    x0_germs = [z for z, t in zip(germs, lf.germ_time) if t < 0]
+    x[:, 0] = P.x0.from_germs(x0_germs) if x0_germs else P.x0.mean
+    for k in range(sol.N):
+        wk = P.noise(k).from_germs([z for z, t in zip(germs, lf.germ_time) if t == k])
+        x[:, k + 1] = x[:, k] @ P.A.T + U[:, k] @ P.B.T + wk @ P.E.T
+    return x, U
+
+
+@pytest.mark.parametrize("make,N", [(st.examples.scalar_noise, 12), (st.examples.cstr_variance, 30)])
+def test_pce_moments_match_monte_carlo_of_the_real_system(make, N):
+    sol = st.solve(make(), N)
+    n_s = 40_000
+    x, u = realise_closed_loop(sol, n_s, seed=7)
+    z = 4.5  # two-sided bound per comparison; all comparisons together fail with prob < 1e-3
+    for Vs, mean, var in ((x, sol.state_mean, sol.state_variance), (u, sol.input_mean, sol.input_variance)):
+        emp_mean, emp_var = Vs.mean(axis=0), Vs.var(axis=0, ddof=1)
+        sd = np.sqrt(var / n_s)
+        assert np.all(np.abs(emp_mean - mean) <= z * sd + 1e-12)
+        m4 = ((Vs - emp_mean) ** 4).mean(axis=0)
+        sd_var = np.sqrt(np.maximum(m4 - emp_var ** 2, 0) / n_s)
+        assert np.all(np.abs(emp_var - var) <= z * sd_var + 1e-12)
+
+
+def test_causality_structural_and_pathwise(scalar_noise):
+    N = 10
+    sol = st.solve(scalar_noise, N)
+    lf = sol.lifting
+    for k in range(N + 1):
+        future = lf.birth > k
+        assert np.all(sol.X[k][:, future] == 0)
+        if k < N:
+            assert np.all(sol.U[k][:, future] == 0)
+    # pathwise: changing the noise from step j on leaves U(0..j) unchanged
+    rng = np.random.default_rng(3)
+    w = rng.normal(0, 0.5, (N, 1))
+    w2 = w.copy()
+    w2[5:] += 1.0
+    a = sol.simulate([1.1], w).query("variable == 'u'")["value"].to_numpy()
+    b = sol.simulate([1.1], w2).query("variable == 'u'")["value"].to_numpy()
+    np.testing.assert_array_equal(a[:6], b[:6])
+    assert np.any(a[6:] != b[6:])
+
+
+def test_paper_monic_initial_coefficient(scalar_noise):
+    sol = st.solve(scalar_noise, 3)
+    coef = sol.coefficient_frame("monic").query("variable == 'x' and k == 0").set_index("basis")["value"]
+    # the paper: x00 = (0.6 + 1.4)/2 and x01 = 1.4 - 0.6 on φ1 = ξ - 0.5
+    assert np.isclose(coef[0], 1.0) and np.isclose(coef[1], 0.8)
+    basis = sol.basis
+    assert len(basis) == 1 + 1 + 3
+    assert list(basis["source"]) == ["mean", "x0", "w", "w", "w"]
+    assert list(basis["time"].iloc[2:]) == [0, 1, 2]
+
+
+def test_frames_are_tidy(cstr):
+    sol = st.solve(cstr, 10)
+    assert list(sol.moments.columns) == ["k", "variable", "mean", "variance"]
+    assert len(sol.moments) == 11 * 2 + 10
+    assert list(sol.coefficients.columns) == ["k", "variable", "basis", "value"]
+    # the variance is the sum of squares of the non-mean coefficients
+    c = sol.coefficients.query("basis > 0").assign(sq=lambda f: f.value ** 2).groupby(["variable", "k"]).sq.sum()
+    m = sol.moments.set_index(["variable", "k"]).variance
+    np.testing.assert_allclose(c.reindex(m.index).fillna(0), m, atol=1e-14)
+
+
+def test_initial_violation_is_infeasible_before_any_solve():
+    p = st.examples.scalar_noise(lower=-2.0, upper=1.2)
+    with pytest.raises(st.InfeasibleError, match=r"chance constraint 0 .* k = 0") as err:
+        st.solve(p, 5)
+    assert err.value.status == "infeasible_initial"
+
+
+def test_noise_exceeding_a_two_sided_budget_is_infeasible():
+    p = st.examples.scalar_noise(lower=-0.5, upper=0.5, prob=0.5)
+    p = p.replace(x0=[st.Deterministic(0.0)])
+    with pytest.raises(st.InfeasibleError, match="k = 1"):
+        st.solve(p, 5)
+
+
+def test_ipopt_failure_raises_with_status(scalar_noise):
+    with pytest.raises(st.SolveError) as err:
+        st.solve(scalar_noise, 20, solver_options={"max_iter": 1})
+    assert err.value.status == "Maximum_Iterations_Exceeded"
+    assert err.value.horizon == 20 and err.value.iterations == 1
+
+
+def test_ipopt_is_silent(capfd, cstr):
+    st.solve(cstr, 7)
+    out, err = capfd.readouterr()
+    assert out == "" and err == ""
+
+
+def test_bad_solve_arguments(cstr):
+    for N in (0, -3, 2.5, "10", True):
+        with pytest.raises(st.ProblemError, match="N: expected a positive integer"):
+            st.solve(cstr, N)
+    with pytest.raises(st.ProblemError, match="method"):
+        st.solve(cstr, 5, method="newton")
+    with pytest.raises(st.ProblemError, match="problem"):
+        st.solve("cstr", 5)
+
+
+def test_sweep_frames_and_turnpike(scalar_noise):
+    sw = st.sweep(scalar_noise, [12, 24])
+    assert list(sw.summary.columns) == ["N", "cost", "status", "iterations", "build_s", "solve_s"]
+    assert set(sw.moments["N"]) == {12, 24} and "N" in sw.coefficients
+    mid = sw.moments.query("variable == 'x'").groupby("N").apply(
+        lambda f: f.set_index("k").variance.loc[f.k.max() // 2], include_groups=False)
+    assert np.all(np.abs(mid - 1 / 3) < 1e-3)
+    with pytest.raises(st.ProblemError, match="horizons"):
+        st.sweep(scalar_noise, [])
+    with pytest.raises(st.ProblemError, match="horizons"):
+        st.sweep(scalar_noise, [3, 0])
+
+
+def test_non_iid_noise_periodic():
+    # noise std alternating between 0.1 and 0.3: the variance of x(1) is E² V[w(0)] under any causal input
+    p = st.StochasticLQ(0.5, 1.0, x0=[st.Deterministic(0.0)], w=lambda k: [st.Normal(0, 0.1 if k % 2 == 0 else 0.3)],
+                        Q=1.0, R=1.0)
+    sol = st.solve(p, 6)
+    assert np.isclose(sol.state_variance[1, 0], 0.01) and np.isclose(sol.state_variance[2, 0] > 0.09, True)
+
+
+def test_chaos_noise_solution_matches_monte_carlo():
+    w = st.Chaos("hermite", [0.0, 0.05, 0.05 * np.sqrt(2)])
+    p = st.StochasticLQ(1.1, 1.0, x0=[st.Normal(1.0, 0.1)], w=[w], Q=1.0, R=0.5,
+                        chance=[st.Chance(state=0, upper=1.5, prob=0.9)])
+    sol = st.solve(p, 8)
+    x, _ = realise_closed_loop(sol, 50_000, seed=11)
+    assert stats.ttest_1samp(x[:, 8, 0], sol.state_mean[8, 0]).pvalue > 1e-4
