@@ -14,6 +14,8 @@ from .errors import InfeasibleError, ProblemError, SolveError, UnboundedError
 from .problem import Chance, StochasticLQ, Variance
 from .solution import Solution
 from .solve import solve
+from .stationary import ActiveConstraint, Stationary, stationary
+from .density import DensityApproximationWarning, ScalarChaos
 from .sweep import Sweep, sweep
 
 __version__ = "0.1.0"
@@ -23,5 +25,6 @@ __all__ = [
     "Chance", "StochasticLQ", "Variance",
     "Solution", "solve", "Sweep", "sweep",
     "ProblemError", "SolveError", "InfeasibleError", "UnboundedError",
+    "Stationary", "ActiveConstraint", "stationary", "ScalarChaos", "DensityApproximationWarning",
     "examples", "__version__",
 ]
