@@ -49,7 +49,7 @@ __all__ = ["ScalarChaos", "DensityApproximationWarning", "chaos_pdf", "pdf", "cd
 METHODS = ("normal", "germ", "uniform+normal", "uniform-sum", "inversion", "roots", "kde")
 
 _KDE_DRAWS = 20_000
-_MAX_SERIES = 1 << 21  # terms of the Fourier series before giving up on the accuracy target
+_MAX_SERIES = 1 << 18  # terms of the Fourier series before giving up on the accuracy target
 _DIRECT_LIMIT = 2_000_000  # terms × points above which the series is summed by FFT
 _REL_TOL = 1e-8  # target of the inversion relative to the peak (the tests ask 1e-6)
 
@@ -226,6 +226,8 @@ class ScalarChaos:
     def cdf(self, x: ArrayLike, *, method: str | None = None) -> np.ndarray:
         """Distribution function ``P[Y ≤ x]``."""
         x = np.asarray(x, dtype=float)
+        if self.method == "constant":
+            return (x >= self.mean).astype(float)
         m = self._pick(method)
         if m == "normal":
             return stats.norm.cdf(x, self.mean, self.std)
@@ -248,11 +250,14 @@ class ScalarChaos:
 
     def probability(self, lower: float | None = None, upper: float | None = None, *,
                     method: str | None = None) -> float:
-        """``P[lower ≤ Y ≤ upper]`` (a missing bound is infinite)."""
+        """``P[lower ≤ Y ≤ upper]`` (a missing bound is infinite; an indicator for a constant)."""
         if lower is None and upper is None:
             raise ProblemError("probability: give lower=, upper= or both")
         if lower is not None and upper is not None and not float(lower) <= float(upper):
             raise ProblemError(f"probability: expected lower ≤ upper, got {lower} > {upper}")
+        if self.method == "constant":
+            inside = (lower is None or self.mean >= float(lower)) and (upper is None or self.mean <= float(upper))
+            return float(inside)
         hi = 1.0 if upper is None else float(self.cdf(float(upper), method=method))
         lo = 0.0 if lower is None else float(self.cdf(float(lower), method=method))
         return float(min(max(hi - lo, 0.0), 1.0))
@@ -405,30 +410,43 @@ class ScalarChaos:
         return f, np.polynomial.Polynomial(np.polynomial.polynomial.polyfit(nodes, vals, d))
 
     def _roots(self, x: np.ndarray, cumulative: bool) -> np.ndarray:
-        """One germ, any degree: ``f(y) = Σ_{p(z)=y} f_ζ(z)/|p'(z)|``; ``F`` over the intervals
-        where ``p ≤ y``."""
+        """One germ, any degree: ``f(y) = Σ_{p(z)=y} f_ζ(z)/|p'(z)|``; ``F`` sums the germ's mass
+        over the intervals between the real roots where ``p ≤ y`` (the sign alternates)."""
         f, p = self._poly
         dp = p.deriv()
         g = f.germ
         lo, hi = (float(v) for v in g.support())
-        out = np.empty(x.size)
-        for i, v in enumerate((x - self.mean).ravel()):
-            r = (p - v).roots()
-            r = np.sort(r[np.abs(r.imag) < 1e-9 * (1 + np.abs(r.real))].real)
-            r = r[(r > lo) & (r < hi)]
-            if not cumulative:
-                out[i] = float(np.sum(g.pdf(r) / np.abs(dp(r))))
-                continue
-            edges = np.concatenate([[lo], r, [hi]])
-            total = 0.0
-            for a, b in zip(edges[:-1], edges[1:]):
-                mid = (a + b) / 2 if np.isfinite(a) and np.isfinite(b) else (b - 1 if np.isfinite(b) else a + 1)
-                if not np.isfinite(mid):
-                    mid = 0.0
-                if p(mid) <= v:
-                    total += g.cdf(b) - g.cdf(a)
-            out[i] = total
-        return out.reshape(x.shape)
+        y = (x - self.mean).ravel()
+        c = p.coef
+        d = c.size - 1
+        # roots of p(z) - y for every y at once: eigenvalues of the stacked companion matrices
+        comp = np.zeros((y.size, d, d))
+        comp[:, 1:, :-1] = np.eye(d - 1)
+        shifted = np.tile(c[:-1], (y.size, 1))
+        shifted[:, 0] -= y
+        comp[:, :, -1] = -shifted / c[-1]
+        r = np.linalg.eigvals(comp)
+        real = np.abs(r.imag) <= 1e-9 * (1 + np.abs(r.real))
+        rr = np.where(real, r.real, np.nan)
+        rr = np.where((rr > lo) & (rr < hi), rr, np.nan)
+        rr = np.sort(rr, axis=1)  # NaN (no root) last
+        valid = np.isfinite(rr)
+        if not cumulative:
+            safe = np.where(valid, rr, 0.0)
+            dens = np.where(valid, g.pdf(safe) / np.abs(np.where(valid, dp(safe), 1.0)), 0.0)
+            return dens.sum(axis=1).reshape(x.shape)
+        first = np.where(valid[:, 0], rr[:, 0], hi)
+        if np.isfinite(lo):
+            pt = np.where(np.isfinite(first), (lo + first) / 2, lo + 1.0)
+        else:
+            pt = np.where(np.isfinite(first), first - 1.0, 0.0)
+        below = p(pt) <= y  # p ≤ y on the first interval
+        edges = np.concatenate([np.zeros((y.size, 1)), np.where(valid, g.cdf(np.where(valid, rr, 0.0)), 1.0),
+                                np.ones((y.size, 1))], axis=1)
+        mass = np.diff(edges, axis=1)  # (S, d + 1), zero after the last root
+        parity = (np.arange(d + 1)[None, :] % 2 == 0)
+        take = np.where(below[:, None], parity, ~parity)
+        return np.sum(mass * take, axis=1).reshape(x.shape)
 
     def _kde(self):
         if "kde" not in self._cache:

@@ -238,6 +238,111 @@ class Solution:
         return self._long(x[None], u[None], "sample").drop(columns="sample")
 
 
+    # -- densities and the chance-constraint audit --------------------------------------------
+    def _output(self, variable) -> tuple[np.ndarray, np.ndarray, int]:
+        """``(c, d, kmax)`` of a state or input given by name."""
+        P = self.problem
+        names = list(P.variables)
+        if not isinstance(variable, str) or variable not in names:
+            raise ProblemError(f"variable: expected one of {names}, got {variable!r}")
+        i = names.index(variable)
+        c, d = np.zeros(P.n), np.zeros(P.m)
+        if i < P.n:
+            c[i] = 1.0
+            return c, d, self.N
+        d[i - P.n] = 1.0
+        return c, d, self.N - 1
+
+    def _output_chaos(self, c: np.ndarray, d: np.ndarray, k: int):
+        from .density import ScalarChaos  # noqa: PLC0415
+
+        lf = self.lifting
+        y = c @ self.X[k] + (d @ self.U[k] if np.any(d) else 0.0)
+        coefs = [np.zeros(g.degree) for g in lf.germs]
+        alive = lf.alive(k)
+        for b in range(1, alive):
+            coefs[lf.germ[b]][lf.degree[b] - 1] = y[b]
+        used = [g for g in range(len(lf.germs)) if np.any(coefs[g])]
+        return ScalarChaos(float(y[0]), tuple(lf.germs[g].family for g in used), tuple(coefs[g] for g in used))
+
+    def chaos(self, variable: str, k: int):
+        """The chaos of one state or input at step ``k`` as a :class:`~stochtp.density.ScalarChaos`
+        (its ``pdf``, ``cdf``, ``probability``, ``method`` and ``exact``)."""
+        c, d, kmax = self._output(variable)
+        return self._output_chaos(c, d, self._check_k(k, kmax))
+
+    def pdf(self, variable: str, k: int, x: ArrayLike) -> np.ndarray:
+        """Density of ``variable`` at step ``k``, evaluated at ``x``.
+
+        Exact for a degree-one chaos (the product of the germs' characteristic functions,
+        inverted, or a closed form); a chaos of degree > 1 in several germs falls back to a
+        kernel density estimate and warns (see :mod:`stochtp.density`).
+
+        Examples
+        --------
+        >>> import numpy as np, stochtp as st
+        >>> sol = st.solve(st.examples.scalar_noise(), 12)
+        >>> x = np.linspace(-4, 4, 2001)
+        >>> round(float(np.trapezoid(sol.pdf("x", 6, x), x)), 6)
+        1.0
+        """
+        return self.chaos(variable, k).pdf(x)
+
+    def cdf(self, variable: str, k: int, x: ArrayLike) -> np.ndarray:
+        """Distribution function ``P[variable(k) ≤ x]``."""
+        return self.chaos(variable, k).cdf(x)
+
+    def probability(self, variable: str, k: int, lower: float | None = None,
+                    upper: float | None = None) -> float:
+        """Exact ``P[lower ≤ variable(k) ≤ upper]`` (a missing bound is infinite)."""
+        return self.chaos(variable, k).probability(lower, upper)
+
+    def constraint_report(self, n_samples: int = 10_000, seed: int | np.random.Generator | None = 0,
+                          confidence: float = 0.95) -> pd.DataFrame:
+        """Real satisfaction of every chance constraint next to its tightened bound.
+
+        Returns a frame with one row per constraint and step: ``constraint, label, k, mean,
+        std, tightening, margin`` (the smallest distance of ``mean ± λ·std`` inside a bound;
+        ≥ 0 when the tightened constraint holds), ``prob`` (required), ``exact`` (the
+        probability from the exact density), ``method`` (how it was computed), ``mc`` (the
+        fraction of ``n_samples`` PCE realisations inside the bounds) and ``mc_low``,
+        ``mc_high`` (its Wilson ``confidence`` interval).
+
+        Examples
+        --------
+        >>> import stochtp as st
+        >>> rep = st.solve(st.examples.scalar_noise(), 12).constraint_report(n_samples=2000)
+        >>> bool((rep["exact"] >= rep["prob"]).all())  # Cantelli is distribution-free
+        True
+        """
+        from scipy import stats as _stats  # noqa: PLC0415
+
+        if not isinstance(confidence, (int, float)) or not 0 < confidence < 1:
+            raise ProblemError(f"confidence: expected a level in (0, 1), got {confidence!r}")
+        Xs, Us = self.sample_arrays(n_samples, seed)
+        rows = []
+        for row in self.problem.chance_rows:
+            for k in row.steps(self.N):
+                chaos = self._output_chaos(row.c, row.d, k)
+                ys = Xs[:, k] @ row.c + (Us[:, k] @ row.d if row.involves_input else 0.0)
+                inside = np.ones(n_samples, dtype=bool)
+                if row.lower is not None:
+                    inside &= ys >= row.lower
+                if row.upper is not None:
+                    inside &= ys <= row.upper
+                hits = int(inside.sum())
+                ci = _stats.binomtest(hits, n_samples).proportion_ci(confidence, method="wilson")
+                margin = min((chaos.mean - row.tightening * chaos.std - b) if side == "lower"
+                             else (b - chaos.mean - row.tightening * chaos.std) for side, b in row.sides)
+                rows.append({"constraint": row.index, "label": row.label, "k": k, "mean": chaos.mean,
+                             "std": chaos.std, "tightening": row.tightening, "margin": margin,
+                             "prob": row.prob, "exact": chaos.probability(row.lower, row.upper),
+                             "method": chaos.method, "mc": hits / n_samples, "mc_low": ci.low,
+                             "mc_high": ci.high})
+        cols = ["constraint", "label", "k", "mean", "std", "tightening", "margin", "prob", "exact", "method",
+                "mc", "mc_low", "mc_high"]
+        return pd.DataFrame(rows, columns=cols)
+
 def _germs_of(vc: VectorChaos, source, value: np.ndarray, argname: str) -> list[float]:
     """Germ values of a random vector whose realisation is ``value``."""
     if not vc.germs:
