@@ -16,6 +16,7 @@ from .solution import Solution
 from .solve import solve
 from .stationary import ActiveConstraint, Stationary, stationary
 from .density import DensityApproximationWarning, ScalarChaos
+from .turnpike import Rate, Turnpike, coefficient_distance, fixed_noise_experiment, turnpike
 from .sweep import Sweep, sweep
 
 __version__ = "0.1.0"
@@ -26,5 +27,6 @@ __all__ = [
     "Solution", "solve", "Sweep", "sweep",
     "ProblemError", "SolveError", "InfeasibleError", "UnboundedError",
     "Stationary", "ActiveConstraint", "stationary", "ScalarChaos", "DensityApproximationWarning",
+    "Turnpike", "Rate", "turnpike", "coefficient_distance", "fixed_noise_experiment",
     "examples", "__version__",
 ]

@@ -1,0 +1,356 @@
+"""Turnpike measures: distances of finite-horizon optimal solutions to the optimal stationary
+pair, the count of steps away from it, the exponential rate, coefficient distances between
+horizons, and the fixed-noise experiment.
+
+The count is the measure of Grüne & Guglielmi: for a horizon ``N``, the number of steps
+``k ∈ {0..N}`` at which the solution lies farther than ``eps`` from the turnpike.  A problem
+with a turnpike has counts bounded independently of ``N``; without one, they grow with ``N``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Iterable, Mapping
+
+import numpy as np
+import pandas as pd
+from numpy.typing import ArrayLike
+from scipy import stats as _stats
+
+from .errors import ProblemError
+from .problem import StochasticLQ
+from .solution import Solution
+from .solve import check_horizon, solve
+from .stationary import Stationary, stationary as _stationary
+from .sweep import Sweep
+
+__all__ = ["Turnpike", "Rate", "turnpike", "coefficient_distance", "fixed_noise_experiment", "METRICS"]
+
+#: The distances to the stationary pair.
+METRICS = ("moments", "wasserstein2")
+
+
+@dataclass(frozen=True)
+class Rate:
+    """A fitted exponential turnpike bound ``distance(N, k) ≤ C (q^k + q^(N-k))``.
+
+    ``q < 1`` is a turnpike (the rate), ``q ≥ 1`` is none.  ``q`` is fitted by least squares
+    on the log of the distances above the solver's noise floor (see :func:`fit_rate`); ``C``
+    is the smallest constant for which the bound holds at every point.
+    """
+
+    q: float
+    C: float
+    depths: int  #: how many depths ``min(k, N-k)`` entered the fit
+    C_by_N: dict = None  #: the smallest constant of each horizon alone, for the fitted ``q``
+
+    @property
+    def growth(self) -> float:
+        """``max_N C_N / min_N C_N``: how much the constant grows over the horizons."""
+        vals = [v for v in (self.C_by_N or {}).values() if v > 0]
+        return float(max(vals) / min(vals)) if vals else 1.0
+
+    @property
+    def turnpike(self) -> bool:
+        """``q < 1`` with a constant that does not grow with ``N`` (``growth ≤ 10``): the bound is
+        symmetric in ``k ↔ N-k``, so a distance that grows like ``4^k`` towards the end also fits
+        a ``q < 1``, but only with ``C_N`` growing like ``4^N``."""
+        return self.q < 1.0 and self.growth <= 10.0
+
+
+@dataclass(frozen=True)
+class Turnpike:
+    """The result of :func:`turnpike`.
+
+    Attributes
+    ----------
+    distances : DataFrame
+        ``N, k, distance``: the distance of the joint law of all states and inputs at step
+        ``k`` (states only at ``k = N``) to the stationary pair.
+    by_variable : DataFrame
+        ``N, k, variable, distance``: the same per state and input.
+    counts : DataFrame
+        ``N, count, steps``: the number of steps with ``distance > eps`` out of ``steps``.
+    rate : Rate
+        The fitted exponential bound.
+    eps : float
+    metric : str
+    """
+
+    distances: pd.DataFrame
+    by_variable: pd.DataFrame
+    counts: pd.DataFrame
+    rate: Rate
+    eps: float
+    metric: str
+
+    @property
+    def max_count(self) -> int:
+        return int(self.counts["count"].max())
+
+
+def _solutions(sweep) -> dict[int, Solution]:
+    if isinstance(sweep, Sweep):
+        sols = dict(sweep.solutions)
+    elif isinstance(sweep, Mapping):
+        sols = dict(sweep)
+    elif isinstance(sweep, Solution):
+        sols = {sweep.N: sweep}
+    else:
+        try:
+            sols = {s.N: s for s in sweep}
+        except (TypeError, AttributeError):
+            raise ProblemError(f"sweep: expected a st.Sweep, a dict N -> Solution or a list of Solutions, "
+                               f"got {type(sweep).__name__}") from None
+    if not sols or not all(isinstance(s, Solution) for s in sols.values()):
+        raise ProblemError("sweep: expected at least one st.Solution")
+    return dict(sorted(sols.items()))
+
+
+def _psd_sqrt(M: np.ndarray) -> np.ndarray:
+    w, V = np.linalg.eigh(0.5 * (M + M.T))
+    return (V * np.sqrt(np.maximum(w, 0.0))) @ V.T
+
+
+def gaussian_w2(m1, C1, m2, C2) -> float:
+    """Wasserstein-2 distance between ``N(m1, C1)`` and ``N(m2, C2)`` (Bures formula).
+
+    For other laws with these moments it is Gelbrich's lower bound on their W2 distance.
+    """
+    S2 = _psd_sqrt(C2)
+    cross = _psd_sqrt(S2 @ C1 @ S2)
+    val = float(np.sum((np.asarray(m1) - m2) ** 2) + np.trace(C1) + np.trace(C2) - 2 * np.trace(cross))
+    return float(np.sqrt(max(val, 0.0)))
+
+
+def turnpike(sweep: Sweep | Mapping[int, Solution] | Iterable[Solution], stationary: Stationary | None = None,
+             *, eps: float = 1e-3, metric: str = "moments") -> Turnpike:
+    """Distances of the solutions of a sweep to the optimal stationary pair, with the counts
+    of steps farther than ``eps`` and a fitted exponential rate.
+
+    Parameters
+    ----------
+    sweep : Sweep, dict N -> Solution, or list of Solution
+        Solutions of one problem over several horizons.
+    stationary : Stationary, optional
+        The turnpike; ``st.stationary(problem)`` by default.
+    eps : float
+        Threshold of the count (> 0).
+    metric : {"moments", "wasserstein2"}
+        ``"moments"``: ``max_v max(|E v(k) - E v̄|, |V v(k) - V v̄|)`` over the states and inputs
+        ``v``.  ``"wasserstein2"``: the W2 distance between Gaussians with the joint means and
+        covariances of ``(X(k), U(k))`` and of the stationary pair (Bures formula) — exact for
+        Gaussian problems, Gelbrich's lower bound on the true W2 otherwise; per variable it is
+        ``sqrt((μ - μ̄)² + (σ - σ̄)²)``.
+
+    Returns
+    -------
+    Turnpike
+        ``.distances`` (``N, k, distance``), ``.by_variable``, ``.counts`` (``N, count, steps``),
+        ``.rate`` (``q``, ``C``).
+
+    Examples
+    --------
+    >>> import stochtp as st
+    >>> p = st.examples.scalar_noise()
+    >>> tp = st.turnpike(st.sweep(p, [10, 20, 30]), st.stationary(p), eps=1e-3)
+    >>> tp.counts["count"].tolist(), tp.rate.turnpike
+    ([11, 16, 16], True)
+    """
+    sols = _solutions(sweep)
+    if isinstance(eps, (bool, np.bool_)) or not isinstance(eps, (int, float, np.floating)) \
+            or not np.isfinite(eps) or eps <= 0:
+        raise ProblemError(f"eps: expected a positive threshold, got {eps!r}")
+    if metric not in METRICS:
+        raise ProblemError(f"metric: expected one of {list(METRICS)}, got {metric!r}")
+    problem = next(iter(sols.values())).problem
+    if stationary is None:
+        stationary = _stationary(problem)
+    if not isinstance(stationary, Stationary):
+        raise ProblemError(f"stationary: expected a st.Stationary, got {type(stationary).__name__}")
+    if list(stationary.problem.variables) != list(problem.variables):
+        raise ProblemError(f"stationary: its variables {list(stationary.problem.variables)} differ from the "
+                           f"solutions' {list(problem.variables)}")
+    n = problem.n
+    names = list(problem.variables)
+    mbar, Cbar = stationary.mean, stationary.covariance
+    vbar = np.diag(Cbar)
+    rows, per_var = [], []
+    for N, sol in sols.items():
+        for k in range(N + 1):
+            d = n + problem.m if k < N else n
+            mean = np.concatenate([sol.state_mean[k], sol.input_mean[k]]) if k < N else sol.state_mean[k]
+            C = sol.covariance(k)
+            var = np.diag(C)
+            if metric == "moments":
+                each = np.maximum(np.abs(mean - mbar[:d]), np.abs(var - vbar[:d]))
+                total = float(each.max())
+            else:
+                each = np.sqrt((mean - mbar[:d]) ** 2 + (np.sqrt(np.maximum(var, 0)) - np.sqrt(vbar[:d])) ** 2)
+                total = gaussian_w2(mean, C, mbar[:d], Cbar[:d, :d])
+            rows.append((N, k, total))
+            per_var.extend((N, k, names[i], float(each[i])) for i in range(d))
+    distances = pd.DataFrame(rows, columns=["N", "k", "distance"])
+    by_variable = pd.DataFrame(per_var, columns=["N", "k", "variable", "distance"])
+    counts = (distances.assign(away=distances["distance"] > eps).groupby("N", as_index=False)
+              .agg(count=("away", "sum"), steps=("k", "size")))
+    counts["count"] = counts["count"].astype(int)
+    return Turnpike(distances, by_variable, counts, fit_rate(distances), float(eps), metric)
+
+
+def fit_rate(distances: pd.DataFrame, floor: float = 1e-9) -> Rate:
+    """Fit ``distance ≤ C (q^k + q^(N-k))`` to a frame ``N, k, distance`` (see :class:`Rate`).
+
+    ``log q`` is the least-squares slope of the log of the largest distance at each depth
+    ``min(k, N-k)`` (over the points above the solver's noise floor); ``C`` is the smallest
+    constant for which the bound holds at every point, ``C_by_N`` the same per horizon.
+    """
+    N = distances["N"].to_numpy(dtype=float)
+    k = distances["k"].to_numpy(dtype=float)
+    dist = distances["distance"].to_numpy(dtype=float)
+    top = float(dist.max()) if dist.size else 0.0
+    keep = dist > max(floor, 1e-12 * top)
+    if keep.sum() < 3:
+        return Rate(q=0.0, C=top, depths=int(keep.sum()), C_by_N={})
+    depth = np.minimum(k, N - k)
+    env = pd.Series(dist[keep]).groupby(depth[keep]).max()
+    slope = _stats.linregress(env.index.to_numpy(dtype=float), np.log(env.to_numpy())).slope \
+        if len(env) > 1 else 0.0
+
+    lq = float(slope)
+
+    def log_bound(lq):
+        return np.logaddexp(k[keep] * lq, (N[keep] - k[keep]) * lq)
+
+    ratio = pd.Series(np.log(dist[keep]) - log_bound(lq)).groupby(N[keep].astype(int)).max()
+    C_by_N = {int(n): float(np.exp(v)) for n, v in ratio.items()}
+    return Rate(q=float(np.exp(lq)), C=float(np.exp(ratio.max())), depths=len(env), C_by_N=C_by_N)
+
+
+def _shared_prefix(a: Solution, b: Solution) -> int:
+    """Number of leading basis functions the two solutions share up to the shorter horizon."""
+    Nmin = min(a.N, b.N)
+    la, lb = a.lifting, b.lifting
+    L = la.alive(Nmin)
+    same = (L == lb.alive(Nmin) and a.problem.n == b.problem.n and a.problem.m == b.problem.m
+            and np.array_equal(la.birth[:L], lb.birth[:L]) and np.array_equal(la.degree[:L], lb.degree[:L])
+            and np.array_equal(la.component[:L], lb.component[:L])
+            and la.families[:L] == lb.families[:L]
+            and np.allclose(la.initial[:, :L], lb.initial[:, :L], rtol=0, atol=1e-14)
+            and np.allclose(la.noise_coef[:, :L], lb.noise_coef[:, :L], rtol=0, atol=1e-14))
+    if not same:
+        raise ProblemError("a, b: the two solutions do not share their germs (different initial laws, "
+                           "noise or dimensions), so their coefficients cannot be compared")
+    return L
+
+
+def coefficient_distance(a: Solution, b: Solution) -> pd.DataFrame:
+    """L2 distance between the PCE coefficient trajectories of two solutions that share germs.
+
+    Because the basis is orthonormal, ``sqrt(Σ_b (z_a,b(k) - z_b,b(k))²)`` is the distance
+    ``E[(Z_a(k) - Z_b(k))²]^(1/2)`` of the two random variables realised on the same germs
+    (e.g. two horizons of one problem, compared step by step from ``k = 0``).
+
+    Returns
+    -------
+    DataFrame ``k, variable, distance`` for the states (``k = 0..min N``) and inputs
+    (``k = 0..min N - 1``); ``frame.attrs["l2"]`` holds the norm over the whole trajectory.
+
+    Examples
+    --------
+    >>> import stochtp as st
+    >>> p = st.examples.scalar_noise()
+    >>> d = st.coefficient_distance(st.solve(p, 20), st.solve(p, 40))
+    >>> bool(d.query("variable == 'x' and k == 10")["distance"].iloc[0] < 1e-3)
+    True
+    """
+    if not (isinstance(a, Solution) and isinstance(b, Solution)):
+        raise ProblemError("a, b: expected two st.Solution objects")
+    L = _shared_prefix(a, b)
+    Nmin = min(a.N, b.N)
+    P = a.problem
+    frames = []
+    for names, Ca, Cb, K in ((P.state_names, a.X, b.X, Nmin + 1), (P.input_names, a.U, b.U, Nmin)):
+        diff = Ca[:K, :, :L] - Cb[:K, :, :L]
+        # beyond L only one of them could have coefficients: none are born before Nmin
+        extra = (np.sum(Ca[:K, :, L:] ** 2, axis=2) + np.sum(Cb[:K, :, L:] ** 2, axis=2))
+        dist = np.sqrt(np.sum(diff ** 2, axis=2) + extra)
+        frames.append(pd.DataFrame({"k": np.repeat(np.arange(K), len(names)),
+                                    "variable": np.tile(np.asarray(names, dtype=object), K),
+                                    "distance": dist.ravel()}))
+    out = pd.concat(frames, ignore_index=True)
+    out.attrs["l2"] = float(np.sqrt(np.sum(out["distance"] ** 2)))
+    return out
+
+
+def fixed_noise_experiment(problem: StochasticLQ, horizons: Iterable[int], x0s: int | ArrayLike,
+                           seed: int | np.random.Generator | None = None, *, pairing: str = "product",
+                           solutions: Mapping[int, Solution] | Sweep | None = None) -> pd.DataFrame:
+    """The paper's fixed-noise experiment: one noise realisation, several initial states and
+    horizons, each simulated under its optimal causal policy.
+
+    Parameters
+    ----------
+    problem : StochasticLQ
+    horizons : iterable of int
+    x0s : int or (s, n) array_like
+        Initial states, or how many to draw from the problem's ``X0``.
+    seed : int or Generator, optional
+        Draws the noise sequence (length ``max(horizons)``) and, if asked, the initial states.
+    pairing : {"product", "zip"}
+        Every horizon with every initial state, or the i-th horizon with the i-th state.
+    solutions : Sweep or dict N -> Solution, optional
+        Reuse solved horizons (solved here otherwise).
+
+    Returns
+    -------
+    DataFrame ``N, run, k, variable, value`` (``run`` indexes the initial state);
+    ``frame.attrs["noise"]`` holds the noise sequence and ``frame.attrs["x0"]`` the initial
+    states (lists).
+
+    Examples
+    --------
+    >>> import stochtp as st
+    >>> f = st.fixed_noise_experiment(st.examples.cstr(), [20, 30], 2, seed=1)
+    >>> sorted(f["N"].unique().tolist()), sorted(f["run"].unique().tolist())
+    ([20, 30], [0, 1])
+    """
+    if not isinstance(problem, StochasticLQ):
+        raise ProblemError(f"problem: expected a st.StochasticLQ, got {type(problem).__name__}")
+    try:
+        hs = [check_horizon(N, "horizons") for N in horizons]
+    except TypeError:
+        raise ProblemError(f"horizons: expected an iterable of positive integers, got {horizons!r}") from None
+    if not hs:
+        raise ProblemError("horizons: expected at least one horizon")
+    if pairing not in ("product", "zip"):
+        raise ProblemError(f"pairing: expected 'product' or 'zip', got {pairing!r}")
+    rng = np.random.default_rng(seed)
+    M = max(hs)
+    w = np.vstack([problem.noise(j).from_germs(problem.noise(j).sample_germs(1, rng)) for j in range(M)])
+    if isinstance(x0s, (int, np.integer)) and not isinstance(x0s, (bool, np.bool_)):
+        if x0s < 1:
+            raise ProblemError(f"x0s: expected a positive number of initial states, got {x0s}")
+        x0 = problem.x0.from_germs(problem.x0.sample_germs(int(x0s), rng)) if problem.x0.germs else \
+            np.tile(problem.x0.mean, (int(x0s), 1))
+    else:
+        x0 = np.asarray(x0s, dtype=float)
+        if x0.ndim == 1 and problem.n == 1:
+            x0 = x0[:, None]
+        if x0.ndim != 2 or x0.shape[1] != problem.n or x0.shape[0] < 1:
+            raise ProblemError(f"x0s: expected a count or an array of shape (s, {problem.n}), got shape {x0.shape}")
+    if pairing == "zip" and len(hs) != x0.shape[0]:
+        raise ProblemError(f"x0s: pairing='zip' needs one initial state per horizon ({len(hs)}), got {x0.shape[0]}")
+    sols = dict(_solutions(solutions)) if solutions is not None else {}
+    pairs = [(N, i) for N in hs for i in range(x0.shape[0])] if pairing == "product" else \
+        [(N, i) for i, N in enumerate(hs)]
+    frames = []
+    for N, i in pairs:
+        if N not in sols:
+            sols[N] = solve(problem, N)
+        traj = sols[N].simulate(x0[i], w[:N])
+        frames.append(traj.assign(N=N, run=i))
+    out = pd.concat(frames, ignore_index=True)[["N", "run", "k", "variable", "value"]]
+    out.attrs["noise"] = w.tolist()
+    out.attrs["x0"] = x0.tolist()
+    return out
