@@ -12,7 +12,9 @@ from .errors import ProblemError, SolveError, classify_status
 from .lifting import Lifting, lift
 from .problem import StochasticLQ
 from .solution import Solution
+from .transcribe.moment import MomentTranscription
 from .transcribe.pce import PCETranscription, RawSolution
+from .transcribe.riccati import solve_riccati
 
 __all__ = ["solve", "METHODS", "check_horizon", "compiled"]
 
@@ -36,16 +38,24 @@ def _options_key(ipopt_options: dict | None, casadi_options: dict | None) -> tup
     return freeze(ipopt_options), freeze(casadi_options)
 
 
+#: The NLP transcriptions that ``compiled`` caches, by method name.
+TRANSCRIPTIONS = {"pce": PCETranscription, "moment": MomentTranscription}
+
+
 def compiled(problem: StochasticLQ, N: int, ipopt_options: dict | None = None,
-             casadi_options: dict | None = None, lifting: Lifting | None = None) -> tuple[PCETranscription, bool]:
-    """The (cached) full-PCE transcription of ``problem`` over horizon ``N``, and whether it
-    was built by this call."""
+             casadi_options: dict | None = None, lifting: Lifting | None = None,
+             kind: str = "pce") -> tuple[PCETranscription | MomentTranscription, bool]:
+    """The (cached) transcription ``kind`` ("pce" full PCE, "moment" reduced) of ``problem``
+    over horizon ``N``, and whether it was built by this call."""
+    if kind not in TRANSCRIPTIONS:
+        raise ProblemError(f"kind: expected one of {sorted(TRANSCRIPTIONS)}, got {kind!r}")
     per_problem = _COMPILED.setdefault(problem, {})
-    key = (N, *_options_key(ipopt_options, casadi_options))
+    key = (N, *_options_key(ipopt_options, casadi_options)) if kind == "pce" else \
+        (kind, N, *_options_key(ipopt_options, casadi_options))
     built = key not in per_problem
     if built:
-        per_problem[key] = PCETranscription(problem, N, lifting=lifting, ipopt_options=ipopt_options,
-                                            casadi_options=casadi_options)
+        per_problem[key] = TRANSCRIPTIONS[kind](problem, N, lifting=lifting, ipopt_options=ipopt_options,
+                                                casadi_options=casadi_options)
     return per_problem[key], built
 
 
@@ -58,8 +68,23 @@ def _solve_pce(problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mean, solv
     return raw
 
 
+def _solve_moment(problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mean, solver_options, casadi_options,
+                  warm) -> RawSolution:
+    nlp, built = compiled(problem, N, solver_options, casadi_options, lifting, kind="moment")
+    raw = nlp.solve(x0_mean, warm=warm)
+    if not built:
+        raw.build_s = 0.0
+    return raw
+
+
+def _solve_riccati(problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mean, solver_options, casadi_options,
+                   warm) -> RawSolution:
+    return solve_riccati(problem, N, lifting, x0_mean=x0_mean)
+
+
 #: The solution methods: name -> callable(problem, N, lifting, **kw) -> RawSolution.
-METHODS: dict[str, Callable[..., RawSolution]] = {"pce": _solve_pce}
+METHODS: dict[str, Callable[..., RawSolution]] = {"pce": _solve_pce, "moment": _solve_moment,
+                                                  "riccati": _solve_riccati}
 
 
 def _auto_method(problem: StochasticLQ) -> str:

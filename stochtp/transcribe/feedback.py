@@ -1,0 +1,139 @@
+"""Time-varying linear feedback on the PCE fluctuations: Riccati recursions and propagation.
+
+When costs and chance constraints depend only on means and (co)variances, every
+fluctuation basis function ``b ≥ 1`` obeys the same time-varying LQ problem from its
+birth ``s_b`` on, so its optimal coefficients are ``u_b(k) = -K(k) x_b(k)`` with one gain
+sequence ``K(k)`` shared by all of them.  This module holds the pieces the closed-form
+(:mod:`~stochtp.transcribe.riccati`) and the reduced (:mod:`~stochtp.transcribe.moment`)
+paths share: the Riccati recursions and the recovery of the full coefficient arrays.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg as sla
+
+from ..lifting import Lifting
+from ..problem import StochasticLQ
+
+__all__ = ["riccati_gains", "affine_riccati", "stabilising_gain", "fresh_covariances",
+           "propagate_fluctuations", "coefficient_arrays"]
+
+
+def riccati_gains(A, B, Q, R, S, Qf, N: int) -> np.ndarray:
+    """Gains ``K(k)``, ``k = 0..N-1``, of ``min Σ x'Qx + u'Ru + 2x'Su + x(N)'Qf x(N)``.
+
+    ``P(N) = Qf``; ``K = (R + B'PB)⁻¹(B'PA + S')``; ``P ← Q + A'PA − (A'PB + S)K``.
+    Returns an array ``(N, m, n)`` (``u = -K(k) x``).
+    """
+    n, m = B.shape
+    K = np.empty((N, m, n))
+    P = np.array(Qf, dtype=float)
+    for k in range(N - 1, -1, -1):
+        BP = B.T @ P
+        Hux = BP @ A + S.T
+        K[k] = np.linalg.solve(R + BP @ B, Hux)
+        P = Q + A.T @ P @ A - Hux.T @ K[k]
+        P = 0.5 * (P + P.T)
+    return K
+
+
+def affine_riccati(problem: StochasticLQ, dist: np.ndarray, x0: np.ndarray, N: int,
+                   Qf_extra: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The exact optimum of the deterministic LQ problem of the *mean*.
+
+    ``x(k+1) = A x + B u + d(k)`` with stage cost ``x'Qx + u'Ru + 2x'Su + q'x + r'u`` and
+    terminal ``x'Qf x + qf'x``.  The value function ``x'P x + 2p'x + const`` gives
+    ``u = -K x - v`` with ``G = R + B'PB``, ``K = G⁻¹(B'PA + S')``,
+    ``v = G⁻¹(B'(P d + p) + r/2)``.  ``Qf_extra`` adds to the terminal weight (used only
+    to build stabilising initial guesses).
+
+    Returns the mean trajectory ``x (N+1, n)`` and ``u (N, m)``.
+    """
+    P_, A, B = problem, problem.A, problem.B
+    n, m = B.shape
+    P = np.array(P_.Qf, dtype=float) + (0 if Qf_extra is None else Qf_extra)
+    pv = 0.5 * P_.qf
+    K = np.empty((N, m, n))
+    v = np.empty((N, m))
+    for k in range(N - 1, -1, -1):
+        BP = B.T @ P
+        G = P_.R + BP @ B
+        Hux = BP @ A + P_.S.T
+        nxt = P @ dist[k] + pv
+        hu = B.T @ nxt + 0.5 * P_.r
+        hx = 0.5 * P_.q + A.T @ nxt
+        sol = np.linalg.solve(G, np.column_stack([Hux, hu]))
+        K[k], v[k] = sol[:, :n], sol[:, n]
+        P = P_.Q + A.T @ P @ A - Hux.T @ K[k]
+        P = 0.5 * (P + P.T)
+        pv = hx - Hux.T @ v[k]
+    x = np.empty((N + 1, n))
+    u = np.empty((N, m))
+    x[0] = x0
+    for k in range(N):
+        u[k] = -K[k] @ x[k] - v[k]
+        x[k + 1] = A @ x[k] + B @ u[k] + dist[k]
+    return x, u
+
+
+def stabilising_gain(A, B, Q, R, S) -> tuple[np.ndarray, np.ndarray]:
+    """A stabilising gain ``K`` (and its ``P``) from the DARE of the weights ``(Q, R, S)``.
+
+    Where the DARE has no stabilising solution for these weights (e.g. an unobservable
+    mode on the unit circle) a small multiple of the identity is added to ``Q``.
+    """
+    n = A.shape[0]
+    scale = max(1.0, float(np.abs(Q).max()), float(np.abs(R).max()))
+    for eps in (0.0, 1e-8, 1e-5, 1e-2):
+        try:
+            P = sla.solve_discrete_are(A, B, Q + eps * scale * np.eye(n), R, s=S)
+        except (np.linalg.LinAlgError, ValueError):
+            continue
+        K = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A + S.T)
+        if np.all(np.isfinite(K)) and np.max(np.abs(np.linalg.eigvals(A - B @ K))) < 1.0 + 1e-9:
+            return K, P
+    raise np.linalg.LinAlgError("no stabilising gain found: (A, B) may not be stabilisable")
+
+
+def fresh_covariances(lifting: Lifting) -> np.ndarray:
+    """``W(k) = Σ_{b ≥ 1, s_b = k} x_b(s_b) x_b(s_b)'`` for ``k = 0..N``: ``W(0)`` is the
+    covariance of ``X0``, ``W(k+1)`` that of ``E W(k)``.  Shape ``(N+1, n, n)``."""
+    init = lifting.initial[:, 1:]
+    n = init.shape[0]
+    out = np.zeros((lifting.N + 1, n, n))
+    np.add.at(out, lifting.birth[1:], np.einsum("ib,jb->bij", init, init))
+    return out
+
+
+def propagate_fluctuations(A, B, K: np.ndarray, lifting: Lifting, X: np.ndarray, U: np.ndarray) -> None:
+    """Fill the fluctuation columns ``b ≥ 1`` of ``X``, ``U`` in place:
+    ``x_b(s_b) = initial_b``, ``u_b(k) = -K(k) x_b(k)``, ``x_b(k+1) = (A − B K(k)) x_b(k)``.
+
+    All basis functions alive at step ``k`` move together (one matrix product per step);
+    those not yet born are zero.
+    """
+    lf = lifting
+    N = lf.N
+    X[lf.birth[1:], :, np.arange(1, lf.L)] = lf.initial[:, 1:].T
+    alive = np.searchsorted(lf.birth, np.arange(N + 1), side="right")
+    for k in range(N):
+        a = alive[k]
+        if a <= 1:
+            continue
+        xk = X[k, :, 1:a]
+        U[k, :, 1:a] = -K[k] @ xk
+        X[k + 1, :, 1:a] = A @ xk + B @ U[k, :, 1:a]
+
+
+def coefficient_arrays(problem: StochasticLQ, lifting: Lifting, K: np.ndarray, x_mean: np.ndarray,
+                       u_mean: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Dense coefficient arrays ``X (N+1, n, L)``, ``U (N, m, L)`` from the mean trajectory
+    and the fluctuation gains."""
+    N, L = lifting.N, lifting.L
+    X = np.zeros((N + 1, problem.n, L))
+    U = np.zeros((N, problem.m, L))
+    X[:, :, 0] = x_mean
+    U[:, :, 0] = u_mean
+    propagate_fluctuations(problem.A, problem.B, K, lifting, X, U)
+    return X, U

@@ -1,0 +1,301 @@
+"""The reduced NLP in (mean trajectory, feedback gains, covariance), solved by IPOPT.
+
+The structural fact (issue: performance): with costs and chance constraints that see
+only means and (co)variances, the stationarity conditions of every fluctuation basis
+function's coefficient trajectory are the *same* time-varying LQ problem — the
+multipliers ``μ`` of the tightened chance constraints ``λ² V[y] ≤ (b − E y)²`` only add
+the state/input weight ``μ λ² (c, d)(c, d)'`` — so the optimal fluctuations are
+``u_b(k) = -K(k) x_b(k)`` for one gain sequence ``K(k)`` shared by all ``b ≥ 1``.  The
+problem therefore has an exact form whose size does not grow with the PCE dimension:
+
+* mean: ``x̄(k+1) = A x̄(k) + B ū(k) + E w̄(k)``, ``x̄(0) = p`` (the NLP parameter);
+* covariance: ``Σ(k+1) = (A − BK) Σ (A − BK)' + W(k+1)`` with ``W`` the covariance of the
+  noise born at that step, ``Σ(0) = Cov X0``;
+* cost: the mean's ``x̄'Qx̄ + ū'Rū + 2x̄'Sū + q'x̄ + r'ū`` plus
+  ``tr(Q̃Σ) + tr(R̃KΣK') − 2 tr(S̃KΣ)`` per stage, terminal ``x̄'Qf x̄ + qf'x̄ + tr(Qf Σ)``;
+* chance constraints on ``y = c'x + d'u``: ``E y = c'x̄ + d'ū``,
+  ``V y = (c − K'd)' Σ (c − K'd)``, in the same SOC-equivalent squared form as the full
+  PCE NLP (:mod:`~stochtp.transcribe.pce`).
+
+The variables are stored step by step, ``[ū(k), K(k), x̄(k+1), Σ(k+1)]`` (upper triangle),
+so the KKT matrix is banded; one step is a CasADi SX function mapped over the horizon and
+expanded.  The gains are initialised with a stabilising DARE gain of the fluctuation
+cost: from ``K = 0`` an unstable ``A`` makes ``Σ`` overflow at long horizons.
+
+After solving, the coefficients are recovered by propagating every germ through
+``A − B K(k)`` (:func:`~stochtp.transcribe.feedback.propagate_fluctuations`).
+"""
+
+from __future__ import annotations
+
+import time
+
+import casadi as ca
+import numpy as np
+
+from ..lifting import Lifting, lift
+from ..problem import StochasticLQ
+from .feedback import affine_riccati, coefficient_arrays, fresh_covariances, stabilising_gain
+from .pce import DEFAULT_IPOPT, RawSolution
+
+__all__ = ["MomentTranscription"]
+
+
+def _tri_index(n: int) -> tuple[np.ndarray, np.ndarray]:
+    return np.triu_indices(n)
+
+
+class MomentTranscription:
+    """The reduced (mean, gain, covariance) NLP of one problem and horizon, built once.
+
+    Parameters
+    ----------
+    problem : StochasticLQ
+    N : int
+    lifting : Lifting, optional
+    ipopt_options : dict, optional
+        Passed to IPOPT (merged over ``print_level=0``).
+    casadi_options : dict, optional
+        CasADi ``nlpsol`` options (merged over ``print_time=False``, ``expand=True``).
+
+    Examples
+    --------
+    >>> import stochtp as st
+    >>> from stochtp.transcribe.moment import MomentTranscription
+    >>> nlp = MomentTranscription(st.examples.scalar_noise(), 24)
+    >>> raw = nlp.solve()
+    >>> raw.status, round(float(raw.X[-1, 0, 1:] @ raw.X[-1, 0, 1:]), 4)  # Var x(N) = 4/9
+    ('Solve_Succeeded', 0.4444)
+    """
+
+    def __init__(self, problem: StochasticLQ, N: int, *, lifting: Lifting | None = None,
+                 ipopt_options: dict | None = None, casadi_options: dict | None = None):
+        t0 = time.perf_counter()
+        self.problem, self.N = problem, N
+        self.lifting = lifting if lifting is not None else lift(problem, N)
+        self.W = fresh_covariances(self.lifting)
+        self.fluctuating = self.lifting.L > 1
+        self._build(ipopt_options or {}, casadi_options or {})
+        self._initial_guess()
+        self.build_s = time.perf_counter() - t0
+
+    # -- layout ------------------------------------------------------------------------------
+    @property
+    def block(self) -> int:
+        """Variables per step: ``ū (m)``, ``K (m·n)``, ``x̄ (n)``, ``Σ (n(n+1)/2)``."""
+        n, m = self.problem.n, self.problem.m
+        return m + n + ((m * n + n * (n + 1) // 2) if self.fluctuating else 0)
+
+    def _split(self, Z):
+        """Rows of the (block, N) variable matrix: ū, K (column-major), x̄(k+1), Σ(k+1)."""
+        n, m = self.problem.n, self.problem.m
+        u = Z[:m, :]
+        if not self.fluctuating:
+            return u, None, Z[m:m + n, :], None
+        K = Z[m:m + m * n, :]
+        x = Z[m + m * n:m + m * n + n, :]
+        S = Z[m + m * n + n:, :]
+        return u, K, x, S
+
+    # -- the NLP -----------------------------------------------------------------------------
+    def _build(self, ipopt_options: dict, casadi_options: dict):
+        P, N, lf = self.problem, self.N, self.lifting
+        n, m = P.n, P.m
+        A, B = ca.DM(P.A), ca.DM(P.B)
+        Qt, Rt, St = P.fluctuation_weights
+        iu, ju = _tri_index(n)
+        nt = iu.size
+        fl = self.fluctuating
+
+        def full(s):  # symmetric matrix from its upper triangle
+            M = ca.SX.zeros(n, n)
+            for t in range(nt):
+                M[iu[t], ju[t]] = s[t]
+                M[ju[t], iu[t]] = s[t]
+            return M
+
+        def tri(M):
+            return ca.vertcat(*[M[iu[t], ju[t]] for t in range(nt)])
+
+        rows = P.chance_rows
+        nr = len(rows)
+        Cm = ca.DM(np.array([r.c for r in rows]).reshape(nr, n))
+        Dm = ca.DM(np.array([r.d for r in rows]).reshape(nr, m))
+
+        # one step: (x̄, Σ, ū, K, d, W⁺) -> (x̄⁺, Σ⁺, stage cost, E y, V y)
+        xs, us, ds = ca.SX.sym("x", n), ca.SX.sym("u", m), ca.SX.sym("d", n)
+        ss, ks, ws = ca.SX.sym("s", nt), ca.SX.sym("k", m * n), ca.SX.sym("w", nt)
+        mean_cost = (ca.bilin(ca.DM(P.Q), xs, xs) + ca.bilin(ca.DM(P.R), us, us)
+                     + 2 * ca.bilin(ca.DM(P.S), xs, us) + ca.dot(ca.DM(P.q), xs) + ca.dot(ca.DM(P.r), us))
+        x_next = ca.mtimes(A, xs) + ca.mtimes(B, us) + ds
+        ey = ca.mtimes(Cm, xs) + ca.mtimes(Dm, us)
+        if fl:
+            Sig = full(ss)
+            Kmat = ca.reshape(ks, m, n)
+            Acl = A - ca.mtimes(B, Kmat)
+            s_next = tri(ca.mtimes([Acl, Sig, Acl.T])) + ws
+            KS = ca.mtimes(Kmat, Sig)
+            fl_cost = (ca.trace(ca.mtimes(ca.DM(Qt), Sig)) + ca.trace(ca.mtimes([ca.DM(Rt), KS, Kmat.T]))
+                       - 2 * ca.trace(ca.mtimes(ca.DM(St), KS)))
+            G = Cm - ca.mtimes(Dm, Kmat)  # rows (c − K'd)'
+            vy = ca.sum2(ca.mtimes(G, Sig) * G) if nr else ca.SX(0, 1)
+            step = ca.Function("step", [xs, ss, us, ks, ds, ws],
+                               [x_next, s_next, mean_cost + fl_cost, ey, vy])
+        else:
+            step = ca.Function("step", [xs, us, ds], [x_next, mean_cost, ey])
+
+        nb = self.block
+        Z = ca.MX.sym("z", nb, N)
+        p = ca.MX.sym("p", n)
+        u, K, x, S = self._split(Z)
+        X_all = ca.horzcat(p, x)  # x̄(0..N)
+        dist = ca.DM((lf.noise_mean @ P.E.T).T)  # (n, N)
+        mapped = step.map(N)
+        if fl:
+            W_tri = np.stack([self.W[k][iu, ju] for k in range(N + 1)], axis=1)  # (nt, N+1)
+            S_all = ca.horzcat(ca.DM(W_tri[:, 0]), S)
+            xn, sn, cost, EY, VY = mapped(X_all[:, :N], S_all[:, :N], u, K, dist, ca.DM(W_tri[:, 1:]))
+            term_fl_fun = ca.Function("tv", [ss], [ca.trace(ca.mtimes(ca.DM(P.Qf), full(ss))),
+                                                   ca.sum2(ca.mtimes(Cm, full(ss)) * Cm) if nr else ca.SX(0, 1)])
+            trQ, VY_N = term_fl_fun(S_all[:, N])
+            g_dyn = [ca.vec(xn - x), ca.vec(sn - S)]
+        else:
+            xn, cost, EY = mapped(X_all[:, :N], u, dist)
+            trQ, VY_N = 0, ca.MX(nr, 1)
+            VY = ca.MX(nr, N)
+            g_dyn = [ca.vec(xn - x)]
+        xN = X_all[:, N]
+        f = ca.sum2(cost) + ca.bilin(ca.DM(P.Qf), xN, xN) + ca.dot(ca.DM(P.qf), xN) + trQ
+        EY_N = ca.mtimes(Cm, xN)
+
+        g, lbg, ubg = list(g_dyn), [np.zeros(int(v.numel())) for v in g_dyn], []
+        ubg = [b.copy() for b in lbg]
+        self.n_eq = int(sum(v.size for v in lbg))
+        mean_terms, var_terms, lo, hi, lam2 = [], [], [], [], []
+        for r_i, row in enumerate(rows):
+            ks_ = np.array([k for k in row.steps(N) if not (k == 0 and not row.involves_input)], dtype=int)
+            if ks_.size == 0:
+                continue
+            inner = ks_[ks_ < N].tolist()
+            ey_r = [EY[r_i, inner]] if inner else []
+            vy_r = [VY[r_i, inner]] if inner else []
+            if ks_[-1] == N:
+                ey_r.append(EY_N[r_i]); vy_r.append(VY_N[r_i])
+            mean_terms.append(ca.horzcat(*ey_r).T)
+            var_terms.append(ca.horzcat(*vy_r).T)
+            lo.append(np.full(ks_.size, -np.inf if row.lower is None else row.lower))
+            hi.append(np.full(ks_.size, np.inf if row.upper is None else row.upper))
+            lam2.append(np.full(ks_.size, row.tightening ** 2))
+        self.n_chance = int(sum(v.size for v in lo))
+        if mean_terms:
+            mean = ca.vertcat(*mean_terms)
+            var = ca.vertcat(*var_terms)
+            lo, hi, lam2 = np.concatenate(lo), np.concatenate(hi), np.concatenate(lam2)
+            g.append(mean); lbg.append(lo); ubg.append(hi)
+            for bnd in (lo, hi):
+                sel = np.flatnonzero(np.isfinite(bnd))
+                if sel.size == 0:
+                    continue
+                scale = 1.0 / np.maximum(np.abs(bnd[sel]), 1.0) ** 2
+                gap = ca.DM(bnd[sel]) - mean[sel.tolist()]
+                g.append(ca.DM(scale) * (ca.DM(lam2[sel]) * var[sel.tolist()] - gap * gap))
+                lbg.append(np.full(sel.size, -np.inf)); ubg.append(np.zeros(sel.size))
+        self.lbg, self.ubg = np.concatenate(lbg), np.concatenate(ubg)
+        nlp = {"x": ca.vec(Z), "p": p, "f": f, "g": ca.vertcat(*g)}
+        ip = dict(DEFAULT_IPOPT)
+        if not fl and not mean_terms:
+            ip.update({"hessian_constant": "yes", "jac_c_constant": "yes", "jac_d_constant": "yes"})
+        ip.update(ipopt_options)
+        opts = {"print_time": False, "expand": True, "ipopt": ip}
+        opts.update(casadi_options)
+        self.solver = ca.nlpsol("stochtp_moment", "ipopt", nlp, opts)
+        self.nz = nb * N
+
+    # -- initial guess -------------------------------------------------------------------------
+    def _initial_guess(self):
+        """Stabilising DARE gains for the fluctuations and for the mean (an exact Riccati
+        solution of the mean problem with the DARE cost-to-go added at the end)."""
+        P, N, lf = self.problem, self.N, self.lifting
+        n, m = P.n, P.m
+        try:
+            _, Pm = stabilising_gain(P.A, P.B, P.Q, P.R, P.S)
+        except np.linalg.LinAlgError:
+            Pm = np.zeros((n, n))
+        self._dist = lf.noise_mean @ P.E.T
+        self._Pm = Pm
+        lbx = np.full((self.block, N), -np.inf)
+        ubx = np.full((self.block, N), np.inf)
+        if self.fluctuating:
+            Qt, Rt, St = P.fluctuation_weights
+            try:
+                K0, _ = stabilising_gain(P.A, P.B, Qt, Rt, St)
+            except np.linalg.LinAlgError:
+                K0 = np.zeros((m, n))
+            self._K0 = K0
+            iu, ju = _tri_index(n)
+            Sig = self.W[0].copy()
+            Acl = P.A - P.B @ K0
+            S_guess = np.empty((iu.size, N))
+            for k in range(N):
+                Sig = Acl @ Sig @ Acl.T + self.W[k + 1]
+                S_guess[:, k] = Sig[iu, ju]
+            self._S_guess = S_guess
+            if not np.any(self.W[0]):
+                # Σ(0) = 0: K(0) acts on nothing; fix it rather than leave a free direction
+                r = slice(m, m + m * n)
+                lbx[r, 0] = ubx[r, 0] = K0.T.ravel()
+        self.lbx, self.ubx = lbx.T.ravel(), ubx.T.ravel()
+
+    def _guess(self, p: np.ndarray) -> np.ndarray:
+        P, N = self.problem, self.N
+        n, m = P.n, P.m
+        x, u = affine_riccati(P, self._dist, p, N, Qf_extra=self._Pm)
+        Zg = np.empty((self.block, N))
+        Zg[:m] = u.T
+        if self.fluctuating:
+            Zg[m:m + m * n] = self._K0.T.ravel()[:, None]  # column-major vec of K
+            Zg[m + m * n:m + m * n + n] = x[1:].T
+            Zg[m + m * n + n:] = self._S_guess
+        else:
+            Zg[m:m + n] = x[1:].T
+        return Zg.T.ravel()
+
+    # -- solving -----------------------------------------------------------------------------
+    def solve(self, x0_mean: np.ndarray | None = None, warm: dict | None = None) -> RawSolution:
+        """Solve for the mean ``x0_mean`` of ``X(0)`` (the problem's by default)."""
+        lf = self.lifting
+        p = lf.initial[:, 0] if x0_mean is None else np.asarray(x0_mean, dtype=float)
+        args = {"p": p, "lbg": self.lbg, "ubg": self.ubg, "lbx": self.lbx, "ubx": self.ubx}
+        if warm is not None and np.size(warm.get("x", ())) == self.nz:
+            args.update({"x0": warm["x"], "lam_g0": warm["lam_g"], "lam_x0": warm["lam_x"]})
+        else:
+            args["x0"] = self._guess(p)
+        t0 = time.perf_counter()
+        out = self.solver(**args)
+        st = self.solver.stats()
+        zopt = np.asarray(out["x"]).ravel()
+        X, U = self.coefficients(zopt, p)
+        solve_s = time.perf_counter() - t0
+        return RawSolution(X=X, U=U, status=st.get("return_status", "unknown"),
+                           iterations=int(st.get("iter_count", -1)), solve_s=solve_s, build_s=self.build_s,
+                           objective=float(out["f"]),
+                           warm={"x": zopt, "lam_g": np.asarray(out["lam_g"]).ravel(),
+                                 "lam_x": np.asarray(out["lam_x"]).ravel()})
+
+    def gains(self, z: np.ndarray) -> np.ndarray:
+        """The gains ``K(k)`` of a decision vector, shape ``(N, m, n)``."""
+        n, m, N = self.problem.n, self.problem.m, self.N
+        Zm = z.reshape(N, self.block)
+        if not self.fluctuating:
+            return np.zeros((N, m, n))
+        return Zm[:, m:m + m * n].reshape(N, n, m).transpose(0, 2, 1)
+
+    def coefficients(self, z: np.ndarray, x0_mean: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Coefficient arrays: the mean from ``z``, every fluctuation propagated through
+        ``A − B K(k)``."""
+        n, m, N = self.problem.n, self.problem.m, self.N
+        Zm = z.reshape(N, self.block)
+        u_mean = Zm[:, :m]
+        off = m + (m * n if self.fluctuating else 0)
+        x_mean = np.vstack([np.asarray(x0_mean, dtype=float)[None, :], Zm[:, off:off + n]])
+        return coefficient_arrays(self.problem, self.lifting, self.gains(z), x_mean, u_mean)

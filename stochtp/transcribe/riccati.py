@@ -1,0 +1,75 @@
+"""The closed form of the PCE problem when no chance constraint is present.
+
+Without chance constraints the causal PCE problem splits into independent LQ problems:
+
+* the mean ``x_0(k)``: a deterministic LQ with weights ``(Q, R, S)``, linear terms
+  ``q, r, qf`` and the known disturbance ``E w̄(k)``, solved exactly by the Riccati
+  recursion with affine terms;
+* every fluctuation basis function ``b ≥ 1``: the same LQ with weights
+  ``(Q̃, R̃, S̃) = problem.fluctuation_weights`` and terminal ``Qf`` from its birth on,
+  so ``u_b(k) = -K(k) x_b(k)`` with the gains of one backward Riccati recursion.
+
+The full coefficient arrays are recovered by propagating every basis function from its
+birth through the closed loop ``A − B K(k)`` (:func:`~stochtp.transcribe.feedback.propagate_fluctuations`).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..errors import ProblemError
+from ..lifting import Lifting, lift
+from ..problem import StochasticLQ
+from .feedback import affine_riccati, coefficient_arrays, riccati_gains
+from .pce import RawSolution
+
+__all__ = ["solve_riccati"]
+
+
+def solve_riccati(problem: StochasticLQ, N: int, lifting: Lifting | None = None, *,
+                  x0_mean: np.ndarray | None = None) -> RawSolution:
+    """The exact optimum of a problem without chance constraints, status ``"closed_form"``.
+
+    Parameters
+    ----------
+    problem : StochasticLQ
+        Must have no chance constraints.
+    N : int
+    lifting : Lifting, optional
+        The basis of horizon ``N`` (built when omitted).
+    x0_mean : (n,) array, optional
+        Replaces the mean of ``X(0)``.
+
+    Returns
+    -------
+    RawSolution
+
+    Raises
+    ------
+    ProblemError
+        When the problem has chance constraints.
+
+    Examples
+    --------
+    >>> import stochtp as st
+    >>> from stochtp.transcribe.riccati import solve_riccati
+    >>> raw = solve_riccati(st.examples.cstr_variance(), 40)
+    >>> raw.status, raw.X.shape
+    ('closed_form', (41, 2, 83))
+    """
+    if problem.chance_rows:
+        raise ProblemError("method: 'riccati' is the closed form without chance constraints; this problem "
+                           f"has {len(problem.chance_rows)} (use method='moment' or 'pce')")
+    t0 = time.perf_counter()
+    lf = lifting if lifting is not None else lift(problem, N)
+    x0 = lf.initial[:, 0] if x0_mean is None else np.asarray(x0_mean, dtype=float)
+    dist = lf.noise_mean @ problem.E.T
+    x_mean, u_mean = affine_riccati(problem, dist, x0, N)
+    Qt, Rt, St = problem.fluctuation_weights
+    K = riccati_gains(problem.A, problem.B, Qt, Rt, St, problem.Qf, N)
+    X, U = coefficient_arrays(problem, lf, K, x_mean, u_mean)
+    elapsed = time.perf_counter() - t0
+    return RawSolution(X=X, U=U, status="closed_form", iterations=0, solve_s=elapsed, build_s=0.0,
+                       objective=None, warm=None)
