@@ -33,6 +33,7 @@ import time
 import casadi as ca
 import numpy as np
 
+from ..errors import SUCCESS_STATUSES
 from ..lifting import Lifting, lift
 from ..problem import StochasticLQ
 from .feedback import affine_riccati, coefficient_arrays, fresh_covariances, stabilising_gain
@@ -57,6 +58,12 @@ class MomentTranscription:
         Passed to IPOPT (merged over ``print_level=0``).
     casadi_options : dict, optional
         CasADi ``nlpsol`` options (merged over ``print_time=False``, ``expand=True``).
+    std_variables : bool
+        Write each chance constraint with a std variable ``σ ≥ 0`` (``V ≤ σ²``,
+        ``lower ≤ E y − λσ``, ``E y + λσ ≤ upper``) instead of the squared form
+        ``λ²V ≤ (b − E y)²``.  The squared form is the default (it is the most accurate);
+        when IPOPT fails on it, :meth:`solve` retries once with the σ form, whose iterates
+        cannot cross the apex of the cone from an initial mean on the wrong side.
 
     Examples
     --------
@@ -69,8 +76,12 @@ class MomentTranscription:
     """
 
     def __init__(self, problem: StochasticLQ, N: int, *, lifting: Lifting | None = None,
-                 ipopt_options: dict | None = None, casadi_options: dict | None = None):
+                 ipopt_options: dict | None = None, casadi_options: dict | None = None,
+                 std_variables: bool = False):
         t0 = time.perf_counter()
+        self.std_variables = std_variables
+        self._options = (ipopt_options, casadi_options)
+        self._fallback: MomentTranscription | None = None
         self.problem, self.N = problem, N
         self.lifting = lifting if lifting is not None else lift(problem, N)
         self.W = fresh_covariances(self.lifting)
@@ -186,22 +197,38 @@ class MomentTranscription:
             lo.append(np.full(ks_.size, -np.inf if row.lower is None else row.lower))
             hi.append(np.full(ks_.size, np.inf if row.upper is None else row.upper))
             lam2.append(np.full(ks_.size, row.tightening ** 2))
-        self.n_chance = int(sum(v.size for v in lo))
+        self.n_chance = nc = int(sum(v.size for v in lo))
+        use_sigma = fl and self.std_variables
+        sig = ca.MX.sym("sigma", nc if use_sigma else 0)
         if mean_terms:
             mean = ca.vertcat(*mean_terms)
             var = ca.vertcat(*var_terms)
-            lo, hi, lam2 = np.concatenate(lo), np.concatenate(hi), np.concatenate(lam2)
-            g.append(mean); lbg.append(lo); ubg.append(hi)
-            for bnd in (lo, hi):
-                sel = np.flatnonzero(np.isfinite(bnd))
-                if sel.size == 0:
-                    continue
-                scale = 1.0 / np.maximum(np.abs(bnd[sel]), 1.0) ** 2
-                gap = ca.DM(bnd[sel]) - mean[sel.tolist()]
-                g.append(ca.DM(scale) * (ca.DM(lam2[sel]) * var[sel.tolist()] - gap * gap))
-                lbg.append(np.full(sel.size, -np.inf)); ubg.append(np.zeros(sel.size))
+            lo, hi, lam = np.concatenate(lo), np.concatenate(hi), np.sqrt(np.concatenate(lam2))
+            if use_sigma:
+                # σ ≥ 0 bounds the output's std: V ≤ σ² and lower ≤ E y − λσ, E y + λσ ≤ upper.
+                # IPOPT keeps σ strictly positive, so the iterates never cross the apex of the
+                # cone (where the squared form λ²V ≤ (b − E y)² switches branch).
+                scale = 1.0 / np.maximum(np.maximum(np.where(np.isfinite(lo), np.abs(lo), 0),
+                                                    np.where(np.isfinite(hi), np.abs(hi), 0)), 1.0) ** 2
+                g.append(ca.DM(scale) * (var - sig * sig)); lbg.append(np.full(nc, -np.inf)); ubg.append(np.zeros(nc))
+                for bnd, sign in ((lo, -1.0), (hi, 1.0)):
+                    sel = np.flatnonzero(np.isfinite(bnd))
+                    if sel.size:
+                        g.append(mean[sel.tolist()] + sign * ca.DM(lam[sel]) * sig[sel.tolist()])
+                        lbg.append(bnd[sel] if sign < 0 else np.full(sel.size, -np.inf))
+                        ubg.append(np.full(sel.size, np.inf) if sign < 0 else bnd[sel])
+            else:  # the mean inside the bounds and λ²V ≤ (b − E y)², as in the full PCE NLP
+                g.append(mean); lbg.append(lo); ubg.append(hi)
+                for bnd in (lo, hi):
+                    sel = np.flatnonzero(np.isfinite(bnd))
+                    if fl and sel.size:
+                        scale = 1.0 / np.maximum(np.abs(bnd[sel]), 1.0) ** 2
+                        gap = ca.DM(bnd[sel]) - mean[sel.tolist()]
+                        g.append(ca.DM(scale) * (ca.DM(lam[sel] ** 2) * var[sel.tolist()] - gap * gap))
+                        lbg.append(np.full(sel.size, -np.inf)); ubg.append(np.zeros(sel.size))
+            self._var_fun = ca.Function("chance_variance", [ca.vec(Z), p], [var])
         self.lbg, self.ubg = np.concatenate(lbg), np.concatenate(ubg)
-        nlp = {"x": ca.vec(Z), "p": p, "f": f, "g": ca.vertcat(*g)}
+        nlp = {"x": ca.vertcat(ca.vec(Z), sig), "p": p, "f": f, "g": ca.vertcat(*g)}
         ip = dict(DEFAULT_IPOPT)
         if not fl and not mean_terms:
             ip.update({"hessian_constant": "yes", "jac_c_constant": "yes", "jac_d_constant": "yes"})
@@ -209,7 +236,8 @@ class MomentTranscription:
         opts = {"print_time": False, "expand": True, "ipopt": ip}
         opts.update(casadi_options)
         self.solver = ca.nlpsol("stochtp_moment", "ipopt", nlp, opts)
-        self.nz = nb * N
+        self.n_sigma = int(sig.numel())
+        self.nz = nb * N + self.n_sigma
 
     # -- initial guess -------------------------------------------------------------------------
     def _initial_guess(self):
@@ -244,7 +272,8 @@ class MomentTranscription:
                 # Σ(0) = 0: K(0) acts on nothing; fix it rather than leave a free direction
                 r = slice(m, m + m * n)
                 lbx[r, 0] = ubx[r, 0] = K0.T.ravel()
-        self.lbx, self.ubx = lbx.T.ravel(), ubx.T.ravel()
+        self.lbx = np.concatenate([lbx.T.ravel(), np.zeros(self.n_sigma)])
+        self.ubx = np.concatenate([ubx.T.ravel(), np.full(self.n_sigma, np.inf)])
 
     def _guess(self, p: np.ndarray) -> np.ndarray:
         P, N = self.problem, self.N
@@ -258,7 +287,11 @@ class MomentTranscription:
             Zg[m + m * n + n:] = self._S_guess
         else:
             Zg[m:m + n] = x[1:].T
-        return Zg.T.ravel()
+        zg = Zg.T.ravel()
+        if self.n_sigma:
+            v = np.asarray(self._var_fun(zg, p)).ravel()
+            zg = np.concatenate([zg, np.sqrt(np.maximum(v, 0.0)) * 1.01 + 1e-6])
+        return zg
 
     # -- solving -----------------------------------------------------------------------------
     def solve(self, x0_mean: np.ndarray | None = None, warm: dict | None = None) -> RawSolution:
@@ -273,10 +306,20 @@ class MomentTranscription:
         t0 = time.perf_counter()
         out = self.solver(**args)
         st = self.solver.stats()
+        status = st.get("return_status", "unknown")
+        if status not in SUCCESS_STATUSES and self.n_chance and self.fluctuating and not self.std_variables:
+            if self._fallback is None:
+                self._fallback = MomentTranscription(self.problem, self.N, lifting=self.lifting,
+                                                     ipopt_options=self._options[0],
+                                                     casadi_options=self._options[1], std_variables=True)
+            raw = self._fallback.solve(x0_mean, warm=warm)
+            raw.solve_s = time.perf_counter() - t0  # includes building the fallback
+            raw.build_s = self.build_s
+            return raw
         zopt = np.asarray(out["x"]).ravel()
         X, U = self.coefficients(zopt, p)
         solve_s = time.perf_counter() - t0
-        return RawSolution(X=X, U=U, status=st.get("return_status", "unknown"),
+        return RawSolution(X=X, U=U, status=status,
                            iterations=int(st.get("iter_count", -1)), solve_s=solve_s, build_s=self.build_s,
                            objective=float(out["f"]),
                            warm={"x": zopt, "lam_g": np.asarray(out["lam_g"]).ravel(),
@@ -285,7 +328,7 @@ class MomentTranscription:
     def gains(self, z: np.ndarray) -> np.ndarray:
         """The gains ``K(k)`` of a decision vector, shape ``(N, m, n)``."""
         n, m, N = self.problem.n, self.problem.m, self.N
-        Zm = z.reshape(N, self.block)
+        Zm = z[:N * self.block].reshape(N, self.block)
         if not self.fluctuating:
             return np.zeros((N, m, n))
         return Zm[:, m:m + m * n].reshape(N, n, m).transpose(0, 2, 1)
@@ -294,7 +337,7 @@ class MomentTranscription:
         """Coefficient arrays: the mean from ``z``, every fluctuation propagated through
         ``A − B K(k)``."""
         n, m, N = self.problem.n, self.problem.m, self.N
-        Zm = z.reshape(N, self.block)
+        Zm = z[:N * self.block].reshape(N, self.block)
         u_mean = Zm[:, :m]
         off = m + (m * n if self.fluctuating else 0)
         x_mean = np.vstack([np.asarray(x0_mean, dtype=float)[None, :], Zm[:, off:off + n]])

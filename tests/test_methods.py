@@ -1,0 +1,314 @@
+"""The three solution paths against each other and against independent references.
+
+* ``moment`` (reduced NLP in mean, gains, covariance) = ``pce`` (the full causal PCE NLP):
+  cost, moments and every coefficient, on the paper's examples and on random problems
+  with *active* chance constraints;
+* ``riccati`` (closed form) = ``pce`` and = the DARE / Lyapunov limits from scipy.
+"""
+
+import functools
+
+import numpy as np
+import pytest
+import scipy.linalg as sla
+
+import stochtp as st
+from stochtp.solve import compiled
+from stochtp.transcribe.feedback import riccati_gains, stabilising_gain
+from stochtp.transcribe.riccati import solve_riccati
+
+TIGHT = {"tol": 1e-10}
+RTOL = 1e-6
+
+
+def assert_same_solution(a: st.Solution, b: st.Solution, rtol: float = RTOL):
+    """Cost, moments and coefficient arrays agree to ``rtol`` relative to their scale."""
+    assert abs(a.cost - b.cost) <= rtol * max(1.0, abs(b.cost)), (a.cost, b.cost)
+    scale = 1.0 + np.abs(b.X).max()
+    np.testing.assert_allclose(a.X, b.X, rtol=0, atol=rtol * scale)
+    np.testing.assert_allclose(a.U, b.U, rtol=0, atol=rtol * (1.0 + np.abs(b.U).max()))
+    ma, mb = a.moments, b.moments
+    assert (ma[["k", "variable"]].values == mb[["k", "variable"]].values).all()
+    for col in ("mean", "variance"):
+        s = 1.0 + np.abs(mb[col]).max()
+        np.testing.assert_allclose(ma[col], mb[col], rtol=0, atol=rtol * s)
+
+
+def chance_margin(sol: st.Solution, row) -> np.ndarray:
+    """``mean ± λ·std − bound`` per step of a chance row (> 0 where it is violated)."""
+    out = []
+    for k in row.steps(sol.N):
+        if k == 0 and not row.involves_input:
+            continue
+        y = row.c @ sol.X[k] + (row.d @ sol.U[k] if row.involves_input else 0.0)
+        mean, std = y[0], np.sqrt(np.sum(y[1:] ** 2))
+        v = -np.inf
+        if row.upper is not None:
+            v = max(v, mean + row.tightening * std - row.upper)
+        if row.lower is not None:
+            v = max(v, row.lower - (mean - row.tightening * std))
+        out.append(v)
+    return np.array(out)
+
+
+# -- the paper's examples ------------------------------------------------------------------------
+PAPER_CASES = {
+    "motivating": (st.examples.motivating, 12),
+    "scalar_noise": (st.examples.scalar_noise, 24),
+    "cstr": (st.examples.cstr, 40),
+    "cstr_variance": (st.examples.cstr_variance, 40),
+    "cstr_variance_chance": (lambda: st.examples.cstr_variance().replace(
+        chance=[st.Chance(state="xB", lower=-0.3, prob=0.8)]), 40),
+}
+
+
+@pytest.mark.parametrize("name", sorted(PAPER_CASES))
+def test_moment_path_equals_full_pce_on_paper_examples(name):
+    make, N = PAPER_CASES[name]
+    problem = make()
+    full = st.solve(problem, N, method="pce", solver_options=TIGHT)
+    reduced = st.solve(problem, N, method="moment", solver_options=TIGHT)
+    assert reduced.success and reduced.stats["method"] == "moment"
+    assert_same_solution(reduced, full)
+    for row in problem.chance_rows:  # the constraints the examples bring are active
+        assert chance_margin(full, row).max() > -1e-6
+
+
+def test_cstr_chance_constraint_is_active_in_the_middle():
+    make, N = PAPER_CASES["cstr_variance_chance"]
+    problem = make()
+    free = st.solve(st.examples.cstr_variance(), N, method="riccati")
+    row = problem.chance_rows[0]
+    assert chance_margin(free, row)[N // 2] > 0.02  # the unconstrained optimum violates it
+    sol = st.solve(problem, N, method="moment", solver_options=TIGHT)
+    assert abs(chance_margin(sol, row)[N // 2]) < 1e-7
+    assert sol.cost > free.cost + 1.0
+
+
+# -- random problems with active chance constraints --------------------------------------------------
+def _noise(rng, kind):
+    s = rng.uniform(0.05, 0.3)
+    return {"normal": lambda: st.Normal(0.0, s),
+            "uniform": lambda: st.Uniform(-s, s),
+            "chaos": lambda: st.Chaos("hermite", [0.0, s, 0.5 * s]),  # non-Gaussian: s ξ + s/2 ψ₂(ξ)
+            "beta": lambda: st.Beta(2.0, 3.0, low=-s, high=s),
+            "gamma": lambda: st.Gamma(2.0, scale=0.5 * s, loc=-s)}[kind]()
+
+
+def random_problem(seed: int, *, chance: bool = True):
+    """A random stochastic LQ problem; even seeds have an unstable ``A``.  The chance
+    constraint's kind cycles with the seed: state/input × upper/lower/two-sided."""
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(1, 4))
+    m = int(rng.integers(1, min(n, 2) + 1))
+    nw = int(rng.integers(1, n + 1))
+    A = rng.normal(size=(n, n))
+    rho = rng.uniform(1.1, 1.6) if seed % 2 == 0 else rng.uniform(0.5, 0.95)
+    A *= rho / np.max(np.abs(np.linalg.eigvals(A)))
+    B = rng.normal(size=(n, m))
+    E = rng.normal(size=(n, nw)) * 0.7
+    G = rng.normal(size=(n + m, n + m))
+    J = G @ G.T * rng.uniform(0.1, 1.0) + np.diag(np.r_[np.zeros(n), np.full(m, 0.2)])
+    Q, S, R = J[:n, :n], J[:n, n:] * (seed % 3 != 0), J[n:, n:]
+    kinds = ["normal", "uniform", "chaos", "beta", "gamma"]
+    w = [_noise(rng, kinds[(seed + i) % len(kinds)]) for i in range(nw)]
+    centres = rng.normal(size=n)
+    x0 = [st.Normal(c, 0.1) if i % 2 == 0 else st.Uniform(c - 0.3, c + 0.3) for i, c in enumerate(centres)]
+    if seed % 5 == 4:
+        x0 = [st.Deterministic(float(rng.normal())) for _ in range(n)]
+    variance = [st.Variance(state=0, weight=rng.uniform(0.5, 3.0))] if seed % 4 == 1 else []
+    problem = st.StochasticLQ(A, B, E, x0=x0, w=w, Q=Q, R=R, S=S, q=rng.normal(size=n), r=rng.normal(size=m),
+                              Qf=Q * (seed % 2), variance=variance)
+    return problem, int(rng.integers(6, 11)), rng
+
+
+@functools.lru_cache(maxsize=None)
+def with_active_chance(seed: int):
+    """The random problem of ``seed`` with one chance constraint that cuts into the
+    unconstrained optimum (bounds moved inwards from its extremes, relaxed until the full
+    PCE path solves it: too deep a cut can be infeasible, or put the optimum at the apex
+    ``mean = bound, std = 0`` of the cone where the squared form loses its gradient; then the
+    other sides are tried)."""
+    base, N, rng = random_problem(seed)
+    on_input = seed % 2 == 1
+    kinds = ["upper", "lower", "both"]
+    wanted = kinds[(seed // 2) % 3]
+    free = st.solve(base, N, method="riccati")
+    first = int(rng.integers(0, base.m if on_input else base.n))
+    count = base.m if on_input else base.n
+    for sides, index in [(s, (first + i) % count) for s in [wanted] + [k for k in kinds if k != wanted]
+                         for i in range(count)]:
+        target = {"input": index} if on_input else {"state": index}
+        probe = st.Chance(**target, lower=-1.0 if sides != "upper" else None,
+                          upper=1.0 if sides != "lower" else None, prob=0.8)
+        lam = probe.tightening
+        y = free.U[:, index] if on_input else free.X[:, index]
+        mean, std = y[:, 0], np.sqrt(np.sum(y[:, 1:] ** 2, axis=1))
+        up, down = mean + lam * std, mean - lam * std
+        hi, lo = up.max(), down.min()
+        spread = hi - lo
+        # a state constraint must hold for the data at k = 0
+        hi_floor = -np.inf if on_input else up[0] + 0.02 * spread
+        lo_ceil = np.inf if on_input else down[0] - 0.02 * spread
+        for cut in (0.15, 0.07, 0.03, 0.01):
+            upper = max(hi - cut * spread, hi_floor) if sides != "lower" else None
+            lower = min(lo + cut * spread, lo_ceil) if sides != "upper" else None
+            if (upper is None or upper >= hi - 1e-3 * spread) and (lower is None or lower <= lo + 1e-3 * spread):
+                break  # this output cannot be cut into without violating the data
+            problem = base.replace(chance=[st.Chance(**target, lower=lower, upper=upper, prob=0.8)])
+            try:
+                full = st.solve(problem, N, method="pce", solver_options=TIGHT)
+            except st.SolveError:  # infeasible, or degenerate (optimum at the apex of the cone)
+                continue
+            return problem, N, free, full
+    pytest.fail(f"seed {seed}: no feasible active chance constraint found")
+
+
+RANDOM_SEEDS = list(range(24))
+
+
+@pytest.mark.parametrize("seed", RANDOM_SEEDS)
+def test_moment_path_equals_full_pce_with_active_chance_constraints(seed):
+    problem, N, free, full = with_active_chance(seed)
+    row = problem.chance_rows[0]
+    # active: the unconstrained optimum violates the constraint, the constrained one touches it
+    assert chance_margin(free, row).max() > 1e-3
+    assert abs(chance_margin(full, row).max()) < 1e-5 * max(1.0, *(abs(b) for _, b in row.sides))
+    assert full.cost > free.cost
+    reduced = st.solve(problem, N, method="moment", solver_options=TIGHT)
+    assert_same_solution(reduced, full)
+
+
+def test_random_cases_cover_the_required_variety():
+    cases = [random_problem(s)[0] for s in RANDOM_SEEDS]
+    assert any(np.max(np.abs(np.linalg.eigvals(p.A))) > 1.05 for p in cases)
+    families = {g.family.name for p in cases for g in p.noise(0).germs}
+    assert {"hermite", "legendre", "jacobi", "laguerre"} <= families
+    assert any(g.degree > 1 for p in cases for g in p.noise(0).germs)  # non-Gaussian chaos noise
+    assert any(not p.x0.germs for p in cases)  # deterministic X0 (Σ(0) = 0)
+    kinds = set()
+    for s in RANDOM_SEEDS:
+        row = with_active_chance(s)[0].chance_rows[0]
+        kinds.add((row.involves_input, row.lower is not None, row.upper is not None))
+    assert kinds == {(i, lo, hi) for i in (False, True) for lo, hi in ((True, False), (False, True), (True, True))}
+
+
+# -- the closed form ---------------------------------------------------------------------------
+@pytest.mark.parametrize("seed", range(6))
+def test_riccati_equals_full_pce(seed):
+    problem, N, _ = random_problem(100 + seed)
+    full = st.solve(problem, N, method="pce", solver_options=TIGHT)
+    closed = st.solve(problem, N, method="riccati")
+    assert closed.status == "closed_form" and closed.success
+    assert_same_solution(closed, full, rtol=1e-8)
+
+
+@pytest.mark.parametrize("make", [st.examples.cstr, st.examples.cstr_variance])
+def test_riccati_equals_full_pce_on_paper_examples(make):
+    problem = make()
+    full = st.solve(problem, 60, method="pce", solver_options=TIGHT)
+    closed = st.solve(problem, 60, method="riccati")
+    assert abs(closed.cost - full.cost) <= 1e-10 * abs(full.cost)
+    assert_same_solution(closed, full, rtol=1e-8)
+
+
+def test_riccati_middle_is_the_dare_and_lyapunov_limit():
+    # x+ = A x + B u + w with an unstable A, weights on both fluctuations and the mean
+    A = np.array([[1.2, 0.3], [0.0, 0.9]])
+    B = np.array([[0.0], [1.0]])
+    Q, R = np.diag([1.0, 0.5]), np.array([[0.2]])
+    problem = st.StochasticLQ(A, B, x0=[st.Normal(1.0, 0.2), st.Uniform(-0.5, 0.5)],
+                              w=[st.Normal(0, 0.1), st.Uniform(-0.2, 0.2)], Q=Q, R=R,
+                              variance=[st.Variance(state=1, weight=2.0)])
+    N = 120
+    sol = st.solve(problem, N, method="riccati")
+    Qt = Q + 2.0 * np.diag([0.0, 1.0])
+    P = sla.solve_discrete_are(A, B, Qt, R)
+    K = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+    W = np.diag([0.1 ** 2, 0.4 ** 2 / 12])
+    Sigma = sla.solve_discrete_lyapunov(A - B @ K, W)
+    k = N // 2
+    np.testing.assert_allclose(sol.covariance(k)[:2, :2], Sigma, rtol=1e-9)
+    # the gain acting on every fluctuation is the DARE gain: U_b = -K X_b for all b ≥ 1
+    np.testing.assert_allclose(sol.U[k, :, 1:], -K @ sol.X[k, :, 1:], atol=1e-12)
+    # the mean regulates to 0 (no linear terms, zero-mean noise) with the DARE gain of (Q, R)
+    assert np.abs(sol.state_mean[k]).max() < 1e-9
+
+
+def test_riccati_gains_match_scipy_dare_for_long_horizons():
+    A, B = np.array([[2.0]]), np.array([[1.0]])
+    K = riccati_gains(A, B, np.eye(1), np.eye(1), np.zeros((1, 1)), np.zeros((1, 1)), 200)
+    P = sla.solve_discrete_are(A, B, np.eye(1), np.eye(1))
+    assert np.isclose(K[0, 0, 0], (P / (1 + P))[0, 0] * 2, rtol=1e-12)
+    assert np.isclose(K[-1, 0, 0], 0.0)  # no terminal weight: the last input does nothing
+
+
+def test_stabilising_gain_for_zero_state_weight_is_the_minimum_energy_gain():
+    K, P = stabilising_gain(np.array([[2.0]]), np.array([[1.0]]), np.zeros((1, 1)), np.eye(1), np.zeros((1, 1)))
+    assert np.isclose(K[0, 0], 1.5) and np.isclose(P[0, 0], 3.0)  # P = 4P/(1+P): P = 3
+
+
+# -- long horizons --------------------------------------------------------------------------------
+def test_example1_N1000_via_moment_path_matches_dare_and_lyapunov(scalar_noise):
+    A, B = np.array([[2.0]]), np.array([[1.0]])
+    P = sla.solve_discrete_are(A, B, np.zeros((1, 1)), np.eye(1))
+    K = np.linalg.solve(np.eye(1) + B.T @ P @ B, B.T @ P @ A)
+    var_x = sla.solve_discrete_lyapunov(A - B @ K, np.array([[0.25]]))[0, 0]
+    N = 1000
+    sol = st.solve(scalar_noise, N, method="moment")
+    assert sol.success
+    assert abs(sol.state_variance[N // 2, 0] - var_x) < 1e-7  # = 1/3
+    assert abs(sol.input_variance[N // 2, 0] - K[0, 0] ** 2 * var_x) < 1e-7  # = 0.75
+    assert abs(sol.state_variance[N, 0] - 4 / 9) < 1e-6
+    assert abs(sol.state_mean[N // 2, 0]) < 1e-6
+
+
+# -- dispatch, parameters, warm starts, bad input -------------------------------------------------
+def test_auto_picks_riccati_without_and_moment_with_chance_constraints(scalar_noise, cstr):
+    assert st.solve(cstr, 10).stats["method"] == "riccati"
+    assert st.solve(scalar_noise, 10).stats["method"] == "moment"
+    assert st.solve(cstr, 10, method="pce").stats["method"] == "pce"
+
+
+def test_moment_path_is_parametric_in_the_initial_mean_and_warm_starts(scalar_noise):
+    N = 15
+    for x0 in (0.3, -0.8):
+        full = st.solve(scalar_noise, N, method="pce", x0_mean=[x0], solver_options=TIGHT)
+        red = st.solve(scalar_noise, N, method="moment", x0_mean=[x0], solver_options=TIGHT)
+        assert_same_solution(red, full)
+        assert red.stats["build_s"] == 0.0 or x0 == 0.3  # the second solve reuses the build
+    nlp, built = compiled(scalar_noise, N, TIGHT, None, kind="moment")
+    assert not built
+    again = st.solve(scalar_noise, N, method="moment", x0_mean=[-0.8], solver_options=TIGHT,
+                     warm_start=red.stats["warm"])
+    assert abs(again.cost - red.cost) < 1e-9 * red.cost
+    assert again.stats["iterations"] <= red.stats["iterations"]
+
+
+def test_riccati_path_with_x0_mean_equals_full_pce(cstr_variance):
+    full = st.solve(cstr_variance, 30, method="pce", x0_mean=[0.2, 0.1], solver_options=TIGHT)
+    closed = st.solve(cstr_variance, 30, method="riccati", x0_mean=[0.2, 0.1])
+    assert_same_solution(closed, full, rtol=1e-8)
+
+
+def test_riccati_refuses_chance_constraints(scalar_noise):
+    with pytest.raises(st.ProblemError, match="method: 'riccati'"):
+        st.solve(scalar_noise, 5, method="riccati")
+    with pytest.raises(st.ProblemError, match="method"):
+        solve_riccati(scalar_noise, 5)
+
+
+def test_unknown_method_and_kind_are_rejected(cstr):
+    with pytest.raises(st.ProblemError, match="method"):
+        st.solve(cstr, 5, method="newton")
+    with pytest.raises(st.ProblemError, match="kind"):
+        compiled(cstr, 5, kind="sdp")
+
+
+def test_moment_path_reports_infeasibility_as_a_typed_error():
+    # the input may not exceed ±0.1 with 80 % probability, but x+ = 2x + u + w needs more:
+    # the mean cannot be held and the chance constraint on x breaks
+    problem = st.examples.scalar_noise().replace(
+        chance=[st.Chance(state="x", lower=-2, upper=2, prob=0.8), st.Chance(input="u", lower=-0.1, upper=0.1)])
+    with pytest.raises(st.SolveError):
+        st.solve(problem, 12, method="moment")
