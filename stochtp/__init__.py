@@ -14,7 +14,9 @@ from .errors import InfeasibleError, ProblemError, SolveError, UnboundedError
 from .problem import Chance, StochasticLQ, Variance
 from .solution import Solution
 from .solve import solve
-from .sweep import Sweep, sweep
+from .spec import SpecError, load_spec
+from .store import StoreError
+from .sweep import Sweep, load_sweep, sweep
 
 __version__ = "0.1.0"
 
@@ -22,6 +24,7 @@ __all__ = [
     "Beta", "Chaos", "Deterministic", "Gamma", "MultivariateNormal", "Normal", "Uniform",
     "Chance", "StochasticLQ", "Variance",
     "Solution", "solve", "Sweep", "sweep",
+    "load_spec", "load_sweep", "SpecError", "StoreError",
     "ProblemError", "SolveError", "InfeasibleError", "UnboundedError",
     "examples", "__version__",
 ]

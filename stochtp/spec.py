@@ -1,12 +1,33 @@
-"""Plain problem descriptions (dicts, TOML files) → :class:`~stochtp.StochasticLQ`."""
+"""Plain problem descriptions (dicts, TOML files) → :class:`~stochtp.StochasticLQ`.
+
+A spec file is TOML, parsed with :mod:`tomllib` (never evaluated) and validated key by key;
+every error names the key and the line it sits on.  The format (see the README, "Batch runs"):
+
+.. code-block:: toml
+
+    [system]                 # A B E states inputs x0 w
+    [cost]                   # Q R S q r Qf qf (as in st.StochasticLQ)
+    [[variance]]             # state | input | c, d ; weight
+    [[chance]]               # state | input | c, d ; lower upper prob rule
+    [sweep]                  # horizons, and optional grids: gamma (variance weight), prob (chance prob)
+"""
 
 from __future__ import annotations
+
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field
+from itertools import product
+from pathlib import Path
+from typing import Any, Mapping, Sequence
 
 from .distributions import MultivariateNormal, distribution_from_spec
 from .errors import ProblemError
 from .problem import Chance, StochasticLQ, Variance
 
-__all__ = ["problem_from_dict"]
+__all__ = ["problem_from_dict", "load_spec", "parse_spec", "SweepSpec", "SpecError", "GRID_PARAMETERS",
+           "with_parameters", "grid_points"]
 
 _ROW_KEYS = {"variance": {"state", "input", "c", "d", "weight"},
              "chance": {"state", "input", "c", "d", "lower", "upper", "prob", "rule"}}
@@ -43,3 +64,406 @@ def problem_from_dict(spec: dict) -> StochasticLQ:
     x0 = x0 if isinstance(x0, (list, MultivariateNormal)) else [x0]
     w = w if isinstance(w, (list, MultivariateNormal)) else [w]
     return StochasticLQ(A, B, E, x0=x0, w=w, **rows, **spec)
+
+
+# --- grid parameters ---------------------------------------------------------------------------
+
+def _set_gamma(problem: StochasticLQ, value: float) -> StochasticLQ:
+    if not problem.variance:
+        raise ProblemError("gamma: the problem has no variance penalty (st.Variance / [[variance]]) to weight")
+    return problem.replace(variance=[_replace(v, weight=value) for v in problem.variance])
+
+
+def _set_prob(problem: StochasticLQ, value: float) -> StochasticLQ:
+    if not problem.chance:
+        raise ProblemError("prob: the problem has no chance constraint (st.Chance / [[chance]]) to set")
+    return problem.replace(chance=[_replace(c, prob=value) for c in problem.chance])
+
+
+def _replace(obj, **changes):
+    from dataclasses import replace  # noqa: PLC0415
+
+    return replace(obj, **changes)
+
+
+#: Grid parameters understood for a :class:`StochasticLQ` (and in a spec's ``[sweep]`` table):
+#: ``gamma`` is the weight of every variance penalty, ``prob`` the probability of every chance
+#: constraint.
+GRID_PARAMETERS = {"gamma": _set_gamma, "prob": _set_prob}
+
+
+def with_parameters(problem: StochasticLQ, params: Mapping[str, float]) -> StochasticLQ:
+    """``problem`` with grid parameters applied (see :data:`GRID_PARAMETERS`).
+
+    Examples
+    --------
+    >>> import stochtp as st
+    >>> from stochtp.spec import with_parameters
+    >>> with_parameters(st.examples.cstr_variance(), {"gamma": 100.0}).variance_rows[0][2]
+    100.0
+    """
+    for name, value in params.items():
+        if name not in GRID_PARAMETERS:
+            raise ProblemError(f"grid: unknown parameter {name!r}; expected one of {sorted(GRID_PARAMETERS)} "
+                               "(pass a function make_problem(**params) to sweep any other parameter)")
+        problem = GRID_PARAMETERS[name](problem, value)
+    return problem
+
+
+def grid_points(grid: Mapping[str, Sequence[Any]] | None) -> list[dict[str, Any]]:
+    """The Cartesian product of a grid ``{name: values}`` as a list of dicts (``[{}]`` for none).
+
+    Examples
+    --------
+    >>> grid_points({"gamma": [0, 1], "prob": [0.8]})
+    [{'gamma': 0, 'prob': 0.8}, {'gamma': 1, 'prob': 0.8}]
+    """
+    if grid is None:
+        return [{}]
+    if not isinstance(grid, Mapping):
+        raise ProblemError(f"grid: expected a mapping {{name: [values]}}, got {type(grid).__name__}")
+    names = list(grid)
+    values = []
+    for name in names:
+        if not isinstance(name, str) or not name.isidentifier():
+            raise ProblemError(f"grid: parameter names must be identifiers, got {name!r}")
+        if name == "N":
+            raise ProblemError("grid: 'N' is the horizon; pass horizons separately")
+        vals = grid[name]
+        if isinstance(vals, (str, bytes)) or not isinstance(vals, Sequence) or len(vals) == 0:
+            raise ProblemError(f"grid[{name!r}]: expected a non-empty list of values, got {vals!r}")
+        if len(set(map(repr, vals))) != len(vals):
+            raise ProblemError(f"grid[{name!r}]: values must be distinct, got {list(vals)}")
+        values.append(list(vals))
+    return [dict(zip(names, combo)) for combo in product(*values)]
+
+
+# --- TOML spec files ---------------------------------------------------------------------------
+
+class SpecError(ProblemError):
+    """A bad spec file; the message names the file, the line and the key.
+
+    Attributes
+    ----------
+    path : str
+    line : int or None
+        1-based line of the offending key (``None`` for a missing section or key).
+    key : str
+        The key, as ``section.key`` (``chance[1].prob`` for the second ``[[chance]]``).
+    """
+
+    def __init__(self, message: str, *, path: str = "<spec>", line: int | None = None, key: str = ""):
+        where = f"{path}:{line}" if line is not None else path
+        super().__init__(f"{where}: {key + ': ' if key else ''}{message}")
+        self.path, self.line, self.key, self.reason = path, line, key, message
+
+
+@dataclass
+class SweepSpec:
+    """A parsed spec file: the problem, its horizons and the parameter grid.
+
+    Attributes
+    ----------
+    problem : StochasticLQ
+        The base problem (grid parameters not applied).
+    horizons : list of int
+    grid : dict
+        ``name -> list of values`` (``gamma``, ``prob``), in file order.
+    method : str
+    path : str
+    """
+
+    problem: StochasticLQ
+    horizons: list[int]
+    grid: dict[str, list[float]] = field(default_factory=dict)
+    method: str = "auto"
+    path: str = "<spec>"
+
+    def points(self) -> list[dict[str, float]]:
+        """The grid points (``[{}]`` without a grid)."""
+        return grid_points(self.grid or None)
+
+
+_SECTIONS = {
+    "system": ({"A", "B", "E", "states", "inputs", "x0", "w"}, {"A", "B", "x0", "w"}),
+    "cost": ({"Q", "R", "S", "q", "r", "Qf", "qf"}, set()),
+    "sweep": ({"horizons", "method", *GRID_PARAMETERS}, {"horizons"}),
+}
+_ARRAYS = ("variance", "chance")
+_MATRICES = {"A", "B", "E", "Q", "R", "S", "Qf"}
+_VECTORS = {"q", "r", "qf"}
+_KEY_RE = re.compile(r"""^\s*("?)([A-Za-z0-9_\-]+)\1\s*=""")
+_HEADER_RE = re.compile(r"""^\s*(\[\[?)\s*([A-Za-z0-9_\-.]+)\s*\]\]?""")
+
+
+class _Lines:
+    """Line numbers of the keys of a TOML text (tomllib reports none for values)."""
+
+    def __init__(self, text: str):
+        self.headers: dict[tuple[str, int], int] = {}
+        self.keys: dict[tuple[str, int, str], int] = {}
+        table, index, counts = "", 0, {}
+        depth = 0  # bracket depth: keys inside multi-line arrays / inline tables are not top keys
+        for lineno, raw in enumerate(text.splitlines(), start=1):
+            line = _strip_comment(raw)
+            if depth == 0:
+                h = _HEADER_RE.match(line)
+                if h:
+                    table = h.group(2)
+                    if h.group(1) == "[[":
+                        index = counts.get(table, 0)
+                        counts[table] = index + 1
+                    else:
+                        index = 0
+                    self.headers.setdefault((table, index), lineno)
+                    continue
+                k = _KEY_RE.match(line)
+                if k:
+                    self.keys.setdefault((table, index, k.group(2)), lineno)
+                    line = line[k.end():]
+            depth = max(0, depth + line.count("[") + line.count("{") - line.count("]") - line.count("}"))
+
+    def line(self, table: str, index: int = 0, key: str | None = None) -> int | None:
+        if key is not None and (table, index, key) in self.keys:
+            return self.keys[(table, index, key)]
+        return self.headers.get((table, index))
+
+
+def _strip_comment(line: str) -> str:
+    """The line without a trailing ``# comment`` (quotes respected) and without string contents."""
+    out, quote = [], None
+    for ch in line:
+        if quote:
+            if ch == quote:
+                quote = None
+                out.append(ch)
+            continue
+        if ch in "\"'":
+            quote = ch
+            out.append(ch)
+        elif ch == "#":
+            break
+        else:
+            out.append(ch)
+    return "".join(out)
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _check_numeric(value, depth: int, what: str) -> str | None:
+    """A reason why ``value`` is not a numeric array of ``depth`` (0 scalar, 1 vector, 2 matrix)."""
+    if _is_number(value):
+        return None if math.isfinite(value) else f"expected finite numbers, got {value!r}"
+    if depth == 0 or not isinstance(value, list):
+        return f"expected {what}, got {value!r} ({type(value).__name__})"
+    for item in value:
+        reason = _check_numeric(item, depth - 1, what)
+        if reason:
+            return reason
+    return None
+
+
+def parse_spec(text: str, path: str = "<spec>") -> SweepSpec:
+    """Parse and validate the text of a spec file (see :func:`load_spec`)."""
+    lines = _Lines(text)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        m = re.search(r"line (\d+)", str(exc))
+        raise SpecError(f"not valid TOML ({exc})", path=path, line=int(m.group(1)) if m else None) from None
+
+    def fail(message, table="", index=0, key=None, label=None):
+        label = label if label is not None else ".".join(p for p in (table, key) if p)
+        raise SpecError(message, path=path, line=lines.line(table, index, key), key=label)
+
+    known = {*_SECTIONS, *_ARRAYS}
+    for name, value in data.items():
+        if name not in known:
+            fail(f"unknown section or key; expected the sections {sorted(known)}",
+                 table=name if isinstance(value, (dict, list)) else "", key=None if isinstance(value, (dict, list)) else name,
+                 label=name)
+    for name, (allowed, required) in _SECTIONS.items():
+        if name not in data:
+            if required or name == "cost":
+                fail(f"missing section [{name}] (required)", label=f"[{name}]")
+            continue
+        section = data[name]
+        if not isinstance(section, dict):
+            fail(f"expected a table [{name}], got {type(section).__name__}", key=name, label=name)
+        for key in section:
+            if key not in allowed:
+                fail(f"unknown key; expected one of {sorted(allowed)}", name, 0, key)
+        for key in sorted(required - set(section), key=sorted(required).index):
+            fail("missing (required)", name, 0, None, label=f"{name}.{key}")
+    for kind in _ARRAYS:
+        rows = data.get(kind, [])
+        if not isinstance(rows, list) or not all(isinstance(r, dict) for r in rows):
+            fail(f"expected [[{kind}]] tables", key=kind, label=kind)
+        for i, row in enumerate(rows):
+            for key in row:
+                if key not in _ROW_KEYS[kind]:
+                    fail(f"unknown key; expected one of {sorted(_ROW_KEYS[kind])}", kind, i, key,
+                         label=f"{kind}[{i}].{key}")
+
+    system, cost, sw = data["system"], data.get("cost", {}), data["sweep"]
+    # types, key by key
+    for section, table in (("system", system), ("cost", cost)):
+        for key, value in table.items():
+            if key in _MATRICES:
+                reason = _check_numeric(value, 2, "a number or a matrix (list of rows of numbers)")
+            elif key in _VECTORS:
+                reason = _check_numeric(value, 1, "a number or a list of numbers")
+            elif key in ("states", "inputs"):
+                ok = isinstance(value, list) and all(isinstance(s, str) for s in value)
+                reason = None if ok else f"expected a list of names (strings), got {value!r}"
+            else:
+                reason = None
+            if reason:
+                fail(reason, section, 0, key)
+    for kind in _ARRAYS:
+        for i, row in enumerate(data.get(kind, [])):
+            for key, value in row.items():
+                if key in ("c", "d"):
+                    reason = _check_numeric(value, 1, "a list of numbers")
+                elif key in ("weight", "lower", "upper", "prob"):
+                    reason = _check_numeric(value, 0, "a number")
+                elif key in ("state", "input"):
+                    ok = isinstance(value, str) or (isinstance(value, int) and not isinstance(value, bool))
+                    reason = None if ok else f"expected a name or an index, got {value!r}"
+                else:
+                    reason = None if isinstance(value, str) else f"expected a string, got {value!r}"
+                if reason:
+                    fail(reason, kind, i, key, label=f"{kind}[{i}].{key}")
+
+    # rows, one by one
+    built = {}
+    for kind, cls in (("variance", Variance), ("chance", Chance)):
+        items = []
+        for i, row in enumerate(data.get(kind, [])):
+            try:
+                items.append(cls(**row))
+            except ProblemError as exc:
+                key = _key_in_message(str(exc), _ROW_KEYS[kind])
+                fail(_message_tail(str(exc)), kind, i, key, label=f"{kind}[{i}]" + (f".{key}" if key else ""))
+        built[kind] = items
+
+    # distributions
+    dists = {}
+    for key in ("x0", "w"):
+        value = system[key]
+        try:
+            d = _dists(value, key)
+        except ProblemError as exc:
+            fail(_message_tail(str(exc), key), "system", 0, key)
+        dists[key] = d if isinstance(d, (list, MultivariateNormal)) else [d]
+
+    kwargs = {k: cost[k] for k in cost}
+    try:
+        problem = StochasticLQ(system["A"], system["B"], system.get("E"), x0=dists["x0"], w=dists["w"],
+                               state_names=system.get("states"), input_names=system.get("inputs"),
+                               **kwargs, **built)
+    except ProblemError as exc:
+        _fail_problem(str(exc), fail)
+
+    # [sweep]
+    horizons = sw["horizons"]
+    if not (isinstance(horizons, list) and horizons
+            and all(isinstance(h, int) and not isinstance(h, bool) and h >= 1 for h in horizons)):
+        fail(f"expected a non-empty list of positive integers, got {horizons!r}", "sweep", 0, "horizons")
+    if len(set(horizons)) != len(horizons):
+        fail(f"horizons must be distinct, got {horizons}", "sweep", 0, "horizons")
+    method = sw.get("method", "auto")
+    if not isinstance(method, str):
+        fail(f"expected a method name (string), got {method!r}", "sweep", 0, "method")
+    grid = {}
+    for name in GRID_PARAMETERS:
+        if name not in sw:
+            continue
+        values = sw[name]
+        if not isinstance(values, list):
+            values = [values]
+        reason = _check_numeric(values, 1, "a number or a list of numbers")
+        if reason or not values:
+            fail(reason or "expected at least one value", "sweep", 0, name)
+        if len(set(values)) != len(values):
+            fail(f"values must be distinct, got {values}", "sweep", 0, name)
+        for v in values:
+            try:
+                with_parameters(problem, {name: v})
+            except ProblemError as exc:
+                fail(_message_tail(str(exc), name), "sweep", 0, name)
+        grid[name] = [float(v) for v in values]
+    return SweepSpec(problem, list(horizons), grid, method, path)
+
+
+def load_spec(path: str | Path) -> SweepSpec:
+    """Read a spec file (TOML): the problem, the horizons and the parameter grid.
+
+    Raises
+    ------
+    SpecError
+        (a :class:`~stochtp.ProblemError`) naming the file, line and key of the first problem found:
+        unknown keys, wrong shapes, a string where a number belongs, a missing section.
+
+    Examples
+    --------
+    >>> from pathlib import Path
+    >>> import stochtp as st
+    >>> spec = st.load_spec(Path(st.__file__).parents[1] / "examples" / "cstr.toml")
+    >>> spec.problem.state_names, spec.horizons
+    (('xA', 'xB'), [10, 20, 30, 40, 50, 60, 70, 80])
+    """
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise SpecError("no such file", path=str(p)) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SpecError(f"cannot read the file ({exc})", path=str(p)) from None
+    return parse_spec(text, str(p))
+
+
+# Where a ProblemError of StochasticLQ points in the spec file: its leading argument name.
+_ARG_TO_KEY = {
+    "A": ("system", "A"), "B": ("system", "B"), "E": ("system", "E"), "x0": ("system", "x0"),
+    "w": ("system", "w"), "state_names": ("system", "states"), "input_names": ("system", "inputs"),
+    "Q": ("cost", "Q"), "R": ("cost", "R"), "S": ("cost", "S"), "q": ("cost", "q"), "r": ("cost", "r"),
+    "Qf": ("cost", "Qf"), "qf": ("cost", "qf"),
+}
+
+
+def _fail_problem(message: str, fail):
+    head = message.split(":", 1)[0].strip()
+    m = re.match(r"^(variance|chance)\[(\d+)\](?:\.(\w+))?", head)
+    if m:
+        kind, i, key = m.group(1), int(m.group(2)), m.group(3)
+        fail(_message_tail(message), kind, i, key, label=f"{kind}[{i}]" + (f".{key}" if key else ""))
+    base = re.split(r"[\[\s]", head, maxsplit=1)[0]
+    if base in _ARG_TO_KEY:
+        table, key = _ARG_TO_KEY[base]
+        fail(_message_tail(message, base), table, 0, key)
+    if head.startswith("[[Q, S]"):
+        fail(message, "cost", 0, None, label="cost")
+    if head.startswith("state_names and input_names"):
+        fail("states and inputs must not share a name", "system", 0, "inputs")
+    fail(message, "system", 0, None, label="system")
+
+
+def _key_in_message(message: str, keys) -> str | None:
+    words = re.findall(r"[A-Za-z_]+", message.split(":", 1)[0])
+    for w in reversed(words):
+        if w in keys:
+            return w
+    return None
+
+
+def _message_tail(message: str, key: str | None = None) -> str:
+    """The reason part of a ``"name: reason"`` message (keeps sub-indices such as ``x0[1]``)."""
+    head, sep, tail = message.partition(":")
+    if not sep:
+        return message
+    if key is not None and head.strip() != key and head.strip().startswith(key):
+        return f"{head.strip()[len(key):].lstrip('.')}: {tail.strip()}"
+    return tail.strip()

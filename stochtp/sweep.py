@@ -1,89 +1,451 @@
-"""``st.sweep``: one problem over many horizons, collected into tidy frames."""
+"""``st.sweep``: one problem over horizons × parameter grids, through any executor, into tidy frames.
+
+Each point (a horizon ``N`` and a set of grid parameters) is solved on its own.  With an
+``executor`` (any :class:`concurrent.futures.Executor`: a ``ProcessPoolExecutor``, or
+``dask.distributed.Client(...).get_executor()``) each task ships the point's plain problem spec
+(:meth:`StochasticLQ.to_spec`, a dict of lists) and gets plain coefficient arrays back; no CasADi
+object crosses a process boundary.  With ``store=DIR`` every finished point is written atomically
+(:mod:`stochtp.store`), so a killed sweep, restarted, recomputes nothing that finished.
+"""
 
 from __future__ import annotations
 
+import math
+import re
+import zlib
+from concurrent.futures import Executor, as_completed
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Iterable
+from pathlib import Path
+from typing import Any, Callable, Iterable, Mapping, Sequence
 
+import numpy as np
 import pandas as pd
+from tqdm.auto import tqdm
 
-from .errors import ProblemError
+from . import errors as _errors
+from .errors import ProblemError, SolveError
+from .lifting import lift
 from .problem import StochasticLQ
 from .solution import Solution
-from .solve import check_horizon, solve
+from .solve import METHODS, check_horizon, solve
+from .spec import grid_points, problem_from_dict, with_parameters
+from .store import ResultStore, StoreError
 
-__all__ = ["Sweep", "sweep"]
+__all__ = ["Sweep", "sweep", "load_sweep"]
+
+_ERRORS = ("raise", "record")
+_SUMMARY = ["N", "cost", "status", "iterations", "build_s", "solve_s"]
 
 
 @dataclass
 class Sweep:
-    """Solutions of one problem over several horizons.
+    """Solutions of one problem over several horizons (and grid points).
 
     Attributes
     ----------
-    problem : StochasticLQ
+    problem : StochasticLQ or None
+        The base problem (``None`` when the points came from a function ``make_problem``).
     solutions : dict
-        ``N -> Solution``, in increasing ``N``.
+        ``key -> Solution`` of the solved points; the key is ``N`` without a grid and the tuple
+        ``(N, *values)`` (values in the order of :attr:`grid`) with one.
+    grid : dict
+        ``name -> list of values`` of the parameter grid (empty without one).
+    failures : dict
+        ``key -> SolveError`` of the points that failed (``errors="record"``).
+    loaded : set
+        Keys of the points read from the store instead of being computed.
     """
 
-    problem: StochasticLQ
-    solutions: dict[int, Solution] = field(default_factory=dict)
+    problem: StochasticLQ | None
+    solutions: dict[Any, Solution] = field(default_factory=dict)
+    grid: dict[str, list] = field(default_factory=dict)
+    failures: dict[Any, SolveError] = field(default_factory=dict)
+    loaded: set = field(default_factory=set)
+    order: list = field(default_factory=list)
 
     @property
     def horizons(self) -> list[int]:
-        return sorted(self.solutions)
+        return sorted({self._N(key) for key in self.solutions})
+
+    @property
+    def parameters(self) -> list[str]:
+        return list(self.grid)
+
+    def _N(self, key) -> int:
+        return key[0] if isinstance(key, tuple) else key
+
+    def params(self, key) -> dict[str, Any]:
+        """The grid parameters of a point key (``{}`` without a grid)."""
+        return dict(zip(self.grid, key[1:])) if isinstance(key, tuple) else {}
+
+    def _keys(self, which: Iterable) -> list:
+        rank = {k: i for i, k in enumerate(self.order)}
+        return sorted(which, key=lambda k: (rank.get(k, len(rank)), repr(k)))
 
     def _stack(self, attr: str) -> pd.DataFrame:
-        frames = [getattr(self.solutions[N], attr).assign(N=N) for N in self.horizons]
+        frames = [getattr(self.solutions[key], attr).assign(N=self._N(key), **self.params(key))
+                  for key in self._keys(self.solutions)]
         if not frames:
             return pd.DataFrame()
         out = pd.concat(frames, ignore_index=True)
-        return out[["N", *[c for c in out.columns if c != "N"]]]
+        lead = ["N", *self.grid]
+        return out[[*lead, *[c for c in out.columns if c not in lead]]]
 
     @cached_property
     def moments(self) -> pd.DataFrame:
-        """``N, k, variable, mean, variance``."""
+        """``N, <grid parameters>, k, variable, mean, variance``."""
         return self._stack("moments")
 
     @cached_property
     def coefficients(self) -> pd.DataFrame:
-        """``N, k, variable, basis, value`` (orthonormal)."""
+        """``N, <grid parameters>, k, variable, basis, value`` (orthonormal)."""
         return self._stack("coefficients")
 
     @cached_property
     def summary(self) -> pd.DataFrame:
-        """``N, cost, status, iterations, build_s, solve_s`` (one row per horizon)."""
-        rows = [{"N": N, "cost": s.cost, "status": s.status, "iterations": s.stats.get("iterations"),
-                 "build_s": s.stats.get("build_s"), "solve_s": s.stats.get("solve_s")}
-                for N, s in sorted(self.solutions.items())]
-        return pd.DataFrame(rows, columns=["N", "cost", "status", "iterations", "build_s", "solve_s"])
+        """``N, cost, status, iterations, build_s, solve_s, <grid parameters>``: one row per point.
 
-    def __getitem__(self, N: int) -> Solution:
-        return self.solutions[N]
+        A failed point (``errors="record"``) has its status, ``cost`` NaN and NaN timings.
+        """
+        rows = []
+        for key in self._keys([*self.solutions, *self.failures]):
+            if key in self.solutions:
+                s = self.solutions[key]
+                row = {"N": self._N(key), "cost": s.cost, "status": s.status,
+                       "iterations": s.stats.get("iterations"), "build_s": s.stats.get("build_s"),
+                       "solve_s": s.stats.get("solve_s")}
+            else:
+                e = self.failures[key]
+                row = {"N": self._N(key), "cost": math.nan, "status": e.status, "iterations": e.iterations,
+                       "build_s": math.nan, "solve_s": math.nan}
+            rows.append({**row, **self.params(key)})
+        return pd.DataFrame(rows, columns=[*_SUMMARY, *self.grid])
+
+    @property
+    def ok(self) -> bool:
+        """Whether every point was solved."""
+        return not self.failures
+
+    def sample(self, n: int, seed: int) -> pd.DataFrame:
+        """``n`` realisations of every solved point: ``N, <grid parameters>, sample, k, variable, value``.
+
+        Each point draws from its own stream ``SeedSequence(seed, spawn_key=(N, crc32(params)))``,
+        so the samples depend only on ``seed`` and the point, not on the order or place of solving.
+        """
+        if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise ProblemError(f"seed: expected a non-negative integer, got {seed!r}")
+        frames = []
+        for key in self._keys(self.solutions):
+            params = self.params(key)
+            stream = np.random.SeedSequence(int(seed), spawn_key=(self._N(key), _crc(params)))
+            frames.append(self.solutions[key].sample(n, np.random.default_rng(stream))
+                          .assign(N=self._N(key), **params))
+        out = pd.concat(frames, ignore_index=True)
+        lead = ["N", *self.grid]
+        return out[[*lead, *[c for c in out.columns if c not in lead]]]
+
+    def __getitem__(self, key) -> Solution:
+        if key in self.failures:
+            raise self.failures[key]
+        return self.solutions[key]
 
 
-def sweep(problem: StochasticLQ, horizons: Iterable[int], *, method: str = "auto",
-          solver_options: dict | None = None, casadi_options: dict | None = None) -> Sweep:
-    """Solve ``problem`` for every horizon in ``horizons``.
+def _crc(params: Mapping[str, Any]) -> int:
+    return zlib.crc32(repr(sorted(params.items())).encode())
+
+
+# --- points -----------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class _Point:
+    N: int
+    params: tuple[tuple[str, Any], ...]
+
+    @property
+    def key(self):
+        return (self.N, *[v for _, v in self.params]) if self.params else self.N
+
+    @property
+    def name(self) -> str:
+        """The point's file name in a store, e.g. ``N=40_gamma=10000.0``."""
+        text = "_".join([f"N={self.N}", *[f"{k}={v!r}" for k, v in self.params]])
+        safe = re.sub(r"[^A-Za-z0-9.+\-=_]", "_", text)
+        return safe if safe == text else f"{safe}_{zlib.crc32(text.encode()):08x}"
+
+
+def _plain_stats(stats: dict) -> dict:
+    return {k: v for k, v in stats.items() if k != "warm"}
+
+
+def _failure(exc: SolveError) -> dict:
+    return {"ok": False, "error": type(exc).__name__, "message": str(exc), "status": exc.status,
+            "iterations": exc.iterations, "horizon": exc.horizon}
+
+
+def _error_from(record: Mapping[str, Any]) -> SolveError:
+    cls = getattr(_errors, str(record.get("error")), SolveError)
+    if not (isinstance(cls, type) and issubclass(cls, SolveError)):
+        cls = SolveError
+    return cls(record.get("message", ""), status=record.get("status", "unknown"),
+               iterations=record.get("iterations"), horizon=record.get("horizon"))
+
+
+def solve_point(spec: dict, N: int, method: str = "auto", solver_options: dict | None = None,
+                casadi_options: dict | None = None) -> dict:
+    """Solve one point from its plain spec and return plain data (the task an executor runs).
+
+    Returns ``{"ok": True, "X", "U", "status", "cost", "stats"}`` or, for a failed solve,
+    ``{"ok": False, "error", "message", "status", "iterations", "horizon"}``.
 
     Examples
     --------
     >>> import stochtp as st
-    >>> sw = st.sweep(st.examples.scalar_noise(), [3, 6])
+    >>> from stochtp.sweep import solve_point
+    >>> out = solve_point(st.examples.scalar_noise().to_spec(), 6)
+    >>> out["ok"], out["X"].shape
+    (True, (7, 1, 8))
+    """
+    problem = problem_from_dict(spec)
+    try:
+        sol = solve(problem, N, method=method, solver_options=solver_options, casadi_options=casadi_options)
+    except SolveError as exc:
+        return _failure(exc)
+    return {"ok": True, "X": sol.X, "U": sol.U, "status": sol.status, "cost": sol.cost,
+            "stats": _plain_stats(sol.stats)}
+
+
+# --- the sweep --------------------------------------------------------------------------------
+
+def sweep(problem: StochasticLQ | Callable[..., StochasticLQ], horizons: Iterable[int], *,
+          method: str = "auto", solver_options: dict | None = None, casadi_options: dict | None = None,
+          executor: Executor | None = None, store: str | Path | None = None, progress: bool = True,
+          errors: str = "raise", grid: Mapping[str, Sequence[Any]] | None = None) -> Sweep:
+    """Solve ``problem`` for every horizon in ``horizons`` (and every point of ``grid``).
+
+    Parameters
+    ----------
+    problem : StochasticLQ, or a function ``make_problem(**params) -> StochasticLQ``
+        With a :class:`StochasticLQ`, ``grid`` may hold ``gamma`` (weight of every variance
+        penalty) and ``prob`` (probability of every chance constraint); with a function, any
+        keyword parameters it accepts.
+    horizons : iterable of int
+    method, solver_options, casadi_options
+        As in :func:`stochtp.solve`.
+    executor : concurrent.futures.Executor, optional
+        Where to solve the points (``ProcessPoolExecutor(k)``, or a dask ``Client.get_executor()``);
+        in this process, one point after the other, by default.
+    store : path, optional
+        A results directory: each finished point is written atomically and points already there
+        are loaded instead of solved.  A store of another problem, method or stochtp version is
+        refused (:class:`~stochtp.store.StoreError`).
+    progress : bool
+        Show a tqdm progress bar.
+    errors : {"raise", "record"}
+        ``"raise"`` stops at the first failed point with its typed error; ``"record"`` records it
+        (status in :attr:`Sweep.summary`, cost NaN, the error in :attr:`Sweep.failures`) and goes on.
+    grid : dict, optional
+        ``name -> list of values``; the sweep runs over horizons × the Cartesian product.
+
+    Returns
+    -------
+    Sweep
+
+    Examples
+    --------
+    >>> import stochtp as st
+    >>> sw = st.sweep(st.examples.scalar_noise(), [3, 6], progress=False)
     >>> list(sw.summary["N"])
     [3, 6]
+    >>> sw = st.sweep(st.examples.cstr_variance(), [10], grid={"gamma": [0.0, 1e4]}, progress=False)
+    >>> list(sw.summary.columns)
+    ['N', 'cost', 'status', 'iterations', 'build_s', 'solve_s', 'gamma']
     """
-    if not isinstance(problem, StochasticLQ):
-        raise ProblemError(f"problem: expected a st.StochasticLQ, got {type(problem).__name__}")
+    base = problem if isinstance(problem, StochasticLQ) else None
+    if base is None and not callable(problem):
+        raise ProblemError(f"problem: expected a st.StochasticLQ or a function make_problem(**params), "
+                           f"got {type(problem).__name__}")
+    if base is None and not grid:
+        raise ProblemError("grid: a function make_problem(**params) needs a grid of parameters")
     try:
         hs = sorted({check_horizon(N, "horizons") for N in horizons})
     except TypeError:
         raise ProblemError(f"horizons: expected an iterable of positive integers, got {horizons!r}") from None
     if not hs:
         raise ProblemError("horizons: expected at least one horizon")
-    out = Sweep(problem)
-    for N in hs:
-        out.solutions[N] = solve(problem, N, method=method, solver_options=solver_options,
-                                 casadi_options=casadi_options)
+    if not isinstance(method, str) or (method != "auto" and method not in METHODS):
+        raise ProblemError(f"method: expected 'auto' or one of {sorted(METHODS)}, got {method!r}")
+    if errors not in _ERRORS:
+        raise ProblemError(f"errors: expected one of {list(_ERRORS)}, got {errors!r}")
+    if executor is not None and not isinstance(executor, Executor):
+        raise ProblemError(f"executor: expected a concurrent.futures.Executor, got {type(executor).__name__}")
+    for name, opts in (("solver_options", solver_options), ("casadi_options", casadi_options)):
+        if opts is not None and not isinstance(opts, Mapping):
+            raise ProblemError(f"{name}: expected a dict, got {type(opts).__name__}")
+
+    # every point's problem is built (and validated) here, before any solve
+    combos = grid_points(grid)
+    problems: list[StochasticLQ] = []
+    for params in combos:
+        if base is not None:
+            p = with_parameters(base, params) if params else base
+        else:
+            try:
+                p = problem(**params)
+            except ProblemError:
+                raise
+            except TypeError as exc:
+                raise ProblemError(f"grid: make_problem(**{params}) failed: {exc}") from None
+            if not isinstance(p, StochasticLQ):
+                raise ProblemError(f"problem: make_problem(**{params}) returned {type(p).__name__}, "
+                                   "expected a st.StochasticLQ")
+        problems.append(p)
+    points = [(_Point(N, tuple(params.items())), p) for params, p in zip(combos, problems) for N in hs]
+    if executor is not None and not all(p.iid for _, p in points):
+        raise ProblemError("executor: a problem with callable (non-i.i.d.) noise has no plain spec to ship; "
+                           "run it without an executor")
+
+    out = Sweep(base, grid={k: list(v) for k, v in (grid or {}).items()}, order=[pt.key for pt, _ in points])
+    db = None
+    if store is not None:
+        if not all(p.iid for _, p in points):
+            raise ProblemError("store: a problem with callable (non-i.i.d.) noise has no plain spec to store")
+        identity = {"spec_hash": base.spec_hash() if base is not None else None,
+                    "make_problem": None if base is not None else getattr(problem, "__qualname__", repr(problem)),
+                    "method": method, "grid": list(out.grid),
+                    "solver_options": _freeze(solver_options), "casadi_options": _freeze(casadi_options)}
+        db = ResultStore(store, identity)
+
+    pending = []
+    for pt, p in points:
+        if db is not None and pt.name in db.finished:
+            _load_point(db, pt, p, out, errors)
+        else:
+            pending.append((pt, p))
+
+    bar = tqdm(total=len(points), initial=len(points) - len(pending), desc="sweep", unit="point",
+               disable=not progress, leave=False)
+    try:
+        if executor is None:
+            for pt, p in pending:
+                try:
+                    sol = solve(p, pt.N, method=method, solver_options=solver_options,
+                                casadi_options=casadi_options)
+                except SolveError as exc:
+                    _record_failure(db, pt, p, exc, out, errors)
+                else:
+                    _record_solution(db, pt, sol, out)
+                bar.update()
+        else:
+            futures = {executor.submit(solve_point, p.to_spec(), pt.N, method, solver_options, casadi_options):
+                       (pt, p) for pt, p in pending}
+            try:
+                for fut in as_completed(futures):
+                    pt, p = futures[fut]
+                    res = fut.result()
+                    if res["ok"]:
+                        sol = Solution(p, pt.N, lift(p, pt.N), res["X"], res["U"], status=res["status"],
+                                       stats=res["stats"], cost=res["cost"])
+                        _record_solution(db, pt, sol, out)
+                    else:
+                        _record_failure(db, pt, p, _error_from(res), out, errors)
+                    bar.update()
+            except BaseException:
+                for fut in futures:
+                    fut.cancel()
+                raise
+    finally:
+        bar.close()
+    return out
+
+
+def _freeze(opts: Mapping | None) -> dict:
+    return {str(k): repr(v) for k, v in sorted((opts or {}).items())}
+
+
+def _entry(pt: _Point, p: StochasticLQ) -> dict:
+    return {"N": pt.N, "params": dict(pt.params), "spec_hash": p.spec_hash()}
+
+
+def _record_solution(db: ResultStore | None, pt: _Point, sol: Solution, out: Sweep) -> None:
+    if db is not None:
+        stats = _plain_stats(sol.stats)
+        entry = {**_entry(pt, sol.problem), "status": sol.status, "cost": sol.cost,
+                 "iterations": stats.get("iterations"), "build_s": stats.get("build_s"),
+                 "solve_s": stats.get("solve_s")}
+        meta = {"N": pt.N, "params": dict(pt.params), "status": sol.status, "cost": sol.cost, "stats": stats,
+                "spec": sol.problem.to_spec(), "spec_hash": sol.problem.spec_hash()}
+        db.write(pt.name, entry, sol.X, sol.U, meta)
+    out.solutions[pt.key] = sol
+
+
+def _record_failure(db: ResultStore | None, pt: _Point, p: StochasticLQ, exc: SolveError, out: Sweep,
+                    errors: str) -> None:
+    if errors == "raise":
+        raise exc
+    if db is not None:
+        db.write(pt.name, {**_entry(pt, p), **_failure(exc)})
+    out.failures[pt.key] = exc
+
+
+def _load_point(db: ResultStore, pt: _Point, p: StochasticLQ, out: Sweep, errors: str) -> None:
+    entry, X, U, meta = db.read(pt.name)
+    if entry.get("spec_hash") != p.spec_hash():
+        raise StoreError(f"store {db.path}: point {pt.name} was solved for another problem spec "
+                         f"({entry.get('spec_hash')} there, {p.spec_hash()} here); refusing to mix results")
+    out.loaded.add(pt.key)
+    if X is None:
+        exc = _error_from(entry)
+        if errors == "raise":
+            raise exc
+        out.failures[pt.key] = exc
+        return
+    out.solutions[pt.key] = Solution(p, pt.N, lift(p, pt.N), X, U, status=meta["status"], stats=meta["stats"],
+                                     cost=meta["cost"])
+
+
+def load_sweep(store: str | Path) -> Sweep:
+    """Read every finished point of a results directory into a :class:`Sweep` (nothing is solved).
+
+    Each point's problem is rebuilt from the spec stored with it.  A store written by another
+    stochtp version is refused with a :class:`~stochtp.store.StoreError`.
+
+    Examples
+    --------
+    >>> import tempfile, stochtp as st
+    >>> d = tempfile.mkdtemp()
+    >>> _ = st.sweep(st.examples.scalar_noise(), [3, 6], store=d, progress=False)
+    >>> sorted(st.load_sweep(d).solutions)
+    [3, 6]
+    """
+    path = Path(store)
+    if not (path / "manifest.json").is_file():
+        raise StoreError(f"store: {path} has no manifest.json (not a stochtp results directory)")
+    db = ResultStore.__new__(ResultStore)
+    db.path, db.manifest_path = path, path / "manifest.json"
+    db.manifest = db._read_manifest()
+    db.identity = db.manifest.get("identity", {})
+    db._check_identity()
+    names = db.identity.get("grid") or []
+    out = Sweep(None, grid={n: [] for n in names})
+    for name, entry in db.finished.items():
+        params = tuple((n, entry["params"][n]) for n in names)
+        pt = _Point(int(entry["N"]), params)
+        for n, v in params:
+            if v not in out.grid[n]:
+                out.grid[n].append(v)
+        out.order.append(pt.key)
+        _, X, U, meta = db.read(name)
+        out.loaded.add(pt.key)
+        if X is None:
+            out.failures[pt.key] = _error_from(entry)
+            continue
+        p = problem_from_dict(meta["spec"])
+        if p.spec_hash() != meta["spec_hash"]:
+            raise StoreError(f"store {path}: point {name} does not rebuild its stored problem spec")
+        out.solutions[pt.key] = Solution(p, pt.N, lift(p, pt.N), X, U, status=meta["status"],
+                                         stats=meta["stats"], cost=meta["cost"])
+    if db.identity.get("spec_hash") and out.solutions and not names:
+        out.problem = next(iter(out.solutions.values())).problem
+    out.order.sort(key=lambda k: (k[1:], k[0]) if isinstance(k, tuple) else k)
     return out

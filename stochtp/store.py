@@ -1,0 +1,231 @@
+"""A directory of sweep results that survives a kill at any moment.
+
+Layout of a store ``DIR``:
+
+* ``DIR/<point>.parquet``: one file per finished horizon/parameter point, the dense coefficient
+  arrays ``X``, ``U`` as a long table ``array, k, index, basis, value`` plus, in the Parquet
+  key-value metadata, the point's problem spec, status, cost and solver statistics;
+* ``DIR/manifest.json``: the finished points (file, status, time finished), the problem's
+  ``spec_hash``, the method and the stochtp version.
+
+Every file is written to a temporary file in ``DIR``, flushed and ``fsync``-ed, then moved into
+place with :func:`os.replace` (atomic on POSIX), and the manifest is rewritten the same way only
+after the point's file is in place.  A point counts as finished only when the manifest lists it, so
+a half-written file (a ``.tmp-*`` left by a kill, or a file the manifest does not list) is never
+read as a result.  Results are Parquet and JSON only, never pickle.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from .errors import ProblemError
+
+__all__ = ["ResultStore", "StoreError", "atomic_write_bytes", "STORE_FORMAT"]
+
+#: Name and version of the layout written here.
+STORE_FORMAT = {"name": "stochtp-sweep-store", "version": 1}
+MANIFEST = "manifest.json"
+_META_KEY = b"stochtp"
+
+
+class StoreError(ProblemError):
+    """A store that cannot be used for this sweep: other problem, other version, damaged files."""
+
+
+def _version() -> str:
+    from . import __version__  # noqa: PLC0415  (the package is fully imported by the time a store opens)
+
+    return __version__
+
+
+def _fsync_dir(path: Path) -> None:
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def atomic_write_bytes(path: str | Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically: temp file in the same directory, fsync, ``os.replace``."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=path.suffix)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    _fsync_dir(path.parent)
+
+
+def _table(X: np.ndarray, U: np.ndarray, meta: dict) -> pa.Table:
+    parts = []
+    for name, C in (("X", X), ("U", U)):
+        k, i, b = np.indices(C.shape).reshape(3, -1)
+        parts.append(pd.DataFrame({"array": name, "k": k.astype(np.int32), "index": i.astype(np.int32),
+                                   "basis": b.astype(np.int32), "value": C.ravel()}))
+    frame = pd.concat(parts, ignore_index=True)
+    table = pa.Table.from_pandas(frame, preserve_index=False)
+    return table.replace_schema_metadata({_META_KEY: json.dumps(meta, sort_keys=True).encode()})
+
+
+def _arrays(table: pa.Table, shapes: dict) -> tuple[np.ndarray, np.ndarray]:
+    frame = table.to_pandas()
+    out = []
+    for name in ("X", "U"):
+        shape = tuple(shapes[name])
+        part = frame[frame["array"] == name]
+        C = np.zeros(shape)
+        if len(part) != int(np.prod(shape)):
+            raise StoreError(f"array {name}: expected {int(np.prod(shape))} entries, found {len(part)}")
+        C[part["k"].to_numpy(), part["index"].to_numpy(), part["basis"].to_numpy()] = part["value"].to_numpy()
+        out.append(C)
+    return out[0], out[1]
+
+
+def _json_default(value):
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+class ResultStore:
+    """The results directory of one sweep (see the module docstring for the layout).
+
+    Parameters
+    ----------
+    path : str or Path
+        The directory (created if missing).
+    identity : dict
+        What a result depends on besides its point: ``spec_hash`` of the problem (the base problem
+        of a grid), the ``method`` and the solver options.  A store written with another identity,
+        or by another stochtp version, is refused with a :class:`StoreError`.
+
+    Examples
+    --------
+    >>> import tempfile, stochtp as st
+    >>> from stochtp.store import ResultStore
+    >>> store = ResultStore(tempfile.mkdtemp(), {"spec_hash": "0123456789abcdef", "method": "auto"})
+    >>> store.finished
+    {}
+    """
+
+    def __init__(self, path: str | Path, identity: dict[str, Any]):
+        if not isinstance(identity, dict):
+            raise ProblemError(f"identity: expected a dict, got {type(identity).__name__}")
+        self.path = Path(path)
+        if self.path.exists() and not self.path.is_dir():
+            raise StoreError(f"store: {self.path} exists and is not a directory")
+        self.path.mkdir(parents=True, exist_ok=True)
+        self.identity = json.loads(json.dumps(identity, sort_keys=True, default=_json_default))
+        self.manifest_path = self.path / MANIFEST
+        if self.manifest_path.exists():
+            self.manifest = self._read_manifest()
+            self._check_identity()
+        else:
+            self.manifest = {"format": STORE_FORMAT, "stochtp_version": _version(), "identity": self.identity,
+                             "created": _now(), "points": {}}
+            self._write_manifest()
+        for tmp in self.path.glob(".tmp-*"):  # left by a kill mid-write: never a result
+            tmp.unlink(missing_ok=True)
+
+    # -- manifest ----------------------------------------------------------------------------
+    def _read_manifest(self) -> dict:
+        try:
+            manifest = json.loads(self.manifest_path.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError) as exc:
+            raise StoreError(f"store {self.path}: cannot read {MANIFEST} ({exc})") from None
+        if not isinstance(manifest, dict) or manifest.get("format", {}).get("name") != STORE_FORMAT["name"]:
+            raise StoreError(f"store {self.path}: {MANIFEST} is not a stochtp sweep store manifest")
+        if manifest["format"].get("version") != STORE_FORMAT["version"]:
+            raise StoreError(f"store {self.path}: layout version {manifest['format'].get('version')} "
+                             f"is not supported (expected {STORE_FORMAT['version']})")
+        return manifest
+
+    def _check_identity(self) -> None:
+        m = self.manifest
+        if m.get("stochtp_version") != _version():
+            raise StoreError(f"store {self.path} was written by stochtp {m.get('stochtp_version')}, this is "
+                             f"{_version()}: refusing to mix results (use a new directory)")
+        theirs = m.get("identity", {})
+        for key in sorted(set(theirs) | set(self.identity)):
+            if theirs.get(key) != self.identity.get(key):
+                what = "problem spec (spec_hash)" if key == "spec_hash" else key
+                raise StoreError(f"store {self.path} holds results of another {what}: {theirs.get(key)!r} "
+                                 f"there, {self.identity.get(key)!r} here; refusing to mix results "
+                                 "(use a new directory)")
+
+    def _write_manifest(self) -> None:
+        data = json.dumps(self.manifest, indent=1, sort_keys=True, default=_json_default).encode()
+        atomic_write_bytes(self.manifest_path, data)
+
+    @property
+    def finished(self) -> dict[str, dict]:
+        """``point name -> manifest entry`` of every finished point (failures included)."""
+        return dict(self.manifest["points"])
+
+    # -- points ------------------------------------------------------------------------------
+    def write(self, name: str, entry: dict, X: np.ndarray | None = None, U: np.ndarray | None = None,
+              meta: dict | None = None) -> None:
+        """Record a finished point: its Parquet file first (when ``X``, ``U`` are given), then the
+        manifest entry.  ``entry`` holds the plain fields of the point (``N``, params, status, ...)."""
+        entry = dict(entry, finished=_now())
+        if X is not None:
+            meta = dict(meta or {}, shapes={"X": list(X.shape), "U": list(U.shape)},
+                        stochtp_version=_version())
+            sink = pa.BufferOutputStream()
+            pq.write_table(_table(X, U, json.loads(json.dumps(meta, default=_json_default))), sink)
+            file = f"{name}.parquet"
+            atomic_write_bytes(self.path / file, sink.getvalue().to_pybytes())
+            entry["file"] = file
+        self.manifest["points"][name] = entry
+        self._write_manifest()
+
+    def read(self, name: str) -> tuple[dict, np.ndarray | None, np.ndarray | None, dict]:
+        """``(entry, X, U, meta)`` of a finished point (``X, U = None`` for a failed one)."""
+        if name not in self.manifest["points"]:
+            raise StoreError(f"store {self.path}: point {name!r} is not finished")
+        entry = self.manifest["points"][name]
+        if "file" not in entry:
+            return entry, None, None, {}
+        file = self.path / entry["file"]
+        try:
+            table = pq.read_table(file)
+        except (OSError, pa.ArrowException) as exc:
+            raise StoreError(f"store {self.path}: the result file {entry['file']} of a finished point cannot "
+                             f"be read ({exc}); delete the point's entry or use a new directory") from None
+        raw = (table.schema.metadata or {}).get(_META_KEY)
+        if raw is None:
+            raise StoreError(f"store {self.path}: {entry['file']} has no stochtp metadata")
+        meta = json.loads(raw)
+        if meta.get("stochtp_version") != _version():
+            raise StoreError(f"store {self.path}: {entry['file']} was written by stochtp "
+                             f"{meta.get('stochtp_version')}, this is {_version()}")
+        X, U = _arrays(table, meta["shapes"])
+        return entry, X, U, meta
+
+
+def _now() -> str:
+    return datetime.now(timezone.utc).isoformat(timespec="microseconds")
