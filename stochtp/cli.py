@@ -39,12 +39,70 @@ def _paper(args) -> int:
     return 0
 
 
+def _add_sweep_parser(sub) -> None:
+    s = sub.add_parser("sweep", help="solve a spec file's problem over its horizons and parameter grid",
+                       description="Solve the problem of SPEC.toml over the horizons and grid of its [sweep] "
+                                   "table. Each finished point is written atomically to DIR as Parquet; a "
+                                   "rerun into the same DIR recomputes nothing that finished. DIR/summary.csv "
+                                   "holds N, cost, status, iterations, build_s, solve_s and one column per grid "
+                                   "parameter. Exit status: 0 all points solved, 1 some points failed, 2 bad "
+                                   "spec or arguments.")
+    s.add_argument("spec", metavar="SPEC.toml", help="the problem and sweep description (TOML)")
+    s.add_argument("--out", required=True, metavar="DIR", help="results directory (created if missing)")
+    s.add_argument("--workers", type=int, default=1, metavar="K",
+                   help="worker processes (default 1: solve in this process)")
+    s.add_argument("--errors", choices=["record", "raise"], default="record",
+                   help="record a failed point and go on (default), or stop at the first one")
+    s.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _sweep_command(args) -> int:
+    from concurrent.futures import ProcessPoolExecutor  # noqa: PLC0415
+
+    from .spec import load_spec  # noqa: PLC0415
+    from .store import atomic_write_bytes  # noqa: PLC0415
+
+    if args.workers < 1:
+        print(f"stochtp sweep: error: --workers: expected a positive integer, got {args.workers}", file=sys.stderr)
+        return 2
+    try:
+        spec = load_spec(args.spec)
+        executor = ProcessPoolExecutor(args.workers) if args.workers > 1 else None
+        try:
+            sw = sweep(spec.problem, spec.horizons, method=spec.method, grid=spec.grid or None, store=args.out,
+                       executor=executor, progress=not args.no_progress, errors=args.errors)
+        finally:
+            if executor is not None:
+                executor.shutdown(cancel_futures=True)
+    except ProblemError as exc:
+        print(f"stochtp sweep: error: {exc}", file=sys.stderr)
+        return 2
+    except SolveError as exc:
+        print(f"stochtp sweep: a point failed ({type(exc).__name__}, status {exc.status!r}): {exc}",
+              file=sys.stderr)
+        return 1
+    from pathlib import Path  # noqa: PLC0415
+
+    out = Path(args.out)
+    atomic_write_bytes(out / "summary.csv", sw.summary.to_csv(index=False).encode())
+    solved = len(sw.solutions)
+    print(f"stochtp sweep: {solved} of {solved + len(sw.failures)} points solved "
+          f"({len(sw.loaded)} read from {out}); summary in {out / 'summary.csv'}")
+    for key, exc in sw.failures.items():
+        print(f"  failed: N = {sw._N(key)} {sw.params(key) or ''} {type(exc).__name__} ({exc.status}): {exc}",
+              file=sys.stderr)
+    return 1 if sw.failures else 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="stochtp", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("paper", help="rerun the paper's study")
     p.add_argument("--fast", action="store_true", help="a smaller version (every other horizon)")
+    _add_sweep_parser(sub)
     args = parser.parse_args(argv)
+    if args.command == "sweep":
+        return _sweep_command(args)
     try:
         return _paper(args)
     except (ProblemError, SolveError) as exc:

@@ -465,5 +465,5 @@ def _message_tail(message: str, key: str | None = None) -> str:
     if not sep:
         return message
     if key is not None and head.strip() != key and head.strip().startswith(key):
-        return f"{head.strip()[len(key):].lstrip('.')}: {tail.strip()}"
+        return f"{head.strip()}: {tail.strip()}"
     return tail.strip()

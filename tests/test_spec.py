@@ -1,0 +1,174 @@
+"""Spec files: the issue's format, the paper's examples, and bad specs that name key and line."""
+
+from pathlib import Path
+
+import pytest
+
+import stochtp as st
+from stochtp.spec import SpecError, grid_points, parse_spec, with_parameters
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# The format of the issue, verbatim (comments included).
+ISSUE_SPEC = """\
+[system]
+A = [[0.76, 0.0], [0.12, 0.88]]
+B = [[0.005], [-0.005]]
+E = [[1.0, 0.0], [0.0, 1.0]]     # optional, identity by default
+states = ["xA", "xB"]
+inputs = ["u"]
+x0 = [{dist = "normal", mean = 0.5, std = 0.05}, {dist = "normal", mean = 0.8, std = 0.08}]
+w  = [{dist = "uniform", low = -0.1, high = 0.1}, {dist = "uniform", low = -0.1, high = 0.1}]
+[cost]                            # keys as in st.StochasticLQ: Q R S q r Qf qf
+R = [[0.1]]
+q = [1.0, 24.0]
+r = [-0.5]
+[[variance]]
+state = "xA"
+weight = 1e4
+[[chance]]                        # state or input by name; lower/upper optional; rule optional
+state = "xB"
+upper = 0.5
+prob = 0.9
+[sweep]
+horizons = [10, 20, 40, 80]
+"""
+
+
+def test_issue_format_builds_the_described_problem():
+    spec = parse_spec(ISSUE_SPEC)
+    # the same problem written directly in Python
+    expected = st.examples.cstr_variance(1e4).replace(chance=[st.Chance(state="xB", upper=0.5, prob=0.9)])
+    assert spec.problem.spec_hash() == expected.spec_hash()
+    assert spec.horizons == [10, 20, 40, 80]
+    assert spec.grid == {} and spec.points() == [{}]
+    row = spec.problem.chance_rows[0]
+    assert row.upper == 0.5 and row.lower is None
+    assert row.tightening == pytest.approx((0.9 / 0.1) ** 0.5)  # one-sided Cantelli
+
+
+@pytest.mark.parametrize("file, example", [("cstr.toml", st.examples.cstr_variance),
+                                           ("scalar_chance.toml", st.examples.scalar_noise)])
+def test_shipped_spec_files_are_the_papers_examples(file, example):
+    spec = st.load_spec(ROOT / "examples" / file)
+    assert spec.problem.spec_hash() == example().spec_hash()
+    for params in spec.points():
+        assert with_parameters(spec.problem, params).spec_hash() != spec.problem.spec_hash() or params in (
+            {"gamma": 1e4}, {"prob": 0.8})
+
+
+def test_cstr_spec_grid_gamma_zero_is_example_2():
+    spec = st.load_spec(ROOT / "examples" / "cstr.toml")
+    assert spec.grid == {"gamma": [0.0, 100.0, 10000.0]}
+    p0 = with_parameters(spec.problem, {"gamma": 0.0})
+    # a zero variance weight changes nothing in the fluctuation weights of Example 2
+    for a, b in zip(p0.fluctuation_weights, st.examples.cstr().fluctuation_weights):
+        assert (a == b).all()
+
+
+def _line_of(text: str, marker: str = "#<-") -> int:
+    return next(i for i, line in enumerate(text.splitlines(), start=1) if marker in line)
+
+
+def _edit(old: str, new: str) -> str:
+    assert old in ISSUE_SPEC
+    return ISSUE_SPEC.replace(old, new, 1)
+
+
+BAD = {
+    "unknown key in [system]": (_edit('inputs = ["u"]', 'inputs = ["u"]\nC = [[1.0]]  #<-'), "system.C", "unknown key"),
+    "unknown key in [[chance]]": (_edit("prob = 0.9", "prob = 0.9\nprobability = 0.9  #<-"),
+                                  "chance[0].probability", "unknown key"),
+    "unknown section": (ISSUE_SPEC + "[solver]  #<-\ntol = 1e-8\n", "solver", "unknown section"),
+    "A of the wrong shape": (_edit("A = [[0.76, 0.0], [0.12, 0.88]]", "A = [[0.76, 0.0, 1.0], [0.12, 0.88, 0.0]]  #<-"),
+                             "system.A", "square"),
+    "B of the wrong shape": (_edit("B = [[0.005], [-0.005]]", "B = [[0.005, 0.0, 1.0]]  #<-"), "system.B", "shape"),
+    "q of the wrong length": (_edit("q = [1.0, 24.0]", "q = [1.0, 24.0, 3.0]  #<-"), "cost.q", "shape (2,)"),
+    "x0 with one distribution too few": (
+        _edit('x0 = [{dist = "normal", mean = 0.5, std = 0.05}, {dist = "normal", mean = 0.8, std = 0.08}]',
+              'x0 = [{dist = "normal", mean = 0.5, std = 0.05}]  #<-'), "system.x0", "2 distributions"),
+    "a string for a matrix entry": (_edit("R = [[0.1]]", 'R = [["0.1"]]  #<-'), "cost.R", "'0.1'"),
+    "a string for a weight": (_edit("weight = 1e4", 'weight = "big"  #<-'), "variance[0].weight", "'big'"),
+    "a string inside a distribution": (
+        _edit('std = 0.08}]', 'std = "0.08"}]  #<-'), "system.x0", "std"),
+    "a string for a horizon": (_edit("horizons = [10, 20, 40, 80]", 'horizons = [10, "20"]  #<-'),
+                               "sweep.horizons", "positive integers"),
+    "a horizon of zero": (_edit("horizons = [10, 20, 40, 80]", "horizons = [0, 10]  #<-"), "sweep.horizons",
+                          "positive integers"),
+    "prob out of (0, 1)": (_edit("prob = 0.9", "prob = 1.5  #<-"), "chance[0].prob", "(0, 1)"),
+    "an unknown state name": (_edit('state = "xB"', 'state = "xC"  #<-'), "chance[0].state", "'xC'"),
+    "an unknown distribution": (_edit('{dist = "uniform", low = -0.1, high = 0.1}]',
+                                      '{dist = "cauchy", low = -0.1, high = 0.1}]  #<-'), "system.w", "cauchy"),
+    "a negative-definite R": (_edit("R = [[0.1]]", "R = [[-0.1]]  #<-"), "cost.R", "positive definite"),
+    "a grid gamma of the wrong type": (_edit("horizons = [10, 20, 40, 80]", 'horizons = [10]\ngamma = ["a"]  #<-'),
+                                       "sweep.gamma", "'a'"),
+    "a grid prob out of range": (_edit("horizons = [10, 20, 40, 80]", "horizons = [10]\nprob = [0.5, 1.0]  #<-"),
+                                 "sweep.prob", "(0, 1)"),
+    "not TOML": (_edit("r = [-0.5]", "r = = [-0.5]  #<-"), "", "not valid TOML"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD))
+def test_bad_spec_names_key_and_line(case):
+    text, key, words = BAD[case]
+    with pytest.raises(SpecError) as info:
+        parse_spec(text, "bad.toml")
+    err = info.value
+    assert isinstance(err, st.ProblemError) and isinstance(err, ValueError)
+    assert err.line == _line_of(text), str(err)
+    assert str(err).startswith(f"bad.toml:{err.line}: ")
+    assert err.key == key, str(err)
+    assert words in str(err)
+
+
+@pytest.mark.parametrize("section", ["system", "cost", "sweep"])
+def test_missing_section_is_named(section):
+    lines, out, skip = ISSUE_SPEC.splitlines(), [], False
+    for line in lines:
+        if line.startswith("["):
+            skip = line.split("]")[0].strip("[") == section
+        if not skip:
+            out.append(line)
+    with pytest.raises(SpecError, match=rf"missing section \[{section}\]"):
+        parse_spec("\n".join(out))
+
+
+def test_missing_required_key_is_named():
+    text = _edit('w  = [{dist = "uniform", low = -0.1, high = 0.1}, {dist = "uniform", low = -0.1, high = 0.1}]', "")
+    with pytest.raises(SpecError, match=r"system\.w: missing") as info:
+        parse_spec(text)
+    assert info.value.line == 1  # the [system] header
+
+
+def test_gamma_grid_needs_a_variance_penalty():
+    text = ISSUE_SPEC.replace("[[variance]]\nstate = \"xA\"\nweight = 1e4\n", "") + "gamma = [1.0]  #<-\n"
+    with pytest.raises(SpecError, match="no variance penalty") as info:
+        parse_spec(text)
+    assert info.value.line == _line_of(text) and info.value.key == "sweep.gamma"
+
+
+def test_load_spec_missing_file(tmp_path):
+    with pytest.raises(SpecError, match="no such file"):
+        st.load_spec(tmp_path / "nope.toml")
+
+
+def test_spec_is_never_evaluated(tmp_path):
+    path = tmp_path / "evil.toml"
+    path.write_text(_edit("A = [[0.76, 0.0], [0.12, 0.88]]", 'A = "__import__(\'os\').getcwd()"  #<-'))
+    with pytest.raises(SpecError, match="system.A"):
+        st.load_spec(path)
+
+
+def test_grid_helpers_bad_input():
+    assert grid_points(None) == [{}]
+    assert grid_points({"gamma": [0, 1], "prob": [0.8, 0.9]})[1] == {"gamma": 0, "prob": 0.9}
+    with pytest.raises(st.ProblemError, match="grid\\['gamma'\\]"):
+        grid_points({"gamma": []})
+    with pytest.raises(st.ProblemError, match="distinct"):
+        grid_points({"gamma": [1, 1]})
+    with pytest.raises(st.ProblemError, match="horizon"):
+        grid_points({"N": [1]})
+    with pytest.raises(st.ProblemError, match="unknown parameter 'alpha'"):
+        with_parameters(st.examples.cstr(), {"alpha": 1.0})
+    with pytest.raises(st.ProblemError, match="no chance constraint"):
+        with_parameters(st.examples.cstr(), {"prob": 0.9})
