@@ -1,0 +1,221 @@
+"""The results store: atomic per-point Parquet files, a manifest, resume after a real kill."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow.parquet as pq
+import pytest
+
+import stochtp as st
+import stochtp.store as store_mod
+from stochtp.store import ResultStore, StoreError, atomic_write_bytes
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _manifest(d):
+    return json.loads((Path(d) / "manifest.json").read_text())
+
+
+def test_store_round_trip_is_exact(tmp_path):
+    sw = st.sweep(st.examples.cstr_variance(), [10, 20], grid={"gamma": [0.0, 1e4]}, store=tmp_path,
+                  progress=False)
+    back = st.load_sweep(tmp_path)
+    assert sorted(back.solutions) == sorted(sw.solutions) and back.loaded == set(sw.solutions)
+    for key, sol in sw.solutions.items():
+        np.testing.assert_array_equal(back[key].X, sol.X)
+        np.testing.assert_array_equal(back[key].U, sol.U)
+        assert back[key].cost == sol.cost and back[key].status == sol.status
+        assert back[key].problem.spec_hash() == sol.problem.spec_hash()
+    pd.testing.assert_frame_equal(back.moments, sw.moments)
+    pd.testing.assert_frame_equal(back.coefficients, sw.coefficients)
+    pd.testing.assert_frame_equal(back.summary, sw.summary)
+    # results are Parquet and JSON only, never pickle
+    files = [p for p in tmp_path.iterdir()]
+    assert {p.suffix for p in files} == {".parquet", ".json"}
+    for p in files:
+        assert not p.read_bytes().startswith(b"\x80")  # pickle's protocol marker
+    table = pq.read_table(next(tmp_path.glob("*.parquet")))
+    assert table.column_names == ["array", "k", "index", "basis", "value"]
+
+
+def test_restart_recomputes_nothing(tmp_path):
+    p = st.examples.scalar_noise()
+    first = st.sweep(p, [4, 8], store=tmp_path, progress=False)
+    stamps = {k: v["finished"] for k, v in _manifest(tmp_path)["points"].items()}
+    again = st.sweep(p, [4, 8, 12], store=tmp_path, progress=False)
+    assert again.loaded == {4, 8}
+    after = _manifest(tmp_path)["points"]
+    assert {k: after[k]["finished"] for k in stamps} == stamps
+    assert set(after) == {"N=4", "N=8", "N=12"}
+    np.testing.assert_array_equal(again[8].X, first[8].X)
+
+
+def test_failures_are_recorded_and_reloaded(tmp_path):
+    p = st.examples.scalar_noise()
+    sw = st.sweep(p, [4], grid={"prob": [0.8, 0.9]}, store=tmp_path, errors="record", progress=False)
+    entry = _manifest(tmp_path)["points"]["N=4_prob=0.9"]
+    assert entry["status"] == "infeasible_initial" and "file" not in entry
+    again = st.sweep(p, [4], grid={"prob": [0.8, 0.9]}, store=tmp_path, errors="record", progress=False)
+    assert again.loaded == {(4, 0.8), (4, 0.9)}
+    pd.testing.assert_frame_equal(again.summary, sw.summary)
+    assert isinstance(again.failures[4, 0.9], st.InfeasibleError)
+    with pytest.raises(st.InfeasibleError):
+        st.sweep(p, [4], grid={"prob": [0.8, 0.9]}, store=tmp_path, errors="record", progress=False)[4, 0.9]
+
+
+def test_half_written_files_are_never_read(tmp_path):
+    p = st.examples.scalar_noise()
+    ref = st.sweep(p, [4, 8], progress=False)
+    good = tmp_path / "ref"
+    st.sweep(p, [4, 8], store=good, progress=False)
+    # a store killed mid-write: a temp file, and a truncated point file the manifest never listed
+    d = tmp_path / "killed"
+    ResultStore(d, {"spec_hash": p.spec_hash(), "make_problem": None, "method": "auto", "grid": [],
+                    "solver_options": {}, "casadi_options": {}})
+    data = (good / "N=4.parquet").read_bytes()
+    (d / ".tmp-abc123.parquet").write_bytes(data[: len(data) // 2])
+    (d / "N=4.parquet").write_bytes(data[: len(data) // 3])
+    sw = st.sweep(p, [4, 8], store=d, progress=False)
+    assert sw.loaded == set()  # nothing was taken from the half-written files
+    assert not list(d.glob(".tmp-*"))
+    for N in (4, 8):
+        np.testing.assert_array_equal(sw[N].X, ref[N].X)
+    np.testing.assert_array_equal(st.load_sweep(d)[4].X, ref[4].X)
+
+
+def test_a_damaged_finished_file_is_refused(tmp_path):
+    st.sweep(st.examples.scalar_noise(), [4], store=tmp_path, progress=False)
+    (tmp_path / "N=4.parquet").write_bytes(b"PAR1 not really")
+    with pytest.raises(StoreError, match="N=4.parquet"):
+        st.sweep(st.examples.scalar_noise(), [4], store=tmp_path, progress=False)
+
+
+def test_atomic_write_survives_a_crash_before_the_rename(tmp_path, monkeypatch):
+    target = tmp_path / "manifest.json"
+    atomic_write_bytes(target, b'{"old": true}')
+
+    def crash(src, dst):
+        raise KeyboardInterrupt  # the process dies between the fsync and the rename
+
+    monkeypatch.setattr(store_mod.os, "replace", crash)
+    with pytest.raises(KeyboardInterrupt):
+        atomic_write_bytes(target, b'{"new": tru')
+    assert target.read_bytes() == b'{"old": true}'
+    assert [p.name for p in tmp_path.iterdir()] == ["manifest.json"]
+
+
+def test_other_problem_is_refused(tmp_path):
+    st.sweep(st.examples.scalar_noise(), [4], store=tmp_path, progress=False)
+    with pytest.raises(StoreError, match="spec_hash") as info:
+        st.sweep(st.examples.scalar_noise(upper=3.0), [4], store=tmp_path, progress=False)
+    assert isinstance(info.value, st.ProblemError) and "refusing to mix" in str(info.value)
+    with pytest.raises(StoreError, match="method"):
+        st.sweep(st.examples.scalar_noise(), [4], store=tmp_path, progress=False, method="pce")
+    with pytest.raises(StoreError, match="solver_options"):
+        st.sweep(st.examples.scalar_noise(), [4], store=tmp_path, progress=False, solver_options={"tol": 1e-10})
+
+
+def test_other_problem_from_the_same_function_is_refused(tmp_path):
+    def make(prob):
+        return st.examples.scalar_noise(prob=prob)
+
+    st.sweep(make, [4], grid={"prob": [0.8]}, store=tmp_path, progress=False)
+
+    def make(prob):  # noqa: F811  (same name, other problem)
+        return st.examples.scalar_noise(upper=3.0, prob=prob)
+
+    with pytest.raises(StoreError, match="another problem spec"):
+        st.sweep(make, [4], grid={"prob": [0.8]}, store=tmp_path, progress=False)
+
+
+def test_other_version_is_refused(tmp_path):
+    st.sweep(st.examples.scalar_noise(), [4], store=tmp_path, progress=False)
+    m = _manifest(tmp_path)
+    m["stochtp_version"] = "0.0.1"
+    (tmp_path / "manifest.json").write_text(json.dumps(m))
+    for call in (lambda: st.sweep(st.examples.scalar_noise(), [4], store=tmp_path, progress=False),
+                 lambda: st.load_sweep(tmp_path)):
+        with pytest.raises(StoreError, match=r"written by stochtp 0\.0\.1"):
+            call()
+
+
+def test_store_bad_input(tmp_path):
+    with pytest.raises(StoreError, match="no manifest.json"):
+        st.load_sweep(tmp_path)
+    (tmp_path / "manifest.json").write_text("{not json")
+    with pytest.raises(StoreError, match="cannot read manifest.json"):
+        st.load_sweep(tmp_path)
+    (tmp_path / "manifest.json").write_text('{"points": {}}')
+    with pytest.raises(StoreError, match="not a stochtp sweep store"):
+        st.sweep(st.examples.scalar_noise(), [4], store=tmp_path, progress=False)
+    afile = tmp_path / "file"
+    afile.write_text("")
+    with pytest.raises(StoreError, match="not a directory"):
+        st.sweep(st.examples.scalar_noise(), [4], store=afile, progress=False)
+    with pytest.raises(st.ProblemError, match="identity"):
+        ResultStore(tmp_path / "x", "id")
+    noise_fn = st.StochasticLQ(0.5, 1.0, x0=[st.Normal(0, 1)], w=lambda k: [st.Normal(0, 0.1)], R=1.0)
+    with pytest.raises(st.ProblemError, match="store"):
+        st.sweep(noise_fn, [3], store=tmp_path / "y", progress=False)
+
+
+HORIZONS = [30, 50, 70, 90]
+GAMMAS = [0.0, 1e4]
+
+
+@pytest.mark.slow
+def test_kill_and_resume_a_real_sweep(tmp_path):
+    d = tmp_path / "store"
+    code = ("import stochtp as st\n"
+            f"st.sweep(st.examples.cstr_variance(), {HORIZONS}, grid={{'gamma': {GAMMAS}}}, "
+            f"store={str(d)!r}, progress=False)\n")
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen([sys.executable, "-c", code], env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE)
+    total = len(HORIZONS) * len(GAMMAS)
+    seen_while_running = 0
+    deadline = time.monotonic() + 120
+    try:
+        while time.monotonic() < deadline and proc.poll() is None:
+            if (d / "manifest.json").exists():
+                # the manifest is replaced atomically: every read parses, never a partial file
+                seen_while_running = len(_manifest(d)["points"])
+                if seen_while_running >= 1:
+                    break
+            time.sleep(0.005)
+        assert proc.poll() is None, f"the sweep ended before it could be killed: {proc.stderr.read()!r}"
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == -signal.SIGKILL
+    killed_at = time.time()
+    before = _manifest(d)["points"]
+    assert 1 <= seen_while_running <= len(before) < total, "the kill did not land mid-way"
+
+    sw = st.sweep(st.examples.cstr_variance(), HORIZONS, grid={"gamma": GAMMAS}, store=d, progress=False)
+    after = _manifest(d)["points"]
+    finished_before = {(e["N"], e["params"]["gamma"]) for e in before.values()}
+    assert sw.loaded == finished_before  # every point finished before the kill was read, not solved
+    assert {k: after[k]["finished"] for k in before} == {k: v["finished"] for k, v in before.items()}
+    from datetime import datetime
+    new = [datetime.fromisoformat(v["finished"]).timestamp() for k, v in after.items() if k not in before]
+    assert len(new) == total - len(before) and min(new) >= killed_at - 1e-3
+    assert len(after) == total and not list(d.glob(".tmp-*"))
+
+    ref = st.sweep(st.examples.cstr_variance(), HORIZONS, grid={"gamma": GAMMAS}, progress=False)
+    for key, sol in ref.solutions.items():
+        np.testing.assert_array_equal(sw[key].X, sol.X)
+        np.testing.assert_array_equal(sw[key].U, sol.U)
+        assert sw[key].cost == sol.cost
+    cols = ["N", "cost", "status", "iterations", "gamma"]
+    pd.testing.assert_frame_equal(sw.summary[cols], ref.summary[cols])
