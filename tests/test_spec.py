@@ -2,6 +2,7 @@
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import stochtp as st
@@ -172,3 +173,40 @@ def test_grid_helpers_bad_input():
         with_parameters(st.examples.cstr(), {"alpha": 1.0})
     with pytest.raises(st.ProblemError, match="no chance constraint"):
         with_parameters(st.examples.cstr(), {"prob": 0.9})
+
+
+def test_every_distribution_kind_in_a_spec():
+    text = """
+[system]
+A = [[0.5, 0.1], [0.0, 0.9]]
+B = [1.0, 0.5]
+E = [[1.0], [0.0]]
+x0 = {dist = "mvnormal", mean = [1.0, 0.0], cov = [[0.04, 0.01], [0.01, 0.09]]}
+w = [{dist = "chaos", family = "hermite", coefficients = [0.05, 0.05, 0.0707]}]
+[cost]
+Q = [[1.0, 0.0], [0.0, 2.0]]
+R = 0.5
+Qf = [[3.0, 0.0], [0.0, 3.0]]
+[[chance]]
+input = 0
+lower = -4.0
+prob = 0.7
+rule = "gaussian"
+[sweep]
+horizons = [5]
+prob = 0.75
+"""
+    spec = parse_spec(text)
+    direct = st.StochasticLQ([[0.5, 0.1], [0.0, 0.9]], [1.0, 0.5], [[1.0], [0.0]],
+                             x0=st.MultivariateNormal([1.0, 0.0], [[0.04, 0.01], [0.01, 0.09]]),
+                             w=[st.Chaos("hermite", [0.05, 0.05, 0.0707])], Q=np.diag([1.0, 2.0]), R=0.5,
+                             Qf=3 * np.eye(2), chance=[st.Chance(input=0, lower=-4.0, prob=0.7, rule="gaussian")])
+    assert spec.problem.spec_hash() == direct.spec_hash()
+    assert spec.grid == {"prob": [0.75]}
+    for name, dist in (("beta", '{dist = "beta", a = 2.0, b = 3.0}'),
+                       ("gamma", '{dist = "gamma", shape = 2.0, scale = 0.5}'),
+                       ("deterministic", '{dist = "deterministic", value = 0.3}')):
+        t = text.replace('x0 = {dist = "mvnormal", mean = [1.0, 0.0], cov = [[0.04, 0.01], [0.01, 0.09]]}',
+                         f"x0 = [{dist}, {dist}]")
+        assert parse_spec(t).problem.x0.mean[0] == pytest.approx(
+            {"beta": 0.4, "gamma": 1.0, "deterministic": 0.3}[name])

@@ -248,3 +248,12 @@ def test_cli_sweep_entry_point_with_workers(tmp_path):
                            "--workers", "2", "--no-progress"], capture_output=True, text=True, env=env, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert len(pd.read_csv(out / "summary.csv")) == 4
+
+
+def test_sequential_sweep_reuses_the_compiled_builds():
+    p = st.examples.scalar_noise(upper=2.5)  # an object of this test alone
+    first = st.sweep(p, [4, 8], progress=False)
+    again = st.sweep(p, [4, 8], progress=False)
+    assert (first.summary["build_s"] > 0).all()
+    assert (again.summary["build_s"] == 0).all()  # the NLPs of the first sweep were solved again
+    assert list(again.summary["cost"]) == list(first.summary["cost"])
