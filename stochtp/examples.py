@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-from .distributions import Deterministic, Normal, Uniform
+from .distributions import Chaos, Deterministic, Normal, Uniform
 from .problem import Chance, StochasticLQ, Variance
 
-__all__ = ["motivating", "scalar_noise", "cstr", "cstr_variance", "PAPER_HORIZONS"]
+__all__ = ["motivating", "scalar_noise", "cstr", "cstr_variance", "four_tank", "PAPER_HORIZONS", "FOUR_TANK_MPC"]
 
 #: The horizons the paper sweeps, per example.
 PAPER_HORIZONS: dict[str, tuple[int, ...]] = {
@@ -48,3 +48,52 @@ def cstr() -> StochasticLQ:
 def cstr_variance(gamma: float = 1e4) -> StochasticLQ:
     """Example 3: the CSTR with the variance penalty ``γ·V[xA]``."""
     return cstr().replace(variance=[Variance(state="xA", weight=gamma)])
+
+
+# The four-tank system of PolyOCP.jl (Ou, Faulwasser et al.; examples/Tank.jl and test/mpc.jl of the
+# OptCon/PolyOCP.jl repository, the package of arXiv 2511.19084): linearised and discretised dynamics.
+_FOUR_TANK_A = [[0.921, 0.0, 0.041, 0.0],
+                [0.0, 0.918, 0.0, 0.033],
+                [0.0, 0.0, 0.924, 0.0],
+                [0.0, 0.0, 0.0, 0.937]]
+_FOUR_TANK_B = [[0.017, 0.001],
+                [0.001, 0.023],
+                [0.0, 0.061],
+                [0.072, 0.0]]
+
+#: The closed-loop experiment of PolyOCP.jl's four-tank example: horizon, closed-loop steps,
+#: realisations, and the law of each run's initial state (``2·rand - 1``: uniform on [-1, 1]).
+FOUR_TANK_MPC: dict = {"N": 10, "steps": 50, "runs": 1000, "x0": [Uniform(-1.0, 1.0)] * 4}
+
+
+def four_tank(x0=(1.0, 1.0, 1.0, 1.0)) -> StochasticLQ:
+    """The four-tank system of PolyOCP.jl: 4 levels, 2 pumps, non-Gaussian noise.
+
+    ``X(k+1) = A X(k) + B U(k) + W(k)`` with i.i.d. components ``W_i = 0.05 (ξ + ξ²)``,
+    ``ξ ~ N(0, 1)`` (orthonormal Hermite coefficients ``0.05·(1, 1, √2)``), stage cost
+    ``E[x'(3I)x + u'(1e-4 I)u]``, terminal cost ``E[x'(3I)x]``, and the chance constraints
+    ``P[x_i ≤ 2] ≥ 0.9`` and ``P[x_i ≥ -2] ≥ 0.9`` for the levels ``x1, x2`` (Cantelli, λ = 3).
+    The initial state is deterministic, ``(1, 1, 1, 1)`` as in the open-loop example; the
+    closed-loop experiment (:data:`FOUR_TANK_MPC`) draws it uniformly on ``[-1, 1]⁴`` per run.
+    The horizon of the source is ``N = 10``.
+
+    Examples
+    --------
+    >>> import stochtp as st
+    >>> p = st.examples.four_tank()
+    >>> p.n, p.m, len(p.chance_rows), round(p.chance_rows[0].tightening, 12)
+    (4, 2, 4, 3.0)
+    """
+    noise = Chaos("hermite", [0.05, 0.05, 0.05 * 2 ** 0.5])
+    # PolyOCP.jl states each side as its own one-sided constraint, lbx = ([-2, -2, -Inf, -Inf], risk 0.1)
+    # and ubx = ([2, 2, Inf, Inf], risk 0.1), i.e. P[x_i > -2] ≥ 0.9 and P[x_i < 2] ≥ 0.9, each with
+    # γ = sqrt((1 - 0.1)/0.1) = 3.  Two one-sided st.Chance with prob = 0.9 say exactly that, and the
+    # closed-loop violation frequencies are then reported per side against the source's risk 0.1.  (A
+    # two-sided Chance with prob = 0.8 gives the same tightening λ = 3 but promises only the union bound.)
+    chance = [Chance(state=name, **side, prob=0.9) for name in ("x1", "x2")
+              for side in ({"lower": -2.0}, {"upper": 2.0})]
+    Q = [[3.0 if i == j else 0.0 for j in range(4)] for i in range(4)]
+    R = [[1e-4, 0.0], [0.0, 1e-4]]
+    return StochasticLQ(_FOUR_TANK_A, _FOUR_TANK_B, x0=[Deterministic(float(v)) for v in x0], w=[noise] * 4,
+                        Q=Q, R=R, Qf=Q, chance=chance, state_names=["x1", "x2", "x3", "x4"],
+                        input_names=["u1", "u2"])
