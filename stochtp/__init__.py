@@ -15,6 +15,7 @@ from .problem import Chance, StochasticLQ, Variance
 from .solution import Solution
 from .solve import solve
 from .sweep import Sweep, sweep
+from .mpc import ClosedLoop, mpc, plot_closed_loop
 
 __version__ = "0.1.0"
 
@@ -23,5 +24,6 @@ __all__ = [
     "Chance", "StochasticLQ", "Variance",
     "Solution", "solve", "Sweep", "sweep",
     "ProblemError", "SolveError", "InfeasibleError", "UnboundedError",
+    "mpc", "ClosedLoop", "plot_closed_loop",
     "examples", "__version__",
 ]

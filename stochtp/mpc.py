@@ -1,0 +1,679 @@
+"""Closed-loop stochastic MPC on the PCE OCP: Monte Carlo over realisations, and the
+turnpike-based performance check against the optimal stationary distribution.
+
+At each step of each run the OCP of horizon ``N`` is solved from the measured
+(deterministic) state, its first input is applied, and the real noise is drawn from
+the problem's noise law.  Because the measured state is deterministic, ``U(0)`` has
+only its mean coefficient (causality), which is the applied input.
+
+The OCP is built once per horizon (and per worker process) and re-solved with the
+measured state as its parameter (the mean of ``X(0)``), warm-started from the previous
+step.  By default each step first tries the *explicit* solution: without its chance
+constraints the PCE OCP is an equality-constrained convex QP whose optimiser is an
+affine function ``z(p) = z_0 + Z p`` of the measured state ``p`` (one sparse KKT
+factorisation per horizon).  The full OCP is convex (SOC-representable chance
+constraints), so when ``z(p)`` satisfies every tightened chance constraint it *is* the
+optimum; otherwise the NLP is re-solved by IPOPT.  ``screen=False`` re-solves the NLP
+at every step.
+"""
+
+from __future__ import annotations
+
+import time
+from concurrent.futures import Executor, as_completed
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any, Sequence
+
+import numpy as np
+import pandas as pd
+import scipy.linalg as sla
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+from scipy import stats
+
+from .distributions import Deterministic
+from .errors import ProblemError, SolveError
+from .problem import StochasticLQ
+from .solve import check_horizon, compiled, solve
+
+__all__ = ["mpc", "ClosedLoop", "ClosedLoopSummary", "StationaryComparison", "plot_closed_loop"]
+
+_PATHS = ("explicit", "nlp")
+
+
+def _count(value, argname: str, what: str) -> int:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ProblemError(f"{argname}: expected a positive integer number of {what}, got {value!r}")
+    return int(value)
+
+
+# --- one controller per worker: the OCP built once, re-solved from each measured state ------------
+
+class _ExplicitMap:
+    """The optimiser of the PCE OCP without its chance constraints, affine in the parameter.
+
+    KKT system of ``min ½z'Hz + (c + C_p p)'z`` s.t. ``A_eq z = b_eq + B_p p`` (see
+    :mod:`stochtp.transcribe.pce`), factorised once: ``z(p) = z_0 + Z p``.  The tightened
+    chance constraints are affine maps of ``z`` and ``p`` (means) and quadratic ones
+    (variances), precomposed with ``z(p)`` so that a check costs a few small mat-vecs.
+    """
+
+    def __init__(self, nlp):
+        n = nlp.problem.n
+        nz, neq = nlp.nz, nlp.Aeq.shape[0]
+        kkt = sp.bmat([[nlp.H, nlp.Aeq.T], [nlp.Aeq, None]], format="csc")
+        lu = spla.splu(kkt)
+        rhs = np.zeros((nz + neq, n + 1))
+        rhs[:nz, 0] = -nlp.c
+        rhs[nz:, 0] = nlp.beq
+        rhs[:nz, 1:] = -nlp.Cp.toarray()
+        rhs[nz:, 1:] = nlp.Bp.toarray()
+        sol = lu.solve(rhs)
+        self.z0, self.Z = sol[:nz, 0], sol[:nz, 1:]
+        m = nlp.problem.m
+        self.u0 = slice(int(nlp.uidx[0]), int(nlp.uidx[0]) + m)  # the mean of U(0)
+        self.groups = nlp.groups
+        if nlp.groups:
+            M, R = nlp.M, nlp.R
+            self.mean0 = M @ self.z0 + nlp.m0
+            self.meanP = M @ self.Z + nlp.Mp.toarray()
+            self.r0 = R @ self.z0 + nlp.r0
+            self.rP = R @ self.Z
+            self.Ssum = nlp.Ssum
+            lam = np.array([row.tightening for row, _ in nlp.groups])
+            self.lam = lam
+            self.lower = np.array([-np.inf if row.lower is None else row.lower for row, _ in nlp.groups])
+            self.upper = np.array([np.inf if row.upper is None else row.upper for row, _ in nlp.groups])
+        # state constraints at k = 0 act on the measured state itself
+        self.rows0 = [row for row in nlp.problem.chance_rows if not row.involves_input]
+
+    def first_input(self, p: np.ndarray) -> np.ndarray | None:
+        """The first input if the unconstrained optimiser is feasible, else ``None``."""
+        for row in self.rows0:
+            y = float(row.c @ p)
+            if (row.lower is not None and y < row.lower) or (row.upper is not None and y > row.upper):
+                return None
+        if self.groups:
+            mean = self.mean0 + self.meanP @ p
+            r = self.r0 + self.rP @ p
+            spread = self.lam * np.sqrt(self.Ssum @ (r * r))
+            if np.any(mean - spread < self.lower) or np.any(mean + spread > self.upper):
+                return None
+        return self.z0[self.u0] + self.Z[self.u0] @ p
+
+
+class _Controller:
+    """Receding-horizon controller: the OCP of one horizon from a measured state."""
+
+    def __init__(self, problem: StochasticLQ, N: int, *, method: str, screen: bool,
+                 solver_options: dict | None, casadi_options: dict | None):
+        self.ocp = problem.replace(x0=[Deterministic(float(v)) for v in problem.x0.mean])
+        self.N, self.method = N, method
+        self.solver_options, self.casadi_options = solver_options, casadi_options
+        self.builds = 0
+        self.explicit = None
+        if screen:
+            nlp, built = compiled(self.ocp, N, solver_options, casadi_options)
+            self.builds += int(built)
+            self.explicit = _ExplicitMap(nlp)
+        self.warm: dict | None = None
+
+    def reset(self):
+        """Forget the warm start (each run starts cold, so runs do not depend on their order)."""
+        self.warm = None
+
+    def first_input(self, x: np.ndarray) -> tuple[np.ndarray, int, int]:
+        """``(u, path, iterations)``; raises :class:`SolveError` when the OCP fails."""
+        if self.explicit is not None:
+            u = self.explicit.first_input(x)
+            if u is not None:
+                return u, 0, 0
+        sol = solve(self.ocp, self.N, method=self.method, solver_options=self.solver_options,
+                    casadi_options=self.casadi_options, x0_mean=x, warm_start=self.warm)
+        self.builds += int(sol.stats.get("build_s", 0.0) > 0.0)
+        self.warm = sol.stats.get("warm")
+        return sol.U[0, :, 0].copy(), 1, int(sol.stats.get("iterations") or 0)
+
+
+@dataclass(frozen=True)
+class _Task:
+    """What a worker needs, as plain data: the problem's spec, the runs and their seeds."""
+
+    problem: Any  # a StochasticLQ in-process, its plain spec (dict) for a worker process
+    N: int
+    steps: int
+    runs: tuple[int, ...]
+    seeds: tuple[tuple[Any, tuple[int, ...]], ...]  # (entropy, spawn_key) of each run
+    method: str
+    screen: bool
+    solver_options: dict | None
+    casadi_options: dict | None
+
+
+def _draw(vc, size: int, rng: np.random.Generator) -> np.ndarray:
+    """``size`` realisations ``(size, dim)`` of a random vector, through its germs."""
+    if not vc.germs:
+        return np.tile(vc.mean, (size, 1))
+    return vc.from_germs(vc.sample_germs(size, rng))
+
+
+def _run_chunk(task: _Task) -> dict:
+    """Run the closed loop for the task's runs with one controller (one NLP build)."""
+    if isinstance(task.problem, dict):
+        from .spec import problem_from_dict  # noqa: PLC0415
+
+        P = problem_from_dict(task.problem)
+    else:
+        P = task.problem
+    ctrl = _Controller(P, task.N, method=task.method, screen=task.screen, solver_options=task.solver_options,
+                       casadi_options=task.casadi_options)
+    R, S, n, m, nw = len(task.runs), task.steps, P.n, P.m, P.nw
+    X = np.full((R, S + 1, n), np.nan)
+    U = np.full((R, S, m), np.nan)
+    W = np.empty((R, S, nw))
+    secs = np.full((R, S), np.nan)
+    path = np.full((R, S), -1, dtype=np.int8)
+    iters = np.zeros((R, S), dtype=np.int32)
+    failures = []
+    A, B, E = P.A, P.B, P.E
+    noise = P.noise(0)
+    for i, (run, (entropy, key)) in enumerate(zip(task.runs, task.seeds)):
+        rng = np.random.default_rng(np.random.SeedSequence(entropy, spawn_key=key))
+        X[i, 0] = _draw(P.x0, 1, rng)[0]
+        W[i] = _draw(noise, S, rng)
+        ctrl.reset()
+        for k in range(S):
+            t0 = time.perf_counter()
+            try:
+                u, path[i, k], iters[i, k] = ctrl.first_input(X[i, k])
+            except SolveError as exc:
+                secs[i, k] = time.perf_counter() - t0
+                failures.append({"run": run, "k": k, "status": exc.status, "error": type(exc).__name__,
+                                 "message": str(exc)})
+                break
+            secs[i, k] = time.perf_counter() - t0
+            U[i, k] = u
+            X[i, k + 1] = A @ X[i, k] + B @ u + E @ W[i, k]
+    return {"runs": np.asarray(task.runs), "X": X, "U": U, "W": W, "solve_s": secs, "path": path,
+            "iterations": iters, "failures": failures, "builds": ctrl.builds}
+
+
+# --- the public entry point ----------------------------------------------------------------------
+
+def mpc(problem: StochasticLQ, N: int, steps: int, runs: int = 1, seed: int | np.random.SeedSequence | None = None,
+        x0=None, executor: Executor | None = None, progress: bool = True, method: str = "pce", *,
+        screen: bool = True, chunks: int | None = None, solver_options: dict | None = None,
+        casadi_options: dict | None = None) -> "ClosedLoop":
+    """Closed-loop stochastic MPC on the PCE OCP, over ``runs`` noise realisations.
+
+    At each step the OCP of horizon ``N`` is solved from the measured state (the NLP is
+    built once and re-solved with that state as its parameter, warm-started), the mean of
+    ``U(0)`` is applied and the real noise is drawn from the problem's noise law.
+
+    Parameters
+    ----------
+    problem : StochasticLQ
+        With i.i.d. noise.  Its ``x0`` is the law of the initial state unless ``x0`` is given.
+    N : int
+        Prediction horizon.
+    steps : int
+        Closed-loop steps per run (``steps ≥ 1``).
+    runs : int
+        Independent realisations (initial state and noise).
+    seed : int or numpy.random.SeedSequence, optional
+        Per-run seeds are ``SeedSequence(seed).spawn(runs)``: results do not depend on the
+        executor or the chunking.
+    x0 : array_like (n,) or distributions, optional
+        A fixed initial state, or one distribution per state / a ``MultivariateNormal``
+        (each run draws its own initial state).  Default: the problem's ``x0``.
+    executor : concurrent.futures.Executor, optional
+        Runs are split into chunks and submitted as plain specs; each worker builds its
+        NLP once per chunk and runs the chunk's runs.  ``None`` runs in this process.
+    progress : bool
+        Show a tqdm progress bar.
+    method : str
+        The solve method of the NLP re-solves (``"pce"``; any name of ``stochtp.solve.METHODS``).
+    screen : bool
+        Try the explicit (unconstrained-optimiser) solution first; it is the exact optimum
+        whenever it satisfies the tightened chance constraints (see the module notes).
+    chunks : int, optional
+        Number of chunks for an executor (default: 4 per worker, at most ``runs``).
+    solver_options, casadi_options : dict, optional
+        Passed to IPOPT / CasADi.
+
+    Returns
+    -------
+    ClosedLoop
+
+    Raises
+    ------
+    ProblemError
+        Bad arguments (``steps < 1``, ``runs < 1``, a wrong ``x0``, non-i.i.d. noise).
+        A horizon without a feasible solution from a measured state is not raised: it is
+        recorded in :attr:`ClosedLoop.failures` (run, step, status) and that run stops.
+
+    Examples
+    --------
+    >>> import stochtp as st
+    >>> cl = st.mpc(st.examples.cstr(), 10, 5, runs=3, seed=1, progress=False)
+    >>> cl.states.shape, len(cl.failures)
+    ((3, 6, 2), 0)
+    """
+    t_start = time.perf_counter()
+    if not isinstance(problem, StochasticLQ):
+        raise ProblemError(f"problem: expected a st.StochasticLQ, got {type(problem).__name__}")
+    N = check_horizon(N)
+    steps = _count(steps, "steps", "closed-loop steps")
+    runs = _count(runs, "runs", "runs")
+    if not problem.iid:
+        raise ProblemError("problem: closed-loop MPC needs i.i.d. noise (w given as distributions), "
+                           "got a callable w")
+    if x0 is not None:
+        arr = None
+        try:
+            arr = np.asarray(x0, dtype=float)
+        except (TypeError, ValueError):
+            pass
+        if arr is not None and arr.ndim <= 1:
+            arr = np.atleast_1d(arr)
+            if arr.shape != (problem.n,) or not np.all(np.isfinite(arr)):
+                raise ProblemError(f"x0: expected a finite initial state of shape ({problem.n},) or one "
+                                   f"distribution per state, got {x0!r}")
+            x0 = [Deterministic(float(v)) for v in arr]
+        problem = problem.replace(x0=x0)
+    from .solve import METHODS  # noqa: PLC0415  (the registry grows as methods are added)
+
+    if method not in METHODS:
+        raise ProblemError(f"method: expected one of {sorted(METHODS)}, got {method!r}")
+    if executor is not None and not isinstance(executor, Executor):
+        raise ProblemError(f"executor: expected a concurrent.futures.Executor or None, got {type(executor).__name__}")
+    root = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
+    children = root.spawn(runs)
+    seeds = tuple((c.entropy, tuple(c.spawn_key)) for c in children)
+
+    def task(idx, ship):
+        return _Task(problem.to_spec() if ship else problem, N, steps, tuple(int(i) for i in idx),
+                     tuple(seeds[i] for i in idx), method, bool(screen), solver_options, casadi_options)
+
+    from tqdm.auto import tqdm  # noqa: PLC0415
+
+    bar = tqdm(total=runs, desc=f"mpc N={N}", disable=not progress, leave=False)
+    results = []
+    try:
+        if executor is None:
+            per = max(1, runs // 20) if progress else runs
+            for lo in range(0, runs, per):
+                results.append(_run_chunk(task(range(lo, min(runs, lo + per)), ship=False)))
+                bar.update(len(results[-1]["runs"]))
+        else:
+            workers = int(getattr(executor, "_max_workers", 2) or 2)
+            if chunks is None:
+                chunks = min(runs, 4 * workers)
+            chunks = min(_count(chunks, "chunks", "chunks"), runs)
+            parts = np.array_split(np.arange(runs), chunks)
+            futures = [executor.submit(_run_chunk, task(part, ship=True)) for part in parts]
+            for fut in as_completed(futures):
+                results.append(fut.result())
+                bar.update(len(results[-1]["runs"]))
+    finally:
+        bar.close()
+    return ClosedLoop._from_chunks(problem, N, steps, results, seed=root, method=method, screen=screen,
+                                   wall_s=time.perf_counter() - t_start)
+
+
+# --- results ------------------------------------------------------------------------------------
+
+@dataclass
+class ClosedLoopSummary:
+    """The closed loop in numbers.
+
+    Attributes
+    ----------
+    cost : DataFrame
+        One row: ``runs, burn_in, mean, std_error, ci_low, ci_high, level`` of the per-run
+        average stage cost (runs that completed every step).
+    run_costs : DataFrame
+        ``run, steps, average_cost``.
+    violations : DataFrame
+        ``constraint, label, k, runs, violations, frequency, ci_low, ci_high, allowed_risk``:
+        the empirical frequency of violating each chance constraint at each step (the
+        Clopper–Pearson interval at ``level``) next to its allowed risk ``1 - prob``.
+    solve_time : DataFrame
+        One row: ``steps, explicit, nlp, median_s, mean_s, p95_s, max_s, nlp_median_s,
+        nlp_iterations, total_s, wall_s, builds, failures``.
+    """
+
+    cost: pd.DataFrame
+    run_costs: pd.DataFrame
+    violations: pd.DataFrame
+    solve_time: pd.DataFrame
+
+    def __repr__(self) -> str:
+        worst = self.violations.groupby("label", sort=False)[["frequency", "allowed_risk"]].max()
+        return (f"ClosedLoopSummary\n-- average stage cost --\n{self.cost.to_string(index=False)}\n"
+                f"-- max violation frequency over k --\n{worst.to_string()}\n"
+                f"-- solve time --\n{self.solve_time.to_string(index=False)}")
+
+
+@dataclass
+class StationaryComparison:
+    """The closed loop against the optimal stationary pair.
+
+    Attributes
+    ----------
+    cost : DataFrame
+        One row: ``closed_loop, ci_low, ci_high, stationary, gap, within_ci``.
+    moments : DataFrame
+        ``k, variable, mean, variance, stationary_mean, stationary_variance`` (closed-loop
+        ensemble moments at each step).
+    distance : DataFrame
+        ``k, mean_distance, std_distance, wasserstein2``: the Euclidean distance of the
+        state means and of the state standard deviations, and the Wasserstein-2 distance of
+        the moments (the Gelbrich bound from means and covariances; exact for Gaussians)
+        between the closed-loop state distribution at ``k`` and the stationary one.
+    """
+
+    cost: pd.DataFrame
+    moments: pd.DataFrame
+    distance: pd.DataFrame
+
+
+def gelbrich(m1: np.ndarray, S1: np.ndarray, m2: np.ndarray, S2: np.ndarray) -> float:
+    """Wasserstein-2 distance of two distributions' moments (Gelbrich's bound).
+
+    ``W2² ≥ |m1 - m2|² + tr(S1 + S2 - 2 (S2^½ S1 S2^½)^½)``, with equality for Gaussians.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> round(gelbrich(np.zeros(1), np.eye(1), np.ones(1), 4 * np.eye(1)), 12)  # sqrt(1 + (2-1)²)
+    1.414213562373
+    """
+    r2 = sla.sqrtm(S2)
+    cross = sla.sqrtm(r2 @ S1 @ r2)
+    val = float(np.sum((m1 - m2) ** 2) + np.trace(S1) + np.trace(S2) - 2 * np.real(np.trace(cross)))
+    return float(np.sqrt(max(val, 0.0)))
+
+
+class ClosedLoop:
+    """Closed-loop trajectories of :func:`mpc` and what they say.
+
+    Attributes
+    ----------
+    problem : StochasticLQ
+        With the law of the runs' initial state as its ``x0``.
+    N, steps, runs : int
+    states : (runs, steps+1, n) array
+        NaN after a run's failure.
+    inputs : (runs, steps, m) array
+    noise : (runs, steps, n_w) array
+        The realised noise.
+    solve_s : (runs, steps) array
+        Seconds of each step's OCP solve.
+    path : (runs, steps) int array
+        ``0`` explicit solution, ``1`` NLP re-solve, ``-1`` not reached.
+    failures : DataFrame
+        ``run, k, status, error, message`` of every run whose OCP failed (the run stops there).
+    stats : dict
+        ``wall_s`` (the whole call), ``builds`` (NLP builds over all workers), ``method``,
+        ``screen``, ``seed`` (the root SeedSequence's entropy).
+    """
+
+    def __init__(self, problem, N, steps, states, inputs, noise, solve_s, path, iterations, failures, stats):
+        self.problem, self.N, self.steps = problem, N, steps
+        self.states, self.inputs, self.noise = states, inputs, noise
+        self.solve_s, self.path, self.iterations = solve_s, path, iterations
+        self.failures = pd.DataFrame(failures, columns=["run", "k", "status", "error", "message"])
+        self.stats = stats
+
+    @classmethod
+    def _from_chunks(cls, problem, N, steps, results, *, seed, method, screen, wall_s):
+        order = np.argsort(np.concatenate([r["runs"] for r in results]))
+        cat = {key: np.concatenate([r[key] for r in results])[order]
+               for key in ("X", "U", "W", "solve_s", "path", "iterations")}
+        failures = sorted((f for r in results for f in r["failures"]), key=lambda f: (f["run"], f["k"]))
+        stats = {"wall_s": wall_s, "builds": int(sum(r["builds"] for r in results)), "chunks": len(results),
+                 "method": method, "screen": bool(screen), "seed": seed.entropy}
+        return cls(problem, N, steps, cat["X"], cat["U"], cat["W"], cat["solve_s"], cat["path"],
+                   cat["iterations"], failures, stats)
+
+    @property
+    def runs(self) -> int:
+        return self.states.shape[0]
+
+    @cached_property
+    def completed(self) -> np.ndarray:
+        """Boolean mask of the runs that completed every step."""
+        return np.all(np.isfinite(self.inputs), axis=(1, 2))
+
+    # -- frames ------------------------------------------------------------------------------
+    @cached_property
+    def trajectories(self) -> pd.DataFrame:
+        """Long frame ``run, k, variable, value`` (states k = 0..steps, inputs k = 0..steps-1)."""
+        P = self.problem
+        frames = []
+        for names, V in ((P.state_names, self.states), (P.input_names, self.inputs)):
+            R, K, d = V.shape
+            frames.append(pd.DataFrame({
+                "run": np.repeat(np.arange(R), K * d), "k": np.tile(np.repeat(np.arange(K), d), R),
+                "variable": np.tile(np.asarray(names, dtype=object), R * K), "value": V.ravel()}))
+        out = pd.concat(frames, ignore_index=True)
+        return out[np.isfinite(out["value"].to_numpy())].reset_index(drop=True)
+
+    def stage_costs(self) -> np.ndarray:
+        """Realised stage costs ``(runs, steps)`` (NaN where a run stopped).
+
+        ``x'Qx + u'Ru + 2x'Su + q'x + r'u``, plus for each variance penalty
+        ``weight·(y - ȳ_k)²`` with ``ȳ_k`` the ensemble mean of ``y = c'x + d'u`` at step ``k``,
+        so that the mean over runs is the empirical expected stage cost of the problem.
+        """
+        P = self.problem
+        X, U = self.states[:, :-1], self.inputs
+        cost = (np.einsum("rki,ij,rkj->rk", X, P.Q, X) + np.einsum("rki,ij,rkj->rk", U, P.R, U)
+                + 2 * np.einsum("rki,ij,rkj->rk", X, P.S, U) + X @ P.q + U @ P.r)
+        for c, d, w in P.variance_rows:
+            y = X @ c + U @ d
+            cost = cost + w * (y - np.nanmean(y, axis=0)) ** 2
+        return cost
+
+    def moments(self) -> pd.DataFrame:
+        """Ensemble moments at each step: ``k, variable, runs, mean, variance`` (unbiased)."""
+        P = self.problem
+        frames = []
+        for names, V in ((P.state_names, self.states), (P.input_names, self.inputs)):
+            alive = np.isfinite(V[:, :, 0])
+            cnt = alive.sum(axis=0)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                mean = np.nanmean(V, axis=0) if V.size else V
+                var = np.nanvar(V, axis=0, ddof=1)
+            K = V.shape[1]
+            frames.append(pd.DataFrame({
+                "k": np.repeat(np.arange(K), len(names)),
+                "variable": np.tile(np.asarray(names, dtype=object), K),
+                "runs": np.repeat(cnt, len(names)), "mean": mean.ravel(), "variance": var.ravel()}))
+        return pd.concat(frames, ignore_index=True)
+
+    # -- summary -----------------------------------------------------------------------------
+    def summarize(self, burn_in: int = 0, level: float = 0.95) -> ClosedLoopSummary:
+        """The :class:`ClosedLoopSummary`, averaging the stage cost over ``k ≥ burn_in``."""
+        if isinstance(burn_in, (bool, np.bool_)) or not isinstance(burn_in, (int, np.integer)) \
+                or not 0 <= burn_in < self.steps:
+            raise ProblemError(f"burn_in: expected an integer step in 0..{self.steps - 1}, got {burn_in!r}")
+        if not 0.0 < float(level) < 1.0:
+            raise ProblemError(f"level: expected a confidence level in (0, 1), got {level!r}")
+        ell = self.stage_costs()[:, burn_in:]
+        done = np.isfinite(ell).sum(axis=1)
+        with np.errstate(invalid="ignore"):
+            avg = np.where(done > 0, np.nansum(ell, axis=1) / np.maximum(done, 1), np.nan)
+        run_costs = pd.DataFrame({"run": np.arange(self.runs), "steps": np.isfinite(self.inputs[:, :, 0]).sum(axis=1),
+                                  "average_cost": avg})
+        full = avg[self.completed]
+        cnt = full.size
+        mean = float(np.mean(full)) if cnt else np.nan
+        se = float(np.std(full, ddof=1) / np.sqrt(cnt)) if cnt > 1 else np.nan
+        half = float(stats.t.ppf(0.5 + level / 2, cnt - 1) * se) if cnt > 1 else np.nan
+        cost = pd.DataFrame([{"runs": cnt, "burn_in": burn_in, "mean": mean, "std_error": se,
+                              "ci_low": mean - half, "ci_high": mean + half, "level": level}])
+        return ClosedLoopSummary(cost=cost, run_costs=run_costs, violations=self._violations(level),
+                                 solve_time=self._solve_time())
+
+    @cached_property
+    def summary(self) -> ClosedLoopSummary:
+        """:meth:`summarize` with ``burn_in = 0`` and 95 % intervals."""
+        return self.summarize()
+
+    def _violations(self, level: float) -> pd.DataFrame:
+        rows = []
+        for row in self.problem.chance_rows:
+            K = self.steps if row.involves_input else self.steps + 1
+            X = self.states[:, :K]
+            y = X @ row.c
+            if row.involves_input:
+                y = y + self.inputs @ row.d
+            alive = np.isfinite(y)
+            bad = np.zeros_like(alive)
+            if row.lower is not None:
+                bad |= alive & (y < row.lower)
+            if row.upper is not None:
+                bad |= alive & (y > row.upper)
+            for k in range(K):
+                n_k, v_k = int(alive[:, k].sum()), int(bad[:, k].sum())
+                lo, hi = (stats.binomtest(v_k, n_k).proportion_ci(level, method="exact") if n_k
+                          else (np.nan, np.nan))
+                rows.append({"constraint": row.index, "label": row.label, "k": k, "runs": n_k, "violations": v_k,
+                             "frequency": v_k / n_k if n_k else np.nan, "ci_low": float(lo), "ci_high": float(hi),
+                             "allowed_risk": 1.0 - row.prob})
+        cols = ["constraint", "label", "k", "runs", "violations", "frequency", "ci_low", "ci_high", "allowed_risk"]
+        return pd.DataFrame(rows, columns=cols)
+
+    def _solve_time(self) -> pd.DataFrame:
+        reached = self.path >= 0
+        t = self.solve_s[np.isfinite(self.solve_s)]
+        nlp = self.path == 1
+        return pd.DataFrame([{
+            "steps": int(t.size), "explicit": int((self.path == 0).sum()), "nlp": int(nlp.sum()),
+            "median_s": float(np.median(t)) if t.size else np.nan, "mean_s": float(np.mean(t)) if t.size else np.nan,
+            "p95_s": float(np.percentile(t, 95)) if t.size else np.nan, "max_s": float(t.max()) if t.size else np.nan,
+            "nlp_median_s": float(np.median(self.solve_s[nlp])) if nlp.any() else np.nan,
+            "nlp_iterations": float(np.mean(self.iterations[nlp])) if nlp.any() else np.nan,
+            "total_s": float(t.sum()), "wall_s": self.stats["wall_s"], "builds": self.stats["builds"],
+            "failures": len(self.failures), "reached": int(reached.sum())}])
+
+    # -- the turnpike check ------------------------------------------------------------------
+    def compare(self, stationary=None, *, burn_in: int = 0, level: float = 0.95) -> StationaryComparison:
+        """Compare with the optimal stationary pair (``st.stationary(problem)`` by default).
+
+        ``stationary`` is any object with ``moments`` (``variable, mean, variance``),
+        ``covariance`` (joint, states first) and ``stage_cost``.
+        """
+        if stationary is None:
+            from .stationary import stationary as _stationary  # noqa: PLC0415
+
+            stationary = _stationary(self.problem)
+        for attr in ("moments", "covariance", "stage_cost"):
+            if not hasattr(stationary, attr):
+                raise ProblemError(f"stationary: expected an object with .{attr} (st.stationary's result), "
+                                   f"got {type(stationary).__name__}")
+        P = self.problem
+        sm = stationary.moments.set_index("variable")
+        missing = [v for v in P.variables if v not in sm.index]
+        if missing:
+            raise ProblemError(f"stationary: its moments lack the variables {missing}")
+        s = self.summarize(burn_in=burn_in, level=level).cost.iloc[0]
+        stage = float(stationary.stage_cost)
+        cost = pd.DataFrame([{"closed_loop": s["mean"], "ci_low": s["ci_low"], "ci_high": s["ci_high"],
+                              "stationary": stage, "gap": s["mean"] - stage,
+                              "within_ci": bool(s["ci_low"] <= stage <= s["ci_high"])}])
+        mom = self.moments()
+        mom["stationary_mean"] = sm.loc[mom["variable"], "mean"].to_numpy()
+        mom["stationary_variance"] = sm.loc[mom["variable"], "variance"].to_numpy()
+        n = P.n
+        m_st = sm.loc[list(P.state_names), "mean"].to_numpy(dtype=float)
+        S_st = np.asarray(stationary.covariance, dtype=float)[:n, :n]
+        rows = []
+        for k in range(self.steps + 1):
+            Xk = self.states[:, k]
+            Xk = Xk[np.all(np.isfinite(Xk), axis=1)]
+            if Xk.shape[0] < 2:
+                rows.append({"k": k, "mean_distance": np.nan, "std_distance": np.nan, "wasserstein2": np.nan})
+                continue
+            mk, Sk = Xk.mean(axis=0), np.atleast_2d(np.cov(Xk, rowvar=False))
+            rows.append({"k": k, "mean_distance": float(np.linalg.norm(mk - m_st)),
+                         "std_distance": float(np.linalg.norm(np.sqrt(np.diag(Sk)) - np.sqrt(np.diag(S_st)))),
+                         "wasserstein2": gelbrich(mk, Sk, m_st, S_st)})
+        return StationaryComparison(cost=cost, moments=mom, distance=pd.DataFrame(rows))
+
+    def plot(self, **kwargs):
+        """:func:`plot_closed_loop` of this closed loop."""
+        return plot_closed_loop(self, **kwargs)
+
+    def __repr__(self) -> str:
+        return (f"ClosedLoop(N={self.N}, steps={self.steps}, runs={self.runs}, failures={len(self.failures)}, "
+                f"wall_s={self.stats['wall_s']:.3g})")
+
+
+def plot_closed_loop(closed_loop: ClosedLoop, variables: Sequence[str] | None = None, stationary=None,
+                     comparison: StationaryComparison | None = None, n_trajectories: int = 10, fig=None):
+    """Closed-loop realisations with the ensemble mean ± 2 std and the stationary mean ± 2 std,
+    and (given ``stationary`` or ``comparison``) the Wasserstein-2 distance to the stationary
+    distribution over ``k``.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Examples
+    --------
+    >>> import stochtp as st
+    >>> cl = st.mpc(st.examples.cstr(), 10, 8, runs=20, seed=0, progress=False)
+    >>> fig = st.plot_closed_loop(cl)
+    >>> len(fig.axes)
+    3
+    """
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    P = closed_loop.problem
+    names = list(variables) if variables is not None else list(P.variables)
+    unknown = [v for v in names if v not in P.variables]
+    if unknown:
+        raise ProblemError(f"variables: unknown {unknown}; expected names from {list(P.variables)}")
+    if comparison is None and stationary is not None:
+        comparison = closed_loop.compare(stationary)
+    panels = len(names) + (comparison is not None)
+    if fig is None:
+        fig = plt.figure(figsize=(7, 1.9 * panels), layout="constrained")
+    axes = fig.subplots(panels, 1, sharex=True, squeeze=False)[:, 0]
+    mom = closed_loop.moments()
+    rows = {r.index: r for r in P.chance_rows}
+    for ax, name in zip(axes, names):
+        is_state = name in P.state_names
+        V = closed_loop.states if is_state else closed_loop.inputs
+        j = (P.state_names if is_state else P.input_names).index(name)
+        k = np.arange(V.shape[1])
+        ax.plot(k, V[:n_trajectories, :, j].T, lw=0.6, alpha=0.6, color="0.5")
+        mv = mom[mom["variable"] == name]
+        mean, std = mv["mean"].to_numpy(), np.sqrt(mv["variance"].to_numpy())
+        ax.plot(mv["k"], mean, color="C0", lw=1.5, label="closed-loop mean ± 2 std")
+        ax.fill_between(mv["k"], mean - 2 * std, mean + 2 * std, color="C0", alpha=0.2)
+        if comparison is not None:
+            sm = comparison.moments[comparison.moments["variable"] == name].iloc[0]
+            s_std = np.sqrt(sm["stationary_variance"])
+            for level, style in ((sm["stationary_mean"], "-"), (sm["stationary_mean"] - 2 * s_std, ":"),
+                                 (sm["stationary_mean"] + 2 * s_std, ":")):
+                ax.axhline(level, color="C3", ls=style, lw=1.0)
+            ax.plot([], [], color="C3", lw=1.0, label="stationary mean ± 2 std")
+        for row in rows.values():
+            vec = row.c if is_state else row.d
+            if np.count_nonzero(vec) == 1 and vec[j] == 1:
+                for _, b in row.sides:
+                    ax.axhline(b, color="k", ls="--", lw=0.8)
+        ax.set_ylabel(name)
+    axes[0].legend(loc="upper right", fontsize="small")
+    if comparison is not None:
+        d = comparison.distance
+        axes[-1].semilogy(d["k"], d["wasserstein2"], color="C3", label="W2 (moments) to stationary")
+        axes[-1].set_ylabel("distance")
+        axes[-1].legend(loc="upper right", fontsize="small")
+    axes[-1].set_xlabel("k")
+    return fig
