@@ -379,6 +379,12 @@ class StationaryComparison:
     distance: pd.DataFrame
 
 
+def _psd_sqrt(S: np.ndarray) -> np.ndarray:
+    """Symmetric square root of a positive semidefinite matrix (singular ones included)."""
+    vals, vecs = sla.eigh(0.5 * (S + S.T))
+    return (vecs * np.sqrt(np.clip(vals, 0.0, None))) @ vecs.T
+
+
 def gelbrich(m1: np.ndarray, S1: np.ndarray, m2: np.ndarray, S2: np.ndarray) -> float:
     """Wasserstein-2 distance of two distributions' moments (Gelbrich's bound).
 
@@ -390,9 +396,9 @@ def gelbrich(m1: np.ndarray, S1: np.ndarray, m2: np.ndarray, S2: np.ndarray) -> 
     >>> round(gelbrich(np.zeros(1), np.eye(1), np.ones(1), 4 * np.eye(1)), 12)  # sqrt(1 + (2-1)²)
     1.414213562373
     """
-    r2 = sla.sqrtm(S2)
-    cross = sla.sqrtm(r2 @ S1 @ r2)
-    val = float(np.sum((m1 - m2) ** 2) + np.trace(S1) + np.trace(S2) - 2 * np.real(np.trace(cross)))
+    r2 = _psd_sqrt(S2)
+    cross = _psd_sqrt(r2 @ S1 @ r2)
+    val = float(np.sum((m1 - m2) ** 2) + np.trace(S1) + np.trace(S2) - 2 * np.trace(cross))
     return float(np.sqrt(max(val, 0.0)))
 
 

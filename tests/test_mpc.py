@@ -1,0 +1,236 @@
+"""Closed-loop stochastic MPC: checked against the open-loop PCE solution, an independent
+receding-horizon Riccati loop, the analytic stationary cost of the CSTR, and direct counts."""
+
+from concurrent.futures import ProcessPoolExecutor
+from types import SimpleNamespace
+
+import numpy as np
+import pandas as pd
+import pytest
+import scipy.linalg as sla
+
+import stochtp as st
+from stochtp.mpc import gelbrich
+
+FOUR_TANK_X0 = [0.8, 0.5, 0.5, 0.5]
+
+
+def _deterministic(problem, x):
+    return problem.replace(x0=[st.Deterministic(float(v)) for v in x])
+
+
+def _finite_horizon_gain(A, B, Q, R, Qf, N):
+    """First gain K_0 of the finite-horizon LQ problem (backward Riccati recursion, numpy)."""
+    P = Qf
+    K = None
+    for _ in range(N):
+        K = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+        P = Q + A.T @ P @ (A - B @ K)
+    return K
+
+
+def _cstr_stationary():
+    """The CSTR's optimal stationary pair, independently: the deterministic steady state
+    min q'x + 0.1u² + r'u s.t. x = Ax + Bu, no fluctuation feedback (Q̃ = 0, R̃ = 0.1 ≻ 0
+    so K = 0), and the open-loop Lyapunov covariance of the uniform noise."""
+    P = st.examples.cstr()
+    G = np.linalg.solve(np.eye(2) - P.A, P.B)          # x̄ = G ū
+    lin = P.q @ G + P.r
+    u = -lin / (2 * P.R[0, 0])
+    x = G @ u
+    W = np.diag([0.2 ** 2 / 12] * 2)                    # Var U[-0.1, 0.1]
+    Sigma = sla.solve_discrete_lyapunov(P.A, W)
+    cost = float(x @ P.q + u @ P.r + u @ P.R @ u + np.trace(P.Q @ Sigma))
+    cov = np.zeros((3, 3))
+    cov[:2, :2] = Sigma
+    moments = pd.DataFrame({"variable": ["xA", "xB", "u"], "mean": [*x, *u],
+                            "variance": [Sigma[0, 0], Sigma[1, 1], 0.0]})
+    return SimpleNamespace(mean=np.concatenate([x, u]), covariance=cov, stage_cost=cost, moments=moments), Sigma
+
+
+@pytest.mark.parametrize("screen", [True, False])
+@pytest.mark.parametrize("name", ["scalar_noise", "four_tank"])
+def test_first_input_equals_open_loop_solution(name, screen):
+    problem = getattr(st.examples, name)()
+    x = [1.3] if name == "scalar_noise" else FOUR_TANK_X0
+    open_loop = st.solve(_deterministic(problem, x), 10, method="pce")
+    cl = st.mpc(problem, 10, 1, x0=x, progress=False, screen=screen)
+    np.testing.assert_allclose(cl.inputs[0, 0], open_loop.U[0, :, 0], rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(cl.states[0, 1], problem.A @ np.asarray(x) + problem.B @ cl.inputs[0, 0]
+                               + problem.E @ cl.noise[0, 0], rtol=1e-10)
+
+
+@pytest.mark.parametrize("screen", [True, False])
+def test_noise_free_closed_loop_is_deterministic_mpc(screen):
+    # four tanks without noise: the ±2 chance constraints stay inactive from (1, 1, 1, 1)
+    problem = st.examples.four_tank().replace(w=[st.Deterministic(0.0)] * 4)
+    N, steps = 10, 12
+    cl = st.mpc(problem, N, steps, runs=2, seed=0, progress=False, screen=screen)
+    K = _finite_horizon_gain(problem.A, problem.B, problem.Q, problem.R, problem.Qf, N)
+    x = np.ones(4)
+    for k in range(steps):
+        u = -K @ x
+        np.testing.assert_allclose(cl.inputs[:, k], np.tile(u, (2, 1)), rtol=1e-6, atol=1e-8)
+        x = problem.A @ x + problem.B @ u
+        np.testing.assert_allclose(cl.states[:, k + 1], np.tile(x, (2, 1)), rtol=1e-6, atol=1e-8)
+    assert (cl.path == (0 if screen else 1)).all()
+
+
+def test_explicit_screening_agrees_with_the_nlp_where_constraints_bind():
+    # x1 ≤ 1 binds in some steps and not in others, so both paths are taken
+    problem = st.examples.four_tank().replace(chance=[st.Chance(state="x1", upper=1.0, prob=0.9)])
+    a = st.mpc(problem, 10, 15, runs=3, seed=2, x0=FOUR_TANK_X0, progress=False, screen=True)
+    b = st.mpc(problem, 10, 15, runs=3, seed=2, x0=FOUR_TANK_X0, progress=False, screen=False)
+    assert (a.path == 0).any() and (a.path == 1).any()
+    np.testing.assert_allclose(a.states, b.states, atol=1e-6)
+    np.testing.assert_array_equal(a.noise, b.noise)
+
+
+def test_nlp_is_built_once_and_re_solved(monkeypatch):
+    from stochtp.transcribe import pce
+
+    calls = []
+    original = pce.PCETranscription._build_solver
+    monkeypatch.setattr(pce.PCETranscription, "_build_solver",
+                        lambda self, *a, **kw: (calls.append(self.N), original(self, *a, **kw))[1])
+    cl = st.mpc(st.examples.scalar_noise(), 8, 6, runs=3, seed=4, progress=False, screen=False)
+    assert calls == [8]                     # one CasADi build for 3 runs × 6 steps
+    assert cl.stats["builds"] == 1 and (cl.path == 1).all() and len(cl.failures) == 0
+
+
+def test_cstr_closed_loop_cost_approaches_the_stationary_stage_cost():
+    stationary, Sigma = _cstr_stationary()
+    x_bar = stationary.mean[:2]
+    gaps, halves = {}, {}
+    for N in (3, 10, 40):
+        cl = st.mpc(st.examples.cstr(), N, 150, runs=400, seed=11, x0=x_bar, progress=False)
+        cmp = cl.compare(stationary, burn_in=30).cost.iloc[0]
+        gaps[N] = abs(cmp["gap"])
+        halves[N] = (cmp["ci_high"] - cmp["ci_low"]) / 2
+        assert cmp["stationary"] == pytest.approx(stationary.stage_cost)
+    # short horizons leave the turnpike too early: the gap is significant; long ones are within the CI
+    assert gaps[3] > halves[3]
+    assert gaps[40] < halves[40]
+    assert gaps[40] < gaps[10] < gaps[3]
+    # the distribution settles on the stationary one: W2 from sqrt(tr Σ) (a point mass at x̄) to ~0
+    d = cl.compare(stationary).distance
+    assert d.loc[0, "wasserstein2"] == pytest.approx(np.sqrt(np.trace(Sigma)), rel=1e-9)
+    late = d[d["k"] >= 60]["wasserstein2"]
+    assert late.max() < 0.15 * np.sqrt(np.trace(Sigma))
+
+
+def test_violation_frequencies_next_to_allowed_risk():
+    problem = st.examples.scalar_noise()
+    cl = st.mpc(problem, 8, 10, runs=30, seed=5, progress=False)
+    v = cl.summary.violations
+    np.testing.assert_allclose(v["allowed_risk"], 0.2)
+    assert list(v["k"]) == list(range(11))           # a state constraint: k = 0..steps
+    # direct count from the trajectories frame
+    x = cl.trajectories.query("variable == 'x'")
+    direct = x.assign(bad=(x["value"] < -2) | (x["value"] > 2)).groupby("k")["bad"].mean()
+    np.testing.assert_allclose(v.set_index("k")["frequency"], direct.reindex(v["k"]).to_numpy())
+    assert (v["ci_low"] <= v["frequency"]).all() and (v["frequency"] <= v["ci_high"]).all()
+    # the tightened OCP guarantees P[violation | x(k-1)] ≤ 0.2, so no step may be significantly above
+    assert (v["ci_low"] <= v["allowed_risk"]).all()
+
+
+def test_infeasible_measured_state_is_recorded_and_other_runs_kept():
+    problem = st.examples.scalar_noise()
+    cl = st.mpc(problem, 6, 8, runs=12, seed=7, x0=[st.Uniform(1.0, 2.6)], progress=False)
+    x = cl.states[:, :, 0]
+    # a deterministic state outside [-2, 2] is the only way the OCP of this problem is infeasible
+    expected = set()
+    for run in range(cl.runs):
+        outside = np.flatnonzero(np.abs(x[run]) > 2)
+        if outside.size:
+            expected.add((run, int(outside[0])))
+    got = set(zip(cl.failures["run"], cl.failures["k"]))
+    assert got == expected and len(got) >= 2
+    assert set(cl.failures["status"]) == {"infeasible_initial"}
+    assert set(cl.failures["error"]) == {"InfeasibleError"}
+    ok = ~np.isin(np.arange(cl.runs), cl.failures["run"])
+    assert ok.sum() >= 2 and np.isfinite(cl.inputs[ok]).all()
+    assert cl.summary.cost.loc[0, "runs"] == ok.sum()
+    for run, k in got:
+        assert np.isnan(cl.inputs[run, k:]).all() and np.isfinite(cl.inputs[run, :k]).all()
+
+
+def test_reproducible_by_seed_across_executors():
+    problem = st.examples.four_tank()
+    kw = dict(runs=6, seed=123, x0=st.examples.FOUR_TANK_MPC["x0"], progress=False)
+    serial = st.mpc(problem, 10, 5, **kw)
+    with ProcessPoolExecutor(max_workers=2) as pool:
+        parallel = st.mpc(problem, 10, 5, executor=pool, chunks=3, **kw)
+    np.testing.assert_array_equal(serial.states, parallel.states)
+    np.testing.assert_array_equal(serial.inputs, parallel.inputs)
+    assert parallel.stats["builds"] == 3 and serial.stats["builds"] == 1
+    other = st.mpc(problem, 10, 5, **{**kw, "seed": 124})
+    assert not np.allclose(other.states, serial.states)
+    # each run drew its own initial state from U[-1, 1]
+    x0 = serial.states[:, 0]
+    assert np.all(np.abs(x0) <= 1) and np.unique(x0[:, 0]).size == 6
+    traj = serial.trajectories
+    np.testing.assert_array_equal(
+        traj.query("variable == 'u2'").pivot(index="run", columns="k", values="value").to_numpy(),
+        serial.inputs[:, :, 1])
+
+
+def test_compare_against_independent_stationary():
+    stationary, Sigma = _cstr_stationary()
+    cl = st.mpc(st.examples.cstr(), 20, 30, runs=50, seed=1, x0=stationary.mean[:2], progress=False)
+    cmp = cl.compare(stationary)
+    mom = cmp.moments.query("variable == 'xB' and k == 30").iloc[0]
+    Xk = cl.states[:, 30, 1]
+    assert mom["mean"] == pytest.approx(Xk.mean()) and mom["variance"] == pytest.approx(Xk.var(ddof=1))
+    assert mom["stationary_variance"] == pytest.approx(Sigma[1, 1])
+    d0 = cmp.distance.iloc[0]
+    assert d0["mean_distance"] == pytest.approx(0.0, abs=1e-12)
+    assert d0["std_distance"] == pytest.approx(np.linalg.norm(np.sqrt(np.diag(Sigma))))
+    fig = cl.plot(stationary=stationary, variables=["xB", "u"])
+    assert len(fig.axes) == 3
+    assert fig.axes[-1].get_lines()[0].get_ydata()[5] == pytest.approx(cmp.distance.loc[5, "wasserstein2"])
+
+
+def test_gelbrich_closed_forms():
+    # 1-D: W2 of Gaussians is sqrt((m1 - m2)² + (s1 - s2)²)
+    assert gelbrich(np.array([1.0]), np.array([[4.0]]), np.array([-1.0]), np.array([[9.0]])) \
+        == pytest.approx(np.sqrt(4 + 1))
+    # commuting covariances: the sum over eigen-directions
+    S1, S2 = np.diag([1.0, 4.0]), np.diag([9.0, 1.0])
+    assert gelbrich(np.zeros(2), S1, np.ones(2), S2) == pytest.approx(np.sqrt(2 + (1 - 3) ** 2 + (2 - 1) ** 2))
+
+
+def test_bad_inputs():
+    p = st.examples.scalar_noise()
+    with pytest.raises(st.ProblemError, match="steps"):
+        st.mpc(p, 5, 0, progress=False)
+    with pytest.raises(st.ProblemError, match="steps"):
+        st.mpc(p, 5, 2.5, progress=False)
+    with pytest.raises(st.ProblemError, match="runs"):
+        st.mpc(p, 5, 3, runs=0, progress=False)
+    with pytest.raises(st.ProblemError, match="N"):
+        st.mpc(p, 0, 3, progress=False)
+    with pytest.raises(st.ProblemError, match="problem"):
+        st.mpc("cstr", 5, 3, progress=False)
+    with pytest.raises(st.ProblemError, match="x0"):
+        st.mpc(p, 5, 3, x0=[1.0, 2.0], progress=False)
+    with pytest.raises(st.ProblemError, match="x0"):
+        st.mpc(st.examples.cstr(), 5, 3, x0=[np.nan, 0.0], progress=False)
+    with pytest.raises(st.ProblemError, match="x0"):
+        st.mpc(st.examples.cstr(), 5, 3, x0=[st.Normal(0, 1)], progress=False)
+    with pytest.raises(st.ProblemError, match="method"):
+        st.mpc(p, 5, 3, method="simplex", progress=False)
+    with pytest.raises(st.ProblemError, match="executor"):
+        st.mpc(p, 5, 3, executor=4, progress=False)
+    periodic = p.replace(w=lambda k: [st.Normal(0.0, 0.5 if k % 2 else 0.2)])
+    with pytest.raises(st.ProblemError, match="i.i.d."):
+        st.mpc(periodic, 5, 3, progress=False)
+    cl = st.mpc(p, 5, 3, runs=2, seed=0, progress=False)
+    with pytest.raises(st.ProblemError, match="burn_in"):
+        cl.summarize(burn_in=3)
+    with pytest.raises(st.ProblemError, match="level"):
+        cl.summarize(level=1.5)
+    with pytest.raises(st.ProblemError, match="stationary"):
+        cl.compare(stationary=object())
+    with pytest.raises(st.ProblemError, match="variables"):
+        cl.plot(variables=["z"])
