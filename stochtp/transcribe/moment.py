@@ -29,6 +29,7 @@ After solving, the coefficients are recovered by propagating every germ through
 from __future__ import annotations
 
 import time
+import weakref
 
 import casadi as ca
 import numpy as np
@@ -40,6 +41,27 @@ from .feedback import affine_riccati, coefficient_arrays, fresh_covariances, sta
 from .pce import DEFAULT_IPOPT, RawSolution
 
 __all__ = ["MomentTranscription"]
+
+# Stabilising gains depend only on the problem's weights, not on the horizon: kept per problem
+# (weakly) so that a sweep over horizons solves each DARE once.
+_GAINS: "weakref.WeakKeyDictionary[StochasticLQ, tuple]" = weakref.WeakKeyDictionary()
+
+
+def _stabilising_gains(problem: StochasticLQ) -> tuple[np.ndarray, np.ndarray]:
+    """``(K₀, P_mean)``: a stabilising DARE gain of the fluctuation weights and the DARE
+    solution of the mean's weights (zeros where no stabilising solution exists)."""
+    if problem not in _GAINS:
+        n, m = problem.n, problem.m
+        try:
+            _, Pm = stabilising_gain(problem.A, problem.B, problem.Q, problem.R, problem.S)
+        except np.linalg.LinAlgError:
+            Pm = np.zeros((n, n))
+        try:
+            K0, _ = stabilising_gain(problem.A, problem.B, *problem.fluctuation_weights)
+        except np.linalg.LinAlgError:
+            K0 = np.zeros((m, n))
+        _GAINS[problem] = (K0, Pm)
+    return _GAINS[problem]
 
 
 def _tri_index(n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -233,7 +255,7 @@ class MomentTranscription:
         if not fl and not mean_terms:
             ip.update({"hessian_constant": "yes", "jac_c_constant": "yes", "jac_d_constant": "yes"})
         ip.update(ipopt_options)
-        opts = {"print_time": False, "expand": True, "ipopt": ip}
+        opts = {"print_time": False, "expand": False, "ipopt": ip}
         opts.update(casadi_options)
         self.solver = ca.nlpsol("stochtp_moment", "ipopt", nlp, opts)
         self.n_sigma = int(sig.numel())
@@ -245,20 +267,12 @@ class MomentTranscription:
         solution of the mean problem with the DARE cost-to-go added at the end)."""
         P, N, lf = self.problem, self.N, self.lifting
         n, m = P.n, P.m
-        try:
-            _, Pm = stabilising_gain(P.A, P.B, P.Q, P.R, P.S)
-        except np.linalg.LinAlgError:
-            Pm = np.zeros((n, n))
+        K0, Pm = _stabilising_gains(P)
         self._dist = lf.noise_mean @ P.E.T
         self._Pm = Pm
         lbx = np.full((self.block, N), -np.inf)
         ubx = np.full((self.block, N), np.inf)
         if self.fluctuating:
-            Qt, Rt, St = P.fluctuation_weights
-            try:
-                K0, _ = stabilising_gain(P.A, P.B, Qt, Rt, St)
-            except np.linalg.LinAlgError:
-                K0 = np.zeros((m, n))
             self._K0 = K0
             iu, ju = _tri_index(n)
             Sig = self.W[0].copy()
