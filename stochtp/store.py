@@ -151,6 +151,19 @@ class ResultStore:
         for tmp in self.path.glob(".tmp-*"):  # left by a kill mid-write: never a result
             tmp.unlink(missing_ok=True)
 
+    @classmethod
+    def existing(cls, path: str | Path) -> "ResultStore":
+        """Open a store for reading, whatever sweep wrote it (its stochtp version is still checked)."""
+        path = Path(path)
+        if not (path / MANIFEST).is_file():
+            raise StoreError(f"store: {path} has no {MANIFEST} (not a stochtp results directory)")
+        self = cls.__new__(cls)
+        self.path, self.manifest_path = path, path / MANIFEST
+        self.manifest = self._read_manifest()
+        self.identity = self.manifest.get("identity", {})
+        self._check_identity()
+        return self
+
     # -- manifest ----------------------------------------------------------------------------
     def _read_manifest(self) -> dict:
         try:

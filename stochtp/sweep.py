@@ -419,13 +419,7 @@ def load_sweep(store: str | Path) -> Sweep:
     [3, 6]
     """
     path = Path(store)
-    if not (path / "manifest.json").is_file():
-        raise StoreError(f"store: {path} has no manifest.json (not a stochtp results directory)")
-    db = ResultStore.__new__(ResultStore)
-    db.path, db.manifest_path = path, path / "manifest.json"
-    db.manifest = db._read_manifest()
-    db.identity = db.manifest.get("identity", {})
-    db._check_identity()
+    db = ResultStore.existing(path)
     names = db.identity.get("grid") or []
     out = Sweep(None, grid={n: [] for n in names})
     for name, entry in db.finished.items():
