@@ -51,6 +51,8 @@ def _add_sweep_parser(sub) -> None:
     s.add_argument("--out", required=True, metavar="DIR", help="results directory (created if missing)")
     s.add_argument("--workers", type=int, default=1, metavar="K",
                    help="worker processes (default 1: solve in this process)")
+    s.add_argument("--dask", metavar="ADDRESS", default=None,
+                   help="run the points on a dask.distributed scheduler (e.g. tcp://host:8786) instead")
     s.add_argument("--errors", choices=["record", "raise"], default="record",
                    help="record a failed point and go on (default), or stop at the first one")
     s.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -67,12 +69,25 @@ def _sweep_command(args) -> int:
         return 2
     try:
         spec = load_spec(args.spec)
-        executor = ProcessPoolExecutor(args.workers) if args.workers > 1 else None
+        client = None
+        if args.dask:
+            try:
+                from distributed import Client  # noqa: PLC0415
+            except ImportError:
+                print("stochtp sweep: error: --dask needs dask.distributed (pip install \"stochtp[dask]\")",
+                      file=sys.stderr)
+                return 2
+            client = Client(args.dask)
+            executor = client.get_executor()
+        else:
+            executor = ProcessPoolExecutor(args.workers) if args.workers > 1 else None
         try:
             sw = sweep(spec.problem, spec.horizons, method=spec.method, grid=spec.grid or None, store=args.out,
                        executor=executor, progress=not args.no_progress, errors=args.errors)
         finally:
-            if executor is not None:
+            if client is not None:
+                client.close()
+            elif executor is not None:
                 executor.shutdown(cancel_futures=True)
     except ProblemError as exc:
         print(f"stochtp sweep: error: {exc}", file=sys.stderr)

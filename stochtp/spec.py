@@ -266,7 +266,29 @@ def _check_numeric(value, depth: int, what: str) -> str | None:
 
 
 def parse_spec(text: str, path: str = "<spec>") -> SweepSpec:
-    """Parse and validate the text of a spec file (see :func:`load_spec`)."""
+    """Parse and validate the text of a spec file (see :func:`load_spec`); ``path`` names it in errors.
+
+    Examples
+    --------
+    >>> from stochtp.spec import parse_spec
+    >>> text = '''
+    ... [system]
+    ... A = 2.0
+    ... B = 1.0
+    ... x0 = [{dist = "uniform", low = 0.6, high = 1.4}]
+    ... w = [{dist = "normal", mean = 0.0, std = 0.5}]
+    ... [cost]
+    ... R = 1.0
+    ... [sweep]
+    ... horizons = [6, 12]
+    ... '''
+    >>> parse_spec(text).horizons
+    [6, 12]
+    >>> parse_spec(text.replace("R = 1.0", 'R = "one"'), "my.toml")
+    Traceback (most recent call last):
+    ...
+    stochtp.spec.SpecError: my.toml:8: cost.R: expected a number or a matrix (list of rows of numbers), got 'one' (str)
+    """
     lines = _Lines(text)
     try:
         data = tomllib.loads(text)

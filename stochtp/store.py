@@ -63,7 +63,19 @@ def _fsync_dir(path: Path) -> None:
 
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically: temp file in the same directory, fsync, ``os.replace``."""
+    """Write ``data`` to ``path`` atomically: temp file in the same directory, fsync, ``os.replace``.
+
+    A reader sees the old content or the new one, never a part of it.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> from stochtp.store import atomic_write_bytes
+    >>> p = pathlib.Path(tempfile.mkdtemp()) / "summary.csv"
+    >>> atomic_write_bytes(p, "N,cost".encode())
+    >>> p.read_text().splitlines()[0]
+    'N,cost'
+    """
     path = Path(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=path.suffix)
     try:

@@ -132,6 +132,13 @@ class Sweep:
 
         Each point draws from its own stream ``SeedSequence(seed, spawn_key=(N, crc32(params)))``,
         so the samples depend only on ``seed`` and the point, not on the order or place of solving.
+
+        Examples
+        --------
+        >>> import stochtp as st
+        >>> sw = st.sweep(st.examples.scalar_noise(), [4, 8], progress=False)
+        >>> sw.sample(3, seed=1).equals(sw.sample(3, seed=1))
+        True
         """
         if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
             raise ProblemError(f"seed: expected a non-negative integer, got {seed!r}")

@@ -186,7 +186,7 @@ def test_sweep_samples_depend_on_seed_and_point_only(pool):
 
 
 @pytest.mark.slow
-def test_dask_local_cluster_gives_the_sequential_results():
+def test_dask_local_cluster_gives_the_sequential_results(tmp_path):
     distributed = pytest.importorskip("distributed")
     problem = st.examples.cstr_variance()
     seq = st.sweep(problem, [10, 20], grid={"gamma": [0.0, 1e4]}, progress=False)
@@ -195,6 +195,11 @@ def test_dask_local_cluster_gives_the_sequential_results():
         par = st.sweep(problem, [10, 20], grid={"gamma": [0.0, 1e4]}, progress=False,
                        executor=client.get_executor())
         seeds = client.get_executor().submit(_samples_in_worker, problem.to_spec(), 10, 100, 11).result()
+        assert main(["sweep", str(ROOT / "examples" / "cstr.toml"), "--out", str(tmp_path / "cli"),
+                     "--dask", cluster.scheduler_address, "--no-progress"]) == 0
+    from_cli = st.load_sweep(tmp_path / "cli")
+    assert len(from_cli.solutions) == 24
+    np.testing.assert_array_equal(from_cli[20, 1e4].X, seq[20, 1e4].X)
     for key in seq.solutions:
         np.testing.assert_array_equal(par[key].X, seq[key].X)
     np.testing.assert_array_equal(seeds[0], seq[10, 1e4].sample_arrays(100, 11)[0])
