@@ -262,3 +262,14 @@ def test_sequential_sweep_reuses_the_compiled_builds():
     assert (first.summary["build_s"] > 0).all()
     assert (again.summary["build_s"] == 0).all()  # the NLPs of the first sweep were solved again
     assert list(again.summary["cost"]) == list(first.summary["cost"])
+
+
+def test_a_solver_failure_is_recorded_with_its_status(pool):
+    # Example 1 needs 9 IPOPT iterations at N = 6 (see the grid tests); 2 cannot reach the optimum
+    for ex in (None, pool):
+        sw = st.sweep(st.examples.scalar_noise(), [4, 6], solver_options={"max_iter": 2}, errors="record",
+                      progress=False, executor=ex)
+        s = sw.summary.set_index("N")
+        assert set(s["status"]) == {"Maximum_Iterations_Exceeded"}
+        assert (s["iterations"] == 2).all() and s["cost"].isna().all()
+        assert all(type(e) is st.SolveError and e.horizon == N for N, e in sw.failures.items())
