@@ -17,6 +17,7 @@ from .solve import solve
 from .spec import SpecError, load_spec
 from .store import StoreError
 from .sweep import Sweep, load_sweep, sweep
+from .mpc import ClosedLoop, mpc, plot_closed_loop
 
 __version__ = "0.1.0"
 
@@ -26,5 +27,6 @@ __all__ = [
     "Solution", "solve", "Sweep", "sweep",
     "load_spec", "load_sweep", "SpecError", "StoreError",
     "ProblemError", "SolveError", "InfeasibleError", "UnboundedError",
+    "mpc", "ClosedLoop", "plot_closed_loop",
     "examples", "__version__",
 ]
