@@ -1,7 +1,9 @@
 """A parameter sweep through 1 and 2 worker processes, against the in-process loop.
 
 The sweep: the paper's CSTR with variance penalty (Example 3), horizons × weights gamma
-(default 4 horizons × 25 weights = 100 points).  Every configuration runs the whole
+(default 4 horizons × 25 weights = 100 points), solved by the full causal PCE NLP (``--method pce``,
+CasADi + IPOPT: the path whose cost calls for worker processes; ``--method auto`` takes the Riccati
+closed form here, a few milliseconds a point, where process overhead dominates).  Every configuration runs the whole
 ``st.sweep`` call, including starting the process pool, ``--repeats`` times; the table
 gives the medians and the ratios to the in-process run of the same invocation.
 
@@ -26,14 +28,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout's 
 import stochtp as st  # noqa: E402
 
 
-def run(workers: int, horizons, gammas) -> tuple[float, st.Sweep]:
+def run(workers: int, horizons, gammas, method: str) -> tuple[float, st.Sweep]:
     problem = st.examples.cstr_variance()
     t0 = time.perf_counter()
     if workers == 0:
-        sw = st.sweep(problem, horizons, grid={"gamma": gammas}, progress=False)
+        sw = st.sweep(problem, horizons, grid={"gamma": gammas}, progress=False, method=method)
     else:
         with ProcessPoolExecutor(workers) as pool:
-            sw = st.sweep(problem, horizons, grid={"gamma": gammas}, progress=False, executor=pool)
+            sw = st.sweep(problem, horizons, grid={"gamma": gammas}, progress=False, method=method,
+                          executor=pool)
     return time.perf_counter() - t0, sw
 
 
@@ -42,6 +45,7 @@ def main(argv=None) -> None:
     ap.add_argument("--horizons", type=int, nargs="+", default=[20, 40, 60, 80])
     ap.add_argument("--gammas", type=int, default=25, help="number of weights: 0 and a log grid up to 1e4")
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--method", default="pce", help="solution method of every point (default pce)")
     args = ap.parse_args(argv)
     gammas = [0.0, *np.logspace(0, 4, args.gammas - 1).tolist()][: args.gammas]
     points = len(args.horizons) * len(gammas)
@@ -50,7 +54,7 @@ def main(argv=None) -> None:
     ref = None
     for _ in range(args.repeats):
         for name, workers in configs.items():  # interleaved, so drifts in machine load hit all alike
-            t, sw = run(workers, args.horizons, gammas)
+            t, sw = run(workers, args.horizons, gammas, args.method)
             times[name].append(t)
             if ref is None:
                 ref = sw
@@ -58,7 +62,8 @@ def main(argv=None) -> None:
                 assert all(np.array_equal(sw[k].X, ref[k].X) for k in ref.solutions)
     base = statistics.median(times["in-process loop"])
     print(f"stochtp {st.__version__}, Python {platform.python_version()}, {os.cpu_count()} CPUs; "
-          f"{points} points (N in {args.horizons} x {len(gammas)} gammas), median of {args.repeats}")
+          f"{points} points (N in {args.horizons} x {len(gammas)} gammas, method {args.method}), "
+          f"median of {args.repeats}")
     print(f"solver time inside the sweep (sum of build_s + solve_s): "
           f"{(ref.summary['build_s'] + ref.summary['solve_s']).sum():.2f} s")
     print("| configuration | median wall time (s) | runs (s) | ratio to in-process |")
