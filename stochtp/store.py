@@ -20,6 +20,11 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+
+try:
+    import fcntl
+except ImportError:  # not POSIX: no writer lock
+    fcntl = None
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
@@ -36,6 +41,7 @@ __all__ = ["ResultStore", "StoreError", "atomic_write_bytes", "STORE_FORMAT"]
 #: Name and version of the layout written here.
 STORE_FORMAT = {"name": "stochtp-sweep-store", "version": 1}
 MANIFEST = "manifest.json"
+LOCK = "writer.lock"
 _META_KEY = b"stochtp"
 
 
@@ -153,15 +159,51 @@ class ResultStore:
         self.path.mkdir(parents=True, exist_ok=True)
         self.identity = json.loads(json.dumps(identity, sort_keys=True, default=_json_default))
         self.manifest_path = self.path / MANIFEST
-        if self.manifest_path.exists():
-            self.manifest = self._read_manifest()
-            self._check_identity()
-        else:
-            self.manifest = {"format": STORE_FORMAT, "stochtp_version": _version(), "identity": self.identity,
-                             "created": _now(), "points": {}}
-            self._write_manifest()
-        for tmp in self.path.glob(".tmp-*"):  # left by a kill mid-write: never a result
-            tmp.unlink(missing_ok=True)
+        self._lock = None
+        self._acquire()
+        try:
+            if self.manifest_path.exists():
+                self.manifest = self._read_manifest()
+                self._check_identity()
+            else:
+                self.manifest = {"format": STORE_FORMAT, "stochtp_version": _version(),
+                                 "identity": self.identity, "created": _now(), "points": {}}
+                self._write_manifest()
+            for tmp in self.path.glob(".tmp-*"):  # left by a kill mid-write: never a result
+                tmp.unlink(missing_ok=True)
+        except BaseException:
+            self.close()
+            raise
+
+    # -- one writer at a time ----------------------------------------------------------------
+    def _acquire(self) -> None:
+        """Take the store's writer lock (an ``flock``: the kernel drops it when the process dies,
+        so a killed sweep never leaves the store locked)."""
+        if fcntl is None:
+            return
+        fh = open(self.path / LOCK, "a+b")
+        try:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            fh.close()
+            raise StoreError(f"store {self.path}: another sweep is writing to it right now; wait for it "
+                             "or use another directory") from None
+        self._lock = fh
+
+    def close(self) -> None:
+        """Release the writer lock (the store stays readable)."""
+        if getattr(self, "_lock", None) is not None:
+            self._lock.close()
+            self._lock = None
+
+    def __enter__(self) -> "ResultStore":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __del__(self):
+        self.close()
 
     @classmethod
     def existing(cls, path: str | Path) -> "ResultStore":
@@ -170,6 +212,7 @@ class ResultStore:
         if not (path / MANIFEST).is_file():
             raise StoreError(f"store: {path} has no {MANIFEST} (not a stochtp results directory)")
         self = cls.__new__(cls)
+        self._lock = None
         self.path, self.manifest_path = path, path / MANIFEST
         self.manifest = self._read_manifest()
         self.identity = self.manifest.get("identity", {})

@@ -323,6 +323,15 @@ def sweep(problem: StochasticLQ | Callable[..., StochasticLQ], horizons: Iterabl
                     "solver_options": _freeze(solver_options), "casadi_options": _freeze(casadi_options)}
         db = ResultStore(store, identity)
 
+    try:
+        _run(points, db, out, method, solver_options, casadi_options, executor, progress, errors)
+    finally:
+        if db is not None:
+            db.close()
+    return out
+
+
+def _run(points, db, out, method, solver_options, casadi_options, executor, progress, errors) -> None:
     pending = []
     for pt, p in points:
         if db is not None and pt.name in db.finished:
@@ -363,7 +372,6 @@ def sweep(problem: StochasticLQ | Callable[..., StochasticLQ], horizons: Iterabl
                 raise
     finally:
         bar.close()
-    return out
 
 
 def _freeze(opts: Mapping | None) -> dict:

@@ -38,7 +38,7 @@ def test_store_round_trip_is_exact(tmp_path):
     pd.testing.assert_frame_equal(back.coefficients, sw.coefficients)
     pd.testing.assert_frame_equal(back.summary, sw.summary)
     # results are Parquet and JSON only, never pickle
-    files = [p for p in tmp_path.iterdir()]
+    files = [p for p in tmp_path.iterdir() if p.name != store_mod.LOCK]
     assert {p.suffix for p in files} == {".parquet", ".json"}
     for p in files:
         assert not p.read_bytes().startswith(b"\x80")  # pickle's protocol marker
@@ -79,7 +79,7 @@ def test_half_written_files_are_never_read(tmp_path):
     # a store killed mid-write: a temp file, and a truncated point file the manifest never listed
     d = tmp_path / "killed"
     ResultStore(d, {"spec_hash": p.spec_hash(), "make_problem": None, "method": "auto", "grid": [],
-                    "solver_options": {}, "casadi_options": {}})
+                    "solver_options": {}, "casadi_options": {}}).close()
     data = (good / "N=4.parquet").read_bytes()
     (d / ".tmp-abc123.parquet").write_bytes(data[: len(data) // 2])
     (d / "N=4.parquet").write_bytes(data[: len(data) // 3])
@@ -110,6 +110,17 @@ def test_atomic_write_survives_a_crash_before_the_rename(tmp_path, monkeypatch):
         atomic_write_bytes(target, b'{"new": tru')
     assert target.read_bytes() == b'{"old": true}'
     assert [p.name for p in tmp_path.iterdir()] == ["manifest.json"]
+
+
+def test_one_writer_at_a_time(tmp_path):
+    identity = {"spec_hash": "0", "method": "auto"}
+    with ResultStore(tmp_path, identity):
+        with pytest.raises(StoreError, match="another sweep is writing"):
+            st.sweep(st.examples.scalar_noise(), [4], store=tmp_path, progress=False)
+        assert not (tmp_path / "N=4.parquet").exists()
+        st.load_sweep(tmp_path)  # reading is always allowed
+    with ResultStore(tmp_path, identity) as again:  # released on close
+        assert again.finished == {}
 
 
 def test_other_problem_is_refused(tmp_path):
