@@ -210,3 +210,63 @@ prob = 0.75
                          f"x0 = [{dist}, {dist}]")
         assert parse_spec(t).problem.x0.mean[0] == pytest.approx(
             {"beta": 0.4, "gamma": 1.0, "deterministic": 0.3}[name])
+
+
+# --- property: any problem written as a spec file reads back as the same problem --------------
+
+from hypothesis import given, settings, strategies as hs  # noqa: E402
+
+from stochtp.spec import problem_from_dict  # noqa: E402
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, str):
+        return '"' + v + '"'
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + "}"
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    return repr(float(v))
+
+
+_num = hs.floats(-3, 3, allow_nan=False).map(lambda x: round(x, 6))
+_pos = hs.floats(0.05, 3).map(lambda x: round(x, 6))
+_dist = hs.one_of(
+    hs.builds(lambda m, s: {"dist": "normal", "mean": m, "std": s}, _num, _pos),
+    hs.builds(lambda lo, w: {"dist": "uniform", "low": lo, "high": round(lo + w, 6)}, _num, _pos),
+    hs.builds(lambda v: {"dist": "deterministic", "value": v}, _num),
+)
+
+
+@hs.composite
+def _problems(draw):
+    n, m = draw(hs.integers(1, 3)), draw(hs.integers(1, 2))
+    mat = lambda r, c: [[draw(_num) for _ in range(c)] for _ in range(r)]  # noqa: E731
+    system = {"A": mat(n, n), "B": mat(n, m), "states": [f"s{i}" for i in range(n)],
+              "inputs": [f"in{j}" for j in range(m)], "x0": [draw(_dist) for _ in range(n)],
+              "w": [draw(_dist) for _ in range(n)]}
+    cost = {"R": [[draw(_pos) if i == j else 0.0 for j in range(m)] for i in range(m)],
+            "q": [draw(_num) for _ in range(n)]}
+    rows = {}
+    if draw(hs.booleans()):
+        rows["variance"] = [{"state": f"s{draw(hs.integers(0, n - 1))}", "weight": draw(_pos)}]
+    if draw(hs.booleans()):
+        rows["chance"] = [{"input": f"in{draw(hs.integers(0, m - 1))}", "upper": draw(_pos) + 5.0,
+                           "prob": draw(hs.sampled_from([0.6, 0.8, 0.95]))}]
+    return system, cost, rows
+
+
+@settings(max_examples=40, deadline=None)
+@given(_problems())
+def test_spec_file_round_trip(drawn):
+    system, cost, rows = drawn
+    lines = ["[system]", *[f"{k} = {_toml_value(v)}" for k, v in system.items()],
+             "[cost]", *[f"{k} = {_toml_value(v)}" for k, v in cost.items()]]
+    for kind, items in rows.items():
+        for row in items:
+            lines += [f"[[{kind}]]", *[f"{k} = {_toml_value(v)}" for k, v in row.items()]]
+    lines += ["[sweep]", "horizons = [3]"]
+    spec = parse_spec("\n".join(lines))
+    direct = problem_from_dict({**{k: v for k, v in system.items() if k not in ("states", "inputs")},
+                                "state_names": system["states"], "input_names": system["inputs"], **cost, **rows})
+    assert spec.problem.spec_hash() == direct.spec_hash()

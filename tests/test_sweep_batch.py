@@ -109,6 +109,10 @@ def test_solve_point_is_plain_data():
     assert all(isinstance(v, (int, float, str, dict, type(None))) for v in out["stats"].values())
     bad = solve_point(st.examples.scalar_noise(prob=0.9).to_spec(), 6)
     assert not bad["ok"] and bad["error"] == "InfeasibleError" and bad["status"] == "infeasible_initial"
+    with pytest.raises(st.ProblemError, match="x0: missing"):
+        solve_point({"A": 1.0, "B": 1.0, "w": [{"dist": "normal", "mean": 0.0, "std": 1.0}]}, 3)
+    with pytest.raises(st.ProblemError, match="N"):
+        solve_point(st.examples.scalar_noise().to_spec(), 0)
 
 
 def test_sweep_bad_input():
