@@ -299,9 +299,7 @@ def sweep(problem: StochasticLQ | Callable[..., StochasticLQ], horizons: Iterabl
         else:
             try:
                 p = problem(**params)
-            except ProblemError:
-                raise
-            except TypeError as exc:
+            except TypeError as exc:  # e.g. a grid name the function does not take
                 raise ProblemError(f"grid: make_problem(**{params}) failed: {exc}") from None
             if not isinstance(p, StochasticLQ):
                 raise ProblemError(f"problem: make_problem(**{params}) returned {type(p).__name__}, "
