@@ -19,6 +19,7 @@ at every step.
 
 from __future__ import annotations
 
+import json
 import time
 from concurrent.futures import Executor, as_completed
 from dataclasses import dataclass, field
@@ -112,11 +113,8 @@ class _Controller:
         self.N, self.method = N, method
         self.solver_options, self.casadi_options = solver_options, casadi_options
         self.builds = 0
-        self.explicit = None
-        if screen:
-            nlp, built = compiled(self.ocp, N, solver_options, casadi_options)
-            self.builds += int(built)
-            self.explicit = _ExplicitMap(nlp)
+        self.screen = screen
+        self.explicit = None  # built at the first step (so that the build is counted where it happens)
         self.warm: dict | None = None
 
     def reset(self):
@@ -125,6 +123,10 @@ class _Controller:
 
     def first_input(self, x: np.ndarray) -> tuple[np.ndarray, int, int]:
         """``(u, path, iterations)``; raises :class:`SolveError` when the OCP fails."""
+        if self.screen and self.explicit is None:
+            nlp, built = compiled(self.ocp, self.N, self.solver_options, self.casadi_options)
+            self.builds += int(built)
+            self.explicit = _ExplicitMap(nlp)
         if self.explicit is not None:
             u = self.explicit.first_input(x)
             if u is not None:
@@ -158,16 +160,37 @@ def _draw(vc, size: int, rng: np.random.Generator) -> np.ndarray:
     return vc.from_germs(vc.sample_germs(size, rng))
 
 
-def _run_chunk(task: _Task) -> dict:
-    """Run the closed loop for the task's runs with one controller (one NLP build)."""
-    if isinstance(task.problem, dict):
-        from .spec import problem_from_dict  # noqa: PLC0415
+# Controllers of a worker process, so that a worker builds its NLP once for all the chunks it runs:
+# (problem spec hash, N, method, screen, options) -> (problem, controller).
+_WORKER_CONTROLLERS: dict = {}
 
+
+def _worker_controller(task: _Task):
+    from .spec import problem_from_dict  # noqa: PLC0415
+
+    key = (json.dumps(task.problem, sort_keys=True, default=float), task.N, task.method, task.screen,
+           repr(task.solver_options), repr(task.casadi_options))
+    if key not in _WORKER_CONTROLLERS:
+        if len(_WORKER_CONTROLLERS) >= 4:
+            _WORKER_CONTROLLERS.pop(next(iter(_WORKER_CONTROLLERS)))
         P = problem_from_dict(task.problem)
+        _WORKER_CONTROLLERS[key] = (P, _Controller(P, task.N, method=task.method, screen=task.screen,
+                                                   solver_options=task.solver_options,
+                                                   casadi_options=task.casadi_options))
+    return _WORKER_CONTROLLERS[key]
+
+
+def _run_chunk(task: _Task, ctrl: "_Controller | None" = None) -> dict:
+    """Run the closed loop for the task's runs with one controller.
+
+    In a worker process (``task.problem`` a spec) the controller is the worker's cached
+    one; in-process the caller passes its own.
+    """
+    if ctrl is None:
+        P, ctrl = _worker_controller(task)
     else:
         P = task.problem
-    ctrl = _Controller(P, task.N, method=task.method, screen=task.screen, solver_options=task.solver_options,
-                       casadi_options=task.casadi_options)
+    builds_before = ctrl.builds
     R, S, n, m, nw = len(task.runs), task.steps, P.n, P.m, P.nw
     X = np.full((R, S + 1, n), np.nan)
     U = np.full((R, S, m), np.nan)
@@ -196,7 +219,7 @@ def _run_chunk(task: _Task) -> dict:
             U[i, k] = u
             X[i, k + 1] = A @ X[i, k] + B @ u + E @ W[i, k]
     return {"runs": np.asarray(task.runs), "X": X, "U": U, "W": W, "solve_s": secs, "path": path,
-            "iterations": iters, "failures": failures, "builds": ctrl.builds}
+            "iterations": iters, "failures": failures, "builds": ctrl.builds - builds_before}
 
 
 # --- the public entry point ----------------------------------------------------------------------
@@ -228,8 +251,8 @@ def mpc(problem: StochasticLQ, N: int, steps: int, runs: int = 1, seed: int | np
         A fixed initial state, or one distribution per state / a ``MultivariateNormal``
         (each run draws its own initial state).  Default: the problem's ``x0``.
     executor : concurrent.futures.Executor, optional
-        Runs are split into chunks and submitted as plain specs; each worker builds its
-        NLP once per chunk and runs the chunk's runs.  ``None`` runs in this process.
+        Runs are split into chunks and submitted as plain specs; each worker process builds
+        its NLP once (kept for its later chunks) and runs the chunks' runs.  ``None`` runs in this process.
     progress : bool
         Show a tqdm progress bar.
     method : str
@@ -302,9 +325,11 @@ def mpc(problem: StochasticLQ, N: int, steps: int, runs: int = 1, seed: int | np
     results = []
     try:
         if executor is None:
+            ctrl = _Controller(problem, N, method=method, screen=screen, solver_options=solver_options,
+                               casadi_options=casadi_options)
             per = max(1, runs // 20) if progress else runs
             for lo in range(0, runs, per):
-                results.append(_run_chunk(task(range(lo, min(runs, lo + per)), ship=False)))
+                results.append(_run_chunk(task(range(lo, min(runs, lo + per)), ship=False), ctrl))
                 bar.update(len(results[-1]["runs"]))
         else:
             workers = int(getattr(executor, "_max_workers", 2) or 2)

@@ -163,7 +163,7 @@ def test_reproducible_by_seed_across_executors():
         parallel = st.mpc(problem, 10, 5, executor=pool, chunks=3, **kw)
     np.testing.assert_array_equal(serial.states, parallel.states)
     np.testing.assert_array_equal(serial.inputs, parallel.inputs)
-    assert parallel.stats["builds"] == 3 and serial.stats["builds"] == 1
+    assert 1 <= parallel.stats["builds"] <= 2 and serial.stats["builds"] == 1  # once per worker process
     other = st.mpc(problem, 10, 5, **{**kw, "seed": 124})
     assert not np.allclose(other.states, serial.states)
     # each run drew its own initial state from U[-1, 1]
