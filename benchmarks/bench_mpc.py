@@ -112,11 +112,13 @@ def whole_process(workers: int, runs: int, steps: int, screen: bool) -> dict:
     cmd = [sys.executable, str(Path(__file__).resolve()), "--experiment", "--workers", str(workers),
            "--runs", str(runs), "--steps", str(steps)] + ([] if screen else ["--no-screen"])
     env = dict(os.environ, PYTHONPATH=str(ROOT))
+    load_before = os.getloadavg()[0]
     t0 = time.perf_counter()
     out = subprocess.run(cmd, check=True, capture_output=True, text=True, env=env)
     wall = time.perf_counter() - t0
     res = json.loads(out.stdout.strip().splitlines()[-1])
     res["process_wall_s"] = wall
+    res["load_average_1min"] = [load_before, os.getloadavg()[0]]  # the machine is shared: say how busy
     return res
 
 
@@ -141,6 +143,7 @@ def main(argv=None):
                           "platform": platform.platform()},
               "per_step": per_step(args.states)}
     ps = report["per_step"]
+    print(f"load average (1 min) {os.getloadavg()[0]:.1f} on {os.cpu_count()} cpus")
     print(f"per-step solve, four-tank N = 10 (median of {ps['states']} measured states):")
     print(f"  rebuild NLP every step      {ps['rebuild_s'] * 1e3:8.2f} ms   (baseline)")
     print(f"  parametric re-solve (solve) {ps['resolve_solve_s'] * 1e3:8.2f} ms   x{ps['speedup_resolve']:.1f}")
@@ -161,7 +164,8 @@ def main(argv=None):
                   f"whole process {res['process_wall_s']:.1f} s (mpc {res['mpc_wall_s']:.1f} s, "
                   f"{res['nlp_steps']} NLP / {res['explicit_steps']} explicit steps, failures {res['failures']}, "
                   f"average cost {res['average_cost']:.4f}, max violation frequency "
-                  f"{res['max_violation_frequency']:.3f}){extra}")
+                  f"{res['max_violation_frequency']:.3f}; load average {res['load_average_1min'][0]:.1f} → "
+                  f"{res['load_average_1min'][1]:.1f}){extra}")
     report["experiments"] = rows
     out = Path(args.out)
     if not args.quick:
