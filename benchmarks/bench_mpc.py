@@ -3,13 +3,15 @@
 1. Per-step solve time on the four-tank OCP (N = 10) from a sequence of measured states:
    * the parametric re-solve (the NLP built once, re-solved with the state as parameter,
      warm-started), through ``st.solve`` and through the transcription directly;
+   * the same with the reduced NLP (``method="moment"``, what ``method="auto"`` picks);
    * rebuilding the NLP at every step (``PCETranscription`` + solve), the baseline;
    * the explicit-solution screening of ``st.mpc`` (exact when no chance constraint binds).
    Medians over the states, ratios against the rebuild in the same run.
 2. The four-tank experiment (1000 runs × 50 steps, X(0) ~ U[-1, 1]⁴) as a whole process
    (interpreter start, imports, NLP builds, all runs) on 1 and 2 worker processes, with the
    default screening; and with the NLP re-solved at every step (``screen=False``), on as
-   many runs as ``--nlp-runs`` (the full size is extrapolated linearly and labelled so).
+   many runs as ``--nlp-runs`` (the full size is extrapolated linearly and labelled so), with
+   ``--method`` (default ``auto``: the reduced moment NLP; ``pce``: the full PCE NLP).
 
 Usage::
 
@@ -76,18 +78,27 @@ def per_step(states: int, seed: int = 0) -> dict:
         raw["w"] = r.warm
 
     resolve_transcription = timed(resolve_raw)
+    st.solve(ocp, N, method="moment")  # build the reduced NLP outside the timing
+    warm["w"] = None
+
+    def resolve_moment(x):
+        sol = st.solve(ocp, N, method="moment", x0_mean=x, warm_start=warm["w"])
+        warm["w"] = sol.stats["warm"]
+
+    moment = timed(resolve_moment)
     explicit_map = _ExplicitMap(nlp)
     explicit = timed(explicit_map.first_input)
     t0 = time.perf_counter()
     _ExplicitMap(nlp)
     explicit_setup = time.perf_counter() - t0
     return {"states": states, "rebuild_s": rebuild, "resolve_solve_s": resolve,
-            "resolve_transcription_s": resolve_transcription, "explicit_s": explicit,
+            "resolve_transcription_s": resolve_transcription, "resolve_moment_s": moment,
+            "speedup_moment": rebuild / moment, "explicit_s": explicit,
             "explicit_setup_s": explicit_setup, "speedup_resolve": rebuild / resolve,
             "speedup_explicit": rebuild / explicit}
 
 
-def experiment(workers: int, runs: int, steps: int, screen: bool, seed: int = 1) -> dict:
+def experiment(workers: int, runs: int, steps: int, screen: bool, method: str = "auto", seed: int = 1) -> dict:
     """One closed-loop experiment in this process; returns its figures."""
     cfg = st.examples.FOUR_TANK_MPC
     problem = st.examples.four_tank()
@@ -95,22 +106,23 @@ def experiment(workers: int, runs: int, steps: int, screen: bool, seed: int = 1)
     if workers > 1:
         with ProcessPoolExecutor(max_workers=workers) as pool:
             cl = st.mpc(problem, cfg["N"], steps, runs=runs, seed=seed, x0=cfg["x0"], executor=pool,
-                        progress=False, screen=screen)
+                        progress=False, screen=screen, method=method)
     else:
-        cl = st.mpc(problem, cfg["N"], steps, runs=runs, seed=seed, x0=cfg["x0"], progress=False, screen=screen)
+        cl = st.mpc(problem, cfg["N"], steps, runs=runs, seed=seed, x0=cfg["x0"], progress=False, screen=screen,
+                    method=method)
     wall = time.perf_counter() - t0
     t = cl.summary.solve_time.iloc[0]
     worst = cl.summary.violations["frequency"].max()
-    return {"workers": workers, "runs": runs, "steps": steps, "screen": screen, "mpc_wall_s": wall,
+    return {"workers": workers, "runs": runs, "steps": steps, "screen": screen, "method": method, "mpc_wall_s": wall,
             "explicit_steps": int(t["explicit"]), "nlp_steps": int(t["nlp"]), "median_step_s": float(t["median_s"]),
             "failures": int(t["failures"]), "average_cost": float(cl.summary.cost.loc[0, "mean"]),
             "max_violation_frequency": float(worst)}
 
 
-def whole_process(workers: int, runs: int, steps: int, screen: bool) -> dict:
+def whole_process(workers: int, runs: int, steps: int, screen: bool, method: str) -> dict:
     """The experiment as a separate process, timed from outside (start-up and imports included)."""
     cmd = [sys.executable, str(Path(__file__).resolve()), "--experiment", "--workers", str(workers),
-           "--runs", str(runs), "--steps", str(steps)] + ([] if screen else ["--no-screen"])
+           "--runs", str(runs), "--steps", str(steps), "--method", method] + ([] if screen else ["--no-screen"])
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     load_before = os.getloadavg()[0]
     t0 = time.perf_counter()
@@ -132,10 +144,11 @@ def main(argv=None):
     ap.add_argument("--nlp-runs", type=int, default=50, help="runs of the NLP-every-step experiment")
     ap.add_argument("--states", type=int, default=30, help="measured states of the per-step timing")
     ap.add_argument("--no-screen", action="store_true")
+    ap.add_argument("--method", default="auto")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "bench_mpc.json"))
     args = ap.parse_args(argv)
     if args.experiment:
-        print(json.dumps(experiment(args.workers, args.runs, args.steps, not args.no_screen)))
+        print(json.dumps(experiment(args.workers, args.runs, args.steps, not args.no_screen, args.method)))
         return
     if args.quick:
         args.runs, args.steps, args.nlp_runs, args.states = 20, 10, 4, 5
@@ -148,19 +161,22 @@ def main(argv=None):
     print(f"  rebuild NLP every step      {ps['rebuild_s'] * 1e3:8.2f} ms   (baseline)")
     print(f"  parametric re-solve (solve) {ps['resolve_solve_s'] * 1e3:8.2f} ms   x{ps['speedup_resolve']:.1f}")
     print(f"  parametric re-solve (raw)   {ps['resolve_transcription_s'] * 1e3:8.2f} ms")
+    print(f"  parametric re-solve, moment {ps['resolve_moment_s'] * 1e3:8.2f} ms   x{ps['speedup_moment']:.1f}"
+          "   (the reduced NLP of method='moment')")
     print(f"  explicit screening          {ps['explicit_s'] * 1e6:8.1f} µs   x{ps['speedup_explicit']:.0f}"
           f"   (setup {ps['explicit_setup_s'] * 1e3:.1f} ms per horizon)")
     rows = []
     for screen, runs in ((True, args.runs), (False, args.nlp_runs)):
         for workers in (1, 2):
-            res = whole_process(workers, runs, args.steps, screen)
+            res = whole_process(workers, runs, args.steps, screen, args.method)
             # fixed part (start-up, imports, pool, builds) once, the closed loop itself scaled by runs
             res["extrapolated_full_s"] = (res["process_wall_s"] + res["mpc_wall_s"] * (args.runs / runs - 1)
                                           if runs != args.runs else None)
             rows.append(res)
             extra = (f"  → {res['extrapolated_full_s']:.0f} s for {args.runs} runs (extrapolated)"
                      if res["extrapolated_full_s"] else "")
-            print(f"four-tank {runs} runs × {args.steps} steps, screen={screen}, {workers} worker(s): "
+            print(f"four-tank {runs} runs × {args.steps} steps, screen={screen}, method={args.method}, "
+                  f"{workers} worker(s): "
                   f"whole process {res['process_wall_s']:.1f} s (mpc {res['mpc_wall_s']:.1f} s, "
                   f"{res['nlp_steps']} NLP / {res['explicit_steps']} explicit steps, failures {res['failures']}, "
                   f"average cost {res['average_cost']:.4f}, max violation frequency "

@@ -225,7 +225,7 @@ def _run_chunk(task: _Task, ctrl: "_Controller | None" = None) -> dict:
 # --- the public entry point ----------------------------------------------------------------------
 
 def mpc(problem: StochasticLQ, N: int, steps: int, runs: int = 1, seed: int | np.random.SeedSequence | None = None,
-        x0=None, executor: Executor | None = None, progress: bool = True, method: str = "pce", *,
+        x0=None, executor: Executor | None = None, progress: bool = True, method: str = "auto", *,
         screen: bool = True, chunks: int | None = None, solver_options: dict | None = None,
         casadi_options: dict | None = None) -> "ClosedLoop":
     """Closed-loop stochastic MPC on the PCE OCP, over ``runs`` noise realisations.
@@ -256,7 +256,9 @@ def mpc(problem: StochasticLQ, N: int, steps: int, runs: int = 1, seed: int | np
     progress : bool
         Show a tqdm progress bar.
     method : str
-        The solve method of the NLP re-solves (``"pce"``; any name of ``stochtp.solve.METHODS``).
+        The solve method of the NLP re-solves: ``"auto"`` (as in :func:`stochtp.solve`: the
+        reduced ``"moment"`` NLP when there are chance constraints, the ``"riccati"`` closed
+        form otherwise), ``"pce"`` (the full PCE NLP) or any name of ``stochtp.solve.METHODS``.
     screen : bool
         Try the explicit (unconstrained-optimiser) solution first; it is the exact optimum
         whenever it satisfies the tightened chance constraints (see the module notes).
@@ -307,8 +309,8 @@ def mpc(problem: StochasticLQ, N: int, steps: int, runs: int = 1, seed: int | np
         problem = problem.replace(x0=x0)
     from .solve import METHODS  # noqa: PLC0415  (the registry grows as methods are added)
 
-    if method not in METHODS:
-        raise ProblemError(f"method: expected one of {sorted(METHODS)}, got {method!r}")
+    if method != "auto" and method not in METHODS:
+        raise ProblemError(f"method: expected 'auto' or one of {sorted(METHODS)}, got {method!r}")
     if executor is not None and not isinstance(executor, Executor):
         raise ProblemError(f"executor: expected a concurrent.futures.Executor or None, got {type(executor).__name__}")
     root = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)

@@ -86,15 +86,22 @@ def test_explicit_screening_agrees_with_the_nlp_where_constraints_bind():
     np.testing.assert_array_equal(a.noise, b.noise)
 
 
-def test_nlp_is_built_once_and_re_solved(monkeypatch):
-    from stochtp.transcribe import pce
+@pytest.mark.parametrize("method", ["pce", "moment"])
+def test_nlp_is_built_once_and_re_solved(monkeypatch, method):
+    from stochtp.transcribe import moment, pce
 
     calls = []
-    original = pce.PCETranscription._build_solver
-    monkeypatch.setattr(pce.PCETranscription, "_build_solver",
-                        lambda self, *a, **kw: (calls.append(self.N), original(self, *a, **kw))[1])
-    cl = st.mpc(st.examples.scalar_noise(), 8, 6, runs=3, seed=4, progress=False, screen=False)
-    assert calls == [8]                     # one CasADi build for 3 runs × 6 steps
+    for cls in (pce.PCETranscription, moment.MomentTranscription):
+        original = cls.__init__
+
+        def counting(self, problem, N, *a, _original=original, _cls=cls, **kw):
+            calls.append((_cls.__name__, N))
+            _original(self, problem, N, *a, **kw)
+
+        monkeypatch.setattr(cls, "__init__", counting)
+    cl = st.mpc(st.examples.scalar_noise(), 8, 6, runs=3, seed=4, progress=False, screen=False, method=method)
+    name = {"pce": "PCETranscription", "moment": "MomentTranscription"}[method]
+    assert calls == [(name, 8)]             # one build for 3 runs × 6 steps
     assert cl.stats["builds"] == 1 and (cl.path == 1).all() and len(cl.failures) == 0
 
 
