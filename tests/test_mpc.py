@@ -48,13 +48,13 @@ def _cstr_stationary():
     return SimpleNamespace(mean=np.concatenate([x, u]), covariance=cov, stage_cost=cost, moments=moments), Sigma
 
 
-@pytest.mark.parametrize("screen", [True, False])
+@pytest.mark.parametrize("screen, method", [(True, "auto"), (False, "pce"), (False, "moment")])
 @pytest.mark.parametrize("name", ["scalar_noise", "four_tank"])
-def test_first_input_equals_open_loop_solution(name, screen):
+def test_first_input_equals_open_loop_solution(name, screen, method):
     problem = getattr(st.examples, name)()
     x = [1.3] if name == "scalar_noise" else FOUR_TANK_X0
     open_loop = st.solve(_deterministic(problem, x), 10, method="pce")
-    cl = st.mpc(problem, 10, 1, x0=x, progress=False, screen=screen)
+    cl = st.mpc(problem, 10, 1, x0=x, progress=False, screen=screen, method=method)
     np.testing.assert_allclose(cl.inputs[0, 0], open_loop.U[0, :, 0], rtol=1e-6, atol=1e-7)
     np.testing.assert_allclose(cl.states[0, 1], problem.A @ np.asarray(x) + problem.B @ cl.inputs[0, 0]
                                + problem.E @ cl.noise[0, 0], rtol=1e-10)
