@@ -14,10 +14,13 @@ from .errors import InfeasibleError, ProblemError, SolveError, UnboundedError
 from .problem import Chance, StochasticLQ, Variance
 from .solution import Solution
 from .solve import solve
+from .spec import SpecError, load_spec
+from .store import StoreError
+from .sweep import Sweep, load_sweep, sweep
 from .stationary import ActiveConstraint, Stationary, stationary
 from .density import DensityApproximationWarning, ScalarChaos
 from .turnpike import Rate, Turnpike, coefficient_distance, fixed_noise_experiment, turnpike
-from .sweep import Sweep, sweep
+from .mpc import ClosedLoop, mpc, plot_closed_loop
 
 __version__ = "0.1.0"
 
@@ -25,8 +28,10 @@ __all__ = [
     "Beta", "Chaos", "Deterministic", "Gamma", "MultivariateNormal", "Normal", "Uniform",
     "Chance", "StochasticLQ", "Variance",
     "Solution", "solve", "Sweep", "sweep",
+    "load_spec", "load_sweep", "SpecError", "StoreError",
     "ProblemError", "SolveError", "InfeasibleError", "UnboundedError",
     "Stationary", "ActiveConstraint", "stationary", "ScalarChaos", "DensityApproximationWarning",
     "Turnpike", "Rate", "turnpike", "coefficient_distance", "fixed_noise_experiment",
+    "mpc", "ClosedLoop", "plot_closed_loop",
     "examples", "__version__",
 ]
