@@ -296,9 +296,9 @@ def _row_scale(row: ChanceRow) -> float:
 
 
 def _unit_circle_modes(A: np.ndarray, M: np.ndarray, *, controllability: bool, tol: float = 1e-9):
-    """Eigenvalues ``λ`` of ``A`` (with ``|λ| ≥ 1``, or ``|λ| = 1`` for observability) that the
-    PBH test finds uncontrollable through ``M`` (``rank [A - λI, M] < n``) or unobservable
-    (``rank [A - λI; M] < n``)."""
+    """Eigenvalues ``λ`` of ``A`` that the PBH test finds uncontrollable through ``M``
+    (``rank [A - λI, M] < n``, for ``|λ| ≥ 1``: not stabilisable) or unobservable through ``M``
+    (``rank [A - λI; M] < n``, for ``|λ| = 1``: the DARE has no stabilising solution)."""
     n = A.shape[0]
     bad = []
     for lam in np.linalg.eigvals(A):
@@ -328,16 +328,14 @@ def check_stationary_data(P: StochasticLQ) -> None:
     if bad:
         raise ProblemError(f"(A, B) is not stabilisable: the mode(s) λ = {_fmt(bad)} with |λ| ≥ 1 are "
                            "uncontrollable, so no feedback makes the stationary distribution exist")
+    # detectability of the fluctuation cost with the cross term removed (the DARE's own pair)
     Qt, Rt, St = P.fluctuation_weights
     Rinv_St = np.linalg.solve(Rt, St.T)
     Ah = P.A - P.B @ Rinv_St
     Qh = Qt - St @ Rinv_St
-    Qh = 0.5 * (Qh + Qh.T)
-    ev, V = np.linalg.eigh(Qh)
-    C = (V[:, ev > 1e-12 * max(1.0, ev.max(initial=0.0))] * np.sqrt(np.maximum(ev[ev > 1e-12 * max(
-        1.0, ev.max(initial=0.0))], 0.0))).T
-    if C.size == 0:
-        C = np.zeros((1, P.n))
+    ev, V = np.linalg.eigh(0.5 * (Qh + Qh.T))
+    seen = ev > 1e-12 * max(1.0, float(ev.max()))
+    C = (V[:, seen] * np.sqrt(ev[seen])).T if seen.any() else np.zeros((1, P.n))  # Qh = C'C
     bad = _unit_circle_modes(Ah, C, controllability=False)
     if bad:
         raise ProblemError(f"(A - B R̃⁻¹S̃', Q̃ - S̃R̃⁻¹S̃') is not detectable: the mode(s) λ = {_fmt(bad)} on the "
@@ -535,11 +533,15 @@ def stationary(problem: StochasticLQ, *, solver_options: dict | None = None) -> 
     if not violated:
         out = Stationary(P, xbar, ubar, K, Sigma, method="riccati", stats=stats)
         out.stats.update(_residuals(P, out))
+        if not out.stats["spectral_radius"] < 1:
+            raise SolveError(f"the stationary Riccati gain does not stabilise A - BK (spectral radius "
+                             f"{out.stats['spectral_radius']:.6g})", status="not_stable")
         return out
     xbar, ubar, K, Sigma, status, iters = _solve_nlp(P, xbar, ubar, K, Sigma, solver_options)
     stats = {"status": status, "iterations": iters, "violated_by_unconstrained": violated}
     err = classify_status(status)
-    if err is InfeasibleError or status in ("Restoration_Failed",) and _violated(P, xbar, ubar, K, Sigma, 1e-4):
+    stuck_infeasible = status == "Restoration_Failed" and bool(_violated(P, xbar, ubar, K, Sigma, 1e-4))
+    if err is InfeasibleError or stuck_infeasible:
         raise InfeasibleError(f"stationary problem infeasible: IPOPT returned {status!r}; no stationary "
                               f"pair satisfies the tightened chance constraints {violated}",
                               status=status, iterations=iters)
