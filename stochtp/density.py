@@ -313,7 +313,7 @@ class ScalarChaos:
             mu, sd = g.mean(), g.std()
             lo, hi = g.support()
             lo = lo if np.isfinite(lo) else g.ppf(1e-16)
-            hi = hi if np.isfinite(hi) else g.ppf(1 - 1e-16) if g.sf(g.ppf(1 - 1e-16)) > 0 else g.isf(1e-16)
+            hi = hi if np.isfinite(hi) else g.isf(1e-16)
             R += abs(a) / sd * max(mu - lo, hi - mu)
         return float(R), 2.2 * float(R)
 

@@ -5,6 +5,8 @@ import warnings
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as hs
 from scipy import integrate, stats
 
 import stochtp as st
@@ -191,3 +193,14 @@ def test_bad_density_inputs(scalar_noise):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         ScalarChaos(0.0, (L, H), ([1.0], [0.1])).pdf(0.0)  # exact paths never warn
+
+
+@settings(max_examples=25, deadline=None)
+@given(m=hs.floats(-5, 5), h=hs.floats(0.05, 3.0), s=hs.floats(0.02, 2.0), sign=hs.sampled_from([1.0, -1.0]))
+def test_inversion_matches_the_uniform_normal_closed_form_for_any_scales(m, h, s, sign):
+    y = ScalarChaos(m, (H, L), ([s], [sign * h / np.sqrt(3)]))
+    x = m + np.linspace(-(h + 5 * s), h + 5 * s, 201)
+    ref = uniform_plus_normal_pdf(x, m, h, s)
+    assert np.abs(y.pdf(x, method="inversion") - ref).max() < 1e-6 * ref.max()
+    F = y.cdf(x, method="inversion")
+    assert np.all(np.diff(F) >= -1e-9) and F[0] < 1e-5 and F[-1] > 1 - 1e-5

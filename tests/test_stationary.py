@@ -145,10 +145,15 @@ def test_binding_chance_constraint_closed_form_and_long_horizons():
 
 def test_degenerate_binding_constraint_forces_deadbeat():
     """Bounds ±1.5: λ·std of one step of noise fills the band, only K = 2 (Var x = 0.25) fits."""
-    s = st.stationary(binding_example(1.5))
+    p = binding_example(1.5)
+    s = st.stationary(p)
     assert s.gain[0, 0] == pytest.approx(2.0, abs=1e-3)
     assert s.state_covariance[0, 0] == pytest.approx(0.25, rel=1e-6)
     assert len(s.active) == 2
+    sol = st.solve(p, 40)
+    C = sol.covariance(20)
+    assert C[0, 0] == pytest.approx(0.25, rel=1e-6)
+    assert -C[0, 1] / C[0, 0] == pytest.approx(s.gain[0, 0], abs=1e-3)
 
 
 def test_stationary_is_the_limit_of_finite_horizon_middles(cstr):
