@@ -89,21 +89,40 @@ class Turnpike:
         return int(self.counts["count"].max())
 
 
+def _same_problem(a: StochasticLQ, b: StochasticLQ) -> bool:
+    if a is b:
+        return True
+    try:
+        return a.spec_hash() == b.spec_hash()
+    except ProblemError:  # callable noise has no plain spec
+        return False
+
+
 def _solutions(sweep) -> dict[int, Solution]:
+    """``N -> Solution`` of one problem, from a sweep, a mapping or a list."""
     if isinstance(sweep, Sweep):
-        sols = dict(sweep.solutions)
+        if sweep.grid:
+            raise ProblemError(f"sweep: it has a parameter grid {list(sweep.grid)}; pass the solutions of one "
+                               "grid point (a dict N -> Solution)")
+        values = list(sweep.solutions.values())
     elif isinstance(sweep, Mapping):
-        sols = dict(sweep)
+        values = list(sweep.values())
     elif isinstance(sweep, Solution):
-        sols = {sweep.N: sweep}
+        values = [sweep]
     else:
         try:
-            sols = {s.N: s for s in sweep}
-        except (TypeError, AttributeError):
+            values = list(sweep)
+        except TypeError:
             raise ProblemError(f"sweep: expected a st.Sweep, a dict N -> Solution or a list of Solutions, "
                                f"got {type(sweep).__name__}") from None
-    if not sols or not all(isinstance(s, Solution) for s in sols.values()):
-        raise ProblemError("sweep: expected at least one st.Solution")
+    if not values or not all(isinstance(v, Solution) for v in values):
+        raise ProblemError("sweep: expected at least one st.Solution (and nothing else)")
+    first = values[0].problem
+    if not all(_same_problem(v.problem, first) for v in values):
+        raise ProblemError("sweep: the solutions belong to different problems")
+    sols = {v.N: v for v in values}
+    if len(sols) != len(values):
+        raise ProblemError("sweep: two solutions share a horizon N")
     return dict(sorted(sols.items()))
 
 

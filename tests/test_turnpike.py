@@ -153,6 +153,11 @@ def test_bad_turnpike_inputs(example1_sweep, scalar_noise, cstr):
         st.turnpike(42, s)
     with pytest.raises(st.ProblemError, match="sweep"):
         st.turnpike({}, s)
+    gridded = st.sweep(scalar_noise, [6], grid={"prob": [0.7, 0.8]}, progress=False)
+    with pytest.raises(st.ProblemError, match="grid"):
+        st.turnpike(gridded, s)
+    with pytest.raises(st.ProblemError, match="different problems"):
+        st.turnpike([example1_sweep[10], st.solve(scalar_noise.replace(R=2.0), 20)], s)
     with pytest.raises(st.ProblemError, match="variables"):
         st.turnpike(example1_sweep, st.stationary(cstr))
     with pytest.raises(st.ProblemError, match="stationary"):
