@@ -461,7 +461,11 @@ def _solve_nlp(P: StochasticLQ, x0, u0, K0, S0, solver_options: dict | None):
     opts = dict(_IPOPT_SILENT)
     for key, val in (solver_options or {}).items():
         opts[key if key.startswith("ipopt.") or key == "print_time" else f"ipopt.{key}"] = val
-    solver = ca.nlpsol("stationary", "ipopt", {"x": z, "f": f, "g": ca.vertcat(*g)}, opts)
+    try:
+        solver = ca.nlpsol("stationary", "ipopt", {"x": z, "f": f, "g": ca.vertcat(*g)}, opts)
+    except RuntimeError as exc:
+        raise ProblemError(f"solver_options: IPOPT refused the options {solver_options}: "
+                           f"{str(exc).splitlines()[-1]}") from None
     iu = np.triu_indices(n)
     init = np.concatenate([x0, u0, K0.ravel(order="F"), S0[iu]])
     res = solver(x0=init, lbx=lbx, ubx=np.inf, lbg=np.array(lbg), ubg=np.array(ubg))
@@ -524,6 +528,8 @@ def stationary(problem: StochasticLQ, *, solver_options: dict | None = None) -> 
     """
     if not isinstance(problem, StochasticLQ):
         raise ProblemError(f"problem: expected a st.StochasticLQ, got {type(problem).__name__}")
+    if solver_options is not None and not isinstance(solver_options, dict):
+        raise ProblemError(f"solver_options: expected a dict of IPOPT options, got {type(solver_options).__name__}")
     P = problem
     check_stationary_data(P)
     xbar, ubar = steady_state_qp(P)

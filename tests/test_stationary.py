@@ -214,3 +214,17 @@ def test_bad_inputs(scalar_noise):
         s.cdf(0, 0.0)
     with pytest.raises(st.ProblemError, match="n:"):
         s.sample(0)
+
+
+def test_stationary_nlp_is_silent_and_reports_ipopt_failures(capfd):
+    p = binding_example(1.6)
+    st.stationary(p)
+    out, err = capfd.readouterr()
+    assert out == "" and err == ""
+    with pytest.raises(st.SolveError) as info:
+        st.stationary(p, solver_options={"max_iter": 1})
+    assert info.value.status == "Maximum_Iterations_Exceeded" and info.value.iterations == 1
+    with pytest.raises(st.ProblemError, match="solver_options.*bogus_option"):
+        st.stationary(p, solver_options={"bogus_option": 1})
+    with pytest.raises(st.ProblemError, match="solver_options"):
+        st.stationary(p, solver_options=["max_iter", 1])
