@@ -228,3 +228,17 @@ def test_stationary_nlp_is_silent_and_reports_ipopt_failures(capfd):
         st.stationary(p, solver_options={"bogus_option": 1})
     with pytest.raises(st.ProblemError, match="solver_options"):
         st.stationary(p, solver_options=["max_iter", 1])
+
+
+def test_finite_horizon_densities_approach_the_stationary_density(scalar_noise, cstr):
+    """The turnpike in the distributions: the exact density in the middle of long horizons
+    against the stationary one (Example 1: Gaussian; the CSTR: series of uniforms)."""
+    s = st.stationary(scalar_noise)
+    x = np.linspace(-2.5, 2.5, 501)
+    ref = s.pdf("x", x)
+    assert np.abs(st.solve(scalar_noise, 50).pdf("x", 25, x) - ref).max() < 1e-6 * ref.max()
+    sc = st.stationary(cstr)
+    grid = sc.state_mean[1] + np.linspace(-0.5, 0.5, 1001)
+    ref = sc.pdf("xB", grid)
+    gaps = [np.abs(st.solve(cstr, N).pdf("xB", N // 2, grid) - ref).max() / ref.max() for N in (40, 80, 160)]
+    assert gaps[0] > 5 * gaps[1] > 25 * gaps[2] and gaps[2] < 1e-3
