@@ -517,7 +517,15 @@ def chaos_pdf(dist, x: ArrayLike) -> np.ndarray:
 
 
 def pdf(chaos, x: ArrayLike) -> np.ndarray:
-    """Density of a :class:`ScalarChaos` (or a stochtp distribution) at ``x``."""
+    """Density of a :class:`ScalarChaos` (or a stochtp distribution) at ``x``.
+
+    Examples
+    --------
+    >>> import stochtp as st
+    >>> from stochtp import density
+    >>> round(float(density.pdf(st.Normal(0.0, 2.0), 0.0)), 6)  # 1 / (2 sqrt(2π))
+    0.199471
+    """
     return _as_chaos(chaos).pdf(x)
 
 
@@ -527,7 +535,15 @@ def cdf(chaos, x: ArrayLike) -> np.ndarray:
 
 
 def probability(chaos, lower: float | None = None, upper: float | None = None) -> float:
-    """``P[lower ≤ Y ≤ upper]`` of a :class:`ScalarChaos` (or a stochtp distribution)."""
+    """``P[lower ≤ Y ≤ upper]`` of a :class:`ScalarChaos` (or a stochtp distribution).
+
+    Examples
+    --------
+    >>> import stochtp as st
+    >>> from stochtp import density
+    >>> round(density.probability(st.Uniform(0.0, 4.0), 1.0, 2.0), 12)
+    0.25
+    """
     return _as_chaos(chaos).probability(lower, upper)
 
 

@@ -135,6 +135,13 @@ def gaussian_w2(m1, C1, m2, C2) -> float:
     """Wasserstein-2 distance between ``N(m1, C1)`` and ``N(m2, C2)`` (Bures formula).
 
     For other laws with these moments it is Gelbrich's lower bound on their W2 distance.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from stochtp.turnpike import gaussian_w2
+    >>> round(gaussian_w2([0.0], np.eye(1), [3.0], 4 * np.eye(1)), 12)  # sqrt(3² + (1 - 2)²)
+    3.162277660168
     """
     S2 = _psd_sqrt(C2)
     cross = _psd_sqrt(S2 @ C1 @ S2)
@@ -223,6 +230,16 @@ def fit_rate(distances: pd.DataFrame, floor: float = 1e-9) -> Rate:
     ``log q`` is the least-squares slope of the log of the largest distance at each depth
     ``min(k, N-k)`` (over the points above the solver's noise floor); ``C`` is the smallest
     constant for which the bound holds at every point, ``C_by_N`` the same per horizon.
+
+    Examples
+    --------
+    >>> import pandas as pd
+    >>> from stochtp.turnpike import fit_rate
+    >>> f = pd.DataFrame([(N, k, 0.5 ** k + 0.5 ** (N - k)) for N in (10, 20) for k in range(N + 1)],
+    ...                  columns=["N", "k", "distance"])
+    >>> r = fit_rate(f)
+    >>> round(r.q, 1), r.turnpike
+    (0.5, True)
     """
     N = distances["N"].to_numpy(dtype=float)
     k = distances["k"].to_numpy(dtype=float)
