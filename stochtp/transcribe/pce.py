@@ -52,8 +52,10 @@ def to_casadi(M: sp.spmatrix) -> ca.DM:
     """A scipy sparse matrix as a CasADi sparse ``DM`` (structure kept)."""
     M = sp.csc_matrix(M)
     M.sort_indices()
-    return ca.DM(ca.Sparsity(M.shape[0], M.shape[1], M.indptr.astype(np.int64).tolist(),
-                             M.indices.astype(np.int64).tolist()), M.data)
+    sparsity = ca.Sparsity(M.shape[0], M.shape[1], M.indptr.astype(np.int64).tolist(),
+                           M.indices.astype(np.int64).tolist())
+    # through a list: several times faster than handing CasADi the numpy array
+    return ca.DM(sparsity, ca.DM(M.data.tolist()))
 
 
 def _triplets(rows: np.ndarray, cols: np.ndarray, M: np.ndarray):
@@ -230,17 +232,32 @@ class PCETranscription:
 
     # -- the CasADi NLP ----------------------------------------------------------------------
     def _build_solver(self, ipopt_options: dict, casadi_options: dict):
+        """The NLP with its derivatives written out from the sparse matrices (no AD):
+
+        * ``∇f = H z + c + C_p p``;
+        * the Jacobian is ``A_eq`` and ``M`` (constant) and, for an SOC row
+          ``s_i = κ_i (λ_i² v_i − (b_i − m_i)²)``, ``∇s_i = 2κ_i (λ_i² Σ_b r_b ∇r_b + (b_i − m_i) ∇m_i)``;
+        * the Hessian of the Lagrangian is ``σ H + 2 R' diag(S'(μ∘κ∘λ²)) R − 2 M' diag(μ∘κ) M``.
+        """
         P = self.problem
         z = ca.MX.sym("z", self.nz)
         p = ca.MX.sym("p", P.n)
-        f = 0.5 * ca.bilin(to_casadi(self.H), z, z) + ca.dot(ca.DM(self.c) + ca.mtimes(to_casadi(self.Cp), p), z)
-        g = [ca.mtimes(to_casadi(self.Aeq), z) - ca.mtimes(to_casadi(self.Bp), p)]
+        H = to_casadi(self.H)
+        lin = ca.DM(self.c) + ca.mtimes(to_casadi(self.Cp), p)
+        Hz = ca.mtimes(H, z)
+        f = 0.5 * ca.dot(z, Hz) + ca.dot(lin, z)
+        Aeq = to_casadi(self.Aeq)
+        g = [ca.mtimes(Aeq, z) - ca.mtimes(to_casadi(self.Bp), p)]
+        jac = [Aeq]
         lbg = [self.beq]
         ubg = [self.beq]
         self.n_eq = self.Aeq.shape[0]
-        soc_rows, soc_lb, soc_ub, lin_lb, lin_ub, lin_sel, soc_sel, lam, sign = [], [], [], [], [], [], [], [], []
+        lam_f = ca.MX.sym("lam_f")
+        hess = lam_f * H
+        soc = []  # (rows, κ, λ², bounds) per side
         if self.groups:
-            mean = ca.mtimes(to_casadi(self.M), z) + ca.DM(self.m0) + ca.mtimes(to_casadi(self.Mp), p)
+            Mdm = to_casadi(self.M)
+            mean = ca.mtimes(Mdm, z) + ca.DM(self.m0) + ca.mtimes(to_casadi(self.Mp), p)
             r = ca.mtimes(to_casadi(self.R), z) + ca.DM(self.r0)
             var = ca.mtimes(to_casadi(self.Ssum), r * r)
             bounds_lo = np.full(len(self.groups), -np.inf)
@@ -251,28 +268,58 @@ class PCETranscription:
                 if row.upper is not None:
                     bounds_hi[gid] = row.upper
             g.append(mean)
+            jac.append(Mdm)
             lbg.append(bounds_lo)
             ubg.append(bounds_hi)
             lam2 = np.array([row.tightening ** 2 for row, _ in self.groups])
+            rR = ca.mtimes(ca.diag(r), to_casadi(self.R))  # rows r_b ∇r_b
             # scale each SOC row by its bound's magnitude so badly scaled problems stay conditioned
-            for side, bnd in (("lower", bounds_lo), ("upper", bounds_hi)):
+            for bnd in (bounds_lo, bounds_hi):
                 sel = np.flatnonzero(np.isfinite(bnd))
                 if sel.size == 0:
                     continue
-                scale = 1.0 / np.maximum(np.abs(bnd[sel]), 1.0) ** 2
-                gap = (bnd[sel] - mean[sel.tolist()]) if sel.size else None
-                g.append(ca.DM(scale) * (ca.DM(lam2[sel]) * var[sel.tolist()] - gap * gap))
+                kappa = 1.0 / np.maximum(np.abs(bnd[sel]), 1.0) ** 2
+                gap = ca.DM(bnd[sel]) - mean[sel.tolist()]
+                g.append(ca.DM(kappa) * (ca.DM(lam2[sel]) * var[sel.tolist()] - gap * gap))
+                Ssel = to_casadi(sp.diags(2 * kappa * lam2[sel]) @ self.Ssum[sel])
+                Msel = to_casadi(self.M[sel])
+                jac.append(ca.mtimes(Ssel, rR) + ca.mtimes(ca.diag(2 * ca.DM(kappa) * gap), Msel))
                 lbg.append(np.full(sel.size, -np.inf))
                 ubg.append(np.zeros(sel.size))
+                soc.append((sel, kappa, lam2[sel]))
         self.g_sizes = [int(np.size(v)) for v in lbg]
-        nlp = {"x": z, "p": p, "f": f, "g": ca.vertcat(*g)}
+        ng = int(sum(self.g_sizes))
+        lam_g = ca.MX.sym("lam_g", ng)
+        if soc:
+            Rdm = to_casadi(self.R)
+            offset = sum(self.g_sizes[:2])
+            w_r = ca.DM.zeros(self.Ssum.shape[1], 1)
+            w_m = ca.DM.zeros(len(self.groups), 1)
+            w_r, w_m = 0, 0
+            for sel, kappa, l2 in soc:
+                mu = lam_g[offset:offset + sel.size]
+                offset += sel.size
+                Ssel = to_casadi(self.Ssum[sel].T.tocsc() @ sp.diags(2 * kappa * l2))
+                w_r = w_r + ca.mtimes(Ssel, mu)
+                Esel = to_casadi(sp.csc_matrix((2 * kappa, (sel, np.arange(sel.size))),
+                                               shape=(len(self.groups), sel.size)))
+                w_m = w_m + ca.mtimes(Esel, mu)
+            Mdm = to_casadi(self.M)
+            hess = hess + ca.mtimes([Rdm.T, ca.diag(w_r), Rdm]) - ca.mtimes([Mdm.T, ca.diag(w_m), Mdm])
+        gvec = ca.vertcat(*g)
+        J = ca.vertcat(*jac)
+        grad_f = ca.Function("grad_f", [z, p], [f, Hz + lin])
+        jac_g = ca.Function("jac_g", [z, p], [gvec, J])
+        hess_lag = ca.Function("hess_lag", [z, p, lam_f, lam_g], [ca.triu(hess)])
+        nlp = {"x": z, "p": p, "f": f, "g": gvec}
         ip = dict(DEFAULT_IPOPT)
+        ip["mumps_pivot_order"] = 0  # AMD: measured faster on these banded KKT systems with dense rows
         if not self.groups:
             ip.update({"hessian_constant": "yes", "jac_c_constant": "yes", "jac_d_constant": "yes"})
         else:
             ip.update({"jac_c_constant": "yes"})
         ip.update(ipopt_options)
-        opts = {"print_time": False, "ipopt": ip}
+        opts = {"print_time": False, "ipopt": ip, "grad_f": grad_f, "jac_g": jac_g, "hess_lag": hess_lag}
         opts.update(casadi_options)
         self.solver = ca.nlpsol("stochtp_pce", "ipopt", nlp, opts)
         self.lbg = np.concatenate(lbg)
