@@ -312,3 +312,32 @@ def test_moment_path_reports_infeasibility_as_a_typed_error():
         chance=[st.Chance(state="x", lower=-2, upper=2, prob=0.8), st.Chance(input="u", lower=-0.1, upper=0.1)])
     with pytest.raises(st.SolveError):
         st.solve(problem, 12, method="moment")
+
+
+# -- the two forms of the chance constraints in the reduced NLP -----------------------------------
+def test_std_variable_form_equals_full_pce_on_example1(scalar_noise):
+    from stochtp.transcribe.moment import MomentTranscription
+
+    N = 24
+    full = st.solve(scalar_noise, N, method="pce", solver_options=TIGHT)
+    raw = MomentTranscription(scalar_noise, N, ipopt_options=TIGHT, std_variables=True).solve()
+    assert raw.status == "Solve_Succeeded"
+    np.testing.assert_allclose(raw.X, full.X, rtol=0, atol=1e-6 * (1 + np.abs(full.X).max()))
+    np.testing.assert_allclose(raw.U, full.U, rtol=0, atol=1e-6 * (1 + np.abs(full.U).max()))
+
+
+def test_fallback_to_std_variables_when_the_squared_form_fails():
+    # unstable A = -1.45, deterministic X0, the lower bound active at every step: from the
+    # stabilising initial guess the squared form's iterates cross the apex of the cone and
+    # IPOPT reports infeasibility; the σ form solves it
+    from stochtp.transcribe.moment import MomentTranscription
+
+    base, N, _ = random_problem(14)
+    problem = base.replace(chance=[st.Chance(state=0, lower=-1.317016304568634, prob=0.8)])
+    full = st.solve(problem, N, method="pce", solver_options=TIGHT)
+    nlp = MomentTranscription(problem, N, ipopt_options=TIGHT)
+    raw = nlp.solve()
+    assert nlp._fallback is not None  # the squared form failed and the σ form took over
+    assert raw.status == "Solve_Succeeded"
+    reduced = st.solve(problem, N, method="moment", solver_options=TIGHT)
+    assert_same_solution(reduced, full)

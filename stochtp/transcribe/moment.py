@@ -85,7 +85,8 @@ class MomentTranscription:
         ``lower ≤ E y − λσ``, ``E y + λσ ≤ upper``) instead of the squared form
         ``λ²V ≤ (b − E y)²``.  The squared form is the default (it is the most accurate);
         when IPOPT fails on it, :meth:`solve` retries once with the σ form, whose iterates
-        cannot cross the apex of the cone from an initial mean on the wrong side.
+        cannot cross the apex of the cone from an initial mean on the wrong side, and
+        polishes its optimum with the squared form.
 
     Examples
     --------
@@ -321,21 +322,33 @@ class MomentTranscription:
         out = self.solver(**args)
         st = self.solver.stats()
         status = st.get("return_status", "unknown")
+        iterations = int(st.get("iter_count", -1))
         if status not in SUCCESS_STATUSES and self.n_chance and self.fluctuating and not self.std_variables:
             if self._fallback is None:
                 self._fallback = MomentTranscription(self.problem, self.N, lifting=self.lifting,
                                                      ipopt_options=self._options[0],
                                                      casadi_options=self._options[1], std_variables=True)
             raw = self._fallback.solve(x0_mean, warm=warm)
-            raw.solve_s = time.perf_counter() - t0  # includes building the fallback
+            raw.iterations += iterations
             raw.build_s = self.build_s
+            if raw.status in SUCCESS_STATUSES:
+                # polish: the squared form from the σ form's optimum (on the right branch of the
+                # cone) is the more accurate of the two
+                args["x0"] = raw.warm["x"][:self.nz]
+                args.pop("lam_g0", None), args.pop("lam_x0", None)
+                out = self.solver(**args)
+                st = self.solver.stats()
+                if st.get("return_status") in SUCCESS_STATUSES:
+                    return self._raw(out, st, p, t0, iterations=raw.iterations + int(st.get("iter_count", 0)))
+            raw.solve_s = time.perf_counter() - t0  # includes building the fallback
             return raw
+        return self._raw(out, st, p, t0, iterations=iterations)
+
+    def _raw(self, out, st, p, t0, iterations) -> RawSolution:
         zopt = np.asarray(out["x"]).ravel()
         X, U = self.coefficients(zopt, p)
-        solve_s = time.perf_counter() - t0
-        return RawSolution(X=X, U=U, status=status,
-                           iterations=int(st.get("iter_count", -1)), solve_s=solve_s, build_s=self.build_s,
-                           objective=float(out["f"]),
+        return RawSolution(X=X, U=U, status=st.get("return_status", "unknown"), iterations=iterations,
+                           solve_s=time.perf_counter() - t0, build_s=self.build_s, objective=float(out["f"]),
                            warm={"x": zopt, "lam_g": np.asarray(out["lam_g"]).ravel(),
                                  "lam_x": np.asarray(out["lam_x"]).ravel()})
 
