@@ -326,18 +326,61 @@ def test_std_variable_form_equals_full_pce_on_example1(scalar_noise):
     np.testing.assert_allclose(raw.U, full.U, rtol=0, atol=1e-6 * (1 + np.abs(full.U).max()))
 
 
-def test_fallback_to_std_variables_when_the_squared_form_fails():
-    # unstable A = -1.45, deterministic X0, the lower bound active at every step: from the
-    # stabilising initial guess the squared form's iterates cross the apex of the cone and
-    # IPOPT reports infeasibility; the σ form solves it
+class _FailsOnce:
+    """A solver whose first run reports a failure (to exercise the fallback)."""
+
+    def __init__(self, solver):
+        self.solver, self.calls = solver, 0
+
+    def __call__(self, **kw):
+        self.calls += 1
+        return self.solver(**kw)
+
+    def stats(self):
+        st_ = dict(self.solver.stats())
+        if self.calls == 1:
+            st_["return_status"] = "Restoration_Failed"
+        return st_
+
+
+def test_fallback_to_std_variables_when_the_squared_form_fails(scalar_noise):
     from stochtp.transcribe.moment import MomentTranscription
 
+    N = 18
+    full = st.solve(scalar_noise, N, method="pce", solver_options=TIGHT)
+    nlp = MomentTranscription(scalar_noise, N, ipopt_options=TIGHT)
+    nlp.solver = _FailsOnce(nlp.solver)
+    raw = nlp.solve()
+    assert nlp._fallback is not None and nlp.solver.calls == 2  # σ form, then the polish
+    assert raw.status == "Solve_Succeeded"
+    np.testing.assert_allclose(raw.X, full.X, rtol=0, atol=1e-7 * (1 + np.abs(full.X).max()))
+
+
+def test_unstable_deterministic_start_with_the_bound_active_everywhere():
+    # A = -1.45, deterministic X0, the lower bound active at every step (the squared form once
+    # failed here from a poor initial guess)
     base, N, _ = random_problem(14)
     problem = base.replace(chance=[st.Chance(state=0, lower=-1.317016304568634, prob=0.8)])
     full = st.solve(problem, N, method="pce", solver_options=TIGHT)
-    nlp = MomentTranscription(problem, N, ipopt_options=TIGHT)
-    raw = nlp.solve()
-    assert nlp._fallback is not None  # the squared form failed and the σ form took over
-    assert raw.status == "Solve_Succeeded"
-    reduced = st.solve(problem, N, method="moment", solver_options=TIGHT)
-    assert_same_solution(reduced, full)
+    assert chance_margin(full, problem.chance_rows[0]).max() > -1e-6
+    assert_same_solution(st.solve(problem, N, method="moment", solver_options=TIGHT), full)
+
+
+def test_non_iid_noise_all_paths_agree():
+    # periodic noise: the mean and the spread of W(k) change with k
+    def noise(k):
+        return [st.Normal(0.1 * (-1) ** k, 0.2 + 0.1 * (k % 3)), st.Uniform(-0.1 - 0.05 * (k % 2), 0.1)]
+
+    A = np.array([[1.1, 0.2], [0.0, 0.7]])
+    B = np.array([[0.0], [1.0]])
+    base = st.StochasticLQ(A, B, x0=[st.Normal(0.5, 0.1), st.Uniform(-0.2, 0.2)], w=noise,
+                           Q=np.eye(2), R=[[0.5]], q=[0.3, -0.2])
+    N = 12
+    full = st.solve(base, N, method="pce", solver_options=TIGHT)
+    assert_same_solution(st.solve(base, N, method="riccati"), full, rtol=1e-8)
+    y = full.X[1:, 0]
+    upper = np.max(y[:, 0] + 2 * np.sqrt(np.sum(y[:, 1:] ** 2, axis=1))) - 0.1
+    problem = base.replace(chance=[st.Chance(state=0, upper=upper, prob=0.8)])
+    full = st.solve(problem, N, method="pce", solver_options=TIGHT)
+    assert chance_margin(full, problem.chance_rows[0]).max() > -1e-6  # active
+    assert_same_solution(st.solve(problem, N, method="moment", solver_options=TIGHT), full)

@@ -37,7 +37,7 @@ import numpy as np
 from ..errors import SUCCESS_STATUSES
 from ..lifting import Lifting, lift
 from ..problem import StochasticLQ
-from .feedback import affine_riccati, coefficient_arrays, fresh_covariances, stabilising_gain
+from .feedback import affine_riccati, coefficient_arrays, fresh_covariances, riccati_gains, stabilising_gain
 from .pce import DEFAULT_IPOPT, RawSolution
 
 __all__ = ["MomentTranscription"]
@@ -264,8 +264,9 @@ class MomentTranscription:
 
     # -- initial guess -------------------------------------------------------------------------
     def _initial_guess(self):
-        """Stabilising DARE gains for the fluctuations and for the mean (an exact Riccati
-        solution of the mean problem with the DARE cost-to-go added at the end)."""
+        """Gains and covariances to start from: the unconstrained optimum (finite-horizon
+        Riccati gains) where it keeps the covariance moderate, else a stabilising DARE gain
+        (from ``K = 0`` an unstable ``A`` makes ``Σ`` overflow at long horizons)."""
         P, N, lf = self.problem, self.N, self.lifting
         n, m = P.n, P.m
         K0, Pm = _stabilising_gains(P)
@@ -274,30 +275,47 @@ class MomentTranscription:
         lbx = np.full((self.block, N), -np.inf)
         ubx = np.full((self.block, N), np.inf)
         if self.fluctuating:
-            self._K0 = K0
             iu, ju = _tri_index(n)
-            Sig = self.W[0].copy()
-            Acl = P.A - P.B @ K0
-            S_guess = np.empty((iu.size, N))
-            for k in range(N):
-                Sig = Acl @ Sig @ Acl.T + self.W[k + 1]
-                S_guess[:, k] = Sig[iu, ju]
-            self._S_guess = S_guess
+            exact = riccati_gains(P.A, P.B, *P.fluctuation_weights, P.Qf, N)
+            stable = np.broadcast_to(K0, (N, m, n))
+            S_exact, S_stable = self._propagate_covariance(exact), self._propagate_covariance(stable)
+            size = lambda S: float(np.max(np.abs(S))) if np.all(np.isfinite(S)) else np.inf  # noqa: E731
+            use_exact = size(S_exact) <= 100.0 * size(S_stable) + 1e-12
+            self._K_guess = exact if use_exact else np.array(stable)
+            self._S_guess = (S_exact if use_exact else S_stable)[:, iu, ju].T  # (nt, N): Σ(1..N)
             if not np.any(self.W[0]):
                 # Σ(0) = 0: K(0) acts on nothing; fix it rather than leave a free direction
                 r = slice(m, m + m * n)
-                lbx[r, 0] = ubx[r, 0] = K0.T.ravel()
+                lbx[r, 0] = ubx[r, 0] = self._K_guess[0].T.ravel()
+            # the variances are ≥ 0 (Σ ⪰ 0): keeps the iterates out of the region where a
+            # "negative variance" would pay (the reduced NLP is not convex)
+            diag = m + m * n + n + np.flatnonzero(iu == ju)
+            lbx[diag, :] = 0.0
         self.lbx = np.concatenate([lbx.T.ravel(), np.zeros(self.n_sigma)])
         self.ubx = np.concatenate([ubx.T.ravel(), np.full(self.n_sigma, np.inf)])
+
+    def _propagate_covariance(self, K: np.ndarray) -> np.ndarray:
+        """``Σ(k+1) = (A − BK(k)) Σ(k) (A − BK(k))' + W(k+1)``, ``k = 0..N-1``: shape ``(N, n, n)``."""
+        P = self.problem
+        out = np.empty((self.N, P.n, P.n))
+        Sig = self.W[0]
+        with np.errstate(over="ignore", invalid="ignore"):
+            for k in range(self.N):
+                Acl = P.A - P.B @ K[k]
+                Sig = Acl @ Sig @ Acl.T + self.W[k + 1]
+                out[k] = Sig
+        return out
 
     def _guess(self, p: np.ndarray) -> np.ndarray:
         P, N = self.problem, self.N
         n, m = P.n, P.m
-        x, u = affine_riccati(P, self._dist, p, N, Qf_extra=self._Pm)
+        x, u = affine_riccati(P, self._dist, p, N)  # the unconstrained optimum of the mean
+        if not np.all(np.isfinite(x)) or np.max(np.abs(x)) > 100.0 * (1.0 + np.max(np.abs(p))):
+            x, u = affine_riccati(P, self._dist, p, N, Qf_extra=self._Pm)  # its stabilised version
         Zg = np.empty((self.block, N))
         Zg[:m] = u.T
         if self.fluctuating:
-            Zg[m:m + m * n] = self._K0.T.ravel()[:, None]  # column-major vec of K
+            Zg[m:m + m * n] = self._K_guess.transpose(0, 2, 1).reshape(N, m * n).T  # column-major vec of K
             Zg[m + m * n:m + m * n + n] = x[1:].T
             Zg[m + m * n + n:] = self._S_guess
         else:
