@@ -164,7 +164,7 @@ def with_active_chance(seed: int):
     pytest.fail(f"seed {seed}: no feasible active chance constraint found")
 
 
-RANDOM_SEEDS = list(range(24))
+RANDOM_SEEDS = list(range(24)) + [239]  # 239: deterministic X0, input bound active at k = 0
 
 
 @pytest.mark.parametrize("seed", RANDOM_SEEDS)

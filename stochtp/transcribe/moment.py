@@ -205,7 +205,7 @@ class MomentTranscription:
         g, lbg, ubg = list(g_dyn), [np.zeros(int(v.numel())) for v in g_dyn], []
         ubg = [b.copy() for b in lbg]
         self.n_eq = int(sum(v.size for v in lbg))
-        mean_terms, var_terms, lo, hi, lam2 = [], [], [], [], []
+        mean_terms, var_terms, lo, hi, lam2, zero_var = [], [], [], [], [], []
         for r_i, row in enumerate(rows):
             ks_ = np.array([k for k in row.steps(N) if not (k == 0 and not row.involves_input)], dtype=int)
             if ks_.size == 0:
@@ -220,6 +220,7 @@ class MomentTranscription:
             lo.append(np.full(ks_.size, -np.inf if row.lower is None else row.lower))
             hi.append(np.full(ks_.size, np.inf if row.upper is None else row.upper))
             lam2.append(np.full(ks_.size, row.tightening ** 2))
+            zero_var.append((ks_ == 0) & (not np.any(self.W[0])))
         self.n_chance = nc = int(sum(v.size for v in lo))
         use_sigma = fl and self.std_variables
         sig = ca.MX.sym("sigma", nc if use_sigma else 0)
@@ -227,13 +228,18 @@ class MomentTranscription:
             mean = ca.vertcat(*mean_terms)
             var = ca.vertcat(*var_terms)
             lo, hi, lam = np.concatenate(lo), np.concatenate(hi), np.sqrt(np.concatenate(lam2))
+            # at k = 0 with a deterministic X(0) the variance is structurally zero: only the
+            # mean bounds remain (the cone row would be degenerate there)
+            self._zero_var = zero_var = np.concatenate(zero_var)
             if use_sigma:
                 # σ ≥ 0 bounds the output's std: V ≤ σ² and lower ≤ E y − λσ, E y + λσ ≤ upper.
                 # IPOPT keeps σ strictly positive, so the iterates never cross the apex of the
                 # cone (where the squared form λ²V ≤ (b − E y)² switches branch).
                 scale = 1.0 / np.maximum(np.maximum(np.where(np.isfinite(lo), np.abs(lo), 0),
                                                     np.where(np.isfinite(hi), np.abs(hi), 0)), 1.0) ** 2
-                g.append(ca.DM(scale) * (var - sig * sig)); lbg.append(np.full(nc, -np.inf)); ubg.append(np.zeros(nc))
+                live = np.flatnonzero(~zero_var).tolist()
+                g.append(ca.DM(scale[live]) * (var[live] - sig[live] * sig[live]))
+                lbg.append(np.full(len(live), -np.inf)); ubg.append(np.zeros(len(live)))
                 for bnd, sign in ((lo, -1.0), (hi, 1.0)):
                     sel = np.flatnonzero(np.isfinite(bnd))
                     if sel.size:
@@ -243,7 +249,7 @@ class MomentTranscription:
             else:  # the mean inside the bounds and λ²V ≤ (b − E y)², as in the full PCE NLP
                 g.append(mean); lbg.append(lo); ubg.append(hi)
                 for bnd in (lo, hi):
-                    sel = np.flatnonzero(np.isfinite(bnd))
+                    sel = np.flatnonzero(np.isfinite(bnd) & ~zero_var)
                     if fl and sel.size:
                         scale = 1.0 / np.maximum(np.abs(bnd[sel]), 1.0) ** 2
                         gap = ca.DM(bnd[sel]) - mean[sel.tolist()]
@@ -292,7 +298,10 @@ class MomentTranscription:
             diag = m + m * n + n + np.flatnonzero(iu == ju)
             lbx[diag, :] = 0.0
         self.lbx = np.concatenate([lbx.T.ravel(), np.zeros(self.n_sigma)])
-        self.ubx = np.concatenate([ubx.T.ravel(), np.full(self.n_sigma, np.inf)])
+        ub_sigma = np.full(self.n_sigma, np.inf)
+        if self.n_sigma:
+            ub_sigma[self._zero_var] = 0.0  # σ = 0 where the variance is structurally zero
+        self.ubx = np.concatenate([ubx.T.ravel(), ub_sigma])
 
     def _propagate_covariance(self, K: np.ndarray) -> np.ndarray:
         """``Σ(k+1) = (A − BK(k)) Σ(k) (A − BK(k))' + W(k+1)``, ``k = 0..N-1``: shape ``(N, n, n)``."""
