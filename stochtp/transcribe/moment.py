@@ -37,7 +37,7 @@ import numpy as np
 from ..errors import SUCCESS_STATUSES
 from ..lifting import Lifting, lift
 from ..problem import StochasticLQ
-from .feedback import affine_riccati, coefficient_arrays, fresh_covariances, stabilising_gain
+from .feedback import affine_riccati, coefficient_arrays, fresh_covariances, riccati_gains, stabilising_gain
 from .pce import DEFAULT_IPOPT, RawSolution
 
 __all__ = ["MomentTranscription"]
@@ -85,7 +85,8 @@ class MomentTranscription:
         ``lower ≤ E y − λσ``, ``E y + λσ ≤ upper``) instead of the squared form
         ``λ²V ≤ (b − E y)²``.  The squared form is the default (it is the most accurate);
         when IPOPT fails on it, :meth:`solve` retries once with the σ form, whose iterates
-        cannot cross the apex of the cone from an initial mean on the wrong side.
+        cannot cross the apex of the cone from an initial mean on the wrong side, and
+        polishes its optimum with the squared form.
 
     Examples
     --------
@@ -204,7 +205,7 @@ class MomentTranscription:
         g, lbg, ubg = list(g_dyn), [np.zeros(int(v.numel())) for v in g_dyn], []
         ubg = [b.copy() for b in lbg]
         self.n_eq = int(sum(v.size for v in lbg))
-        mean_terms, var_terms, lo, hi, lam2 = [], [], [], [], []
+        mean_terms, var_terms, lo, hi, lam2, zero_var = [], [], [], [], [], []
         for r_i, row in enumerate(rows):
             ks_ = np.array([k for k in row.steps(N) if not (k == 0 and not row.involves_input)], dtype=int)
             if ks_.size == 0:
@@ -219,6 +220,7 @@ class MomentTranscription:
             lo.append(np.full(ks_.size, -np.inf if row.lower is None else row.lower))
             hi.append(np.full(ks_.size, np.inf if row.upper is None else row.upper))
             lam2.append(np.full(ks_.size, row.tightening ** 2))
+            zero_var.append((ks_ == 0) & (not np.any(self.W[0])))
         self.n_chance = nc = int(sum(v.size for v in lo))
         use_sigma = fl and self.std_variables
         sig = ca.MX.sym("sigma", nc if use_sigma else 0)
@@ -226,13 +228,18 @@ class MomentTranscription:
             mean = ca.vertcat(*mean_terms)
             var = ca.vertcat(*var_terms)
             lo, hi, lam = np.concatenate(lo), np.concatenate(hi), np.sqrt(np.concatenate(lam2))
+            # at k = 0 with a deterministic X(0) the variance is structurally zero: only the
+            # mean bounds remain (the cone row would be degenerate there)
+            self._zero_var = zero_var = np.concatenate(zero_var)
             if use_sigma:
                 # σ ≥ 0 bounds the output's std: V ≤ σ² and lower ≤ E y − λσ, E y + λσ ≤ upper.
                 # IPOPT keeps σ strictly positive, so the iterates never cross the apex of the
                 # cone (where the squared form λ²V ≤ (b − E y)² switches branch).
                 scale = 1.0 / np.maximum(np.maximum(np.where(np.isfinite(lo), np.abs(lo), 0),
                                                     np.where(np.isfinite(hi), np.abs(hi), 0)), 1.0) ** 2
-                g.append(ca.DM(scale) * (var - sig * sig)); lbg.append(np.full(nc, -np.inf)); ubg.append(np.zeros(nc))
+                live = np.flatnonzero(~zero_var).tolist()
+                g.append(ca.DM(scale[live]) * (var[live] - sig[live] * sig[live]))
+                lbg.append(np.full(len(live), -np.inf)); ubg.append(np.zeros(len(live)))
                 for bnd, sign in ((lo, -1.0), (hi, 1.0)):
                     sel = np.flatnonzero(np.isfinite(bnd))
                     if sel.size:
@@ -242,7 +249,7 @@ class MomentTranscription:
             else:  # the mean inside the bounds and λ²V ≤ (b − E y)², as in the full PCE NLP
                 g.append(mean); lbg.append(lo); ubg.append(hi)
                 for bnd in (lo, hi):
-                    sel = np.flatnonzero(np.isfinite(bnd))
+                    sel = np.flatnonzero(np.isfinite(bnd) & ~zero_var)
                     if fl and sel.size:
                         scale = 1.0 / np.maximum(np.abs(bnd[sel]), 1.0) ** 2
                         gap = ca.DM(bnd[sel]) - mean[sel.tolist()]
@@ -263,8 +270,9 @@ class MomentTranscription:
 
     # -- initial guess -------------------------------------------------------------------------
     def _initial_guess(self):
-        """Stabilising DARE gains for the fluctuations and for the mean (an exact Riccati
-        solution of the mean problem with the DARE cost-to-go added at the end)."""
+        """Gains and covariances to start from: the unconstrained optimum (finite-horizon
+        Riccati gains) where it keeps the covariance moderate, else a stabilising DARE gain
+        (from ``K = 0`` an unstable ``A`` makes ``Σ`` overflow at long horizons)."""
         P, N, lf = self.problem, self.N, self.lifting
         n, m = P.n, P.m
         K0, Pm = _stabilising_gains(P)
@@ -273,30 +281,50 @@ class MomentTranscription:
         lbx = np.full((self.block, N), -np.inf)
         ubx = np.full((self.block, N), np.inf)
         if self.fluctuating:
-            self._K0 = K0
             iu, ju = _tri_index(n)
-            Sig = self.W[0].copy()
-            Acl = P.A - P.B @ K0
-            S_guess = np.empty((iu.size, N))
-            for k in range(N):
-                Sig = Acl @ Sig @ Acl.T + self.W[k + 1]
-                S_guess[:, k] = Sig[iu, ju]
-            self._S_guess = S_guess
+            exact = riccati_gains(P.A, P.B, *P.fluctuation_weights, P.Qf, N)
+            stable = np.broadcast_to(K0, (N, m, n))
+            S_exact, S_stable = self._propagate_covariance(exact), self._propagate_covariance(stable)
+            size = lambda S: float(np.max(np.abs(S))) if np.all(np.isfinite(S)) else np.inf  # noqa: E731
+            use_exact = size(S_exact) <= 100.0 * size(S_stable) + 1e-12
+            self._K_guess = exact if use_exact else np.array(stable)
+            self._S_guess = (S_exact if use_exact else S_stable)[:, iu, ju].T  # (nt, N): Σ(1..N)
             if not np.any(self.W[0]):
                 # Σ(0) = 0: K(0) acts on nothing; fix it rather than leave a free direction
                 r = slice(m, m + m * n)
-                lbx[r, 0] = ubx[r, 0] = K0.T.ravel()
+                lbx[r, 0] = ubx[r, 0] = self._K_guess[0].T.ravel()
+            # the variances are ≥ 0 (Σ ⪰ 0): keeps the iterates out of the region where a
+            # "negative variance" would pay (the reduced NLP is not convex)
+            diag = m + m * n + n + np.flatnonzero(iu == ju)
+            lbx[diag, :] = 0.0
         self.lbx = np.concatenate([lbx.T.ravel(), np.zeros(self.n_sigma)])
-        self.ubx = np.concatenate([ubx.T.ravel(), np.full(self.n_sigma, np.inf)])
+        ub_sigma = np.full(self.n_sigma, np.inf)
+        if self.n_sigma:
+            ub_sigma[self._zero_var] = 0.0  # σ = 0 where the variance is structurally zero
+        self.ubx = np.concatenate([ubx.T.ravel(), ub_sigma])
+
+    def _propagate_covariance(self, K: np.ndarray) -> np.ndarray:
+        """``Σ(k+1) = (A − BK(k)) Σ(k) (A − BK(k))' + W(k+1)``, ``k = 0..N-1``: shape ``(N, n, n)``."""
+        P = self.problem
+        out = np.empty((self.N, P.n, P.n))
+        Sig = self.W[0]
+        with np.errstate(over="ignore", invalid="ignore"):
+            for k in range(self.N):
+                Acl = P.A - P.B @ K[k]
+                Sig = Acl @ Sig @ Acl.T + self.W[k + 1]
+                out[k] = Sig
+        return out
 
     def _guess(self, p: np.ndarray) -> np.ndarray:
         P, N = self.problem, self.N
         n, m = P.n, P.m
-        x, u = affine_riccati(P, self._dist, p, N, Qf_extra=self._Pm)
+        x, u = affine_riccati(P, self._dist, p, N)  # the unconstrained optimum of the mean
+        if not np.all(np.isfinite(x)) or np.max(np.abs(x)) > 100.0 * (1.0 + np.max(np.abs(p))):
+            x, u = affine_riccati(P, self._dist, p, N, Qf_extra=self._Pm)  # its stabilised version
         Zg = np.empty((self.block, N))
         Zg[:m] = u.T
         if self.fluctuating:
-            Zg[m:m + m * n] = self._K0.T.ravel()[:, None]  # column-major vec of K
+            Zg[m:m + m * n] = self._K_guess.transpose(0, 2, 1).reshape(N, m * n).T  # column-major vec of K
             Zg[m + m * n:m + m * n + n] = x[1:].T
             Zg[m + m * n + n:] = self._S_guess
         else:
@@ -321,21 +349,33 @@ class MomentTranscription:
         out = self.solver(**args)
         st = self.solver.stats()
         status = st.get("return_status", "unknown")
+        iterations = int(st.get("iter_count", -1))
         if status not in SUCCESS_STATUSES and self.n_chance and self.fluctuating and not self.std_variables:
             if self._fallback is None:
                 self._fallback = MomentTranscription(self.problem, self.N, lifting=self.lifting,
                                                      ipopt_options=self._options[0],
                                                      casadi_options=self._options[1], std_variables=True)
             raw = self._fallback.solve(x0_mean, warm=warm)
-            raw.solve_s = time.perf_counter() - t0  # includes building the fallback
+            raw.iterations += iterations
             raw.build_s = self.build_s
+            if raw.status in SUCCESS_STATUSES:
+                # polish: the squared form from the σ form's optimum (on the right branch of the
+                # cone) is the more accurate of the two
+                args["x0"] = raw.warm["x"][:self.nz]
+                args.pop("lam_g0", None), args.pop("lam_x0", None)
+                out = self.solver(**args)
+                st = self.solver.stats()
+                if st.get("return_status") in SUCCESS_STATUSES:
+                    return self._raw(out, st, p, t0, iterations=raw.iterations + int(st.get("iter_count", 0)))
+            raw.solve_s = time.perf_counter() - t0  # includes building the fallback
             return raw
+        return self._raw(out, st, p, t0, iterations=iterations)
+
+    def _raw(self, out, st, p, t0, iterations) -> RawSolution:
         zopt = np.asarray(out["x"]).ravel()
         X, U = self.coefficients(zopt, p)
-        solve_s = time.perf_counter() - t0
-        return RawSolution(X=X, U=U, status=status,
-                           iterations=int(st.get("iter_count", -1)), solve_s=solve_s, build_s=self.build_s,
-                           objective=float(out["f"]),
+        return RawSolution(X=X, U=U, status=st.get("return_status", "unknown"), iterations=iterations,
+                           solve_s=time.perf_counter() - t0, build_s=self.build_s, objective=float(out["f"]),
                            warm={"x": zopt, "lam_g": np.asarray(out["lam_g"]).ravel(),
                                  "lam_x": np.asarray(out["lam_x"]).ravel()})
 
