@@ -51,6 +51,7 @@ def main(argv=None) -> None:
     points = len(args.horizons) * len(gammas)
     configs = {"in-process loop": 0, "1 worker process": 1, "2 worker processes": 2}
     times = {name: [] for name in configs}
+    load_before = os.getloadavg()[0]
     ref = None
     for _ in range(args.repeats):
         for name, workers in configs.items():  # interleaved, so drifts in machine load hit all alike
@@ -73,6 +74,8 @@ def main(argv=None) -> None:
         print(f"| {name} | {med:.2f} | {', '.join(f'{t:.2f}' for t in ts)} | {med / base:.2f} |")
     one, two = statistics.median(times["1 worker process"]), statistics.median(times["2 worker processes"])
     print(f"speed-up of 2 over 1 worker process: {one / two:.2f}x")
+    print(f"1-minute load average of the machine: {load_before:.1f} before, {os.getloadavg()[0]:.1f} after "
+          f"(other processes on the {os.cpu_count()} CPUs slow the parallel runs most)")
 
 
 if __name__ == "__main__":
