@@ -178,6 +178,11 @@ class SweepSpec:
     grid: dict[str, list[float]] = field(default_factory=dict)
     method: str = "auto"
     path: str = "<spec>"
+    lines: dict[str, int] = field(default_factory=dict, repr=False)
+
+    def error(self, key: str, message: str) -> "SpecError":
+        """A :class:`SpecError` at the line of ``key`` (``"sweep.method"``), for checks made later."""
+        return SpecError(message, path=self.path, line=self.lines.get(key), key=key)
 
     def points(self) -> list[dict[str, float]]:
         """The grid points (``[{}]`` without a grid)."""
@@ -417,7 +422,8 @@ def parse_spec(text: str, path: str = "<spec>") -> SweepSpec:
             except ProblemError as exc:
                 fail(_message_tail(str(exc), name), "sweep", 0, name)
         grid[name] = [float(v) for v in values]
-    return SweepSpec(problem, list(horizons), grid, method, path)
+    where = {f"{t}.{k}": line for (t, i, k), line in lines.keys.items() if i == 0 and t in _SECTIONS}
+    return SweepSpec(problem, list(horizons), grid, method, path, where)
 
 
 def load_spec(path: str | Path) -> SweepSpec:

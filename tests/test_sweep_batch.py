@@ -246,6 +246,12 @@ def test_cli_sweep_exit_codes(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "bad.toml:" in err and "cost.R" in err
     assert main(["sweep", str(_spec(tmp_path)), "--out", str(tmp_path / "o3"), "--workers", "0"]) == 2
+    capsys.readouterr()
+    text = _spec(tmp_path).read_text().replace("horizons = [4, 8]", 'horizons = [4, 8]\nmethod = "simplex"')
+    bad.write_text(text)
+    line = text.splitlines().index('method = "simplex"') + 1
+    assert main(["sweep", str(bad), "--out", str(tmp_path / "o5"), "--no-progress"]) == 2
+    assert f"bad.toml:{line}: sweep.method: expected 'auto'" in capsys.readouterr().err
     assert main(["sweep", str(_spec(tmp_path, "[0.9]")), "--out", str(tmp_path / "o4"), "--errors", "raise",
                  "--no-progress"]) == 1
 
