@@ -180,28 +180,25 @@ def test_store_bad_input(tmp_path):
 
 HORIZONS = [30, 50, 70, 90]
 GAMMAS = [0.0, 1e4]
+METHOD = "pce"  # the full NLP: slow enough per point for a kill to land between points
 
 
-@pytest.mark.slow
-def test_kill_and_resume_a_real_sweep(tmp_path):
-    d = tmp_path / "store"
+def _sweep_then_kill(d: Path, at_least: int) -> dict:
+    """Run the sweep in a fresh process and SIGKILL it once the manifest lists ``at_least`` points;
+    return the manifest as it was left."""
     code = ("import stochtp as st\n"
             f"st.sweep(st.examples.cstr_variance(), {HORIZONS}, grid={{'gamma': {GAMMAS}}}, "
-            f"store={str(d)!r}, progress=False)\n")
+            f"method={METHOD!r}, store={str(d)!r}, progress=False)\n")
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     proc = subprocess.Popen([sys.executable, "-c", code], env=env, stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE)
-    total = len(HORIZONS) * len(GAMMAS)
-    seen_while_running = 0
     deadline = time.monotonic() + 120
     try:
         while time.monotonic() < deadline and proc.poll() is None:
-            if (d / "manifest.json").exists():
-                # the manifest is replaced atomically: every read parses, never a partial file
-                seen_while_running = len(_manifest(d)["points"])
-                if seen_while_running >= 1:
-                    break
-            time.sleep(0.005)
+            # the manifest is replaced atomically: every read parses, never a partial file
+            if (d / "manifest.json").exists() and len(_manifest(d)["points"]) >= at_least:
+                break
+            time.sleep(0.002)
         assert proc.poll() is None, f"the sweep ended before it could be killed: {proc.stderr.read()!r}"
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(timeout=30)
@@ -209,21 +206,32 @@ def test_kill_and_resume_a_real_sweep(tmp_path):
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == -signal.SIGKILL
-    killed_at = time.time()
-    before = _manifest(d)["points"]
-    assert 1 <= seen_while_running <= len(before) < total, "the kill did not land mid-way"
+    return _manifest(d)["points"]
 
-    sw = st.sweep(st.examples.cstr_variance(), HORIZONS, grid={"gamma": GAMMAS}, store=d, progress=False)
+
+@pytest.mark.slow
+def test_kill_and_resume_a_real_sweep(tmp_path):
+    d = tmp_path / "store"
+    total = len(HORIZONS) * len(GAMMAS)
+    first = _sweep_then_kill(d, at_least=1)
+    assert 1 <= len(first) < total, "the first kill did not land mid-way"
+    # the restarted process must not redo those points: it is killed again after one more
+    second = _sweep_then_kill(d, at_least=len(first) + 1)
+    assert len(first) < len(second) < total, "the second kill did not land mid-way"
+    assert {k: second[k]["finished"] for k in first} == {k: v["finished"] for k, v in first.items()}
+    killed_at = time.time()
+
+    sw = st.sweep(st.examples.cstr_variance(), HORIZONS, grid={"gamma": GAMMAS}, method=METHOD, store=d,
+                  progress=False)
     after = _manifest(d)["points"]
-    finished_before = {(e["N"], e["params"]["gamma"]) for e in before.values()}
-    assert sw.loaded == finished_before  # every point finished before the kill was read, not solved
-    assert {k: after[k]["finished"] for k in before} == {k: v["finished"] for k, v in before.items()}
+    assert sw.loaded == {(e["N"], e["params"]["gamma"]) for e in second.values()}  # read, not solved
+    assert {k: after[k]["finished"] for k in second} == {k: v["finished"] for k, v in second.items()}
     from datetime import datetime
-    new = [datetime.fromisoformat(v["finished"]).timestamp() for k, v in after.items() if k not in before]
-    assert len(new) == total - len(before) and min(new) >= killed_at - 1e-3
+    new = [datetime.fromisoformat(v["finished"]).timestamp() for k, v in after.items() if k not in second]
+    assert len(new) == total - len(second) and min(new) >= killed_at - 1e-3
     assert len(after) == total and not list(d.glob(".tmp-*"))
 
-    ref = st.sweep(st.examples.cstr_variance(), HORIZONS, grid={"gamma": GAMMAS}, progress=False)
+    ref = st.sweep(st.examples.cstr_variance(), HORIZONS, grid={"gamma": GAMMAS}, method=METHOD, progress=False)
     for key, sol in ref.solutions.items():
         np.testing.assert_array_equal(sw[key].X, sol.X)
         np.testing.assert_array_equal(sw[key].U, sol.U)
