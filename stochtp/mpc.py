@@ -321,7 +321,7 @@ def mpc(problem: StochasticLQ, N: int, steps: int, runs: int = 1, seed: int | np
         return _Task(problem.to_spec() if ship else problem, N, steps, tuple(int(i) for i in idx),
                      tuple(seeds[i] for i in idx), method, bool(screen), solver_options, casadi_options)
 
-    from tqdm.auto import tqdm  # noqa: PLC0415
+    from tqdm import tqdm  # noqa: PLC0415
 
     bar = tqdm(total=runs, desc=f"mpc N={N}", disable=not progress, leave=False)
     results = []
