@@ -483,7 +483,15 @@ class ClosedLoop:
     # -- frames ------------------------------------------------------------------------------
     @cached_property
     def trajectories(self) -> pd.DataFrame:
-        """Long frame ``run, k, variable, value`` (states k = 0..steps, inputs k = 0..steps-1)."""
+        """Long frame ``run, k, variable, value`` (states k = 0..steps, inputs k = 0..steps-1).
+
+        Examples
+        --------
+        >>> import stochtp as st
+        >>> cl = st.mpc(st.examples.cstr(), 10, 3, runs=2, seed=0, progress=False)
+        >>> cl.trajectories.shape[0]              # 2 runs × (4 steps × 2 states + 3 steps × 1 input)
+        22
+        """
         P = self.problem
         frames = []
         for names, V in ((P.state_names, self.states), (P.input_names, self.inputs)):
@@ -529,7 +537,16 @@ class ClosedLoop:
 
     # -- summary -----------------------------------------------------------------------------
     def summarize(self, burn_in: int = 0, level: float = 0.95) -> ClosedLoopSummary:
-        """The :class:`ClosedLoopSummary`, averaging the stage cost over ``k ≥ burn_in``."""
+        """The :class:`ClosedLoopSummary`, averaging the stage cost over ``k ≥ burn_in``.
+
+        Examples
+        --------
+        >>> import stochtp as st
+        >>> cl = st.mpc(st.examples.scalar_noise(), 6, 4, runs=5, seed=0, progress=False)
+        >>> s = cl.summarize(burn_in=1)
+        >>> int(s.cost.loc[0, "runs"]), round(float(s.violations["allowed_risk"].iloc[0]), 12)
+        (5, 0.2)
+        """
         if isinstance(burn_in, (bool, np.bool_)) or not isinstance(burn_in, (int, np.integer)) \
                 or not 0 <= burn_in < self.steps:
             raise ProblemError(f"burn_in: expected an integer step in 0..{self.steps - 1}, got {burn_in!r}")
@@ -599,6 +616,14 @@ class ClosedLoop:
 
         ``stationary`` is any object with ``moments`` (``variable, mean, variance``),
         ``covariance`` (joint, states first) and ``stage_cost``.
+
+        Examples
+        --------
+        >>> import stochtp as st
+        >>> cl = st.mpc(st.examples.cstr(), 20, 30, runs=20, seed=0, progress=False)
+        >>> cmp = cl.compare(burn_in=10)       # against st.stationary(problem)
+        >>> sorted(cmp.distance.columns)
+        ['k', 'mean_distance', 'std_distance', 'wasserstein2']
         """
         if stationary is None:
             from .stationary import stationary as _stationary  # noqa: PLC0415

@@ -198,6 +198,14 @@ def test_compare_against_independent_stationary():
     assert fig.axes[-1].get_lines()[0].get_ydata()[5] == pytest.approx(cmp.distance.loc[5, "wasserstein2"])
 
 
+def test_compare_defaults_to_st_stationary():
+    independent, _ = _cstr_stationary()
+    cl = st.mpc(st.examples.cstr(), 20, 30, runs=20, seed=3, progress=False)
+    default, given = cl.compare(burn_in=10), cl.compare(independent, burn_in=10)
+    assert default.cost.loc[0, "stationary"] == pytest.approx(independent.stage_cost, rel=1e-9)
+    np.testing.assert_allclose(default.distance["wasserstein2"], given.distance["wasserstein2"], rtol=1e-6)
+
+
 def test_gelbrich_closed_forms():
     # 1-D: W2 of Gaussians is sqrt((m1 - m2)² + (s1 - s2)²)
     assert gelbrich(np.array([1.0]), np.array([[4.0]]), np.array([-1.0]), np.array([[9.0]])) \
