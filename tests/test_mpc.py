@@ -182,6 +182,21 @@ def test_reproducible_by_seed_across_executors():
         serial.inputs[:, :, 1])
 
 
+def test_initial_states_follow_the_given_law():
+    mean, cov = np.array([0.3, -0.2]), np.array([[0.04, 0.01], [0.01, 0.09]])
+    cl = st.mpc(st.examples.cstr(), 5, 1, runs=2000, seed=8, x0=st.MultivariateNormal(mean, cov),
+                progress=False)
+    x0 = cl.states[:, 0]
+    se = np.sqrt(np.diag(cov) / x0.shape[0])
+    assert np.all(np.abs(x0.mean(axis=0) - mean) < 4 * se)
+    # sample covariance: each entry within 4 standard errors (Wishart: Var s_ij = (σ_ij² + σ_ii σ_jj) / n)
+    se_cov = np.sqrt((cov ** 2 + np.outer(np.diag(cov), np.diag(cov))) / x0.shape[0])
+    assert np.all(np.abs(np.cov(x0, rowvar=False) - cov) < 4 * se_cov)
+    # a fixed x0 is the same in every run
+    fixed = st.mpc(st.examples.cstr(), 5, 1, runs=3, seed=8, x0=mean, progress=False)
+    np.testing.assert_array_equal(fixed.states[:, 0], np.tile(mean, (3, 1)))
+
+
 def test_compare_against_independent_stationary():
     stationary, Sigma = _cstr_stationary()
     cl = st.mpc(st.examples.cstr(), 20, 30, runs=50, seed=1, x0=stationary.mean[:2], progress=False)
