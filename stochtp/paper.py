@@ -1,0 +1,460 @@
+"""The whole simulation study of the paper: problems, horizons, figures, frames and report.
+
+:func:`run` solves the paper's three examples (and the motivating one) over the
+paper's horizons, computes the optimal stationary pairs and the turnpike measures,
+and writes to a directory:
+
+* ``figures/fig01_*.png|pdf`` … ``fig12_*``: the twelve figures of the paper, plus
+  ``figures/turnpike_distance`` and ``figures/turnpike_count``;
+* ``frames/<figure>_<frame>.parquet|csv``: every frame behind each figure (tidy, long);
+* ``report.md``: optimal costs per horizon, the stationary pairs, the turnpike counts
+  and the chance-constraint audit.
+
+>>> import tempfile, stochtp.paper as paper
+>>> result = paper.run(tempfile.mkdtemp(), fast=True, progress=False)  # doctest: +SKIP
+>>> sorted(result.figures)[:2]                                          # doctest: +SKIP
+['fig01_motivating', 'fig02_scalar_samples']
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+import pandas as pd
+from tqdm.auto import tqdm
+
+from . import examples, plotting
+from .errors import ProblemError
+from .problem import StochasticLQ
+from .solution import Solution
+from .sweep import Sweep, sweep
+
+__all__ = ["StudyConfig", "PaperResult", "config", "run", "sample_frame", "aggregated_coefficients",
+           "pdf_frame", "fixed_noise_frame", "turnpike_frames"]
+
+
+# -- what the study computes ------------------------------------------------------------------------
+@dataclass(frozen=True)
+class StudyConfig:
+    """The sizes of the study (the paper's by default; :func:`config` ``(fast=True)`` is smaller).
+
+    Attributes
+    ----------
+    horizons : dict
+        Example name → horizons of its sweep.
+    realisations : int
+        Sample trajectories per horizon (Figs. 2, 6, 10).
+    histogram_samples : int
+        Samples behind each histogram (Figs. 4, 5, 8, 12).
+    pdf_horizon : int
+        The horizon of the distribution figures.
+    pdf_steps : tuple of int
+        The steps ``k`` of Figs. 5, 8, 12.
+    stationary_step : int
+        The step of Fig. 4.
+    fixed_noise_horizons : tuple of int
+        Horizons of the fixed-noise experiment (Fig. 9).
+    initial_states : int
+        Number of initial-state realisations in Fig. 9.
+    eps : dict
+        Example name → turnpike threshold on the moment distance.
+    seed : int
+    """
+
+    horizons: dict[str, tuple[int, ...]]
+    realisations: int = 16
+    histogram_samples: int = 10_000
+    pdf_horizon: int = 50
+    pdf_steps: tuple[int, ...] = (0, 10, 20, 30, 40, 50)
+    stationary_step: int = 25
+    fixed_noise_horizons: tuple[int, ...] = (20, 40, 60, 80)
+    initial_states: int = 3
+    eps: dict[str, float] = field(default_factory=lambda: {"scalar_noise": 1e-2, "cstr": 1e-3,
+                                                            "cstr_variance": 1e-3})
+    seed: int = 2020
+
+
+def config(fast: bool = False) -> StudyConfig:
+    """The paper's study (``fast=False``) or a smaller version of it (every other horizon,
+    fewer fixed-noise runs), with the same twelve figures.
+
+    >>> config(fast=True).horizons["cstr"]
+    (10, 30, 50, 70)
+    """
+    horizons = dict(examples.PAPER_HORIZONS)
+    if not fast:
+        return StudyConfig(horizons=horizons)
+    return StudyConfig(horizons={name: hs[::2] for name, hs in horizons.items()},
+                       fixed_noise_horizons=(40, 80), initial_states=2)
+
+
+EXAMPLES: dict[str, Callable[[], StochasticLQ]] = {
+    "motivating": examples.motivating, "scalar_noise": examples.scalar_noise,
+    "cstr": examples.cstr, "cstr_variance": examples.cstr_variance,
+}
+
+TITLES = {"motivating": "Motivating example", "scalar_noise": "Example 1 (scalar)",
+          "cstr": "Example 2 (CSTR)", "cstr_variance": r"Example 3 (CSTR, $\gamma = 10^4$)"}
+
+
+# -- frames ---------------------------------------------------------------------------------------------
+def _solutions(source: Sweep | dict[int, Solution] | Solution) -> dict[int, Solution]:
+    if isinstance(source, Sweep):
+        return dict(source.solutions)
+    if isinstance(source, Solution):
+        return {source.N: source}
+    if isinstance(source, dict) and all(isinstance(s, Solution) for s in source.values()):
+        return dict(source)
+    raise ProblemError(f"source: expected a st.Sweep, a Solution or a dict N → Solution, "
+                       f"got {type(source).__name__}")
+
+
+def sample_frame(source: Sweep | Solution, n: int = 16, seed: int = 0) -> pd.DataFrame:
+    """``n`` realisations per horizon: frame ``N, sample, k, variable, value``.
+
+    Horizon ``N`` uses the seed ``seed + N``, so adding a horizon leaves the others unchanged.
+
+    >>> import stochtp as st
+    >>> f = sample_frame(st.sweep(st.examples.scalar_noise(), [3, 6]), n=2)
+    >>> sorted(f["N"].unique()), sorted(f["sample"].unique())
+    ([3, 6], [0, 1])
+    """
+    sols = _solutions(source)
+    frames = [sols[N].sample(n, seed=seed + N).assign(N=N) for N in sorted(sols)]
+    out = pd.concat(frames, ignore_index=True)
+    return out[["N", "sample", "k", "variable", "value"]]
+
+
+def aggregated_coefficients(source: Sweep | Solution) -> pd.DataFrame:
+    """Monic PCE coefficients with the noise aggregated to ``z_Σ^w`` (Fig. 3):
+    frame ``N, k, variable, coefficient, value`` (see :func:`stochtp.plotting.aggregate_noise`).
+
+    >>> import stochtp as st
+    >>> f = aggregated_coefficients(st.solve(st.examples.scalar_noise(), 6))
+    >>> float(f.query("k == 0 and variable == 'x' and coefficient == '1'")["value"].iloc[0])  # x_max - x_min
+    0.8
+    """
+    sols = _solutions(source)
+    longest = sols[max(sols)]
+    monic = pd.concat([sols[N].coefficient_frame("monic").assign(N=N) for N in sorted(sols)],
+                      ignore_index=True)
+    out = plotting.aggregate_noise(monic, longest.basis)
+    return out[["N", "k", "variable", "coefficient", "value"]]
+
+
+def _grid(values: np.ndarray, points: int) -> np.ndarray:
+    lo, hi = np.percentile(values, [0.01, 99.99])
+    pad = 0.15 * (hi - lo)
+    return np.linspace(lo - pad, hi + pad, points)
+
+
+def pdf_frame(solution: Solution, variables: Sequence[str], steps: Sequence[int], samples: pd.DataFrame,
+              points: int = 301) -> pd.DataFrame:
+    """Exact densities ``Solution.pdf`` on a grid covering the samples: ``k, variable, x, density``."""
+    rows = []
+    for var in variables:
+        for k in steps:
+            vals = samples.loc[(samples["variable"] == var) & (samples["k"] == k), "value"].to_numpy()
+            x = _grid(vals, points)
+            rows.append(pd.DataFrame({"k": k, "variable": var, "x": x, "density": solution.pdf(var, k, x)}))
+    return pd.concat(rows, ignore_index=True)
+
+
+def fixed_noise_frame(problem: StochasticLQ, horizons: Sequence[int], initial_states: int = 3,
+                      seed: int = 0, solutions: dict[int, Solution] | None = None) -> pd.DataFrame:
+    """The fixed-noise experiment (Sec. 3.2): one noise realisation ``w(0..M-1)``,
+    ``M = max(horizons)``, several realisations of ``X0``, and for every horizon and
+    initial state the trajectory of the real system under the optimal causal policy.
+
+    Returns
+    -------
+    DataFrame ``N, run, k, variable, value`` (``run`` numbers the initial states).
+
+    Examples
+    --------
+    >>> import stochtp as st
+    >>> f = fixed_noise_frame(st.examples.cstr(), [10, 20], initial_states=2, seed=1)
+    >>> sorted(f["run"].unique()), sorted(f["N"].unique())
+    ([0, 1], [10, 20])
+    """
+    if isinstance(initial_states, bool) or not isinstance(initial_states, (int, np.integer)) or initial_states < 1:
+        raise ProblemError(f"initial_states: expected a positive integer, got {initial_states!r}")
+    horizons = sorted({int(N) for N in horizons})
+    if not horizons or horizons[0] < 1:
+        raise ProblemError(f"horizons: expected positive horizons, got {horizons!r}")
+    rng = np.random.default_rng(seed)
+    M = horizons[-1]
+    w = np.vstack([problem.noise(j).from_germs(problem.noise(j).sample_germs(1, rng)) for j in range(M)])
+    x0s = problem.x0.from_germs(problem.x0.sample_germs(initial_states, rng))
+    solutions = dict(solutions or {})
+    frames = []
+    for N in horizons:
+        sol = solutions.get(N) or solutions.setdefault(N, _solve(problem, N))
+        for r, x0 in enumerate(x0s):
+            frames.append(sol.simulate(x0, w[:N]).assign(N=N, run=r))
+    out = pd.concat(frames, ignore_index=True)
+    return out[["N", "run", "k", "variable", "value"]]
+
+
+def _solve(problem: StochasticLQ, N: int) -> Solution:
+    from .solve import solve
+
+    return solve(problem, N)
+
+
+# -- the run ------------------------------------------------------------------------------------------------
+@dataclass
+class PaperResult:
+    """What :func:`run` wrote.
+
+    Attributes
+    ----------
+    out : Path
+    figures : dict
+        Figure name → list of files (PNG, PDF).
+    frames : dict
+        Frame name → list of files (Parquet, CSV).
+    report : Path
+    sweeps : dict
+        Example name → :class:`~stochtp.sweep.Sweep`.
+    seconds : float
+    """
+
+    out: Path
+    figures: dict[str, list[Path]] = field(default_factory=dict)
+    frames: dict[str, list[Path]] = field(default_factory=dict)
+    report: Path | None = None
+    sweeps: dict[str, Sweep] = field(default_factory=dict)
+    seconds: float = 0.0
+
+
+class _Writer:
+    def __init__(self, out: Path, result: PaperResult):
+        self.fig_dir, self.frame_dir = out / "figures", out / "frames"
+        self.fig_dir.mkdir(parents=True, exist_ok=True)
+        self.frame_dir.mkdir(parents=True, exist_ok=True)
+        self.result = result
+
+    def figure(self, name: str, fig) -> None:
+        paths = []
+        for ext in ("png", "pdf"):
+            path = self.fig_dir / f"{name}.{ext}"
+            fig.savefig(path, dpi=200)
+            paths.append(path)
+        self.result.figures[name] = paths
+
+    def frames(self, figure: str, **frames: pd.DataFrame) -> None:
+        for label, frame in frames.items():
+            name = f"{figure}_{label}"
+            frame = frame.reset_index(drop=True)
+            pq, csv = self.frame_dir / f"{name}.parquet", self.frame_dir / f"{name}.csv"
+            frame.to_parquet(pq, index=False)
+            frame.to_csv(csv, index=False)
+            self.result.frames[name] = [pq, csv]
+
+
+def run(out: str | Path = "stochtp-paper", *, fast: bool = False, progress: bool = True,
+        cfg: StudyConfig | None = None) -> PaperResult:
+    """Rerun the whole study and write figures, frames and ``report.md`` to ``out``.
+
+    Parameters
+    ----------
+    out : path
+        Output directory (created).
+    fast : bool
+        The smaller study of :func:`config` (same figures, fewer horizons).
+    progress : bool
+        Show a tqdm progress bar (on stderr).
+    cfg : StudyConfig, optional
+        Overrides ``fast``.
+
+    Returns
+    -------
+    PaperResult
+    """
+    from . import stationary as _stationary_mod  # the analysis floor
+    from .turnpike import turnpike
+
+    t0 = time.perf_counter()
+    cfg = cfg or config(fast)
+    out = Path(out)
+    result = PaperResult(out)
+    write = _Writer(out, result)
+    steps = ["motivating", "scalar_noise sweep", "fig02-03", "fig04-05", "cstr sweep", "fig06-09",
+             "cstr_variance sweep", "fig10-12", "turnpike", "report"]
+    bar = tqdm(total=len(steps), desc="stochtp paper", unit="step", disable=not progress)
+
+    def tick(label: str):
+        bar.set_postfix_str(label)
+        bar.update(1)
+
+    problems = {name: make() for name, make in EXAMPLES.items()}
+    stat = {name: _stationary_mod.stationary(problems[name]) for name in ("scalar_noise", "cstr", "cstr_variance")}
+
+    # Fig. 1: the deterministic motivating example
+    sw = result.sweeps["motivating"] = sweep(problems["motivating"], cfg.horizons["motivating"])
+    frame = sw.moments[["N", "k", "variable", "mean"]].rename(columns={"mean": "value"})
+    write.frames("fig01_motivating", trajectories=frame)
+    write.figure("fig01_motivating", plotting.horizon_trajectories(sw.moments))
+    tick("fig01")
+
+    # Example 1: Figs. 2-5
+    P1 = problems["scalar_noise"]
+    sw = result.sweeps["scalar_noise"] = sweep(P1, cfg.horizons["scalar_noise"])
+    tick("scalar sweep")
+    S = sample_frame(sw, cfg.realisations, cfg.seed)
+    write.frames("fig02_scalar_samples", samples=S)
+    write.figure("fig02_scalar_samples", plotting.sample_trajectories(S))
+    C = aggregated_coefficients(sw)
+    write.frames("fig03_scalar_coefficients", coefficients=C)
+    write.figure("fig03_scalar_coefficients", plotting.coefficient_trajectories(C))
+    tick("fig02-03")
+    _distribution_figures(write, P1, stat["scalar_noise"], cfg, ["x"], "04_scalar_stationary_pdf",
+                          "05_scalar_pdfs", solutions=result.sweeps["scalar_noise"].solutions)
+    tick("fig04-05")
+
+    # Example 2 (CSTR): Figs. 6-9; Example 3 (variance penalty): Figs. 10-12
+    for name, first in (("cstr", 6), ("cstr_variance", 10)):
+        P = problems[name]
+        sw = result.sweeps[name] = sweep(P, cfg.horizons[name])
+        tick(f"{name} sweep")
+        label = "cstr" if name == "cstr" else "cstr_variance"
+        S = sample_frame(sw, cfg.realisations, cfg.seed)
+        write.frames(f"fig{first:02d}_{label}_samples", samples=S)
+        write.figure(f"fig{first:02d}_{label}_samples", plotting.sample_trajectories(S))
+        M = sw.moments
+        write.frames(f"fig{first + 1:02d}_{label}_moments", moments=M, stationary=stat[name].moments)
+        write.figure(f"fig{first + 1:02d}_{label}_moments",
+                     plotting.moment_trajectories(M, stationary=stat[name].moments))
+        _distribution_figures(write, P, stat[name], cfg, list(P.state_names), None,
+                              f"{first + 2:02d}_{label}_pdfs", solutions=sw.solutions)
+        if name == "cstr":
+            F = fixed_noise_frame(P, cfg.fixed_noise_horizons, cfg.initial_states, cfg.seed,
+                                  solutions=sw.solutions)
+            write.frames("fig09_cstr_fixed_noise", trajectories=F)
+            write.figure("fig09_cstr_fixed_noise", plotting.fixed_noise(F))
+        tick(f"fig{first:02d}-{first + 2 + (name == 'cstr'):02d}")
+
+    # the turnpike measures
+    measures = {}
+    for name in ("scalar_noise", "cstr", "cstr_variance"):
+        measures[name] = turnpike(result.sweeps[name], stat[name], eps=cfg.eps[name], metric="moments")
+    _turnpike_figures(write, measures, cfg)
+    tick("turnpike")
+
+    result.seconds = time.perf_counter() - t0
+    result.report = _report(out, result, cfg, stat, measures)
+    tick("report")
+    bar.close()
+    return result
+
+
+def _distribution_figures(write: _Writer, problem, stationary, cfg: StudyConfig, variables, stationary_fig,
+                          ridges_fig, solutions: dict[int, Solution]) -> None:
+    """Figs. 4/5 (8, 12): samples of the ``pdf_horizon`` solution against exact densities."""
+    N = cfg.pdf_horizon
+    sol = solutions.get(N) or _solve(problem, N)
+    Xs, _ = sol.sample_arrays(cfg.histogram_samples, seed=cfg.seed)
+    idx = [problem.state_names.index(v) for v in variables]
+    steps = [k for k in cfg.pdf_steps if k <= N]
+    samples = pd.DataFrame({
+        "sample": np.tile(np.repeat(np.arange(Xs.shape[0]), len(idx)), len(steps)),
+        "k": np.repeat(steps, Xs.shape[0] * len(idx)),
+        "variable": np.tile(np.asarray(variables, dtype=object), Xs.shape[0] * len(steps)),
+        "value": np.concatenate([Xs[:, k, idx].ravel() for k in steps]),
+    })
+    pdfs = pdf_frame(sol, variables, steps, samples)
+    st_pdf = pd.concat([pd.DataFrame({"variable": v, "x": x, "density": stationary.pdf(v, x)})
+                        for v in variables
+                        for x in [np.linspace(pdfs.loc[pdfs["variable"] == v, "x"].min(),
+                                              pdfs.loc[pdfs["variable"] == v, "x"].max(), 301)]],
+                       ignore_index=True)
+    if stationary_fig is not None:
+        k = cfg.stationary_step
+        Sk = pd.DataFrame({"sample": np.arange(Xs.shape[0]), "k": k, "variable": variables[0],
+                           "value": Xs[:, k, idx[0]]})
+        name = f"fig{stationary_fig}"
+        write.frames(name, samples=Sk, stationary_pdf=st_pdf[st_pdf["variable"] == variables[0]])
+        ax = plotting.pdf_histogram(Sk, st_pdf, variables[0], k=k, pdf_label="stationary PDF")
+        ax.set_title(f"$N = {N}$, $k = {k}$")
+        write.figure(name, ax.figure)
+    name = f"fig{ridges_fig}"
+    write.frames(name, samples=samples, pdf=pdfs, stationary_pdf=st_pdf)
+    fig = plotting.pdf_ridges(samples, pdfs, variables, stationary=st_pdf, title=f"$N = {N}$")
+    write.figure(name, fig)
+
+
+def _turnpike_figures(write: _Writer, measures: dict, cfg: StudyConfig) -> None:
+    from matplotlib.figure import Figure
+    import matplotlib as mpl
+
+    distances, counts = [], []
+    with mpl.rc_context(plotting.STYLE):
+        fig = Figure(figsize=(plotting.WIDTH, 2.5), layout="constrained")
+        axes = fig.subplots(1, len(measures))
+        for i, (ax, (name, m)) in enumerate(zip(axes, measures.items())):
+            d, c = turnpike_frames(m)
+            plotting.turnpike_distance(d, eps=cfg.eps[name], ax=ax,
+                                       ylabel="distance of the moments to the stationary pair" if i == 0 else "")
+            ax.set_title(TITLES[name])
+            distances.append(d.assign(example=name))
+            counts.append(c.assign(example=name))
+    D, Cn = pd.concat(distances, ignore_index=True), pd.concat(counts, ignore_index=True)
+    write.frames("turnpike_distance", distance=D)
+    write.figure("turnpike_distance", fig)
+    write.frames("turnpike_count", count=Cn)
+    ax = plotting.turnpike_count(Cn.assign(example=Cn["example"].map(TITLES)), hue="example")
+    write.figure("turnpike_count", ax.figure)
+
+
+def turnpike_frames(measure) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The ``N, k, distance`` frame and the ``N, count`` frame of a turnpike measure."""
+    distance = measure if isinstance(measure, pd.DataFrame) else measure.distance
+    count = distance.attrs.get("count") if isinstance(measure, pd.DataFrame) else measure.count
+    return distance, count
+
+
+def _markdown(frame: pd.DataFrame, floatfmt: str = ".6g") -> str:
+    cols = list(frame.columns)
+    lines = ["| " + " | ".join(map(str, cols)) + " |", "|" + "---|" * len(cols)]
+    for row in frame.itertuples(index=False):
+        cells = [format(v, floatfmt) if isinstance(v, (float, np.floating)) else str(v) for v in row]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _report(out: Path, result: PaperResult, cfg: StudyConfig, stat: dict, measures: dict) -> Path:
+    parts = ["# stochtp: the turnpike study of Ou, Baumann, Grüne & Faulwasser, rerun", "",
+             f"Computed in {result.seconds:.1f} s. Figures in `figures/`, the frames behind them in `frames/`.", ""]
+    parts += ["## Optimal costs per horizon", ""]
+    for name, sw in result.sweeps.items():
+        s = sw.summary[["N", "cost", "status", "iterations", "solve_s"]]
+        parts += [f"### {TITLES[name]}", "", _markdown(s), ""]
+    parts += ["## Optimal stationary pairs", ""]
+    for name, s in stat.items():
+        parts += [f"### {TITLES[name]}", "", f"Stage cost {s.stage_cost:.6g}; gain K = "
+                  f"{np.array2string(np.asarray(s.gain), precision=4)}; active constraints: "
+                  f"{', '.join(map(str, s.active)) or 'none'}.", "", _markdown(s.moments), ""]
+    parts += ["## Turnpike counts", "",
+              "Number of steps k with a moment distance to the stationary pair above ε; bounded in N "
+              "when there is a turnpike.", ""]
+    counts = []
+    for name, m in measures.items():
+        _, c = turnpike_frames(m)
+        counts.append(c.assign(example=name, eps=cfg.eps[name]))
+    parts += [_markdown(pd.concat(counts, ignore_index=True)), ""]
+    parts += ["## Chance-constraint audit", "",
+              f"{TITLES['scalar_noise']}, N = {cfg.pdf_horizon}: the tightened margin and the exact and "
+              "Monte Carlo probabilities of each chance constraint (worst step first).", ""]
+    sol = result.sweeps["scalar_noise"].solutions.get(cfg.pdf_horizon) or _solve(
+        result.sweeps["scalar_noise"].problem, cfg.pdf_horizon)
+    audit = sol.constraint_report()
+    prob_col = next((c for c in audit.columns if "exact" in c), audit.columns[-1])
+    parts += [_markdown(audit.sort_values(prob_col).head(8)), ""]
+    path = out / "report.md"
+    path.write_text("\n".join(parts), encoding="utf-8")
+    return path
