@@ -276,12 +276,19 @@ def run(out: str | Path = "stochtp-paper", *, fast: bool = False, progress: bool
     -------
     PaperResult
     """
-    from . import stationary as _stationary_mod  # the analysis floor
+    t0 = time.perf_counter()
+    if cfg is not None and not isinstance(cfg, StudyConfig):
+        raise ProblemError(f"cfg: expected a StudyConfig (stochtp.paper.config()), got {type(cfg).__name__}")
+    cfg = cfg or config(fast)
+    try:
+        out = Path(out)
+    except TypeError:
+        raise ProblemError(f"out: expected a directory path, got {out!r}") from None
+    if out.exists() and not out.is_dir():
+        raise ProblemError(f"out: expected a directory, but {str(out)!r} is an existing file")
+    from .stationary import stationary  # the analysis floor
     from .turnpike import turnpike
 
-    t0 = time.perf_counter()
-    cfg = cfg or config(fast)
-    out = Path(out)
     result = PaperResult(out)
     write = _Writer(out, result)
     steps = ["motivating", "scalar_noise sweep", "fig02-03", "fig04-05", "cstr sweep", "fig06-09",
@@ -293,10 +300,10 @@ def run(out: str | Path = "stochtp-paper", *, fast: bool = False, progress: bool
         bar.update(1)
 
     problems = {name: make() for name, make in EXAMPLES.items()}
-    stat = {name: _stationary_mod.stationary(problems[name]) for name in ("scalar_noise", "cstr", "cstr_variance")}
+    stat = {name: stationary(problems[name]) for name in ("scalar_noise", "cstr", "cstr_variance")}
 
     # Fig. 1: the deterministic motivating example
-    sw = result.sweeps["motivating"] = sweep(problems["motivating"], cfg.horizons["motivating"])
+    sw = result.sweeps["motivating"] = sweep(problems["motivating"], cfg.horizons["motivating"], progress=False)
     frame = sw.moments[["N", "k", "variable", "mean"]].rename(columns={"mean": "value"})
     write.frames("fig01_motivating", trajectories=frame)
     write.figure("fig01_motivating", plotting.horizon_trajectories(sw.moments))
@@ -304,7 +311,7 @@ def run(out: str | Path = "stochtp-paper", *, fast: bool = False, progress: bool
 
     # Example 1: Figs. 2-5
     P1 = problems["scalar_noise"]
-    sw = result.sweeps["scalar_noise"] = sweep(P1, cfg.horizons["scalar_noise"])
+    sw = result.sweeps["scalar_noise"] = sweep(P1, cfg.horizons["scalar_noise"], progress=False)
     tick("scalar sweep")
     S = sample_frame(sw, cfg.realisations, cfg.seed)
     write.frames("fig02_scalar_samples", samples=S)
@@ -320,7 +327,7 @@ def run(out: str | Path = "stochtp-paper", *, fast: bool = False, progress: bool
     # Example 2 (CSTR): Figs. 6-9; Example 3 (variance penalty): Figs. 10-12
     for name, first in (("cstr", 6), ("cstr_variance", 10)):
         P = problems[name]
-        sw = result.sweeps[name] = sweep(P, cfg.horizons[name])
+        sw = result.sweeps[name] = sweep(P, cfg.horizons[name], progress=False)
         tick(f"{name} sweep")
         label = "cstr" if name == "cstr" else "cstr_variance"
         S = sample_frame(sw, cfg.realisations, cfg.seed)
