@@ -58,8 +58,9 @@ class StudyConfig:
         The step of Fig. 4.
     fixed_noise_horizons : tuple of int
         Horizons of the fixed-noise experiment (Fig. 9).
-    initial_states : int
-        Number of initial-state realisations in Fig. 9.
+    initial_states : int or None
+        Fig. 9: ``None`` pairs every horizon with its own realisation of ``X0`` (as in the
+        paper); an integer runs every horizon from that many realisations.
     eps : dict
         Example name → turnpike threshold on the moment distance.
     seed : int
@@ -72,7 +73,7 @@ class StudyConfig:
     pdf_steps: tuple[int, ...] = (0, 10, 20, 30, 40, 50)
     stationary_step: int = 25
     fixed_noise_horizons: tuple[int, ...] = (20, 40, 60, 80)
-    initial_states: int = 3
+    initial_states: int | None = None
     eps: dict[str, float] = field(default_factory=lambda: {"scalar_noise": 1e-2, "cstr": 1e-3,
                                                             "cstr_variance": 1e-3})
     seed: int = 2020
@@ -89,7 +90,7 @@ def config(fast: bool = False) -> StudyConfig:
     if not fast:
         return StudyConfig(horizons=horizons)
     return StudyConfig(horizons={name: hs[::2] for name, hs in horizons.items()},
-                       fixed_noise_horizons=(40, 80), initial_states=2)
+                       fixed_noise_horizons=(20, 40, 80))
 
 
 EXAMPLES: dict[str, Callable[[], StochasticLQ]] = {
@@ -164,11 +165,24 @@ def pdf_frame(solution: Solution, variables: Sequence[str], steps: Sequence[int]
     return pd.concat(rows, ignore_index=True)
 
 
-def fixed_noise_frame(problem: StochasticLQ, horizons: Sequence[int], initial_states: int = 3,
+def fixed_noise_frame(problem: StochasticLQ, horizons: Sequence[int], initial_states: int | None = None,
                       seed: int = 0, solutions: dict[int, Solution] | None = None) -> pd.DataFrame:
     """The fixed-noise experiment (Sec. 3.2): one noise realisation ``w(0..M-1)``,
-    ``M = max(horizons)``, several realisations of ``X0``, and for every horizon and
-    initial state the trajectory of the real system under the optimal causal policy.
+    ``M = max(horizons)``, realisations of ``X0``, and for each horizon the trajectory of
+    the real system under the optimal causal policy, driven by (the first ``N`` steps of)
+    that one noise sequence.
+
+    Parameters
+    ----------
+    problem : StochasticLQ
+    horizons : list of int
+    initial_states : int, optional
+        ``None``: horizon ``i`` starts from its own realisation ``x0_i`` (the paper's
+        pairs ``(N_i, X0(ω_i))``); an integer: every horizon runs from each of that many
+        realisations.
+    seed : int
+    solutions : dict, optional
+        ``N → Solution`` already computed (others are solved here).
 
     Returns
     -------
@@ -181,21 +195,26 @@ def fixed_noise_frame(problem: StochasticLQ, horizons: Sequence[int], initial_st
     >>> sorted(f["run"].unique()), sorted(f["N"].unique())
     ([0, 1], [10, 20])
     """
-    if isinstance(initial_states, bool) or not isinstance(initial_states, (int, np.integer)) or initial_states < 1:
-        raise ProblemError(f"initial_states: expected a positive integer, got {initial_states!r}")
-    horizons = sorted({int(N) for N in horizons})
+    if initial_states is not None and (isinstance(initial_states, bool) or not isinstance(
+            initial_states, (int, np.integer)) or initial_states < 1):
+        raise ProblemError(f"initial_states: expected None or a positive integer, got {initial_states!r}")
+    try:
+        horizons = sorted({int(N) for N in horizons})
+    except (TypeError, ValueError):
+        raise ProblemError(f"horizons: expected a list of positive integers, got {horizons!r}") from None
     if not horizons or horizons[0] < 1:
         raise ProblemError(f"horizons: expected positive horizons, got {horizons!r}")
     rng = np.random.default_rng(seed)
     M = horizons[-1]
     w = np.vstack([problem.noise(j).from_germs(problem.noise(j).sample_germs(1, rng)) for j in range(M)])
-    x0s = problem.x0.from_germs(problem.x0.sample_germs(initial_states, rng))
+    x0s = problem.x0.from_germs(problem.x0.sample_germs(initial_states or len(horizons), rng))
     solutions = dict(solutions or {})
     frames = []
-    for N in horizons:
+    for i, N in enumerate(horizons):
         sol = solutions.get(N) or solutions.setdefault(N, _solve(problem, N))
-        for r, x0 in enumerate(x0s):
-            frames.append(sol.simulate(x0, w[:N]).assign(N=N, run=r))
+        runs = [i] if initial_states is None else range(initial_states)
+        for r in runs:
+            frames.append(sol.simulate(x0s[r], w[:N]).assign(N=N, run=r))
     out = pd.concat(frames, ignore_index=True)
     return out[["N", "run", "k", "variable", "value"]]
 
@@ -241,6 +260,9 @@ class _Writer:
 
     def figure(self, name: str, fig) -> None:
         paths = []
+        # lay the figure out once, then draw it twice (PNG, PDF) without re-running the layout
+        fig.draw_without_rendering()
+        fig.set_layout_engine("none")
         for ext in ("png", "pdf"):
             path = self.fig_dir / f"{name}.{ext}"
             fig.savefig(path, dpi=200)

@@ -587,7 +587,8 @@ def fixed_noise(frame: pd.DataFrame, variables: Sequence[str] | None = None, *,
     horizons = sorted(int(h) for h in pd.unique(frame["N"]))
     colours = _horizon_colours(horizons)
     runs = sorted(pd.unique(frame["run"]))
-    styles = ["-", "--", ":", "-."]
+    # one initial state per horizon (the paper's pairs): colour says it all; else a style per state
+    styles = ["-"] if frame.groupby("N")["run"].nunique().max() == 1 else ["-", "--", ":", "-."]
     with mpl.rc_context(STYLE):
         fig = _figure(fig, WIDTH, 2.5)
         axes = fig.subplots(1, len(variables), sharex=True, squeeze=False)[0]
@@ -600,7 +601,7 @@ def fixed_noise(frame: pd.DataFrame, variables: Sequence[str] | None = None, *,
             ax.set_xlabel("$k$")
             ax.set_ylabel(symbol(var))
         extra = [Line2D([], [], color="grey", ls=styles[i % len(styles)], label=f"$x_0^{{({i + 1})}}$")
-                 for i in range(len(runs))] if len(runs) > 1 else None
+                 for i in range(len(runs))] if len(styles) > 1 else None
         _horizon_legend(fig, colours, extra)
     return fig
 

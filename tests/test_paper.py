@@ -162,7 +162,7 @@ def test_fixed_noise_runs_share_one_noise_sequence(run_dir):
     F = frame(run_dir, "fig09_cstr_fixed_noise_trajectories")
     P = st.examples.cstr()
     assert sorted(F["N"].unique()) == list(CFG.fixed_noise_horizons)
-    assert F["run"].nunique() == CFG.initial_states
+    assert F["run"].nunique() == len(CFG.fixed_noise_horizons)  # one initial state per horizon
     noises = []
     for _, g in F.groupby(["N", "run"]):
         wide = g.pivot(index="k", columns="variable", values="value")
