@@ -109,6 +109,10 @@ def test_solve_point_is_plain_data():
     assert all(isinstance(v, (int, float, str, dict, type(None))) for v in out["stats"].values())
     bad = solve_point(st.examples.scalar_noise(prob=0.9).to_spec(), 6)
     assert not bad["ok"] and bad["error"] == "InfeasibleError" and bad["status"] == "infeasible_initial"
+    with pytest.raises(st.ProblemError, match="x0: missing"):
+        solve_point({"A": 1.0, "B": 1.0, "w": [{"dist": "normal", "mean": 0.0, "std": 1.0}]}, 3)
+    with pytest.raises(st.ProblemError, match="N"):
+        solve_point(st.examples.scalar_noise().to_spec(), 0)
 
 
 def test_sweep_bad_input():
@@ -186,7 +190,7 @@ def test_sweep_samples_depend_on_seed_and_point_only(pool):
 
 
 @pytest.mark.slow
-def test_dask_local_cluster_gives_the_sequential_results():
+def test_dask_local_cluster_gives_the_sequential_results(tmp_path):
     distributed = pytest.importorskip("distributed")
     problem = st.examples.cstr_variance()
     seq = st.sweep(problem, [10, 20], grid={"gamma": [0.0, 1e4]}, progress=False)
@@ -195,6 +199,11 @@ def test_dask_local_cluster_gives_the_sequential_results():
         par = st.sweep(problem, [10, 20], grid={"gamma": [0.0, 1e4]}, progress=False,
                        executor=client.get_executor())
         seeds = client.get_executor().submit(_samples_in_worker, problem.to_spec(), 10, 100, 11).result()
+        assert main(["sweep", str(ROOT / "examples" / "cstr.toml"), "--out", str(tmp_path / "cli"),
+                     "--dask", cluster.scheduler_address, "--no-progress"]) == 0
+    from_cli = st.load_sweep(tmp_path / "cli")
+    assert len(from_cli.solutions) == 24
+    np.testing.assert_array_equal(from_cli[20, 1e4].X, seq[20, 1e4].X)
     for key in seq.solutions:
         np.testing.assert_array_equal(par[key].X, seq[key].X)
     np.testing.assert_array_equal(seeds[0], seq[10, 1e4].sample_arrays(100, 11)[0])
@@ -257,3 +266,14 @@ def test_sequential_sweep_reuses_the_compiled_builds():
     assert (first.summary["build_s"] > 0).all()
     assert (again.summary["build_s"] == 0).all()  # the NLPs of the first sweep were solved again
     assert list(again.summary["cost"]) == list(first.summary["cost"])
+
+
+def test_a_solver_failure_is_recorded_with_its_status(pool):
+    # Example 1 needs 9 IPOPT iterations at N = 6 (see the grid tests); 2 cannot reach the optimum
+    for ex in (None, pool):
+        sw = st.sweep(st.examples.scalar_noise(), [4, 6], solver_options={"max_iter": 2}, errors="record",
+                      progress=False, executor=ex)
+        s = sw.summary.set_index("N")
+        assert set(s["status"]) == {"Maximum_Iterations_Exceeded"}
+        assert (s["iterations"] == 2).all() and s["cost"].isna().all()
+        assert all(type(e) is st.SolveError and e.horizon == N for N, e in sw.failures.items())
