@@ -545,7 +545,8 @@ def pdf_ridges(samples: pd.DataFrame, pdfs: pd.DataFrame, variables: Sequence[st
                         zorder=2 * i + 1)
                 if stationary is not None and var in set(stationary["variable"]):
                     st_ = stationary[stationary["variable"] == var]
-                    m = (st_["x"] >= lo) & (st_["x"] <= hi)
+                    # only where the stationary density is visible, not along the baseline
+                    m = (st_["x"] >= lo) & (st_["x"] <= hi) & (st_["density"] > 1e-3 * st_["density"].max())
                     ax.plot(st_["x"][m], off + st_["density"][m] * scale, color="black", ls="--", lw=0.7,
                             zorder=2 * i + 1)
             ax.set_yticks(range(len(steps)), [f"$k = {k}$" for k in steps])
