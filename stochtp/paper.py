@@ -477,13 +477,31 @@ def _report(out: Path, result: PaperResult, cfg: StudyConfig, stat: dict, measur
         counts.append(c.assign(example=name, eps=cfg.eps[name]))
     parts += [_markdown(pd.concat(counts, ignore_index=True)), ""]
     parts += ["## Chance-constraint audit", "",
-              f"{TITLES['scalar_noise']}, N = {cfg.pdf_horizon}: the tightened margin and the exact and "
-              "Monte Carlo probabilities of each chance constraint (worst step first).", ""]
-    sol = result.sweeps["scalar_noise"].solutions.get(cfg.pdf_horizon) or _solve(
-        result.sweeps["scalar_noise"].problem, cfg.pdf_horizon)
-    audit = sol.constraint_report()
-    prob_col = next((c for c in audit.columns if "exact" in c), audit.columns[-1])
-    parts += [_markdown(audit.sort_values(prob_col).head(8)), ""]
+              f"{TITLES['scalar_noise']}: the chance constraint P[-2 ≤ x(k) ≤ 2] ≥ 0.8, tightened to "
+              "mean ± 3·std inside the bounds (Cantelli, distribution-free). `margin` is the distance of "
+              "mean ± λ·std to the nearest bound (≥ 0 when the tightened constraint holds), `exact` the "
+              "probability from the exact density, `mc` the fraction of 10⁴ samples inside the bounds with its "
+              "95 % Wilson interval.", ""]
+    rows = []
+    audits = {}
+    sw1 = result.sweeps["scalar_noise"]
+    sols = dict(sw1.solutions)
+    if cfg.pdf_horizon not in sols:
+        sols[cfg.pdf_horizon] = _solve(sw1.problem, cfg.pdf_horizon)
+    for N in sorted(sols):
+        audit = audits[N] = sols[N].constraint_report(n_samples=10_000, seed=cfg.seed)
+        worst = audit.loc[audit["exact"].idxmin()]
+        rows.append({"N": N, "min margin": audit["margin"].min(), "min exact": audit["exact"].min(),
+                     "at k": int(worst["k"]), "min mc": audit["mc"].min(), "prob": audit["prob"].iloc[0],
+                     "exact ≥ prob": bool((audit["exact"] >= audit["prob"] - 1e-9).all()),
+                     # the exact probability inside the Monte Carlo interval (widened by 0.005) at every k
+                     "exact ≈ mc": bool(((audit["exact"] >= audit["mc_low"] - 5e-3)
+                                         & (audit["exact"] <= audit["mc_high"] + 5e-3)).all())})
+    parts += ["Per horizon, the worst step:", "", _markdown(pd.DataFrame(rows)), ""]
+    cols = ["label", "k", "mean", "std", "margin", "prob", "exact", "mc", "mc_low", "mc_high"]
+    audit = audits[cfg.pdf_horizon]
+    parts += [f"N = {cfg.pdf_horizon}, the five steps of smallest exact probability:", "",
+              _markdown(audit.nsmallest(5, "exact")[[c for c in cols if c in audit.columns]]), ""]
     path = out / "report.md"
     path.write_text("\n".join(parts), encoding="utf-8")
     return path
