@@ -14,7 +14,7 @@ __all__ = ["main"]
 def _paper(args) -> int:
     from .paper import run
 
-    result = run(args.out, fast=args.fast, progress=not args.no_progress)
+    result = run(args.out, fast=args.fast, progress=not args.no_progress, workers=args.workers)
     print(f"stochtp paper: {len(result.figures)} figures, {len(result.frames)} frames and "
           f"{result.report.name} written to {result.out} in {result.seconds:.1f} s")
     return 0
@@ -98,6 +98,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", default="stochtp-paper", metavar="DIR",
                    help="output directory for figures/, frames/ and report.md (default: ./stochtp-paper)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--workers", type=int, default=None, metavar="K",
+                   help="processes drawing the figures (default 2 on a machine with 2 cores or more; 0: none)")
     _add_sweep_parser(sub)
     args = parser.parse_args(argv)
     if args.command == "sweep":

@@ -18,13 +18,17 @@ and writes to a directory:
 
 from __future__ import annotations
 
+import os
 import time
+from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Sequence
 
 import numpy as np
 import pandas as pd
+from matplotlib.figure import Figure
 from tqdm.auto import tqdm
 
 from . import examples, plotting
@@ -92,6 +96,12 @@ def config(fast: bool = False) -> StudyConfig:
     return StudyConfig(horizons={name: hs[::2] for name, hs in horizons.items()},
                        fixed_noise_horizons=(20, 40, 80))
 
+
+#: The stems of the twelve figure files of the paper (Figs. 1-12), in order.
+PAPER_FIGURES = ("fig01_motivating", "fig02_scalar_samples", "fig03_scalar_coefficients",
+                 "fig04_scalar_stationary_pdf", "fig05_scalar_pdfs", "fig06_cstr_samples", "fig07_cstr_moments",
+                 "fig08_cstr_pdfs", "fig09_cstr_fixed_noise", "fig10_cstr_variance_samples",
+                 "fig11_cstr_variance_moments", "fig12_cstr_variance_pdfs")
 
 EXAMPLES: dict[str, Callable[[], StochasticLQ]] = {
     "motivating": examples.motivating, "scalar_noise": examples.scalar_noise,
@@ -251,23 +261,52 @@ class PaperResult:
     seconds: float = 0.0
 
 
+def _draw(name: str, draw: Callable, args: tuple, kwargs: dict, fig_dir: Path) -> list[Path]:
+    """Build one figure and save it as PNG and PDF (runs in a worker process)."""
+    made = draw(*args, **kwargs)
+    fig = made if isinstance(made, Figure) else made.figure
+    # lay the figure out once, then draw it twice (PNG, PDF) without re-running the layout
+    fig.draw_without_rendering()
+    fig.set_layout_engine("none")
+    paths = []
+    for ext in ("png", "pdf"):
+        path = fig_dir / f"{name}.{ext}"
+        fig.savefig(path, dpi=200)
+        paths.append(path)
+    return paths
+
+
 class _Writer:
-    def __init__(self, out: Path, result: PaperResult):
+    """Writes frames at once and figures through ``executor`` (or inline without one)."""
+
+    def __init__(self, out: Path, result: PaperResult, executor: Executor | None):
         self.fig_dir, self.frame_dir = out / "figures", out / "frames"
         self.fig_dir.mkdir(parents=True, exist_ok=True)
         self.frame_dir.mkdir(parents=True, exist_ok=True)
-        self.result = result
+        self.result, self.executor = result, executor
+        self.pending: dict[str, Future] = {}
+        self.bar = None  # a tqdm bar, advanced once per figure written
 
-    def figure(self, name: str, fig) -> None:
-        paths = []
-        # lay the figure out once, then draw it twice (PNG, PDF) without re-running the layout
-        fig.draw_without_rendering()
-        fig.set_layout_engine("none")
-        for ext in ("png", "pdf"):
-            path = self.fig_dir / f"{name}.{ext}"
-            fig.savefig(path, dpi=200)
-            paths.append(path)
-        self.result.figures[name] = paths
+    def figure(self, name: str, draw: Callable, *args, **kwargs) -> None:
+        """Draw ``draw(*args, **kwargs)`` (a Figure or an Axes) to ``figures/name.png|pdf``."""
+        if self.executor is None:
+            self.result.figures[name] = _draw(name, draw, args, kwargs, self.fig_dir)
+            self._done(name)
+        else:
+            self.pending[name] = self.executor.submit(_draw, name, draw, args, kwargs, self.fig_dir)
+
+    def _done(self, name: str) -> None:
+        if self.bar is not None:
+            self.bar.set_postfix_str(name)
+            self.bar.update(1)
+
+    def wait(self) -> None:
+        names = {future: name for name, future in self.pending.items()}
+        for future in as_completed(names):
+            self.result.figures[names[future]] = future.result()  # re-raises a drawing error here
+            self._done(names[future])
+        self.result.figures = dict(sorted(self.result.figures.items()))
+        self.pending.clear()
 
     def frames(self, figure: str, **frames: pd.DataFrame) -> None:
         for label, frame in frames.items():
@@ -280,7 +319,7 @@ class _Writer:
 
 
 def run(out: str | Path = "stochtp-paper", *, fast: bool = False, progress: bool = True,
-        cfg: StudyConfig | None = None) -> PaperResult:
+        cfg: StudyConfig | None = None, workers: int | None = None) -> PaperResult:
     """Rerun the whole study and write figures, frames and ``report.md`` to ``out``.
 
     Parameters
@@ -293,6 +332,9 @@ def run(out: str | Path = "stochtp-paper", *, fast: bool = False, progress: bool
         Show a tqdm progress bar (on stderr).
     cfg : StudyConfig, optional
         Overrides ``fast``.
+    workers : int, optional
+        Processes that draw the figures while the study goes on (default: 2 when the
+        machine has 2 cores or more); ``0`` draws them in this process.
 
     Returns
     -------
@@ -308,14 +350,25 @@ def run(out: str | Path = "stochtp-paper", *, fast: bool = False, progress: bool
         raise ProblemError(f"out: expected a directory path, got {out!r}") from None
     if out.exists() and not out.is_dir():
         raise ProblemError(f"out: expected a directory, but {str(out)!r} is an existing file")
+    if workers is None:
+        workers = 2 if (os.cpu_count() or 1) >= 2 else 0
+    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 0:
+        raise ProblemError(f"workers: expected a non-negative integer, got {workers!r}")
+    with ProcessPoolExecutor(workers) if workers else nullcontext() as executor:
+        return _run(out, cfg, progress, executor, t0)
+
+
+def _run(out: Path, cfg: StudyConfig, progress: bool, executor, t0: float) -> PaperResult:
     from .stationary import stationary  # the analysis floor
     from .turnpike import turnpike
 
     result = PaperResult(out)
-    write = _Writer(out, result)
+    write = _Writer(out, result, executor)
     steps = ["motivating", "scalar_noise sweep", "fig02-03", "fig04-05", "cstr sweep", "fig06-09",
-             "cstr_variance sweep", "fig10-12", "turnpike", "report"]
-    bar = tqdm(total=len(steps), desc="stochtp paper", unit="step", disable=not progress)
+             "cstr_variance sweep", "fig10-12", "turnpike", "audit"]
+    figures = len(PAPER_FIGURES) + 2
+    bar = tqdm(total=len(steps) + figures, desc="stochtp paper", unit="step", disable=not progress)
+    write.bar = bar
 
     def tick(label: str):
         bar.set_postfix_str(label)
@@ -328,7 +381,7 @@ def run(out: str | Path = "stochtp-paper", *, fast: bool = False, progress: bool
     sw = result.sweeps["motivating"] = sweep(problems["motivating"], cfg.horizons["motivating"], progress=False)
     frame = sw.moments[["N", "k", "variable", "mean"]].rename(columns={"mean": "value"})
     write.frames("fig01_motivating", trajectories=frame)
-    write.figure("fig01_motivating", plotting.horizon_trajectories(sw.moments))
+    write.figure("fig01_motivating", plotting.horizon_trajectories, sw.moments)
     tick("fig01")
 
     # Example 1: Figs. 2-5
@@ -337,10 +390,10 @@ def run(out: str | Path = "stochtp-paper", *, fast: bool = False, progress: bool
     tick("scalar sweep")
     S = sample_frame(sw, cfg.realisations, cfg.seed)
     write.frames("fig02_scalar_samples", samples=S)
-    write.figure("fig02_scalar_samples", plotting.sample_trajectories(S))
+    write.figure("fig02_scalar_samples", plotting.sample_trajectories, S)
     C = aggregated_coefficients(sw)
     write.frames("fig03_scalar_coefficients", coefficients=C)
-    write.figure("fig03_scalar_coefficients", plotting.coefficient_trajectories(C))
+    write.figure("fig03_scalar_coefficients", plotting.coefficient_trajectories, C)
     tick("fig02-03")
     _distribution_figures(write, P1, stat["scalar_noise"], cfg, ["x"], "04_scalar_stationary_pdf",
                           "05_scalar_pdfs", solutions=result.sweeps["scalar_noise"].solutions)
@@ -354,18 +407,18 @@ def run(out: str | Path = "stochtp-paper", *, fast: bool = False, progress: bool
         label = "cstr" if name == "cstr" else "cstr_variance"
         S = sample_frame(sw, cfg.realisations, cfg.seed)
         write.frames(f"fig{first:02d}_{label}_samples", samples=S)
-        write.figure(f"fig{first:02d}_{label}_samples", plotting.sample_trajectories(S))
+        write.figure(f"fig{first:02d}_{label}_samples", plotting.sample_trajectories, S)
         M = sw.moments
         write.frames(f"fig{first + 1:02d}_{label}_moments", moments=M, stationary=stat[name].moments)
-        write.figure(f"fig{first + 1:02d}_{label}_moments",
-                     plotting.moment_trajectories(M, stationary=stat[name].moments))
+        write.figure(f"fig{first + 1:02d}_{label}_moments", plotting.moment_trajectories, M,
+                     stationary=stat[name].moments)
         _distribution_figures(write, P, stat[name], cfg, list(P.state_names), None,
                               f"{first + 2:02d}_{label}_pdfs", solutions=sw.solutions)
         if name == "cstr":
             F = fixed_noise_frame(P, cfg.fixed_noise_horizons, cfg.initial_states, cfg.seed,
                                   solutions=sw.solutions)
             write.frames("fig09_cstr_fixed_noise", trajectories=F)
-            write.figure("fig09_cstr_fixed_noise", plotting.fixed_noise(F))
+            write.figure("fig09_cstr_fixed_noise", plotting.fixed_noise, F)
         tick(f"fig{first:02d}-{first + 2 + (name == 'cstr'):02d}")
 
     # the turnpike measures
@@ -374,10 +427,14 @@ def run(out: str | Path = "stochtp-paper", *, fast: bool = False, progress: bool
         measures[name] = turnpike(result.sweeps[name], stat[name], eps=cfg.eps[name], metric="moments")
     _turnpike_figures(write, measures, cfg)
     tick("turnpike")
+    audits = _audits(result, cfg)
+    write.frames("report_audit", constraints=pd.concat([a.assign(N=N) for N, a in audits.items()],
+                                                       ignore_index=True))
+    tick("audit")
+    write.wait()
 
     result.seconds = time.perf_counter() - t0
-    result.report = _report(out, result, cfg, stat, measures)
-    tick("report")
+    result.report = _report(out, result, cfg, stat, measures, audits)
     bar.close()
     return result
 
@@ -408,36 +465,48 @@ def _distribution_figures(write: _Writer, problem, stationary, cfg: StudyConfig,
                            "value": Xs[:, k, idx[0]]})
         name = f"fig{stationary_fig}"
         write.frames(name, samples=Sk, stationary_pdf=st_pdf[st_pdf["variable"] == variables[0]])
-        ax = plotting.pdf_histogram(Sk, st_pdf, variables[0], k=k, pdf_label="stationary PDF")
-        ax.set_title(f"$N = {N}$, $k = {k}$")
-        write.figure(name, ax.figure)
+        write.figure(name, plotting.pdf_histogram, Sk, st_pdf, variables[0], k=k, pdf_label="stationary PDF",
+                     title=f"$N = {N}$, $k = {k}$")
     name = f"fig{ridges_fig}"
     write.frames(name, samples=samples, pdf=pdfs, stationary_pdf=st_pdf)
-    fig = plotting.pdf_ridges(samples, pdfs, variables, stationary=st_pdf, title=f"$N = {N}$")
-    write.figure(name, fig)
+    write.figure(name, plotting.pdf_ridges, samples, pdfs, variables, stationary=st_pdf, title=f"$N = {N}$")
 
 
 def _turnpike_figures(write: _Writer, measures: dict, cfg: StudyConfig) -> None:
-    from matplotlib.figure import Figure
-    import matplotlib as mpl
-
     distances, counts = [], []
-    with mpl.rc_context(plotting.STYLE):
-        fig = Figure(figsize=(plotting.WIDTH, 2.5), layout="constrained")
-        axes = fig.subplots(1, len(measures))
-        for i, (ax, (name, m)) in enumerate(zip(axes, measures.items())):
-            d, c = turnpike_frames(m)
-            plotting.turnpike_distance(d, eps=cfg.eps[name], ax=ax,
-                                       ylabel="distance of the moments to the stationary pair" if i == 0 else "")
-            ax.set_title(TITLES[name])
-            distances.append(d.assign(example=name))
-            counts.append(c.assign(example=name))
+    for name, m in measures.items():
+        d, c = turnpike_frames(m)
+        distances.append(d.assign(example=name))
+        counts.append(c.assign(example=name))
     D, Cn = pd.concat(distances, ignore_index=True), pd.concat(counts, ignore_index=True)
     write.frames("turnpike_distance", distance=D)
-    write.figure("turnpike_distance", fig)
+    write.figure("turnpike_distance", turnpike_distance_figure, D, {n: cfg.eps[n] for n in measures})
     write.frames("turnpike_count", count=Cn)
-    ax = plotting.turnpike_count(Cn.assign(example=Cn["example"].map(TITLES)), hue="example")
-    write.figure("turnpike_count", ax.figure)
+    write.figure("turnpike_count", plotting.turnpike_count, Cn.assign(example=Cn["example"].map(TITLES)),
+                 hue="example")
+
+
+def turnpike_distance_figure(distance: pd.DataFrame, eps: dict[str, float]) -> Figure:
+    """One log-scale panel of :func:`stochtp.plotting.turnpike_distance` per example.
+
+    Parameters
+    ----------
+    distance : DataFrame
+        ``example, N, k, distance``.
+    eps : dict
+        Example name → threshold.
+    """
+    import matplotlib as mpl
+
+    with mpl.rc_context(plotting.STYLE):
+        fig = Figure(figsize=(plotting.WIDTH, 2.5), layout="constrained")
+        axes = fig.subplots(1, len(eps), squeeze=False)[0]
+        for i, (ax, name) in enumerate(zip(axes, eps)):
+            d = distance[distance["example"] == name]
+            plotting.turnpike_distance(d, eps=eps[name], ax=ax,
+                                       ylabel="distance of the moments to the stationary pair" if i == 0 else "")
+            ax.set_title(TITLES.get(name, name))
+    return fig
 
 
 def turnpike_frames(measure) -> tuple[pd.DataFrame, pd.DataFrame]:
@@ -456,7 +525,17 @@ def _markdown(frame: pd.DataFrame, floatfmt: str = ".6g") -> str:
     return "\n".join(lines)
 
 
-def _report(out: Path, result: PaperResult, cfg: StudyConfig, stat: dict, measures: dict) -> Path:
+def _audits(result: PaperResult, cfg: StudyConfig) -> dict[int, pd.DataFrame]:
+    """``Solution.constraint_report`` of Example 1 at every horizon of its sweep and at ``pdf_horizon``."""
+    sw1 = result.sweeps["scalar_noise"]
+    sols = dict(sw1.solutions)
+    if cfg.pdf_horizon not in sols:
+        sols[cfg.pdf_horizon] = _solve(sw1.problem, cfg.pdf_horizon)
+    return {N: sols[N].constraint_report(n_samples=10_000, seed=cfg.seed) for N in sorted(sols)}
+
+
+def _report(out: Path, result: PaperResult, cfg: StudyConfig, stat: dict, measures: dict,
+            audits: dict[int, pd.DataFrame]) -> Path:
     parts = ["# stochtp: the turnpike study of Ou, Baumann, Grüne & Faulwasser, rerun", "",
              f"Computed in {result.seconds:.1f} s. Figures in `figures/`, the frames behind them in `frames/`.", ""]
     parts += ["## Optimal costs per horizon", ""]
@@ -483,13 +562,7 @@ def _report(out: Path, result: PaperResult, cfg: StudyConfig, stat: dict, measur
               "probability from the exact density, `mc` the fraction of 10⁴ samples inside the bounds with its "
               "95 % Wilson interval.", ""]
     rows = []
-    audits = {}
-    sw1 = result.sweeps["scalar_noise"]
-    sols = dict(sw1.solutions)
-    if cfg.pdf_horizon not in sols:
-        sols[cfg.pdf_horizon] = _solve(sw1.problem, cfg.pdf_horizon)
-    for N in sorted(sols):
-        audit = audits[N] = sols[N].constraint_report(n_samples=10_000, seed=cfg.seed)
+    for N, audit in sorted(audits.items()):
         worst = audit.loc[audit["exact"].idxmin()]
         rows.append({"N": N, "min margin": audit["margin"].min(), "min exact": audit["exact"].min(),
                      "at k": int(worst["k"]), "min mc": audit["mc"].min(), "prob": audit["prob"].iloc[0],

@@ -419,7 +419,8 @@ def moment_trajectories(moments: pd.DataFrame, variables: Sequence[str] | None =
 
 # -- Fig. 4 ---------------------------------------------------------------------------------------------
 def pdf_histogram(samples: pd.DataFrame, pdf: pd.DataFrame, variable: str, *, k: int | None = None,
-                  bins: int = 60, pdf_label: str = "stationary PDF", ax: Axes | None = None) -> Axes:
+                  bins: int = 60, pdf_label: str = "stationary PDF", title: str | None = None,
+                  ax: Axes | None = None) -> Axes:
     """A density against the histogram of samples (Fig. 4).
 
     Parameters
@@ -433,6 +434,7 @@ def pdf_histogram(samples: pd.DataFrame, pdf: pd.DataFrame, variable: str, *, k:
         Restrict the samples to this step (required when they hold several).
     bins : int
     pdf_label : str
+    title : str, optional
     ax : Axes, optional
 
     Returns
@@ -475,6 +477,8 @@ def pdf_histogram(samples: pd.DataFrame, pdf: pd.DataFrame, variable: str, *, k:
         ax.set_ylabel("density")
         ax.set_ylim(0, 1.3 * max(heights.max(), pdf["density"].max()))  # room for the legend
         ax.legend(loc="upper left")
+        if title:
+            ax.set_title(title)
     return ax
 
 
