@@ -1,0 +1,580 @@
+"""The whole simulation study of the paper: problems, horizons, figures, frames and report.
+
+:func:`run` solves the paper's three examples (and the motivating one) over the
+paper's horizons, computes the optimal stationary pairs and the turnpike measures,
+and writes to a directory:
+
+* ``figures/fig01_*.png|pdf`` … ``fig12_*``: the twelve figures of the paper, plus
+  ``figures/turnpike_distance`` and ``figures/turnpike_count``;
+* ``frames/<figure>_<frame>.parquet|csv``: every frame behind each figure (tidy, long);
+* ``report.md``: optimal costs per horizon, the stationary pairs, the turnpike counts
+  and the chance-constraint audit.
+
+>>> import tempfile, stochtp.paper as paper
+>>> result = paper.run(tempfile.mkdtemp(), fast=True, progress=False)  # doctest: +SKIP
+>>> sorted(result.figures)[:2]                                          # doctest: +SKIP
+['fig01_motivating', 'fig02_scalar_samples']
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
+from contextlib import nullcontext
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
+from tqdm.auto import tqdm
+
+from . import examples, plotting
+from .errors import ProblemError
+from .problem import StochasticLQ
+from .solution import Solution
+from .sweep import Sweep, sweep
+
+__all__ = ["StudyConfig", "PaperResult", "config", "run", "sample_frame", "aggregated_coefficients",
+           "pdf_frame", "fixed_noise_frame", "turnpike_frames"]
+
+
+# -- what the study computes ------------------------------------------------------------------------
+@dataclass(frozen=True)
+class StudyConfig:
+    """The sizes of the study (the paper's by default; :func:`config` ``(fast=True)`` is smaller).
+
+    Attributes
+    ----------
+    horizons : dict
+        Example name → horizons of its sweep.
+    realisations : int
+        Sample trajectories per horizon (Figs. 2, 6, 10).
+    histogram_samples : int
+        Samples behind each histogram (Figs. 4, 5, 8, 12).
+    pdf_horizon : int
+        The horizon of the distribution figures.
+    pdf_steps : tuple of int
+        The steps ``k`` of Figs. 5, 8, 12.
+    stationary_step : int
+        The step of Fig. 4.
+    fixed_noise_horizons : tuple of int
+        Horizons of the fixed-noise experiment (Fig. 9).
+    initial_states : int or None
+        Fig. 9: ``None`` pairs every horizon with its own realisation of ``X0`` (as in the
+        paper); an integer runs every horizon from that many realisations.
+    eps : dict
+        Example name → turnpike threshold on the moment distance.
+    seed : int
+    """
+
+    horizons: dict[str, tuple[int, ...]]
+    realisations: int = 16
+    histogram_samples: int = 10_000
+    pdf_horizon: int = 50
+    pdf_steps: tuple[int, ...] = (0, 10, 20, 30, 40, 50)
+    stationary_step: int = 25
+    fixed_noise_horizons: tuple[int, ...] = (20, 40, 60, 80)
+    initial_states: int | None = None
+    eps: dict[str, float] = field(default_factory=lambda: {"scalar_noise": 1e-2, "cstr": 1e-3,
+                                                            "cstr_variance": 1e-3})
+    seed: int = 2020
+
+
+def config(fast: bool = False) -> StudyConfig:
+    """The paper's study (``fast=False``) or a smaller version of it (every other horizon,
+    fewer fixed-noise runs), with the same twelve figures.
+
+    >>> config(fast=True).horizons["cstr"]
+    (10, 30, 50, 70)
+    """
+    horizons = dict(examples.PAPER_HORIZONS)
+    if not fast:
+        return StudyConfig(horizons=horizons)
+    return StudyConfig(horizons={name: hs[::2] for name, hs in horizons.items()},
+                       fixed_noise_horizons=(20, 40, 80))
+
+
+#: The stems of the twelve figure files of the paper (Figs. 1-12), in order.
+PAPER_FIGURES = ("fig01_motivating", "fig02_scalar_samples", "fig03_scalar_coefficients",
+                 "fig04_scalar_stationary_pdf", "fig05_scalar_pdfs", "fig06_cstr_samples", "fig07_cstr_moments",
+                 "fig08_cstr_pdfs", "fig09_cstr_fixed_noise", "fig10_cstr_variance_samples",
+                 "fig11_cstr_variance_moments", "fig12_cstr_variance_pdfs")
+
+EXAMPLES: dict[str, Callable[[], StochasticLQ]] = {
+    "motivating": examples.motivating, "scalar_noise": examples.scalar_noise,
+    "cstr": examples.cstr, "cstr_variance": examples.cstr_variance,
+}
+
+TITLES = {"motivating": "Motivating example", "scalar_noise": "Example 1 (scalar)",
+          "cstr": "Example 2 (CSTR)", "cstr_variance": r"Example 3 (CSTR, $\gamma = 10^4$)"}
+
+
+# -- frames ---------------------------------------------------------------------------------------------
+def _solutions(source: Sweep | dict[int, Solution] | Solution) -> dict[int, Solution]:
+    if isinstance(source, Sweep):
+        return dict(source.solutions)
+    if isinstance(source, Solution):
+        return {source.N: source}
+    if isinstance(source, dict) and all(isinstance(s, Solution) for s in source.values()):
+        return dict(source)
+    raise ProblemError(f"source: expected a st.Sweep, a Solution or a dict N → Solution, "
+                       f"got {type(source).__name__}")
+
+
+def sample_frame(source: Sweep | Solution, n: int = 16, seed: int = 0) -> pd.DataFrame:
+    """``n`` realisations per horizon: frame ``N, sample, k, variable, value``.
+
+    Horizon ``N`` uses the seed ``seed + N``, so adding a horizon leaves the others unchanged.
+
+    >>> import stochtp as st
+    >>> f = sample_frame(st.sweep(st.examples.scalar_noise(), [3, 6]), n=2)
+    >>> sorted(f["N"].unique()), sorted(f["sample"].unique())
+    ([3, 6], [0, 1])
+    """
+    sols = _solutions(source)
+    frames = [sols[N].sample(n, seed=seed + N).assign(N=N) for N in sorted(sols)]
+    out = pd.concat(frames, ignore_index=True)
+    return out[["N", "sample", "k", "variable", "value"]]
+
+
+def aggregated_coefficients(source: Sweep | Solution) -> pd.DataFrame:
+    """Monic PCE coefficients with the noise aggregated to ``z_Σ^w`` (Fig. 3):
+    frame ``N, k, variable, coefficient, value`` (see :func:`stochtp.plotting.aggregate_noise`).
+
+    >>> import stochtp as st
+    >>> f = aggregated_coefficients(st.solve(st.examples.scalar_noise(), 6))
+    >>> float(f.query("k == 0 and variable == 'x' and coefficient == '1'")["value"].iloc[0])  # x_max - x_min
+    0.8
+    """
+    sols = _solutions(source)
+    longest = sols[max(sols)]
+    monic = pd.concat([sols[N].coefficient_frame("monic").assign(N=N) for N in sorted(sols)],
+                      ignore_index=True)
+    out = plotting.aggregate_noise(monic, longest.basis)
+    return out[["N", "k", "variable", "coefficient", "value"]]
+
+
+def _grid(values: np.ndarray, points: int) -> np.ndarray:
+    lo, hi = np.percentile(values, [0.01, 99.99])
+    pad = 0.15 * (hi - lo)
+    return np.linspace(lo - pad, hi + pad, points)
+
+
+def pdf_frame(solution: Solution, variables: Sequence[str], steps: Sequence[int], samples: pd.DataFrame,
+              points: int = 301) -> pd.DataFrame:
+    """Exact densities ``Solution.pdf`` on a grid covering the samples: ``k, variable, x, density``."""
+    rows = []
+    for var in variables:
+        for k in steps:
+            vals = samples.loc[(samples["variable"] == var) & (samples["k"] == k), "value"].to_numpy()
+            x = _grid(vals, points)
+            rows.append(pd.DataFrame({"k": k, "variable": var, "x": x, "density": solution.pdf(var, k, x)}))
+    return pd.concat(rows, ignore_index=True)
+
+
+def fixed_noise_frame(problem: StochasticLQ, horizons: Sequence[int], initial_states: int | None = None,
+                      seed: int = 0, solutions: dict[int, Solution] | None = None) -> pd.DataFrame:
+    """The fixed-noise experiment (Sec. 3.2): one noise realisation ``w(0..M-1)``,
+    ``M = max(horizons)``, realisations of ``X0``, and for each horizon the trajectory of
+    the real system under the optimal causal policy, driven by (the first ``N`` steps of)
+    that one noise sequence.
+
+    Parameters
+    ----------
+    problem : StochasticLQ
+    horizons : list of int
+    initial_states : int, optional
+        ``None``: horizon ``i`` starts from its own realisation ``x0_i`` (the paper's
+        pairs ``(N_i, X0(ω_i))``); an integer: every horizon runs from each of that many
+        realisations.
+    seed : int
+    solutions : dict, optional
+        ``N → Solution`` already computed (others are solved here).
+
+    Returns
+    -------
+    DataFrame ``N, run, k, variable, value`` (``run`` numbers the initial states).
+
+    Examples
+    --------
+    >>> import stochtp as st
+    >>> f = fixed_noise_frame(st.examples.cstr(), [10, 20], initial_states=2, seed=1)
+    >>> sorted(f["run"].unique()), sorted(f["N"].unique())
+    ([0, 1], [10, 20])
+    """
+    if initial_states is not None and (isinstance(initial_states, bool) or not isinstance(
+            initial_states, (int, np.integer)) or initial_states < 1):
+        raise ProblemError(f"initial_states: expected None or a positive integer, got {initial_states!r}")
+    try:
+        horizons = sorted({int(N) for N in horizons})
+    except (TypeError, ValueError):
+        raise ProblemError(f"horizons: expected a list of positive integers, got {horizons!r}") from None
+    if not horizons or horizons[0] < 1:
+        raise ProblemError(f"horizons: expected positive horizons, got {horizons!r}")
+    rng = np.random.default_rng(seed)
+    M = horizons[-1]
+    w = np.vstack([problem.noise(j).from_germs(problem.noise(j).sample_germs(1, rng)) for j in range(M)])
+    x0s = problem.x0.from_germs(problem.x0.sample_germs(initial_states or len(horizons), rng))
+    solutions = dict(solutions or {})
+    frames = []
+    for i, N in enumerate(horizons):
+        sol = solutions.get(N) or solutions.setdefault(N, _solve(problem, N))
+        runs = [i] if initial_states is None else range(initial_states)
+        for r in runs:
+            frames.append(sol.simulate(x0s[r], w[:N]).assign(N=N, run=r))
+    out = pd.concat(frames, ignore_index=True)
+    return out[["N", "run", "k", "variable", "value"]]
+
+
+def _solve(problem: StochasticLQ, N: int) -> Solution:
+    from .solve import solve
+
+    return solve(problem, N)
+
+
+# -- the run ------------------------------------------------------------------------------------------------
+@dataclass
+class PaperResult:
+    """What :func:`run` wrote.
+
+    Attributes
+    ----------
+    out : Path
+    figures : dict
+        Figure name → list of files (PNG, PDF).
+    frames : dict
+        Frame name → list of files (Parquet, CSV).
+    report : Path
+    sweeps : dict
+        Example name → :class:`~stochtp.sweep.Sweep`.
+    seconds : float
+    """
+
+    out: Path
+    figures: dict[str, list[Path]] = field(default_factory=dict)
+    frames: dict[str, list[Path]] = field(default_factory=dict)
+    report: Path | None = None
+    sweeps: dict[str, Sweep] = field(default_factory=dict)
+    seconds: float = 0.0
+
+
+def _draw(name: str, draw: Callable, args: tuple, kwargs: dict, fig_dir: Path) -> list[Path]:
+    """Build one figure and save it as PNG and PDF (runs in a worker process)."""
+    made = draw(*args, **kwargs)
+    fig = made if isinstance(made, Figure) else made.figure
+    # lay the figure out once, then draw it twice (PNG, PDF) without re-running the layout
+    fig.draw_without_rendering()
+    fig.set_layout_engine("none")
+    paths = []
+    for ext in ("png", "pdf"):
+        path = fig_dir / f"{name}.{ext}"
+        fig.savefig(path, dpi=200)
+        paths.append(path)
+    return paths
+
+
+class _Writer:
+    """Writes frames at once and figures through ``executor`` (or inline without one)."""
+
+    def __init__(self, out: Path, result: PaperResult, executor: Executor | None):
+        self.fig_dir, self.frame_dir = out / "figures", out / "frames"
+        self.fig_dir.mkdir(parents=True, exist_ok=True)
+        self.frame_dir.mkdir(parents=True, exist_ok=True)
+        self.result, self.executor = result, executor
+        self.pending: dict[str, Future] = {}
+        self.bar = None  # a tqdm bar, advanced once per figure written
+
+    def figure(self, name: str, draw: Callable, *args, **kwargs) -> None:
+        """Draw ``draw(*args, **kwargs)`` (a Figure or an Axes) to ``figures/name.png|pdf``."""
+        if self.executor is None:
+            self.result.figures[name] = _draw(name, draw, args, kwargs, self.fig_dir)
+            self._done(name)
+        else:
+            self.pending[name] = self.executor.submit(_draw, name, draw, args, kwargs, self.fig_dir)
+
+    def _done(self, name: str) -> None:
+        if self.bar is not None:
+            self.bar.set_postfix_str(name)
+            self.bar.update(1)
+
+    def wait(self) -> None:
+        names = {future: name for name, future in self.pending.items()}
+        for future in as_completed(names):
+            self.result.figures[names[future]] = future.result()  # re-raises a drawing error here
+            self._done(names[future])
+        self.result.figures = dict(sorted(self.result.figures.items()))
+        self.pending.clear()
+
+    def frames(self, figure: str, **frames: pd.DataFrame) -> None:
+        for label, frame in frames.items():
+            name = f"{figure}_{label}"
+            frame = frame.reset_index(drop=True)
+            pq, csv = self.frame_dir / f"{name}.parquet", self.frame_dir / f"{name}.csv"
+            frame.to_parquet(pq, index=False)
+            frame.to_csv(csv, index=False)
+            self.result.frames[name] = [pq, csv]
+
+
+def run(out: str | Path = "stochtp-paper", *, fast: bool = False, progress: bool = True,
+        cfg: StudyConfig | None = None, workers: int | None = None) -> PaperResult:
+    """Rerun the whole study and write figures, frames and ``report.md`` to ``out``.
+
+    Parameters
+    ----------
+    out : path
+        Output directory (created).
+    fast : bool
+        The smaller study of :func:`config` (same figures, fewer horizons).
+    progress : bool
+        Show a tqdm progress bar (on stderr).
+    cfg : StudyConfig, optional
+        Overrides ``fast``.
+    workers : int, optional
+        Processes that draw the figures while the study goes on (default: 2 when the
+        machine has 2 cores or more); ``0`` draws them in this process.
+
+    Returns
+    -------
+    PaperResult
+    """
+    t0 = time.perf_counter()
+    if cfg is not None and not isinstance(cfg, StudyConfig):
+        raise ProblemError(f"cfg: expected a StudyConfig (stochtp.paper.config()), got {type(cfg).__name__}")
+    cfg = cfg or config(fast)
+    try:
+        out = Path(out)
+    except TypeError:
+        raise ProblemError(f"out: expected a directory path, got {out!r}") from None
+    if out.exists() and not out.is_dir():
+        raise ProblemError(f"out: expected a directory, but {str(out)!r} is an existing file")
+    if workers is None:
+        workers = 2 if (os.cpu_count() or 1) >= 2 else 0
+    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 0:
+        raise ProblemError(f"workers: expected a non-negative integer, got {workers!r}")
+    with ProcessPoolExecutor(workers) if workers else nullcontext() as executor:
+        return _run(out, cfg, progress, executor, t0)
+
+
+def _run(out: Path, cfg: StudyConfig, progress: bool, executor, t0: float) -> PaperResult:
+    from .stationary import stationary  # the analysis floor
+    from .turnpike import turnpike
+
+    result = PaperResult(out)
+    write = _Writer(out, result, executor)
+    steps = ["motivating", "scalar_noise sweep", "fig02-03", "fig04-05", "cstr sweep", "fig06-09",
+             "cstr_variance sweep", "fig10-12", "turnpike", "audit"]
+    figures = len(PAPER_FIGURES) + 2
+    bar = tqdm(total=len(steps) + figures, desc="stochtp paper", unit="step", disable=not progress)
+    write.bar = bar
+
+    def tick(label: str):
+        bar.set_postfix_str(label)
+        bar.update(1)
+
+    problems = {name: make() for name, make in EXAMPLES.items()}
+    stat = {name: stationary(problems[name]) for name in ("scalar_noise", "cstr", "cstr_variance")}
+
+    # Fig. 1: the deterministic motivating example
+    sw = result.sweeps["motivating"] = sweep(problems["motivating"], cfg.horizons["motivating"], progress=False)
+    frame = sw.moments[["N", "k", "variable", "mean"]].rename(columns={"mean": "value"})
+    write.frames("fig01_motivating", trajectories=frame)
+    write.figure("fig01_motivating", plotting.horizon_trajectories, sw.moments)
+    tick("fig01")
+
+    # Example 1: Figs. 2-5
+    P1 = problems["scalar_noise"]
+    sw = result.sweeps["scalar_noise"] = sweep(P1, cfg.horizons["scalar_noise"], progress=False)
+    tick("scalar sweep")
+    S = sample_frame(sw, cfg.realisations, cfg.seed)
+    write.frames("fig02_scalar_samples", samples=S)
+    write.figure("fig02_scalar_samples", plotting.sample_trajectories, S)
+    C = aggregated_coefficients(sw)
+    write.frames("fig03_scalar_coefficients", coefficients=C)
+    write.figure("fig03_scalar_coefficients", plotting.coefficient_trajectories, C)
+    tick("fig02-03")
+    _distribution_figures(write, P1, stat["scalar_noise"], cfg, ["x"], "04_scalar_stationary_pdf",
+                          "05_scalar_pdfs", solutions=result.sweeps["scalar_noise"].solutions)
+    tick("fig04-05")
+
+    # Example 2 (CSTR): Figs. 6-9; Example 3 (variance penalty): Figs. 10-12
+    for name, first in (("cstr", 6), ("cstr_variance", 10)):
+        P = problems[name]
+        sw = result.sweeps[name] = sweep(P, cfg.horizons[name], progress=False)
+        tick(f"{name} sweep")
+        label = "cstr" if name == "cstr" else "cstr_variance"
+        S = sample_frame(sw, cfg.realisations, cfg.seed)
+        write.frames(f"fig{first:02d}_{label}_samples", samples=S)
+        write.figure(f"fig{first:02d}_{label}_samples", plotting.sample_trajectories, S)
+        M = sw.moments
+        write.frames(f"fig{first + 1:02d}_{label}_moments", moments=M, stationary=stat[name].moments)
+        write.figure(f"fig{first + 1:02d}_{label}_moments", plotting.moment_trajectories, M,
+                     stationary=stat[name].moments)
+        _distribution_figures(write, P, stat[name], cfg, list(P.state_names), None,
+                              f"{first + 2:02d}_{label}_pdfs", solutions=sw.solutions)
+        if name == "cstr":
+            F = fixed_noise_frame(P, cfg.fixed_noise_horizons, cfg.initial_states, cfg.seed,
+                                  solutions=sw.solutions)
+            write.frames("fig09_cstr_fixed_noise", trajectories=F)
+            write.figure("fig09_cstr_fixed_noise", plotting.fixed_noise, F)
+        tick(f"fig{first:02d}-{first + 2 + (name == 'cstr'):02d}")
+
+    # the turnpike measures
+    measures = {}
+    for name in ("scalar_noise", "cstr", "cstr_variance"):
+        measures[name] = turnpike(result.sweeps[name], stat[name], eps=cfg.eps[name], metric="moments")
+    _turnpike_figures(write, measures, cfg)
+    tick("turnpike")
+    audits = _audits(result, cfg)
+    write.frames("report_audit", constraints=pd.concat([a.assign(N=N) for N, a in audits.items()],
+                                                       ignore_index=True))
+    tick("audit")
+    write.wait()
+
+    result.seconds = time.perf_counter() - t0
+    result.report = _report(out, result, cfg, stat, measures, audits)
+    bar.close()
+    return result
+
+
+def _distribution_figures(write: _Writer, problem, stationary, cfg: StudyConfig, variables, stationary_fig,
+                          ridges_fig, solutions: dict[int, Solution]) -> None:
+    """Figs. 4/5 (8, 12): samples of the ``pdf_horizon`` solution against exact densities."""
+    N = cfg.pdf_horizon
+    sol = solutions.get(N) or _solve(problem, N)
+    Xs, _ = sol.sample_arrays(cfg.histogram_samples, seed=cfg.seed)
+    idx = [problem.state_names.index(v) for v in variables]
+    steps = [k for k in cfg.pdf_steps if k <= N]
+    samples = pd.DataFrame({
+        "sample": np.tile(np.repeat(np.arange(Xs.shape[0]), len(idx)), len(steps)),
+        "k": np.repeat(steps, Xs.shape[0] * len(idx)),
+        "variable": np.tile(np.asarray(variables, dtype=object), Xs.shape[0] * len(steps)),
+        "value": np.concatenate([Xs[:, k, idx].ravel() for k in steps]),
+    })
+    pdfs = pdf_frame(sol, variables, steps, samples)
+    st_pdf = pd.concat([pd.DataFrame({"variable": v, "x": x, "density": stationary.pdf(v, x)})
+                        for v in variables
+                        for x in [np.linspace(pdfs.loc[pdfs["variable"] == v, "x"].min(),
+                                              pdfs.loc[pdfs["variable"] == v, "x"].max(), 301)]],
+                       ignore_index=True)
+    if stationary_fig is not None:
+        k = cfg.stationary_step
+        Sk = pd.DataFrame({"sample": np.arange(Xs.shape[0]), "k": k, "variable": variables[0],
+                           "value": Xs[:, k, idx[0]]})
+        name = f"fig{stationary_fig}"
+        write.frames(name, samples=Sk, stationary_pdf=st_pdf[st_pdf["variable"] == variables[0]])
+        write.figure(name, plotting.pdf_histogram, Sk, st_pdf, variables[0], k=k, pdf_label="stationary PDF",
+                     title=f"$N = {N}$, $k = {k}$")
+    name = f"fig{ridges_fig}"
+    write.frames(name, samples=samples, pdf=pdfs, stationary_pdf=st_pdf)
+    write.figure(name, plotting.pdf_ridges, samples, pdfs, variables, stationary=st_pdf, title=f"$N = {N}$")
+
+
+def _turnpike_figures(write: _Writer, measures: dict, cfg: StudyConfig) -> None:
+    distances, counts = [], []
+    for name, m in measures.items():
+        d, c = turnpike_frames(m)
+        distances.append(d.assign(example=name))
+        counts.append(c.assign(example=name))
+    D, Cn = pd.concat(distances, ignore_index=True), pd.concat(counts, ignore_index=True)
+    write.frames("turnpike_distance", distance=D)
+    write.figure("turnpike_distance", turnpike_distance_figure, D, {n: cfg.eps[n] for n in measures})
+    write.frames("turnpike_count", count=Cn)
+    write.figure("turnpike_count", plotting.turnpike_count, Cn.assign(example=Cn["example"].map(TITLES)),
+                 hue="example")
+
+
+def turnpike_distance_figure(distance: pd.DataFrame, eps: dict[str, float]) -> Figure:
+    """One log-scale panel of :func:`stochtp.plotting.turnpike_distance` per example.
+
+    Parameters
+    ----------
+    distance : DataFrame
+        ``example, N, k, distance``.
+    eps : dict
+        Example name → threshold.
+    """
+    import matplotlib as mpl
+
+    with mpl.rc_context(plotting.STYLE):
+        fig = Figure(figsize=(plotting.WIDTH, 2.5), layout="constrained")
+        axes = fig.subplots(1, len(eps), squeeze=False)[0]
+        for i, (ax, name) in enumerate(zip(axes, eps)):
+            d = distance[distance["example"] == name]
+            plotting.turnpike_distance(d, eps=eps[name], ax=ax,
+                                       ylabel="distance of the moments to the stationary pair" if i == 0 else "")
+            ax.set_title(TITLES.get(name, name))
+    return fig
+
+
+def turnpike_frames(measure) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The ``N, k, distance`` frame and the ``N, count`` frame of a turnpike measure."""
+    distance = measure if isinstance(measure, pd.DataFrame) else measure.distance
+    count = distance.attrs.get("count") if isinstance(measure, pd.DataFrame) else measure.count
+    return distance, count
+
+
+def _markdown(frame: pd.DataFrame, floatfmt: str = ".6g") -> str:
+    cols = list(frame.columns)
+    lines = ["| " + " | ".join(map(str, cols)) + " |", "|" + "---|" * len(cols)]
+    for row in frame.itertuples(index=False):
+        cells = [format(v, floatfmt) if isinstance(v, (float, np.floating)) else str(v) for v in row]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _audits(result: PaperResult, cfg: StudyConfig) -> dict[int, pd.DataFrame]:
+    """``Solution.constraint_report`` of Example 1 at every horizon of its sweep and at ``pdf_horizon``."""
+    sw1 = result.sweeps["scalar_noise"]
+    sols = dict(sw1.solutions)
+    if cfg.pdf_horizon not in sols:
+        sols[cfg.pdf_horizon] = _solve(sw1.problem, cfg.pdf_horizon)
+    return {N: sols[N].constraint_report(n_samples=10_000, seed=cfg.seed) for N in sorted(sols)}
+
+
+def _report(out: Path, result: PaperResult, cfg: StudyConfig, stat: dict, measures: dict,
+            audits: dict[int, pd.DataFrame]) -> Path:
+    parts = ["# stochtp: the turnpike study of Ou, Baumann, Grüne & Faulwasser, rerun", "",
+             f"Computed in {result.seconds:.1f} s. Figures in `figures/`, the frames behind them in `frames/`.", ""]
+    parts += ["## Optimal costs per horizon", ""]
+    for name, sw in result.sweeps.items():
+        s = sw.summary[["N", "cost", "status", "iterations", "solve_s"]]
+        parts += [f"### {TITLES[name]}", "", _markdown(s), ""]
+    parts += ["## Optimal stationary pairs", ""]
+    for name, s in stat.items():
+        parts += [f"### {TITLES[name]}", "", f"Stage cost {s.stage_cost:.6g}; gain K = "
+                  f"{np.array2string(np.asarray(s.gain), precision=4)}; active constraints: "
+                  f"{', '.join(map(str, s.active)) or 'none'}.", "", _markdown(s.moments), ""]
+    parts += ["## Turnpike counts", "",
+              "Number of steps k with a moment distance to the stationary pair above ε; bounded in N "
+              "when there is a turnpike.", ""]
+    counts = []
+    for name, m in measures.items():
+        _, c = turnpike_frames(m)
+        counts.append(c.assign(example=name, eps=cfg.eps[name]))
+    parts += [_markdown(pd.concat(counts, ignore_index=True)), ""]
+    parts += ["## Chance-constraint audit", "",
+              f"{TITLES['scalar_noise']}: the chance constraint P[-2 ≤ x(k) ≤ 2] ≥ 0.8, tightened to "
+              "mean ± 3·std inside the bounds (Cantelli, distribution-free). `margin` is the distance of "
+              "mean ± λ·std to the nearest bound (≥ 0 when the tightened constraint holds), `exact` the "
+              "probability from the exact density, `mc` the fraction of 10⁴ samples inside the bounds with its "
+              "95 % Wilson interval.", ""]
+    rows = []
+    for N, audit in sorted(audits.items()):
+        worst = audit.loc[audit["exact"].idxmin()]
+        rows.append({"N": N, "min margin": audit["margin"].min(), "min exact": audit["exact"].min(),
+                     "at k": int(worst["k"]), "min mc": audit["mc"].min(), "prob": audit["prob"].iloc[0],
+                     "exact ≥ prob": bool((audit["exact"] >= audit["prob"] - 1e-9).all()),
+                     # the exact probability inside the Monte Carlo interval (widened by 0.005) at every k
+                     "exact ≈ mc": bool(((audit["exact"] >= audit["mc_low"] - 5e-3)
+                                         & (audit["exact"] <= audit["mc_high"] + 5e-3)).all())})
+    parts += ["Per horizon, the worst step:", "", _markdown(pd.DataFrame(rows)), ""]
+    cols = ["label", "k", "mean", "std", "margin", "prob", "exact", "mc", "mc_low", "mc_high"]
+    audit = audits[cfg.pdf_horizon]
+    parts += [f"N = {cfg.pdf_horizon}, the five steps of smallest exact probability:", "",
+              _markdown(audit.nsmallest(5, "exact")[[c for c in cols if c in audit.columns]]), ""]
+    path = out / "report.md"
+    path.write_text("\n".join(parts), encoding="utf-8")
+    return path
