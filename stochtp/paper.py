@@ -511,9 +511,7 @@ def turnpike_distance_figure(distance: pd.DataFrame, eps: dict[str, float]) -> F
 
 def turnpike_frames(measure) -> tuple[pd.DataFrame, pd.DataFrame]:
     """The ``N, k, distance`` frame and the ``N, count`` frame of a turnpike measure."""
-    distance = measure if isinstance(measure, pd.DataFrame) else measure.distance
-    count = distance.attrs.get("count") if isinstance(measure, pd.DataFrame) else measure.count
-    return distance, count
+    return measure.distances, measure.counts
 
 
 def _markdown(frame: pd.DataFrame, floatfmt: str = ".6g") -> str:

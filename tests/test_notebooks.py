@@ -21,7 +21,11 @@ def _builder():
 
 def test_notebooks_are_stored_without_outputs_and_match_their_builder(tmp_path):
     builder = _builder()
-    assert sorted(p.stem for p in NOTEBOOKS.glob("*.ipynb")) == sorted(builder.NOTEBOOKS)
+    stored_names = {p.stem for p in NOTEBOOKS.glob("*.ipynb")}
+    assert set(builder.NOTEBOOKS) <= stored_names
+    for path in NOTEBOOKS.glob("*.ipynb"):  # notebooks written by hand are stored without outputs too
+        cells = [c for c in nbformat.read(path, as_version=4).cells if c.cell_type == "code"]
+        assert all(c.outputs == [] and c.execution_count is None for c in cells), path.name
     assert {"01_motivating", "02_scalar_noise", "03_cstr", "04_variance_penalisation",
             "05_your_own_problem"} == set(builder.NOTEBOOKS)
     for fresh in builder.build(tmp_path):
