@@ -242,3 +242,28 @@ def test_finite_horizon_densities_approach_the_stationary_density(scalar_noise, 
     ref = sc.pdf("xB", grid)
     gaps = [np.abs(st.solve(cstr, N).pdf("xB", N // 2, grid) - ref).max() / ref.max() for N in (40, 80, 160)]
     assert gaps[0] > 5 * gaps[1] > 25 * gaps[2] and gaps[2] < 1e-3
+
+
+def test_cross_term_and_input_variance_penalty_against_riccati_iteration():
+    """S ≠ 0 and a penalty on V[x1 - 0.5 u]: the DARE with cross term against the backward
+    Riccati recursion iterated to convergence, and against the middle of a long horizon."""
+    A = np.array([[1.1, 0.3], [0.0, 0.7]])
+    B = np.array([[0.0], [1.0]])
+    Q, R, S = np.diag([1.0, 0.5]), np.array([[0.4]]), np.array([[0.1], [0.2]])
+    c, d, wgt = np.array([1.0, 0.0]), np.array([-0.5]), 2.0
+    p = st.StochasticLQ(A, B, x0=[st.Normal(1.0, 0.1), st.Normal(0.0, 0.1)], w=[st.Normal(0, 0.2), st.Uniform(-0.3, 0.3)],
+                        Q=Q, R=R, S=S, q=[0.3, -0.1], variance=[st.Variance(c=c, d=d, weight=wgt)])
+    Qt, Rt, St_ = Q + wgt * np.outer(c, c), R + wgt * np.outer(d, d), S + wgt * np.outer(c, d)
+    P = np.zeros((2, 2))
+    for _ in range(2000):
+        P = Qt + A.T @ P @ A - (A.T @ P @ B + St_) @ np.linalg.solve(Rt + B.T @ P @ B, B.T @ P @ A + St_.T)
+    K = np.linalg.solve(Rt + B.T @ P @ B, B.T @ P @ A + St_.T)
+    Wc = np.diag([0.2 ** 2, 0.6 ** 2 / 12])
+    Sigma = closed_loop_covariance(A, B, K, Wc)
+    s = st.stationary(p)
+    np.testing.assert_allclose(s.gain, K, rtol=1e-9)
+    np.testing.assert_allclose(s.state_covariance, Sigma, rtol=1e-9)
+    sol = st.solve(p, 100)  # the mean's turnpike rate is about 0.7: 0.7^50 ≈ 2e-8
+    np.testing.assert_allclose(sol.covariance(50), s.covariance, rtol=1e-6, atol=1e-10)
+    np.testing.assert_allclose(sol.state_mean[50], s.state_mean, rtol=1e-6, atol=1e-7)
+    assert sol.stage_costs[50] == pytest.approx(s.stage_cost, rel=1e-6)
