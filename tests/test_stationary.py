@@ -251,8 +251,8 @@ def test_cross_term_and_input_variance_penalty_against_riccati_iteration():
     B = np.array([[0.0], [1.0]])
     Q, R, S = np.diag([1.0, 0.5]), np.array([[0.4]]), np.array([[0.1], [0.2]])
     c, d, wgt = np.array([1.0, 0.0]), np.array([-0.5]), 2.0
-    p = st.StochasticLQ(A, B, x0=[st.Normal(1.0, 0.1), st.Normal(0.0, 0.1)], w=[st.Normal(0, 0.2), st.Uniform(-0.3, 0.3)],
-                        Q=Q, R=R, S=S, q=[0.3, -0.1], variance=[st.Variance(c=c, d=d, weight=wgt)])
+    p = st.StochasticLQ(A, B, x0=[st.Normal(1.0, 0.1), st.Normal(0.0, 0.1)],
+                        w=[st.Normal(0, 0.2), st.Uniform(-0.3, 0.3)], Q=Q, R=R, S=S, q=[0.3, -0.1], variance=[st.Variance(c=c, d=d, weight=wgt)])
     Qt, Rt, St_ = Q + wgt * np.outer(c, c), R + wgt * np.outer(d, d), S + wgt * np.outer(c, d)
     P = np.zeros((2, 2))
     for _ in range(2000):
