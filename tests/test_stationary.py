@@ -267,3 +267,24 @@ def test_cross_term_and_input_variance_penalty_against_riccati_iteration():
     np.testing.assert_allclose(sol.covariance(50), s.covariance, rtol=1e-6, atol=1e-10)
     np.testing.assert_allclose(sol.state_mean[50], s.state_mean, rtol=1e-6, atol=1e-7)
     assert sol.stage_costs[50] == pytest.approx(s.stage_cost, rel=1e-6)
+
+
+def test_binding_constraint_in_two_dimensions_is_the_limit_of_long_horizons(cstr_variance):
+    """Example 3 with P[xB ≥ -0.35] ≥ 0.8 (one-sided, λ = 2): the stationary NLP moves the mean
+    and bends the gain; the middles of N = 80, 160 approach it at the slow rate 0.88^(N/2)."""
+    p = cstr_variance.replace(chance=[st.Chance(state="xB", lower=-0.35, prob=0.8)])
+    s = st.stationary(p)
+    assert s.method == "nlp" and [(a.index, a.side) for a in s.active] == [(0, "lower")]
+    row = s.constraints.iloc[0]
+    assert row["mean"] - 2.0 * row["std"] == pytest.approx(-0.35, abs=1e-7)
+    free = st.stationary(cstr_variance)
+    assert s.stage_cost > free.stage_cost
+    gaps = []
+    for N in (80, 160):
+        sol = st.solve(p, N)
+        k = N // 2
+        mean = np.concatenate([sol.state_mean[k], sol.input_mean[k]])
+        gaps.append(max(np.abs(mean - s.mean).max(), np.abs(sol.covariance(k) - s.covariance).max()
+                        / np.abs(s.covariance).max()))
+        assert sol.stage_costs[k] == pytest.approx(s.stage_cost, rel=10 * 0.88 ** (N / 2))
+    assert gaps[0] > 20 * gaps[1] and gaps[1] < 2e-3
