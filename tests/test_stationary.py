@@ -242,3 +242,49 @@ def test_finite_horizon_densities_approach_the_stationary_density(scalar_noise, 
     ref = sc.pdf("xB", grid)
     gaps = [np.abs(st.solve(cstr, N).pdf("xB", N // 2, grid) - ref).max() / ref.max() for N in (40, 80, 160)]
     assert gaps[0] > 5 * gaps[1] > 25 * gaps[2] and gaps[2] < 1e-3
+
+
+def test_cross_term_and_input_variance_penalty_against_riccati_iteration():
+    """S ≠ 0 and a penalty on V[x1 - 0.5 u]: the DARE with cross term against the backward
+    Riccati recursion iterated to convergence, and against the middle of a long horizon."""
+    A = np.array([[1.1, 0.3], [0.0, 0.7]])
+    B = np.array([[0.0], [1.0]])
+    Q, R, S = np.diag([1.0, 0.5]), np.array([[0.4]]), np.array([[0.1], [0.2]])
+    c, d, wgt = np.array([1.0, 0.0]), np.array([-0.5]), 2.0
+    p = st.StochasticLQ(A, B, x0=[st.Normal(1.0, 0.1), st.Normal(0.0, 0.1)],
+                        w=[st.Normal(0, 0.2), st.Uniform(-0.3, 0.3)], Q=Q, R=R, S=S, q=[0.3, -0.1], variance=[st.Variance(c=c, d=d, weight=wgt)])
+    Qt, Rt, St_ = Q + wgt * np.outer(c, c), R + wgt * np.outer(d, d), S + wgt * np.outer(c, d)
+    P = np.zeros((2, 2))
+    for _ in range(2000):
+        P = Qt + A.T @ P @ A - (A.T @ P @ B + St_) @ np.linalg.solve(Rt + B.T @ P @ B, B.T @ P @ A + St_.T)
+    K = np.linalg.solve(Rt + B.T @ P @ B, B.T @ P @ A + St_.T)
+    Wc = np.diag([0.2 ** 2, 0.6 ** 2 / 12])
+    Sigma = closed_loop_covariance(A, B, K, Wc)
+    s = st.stationary(p)
+    np.testing.assert_allclose(s.gain, K, rtol=1e-9)
+    np.testing.assert_allclose(s.state_covariance, Sigma, rtol=1e-9)
+    sol = st.solve(p, 100)  # the mean's turnpike rate is about 0.7: 0.7^50 ≈ 2e-8
+    np.testing.assert_allclose(sol.covariance(50), s.covariance, rtol=1e-6, atol=1e-10)
+    np.testing.assert_allclose(sol.state_mean[50], s.state_mean, rtol=1e-6, atol=1e-7)
+    assert sol.stage_costs[50] == pytest.approx(s.stage_cost, rel=1e-6)
+
+
+def test_binding_constraint_in_two_dimensions_is_the_limit_of_long_horizons(cstr_variance):
+    """Example 3 with P[xB ≥ -0.35] ≥ 0.8 (one-sided, λ = 2): the stationary NLP moves the mean
+    and bends the gain; the middles of N = 80, 160 approach it at the slow rate 0.88^(N/2)."""
+    p = cstr_variance.replace(chance=[st.Chance(state="xB", lower=-0.35, prob=0.8)])
+    s = st.stationary(p)
+    assert s.method == "nlp" and [(a.index, a.side) for a in s.active] == [(0, "lower")]
+    row = s.constraints.iloc[0]
+    assert row["mean"] - 2.0 * row["std"] == pytest.approx(-0.35, abs=1e-7)
+    free = st.stationary(cstr_variance)
+    assert s.stage_cost > free.stage_cost
+    gaps = []
+    for N in (80, 160):
+        sol = st.solve(p, N)
+        k = N // 2
+        mean = np.concatenate([sol.state_mean[k], sol.input_mean[k]])
+        gaps.append(max(np.abs(mean - s.mean).max(), np.abs(sol.covariance(k) - s.covariance).max()
+                        / np.abs(s.covariance).max()))
+        assert sol.stage_costs[k] == pytest.approx(s.stage_cost, rel=10 * 0.88 ** (N / 2))
+    assert gaps[0] > 20 * gaps[1] and gaps[1] < 2e-3
