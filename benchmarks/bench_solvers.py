@@ -309,6 +309,8 @@ def main(argv=None) -> None:
     ap.add_argument("--quick", action="store_true", help="small sizes, 2 repetitions (smoke run)")
     ap.add_argument("--worker", help=argparse.SUPPRESS)
     ap.add_argument("--out", default=str(RESULTS))
+    ap.add_argument("--paths", help="comma-separated paths to (re-)run; their rows replace those in an "
+                                    "existing solvers.csv, the other paths' rows are kept")
     args = ap.parse_args(argv)
     if args.worker:
         worker(json.loads(args.worker))
@@ -320,6 +322,13 @@ def main(argv=None) -> None:
     t_start = time.time()
     load0 = os.getloadavg()
     specs = plan(args.quick)
+    previous = pd.DataFrame()
+    if args.paths:
+        chosen = set(args.paths.split(","))
+        specs = [s for s in specs if s["path"] in chosen]
+        if (out / "solvers.csv").exists():
+            previous = pd.read_csv(out / "solvers.csv", keep_default_na=False,
+                                   dtype={"error": str}).query("path not in @chosen")
     for i, spec in enumerate(specs):
         print(f"[{i + 1}/{len(specs)}] {spec['path']:12s} {spec['problem']:14s} N = {spec['horizons']}", flush=True)
         proc = subprocess.run([sys.executable, __file__, "--worker", json.dumps(spec)], env=env,
@@ -329,7 +338,8 @@ def main(argv=None) -> None:
                 rows.append(json.loads(line))
         if proc.returncode != 0:
             print(proc.stderr[-2000:], file=sys.stderr)
-    raw = pd.DataFrame(rows)
+    raw = pd.concat([previous, pd.DataFrame(rows)], ignore_index=True)
+    raw["error"] = raw["error"].fillna("").astype(str)
     raw.to_csv(out / "solvers.csv", index=False)
 
     ok = raw[raw["error"] == ""]
@@ -363,6 +373,7 @@ def main(argv=None) -> None:
                    "quick": args.quick}, fh, indent=2)
 
     plot(med, out / "solvers.png")
+    (out / "solvers_table.md").write_text(markdown_table(med))
     pd.set_option("display.width", 200)
     pd.set_option("display.max_rows", 500)
     print(wide.round(4).to_string())
@@ -374,6 +385,38 @@ def main(argv=None) -> None:
         print(f"paper sweep (Examples 1-3, all horizons) on {path}: solve {tot['solve_s']:.3f} s, "
               f"build {tot['build_s']:.3f} s, wall {tot['wall_s']:.3f} s")
     print("load average before / after:", load0, os.getloadavg())
+
+
+TABLE_ROWS = [("scalar_noise", 24), ("scalar_noise", 96), ("scalar_noise", 1000), ("cstr", 80), ("cstr", 400),
+              ("cstr", 1000), ("cstr_variance", 80), ("cstr_variance", 160), ("cstr_variance", 250),
+              ("cstr_variance", 400), ("cstr_variance", 1000), ("cstr_chance", 80), ("cstr_chance", 250),
+              ("cstr_chance", 400), ("cstr_chance", 1000)]
+TABLE_PATHS = ["pce", "moment", "riccati", "numpy", "opti", "cvxpy"]
+
+
+def markdown_table(med: pd.DataFrame) -> str:
+    """The README's table: median build + solve seconds (peak MB) per path, and the ratios."""
+    idx = med.set_index(["problem", "N", "path"])
+    head = "| problem | N | " + " | ".join(TABLE_PATHS) + " | Opti / pce | cvxpy / pce | Opti / moment |"
+    lines = [head, "|" + "---|" * (len(TABLE_PATHS) + 5)]
+    for prob, N in TABLE_ROWS:
+        cells, secs = [], {}
+        for pth in TABLE_PATHS:
+            if (prob, N, pth) in idx.index:
+                r = idx.loc[(prob, N, pth)]
+                secs[pth] = r["seconds"]
+                cells.append(f"{r['seconds']:.3g} s ({r['peak_mb']:.0f} MB)")
+            else:
+                cells.append("—")
+        if not secs:
+            continue
+
+        def ratio(a, b):
+            return f"{secs[a] / secs[b]:.1f}×" if a in secs and b in secs else "—"
+
+        lines.append(f"| {prob} | {N} | " + " | ".join(cells)
+                     + f" | {ratio('opti', 'pce')} | {ratio('cvxpy', 'pce')} | {ratio('opti', 'moment')} |")
+    return "\n".join(lines) + "\n"
 
 
 def machine() -> dict:

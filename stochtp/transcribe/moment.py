@@ -293,10 +293,12 @@ class MomentTranscription:
                 # Σ(0) = 0: K(0) acts on nothing; fix it rather than leave a free direction
                 r = slice(m, m + m * n)
                 lbx[r, 0] = ubx[r, 0] = self._K_guess[0].T.ravel()
-            # the variances are ≥ 0 (Σ ⪰ 0): keeps the iterates out of the region where a
-            # "negative variance" would pay (the reduced NLP is not convex)
-            diag = m + m * n + n + np.flatnonzero(iu == ju)
-            lbx[diag, :] = 0.0
+            if self.n_chance or not use_exact:
+                # the variances are ≥ 0 (Σ ⪰ 0): keeps the iterates out of the region where a
+                # "negative variance" would pay (the reduced NLP is not convex).  Not needed when
+                # the start is already the exact unconstrained optimum.
+                diag = m + m * n + n + np.flatnonzero(iu == ju)
+                lbx[diag, :] = 0.0
         self.lbx = np.concatenate([lbx.T.ravel(), np.zeros(self.n_sigma)])
         ub_sigma = np.full(self.n_sigma, np.inf)
         if self.n_sigma:
