@@ -431,6 +431,10 @@ def machine() -> dict:
     return info
 
 
+COLORS = {"pce": "C3", "moment": "C1", "riccati": "C5", "riccati_raw": "C6", "numpy": "C2", "opti": "C0",
+          "cvxpy": "C4"}
+
+
 def plot(med: pd.DataFrame, path: Path) -> None:
     import matplotlib
 
@@ -440,8 +444,8 @@ def plot(med: pd.DataFrame, path: Path) -> None:
     probs = [p for p in ("cstr_variance", "cstr_chance", "scalar_noise") if p in set(med["problem"])]
     fig, axes = plt.subplots(1, len(probs), figsize=(5 * len(probs), 4), squeeze=False)
     for ax, prob in zip(axes[0], probs):
-        for pth, d in med[med["problem"] == prob].groupby("path"):
-            ax.loglog(d["N"], d["seconds"], "o-", label=pth, ms=3)
+        for i, (pth, d) in enumerate(med[med["problem"] == prob].groupby("path")):
+            ax.loglog(d["N"], d["seconds"], "o-", label=pth, ms=3, color=COLORS.get(pth, f"C{i}"))
         ax.set_title(prob)
         ax.set_xlabel("horizon N")
         ax.set_ylabel("build + solve [s] (median)")
