@@ -5,7 +5,8 @@
      warm-started), through ``st.solve`` and through the transcription directly;
    * the same with the reduced NLP (``method="moment"``, what ``method="auto"`` picks);
    * rebuilding the NLP at every step (``PCETranscription`` + solve), the baseline;
-   * the explicit-solution screening of ``st.mpc`` (exact when no chance constraint binds).
+   * the explicit-solution screening of ``st.mpc`` (exact when no chance constraint binds), for
+     one state and batched over 1000 runs (``st.mpc`` advances the runs of a chunk in lockstep).
    Medians over the states, ratios against the rebuild in the same run.
 2. The four-tank experiment (1000 runs × 50 steps, X(0) ~ U[-1, 1]⁴) as a whole process
    (interpreter start, imports, NLP builds, all runs) on 1 and 2 worker processes, with the
@@ -87,13 +88,18 @@ def per_step(states: int, seed: int = 0) -> dict:
 
     moment = timed(resolve_moment)
     explicit_map = _ExplicitMap(nlp)
-    explicit = timed(explicit_map.first_input)
+    explicit = timed(lambda x: explicit_map.first_inputs(x[None, :]))
+    batch = rng.uniform(-1, 1, size=(1000, problem.n))
+    t0 = time.perf_counter()
+    for _ in range(5):
+        explicit_map.first_inputs(batch)
+    explicit_batched = (time.perf_counter() - t0) / 5 / batch.shape[0]
     t0 = time.perf_counter()
     _ExplicitMap(nlp)
     explicit_setup = time.perf_counter() - t0
     return {"states": states, "rebuild_s": rebuild, "resolve_solve_s": resolve,
             "resolve_transcription_s": resolve_transcription, "resolve_moment_s": moment,
-            "speedup_moment": rebuild / moment, "explicit_s": explicit,
+            "speedup_moment": rebuild / moment, "explicit_s": explicit, "explicit_batched_s": explicit_batched,
             "explicit_setup_s": explicit_setup, "speedup_resolve": rebuild / resolve,
             "speedup_explicit": rebuild / explicit}
 
@@ -165,6 +171,7 @@ def main(argv=None):
           "   (the reduced NLP of method='moment')")
     print(f"  explicit screening          {ps['explicit_s'] * 1e6:8.1f} µs   x{ps['speedup_explicit']:.0f}"
           f"   (setup {ps['explicit_setup_s'] * 1e3:.1f} ms per horizon)")
+    print(f"  explicit, 1000 runs batched {ps['explicit_batched_s'] * 1e6:8.2f} µs per run and step")
     rows = []
     for screen, runs in ((True, args.runs), (False, args.nlp_runs)):
         for workers in (1, 2):

@@ -14,7 +14,9 @@ affine function ``z(p) = z_0 + Z p`` of the measured state ``p`` (one sparse KKT
 factorisation per horizon).  The full OCP is convex (SOC-representable chance
 constraints), so when ``z(p)`` satisfies every tightened chance constraint it *is* the
 optimum; otherwise the NLP is re-solved by IPOPT.  ``screen=False`` re-solves the NLP
-at every step.
+at every step.  The runs of a chunk advance in lockstep, so the explicit check is one
+batched evaluation per step; only the runs it does not serve go to the NLP, each warm-started
+from its own previous NLP solve.
 """
 
 from __future__ import annotations
@@ -79,29 +81,48 @@ class _ExplicitMap:
             M, R = nlp.M, nlp.R
             self.mean0 = M @ self.z0 + nlp.m0
             self.meanP = M @ self.Z + nlp.Mp.toarray()
-            self.r0 = R @ self.z0 + nlp.r0
-            self.rP = R @ self.Z
-            self.Ssum = nlp.Ssum
-            lam = np.array([row.tightening for row, _ in nlp.groups])
-            self.lam = lam
+            # fluctuation outputs r = r0 + rP p; the variance of group g is Σ_{b ∈ g} r_b², a quadratic
+            # in p: v_g(p) = c_g + d_g'p + p'Q_g p (n is small, so this is cheap for many states at once)
+            r0 = R @ self.z0 + nlp.r0
+            rP = np.asarray(R @ self.Z)
+            S = nlp.Ssum.tocoo()
+            group = np.empty(S.shape[1], dtype=int)
+            group[S.col] = S.row
+            ng = S.shape[0]
+            self.var_c = np.bincount(group, weights=r0 * r0, minlength=ng)
+            self.var_d = np.zeros((ng, n))
+            np.add.at(self.var_d, group, 2.0 * r0[:, None] * rP)
+            self.var_Q = np.zeros((ng, n, n))
+            np.add.at(self.var_Q, group, rP[:, :, None] * rP[:, None, :])
+            self.lam = np.array([row.tightening for row, _ in nlp.groups])
             self.lower = np.array([-np.inf if row.lower is None else row.lower for row, _ in nlp.groups])
             self.upper = np.array([np.inf if row.upper is None else row.upper for row, _ in nlp.groups])
+            # screen conservatively: a state within this margin of a bound goes to the NLP
+            scale = np.maximum(1.0, np.maximum(np.abs(np.nan_to_num(self.lower, posinf=0, neginf=0)),
+                                               np.abs(np.nan_to_num(self.upper, posinf=0, neginf=0))))
+            self.margin = 1e-9 * scale
         # state constraints at k = 0 act on the measured state itself
         self.rows0 = [row for row in nlp.problem.chance_rows if not row.involves_input]
 
-    def first_input(self, p: np.ndarray) -> np.ndarray | None:
-        """The first input if the unconstrained optimiser is feasible, else ``None``."""
+    def first_inputs(self, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """First inputs ``(R, m)`` for measured states ``P`` ``(R, n)``, and the mask of the
+        states whose unconstrained optimiser satisfies every tightened chance constraint
+        (where the mask is False the input is not the optimum and must not be used)."""
+        ok = np.ones(P.shape[0], dtype=bool)
         for row in self.rows0:
-            y = float(row.c @ p)
-            if (row.lower is not None and y < row.lower) or (row.upper is not None and y > row.upper):
-                return None
+            y = P @ row.c
+            if row.lower is not None:
+                ok &= y >= row.lower
+            if row.upper is not None:
+                ok &= y <= row.upper
         if self.groups:
-            mean = self.mean0 + self.meanP @ p
-            r = self.r0 + self.rP @ p
-            spread = self.lam * np.sqrt(self.Ssum @ (r * r))
-            if np.any(mean - spread < self.lower) or np.any(mean + spread > self.upper):
-                return None
-        return self.z0[self.u0] + self.Z[self.u0] @ p
+            mean = self.mean0[:, None] + self.meanP @ P.T
+            var = (self.var_c[:, None] + self.var_d @ P.T
+                   + np.einsum("grk,rk->gr", np.einsum("rj,gjk->grk", P, self.var_Q), P))
+            spread = self.lam[:, None] * np.sqrt(np.clip(var, 0.0, None))
+            ok &= np.all((mean - spread >= (self.lower + self.margin)[:, None])
+                         & (mean + spread <= (self.upper - self.margin)[:, None]), axis=0)
+        return self.z0[self.u0][None, :] + P @ self.Z[self.u0].T, ok
 
 
 class _Controller:
@@ -115,27 +136,30 @@ class _Controller:
         self.builds = 0
         self.screen = screen
         self.explicit = None  # built at the first step (so that the build is counted where it happens)
-        self.warm: dict | None = None
+        self.warm: dict = {}  # run -> primal-dual point of its last NLP solve
 
     def reset(self):
-        """Forget the warm start (each run starts cold, so runs do not depend on their order)."""
-        self.warm = None
+        """Forget the warm starts (each run starts cold, so runs do not depend on their order)."""
+        self.warm = {}
 
-    def first_input(self, x: np.ndarray) -> tuple[np.ndarray, int, int]:
-        """``(u, path, iterations)``; raises :class:`SolveError` when the OCP fails."""
-        if self.screen and self.explicit is None:
+    def explicit_inputs(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Explicit first inputs for measured states ``X`` ``(R, n)`` and where they are optimal."""
+        if not self.screen:
+            return np.full((X.shape[0], self.ocp.m), np.nan), np.zeros(X.shape[0], dtype=bool)
+        if self.explicit is None:
             nlp, built = compiled(self.ocp, self.N, self.solver_options, self.casadi_options)
             self.builds += int(built)
             self.explicit = _ExplicitMap(nlp)
-        if self.explicit is not None:
-            u = self.explicit.first_input(x)
-            if u is not None:
-                return u, 0, 0
+        return self.explicit.first_inputs(X)
+
+    def nlp_input(self, x: np.ndarray, run: int) -> tuple[np.ndarray, int]:
+        """``(u, iterations)`` of the NLP re-solved from ``x``, warm-started from the run's previous
+        NLP step; raises :class:`SolveError` when the OCP fails."""
         sol = solve(self.ocp, self.N, method=self.method, solver_options=self.solver_options,
-                    casadi_options=self.casadi_options, x0_mean=x, warm_start=self.warm)
+                    casadi_options=self.casadi_options, x0_mean=x, warm_start=self.warm.get(run))
         self.builds += int(sol.stats.get("build_s", 0.0) > 0.0)
-        self.warm = sol.stats.get("warm")
-        return sol.U[0, :, 0].copy(), 1, int(sol.stats.get("iterations") or 0)
+        self.warm[run] = sol.stats.get("warm")
+        return sol.U[0, :, 0].copy(), int(sol.stats.get("iterations") or 0)
 
 
 @dataclass(frozen=True)
@@ -201,23 +225,36 @@ def _run_chunk(task: _Task, ctrl: "_Controller | None" = None) -> dict:
     failures = []
     A, B, E = P.A, P.B, P.E
     noise = P.noise(0)
-    for i, (run, (entropy, key)) in enumerate(zip(task.runs, task.seeds)):
+    for i, (entropy, key) in enumerate(task.seeds):
         rng = np.random.default_rng(np.random.SeedSequence(entropy, spawn_key=key))
         X[i, 0] = _draw(P.x0, 1, rng)[0]
         W[i] = _draw(noise, S, rng)
-        ctrl.reset()
-        for k in range(S):
+    ctrl.reset()
+    alive = np.ones(R, dtype=bool)
+    # all runs of the chunk advance in lockstep: one batched explicit check per step, the NLP
+    # re-solved only for the runs whose explicit solution is not the optimum
+    for k in range(S):
+        idx = np.flatnonzero(alive)
+        if idx.size == 0:
+            break
+        t0 = time.perf_counter()
+        u_exp, ok = ctrl.explicit_inputs(X[idx, k])
+        batch_s = time.perf_counter() - t0
+        U[idx[ok], k] = u_exp[ok]
+        path[idx[ok], k] = 0
+        secs[idx, k] = batch_s / idx.size  # the batched check, shared by the runs it served
+        for i in idx[~ok]:
             t0 = time.perf_counter()
             try:
-                u, path[i, k], iters[i, k] = ctrl.first_input(X[i, k])
+                U[i, k], iters[i, k] = ctrl.nlp_input(X[i, k], i)
+                path[i, k] = 1
             except SolveError as exc:
-                secs[i, k] = time.perf_counter() - t0
-                failures.append({"run": run, "k": k, "status": exc.status, "error": type(exc).__name__,
+                failures.append({"run": task.runs[i], "k": k, "status": exc.status, "error": type(exc).__name__,
                                  "message": str(exc)})
-                break
-            secs[i, k] = time.perf_counter() - t0
-            U[i, k] = u
-            X[i, k + 1] = A @ X[i, k] + B @ u + E @ W[i, k]
+                alive[i] = False
+            secs[i, k] += time.perf_counter() - t0
+        go = idx[alive[idx]]
+        X[go, k + 1] = X[go, k] @ A.T + U[go, k] @ B.T + W[go, k] @ E.T
     return {"runs": np.asarray(task.runs), "X": X, "U": U, "W": W, "solve_s": secs, "path": path,
             "iterations": iters, "failures": failures, "builds": ctrl.builds - builds_before}
 
@@ -443,7 +480,8 @@ class ClosedLoop:
     noise : (runs, steps, n_w) array
         The realised noise.
     solve_s : (runs, steps) array
-        Seconds of each step's OCP solve.
+        Seconds of each step's OCP solve (an explicit step carries its share of the batched
+        check of its chunk's runs; an NLP step its re-solve on top).
     path : (runs, steps) int array
         ``0`` explicit solution, ``1`` NLP re-solve, ``-1`` not reached.
     failures : DataFrame
