@@ -184,6 +184,9 @@ def _draw(vc, size: int, rng: np.random.Generator) -> np.ndarray:
     return vc.from_germs(vc.sample_germs(size, rng))
 
 
+#: Runs advanced in lockstep at once (each keeps a warm start while its block runs).
+_LOCKSTEP = 256
+
 # Controllers of a worker process, so that a worker builds its NLP once for all the chunks it runs:
 # (problem spec hash, N, method, screen, options) -> (problem, controller).
 _WORKER_CONTROLLERS: dict = {}
@@ -229,32 +232,35 @@ def _run_chunk(task: _Task, ctrl: "_Controller | None" = None) -> dict:
         rng = np.random.default_rng(np.random.SeedSequence(entropy, spawn_key=key))
         X[i, 0] = _draw(P.x0, 1, rng)[0]
         W[i] = _draw(noise, S, rng)
-    ctrl.reset()
-    alive = np.ones(R, dtype=bool)
-    # all runs of the chunk advance in lockstep: one batched explicit check per step, the NLP
-    # re-solved only for the runs whose explicit solution is not the optimum
-    for k in range(S):
-        idx = np.flatnonzero(alive)
-        if idx.size == 0:
-            break
-        t0 = time.perf_counter()
-        u_exp, ok = ctrl.explicit_inputs(X[idx, k])
-        batch_s = time.perf_counter() - t0
-        U[idx[ok], k] = u_exp[ok]
-        path[idx[ok], k] = 0
-        secs[idx, k] = batch_s / idx.size  # the batched check, shared by the runs it served
-        for i in idx[~ok]:
+    # the runs advance in lockstep, in blocks of at most _LOCKSTEP runs (which bounds the memory of
+    # their warm starts): one batched explicit check per step, the NLP re-solved only for the runs
+    # whose explicit solution is not the optimum
+    for lo in range(0, R, _LOCKSTEP):
+        ctrl.reset()
+        alive = np.zeros(R, dtype=bool)
+        alive[lo:lo + _LOCKSTEP] = True
+        for k in range(S):
+            idx = np.flatnonzero(alive)
+            if idx.size == 0:
+                break
             t0 = time.perf_counter()
-            try:
-                U[i, k], iters[i, k] = ctrl.nlp_input(X[i, k], i)
-                path[i, k] = 1
-            except SolveError as exc:
-                failures.append({"run": task.runs[i], "k": k, "status": exc.status, "error": type(exc).__name__,
-                                 "message": str(exc)})
-                alive[i] = False
-            secs[i, k] += time.perf_counter() - t0
-        go = idx[alive[idx]]
-        X[go, k + 1] = X[go, k] @ A.T + U[go, k] @ B.T + W[go, k] @ E.T
+            u_exp, ok = ctrl.explicit_inputs(X[idx, k])
+            batch_s = time.perf_counter() - t0
+            U[idx[ok], k] = u_exp[ok]
+            path[idx[ok], k] = 0
+            secs[idx, k] = batch_s / idx.size  # the batched check, shared by the runs it served
+            for i in idx[~ok]:
+                t0 = time.perf_counter()
+                try:
+                    U[i, k], iters[i, k] = ctrl.nlp_input(X[i, k], i)
+                    path[i, k] = 1
+                except SolveError as exc:
+                    failures.append({"run": task.runs[i], "k": k, "status": exc.status,
+                                     "error": type(exc).__name__, "message": str(exc)})
+                    alive[i] = False
+                secs[i, k] += time.perf_counter() - t0
+            go = idx[alive[idx]]
+            X[go, k + 1] = X[go, k] @ A.T + U[go, k] @ B.T + W[go, k] @ E.T
     return {"runs": np.asarray(task.runs), "X": X, "U": U, "W": W, "solve_s": secs, "path": path,
             "iterations": iters, "failures": failures, "builds": ctrl.builds - builds_before}
 

@@ -86,6 +86,20 @@ def test_explicit_screening_agrees_with_the_nlp_where_constraints_bind():
     np.testing.assert_array_equal(a.noise, b.noise)
 
 
+def test_results_do_not_depend_on_the_lockstep_blocks(monkeypatch):
+    import sys
+
+    mpc_module = sys.modules["stochtp.mpc"]  # the module (st.mpc is the function)
+    problem = st.examples.four_tank().replace(chance=[st.Chance(state="x1", upper=1.0, prob=0.9)])
+    kw = dict(runs=5, seed=9, x0=[st.Uniform(0.5, 0.9)] + [st.Uniform(0.0, 0.5)] * 3, progress=False)
+    whole = st.mpc(problem, 10, 6, **kw)
+    monkeypatch.setattr(mpc_module, "_LOCKSTEP", 2)
+    blocks = st.mpc(problem, 10, 6, **kw)
+    assert (whole.path == 1).any() and (whole.path == 0).any()
+    np.testing.assert_array_equal(whole.states, blocks.states)
+    np.testing.assert_array_equal(whole.path, blocks.path)
+
+
 @pytest.mark.parametrize("method", ["pce", "moment"])
 def test_nlp_is_built_once_and_re_solved(monkeypatch, method):
     from stochtp.transcribe import moment, pce
