@@ -145,10 +145,15 @@ def test_binding_chance_constraint_closed_form_and_long_horizons():
 
 def test_degenerate_binding_constraint_forces_deadbeat():
     """Bounds ±1.5: λ·std of one step of noise fills the band, only K = 2 (Var x = 0.25) fits."""
-    s = st.stationary(binding_example(1.5))
+    p = binding_example(1.5)
+    s = st.stationary(p)
     assert s.gain[0, 0] == pytest.approx(2.0, abs=1e-3)
     assert s.state_covariance[0, 0] == pytest.approx(0.25, rel=1e-6)
     assert len(s.active) == 2
+    sol = st.solve(p, 40)
+    C = sol.covariance(20)
+    assert C[0, 0] == pytest.approx(0.25, rel=1e-6)
+    assert -C[0, 1] / C[0, 0] == pytest.approx(s.gain[0, 0], abs=1e-3)
 
 
 def test_stationary_is_the_limit_of_finite_horizon_middles(cstr):
@@ -209,3 +214,31 @@ def test_bad_inputs(scalar_noise):
         s.cdf(0, 0.0)
     with pytest.raises(st.ProblemError, match="n:"):
         s.sample(0)
+
+
+def test_stationary_nlp_is_silent_and_reports_ipopt_failures(capfd):
+    p = binding_example(1.6)
+    st.stationary(p)
+    out, err = capfd.readouterr()
+    assert out == "" and err == ""
+    with pytest.raises(st.SolveError) as info:
+        st.stationary(p, solver_options={"max_iter": 1})
+    assert info.value.status == "Maximum_Iterations_Exceeded" and info.value.iterations == 1
+    with pytest.raises(st.ProblemError, match="solver_options.*bogus_option"):
+        st.stationary(p, solver_options={"bogus_option": 1})
+    with pytest.raises(st.ProblemError, match="solver_options"):
+        st.stationary(p, solver_options=["max_iter", 1])
+
+
+def test_finite_horizon_densities_approach_the_stationary_density(scalar_noise, cstr):
+    """The turnpike in the distributions: the exact density in the middle of long horizons
+    against the stationary one (Example 1: Gaussian; the CSTR: series of uniforms)."""
+    s = st.stationary(scalar_noise)
+    x = np.linspace(-2.5, 2.5, 501)
+    ref = s.pdf("x", x)
+    assert np.abs(st.solve(scalar_noise, 50).pdf("x", 25, x) - ref).max() < 1e-6 * ref.max()
+    sc = st.stationary(cstr)
+    grid = sc.state_mean[1] + np.linspace(-0.5, 0.5, 1001)
+    ref = sc.pdf("xB", grid)
+    gaps = [np.abs(st.solve(cstr, N).pdf("xB", N // 2, grid) - ref).max() / ref.max() for N in (40, 80, 160)]
+    assert gaps[0] > 5 * gaps[1] > 25 * gaps[2] and gaps[2] < 1e-3
