@@ -110,19 +110,30 @@ class _ExplicitMap:
         (where the mask is False the input is not the optimum and must not be used)."""
         ok = np.ones(P.shape[0], dtype=bool)
         for row in self.rows0:
-            y = P @ row.c
+            y = _rows_times(P, row.c[None, :])[:, 0]
             if row.lower is not None:
                 ok &= y >= row.lower
             if row.upper is not None:
                 ok &= y <= row.upper
         if self.groups:
-            mean = self.mean0[:, None] + self.meanP @ P.T
-            var = (self.var_c[:, None] + self.var_d @ P.T
-                   + np.einsum("grk,rk->gr", np.einsum("rj,gjk->grk", P, self.var_Q), P))
-            spread = self.lam[:, None] * np.sqrt(np.clip(var, 0.0, None))
-            ok &= np.all((mean - spread >= (self.lower + self.margin)[:, None])
-                         & (mean + spread <= (self.upper - self.margin)[:, None]), axis=0)
-        return self.z0[self.u0][None, :] + P @ self.Z[self.u0].T, ok
+            mean = self.mean0[None, :] + _rows_times(P, self.meanP)
+            var = self.var_c[None, :] + _rows_times(P, self.var_d)
+            for j in range(P.shape[1]):
+                var += P[:, j, None] * _rows_times(P, self.var_Q[:, j, :])
+            spread = self.lam[None, :] * np.sqrt(np.clip(var, 0.0, None))
+            ok &= np.all((mean - spread >= (self.lower + self.margin)[None, :])
+                         & (mean + spread <= (self.upper - self.margin)[None, :]), axis=1)
+        return self.z0[self.u0][None, :] + _rows_times(P, self.Z[self.u0]), ok
+
+
+def _rows_times(P: np.ndarray, M: np.ndarray) -> np.ndarray:
+    """``P @ M.T`` accumulated over the inner index in a fixed order, so that each row is
+    bitwise the same whatever the number of rows (BLAS kernels round differently by size),
+    which keeps the closed loop independent of how runs are batched."""
+    out = np.zeros((P.shape[0], M.shape[0]))
+    for j in range(P.shape[1]):
+        out += P[:, j, None] * M[None, :, j]
+    return out
 
 
 class _Controller:
@@ -260,7 +271,7 @@ def _run_chunk(task: _Task, ctrl: "_Controller | None" = None) -> dict:
                     alive[i] = False
                 secs[i, k] += time.perf_counter() - t0
             go = idx[alive[idx]]
-            X[go, k + 1] = X[go, k] @ A.T + U[go, k] @ B.T + W[go, k] @ E.T
+            X[go, k + 1] = _rows_times(X[go, k], A) + _rows_times(U[go, k], B) + _rows_times(W[go, k], E)
     return {"runs": np.asarray(task.runs), "X": X, "U": U, "W": W, "solve_s": secs, "path": path,
             "iterations": iters, "failures": failures, "builds": ctrl.builds - builds_before}
 
