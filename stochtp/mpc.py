@@ -39,6 +39,7 @@ from .distributions import Deterministic
 from .errors import ProblemError, SolveError
 from .problem import StochasticLQ
 from .solve import check_horizon, compiled, solve
+from .turnpike import gaussian_w2
 
 __all__ = ["mpc", "ClosedLoop", "ClosedLoopSummary", "StationaryComparison", "plot_closed_loop"]
 
@@ -449,38 +450,16 @@ class StationaryComparison:
         ``k, variable, mean, variance, stationary_mean, stationary_variance`` (closed-loop
         ensemble moments at each step).
     distance : DataFrame
-        ``k, mean_distance, std_distance, wasserstein2``: the Euclidean distance of the
-        state means and of the state standard deviations, and the Wasserstein-2 distance of
-        the moments (the Gelbrich bound from means and covariances; exact for Gaussians)
-        between the closed-loop state distribution at ``k`` and the stationary one.
+        ``k, moments, wasserstein2``: the metrics of :func:`stochtp.turnpike` between the
+        closed-loop ensemble of ``(X(k), U(k))`` (states only at ``k = steps``) and the
+        stationary pair: ``moments`` is ``max_v max(|E v - E v̄|, |V v - V v̄|)`` over the
+        variables, ``wasserstein2`` the W2 distance of the moments (Bures formula: exact for
+        Gaussians, Gelbrich's lower bound otherwise).
     """
 
     cost: pd.DataFrame
     moments: pd.DataFrame
     distance: pd.DataFrame
-
-
-def _psd_sqrt(S: np.ndarray) -> np.ndarray:
-    """Symmetric square root of a positive semidefinite matrix (singular ones included)."""
-    vals, vecs = sla.eigh(0.5 * (S + S.T))
-    return (vecs * np.sqrt(np.clip(vals, 0.0, None))) @ vecs.T
-
-
-def gelbrich(m1: np.ndarray, S1: np.ndarray, m2: np.ndarray, S2: np.ndarray) -> float:
-    """Wasserstein-2 distance of two distributions' moments (Gelbrich's bound).
-
-    ``W2² ≥ |m1 - m2|² + tr(S1 + S2 - 2 (S2^½ S1 S2^½)^½)``, with equality for Gaussians.
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> round(gelbrich(np.zeros(1), np.eye(1), np.ones(1), 4 * np.eye(1)), 12)  # sqrt(1 + (2-1)²)
-    1.414213562373
-    """
-    r2 = _psd_sqrt(S2)
-    cross = _psd_sqrt(r2 @ S1 @ r2)
-    val = float(np.sum((m1 - m2) ** 2) + np.trace(S1) + np.trace(S2) - 2 * np.trace(cross))
-    return float(np.sqrt(max(val, 0.0)))
 
 
 class ClosedLoop:
@@ -678,7 +657,7 @@ class ClosedLoop:
         >>> cl = st.mpc(st.examples.cstr(), 20, 30, runs=20, seed=0, progress=False)
         >>> cmp = cl.compare(burn_in=10)       # against st.stationary(problem)
         >>> sorted(cmp.distance.columns)
-        ['k', 'mean_distance', 'std_distance', 'wasserstein2']
+        ['k', 'moments', 'wasserstein2']
         """
         if stationary is None:
             from .stationary import stationary as _stationary  # noqa: PLC0415
@@ -701,20 +680,23 @@ class ClosedLoop:
         mom = self.moments()
         mom["stationary_mean"] = sm.loc[mom["variable"], "mean"].to_numpy()
         mom["stationary_variance"] = sm.loc[mom["variable"], "variance"].to_numpy()
-        n = P.n
-        m_st = sm.loc[list(P.state_names), "mean"].to_numpy(dtype=float)
-        S_st = np.asarray(stationary.covariance, dtype=float)[:n, :n]
+        # the metrics of st.turnpike, on the closed-loop ensemble: joint (X(k), U(k)), states only at k = steps
+        n, m = P.n, P.m
+        mbar = np.concatenate([sm.loc[list(P.variables), "mean"].to_numpy(dtype=float)])
+        Cbar = np.asarray(stationary.covariance, dtype=float)
+        vbar = np.diag(Cbar)
         rows = []
         for k in range(self.steps + 1):
-            Xk = self.states[:, k]
-            Xk = Xk[np.all(np.isfinite(Xk), axis=1)]
-            if Xk.shape[0] < 2:
-                rows.append({"k": k, "mean_distance": np.nan, "std_distance": np.nan, "wasserstein2": np.nan})
+            Z = self.states[:, k] if k == self.steps else np.hstack([self.states[:, k], self.inputs[:, k]])
+            Z = Z[np.all(np.isfinite(Z), axis=1)]
+            if Z.shape[0] < 2:
+                rows.append({"k": k, "moments": np.nan, "wasserstein2": np.nan})
                 continue
-            mk, Sk = Xk.mean(axis=0), np.atleast_2d(np.cov(Xk, rowvar=False))
-            rows.append({"k": k, "mean_distance": float(np.linalg.norm(mk - m_st)),
-                         "std_distance": float(np.linalg.norm(np.sqrt(np.diag(Sk)) - np.sqrt(np.diag(S_st)))),
-                         "wasserstein2": gelbrich(mk, Sk, m_st, S_st)})
+            d = Z.shape[1]
+            mean, C = Z.mean(axis=0), np.atleast_2d(np.cov(Z, rowvar=False))
+            rows.append({"k": k,
+                         "moments": float(np.max(np.maximum(np.abs(mean - mbar[:d]), np.abs(np.diag(C) - vbar[:d])))),
+                         "wasserstein2": gaussian_w2(mean, C, mbar[:d], Cbar[:d, :d])})
         return StationaryComparison(cost=cost, moments=mom, distance=pd.DataFrame(rows))
 
     def plot(self, **kwargs):

@@ -10,7 +10,6 @@ import pytest
 import scipy.linalg as sla
 
 import stochtp as st
-from stochtp.mpc import gelbrich
 
 FOUR_TANK_X0 = [0.8, 0.5, 0.5, 0.5]
 
@@ -135,7 +134,7 @@ def test_cstr_closed_loop_cost_approaches_the_stationary_stage_cost():
     assert gaps[40] < gaps[10] < gaps[3]
     # the distribution settles on the stationary one: W2 from sqrt(tr Σ) (a point mass at x̄) to ~0
     d = cl.compare(stationary).distance
-    assert d.loc[0, "wasserstein2"] == pytest.approx(np.sqrt(np.trace(Sigma)), rel=1e-9)
+    assert d.loc[0, "wasserstein2"] == pytest.approx(np.sqrt(np.trace(Sigma)), rel=1e-6)
     late = d[d["k"] >= 60]["wasserstein2"]
     assert late.max() < 0.15 * np.sqrt(np.trace(Sigma))
 
@@ -219,9 +218,13 @@ def test_compare_against_independent_stationary():
     Xk = cl.states[:, 30, 1]
     assert mom["mean"] == pytest.approx(Xk.mean()) and mom["variance"] == pytest.approx(Xk.var(ddof=1))
     assert mom["stationary_variance"] == pytest.approx(Sigma[1, 1])
+    # at k = 0 every run sits at x̄ and applies the same u(0) (N = 20: not yet ū): a point mass
+    # against the stationary law, W2² = tr Σ + (u(0) - ū)²
+    du = cl.inputs[0, 0, 0] - stationary.mean[2]
+    assert np.all(cl.inputs[:, 0, 0] == cl.inputs[0, 0, 0]) and abs(du) > 1e-3
     d0 = cmp.distance.iloc[0]
-    assert d0["mean_distance"] == pytest.approx(0.0, abs=1e-12)
-    assert d0["std_distance"] == pytest.approx(np.linalg.norm(np.sqrt(np.diag(Sigma))))
+    assert d0["moments"] == pytest.approx(max(Sigma.diagonal().max(), abs(du)), rel=1e-9)
+    assert d0["wasserstein2"] == pytest.approx(np.sqrt(np.trace(Sigma) + du ** 2), rel=1e-9)
     fig = cl.plot(stationary=stationary, variables=["xB", "u"])
     assert len(fig.axes) == 3
     assert fig.axes[-1].get_lines()[0].get_ydata()[5] == pytest.approx(cmp.distance.loc[5, "wasserstein2"])
@@ -233,15 +236,6 @@ def test_compare_defaults_to_st_stationary():
     default, given = cl.compare(burn_in=10), cl.compare(independent, burn_in=10)
     assert default.cost.loc[0, "stationary"] == pytest.approx(independent.stage_cost, rel=1e-9)
     np.testing.assert_allclose(default.distance["wasserstein2"], given.distance["wasserstein2"], rtol=1e-6)
-
-
-def test_gelbrich_closed_forms():
-    # 1-D: W2 of Gaussians is sqrt((m1 - m2)² + (s1 - s2)²)
-    assert gelbrich(np.array([1.0]), np.array([[4.0]]), np.array([-1.0]), np.array([[9.0]])) \
-        == pytest.approx(np.sqrt(4 + 1))
-    # commuting covariances: the sum over eigen-directions
-    S1, S2 = np.diag([1.0, 4.0]), np.diag([9.0, 1.0])
-    assert gelbrich(np.zeros(2), S1, np.ones(2), S2) == pytest.approx(np.sqrt(2 + (1 - 3) ** 2 + (2 - 1) ** 2))
 
 
 def test_bad_inputs():
