@@ -24,13 +24,12 @@ from __future__ import annotations
 import json
 import time
 from concurrent.futures import Executor, as_completed
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cached_property
 from typing import Any, Sequence
 
 import numpy as np
 import pandas as pd
-import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy import stats
@@ -42,9 +41,6 @@ from .solve import check_horizon, compiled, solve
 from .turnpike import gaussian_w2
 
 __all__ = ["mpc", "ClosedLoop", "ClosedLoopSummary", "StationaryComparison", "plot_closed_loop"]
-
-_PATHS = ("explicit", "nlp")
-
 
 def _count(value, argname: str, what: str) -> int:
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < 1:
@@ -368,7 +364,12 @@ def mpc(problem: StochasticLQ, N: int, steps: int, runs: int = 1, seed: int | np
         raise ProblemError(f"method: expected 'auto' or one of {sorted(METHODS)}, got {method!r}")
     if executor is not None and not isinstance(executor, Executor):
         raise ProblemError(f"executor: expected a concurrent.futures.Executor or None, got {type(executor).__name__}")
-    root = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
+    if chunks is not None:
+        chunks = _count(chunks, "chunks", "chunks")
+    if isinstance(seed, np.random.SeedSequence):  # a copy: the same SeedSequence gives the same runs
+        root = np.random.SeedSequence(seed.entropy, spawn_key=seed.spawn_key, pool_size=seed.pool_size)
+    else:
+        root = np.random.SeedSequence(seed)
     children = root.spawn(runs)
     seeds = tuple((c.entropy, tuple(c.spawn_key)) for c in children)
 
@@ -392,7 +393,7 @@ def mpc(problem: StochasticLQ, N: int, steps: int, runs: int = 1, seed: int | np
             workers = int(getattr(executor, "_max_workers", 2) or 2)
             if chunks is None:
                 chunks = min(runs, 4 * workers)
-            chunks = min(_count(chunks, "chunks", "chunks"), runs)
+            chunks = min(chunks, runs)
             parts = np.array_split(np.arange(runs), chunks)
             futures = [executor.submit(_run_chunk, task(part, ship=True)) for part in parts]
             for fut in as_completed(futures):

@@ -184,6 +184,8 @@ def test_reproducible_by_seed_across_executors():
     np.testing.assert_array_equal(serial.states, parallel.states)
     np.testing.assert_array_equal(serial.inputs, parallel.inputs)
     assert 1 <= parallel.stats["builds"] <= 2 and serial.stats["builds"] == 1  # once per worker process
+    again = st.mpc(problem, 10, 5, **{**kw, "seed": np.random.SeedSequence(123)})
+    np.testing.assert_array_equal(again.states, serial.states)   # an int seed is its SeedSequence
     other = st.mpc(problem, 10, 5, **{**kw, "seed": 124})
     assert not np.allclose(other.states, serial.states)
     # each run drew its own initial state from U[-1, 1]
@@ -260,6 +262,8 @@ def test_bad_inputs():
         st.mpc(p, 5, 3, method="simplex", progress=False)
     with pytest.raises(st.ProblemError, match="executor"):
         st.mpc(p, 5, 3, executor=4, progress=False)
+    with pytest.raises(st.ProblemError, match="chunks"):
+        st.mpc(p, 5, 3, chunks=0, progress=False)
     periodic = p.replace(w=lambda k: [st.Normal(0.0, 0.5 if k % 2 else 0.2)])
     with pytest.raises(st.ProblemError, match="i.i.d."):
         st.mpc(periodic, 5, 3, progress=False)
