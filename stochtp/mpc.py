@@ -14,7 +14,9 @@ affine function ``z(p) = z_0 + Z p`` of the measured state ``p`` (one sparse KKT
 factorisation per horizon).  The full OCP is convex (SOC-representable chance
 constraints), so when ``z(p)`` satisfies every tightened chance constraint it *is* the
 optimum; otherwise the NLP is re-solved by IPOPT.  ``screen=False`` re-solves the NLP
-at every step.
+at every step.  The runs of a chunk advance in lockstep, so the explicit check is one
+batched evaluation per step; only the runs it does not serve go to the NLP, each warm-started
+from its own previous NLP solve.
 """
 
 from __future__ import annotations
@@ -22,13 +24,12 @@ from __future__ import annotations
 import json
 import time
 from concurrent.futures import Executor, as_completed
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cached_property
 from typing import Any, Sequence
 
 import numpy as np
 import pandas as pd
-import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy import stats
@@ -37,11 +38,9 @@ from .distributions import Deterministic
 from .errors import ProblemError, SolveError
 from .problem import StochasticLQ
 from .solve import check_horizon, compiled, solve
+from .turnpike import gaussian_w2
 
 __all__ = ["mpc", "ClosedLoop", "ClosedLoopSummary", "StationaryComparison", "plot_closed_loop"]
-
-_PATHS = ("explicit", "nlp")
-
 
 def _count(value, argname: str, what: str) -> int:
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < 1:
@@ -79,29 +78,59 @@ class _ExplicitMap:
             M, R = nlp.M, nlp.R
             self.mean0 = M @ self.z0 + nlp.m0
             self.meanP = M @ self.Z + nlp.Mp.toarray()
-            self.r0 = R @ self.z0 + nlp.r0
-            self.rP = R @ self.Z
-            self.Ssum = nlp.Ssum
-            lam = np.array([row.tightening for row, _ in nlp.groups])
-            self.lam = lam
+            # fluctuation outputs r = r0 + rP p; the variance of group g is Σ_{b ∈ g} r_b², a quadratic
+            # in p: v_g(p) = c_g + d_g'p + p'Q_g p (n is small, so this is cheap for many states at once)
+            r0 = R @ self.z0 + nlp.r0
+            rP = np.asarray(R @ self.Z)
+            S = nlp.Ssum.tocoo()
+            group = np.empty(S.shape[1], dtype=int)
+            group[S.col] = S.row
+            ng = S.shape[0]
+            self.var_c = np.bincount(group, weights=r0 * r0, minlength=ng)
+            self.var_d = np.zeros((ng, n))
+            np.add.at(self.var_d, group, 2.0 * r0[:, None] * rP)
+            self.var_Q = np.zeros((ng, n, n))
+            np.add.at(self.var_Q, group, rP[:, :, None] * rP[:, None, :])
+            self.lam = np.array([row.tightening for row, _ in nlp.groups])
             self.lower = np.array([-np.inf if row.lower is None else row.lower for row, _ in nlp.groups])
             self.upper = np.array([np.inf if row.upper is None else row.upper for row, _ in nlp.groups])
+            # screen conservatively: a state within this margin of a bound goes to the NLP
+            scale = np.maximum(1.0, np.maximum(np.abs(np.nan_to_num(self.lower, posinf=0, neginf=0)),
+                                               np.abs(np.nan_to_num(self.upper, posinf=0, neginf=0))))
+            self.margin = 1e-9 * scale
         # state constraints at k = 0 act on the measured state itself
         self.rows0 = [row for row in nlp.problem.chance_rows if not row.involves_input]
 
-    def first_input(self, p: np.ndarray) -> np.ndarray | None:
-        """The first input if the unconstrained optimiser is feasible, else ``None``."""
+    def first_inputs(self, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """First inputs ``(R, m)`` for measured states ``P`` ``(R, n)``, and the mask of the
+        states whose unconstrained optimiser satisfies every tightened chance constraint
+        (where the mask is False the input is not the optimum and must not be used)."""
+        ok = np.ones(P.shape[0], dtype=bool)
         for row in self.rows0:
-            y = float(row.c @ p)
-            if (row.lower is not None and y < row.lower) or (row.upper is not None and y > row.upper):
-                return None
+            y = _rows_times(P, row.c[None, :])[:, 0]
+            if row.lower is not None:
+                ok &= y >= row.lower
+            if row.upper is not None:
+                ok &= y <= row.upper
         if self.groups:
-            mean = self.mean0 + self.meanP @ p
-            r = self.r0 + self.rP @ p
-            spread = self.lam * np.sqrt(self.Ssum @ (r * r))
-            if np.any(mean - spread < self.lower) or np.any(mean + spread > self.upper):
-                return None
-        return self.z0[self.u0] + self.Z[self.u0] @ p
+            mean = self.mean0[None, :] + _rows_times(P, self.meanP)
+            var = self.var_c[None, :] + _rows_times(P, self.var_d)
+            for j in range(P.shape[1]):
+                var += P[:, j, None] * _rows_times(P, self.var_Q[:, j, :])
+            spread = self.lam[None, :] * np.sqrt(np.clip(var, 0.0, None))
+            ok &= np.all((mean - spread >= (self.lower + self.margin)[None, :])
+                         & (mean + spread <= (self.upper - self.margin)[None, :]), axis=1)
+        return self.z0[self.u0][None, :] + _rows_times(P, self.Z[self.u0]), ok
+
+
+def _rows_times(P: np.ndarray, M: np.ndarray) -> np.ndarray:
+    """``P @ M.T`` accumulated over the inner index in a fixed order, so that each row is
+    bitwise the same whatever the number of rows (BLAS kernels round differently by size),
+    which keeps the closed loop independent of how runs are batched."""
+    out = np.zeros((P.shape[0], M.shape[0]))
+    for j in range(P.shape[1]):
+        out += P[:, j, None] * M[None, :, j]
+    return out
 
 
 class _Controller:
@@ -115,27 +144,30 @@ class _Controller:
         self.builds = 0
         self.screen = screen
         self.explicit = None  # built at the first step (so that the build is counted where it happens)
-        self.warm: dict | None = None
+        self.warm: dict = {}  # run -> primal-dual point of its last NLP solve
 
     def reset(self):
-        """Forget the warm start (each run starts cold, so runs do not depend on their order)."""
-        self.warm = None
+        """Forget the warm starts (each run starts cold, so runs do not depend on their order)."""
+        self.warm = {}
 
-    def first_input(self, x: np.ndarray) -> tuple[np.ndarray, int, int]:
-        """``(u, path, iterations)``; raises :class:`SolveError` when the OCP fails."""
-        if self.screen and self.explicit is None:
+    def explicit_inputs(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Explicit first inputs for measured states ``X`` ``(R, n)`` and where they are optimal."""
+        if not self.screen:
+            return np.full((X.shape[0], self.ocp.m), np.nan), np.zeros(X.shape[0], dtype=bool)
+        if self.explicit is None:
             nlp, built = compiled(self.ocp, self.N, self.solver_options, self.casadi_options)
             self.builds += int(built)
             self.explicit = _ExplicitMap(nlp)
-        if self.explicit is not None:
-            u = self.explicit.first_input(x)
-            if u is not None:
-                return u, 0, 0
+        return self.explicit.first_inputs(X)
+
+    def nlp_input(self, x: np.ndarray, run: int) -> tuple[np.ndarray, int]:
+        """``(u, iterations)`` of the NLP re-solved from ``x``, warm-started from the run's previous
+        NLP step; raises :class:`SolveError` when the OCP fails."""
         sol = solve(self.ocp, self.N, method=self.method, solver_options=self.solver_options,
-                    casadi_options=self.casadi_options, x0_mean=x, warm_start=self.warm)
+                    casadi_options=self.casadi_options, x0_mean=x, warm_start=self.warm.get(run))
         self.builds += int(sol.stats.get("build_s", 0.0) > 0.0)
-        self.warm = sol.stats.get("warm")
-        return sol.U[0, :, 0].copy(), 1, int(sol.stats.get("iterations") or 0)
+        self.warm[run] = sol.stats.get("warm")
+        return sol.U[0, :, 0].copy(), int(sol.stats.get("iterations") or 0)
 
 
 @dataclass(frozen=True)
@@ -159,6 +191,9 @@ def _draw(vc, size: int, rng: np.random.Generator) -> np.ndarray:
         return np.tile(vc.mean, (size, 1))
     return vc.from_germs(vc.sample_germs(size, rng))
 
+
+#: Runs advanced in lockstep at once (each keeps a warm start while its block runs).
+_LOCKSTEP = 256
 
 # Controllers of a worker process, so that a worker builds its NLP once for all the chunks it runs:
 # (problem spec hash, N, method, screen, options) -> (problem, controller).
@@ -201,23 +236,39 @@ def _run_chunk(task: _Task, ctrl: "_Controller | None" = None) -> dict:
     failures = []
     A, B, E = P.A, P.B, P.E
     noise = P.noise(0)
-    for i, (run, (entropy, key)) in enumerate(zip(task.runs, task.seeds)):
+    for i, (entropy, key) in enumerate(task.seeds):
         rng = np.random.default_rng(np.random.SeedSequence(entropy, spawn_key=key))
         X[i, 0] = _draw(P.x0, 1, rng)[0]
         W[i] = _draw(noise, S, rng)
+    # the runs advance in lockstep, in blocks of at most _LOCKSTEP runs (which bounds the memory of
+    # their warm starts): one batched explicit check per step, the NLP re-solved only for the runs
+    # whose explicit solution is not the optimum
+    for lo in range(0, R, _LOCKSTEP):
         ctrl.reset()
+        alive = np.zeros(R, dtype=bool)
+        alive[lo:lo + _LOCKSTEP] = True
         for k in range(S):
-            t0 = time.perf_counter()
-            try:
-                u, path[i, k], iters[i, k] = ctrl.first_input(X[i, k])
-            except SolveError as exc:
-                secs[i, k] = time.perf_counter() - t0
-                failures.append({"run": run, "k": k, "status": exc.status, "error": type(exc).__name__,
-                                 "message": str(exc)})
+            idx = np.flatnonzero(alive)
+            if idx.size == 0:
                 break
-            secs[i, k] = time.perf_counter() - t0
-            U[i, k] = u
-            X[i, k + 1] = A @ X[i, k] + B @ u + E @ W[i, k]
+            t0 = time.perf_counter()
+            u_exp, ok = ctrl.explicit_inputs(X[idx, k])
+            batch_s = time.perf_counter() - t0
+            U[idx[ok], k] = u_exp[ok]
+            path[idx[ok], k] = 0
+            secs[idx, k] = batch_s / idx.size  # the batched check, shared by the runs it served
+            for i in idx[~ok]:
+                t0 = time.perf_counter()
+                try:
+                    U[i, k], iters[i, k] = ctrl.nlp_input(X[i, k], i)
+                    path[i, k] = 1
+                except SolveError as exc:
+                    failures.append({"run": task.runs[i], "k": k, "status": exc.status,
+                                     "error": type(exc).__name__, "message": str(exc)})
+                    alive[i] = False
+                secs[i, k] += time.perf_counter() - t0
+            go = idx[alive[idx]]
+            X[go, k + 1] = _rows_times(X[go, k], A) + _rows_times(U[go, k], B) + _rows_times(W[go, k], E)
     return {"runs": np.asarray(task.runs), "X": X, "U": U, "W": W, "solve_s": secs, "path": path,
             "iterations": iters, "failures": failures, "builds": ctrl.builds - builds_before}
 
@@ -313,7 +364,12 @@ def mpc(problem: StochasticLQ, N: int, steps: int, runs: int = 1, seed: int | np
         raise ProblemError(f"method: expected 'auto' or one of {sorted(METHODS)}, got {method!r}")
     if executor is not None and not isinstance(executor, Executor):
         raise ProblemError(f"executor: expected a concurrent.futures.Executor or None, got {type(executor).__name__}")
-    root = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
+    if chunks is not None:
+        chunks = _count(chunks, "chunks", "chunks")
+    if isinstance(seed, np.random.SeedSequence):  # a copy: the same SeedSequence gives the same runs
+        root = np.random.SeedSequence(seed.entropy, spawn_key=seed.spawn_key, pool_size=seed.pool_size)
+    else:
+        root = np.random.SeedSequence(seed)
     children = root.spawn(runs)
     seeds = tuple((c.entropy, tuple(c.spawn_key)) for c in children)
 
@@ -337,7 +393,7 @@ def mpc(problem: StochasticLQ, N: int, steps: int, runs: int = 1, seed: int | np
             workers = int(getattr(executor, "_max_workers", 2) or 2)
             if chunks is None:
                 chunks = min(runs, 4 * workers)
-            chunks = min(_count(chunks, "chunks", "chunks"), runs)
+            chunks = min(chunks, runs)
             parts = np.array_split(np.arange(runs), chunks)
             futures = [executor.submit(_run_chunk, task(part, ship=True)) for part in parts]
             for fut in as_completed(futures):
@@ -395,38 +451,16 @@ class StationaryComparison:
         ``k, variable, mean, variance, stationary_mean, stationary_variance`` (closed-loop
         ensemble moments at each step).
     distance : DataFrame
-        ``k, mean_distance, std_distance, wasserstein2``: the Euclidean distance of the
-        state means and of the state standard deviations, and the Wasserstein-2 distance of
-        the moments (the Gelbrich bound from means and covariances; exact for Gaussians)
-        between the closed-loop state distribution at ``k`` and the stationary one.
+        ``k, moments, wasserstein2``: the metrics of :func:`stochtp.turnpike` between the
+        closed-loop ensemble of ``(X(k), U(k))`` (states only at ``k = steps``) and the
+        stationary pair: ``moments`` is ``max_v max(|E v - E v̄|, |V v - V v̄|)`` over the
+        variables, ``wasserstein2`` the W2 distance of the moments (Bures formula: exact for
+        Gaussians, Gelbrich's lower bound otherwise).
     """
 
     cost: pd.DataFrame
     moments: pd.DataFrame
     distance: pd.DataFrame
-
-
-def _psd_sqrt(S: np.ndarray) -> np.ndarray:
-    """Symmetric square root of a positive semidefinite matrix (singular ones included)."""
-    vals, vecs = sla.eigh(0.5 * (S + S.T))
-    return (vecs * np.sqrt(np.clip(vals, 0.0, None))) @ vecs.T
-
-
-def gelbrich(m1: np.ndarray, S1: np.ndarray, m2: np.ndarray, S2: np.ndarray) -> float:
-    """Wasserstein-2 distance of two distributions' moments (Gelbrich's bound).
-
-    ``W2² ≥ |m1 - m2|² + tr(S1 + S2 - 2 (S2^½ S1 S2^½)^½)``, with equality for Gaussians.
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> round(gelbrich(np.zeros(1), np.eye(1), np.ones(1), 4 * np.eye(1)), 12)  # sqrt(1 + (2-1)²)
-    1.414213562373
-    """
-    r2 = _psd_sqrt(S2)
-    cross = _psd_sqrt(r2 @ S1 @ r2)
-    val = float(np.sum((m1 - m2) ** 2) + np.trace(S1) + np.trace(S2) - 2 * np.trace(cross))
-    return float(np.sqrt(max(val, 0.0)))
 
 
 class ClosedLoop:
@@ -443,7 +477,8 @@ class ClosedLoop:
     noise : (runs, steps, n_w) array
         The realised noise.
     solve_s : (runs, steps) array
-        Seconds of each step's OCP solve.
+        Seconds of each step's OCP solve (an explicit step carries its share of the batched
+        check of its chunk's runs; an NLP step its re-solve on top).
     path : (runs, steps) int array
         ``0`` explicit solution, ``1`` NLP re-solve, ``-1`` not reached.
     failures : DataFrame
@@ -623,7 +658,7 @@ class ClosedLoop:
         >>> cl = st.mpc(st.examples.cstr(), 20, 30, runs=20, seed=0, progress=False)
         >>> cmp = cl.compare(burn_in=10)       # against st.stationary(problem)
         >>> sorted(cmp.distance.columns)
-        ['k', 'mean_distance', 'std_distance', 'wasserstein2']
+        ['k', 'moments', 'wasserstein2']
         """
         if stationary is None:
             from .stationary import stationary as _stationary  # noqa: PLC0415
@@ -646,20 +681,23 @@ class ClosedLoop:
         mom = self.moments()
         mom["stationary_mean"] = sm.loc[mom["variable"], "mean"].to_numpy()
         mom["stationary_variance"] = sm.loc[mom["variable"], "variance"].to_numpy()
-        n = P.n
-        m_st = sm.loc[list(P.state_names), "mean"].to_numpy(dtype=float)
-        S_st = np.asarray(stationary.covariance, dtype=float)[:n, :n]
+        # the metrics of st.turnpike, on the closed-loop ensemble: joint (X(k), U(k)), states only at k = steps
+        n, m = P.n, P.m
+        mbar = np.concatenate([sm.loc[list(P.variables), "mean"].to_numpy(dtype=float)])
+        Cbar = np.asarray(stationary.covariance, dtype=float)
+        vbar = np.diag(Cbar)
         rows = []
         for k in range(self.steps + 1):
-            Xk = self.states[:, k]
-            Xk = Xk[np.all(np.isfinite(Xk), axis=1)]
-            if Xk.shape[0] < 2:
-                rows.append({"k": k, "mean_distance": np.nan, "std_distance": np.nan, "wasserstein2": np.nan})
+            Z = self.states[:, k] if k == self.steps else np.hstack([self.states[:, k], self.inputs[:, k]])
+            Z = Z[np.all(np.isfinite(Z), axis=1)]
+            if Z.shape[0] < 2:
+                rows.append({"k": k, "moments": np.nan, "wasserstein2": np.nan})
                 continue
-            mk, Sk = Xk.mean(axis=0), np.atleast_2d(np.cov(Xk, rowvar=False))
-            rows.append({"k": k, "mean_distance": float(np.linalg.norm(mk - m_st)),
-                         "std_distance": float(np.linalg.norm(np.sqrt(np.diag(Sk)) - np.sqrt(np.diag(S_st)))),
-                         "wasserstein2": gelbrich(mk, Sk, m_st, S_st)})
+            d = Z.shape[1]
+            mean, C = Z.mean(axis=0), np.atleast_2d(np.cov(Z, rowvar=False))
+            rows.append({"k": k,
+                         "moments": float(np.max(np.maximum(np.abs(mean - mbar[:d]), np.abs(np.diag(C) - vbar[:d])))),
+                         "wasserstein2": gaussian_w2(mean, C, mbar[:d], Cbar[:d, :d])})
         return StationaryComparison(cost=cost, moments=mom, distance=pd.DataFrame(rows))
 
     def plot(self, **kwargs):

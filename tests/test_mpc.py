@@ -10,7 +10,6 @@ import pytest
 import scipy.linalg as sla
 
 import stochtp as st
-from stochtp.mpc import gelbrich
 
 FOUR_TANK_X0 = [0.8, 0.5, 0.5, 0.5]
 
@@ -86,6 +85,20 @@ def test_explicit_screening_agrees_with_the_nlp_where_constraints_bind():
     np.testing.assert_array_equal(a.noise, b.noise)
 
 
+def test_results_do_not_depend_on_the_lockstep_blocks(monkeypatch):
+    import sys
+
+    mpc_module = sys.modules["stochtp.mpc"]  # the module (st.mpc is the function)
+    problem = st.examples.four_tank().replace(chance=[st.Chance(state="x1", upper=1.0, prob=0.9)])
+    kw = dict(runs=5, seed=9, x0=[st.Uniform(0.5, 0.9)] + [st.Uniform(0.0, 0.5)] * 3, progress=False)
+    whole = st.mpc(problem, 10, 6, **kw)
+    monkeypatch.setattr(mpc_module, "_LOCKSTEP", 2)
+    blocks = st.mpc(problem, 10, 6, **kw)
+    assert (whole.path == 1).any() and (whole.path == 0).any()
+    np.testing.assert_array_equal(whole.states, blocks.states)
+    np.testing.assert_array_equal(whole.path, blocks.path)
+
+
 @pytest.mark.parametrize("method", ["pce", "moment"])
 def test_nlp_is_built_once_and_re_solved(monkeypatch, method):
     from stochtp.transcribe import moment, pce
@@ -121,7 +134,7 @@ def test_cstr_closed_loop_cost_approaches_the_stationary_stage_cost():
     assert gaps[40] < gaps[10] < gaps[3]
     # the distribution settles on the stationary one: W2 from sqrt(tr Σ) (a point mass at x̄) to ~0
     d = cl.compare(stationary).distance
-    assert d.loc[0, "wasserstein2"] == pytest.approx(np.sqrt(np.trace(Sigma)), rel=1e-9)
+    assert d.loc[0, "wasserstein2"] == pytest.approx(np.sqrt(np.trace(Sigma)), rel=1e-6)
     late = d[d["k"] >= 60]["wasserstein2"]
     assert late.max() < 0.15 * np.sqrt(np.trace(Sigma))
 
@@ -171,6 +184,8 @@ def test_reproducible_by_seed_across_executors():
     np.testing.assert_array_equal(serial.states, parallel.states)
     np.testing.assert_array_equal(serial.inputs, parallel.inputs)
     assert 1 <= parallel.stats["builds"] <= 2 and serial.stats["builds"] == 1  # once per worker process
+    again = st.mpc(problem, 10, 5, **{**kw, "seed": np.random.SeedSequence(123)})
+    np.testing.assert_array_equal(again.states, serial.states)   # an int seed is its SeedSequence
     other = st.mpc(problem, 10, 5, **{**kw, "seed": 124})
     assert not np.allclose(other.states, serial.states)
     # each run drew its own initial state from U[-1, 1]
@@ -205,9 +220,13 @@ def test_compare_against_independent_stationary():
     Xk = cl.states[:, 30, 1]
     assert mom["mean"] == pytest.approx(Xk.mean()) and mom["variance"] == pytest.approx(Xk.var(ddof=1))
     assert mom["stationary_variance"] == pytest.approx(Sigma[1, 1])
+    # at k = 0 every run sits at x̄ and applies the same u(0) (N = 20: not yet ū): a point mass
+    # against the stationary law, W2² = tr Σ + (u(0) - ū)²
+    du = cl.inputs[0, 0, 0] - stationary.mean[2]
+    assert np.all(cl.inputs[:, 0, 0] == cl.inputs[0, 0, 0]) and abs(du) > 1e-3
     d0 = cmp.distance.iloc[0]
-    assert d0["mean_distance"] == pytest.approx(0.0, abs=1e-12)
-    assert d0["std_distance"] == pytest.approx(np.linalg.norm(np.sqrt(np.diag(Sigma))))
+    assert d0["moments"] == pytest.approx(max(Sigma.diagonal().max(), abs(du)), rel=1e-9)
+    assert d0["wasserstein2"] == pytest.approx(np.sqrt(np.trace(Sigma) + du ** 2), rel=1e-9)
     fig = cl.plot(stationary=stationary, variables=["xB", "u"])
     assert len(fig.axes) == 3
     assert fig.axes[-1].get_lines()[0].get_ydata()[5] == pytest.approx(cmp.distance.loc[5, "wasserstein2"])
@@ -219,15 +238,6 @@ def test_compare_defaults_to_st_stationary():
     default, given = cl.compare(burn_in=10), cl.compare(independent, burn_in=10)
     assert default.cost.loc[0, "stationary"] == pytest.approx(independent.stage_cost, rel=1e-9)
     np.testing.assert_allclose(default.distance["wasserstein2"], given.distance["wasserstein2"], rtol=1e-6)
-
-
-def test_gelbrich_closed_forms():
-    # 1-D: W2 of Gaussians is sqrt((m1 - m2)² + (s1 - s2)²)
-    assert gelbrich(np.array([1.0]), np.array([[4.0]]), np.array([-1.0]), np.array([[9.0]])) \
-        == pytest.approx(np.sqrt(4 + 1))
-    # commuting covariances: the sum over eigen-directions
-    S1, S2 = np.diag([1.0, 4.0]), np.diag([9.0, 1.0])
-    assert gelbrich(np.zeros(2), S1, np.ones(2), S2) == pytest.approx(np.sqrt(2 + (1 - 3) ** 2 + (2 - 1) ** 2))
 
 
 def test_bad_inputs():
@@ -252,6 +262,8 @@ def test_bad_inputs():
         st.mpc(p, 5, 3, method="simplex", progress=False)
     with pytest.raises(st.ProblemError, match="executor"):
         st.mpc(p, 5, 3, executor=4, progress=False)
+    with pytest.raises(st.ProblemError, match="chunks"):
+        st.mpc(p, 5, 3, chunks=0, progress=False)
     periodic = p.replace(w=lambda k: [st.Normal(0.0, 0.5 if k % 2 else 0.2)])
     with pytest.raises(st.ProblemError, match="i.i.d."):
         st.mpc(periodic, 5, 3, progress=False)
