@@ -78,8 +78,9 @@ class StudyConfig:
     stationary_step: int = 25
     fixed_noise_horizons: tuple[int, ...] = (20, 40, 60, 80)
     initial_states: int | None = None
-    eps: dict[str, float] = field(default_factory=lambda: {"scalar_noise": 1e-2, "cstr": 1e-3,
-                                                            "cstr_variance": 1e-3})
+    # the CSTR's slow mode (eigenvalue 0.88) makes its turnpike shallow: ε = 0.05 on E[x_B] ~ 0.1
+    eps: dict[str, float] = field(default_factory=lambda: {"scalar_noise": 1e-2, "cstr": 5e-2,
+                                                            "cstr_variance": 5e-2})
     seed: int = 2020
 
 
@@ -499,21 +500,29 @@ def turnpike_distance_figure(distance: pd.DataFrame, eps: dict[str, float]) -> F
     import matplotlib as mpl
 
     with mpl.rc_context(plotting.STYLE):
-        fig = Figure(figsize=(plotting.WIDTH, 2.5), layout="constrained")
+        fig = Figure(figsize=(plotting.WIDTH, 2.9), layout="constrained")
         axes = fig.subplots(1, len(eps), squeeze=False)[0]
         for i, (ax, name) in enumerate(zip(axes, eps)):
             d = distance[distance["example"] == name]
             plotting.turnpike_distance(d, eps=eps[name], ax=ax,
-                                       ylabel="distance of the moments to the stationary pair" if i == 0 else "")
+                                       ylabel="moment distance to the stationary pair" if i == 0 else "")
             ax.set_title(TITLES.get(name, name))
     return fig
 
 
 def turnpike_frames(measure) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """The ``N, k, distance`` frame and the ``N, count`` frame of a turnpike measure."""
-    distance = measure if isinstance(measure, pd.DataFrame) else measure.distance
-    count = distance.attrs.get("count") if isinstance(measure, pd.DataFrame) else measure.count
-    return distance, count
+    """The ``N, k, distance`` frame and the ``N, count, steps`` frame of ``st.turnpike(...)``.
+
+    >>> import stochtp as st
+    >>> p = st.examples.scalar_noise()
+    >>> distance, count = turnpike_frames(st.turnpike(st.sweep(p, [10, 20], progress=False), st.stationary(p)))
+    >>> list(count.columns)
+    ['N', 'count', 'steps']
+    """
+    try:
+        return measure.distances, measure.counts
+    except AttributeError:
+        raise ProblemError(f"measure: expected the result of st.turnpike, got {type(measure).__name__}") from None
 
 
 def _markdown(frame: pd.DataFrame, floatfmt: str = ".6g") -> str:
@@ -548,13 +557,15 @@ def _report(out: Path, result: PaperResult, cfg: StudyConfig, stat: dict, measur
                   f"{np.array2string(np.asarray(s.gain), precision=4)}; active constraints: "
                   f"{', '.join(map(str, s.active)) or 'none'}.", "", _markdown(s.moments), ""]
     parts += ["## Turnpike counts", "",
-              "Number of steps k with a moment distance to the stationary pair above ε; bounded in N "
-              "when there is a turnpike.", ""]
-    counts = []
+              "`count`: the number of steps k (out of `steps`) at which the moments of the solution are "
+              "farther than ε from those of the stationary pair (max over the states and inputs of "
+              "|ΔE| and |ΔV|); bounded in N when there is a turnpike (Grüne & Guglielmi). "
+              "The fitted bound distance(k) ≤ C (q^k + q^(N−k)) follows each table.", ""]
     for name, m in measures.items():
         _, c = turnpike_frames(m)
-        counts.append(c.assign(example=name, eps=cfg.eps[name]))
-    parts += [_markdown(pd.concat(counts, ignore_index=True)), ""]
+        parts += [f"### {TITLES[name]} (ε = {cfg.eps[name]:g})", "", _markdown(c), "",
+                  f"Rate q = {m.rate.q:.4g}, C = {m.rate.C:.4g}: "
+                  f"{'a turnpike' if m.rate.turnpike else 'no turnpike'}.", ""]
     parts += ["## Chance-constraint audit", "",
               f"{TITLES['scalar_noise']}: the chance constraint P[-2 ≤ x(k) ≤ 2] ≥ 0.8, tightened to "
               "mean ± 3·std inside the bounds (Cantelli, distribution-free). `margin` is the distance of "

@@ -651,7 +651,9 @@ def turnpike_distance(distance: pd.DataFrame, *, eps: float | None = None, ylabe
         ax.set_yscale("log")
         ax.set_xlabel("$k$")
         ax.set_ylabel("distance to the stationary pair" if ylabel is None else ylabel)
-        ax.legend(ncol=2 if len(horizons) > 4 else 1, loc="best", fontsize=6)
+        # below the axes: the curves fill the panel (they start and end high, dip in the middle)
+        ax.legend(ncol=min(3, len(horizons) + (eps is not None)), loc="upper center",
+                  bbox_to_anchor=(0.5, -0.22), fontsize=6, handlelength=1.5, columnspacing=0.8)
     return ax
 
 
@@ -683,10 +685,12 @@ def turnpike_count(counts: pd.DataFrame, *, hue: str | None = None, ax: Axes | N
     with mpl.rc_context(STYLE):
         ax = _axes(ax, WIDTH / 2, 2.4)
         groups = counts.groupby(hue, sort=False) if hue else [(None, counts)]
-        markers = "osD^v<>"
+        markers, styles = "osD^v<>", ["-", "--", ":", "-."]
         for i, (name, g) in enumerate(groups):
             g = g.sort_values("N")
-            ax.plot(g["N"], g["count"], marker=markers[i % len(markers)], ms=3.5, lw=1.0,
+            # series may coincide: shrinking hollow markers and varying dashes keep each visible
+            ax.plot(g["N"], g["count"], marker=markers[i % len(markers)], ms=6 - 1.2 * (i % 4), lw=1.0,
+                    ls=styles[i % len(styles)], mfc="none" if i else None,
                     label=None if name is None else str(name))
         ax.set_xlabel("$N$")
         ax.set_ylabel(r"$\#\{k : \mathrm{distance}(k) > \varepsilon\}$")

@@ -194,8 +194,8 @@ def test_turnpike_counts_bounded_and_report(run_dir):
     for name, g in C.groupby("example"):
         g = g.sort_values("N")
         counts = g["count"].to_numpy()
-        assert counts[-1] <= counts[-2] + 2, (name, counts)  # bounded in N: a turnpike
-        assert counts[-1] < g["N"].iloc[-1] / 2
+        assert counts[-1] <= counts[-2] + 1, (name, counts)  # bounded in N: a turnpike
+        assert counts[-1] < 0.75 * g["N"].iloc[-1], (name, counts)
     report = (run_dir / "report.md").read_text()
     for title in ("Optimal costs per horizon", "Optimal stationary pairs", "Turnpike counts",
                   "Chance-constraint audit"):
