@@ -49,7 +49,7 @@ NOTEBOOKS["01_motivating"] = [
     new_code_cell(
         "problem = st.examples.motivating()\n"
         "horizons = st.examples.PAPER_HORIZONS['motivating'][: 4 if FAST else None]\n"
-        "sw = st.sweep(problem, horizons)\n"
+        "sw = st.sweep(problem, horizons, progress=False)\n"
         "sw.summary[['N', 'cost', 'status', 'iterations']]"),
     new_markdown_cell(
         "Fig. 1 of the paper: every optimal trajectory first goes to the neighbourhood of $(x, u) = (0, 0)$, "
@@ -80,7 +80,7 @@ NOTEBOOKS["02_scalar_noise"] = [
     new_code_cell(
         "problem = st.examples.scalar_noise()\n"
         "horizons = st.examples.PAPER_HORIZONS['scalar_noise'][: 4 if FAST else None]\n"
-        "sw = st.sweep(problem, horizons)\n"
+        "sw = st.sweep(problem, horizons, progress=False)\n"
         "sw.summary[['N', 'cost', 'status']]"),
     new_markdown_cell(
         "**Realisations (Fig. 2).** Sixteen sample trajectories per horizon: noisy, no turnpike in sight."),
@@ -109,7 +109,7 @@ NOTEBOOKS["02_scalar_noise"] = [
         "samples = sol.sample(2_000 if FAST else 10_000, seed=2)\n"
         "x = np.linspace(-3, 3, 301)\n"
         "stationary_pdf = pd.DataFrame({'variable': 'x', 'x': x, 'density': stat.pdf('x', x)})\n"
-        "plotting.pdf_histogram(samples, stationary_pdf, 'x', k=N // 2)"),
+        "plotting.pdf_histogram(samples, stationary_pdf, 'x', k=N // 2).figure   # an Axes: show its figure"),
     new_code_cell(
         "steps = list(range(0, N + 1, 10 if not FAST else 5))\n"
         "pdfs = paper.pdf_frame(sol, ['x'], steps, samples)\n"
@@ -121,7 +121,7 @@ NOTEBOOKS["02_scalar_noise"] = [
     new_code_cell(
         "tp = st.turnpike(sw, stat, eps=1e-2, metric='moments')\n"
         "distance, count = paper.turnpike_frames(tp)\n"
-        "plotting.turnpike_distance(distance, eps=1e-2)"),
+        "plotting.turnpike_distance(distance, eps=1e-2).figure"),
     new_code_cell("count"),
 ]
 
@@ -137,7 +137,7 @@ NOTEBOOKS["03_cstr"] = [
     new_code_cell(
         "problem = st.examples.cstr()\n"
         "horizons = (10, 20, 40) if FAST else st.examples.PAPER_HORIZONS['cstr']\n"
-        "sw = st.sweep(problem, horizons)\n"
+        "sw = st.sweep(problem, horizons, progress=False)\n"
         "sw.summary[['N', 'cost', 'status', 'solve_s']]"),
     new_markdown_cell("**Realisations (Fig. 6).** Sixteen per horizon; the input has no spread."),
     new_code_cell("plotting.sample_trajectories(paper.sample_frame(sw, n=16, seed=1))"),
@@ -180,19 +180,20 @@ NOTEBOOKS["04_variance_penalisation"] = [
     new_markdown_cell("The paper's $\\gamma = 10^4$ over its horizons: moments (Fig. 11) and realisations (Fig. 10)."),
     new_code_cell(
         "problem = st.examples.cstr_variance(1e4)\n"
-        "horizons = (10, 20, 40) if FAST else st.examples.PAPER_HORIZONS['cstr_variance']\n"
-        "sw = st.sweep(problem, horizons)\n"
+        "horizons = (10, 40, 60) if FAST else st.examples.PAPER_HORIZONS['cstr_variance']\n"
+        "sw = st.sweep(problem, horizons, progress=False)\n"
         "plotting.moment_trajectories(sw.moments, stationary=stationary[1e4].moments)"),
     new_code_cell("plotting.sample_trajectories(paper.sample_frame(sw, n=16, seed=1))"),
     new_markdown_cell(
-        "The turnpike measure with and without the penalty: both counts stay bounded as $N$ grows."),
+        "The turnpike measure with and without the penalty ($\\varepsilon = 0.05$; the reactor's slow mode, "
+        "eigenvalue 0.88, makes its turnpike shallow): both counts stop growing with $N$."),
     new_code_cell(
         "counts = []\n"
         "for g in (0.0, 1e4):\n"
         "    p = st.examples.cstr_variance(g)\n"
-        "    tp = st.turnpike(st.sweep(p, horizons), stationary[g], eps=1e-3, metric='moments')\n"
+        "    tp = st.turnpike(st.sweep(p, horizons, progress=False), stationary[g], eps=5e-2, metric='moments')\n"
         "    counts.append(paper.turnpike_frames(tp)[1].assign(gamma=f'γ = {g:g}'))\n"
-        "plotting.turnpike_count(pd.concat(counts), hue='gamma')"),
+        "plotting.turnpike_count(pd.concat(counts), hue='gamma').figure"),
 ]
 
 NOTEBOOKS["05_your_own_problem"] = [
@@ -213,7 +214,7 @@ NOTEBOOKS["05_your_own_problem"] = [
         "    chance=[st.Chance(input='u', lower=-1.0, upper=1.0, prob=0.9)],\n"
         "    state_names=['p', 'v'], input_names=['u'])\n"
         "horizons = (10, 20) if FAST else (10, 20, 40, 60)\n"
-        "sw = st.sweep(problem, horizons)\n"
+        "sw = st.sweep(problem, horizons, progress=False)\n"
         "sw.summary[['N', 'cost', 'status']]"),
     new_code_cell(
         "stat = st.stationary(problem)\n"
@@ -223,7 +224,7 @@ NOTEBOOKS["05_your_own_problem"] = [
     new_code_cell(
         "tp = st.turnpike(sw, stat, eps=1e-3, metric='moments')\n"
         "distance, count = paper.turnpike_frames(tp)\n"
-        "plotting.turnpike_distance(distance, eps=1e-3)"),
+        "plotting.turnpike_distance(distance, eps=1e-3).figure"),
     new_markdown_cell(
         "Every frame is a tidy pandas frame: save it with `frame.to_parquet(...)`, or run a batch of "
         "horizons and parameters from a TOML file with `stochtp sweep SPEC.toml --out DIR`."),
