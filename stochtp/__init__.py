@@ -19,6 +19,7 @@ from .store import StoreError
 from .sweep import Sweep, load_sweep, sweep
 from .stationary import ActiveConstraint, Stationary, stationary
 from .density import DensityApproximationWarning, ScalarChaos
+from .turnpike import Rate, Turnpike, coefficient_distance, fixed_noise_experiment, turnpike
 from .mpc import ClosedLoop, mpc, plot_closed_loop
 
 __version__ = "0.1.0"
@@ -30,6 +31,7 @@ __all__ = [
     "load_spec", "load_sweep", "SpecError", "StoreError",
     "ProblemError", "SolveError", "InfeasibleError", "UnboundedError",
     "Stationary", "ActiveConstraint", "stationary", "ScalarChaos", "DensityApproximationWarning",
+    "Turnpike", "Rate", "turnpike", "coefficient_distance", "fixed_noise_experiment",
     "mpc", "ClosedLoop", "plot_closed_loop",
     "examples", "__version__",
 ]
