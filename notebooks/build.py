@@ -160,8 +160,8 @@ NOTEBOOKS["03_cstr"] = [
         "horizons, and simulate the real system under each optimal causal policy: the trajectories merge "
         "into one noise-driven path — the turnpike seen pathwise."),
     new_code_cell(
-        "fixed = paper.fixed_noise_frame(problem, (20, 40) if FAST else (20, 40, 60, 80), seed=3,\n"
-        "                                solutions=sw.solutions)\n"
+        "fixed_horizons = (20, 40) if FAST else (20, 40, 60, 80)\n"
+        "fixed = st.fixed_noise_experiment(problem, fixed_horizons, len(fixed_horizons), seed=3, pairing='zip')\n"
         "plotting.fixed_noise(fixed)"),
 ]
 

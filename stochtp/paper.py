@@ -38,7 +38,7 @@ from .solution import Solution
 from .sweep import Sweep, sweep
 
 __all__ = ["StudyConfig", "PaperResult", "config", "run", "sample_frame", "aggregated_coefficients",
-           "pdf_frame", "fixed_noise_frame", "turnpike_frames"]
+           "pdf_frame", "turnpike_frames", "turnpike_distance_figure", "PAPER_FIGURES"]
 
 
 # -- what the study computes ------------------------------------------------------------------------
@@ -176,60 +176,6 @@ def pdf_frame(solution: Solution, variables: Sequence[str], steps: Sequence[int]
     return pd.concat(rows, ignore_index=True)
 
 
-def fixed_noise_frame(problem: StochasticLQ, horizons: Sequence[int], initial_states: int | None = None,
-                      seed: int = 0, solutions: dict[int, Solution] | None = None) -> pd.DataFrame:
-    """The fixed-noise experiment (Sec. 3.2): one noise realisation ``w(0..M-1)``,
-    ``M = max(horizons)``, realisations of ``X0``, and for each horizon the trajectory of
-    the real system under the optimal causal policy, driven by (the first ``N`` steps of)
-    that one noise sequence.
-
-    Parameters
-    ----------
-    problem : StochasticLQ
-    horizons : list of int
-    initial_states : int, optional
-        ``None``: horizon ``i`` starts from its own realisation ``x0_i`` (the paper's
-        pairs ``(N_i, X0(ω_i))``); an integer: every horizon runs from each of that many
-        realisations.
-    seed : int
-    solutions : dict, optional
-        ``N → Solution`` already computed (others are solved here).
-
-    Returns
-    -------
-    DataFrame ``N, run, k, variable, value`` (``run`` numbers the initial states).
-
-    Examples
-    --------
-    >>> import stochtp as st
-    >>> f = fixed_noise_frame(st.examples.cstr(), [10, 20], initial_states=2, seed=1)
-    >>> sorted(f["run"].unique()), sorted(f["N"].unique())
-    ([0, 1], [10, 20])
-    """
-    if initial_states is not None and (isinstance(initial_states, bool) or not isinstance(
-            initial_states, (int, np.integer)) or initial_states < 1):
-        raise ProblemError(f"initial_states: expected None or a positive integer, got {initial_states!r}")
-    try:
-        horizons = sorted({int(N) for N in horizons})
-    except (TypeError, ValueError):
-        raise ProblemError(f"horizons: expected a list of positive integers, got {horizons!r}") from None
-    if not horizons or horizons[0] < 1:
-        raise ProblemError(f"horizons: expected positive horizons, got {horizons!r}")
-    rng = np.random.default_rng(seed)
-    M = horizons[-1]
-    w = np.vstack([problem.noise(j).from_germs(problem.noise(j).sample_germs(1, rng)) for j in range(M)])
-    x0s = problem.x0.from_germs(problem.x0.sample_germs(initial_states or len(horizons), rng))
-    solutions = dict(solutions or {})
-    frames = []
-    for i, N in enumerate(horizons):
-        sol = solutions.get(N) or solutions.setdefault(N, _solve(problem, N))
-        runs = [i] if initial_states is None else range(initial_states)
-        for r in runs:
-            frames.append(sol.simulate(x0s[r], w[:N]).assign(N=N, run=r))
-    out = pd.concat(frames, ignore_index=True)
-    return out[["N", "run", "k", "variable", "value"]]
-
-
 def _solve(problem: StochasticLQ, N: int) -> Solution:
     from .solve import solve
 
@@ -361,7 +307,7 @@ def run(out: str | Path = "stochtp-paper", *, fast: bool = False, progress: bool
 
 def _run(out: Path, cfg: StudyConfig, progress: bool, executor, t0: float) -> PaperResult:
     from .stationary import stationary  # the analysis floor
-    from .turnpike import turnpike
+    from .turnpike import fixed_noise_experiment, turnpike
 
     result = PaperResult(out)
     write = _Writer(out, result, executor)
@@ -416,8 +362,10 @@ def _run(out: Path, cfg: StudyConfig, progress: bool, executor, t0: float) -> Pa
         _distribution_figures(write, P, stat[name], cfg, list(P.state_names), None,
                               f"{first + 2:02d}_{label}_pdfs", solutions=sw.solutions)
         if name == "cstr":
-            F = fixed_noise_frame(P, cfg.fixed_noise_horizons, cfg.initial_states, cfg.seed,
-                                  solutions=sw.solutions)
+            hs = cfg.fixed_noise_horizons
+            F = fixed_noise_experiment(P, hs, cfg.initial_states or len(hs), cfg.seed,
+                                       pairing="zip" if cfg.initial_states is None else "product",
+                                       solutions={N: s for N, s in sw.solutions.items() if N in hs} or None)
             write.frames("fig09_cstr_fixed_noise", trajectories=F)
             write.figure("fig09_cstr_fixed_noise", plotting.fixed_noise, F)
         tick(f"fig{first:02d}-{first + 2 + (name == 'cstr'):02d}")

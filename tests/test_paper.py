@@ -82,18 +82,26 @@ def test_frames_as_parquet_and_csv(run_dir):
 
 
 @slow
-def test_motivating_trajectories_equal_the_full_pce_solve(run_dir):
+def test_motivating_trajectories_against_the_closed_form(run_dir):
     F = frame(run_dir, "fig01_motivating_trajectories")
     N = max(CFG.horizons["motivating"])
-    sol = st.solve(st.examples.motivating(), N, method="pce")
-    got = F[(F["N"] == N) & (F["variable"] == "x")].sort_values("k")["value"].to_numpy()
-    np.testing.assert_allclose(got, sol.state_mean[:, 0], atol=1e-6)
-    assert got[0] == 1.0 and got[-1] == pytest.approx(2.0, abs=1e-6)  # x(N) runs up to the bound
+    # only x(N) <= 2 binds: u(k) = lam 2^(N-1-k), lam from x(N) = 2^N x0 + sum 2^(N-1-k) u(k) = 2
+    lam = (2 - 2.0 ** N) / sum(4.0 ** j for j in range(N))
+    u = lam * 2.0 ** (N - 1 - np.arange(N))
+    x = np.array([2.0 ** k + sum(2.0 ** (k - 1 - j) * u[j] for j in range(k)) for k in range(N + 1)])
+    assert np.all(np.abs(x) <= 2 + 1e-12) and x[-1] == pytest.approx(2.0)
+    got = F[F["N"] == N].pivot(index="k", columns="variable", values="value")
+    np.testing.assert_allclose(got["u"].dropna(), u, atol=1e-6)
+    # a u error of 1e-9 (the solver's tolerance) grows like 2^k through x+ = 2x + u
+    np.testing.assert_allclose(got["x"], x, atol=2.0 ** N * 1e-9)
+    sol = st.solve(st.examples.motivating(), N, method="pce")  # a second method
+    assert sol.cost == pytest.approx(float(np.sum(u ** 2)), rel=1e-8)
+    np.testing.assert_allclose(got["u"].dropna(), sol.input_mean[:, 0], atol=1e-6)
 
 
 @slow
 def test_scalar_samples_obey_the_dynamics(run_dir):
-    S = frame(run_dir, "fig02_scalar_samples")
+    S = frame(run_dir, "fig02_scalar_samples_samples")
     N = max(CFG.horizons["scalar_noise"])
     g = S[S["N"] == N]
     x = g[g["variable"] == "x"].pivot(index="sample", columns="k", values="value").to_numpy()
@@ -106,7 +114,7 @@ def test_scalar_samples_obey_the_dynamics(run_dir):
 
 @slow
 def test_scalar_coefficients_against_the_pce_method(run_dir):
-    C = frame(run_dir, "fig03_scalar_coefficients")
+    C = frame(run_dir, "fig03_scalar_coefficients_coefficients")
     N = max(CFG.horizons["scalar_noise"])
     sol = st.solve(st.examples.scalar_noise(), N, method="pce")
     src = sol.basis["source"].to_numpy()
@@ -136,6 +144,31 @@ def test_stationary_histogram_and_densities_of_example_1(run_dir):
     d0 = D[D["k"] == 0]
     inside = d0[(d0["x"] > 0.65) & (d0["x"] < 1.35)]
     np.testing.assert_allclose(inside["density"], 1 / 0.8, rtol=1e-4)  # X0 ~ U[0.6, 1.4]
+
+
+@slow
+@pytest.mark.xfail(strict=True, reason="stochtp.density 'uniform+normal' cancels catastrophically when the "
+                   "uniform part is ~1e-12 of the Gaussian one (Example 1, k >= 40): errors ~4e-4 of the peak "
+                   "at k = 40, a wrong density at k = 50; remove this mark when fixed")
+def test_example_1_densities_are_the_uniform_normal_convolution(run_dir):
+    """X(k) = m + a·U[-1, 1] + N(0, s²): its density in closed form, from an independent PCE solve."""
+    D = frame(run_dir, "fig05_scalar_pdfs_pdf")
+    sol = st.solve(st.examples.scalar_noise(), CFG.pdf_horizon, method="pce")
+    src = sol.basis["source"].to_numpy()
+    for k, g in D.groupby("k"):
+        m = sol.X[k, 0, 0]
+        a = np.sqrt(3) * abs(sol.X[k, 0, src == "x0"][0])  # half-width of the uniform part
+        s = np.sqrt(np.sum(sol.X[k, 0, src == "w"] ** 2))
+        x = g["x"].to_numpy()
+        if k == 0:
+            ref = np.where(np.abs(x - m) < a, 1 / (2 * a), 0.0)
+        elif a < 1e-6 * s:  # the uniform part has died out: Gaussian
+            ref = ss.norm(m, s).pdf(x)
+        else:
+            ref = (ss.norm.cdf((x - m + a) / s) - ss.norm.cdf((x - m - a) / s)) / (2 * a)
+        mask = np.abs(np.abs(x - m) - a) > 1e-3 if k == 0 else np.ones_like(x, bool)  # off the jumps
+        np.testing.assert_allclose(g["density"].to_numpy()[mask], ref[mask], atol=1e-6 * ref.max(),
+                                   err_msg=f"k = {k}")
 
 
 @slow
@@ -185,7 +218,8 @@ def test_variance_penalised_stationary_pair_is_the_lqr(run_dir):
     M = frame(run_dir, "fig11_cstr_variance_moments_moments")
     N = max(CFG.horizons["cstr_variance"])
     mid = M[(M["N"] == N) & (M["k"] == N // 2)].set_index("variable")
-    np.testing.assert_allclose(mid.loc[["xA", "xB"], "variance"], np.diag(Sigma), rtol=1e-4)
+    # x_B's covariance converges like 0.88^(2k) (its open-loop mode): 1e-4 at k = 35
+    np.testing.assert_allclose(mid.loc[["xA", "xB"], "variance"], np.diag(Sigma), rtol=0.88 ** N)
 
 
 @slow

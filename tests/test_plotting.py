@@ -154,9 +154,9 @@ def test_pdf_histogram_and_ridges():
         plotting.pdf_histogram(samples, pdfs, "y", k=0)
 
 
-def test_fixed_noise_frame_shares_one_noise_realisation(cstr_sweep):
+def test_fixed_noise_figure_draws_one_noise_realisation(cstr_sweep):
     P = st.examples.cstr()
-    F = paper.fixed_noise_frame(P, [10, 20], initial_states=3, seed=4, solutions=cstr_sweep.solutions)
+    F = st.fixed_noise_experiment(P, [10, 20], 3, seed=4, solutions=cstr_sweep.solutions)
     # recover w(k) = x(k+1) - A x(k) - B u(k) from every trajectory: one and the same sequence
     noises = []
     for (N, run), g in F.groupby(["N", "run"]):
@@ -170,8 +170,8 @@ def test_fixed_noise_frame_shares_one_noise_realisation(cstr_sweep):
     assert x0["xA"].nunique() == 3
     fig = plotting.fixed_noise(F)
     assert len(fig.axes) == 3 and len(_lines(fig.axes[0])) == 6
-    with pytest.raises(st.ProblemError, match="initial_states"):
-        paper.fixed_noise_frame(P, [10], initial_states=0)
+    with pytest.raises(st.ProblemError, match="unknown variable"):
+        plotting.fixed_noise(F, ["xC"])
 
 
 def test_turnpike_plots():
