@@ -29,7 +29,7 @@ from typing import Callable, Sequence
 import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
-from tqdm.auto import tqdm
+from tqdm import tqdm
 
 from . import examples, plotting
 from .errors import ProblemError
@@ -38,7 +38,7 @@ from .solution import Solution
 from .sweep import Sweep, sweep
 
 __all__ = ["StudyConfig", "PaperResult", "config", "run", "sample_frame", "aggregated_coefficients",
-           "pdf_frame", "fixed_noise_frame", "turnpike_frames"]
+           "pdf_frame", "turnpike_frames", "turnpike_distance_figure", "PAPER_FIGURES"]
 
 
 # -- what the study computes ------------------------------------------------------------------------
@@ -78,8 +78,9 @@ class StudyConfig:
     stationary_step: int = 25
     fixed_noise_horizons: tuple[int, ...] = (20, 40, 60, 80)
     initial_states: int | None = None
-    eps: dict[str, float] = field(default_factory=lambda: {"scalar_noise": 1e-2, "cstr": 1e-3,
-                                                            "cstr_variance": 1e-3})
+    # the CSTR's slow mode (eigenvalue 0.88) makes its turnpike shallow: ε = 0.05 on E[x_B] ~ 0.1
+    eps: dict[str, float] = field(default_factory=lambda: {"scalar_noise": 1e-2, "cstr": 5e-2,
+                                                            "cstr_variance": 5e-2})
     seed: int = 2020
 
 
@@ -173,60 +174,6 @@ def pdf_frame(solution: Solution, variables: Sequence[str], steps: Sequence[int]
             x = _grid(vals, points)
             rows.append(pd.DataFrame({"k": k, "variable": var, "x": x, "density": solution.pdf(var, k, x)}))
     return pd.concat(rows, ignore_index=True)
-
-
-def fixed_noise_frame(problem: StochasticLQ, horizons: Sequence[int], initial_states: int | None = None,
-                      seed: int = 0, solutions: dict[int, Solution] | None = None) -> pd.DataFrame:
-    """The fixed-noise experiment (Sec. 3.2): one noise realisation ``w(0..M-1)``,
-    ``M = max(horizons)``, realisations of ``X0``, and for each horizon the trajectory of
-    the real system under the optimal causal policy, driven by (the first ``N`` steps of)
-    that one noise sequence.
-
-    Parameters
-    ----------
-    problem : StochasticLQ
-    horizons : list of int
-    initial_states : int, optional
-        ``None``: horizon ``i`` starts from its own realisation ``x0_i`` (the paper's
-        pairs ``(N_i, X0(ω_i))``); an integer: every horizon runs from each of that many
-        realisations.
-    seed : int
-    solutions : dict, optional
-        ``N → Solution`` already computed (others are solved here).
-
-    Returns
-    -------
-    DataFrame ``N, run, k, variable, value`` (``run`` numbers the initial states).
-
-    Examples
-    --------
-    >>> import stochtp as st
-    >>> f = fixed_noise_frame(st.examples.cstr(), [10, 20], initial_states=2, seed=1)
-    >>> sorted(f["run"].unique()), sorted(f["N"].unique())
-    ([0, 1], [10, 20])
-    """
-    if initial_states is not None and (isinstance(initial_states, bool) or not isinstance(
-            initial_states, (int, np.integer)) or initial_states < 1):
-        raise ProblemError(f"initial_states: expected None or a positive integer, got {initial_states!r}")
-    try:
-        horizons = sorted({int(N) for N in horizons})
-    except (TypeError, ValueError):
-        raise ProblemError(f"horizons: expected a list of positive integers, got {horizons!r}") from None
-    if not horizons or horizons[0] < 1:
-        raise ProblemError(f"horizons: expected positive horizons, got {horizons!r}")
-    rng = np.random.default_rng(seed)
-    M = horizons[-1]
-    w = np.vstack([problem.noise(j).from_germs(problem.noise(j).sample_germs(1, rng)) for j in range(M)])
-    x0s = problem.x0.from_germs(problem.x0.sample_germs(initial_states or len(horizons), rng))
-    solutions = dict(solutions or {})
-    frames = []
-    for i, N in enumerate(horizons):
-        sol = solutions.get(N) or solutions.setdefault(N, _solve(problem, N))
-        runs = [i] if initial_states is None else range(initial_states)
-        for r in runs:
-            frames.append(sol.simulate(x0s[r], w[:N]).assign(N=N, run=r))
-    out = pd.concat(frames, ignore_index=True)
-    return out[["N", "run", "k", "variable", "value"]]
 
 
 def _solve(problem: StochasticLQ, N: int) -> Solution:
@@ -360,7 +307,7 @@ def run(out: str | Path = "stochtp-paper", *, fast: bool = False, progress: bool
 
 def _run(out: Path, cfg: StudyConfig, progress: bool, executor, t0: float) -> PaperResult:
     from .stationary import stationary  # the analysis floor
-    from .turnpike import turnpike
+    from .turnpike import fixed_noise_experiment, turnpike
 
     result = PaperResult(out)
     write = _Writer(out, result, executor)
@@ -415,8 +362,10 @@ def _run(out: Path, cfg: StudyConfig, progress: bool, executor, t0: float) -> Pa
         _distribution_figures(write, P, stat[name], cfg, list(P.state_names), None,
                               f"{first + 2:02d}_{label}_pdfs", solutions=sw.solutions)
         if name == "cstr":
-            F = fixed_noise_frame(P, cfg.fixed_noise_horizons, cfg.initial_states, cfg.seed,
-                                  solutions=sw.solutions)
+            hs = cfg.fixed_noise_horizons
+            F = fixed_noise_experiment(P, hs, cfg.initial_states or len(hs), cfg.seed,
+                                       pairing="zip" if cfg.initial_states is None else "product",
+                                       solutions={N: s for N, s in sw.solutions.items() if N in hs} or None)
             write.frames("fig09_cstr_fixed_noise", trajectories=F)
             write.figure("fig09_cstr_fixed_noise", plotting.fixed_noise, F)
         tick(f"fig{first:02d}-{first + 2 + (name == 'cstr'):02d}")
@@ -499,19 +448,29 @@ def turnpike_distance_figure(distance: pd.DataFrame, eps: dict[str, float]) -> F
     import matplotlib as mpl
 
     with mpl.rc_context(plotting.STYLE):
-        fig = Figure(figsize=(plotting.WIDTH, 2.5), layout="constrained")
+        fig = Figure(figsize=(plotting.WIDTH, 2.9), layout="constrained")
         axes = fig.subplots(1, len(eps), squeeze=False)[0]
         for i, (ax, name) in enumerate(zip(axes, eps)):
             d = distance[distance["example"] == name]
             plotting.turnpike_distance(d, eps=eps[name], ax=ax,
-                                       ylabel="distance of the moments to the stationary pair" if i == 0 else "")
+                                       ylabel="moment distance to the stationary pair" if i == 0 else "")
             ax.set_title(TITLES.get(name, name))
     return fig
 
 
 def turnpike_frames(measure) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """The ``N, k, distance`` frame and the ``N, count`` frame of a turnpike measure."""
-    return measure.distances, measure.counts
+    """The ``N, k, distance`` frame and the ``N, count, steps`` frame of ``st.turnpike(...)``.
+
+    >>> import stochtp as st
+    >>> p = st.examples.scalar_noise()
+    >>> distance, count = turnpike_frames(st.turnpike(st.sweep(p, [10, 20], progress=False), st.stationary(p)))
+    >>> list(count.columns)
+    ['N', 'count', 'steps']
+    """
+    try:
+        return measure.distances, measure.counts
+    except AttributeError:
+        raise ProblemError(f"measure: expected the result of st.turnpike, got {type(measure).__name__}") from None
 
 
 def _markdown(frame: pd.DataFrame, floatfmt: str = ".6g") -> str:
@@ -546,13 +505,15 @@ def _report(out: Path, result: PaperResult, cfg: StudyConfig, stat: dict, measur
                   f"{np.array2string(np.asarray(s.gain), precision=4)}; active constraints: "
                   f"{', '.join(map(str, s.active)) or 'none'}.", "", _markdown(s.moments), ""]
     parts += ["## Turnpike counts", "",
-              "Number of steps k with a moment distance to the stationary pair above ε; bounded in N "
-              "when there is a turnpike.", ""]
-    counts = []
+              "`count`: the number of steps k (out of `steps`) at which the moments of the solution are "
+              "farther than ε from those of the stationary pair (max over the states and inputs of "
+              "|ΔE| and |ΔV|); bounded in N when there is a turnpike (Grüne & Guglielmi). "
+              "The fitted bound distance(k) ≤ C (q^k + q^(N−k)) follows each table.", ""]
     for name, m in measures.items():
         _, c = turnpike_frames(m)
-        counts.append(c.assign(example=name, eps=cfg.eps[name]))
-    parts += [_markdown(pd.concat(counts, ignore_index=True)), ""]
+        parts += [f"### {TITLES[name]} (ε = {cfg.eps[name]:g})", "", _markdown(c), "",
+                  f"Rate q = {m.rate.q:.4g}, C = {m.rate.C:.4g}: "
+                  f"{'a turnpike' if m.rate.turnpike else 'no turnpike'}.", ""]
     parts += ["## Chance-constraint audit", "",
               f"{TITLES['scalar_noise']}: the chance constraint P[-2 ≤ x(k) ≤ 2] ≥ 0.8, tightened to "
               "mean ± 3·std inside the bounds (Cantelli, distribution-free). `margin` is the distance of "
