@@ -5,11 +5,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import InfeasibleError, SolveError
+from .errors import InfeasibleError, ProblemError, SolveError
 from .lifting import Lifting
 from .problem import StochasticLQ
 
-__all__ = ["check_data_feasibility", "verify"]
+__all__ = ["check_data_feasibility", "check_parallel_feasibility", "check_solve_options", "verify"]
 
 
 def _violation(row, mean, std):
@@ -56,47 +56,170 @@ def check_data_feasibility(problem: StochasticLQ, lifting: Lifting, x0_mean: np.
                             f"chance constraint {row.index} ({row.label}) cannot hold at k = {k}: the noise "
                             f"entering at that step alone has std {std_k:.6g}, and λ·std exceeds half the "
                             f"width {(row.upper - row.lower) / 2:.6g}", status="infeasible_noise", horizon=N)
+    check_parallel_feasibility(problem, lifting, tol)
+
+
+def _parallel_groups(problem: StochasticLQ) -> list[list[tuple]]:
+    """Chance rows on the same output direction, as ``(row, sign, norm)`` with
+    ``output = sign · norm · v`` for the group's unit direction ``v``."""
+    groups: list[tuple[np.ndarray, list]] = []
+    for row in problem.chance_rows:
+        vec = np.concatenate([row.c, row.d])
+        norm = float(np.linalg.norm(vec))
+        unit = vec / norm
+        sign = 1.0 if unit[np.flatnonzero(unit)[0]] > 0 else -1.0
+        unit = sign * unit
+        for key, members in groups:
+            if np.allclose(key, unit, rtol=0, atol=1e-12):
+                members.append((row, sign, norm))
+                break
+        else:
+            groups.append((unit, [(row, sign, norm)]))
+    return [members for _, members in groups if len(members) > 1]
+
+
+def _interval(row, sign, norm):
+    """The bounds of a row expressed on the group's unit output ``v`` (``v = sign·y/norm``)."""
+    lo = None if row.lower is None else row.lower / norm
+    hi = None if row.upper is None else row.upper / norm
+    return (lo, hi) if sign > 0 else (None if hi is None else -hi, None if lo is None else -lo)
+
+
+def check_parallel_feasibility(problem: StochasticLQ, lifting: Lifting, tol: float = 1e-9) -> None:
+    """Raise :class:`InfeasibleError` when chance constraints on the same output contradict
+    each other: the mean must lie in ``[max(lower_i + λ_i σ), min(upper_j − λ_j σ)]`` where
+    ``σ`` is the std that no causal input can remove (the fresh noise of a state-only output)."""
+    N = lifting.N
+    for members in _parallel_groups(problem):
+        rows = [r for r, _, _ in members]
+        state_only = not any(r.involves_input for r in rows)
+        steps = range(1, N + 1) if state_only else range(0, N)
+        direction = np.concatenate([rows[0].c, rows[0].d]) * members[0][1] / members[0][2]
+        c_unit = direction[:problem.n]
+        for k in steps:
+            sigma = 0.0
+            if state_only:
+                fresh = lifting.birth == k
+                sigma = float(np.sqrt(np.sum((c_unit @ lifting.initial[:, fresh]) ** 2)))
+            lows, highs = [], []
+            for row, sign, norm in members:
+                lo, hi = _interval(row, sign, norm)
+                lam = row.tightening
+                if lo is not None:
+                    lows.append((lo + lam * sigma, row))
+                if hi is not None:
+                    highs.append((hi - lam * sigma, row))
+            if not lows or not highs:
+                continue
+            lo_v, lo_row = max(lows, key=lambda t: t[0])
+            hi_v, hi_row = min(highs, key=lambda t: t[0])
+            if lo_row is hi_row:
+                continue  # a single two-sided row: covered by check_data_feasibility
+            scale = max(1e-300, abs(lo_v), abs(hi_v))
+            if lo_v - hi_v > tol * scale:
+                raise InfeasibleError(
+                    f"chance constraints {lo_row.index} ({lo_row.label}) and {hi_row.index} ({hi_row.label}) "
+                    f"contradict each other at k = {k}: the mean would have to lie in [{lo_v:.6g}, {hi_v:.6g}]"
+                    + (f" (the noise entering at that step has std {sigma:.6g})" if sigma > 0 else ""),
+                    status="infeasible_constraints", horizon=N)
+
+
+def check_solve_options(solver_options, casadi_options, warm_start, check, scaling) -> None:
+    """Types of the options of :func:`stochtp.solve` (raise :class:`ProblemError`)."""
+    for name, value in (("solver_options", solver_options), ("casadi_options", casadi_options)):
+        if value is None:
+            continue
+        if not isinstance(value, dict) or not all(isinstance(k, str) for k in value):
+            raise ProblemError(f"{name}: expected a dict of option name (str) -> value, got {value!r}")
+    if warm_start is not None:
+        if not isinstance(warm_start, dict) or not {"x", "lam_g", "lam_x"} <= set(warm_start):
+            raise ProblemError("warm_start: expected a dict with keys 'x', 'lam_g', 'lam_x' (a solution's "
+                               f"stats['warm']), got {warm_start!r:.80}")
+        for key in ("x", "lam_g", "lam_x"):
+            arr = np.asarray(warm_start[key])
+            if arr.dtype.kind not in "iuf" or arr.ndim != 1 or not np.all(np.isfinite(arr)):
+                raise ProblemError(f"warm_start: {key!r} must be a finite 1-D numeric array")
+    for name, value in (("check", check), ("scaling", scaling)):
+        if not isinstance(value, (bool, np.bool_)):
+            raise ProblemError(f"{name}: expected True or False, got {value!r}")
 
 
 def verify(problem: StochasticLQ, lifting: Lifting, X: np.ndarray, U: np.ndarray, *,
            x0_mean: np.ndarray | None = None, rtol: float = 1e-6, status: str = "", iterations=None) -> dict:
     """Check a solution a posteriori; raise :class:`SolveError` when it fails.
 
-    Checks the lifted dynamics residual, the initial coefficients, causality (zero
-    coefficients on germs not yet realised) and the tightened chance constraints, each
-    to ``rtol`` relative to the problem's scale.  Returns the residuals.
+    Checks, each relative to the magnitude of the quantities involved (so that the test
+    means the same for states of size 1e-4 and 1e4):
+
+    * the lifted dynamics residual of every state, relative to the largest of the terms
+      ``X(k+1)``, ``A X(k)``, ``B U(k)``, ``E W(k)`` of that state;
+    * the initial coefficients against the data;
+    * causality: coefficients on germs not yet realised, relative to the variable's size;
+    * the tightened chance constraints ``mean ± λ·std`` against their bounds, relative to
+      the largest of the bound, the mean and ``λ·std`` of that constraint (tolerance
+      ``10·rtol``: IPOPT meets the SOC form ``λ²v ≤ (b − m)²`` to its tolerance in squares).
+
+    Returns the residuals (dict).
+
+    Examples
+    --------
+    >>> import stochtp as st
+    >>> from stochtp.checks import verify
+    >>> sol = st.solve(st.examples.scalar_noise(), 5)
+    >>> verify(sol.problem, sol.lifting, sol.X, sol.U)["dynamics_residual"] < 1e-12
+    True
     """
     P, N = problem, lifting.N
-    scale = 1.0 + float(np.abs(X).max())
+    X, U = np.asarray(X, dtype=float), np.asarray(U, dtype=float)
+    if X.shape != (N + 1, P.n, lifting.L) or U.shape != (N, P.m, lifting.L):
+        raise ProblemError(f"X, U: expected shapes {(N + 1, P.n, lifting.L)} and {(N, P.m, lifting.L)}, "
+                           f"got {X.shape} and {U.shape}")
     W = np.zeros((N, P.nw, lifting.L))
     W[:, :, 0] = lifting.noise_mean
     noise = lifting.time >= 0
     W[lifting.time[noise], :, np.flatnonzero(noise)] = lifting.noise_coef[:, noise].T
-    dyn = X[1:] - np.einsum("ij,kjb->kib", P.A, X[:-1]) - np.einsum("ij,kjb->kib", P.B, U) \
-        - np.einsum("ij,kjb->kib", P.E, W)
-    dyn_res = float(np.abs(dyn).max()) if dyn.size else 0.0
-    init = X[0].copy()
+    AX = np.einsum("ij,kjb->kib", P.A, X[:-1])
+    BU = np.einsum("ij,kjb->kib", P.B, U)
+    EW = np.einsum("ij,kjb->kib", P.E, W)
+    dyn = X[1:] - AX - BU - EW
+
+    def per_state(*arrays):  # the largest magnitude of each state over k and basis
+        return np.max([np.abs(a).max(axis=(0, 2), initial=0.0) for a in arrays], axis=0)
+
+    def relative(res, scale):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r = np.where(scale > 0, res / np.where(scale > 0, scale, 1.0), np.where(res > 0, np.inf, 0.0))
+        return float(np.max(r, initial=0.0))
+
+    dyn_res = relative(np.abs(dyn).max(axis=(0, 2), initial=0.0), per_state(X[1:], AX, BU, EW)) if N else 0.0
     expected0 = lifting.initial[:, :lifting.alive(0)].copy()
     if x0_mean is not None:
         expected0[:, 0] = x0_mean
-    init_res = float(np.abs(init[:, :expected0.shape[1]] - expected0).max())
+    init_err = np.abs(X[0][:, :expected0.shape[1]] - expected0).max(axis=1)
+    init_res = relative(init_err, np.maximum(np.abs(expected0).max(axis=1), np.abs(X).max(axis=(0, 2))))
     kx = np.arange(N + 1)[:, None]
-    future_x = lifting.birth[None, :] > kx
-    future_u = lifting.birth[None, :] > kx[:-1]
-    caus = max(float(np.abs(X[future_x.nonzero()[0], :, future_x.nonzero()[1]]).max(initial=0.0)),
-               float(np.abs(U[future_u.nonzero()[0], :, future_u.nonzero()[1]]).max(initial=0.0)))
+    fx = np.nonzero(lifting.birth[None, :] > kx)
+    fu = np.nonzero(lifting.birth[None, :] > kx[:-1])
+    caus_x = relative(np.abs(X[fx[0], :, fx[1]]).max(axis=0, initial=0.0), np.abs(X).max(axis=(0, 2)))
+    caus_u = relative(np.abs(U[fu[0], :, fu[1]]).max(axis=0, initial=0.0),
+                      np.abs(U).max(axis=(0, 2), initial=0.0))
     chance_res = 0.0
     for row in P.chance_rows:
-        for k in row.steps(N):
-            xk = X[k]
-            y = row.c @ xk + (row.d @ U[k] if row.involves_input else 0.0)
-            mean, std = float(y[0]), float(np.sqrt(np.sum(y[1:] ** 2)))
-            chance_res = max(chance_res, _violation(row, mean, std) / _scale(row))
-    report = {"dynamics_residual": dyn_res / scale, "initial_residual": init_res / scale,
-              "causality_residual": caus, "chance_violation": max(chance_res, 0.0)}
-    failed = [k for k, v in report.items() if not v <= rtol * (1 if k != "chance_violation" else 10)]
+        steps = list(row.steps(N))
+        y = np.stack([row.c @ X[k] + (row.d @ U[k] if row.involves_input else 0.0) for k in steps])
+        mean, std = y[:, 0], np.sqrt(np.sum(y[:, 1:] ** 2, axis=1))
+        viol = np.array([_violation(row, m, s) for m, s in zip(mean, std)])
+        scale = max(max(abs(b) for _, b in row.sides), float(np.abs(mean).max()),
+                    float(row.tightening * std.max()))
+        chance_res = max(chance_res, relative(np.array([max(viol.max(), 0.0)]), np.array([scale])))
+    report = {"dynamics_residual": dyn_res, "initial_residual": init_res,
+              "causality_residual": max(caus_x, caus_u), "chance_violation": chance_res}
+    tolerance = {"dynamics_residual": rtol, "initial_residual": rtol, "causality_residual": rtol,
+                 "chance_violation": 10 * rtol}
+    failed = [k for k, v in report.items() if not v <= tolerance[k]]
     if failed:
         raise SolveError(f"the solver reported {status!r} but the solution fails the a-posteriori check "
-                         f"({', '.join(f'{k} = {report[k]:.3g}' for k in failed)}; tolerance {rtol:g})",
+                         f"({', '.join(f'{k} = {report[k]:.3g} > {tolerance[k]:g}' for k in failed)}; "
+                         "residuals relative to the problem's scale)",
                          status="check_failed", iterations=iterations, horizon=N)
     return report

@@ -22,6 +22,7 @@ from scipy import stats
 
 from .basis import Family, family
 from .errors import ProblemError
+from .validate import real_array, real_number
 
 __all__ = [
     "Distribution",
@@ -40,13 +41,17 @@ __all__ = [
 
 
 def _finite(name: str, value) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ProblemError(f"{name}: expected a real number, got {value!r}") from None
-    if not np.isfinite(v):
-        raise ProblemError(f"{name}: expected a finite number, got {v}")
-    return v
+    return real_number(value, name)
+
+
+def _check_size(size):
+    """``size`` of a sample: ``None``, a non-negative integer or a tuple of them."""
+    if size is None:
+        return None
+    dims = size if isinstance(size, tuple) else (size,)
+    if not all(isinstance(d, (int, np.integer)) and not isinstance(d, (bool, np.bool_)) and d >= 0 for d in dims):
+        raise ProblemError(f"size: expected None, a non-negative integer or a tuple of them, got {size!r}")
+    return size
 
 
 class Distribution:
@@ -82,6 +87,7 @@ class Distribution:
 
     def sample(self, size=None, rng: np.random.Generator | int | None = None) -> np.ndarray:
         """Draw realisations (through the germ, so that they match the chaos exactly)."""
+        size = _check_size(size)
         rng = np.random.default_rng(rng)
         if self.family is None:
             return np.full(size if size is not None else (), self.mean)
@@ -264,15 +270,14 @@ class Chaos(Distribution):
 
     def __init__(self, family_name: str, coefficients: Sequence[float], *, alpha: float = 0.0,
                  beta: float = 0.0):
+        alpha, beta = real_number(alpha, "Chaos alpha"), real_number(beta, "Chaos beta")
         try:
             self.family = family(family_name, alpha, beta)
         except ValueError as exc:
             raise ProblemError(f"Chaos family: {exc}") from None
-        c = np.atleast_1d(np.asarray(coefficients, dtype=float))
+        c = np.atleast_1d(real_array(coefficients, "Chaos coefficients", "a non-empty 1-D sequence"))
         if c.ndim != 1 or c.size == 0:
             raise ProblemError(f"Chaos coefficients: expected a non-empty 1-D sequence, got shape {c.shape}")
-        if not np.all(np.isfinite(c)):
-            raise ProblemError("Chaos coefficients: expected finite numbers")
         self.coefficients = c
         self.coefficients.setflags(write=False)
 
@@ -338,15 +343,13 @@ class MultivariateNormal:
     """
 
     def __init__(self, mean: ArrayLike, cov: ArrayLike):
-        mean = np.atleast_1d(np.asarray(mean, dtype=float))
-        cov = np.atleast_2d(np.asarray(cov, dtype=float))
-        if mean.ndim != 1:
-            raise ProblemError(f"MultivariateNormal mean: expected a vector, got shape {mean.shape}")
+        mean = np.atleast_1d(real_array(mean, "MultivariateNormal mean", "a vector of shape (n,)"))
+        if mean.ndim != 1 or mean.size == 0:
+            raise ProblemError(f"MultivariateNormal mean: expected a non-empty vector, got shape {mean.shape}")
         n = mean.shape[0]
+        cov = np.atleast_2d(real_array(cov, "MultivariateNormal cov", f"shape ({n}, {n})"))
         if cov.shape != (n, n):
             raise ProblemError(f"MultivariateNormal cov: expected shape ({n}, {n}), got {cov.shape}")
-        if not (np.all(np.isfinite(mean)) and np.all(np.isfinite(cov))):
-            raise ProblemError("MultivariateNormal: mean and cov must be finite")
         if not np.allclose(cov, cov.T, rtol=1e-10, atol=1e-14 * max(1.0, np.abs(cov).max())):
             raise ProblemError("MultivariateNormal cov: expected a symmetric matrix")
         cov = 0.5 * (cov + cov.T)
@@ -370,7 +373,7 @@ class MultivariateNormal:
         return VectorChaos(self.mean.copy(), germs)
 
     def sample(self, size=None, rng=None) -> np.ndarray:
-        return np.random.default_rng(rng).multivariate_normal(self.mean, self.cov, size=size)
+        return np.random.default_rng(rng).multivariate_normal(self.mean, self.cov, size=_check_size(size))
 
     def to_spec(self) -> dict:
         return {"dist": "mvnormal", "mean": self.mean.tolist(), "cov": self.cov.tolist()}
@@ -387,8 +390,14 @@ def vector_chaos(dists, dimension: int, argname: str) -> VectorChaos:
             raise ProblemError(f"{argname}: expected a MultivariateNormal of dimension {dimension}, "
                                f"got {dists.dimension}")
         return dists.chaos()
-    if isinstance(dists, (Distribution, int, float)):
+    if isinstance(dists, (str, bytes, dict)) or dists is None:
+        raise ProblemError(f"{argname}: expected a list of {dimension} distributions or a "
+                           f"MultivariateNormal, got {type(dists).__name__} {dists!r}")
+    if isinstance(dists, (Distribution, int, float)) and not isinstance(dists, bool):
         dists = [dists]
+    if isinstance(dists, np.ndarray) and dists.ndim != 1:
+        raise ProblemError(f"{argname}: expected {dimension} values or distributions, got an array of "
+                           f"shape {dists.shape}")
     try:
         dists = list(dists)
     except TypeError:
@@ -399,8 +408,8 @@ def vector_chaos(dists, dimension: int, argname: str) -> VectorChaos:
     mean = np.zeros(dimension)
     germs = []
     for i, d in enumerate(dists):
-        if isinstance(d, (int, float, np.floating, np.integer)) and not isinstance(d, bool):
-            d = Deterministic(float(d))
+        if isinstance(d, (int, float, np.floating, np.integer)) and not isinstance(d, (bool, np.bool_)):
+            d = Deterministic(real_number(d, f"{argname}[{i}]", "a finite number or a distribution"))
         if not isinstance(d, Distribution):
             raise ProblemError(f"{argname}[{i}]: expected a stochtp distribution or a number, got {d!r}")
         mean[i] = d.mean

@@ -25,6 +25,7 @@ from scipy import stats
 
 from .distributions import Distribution, MultivariateNormal, VectorChaos, vector_chaos
 from .errors import ProblemError
+from .validate import real_array, real_number
 
 __all__ = ["Variance", "Chance", "StochasticLQ", "tightening_factor"]
 
@@ -37,6 +38,11 @@ def tightening_factor(risk: float, rule: str) -> float:
     ``"cantelli"`` is distribution-free: ``P[Y - μ ≥ λσ] ≤ 1/(1+λ²)``, so ``λ = sqrt((1-risk)/risk)``;
     ``"gaussian"`` uses the normal quantile ``Φ⁻¹(1 - risk)``.
     """
+    risk = real_number(risk, "risk", "a probability in (0, 1)")
+    if not 0.0 < risk < 1.0:
+        raise ProblemError(f"risk: expected a probability in (0, 1), got {risk!r}")
+    if not isinstance(rule, str) or rule not in _RULES:
+        raise ProblemError(f"rule: expected one of {list(_RULES)}, got {rule!r}")
     if rule == "cantelli":
         return float(np.sqrt((1.0 - risk) / risk))
     return float(stats.norm.ppf(1.0 - risk))
@@ -75,12 +81,14 @@ def _resolve_row(owner, n: int, m: int, state_names, input_names, argname: str):
 
 
 def _output_label(c, d, state_names, input_names) -> str:
-    terms = []
+    text = ""
     for coef, name in [*zip(c, state_names), *zip(d, input_names)]:
         if coef == 0:
             continue
-        terms.append(name if coef == 1 else f"{coef:g}·{name}")
-    return " + ".join(terms)
+        sign = "-" if coef < 0 else "+"
+        term = name if abs(coef) == 1 else f"{abs(coef):g}·{name}"
+        text = (f"-{term}" if sign == "-" else term) if not text else f"{text} {sign} {term}"
+    return text
 
 
 @dataclass(frozen=True)
@@ -97,11 +105,8 @@ class Variance:
     weight: float = 1.0
 
     def __post_init__(self):
-        try:
-            w = float(self.weight)
-        except (TypeError, ValueError):
-            raise ProblemError(f"Variance weight: expected a number, got {self.weight!r}") from None
-        if not np.isfinite(w) or w < 0:
+        w = real_number(self.weight, "Variance weight", "a finite number >= 0")
+        if w < 0:
             raise ProblemError(f"Variance weight: expected a finite number >= 0, got {self.weight!r}")
 
 
@@ -131,23 +136,15 @@ class Chance:
     rule: str = "cantelli"
 
     def __post_init__(self):
-        try:
-            p = float(self.prob)
-        except (TypeError, ValueError):
-            raise ProblemError(f"Chance prob: expected a number in (0, 1), got {self.prob!r}") from None
+        p = real_number(self.prob, "Chance prob", "a probability in (0, 1)")
         if not 0.0 < p < 1.0:
             raise ProblemError(f"Chance prob: expected a probability in (0, 1), got {self.prob!r}")
-        if self.rule not in _RULES:
+        if not isinstance(self.rule, str) or self.rule not in _RULES:
             raise ProblemError(f"Chance rule: expected one of {list(_RULES)}, got {self.rule!r}")
         for side in ("lower", "upper"):
             v = getattr(self, side)
             if v is not None:
-                try:
-                    fv = float(v)
-                except (TypeError, ValueError):
-                    raise ProblemError(f"Chance {side}: expected a number, got {v!r}") from None
-                if not np.isfinite(fv):
-                    raise ProblemError(f"Chance {side}: expected a finite number, got {v!r} (leave it None for no bound)")
+                real_number(v, f"Chance {side}", "a finite number (leave it None for no bound)")
         if self.lower is None and self.upper is None:
             raise ProblemError("Chance: give lower=, upper= or both")
         if self.lower is not None and self.upper is not None and not float(self.lower) < float(self.upper):
@@ -200,43 +197,41 @@ class ChanceRow:
 
 
 def _matrix(value, shape, name) -> np.ndarray:
-    try:
-        a = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ProblemError(f"{name}: expected a numeric matrix of shape {shape}, got {value!r}") from None
+    a = real_array(value, name, f"shape {shape}")
     if a.ndim == 0 and shape == (1, 1):
         a = a.reshape(1, 1)
     if a.shape != shape:
         raise ProblemError(f"{name}: expected shape {shape}, got {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise ProblemError(f"{name}: expected finite numbers (no NaN or inf)")
     a = a.copy()
     a.setflags(write=False)
     return a
 
 
+def _square(value, n, name) -> np.ndarray:
+    """A weight matrix ``(n, n)``; a scalar is accepted when ``n = 1``."""
+    a = real_array(value, name, f"shape ({n}, {n})")
+    return np.atleast_2d(a) if a.ndim < 2 else a
+
+
 def _vector(value, n, name) -> np.ndarray:
-    try:
-        a = np.atleast_1d(np.asarray(value, dtype=float))
-    except (TypeError, ValueError):
-        raise ProblemError(f"{name}: expected a numeric vector of length {n}, got {value!r}") from None
+    a = np.atleast_1d(real_array(value, name, f"a vector of shape ({n},)"))
     if a.shape == (n, 1) or a.shape == (1, n):
         a = a.ravel()
     if a.shape != (n,):
         raise ProblemError(f"{name}: expected shape ({n},), got {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise ProblemError(f"{name}: expected finite numbers (no NaN or inf)")
     a = a.copy()
     a.setflags(write=False)
     return a
 
 
 def _check_psd(M, name, *, definite=False, hint=""):
-    scale = max(1.0, float(np.abs(M).max()))
-    if not np.allclose(M, M.T, rtol=0, atol=1e-10 * scale):
-        raise ProblemError(f"{name}: expected a symmetric matrix")
+    # tolerances relative to the matrix's own magnitude, so that badly scaled (but valid) data pass
+    scale = float(np.abs(M).max())
+    asym = float(np.abs(M - M.T).max())
+    if asym > 1e-10 * scale:
+        raise ProblemError(f"{name}: expected a symmetric matrix, got max |{name} - {name}'| = {asym:.3g}")
     ev = np.linalg.eigvalsh(0.5 * (M + M.T))
-    if definite and ev.min() <= 1e-12 * scale:
+    if definite and (scale == 0.0 or ev.min() <= 1e-12 * scale):
         raise ProblemError(f"{name}: expected positive definite, smallest eigenvalue {ev.min():.3g}{hint}")
     if ev.min() < -1e-10 * scale:
         raise ProblemError(f"{name}: expected positive semidefinite, smallest eigenvalue {ev.min():.3g}")
@@ -247,12 +242,28 @@ def _names(names, count, prefix, argname):
         return tuple(f"{prefix}{i + 1}" for i in range(count))
     if isinstance(names, str):
         names = [names]
-    names = tuple(names)
+    try:
+        names = tuple(names)
+    except TypeError:
+        raise ProblemError(f"{argname}: expected a sequence of {count} non-empty strings, got "
+                           f"{type(names).__name__} {names!r}") from None
     if len(names) != count or not all(isinstance(s, str) and s for s in names):
         raise ProblemError(f"{argname}: expected {count} non-empty strings, got {list(names)}")
     if len(set(names)) != count:
         raise ProblemError(f"{argname}: names must be unique, got {list(names)}")
     return names
+
+
+def _row_sequence(rows, cls, argname) -> tuple:
+    """``variance=`` / ``chance=``: one object of ``cls`` or a list/tuple of them."""
+    if isinstance(rows, cls):
+        return (rows,)
+    if rows is None:
+        return ()
+    if not isinstance(rows, (list, tuple)):
+        raise ProblemError(f"{argname}: expected a st.{cls.__name__} or a list of them, got "
+                           f"{type(rows).__name__} {rows!r}")
+    return tuple(rows)
 
 
 class StochasticLQ:
@@ -295,30 +306,31 @@ class StochasticLQ:
                  qf: ArrayLike | None = None, variance: Sequence[Variance] | Variance = (),
                  chance: Sequence[Chance] | Chance = (), state_names: Sequence[str] | None = None,
                  input_names: Sequence[str] | None = None):
-        A_arr = np.atleast_2d(np.asarray(A, dtype=float)) if _is_numeric(A) else None
-        if A_arr is None or A_arr.ndim != 2 or A_arr.shape[0] != A_arr.shape[1]:
-            raise ProblemError(f"A: expected a square (n, n) matrix, got "
-                               f"{np.shape(A) if A_arr is not None else repr(A)}")
+        A_arr = real_array(A, "A", "a square (n, n) matrix")
+        A_arr = np.atleast_2d(A_arr) if A_arr.ndim < 2 else A_arr
+        if A_arr.ndim != 2 or A_arr.shape[0] != A_arr.shape[1] or A_arr.size == 0:
+            raise ProblemError(f"A: expected a square (n, n) matrix, got shape {A_arr.shape}")
         n = A_arr.shape[0]
         self.A = _matrix(A_arr, (n, n), "A")
-        B_arr = np.asarray(B, dtype=float) if _is_numeric(B) else None
-        if B_arr is None:
-            raise ProblemError(f"B: expected a numeric (n, m) matrix, got {B!r}")
+        B_arr = real_array(B, "B", f"shape (n, m) = ({n}, m): one row per state, one column per input")
         if B_arr.ndim <= 1:
             B_arr = B_arr.reshape(n, 1) if B_arr.size == n else B_arr.reshape(1, -1)
+        if B_arr.ndim != 2 or B_arr.shape[0] != n or B_arr.shape[1] == 0:
+            raise ProblemError(f"B: expected shape (n, m) = ({n}, m) (one row per state, one column per "
+                               f"input; a length-{n} vector is one input), got shape {np.shape(B)}")
         m = B_arr.shape[1]
         self.B = _matrix(B_arr, (n, m), "B")
         if E is None:
             E_arr = np.eye(n)
         else:
-            E_arr = np.asarray(E, dtype=float) if _is_numeric(E) else None
-            if E_arr is None:
-                raise ProblemError(f"E: expected a numeric (n, n_w) matrix, got {E!r}")
+            E_arr = real_array(E, "E", f"shape (n, n_w) = ({n}, n_w): one row per state, one column per "
+                                       "noise component")
             if E_arr.ndim <= 1:
                 E_arr = E_arr.reshape(n, -1) if E_arr.size % n == 0 and E_arr.size > 0 else E_arr.reshape(1, -1)
-        self.E = _matrix(E_arr, (n, E_arr.shape[1] if E_arr.ndim == 2 else 0), "E")
-        if self.E.shape[0] != n:
-            raise ProblemError(f"E: expected {n} rows, got shape {self.E.shape}")
+            if E_arr.ndim != 2 or E_arr.shape[0] != n or E_arr.shape[1] == 0:
+                raise ProblemError(f"E: expected shape (n, n_w) = ({n}, n_w) (one row per state, one column "
+                                   f"per noise component), got shape {np.shape(E)}")
+        self.E = _matrix(E_arr, (n, E_arr.shape[1]), "E")
         nw = self.E.shape[1]
         self.n, self.m, self.nw = n, m, nw
 
@@ -327,12 +339,15 @@ class StochasticLQ:
         if set(self.state_names) & set(self.input_names):
             raise ProblemError("state_names and input_names must not share a name")
 
-        self.Q = _matrix(np.zeros((n, n)) if Q is None else np.atleast_2d(Q), (n, n), "Q")
-        self.R = _matrix(np.zeros((m, m)) if R is None else np.atleast_2d(R), (m, m), "R")
-        self.S = _matrix(np.zeros((n, m)) if S is None else np.reshape(S, (n, m)) if np.size(S) == n * m else S, (n, m), "S")
+        self.Q = _matrix(np.zeros((n, n)) if Q is None else _square(Q, n, "Q"), (n, n), "Q")
+        self.R = _matrix(np.zeros((m, m)) if R is None else _square(R, m, "R"), (m, m), "R")
+        S_arr = None if S is None else real_array(S, "S", f"shape (n, m) = ({n}, {m})")
+        if S_arr is not None and S_arr.shape != (n, m) and S_arr.size == n * m and S_arr.ndim <= 1:
+            S_arr = S_arr.reshape(n, m)
+        self.S = _matrix(np.zeros((n, m)) if S_arr is None else S_arr, (n, m), "S")
         self.q = _vector(np.zeros(n) if q is None else q, n, "q")
         self.r = _vector(np.zeros(m) if r is None else r, m, "r")
-        self.Qf = _matrix(np.zeros((n, n)) if Qf is None else np.atleast_2d(Qf), (n, n), "Qf")
+        self.Qf = _matrix(np.zeros((n, n)) if Qf is None else _square(Qf, n, "Qf"), (n, n), "Qf")
         self.qf = _vector(np.zeros(n) if qf is None else qf, n, "qf")
         _check_psd(self.Q, "Q")
         _check_psd(self.Qf, "Qf")
@@ -341,12 +356,8 @@ class StochasticLQ:
                         "or its minimiser is not unique)")
         _check_psd(np.block([[self.Q, self.S], [self.S.T, self.R]]), "[[Q, S], [S', R]] (joint stage cost)")
 
-        if isinstance(variance, Variance):
-            variance = [variance]
-        if isinstance(chance, Chance):
-            chance = [chance]
-        self.variance = tuple(variance)
-        self.chance = tuple(chance)
+        self.variance = _row_sequence(variance, Variance, "variance")
+        self.chance = _row_sequence(chance, Chance, "chance")
         self.variance_rows = []
         for i, v in enumerate(self.variance):
             if not isinstance(v, Variance):
@@ -389,8 +400,19 @@ class StochasticLQ:
         """The chaos of ``W(k)``."""
         if self._noise_iid is not None:
             return self._noise_iid
+        if isinstance(k, (bool, np.bool_)) or not isinstance(k, (int, np.integer)) or k < 0:
+            raise ProblemError(f"k: expected a step index >= 0, got {k!r}")
+        k = int(k)
         if k not in self._noise_cache:
-            self._noise_cache[k] = vector_chaos(self._noise_fn(k), self.nw, f"w({k})")
+            try:
+                value = self._noise_fn(k)
+            except Exception as exc:  # the user's callable: report it as bad input, naming the step
+                raise ProblemError(f"w: the noise callable raised {type(exc).__name__}: {exc} at k = {k} "
+                                   "(expected a list of distributions for every step k >= 0)") from exc
+            if isinstance(value, (str, bytes)):
+                raise ProblemError(f"w({k}): the noise callable returned {value!r}; expected a list of "
+                                   f"{self.nw} distributions or a MultivariateNormal")
+            self._noise_cache[k] = vector_chaos(value, self.nw, f"w({k})")
         return self._noise_cache[k]
 
     # -- derived weights ---------------------------------------------------------------------
@@ -476,11 +498,3 @@ def _from_state(state: dict) -> StochasticLQ:
     obj = StochasticLQ.__new__(StochasticLQ)
     obj.__dict__.update(state)
     return obj
-
-
-def _is_numeric(value) -> bool:
-    try:
-        a = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        return False
-    return a.size > 0

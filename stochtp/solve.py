@@ -7,10 +7,11 @@ from typing import Callable
 
 import numpy as np
 
-from .checks import check_data_feasibility, verify
+from .checks import check_data_feasibility, check_solve_options, verify
 from .errors import ProblemError, SolveError, classify_status
 from .lifting import Lifting, lift
 from .problem import StochasticLQ
+from .scaling import problem_scaling, run_scaled
 from .solution import Solution
 from .transcribe.pce import PCETranscription, RawSolution
 
@@ -52,6 +53,12 @@ def compiled(problem: StochasticLQ, N: int, ipopt_options: dict | None = None,
 def _solve_pce(problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mean, solver_options, casadi_options,
                warm) -> RawSolution:
     nlp, built = compiled(problem, N, solver_options, casadi_options, lifting)
+    if warm is not None:
+        sizes = {"x": nlp.nz, "lam_x": nlp.nz, "lam_g": len(nlp.lbg)}
+        for key, size in sizes.items():
+            if np.shape(warm[key]) != (size,):
+                raise ProblemError(f"warm_start: expected {key!r} of shape ({size},) for this problem and "
+                                   f"horizon N = {N}, got {np.shape(warm[key])}")
     raw = nlp.solve(x0_mean, warm=warm)
     if not built:
         raw.build_s = 0.0
@@ -71,7 +78,7 @@ def _auto_method(problem: StochasticLQ) -> str:
 
 def solve(problem: StochasticLQ, N: int, *, method: str = "auto", solver_options: dict | None = None,
           casadi_options: dict | None = None, x0_mean=None, warm_start: dict | None = None,
-          check: bool = True) -> Solution:
+          check: bool = True, scaling: bool = True) -> Solution:
     """Solve the stochastic LQ problem over horizon ``N``.
 
     Parameters
@@ -91,6 +98,9 @@ def solve(problem: StochasticLQ, N: int, *, method: str = "auto", solver_options
         A primal-dual point from an earlier solve of the same NLP (``Solution.stats["warm"]``).
     check : bool
         Verify the solution a posteriori (dynamics, causality, constraints).
+    scaling : bool
+        Solve the problem in scaled variables (powers of two chosen from the data, see
+        :mod:`stochtp.scaling`) and map the solution back; a no-op for well-scaled data.
 
     Returns
     -------
@@ -115,17 +125,26 @@ def solve(problem: StochasticLQ, N: int, *, method: str = "auto", solver_options
     if not isinstance(problem, StochasticLQ):
         raise ProblemError(f"problem: expected a st.StochasticLQ, got {type(problem).__name__}")
     N = check_horizon(N)
+    if not isinstance(method, str):
+        raise ProblemError(f"method: expected 'auto' or one of {sorted(METHODS)}, got {method!r}")
     name = _auto_method(problem) if method == "auto" else method
     if name not in METHODS:
         raise ProblemError(f"method: expected 'auto' or one of {sorted(METHODS)}, got {method!r}")
+    check_solve_options(solver_options, casadi_options, warm_start, check, scaling)
     if x0_mean is not None:
         x0_mean = np.atleast_1d(np.asarray(x0_mean, dtype=float))
         if x0_mean.shape != (problem.n,) or not np.all(np.isfinite(x0_mean)):
             raise ProblemError(f"x0_mean: expected a finite vector of shape ({problem.n},), got {x0_mean}")
     lifting = lift(problem, N)
     check_data_feasibility(problem, lifting, x0_mean)
-    raw = METHODS[name](problem, N, lifting, x0_mean=x0_mean, solver_options=solver_options,
-                        casadi_options=casadi_options, warm=warm_start)
+    try:
+        raw = run_scaled(METHODS[name], problem, N, lifting, x0_mean=x0_mean, scaling=scaling,
+                         solver_options=solver_options, casadi_options=casadi_options, warm=warm_start)
+    except (SolveError, ProblemError):
+        raise
+    except RuntimeError as exc:  # an error inside CasADi/IPOPT: report it as a failed solve
+        raise SolveError(f"{name} solve of horizon N = {N} failed inside the solver: {exc}",
+                         status="solver_exception", horizon=N) from exc
     error = classify_status(raw.status) if raw.status != "closed_form" else None
     if error is not None:
         raise error(f"{name} solve of horizon N = {N} failed: IPOPT returned {raw.status!r} after "
@@ -135,6 +154,8 @@ def solve(problem: StochasticLQ, N: int, *, method: str = "auto", solver_options
                          status="non_finite", iterations=raw.iterations, horizon=N)
     stats = {"method": name, "iterations": raw.iterations, "build_s": raw.build_s, "solve_s": raw.solve_s,
              "warm": raw.warm}
+    if scaling:
+        stats["scaling"] = problem_scaling(problem).as_dict()
     if check:
         stats["check"] = verify(problem, lifting, raw.X, raw.U, x0_mean=x0_mean, status=raw.status,
                                 iterations=raw.iterations)
