@@ -225,16 +225,22 @@ def _vector(value, n, name) -> np.ndarray:
 
 
 def _check_psd(M, name, *, definite=False, hint=""):
-    # tolerances relative to the matrix's own magnitude, so that badly scaled (but valid) data pass
+    # Tolerances relative to the matrix itself, after the symmetric diagonal equilibration
+    # D^{-1/2} M D^{-1/2} (D = diag M): definiteness does not change under it, and badly scaled
+    # but valid data (weights from 1e-6 to 1e6) pass while a truly indefinite matrix does not.
     scale = float(np.abs(M).max())
     asym = float(np.abs(M - M.T).max())
     if asym > 1e-10 * scale:
         raise ProblemError(f"{name}: expected a symmetric matrix, got max |{name} - {name}'| = {asym:.3g}")
-    ev = np.linalg.eigvalsh(0.5 * (M + M.T))
-    if definite and (scale == 0.0 or ev.min() <= 1e-12 * scale):
-        raise ProblemError(f"{name}: expected positive definite, smallest eigenvalue {ev.min():.3g}{hint}")
-    if ev.min() < -1e-10 * scale:
-        raise ProblemError(f"{name}: expected positive semidefinite, smallest eigenvalue {ev.min():.3g}")
+    Ms = 0.5 * (M + M.T)
+    diag = np.diag(Ms)
+    root = np.sqrt(np.where(diag > 0, diag, 1.0))
+    ev_eq = np.linalg.eigvalsh(Ms / np.outer(root, root)) if scale > 0 else np.zeros(len(M))
+    smallest = float(np.linalg.eigvalsh(Ms).min())
+    if definite and (scale == 0.0 or np.any(diag <= 0) or ev_eq.min() <= 1e-12 * np.abs(ev_eq).max()):
+        raise ProblemError(f"{name}: expected positive definite, smallest eigenvalue {smallest:.3g}{hint}")
+    if np.any(diag < 0) or ev_eq.min() < -1e-10 * max(np.abs(ev_eq).max(), 1e-300):
+        raise ProblemError(f"{name}: expected positive semidefinite, smallest eigenvalue {smallest:.3g}")
 
 
 def _names(names, count, prefix, argname):

@@ -10,7 +10,7 @@ problem whose states live at 1e-4 or whose cost is 1e-7 can stop at a point that
 
 with ``Ã = D_x⁻¹ A D_x``, ``B̃ = D_x⁻¹ B D_u``, ``Ẽ = D_x⁻¹ E`` (the noise itself is
 unchanged), ``Q̃ = D_x Q D_x / c_J`` and so on, each chance constraint's output divided by
-its bound's magnitude.  The factors are powers of two (so scaling is exact in floating
+its typical magnitude (the larger of its bound and its output at the variables' typical sizes).  The factors are powers of two (so scaling is exact in floating
 point) and equal to one for data that are already of order one, so well-scaled problems
 are solved exactly as given.  The solution is mapped back by ``X = D_x X̃``, ``U = D_u Ũ``.
 
@@ -40,7 +40,7 @@ __all__ = ["Scaling", "problem_scaling", "run_scaled"]
 STATE_BAND = 8.0
 INPUT_BAND = 8.0
 COST_BAND = 16.0
-ROW_BAND = 8.0
+ROW_BAND = 2.0
 
 
 @dataclass(frozen=True)
@@ -138,7 +138,7 @@ def choose_factors(problem: StochasticLQ) -> tuple[np.ndarray, np.ndarray, float
     # an input with no bound of its own: the input that moves a state by its magnitude in one step
     for j in np.flatnonzero(mag_u == 0):
         col = np.abs(P.B[:, j])
-        mag_u[j] = np.min(sx[col > 0] / col[col > 0]) if np.any(col > 0) else 1.0
+        mag_u[j] = np.min(mag_x[col > 0] / col[col > 0]) if np.any(col > 0) else 1.0
     su = _pow2(mag_u, INPUT_BAND)
     Dx, Du = np.diag(sx), np.diag(su)
     weights = [Dx @ P.Q @ Dx, Du @ P.R @ Du, Dx @ P.S @ Du, sx * P.q, su * P.r, Dx @ P.Qf @ Dx, sx * P.qf]
@@ -152,12 +152,15 @@ def choose_factors(problem: StochasticLQ) -> tuple[np.ndarray, np.ndarray, float
 def _build(problem: StochasticLQ) -> Scaling:
     P = problem
     sx, su, cf = choose_factors(P)
+    mag_x, mag_u = _magnitudes(P)
+    mag_u = np.where(mag_u > 0, mag_u, su)
     rows_scale = []
     for row in P.chance_rows:
-        ct, dt = sx * row.c, su * row.d
-        bound = max(abs(b) for _, b in row.sides)
-        rows_scale.append(float(_pow2(bound if bound > 0 else np.abs(np.concatenate([ct, dt])).max(),
-                                      ROW_BAND)[0]))
+        # the row's typical magnitude: its bound, or its output at the variables' typical sizes;
+        # IPOPT relaxes constraint bounds by an absolute 1e-8, so rows are brought to order one
+        typical = max(max(abs(b) for _, b in row.sides),
+                      float(np.abs(row.c) @ mag_x + np.abs(row.d) @ mag_u))
+        rows_scale.append(float(_pow2(typical, ROW_BAND)[0]))
     if np.all(sx == 1) and np.all(su == 1) and cf == 1 and all(r == 1 for r in rows_scale):
         return Scaling(sx, su, cf, None)
     x0 = _scaled_x0(P._x0_input, 1.0 / sx, P.n)

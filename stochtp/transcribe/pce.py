@@ -261,7 +261,11 @@ class PCETranscription:
                     continue
                 scale = 1.0 / np.maximum(np.abs(bnd[sel]), 1.0) ** 2
                 gap = (bnd[sel] - mean[sel.tolist()]) if sel.size else None
-                g.append(ca.DM(scale) * (ca.DM(lam2[sel]) * var[sel.tolist()] - gap * gap))
+                # sign-preserving square gap·|gap| (not gap²): the same set where the mean is on the
+                # feasible side, but no second, spurious branch on the wrong side of the bound in
+                # which IPOPT's restoration phase can get stuck ("local infeasibility")
+                side_sign = 1.0 if side == "upper" else -1.0
+                g.append(ca.DM(scale) * (ca.DM(lam2[sel]) * var[sel.tolist()] - side_sign * gap * ca.fabs(gap)))
                 lbg.append(np.full(sel.size, -np.inf))
                 ubg.append(np.zeros(sel.size))
         self.g_sizes = [int(np.size(v)) for v in lbg]
