@@ -14,7 +14,10 @@ from .errors import InfeasibleError, ProblemError, SolveError, UnboundedError
 from .problem import Chance, StochasticLQ, Variance
 from .solution import Solution
 from .solve import solve
-from .sweep import Sweep, sweep
+from .spec import SpecError, load_spec
+from .store import StoreError
+from .sweep import Sweep, load_sweep, sweep
+from .mpc import ClosedLoop, mpc, plot_closed_loop
 
 __version__ = "0.1.0"
 
@@ -22,6 +25,8 @@ __all__ = [
     "Beta", "Chaos", "Deterministic", "Gamma", "MultivariateNormal", "Normal", "Uniform",
     "Chance", "StochasticLQ", "Variance",
     "Solution", "solve", "Sweep", "sweep",
+    "load_spec", "load_sweep", "SpecError", "StoreError",
     "ProblemError", "SolveError", "InfeasibleError", "UnboundedError",
+    "mpc", "ClosedLoop", "plot_closed_loop",
     "examples", "__version__",
 ]
