@@ -31,6 +31,7 @@ import numpy as np
 
 from .distributions import (Beta, Chaos, Deterministic, Distribution, Gamma, MultivariateNormal, Normal,
                             Uniform)
+from .errors import ProblemError
 from .lifting import Lifting
 from .problem import Chance, StochasticLQ, Variance
 
@@ -199,6 +200,8 @@ def problem_scaling(problem: StochasticLQ) -> Scaling:
     >>> problem_scaling(p).x
     array([0.00195312])
     """
+    if not isinstance(problem, StochasticLQ):
+        raise ProblemError(f"problem: expected a st.StochasticLQ, got {type(problem).__name__}")
     if problem not in _SCALINGS:
         _SCALINGS[problem] = _build(problem)
     return _SCALINGS[problem]

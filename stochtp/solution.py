@@ -252,6 +252,10 @@ def _germs_of(vc: VectorChaos, source, value: np.ndarray, argname: str) -> list[
         for g, ps in zip(vc.germs, psi):
             germ = g.family.germ
             out.append(float(germ.mean() + germ.std() * ps))
+            lo, hi = g.family.support
+            if not lo - 1e-9 * (1 + abs(lo)) <= out[-1] <= hi + 1e-9 * (1 + abs(hi)):
+                raise ProblemError(f"{argname}: the realisation {value} is outside the support of the "
+                                   "distribution")
         return out
     if isinstance(source, MultivariateNormal) or not isinstance(source, (list, tuple)):
         raise ProblemError(f"{argname}: cannot map a realisation to germs for this distribution")

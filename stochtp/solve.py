@@ -162,6 +162,23 @@ def solve(problem: StochasticLQ, N: int, *, method: str = "auto", solver_options
             raise ProblemError(f"x0_mean: expected a finite vector of shape ({problem.n},), got {x0_mean}")
     lifting = lift(problem, N)
     check_data_feasibility(problem, lifting, x0_mean)
+    run = dict(x0_mean=x0_mean, solver_options=solver_options, casadi_options=casadi_options,
+               warm_start=warm_start, check=check, scaling=scaling)
+    try:
+        return _run_method(name, problem, N, lifting, **run)
+    except SolveError as exc:
+        # "auto" promises an answer whenever the full PCE NLP has one: a faster path that fails
+        # hands over to it (a warm start belongs to the failed path's NLP, so none is passed)
+        if method != "auto" or name == "pce" or warm_start is not None:
+            raise
+        sol = _run_method("pce", problem, N, lifting, **run)
+        sol.stats["fallback"] = {"method": name, "status": exc.status, "message": str(exc)}
+        return sol
+
+
+def _run_method(name: str, problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mean, solver_options,
+                casadi_options, warm_start, check, scaling) -> Solution:
+    """Run one method, classify its outcome, check the answer a posteriori."""
     try:
         raw = run_scaled(METHODS[name], problem, N, lifting, x0_mean=x0_mean, scaling=scaling,
                          solver_options=solver_options, casadi_options=casadi_options, warm=warm_start)
