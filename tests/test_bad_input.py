@@ -304,3 +304,138 @@ def test_data_infeasibility_is_typed_before_any_solve(case, reliability_record, 
     assert err.status.startswith("infeasible") and err.horizon is not None
     reliability_record.setdefault("infeasible_inputs", []).append(
         {"call": case.call, "error": type(err).__name__, "status": err.status, "message": str(err)})
+
+
+# --- every solver outcome is classified -------------------------------------------------------------
+
+def _corrupting(kind):
+    """A solution method returning the true optimum with one defect, and 'Solve_Succeeded'."""
+    from stochtp.solve import METHODS as methods
+
+    true_pce = methods["pce"]
+
+    def method(problem, N, lifting, **kw):
+        raw = true_pce(problem, N, lifting, **kw)
+        if kind == "dynamics":
+            raw.X[3, 0, 0] += 1e-4
+        elif kind == "causality":
+            raw.U[1, 0, lifting.birth > 1] = 1e-3  # U(1) sees W(1), W(2), …
+        elif kind == "non_finite":
+            raw.U[2, 0, 0] = np.nan
+        raw.status = "Solve_Succeeded"
+        return raw
+
+    return method
+
+
+OUTCOME = importlib.import_module("stochtp.solve")
+
+
+@pytest.mark.parametrize("kind,status,match", [
+    ("dynamics", "check_failed", r"dynamics_residual = .* > 1e-06"),
+    ("causality", "check_failed", r"causality_residual = .* > 1e-06"),
+    ("non_finite", "non_finite", r"non-finite coefficients"),
+])
+def test_a_corrupted_solution_is_never_returned_as_success(kind, status, match, monkeypatch, reliability_record):
+    monkeypatch.setitem(OUTCOME.METHODS, "pce", _corrupting(kind))
+    with pytest.raises(st.SolveError, match=match) as err:
+        st.solve(st.examples.scalar_noise(), 6, method="pce")
+    assert err.value.status == status and err.value.horizon == 6
+    reliability_record.setdefault("outcomes", []).append(
+        {"case": f"IPOPT says 'Solve_Succeeded', solution corrupted ({kind})", "error": type(err.value).__name__,
+         "status": err.value.status, "message": str(err.value)})
+
+
+def test_a_solution_violating_a_chance_constraint_is_refused(monkeypatch, reliability_record):
+    # the optimum without the constraint: consistent dynamics and causality, same basis, but it
+    # breaks P[-2 ≤ x ≤ 2] ≥ 0.8 near the end of the horizon
+    free = st.solve(st.examples.scalar_noise().replace(chance=[]), 12, method="pce")
+    true_pce = OUTCOME.METHODS["pce"]
+
+    def method(problem, N, lifting, **kw):
+        raw = true_pce(problem, N, lifting, **kw)
+        raw.X, raw.U = free.X.copy(), free.U.copy()
+        return raw
+
+    monkeypatch.setitem(OUTCOME.METHODS, "pce", method)
+    with pytest.raises(st.SolveError, match=r"chance_violation = .* > 1e-05") as err:
+        st.solve(st.examples.scalar_noise(), 12, method="pce")
+    assert err.value.status == "check_failed"
+    reliability_record.setdefault("outcomes", []).append(
+        {"case": "IPOPT says 'Solve_Succeeded', solution violates a chance constraint",
+         "error": type(err.value).__name__, "status": err.value.status, "message": str(err.value)})
+
+
+def test_ipopt_infeasibility_is_an_infeasible_error(reliability_record):
+    # x0 = 6, x+ = 0.5x + u with |u| ≤ 0.1 (hard: deterministic), but x ≥ 5 at every step: x(1) ≤ 3.1.
+    # No single constraint contradicts the data; only the solver can find that out.
+    p = base(x0=[6.0], w=[0.0], chance=[st.Chance(input=0, lower=-0.1, upper=0.1), st.Chance(state=0, lower=5)])
+    with pytest.raises(st.InfeasibleError, match=r"IPOPT returned 'Infeasible_Problem_Detected'") as err:
+        st.solve(p, 4, method="pce")
+    assert err.value.status == "Infeasible_Problem_Detected" and err.value.iterations > 0
+    assert err.value.horizon == 4
+    reliability_record.setdefault("outcomes", []).append(
+        {"case": "x ≥ 5 from x0 = 6 with |u| ≤ 0.1, x+ = 0.5x + u", "error": type(err.value).__name__,
+         "status": err.value.status, "message": str(err.value)})
+
+
+def test_an_unbounded_nlp_is_an_unbounded_error(reliability_record):
+    """No accepted problem is unbounded: with R ≻ 0 and [[Q, S], [S', R]] ⪰ 0 the substitution
+    v = u + R⁻¹S'x (lower triangular in time, invertible) gives stage costs ≥ v'Rv, so the cost
+    is a strictly convex quadratic of the inputs (docs/reliability.md).  Bypassing validation
+    (R = 0 with r ≠ 0: min Σ u) shows what IPOPT then reports, and that it is classified."""
+    p = base(r=[1.0])
+    p.R = np.zeros((1, 1))  # not possible through the constructor
+    with pytest.raises(st.UnboundedError, match=r"IPOPT returned 'Diverging_Iterates'") as err:
+        st.solve(p, 4, method="pce", scaling=False)
+    assert err.value.status == "Diverging_Iterates"
+    with pytest.raises(st.ProblemError, match=r"R: expected positive definite.*unbounded"):
+        base(r=[1.0], R=0.0)
+    reliability_record.setdefault("outcomes", []).append(
+        {"case": "min Σ E[u] (R = 0 forced past validation)", "error": type(err.value).__name__,
+         "status": err.value.status, "message": str(err.value)})
+
+
+def test_an_exception_inside_the_solver_is_a_solve_error(monkeypatch, reliability_record):
+    def method(problem, N, lifting, **kw):
+        raise RuntimeError("Error in Function::call for 'stochtp_pce' [IpoptInterface]")
+
+    monkeypatch.setitem(OUTCOME.METHODS, "pce", method)
+    with pytest.raises(st.SolveError, match=r"failed inside the solver") as err:
+        st.solve(st.examples.scalar_noise(), 5, method="pce")
+    assert err.value.status == "solver_exception" and isinstance(err.value.__cause__, RuntimeError)
+    reliability_record.setdefault("outcomes", []).append(
+        {"case": "an exception inside CasADi/IPOPT", "error": type(err.value).__name__,
+         "status": err.value.status, "message": str(err.value)})
+
+
+def test_auto_falls_back_to_the_full_pce_path(monkeypatch):
+    if "moment" not in OUTCOME.METHODS:
+        pytest.skip("no moment path in this build")
+    p = st.examples.scalar_noise()
+    assert OUTCOME._auto_method(p) == "moment"
+
+    def failing(problem, N, lifting, **kw):
+        raw = true_pce(problem, N, lifting, **kw)
+        raw.status = "Restoration_Failed"
+        return raw
+
+    true_pce = OUTCOME.METHODS["pce"]
+    monkeypatch.setitem(OUTCOME.METHODS, "moment", failing)
+    sol = st.solve(p, 12)
+    assert sol.stats["method"] == "pce" and sol.stats["fallback"]["status"] == "Restoration_Failed"
+    with pytest.raises(st.SolveError, match="Restoration_Failed"):
+        st.solve(p, 12, method="moment")  # an explicit method is never replaced
+
+
+def test_statuses_map_to_their_error_classes():
+    from stochtp.errors import classify_status
+
+    assert classify_status("Solve_Succeeded") is None
+    assert classify_status("Infeasible_Problem_Detected") is st.InfeasibleError
+    assert classify_status("Diverging_Iterates") is st.UnboundedError
+    for status in ("Maximum_Iterations_Exceeded", "Restoration_Failed", "Error_In_Step_Computation",
+                   "Invalid_Number_Detected", "Not_Enough_Degrees_Of_Freedom", "User_Requested_Stop"):
+        assert classify_status(status) is st.SolveError
+    assert issubclass(st.InfeasibleError, st.SolveError) and issubclass(st.UnboundedError, st.SolveError)
+    assert issubclass(st.ProblemError, ValueError)
