@@ -30,6 +30,7 @@ class Case:
     thunk: Callable[[], object]
     error: type
     match: str
+    open_issue: str = ""  # a known gap (reported to the module's owner): expected to fail until fixed
 
 
 def base(**kw):
@@ -54,6 +55,12 @@ def raising_noise(k):
 
 
 _SOL: dict = {}
+
+
+def _loop():
+    if "loop" not in _SOL:
+        _SOL["loop"] = st.mpc(st.examples.scalar_noise(), 3, 4, runs=2, seed=0, progress=False)
+    return _SOL["loop"]
 
 
 def sol():
@@ -254,6 +261,15 @@ CASES: list[Case] = [
     C("mpc(problem, 3, 0)", lambda: st.mpc(base(), 3, 0, progress=False), P, r"steps"),
     C("mpc(problem, 3, 5, runs=0)", lambda: st.mpc(base(), 3, 5, runs=0, progress=False), P, r"runs"),
     C("mpc('cstr', 3, 5)", lambda: st.mpc("cstr", 3, 5, progress=False), P, r"problem"),
+    C("sweep(problem, [3]).sample(10, seed=-1)", lambda: st.sweep(st.examples.scalar_noise(), [3], progress=False).sample(10, -1), P, r"seed: expected a non-negative integer"),
+    C("mpc(problem, 3, 4).summarize(burn_in=9)", lambda: _loop().summarize(burn_in=9), P, r"burn_in: expected an integer step in 0..3"),
+    C("mpc(problem, 3, 4).summarize(level=1.5)", lambda: _loop().summarize(level=1.5), P, r"level: expected a confidence level in \(0, 1\)"),
+    C("plot_closed_loop('loop')", lambda: st.plot_closed_loop("loop"), P, r"closed_loop",
+      open_issue="plot_closed_loop does not check its first argument (AttributeError)"),
+    C("examples.motivating(x0='1')", lambda: st.examples.motivating(x0="1"), P, r"Deterministic value: expected a finite real number"),
+    C("examples.scalar_noise(prob=2)", lambda: st.examples.scalar_noise(prob=2.0), P, r"Chance prob: expected a probability in \(0, 1\)"),
+    C("examples.scalar_noise(lower=3)", lambda: st.examples.scalar_noise(lower=3.0), P, r"Chance: expected lower < upper"),
+    C("examples.cstr_variance(gamma=-1)", lambda: st.examples.cstr_variance(gamma=-1.0), P, r"Variance weight: expected a finite number >= 0"),
     C("load_spec('missing.toml')", lambda: st.load_spec("/nonexistent/missing.toml"), P, r"missing.toml"),
     C("load_sweep('missing-dir')", lambda: st.load_sweep("/nonexistent/missing-dir"), P, r"missing-dir"),
 ]
@@ -282,8 +298,19 @@ def _run(case: Case):
     return info.value
 
 
-@pytest.mark.parametrize("case", CASES, ids=[c.call for c in CASES])
+def _param(case: Case):
+    marks = [pytest.mark.xfail(reason=case.open_issue, strict=True)] if case.open_issue else []
+    return pytest.param(case, id=case.call, marks=marks)
+
+
+@pytest.mark.parametrize("case", [_param(c) for c in CASES])
 def test_bad_input_is_refused_with_a_named_argument(case, reliability_record):
+    if case.open_issue:
+        try:
+            case.thunk()
+        except Exception as exc:  # noqa: BLE001  (recorded as it is: the gap is the point)
+            reliability_record.setdefault("open_inputs", []).append(
+                {"call": case.call, "error": type(exc).__name__, "message": str(exc), "issue": case.open_issue})
     err = _run(case)
     if case.error is P:
         assert isinstance(err, ValueError)  # ProblemError is a ValueError

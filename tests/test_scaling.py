@@ -61,8 +61,9 @@ def test_badly_scaled_example1_meets_the_dare_turnpike(label, kw, reliability_re
     lo, hi = data_range(p)
     reliability_record.setdefault("scaling_cases", []).append({
         "case": f"Example 1, {label}", "N": N1, "data": f"{lo:.0e} … {hi:.0e}", "status": sol.status,
-        "iterations": sol.stats["iterations"], "reference": "DARE: Var x(N/2) = 1/3, Var x(N) = 4/9",
-        "error": max(err, cost_err), "factors": problem_scaling(p).as_dict()})
+        "iterations": sol.stats["iterations"],
+        "reference": f"cost of Example 1 in its units; DARE Var x(N/2) = 1/3 and Var x(N) = 4/9 within {err:.0e}",
+        "error": cost_err, "factors": problem_scaling(p).as_dict()})
 
 
 def cstr(gamma=1e4, units=1.0, chance=()):
