@@ -160,6 +160,8 @@ def with_active_chance(seed: int):
                 full = st.solve(problem, N, method="pce", solver_options=TIGHT)
             except st.SolveError:  # infeasible, or degenerate (optimum at the apex of the cone)
                 continue
+            if abs(chance_margin(full, problem.chance_rows[0]).max()) > 1e-5 * max(1.0, abs(lower or 0), abs(upper or 0)):
+                continue  # the apex of the cone (mean at the bound, std ≈ 0): accurate only to ~sqrt(tol)
             return problem, N, free, full
     pytest.fail(f"seed {seed}: no feasible active chance constraint found")
 
