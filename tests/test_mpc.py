@@ -48,13 +48,13 @@ def _cstr_stationary():
     return SimpleNamespace(mean=np.concatenate([x, u]), covariance=cov, stage_cost=cost, moments=moments), Sigma
 
 
-@pytest.mark.parametrize("screen", [True, False])
+@pytest.mark.parametrize("screen, method", [(True, "auto"), (False, "pce"), (False, "moment")])
 @pytest.mark.parametrize("name", ["scalar_noise", "four_tank"])
-def test_first_input_equals_open_loop_solution(name, screen):
+def test_first_input_equals_open_loop_solution(name, screen, method):
     problem = getattr(st.examples, name)()
     x = [1.3] if name == "scalar_noise" else FOUR_TANK_X0
     open_loop = st.solve(_deterministic(problem, x), 10, method="pce")
-    cl = st.mpc(problem, 10, 1, x0=x, progress=False, screen=screen)
+    cl = st.mpc(problem, 10, 1, x0=x, progress=False, screen=screen, method=method)
     np.testing.assert_allclose(cl.inputs[0, 0], open_loop.U[0, :, 0], rtol=1e-6, atol=1e-7)
     np.testing.assert_allclose(cl.states[0, 1], problem.A @ np.asarray(x) + problem.B @ cl.inputs[0, 0]
                                + problem.E @ cl.noise[0, 0], rtol=1e-10)
@@ -86,15 +86,22 @@ def test_explicit_screening_agrees_with_the_nlp_where_constraints_bind():
     np.testing.assert_array_equal(a.noise, b.noise)
 
 
-def test_nlp_is_built_once_and_re_solved(monkeypatch):
-    from stochtp.transcribe import pce
+@pytest.mark.parametrize("method", ["pce", "moment"])
+def test_nlp_is_built_once_and_re_solved(monkeypatch, method):
+    from stochtp.transcribe import moment, pce
 
     calls = []
-    original = pce.PCETranscription._build_solver
-    monkeypatch.setattr(pce.PCETranscription, "_build_solver",
-                        lambda self, *a, **kw: (calls.append(self.N), original(self, *a, **kw))[1])
-    cl = st.mpc(st.examples.scalar_noise(), 8, 6, runs=3, seed=4, progress=False, screen=False)
-    assert calls == [8]                     # one CasADi build for 3 runs × 6 steps
+    for cls in (pce.PCETranscription, moment.MomentTranscription):
+        original = cls.__init__
+
+        def counting(self, problem, N, *a, _original=original, _cls=cls, **kw):
+            calls.append((_cls.__name__, N))
+            _original(self, problem, N, *a, **kw)
+
+        monkeypatch.setattr(cls, "__init__", counting)
+    cl = st.mpc(st.examples.scalar_noise(), 8, 6, runs=3, seed=4, progress=False, screen=False, method=method)
+    name = {"pce": "PCETranscription", "moment": "MomentTranscription"}[method]
+    assert calls == [(name, 8)]             # one build for 3 runs × 6 steps
     assert cl.stats["builds"] == 1 and (cl.path == 1).all() and len(cl.failures) == 0
 
 
@@ -163,7 +170,7 @@ def test_reproducible_by_seed_across_executors():
         parallel = st.mpc(problem, 10, 5, executor=pool, chunks=3, **kw)
     np.testing.assert_array_equal(serial.states, parallel.states)
     np.testing.assert_array_equal(serial.inputs, parallel.inputs)
-    assert parallel.stats["builds"] == 3 and serial.stats["builds"] == 1
+    assert 1 <= parallel.stats["builds"] <= 2 and serial.stats["builds"] == 1  # once per worker process
     other = st.mpc(problem, 10, 5, **{**kw, "seed": 124})
     assert not np.allclose(other.states, serial.states)
     # each run drew its own initial state from U[-1, 1]

@@ -42,6 +42,10 @@ from .pce import DEFAULT_IPOPT, RawSolution
 
 __all__ = ["MomentTranscription"]
 
+# IPOPT statuses that mean "a limit the caller set was reached": no fallback for those
+_LIMITS = frozenset({"Maximum_Iterations_Exceeded", "Maximum_CpuTime_Exceeded", "Maximum_WallTime_Exceeded",
+                     "User_Requested_Stop"})
+
 # Stabilising gains depend only on the problem's weights, not on the horizon: kept per problem
 # (weakly) so that a sweep over horizons solves each DARE once.
 _GAINS: "weakref.WeakKeyDictionary[StochasticLQ, tuple]" = weakref.WeakKeyDictionary()
@@ -352,7 +356,9 @@ class MomentTranscription:
         st = self.solver.stats()
         status = st.get("return_status", "unknown")
         iterations = int(st.get("iter_count", -1))
-        if status not in SUCCESS_STATUSES and self.n_chance and self.fluctuating and not self.std_variables:
+        first, first_stats = out, dict(st)
+        if (status not in SUCCESS_STATUSES and status not in _LIMITS and self.n_chance and self.fluctuating
+                and not self.std_variables):
             if self._fallback is None:
                 self._fallback = MomentTranscription(self.problem, self.N, lifting=self.lifting,
                                                      ipopt_options=self._options[0],
@@ -369,8 +375,11 @@ class MomentTranscription:
                 st = self.solver.stats()
                 if st.get("return_status") in SUCCESS_STATUSES:
                     return self._raw(out, st, p, t0, iterations=raw.iterations + int(st.get("iter_count", 0)))
-            raw.solve_s = time.perf_counter() - t0  # includes building the fallback
-            return raw
+                raw.solve_s = time.perf_counter() - t0  # includes building the fallback
+                return raw
+            # both forms failed: report the squared form's failure
+            out = first
+            st = first_stats
         return self._raw(out, st, p, t0, iterations=iterations)
 
     def _raw(self, out, st, p, t0, iterations) -> RawSolution:
