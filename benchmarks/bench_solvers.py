@@ -13,7 +13,8 @@ Paths (build + solve, cold: a fresh problem object each repetition, so nothing i
 
 Each (path, problem) series runs in its own subprocess, horizons in increasing order, so that the
 peak resident memory (``ru_maxrss``) after a horizon is that horizon's peak.  Every timing is the
-median of ``--repeat`` runs.  Writes ``results/solvers.csv`` (one row per run),
+median of 3 runs (2 with ``--quick``), as wall time and as the process's CPU time (all threads; on
+a shared machine the CPU time is the steadier of the two).  Writes ``results/solvers.csv`` (one row per run),
 ``results/solvers_summary.csv`` (medians, ratios, cost agreement), ``results/solvers_exponents.csv``
 (fitted exponent of time vs N) and ``results/solvers.png`` (log-log).
 
@@ -233,15 +234,15 @@ def worker(spec: dict) -> None:
         pass
     for N in spec["horizons"]:
         for rep in range(spec["repeat"]):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             try:
                 cost, error = run_path(spec["path"], spec["problem"], N), ""
             except Exception as exc:  # reported in the CSV, never hidden
                 cost, error = float("nan"), f"{type(exc).__name__}: {exc}"[:200]
-            elapsed = time.perf_counter() - t0
+            elapsed, cpu = time.perf_counter() - t0, time.process_time() - c0
             peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # MB (Linux: kB)
             print(json.dumps({"path": spec["path"], "problem": spec["problem"], "N": N, "rep": rep,
-                              "seconds": elapsed, "cost": cost, "peak_mb": peak, "error": error}), flush=True)
+                              "seconds": elapsed, "cpu_seconds": cpu, "cost": cost, "peak_mb": peak, "error": error}), flush=True)
             if error or elapsed > spec["budget"]:
                 return  # larger horizons would only take longer
 
@@ -344,7 +345,8 @@ def main(argv=None) -> None:
 
     ok = raw[raw["error"] == ""]
     med = (ok.groupby(["problem", "path", "N"])
-           .agg(seconds=("seconds", "median"), cost=("cost", "median"), peak_mb=("peak_mb", "max"),
+           .agg(seconds=("seconds", "median"), cpu_seconds=("cpu_seconds", "median"), cost=("cost", "median"),
+                peak_mb=("peak_mb", "max"),
                 runs=("seconds", "size")).reset_index())
     ref_cost = med[med["path"] == "pce"].set_index(["problem", "N"])["cost"]
     med["cost_rel_diff_vs_pce"] = [
@@ -356,9 +358,9 @@ def main(argv=None) -> None:
             wide[f"{peer}/pce"] = wide[peer] / wide["pce"]
         if peer in wide and "moment" in wide:
             wide[f"{peer}/moment"] = wide[peer] / wide["moment"]
-    if "riccati" in wide and "numpy" in wide:
-        wide["riccati/numpy"] = wide["riccati"] / wide["numpy"]
-        wide["riccati_raw/numpy"] = wide["riccati_raw"] / wide["numpy"]
+    for fast in ("riccati", "riccati_raw"):
+        if fast in wide and "numpy" in wide:
+            wide[f"{fast}/numpy"] = wide[fast] / wide["numpy"]
     med.to_csv(out / "solvers_summary.csv", index=False)
     wide.reset_index().to_csv(out / "solvers_wide.csv", index=False)
     expo = (med.groupby(["problem", "path"]).apply(fit_exponent, include_groups=False)
@@ -395,24 +397,27 @@ TABLE_PATHS = ["pce", "moment", "riccati", "numpy", "opti", "cvxpy"]
 
 
 def markdown_table(med: pd.DataFrame) -> str:
-    """The README's table: median build + solve seconds (peak MB) per path, and the ratios."""
+    """The README's table: median build + solve wall / CPU seconds (peak MB) per path, and the
+    ratios of wall (CPU) times."""
     idx = med.set_index(["problem", "N", "path"])
     head = "| problem | N | " + " | ".join(TABLE_PATHS) + " | Opti / pce | cvxpy / pce | Opti / moment |"
     lines = [head, "|" + "---|" * (len(TABLE_PATHS) + 5)]
     for prob, N in TABLE_ROWS:
-        cells, secs = [], {}
+        cells, secs, cpus = [], {}, {}
         for pth in TABLE_PATHS:
             if (prob, N, pth) in idx.index:
                 r = idx.loc[(prob, N, pth)]
-                secs[pth] = r["seconds"]
-                cells.append(f"{r['seconds']:.3g} s ({r['peak_mb']:.0f} MB)")
+                secs[pth], cpus[pth] = r["seconds"], r["cpu_seconds"]
+                cells.append(f"{r['seconds']:.3g} s / {r['cpu_seconds']:.3g} s ({r['peak_mb']:.0f} MB)")
             else:
                 cells.append("—")
         if not secs:
             continue
 
         def ratio(a, b):
-            return f"{secs[a] / secs[b]:.1f}×" if a in secs and b in secs else "—"
+            if a not in secs or b not in secs:
+                return "—"
+            return f"{secs[a] / secs[b]:.1f}× ({cpus[a] / cpus[b]:.1f}×)"
 
         lines.append(f"| {prob} | {N} | " + " | ".join(cells)
                      + f" | {ratio('opti', 'pce')} | {ratio('cvxpy', 'pce')} | {ratio('opti', 'moment')} |")
