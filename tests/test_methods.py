@@ -384,3 +384,9 @@ def test_non_iid_noise_all_paths_agree():
     full = st.solve(problem, N, method="pce", solver_options=TIGHT)
     assert chance_margin(full, problem.chance_rows[0]).max() > -1e-6  # active
     assert_same_solution(st.solve(problem, N, method="moment", solver_options=TIGHT), full)
+
+
+def test_stabilising_gain_refuses_an_unstabilisable_pair():
+    # x+ = 2x with no input acting on it: no gain stabilises it
+    with pytest.raises(np.linalg.LinAlgError, match="stabilisable"):
+        stabilising_gain(np.array([[2.0]]), np.zeros((1, 1)), np.eye(1), np.eye(1), np.zeros((1, 1)))

@@ -25,6 +25,13 @@ def riccati_gains(A, B, Q, R, S, Qf, N: int) -> np.ndarray:
 
     ``P(N) = Qf``; ``K = (R + B'PB)⁻¹(B'PA + S')``; ``P ← Q + A'PA − (A'PB + S)K``.
     Returns an array ``(N, m, n)`` (``u = -K(k) x``).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> K = riccati_gains(np.eye(1), np.eye(1), np.eye(1), np.eye(1), np.zeros((1, 1)), np.zeros((1, 1)), 30)
+    >>> round(float(K[0, 0, 0]), 6)  # the DARE gain (√5 − 1)/2 of x+ = x + u, Q = R = 1
+    0.618034
     """
     n, m = B.shape
     K = np.empty((N, m, n))
@@ -82,6 +89,18 @@ def stabilising_gain(A, B, Q, R, S) -> tuple[np.ndarray, np.ndarray]:
 
     Where the DARE has no stabilising solution for these weights (e.g. an unobservable
     mode on the unit circle) a small multiple of the identity is added to ``Q``.
+
+    Raises
+    ------
+    numpy.linalg.LinAlgError
+        When ``(A, B)`` is not stabilisable.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> K, P = stabilising_gain(np.array([[2.0]]), np.eye(1), np.zeros((1, 1)), np.eye(1), np.zeros((1, 1)))
+    >>> round(float(K[0, 0]), 9), round(float(P[0, 0]), 9)  # the minimum-energy gain of x+ = 2x + u
+    (1.5, 3.0)
     """
     n = A.shape[0]
     scale = max(1.0, float(np.abs(Q).max()), float(np.abs(R).max()))

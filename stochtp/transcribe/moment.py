@@ -18,9 +18,11 @@ problem therefore has an exact form whose size does not grow with the PCE dimens
   PCE NLP (:mod:`~stochtp.transcribe.pce`).
 
 The variables are stored step by step, ``[ū(k), K(k), x̄(k+1), Σ(k+1)]`` (upper triangle),
-so the KKT matrix is banded; one step is a CasADi SX function mapped over the horizon and
-expanded.  The gains are initialised with a stabilising DARE gain of the fluctuation
-cost: from ``K = 0`` an unstable ``A`` makes ``Σ`` overflow at long horizons.
+so the KKT matrix is banded; one step is a CasADi SX function mapped over the horizon, so
+building costs little even at N = 1000 (``casadi_options={"expand": True}`` expands the whole
+NLP to SX: slower to build, faster to re-solve, e.g. for MPC).  The initial guess is the
+unconstrained optimum where it keeps the covariance moderate, else a stabilising DARE gain of
+the fluctuation cost: from ``K = 0`` an unstable ``A`` makes ``Σ`` overflow at long horizons.
 
 After solving, the coefficients are recovered by propagating every germ through
 ``A − B K(k)`` (:func:`~stochtp.transcribe.feedback.propagate_fluctuations`).
@@ -83,7 +85,7 @@ class MomentTranscription:
     ipopt_options : dict, optional
         Passed to IPOPT (merged over ``print_level=0``).
     casadi_options : dict, optional
-        CasADi ``nlpsol`` options (merged over ``print_time=False``, ``expand=True``).
+        CasADi ``nlpsol`` options (merged over ``print_time=False``, ``expand=False``).
     std_variables : bool
         Write each chance constraint with a std variable ``σ ≥ 0`` (``V ≤ σ²``,
         ``lower ≤ E y − λσ``, ``E y + λσ ≤ upper``) instead of the squared form
