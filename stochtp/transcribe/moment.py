@@ -18,9 +18,11 @@ problem therefore has an exact form whose size does not grow with the PCE dimens
   PCE NLP (:mod:`~stochtp.transcribe.pce`).
 
 The variables are stored step by step, ``[ū(k), K(k), x̄(k+1), Σ(k+1)]`` (upper triangle),
-so the KKT matrix is banded; one step is a CasADi SX function mapped over the horizon and
-expanded.  The gains are initialised with a stabilising DARE gain of the fluctuation
-cost: from ``K = 0`` an unstable ``A`` makes ``Σ`` overflow at long horizons.
+so the KKT matrix is banded; one step is a CasADi SX function mapped over the horizon, so
+building costs little even at N = 1000 (``casadi_options={"expand": True}`` expands the whole
+NLP to SX: slower to build, faster to re-solve, e.g. for MPC).  The initial guess is the
+unconstrained optimum where it keeps the covariance moderate, else a stabilising DARE gain of
+the fluctuation cost: from ``K = 0`` an unstable ``A`` makes ``Σ`` overflow at long horizons.
 
 After solving, the coefficients are recovered by propagating every germ through
 ``A − B K(k)`` (:func:`~stochtp.transcribe.feedback.propagate_fluctuations`).
@@ -41,6 +43,10 @@ from .feedback import affine_riccati, coefficient_arrays, fresh_covariances, ric
 from .pce import DEFAULT_IPOPT, RawSolution
 
 __all__ = ["MomentTranscription"]
+
+# IPOPT statuses that mean "a limit the caller set was reached": no fallback for those
+_LIMITS = frozenset({"Maximum_Iterations_Exceeded", "Maximum_CpuTime_Exceeded", "Maximum_WallTime_Exceeded",
+                     "User_Requested_Stop"})
 
 # Stabilising gains depend only on the problem's weights, not on the horizon: kept per problem
 # (weakly) so that a sweep over horizons solves each DARE once.
@@ -79,7 +85,7 @@ class MomentTranscription:
     ipopt_options : dict, optional
         Passed to IPOPT (merged over ``print_level=0``).
     casadi_options : dict, optional
-        CasADi ``nlpsol`` options (merged over ``print_time=False``, ``expand=True``).
+        CasADi ``nlpsol`` options (merged over ``print_time=False``, ``expand=False``).
     std_variables : bool
         Write each chance constraint with a std variable ``σ ≥ 0`` (``V ≤ σ²``,
         ``lower ≤ E y − λσ``, ``E y + λσ ≤ upper``) instead of the squared form
@@ -352,7 +358,9 @@ class MomentTranscription:
         st = self.solver.stats()
         status = st.get("return_status", "unknown")
         iterations = int(st.get("iter_count", -1))
-        if status not in SUCCESS_STATUSES and self.n_chance and self.fluctuating and not self.std_variables:
+        first, first_stats = out, dict(st)
+        if (status not in SUCCESS_STATUSES and status not in _LIMITS and self.n_chance and self.fluctuating
+                and not self.std_variables):
             if self._fallback is None:
                 self._fallback = MomentTranscription(self.problem, self.N, lifting=self.lifting,
                                                      ipopt_options=self._options[0],
@@ -369,8 +377,11 @@ class MomentTranscription:
                 st = self.solver.stats()
                 if st.get("return_status") in SUCCESS_STATUSES:
                     return self._raw(out, st, p, t0, iterations=raw.iterations + int(st.get("iter_count", 0)))
-            raw.solve_s = time.perf_counter() - t0  # includes building the fallback
-            return raw
+                raw.solve_s = time.perf_counter() - t0  # includes building the fallback
+                return raw
+            # both forms failed: report the squared form's failure
+            out = first
+            st = first_stats
         return self._raw(out, st, p, t0, iterations=iterations)
 
     def _raw(self, out, st, p, t0, iterations) -> RawSolution:
