@@ -29,6 +29,7 @@ import argparse
 import json
 import os
 import platform
+import resource
 import subprocess
 import sys
 import time
@@ -54,12 +55,18 @@ def per_step(states: int, seed: int = 0) -> dict:
     xs = rng.uniform(-1, 1, size=(states, problem.n))
     ocp = problem.replace(x0=[st.Deterministic(0.0)] * problem.n)
 
+    cpu = {}
+
     def timed(fn):
-        out = []
+        # median wall seconds per call; the CPU seconds (less sensitive to a shared machine's load)
+        # go to cpu[fn's label] as the median too
+        out, used = [], []
         for x in xs:
-            t0 = time.perf_counter()
+            c0, t0 = time.process_time(), time.perf_counter()
             fn(x)
             out.append(time.perf_counter() - t0)
+            used.append(time.process_time() - c0)
+        cpu[len(cpu)] = float(np.median(used))
         return float(np.median(out))
 
     rebuild = timed(lambda x: PCETranscription(ocp, N).solve(x))
@@ -97,7 +104,8 @@ def per_step(states: int, seed: int = 0) -> dict:
     t0 = time.perf_counter()
     _ExplicitMap(nlp)
     explicit_setup = time.perf_counter() - t0
-    return {"states": states, "rebuild_s": rebuild, "resolve_solve_s": resolve,
+    labels = ["rebuild", "resolve_solve", "resolve_transcription", "resolve_moment", "explicit"]
+    return {"cpu_s": dict(zip(labels, cpu.values())), "states": states, "rebuild_s": rebuild, "resolve_solve_s": resolve,
             "resolve_transcription_s": resolve_transcription, "resolve_moment_s": moment,
             "speedup_moment": rebuild / moment, "explicit_s": explicit, "explicit_batched_s": explicit_batched,
             "explicit_setup_s": explicit_setup, "speedup_resolve": rebuild / resolve,
@@ -131,11 +139,15 @@ def whole_process(workers: int, runs: int, steps: int, screen: bool, method: str
            "--runs", str(runs), "--steps", str(steps), "--method", method] + ([] if screen else ["--no-screen"])
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     load_before = os.getloadavg()[0]
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     out = subprocess.run(cmd, check=True, capture_output=True, text=True, env=env)
     wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)  # the process and its reaped pool workers
+    cpu = (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
     res = json.loads(out.stdout.strip().splitlines()[-1])
     res["process_wall_s"] = wall
+    res["process_cpu_s"] = cpu
     res["load_average_1min"] = [load_before, os.getloadavg()[0]]  # the machine is shared: say how busy
     return res
 
@@ -164,6 +176,10 @@ def main(argv=None):
     ps = report["per_step"]
     print(f"load average (1 min) {os.getloadavg()[0]:.1f} on {os.cpu_count()} cpus")
     print(f"per-step solve, four-tank N = 10 (median of {ps['states']} measured states):")
+    c = ps["cpu_s"]
+    print(f"  (CPU ms: rebuild {c['rebuild'] * 1e3:.2f}, re-solve {c['resolve_solve'] * 1e3:.2f}, transcription "
+          f"{c['resolve_transcription'] * 1e3:.2f}, moment {c['resolve_moment'] * 1e3:.2f}, explicit "
+          f"{c['explicit'] * 1e3:.3f})")
     print(f"  rebuild NLP every step      {ps['rebuild_s'] * 1e3:8.2f} ms   (baseline)")
     print(f"  parametric re-solve (solve) {ps['resolve_solve_s'] * 1e3:8.2f} ms   x{ps['speedup_resolve']:.1f}")
     print(f"  parametric re-solve (raw)   {ps['resolve_transcription_s'] * 1e3:8.2f} ms")
@@ -184,7 +200,7 @@ def main(argv=None):
                      if res["extrapolated_full_s"] else "")
             print(f"four-tank {runs} runs × {args.steps} steps, screen={screen}, method={args.method}, "
                   f"{workers} worker(s): "
-                  f"whole process {res['process_wall_s']:.1f} s (mpc {res['mpc_wall_s']:.1f} s, "
+                  f"whole process {res['process_wall_s']:.1f} s, CPU {res['process_cpu_s']:.1f} s (mpc {res['mpc_wall_s']:.1f} s, "
                   f"{res['nlp_steps']} NLP / {res['explicit_steps']} explicit steps, failures {res['failures']}, "
                   f"average cost {res['average_cost']:.4f}, max violation frequency "
                   f"{res['max_violation_frequency']:.3f}; load average {res['load_average_1min'][0]:.1f} → "
