@@ -3,7 +3,7 @@
 1. Per-step solve time on the four-tank OCP (N = 10) from a sequence of measured states:
    * the parametric re-solve (the NLP built once, re-solved with the state as parameter,
      warm-started), through ``st.solve`` and through the transcription directly;
-   * the same with the reduced NLP (``method="moment"``, what ``method="auto"`` picks);
+   * the same with the reduced NLP (``method="moment"``);
    * rebuilding the NLP at every step (``PCETranscription`` + solve), the baseline;
    * the explicit-solution screening of ``st.mpc`` (exact when no chance constraint binds), for
      one state and batched over 1000 runs (``st.mpc`` advances the runs of a chunk in lockstep).
@@ -12,7 +12,7 @@
    (interpreter start, imports, NLP builds, all runs) on 1 and 2 worker processes, with the
    default screening; and with the NLP re-solved at every step (``screen=False``), on as
    many runs as ``--nlp-runs`` (the full size is extrapolated linearly and labelled so), with
-   ``--method`` (default ``auto``: the reduced moment NLP; ``pce``: the full PCE NLP).
+   ``--method`` (default ``pce``, the full PCE NLP; ``moment``: the reduced NLP).
 
 Usage::
 
@@ -112,7 +112,7 @@ def per_step(states: int, seed: int = 0) -> dict:
             "speedup_explicit": rebuild / explicit}
 
 
-def experiment(workers: int, runs: int, steps: int, screen: bool, method: str = "auto", seed: int = 1) -> dict:
+def experiment(workers: int, runs: int, steps: int, screen: bool, method: str = "pce", seed: int = 1) -> dict:
     """One closed-loop experiment in this process; returns its figures."""
     cfg = st.examples.FOUR_TANK_MPC
     problem = st.examples.four_tank()
@@ -162,7 +162,7 @@ def main(argv=None):
     ap.add_argument("--nlp-runs", type=int, default=50, help="runs of the NLP-every-step experiment")
     ap.add_argument("--states", type=int, default=30, help="measured states of the per-step timing")
     ap.add_argument("--no-screen", action="store_true")
-    ap.add_argument("--method", default="auto")
+    ap.add_argument("--method", default="pce")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "bench_mpc.json"))
     args = ap.parse_args(argv)
     if args.experiment:

@@ -276,7 +276,7 @@ def _run_chunk(task: _Task, ctrl: "_Controller | None" = None) -> dict:
 # --- the public entry point ----------------------------------------------------------------------
 
 def mpc(problem: StochasticLQ, N: int, steps: int, runs: int = 1, seed: int | np.random.SeedSequence | None = None,
-        x0=None, executor: Executor | None = None, progress: bool = True, method: str = "auto", *,
+        x0=None, executor: Executor | None = None, progress: bool = True, method: str = "pce", *,
         screen: bool = True, chunks: int | None = None, solver_options: dict | None = None,
         casadi_options: dict | None = None) -> "ClosedLoop":
     """Closed-loop stochastic MPC on the PCE OCP, over ``runs`` noise realisations.
@@ -307,9 +307,10 @@ def mpc(problem: StochasticLQ, N: int, steps: int, runs: int = 1, seed: int | np
     progress : bool
         Show a tqdm progress bar.
     method : str
-        The solve method of the NLP re-solves: ``"auto"`` (as in :func:`stochtp.solve`: the
-        reduced ``"moment"`` NLP when there are chance constraints, the ``"riccati"`` closed
-        form otherwise), ``"pce"`` (the full PCE NLP) or any name of ``stochtp.solve.METHODS``.
+        The solve method of the NLP re-solves: ``"pce"`` (the full PCE NLP, the default: its
+        IPOPT iterations do not depend on the problem's conditioning), ``"auto"`` (as in
+        :func:`stochtp.solve`) or any name of ``stochtp.solve.METHODS`` (e.g. ``"moment"``,
+        the reduced NLP).
     screen : bool
         Try the explicit (unconstrained-optimiser) solution first; it is the exact optimum
         whenever it satisfies the tightened chance constraints (see the module notes).

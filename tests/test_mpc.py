@@ -47,7 +47,7 @@ def _cstr_stationary():
     return SimpleNamespace(mean=np.concatenate([x, u]), covariance=cov, stage_cost=cost, moments=moments), Sigma
 
 
-@pytest.mark.parametrize("screen, method", [(True, "auto"), (False, "pce"), (False, "moment")])
+@pytest.mark.parametrize("screen, method", [(True, "pce"), (False, "pce"), (False, "moment"), (False, "auto")])
 @pytest.mark.parametrize("name", ["scalar_noise", "four_tank"])
 def test_first_input_equals_open_loop_solution(name, screen, method):
     problem = getattr(st.examples, name)()
