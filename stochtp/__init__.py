@@ -17,6 +17,8 @@ from .solve import solve
 from .spec import SpecError, load_spec
 from .store import StoreError
 from .sweep import Sweep, load_sweep, sweep
+from .stationary import ActiveConstraint, Stationary, stationary
+from .density import DensityApproximationWarning, ScalarChaos
 from .mpc import ClosedLoop, mpc, plot_closed_loop
 
 __version__ = "0.1.0"
@@ -27,6 +29,7 @@ __all__ = [
     "Solution", "solve", "Sweep", "sweep",
     "load_spec", "load_sweep", "SpecError", "StoreError",
     "ProblemError", "SolveError", "InfeasibleError", "UnboundedError",
+    "Stationary", "ActiveConstraint", "stationary", "ScalarChaos", "DensityApproximationWarning",
     "mpc", "ClosedLoop", "plot_closed_loop",
     "examples", "__version__",
 ]

@@ -132,6 +132,13 @@ class Sweep:
 
         Each point draws from its own stream ``SeedSequence(seed, spawn_key=(N, crc32(params)))``,
         so the samples depend only on ``seed`` and the point, not on the order or place of solving.
+
+        Examples
+        --------
+        >>> import stochtp as st
+        >>> sw = st.sweep(st.examples.scalar_noise(), [4, 8], progress=False)
+        >>> sw.sample(3, seed=1).equals(sw.sample(3, seed=1))
+        True
         """
         if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
             raise ProblemError(f"seed: expected a non-negative integer, got {seed!r}")
@@ -292,9 +299,7 @@ def sweep(problem: StochasticLQ | Callable[..., StochasticLQ], horizons: Iterabl
         else:
             try:
                 p = problem(**params)
-            except ProblemError:
-                raise
-            except TypeError as exc:
+            except TypeError as exc:  # e.g. a grid name the function does not take
                 raise ProblemError(f"grid: make_problem(**{params}) failed: {exc}") from None
             if not isinstance(p, StochasticLQ):
                 raise ProblemError(f"problem: make_problem(**{params}) returned {type(p).__name__}, "
@@ -316,6 +321,15 @@ def sweep(problem: StochasticLQ | Callable[..., StochasticLQ], horizons: Iterabl
                     "solver_options": _freeze(solver_options), "casadi_options": _freeze(casadi_options)}
         db = ResultStore(store, identity)
 
+    try:
+        _run(points, db, out, method, solver_options, casadi_options, executor, progress, errors)
+    finally:
+        if db is not None:
+            db.close()
+    return out
+
+
+def _run(points, db, out, method, solver_options, casadi_options, executor, progress, errors) -> None:
     pending = []
     for pt, p in points:
         if db is not None and pt.name in db.finished:
@@ -356,7 +370,6 @@ def sweep(problem: StochasticLQ | Callable[..., StochasticLQ], horizons: Iterabl
                 raise
     finally:
         bar.close()
-    return out
 
 
 def _freeze(opts: Mapping | None) -> dict:
@@ -419,13 +432,7 @@ def load_sweep(store: str | Path) -> Sweep:
     [3, 6]
     """
     path = Path(store)
-    if not (path / "manifest.json").is_file():
-        raise StoreError(f"store: {path} has no manifest.json (not a stochtp results directory)")
-    db = ResultStore.__new__(ResultStore)
-    db.path, db.manifest_path = path, path / "manifest.json"
-    db.manifest = db._read_manifest()
-    db.identity = db.manifest.get("identity", {})
-    db._check_identity()
+    db = ResultStore.existing(path)
     names = db.identity.get("grid") or []
     out = Sweep(None, grid={n: [] for n in names})
     for name, entry in db.finished.items():
