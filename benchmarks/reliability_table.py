@@ -46,10 +46,26 @@ INVARIANTS = [
 ]
 
 
+KILL_TEST = "tests/test_store.py::test_kill_and_resume_a_real_sweep"
+
+
 def run_tests(record: Path) -> int:
     env = dict(os.environ, STOCHTP_RELIABILITY_OUT=str(record), PYTHONPATH=str(ROOT))
     cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", *TESTS]
     return subprocess.run(cmd, cwd=ROOT, env=env).returncode
+
+
+def run_kill_test() -> str | None:
+    """The batch tests' kill-and-resume test (a real process killed with SIGKILL mid-sweep, then
+    resumed from its store): its outcome in this run, or ``None`` when it does not exist."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", KILL_TEST]
+    code = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True).returncode
+    if code in (4, 5):  # no such test
+        return None
+    return (f"`{KILL_TEST}` {'passed' if code == 0 else 'FAILED'} in this run (a sweep process killed with "
+            "SIGKILL mid-way and resumed from its store: every point finished before the kill is loaded, the rest "
+            "solved, no temporary file left, results bit-identical to an uninterrupted sweep)")
 
 
 def cell(text) -> str:
@@ -73,9 +89,10 @@ def render(rec: dict) -> str:
         "",
         "| what | figure |",
         "|---|---|",
-        f"| bad inputs tried (every public function) | {len(bad)}, all refused with a `ValueError` naming the "
-        f"argument: " + ", ".join(f"{sum(e['error'] == k for e in bad)} `{k}`" for k in sorted({e['error'] for e in bad}))
-        + " |",
+        f"| bad inputs tried (every public function) | {len(bad) + len(rec.get('open_inputs', []))}: {len(bad)} "
+        f"refused with a `ValueError` naming the argument ("
+        + ", ".join(f"{sum(e['error'] == k for e in bad)} `{k}`" for k in sorted({e['error'] for e in bad}))
+        + f"), {len(rec.get('open_inputs', []))} open (listed at the end) |",
         f"| infeasible data decided before IPOPT runs | {len(early)} cases, `InfeasibleError` (IPOPT not called) |",
         f"| solver outcomes classified | {len(outcomes)} cases (below) |",
     ]
@@ -161,10 +178,12 @@ definiteness of `R` are decided on the equilibrated matrix `D^{-1/2} M D^{-1/2}`
 **The a-posteriori check** (`stochtp.checks.verify`, after every solve unless `check=False`) measures each
 residual relative to the magnitude of what it compares: the dynamics residual of each state against the largest
 of `X(k+1)`, `A X(k)`, `B U(k)`, `E W(k)` of that state (tolerance 1e-6); causality against the variable's size
-(1e-6); the chance constraints as the mean inside each bound relative to the largest of the bound, the mean and
-`λ·std`, and `λ²V ≤ gap²` relative to the square of that (1e-5) — the form the NLP imposes, which at the apex of
-the cone (mean on the bound, variance forced to zero) IPOPT meets only to the square root of its tolerance in
-`λ·std`. A solution that fails is a `SolveError` with status `check_failed`, never a `Solution`.
+(1e-6); the tightened chance constraints `mean ± λ·std` against their bounds relative to the largest of the
+bound, the mean and `λ·std` (1e-5). A solution that fails is a `SolveError` with status `check_failed`, never a
+`Solution`. One failure has a known cause and a remedy: at the apex of the cone (mean on the bound, std forced to
+zero) the squared form `λ²V ≤ gap²` with IPOPT's default bound relaxation (1e-8) lets `λ·std` reach 1e-4; a
+point that fails on the chance constraints alone is solved once more with `tol = 1e-10` and no bound relaxation
+(`Solution.stats["polished"]` records it) and checked again.
 
 **Early infeasibility** (no solver run): a state constraint violated at k = 0 by `X0` alone; a two-sided state
 constraint narrower than `2λ·std` of the noise entering at a step (no causal input can remove it); and chance
@@ -201,6 +220,9 @@ def main(argv=None) -> int:
                 print(f"reliability tests failed (exit {code}); not writing {args.out}", file=sys.stderr)
                 return code
             rec = json.loads(record.read_text())
+        kill = run_kill_test()
+        if kill:
+            rec["kill_and_resume"] = kill
     else:
         rec = json.loads(args.record.read_text())
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -155,10 +155,11 @@ def verify(problem: StochasticLQ, lifting: Lifting, X: np.ndarray, U: np.ndarray
       ``X(k+1)``, ``A X(k)``, ``B U(k)``, ``E W(k)`` of that state;
     * the initial coefficients against the data;
     * causality: coefficients on germs not yet realised, relative to the variable's size;
-    * the tightened chance constraints: the mean inside each bound, relative to the largest
-      ``s`` of the bound, the mean and ``λ·std`` of that constraint, and ``λ²·V ≤ gap²``
-      (``gap`` the distance of the mean to the bound) relative to ``s²`` — the squared form the
-      NLP imposes (tolerance ``10·rtol``).
+    * the tightened chance constraints ``mean ± λ·std`` against their bounds, relative to the
+      largest of the bound, the mean and ``λ·std`` of that constraint (tolerance ``10·rtol``).
+      Where the optimum sits at the apex of the cone (mean on the bound, std forced to zero)
+      the squared form of the NLP meets ``λ·std`` only to the square root of IPOPT's tolerance;
+      such a point is refused rather than returned slightly outside the constraint.
 
     Returns the residuals (dict).
 
@@ -214,12 +215,8 @@ def verify(problem: StochasticLQ, lifting: Lifting, X: np.ndarray, U: np.ndarray
         spread = row.tightening * std
         for side, b in row.sides:
             gap = (b - mean) if side == "upper" else (mean - b)  # ≥ 0 on the feasible side
-            # the mean inside the bound (linear), and λ²V ≤ gap² in the squared form the NLP uses:
-            # where the mean sits on the bound and V must vanish, the solver meets λ·std only to
-            # the square root of its tolerance, the squared form to the tolerance itself
-            chance_res = max(chance_res, relative(np.array([max(-gap.min(), 0.0)]), np.array([scale])),
-                             relative(np.array([max((spread ** 2 - gap * np.abs(gap)).max(), 0.0)]),
-                                      np.array([scale ** 2])))
+            # the tightened constraint itself, mean ± λ·std inside the bound, in the output's units
+            chance_res = max(chance_res, relative(np.array([max((spread - gap).max(), 0.0)]), np.array([scale])))
     report = {"dynamics_residual": dyn_res, "initial_residual": init_res,
               "causality_residual": max(caus_x, caus_u), "chance_violation": chance_res}
     tolerance = {"dynamics_residual": rtol, "initial_residual": rtol, "causality_residual": rtol,

@@ -10,7 +10,8 @@ problem whose states live at 1e-4 or whose cost is 1e-7 can stop at a point that
 
 with ``Ã = D_x⁻¹ A D_x``, ``B̃ = D_x⁻¹ B D_u``, ``Ẽ = D_x⁻¹ E`` (the noise itself is
 unchanged), ``Q̃ = D_x Q D_x / c_J`` and so on, each chance constraint's output divided by
-its typical magnitude (the larger of its bound and its output at the variables' typical sizes).  The factors are powers of two (so scaling is exact in floating
+its typical magnitude (the larger of its bound and its output at the variables' typical sizes)
+when that is small.  The factors are powers of two (so scaling is exact in floating
 point) and equal to one for data that are already of order one, so well-scaled problems
 are solved exactly as given.  The solution is mapped back by ``X = D_x X̃``, ``U = D_u Ũ``.
 
@@ -161,7 +162,8 @@ def _build(problem: StochasticLQ) -> Scaling:
         # IPOPT relaxes constraint bounds by an absolute 1e-8, so rows are brought to order one
         typical = max(max(abs(b) for _, b in row.sides),
                       float(np.abs(row.c) @ mag_x + np.abs(row.d) @ mag_u))
-        rows_scale.append(float(_pow2(typical, ROW_BAND)[0]))
+        # only small rows are scaled up: the transcriptions already divide large rows by their bound
+        rows_scale.append(float(_pow2(typical, ROW_BAND)[0]) if typical < 1.0 / ROW_BAND else 1.0)
     if np.all(sx == 1) and np.all(su == 1) and cf == 1 and all(r == 1 for r in rows_scale):
         return Scaling(sx, su, cf, None)
     x0 = _scaled_x0(P._x0_input, 1.0 / sx, P.n)

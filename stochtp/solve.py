@@ -165,14 +165,39 @@ def solve(problem: StochasticLQ, N: int, *, method: str = "auto", solver_options
     run = dict(x0_mean=x0_mean, solver_options=solver_options, casadi_options=casadi_options,
                warm_start=warm_start, check=check, scaling=scaling)
     try:
-        return _run_method(name, problem, N, lifting, **run)
+        return _polished(name, problem, N, lifting, run)
     except SolveError as exc:
         # "auto" promises an answer whenever the full PCE NLP has one: a faster path that fails
         # hands over to it (a warm start belongs to the failed path's NLP, so none is passed)
         if method != "auto" or name == "pce" or warm_start is not None:
             raise
-        sol = _run_method("pce", problem, N, lifting, **run)
+        sol = _polished("pce", problem, N, lifting, run)
         sol.stats["fallback"] = {"method": name, "status": exc.status, "message": str(exc)}
+        return sol
+
+
+#: IPOPT options of the re-solve of a point that misses a chance constraint only at the apex: a
+#: tight tolerance and no relaxation of the constraint bounds (IPOPT relaxes them by 1e-8, which in
+#: the squared form λ²V ≤ gap² lets λ·std reach 1e-4 where the gap vanishes)
+POLISH = {"tol": 1e-10, "bound_relax_factor": 0.0}
+
+
+def _polished(name: str, problem: StochasticLQ, N: int, lifting: Lifting, run: dict) -> Solution:
+    """Run a method; if its answer fails the a-posteriori check on the chance constraints alone
+    (the optimum at the apex of a cone, mean on the bound and std forced to zero, where the
+    squared form meets λ·std only to the square root of IPOPT's tolerance), solve once more with
+    a tight tolerance before giving up."""
+    try:
+        return _run_method(name, problem, N, lifting, **run)
+    except SolveError as exc:
+        only_chance = exc.status == "check_failed" and "chance_violation" in str(exc) and not any(
+            key in str(exc) for key in ("dynamics_residual", "initial_residual", "causality_residual"))
+        options = dict(run["solver_options"] or {})
+        if not only_chance or set(POLISH) & set(options) or name == "riccati":
+            raise
+        options.update(POLISH)
+        sol = _run_method(name, problem, N, lifting, **{**run, "solver_options": options})
+        sol.stats["polished"] = {**POLISH, "first": str(exc)}
         return sol
 
 

@@ -134,7 +134,8 @@ def test_badly_scaled_cstr_with_chance_constraints_is_unit_invariant(label, gamm
 @pytest.mark.parametrize("kw", [dict(x=1e-3), dict(x=1e4, cost=1e-8)], ids=["state ×1e-3", "state ×1e4, cost ×1e-8"])
 def test_without_scaling_these_cases_are_not_silently_wrong(kw, reliability_record):
     """Without the scaling IPOPT stops at a point it calls optimal: either the a-posteriori
-    check refuses it, or it is measurably off the DARE turnpike — the reason for scaling."""
+    check refuses it (and only a tight re-solve recovers), or it is measurably off the DARE
+    turnpike — the reason for scaling."""
     p = example1(**kw)
     s = kw.get("x", 1.0)
     try:
@@ -146,8 +147,12 @@ def test_without_scaling_these_cases_are_not_silently_wrong(kw, reliability_reco
         err = abs(sol.state_variance[N1 // 2, 0] / s ** 2 - 1 / 3) * 3
         base = st.solve(example1(), N1, method="pce")
         cost_err = abs(sol.cost / kw.get("cost", 1.0) - base.cost) / base.cost
-        outcome = f"accepted, cost off by {cost_err:.1e}"
-        assert max(err, cost_err) > 1e-5  # the unscaled answer is wrong …
+        if "polished" in sol.stats:  # refused first, right only after the tight re-solve
+            outcome = f"first answer refused by the a-posteriori check, re-solved at tol 1e-10: cost off by {cost_err:.1e}"
+            assert "chance_violation" in sol.stats["polished"]["first"] and max(err, cost_err) < 1e-6
+        else:
+            outcome = f"accepted, cost off by {cost_err:.1e}"
+            assert max(err, cost_err) > 1e-5  # the unscaled answer is wrong …
     scaled = st.solve(p, N1, method="pce")  # … and the scaled one is right (see the DARE test)
     assert abs(scaled.state_variance[N1 // 2, 0] / s ** 2 - 1 / 3) < 1e-6
     reliability_record.setdefault("unscaled_cases", []).append(
