@@ -223,8 +223,11 @@ def verify(problem: StochasticLQ, lifting: Lifting, X: np.ndarray, U: np.ndarray
                  "chance_violation": 10 * rtol}
     failed = [k for k, v in report.items() if not v <= tolerance[k]]
     if failed:
-        raise SolveError(f"the solver reported {status!r} but the solution fails the a-posteriori check "
+        error = SolveError(f"the solver reported {status!r} but the solution fails the a-posteriori check "
                          f"({', '.join(f'{k} = {report[k]:.3g} > {tolerance[k]:g}' for k in failed)}; "
                          "residuals relative to the problem's scale)",
                          status="check_failed", iterations=iterations, horizon=N)
+        error.failed = tuple(failed)  # which of the report's residuals failed
+        error.report = report
+        raise error
     return report

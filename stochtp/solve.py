@@ -190,8 +190,7 @@ def _polished(name: str, problem: StochasticLQ, N: int, lifting: Lifting, run: d
     try:
         return _run_method(name, problem, N, lifting, **run)
     except SolveError as exc:
-        only_chance = exc.status == "check_failed" and "chance_violation" in str(exc) and not any(
-            key in str(exc) for key in ("dynamics_residual", "initial_residual", "causality_residual"))
+        only_chance = exc.status == "check_failed" and getattr(exc, "failed", ()) == ("chance_violation",)
         options = dict(run["solver_options"] or {})
         if not only_chance or set(POLISH) & set(options) or name == "riccati":
             raise

@@ -466,3 +466,29 @@ def test_statuses_map_to_their_error_classes():
         assert classify_status(status) is st.SolveError
     assert issubclass(st.InfeasibleError, st.SolveError) and issubclass(st.UnboundedError, st.SolveError)
     assert issubclass(st.ProblemError, ValueError)
+
+
+def test_a_point_missing_only_a_chance_constraint_is_re_solved_tightly(monkeypatch):
+    true_pce = OUTCOME.METHODS["pce"]
+    calls = []
+
+    def method(problem, N, lifting, **kw):
+        calls.append(dict(kw["solver_options"] or {}))
+        raw = true_pce(problem, N, lifting, **kw)
+        if "bound_relax_factor" not in calls[-1]:  # the first, default solve: λ·std just past the bound
+            # widen X(N) on the germs U(N-1) sees, through U(N-1): dynamics and causality intact,
+            # only λ·std of x(N) moves past the bound (x+ = 2x + u: B = 1)
+            seen = np.flatnonzero(lifting.birth < N)[1:]
+            delta = 0.01 * raw.X[N, :, seen]
+            raw.X[N, :, seen] += delta
+            raw.U[N - 1, :, seen] += delta
+        return raw
+
+    monkeypatch.setitem(OUTCOME.METHODS, "pce", method)
+    sol = st.solve(st.examples.scalar_noise(), 12, method="pce")
+    assert calls == [{}, OUTCOME.POLISH] and "chance_violation" in sol.stats["polished"]["first"]
+    assert sol.stats["check"]["chance_violation"] <= 1e-5
+    # a user who set the tolerance gets the refusal, not a silent re-solve
+    with pytest.raises(st.SolveError, match="chance_violation") as err:
+        st.solve(st.examples.scalar_noise(), 12, method="pce", solver_options={"tol": 1e-8})
+    assert err.value.failed == ("chance_violation",)
