@@ -3,7 +3,8 @@ start, imports, every solve, every figure as PNG and PDF, every frame, the repor
 
 Each configuration runs ``python -m stochtp paper [--fast] --out <tmp> --no-progress``
 ``--repeats`` times, interleaved so that drifts of the machine's load hit both alike;
-the table gives the median, the spread and the ratio to ``--fast``. The time inside
+the table gives the median, the spread and the ratio to ``--fast`` (figures drawn in the
+main process, the default); ``--workers 2`` draws them in two worker processes. The time inside
 the run (as printed by the command) is reported too, so the interpreter and import
 overhead is visible.
 
@@ -27,7 +28,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def run_once(fast: bool) -> tuple[float, float]:
+def run_once(fast: bool, workers: int | None = None) -> tuple[float, float]:
     """(wall seconds of the process, seconds reported by the run)."""
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]),
            "MPLBACKEND": "Agg"}
@@ -35,6 +36,8 @@ def run_once(fast: bool) -> tuple[float, float]:
         cmd = [sys.executable, "-m", "stochtp", "paper", "--out", str(Path(tmp) / "out"), "--no-progress"]
         if fast:
             cmd.append("--fast")
+        if workers is not None:
+            cmd += ["--workers", str(workers)]
         t0 = time.perf_counter()
         proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
         wall = time.perf_counter() - t0
@@ -49,13 +52,14 @@ def main(argv=None) -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--fast-only", action="store_true", help="time only --fast")
     args = ap.parse_args(argv)
-    configs = {"stochtp paper --fast": True} if args.fast_only else {"stochtp paper --fast": True,
-                                                                     "stochtp paper": False}
+    configs = {"stochtp paper --fast": (True, None), "stochtp paper --fast --workers 2": (True, 2)}
+    if not args.fast_only:
+        configs["stochtp paper"] = (False, None)
     walls = {name: [] for name in configs}
     inners = {name: [] for name in configs}
     for _ in range(args.repeats):
-        for name, fast in configs.items():
-            wall, inner = run_once(fast)
+        for name, (fast, workers) in configs.items():
+            wall, inner = run_once(fast, workers)
             walls[name].append(wall)
             inners[name].append(inner)
     base = statistics.median(walls["stochtp paper --fast"])

@@ -101,8 +101,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", default="stochtp-paper", metavar="DIR",
                    help="output directory for figures/, frames/ and report.md (default: ./stochtp-paper)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--workers", type=int, default=None, metavar="K",
-                   help="processes drawing the figures (default 2 on a machine with 2 cores or more; 0: none)")
+    p.add_argument("--workers", type=int, default=0, metavar="K",
+                   help="processes drawing the figures while the study goes on (default 0: this process)")
     _add_sweep_parser(sub)
     args = parser.parse_args(argv)
     if args.command == "sweep":

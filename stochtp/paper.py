@@ -18,7 +18,6 @@ and writes to a directory:
 
 from __future__ import annotations
 
-import os
 import time
 from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
 from contextlib import nullcontext
@@ -266,7 +265,7 @@ class _Writer:
 
 
 def run(out: str | Path = "stochtp-paper", *, fast: bool = False, progress: bool = True,
-        cfg: StudyConfig | None = None, workers: int | None = None) -> PaperResult:
+        cfg: StudyConfig | None = None, workers: int = 0) -> PaperResult:
     """Rerun the whole study and write figures, frames and ``report.md`` to ``out``.
 
     Parameters
@@ -279,9 +278,10 @@ def run(out: str | Path = "stochtp-paper", *, fast: bool = False, progress: bool
         Show a tqdm progress bar (on stderr).
     cfg : StudyConfig, optional
         Overrides ``fast``.
-    workers : int, optional
-        Processes that draw the figures while the study goes on (default: 2 when the
-        machine has 2 cores or more); ``0`` draws them in this process.
+    workers : int
+        Processes that draw the figures while the study goes on; ``0`` (default) draws
+        them in this process (on the shared 2-core machine of benchmarks/bench_paper.py
+        two workers were no faster).
 
     Returns
     -------
@@ -297,8 +297,6 @@ def run(out: str | Path = "stochtp-paper", *, fast: bool = False, progress: bool
         raise ProblemError(f"out: expected a directory path, got {out!r}") from None
     if out.exists() and not out.is_dir():
         raise ProblemError(f"out: expected a directory, but {str(out)!r} is an existing file")
-    if workers is None:
-        workers = 2 if (os.cpu_count() or 1) >= 2 else 0
     if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 0:
         raise ProblemError(f"workers: expected a non-negative integer, got {workers!r}")
     with ProcessPoolExecutor(workers) if workers else nullcontext() as executor:

@@ -561,7 +561,7 @@ def pdf_ridges(samples: pd.DataFrame, pdfs: pd.DataFrame, variables: Sequence[st
             if title:
                 ax.set_title(f"{symbol(var)}, {title}")
         handles = [mpl.patches.Patch(color="grey", alpha=0.35, label=f"histogram ({int(S['k'].eq(steps[0]).sum()):,} samples)"),
-                   Line2D([], [], color="grey", lw=1.2, label="PDF")]
+                   Line2D([], [], color="grey", lw=1.2, label="exact PDF")]
         if stationary is not None:
             handles.append(Line2D([], [], color="black", ls="--", lw=0.7, label="stationary PDF"))
         fig.legend(handles=handles, loc="outside upper center", ncol=len(handles))

@@ -275,3 +275,26 @@ def test_cli_bad_output_directory_exits_2(tmp_path):
                           capture_output=True, text=True, env=env, timeout=120)
     assert proc.returncode == 2
     assert "out: expected a directory" in proc.stderr
+
+
+def test_figures_drawn_by_worker_processes(tmp_path):
+    from concurrent.futures import ProcessPoolExecutor
+
+    from stochtp import plotting
+
+    counts = pd.DataFrame({"N": [10, 20, 30], "count": [5, 7, 7], "example": "cstr"})
+    k = np.arange(21)
+    distance = pd.DataFrame({"example": "cstr", "N": 20, "k": k, "distance": 0.5 ** np.minimum(k, 20 - k)})
+    result = paper.PaperResult(tmp_path)
+    with ProcessPoolExecutor(2) as pool:
+        writer = paper._Writer(tmp_path, result, pool)
+        writer.figure("count", plotting.turnpike_count, counts, hue="example")
+        writer.figure("distance", paper.turnpike_distance_figure, distance, {"cstr": 0.01})
+        writer.figure("bad", plotting.turnpike_count, counts, hue="gamma")
+        with pytest.raises(st.ProblemError, match="hue"):  # a drawing error comes back from the worker
+            writer.wait()
+    for name in ("count", "distance"):
+        image = matplotlib.image.imread(tmp_path / "figures" / f"{name}.png")
+        assert image.shape[1] in (700, 1400) and image[..., :3].std() > 0.05
+    with pytest.raises(st.ProblemError, match="workers"):
+        paper.run(tmp_path / "w", workers=-1, progress=False)
