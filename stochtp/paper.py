@@ -34,6 +34,7 @@ from . import examples, plotting
 from .errors import ProblemError
 from .problem import StochasticLQ
 from .solution import Solution
+from .solve import solve
 from .sweep import Sweep, sweep
 
 __all__ = ["StudyConfig", "PaperResult", "config", "run", "sample_frame", "aggregated_coefficients",
@@ -115,6 +116,9 @@ TITLES = {"motivating": "Motivating example", "scalar_noise": "Example 1 (scalar
 # -- frames ---------------------------------------------------------------------------------------------
 def _solutions(source: Sweep | dict[int, Solution] | Solution) -> dict[int, Solution]:
     if isinstance(source, Sweep):
+        if source.grid:
+            raise ProblemError("source: expected a sweep over horizons only; select one grid point "
+                               "(a dict N → Solution) from a sweep with a parameter grid")
         return dict(source.solutions)
     if isinstance(source, Solution):
         return {source.N: source}
@@ -130,8 +134,8 @@ def sample_frame(source: Sweep | Solution, n: int = 16, seed: int = 0) -> pd.Dat
     Horizon ``N`` uses the seed ``seed + N``, so adding a horizon leaves the others unchanged.
 
     >>> import stochtp as st
-    >>> f = sample_frame(st.sweep(st.examples.scalar_noise(), [3, 6]), n=2)
-    >>> sorted(f["N"].unique()), sorted(f["sample"].unique())
+    >>> f = sample_frame(st.sweep(st.examples.scalar_noise(), [3, 6], progress=False), n=2)
+    >>> f["N"].unique().tolist(), f["sample"].unique().tolist()
     ([3, 6], [0, 1])
     """
     sols = _solutions(source)
@@ -146,7 +150,7 @@ def aggregated_coefficients(source: Sweep | Solution) -> pd.DataFrame:
 
     >>> import stochtp as st
     >>> f = aggregated_coefficients(st.solve(st.examples.scalar_noise(), 6))
-    >>> float(f.query("k == 0 and variable == 'x' and coefficient == '1'")["value"].iloc[0])  # x_max - x_min
+    >>> round(float(f.query("k == 0 and variable == 'x' and coefficient == '1'")["value"].iloc[0]), 12)
     0.8
     """
     sols = _solutions(source)
@@ -165,20 +169,41 @@ def _grid(values: np.ndarray, points: int) -> np.ndarray:
 
 def pdf_frame(solution: Solution, variables: Sequence[str], steps: Sequence[int], samples: pd.DataFrame,
               points: int = 301) -> pd.DataFrame:
-    """Exact densities ``Solution.pdf`` on a grid covering the samples: ``k, variable, x, density``."""
+    """Exact densities ``Solution.pdf`` on a grid covering the samples: ``k, variable, x, density``.
+
+    Parameters
+    ----------
+    solution : Solution
+    variables : list of str
+    steps : list of int
+    samples : DataFrame
+        ``k, variable, value`` (e.g. ``solution.sample(10_000)``): the grid spans their range.
+    points : int
+        Grid points per variable and step.
+
+    Examples
+    --------
+    >>> import stochtp as st
+    >>> sol = st.solve(st.examples.scalar_noise(), 12)
+    >>> f = pdf_frame(sol, ["x"], [0, 6], sol.sample(1000, seed=0))
+    >>> f["k"].unique().tolist(), round(float(f.query("k == 0")["density"].max()), 6)  # U[0.6, 1.4]
+    ([0, 6], 1.25)
+    """
+    if isinstance(points, bool) or not isinstance(points, (int, np.integer)) or points < 2:
+        raise ProblemError(f"points: expected an integer >= 2, got {points!r}")
     rows = []
     for var in variables:
         for k in steps:
             vals = samples.loc[(samples["variable"] == var) & (samples["k"] == k), "value"].to_numpy()
+            if vals.size == 0:
+                raise ProblemError(f"samples: no samples of {var!r} at k = {k} to span the density's grid")
             x = _grid(vals, points)
             rows.append(pd.DataFrame({"k": k, "variable": var, "x": x, "density": solution.pdf(var, k, x)}))
     return pd.concat(rows, ignore_index=True)
 
 
 def _solve(problem: StochasticLQ, N: int) -> Solution:
-    from .solve import solve
-
-    return solve(problem, N)
+    return solve(problem, N)  # the fastest exact method ("auto")
 
 
 # -- the run ------------------------------------------------------------------------------------------------

@@ -298,3 +298,21 @@ def test_figures_drawn_by_worker_processes(tmp_path):
         assert image.shape[1] in (700, 1400) and image[..., :3].std() > 0.05
     with pytest.raises(st.ProblemError, match="workers"):
         paper.run(tmp_path / "w", workers=-1, progress=False)
+
+
+def test_frame_builders_bad_input():
+    sol = st.solve(st.examples.scalar_noise(), 6)
+    samples = sol.sample(200, seed=1)
+    with pytest.raises(st.ProblemError, match="no samples of 'y'"):
+        paper.pdf_frame(sol, ["y"], [3], samples)
+    with pytest.raises(st.ProblemError, match="points"):
+        paper.pdf_frame(sol, ["x"], [3], samples, points=1)
+    grid = st.sweep(st.examples.scalar_noise, [3], grid={"lower": [-2.0, -3.0]}, progress=False)
+    with pytest.raises(st.ProblemError, match="grid"):
+        paper.sample_frame(grid)
+    with pytest.raises(st.ProblemError, match="measure"):
+        paper.turnpike_frames(pd.DataFrame())
+    # the density frame is the exact law: X(0) ~ U[0.6, 1.4]
+    f = paper.pdf_frame(sol, ["x"], [0], samples)
+    inside = f[(f["x"] > 0.61) & (f["x"] < 1.39)]
+    np.testing.assert_allclose(inside["density"], 1.25, rtol=1e-6)
