@@ -564,7 +564,8 @@ def pdf_ridges(samples: pd.DataFrame, pdfs: pd.DataFrame, variables: Sequence[st
                    Line2D([], [], color="grey", lw=1.2, label="exact PDF")]
         if stationary is not None:
             handles.append(Line2D([], [], color="black", ls="--", lw=0.7, label="stationary PDF"))
-        fig.legend(handles=handles, loc="outside upper center", ncol=len(handles))
+        # a single half-width panel has no room for three legend entries in a row
+        fig.legend(handles=handles, loc="outside upper center", ncol=len(handles) if len(variables) > 1 else 2)
     return fig
 
 
