@@ -28,6 +28,25 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout's 
 import stochtp as st  # noqa: E402
 
 
+def _burn(n: int) -> float:
+    """A pure-Python CPU loop; its time alone vs two at once measures the free cores."""
+    t0 = time.perf_counter()
+    total = 0
+    for i in range(n):
+        total += i * i
+    return time.perf_counter() - t0
+
+
+def free_cores(n: int = 5_000_000) -> float:
+    """Effective number of free cores for 2 processes: 2·t(one alone) / t(two at once) (2 on an idle
+    2-core machine, 1 when other jobs hold a core)."""
+    with ProcessPoolExecutor(2) as pool:
+        list(pool.map(_burn, [1000] * 2))
+        alone = statistics.median(pool.submit(_burn, n).result() for _ in range(3))
+        both = statistics.median(max(pool.map(_burn, [n, n])) for _ in range(3))
+    return 2 * alone / both
+
+
 def run(workers: int, horizons, gammas, method: str) -> tuple[float, st.Sweep]:
     problem = st.examples.cstr_variance()
     t0 = time.perf_counter()
@@ -52,6 +71,7 @@ def main(argv=None) -> None:
     configs = {"in-process loop": 0, "1 worker process": 1, "2 worker processes": 2}
     times = {name: [] for name in configs}
     load_before = os.getloadavg()[0]
+    cores_before = free_cores()
     ref = None
     for _ in range(args.repeats):
         for name, workers in configs.items():  # interleaved, so drifts in machine load hit all alike
@@ -74,8 +94,9 @@ def main(argv=None) -> None:
         print(f"| {name} | {med:.2f} | {', '.join(f'{t:.2f}' for t in ts)} | {med / base:.2f} |")
     one, two = statistics.median(times["1 worker process"]), statistics.median(times["2 worker processes"])
     print(f"speed-up of 2 over 1 worker process: {one / two:.2f}x")
-    print(f"1-minute load average of the machine: {load_before:.1f} before, {os.getloadavg()[0]:.1f} after "
-          f"(other processes on the {os.cpu_count()} CPUs slow the parallel runs most)")
+    print(f"1-minute load average of the machine: {load_before:.1f} before, {os.getloadavg()[0]:.1f} after; "
+          f"free cores for 2 processes (pure-Python loop, 2 = idle): {cores_before:.2f} before, "
+          f"{free_cores():.2f} after")
 
 
 if __name__ == "__main__":
