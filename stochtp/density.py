@@ -46,6 +46,10 @@ __all__ = ["ScalarChaos", "DensityApproximationWarning", "chaos_pdf", "pdf", "cd
            "METHODS"]
 
 #: The exact methods and the approximation, in the order they are tried.
+#: Gauss–Legendre rule on [-1, 1] for averages over a uniform part narrower than the Gaussian one
+#: (exact to ~1e-15 for the smooth integrands φ and Φ over an interval of at most two std).
+_GL_NODES = np.polynomial.legendre.leggauss(20)
+
 METHODS = ("normal", "germ", "uniform+normal", "uniform-sum", "inversion", "roots", "kde")
 
 _KDE_DRAWS = 20_000
@@ -214,7 +218,12 @@ class ScalarChaos:
         if m == "uniform+normal":
             s, h = self._uniform_normal()
             y = x - self.mean
-            return (special.ndtr((y + h) / s) - special.ndtr((y - h) / s)) / (2 * h)
+            if h < s:  # Φ(b) - Φ(a) cancels for a narrow uniform part: average φ over [y-h, y+h]
+                t, w = _GL_NODES
+                return (stats.norm.pdf((y[..., None] + h * t) / s) @ w) / (2 * s)
+            # upper tail through the survival function, so that no difference of values near 1 is taken
+            a, b = (np.abs(y) - h) / s, (np.abs(y) + h) / s
+            return (special.ndtr(-a) - special.ndtr(-b)) / (2 * h)
         if m == "uniform-sum":
             return self._uniform_sum(x, cumulative=False)
         if m == "inversion":
@@ -237,6 +246,9 @@ class ScalarChaos:
         if m == "uniform+normal":
             s, h = self._uniform_normal()
             y = x - self.mean
+            if h < s:  # average Φ over [y-h, y+h] (the closed form below cancels for small h)
+                t, w = _GL_NODES
+                return np.clip((special.ndtr((y[..., None] + h * t) / s) @ w) / 2, 0.0, 1.0)
             G = lambda z: z * special.ndtr(z) + stats.norm.pdf(z)  # noqa: E731  (∫Φ = zΦ + φ)
             return np.clip(s / (2 * h) * (G((y + h) / s) - G((y - h) / s)), 0.0, 1.0)
         if m == "uniform-sum":

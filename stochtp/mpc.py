@@ -730,6 +730,8 @@ def plot_closed_loop(closed_loop: ClosedLoop, variables: Sequence[str] | None = 
     """
     import matplotlib.pyplot as plt  # noqa: PLC0415
 
+    if not isinstance(closed_loop, ClosedLoop):
+        raise ProblemError(f"closed_loop: expected the st.ClosedLoop of st.mpc, got {type(closed_loop).__name__}")
     P = closed_loop.problem
     names = list(variables) if variables is not None else list(P.variables)
     unknown = [v for v in names if v not in P.variables]

@@ -147,9 +147,6 @@ def test_stationary_histogram_and_densities_of_example_1(run_dir):
 
 
 @slow
-@pytest.mark.xfail(strict=True, reason="stochtp.density 'uniform+normal' cancels catastrophically when the "
-                   "uniform part is ~1e-12 of the Gaussian one (Example 1, k >= 40): errors ~4e-4 of the peak "
-                   "at k = 40, a wrong density at k = 50; remove this mark when fixed")
 def test_example_1_densities_are_the_uniform_normal_convolution(run_dir):
     """X(k) = m + a·U[-1, 1] + N(0, s²): its density in closed form, from an independent PCE solve."""
     D = frame(run_dir, "fig05_scalar_pdfs_pdf")
