@@ -166,7 +166,8 @@ def with_active_chance(seed: int):
     pytest.fail(f"seed {seed}: no feasible active chance constraint found")
 
 
-RANDOM_SEEDS = list(range(24)) + [
+RANDOM_SEEDS = list(range(24)) + [239]
+RANDOM_CASES = RANDOM_SEEDS[:-1] + [
     # 239: deterministic X0, input bound active at k = 0
     pytest.param(239, marks=pytest.mark.xfail(strict=True, reason=(
         "known: on the input row rescaled by the problem scaling (bound 0.22 → 0.89) the moment NLP "
@@ -174,7 +175,7 @@ RANDOM_SEEDS = list(range(24)) + [
 ]
 
 
-@pytest.mark.parametrize("seed", RANDOM_SEEDS)
+@pytest.mark.parametrize("seed", RANDOM_CASES)
 def test_moment_path_equals_full_pce_with_active_chance_constraints(seed):
     problem, N, free, full = with_active_chance(seed)
     row = problem.chance_rows[0]
