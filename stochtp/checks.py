@@ -176,13 +176,13 @@ def verify(problem: StochasticLQ, lifting: Lifting, X: np.ndarray, U: np.ndarray
     if X.shape != (N + 1, P.n, lifting.L) or U.shape != (N, P.m, lifting.L):
         raise ProblemError(f"X, U: expected shapes {(N + 1, P.n, lifting.L)} and {(N, P.m, lifting.L)}, "
                            f"got {X.shape} and {U.shape}")
-    W = np.zeros((N, P.nw, lifting.L))
-    W[:, :, 0] = lifting.noise_mean
+    # E W(k) on the basis: the noise mean on column 0, each noise germ's column at its own step
+    EW = np.zeros((N, P.n, lifting.L))
+    EW[:, :, 0] = lifting.noise_mean @ P.E.T
     noise = lifting.time >= 0
-    W[lifting.time[noise], :, np.flatnonzero(noise)] = lifting.noise_coef[:, noise].T
-    AX = np.einsum("ij,kjb->kib", P.A, X[:-1])
-    BU = np.einsum("ij,kjb->kib", P.B, U)
-    EW = np.einsum("ij,kjb->kib", P.E, W)
+    EW[lifting.time[noise], :, np.flatnonzero(noise)] = (P.E @ lifting.noise_coef[:, noise]).T
+    AX = P.A @ X[:-1]  # broadcast matrix products over the steps (BLAS, not einsum)
+    BU = P.B @ U
     dyn = X[1:] - AX - BU - EW
 
     def per_state(*arrays):  # the largest magnitude of each state over k and basis
@@ -199,12 +199,13 @@ def verify(problem: StochasticLQ, lifting: Lifting, X: np.ndarray, U: np.ndarray
         expected0[:, 0] = x0_mean
     init_err = np.abs(X[0][:, :expected0.shape[1]] - expected0).max(axis=1)
     init_res = relative(init_err, np.maximum(np.abs(expected0).max(axis=1), np.abs(X).max(axis=(0, 2))))
-    kx = np.arange(N + 1)[:, None]
-    fx = np.nonzero(lifting.birth[None, :] > kx)
-    fu = np.nonzero(lifting.birth[None, :] > kx[:-1])
-    caus_x = relative(np.abs(X[fx[0], :, fx[1]]).max(axis=0, initial=0.0), np.abs(X).max(axis=(0, 2)))
-    caus_u = relative(np.abs(U[fu[0], :, fu[1]]).max(axis=0, initial=0.0),
-                      np.abs(U).max(axis=(0, 2), initial=0.0))
+    # causality: the basis functions are ordered by birth, so those not yet born at k are a tail
+    alive = np.searchsorted(lifting.birth, np.arange(N + 1), side="right")
+    future_x = np.max([np.abs(X[k, :, alive[k]:]).max(axis=1, initial=0.0) for k in range(N + 1)], axis=0)
+    future_u = np.max([np.abs(U[k, :, alive[k]:]).max(axis=1, initial=0.0) for k in range(N)], axis=0) \
+        if N else np.zeros(P.m)
+    caus_x = relative(future_x, np.abs(X).max(axis=(0, 2)))
+    caus_u = relative(future_u, np.abs(U).max(axis=(0, 2), initial=0.0))
     chance_res = 0.0
     for row in P.chance_rows:
         steps = list(row.steps(N))

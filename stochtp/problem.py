@@ -432,6 +432,19 @@ class StochasticLQ:
             St += w * np.outer(c, d)
         return Qt, Rt, St
 
+    def output(self, variable: str) -> tuple[np.ndarray, np.ndarray]:
+        """The output row ``(c, d)`` with ``c'x + d'u`` equal to the state or input ``variable``."""
+        names = list(self.variables)
+        if not isinstance(variable, str) or variable not in names:
+            raise ProblemError(f"variable: expected one of {names}, got {variable!r}")
+        i = names.index(variable)
+        c, d = np.zeros(self.n), np.zeros(self.m)
+        if i < self.n:
+            c[i] = 1.0
+        else:
+            d[i - self.n] = 1.0
+        return c, d
+
     @property
     def variables(self) -> tuple[str, ...]:
         return self.state_names + self.input_names

@@ -241,17 +241,8 @@ class Solution:
     # -- densities and the chance-constraint audit --------------------------------------------
     def _output(self, variable) -> tuple[np.ndarray, np.ndarray, int]:
         """``(c, d, kmax)`` of a state or input given by name."""
-        P = self.problem
-        names = list(P.variables)
-        if not isinstance(variable, str) or variable not in names:
-            raise ProblemError(f"variable: expected one of {names}, got {variable!r}")
-        i = names.index(variable)
-        c, d = np.zeros(P.n), np.zeros(P.m)
-        if i < P.n:
-            c[i] = 1.0
-            return c, d, self.N
-        d[i - P.n] = 1.0
-        return c, d, self.N - 1
+        c, d = self.problem.output(variable)
+        return c, d, self.N if variable in self.problem.state_names else self.N - 1
 
     def _output_chaos(self, c: np.ndarray, d: np.ndarray, k: int):
         from .density import ScalarChaos  # noqa: PLC0415

@@ -153,16 +153,7 @@ class Stationary:
 
     def _output_row(self, variable) -> tuple[np.ndarray, np.ndarray, str]:
         """``(c, d, name)`` of a state or input given by name."""
-        P = self.problem
-        names = list(P.variables)
-        if not isinstance(variable, str) or variable not in names:
-            raise ProblemError(f"variable: expected one of {names}, got {variable!r}")
-        i = names.index(variable)
-        c, d = np.zeros(P.n), np.zeros(P.m)
-        if i < P.n:
-            c[i] = 1.0
-        else:
-            d[i - P.n] = 1.0
+        c, d = self.problem.output(variable)
         return c, d, variable
 
     def chaos(self, variable: str) -> ScalarChaos:

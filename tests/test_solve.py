@@ -6,7 +6,7 @@ import pytest
 from scipy import optimize, stats
 
 import stochtp as st
-from conftest import closed_loop_covariance, lqr
+from conftest import closed_loop_covariance, lqr, realise_closed_loop
 
 CSTR_A = np.array([[0.76, 0.0], [0.12, 0.88]])
 CSTR_B = np.array([[0.005], [-0.005]])
@@ -114,23 +114,6 @@ def test_motivating_example_against_scipy():
     assert np.isclose(sol.cost, 2 * ref.cost, rtol=1e-7)  # lsq_linear reports ½||r||²
     np.testing.assert_allclose(sol.state_mean[1:, 0], ref.x, atol=1e-6)
     assert np.all(sol.state_variance < 1e-20)
-
-
-def realise_closed_loop(sol, n_samples, seed):
-    """Monte Carlo of the real system: sample X0 and W, evaluate U(k) at the sampled germs and
-    simulate x(k+1) = A x + B u + E w (the chaos of X is not used)."""
-    P, lf = sol.problem, sol.lifting
-    rng = np.random.default_rng(seed)
-    germs = [g.family.sample(n_samples, rng) for g in lf.germs]
-    phi = lf.germ_values(germs)
-    U = np.einsum("kib,sb->ski", sol.U, phi)
-    x = np.empty((n_samples, sol.N + 1, P.n))
-    x0_germs = [z for z, t in zip(germs, lf.germ_time) if t < 0]
-    x[:, 0] = P.x0.from_germs(x0_germs) if x0_germs else P.x0.mean
-    for k in range(sol.N):
-        wk = P.noise(k).from_germs([z for z, t in zip(germs, lf.germ_time) if t == k])
-        x[:, k + 1] = x[:, k] @ P.A.T + U[:, k] @ P.B.T + wk @ P.E.T
-    return x, U
 
 
 @pytest.mark.parametrize("make,N", [(st.examples.scalar_noise, 12), (st.examples.cstr_variance, 30)])
