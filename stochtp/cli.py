@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from .errors import ProblemError, SolveError
@@ -101,8 +102,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", default="stochtp-paper", metavar="DIR",
                    help="output directory for figures/, frames/ and report.md (default: ./stochtp-paper)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--workers", type=int, default=0, metavar="K",
-                   help="processes drawing the figures while the study goes on (default 0: this process)")
+    p.add_argument("--workers", type=int, default=2 if (os.cpu_count() or 1) >= 2 else 0, metavar="K",
+                   help="processes drawing the figures while the study goes on (default: 2 where there are "
+                        "2 or more cores, else 0: this process)")
     _add_sweep_parser(sub)
     args = parser.parse_args(argv)
     if args.command == "sweep":

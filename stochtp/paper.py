@@ -305,8 +305,8 @@ def run(out: str | Path = "stochtp-paper", *, fast: bool = False, progress: bool
         Overrides ``fast``.
     workers : int
         Processes that draw the figures while the study goes on; ``0`` (default) draws
-        them in this process (on the shared 2-core machine of benchmarks/bench_paper.py
-        two workers were no faster).
+        them in this process (``stochtp paper`` uses 2 on a machine with 2 or more cores:
+        1.6× faster in benchmarks/bench_paper.py).
 
     Returns
     -------
