@@ -29,6 +29,8 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy import special, stats
 
+from .errors import ProblemError
+
 __all__ = ["Family", "family"]
 
 
@@ -58,11 +60,11 @@ class Family:
 
     def __post_init__(self):
         if self.name not in _FAMILIES:
-            raise ValueError(f"family: expected one of {sorted(_FAMILIES)}, got {self.name!r}")
+            raise ProblemError(f"family: expected one of {sorted(_FAMILIES)}, got {self.name!r}")
         if self.name in ("laguerre", "jacobi") and not (np.isfinite(self.alpha) and self.alpha > -1):
-            raise ValueError(f"family {self.name!r}: alpha must be > -1, got {self.alpha}")
+            raise ProblemError(f"family {self.name!r}: alpha must be > -1, got {self.alpha}")
         if self.name == "jacobi" and not (np.isfinite(self.beta) and self.beta > -1):
-            raise ValueError(f"family 'jacobi': beta must be > -1, got {self.beta}")
+            raise ProblemError(f"family 'jacobi': beta must be > -1, got {self.beta}")
 
     # -- the germ -------------------------------------------------------------------------------
     @cached_property
@@ -180,5 +182,5 @@ _FAMILIES = ("hermite", "legendre", "laguerre", "jacobi")
 def family(name: str, alpha: float = 0.0, beta: float = 0.0) -> Family:
     """Return the :class:`Family` called ``name`` (case-insensitive)."""
     if not isinstance(name, str):
-        raise ValueError(f"family: expected a string, got {type(name).__name__}")
+        raise ProblemError(f"family: expected a string, got {type(name).__name__}")
     return Family(name.lower(), float(alpha), float(beta))

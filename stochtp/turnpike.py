@@ -88,16 +88,6 @@ class Turnpike:
     def max_count(self) -> int:
         return int(self.counts["count"].max())
 
-    @property
-    def distance(self) -> pd.DataFrame:
-        """Alias of :attr:`distances`."""
-        return self.distances
-
-    @property
-    def count(self) -> pd.DataFrame:
-        """Alias of :attr:`counts`."""
-        return self.counts
-
 
 def _same_problem(a: StochasticLQ, b: StochasticLQ) -> bool:
     if a is b:

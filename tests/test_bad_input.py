@@ -213,7 +213,7 @@ CASES: list[Case] = [
     C("Normal(0, 1).sample(size=-1)", lambda: st.Normal(0, 1).sample(-1), P, r"size: expected None, a non-negative integer"),
     C("Uniform(0, 1).sample(size=1.5)", lambda: st.Uniform(0, 1).sample(1.5), P, r"size: expected None, a non-negative integer"),
     C("MultivariateNormal(zeros(2), eye(2)).sample(size='3')", lambda: st.MultivariateNormal(np.zeros(2), np.eye(2)).sample("3"), P, r"size: expected None"),
-    C("family('fourier')", lambda: family("fourier"), ValueError, r"family: expected one of"),
+    C("family('fourier')", lambda: family("fourier"), P, r"family: expected one of"),
     C("real_number('1', 'std')", lambda: real_number("1", "std"), P, r"std: expected a finite real number, got '1'"),
     C("real_array([[1], [2, 3]], 'B', ...)", lambda: real_array([[1], [2, 3]], "B", "shape (2, 2)"), P, r"B: expected a numeric array \(shape \(2, 2\)\), got a ragged"),
     # --- solve -------------------------------------------------------------------------------------------------

@@ -31,7 +31,6 @@ def test_example1_counts_are_bounded_and_the_rate_is_the_closed_loop_eigenvalue(
     assert list(tp.distances.columns) == ["N", "k", "distance"]
     assert list(tp.counts.columns) == ["N", "count", "steps"]
     assert (tp.counts["steps"] == tp.counts["N"] + 1).all()
-    assert tp.distance is tp.distances and tp.count is tp.counts
     later = counts.loc[20:]
     assert later.max() - later.min() <= 1 and later.max() < 21
     assert tp.rate.turnpike and tp.rate.q == pytest.approx(rho, abs=0.05) and tp.rate.growth < 2
