@@ -12,7 +12,7 @@ from .errors import ProblemError, SolveError, classify_status
 from .lifting import Lifting, lift
 from .problem import StochasticLQ
 from .scaling import problem_scaling, run_scaled
-from .solution import Solution
+from .solution import Solution, stage_costs
 from .transcribe.moment import MomentTranscription
 from .transcribe.pce import PCETranscription, RawSolution
 from .transcribe.riccati import solve_riccati
@@ -225,4 +225,26 @@ def _run_method(name: str, problem: StochasticLQ, N: int, lifting: Lifting, *, x
     if check:
         stats["check"] = verify(problem, lifting, raw.X, raw.U, x0_mean=x0_mean, status=raw.status,
                                 iterations=raw.iterations)
+        if raw.status == "Solved_To_Acceptable_Level":
+            stats["check"]["closed_form_cost"] = _check_against_closed_form(problem, N, lifting, raw, x0_mean)
     return Solution(problem, N, lifting, raw.X, raw.U, status=raw.status, stats=stats)
+
+
+def _check_against_closed_form(problem: StochasticLQ, N: int, lifting: Lifting, raw: RawSolution,
+                               x0_mean) -> float:
+    """An IPOPT stop at its *acceptable* level is checked against the exact closed form of the
+    problem without its chance constraints: equal costs when there are none, and never below it
+    when there are (a constrained optimum cannot beat the unconstrained one).  Returns the
+    closed-form cost; raises :class:`SolveError` when the solution contradicts it."""
+    free = problem.replace(chance=()) if problem.chance_rows else problem
+    ref = solve_riccati(free, N, lifting, x0_mean=x0_mean)
+    cost = float(stage_costs(problem, raw.X, raw.U).sum())
+    ref_cost = float(stage_costs(free, ref.X, ref.U).sum())
+    tol = 1e-6 * max(1.0, abs(ref_cost))
+    wrong = abs(cost - ref_cost) > tol if not problem.chance_rows else cost < ref_cost - tol
+    if wrong:
+        raise SolveError(
+            f"IPOPT stopped at its acceptable level (horizon N = {N}) with cost {cost:.10g}, which the exact "
+            f"closed form without chance constraints contradicts (cost {ref_cost:.10g}): the NLP is too badly "
+            f"conditioned for this horizon", status="check_failed", iterations=raw.iterations, horizon=N)
+    return ref_cost

@@ -238,3 +238,13 @@ def test_chaos_noise_solution_matches_monte_carlo():
     sol = st.solve(p, 8)
     x, _ = realise_closed_loop(sol, 50_000, seed=11)
     assert stats.ttest_1samp(x[:, 8, 0], sol.state_mean[8, 0]).pvalue > 1e-4
+
+
+def test_a_wrong_acceptable_stop_is_not_returned_as_success():
+    # Example 1 without its constraint: min Σ E[u²] ≥ 0 and u ≡ 0 attains 0, so the optimum is 0; at
+    # N = 40 the state coefficients reach 2^40 and IPOPT stops at its "acceptable" level far from it
+    p = st.examples.scalar_noise().replace(chance=())
+    with pytest.raises(st.SolveError, match="acceptable level") as err:
+        st.solve(p, 40, method="pce")
+    assert err.value.status == "check_failed" and err.value.horizon == 40
+    assert st.solve(p, 40).cost == pytest.approx(0.0, abs=1e-12)
