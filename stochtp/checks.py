@@ -176,15 +176,6 @@ def verify(problem: StochasticLQ, lifting: Lifting, X: np.ndarray, U: np.ndarray
     if X.shape != (N + 1, P.n, lifting.L) or U.shape != (N, P.m, lifting.L):
         raise ProblemError(f"X, U: expected shapes {(N + 1, P.n, lifting.L)} and {(N, P.m, lifting.L)}, "
                            f"got {X.shape} and {U.shape}")
-    # E W(k) on the basis: the noise mean on column 0, each noise germ's column at its own step
-    EW = np.zeros((N, P.n, lifting.L))
-    EW[:, :, 0] = lifting.noise_mean @ P.E.T
-    noise = lifting.time >= 0
-    EW[lifting.time[noise], :, np.flatnonzero(noise)] = (P.E @ lifting.noise_coef[:, noise]).T
-    AX = P.A @ X[:-1]  # broadcast matrix products over the steps (BLAS, not einsum)
-    BU = P.B @ U
-    dyn = X[1:] - AX - BU - EW
-
     def per_state(*arrays):  # the largest magnitude of each state over k and basis
         return np.max([np.abs(a).max(axis=(0, 2), initial=0.0) for a in arrays], axis=0)
 
@@ -193,7 +184,24 @@ def verify(problem: StochasticLQ, lifting: Lifting, X: np.ndarray, U: np.ndarray
             r = np.where(scale > 0, res / np.where(scale > 0, scale, 1.0), np.where(res > 0, np.inf, 0.0))
         return float(np.max(r, initial=0.0))
 
-    dyn_res = relative(np.abs(dyn).max(axis=(0, 2), initial=0.0), per_state(X[1:], AX, BU, EW)) if N else 0.0
+    # X(k+1) - A X(k) - B U(k) - E W(k) on the basis; E W(k) is sparse: the noise mean on column 0
+    # and each noise germ's column at its own step (subtracted in place, no dense E W array)
+    AX = P.A @ X[:-1]  # broadcast matrix products over the steps (BLAS, not einsum)
+    BU = P.B @ U
+    dyn = X[1:] - AX
+    dyn -= BU
+    ew_mean = lifting.noise_mean @ P.E.T  # (N, n)
+    noise = np.flatnonzero(lifting.time >= 0)
+    ew_germs = (P.E @ lifting.noise_coef[:, noise]).T  # (germs, n)
+    dyn[:, :, 0] -= ew_mean
+    dyn[lifting.time[noise], :, noise] -= ew_germs
+    ew_scale = np.maximum(np.abs(ew_mean).max(axis=0, initial=0.0), np.abs(ew_germs).max(axis=0, initial=0.0))
+    if N:
+        scale = np.maximum(per_state(X[1:], AX, BU), ew_scale)
+        dyn_res = relative(np.abs(dyn, out=dyn).max(axis=(0, 2), initial=0.0), scale)
+    else:
+        dyn_res = 0.0
+    del AX, BU, dyn
     expected0 = lifting.initial[:, :lifting.alive(0)].copy()
     if x0_mean is not None:
         expected0[:, 0] = x0_mean
@@ -209,7 +217,7 @@ def verify(problem: StochasticLQ, lifting: Lifting, X: np.ndarray, U: np.ndarray
     chance_res = 0.0
     for row in P.chance_rows:
         steps = list(row.steps(N))
-        y = np.stack([row.c @ X[k] + (row.d @ U[k] if row.involves_input else 0.0) for k in steps])
+        y = row.c @ X[steps] + (row.d @ U[steps] if row.involves_input else 0.0)  # (steps, L)
         mean, std = y[:, 0], np.sqrt(np.sum(y[:, 1:] ** 2, axis=1))
         scale = max(max(abs(b) for _, b in row.sides), float(np.abs(mean).max()),
                     float(row.tightening * std.max()))
