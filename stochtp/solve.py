@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import weakref
+from functools import partial
 from typing import Callable
 
 import numpy as np
@@ -60,24 +61,16 @@ def compiled(problem: StochasticLQ, N: int, ipopt_options: dict | None = None,
     return per_problem[key], built
 
 
-def _solve_pce(problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mean, solver_options, casadi_options,
-               warm) -> RawSolution:
-    nlp, built = compiled(problem, N, solver_options, casadi_options, lifting)
-    if warm is not None:
+def _solve_nlp(kind: str, problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mean, solver_options,
+               casadi_options, warm) -> RawSolution:
+    """Re-solve the cached NLP (``kind`` "pce" or "moment") of ``problem`` over ``N``."""
+    nlp, built = compiled(problem, N, solver_options, casadi_options, lifting, kind=kind)
+    if warm is not None and kind == "pce":
         sizes = {"x": nlp.nz, "lam_x": nlp.nz, "lam_g": len(nlp.lbg)}
         for key, size in sizes.items():
             if np.shape(warm[key]) != (size,):
                 raise ProblemError(f"warm_start: expected {key!r} of shape ({size},) for this problem and "
                                    f"horizon N = {N}, got {np.shape(warm[key])}")
-    raw = nlp.solve(x0_mean, warm=warm)
-    if not built:
-        raw.build_s = 0.0
-    return raw
-
-
-def _solve_moment(problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mean, solver_options, casadi_options,
-                  warm) -> RawSolution:
-    nlp, built = compiled(problem, N, solver_options, casadi_options, lifting, kind="moment")
     raw = nlp.solve(x0_mean, warm=warm)
     if not built:
         raw.build_s = 0.0
@@ -90,7 +83,8 @@ def _solve_riccati(problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mean, 
 
 
 #: The solution methods: name -> callable(problem, N, lifting, **kw) -> RawSolution.
-METHODS: dict[str, Callable[..., RawSolution]] = {"pce": _solve_pce, "moment": _solve_moment,
+METHODS: dict[str, Callable[..., RawSolution]] = {"pce": partial(_solve_nlp, "pce"),
+                                                  "moment": partial(_solve_nlp, "moment"),
                                                   "riccati": _solve_riccati}
 
 

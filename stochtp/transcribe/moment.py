@@ -70,10 +70,6 @@ def _stabilising_gains(problem: StochasticLQ) -> tuple[np.ndarray, np.ndarray]:
     return _GAINS[problem]
 
 
-def _tri_index(n: int) -> tuple[np.ndarray, np.ndarray]:
-    return np.triu_indices(n)
-
-
 class MomentTranscription:
     """The reduced (mean, gain, covariance) NLP of one problem and horizon, built once.
 
@@ -143,7 +139,7 @@ class MomentTranscription:
         n, m = P.n, P.m
         A, B = ca.DM(P.A), ca.DM(P.B)
         Qt, Rt, St = P.fluctuation_weights
-        iu, ju = _tri_index(n)
+        iu, ju = np.triu_indices(n)
         nt = iu.size
         fl = self.fluctuating
 
@@ -287,7 +283,7 @@ class MomentTranscription:
         lbx = np.full((self.block, N), -np.inf)
         ubx = np.full((self.block, N), np.inf)
         if self.fluctuating:
-            iu, ju = _tri_index(n)
+            iu, ju = np.triu_indices(n)
             exact = riccati_gains(P.A, P.B, *P.fluctuation_weights, P.Qf, N)
             stable = np.broadcast_to(K0, (N, m, n))
             S_exact, S_stable = self._propagate_covariance(exact), self._propagate_covariance(stable)

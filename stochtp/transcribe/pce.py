@@ -188,7 +188,6 @@ class PCETranscription:
                 groups.append((row, k))
                 # mean  c'x̄(k) + d'ū(k)
                 cols, vals = [], []
-                const = 0.0
                 if k >= 1:
                     cols.append(self.xidx[self.pair(0, k - 1)] + np.arange(n)); vals.append(c)
                 else:
@@ -198,7 +197,7 @@ class PCETranscription:
                 cc, vv = np.concatenate(cols), np.concatenate(vals)
                 keep = vv != 0
                 mean_rows.append((np.full(keep.sum(), gid), cc[keep], vv[keep]))
-                m0.append(const)
+                m0.append(0.0)
                 # fluctuations  c'x_b(k) + d'u_b(k) for the born basis functions b ≥ 1
                 b = np.arange(1, lf.alive(k))
                 if b.size == 0:
@@ -293,8 +292,6 @@ class PCETranscription:
         if soc:
             Rdm = to_casadi(self.R)
             offset = sum(self.g_sizes[:2])
-            w_r = ca.DM.zeros(self.Ssum.shape[1], 1)
-            w_m = ca.DM.zeros(len(self.groups), 1)
             w_r, w_m = 0, 0
             for sel, kappa, l2 in soc:
                 mu = lam_g[offset:offset + sel.size]
