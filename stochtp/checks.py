@@ -144,6 +144,61 @@ def check_solve_options(solver_options, casadi_options, warm_start, check, scali
             raise ProblemError(f"{name}: expected True or False, got {value!r}")
 
 
+def _relative(res: np.ndarray, scale: np.ndarray) -> float:
+    """The largest ``res / scale`` (a nonzero residual on a zero scale is infinite)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = np.where(scale > 0, res / np.where(scale > 0, scale, 1.0), np.where(res > 0, np.inf, 0.0))
+    return float(np.max(r, initial=0.0))
+
+
+def _absmax(a: np.ndarray) -> np.ndarray:
+    """The largest magnitude of each state (axis 1) over the steps and the basis."""
+    return np.maximum(a.max(axis=(0, 2), initial=0.0), -a.min(axis=(0, 2), initial=0.0))
+
+
+def _dynamics_and_causality(P: StochasticLQ, lifting: Lifting, X: np.ndarray, U: np.ndarray,
+                            chunk: int = 32):
+    """Relative dynamics and causality residuals, and the per-state sizes of ``X`` and ``U``.
+
+    The residual ``X(k+1) - A X(k) - B U(k) - E W(k)`` is formed a few steps at a time, so the
+    temporaries stay small (at N = 1000 the coefficient arrays hold tens of MB); each state's
+    residual is relative to the largest of its terms ``X(k+1)``, ``A X(k)``, ``B U(k)``, ``E W(k)``.
+    ``E W(k)`` is sparse: the noise mean on column 0 and each noise germ's column at its own step.
+    """
+    N = lifting.N
+    n, m = P.n, P.m
+    ew_mean = lifting.noise_mean @ P.E.T  # (N, n)
+    noise = np.flatnonzero(lifting.time >= 0)
+    ew_germs = (P.E @ lifting.noise_coef[:, noise]).T  # (germs, n)
+    germ_step = lifting.time[noise]
+    dyn, scale = np.zeros(n), np.maximum(np.abs(ew_mean).max(axis=0, initial=0.0),
+                                         np.abs(ew_germs).max(axis=0, initial=0.0))
+    x_size, u_size = _absmax(X[:1]), np.zeros(m)
+    future_u = np.zeros(m)
+    # causality: the basis functions are ordered by birth, so those not yet born at k are a tail
+    alive = np.searchsorted(lifting.birth, np.arange(N + 1), side="right")
+    future_x = np.abs(X[0, :, alive[0]:]).max(axis=1, initial=0.0)
+    for k0 in range(0, N, chunk):
+        k1 = min(k0 + chunk, N)
+        Xn, Uc = X[k0 + 1:k1 + 1], U[k0:k1]
+        AX = P.A @ X[k0:k1]  # broadcast matrix products over the steps (BLAS)
+        BU = P.B @ Uc
+        x_size = np.maximum(x_size, _absmax(Xn))
+        u_size = np.maximum(u_size, _absmax(Uc))
+        scale = np.maximum(scale, np.maximum(np.maximum(_absmax(Xn), _absmax(AX)), _absmax(BU)))
+        r = Xn - AX
+        r -= BU
+        r[:, :, 0] -= ew_mean[k0:k1]
+        here = (germ_step >= k0) & (germ_step < k1)
+        r[germ_step[here] - k0, :, noise[here]] -= ew_germs[here]
+        dyn = np.maximum(dyn, _absmax(r))
+        for k in range(k0, k1):
+            future_x = np.maximum(future_x, np.abs(X[k + 1, :, alive[k + 1]:]).max(axis=1, initial=0.0))
+            future_u = np.maximum(future_u, np.abs(U[k, :, alive[k]:]).max(axis=1, initial=0.0))
+    return (_relative(dyn, scale) if N else 0.0, _relative(future_x, x_size), _relative(future_u, u_size),
+            x_size, u_size)
+
+
 def verify(problem: StochasticLQ, lifting: Lifting, X: np.ndarray, U: np.ndarray, *,
            x0_mean: np.ndarray | None = None, rtol: float = 1e-6, status: str = "", iterations=None) -> dict:
     """Check a solution a posteriori; raise :class:`SolveError` when it fails.
@@ -176,48 +231,18 @@ def verify(problem: StochasticLQ, lifting: Lifting, X: np.ndarray, U: np.ndarray
     if X.shape != (N + 1, P.n, lifting.L) or U.shape != (N, P.m, lifting.L):
         raise ProblemError(f"X, U: expected shapes {(N + 1, P.n, lifting.L)} and {(N, P.m, lifting.L)}, "
                            f"got {X.shape} and {U.shape}")
-    def per_state(*arrays):  # the largest magnitude of each state over k and basis
-        return np.max([np.abs(a).max(axis=(0, 2), initial=0.0) for a in arrays], axis=0)
-
-    def relative(res, scale):
-        with np.errstate(divide="ignore", invalid="ignore"):
-            r = np.where(scale > 0, res / np.where(scale > 0, scale, 1.0), np.where(res > 0, np.inf, 0.0))
-        return float(np.max(r, initial=0.0))
-
-    # X(k+1) - A X(k) - B U(k) - E W(k) on the basis; E W(k) is sparse: the noise mean on column 0
-    # and each noise germ's column at its own step (subtracted in place, no dense E W array)
-    AX = P.A @ X[:-1]  # broadcast matrix products over the steps (BLAS, not einsum)
-    BU = P.B @ U
-    dyn = X[1:] - AX
-    dyn -= BU
-    ew_mean = lifting.noise_mean @ P.E.T  # (N, n)
-    noise = np.flatnonzero(lifting.time >= 0)
-    ew_germs = (P.E @ lifting.noise_coef[:, noise]).T  # (germs, n)
-    dyn[:, :, 0] -= ew_mean
-    dyn[lifting.time[noise], :, noise] -= ew_germs
-    ew_scale = np.maximum(np.abs(ew_mean).max(axis=0, initial=0.0), np.abs(ew_germs).max(axis=0, initial=0.0))
-    if N:
-        scale = np.maximum(per_state(X[1:], AX, BU), ew_scale)
-        dyn_res = relative(np.abs(dyn, out=dyn).max(axis=(0, 2), initial=0.0), scale)
-    else:
-        dyn_res = 0.0
-    del AX, BU, dyn
+    dyn_res, caus_x, caus_u, x_size, u_size = _dynamics_and_causality(P, lifting, X, U)
     expected0 = lifting.initial[:, :lifting.alive(0)].copy()
     if x0_mean is not None:
         expected0[:, 0] = x0_mean
     init_err = np.abs(X[0][:, :expected0.shape[1]] - expected0).max(axis=1)
-    init_res = relative(init_err, np.maximum(np.abs(expected0).max(axis=1), np.abs(X).max(axis=(0, 2))))
-    # causality: the basis functions are ordered by birth, so those not yet born at k are a tail
-    alive = np.searchsorted(lifting.birth, np.arange(N + 1), side="right")
-    future_x = np.max([np.abs(X[k, :, alive[k]:]).max(axis=1, initial=0.0) for k in range(N + 1)], axis=0)
-    future_u = np.max([np.abs(U[k, :, alive[k]:]).max(axis=1, initial=0.0) for k in range(N)], axis=0) \
-        if N else np.zeros(P.m)
-    caus_x = relative(future_x, np.abs(X).max(axis=(0, 2)))
-    caus_u = relative(future_u, np.abs(U).max(axis=(0, 2), initial=0.0))
+    init_res = _relative(init_err, np.maximum(np.abs(expected0).max(axis=1), x_size))
     chance_res = 0.0
     for row in P.chance_rows:
         steps = list(row.steps(N))
-        y = row.c @ X[steps] + (row.d @ U[steps] if row.involves_input else 0.0)  # (steps, L)
+        y = (row.c @ X)[steps]  # (steps, L); the product first: no copy of X's steps
+        if row.involves_input:
+            y = y + (row.d @ U)[steps]
         mean, std = y[:, 0], np.sqrt(np.sum(y[:, 1:] ** 2, axis=1))
         scale = max(max(abs(b) for _, b in row.sides), float(np.abs(mean).max()),
                     float(row.tightening * std.max()))
@@ -225,7 +250,7 @@ def verify(problem: StochasticLQ, lifting: Lifting, X: np.ndarray, U: np.ndarray
         for side, b in row.sides:
             gap = (b - mean) if side == "upper" else (mean - b)  # ≥ 0 on the feasible side
             # the tightened constraint itself, mean ± λ·std inside the bound, in the output's units
-            chance_res = max(chance_res, relative(np.array([max((spread - gap).max(), 0.0)]), np.array([scale])))
+            chance_res = max(chance_res, _relative(np.array([max((spread - gap).max(), 0.0)]), np.array([scale])))
     report = {"dynamics_residual": dyn_res, "initial_residual": init_res,
               "causality_residual": max(caus_x, caus_u), "chance_violation": chance_res}
     tolerance = {"dynamics_residual": rtol, "initial_residual": rtol, "causality_residual": rtol,

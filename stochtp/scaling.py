@@ -221,8 +221,12 @@ def run_scaled(method: Callable, problem: StochasticLQ, N: int, lifting: Lifting
         return method(problem, N, lifting, x0_mean=x0_mean, **kwargs)
     slift = dataclasses.replace(lifting, initial=lifting.initial / sc.x[:, None])
     raw = method(sc.problem, N, slift, x0_mean=None if x0_mean is None else x0_mean / sc.x, **kwargs)
-    raw.X = np.asarray(raw.X) * sc.x[None, :, None]
-    raw.U = np.asarray(raw.U) * sc.u[None, :, None]
+    for name, factor in (("X", sc.x), ("U", sc.u)):
+        arr = np.asarray(getattr(raw, name), dtype=float)
+        if np.any(factor != 1.0):  # in place: at long horizons these arrays hold tens of MB
+            arr = arr if arr.flags.writeable and arr.flags.owndata else arr.copy()
+            arr *= factor[None, :, None]
+        setattr(raw, name, arr)
     if getattr(raw, "objective", None) is not None:
         raw.objective = raw.objective * sc.cost
     return raw

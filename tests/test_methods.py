@@ -8,12 +8,14 @@
 
 import functools
 
+import casadi as ca
 import numpy as np
 import pytest
 import scipy.linalg as sla
 
 import stochtp as st
 from stochtp.solve import compiled
+from stochtp.transcribe.moment import MomentTranscription
 from stochtp.transcribe.feedback import riccati_gains, stabilising_gain
 from stochtp.transcribe.riccati import solve_riccati
 
@@ -199,6 +201,33 @@ def test_random_cases_cover_the_required_variety():
         row = with_active_chance(s)[0].chance_rows[0]
         kinds.add((row.involves_input, row.lower is not None, row.upper is not None))
     assert kinds == {(i, lo, hi) for i in (False, True) for lo, hi in ((True, False), (False, True), (True, True))}
+
+
+# -- the moment NLP's written-out derivatives -------------------------------------------------------
+@pytest.mark.parametrize("seed", [0, 3, 4, 7, 9, 14])
+def test_moment_derivatives_equal_casadi_algorithmic_differentiation(seed):
+    """``grad_f``, ``jac_g`` and ``hess_lag`` assembled per step equal CasADi's own AD of the
+    same NLP (the ``expand=True`` build) at random points and multipliers."""
+    base, N, _ = random_problem(seed)
+    rng = np.random.default_rng(seed)
+    kinds = [dict(state=0, lower=-1.0), dict(input=0, upper=0.5), dict(state=base.n - 1, lower=-2.0, upper=2.0)]
+    problem = base.replace(chance=[st.Chance(**kinds[seed % 3], prob=0.8), st.Chance(**kinds[(seed + 1) % 3], prob=0.9)])
+    written = MomentTranscription(problem, N)
+    algorithmic = MomentTranscription(problem, N, casadi_options={"expand": True})
+    assert written.nz == algorithmic.nz and written.lbg.size == algorithmic.lbg.size
+    for name in ("nlp_grad_f", "nlp_jac_g", "nlp_hess_l"):
+        fw, fa = written.solver.get_function(name), algorithmic.solver.get_function(name)
+        for _ in range(3):
+            z = rng.normal(size=written.nz)
+            args = [z, rng.normal(size=problem.n), rng.uniform(0.5, 2.0), rng.normal(size=written.lbg.size)]
+            assert fa.name_in()[:fa.n_in()] == ["x", "p", "lam_f", "lam_g"][:fa.n_in()]
+            ow, oa = fw(*args[:fw.n_in()]), fa(*args[:fa.n_in()])
+            ow, oa = (ow if isinstance(ow, (list, tuple)) else [ow]), (oa if isinstance(oa, (list, tuple)) else [oa])
+            for a, b in zip(ow, oa):
+                a, b = np.array(ca.densify(a)), np.array(ca.densify(b))
+                if name == "nlp_hess_l":  # both upper triangles of the symmetric Hessian
+                    a, b = np.triu(a + np.triu(a, 1).T), np.triu(b + np.triu(b, 1).T)
+                np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-10 * (1 + np.abs(b).max()), err_msg=name)
 
 
 # -- the closed form ---------------------------------------------------------------------------

@@ -18,9 +18,11 @@ problem therefore has an exact form whose size does not grow with the PCE dimens
   PCE NLP (:mod:`~stochtp.transcribe.pce`).
 
 The variables are stored step by step, ``[ū(k), K(k), x̄(k+1), Σ(k+1)]`` (upper triangle),
-so the KKT matrix is banded; one step is a CasADi SX function mapped over the horizon, so
-building costs little even at N = 1000 (``casadi_options={"expand": True}`` expands the whole
-NLP to SX: slower to build, faster to re-solve, e.g. for MPC).  The initial guess is the
+so the KKT matrix is banded; one step is a CasADi SX function mapped over the horizon, and so
+are its gradient, Jacobian and Lagrangian Hessian, which are handed to IPOPT written out
+(:meth:`MomentTranscription._derivatives`), so building and every iteration cost little even
+at N = 1000 (``casadi_options={"expand": True}`` instead expands the whole NLP to SX and lets
+CasADi differentiate it).  The initial guess is the
 unconstrained optimum where it keeps the covariance moderate, else a stabilising DARE gain of
 the fluctuation cost: from ``K = 0`` an unstable ``A`` makes ``Σ`` overflow at long horizons.
 
@@ -35,12 +37,13 @@ import weakref
 
 import casadi as ca
 import numpy as np
+import scipy.sparse as sp
 
 from ..errors import SUCCESS_STATUSES
 from ..lifting import Lifting, lift
 from ..problem import StochasticLQ
 from .feedback import affine_riccati, coefficient_arrays, fresh_covariances, riccati_gains, stabilising_gain
-from .pce import DEFAULT_IPOPT, RawSolution
+from .pce import DEFAULT_IPOPT, RawSolution, to_casadi
 
 __all__ = ["MomentTranscription"]
 
@@ -177,6 +180,7 @@ class MomentTranscription:
             vy = ca.sum2(ca.mtimes(G, Sig) * G) if nr else ca.SX(0, 1)
             step = ca.Function("step", [xs, ss, us, ks, ds, ws],
                                [x_next, s_next, mean_cost + fl_cost, ey, vy])
+            step_outputs = (x_next, s_next, mean_cost + fl_cost, ey, vy)
         else:
             step = ca.Function("step", [xs, us, ds], [x_next, mean_cost, ey])
 
@@ -207,7 +211,7 @@ class MomentTranscription:
         g, lbg, ubg = list(g_dyn), [np.zeros(int(v.numel())) for v in g_dyn], []
         ubg = [b.copy() for b in lbg]
         self.n_eq = int(sum(v.size for v in lbg))
-        mean_terms, var_terms, lo, hi, lam2, zero_var = [], [], [], [], [], []
+        mean_terms, var_terms, lo, hi, lam2, zero_var, entry_rk = [], [], [], [], [], [], []
         for r_i, row in enumerate(rows):
             ks_ = np.array([k for k in row.steps(N) if not (k == 0 and not row.involves_input)], dtype=int)
             if ks_.size == 0:
@@ -223,6 +227,7 @@ class MomentTranscription:
             hi.append(np.full(ks_.size, np.inf if row.upper is None else row.upper))
             lam2.append(np.full(ks_.size, row.tightening ** 2))
             zero_var.append((ks_ == 0) & (not np.any(self.W[0])))
+            entry_rk += [(r_i, int(k)) for k in ks_]
         self.n_chance = nc = int(sum(v.size for v in lo))
         use_sigma = fl and self.std_variables
         sig = ca.MX.sym("sigma", nc if use_sigma else 0)
@@ -260,15 +265,171 @@ class MomentTranscription:
             self._var_fun = ca.Function("chance_variance", [ca.vec(Z), p], [var])
         self.lbg, self.ubg = np.concatenate(lbg), np.concatenate(ubg)
         nlp = {"x": ca.vertcat(ca.vec(Z), sig), "p": p, "f": f, "g": ca.vertcat(*g)}
+        derivatives = {}
+        if fl and not use_sigma and not casadi_options.get("expand", False):
+            derivatives = self._derivatives(
+                nlp, (xs, ss, us, ks, ds, ws), step_outputs, (Cm, full),
+                (X_all[:, :N], S_all[:, :N], u, K, dist, ca.DM(W_tri[:, 1:])), (xN, S_all[:, N]),
+                entry_rk, (lo, hi, zero_var) if mean_terms else None)
         ip = dict(DEFAULT_IPOPT)
         if not fl and not mean_terms:
             ip.update({"hessian_constant": "yes", "jac_c_constant": "yes", "jac_d_constant": "yes"})
         ip.update(ipopt_options)
-        opts = {"print_time": False, "expand": False, "ipopt": ip}
+        opts = {"print_time": False, "expand": False, "ipopt": ip, **derivatives}
         opts.update(casadi_options)
         self.solver = ca.nlpsol("stochtp_moment", "ipopt", nlp, opts)
         self.n_sigma = int(sig.numel())
         self.nz = nb * N + self.n_sigma
+
+    def _derivatives(self, nlp, syms, step_outputs, term_data, stage_args, term_args, entry_rk, chance) -> dict:
+        """``grad_f``, ``jac_g`` and ``hess_lag`` of the squared-form NLP, written out per step.
+
+        Every constraint row and every cost term belongs to one step ``k`` (or to the terminal
+        stage) and sees only that step's local variables ``v_k = (x̄(k), Σ(k), ū(k), K(k))``.
+        So the derivatives are the SX derivatives of one step, mapped over the horizon, and
+        scattered into the global sparse matrices by constant index maps (the local-to-global
+        map is increasing, so local upper triangles land in the global upper triangle).  Left to
+        CasADi's MX algorithmic differentiation the Hessian alone costs several times more per
+        IPOPT iteration at N = 1000.
+        """
+        P, N = self.problem, self.N
+        n, m = P.n, P.m
+        nt, nr, nb = n * (n + 1) // 2, len(P.chance_rows), self.block
+        xs, ss, us, ks, ds, ws = syms
+        x_next, s_next, cost, ey, vy = step_outputs
+        Cm, full = term_data
+        v = ca.vertcat(xs, ss, us, ks)
+        nl = int(v.numel())
+
+        def squared(mean, var):  # the rows κ(λ²V − (b − E y)²) of every chance row and side
+            out = []
+            for side in ("lower", "upper"):
+                for r, row in enumerate(P.chance_rows):
+                    b = getattr(row, side)
+                    if b is None:
+                        out.append(ca.SX(0))
+                        continue
+                    kappa = 1.0 / max(abs(b), 1.0) ** 2
+                    out.append(kappa * (row.tightening ** 2 * var[r] - (b - mean[r]) ** 2))
+            return ca.vertcat(*out) if out else ca.SX(0, 1)
+
+        go = ca.vertcat(x_next, s_next, ey, squared(ey, vy))  # one step's constraint outputs
+        no = int(go.numel())
+        xT, sT = ca.SX.sym("xT", n), ca.SX.sym("sT", nt)
+        vT = ca.vertcat(xT, sT)
+        ST = full(sT)
+        costT = (ca.bilin(ca.DM(P.Qf), xT, xT) + ca.dot(ca.DM(P.qf), xT)
+                 + ca.trace(ca.mtimes(ca.DM(P.Qf), ST)))
+        eyT = ca.mtimes(Cm, xT)
+        goT = ca.vertcat(eyT, squared(eyT, ca.sum2(ca.mtimes(Cm, ST) * Cm) if nr else ca.SX(0, 1)))
+        noT = int(goT.numel())
+        sigma, lam, lamT = ca.SX.sym("sigma"), ca.SX.sym("lam", no), ca.SX.sym("lamT", noT)
+
+        def nonzeros(M):  # (rows, cols) of a sparse SX matrix and its nonzeros as a column
+            r, c = M.sparsity().get_triplet()
+            return np.asarray(r, dtype=int), np.asarray(c, dtype=int), ca.vertcat(*M.nonzeros())
+
+        J, JT = ca.jacobian(go, v), ca.jacobian(goT, vT)
+        H = ca.triu(ca.hessian(sigma * cost + ca.dot(lam, go), v)[0])
+        HT = ca.triu(ca.hessian(sigma * costT + ca.dot(lamT, goT), vT)[0])
+        (jr, jc, jv), (jrT, jcT, jvT) = nonzeros(J), nonzeros(JT)
+        (hr, hc, hv), (hrT, hcT, hvT) = nonzeros(H), nonzeros(HT)
+        ins = [xs, ss, us, ks, ds, ws]
+        jac_step = ca.Function("jac_step", ins, [jv]).map(N)
+        grad_step = ca.Function("grad_step", ins, [ca.gradient(cost, v)]).map(N)
+        hess_step = ca.Function("hess_step", ins + [sigma, lam], [hv]).map(N)
+        term_jac = ca.Function("term_jac", [xT, sT], [jvT])
+        term_grad = ca.Function("term_grad", [xT, sT], [ca.gradient(costT, vT)])
+        term_hess = ca.Function("term_hess", [xT, sT, sigma, lamT], [hvT])
+
+        # global indices of the local variables (-1: the parameter x̄(0) or the data Σ(0))
+        k = np.arange(N)[:, None]
+        ox, os_ = m + m * n, m + m * n + n
+        loc = np.hstack([np.where(k >= 1, (k - 1) * nb + ox + np.arange(n), -1),
+                         np.where(k >= 1, (k - 1) * nb + os_ + np.arange(nt), -1),
+                         k * nb + np.arange(m), k * nb + m + np.arange(m * n)])  # (N, nl)
+        locT = np.concatenate([(N - 1) * nb + ox + np.arange(n), (N - 1) * nb + os_ + np.arange(nt)])
+
+        # which (step, output) every row of g is, in the order g was built
+        ng = int(nlp["g"].numel())
+        grow = np.full((N, no), -1)
+        growT = np.full(noT, -1)
+        grow[:, :n] = k * n + np.arange(n)
+        grow[:, n:n + nt] = n * N + k * nt + np.arange(nt)
+        nxt = n * N + nt * N
+        const_rows = np.concatenate([grow[:, :n].ravel(), grow[:, n:n + nt].ravel()])
+        const_cols = np.concatenate([(k * nb + ox + np.arange(n)).ravel(), (k * nb + os_ + np.arange(nt)).ravel()])
+        if chance is not None:
+            lo, hi, zero_var = chance
+            rk = np.asarray(entry_rk, dtype=int).reshape(-1, 2)
+            blocks = [(np.arange(len(rk)), 0)]
+            for j, bnd in enumerate((lo, hi)):
+                blocks.append((np.flatnonzero(np.isfinite(bnd) & ~zero_var), nr * (1 + j)))
+            for sel, first in blocks:
+                r, kk = rk[sel, 0], rk[sel, 1]
+                rows = nxt + np.arange(sel.size)
+                inner = kk < N
+                grow[kk[inner], n + nt + first + r[inner]] = rows[inner]
+                growT[first + r[~inner]] = rows[~inner]
+                nxt += sel.size
+        if nxt != ng:
+            raise AssertionError(f"moment NLP: {nxt} constraint rows mapped, {ng} built")
+        nz = int(nlp["x"].numel())
+
+        def scatter(shape, parts):
+            """A CasADi sparse matrix from parts ``(rows, cols, source, index)``: the entry at
+            ``(rows[i], cols[i])`` is ``source[index[i]]`` (``source`` an MX column)."""
+            rows = np.concatenate([pt[0] for pt in parts])
+            cols = np.concatenate([pt[1] for pt in parts])
+            order = sp.csc_matrix((np.arange(1, rows.size + 1), (rows, cols)), shape=shape)
+            if order.nnz != rows.size:
+                raise AssertionError("moment NLP: two derivative entries at one position")
+            order.sort_indices()
+            sizes = [int(pt[2].numel()) for pt in parts]
+            starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+            flat = np.concatenate([pt[3] + st for pt, st in zip(parts, starts)])[order.data - 1]
+            # one constant selection matrix gathers every nonzero, in CSC order, from its source
+            G = sp.csc_matrix((np.ones(flat.size), (np.arange(flat.size), flat)), shape=(flat.size, sum(sizes)))
+            vals = ca.mtimes(to_casadi(G), ca.vertcat(*[pt[2] for pt in parts]))
+            return ca.MX(ca.Sparsity(shape[0], shape[1], order.indptr.tolist(), order.indices.tolist()), vals)
+
+        def stage(rows_local, cols_local, row_map, col_map, source):
+            """Entries of a mapped per-step pattern: step k's entry e is ``source[k·nnz + e]``."""
+            nnz = rows_local.size
+            kk, e = np.repeat(np.arange(N), nnz), np.tile(np.arange(nnz), N)
+            r, c = row_map[kk, rows_local[e]], col_map[kk, cols_local[e]]
+            keep = (r >= 0) & (c >= 0)
+            return r[keep], c[keep], source, (kk * nnz + e)[keep]
+
+        def terminal(rows_local, cols_local, row_map, col_map, source):
+            r, c = row_map[rows_local], col_map[cols_local]
+            keep = (r >= 0) & (c >= 0)
+            return r[keep], c[keep], source, np.flatnonzero(keep)
+
+        lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", ng)
+
+        def gather(row_map):  # Λ(o, k): the multiplier of step k's output o (0 if o is no row of g)
+            idx = row_map.ravel()
+            live = np.flatnonzero(idx >= 0)
+            return to_casadi(sp.csc_matrix((np.ones(live.size), (live, idx[live])), shape=(idx.size, ng)))
+
+        Lam = ca.reshape(ca.mtimes(gather(grow), lam_g), no, N)
+        LamT = ca.mtimes(gather(growT[None, :]), lam_g)
+        zeros = np.zeros(N * nl, dtype=int)
+        minus_one = ca.DM(np.full(const_rows.size, -1.0))  # the -x̄(k+1), -Σ(k+1) of the dynamics rows
+        jac = scatter((ng, nz), [stage(jr, jc, grow, loc, ca.vec(jac_step(*stage_args))),
+                                 terminal(jrT, jcT, growT, locT, term_jac(*term_args)),
+                                 (const_rows, const_cols, minus_one, np.arange(const_rows.size))])
+        hess = scatter((nz, nz), [stage(hr, hc, loc, loc, ca.vec(hess_step(*stage_args, lam_f, Lam))),
+                                  terminal(hrT, hcT, locT, locT, term_hess(*term_args, lam_f, LamT))])
+        grad = scatter((nz, 1), [stage(np.arange(nl), np.zeros(nl, dtype=int), loc, zeros.reshape(N, nl),
+                                       ca.vec(grad_step(*stage_args))),
+                                 terminal(np.arange(locT.size), np.zeros(locT.size, dtype=int), locT,
+                                          np.zeros(1, dtype=int), term_grad(*term_args))])
+        z_in, p_in = nlp["x"], nlp["p"]
+        return {"grad_f": ca.Function("grad_f", [z_in, p_in], [nlp["f"], ca.densify(grad)]),
+                "jac_g": ca.Function("jac_g", [z_in, p_in], [nlp["g"], jac]),
+                "hess_lag": ca.Function("hess_lag", [z_in, p_in, lam_f, lam_g], [hess])}
 
     # -- initial guess -------------------------------------------------------------------------
     def _initial_guess(self):
