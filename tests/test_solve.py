@@ -242,9 +242,11 @@ def test_chaos_noise_solution_matches_monte_carlo():
 
 def test_a_wrong_acceptable_stop_is_not_returned_as_success():
     # Example 1 without its constraint: min Σ E[u²] ≥ 0 and u ≡ 0 attains 0, so the optimum is 0; at
-    # N = 40 the state coefficients reach 2^40 and IPOPT stops at its "acceptable" level far from it
+    # N = 40 the state coefficients reach 2^40, and with IPOPT's default least-squares estimate of the
+    # initial multipliers (stochtp skips it for these QPs) IPOPT stops at its "acceptable" level far from it
     p = st.examples.scalar_noise().replace(chance=())
     with pytest.raises(st.SolveError, match="acceptable level") as err:
-        st.solve(p, 40, method="pce")
+        st.solve(p, 40, method="pce", solver_options={"constr_mult_init_max": 1000.0})
     assert err.value.status == "check_failed" and err.value.horizon == 40
+    assert st.solve(p, 40, method="pce").cost == pytest.approx(0.0, abs=1e-12)
     assert st.solve(p, 40).cost == pytest.approx(0.0, abs=1e-12)

@@ -312,7 +312,10 @@ class PCETranscription:
         ip = dict(DEFAULT_IPOPT)
         ip["mumps_pivot_order"] = 0  # AMD: measured faster on these banded KKT systems with dense rows
         if not self.groups:
-            ip.update({"hessian_constant": "yes", "jac_c_constant": "yes", "jac_d_constant": "yes"})
+            # an equality-constrained convex QP: one Newton step from any multipliers solves it, so
+            # IPOPT's least-squares estimate of the initial multipliers (a factorisation) is skipped
+            ip.update({"hessian_constant": "yes", "jac_c_constant": "yes", "jac_d_constant": "yes",
+                       "constr_mult_init_max": 0.0})
         else:
             ip.update({"jac_c_constant": "yes"})
         ip.update(ipopt_options)
