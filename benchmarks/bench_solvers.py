@@ -6,8 +6,12 @@ Paths (build + solve, cold: a fresh problem object each repetition, so nothing i
 * ``moment``   st.solve(method="moment"): the reduced NLP in (mean, gains, covariance);
 * ``riccati``  st.solve(method="riccati"): the closed form (problems without chance constraints);
 * ``riccati_raw`` the closed form on a prebuilt basis, without st.solve's checks and frames;
-* ``opti``     a straightforward ``casadi.Opti`` transcription of the same causal PCE problem, written
-  the way a user would (MX, one block of coefficient variables per time step, IPOPT defaults);
+* ``opti_full`` the straightforward ``casadi.Opti`` transcription: PolyOCP.jl's formulation ported to
+  Opti (every coefficient of the joint basis a variable at every step, dynamics per basis function,
+  causality as equality constraints, cost and chance constraints summed coefficient by coefficient;
+  MX, IPOPT defaults);
+* ``opti``     a hand-vectorised ``casadi.Opti`` transcription that already uses stochtp's causal layout
+  (one block of only the causal coefficients per time step; MX, IPOPT defaults): a stronger baseline;
 * ``cvxpy``    the same SOCP in cvxpy, solved by Clarabel;
 * ``numpy``    a plain numpy Riccati recursion + propagation of every germ (no chance constraints).
 
@@ -107,6 +111,55 @@ def solve_opti(problem, N):
             if row.lower is not None:
                 opti.subject_to(mean >= row.lower)
                 opti.subject_to(lam2 * var <= (mean - row.lower) ** 2)
+    opti.minimize(J)
+    opti.solver("ipopt", {"print_time": False}, {"print_level": 0, "sb": "yes"})
+    sol = opti.solve()
+    return float(sol.value(J))
+
+
+def solve_opti_full(problem, N):
+    """The PCE problem the way PolyOCP.jl formulates it, ported to casadi.Opti: every coefficient
+    of the joint basis is a variable at every step (including the structurally zero ones), the
+    dynamics hold per basis function, causality is an equality constraint on the inputs, and the
+    cost and the chance constraints are summed coefficient by coefficient."""
+    import casadi as ca
+
+    P = problem
+    lf, alive = _data(P, N)
+    L = lf.L
+    Qt, Rt, St = P.fluctuation_weights
+    dist = lf.noise_mean @ P.E.T
+    opti = ca.Opti()
+    X = [opti.variable(P.n, N + 1) for _ in range(L)]  # X[j][:, k]: coefficient j of X(k)
+    U = [opti.variable(P.m, N) for _ in range(L)]
+    J = 0
+    for j in range(L):
+        Wj = dist.T.copy() if j == 0 else np.zeros((P.n, N))  # E W(k) on basis function j
+        x0 = lf.initial[:, j] if lf.birth[j] == 0 else np.zeros(P.n)
+        if lf.birth[j] > 0:
+            Wj[:, lf.birth[j] - 1] = lf.initial[:, j]
+        opti.subject_to(X[j][:, 0] == x0)
+        opti.subject_to(X[j][:, 1:] == ca.mtimes(P.A, X[j][:, :-1]) + ca.mtimes(P.B, U[j]) + Wj)
+        Qw, Rw, Sw = (P.Q, P.R, P.S) if j == 0 else (Qt, Rt, St)
+        for k in range(N):
+            x, u = X[j][:, k], U[j][:, k]
+            J += ca.bilin(Qw, x, x) + ca.bilin(Rw, u, u) + 2 * ca.bilin(Sw, x, u)
+        J += ca.bilin(P.Qf, X[j][:, N], X[j][:, N])
+    J += sum(ca.dot(P.q, X[0][:, k]) + ca.dot(P.r, U[0][:, k]) for k in range(N)) + ca.dot(P.qf, X[0][:, N])
+    for k in range(N):  # causality: no input coefficient on a germ not yet realised
+        if alive[k] < L:
+            opti.subject_to(ca.horzcat(*[U[j][:, k] for j in range(alive[k], L)]) == 0)
+    for row in P.chance_rows:
+        for k in row.steps(N):
+            if k == 0 and not row.involves_input:
+                continue
+            y = [ca.dot(row.c, X[j][:, k]) + (ca.dot(row.d, U[j][:, k]) if row.involves_input else 0)
+                 for j in range(L)]
+            var = sum(yj ** 2 for yj in y[1:])
+            for side, b in row.sides:
+                gap = (b - y[0]) if side == "upper" else (y[0] - b)
+                opti.subject_to(gap >= 0)
+                opti.subject_to(row.tightening ** 2 * var - gap ** 2 <= 0)
     opti.minimize(J)
     opti.solver("ipopt", {"print_time": False}, {"print_level": 0, "sb": "yes"})
     sol = opti.solve()
@@ -223,7 +276,8 @@ def run_path(path: str, problem_name: str, N: int) -> float:
         raw = METHODS["riccati"](problem, N, lift(problem, N), x0_mean=None, solver_options=None,
                                  casadi_options=None, warm=None)
         return float(stage_costs(problem, raw.X, raw.U).sum())
-    return {"opti": solve_opti, "cvxpy": solve_cvxpy, "numpy": solve_numpy}[path](problem, N)
+    return {"opti": solve_opti, "opti_full": solve_opti_full, "cvxpy": solve_cvxpy,
+            "numpy": solve_numpy}[path](problem, N)
 
 
 def worker(spec: dict) -> None:
@@ -272,15 +326,16 @@ def plan(quick: bool) -> list[dict]:
              for name in PROBLEMS}
     if quick:
         scale = {"pce": [20, 40, 80], "moment": [20, 80, 250], "riccati": [20, 80, 250], "riccati_raw": [80, 250],
-                 "numpy": [20, 80, 250], "opti": [20, 40], "cvxpy": [20, 40, 80]}
+                 "numpy": [20, 80, 250], "opti": [20, 40], "opti_full": [20, 40], "cvxpy": [20, 40, 80]}
         paper = {k: v[-2:] for k, v in paper.items()}
     else:
         scale = {"pce": [20, 40, 80, 160, 250, 400], "moment": [20, 40, 80, 160, 250, 400, 600, 1000],
                  "riccati": [20, 40, 80, 160, 250, 400, 600, 1000],
                  "riccati_raw": [20, 40, 80, 160, 250, 400, 600, 1000],
                  "numpy": [20, 40, 80, 160, 250, 400, 600, 1000], "opti": [20, 40, 80, 160],
+                 "opti_full": [20, 40, 80, 160],
                  "cvxpy": [20, 40, 80, 160, 250]}
-    budget = {"opti": 60.0, "cvxpy": 60.0}
+    budget = {"opti": 60.0, "opti_full": 20.0, "cvxpy": 60.0}
     specs = []
     for path, Ns in scale.items():
         for name in PROBLEMS:
@@ -289,7 +344,7 @@ def plan(quick: bool) -> list[dict]:
                 continue
             if name == "scalar_noise":  # Example 1: its paper horizons, and long ones for the fast paths
                 horizons = sorted(set(paper[name]) | ({100, 1000} if path == "moment" and not quick else set()))
-                if path in ("pce", "cvxpy", "opti") and not quick:
+                if path in ("pce", "cvxpy", "opti", "opti_full") and not quick:
                     horizons = sorted(set(horizons) | {48, 96})
             else:
                 horizons = sorted(set(paper[name]) | set(Ns)) if name == "cstr_variance" else sorted(set(paper[name]) | {Ns[-1]})
@@ -353,7 +408,7 @@ def main(argv=None) -> None:
         abs(c - ref_cost.get((p, n), np.nan)) / max(1.0, abs(ref_cost.get((p, n), np.nan)))
         for p, n, c in zip(med["problem"], med["N"], med["cost"])]
     wide = med.pivot_table(index=["problem", "N"], columns="path", values="seconds")
-    for peer in ("opti", "cvxpy"):
+    for peer in ("opti", "opti_full", "cvxpy"):
         if peer in wide and "pce" in wide:
             wide[f"{peer}/pce"] = wide[peer] / wide["pce"]
         if peer in wide and "moment" in wide:
@@ -393,15 +448,16 @@ TABLE_ROWS = [("scalar_noise", 24), ("scalar_noise", 96), ("scalar_noise", 1000)
               ("cstr", 1000), ("cstr_variance", 80), ("cstr_variance", 160), ("cstr_variance", 250),
               ("cstr_variance", 400), ("cstr_variance", 1000), ("cstr_chance", 80), ("cstr_chance", 250),
               ("cstr_chance", 400), ("cstr_chance", 1000)]
-TABLE_PATHS = ["pce", "moment", "riccati", "numpy", "opti", "cvxpy"]
+TABLE_PATHS = ["pce", "moment", "riccati", "numpy", "opti_full", "opti", "cvxpy"]
 
 
 def markdown_table(med: pd.DataFrame) -> str:
     """The README's table: median build + solve wall / CPU seconds (peak MB) per path, and the
     ratios of wall (CPU) times."""
     idx = med.set_index(["problem", "N", "path"])
-    head = "| problem | N | " + " | ".join(TABLE_PATHS) + " | Opti / pce | cvxpy / pce | Opti / moment |"
-    lines = [head, "|" + "---|" * (len(TABLE_PATHS) + 5)]
+    head = ("| problem | N | " + " | ".join(TABLE_PATHS)
+            + " | Opti full / pce | Opti / pce | cvxpy / pce | Opti / moment |")
+    lines = [head, "|" + "---|" * (len(TABLE_PATHS) + 6)]
     for prob, N in TABLE_ROWS:
         cells, secs, cpus = [], {}, {}
         for pth in TABLE_PATHS:
@@ -420,7 +476,8 @@ def markdown_table(med: pd.DataFrame) -> str:
             return f"{secs[a] / secs[b]:.1f}× ({cpus[a] / cpus[b]:.1f}×)"
 
         lines.append(f"| {prob} | {N} | " + " | ".join(cells)
-                     + f" | {ratio('opti', 'pce')} | {ratio('cvxpy', 'pce')} | {ratio('opti', 'moment')} |")
+                     + f" | {ratio('opti_full', 'pce')} | {ratio('opti', 'pce')} | {ratio('cvxpy', 'pce')}"
+                     f" | {ratio('opti', 'moment')} |")
     return "\n".join(lines) + "\n"
 
 
@@ -437,6 +494,7 @@ def machine() -> dict:
 
 
 COLORS = {"pce": "C3", "moment": "C1", "riccati": "C5", "riccati_raw": "C6", "numpy": "C2", "opti": "C0",
+          "opti_full": "C7",
           "cvxpy": "C4"}
 
 
