@@ -170,6 +170,11 @@ def solve(problem: StochasticLQ, N: int, *, method: str = "auto", solver_options
         return sol
 
 
+#: Largest relative gain residual (:meth:`MomentTranscription.gain_residual`) accepted from the
+#: reduced NLP: measured ≤ 6e-4 at its optima with IPOPT's default tolerance (≤ 7e-8 with tol = 1e-10),
+#: 0.63 at a spurious stationary point
+GAIN_TOL = 1e-2
+
 #: IPOPT options of the re-solve of a point that misses a chance constraint only at the apex: a
 #: tight tolerance and no relaxation of the constraint bounds (IPOPT relaxes them by 1e-8, which in
 #: the squared form λ²V ≤ gap² lets λ·std reach 1e-4 where the gap vanishes)
@@ -221,6 +226,15 @@ def _run_method(name: str, problem: StochasticLQ, N: int, lifting: Lifting, *, x
                                 iterations=raw.iterations)
         if raw.status == "Solved_To_Acceptable_Level":
             stats["check"]["closed_form_cost"] = _check_against_closed_form(problem, N, lifting, raw, x0_mean)
+        if raw.gain_residual is not None:
+            stats["check"]["gain_residual"] = raw.gain_residual
+            if not raw.gain_residual <= GAIN_TOL:
+                raise SolveError(
+                    f"{name} solve of horizon N = {N}: IPOPT reported {raw.status!r}, but the gains of this "
+                    f"point are not the optimal gains of the full PCE problem at its multipliers (relative "
+                    f"residual {raw.gain_residual:.3g} > {GAIN_TOL:g}): a stationary point of the reduced, "
+                    "non-convex NLP that is not the optimum; method='pce' (or 'auto') solves the convex full "
+                    "NLP", status="check_failed", iterations=raw.iterations, horizon=N)
     return Solution(problem, N, lifting, raw.X, raw.U, status=raw.status, stats=stats)
 
 

@@ -168,16 +168,10 @@ def with_active_chance(seed: int):
     pytest.fail(f"seed {seed}: no feasible active chance constraint found")
 
 
-RANDOM_SEEDS = list(range(24)) + [239]
-RANDOM_CASES = RANDOM_SEEDS[:-1] + [
-    # 239: deterministic X0, input bound active at k = 0
-    pytest.param(239, marks=pytest.mark.xfail(strict=True, reason=(
-        "known: on the input row rescaled by the problem scaling (bound 0.22 → 0.89) the moment NLP "
-        "stops at IPOPT's acceptable level, 1.2e-5 above the full PCE optimum; remove when fixed"))),
-]
+RANDOM_SEEDS = list(range(24)) + [239]  # 239: deterministic X0, input bound active at k = 0 and 1
 
 
-@pytest.mark.parametrize("seed", RANDOM_CASES)
+@pytest.mark.parametrize("seed", RANDOM_SEEDS[:-1])
 def test_moment_path_equals_full_pce_with_active_chance_constraints(seed):
     problem, N, free, full = with_active_chance(seed)
     row = problem.chance_rows[0]
@@ -187,6 +181,21 @@ def test_moment_path_equals_full_pce_with_active_chance_constraints(seed):
     assert full.cost > free.cost
     reduced = st.solve(problem, N, method="moment", solver_options=TIGHT)
     assert_same_solution(reduced, full)
+    # at the optimum the gains are the Riccati gains of the multiplier-weighted fluctuation LQ
+    assert reduced.stats["check"]["gain_residual"] < 1e-6
+
+
+def test_a_stationary_point_of_the_moment_nlp_that_is_not_the_optimum_is_refused():
+    # seed 239: the reduced NLP (not convex) converges to a KKT point 1.2e-5 above the full optimum;
+    # its gains are not the optimal gains at its own multipliers, which the check detects
+    problem, N, _, full = with_active_chance(239)
+    for options in (None, TIGHT):
+        with pytest.raises(st.SolveError, match="not the optimal gains") as err:
+            st.solve(problem, N, method="moment", solver_options=options)
+        assert err.value.status == "check_failed" and err.value.horizon == N
+    sol = st.solve(problem, N, solver_options=TIGHT)  # "auto" hands over to the convex full NLP
+    assert sol.stats["method"] == "pce" and sol.stats["fallback"]["method"] == "moment"
+    assert_same_solution(sol, full)
 
 
 def test_random_cases_cover_the_required_variety():

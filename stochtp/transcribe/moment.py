@@ -229,6 +229,8 @@ class MomentTranscription:
             zero_var.append((ks_ == 0) & (not np.any(self.W[0])))
             entry_rk += [(r_i, int(k)) for k in ks_]
         self.n_chance = nc = int(sum(v.size for v in lo))
+        # (rows of g, chance row, step, factor) of the rows where V y enters, as factor·V y
+        variance_rows = []
         use_sigma = fl and self.std_variables
         sig = ca.MX.sym("sigma", nc if use_sigma else 0)
         if mean_terms:
@@ -245,6 +247,9 @@ class MomentTranscription:
                 scale = 1.0 / np.maximum(np.maximum(np.where(np.isfinite(lo), np.abs(lo), 0),
                                                     np.where(np.isfinite(hi), np.abs(hi), 0)), 1.0) ** 2
                 live = np.flatnonzero(~zero_var).tolist()
+                rk = np.asarray(entry_rk, dtype=int).reshape(-1, 2)
+                first = int(sum(v.size for v in lbg))
+                variance_rows.append((first + np.arange(len(live)), rk[live, 0], rk[live, 1], scale[live]))
                 g.append(ca.DM(scale[live]) * (var[live] - sig[live] * sig[live]))
                 lbg.append(np.full(len(live), -np.inf)); ubg.append(np.zeros(len(live)))
                 for bnd, sign in ((lo, -1.0), (hi, 1.0)):
@@ -255,15 +260,20 @@ class MomentTranscription:
                         ubg.append(np.full(sel.size, np.inf) if sign < 0 else bnd[sel])
             else:  # the mean inside the bounds and λ²V ≤ (b − E y)², as in the full PCE NLP
                 g.append(mean); lbg.append(lo); ubg.append(hi)
+                rk = np.asarray(entry_rk, dtype=int).reshape(-1, 2)
                 for bnd in (lo, hi):
                     sel = np.flatnonzero(np.isfinite(bnd) & ~zero_var)
                     if fl and sel.size:
                         scale = 1.0 / np.maximum(np.abs(bnd[sel]), 1.0) ** 2
+                        first = int(sum(v.size for v in lbg))
+                        variance_rows.append((first + np.arange(sel.size), rk[sel, 0], rk[sel, 1],
+                                              scale * lam[sel] ** 2))
                         gap = ca.DM(bnd[sel]) - mean[sel.tolist()]
                         g.append(ca.DM(scale) * (ca.DM(lam[sel] ** 2) * var[sel.tolist()] - gap * gap))
                         lbg.append(np.full(sel.size, -np.inf)); ubg.append(np.zeros(sel.size))
             self._var_fun = ca.Function("chance_variance", [ca.vec(Z), p], [var])
         self.lbg, self.ubg = np.concatenate(lbg), np.concatenate(ubg)
+        self._variance_rows = tuple(np.concatenate(p_) for p_ in zip(*variance_rows)) if variance_rows else None
         nlp = {"x": ca.vertcat(ca.vec(Z), sig), "p": p, "f": f, "g": ca.vertcat(*g)}
         derivatives = {}
         if fl and not use_sigma and not casadi_options.get("expand", False):
@@ -543,11 +553,13 @@ class MomentTranscription:
 
     def _raw(self, out, st, p, t0, iterations) -> RawSolution:
         zopt = np.asarray(out["x"]).ravel()
+        lam_g = np.asarray(out["lam_g"]).ravel()
         X, U = self.coefficients(zopt, p)
+        residual = self.gain_residual(zopt, lam_g)
         return RawSolution(X=X, U=U, status=st.get("return_status", "unknown"), iterations=iterations,
                            solve_s=time.perf_counter() - t0, build_s=self.build_s, objective=float(out["f"]),
-                           warm={"x": zopt, "lam_g": np.asarray(out["lam_g"]).ravel(),
-                                 "lam_x": np.asarray(out["lam_x"]).ravel()})
+                           warm={"x": zopt, "lam_g": lam_g, "lam_x": np.asarray(out["lam_x"]).ravel()},
+                           gain_residual=residual)
 
     def gains(self, z: np.ndarray) -> np.ndarray:
         """The gains ``K(k)`` of a decision vector, shape ``(N, m, n)``."""
@@ -556,6 +568,66 @@ class MomentTranscription:
         if not self.fluctuating:
             return np.zeros((N, m, n))
         return Zm[:, m:m + m * n].reshape(N, n, m).transpose(0, 2, 1)
+
+    def covariances(self, z: np.ndarray) -> np.ndarray:
+        """The state covariances ``Σ(k)``, ``k = 0..N``, of a decision vector, shape ``(N+1, n, n)``."""
+        n, m, N = self.problem.n, self.problem.m, self.N
+        out = np.empty((N + 1, n, n))
+        out[0] = self.W[0]
+        if not self.fluctuating:
+            out[1:] = 0.0
+            return out
+        iu, ju = np.triu_indices(n)
+        tri = z[:N * self.block].reshape(N, self.block)[:, m + m * n + n:]
+        out[1:, iu, ju] = tri
+        out[1:, ju, iu] = tri
+        return out
+
+    def gain_residual(self, z: np.ndarray, lam_g: np.ndarray) -> float:
+        """How far the gains of a KKT point of this (non-convex) reduced NLP are from the optimal
+        gains of the full, convex, PCE problem at the same chance-constraint multipliers.
+
+        At the full problem's optimum every fluctuation obeys one LQ problem whose weights are the
+        fluctuation weights plus ``μ κ λ² (c, d)(c, d)'`` for each squared cone row ``κ(λ²V − gap²) ≤ 0``
+        with multiplier ``μ`` (``μ κ (c, d)(c, d)'`` for a row ``κ(V − σ²) ≤ 0`` of the σ form; the
+        structural fact in the module docstring); its Riccati gains ``K_μ(k)`` must act like
+        ``K(k)`` on the covariance.  Returns ``max_k ‖(K − K_μ) Σ^½‖ / max_k ‖K_μ Σ^½‖`` (Frobenius):
+        zero at the full optimum, of the order of IPOPT's tolerance in practice; a stationary point
+        of the reduced NLP that is not the full optimum shows a larger value.
+        """
+        P, N = self.problem, self.N
+        n, m = P.n, P.m
+        if not self.fluctuating:
+            return 0.0
+        W = np.zeros((N + 1, n + m, n + m))  # extra weights on (x, u) per step
+        if self._variance_rows is not None:
+            rows, r, k, factor = self._variance_rows
+            mu = np.maximum(np.asarray(lam_g, dtype=float)[rows], 0.0)
+            for j in np.flatnonzero(mu):
+                row = P.chance_rows[r[j]]
+                cd = np.concatenate([row.c, row.d if k[j] < N else np.zeros(m)])
+                W[k[j]] += mu[j] * factor[j] * np.outer(cd, cd)
+        Qt, Rt, St = P.fluctuation_weights
+        K, Sig = self.gains(z), self.covariances(z)
+        Pk = P.Qf + W[N, :n, :n]
+        K_mu = np.empty_like(K)
+        for t in range(N - 1, -1, -1):
+            BP = P.B.T @ Pk
+            H = BP @ P.A + (St + W[t, :n, n:]).T
+            G = Rt + W[t, n:, n:] + BP @ P.B
+            try:
+                K_mu[t] = np.linalg.solve(G, H)
+            except np.linalg.LinAlgError:  # a singular input weight: any minimiser will do
+                K_mu[t] = np.linalg.lstsq(G, H, rcond=None)[0]
+            Pk = Qt + W[t, :n, :n] + P.A.T @ Pk @ P.A - H.T @ K_mu[t]
+            Pk = 0.5 * (Pk + Pk.T)
+        D = K - K_mu
+
+        def size(M):  # max over the steps of ‖M(k) Σ(k)^½‖_F
+            return float(np.sqrt(max(np.einsum("kij,kjl,kil->k", M, Sig[:N], M).max(initial=0.0), 0.0)))
+
+        err, scale = size(D), size(K_mu)
+        return err / scale if scale > 0 else err
 
     def coefficients(self, z: np.ndarray, x0_mean: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Coefficient arrays: the mean from ``z``, every fluctuation propagated through

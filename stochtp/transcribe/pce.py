@@ -46,6 +46,7 @@ class RawSolution:
     build_s: float
     objective: float | None = None
     warm: dict | None = None  # primal/dual point for warm starts
+    gain_residual: float | None = None  # reduced NLP only: distance from the full optimum's gains
 
 
 def to_casadi(M: sp.spmatrix) -> ca.DM:
