@@ -47,9 +47,10 @@ from .pce import DEFAULT_IPOPT, RawSolution, to_casadi
 
 __all__ = ["MomentTranscription"]
 
-# IPOPT statuses that mean "a limit the caller set was reached": no fallback for those
-_LIMITS = frozenset({"Maximum_Iterations_Exceeded", "Maximum_CpuTime_Exceeded", "Maximum_WallTime_Exceeded",
-                     "User_Requested_Stop"})
+# IPOPT statuses that mean "a limit the caller set was reached": no fallback for those (running out
+# of IPOPT's default 3000 iterations is a failure of the squared form, not a caller's limit)
+_LIMITS = {"Maximum_Iterations_Exceeded": "max_iter", "Maximum_CpuTime_Exceeded": "max_cpu_time",
+           "Maximum_WallTime_Exceeded": "max_wall_time", "User_Requested_Stop": None}
 
 # Stabilising gains depend only on the problem's weights, not on the horizon: kept per problem
 # (weakly) so that a sweep over horizons solves each DARE once.
@@ -526,7 +527,8 @@ class MomentTranscription:
         status = st.get("return_status", "unknown")
         iterations = int(st.get("iter_count", -1))
         first, first_stats = out, dict(st)
-        if (status not in SUCCESS_STATUSES and status not in _LIMITS and self.n_chance and self.fluctuating
+        caller_limit = status in _LIMITS and (_LIMITS[status] is None or _LIMITS[status] in (self._options[0] or {}))
+        if (status not in SUCCESS_STATUSES and not caller_limit and self.n_chance and self.fluctuating
                 and not self.std_variables):
             if self._fallback is None:
                 self._fallback = MomentTranscription(self.problem, self.N, lifting=self.lifting,
