@@ -198,11 +198,13 @@ chance row divided by its typical size, with power-of-two factors taken from the
 `E W`, bounds; the input that moves a state by its own size in one step; the scaled cost weights) and equal to
 one for data of order one, then maps the coefficients back.
 
-**Found on the way.** The squared chance form `λ²V ≤ (b − mean)²` has a second, spurious branch on the wrong
-side of the bound where IPOPT's restoration phase can get stuck and report `Infeasible_Problem_Detected` for a
-feasible problem; the full PCE NLP now uses the sign-preserving `λ²V ≤ gap·|gap|` (same feasible set, no second
-branch). The moment path still uses the squared form: the random comparison counts the feasible problems it did
-not solve, and `method="auto"` falls back to the full PCE NLP when the faster path fails
+**Found on the way.** The squared chance form `λ²V ≤ (b − mean)²` alone also admits the mirror branch on the
+wrong side of the bound, so both NLPs impose the mean bound next to it. When IPOPT fails on the squared form
+(including running out of its default 3000 iterations), the moment NLP retries with a std variable σ ≥ 0
+(`V ≤ σ²`, `mean ± λσ` inside the bounds) and polishes that optimum with the squared form. The reduced NLP is
+not convex, so every moment answer is also certified: its gains must be the Riccati gains of the fluctuation
+LQ weighted by its own chance-constraint multipliers (`Solution.stats["check"]["gain_residual"]`, at most
+1e-2); a stationary point that fails this is a `SolveError`, and `method="auto"` falls back to the full PCE NLP
 (`Solution.stats["fallback"]` records it).
 """
 
