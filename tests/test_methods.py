@@ -370,6 +370,28 @@ def test_std_variable_form_equals_full_pce_on_example1(scalar_noise):
     assert raw.status == "Solve_Succeeded"
     np.testing.assert_allclose(raw.X, full.X, rtol=0, atol=1e-6 * (1 + np.abs(full.X).max()))
     np.testing.assert_allclose(raw.U, full.U, rtol=0, atol=1e-6 * (1 + np.abs(full.U).max()))
+    assert raw.gain_residual < 1e-6  # the certificate with the σ form's multipliers (V ≤ σ² rows)
+
+
+def test_gain_certificate_sees_a_wrong_gain(scalar_noise):
+    # Example 1: the chance constraint binds on most steps, so the optimal gains are the Riccati gains
+    # of a multiplier-weighted LQ, far from the unconstrained ones; a gain moved by 10 % at one step
+    # shows up in the residual at that size, the optimum's own residual is at the solver's tolerance
+    from stochtp.transcribe.moment import MomentTranscription
+
+    nlp = MomentTranscription(scalar_noise, 24, ipopt_options=TIGHT)
+    raw = nlp.solve()
+    z, lam = raw.warm["x"], raw.warm["lam_g"]
+    assert nlp.gain_residual(z, lam) < 1e-7
+    K = nlp.gains(z)
+    assert np.ptp(K[:20, 0, 0]) > 1e-3  # time-varying: the constraint multipliers shape the gains
+    free = riccati_gains(scalar_noise.A, scalar_noise.B, *scalar_noise.fluctuation_weights, scalar_noise.Qf, 24)
+    assert np.abs(K[:20] - free[:20]).max() > 1e-2  # and they differ from the unconstrained Riccati gains
+    bad = z.copy()
+    bad[12 * nlp.block + scalar_noise.m] *= 1.1  # K(12), stored after ū(12)
+    assert nlp.gains(bad)[12, 0, 0] == pytest.approx(1.1 * K[12, 0, 0])
+    assert 0.02 < nlp.gain_residual(bad, lam) < 0.5
+    assert nlp.gain_residual(z, np.zeros_like(lam)) > 1e-2  # without the multipliers: not the optimum's gains
 
 
 class _FailsOnce:
