@@ -65,7 +65,7 @@ def main(argv=None) -> None:
     base = statistics.median(walls["stochtp paper --fast"])
     print(f"Python {platform.python_version()}, {os.cpu_count()} CPUs, {args.repeats} repeats; "
           f"load average at the end {os.getloadavg()[0]:.1f}")
-    print(f"| command | wall median (s) | min-max (s) | inside the run (s) | ratio to --fast |")
+    print("| command | wall median (s) | min-max (s) | inside the run (s) | ratio to --fast |")
     print("|---|---|---|---|---|")
     for name in configs:
         w = walls[name]

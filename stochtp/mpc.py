@@ -683,7 +683,6 @@ class ClosedLoop:
         mom["stationary_mean"] = sm.loc[mom["variable"], "mean"].to_numpy()
         mom["stationary_variance"] = sm.loc[mom["variable"], "variance"].to_numpy()
         # the metrics of st.turnpike, on the closed-loop ensemble: joint (X(k), U(k)), states only at k = steps
-        n, m = P.n, P.m
         mbar = np.concatenate([sm.loc[list(P.variables), "mean"].to_numpy(dtype=float)])
         Cbar = np.asarray(stationary.covariance, dtype=float)
         vbar = np.diag(Cbar)
