@@ -299,9 +299,9 @@ class MomentTranscription:
         stage) and sees only that step's local variables ``v_k = (x̄(k), Σ(k), ū(k), K(k))``.
         So the derivatives are the SX derivatives of one step, mapped over the horizon, and
         scattered into the global sparse matrices by constant index maps (the local-to-global
-        map is increasing, so local upper triangles land in the global upper triangle).  Left to
-        CasADi's MX algorithmic differentiation the Hessian alone costs several times more per
-        IPOPT iteration at N = 1000.
+        map is increasing, so local upper triangles land in the global upper triangle).  Against
+        CasADi's MX algorithmic differentiation of the mapped step this evaluates the Jacobian and
+        the Hessian about three times faster and spares the differentiation at build time.
         """
         P, N = self.problem, self.N
         n, m = P.n, P.m
