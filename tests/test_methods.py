@@ -373,6 +373,17 @@ def test_std_variable_form_equals_full_pce_on_example1(scalar_noise):
     assert raw.gain_residual < 1e-6  # the certificate with the σ form's multipliers (V ≤ σ² rows)
 
 
+@pytest.mark.parametrize("N", [4, 6, 7])
+def test_moment_guess_keeps_the_mean_inside_the_bounds_on_short_horizons(scalar_noise, N):
+    # Example 1 has no terminal weight: at N ≤ 7 the unconstrained mean is u = 0, x̄ = 2, 4, …, 2^N,
+    # far outside |x| ≤ 2, and the squared form started there needed 178-291 iterations; started from
+    # the stabilised mean it takes as many as at longer horizons
+    full = st.solve(scalar_noise, N, method="pce", solver_options=TIGHT)
+    sol = st.solve(scalar_noise, N, method="moment", solver_options=TIGHT)
+    assert_same_solution(sol, full)
+    assert sol.stats["iterations"] <= 30
+
+
 def test_gain_certificate_sees_a_wrong_gain(scalar_noise):
     # Example 1: the chance constraint binds on most steps, so the optimal gains are the Riccati gains
     # of a multiplier-weighted LQ, far from the unconstrained ones; a gain moved by 10 % at one step

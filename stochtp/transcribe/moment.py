@@ -495,8 +495,15 @@ class MomentTranscription:
         P, N = self.problem, self.N
         n, m = P.n, P.m
         x, u = affine_riccati(P, self._dist, p, N)  # the unconstrained optimum of the mean
-        if not np.all(np.isfinite(x)) or np.max(np.abs(x)) > 100.0 * (1.0 + np.max(np.abs(p))):
-            x, u = affine_riccati(P, self._dist, p, N, Qf_extra=self._Pm)  # its stabilised version
+        huge = not np.all(np.isfinite(x)) or np.max(np.abs(x)) > 100.0 * (1.0 + np.max(np.abs(p)))
+        outside = 0.0 if huge else self._mean_outside(x, u)
+        if huge or outside > 0:
+            # its stabilised version, when the unconstrained mean blows up or leaves a chance bound:
+            # a mean on the wrong side of a bound starts the squared form λ²V ≤ (b − E y)² on its
+            # mirror branch (Example 1 at N = 6: 291 iterations from x̄ = 2, 4, …, 64, 8 from here)
+            xs, us = affine_riccati(P, self._dist, p, N, Qf_extra=self._Pm)
+            if huge or self._mean_outside(xs, us) < outside:
+                x, u = xs, us
         Zg = np.empty((self.block, N))
         Zg[:m] = u.T
         if self.fluctuating:
@@ -510,6 +517,18 @@ class MomentTranscription:
             v = np.asarray(self._var_fun(zg, p)).ravel()
             zg = np.concatenate([zg, np.sqrt(np.maximum(v, 0.0)) * 1.01 + 1e-6])
         return zg
+
+    def _mean_outside(self, x: np.ndarray, u: np.ndarray) -> float:
+        """How far the chance-constrained outputs of a mean trajectory lie outside their bounds (summed)."""
+        N, total = self.N, 0.0
+        for row in self.problem.chance_rows:
+            ks = np.array(list(row.steps(N)), dtype=int)
+            y = x[ks] @ row.c + np.where(ks < N, u[np.minimum(ks, N - 1)] @ row.d, 0.0)
+            if row.lower is not None:
+                total += float(np.maximum(row.lower - y, 0.0).sum())
+            if row.upper is not None:
+                total += float(np.maximum(y - row.upper, 0.0).sum())
+        return total
 
     # -- solving -----------------------------------------------------------------------------
     def solve(self, x0_mean: np.ndarray | None = None, warm: dict | None = None) -> RawSolution:
