@@ -35,6 +35,7 @@ from .density import ScalarChaos
 from .distributions import VectorChaos
 from .errors import InfeasibleError, ProblemError, SolveError, UnboundedError, classify_status
 from .problem import ChanceRow, StochasticLQ
+from .transcribe.pce import iteration_count
 
 __all__ = ["Stationary", "ActiveConstraint", "stationary"]
 
@@ -466,7 +467,7 @@ def _solve_nlp(P: StochasticLQ, x0, u0, K0, S0, solver_options: dict | None):
     Sopt = np.zeros((n, n))
     Sopt[iu] = zopt[n + m + m * n:]
     Sopt = Sopt + np.triu(Sopt, 1).T
-    return zopt[:n], zopt[n:n + m], Kopt, Sopt, st.get("return_status", "unknown"), int(st.get("iter_count", -1))
+    return zopt[:n], zopt[n:n + m], Kopt, Sopt, st.get("return_status", "unknown"), iteration_count(st)
 
 
 def _violated(P: StochasticLQ, xbar, ubar, K, Sigma, tol=ACTIVE_TOL) -> list[str]:

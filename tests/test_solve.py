@@ -250,3 +250,16 @@ def test_a_wrong_acceptable_stop_is_not_returned_as_success():
     assert err.value.status == "check_failed" and err.value.horizon == 40
     assert st.solve(p, 40, method="pce").cost == pytest.approx(0.0, abs=1e-12)
     assert st.solve(p, 40).cost == pytest.approx(0.0, abs=1e-12)
+
+
+@pytest.mark.parametrize("method", ["pce", "moment"])
+def test_an_unavailable_linear_solver_is_a_typed_error_with_zero_iterations(scalar_noise, method):
+    # MA27 is a valid IPOPT option whose library is absent from the default IPOPT build: IPOPT stops
+    # with Invalid_Option before its first iteration (CasADi then reports an uninitialised count)
+    try:
+        st.solve(scalar_noise, 6, method=method, solver_options={"linear_solver": "ma27"})
+    except st.SolveError as err:
+        assert err.status == "Invalid_Option" and err.iterations == 0
+        assert "after 0 iterations" in str(err)
+    else:
+        pytest.skip("this IPOPT build has the HSL library")

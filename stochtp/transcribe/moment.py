@@ -43,7 +43,7 @@ from ..errors import SUCCESS_STATUSES
 from ..lifting import Lifting, lift
 from ..problem import StochasticLQ
 from .feedback import affine_riccati, coefficient_arrays, fresh_covariances, riccati_gains, stabilising_gain
-from .pce import DEFAULT_IPOPT, RawSolution, to_casadi
+from .pce import DEFAULT_IPOPT, RawSolution, iteration_count, to_casadi
 
 __all__ = ["MomentTranscription"]
 
@@ -544,7 +544,7 @@ class MomentTranscription:
         out = self.solver(**args)
         st = self.solver.stats()
         status = st.get("return_status", "unknown")
-        iterations = int(st.get("iter_count", -1))
+        iterations = iteration_count(st)
         first, first_stats = out, dict(st)
         caller_limit = status in _LIMITS and (_LIMITS[status] is None or _LIMITS[status] in (self._options[0] or {}))
         if (status not in SUCCESS_STATUSES and not caller_limit and self.n_chance and self.fluctuating
@@ -564,7 +564,7 @@ class MomentTranscription:
                 out = self.solver(**args)
                 st = self.solver.stats()
                 if st.get("return_status") in SUCCESS_STATUSES:
-                    return self._raw(out, st, p, t0, iterations=raw.iterations + int(st.get("iter_count", 0)))
+                    return self._raw(out, st, p, t0, iterations=raw.iterations + iteration_count(st))
                 raw.solve_s = time.perf_counter() - t0  # includes building the fallback
                 return raw
             # both forms failed: report the squared form's failure

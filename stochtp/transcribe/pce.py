@@ -31,7 +31,7 @@ import scipy.sparse as sp
 from ..lifting import Lifting, lift
 from ..problem import StochasticLQ
 
-__all__ = ["PCETranscription", "RawSolution", "to_casadi"]
+__all__ = ["PCETranscription", "RawSolution", "iteration_count", "to_casadi"]
 
 
 @dataclass
@@ -47,6 +47,15 @@ class RawSolution:
     objective: float | None = None
     warm: dict | None = None  # primal/dual point for warm starts
     gain_residual: float | None = None  # reduced NLP only: distance from the full optimum's gains
+
+
+def iteration_count(stats: dict) -> int:
+    """IPOPT's iteration count from a CasADi solver's ``stats()``; 0 where IPOPT stopped before
+    its first iteration (e.g. ``Invalid_Option``: CasADi then reports an uninitialised count)."""
+    if stats.get("return_status") in ("Invalid_Option", "Invalid_Problem_Definition"):
+        return 0
+    count = int(stats.get("iter_count", 0))
+    return count if count >= 0 else 0
 
 
 def to_casadi(M: sp.spmatrix) -> ca.DM:
@@ -341,7 +350,7 @@ class PCETranscription:
         zopt = np.asarray(out["x"]).ravel()
         X, U = self.coefficients(zopt, p)
         return RawSolution(X=X, U=U, status=st.get("return_status", "unknown"),
-                           iterations=int(st.get("iter_count", -1)), solve_s=solve_s, build_s=self.build_s,
+                           iterations=iteration_count(st), solve_s=solve_s, build_s=self.build_s,
                            objective=float(out["f"]),
                            warm={"x": zopt, "lam_g": np.asarray(out["lam_g"]).ravel(),
                                  "lam_x": np.asarray(out["lam_x"]).ravel()})
