@@ -384,6 +384,43 @@ def test_moment_guess_keeps_the_mean_inside_the_bounds_on_short_horizons(scalar_
     assert sol.stats["iterations"] <= 30
 
 
+def test_moment_path_retries_from_the_stabilising_gain():
+    # a random problem of the property tests: two-sided state constraint active at k = 1; from the
+    # unconstrained Riccati gains both forms of the reduced NLP end in a local minimum of the
+    # infeasibility, from the stabilising DARE gain the squared form finds the full optimum
+    A = np.array([[0.12779739592333433, -0.13427684585789368, 0.6509520647082669],
+                  [0.10662481691059088, -0.5444765019145585, 0.3675401665114504],
+                  [1.3254395689621417, 0.9626522546761077, -0.7153055945779538]])
+    B = np.array([[-1.3288851319050832], [0.3403026903665572], [1.1755865357159327]])
+    E = np.array([[-0.3661336773517258, -0.27212949142865495], [-0.15815007818457727, 0.2058152681870664],
+                  [0.5212566847213388, -0.06426733147201713]])
+    Q = np.array([[1.707394459754652, -0.02862531884834575, 0.18877471523608744],
+                  [-0.02862531884834575, 1.3425213518188193, 0.259258811422715],
+                  [0.18877471523608744, 0.259258811422715, 0.6741358853329227]])
+    Qf = np.array([[1.648674045263001, -0.02764084184121521, 0.18228240793072154],
+                   [-0.02764084184121521, 1.2963495900491222, 0.2503424272911054],
+                   [0.18228240793072154, 0.2503424272911054, 0.6509511207436469]])
+    x0 = st.MultivariateNormal([-1.184117966757189, -0.6617025720390349, -0.43643524714322124],
+                               [[0.30855273283553813, 0.1606954316771665, -0.015101101761377966],
+                                [0.1606954316771665, 0.19817689968642027, -0.055468782700349696],
+                                [-0.015101101761377966, -0.055468782700349696, 0.08428417409353094]])
+    w = [st.Normal(-0.07018811446637184, 0.07270542638667707),
+         st.Chaos("hermite", [-0.029754643706529114, 0.06986961328189226, 0.02751918047301749])]
+    problem = st.StochasticLQ(A, B, E, x0=x0, w=w, Q=Q, R=[[1.1660823044920936]],
+                              q=[0.6729377118911523, 0.39065570035021374, 0.13222781516465176],
+                              r=[-0.1569614072682139], Qf=Qf, qf=[0.7290103417684793, 0.9801291582249824, 0.9008174349330625],
+                              variance=[st.Variance(state=2, weight=1.1588194879100029)],
+                              chance=[st.Chance(state=2, lower=-1.3573873507871463, upper=0.552046323350116, prob=0.8)])
+    N = 4
+    nlp = MomentTranscription(problem, N)
+    p = nlp.lifting.initial[:, 0]
+    nlp.solver(x0=nlp._guess(p), p=p, lbg=nlp.lbg, ubg=nlp.ubg, lbx=nlp.lbx, ubx=nlp.ubx)
+    assert nlp.solver.stats()["return_status"] == "Infeasible_Problem_Detected"  # the first start alone
+    full = st.solve(problem, N, method="pce", solver_options=TIGHT)
+    sol = st.solve(problem, N, method="moment", solver_options=TIGHT)
+    assert_same_solution(sol, full)
+
+
 def test_gain_certificate_sees_a_wrong_gain(scalar_noise):
     # Example 1: the chance constraint binds on most steps, so the optimal gains are the Riccati gains
     # of a multiplier-weighted LQ, far from the unconstrained ones; a gain moved by 10 % at one step

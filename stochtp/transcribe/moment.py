@@ -450,6 +450,7 @@ class MomentTranscription:
         P, N, lf = self.problem, self.N, self.lifting
         n, m = P.n, P.m
         K0, Pm = _stabilising_gains(P)
+        self._stable_start = None
         self._dist = lf.noise_mean @ P.E.T
         self._Pm = Pm
         lbx = np.full((self.block, N), -np.inf)
@@ -463,6 +464,8 @@ class MomentTranscription:
             use_exact = size(S_exact) <= 100.0 * size(S_stable) + 1e-12
             self._K_guess = exact if use_exact else np.array(stable)
             self._S_guess = (S_exact if use_exact else S_stable)[:, iu, ju].T  # (nt, N): Σ(1..N)
+            # the second start, if the first fails: the stabilising gain everywhere
+            self._stable_start = (np.array(stable), S_stable[:, iu, ju].T) if use_exact else None
             if not np.any(self.W[0]):
                 # Σ(0) = 0: K(0) acts on nothing; fix it rather than leave a free direction
                 r = slice(m, m + m * n)
@@ -491,7 +494,9 @@ class MomentTranscription:
                 out[k] = Sig
         return out
 
-    def _guess(self, p: np.ndarray) -> np.ndarray:
+    def _guess(self, p: np.ndarray, start: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+        """The initial point for mean ``p``: the mean guess with the gains and covariances of
+        ``start`` (``(K, Σ upper triangles)``; the first choice of :meth:`_initial_guess` by default)."""
         P, N = self.problem, self.N
         n, m = P.n, P.m
         x, u = affine_riccati(P, self._dist, p, N)  # the unconstrained optimum of the mean
@@ -507,9 +512,10 @@ class MomentTranscription:
         Zg = np.empty((self.block, N))
         Zg[:m] = u.T
         if self.fluctuating:
-            Zg[m:m + m * n] = self._K_guess.transpose(0, 2, 1).reshape(N, m * n).T  # column-major vec of K
+            K_guess, S_guess = start if start is not None else (self._K_guess, self._S_guess)
+            Zg[m:m + m * n] = K_guess.transpose(0, 2, 1).reshape(N, m * n).T  # column-major vec of K
             Zg[m + m * n:m + m * n + n] = x[1:].T
-            Zg[m + m * n + n:] = self._S_guess
+            Zg[m + m * n + n:] = S_guess
         else:
             Zg[m:m + n] = x[1:].T
         zg = Zg.T.ravel()
@@ -549,6 +555,16 @@ class MomentTranscription:
         caller_limit = status in _LIMITS and (_LIMITS[status] is None or _LIMITS[status] in (self._options[0] or {}))
         if (status not in SUCCESS_STATUSES and not caller_limit and self.n_chance and self.fluctuating
                 and not self.std_variables):
+            if self._stable_start is not None:
+                # the same NLP from the stabilising gain (the reduced NLP is not convex: from the
+                # unconstrained Riccati gains IPOPT can end in a local minimum of the infeasibility)
+                retry = {**args, "x0": self._guess(p, self._stable_start)}
+                retry.pop("lam_g0", None), retry.pop("lam_x0", None)
+                out = self.solver(**retry)
+                st = self.solver.stats()
+                iterations += iteration_count(st)
+                if st.get("return_status") in SUCCESS_STATUSES:
+                    return self._raw(out, st, p, t0, iterations=iterations)
             if self._fallback is None:
                 self._fallback = MomentTranscription(self.problem, self.N, lifting=self.lifting,
                                                      ipopt_options=self._options[0],
