@@ -200,8 +200,9 @@ one for data of order one, then maps the coefficients back.
 
 **Found on the way.** The squared chance form `λ²V ≤ (b − mean)²` alone also admits the mirror branch on the
 wrong side of the bound, so both NLPs impose the mean bound next to it. When IPOPT fails on the squared form
-(including running out of its default 3000 iterations), the moment NLP retries with a std variable σ ≥ 0
-(`V ≤ σ²`, `mean ± λσ` inside the bounds) and polishes that optimum with the squared form. The reduced NLP is
+(including running out of its default 3000 iterations), the moment NLP restarts from the stabilising DARE
+gain, then retries with a std variable σ ≥ 0 (`V ≤ σ²`, `mean ± λσ` inside the bounds) and polishes that
+optimum with the squared form. The reduced NLP is
 not convex, so every moment answer is also certified: its gains must be the Riccati gains of the fluctuation
 LQ weighted by its own chance-constraint multipliers (`Solution.stats["check"]["gain_residual"]`, at most
 1e-2); a stationary point that fails this is a `SolveError`, and `method="auto"` falls back to the full PCE NLP
