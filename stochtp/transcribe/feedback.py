@@ -24,6 +24,7 @@ def riccati_gains(A, B, Q, R, S, Qf, N: int) -> np.ndarray:
     """Gains ``K(k)``, ``k = 0..N-1``, of ``min Σ x'Qx + u'Ru + 2x'Su + x(N)'Qf x(N)``.
 
     ``P(N) = Qf``; ``K = (R + B'PB)⁻¹(B'PA + S')``; ``P ← Q + A'PA − (A'PB + S)K``.
+    ``Q``, ``R``, ``S`` are one matrix each or one per step (arrays ``(N, ·, ·)``).
     Returns an array ``(N, m, n)`` (``u = -K(k) x``).
 
     Examples
@@ -34,13 +35,14 @@ def riccati_gains(A, B, Q, R, S, Qf, N: int) -> np.ndarray:
     0.618034
     """
     n, m = B.shape
+    Q, R, S = (np.broadcast_to(M, (N, *np.shape(M)[-2:])) for M in (Q, R, S))
     K = np.empty((N, m, n))
     P = np.array(Qf, dtype=float)
     for k in range(N - 1, -1, -1):
         BP = B.T @ P
-        Hux = BP @ A + S.T
-        K[k] = np.linalg.solve(R + BP @ B, Hux)
-        P = Q + A.T @ P @ A - Hux.T @ K[k]
+        Hux = BP @ A + S[k].T
+        K[k] = np.linalg.solve(R[k] + BP @ B, Hux)
+        P = Q[k] + A.T @ P @ A - Hux.T @ K[k]
         P = 0.5 * (P + P.T)
     return K
 

@@ -43,7 +43,7 @@ from ..errors import SUCCESS_STATUSES
 from ..lifting import Lifting, lift
 from ..problem import StochasticLQ
 from .feedback import affine_riccati, coefficient_arrays, fresh_covariances, riccati_gains, stabilising_gain
-from .pce import DEFAULT_IPOPT, RawSolution, iteration_count, to_casadi
+from .pce import DEFAULT_IPOPT, RawSolution, cone_scale, iteration_count, to_casadi
 
 __all__ = ["MomentTranscription"]
 
@@ -245,8 +245,8 @@ class MomentTranscription:
                 # σ ≥ 0 bounds the output's std: V ≤ σ² and lower ≤ E y − λσ, E y + λσ ≤ upper.
                 # IPOPT keeps σ strictly positive, so the iterates never cross the apex of the
                 # cone (where the squared form λ²V ≤ (b − E y)² switches branch).
-                scale = 1.0 / np.maximum(np.maximum(np.where(np.isfinite(lo), np.abs(lo), 0),
-                                                    np.where(np.isfinite(hi), np.abs(hi), 0)), 1.0) ** 2
+                scale = cone_scale(np.maximum(np.where(np.isfinite(lo), np.abs(lo), 0),
+                                              np.where(np.isfinite(hi), np.abs(hi), 0)))
                 live = np.flatnonzero(~zero_var).tolist()
                 rk = np.asarray(entry_rk, dtype=int).reshape(-1, 2)
                 first = int(sum(v.size for v in lbg))
@@ -265,7 +265,7 @@ class MomentTranscription:
                 for bnd in (lo, hi):
                     sel = np.flatnonzero(np.isfinite(bnd) & ~zero_var)
                     if fl and sel.size:
-                        scale = 1.0 / np.maximum(np.abs(bnd[sel]), 1.0) ** 2
+                        scale = cone_scale(bnd[sel])
                         first = int(sum(v.size for v in lbg))
                         variance_rows.append((first + np.arange(sel.size), rk[sel, 0], rk[sel, 1],
                                               scale * lam[sel] ** 2))
@@ -320,7 +320,7 @@ class MomentTranscription:
                     if b is None:
                         out.append(ca.SX(0))
                         continue
-                    kappa = 1.0 / max(abs(b), 1.0) ** 2
+                    kappa = float(cone_scale(b))
                     out.append(kappa * (row.tightening ** 2 * var[r] - (b - mean[r]) ** 2))
             return ca.vertcat(*out) if out else ca.SX(0, 1)
 
@@ -426,14 +426,13 @@ class MomentTranscription:
 
         Lam = ca.reshape(ca.mtimes(gather(grow), lam_g), no, N)
         LamT = ca.mtimes(gather(growT[None, :]), lam_g)
-        zeros = np.zeros(N * nl, dtype=int)
         minus_one = ca.DM(np.full(const_rows.size, -1.0))  # the -x̄(k+1), -Σ(k+1) of the dynamics rows
         jac = scatter((ng, nz), [stage(jr, jc, grow, loc, ca.vec(jac_step(*stage_args))),
                                  terminal(jrT, jcT, growT, locT, term_jac(*term_args)),
                                  (const_rows, const_cols, minus_one, np.arange(const_rows.size))])
         hess = scatter((nz, nz), [stage(hr, hc, loc, loc, ca.vec(hess_step(*stage_args, lam_f, Lam))),
                                   terminal(hrT, hcT, locT, locT, term_hess(*term_args, lam_f, LamT))])
-        grad = scatter((nz, 1), [stage(np.arange(nl), np.zeros(nl, dtype=int), loc, zeros.reshape(N, nl),
+        grad = scatter((nz, 1), [stage(np.arange(nl), np.zeros(nl, dtype=int), loc, np.zeros((N, nl), dtype=int),
                                        ca.vec(grad_step(*stage_args))),
                                  terminal(np.arange(locT.size), np.zeros(locT.size, dtype=int), locT,
                                           np.zeros(1, dtype=int), term_grad(*term_args))])
@@ -646,18 +645,8 @@ class MomentTranscription:
                 W[k[j]] += mu[j] * factor[j] * np.outer(cd, cd)
         Qt, Rt, St = P.fluctuation_weights
         K, Sig = self.gains(z), self.covariances(z)
-        Pk = P.Qf + W[N, :n, :n]
-        K_mu = np.empty_like(K)
-        for t in range(N - 1, -1, -1):
-            BP = P.B.T @ Pk
-            H = BP @ P.A + (St + W[t, :n, n:]).T
-            G = Rt + W[t, n:, n:] + BP @ P.B
-            try:
-                K_mu[t] = np.linalg.solve(G, H)
-            except np.linalg.LinAlgError:  # a singular input weight: any minimiser will do
-                K_mu[t] = np.linalg.lstsq(G, H, rcond=None)[0]
-            Pk = Qt + W[t, :n, :n] + P.A.T @ Pk @ P.A - H.T @ K_mu[t]
-            Pk = 0.5 * (Pk + Pk.T)
+        K_mu = riccati_gains(P.A, P.B, Qt + W[:N, :n, :n], Rt + W[:N, n:, n:], St + W[:N, :n, n:],
+                             P.Qf + W[N, :n, :n], N)
         D = K - K_mu
 
         def size(M):  # max over the steps of ‖M(k) Σ(k)^½‖_F

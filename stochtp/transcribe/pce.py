@@ -31,7 +31,7 @@ import scipy.sparse as sp
 from ..lifting import Lifting, lift
 from ..problem import StochasticLQ
 
-__all__ = ["PCETranscription", "RawSolution", "iteration_count", "to_casadi"]
+__all__ = ["PCETranscription", "RawSolution", "cone_scale", "iteration_count", "to_casadi"]
 
 
 @dataclass
@@ -56,6 +56,12 @@ def iteration_count(stats: dict) -> int:
         return 0
     count = int(stats.get("iter_count", 0))
     return count if count >= 0 else 0
+
+
+def cone_scale(bound):
+    """The factor ``κ = 1 / max(|b|, 1)²`` of a squared cone row ``κ(λ²V − (b − E y)²) ≤ 0``, which
+    keeps the row of order one for large bounds (works on scalars and arrays)."""
+    return 1.0 / np.maximum(np.abs(bound), 1.0) ** 2
 
 
 def to_casadi(M: sp.spmatrix) -> ca.DM:
@@ -287,7 +293,7 @@ class PCETranscription:
                 sel = np.flatnonzero(np.isfinite(bnd))
                 if sel.size == 0:
                     continue
-                kappa = 1.0 / np.maximum(np.abs(bnd[sel]), 1.0) ** 2
+                kappa = cone_scale(bnd[sel])
                 gap = ca.DM(bnd[sel]) - mean[sel.tolist()]
                 g.append(ca.DM(kappa) * (ca.DM(lam2[sel]) * var[sel.tolist()] - gap * gap))
                 Ssel = to_casadi(sp.diags(2 * kappa * lam2[sel]) @ self.Ssum[sel])
