@@ -3,13 +3,51 @@ a-posteriori verification of a returned solution."""
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
+from scipy import stats
 
 from .errors import InfeasibleError, ProblemError, SolveError
 from .lifting import Lifting
 from .problem import StochasticLQ
 
-__all__ = ["check_data_feasibility", "check_parallel_feasibility", "check_solve_options", "verify"]
+__all__ = ["check_data_feasibility", "check_memory", "check_parallel_feasibility", "check_solve_options",
+           "verify", "basis_size", "MEMORY_FRACTION"]
+
+#: Share of the machine's physical memory that the coefficient arrays of one solve may take.
+MEMORY_FRACTION = 0.5
+
+
+def basis_size(problem: StochasticLQ, N: int) -> int:
+    """The size ``L`` of the causal joint basis of horizon ``N``, without building it."""
+    L = 1 + sum(g.degree for g in problem.x0.germs)
+    if problem.iid:
+        return L + N * sum(g.degree for g in problem.noise(0).germs)
+    return L + sum(sum(g.degree for g in problem.noise(j).germs) for j in range(N))
+
+
+def _physical_memory() -> float:
+    try:
+        return float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError):  # not a POSIX system: assume a small machine
+        return 8.0 * 2 ** 30
+
+
+def check_memory(problem: StochasticLQ, N: int, fraction: float = MEMORY_FRACTION) -> None:
+    """Raise :class:`ProblemError` when the coefficient arrays ``X (N+1, n, L)`` and
+    ``U (N, m, L)`` of horizon ``N`` would take more than ``fraction`` of physical memory.
+
+    Their size grows like ``N²``: at ``N = 10⁵`` a two-state problem needs about 240 GB.
+    """
+    L = basis_size(problem, N)
+    need = 8.0 * L * ((N + 1) * problem.n + N * problem.m)
+    have = fraction * _physical_memory()
+    if need > have:
+        raise ProblemError(
+            f"N: horizon N = {N} needs {need / 2 ** 30:.3g} GiB for its PCE coefficient arrays (basis of "
+            f"L = {L} functions, (N+1)·n·L + N·m·L numbers), more than {fraction:.0%} of this machine's "
+            f"{_physical_memory() / 2 ** 30:.3g} GiB; choose a shorter horizon")
 
 
 def _violation(row, mean, std):
@@ -144,6 +182,22 @@ def check_solve_options(solver_options, casadi_options, warm_start, check, scali
             raise ProblemError(f"{name}: expected True or False, got {value!r}")
 
 
+def violation_probability(rule: str, gap: np.ndarray, std: np.ndarray) -> np.ndarray:
+    """The bound the tightening rule gives on ``P[side violated]`` for an output whose mean lies
+    ``gap`` inside its bound with standard deviation ``std``: Cantelli's ``σ²/(σ² + gap²)``
+    (``rule="cantelli"``) or ``1 − Φ(gap/σ)`` (``rule="gaussian"``); 1 where ``gap ≤ 0 < σ``
+    and 0 where ``σ = 0 ≤ gap``."""
+    gap, std = np.asarray(gap, dtype=float), np.asarray(std, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        if rule == "gaussian":
+            out = stats.norm.sf(gap / std)
+        else:
+            out = np.where(gap > 0, std ** 2 / (std ** 2 + gap ** 2), 1.0)
+    out = np.where(std > 0, out, np.where(gap >= 0, 0.0, 1.0))
+    # a zero-std output exactly on (or within rounding of) its bound violates it with probability 0
+    return np.where((std == 0) & (gap > -1e-12 * np.maximum(1.0, np.abs(gap))), 0.0, out)
+
+
 def _relative(res: np.ndarray, scale: np.ndarray) -> float:
     """The largest ``res / scale`` (a nonzero residual on a zero scale is infinite)."""
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -200,7 +254,8 @@ def _dynamics_and_causality(P: StochasticLQ, lifting: Lifting, X: np.ndarray, U:
 
 
 def verify(problem: StochasticLQ, lifting: Lifting, X: np.ndarray, U: np.ndarray, *,
-           x0_mean: np.ndarray | None = None, rtol: float = 1e-6, status: str = "", iterations=None) -> dict:
+           x0_mean: np.ndarray | None = None, rtol: float = 1e-6, chance_rtol: float = 1e-9,
+           prob_tol: float = 5e-7, status: str = "", iterations=None) -> dict:
     """Check a solution a posteriori; raise :class:`SolveError` when it fails.
 
     Checks, each relative to the magnitude of the quantities involved (so that the test
@@ -211,10 +266,15 @@ def verify(problem: StochasticLQ, lifting: Lifting, X: np.ndarray, U: np.ndarray
     * the initial coefficients against the data;
     * causality: coefficients on germs not yet realised, relative to the variable's size;
     * the tightened chance constraints ``mean ± λ·std`` against their bounds, relative to the
-      largest of the bound, the mean and ``λ·std`` of that constraint (tolerance ``10·rtol``).
-      Where the optimum sits at the apex of the cone (mean on the bound, std forced to zero)
-      the squared form of the NLP meets ``λ·std`` only to the square root of IPOPT's tolerance;
-      such a point is refused rather than returned slightly outside the constraint.
+      largest of the bound, the mean and ``λ·std`` of that constraint (``chance_rtol``);
+    * the probability each side promises: the violation probability that the constraint's rule
+      bounds (Cantelli's ``σ²/(σ² + gap²)``, distribution-free, or the normal tail for
+      ``rule="gaussian"``) at most the side's risk plus ``prob_tol`` (both sides of a two-sided
+      constraint together within ``1e-6``), for the bound moved out by the tolerance of the test
+      above.  Where the optimum sits at the apex of a cone (mean
+      on the bound, std near zero), a point a hair outside the bound promises almost nothing
+      (probability ½) although ``mean ± λ·std`` is within any absolute tolerance; this test
+      refuses it.
 
     Returns the residuals (dict).
 
@@ -237,7 +297,7 @@ def verify(problem: StochasticLQ, lifting: Lifting, X: np.ndarray, U: np.ndarray
         expected0[:, 0] = x0_mean
     init_err = np.abs(X[0][:, :expected0.shape[1]] - expected0).max(axis=1)
     init_res = _relative(init_err, np.maximum(np.abs(expected0).max(axis=1), x_size))
-    chance_res = 0.0
+    chance_res, prob_short = 0.0, 0.0
     for row in P.chance_rows:
         steps = list(row.steps(N))
         y = (row.c @ X)[steps]  # (steps, L); the product first: no copy of X's steps
@@ -251,10 +311,16 @@ def verify(problem: StochasticLQ, lifting: Lifting, X: np.ndarray, U: np.ndarray
             gap = (b - mean) if side == "upper" else (mean - b)  # ≥ 0 on the feasible side
             # the tightened constraint itself, mean ± λ·std inside the bound, in the output's units
             chance_res = max(chance_res, _relative(np.array([max((spread - gap).max(), 0.0)]), np.array([scale])))
+            # the probability of the bound moved out by the tolerance of the test above: the rounding
+            # of a cone's apex (std ~1e-13, mean 1e-10 past the bound) is not a violation
+            slack = chance_rtol * scale
+            prob_short = max(prob_short, float(np.max(violation_probability(row.rule, gap + slack, std),
+                                                      initial=0.0)) - row.risk_per_side)
     report = {"dynamics_residual": dyn_res, "initial_residual": init_res,
-              "causality_residual": max(caus_x, caus_u), "chance_violation": chance_res}
+              "causality_residual": max(caus_x, caus_u), "chance_violation": chance_res,
+              "probability_shortfall": max(prob_short, 0.0)}
     tolerance = {"dynamics_residual": rtol, "initial_residual": rtol, "causality_residual": rtol,
-                 "chance_violation": 10 * rtol}
+                 "chance_violation": chance_rtol, "probability_shortfall": prob_tol}
     failed = [k for k, v in report.items() if not v <= tolerance[k]]
     if failed:
         error = SolveError(f"the solver reported {status!r} but the solution fails the a-posteriori check "

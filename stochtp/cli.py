@@ -25,7 +25,9 @@ def _add_sweep_parser(sub) -> None:
     s = sub.add_parser("sweep", help="solve a spec file's problem over its horizons and parameter grid",
                        description="Solve the problem of SPEC.toml over the horizons and grid of its [sweep] "
                                    "table. Each finished point is written atomically to DIR as Parquet; a "
-                                   "rerun into the same DIR recomputes nothing that finished. DIR/summary.csv "
+                                   "rerun into the same DIR recomputes nothing that was solved and solves the "
+                                   "failed points again (--keep-failed keeps them). DIR/manifest.json records "
+                                   "why each failed point failed. DIR/summary.csv "
                                    "holds N, cost, status, iterations, build_s, solve_s and one column per grid "
                                    "parameter. Exit status: 0 all points solved, 1 some points failed, 2 bad "
                                    "spec or arguments.")
@@ -37,6 +39,8 @@ def _add_sweep_parser(sub) -> None:
                    help="run the points on a dask.distributed scheduler (e.g. tcp://host:8786) instead")
     s.add_argument("--errors", choices=["record", "raise"], default="record",
                    help="record a failed point and go on (default), or stop at the first one")
+    s.add_argument("--keep-failed", action="store_true",
+                   help="read the points DIR holds as failed back as failed instead of solving them again")
     s.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -68,7 +72,8 @@ def _sweep_command(args) -> int:
             executor = ProcessPoolExecutor(args.workers) if args.workers > 1 else None
         try:
             sw = sweep(spec.problem, spec.horizons, method=spec.method, grid=spec.grid or None, store=args.out,
-                       executor=executor, progress=not args.no_progress, errors=args.errors)
+                       executor=executor, progress=not args.no_progress, errors=args.errors,
+                       retry_failed=not args.keep_failed)
         finally:
             if client is not None:
                 client.close()
@@ -87,7 +92,8 @@ def _sweep_command(args) -> int:
     atomic_write_bytes(out / "summary.csv", sw.summary.to_csv(index=False).encode())
     solved = len(sw.solutions)
     print(f"stochtp sweep: {solved} of {solved + len(sw.failures)} points solved "
-          f"({len(sw.loaded)} read from {out}); summary in {out / 'summary.csv'}")
+          f"({len(sw.loaded)} read from {out}, {len(sw.retried)} failed before and solved again); "
+          f"summary in {out / 'summary.csv'}")
     for key, exc in sw.failures.items():
         print(f"  failed: N = {sw._N(key)} {sw.params(key) or ''} {type(exc).__name__} ({exc.status}): {exc}",
               file=sys.stderr)

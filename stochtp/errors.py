@@ -23,8 +23,8 @@ __all__ = [
     "classify_status",
 ]
 
-#: IPOPT return statuses (as CasADi reports them) that count as a solved problem.
-SUCCESS_STATUSES = frozenset({"Solve_Succeeded", "Solved_To_Acceptable_Level", "Optimal", "optimal"})
+#: Return statuses of IPOPT (as CasADi reports them) and Clarabel that count as a solved problem.
+SUCCESS_STATUSES = frozenset({"Solve_Succeeded", "Solved_To_Acceptable_Level", "Optimal", "optimal", "Solved"})
 #: Statuses meaning that no feasible point exists.
 INFEASIBLE_STATUSES = frozenset({"Infeasible_Problem_Detected", "infeasible", "Infeasible"})
 #: Statuses meaning that the objective is unbounded below.

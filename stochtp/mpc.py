@@ -6,22 +6,48 @@ At each step of each run the OCP of horizon ``N`` is solved from the measured
 the problem's noise law.  Because the measured state is deterministic, ``U(0)`` has
 only its mean coefficient (causality), which is the applied input.
 
-The OCP is built once per horizon (and per worker process) and re-solved with the
-measured state as its parameter (the mean of ``X(0)``), warm-started from the previous
-step.  By default each step first tries the *explicit* solution: without its chance
-constraints the PCE OCP is an equality-constrained convex QP whose optimiser is an
-affine function ``z(p) = z_0 + Z p`` of the measured state ``p`` (one sparse KKT
-factorisation per horizon).  The full OCP is convex (SOC-representable chance
-constraints), so when ``z(p)`` satisfies every tightened chance constraint it *is* the
-optimum; otherwise the NLP is re-solved by IPOPT.  ``screen=False`` re-solves the NLP
-at every step.  The runs of a chunk advance in lockstep, so the explicit check is one
-batched evaluation per step; only the runs it does not serve go to the NLP, each warm-started
-from its own previous NLP solve.
+The OCP is transcribed once per horizon (and per worker process) and re-solved with the
+measured state as its parameter (the mean of ``X(0)``).  With chance constraints the
+default method (``"auto"``) is the convex second-order cone program of
+:mod:`stochtp.transcribe.conic`, solved by Clarabel; ``method="pce"`` or ``"moment"``
+re-solve an IPOPT NLP instead, warm-started from the run's previous NLP step.
+
+**Explicit screen.**  Without its chance constraints the causal PCE problem
+(:class:`~stochtp.transcribe.causal.CausalQP`) is an equality-constrained convex QP whose
+optimiser is an affine function ``z(p) = z_0 + Z p`` of the measured state ``p`` (one
+sparse KKT factorisation per horizon, of the matrices of the transcription the re-solves
+use, so the screen builds nothing of its own).  The full OCP is convex, so when ``z(p)``
+satisfies every tightened chance constraint it *is* the optimum; otherwise the OCP is
+re-solved.  ``screen=False`` re-solves at every step.  The runs of a chunk advance in
+lockstep, so the explicit check is one batched evaluation per step; only the runs it does
+not serve are re-solved.
+
+**Softened steps.**  The noise may carry a run to a state from which no causal policy
+satisfies the tightened chance constraints: the measured state itself lies outside a state
+constraint, or the convex problem has a verified infeasibility certificate (Clarabel's, also
+when an NLP method reports infeasibility, see :func:`stochtp.solve`).  Such a step does not
+end the run: the *softened* SOCP, in which every tightened cone gets a slack ``t ≥ 0``
+(``λ‖r‖ ≤ b − m + t``) and the cost the exact penalty ``ρ·Σt``, is solved from that state
+and its first input applied (state constraints at ``k = 0`` concern the measured state,
+which no input changes, and are not part of it).  For ``ρ`` above the largest multiplier
+of the tightened cones the softened problem has the optimum of the hard one wherever that
+exists; where the hard problem is infeasible a large ``ρ`` asks for little total violation
+first and low cost second.  A conic re-solve that ends in neither an optimum nor a
+certificate (typically from a state on the boundary of the feasible set) is retried once at
+Clarabel's own tolerances.  Every other failure stops the run (recorded in
+:attr:`ClosedLoop.failures`): a solver failure, an infeasibility that no state could avoid
+(the noise alone defeating a two-sided constraint), and any infeasibility with
+``soften=None``.
+
+Each step's ``path`` is ``0`` explicit solution, ``1`` OCP re-solve, ``2`` softened OCP,
+``-1`` not reached.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import numbers
 import time
 from concurrent.futures import Executor, as_completed
 from dataclasses import dataclass
@@ -35,12 +61,32 @@ import scipy.sparse.linalg as spla
 from scipy import stats
 
 from .distributions import Deterministic
-from .errors import ProblemError, SolveError
+from .errors import InfeasibleError, ProblemError, SolveError, UnboundedError
+from .lifting import lift
 from .problem import StochasticLQ
-from .solve import check_horizon, compiled, solve
+from .scaling import problem_scaling
+from .solve import check_horizon, compiled, compiled_conic, solve
 from .turnpike import gaussian_w2
 
 __all__ = ["mpc", "ClosedLoop", "ClosedLoopSummary", "StationaryComparison", "plot_closed_loop"]
+
+#: Default exact-penalty weight of softened steps (see :func:`mpc`).
+SOFTEN = 1e4
+
+#: Clarabel's own termination tolerances, for the one retry of a conic re-solve that ended in
+#: neither an optimum nor a certificate at the library's tighter ones
+#: (:data:`stochtp.transcribe.conic.DEFAULT_CLARABEL`).
+_RETRY_TOLERANCES = {"tol_gap_abs": 1e-8, "tol_gap_rel": 1e-8, "tol_feas": 1e-8, "tol_ktratio": 1e-6}
+
+#: Clarabel statuses accepted from a softened solve.  Its optimum at an infeasible state is
+#: degenerate (slacks and cone sides active together), where Clarabel may stop at its reduced
+#: tolerances (``AlmostSolved``); the first input is then as accurate (measured within 1e-10 of
+#: the fully solved one), which is all a closed-loop step uses.
+_SOFT_ACCEPTED = frozenset({"Solved", "AlmostSolved"})
+
+#: Path codes of a closed-loop step.
+EXPLICIT, RESOLVED, SOFTENED, NOT_REACHED = 0, 1, 2, -1
+
 
 def _count(value, argname: str, what: str) -> int:
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < 1:
@@ -48,41 +94,55 @@ def _count(value, argname: str, what: str) -> int:
     return int(value)
 
 
+def _penalty(value) -> float | None:
+    if value is None:
+        return None
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real) \
+            or not (np.isfinite(value) and value > 0):
+        raise ProblemError(f"soften: expected a positive finite penalty weight or None, got {value!r}")
+    return float(value)
+
+
 # --- one controller per worker: the OCP built once, re-solved from each measured state ------------
 
 class _ExplicitMap:
     """The optimiser of the PCE OCP without its chance constraints, affine in the parameter.
 
-    KKT system of ``min ½z'Hz + (c + C_p p)'z`` s.t. ``A_eq z = b_eq + B_p p`` (see
-    :mod:`stochtp.transcribe.pce`), factorised once: ``z(p) = z_0 + Z p``.  The tightened
-    chance constraints are affine maps of ``z`` and ``p`` (means) and quadratic ones
+    KKT system of ``min ½z'Hz + (c + C_p p)'z`` s.t. ``A_eq z = b_eq + B_p p`` (the matrices of
+    a :class:`~stochtp.transcribe.causal.CausalQP`), factorised once: ``z(p) = z_0 + Z p``.  The
+    tightened chance constraints are affine maps of ``z`` and ``p`` (means) and quadratic ones
     (variances), precomposed with ``z(p)`` so that a check costs a few small mat-vecs.
+
+    ``qp`` may be the transcription of the scaled problem (:mod:`stochtp.scaling`): the
+    measured state is then divided by ``x_scale`` and the input multiplied by ``u_scale``
+    (powers of two, so exactly).
     """
 
-    def __init__(self, nlp):
-        n = nlp.problem.n
-        nz, neq = nlp.nz, nlp.Aeq.shape[0]
-        kkt = sp.bmat([[nlp.H, nlp.Aeq.T], [nlp.Aeq, None]], format="csc")
+    def __init__(self, qp, x_scale: np.ndarray | None = None, u_scale: np.ndarray | None = None):
+        n, m = qp.problem.n, qp.problem.m
+        self.x_scale = np.ones(n) if x_scale is None else np.asarray(x_scale, dtype=float)
+        self.u_scale = np.ones(m) if u_scale is None else np.asarray(u_scale, dtype=float)
+        nz, neq = qp.nz, qp.Aeq.shape[0]
+        kkt = sp.bmat([[qp.H, qp.Aeq.T], [qp.Aeq, None]], format="csc")
         lu = spla.splu(kkt)
         rhs = np.zeros((nz + neq, n + 1))
-        rhs[:nz, 0] = -nlp.c
-        rhs[nz:, 0] = nlp.beq
-        rhs[:nz, 1:] = -nlp.Cp.toarray()
-        rhs[nz:, 1:] = nlp.Bp.toarray()
+        rhs[:nz, 0] = -qp.c
+        rhs[nz:, 0] = qp.beq
+        rhs[:nz, 1:] = -qp.Cp.toarray()
+        rhs[nz:, 1:] = qp.Bp.toarray()
         sol = lu.solve(rhs)
         self.z0, self.Z = sol[:nz, 0], sol[:nz, 1:]
-        m = nlp.problem.m
-        self.u0 = slice(int(nlp.uidx[0]), int(nlp.uidx[0]) + m)  # the mean of U(0)
-        self.groups = nlp.groups
-        if nlp.groups:
-            M, R = nlp.M, nlp.R
-            self.mean0 = M @ self.z0 + nlp.m0
-            self.meanP = M @ self.Z + nlp.Mp.toarray()
+        self.u0 = slice(int(qp.uidx[0]), int(qp.uidx[0]) + m)  # the mean of U(0)
+        self.groups = qp.groups
+        if qp.groups:
+            M, R = qp.M, qp.R
+            self.mean0 = M @ self.z0 + qp.m0
+            self.meanP = M @ self.Z + qp.Mp.toarray()
             # fluctuation outputs r = r0 + rP p; the variance of group g is Σ_{b ∈ g} r_b², a quadratic
             # in p: v_g(p) = c_g + d_g'p + p'Q_g p (n is small, so this is cheap for many states at once)
-            r0 = R @ self.z0 + nlp.r0
+            r0 = R @ self.z0 + qp.r0
             rP = np.asarray(R @ self.Z)
-            S = nlp.Ssum.tocoo()
+            S = qp.Ssum.tocoo()
             group = np.empty(S.shape[1], dtype=int)
             group[S.col] = S.row
             ng = S.shape[0]
@@ -91,20 +151,20 @@ class _ExplicitMap:
             np.add.at(self.var_d, group, 2.0 * r0[:, None] * rP)
             self.var_Q = np.zeros((ng, n, n))
             np.add.at(self.var_Q, group, rP[:, :, None] * rP[:, None, :])
-            self.lam = np.array([row.tightening for row, _ in nlp.groups])
-            self.lower = np.array([-np.inf if row.lower is None else row.lower for row, _ in nlp.groups])
-            self.upper = np.array([np.inf if row.upper is None else row.upper for row, _ in nlp.groups])
-            # screen conservatively: a state within this margin of a bound goes to the NLP
+            self.lam = np.array([row.tightening for row, _ in qp.groups])
+            self.lower, self.upper = qp.bounds()
+            # screen conservatively: a state within this margin of a bound goes to the OCP
             scale = np.maximum(1.0, np.maximum(np.abs(np.nan_to_num(self.lower, posinf=0, neginf=0)),
                                                np.abs(np.nan_to_num(self.upper, posinf=0, neginf=0))))
             self.margin = 1e-9 * scale
         # state constraints at k = 0 act on the measured state itself
-        self.rows0 = [row for row in nlp.problem.chance_rows if not row.involves_input]
+        self.rows0 = [row for row in qp.problem.chance_rows if not row.involves_input]
 
     def first_inputs(self, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """First inputs ``(R, m)`` for measured states ``P`` ``(R, n)``, and the mask of the
         states whose unconstrained optimiser satisfies every tightened chance constraint
         (where the mask is False the input is not the optimum and must not be used)."""
+        P = P / self.x_scale[None, :]
         ok = np.ones(P.shape[0], dtype=bool)
         for row in self.rows0:
             y = _rows_times(P, row.c[None, :])[:, 0]
@@ -120,7 +180,8 @@ class _ExplicitMap:
             spread = self.lam[None, :] * np.sqrt(np.clip(var, 0.0, None))
             ok &= np.all((mean - spread >= (self.lower + self.margin)[None, :])
                          & (mean + spread <= (self.upper - self.margin)[None, :]), axis=1)
-        return self.z0[self.u0][None, :] + _rows_times(P, self.Z[self.u0]), ok
+        u = self.z0[self.u0][None, :] + _rows_times(P, self.Z[self.u0])
+        return u * self.u_scale[None, :], ok
 
 
 def _rows_times(P: np.ndarray, M: np.ndarray) -> np.ndarray:
@@ -136,12 +197,18 @@ def _rows_times(P: np.ndarray, M: np.ndarray) -> np.ndarray:
 class _Controller:
     """Receding-horizon controller: the OCP of one horizon from a measured state."""
 
-    def __init__(self, problem: StochasticLQ, N: int, *, method: str, screen: bool,
+    def __init__(self, problem: StochasticLQ, N: int, *, method: str, screen: bool, soften: float | None,
                  solver_options: dict | None, casadi_options: dict | None):
         self.ocp = problem.replace(x0=[Deterministic(float(v)) for v in problem.x0.mean])
         self.N, self.method = N, method
+        # the method that actually re-solves ("auto" resolved as st.solve resolves it)
+        self.kind = method if method != "auto" else ("conic" if self.ocp.chance_rows else "riccati")
         self.solver_options, self.casadi_options = solver_options, casadi_options
+        # Clarabel settings of the conic transcriptions (IPOPT's options are not Clarabel's)
+        self.conic_options = solver_options if self.kind == "conic" else None
+        self.soften = soften
         self.builds = 0
+        self.retries = 0  # conic re-solves retried at Clarabel's own tolerances
         self.screen = screen
         self.explicit = None  # built at the first step (so that the build is counted where it happens)
         self.warm: dict = {}  # run -> primal-dual point of its last NLP solve
@@ -150,24 +217,90 @@ class _Controller:
         """Forget the warm starts (each run starts cold, so runs do not depend on their order)."""
         self.warm = {}
 
+    def _transcription(self):
+        """The causal QP of the re-solves (the scaled problem's, where :func:`stochtp.solve`
+        scales), built as :func:`stochtp.scaling.run_scaled` builds it so that the screen and
+        the re-solves share one cached transcription; and the state and input factors."""
+        lifting = lift(self.ocp, self.N)
+        sc = problem_scaling(self.ocp)
+        if sc.identity:
+            problem, x_scale, u_scale = self.ocp, None, None
+        else:
+            problem, x_scale, u_scale = sc.problem, sc.x, sc.u
+            lifting = dataclasses.replace(lifting, initial=lifting.initial / sc.x[:, None])
+        if self.kind == "pce":
+            qp, built = compiled(problem, self.N, self.solver_options, self.casadi_options, lifting)
+        else:
+            qp, built = compiled_conic(problem, self.N, self.conic_options, lifting)
+        self.builds += int(built)
+        return qp, x_scale, u_scale
+
     def explicit_inputs(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Explicit first inputs for measured states ``X`` ``(R, n)`` and where they are optimal."""
         if not self.screen:
             return np.full((X.shape[0], self.ocp.m), np.nan), np.zeros(X.shape[0], dtype=bool)
         if self.explicit is None:
-            nlp, built = compiled(self.ocp, self.N, self.solver_options, self.casadi_options)
-            self.builds += int(built)
-            self.explicit = _ExplicitMap(nlp)
+            self.explicit = _ExplicitMap(*self._transcription())
         return self.explicit.first_inputs(X)
 
-    def nlp_input(self, x: np.ndarray, run: int) -> tuple[np.ndarray, int]:
-        """``(u, iterations)`` of the NLP re-solved from ``x``, warm-started from the run's previous
-        NLP step; raises :class:`SolveError` when the OCP fails."""
-        sol = solve(self.ocp, self.N, method=self.method, solver_options=self.solver_options,
-                    casadi_options=self.casadi_options, x0_mean=x, warm_start=self.warm.get(run))
+    def ocp_input(self, x: np.ndarray, run: int) -> tuple[np.ndarray, int]:
+        """``(u, iterations)`` of the OCP re-solved from ``x`` (an NLP warm-started from the run's
+        previous NLP step); raises :class:`SolveError` when the OCP fails.
+
+        A conic solve that ends in neither an optimum nor a certificate (Clarabel stopped at
+        its iteration limit or for lack of progress, typically from a state on the boundary
+        of the feasible set, where the tightened cones leave a single policy) is retried once
+        at Clarabel's own tolerances (:data:`_RETRY_TOLERANCES`), at which it usually ends in
+        one or the other (``ClosedLoop.stats["retries"]`` counts these steps).
+        """
+        kw = dict(method=self.method, solver_options=self.solver_options, casadi_options=self.casadi_options,
+                  x0_mean=x, warm_start=self.warm.get(run))
+        try:
+            sol = solve(self.ocp, self.N, **kw)
+        except (InfeasibleError, UnboundedError):
+            raise
+        except SolveError as exc:
+            if self.kind != "conic":
+                raise
+            self.retries += 1
+            kw["solver_options"] = {**(self.solver_options or {}), **_RETRY_TOLERANCES}
+            try:
+                sol = solve(self.ocp, self.N, **kw)
+            except SolveError as again:
+                again.iterations = int(exc.iterations or 0) + int(again.iterations or 0)
+                raise
+            sol.stats["iterations"] = int(exc.iterations or 0) + int(sol.stats.get("iterations") or 0)
         self.builds += int(sol.stats.get("build_s", 0.0) > 0.0)
         self.warm[run] = sol.stats.get("warm")
         return sol.U[0, :, 0].copy(), int(sol.stats.get("iterations") or 0)
+
+    def infeasibility(self, exc: InfeasibleError, x: np.ndarray) -> tuple[int, int] | None:
+        """``(constraint, step)`` of an infeasibility that the measured state ``x`` causes and that
+        is proved (a verified certificate, or ``x`` itself outside a state constraint at ``k = 0``);
+        ``None`` for any other (e.g. the noise alone defeating a constraint, whatever the state)."""
+        cert = getattr(exc, "certificate", None)
+        if cert is not None:
+            return int(cert.constraint), int(cert.step)
+        if exc.status == "infeasible_initial":
+            for row in self.ocp.chance_rows:
+                if row.involves_input:
+                    continue
+                y = float(row.c @ x)
+                if (row.lower is not None and y < row.lower) or (row.upper is not None and y > row.upper):
+                    return int(row.index), 0
+        return None
+
+    def soft_input(self, x: np.ndarray) -> tuple[np.ndarray, float, int]:
+        """``(u, largest slack, iterations)`` of the softened SOCP from ``x``; raises
+        :class:`SolveError` unless Clarabel solves it."""
+        socp, built = compiled_conic(self.ocp, self.N, self.conic_options, soft=self.soften)
+        self.builds += int(built)
+        raw = socp.solve(x)
+        if raw.status not in _SOFT_ACCEPTED or not (np.all(np.isfinite(raw.U)) and np.all(np.isfinite(raw.slack))):
+            raise SolveError(f"softened conic solve of horizon N = {self.N} (penalty {self.soften:g}) failed: "
+                             f"Clarabel returned {raw.status!r} after {raw.iterations} iterations",
+                             status=raw.status, iterations=raw.iterations, horizon=self.N)
+        return raw.U[0, :, 0].copy(), float(np.max(raw.slack, initial=0.0)), int(raw.iterations)
 
 
 @dataclass(frozen=True)
@@ -181,6 +314,7 @@ class _Task:
     seeds: tuple[tuple[Any, tuple[int, ...]], ...]  # (entropy, spawn_key) of each run
     method: str
     screen: bool
+    soften: float | None
     solver_options: dict | None
     casadi_options: dict | None
 
@@ -195,8 +329,8 @@ def _draw(vc, size: int, rng: np.random.Generator) -> np.ndarray:
 #: Runs advanced in lockstep at once (each keeps a warm start while its block runs).
 _LOCKSTEP = 256
 
-# Controllers of a worker process, so that a worker builds its NLP once for all the chunks it runs:
-# (problem spec hash, N, method, screen, options) -> (problem, controller).
+# Controllers of a worker process, so that a worker builds its transcriptions once for all the chunks
+# it runs: (problem spec hash, N, method, screen, soften, options) -> (problem, controller).
 _WORKER_CONTROLLERS: dict = {}
 
 
@@ -204,15 +338,19 @@ def _worker_controller(task: _Task):
     from .spec import problem_from_dict  # noqa: PLC0415
 
     key = (json.dumps(task.problem, sort_keys=True, default=float), task.N, task.method, task.screen,
-           repr(task.solver_options), repr(task.casadi_options))
+           task.soften, repr(task.solver_options), repr(task.casadi_options))
     if key not in _WORKER_CONTROLLERS:
         if len(_WORKER_CONTROLLERS) >= 4:
             _WORKER_CONTROLLERS.pop(next(iter(_WORKER_CONTROLLERS)))
         P = problem_from_dict(task.problem)
         _WORKER_CONTROLLERS[key] = (P, _Controller(P, task.N, method=task.method, screen=task.screen,
-                                                   solver_options=task.solver_options,
+                                                   soften=task.soften, solver_options=task.solver_options,
                                                    casadi_options=task.casadi_options))
     return _WORKER_CONTROLLERS[key]
+
+
+def _failure(run: int, k: int, exc: SolveError) -> dict:
+    return {"run": run, "k": k, "status": exc.status, "error": type(exc).__name__, "message": str(exc)}
 
 
 def _run_chunk(task: _Task, ctrl: "_Controller | None" = None) -> dict:
@@ -225,15 +363,15 @@ def _run_chunk(task: _Task, ctrl: "_Controller | None" = None) -> dict:
         P, ctrl = _worker_controller(task)
     else:
         P = task.problem
-    builds_before = ctrl.builds
+    builds_before, retries_before = ctrl.builds, ctrl.retries
     R, S, n, m, nw = len(task.runs), task.steps, P.n, P.m, P.nw
     X = np.full((R, S + 1, n), np.nan)
     U = np.full((R, S, m), np.nan)
     W = np.empty((R, S, nw))
     secs = np.full((R, S), np.nan)
-    path = np.full((R, S), -1, dtype=np.int8)
+    path = np.full((R, S), NOT_REACHED, dtype=np.int8)
     iters = np.zeros((R, S), dtype=np.int32)
-    failures = []
+    failures, softened = [], []
     A, B, E = P.A, P.B, P.E
     noise = P.noise(0)
     for i, (entropy, key) in enumerate(task.seeds):
@@ -241,7 +379,7 @@ def _run_chunk(task: _Task, ctrl: "_Controller | None" = None) -> dict:
         X[i, 0] = _draw(P.x0, 1, rng)[0]
         W[i] = _draw(noise, S, rng)
     # the runs advance in lockstep, in blocks of at most _LOCKSTEP runs (which bounds the memory of
-    # their warm starts): one batched explicit check per step, the NLP re-solved only for the runs
+    # their warm starts): one batched explicit check per step, the OCP re-solved only for the runs
     # whose explicit solution is not the optimum
     for lo in range(0, R, _LOCKSTEP):
         ctrl.reset()
@@ -255,35 +393,51 @@ def _run_chunk(task: _Task, ctrl: "_Controller | None" = None) -> dict:
             u_exp, ok = ctrl.explicit_inputs(X[idx, k])
             batch_s = time.perf_counter() - t0
             U[idx[ok], k] = u_exp[ok]
-            path[idx[ok], k] = 0
+            path[idx[ok], k] = EXPLICIT
             secs[idx, k] = batch_s / idx.size  # the batched check, shared by the runs it served
             for i in idx[~ok]:
                 t0 = time.perf_counter()
                 try:
-                    U[i, k], iters[i, k] = ctrl.nlp_input(X[i, k], i)
-                    path[i, k] = 1
+                    U[i, k], iters[i, k] = ctrl.ocp_input(X[i, k], i)
+                    path[i, k] = RESOLVED
+                except InfeasibleError as exc:
+                    cause = ctrl.infeasibility(exc, X[i, k]) if ctrl.soften is not None else None
+                    if cause is None:
+                        failures.append(_failure(task.runs[i], k, exc))
+                        alive[i] = False
+                    else:
+                        try:
+                            U[i, k], slack, iters[i, k] = ctrl.soft_input(X[i, k])
+                            path[i, k] = SOFTENED
+                            softened.append({"run": task.runs[i], "k": k, "status": exc.status,
+                                             "constraint": cause[0], "step": cause[1], "slack": slack})
+                        except SolveError as soft_exc:
+                            failures.append(_failure(task.runs[i], k, soft_exc))
+                            alive[i] = False
                 except SolveError as exc:
-                    failures.append({"run": task.runs[i], "k": k, "status": exc.status,
-                                     "error": type(exc).__name__, "message": str(exc)})
+                    failures.append(_failure(task.runs[i], k, exc))
                     alive[i] = False
                 secs[i, k] += time.perf_counter() - t0
             go = idx[alive[idx]]
             X[go, k + 1] = _rows_times(X[go, k], A) + _rows_times(U[go, k], B) + _rows_times(W[go, k], E)
     return {"runs": np.asarray(task.runs), "X": X, "U": U, "W": W, "solve_s": secs, "path": path,
-            "iterations": iters, "failures": failures, "builds": ctrl.builds - builds_before}
+            "iterations": iters, "failures": failures, "softened": softened,
+            "builds": ctrl.builds - builds_before, "retries": ctrl.retries - retries_before}
 
 
 # --- the public entry point ----------------------------------------------------------------------
 
-def mpc(problem: StochasticLQ, N: int, steps: int, runs: int = 1, seed: int | np.random.SeedSequence | None = None,
-        x0=None, executor: Executor | None = None, progress: bool = True, method: str = "pce", *,
-        screen: bool = True, chunks: int | None = None, solver_options: dict | None = None,
+def mpc(problem: StochasticLQ, N: int, steps: int, *, runs: int = 1,
+        seed: int | np.random.SeedSequence | None = None, x0=None, executor: Executor | None = None,
+        progress: bool = True, method: str = "auto", screen: bool = True, soften: float | None = SOFTEN,
+        chunks: int | None = None, solver_options: dict | None = None,
         casadi_options: dict | None = None) -> "ClosedLoop":
     """Closed-loop stochastic MPC on the PCE OCP, over ``runs`` noise realisations.
 
-    At each step the OCP of horizon ``N`` is solved from the measured state (the NLP is
-    built once and re-solved with that state as its parameter, warm-started), the mean of
-    ``U(0)`` is applied and the real noise is drawn from the problem's noise law.
+    At each step the OCP of horizon ``N`` is solved from the measured state (transcribed
+    once and re-solved with that state as its parameter), the mean of ``U(0)`` is applied
+    and the real noise is drawn from the problem's noise law.  Every argument after
+    ``steps`` is keyword-only.
 
     Parameters
     ----------
@@ -303,21 +457,39 @@ def mpc(problem: StochasticLQ, N: int, steps: int, runs: int = 1, seed: int | np
         (each run draws its own initial state).  Default: the problem's ``x0``.
     executor : concurrent.futures.Executor, optional
         Runs are split into chunks and submitted as plain specs; each worker process builds
-        its NLP once (kept for its later chunks) and runs the chunks' runs.  ``None`` runs in this process.
+        its transcriptions once (kept for its later chunks) and runs the chunks' runs.
+        ``None`` runs in this process.
     progress : bool
         Show a tqdm progress bar.
     method : str
-        The solve method of the NLP re-solves: ``"pce"`` (the full PCE NLP, the default: its
-        IPOPT iterations do not depend on the problem's conditioning), ``"auto"`` (as in
-        :func:`stochtp.solve`) or any name of ``stochtp.solve.METHODS`` (e.g. ``"moment"``,
-        the reduced NLP).
+        The solve method of the OCP re-solves, as in :func:`stochtp.solve`: ``"auto"`` (the
+        default: the convex SOCP, ``"conic"``, with chance constraints, the closed form
+        without), ``"conic"``, or an IPOPT NLP, ``"pce"`` (warm-started from the run's
+        previous NLP step) or ``"moment"``.
     screen : bool
         Try the explicit (unconstrained-optimiser) solution first; it is the exact optimum
         whenever it satisfies the tightened chance constraints (see the module notes).
+    soften : float or None
+        The exact-penalty weight ``ρ`` of softened steps, in the cost's units per unit of a
+        constraint's output (the softened SOCP adds ``ρ·Σt`` for the slacks ``t`` of the
+        tightened cones).  A step whose OCP is proved infeasible from the measured state
+        applies the first input of the softened SOCP instead (``path`` 2, a row of
+        :attr:`ClosedLoop.softened`) and the run goes on; ``None`` stops the run there (a row
+        of :attr:`ClosedLoop.failures`).  The penalty is exact (the softened optimum is the
+        hard one wherever that exists) once ``ρ`` exceeds the largest multiplier of the
+        tightened cones, the marginal cost of moving a bound by one unit.  The default
+        ``1e4`` leaves two to three orders of magnitude above the multipliers of problems
+        stated in order-one units (measured at the re-solved steps of closed loops: at most
+        4 for ``examples.scalar_noise``, 43 for ``examples.four_tank`` with a binding level
+        bound, 13 for a mass–spring–damper at its position bound), so that at an infeasible
+        step the violation outweighs the cost and the softened input is close to the
+        least-violation one; larger weights only worsen the conditioning of the softened
+        SOCP.  Scale it with the cost for problems whose costs are far from order one.
     chunks : int, optional
         Number of chunks for an executor (default: 4 per worker, at most ``runs``).
     solver_options, casadi_options : dict, optional
-        Passed to IPOPT / CasADi.
+        Passed to the re-solves' solver (Clarabel settings for ``"conic"``, IPOPT options for
+        the NLPs) / CasADi.
 
     Returns
     -------
@@ -326,16 +498,17 @@ def mpc(problem: StochasticLQ, N: int, steps: int, runs: int = 1, seed: int | np
     Raises
     ------
     ProblemError
-        Bad arguments (``steps < 1``, ``runs < 1``, a wrong ``x0``, non-i.i.d. noise).
-        A horizon without a feasible solution from a measured state is not raised: it is
-        recorded in :attr:`ClosedLoop.failures` (run, step, status) and that run stops.
+        Bad arguments (``steps < 1``, ``runs < 1``, a wrong ``x0``, non-i.i.d. noise, a
+        ``soften`` that is not a positive number).  A failed OCP from a measured state is not
+        raised: it is softened (see ``soften``) or recorded in :attr:`ClosedLoop.failures`
+        (run, step, status) and that run stops.
 
     Examples
     --------
     >>> import stochtp as st
     >>> cl = st.mpc(st.examples.cstr(), 10, 5, runs=3, seed=1, progress=False)
-    >>> cl.states.shape, len(cl.failures)
-    ((3, 6, 2), 0)
+    >>> cl.states.shape, len(cl.failures), len(cl.softened)
+    ((3, 6, 2), 0, 0)
     """
     t_start = time.perf_counter()
     if not isinstance(problem, StochasticLQ):
@@ -343,6 +516,7 @@ def mpc(problem: StochasticLQ, N: int, steps: int, runs: int = 1, seed: int | np
     N = check_horizon(N)
     steps = _count(steps, "steps", "closed-loop steps")
     runs = _count(runs, "runs", "runs")
+    soften = _penalty(soften)
     if not problem.iid:
         raise ProblemError("problem: closed-loop MPC needs i.i.d. noise (w given as distributions), "
                            "got a callable w")
@@ -361,7 +535,7 @@ def mpc(problem: StochasticLQ, N: int, steps: int, runs: int = 1, seed: int | np
         problem = problem.replace(x0=x0)
     from .solve import METHODS  # noqa: PLC0415  (the registry grows as methods are added)
 
-    if method != "auto" and method not in METHODS:
+    if not isinstance(method, str) or (method != "auto" and method not in METHODS):
         raise ProblemError(f"method: expected 'auto' or one of {sorted(METHODS)}, got {method!r}")
     if executor is not None and not isinstance(executor, Executor):
         raise ProblemError(f"executor: expected a concurrent.futures.Executor or None, got {type(executor).__name__}")
@@ -376,7 +550,7 @@ def mpc(problem: StochasticLQ, N: int, steps: int, runs: int = 1, seed: int | np
 
     def task(idx, ship):
         return _Task(problem.to_spec() if ship else problem, N, steps, tuple(int(i) for i in idx),
-                     tuple(seeds[i] for i in idx), method, bool(screen), solver_options, casadi_options)
+                     tuple(seeds[i] for i in idx), method, bool(screen), soften, solver_options, casadi_options)
 
     from tqdm import tqdm  # noqa: PLC0415
 
@@ -384,8 +558,8 @@ def mpc(problem: StochasticLQ, N: int, steps: int, runs: int = 1, seed: int | np
     results = []
     try:
         if executor is None:
-            ctrl = _Controller(problem, N, method=method, screen=screen, solver_options=solver_options,
-                               casadi_options=casadi_options)
+            ctrl = _Controller(problem, N, method=method, screen=screen, soften=soften,
+                               solver_options=solver_options, casadi_options=casadi_options)
             per = max(1, runs // 20) if progress else runs
             for lo in range(0, runs, per):
                 results.append(_run_chunk(task(range(lo, min(runs, lo + per)), ship=False), ctrl))
@@ -403,10 +577,25 @@ def mpc(problem: StochasticLQ, N: int, steps: int, runs: int = 1, seed: int | np
     finally:
         bar.close()
     return ClosedLoop._from_chunks(problem, N, steps, results, seed=root, method=method, screen=screen,
-                                   wall_s=time.perf_counter() - t_start)
+                                   soften=soften, wall_s=time.perf_counter() - t_start)
 
 
 # --- results ------------------------------------------------------------------------------------
+
+def _ensemble_moments(V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and unbiased variance over the runs (axis 0), skipping NaN (stopped runs).
+
+    The arithmetic of ``np.nanmean`` / ``np.nanvar(ddof=1)``, but a slice with no finite value
+    has a NaN mean and one with fewer than two a NaN variance, without a RuntimeWarning.
+    """
+    ok = np.isfinite(V)
+    cnt = ok.sum(axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = np.where(cnt > 0, np.where(ok, V, 0.0).sum(axis=0) / np.maximum(cnt, 1), np.nan)
+        dev = np.where(ok, V - mean, 0.0)
+        var = np.where(cnt > 1, (dev * dev).sum(axis=0) / np.maximum(cnt - 1, 1), np.nan)
+    return mean, var
+
 
 @dataclass
 class ClosedLoopSummary:
@@ -416,7 +605,8 @@ class ClosedLoopSummary:
     ----------
     cost : DataFrame
         One row: ``runs, burn_in, mean, std_error, ci_low, ci_high, level`` of the per-run
-        average stage cost (runs that completed every step).
+        average stage cost (runs that completed every step); ``std_error`` and the Student-t
+        interval are NaN with fewer than two completed runs (``mean`` too with none).
     run_costs : DataFrame
         ``run, steps, average_cost``.
     violations : DataFrame
@@ -424,8 +614,11 @@ class ClosedLoopSummary:
         the empirical frequency of violating each chance constraint at each step (the
         Clopper–Pearson interval at ``level``) next to its allowed risk ``1 - prob``.
     solve_time : DataFrame
-        One row: ``steps, explicit, nlp, median_s, mean_s, p95_s, max_s, nlp_median_s,
-        nlp_iterations, total_s, wall_s, builds, failures``.
+        One row: ``steps, explicit, nlp, softened, median_s, mean_s, p95_s, max_s,
+        nlp_median_s, nlp_iterations, total_s, wall_s, builds, failures, reached``: the steps
+        solved explicitly (``path`` 0), by an OCP re-solve (``nlp``: ``path`` 1, whatever the
+        method; ``nlp_median_s`` and ``nlp_iterations`` are of these), by the softened OCP
+        (``path`` 2), and the runs that stopped (``failures``).
     """
 
     cost: pd.DataFrame
@@ -447,7 +640,8 @@ class StationaryComparison:
     Attributes
     ----------
     cost : DataFrame
-        One row: ``closed_loop, ci_low, ci_high, stationary, gap, within_ci``.
+        One row: ``closed_loop, ci_low, ci_high, stationary, gap, within_ci`` (NaN interval and
+        ``within_ci`` false with fewer than two completed runs).
     moments : DataFrame
         ``k, variable, mean, variance, stationary_mean, stationary_variance`` (closed-loop
         ensemble moments at each step).
@@ -479,33 +673,53 @@ class ClosedLoop:
         The realised noise.
     solve_s : (runs, steps) array
         Seconds of each step's OCP solve (an explicit step carries its share of the batched
-        check of its chunk's runs; an NLP step its re-solve on top).
+        check of its chunk's runs; a re-solved step its re-solve on top, a softened step the
+        hard and the softened solve).
     path : (runs, steps) int array
-        ``0`` explicit solution, ``1`` NLP re-solve, ``-1`` not reached.
+        ``0`` explicit solution, ``1`` OCP re-solve, ``2`` softened OCP (the hard OCP was
+        proved infeasible from the measured state), ``-1`` not reached.
+    iterations : (runs, steps) int array
+        Solver iterations of each re-solved (softened: of the softened) step; 0 for explicit steps.
     failures : DataFrame
-        ``run, k, status, error, message`` of every run whose OCP failed (the run stops there).
+        ``run, k, status, error, message`` of every run that stopped: its OCP failed and was
+        not softened (the run stops there).
+    softened : DataFrame
+        ``run, k, status, constraint, step, slack`` of every softened step: the status of the
+        hard solve (``"PrimalInfeasible"`` with a certificate, ``"infeasible_initial"`` for a
+        measured state outside a state constraint), the index in ``problem.chance`` of the
+        constraint that proves the infeasibility and its step in the OCP's horizon (the cone the
+        certificate weighs most; ``0`` for the measured state), and the largest slack of the
+        softened solve (in the constraint's units).
     stats : dict
-        ``wall_s`` (the whole call), ``builds`` (NLP builds over all workers), ``method``,
-        ``screen``, ``seed`` (the root SeedSequence's entropy).
+        ``wall_s`` (the whole call), ``builds`` (transcription builds over all workers),
+        ``retries`` (conic re-solves retried at Clarabel's own tolerances), ``method``,
+        ``screen``, ``soften`` (the penalty weight, ``None`` when off), ``seed`` (the root
+        SeedSequence's entropy).
     """
 
-    def __init__(self, problem, N, steps, states, inputs, noise, solve_s, path, iterations, failures, stats):
+    def __init__(self, problem, N, steps, states, inputs, noise, solve_s, path, iterations, failures, stats,
+                 softened=None):
         self.problem, self.N, self.steps = problem, N, steps
         self.states, self.inputs, self.noise = states, inputs, noise
         self.solve_s, self.path, self.iterations = solve_s, path, iterations
         self.failures = pd.DataFrame(failures, columns=["run", "k", "status", "error", "message"])
+        self.softened = pd.DataFrame(softened or [], columns=["run", "k", "status", "constraint", "step", "slack"])
         self.stats = stats
 
     @classmethod
-    def _from_chunks(cls, problem, N, steps, results, *, seed, method, screen, wall_s):
+    def _from_chunks(cls, problem, N, steps, results, *, seed, method, screen, soften, wall_s):
         order = np.argsort(np.concatenate([r["runs"] for r in results]))
         cat = {key: np.concatenate([r[key] for r in results])[order]
                for key in ("X", "U", "W", "solve_s", "path", "iterations")}
-        failures = sorted((f for r in results for f in r["failures"]), key=lambda f: (f["run"], f["k"]))
-        stats = {"wall_s": wall_s, "builds": int(sum(r["builds"] for r in results)), "chunks": len(results),
-                 "method": method, "screen": bool(screen), "seed": seed.entropy}
+
+        def by_step(key):
+            return sorted((f for r in results for f in r[key]), key=lambda f: (f["run"], f["k"]))
+
+        stats = {"wall_s": wall_s, "builds": int(sum(r["builds"] for r in results)),
+                 "retries": int(sum(r["retries"] for r in results)), "chunks": len(results), "method": method,
+                 "screen": bool(screen), "soften": soften, "seed": seed.entropy}
         return cls(problem, N, steps, cat["X"], cat["U"], cat["W"], cat["solve_s"], cat["path"],
-                   cat["iterations"], failures, stats)
+                   cat["iterations"], by_step("failures"), stats, softened=by_step("softened"))
 
     @property
     def runs(self) -> int:
@@ -551,19 +765,18 @@ class ClosedLoop:
                 + 2 * np.einsum("rki,ij,rkj->rk", X, P.S, U) + X @ P.q + U @ P.r)
         for c, d, w in P.variance_rows:
             y = X @ c + U @ d
-            cost = cost + w * (y - np.nanmean(y, axis=0)) ** 2
+            cost = cost + w * (y - _ensemble_moments(y)[0]) ** 2
         return cost
 
     def moments(self) -> pd.DataFrame:
-        """Ensemble moments at each step: ``k, variable, runs, mean, variance`` (unbiased)."""
+        """Ensemble moments at each step: ``k, variable, runs, mean, variance`` (unbiased; NaN
+        variance where fewer than two runs are alive)."""
         P = self.problem
         frames = []
         for names, V in ((P.state_names, self.states), (P.input_names, self.inputs)):
             alive = np.isfinite(V[:, :, 0])
             cnt = alive.sum(axis=0)
-            with np.errstate(invalid="ignore", divide="ignore"):
-                mean = np.nanmean(V, axis=0) if V.size else V
-                var = np.nanvar(V, axis=0, ddof=1)
+            mean, var = _ensemble_moments(V)  # NaN variance where fewer than two runs are alive
             K = V.shape[1]
             frames.append(pd.DataFrame({
                 "k": np.repeat(np.arange(K), len(names)),
@@ -597,6 +810,7 @@ class ClosedLoop:
         full = avg[self.completed]
         cnt = full.size
         mean = float(np.mean(full)) if cnt else np.nan
+        # fewer than two completed runs: no spread to estimate, so NaN intervals (never a ddof warning)
         se = float(np.std(full, ddof=1) / np.sqrt(cnt)) if cnt > 1 else np.nan
         half = float(stats.t.ppf(0.5 + level / 2, cnt - 1) * se) if cnt > 1 else np.nan
         cost = pd.DataFrame([{"runs": cnt, "burn_in": burn_in, "mean": mean, "std_error": se,
@@ -636,9 +850,10 @@ class ClosedLoop:
     def _solve_time(self) -> pd.DataFrame:
         reached = self.path >= 0
         t = self.solve_s[np.isfinite(self.solve_s)]
-        nlp = self.path == 1
+        nlp = self.path == RESOLVED
         return pd.DataFrame([{
-            "steps": int(t.size), "explicit": int((self.path == 0).sum()), "nlp": int(nlp.sum()),
+            "steps": int(t.size), "explicit": int((self.path == EXPLICIT).sum()), "nlp": int(nlp.sum()),
+            "softened": int((self.path == SOFTENED).sum()),
             "median_s": float(np.median(t)) if t.size else np.nan, "mean_s": float(np.mean(t)) if t.size else np.nan,
             "p95_s": float(np.percentile(t, 95)) if t.size else np.nan, "max_s": float(t.max()) if t.size else np.nan,
             "nlp_median_s": float(np.median(self.solve_s[nlp])) if nlp.any() else np.nan,
@@ -706,7 +921,7 @@ class ClosedLoop:
 
     def __repr__(self) -> str:
         return (f"ClosedLoop(N={self.N}, steps={self.steps}, runs={self.runs}, failures={len(self.failures)}, "
-                f"wall_s={self.stats['wall_s']:.3g})")
+                f"softened={len(self.softened)}, wall_s={self.stats['wall_s']:.3g})")
 
 
 def plot_closed_loop(closed_loop: ClosedLoop, variables: Sequence[str] | None = None, stationary=None,

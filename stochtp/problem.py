@@ -187,6 +187,11 @@ class ChanceRow:
     def involves_input(self) -> bool:
         return bool(np.any(self.d))
 
+    @property
+    def risk_per_side(self) -> float:
+        """The violation probability each side may have: ``1 − prob``, split between two sides."""
+        return (1.0 - self.prob) / (2.0 if self.two_sided else 1.0)
+
     def steps(self, N: int) -> range:
         """``k = 0..N`` for state constraints, ``0..N-1`` when an input enters."""
         return range(N) if self.involves_input else range(N + 1)

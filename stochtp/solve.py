@@ -2,23 +2,28 @@
 
 from __future__ import annotations
 
+import dataclasses
+import time
 import weakref
+from dataclasses import dataclass
 from functools import partial
 from typing import Callable
 
 import numpy as np
 
-from .checks import check_data_feasibility, check_solve_options, verify
-from .errors import ProblemError, SolveError, classify_status
+from .checks import basis_size, check_data_feasibility, check_memory, check_solve_options, verify
+from .errors import InfeasibleError, ProblemError, SolveError, UnboundedError, classify_status
 from .lifting import Lifting, lift
 from .problem import StochasticLQ
 from .scaling import problem_scaling, run_scaled
 from .solution import Solution, stage_costs
+from .transcribe.conic import ConicTranscription
 from .transcribe.moment import MomentTranscription
-from .transcribe.pce import PCETranscription, RawSolution
+from .transcribe.base import RawSolution
+from .transcribe.pce import PCETranscription
 from .transcribe.riccati import solve_riccati
 
-__all__ = ["solve", "METHODS", "check_horizon", "compiled"]
+__all__ = ["solve", "Attempt", "METHODS"]
 
 
 def check_horizon(N, argname: str = "N") -> int:
@@ -82,17 +87,143 @@ def _solve_riccati(problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mean, 
     return solve_riccati(problem, N, lifting, x0_mean=x0_mean)
 
 
+def compiled_conic(problem: StochasticLQ, N: int, solver_options: dict | None = None,
+                   lifting: Lifting | None = None, soft: float | None = None) -> tuple[ConicTranscription, bool]:
+    """The (cached) conic transcription of ``problem`` over ``N``, and whether this call built it."""
+    per_problem = _COMPILED.setdefault(problem, {})
+    key = ("conic", N, _options_key(solver_options, None)[0], soft)
+    built = key not in per_problem
+    if built:
+        per_problem[key] = ConicTranscription(problem, N, lifting=lifting, solver_options=solver_options,
+                                              soft=soft)
+    return per_problem[key], built
+
+
+def _solve_conic(problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mean, solver_options, casadi_options,
+                 warm) -> RawSolution:
+    if casadi_options:
+        raise ProblemError("casadi_options: method 'conic' calls Clarabel directly, not through CasADi; "
+                           "pass Clarabel settings as solver_options")
+    socp, built = compiled_conic(problem, N, solver_options, lifting)
+    raw = socp.solve(x0_mean, cost_scale=cost_magnitude(problem, N, lifting, x0_mean))
+    if not built:
+        raw.build_s = 0.0
+    return raw
+
+
+_FREE: "weakref.WeakKeyDictionary[StochasticLQ, StochasticLQ]" = weakref.WeakKeyDictionary()
+
+
+def cost_magnitude(problem: StochasticLQ, N: int, lifting: Lifting, x0_mean=None) -> float:
+    """The magnitude of the optimal cost without chance constraints (the closed form, O(N·L)):
+    the scale of the conic path's objective, so that its gap tolerance is relative to the cost
+    (a cost of 0.7 in data whose weights are of order 1e5 otherwise ends 1e-5 above the optimum)."""
+    free = _FREE.get(problem)
+    if free is None:
+        free = _FREE[problem] = problem.replace(chance=())
+    ref = solve_riccati(free, N, lifting, x0_mean=x0_mean)
+    J = abs(float(stage_costs(free, ref.X, ref.U).sum()))
+    return J if np.isfinite(J) and J > 1e-12 else 1.0
+
+
 #: The solution methods: name -> callable(problem, N, lifting, **kw) -> RawSolution.
-METHODS: dict[str, Callable[..., RawSolution]] = {"pce": partial(_solve_nlp, "pce"),
+METHODS: dict[str, Callable[..., RawSolution]] = {"conic": _solve_conic,
+                                                  "pce": partial(_solve_nlp, "pce"),
                                                   "moment": partial(_solve_nlp, "moment"),
                                                   "riccati": _solve_riccati}
 
+#: Methods whose answer to a chance-constrained problem is certified by a convex solver.
+CONVEX_METHODS = frozenset({"conic"})
 
-def _auto_method(problem: StochasticLQ) -> str:
-    for name in ("riccati", "moment"):
-        if name in METHODS and (name != "riccati" or not problem.chance_rows):
-            return name
-    return "pce"
+
+@dataclass(frozen=True)
+class Attempt:
+    """One solver run of a :func:`solve` call.
+
+    Attributes
+    ----------
+    method : str
+    status : str
+        The solver's raw status (``"closed_form"`` for the Riccati path, stochtp's own
+        ``"check_failed"`` when the answer failed the a-posteriori check).
+    iterations : int
+    seconds : float
+        Build plus solve time of this attempt.
+    outcome : str
+        ``"accepted"``, or why the chain moved on / stopped: ``"failed"``, ``"infeasible"``
+        (with a certificate), ``"unbounded"``, ``"infeasible_claim"`` (a non-convex solver's
+        report of infeasibility, no proof: the convex problem decides), ``"not_certified"``
+        (such a claim that the convex problem contradicts).
+    message : str
+    """
+
+    method: str
+    status: str
+    iterations: int
+    seconds: float
+    outcome: str
+    message: str = ""
+
+    def as_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+#: Clarabel settings of the conic path's later attempts, after one that stopped short of its
+#: tolerances (``AlmostSolved``, ``InsufficientProgress``): Clarabel's own defaults, then 1e-7.
+#: Near the apex of a cone the primal residual can stall above the tolerance and then grow while
+#: the gap keeps falling (measured on 1 of 80 random problems at N = 20, where 1e-7 met the
+#: reference optimum to 2e-9); every answer is still held to the a-posteriori check's standard
+#: (constraints to 1e-9 of their scale, the promised probabilities).
+CONIC_RETRIES = ({"tol_gap_abs": 1e-8, "tol_gap_rel": 1e-8, "tol_feas": 1e-8},
+                 {"tol_gap_abs": 1e-7, "tol_gap_rel": 1e-7, "tol_feas": 1e-7})
+
+#: Solver outcomes after which the chain tries its next step (anything else is final).
+RETRY_STATUSES = frozenset({"AlmostSolved", "InsufficientProgress", "NumericalError", "MaxIterations",
+                            "check_failed"})
+
+
+def _chain(problem: StochasticLQ, N: int, method: str,
+           solver_options: dict | None) -> tuple[tuple[str, dict | None], ...]:
+    """The solver runs a call makes, in order, as ``(method, solver options)``.
+
+    ``"auto"`` is the closed form without chance constraints and the convex SOCP with them (its
+    certificates decide infeasibility, so no other method runs after it).  The conic path retries
+    with looser tolerances (:data:`CONIC_RETRIES`) when a run stalls short of the tight ones;
+    options given by the caller are used as given, once.
+    """
+    name = ("riccati" if not problem.chance_rows else "conic") if method == "auto" else method
+    if name == "conic" and solver_options is None:
+        chain = (("conic", None), *(("conic", options) for options in CONIC_RETRIES))
+        if method == "auto":
+            budget = conic_seconds(problem, N)
+            if budget > MOMENT_FIRST_ABOVE:
+                # a long horizon: the reduced NLP first, within the conic path's predicted time, so
+                # that the chain costs at most about twice the conic path
+                chain = (("moment", {"max_wall_time": budget}), *chain)
+        return chain
+    return ((name, solver_options),)
+
+
+#: ``auto`` tries the reduced (moment) NLP before the conic path where the conic path is predicted
+#: to take longer than this many seconds (``benchmarks/bench_long.py``: the moment path wins on
+#: the paper's examples from N ≈ 100 on, 14x at N = 200; it fails on the mass-spring-damper).
+MOMENT_FIRST_ABOVE = 2.0
+
+#: The conic path's time on a 2-core machine, ``a · rows^p`` seconds with ``rows`` the number of
+#: cone rows (fluctuation outputs of every chance constraint and step), fitted in
+#: ``benchmarks/bench_long.py`` (within a factor of 2 on the measured problems).
+CONIC_TIME = (3.6e-6, 1.34)
+
+
+def conic_seconds(problem: StochasticLQ, N: int) -> float:
+    """The predicted time of the conic path on ``problem`` over ``N`` (see :data:`CONIC_TIME`)."""
+    if not problem.chance_rows:
+        return 0.0
+    L0 = basis_size(problem, 0)
+    grow = basis_size(problem, 1) - L0 if problem.iid else (basis_size(problem, N) - L0) / max(N, 1)
+    rows = len(problem.chance_rows) * (N + 1) * (L0 + grow * N / 2)
+    a, p = CONIC_TIME
+    return float(a * rows ** p)
 
 
 def solve(problem: StochasticLQ, N: int, *, method: str = "auto", solver_options: dict | None = None,
@@ -105,18 +236,23 @@ def solve(problem: StochasticLQ, N: int, *, method: str = "auto", solver_options
     problem : StochasticLQ
     N : int
         Horizon (positive integer).
-    method : {"auto", "pce", "moment", "riccati"}
-        ``"pce"`` is the full causal PCE NLP; ``"auto"`` picks the fastest exact path.
+    method : {"auto", "conic", "pce", "moment", "riccati"}
+        ``"conic"`` is the causal PCE problem as the convex second-order cone program it
+        is, solved by Clarabel (the reference, with certificates); ``"pce"`` the same problem
+        as an IPOPT NLP; ``"moment"`` the reduced NLP in means, gains and variances;
+        ``"riccati"`` the closed form without chance constraints.  ``"auto"`` is
+        ``"riccati"`` without chance constraints and ``"conic"`` with them.
     solver_options : dict, optional
-        IPOPT options (e.g. ``{"print_level": 5}`` to see IPOPT's output).
+        Options of the method's solver: Clarabel settings for ``"conic"`` (e.g.
+        ``{"verbose": True}``), IPOPT options for the NLPs (e.g. ``{"print_level": 5}``).
     casadi_options : dict, optional
-        CasADi ``nlpsol`` plugin options.
+        CasADi ``nlpsol`` plugin options (NLP methods only).
     x0_mean : array_like, optional
-        Replace the mean of ``X(0)`` (the NLP's parameter; used by closed-loop MPC).
+        Replace the mean of ``X(0)`` (the problem's parameter; used by closed-loop MPC).
     warm_start : dict, optional
         A primal-dual point from an earlier solve of the same NLP (``Solution.stats["warm"]``).
     check : bool
-        Verify the solution a posteriori (dynamics, causality, constraints).
+        Verify the solution a posteriori (dynamics, causality, constraints, probabilities).
     scaling : bool
         Solve the problem in scaled variables (powers of two chosen from the data, see
         :mod:`stochtp.scaling`) and map the solution back; a no-op for well-scaled data.
@@ -124,15 +260,20 @@ def solve(problem: StochasticLQ, N: int, *, method: str = "auto", solver_options
     Returns
     -------
     Solution
+        ``sol.stats["attempts"]`` lists every solver run of this call (:class:`Attempt` as dicts).
 
     Raises
     ------
     ProblemError
-        Bad arguments.
+        Bad arguments, or a horizon whose coefficient arrays would not fit in memory.
     InfeasibleError
-        The data violate a tightened chance constraint, or IPOPT detects infeasibility.
+        The data violate a tightened chance constraint, or a convex solver's certificate
+        proves that no causal policy satisfies them (``exc.certificate`` names the
+        constraint and step it weighs most).
+    UnboundedError
+        The cost is unbounded below (a dual certificate).
     SolveError
-        Any other failure, with IPOPT's status.
+        Any other failure, with the solver's status.
 
     Examples
     --------
@@ -144,59 +285,120 @@ def solve(problem: StochasticLQ, N: int, *, method: str = "auto", solver_options
     if not isinstance(problem, StochasticLQ):
         raise ProblemError(f"problem: expected a st.StochasticLQ, got {type(problem).__name__}")
     N = check_horizon(N)
-    if not isinstance(method, str):
-        raise ProblemError(f"method: expected 'auto' or one of {sorted(METHODS)}, got {method!r}")
-    name = _auto_method(problem) if method == "auto" else method
-    if name not in METHODS:
+    if not isinstance(method, str) or (method != "auto" and method not in METHODS):
         raise ProblemError(f"method: expected 'auto' or one of {sorted(METHODS)}, got {method!r}")
     check_solve_options(solver_options, casadi_options, warm_start, check, scaling)
     if x0_mean is not None:
         x0_mean = np.atleast_1d(np.asarray(x0_mean, dtype=float))
         if x0_mean.shape != (problem.n,) or not np.all(np.isfinite(x0_mean)):
             raise ProblemError(f"x0_mean: expected a finite vector of shape ({problem.n},), got {x0_mean}")
+    check_memory(problem, N)
     lifting = lift(problem, N)
     check_data_feasibility(problem, lifting, x0_mean)
     run = dict(x0_mean=x0_mean, solver_options=solver_options, casadi_options=casadi_options,
                warm_start=warm_start, check=check, scaling=scaling)
-    try:
-        return _polished(name, problem, N, lifting, run)
-    except SolveError as exc:
-        # "auto" promises an answer whenever the full PCE NLP has one: a faster path that fails
-        # hands over to it (a warm start belongs to the failed path's NLP, so none is passed)
-        if method != "auto" or name == "pce" or warm_start is not None:
+    chain = _chain(problem, N, method, solver_options)
+    attempts: list[Attempt] = []
+    for step, (name, options) in enumerate(chain):
+        last = step + 1 == len(chain)
+        try:
+            sol = _attempt(name, problem, N, lifting, {**run, "solver_options": options}, attempts)
+        except InfeasibleError as exc:
+            if name in CONVEX_METHODS or not problem.chance_rows:
+                raise
+            # a non-convex solver giving up is no proof: the convex problem decides (next in the
+            # chain, or run now)
+            if not last:
+                attempts[-1] = Attempt(**{**attempts[-1].as_dict(), "outcome": "infeasible_claim"})
+                continue
+            _certify(problem, N, lifting, run, attempts, exc)
+            raise AssertionError("unreachable")  # _certify always raises
+        except SolveError as exc:
+            if not last and (exc.status in RETRY_STATUSES or name not in CONVEX_METHODS):
+                continue
             raise
-        sol = _polished("pce", problem, N, lifting, run)
-        sol.stats["fallback"] = {"method": name, "status": exc.status, "message": str(exc)}
+        sol.stats["attempts"] = [a.as_dict() for a in attempts]
         return sol
+    raise AssertionError("unreachable")  # the chain is never empty, and its last attempt raises
 
+
+def _attempt(name: str, problem: StochasticLQ, N: int, lifting: Lifting, run: dict,
+             attempts: list[Attempt]) -> Solution:
+    """Run one method, record it in ``attempts`` and return its checked solution (or raise)."""
+    t0 = time.perf_counter()
+    try:
+        sol = _run_method(name, problem, N, lifting, **run)
+    except SolveError as exc:
+        outcome = ("infeasible" if isinstance(exc, InfeasibleError) else
+                   "unbounded" if isinstance(exc, UnboundedError) else "failed")
+        attempts.append(Attempt(name, exc.status, int(exc.iterations or 0), time.perf_counter() - t0, outcome,
+                                str(exc)))
+        exc.attempts = [a.as_dict() for a in attempts]
+        raise
+    attempts.append(Attempt(name, sol.status, int(sol.stats.get("iterations") or 0), time.perf_counter() - t0,
+                            "accepted"))
+    return sol
+
+
+def _certify(problem: StochasticLQ, N: int, lifting: Lifting, run: dict, attempts: list[Attempt],
+             claim: InfeasibleError):
+    """An NLP reported infeasibility: solve the convex problem, which either certifies it
+    (:class:`InfeasibleError` with the certificate) or contradicts it (:class:`SolveError`)."""
+    conic_run = {**run, "solver_options": None, "casadi_options": None, "warm_start": None}
+    claim_at = len(attempts) - 1
+    attempts[claim_at] = Attempt(**{**attempts[claim_at].as_dict(), "outcome": "infeasible_claim"})
+    try:
+        _attempt("conic", problem, N, lifting, conic_run, attempts)
+    except SolveError as exc:
+        if isinstance(exc, InfeasibleError):
+            exc.claim = str(claim)
+        raise
+    attempts[claim_at] = Attempt(**{**attempts[claim_at].as_dict(), "outcome": "not_certified"})
+    error = SolveError(f"{attempts[0].method} solve of horizon N = {N} reported {claim.status!r}, but the "
+                       "problem is feasible: the convex SOCP (method='conic') solves it; a non-convex solver's "
+                       "report of infeasibility is no proof", status=claim.status,
+                       iterations=claim.iterations, horizon=N)
+    error.attempts = [a.as_dict() for a in attempts]
+    raise error
+
+
+def _raise_for_status(name: str, raw: RawSolution, problem: StochasticLQ, N: int) -> None:
+    """The typed error of a solver outcome that is not a solution."""
+    if raw.status == "closed_form":
+        return
+    solver = "Clarabel" if name == "conic" else "IPOPT"
+    if name == "conic":
+        cert = getattr(raw, "certificate", None)
+        if raw.status in CONIC_SUCCESS:
+            return
+        if cert is not None:
+            # the solve ran on the scaled problem: the label of the user's own constraint
+            cert = dataclasses.replace(cert, label=problem.chance_rows[cert.constraint].label)
+            error = InfeasibleError(
+                f"the tightened chance constraints of horizon N = {N} admit no causal policy: Clarabel returned "
+                f"{raw.status!r} with a verified infeasibility certificate, which weighs most {cert}",
+                status=raw.status, iterations=raw.iterations, horizon=N)
+            error.certificate = cert
+            raise error
+        if raw.status == "DualInfeasible":
+            raise UnboundedError(f"the cost of horizon N = {N} is unbounded below: Clarabel returned "
+                                 f"{raw.status!r} (a dual infeasibility certificate)", status=raw.status,
+                                 iterations=raw.iterations, horizon=N)
+        raise SolveError(f"conic solve of horizon N = {N} failed: Clarabel returned {raw.status!r} after "
+                         f"{raw.iterations} iterations", status=raw.status, iterations=raw.iterations, horizon=N)
+    error = classify_status(raw.status)
+    if error is not None:
+        raise error(f"{name} solve of horizon N = {N} failed: {solver} returned {raw.status!r} after "
+                    f"{raw.iterations} iterations", status=raw.status, iterations=raw.iterations, horizon=N)
+
+
+#: Clarabel statuses returned as solutions (after the a-posteriori check).
+CONIC_SUCCESS = frozenset({"Solved"})
 
 #: Largest relative gain residual (:meth:`MomentTranscription.gain_residual`) accepted from the
-#: reduced NLP: measured ≤ 6e-4 at its optima with IPOPT's default tolerance (≤ 7e-8 with tol = 1e-10),
-#: 0.63 at a spurious stationary point
-GAIN_TOL = 1e-2
-
-#: IPOPT options of the re-solve of a point that misses a chance constraint only at the apex: a
-#: tight tolerance and no relaxation of the constraint bounds (IPOPT relaxes them by 1e-8, which in
-#: the squared form λ²V ≤ gap² lets λ·std reach 1e-4 where the gap vanishes)
-POLISH = {"tol": 1e-10, "bound_relax_factor": 0.0}
-
-
-def _polished(name: str, problem: StochasticLQ, N: int, lifting: Lifting, run: dict) -> Solution:
-    """Run a method; if its answer fails the a-posteriori check on the chance constraints alone
-    (the optimum at the apex of a cone, mean on the bound and std forced to zero, where the
-    squared form meets λ·std only to the square root of IPOPT's tolerance), solve once more with
-    a tight tolerance before giving up."""
-    try:
-        return _run_method(name, problem, N, lifting, **run)
-    except SolveError as exc:
-        only_chance = exc.status == "check_failed" and getattr(exc, "failed", ()) == ("chance_violation",)
-        options = dict(run["solver_options"] or {})
-        if not only_chance or set(POLISH) & set(options) or name == "riccati":
-            raise
-        options.update(POLISH)
-        sol = _run_method(name, problem, N, lifting, **{**run, "solver_options": options})
-        sol.stats["polished"] = {**POLISH, "first": str(exc)}
-        return sol
+#: reduced NLP: measured ≤ 7e-8 at its optima with tol = 1e-10 (its default with chance
+#: constraints), ≤ 6e-4 with IPOPT's default tolerance, 0.63 at a spurious stationary point
+GAIN_TOL = 1e-6
 
 
 def _run_method(name: str, problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mean, solver_options,
@@ -210,10 +412,7 @@ def _run_method(name: str, problem: StochasticLQ, N: int, lifting: Lifting, *, x
     except RuntimeError as exc:  # an error inside CasADi/IPOPT: report it as a failed solve
         raise SolveError(f"{name} solve of horizon N = {N} failed inside the solver: {exc}",
                          status="solver_exception", horizon=N) from exc
-    error = classify_status(raw.status) if raw.status != "closed_form" else None
-    if error is not None:
-        raise error(f"{name} solve of horizon N = {N} failed: IPOPT returned {raw.status!r} after "
-                    f"{raw.iterations} iterations", status=raw.status, iterations=raw.iterations, horizon=N)
+    _raise_for_status(name, raw, problem, N)
     if not (np.all(np.isfinite(raw.X)) and np.all(np.isfinite(raw.U))):
         raise SolveError(f"{name} solve of horizon N = {N} returned non-finite coefficients",
                          status="non_finite", iterations=raw.iterations, horizon=N)
@@ -233,8 +432,8 @@ def _run_method(name: str, problem: StochasticLQ, N: int, lifting: Lifting, *, x
                     f"{name} solve of horizon N = {N}: IPOPT reported {raw.status!r}, but the gains of this "
                     f"point are not the optimal gains of the full PCE problem at its multipliers (relative "
                     f"residual {raw.gain_residual:.3g} > {GAIN_TOL:g}): a stationary point of the reduced, "
-                    "non-convex NLP that is not the optimum; method='pce' (or 'auto') solves the convex full "
-                    "NLP", status="check_failed", iterations=raw.iterations, horizon=N)
+                    "non-convex NLP that is not the optimum; method='conic' (or 'auto') solves the convex "
+                    "problem", status="check_failed", iterations=raw.iterations, horizon=N)
     return Solution(problem, N, lifting, raw.X, raw.U, status=raw.status, stats=stats)
 
 

@@ -4,44 +4,82 @@ The stationary problem minimises the stage cost over stationary joint distributi
 ``(X, U)``: ``X⁺ = A X + B U + E W`` with ``W`` independent of ``(X, U)`` and ``X⁺``
 distributed like ``X``, subject to the problem's (tightened) chance constraints and
 variance penalties.  For linear dynamics the cost and the constraints see only the mean
-``(x̄, ū)`` and the covariance of ``(X, U)``, and extra input randomness never helps, so
-the optimum is a constant linear feedback on the fluctuations, ``U - ū = -K (X - x̄)``:
+``(x̄, ū)`` and the covariance of ``(X, U)``.  Extra input randomness, or a dependence on
+older noise, never helps: for any stationary linear policy the static gain
+``K = -Σ_ux Σ⁻¹`` gives a smaller state covariance and no larger output variances.  So the
+optimum is a constant linear feedback on the fluctuations, ``U - ū = -K (X - x̄)``:
 
 .. math::
 
     \\bar X = \\bar x + \\sum_{i \\ge 0} (A - BK)^i E \\,(W(-1-i) - \\mathbb E W),
     \\qquad \\Sigma = (A-BK) \\Sigma (A-BK)' + E \\,\\mathrm{Cov}(W) E'.
 
-* Without active chance constraints the mean and the fluctuations separate: the mean is
-  the deterministic steady-state problem (an equality-constrained QP, solved through its
-  KKT system) and ``K`` is the LQR gain of the fluctuation weights ``(Q̃, R̃, S̃)`` (DARE),
-  ``Σ`` its closed-loop Lyapunov solution.
-* When that pair violates a tightened chance constraint, a small NLP over
-  ``(x̄, ū, K, Σ)`` is solved by IPOPT (through CasADi), initialised from it, with the
-  constraints in the smooth SOC-equivalent form ``mean ≤ b``, ``λ²·V ≤ (b - mean)²``.
+The mean and the fluctuations couple only through the chance constraints.
+
+* Without active chance constraints they separate (``method="riccati"``): the mean is the
+  deterministic steady-state problem (an equality-constrained QP, solved through its KKT
+  system) and ``K`` is the LQR gain of the fluctuation weights ``(Q̃, R̃, S̃)`` (DARE), ``Σ``
+  its closed-loop Lyapunov solution.
+* When that pair violates a tightened chance constraint (``method="conic"``), the problem is
+  solved in its convex system-level form.  With ``L_w L_w' = Cov(W)`` and white ``ξ``, a
+  stationary linear policy is its impulse response
+  ``X(k) - x̄ = Σ_i Φx(i) L_w ξ(k-1-i)``, ``U(k) - ū = Σ_i Φu(i) L_w ξ(k-1-i)`` with
+  ``Φx(0) = E`` and ``Φx(i+1) = A Φx(i) + B Φu(i)``; the cost is a convex quadratic in
+  ``(x̄, ū, Φu)`` and each tightened side ``mean ± λ·std`` a second-order cone, the std of
+  ``c'X + d'U`` being ``‖[(c'Φx(i) + d'Φu(i)) L_w]_i‖₂``.  The first ``T`` lags are free and
+  the later ones follow the unconstrained gain, ``Φu(i) = -K_T Φx(i)`` for ``i ≥ T``, whose
+  cost and variances are exact quadratic forms in ``Φx(T)`` (discrete Lyapunov equations):
+  a second-order cone program over a class of feasible policies, solved by Clarabel.
+  ``T`` comes from the spectral radius of ``A - B K_T``.
+
+  A certificate of infeasibility is sought for the relaxation that leaves the lags from ``T``
+  on out of the variances (every stationary policy satisfies it), so an ``InfeasibleError``
+  is a proof; when only the restriction is infeasible, ``T`` is doubled.
+
+  The cone program's active set and multipliers then make the answer exact.  With weights
+  ``ν`` on the active output variances the optimal gain is the DARE gain of the fluctuation
+  weights augmented by ``ν g g'`` in the joint ``(x, u)`` space (``g = (c, d)``), and the
+  mean solves the steady-state QP with the active sides as equalities.  Newton's method on
+  these conditions, in the mean, its multipliers ``μ`` and ``ν`` (one weight per active row),
+  makes ``2·std·ν = λ·μ`` hold (or, for a row with both sides active, ``λ·std`` equal to its
+  half-width), adjusting the active set until ``μ ≥ 0`` and every other side holds.  A row
+  whose weight diverges has a deterministic output at the optimum (the apex of its cone, e.g.
+  an input pinned at its bound): its fluctuation is then constrained to vanish in the Riccati
+  equation, and the cone's dual condition is checked.  The result satisfies the optimality
+  conditions of the convex problem to rounding (the multipliers are in ``Stationary.stats``)
+  and ``Σ`` is the Lyapunov solution of the returned gain.  Should the refinement fail, the
+  gain ``-Σ_ux Σ⁻¹`` of the cone program's policy is returned after the lags were doubled
+  until its cost settled; the a-posteriori check decides whether it is accepted.
 """
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
 import pandas as pd
 import scipy.linalg as sla
+import scipy.sparse as sp
 from numpy.typing import ArrayLike
 
 from .density import ScalarChaos
 from .distributions import VectorChaos
-from .errors import InfeasibleError, ProblemError, SolveError, UnboundedError, classify_status
+from .errors import InfeasibleError, ProblemError, SolveError, UnboundedError
 from .problem import ChanceRow, StochasticLQ
-from .transcribe.pce import iteration_count
 
 __all__ = ["Stationary", "ActiveConstraint", "stationary"]
 
-_IPOPT_SILENT = {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False}
 #: Relative tolerance for calling a tightened constraint active (margin ≤ tol·scale).
 ACTIVE_TOL = 1e-6
+#: Largest violation of a tightened chance constraint accepted in an answer, relative to the
+#: scale of its row (``max(1, |bounds|)``).
+CHECK_TOL = 1e-9
+#: Relative change of the cone program's cost below which doubling its lags stops.
+LAG_TOL = 1e-11
+#: Lags of the cone program: at least this many, at most ``MAX_LAGS``.
+MIN_LAGS, MAX_LAGS = 8, 4096
 
 
 @dataclass(frozen=True)
@@ -73,9 +111,18 @@ class Stationary:
     active : list of ActiveConstraint
         The chance-constraint sides that bind (empty when none does).
     method : str
-        ``"riccati"`` (steady-state QP + DARE/Lyapunov) or ``"nlp"`` (IPOPT).
+        ``"riccati"`` (steady-state QP + DARE/Lyapunov: no chance constraint binds) or
+        ``"conic"`` (the cone program and its exact refinement).
     stats : dict
-        ``status``, ``iterations`` (NLP only) and the a-posteriori residuals.
+        ``status`` (``"closed_form"`` or Clarabel's status of the last cone program),
+        ``iterations`` and the a-posteriori residuals (``spectral_radius``,
+        ``lyapunov_residual``, ``steady_state_residual``, ``chance_violation``).  For
+        ``"conic"`` also: ``lags`` (free lags of the last cone program), ``solves``,
+        ``conic_cost`` (its cost, an upper bound), ``polish`` (``converged``, Newton iterations and
+        residual, or the ``reason`` it failed), ``multipliers`` (``"label (side)" -> μ`` of the
+        binding sides), ``variance_weights`` (``label -> ν``), ``deterministic_outputs`` (rows
+        whose output has zero variance at the optimum), ``violated_by_unconstrained`` and
+        ``solve_s``.
     """
 
     def __init__(self, problem: StochasticLQ, xbar, ubar, K, Sigma, *, method: str, stats: dict,
@@ -395,82 +442,7 @@ def riccati_pair(P: StochasticLQ) -> tuple[np.ndarray, np.ndarray]:
     return K, 0.5 * (Sigma + Sigma.T)
 
 
-def _sym_from_vec(v, n):
-    import casadi as ca  # noqa: PLC0415
-
-    M = ca.SX.zeros(n, n)
-    idx = 0
-    for i in range(n):
-        for j in range(i, n):
-            M[i, j] = v[idx]
-            M[j, i] = v[idx]
-            idx += 1
-    return M
-
-
-def _upper(M, n):
-    import casadi as ca  # noqa: PLC0415
-
-    return ca.vertcat(*[M[i, j] for i in range(n) for j in range(i, n)])
-
-
-def _solve_nlp(P: StochasticLQ, x0, u0, K0, S0, solver_options: dict | None):
-    """The stationary NLP over ``(x̄, ū, K, Σ)`` with the tightened chance constraints."""
-    import casadi as ca  # noqa: PLC0415
-
-    n, m = P.n, P.m
-    ns = n * (n + 1) // 2
-    z = ca.SX.sym("z", n + m + m * n + ns)
-    xb, ub = z[:n], z[n:n + m]
-    K = ca.reshape(z[n + m:n + m + m * n], m, n)
-    Sig = _sym_from_vec(z[n + m + m * n:], n)
-    A, B, E = (ca.DM(M) for M in (P.A, P.B, P.E))
-    Acl = A - B @ K
-    Wc = ca.DM(P.E @ P.noise(0).covariance @ P.E.T)
-    wbar = ca.DM(P.noise(0).mean)
-    Qt, Rt, St = P.fluctuation_weights
-    SK = Sig @ K.T
-    cov = ca.vertcat(ca.horzcat(Sig, -SK), ca.horzcat(-SK.T, K @ SK))
-    Wt = ca.DM(np.block([[Qt, St], [St.T, Rt]]))
-    f = (ca.bilin(ca.DM(P.Q), xb, xb) + ca.bilin(ca.DM(P.R), ub, ub) + 2 * ca.dot(xb, ca.DM(P.S) @ ub)
-         + ca.dot(ca.DM(P.q), xb) + ca.dot(ca.DM(P.r), ub) + ca.sum1(ca.sum2(Wt * cov)))
-    g = [xb - A @ xb - B @ ub - E @ wbar, _upper(Sig - Acl @ Sig @ Acl.T - Wc, n)]
-    lbg, ubg = [0.0] * (n + ns), [0.0] * (n + ns)
-    mean_cd = ca.vertcat(xb, ub)
-    for row in P.chance_rows:
-        cd = ca.DM(np.concatenate([row.c, row.d]))
-        y = ca.dot(cd, mean_cd)
-        var = ca.bilin(cov, cd, cd)
-        lam2 = row.tightening ** 2
-        for side, b in row.sides:
-            gap = (b - y) if side == "upper" else (y - b)
-            g += [gap, gap ** 2 - lam2 * var]
-            lbg += [0.0, 0.0]
-            ubg += [np.inf, np.inf]
-    lbx = -np.inf * np.ones(z.shape[0])
-    diag_ix = [n + m + m * n + i * n - i * (i - 1) // 2 for i in range(n)]
-    lbx[diag_ix] = 0.0
-    opts = dict(_IPOPT_SILENT)
-    for key, val in (solver_options or {}).items():
-        opts[key if key.startswith("ipopt.") or key == "print_time" else f"ipopt.{key}"] = val
-    try:
-        solver = ca.nlpsol("stationary", "ipopt", {"x": z, "f": f, "g": ca.vertcat(*g)}, opts)
-    except RuntimeError as exc:
-        raise ProblemError(f"solver_options: IPOPT refused the options {solver_options}: "
-                           f"{str(exc).splitlines()[-1]}") from None
-    iu = np.triu_indices(n)
-    init = np.concatenate([x0, u0, K0.ravel(order="F"), S0[iu]])
-    res = solver(x0=init, lbx=lbx, ubx=np.inf, lbg=np.array(lbg), ubg=np.array(ubg))
-    st = solver.stats()
-    zopt = np.asarray(res["x"]).ravel()
-    Kopt = zopt[n + m:n + m + m * n].reshape((m, n), order="F")
-    Sopt = np.zeros((n, n))
-    Sopt[iu] = zopt[n + m + m * n:]
-    Sopt = Sopt + np.triu(Sopt, 1).T
-    return zopt[:n], zopt[n:n + m], Kopt, Sopt, st.get("return_status", "unknown"), iteration_count(st)
-
-
-def _violated(P: StochasticLQ, xbar, ubar, K, Sigma, tol=ACTIVE_TOL) -> list[str]:
+def _violated(P: StochasticLQ, xbar, ubar, K, Sigma, tol=CHECK_TOL) -> list[str]:
     mean = np.concatenate([xbar, ubar])
     cov = joint_covariance(Sigma, K)
     out = []
@@ -483,6 +455,682 @@ def _violated(P: StochasticLQ, xbar, ubar, K, Sigma, tol=ACTIVE_TOL) -> list[str
     return out
 
 
+# --- the convex (system-level) stationary problem ---------------------------------------------
+
+def _clarabel_settings(options: dict | None):
+    """Clarabel's default settings, silent, with ``options`` applied (each key a setting)."""
+    import clarabel  # noqa: PLC0415
+
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    known = {k for k in dir(settings) if not k.startswith("_") and not callable(getattr(settings, k))}
+    for key, value in (options or {}).items():
+        if key not in known:
+            raise ProblemError(f"solver_options: {key!r} is not a Clarabel setting (the settings are the "
+                               "attributes of clarabel.DefaultSettings(), e.g. 'max_iter', 'tol_gap_rel')")
+        try:
+            setattr(settings, key, value)
+        except (TypeError, ValueError, OverflowError) as exc:
+            raise ProblemError(f"solver_options: Clarabel refused {key} = {value!r} ({exc})") from None
+    return settings
+
+
+def _noise_factor(P: StochasticLQ) -> np.ndarray:
+    """``E L_w`` with ``L_w L_w' = Cov(W)`` on the directions of nonzero variance, shape (n, r)."""
+    W = P.noise(0).covariance
+    ev, V = np.linalg.eigh(0.5 * (W + W.T))
+    top = float(ev.max()) if ev.size else 0.0
+    keep = ev > 1e-14 * top if top > 0 else np.zeros(ev.shape, dtype=bool)
+    return P.E @ (V[:, keep] * np.sqrt(ev[keep]))
+
+
+def _lags(Acl: np.ndarray, rel: float = 1e-10) -> int:
+    """Free lags of the cone program: the tail of ``A - B K_T`` decays to ``rel`` (in variance)."""
+    rho = float(max(abs(np.linalg.eigvals(Acl))))
+    if rho < 1e-3:
+        return MIN_LAGS
+    return int(min(max(int(np.ceil(np.log(rel) / (2.0 * np.log(rho)))), MIN_LAGS), MAX_LAGS))
+
+
+def _psd_factor(G: np.ndarray) -> np.ndarray:
+    """``F`` with ``F'F = G`` for a symmetric positive semidefinite ``G`` (rows of zero dropped)."""
+    ev, V = np.linalg.eigh(0.5 * (G + G.T))
+    top = float(ev.max()) if ev.size else 0.0
+    keep = ev > 1e-15 * top if top > 0 else np.zeros(ev.shape, dtype=bool)
+    return (V[:, keep] * np.sqrt(ev[keep])).T
+
+
+@dataclass
+class _Conic:
+    """The answer of the cone program over ``lags`` free lags."""
+
+    lags: int
+    status: str
+    iterations: int
+    cost: float
+    mean: np.ndarray  #: (x̄, ū)
+    covariance: np.ndarray  #: Cov(X, U) of its policy (the tail included)
+    std: np.ndarray  #: per chance row
+    multipliers: dict  #: (row, side) -> μ ≥ 0 of ``mean ± λ·std`` within the bound
+    margins: dict  #: (row, side) -> margin of that side under the policy
+    certificate: np.ndarray  #: Clarabel's dual (a Farkas certificate when infeasible)
+    side_rows: list  #: (row, side) per nonnegative-cone row, in order
+    n_eq: int  #: number of equality rows before them
+
+
+def _solve_conic(P: StochasticLQ, T: int, KT: np.ndarray, EL: np.ndarray, settings, *,
+                 relaxed: bool = False) -> _Conic:
+    """The stationary problem over policies with ``T`` free impulse-response lags followed by the
+    gain ``KT``, as a second-order cone program for Clarabel: a restriction of the stationary
+    problem.  With ``relaxed`` the lags from ``T`` on are left out of the output variances
+    instead, a relaxation (used to prove infeasibility).
+
+    Variables: ``(x̄, ū)``, ``Ψ(i) = [Φx(i); Φu(i)] L_w`` for ``i < T`` (column-major), ``Φx(T) L_w``
+    and one std bound ``σ_j`` per chance row.  Cones: the steady state and the impulse-response
+    recursion (zero cone), ``b_u - g'z̄ - λσ_j ≥ 0`` / ``g'z̄ - b_l - λσ_j ≥ 0`` (nonnegative), and
+    ``(σ_j, [g'Ψ(i)]_i, F_j Φx(T) L_w) ∈ SOC`` with ``F_j'F_j`` the tail's variance form.
+    """
+    import clarabel  # noqa: PLC0415
+
+    n, m, r = P.n, P.m, EL.shape[1]
+    nz = n + m
+    rows = P.chance_rows
+    blk = nz * r
+    o_tail = nz + T * blk
+    o_sig = o_tail + n * r
+    nv = o_sig + len(rows)
+    Qt, Rt, St = P.fluctuation_weights
+    W = np.block([[Qt, St], [St.T, Rt]])
+    AclT = P.A - P.B @ KT
+    Lx = np.vstack([np.eye(n), -KT])
+    Gtail = sla.solve_discrete_lyapunov(AclT.T, Lx.T @ W @ Lx)
+
+    blocks = [sp.csc_matrix(2.0 * np.block([[P.Q, P.S], [P.S.T, P.R]]))]
+    if r:
+        blocks += [sp.kron(sp.identity(T * r), sp.csc_matrix(2.0 * W)),
+                   sp.kron(sp.identity(r), sp.csc_matrix(Gtail + Gtail.T))]
+    blocks.append(sp.csc_matrix((len(rows), len(rows))))
+    Pm = sp.triu(sp.block_diag(blocks, format="csc"), format="csc")
+    q = np.zeros(nv)
+    q[:n], q[n:nz] = P.q, P.r
+
+    ri, ci, vi, bb = [], [], [], []
+
+    def put(rr, cc, vv):
+        rr, cc = np.broadcast_arrays(rr, cc)
+        ri.append(np.ravel(rr))
+        ci.append(np.ravel(cc))
+        vi.append(np.ravel(np.broadcast_to(vv, rr.shape)))
+
+    # steady state (I - A) x̄ - B ū = E w̄
+    Gss = np.hstack([np.eye(n) - P.A, -P.B])
+    rr, cc = np.indices(Gss.shape)
+    put(rr, cc, Gss)
+    bb.append(P.E @ P.noise(0).mean)
+    row0 = n
+    if r:
+        # Φx(0) L_w = E L_w
+        k, a = np.divmod(np.arange(n * r), n)
+        put(row0 + np.arange(n * r), nz + k * nz + a, 1.0)
+        bb.append(EL.ravel(order="F"))
+        row0 += n * r
+        # Φx(i+1) - A Φx(i) - B Φu(i) = 0 for i = 0..T-1 (Φx(T) is the tail's variable)
+        D = sp.coo_matrix(sp.kron(sp.identity(r), sp.csc_matrix(-np.hstack([P.A, P.B]))))
+        Sx = sp.coo_matrix(sp.kron(sp.identity(r), sp.csc_matrix(np.eye(n, nz))))
+        i = np.arange(T)[:, None]
+        put(row0 + i * n * r + D.row, nz + i * blk + D.col, np.broadcast_to(D.data, (T, D.nnz)))
+        i = np.arange(T - 1)[:, None]
+        put(row0 + i * n * r + Sx.row, nz + (i + 1) * blk + Sx.col, np.broadcast_to(Sx.data, (T - 1, Sx.nnz)))
+        put(row0 + (T - 1) * n * r + np.arange(n * r), o_tail + np.arange(n * r), 1.0)
+        bb.append(np.zeros(T * n * r))
+        row0 += T * n * r
+    n_eq = row0
+    cones = [clarabel.ZeroConeT(n_eq)]
+
+    side_rows = []
+    for j, row in enumerate(rows):
+        g = np.concatenate([row.c, row.d])
+        for side, bound in row.sides:
+            sign = 1.0 if side == "upper" else -1.0
+            put(row0, np.arange(nz), sign * g)
+            put(row0, o_sig + j, row.tightening)
+            bb.append([sign * bound])
+            side_rows.append((j, side))
+            row0 += 1
+    cones.append(clarabel.NonnegativeConeT(len(side_rows)))
+
+    for j, row in enumerate(rows):
+        g = np.concatenate([row.c, row.d])
+        start = row0
+        put(row0, o_sig + j, -1.0)
+        row0 += 1
+        if r:
+            idx = np.arange(T * r)[:, None]  # (lag, column) pairs: Ψ(i)[:, k] sits at nz + (i r + k) nz
+            put(row0 + idx, nz + idx * nz + np.arange(nz), -g)
+            row0 += T * r
+            F = _psd_factor(sla.solve_discrete_lyapunov(AclT.T, np.outer(*(2 * [row.c - KT.T @ row.d]))))
+            if relaxed:
+                F = F[:0]
+            nf = F.shape[0]
+            rr, cc = np.indices(F.shape)
+            for k in range(r):
+                put(row0 + k * nf + rr, o_tail + k * n + cc, -F)
+            row0 += r * nf
+        bb.append(np.zeros(row0 - start))
+        cones.append(clarabel.SecondOrderConeT(row0 - start) if row0 - start >= 2
+                     else clarabel.NonnegativeConeT(row0 - start))
+
+    vals = np.concatenate(vi)
+    nonzero = vals != 0
+    Am = sp.csc_matrix((vals[nonzero], (np.concatenate(ri)[nonzero], np.concatenate(ci)[nonzero])),
+                       shape=(row0, nv))
+    b = np.concatenate([np.ravel(x) for x in bb]).astype(float)
+    solution = clarabel.DefaultSolver(Pm, q, Am, b, cones, settings).solve()
+    x, z = np.asarray(solution.x, dtype=float), np.asarray(solution.z, dtype=float)
+
+    C = np.zeros((nz, nz))
+    if r and x.size == nv:
+        psi = x[nz:o_tail].reshape(T, r, nz)  # psi[i, k] = Ψ(i)[:, k]
+        C = np.einsum("ika,ikb->ab", psi, psi)
+        tail = x[o_tail:o_sig].reshape(r, n).T
+        C += Lx @ sla.solve_discrete_lyapunov(AclT, tail @ tail.T) @ Lx.T
+    mean = x[:nz] if x.size == nv else np.full(nz, np.nan)
+    std = np.array([np.sqrt(max(float(g @ C @ g), 0.0))
+                    for g in (np.concatenate([row.c, row.d]) for row in rows)])
+    mult = {key: max(float(z[n_eq + i]), 0.0) if z.size == row0 else np.nan for i, key in enumerate(side_rows)}
+    margins = {(j, side): _margin(side, bound, float(np.concatenate([row.c, row.d]) @ mean), float(std[j]),
+                                  row.tightening)
+               for j, row in enumerate(rows) for side, bound in row.sides}
+    return _Conic(T, str(solution.status), int(solution.iterations), float(solution.obj_val), mean,
+                  0.5 * (C + C.T), std, mult, margins, z, side_rows, n_eq)
+
+
+#: Clarabel statuses whose last iterate starts the exact refinement: it ended at (or near) its best
+#: point.  An answer from any of them must still pass the optimality conditions; the limits that
+#: the settings impose (``MaxIterations``, ``MaxTime``) are reported as they are.
+_STARTS = ("Solved", "AlmostSolved", "InsufficientProgress", "NumericalError")
+
+
+class _Undecided(Exception):
+    """The restricted cone program is infeasible, its relaxation is not: more lags decide."""
+
+
+def _checked_conic(P: StochasticLQ, T: int, KT, EL, settings) -> _Conic:
+    """Solve the cone program and classify Clarabel's outcome.
+
+    Infeasibility of the restriction (the tail fixed to ``KT``) proves nothing about the
+    stationary problem; it is proved by a certificate for the relaxation (the tail left out of
+    the variances), which every stationary policy's first ``T`` lags satisfy.  Unboundedness of
+    the restriction proves it for the stationary problem.
+    """
+    res = _solve_conic(P, T, KT, EL, settings)
+    if res.status == "PrimalInfeasible":
+        rel = _solve_conic(P, T, KT, EL, settings, relaxed=True)
+        if rel.status != "PrimalInfeasible":
+            raise _Undecided(rel.status)
+        z = rel.certificate[rel.n_eq:rel.n_eq + len(rel.side_rows)]
+        weight = np.abs(z)
+        involved = sorted({j for (j, _), w in zip(rel.side_rows, weight) if w > 1e-6 * max(weight.max(), 1e-300)})
+        labels = ", ".join(f"{P.chance_rows[j].label}" for j in involved) or "the tightened chance constraints"
+        raise InfeasibleError(f"stationary problem infeasible: no stationary pair satisfies {labels} (Clarabel "
+                              f"returned a certificate of primal infeasibility for the relaxation over the first "
+                              f"{T} lags of the noise)", status=rel.status, iterations=res.iterations + rel.iterations)
+    if res.status == "DualInfeasible":
+        raise UnboundedError("stationary problem unbounded: the stage cost decreases without bound over the "
+                             "stationary pairs that satisfy the tightened chance constraints (Clarabel returned a "
+                             "certificate of dual infeasibility)", status=res.status, iterations=res.iterations)
+    if res.status not in _STARTS or not np.all(np.isfinite(res.mean)):
+        raise SolveError(f"the stationary cone program failed: Clarabel returned {res.status!r} after "
+                         f"{res.iterations} iterations ({T} lags)", status=res.status, iterations=res.iterations)
+    return res
+
+
+# --- the exact answer from the multipliers ------------------------------------------------------
+
+class _PolishFailed(Exception):
+    """The refinement did not reach a point that satisfies the optimality conditions."""
+
+
+class _DropRow(Exception):
+    """A row of the active set does not bind (its weight falls to zero)."""
+
+    def __init__(self, row: int):
+        super().__init__(row)
+        self.row = row
+
+
+class _ToApex(Exception):
+    """A row's variance weight diverges: its output is deterministic at the optimum."""
+
+    def __init__(self, row: int):
+        super().__init__(row)
+        self.row = row
+
+
+@dataclass
+class _Polished:
+    mean: np.ndarray
+    gain: np.ndarray
+    covariance: np.ndarray
+    nu: dict  #: row -> variance weight ν (rows with a deterministic output excluded)
+    apex: list  #: rows whose output is deterministic at the optimum
+    multipliers: dict  #: (row, side) -> μ ≥ 0
+    iterations: int
+    residual: float
+    rounds: int
+
+
+def _joint_weight(P: StochasticLQ, nu: dict) -> np.ndarray:
+    """``W̃ + Σ_j ν_j g_j g_j'`` in the joint ``(x, u)`` space."""
+    Qt, Rt, St = P.fluctuation_weights
+    W = np.block([[Qt, St], [St.T, Rt]])
+    for j, v in nu.items():
+        g = np.concatenate([P.chance_rows[j].c, P.chance_rows[j].d])
+        W = W + v * np.outer(g, g)
+    return W
+
+
+def _constrained_gain(P: StochasticLQ, W: np.ndarray, apex: list) -> tuple[np.ndarray, np.ndarray]:
+    """The LQR gain ``K`` and value matrix ``X`` of the joint weight ``W`` when the fluctuations
+    of the outputs ``apex`` vanish: ``c'ΔX + d'ΔU = 0``, i.e. ``ΔU = T ΔX + N v`` with
+    ``T = -D⁺C`` and ``N`` a basis of the null space of ``D``."""
+    n = P.n
+    if not apex:
+        Qt, St, Rt = W[:n, :n], W[:n, n:], W[n:, n:]
+        X = sla.solve_discrete_are(P.A, P.B, Qt, Rt, s=St)
+        return np.linalg.solve(Rt + P.B.T @ X @ P.B, P.B.T @ X @ P.A + St.T), X
+    D = np.array([P.chance_rows[j].d for j in apex])
+    C = np.array([P.chance_rows[j].c for j in apex])
+    if np.linalg.matrix_rank(D) < len(apex):
+        raise _PolishFailed("the outputs whose fluctuations vanish cannot be set by the inputs")
+    Tx = -np.linalg.pinv(D) @ C
+    N = sla.null_space(D)
+    Mx = np.vstack([np.eye(n), Tx])
+    Mv = np.vstack([np.zeros((n, N.shape[1])), N])
+    Ar = P.A + P.B @ Tx
+    Qr, Sr, Rr = Mx.T @ W @ Mx, Mx.T @ W @ Mv, Mv.T @ W @ Mv
+    if N.shape[1] == 0:
+        if not max(abs(np.linalg.eigvals(Ar))) < 1:
+            raise _PolishFailed("the fluctuations of the outputs cannot vanish under a stabilising gain")
+        return -Tx, sla.solve_discrete_lyapunov(Ar.T, Qr)
+    Br = P.B @ N
+    X = sla.solve_discrete_are(Ar, Br, Qr, Rr, s=Sr)
+    Kv = np.linalg.solve(Rr + Br.T @ X @ Br, Br.T @ X @ Ar + Sr.T)
+    return -Tx + N @ Kv, X
+
+
+def _nu_scale(P: StochasticLQ, j: int) -> float:
+    """A natural size of the variance weight of row ``j``: ``‖W̃‖ / ‖g‖²``."""
+    row = P.chance_rows[j]
+    g = np.concatenate([row.c, row.d])
+    return float(np.linalg.norm(_joint_weight(P, {}), 2)) / float(g @ g)
+
+
+class _Conditions:
+    """The optimality conditions of the stationary problem with the sides ``act`` (row -> its
+    active sides) binding, as a square nonlinear system in ``w = (z, η, π, t)``:
+
+    * the mean's KKT: ``H z + f + G'η + Σ_j π_j g_j = 0``, ``G z = h`` (``G z = h`` the steady
+      state, ``π_j = μ_upper - μ_lower`` the multipliers of row ``j``);
+    * per active row, ``g_j'z = b_u - λ s_j``, ``b_l + λ s_j`` or ``(b_l + b_u)/2`` (both sides);
+    * per active row, ``2 s_j ν_j = λ μ_j`` (one side), or ``λ s_j = (b_u - b_l)/2`` (both
+      sides), where ``ν_j = t_j·‖W̃‖/‖g_j‖²`` weighs the row's variance in the Riccati equation
+      whose gain gives the stds ``s``.
+
+    The rows in ``apex`` have a deterministic output at the optimum (``s_j = 0``, the apex of
+    their cone): they carry no weight ``t``, their fluctuation is constrained to vanish in the
+    Riccati equation instead, and the cone's dual condition ``‖y_j‖ ≤ λ μ_j`` on the multiplier
+    ``y_j`` of that constraint is checked at the root (:meth:`apex_duals`).
+
+    A root with ``μ ≥ 0`` at which the other sides hold (and the apex duals fit) satisfies the
+    optimality conditions of the convex stationary problem: the gain minimises the Lagrangian
+    over all policies, the mean minimises it over the steady states, and complementarity holds.
+    """
+
+    def __init__(self, P: StochasticLQ, Wc: np.ndarray, act: dict, apex: set):
+        self.P, self.Wc = P, Wc
+        self.rows = sorted(act)
+        self.apex = [j for j in self.rows if j in apex]
+        self.free = np.array([j not in apex for j in self.rows], dtype=bool)
+        self.weighted = [j for j in self.rows if j not in apex]
+        n, m = P.n, P.m
+        self.n, self.nz, self.p, self.q = n, n + m, len(self.rows), len(self.weighted)
+        self.H = 2 * np.block([[P.Q, P.S], [P.S.T, P.R]])
+        self.f = np.concatenate([P.q, P.r])
+        self.G = np.hstack([np.eye(n) - P.A, -P.B])
+        self.h = P.E @ P.noise(0).mean
+        chance = [P.chance_rows[j] for j in self.rows]
+        self.g = np.array([np.concatenate([r.c, r.d]) for r in chance]).reshape(self.p, self.nz)
+        self.lam = np.array([r.tightening for r in chance])
+        self.scale = np.array([_row_scale(r) for r in chance])
+        self.both = np.array([len(act[j]) == 2 for j in self.rows], dtype=bool)
+        self.sign = np.array([0.0 if len(act[j]) == 2 else (1.0 if "upper" in act[j] else -1.0)
+                              for j in self.rows])
+        self.bound = np.array([0.5 * (r.lower + r.upper) if len(act[j]) == 2
+                               else (r.upper if "upper" in act[j] else r.lower) for j, r in zip(self.rows, chance)])
+        self.half = np.array([0.5 * (r.upper - r.lower) if len(act[j]) == 2 else 1.0
+                              for j, r in zip(self.rows, chance)])
+        self.nu_scale = np.array([_nu_scale(P, j) for j in self.weighted])
+        self.c1 = self.c2 = 1.0
+        self.c4 = np.ones(self.q)
+        self._cache: dict = {}
+
+    def fluctuation(self, t: np.ndarray):
+        """``(K, X, Σ, s, ν)`` of the Riccati gain with the weights ``ν = t·scale``."""
+        key = t.tobytes()
+        if key not in self._cache:
+            P = self.P
+            if np.any(t < 0):
+                raise _PolishFailed("a variance weight is negative")
+            nu = t * self.nu_scale
+            try:
+                K, X = _constrained_gain(P, _joint_weight(P, dict(zip(self.weighted, nu))), self.apex)
+            except (np.linalg.LinAlgError, ValueError) as exc:
+                raise _PolishFailed(f"the augmented Riccati equation failed: {exc}") from None
+            Acl = P.A - P.B @ K
+            if not max(abs(np.linalg.eigvals(Acl))) < 1:
+                raise _PolishFailed("the augmented Riccati gain does not stabilise A - BK")
+            Sigma = sla.solve_discrete_lyapunov(Acl, self.Wc)
+            Sigma = 0.5 * (Sigma + Sigma.T)
+            C = joint_covariance(Sigma, K)
+            s = np.sqrt(np.maximum(np.einsum("ia,ab,ib->i", self.g, C, self.g), 0.0))
+            if np.any(s[self.free] <= 0):
+                raise _ToApex(self.rows[int(np.argmin(np.where(self.free, s, np.inf)))])
+            if len(self._cache) > 256:
+                self._cache.clear()
+            self._cache[key] = (K, X, Sigma, s, nu)
+        return self._cache[key]
+
+    def split(self, w: np.ndarray):
+        nz, n, p = self.nz, self.n, self.p
+        return w[:nz], w[nz:nz + n], w[nz + n:nz + n + p], w[nz + n + p:]
+
+    def residual(self, w: np.ndarray) -> np.ndarray:
+        z, eta, pi, t = self.split(w)
+        s, nu = self.fluctuation(t)[3:]
+        R1 = (self.H @ z + self.f + self.G.T @ eta + self.g.T @ pi) / self.c1
+        R2 = (self.G @ z - self.h) / self.c2
+        rhs = np.where(self.both | ~self.free, self.bound, self.bound - self.sign * self.lam * s)
+        R3 = (self.g @ z - rhs) / self.scale
+        fr = self.free
+        R4 = np.where(self.both[fr], self.lam[fr] * s[fr] / self.half[fr] - 1.0,
+                      (self.sign[fr] * self.lam[fr] * pi[fr] - 2 * s[fr] * nu) / self.c4)
+        return np.concatenate([R1, R2, R3, R4])
+
+    def jacobian(self, w: np.ndarray, R: np.ndarray) -> np.ndarray:
+        nz, n, p, q = self.nz, self.n, self.p, self.q
+        o2, o3, o4 = nz, nz + n, nz + n + p
+        t = w[o4:]
+        J = np.zeros((len(w), len(w)))
+        J[:o2, :nz], J[:o2, o2:o3], J[:o2, o3:o4] = self.H / self.c1, self.G.T / self.c1, self.g.T / self.c1
+        J[o2:o3, :nz] = self.G / self.c2
+        J[o3:o4, :nz] = self.g / self.scale[:, None]
+        fr = self.free
+        J[o4:, o3:o4][:, fr] = np.diag(np.where(self.both[fr], 0.0, self.sign[fr] * self.lam[fr] / self.c4))
+        for c in range(q):
+            # forward differences, relative in t; a longer step where the residual is flat to
+            # rounding (a weight that tends to infinity, where the residual falls like 1/ν²)
+            for rel in (1e-7, 1e-5, 1e-3, 1e-1):
+                step = rel * max(t[c], 1e-300)
+                trial = w.copy()
+                trial[o4 + c] += step
+                dR = self.residual(trial)[o3:] - R[o3:]
+                if np.abs(dR).max() > 1e-10:
+                    break
+            J[o3:, o4 + c] = dR / step
+        return J
+
+    def start(self, z0, pi0, nu0) -> np.ndarray:
+        z0 = np.asarray(z0, dtype=float)
+        pi0 = np.asarray(pi0, dtype=float).reshape(self.p)
+        t0 = np.maximum(np.asarray(nu0, dtype=float).reshape(self.q) / self.nu_scale, 1e-12)
+        eta0 = np.linalg.lstsq(self.G.T, -(self.H @ z0 + self.f + self.g.T @ pi0), rcond=None)[0]
+        size = 1.0 + float(np.abs(z0).max())
+        self.c1 = 1.0 + float(np.abs(self.f).max(initial=0.0)) + float(np.abs(self.H).max()) * size
+        self.c2 = 1.0 + float(np.abs(self.h).max(initial=0.0)) + float(np.abs(self.G).max()) * size
+        s, nu = self.fluctuation(t0)[3:]
+        fr = self.free
+        self.c4 = np.maximum(np.maximum(self.lam[fr] * np.abs(pi0[fr]), 2 * s[fr] * nu), 1e-300)
+        return np.concatenate([z0, eta0, pi0, t0])
+
+    def solve(self, w: np.ndarray, tol: float = 1e-12, loose: float = 1e-10, max_iter: int = 100):
+        """Newton's method.  A weight moves at most to a tenth of its value towards zero per step
+        (the row is dropped once its weight is negligible, and goes to the apex once its weight
+        is huge); a full step is taken when it does not raise the residual much above the best
+        one so far, else the step is backtracked."""
+        o4 = self.nz + self.n + self.p
+        R = self.residual(w)
+        best = (float(np.abs(R).max()), w)
+        for it in range(max_iter):
+            if np.abs(R).max() <= tol:
+                return w, it
+            J = self.jacobian(w, R)
+            try:
+                d = np.linalg.solve(J, -R)
+            except np.linalg.LinAlgError:
+                d = np.linalg.lstsq(J, -R, rcond=None)[0]
+            if not np.all(np.isfinite(d)):
+                raise _PolishFailed("the Newton system of the optimality conditions is singular")
+            t, dt = w[o4:], d[o4:]
+            shrink = dt < 0
+            top = min(1.0, float(np.min(0.9 * t[shrink] / -dt[shrink]))) if shrink.any() else 1.0
+            alpha, norm, accepted = top, float(np.linalg.norm(R)), False
+            while alpha >= top / 256:
+                trial = w + alpha * d
+                try:
+                    Rt = self.residual(trial)
+                except (_PolishFailed, _ToApex):
+                    alpha /= 2
+                    continue
+                nt = float(np.linalg.norm(Rt))
+                if nt < (1 - 1e-4 * alpha) * norm or (alpha == top and np.abs(Rt).max() < 1e3 * max(best[0], tol)):
+                    accepted = True
+                    break
+                alpha /= 2
+            if not accepted:
+                break
+            w, R = trial, Rt
+            if np.abs(R).max() < best[0]:
+                best = (float(np.abs(R).max()), w)
+            t = w[o4:]
+            if np.any(t < 1e-14):
+                raise _DropRow(self.weighted[int(np.argmin(t))])
+            huge = (t > 1e8) & ~self.both[self.free]
+            if huge.any() and best[0] > tol:
+                raise _ToApex(self.weighted[int(np.argmax(np.where(huge, t, -np.inf)))])
+            if np.any(t > 1e14):
+                break
+        if best[0] <= loose:
+            return best[1], max_iter
+        raise _PolishFailed(f"Newton's method on the optimality conditions stops at residual {best[0]:.3g}")
+
+    def multipliers(self, w: np.ndarray) -> dict:
+        """``(row, side) -> μ`` at ``w``."""
+        _, _, pi, t = self.split(w)
+        s, nu = self.fluctuation(t)[3:]
+        nu_of = dict(zip(self.weighted, nu))
+        out = {}
+        for k, j in enumerate(self.rows):
+            if self.both[k]:
+                total = 2 * s[k] * nu_of[j] / self.lam[k]
+                out[(j, "upper")], out[(j, "lower")] = 0.5 * (total + pi[k]), 0.5 * (total - pi[k])
+            else:
+                out[(j, "upper" if self.sign[k] > 0 else "lower")] = float(self.sign[k] * pi[k])
+        return out
+
+    def apex_duals(self, w: np.ndarray) -> dict:
+        """``row -> (‖y_j‖, λ_j μ_j)`` for the rows at the apex.  With ``ΔU = -K ΔX`` optimal for
+        the constrained Riccati problem and its value matrix ``X``, the multiplier of
+        ``c'Ψx(i) + d'Ψu(i) = 0`` is ``y(i) = Γ Ψx(i)`` with
+        ``D'Γ = -2 (B'X(A - BK) + W_ux - W_uu K)``, so ``‖y‖² = Γ Σ Γ'``."""
+        if not self.apex:
+            return {}
+        n = self.n
+        _, _, pi, t = self.split(w)
+        K, X, Sigma, _, nu = self.fluctuation(t)
+        W = _joint_weight(self.P, dict(zip(self.weighted, nu)))
+        Mq = self.P.B.T @ X @ (self.P.A - self.P.B @ K) + W[n:, :n] - W[n:, n:] @ K
+        D = np.array([self.P.chance_rows[j].d for j in self.apex])
+        Gam = -2 * np.linalg.lstsq(D.T, Mq, rcond=None)[0]
+        out = {}
+        for k, j in enumerate(self.rows):
+            if j in self.apex:
+                i = self.apex.index(j)
+                y = float(np.sqrt(max(Gam[i] @ Sigma @ Gam[i], 0.0)))
+                out[j] = (y, float(self.lam[k] * self.sign[k] * pi[k]))
+        return out
+
+
+def _polish(P: StochasticLQ, conic: _Conic, Wc: np.ndarray) -> _Polished:
+    """The exact optimum from the cone program's active set and multipliers: Newton's method on
+    the optimality conditions, adjusting the active set (and the rows at the apex of their
+    cone) until the multipliers are nonnegative, the apex duals fit and the other sides hold."""
+    rows = P.chance_rows
+    # active: a multiplier that is large against the side's margin (both relative to their scale)
+    mu_max = max(conic.multipliers.values(), default=0.0)
+    act: dict[int, set] = {}
+    for (j, side), mu in conic.multipliers.items():
+        margin = conic.margins[(j, side)] / _row_scale(rows[j])
+        if mu_max > 0 and mu > 1e-9 * mu_max and mu / mu_max > margin:
+            act.setdefault(j, set()).add(side)
+    apex: set = set()
+    nu0, pi0 = {}, {}
+    for j, row in enumerate(rows):
+        up, low = conic.multipliers.get((j, "upper"), 0.0), conic.multipliers.get((j, "lower"), 0.0)
+        pi0[j] = up - low
+        if conic.std[j] > 0 and up + low > 0:
+            nu0[j] = row.tightening * (up + low) / (2.0 * conic.std[j])
+    z0 = conic.mean
+    seen, iterations = set(), 0
+    for rounds in range(1, 4 * sum(len(r.sides) for r in rows) + 5):
+        key = (frozenset((j, s) for j, ss in act.items() for s in ss), frozenset(apex))
+        if key in seen:
+            raise _PolishFailed("the active set cycles")
+        seen.add(key)
+        cond = _Conditions(P, Wc, act, apex)
+        try:
+            w, its = cond.solve(cond.start(z0, [pi0.get(j, 0.0) for j in cond.rows],
+                                           [nu0.get(j, 1e-3 * _nu_scale(P, j)) for j in cond.weighted]))
+        except _DropRow as drop:
+            del act[drop.row]
+            continue
+        except _ToApex as to:
+            if not np.any(rows[to.row].d) or len(act[to.row]) == 2:
+                raise _PolishFailed(f"{rows[to.row].label}: the variance weight diverges") from None
+            apex.add(to.row)
+            continue
+        iterations += its
+        z, _, pi, t = cond.split(w)
+        K, _, Sigma, _, nu = cond.fluctuation(t)
+        mult = cond.multipliers(w)
+        nu0.update(zip(cond.weighted, nu))
+        pi0.update(zip(cond.rows, pi))
+        z0 = z
+        scale = 1.0 + max((abs(v) for v in mult.values()), default=0.0)
+        negative = [(mu, key) for key, mu in mult.items() if mu < -1e-9 * scale]
+        if negative:
+            _, (j, side) = min(negative)
+            act[j].discard(side)
+            if not act[j]:
+                del act[j]
+                apex.discard(j)
+            continue
+        loose = [j for j, (y, lm) in cond.apex_duals(w).items() if y > lm * (1 + 1e-8) + 1e-12 * scale]
+        if loose:  # the output should keep some variance: back to a finite weight
+            apex.discard(loose[0])
+            nu0[loose[0]] = 1e6 * _nu_scale(P, loose[0])
+            continue
+        C = joint_covariance(Sigma, K)
+        worst = None
+        for j, row in enumerate(rows):
+            g = np.concatenate([row.c, row.d])
+            y, s = float(g @ z), float(np.sqrt(max(g @ C @ g, 0.0)))
+            for side, bound in row.sides:
+                if side in act.get(j, ()):
+                    continue
+                rel = _margin(side, bound, y, s, row.tightening) / _row_scale(row)
+                if rel < -1e-12 and (worst is None or rel < worst[0]):
+                    worst = (rel, j, side)
+        if worst is not None:
+            act.setdefault(worst[1], set()).add(worst[2])
+            continue
+        resid = float(np.abs(cond.residual(w)).max())
+        return _Polished(z, K, Sigma, dict(zip(cond.weighted, nu)), sorted(apex), mult, iterations, resid, rounds)
+    raise _PolishFailed("the active set did not settle")
+
+
+def _conic_gain(P: StochasticLQ, conic: _Conic, KT: np.ndarray) -> np.ndarray:
+    """The static gain ``-Σ_ux Σ⁻¹`` of the cone program's policy (``KT`` on the directions the
+    noise does not excite)."""
+    n = P.n
+    Sxx, Sux = conic.covariance[:n, :n], conic.covariance[n:, :n]
+    return KT - (Sux + KT @ Sxx) @ np.linalg.pinv(Sxx, rcond=1e-12, hermitian=True)
+
+
+def _solve_constrained(P: StochasticLQ, KT: np.ndarray, settings, violated: list[str]) -> Stationary:
+    """The conic path: the cone program over adaptively many lags, then the exact answer."""
+    t0 = time.perf_counter()
+    EL = _noise_factor(P)
+    Wc = P.E @ P.noise(0).covariance @ P.E.T
+    T = _lags(P.A - P.B @ KT)
+    gap_tol = max(LAG_TOL, 10.0 * float(settings.tol_gap_rel))
+    previous, polished, failure, solves, iterations = None, None, None, 0, 0
+    while True:
+        try:
+            conic = _checked_conic(P, T, KT, EL, settings)
+        except _Undecided as exc:
+            if T >= MAX_LAGS:
+                raise SolveError(f"the stationary cone program over {T} lags is infeasible while its relaxation "
+                                 f"is not (Clarabel status {exc}): feasibility is undecided", status="undecided",
+                                 iterations=iterations) from None
+            T = min(2 * T, MAX_LAGS)
+            continue
+        solves += 1
+        iterations += conic.iterations
+        try:
+            polished = _polish(P, conic, Wc)
+            ref = max(1.0, abs(conic.cost))
+            cost = stationary_stage_cost(P, polished.mean[:P.n], polished.mean[P.n:], polished.covariance,
+                                         polished.gain)
+            if conic.status == "Solved" and cost > conic.cost + 1e-6 * ref:
+                raise _PolishFailed(f"the point of the optimality conditions costs {cost:.12g}, more than the "
+                                    f"cone program's policy ({conic.cost:.12g})")
+            break
+        except _PolishFailed as exc:
+            polished, failure = None, str(exc)
+        settled = previous is not None and abs(previous - conic.cost) <= gap_tol * max(1.0, abs(conic.cost))
+        if settled or T >= MAX_LAGS:
+            break
+        previous, T = conic.cost, min(2 * T, MAX_LAGS)
+    stats = {"status": conic.status, "iterations": iterations, "solves": solves, "lags": conic.lags,
+             "conic_cost": conic.cost, "violated_by_unconstrained": violated}
+    if polished is not None:
+        xbar, ubar = polished.mean[:P.n], polished.mean[P.n:]
+        K, Sigma = polished.gain, polished.covariance
+        stats["polish"] = {"converged": True, "newton_iterations": polished.iterations,
+                           "residual": polished.residual, "active_set_rounds": polished.rounds}
+        labels = {j: P.chance_rows[j].label for j in range(len(P.chance_rows))}
+        stats["multipliers"] = {f"{labels[j]} ({side})": float(mu) for (j, side), mu in
+                                sorted(polished.multipliers.items())}
+        stats["variance_weights"] = {labels[j]: float(v) for j, v in sorted(polished.nu.items())}
+        stats["deterministic_outputs"] = [labels[j] for j in polished.apex]
+    else:
+        if conic.status != "Solved":
+            raise SolveError(f"the stationary cone program ended with Clarabel status {conic.status!r} and its "
+                             f"multipliers give no exact optimum ({failure})", status=conic.status,
+                             iterations=iterations)
+        xbar, ubar = conic.mean[:P.n], conic.mean[P.n:]
+        K = _conic_gain(P, conic, KT)
+        Acl = P.A - P.B @ K
+        if not max(abs(np.linalg.eigvals(Acl))) < 1:
+            raise SolveError("the gain of the stationary cone program's policy does not stabilise A - BK",
+                             status="check_failed", iterations=iterations)
+        Sigma = sla.solve_discrete_lyapunov(Acl, Wc)
+        stats["polish"] = {"converged": False, "reason": failure}
+    stats["solve_s"] = time.perf_counter() - t0
+    return Stationary(P, xbar, ubar, K, Sigma, method="conic", stats=stats)
+
+
 def stationary(problem: StochasticLQ, *, solver_options: dict | None = None) -> Stationary:
     """The optimal stationary pair of ``problem``.
 
@@ -491,23 +1139,31 @@ def stationary(problem: StochasticLQ, *, solver_options: dict | None = None) -> 
     problem : StochasticLQ
         With i.i.d. noise.
     solver_options : dict, optional
-        IPOPT options for the constrained case (e.g. ``{"print_level": 5}``).
+        Clarabel settings for the constrained case, by name (the attributes of
+        ``clarabel.DefaultSettings()``, e.g. ``{"verbose": True}`` or ``{"max_iter": 50}``).
+        Unknown names raise a :class:`ProblemError`.
 
     Returns
     -------
     Stationary
+        ``method="riccati"`` when the unconstrained pair (steady-state QP and DARE/Lyapunov)
+        satisfies the tightened chance constraints, which makes it optimal; ``method="conic"``
+        otherwise (the cone program and its exact refinement, see the module docstring).
 
     Raises
     ------
     ProblemError
-        Non-i.i.d. noise, an unstabilisable ``(A, B)``, or fluctuation weights that leave a
-        unit-circle mode unobserved (no optimal gain exists).
+        Non-i.i.d. noise, an unstabilisable ``(A, B)``, fluctuation weights that leave a
+        unit-circle mode unobserved (no optimal gain exists), or bad ``solver_options``.
     InfeasibleError
-        No stationary pair satisfies the tightened chance constraints.
+        No stationary pair satisfies the tightened chance constraints: decided by the data (no
+        steady state, or a band narrower than the noise of one step) or by Clarabel's
+        certificate of primal infeasibility.
     UnboundedError
-        The steady-state cost is unbounded below.
+        The stage cost is unbounded below.
     SolveError
-        IPOPT fails otherwise, or its answer fails the a-posteriori check.
+        Clarabel fails otherwise (``status`` is its status), or the answer fails the a-posteriori
+        check.
 
     Examples
     --------
@@ -517,46 +1173,53 @@ def stationary(problem: StochasticLQ, *, solver_options: dict | None = None) -> 
     >>> s = st.stationary(st.examples.scalar_noise())
     >>> round(float(s.gain[0, 0]), 6), round(s.stage_cost, 6), s.active
     (1.5, 0.75, [])
+
+    With the band ``[-1.6, 1.6]`` the constraint binds: ``3·std = 1.6``, so
+    ``Var = 0.25 / (1 - (2 - K)²) = (1.6/3)²`` and ``K = 2 - sqrt(1 - 0.25·(3/1.6)²)``.
+
+    >>> s = st.stationary(st.examples.scalar_noise(-1.6, 1.6))
+    >>> s.method, round(float(s.gain[0, 0]), 12), round(float(2 - (1 - 0.25 * (3 / 1.6) ** 2) ** 0.5), 12)
+    ('conic', 1.652014727323, 1.652014727323)
     """
     if not isinstance(problem, StochasticLQ):
         raise ProblemError(f"problem: expected a st.StochasticLQ, got {type(problem).__name__}")
     if solver_options is not None and not isinstance(solver_options, dict):
-        raise ProblemError(f"solver_options: expected a dict of IPOPT options, got {type(solver_options).__name__}")
+        raise ProblemError(f"solver_options: expected a dict of Clarabel settings, got "
+                           f"{type(solver_options).__name__}")
     P = problem
+    settings = _clarabel_settings(solver_options)
     check_stationary_data(P)
-    xbar, ubar = steady_state_qp(P)
+    try:
+        xbar, ubar = steady_state_qp(P)
+    except UnboundedError:
+        if not P.chance_rows:
+            raise
+        xbar = ubar = None  # the chance constraints may bound the mean: the cone program decides
     K, Sigma = riccati_pair(P)
-    stats = {"status": "closed_form", "iterations": 0}
-    violated = _violated(P, xbar, ubar, K, Sigma)
-    if not violated:
-        out = Stationary(P, xbar, ubar, K, Sigma, method="riccati", stats=stats)
-        out.stats.update(_residuals(P, out))
-        if not out.stats["spectral_radius"] < 1:
-            raise SolveError(f"the stationary Riccati gain does not stabilise A - BK (spectral radius "
-                             f"{out.stats['spectral_radius']:.6g})", status="not_stable")
-        return out
-    xbar, ubar, K, Sigma, status, iters = _solve_nlp(P, xbar, ubar, K, Sigma, solver_options)
-    stats = {"status": status, "iterations": iters, "violated_by_unconstrained": violated}
-    err = classify_status(status)
-    stuck_infeasible = status == "Restoration_Failed" and bool(_violated(P, xbar, ubar, K, Sigma, 1e-4))
-    if err is InfeasibleError or stuck_infeasible:
-        raise InfeasibleError(f"stationary problem infeasible: IPOPT returned {status!r}; no stationary "
-                              f"pair satisfies the tightened chance constraints {violated}",
-                              status=status, iterations=iters)
-    if err is not None:
-        raise err(f"stationary NLP failed: IPOPT returned {status!r} after {iters} iterations",
-                  status=status, iterations=iters)
-    out = Stationary(P, xbar, ubar, K, Sigma, method="nlp", stats=stats)
+    if xbar is not None:
+        violated = _violated(P, xbar, ubar, K, Sigma)
+        if not violated:
+            out = Stationary(P, xbar, ubar, K, Sigma, method="riccati",
+                             stats={"status": "closed_form", "iterations": 0})
+            out.stats.update(_residuals(P, out))
+            if not out.stats["spectral_radius"] < 1:
+                raise SolveError(f"the stationary Riccati gain does not stabilise A - BK (spectral radius "
+                                 f"{out.stats['spectral_radius']:.6g})", status="not_stable")
+            return out
+    else:
+        violated = ["the steady-state cost is unbounded below without them"]
+    out = _solve_constrained(P, K, settings, violated)
     res = _residuals(P, out)
     out.stats.update(res)
-    rho = res["spectral_radius"]
-    if not rho < 1:
-        raise SolveError(f"stationary NLP returned a non-stabilising gain (spectral radius of A - BK "
-                         f"= {rho:.6g})", status="check_failed", iterations=iters)
-    bad = [k for k in ("lyapunov_residual", "steady_state_residual", "chance_violation") if res[k] > 1e-6]
+    iters = out.stats["iterations"]
+    if not res["spectral_radius"] < 1:
+        raise SolveError(f"the stationary gain does not stabilise A - BK (spectral radius "
+                         f"{res['spectral_radius']:.6g})", status="check_failed", iterations=iters)
+    bad = [k for k in ("lyapunov_residual", "steady_state_residual", "chance_violation") if res[k] > CHECK_TOL]
     if bad:
-        raise SolveError(f"stationary NLP ({status}) fails the a-posteriori check: "
-                         + ", ".join(f"{k} = {res[k]:.3g}" for k in bad), status="check_failed",
+        raise SolveError(f"the stationary pair ({out.stats['status']}, polish "
+                         f"{'converged' if out.stats['polish']['converged'] else 'failed'}) fails the a-posteriori "
+                         "check: " + ", ".join(f"{k} = {res[k]:.3g}" for k in bad), status="check_failed",
                          iterations=iters)
     return out
 
@@ -574,4 +1237,3 @@ def _residuals(P: StochasticLQ, s: Stationary) -> dict:
         viol = max(viol, -r.margin / _row_scale(row))
     return {"spectral_radius": float(max(abs(np.linalg.eigvals(Acl)))), "lyapunov_residual": lyap,
             "steady_state_residual": ss, "chance_violation": viol}
-

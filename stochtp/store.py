@@ -13,6 +13,12 @@ place with :func:`os.replace` (atomic on POSIX), and the manifest is rewritten t
 after the point's file is in place.  A point counts as finished only when the manifest lists it, so
 a half-written file (a ``.tmp-*`` left by a kill, or a file the manifest does not list) is never
 read as a result.  Results are Parquet and JSON only, never pickle.
+
+A failed point is listed too, without a file: its manifest entry holds ``ok: false``, the
+``error`` class (``InfeasibleError``, ``SolveError``, ...), the solver's ``status``, the
+``message``, the ``iterations`` (``null`` when unknown) and the number of ``attempts``.
+
+Files are created with the permissions of an ordinary file, ``0o666`` less the process umask.
 """
 
 from __future__ import annotations
@@ -68,6 +74,29 @@ def _fsync_dir(path: Path) -> None:
         os.close(fd)
 
 
+def _umask() -> int:
+    """The process umask, read without changing it where the platform allows (Linux)."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o022)  # elsewhere: the only portable way is to set it and put it back
+    os.umask(mask)
+    return mask
+
+
+def _chmod_like_open(fd: int, path: str) -> None:
+    """Give a file the mode ``open()`` would have created it with: ``0o666`` less the umask."""
+    mode = 0o666 & ~_umask()
+    if hasattr(os, "fchmod"):
+        os.fchmod(fd, mode)
+    else:
+        os.chmod(path, mode)
+
+
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:
     """Write ``data`` to ``path`` atomically: temp file in the same directory, fsync, ``os.replace``.
 
@@ -85,6 +114,7 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> None:
     path = Path(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=path.suffix)
     try:
+        _chmod_like_open(fd, tmp)  # mkstemp makes 0600; the result is an ordinary file
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             fh.flush()
@@ -253,6 +283,15 @@ class ResultStore:
     def finished(self) -> dict[str, dict]:
         """``point name -> manifest entry`` of every finished point (failures included)."""
         return dict(self.manifest["points"])
+
+    @property
+    def failed(self) -> dict[str, dict]:
+        """``point name -> manifest entry`` of the finished points that failed (no result file).
+
+        Each entry holds ``error`` (the error class), ``status`` (the solver's), ``message``,
+        ``iterations`` (``None`` when unknown) and ``attempts``.
+        """
+        return {name: entry for name, entry in self.manifest["points"].items() if "file" not in entry}
 
     # -- points ------------------------------------------------------------------------------
     def write(self, name: str, entry: dict, X: np.ndarray | None = None, U: np.ndarray | None = None,

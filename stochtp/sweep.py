@@ -5,7 +5,9 @@ Each point (a horizon ``N`` and a set of grid parameters) is solved on its own. 
 ``dask.distributed.Client(...).get_executor()``) each task ships the point's plain problem spec
 (:meth:`StochasticLQ.to_spec`, a dict of lists) and gets plain coefficient arrays back; no CasADi
 object crosses a process boundary.  With ``store=DIR`` every finished point is written atomically
-(:mod:`stochtp.store`), so a killed sweep, restarted, recomputes nothing that finished.
+(:mod:`stochtp.store`), so a killed sweep, restarted, recomputes nothing that was solved.  A point
+that failed is recorded in the store with the reason (error class, solver status, message,
+iterations) and solved again on the next run, unless ``retry_failed=False`` keeps the failure.
 """
 
 from __future__ import annotations
@@ -55,6 +57,9 @@ class Sweep:
         ``key -> SolveError`` of the points that failed (``errors="record"``).
     loaded : set
         Keys of the points read from the store instead of being computed.
+    retried : set
+        Keys of the points the store held as failed and that were solved again
+        (``retry_failed=True``), whatever the new outcome.
     """
 
     problem: StochasticLQ | None
@@ -63,6 +68,7 @@ class Sweep:
     failures: dict[Any, SolveError] = field(default_factory=dict)
     loaded: set = field(default_factory=set)
     order: list = field(default_factory=list)
+    retried: set = field(default_factory=set)
 
     @property
     def horizons(self) -> list[int]:
@@ -227,7 +233,8 @@ def solve_point(spec: dict, N: int, method: str = "auto", solver_options: dict |
 def sweep(problem: StochasticLQ | Callable[..., StochasticLQ], horizons: Iterable[int], *,
           method: str = "auto", solver_options: dict | None = None, casadi_options: dict | None = None,
           executor: Executor | None = None, store: str | Path | None = None, progress: bool = True,
-          errors: str = "raise", grid: Mapping[str, Sequence[Any]] | None = None) -> Sweep:
+          errors: str = "raise", grid: Mapping[str, Sequence[Any]] | None = None,
+          retry_failed: bool = True) -> Sweep:
     """Solve ``problem`` for every horizon in ``horizons`` (and every point of ``grid``).
 
     Parameters
@@ -243,9 +250,11 @@ def sweep(problem: StochasticLQ | Callable[..., StochasticLQ], horizons: Iterabl
         Where to solve the points (``ProcessPoolExecutor(k)``, or a dask ``Client.get_executor()``);
         in this process, one point after the other, by default.
     store : path, optional
-        A results directory: each finished point is written atomically and points already there
-        are loaded instead of solved.  A store of another problem, method or stochtp version is
-        refused (:class:`~stochtp.store.StoreError`).
+        A results directory: each finished point is written atomically and points already solved
+        there are loaded instead of solved again.  A failed point is recorded with why it failed
+        (``error``, ``status``, ``message``, ``iterations`` and ``attempts`` in its manifest
+        entry).  A store of another problem, method or stochtp version is refused
+        (:class:`~stochtp.store.StoreError`).
     progress : bool
         Show a tqdm progress bar.
     errors : {"raise", "record"}
@@ -253,6 +262,10 @@ def sweep(problem: StochasticLQ | Callable[..., StochasticLQ], horizons: Iterabl
         (status in :attr:`Sweep.summary`, cost NaN, the error in :attr:`Sweep.failures`) and goes on.
     grid : dict, optional
         ``name -> list of values``; the sweep runs over horizons × the Cartesian product.
+    retry_failed : bool
+        With a ``store``: solve again the points it holds as failed (default; they are listed in
+        :attr:`Sweep.retried`), or, with ``False``, read them back as failed without calling the
+        solver (they are then in :attr:`Sweep.loaded` and :attr:`Sweep.failures`).
 
     Returns
     -------
@@ -284,6 +297,8 @@ def sweep(problem: StochasticLQ | Callable[..., StochasticLQ], horizons: Iterabl
         raise ProblemError(f"method: expected 'auto' or one of {sorted(METHODS)}, got {method!r}")
     if errors not in _ERRORS:
         raise ProblemError(f"errors: expected one of {list(_ERRORS)}, got {errors!r}")
+    if not isinstance(retry_failed, (bool, np.bool_)):
+        raise ProblemError(f"retry_failed: expected True or False, got {retry_failed!r}")
     if executor is not None and not isinstance(executor, Executor):
         raise ProblemError(f"executor: expected a concurrent.futures.Executor, got {type(executor).__name__}")
     for name, opts in (("solver_options", solver_options), ("casadi_options", casadi_options)):
@@ -322,17 +337,25 @@ def sweep(problem: StochasticLQ | Callable[..., StochasticLQ], horizons: Iterabl
         db = ResultStore(store, identity)
 
     try:
-        _run(points, db, out, method, solver_options, casadi_options, executor, progress, errors)
+        _run(points, db, out, method, solver_options, casadi_options, executor, progress, errors,
+             bool(retry_failed))
     finally:
         if db is not None:
             db.close()
     return out
 
 
-def _run(points, db, out, method, solver_options, casadi_options, executor, progress, errors) -> None:
+def _run(points, db, out, method, solver_options, casadi_options, executor, progress, errors,
+         retry_failed) -> None:
     pending = []
+    finished = db.finished if db is not None else {}
     for pt, p in points:
-        if db is not None and pt.name in db.finished:
+        entry = finished.get(pt.name)
+        if entry is not None and retry_failed and "file" not in entry:
+            _check_point(db, pt, p, entry)
+            out.retried.add(pt.key)
+            pending.append((pt, p))
+        elif entry is not None:
             _load_point(db, pt, p, out, errors)
         else:
             pending.append((pt, p))
@@ -385,27 +408,37 @@ def _record_solution(db: ResultStore | None, pt: _Point, sol: Solution, out: Swe
         stats = _plain_stats(sol.stats)
         entry = {**_entry(pt, sol.problem), "status": sol.status, "cost": sol.cost,
                  "iterations": stats.get("iterations"), "build_s": stats.get("build_s"),
-                 "solve_s": stats.get("solve_s")}
+                 "solve_s": stats.get("solve_s"), "attempts": _attempts(db, pt)}
         meta = {"N": pt.N, "params": dict(pt.params), "status": sol.status, "cost": sol.cost, "stats": stats,
                 "spec": sol.problem.to_spec(), "spec_hash": sol.problem.spec_hash()}
         db.write(pt.name, entry, sol.X, sol.U, meta)
     out.solutions[pt.key] = sol
 
 
+def _attempts(db: ResultStore, pt: _Point) -> int:
+    """How many times the point has been solved, this time included."""
+    before = db.finished.get(pt.name)
+    return 1 if before is None else int(before.get("attempts", 1)) + 1
+
+
 def _record_failure(db: ResultStore | None, pt: _Point, p: StochasticLQ, exc: SolveError, out: Sweep,
                     errors: str) -> None:
+    if db is not None:  # recorded with its reason before any raise, so the store tells why it failed
+        db.write(pt.name, {**_entry(pt, p), **_failure(exc), "attempts": _attempts(db, pt)})
     if errors == "raise":
         raise exc
-    if db is not None:
-        db.write(pt.name, {**_entry(pt, p), **_failure(exc)})
     out.failures[pt.key] = exc
+
+
+def _check_point(db: ResultStore, pt: _Point, p: StochasticLQ, entry: Mapping[str, Any]) -> None:
+    if entry.get("spec_hash") != p.spec_hash():
+        raise StoreError(f"store {db.path}: point {pt.name} was solved for another problem spec "
+                         f"({entry.get('spec_hash')} there, {p.spec_hash()} here); refusing to mix results")
 
 
 def _load_point(db: ResultStore, pt: _Point, p: StochasticLQ, out: Sweep, errors: str) -> None:
     entry, X, U, meta = db.read(pt.name)
-    if entry.get("spec_hash") != p.spec_hash():
-        raise StoreError(f"store {db.path}: point {pt.name} was solved for another problem spec "
-                         f"({entry.get('spec_hash')} there, {p.spec_hash()} here); refusing to mix results")
+    _check_point(db, pt, p, entry)
     out.loaded.add(pt.key)
     if X is None:
         exc = _error_from(entry)

@@ -384,22 +384,45 @@ def test_a_solution_violating_a_chance_constraint_is_refused(monkeypatch, reliab
         return raw
 
     monkeypatch.setitem(OUTCOME.METHODS, "pce", method)
-    with pytest.raises(st.SolveError, match=r"chance_violation = .* > 1e-05") as err:
+    with pytest.raises(st.SolveError, match=r"chance_violation = .* > 1e-09") as err:
         st.solve(st.examples.scalar_noise(), 12, method="pce")
     assert err.value.status == "check_failed"
+    # the probability the rule promises is broken too (Cantelli's bound exceeds the risk)
+    assert "probability_shortfall" in err.value.failed
     reliability_record.setdefault("outcomes", []).append(
         {"case": "IPOPT says 'Solve_Succeeded', solution violates a chance constraint",
          "error": type(err.value).__name__, "status": err.value.status, "message": str(err.value)})
 
 
+def _certificate_checks(err, N):
+    """An InfeasibleError from the solver: proved by a verified Clarabel certificate."""
+    cert = err.certificate
+    assert err.status == "PrimalInfeasible" and err.horizon == N and err.iterations > 0
+    assert 0 < cert.weight <= 1 and 0 <= cert.step <= N and cert.side in ("lower", "upper")
+    assert cert.residual < 1e-6 and cert.gap < 0  # the Farkas conditions A'y ≈ 0, b'y < 0
+    return cert
+
+
 def test_ipopt_infeasibility_is_an_infeasible_error(reliability_record):
     # x0 = 6, x+ = 0.5x + u with |u| ≤ 0.1 (hard: deterministic), but x ≥ 5 at every step: x(1) ≤ 3.1.
-    # No single constraint contradicts the data; only the solver can find that out.
+    # No single constraint contradicts the data; only the solver can find that out.  IPOPT's report
+    # of infeasibility is no proof (the NLP is not convex in general): the conic path certifies it.
     p = base(x0=[6.0], w=[0.0], chance=[st.Chance(input=0, lower=-0.1, upper=0.1), st.Chance(state=0, lower=5)])
-    with pytest.raises(st.InfeasibleError, match=r"IPOPT returned 'Infeasible_Problem_Detected'") as err:
+    with pytest.raises(st.InfeasibleError, match=r"Clarabel returned 'PrimalInfeasible' with a verified "
+                                                 r"infeasibility certificate") as err:
         st.solve(p, 4, method="pce")
-    assert err.value.status == "Infeasible_Problem_Detected" and err.value.iterations > 0
-    assert err.value.horizon == 4
+    cert = _certificate_checks(err.value, 4)
+    assert cert.constraint == 1 and cert.side == "lower" and cert.label == p.chance_rows[1].label  # x ≥ 5
+    assert "Infeasible_Problem_Detected" in err.value.claim  # what IPOPT said
+    runs = err.value.attempts
+    assert [a["method"] for a in runs] == ["pce", "conic"]
+    assert runs[0]["status"] == "Infeasible_Problem_Detected" and runs[0]["iterations"] > 0
+    assert (runs[1]["status"], runs[1]["outcome"]) == ("PrimalInfeasible", "infeasible")
+    # the conic path alone (and "auto") gives the same certificate, in one run
+    for method in ("conic", "auto"):
+        with pytest.raises(st.InfeasibleError) as direct:
+            st.solve(p, 4, method=method)
+        assert direct.value.certificate.constraint == 1 and [a["method"] for a in direct.value.attempts] == ["conic"]
     reliability_record.setdefault("outcomes", []).append(
         {"case": "x ≥ 5 from x0 = 6 with |u| ≤ 0.1, x+ = 0.5x + u", "error": type(err.value).__name__,
          "status": err.value.status, "message": str(err.value)})
@@ -435,23 +458,55 @@ def test_an_exception_inside_the_solver_is_a_solve_error(monkeypatch, reliabilit
          "status": err.value.status, "message": str(err.value)})
 
 
-def test_auto_falls_back_to_the_full_pce_path(monkeypatch):
-    if "moment" not in OUTCOME.METHODS:
-        pytest.skip("no moment path in this build")
-    p = st.examples.scalar_noise()
-    assert OUTCOME._auto_method(p) == "moment"
+def _reporting(status, calls=None):
+    """A solution method that runs the true full PCE NLP and reports ``status`` instead."""
+    true_pce = OUTCOME.METHODS["pce"]
 
-    def failing(problem, N, lifting, **kw):
+    def method(problem, N, lifting, **kw):
+        if calls is not None:
+            calls.append(N)
         raw = true_pce(problem, N, lifting, **kw)
-        raw.status = "Restoration_Failed"
+        raw.status = status
         return raw
 
-    true_pce = OUTCOME.METHODS["pce"]
-    monkeypatch.setitem(OUTCOME.METHODS, "moment", failing)
+    return method
+
+
+def test_auto_solves_the_convex_problem_and_never_an_nlp(monkeypatch):
+    p = st.examples.scalar_noise()
+    calls = []
+    monkeypatch.setitem(OUTCOME.METHODS, "moment", _reporting("Restoration_Failed", calls))
+    monkeypatch.setitem(OUTCOME.METHODS, "pce", _reporting("Restoration_Failed", calls))
     sol = st.solve(p, 12)
-    assert sol.stats["method"] == "pce" and sol.stats["fallback"]["status"] == "Restoration_Failed"
-    with pytest.raises(st.SolveError, match="Restoration_Failed"):
-        st.solve(p, 12, method="moment")  # an explicit method is never replaced
+    assert calls == []  # neither NLP ran
+    assert sol.stats["method"] == "conic" and sol.status == "Solved"
+    assert [(a["method"], a["outcome"]) for a in sol.stats["attempts"]] == [("conic", "accepted")]
+    assert "fallback" not in sol.stats and "polished" not in sol.stats
+    assert sol.stats["check"]["chance_violation"] <= 1e-9
+    for method in ("moment", "pce"):  # an explicit method is never replaced
+        with pytest.raises(st.SolveError, match="Restoration_Failed") as err:
+            st.solve(p, 12, method=method)
+        assert type(err.value) is st.SolveError and err.value.status == "Restoration_Failed"
+        assert [(a["method"], a["outcome"]) for a in err.value.attempts] == [(method, "failed")]
+    assert calls == [12, 12]
+
+
+def test_an_nlp_claiming_a_feasible_problem_infeasible_is_contradicted(monkeypatch, reliability_record):
+    # IPOPT's report of infeasibility on Example 1, which is feasible: the conic path solves it, so the
+    # claim is refused as unproved, never raised as an InfeasibleError
+    monkeypatch.setitem(OUTCOME.METHODS, "pce", _reporting("Infeasible_Problem_Detected"))
+    p = st.examples.scalar_noise()
+    with pytest.raises(st.SolveError, match=r"reported 'Infeasible_Problem_Detected', but the problem is "
+                                            r"feasible.*no proof") as err:
+        st.solve(p, 12, method="pce")
+    assert not isinstance(err.value, st.InfeasibleError)
+    assert err.value.status == "Infeasible_Problem_Detected" and err.value.horizon == 12
+    assert [(a["method"], a["outcome"]) for a in err.value.attempts] == [("pce", "not_certified"),
+                                                                         ("conic", "accepted")]
+    assert st.solve(p, 12).success  # the problem is feasible indeed
+    reliability_record.setdefault("outcomes", []).append(
+        {"case": "IPOPT says 'Infeasible_Problem_Detected' on a feasible problem", "error": type(err.value).__name__,
+         "status": err.value.status, "message": str(err.value)})
 
 
 def test_statuses_map_to_their_error_classes():
@@ -467,27 +522,33 @@ def test_statuses_map_to_their_error_classes():
     assert issubclass(st.ProblemError, ValueError)
 
 
-def test_a_point_missing_only_a_chance_constraint_is_re_solved_tightly(monkeypatch):
+def test_a_point_missing_only_a_chance_constraint_is_refused_not_re_solved(monkeypatch):
     true_pce = OUTCOME.METHODS["pce"]
     calls = []
 
     def method(problem, N, lifting, **kw):
         calls.append(dict(kw["solver_options"] or {}))
         raw = true_pce(problem, N, lifting, **kw)
-        if "bound_relax_factor" not in calls[-1]:  # the first, default solve: λ·std just past the bound
-            # widen X(N) on the germs U(N-1) sees, through U(N-1): dynamics and causality intact,
-            # only λ·std of x(N) moves past the bound (x+ = 2x + u: B = 1)
-            seen = np.flatnonzero(lifting.birth < N)[1:]
-            delta = 0.01 * raw.X[N, :, seen]
-            raw.X[N, :, seen] += delta
-            raw.U[N - 1, :, seen] += delta
+        # widen X(N) on the germs U(N-1) sees, through U(N-1): dynamics and causality intact,
+        # only λ·std of x(N) moves past the bound (x+ = 2x + u: B = 1)
+        seen = np.flatnonzero(lifting.birth < N)[1:]
+        delta = 0.01 * raw.X[N, :, seen]
+        raw.X[N, :, seen] += delta
+        raw.U[N - 1, :, seen] += delta
         return raw
 
     monkeypatch.setitem(OUTCOME.METHODS, "pce", method)
-    sol = st.solve(st.examples.scalar_noise(), 12, method="pce")
-    assert calls == [{}, OUTCOME.POLISH] and "chance_violation" in sol.stats["polished"]["first"]
-    assert sol.stats["check"]["chance_violation"] <= 1e-5
-    # a user who set the tolerance gets the refusal, not a silent re-solve
-    with pytest.raises(st.SolveError, match="chance_violation") as err:
-        st.solve(st.examples.scalar_noise(), 12, method="pce", solver_options={"tol": 1e-8})
-    assert err.value.failed == ("chance_violation",)
+    p = st.examples.scalar_noise()
+    for options in (None, {"tol": 1e-8}):
+        calls.clear()
+        with pytest.raises(st.SolveError, match="chance_violation") as err:
+            st.solve(p, 12, method="pce", solver_options=options)
+        assert calls == [options or {}]  # one run: no polishing re-solve
+        assert "chance_violation" in err.value.failed and "dynamics_residual" not in err.value.failed
+        assert err.value.status == "check_failed" and not isinstance(err.value, st.InfeasibleError)
+        assert [(a["method"], a["status"], a["outcome"]) for a in err.value.attempts] == \
+            [("pce", "check_failed", "failed")]
+    # "auto" never calls the NLP: the conic path answers, inside the constraint
+    calls.clear()
+    sol = st.solve(p, 12)
+    assert calls == [] and sol.stats["method"] == "conic" and sol.stats["check"]["chance_violation"] <= 1e-9

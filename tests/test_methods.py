@@ -1,8 +1,10 @@
-"""The three solution paths against each other and against independent references.
+"""The solution paths against each other and against independent references.
 
 * ``moment`` (reduced NLP in mean, gains, covariance) = ``pce`` (the full causal PCE NLP):
-  cost, moments and every coefficient, on the paper's examples and on random problems
-  with *active* chance constraints;
+  cost, moments and every coefficient, on the paper's examples;
+* on random problems with *active* chance constraints, both NLPs against ``conic`` (the
+  convex SOCP solved by Clarabel, the reference): equal optima, or a refusal
+  (:class:`SolveError`), never a wrong answer and never :class:`InfeasibleError`;
 * ``riccati`` (closed form) = ``pce`` and = the DARE / Lyapunov limits from scipy.
 """
 
@@ -21,11 +23,18 @@ from stochtp.transcribe.riccati import solve_riccati
 
 TIGHT = {"tol": 1e-10}
 RTOL = 1e-6
+#: Against the conic reference: Clarabel's optimum is within ~1e-9 (relative) of the exact cost,
+#: so equal optima agree in cost to REF_COST_RTOL; where the optimum is flat the coefficients and
+#: moments are fixed only to about the square root of the cost's accuracy (measured up to 8e-6).
+REF_COST_RTOL = 1e-7
+REF_RTOL = 5e-5
 
 
-def assert_same_solution(a: st.Solution, b: st.Solution, rtol: float = RTOL):
-    """Cost, moments and coefficient arrays agree to ``rtol`` relative to their scale."""
-    assert abs(a.cost - b.cost) <= rtol * max(1.0, abs(b.cost)), (a.cost, b.cost)
+def assert_same_solution(a: st.Solution, b: st.Solution, rtol: float = RTOL, cost_rtol: float | None = None):
+    """Cost (to ``cost_rtol``, default ``rtol``), moments and coefficient arrays agree to
+    ``rtol`` relative to their scale."""
+    cost_rtol = rtol if cost_rtol is None else cost_rtol
+    assert abs(a.cost - b.cost) <= cost_rtol * max(1.0, abs(b.cost)), (a.cost, b.cost)
     scale = 1.0 + np.abs(b.X).max()
     np.testing.assert_allclose(a.X, b.X, rtol=0, atol=rtol * scale)
     np.testing.assert_allclose(a.U, b.U, rtol=0, atol=rtol * (1.0 + np.abs(b.U).max()))
@@ -124,13 +133,32 @@ def random_problem(seed: int, *, chance: bool = True):
     return problem, int(rng.integers(6, 11)), rng
 
 
+def _at_apex(sol: st.Solution, free: st.Solution, row) -> bool:
+    """Whether the optimum ``sol`` sits at the apex of a cone of ``row``: the constraint active at a
+    step where the output has a spread (in the unconstrained optimum ``free``) but ``sol`` removes
+    it (mean on the bound, std ≈ 0)."""
+    for k in row.steps(sol.N):
+        if k == 0 and not row.involves_input:
+            continue
+        y = row.c @ sol.X[k] + (row.d @ sol.U[k] if row.involves_input else 0.0)
+        y_free = row.c @ free.X[k] + (row.d @ free.U[k] if row.involves_input else 0.0)
+        mean, std = y[0], np.sqrt(np.sum(y[1:] ** 2))
+        scale = max(1.0, abs(mean), *(abs(b) for _, b in row.sides))
+        margin = max((mean + row.tightening * std - b) if side == "upper" else (b - mean + row.tightening * std)
+                     for side, b in row.sides)
+        if margin > -1e-6 * scale and std < 1e-6 * scale and np.any(y_free[1:] != 0):
+            return True
+    return False
+
+
 @functools.lru_cache(maxsize=None)
-def with_active_chance(seed: int):
+def with_active_chance(seed: int, apex: bool = False):
     """The random problem of ``seed`` with one chance constraint that cuts into the
-    unconstrained optimum (bounds moved inwards from its extremes, relaxed until the full
-    PCE path solves it: too deep a cut can be infeasible, or put the optimum at the apex
-    ``mean = bound, std = 0`` of the cone where the squared form loses its gradient; then the
-    other sides are tried)."""
+    unconstrained optimum (bounds moved inwards from its extremes, relaxed until the conic
+    path solves it: too deep a cut can be infeasible; then the other sides are tried), and its
+    conic optimum.  ``apex=False`` skips the cuts whose optimum lies at the apex
+    ``mean = bound, std = 0`` of a cone (where the NLPs' squared form loses its gradient),
+    ``apex=True`` looks for one."""
     base, N, rng = random_problem(seed)
     on_input = seed % 2 == 1
     kinds = ["upper", "lower", "both"]
@@ -159,43 +187,96 @@ def with_active_chance(seed: int):
                 break  # this output cannot be cut into without violating the data
             problem = base.replace(chance=[st.Chance(**target, lower=lower, upper=upper, prob=0.8)])
             try:
-                full = st.solve(problem, N, method="pce", solver_options=TIGHT)
-            except st.SolveError:  # infeasible, or degenerate (optimum at the apex of the cone)
+                ref = st.solve(problem, N, method="conic")
+            except st.InfeasibleError:  # cut too deep: a certificate says no causal policy meets it
                 continue
-            if abs(chance_margin(full, problem.chance_rows[0]).max()) > 1e-5 * max(1.0, abs(lower or 0), abs(upper or 0)):
-                continue  # the apex of the cone (mean at the bound, std ≈ 0): accurate only to ~sqrt(tol)
-            return problem, N, free, full
-    pytest.fail(f"seed {seed}: no feasible active chance constraint found")
+            if _at_apex(ref, free, problem.chance_rows[0]) != apex:
+                continue
+            return problem, N, free, ref
+    pytest.fail(f"seed {seed}: no feasible active chance constraint found" + (" at an apex" if apex else ""))
 
 
-RANDOM_SEEDS = list(range(24)) + [239]  # 239: deterministic X0, input bound active at k = 0 and 1
+@functools.lru_cache(maxsize=None)
+def nlp_outcome(seed: int, method: str, apex: bool = False):
+    """``method``'s answer to the problem of :func:`with_active_chance`: a Solution or the
+    SolveError it raised."""
+    problem, N, _, _ = with_active_chance(seed, apex)
+    try:
+        return st.solve(problem, N, method=method, solver_options=TIGHT)
+    except st.SolveError as exc:
+        return exc
 
 
+def assert_equal_or_refused(out, ref: st.Solution, method: str):
+    """An NLP's answer equals the conic optimum, or the NLP refused with a SolveError that is no
+    claim of infeasibility (the problem is feasible: the conic path solved it)."""
+    if isinstance(out, st.SolveError):
+        assert not isinstance(out, st.InfeasibleError), f"{method} claims a feasible problem infeasible: {out}"
+        assert out.status and out.attempts and out.attempts[0]["method"] == method, (out.status, out.attempts)
+        return False
+    assert out.stats["method"] == method
+    assert_same_solution(out, ref, rtol=REF_RTOL, cost_rtol=REF_COST_RTOL)
+    return True
+
+
+RANDOM_SEEDS = list(range(24)) + [239]  # 239: deterministic X0; at the apex: input bound active at k = 0 and 1
+NLP_METHODS = ["moment", "pce"]
+
+
+@pytest.mark.parametrize("method", NLP_METHODS)
 @pytest.mark.parametrize("seed", RANDOM_SEEDS[:-1])
-def test_moment_path_equals_full_pce_with_active_chance_constraints(seed):
-    problem, N, free, full = with_active_chance(seed)
+def test_nlp_paths_equal_the_conic_path_with_active_chance_constraints(seed, method):
+    problem, N, free, ref = with_active_chance(seed)
     row = problem.chance_rows[0]
     # active: the unconstrained optimum violates the constraint, the constrained one touches it
+    assert ref.status == "Solved" and ref.stats["method"] == "conic"
     assert chance_margin(free, row).max() > 1e-3
-    assert abs(chance_margin(full, row).max()) < 1e-5 * max(1.0, *(abs(b) for _, b in row.sides))
-    assert full.cost > free.cost
-    reduced = st.solve(problem, N, method="moment", solver_options=TIGHT)
-    assert_same_solution(reduced, full)
-    # at the optimum the gains are the Riccati gains of the multiplier-weighted fluctuation LQ
-    assert reduced.stats["check"]["gain_residual"] < 1e-6
+    assert abs(chance_margin(ref, row).max()) < 1e-6 * max(1.0, *(abs(b) for _, b in row.sides))
+    assert ref.cost > free.cost
+    out = nlp_outcome(seed, method)
+    if assert_equal_or_refused(out, ref, method) and method == "moment":
+        # at the optimum the gains are the Riccati gains of the multiplier-weighted fluctuation LQ
+        assert out.stats["check"]["gain_residual"] < 1e-6
+
+
+@pytest.mark.parametrize("method", NLP_METHODS)
+def test_nlp_paths_answer_most_random_problems(method):
+    outcomes = [nlp_outcome(seed, method) for seed in RANDOM_SEEDS[:-1]]
+    refused = {seed: out.status for seed, out in zip(RANDOM_SEEDS[:-1], outcomes) if isinstance(out, st.SolveError)}
+    assert len(refused) <= 0.2 * len(outcomes), refused
+
+
+APEX_SEEDS = [1, 3, 11, 19, 23, 239]
+
+
+@pytest.mark.parametrize("method", NLP_METHODS)
+@pytest.mark.parametrize("seed", APEX_SEEDS)
+def test_nlp_paths_at_the_apex_of_a_cone_answer_right_or_refuse(seed, method):
+    # the optimum puts the mean of an output on its bound and removes its spread: the squared
+    # form κ(λ²V − gap²) ≤ 0 of the NLPs has a vanishing gradient there and meets λ·std ≤ gap only
+    # to about the square root of IPOPT's tolerances; the a-posteriori check refuses such a point
+    problem, N, free, ref = with_active_chance(seed, apex=True)
+    assert ref.status == "Solved" and _at_apex(ref, free, problem.chance_rows[0])
+    assert ref.stats["check"]["chance_violation"] <= 1e-9  # the conic path meets the cone to the check's tolerance
+    assert_equal_or_refused(nlp_outcome(seed, method, apex=True), ref, method)
 
 
 def test_a_stationary_point_of_the_moment_nlp_that_is_not_the_optimum_is_refused():
-    # seed 239: the reduced NLP (not convex) converges to a KKT point 1.2e-5 above the full optimum;
-    # its gains are not the optimal gains at its own multipliers, which the check detects
-    problem, N, _, full = with_active_chance(239)
+    # seed 241: the reduced NLP (not convex) stops at its acceptable level at a feasible point 1.4e-4
+    # above the optimum; dynamics, causality and the chance constraint pass the a-posteriori check,
+    # but its gains are not the optimal gains at its own multipliers (relative residual 5e-3)
+    problem, N, _, ref = with_active_chance(241)
     for options in (None, TIGHT):
         with pytest.raises(st.SolveError, match="not the optimal gains") as err:
             st.solve(problem, N, method="moment", solver_options=options)
+        assert not isinstance(err.value, st.InfeasibleError)
         assert err.value.status == "check_failed" and err.value.horizon == N
-    sol = st.solve(problem, N, solver_options=TIGHT)  # "auto" hands over to the convex full NLP
-    assert sol.stats["method"] == "pce" and sol.stats["fallback"]["method"] == "moment"
-    assert_same_solution(sol, full)
+        assert [(a["method"], a["outcome"]) for a in err.value.attempts] == [("moment", "failed")]
+    # the full PCE NLP finds the conic optimum; "auto" solves the convex problem, never the moment NLP
+    assert_same_solution(st.solve(problem, N, method="pce", solver_options=TIGHT), ref, rtol=REF_RTOL,
+                         cost_rtol=REF_COST_RTOL)
+    sol = st.solve(problem, N)
+    assert sol.stats["method"] == "conic" and [a["method"] for a in sol.stats["attempts"]] == ["conic"]
 
 
 def test_random_cases_cover_the_required_variety():
@@ -310,10 +391,21 @@ def test_example1_N1000_via_moment_path_matches_dare_and_lyapunov(scalar_noise):
 
 
 # -- dispatch, parameters, warm starts, bad input -------------------------------------------------
-def test_auto_picks_riccati_without_and_moment_with_chance_constraints(scalar_noise, cstr):
-    assert st.solve(cstr, 10).stats["method"] == "riccati"
-    assert st.solve(scalar_noise, 10).stats["method"] == "moment"
-    assert st.solve(cstr, 10, method="pce").stats["method"] == "pce"
+def test_auto_picks_riccati_without_and_conic_with_chance_constraints(scalar_noise, cstr):
+    free = st.solve(cstr, 10)
+    assert free.stats["method"] == "riccati" and free.status == "closed_form"
+    assert [(a["method"], a["status"], a["outcome"]) for a in free.stats["attempts"]] == \
+        [("riccati", "closed_form", "accepted")]
+    sol = st.solve(scalar_noise, 10)
+    assert sol.stats["method"] == "conic" and sol.status == "Solved"
+    (attempt,) = sol.stats["attempts"]  # one solver run: no fallback, no polish
+    assert attempt["method"] == "conic" and attempt["outcome"] == "accepted" and attempt["status"] == "Solved"
+    assert attempt["iterations"] == sol.stats["iterations"] > 0 and attempt["seconds"] > 0
+    # the answer of "auto" is the optimum the independent NLP finds
+    assert_same_solution(sol, st.solve(scalar_noise, 10, method="pce", solver_options=TIGHT), rtol=REF_RTOL,
+                         cost_rtol=REF_COST_RTOL)
+    explicit = st.solve(cstr, 10, method="pce")
+    assert explicit.stats["method"] == "pce" and [a["method"] for a in explicit.stats["attempts"]] == ["pce"]
 
 
 def test_moment_path_is_parametric_in_the_initial_mean_and_warm_starts(scalar_noise):

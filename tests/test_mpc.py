@@ -47,7 +47,8 @@ def _cstr_stationary():
     return SimpleNamespace(mean=np.concatenate([x, u]), covariance=cov, stage_cost=cost, moments=moments), Sigma
 
 
-@pytest.mark.parametrize("screen, method", [(True, "pce"), (False, "pce"), (False, "moment"), (False, "auto")])
+@pytest.mark.parametrize("screen, method", [(True, "pce"), (False, "pce"), (False, "moment"), (True, "auto"),
+                                            (False, "auto"), (False, "conic")])
 @pytest.mark.parametrize("name", ["scalar_noise", "four_tank"])
 def test_first_input_equals_open_loop_solution(name, screen, method):
     problem = getattr(st.examples, name)()
@@ -156,7 +157,7 @@ def test_violation_frequencies_next_to_allowed_risk():
 
 def test_infeasible_measured_state_is_recorded_and_other_runs_kept():
     problem = st.examples.scalar_noise()
-    cl = st.mpc(problem, 6, 8, runs=12, seed=7, x0=[st.Uniform(1.0, 2.6)], progress=False)
+    cl = st.mpc(problem, 6, 8, runs=12, seed=7, x0=[st.Uniform(1.0, 2.6)], progress=False, soften=None)
     x = cl.states[:, :, 0]
     # a deterministic state outside [-2, 2] is the only way the OCP of this problem is infeasible
     expected = set()
@@ -173,6 +174,28 @@ def test_infeasible_measured_state_is_recorded_and_other_runs_kept():
     assert cl.summary.cost.loc[0, "runs"] == ok.sum()
     for run, k in got:
         assert np.isnan(cl.inputs[run, k:]).all() and np.isfinite(cl.inputs[run, :k]).all()
+    assert cl.softened.empty and not (cl.path == 2).any()
+
+
+def test_measured_state_outside_a_state_constraint_is_softened_by_default():
+    # the same runs as above: by default the steps that stopped them are softened instead
+    problem = st.examples.scalar_noise()
+    kw = dict(runs=12, seed=7, x0=[st.Uniform(1.0, 2.6)], progress=False)
+    stopped = st.mpc(problem, 6, 8, soften=None, **kw)
+    cl = st.mpc(problem, 6, 8, **kw)
+    assert cl.failures.empty and cl.completed.all() and cl.stats["soften"] == 1e4
+    first = set(zip(stopped.failures["run"], stopped.failures["k"]))
+    got = set(zip(cl.softened["run"], cl.softened["k"]))
+    assert first <= got
+    assert set(cl.softened["status"]) == {"infeasible_initial"}
+    assert (cl.softened["constraint"] == 0).all() and (cl.softened["step"] == 0).all()
+    # a softened step is exactly a measured state beyond |x| <= 2
+    x = cl.states[:, :-1, 0]
+    np.testing.assert_array_equal(cl.path == 2, np.abs(x) > 2)
+    # each run is identical to its stopped counterpart up to the step where that one stopped
+    for run, k in first:
+        np.testing.assert_array_equal(cl.states[run, :k + 1], stopped.states[run, :k + 1])
+    assert cl.summary.solve_time.loc[0, "softened"] == len(cl.softened) == int((cl.path == 2).sum())
 
 
 def test_reproducible_by_seed_across_executors():
@@ -264,6 +287,11 @@ def test_bad_inputs():
         st.mpc(p, 5, 3, executor=4, progress=False)
     with pytest.raises(st.ProblemError, match="chunks"):
         st.mpc(p, 5, 3, chunks=0, progress=False)
+    for bad in (0.0, -1.0, np.inf, np.nan, True, "1e4"):
+        with pytest.raises(st.ProblemError, match="soften"):
+            st.mpc(p, 5, 3, soften=bad, progress=False)
+    with pytest.raises(TypeError):
+        st.mpc(p, 5, 3, 2)  # everything after steps is keyword-only
     periodic = p.replace(w=lambda k: [st.Normal(0.0, 0.5 if k % 2 else 0.2)])
     with pytest.raises(st.ProblemError, match="i.i.d."):
         st.mpc(periodic, 5, 3, progress=False)
@@ -276,3 +304,57 @@ def test_bad_inputs():
         cl.compare(stationary=object())
     with pytest.raises(st.ProblemError, match="variables"):
         cl.plot(variables=["z"])
+
+
+def _interval_free(cl, burn_in=0):
+    """Summary, compare and moments of a closed loop, with every warning an error."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        return cl.summary, cl.summarize(burn_in=burn_in, level=0.9), cl.compare(burn_in=burn_in), cl.moments()
+
+
+def test_a_single_run_has_nan_intervals_and_no_warning():
+    cl = st.mpc(st.examples.cstr(), 10, 5, runs=1, seed=1, progress=False)
+    summary, summarized, cmp, mom = _interval_free(cl, burn_in=2)
+    for s in (summary, summarized):
+        row = s.cost.iloc[0]
+        assert row["runs"] == 1 and np.isfinite(row["mean"])
+        assert np.isnan([row["std_error"], row["ci_low"], row["ci_high"]]).all()
+    assert summary.cost.loc[0, "mean"] == pytest.approx(cl.stage_costs().mean())
+    c = cmp.cost.iloc[0]
+    assert np.isfinite(c["closed_loop"]) and np.isnan([c["ci_low"], c["ci_high"]]).all() and not c["within_ci"]
+    assert mom["variance"].isna().all() and np.isfinite(mom["mean"]).all() and (mom["runs"] == 1).all()
+    assert cmp.distance[["moments", "wasserstein2"]].isna().all().all()
+
+
+@pytest.mark.parametrize("seed, completed", [(1, 1), (0, 0)])
+def test_one_or_no_completed_run_has_nan_intervals_and_no_warning(seed, completed):
+    # starts beyond the bound x <= 2 make the OCP infeasible there: those runs stop at k = 0
+    cl = st.mpc(st.examples.scalar_noise(), 6, 4, runs=3, seed=seed, x0=[st.Uniform(1.5, 2.6)], progress=False,
+                soften=None)
+    assert cl.completed.sum() == completed and len(cl.failures) == 3 - completed
+    summary, _, cmp, mom = _interval_free(cl)
+    row = summary.cost.iloc[0]
+    assert row["runs"] == completed and np.isnan([row["std_error"], row["ci_low"], row["ci_high"]]).all()
+    assert np.isfinite(row["mean"]) == bool(completed)
+    assert np.isnan(cmp.cost.loc[0, ["ci_low", "ci_high"]].to_numpy(float)).all()
+    alive = mom["runs"].to_numpy()
+    assert mom["variance"][alive < 2].isna().all() and mom["mean"][alive == 0].isna().all()
+    assert np.isfinite(mom["variance"][alive >= 2]).all()
+
+
+def test_every_run_stopped_with_a_variance_penalty_gives_nan_and_no_warning():
+    base = st.mpc(st.examples.cstr_variance(), 10, 4, runs=2, seed=2, progress=False)
+    X, U = base.states.copy(), base.inputs.copy()
+    X[:, 3:], U[:, 2:] = np.nan, np.nan  # both runs stopped at k = 2
+    cl = st.ClosedLoop(base.problem, base.N, base.steps, X, U, base.noise, base.solve_s, base.path,
+                       base.iterations, [{"run": r, "k": 2, "status": "infeasible_initial",
+                                          "error": "InfeasibleError", "message": ""} for r in range(2)],
+                       base.stats)
+    summary, _, cmp, mom = _interval_free(cl)
+    assert summary.cost.loc[0, "runs"] == 0 and summary.cost[["mean", "std_error", "ci_low"]].isna().all().all()
+    assert np.isnan(cl.stage_costs()[:, 2:]).all() and np.isfinite(cl.stage_costs()[:, :2]).all()
+    assert mom.query("k >= 3")[["mean", "variance"]].isna().all().all()
+    assert np.isnan(cmp.cost.loc[0, "closed_loop"])

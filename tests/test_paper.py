@@ -122,8 +122,10 @@ def test_scalar_coefficients_against_the_pce_method(run_dir):
     z_w = np.sqrt(np.sum(sol.X[:, 0, src == "w"] ** 2, axis=1))
     z_1 = sol.X[:, 0, src == "x0"][:, 0] / np.sqrt(1 / 12)
     got = C[(C["N"] == N) & (C["variable"] == "x")].pivot(index="k", columns="coefficient", values="value")
-    np.testing.assert_allclose(got["w"], z_w, atol=1e-6)
-    np.testing.assert_allclose(got["1"], z_1, atol=1e-6)
+    # the frames come from the conic path ("auto"): both optima agree in cost to ~1e-11, but the
+    # optimum is flat, so the coefficients only to about the square root of that (measured 1.6e-6)
+    np.testing.assert_allclose(got["w"], z_w, atol=1e-5)
+    np.testing.assert_allclose(got["1"], z_1, atol=1e-5)
     assert got.loc[0, "1"] == pytest.approx(0.8)
 
 

@@ -9,7 +9,9 @@ not share stochtp's code path:
 * the backward Riccati recursion (``affine_riccati`` in conftest) where no chance
   constraint applies, with the noise moments taken from ``scipy.stats``;
 * the same problem in scaled coordinates (state and input scaled by factors 1e-3 … 1e3);
-* the other solution methods (``moment``, ``riccati``) once they exist;
+* the convex SOCP (``conic``, Clarabel), the reference of the other solution methods
+  (``pce``, ``moment``, ``riccati``): equal optima, or a refusal (``SolveError``) that is never
+  a claim of infeasibility;
 * invariants: adding a constraint or raising ``prob`` never lowers the cost; every
   coefficient on a germ not yet realised is exactly zero.
 
@@ -37,6 +39,39 @@ NOISE_KINDS = ("normal", "uniform", "beta", "gamma", "chaos")
 X0_KINDS = ("deterministic", "independent", "mvnormal")
 TIGHT = {"tol": 1e-10, "bound_relax_factor": 0.0}
 CHANCE_MODES = ("none", "state_upper", "state_lower", "state_two_sided", "input")
+#: Against the conic reference: equal optima to REF_COST (relative cost).  Clarabel meets the
+#: optimal cost to ~1e-9; on a flat optimum the moments are fixed only to about its square root
+#: (measured up to 9e-5 relative to the variable's own scale on 600 random problems), hence REF_MOMENTS.
+REF_COST, REF_MOMENTS = 1e-7, 2e-4
+#: Share of feasible random problems an NLP may refuse (SolveError) for its test still to pass.
+MAX_REFUSED = 0.2
+#: ... and the conic path (Clarabel "AlmostSolved", or a point 1e-9 outside a cone: measured on
+#: 7 of 3000 random chance-constrained problems).
+MAX_REFERENCE_REFUSED = 0.05
+
+
+def reference_method(problem: st.StochasticLQ) -> str:
+    """The reference method: the convex SOCP with chance constraints (the NLPs may refuse a
+    point at the apex of a cone), the full PCE NLP without."""
+    return "conic" if problem.chance_rows else "pce"
+
+
+def some_answer(problem: st.StochasticLQ, N: int) -> st.Solution:
+    """The reference method's solution, or, where it refuses (never with a claim of
+    infeasibility: the problems here are feasible), the other exact method's."""
+    first = reference_method(problem)
+    try:
+        return st.solve(problem, N, method=first)
+    except st.SolveError as exc:
+        assert_refusal(exc, first)
+    return st.solve(problem, N, method="pce" if first == "conic" else "conic")
+
+
+def assert_refusal(exc: st.SolveError, method: str) -> None:
+    """A method's failure on a feasible problem: a plain refusal with a status, never a claim of
+    infeasibility (the reference solved the problem)."""
+    assert not isinstance(exc, st.InfeasibleError), f"{method} claims a feasible problem infeasible: {exc}"
+    assert exc.status and exc.attempts and exc.attempts[0]["method"] == method, (exc.status, exc.attempts)
 
 
 # --- random problems as plain parameters (so that tests can transform them) ----------------------
@@ -256,7 +291,7 @@ def record(rec, key, value, **extra):
 def test_pce_moments_match_monte_carlo(spec, mode, reliability_record):
     rng = np.random.default_rng(spec.seed)
     spec = with_chance(spec, mode, rng)
-    sol = st.solve(spec.problem(), spec.N, method="pce")
+    sol = some_answer(spec.problem(), spec.N)
     n_s = 20_000
     x, u = realise_closed_loop(sol, n_s, seed=spec.seed % 1000)
     z = 5.0  # per comparison; over all examples together a false alarm has probability < 1e-3
@@ -347,7 +382,7 @@ def test_raising_prob_never_lowers_the_cost(spec, probs, reliability_record):
 @given(spec=specs(), mode=hs.sampled_from(CHANCE_MODES))
 def test_every_coefficient_is_causal(spec, mode, reliability_record):
     rng = np.random.default_rng(spec.seed)
-    sol = st.solve(with_chance(spec, mode, rng).problem(), spec.N, method="pce")
+    sol = some_answer(with_chance(spec, mode, rng).problem(), spec.N)
     lf = sol.lifting
     for k in range(spec.N + 1):
         assert np.all(sol.X[k][:, lf.birth > k] == 0)
@@ -363,43 +398,81 @@ def test_every_coefficient_is_causal(spec, mode, reliability_record):
     record(reliability_record, "causality", 0.0)
 
 
-# --- the other solution methods against the full PCE path ------------------------------------------------
+# --- the other solution methods against the conic path -----------------------------------------------
 
-@pytest.mark.parametrize("method", ["moment", "riccati"])
-def test_other_methods_match_full_pce(method, reliability_record):
+@pytest.mark.parametrize("method", ["pce", "moment", "riccati"])
+def test_other_methods_match_the_conic_path(method, reliability_record):
     if method not in METHODS:
         pytest.skip(f"method {method!r} is not available in this build")
-    failures = []
+    refused, solved, unreferenced = [], [], []
 
     @settings(PROFILE, max_examples=40)
-    @given(spec=specs(), mode=hs.sampled_from(CHANCE_MODES if method == "moment" else ("none",)))
+    @given(spec=specs(), mode=hs.sampled_from(CHANCE_MODES if method != "riccati" else ("none",)))
     def compare(spec, mode):
         rng = np.random.default_rng(spec.seed)
         P = with_chance(spec, mode, rng).problem()
-        ref = st.solve(P, spec.N, method="pce")
+        try:
+            ref = st.solve(P, spec.N, method="conic")
+        except st.SolveError as exc:  # counted below; no reference to compare with
+            assert_refusal(exc, "conic")
+            unreferenced.append(f"seed {spec.seed}, {mode}: {exc.status}")
+            return
+        assert ref.status == "Solved" and ref.stats["method"] == "conic"
         try:
             sol = st.solve(P, spec.N, method=method)
-        except st.SolveError as exc:  # the reference solved it: a failure of this method, counted
-            failures.append(f"seed {spec.seed}, {mode}: {exc.status}")
-            record(reliability_record, f"{method}_vs_pce", 0.0, failed=1)
+        except st.SolveError as exc:  # the reference solved it: a refusal of this method, counted
+            assert_refusal(exc, method)
+            refused.append(f"seed {spec.seed}, {mode}: {exc.status}")
+            record(reliability_record, f"{method}_vs_conic", 0.0, failed=1)
             return
         gaps = [abs(sol.cost - ref.cost) / max(abs(ref.cost), 1.0), moment_gap(sol, ref)]
-        assert gaps[0] < 1e-6 and gaps[1] < 1e-5, gaps
-        record(reliability_record, f"{method}_vs_pce", max(gaps), failed=0)
+        assert gaps[0] < REF_COST and gaps[1] < REF_MOMENTS, gaps
+        solved.append(mode)
+        record(reliability_record, f"{method}_vs_conic", max(gaps), failed=0)
 
     compare()
-    if failures:
-        pytest.xfail(f"{method} failed on {len(failures)} feasible problems the full PCE path solves: "
-                     + "; ".join(failures[:5]))
+    total = len(refused) + len(solved)
+    assert len(refused) <= MAX_REFUSED * total, f"{method} refused {len(refused)} of {total}: {refused[:5]}"
+    assert len(unreferenced) <= MAX_REFERENCE_REFUSED * (total + len(unreferenced)), unreferenced
+    if method != "riccati":
+        assert any(mode != "none" for mode in solved)  # chance-constrained problems were compared
 
 
-@settings(PROFILE, max_examples=30)
-@given(spec=specs(), mode=hs.sampled_from(CHANCE_MODES))
-def test_auto_method_answers_every_feasible_problem(spec, mode, reliability_record):
-    rng = np.random.default_rng(spec.seed)
-    P = with_chance(spec, mode, rng).problem()
-    ref = st.solve(P, spec.N, method="pce")
-    sol = st.solve(P, spec.N)  # whatever path "auto" takes, it must answer and agree
-    gaps = [abs(sol.cost - ref.cost) / max(abs(ref.cost), 1.0), moment_gap(sol, ref)]
-    assert gaps[0] < 1e-6 and gaps[1] < 1e-5, gaps
-    record(reliability_record, "auto_vs_pce", max(gaps), fallback=int("fallback" in sol.stats))
+def test_auto_method_answers_every_feasible_problem(reliability_record):
+    unchecked, refused = [], []
+
+    @settings(PROFILE, max_examples=30)
+    @given(spec=specs(), mode=hs.sampled_from(CHANCE_MODES))
+    def answer(spec, mode):
+        rng = np.random.default_rng(spec.seed)
+        P = with_chance(spec, mode, rng).problem()
+        expected = "conic" if P.chance_rows else "riccati"
+        try:
+            sol = st.solve(P, spec.N)  # "auto" answers a feasible problem
+        except st.SolveError as exc:  # or refuses it honestly, rarely (counted below)
+            assert not isinstance(exc, st.InfeasibleError), exc
+            assert exc.status and exc.attempts[-1]["method"] == expected, exc.attempts
+            refused.append(f"seed {spec.seed}, {mode}: {exc.status}")
+            return
+        assert sol.stats["method"] == expected
+        attempts = sol.stats["attempts"]  # every solver run, the accepted one last
+        assert (attempts[-1]["method"], attempts[-1]["outcome"]) == (expected, "accepted")
+        assert all(a["outcome"] == "failed" for a in attempts[:-1]), attempts
+        # against the independent NLPs (IPOPT): the full PCE NLP, else the moment NLP, where they answer
+        for method in ("pce", "moment"):
+            try:
+                ref = st.solve(P, spec.N, method=method)
+                break
+            except st.SolveError as exc:
+                assert_refusal(exc, method)
+        else:
+            unchecked.append(f"seed {spec.seed}, {mode}")
+            record(reliability_record, "auto_vs_nlp", 0.0, unchecked=1)
+            return
+        gaps = [abs(sol.cost - ref.cost) / max(abs(ref.cost), 1.0), moment_gap(sol, ref)]
+        assert gaps[0] < REF_COST and gaps[1] < REF_MOMENTS, gaps
+        record(reliability_record, "auto_vs_nlp", max(gaps), unchecked=0)
+
+    answer()
+    assert len(refused) <= MAX_REFERENCE_REFUSED * 30, refused
+    assert len(unchecked) <= MAX_REFUSED * 30, unchecked

@@ -2,12 +2,14 @@
 the steady-state QP, the closed form of Example 1 with a binding constraint, long finite horizons
 and a Monte Carlo simulation of the real closed loop."""
 
+
 import numpy as np
 import pytest
 from scipy import stats
 
 import stochtp as st
 from conftest import closed_loop_covariance, lqr
+
 
 CSTR_A = np.array([[0.76, 0.0], [0.12, 0.88]])
 CSTR_B = np.array([[0.005], [-0.005]])
@@ -25,6 +27,11 @@ def cstr_steady_state():
     z = np.linalg.solve(KKT, np.concatenate([-q, -r, np.zeros(2)]))
     xs, us = z[:2], z[2:3]
     return xs, us, float(q @ xs + r @ us + us @ R @ us)
+
+
+def horizon(p, N):
+    """A finite-horizon reference for problems with chance constraints: the conic path."""
+    return st.solve(p, N, method="conic")
 
 
 def binding_example(bound=1.6):
@@ -127,14 +134,14 @@ def test_binding_chance_constraint_closed_form_and_long_horizons():
     K, vmax, cost = binding_closed_form(1.6)
     p = binding_example(1.6)
     s = st.stationary(p)
-    assert s.method == "nlp"
+    assert s.method == "conic"
     assert {(a.index, a.side) for a in s.active} == {(0, "lower"), (0, "upper")}
     assert s.gain[0, 0] == pytest.approx(K, rel=1e-6)
     assert s.state_covariance[0, 0] == pytest.approx(vmax, rel=1e-7)
     assert s.stage_cost == pytest.approx(cost, rel=1e-6)
     assert s.stage_cost > 0.75  # dearer than the unconstrained pair
     for N in (40, 60):
-        sol = st.solve(p, N)
+        sol = horizon(p, N)
         k = N // 2
         C = sol.covariance(k)
         assert C[0, 0] == pytest.approx(s.covariance[0, 0], rel=1e-6)
@@ -150,7 +157,7 @@ def test_degenerate_binding_constraint_forces_deadbeat():
     assert s.gain[0, 0] == pytest.approx(2.0, abs=1e-3)
     assert s.state_covariance[0, 0] == pytest.approx(0.25, rel=1e-6)
     assert len(s.active) == 2
-    sol = st.solve(p, 40)
+    sol = horizon(p, 40)
     C = sol.covariance(20)
     assert C[0, 0] == pytest.approx(0.25, rel=1e-6)
     assert -C[0, 1] / C[0, 0] == pytest.approx(s.gain[0, 0], abs=1e-3)
@@ -173,12 +180,12 @@ def test_stationary_is_the_limit_of_finite_horizon_middles(cstr):
 def test_infeasible_stationary_problems():
     with pytest.raises(st.InfeasibleError, match="noise of one step"):
         st.stationary(st.examples.scalar_noise(-1.4, 1.4))
-    # contradictory one-sided constraints on the mean: IPOPT proves infeasibility
+    # contradictory one-sided constraints on the mean: Clarabel's certificate proves infeasibility
     p = st.StochasticLQ(2.0, 1.0, x0=[st.Normal(0, 0.1)], w=[st.Normal(0, 0.5)], R=1.0,
                         chance=[st.Chance(state=0, lower=1.0, prob=0.8), st.Chance(state=0, upper=-1.0, prob=0.8)])
-    with pytest.raises(st.InfeasibleError) as info:
+    with pytest.raises(st.InfeasibleError, match=r"P\[1 ≤ x1\] ≥ 0.8, P\[x1 ≤ -1\] ≥ 0.8") as info:
         st.stationary(p)
-    assert info.value.status
+    assert info.value.status == "PrimalInfeasible"
 
 
 def test_unbounded_stationary_problem():
@@ -216,18 +223,24 @@ def test_bad_inputs(scalar_noise):
         s.sample(0)
 
 
-def test_stationary_nlp_is_silent_and_reports_ipopt_failures(capfd):
+def test_the_cone_program_is_silent_and_reports_clarabel_failures(capfd):
     p = binding_example(1.6)
-    st.stationary(p)
+    s = st.stationary(p)
     out, err = capfd.readouterr()
     assert out == "" and err == ""
+    assert s.stats["status"] == "Solved" and s.stats["polish"]["converged"]
     with pytest.raises(st.SolveError) as info:
         st.stationary(p, solver_options={"max_iter": 1})
-    assert info.value.status == "Maximum_Iterations_Exceeded" and info.value.iterations == 1
-    with pytest.raises(st.ProblemError, match="solver_options.*bogus_option"):
+    assert info.value.status == "MaxIterations" and info.value.iterations == 1
+    with pytest.raises(st.ProblemError, match="solver_options.*'bogus_option'"):
         st.stationary(p, solver_options={"bogus_option": 1})
+    with pytest.raises(st.ProblemError, match="solver_options.*max_iter"):
+        st.stationary(p, solver_options={"max_iter": "many"})
     with pytest.raises(st.ProblemError, match="solver_options"):
         st.stationary(p, solver_options=["max_iter", 1])
+    # the settings reach Clarabel: its own log when asked for
+    st.stationary(p, solver_options={"verbose": True})
+    assert "Clarabel" in capfd.readouterr().out
 
 
 def test_finite_horizon_densities_approach_the_stationary_density(scalar_noise, cstr):
@@ -270,18 +283,18 @@ def test_cross_term_and_input_variance_penalty_against_riccati_iteration():
 
 
 def test_binding_constraint_in_two_dimensions_is_the_limit_of_long_horizons(cstr_variance):
-    """Example 3 with P[xB ≥ -0.35] ≥ 0.8 (one-sided, λ = 2): the stationary NLP moves the mean
-    and bends the gain; the middles of N = 80, 160 approach it at the slow rate 0.88^(N/2)."""
+    """Example 3 with P[xB ≥ -0.35] ≥ 0.8 (one-sided, λ = 2): the constrained stationary pair moves the
+    mean and bends the gain; the middles of N = 80, 160 approach it at the slow rate 0.88^(N/2)."""
     p = cstr_variance.replace(chance=[st.Chance(state="xB", lower=-0.35, prob=0.8)])
     s = st.stationary(p)
-    assert s.method == "nlp" and [(a.index, a.side) for a in s.active] == [(0, "lower")]
+    assert s.method == "conic" and [(a.index, a.side) for a in s.active] == [(0, "lower")]
     row = s.constraints.iloc[0]
     assert row["mean"] - 2.0 * row["std"] == pytest.approx(-0.35, abs=1e-7)
     free = st.stationary(cstr_variance)
     assert s.stage_cost > free.stage_cost
     gaps = []
     for N in (80, 160):
-        sol = st.solve(p, N)
+        sol = horizon(p, N)
         k = N // 2
         mean = np.concatenate([sol.state_mean[k], sol.input_mean[k]])
         gaps.append(max(np.abs(mean - s.mean).max(), np.abs(sol.covariance(k) - s.covariance).max()

@@ -63,10 +63,18 @@ def test_failures_are_recorded_and_reloaded(tmp_path):
     sw = st.sweep(p, [4], grid={"prob": [0.8, 0.9]}, store=tmp_path, errors="record", progress=False)
     entry = _manifest(tmp_path)["points"]["N=4_prob=0.9"]
     assert entry["status"] == "infeasible_initial" and "file" not in entry
+    assert entry["error"] == "InfeasibleError" and entry["ok"] is False and entry["attempts"] == 1
+    kept = st.sweep(p, [4], grid={"prob": [0.8, 0.9]}, store=tmp_path, errors="record", progress=False,
+                    retry_failed=False)
+    assert kept.loaded == {(4, 0.8), (4, 0.9)} and kept.retried == set()
+    pd.testing.assert_frame_equal(kept.summary, sw.summary)
+    assert isinstance(kept.failures[4, 0.9], st.InfeasibleError)
+    # by default the failed point is solved again (and, infeasible for good, fails again)
     again = st.sweep(p, [4], grid={"prob": [0.8, 0.9]}, store=tmp_path, errors="record", progress=False)
-    assert again.loaded == {(4, 0.8), (4, 0.9)}
-    pd.testing.assert_frame_equal(again.summary, sw.summary)
-    assert isinstance(again.failures[4, 0.9], st.InfeasibleError)
+    assert again.loaded == {(4, 0.8)} and again.retried == {(4, 0.9)}
+    cols = ["N", "cost", "status", "iterations", "prob"]
+    pd.testing.assert_frame_equal(again.summary[cols], sw.summary[cols])
+    assert _manifest(tmp_path)["points"]["N=4_prob=0.9"]["attempts"] == 2
     with pytest.raises(st.InfeasibleError):
         st.sweep(p, [4], grid={"prob": [0.8, 0.9]}, store=tmp_path, errors="record", progress=False)[4, 0.9]
 
@@ -110,6 +118,22 @@ def test_atomic_write_survives_a_crash_before_the_rename(tmp_path, monkeypatch):
         atomic_write_bytes(target, b'{"new": tru')
     assert target.read_bytes() == b'{"old": true}'
     assert [p.name for p in tmp_path.iterdir()] == ["manifest.json"]
+
+
+@pytest.mark.skipif(os.name != "posix", reason="POSIX permission bits")
+@pytest.mark.parametrize("umask", [0o022, 0o027])
+def test_store_files_respect_the_umask(tmp_path, umask):
+    old = os.umask(umask)
+    try:
+        st.sweep(st.examples.scalar_noise(), [4], store=tmp_path / "s", progress=False)
+        atomic_write_bytes(tmp_path / "summary.csv", b"N,cost")
+        assert store_mod._umask() == umask
+    finally:
+        os.umask(old)
+    files = [*(tmp_path / "s").glob("*.parquet"), tmp_path / "s" / "manifest.json", tmp_path / "summary.csv"]
+    assert len(files) == 3
+    for f in files:  # as open() would create them, not mkstemp's 0600
+        assert f.stat().st_mode & 0o777 == 0o666 & ~umask, f.name
 
 
 def test_one_writer_at_a_time(tmp_path):

@@ -88,7 +88,7 @@ def test_errors_record_keeps_going(use_pool, pool):
     bad = s[s["prob"] == 0.9]
     assert bad["cost"].isna().all() and set(bad["status"]) == {"infeasible_initial"}
     good = s[s["prob"] == 0.8]
-    assert good["cost"].notna().all() and set(good["status"]) == {"Solve_Succeeded"}
+    assert good["cost"].notna().all() and set(good["status"]) == {"Solved"}  # "auto": the conic path
     assert all(isinstance(e, st.InfeasibleError) for e in sw.failures.values())
     assert sorted(sw.failures) == [(6, 0.9), (12, 0.9)]
     with pytest.raises(st.InfeasibleError):
@@ -103,10 +103,22 @@ def test_errors_raise_stops_with_the_typed_error(use_pool, pool):
     assert info.value.status == "infeasible_initial" and info.value.horizon == 6
 
 
+def _plain(value) -> bool:
+    """Plain data: numbers, strings, None, and lists and str-keyed dicts of them."""
+    if isinstance(value, dict):
+        return all(isinstance(k, str) and _plain(v) for k, v in value.items())
+    if isinstance(value, list):
+        return all(_plain(v) for v in value)
+    return isinstance(value, (int, float, str, type(None)))
+
+
 def test_solve_point_is_plain_data():
     out = solve_point(st.examples.scalar_noise().to_spec(), 6)
     assert out["ok"] and isinstance(out["X"], np.ndarray)
-    assert all(isinstance(v, (int, float, str, dict, type(None))) for v in out["stats"].values())
+    assert all(_plain(v) for v in out["stats"].values()), out["stats"]
+    assert not _plain({"warm": np.zeros(2)}) and not _plain([object()])
+    # every solver run of the point, as plain dicts
+    assert [(a["method"], a["outcome"]) for a in out["stats"]["attempts"]] == [("conic", "accepted")]
     bad = solve_point(st.examples.scalar_noise(prob=0.9).to_spec(), 6)
     assert not bad["ok"] and bad["error"] == "InfeasibleError" and bad["status"] == "infeasible_initial"
     with pytest.raises(st.ProblemError, match="x0: missing"):
@@ -274,12 +286,14 @@ def test_sequential_sweep_reuses_the_compiled_builds():
     assert list(again.summary["cost"]) == list(first.summary["cost"])
 
 
-def test_a_solver_failure_is_recorded_with_its_status(pool):
-    # Example 1 needs 9 IPOPT iterations at N = 6 (see the grid tests); 2 cannot reach the optimum
+@pytest.mark.parametrize("method,status", [("auto", "MaxIterations"), ("pce", "Maximum_Iterations_Exceeded")])
+def test_a_solver_failure_is_recorded_with_its_status(pool, method, status):
+    # Example 1 needs 8-9 Clarabel ("auto": the conic path) or IPOPT iterations at N = 4 and 6;
+    # 2 cannot reach the optimum
     for ex in (None, pool):
-        sw = st.sweep(st.examples.scalar_noise(), [4, 6], solver_options={"max_iter": 2}, errors="record",
-                      progress=False, executor=ex)
+        sw = st.sweep(st.examples.scalar_noise(), [4, 6], method=method, solver_options={"max_iter": 2},
+                      errors="record", progress=False, executor=ex)
         s = sw.summary.set_index("N")
-        assert set(s["status"]) == {"Maximum_Iterations_Exceeded"}
+        assert set(s["status"]) == {status}
         assert (s["iterations"] == 2).all() and s["cost"].isna().all()
         assert all(type(e) is st.SolveError and e.horizon == N for N, e in sw.failures.items())

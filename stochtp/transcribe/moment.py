@@ -43,7 +43,8 @@ from ..errors import SUCCESS_STATUSES
 from ..lifting import Lifting, lift
 from ..problem import StochasticLQ
 from .feedback import affine_riccati, coefficient_arrays, fresh_covariances, riccati_gains, stabilising_gain
-from .pce import DEFAULT_IPOPT, RawSolution, cone_scale, iteration_count, to_casadi
+from .base import DEFAULT_IPOPT, TIGHT_IPOPT, RawSolution, cone_scale, iteration_count
+from .pce import to_casadi
 
 __all__ = ["MomentTranscription"]
 
@@ -285,6 +286,8 @@ class MomentTranscription:
         ip = dict(DEFAULT_IPOPT)
         if not fl and not mean_terms:
             ip.update({"hessian_constant": "yes", "jac_c_constant": "yes", "jac_d_constant": "yes"})
+        else:
+            ip.update(TIGHT_IPOPT)
         ip.update(ipopt_options)
         opts = {"print_time": False, "expand": False, "ipopt": ip, **derivatives}
         opts.update(casadi_options)

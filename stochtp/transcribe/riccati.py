@@ -23,7 +23,7 @@ from ..errors import ProblemError
 from ..lifting import Lifting, lift
 from ..problem import StochasticLQ
 from .feedback import affine_riccati, coefficient_arrays, riccati_gains
-from .pce import RawSolution
+from .base import RawSolution
 
 __all__ = ["solve_riccati"]
 
