@@ -11,11 +11,16 @@ or an ``InfeasibleError`` where the reference is infeasible), wrongly infeasible
 and the median time ratio to ``conic`` and to cvxpy on the same problem.  The NLP paths get an
 IPOPT wall-time limit of 60 s per solve (a solve that hits it counts as failed).
 
-Writes ``results/robust.csv`` (one row per problem and method) and ``results/robust_summary.csv``.
+Also the mass-spring-damper of ``tests/test_robust.py`` (input and position chance constraints)
+at N = 20, 30, 45: ``auto``, ``conic`` and cvxpy + Clarabel, build + solve, median of 3.
+
+Writes ``results/robust.csv`` (one row per problem and method), ``results/robust_summary.csv`` and
+``results/robust_trial.csv``.
 
 Usage::
 
     python benchmarks/bench_robust.py [problems per horizon, default 40]
+    python benchmarks/bench_robust.py --trial      # the mass-spring-damper only
 """
 
 from __future__ import annotations
@@ -34,6 +39,7 @@ RESULTS = ROOT / "results"
 sys.path.insert(0, str(ROOT.parent / "tests"))
 from reference_socp import reference  # noqa: E402
 from test_conic import random_problem  # noqa: E402
+from test_robust import msd_problem  # noqa: E402
 
 METHODS = ("auto", "conic", "pce", "moment")
 NLP_LIMIT = {"max_wall_time": 60.0}
@@ -104,5 +110,34 @@ def summarise(df: pd.DataFrame) -> pd.DataFrame:
     return summary
 
 
+def trial() -> pd.DataFrame:
+    """The mass-spring-damper: auto and conic against cvxpy + Clarabel, median of 3."""
+    rows = []
+    for N in (20, 30, 45):
+        for rep in range(3):
+            t0 = time.perf_counter()
+            status, ref_cost = reference(msd_problem(), N)
+            rows.append({"N": N, "method": "cvxpy", "rep": rep, "seconds": time.perf_counter() - t0,
+                         "cost": ref_cost, "status": status})
+            for method in ("auto", "conic"):
+                t0 = time.perf_counter()
+                sol = st.solve(msd_problem(), N, method=method)
+                rows.append({"N": N, "method": method, "rep": rep, "seconds": time.perf_counter() - t0,
+                             "cost": sol.cost, "status": sol.status})
+    df = pd.DataFrame(rows)
+    med = df.groupby(["N", "method"]).agg(seconds=("seconds", "median"), cost=("cost", "first")).reset_index()
+    ref = med[med["method"] == "cvxpy"].set_index("N")
+    med["ratio_to_cvxpy"] = med["seconds"] / med["N"].map(ref["seconds"])
+    med["cost_rel_to_cvxpy"] = (med["cost"] - med["N"].map(ref["cost"])) / med["N"].map(ref["cost"]).abs()
+    RESULTS.mkdir(exist_ok=True)
+    med.to_csv(RESULTS / "robust_trial.csv", index=False)
+    print(med.to_string(index=False))
+    return med
+
+
 if __name__ == "__main__":
-    main(int(sys.argv[1]) if len(sys.argv) > 1 else 40)
+    if "--trial" in sys.argv:
+        trial()
+    else:
+        main(int(sys.argv[1]) if len(sys.argv) > 1 else 40)
+        trial()

@@ -33,9 +33,11 @@ PAIRS = [
      "no chance constraints; cost, means and variances; relative"),
     ("pce_vs_pce_in_scaled_coordinates", "full PCE vs full PCE in coordinates x' = Dx·x, u' = Du·u",
      "Dx, Du from 1e-3 to 1e3; cost and moments mapped back; relative (tol 1e-10, no bound relaxation)"),
-    ("moment_vs_pce", "moment path vs full PCE", "cost and moments; relative"),
-    ("riccati_vs_pce", "riccati path vs full PCE", "no chance constraints; cost and moments; relative"),
-    ("auto_vs_pce", "method=\"auto\" vs full PCE", "whatever path auto takes; cost and moments; relative"),
+    ("pce_vs_conic", "full PCE NLP vs the conic path", "cost and moments; relative"),
+    ("moment_vs_conic", "moment path vs the conic path", "cost and moments; relative"),
+    ("riccati_vs_conic", "riccati path vs the conic path", "no chance constraints; cost and moments; relative"),
+    ("auto_vs_nlp", "method=\"auto\" vs an NLP path", "whatever path auto takes, against pce (or moment); "
+     "cost and moments; relative"),
 ]
 
 INVARIANTS = [
@@ -119,11 +121,11 @@ def render(rec: dict) -> str:
             continue
         r = rec[key]
         n = r["problems"] - r.get("failed", 0)
-        note = f" ({r['failed']} not solved by the method, solved by full PCE)" if r.get("failed") else ""
+        note = f" ({r['failed']} refused by the method, a SolveError)" if r.get("failed") else ""
         if key == "pce_vs_monte_carlo":
             note = f" ({r['samples'] // max(r['problems'], 1)} samples each)"
-        if key == "auto_vs_pce" and r.get("fallback"):
-            note = f" ({r['fallback']} answered through the fallback to full PCE)"
+        if key == "auto_vs_nlp" and r.get("unchecked"):
+            note = f" ({r['unchecked']} without an NLP answer to compare)"
         lines.append(f"| {label} | {n}{note} | {r['worst']:.2g} | {how} |")
     lines += ["", "| invariant | problems | of which the constraint was active |", "|---|---|---|"]
     for key, label in INVARIANTS:
@@ -179,17 +181,19 @@ definiteness of `R` are decided on the equilibrated matrix `D^{-1/2} M D^{-1/2}`
 residual relative to the magnitude of what it compares: the dynamics residual of each state against the largest
 of `X(k+1)`, `A X(k)`, `B U(k)`, `E W(k)` of that state (tolerance 1e-6); causality against the variable's size
 (1e-6); the tightened chance constraints `mean ± λ·std` against their bounds relative to the largest of the
-bound, the mean and `λ·std` (1e-5). A solution that fails is a `SolveError` with status `check_failed`, never a
-`Solution`. One failure has a known cause and a remedy: at the apex of the cone (mean on the bound, std forced to
-zero) the squared form `λ²V ≤ gap²` with IPOPT's default bound relaxation (1e-8) lets `λ·std` reach 1e-4; a
-point that fails on the chance constraints alone is solved once more with `tol = 1e-10` and no bound relaxation
-(`Solution.stats["polished"]` records it) and checked again.
+bound, the mean and `λ·std` (1e-9); and the probability each side promises (Cantelli's bound, or the normal
+tail for `rule="gaussian"`) within 5e-7 of its risk. A solution that fails is a `SolveError` with status
+`check_failed`, never a `Solution`. At the apex of a cone (mean on the bound, std forced to zero) the NLPs'
+squared form `λ²V ≤ gap²` meets `λ·std` only to the square root of its tolerance, so their answers there are
+refused; the conic path has no squared form and meets the cone to its own tolerance.
 
 **Early infeasibility** (no solver run): a state constraint violated at k = 0 by `X0` alone; a two-sided state
 constraint narrower than `2λ·std` of the noise entering at a step (no causal input can remove it); and chance
 constraints on the same output that contradict each other (the mean would have to lie in an empty interval,
-widened by that fresh noise for state outputs). Anything else infeasible is left to IPOPT and classified from
-its status.
+widened by that fresh noise for state outputs). Anything else infeasible is decided by the conic path: a
+primal infeasibility certificate of Clarabel, checked in numpy (`y` in the dual cones, `A'y = 0`, `b'y < 0`),
+is an `InfeasibleError` naming the constraint and step it weighs most. An NLP's report of infeasibility is no
+proof: the conic path is run and either certifies it or contradicts it (a `SolveError`).
 
 **Why scaling.** IPOPT's tests are absolute (dual infeasibility 1e-8, constraint bounds relaxed by 1e-8): a
 problem whose states are 1e-3 or whose cost is 1e-8 can stop at a point IPOPT calls optimal that is wrong by
@@ -205,8 +209,9 @@ gain, then retries with a std variable σ ≥ 0 (`V ≤ σ²`, `mean ± λσ` in
 optimum with the squared form. The reduced NLP is
 not convex, so every moment answer is also certified: its gains must be the Riccati gains of the fluctuation
 LQ weighted by its own chance-constraint multipliers (`Solution.stats["check"]["gain_residual"]`, at most
-1e-2); a stationary point that fails this is a `SolveError`, and `method="auto"` falls back to the full PCE NLP
-(`Solution.stats["fallback"]` records it).
+1e-6); a stationary point that fails this is a `SolveError`.  `method="auto"` runs the moment path only at long
+horizons, within the conic path's predicted time, and the conic path after any failure of it
+(`Solution.stats["attempts"]` records every run).
 """
 
 

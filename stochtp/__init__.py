@@ -20,6 +20,7 @@ from .sweep import Sweep, load_sweep, sweep
 from .stationary import ActiveConstraint, Stationary, stationary
 from .density import DensityApproximationWarning, ScalarChaos
 from .turnpike import Rate, Turnpike, coefficient_distance, fixed_noise_experiment, turnpike
+from .dissipativity import Dissipativity, dissipativity, l2_distance
 from .mpc import ClosedLoop, mpc, plot_closed_loop
 
 __version__ = "0.1.0"
@@ -32,6 +33,7 @@ __all__ = [
     "ProblemError", "SolveError", "InfeasibleError", "UnboundedError",
     "Stationary", "ActiveConstraint", "stationary", "ScalarChaos", "DensityApproximationWarning",
     "Turnpike", "Rate", "turnpike", "coefficient_distance", "fixed_noise_experiment",
+    "Dissipativity", "dissipativity", "l2_distance",
     "mpc", "ClosedLoop", "plot_closed_loop",
     "examples", "__version__",
 ]

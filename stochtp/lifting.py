@@ -130,9 +130,14 @@ def lift(problem: StochasticLQ, N: int) -> Lifting:
         germs.append(g)
         germ_time.append(-1)
         for d in range(g.degree):
-            birth.append(0); source.append("x0"); time.append(-1); component.append(g.component)
-            degree.append(d + 1); germ_ix.append(gi)
-            init_cols.append(g.coefficients[:, d]); noise_cols.append(np.zeros(nw))
+            birth.append(0)
+            source.append("x0")
+            time.append(-1)
+            component.append(g.component)
+            degree.append(d + 1)
+            germ_ix.append(gi)
+            init_cols.append(g.coefficients[:, d])
+            noise_cols.append(np.zeros(nw))
     noise_mean = np.zeros((N, nw))
     E = problem.E
     for j in range(N):
@@ -143,9 +148,14 @@ def lift(problem: StochasticLQ, N: int) -> Lifting:
             germs.append(g)
             germ_time.append(j)
             for d in range(g.degree):
-                birth.append(j + 1); source.append("w"); time.append(j); component.append(g.component)
-                degree.append(d + 1); germ_ix.append(gi)
-                init_cols.append(E @ g.coefficients[:, d]); noise_cols.append(g.coefficients[:, d])
+                birth.append(j + 1)
+                source.append("w")
+                time.append(j)
+                component.append(g.component)
+                degree.append(d + 1)
+                germ_ix.append(gi)
+                init_cols.append(E @ g.coefficients[:, d])
+                noise_cols.append(g.coefficients[:, d])
     arr = lambda v, dt=int: np.asarray(v, dtype=dt)  # noqa: E731
     return Lifting(N=N, birth=arr(birth), source=np.asarray(source), time=arr(time),
                    component=arr(component), degree=arr(degree), germ=arr(germ_ix), germs=tuple(germs),

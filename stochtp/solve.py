@@ -241,7 +241,11 @@ def solve(problem: StochasticLQ, N: int, *, method: str = "auto", solver_options
         is, solved by Clarabel (the reference, with certificates); ``"pce"`` the same problem
         as an IPOPT NLP; ``"moment"`` the reduced NLP in means, gains and variances;
         ``"riccati"`` the closed form without chance constraints.  ``"auto"`` is
-        ``"riccati"`` without chance constraints and ``"conic"`` with them.
+        ``"riccati"`` without chance constraints and ``"conic"`` with them; at long horizons,
+        where the conic path is predicted to take more than :data:`MOMENT_FIRST_ABOVE`
+        seconds (:func:`conic_seconds`), it first runs ``"moment"`` within that predicted time
+        and accepts its answer only when certified (the gain certificate and the a-posteriori
+        check), so the chain costs at most about twice the conic path.
     solver_options : dict, optional
         Options of the method's solver: Clarabel settings for ``"conic"`` (e.g.
         ``{"verbose": True}``), IPOPT options for the NLPs (e.g. ``{"print_level": 5}``).

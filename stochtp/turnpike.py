@@ -27,7 +27,7 @@ from .sweep import Sweep
 __all__ = ["Turnpike", "Rate", "turnpike", "coefficient_distance", "fixed_noise_experiment", "METRICS"]
 
 #: The distances to the stationary pair.
-METRICS = ("moments", "wasserstein2")
+METRICS = ("moments", "wasserstein2", "l2")
 
 
 @dataclass(frozen=True)
@@ -162,12 +162,15 @@ def turnpike(sweep: Sweep | Mapping[int, Solution] | Iterable[Solution], station
         The turnpike; ``st.stationary(problem)`` by default.
     eps : float
         Threshold of the count (> 0).
-    metric : {"moments", "wasserstein2"}
+    metric : {"moments", "wasserstein2", "l2"}
         ``"moments"``: ``max_v max(|E v(k) - E v̄|, |V v(k) - V v̄|)`` over the states and inputs
         ``v``.  ``"wasserstein2"``: the W2 distance between Gaussians with the joint means and
         covariances of ``(X(k), U(k))`` and of the stationary pair (Bures formula) — exact for
         Gaussian problems, Gelbrich's lower bound on the true W2 otherwise; per variable it is
-        ``sqrt((μ - μ̄)² + (σ - σ̄)²)``.
+        ``sqrt((μ - μ̄)² + (σ - σ̄)²)``.  ``"l2"``: the pathwise distance
+        ``‖(X, U)(k) - (X^s, U^s)(k)‖_L2`` to the stationary process driven by the same noise
+        (:func:`stochtp.l2_distance`), an upper bound on the W2 distance of the laws; per
+        variable its L² distance.
 
     Returns
     -------
@@ -203,6 +206,13 @@ def turnpike(sweep: Sweep | Mapping[int, Solution] | Iterable[Solution], station
     vbar = np.diag(Cbar)
     rows, per_var = [], []
     for N, sol in sols.items():
+        if metric == "l2":
+            from .dissipativity import _l2_frames  # noqa: PLC0415
+
+            joint, each = _l2_frames(sol, stationary)
+            rows.extend((N, int(k), float(v)) for k, v in zip(joint["k"], joint["l2"]))
+            per_var.extend((N, int(r.k), r.variable, float(r.distance)) for r in each.itertuples())
+            continue
         for k in range(N + 1):
             d = n + problem.m if k < N else n
             mean = np.concatenate([sol.state_mean[k], sol.input_mean[k]]) if k < N else sol.state_mean[k]

@@ -161,11 +161,13 @@ class CausalQP:
                 # mean  c'x̄(k) + d'ū(k)
                 cols, vals = [], []
                 if k >= 1:
-                    cols.append(self.xidx[self.pair(0, k - 1)] + np.arange(n)); vals.append(c)
+                    cols.append(self.xidx[self.pair(0, k - 1)] + np.arange(n))
+                    vals.append(c)
                 else:
                     mp_rows.append((gid, c))
                 if k <= N - 1:
-                    cols.append(self.uidx[self.pair(0, k)] + np.arange(m)); vals.append(d)
+                    cols.append(self.uidx[self.pair(0, k)] + np.arange(m))
+                    vals.append(d)
                 cc, vv = np.concatenate(cols), np.concatenate(vals)
                 keep = vv != 0
                 mean_rows.append((np.full(keep.sum(), gid), cc[keep], vv[keep]))

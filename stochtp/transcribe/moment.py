@@ -222,7 +222,8 @@ class MomentTranscription:
             ey_r = [EY[r_i, inner]] if inner else []
             vy_r = [VY[r_i, inner]] if inner else []
             if ks_[-1] == N:
-                ey_r.append(EY_N[r_i]); vy_r.append(VY_N[r_i])
+                ey_r.append(EY_N[r_i])
+                vy_r.append(VY_N[r_i])
             mean_terms.append(ca.horzcat(*ey_r).T)
             var_terms.append(ca.horzcat(*vy_r).T)
             lo.append(np.full(ks_.size, -np.inf if row.lower is None else row.lower))
@@ -253,7 +254,8 @@ class MomentTranscription:
                 first = int(sum(v.size for v in lbg))
                 variance_rows.append((first + np.arange(len(live)), rk[live, 0], rk[live, 1], scale[live]))
                 g.append(ca.DM(scale[live]) * (var[live] - sig[live] * sig[live]))
-                lbg.append(np.full(len(live), -np.inf)); ubg.append(np.zeros(len(live)))
+                lbg.append(np.full(len(live), -np.inf))
+                ubg.append(np.zeros(len(live)))
                 for bnd, sign in ((lo, -1.0), (hi, 1.0)):
                     sel = np.flatnonzero(np.isfinite(bnd))
                     if sel.size:
@@ -261,7 +263,9 @@ class MomentTranscription:
                         lbg.append(bnd[sel] if sign < 0 else np.full(sel.size, -np.inf))
                         ubg.append(np.full(sel.size, np.inf) if sign < 0 else bnd[sel])
             else:  # the mean inside the bounds and λ²V ≤ (b − E y)², as in the full PCE NLP
-                g.append(mean); lbg.append(lo); ubg.append(hi)
+                g.append(mean)
+                lbg.append(lo)
+                ubg.append(hi)
                 rk = np.asarray(entry_rk, dtype=int).reshape(-1, 2)
                 for bnd in (lo, hi):
                     sel = np.flatnonzero(np.isfinite(bnd) & ~zero_var)
@@ -272,7 +276,8 @@ class MomentTranscription:
                                               scale * lam[sel] ** 2))
                         gap = ca.DM(bnd[sel]) - mean[sel.tolist()]
                         g.append(ca.DM(scale) * (ca.DM(lam[sel] ** 2) * var[sel.tolist()] - gap * gap))
-                        lbg.append(np.full(sel.size, -np.inf)); ubg.append(np.zeros(sel.size))
+                        lbg.append(np.full(sel.size, -np.inf))
+                        ubg.append(np.zeros(sel.size))
             self._var_fun = ca.Function("chance_variance", [ca.vec(Z), p], [var])
         self.lbg, self.ubg = np.concatenate(lbg), np.concatenate(ubg)
         self._variance_rows = tuple(np.concatenate(p_) for p_ in zip(*variance_rows)) if variance_rows else None

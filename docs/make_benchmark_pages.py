@@ -1,0 +1,450 @@
+"""Write the benchmark pages of the documentation from ``benchmarks/results/``.
+
+Every table and plot of ``docs/benchmarks/generated/`` comes from a results file written by a
+script of ``benchmarks/``; nothing is typed by hand.  A results file that is missing gives a page
+that says so and names the command that writes it.  ``docs/conf.py`` runs this at every build;
+to run it alone::
+
+    python docs/make_benchmark_pages.py                    # writes docs/benchmarks/generated/
+    python docs/make_benchmark_pages.py --results DIR --out DIR
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+from typing import Callable, Iterable, Sequence
+
+import numpy as np
+import pandas as pd
+
+DOCS = Path(__file__).resolve().parent
+ROOT = DOCS.parent
+RESULTS = ROOT / "benchmarks" / "results"
+OUT = DOCS / "benchmarks" / "generated"
+
+#: The machine every results file in ``benchmarks/results/`` was measured on.
+MACHINE = ("2 cores (KVM guest; CPU model in `/proc/cpuinfo`: Intel(R) Xeon(R) Processor), 24 GB of memory, "
+           "Linux, Python 3.11.7")
+
+#: The pages, in the order of the benchmark index: name -> (title, writer).
+PAGES: dict[str, tuple[str, Callable]] = {}
+
+
+def page(name: str, title: str):
+    def register(fn):
+        PAGES[name] = (title, fn)
+        return fn
+    return register
+
+
+# -- formatting ---------------------------------------------------------------------------------
+
+def fmt(value, digits: int = 3) -> str:
+    """A number for a table: ``digits`` significant digits, ``—`` for a missing value."""
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "—"
+    if isinstance(value, (bool, np.bool_)):
+        return "yes" if value else "no"
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    if isinstance(value, (float, np.floating)):
+        v = float(value)
+        if v == 0:
+            return "0"
+        if v.is_integer() and abs(v) < 1e6:
+            return str(int(v))
+        if 1e-3 <= abs(v) < 1e5:
+            return f"{v:.{digits}g}"
+        return f"{v:.{max(digits - 1, 1)}e}"
+    return str(value).replace("|", "\\|")
+
+
+def seconds(value) -> str:
+    """A time in seconds, in the unit that reads best."""
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "—"
+    v = float(value)
+    if v < 1e-3:
+        return f"{v * 1e6:.3g} µs"
+    if v < 1:
+        return f"{v * 1e3:.3g} ms"
+    return f"{v:.3g} s"
+
+
+def table(frame: pd.DataFrame, formats: dict[str, Callable] | None = None) -> str:
+    """A Markdown table of ``frame`` (its index is not shown)."""
+    formats = formats or {}
+    cols = [str(c) for c in frame.columns]
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for row in frame.itertuples(index=False):
+        cells = [formats.get(c, fmt)(v) for c, v in zip(cols, row)]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def header(title: str, command: str, sources: Sequence[str], intro: str = "") -> list[str]:
+    files = ", ".join(f"`benchmarks/results/{s}`" for s in sources)
+    out = [f"# {title}", ""]
+    if intro:
+        out += [intro, ""]
+    out += [f"**Command:** `{command}` (writes {files}).", "",
+            f"**Machine:** {MACHINE}.", ""]
+    return out
+
+
+def missing(title: str, command: str, sources: Sequence[str], intro: str = "") -> str:
+    lines = header(title, command, sources, intro)
+    names = ", ".join(f"`benchmarks/results/{s}`" for s in sources)
+    verb = "is" if len(sources) == 1 else "are"
+    lines += ["```{note}", f"These results have not been generated yet: {names} {verb} missing. Run `{command}` "
+              "and rebuild the documentation.", "```", ""]
+    return "\n".join(lines)
+
+
+def have(results: Path, names: Iterable[str]) -> bool:
+    return all((results / n).is_file() for n in names)
+
+
+class Plots:
+    """PNG files written next to the pages (only when their bytes change)."""
+
+    def __init__(self, out: Path):
+        self.out = out
+        self.written: list[Path] = []
+
+    def save(self, fig, name: str) -> str:
+        import io
+
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=110, metadata={"Software": None})
+        path = self.out / name
+        _write_bytes(path, buf.getvalue())
+        self.written.append(path)
+        return name
+
+
+def _figure(ncols: int, width: float = 3.3, height: float = 2.8):
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(width * ncols, height), layout="constrained")
+    axes = fig.subplots(1, ncols, squeeze=False)[0]
+    return fig, axes
+
+
+def _colors(names: Iterable) -> dict:
+    """One colour per series name, the same in every panel."""
+    return {name: f"C{i % 10}" for i, name in enumerate(sorted(set(names)))}
+
+
+def _loglog(ax, frame: pd.DataFrame, x: str, y: str, by: str, title: str, ylabel: str = "seconds",
+            colors: dict | None = None):
+    colors = colors or _colors(frame[by])
+    for name, grp in frame.groupby(by, sort=True):
+        grp = grp.sort_values(x)
+        ax.plot(grp[x], grp[y], marker="o", markersize=3, linewidth=1.2, label=str(name), color=colors[name])
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    from matplotlib.ticker import FixedLocator, NullFormatter, NullLocator, ScalarFormatter
+
+    xs = sorted(set(float(v) for v in frame[x]))
+    ax.xaxis.set_minor_formatter(NullFormatter())
+    if 1 < len(xs) <= 6:  # a short range: label the measured values themselves
+        ax.xaxis.set_major_locator(FixedLocator(xs))
+        ax.xaxis.set_minor_locator(NullLocator())
+        ax.xaxis.set_major_formatter(ScalarFormatter())
+    ax.set_title(title, fontsize=9)
+    ax.set_xlabel(x, fontsize=8)
+    ax.set_ylabel(ylabel, fontsize=8)
+    ax.tick_params(labelsize=7)
+    ax.grid(True, which="both", linewidth=0.3, alpha=0.5)
+    ax.legend(fontsize=6, frameon=False)
+
+
+# -- pages --------------------------------------------------------------------------------------
+
+ROBUST_INTRO = (
+    "Every method of `st.solve` on a random family of user problems (1–5 states, 1–3 inputs, one or two "
+    "input or state chance constraints, one- or two-sided, with bounds loose, near activation, tight, or "
+    "infeasible), each solved cold, against the same causal SOCP written independently in cvxpy + Clarabel "
+    "(`tests/reference_socp.py`). An answer is *right* when it matches the reference optimum to 1e-6, or is "
+    "an `InfeasibleError` where the reference is infeasible; *wrongly infeasible* is an `InfeasibleError` on a "
+    "feasible problem; *failed* a `SolveError`; *off* a solution whose cost is off, or a solution of an "
+    "infeasible problem. Times are medians over the problems; the ratios are medians of the per-problem ratios.")
+
+
+@page("robust", "Robustness: every method on random problems")
+def robust_page(results: Path, plots: Plots) -> str:
+    title, command = PAGES["robust"][0], "python benchmarks/bench_robust.py"
+    if not have(results, ["robust_summary.csv"]):
+        return missing(title, command, ["robust_summary.csv"], ROBUST_INTRO)
+    summary = pd.read_csv(results / "robust_summary.csv")
+    lines = header(title, command, ["robust.csv", "robust_summary.csv"], ROBUST_INTRO)
+    for N, grp in summary.groupby("N", sort=True):
+        lines += [f"## N = {N}", ""]
+        cols = ["method", "problems", "right", "wrongly_infeasible", "failed", "off", "median_s", "ratio_to_conic",
+                "ratio_to_cvxpy"]
+        shown = grp[[c for c in cols if c in grp.columns]].rename(columns={
+            "wrongly_infeasible": "wrongly infeasible", "median_s": "median time",
+            "ratio_to_conic": "time / conic", "ratio_to_cvxpy": "time / cvxpy"})
+        lines += [table(shown, {"median time": seconds}), ""]
+    if have(results, ["robust.csv"]):
+        raw = pd.read_csv(results / "robust.csv")
+        if {"kind", "method", "verdict"} <= set(raw.columns):
+            right = (raw.assign(right=raw["verdict"].eq("right"))
+                     .groupby(["kind", "method"])["right"].agg(["sum", "count"]).reset_index())
+            right["cell"] = [f"{int(s)} / {int(c)}" for s, c in zip(right["sum"], right["count"])]
+            wide = right.pivot(index="kind", columns="method", values="cell").reset_index()
+            wide.columns.name = None
+            lines += ["## Right answers by kind of bound", "",
+                      "Both horizons together; `infeasible` problems are right when the method raises "
+                      "`InfeasibleError`.", "", table(wide), ""]
+    return "\n".join(lines)
+
+
+LONG_INTRO = (
+    "The chance-constrained paths at long horizons: `conic`, `moment` and what `auto` makes of them, on the "
+    "CSTR with its variance penalty and the chance constraint P[x_B ≥ −0.3] ≥ 0.8, on Example 1 and on a "
+    "mass–spring–damper. Each horizon is solved cold, three times per method (once where a run takes over "
+    "20 s), and the median is kept. *attempts* lists the solver runs of the call in order "
+    "(`sol.stats[\"attempts\"]`); *cone rows* is the number of fluctuation outputs of all chance constraints "
+    "and steps, the size that the conic path's time is fitted against.")
+
+
+@page("long", "Long horizons: conic, moment and auto")
+def long_page(results: Path, plots: Plots) -> str:
+    title, command = PAGES["long"][0], "python benchmarks/bench_long.py"
+    if not have(results, ["long.csv"]):
+        return missing(title, command, ["long.csv", "long_fit.csv"], LONG_INTRO)
+    raw = pd.read_csv(results / "long.csv", keep_default_na=False, na_values=[""])
+    lines = header(title, command, ["long.csv", "long_fit.csv"], LONG_INTRO)
+    agg = {"seconds": ("seconds", "median"), "runs": ("seconds", "size")}
+    for col in ("outcome", "attempts", "cone_rows", "cost"):
+        if col in raw.columns:
+            agg[col] = (col, "first")
+    med = raw.groupby(["problem", "N", "method"], sort=True).agg(**agg).reset_index()
+    problems = sorted(med["problem"].unique())
+    fig, axes = _figure(len(problems))
+    for ax, name in zip(axes, problems):
+        sub = med[med["problem"] == name]
+        if "outcome" in sub:
+            sub = sub[sub["outcome"] == "solved"]
+        _loglog(ax, sub, "N", "seconds", "method", name, colors=_colors(med["method"]))
+    lines += [f"![time against N]({plots.save(fig, 'long_time.png')})", ""]
+    for name in problems:
+        sub = med[med["problem"] == name].copy()
+        ok = sub["outcome"].eq("solved") if "outcome" in sub else pd.Series(True, index=sub.index)
+        sub["cell"] = [seconds(t) if good else f"{seconds(t)} (no solution)" for t, good in zip(sub["seconds"], ok)]
+        wide = sub.pivot(index="N", columns="method", values="cell")
+        wide.columns = [f"{c}" for c in wide.columns]
+        wide = wide.reset_index()
+        if "cone_rows" in sub:
+            rows = sub.groupby("N")["cone_rows"].first()
+            wide.insert(1, "cone rows", wide["N"].map(rows))
+        lines += [f"## {name}", "", "Median time per call:", "", table(wide), ""]
+        detail = [c for c in ("N", "method", "outcome", "attempts", "cost") if c in sub.columns]
+        odd = sub[detail]
+        if "outcome" in sub and "attempts" in sub:
+            lines += ["Outcome and solver runs per call:", "",
+                      table(odd, {"cost": lambda v: fmt(v, 10)}), ""]
+    if have(results, ["long_fit.csv"]):
+        fit = pd.read_csv(results / "long_fit.csv")
+        lines += ["## The conic path's time against its size", "",
+                  "A fit `seconds ≈ a · rows^p` over the solved conic runs (`stochtp.solve.CONIC_TIME` holds the "
+                  "constants `auto` uses to predict the conic path's time):", "",
+                  table(fit, {"a": lambda v: fmt(v, 3), "p": lambda v: fmt(v, 3)}), ""]
+    return "\n".join(lines)
+
+
+SOLVERS_INTRO = (
+    "stochtp's solution paths against peers that solve the same problem, build + solve, cold (a fresh problem "
+    "object per run, one subprocess per path and problem), median of 3 runs. Paths: `pce`, `moment`, `riccati` "
+    "(`st.solve` with that method), `riccati_raw` (the closed form without `st.solve`'s checks and frames), "
+    "`opti_full` (PolyOCP.jl's formulation ported to `casadi.Opti`: every coefficient of the joint basis a "
+    "variable at every step, causality as equality constraints), `opti` (a hand-vectorised `casadi.Opti` "
+    "transcription in stochtp's causal layout), `cvxpy` (the same SOCP in cvxpy + Clarabel) and `numpy` (a plain "
+    "numpy Riccati recursion and propagation of every germ). `cstr_chance` is Example 3 with the active "
+    "constraint P[x_B ≥ −0.3] ≥ 0.8. These results predate `method=\"conic\"`; see "
+    "[Long horizons](long.md) and [Robustness](robust.md) for it.")
+
+
+@page("solvers", "Solution paths against peers")
+def solvers_page(results: Path, plots: Plots) -> str:
+    title, command = PAGES["solvers"][0], "python benchmarks/bench_solvers.py"
+    sources = ["solvers.csv", "solvers_summary.csv", "solvers_exponents.csv"]
+    if not have(results, ["solvers_summary.csv"]):
+        return missing(title, command, sources, SOLVERS_INTRO)
+    summary = pd.read_csv(results / "solvers_summary.csv")
+    lines = header(title, command, sources, SOLVERS_INTRO)
+    problems = sorted(summary["problem"].unique())
+    fig, axes = _figure(len(problems), width=3.0)
+    for ax, name in zip(axes, problems):
+        _loglog(ax, summary[summary["problem"] == name], "N", "seconds", "path", name, "wall seconds",
+                colors=_colors(summary["path"]))
+    lines += [f"![build + solve time against N]({plots.save(fig, 'solvers_time.png')})", ""]
+    lines += ["## Median times", "", "Median wall time of build + solve per problem; the peak resident memory of "
+              "the run is in `solvers_summary.csv` (`peak_mb`).", ""]
+    for name in problems:
+        sub = summary[summary["problem"] == name]
+        wide = sub.pivot(index="N", columns="path", values="seconds").reset_index()
+        wide.columns.name = None
+        lines += [f"### {name}", "", table(wide, {c: seconds for c in wide.columns if c != "N"}), ""]
+    if "cost_rel_diff_vs_pce" in summary:
+        agree = (summary.groupby("path")["cost_rel_diff_vs_pce"].max().reset_index()
+                 .rename(columns={"cost_rel_diff_vs_pce": "largest relative cost difference to pce"}))
+        lines += ["## Agreement", "", "Every path's optimal cost against the full PCE path's, over all problems "
+                  "and horizons:", "", table(agree), ""]
+    if have(results, ["solvers_exponents.csv"]):
+        expo = pd.read_csv(results / "solvers_exponents.csv")
+        wide = expo.pivot(index="path", columns="problem", values="exponent").reset_index()
+        wide.columns.name = None
+        lines += ["## Growth with the horizon", "",
+                  "Fitted exponent `p` of wall time ∝ N^p (N ≥ 40; `—` where the series is too short):", "",
+                  table(wide, {c: (lambda v: fmt(v, 2)) for c in wide.columns if c != "path"}), ""]
+    return "\n".join(lines)
+
+
+STATES_INTRO = (
+    "How the paths grow with the number of states: random systems with n states (spectral radius 1.05), "
+    "m = ⌈n/3⌉ inputs and as many Gaussian noise components, identity weights and one two-sided chance "
+    "constraint on the first state, on the reduced (`moment`) path and, at the shorter horizons, on the full "
+    "PCE path (`pce`). Median of 3 runs of build + solve.")
+
+
+@page("states", "Growth with the number of states")
+def states_page(results: Path, plots: Plots) -> str:
+    title, command = PAGES["states"][0], "python benchmarks/bench_states.py"
+    if not have(results, ["states.csv"]):
+        return missing(title, command, ["states.csv"], STATES_INTRO)
+    raw = pd.read_csv(results / "states.csv")
+    med = raw.groupby(["n", "m", "method", "N"]).agg(seconds=("seconds", "median"),
+                                                     iterations=("iterations", "median")).reset_index()
+    med["column"] = [f"{m} N = {N}" for m, N in zip(med["method"], med["N"])]
+    wide = med.pivot(index=["n", "m"], columns="column", values="seconds")
+    order = sorted(wide.columns, key=lambda c: (c.split()[0], int(c.split()[-1])))
+    wide = wide[order].reset_index()
+    wide.columns.name = None
+    lines = header(title, command, ["states.csv"], STATES_INTRO)
+    lines += [table(wide, {c: seconds for c in wide.columns if c not in ("n", "m")}), ""]
+    return "\n".join(lines)
+
+
+WARM_INTRO = (
+    "Does a start carried over from a shorter horizon save IPOPT iterations on the full PCE path? The solution "
+    "for the shorter horizon is spliced along the turnpike into a start for the longer one and passed to "
+    "`st.solve(..., method=\"pce\", warm_start=...)`, with IPOPT's default initialisation and with "
+    "`warm_start_init_point` and a small `mu_init`. Medians of 3 runs.")
+
+
+@page("warm_start", "Warm starts across horizons")
+def warm_start_page(results: Path, plots: Plots) -> str:
+    title, command = PAGES["warm_start"][0], "python benchmarks/bench_warm_start.py"
+    if not have(results, ["warm_start.csv"]):
+        return missing(title, command, ["warm_start.csv"], WARM_INTRO)
+    raw = pd.read_csv(results / "warm_start.csv")
+    med = (raw.groupby(["problem", "from_N", "N", "start"], sort=False)
+           .agg(wall=("wall_s", "median"), iterations=("iterations", "median"), status=("status", "first"))
+           .reset_index().rename(columns={"from_N": "from N", "wall": "wall time"}))
+    lines = header(title, command, ["warm_start.csv"], WARM_INTRO)
+    lines += [table(med, {"wall time": seconds}), ""]
+    return "\n".join(lines)
+
+
+MPC_INTRO = (
+    "Closed-loop MPC on the four-tank system of PolyOCP.jl (N = 10): the per-step solve time of each way "
+    "`st.mpc` can solve a step (medians over measured states), and the closed-loop experiment as a whole "
+    "process (interpreter start, imports, builds, all runs).")
+
+_PER_STEP = [("rebuild_s", "rebuild the NLP every step (baseline)"),
+             ("resolve_solve_s", "parametric re-solve, full PCE NLP through `st.solve`"),
+             ("resolve_transcription_s", "parametric re-solve, the transcription called directly"),
+             ("resolve_moment_s", "parametric re-solve, reduced moment NLP"),
+             ("explicit_s", "explicit screening, one state"),
+             ("explicit_batched_s", "explicit screening, per run of a batch of runs in lockstep")]
+
+
+@page("mpc", "Closed-loop MPC")
+def mpc_page(results: Path, plots: Plots) -> str:
+    title, command = PAGES["mpc"][0], "python benchmarks/bench_mpc.py"
+    if not have(results, ["bench_mpc.json"]):
+        return missing(title, command, ["bench_mpc.json"], MPC_INTRO)
+    data = json.loads((results / "bench_mpc.json").read_text())
+    lines = header(title, command, ["bench_mpc.json"], MPC_INTRO)
+    per = data.get("per_step", {})
+    base = per.get("rebuild_s")
+    rows = []
+    for key, label in _PER_STEP:
+        if key in per:
+            rows.append({"per step": label, "wall": per[key],
+                         "speed-up over rebuild": base / per[key] if base and per[key] else float("nan")})
+    if rows:
+        lines += ["## Per step", "", table(pd.DataFrame(rows), {"wall": seconds,
+                                                              "speed-up over rebuild": lambda v: fmt(v, 3)}), ""]
+        if "explicit_setup_s" in per:
+            lines += [f"The explicit screen costs {seconds(per['explicit_setup_s'])} of set-up per horizon "
+                      "(one sparse KKT factorisation).", ""]
+    exps = data.get("experiments", [])
+    if exps:
+        rows = []
+        for e in exps:
+            rows.append({"runs × steps": f"{e.get('runs')} × {e.get('steps')}", "workers": e.get("workers"),
+                         "screen": bool(e.get("screen")), "method": e.get("method", ""),
+                         "explicit steps": e.get("explicit_steps"), "re-solved steps": e.get("nlp_steps"),
+                         "failures": e.get("failures"), "process wall": e.get("process_wall_s"),
+                         "process CPU": e.get("process_cpu_s"),
+                         "extrapolated to 1000 runs": e.get("extrapolated_full_s")})
+        lines += ["## The closed-loop experiment", "",
+                  "`extrapolated` is linear in the number of runs (not measured).", "",
+                  table(pd.DataFrame(rows), {"process wall": seconds, "process CPU": seconds,
+                                             "extrapolated to 1000 runs": seconds}), ""]
+    return "\n".join(lines)
+
+
+# -- driver -------------------------------------------------------------------------------------
+
+def _write_text(path: Path, text: str) -> None:
+    _write_bytes(path, text.encode("utf-8"))
+
+
+def _write_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` unless the file holds it already (so that Sphinx does not rebuild the page)."""
+    if path.is_file() and path.read_bytes() == data:
+        return
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_bytes(data)
+    tmp.replace(path)
+
+
+def write_pages(results: Path = RESULTS, out: Path = OUT) -> list[Path]:
+    """Write one Markdown page per benchmark (and its plots) into ``out``; return the pages."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    out.mkdir(parents=True, exist_ok=True)
+    plots = Plots(out)
+    pages = []
+    for name, (_, writer) in PAGES.items():
+        path = out / f"{name}.md"
+        _write_text(path, writer(Path(results), plots).rstrip() + "\n")
+        pages.append(path)
+    keep = set(pages) | set(plots.written)
+    for stale in out.iterdir():
+        if stale.is_file() and stale not in keep and stale.suffix in (".md", ".png"):
+            stale.unlink()
+    return pages
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--results", type=Path, default=RESULTS, help="the results directory (benchmarks/results)")
+    ap.add_argument("--out", type=Path, default=OUT, help="where the pages go (docs/benchmarks/generated)")
+    args = ap.parse_args(argv)
+    for path in write_pages(args.results, args.out):
+        print(path)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
