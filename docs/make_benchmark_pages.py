@@ -201,6 +201,13 @@ def robust_page(results: Path, plots: Plots) -> str:
             lines += ["## Right answers by kind of bound", "",
                       "Both horizons together; `infeasible` problems are right when the method raises "
                       "`InfeasibleError`.", "", table(wide), ""]
+    if have(results, ["robust_trial.csv"]):
+        trial = pd.read_csv(results / "robust_trial.csv").rename(columns={
+            "seconds": "median time", "ratio_to_cvxpy": "time / cvxpy", "cost_rel_to_cvxpy": "cost − cvxpy's (relative)"})
+        lines += ["## The mass–spring–damper", "",
+                  "Input and position chance constraints (`tests/test_robust.py`), build + solve, median of 3 "
+                  "(`python benchmarks/bench_robust.py --trial`, `results/robust_trial.csv`).", "",
+                  table(trial, {"median time": seconds}), ""]
     return "\n".join(lines)
 
 
@@ -399,6 +406,15 @@ def mpc_page(results: Path, plots: Plots) -> str:
                   "`extrapolated` is linear in the number of runs (not measured).", "",
                   table(pd.DataFrame(rows), {"process wall": seconds, "process CPU": seconds,
                                              "extrapolated to 1000 runs": seconds}), ""]
+    if have(results, ["mpc_msd.csv"]):
+        msd = pd.read_csv(results / "mpc_msd.csv").rename(columns={
+            "wall_s": "wall", "failed_runs": "failed runs", "explicit_steps": "explicit steps",
+            "resolved_steps": "re-solved steps", "softened_steps": "softened steps", "median_step_s": "median step"})
+        lines += ["## Where the constraints bind: the mass–spring–damper", "",
+                  "`st.mpc` on the mass–spring–damper of `tests/test_robust.py`, N = 15, conic re-solves, "
+                  "certified-infeasible steps softened (`python benchmarks/bench_mpc_msd.py`, "
+                  "`results/mpc_msd.csv`; the wall time of the call, worker start included).", "",
+                  table(msd, {"wall": seconds, "median step": seconds}), ""]
     return "\n".join(lines)
 
 
