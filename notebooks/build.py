@@ -231,6 +231,135 @@ NOTEBOOKS["05_your_own_problem"] = [
 ]
 
 
+NOTEBOOKS["07_dissipativity"] = [
+    new_markdown_cell(
+        "# 7. Dissipativity: a certificate for the turnpike\n\n"
+        "The other notebooks *measure* the turnpike. Strict dissipativity *proves* it: a storage "
+        "function $\\lambda(k, X)$, bounded below, for which the rotated stage cost\n\n"
+        "$$\\ell(X(k), U(k)) - \\ell^s + \\lambda(k, X(k)) - \\lambda(k+1, X(k+1)) "
+        "\\ge \\alpha\\,\\|\\delta z(k)\\|_{L^2}^2$$\n\n"
+        "along every causal input, where $\\delta z(k) = (X(k), U(k)) - (X^s(k), U^s(k))$ is the "
+        "deviation from the optimal stationary process driven by **the same noise**. Summed over the "
+        "horizon, the rotated costs are the optimal cost less $N\\ell^s$ plus two storage terms, which "
+        "converge with $N$: so the number of steps with $\\|\\delta z(k)\\|_{L^2} > \\varepsilon$ "
+        "has a bound that does not grow with $N$ (see the user guide page *Dissipativity*).\n\n"
+        + TURNPIKE),
+    new_code_cell(SETUP),
+    new_markdown_cell(
+        "**The verdicts.** `st.dissipativity(problem)` builds the storage at the optimal stationary pair "
+        "and says whether it is strict (`alpha` $> 0$) and whether the certificate is one for the "
+        "stationary pair (`applies`: no chance constraint binds there). The CSTR is strict although its "
+        "cost does not see the state ($Q = 0$): its $A$ is stable, and a Lyapunov term in the storage makes "
+        "the rotated cost strict. Example 1 and the motivating example are not: the unstable mode "
+        "$x^+ = 2x$ is invisible to the cost $\\mathbb E[u^2]$ (their turnpike comes from the state "
+        "constraint, which this certificate does not use)."),
+    new_code_cell(
+        "verdicts = {name: st.dissipativity(make()) for name, make in paper.EXAMPLES.items()}\n"
+        "pd.DataFrame([{'example': name, 'strict': d.strict, 'alpha': d.alpha, 'applies': d.applies}\n"
+        "              for name, d in verdicts.items()])"),
+    new_code_cell("print(verdicts['scalar_noise'].reason)"),
+    new_markdown_cell(
+        "**Rotated cost and storage over $k$** for the CSTR. The plain storage "
+        "$\\lambda(k, X) = -\\mu'(\\mathbb E X - \\bar x) - 2\\,\\mathbb E[(X - X^s(k))' P (X^s(k) - \\bar x)]$ "
+        "makes the rotated cost the quadratic form $\\mathbb E[\\delta z]' H\\, \\mathbb E[\\delta z] + "
+        "\\mathbb E[\\widetilde{\\delta z}' \\tilde W \\widetilde{\\delta z}]$ exactly; with $Q = 0$ "
+        "that form only sees the input, and the rotated cost is near zero while the state converges. "
+        "The storage augmented by $\\mathbb E[\\delta x]' Y_m \\mathbb E[\\delta x] + "
+        "\\mathbb E[\\widetilde{\\delta x}' Y_f \\widetilde{\\delta x}]$ gives the dashed rotated cost, "
+        "which stays above $\\alpha\\|\\delta z(k)\\|^2_{L^2}$ (dotted)."),
+    new_code_cell(
+        "from matplotlib.figure import Figure\n\n"
+        "problem = st.examples.cstr()\n"
+        "d = verdicts['cstr']\n"
+        "N = 40 if FAST else 80\n"
+        "sol = st.solve(problem, N)\n"
+        "fig = Figure(figsize=(7.0, 2.6), layout='constrained')\n"
+        "left, right = fig.subplots(1, 2)\n"
+        "plotting.dissipation(d, sol, ax=left)\n"
+        "plotting.dissipation(d, sol, ax=right)   # the same, near zero: the rotated costs\n"
+        "right.set_ylim(-0.005, 1.2 * d.rotated(sol)['augmented'].max())\n"
+        "right.set_ylabel('')\n"
+        "fig"),
+    new_markdown_cell(
+        "The identity behind it, checked on this solution: the rotated costs sum to "
+        "$J_N - N\\ell^s + \\lambda(0, X(0)) - \\lambda(N, X(N))$, with $J_N$ the cost without its "
+        "terminal term."),
+    new_code_cell(
+        "storage, rotated = d.storage(sol)['storage'], d.rotated(sol)\n"
+        "J = sol.stage_costs[:-1].sum()\n"
+        "total = J - N * d.stationary.stage_cost + storage.iloc[0] - storage.iloc[-1]\n"
+        "print(f'sum of the rotated costs {rotated[\"rotated\"].sum():.10g}, identity {total:.10g}')\n"
+        "print(f'augmented rotated cost >= alpha |dz|^2 at every k: '\n"
+        "      f'{bool((rotated[\"augmented\"] >= rotated[\"lower\"] - 1e-12).all())}')"),
+    new_markdown_cell(
+        "**The pathwise $L^2$ turnpike.** The distance $\\|(X, U)(k) - (X^s, U^s)(k)\\|_{L^2}$ is exact "
+        "from the PCE coefficients (`st.l2_distance`); `st.turnpike(..., metric='l2')` measures it over a "
+        "sweep and fits $C\\,(q^k + q^{N-k})$. The deviation obeys the dynamics without noise, so its "
+        "fluctuation decays like $(A - BK)^k$: the fitted $q$ is the spectral radius of the stationary "
+        "closed loop (0.88 for the CSTR, whose stationary gain is 0). Dashed: the "
+        "slope $q^k$, dotted: $\\rho^k$, both through the longest horizon's distance at $k = N/2$; the "
+        "distance takes that slope once the faster mode of $A$ (0.76) has died out."),
+    new_code_cell(
+        "horizons = (10, 20, 40) if FAST else (10, 20, 40, 60, 80)\n"
+        "sw = st.sweep(problem, horizons, progress=False)\n"
+        "eps = 0.05\n"
+        "tp = st.turnpike(sw, d.stationary, eps=eps, metric='l2')\n"
+        "rho = max(abs(np.linalg.eigvals(d.stationary.closed_loop)))\n"
+        "print(f'fitted rate q = {tp.rate.q:.4f}, spectral radius of A - BK = {rho:.4f}')\n"
+        "ax = plotting.turnpike_distance(tp.distances, eps=eps, ylabel='$L^2$ distance to $(X^s, U^s)$')\n"
+        "longest, mid = max(horizons), max(horizons) // 2\n"
+        "at_mid = tp.distances.query('N == @longest and k == @mid')['distance'].iloc[0]\n"
+        "k = np.arange(mid + 1)\n"
+        "for q, ls, label in ((tp.rate.q, '--', f'$q = {tp.rate.q:.3f}$'), (rho, ':', rf'$\\rho = {rho:.2f}$')):\n"
+        "    ax.plot(k, at_mid * q ** (k - mid), color='black', ls=ls, lw=0.8, label=label)\n"
+        "ax.legend(ncol=3, loc='upper center', bbox_to_anchor=(0.5, -0.22), fontsize=6)\n"
+        "ax.figure"),
+    new_markdown_cell(
+        "**The certified bound against the measured count.** For every horizon, the number of states "
+        "$k \\in \\{0, \\dots, N\\}$ with $\\|X(k) - X^s(k)\\|_{L^2} > \\varepsilon$, and "
+        "`d.bound(sol, eps)` $= \\lfloor (J_N - N\\ell^s + \\lambda_Y(0) - \\lambda_Y(N)) / "
+        "(\\alpha\\varepsilon^2) \\rfloor + 1$. Both stop growing with $N$. The bound is conservative "
+        "— $\\alpha$ is small when the cost sees the state only through the input ($\\alpha < R = 0.1$ "
+        "here) — but it is a proof, where the count is a measurement."),
+    new_code_cell(
+        "rows = []\n"
+        "for N_, s in sw.solutions.items():\n"
+        "    count = int((d.distance(s)['state_l2'] > eps).sum())\n"
+        "    rows += [{'N': N_, 'count': count, 'series': 'measured'},\n"
+        "             {'N': N_, 'count': d.bound(s, eps), 'series': 'certified bound'}]\n"
+        "counts = pd.DataFrame(rows)\n"
+        "ax = plotting.turnpike_count(counts, hue='series')\n"
+        "ax.set_yscale('log')\n"
+        "ax.set_ylim(1, 3 * counts['count'].max())\n"
+        "ax.figure"),
+    new_code_cell("counts.pivot(index='N', columns='series', values='count')"),
+    new_markdown_cell(
+        "Chebyshev's inequality turns the distances into probabilities: "
+        "$\\mathbb P[|X(k) - X^s(k)| \\ge \\varepsilon] \\le \\|X(k) - X^s(k)\\|^2_{L^2} / \\varepsilon^2$, "
+        "the probability that a realisation of the optimum is farther than $\\varepsilon$ from the "
+        "stationary process under the same noise."),
+    new_code_cell(
+        "pb = d.probability_bound(sol, 0.1)\n"
+        "pb[pb['k'] % 10 == 0]"),
+    new_markdown_cell(
+        "**Where there is no certificate.** Example 1 without its chance constraint has no turnpike: "
+        "$u \\equiv 0$ is optimal, the rotated cost $\\mathbb E[\\delta u^2]$ stays at $0.75$ per step "
+        "while the $L^2$ distance doubles at every step, and `bound` raises. With the bounds "
+        "$\\pm 1.7$ the chance constraint binds at the stationary optimum, and the certificate does not "
+        "apply to the constrained pair."),
+    new_code_cell(
+        "free = st.examples.scalar_noise().replace(chance=())\n"
+        "d_free = st.dissipativity(free)\n"
+        "s = st.solve(free, 12)\n"
+        "print('rotated cost per step:', d_free.rotated(s)['rotated'].round(6).unique())\n"
+        "print('L2 distance ratio at the end:', d_free.distance(s)['state_l2'].pct_change().iloc[-1] + 1)\n"
+        "try:\n"
+        "    d_free.bound(s, 0.1)\n"
+        "except st.ProblemError as exc:\n"
+        "    print('ProblemError:', str(exc)[:90], '...')\n"
+        "print('bounds ±1.7, applies:', st.dissipativity(st.examples.scalar_noise(-1.7, 1.7)).applies)"),
+]
+
 def build(directory: Path = HERE) -> list[Path]:
     """Write every notebook (no outputs) and return their paths."""
     paths = []

@@ -13,14 +13,17 @@ coefficient matrix ``(dimension, degree)`` on ``ψ_1..ψ_degree`` of that germ.
 
 from __future__ import annotations
 
+import warnings
+from contextlib import contextmanager
 from dataclasses import dataclass, field
-from typing import Sequence
+from typing import Iterator, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike
 from scipy import stats
 
 from .basis import Family, family
+from .basis import family as _family  # Chaos takes a parameter called ``family``
 from .errors import ProblemError
 from .validate import real_array, real_number
 
@@ -167,21 +170,48 @@ class _Affine(Distribution):
 class Normal(_Affine):
     """Gaussian ``N(mean, std²)``; germ: Hermite.
 
+    Its parameters are its moments: :attr:`mean` and :attr:`std` (as for every
+    :class:`Distribution`) return exactly the values given.
+
     Examples
     --------
     >>> import stochtp as st
     >>> st.Normal(0.0, 0.5).coefficients
     array([0. , 0.5])
+    >>> st.Normal(1.0, 0.5).mean, st.Normal(1.0, 0.5).std
+    (1.0, 0.5)
     """
 
     def __init__(self, mean: float = 0.0, std: float = 1.0):
-        self.mean_, self.std_ = _finite("Normal mean", mean), _finite("Normal std", std)
-        if self.std_ < 0:
-            raise ProblemError(f"Normal std: expected >= 0, got {self.std_}")
-        super().__init__(stats.norm(self.mean_, self.std_), family("hermite"))
+        self._mean, self._std = _finite("Normal mean", mean), _finite("Normal std", std)
+        if self._std < 0:
+            raise ProblemError(f"Normal std: expected >= 0, got {self._std}")
+        super().__init__(stats.norm(self._mean, self._std), family("hermite"))
+
+    @property
+    def mean(self) -> float:
+        """The mean parameter (the law's mean)."""
+        return self._mean
+
+    @property
+    def std(self) -> float:
+        """The standard deviation parameter (the law's standard deviation)."""
+        return self._std
+
+    @property
+    def mean_(self) -> float:
+        """Deprecated alias of :attr:`mean`."""
+        warnings.warn("Normal.mean_ is deprecated; use Normal.mean", DeprecationWarning, stacklevel=2)
+        return self._mean
+
+    @property
+    def std_(self) -> float:
+        """Deprecated alias of :attr:`std`."""
+        warnings.warn("Normal.std_ is deprecated; use Normal.std", DeprecationWarning, stacklevel=2)
+        return self._std
 
     def to_spec(self):
-        return {"dist": "normal", "mean": self.mean_, "std": self.std_}
+        return {"dist": "normal", "mean": self._mean, "std": self._std}
 
 
 class Uniform(_Affine):
@@ -252,7 +282,9 @@ class Chaos(Distribution):
 
     Parameters
     ----------
-    family : {"hermite", "legendre", "laguerre", "jacobi"}
+    family : {"hermite", "legendre", "laguerre", "jacobi"} or Family
+        The germ's family (a :class:`~stochtp.basis.Family` carries its own ``alpha``, ``beta``).
+        ``family_name=`` is a deprecated alias.
     coefficients : sequence of float
         ``x_0, x_1, ...`` on the orthonormal polynomials of the germ (any degree).
     alpha, beta : float
@@ -266,15 +298,33 @@ class Chaos(Distribution):
     >>> w = st.Chaos("hermite", [0.05, 0.05, 0.05 * 2 ** 0.5])
     >>> round(w.mean, 12), round(w.variance, 12)
     (0.05, 0.0075)
+    >>> st.Chaos(family="legendre", coefficients=[0.0, 1.0])
+    Chaos(family='legendre', coefficients=[0.0, 1.0])
     """
 
-    def __init__(self, family_name: str, coefficients: Sequence[float], *, alpha: float = 0.0,
-                 beta: float = 0.0):
+    def __init__(self, family: str | Family | None = None, coefficients: Sequence[float] | None = None, *,
+                 alpha: float = 0.0, beta: float = 0.0, family_name: str | None = None):
+        if family_name is not None:
+            warnings.warn("Chaos(family_name=...) is deprecated; use Chaos(family=...)", DeprecationWarning,
+                          stacklevel=2)
+            if family is not None:
+                raise ProblemError("Chaos: give family= only (family_name= is its deprecated alias)")
+            family = family_name
+        if family is None:
+            raise ProblemError("Chaos family: missing; expected one of 'hermite', 'legendre', 'laguerre', "
+                               "'jacobi'")
+        if coefficients is None:
+            raise ProblemError("Chaos coefficients: missing; expected a non-empty 1-D sequence")
         alpha, beta = real_number(alpha, "Chaos alpha"), real_number(beta, "Chaos beta")
-        try:
-            self.family = family(family_name, alpha, beta)
-        except ValueError as exc:
-            raise ProblemError(f"Chaos family: {exc}") from None
+        if isinstance(family, Family):
+            if (alpha, beta) != (0.0, 0.0):
+                raise ProblemError("Chaos: alpha and beta come with the Family object; do not give them too")
+            self.family = family
+        else:
+            try:
+                self.family = _family(family, alpha, beta)
+            except ValueError as exc:
+                raise ProblemError(f"Chaos family: {exc}") from None
         c = np.atleast_1d(real_array(coefficients, "Chaos coefficients", "a non-empty 1-D sequence"))
         if c.ndim != 1 or c.size == 0:
             raise ProblemError(f"Chaos coefficients: expected a non-empty 1-D sequence, got shape {c.shape}")
@@ -442,14 +492,16 @@ def distribution_from_spec(spec: dict, where: str = "distribution") -> Distribut
             raise ProblemError(f"{where}: unknown key(s) {sorted(unknown)} for dist = \"chaos\"; expected {sorted(allowed)}")
         if "family" not in spec or "coefficients" not in spec:
             raise ProblemError(f"{where}: dist = \"chaos\" needs keys 'family' and 'coefficients'")
-        return Chaos(spec.pop("family"), spec.pop("coefficients"), **spec)
+        with _key_path(where, allowed):
+            return Chaos(family=spec.pop("family"), coefficients=spec.pop("coefficients"), **spec)
     if kind == "mvnormal":
         unknown = set(spec) - {"mean", "cov"}
         if unknown:
             raise ProblemError(f"{where}: unknown key(s) {sorted(unknown)} for dist = \"mvnormal\"")
-        return MultivariateNormal(spec.get("mean"), spec.get("cov"))
+        with _key_path(where, {"mean", "cov"}):
+            return MultivariateNormal(spec.get("mean"), spec.get("cov"))
     if kind not in _SPEC_KEYS:
-        raise ProblemError(f"{where}: key 'dist' must be one of "
+        raise ProblemError(f"{where}.dist: expected one of "
                            f"{sorted([*_SPEC_KEYS, 'chaos', 'mvnormal'])}, got {kind!r}")
     cls, allowed = _SPEC_KEYS[kind]
     unknown = set(spec) - allowed
@@ -457,8 +509,23 @@ def distribution_from_spec(spec: dict, where: str = "distribution") -> Distribut
         raise ProblemError(f"{where}: unknown key(s) {sorted(unknown)} for dist = {kind!r}; expected {sorted(allowed)}")
     for key, value in spec.items():
         if isinstance(value, (bool, str)) or not isinstance(value, (int, float)):
-            raise ProblemError(f"{where}: key {key!r} must be a number, got {value!r}")
+            raise ProblemError(f"{where}.{key}: expected a number, got {value!r}")
     try:
-        return cls(**spec)
+        with _key_path(where, allowed):
+            return cls(**spec)
     except TypeError as exc:
+        raise ProblemError(f"{where}: {exc}") from None
+
+
+@contextmanager
+def _key_path(where: str, keys) -> Iterator[None]:
+    """Re-raise a constructor's ``"Normal std: reason"`` as ``"<where>.std: reason"`` (``"<where>:
+    Uniform: reason"`` when the message names no single key)."""
+    try:
+        yield
+    except ProblemError as exc:
+        head, sep, tail = str(exc).partition(":")
+        words = head.split()
+        if sep and len(words) == 2 and words[1] in keys:
+            raise ProblemError(f"{where}.{words[1]}: {tail.strip()}") from None
         raise ProblemError(f"{where}: {exc}") from None

@@ -269,7 +269,7 @@ class _Controller:
             except SolveError as again:
                 again.iterations = int(exc.iterations or 0) + int(again.iterations or 0)
                 raise
-            sol.stats["iterations"] = int(exc.iterations or 0) + int(sol.stats.get("iterations") or 0)
+            sol.stats = sol.stats.replace(iterations=int(exc.iterations or 0) + int(sol.stats.iterations or 0))
         self.builds += int(sol.stats.get("build_s", 0.0) > 0.0)
         self.warm[run] = sol.stats.get("warm")
         return sol.U[0, :, 0].copy(), int(sol.stats.get("iterations") or 0)
@@ -768,9 +768,34 @@ class ClosedLoop:
             cost = cost + w * (y - _ensemble_moments(y)[0]) ** 2
         return cost
 
+    class _MomentsFrame(pd.DataFrame):
+        """The frame of :attr:`ClosedLoop.moments`; calling it, as the former method, is deprecated."""
+
+        def __call__(self) -> pd.DataFrame:
+            import warnings  # noqa: PLC0415
+
+            warnings.warn("ClosedLoop.moments is a property (as Solution.moments): write cl.moments, not "
+                          "cl.moments()", DeprecationWarning, stacklevel=2)
+            return pd.DataFrame(self)
+
+    @property
     def moments(self) -> pd.DataFrame:
         """Ensemble moments at each step: ``k, variable, runs, mean, variance`` (unbiased; NaN
-        variance where fewer than two runs are alive)."""
+        variance where fewer than two runs are alive).
+
+        A property, as :attr:`Solution.moments` (a new frame at each access); the former call
+        ``cl.moments()`` still works and warns (``DeprecationWarning``).
+
+        Examples
+        --------
+        >>> import stochtp as st
+        >>> cl = st.mpc(st.examples.scalar_noise(), 6, 3, runs=4, seed=0, progress=False)
+        >>> list(cl.moments.columns)
+        ['k', 'variable', 'runs', 'mean', 'variance']
+        """
+        return ClosedLoop._MomentsFrame(self._moments())
+
+    def _moments(self) -> pd.DataFrame:
         P = self.problem
         frames = []
         for names, V in ((P.state_names, self.states), (P.input_names, self.inputs)):
@@ -894,7 +919,7 @@ class ClosedLoop:
         cost = pd.DataFrame([{"closed_loop": s["mean"], "ci_low": s["ci_low"], "ci_high": s["ci_high"],
                               "stationary": stage, "gap": s["mean"] - stage,
                               "within_ci": bool(s["ci_low"] <= stage <= s["ci_high"])}])
-        mom = self.moments()
+        mom = self._moments()
         mom["stationary_mean"] = sm.loc[mom["variable"], "mean"].to_numpy()
         mom["stationary_variance"] = sm.loc[mom["variable"], "variance"].to_numpy()
         # the metrics of st.turnpike, on the closed-loop ensemble: joint (X(k), U(k)), states only at k = steps
@@ -957,7 +982,7 @@ def plot_closed_loop(closed_loop: ClosedLoop, variables: Sequence[str] | None = 
     if fig is None:
         fig = plt.figure(figsize=(7, 1.9 * panels), layout="constrained")
     axes = fig.subplots(panels, 1, sharex=True, squeeze=False)[:, 0]
-    mom = closed_loop.moments()
+    mom = closed_loop.moments
     rows = {r.index: r for r in P.chance_rows}
     for ax, name in zip(axes, names):
         is_state = name in P.state_names

@@ -7,8 +7,10 @@ and writes to a directory:
 * ``figures/fig01_*.png|pdf`` … ``fig12_*``: the twelve figures of the paper, plus
   ``figures/turnpike_distance`` and ``figures/turnpike_count``;
 * ``frames/<figure>_<frame>.parquet|csv``: every frame behind each figure (tidy, long);
-* ``report.md``: optimal costs per horizon, the stationary pairs, the turnpike counts
-  and the chance-constraint audit.
+* ``frames/report_*``: the tables behind the report (the chance-constraint audit, the
+  dissipativity certificate);
+* ``report.md``: optimal costs per horizon, the stationary pairs, the turnpike counts,
+  the dissipativity certificate and the chance-constraint audit.
 
 >>> import tempfile, stochtp.paper as paper
 >>> result = paper.run(tempfile.mkdtemp(), fast=True, progress=False)  # doctest: +SKIP
@@ -38,7 +40,7 @@ from .solve import solve
 from .sweep import Sweep, sweep
 
 __all__ = ["StudyConfig", "PaperResult", "config", "run", "sample_frame", "aggregated_coefficients",
-           "pdf_frame", "turnpike_frames", "turnpike_distance_figure", "PAPER_FIGURES"]
+           "pdf_frame", "turnpike_frames", "turnpike_distance_figure", "dissipativity_frame", "PAPER_FIGURES"]
 
 
 # -- what the study computes ------------------------------------------------------------------------
@@ -67,6 +69,9 @@ class StudyConfig:
         paper); an integer runs every horizon from that many realisations.
     eps : dict
         Example name → turnpike threshold on the moment distance.
+    l2_eps : float
+        Threshold on the pathwise L² distance of the dissipativity certificate (the measured
+        count and the certified bound, at the longest horizon of each sweep).
     seed : int
     """
 
@@ -81,6 +86,7 @@ class StudyConfig:
     # the CSTR's slow mode (eigenvalue 0.88) makes its turnpike shallow: ε = 0.05 on E[x_B] ~ 0.1
     eps: dict[str, float] = field(default_factory=lambda: {"scalar_noise": 1e-2, "cstr": 5e-2,
                                                             "cstr_variance": 5e-2})
+    l2_eps: float = 5e-2
     seed: int = 2020
 
 
@@ -335,7 +341,7 @@ def _run(out: Path, cfg: StudyConfig, progress: bool, executor, t0: float) -> Pa
     result = PaperResult(out)
     write = _Writer(out, result, executor)
     steps = ["motivating", "scalar_noise sweep", "fig02-03", "fig04-05", "cstr sweep", "fig06-09",
-             "cstr_variance sweep", "fig10-12", "turnpike", "audit"]
+             "cstr_variance sweep", "fig10-12", "turnpike", "dissipativity", "audit"]
     figures = len(PAPER_FIGURES) + 2
     bar = tqdm(total=len(steps) + figures, desc="stochtp paper", unit="step", disable=not progress)
     write.bar = bar
@@ -399,6 +405,9 @@ def _run(out: Path, cfg: StudyConfig, progress: bool, executor, t0: float) -> Pa
         measures[name] = turnpike(result.sweeps[name], stat[name], eps=cfg.eps[name], metric="moments")
     _turnpike_figures(write, measures, cfg)
     tick("turnpike")
+    certificate = dissipativity_frame(result.sweeps, cfg.l2_eps, stat)
+    write.frames("report_dissipativity", certificate=certificate)
+    tick("dissipativity")
     audits = _audits(result, cfg)
     write.frames("report_audit", constraints=pd.concat([a.assign(N=N) for N, a in audits.items()],
                                                        ignore_index=True))
@@ -406,7 +415,7 @@ def _run(out: Path, cfg: StudyConfig, progress: bool, executor, t0: float) -> Pa
     write.wait()
 
     result.seconds = time.perf_counter() - t0
-    result.report = _report(out, result, cfg, stat, measures, audits)
+    result.report = _report(out, result, cfg, stat, measures, audits, certificate)
     bar.close()
     return result
 
@@ -496,6 +505,60 @@ def turnpike_frames(measure) -> tuple[pd.DataFrame, pd.DataFrame]:
         raise ProblemError(f"measure: expected the result of st.turnpike, got {type(measure).__name__}") from None
 
 
+def dissipativity_frame(sources: dict, eps: float, stationaries: dict | None = None) -> pd.DataFrame:
+    """The dissipativity certificate of each problem, and at one horizon the certified bound next
+    to the measured count (see :func:`stochtp.dissipativity`).
+
+    Parameters
+    ----------
+    sources : dict
+        Name → a :class:`~stochtp.sweep.Sweep` over horizons, a dict ``N → Solution`` or one
+        Solution; its longest horizon is the one measured.
+    eps : float
+        Threshold on the pathwise L² distance ``‖X(k) - X^s(k)‖_L2``.
+    stationaries : dict, optional
+        Name → the problem's :class:`~stochtp.stationary.Stationary` (computed where missing).
+
+    Returns
+    -------
+    DataFrame
+        One row per name: ``example``, the verdict ``strict``, ``alpha`` (NaN when not strict),
+        ``applies``, ``reason`` (empty when strict and applicable), the horizon ``N``, ``eps``,
+        ``count`` (the states ``k ∈ 0..N`` farther than ``eps`` from the coupled stationary
+        process), ``bound`` (:meth:`~stochtp.Dissipativity.bound`, an upper bound on ``count``
+        that does not grow with ``N``; NaN where there is no certificate) and ``supply``
+        (``J_N - Nℓ^s + λ_Y(0) - λ_Y(N)``, the sum of the augmented rotated costs; NaN likewise).
+
+    Examples
+    --------
+    >>> import stochtp as st
+    >>> f = dissipativity_frame({"cstr": st.solve(st.examples.cstr(), 40)}, eps=0.05)
+    >>> row = f.iloc[0]
+    >>> bool(row["strict"]), bool(row["alpha"] > 0), int(row["N"]), bool(row["count"] <= row["bound"])
+    (True, True, 40, True)
+    """
+    from .dissipativity import _check_eps, dissipativity  # noqa: PLC0415
+
+    eps = _check_eps(eps)
+    if not isinstance(sources, dict):
+        raise ProblemError(f"sources: expected a dict name → sweep or solutions, got {type(sources).__name__}")
+    stationaries = stationaries or {}
+    rows = []
+    for name, source in sources.items():
+        sols = _solutions(source)
+        sol = sols[max(sols)]
+        d = dissipativity(sol.problem, stationaries.get(name))
+        count = int((d.distance(sol)["state_l2"] > eps).sum())
+        certified = d.strict and d.applies
+        rows.append({"example": name, "strict": bool(d.strict),
+                     "alpha": float(d.alpha) if d.strict else np.nan, "applies": bool(d.applies),
+                     "reason": d.reason, "N": int(sol.N), "eps": eps, "count": count,
+                     "bound": float(d.bound(sol, eps)) if certified else np.nan,
+                     "supply": d.supply(sol) if certified else np.nan})
+    return pd.DataFrame(rows, columns=["example", "strict", "alpha", "applies", "reason", "N", "eps", "count",
+                                       "bound", "supply"])
+
+
 def _markdown(frame: pd.DataFrame, floatfmt: str = ".6g") -> str:
     cols = list(frame.columns)
     lines = ["| " + " | ".join(map(str, cols)) + " |", "|" + "---|" * len(cols)]
@@ -515,7 +578,7 @@ def _audits(result: PaperResult, cfg: StudyConfig) -> dict[int, pd.DataFrame]:
 
 
 def _report(out: Path, result: PaperResult, cfg: StudyConfig, stat: dict, measures: dict,
-            audits: dict[int, pd.DataFrame]) -> Path:
+            audits: dict[int, pd.DataFrame], certificate: pd.DataFrame) -> Path:
     parts = ["# stochtp: the turnpike study of Ou, Baumann, Grüne & Faulwasser, rerun", "",
              f"Computed in {result.seconds:.1f} s. Figures in `figures/`, the frames behind them in `frames/`.", ""]
     parts += ["## Optimal costs per horizon", ""]
@@ -537,6 +600,7 @@ def _report(out: Path, result: PaperResult, cfg: StudyConfig, stat: dict, measur
         parts += [f"### {TITLES[name]} (ε = {cfg.eps[name]:g})", "", _markdown(c), "",
                   f"Rate q = {m.rate.q:.4g}, C = {m.rate.C:.4g}: "
                   f"{'a turnpike' if m.rate.turnpike else 'no turnpike'}.", ""]
+    parts += _certificate_section(certificate)
     parts += ["## Chance-constraint audit", "",
               f"{TITLES['scalar_noise']}: the chance constraint P[-2 ≤ x(k) ≤ 2] ≥ 0.8, tightened to "
               "mean ± 3·std inside the bounds (Cantelli, distribution-free). `margin` is the distance of "
@@ -560,3 +624,25 @@ def _report(out: Path, result: PaperResult, cfg: StudyConfig, stat: dict, measur
     path = out / "report.md"
     path.write_text("\n".join(parts), encoding="utf-8")
     return path
+
+
+def _certificate_section(certificate: pd.DataFrame) -> list[str]:
+    """The report's section on the dissipativity certificate (frame of :func:`dissipativity_frame`)."""
+    parts = ["## Dissipativity certificate", "",
+             "Strict dissipativity in L² with respect to the optimal stationary process (`st.dissipativity`): "
+             "`strict` when a storage bounded below makes the rotated stage cost at least α‖δz‖²_L2, δz the "
+             "deviation of (X(k), U(k)) from the stationary process driven by the same noise; `applies` when no "
+             "chance constraint binds at the stationary optimum. At the longest horizon N of each sweep, `count` "
+             "is the number of steps k ∈ {0..N} with ‖X(k) − X^s(k)‖_L2 > ε (`frames/report_dissipativity_"
+             "certificate`), `bound` the certified bound ⌊(J_N − Nℓ^s + λ_Y(0) − λ_Y(N)) / (αε²)⌋ + 1, which "
+             "does not grow with N; empty where there is no certificate. The motivating example and Example 1 "
+             "have a turnpike all the same: their state constraint bounds the mode the cost does not see, a "
+             "certificate that is not built here.", ""]
+    table = certificate.assign(example=certificate["example"].map(lambda n: TITLES.get(n, n)),
+                               alpha=certificate["alpha"].map(lambda a: "" if np.isnan(a) else f"{a:.4g}"),
+                               bound=certificate["bound"].map(lambda b: "" if np.isnan(b) else str(int(b))))
+    parts += [_markdown(table[["example", "strict", "alpha", "applies", "N", "eps", "count", "bound"]]), ""]
+    for row in certificate.itertuples(index=False):
+        if row.reason:
+            parts += [f"- {TITLES.get(row.example, row.example)}: {row.reason}."]
+    return parts + [""]

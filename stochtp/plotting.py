@@ -1,10 +1,26 @@
 """One function per kind of figure of the turnpike study, from tidy frames to matplotlib.
 
-Every function takes the tidy frames stochtp produces (``N, k, variable, ...``), an
-optional ``fig`` (or ``ax``) to draw into, and returns that Figure (or Axes). Figures
-are created as :class:`matplotlib.figure.Figure` objects, without pyplot, so nothing
-here touches global state and everything works under the Agg backend. Sizes and
-fonts are chosen for a two-column paper (a full-width figure is 7 in wide).
+Every function takes the tidy frames stochtp produces (``N, k, variable, ...``). Figures are
+created as :class:`matplotlib.figure.Figure` objects, without pyplot, so nothing here touches
+global state and everything works under the Agg backend. Sizes and fonts are chosen for a
+two-column paper (a full-width figure is 7 in wide).
+
+What a function takes and returns depends only on how many panels it draws, never on the data:
+
+* **One panel** (:func:`pdf_histogram`, :func:`turnpike_distance`, :func:`turnpike_count`,
+  :func:`dissipation`): keyword ``ax=None`` and the :class:`~matplotlib.axes.Axes` drawn into
+  is returned, as ``DataFrame.plot`` does in pandas (and the ``ax=`` of python-control's
+  plots). Given an ``ax``, the function draws into it (a panel of a figure of yours, several
+  series on one panel); otherwise into a new figure of its own size, ``ax.figure``.
+* **Several panels** (one per variable, horizon or coefficient: :func:`horizon_trajectories`,
+  :func:`sample_trajectories`, :func:`coefficient_trajectories`, :func:`moment_trajectories`,
+  :func:`pdf_ridges`, :func:`fixed_noise`): keyword ``fig=None`` (a
+  :class:`~matplotlib.figure.Figure` or a :class:`~matplotlib.figure.SubFigure`, to place the
+  panels in part of a larger figure) and that figure is returned, even when the data make it a
+  single panel. The figure, not an array of Axes, because these functions draw figure-level
+  artists too (the shared legend above the panels, the constrained layout), and the figure is
+  what one saves or shows: a notebook cell ending in such a call displays it. The panels are
+  ``fig.axes``, row by row.
 
 >>> import stochtp as st
 >>> from stochtp import plotting
@@ -12,6 +28,10 @@ fonts are chosen for a two-column paper (a full-width figure is 7 in wide).
 >>> fig = plotting.horizon_trajectories(sw.moments)
 >>> [ax.get_ylabel() for ax in fig.axes]
 ['$x$', '$u$']
+>>> d = st.turnpike(sw, st.stationary(sw.problem)).distances
+>>> ax = plotting.turnpike_distance(d)
+>>> ax.get_yscale(), ax.figure.get_size_inches().tolist()
+('log', [3.5, 2.4])
 """
 
 from __future__ import annotations
@@ -23,7 +43,8 @@ import matplotlib as mpl
 import numpy as np
 import pandas as pd
 from matplotlib.axes import Axes
-from matplotlib.figure import Figure
+from matplotlib.figure import Figure, FigureBase, SubFigure
+from matplotlib.layout_engine import ConstrainedLayoutEngine
 from matplotlib.lines import Line2D
 
 from .errors import ProblemError
@@ -90,15 +111,17 @@ def _variables(frame: pd.DataFrame, variables, argname: str = "variables") -> li
     return variables
 
 
-def _figure(fig, width: float, height: float) -> Figure:
+def _figure(fig, width: float, height: float) -> FigureBase:
+    """The target of a function of several panels: ``fig``, or a new figure of this size."""
     if fig is None:
         return Figure(figsize=(width, height), layout="constrained")
-    if not isinstance(fig, Figure):
-        raise ProblemError(f"fig: expected a matplotlib Figure or None, got {type(fig).__name__}")
+    if not isinstance(fig, FigureBase):
+        raise ProblemError(f"fig: expected a matplotlib Figure, a SubFigure or None, got {type(fig).__name__}")
     return fig
 
 
 def _axes(ax, width: float, height: float) -> Axes:
+    """The target of a function of one panel: ``ax``, or the panel of a new figure of this size."""
     if ax is None:
         return Figure(figsize=(width, height), layout="constrained").add_subplot()
     if not isinstance(ax, Axes):
@@ -114,7 +137,7 @@ def _horizon_colours(horizons: Sequence[int]) -> dict[int, tuple]:
     return {h: cmap(0.9 * i / (len(hs) - 1)) for i, h in enumerate(hs)}
 
 
-def _horizon_legend(fig: Figure, colours: dict[int, tuple], extra: list | None = None, title: str = "horizon"):
+def _horizon_legend(fig: FigureBase, colours: dict[int, tuple], extra: list | None = None, title: str = "horizon"):
     handles = [Line2D([], [], color=c, lw=1.5, label=f"N = {h}") for h, c in colours.items()]
     handles += extra or []
     fig.legend(handles=handles, loc="outside upper center", ncol=min(len(handles), 9), title=None,
@@ -186,7 +209,7 @@ def aggregate_noise(coefficients: pd.DataFrame, basis: pd.DataFrame) -> pd.DataF
 
 # -- Fig. 1 -------------------------------------------------------------------------------------------
 def horizon_trajectories(frame: pd.DataFrame, variables: Sequence[str] | None = None, *, value: str = "mean",
-                         fig: Figure | None = None) -> Figure:
+                         fig: Figure | SubFigure | None = None) -> Figure | SubFigure:
     """Optimal trajectories for a sweep of horizons, one panel per variable (Fig. 1).
 
     Parameters
@@ -198,11 +221,13 @@ def horizon_trajectories(frame: pd.DataFrame, variables: Sequence[str] | None = 
         Which variables (default: all, states first).
     value : str
         The column to draw (``"mean"`` or ``"variance"``).
-    fig : Figure, optional
+    fig : Figure or SubFigure, optional
+        Draw the panels into it (default: a new Figure).
 
     Returns
     -------
-    Figure
+    Figure or SubFigure
+        ``fig``, or the new Figure.
 
     Examples
     --------
@@ -231,7 +256,7 @@ def horizon_trajectories(frame: pd.DataFrame, variables: Sequence[str] | None = 
 
 # -- Figs. 2, 6, 10 -------------------------------------------------------------------------------------
 def sample_trajectories(samples: pd.DataFrame, variables: Sequence[str] | None = None, *,
-                        n: int | None = 16, fig: Figure | None = None) -> Figure:
+                        n: int | None = 16, fig: Figure | SubFigure | None = None) -> Figure | SubFigure:
     """Sample realisations of the optimal solutions, per horizon (Figs. 2, 6, 10).
 
     One panel per horizon (columns) and variable (rows); each panel shows ``n``
@@ -244,11 +269,13 @@ def sample_trajectories(samples: pd.DataFrame, variables: Sequence[str] | None =
     variables : list of str, optional
     n : int, optional
         At most this many realisations per horizon (default 16, as in the paper).
-    fig : Figure, optional
+    fig : Figure or SubFigure, optional
+        Draw the panels into it (default: a new Figure).
 
     Returns
     -------
-    Figure
+    Figure or SubFigure
+        ``fig``, or the new Figure.
 
     Examples
     --------
@@ -290,7 +317,10 @@ def sample_trajectories(samples: pd.DataFrame, variables: Sequence[str] | None =
                     labels = ax.set_xticklabels(["0", str(N // 2), str(N)])
                     labels[0].set_horizontalalignment("left")
                     labels[-1].set_horizontalalignment("right")
-        fig.get_layout_engine().set(w_pad=0.02, h_pad=0.02, wspace=0.03, hspace=0.03)
+        engine = fig.get_layout_engine()
+        if isinstance(fig, Figure) and isinstance(engine, ConstrainedLayoutEngine):
+            # tight panels; a figure without constrained layout, or a parent's, is left as it is
+            engine.set(w_pad=0.02, h_pad=0.02, wspace=0.03, hspace=0.03)
         fig.legend(handles=[Line2D([], [], color="grey", lw=0.6, label=f"{n or ''} realisations".strip()),
                             Line2D([], [], color="black", lw=1.0, label="sample mean")],
                    loc="outside upper center", ncol=2)
@@ -309,7 +339,7 @@ def _coefficient_label(var: str, coefficient: str) -> str:
 
 
 def coefficient_trajectories(frame: pd.DataFrame, variables: Sequence[str] | None = None, *,
-                             fig: Figure | None = None) -> Figure:
+                             fig: Figure | SubFigure | None = None) -> Figure | SubFigure:
     """PCE coefficient trajectories per horizon, noise aggregated (Fig. 3).
 
     Rows are variables, columns the coefficients ``z_0`` (the mean), ``z_1`` … (the
@@ -320,11 +350,13 @@ def coefficient_trajectories(frame: pd.DataFrame, variables: Sequence[str] | Non
     frame : DataFrame
         ``[N,] k, variable, coefficient, value`` from :func:`aggregate_noise`.
     variables : list of str, optional
-    fig : Figure, optional
+    fig : Figure or SubFigure, optional
+        Draw the panels into it (default: a new Figure).
 
     Returns
     -------
-    Figure
+    Figure or SubFigure
+        ``fig``, or the new Figure.
 
     Examples
     --------
@@ -361,7 +393,8 @@ def coefficient_trajectories(frame: pd.DataFrame, variables: Sequence[str] | Non
 
 # -- Figs. 7, 11 ----------------------------------------------------------------------------------------
 def moment_trajectories(moments: pd.DataFrame, variables: Sequence[str] | None = None, *,
-                        stationary: pd.DataFrame | None = None, fig: Figure | None = None) -> Figure:
+                        stationary: pd.DataFrame | None = None,
+                        fig: Figure | SubFigure | None = None) -> Figure | SubFigure:
     """Mean (top row) and variance (bottom row) trajectories per horizon (Figs. 7, 11).
 
     Parameters
@@ -372,11 +405,13 @@ def moment_trajectories(moments: pd.DataFrame, variables: Sequence[str] | None =
     stationary : DataFrame, optional
         ``variable, mean, variance`` of the optimal stationary pair
         (``st.stationary(problem).moments``), drawn as dashed lines: the turnpike.
-    fig : Figure, optional
+    fig : Figure or SubFigure, optional
+        Draw the panels into it (default: a new Figure).
 
     Returns
     -------
-    Figure
+    Figure or SubFigure
+        ``fig``, or the new Figure.
 
     Examples
     --------
@@ -436,10 +471,12 @@ def pdf_histogram(samples: pd.DataFrame, pdf: pd.DataFrame, variable: str, *, k:
     pdf_label : str
     title : str, optional
     ax : Axes, optional
+        Draw into it (default: the panel of a new Figure).
 
     Returns
     -------
     Axes
+        ``ax``, or the new panel.
 
     Examples
     --------
@@ -485,7 +522,7 @@ def pdf_histogram(samples: pd.DataFrame, pdf: pd.DataFrame, variable: str, *, k:
 # -- Figs. 5, 8, 12 -------------------------------------------------------------------------------------
 def pdf_ridges(samples: pd.DataFrame, pdfs: pd.DataFrame, variables: Sequence[str] | None = None, *,
                steps: Sequence[int] | None = None, bins: int = 50, stationary: pd.DataFrame | None = None,
-               title: str | None = None, fig: Figure | None = None) -> Figure:
+               title: str | None = None, fig: Figure | SubFigure | None = None) -> Figure | SubFigure:
     """Exact PDFs against histograms over time, as a ridge plot (Figs. 5, 8, 12).
 
     One panel per variable; each ridge is one step ``k`` (histogram of the samples,
@@ -507,11 +544,13 @@ def pdf_ridges(samples: pd.DataFrame, pdfs: pd.DataFrame, variables: Sequence[st
         ``variable, x, density`` of the stationary distribution, drawn dashed on every ridge.
     title : str, optional
         Title of every panel (e.g. ``"N = 50"``), after the variable's symbol.
-    fig : Figure, optional
+    fig : Figure or SubFigure, optional
+        Draw the panels into it (default: a new Figure).
 
     Returns
     -------
-    Figure
+    Figure or SubFigure
+        ``fig``, or the new Figure.
     """
     samples = _check_frame(samples, "samples", ["k", "variable", "value"])
     pdfs = _check_frame(pdfs, "pdfs", ["k", "variable", "x", "density"])
@@ -571,7 +610,7 @@ def pdf_ridges(samples: pd.DataFrame, pdfs: pd.DataFrame, variables: Sequence[st
 
 # -- Fig. 9 ---------------------------------------------------------------------------------------------
 def fixed_noise(frame: pd.DataFrame, variables: Sequence[str] | None = None, *,
-                fig: Figure | None = None) -> Figure:
+                fig: Figure | SubFigure | None = None) -> Figure | SubFigure:
     """Trajectories under one fixed noise realisation, for several horizons and initial
     states (Fig. 9): they all merge into the same noise-driven path.
 
@@ -580,11 +619,13 @@ def fixed_noise(frame: pd.DataFrame, variables: Sequence[str] | None = None, *,
     frame : DataFrame
         ``N, run, k, variable, value`` (``run`` numbers the initial conditions).
     variables : list of str, optional
-    fig : Figure, optional
+    fig : Figure or SubFigure, optional
+        Draw the panels into it (default: a new Figure).
 
     Returns
     -------
-    Figure
+    Figure or SubFigure
+        ``fig``, or the new Figure.
     """
     frame = _check_frame(frame, "frame", ["N", "k", "variable", "value"])
     if "run" not in frame.columns:
@@ -625,10 +666,12 @@ def turnpike_distance(distance: pd.DataFrame, *, eps: float | None = None, ylabe
         The turnpike threshold, drawn as a horizontal line.
     ylabel : str, optional
     ax : Axes, optional
+        Draw into it (default: the panel of a new Figure).
 
     Returns
     -------
     Axes
+        ``ax``, or the new panel.
 
     Examples
     --------
@@ -669,10 +712,12 @@ def turnpike_count(counts: pd.DataFrame, *, hue: str | None = None, ax: Axes | N
         ``N, count`` (plus the ``hue`` column to draw several series, e.g. ``example``).
     hue : str, optional
     ax : Axes, optional
+        Draw into it (default: the panel of a new Figure).
 
     Returns
     -------
     Axes
+        ``ax``, or the new panel.
 
     Examples
     --------
@@ -713,10 +758,12 @@ def dissipation(d, sol, *, ax: Axes | None = None) -> Axes:
     d : Dissipativity
     sol : Solution
     ax : Axes, optional
+        Draw into it (default: the panel of a new Figure).
 
     Returns
     -------
     Axes
+        ``ax``, or the new panel.
 
     Examples
     --------

@@ -392,6 +392,7 @@ class StochasticLQ:
         self.x0 = vector_chaos(x0 if not (n == 1 and isinstance(x0, (Distribution, int, float))) else [x0], n, "x0")
         self._w_input = w
         self._noise_cache: dict[int, VectorChaos] = {}
+        self._noise_inputs: dict[int, object] = {}  # what the noise callable returned, validated
         if callable(w) and not isinstance(w, (Distribution, MultivariateNormal)):
             self._noise_fn: Callable | None = w
             self._noise_iid = None
@@ -408,7 +409,11 @@ class StochasticLQ:
         return self._noise_fn is None
 
     def noise(self, k: int) -> VectorChaos:
-        """The chaos of ``W(k)``."""
+        """The chaos of ``W(k)``.
+
+        A noise callable is called once per step, and what it returns is validated (a
+        :class:`~stochtp.ProblemError` naming ``w`` and the step otherwise) and kept.
+        """
         if self._noise_iid is not None:
             return self._noise_iid
         if isinstance(k, (bool, np.bool_)) or not isinstance(k, (int, np.integer)) or k < 0:
@@ -423,8 +428,21 @@ class StochasticLQ:
             if isinstance(value, (str, bytes)):
                 raise ProblemError(f"w({k}): the noise callable returned {value!r}; expected a list of "
                                    f"{self.nw} distributions or a MultivariateNormal")
+            if not isinstance(value, (Distribution, MultivariateNormal, int, float, np.ndarray, dict)) \
+                    and value is not None:
+                try:  # any iterable (a generator too): read once, kept as a list
+                    value = list(value)
+                except TypeError:
+                    pass  # vector_chaos names the type
             self._noise_cache[k] = vector_chaos(value, self.nw, f"w({k})")
+            self._noise_inputs[k] = value
         return self._noise_cache[k]
+
+    def _noise_input(self, k: int):
+        """The distributions of ``W(k)`` as given (validated): a list, or a MultivariateNormal."""
+        self.noise(k)
+        value = self._w_input if self._noise_fn is None else self._noise_inputs[int(k)]
+        return [value] if isinstance(value, (Distribution, int, float)) else value
 
     # -- derived weights ---------------------------------------------------------------------
     @cached_property

@@ -90,7 +90,7 @@ def _scaled_distribution(d, f: float):
     if isinstance(d, (int, float, np.integer, np.floating)):
         return float(d) * f
     if type(d) is Normal:
-        return Normal(d.mean_ * f, d.std_ * f)
+        return Normal(d.mean * f, d.std * f)
     if type(d) is Uniform:
         return Uniform(d.low * f, d.high * f)
     if type(d) is Beta:

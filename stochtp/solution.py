@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import warnings
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields, replace
 from functools import cached_property
-from typing import Any
+from typing import Any, Iterator
 
 import numpy as np
 import pandas as pd
@@ -14,7 +17,7 @@ from .errors import SUCCESS_STATUSES, ProblemError
 from .lifting import Lifting
 from .problem import StochasticLQ
 
-__all__ = ["Solution", "stage_costs"]
+__all__ = ["Solution", "SolverStats", "stage_costs"]
 
 
 def stage_costs(problem: StochasticLQ, X: np.ndarray, U: np.ndarray) -> np.ndarray:
@@ -36,6 +39,86 @@ def stage_costs(problem: StochasticLQ, X: np.ndarray, U: np.ndarray) -> np.ndarr
     return np.concatenate([quad + lin + var, [terminal]])
 
 
+@dataclass(frozen=True)
+class SolverStats(Mapping):
+    """What the solve of a :class:`Solution` did: a typed, read-only record.
+
+    It also reads like the mapping it replaces (``stats["iterations"]``, ``stats.get("check")``,
+    ``dict(stats)``), so code written against the former dict keeps working.
+
+    Attributes
+    ----------
+    method : str
+        The method whose answer was accepted.
+    status : str
+        One vocabulary for every method: ``"optimal"`` (every returned solution is one).
+    solver_status : str
+        The solver's raw status (``"Solved"`` for Clarabel, ``"Solve_Succeeded"`` for IPOPT,
+        ``"closed_form"`` for the Riccati path).
+    iterations : int
+    build_s, solve_s : float
+        Seconds spent building the transcription (0 when it was cached) and solving it.
+    attempts : tuple of dict
+        Every solver run of the :func:`~stochtp.solve` call (:class:`~stochtp.Attempt` as dicts).
+    check : dict or None
+        The residuals of the a-posteriori check (:func:`stochtp.checks.verify`).
+    scaling : dict or None
+        The scaling factors the problem was solved in.
+    warm : dict or None
+        A primal-dual point for a warm start of the same NLP (NLP methods only; never stored).
+    extra : dict
+        Anything else a stored solution carried.
+    """
+
+    method: str = ""
+    status: str = "optimal"
+    solver_status: str = ""
+    iterations: int = 0
+    build_s: float = 0.0
+    solve_s: float = 0.0
+    attempts: tuple = ()
+    check: dict | None = None
+    scaling: dict | None = None
+    warm: dict | None = field(default=None, repr=False, compare=False)
+    extra: dict = field(default_factory=dict)
+
+    @classmethod
+    def from_mapping(cls, data: "Mapping[str, Any] | SolverStats | None") -> "SolverStats":
+        """A record from a mapping (a stored solution's stats); unknown keys go to ``extra``."""
+        if isinstance(data, SolverStats):
+            return data
+        data = dict(data or {})
+        names = {f.name for f in fields(cls)} - {"extra"}
+        known = {k: data.pop(k) for k in list(data) if k in names}
+        if "attempts" in known:
+            known["attempts"] = tuple(known["attempts"])
+        extra = dict(data.pop("extra", None) or {})
+        extra.update(data)  # the keys no field holds
+        return cls(**known, extra=extra)
+
+    def _as_dict(self) -> dict:
+        out = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "extra"}
+        out["attempts"] = list(self.attempts)
+        out.update(self.extra)
+        return out
+
+    def replace(self, **changes) -> "SolverStats":
+        """A copy with some fields changed (the record itself is read-only)."""
+        return replace(self, **changes)
+
+    def __getitem__(self, key: str) -> Any:
+        data = self._as_dict()
+        if key not in data:
+            raise KeyError(f"{key!r}: SolverStats has {sorted(data)}")
+        return data[key]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._as_dict())
+
+    def __len__(self) -> int:
+        return len(self._as_dict())
+
+
 class Solution:
     """Optimal solution of one horizon.
 
@@ -48,9 +131,9 @@ class Solution:
     status : str
         The solver's return status (``"closed_form"`` for the Riccati path).
     success : bool
-    stats : dict
-        ``iterations``, ``build_s``, ``solve_s``, ``method`` and the a-posteriori
-        check's residuals.
+    stats : SolverStats
+        ``method``, ``iterations``, ``build_s``, ``solve_s``, ``attempts``, the a-posteriori
+        check's residuals (read-only; also readable as a mapping).
     lifting : Lifting
         The joint basis.
     X, U : ndarray
@@ -69,7 +152,7 @@ class Solution:
         self.problem, self.N, self.lifting = problem, N, lifting
         self.X, self.U = X, U
         self.status = status
-        self.stats = dict(stats)
+        self.stats = SolverStats.from_mapping(stats)
         self.cost = float(self.stage_costs.sum()) if cost is None else float(cost)
 
     @property
@@ -223,11 +306,11 @@ class Solution:
             w = w[:, None]
         if w.ndim != 2 or w.shape[1] != P.nw or w.shape[0] < N:
             raise ProblemError(f"w: expected shape ({N}, {P.nw}) (one row per step), got {w.shape}")
-        germs = _germs_of(P.x0, P._x0_input, x0, "x0")
+        src0 = P._x0_input
+        germs = _germs_of(P.x0, [src0] if isinstance(src0, (Distribution, int, float)) else src0, x0, "x0")
         for j in range(N):
-            wj = P.noise(j)
-            src = P._w_input if P.iid else P._noise_fn(j)
-            germs += _germs_of(wj, src, w[j], f"w[{j}]")
+            # the problem's validated noise of step j (a noise callable is called once per step)
+            germs += _germs_of(P.noise(j), P._noise_input(j), w[j], f"w[{j}]")
         phi = lf.germ_values([np.array([g]) for g in germs])
         _, Us = self._realise(phi)
         u = Us[0]
@@ -299,6 +382,10 @@ class Solution:
         fraction of ``n_samples`` PCE realisations inside the bounds) and ``mc_low``,
         ``mc_high`` (its Wilson ``confidence`` interval).
 
+        When some ``exact`` values are approximations (a kernel density estimate, or a capped
+        inversion: see :mod:`stochtp.density`), one
+        :class:`~stochtp.DensityApproximationWarning` for the whole report says how many.
+
         Examples
         --------
         >>> import stochtp as st
@@ -308,31 +395,44 @@ class Solution:
         """
         from scipy import stats as _stats  # noqa: PLC0415
 
+        from .density import DensityApproximationWarning  # noqa: PLC0415
+
         if not isinstance(confidence, (int, float)) or not 0 < confidence < 1:
             raise ProblemError(f"confidence: expected a level in (0, 1), got {confidence!r}")
         Xs, Us = self.sample_arrays(n_samples, seed)
-        rows = []
-        for row in self.problem.chance_rows:
-            for k in row.steps(self.N):
-                chaos = self._output_chaos(row.c, row.d, k)
-                ys = Xs[:, k] @ row.c + (Us[:, k] @ row.d if row.involves_input else 0.0)
-                inside = np.ones(n_samples, dtype=bool)
-                if row.lower is not None:
-                    inside &= ys >= row.lower
-                if row.upper is not None:
-                    inside &= ys <= row.upper
-                hits = int(inside.sum())
-                ci = _stats.binomtest(hits, n_samples).proportion_ci(confidence, method="wilson")
-                margin = min((chaos.mean - row.tightening * chaos.std - b) if side == "lower"
-                             else (b - chaos.mean - row.tightening * chaos.std) for side, b in row.sides)
-                rows.append({"constraint": row.index, "label": row.label, "k": k, "mean": chaos.mean,
-                             "std": chaos.std, "tightening": row.tightening, "margin": margin,
-                             "prob": row.prob, "exact": chaos.probability(row.lower, row.upper),
-                             "method": chaos.method, "mc": hits / n_samples, "mc_low": ci.low,
-                             "mc_high": ci.high})
+        rows, approximate = [], {}
+        with warnings.catch_warnings():
+            # one warning for the whole report (below), not one per constraint, step and bound
+            warnings.simplefilter("ignore", DensityApproximationWarning)
+            for row in self.problem.chance_rows:
+                for k in row.steps(self.N):
+                    chaos = self._output_chaos(row.c, row.d, k)
+                    ys = Xs[:, k] @ row.c + (Us[:, k] @ row.d if row.involves_input else 0.0)
+                    inside = np.ones(n_samples, dtype=bool)
+                    if row.lower is not None:
+                        inside &= ys >= row.lower
+                    if row.upper is not None:
+                        inside &= ys <= row.upper
+                    hits = int(inside.sum())
+                    ci = _stats.binomtest(hits, n_samples).proportion_ci(confidence, method="wilson")
+                    margin = min((chaos.mean - row.tightening * chaos.std - b) if side == "lower"
+                                 else (b - chaos.mean - row.tightening * chaos.std) for side, b in row.sides)
+                    exact = chaos.probability(row.lower, row.upper)
+                    if chaos.method != "constant" and not chaos.exact:
+                        approximate[chaos.method] = approximate.get(chaos.method, 0) + 1
+                    rows.append({"constraint": row.index, "label": row.label, "k": k, "mean": chaos.mean,
+                                 "std": chaos.std, "tightening": row.tightening, "margin": margin,
+                                 "prob": row.prob, "exact": exact, "method": chaos.method,
+                                 "mc": hits / n_samples, "mc_low": ci.low, "mc_high": ci.high})
+        if approximate:
+            how = ", ".join(f"{n} by {m!r}" for m, n in approximate.items())
+            warnings.warn(f"constraint_report: the 'exact' probability of {sum(approximate.values())} of "
+                          f"{len(rows)} rows is an approximation ({how}; see the 'method' column: 'kde' is a "
+                          "Gaussian kernel density estimate, not exact)", DensityApproximationWarning, stacklevel=2)
         cols = ["constraint", "label", "k", "mean", "std", "tightening", "margin", "prob", "exact", "method",
                 "mc", "mc_low", "mc_high"]
         return pd.DataFrame(rows, columns=cols)
+
 
 def _germs_of(vc: VectorChaos, source, value: np.ndarray, argname: str) -> list[float]:
     """Germ values of a random vector whose realisation is ``value``."""

@@ -321,7 +321,7 @@ def solve(problem: StochasticLQ, N: int, *, method: str = "auto", solver_options
             if not last and (exc.status in RETRY_STATUSES or name not in CONVEX_METHODS):
                 continue
             raise
-        sol.stats["attempts"] = [a.as_dict() for a in attempts]
+        sol.stats = sol.stats.replace(attempts=tuple(a.as_dict() for a in attempts))
         return sol
     raise AssertionError("unreachable")  # the chain is never empty, and its last attempt raises
 
@@ -420,8 +420,8 @@ def _run_method(name: str, problem: StochasticLQ, N: int, lifting: Lifting, *, x
     if not (np.all(np.isfinite(raw.X)) and np.all(np.isfinite(raw.U))):
         raise SolveError(f"{name} solve of horizon N = {N} returned non-finite coefficients",
                          status="non_finite", iterations=raw.iterations, horizon=N)
-    stats = {"method": name, "iterations": raw.iterations, "build_s": raw.build_s, "solve_s": raw.solve_s,
-             "warm": raw.warm}
+    stats = {"method": name, "solver_status": raw.status, "iterations": raw.iterations, "build_s": raw.build_s,
+             "solve_s": raw.solve_s, "warm": raw.warm}
     if scaling:
         stats["scaling"] = problem_scaling(problem).as_dict()
     if check:

@@ -1,15 +1,22 @@
 """Plain problem descriptions (dicts, TOML files) → :class:`~stochtp.StochasticLQ`.
 
 A spec file is TOML, parsed with :mod:`tomllib` (never evaluated) and validated key by key;
-every error names the key and the line it sits on.  The format (see the README, "Batch runs"):
+every error names the key and the line it sits on.  The format (the full schema is in the
+documentation, ``docs/guide/spec-files.md``):
 
 .. code-block:: toml
 
-    [system]                 # A B E states inputs x0 w
+    [system]                 # A B E states inputs x0 w  (state_names, input_names: aliases of states, inputs)
     [cost]                   # Q R S q r Qf qf (as in st.StochasticLQ)
-    [[variance]]             # state | input | c, d ; weight
+    [[variance]]             # state | input | c, d ; weight (required)
     [[chance]]               # state | input | c, d ; lower upper prob rule
     [sweep]                  # horizons, and optional grids: gamma (variance weight), prob (chance prob)
+
+The names of the states and inputs may be given as ``states``/``inputs`` or as
+``state_names``/``input_names`` (the arguments of :class:`~stochtp.StochasticLQ`), in a spec file
+as in the dict of :func:`problem_from_dict`; giving both spellings of one is an error.  Every
+``[[variance]]`` table needs its ``weight`` (a ``[sweep]`` ``gamma`` grid then overrides it).  An
+error inside a distribution names its key, e.g. ``system.x0[0].std``.
 """
 
 from __future__ import annotations
@@ -31,6 +38,20 @@ __all__ = ["problem_from_dict", "load_spec", "parse_spec", "SweepSpec", "SpecErr
 
 _ROW_KEYS = {"variance": {"state", "input", "c", "d", "weight"},
              "chance": {"state", "input", "c", "d", "lower", "upper", "prob", "rule"}}
+#: The other spelling of the name lists: the spec key ``states`` is the argument ``state_names``.
+_NAME_ALIASES = {"states": "state_names", "inputs": "input_names"}
+
+
+def _names_of(table: dict, where: str = "") -> dict:
+    """``{"state_names": ..., "input_names": ...}`` from ``states``/``state_names`` (and inputs) of
+    ``table``, which loses those keys; both spellings of one is an error."""
+    out = {}
+    for short, long in _NAME_ALIASES.items():
+        if short in table and long in table:
+            raise ProblemError(f"{where}{long}: give {short} or {long}, not both (they are the same list)")
+        if short in table or long in table:
+            out[long] = table.pop(short) if short in table else table.pop(long)
+    return out
 
 
 def _dists(value, where):
@@ -63,7 +84,8 @@ def problem_from_dict(spec: dict) -> StochasticLQ:
     A, B, E = spec.pop("A"), spec.pop("B"), spec.pop("E", None)
     x0 = x0 if isinstance(x0, (list, MultivariateNormal)) else [x0]
     w = w if isinstance(w, (list, MultivariateNormal)) else [w]
-    return StochasticLQ(A, B, E, x0=x0, w=w, **rows, **spec)
+    names = _names_of(spec)
+    return StochasticLQ(A, B, E, x0=x0, w=w, **rows, **names, **spec)
 
 
 # --- grid parameters ---------------------------------------------------------------------------
@@ -190,7 +212,7 @@ class SweepSpec:
 
 
 _SECTIONS = {
-    "system": ({"A", "B", "E", "states", "inputs", "x0", "w"}, {"A", "B", "x0", "w"}),
+    "system": ({"A", "B", "E", "states", "inputs", "state_names", "input_names", "x0", "w"}, {"A", "B", "x0", "w"}),
     "cost": ({"Q", "R", "S", "q", "r", "Qf", "qf"}, set()),
     "sweep": ({"horizons", "method", *GRID_PARAMETERS}, {"horizons"}),
 }
@@ -333,8 +355,16 @@ def parse_spec(text: str, path: str = "<spec>") -> SweepSpec:
                 if key not in _ROW_KEYS[kind]:
                     fail(f"unknown key; expected one of {sorted(_ROW_KEYS[kind])}", kind, i, key,
                          label=f"{kind}[{i}].{key}")
+            if kind == "variance" and "weight" not in row:
+                fail("missing (required): the weight of the penalty weight · V[output], a number >= 0",
+                     kind, i, None, label=f"{kind}[{i}].weight")
 
     system, cost, sw = data["system"], data.get("cost", {}), data["sweep"]
+    for short, long in _NAME_ALIASES.items():
+        if short in system and long in system:
+            second = max((short, long), key=lambda k: lines.line("system", 0, k) or 0)
+            fail(f"give {short} or {long}, not both (they are the same list)", "system", 0, second)
+    name_key = {long: (long if long in system else short) for short, long in _NAME_ALIASES.items()}
     # types, key by key
     for section, table in (("system", system), ("cost", cost)):
         for key, value in table.items():
@@ -342,7 +372,7 @@ def parse_spec(text: str, path: str = "<spec>") -> SweepSpec:
                 reason = _check_numeric(value, 2, "a number or a matrix (list of rows of numbers)")
             elif key in _VECTORS:
                 reason = _check_numeric(value, 1, "a number or a list of numbers")
-            elif key in ("states", "inputs"):
+            elif key in ("states", "inputs", "state_names", "input_names"):
                 ok = isinstance(value, list) and all(isinstance(s, str) for s in value)
                 reason = None if ok else f"expected a list of names (strings), got {value!r}"
             else:
@@ -383,16 +413,21 @@ def parse_spec(text: str, path: str = "<spec>") -> SweepSpec:
         try:
             d = _dists(value, key)
         except ProblemError as exc:
+            head, sep, tail = str(exc).partition(":")
+            head = head.strip()
+            if sep and head != key and re.fullmatch(rf"{key}(\[\d+\])?(\.\w+)?", head):
+                # the precise path inside the distribution list: system.x0[0].std
+                fail(tail.strip(), "system", 0, key, label=f"system.{head}")
             fail(_message_tail(str(exc), key), "system", 0, key)
         dists[key] = d if isinstance(d, (list, MultivariateNormal)) else [d]
 
     kwargs = {k: cost[k] for k in cost}
     try:
         problem = StochasticLQ(system["A"], system["B"], system.get("E"), x0=dists["x0"], w=dists["w"],
-                               state_names=system.get("states"), input_names=system.get("inputs"),
-                               **kwargs, **built)
+                               state_names=system.get(name_key["state_names"]),
+                               input_names=system.get(name_key["input_names"]), **kwargs, **built)
     except ProblemError as exc:
-        _fail_problem(str(exc), fail)
+        _fail_problem(str(exc), fail, name_key)
 
     # [sweep]
     horizons = sw["horizons"]
@@ -462,20 +497,24 @@ _ARG_TO_KEY = {
 }
 
 
-def _fail_problem(message: str, fail):
+def _fail_problem(message: str, fail, name_key: Mapping[str, str] | None = None):
     head = message.split(":", 1)[0].strip()
+    name_key = name_key or {"state_names": "states", "input_names": "inputs"}
     m = re.match(r"^(variance|chance)\[(\d+)\](?:\.(\w+))?", head)
     if m:
         kind, i, key = m.group(1), int(m.group(2)), m.group(3)
         fail(_message_tail(message), kind, i, key, label=f"{kind}[{i}]" + (f".{key}" if key else ""))
     base = re.split(r"[\[\s]", head, maxsplit=1)[0]
+    if head.startswith("state_names and input_names"):
+        fail(f"{name_key['state_names']} and {name_key['input_names']} must not share a name", "system", 0,
+             name_key["input_names"])
+    if base in name_key:
+        fail(_message_tail(message, base), "system", 0, name_key[base])
     if base in _ARG_TO_KEY:
         table, key = _ARG_TO_KEY[base]
         fail(_message_tail(message, base), table, 0, key)
     if head.startswith("[[Q, S]"):
         fail(message, "cost", 0, None, label="cost")
-    if head.startswith("state_names and input_names"):
-        fail("states and inputs must not share a name", "system", 0, "inputs")
     fail(message, "system", 0, None, label="system")
 
 

@@ -6,7 +6,9 @@ Layout of a store ``DIR``:
   arrays ``X``, ``U`` as a long table ``array, k, index, basis, value`` plus, in the Parquet
   key-value metadata, the point's problem spec, status, cost and solver statistics;
 * ``DIR/manifest.json``: the finished points (file, status, time finished), the problem's
-  ``spec_hash``, the method and the stochtp version.
+  ``spec_hash``, the method and the stochtp version, and (key ``problem``) the plain spec of the
+  sweep's base problem, grid parameters not applied (``null`` for a sweep of a function
+  ``make_problem``), so that :func:`~stochtp.load_sweep` rebuilds it.
 
 Every file is written to a temporary file in ``DIR``, flushed and ``fsync``-ed, then moved into
 place with :func:`os.replace` (atomic on POSIX), and the manifest is rewritten the same way only
@@ -170,6 +172,9 @@ class ResultStore:
         What a result depends on besides its point: ``spec_hash`` of the problem (the base problem
         of a grid), the ``method`` and the solver options.  A store written with another identity,
         or by another stochtp version, is refused with a :class:`StoreError`.
+    problem : dict, optional
+        The plain spec of the base problem (:meth:`StochasticLQ.to_spec`), kept in the manifest
+        (:attr:`problem_spec`); it is added to a store that lacks it.
 
     Examples
     --------
@@ -180,9 +185,11 @@ class ResultStore:
     {}
     """
 
-    def __init__(self, path: str | Path, identity: dict[str, Any]):
+    def __init__(self, path: str | Path, identity: dict[str, Any], *, problem: dict | None = None):
         if not isinstance(identity, dict):
             raise ProblemError(f"identity: expected a dict, got {type(identity).__name__}")
+        if problem is not None and not isinstance(problem, dict):
+            raise ProblemError(f"problem: expected a plain problem spec (dict), got {type(problem).__name__}")
         self.path = Path(path)
         if self.path.exists() and not self.path.is_dir():
             raise StoreError(f"store: {self.path} exists and is not a directory")
@@ -192,12 +199,16 @@ class ResultStore:
         self._lock = None
         self._acquire()
         try:
+            spec = None if problem is None else json.loads(json.dumps(problem, default=_json_default))
             if self.manifest_path.exists():
                 self.manifest = self._read_manifest()
                 self._check_identity()
+                if spec is not None and self.manifest.get("problem") is None:
+                    self.manifest["problem"] = spec
+                    self._write_manifest()
             else:
                 self.manifest = {"format": STORE_FORMAT, "stochtp_version": _version(),
-                                 "identity": self.identity, "created": _now(), "points": {}}
+                                 "identity": self.identity, "created": _now(), "points": {}, "problem": spec}
                 self._write_manifest()
             for tmp in self.path.glob(".tmp-*"):  # left by a kill mid-write: never a result
                 tmp.unlink(missing_ok=True)
@@ -278,6 +289,11 @@ class ResultStore:
     def _write_manifest(self) -> None:
         data = json.dumps(self.manifest, indent=1, sort_keys=True, default=_json_default).encode()
         atomic_write_bytes(self.manifest_path, data)
+
+    @property
+    def problem_spec(self) -> dict | None:
+        """The plain spec of the sweep's base problem (``None`` when the store holds none)."""
+        return self.manifest.get("problem")
 
     @property
     def finished(self) -> dict[str, dict]:

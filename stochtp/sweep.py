@@ -32,7 +32,7 @@ from .problem import StochasticLQ
 from .solution import Solution
 from .solve import METHODS, check_horizon, solve
 from .spec import grid_points, problem_from_dict, with_parameters
-from .store import ResultStore, StoreError
+from .store import MANIFEST, ResultStore, StoreError
 
 __all__ = ["Sweep", "sweep", "load_sweep"]
 
@@ -133,11 +133,13 @@ class Sweep:
         """Whether every point was solved."""
         return not self.failures
 
-    def sample(self, n: int, seed: int) -> pd.DataFrame:
+    def sample(self, n: int, seed: int | np.random.Generator | None = None) -> pd.DataFrame:
         """``n`` realisations of every solved point: ``N, <grid parameters>, sample, k, variable, value``.
 
         Each point draws from its own stream ``SeedSequence(seed, spawn_key=(N, crc32(params)))``,
         so the samples depend only on ``seed`` and the point, not on the order or place of solving.
+        Without a ``seed`` (as in :meth:`Solution.sample`) the root entropy is fresh, one for the
+        whole call; a ``Generator`` gives it by one draw.
 
         Examples
         --------
@@ -146,8 +148,14 @@ class Sweep:
         >>> sw.sample(3, seed=1).equals(sw.sample(3, seed=1))
         True
         """
-        if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
-            raise ProblemError(f"seed: expected a non-negative integer, got {seed!r}")
+        if seed is None:
+            seed = np.random.SeedSequence().entropy
+        elif isinstance(seed, np.random.Generator):
+            seed = int(seed.integers(0, 2 ** 63))
+        elif isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise ProblemError(f"seed: expected a non-negative integer, a numpy Generator or None, got {seed!r}")
+        if not self.solutions:
+            raise ProblemError("sample: the sweep has no solved point to sample")
         frames = []
         for key in self._keys(self.solutions):
             params = self.params(key)
@@ -159,9 +167,30 @@ class Sweep:
         return out[[*lead, *[c for c in out.columns if c not in lead]]]
 
     def __getitem__(self, key) -> Solution:
-        if key in self.failures:
-            raise self.failures[key]
-        return self.solutions[key]
+        """The :class:`Solution` of a point: ``sw[N]`` without a grid, ``sw[N, *values]`` with one.
+
+        A failed point raises its error; an unknown key a ``KeyError`` that names the valid keys.
+        """
+        try:
+            if key in self.failures:
+                raise self.failures[key]
+            return self.solutions[key]
+        except (KeyError, TypeError):  # TypeError: an unhashable key
+            pass
+        raise KeyError(self._key_message(key)) from None
+
+    def _key_message(self, key) -> str:
+        keys = self._keys([*self.solutions, *self.failures])
+        shown = ", ".join(map(repr, keys[:6])) + (f", ... ({len(keys)} in all)" if len(keys) > 6 else "")
+        form = f"(N, {', '.join(self.grid)})" if self.grid else "N"
+        hint = ""
+        if self.grid and not isinstance(key, tuple):
+            hint = f"; a sweep over the grid {list(self.grid)} is indexed by tuples {form}"
+            if keys and isinstance(keys[0], tuple):
+                hint += f", e.g. sw[{', '.join(map(repr, keys[0]))}]"
+        elif not self.grid and isinstance(key, tuple):
+            hint = "; a sweep without a grid is indexed by the horizon N alone"
+        return f"no point {key!r} in the sweep{hint}; valid keys {form}: {shown or 'none'}"
 
 
 def _crc(params: Mapping[str, Any]) -> int:
@@ -334,7 +363,7 @@ def sweep(problem: StochasticLQ | Callable[..., StochasticLQ], horizons: Iterabl
                     "make_problem": None if base is not None else getattr(problem, "__qualname__", repr(problem)),
                     "method": method, "grid": list(out.grid),
                     "solver_options": _freeze(solver_options), "casadi_options": _freeze(casadi_options)}
-        db = ResultStore(store, identity)
+        db = ResultStore(store, identity, problem=base.to_spec() if base is not None else None)
 
     try:
         _run(points, db, out, method, solver_options, casadi_options, executor, progress, errors,
@@ -453,8 +482,11 @@ def _load_point(db: ResultStore, pt: _Point, p: StochasticLQ, out: Sweep, errors
 def load_sweep(store: str | Path) -> Sweep:
     """Read every finished point of a results directory into a :class:`Sweep` (nothing is solved).
 
-    Each point's problem is rebuilt from the spec stored with it.  A store written by another
-    stochtp version is refused with a :class:`~stochtp.store.StoreError`.
+    Each point's problem is rebuilt from the spec stored with it, and :attr:`Sweep.problem` (the base
+    problem, grid parameters not applied) from the store's manifest; it is ``None`` only for a sweep
+    of a function ``make_problem`` (or a store written before the manifest kept the base problem,
+    with a grid).  A store written by another stochtp version is refused with a
+    :class:`~stochtp.store.StoreError`.
 
     Examples
     --------
@@ -463,6 +495,10 @@ def load_sweep(store: str | Path) -> Sweep:
     >>> _ = st.sweep(st.examples.scalar_noise(), [3, 6], store=d, progress=False)
     >>> sorted(st.load_sweep(d).solutions)
     [3, 6]
+    >>> g = tempfile.mkdtemp()
+    >>> _ = st.sweep(st.examples.cstr_variance(), [5], grid={"gamma": [0.0, 1e2]}, store=g, progress=False)
+    >>> st.load_sweep(g).problem.spec_hash() == st.examples.cstr_variance().spec_hash()
+    True
     """
     path = Path(store)
     db = ResultStore.existing(path)
@@ -485,7 +521,14 @@ def load_sweep(store: str | Path) -> Sweep:
             raise StoreError(f"store {path}: point {name} does not rebuild its stored problem spec")
         out.solutions[pt.key] = Solution(p, pt.N, lift(p, pt.N), X, U, status=meta["status"],
                                          stats=meta["stats"], cost=meta["cost"])
-    if db.identity.get("spec_hash") and out.solutions and not names:
+    spec = db.problem_spec
+    if spec is not None:
+        base = problem_from_dict(spec)
+        if base.spec_hash() != db.identity.get("spec_hash"):
+            raise StoreError(f"store {path}: the base problem in {MANIFEST} does not match its spec_hash "
+                             f"({base.spec_hash()} rebuilt, {db.identity.get('spec_hash')} recorded)")
+        out.problem = base
+    elif db.identity.get("spec_hash") and out.solutions and not names:
         out.problem = next(iter(out.solutions.values())).problem
     out.order.sort(key=lambda k: (k[1:], k[0]) if isinstance(k, tuple) else k)
     return out

@@ -28,8 +28,7 @@ def _pages_module():
 def test_api_reference_lists_every_public_name():
     text = (DOCS / "api.md").read_text(encoding="utf-8")
     listed = set(re.findall(r"^   ([A-Za-z_][A-Za-z0-9_]*)$", text, flags=re.M))
-    # the dissipativity analysis gets its reference with its user guide page
-    public = set(st.__all__) - {"__version__", "Dissipativity", "dissipativity"}
+    public = set(st.__all__) - {"__version__"}
     assert public <= listed, f"missing from docs/api.md: {sorted(public - listed)}"
 
 
@@ -104,7 +103,8 @@ def test_sphinx_build_is_clean(tmp_path):
                           cwd=ROOT, env=env, capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stdout[-5000:] + proc.stderr[-10000:]
     for page in ("index", "getting-started", "guide/methods", "guide/spec-files", "api", "api/stochtp.solve",
-                 "theory", "benchmarks/index", "benchmarks/generated/robust", "reliability", "changelog"):
+                 "guide/dissipativity", "api/stochtp.Dissipativity", "theory", "benchmarks/index",
+                 "benchmarks/generated/robust", "reliability", "changelog"):
         assert (out / f"{page}.html").is_file(), page
     for notebook in sorted((ROOT / "notebooks").glob("*.ipynb")):
         html = (out / "notebooks" / f"{notebook.stem}.html").read_text(encoding="utf-8")

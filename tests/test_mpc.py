@@ -312,7 +312,7 @@ def _interval_free(cl, burn_in=0):
 
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        return cl.summary, cl.summarize(burn_in=burn_in, level=0.9), cl.compare(burn_in=burn_in), cl.moments()
+        return cl.summary, cl.summarize(burn_in=burn_in, level=0.9), cl.compare(burn_in=burn_in), cl.moments
 
 
 def test_a_single_run_has_nan_intervals_and_no_warning():

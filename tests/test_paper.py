@@ -231,7 +231,7 @@ def test_turnpike_counts_bounded_and_report(run_dir):
         assert counts[-1] < 0.75 * g["N"].iloc[-1], (name, counts)
     report = (run_dir / "report.md").read_text()
     for title in ("Optimal costs per horizon", "Optimal stationary pairs", "Turnpike counts",
-                  "Chance-constraint audit"):
+                  "Dissipativity certificate", "Chance-constraint audit"):
         assert f"## {title}" in report
     # the reported costs are those of an independent full-PCE solve
     table = _section_table(report, "### " + paper.TITLES["scalar_noise"])
@@ -241,6 +241,60 @@ def test_turnpike_counts_bounded_and_report(run_dir):
         assert float(row[1]) == pytest.approx(cost, rel=1e-5), row
     stationary = report.split("## Optimal stationary pairs")[1]
     assert "Stage cost 0.75" in stationary  # Example 1's stationary E[U²] = 0.75
+
+
+@slow
+def test_dissipativity_certificate_against_closed_forms(run_dir):
+    D = frame(run_dir, "report_dissipativity_certificate").set_index("example")
+    assert list(D.index) == list(paper.EXAMPLES)
+    eps = CFG.l2_eps
+    assert (D["eps"] == eps).all()
+    for name, row in D.iterrows():
+        assert row["N"] == max(CFG.horizons[name]), name
+    # Q = 0 and x+ = 2x + u (+ w): the unstable mode 2 is not seen by the cost, so no storage bounded
+    # below makes the rotated cost strict (a turnpike all the same, through the state constraint)
+    for name in ("motivating", "scalar_noise"):
+        row = D.loc[name]
+        assert not row["strict"] and row["applies"] and "λ = 2" in row["reason"], name
+        assert np.isnan(row["alpha"]) and np.isnan(row["bound"]) and np.isnan(row["supply"]), name
+    # the motivating example is deterministic with the turnpike (0, 0): the L² distance is |x(k)|
+    N = int(D.loc["motivating", "N"])
+    F = frame(run_dir, "fig01_motivating_trajectories")
+    x = F[(F["N"] == N) & (F["variable"] == "x")].sort_values("k")["value"].to_numpy()
+    assert D.loc["motivating", "count"] == int(np.sum(np.abs(x) > eps))
+    # the CSTR: Q = 0 but A stable (R = 0.1 > 0): strict through a Lyapunov term, α below R
+    P = st.examples.cstr()
+    for name in ("cstr", "cstr_variance"):
+        row = D.loc[name]
+        assert row["strict"] and row["applies"] and row["reason"] == "", name
+        assert 0 < row["alpha"] <= 0.1, name
+        assert row["count"] <= row["bound"] == np.floor(row["supply"] / (row["alpha"] * eps ** 2)) + 1, name
+    # without a variance term the optimal input is deterministic and the stationary gain is 0, so
+    # δx(k) = (E X(k) - x̄) + A^k (X0 - E X0) - A^k (X^s(0) - x̄), the last two independent:
+    # ‖δx(k)‖² = |E X(k) - x̄|² + tr A^k (Cov X0 + Σ) A^k', Σ the open-loop Lyapunov solution
+    N = int(D.loc["cstr", "N"])
+    M = frame(run_dir, "fig07_cstr_moments_moments")
+    mean = M[(M["N"] == N)].pivot(index="k", columns="variable", values="mean")[["xA", "xB"]].to_numpy()
+    xbar = frame(run_dir, "fig07_cstr_moments_stationary").set_index("variable").loc[["xA", "xB"], "mean"]
+    Sigma = closed_loop_covariance(P.A, P.B, np.zeros((1, 2)), np.eye(2) * 0.2 ** 2 / 12)
+    C0 = np.diag([0.05 ** 2, 0.08 ** 2]) + Sigma
+    Ak = [np.linalg.matrix_power(P.A, k) for k in range(N + 1)]
+    l2 = np.sqrt(np.sum((mean - xbar.to_numpy()) ** 2, axis=1) + [np.trace(A @ C0 @ A.T) for A in Ak])
+    assert D.loc["cstr", "count"] == int(np.sum(l2 > eps))
+    # the report lists the section
+    report = (run_dir / "report.md").read_text()
+    table = _section_table(report, "## Dissipativity certificate")
+    assert [r[0] for r in table] == [paper.TITLES[n] for n in paper.EXAMPLES]
+    assert [r[1] for r in table] == [str(bool(D.loc[n, "strict"])) for n in paper.EXAMPLES]
+    assert table[2][-2:] == [str(int(D.loc["cstr", "count"])), str(int(D.loc["cstr", "bound"]))]
+
+
+def test_dissipativity_frame_bad_input():
+    sol = st.solve(st.examples.cstr(), 5)
+    with pytest.raises(st.ProblemError, match="eps"):
+        paper.dissipativity_frame({"cstr": sol}, eps=0.0)
+    with pytest.raises(st.ProblemError, match="sources"):
+        paper.dissipativity_frame([sol], eps=0.1)
 
 
 def _section_table(text, heading):

@@ -227,3 +227,91 @@ def test_figure_saves_as_png_of_the_stated_size(tmp_path, scalar_sweep):
     w, h = fig.get_size_inches()
     assert image.shape[:2] == (round(h * 100), round(w * 100))
     assert image[..., :3].std() > 0.05  # not blank
+
+
+# -- the convention: one panel → ax=None and the Axes; several panels → fig=None and the figure -------------
+ONE_PANEL = ["pdf_histogram", "turnpike_distance", "turnpike_count", "dissipation"]
+SEVERAL_PANELS = ["horizon_trajectories", "sample_trajectories", "coefficient_trajectories",
+                  "moment_trajectories", "pdf_ridges", "fixed_noise"]
+
+
+def test_every_drawing_function_follows_the_convention_of_the_module_docstring():
+    import inspect
+
+    drawing = [name for name in plotting.__all__ if name not in ("symbol", "aggregate_noise")]
+    assert sorted(drawing) == sorted(ONE_PANEL + SEVERAL_PANELS)
+    one, several = plotting.__doc__.split("* **Several panels**")
+    for names, target, other, returns, text in ((ONE_PANEL, "ax", "fig", "Axes", one),
+                                                (SEVERAL_PANELS, "fig", "ax", "Figure | SubFigure", several)):
+        for name in names:
+            sig = inspect.signature(getattr(plotting, name))
+            param = sig.parameters[target]
+            assert param.kind is param.KEYWORD_ONLY and param.default is None, name
+            assert other not in sig.parameters, name
+            assert sig.return_annotation == returns, name
+            assert f":func:`{name}`" in text, f"{name} is not listed with its kind in the module docstring"
+
+
+@pytest.fixture(scope="module")
+def drawings(scalar_sweep):
+    """Each drawing function with arguments, by name."""
+    S = paper.sample_frame(scalar_sweep, n=4, seed=0)
+    rng = np.random.default_rng(1)
+    samples = pd.DataFrame({"sample": np.tile(np.arange(200), 2), "k": np.repeat([0, 5], 200), "variable": "x",
+                            "value": rng.normal(size=400)})
+    x = np.linspace(-4, 4, 41)
+    pdfs = pd.concat([pd.DataFrame({"k": k, "variable": "x", "x": x, "density": np.exp(-x ** 2 / 2) / 2.5})
+                      for k in (0, 5)])
+    d = pd.DataFrame({"N": 6, "k": range(7), "distance": [2.0 ** -min(k, 6 - k) for k in range(7)]})
+    p = st.examples.cstr()
+    return {
+        "horizon_trajectories": (scalar_sweep.moments,),
+        "sample_trajectories": (S,),
+        "coefficient_trajectories": (paper.aggregated_coefficients(scalar_sweep),),
+        "moment_trajectories": (scalar_sweep.moments,),
+        "pdf_ridges": (samples, pdfs),
+        "fixed_noise": (S[S["sample"] == 0].drop(columns="sample"),),  # one realisation per horizon
+        "pdf_histogram": (samples, pdfs[pdfs["k"] == 0], "x"),
+        "turnpike_distance": (d,),
+        "turnpike_count": (pd.DataFrame({"N": [6, 12], "count": [2, 2]}),),
+        "dissipation": (st.dissipativity(p), st.solve(p, 10)),
+    }
+
+
+@pytest.mark.parametrize("name", ONE_PANEL)
+def test_a_one_panel_function_returns_the_axes_it_drew_into(name, drawings):
+    args = drawings[name]
+    kwargs = {"k": 0} if name == "pdf_histogram" else {}
+    ax = getattr(plotting, name)(*args, **kwargs)
+    assert isinstance(ax, Axes) and isinstance(ax.figure, Figure) and ax.figure.axes == [ax]
+    assert ax.get_lines() or ax.patches
+    fig = Figure()
+    left, right = fig.subplots(1, 2)
+    assert getattr(plotting, name)(*args, **kwargs, ax=right) is right
+    assert (right.get_lines() or right.patches) and not left.get_lines() and fig.axes == [left, right]
+    with pytest.raises(st.ProblemError, match="ax: expected a matplotlib Axes"):
+        getattr(plotting, name)(*args, **kwargs, ax=fig)
+
+
+@pytest.mark.parametrize("name", SEVERAL_PANELS)
+def test_a_several_panel_function_returns_the_figure_it_drew_into(name, drawings):
+    args = drawings[name]
+    fig = getattr(plotting, name)(*args)
+    assert isinstance(fig, Figure) and fig.axes and all(ax.get_lines() or ax.patches for ax in fig.axes)
+    n = len(fig.axes)
+    # into a given figure, with or without a layout engine, and into a subfigure of a larger one
+    plain = Figure()
+    assert getattr(plotting, name)(*args, fig=plain) is plain and len(plain.axes) == n
+    outer = Figure(figsize=(7, 6), layout="constrained")
+    top, bottom = outer.subfigures(2, 1)
+    bottom.add_subplot().plot([0, 1], [0, 1])
+    assert getattr(plotting, name)(*args, fig=top) is top
+    assert len(top.axes) == n and len(outer.axes) == n + 1 and top.legends
+    outer.draw_without_rendering()  # lays out
+    with pytest.raises(st.ProblemError, match="fig: expected a matplotlib Figure"):
+        getattr(plotting, name)(*args, fig=plain.axes[0])
+
+
+def test_the_return_type_does_not_depend_on_the_number_of_panels(scalar_sweep):
+    fig = plotting.horizon_trajectories(scalar_sweep.moments, ["x"])  # one variable, one panel
+    assert isinstance(fig, Figure) and len(fig.axes) == 1

@@ -91,7 +91,7 @@ BAD = {
     "a string for a matrix entry": (_edit("R = [[0.1]]", 'R = [["0.1"]]  #<-'), "cost.R", "'0.1'"),
     "a string for a weight": (_edit("weight = 1e4", 'weight = "big"  #<-'), "variance[0].weight", "'big'"),
     "a string inside a distribution": (
-        _edit('std = 0.08}]', 'std = "0.08"}]  #<-'), "system.x0", "std"),
+        _edit('std = 0.08}]', 'std = "0.08"}]  #<-'), "system.x0[1].std", "'0.08'"),
     "a string for a horizon": (_edit("horizons = [10, 20, 40, 80]", 'horizons = [10, "20"]  #<-'),
                                "sweep.horizons", "positive integers"),
     "a horizon of zero": (_edit("horizons = [10, 20, 40, 80]", "horizons = [0, 10]  #<-"), "sweep.horizons",
@@ -99,7 +99,7 @@ BAD = {
     "prob out of (0, 1)": (_edit("prob = 0.9", "prob = 1.5  #<-"), "chance[0].prob", "(0, 1)"),
     "an unknown state name": (_edit('state = "xB"', 'state = "xC"  #<-'), "chance[0].state", "'xC'"),
     "an unknown distribution": (_edit('{dist = "uniform", low = -0.1, high = 0.1}]',
-                                      '{dist = "cauchy", low = -0.1, high = 0.1}]  #<-'), "system.w", "cauchy"),
+                                      '{dist = "cauchy", low = -0.1, high = 0.1}]  #<-'), "system.w[1].dist", "cauchy"),
     "a negative-definite R": (_edit("R = [[0.1]]", "R = [[-0.1]]  #<-"), "cost.R", "positive definite"),
     "a grid gamma of the wrong type": (_edit("horizons = [10, 20, 40, 80]", 'horizons = [10]\ngamma = ["a"]  #<-'),
                                        "sweep.gamma", "'a'"),
