@@ -28,7 +28,7 @@ from .solve import Attempt, solve
 from .spec import SpecError, SweepSpec, load_spec
 from .store import StoreError
 from .sweep import Sweep, load_sweep, sweep
-from .stationary import ActiveConstraint, Stationary, stationary
+from .stationary import ActiveConstraint, PeriodicStationary, Stationary, StationaryPhase, stationary
 from .density import DensityApproximationWarning, ScalarChaos
 from .turnpike import Rate, Turnpike, coefficient_distance, fixed_noise_experiment, turnpike
 from .dissipativity import Dissipativity, dissipativity, l2_distance
@@ -65,7 +65,7 @@ __all__ = [
     "Solution", "solve", "Attempt", "Certificate", "Sweep", "sweep",
     "load_spec", "load_sweep", "SweepSpec", "SpecError", "StoreError",
     "ProblemError", "SolveError", "InfeasibleError", "UnboundedError",
-    "Stationary", "ActiveConstraint", "stationary", "ScalarChaos", "DensityApproximationWarning",
+    "Stationary", "PeriodicStationary", "StationaryPhase", "ActiveConstraint", "stationary", "ScalarChaos", "DensityApproximationWarning",
     "Turnpike", "Rate", "turnpike", "coefficient_distance", "fixed_noise_experiment",
     "Dissipativity", "dissipativity", "l2_distance",
     "mpc", "ClosedLoop", "ClosedLoopSummary", "StationaryComparison", "plot_closed_loop",

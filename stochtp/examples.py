@@ -97,3 +97,28 @@ def four_tank(x0=(1.0, 1.0, 1.0, 1.0)) -> StochasticLQ:
     return StochasticLQ(_FOUR_TANK_A, _FOUR_TANK_B, x0=[Deterministic(float(v)) for v in x0], w=[noise] * 4,
                         Q=Q, R=R, Qf=Q, chance=chance, state_names=["x1", "x2", "x3", "x4"],
                         input_names=["u1", "u2"])
+
+
+def _cstr_periodic_noise(k: int) -> list:
+    """``U[-0.1, 0.1]`` per state at even steps, ``U[-0.2, 0.2]`` at odd steps."""
+    half_width = 0.1 if k % 2 == 0 else 0.2
+    return [Uniform(-half_width, half_width)] * 2
+
+
+def cstr_periodic() -> StochasticLQ:
+    """The CSTR of :func:`cstr` with periodic noise: ``W(k)`` uniform on ``[-0.1, 0.1]`` per
+    state at even ``k`` and on ``[-0.2, 0.2]`` at odd ``k`` (period 2).
+
+    Its turnpike is the periodic orbit ``st.stationary(p, period=2)``.
+
+    Examples
+    --------
+    >>> import stochtp as st
+    >>> p = st.examples.cstr_periodic()
+    >>> p.iid, p.nw, [round(float(p.noise(k).covariance[0, 0]), 6) for k in range(3)]
+    (False, 2, [0.003333, 0.013333, 0.003333])
+    """
+    return cstr().replace(w=_cstr_periodic_noise)
+
+
+__all__.append("cstr_periodic")

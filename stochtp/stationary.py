@@ -50,6 +50,16 @@ The mean and the fluctuations couple only through the chance constraints.
   and ``Σ`` is the Lyapunov solution of the returned gain.  Should the refinement fail, the
   gain ``-Σ_ux Σ⁻¹`` of the cone program's policy is returned after the lags were doubled
   until its cost settled; the a-posteriori check decides whether it is accepted.
+
+Noise whose law is periodic in ``k`` (``w(k)`` and ``w(k + p)`` equal in law) has no stationary
+pair but an optimal ``p``-periodic orbit, one law per phase (``st.stationary(problem,
+period=p)``, :func:`periodic_stationary`, a :class:`PeriodicStationary`).  Without binding
+chance constraints the mean orbit is the periodic solution of the deterministic problem with
+the disturbance ``E E[W(k)]`` (a linear KKT system over one period), the gain is the DARE gain
+``K`` above (time-invariant, as the weights are) and the covariances solve the periodic
+Lyapunov equation ``Σ(k+1) = (A-BK) Σ(k) (A-BK)' + E Cov(W(k)) E'``, through the Lyapunov
+equation of the monodromy matrix ``(A-BK)^p``.  Periodic orbits with binding chance
+constraints, whose optimal gains are periodic too, are not supported yet.
 """
 
 from __future__ import annotations
@@ -69,7 +79,8 @@ from .distributions import VectorChaos
 from .errors import InfeasibleError, ProblemError, SolveError, UnboundedError
 from .problem import ChanceRow, StochasticLQ
 
-__all__ = ["Stationary", "ActiveConstraint", "stationary"]
+__all__ = ["Stationary", "ActiveConstraint", "stationary", "PeriodicStationary", "StationaryPhase",
+           "periodic_stationary", "check_period"]
 
 #: Relative tolerance for calling a tightened constraint active (margin ≤ tol·scale).
 ACTIVE_TOL = 1e-6
@@ -94,36 +105,10 @@ class ActiveConstraint:
         return f"{self.label} ({self.side})"
 
 
-class Stationary:
-    """The optimal stationary pair of a problem (see :func:`stationary`).
-
-    Attributes
-    ----------
-    problem : StochasticLQ
-    state_mean, input_mean : ndarray
-        ``x̄`` (n,) and ``ū`` (m,).
-    gain : ndarray
-        ``K`` (m, n): ``U - ū = -K (X - x̄)``.
-    state_covariance : ndarray
-        ``Σ`` (n, n).
-    stage_cost : float
-        The optimal stationary stage cost (expected cost plus variance penalties).
-    active : list of ActiveConstraint
-        The chance-constraint sides that bind (empty when none does).
-    method : str
-        ``"riccati"`` (steady-state QP + DARE/Lyapunov: no chance constraint binds) or
-        ``"conic"`` (the cone program and its exact refinement).
-    stats : dict
-        ``status`` (``"closed_form"`` or Clarabel's status of the last cone program),
-        ``iterations`` and the a-posteriori residuals (``spectral_radius``,
-        ``lyapunov_residual``, ``steady_state_residual``, ``chance_violation``).  For
-        ``"conic"`` also: ``lags`` (free lags of the last cone program), ``solves``,
-        ``conic_cost`` (its cost, an upper bound), ``polish`` (``converged``, Newton iterations and
-        residual, or the ``reason`` it failed), ``multipliers`` (``"label (side)" -> μ`` of the
-        binding sides), ``variance_weights`` (``label -> ν``), ``deterministic_outputs`` (rows
-        whose output has zero variance at the optimum), ``violated_by_unconstrained`` and
-        ``solve_s``.
-    """
+class _StationaryLaw:
+    """The law of a stationary pair ``(X, U)`` with ``U - ū = -K (X - x̄)``: its moments, its
+    chance constraints and its chaos over the past noise (the shared part of :class:`Stationary`
+    and :class:`StationaryPhase`)."""
 
     def __init__(self, problem: StochasticLQ, xbar, ubar, K, Sigma, *, method: str, stats: dict,
                  tol: float = ACTIVE_TOL):
@@ -193,6 +178,10 @@ class Stationary:
         return float(cd @ self.mean), float(np.sqrt(max(cd @ self.covariance @ cd, 0.0)))
 
     # -- the infinite PCE --------------------------------------------------------------------
+    def _lag_step(self, i: int) -> int:
+        """The step ``j`` whose law ``problem.noise(j)`` is the law of ``W(-1-i)``."""
+        return 0
+
     @cached_property
     def truncation(self) -> int:
         """Number of past noise steps kept: the remainder ``Acl^T Σ Acl'^T`` of the series
@@ -213,11 +202,11 @@ class Stationary:
         return self._output_chaos(c, d)
 
     def _output_chaos(self, c, d) -> ScalarChaos:
-        noise: VectorChaos = self.problem.noise(0)
         row = c - self.gain.T @ d  # X̄ - x̄ enters c'X + d'U through c - K'd
         families, coefs = [], []
         powers = _closed_loop_rows(row, self.closed_loop, self.truncation) @ self.problem.E  # (T, n_w)
         for i in range(self.truncation):
+            noise: VectorChaos = self.problem.noise(self._lag_step(i))
             for g in noise.germs:
                 a = powers[i] @ g.coefficients
                 if np.any(a != 0):
@@ -245,12 +234,14 @@ class Stationary:
             raise ProblemError(f"n: expected a positive number of samples, got {n!r}")
         rng = np.random.default_rng(seed)
         P, T = self.problem, self.truncation
-        noise = P.noise(0)
+        steps = np.array([self._lag_step(i) for i in range(T)])
         # fluctuations of W(-1-i), i = 0..T-1: (n, T, n_w)
         dw = np.zeros((n, T, P.nw))
-        for g in noise.germs:
-            z = g.family.sample((n, T), rng)
-            dw += g.family.evaluate(g.degree, z)[..., 1:] @ g.coefficients.T
+        for step in np.unique(steps):
+            lags = np.flatnonzero(steps == step)
+            for g in P.noise(int(step)).germs:
+                z = g.family.sample((n, lags.size), rng)
+                dw[:, lags] += g.family.evaluate(g.degree, z)[..., 1:] @ g.coefficients.T
         powers = np.stack(_closed_loop_powers(self.closed_loop, T))  # (T, n, n)
         dx = np.einsum("tij,jw,stw->si", powers, P.E, dw)
         X = self.state_mean + dx
@@ -269,6 +260,38 @@ class Stationary:
     def probability(self, variable: str, lower: float | None = None, upper: float | None = None) -> float:
         """``P[lower ≤ variable ≤ upper]`` under the stationary distribution."""
         return self.chaos(variable).probability(lower, upper)
+
+
+class Stationary(_StationaryLaw):
+    """The optimal stationary pair of a problem (see :func:`stationary`).
+
+    Attributes
+    ----------
+    problem : StochasticLQ
+    state_mean, input_mean : ndarray
+        ``x̄`` (n,) and ``ū`` (m,).
+    gain : ndarray
+        ``K`` (m, n): ``U - ū = -K (X - x̄)``.
+    state_covariance : ndarray
+        ``Σ`` (n, n).
+    stage_cost : float
+        The optimal stationary stage cost (expected cost plus variance penalties).
+    active : list of ActiveConstraint
+        The chance-constraint sides that bind (empty when none does).
+    method : str
+        ``"riccati"`` (steady-state QP + DARE/Lyapunov: no chance constraint binds) or
+        ``"conic"`` (the cone program and its exact refinement).
+    stats : dict
+        ``status`` (``"closed_form"`` or Clarabel's status of the last cone program),
+        ``iterations`` and the a-posteriori residuals (``spectral_radius``,
+        ``lyapunov_residual``, ``steady_state_residual``, ``chance_violation``).  For
+        ``"conic"`` also: ``lags`` (free lags of the last cone program), ``solves``,
+        ``conic_cost`` (its cost, an upper bound), ``polish`` (``converged``, Newton iterations and
+        residual, or the ``reason`` it failed), ``multipliers`` (``"label (side)" -> μ`` of the
+        binding sides), ``variance_weights`` (``label -> ν``), ``deterministic_outputs`` (rows
+        whose output has zero variance at the optimum), ``violated_by_unconstrained`` and
+        ``solve_s``.
+    """
 
     def __repr__(self) -> str:
         act = ", ".join(map(str, self.active)) or "none"
@@ -358,11 +381,13 @@ def _fmt(lams) -> str:
     return ", ".join(f"{z.real:.6g}" if abs(z.imag) < 1e-12 else f"{z:.6g}" for z in lams)
 
 
-def check_stationary_data(P: StochasticLQ) -> None:
-    """Raise for problems without an optimal stationary pair that the data decide."""
-    if not P.iid:
+def check_stationary_data(P: StochasticLQ, period: int | None = None) -> None:
+    """Raise for problems without an optimal stationary pair (or, with ``period``, periodic orbit)
+    that the data decide; ``period`` is the checked period of the noise (:func:`check_period`)."""
+    if period is None and not P.iid:
         raise ProblemError("problem: the stationary pair needs i.i.d. noise; this problem's w is a "
-                           "callable k -> list (non-i.i.d.), which has no stationary distribution in general")
+                           "callable k -> list (non-i.i.d.), which has no stationary distribution in general "
+                           "(for p-periodic noise, st.stationary(problem, period=p) gives the periodic orbit)")
     bad = _unit_circle_modes(P.A, P.B, controllability=True)
     if bad:
         raise ProblemError(f"(A, B) is not stabilisable: the mode(s) λ = {_fmt(bad)} with |λ| ≥ 1 are "
@@ -382,16 +407,18 @@ def check_stationary_data(P: StochasticLQ) -> None:
                            "stabilising gains is approached only as the closed loop loses stability and "
                            "no optimal stationary gain exists")
     # noise entering at every step bounds every state output's variance from below
-    Wcov = P.E @ P.noise(0).covariance @ P.E.T
-    for row in P.chance_rows:
-        if row.involves_input or not row.two_sided:
-            continue
-        std_min = float(np.sqrt(max(row.c @ Wcov @ row.c, 0.0)))
-        if 2 * row.tightening * std_min > (row.upper - row.lower) * (1 + 1e-9):
-            raise InfeasibleError(
-                f"stationary problem infeasible: chance constraint {row.index} ({row.label}) needs "
-                f"λ·std ≤ {(row.upper - row.lower) / 2:.6g}, but the noise of one step alone gives "
-                f"std {std_min:.6g} (λ = {row.tightening:.6g})", status="infeasible_noise")
+    for step in range(1 if period is None else period):
+        Wcov = P.E @ P.noise(step).covariance @ P.E.T
+        at = "" if period is None else f" at phase {(step + 1) % period} (of period {period})"
+        for row in P.chance_rows:
+            if row.involves_input or not row.two_sided:
+                continue
+            std_min = float(np.sqrt(max(row.c @ Wcov @ row.c, 0.0)))
+            if 2 * row.tightening * std_min > (row.upper - row.lower) * (1 + 1e-9):
+                raise InfeasibleError(
+                    f"stationary problem infeasible: chance constraint {row.index} ({row.label}) needs "
+                    f"λ·std ≤ {(row.upper - row.lower) / 2:.6g}, but the noise of one step alone gives "
+                    f"std {std_min:.6g}{at} (λ = {row.tightening:.6g})", status="infeasible_noise")
 
 
 def steady_state_qp(P: StochasticLQ) -> tuple[np.ndarray, np.ndarray]:
@@ -427,15 +454,20 @@ def steady_state_qp(P: StochasticLQ) -> tuple[np.ndarray, np.ndarray]:
     return z[:n], z[n:]
 
 
-def riccati_pair(P: StochasticLQ) -> tuple[np.ndarray, np.ndarray]:
-    """LQR gain of the fluctuation weights (DARE with cross term) and its Lyapunov covariance."""
+def riccati_gain(P: StochasticLQ) -> np.ndarray:
+    """LQR gain ``K`` (m, n) of the fluctuation weights (DARE with cross term)."""
     Qt, Rt, St = P.fluctuation_weights
     try:
         X = sla.solve_discrete_are(P.A, P.B, Qt, Rt, s=St)
     except (np.linalg.LinAlgError, ValueError) as exc:
         raise SolveError(f"the stationary Riccati equation has no stabilising solution: {exc}",
                          status="dare_failed") from None
-    K = np.linalg.solve(Rt + P.B.T @ X @ P.B, P.B.T @ X @ P.A + St.T)
+    return np.linalg.solve(Rt + P.B.T @ X @ P.B, P.B.T @ X @ P.A + St.T)
+
+
+def riccati_pair(P: StochasticLQ) -> tuple[np.ndarray, np.ndarray]:
+    """LQR gain of the fluctuation weights (DARE with cross term) and its Lyapunov covariance."""
+    K = riccati_gain(P)
     Acl = P.A - P.B @ K
     Wc = P.E @ P.noise(0).covariance @ P.E.T
     Sigma = sla.solve_discrete_lyapunov(Acl, Wc)
@@ -1131,30 +1163,39 @@ def _solve_constrained(P: StochasticLQ, KT: np.ndarray, settings, violated: list
     return Stationary(P, xbar, ubar, K, Sigma, method="conic", stats=stats)
 
 
-def stationary(problem: StochasticLQ, *, solver_options: dict | None = None) -> Stationary:
-    """The optimal stationary pair of ``problem``.
+def stationary(problem: StochasticLQ, *, solver_options: dict | None = None,
+               period: int | None = None) -> Stationary | PeriodicStationary:
+    """The optimal stationary pair of ``problem``, or its optimal ``period``-periodic orbit.
 
     Parameters
     ----------
     problem : StochasticLQ
-        With i.i.d. noise.
+        With i.i.d. noise, or (with ``period``) noise whose law is periodic in ``k``.
     solver_options : dict, optional
         Clarabel settings for the constrained case, by name (the attributes of
         ``clarabel.DefaultSettings()``, e.g. ``{"verbose": True}`` or ``{"max_iter": 50}``).
         Unknown names raise a :class:`ProblemError`.
+    period : int, optional
+        The period ``p`` of the noise ``w(k)``: the answer is then the optimal ``p``-periodic
+        orbit, a :class:`PeriodicStationary` (see :func:`periodic_stationary`).  The noise must
+        be ``p``-periodic in law: the laws of ``W(k)`` and ``W(k + p)`` are compared for
+        ``k = 0..2p-1`` (:func:`check_period`).  ``None`` (the default)
+        asks for the stationary pair of i.i.d. noise.
 
     Returns
     -------
-    Stationary
+    Stationary or PeriodicStationary
         ``method="riccati"`` when the unconstrained pair (steady-state QP and DARE/Lyapunov)
         satisfies the tightened chance constraints, which makes it optimal; ``method="conic"``
         otherwise (the cone program and its exact refinement, see the module docstring).
+        With ``period``, a :class:`PeriodicStationary` (``method="riccati"`` always).
 
     Raises
     ------
     ProblemError
-        Non-i.i.d. noise, an unstabilisable ``(A, B)``, fluctuation weights that leave a
-        unit-circle mode unobserved (no optimal gain exists), or bad ``solver_options``.
+        Non-i.i.d. noise without ``period`` (or noise that is not ``period``-periodic, or a bad
+        ``period``), an unstabilisable ``(A, B)``, fluctuation weights that leave a unit-circle
+        mode unobserved (no optimal gain exists), or bad ``solver_options``.
     InfeasibleError
         No stationary pair satisfies the tightened chance constraints: decided by the data (no
         steady state, or a band narrower than the noise of one step) or by Clarabel's
@@ -1180,6 +1221,15 @@ def stationary(problem: StochasticLQ, *, solver_options: dict | None = None) -> 
     >>> s = st.stationary(st.examples.scalar_noise(-1.6, 1.6))
     >>> s.method, round(float(s.gain[0, 0]), 12), round(float(2 - (1 - 0.25 * (3 / 1.6) ** 2) ** 0.5), 12)
     ('conic', 1.652014727323, 1.652014727323)
+
+    Noise whose variance alternates between ``0.5²`` and ``1`` (without the chance constraint):
+    the orbit has two phases.  With ``A - BK = 0.5``, ``Σ(0) = (1 + 0.25·0.25) / (1 - 0.5⁴)`` and
+    ``Σ(1) = 0.25 Σ(0) + 0.25``.
+
+    >>> p = st.examples.scalar_noise().replace(chance=(), w=lambda k: [st.Normal(0.0, 0.5 if k % 2 == 0 else 1.0)])
+    >>> o = st.stationary(p, period=2)
+    >>> o.period, [round(float(S[0, 0]), 12) for S in o.state_covariance]
+    (2, [1.133333333333, 0.533333333333])
     """
     if not isinstance(problem, StochasticLQ):
         raise ProblemError(f"problem: expected a st.StochasticLQ, got {type(problem).__name__}")
@@ -1188,6 +1238,8 @@ def stationary(problem: StochasticLQ, *, solver_options: dict | None = None) -> 
                            f"{type(solver_options).__name__}")
     P = problem
     settings = _clarabel_settings(solver_options)
+    if period is not None:
+        return periodic_stationary(P, period)
     check_stationary_data(P)
     try:
         xbar, ubar = steady_state_qp(P)
@@ -1237,3 +1289,438 @@ def _residuals(P: StochasticLQ, s: Stationary) -> dict:
         viol = max(viol, -r.margin / _row_scale(row))
     return {"spectral_radius": float(max(abs(np.linalg.eigvals(Acl)))), "lyapunov_residual": lyap,
             "steady_state_residual": ss, "chance_violation": viol}
+
+
+# --- periodic orbits ---------------------------------------------------------------------------
+
+def _family_name(f) -> str:
+    return repr(f.name) + (f" (alpha={f.alpha:g}, beta={f.beta:g})" if f.alpha or f.beta else "")
+
+
+def _law_difference(a: VectorChaos, b: VectorChaos) -> str | None:
+    """What differs between two noise laws (``None`` when their means, covariances, germ
+    families and germ coefficients agree to rounding)."""
+    scale = 1.0 + max([float(np.abs(a.mean).max(initial=0.0)), float(np.abs(b.mean).max(initial=0.0))]
+                      + [float(np.abs(g.coefficients).max(initial=0.0)) for g in a.germs + b.germs])
+
+    def close(x, y):
+        return np.shape(x) == np.shape(y) and np.allclose(x, y, rtol=1e-10, atol=1e-12 * scale)
+
+    if not close(a.mean, b.mean):
+        return f"means {np.round(a.mean, 12).tolist()} and {np.round(b.mean, 12).tolist()}"
+    if not close(a.covariance, b.covariance):
+        return f"covariances {np.round(a.covariance, 12).tolist()} and {np.round(b.covariance, 12).tolist()}"
+    if len(a.germs) != len(b.germs):
+        return f"{len(a.germs)} and {len(b.germs)} germs"
+    for i, (g, h) in enumerate(zip(a.germs, b.germs)):
+        if g.family != h.family:
+            return f"germ {i}: families {_family_name(g.family)} and {_family_name(h.family)}"
+        if g.component != h.component:
+            return f"germ {i}: components {g.component} and {h.component}"
+        if not close(g.coefficients, h.coefficients):
+            return f"germ {i}: coefficients {np.round(g.coefficients, 12).tolist()} and " \
+                   f"{np.round(h.coefficients, 12).tolist()}"
+    return None
+
+
+def check_period(P: StochasticLQ, period) -> int:
+    """Check that the noise of ``P`` is ``period``-periodic in law and return the period.
+
+    The laws of ``W(k)`` and ``W(k + period)`` are compared for ``k = 0..2·period-1``: their
+    means, covariances, germ families and germ coefficients (i.i.d. noise is periodic with any
+    period).
+
+    Raises
+    ------
+    ProblemError
+        ``period`` is not a positive integer, or the noise is not ``period``-periodic (the
+        message names ``period``, the first step that differs and what differs).
+
+    Examples
+    --------
+    >>> import stochtp as st
+    >>> from stochtp.stationary import check_period
+    >>> check_period(st.examples.cstr_periodic(), 2)
+    2
+    >>> check_period(st.examples.cstr_periodic(), 3)
+    Traceback (most recent call last):
+    ...
+    stochtp.errors.ProblemError: period: the noise is not 3-periodic: the laws of W(0) and W(3) differ (covariances [[0.003333333333, 0.0], [0.0, 0.003333333333]] and [[0.013333333333, 0.0], [0.0, 0.013333333333]])
+    """
+    if isinstance(period, (bool, np.bool_)) or not isinstance(period, (int, np.integer)) or period < 1:
+        raise ProblemError(f"period: expected a positive integer (the period of the noise w(k)), got {period!r}")
+    p = int(period)
+    if P.iid:
+        return p
+    for k in range(2 * p):
+        diff = _law_difference(P.noise(k), P.noise(k + p))
+        if diff is not None:
+            raise ProblemError(f"period: the noise is not {p}-periodic: the laws of W({k}) and W({k + p}) differ "
+                               f"({diff})")
+    return p
+
+
+def periodic_mean_orbit(P: StochasticLQ, period: int) -> tuple[np.ndarray, np.ndarray]:
+    """The ``period``-periodic solution of the deterministic problem with the mean noise.
+
+    Minimises ``Σ_j x̄(j)'Q x̄(j) + ū(j)'R ū(j) + 2 x̄(j)'S ū(j) + q'x̄(j) + r'ū(j)`` over one
+    period subject to ``x̄((j+1) mod p) = A x̄(j) + B ū(j) + E E[W(j)]`` for ``j = 0..p-1``,
+    through its KKT system (for ``p = 1`` the steady-state QP of :func:`steady_state_qp`).
+
+    Returns
+    -------
+    xbar, ubar : ndarray
+        Shapes ``(p, n)`` and ``(p, m)``.
+
+    Raises
+    ------
+    InfeasibleError
+        No periodic orbit exists for the mean noise.
+    UnboundedError
+        The average cost is unbounded below on the periodic orbits.
+    """
+    n, m, p = P.n, P.m, int(period)
+    nz = n + m
+    Hs = 2 * np.block([[P.Q, P.S], [P.S.T, P.R]])
+    H = np.kron(np.eye(p), Hs)
+    g = np.tile(np.concatenate([P.q, P.r]), p)
+    G = np.zeros((p * n, p * nz))
+    h = np.empty(p * n)
+    for j in range(p):
+        r = slice(j * n, (j + 1) * n)
+        nxt = (j + 1) % p
+        G[r, nxt * nz:nxt * nz + n] += np.eye(n)
+        G[r, j * nz:j * nz + n] -= P.A
+        G[r, j * nz + n:(j + 1) * nz] -= P.B
+        h[r] = P.E @ P.noise(j).mean
+    KKT = np.block([[H, G.T], [G, np.zeros((p * n, p * n))]])
+    rhs = np.concatenate([-g, h])
+    sol, *_ = np.linalg.lstsq(KKT, rhs, rcond=None)
+    scale = 1.0 + float(np.abs(rhs).max())
+    z = sol[:p * nz]
+    if np.abs(G @ z - h).max() > 1e-9 * scale:
+        raise InfeasibleError(f"periodic problem infeasible: no {p}-periodic orbit x̄(k+1) = A x̄(k) + B ū(k) + "
+                              f"E w̄(k) exists for the mean noise", status="infeasible_steady_state")
+    if np.abs(KKT @ sol - rhs).max() > 1e-9 * scale * (1 + np.abs(sol).max()):
+        raise UnboundedError(f"periodic problem unbounded: the average cost decreases without bound along the "
+                             f"{p}-periodic orbits (a linear cost on a direction that the quadratic cost does "
+                             "not see)", status="unbounded_steady_state")
+    Z = z.reshape(p, nz)
+    return Z[:, :n].copy(), Z[:, n:].copy()
+
+
+def periodic_lyapunov(Acl: np.ndarray, Wcs) -> np.ndarray:
+    """The periodic solution of ``Σ(j+1) = Acl Σ(j) Acl' + Wc(j)``, ``Σ(p) = Σ(0)``.
+
+    ``Σ(0)`` solves the Lyapunov equation of the monodromy matrix ``Φ = Acl^p``,
+    ``Σ(0) = Φ Σ(0) Φ' + Σ_j Acl^(p-1-j) Wc(j) Acl'^(p-1-j)``
+    (:func:`scipy.linalg.solve_discrete_lyapunov`), the other phases follow by propagation.
+
+    Parameters
+    ----------
+    Acl : (n, n) ndarray
+        A stable closed-loop matrix.
+    Wcs : sequence of (n, n) ndarray
+        ``Wc(0..p-1)``, the covariance entering at each phase (``E Cov(W(j)) E'``).
+
+    Returns
+    -------
+    ndarray
+        ``Σ(0..p-1)``, shape ``(p, n, n)``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from stochtp.stationary import periodic_lyapunov
+    >>> S = periodic_lyapunov(np.array([[0.5]]), [np.array([[0.25]]), np.array([[1.0]])])
+    >>> np.round(S[:, 0, 0], 12).tolist()
+    [1.133333333333, 0.533333333333]
+    """
+    Wcs = [np.asarray(W, dtype=float) for W in Wcs]
+    p = len(Wcs)
+    acc = np.zeros_like(Acl, dtype=float)
+    for W in Wcs:  # Σ(p) from Σ(0) = 0
+        acc = Acl @ acc @ Acl.T + W
+    Phi = np.linalg.matrix_power(Acl, p)
+    S = sla.solve_discrete_lyapunov(Phi, 0.5 * (acc + acc.T))
+    out = [0.5 * (S + S.T)]
+    for W in Wcs[:-1]:
+        S = Acl @ out[-1] @ Acl.T + W
+        out.append(0.5 * (S + S.T))
+    return np.stack(out)
+
+
+class StationaryPhase(_StationaryLaw):
+    """One phase of a :class:`PeriodicStationary` orbit: the law of ``(X(k), U(k))`` at the
+    steps ``k ≡ phase (mod period)``.
+
+    It has the moments, chance-constraint frame, chaos, samples and densities of
+    :class:`Stationary`, with the periodic noise: ``X(k) - x̄(phase) =
+    Σ_i (A-BK)^i E (W(k-1-i) - E W(k-1-i))``.  Its ``stage_cost`` is the expected stage cost at
+    this phase.  It is not a :class:`Stationary` (whose consumers assume time-invariant laws).
+
+    Attributes
+    ----------
+    phase, period : int
+    orbit : PeriodicStationary
+    problem, state_mean, input_mean, gain, state_covariance, method, stats
+        As in :class:`Stationary`, for this phase.
+    """
+
+    def __init__(self, orbit: "PeriodicStationary", phase: int, xbar, ubar, K, Sigma, *, tol: float = ACTIVE_TOL):
+        super().__init__(orbit.problem, xbar, ubar, K, Sigma, method=orbit.method,
+                         stats={"status": "closed_form", "phase": int(phase), "period": orbit.period}, tol=tol)
+        self.orbit = orbit
+        self.phase = int(phase)
+        self.period = orbit.period
+
+    def _lag_step(self, i: int) -> int:
+        return (self.phase - 1 - i) % self.period
+
+    @cached_property
+    def truncation(self) -> int:
+        """Number of past noise steps kept (as :attr:`Stationary.truncation`, for the largest
+        covariance of the orbit)."""
+        return max(truncation_length(self.closed_loop, S) for S in self.orbit.state_covariance)
+
+    def __repr__(self) -> str:
+        return (f"StationaryPhase(phase={self.phase}, period={self.period}, stage_cost={self.stage_cost:.6g}, "
+                f"mean={np.round(self.mean, 6).tolist()})")
+
+
+class PeriodicStationary:
+    """The optimal periodic orbit of a problem with periodic noise (see :func:`periodic_stationary`).
+
+    The orbit is ``period`` laws, one per phase: ``(X(k), U(k))`` for ``k ≡ j (mod period)``
+    has the mean ``(x̄(j), ū(j))`` and the state covariance ``Σ(j)``, with the time-invariant
+    fluctuation gain ``U - ū(j) = -K (X - x̄(j))``.
+
+    Attributes
+    ----------
+    problem : StochasticLQ
+    period : int
+    phases : tuple of StationaryPhase
+        One per phase (``at(k)`` picks phase ``k mod period``).
+    state_mean, input_mean : ndarray
+        ``x̄(j)`` (period, n) and ``ū(j)`` (period, m).
+    gain : ndarray
+        ``K`` per phase, (period, m, n) (all equal: the DARE gain).
+    state_covariance : ndarray
+        ``Σ(j)``, (period, n, n).
+    stage_cost : float
+        The average stage cost over one period (expected cost plus variance penalties).
+    method : str
+        ``"riccati"``: the periodic KKT system, the DARE and the periodic Lyapunov equation.
+    stats : dict
+        ``status`` (``"closed_form"``), ``iterations`` (0), ``period`` and the a-posteriori
+        residuals ``spectral_radius`` (of ``A - BK``), ``monodromy_spectral_radius`` (of
+        ``(A - BK)^period``), ``lyapunov_residual``, ``steady_state_residual`` (of the periodic
+        mean dynamics) and ``chance_violation``.
+    """
+
+    def __init__(self, problem: StochasticLQ, period: int, xbar, ubar, K, Sigma, *, stats: dict,
+                 tol: float = ACTIVE_TOL):
+        p, n, m = int(period), problem.n, problem.m
+        self.problem = problem
+        self.period = p
+        self.method = "riccati"
+        self.stats = dict(stats)
+        xbar = np.asarray(xbar, dtype=float).reshape(p, n)
+        ubar = np.asarray(ubar, dtype=float).reshape(p, m)
+        Sigma = np.asarray(Sigma, dtype=float).reshape(p, n, n)
+        K = np.asarray(K, dtype=float).reshape(m, n)
+        self.phases = tuple(StationaryPhase(self, j, xbar[j], ubar[j], K, Sigma[j], tol=tol) for j in range(p))
+
+    def at(self, k: int) -> StationaryPhase:
+        """The phase of step ``k``: ``phases[k mod period]``."""
+        if isinstance(k, (bool, np.bool_)) or not isinstance(k, (int, np.integer)):
+            raise ProblemError(f"k: expected an integer step, got {k!r}")
+        return self.phases[int(k) % self.period]
+
+    # -- per-phase arrays ---------------------------------------------------------------------
+    @property
+    def state_mean(self) -> np.ndarray:
+        return np.stack([ph.state_mean for ph in self.phases])
+
+    @property
+    def input_mean(self) -> np.ndarray:
+        return np.stack([ph.input_mean for ph in self.phases])
+
+    @property
+    def gain(self) -> np.ndarray:
+        return np.stack([ph.gain for ph in self.phases])
+
+    @property
+    def state_covariance(self) -> np.ndarray:
+        return np.stack([ph.state_covariance for ph in self.phases])
+
+    @property
+    def mean(self) -> np.ndarray:
+        """Means of ``(X, U)`` per phase, (period, n + m)."""
+        return np.stack([ph.mean for ph in self.phases])
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """Joint covariances of ``(X, U)`` per phase, (period, n + m, n + m)."""
+        return np.stack([ph.covariance for ph in self.phases])
+
+    @property
+    def closed_loop(self) -> np.ndarray:
+        """``A - B K`` (time-invariant)."""
+        return self.phases[0].closed_loop
+
+    @property
+    def monodromy(self) -> np.ndarray:
+        """``(A - B K)^period``: the map of the fluctuations over one period."""
+        return np.linalg.matrix_power(self.closed_loop, self.period)
+
+    # -- frames and costs ---------------------------------------------------------------------
+    @cached_property
+    def moments(self) -> pd.DataFrame:
+        """Tidy frame ``phase, variable, mean, variance`` (per phase: states then inputs)."""
+        frames = [ph.moments.assign(phase=ph.phase) for ph in self.phases]
+        return pd.concat(frames, ignore_index=True)[["phase", "variable", "mean", "variance"]]
+
+    @cached_property
+    def stage_costs(self) -> np.ndarray:
+        """The expected stage cost of each phase, (period,)."""
+        return np.array([ph.stage_cost for ph in self.phases])
+
+    @cached_property
+    def stage_cost(self) -> float:
+        """The average stage cost over one period."""
+        return float(self.stage_costs.mean())
+
+    @cached_property
+    def constraints(self) -> pd.DataFrame:
+        """:attr:`Stationary.constraints` per phase, with a first column ``phase``."""
+        frames = [ph.constraints.assign(phase=ph.phase) for ph in self.phases]
+        out = pd.concat(frames, ignore_index=True)
+        return out[["phase"] + [c for c in out.columns if c != "phase"]]
+
+    @cached_property
+    def active(self) -> list[tuple[int, ActiveConstraint]]:
+        """``(phase, side)`` of the chance-constraint sides at their bound (within the
+        tolerance of :data:`ACTIVE_TOL`)."""
+        return [(ph.phase, a) for ph in self.phases for a in ph.active]
+
+    def __repr__(self) -> str:
+        return (f"PeriodicStationary(period={self.period}, method={self.method!r}, "
+                f"stage_cost={self.stage_cost:.6g}, mean={np.round(self.mean, 6).tolist()})")
+
+
+def _periodic_residuals(P: StochasticLQ, o: PeriodicStationary) -> dict:
+    Acl, p = o.closed_loop, o.period
+    S, xb, ub = o.state_covariance, o.state_mean, o.input_mean
+    scale = 1.0 + float(np.abs(S).max())
+    mscale = 1.0 + float(np.abs(o.mean).max())
+    lyap = ss = viol = 0.0
+    for j in range(p):
+        nxt = (j + 1) % p
+        Wc = P.E @ P.noise(j).covariance @ P.E.T
+        lyap = max(lyap, float(np.abs(S[nxt] - Acl @ S[j] @ Acl.T - Wc).max()) / scale)
+        ss = max(ss, float(np.abs(xb[nxt] - P.A @ xb[j] - P.B @ ub[j] - P.E @ P.noise(j).mean).max()) / mscale)
+    for r in o.constraints.itertuples():
+        viol = max(viol, -r.margin / _row_scale(P.chance_rows[r.constraint]))
+    return {"spectral_radius": float(max(abs(np.linalg.eigvals(Acl)))),
+            "monodromy_spectral_radius": float(max(abs(np.linalg.eigvals(o.monodromy)))),
+            "lyapunov_residual": lyap, "steady_state_residual": ss, "chance_violation": viol}
+
+
+def _binding_unsupported(reason: str) -> SolveError:
+    return SolveError(f"{reason}; periodic orbits with binding chance constraints are not supported yet (their "
+                      "optimal gains are periodic too)", status="not_supported")
+
+
+def periodic_stationary(problem: StochasticLQ, period: int) -> PeriodicStationary:
+    """The optimal ``period``-periodic orbit of a problem with periodic noise.
+
+    The orbit minimises the average stage cost over one period among the ``period``-periodic
+    laws of ``(X, U)`` with ``X(k+1) = A X(k) + B U(k) + E W(k)``.  Without binding chance
+    constraints the mean and the fluctuations separate:
+
+    * the mean orbit is the periodic solution of the deterministic problem with the disturbance
+      ``E E[W(k)]`` (:func:`periodic_mean_orbit`, a linear KKT system);
+    * the fluctuation gain is the DARE gain ``K`` of the fluctuation weights, time-invariant as
+      the weights are (the LQR gain does not depend on the noise covariance);
+    * the covariances solve the periodic Lyapunov equation
+      ``Σ(k+1) = (A-BK) Σ(k) (A-BK)' + E Cov(W(k)) E'`` (:func:`periodic_lyapunov`).
+
+    Periodic orbits with binding chance constraints (where the optimal gains are periodic too)
+    are not supported yet: when the unconstrained orbit violates a tightened chance constraint
+    at some phase, a :class:`SolveError` with ``status="not_supported"`` is raised.
+
+    Parameters
+    ----------
+    problem : StochasticLQ
+        Noise ``w(k)`` whose law has period ``period`` (checked by :func:`check_period`).
+    period : int
+        The period ``p ≥ 1``.
+
+    Returns
+    -------
+    PeriodicStationary
+        Phase ``j`` is the law at the steps ``k ≡ j (mod p)``; ``st.turnpike`` measures the
+        distance of step ``k`` to the phase ``k mod p``.
+
+    Raises
+    ------
+    ProblemError
+        A bad or wrong ``period`` (noise not ``period``-periodic), an unstabilisable
+        ``(A, B)`` or undetectable fluctuation weights.
+    InfeasibleError
+        No periodic mean orbit exists, or a band is narrower than the noise of one step.
+    UnboundedError
+        The average cost is unbounded below (without chance constraints).
+    SolveError
+        ``status="not_supported"``: a tightened chance constraint would bind (or the average cost
+        is unbounded below without the chance constraints); otherwise a failed a-posteriori
+        check.
+
+    Examples
+    --------
+    The paper's CSTR with noise alternating between ``U[±0.1]`` and ``U[±0.2]``: the mean
+    noise is zero, so the mean orbit is the steady state, while the variances alternate.  Here
+    ``K = 0`` and ``xA`` evolves alone (``A₁₁ = 0.76``), so its variance at phase 0 is
+    ``(0.2²/3 + 0.76²·0.1²/3) / (1 - 0.76⁴)``.
+
+    >>> import stochtp as st
+    >>> o = st.stationary(st.examples.cstr_periodic(), period=2)
+    >>> o.moments.query("variable == 'xA'")[["phase", "variance"]].round(6).to_numpy().tolist()
+    [[0.0, 0.022898], [1.0, 0.016559]]
+    >>> round((0.2 ** 2 / 3 + 0.76 ** 2 * 0.1 ** 2 / 3) / (1 - 0.76 ** 4), 6)
+    0.022898
+    """
+    if not isinstance(problem, StochasticLQ):
+        raise ProblemError(f"problem: expected a st.StochasticLQ, got {type(problem).__name__}")
+    P = problem
+    p = check_period(P, period)
+    check_stationary_data(P, period=p)
+    try:
+        xbar, ubar = periodic_mean_orbit(P, p)
+    except UnboundedError:
+        if not P.chance_rows:
+            raise
+        raise _binding_unsupported("the periodic mean orbit's cost is unbounded below without the chance "
+                                   "constraints, which then bind") from None
+    K = riccati_gain(P)
+    Acl = P.A - P.B @ K
+    rho = float(max(abs(np.linalg.eigvals(Acl))))
+    if not rho < 1:
+        raise SolveError(f"the stationary Riccati gain does not stabilise A - BK (spectral radius {rho:.6g})",
+                         status="not_stable")
+    Sigma = periodic_lyapunov(Acl, [P.E @ P.noise(j).covariance @ P.E.T for j in range(p)])
+    out = PeriodicStationary(P, p, xbar, ubar, K, Sigma,
+                             stats={"status": "closed_form", "iterations": 0, "period": p})
+    violated = [f"{label} at phase {j}" for j in range(p)
+                for label in _violated(P, xbar[j], ubar[j], K, Sigma[j])]
+    if violated:
+        raise _binding_unsupported("the unconstrained periodic orbit violates the tightened chance "
+                                   "constraint(s) " + ", ".join(violated))
+    res = _periodic_residuals(P, out)
+    out.stats.update(res)
+    bad = [k for k in ("lyapunov_residual", "steady_state_residual") if res[k] > CHECK_TOL]
+    if bad:
+        raise SolveError("the periodic orbit fails the a-posteriori check: "
+                         + ", ".join(f"{k} = {res[k]:.3g}" for k in bad), status="check_failed")
+    return out

@@ -21,7 +21,7 @@ from .errors import ProblemError
 from .problem import StochasticLQ
 from .solution import Solution
 from .solve import check_horizon, solve
-from .stationary import Stationary, stationary as _stationary
+from .stationary import PeriodicStationary, Stationary, stationary as _stationary
 from .sweep import Sweep
 
 __all__ = ["Turnpike", "Rate", "turnpike", "coefficient_distance", "fixed_noise_experiment", "METRICS"]
@@ -149,7 +149,8 @@ def gaussian_w2(m1, C1, m2, C2) -> float:
     return float(np.sqrt(max(val, 0.0)))
 
 
-def turnpike(sweep: Sweep | Mapping[int, Solution] | Iterable[Solution], stationary: Stationary | None = None,
+def turnpike(sweep: Sweep | Mapping[int, Solution] | Iterable[Solution],
+             stationary: Stationary | PeriodicStationary | None = None,
              *, eps: float = 1e-3, metric: str = "moments") -> Turnpike:
     """Distances of the solutions of a sweep to the optimal stationary pair, with the counts
     of steps farther than ``eps`` and a fitted exponential rate.
@@ -158,8 +159,10 @@ def turnpike(sweep: Sweep | Mapping[int, Solution] | Iterable[Solution], station
     ----------
     sweep : Sweep, dict N -> Solution, or list of Solution
         Solutions of one problem over several horizons.
-    stationary : Stationary, optional
-        The turnpike; ``st.stationary(problem)`` by default.
+    stationary : Stationary or PeriodicStationary, optional
+        The turnpike; ``st.stationary(problem)`` by default.  For a periodic orbit
+        (``st.stationary(problem, period=p)``) step ``k`` is compared with the phase ``k mod p``
+        (metrics ``"moments"`` and ``"wasserstein2"``).
     eps : float
         Threshold of the count (> 0).
     metric : {"moments", "wasserstein2", "l2"}
@@ -185,6 +188,14 @@ def turnpike(sweep: Sweep | Mapping[int, Solution] | Iterable[Solution], station
     >>> tp = st.turnpike(st.sweep(p, [10, 20, 30]), st.stationary(p), eps=1e-3)
     >>> tp.counts["count"].tolist(), tp.rate.turnpike
     ([11, 16, 16], True)
+
+    Periodic noise: the distance of step ``k`` is to the phase ``k mod 2`` of the periodic orbit,
+    approached at the rate ``0.88`` of the CSTR's ``A`` (here ``K = 0``).
+
+    >>> q = st.examples.cstr_periodic()
+    >>> tp = st.turnpike(st.sweep(q, [40, 80], progress=False), st.stationary(q, period=2), eps=1e-2)
+    >>> round(tp.rate.q, 2), tp.rate.turnpike
+    (0.88, True)
     """
     sols = _solutions(sweep)
     if isinstance(eps, (bool, np.bool_)) or not isinstance(eps, (int, float, np.floating)) \
@@ -195,15 +206,21 @@ def turnpike(sweep: Sweep | Mapping[int, Solution] | Iterable[Solution], station
     problem = next(iter(sols.values())).problem
     if stationary is None:
         stationary = _stationary(problem)
-    if not isinstance(stationary, Stationary):
-        raise ProblemError(f"stationary: expected a st.Stationary, got {type(stationary).__name__}")
+    if not isinstance(stationary, (Stationary, PeriodicStationary)):
+        raise ProblemError(f"stationary: expected a st.Stationary (or the periodic orbit of "
+                           f"st.stationary(problem, period=p)), got {type(stationary).__name__}")
+    periodic = isinstance(stationary, PeriodicStationary)
+    if periodic and metric == "l2":
+        raise ProblemError("metric: 'l2' (the coupled stationary process) is not available for a periodic "
+                           "orbit; use 'moments' or 'wasserstein2'")
     if list(stationary.problem.variables) != list(problem.variables):
         raise ProblemError(f"stationary: its variables {list(stationary.problem.variables)} differ from the "
                            f"solutions' {list(problem.variables)}")
     n = problem.n
     names = list(problem.variables)
-    mbar, Cbar = stationary.mean, stationary.covariance
-    vbar = np.diag(Cbar)
+    # one law per phase (a single one for a stationary pair): step k is compared with phase k mod p
+    means = stationary.mean if periodic else stationary.mean[None]
+    covs = stationary.covariance if periodic else stationary.covariance[None]
     rows, per_var = [], []
     for N, sol in sols.items():
         if metric == "l2":
@@ -214,6 +231,8 @@ def turnpike(sweep: Sweep | Mapping[int, Solution] | Iterable[Solution], station
             per_var.extend((N, int(r.k), r.variable, float(r.distance)) for r in each.itertuples())
             continue
         for k in range(N + 1):
+            mbar, Cbar = means[k % len(means)], covs[k % len(covs)]
+            vbar = np.diag(Cbar)
             d = n + problem.m if k < N else n
             mean = np.concatenate([sol.state_mean[k], sol.input_mean[k]]) if k < N else sol.state_mean[k]
             C = sol.covariance(k)

@@ -1,7 +1,6 @@
 """The documentation: its sources are complete and consistent, the benchmark pages come from the
 results files, and the Sphinx site builds without a warning (``-W``), notebooks executed."""
 
-import importlib.util
 import os
 import re
 import shutil
@@ -11,6 +10,7 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
+from conftest import load_script
 
 import stochtp as st
 
@@ -19,10 +19,7 @@ DOCS = ROOT / "docs"
 
 
 def _pages_module():
-    spec = importlib.util.spec_from_file_location("make_benchmark_pages", DOCS / "make_benchmark_pages.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script(DOCS / "make_benchmark_pages.py", "make_benchmark_pages")
 
 
 def test_api_reference_lists_every_public_name():

@@ -1,22 +1,19 @@
 """The notebooks: stored without outputs, in sync with notebooks/build.py, and they run
 (small version, ``STOCHTP_FAST=1``) with nbclient on the python3 kernel."""
 
-import importlib.util
 import os
 from pathlib import Path
 
 import nbformat
 import pytest
+from conftest import load_script
 
 ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOKS = ROOT / "notebooks"
 
 
 def _builder():
-    spec = importlib.util.spec_from_file_location("notebooks_build", NOTEBOOKS / "build.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script(NOTEBOOKS / "build.py", "notebooks_build")
 
 
 def test_notebooks_are_stored_without_outputs_and_match_their_builder(tmp_path):
