@@ -709,7 +709,8 @@ def turnpike_count(counts: pd.DataFrame, *, hue: str | None = None, ax: Axes | N
     Parameters
     ----------
     counts : DataFrame
-        ``N, count`` (plus the ``hue`` column to draw several series, e.g. ``example``).
+        ``N, count`` (plus the ``hue`` column to draw several series, e.g. ``example``); a column
+        ``certified_bound`` (``st.turnpike(..., metric="l2").counts``) is drawn dotted beside its count.
     hue : str, optional
     ax : Axes, optional
         Draw into it (default: the panel of a new Figure).
@@ -735,13 +736,18 @@ def turnpike_count(counts: pd.DataFrame, *, hue: str | None = None, ax: Axes | N
         for i, (name, g) in enumerate(groups):
             g = g.sort_values("N")
             # series may coincide: shrinking hollow markers and varying dashes keep each visible
-            ax.plot(g["N"], g["count"], marker=markers[i % len(markers)], ms=6 - 1.2 * (i % 4), lw=1.0,
-                    ls=styles[i % len(styles)], mfc="none" if i else None,
-                    label=None if name is None else str(name))
+            line, = ax.plot(g["N"], g["count"], marker=markers[i % len(markers)], ms=6 - 1.2 * (i % 4), lw=1.0,
+                            ls=styles[i % len(styles)], mfc="none" if i else None,
+                            label=None if name is None else str(name))
+            if "certified_bound" in g.columns and g["certified_bound"].notna().any():
+                b = g[g["certified_bound"].notna()]
+                ax.plot(b["N"], b["certified_bound"].astype(float), color=line.get_color(), lw=0.8, ls=":",
+                        marker="_", label="certified bound" if name is None else f"{name}: certified bound")
+                ax.set_yscale("symlog", linthresh=10)
         ax.set_xlabel("$N$")
         ax.set_ylabel(r"$\#\{k : \mathrm{distance}(k) > \varepsilon\}$")
         ax.set_ylim(bottom=0)
-        if hue:
+        if hue or "certified_bound" in counts.columns:
             ax.legend()
     return ax
 

@@ -178,7 +178,8 @@ def turnpike(sweep: Sweep | Mapping[int, Solution] | Iterable[Solution],
     Returns
     -------
     Turnpike
-        ``.distances`` (``N, k, distance``), ``.by_variable``, ``.counts`` (``N, count, steps``),
+        ``.distances`` (``N, k, distance``), ``.by_variable``, ``.counts`` (``N, count, steps``, and
+        for ``metric="l2"`` the dissipativity certificate's ``certified_bound`` on each count),
         ``.rate`` (``q``, ``C``).
 
     Examples
@@ -250,7 +251,19 @@ def turnpike(sweep: Sweep | Mapping[int, Solution] | Iterable[Solution],
     counts = (distances.assign(away=distances["distance"] > eps).groupby("N", as_index=False)
               .agg(count=("away", "sum"), steps=("k", "size")))
     counts["count"] = counts["count"].astype(int)
+    if metric == "l2":
+        counts["certified_bound"] = _certified_bounds(problem, stationary, sols, counts["N"], eps)
     return Turnpike(distances, by_variable, counts, fit_rate(distances), float(eps), metric)
+
+
+def _certified_bounds(problem, stationary, sols, horizons, eps: float) -> pd.Series:
+    """The dissipativity certificate's bound on each count (``<NA>`` where no certificate applies:
+    not strictly dissipative, or a chance constraint binds at the stationary optimum)."""
+    from .dissipativity import dissipativity  # noqa: PLC0415
+
+    d = dissipativity(problem, stationary)
+    values = [d.bound(sols[N], eps) if d.strict and d.applies else pd.NA for N in horizons]
+    return pd.Series(values, index=horizons.index, dtype="Int64")
 
 
 def fit_rate(distances: pd.DataFrame, floor: float = 1e-9) -> Rate:

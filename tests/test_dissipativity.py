@@ -380,3 +380,20 @@ def test_the_dissipation_figure_draws_the_frames():
     assert len(storage[0].get_xdata()) == 16
     with pytest.raises(st.ProblemError, match="Dissipativity"):
         plotting.dissipation("d", sol)
+
+
+def test_turnpike_counts_carry_the_certified_bound_and_the_plot_draws_it():
+    p = st.examples.cstr()
+    sols = {N: st.solve(p, N) for N in (20, 40)}
+    tp = st.turnpike(sols, eps=0.05, metric="l2")
+    d = st.dissipativity(p)
+    for row in tp.counts.itertuples():
+        assert row.count <= row.certified_bound == d.bound(sols[row.N], 0.05)
+        # the count itself, from the distance of the coupled process independently of turnpike()
+        assert row.count == int((d.distance(sols[row.N])["l2"] > 0.05).sum())
+    ax = st.plotting.turnpike_count(tp.counts)
+    assert len(ax.lines) == 2 and "certified bound" in [t.get_text() for t in ax.get_legend().get_texts()]
+    # no certificate: not strictly dissipative (the mode λ = 2 of Example 1 is invisible to its cost)
+    q = st.examples.scalar_noise().replace(chance=())
+    tq = st.turnpike({10: st.solve(q, 10)}, eps=0.05, metric="l2")
+    assert tq.counts["certified_bound"].isna().all()
