@@ -150,7 +150,8 @@ class Attempt:
     seconds : float
         Build plus solve time of this attempt.
     outcome : str
-        ``"accepted"``, or why the chain moved on / stopped: ``"failed"``, ``"infeasible"``
+        ``"accepted"``, ``"restarted"`` (a run inside a method after which the method ran its solver
+        again: the reduced NLP's restarts), or why the chain moved on / stopped: ``"failed"``, ``"infeasible"``
         (with a certificate), ``"unbounded"``, ``"infeasible_claim"`` (a non-convex solver's
         report of infeasibility, no proof: the convex problem decides), ``"not_certified"``
         (such a claim that the convex problem contradicts).
@@ -328,19 +329,32 @@ def solve(problem: StochasticLQ, N: int, *, method: str = "auto", solver_options
 
 def _attempt(name: str, problem: StochasticLQ, N: int, lifting: Lifting, run: dict,
              attempts: list[Attempt]) -> Solution:
-    """Run one method, record it in ``attempts`` and return its checked solution (or raise)."""
+    """Run one method, record it in ``attempts`` and return its checked solution (or raise).
+
+    A method that runs its solver more than once (the reduced NLP's restarts) adds one attempt per
+    run before its last, with outcome ``"restarted"``."""
     t0 = time.perf_counter()
+    inner: list[dict] = []
+
+    def restarts() -> str:
+        for r in inner[:-1]:
+            attempts.append(Attempt(name, r["status"], int(r["iterations"]), float(r["seconds"]), "restarted",
+                                    f"{r['form']} from the {r['start']}"))
+        return f"{inner[-1]['form']} from the {inner[-1]['start']}" if inner else ""
+
     try:
-        sol = _run_method(name, problem, N, lifting, **run)
+        sol = _run_method(name, problem, N, lifting, inner=inner, **run)
     except SolveError as exc:
         outcome = ("infeasible" if isinstance(exc, InfeasibleError) else
                    "unbounded" if isinstance(exc, UnboundedError) else "failed")
+        restarts()
         attempts.append(Attempt(name, exc.status, int(exc.iterations or 0), time.perf_counter() - t0, outcome,
                                 str(exc)))
         exc.attempts = [a.as_dict() for a in attempts]
         raise
+    last = restarts()
     attempts.append(Attempt(name, sol.status, int(sol.stats.get("iterations") or 0), time.perf_counter() - t0,
-                            "accepted"))
+                            "accepted", last))
     return sol
 
 
@@ -406,8 +420,9 @@ GAIN_TOL = 1e-6
 
 
 def _run_method(name: str, problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mean, solver_options,
-                casadi_options, warm_start, check, scaling) -> Solution:
-    """Run one method, classify its outcome, check the answer a posteriori."""
+                casadi_options, warm_start, check, scaling, inner: list | None = None) -> Solution:
+    """Run one method, classify its outcome, check the answer a posteriori; the solver runs inside
+    the method are added to ``inner``."""
     try:
         raw = run_scaled(METHODS[name], problem, N, lifting, x0_mean=x0_mean, scaling=scaling,
                          solver_options=solver_options, casadi_options=casadi_options, warm=warm_start)
@@ -416,6 +431,8 @@ def _run_method(name: str, problem: StochasticLQ, N: int, lifting: Lifting, *, x
     except RuntimeError as exc:  # an error inside CasADi/IPOPT: report it as a failed solve
         raise SolveError(f"{name} solve of horizon N = {N} failed inside the solver: {exc}",
                          status="solver_exception", horizon=N) from exc
+    if inner is not None and raw.runs:
+        inner.extend(raw.runs)
     _raise_for_status(name, raw, problem, N)
     if not (np.all(np.isfinite(raw.X)) and np.all(np.isfinite(raw.U))):
         raise SolveError(f"{name} solve of horizon N = {N} returned non-finite coefficients",

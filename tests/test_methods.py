@@ -271,7 +271,9 @@ def test_a_stationary_point_of_the_moment_nlp_that_is_not_the_optimum_is_refused
             st.solve(problem, N, method="moment", solver_options=options)
         assert not isinstance(err.value, st.InfeasibleError)
         assert err.value.status == "check_failed" and err.value.horizon == N
-        assert [(a["method"], a["outcome"]) for a in err.value.attempts] == [("moment", "failed")]
+        # the restarts inside the reduced NLP are recorded before the run that was refused
+        outcomes = [(a["method"], a["outcome"]) for a in err.value.attempts]
+        assert outcomes[-1] == ("moment", "failed") and set(outcomes[:-1]) <= {("moment", "restarted")}
     # the full PCE NLP finds the conic optimum; "auto" solves the convex problem, never the moment NLP
     assert_same_solution(st.solve(problem, N, method="pce", solver_options=TIGHT), ref, rtol=REF_RTOL,
                          cost_rtol=REF_COST_RTOL)
@@ -408,19 +410,31 @@ def test_auto_picks_riccati_without_and_conic_with_chance_constraints(scalar_noi
     assert explicit.stats["method"] == "pce" and [a["method"] for a in explicit.stats["attempts"]] == ["pce"]
 
 
-def test_moment_path_is_parametric_in_the_initial_mean_and_warm_starts(scalar_noise):
+def test_moment_path_is_parametric_in_the_initial_mean_and_warm_starts(scalar_noise, monkeypatch):
     N = 15
+    builds = []
     for x0 in (0.3, -0.8):
         full = st.solve(scalar_noise, N, method="pce", x0_mean=[x0], solver_options=TIGHT)
         red = st.solve(scalar_noise, N, method="moment", x0_mean=[x0], solver_options=TIGHT)
         assert_same_solution(red, full)
-        assert red.stats["build_s"] == 0.0 or x0 == 0.3  # the second solve reuses the build
-    nlp, built = compiled(scalar_noise, N, TIGHT, None, kind="moment")
-    assert not built
+        nlp, built = compiled(scalar_noise, N, TIGHT, None, kind="moment")
+        assert not built
+        builds.append(nlp)
+    assert builds[0] is builds[1]  # the second initial mean re-solves the same build
+    # the warm start reaches the cached NLP with the size it accepts, and leads to the same optimum
+    seen = []
+    original = type(nlp).solve
+
+    def spy(self, x0_mean=None, warm=None):
+        seen.append((self, warm))
+        return original(self, x0_mean, warm=warm)
+
+    monkeypatch.setattr(type(nlp), "solve", spy)
     again = st.solve(scalar_noise, N, method="moment", x0_mean=[-0.8], solver_options=TIGHT,
                      warm_start=red.stats["warm"])
+    assert seen[0][0] is nlp and np.size(seen[0][1]["x"]) == nlp.nz
+    np.testing.assert_array_equal(seen[0][1]["x"], red.stats["warm"]["x"])
     assert abs(again.cost - red.cost) < 1e-9 * red.cost
-    assert again.stats["iterations"] <= red.stats["iterations"]
 
 
 def test_riccati_path_with_x0_mean_equals_full_pce(cstr_variance):
@@ -473,7 +487,10 @@ def test_moment_guess_keeps_the_mean_inside_the_bounds_on_short_horizons(scalar_
     full = st.solve(scalar_noise, N, method="pce", solver_options=TIGHT)
     sol = st.solve(scalar_noise, N, method="moment", solver_options=TIGHT)
     assert_same_solution(sol, full)
-    assert sol.stats["iterations"] <= 30
+    nlp, _ = compiled(scalar_noise, N, TIGHT, None, kind="moment")
+    p = nlp.lifting.initial[:, 0]
+    X, _ = nlp.coefficients(nlp._guess(p), p)
+    assert np.abs(X[:, :, 0]).max() <= 2.0  # the start's mean E x(k) is inside |x| ≤ 2 at every step
 
 
 def test_moment_path_retries_from_the_stabilising_gain():

@@ -193,3 +193,16 @@ def test_default_accuracy_of_every_method_against_the_reference():
     for method in ("auto", "conic", "pce", "moment"):
         sol = st.solve(problem, N, method=method)
         assert abs(sol.cost - cost) <= 1e-7 * abs(cost), (method, sol.cost, cost)
+
+
+def test_the_reduced_nlps_restarts_are_recorded_as_attempts():
+    # on the mass-spring-damper the reduced NLP fails from the Riccati gains and restarts; every IPOPT
+    # run is one attempt, and the convex problem then refutes the NLP's claim of infeasibility
+    with pytest.raises(st.SolveError) as err:
+        st.solve(msd_problem(), 10, method="moment")
+    att = err.value.attempts
+    assert [a["outcome"] for a in att[:2]] == ["restarted", "restarted"]
+    assert att[0]["message"].endswith("unconstrained Riccati gains") and att[1]["message"].endswith("stabilising gain")
+    assert att[-1]["method"] == "conic" and att[-1]["outcome"] == "accepted"
+    assert sum(a["iterations"] for a in att if a["method"] == "moment" and a["outcome"] == "restarted") \
+        <= next(a["iterations"] for a in att if a["method"] == "moment" and a["outcome"] != "restarted")

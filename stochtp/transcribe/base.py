@@ -31,6 +31,7 @@ class RawSolution:
     objective: float | None = None
     warm: dict | None = None  # primal/dual point for warm starts
     gain_residual: float | None = None  # reduced NLP only: distance from the full optimum's gains
+    runs: list | None = None  # the solver runs inside one method, in order (the reduced NLP's restarts)
 
 
 def iteration_count(stats: dict) -> int:

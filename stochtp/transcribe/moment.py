@@ -545,17 +545,34 @@ class MomentTranscription:
 
     # -- solving -----------------------------------------------------------------------------
     def solve(self, x0_mean: np.ndarray | None = None, warm: dict | None = None) -> RawSolution:
-        """Solve for the mean ``x0_mean`` of ``X(0)`` (the problem's by default)."""
+        """Solve for the mean ``x0_mean`` of ``X(0)`` (the problem's by default).
+
+        Every IPOPT run is recorded in the result's ``runs`` (form, start, status, iterations,
+        seconds), in order: the squared form from the Riccati (or warm) start, from the stabilising
+        gain, the σ form, and the squared form polished from the σ form's optimum.
+        """
         lf = self.lifting
         p = lf.initial[:, 0] if x0_mean is None else np.asarray(x0_mean, dtype=float)
         args = {"p": p, "lbg": self.lbg, "ubg": self.ubg, "lbx": self.lbx, "ubx": self.ubx}
         if warm is not None and np.size(warm.get("x", ())) == self.nz:
             args.update({"x0": warm["x"], "lam_g0": warm["lam_g"], "lam_x0": warm["lam_x"]})
+            start = "warm start"
         else:
             args["x0"] = self._guess(p)
+            start = "unconstrained Riccati gains"
+        form = "σ form" if self.std_variables else "squared form"
+        runs: list[dict] = []
+
+        def run(arguments, start):
+            t_run = time.perf_counter()
+            out = self.solver(**arguments)
+            st = self.solver.stats()
+            runs.append({"form": form, "start": start, "status": st.get("return_status", "unknown"),
+                         "iterations": iteration_count(st), "seconds": time.perf_counter() - t_run})
+            return out, st
+
         t0 = time.perf_counter()
-        out = self.solver(**args)
-        st = self.solver.stats()
+        out, st = run(args, start)
         status = st.get("return_status", "unknown")
         iterations = iteration_count(st)
         first, first_stats = out, dict(st)
@@ -567,16 +584,16 @@ class MomentTranscription:
                 # unconstrained Riccati gains IPOPT can end in a local minimum of the infeasibility)
                 retry = {**args, "x0": self._guess(p, self._stable_start)}
                 retry.pop("lam_g0", None), retry.pop("lam_x0", None)
-                out = self.solver(**retry)
-                st = self.solver.stats()
+                out, st = run(retry, "stabilising gain")
                 iterations += iteration_count(st)
                 if st.get("return_status") in SUCCESS_STATUSES:
-                    return self._raw(out, st, p, t0, iterations=iterations)
+                    return self._raw(out, st, p, t0, iterations=iterations, runs=runs)
             if self._fallback is None:
                 self._fallback = MomentTranscription(self.problem, self.N, lifting=self.lifting,
                                                      ipopt_options=self._options[0],
                                                      casadi_options=self._options[1], std_variables=True)
             raw = self._fallback.solve(x0_mean, warm=warm)
+            runs.extend(raw.runs or [])
             raw.iterations += iterations
             raw.build_s = self.build_s
             if raw.status in SUCCESS_STATUSES:
@@ -584,18 +601,18 @@ class MomentTranscription:
                 # cone) is the more accurate of the two
                 args["x0"] = raw.warm["x"][:self.nz]
                 args.pop("lam_g0", None), args.pop("lam_x0", None)
-                out = self.solver(**args)
-                st = self.solver.stats()
+                out, st = run(args, "σ form's optimum")
                 if st.get("return_status") in SUCCESS_STATUSES:
-                    return self._raw(out, st, p, t0, iterations=raw.iterations + iteration_count(st))
+                    return self._raw(out, st, p, t0, iterations=raw.iterations + iteration_count(st), runs=runs)
                 raw.solve_s = time.perf_counter() - t0  # includes building the fallback
+                raw.runs = runs
                 return raw
             # both forms failed: report the squared form's failure
             out = first
             st = first_stats
-        return self._raw(out, st, p, t0, iterations=iterations)
+        return self._raw(out, st, p, t0, iterations=iterations, runs=runs)
 
-    def _raw(self, out, st, p, t0, iterations) -> RawSolution:
+    def _raw(self, out, st, p, t0, iterations, runs=None) -> RawSolution:
         zopt = np.asarray(out["x"]).ravel()
         lam_g = np.asarray(out["lam_g"]).ravel()
         X, U = self.coefficients(zopt, p)
@@ -603,7 +620,7 @@ class MomentTranscription:
         return RawSolution(X=X, U=U, status=st.get("return_status", "unknown"), iterations=iterations,
                            solve_s=time.perf_counter() - t0, build_s=self.build_s, objective=float(out["f"]),
                            warm={"x": zopt, "lam_g": lam_g, "lam_x": np.asarray(out["lam_x"]).ravel()},
-                           gain_residual=residual)
+                           gain_residual=residual, runs=runs)
 
     def gains(self, z: np.ndarray) -> np.ndarray:
         """The gains ``K(k)`` of a decision vector, shape ``(N, m, n)``."""
