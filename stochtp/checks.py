@@ -52,16 +52,7 @@ def check_memory(problem: StochasticLQ, N: int, fraction: float = MEMORY_FRACTIO
 
 def _violation(row, mean, std):
     """How far ``mean ± λ·std`` lies outside the bounds (≤ 0 when it is inside)."""
-    out = -np.inf
-    if row.lower is not None:
-        out = max(out, row.lower - (mean - row.tightening * std))
-    if row.upper is not None:
-        out = max(out, (mean + row.tightening * std) - row.upper)
-    return out
-
-
-def _scale(row) -> float:
-    return max(1.0, *(abs(b) for _, b in row.sides))
+    return max(-row.margin(side, mean, std) for side, _ in row.sides)
 
 
 def check_data_feasibility(problem: StochasticLQ, lifting: Lifting, x0_mean: np.ndarray | None = None,
@@ -80,7 +71,7 @@ def check_data_feasibility(problem: StochasticLQ, lifting: Lifting, x0_mean: np.
         if not row.involves_input:
             std = float(np.sqrt(np.sum((row.c @ x0_coef) ** 2)))
             v = _violation(row, float(row.c @ mean0), std)
-            if v > tol * _scale(row):
+            if v > tol * row.scale:
                 raise InfeasibleError(
                     f"chance constraint {row.index} ({row.label}) is violated at k = 0 by the initial "
                     f"distribution alone: mean {row.c @ mean0:.6g}, std {std:.6g}, λ = {row.tightening:.6g}",

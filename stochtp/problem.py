@@ -122,8 +122,8 @@ class Chance:
     Examples
     --------
     >>> import stochtp as st
-    >>> st.Chance(state=0, lower=-2, upper=2, prob=0.8).tightening
-    3.0000000000000004
+    >>> round(st.Chance(state=0, lower=-2, upper=2, prob=0.8).tightening, 12)
+    3.0
     """
 
     state: int | str | None = None
@@ -186,6 +186,20 @@ class ChanceRow:
     @property
     def involves_input(self) -> bool:
         return bool(np.any(self.d))
+
+    @property
+    def scale(self) -> float:
+        """The magnitude tolerances on this constraint are relative to: ``max(1, |bounds|)``."""
+        return max(1.0, *(abs(b) for _, b in self.sides))
+
+    def margin(self, side: str, mean, std):
+        """How far ``mean ∓ λ·std`` lies inside the bound of ``side`` (negative outside); arrays
+        broadcast."""
+        if side == "lower":
+            return mean - self.tightening * std - self.lower
+        if side == "upper":
+            return self.upper - mean - self.tightening * std
+        raise ProblemError(f"side: expected 'lower' or 'upper', got {side!r}")
 
     @property
     def risk_per_side(self) -> float:

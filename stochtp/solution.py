@@ -415,8 +415,7 @@ class Solution:
                         inside &= ys <= row.upper
                     hits = int(inside.sum())
                     ci = _stats.binomtest(hits, n_samples).proportion_ci(confidence, method="wilson")
-                    margin = min((chaos.mean - row.tightening * chaos.std - b) if side == "lower"
-                                 else (b - chaos.mean - row.tightening * chaos.std) for side, b in row.sides)
+                    margin = min(row.margin(side, chaos.mean, chaos.std) for side, _ in row.sides)
                     exact = chaos.probability(row.lower, row.upper)
                     if chaos.method != "constant" and not chaos.exact:
                         approximate[chaos.method] = approximate.get(chaos.method, 0) + 1

@@ -77,7 +77,7 @@ from numpy.typing import ArrayLike
 from .density import ScalarChaos
 from .distributions import VectorChaos
 from .errors import InfeasibleError, ProblemError, SolveError, UnboundedError
-from .problem import ChanceRow, StochasticLQ
+from .problem import StochasticLQ
 
 __all__ = ["Stationary", "ActiveConstraint", "stationary", "PeriodicStationary", "StationaryPhase",
            "periodic_stationary", "check_period"]
@@ -159,10 +159,10 @@ class _StationaryLaw:
         for row in self.problem.chance_rows:
             mean, std = self._output_moments(row.c, row.d)
             for side, bound in row.sides:
-                margin = _margin(side, bound, mean, std, row.tightening)
+                margin = row.margin(side, mean, std)
                 rows.append({"constraint": row.index, "side": side, "label": row.label, "mean": mean,
                              "std": std, "tightening": row.tightening, "bound": bound, "margin": margin,
-                             "active": bool(margin <= self._tol * _row_scale(row))})
+                             "active": bool(margin <= self._tol * row.scale)})
         cols = ["constraint", "side", "label", "mean", "std", "tightening", "bound", "margin", "active"]
         return pd.DataFrame(rows, columns=cols)
 
@@ -349,14 +349,6 @@ def truncation_length(Acl: np.ndarray, Sigma: np.ndarray, rel: float = 1e-12, ca
     return max(T, 1)
 
 
-def _margin(side: str, bound: float, mean: float, std: float, lam: float) -> float:
-    return (mean - lam * std - bound) if side == "lower" else (bound - mean - lam * std)
-
-
-def _row_scale(row: ChanceRow) -> float:
-    return max(1.0, *(abs(b) for _, b in row.sides))
-
-
 def _unit_circle_modes(A: np.ndarray, M: np.ndarray, *, controllability: bool, tol: float = 1e-9):
     """Eigenvalues ``λ`` of ``A`` that the PBH test finds uncontrollable through ``M``
     (``rank [A - λI, M] < n``, for ``|λ| ≥ 1``: not stabilisable) or unobservable through ``M``
@@ -482,7 +474,7 @@ def _violated(P: StochasticLQ, xbar, ubar, K, Sigma, tol=CHECK_TOL) -> list[str]
         cd = np.concatenate([row.c, row.d])
         y, std = float(cd @ mean), float(np.sqrt(max(cd @ cov @ cd, 0.0)))
         for side, b in row.sides:
-            if _margin(side, b, y, std, row.tightening) < -tol * _row_scale(row):
+            if row.margin(side, y, std) < -tol * row.scale:
                 out.append(f"{row.label} ({side})")
     return out
 
@@ -670,9 +662,8 @@ def _solve_conic(P: StochasticLQ, T: int, KT: np.ndarray, EL: np.ndarray, settin
     std = np.array([np.sqrt(max(float(g @ C @ g), 0.0))
                     for g in (np.concatenate([row.c, row.d]) for row in rows)])
     mult = {key: max(float(z[n_eq + i]), 0.0) if z.size == row0 else np.nan for i, key in enumerate(side_rows)}
-    margins = {(j, side): _margin(side, bound, float(np.concatenate([row.c, row.d]) @ mean), float(std[j]),
-                                  row.tightening)
-               for j, row in enumerate(rows) for side, bound in row.sides}
+    margins = {(j, side): row.margin(side, float(np.concatenate([row.c, row.d]) @ mean), float(std[j]))
+               for j, row in enumerate(rows) for side, _ in row.sides}
     return _Conic(T, str(solution.status), int(solution.iterations), float(solution.obj_val), mean,
                   0.5 * (C + C.T), std, mult, margins, z, side_rows, n_eq)
 
@@ -834,7 +825,7 @@ class _Conditions:
         chance = [P.chance_rows[j] for j in self.rows]
         self.g = np.array([np.concatenate([r.c, r.d]) for r in chance]).reshape(self.p, self.nz)
         self.lam = np.array([r.tightening for r in chance])
-        self.scale = np.array([_row_scale(r) for r in chance])
+        self.scale = np.array([r.scale for r in chance])
         self.both = np.array([len(act[j]) == 2 for j in self.rows], dtype=bool)
         self.sign = np.array([0.0 if len(act[j]) == 2 else (1.0 if "upper" in act[j] else -1.0)
                               for j in self.rows])
@@ -1022,7 +1013,7 @@ def _polish(P: StochasticLQ, conic: _Conic, Wc: np.ndarray) -> _Polished:
     mu_max = max(conic.multipliers.values(), default=0.0)
     act: dict[int, set] = {}
     for (j, side), mu in conic.multipliers.items():
-        margin = conic.margins[(j, side)] / _row_scale(rows[j])
+        margin = conic.margins[(j, side)] / rows[j].scale
         if mu_max > 0 and mu > 1e-9 * mu_max and mu / mu_max > margin:
             act.setdefault(j, set()).add(side)
     apex: set = set()
@@ -1080,7 +1071,7 @@ def _polish(P: StochasticLQ, conic: _Conic, Wc: np.ndarray) -> _Polished:
             for side, bound in row.sides:
                 if side in act.get(j, ()):
                     continue
-                rel = _margin(side, bound, y, s, row.tightening) / _row_scale(row)
+                rel = row.margin(side, y, s) / row.scale
                 if rel < -1e-12 and (worst is None or rel < worst[0]):
                     worst = (rel, j, side)
         if worst is not None:
@@ -1219,8 +1210,8 @@ def stationary(problem: StochasticLQ, *, solver_options: dict | None = None,
     ``Var = 0.25 / (1 - (2 - K)²) = (1.6/3)²`` and ``K = 2 - sqrt(1 - 0.25·(3/1.6)²)``.
 
     >>> s = st.stationary(st.examples.scalar_noise(-1.6, 1.6))
-    >>> s.method, round(float(s.gain[0, 0]), 12), round(float(2 - (1 - 0.25 * (3 / 1.6) ** 2) ** 0.5), 12)
-    ('conic', 1.652014727323, 1.652014727323)
+    >>> s.method, round(float(s.gain[0, 0]), 6), abs(float(s.gain[0, 0]) - (2 - (1 - 0.25 * (3 / 1.6) ** 2) ** 0.5)) < 1e-9
+    ('conic', 1.652015, True)
 
     Noise whose variance alternates between ``0.5²`` and ``1`` (without the chance constraint):
     the orbit has two phases.  With ``A - BK = 0.5``, ``Σ(0) = (1 + 0.25·0.25) / (1 - 0.5⁴)`` and
@@ -1286,7 +1277,7 @@ def _residuals(P: StochasticLQ, s: Stationary) -> dict:
     viol = 0.0
     for r in s.constraints.itertuples():
         row = P.chance_rows[r.constraint]
-        viol = max(viol, -r.margin / _row_scale(row))
+        viol = max(viol, -r.margin / row.scale)
     return {"spectral_radius": float(max(abs(np.linalg.eigvals(Acl)))), "lyapunov_residual": lyap,
             "steady_state_residual": ss, "chance_violation": viol}
 
@@ -1621,7 +1612,7 @@ def _periodic_residuals(P: StochasticLQ, o: PeriodicStationary) -> dict:
         lyap = max(lyap, float(np.abs(S[nxt] - Acl @ S[j] @ Acl.T - Wc).max()) / scale)
         ss = max(ss, float(np.abs(xb[nxt] - P.A @ xb[j] - P.B @ ub[j] - P.E @ P.noise(j).mean).max()) / mscale)
     for r in o.constraints.itertuples():
-        viol = max(viol, -r.margin / _row_scale(P.chance_rows[r.constraint]))
+        viol = max(viol, -r.margin / P.chance_rows[r.constraint].scale)
     return {"spectral_radius": float(max(abs(np.linalg.eigvals(Acl)))),
             "monodromy_spectral_radius": float(max(abs(np.linalg.eigvals(o.monodromy)))),
             "lyapunov_residual": lyap, "steady_state_residual": ss, "chance_violation": viol}

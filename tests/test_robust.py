@@ -206,3 +206,20 @@ def test_the_reduced_nlps_restarts_are_recorded_as_attempts():
     assert att[-1]["method"] == "conic" and att[-1]["outcome"] == "accepted"
     assert sum(a["iterations"] for a in att if a["method"] == "moment" and a["outcome"] == "restarted") \
         <= next(a["iterations"] for a in att if a["method"] == "moment" and a["outcome"] != "restarted")
+
+
+def test_one_margin_for_every_check_of_a_tightened_constraint():
+    # the tightened constraint lower ≤ mean - λ·std, mean + λ·std ≤ upper, written out here
+    row = msd_problem().chance_rows[1]  # P[-0.3 ≤ x1 ≤ 1.5] ≥ 0.9: λ = sqrt(0.95 / 0.05)
+    lam = np.sqrt(0.95 / 0.05)
+    mean, std = np.array([0.0, 1.4, -0.25]), np.array([0.01, 0.01, 0.02])
+    np.testing.assert_allclose(row.margin("lower", mean, std), mean - lam * std + 0.3)
+    np.testing.assert_allclose(row.margin("upper", mean, std), 1.5 - mean - lam * std)
+    assert row.scale == 1.5
+    with pytest.raises(st.ProblemError, match="side"):
+        row.margin("middle", mean, std)
+    # the stationary pair's constraint frame uses the same margin
+    s = st.stationary(msd_problem(0.1, chance=("p",)))
+    r = s.constraints.iloc[0]
+    assert r["margin"] == pytest.approx(min(s.problem.chance_rows[0].margin(side, r["mean"], r["std"])
+                                            for side in ("lower", "upper")), abs=1e-12)
