@@ -199,8 +199,8 @@ def problem_scaling(problem: StochasticLQ) -> Scaling:
     True
     >>> p = st.StochasticLQ(2.0, 1e-3, x0=[st.Uniform(6e-4, 1.4e-3)], w=[st.Normal(0, 5e-4)], R=1.0,
     ...                     chance=[st.Chance(state=0, lower=-2e-3, upper=2e-3)])
-    >>> problem_scaling(p).x
-    array([0.00195312])
+    >>> problem_scaling(p).x.tolist() == [2.0 ** -9]
+    True
     """
     if not isinstance(problem, StochasticLQ):
         raise ProblemError(f"problem: expected a st.StochasticLQ, got {type(problem).__name__}")

@@ -472,11 +472,25 @@ def load_spec(path: str | Path) -> SweepSpec:
 
     Examples
     --------
+    >>> import tempfile
     >>> from pathlib import Path
     >>> import stochtp as st
-    >>> spec = st.load_spec(Path(st.__file__).parents[1] / "examples" / "cstr.toml")
+    >>> path = Path(tempfile.mkdtemp()) / "scalar.toml"
+    >>> _ = path.write_text('''
+    ... [system]
+    ... A = 2.0
+    ... B = 1.0
+    ... states = ["x"]
+    ... x0 = [{dist = "uniform", low = 0.6, high = 1.4}]
+    ... w = [{dist = "normal", mean = 0.0, std = 0.5}]
+    ... [cost]
+    ... R = 1.0
+    ... [sweep]
+    ... horizons = [10, 20]
+    ... ''', encoding="utf-8")
+    >>> spec = st.load_spec(path)
     >>> spec.problem.state_names, spec.horizons
-    (('xA', 'xB'), [10, 20, 30, 40, 50, 60, 70, 80])
+    (('x',), [10, 20])
     """
     p = Path(path)
     try:

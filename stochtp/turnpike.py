@@ -9,6 +9,7 @@ with a turnpike has counts bounded independently of ``N``; without one, they gro
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from typing import Iterable, Mapping
 
@@ -24,10 +25,16 @@ from .solve import check_horizon, solve
 from .stationary import PeriodicStationary, Stationary, stationary as _stationary
 from .sweep import Sweep
 
-__all__ = ["Turnpike", "Rate", "turnpike", "coefficient_distance", "fixed_noise_experiment", "METRICS"]
+__all__ = ["Turnpike", "Rate", "RateFitWarning", "turnpike", "coefficient_distance", "fixed_noise_experiment", "METRICS"]
 
 #: The distances to the stationary pair.
 METRICS = ("moments", "wasserstein2", "l2")
+
+
+class RateFitWarning(UserWarning):
+    """A turnpike rate fitted from a single horizon: ``q`` and ``C`` are still reported, but the
+    decay towards the turnpike and the growth of the constant with ``N`` are only separated by
+    several horizons, so the fit does not say whether there is a turnpike."""
 
 
 @dataclass(frozen=True)
@@ -182,6 +189,11 @@ def turnpike(sweep: Sweep | Mapping[int, Solution] | Iterable[Solution],
         for ``metric="l2"`` the dissipativity certificate's ``certified_bound`` on each count),
         ``.rate`` (``q``, ``C``).
 
+    Warns
+    -----
+    RateFitWarning
+        For a single horizon: the rate is still fitted, but a rate needs several horizons.
+
     Examples
     --------
     >>> import stochtp as st
@@ -253,7 +265,13 @@ def turnpike(sweep: Sweep | Mapping[int, Solution] | Iterable[Solution],
     counts["count"] = counts["count"].astype(int)
     if metric == "l2":
         counts["certified_bound"] = _certified_bounds(problem, stationary, sols, counts["N"], eps)
-    return Turnpike(distances, by_variable, counts, fit_rate(distances), float(eps), metric)
+    rate = fit_rate(distances)
+    if len(sols) == 1:
+        (N,) = sols
+        warnings.warn(f"turnpike: the rate q = {rate.q:.4g} was fitted from the single horizon N = {N}; "
+                      f"a turnpike rate needs several horizons (e.g. st.sweep(problem, [N1, N2, N3]))",
+                      RateFitWarning, stacklevel=2)
+    return Turnpike(distances, by_variable, counts, rate, float(eps), metric)
 
 
 def _certified_bounds(problem, stationary, sols, horizons, eps: float) -> pd.Series:

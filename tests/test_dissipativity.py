@@ -15,7 +15,7 @@ import scipy.linalg as sla
 import stochtp as st
 from stochtp import plotting
 from stochtp.solution import Solution
-from stochtp.turnpike import gaussian_w2
+from stochtp.turnpike import RateFitWarning, gaussian_w2
 
 
 # --- problems ------------------------------------------------------------------------------------
@@ -395,5 +395,6 @@ def test_turnpike_counts_carry_the_certified_bound_and_the_plot_draws_it():
     assert len(ax.lines) == 2 and "certified bound" in [t.get_text() for t in ax.get_legend().get_texts()]
     # no certificate: not strictly dissipative (the mode λ = 2 of Example 1 is invisible to its cost)
     q = st.examples.scalar_noise().replace(chance=())
-    tq = st.turnpike({10: st.solve(q, 10)}, eps=0.05, metric="l2")
+    with pytest.warns(RateFitWarning, match="single horizon"):
+        tq = st.turnpike({10: st.solve(q, 10)}, eps=0.05, metric="l2")
     assert tq.counts["certified_bound"].isna().all()

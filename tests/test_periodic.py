@@ -7,6 +7,7 @@ import pytest
 import scipy.linalg as sla
 
 import stochtp as st
+from stochtp.turnpike import RateFitWarning
 
 CSTR_A = np.array([[0.76, 0.0], [0.12, 0.88]])
 
@@ -124,14 +125,19 @@ def test_finite_horizons_approach_the_phase_at_the_closed_loop_rate(cstr_orbit, 
     # in the middle of a long horizon the distance to the own phase vanishes (0.88^200 · C), to the
     # other phase and to the i.i.d. pair it does not
     sols = {400: st.solve(st.examples.cstr_periodic(), 400)}
-    d = st.turnpike(sols, cstr_orbit, eps=1e-2).distances.set_index("k")["distance"]
+
+    def distances(stationary, **kw):  # one horizon: only the distances are used, not the rate
+        with pytest.warns(RateFitWarning, match="single horizon"):
+            return st.turnpike(sols, stationary, eps=1e-2, **kw).distances.set_index("k")["distance"]
+
+    d = distances(cstr_orbit)
     assert d[200] < 1e-9 and d[201] < 1e-9
     swapped = st.stationary(st.examples.cstr().replace(w=lambda k: st.examples._cstr_periodic_noise(k + 1)),
                             period=2)  # the phases exchanged
-    assert st.turnpike(sols, swapped, eps=1e-2).distances.set_index("k")["distance"][200] > 1e-3
+    assert distances(swapped)[200] > 1e-3
     iid = st.stationary(st.examples.cstr())  # the U[±0.1] pair: no turnpike of this problem
-    assert st.turnpike(sols, iid, eps=1e-2).distances.set_index("k")["distance"][200] > 1e-3
-    w2 = st.turnpike(sols, cstr_orbit, eps=1e-2, metric="wasserstein2").distances.set_index("k")["distance"]
+    assert distances(iid)[200] > 1e-3
+    w2 = distances(cstr_orbit, metric="wasserstein2")
     assert w2[200] < 1e-6
     # the period-3 problem: its variance penalty reaches only the fluctuations, whose covariances
     # converge at ρ(A - BK)² (0.22); the means converge at the rate of the LQR gain of (Q, R, S) (0.52)

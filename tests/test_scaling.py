@@ -107,7 +107,7 @@ CHANCE_CASES = [("γ = 1e4, P[xB ≥ 0.5] ≥ 0.9", 1e4), ("γ = 1e6, P[xB ≥ 0
 
 
 @pytest.mark.parametrize("label,gamma", CHANCE_CASES, ids=[c[0] for c in CHANCE_CASES])
-@pytest.mark.parametrize("units", [1e3, 1e-3])
+@pytest.mark.parametrize("units", [pytest.param(1e3, marks=pytest.mark.slow), 1e-3])  # 1e3: ~5-10 s each
 def test_badly_scaled_cstr_with_chance_constraints_is_unit_invariant(label, gamma, units, reliability_record):
     N = 40
     tight = {"tol": 1e-10, "bound_relax_factor": 0.0}

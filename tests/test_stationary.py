@@ -282,6 +282,7 @@ def test_cross_term_and_input_variance_penalty_against_riccati_iteration():
     assert sol.stage_costs[50] == pytest.approx(s.stage_cost, rel=1e-6)
 
 
+@pytest.mark.slow
 def test_binding_constraint_in_two_dimensions_is_the_limit_of_long_horizons(cstr_variance):
     """Example 3 with P[xB ≥ -0.35] ≥ 0.8 (one-sided, λ = 2): the constrained stationary pair moves the
     mean and bends the gain; the middles of N = 80, 160 approach it at the slow rate 0.88^(N/2)."""

@@ -206,6 +206,7 @@ def test_the_pmax_scan_is_the_middle_of_long_horizons_from_the_stationary_law(sc
         assert sol.stage_costs[k] == pytest.approx(s.stage_cost, rel=1e-7)
 
 
+@pytest.mark.slow
 def test_the_middle_of_a_long_horizon_from_the_given_initial_law(scan):
     """The original initial law (position 1, far from the bound): the entering arc is longer than
     the leaving one, so the turnpike is closest past the middle."""

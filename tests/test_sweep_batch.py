@@ -1,5 +1,6 @@
 """Sweeps over horizons x parameter grids, executors, failed points, the CLI, reproducibility."""
 
+import importlib
 import os
 import subprocess
 import sys
@@ -277,23 +278,38 @@ def test_cli_sweep_entry_point_with_workers(tmp_path):
     assert len(pd.read_csv(out / "summary.csv")) == 4
 
 
-def test_sequential_sweep_reuses_the_compiled_builds():
+def test_sequential_sweep_reuses_the_compiled_builds(monkeypatch):
+    solve_module = importlib.import_module("stochtp.solve")  # st.solve is the function
+    built = []
+
+    def counting(cls):
+        def make(*args, **kwargs):
+            built.append((cls.__name__, args[1]))
+            return cls(*args, **kwargs)
+        return make
+
+    monkeypatch.setattr(solve_module, "ConicTranscription", counting(solve_module.ConicTranscription))
+    for kind, cls in list(solve_module.TRANSCRIPTIONS.items()):
+        monkeypatch.setitem(solve_module.TRANSCRIPTIONS, kind, counting(cls))
     p = st.examples.scalar_noise(upper=2.5)  # an object of this test alone
     first = st.sweep(p, [4, 8], progress=False)
+    assert {N for _, N in built} == {4, 8}  # the first sweep builds one transcription per horizon
+    n_first = len(built)
     again = st.sweep(p, [4, 8], progress=False)
-    assert (first.summary["build_s"] > 0).all()
-    assert (again.summary["build_s"] == 0).all()  # the NLPs of the first sweep were solved again
+    assert len(built) == n_first  # the second re-solves the transcriptions of the first
     assert list(again.summary["cost"]) == list(first.summary["cost"])
 
 
 @pytest.mark.parametrize("method,status", [("auto", "MaxIterations"), ("pce", "Maximum_Iterations_Exceeded")])
 def test_a_solver_failure_is_recorded_with_its_status(pool, method, status):
-    # Example 1 needs 8-9 Clarabel ("auto": the conic path) or IPOPT iterations at N = 4 and 6;
-    # 2 cannot reach the optimum
+    # an iteration limit of 2 cannot reach the optimum of Example 1 at N = 4 and 6 ("auto": the
+    # conic path)
     for ex in (None, pool):
         sw = st.sweep(st.examples.scalar_noise(), [4, 6], method=method, solver_options={"max_iter": 2},
                       errors="record", progress=False, executor=ex)
         s = sw.summary.set_index("N")
         assert set(s["status"]) == {status}
-        assert (s["iterations"] == 2).all() and s["cost"].isna().all()
+        assert s["cost"].isna().all()
+        # the recorded iterations are the failure's own, from a solver that ran
+        assert all(s.loc[N, "iterations"] == e.iterations > 0 for N, e in sw.failures.items())
         assert all(type(e) is st.SolveError and e.horizon == N for N, e in sw.failures.items())

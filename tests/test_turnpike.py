@@ -3,6 +3,8 @@ eigenvalues computed here), a growing count where there is none (against the ana
 variance), coefficient distances against Monte Carlo on shared germs, and the fixed-noise
 experiment against a re-simulation of the real system."""
 
+import warnings
+
 import numpy as np
 import pytest
 import scipy.linalg as sla
@@ -74,6 +76,22 @@ def test_without_its_chance_constraint_example1_has_no_turnpike():
     assert (counts >= counts.index - 1).all()  # nearly every step is away from the turnpike
     # the symmetric bound fits the growth only with a constant that explodes with N
     assert not tp.rate.turnpike and tp.rate.growth > 1e6
+
+
+def test_a_rate_from_a_single_horizon_warns_and_keeps_the_fit(example1_sweep, scalar_noise):
+    from stochtp.turnpike import RateFitWarning, fit_rate
+
+    s = st.stationary(scalar_noise)
+    with pytest.warns(RateFitWarning, match="several horizons") as caught:
+        one = st.turnpike({40: example1_sweep[40]}, s, eps=1e-3)
+    assert len(caught) == 1 and issubclass(RateFitWarning, UserWarning)
+    assert caught[0].filename == __file__  # reported at the caller, not inside stochtp
+    assert one.rate == fit_rate(one.distances) and 0 < one.rate.q < 1
+    assert one.counts["N"].tolist() == [40]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RateFitWarning)
+        several = st.turnpike({N: example1_sweep[N] for N in (20, 40)}, s, eps=1e-3)
+    assert several.rate.depths > 0
 
 
 def test_gaussian_w2_against_the_commuting_closed_form():
