@@ -389,7 +389,7 @@ class StochasticLQ:
                 raise ProblemError(f"variance[{i}]: expected st.Variance, got {v!r}")
             c, d = _resolve_row(v, n, m, self.state_names, self.input_names, f"variance[{i}]")
             self.variance_rows.append((c, d, float(v.weight)))
-        self.chance_rows: list[ChanceRow] = []
+        self.chance_rows: list[ChanceRow] | tuple[ChanceRow, ...] = []
         for i, ch in enumerate(self.chance):
             if not isinstance(ch, Chance):
                 raise ProblemError(f"chance[{i}]: expected st.Chance, got {ch!r}")
@@ -415,6 +415,18 @@ class StochasticLQ:
             self._noise_fn = None
             w_list = w if not (nw == 1 and isinstance(w, (Distribution, int, float))) else [w]
             self._noise_iid = vector_chaos(w_list, nw, "w")
+        self.variance_rows = tuple(self.variance_rows)
+        self.chance_rows = tuple(self.chance_rows)
+        self._frozen = True
+
+    def __setattr__(self, name, value):
+        # validated once at the door, immutable afterwards (a changed copy: ``problem.replace(...)``)
+        if getattr(self, "_frozen", False):
+            raise AttributeError(f"StochasticLQ is immutable: cannot set {name!r}; use problem.replace({name}=...)")
+        object.__setattr__(self, name, value)
+
+    def __delattr__(self, name):
+        raise AttributeError(f"StochasticLQ is immutable: cannot delete {name!r}")
 
     # -- noise -------------------------------------------------------------------------------
     @property

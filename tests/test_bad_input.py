@@ -434,7 +434,7 @@ def test_an_unbounded_nlp_is_an_unbounded_error(reliability_record):
     is a strictly convex quadratic of the inputs (docs/reliability.md).  Bypassing validation
     (R = 0 with r ≠ 0: min Σ u) shows what IPOPT then reports, and that it is classified."""
     p = base(r=[1.0])
-    p.R = np.zeros((1, 1))  # not possible through the constructor
+    object.__setattr__(p, "R", np.zeros((1, 1)))  # not possible through the constructor (nor after it)
     with pytest.raises(st.UnboundedError, match=r"IPOPT returned 'Diverging_Iterates'") as err:
         st.solve(p, 4, method="pce", scaling=False)
     assert err.value.status == "Diverging_Iterates"

@@ -223,3 +223,15 @@ def test_one_margin_for_every_check_of_a_tightened_constraint():
     r = s.constraints.iloc[0]
     assert r["margin"] == pytest.approx(min(s.problem.chance_rows[0].margin(side, r["mean"], r["std"])
                                             for side in ("lower", "upper")), abs=1e-12)
+
+
+def test_a_problem_is_immutable_after_validation():
+    p = msd_problem()
+    with pytest.raises(AttributeError, match="immutable"):
+        p.R = np.zeros((1, 1))
+    with pytest.raises(AttributeError, match="immutable"):
+        del p.A
+    assert isinstance(p.chance_rows, tuple) and isinstance(p.variance_rows, tuple)
+    # a changed copy goes through validation again
+    with pytest.raises(st.ProblemError, match="R: expected positive definite"):
+        p.replace(R=0.0)
