@@ -70,6 +70,11 @@ from .turnpike import gaussian_w2
 
 __all__ = ["mpc", "ClosedLoop", "ClosedLoopSummary", "StationaryComparison", "plot_closed_loop"]
 
+#: Clarabel statuses of a hard conic re-solve that decide nothing (no optimum, no certificate): the
+#: step goes to the softened SOCP (measured: 1 step of 50 000 in the 1000 x 50 mass-spring-damper run,
+#: a state on the boundary of feasibility, MaxIterations at every tolerance).
+_STALLED = frozenset({"MaxIterations", "AlmostSolved", "InsufficientProgress", "NumericalError", "MaxTime"})
+
 #: Default exact-penalty weight of softened steps (see :func:`mpc`).
 SOFTEN = 1e4
 
@@ -415,8 +420,20 @@ def _run_chunk(task: _Task, ctrl: "_Controller | None" = None) -> dict:
                             failures.append(_failure(task.runs[i], k, soft_exc))
                             alive[i] = False
                 except SolveError as exc:
-                    failures.append(_failure(task.runs[i], k, exc))
-                    alive[i] = False
+                    # a conic solve that stalls at the boundary of feasibility, with neither an optimum
+                    # nor a certificate: the softened SOCP decides (its optimum is the hard one where
+                    # that exists, the penalty being exact)
+                    stalled = ctrl.soften is not None and ctrl.kind == "conic" and exc.status in _STALLED
+                    try:
+                        if not stalled:
+                            raise exc
+                        U[i, k], slack, iters[i, k] = ctrl.soft_input(X[i, k])
+                        path[i, k] = SOFTENED
+                        softened.append({"run": task.runs[i], "k": k, "status": exc.status,
+                                         "constraint": -1, "step": -1, "slack": slack})
+                    except SolveError as final:
+                        failures.append(_failure(task.runs[i], k, final))
+                        alive[i] = False
                 secs[i, k] += time.perf_counter() - t0
             go = idx[alive[idx]]
             X[go, k + 1] = _rows_times(X[go, k], A) + _rows_times(U[go, k], B) + _rows_times(W[go, k], E)
@@ -688,8 +705,9 @@ class ClosedLoop:
         hard solve (``"PrimalInfeasible"`` with a certificate, ``"infeasible_initial"`` for a
         measured state outside a state constraint), the index in ``problem.chance`` of the
         constraint that proves the infeasibility and its step in the OCP's horizon (the cone the
-        certificate weighs most; ``0`` for the measured state), and the largest slack of the
-        softened solve (in the constraint's units).
+        certificate weighs most; ``0`` for the measured state; ``-1`` for both where the hard solve
+        stalled without a certificate, e.g. ``"MaxIterations"`` at the boundary of feasibility), and the
+        largest slack of the softened solve (in the constraint's units).
     stats : dict
         ``wall_s`` (the whole call), ``builds`` (transcription builds over all workers),
         ``retries`` (conic re-solves retried at Clarabel's own tolerances), ``method``,

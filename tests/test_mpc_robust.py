@@ -186,3 +186,20 @@ def test_softened_runs_do_not_depend_on_the_executor(loop):
     np.testing.assert_array_equal(serial.states, parallel.states)
     np.testing.assert_array_equal(serial.path, parallel.path)
     assert serial.softened.equals(parallel.softened)
+
+
+def test_a_state_on_the_boundary_of_feasibility_is_softened_not_a_dead_run():
+    # measured in the 1000 x 50 run: from this state the conic OCP stalls at every tolerance, with
+    # neither an optimum nor a certificate; the softened SOCP decides, and its slack is tiny
+    x = np.array([0.61479656, -1.05288682, 0.59138821])
+    with pytest.raises(st.SolveError) as err:
+        st.solve(deterministic(problem()), N, x0_mean=x)
+    assert not isinstance(err.value, st.InfeasibleError) and err.value.status in mpc_module._STALLED
+    cl = st.mpc(problem(), N, 1, runs=1, x0=x, progress=False)
+    assert cl.failures.empty and cl.path[0, 0] == 2
+    row = cl.softened.iloc[0]
+    assert row["status"] in mpc_module._STALLED and (row["constraint"], row["step"]) == (-1, -1)
+    assert 0 <= row["slack"] < 1e-3
+    # without softening the run stops there, with the solver's status
+    hard = st.mpc(problem(), N, 1, runs=1, x0=x, progress=False, soften=None)
+    assert len(hard.failures) == 1 and hard.failures.iloc[0]["status"] in mpc_module._STALLED
