@@ -386,7 +386,7 @@ def _raise_for_status(name: str, raw: RawSolution, problem: StochasticLQ, N: int
         return
     solver = "Clarabel" if name == "conic" else "IPOPT"
     if name == "conic":
-        cert = getattr(raw, "certificate", None)
+        cert = raw.certificate
         if raw.status in CONIC_SUCCESS:
             return
         if cert is not None:

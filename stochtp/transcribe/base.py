@@ -32,6 +32,8 @@ class RawSolution:
     warm: dict | None = None  # primal/dual point for warm starts
     gain_residual: float | None = None  # reduced NLP only: distance from the full optimum's gains
     runs: list | None = None  # the solver runs inside one method, in order (the reduced NLP's restarts)
+    certificate: object | None = None  # conic only: a verified infeasibility certificate
+    slack: np.ndarray | None = None  # softened conic only: the slack of every tightened cone side
 
 
 def iteration_count(stats: dict) -> int:

@@ -253,17 +253,11 @@ class ConicTranscription(CausalQP):
         z = np.asarray(out.x, dtype=float)
         y = np.asarray(out.z, dtype=float)
         X, U = self.coefficients(z[:self.nz], p)
-        raw = RawSolution(X=X, U=U, status=status, iterations=int(out.iterations), solve_s=solve_s,
-                          build_s=self.build_s, objective=float(out.obj_val) * cost_scale)
-        raw.certificate = self.certificate(y, b) if status in ("PrimalInfeasible", "AlmostPrimalInfeasible") \
-            else None
-        raw.slack = z[self.soft_col:] if self.soft is not None else None
-        raw.duals = self.cone_multipliers(y) if status in ("Solved", "AlmostSolved") else None
-        return raw
-
-    def cone_multipliers(self, y: np.ndarray) -> np.ndarray:
-        """The multiplier of each group side: the first entry of its dual cone vector."""
-        return y[self.side_rows].copy()
+        infeasible = status in ("PrimalInfeasible", "AlmostPrimalInfeasible")
+        return RawSolution(X=X, U=U, status=status, iterations=int(out.iterations), solve_s=solve_s,
+                           build_s=self.build_s, objective=float(out.obj_val) * cost_scale,
+                           certificate=self.certificate(y, b) if infeasible else None,
+                           slack=z[self.soft_col:] if self.soft is not None else None)
 
     def certificate(self, y: np.ndarray, b: np.ndarray) -> Certificate | None:
         """Check a Farkas vector ``y`` (``y ∈ K*``, ``A'y ≈ 0``, ``b'y < 0``) in numpy and reduce it
