@@ -94,7 +94,7 @@ def per_step(states: int, seed: int = 0) -> dict:
         warm["w"] = sol.stats["warm"]
 
     moment = timed(resolve_moment)
-    explicit_map = _ExplicitMap(nlp)
+    explicit_map = _ExplicitMap(nlp.explicit_screen(), nlp.problem)
     explicit = timed(lambda x: explicit_map.first_inputs(x[None, :]))
     batch = rng.uniform(-1, 1, size=(1000, problem.n))
     t0 = time.perf_counter()
@@ -102,7 +102,7 @@ def per_step(states: int, seed: int = 0) -> dict:
         explicit_map.first_inputs(batch)
     explicit_batched = (time.perf_counter() - t0) / 5 / batch.shape[0]
     t0 = time.perf_counter()
-    _ExplicitMap(nlp)
+    _ExplicitMap(nlp.explicit_screen(), nlp.problem)
     explicit_setup = time.perf_counter() - t0
     labels = ["rebuild", "resolve_solve", "resolve_transcription", "resolve_moment", "explicit"]
     return {"cpu_s": dict(zip(labels, cpu.values())), "states": states, "rebuild_s": rebuild, "resolve_solve_s": resolve,

@@ -273,8 +273,7 @@ def run_path(path: str, problem_name: str, N: int) -> float:
     if path == "riccati_raw":
         from stochtp.solution import stage_costs
 
-        raw = METHODS["riccati"](problem, N, lift(problem, N), x0_mean=None, solver_options=None,
-                                 casadi_options=None, warm=None)
+        raw = METHODS["riccati"](problem, N, lift(problem, N), x0_mean=None, settings=st.Settings(), warm=None)
         return float(stage_costs(problem, raw.X, raw.U).sum())
     return {"opti": solve_opti, "opti_full": solve_opti_full, "cvxpy": solve_cvxpy,
             "numpy": solve_numpy}[path](problem, N)

@@ -10,7 +10,8 @@ The data flow: distributions → basis → problem → transcription → solutio
 The result types the functions return are exported too (:class:`Solution`, :class:`Sweep`,
 :class:`SweepSpec`, :class:`Stationary`, :class:`Turnpike`, :class:`ClosedLoop`,
 :class:`ClosedLoopSummary`, :class:`StationaryComparison`, :class:`Attempt`, :class:`Certificate`, …),
-for ``isinstance`` checks and annotations:
+for ``isinstance`` checks and annotations.  :class:`Settings` holds everything a solve can be tuned
+with (solver options, the retry ladder, thresholds, the check's tolerances):
 
 >>> st.Attempt(**sol.stats["attempts"][0]).outcome
 'accepted'
@@ -23,6 +24,7 @@ from . import examples
 from .distributions import Beta, Chaos, Deterministic, Gamma, MultivariateNormal, Normal, Uniform
 from .errors import InfeasibleError, ProblemError, SolveError, UnboundedError
 from .problem import Chance, StochasticLQ, Variance
+from .settings import Settings
 from .solution import Solution
 from .solve import Attempt, solve
 from .spec import SpecError, SweepSpec, load_spec
@@ -62,7 +64,7 @@ __version__ = _version()
 __all__ = [
     "Beta", "Chaos", "Deterministic", "Gamma", "MultivariateNormal", "Normal", "Uniform",
     "Chance", "StochasticLQ", "Variance",
-    "Solution", "solve", "Attempt", "Certificate", "Sweep", "sweep",
+    "Solution", "solve", "Settings", "Attempt", "Certificate", "Sweep", "sweep",
     "load_spec", "load_sweep", "SweepSpec", "SpecError", "StoreError",
     "ProblemError", "SolveError", "InfeasibleError", "UnboundedError",
     "Stationary", "PeriodicStationary", "StationaryPhase", "ActiveConstraint", "stationary", "ScalarChaos", "DensityApproximationWarning",

@@ -11,12 +11,10 @@ from scipy import stats
 from .errors import InfeasibleError, ProblemError, SolveError
 from .lifting import Lifting
 from .problem import StochasticLQ
+from .settings import MEMORY_FRACTION, Settings, resolve_settings
 
 __all__ = ["check_data_feasibility", "check_memory", "check_parallel_feasibility", "check_solve_options",
            "verify", "basis_size", "MEMORY_FRACTION"]
-
-#: Share of the machine's physical memory that the coefficient arrays of one solve may take.
-MEMORY_FRACTION = 0.5
 
 
 def basis_size(problem: StochasticLQ, N: int) -> int:
@@ -34,12 +32,14 @@ def _physical_memory() -> float:
         return 8.0 * 2 ** 30
 
 
-def check_memory(problem: StochasticLQ, N: int, fraction: float = MEMORY_FRACTION) -> None:
+def check_memory(problem: StochasticLQ, N: int, fraction: float | None = None) -> None:
     """Raise :class:`ProblemError` when the coefficient arrays ``X (N+1, n, L)`` and
-    ``U (N, m, L)`` of horizon ``N`` would take more than ``fraction`` of physical memory.
+    ``U (N, m, L)`` of horizon ``N`` would take more than ``fraction`` of physical memory
+    (``Settings.memory_fraction``, :data:`~stochtp.settings.MEMORY_FRACTION`, by default).
 
     Their size grows like ``N²``: at ``N = 10⁵`` a two-state problem needs about 240 GB.
     """
+    fraction = MEMORY_FRACTION if fraction is None else fraction
     L = basis_size(problem, N)
     need = 8.0 * L * ((N + 1) * problem.n + N * problem.m)
     have = fraction * _physical_memory()
@@ -245,9 +245,14 @@ def _dynamics_and_causality(P: StochasticLQ, lifting: Lifting, X: np.ndarray, U:
 
 
 def verify(problem: StochasticLQ, lifting: Lifting, X: np.ndarray, U: np.ndarray, *,
-           x0_mean: np.ndarray | None = None, rtol: float = 1e-6, chance_rtol: float = 1e-9,
-           prob_tol: float = 5e-7, status: str = "", iterations=None) -> dict:
+           x0_mean: np.ndarray | None = None, rtol: float | None = None, chance_rtol: float | None = None,
+           prob_tol: float | None = None, status: str = "", iterations=None,
+           settings: Settings | None = None) -> dict:
     """Check a solution a posteriori; raise :class:`SolveError` when it fails.
+
+    The tolerances ``rtol``, ``chance_rtol`` and ``prob_tol`` are, unless given, the fields
+    ``check_rtol`` (``1e-6``), ``check_chance_rtol`` (``1e-9``) and ``check_prob_tol`` (``5e-7``)
+    of ``settings`` (a :class:`~stochtp.Settings`, the defaults when omitted).
 
     Checks, each relative to the magnitude of the quantities involved (so that the test
     means the same for states of size 1e-4 and 1e4):
@@ -278,6 +283,10 @@ def verify(problem: StochasticLQ, lifting: Lifting, X: np.ndarray, U: np.ndarray
     True
     """
     P, N = problem, lifting.N
+    s = resolve_settings(settings)
+    rtol = s.check_rtol if rtol is None else rtol
+    chance_rtol = s.check_chance_rtol if chance_rtol is None else chance_rtol
+    prob_tol = s.check_prob_tol if prob_tol is None else prob_tol
     X, U = np.asarray(X, dtype=float), np.asarray(U, dtype=float)
     if X.shape != (N + 1, P.n, lifting.L) or U.shape != (N, P.m, lifting.L):
         raise ProblemError(f"X, U: expected shapes {(N + 1, P.n, lifting.L)} and {(N, P.m, lifting.L)}, "

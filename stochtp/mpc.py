@@ -33,8 +33,9 @@ which no input changes, and are not part of it).  For ``ρ`` above the largest m
 of the tightened cones the softened problem has the optimum of the hard one wherever that
 exists; where the hard problem is infeasible a large ``ρ`` asks for little total violation
 first and low cost second.  A conic re-solve that ends in neither an optimum nor a
-certificate (typically from a state on the boundary of the feasible set) is retried once at
-Clarabel's own tolerances.  Every other failure stops the run (recorded in
+certificate after the retries of :func:`stochtp.solve` (its ladder, ``Settings.conic_retries``;
+typically from a state on the boundary of the feasible set) is softened too.  Every other
+failure stops the run (recorded in
 :attr:`ClosedLoop.failures`): a solver failure, an infeasibility that no state could avoid
 (the noise alone defeating a two-sided constraint), and any infeasibility with
 ``soften=None``.
@@ -56,16 +57,15 @@ from typing import Any, Sequence
 
 import numpy as np
 import pandas as pd
-import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 from scipy import stats
 
 from .distributions import Deterministic
-from .errors import InfeasibleError, ProblemError, SolveError, UnboundedError
+from .errors import InfeasibleError, ProblemError, SolveError
 from .lifting import lift
 from .problem import StochasticLQ
 from .scaling import problem_scaling
-from .solve import check_horizon, compiled, compiled_conic, solve
+from .settings import Settings, resolve_settings
+from .solve import SOLVER_OF, check_horizon, compiled, compiled_conic, solve
 from .turnpike import gaussian_w2
 
 __all__ = ["mpc", "ClosedLoop", "ClosedLoopSummary", "StationaryComparison", "plot_closed_loop"]
@@ -77,11 +77,6 @@ _STALLED = frozenset({"MaxIterations", "AlmostSolved", "InsufficientProgress", "
 
 #: Default exact-penalty weight of softened steps (see :func:`mpc`).
 SOFTEN = 1e4
-
-#: Clarabel's own termination tolerances, for the one retry of a conic re-solve that ended in
-#: neither an optimum nor a certificate at the library's tighter ones
-#: (:data:`stochtp.transcribe.conic.DEFAULT_CLARABEL`).
-_RETRY_TOLERANCES = {"tol_gap_abs": 1e-8, "tol_gap_rel": 1e-8, "tol_feas": 1e-8, "tol_ktratio": 1e-6}
 
 #: Clarabel statuses accepted from a softened solve.  Its optimum at an infeasible state is
 #: degenerate (slacks and cone sides active together), where Clarabel may stop at its reduced
@@ -111,64 +106,36 @@ def _penalty(value) -> float | None:
 # --- one controller per worker: the OCP built once, re-solved from each measured state ------------
 
 class _ExplicitMap:
-    """The optimiser of the PCE OCP without its chance constraints, affine in the parameter.
+    """The optimiser of the PCE OCP without its chance constraints, affine in the parameter, and the
+    tightened chance constraints along it (the transcription's
+    :meth:`~stochtp.transcribe.causal.CausalQP.explicit_screen`), so that a check costs a few small
+    mat-vecs.
 
-    KKT system of ``min ½z'Hz + (c + C_p p)'z`` s.t. ``A_eq z = b_eq + B_p p`` (the matrices of
-    a :class:`~stochtp.transcribe.causal.CausalQP`), factorised once: ``z(p) = z_0 + Z p``.  The
-    tightened chance constraints are affine maps of ``z`` and ``p`` (means) and quadratic ones
-    (variances), precomposed with ``z(p)`` so that a check costs a few small mat-vecs.
-
-    ``qp`` may be the transcription of the scaled problem (:mod:`stochtp.scaling`): the
+    The screen may be of the transcription of the scaled problem (:mod:`stochtp.scaling`): the
     measured state is then divided by ``x_scale`` and the input multiplied by ``u_scale``
-    (powers of two, so exactly).
+    (powers of two, so exactly).  ``problem`` is the problem of that transcription.
     """
 
-    def __init__(self, qp, x_scale: np.ndarray | None = None, u_scale: np.ndarray | None = None):
-        n, m = qp.problem.n, qp.problem.m
+    def __init__(self, screen, problem: StochasticLQ, x_scale: np.ndarray | None = None,
+                 u_scale: np.ndarray | None = None):
+        n, m = problem.n, problem.m
         self.x_scale = np.ones(n) if x_scale is None else np.asarray(x_scale, dtype=float)
         self.u_scale = np.ones(m) if u_scale is None else np.asarray(u_scale, dtype=float)
-        nz, neq = qp.nz, qp.Aeq.shape[0]
-        kkt = sp.bmat([[qp.H, qp.Aeq.T], [qp.Aeq, None]], format="csc")
-        lu = spla.splu(kkt)
-        rhs = np.zeros((nz + neq, n + 1))
-        rhs[:nz, 0] = -qp.c
-        rhs[nz:, 0] = qp.beq
-        rhs[:nz, 1:] = -qp.Cp.toarray()
-        rhs[nz:, 1:] = qp.Bp.toarray()
-        sol = lu.solve(rhs)
-        self.z0, self.Z = sol[:nz, 0], sol[:nz, 1:]
-        self.u0 = slice(int(qp.uidx[0]), int(qp.uidx[0]) + m)  # the mean of U(0)
-        self.groups = qp.groups
-        if qp.groups:
-            M, R = qp.M, qp.R
-            self.mean0 = M @ self.z0 + qp.m0
-            self.meanP = M @ self.Z + qp.Mp.toarray()
-            # fluctuation outputs r = r0 + rP p; the variance of group g is Σ_{b ∈ g} r_b², a quadratic
-            # in p: v_g(p) = c_g + d_g'p + p'Q_g p (n is small, so this is cheap for many states at once)
-            r0 = R @ self.z0 + qp.r0
-            rP = np.asarray(R @ self.Z)
-            S = qp.Ssum.tocoo()
-            group = np.empty(S.shape[1], dtype=int)
-            group[S.col] = S.row
-            ng = S.shape[0]
-            self.var_c = np.bincount(group, weights=r0 * r0, minlength=ng)
-            self.var_d = np.zeros((ng, n))
-            np.add.at(self.var_d, group, 2.0 * r0[:, None] * rP)
-            self.var_Q = np.zeros((ng, n, n))
-            np.add.at(self.var_Q, group, rP[:, :, None] * rP[:, None, :])
-            self.lam = np.array([row.tightening for row, _ in qp.groups])
-            self.lower, self.upper = qp.bounds()
+        self.s = screen
+        self.grouped = screen.tightening.size > 0
+        if self.grouped:
             # screen conservatively: a state within this margin of a bound goes to the OCP
-            scale = np.maximum(1.0, np.maximum(np.abs(np.nan_to_num(self.lower, posinf=0, neginf=0)),
-                                               np.abs(np.nan_to_num(self.upper, posinf=0, neginf=0))))
+            scale = np.maximum(1.0, np.maximum(np.abs(np.nan_to_num(screen.lower, posinf=0, neginf=0)),
+                                               np.abs(np.nan_to_num(screen.upper, posinf=0, neginf=0))))
             self.margin = 1e-9 * scale
         # state constraints at k = 0 act on the measured state itself
-        self.rows0 = [row for row in qp.problem.chance_rows if not row.involves_input]
+        self.rows0 = [row for row in problem.chance_rows if not row.involves_input]
 
     def first_inputs(self, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """First inputs ``(R, m)`` for measured states ``P`` ``(R, n)``, and the mask of the
         states whose unconstrained optimiser satisfies every tightened chance constraint
         (where the mask is False the input is not the optimum and must not be used)."""
+        s = self.s
         P = P / self.x_scale[None, :]
         ok = np.ones(P.shape[0], dtype=bool)
         for row in self.rows0:
@@ -177,15 +144,15 @@ class _ExplicitMap:
                 ok &= y >= row.lower
             if row.upper is not None:
                 ok &= y <= row.upper
-        if self.groups:
-            mean = self.mean0[None, :] + _rows_times(P, self.meanP)
-            var = self.var_c[None, :] + _rows_times(P, self.var_d)
+        if self.grouped:
+            mean = s.mean0[None, :] + _rows_times(P, s.mean_p)
+            var = s.var0[None, :] + _rows_times(P, s.var_p)
             for j in range(P.shape[1]):
-                var += P[:, j, None] * _rows_times(P, self.var_Q[:, j, :])
-            spread = self.lam[None, :] * np.sqrt(np.clip(var, 0.0, None))
-            ok &= np.all((mean - spread >= (self.lower + self.margin)[None, :])
-                         & (mean + spread <= (self.upper - self.margin)[None, :]), axis=1)
-        u = self.z0[self.u0][None, :] + _rows_times(P, self.Z[self.u0])
+                var += P[:, j, None] * _rows_times(P, s.var_pp[:, j, :])
+            spread = s.tightening[None, :] * np.sqrt(np.clip(var, 0.0, None))
+            ok &= np.all((mean - spread >= (s.lower + self.margin)[None, :])
+                         & (mean + spread <= (s.upper - self.margin)[None, :]), axis=1)
+        u = s.u0[None, :] + _rows_times(P, s.u_p)
         return u * self.u_scale[None, :], ok
 
 
@@ -203,17 +170,14 @@ class _Controller:
     """Receding-horizon controller: the OCP of one horizon from a measured state."""
 
     def __init__(self, problem: StochasticLQ, N: int, *, method: str, screen: bool, soften: float | None,
-                 solver_options: dict | None, casadi_options: dict | None):
+                 settings: Settings):
         self.ocp = problem.replace(x0=[Deterministic(float(v)) for v in problem.x0.mean])
         self.N, self.method = N, method
         # the method that actually re-solves ("auto" resolved as st.solve resolves it)
         self.kind = method if method != "auto" else ("conic" if self.ocp.chance_rows else "riccati")
-        self.solver_options, self.casadi_options = solver_options, casadi_options
-        # Clarabel settings of the conic transcriptions (IPOPT's options are not Clarabel's)
-        self.conic_options = solver_options if self.kind == "conic" else None
+        self.settings = settings
         self.soften = soften
         self.builds = 0
-        self.retries = 0  # conic re-solves retried at Clarabel's own tolerances
         self.screen = screen
         self.explicit = None  # built at the first step (so that the build is counted where it happens)
         self.warm: dict = {}  # run -> primal-dual point of its last NLP solve
@@ -225,20 +189,20 @@ class _Controller:
     def _transcription(self):
         """The causal QP of the re-solves (the scaled problem's, where :func:`stochtp.solve`
         scales), built as :func:`stochtp.scaling.run_scaled` builds it so that the screen and
-        the re-solves share one cached transcription; and the state and input factors."""
+        the re-solves share one cached transcription; its problem and the state and input factors."""
         lifting = lift(self.ocp, self.N)
-        sc = problem_scaling(self.ocp)
+        sc = problem_scaling(self.ocp, self.settings)
         if sc.identity:
             problem, x_scale, u_scale = self.ocp, None, None
         else:
             problem, x_scale, u_scale = sc.problem, sc.x, sc.u
             lifting = dataclasses.replace(lifting, initial=lifting.initial / sc.x[:, None])
         if self.kind == "pce":
-            qp, built = compiled(problem, self.N, self.solver_options, self.casadi_options, lifting)
+            qp, built = compiled(problem, self.N, lifting=lifting, settings=self.settings)
         else:
-            qp, built = compiled_conic(problem, self.N, self.conic_options, lifting)
+            qp, built = compiled_conic(problem, self.N, lifting=lifting, settings=self.settings)
         self.builds += int(built)
-        return qp, x_scale, u_scale
+        return qp.explicit_screen(), problem, x_scale, u_scale
 
     def explicit_inputs(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Explicit first inputs for measured states ``X`` ``(R, n)`` and where they are optimal."""
@@ -252,29 +216,12 @@ class _Controller:
         """``(u, iterations)`` of the OCP re-solved from ``x`` (an NLP warm-started from the run's
         previous NLP step); raises :class:`SolveError` when the OCP fails.
 
-        A conic solve that ends in neither an optimum nor a certificate (Clarabel stopped at
-        its iteration limit or for lack of progress, typically from a state on the boundary
-        of the feasible set, where the tightened cones leave a single policy) is retried once
-        at Clarabel's own tolerances (:data:`_RETRY_TOLERANCES`), at which it usually ends in
-        one or the other (``ClosedLoop.stats["retries"]`` counts these steps).
+        :func:`stochtp.solve` runs its own retries (the conic path's ladder,
+        ``Settings.conic_retries``); a conic solve that ends in neither an optimum nor a
+        certificate after them is softened by the caller.
         """
-        kw = dict(method=self.method, solver_options=self.solver_options, casadi_options=self.casadi_options,
-                  x0_mean=x, warm_start=self.warm.get(run))
-        try:
-            sol = solve(self.ocp, self.N, **kw)
-        except (InfeasibleError, UnboundedError):
-            raise
-        except SolveError as exc:
-            if self.kind != "conic":
-                raise
-            self.retries += 1
-            kw["solver_options"] = {**(self.solver_options or {}), **_RETRY_TOLERANCES}
-            try:
-                sol = solve(self.ocp, self.N, **kw)
-            except SolveError as again:
-                again.iterations = int(exc.iterations or 0) + int(again.iterations or 0)
-                raise
-            sol.stats = sol.stats.replace(iterations=int(exc.iterations or 0) + int(sol.stats.iterations or 0))
+        sol = solve(self.ocp, self.N, method=self.method, settings=self.settings, x0_mean=x,
+                    warm_start=self.warm.get(run))
         self.builds += int(sol.stats.get("build_s", 0.0) > 0.0)
         self.warm[run] = sol.stats.get("warm")
         return sol.U[0, :, 0].copy(), int(sol.stats.get("iterations") or 0)
@@ -298,7 +245,7 @@ class _Controller:
     def soft_input(self, x: np.ndarray) -> tuple[np.ndarray, float, int]:
         """``(u, largest slack, iterations)`` of the softened SOCP from ``x``; raises
         :class:`SolveError` unless Clarabel solves it."""
-        socp, built = compiled_conic(self.ocp, self.N, self.conic_options, soft=self.soften)
+        socp, built = compiled_conic(self.ocp, self.N, soft=self.soften, settings=self.settings)
         self.builds += int(built)
         raw = socp.solve(x)
         if raw.status not in _SOFT_ACCEPTED or not (np.all(np.isfinite(raw.U)) and np.all(np.isfinite(raw.slack))):
@@ -320,8 +267,7 @@ class _Task:
     method: str
     screen: bool
     soften: float | None
-    solver_options: dict | None
-    casadi_options: dict | None
+    settings: Settings
 
 
 def _draw(vc, size: int, rng: np.random.Generator) -> np.ndarray:
@@ -335,7 +281,7 @@ def _draw(vc, size: int, rng: np.random.Generator) -> np.ndarray:
 _LOCKSTEP = 256
 
 # Controllers of a worker process, so that a worker builds its transcriptions once for all the chunks
-# it runs: (problem spec hash, N, method, screen, soften, options) -> (problem, controller).
+# it runs: (problem spec hash, N, method, screen, soften, settings) -> (problem, controller).
 _WORKER_CONTROLLERS: dict = {}
 
 
@@ -343,14 +289,13 @@ def _worker_controller(task: _Task):
     from .spec import problem_from_dict  # noqa: PLC0415
 
     key = (json.dumps(task.problem, sort_keys=True, default=float), task.N, task.method, task.screen,
-           task.soften, repr(task.solver_options), repr(task.casadi_options))
+           task.soften, task.settings)
     if key not in _WORKER_CONTROLLERS:
         if len(_WORKER_CONTROLLERS) >= 4:
             _WORKER_CONTROLLERS.pop(next(iter(_WORKER_CONTROLLERS)))
         P = problem_from_dict(task.problem)
         _WORKER_CONTROLLERS[key] = (P, _Controller(P, task.N, method=task.method, screen=task.screen,
-                                                   soften=task.soften, solver_options=task.solver_options,
-                                                   casadi_options=task.casadi_options))
+                                                   soften=task.soften, settings=task.settings))
     return _WORKER_CONTROLLERS[key]
 
 
@@ -368,7 +313,7 @@ def _run_chunk(task: _Task, ctrl: "_Controller | None" = None) -> dict:
         P, ctrl = _worker_controller(task)
     else:
         P = task.problem
-    builds_before, retries_before = ctrl.builds, ctrl.retries
+    builds_before = ctrl.builds
     R, S, n, m, nw = len(task.runs), task.steps, P.n, P.m, P.nw
     X = np.full((R, S + 1, n), np.nan)
     U = np.full((R, S, m), np.nan)
@@ -439,7 +384,7 @@ def _run_chunk(task: _Task, ctrl: "_Controller | None" = None) -> dict:
             X[go, k + 1] = _rows_times(X[go, k], A) + _rows_times(U[go, k], B) + _rows_times(W[go, k], E)
     return {"runs": np.asarray(task.runs), "X": X, "U": U, "W": W, "solve_s": secs, "path": path,
             "iterations": iters, "failures": failures, "softened": softened,
-            "builds": ctrl.builds - builds_before, "retries": ctrl.retries - retries_before}
+            "builds": ctrl.builds - builds_before}
 
 
 # --- the public entry point ----------------------------------------------------------------------
@@ -447,7 +392,7 @@ def _run_chunk(task: _Task, ctrl: "_Controller | None" = None) -> dict:
 def mpc(problem: StochasticLQ, N: int, steps: int, *, runs: int = 1,
         seed: int | np.random.SeedSequence | None = None, x0=None, executor: Executor | None = None,
         progress: bool = True, method: str = "auto", screen: bool = True, soften: float | None = SOFTEN,
-        chunks: int | None = None, solver_options: dict | None = None,
+        chunks: int | None = None, settings: Settings | None = None, solver_options: dict | None = None,
         casadi_options: dict | None = None) -> "ClosedLoop":
     """Closed-loop stochastic MPC on the PCE OCP, over ``runs`` noise realisations.
 
@@ -504,9 +449,14 @@ def mpc(problem: StochasticLQ, N: int, steps: int, *, runs: int = 1,
         SOCP.  Scale it with the cost for problems whose costs are far from order one.
     chunks : int, optional
         Number of chunks for an executor (default: 4 per worker, at most ``runs``).
+    settings : Settings or dict, optional
+        The settings of every OCP solve, as in :func:`stochtp.solve` (Clarabel's for the conic
+        re-solves and the softened SOCP, IPOPT's for the NLPs, the retry ladder, the tolerances of
+        the checks, the scaling bands); the defaults when omitted.
     solver_options, casadi_options : dict, optional
-        Passed to the re-solves' solver (Clarabel settings for ``"conic"``, IPOPT options for
-        the NLPs) / CasADi.
+        Merged into ``settings`` as in :func:`stochtp.solve` (their keys win): the options of the
+        re-solves' solver (Clarabel settings for ``"conic"`` and ``"auto"`` with chance
+        constraints, IPOPT options for the NLPs) / CasADi's.
 
     Returns
     -------
@@ -554,6 +504,12 @@ def mpc(problem: StochasticLQ, N: int, steps: int, *, runs: int = 1,
 
     if not isinstance(method, str) or (method != "auto" and method not in METHODS):
         raise ProblemError(f"method: expected 'auto' or one of {sorted(METHODS)}, got {method!r}")
+    for name, value in (("solver_options", solver_options), ("casadi_options", casadi_options)):
+        if value is not None and not isinstance(value, dict):
+            raise ProblemError(f"{name}: expected a dict of option name (str) -> value, got {value!r}")
+    kind = method if method != "auto" else ("conic" if problem.chance_rows else "riccati")
+    settings = resolve_settings(settings, solver=SOLVER_OF[kind], solver_options=solver_options,
+                                casadi_options=casadi_options)
     if executor is not None and not isinstance(executor, Executor):
         raise ProblemError(f"executor: expected a concurrent.futures.Executor or None, got {type(executor).__name__}")
     if chunks is not None:
@@ -567,7 +523,7 @@ def mpc(problem: StochasticLQ, N: int, steps: int, *, runs: int = 1,
 
     def task(idx, ship):
         return _Task(problem.to_spec() if ship else problem, N, steps, tuple(int(i) for i in idx),
-                     tuple(seeds[i] for i in idx), method, bool(screen), soften, solver_options, casadi_options)
+                     tuple(seeds[i] for i in idx), method, bool(screen), soften, settings)
 
     from tqdm import tqdm  # noqa: PLC0415
 
@@ -575,8 +531,7 @@ def mpc(problem: StochasticLQ, N: int, steps: int, *, runs: int = 1,
     results = []
     try:
         if executor is None:
-            ctrl = _Controller(problem, N, method=method, screen=screen, soften=soften,
-                               solver_options=solver_options, casadi_options=casadi_options)
+            ctrl = _Controller(problem, N, method=method, screen=screen, soften=soften, settings=settings)
             per = max(1, runs // 20) if progress else runs
             for lo in range(0, runs, per):
                 results.append(_run_chunk(task(range(lo, min(runs, lo + per)), ship=False), ctrl))
@@ -660,8 +615,8 @@ class StationaryComparison:
         One row: ``closed_loop, ci_low, ci_high, stationary, gap, within_ci`` (NaN interval and
         ``within_ci`` false with fewer than two completed runs).
     moments : DataFrame
-        ``k, variable, mean, variance, stationary_mean, stationary_variance`` (closed-loop
-        ensemble moments at each step).
+        ``k, variable, mean, variance, runs, stationary_mean, stationary_variance``: the closed-loop
+        ensemble moments at each step (:attr:`ClosedLoop.moments`) beside the stationary pair's.
     distance : DataFrame
         ``k, moments, wasserstein2``: the metrics of :func:`stochtp.turnpike` between the
         closed-loop ensemble of ``(X(k), U(k))`` (states only at ``k = steps``) and the
@@ -710,9 +665,8 @@ class ClosedLoop:
         largest slack of the softened solve (in the constraint's units).
     stats : dict
         ``wall_s`` (the whole call), ``builds`` (transcription builds over all workers),
-        ``retries`` (conic re-solves retried at Clarabel's own tolerances), ``method``,
-        ``screen``, ``soften`` (the penalty weight, ``None`` when off), ``seed`` (the root
-        SeedSequence's entropy).
+        ``chunks``, ``method``, ``screen``, ``soften`` (the penalty weight, ``None`` when off),
+        ``seed`` (the root SeedSequence's entropy).
     """
 
     def __init__(self, problem, N, steps, states, inputs, noise, solve_s, path, iterations, failures, stats,
@@ -734,7 +688,7 @@ class ClosedLoop:
             return sorted((f for r in results for f in r[key]), key=lambda f: (f["run"], f["k"]))
 
         stats = {"wall_s": wall_s, "builds": int(sum(r["builds"] for r in results)),
-                 "retries": int(sum(r["retries"] for r in results)), "chunks": len(results), "method": method,
+                 "chunks": len(results), "method": method,
                  "screen": bool(screen), "soften": soften, "seed": seed.entropy}
         return cls(problem, N, steps, cat["X"], cat["U"], cat["W"], cat["solve_s"], cat["path"],
                    cat["iterations"], by_step("failures"), stats, softened=by_step("softened"))
@@ -798,18 +752,19 @@ class ClosedLoop:
 
     @property
     def moments(self) -> pd.DataFrame:
-        """Ensemble moments at each step: ``k, variable, runs, mean, variance`` (unbiased; NaN
-        variance where fewer than two runs are alive).
+        """Ensemble moments at each step: ``k, variable, mean, variance, runs`` (unbiased; NaN
+        variance where fewer than two runs are alive; ``runs`` the runs alive at that step).
 
-        A property, as :attr:`Solution.moments` (a new frame at each access); the former call
-        ``cl.moments()`` still works and warns (``DeprecationWarning``).
+        The columns of :attr:`Solution.moments` (``k, variable, mean, variance``), in its order, with
+        ``runs`` after them.  A property, as :attr:`Solution.moments` (a new frame at each access);
+        the former call ``cl.moments()`` still works and warns (``DeprecationWarning``).
 
         Examples
         --------
         >>> import stochtp as st
         >>> cl = st.mpc(st.examples.scalar_noise(), 6, 3, runs=4, seed=0, progress=False)
         >>> list(cl.moments.columns)
-        ['k', 'variable', 'runs', 'mean', 'variance']
+        ['k', 'variable', 'mean', 'variance', 'runs']
         """
         return ClosedLoop._MomentsFrame(self._moments())
 
@@ -824,7 +779,7 @@ class ClosedLoop:
             frames.append(pd.DataFrame({
                 "k": np.repeat(np.arange(K), len(names)),
                 "variable": np.tile(np.asarray(names, dtype=object), K),
-                "runs": np.repeat(cnt, len(names)), "mean": mean.ravel(), "variance": var.ravel()}))
+                "mean": mean.ravel(), "variance": var.ravel(), "runs": np.repeat(cnt, len(names))}))
         return pd.concat(frames, ignore_index=True)
 
     # -- summary -----------------------------------------------------------------------------
@@ -908,7 +863,8 @@ class ClosedLoop:
     def compare(self, stationary=None, *, burn_in: int = 0, level: float = 0.95) -> StationaryComparison:
         """Compare with the optimal stationary pair (``st.stationary(problem)`` by default).
 
-        ``stationary`` is any object with ``moments`` (``variable, mean, variance``),
+        ``stationary`` is any object with ``moments`` (``variable, mean, variance``, as
+        :attr:`stochtp.Stationary.moments`),
         ``covariance`` (joint, states first) and ``stage_cost``.
 
         Examples

@@ -35,14 +35,13 @@ from .distributions import (Beta, Chaos, Deterministic, Distribution, Gamma, Mul
 from .errors import ProblemError
 from .lifting import Lifting
 from .problem import Chance, StochasticLQ, Variance
+from .settings import COST_BAND, INPUT_BAND, ROW_BAND, STATE_BAND, Settings, resolve_settings
 
 __all__ = ["Scaling", "problem_scaling", "run_scaled"]
 
-#: Magnitudes inside [1/band, band] are left alone (factor 1).
-STATE_BAND = 8.0
-INPUT_BAND = 8.0
-COST_BAND = 16.0
-ROW_BAND = 2.0
+# Magnitudes inside [1/band, band] are left alone (factor 1); the bands are fields of the settings
+# (state_band, input_band, cost_band, row_band), whose defaults these are.
+__all__ += ["STATE_BAND", "INPUT_BAND", "COST_BAND", "ROW_BAND"]
 
 
 @dataclass(frozen=True)
@@ -132,28 +131,30 @@ def _magnitudes(problem: StochasticLQ) -> tuple[np.ndarray, np.ndarray]:
     return mag_x, mag_u
 
 
-def choose_factors(problem: StochasticLQ) -> tuple[np.ndarray, np.ndarray, float]:
-    """The factors ``(D_x, D_u, c_J)`` (powers of two) for ``problem``."""
-    P = problem
+def choose_factors(problem: StochasticLQ, settings: Settings | None = None) -> tuple[np.ndarray, np.ndarray, float]:
+    """The factors ``(D_x, D_u, c_J)`` (powers of two) for ``problem``, with the bands of
+    ``settings`` (the defaults when omitted)."""
+    P, s = problem, resolve_settings(settings)
     mag_x, mag_u = _magnitudes(P)
-    sx = _pow2(mag_x, STATE_BAND)
+    sx = _pow2(mag_x, s.state_band)
     # an input with no bound of its own: the input that moves a state by its magnitude in one step
     for j in np.flatnonzero(mag_u == 0):
         col = np.abs(P.B[:, j])
         mag_u[j] = np.min(mag_x[col > 0] / col[col > 0]) if np.any(col > 0) else 1.0
-    su = _pow2(mag_u, INPUT_BAND)
+    su = _pow2(mag_u, s.input_band)
     Dx, Du = np.diag(sx), np.diag(su)
     weights = [Dx @ P.Q @ Dx, Du @ P.R @ Du, Dx @ P.S @ Du, sx * P.q, su * P.r, Dx @ P.Qf @ Dx, sx * P.qf]
     mag_c = max(float(np.abs(w).max(initial=0.0)) for w in weights)
     for c, d, w in P.variance_rows:
         mag_c = max(mag_c, w * float(np.abs(np.concatenate([sx * c, su * d])).max()) ** 2)
-    cost = float(_pow2(mag_c, COST_BAND)[0])
+    cost = float(_pow2(mag_c, s.cost_band)[0])
     return sx, su, cost
 
 
-def _build(problem: StochasticLQ) -> Scaling:
+def _build(problem: StochasticLQ, settings: Settings) -> Scaling:
     P = problem
-    sx, su, cf = choose_factors(P)
+    sx, su, cf = choose_factors(P, settings)
+    row_band = settings.row_band
     mag_x, mag_u = _magnitudes(P)
     mag_u = np.where(mag_u > 0, mag_u, su)
     rows_scale = []
@@ -163,7 +164,7 @@ def _build(problem: StochasticLQ) -> Scaling:
         typical = max(max(abs(b) for _, b in row.sides),
                       float(np.abs(row.c) @ mag_x + np.abs(row.d) @ mag_u))
         # only small rows are scaled up: the transcriptions already divide large rows by their bound
-        rows_scale.append(float(_pow2(typical, ROW_BAND)[0]) if typical < 1.0 / ROW_BAND else 1.0)
+        rows_scale.append(float(_pow2(typical, row_band)[0]) if typical < 1.0 / row_band else 1.0)
     if np.all(sx == 1) and np.all(su == 1) and cf == 1 and all(r == 1 for r in rows_scale):
         return Scaling(sx, su, cf, None)
     x0 = _scaled_x0(P._x0_input, 1.0 / sx, P.n)
@@ -184,12 +185,14 @@ def _build(problem: StochasticLQ) -> Scaling:
     return Scaling(sx, su, cf, scaled)
 
 
-# one scaling per problem object, so that the compiled NLPs of the scaled problem are reused
-_SCALINGS: "weakref.WeakKeyDictionary[StochasticLQ, Scaling]" = weakref.WeakKeyDictionary()
+# one scaling per problem object and bands, so that the compiled NLPs of the scaled problem are reused
+_SCALINGS: "weakref.WeakKeyDictionary[StochasticLQ, dict[tuple, Scaling]]" = weakref.WeakKeyDictionary()
+_BANDS = ("state_band", "input_band", "cost_band", "row_band")
 
 
-def problem_scaling(problem: StochasticLQ) -> Scaling:
-    """The (cached) :class:`Scaling` of ``problem``.
+def problem_scaling(problem: StochasticLQ, settings: Settings | None = None) -> Scaling:
+    """The (cached) :class:`Scaling` of ``problem`` with the bands of ``settings`` (a
+    :class:`~stochtp.Settings`; the defaults when omitted).
 
     Examples
     --------
@@ -204,23 +207,29 @@ def problem_scaling(problem: StochasticLQ) -> Scaling:
     """
     if not isinstance(problem, StochasticLQ):
         raise ProblemError(f"problem: expected a st.StochasticLQ, got {type(problem).__name__}")
-    if problem not in _SCALINGS:
-        _SCALINGS[problem] = _build(problem)
-    return _SCALINGS[problem]
+    settings = resolve_settings(settings)
+    per_problem = _SCALINGS.setdefault(problem, {})
+    key = settings.key(*_BANDS)
+    if key not in per_problem:
+        per_problem[key] = _build(problem, settings)
+    return per_problem[key]
 
 
 def run_scaled(method: Callable, problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mean, scaling: bool,
-               **kwargs):
-    """Run a solution ``method`` on the scaled problem and map its raw solution back.
+               settings: Settings | None = None, **kwargs):
+    """Run a solution ``method`` on the scaled problem (the bands of ``settings``) and map its raw
+    solution back; ``method`` is called with ``settings=`` and ``kwargs``.
 
     The scaled lifting is the original one with its fixed state coefficients divided by
     ``D_x`` (same basis, same order), so coefficients map back one to one.
     """
-    sc = problem_scaling(problem) if scaling else None
+    settings = resolve_settings(settings)
+    sc = problem_scaling(problem, settings) if scaling else None
     if sc is None or sc.identity:
-        return method(problem, N, lifting, x0_mean=x0_mean, **kwargs)
+        return method(problem, N, lifting, x0_mean=x0_mean, settings=settings, **kwargs)
     slift = dataclasses.replace(lifting, initial=lifting.initial / sc.x[:, None])
-    raw = method(sc.problem, N, slift, x0_mean=None if x0_mean is None else x0_mean / sc.x, **kwargs)
+    raw = method(sc.problem, N, slift, x0_mean=None if x0_mean is None else x0_mean / sc.x, settings=settings,
+                 **kwargs)
     for name, factor in (("X", sc.x), ("U", sc.u)):
         arr = np.asarray(getattr(raw, name), dtype=float)
         if np.any(factor != 1.0):  # in place: at long horizons these arrays hold tens of MB

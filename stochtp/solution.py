@@ -196,7 +196,14 @@ class Solution:
 
     @cached_property
     def moments(self) -> pd.DataFrame:
-        """Tidy frame ``k, variable, mean, variance`` (states k = 0..N, inputs k = 0..N-1)."""
+        """Tidy frame ``k, variable, mean, variance`` (states k = 0..N, inputs k = 0..N-1).
+
+        The moments frames of stochtp share these columns, in this order, extra columns after them:
+        :attr:`stochtp.ClosedLoop.moments` (``runs`` after them), :attr:`stochtp.Stationary.moments`
+        (no ``k``: the law is the same at every step), :attr:`stochtp.PeriodicStationary.moments`
+        (``phase`` in the place of ``k``); :attr:`stochtp.Sweep.moments` puts the point's keys (``N``,
+        grid parameters) before them.
+        """
         P = self.problem
         frames = []
         for names, mean, var in ((P.state_names, self.state_mean, self.state_variance),

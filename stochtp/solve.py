@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 import weakref
 from dataclasses import dataclass
@@ -16,14 +17,18 @@ from .errors import InfeasibleError, ProblemError, SolveError, UnboundedError, c
 from .lifting import Lifting, lift
 from .problem import StochasticLQ
 from .scaling import problem_scaling, run_scaled
+from .settings import CONIC_RETRIES, CONIC_TIME, GAIN_TOL, MOMENT_FIRST_ABOVE, Settings, resolve_settings
 from .solution import Solution, stage_costs
 from .transcribe.conic import ConicTranscription
 from .transcribe.moment import MomentTranscription
 from .transcribe.base import RawSolution
 from .transcribe.pce import PCETranscription
-from .transcribe.riccati import solve_riccati
+from .transcribe.riccati import closed_form_cost, solve_riccati
 
 __all__ = ["solve", "Attempt", "METHODS"]
+
+# the defaults of Settings' fields, importable here as before (the code reads the settings object)
+__all__ += ["CONIC_RETRIES", "CONIC_TIME", "GAIN_TOL", "MOMENT_FIRST_ABOVE"]
 
 
 def check_horizon(N, argname: str = "N") -> int:
@@ -33,17 +38,12 @@ def check_horizon(N, argname: str = "N") -> int:
     return int(N)
 
 
-# Compiled NLPs, kept per problem object (weakly) and keyed by horizon and options, so that
-# re-solves (sweeps with warm starts, closed-loop MPC) never rebuild.
+# Compiled NLPs, kept per problem object (weakly) and keyed by horizon and the settings they were
+# built with, so that re-solves (sweeps with warm starts, closed-loop MPC) never rebuild.
 _COMPILED: "weakref.WeakKeyDictionary[StochasticLQ, dict]" = weakref.WeakKeyDictionary()
 
-
-def _options_key(ipopt_options: dict | None, casadi_options: dict | None) -> tuple:
-    def freeze(d):
-        return tuple(sorted((k, repr(v)) for k, v in (d or {}).items()))
-
-    return freeze(ipopt_options), freeze(casadi_options)
-
+#: The fields of the settings an NLP transcription is built from (its cache key).
+NLP_FIELDS = ("ipopt", "ipopt_chance", "casadi")
 
 #: The NLP transcriptions that ``compiled`` caches, by method name.
 TRANSCRIPTIONS = {"pce": PCETranscription, "moment": MomentTranscription}
@@ -51,25 +51,26 @@ TRANSCRIPTIONS = {"pce": PCETranscription, "moment": MomentTranscription}
 
 def compiled(problem: StochasticLQ, N: int, ipopt_options: dict | None = None,
              casadi_options: dict | None = None, lifting: Lifting | None = None,
-             kind: str = "pce") -> tuple[PCETranscription | MomentTranscription, bool]:
+             kind: str = "pce", settings: Settings | None = None) -> tuple[PCETranscription | MomentTranscription, bool]:
     """The (cached) transcription ``kind`` ("pce" full PCE, "moment" reduced) of ``problem``
-    over horizon ``N``, and whether it was built by this call."""
+    over horizon ``N``, and whether it was built by this call.  Its IPOPT and CasADi options are
+    those of ``settings`` with ``ipopt_options``, ``casadi_options`` merged in."""
     if kind not in TRANSCRIPTIONS:
         raise ProblemError(f"kind: expected one of {sorted(TRANSCRIPTIONS)}, got {kind!r}")
+    settings = resolve_settings(settings, solver="ipopt", solver_options=ipopt_options,
+                                casadi_options=casadi_options)
     per_problem = _COMPILED.setdefault(problem, {})
-    key = (N, *_options_key(ipopt_options, casadi_options)) if kind == "pce" else \
-        (kind, N, *_options_key(ipopt_options, casadi_options))
+    key = (kind, N, settings.key(*NLP_FIELDS))
     built = key not in per_problem
     if built:
-        per_problem[key] = TRANSCRIPTIONS[kind](problem, N, lifting=lifting, ipopt_options=ipopt_options,
-                                                casadi_options=casadi_options)
+        per_problem[key] = TRANSCRIPTIONS[kind](problem, N, lifting=lifting, settings=settings)
     return per_problem[key], built
 
 
-def _solve_nlp(kind: str, problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mean, solver_options,
-               casadi_options, warm) -> RawSolution:
+def _solve_nlp(kind: str, problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mean, settings: Settings,
+               warm) -> RawSolution:
     """Re-solve the cached NLP (``kind`` "pce" or "moment") of ``problem`` over ``N``."""
-    nlp, built = compiled(problem, N, solver_options, casadi_options, lifting, kind=kind)
+    nlp, built = compiled(problem, N, lifting=lifting, kind=kind, settings=settings)
     if warm is not None and kind == "pce":
         sizes = {"x": nlp.nz, "lam_x": nlp.nz, "lam_g": len(nlp.lbg)}
         for key, size in sizes.items():
@@ -82,47 +83,40 @@ def _solve_nlp(kind: str, problem: StochasticLQ, N: int, lifting: Lifting, *, x0
     return raw
 
 
-def _solve_riccati(problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mean, solver_options, casadi_options,
-                   warm) -> RawSolution:
+def _solve_riccati(problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mean, settings: Settings | None = None,
+                   warm=None) -> RawSolution:
     return solve_riccati(problem, N, lifting, x0_mean=x0_mean)
 
 
 def compiled_conic(problem: StochasticLQ, N: int, solver_options: dict | None = None,
-                   lifting: Lifting | None = None, soft: float | None = None) -> tuple[ConicTranscription, bool]:
-    """The (cached) conic transcription of ``problem`` over ``N``, and whether this call built it."""
+                   lifting: Lifting | None = None, soft: float | None = None,
+                   settings: Settings | None = None) -> tuple[ConicTranscription, bool]:
+    """The (cached) conic transcription of ``problem`` over ``N``, and whether this call built it.
+    Its Clarabel settings are ``settings.clarabel`` with ``solver_options`` merged in."""
+    settings = resolve_settings(settings, solver="clarabel", solver_options=solver_options)
     per_problem = _COMPILED.setdefault(problem, {})
-    key = ("conic", N, _options_key(solver_options, None)[0], soft)
+    key = ("conic", N, settings.key("clarabel"), soft)
     built = key not in per_problem
     if built:
-        per_problem[key] = ConicTranscription(problem, N, lifting=lifting, solver_options=solver_options,
-                                              soft=soft)
+        per_problem[key] = ConicTranscription(problem, N, lifting=lifting, soft=soft, settings=settings)
     return per_problem[key], built
 
 
-def _solve_conic(problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mean, solver_options, casadi_options,
+def _solve_conic(problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mean, settings: Settings,
                  warm) -> RawSolution:
-    if casadi_options:
-        raise ProblemError("casadi_options: method 'conic' calls Clarabel directly, not through CasADi; "
-                           "pass Clarabel settings as solver_options")
-    socp, built = compiled_conic(problem, N, solver_options, lifting)
+    socp, built = compiled_conic(problem, N, lifting=lifting, settings=settings)
     raw = socp.solve(x0_mean, cost_scale=cost_magnitude(problem, N, lifting, x0_mean))
     if not built:
         raw.build_s = 0.0
     return raw
 
 
-_FREE: "weakref.WeakKeyDictionary[StochasticLQ, StochasticLQ]" = weakref.WeakKeyDictionary()
-
-
 def cost_magnitude(problem: StochasticLQ, N: int, lifting: Lifting, x0_mean=None) -> float:
-    """The magnitude of the optimal cost without chance constraints (the closed form, O(N·L)):
-    the scale of the conic path's objective, so that its gap tolerance is relative to the cost
-    (a cost of 0.7 in data whose weights are of order 1e5 otherwise ends 1e-5 above the optimum)."""
-    free = _FREE.get(problem)
-    if free is None:
-        free = _FREE[problem] = problem.replace(chance=())
-    ref = solve_riccati(free, N, lifting, x0_mean=x0_mean)
-    J = abs(float(stage_costs(free, ref.X, ref.U).sum()))
+    """The magnitude of the optimal cost without chance constraints: the scale of the conic path's
+    objective, so that its gap tolerance is relative to the cost (a cost of 0.7 in data whose weights
+    are of order 1e5 otherwise ends 1e-5 above the optimum).  From the closed form's value functions
+    (:func:`~stochtp.transcribe.riccati.closed_form_cost`, O(N·n³)), without its coefficient arrays."""
+    J = abs(closed_form_cost(problem, N, lifting, x0_mean=x0_mean))
     return J if np.isfinite(J) and J > 1e-12 else 1.0
 
 
@@ -169,67 +163,69 @@ class Attempt:
         return dict(self.__dict__)
 
 
-#: Clarabel settings of the conic path's later attempts, after one that stopped short of its
-#: tolerances (``AlmostSolved``, ``InsufficientProgress``): Clarabel's own defaults, then 1e-7.
-#: Near the apex of a cone the primal residual can stall above the tolerance and then grow while
-#: the gap keeps falling (measured on 1 of 80 random problems at N = 20, where 1e-7 met the
-#: reference optimum to 2e-9); every answer is still held to the a-posteriori check's standard
-#: (constraints to 1e-9 of their scale, the promised probabilities).
-CONIC_RETRIES = ({"tol_gap_abs": 1e-8, "tol_gap_rel": 1e-8, "tol_feas": 1e-8},
-                 {"tol_gap_abs": 1e-7, "tol_gap_rel": 1e-7, "tol_feas": 1e-7})
-
 #: Solver outcomes after which the chain tries its next step (anything else is final).
 RETRY_STATUSES = frozenset({"AlmostSolved", "InsufficientProgress", "NumericalError", "MaxIterations",
                             "check_failed"})
 
 
-def _chain(problem: StochasticLQ, N: int, method: str,
-           solver_options: dict | None) -> tuple[tuple[str, dict | None], ...]:
-    """The solver runs a call makes, in order, as ``(method, solver options)``.
+def _resolved_method(problem: StochasticLQ, method: str) -> str:
+    """The method a call's first conic or closed-form run uses ("auto" resolved)."""
+    return ("riccati" if not problem.chance_rows else "conic") if method == "auto" else method
+
+
+#: The solver whose options the former ``solver_options=`` keyword holds, by (resolved) method.
+SOLVER_OF = {"conic": "clarabel", "pce": "ipopt", "moment": "ipopt", "riccati": None}
+
+
+@functools.lru_cache(maxsize=64)
+def _conic_ladder(settings: Settings) -> tuple[Settings, ...]:
+    """The settings of the conic path's runs: ``settings``, then each step of its ``conic_retries``
+    applied over its ``clarabel``."""
+    return (settings, *(settings.replace(clarabel=step) for step in settings.conic_retries))
+
+
+def _chain(problem: StochasticLQ, N: int, method: str, settings: Settings) -> tuple[tuple[str, Settings], ...]:
+    """The solver runs a call makes, in order, as ``(method, settings)``.
 
     ``"auto"`` is the closed form without chance constraints and the convex SOCP with them (its
     certificates decide infeasibility, so no other method runs after it).  The conic path retries
-    with looser tolerances (:data:`CONIC_RETRIES`) when a run stalls short of the tight ones;
-    options given by the caller are used as given, once.
+    with the steps of ``settings.conic_retries`` applied over ``settings.clarabel`` (by default
+    looser tolerances, :data:`~stochtp.settings.CONIC_RETRIES`) when a run stalls short of its
+    tolerances or fails the check; with ``conic_retries=()`` it runs once.
     """
-    name = ("riccati" if not problem.chance_rows else "conic") if method == "auto" else method
-    if name == "conic" and solver_options is None:
-        chain = (("conic", None), *(("conic", options) for options in CONIC_RETRIES))
-        if method == "auto":
-            budget = conic_seconds(problem, N)
-            if budget > MOMENT_FIRST_ABOVE:
-                # a long horizon: the reduced NLP first, within the conic path's predicted time, so
-                # that the chain costs at most about twice the conic path
-                chain = (("moment", {"max_wall_time": budget}), *chain)
-        return chain
-    return ((name, solver_options),)
+    name = _resolved_method(problem, method)
+    if name != "conic":
+        return ((name, settings),)
+    chain = tuple(("conic", s) for s in _conic_ladder(settings))
+    if method == "auto":
+        budget = conic_seconds(problem, N, settings)
+        if budget > settings.moment_first_above:
+            # a long horizon: the reduced NLP first, within the conic path's predicted time (or the
+            # caller's wall-time limit, if shorter), so that the chain costs at most about twice the
+            # conic path
+            try:
+                wall = min(budget, float(settings.ipopt.get("max_wall_time", np.inf)))
+            except (TypeError, ValueError):
+                wall = budget
+            chain = (("moment", settings.replace(ipopt={"max_wall_time": wall})), *chain)
+    return chain
 
 
-#: ``auto`` tries the reduced (moment) NLP before the conic path where the conic path is predicted
-#: to take longer than this many seconds (``benchmarks/bench_long.py``: the moment path wins on
-#: the paper's examples from N ≈ 100 on, 14x at N = 200; it fails on the mass-spring-damper).
-MOMENT_FIRST_ABOVE = 2.0
-
-#: The conic path's time on a 2-core machine, ``a · rows^p`` seconds with ``rows`` the number of
-#: cone rows (fluctuation outputs of every chance constraint and step), fitted in
-#: ``benchmarks/bench_long.py`` (within a factor of 2 on the measured problems).
-CONIC_TIME = (3.6e-6, 1.34)
-
-
-def conic_seconds(problem: StochasticLQ, N: int) -> float:
-    """The predicted time of the conic path on ``problem`` over ``N`` (see :data:`CONIC_TIME`)."""
+def conic_seconds(problem: StochasticLQ, N: int, settings: Settings | None = None) -> float:
+    """The predicted time of the conic path on ``problem`` over ``N``: ``a · rows^p`` with ``(a, p)``
+    the field ``conic_time`` of ``settings`` (:data:`~stochtp.settings.CONIC_TIME` by default)."""
     if not problem.chance_rows:
         return 0.0
     L0 = basis_size(problem, 0)
     grow = basis_size(problem, 1) - L0 if problem.iid else (basis_size(problem, N) - L0) / max(N, 1)
     rows = len(problem.chance_rows) * (N + 1) * (L0 + grow * N / 2)
-    a, p = CONIC_TIME
+    a, p = resolve_settings(settings).conic_time
     return float(a * rows ** p)
 
 
-def solve(problem: StochasticLQ, N: int, *, method: str = "auto", solver_options: dict | None = None,
-          casadi_options: dict | None = None, x0_mean=None, warm_start: dict | None = None,
-          check: bool = True, scaling: bool = True) -> Solution:
+def solve(problem: StochasticLQ, N: int, *, method: str = "auto", settings: Settings | None = None,
+          solver_options: dict | None = None, casadi_options: dict | None = None, x0_mean=None,
+          warm_start: dict | None = None, check: bool = True, scaling: bool = True) -> Solution:
     """Solve the stochastic LQ problem over horizon ``N``.
 
     Parameters
@@ -243,15 +239,20 @@ def solve(problem: StochasticLQ, N: int, *, method: str = "auto", solver_options
         as an IPOPT NLP; ``"moment"`` the reduced NLP in means, gains and variances;
         ``"riccati"`` the closed form without chance constraints.  ``"auto"`` is
         ``"riccati"`` without chance constraints and ``"conic"`` with them; at long horizons,
-        where the conic path is predicted to take more than :data:`MOMENT_FIRST_ABOVE`
+        where the conic path is predicted to take more than ``settings.moment_first_above``
         seconds (:func:`conic_seconds`), it first runs ``"moment"`` within that predicted time
         and accepts its answer only when certified (the gain certificate and the a-posteriori
         check), so the chain costs at most about twice the conic path.
+    settings : Settings or dict, optional
+        Solver options, the retry ladder, thresholds and tolerances (:class:`~stochtp.Settings`, or a
+        dict of its fields); the defaults when omitted.
     solver_options : dict, optional
-        Options of the method's solver: Clarabel settings for ``"conic"`` (e.g.
-        ``{"verbose": True}``), IPOPT options for the NLPs (e.g. ``{"print_level": 5}``).
+        Options of the method's solver, merged into ``settings`` (their keys win): Clarabel settings
+        (``settings.clarabel``) for ``"conic"`` and ``"auto"`` with chance constraints (e.g.
+        ``{"verbose": True}``), IPOPT options (``settings.ipopt``) for the NLPs (e.g.
+        ``{"print_level": 5}``); not used by ``"riccati"``.
     casadi_options : dict, optional
-        CasADi ``nlpsol`` plugin options (NLP methods only).
+        CasADi ``nlpsol`` plugin options (NLP methods only), merged into ``settings.casadi``.
     x0_mean : array_like, optional
         Replace the mean of ``X(0)`` (the problem's parameter; used by closed-loop MPC).
     warm_start : dict, optional
@@ -293,21 +294,26 @@ def solve(problem: StochasticLQ, N: int, *, method: str = "auto", solver_options
     if not isinstance(method, str) or (method != "auto" and method not in METHODS):
         raise ProblemError(f"method: expected 'auto' or one of {sorted(METHODS)}, got {method!r}")
     check_solve_options(solver_options, casadi_options, warm_start, check, scaling)
+    name = _resolved_method(problem, method)
+    if casadi_options and name == "conic":
+        raise ProblemError("casadi_options: method 'conic' calls Clarabel directly, not through CasADi; "
+                           "pass Clarabel settings as solver_options (or Settings(clarabel=...))")
+    settings = resolve_settings(settings, solver=SOLVER_OF[name], solver_options=solver_options,
+                                casadi_options=casadi_options)
     if x0_mean is not None:
         x0_mean = np.atleast_1d(np.asarray(x0_mean, dtype=float))
         if x0_mean.shape != (problem.n,) or not np.all(np.isfinite(x0_mean)):
             raise ProblemError(f"x0_mean: expected a finite vector of shape ({problem.n},), got {x0_mean}")
-    check_memory(problem, N)
+    check_memory(problem, N, settings.memory_fraction)
     lifting = lift(problem, N)
     check_data_feasibility(problem, lifting, x0_mean)
-    run = dict(x0_mean=x0_mean, solver_options=solver_options, casadi_options=casadi_options,
-               warm_start=warm_start, check=check, scaling=scaling)
-    chain = _chain(problem, N, method, solver_options)
+    run = dict(x0_mean=x0_mean, settings=settings, warm_start=warm_start, check=check, scaling=scaling)
+    chain = _chain(problem, N, method, settings)
     attempts: list[Attempt] = []
     for step, (name, options) in enumerate(chain):
         last = step + 1 == len(chain)
         try:
-            sol = _attempt(name, problem, N, lifting, {**run, "solver_options": options}, attempts)
+            sol = _attempt(name, problem, N, lifting, {**run, "settings": options}, attempts)
         except InfeasibleError as exc:
             if name in CONVEX_METHODS or not problem.chance_rows:
                 raise
@@ -362,7 +368,7 @@ def _certify(problem: StochasticLQ, N: int, lifting: Lifting, run: dict, attempt
              claim: InfeasibleError):
     """An NLP reported infeasibility: solve the convex problem, which either certifies it
     (:class:`InfeasibleError` with the certificate) or contradicts it (:class:`SolveError`)."""
-    conic_run = {**run, "solver_options": None, "casadi_options": None, "warm_start": None}
+    conic_run = {**run, "warm_start": None}
     claim_at = len(attempts) - 1
     attempts[claim_at] = Attempt(**{**attempts[claim_at].as_dict(), "outcome": "infeasible_claim"})
     try:
@@ -413,19 +419,13 @@ def _raise_for_status(name: str, raw: RawSolution, problem: StochasticLQ, N: int
 #: Clarabel statuses returned as solutions (after the a-posteriori check).
 CONIC_SUCCESS = frozenset({"Solved"})
 
-#: Largest relative gain residual (:meth:`MomentTranscription.gain_residual`) accepted from the
-#: reduced NLP: measured ≤ 7e-8 at its optima with tol = 1e-10 (its default with chance
-#: constraints), ≤ 6e-4 with IPOPT's default tolerance, 0.63 at a spurious stationary point
-GAIN_TOL = 1e-6
-
-
-def _run_method(name: str, problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mean, solver_options,
-                casadi_options, warm_start, check, scaling, inner: list | None = None) -> Solution:
-    """Run one method, classify its outcome, check the answer a posteriori; the solver runs inside
-    the method are added to ``inner``."""
+def _run_method(name: str, problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mean, settings: Settings,
+                warm_start, check, scaling, inner: list | None = None) -> Solution:
+    """Run one method with ``settings``, classify its outcome, check the answer a posteriori; the
+    solver runs inside the method are added to ``inner``."""
     try:
-        raw = run_scaled(METHODS[name], problem, N, lifting, x0_mean=x0_mean, scaling=scaling,
-                         solver_options=solver_options, casadi_options=casadi_options, warm=warm_start)
+        raw = run_scaled(METHODS[name], problem, N, lifting, x0_mean=x0_mean, scaling=scaling, settings=settings,
+                         warm=warm_start)
     except (SolveError, ProblemError):
         raise
     except RuntimeError as exc:  # an error inside CasADi/IPOPT: report it as a failed solve
@@ -440,19 +440,19 @@ def _run_method(name: str, problem: StochasticLQ, N: int, lifting: Lifting, *, x
     stats = {"method": name, "solver_status": raw.status, "iterations": raw.iterations, "build_s": raw.build_s,
              "solve_s": raw.solve_s, "warm": raw.warm}
     if scaling:
-        stats["scaling"] = problem_scaling(problem).as_dict()
+        stats["scaling"] = problem_scaling(problem, settings).as_dict()
     if check:
         stats["check"] = verify(problem, lifting, raw.X, raw.U, x0_mean=x0_mean, status=raw.status,
-                                iterations=raw.iterations)
+                                iterations=raw.iterations, settings=settings)
         if raw.status == "Solved_To_Acceptable_Level":
             stats["check"]["closed_form_cost"] = _check_against_closed_form(problem, N, lifting, raw, x0_mean)
         if raw.gain_residual is not None:
             stats["check"]["gain_residual"] = raw.gain_residual
-            if not raw.gain_residual <= GAIN_TOL:
+            if not raw.gain_residual <= settings.gain_tol:
                 raise SolveError(
                     f"{name} solve of horizon N = {N}: IPOPT reported {raw.status!r}, but the gains of this "
                     f"point are not the optimal gains of the full PCE problem at its multipliers (relative "
-                    f"residual {raw.gain_residual:.3g} > {GAIN_TOL:g}): a stationary point of the reduced, "
+                    f"residual {raw.gain_residual:.3g} > {settings.gain_tol:g}): a stationary point of the reduced, "
                     "non-convex NLP that is not the optimum; method='conic' (or 'auto') solves the convex "
                     "problem", status="check_failed", iterations=raw.iterations, horizon=N)
     return Solution(problem, N, lifting, raw.X, raw.U, status=raw.status, stats=stats)

@@ -78,6 +78,8 @@ from .density import ScalarChaos
 from .distributions import VectorChaos
 from .errors import InfeasibleError, ProblemError, SolveError, UnboundedError
 from .problem import StochasticLQ
+from .settings import Settings, resolve_settings
+from .transcribe.base import clarabel_settings
 
 __all__ = ["Stationary", "ActiveConstraint", "stationary", "PeriodicStationary", "StationaryPhase",
            "periodic_stationary", "check_period"]
@@ -140,7 +142,8 @@ class _StationaryLaw:
 
     @cached_property
     def moments(self) -> pd.DataFrame:
-        """Tidy frame ``variable, mean, variance`` (states then inputs)."""
+        """Tidy frame ``variable, mean, variance`` (states then inputs): the columns of
+        :attr:`stochtp.Solution.moments` without ``k``, the law being the same at every step."""
         return pd.DataFrame({"variable": list(self.problem.variables), "mean": self.mean,
                              "variance": np.diag(self.covariance).copy()})
 
@@ -480,24 +483,6 @@ def _violated(P: StochasticLQ, xbar, ubar, K, Sigma, tol=CHECK_TOL) -> list[str]
 
 
 # --- the convex (system-level) stationary problem ---------------------------------------------
-
-def _clarabel_settings(options: dict | None):
-    """Clarabel's default settings, silent, with ``options`` applied (each key a setting)."""
-    import clarabel  # noqa: PLC0415
-
-    settings = clarabel.DefaultSettings()
-    settings.verbose = False
-    known = {k for k in dir(settings) if not k.startswith("_") and not callable(getattr(settings, k))}
-    for key, value in (options or {}).items():
-        if key not in known:
-            raise ProblemError(f"solver_options: {key!r} is not a Clarabel setting (the settings are the "
-                               "attributes of clarabel.DefaultSettings(), e.g. 'max_iter', 'tol_gap_rel')")
-        try:
-            setattr(settings, key, value)
-        except (TypeError, ValueError, OverflowError) as exc:
-            raise ProblemError(f"solver_options: Clarabel refused {key} = {value!r} ({exc})") from None
-    return settings
-
 
 def _noise_factor(P: StochasticLQ) -> np.ndarray:
     """``E L_w`` with ``L_w L_w' = Cov(W)`` on the directions of nonzero variance, shape (n, r)."""
@@ -1154,7 +1139,7 @@ def _solve_constrained(P: StochasticLQ, KT: np.ndarray, settings, violated: list
     return Stationary(P, xbar, ubar, K, Sigma, method="conic", stats=stats)
 
 
-def stationary(problem: StochasticLQ, *, solver_options: dict | None = None,
+def stationary(problem: StochasticLQ, *, settings: Settings | None = None, solver_options: dict | None = None,
                period: int | None = None) -> Stationary | PeriodicStationary:
     """The optimal stationary pair of ``problem``, or its optimal ``period``-periodic orbit.
 
@@ -1162,10 +1147,14 @@ def stationary(problem: StochasticLQ, *, solver_options: dict | None = None,
     ----------
     problem : StochasticLQ
         With i.i.d. noise, or (with ``period``) noise whose law is periodic in ``k``.
+    settings : Settings or dict, optional
+        Its field ``clarabel_stationary`` holds the Clarabel settings of the constrained case (by
+        default Clarabel's own, silent); the defaults when omitted.
     solver_options : dict, optional
         Clarabel settings for the constrained case, by name (the attributes of
-        ``clarabel.DefaultSettings()``, e.g. ``{"verbose": True}`` or ``{"max_iter": 50}``).
-        Unknown names raise a :class:`ProblemError`.
+        ``clarabel.DefaultSettings()``, e.g. ``{"verbose": True}`` or ``{"max_iter": 50}``), merged
+        into ``settings.clarabel_stationary`` (their keys win).  Unknown names raise a
+        :class:`ProblemError`.
     period : int, optional
         The period ``p`` of the noise ``w(k)``: the answer is then the optimal ``p``-periodic
         orbit, a :class:`PeriodicStationary` (see :func:`periodic_stationary`).  The noise must
@@ -1228,7 +1217,8 @@ def stationary(problem: StochasticLQ, *, solver_options: dict | None = None,
         raise ProblemError(f"solver_options: expected a dict of Clarabel settings, got "
                            f"{type(solver_options).__name__}")
     P = problem
-    settings = _clarabel_settings(solver_options)
+    options = resolve_settings(settings, solver="clarabel_stationary", solver_options=solver_options)
+    settings = clarabel_settings(options.clarabel_stationary, base=None, argname="Settings.clarabel_stationary")
     if period is not None:
         return periodic_stationary(P, period)
     check_stationary_data(P)
@@ -1568,7 +1558,9 @@ class PeriodicStationary:
     # -- frames and costs ---------------------------------------------------------------------
     @cached_property
     def moments(self) -> pd.DataFrame:
-        """Tidy frame ``phase, variable, mean, variance`` (per phase: states then inputs)."""
+        """Tidy frame ``phase, variable, mean, variance`` (per phase: states then inputs): the
+        columns of :attr:`stochtp.Solution.moments`, with the phase ``k mod period`` in the place of
+        ``k``."""
         frames = [ph.moments.assign(phase=ph.phase) for ph in self.phases]
         return pd.concat(frames, ignore_index=True)[["phase", "variable", "mean", "variance"]]
 

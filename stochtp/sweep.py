@@ -29,6 +29,7 @@ from . import errors as _errors
 from .errors import ProblemError, SolveError
 from .lifting import lift
 from .problem import StochasticLQ
+from .settings import Settings, resolve_settings
 from .solution import Solution
 from .solve import METHODS, check_horizon, solve
 from .spec import grid_points, problem_from_dict, with_parameters
@@ -234,7 +235,7 @@ def _error_from(record: Mapping[str, Any]) -> SolveError:
 
 
 def solve_point(spec: dict, N: int, method: str = "auto", solver_options: dict | None = None,
-                casadi_options: dict | None = None) -> dict:
+                casadi_options: dict | None = None, settings: Settings | None = None) -> dict:
     """Solve one point from its plain spec and return plain data (the task an executor runs).
 
     Returns ``{"ok": True, "X", "U", "status", "cost", "stats"}`` or, for a failed solve,
@@ -250,7 +251,8 @@ def solve_point(spec: dict, N: int, method: str = "auto", solver_options: dict |
     """
     problem = problem_from_dict(spec)
     try:
-        sol = solve(problem, N, method=method, solver_options=solver_options, casadi_options=casadi_options)
+        sol = solve(problem, N, method=method, settings=settings, solver_options=solver_options,
+                    casadi_options=casadi_options)
     except SolveError as exc:
         return _failure(exc)
     return {"ok": True, "X": sol.X, "U": sol.U, "status": sol.status, "cost": sol.cost,
@@ -260,8 +262,8 @@ def solve_point(spec: dict, N: int, method: str = "auto", solver_options: dict |
 # --- the sweep --------------------------------------------------------------------------------
 
 def sweep(problem: StochasticLQ | Callable[..., StochasticLQ], horizons: Iterable[int], *,
-          method: str = "auto", solver_options: dict | None = None, casadi_options: dict | None = None,
-          executor: Executor | None = None, store: str | Path | None = None, progress: bool = True,
+          method: str = "auto", settings: Settings | None = None, solver_options: dict | None = None,
+          casadi_options: dict | None = None, executor: Executor | None = None, store: str | Path | None = None, progress: bool = True,
           errors: str = "raise", grid: Mapping[str, Sequence[Any]] | None = None,
           retry_failed: bool = True) -> Sweep:
     """Solve ``problem`` for every horizon in ``horizons`` (and every point of ``grid``).
@@ -273,8 +275,8 @@ def sweep(problem: StochasticLQ | Callable[..., StochasticLQ], horizons: Iterabl
         penalty) and ``prob`` (probability of every chance constraint); with a function, any
         keyword parameters it accepts.
     horizons : iterable of int
-    method, solver_options, casadi_options
-        As in :func:`stochtp.solve`.
+    method, settings, solver_options, casadi_options
+        As in :func:`stochtp.solve` (the keywords' keys win over ``settings``).
     executor : concurrent.futures.Executor, optional
         Where to solve the points (``ProcessPoolExecutor(k)``, or a dask ``Client.get_executor()``);
         in this process, one point after the other, by default.
@@ -333,6 +335,7 @@ def sweep(problem: StochasticLQ | Callable[..., StochasticLQ], horizons: Iterabl
     for name, opts in (("solver_options", solver_options), ("casadi_options", casadi_options)):
         if opts is not None and not isinstance(opts, Mapping):
             raise ProblemError(f"{name}: expected a dict, got {type(opts).__name__}")
+    settings = resolve_settings(settings)
 
     # every point's problem is built (and validated) here, before any solve
     combos = grid_points(grid)
@@ -363,10 +366,12 @@ def sweep(problem: StochasticLQ | Callable[..., StochasticLQ], horizons: Iterabl
                     "make_problem": None if base is not None else getattr(problem, "__qualname__", repr(problem)),
                     "method": method, "grid": list(out.grid),
                     "solver_options": _freeze(solver_options), "casadi_options": _freeze(casadi_options)}
+        if settings.changed():  # only settings that differ from the defaults: stores of before stay readable
+            identity["settings"] = {k: repr(v) for k, v in sorted(settings.changed().items())}
         db = ResultStore(store, identity, problem=base.to_spec() if base is not None else None)
 
     try:
-        _run(points, db, out, method, solver_options, casadi_options, executor, progress, errors,
+        _run(points, db, out, method, settings, solver_options, casadi_options, executor, progress, errors,
              bool(retry_failed))
     finally:
         if db is not None:
@@ -374,7 +379,7 @@ def sweep(problem: StochasticLQ | Callable[..., StochasticLQ], horizons: Iterabl
     return out
 
 
-def _run(points, db, out, method, solver_options, casadi_options, executor, progress, errors,
+def _run(points, db, out, method, settings, solver_options, casadi_options, executor, progress, errors,
          retry_failed) -> None:
     pending = []
     finished = db.finished if db is not None else {}
@@ -395,7 +400,7 @@ def _run(points, db, out, method, solver_options, casadi_options, executor, prog
         if executor is None:
             for pt, p in pending:
                 try:
-                    sol = solve(p, pt.N, method=method, solver_options=solver_options,
+                    sol = solve(p, pt.N, method=method, settings=settings, solver_options=solver_options,
                                 casadi_options=casadi_options)
                 except SolveError as exc:
                     _record_failure(db, pt, p, exc, out, errors)
@@ -403,8 +408,8 @@ def _run(points, db, out, method, solver_options, casadi_options, executor, prog
                     _record_solution(db, pt, sol, out)
                 bar.update()
         else:
-            futures = {executor.submit(solve_point, p.to_spec(), pt.N, method, solver_options, casadi_options):
-                       (pt, p) for pt, p in pending}
+            futures = {executor.submit(solve_point, p.to_spec(), pt.N, method, solver_options, casadi_options,
+                                       settings): (pt, p) for pt, p in pending}
             try:
                 for fut in as_completed(futures):
                     pt, p = futures[fut]

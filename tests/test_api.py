@@ -128,10 +128,28 @@ def test_closed_loop_moments_is_a_property_like_solution_moments(closed_loop):
         closed_loop.compare()
         st.plot_closed_loop(closed_loop)
     assert isinstance(mom, pd.DataFrame)
-    assert list(mom.columns) == ["k", "variable", "runs", "mean", "variance"]
+    assert list(mom.columns) == ["k", "variable", "mean", "variance", "runs"]
     assert len(mom) == 5 + 4  # x at k = 0..4, u at k = 0..3
     mom["extra"] = 1.0  # a new frame at each access: changing one changes nothing else
     assert "extra" not in closed_loop.moments.columns
+
+
+def test_moments_frames_share_one_column_vocabulary(closed_loop):
+    core = ["variable", "mean", "variance"]
+    problem = st.examples.scalar_noise()
+    assert list(st.solve(problem, 6).moments.columns) == ["k", *core]
+    assert list(closed_loop.moments.columns) == ["k", *core, "runs"]
+    assert list(closed_loop.compare().moments.columns) == ["k", *core, "runs", "stationary_mean",
+                                                            "stationary_variance"]
+    assert list(st.stationary(problem).moments.columns) == core
+    periodic = problem.replace(chance=(), w=lambda k: [st.Normal(0.0, 0.5 if k % 2 == 0 else 1.0)])
+    assert list(st.stationary(periodic, period=2).moments.columns) == ["phase", *core]
+    # the closed loop's columns hold the ensemble's moments (numpy over the runs)
+    mom = closed_loop.moments.query("variable == 'x'")
+    x = closed_loop.states[:, :, 0]
+    np.testing.assert_allclose(mom["mean"], x.mean(axis=0), rtol=1e-12)
+    np.testing.assert_allclose(mom["variance"], x.var(axis=0, ddof=1), rtol=1e-12)
+    assert (mom["runs"].to_numpy() == closed_loop.runs).all()
 
 
 def test_calling_closed_loop_moments_still_works_and_warns(closed_loop):

@@ -527,7 +527,7 @@ def test_a_point_missing_only_a_chance_constraint_is_refused_not_re_solved(monke
     calls = []
 
     def method(problem, N, lifting, **kw):
-        calls.append(dict(kw["solver_options"] or {}))
+        calls.append(kw["settings"])
         raw = true_pce(problem, N, lifting, **kw)
         # widen X(N) on the germs U(N-1) sees, through U(N-1): dynamics and causality intact,
         # only λ·std of x(N) moves past the bound (x+ = 2x + u: B = 1)
@@ -543,7 +543,7 @@ def test_a_point_missing_only_a_chance_constraint_is_refused_not_re_solved(monke
         calls.clear()
         with pytest.raises(st.SolveError, match="chance_violation") as err:
             st.solve(p, 12, method="pce", solver_options=options)
-        assert calls == [options or {}]  # one run: no polishing re-solve
+        assert calls == [st.Settings(ipopt=options or {})]  # one run, with those options: no polishing re-solve
         assert "chance_violation" in err.value.failed and "dynamics_residual" not in err.value.failed
         assert err.value.status == "check_failed" and not isinstance(err.value, st.InfeasibleError)
         assert [(a["method"], a["status"], a["outcome"]) for a in err.value.attempts] == \

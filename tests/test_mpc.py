@@ -358,3 +358,39 @@ def test_every_run_stopped_with_a_variance_penalty_gives_nan_and_no_warning():
     assert np.isnan(cl.stage_costs()[:, 2:]).all() and np.isfinite(cl.stage_costs()[:, :2]).all()
     assert mom.query("k >= 3")[["mean", "variance"]].isna().all().all()
     assert np.isnan(cmp.cost.loc[0, "closed_loop"])
+
+
+# --- the explicit screen is the transcription's public method ---------------------------------------
+
+def test_the_explicit_screen_is_the_unconstrained_optimum_and_its_constraint_moments():
+    from stochtp.transcribe.conic import ConicTranscription
+
+    P = _deterministic(st.examples.cstr(), st.examples.cstr().x0.mean)
+    N = 12
+    qp = ConicTranscription(P, N)
+    screen = qp.explicit_screen()
+    free = P.replace(chance=())
+    rng = np.random.default_rng(3)
+    for x in rng.normal(0.5, 0.3, size=(3, P.n)):
+        ref = st.solve(free, N, method="riccati", x0_mean=x)
+        np.testing.assert_allclose(screen.u0 + screen.u_p @ x, ref.U[0, :, 0], rtol=0, atol=1e-10)
+        for g, (row, k) in enumerate(qp.groups):  # each chance constraint and step, on the free optimum
+            y = row.c @ ref.X[k] + (row.d @ ref.U[k] if k < N else 0.0)
+            assert screen.mean0[g] + screen.mean_p[g] @ x == pytest.approx(y[0], abs=1e-10)
+            var = screen.var0[g] + screen.var_p[g] @ x + x @ screen.var_pp[g] @ x
+            assert var == pytest.approx(float(np.sum(y[1:] ** 2)), rel=1e-9, abs=1e-14)
+            assert screen.tightening[g] == row.tightening
+            assert (screen.lower[g], screen.upper[g]) == (row.lower if row.lower is not None else -np.inf,
+                                                          row.upper if row.upper is not None else np.inf)
+
+
+def test_mpc_reads_the_transcription_only_through_its_screen():
+    import ast
+    from pathlib import Path
+
+    source = (Path(st.__file__).parent / "mpc.py").read_text(encoding="utf-8")
+    used = {n.attr for n in ast.walk(ast.parse(source)) if isinstance(n, ast.Attribute)}
+    internals = {"Aeq", "beq", "Bp", "H", "Cp", "M", "m0", "Mp", "r0", "Ssum", "uidx", "xidx", "groups",
+                 "group_rows", "nz", "bounds"}
+    assert not used & internals, sorted(used & internals)
+    assert "explicit_screen" in used

@@ -28,14 +28,8 @@ def deterministic(P):
 
 
 def hard_solve(ocp, x):
-    """``st.solve`` as the controller calls it: once more at Clarabel's own tolerances when the
-    first solve ends in neither an optimum nor a certificate."""
-    try:
-        return st.solve(ocp, N, x0_mean=x)
-    except (st.InfeasibleError, st.UnboundedError):
-        raise
-    except st.SolveError:
-        return st.solve(ocp, N, x0_mean=x, solver_options=mpc_module._RETRY_TOLERANCES)
+    """``st.solve`` as the controller calls it (its own retries included)."""
+    return st.solve(ocp, N, x0_mean=x)
 
 
 @pytest.fixture(scope="module")
@@ -156,24 +150,6 @@ def test_conic_path_builds_no_nlp(monkeypatch):
     assert cl.failures.empty and (cl.path == 0).any() and (cl.path == 1).any()
     # the screen shares the transcription of the re-solves
     assert cl.stats["builds"] == 1
-
-
-def test_a_conic_solve_without_answer_is_retried_at_clarabel_tolerances(monkeypatch):
-    calls = []
-    original = mpc_module.solve
-
-    def stalling(problem, N, *, solver_options=None, **kw):
-        calls.append(solver_options)
-        if solver_options is None:
-            raise st.SolveError("stalled", status="InsufficientProgress", iterations=19, horizon=N)
-        return original(problem, N, solver_options=solver_options, **kw)
-
-    monkeypatch.setattr(mpc_module, "solve", stalling)
-    cl = st.mpc(problem(), N, 1, runs=1, seed=1, x0=[0.3, 0.0, 0.0], progress=False)
-    assert cl.path[0, 0] == 1 and cl.failures.empty and cl.stats["retries"] == 1
-    assert calls[1] == mpc_module._RETRY_TOLERANCES and cl.iterations[0, 0] > 19
-    ref = original(deterministic(problem()), N, x0_mean=[0.3, 0.0, 0.0], solver_options=calls[1])
-    np.testing.assert_allclose(cl.inputs[0, 0], ref.U[0, :, 0], rtol=0, atol=1e-12)
 
 
 def test_softened_runs_do_not_depend_on_the_executor(loop):

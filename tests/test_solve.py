@@ -263,3 +263,68 @@ def test_an_unavailable_linear_solver_is_a_typed_error_with_zero_iterations(scal
         assert "after 0 iterations" in str(err)
     else:
         pytest.skip("this IPOPT build has the HSL library")
+
+
+# --- the conic objective's scale from the closed form's value functions ------------------------------
+
+def _old_cost_magnitude(problem, N, lifting, x0_mean=None):
+    """The former computation: the closed form's coefficient arrays and their summed stage costs."""
+    from stochtp.solution import stage_costs
+    from stochtp.transcribe.riccati import solve_riccati
+
+    free = problem.replace(chance=())
+    ref = solve_riccati(free, N, lifting, x0_mean=x0_mean)
+    J = abs(float(stage_costs(free, ref.X, ref.U).sum()))
+    return J if np.isfinite(J) and J > 1e-12 else 1.0
+
+
+def _value_function_problems():
+    rng = np.random.default_rng(7)
+    A = np.array([[1.1, 0.3], [-0.2, 0.9]])
+    B = np.array([[0.5, 0.0], [0.2, 1.0]])
+    S = np.array([[0.1, -0.05], [0.0, 0.2]])
+    full = st.StochasticLQ(A, B, np.array([[1.0], [0.5]]), x0=st.MultivariateNormal([1.0, -0.5], [[0.2, 0.05], [0.05, 0.1]]),
+                           w=[st.Uniform(0.1, 0.5)], Q=np.diag([1.0, 2.0]), R=np.diag([0.5, 1.5]), S=S,
+                           q=[0.3, -0.2], r=[0.1, 0.4], Qf=np.diag([3.0, 1.0]), qf=[-1.0, 0.5],
+                           variance=[st.Variance(state=0, weight=2.0), st.Variance(c=[1.0, 1.0], d=[0.0, 1.0], weight=0.5)],
+                           chance=[st.Chance(state=0, upper=3.0, prob=0.9)])
+    periodic = st.StochasticLQ(0.8, 1.0, x0=[st.Beta(2.0, 3.0, -1.0, 2.0)],
+                               w=lambda k: [st.Normal(0.2 if k % 2 else -0.1, 0.1 + 0.05 * (k % 3))],
+                               Q=1.0, R=0.3, q=[0.5], r=[-0.2], qf=[1.0])
+    random = st.StochasticLQ(rng.normal(size=(3, 3)) * 0.6, rng.normal(size=(3, 1)), x0=[st.Normal(0.5, 0.3)] * 3,
+                             w=[st.Gamma(2.0, 0.1)] * 3, Q=np.eye(3), R=[[0.2]], q=rng.normal(size=3),
+                             qf=rng.normal(size=3), Qf=2 * np.eye(3))
+    return [(full, 12, None), (full, 30, [0.3, 2.0]), (periodic, 9, None), (random, 20, [1.0, -1.0, 0.0]),
+            (st.examples.cstr_variance(), 25, None), (st.examples.scalar_noise(), 15, [3.0])]
+
+
+@pytest.mark.parametrize("case", range(6))
+def test_cost_magnitude_is_the_closed_form_cost_without_its_arrays(case):
+    from stochtp.lifting import lift
+    from stochtp.solve import cost_magnitude
+
+    problem, N, x0 = _value_function_problems()[case]
+    lifting = lift(problem, N)
+    x0 = None if x0 is None else np.asarray(x0, dtype=float)
+    old = _old_cost_magnitude(problem, N, lifting, x0)
+    assert cost_magnitude(problem, N, lifting, x0) == pytest.approx(old, rel=1e-11, abs=1e-14)
+
+
+def test_cost_magnitude_builds_no_coefficient_array(monkeypatch):
+    import sys
+
+    from stochtp.lifting import lift
+    from stochtp.solve import cost_magnitude
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("the coefficient arrays were built")
+
+    problem, N, _ = _value_function_problems()[0]
+    lifting = lift(problem, N)
+    expected = _old_cost_magnitude(problem, N, lifting)
+    assert expected > 1.0
+    monkeypatch.setattr(sys.modules["stochtp.solve"], "solve_riccati", refuse)
+    monkeypatch.setattr(sys.modules["stochtp.transcribe.riccati"], "coefficient_arrays", refuse)
+    assert cost_magnitude(problem, N, lifting) == pytest.approx(expected, rel=1e-11)
+    # the conic path uses it: solving the problem builds no closed-form arrays either
+    assert st.solve(problem, N, method="conic").stats["method"] == "conic"

@@ -22,13 +22,50 @@ conic program of :mod:`stochtp.transcribe.conic` are both built from these matri
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
 from ..lifting import Lifting, lift
 from ..problem import StochasticLQ
 
-__all__ = ["CausalQP"]
+__all__ = ["CausalQP", "ExplicitScreen"]
+
+
+@dataclass(frozen=True)
+class ExplicitScreen:
+    """The optimiser of a :class:`CausalQP` without its chance constraints, as an affine function of
+    the parameter ``p`` (the mean of ``X(0)``), and its tightened chance constraints along it: what
+    closed-loop MPC needs to decide, for many measured states at once, whether that optimiser is the
+    optimum of the full (convex) problem.
+
+    Attributes
+    ----------
+    u0, u_p : (m,) array, (m, n) array
+        The mean of the first input, ``u0 + u_p p``.
+    mean0, mean_p : (G,) array, (G, n) array
+        The mean of each group's output (one group per chance constraint and step),
+        ``mean0 + mean_p p``.
+    var0, var_p, var_pp : (G,) array, (G, n) array, (G, n, n) array
+        Its variance, ``var0 + var_p p + p' var_pp p``.
+    tightening : (G,) array
+        The factor ``λ`` of each group: the constraint is ``lower ≤ mean ± λ·std ≤ upper``.
+    lower, upper : (G,) arrays
+        The bounds (``∓inf`` where a side is absent).
+    """
+
+    u0: np.ndarray
+    u_p: np.ndarray
+    mean0: np.ndarray
+    mean_p: np.ndarray
+    var0: np.ndarray
+    var_p: np.ndarray
+    var_pp: np.ndarray
+    tightening: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
 
 
 def _triplets(rows: np.ndarray, cols: np.ndarray, M: np.ndarray):
@@ -216,6 +253,61 @@ class CausalQP:
         out = np.empty(S.shape[1], dtype=int)
         out[S.col] = S.row
         return out
+
+    def explicit_screen(self) -> ExplicitScreen:
+        """The optimiser without chance constraints, ``z(p) = z_0 + Z p``, and the groups' means and
+        variances along it (:class:`ExplicitScreen`), from one sparse factorisation of the KKT system
+        of ``min ½z'Hz + (c + C_p p)'z`` s.t. ``A_eq z = b_eq + B_p p``.
+
+        Examples
+        --------
+        >>> import numpy as np, stochtp as st
+        >>> from stochtp.transcribe.causal import CausalQP
+        >>> p = st.examples.scalar_noise()                      # |x| ≤ 2 with probability 0.8
+        >>> screen = CausalQP(p, 10).explicit_screen()
+        >>> x = 1.0                                             # a measured state
+        >>> u = screen.u0 + screen.u_p @ [x]
+        >>> free = st.solve(p.replace(chance=()), 10, method="riccati", x0_mean=[x])
+        >>> bool(np.isclose(u[0], free.U[0, 0, 0]))
+        True
+        >>> k = screen.tightening.size // 2                     # the constraint at some step, along z(p)
+        >>> mean = screen.mean0[k] + screen.mean_p[k] @ [x]
+        >>> var = screen.var0[k] + screen.var_p[k] @ [x] + x * screen.var_pp[k] @ [x]
+        >>> bool(np.isclose(mean, free.state_mean[k + 1, 0]) and np.isclose(var[0], free.state_variance[k + 1, 0]))
+        True
+        """
+        n, m, nz = self.problem.n, self.problem.m, self.nz
+        neq = self.Aeq.shape[0]
+        lu = spla.splu(sp.bmat([[self.H, self.Aeq.T], [self.Aeq, None]], format="csc"))
+        rhs = np.zeros((nz + neq, n + 1))
+        rhs[:nz, 0] = -self.c
+        rhs[nz:, 0] = self.beq
+        rhs[:nz, 1:] = -self.Cp.toarray()
+        rhs[nz:, 1:] = self.Bp.toarray()
+        sol = lu.solve(rhs)
+        z0, Z = sol[:nz, 0], sol[:nz, 1:]
+        u = slice(int(self.uidx[0]), int(self.uidx[0]) + m)  # the mean of U(0)
+        ng = len(self.groups)
+        lower, upper = self.bounds()
+        if ng:
+            mean0 = self.M @ z0 + self.m0
+            mean_p = np.asarray(self.M @ Z) + self.Mp.toarray()
+            # fluctuation outputs r = r0 + rP p; the variance of group g is Σ_{b ∈ g} r_b², a quadratic in p
+            r0 = self.R @ z0 + self.r0
+            rP = np.asarray(self.R @ Z)
+            group = self.group_rows
+            var0 = np.bincount(group, weights=r0 * r0, minlength=ng)
+            var_p = np.zeros((ng, n))
+            np.add.at(var_p, group, 2.0 * r0[:, None] * rP)
+            var_pp = np.zeros((ng, n, n))
+            np.add.at(var_pp, group, rP[:, :, None] * rP[:, None, :])
+        else:
+            mean0, mean_p, var0 = np.zeros(0), np.zeros((0, n)), np.zeros(0)
+            var_p, var_pp = np.zeros((0, n)), np.zeros((0, n, n))
+        return ExplicitScreen(u0=z0[u].copy(), u_p=Z[u].copy(), mean0=mean0, mean_p=mean_p, var0=var0,
+                              var_p=var_p, var_pp=var_pp,
+                              tightening=np.array([row.tightening for row, _ in self.groups], dtype=float),
+                              lower=lower, upper=upper)
 
     def coefficients(self, z: np.ndarray, x0_mean: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Scatter a decision vector into dense coefficient arrays (zeros where not causal)."""

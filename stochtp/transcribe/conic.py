@@ -32,36 +32,11 @@ import scipy.sparse as sp
 from ..errors import ProblemError
 from ..lifting import Lifting
 from ..problem import StochasticLQ
-from .base import RawSolution
+from ..settings import Settings, resolve_settings
+from .base import DEFAULT_CLARABEL, RawSolution, clarabel_settings
 from .causal import CausalQP
 
 __all__ = ["ConicTranscription", "Certificate", "DEFAULT_CLARABEL", "clarabel_settings"]
-
-#: Clarabel settings every conic solve starts from: silent, and tolerances that put the
-#: optimum within 1e-7 (relative) of the exact one (the defaults of 1e-8 leave ~1e-6 on
-#: badly scaled problems; measured in ``benchmarks/bench_robust.py``).
-DEFAULT_CLARABEL = {"verbose": False, "tol_gap_abs": 1e-9, "tol_gap_rel": 1e-9, "tol_feas": 1e-9,
-                    "tol_ktratio": 1e-8, "max_iter": 200}
-
-_SETTINGS = frozenset(a for a in dir(clarabel.DefaultSettings()) if not a.startswith("_") and a != "default")
-
-
-def clarabel_settings(options: dict | None) -> clarabel.DefaultSettings:
-    """Clarabel settings from :data:`DEFAULT_CLARABEL` updated by ``options`` (a dict).
-
-    Raises :class:`ProblemError` naming an unknown key.
-    """
-    settings = clarabel.DefaultSettings()
-    merged = {**DEFAULT_CLARABEL, **(options or {})}
-    for key, value in merged.items():
-        if key not in _SETTINGS:
-            raise ProblemError(f"solver_options: {key!r} is not a Clarabel setting; expected one of "
-                               f"{sorted(_SETTINGS)}")
-        try:
-            setattr(settings, key, value)
-        except (TypeError, ValueError, OverflowError) as exc:
-            raise ProblemError(f"solver_options: Clarabel setting {key!r} cannot be {value!r} ({exc})") from None
-    return settings
 
 
 @dataclass(frozen=True)
@@ -108,9 +83,12 @@ class ConicTranscription(CausalQP):
     N : int
     lifting : Lifting, optional
     solver_options : dict, optional
-        Clarabel settings (merged over :data:`DEFAULT_CLARABEL`), e.g. ``{"verbose": True}``.
+        Clarabel settings, merged over ``settings.clarabel`` (their keys win), e.g. ``{"verbose": True}``.
     soft : float, optional
         Exact-penalty weight of softened chance constraints (see the module notes).
+    settings : Settings, optional
+        Where the Clarabel settings come from (``clarabel``, by default
+        :data:`~stochtp.transcribe.base.DEFAULT_CLARABEL`); the defaults when omitted.
 
     Examples
     --------
@@ -122,10 +100,11 @@ class ConicTranscription(CausalQP):
     """
 
     def __init__(self, problem: StochasticLQ, N: int, *, lifting: Lifting | None = None,
-                 solver_options: dict | None = None, soft: float | None = None):
+                 solver_options: dict | None = None, soft: float | None = None, settings: Settings | None = None):
         t0 = time.perf_counter()
         super().__init__(problem, N, lifting=lifting)
-        self.settings = clarabel_settings(solver_options)
+        self.settings = resolve_settings(settings, solver="clarabel", solver_options=solver_options)
+        self.clarabel = clarabel_settings(self.settings.clarabel, base=None, argname="Settings.clarabel")
         if soft is not None and not (np.isfinite(soft) and soft > 0):
             raise ProblemError(f"soft: expected a positive penalty weight, got {soft!r}")
         self.soft = soft
@@ -246,7 +225,7 @@ class ConicTranscription(CausalQP):
         # ~30 % but its answer then depends, at the level of rounding, on the solves before it, and
         # closed-loop runs must not depend on which worker ran them
         P = self.P if cost_scale == 1.0 else self.P / cost_scale
-        solver = clarabel.DefaultSolver(P, q, self.A, b, self.cone_list, self.settings)
+        solver = clarabel.DefaultSolver(P, q, self.A, b, self.cone_list, self.clarabel)
         out = solver.solve()
         solve_s = time.perf_counter() - t0
         status = str(out.status).split(".")[-1]

@@ -16,8 +16,8 @@ import scipy.linalg as sla
 from ..lifting import Lifting
 from ..problem import StochasticLQ
 
-__all__ = ["riccati_gains", "affine_riccati", "stabilising_gain", "fresh_covariances",
-           "propagate_fluctuations", "coefficient_arrays"]
+__all__ = ["riccati_gains", "riccati_values", "affine_riccati", "affine_value", "stabilising_gain",
+           "fresh_covariances", "propagate_fluctuations", "coefficient_arrays"]
 
 
 def riccati_gains(A, B, Q, R, S, Qf, N: int) -> np.ndarray:
@@ -45,6 +45,62 @@ def riccati_gains(A, B, Q, R, S, Qf, N: int) -> np.ndarray:
         P = Q[k] + A.T @ P @ A - Hux.T @ K[k]
         P = 0.5 * (P + P.T)
     return K
+
+
+def riccati_values(A, B, Q, R, S, Qf, N: int) -> np.ndarray:
+    """The value matrices ``P(k)``, ``k = 0..N``, of the recursion of :func:`riccati_gains`
+    (``P(N) = Qf``): the optimal cost from step ``k`` on of a state ``x`` is ``x'P(k)x``.
+    Shape ``(N+1, n, n)``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> P = riccati_values(np.eye(1), np.eye(1), np.eye(1), np.eye(1), np.zeros((1, 1)), np.zeros((1, 1)), 30)
+    >>> round(float(P[0, 0, 0]), 6), float(P[-1, 0, 0])  # the DARE solution (1 + √5)/2; Qf
+    (1.618034, 0.0)
+    """
+    n, m = B.shape
+    Q, R, S = (np.broadcast_to(M, (N, *np.shape(M)[-2:])) for M in (Q, R, S))
+    out = np.empty((N + 1, n, n))
+    P = np.array(Qf, dtype=float)
+    out[N] = P
+    for k in range(N - 1, -1, -1):
+        BP = B.T @ P
+        Hux = BP @ A + S[k].T
+        P = Q[k] + A.T @ P @ A - Hux.T @ np.linalg.solve(R[k] + BP @ B, Hux)
+        P = 0.5 * (P + P.T)
+        out[k] = P
+    return out
+
+
+def affine_value(problem: StochasticLQ, dist: np.ndarray, x0: np.ndarray, N: int) -> float:
+    """The optimal cost of the deterministic LQ problem of the *mean* of :func:`affine_riccati`
+    from ``x0``, ``V(0, x0) = x0'P x0 + 2p'x0 + c``, from its value function alone (no trajectory).
+
+    Besides the recursions of ``P`` and ``p`` (see :func:`affine_riccati`), the constant obeys
+    ``c ← c + d'P d + 2p'd − h_u'v`` with ``h_u = B'(P d + p) + r/2`` and ``v = G⁻¹h_u``
+    (all at step ``k + 1``'s ``P``, ``p``), from ``c(N) = 0``.
+    """
+    P_, A, B = problem, problem.A, problem.B
+    n = A.shape[0]
+    P = np.array(P_.Qf, dtype=float)
+    pv = 0.5 * P_.qf
+    const = 0.0
+    for k in range(N - 1, -1, -1):
+        BP = B.T @ P
+        G = P_.R + BP @ B
+        Hux = BP @ A + P_.S.T
+        nxt = P @ dist[k] + pv
+        hu = B.T @ nxt + 0.5 * P_.r
+        hx = 0.5 * P_.q + A.T @ nxt
+        sol = np.linalg.solve(G, np.column_stack([Hux, hu]))
+        K, v = sol[:, :n], sol[:, n]
+        const += float(dist[k] @ P @ dist[k] + 2 * pv @ dist[k] - hu @ v)
+        P = P_.Q + A.T @ P @ A - Hux.T @ K
+        P = 0.5 * (P + P.T)
+        pv = hx - Hux.T @ v
+    x0 = np.asarray(x0, dtype=float)
+    return float(x0 @ P @ x0 + 2 * pv @ x0 + const)
 
 
 def affine_riccati(problem: StochasticLQ, dist: np.ndarray, x0: np.ndarray, N: int,

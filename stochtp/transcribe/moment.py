@@ -43,8 +43,9 @@ from ..errors import SUCCESS_STATUSES
 from ..lifting import Lifting, lift
 from ..problem import StochasticLQ
 from .feedback import affine_riccati, coefficient_arrays, fresh_covariances, riccati_gains, stabilising_gain
-from .base import DEFAULT_IPOPT, TIGHT_IPOPT, RawSolution, cone_scale, iteration_count
-from .pce import to_casadi
+from ..settings import Settings, resolve_settings
+from .base import RawSolution, cone_scale, iteration_count
+from .pce import nlpsol, to_casadi
 
 __all__ = ["MomentTranscription"]
 
@@ -84,9 +85,13 @@ class MomentTranscription:
     N : int
     lifting : Lifting, optional
     ipopt_options : dict, optional
-        Passed to IPOPT (merged over ``print_level=0``).
+        IPOPT options, merged over ``settings.ipopt`` (their keys win).
     casadi_options : dict, optional
-        CasADi ``nlpsol`` options (merged over ``print_time=False``, ``expand=False``).
+        CasADi ``nlpsol`` options, merged over ``settings.casadi`` (which is applied over
+        ``print_time=False``, ``expand=False``).
+    settings : Settings, optional
+        Where the IPOPT options (``ipopt``, and ``ipopt_chance`` with chance constraints or
+        fluctuations) and the CasADi options (``casadi``) come from; the defaults when omitted.
     std_variables : bool
         Write each chance constraint with a std variable ``σ ≥ 0`` (``V ≤ σ²``,
         ``lower ≤ E y − λσ``, ``E y + λσ ≤ upper``) instead of the squared form
@@ -107,16 +112,17 @@ class MomentTranscription:
 
     def __init__(self, problem: StochasticLQ, N: int, *, lifting: Lifting | None = None,
                  ipopt_options: dict | None = None, casadi_options: dict | None = None,
-                 std_variables: bool = False):
+                 std_variables: bool = False, settings: Settings | None = None):
         t0 = time.perf_counter()
         self.std_variables = std_variables
-        self._options = (ipopt_options, casadi_options)
+        self.settings = resolve_settings(settings, solver="ipopt", solver_options=ipopt_options,
+                                         casadi_options=casadi_options)
         self._fallback: MomentTranscription | None = None
         self.problem, self.N = problem, N
         self.lifting = lifting if lifting is not None else lift(problem, N)
         self.W = fresh_covariances(self.lifting)
         self.fluctuating = self.lifting.L > 1
-        self._build(ipopt_options or {}, casadi_options or {})
+        self._build(self.settings)
         self._initial_guess()
         self.build_s = time.perf_counter() - t0
 
@@ -139,7 +145,7 @@ class MomentTranscription:
         return u, K, x, S
 
     # -- the NLP -----------------------------------------------------------------------------
-    def _build(self, ipopt_options: dict, casadi_options: dict):
+    def _build(self, settings: Settings):
         P, N, lf = self.problem, self.N, self.lifting
         n, m = P.n, P.m
         A, B = ca.DM(P.A), ca.DM(P.B)
@@ -283,20 +289,19 @@ class MomentTranscription:
         self._variance_rows = tuple(np.concatenate(p_) for p_ in zip(*variance_rows)) if variance_rows else None
         nlp = {"x": ca.vertcat(ca.vec(Z), sig), "p": p, "f": f, "g": ca.vertcat(*g)}
         derivatives = {}
-        if fl and not use_sigma and not casadi_options.get("expand", False):
+        if fl and not use_sigma and not settings.casadi.get("expand", False):
             derivatives = self._derivatives(
                 nlp, (xs, ss, us, ks, ds, ws), step_outputs, (Cm, full),
                 (X_all[:, :N], S_all[:, :N], u, K, dist, ca.DM(W_tri[:, 1:])), (xN, S_all[:, N]),
                 entry_rk, (lo, hi, zero_var) if mean_terms else None)
-        ip = dict(DEFAULT_IPOPT)
         if not fl and not mean_terms:
-            ip.update({"hessian_constant": "yes", "jac_c_constant": "yes", "jac_d_constant": "yes"})
+            ip = {"hessian_constant": "yes", "jac_c_constant": "yes", "jac_d_constant": "yes"}
         else:
-            ip.update(TIGHT_IPOPT)
-        ip.update(ipopt_options)
+            ip = dict(settings.ipopt_chance)
+        ip.update(settings.ipopt)
         opts = {"print_time": False, "expand": False, "ipopt": ip, **derivatives}
-        opts.update(casadi_options)
-        self.solver = ca.nlpsol("stochtp_moment", "ipopt", nlp, opts)
+        opts.update(settings.casadi)
+        self.solver = nlpsol("stochtp_moment", nlp, opts)
         self.n_sigma = int(sig.numel())
         self.nz = nb * N + self.n_sigma
 
@@ -576,7 +581,7 @@ class MomentTranscription:
         status = st.get("return_status", "unknown")
         iterations = iteration_count(st)
         first, first_stats = out, dict(st)
-        caller_limit = status in _LIMITS and (_LIMITS[status] is None or _LIMITS[status] in (self._options[0] or {}))
+        caller_limit = status in _LIMITS and (_LIMITS[status] is None or _LIMITS[status] in self.settings.ipopt)
         if (status not in SUCCESS_STATUSES and not caller_limit and self.n_chance and self.fluctuating
                 and not self.std_variables):
             if self._stable_start is not None:
@@ -590,8 +595,7 @@ class MomentTranscription:
                     return self._raw(out, st, p, t0, iterations=iterations, runs=runs)
             if self._fallback is None:
                 self._fallback = MomentTranscription(self.problem, self.N, lifting=self.lifting,
-                                                     ipopt_options=self._options[0],
-                                                     casadi_options=self._options[1], std_variables=True)
+                                                     settings=self.settings, std_variables=True)
             raw = self._fallback.solve(x0_mean, warm=warm)
             runs.extend(raw.runs or [])
             raw.iterations += iterations

@@ -15,9 +15,11 @@ import casadi as ca
 import numpy as np
 import scipy.sparse as sp
 
+from ..errors import ProblemError
 from ..lifting import Lifting
 from ..problem import StochasticLQ
-from .base import DEFAULT_IPOPT, TIGHT_IPOPT, RawSolution, cone_scale, iteration_count
+from ..settings import Settings, resolve_settings
+from .base import DEFAULT_IPOPT, RawSolution, cone_scale, iteration_count
 from .causal import CausalQP
 
 __all__ = ["PCETranscription", "RawSolution", "cone_scale", "iteration_count", "to_casadi", "DEFAULT_IPOPT"]
@@ -33,6 +35,20 @@ def to_casadi(M: sp.spmatrix) -> ca.DM:
     return ca.DM(sparsity, ca.DM(M.data.tolist()))
 
 
+def nlpsol(name: str, nlp: dict, options: dict):
+    """``casadi.nlpsol(name, "ipopt", nlp, options)``; options CasADi refuses while building the
+    solver (a value of the wrong type: the names are checked before) are a
+    :class:`~stochtp.ProblemError`."""
+    try:
+        return ca.nlpsol(name, "ipopt", nlp, options)
+    except RuntimeError as exc:
+        text = str(exc)
+        if any(s in text for s in ("type mismatch", "Unknown option", "No such IPOPT option")):
+            detail = " ".join(line.strip() for line in text.splitlines() if line.strip())
+            raise ProblemError(f"settings: CasADi refused the options of the NLP ({detail})") from None
+        raise
+
+
 class PCETranscription(CausalQP):
     """The causal PCE NLP of one problem and horizon, built once and re-solvable.
 
@@ -41,20 +57,26 @@ class PCETranscription(CausalQP):
     problem : StochasticLQ
     N : int
     ipopt_options : dict, optional
-        Passed to IPOPT (merged over ``print_level=0``).
+        IPOPT options, merged over ``settings.ipopt`` (their keys win).
     casadi_options : dict, optional
-        CasADi ``nlpsol`` plugin options (merged over ``print_time=False``).
+        CasADi ``nlpsol`` plugin options, merged over ``settings.casadi``.
+    settings : Settings, optional
+        Where the IPOPT options (``ipopt``, and ``ipopt_chance`` with chance constraints) and the
+        CasADi options (``casadi``) come from; the defaults when omitted.
     """
 
     def __init__(self, problem: StochasticLQ, N: int, *, lifting: Lifting | None = None,
-                 ipopt_options: dict | None = None, casadi_options: dict | None = None):
+                 ipopt_options: dict | None = None, casadi_options: dict | None = None,
+                 settings: Settings | None = None):
         t0 = time.perf_counter()
         super().__init__(problem, N, lifting=lifting)
-        self._build_solver(ipopt_options or {}, casadi_options or {})
+        self.settings = resolve_settings(settings, solver="ipopt", solver_options=ipopt_options,
+                                         casadi_options=casadi_options)
+        self._build_solver(self.settings)
         self.build_s = time.perf_counter() - t0
 
     # -- the CasADi NLP ----------------------------------------------------------------------
-    def _build_solver(self, ipopt_options: dict, casadi_options: dict):
+    def _build_solver(self, settings: Settings):
         """The NLP with its derivatives written out from the sparse matrices (no AD):
 
         * ``∇f = H z + c + C_p p``;
@@ -133,19 +155,18 @@ class PCETranscription(CausalQP):
         jac_g = ca.Function("jac_g", [z, p], [gvec, J])
         hess_lag = ca.Function("hess_lag", [z, p, lam_f, lam_g], [ca.triu(hess)])
         nlp = {"x": z, "p": p, "f": f, "g": gvec}
-        ip = dict(DEFAULT_IPOPT)
-        ip["mumps_pivot_order"] = 0  # AMD: measured faster on these banded KKT systems with dense rows
+        ip = {"mumps_pivot_order": 0}  # AMD: measured faster on these banded KKT systems with dense rows
         if not self.groups:
             # an equality-constrained convex QP: one Newton step from any multipliers solves it, so
             # IPOPT's least-squares estimate of the initial multipliers (a factorisation) is skipped
             ip.update({"hessian_constant": "yes", "jac_c_constant": "yes", "jac_d_constant": "yes",
                        "constr_mult_init_max": 0.0})
         else:
-            ip.update({"jac_c_constant": "yes", **TIGHT_IPOPT})
-        ip.update(ipopt_options)
+            ip.update({"jac_c_constant": "yes", **settings.ipopt_chance})
+        ip.update(settings.ipopt)
         opts = {"print_time": False, "ipopt": ip, "grad_f": grad_f, "jac_g": jac_g, "hess_lag": hess_lag}
-        opts.update(casadi_options)
-        self.solver = ca.nlpsol("stochtp_pce", "ipopt", nlp, opts)
+        opts.update(settings.casadi)
+        self.solver = nlpsol("stochtp_pce", nlp, opts)
         self.lbg = np.concatenate(lbg)
         self.ubg = np.concatenate(ubg)
 

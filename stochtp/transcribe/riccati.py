@@ -22,10 +22,40 @@ import numpy as np
 from ..errors import ProblemError
 from ..lifting import Lifting, lift
 from ..problem import StochasticLQ
-from .feedback import affine_riccati, coefficient_arrays, riccati_gains
+from .feedback import affine_riccati, affine_value, coefficient_arrays, fresh_covariances, riccati_gains, riccati_values
 from .base import RawSolution
 
-__all__ = ["solve_riccati"]
+__all__ = ["solve_riccati", "closed_form_cost"]
+
+
+def closed_form_cost(problem: StochasticLQ, N: int, lifting: Lifting | None = None, *,
+                     x0_mean: np.ndarray | None = None) -> float:
+    """The optimal cost of ``problem`` over ``N`` without its chance constraints, from the value
+    functions of the closed form alone, in O(N·n³) (no coefficient arrays).
+
+    The mean's deterministic LQ costs ``V(0, x̄0)`` (:func:`~stochtp.transcribe.feedback.affine_value`);
+    a fluctuation basis function born at ``s_b`` with ``x_b(s_b)`` fixed costs ``x_b(s_b)'P̃(s_b)x_b(s_b)``
+    from then on under its optimal gains, ``P̃`` the value matrices of the fluctuation weights
+    (:func:`~stochtp.transcribe.feedback.riccati_values`), so all of them together cost
+    ``Σ_k tr(P̃(k) W(k))`` with ``W(k)`` the covariance born at step ``k``
+    (:func:`~stochtp.transcribe.feedback.fresh_covariances`).  Equal to the summed
+    :func:`~stochtp.solution.stage_costs` of :func:`solve_riccati`'s solution.
+
+    Examples
+    --------
+    >>> import stochtp as st
+    >>> from stochtp.solution import stage_costs
+    >>> p = st.examples.cstr_variance()
+    >>> raw = solve_riccati(p, 30)
+    >>> bool(abs(closed_form_cost(p, 30) - stage_costs(p, raw.X, raw.U).sum()) < 1e-9)
+    True
+    """
+    lf = lifting if lifting is not None else lift(problem, N)
+    x0 = lf.initial[:, 0] if x0_mean is None else np.asarray(x0_mean, dtype=float)
+    mean = affine_value(problem, lf.noise_mean @ problem.E.T, x0, N)
+    Qt, Rt, St = problem.fluctuation_weights
+    P = riccati_values(problem.A, problem.B, Qt, Rt, St, problem.Qf, N)
+    return mean + float(np.einsum("kij,kji->", P, fresh_covariances(lf)))
 
 
 def solve_riccati(problem: StochasticLQ, N: int, lifting: Lifting | None = None, *,

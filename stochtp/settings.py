@@ -1,0 +1,488 @@
+"""One object for everything a solve can be tuned with: :class:`Settings`.
+
+``st.solve``, ``st.mpc``, ``st.sweep`` and ``st.stationary`` take ``settings=st.Settings(...)``:
+the options of IPOPT, of CasADi's ``nlpsol`` plugin and of Clarabel, the conic path's retry
+ladder, the threshold at which ``method="auto"`` tries the reduced NLP first, the certificate
+tolerance of that NLP, the tolerances of the a-posteriori check, the memory limit and the bands
+of the numerical scaling.  Every field has a documented default (the module constants named in
+:class:`Settings`, which stay importable where they were), unknown fields and unknown solver
+option names are a :class:`~stochtp.ProblemError` raised before any solver runs.
+
+The former keywords ``solver_options=`` and ``casadi_options=`` keep working: they are merged into
+the settings, over the field of the method's solver (:func:`resolve_settings`), and their keys win.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import difflib
+import functools
+import io
+import math
+import numbers
+import re
+from dataclasses import dataclass
+from types import MappingProxyType
+from typing import Any, Mapping
+
+from .errors import ProblemError
+from .transcribe.base import DEFAULT_CLARABEL, DEFAULT_IPOPT, TIGHT_IPOPT, clarabel_settings
+from .transcribe.ipopt_options import IPOPT_OPTIONS
+
+__all__ = ["Settings", "DEFAULT_SETTINGS", "resolve_settings", "check_ipopt_options", "check_casadi_options",
+           "CONIC_RETRIES", "MOMENT_FIRST_ABOVE", "CONIC_TIME", "GAIN_TOL", "CHECK_RTOL", "CHECK_CHANCE_RTOL",
+           "CHECK_PROB_TOL", "MEMORY_FRACTION", "STATE_BAND", "INPUT_BAND", "COST_BAND", "ROW_BAND",
+           "STATIONARY_CLARABEL"]
+
+#: Clarabel settings of the conic path's later attempts, after one that stopped short of its
+#: tolerances (``AlmostSolved``, ``InsufficientProgress``): Clarabel's own defaults, then 1e-7.
+#: Near the apex of a cone the primal residual can stall above the tolerance and then grow while
+#: the gap keeps falling (measured on 1 of 80 random problems at N = 20, where 1e-7 met the
+#: reference optimum to 2e-9); every answer is still held to the a-posteriori check's standard
+#: (constraints to 1e-9 of their scale, the promised probabilities).
+CONIC_RETRIES = ({"tol_gap_abs": 1e-8, "tol_gap_rel": 1e-8, "tol_feas": 1e-8},
+                 {"tol_gap_abs": 1e-7, "tol_gap_rel": 1e-7, "tol_feas": 1e-7})
+
+#: ``auto`` tries the reduced (moment) NLP before the conic path where the conic path is predicted
+#: to take longer than this many seconds (``benchmarks/bench_long.py``: the moment path wins on
+#: the paper's examples from N ≈ 100 on, 14x at N = 200; it fails on the mass-spring-damper).
+MOMENT_FIRST_ABOVE = 2.0
+
+#: The conic path's time on a 2-core machine, ``a · rows^p`` seconds with ``rows`` the number of
+#: cone rows (fluctuation outputs of every chance constraint and step), fitted in
+#: ``benchmarks/bench_long.py`` (within a factor of 2 on the measured problems).
+CONIC_TIME = (3.6e-6, 1.34)
+
+#: Largest relative gain residual (``MomentTranscription.gain_residual``) accepted from the
+#: reduced NLP: measured ≤ 7e-8 at its optima with tol = 1e-10 (its default with chance
+#: constraints), ≤ 6e-4 with IPOPT's default tolerance, 0.63 at a spurious stationary point.
+GAIN_TOL = 1e-6
+
+#: Tolerances of the a-posteriori check (:func:`stochtp.checks.verify`): dynamics, initial and
+#: causality residuals (relative); tightened chance constraints (relative to their scale); the
+#: probability each side promises beyond its risk.
+CHECK_RTOL, CHECK_CHANCE_RTOL, CHECK_PROB_TOL = 1e-6, 1e-9, 5e-7
+
+#: Share of the machine's physical memory that the coefficient arrays of one solve may take.
+MEMORY_FRACTION = 0.5
+
+#: Magnitudes inside [1/band, band] are left alone by the scaling (factor 1): states, inputs,
+#: the cost, chance-constraint rows (:mod:`stochtp.scaling`).
+STATE_BAND, INPUT_BAND, COST_BAND, ROW_BAND = 8.0, 8.0, 16.0, 2.0
+
+#: Clarabel settings of the stationary cone program (``st.stationary``): Clarabel's own, silent.
+STATIONARY_CLARABEL = {"verbose": False}
+
+# field -> (default, kind); the order is the order of the documentation
+_FIELDS: dict[str, tuple[Any, str]] = {
+    "ipopt": (DEFAULT_IPOPT, "ipopt"),
+    "ipopt_chance": (TIGHT_IPOPT, "ipopt"),
+    "casadi": ({}, "casadi"),
+    "clarabel": (DEFAULT_CLARABEL, "clarabel"),
+    "conic_retries": (CONIC_RETRIES, "retries"),
+    "clarabel_stationary": (STATIONARY_CLARABEL, "clarabel"),
+    "moment_first_above": (MOMENT_FIRST_ABOVE, "threshold"),
+    "conic_time": (CONIC_TIME, "pair"),
+    "gain_tol": (GAIN_TOL, "positive"),
+    "check_rtol": (CHECK_RTOL, "positive"),
+    "check_chance_rtol": (CHECK_CHANCE_RTOL, "positive"),
+    "check_prob_tol": (CHECK_PROB_TOL, "positive"),
+    "memory_fraction": (MEMORY_FRACTION, "fraction"),
+    "state_band": (STATE_BAND, "band"),
+    "input_band": (INPUT_BAND, "band"),
+    "cost_band": (COST_BAND, "band"),
+    "row_band": (ROW_BAND, "band"),
+}
+_MAPPINGS = frozenset(name for name, (_, kind) in _FIELDS.items() if kind in ("ipopt", "casadi", "clarabel"))
+
+IPOPT_REFERENCE = "https://coin-or.github.io/Ipopt/OPTIONS.html"
+
+
+def _hint(key: str, names) -> str:
+    close = difflib.get_close_matches(str(key), sorted(names), n=3)
+    return f"; did you mean {', '.join(map(repr, close))}?" if close else ""
+
+
+# --- solver option names ------------------------------------------------------------------------
+
+@functools.lru_cache(maxsize=None)
+def _ipopt_knows(key: str) -> bool:
+    """Whether the installed IPOPT registers an option ``key`` (for names of a newer IPOPT than the
+    list of :mod:`stochtp.transcribe.ipopt_options`): CasADi refuses an unknown name while building
+    the solver ("No such IPOPT option"), and a known one with a value of the wrong type otherwise."""
+    import casadi as ca  # noqa: PLC0415
+
+    x = ca.MX.sym("x")
+    try:
+        ca.nlpsol("stochtp_probe", "ipopt", {"x": x, "f": x * x}, {"print_time": False, "ipopt": {key: 0}})
+    except RuntimeError as exc:
+        return "No such IPOPT option" not in str(exc)
+    return True
+
+
+def check_ipopt_options(options: Mapping[str, Any], argname: str) -> None:
+    """Raise :class:`~stochtp.ProblemError` naming ``argname`` and the first name of ``options`` that
+    is not an IPOPT option (with the close matches); values are left to IPOPT.
+
+    Examples
+    --------
+    >>> from stochtp.settings import check_ipopt_options
+    >>> check_ipopt_options({"tol": 1e-8, "print_level": 0}, "solver_options")
+    >>> try:
+    ...     check_ipopt_options({"linear_solvr": "mumps"}, "solver_options")
+    ... except ValueError as exc:
+    ...     print(str(exc).split(" (")[0])
+    solver_options: 'linear_solvr' is not an IPOPT option; did you mean 'linear_solver'?
+    """
+    for key in options:
+        if not isinstance(key, str):
+            raise ProblemError(f"{argname}: expected IPOPT option names (str), got {key!r}")
+        if key in IPOPT_OPTIONS or _ipopt_knows(key):
+            continue
+        raise ProblemError(f"{argname}: {key!r} is not an IPOPT option{_hint(key, IPOPT_OPTIONS)} (IPOPT's "
+                           f"options: {IPOPT_REFERENCE})")
+
+
+@functools.lru_cache(maxsize=1)
+def _casadi_names() -> frozenset[str]:
+    """The option names of CasADi's ``nlpsol`` with the IPOPT plugin (from ``print_options`` of a
+    tiny instance; empty when that output cannot be read, and the names are then not checked)."""
+    import casadi as ca  # noqa: PLC0415
+
+    x = ca.MX.sym("x")
+    solver = ca.nlpsol("stochtp_probe", "ipopt", {"x": x, "f": x * x}, {"print_time": False})
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        solver.print_options()
+    return frozenset(re.findall(r'^> "([A-Za-z_][A-Za-z0-9_]*)"', out.getvalue(), flags=re.M))
+
+
+def check_casadi_options(options: Mapping[str, Any], argname: str) -> None:
+    """Raise :class:`~stochtp.ProblemError` naming ``argname`` and an option that CasADi's ``nlpsol``
+    does not have (with the close matches), or ``"ipopt"``, whose options belong in
+    :attr:`Settings.ipopt`."""
+    names = _casadi_names()
+    for key in options:
+        if not isinstance(key, str):
+            raise ProblemError(f"{argname}: expected CasADi option names (str), got {key!r}")
+        if key == "ipopt":
+            raise ProblemError(f"{argname}: IPOPT's options are not CasADi options here; give them as "
+                               "Settings(ipopt={...}) (or solver_options= of an NLP method)")
+        if names and key not in names:
+            raise ProblemError(f"{argname}: {key!r} is not an option of CasADi's nlpsol{_hint(key, names)} "
+                               f"(expected one of {sorted(names)})")
+
+
+# --- the settings object ------------------------------------------------------------------------
+
+def _mapping(value, name: str) -> dict:
+    if not isinstance(value, Mapping):
+        raise ProblemError(f"{name}: expected a dict of option name (str) -> value, got {value!r}")
+    return dict(value)
+
+
+def _merge(base: Mapping, update, name: str) -> dict:
+    """``update`` over ``base``; a key set to ``None`` is removed (the solver's own default)."""
+    out = dict(base)
+    for key, value in _mapping(update, name).items():
+        if value is None:
+            out.pop(key, None)
+        else:
+            out[key] = value
+    return out
+
+
+def _real(value, name: str, what: str, ok) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or math.isnan(float(value)) \
+            or not ok(float(value)):
+        raise ProblemError(f"{name}: expected {what}, got {value!r}")
+    return float(value)
+
+
+def _checked(field: str, value):
+    """The validated, read-only value of one field."""
+    name = f"Settings.{field}"
+    kind = _FIELDS[field][1]
+    if kind == "ipopt":
+        value = _mapping(value, name)
+        check_ipopt_options(value, name)
+        return MappingProxyType(value)
+    if kind == "casadi":
+        value = _mapping(value, name)
+        check_casadi_options(value, name)
+        return MappingProxyType(value)
+    if kind == "clarabel":
+        value = _mapping(value, name)
+        clarabel_settings(value, base=None, argname=name)
+        return MappingProxyType(value)
+    if kind == "retries":
+        if isinstance(value, (str, bytes, Mapping)) or not hasattr(value, "__iter__"):
+            raise ProblemError(f"{name}: expected a sequence of dicts of Clarabel settings, got {value!r}")
+        steps = []
+        for i, step in enumerate(value):
+            step = _mapping(step, f"{name}[{i}]")
+            clarabel_settings(step, base=None, argname=f"{name}[{i}]")
+            steps.append(MappingProxyType(step))
+        return tuple(steps)
+    if kind == "pair":
+        if isinstance(value, (str, bytes)) or not hasattr(value, "__len__") or len(value) != 2:
+            raise ProblemError(f"{name}: expected a pair (a, p) of positive numbers, got {value!r}")
+        return tuple(_real(v, name, "a pair (a, p) of positive finite numbers", lambda x: 0 < x < math.inf)
+                     for v in value)
+    if kind == "threshold":
+        return _real(value, name, "a number of seconds ≥ 0 (math.inf: never)", lambda x: x >= 0)
+    if kind == "positive":
+        return _real(value, name, "a positive finite number", lambda x: 0 < x < math.inf)
+    if kind == "fraction":
+        return _real(value, name, "a fraction in (0, 1]", lambda x: 0 < x <= 1)
+    return _real(value, name, "a finite number > 1", lambda x: 1 < x < math.inf)  # band
+
+
+def _freeze(value):
+    if isinstance(value, Mapping):
+        return tuple(sorted((k, repr(v)) for k, v in value.items()))
+    if isinstance(value, tuple):
+        return tuple(_freeze(v) for v in value)
+    return value
+
+
+def _plain(value):
+    if isinstance(value, Mapping):
+        return dict(value)
+    if isinstance(value, tuple):
+        return [_plain(v) for v in value]
+    return value
+
+
+@dataclass(frozen=True, init=False, eq=False, repr=False)
+class Settings:
+    """Everything a solve can be tuned with, in one immutable object.
+
+    ``st.Settings(**fields)``: every field is optional and keyword-only.  A dictionary field given
+    here is merged over its default, so the defaults a caller does not name stay (a key set to
+    ``None`` is removed, leaving the solver's own default); the other fields replace their default.
+    Unknown fields, unknown IPOPT, CasADi or Clarabel option names and values of the wrong kind are
+    a :class:`~stochtp.ProblemError` that names them (with the close matches, and the valid ones).
+
+    Parameters
+    ----------
+    ipopt : dict, default ``{"print_level": 0, "sb": "yes"}``
+        IPOPT options of every NLP (``method="pce"``, ``"moment"``, and ``auto``'s moment attempt),
+        applied last: over the options each NLP sets for its structure (e.g. ``hessian_constant``
+        for a QP, ``mumps_pivot_order``) and over ``ipopt_chance``.  The names are checked against
+        IPOPT's (:data:`stochtp.transcribe.ipopt_options.IPOPT_OPTIONS`, then the installed IPOPT).
+        Default: :data:`stochtp.transcribe.base.DEFAULT_IPOPT` (silent).
+    ipopt_chance : dict, default ``{"tol": 1e-10, "constr_viol_tol": 1e-10, "bound_relax_factor": 1e-12}``
+        IPOPT options added where an NLP has chance constraints, so that its optimum meets the
+        a-posteriori check (:data:`stochtp.transcribe.base.TIGHT_IPOPT`).
+    casadi : dict, default ``{}``
+        Options of CasADi's ``nlpsol`` (e.g. ``{"expand": True}``), applied over stochtp's
+        (``print_time=False``, the derivatives it writes out).  ``"ipopt"`` is refused: IPOPT's options
+        are the field ``ipopt``.
+    clarabel : dict, default ``{"verbose": False, "tol_gap_abs": 1e-9, "tol_gap_rel": 1e-9, "tol_feas": 1e-9, "tol_ktratio": 1e-8, "max_iter": 200}``
+        Clarabel settings of the conic path (``method="conic"``, ``auto`` with chance constraints,
+        the OCPs of ``st.mpc``), over Clarabel's own defaults
+        (:data:`stochtp.transcribe.base.DEFAULT_CLARABEL`).
+    conic_retries : sequence of dicts, default ``CONIC_RETRIES`` (tolerances ``1e-8``, then ``1e-7``)
+        The conic path's ladder: after a run that stops short of its tolerances (``AlmostSolved``,
+        ``InsufficientProgress``, ``NumericalError``, ``MaxIterations``) or whose answer fails the
+        check, it runs again with each of these dicts applied over ``clarabel``, in order.  ``()``
+        runs the conic path once.  Default: :data:`CONIC_RETRIES`.
+    clarabel_stationary : dict, default ``{"verbose": False}``
+        Clarabel settings of the stationary cone program of ``st.stationary`` (over Clarabel's own
+        defaults, :data:`STATIONARY_CLARABEL`).
+    moment_first_above : float, default ``2.0``
+        ``method="auto"`` with chance constraints runs the reduced ``moment`` NLP first, within the
+        predicted time of the conic path, where that prediction exceeds this many seconds
+        (:data:`MOMENT_FIRST_ABOVE`); ``math.inf`` never does.
+    conic_time : (float, float), default ``(3.6e-6, 1.34)``
+        ``(a, p)`` of the conic path's predicted time ``a · rows^p`` seconds, ``rows`` the number of cone
+        rows (:data:`CONIC_TIME`, fitted in ``benchmarks/bench_long.py``).
+    gain_tol : float, default ``1e-6``
+        Largest relative residual of the reduced NLP's gain certificate accepted
+        (:data:`GAIN_TOL`); a larger one is a ``SolveError`` with status ``check_failed``.
+    check_rtol : float, default ``1e-6``
+        Relative tolerance of the a-posteriori check on the dynamics, initial and causality
+        residuals (:data:`CHECK_RTOL`).
+    check_chance_rtol : float, default ``1e-9``
+        Tolerance of the check on the tightened chance constraints, relative to each constraint's
+        scale (:data:`CHECK_CHANCE_RTOL`).
+    check_prob_tol : float, default ``5e-7``
+        How far the probability a side promises may fall short of its risk (:data:`CHECK_PROB_TOL`).
+    memory_fraction : float, default ``0.5``
+        Share of physical memory the coefficient arrays of one solve may take before the horizon is
+        refused (:data:`MEMORY_FRACTION`).
+    state_band, input_band, cost_band, row_band : float, defaults ``8.0``, ``8.0``, ``16.0``, ``2.0``
+        The scaling (``scaling=True``) leaves magnitudes inside ``[1/band, band]`` of the states, the
+        inputs, the cost and the chance-constraint rows alone (:data:`STATE_BAND`, ...).
+
+    Examples
+    --------
+    >>> import stochtp as st
+    >>> s = st.Settings(ipopt={"print_level": 5}, conic_retries=())
+    >>> dict(s.ipopt)                      # merged over the default: "sb" stays
+    {'print_level': 5, 'sb': 'yes'}
+    >>> s
+    Settings(ipopt={'print_level': 5, 'sb': 'yes'}, conic_retries=())
+    >>> s.replace(ipopt={"tol": 1e-9}).ipopt["print_level"]   # replace merges over the current value
+    5
+    >>> sol = st.solve(st.examples.scalar_noise(), 10, settings=st.Settings(clarabel={"max_iter": 100}))
+    >>> sol.stats["method"]
+    'conic'
+    >>> try:
+    ...     st.Settings(gain_tolerance=1e-5)
+    ... except st.ProblemError as exc:
+    ...     print(str(exc).split(" (")[0])
+    Settings: unknown field 'gain_tolerance'; did you mean 'gain_tol'?
+    """
+
+    ipopt: Mapping[str, Any]
+    ipopt_chance: Mapping[str, Any]
+    casadi: Mapping[str, Any]
+    clarabel: Mapping[str, Any]
+    conic_retries: tuple[Mapping[str, Any], ...]
+    clarabel_stationary: Mapping[str, Any]
+    moment_first_above: float
+    conic_time: tuple[float, float]
+    gain_tol: float
+    check_rtol: float
+    check_chance_rtol: float
+    check_prob_tol: float
+    memory_fraction: float
+    state_band: float
+    input_band: float
+    cost_band: float
+    row_band: float
+
+    def __init__(self, **fields: Any):
+        _check_names(fields, "Settings")
+        values = {}
+        for name, (default, _) in _FIELDS.items():
+            if name not in fields:
+                values[name] = default
+            elif name in _MAPPINGS:
+                values[name] = _merge(default, fields[name], f"Settings.{name}")
+            else:
+                values[name] = fields[name]
+        self._set(values)
+
+    def _set(self, values: dict) -> None:
+        for name in _FIELDS:
+            object.__setattr__(self, name, _checked(name, values[name]))
+
+    @classmethod
+    def _make(cls, values: dict) -> "Settings":
+        """A settings object of exactly these field values (no merge over the defaults)."""
+        out = object.__new__(cls)
+        out._set({**{n: d for n, (d, _) in _FIELDS.items()}, **values})
+        return out
+
+    def replace(self, **changes: Any) -> "Settings":
+        """A copy with ``changes``: a dictionary field merged over its current value (``None`` removes
+        a key), any other field replaced.
+
+        Examples
+        --------
+        >>> import stochtp as st
+        >>> s = st.Settings(clarabel={"verbose": True}).replace(clarabel={"max_iter": 50}, gain_tol=1e-5)
+        >>> s.clarabel["verbose"], s.clarabel["max_iter"], s.gain_tol
+        (True, 50, 1e-05)
+        """
+        _check_names(changes, "Settings.replace")
+        values = self.as_dict()
+        for name, value in changes.items():
+            values[name] = _merge(getattr(self, name), value, f"Settings.{name}") if name in _MAPPINGS else value
+        return Settings._make(values)
+
+    def as_dict(self) -> dict:
+        """The fields as plain data (dicts and lists)."""
+        return {name: _plain(getattr(self, name)) for name in _FIELDS}
+
+    def changed(self) -> dict:
+        """The fields that differ from their defaults, as plain data."""
+        return {name: value for name, value in self.as_dict().items()
+                if _freeze(getattr(self, name)) != _freeze(getattr(DEFAULT_SETTINGS, name))}
+
+    def key(self, *names: str) -> tuple:
+        """A hashable key of the fields ``names`` (all by default), for caches."""
+        return tuple((name, _freeze(getattr(self, name))) for name in (names or _FIELDS))
+
+    def __eq__(self, other) -> bool:
+        return isinstance(other, Settings) and self.key() == other.key()
+
+    def __hash__(self) -> int:
+        return hash(self.key())
+
+    def __repr__(self) -> str:
+        changed = self.changed() if "DEFAULT_SETTINGS" in globals() else {}
+        return "Settings(" + ", ".join(f"{k}={_freeze_repr(getattr(self, k))}" for k in changed) + ")"
+
+    def __reduce__(self):
+        return (Settings._make, (self.as_dict(),))
+
+
+def _freeze_repr(value) -> str:
+    if isinstance(value, Mapping):
+        return repr(dict(value))
+    if isinstance(value, tuple):
+        return "(" + ", ".join(_freeze_repr(v) for v in value) + ("," if len(value) == 1 else "") + ")"
+    return repr(value)
+
+
+def _check_names(fields: Mapping, where: str) -> None:
+    for key in fields:
+        if key not in _FIELDS:
+            raise ProblemError(f"{where}: unknown field {key!r}{_hint(key, _FIELDS)} (the fields are "
+                               f"{', '.join(_FIELDS)})")
+
+
+#: The defaults: ``Settings()``.
+DEFAULT_SETTINGS = Settings()
+
+#: Which field of the settings the ``solver_options=`` keyword of each solver fills.
+_SOLVER_FIELDS = {"ipopt": "ipopt", "clarabel": "clarabel", "clarabel_stationary": "clarabel_stationary"}
+
+
+def resolve_settings(settings: "Settings | Mapping[str, Any] | None", *, solver: str | None = None,
+                     solver_options: Mapping[str, Any] | None = None,
+                     casadi_options: Mapping[str, Any] | None = None) -> Settings:
+    """The settings of a call: ``settings`` (a :class:`Settings`, a dict of its fields, or ``None`` for
+    the defaults) with the former keywords merged in, whose keys win: ``solver_options`` into the
+    field ``solver`` (``"ipopt"``, ``"clarabel"`` or ``"clarabel_stationary"``; ``None``: a method
+    without a solver, the options are not used) and ``casadi_options`` into ``casadi``.
+
+    Raises :class:`~stochtp.ProblemError` naming ``settings``, ``solver_options`` or
+    ``casadi_options`` for a wrong type or an unknown option name.
+
+    Examples
+    --------
+    >>> import stochtp as st
+    >>> from stochtp.settings import resolve_settings
+    >>> s = resolve_settings(st.Settings(ipopt={"tol": 1e-8}), solver="ipopt", solver_options={"tol": 1e-9})
+    >>> s.ipopt["tol"], s.ipopt["sb"]      # the keyword wins, the defaults stay
+    (1e-09, 'yes')
+    """
+    if settings is None:
+        out = DEFAULT_SETTINGS
+    elif isinstance(settings, Settings):
+        out = settings
+    elif isinstance(settings, Mapping):
+        out = Settings(**settings)
+    else:
+        raise ProblemError(f"settings: expected a st.Settings (or a dict of its fields), got "
+                           f"{type(settings).__name__}")
+    changes = {}
+    if solver_options is not None:
+        options = _mapping(solver_options, "solver_options")
+        if options and solver is not None:
+            if solver == "ipopt":
+                check_ipopt_options(options, "solver_options")
+            else:
+                clarabel_settings(options, base=None, argname="solver_options")
+            changes[_SOLVER_FIELDS[solver]] = options
+    if casadi_options is not None:
+        options = _mapping(casadi_options, "casadi_options")
+        if options:
+            check_casadi_options(options, "casadi_options")
+            changes["casadi"] = options
+    return out.replace(**changes) if changes else out
