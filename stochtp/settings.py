@@ -114,10 +114,32 @@ def _ipopt_knows(key: str) -> bool:
 
     x = ca.MX.sym("x")
     try:
-        ca.nlpsol("stochtp_probe", "ipopt", {"x": x, "f": x * x}, {"print_time": False, "ipopt": {key: 0}})
+        with _quiet_stdout():  # IPOPT prints its complaint about the probe's value itself
+            ca.nlpsol("stochtp_probe", "ipopt", {"x": x, "f": x * x}, {"print_time": False, "ipopt": {key: 0}})
     except RuntimeError as exc:
         return "No such IPOPT option" not in str(exc)
     return True
+
+
+@contextlib.contextmanager
+def _quiet_stdout():
+    """Silence file descriptor 1 (output of C libraries) for the duration of the block."""
+    import os  # noqa: PLC0415
+    import sys  # noqa: PLC0415
+
+    try:
+        sys.stdout.flush()
+        saved = os.dup(1)
+    except (OSError, ValueError, AttributeError):  # no real stdout: nothing to silence
+        yield
+        return
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 1)
+            yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
 
 
 def check_ipopt_options(options: Mapping[str, Any], argname: str) -> None:
