@@ -14,7 +14,7 @@ from .problem import StochasticLQ
 from .settings import MEMORY_FRACTION, Settings, resolve_settings
 
 __all__ = ["check_data_feasibility", "check_memory", "check_parallel_feasibility", "check_solve_options",
-           "verify", "basis_size", "MEMORY_FRACTION"]
+           "verify", "verify_feedback", "basis_size", "MEMORY_FRACTION"]
 
 
 def basis_size(problem: StochasticLQ, N: int) -> int:
@@ -297,25 +297,14 @@ def verify(problem: StochasticLQ, lifting: Lifting, X: np.ndarray, U: np.ndarray
         expected0[:, 0] = x0_mean
     init_err = np.abs(X[0][:, :expected0.shape[1]] - expected0).max(axis=1)
     init_res = _relative(init_err, np.maximum(np.abs(expected0).max(axis=1), x_size))
-    chance_res, prob_short = 0.0, 0.0
-    for row in P.chance_rows:
+    def row_moments(row):
         steps = list(row.steps(N))
         y = (row.c @ X)[steps]  # (steps, L); the product first: no copy of X's steps
         if row.involves_input:
             y = y + (row.d @ U)[steps]
-        mean, std = y[:, 0], np.sqrt(np.sum(y[:, 1:] ** 2, axis=1))
-        scale = max(max(abs(b) for _, b in row.sides), float(np.abs(mean).max()),
-                    float(row.tightening * std.max()))
-        spread = row.tightening * std
-        for side, b in row.sides:
-            gap = (b - mean) if side == "upper" else (mean - b)  # ≥ 0 on the feasible side
-            # the tightened constraint itself, mean ± λ·std inside the bound, in the output's units
-            chance_res = max(chance_res, _relative(np.array([max((spread - gap).max(), 0.0)]), np.array([scale])))
-            # the probability of the bound moved out by the tolerance of the test above: the rounding
-            # of a cone's apex (std ~1e-13, mean 1e-10 past the bound) is not a violation
-            slack = chance_rtol * scale
-            prob_short = max(prob_short, float(np.max(violation_probability(row.rule, gap + slack, std),
-                                                      initial=0.0)) - row.risk_per_side)
+        return y[:, 0], np.sqrt(np.sum(y[:, 1:] ** 2, axis=1))
+
+    chance_res, prob_short = _chance_report(P, row_moments, chance_rtol)
     report = {"dynamics_residual": dyn_res, "initial_residual": init_res,
               "causality_residual": max(caus_x, caus_u), "chance_violation": chance_res,
               "probability_shortfall": max(prob_short, 0.0)}
@@ -329,5 +318,67 @@ def verify(problem: StochasticLQ, lifting: Lifting, X: np.ndarray, U: np.ndarray
                          status="check_failed", iterations=iterations, horizon=N)
         error.failed = tuple(failed)  # which of the report's residuals failed
         error.report = report
+        raise error
+    return report
+
+
+def _chance_report(P: StochasticLQ, row_moments, chance_rtol: float) -> tuple[float, float]:
+    """The largest tightened-constraint violation (relative) and probability shortfall over the
+    chance rows, given ``row_moments(row) -> (mean, std)`` over the row's steps."""
+    chance_res, prob_short = 0.0, 0.0
+    for row in P.chance_rows:
+        mean, std = row_moments(row)
+        scale = max(max(abs(b) for _, b in row.sides), float(np.abs(mean).max()),
+                    float(row.tightening * std.max()))
+        spread = row.tightening * std
+        for side, b in row.sides:
+            gap = (b - mean) if side == "upper" else (mean - b)  # ≥ 0 on the feasible side
+            # the tightened constraint itself, mean ± λ·std inside the bound, in the output's units
+            chance_res = max(chance_res, _relative(np.array([max((spread - gap).max(), 0.0)]), np.array([scale])))
+            # the probability of the bound moved out by the tolerance of the test above: the rounding
+            # of a cone's apex (std ~1e-13, mean 1e-10 past the bound) is not a violation
+            slack = chance_rtol * scale
+            prob_short = max(prob_short, float(np.max(violation_probability(row.rule, gap + slack, std),
+                                                      initial=0.0)) - row.risk_per_side)
+    return chance_res, prob_short
+
+
+def verify_feedback(problem: StochasticLQ, lifting: Lifting, law, Sigma: np.ndarray, *,
+                    x0_mean: np.ndarray | None = None, status: str = "", iterations=None,
+                    settings: Settings | None = None) -> dict:
+    """:func:`verify` for a policy in feedback form (a
+    :class:`~stochtp.transcribe.feedback.FeedbackLaw` and its covariances ``Sigma``), in ``O(N)``.
+
+    The fluctuations of such a policy satisfy the lifted dynamics and causality by construction
+    (every germ enters at its birth and moves through ``A − B K(k)``), so those residuals are the
+    mean's: its dynamics ``x̄(k+1) = A x̄ + B ū + E w̄(k)`` and its initial value.  The chance
+    constraints and the probabilities they promise are checked as by :func:`verify`, from the
+    means and standard deviations of the constrained outputs.  Raises :class:`SolveError` when a
+    residual exceeds its tolerance; returns the residuals.
+    """
+    P, N = problem, lifting.N
+    s = resolve_settings(settings)
+    x, u = law.x_mean, law.u_mean
+    dist = lifting.noise_mean @ P.E.T
+    Ax, Bu = x[:-1] @ P.A.T, u @ P.B.T
+    res = x[1:] - Ax - Bu - dist
+    size = np.maximum.reduce([np.abs(x[1:]), np.abs(Ax), np.abs(Bu), np.abs(dist)]).max(axis=0)
+    x_size = np.maximum(np.abs(x).max(axis=0), np.sqrt(np.max(np.diagonal(Sigma, axis1=1, axis2=2), axis=0)))
+    dyn_res = _relative(np.abs(res).max(axis=0), np.maximum(size, x_size))
+    expected0 = lifting.initial[:, 0] if x0_mean is None else np.asarray(x0_mean, dtype=float)
+    init_res = _relative(np.abs(x[0] - expected0), np.maximum(np.abs(expected0), x_size))
+    chance_res, prob_short = _chance_report(
+        P, lambda row: law.output_moments(Sigma, row.c, row.d, row.steps(N)), s.check_chance_rtol)
+    report = {"dynamics_residual": dyn_res, "initial_residual": init_res, "causality_residual": 0.0,
+              "chance_violation": chance_res, "probability_shortfall": max(prob_short, 0.0)}
+    tolerance = {"dynamics_residual": s.check_rtol, "initial_residual": s.check_rtol, "causality_residual": s.check_rtol,
+                 "chance_violation": s.check_chance_rtol, "probability_shortfall": s.check_prob_tol}
+    failed = [k for k, v in report.items() if not v <= tolerance[k]]
+    if failed:
+        error = SolveError(f"the solver reported {status!r} but the solution fails the a-posteriori check "
+                           f"({', '.join(f'{k} = {report[k]:.3g} > {tolerance[k]:g}' for k in failed)}; "
+                           "residuals relative to the problem's scale)",
+                           status="check_failed", iterations=iterations, horizon=N)
+        error.failed = tuple(failed)
         raise error
     return report

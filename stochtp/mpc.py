@@ -224,7 +224,7 @@ class _Controller:
                     warm_start=self.warm.get(run))
         self.builds += int(sol.stats.get("build_s", 0.0) > 0.0)
         self.warm[run] = sol.stats.get("warm")
-        return sol.U[0, :, 0].copy(), int(sol.stats.get("iterations") or 0)
+        return np.array(sol.input_mean[0], dtype=float), int(sol.stats.get("iterations") or 0)
 
     def infeasibility(self, exc: InfeasibleError, x: np.ndarray) -> tuple[int, int] | None:
         """``(constraint, step)`` of an infeasibility that the measured state ``x`` causes and that

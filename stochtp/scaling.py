@@ -230,7 +230,11 @@ def run_scaled(method: Callable, problem: StochasticLQ, N: int, lifting: Lifting
     slift = dataclasses.replace(lifting, initial=lifting.initial / sc.x[:, None])
     raw = method(sc.problem, N, slift, x0_mean=None if x0_mean is None else x0_mean / sc.x, settings=settings,
                  **kwargs)
+    if raw.feedback is not None:
+        raw.feedback = raw.feedback.scaled(sc.x, sc.u)
     for name, factor in (("X", sc.x), ("U", sc.u)):
+        if getattr(raw, name) is None:
+            continue
         arr = np.asarray(getattr(raw, name), dtype=float)
         if np.any(factor != 1.0):  # in place: at long horizons these arrays hold tens of MB
             arr = arr if arr.flags.writeable and arr.flags.owndata else arr.copy()

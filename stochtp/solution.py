@@ -12,10 +12,12 @@ import numpy as np
 import pandas as pd
 from numpy.typing import ArrayLike
 
+from .checks import check_memory
 from .distributions import Distribution, MultivariateNormal, VectorChaos
 from .errors import SUCCESS_STATUSES, ProblemError
 from .lifting import Lifting
 from .problem import StochasticLQ
+from .transcribe.feedback import FeedbackLaw
 
 __all__ = ["Solution", "SolverStats", "stage_costs"]
 
@@ -137,7 +139,12 @@ class Solution:
     lifting : Lifting
         The joint basis.
     X, U : ndarray
-        Orthonormal coefficients, shapes ``(N+1, n, L)`` and ``(N, m, L)``.
+        Orthonormal coefficients, shapes ``(N+1, n, L)`` and ``(N, m, L)``.  Where the method
+        returns its answer in feedback form (``"riccati"``, ``"moment"``: :attr:`feedback`), they
+        are built on first access, ``O(N · L)`` numbers; the means, variances, covariances, costs
+        and :attr:`moments` are then computed from the gains in ``O(N)`` without them.
+    feedback : FeedbackLaw or None
+        The policy ``U(k) = ū(k) − K(k)(X(k) − x̄(k))`` where the method returned one.
 
     Examples
     --------
@@ -147,10 +154,14 @@ class Solution:
     (True, ['k', 'mean', 'variable', 'variance'])
     """
 
-    def __init__(self, problem: StochasticLQ, N: int, lifting: Lifting, X: np.ndarray, U: np.ndarray, *,
-                 status: str, stats: dict[str, Any], cost: float | None = None):
+    def __init__(self, problem: StochasticLQ, N: int, lifting: Lifting, X: np.ndarray | None = None,
+                 U: np.ndarray | None = None, *, status: str, stats: dict[str, Any], cost: float | None = None,
+                 feedback: FeedbackLaw | None = None):
         self.problem, self.N, self.lifting = problem, N, lifting
-        self.X, self.U = X, U
+        if (X is None or U is None) and feedback is None:
+            raise ProblemError("X, U: expected coefficient arrays, or feedback= (a FeedbackLaw) to build them from")
+        self._X, self._U = X, U
+        self.feedback = feedback
         self.status = status
         self.stats = SolverStats.from_mapping(stats)
         self.cost = float(self.stage_costs.sum()) if cost is None else float(cost)
@@ -159,33 +170,75 @@ class Solution:
     def success(self) -> bool:
         return self.status in SUCCESS_STATUSES or self.status == "closed_form"
 
+    # -- coefficients (built on demand from a feedback law) -----------------------------------
+    def _coefficients(self) -> None:
+        try:
+            check_memory(self.problem, self.N)
+        except ProblemError as exc:
+            raise ProblemError(f"{exc}; the solution's means, covariances, costs and moments do not need "
+                               "them") from exc
+        self._X, self._U = self.feedback.coefficients(self.problem, self.lifting)
+
+    @property
+    def X(self) -> np.ndarray:
+        """State coefficients ``(N+1, n, L)`` (built on first access from :attr:`feedback`; a
+        :class:`~stochtp.ProblemError` names the memory they would need when that is too much)."""
+        if self._X is None:
+            self._coefficients()
+        return self._X
+
+    @property
+    def U(self) -> np.ndarray:
+        """Input coefficients ``(N, m, L)`` (built on first access, as :attr:`X`)."""
+        if self._U is None:
+            self._coefficients()
+        return self._U
+
+    @cached_property
+    def covariances(self) -> np.ndarray | None:
+        """``Cov X(k)``, ``k = 0..N`` (``(N+1, n, n)``), from the feedback law (``None`` without one)."""
+        return None if self.feedback is None else self.feedback.covariances(self.problem, self.lifting)
+
     @cached_property
     def stage_costs(self) -> np.ndarray:
         """Expected stage costs ``k = 0..N-1`` followed by the terminal cost."""
+        if self.feedback is not None:
+            return self.feedback.stage_costs(self.problem, self.covariances)
         return stage_costs(self.problem, self.X, self.U)
 
     # -- moments -----------------------------------------------------------------------------
     @property
     def state_mean(self) -> np.ndarray:
         """``E[X(k)]``, shape ``(N+1, n)``."""
-        return self.X[:, :, 0]
+        return self.feedback.x_mean if self.feedback is not None else self.X[:, :, 0]
 
     @property
     def input_mean(self) -> np.ndarray:
         """``E[U(k)]``, shape ``(N, m)``."""
-        return self.U[:, :, 0]
+        return self.feedback.u_mean if self.feedback is not None else self.U[:, :, 0]
 
     @property
     def state_variance(self) -> np.ndarray:
+        if self.feedback is not None:
+            return np.diagonal(self.covariances, axis1=1, axis2=2).copy()
         return np.sum(self.X[:, :, 1:] ** 2, axis=2)
 
     @property
     def input_variance(self) -> np.ndarray:
+        if self.feedback is not None:
+            K, Sig = self.feedback.K, self.covariances[:-1]
+            return np.einsum("kmn,knl,kml->km", K, Sig, K)
         return np.sum(self.U[:, :, 1:] ** 2, axis=2)
 
     def covariance(self, k: int) -> np.ndarray:
         """Joint covariance of ``(X(k), U(k))`` (states only at ``k = N``)."""
         k = self._check_k(k, self.N)
+        if self.feedback is not None:
+            Sig = self.covariances[k]
+            if k == self.N:
+                return Sig.copy()
+            F = np.vstack([np.eye(self.problem.n), -self.feedback.K[k]])  # (X, U) = F X fluctuations
+            return F @ Sig @ F.T
         Z = self.X[k, :, 1:] if k == self.N else np.vstack([self.X[k, :, 1:], self.U[k, :, 1:]])
         return Z @ Z.T
 

@@ -12,7 +12,7 @@ from typing import Callable
 
 import numpy as np
 
-from .checks import basis_size, check_data_feasibility, check_memory, check_solve_options, verify
+from .checks import basis_size, check_data_feasibility, check_memory, check_solve_options, verify, verify_feedback
 from .errors import InfeasibleError, ProblemError, SolveError, UnboundedError, classify_status
 from .lifting import Lifting, lift
 from .problem import StochasticLQ
@@ -85,7 +85,7 @@ def _solve_nlp(kind: str, problem: StochasticLQ, N: int, lifting: Lifting, *, x0
 
 def _solve_riccati(problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mean, settings: Settings | None = None,
                    warm=None) -> RawSolution:
-    return solve_riccati(problem, N, lifting, x0_mean=x0_mean)
+    return solve_riccati(problem, N, lifting, x0_mean=x0_mean, coefficients=False)
 
 
 def compiled_conic(problem: StochasticLQ, N: int, solver_options: dict | None = None,
@@ -125,6 +125,10 @@ METHODS: dict[str, Callable[..., RawSolution]] = {"conic": _solve_conic,
                                                   "pce": partial(_solve_nlp, "pce"),
                                                   "moment": partial(_solve_nlp, "moment"),
                                                   "riccati": _solve_riccati}
+
+#: Methods that return their answer in feedback form (a FeedbackLaw): means, covariances and costs in
+#: O(N), the coefficient arrays only when asked for.
+FEEDBACK_METHODS = frozenset({"riccati", "moment"})
 
 #: Methods whose answer to a chance-constrained problem is certified by a convex solver.
 CONVEX_METHODS = frozenset({"conic"})
@@ -304,11 +308,12 @@ def solve(problem: StochasticLQ, N: int, *, method: str = "auto", settings: Sett
         x0_mean = np.atleast_1d(np.asarray(x0_mean, dtype=float))
         if x0_mean.shape != (problem.n,) or not np.all(np.isfinite(x0_mean)):
             raise ProblemError(f"x0_mean: expected a finite vector of shape ({problem.n},), got {x0_mean}")
-    check_memory(problem, N, settings.memory_fraction)
+    chain = _chain(problem, N, method, settings)
+    if any(step not in FEEDBACK_METHODS for step, _ in chain):
+        check_memory(problem, N, settings.memory_fraction)  # these build the O(N·L) coefficient arrays
     lifting = lift(problem, N)
     check_data_feasibility(problem, lifting, x0_mean)
     run = dict(x0_mean=x0_mean, settings=settings, warm_start=warm_start, check=check, scaling=scaling)
-    chain = _chain(problem, N, method, settings)
     attempts: list[Attempt] = []
     for step, (name, options) in enumerate(chain):
         last = step + 1 == len(chain)
@@ -434,16 +439,24 @@ def _run_method(name: str, problem: StochasticLQ, N: int, lifting: Lifting, *, x
     if inner is not None and raw.runs:
         inner.extend(raw.runs)
     _raise_for_status(name, raw, problem, N)
-    if not (np.all(np.isfinite(raw.X)) and np.all(np.isfinite(raw.U))):
+    law = raw.feedback
+    arrays = (law.K, law.x_mean, law.u_mean) if law is not None and raw.X is None else (raw.X, raw.U)
+    if not all(np.all(np.isfinite(a)) for a in arrays):
         raise SolveError(f"{name} solve of horizon N = {N} returned non-finite coefficients",
                          status="non_finite", iterations=raw.iterations, horizon=N)
+    if law is not None and raw.X is None:  # the law itself: moments in O(N), arrays on demand
+        sol = Solution(problem, N, lifting, status=raw.status, stats={}, feedback=law)
     stats = {"method": name, "solver_status": raw.status, "iterations": raw.iterations, "build_s": raw.build_s,
              "solve_s": raw.solve_s, "warm": raw.warm}
     if scaling:
         stats["scaling"] = problem_scaling(problem, settings).as_dict()
     if check:
-        stats["check"] = verify(problem, lifting, raw.X, raw.U, x0_mean=x0_mean, status=raw.status,
-                                iterations=raw.iterations, settings=settings)
+        if law is not None and raw.X is None:
+            stats["check"] = verify_feedback(problem, lifting, law, sol.covariances, x0_mean=x0_mean,
+                                             status=raw.status, iterations=raw.iterations, settings=settings)
+        else:
+            stats["check"] = verify(problem, lifting, raw.X, raw.U, x0_mean=x0_mean, status=raw.status,
+                                    iterations=raw.iterations, settings=settings)
         if raw.status == "Solved_To_Acceptable_Level":
             stats["check"]["closed_form_cost"] = _check_against_closed_form(problem, N, lifting, raw, x0_mean)
         if raw.gain_residual is not None:
@@ -455,6 +468,8 @@ def _run_method(name: str, problem: StochasticLQ, N: int, lifting: Lifting, *, x
                     f"residual {raw.gain_residual:.3g} > {settings.gain_tol:g}): a stationary point of the reduced, "
                     "non-convex NLP that is not the optimum; method='conic' (or 'auto') solves the convex "
                     "problem", status="check_failed", iterations=raw.iterations, horizon=N)
+    if law is not None and raw.X is None:
+        return Solution(problem, N, lifting, status=raw.status, stats=stats, feedback=law)
     return Solution(problem, N, lifting, raw.X, raw.U, status=raw.status, stats=stats)
 
 
@@ -465,9 +480,13 @@ def _check_against_closed_form(problem: StochasticLQ, N: int, lifting: Lifting, 
     when there are (a constrained optimum cannot beat the unconstrained one).  Returns the
     closed-form cost; raises :class:`SolveError` when the solution contradicts it."""
     free = problem.replace(chance=()) if problem.chance_rows else problem
-    ref = solve_riccati(free, N, lifting, x0_mean=x0_mean)
-    cost = float(stage_costs(problem, raw.X, raw.U).sum())
-    ref_cost = float(stage_costs(free, ref.X, ref.U).sum())
+    ref = solve_riccati(free, N, lifting, x0_mean=x0_mean, coefficients=False)
+    if raw.X is None:
+        cost = float(raw.feedback.stage_costs(problem, raw.feedback.covariances(problem, lifting)).sum())
+    else:
+        cost = float(stage_costs(problem, raw.X, raw.U).sum())
+    law = ref.feedback
+    ref_cost = float(law.stage_costs(free, law.covariances(free, lifting)).sum())
     tol = 1e-6 * max(1.0, abs(ref_cost))
     wrong = abs(cost - ref_cost) > tol if not problem.chance_rows else cost < ref_cost - tol
     if wrong:

@@ -472,10 +472,12 @@ def test_std_variable_form_equals_full_pce_on_example1(scalar_noise):
 
     N = 24
     full = st.solve(scalar_noise, N, method="pce", solver_options=TIGHT)
-    raw = MomentTranscription(scalar_noise, N, ipopt_options=TIGHT, std_variables=True).solve()
+    nlp = MomentTranscription(scalar_noise, N, ipopt_options=TIGHT, std_variables=True)
+    raw = nlp.solve()
     assert raw.status == "Solve_Succeeded"
-    np.testing.assert_allclose(raw.X, full.X, rtol=0, atol=1e-6 * (1 + np.abs(full.X).max()))
-    np.testing.assert_allclose(raw.U, full.U, rtol=0, atol=1e-6 * (1 + np.abs(full.U).max()))
+    X, U = raw.feedback.coefficients(nlp.problem, nlp.lifting)
+    np.testing.assert_allclose(X, full.X, rtol=0, atol=1e-6 * (1 + np.abs(full.X).max()))
+    np.testing.assert_allclose(U, full.U, rtol=0, atol=1e-6 * (1 + np.abs(full.U).max()))
     assert raw.gain_residual < 1e-6  # the certificate with the σ form's multipliers (V ≤ σ² rows)
 
 
@@ -578,7 +580,8 @@ def test_fallback_to_std_variables_when_the_squared_form_fails(scalar_noise):
     raw = nlp.solve()
     assert nlp._fallback is not None and nlp.solver.calls == 2  # σ form, then the polish
     assert raw.status == "Solve_Succeeded"
-    np.testing.assert_allclose(raw.X, full.X, rtol=0, atol=1e-7 * (1 + np.abs(full.X).max()))
+    X, _ = raw.feedback.coefficients(nlp.problem, nlp.lifting)
+    np.testing.assert_allclose(X, full.X, rtol=0, atol=1e-7 * (1 + np.abs(full.X).max()))
 
 
 def test_unstable_deterministic_start_with_the_bound_active_everywhere():

@@ -168,14 +168,16 @@ def test_probabilities_of_a_conic_answer_hold_by_monte_carlo():
 
 
 def test_a_huge_horizon_is_a_problem_error_naming_n_and_the_memory():
-    problem = st.examples.cstr()
-    for N in (10 ** 5, 10 ** 6):
+    # the methods that build the O(N·L) coefficient arrays refuse such a horizon before allocating;
+    # the closed form returns its answer in feedback form (tests/test_feedback.py)
+    problem = st.examples.cstr().replace(chance=[st.Chance(state="xB", lower=-0.3, prob=0.8)])
+    for N, method in ((10 ** 5, "auto"), (10 ** 6, "conic"), (10 ** 5, "pce")):
         t0 = time.perf_counter()
         with pytest.raises(st.ProblemError, match=rf"N = {N} needs .* GiB"):
-            st.solve(problem, N)
+            st.solve(problem, N, method=method)
         assert time.perf_counter() - t0 < 5.0
     # a long but feasible horizon is still solved
-    assert st.solve(problem, 2000).success
+    assert st.solve(problem.replace(chance=()), 2000).success
 
 
 def test_default_accuracy_of_every_method_against_the_reference():

@@ -65,8 +65,8 @@ def clarabel_settings(options: Mapping[str, Any] | None, *, base: Mapping[str, A
 class RawSolution:
     """What a transcription returns: coefficient arrays and the solver's account."""
 
-    X: np.ndarray  # (N+1, n, L)
-    U: np.ndarray  # (N, m, L)
+    X: np.ndarray | None  # (N+1, n, L); None where ``feedback`` holds the answer
+    U: np.ndarray | None  # (N, m, L)
     status: str
     iterations: int
     solve_s: float
@@ -77,6 +77,7 @@ class RawSolution:
     runs: list | None = None  # the solver runs inside one method, in order (the reduced NLP's restarts)
     certificate: object | None = None  # conic only: a verified infeasibility certificate
     slack: np.ndarray | None = None  # softened conic only: the slack of every tightened cone side
+    feedback: object | None = None  # closed-form and reduced paths: the FeedbackLaw (X, U built on demand)
 
 
 def iteration_count(stats: dict) -> int:

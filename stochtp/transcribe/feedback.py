@@ -10,13 +10,15 @@ paths share: the Riccati recursions and the recovery of the full coefficient arr
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import scipy.linalg as sla
 
 from ..lifting import Lifting
 from ..problem import StochasticLQ
 
-__all__ = ["riccati_gains", "riccati_values", "affine_riccati", "affine_value", "stabilising_gain",
+__all__ = ["FeedbackLaw", "riccati_gains", "riccati_values", "affine_riccati", "affine_value", "stabilising_gain",
            "fresh_covariances", "propagate_fluctuations", "coefficient_arrays"]
 
 
@@ -214,3 +216,77 @@ def coefficient_arrays(problem: StochasticLQ, lifting: Lifting, K: np.ndarray, x
     U[:, :, 0] = u_mean
     propagate_fluctuations(problem.A, problem.B, K, lifting, X, U)
     return X, U
+
+
+@dataclass(frozen=True)
+class FeedbackLaw:
+    """A causal policy in feedback form: ``U(k) = ū(k) − K(k) (X(k) − x̄(k))``.
+
+    The optimum of the closed-form and reduced paths has this form (the fluctuations of every
+    basis function share the gains), so means, covariances and expected costs follow from
+    ``O(N)`` recursions of ``n × n`` matrices; the coefficient arrays on the joint basis
+    (``O(N · L)`` numbers, ``L`` growing with ``N``) are built only when asked for.
+
+    Attributes
+    ----------
+    K : (N, m, n) array
+        The gains.
+    x_mean : (N+1, n) array
+    u_mean : (N, m) array
+    """
+
+    K: np.ndarray
+    x_mean: np.ndarray
+    u_mean: np.ndarray
+
+    def covariances(self, problem: StochasticLQ, lifting: Lifting) -> np.ndarray:
+        """``Σ(k) = Cov X(k)``, ``k = 0..N``: ``Σ(k+1) = (A − B K) Σ(k) (A − B K)' + W(k+1)``."""
+        N = self.K.shape[0]
+        W = fresh_covariances(lifting)
+        Sig = np.empty((N + 1, problem.n, problem.n))
+        Sig[0] = W[0]
+        for k in range(N):
+            Acl = problem.A - problem.B @ self.K[k]
+            Sig[k + 1] = Acl @ Sig[k] @ Acl.T + W[k + 1]
+            Sig[k + 1] = 0.5 * (Sig[k + 1] + Sig[k + 1].T)
+        return Sig
+
+    def coefficients(self, problem: StochasticLQ, lifting: Lifting) -> tuple[np.ndarray, np.ndarray]:
+        """The dense coefficient arrays ``X (N+1, n, L)``, ``U (N, m, L)``."""
+        return coefficient_arrays(problem, lifting, self.K, self.x_mean, self.u_mean)
+
+    def scaled(self, x: np.ndarray, u: np.ndarray) -> "FeedbackLaw":
+        """The law in the variables ``X = x · X̃``, ``U = u · Ũ`` of the law ``self`` in ``X̃, Ũ``."""
+        return FeedbackLaw(K=u[None, :, None] * self.K / x[None, None, :], x_mean=self.x_mean * x,
+                           u_mean=self.u_mean * u)
+
+    def output_moments(self, Sigma: np.ndarray, c: np.ndarray, d: np.ndarray,
+                       steps) -> tuple[np.ndarray, np.ndarray]:
+        """Mean and standard deviation of ``c'X(k) + d'U(k)`` at ``steps``."""
+        steps = np.asarray(list(steps), dtype=int)
+        N = self.K.shape[0]
+        inner = steps < N
+        mean = self.x_mean[steps] @ c
+        mean[inner] += self.u_mean[steps[inner]] @ d
+        g = np.broadcast_to(c, (steps.size, c.size)).copy()
+        g[inner] -= np.einsum("kmn,m->kn", self.K[steps[inner]], d)
+        var = np.einsum("kn,knl,kl->k", g, Sigma[steps], g)
+        return mean, np.sqrt(np.maximum(var, 0.0))
+
+    def stage_costs(self, problem: StochasticLQ, Sigma: np.ndarray) -> np.ndarray:
+        """Expected stage costs ``k = 0..N-1`` and the terminal cost (the convention of
+        :func:`stochtp.solution.stage_costs`), from the means and covariances."""
+        P = problem
+        x, u, K = self.x_mean, self.u_mean, self.K
+        Sx = Sigma[:-1]
+        KS = np.einsum("kmn,knl->kml", K, Sx)  # K Σ
+        mean_part = (np.einsum("ki,ij,kj->k", x[:-1], P.Q, x[:-1]) + np.einsum("ki,ij,kj->k", u, P.R, u)
+                     + 2 * np.einsum("ki,ij,kj->k", x[:-1], P.S, u) + x[:-1] @ P.q + u @ P.r)
+        fluct = (np.einsum("ij,kji->k", P.Q, Sx) + np.einsum("ij,kjl,kil->k", P.R, KS, K)
+                 - 2 * np.einsum("ij,kji->k", P.S, KS))
+        var = np.zeros(len(mean_part))
+        for c, d, w in P.variance_rows:
+            g = c[None, :] - np.einsum("kmn,m->kn", K, d)
+            var += w * np.einsum("kn,knl,kl->k", g, Sx, g)
+        terminal = x[-1] @ P.Qf @ x[-1] + float(np.sum(P.Qf * Sigma[-1])) + x[-1] @ P.qf
+        return np.concatenate([mean_part + fluct + var, [terminal]])

@@ -42,7 +42,7 @@ import scipy.sparse as sp
 from ..errors import SUCCESS_STATUSES
 from ..lifting import Lifting, lift
 from ..problem import StochasticLQ
-from .feedback import affine_riccati, coefficient_arrays, fresh_covariances, riccati_gains, stabilising_gain
+from .feedback import FeedbackLaw, affine_riccati, fresh_covariances, riccati_gains, stabilising_gain
 from ..settings import Settings, resolve_settings
 from .base import RawSolution, cone_scale, iteration_count
 from .pce import nlpsol, to_casadi
@@ -106,7 +106,8 @@ class MomentTranscription:
     >>> from stochtp.transcribe.moment import MomentTranscription
     >>> nlp = MomentTranscription(st.examples.scalar_noise(), 24)
     >>> raw = nlp.solve()
-    >>> raw.status, round(float(raw.X[-1, 0, 1:] @ raw.X[-1, 0, 1:]), 4)  # Var x(N) = 4/9
+    >>> Sigma = raw.feedback.covariances(nlp.problem, nlp.lifting)
+    >>> raw.status, round(float(Sigma[-1, 0, 0]), 4)  # Var x(N) = 4/9
     ('Solve_Succeeded', 0.4444)
     """
 
@@ -619,9 +620,9 @@ class MomentTranscription:
     def _raw(self, out, st, p, t0, iterations, runs=None) -> RawSolution:
         zopt = np.asarray(out["x"]).ravel()
         lam_g = np.asarray(out["lam_g"]).ravel()
-        X, U = self.coefficients(zopt, p)
+        law = self.feedback_law(zopt, p)
         residual = self.gain_residual(zopt, lam_g)
-        return RawSolution(X=X, U=U, status=st.get("return_status", "unknown"), iterations=iterations,
+        return RawSolution(X=None, U=None, feedback=law, status=st.get("return_status", "unknown"), iterations=iterations,
                            solve_s=time.perf_counter() - t0, build_s=self.build_s, objective=float(out["f"]),
                            warm={"x": zopt, "lam_g": lam_g, "lam_x": np.asarray(out["lam_x"]).ravel()},
                            gain_residual=residual, runs=runs)
@@ -684,12 +685,16 @@ class MomentTranscription:
         err, scale = size(D), size(K_mu)
         return err / scale if scale > 0 else err
 
+    def feedback_law(self, z: np.ndarray, x0_mean: np.ndarray) -> FeedbackLaw:
+        """The policy of the point ``z``: its means and gains."""
+        n, m, N = self.problem.n, self.problem.m, self.N
+        Zm = z[:N * self.block].reshape(N, self.block)
+        u_mean = Zm[:, :m].copy()
+        off = m + (m * n if self.fluctuating else 0)
+        x_mean = np.vstack([np.asarray(x0_mean, dtype=float)[None, :], Zm[:, off:off + n]])
+        return FeedbackLaw(K=self.gains(z), x_mean=x_mean, u_mean=u_mean)
+
     def coefficients(self, z: np.ndarray, x0_mean: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Coefficient arrays: the mean from ``z``, every fluctuation propagated through
         ``A − B K(k)``."""
-        n, m, N = self.problem.n, self.problem.m, self.N
-        Zm = z[:N * self.block].reshape(N, self.block)
-        u_mean = Zm[:, :m]
-        off = m + (m * n if self.fluctuating else 0)
-        x_mean = np.vstack([np.asarray(x0_mean, dtype=float)[None, :], Zm[:, off:off + n]])
-        return coefficient_arrays(self.problem, self.lifting, self.gains(z), x_mean, u_mean)
+        return self.feedback_law(z, x0_mean).coefficients(self.problem, self.lifting)

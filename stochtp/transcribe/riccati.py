@@ -22,7 +22,7 @@ import numpy as np
 from ..errors import ProblemError
 from ..lifting import Lifting, lift
 from ..problem import StochasticLQ
-from .feedback import affine_riccati, affine_value, coefficient_arrays, fresh_covariances, riccati_gains, riccati_values
+from .feedback import FeedbackLaw, affine_riccati, affine_value, coefficient_arrays, fresh_covariances, riccati_gains, riccati_values
 from .base import RawSolution
 
 __all__ = ["solve_riccati", "closed_form_cost"]
@@ -59,7 +59,7 @@ def closed_form_cost(problem: StochasticLQ, N: int, lifting: Lifting | None = No
 
 
 def solve_riccati(problem: StochasticLQ, N: int, lifting: Lifting | None = None, *,
-                  x0_mean: np.ndarray | None = None) -> RawSolution:
+                  x0_mean: np.ndarray | None = None, coefficients: bool = True) -> RawSolution:
     """The exact optimum of a problem without chance constraints, status ``"closed_form"``.
 
     Parameters
@@ -71,6 +71,9 @@ def solve_riccati(problem: StochasticLQ, N: int, lifting: Lifting | None = None,
         The basis of horizon ``N`` (built when omitted).
     x0_mean : (n,) array, optional
         Replaces the mean of ``X(0)``.
+    coefficients : bool
+        Build the coefficient arrays (``O(N · L)``); otherwise ``X`` and ``U`` are ``None`` and
+        the answer is ``raw.feedback`` alone (a :class:`~stochtp.transcribe.feedback.FeedbackLaw`).
 
     Returns
     -------
@@ -99,7 +102,8 @@ def solve_riccati(problem: StochasticLQ, N: int, lifting: Lifting | None = None,
     x_mean, u_mean = affine_riccati(problem, dist, x0, N)
     Qt, Rt, St = problem.fluctuation_weights
     K = riccati_gains(problem.A, problem.B, Qt, Rt, St, problem.Qf, N)
-    X, U = coefficient_arrays(problem, lf, K, x_mean, u_mean)
+    law = FeedbackLaw(K=K, x_mean=x_mean, u_mean=u_mean)
+    X, U = coefficient_arrays(problem, lf, K, x_mean, u_mean) if coefficients else (None, None)
     elapsed = time.perf_counter() - t0
     return RawSolution(X=X, U=U, status="closed_form", iterations=0, solve_s=elapsed, build_s=0.0,
-                       objective=None, warm=None)
+                       objective=None, warm=None, feedback=law)
