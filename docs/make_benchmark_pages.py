@@ -265,6 +265,50 @@ def long_page(results: Path, plots: Plots) -> str:
     return "\n".join(lines)
 
 
+SCALE_INTRO = (
+    "Random systems with n states, m inputs and noise on every state, two-sided chance constraints on two states "
+    "and one input (prob 0.9, Cantelli), bounds at 75 % of the unconstrained spread; `riccati` solves the same "
+    "problem without its constraints. Each (case, method) runs in a fresh process, three times on fresh problem "
+    "objects (once where a run is predicted to take over a third of the budget), median kept; `peak MB` is "
+    "that process's maximum resident set (the interpreter with stochtp imported takes about 190 MB). Runs "
+    "predicted to exceed the budget are `skipped`.")
+
+
+@page("scale", "Scale: states and horizons")
+def scale_page(results: Path, plots: Plots) -> str:
+    title, command = PAGES["scale"][0], "python benchmarks/bench_scale.py"
+    sources = ["scale.csv", "scale_fit.csv"]
+    if not have(results, ["scale.csv"]):
+        return missing(title, command, sources, SCALE_INTRO)
+    raw = pd.read_csv(results / "scale.csv", keep_default_na=False, na_values=[""])
+    lines = header(title, command, sources, SCALE_INTRO)
+    raw["cell"] = [seconds(t) if o == "solved" else ("skipped" if o == "skipped" else f"{o}")
+                   for t, o in zip(raw["seconds"], raw["outcome"])]
+    for case, sub in raw.groupby("case", sort=False):
+        wide = sub.pivot_table(index=["n", "m", "N"], columns="method", values="cell", aggfunc="first")
+        wide = wide.reset_index()
+        ratio = sub[sub["method"] != "riccati"].pivot_table(index=["n", "m", "N"], columns="method",
+                                                              values="ratio_to_riccati", aggfunc="first")
+        peak = sub.pivot_table(index=["n", "m", "N"], columns="method", values="peak_mb", aggfunc="first")
+        lines += [f"## {case}", "", "Median seconds per call (`st.solve` and the moments frame):", "",
+                  table(wide), "", "Ratio to `riccati` on the same problem without its chance constraints:", "",
+                  table(ratio.reset_index(), {c: lambda v: fmt(v, 3) for c in ratio.columns}), "",
+                  "Peak memory (MB) of the process:", "",
+                  table(peak.reset_index(), {c: lambda v: fmt(v, 4) for c in peak.columns}), ""]
+    solved = raw[(raw["outcome"] == "solved") & (raw["case"] == "random")]
+    if len(solved):
+        fig, axes = _figure(1)
+        _loglog(axes[0], solved[solved["n"] == solved["n"].min()], "N", "seconds", "method",
+                f"n = {solved['n'].min()}", colors=_colors(raw["method"]))
+        lines += [f"![time against N]({plots.save(fig, 'scale_time.png')})", ""]
+    if have(results, ["scale_fit.csv"]):
+        fit = pd.read_csv(results / "scale_fit.csv")
+        if len(fit):
+            lines += ["## Exponents", "", "A fit `seconds ≈ a · n^p · N^q` over the solved runs of each method:",
+                      "", table(fit, {c: lambda v: fmt(v, 3) for c in ("a", "exponent_n", "exponent_N")}), ""]
+    return "\n".join(lines)
+
+
 SOLVERS_INTRO = (
     "stochtp's solution paths against peers that solve the same problem, build + solve, cold (a fresh problem "
     "object per run, one subprocess per path and problem), median of 3 runs. Paths: `pce`, `moment`, `riccati` "

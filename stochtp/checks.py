@@ -11,10 +11,10 @@ from scipy import stats
 from .errors import InfeasibleError, ProblemError, SolveError
 from .lifting import Lifting
 from .problem import StochasticLQ
-from .settings import MEMORY_FRACTION, Settings, resolve_settings
+from .settings import FEASIBILITY_TOL, MEMORY_FRACTION, Settings, resolve_settings
 
 __all__ = ["check_data_feasibility", "check_memory", "check_parallel_feasibility", "check_solve_options",
-           "verify", "verify_feedback", "basis_size", "MEMORY_FRACTION"]
+           "verify", "verify_feedback", "basis_size", "MEMORY_FRACTION", "FEASIBILITY_TOL"]
 
 
 def basis_size(problem: StochasticLQ, N: int) -> int:
@@ -56,14 +56,19 @@ def _violation(row, mean, std):
 
 
 def check_data_feasibility(problem: StochasticLQ, lifting: Lifting, x0_mean: np.ndarray | None = None,
-                           tol: float = 1e-9) -> None:
+                           tol: float | None = None, *, settings: Settings | None = None) -> None:
     """Raise :class:`InfeasibleError` when the data alone violate a tightened constraint.
 
     * at ``k = 0`` a state constraint sees only ``X0``, which no input changes;
     * at ``k ≥ 1`` the noise born at that step enters ``c'X(k)`` with a variance that no
       causal input can cancel; if ``λ·std`` of it exceeds half the width of a two-sided
       constraint, no mean can fit.
+
+    ``tol`` (relative to each row's scale) is, unless given, the field ``feasibility_tol`` of
+    ``settings`` (:data:`~stochtp.settings.FEASIBILITY_TOL`, ``1e-9``, by default); the same
+    tolerance is passed to :func:`check_parallel_feasibility`.
     """
+    tol = resolve_settings(settings).feasibility_tol if tol is None else tol
     N = lifting.N
     mean0 = lifting.initial[:, 0] if x0_mean is None else np.asarray(x0_mean, dtype=float)
     x0_coef = lifting.initial[:, 1:lifting.alive(0)]
@@ -114,10 +119,16 @@ def _interval(row, sign, norm):
     return (lo, hi) if sign > 0 else (None if hi is None else -hi, None if lo is None else -lo)
 
 
-def check_parallel_feasibility(problem: StochasticLQ, lifting: Lifting, tol: float = 1e-9) -> None:
+def check_parallel_feasibility(problem: StochasticLQ, lifting: Lifting, tol: float | None = None, *,
+                               settings: Settings | None = None) -> None:
     """Raise :class:`InfeasibleError` when chance constraints on the same output contradict
     each other: the mean must lie in ``[max(lower_i + λ_i σ), min(upper_j − λ_j σ)]`` where
-    ``σ`` is the std that no causal input can remove (the fresh noise of a state-only output)."""
+    ``σ`` is the std that no causal input can remove (the fresh noise of a state-only output).
+
+    They contradict when that interval is empty by more than ``tol`` times the size of its ends;
+    ``tol`` is, unless given, the field ``feasibility_tol`` of ``settings``
+    (:data:`~stochtp.settings.FEASIBILITY_TOL`, ``1e-9``, by default)."""
+    tol = resolve_settings(settings).feasibility_tol if tol is None else tol
     N = lifting.N
     for members in _parallel_groups(problem):
         rows = [r for r, _, _ in members]

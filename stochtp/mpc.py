@@ -18,7 +18,9 @@ optimiser is an affine function ``z(p) = z_0 + Z p`` of the measured state ``p``
 sparse KKT factorisation per horizon, of the matrices of the transcription the re-solves
 use, so the screen builds nothing of its own).  The full OCP is convex, so when ``z(p)``
 satisfies every tightened chance constraint it *is* the optimum; otherwise the OCP is
-re-solved.  ``screen=False`` re-solves at every step.  The runs of a chunk advance in
+re-solved.  The check is conservative: a state whose ``z(p)`` comes within
+``Settings.screen_margin`` (``1e-9``, relative to ``max(1, |bound|)``) of a tightened bound is
+re-solved too.  ``screen=False`` re-solves at every step.  The runs of a chunk advance in
 lockstep, so the explicit check is one batched evaluation per step; only the runs it does
 not serve are re-solved.
 
@@ -64,7 +66,7 @@ from .errors import InfeasibleError, ProblemError, SolveError
 from .lifting import lift
 from .problem import StochasticLQ
 from .scaling import problem_scaling
-from .settings import Settings, resolve_settings
+from .settings import SCREEN_MARGIN, Settings, resolve_settings
 from .solve import SOLVER_OF, check_horizon, compiled, compiled_conic, solve
 from .turnpike import gaussian_w2
 
@@ -113,11 +115,14 @@ class _ExplicitMap:
 
     The screen may be of the transcription of the scaled problem (:mod:`stochtp.scaling`): the
     measured state is then divided by ``x_scale`` and the input multiplied by ``u_scale``
-    (powers of two, so exactly).  ``problem`` is the problem of that transcription.
+    (powers of two, so exactly).  ``problem`` is the problem of that transcription.  ``margin``
+    (``Settings.screen_margin``, :data:`~stochtp.settings.SCREEN_MARGIN`) makes the screen
+    conservative: a state whose optimiser comes within ``margin·max(1, |bound|)`` of a tightened
+    bound goes to the OCP.
     """
 
     def __init__(self, screen, problem: StochasticLQ, x_scale: np.ndarray | None = None,
-                 u_scale: np.ndarray | None = None):
+                 u_scale: np.ndarray | None = None, margin: float = SCREEN_MARGIN):
         n, m = problem.n, problem.m
         self.x_scale = np.ones(n) if x_scale is None else np.asarray(x_scale, dtype=float)
         self.u_scale = np.ones(m) if u_scale is None else np.asarray(u_scale, dtype=float)
@@ -127,7 +132,7 @@ class _ExplicitMap:
             # screen conservatively: a state within this margin of a bound goes to the OCP
             scale = np.maximum(1.0, np.maximum(np.abs(np.nan_to_num(screen.lower, posinf=0, neginf=0)),
                                                np.abs(np.nan_to_num(screen.upper, posinf=0, neginf=0))))
-            self.margin = 1e-9 * scale
+            self.margin = margin * scale
         # state constraints at k = 0 act on the measured state itself
         self.rows0 = [row for row in problem.chance_rows if not row.involves_input]
 
@@ -209,7 +214,7 @@ class _Controller:
         if not self.screen:
             return np.full((X.shape[0], self.ocp.m), np.nan), np.zeros(X.shape[0], dtype=bool)
         if self.explicit is None:
-            self.explicit = _ExplicitMap(*self._transcription())
+            self.explicit = _ExplicitMap(*self._transcription(), margin=self.settings.screen_margin)
         return self.explicit.first_inputs(X)
 
     def ocp_input(self, x: np.ndarray, run: int) -> tuple[np.ndarray, int]:
@@ -430,7 +435,8 @@ def mpc(problem: StochasticLQ, N: int, steps: int, *, runs: int = 1,
         previous NLP step) or ``"moment"``.
     screen : bool
         Try the explicit (unconstrained-optimiser) solution first; it is the exact optimum
-        whenever it satisfies the tightened chance constraints (see the module notes).
+        whenever it satisfies the tightened chance constraints (see the module notes), within
+        the margin ``settings.screen_margin``.
     soften : float or None
         The exact-penalty weight ``ρ`` of softened steps, in the cost's units per unit of a
         constraint's output (the softened SOCP adds ``ρ·Σt`` for the slacks ``t`` of the

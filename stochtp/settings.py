@@ -3,8 +3,9 @@
 ``st.solve``, ``st.mpc``, ``st.sweep`` and ``st.stationary`` take ``settings=st.Settings(...)``:
 the options of IPOPT, of CasADi's ``nlpsol`` plugin and of Clarabel, the conic path's retry
 ladder, the threshold at which ``method="auto"`` tries the reduced NLP first, the certificate
-tolerance of that NLP, the tolerances of the a-posteriori check, the memory limit and the bands
-of the numerical scaling.  Every field has a documented default (the module constants named in
+tolerance of that NLP, the tolerances of the a-posteriori check and of the checks of the data, the
+memory limit, the bands of the numerical scaling, MPC's screen margin and the tolerances and lag
+limits of ``st.stationary``.  Every field has a documented default (the module constants named in
 :class:`Settings`, which stay importable where they were), unknown fields and unknown solver
 option names are a :class:`~stochtp.ProblemError` raised before any solver runs.
 
@@ -31,8 +32,9 @@ from .transcribe.ipopt_options import IPOPT_OPTIONS
 
 __all__ = ["Settings", "DEFAULT_SETTINGS", "resolve_settings", "check_ipopt_options", "check_casadi_options",
            "CONIC_RETRIES", "MOMENT_FIRST_ABOVE", "CONIC_TIME", "GAIN_TOL", "CHECK_RTOL", "CHECK_CHANCE_RTOL",
-           "CHECK_PROB_TOL", "MEMORY_FRACTION", "STATE_BAND", "INPUT_BAND", "COST_BAND", "ROW_BAND",
-           "STATIONARY_CLARABEL"]
+           "CHECK_PROB_TOL", "FEASIBILITY_TOL", "CLOSED_FORM_RTOL", "MEMORY_FRACTION", "STATE_BAND", "INPUT_BAND",
+           "COST_BAND", "ROW_BAND", "SCREEN_MARGIN", "STATIONARY_CLARABEL", "STATIONARY_ACTIVE_TOL",
+           "STATIONARY_CHECK_TOL", "STATIONARY_LAG_TOL", "STATIONARY_LAGS"]
 
 #: Clarabel settings of the conic path's later attempts, after one that stopped short of its
 #: tolerances (``AlmostSolved``, ``InsufficientProgress``): Clarabel's own defaults, then 1e-7.
@@ -63,6 +65,17 @@ GAIN_TOL = 1e-6
 #: probability each side promises beyond its risk.
 CHECK_RTOL, CHECK_CHANCE_RTOL, CHECK_PROB_TOL = 1e-6, 1e-9, 5e-7
 
+#: Tolerance of the checks that the data alone decide infeasibility before any solver runs
+#: (:func:`stochtp.checks.check_data_feasibility`, :func:`~stochtp.checks.check_parallel_feasibility`):
+#: a violation by the initial law is relative to the row's scale, the noise of one step against a
+#: band's width and two contradicting rows against the size of their bounds are relative too.
+FEASIBILITY_TOL = 1e-9
+
+#: An IPOPT stop at its *acceptable* level is compared with the closed form without chance
+#: constraints: costs equal (or, with chance constraints, not below it) to this relative tolerance
+#: (of ``max(1, |closed-form cost|)``).
+CLOSED_FORM_RTOL = 1e-6
+
 #: Share of the machine's physical memory that the coefficient arrays of one solve may take.
 MEMORY_FRACTION = 0.5
 
@@ -70,8 +83,24 @@ MEMORY_FRACTION = 0.5
 #: the cost, chance-constraint rows (:mod:`stochtp.scaling`).
 STATE_BAND, INPUT_BAND, COST_BAND, ROW_BAND = 8.0, 8.0, 16.0, 2.0
 
+#: MPC's explicit screen is conservative: a measured state whose unconstrained optimiser comes
+#: within this margin (relative to ``max(1, |bound|)``) of a tightened bound goes to the OCP.
+SCREEN_MARGIN = 1e-9
+
 #: Clarabel settings of the stationary cone program (``st.stationary``): Clarabel's own, silent.
 STATIONARY_CLARABEL = {"verbose": False}
+
+#: ``st.stationary``: relative tolerance for calling a tightened constraint active (margin ≤ tol·scale).
+STATIONARY_ACTIVE_TOL = 1e-6
+#: ``st.stationary``: largest residual of an answer accepted (Lyapunov, steady-state, and the violation
+#: of a tightened chance constraint relative to the scale of its row, ``max(1, |bounds|)``); also the
+#: violation below which the unconstrained pair is taken as feasible.
+STATIONARY_CHECK_TOL = 1e-9
+#: ``st.stationary``: relative change of the cone program's cost below which doubling its lags stops
+#: (or 10 times Clarabel's ``tol_gap_rel``, if larger).
+STATIONARY_LAG_TOL = 1e-11
+#: ``st.stationary``: free lags of the cone program, at least the first, at most the second.
+STATIONARY_LAGS = (8, 4096)
 
 # field -> (default, kind); the order is the order of the documentation
 _FIELDS: dict[str, tuple[Any, str]] = {
@@ -87,11 +116,18 @@ _FIELDS: dict[str, tuple[Any, str]] = {
     "check_rtol": (CHECK_RTOL, "positive"),
     "check_chance_rtol": (CHECK_CHANCE_RTOL, "positive"),
     "check_prob_tol": (CHECK_PROB_TOL, "positive"),
+    "feasibility_tol": (FEASIBILITY_TOL, "positive"),
+    "closed_form_rtol": (CLOSED_FORM_RTOL, "positive"),
     "memory_fraction": (MEMORY_FRACTION, "fraction"),
     "state_band": (STATE_BAND, "band"),
     "input_band": (INPUT_BAND, "band"),
     "cost_band": (COST_BAND, "band"),
     "row_band": (ROW_BAND, "band"),
+    "screen_margin": (SCREEN_MARGIN, "nonnegative"),
+    "stationary_active_tol": (STATIONARY_ACTIVE_TOL, "positive"),
+    "stationary_check_tol": (STATIONARY_CHECK_TOL, "positive"),
+    "stationary_lag_tol": (STATIONARY_LAG_TOL, "positive"),
+    "stationary_lags": (STATIONARY_LAGS, "lags"),
 }
 _MAPPINGS = frozenset(name for name, (_, kind) in _FIELDS.items() if kind in ("ipopt", "casadi", "clarabel"))
 
@@ -251,10 +287,19 @@ def _checked(field: str, value):
             raise ProblemError(f"{name}: expected a pair (a, p) of positive numbers, got {value!r}")
         return tuple(_real(v, name, "a pair (a, p) of positive finite numbers", lambda x: 0 < x < math.inf)
                      for v in value)
+    if kind == "lags":
+        what = "a pair (min, max) of integers with 1 ≤ min ≤ max"
+        if isinstance(value, (str, bytes)) or not hasattr(value, "__len__") or len(value) != 2 \
+                or any(isinstance(v, bool) or not isinstance(v, numbers.Integral) for v in value) \
+                or not 1 <= int(value[0]) <= int(value[1]):
+            raise ProblemError(f"{name}: expected {what}, got {value!r}")
+        return (int(value[0]), int(value[1]))
     if kind == "threshold":
         return _real(value, name, "a number of seconds ≥ 0 (math.inf: never)", lambda x: x >= 0)
     if kind == "positive":
         return _real(value, name, "a positive finite number", lambda x: 0 < x < math.inf)
+    if kind == "nonnegative":
+        return _real(value, name, "a finite number ≥ 0", lambda x: 0 <= x < math.inf)
     if kind == "fraction":
         return _real(value, name, "a fraction in (0, 1]", lambda x: 0 < x <= 1)
     return _real(value, name, "a finite number > 1", lambda x: 1 < x < math.inf)  # band
@@ -331,12 +376,44 @@ class Settings:
         scale (:data:`CHECK_CHANCE_RTOL`).
     check_prob_tol : float, default ``5e-7``
         How far the probability a side promises may fall short of its risk (:data:`CHECK_PROB_TOL`).
+    feasibility_tol : float, default ``1e-9``
+        Tolerance of the checks, before any solver runs, that the data alone make the tightened chance
+        constraints infeasible (:func:`stochtp.checks.check_data_feasibility` and
+        :func:`~stochtp.checks.check_parallel_feasibility`, :data:`FEASIBILITY_TOL`): how far, relative to
+        the constraint's scale, the initial law may violate a state constraint at ``k = 0``, the noise of
+        one step may exceed a band's half-width, and two rows on one output may contradict each other
+        before an ``InfeasibleError`` is raised.
+    closed_form_rtol : float, default ``1e-6``
+        An IPOPT stop at its acceptable level (``Solved_To_Acceptable_Level``) is compared with the closed
+        form without chance constraints; its cost may differ from it (with chance constraints: fall below
+        it) by this much, relative to ``max(1, |closed-form cost|)``, before the answer is a ``SolveError``
+        with status ``check_failed`` (:data:`CLOSED_FORM_RTOL`).
     memory_fraction : float, default ``0.5``
         Share of physical memory the coefficient arrays of one solve may take before the horizon is
         refused (:data:`MEMORY_FRACTION`).
     state_band, input_band, cost_band, row_band : float, defaults ``8.0``, ``8.0``, ``16.0``, ``2.0``
         The scaling (``scaling=True``) leaves magnitudes inside ``[1/band, band]`` of the states, the
         inputs, the cost and the chance-constraint rows alone (:data:`STATE_BAND`, ...).
+    screen_margin : float, default ``1e-9``
+        ``st.mpc``'s explicit screen sends a measured state to the OCP when the unconstrained optimiser
+        comes within this margin of a tightened bound, relative to ``max(1, |bound|)``
+        (:data:`SCREEN_MARGIN`); ``0`` screens exactly.
+    stationary_active_tol : float, default ``1e-6``
+        ``st.stationary`` calls a side of a tightened chance constraint active (``Stationary.active``,
+        the ``active`` column of ``constraints``) when its margin is at most this times the row's scale
+        (:data:`STATIONARY_ACTIVE_TOL`).
+    stationary_check_tol : float, default ``1e-9``
+        Largest a-posteriori residual of a stationary answer accepted (``lyapunov_residual``,
+        ``steady_state_residual``, ``chance_violation``, relative); the unconstrained pair is taken as
+        feasible, and so optimal, when it violates no tightened chance constraint by more than this
+        times the row's scale (:data:`STATIONARY_CHECK_TOL`).
+    stationary_lag_tol : float, default ``1e-11``
+        ``st.stationary`` doubles the free lags of its cone program until the cost changes by less than
+        this (relative; or 10 times Clarabel's ``tol_gap_rel``, if larger) (:data:`STATIONARY_LAG_TOL`).
+    stationary_lags : (int, int), default ``(8, 4096)``
+        ``(min, max)`` free lags of ``st.stationary``'s cone program: the number chosen from the
+        spectral radius of the closed loop is at least ``min``, and doubling stops at ``max``
+        (:data:`STATIONARY_LAGS`).
 
     Examples
     --------
@@ -370,11 +447,18 @@ class Settings:
     check_rtol: float
     check_chance_rtol: float
     check_prob_tol: float
+    feasibility_tol: float
+    closed_form_rtol: float
     memory_fraction: float
     state_band: float
     input_band: float
     cost_band: float
     row_band: float
+    screen_margin: float
+    stationary_active_tol: float
+    stationary_check_tol: float
+    stationary_lag_tol: float
+    stationary_lags: tuple[int, int]
 
     def __init__(self, **fields: Any):
         _check_names(fields, "Settings")

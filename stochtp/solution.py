@@ -310,6 +310,8 @@ class Solution:
     # -- realisations ------------------------------------------------------------------------
     def _realise(self, basis_values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """States ``(S, N+1, n)`` and inputs ``(S, N, m)`` at basis values ``(S, L)``."""
+        if self.feedback is not None and self._X is None:  # the closed loop, not the arrays
+            return self.feedback.simulate(self.problem, self.lifting, basis_values)
         return (np.einsum("kib,sb->ski", self.X, basis_values),
                 np.einsum("kib,sb->ski", self.U, basis_values))
 
@@ -391,7 +393,11 @@ class Solution:
         from .density import ScalarChaos  # noqa: PLC0415
 
         lf = self.lifting
-        y = c @ self.X[k] + (d @ self.U[k] if np.any(d) else 0.0)
+        if self.feedback is not None and self._X is None:  # one step from the gains, not the arrays
+            xk, uk = self.feedback.step_coefficients(self.problem, lf, k)
+        else:
+            xk, uk = self.X[k], (self.U[k] if k < self.N else None)
+        y = c @ xk + (d @ uk if np.any(d) else 0.0)
         coefs = [np.zeros(g.degree) for g in lf.germs]
         alive = lf.alive(k)
         for b in range(1, alive):

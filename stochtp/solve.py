@@ -17,7 +17,8 @@ from .errors import InfeasibleError, ProblemError, SolveError, UnboundedError, c
 from .lifting import Lifting, lift
 from .problem import StochasticLQ
 from .scaling import problem_scaling, run_scaled
-from .settings import CONIC_RETRIES, CONIC_TIME, GAIN_TOL, MOMENT_FIRST_ABOVE, Settings, resolve_settings
+from .settings import (CLOSED_FORM_RTOL, CONIC_RETRIES, CONIC_TIME, GAIN_TOL, MOMENT_FIRST_ABOVE, Settings,
+                       resolve_settings)
 from .solution import Solution, stage_costs
 from .transcribe.conic import ConicTranscription
 from .transcribe.moment import MomentTranscription
@@ -28,7 +29,7 @@ from .transcribe.riccati import closed_form_cost, solve_riccati
 __all__ = ["solve", "Attempt", "METHODS"]
 
 # the defaults of Settings' fields, importable here as before (the code reads the settings object)
-__all__ += ["CONIC_RETRIES", "CONIC_TIME", "GAIN_TOL", "MOMENT_FIRST_ABOVE"]
+__all__ += ["CLOSED_FORM_RTOL", "CONIC_RETRIES", "CONIC_TIME", "GAIN_TOL", "MOMENT_FIRST_ABOVE"]
 
 
 def check_horizon(N, argname: str = "N") -> int:
@@ -312,7 +313,7 @@ def solve(problem: StochasticLQ, N: int, *, method: str = "auto", settings: Sett
     if any(step not in FEEDBACK_METHODS for step, _ in chain):
         check_memory(problem, N, settings.memory_fraction)  # these build the O(N·L) coefficient arrays
     lifting = lift(problem, N)
-    check_data_feasibility(problem, lifting, x0_mean)
+    check_data_feasibility(problem, lifting, x0_mean, settings=settings)
     run = dict(x0_mean=x0_mean, settings=settings, warm_start=warm_start, check=check, scaling=scaling)
     attempts: list[Attempt] = []
     for step, (name, options) in enumerate(chain):
@@ -458,7 +459,8 @@ def _run_method(name: str, problem: StochasticLQ, N: int, lifting: Lifting, *, x
             stats["check"] = verify(problem, lifting, raw.X, raw.U, x0_mean=x0_mean, status=raw.status,
                                     iterations=raw.iterations, settings=settings)
         if raw.status == "Solved_To_Acceptable_Level":
-            stats["check"]["closed_form_cost"] = _check_against_closed_form(problem, N, lifting, raw, x0_mean)
+            stats["check"]["closed_form_cost"] = _check_against_closed_form(problem, N, lifting, raw, x0_mean,
+                                                                            settings)
         if raw.gain_residual is not None:
             stats["check"]["gain_residual"] = raw.gain_residual
             if not raw.gain_residual <= settings.gain_tol:
@@ -474,11 +476,12 @@ def _run_method(name: str, problem: StochasticLQ, N: int, lifting: Lifting, *, x
 
 
 def _check_against_closed_form(problem: StochasticLQ, N: int, lifting: Lifting, raw: RawSolution,
-                               x0_mean) -> float:
+                               x0_mean, settings: Settings | None = None) -> float:
     """An IPOPT stop at its *acceptable* level is checked against the exact closed form of the
     problem without its chance constraints: equal costs when there are none, and never below it
-    when there are (a constrained optimum cannot beat the unconstrained one).  Returns the
-    closed-form cost; raises :class:`SolveError` when the solution contradicts it."""
+    when there are (a constrained optimum cannot beat the unconstrained one), to the relative
+    tolerance ``settings.closed_form_rtol`` (:data:`~stochtp.settings.CLOSED_FORM_RTOL`).  Returns
+    the closed-form cost; raises :class:`SolveError` when the solution contradicts it."""
     free = problem.replace(chance=()) if problem.chance_rows else problem
     ref = solve_riccati(free, N, lifting, x0_mean=x0_mean, coefficients=False)
     if raw.X is None:
@@ -487,7 +490,7 @@ def _check_against_closed_form(problem: StochasticLQ, N: int, lifting: Lifting, 
         cost = float(stage_costs(problem, raw.X, raw.U).sum())
     law = ref.feedback
     ref_cost = float(law.stage_costs(free, law.covariances(free, lifting)).sum())
-    tol = 1e-6 * max(1.0, abs(ref_cost))
+    tol = resolve_settings(settings).closed_form_rtol * max(1.0, abs(ref_cost))
     wrong = abs(cost - ref_cost) > tol if not problem.chance_rows else cost < ref_cost - tol
     if wrong:
         raise SolveError(

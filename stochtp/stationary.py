@@ -78,21 +78,27 @@ from .density import ScalarChaos
 from .distributions import VectorChaos
 from .errors import InfeasibleError, ProblemError, SolveError, UnboundedError
 from .problem import StochasticLQ
-from .settings import Settings, resolve_settings
+from .settings import (STATIONARY_ACTIVE_TOL, STATIONARY_CHECK_TOL, STATIONARY_LAG_TOL, STATIONARY_LAGS, Settings,
+                       resolve_settings)
 from .transcribe.base import clarabel_settings
 
 __all__ = ["Stationary", "ActiveConstraint", "stationary", "PeriodicStationary", "StationaryPhase",
            "periodic_stationary", "check_period"]
 
-#: Relative tolerance for calling a tightened constraint active (margin ≤ tol·scale).
-ACTIVE_TOL = 1e-6
+# The defaults of the fields ``stationary_*`` of :class:`~stochtp.Settings`, importable here as
+# before (the code reads the settings object of the call).
+#: Relative tolerance for calling a tightened constraint active (margin ≤ tol·scale):
+#: ``Settings.stationary_active_tol``.
+ACTIVE_TOL = STATIONARY_ACTIVE_TOL
 #: Largest violation of a tightened chance constraint accepted in an answer, relative to the
-#: scale of its row (``max(1, |bounds|)``).
-CHECK_TOL = 1e-9
-#: Relative change of the cone program's cost below which doubling its lags stops.
-LAG_TOL = 1e-11
-#: Lags of the cone program: at least this many, at most ``MAX_LAGS``.
-MIN_LAGS, MAX_LAGS = 8, 4096
+#: scale of its row (``max(1, |bounds|)``), and largest Lyapunov and steady-state residual:
+#: ``Settings.stationary_check_tol``.
+CHECK_TOL = STATIONARY_CHECK_TOL
+#: Relative change of the cone program's cost below which doubling its lags stops:
+#: ``Settings.stationary_lag_tol``.
+LAG_TOL = STATIONARY_LAG_TOL
+#: Lags of the cone program: at least this many, at most ``MAX_LAGS``: ``Settings.stationary_lags``.
+MIN_LAGS, MAX_LAGS = STATIONARY_LAGS
 
 
 @dataclass(frozen=True)
@@ -493,12 +499,14 @@ def _noise_factor(P: StochasticLQ) -> np.ndarray:
     return P.E @ (V[:, keep] * np.sqrt(ev[keep]))
 
 
-def _lags(Acl: np.ndarray, rel: float = 1e-10) -> int:
-    """Free lags of the cone program: the tail of ``A - B K_T`` decays to ``rel`` (in variance)."""
+def _lags(Acl: np.ndarray, rel: float = 1e-10, limits: tuple[int, int] = STATIONARY_LAGS) -> int:
+    """Free lags of the cone program: the tail of ``A - B K_T`` decays to ``rel`` (in variance),
+    within ``limits = (min, max)`` (``Settings.stationary_lags``)."""
+    lo, hi = limits
     rho = float(max(abs(np.linalg.eigvals(Acl))))
     if rho < 1e-3:
-        return MIN_LAGS
-    return int(min(max(int(np.ceil(np.log(rel) / (2.0 * np.log(rho)))), MIN_LAGS), MAX_LAGS))
+        return lo
+    return int(min(max(int(np.ceil(np.log(rel) / (2.0 * np.log(rho)))), lo), hi))
 
 
 def _psd_factor(G: np.ndarray) -> np.ndarray:
@@ -1075,23 +1083,28 @@ def _conic_gain(P: StochasticLQ, conic: _Conic, KT: np.ndarray) -> np.ndarray:
     return KT - (Sux + KT @ Sxx) @ np.linalg.pinv(Sxx, rcond=1e-12, hermitian=True)
 
 
-def _solve_constrained(P: StochasticLQ, KT: np.ndarray, settings, violated: list[str]) -> Stationary:
-    """The conic path: the cone program over adaptively many lags, then the exact answer."""
+def _solve_constrained(P: StochasticLQ, KT: np.ndarray, settings, violated: list[str],
+                       options: Settings | None = None) -> Stationary:
+    """The conic path: the cone program over adaptively many lags, then the exact answer.
+    ``settings`` are Clarabel's; ``options`` (a :class:`~stochtp.Settings`) give the lag limits,
+    the lag tolerance and the active tolerance of the answer."""
     t0 = time.perf_counter()
+    options = resolve_settings(options)
+    min_lags, max_lags = options.stationary_lags
     EL = _noise_factor(P)
     Wc = P.E @ P.noise(0).covariance @ P.E.T
-    T = _lags(P.A - P.B @ KT)
-    gap_tol = max(LAG_TOL, 10.0 * float(settings.tol_gap_rel))
+    T = _lags(P.A - P.B @ KT, limits=(min_lags, max_lags))
+    gap_tol = max(options.stationary_lag_tol, 10.0 * float(settings.tol_gap_rel))
     previous, polished, failure, solves, iterations = None, None, None, 0, 0
     while True:
         try:
             conic = _checked_conic(P, T, KT, EL, settings)
         except _Undecided as exc:
-            if T >= MAX_LAGS:
+            if T >= max_lags:
                 raise SolveError(f"the stationary cone program over {T} lags is infeasible while its relaxation "
                                  f"is not (Clarabel status {exc}): feasibility is undecided", status="undecided",
                                  iterations=iterations) from None
-            T = min(2 * T, MAX_LAGS)
+            T = min(2 * T, max_lags)
             continue
         solves += 1
         iterations += conic.iterations
@@ -1107,9 +1120,9 @@ def _solve_constrained(P: StochasticLQ, KT: np.ndarray, settings, violated: list
         except _PolishFailed as exc:
             polished, failure = None, str(exc)
         settled = previous is not None and abs(previous - conic.cost) <= gap_tol * max(1.0, abs(conic.cost))
-        if settled or T >= MAX_LAGS:
+        if settled or T >= max_lags:
             break
-        previous, T = conic.cost, min(2 * T, MAX_LAGS)
+        previous, T = conic.cost, min(2 * T, max_lags)
     stats = {"status": conic.status, "iterations": iterations, "solves": solves, "lags": conic.lags,
              "conic_cost": conic.cost, "violated_by_unconstrained": violated}
     if polished is not None:
@@ -1136,7 +1149,7 @@ def _solve_constrained(P: StochasticLQ, KT: np.ndarray, settings, violated: list
         Sigma = sla.solve_discrete_lyapunov(Acl, Wc)
         stats["polish"] = {"converged": False, "reason": failure}
     stats["solve_s"] = time.perf_counter() - t0
-    return Stationary(P, xbar, ubar, K, Sigma, method="conic", stats=stats)
+    return Stationary(P, xbar, ubar, K, Sigma, method="conic", stats=stats, tol=options.stationary_active_tol)
 
 
 def stationary(problem: StochasticLQ, *, settings: Settings | None = None, solver_options: dict | None = None,
@@ -1149,7 +1162,9 @@ def stationary(problem: StochasticLQ, *, settings: Settings | None = None, solve
         With i.i.d. noise, or (with ``period``) noise whose law is periodic in ``k``.
     settings : Settings or dict, optional
         Its field ``clarabel_stationary`` holds the Clarabel settings of the constrained case (by
-        default Clarabel's own, silent); the defaults when omitted.
+        default Clarabel's own, silent); ``stationary_active_tol``, ``stationary_check_tol``,
+        ``stationary_lag_tol`` and ``stationary_lags`` the tolerances and the lag limits; the
+        defaults when omitted.
     solver_options : dict, optional
         Clarabel settings for the constrained case, by name (the attributes of
         ``clarabel.DefaultSettings()``, e.g. ``{"verbose": True}`` or ``{"max_iter": 50}``), merged
@@ -1220,7 +1235,7 @@ def stationary(problem: StochasticLQ, *, settings: Settings | None = None, solve
     options = resolve_settings(settings, solver="clarabel_stationary", solver_options=solver_options)
     settings = clarabel_settings(options.clarabel_stationary, base=None, argname="Settings.clarabel_stationary")
     if period is not None:
-        return periodic_stationary(P, period)
+        return periodic_stationary(P, period, settings=options)
     check_stationary_data(P)
     try:
         xbar, ubar = steady_state_qp(P)
@@ -1230,10 +1245,10 @@ def stationary(problem: StochasticLQ, *, settings: Settings | None = None, solve
         xbar = ubar = None  # the chance constraints may bound the mean: the cone program decides
     K, Sigma = riccati_pair(P)
     if xbar is not None:
-        violated = _violated(P, xbar, ubar, K, Sigma)
+        violated = _violated(P, xbar, ubar, K, Sigma, tol=options.stationary_check_tol)
         if not violated:
             out = Stationary(P, xbar, ubar, K, Sigma, method="riccati",
-                             stats={"status": "closed_form", "iterations": 0})
+                             stats={"status": "closed_form", "iterations": 0}, tol=options.stationary_active_tol)
             out.stats.update(_residuals(P, out))
             if not out.stats["spectral_radius"] < 1:
                 raise SolveError(f"the stationary Riccati gain does not stabilise A - BK (spectral radius "
@@ -1241,14 +1256,15 @@ def stationary(problem: StochasticLQ, *, settings: Settings | None = None, solve
             return out
     else:
         violated = ["the steady-state cost is unbounded below without them"]
-    out = _solve_constrained(P, K, settings, violated)
+    out = _solve_constrained(P, K, settings, violated, options)
     res = _residuals(P, out)
     out.stats.update(res)
     iters = out.stats["iterations"]
     if not res["spectral_radius"] < 1:
         raise SolveError(f"the stationary gain does not stabilise A - BK (spectral radius "
                          f"{res['spectral_radius']:.6g})", status="check_failed", iterations=iters)
-    bad = [k for k in ("lyapunov_residual", "steady_state_residual", "chance_violation") if res[k] > CHECK_TOL]
+    bad = [k for k in ("lyapunov_residual", "steady_state_residual", "chance_violation")
+           if res[k] > options.stationary_check_tol]
     if bad:
         raise SolveError(f"the stationary pair ({out.stats['status']}, polish "
                          f"{'converged' if out.stats['polish']['converged'] else 'failed'}) fails the a-posteriori "
@@ -1584,7 +1600,7 @@ class PeriodicStationary:
     @cached_property
     def active(self) -> list[tuple[int, ActiveConstraint]]:
         """``(phase, side)`` of the chance-constraint sides at their bound (within the
-        tolerance of :data:`ACTIVE_TOL`)."""
+        tolerance ``Settings.stationary_active_tol``, :data:`ACTIVE_TOL` by default)."""
         return [(ph.phase, a) for ph in self.phases for a in ph.active]
 
     def __repr__(self) -> str:
@@ -1615,7 +1631,7 @@ def _binding_unsupported(reason: str) -> SolveError:
                       "optimal gains are periodic too)", status="not_supported")
 
 
-def periodic_stationary(problem: StochasticLQ, period: int) -> PeriodicStationary:
+def periodic_stationary(problem: StochasticLQ, period: int, *, settings: Settings | None = None) -> PeriodicStationary:
     """The optimal ``period``-periodic orbit of a problem with periodic noise.
 
     The orbit minimises the average stage cost over one period among the ``period``-periodic
@@ -1639,6 +1655,10 @@ def periodic_stationary(problem: StochasticLQ, period: int) -> PeriodicStationar
         Noise ``w(k)`` whose law has period ``period`` (checked by :func:`check_period`).
     period : int
         The period ``p ≥ 1``.
+    settings : Settings or dict, optional
+        Its fields ``stationary_active_tol`` and ``stationary_check_tol`` are the tolerances of the
+        active sides, of the test for a binding constraint and of the a-posteriori check; the
+        defaults when omitted.
 
     Returns
     -------
@@ -1677,6 +1697,7 @@ def periodic_stationary(problem: StochasticLQ, period: int) -> PeriodicStationar
     if not isinstance(problem, StochasticLQ):
         raise ProblemError(f"problem: expected a st.StochasticLQ, got {type(problem).__name__}")
     P = problem
+    options = resolve_settings(settings)
     p = check_period(P, period)
     check_stationary_data(P, period=p)
     try:
@@ -1694,15 +1715,16 @@ def periodic_stationary(problem: StochasticLQ, period: int) -> PeriodicStationar
                          status="not_stable")
     Sigma = periodic_lyapunov(Acl, [P.E @ P.noise(j).covariance @ P.E.T for j in range(p)])
     out = PeriodicStationary(P, p, xbar, ubar, K, Sigma,
-                             stats={"status": "closed_form", "iterations": 0, "period": p})
+                             stats={"status": "closed_form", "iterations": 0, "period": p},
+                             tol=options.stationary_active_tol)
     violated = [f"{label} at phase {j}" for j in range(p)
-                for label in _violated(P, xbar[j], ubar[j], K, Sigma[j])]
+                for label in _violated(P, xbar[j], ubar[j], K, Sigma[j], tol=options.stationary_check_tol)]
     if violated:
         raise _binding_unsupported("the unconstrained periodic orbit violates the tightened chance "
                                    "constraint(s) " + ", ".join(violated))
     res = _periodic_residuals(P, out)
     out.stats.update(res)
-    bad = [k for k in ("lyapunov_residual", "steady_state_residual") if res[k] > CHECK_TOL]
+    bad = [k for k in ("lyapunov_residual", "steady_state_residual") if res[k] > options.stationary_check_tol]
     if bad:
         raise SolveError("the periodic orbit fails the a-posteriori check: "
                          + ", ".join(f"{k} = {res[k]:.3g}" for k in bad), status="check_failed")

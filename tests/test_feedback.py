@@ -105,3 +105,22 @@ def test_a_corrupted_feedback_law_fails_the_check(monkeypatch):
     with pytest.raises(st.SolveError, match=r"dynamics_residual = .* > 1e-06") as err:
         st.solve(st.examples.scalar_noise().replace(chance=()), 8)
     assert err.value.status == "check_failed"
+
+
+def test_one_step_chaos_and_samples_come_from_the_gains_and_equal_the_arrays():
+    problem, N = random_problem(5)[:2]
+    free = problem.replace(chance=())
+    sol = st.solve(free, 4 * N)
+    k = 2 * N
+    variable = free.state_names[0]
+    x = np.linspace(-1.0, 1.0, 7)
+    law = (sol.chaos(variable, k), sol.cdf(variable, k, x), sol.sample_arrays(40, seed=5),
+           sol.chaos(free.input_names[0], k))
+    arr = _from_arrays(sol)
+    ref = (arr.chaos(variable, k), arr.cdf(variable, k, x), arr.sample_arrays(40, seed=5),
+           arr.chaos(free.input_names[0], k))
+    for a, b in ((law[0], ref[0]), (law[3], ref[3])):
+        assert a.mean == pytest.approx(b.mean, abs=1e-12) and a.variance == pytest.approx(b.variance, rel=1e-12)
+    np.testing.assert_allclose(law[1], ref[1], rtol=0, atol=1e-12)
+    for a, b in zip(law[2], ref[2]):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12 * (1 + np.abs(b).max()))

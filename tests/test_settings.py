@@ -5,12 +5,14 @@ the close matches before any solver runs."""
 import dataclasses
 import pickle
 import sys
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
 import stochtp as st
 from stochtp import settings as settings_module
+from stochtp.lifting import lift
 from stochtp.settings import DEFAULT_SETTINGS, resolve_settings
 from stochtp.store import StoreError
 from stochtp.transcribe import pce as pce_module
@@ -18,6 +20,8 @@ from stochtp.transcribe.base import DEFAULT_CLARABEL, DEFAULT_IPOPT, TIGHT_IPOPT
 from stochtp.transcribe.ipopt_options import IPOPT_OPTIONS
 
 solve_module = sys.modules["stochtp.solve"]
+checks_module = sys.modules["stochtp.checks"]
+stationary_module = sys.modules["stochtp.stationary"]  # st.stationary is the function
 
 
 @pytest.fixture
@@ -55,6 +59,14 @@ def test_defaults_are_the_documented_module_constants():
         scaling.STATE_BAND, scaling.INPUT_BAND, scaling.COST_BAND, scaling.ROW_BAND)
     assert (s.check_rtol, s.check_chance_rtol, s.check_prob_tol) == (1e-6, 1e-9, 5e-7)
     assert s.memory_fraction == sys.modules["stochtp.checks"].MEMORY_FRACTION
+    # the tolerances that were module constants: the defaults are today's values, still importable
+    assert (s.feasibility_tol, s.closed_form_rtol, s.screen_margin) == (1e-9, 1e-6, 1e-9)
+    assert (checks_module.FEASIBILITY_TOL, solve_module.CLOSED_FORM_RTOL,
+            sys.modules["stochtp.mpc"].SCREEN_MARGIN) == (1e-9, 1e-6, 1e-9)
+    assert (s.stationary_active_tol, s.stationary_check_tol, s.stationary_lag_tol, s.stationary_lags) == (
+        1e-6, 1e-9, 1e-11, (8, 4096))
+    assert (stationary_module.ACTIVE_TOL, stationary_module.CHECK_TOL, stationary_module.LAG_TOL,
+            stationary_module.MIN_LAGS, stationary_module.MAX_LAGS) == (1e-6, 1e-9, 1e-11, 8, 4096)
     # every field is documented with its default in the class docstring
     doc = st.Settings.__doc__
     for f in dataclasses.fields(st.Settings):
@@ -120,6 +132,21 @@ def test_unknown_fields_are_named_with_the_valid_ones():
     (dict(conic_time=(1e-6, -1.0)), r"Settings.conic_time: expected a pair \(a, p\) of positive finite numbers"),
     (dict(memory_fraction=2.0), r"Settings.memory_fraction: expected a fraction in \(0, 1\]"),
     (dict(state_band=1.0), r"Settings.state_band: expected a finite number > 1"),
+    (dict(feasibility_tol=0.0), r"Settings.feasibility_tol: expected a positive finite number, got 0.0"),
+    (dict(feasibility_tol="1e-9"), r"Settings.feasibility_tol: expected a positive finite number"),
+    (dict(closed_form_rtol=-1e-6), r"Settings.closed_form_rtol: expected a positive finite number"),
+    (dict(closed_form_rtol=float("inf")), r"Settings.closed_form_rtol: expected a positive finite number"),
+    (dict(screen_margin=-1e-9), r"Settings.screen_margin: expected a finite number ≥ 0, got -1e-09"),
+    (dict(screen_margin=float("nan")), r"Settings.screen_margin: expected a finite number ≥ 0"),
+    (dict(stationary_active_tol=0), r"Settings.stationary_active_tol: expected a positive finite number"),
+    (dict(stationary_check_tol=True), r"Settings.stationary_check_tol: expected a positive finite number"),
+    (dict(stationary_lag_tol=float("nan")), r"Settings.stationary_lag_tol: expected a positive finite number"),
+    (dict(stationary_lags=(8,)), r"Settings.stationary_lags: expected a pair \(min, max\) of integers"),
+    (dict(stationary_lags=(0, 16)), r"Settings.stationary_lags: expected a pair \(min, max\) of integers with "
+                                    r"1 ≤ min ≤ max, got \(0, 16\)"),
+    (dict(stationary_lags=(32, 16)), r"Settings.stationary_lags: .*1 ≤ min ≤ max"),
+    (dict(stationary_lags=(8.5, 16)), r"Settings.stationary_lags: expected a pair"),
+    (dict(stationary_lags="8,16"), r"Settings.stationary_lags: expected a pair"),
 ])
 def test_bad_fields_are_refused_by_name(fields, message):
     with pytest.raises(st.ProblemError, match=message):
@@ -306,3 +333,158 @@ def test_settings_of_the_wrong_type_are_refused(scalar_noise):
         st.mpc(scalar_noise, 5, 2, settings="fast", progress=False)
     # a dict of fields is a Settings
     assert resolve_settings({"gain_tol": 1e-5}) == st.Settings(gain_tol=1e-5)
+
+
+# --- the tolerances that were module constants ----------------------------------------------------
+
+def test_the_data_feasibility_tolerance_is_the_settings_one(scalar_noise):
+    # X(0) = 2 + 1e-8 against the bound 2 (scale 2): 5e-9 of the scale outside it
+    p = scalar_noise.replace(x0=[st.Deterministic(2.0 + 1e-8)])
+    lifting = lift(p, 4)
+    with pytest.raises(st.InfeasibleError, match="at k = 0 by the initial distribution alone"):
+        checks_module.check_data_feasibility(p, lifting)
+    checks_module.check_data_feasibility(p, lifting, settings=st.Settings(feasibility_tol=1e-8))
+    with pytest.raises(st.InfeasibleError) as info:
+        st.solve(p, 4)
+    assert info.value.status == "infeasible_initial"
+    # with a looser tolerance the data check lets it through, and the solver decides
+    with pytest.raises(st.SolveError) as info:
+        st.solve(p, 4, settings=st.Settings(feasibility_tol=1e-8))
+    assert info.value.status != "infeasible_initial"
+    # the explicit argument wins over the settings
+    with pytest.raises(st.InfeasibleError):
+        checks_module.check_data_feasibility(p, lifting, tol=1e-9, settings=st.Settings(feasibility_tol=1e-8))
+
+
+def test_the_parallel_feasibility_tolerance_is_the_settings_one(scalar_noise):
+    # x ≥ 0.5 and x ≤ 3.5 - 1e-8, each at λ = 3 with the fresh noise's std 0.5: the mean would have to lie
+    # in [2, 2 - 1e-8], empty by 5e-9 of its size
+    p = scalar_noise.replace(x0=[st.Deterministic(2.0)], chance=[st.Chance(state="x", lower=0.5, prob=0.9),
+                                                                  st.Chance(state="x", upper=3.5 - 1e-8, prob=0.9)])
+    lifting = lift(p, 3)
+    with pytest.raises(st.InfeasibleError, match="contradict each other at k = 1") as info:
+        checks_module.check_parallel_feasibility(p, lifting)
+    assert info.value.status == "infeasible_constraints"
+    with pytest.raises(st.InfeasibleError, match="contradict each other"):
+        checks_module.check_data_feasibility(p, lifting)  # which passes its tolerance on
+    loose = st.Settings(feasibility_tol=1e-8)
+    checks_module.check_parallel_feasibility(p, lifting, settings=loose)
+    checks_module.check_data_feasibility(p, lifting, settings=loose)
+
+
+def test_the_closed_form_tolerance_is_the_settings_one(scalar_noise):
+    # a point that is not the optimum of the problem without chance constraints: the constrained optimum
+    binding = st.examples.scalar_noise(-1.6, 1.6).replace(x0=[st.Deterministic(0.0)])
+    sol = st.solve(binding, 8)
+    free = binding.replace(chance=())
+    raw = SimpleNamespace(X=sol.X, U=sol.U, feedback=None, iterations=7)
+    ref = st.solve(free, 8).cost
+    gap = abs(sol.cost - ref) / max(1.0, abs(ref))
+    assert gap > 1e-6
+    with pytest.raises(st.SolveError, match="acceptable level") as info:
+        solve_module._check_against_closed_form(free, 8, sol.lifting, raw, None)
+    assert info.value.status == "check_failed"
+    got = solve_module._check_against_closed_form(free, 8, sol.lifting, raw, None,
+                                                  st.Settings(closed_form_rtol=2 * gap))
+    assert got == pytest.approx(ref, rel=1e-12)
+    with pytest.raises(st.SolveError):
+        solve_module._check_against_closed_form(free, 8, sol.lifting, raw, None, st.Settings(closed_form_rtol=gap / 2))
+
+
+def test_an_acceptable_ipopt_stop_is_held_to_the_settings_tolerance(scalar_noise, monkeypatch):
+    # IPOPT reporting its acceptable level (simulated) on the problem without chance constraints, at a point
+    # whose cost is 1e-7 (relative to max(1, |cost|)) off the closed form (simulated)
+    free = fresh(scalar_noise).replace(chance=())
+    original, costs = solve_module.run_scaled, solve_module.stage_costs
+
+    def acceptable(*args, **kwargs):
+        return dataclasses.replace(original(*args, **kwargs), status="Solved_To_Acceptable_Level")
+
+    def off(problem, X, U):
+        out = costs(problem, X, U)
+        return out + 1e-7 * max(1.0, abs(float(out.sum()))) / out.size
+
+    monkeypatch.setattr(solve_module, "run_scaled", acceptable)
+    monkeypatch.setattr(solve_module, "stage_costs", off)
+    sol = st.solve(free, 6, method="pce")
+    assert sol.status == "Solved_To_Acceptable_Level" and "closed_form_cost" in sol.stats["check"]
+    with pytest.raises(st.SolveError, match="acceptable level") as info:
+        st.solve(free, 6, method="pce", settings=st.Settings(closed_form_rtol=1e-8))
+    assert info.value.status == "check_failed"
+
+
+def test_the_mpc_screen_margin_is_the_settings_one(scalar_noise):
+    mpc_module = sys.modules["stochtp.mpc"]
+    # four tanks without noise: the ±2 chance constraints stay inactive, every step passes the screen
+    problem = st.examples.four_tank().replace(w=[st.Deterministic(0.0)] * 4)
+    default = st.mpc(problem, 10, 4, runs=2, seed=0, progress=False)
+    assert (default.path == mpc_module.EXPLICIT).all()
+    # a margin wider than the band: no explicit input passes the screen, every step is re-solved
+    wide = st.mpc(problem, 10, 4, runs=2, seed=0, progress=False, settings=st.Settings(screen_margin=10.0))
+    assert (wide.path == mpc_module.RESOLVED).all()
+    # the same closed loop: the explicit inputs were the optima
+    np.testing.assert_allclose(wide.inputs, default.inputs, rtol=1e-6, atol=1e-8)
+    # the screen holds the margin of the settings, relative to max(1, |bound|) = 2
+    ctrl = mpc_module._Controller(scalar_noise, 6, method="auto", screen=True, soften=None,
+                                  settings=st.Settings(screen_margin=1e-3))
+    ctrl.explicit_inputs(np.zeros((1, 1)))
+    np.testing.assert_allclose(ctrl.explicit.margin, 2e-3)
+
+
+def test_the_stationary_active_and_check_tolerances_are_the_settings_ones(scalar_noise, monkeypatch):
+    s = st.stationary(scalar_noise)
+    f = s.constraints
+    assert s.active == [] and not f["active"].any()
+    slack = float((f["margin"] / 2.0).min())  # relative to the row's scale max(1, |bounds|) = 2
+    near = st.stationary(scalar_noise, settings=st.Settings(stationary_active_tol=2 * slack))
+    assert [a.side for a in near.active] == ["lower", "upper"] and near.method == "riccati"
+    # a band 1e-8 narrower than the unconstrained pair's 3·std: violated by 5e-9 of the scale
+    width = 2.0 - float(f["margin"].min())
+    p = scalar_noise.replace(chance=[st.Chance(state="x", lower=-(width - 1e-8), upper=width - 1e-8)])
+    assert st.stationary(p).method == "conic"
+    loose = st.stationary(p, settings=st.Settings(stationary_check_tol=1e-8))
+    assert loose.method == "riccati" and 0 < loose.stats["chance_violation"] <= 1e-8
+    # the a-posteriori check of the answer reads the same field: a Lyapunov residual of 5e-9 (simulated)
+    original = stationary_module._residuals
+    monkeypatch.setattr(stationary_module, "_residuals",
+                        lambda P, out: {**original(P, out), "lyapunov_residual": 5e-9})
+    with pytest.raises(st.SolveError, match="fails the a-posteriori check: lyapunov_residual = 5e-09") as info:
+        st.stationary(p)
+    assert info.value.status == "check_failed"
+    assert st.stationary(p, settings=st.Settings(stationary_check_tol=1e-8)).stats["lyapunov_residual"] == 5e-9
+
+
+def test_the_stationary_lags_are_the_settings_ones(monkeypatch):
+    binding = st.examples.scalar_noise(-1.6, 1.6)
+    s = st.stationary(binding)
+    assert s.method == "conic" and 8 <= s.stats["lags"] < 24
+    more = st.stationary(binding, settings=st.Settings(stationary_lags=(24, 64)))
+    assert more.stats["lags"] == 24
+    np.testing.assert_allclose(more.gain, s.gain, rtol=1e-9)
+    # without the exact refinement the lags double until the cost settles (stationary_lag_tol) or reach the
+    # largest number (stationary_lags[1]); a cost that keeps moving by 1e-4/T shows which one stops it
+    seen = []
+    original = stationary_module._checked_conic
+
+    def drifting(P, T, *args):
+        seen.append(T)
+        out = original(P, T, *args)
+        return dataclasses.replace(out, cost=out.cost * (1 + 1e-4 / T))
+
+    def no_polish(*args):
+        raise stationary_module._PolishFailed("switched off by the test")
+
+    monkeypatch.setattr(stationary_module, "_checked_conic", drifting)
+    monkeypatch.setattr(stationary_module, "_polish", no_polish)
+
+    def lags(**fields):
+        seen.clear()
+        try:
+            st.stationary(binding, settings=st.Settings(**fields))
+        except st.SolveError:
+            pass  # the cone program's own gain may fail the check: only the lags it ran matter here
+        return list(seen)
+
+    assert lags(stationary_lags=(24, 192)) == [24, 48, 96, 192]
+    assert lags(stationary_lags=(24, 192), stationary_lag_tol=1e-3) == [24, 48]
+    assert lags(stationary_lags=(24, 60)) == [24, 48, 60]

@@ -255,6 +255,46 @@ class FeedbackLaw:
         """The dense coefficient arrays ``X (N+1, n, L)``, ``U (N, m, L)``."""
         return coefficient_arrays(problem, lifting, self.K, self.x_mean, self.u_mean)
 
+    def step_coefficients(self, problem: StochasticLQ, lifting: Lifting, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """The coefficients of ``X(k)`` (``(n, L)``) and of ``U(k)`` (``(m, L)``, zeros at
+        ``k = N``) alone: ``x_b(k) = Φ(k, s_b) x_b(s_b)`` with the closed-loop transition
+        ``Φ(k, j) = (A − BK(k−1)) ⋯ (A − BK(j))``, in ``O(k n³ + n L)``."""
+        N = self.K.shape[0]
+        n, L = problem.n, lifting.L
+        Phi = np.empty((k + 1, n, n))  # Φ(k, j), j = 0..k
+        Phi[k] = np.eye(n)
+        for j in range(k - 1, -1, -1):
+            Phi[j] = Phi[j + 1] @ (problem.A - problem.B @ self.K[j])
+        born = np.flatnonzero(lifting.birth[1:] <= k) + 1
+        x = np.zeros((n, L))
+        x[:, 0] = self.x_mean[k]
+        x[:, born] = np.einsum("bij,jb->ib", Phi[lifting.birth[born]], lifting.initial[:, born])
+        u = np.zeros((problem.m, L))
+        if k < N:
+            u[:, 0] = self.u_mean[k]
+            u[:, born] = -self.K[k] @ x[:, born]
+        return x, u
+
+    def simulate(self, problem: StochasticLQ, lifting: Lifting,
+                 basis_values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """States ``(S, N+1, n)`` and inputs ``(S, N, m)`` of the closed loop at basis values
+        ``(S, L)`` of the germs: the initial state and every noise realised from their chaos,
+        then ``x(k+1) = A x + B u + E w(k)`` with ``u = ū − K (x − x̄)``; equal to the chaos
+        evaluated at those germs (the policy is linear), in ``O(S (N n² + L))``."""
+        N = self.K.shape[0]
+        S = basis_values.shape[0]
+        P = problem
+        at0 = lifting.birth == 0
+        x = np.empty((S, N + 1, P.n))
+        u = np.empty((S, N, P.m))
+        x[:, 0] = basis_values[:, at0] @ lifting.initial[:, at0].T
+        for k in range(N):
+            u[:, k] = self.u_mean[k] - (x[:, k] - self.x_mean[k]) @ self.K[k].T
+            cols = lifting.time == k
+            w = lifting.noise_mean[k] + basis_values[:, cols] @ lifting.noise_coef[:, cols].T
+            x[:, k + 1] = x[:, k] @ P.A.T + u[:, k] @ P.B.T + w @ P.E.T
+        return x, u
+
     def scaled(self, x: np.ndarray, u: np.ndarray) -> "FeedbackLaw":
         """The law in the variables ``X = x · X̃``, ``U = u · Ũ`` of the law ``self`` in ``X̃, Ũ``."""
         return FeedbackLaw(K=u[None, :, None] * self.K / x[None, None, :], x_mean=self.x_mean * x,
