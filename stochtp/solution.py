@@ -310,7 +310,7 @@ class Solution:
     # -- realisations ------------------------------------------------------------------------
     def _realise(self, basis_values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """States ``(S, N+1, n)`` and inputs ``(S, N, m)`` at basis values ``(S, L)``."""
-        if self.feedback is not None and self._X is None:  # the closed loop, not the arrays
+        if self.feedback is not None:  # the closed loop, not the arrays (the same numbers in any process)
             return self.feedback.simulate(self.problem, self.lifting, basis_values)
         return (np.einsum("kib,sb->ski", self.X, basis_values),
                 np.einsum("kib,sb->ski", self.U, basis_values))
@@ -393,7 +393,7 @@ class Solution:
         from .density import ScalarChaos  # noqa: PLC0415
 
         lf = self.lifting
-        if self.feedback is not None and self._X is None:  # one step from the gains, not the arrays
+        if self.feedback is not None:  # one step from the gains, not the arrays
             xk, uk = self.feedback.step_coefficients(self.problem, lf, k)
         else:
             xk, uk = self.X[k], (self.U[k] if k < self.N else None)

@@ -256,7 +256,7 @@ def solve_point(spec: dict, N: int, method: str = "auto", solver_options: dict |
     except SolveError as exc:
         return _failure(exc)
     return {"ok": True, "X": sol.X, "U": sol.U, "status": sol.status, "cost": sol.cost,
-            "stats": _plain_stats(sol.stats)}
+            "stats": _plain_stats(sol.stats), "feedback": sol.feedback}
 
 
 # --- the sweep --------------------------------------------------------------------------------
@@ -416,7 +416,7 @@ def _run(points, db, out, method, settings, solver_options, casadi_options, exec
                     res = fut.result()
                     if res["ok"]:
                         sol = Solution(p, pt.N, lift(p, pt.N), res["X"], res["U"], status=res["status"],
-                                       stats=res["stats"], cost=res["cost"])
+                                       stats=res["stats"], cost=res["cost"], feedback=res.get("feedback"))
                         _record_solution(db, pt, sol, out)
                     else:
                         _record_failure(db, pt, p, _error_from(res), out, errors)
