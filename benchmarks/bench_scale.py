@@ -101,12 +101,24 @@ def make(case: str, n: int, m: int, seed: int):
     return scale_problem(n, m, seed)
 
 
+def peak_rss_mb() -> float:
+    """The peak resident set of this process image (``VmHWM``; ``getrusage``'s maximum would include
+    the parent's memory at the fork before ``exec``)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return float(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
 def one(case: str, n: int, m: int, N: int, method: str, seed: int, repeats: int, budget: float = 120.0) -> dict:
     """Run in this (fresh) process: up to ``repeats`` solves on fresh problem objects (fewer when
     the first takes over a third of ``budget``)."""
     import stochtp as st
 
-    baseline = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    baseline = peak_rss_mb()
     times, out = [], {}
     for _ in range(repeats):
         if times and times[0] * 3 > budget:
@@ -127,7 +139,7 @@ def one(case: str, n: int, m: int, N: int, method: str, seed: int, repeats: int,
                    "iterations": 0, "path": ""}
             break
     out.update(seconds=float(np.median(times)), repeats=len(times), baseline_mb=baseline,
-               peak_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
+               peak_mb=peak_rss_mb())
     return out
 
 
