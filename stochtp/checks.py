@@ -321,15 +321,7 @@ def verify(problem: StochasticLQ, lifting: Lifting, X: np.ndarray, U: np.ndarray
               "probability_shortfall": max(prob_short, 0.0)}
     tolerance = {"dynamics_residual": rtol, "initial_residual": rtol, "causality_residual": rtol,
                  "chance_violation": chance_rtol, "probability_shortfall": prob_tol}
-    failed = [k for k, v in report.items() if not v <= tolerance[k]]
-    if failed:
-        error = SolveError(f"the solver reported {status!r} but the solution fails the a-posteriori check "
-                         f"({', '.join(f'{k} = {report[k]:.3g} > {tolerance[k]:g}' for k in failed)}; "
-                         "residuals relative to the problem's scale)",
-                         status="check_failed", iterations=iterations, horizon=N)
-        error.failed = tuple(failed)  # which of the report's residuals failed
-        error.report = report
-        raise error
+    _raise_if_failed(report, tolerance, status, iterations, N)
     return report
 
 
@@ -384,12 +376,19 @@ def verify_feedback(problem: StochasticLQ, lifting: Lifting, law, Sigma: np.ndar
               "chance_violation": chance_res, "probability_shortfall": max(prob_short, 0.0)}
     tolerance = {"dynamics_residual": s.check_rtol, "initial_residual": s.check_rtol, "causality_residual": s.check_rtol,
                  "chance_violation": s.check_chance_rtol, "probability_shortfall": s.check_prob_tol}
+    _raise_if_failed(report, tolerance, status, iterations, N)
+    return report
+
+
+def _raise_if_failed(report: dict, tolerance: dict, status: str, iterations, N: int) -> None:
+    """The :class:`SolveError` (status ``check_failed``) of a report with residuals above their
+    tolerances; ``error.failed`` names them and ``error.report`` holds the report."""
     failed = [k for k, v in report.items() if not v <= tolerance[k]]
     if failed:
         error = SolveError(f"the solver reported {status!r} but the solution fails the a-posteriori check "
                            f"({', '.join(f'{k} = {report[k]:.3g} > {tolerance[k]:g}' for k in failed)}; "
                            "residuals relative to the problem's scale)",
                            status="check_failed", iterations=iterations, horizon=N)
-        error.failed = tuple(failed)
+        error.failed = tuple(failed)  # which of the report's residuals failed
+        error.report = report
         raise error
-    return report

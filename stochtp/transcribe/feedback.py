@@ -75,19 +75,21 @@ def riccati_values(A, B, Q, R, S, Qf, N: int) -> np.ndarray:
     return out
 
 
-def affine_value(problem: StochasticLQ, dist: np.ndarray, x0: np.ndarray, N: int) -> float:
-    """The optimal cost of the deterministic LQ problem of the *mean* of :func:`affine_riccati`
-    from ``x0``, ``V(0, x0) = x0'P x0 + 2p'x0 + c``, from its value function alone (no trajectory).
+def _affine_backward(problem: StochasticLQ, dist: np.ndarray, N: int, Qf_extra: np.ndarray | None = None):
+    """The backward pass of the mean's LQ problem (see :func:`affine_riccati`): the policy
+    ``u = -K x - v`` of every step and the value function ``x'P x + 2p'x + c`` at ``k = 0``.
 
-    Besides the recursions of ``P`` and ``p`` (see :func:`affine_riccati`), the constant obeys
-    ``c ← c + d'P d + 2p'd − h_u'v`` with ``h_u = B'(P d + p) + r/2`` and ``v = G⁻¹h_u``
-    (all at step ``k + 1``'s ``P``, ``p``), from ``c(N) = 0``.
+    Besides the recursions of ``P`` and ``p``, the constant obeys ``c ← c + d'P d + 2p'd − h_u'v``
+    with ``h_u = B'(P d + p) + r/2`` and ``v = G⁻¹h_u`` (all at step ``k + 1``'s ``P``, ``p``), from
+    ``c(N) = 0``.
     """
     P_, A, B = problem, problem.A, problem.B
-    n = A.shape[0]
-    P = np.array(P_.Qf, dtype=float)
+    n, m = B.shape
+    P = np.array(P_.Qf, dtype=float) + (0 if Qf_extra is None else Qf_extra)
     pv = 0.5 * P_.qf
     const = 0.0
+    K = np.empty((N, m, n))
+    v = np.empty((N, m))
     for k in range(N - 1, -1, -1):
         BP = B.T @ P
         G = P_.R + BP @ B
@@ -96,11 +98,18 @@ def affine_value(problem: StochasticLQ, dist: np.ndarray, x0: np.ndarray, N: int
         hu = B.T @ nxt + 0.5 * P_.r
         hx = 0.5 * P_.q + A.T @ nxt
         sol = np.linalg.solve(G, np.column_stack([Hux, hu]))
-        K, v = sol[:, :n], sol[:, n]
-        const += float(dist[k] @ P @ dist[k] + 2 * pv @ dist[k] - hu @ v)
-        P = P_.Q + A.T @ P @ A - Hux.T @ K
+        K[k], v[k] = sol[:, :n], sol[:, n]
+        const += float(dist[k] @ P @ dist[k] + 2 * pv @ dist[k] - hu @ v[k])
+        P = P_.Q + A.T @ P @ A - Hux.T @ K[k]
         P = 0.5 * (P + P.T)
-        pv = hx - Hux.T @ v
+        pv = hx - Hux.T @ v[k]
+    return K, v, (P, pv, const)
+
+
+def affine_value(problem: StochasticLQ, dist: np.ndarray, x0: np.ndarray, N: int) -> float:
+    """The optimal cost of the deterministic LQ problem of the *mean* of :func:`affine_riccati`
+    from ``x0``, ``V(0, x0) = x0'P x0 + 2p'x0 + c``, from its value function alone (no trajectory)."""
+    _, _, (P, pv, const) = _affine_backward(problem, dist, N)
     x0 = np.asarray(x0, dtype=float)
     return float(x0 @ P @ x0 + 2 * pv @ x0 + const)
 
@@ -117,24 +126,9 @@ def affine_riccati(problem: StochasticLQ, dist: np.ndarray, x0: np.ndarray, N: i
 
     Returns the mean trajectory ``x (N+1, n)`` and ``u (N, m)``.
     """
-    P_, A, B = problem, problem.A, problem.B
+    A, B = problem.A, problem.B
     n, m = B.shape
-    P = np.array(P_.Qf, dtype=float) + (0 if Qf_extra is None else Qf_extra)
-    pv = 0.5 * P_.qf
-    K = np.empty((N, m, n))
-    v = np.empty((N, m))
-    for k in range(N - 1, -1, -1):
-        BP = B.T @ P
-        G = P_.R + BP @ B
-        Hux = BP @ A + P_.S.T
-        nxt = P @ dist[k] + pv
-        hu = B.T @ nxt + 0.5 * P_.r
-        hx = 0.5 * P_.q + A.T @ nxt
-        sol = np.linalg.solve(G, np.column_stack([Hux, hu]))
-        K[k], v[k] = sol[:, :n], sol[:, n]
-        P = P_.Q + A.T @ P @ A - Hux.T @ K[k]
-        P = 0.5 * (P + P.T)
-        pv = hx - Hux.T @ v[k]
+    K, v, _ = _affine_backward(problem, dist, N, Qf_extra)
     x = np.empty((N + 1, n))
     u = np.empty((N, m))
     x[0] = x0
