@@ -242,4 +242,6 @@ def run_scaled(method: Callable, problem: StochasticLQ, N: int, lifting: Lifting
         setattr(raw, name, arr)
     if getattr(raw, "objective", None) is not None:
         raw.objective = raw.objective * sc.cost
+    if getattr(raw, "dual_bound", None) is not None:
+        raw.dual_bound = raw.dual_bound * sc.cost
     return raw

@@ -34,7 +34,7 @@ __all__ = ["Settings", "DEFAULT_SETTINGS", "resolve_settings", "check_ipopt_opti
            "CONIC_RETRIES", "MOMENT_FIRST_ABOVE", "CONIC_TIME", "GAIN_TOL", "CHECK_RTOL", "CHECK_CHANCE_RTOL",
            "CHECK_PROB_TOL", "FEASIBILITY_TOL", "CLOSED_FORM_RTOL", "MEMORY_FRACTION", "STATE_BAND", "INPUT_BAND",
            "COST_BAND", "ROW_BAND", "SCREEN_MARGIN", "STATIONARY_CLARABEL", "STATIONARY_ACTIVE_TOL",
-           "STATIONARY_CHECK_TOL", "STATIONARY_LAG_TOL", "STATIONARY_LAGS"]
+           "STATIONARY_CHECK_TOL", "STATIONARY_LAG_TOL", "STATIONARY_LAGS", "STRUCTURED"]
 
 #: Clarabel settings of the conic path's later attempts, after one that stopped short of its
 #: tolerances (``AlmostSolved``, ``InsufficientProgress``): Clarabel's own defaults, then 1e-7.
@@ -102,6 +102,17 @@ STATIONARY_LAG_TOL = 1e-11
 #: ``st.stationary``: free lags of the cone program, at least the first, at most the second.
 STATIONARY_LAGS = (8, 4096)
 
+#: Options of the structured interior-point method (``method="structured"``,
+#: :mod:`stochtp.transcribe.structured`): its tolerance on the complementarity gap and the residuals,
+#: its iteration limit, the share of an input's curvature above which an output's weight is iterated
+#: as ``1/ν`` (the cone's apex), the backtracking on the residual norm, the initial weights (times
+#: each output's natural scale), the most outputs (rows × steps) it takes on (its Newton systems are
+#: dense in them), and the largest relative duality gap of an answer accepted.
+STRUCTURED = {"tol": 1e-10, "max_iter": 100, "apex_switch": 0.9, "line_search": False, "retry_line_search": True,
+              "initial_weight": 1e-2,
+              "max_outputs": 4000, "gap_tol": 1e-7, "balance": 0.0,
+              "backtracks": 8, "neighbourhood": 10.0, "stall": 25}
+
 # field -> (default, kind); the order is the order of the documentation
 _FIELDS: dict[str, tuple[Any, str]] = {
     "ipopt": (DEFAULT_IPOPT, "ipopt"),
@@ -128,8 +139,10 @@ _FIELDS: dict[str, tuple[Any, str]] = {
     "stationary_check_tol": (STATIONARY_CHECK_TOL, "positive"),
     "stationary_lag_tol": (STATIONARY_LAG_TOL, "positive"),
     "stationary_lags": (STATIONARY_LAGS, "lags"),
+    "structured": (STRUCTURED, "structured"),
 }
-_MAPPINGS = frozenset(name for name, (_, kind) in _FIELDS.items() if kind in ("ipopt", "casadi", "clarabel"))
+_MAPPINGS = frozenset(name for name, (_, kind) in _FIELDS.items()
+                      if kind in ("ipopt", "casadi", "clarabel", "structured"))
 
 IPOPT_REFERENCE = "https://coin-or.github.io/Ipopt/OPTIONS.html"
 
@@ -273,6 +286,25 @@ def _checked(field: str, value):
         value = _mapping(value, name)
         clarabel_settings(value, base=None, argname=name)
         return MappingProxyType(value)
+    if kind == "structured":
+        value = _mapping(value, name)
+        for key, option in value.items():
+            if key not in STRUCTURED:
+                raise ProblemError(f"{name}: unknown option {key!r}{_hint(key, STRUCTURED)} (expected some of "
+                                   f"{sorted(STRUCTURED)})")
+            what = {"max_iter": "an integer ≥ 1", "max_outputs": "an integer ≥ 1", "backtracks": "an integer ≥ 1", "stall": "an integer ≥ 1",
+                    "line_search": "True or False", "retry_line_search": "True or False"}
+            if key in ("max_iter", "max_outputs", "backtracks", "stall"):
+                if isinstance(option, bool) or not isinstance(option, numbers.Integral) or option < 1:
+                    raise ProblemError(f"{name}[{key!r}]: expected {what[key]}, got {option!r}")
+            elif key in ("line_search", "retry_line_search"):
+                if not isinstance(option, bool):
+                    raise ProblemError(f"{name}[{key!r}]: expected {what[key]}, got {option!r}")
+            else:
+                _real(option, f"{name}[{key!r}]", "a finite number ≥ 0" if key == "balance" else
+                      "a positive finite number", (lambda x: 0 <= x < math.inf) if key == "balance" else
+                      (lambda x: 0 < x < math.inf))
+        return MappingProxyType(value)
     if kind == "retries":
         if isinstance(value, (str, bytes, Mapping)) or not hasattr(value, "__iter__"):
             raise ProblemError(f"{name}: expected a sequence of dicts of Clarabel settings, got {value!r}")
@@ -414,6 +446,14 @@ class Settings:
         ``(min, max)`` free lags of ``st.stationary``'s cone program: the number chosen from the
         spectral radius of the closed loop is at least ``min``, and doubling stops at ``max``
         (:data:`STATIONARY_LAGS`).
+    structured : dict, default ``STRUCTURED``
+        Options of the structured interior-point method (``method="structured"``, and ``auto``'s first
+        attempt with chance constraints): ``tol`` (``1e-10``) on its complementarity gap and residuals,
+        ``max_iter`` (``100``), ``apex_switch`` (``0.9``: an input output whose weight exceeds this share of
+        its curvature is iterated in ``1/ν``), ``line_search`` (``True``), ``initial_weight`` (``1e-2``),
+        ``max_outputs`` (``4000``: above that many constrained outputs it declines with status
+        ``TooLarge``), ``gap_tol`` (``1e-7``: the largest duality gap, relative to ``max(1, |cost|)``, of an
+        answer accepted; a larger one is status ``check_failed``) (:data:`STRUCTURED`).
 
     Examples
     --------
@@ -459,6 +499,7 @@ class Settings:
     stationary_check_tol: float
     stationary_lag_tol: float
     stationary_lags: tuple[int, int]
+    structured: Mapping[str, Any]
 
     def __init__(self, **fields: Any):
         _check_names(fields, "Settings")

@@ -25,6 +25,7 @@ from .transcribe.moment import MomentTranscription
 from .transcribe.base import RawSolution
 from .transcribe.pce import PCETranscription
 from .transcribe.riccati import closed_form_cost, solve_riccati
+from .transcribe.structured import solve_structured
 
 __all__ = ["solve", "Attempt", "METHODS"]
 
@@ -89,6 +90,11 @@ def _solve_riccati(problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mean, 
     return solve_riccati(problem, N, lifting, x0_mean=x0_mean, coefficients=False)
 
 
+def _solve_structured(problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mean, settings: Settings,
+                      warm=None) -> RawSolution:
+    return solve_structured(problem, N, lifting, x0_mean=x0_mean, settings=settings)
+
+
 def compiled_conic(problem: StochasticLQ, N: int, solver_options: dict | None = None,
                    lifting: Lifting | None = None, soft: float | None = None,
                    settings: Settings | None = None) -> tuple[ConicTranscription, bool]:
@@ -125,11 +131,12 @@ def cost_magnitude(problem: StochasticLQ, N: int, lifting: Lifting, x0_mean=None
 METHODS: dict[str, Callable[..., RawSolution]] = {"conic": _solve_conic,
                                                   "pce": partial(_solve_nlp, "pce"),
                                                   "moment": partial(_solve_nlp, "moment"),
-                                                  "riccati": _solve_riccati}
+                                                  "riccati": _solve_riccati,
+                                                  "structured": _solve_structured}
 
 #: Methods that return their answer in feedback form (a FeedbackLaw): means, covariances and costs in
 #: O(N), the coefficient arrays only when asked for.
-FEEDBACK_METHODS = frozenset({"riccati", "moment"})
+FEEDBACK_METHODS = frozenset({"riccati", "moment", "structured"})
 
 #: Methods whose answer to a chance-constrained problem is certified by a convex solver.
 CONVEX_METHODS = frozenset({"conic"})
@@ -179,7 +186,7 @@ def _resolved_method(problem: StochasticLQ, method: str) -> str:
 
 
 #: The solver whose options the former ``solver_options=`` keyword holds, by (resolved) method.
-SOLVER_OF = {"conic": "clarabel", "pce": "ipopt", "moment": "ipopt", "riccati": None}
+SOLVER_OF = {"conic": "clarabel", "pce": "ipopt", "moment": "ipopt", "riccati": None, "structured": None}
 
 
 @functools.lru_cache(maxsize=64)
@@ -396,6 +403,14 @@ def _raise_for_status(name: str, raw: RawSolution, problem: StochasticLQ, N: int
     """The typed error of a solver outcome that is not a solution."""
     if raw.status == "closed_form":
         return
+    if name == "structured":
+        if raw.status == "Solved":
+            return
+        what = {"TooLarge": "declined: more constrained outputs than Settings.structured['max_outputs']",
+                "MaxIterations": "stopped at its iteration limit", "NumericalError": "met a numerical error"}
+        raise SolveError(f"structured solve of horizon N = {N} {what.get(raw.status, 'failed')} "
+                         f"(status {raw.status!r} after {raw.iterations} iterations)", status=raw.status,
+                         iterations=raw.iterations, horizon=N)
     solver = "Clarabel" if name == "conic" else "IPOPT"
     if name == "conic":
         cert = raw.certificate
@@ -461,6 +476,16 @@ def _run_method(name: str, problem: StochasticLQ, N: int, lifting: Lifting, *, x
         if raw.status == "Solved_To_Acceptable_Level":
             stats["check"]["closed_form_cost"] = _check_against_closed_form(problem, N, lifting, raw, x0_mean,
                                                                             settings)
+        if raw.dual_bound is not None:
+            cost = float(law.stage_costs(problem, sol.covariances).sum())
+            gap = (cost - raw.dual_bound) / max(1.0, abs(cost))
+            stats["check"]["duality_gap"] = gap
+            if not gap <= settings.structured["gap_tol"]:
+                raise SolveError(
+                    f"{name} solve of horizon N = {N}: its answer costs {cost:.10g}, but the dual bound of its "
+                    f"multipliers is {raw.dual_bound:.10g} (relative gap {gap:.3g} > "
+                    f"{settings.structured['gap_tol']:g}): not certified optimal", status="check_failed",
+                    iterations=raw.iterations, horizon=N)
         if raw.gain_residual is not None:
             stats["check"]["gain_residual"] = raw.gain_residual
             if not raw.gain_residual <= settings.gain_tol:

@@ -78,6 +78,7 @@ class RawSolution:
     certificate: object | None = None  # conic only: a verified infeasibility certificate
     slack: np.ndarray | None = None  # softened conic only: the slack of every tightened cone side
     feedback: object | None = None  # closed-form and reduced paths: the FeedbackLaw (X, U built on demand)
+    dual_bound: float | None = None  # structured path: a lower bound on the optimal cost (weak duality)
 
 
 def iteration_count(stats: dict) -> int:

@@ -1,0 +1,661 @@
+"""The chance-constrained problem by an interior-point method whose every step is Riccati passes.
+
+The structural fact of :mod:`~stochtp.transcribe.moment`: at the optimum of the convex PCE SOCP every
+fluctuation basis function obeys one time-varying LQ problem, the fluctuation weights plus
+``ν_i (c_i, d_i)(c_i, d_i)'`` at the step ``k_i`` of each constrained output ``y_i = c_i'x + d_i'u``.
+For fixed weights ``ν`` one backward Riccati pass gives the gains ``K(ν)`` shared by all basis
+functions, one forward Lyapunov pass the covariances ``Σ(k)`` and so the output variances
+``v_i(ν) = ĉ_i'Σ(k_i)ĉ_i`` (``ĉ = c − K'd``).  The mean is a deterministic LQ problem; the
+multipliers ``μ`` of the tightened constraints ``±ȳ_i + λ_i t_i ≤ ±b`` enter it as linear terms, so
+its outputs are ``ȳ = ȳ₀ − G ŝ`` with ``ŝ_i = μ_upper − μ_lower`` and ``G`` the mean's output Green's
+matrix (:func:`green_matrix`, computed once).
+
+With ``t_i`` the std bound of output ``i`` and ``w_i = t_i² − v_i(ν) ≥ 0`` its slack, the optimality
+conditions of the SOCP in these variables are
+
+* ``±ȳ_i + λ_i t_i + z_j = ±b_j``, ``z ≥ 0``, ``μ ≥ 0``, ``μ_j z_j = 0`` (the mean's constraints);
+* ``λ_i Σ_{sides} μ_j = 2 ν_i t_i`` (stationarity in ``t``);
+* ``ν_i w_i = 0``, ``ν ≥ 0``, ``w ≥ 0`` (the fluctuation's cone).
+
+They are the central path, at ``μz = νw = τ → 0``, of the SOC log-barrier problem (the weights
+``ν = τ/w`` are exactly the barrier's stationarity in the fluctuations), so a primal-dual
+interior-point method with Mehrotra's predictor-corrector follows it.  Its Newton systems are
+dense in the ``p = rows × steps`` outputs only: the Jacobian ``H = ∂v/∂ν`` has the closed form of
+:func:`variance_jacobian` (``O(N·p·(n + m))`` per step of the horizon, truncated where the closed
+loop has forgotten an output to 1e-8), the mean enters through ``G``.  No coefficient array of the
+PCE is ever formed; the answer is a :class:`~stochtp.transcribe.feedback.FeedbackLaw`.
+
+Where an input's optimal spread is zero (the apex of its cone) its weight grows without bound;
+those outputs are iterated in ``ω = 1/ν`` (the complementarity ``w = τω``), in which the apex is a
+regular point.
+
+Every answer carries a certificate of optimality from weak duality of the SOCP
+(:func:`dual_bound`): the mean's exact dual value at the multipliers and the fluctuations' exact
+value at the weights give a lower bound on the optimum, so ``cost − bound`` bounds the distance to
+the exact optimum; :func:`stochtp.solve` rejects an answer whose gap exceeds its tolerance.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import scipy.linalg as sla
+
+from ..errors import ProblemError
+from ..lifting import Lifting, lift
+from ..problem import StochasticLQ
+from ..settings import Settings, resolve_settings
+from .base import RawSolution
+from .feedback import FeedbackLaw, fresh_covariances
+
+__all__ = ["StructuredProblem", "solve_structured", "green_matrix", "variance_jacobian", "dual_bound", "primal_dual"]
+
+#: Relative size below which the closed loop has forgotten an output: its column of the Jacobian
+#: is dropped from the earlier steps (the entries left out are below 1e-16 of the kept ones).
+_FORGOTTEN = 1e-8
+
+
+class StructuredProblem:
+    """The data of one chance-constrained problem and horizon in the form the method works on.
+
+    Parameters
+    ----------
+    problem : StochasticLQ
+        With chance constraints.
+    N : int
+    lifting : Lifting, optional
+    x0_mean : (n,) array, optional
+        Replaces the mean of ``X(0)``.
+
+    Attributes
+    ----------
+    p : int
+        Number of constrained outputs (rows × their steps), ordered by step, then row.
+    step, row : (p,) int arrays
+        Step and chance row of each output.
+    G : (p, p) array
+        The mean's output Green's matrix: ``ȳ = ȳ₀ − G ŝ`` for linear terms ``ŝ_i y_i`` in the cost.
+    y0 : (p,) array
+        The mean outputs of the unconstrained mean.
+    """
+
+    def __init__(self, problem: StochasticLQ, N: int, lifting: Lifting | None = None, *,
+                 x0_mean: np.ndarray | None = None):
+        if not problem.chance_rows:
+            raise ProblemError("method: 'structured' solves chance-constrained problems; this one has none "
+                               "(use method='riccati')")
+        self.problem, self.N = problem, N
+        self.lifting = lifting if lifting is not None else lift(problem, N)
+        P = problem
+        self.A, self.B = P.A, P.B
+        self.n, self.m = P.n, P.m
+        rows = P.chance_rows
+        self.R = len(rows)
+        self.c = np.array([r.c for r in rows], dtype=float)
+        self.d = np.array([r.d for r in rows], dtype=float)
+        valid = np.ones((N + 1, self.R), dtype=bool)
+        valid[N, [j for j, r in enumerate(rows) if r.involves_input]] = False
+        self.index = np.flatnonzero(valid.ravel())  # output i ↔ flat (step, row) position
+        self.p = self.index.size
+        self.step = self.index // self.R
+        self.row = self.index % self.R
+        self.lam = np.array([r.tightening for r in rows])[self.row]
+        side_out, side_sign, side_bound = [], [], []
+        for i, r in enumerate(self.row):
+            for name, bound in rows[r].sides:
+                side_out.append(i)
+                side_sign.append(1.0 if name == "upper" else -1.0)
+                side_bound.append(float(bound))
+        self.side_out = np.array(side_out, dtype=int)
+        self.side_sign = np.array(side_sign)
+        self.side_bound = np.array(side_bound)
+        self.W = fresh_covariances(self.lifting)
+        self.weights = P.fluctuation_weights
+        self.x0 = (self.lifting.initial[:, 0] if x0_mean is None else np.asarray(x0_mean, dtype=float))
+        self.dist = self.lifting.noise_mean @ P.E.T
+        K, _, G, _ = self._mean_backward(np.zeros(self.p))
+        self.G = 0.5 * self._green(K, self.A[None] - np.einsum("ij,kjl->kil", self.B, K), G, None)
+        self.y0 = self.mean_outputs(*self.mean_trajectory(np.zeros(self.p)))
+
+    # -- the mean -----------------------------------------------------------------------------
+    def _linear_terms(self, shat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per-step linear cost terms ``(q_x (N+1, n), r_u (N, m))`` of ``Σ_i ŝ_i y_i``."""
+        full = np.zeros((self.N + 1) * self.R)
+        full[self.index] = shat
+        full = full.reshape(self.N + 1, self.R)
+        return full @ self.c, full[:self.N] @ self.d
+
+    def _mean_backward(self, shat: np.ndarray):
+        """Backward pass of the mean's LQ problem with the extra linear terms ``Σ ŝ_i y_i``
+        (value ``x'Px + 2p'x + const``; the recursion of
+        :func:`~stochtp.transcribe.feedback.affine_riccati` with time-varying linear terms).
+        Returns ``K, v, G`` per step and ``(P, p, const)`` at ``k = 0``."""
+        P_, A, B, N = self.problem, self.A, self.B, self.N
+        n, m = self.n, self.m
+        qx, ru = self._linear_terms(shat)
+        P = np.array(P_.Qf, dtype=float)
+        pv = 0.5 * (P_.qf + qx[N])
+        const = 0.0
+        K, v, G = np.empty((N, m, n)), np.empty((N, m)), np.empty((N, m, m))
+        for k in range(N - 1, -1, -1):
+            BP = B.T @ P
+            G[k] = P_.R + BP @ B
+            Hux = BP @ A + P_.S.T
+            nxt = P @ self.dist[k] + pv
+            hu = B.T @ nxt + 0.5 * (P_.r + ru[k])
+            hx = 0.5 * (P_.q + qx[k]) + A.T @ nxt
+            sol = np.linalg.solve(G[k], np.column_stack([Hux, hu]))
+            K[k], v[k] = sol[:, :n], sol[:, n]
+            const += float(self.dist[k] @ P @ self.dist[k] + 2 * pv @ self.dist[k] - hu @ v[k])
+            P = P_.Q + A.T @ P @ A - Hux.T @ K[k]
+            P = 0.5 * (P + P.T)
+            pv = hx - Hux.T @ v[k]
+        return K, v, G, (P, pv, const)
+
+    def mean_trajectory(self, shat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The mean ``x (N+1, n)``, ``u (N, m)`` minimising the mean cost plus ``Σ ŝ_i ȳ_i``."""
+        K, v, _, _ = self._mean_backward(shat)
+        x, u = np.empty((self.N + 1, self.n)), np.empty((self.N, self.m))
+        x[0] = self.x0
+        for k in range(self.N):
+            u[k] = -K[k] @ x[k] - v[k]
+            x[k + 1] = self.A @ x[k] + self.B @ u[k] + self.dist[k]
+        return x, u
+
+    def mean_dual_value(self, shat: np.ndarray) -> float:
+        """``min`` over the mean of its cost plus ``Σ ŝ_i ȳ_i`` (the value function at ``x̄(0)``)."""
+        _, _, _, (P, pv, const) = self._mean_backward(shat)
+        return float(self.x0 @ P @ self.x0 + 2 * pv @ self.x0 + const)
+
+    def mean_outputs(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        y = x @ self.c.T
+        y[:self.N] += u @ self.d.T
+        return y.ravel()[self.index]
+
+    def mean_cost(self, x: np.ndarray, u: np.ndarray) -> float:
+        """The mean's part of the cost of the trajectory ``x (N+1, n)``, ``u (N, m)``."""
+        P = self.problem
+        stage = (np.einsum("ki,ij,kj->", x[:-1], P.Q, x[:-1]) + np.einsum("ki,ij,kj->", u, P.R, u)
+                 + 2 * np.einsum("ki,ij,kj->", x[:-1], P.S, u) + float(np.sum(x[:-1] @ P.q)) + float(np.sum(u @ P.r)))
+        return float(stage + x[-1] @ P.Qf @ x[-1] + P.qf @ x[-1])
+
+    def polish_mean(self, sigma: np.ndarray, settings: Settings) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """The mean's convex QP with the stds fixed: ``min`` mean cost subject to
+        ``±ȳ_i + λ_i σ_i ≤ ±b`` (the bounds moved inside by 3e-9 of
+        each row's size, more than Clarabel's tolerance), solved by Clarabel.
+        Returns ``(x, u, μ)`` (the sides' multipliers), or ``None`` if Clarabel does not solve it."""
+        import clarabel  # noqa: PLC0415
+        import scipy.sparse as sp  # noqa: PLC0415
+
+        from .base import clarabel_settings  # noqa: PLC0415
+
+        P_, N, n, m = self.problem, self.N, self.n, self.m
+        nx, nu_ = (N + 1) * n, N * m
+        eye_N = sp.identity(N, format="csc")
+        Pm = sp.block_diag([sp.kron(eye_N, sp.csc_matrix(np.block([[P_.Q, P_.S], [P_.S.T, P_.R]]))), P_.Qf]).tocsc()
+        # the variables stacked per step: (x(0), u(0), x(1), u(1), ..., x(N))
+        size = nx + nu_
+        q = np.concatenate([np.concatenate([P_.q, P_.r])] * N + [P_.qf])
+        blk = n + m
+        rows, cols, vals = [], [], []
+        beq = [self.x0]
+        for i in range(n):
+            rows.append(i), cols.append(i), vals.append(1.0)
+        AB = np.hstack([P_.A, P_.B])
+        for k in range(N):
+            r0 = n + k * n
+            for i in range(n):
+                for j in range(blk):
+                    if AB[i, j] != 0:
+                        rows.append(r0 + i), cols.append(k * blk + j), vals.append(-AB[i, j])
+                rows.append(r0 + i), cols.append((k + 1) * blk + i), vals.append(1.0)
+            beq.append(self.dist[k])
+        Aeq = sp.csc_matrix((vals, (rows, cols)), shape=((N + 1) * n, size))
+        # inequality rows: s_j (c'x(k) + d'u(k)) ≤ s_j b_j − λσ − margin
+        k_side = self.step[self.side_out]
+        r_side = self.row[self.side_out]
+        rows, cols, vals = [], [], []
+        for j, (k, r) in enumerate(zip(k_side, r_side)):
+            for i in np.flatnonzero(self.c[r]):
+                rows.append(j), cols.append(k * blk + i), vals.append(self.side_sign[j] * self.c[r, i])
+            if k < N:
+                for i in np.flatnonzero(self.d[r]):
+                    rows.append(j), cols.append(k * blk + n + i), vals.append(self.side_sign[j] * self.d[r, i])
+        Ain = sp.csc_matrix((vals, (rows, cols)), shape=(self.side_out.size, size))
+        size = np.zeros(self.R)  # each row's size as the a-posteriori check measures it (bounds, spreads)
+        np.maximum.at(size, r_side, np.abs(self.side_bound))
+        np.maximum.at(size, self.row, self.lam * sigma)
+        scale = size[r_side]
+        bin_ = self.side_sign * self.side_bound - self.lam[self.side_out] * sigma[self.side_out] - 3e-9 * scale
+        A = sp.vstack([Aeq, Ain]).tocsc()
+        b = np.concatenate([np.concatenate(beq), bin_])
+        cones = [clarabel.ZeroConeT(Aeq.shape[0]), clarabel.NonnegativeConeT(Ain.shape[0])]
+        solver = clarabel.DefaultSolver(sp.triu(2.0 * Pm).tocsc(), q, A, b, cones, clarabel_settings(settings.clarabel))
+        out = solver.solve()
+        if str(out.status).split(".")[-1] != "Solved":
+            return None
+        zopt = np.asarray(out.x, dtype=float)
+        stacked = np.concatenate([zopt, np.zeros(m)]).reshape(N + 1, blk)
+        mu = np.maximum(np.asarray(out.z, dtype=float)[Aeq.shape[0]:], 0.0)
+        return stacked[:, :n].copy(), stacked[:N, n:].copy(), mu
+
+    # -- the fluctuations ---------------------------------------------------------------------
+    def fluctuations(self, nu: np.ndarray):
+        """One Riccati pass with the weights ``ν`` and one covariance pass.
+
+        Returns ``(v, K, A_cl, G, Σ, value)``: the output variances, the gains, the closed loops,
+        the matrices ``R + B'PB`` of each step, the covariances and the optimal weighted cost
+        ``Σ_k tr(P(k) W(k))`` (the fluctuations' cost plus ``Σ ν_i v_i``)."""
+        N, R, A, B = self.N, self.R, self.A, self.B
+        Qt, Rt, St = self.weights
+        full = np.zeros((N + 1) * R)
+        full[self.index] = nu
+        full = full.reshape(N + 1, R)
+        Qk = Qt + np.einsum("kr,ri,rj->kij", full, self.c, self.c)
+        Rk = Rt + np.einsum("kr,ri,rj->kij", full[:N], self.d, self.d)
+        Sk = St + np.einsum("kr,ri,rj->kij", full[:N], self.c, self.d)
+        P = self.problem.Qf + Qk[N] - Qt
+        value = float(np.sum(P * self.W[N]))
+        K, G = np.empty((N, self.m, self.n)), np.empty((N, self.m, self.m))
+        for k in range(N - 1, -1, -1):
+            BP = B.T @ P
+            G[k] = Rk[k] + BP @ B
+            Hux = BP @ A + Sk[k].T
+            K[k] = np.linalg.solve(G[k], Hux)
+            P = Qk[k] + A.T @ P @ A - Hux.T @ K[k]
+            P = 0.5 * (P + P.T)
+            value += float(np.sum(P * self.W[k]))
+        Acl = A[None] - np.einsum("ij,kjl->kil", B, K)
+        Sig = np.empty((N + 1, self.n, self.n))
+        Sig[0] = self.W[0]
+        for k in range(N):
+            Sig[k + 1] = Acl[k] @ Sig[k] @ Acl[k].T + self.W[k + 1]
+        chat = np.empty((N + 1, R, self.n))
+        chat[:N] = self.c[None] - np.einsum("kji,rj->kri", K, self.d)
+        chat[N] = self.c
+        v = np.einsum("kri,kij,krj->kr", chat, Sig, chat).ravel()[self.index]
+        return v, K, Acl, G, Sig, value
+
+    def _green(self, K, Acl, G, Sig) -> np.ndarray:
+        """``Σ_l (α_i(l)' G_l⁻¹ α_j(l)) · (β_i(l)' Σ_l β_j(l))`` over the steps ``l ≤ min(k_i, k_j)``
+        (the second factor is 1 when ``Sig`` is None), for all pairs of outputs.
+
+        ``β_i(k_i) = ĉ_i``, ``β_i(l) = A_cl(l)'β_i(l+1)`` and ``α_i(k_i) = d_i``,
+        ``α_i(l) = B'β_i(l+1)`` below: ``α_i(l)`` is how the input of step ``l`` moves output ``i``
+        under the closed loop, ``β_i(l)`` how its state does."""
+        N, R = self.N, self.R
+        full = np.zeros(((N + 1) * R, (N + 1) * R))
+        beta = self.c.T.copy()  # β of the outputs of step N
+        norms = np.linalg.norm(beta, axis=0)
+        top = np.maximum(norms, 1e-300)
+        hi = R  # columns l·R .. l·R + hi are still remembered by the closed loop
+        for l in range(N - 1, -1, -1):
+            chat = self.c.T - K[l].T @ self.d.T
+            alpha = np.concatenate([self.d.T, self.B.T @ beta[:, :hi]], axis=1)
+            beta = np.concatenate([chat, Acl[l].T @ beta[:, :hi]], axis=1)
+            top = np.concatenate([np.maximum(np.linalg.norm(chat, axis=0) + np.linalg.norm(self.d, axis=1), 1e-300),
+                                  top[:hi]])
+            block = alpha.T @ np.linalg.solve(G[l], alpha)
+            if Sig is not None:
+                block *= beta.T @ Sig[l] @ beta
+            width = block.shape[0]
+            full[l * R:l * R + width, l * R:l * R + width] += block
+            # forget the outputs whose influence has decayed below _FORGOTTEN of its start
+            size = np.linalg.norm(beta, axis=0) + np.linalg.norm(alpha, axis=0)
+            keep = np.flatnonzero(size > _FORGOTTEN * top)
+            hi = int(keep[-1]) + 1 if keep.size else R
+            hi = max(hi, R)
+            beta, top = beta[:, :hi], top[:hi]
+        return full[np.ix_(self.index, self.index)]
+
+    def variance_jacobian(self, K, Acl, G, Sig) -> np.ndarray:
+        """``H = ∂v/∂ν`` (symmetric, negative semidefinite): ``H_ij = −2 Σ_l (α_i'G_l⁻¹α_j)(β_i'Σ_l β_j)``."""
+        return -2.0 * self._green(K, Acl, G, Sig)
+
+
+def green_matrix(data: StructuredProblem) -> np.ndarray:
+    """The mean's output Green's matrix ``G`` of ``data`` (see :class:`StructuredProblem`)."""
+    return data.G
+
+
+def variance_jacobian(data: StructuredProblem, nu: np.ndarray) -> np.ndarray:
+    """``∂v/∂ν`` at the weights ``nu``: the closed form of :meth:`StructuredProblem.variance_jacobian`."""
+    _, K, Acl, G, Sig, _ = data.fluctuations(nu)
+    return data.variance_jacobian(K, Acl, G, Sig)
+
+
+def primal_dual(data: StructuredProblem, mu: np.ndarray, nu: np.ndarray) -> tuple[float, float]:
+    """The cost of the policy of ``(mu, nu)`` (the mean of the multipliers ``mu``, the gains of the
+    weights ``nu``) and the dual bound :func:`dual_bound` of the same pair."""
+    shat = np.bincount(data.side_out, weights=data.side_sign * mu, minlength=data.p)
+    v, *_, value = data.fluctuations(nu)
+    # the mean minimises its cost plus ŝ'ȳ: its cost is that value minus ŝ'ȳ, ȳ = ȳ₀ − G ŝ
+    mean_cost = data.mean_dual_value(shat) - float(shat @ (data.y0 - data.G @ shat))
+    return mean_cost + value - float(nu @ v), dual_bound(data, mu, nu)
+
+
+def dual_bound(data: StructuredProblem, mu: np.ndarray, nu: np.ndarray) -> float:
+    """A lower bound on the optimal cost from weak duality of the SOCP, at side multipliers ``mu``
+    and fluctuation weights ``nu``.
+
+    With the cone of output ``i`` written ``‖y_i‖ ≤ t_i`` and its dual pair ``(η_i, ξ_i)``,
+    ``‖ξ_i‖ ≤ η_i``, take ``ξ_i = 2 ν_i y_i`` (``y_i`` the fluctuation outputs under the gains of
+    ``ν``) and ``η_i = λ_i Σ_{sides} μ_j``; where ``2ν_i√v_i`` exceeds ``η_i`` the multipliers of that
+    output are raised until the pair is feasible.  The fluctuations under the gains of ``ν`` are then
+    the exact minimisers of the Lagrangian's fluctuation part, whose value is the weighted Riccati
+    cost ``Σ tr(P W)`` plus ``Σ ν_i v_i``; the mean's part is its LQ value with the linear terms of
+    ``μ``.  Their sum minus ``Σ μ_j b_j`` is the dual function: at most the optimal cost.
+    """
+    v, *_, value = data.fluctuations(nu)
+    sigma = np.sqrt(np.maximum(v, 0.0))
+    need = 2.0 * nu * sigma / data.lam  # Σ_{sides} μ_j needed for a feasible dual pair
+    mu = np.array(mu, dtype=float)
+    have = np.bincount(data.side_out, weights=mu, minlength=data.p)
+    short = np.flatnonzero(need > have)
+    for i in short:
+        sides = np.flatnonzero(data.side_out == i)
+        if have[i] > 0:
+            mu[sides] *= need[i] / have[i]
+        else:  # any side makes a feasible pair
+            mu[sides[0]] = need[i]
+    shat = np.bincount(data.side_out, weights=data.side_sign * mu, minlength=data.p)
+    mean_part = data.mean_dual_value(shat) - float(mu @ (data.side_sign * data.side_bound))
+    return mean_part + value + float(nu @ v)
+
+
+# -- the interior-point method ------------------------------------------------------------------
+
+def _step_to_boundary(x: np.ndarray, dx: np.ndarray) -> float:
+    neg = dx < 0
+    return min(1.0, float(np.min(-x[neg] / dx[neg]))) if neg.any() else 1.0
+
+
+class _Failure(Exception):
+    def __init__(self, status: str, message: str, best=None):
+        super().__init__(message)
+        self.status = status
+        self.best = best  # (mu, nu) of the best iterate, or None
+
+
+def _ipm(data: StructuredProblem, options: dict, record: list):
+    """The primal-dual iteration (module docstring); returns ``(mu, nu, iterations)``."""
+    p, ps = data.p, data.side_out.size
+    so, sg, lam = data.side_out, data.side_sign, data.lam
+    lam_s = lam[so]
+    bhat = sg * data.side_bound
+    tol, max_iter, switch = float(options["tol"]), int(options["max_iter"]), float(options["apex_switch"])
+    line_search = bool(options["line_search"])
+    dd = data.d[data.row]
+    has_u = np.any(dd != 0, axis=1)
+    dnorm2 = np.maximum((dd ** 2).sum(1), 1e-300)
+    kk = np.minimum(data.step, data.N - 1)
+    count = np.bincount(so, minlength=p)
+
+    def outputs_of(side_values):  # Σ over the sides of each output
+        return np.bincount(so, weights=side_values, minlength=p)
+
+    # start: the std bounds a little above the unconstrained stds, small weights on the natural
+    # scale of each output (its curvature: d'(R + B'PB)d for an input, c'Q̃c for a state), the
+    # multipliers that meet the t-stationarity, the slacks of the constraints (kept positive)
+    v, K, Acl, G, Sig, _ = data.fluctuations(np.zeros(p))
+    t = np.sqrt(np.maximum(v, 0.0)) * 1.05 + 1e-6 * (1.0 + np.sqrt(max(float(v.max()), 0.0)))
+    slack = bhat - sg * data.y0[so] - lam_s * t[so]
+    floor = 0.1 * max(1e-3, float(np.abs(slack).mean()))
+    w = np.maximum(t ** 2 - v, 1e-2 * t ** 2)
+    t = np.sqrt(np.maximum(v, 0.0) + w)
+    v, K, Acl, G, Sig, _ = data.fluctuations(np.maximum(1e-2 * lam * count / (2 * t), 1e-8))
+    w = np.maximum(t ** 2 - v, 1e-2 * t ** 2)
+    t = np.sqrt(np.maximum(v, 0.0) + w)
+    dGd = np.einsum("pi,pij,pj->p", dd, G[kk], dd)
+    cc = data.c[data.row]
+    cQc = np.einsum("pi,ij,pj->p", cc, data.weights[0], cc)
+    cnorm2 = (cc ** 2).sum(1)
+    curvature, size = np.where(has_u, dGd, cQc), np.where(has_u, dnorm2, cnorm2) ** 2
+    scale = np.ones(p)
+    np.divide(curvature, size, out=scale, where=(size > 0) & (curvature > 0))
+    nu = float(options["initial_weight"]) * scale
+    v, K, Acl, G, Sig, _ = data.fluctuations(nu)
+    w = np.maximum(t ** 2 - v, 1e-2 * t ** 2)
+    t = np.sqrt(np.maximum(v, 0.0) + w)
+    mu = (2 * nu * t / (lam * np.maximum(count, 1)))[so]
+    z = np.maximum(bhat - sg * data.y0[so] - lam_s * t[so], floor)
+
+    def residuals(mu, z, w, nu, apex, target):
+        v, K, Acl, G, Sig, _ = data.fluctuations(nu)
+        t = np.sqrt(np.maximum(v, 0.0) + w)
+        y = data.y0 - data.G @ outputs_of(sg * mu)
+        r1 = sg * y[so] + lam_s * t[so] + z - bhat
+        r3 = lam * outputs_of(mu) - 2 * nu * t
+        r3 = np.where(apex, r3 / nu, r3)
+        c5 = np.where(apex, w - target / nu, nu * w - target)
+        return (v, K, Acl, G, Sig, t), r1, r3, c5
+
+    last_step = 1.0
+    gap = np.inf
+    gap_tol, stall = float(options["gap_tol"]), int(options["stall"])
+    bound_size = np.zeros(data.R)
+    np.maximum.at(bound_size, data.row[so], np.abs(data.side_bound))
+    best = (np.inf, -1, mu, nu)  # the lowest score, where it was reached
+    least = (np.inf, np.inf, np.inf, 0)  # the least infeasibility, duality gap, residual; the last progress
+    for it in range(max_iter + 1):
+        dGd = np.einsum("pi,pij,pj->p", dd, G[kk], dd)
+        apex = has_u & (nu * dnorm2 ** 2 > switch * np.maximum(dGd, 1e-300))
+        _, r1, r3, _ = residuals(mu, z, w, nu, apex, 0.0)
+        gap = (mu @ z + nu @ w) / (ps + p)
+        res = max(float(np.abs(r1).max()), float(np.abs(r3).max()))
+        if it == 0:
+            gap0, res0 = gap, max(res, 1e-300)
+        if not (np.isfinite(gap) and np.isfinite(res)):
+            raise _Failure("NumericalError", f"non-finite iterate at iteration {it}")
+        # optimality, measured as what the answer is held to: the tightened constraints (r1 bounds
+        # their violation, since t ≥ σ and z ≥ 0) and the certified duality gap
+        # relative to each row's size as the a-posteriori check measures it: its bounds, means and spreads
+        y_now = data.y0 - data.G @ outputs_of(sg * mu)
+        size = bound_size.copy()
+        np.maximum.at(size, data.row, np.maximum(np.abs(y_now), lam * t))
+        infeasibility = max(float((r1 / np.maximum(size[data.row[so]], 1e-300)).max()), 0.0)
+        certified = np.inf
+        if infeasibility <= 10 * tol:
+            cost, bound = primal_dual(data, mu, nu)
+            certified = (cost - bound) / max(1.0, abs(cost))
+        score = max(infeasibility / tol, certified / (0.1 * gap_tol))
+        record.append({"iteration": it, "gap": gap, "residual": res, "infeasibility": infeasibility,
+                       "duality_gap": certified, "step": last_step, "apex": int(apex.sum())})
+        if score <= 1.0:
+            return mu, nu, it
+        if score < best[0]:
+            best = (score, it, mu.copy(), nu.copy())
+        if infeasibility < 0.99 * least[0] or certified < 0.99 * least[1] or res < 0.99 * least[2]:  # progress
+            least = (min(infeasibility, least[0]), min(certified, least[1]), min(res, least[2]), it)
+        if it == max_iter or it - least[3] >= stall:
+            break
+        H = data.variance_jacobian(K, Acl, G, Sig)
+        om = 1.0 / nu
+        lmu = lam * outputs_of(mu)
+        J = np.where(apex, -nu ** 2, 1.0)  # dν = J dθ, θ = ν or ω
+        E1 = np.where(apex, -2.0, -2 * nu)  # the t-stationarity row (divided by ν where apex)
+        E2 = np.where(apex, lmu, -2 * t)
+        E3 = np.where(apex, lam * om, lam)
+        HJ = H * J[None, :]
+        q = mu / z
+
+        def direction(r2, corr5, target, keep=0.0):
+            # keep: share of the residuals r1, r3 the step leaves (their reduction matches the gap's)
+            r5 = np.where(apex, w - target * om, nu * w + corr5 - target)
+            a_ = np.where(apex, -r5, -r5 / nu)  # dw = a + b dθ
+            b_ = np.where(apex, target, -w / nu)
+            Kinv = np.linalg.inv(HJ + np.diag(b_))
+            KT = Kinv * (2 * t)[None, :]
+            Kr = Kinv @ (-a_)
+            Ht = -(np.diag(E1) + E2[:, None] * KT)
+            rho = (1 - keep) * r1 - r2 / mu
+            a_i = outputs_of(q)
+            b_i = outputs_of(sg * q)
+            e_i = outputs_of(sg * q * rho)
+            f_i = outputs_of(q * rho)
+            g3 = -(1 - keep) * r3 - E2 * Kr
+            # unknowns (dŝ, dt); dȳ = −G dŝ, dμ_j = q_j (s_j dȳ + λ dt + ρ_j)
+            M = np.empty((2 * p, 2 * p))
+            M[:p, :p] = np.eye(p) + a_i[:, None] * data.G
+            M[:p, p:] = -np.diag(lam * b_i)
+            M[p:, :p] = -(E3 * b_i)[:, None] * data.G
+            M[p:, p:] = np.diag(lam * E3 * a_i) - Ht
+            sol = np.linalg.solve(M, np.concatenate([e_i, g3 - E3 * f_i]))
+            ds, dt = sol[:p], sol[p:]
+            dy = -data.G @ ds
+            dmu = q * (sg * dy[so] + lam_s * dt[so] + rho)
+            dz = (-r2 - z * dmu) / mu
+            dth = KT @ dt + Kr
+            dw = a_ + b_ * dth
+            return dmu, dz, dth, dw
+
+        def longest(dmu, dz, dth, dw):
+            a = min(_step_to_boundary(mu, dmu), _step_to_boundary(z, dz), _step_to_boundary(w, dw),
+                    _step_to_boundary(nu[~apex], dth[~apex]))
+            return min(a, _step_to_boundary(om[apex], dth[apex]) if apex.any() else 1.0)
+
+        def weights_at(a, dth):
+            return np.where(apex, 1.0 / np.maximum(om + a * dth, 1e-300), nu + a * dth)
+
+        try:
+            dmu_a, dz_a, dth_a, dw_a = direction(mu * z, 0.0, 0.0)
+            a = longest(dmu_a, dz_a, dth_a, dw_a)
+            comp = np.where(apex, nu * (w + a * dw_a), (nu + a * dth_a) * (w + a * dw_a))
+            gap_aff = ((mu + a * dmu_a) @ (z + a * dz_a) + comp.sum()) / (ps + p)
+            sigma = min(1.0, gap_aff / gap) ** 3
+            if last_step < 0.1:
+                sigma = max(sigma, 0.5)
+            # keep the gap from running ahead of the residuals (an infeasible start jams otherwise)
+            lag = (res / res0) / (gap / gap0)  # > 1: the residuals lag behind the gap
+            sigma = max(sigma, float(options["balance"]) * min(1.0, lag))
+            tau = sigma * gap
+            corr5 = np.where(apex, 0.0, dth_a * dw_a)
+            dmu, dz, dth, dw = direction(mu * z + dmu_a * dz_a - tau, corr5, tau,
+                                         keep=sigma if options["balance"] > 0 else 0.0)
+        except np.linalg.LinAlgError as exc:
+            raise _Failure("NumericalError", f"singular Newton system at iteration {it} ({exc})") from None
+        a = min(1.0, 0.99 * longest(dmu, dz, dth, dw))
+        if line_search:
+            # backtrack on the residual norm of the centred system; where the corrected direction
+            # does not descend (its second-order terms dominate), the plain Newton direction does
+            def merit(r1, r3, c5, mu_, z_):
+                return float(np.sqrt(r1 @ r1 + r3 @ r3 + np.sum((mu_ * z_ - tau) ** 2) + c5 @ c5))
+            _, r1_0, r3_0, c5_0 = residuals(mu, z, w, nu, apex, tau)
+            phi0 = merit(r1_0, r3_0, c5_0, mu, z)
+
+            def descends(a, dmu, dz, dth, dw):
+                mu_, z_, w_, nu_ = mu + a * dmu, z + a * dz, w + a * dw, weights_at(a, dth)
+                trial = residuals(mu_, z_, w_, nu_, apex, tau)
+                if not merit(*trial[1:], mu_, z_) <= (1 - 1e-4 * a) * phi0:
+                    return False
+                # the neighbourhood of infeasible-start methods: the residuals fall with the gap
+                res_ = max(float(np.abs(trial[1]).max()), float(np.abs(trial[2]).max()))
+                gap_ = (mu_ @ z_ + nu_ @ w_) / (ps + p)
+                return res_ * gap0 <= float(options["neighbourhood"]) * max(gap_, tol) * res0 or res_ < tol
+
+            for plain in (False, True):
+                if plain:
+                    try:
+                        dmu, dz, dth, dw = direction(mu * z - tau, 0.0, tau)
+                    except np.linalg.LinAlgError as exc:
+                        raise _Failure("NumericalError", f"singular Newton system at iteration {it} ({exc})") from None
+                    a = min(1.0, 0.99 * longest(dmu, dz, dth, dw))
+                for _ in range(int(options["backtracks"])):
+                    if descends(a, dmu, dz, dth, dw):
+                        break
+                    a *= 0.5
+                else:
+                    continue
+                break
+        last_step = a
+        mu, z, w = mu + a * dmu, z + a * dz, w + a * dw
+        nu = weights_at(a, dth)
+        v, K, Acl, G, Sig, _ = data.fluctuations(nu)
+        t = np.sqrt(np.maximum(v, 0.0) + w)
+    last = (mu, nu)
+    score, at, mu, nu = best
+    if at >= 0 and score <= 10.0:  # stalled short of the target, within what the check and certificate accept
+        return mu, nu, it
+    pair = (mu, nu) if at >= 0 else last
+    if it == max_iter:
+        raise _Failure("MaxIterations", f"no convergence in {max_iter} iterations (gap {gap:.3g})", pair)
+    raise _Failure("InsufficientProgress", f"no progress in the last {stall} iterations (best at iteration "
+                   f"{at}: infeasibility and duality gap {score:.3g} times their tolerances)", pair)
+
+
+def solve_structured(problem: StochasticLQ, N: int, lifting: Lifting | None = None, *,
+                     x0_mean: np.ndarray | None = None, settings: Settings | None = None,
+                     warm=None) -> RawSolution:
+    """Solve the chance-constrained problem by the structured interior-point method.
+
+    Returns a :class:`~stochtp.transcribe.base.RawSolution` in feedback form (``X``, ``U`` are
+    ``None``) with status ``"Solved"``, its ``dual_bound`` set (:func:`dual_bound`); or, where the
+    iteration does not converge, status ``"MaxIterations"``, ``"NumericalError"`` or ``"TooLarge"``
+    (more outputs than ``settings.structured["max_outputs"]``) and no feedback law.
+
+    Examples
+    --------
+    >>> import stochtp as st
+    >>> from stochtp.transcribe.structured import solve_structured
+    >>> p = st.examples.cstr_variance().replace(chance=[st.Chance(state="xB", lower=-0.3, prob=0.8)])
+    >>> raw = solve_structured(p, 40)
+    >>> raw.status, raw.X is None
+    ('Solved', True)
+    """
+    options = resolve_settings(settings).structured
+    t0 = time.perf_counter()
+    lf = lifting if lifting is not None else lift(problem, N)
+    outputs = sum(len(r.steps(N)) for r in problem.chance_rows)
+    if outputs > int(options["max_outputs"]):
+        return RawSolution(X=None, U=None, status="TooLarge", iterations=0, solve_s=0.0,
+                           build_s=time.perf_counter() - t0)
+    data = StructuredProblem(problem, N, lf, x0_mean=x0_mean)
+    build = time.perf_counter() - t0
+    record: list = []
+    t1 = time.perf_counter()
+    settings = resolve_settings(settings)
+    # full Newton steps first (fast where they work); then, if asked, again with backtracking
+    ladder = [dict(options)]
+    if options["retry_line_search"] and not options["line_search"]:
+        ladder.append({**options, "line_search": True})
+    for rung, run_options in enumerate(ladder):
+        try:
+            mu, nu, iterations = _ipm(data, run_options, record)
+            break
+        except _Failure as exc:
+            failure = exc
+            polished = None if exc.best is None else _polished(data, *exc.best, settings)
+            if polished is not None:
+                law, bound, cost = polished
+                if (cost - bound) / max(1.0, abs(cost)) <= float(options["gap_tol"]):
+                    return RawSolution(X=None, U=None, status="Solved", iterations=len(record),
+                                       solve_s=time.perf_counter() - t1, build_s=build, feedback=law,
+                                       dual_bound=bound)
+    else:
+        return RawSolution(X=None, U=None, status=failure.status, iterations=len(record),
+                           solve_s=time.perf_counter() - t1, build_s=build)
+    shat = np.bincount(data.side_out, weights=data.side_sign * mu, minlength=data.p)
+    x_mean, u_mean = data.mean_trajectory(shat)
+    _, K, *_ = data.fluctuations(nu)
+    law = FeedbackLaw(K=K, x_mean=x_mean, u_mean=u_mean)
+    bound = dual_bound(data, mu, nu)
+    return RawSolution(X=None, U=None, status="Solved", iterations=iterations, solve_s=time.perf_counter() - t1,
+                       build_s=build, feedback=law, dual_bound=bound)
+
+
+def _polished(data: StructuredProblem, mu: np.ndarray, nu: np.ndarray, settings: Settings):
+    """The policy of the weights ``nu`` with the mean of its QP (:meth:`StructuredProblem.polish_mean`):
+    ``(law, dual bound, cost)``, or ``None``."""
+    v, K, *_, value = data.fluctuations(nu)
+    out = data.polish_mean(np.sqrt(np.maximum(v, 0.0)), settings)
+    if out is None:
+        return None
+    x, u, mu_qp = out
+    law = FeedbackLaw(K=K, x_mean=x, u_mean=u)
+    # the weights that the QP's multipliers ask for (t-stationarity λ Σμ = 2νσ), for the dual pair
+    sigma = np.sqrt(np.maximum(v, 0.0))
+    need = data.lam * np.bincount(data.side_out, weights=mu_qp, minlength=data.p)
+    nu_dual = np.where(sigma > 0, need / (2 * np.maximum(sigma, 1e-300)), nu)
+    bound = max(dual_bound(data, mu_qp, nu_dual), dual_bound(data, mu_qp, nu))
+    return law, bound, data.mean_cost(x, u) + value - float(nu @ v)
