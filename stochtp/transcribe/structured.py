@@ -40,7 +40,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
-import scipy.linalg as sla
+from scipy.linalg import lu_factor, lu_solve
 
 from ..errors import ProblemError
 from ..lifting import Lifting, lift
@@ -290,17 +290,17 @@ class StructuredProblem:
         norms = np.linalg.norm(beta, axis=0)
         top = np.maximum(norms, 1e-300)
         hi = R  # columns l·R .. l·R + hi are still remembered by the closed loop
-        for l in range(N - 1, -1, -1):
-            chat = self.c.T - K[l].T @ self.d.T
+        for step in range(N - 1, -1, -1):
+            chat = self.c.T - K[step].T @ self.d.T
             alpha = np.concatenate([self.d.T, self.B.T @ beta[:, :hi]], axis=1)
-            beta = np.concatenate([chat, Acl[l].T @ beta[:, :hi]], axis=1)
+            beta = np.concatenate([chat, Acl[step].T @ beta[:, :hi]], axis=1)
             top = np.concatenate([np.maximum(np.linalg.norm(chat, axis=0) + np.linalg.norm(self.d, axis=1), 1e-300),
                                   top[:hi]])
-            block = alpha.T @ np.linalg.solve(G[l], alpha)
+            block = alpha.T @ np.linalg.solve(G[step], alpha)
             if Sig is not None:
-                block *= beta.T @ Sig[l] @ beta
+                block *= beta.T @ Sig[step] @ beta
             width = block.shape[0]
-            full[l * R:l * R + width, l * R:l * R + width] += block
+            full[step * R:step * R + width, step * R:step * R + width] += block
             # forget the outputs whose influence has decayed below _FORGOTTEN of its start
             size = np.linalg.norm(beta, axis=0) + np.linalg.norm(alpha, axis=0)
             keep = np.flatnonzero(size > _FORGOTTEN * top)
@@ -480,33 +480,45 @@ def _ipm(data: StructuredProblem, options: dict, record: list):
         HJ = H * J[None, :]
         q = mu / z
 
+        a_i = outputs_of(q)  # Σ over an output's sides of μ/z, and the same signed
+        b_i = outputs_of(sg * q)
+        Dt = 0.5 / t
+        factors: dict = {}
+
+        def factor(b_):
+            # unknowns (dŝ, dθ): dȳ = −G dŝ, dμ_j = q_j (s_j dȳ + λ dt + ρ_j), 2t dt = (HJ + diag b) dθ + a
+            key = float(b_[apex].sum()) if apex.any() else 0.0
+            if key not in factors:
+                Kth = HJ + np.diag(b_)
+                M = np.empty((2 * p, 2 * p))
+                M[:p, :p] = data.G * a_i[:, None]
+                M[:p, :p][np.diag_indices(p)] += 1.0
+                M[:p, p:] = Kth * (-lam * b_i * Dt)[:, None]
+                M[p:, :p] = data.G * (-E3 * b_i)[:, None]
+                M[p:, p:] = Kth * ((E1 + lam * E3 * a_i) * Dt)[:, None]
+                M[p:, p:][np.diag_indices(p)] += E2
+                factors[key] = (Kth, lu_factor(M, check_finite=False))
+            return factors[key]
+
         def direction(r2, corr5, target, keep=0.0):
             # keep: share of the residuals r1, r3 the step leaves (their reduction matches the gap's)
             r5 = np.where(apex, w - target * om, nu * w + corr5 - target)
             a_ = np.where(apex, -r5, -r5 / nu)  # dw = a + b dθ
             b_ = np.where(apex, target, -w / nu)
-            Kinv = np.linalg.inv(HJ + np.diag(b_))
-            KT = Kinv * (2 * t)[None, :]
-            Kr = Kinv @ (-a_)
-            Ht = -(np.diag(E1) + E2[:, None] * KT)
+            Kth, lu = factor(b_)
             rho = (1 - keep) * r1 - r2 / mu
-            a_i = outputs_of(q)
-            b_i = outputs_of(sg * q)
             e_i = outputs_of(sg * q * rho)
             f_i = outputs_of(q * rho)
-            g3 = -(1 - keep) * r3 - E2 * Kr
-            # unknowns (dŝ, dt); dȳ = −G dŝ, dμ_j = q_j (s_j dȳ + λ dt + ρ_j)
-            M = np.empty((2 * p, 2 * p))
-            M[:p, :p] = np.eye(p) + a_i[:, None] * data.G
-            M[:p, p:] = -np.diag(lam * b_i)
-            M[p:, :p] = -(E3 * b_i)[:, None] * data.G
-            M[p:, p:] = np.diag(lam * E3 * a_i) - Ht
-            sol = np.linalg.solve(M, np.concatenate([e_i, g3 - E3 * f_i]))
-            ds, dt = sol[:p], sol[p:]
+            rhs = np.concatenate([e_i + lam * b_i * Dt * a_,
+                                  -(1 - keep) * r3 - E3 * f_i - (E1 + lam * E3 * a_i) * Dt * a_])
+            sol = lu_solve(lu, rhs, check_finite=False)
+            if not np.all(np.isfinite(sol)):
+                raise np.linalg.LinAlgError("non-finite Newton step")
+            ds, dth = sol[:p], sol[p:]
+            dt = Dt * (Kth @ dth + a_)
             dy = -data.G @ ds
             dmu = q * (sg * dy[so] + lam_s * dt[so] + rho)
             dz = (-r2 - z * dmu) / mu
-            dth = KT @ dt + Kr
             dw = a_ + b_ * dth
             return dmu, dz, dth, dw
 
