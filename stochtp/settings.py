@@ -111,7 +111,8 @@ STATIONARY_LAGS = (8, 4096)
 STRUCTURED = {"tol": 1e-10, "max_iter": 100, "apex_switch": 0.9, "line_search": False, "retry_line_search": True,
               "initial_weight": 1e-2,
               "max_outputs": 4000, "gap_tol": 1e-7, "balance": 0.0,
-              "backtracks": 8, "neighbourhood": 10.0, "stall": 25}
+              "backtracks": 8, "neighbourhood": 10.0, "stall": 25,
+              "first_above": 0.25}
 
 # field -> (default, kind); the order is the order of the documentation
 _FIELDS: dict[str, tuple[Any, str]] = {
@@ -300,10 +301,12 @@ def _checked(field: str, value):
             elif key in ("line_search", "retry_line_search"):
                 if not isinstance(option, bool):
                     raise ProblemError(f"{name}[{key!r}]: expected {what[key]}, got {option!r}")
+            elif key == "first_above":
+                _real(option, f"{name}[{key!r}]", "a number of seconds ≥ 0 (math.inf: never)", lambda x: x >= 0)
+            elif key == "balance":
+                _real(option, f"{name}[{key!r}]", "a finite number ≥ 0", lambda x: 0 <= x < math.inf)
             else:
-                _real(option, f"{name}[{key!r}]", "a finite number ≥ 0" if key == "balance" else
-                      "a positive finite number", (lambda x: 0 <= x < math.inf) if key == "balance" else
-                      (lambda x: 0 < x < math.inf))
+                _real(option, f"{name}[{key!r}]", "a positive finite number", lambda x: 0 < x < math.inf)
         return MappingProxyType(value)
     if kind == "retries":
         if isinstance(value, (str, bytes, Mapping)) or not hasattr(value, "__iter__"):

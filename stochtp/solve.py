@@ -220,6 +220,11 @@ def _chain(problem: StochasticLQ, N: int, method: str, settings: Settings) -> tu
             except (TypeError, ValueError):
                 wall = budget
             chain = (("moment", settings.replace(ipopt={"max_wall_time": wall})), *chain)
+        if budget > settings.structured["first_above"]:
+            # the structured interior-point method first where the conic path is predicted to be slow:
+            # its answers are certified by their duality gap, and where it does not converge the
+            # chain goes on (benchmarks/bench_scale.py and bench_structured.py measure both)
+            chain = (("structured", settings), *chain)
     return chain
 
 
@@ -245,16 +250,19 @@ def solve(problem: StochasticLQ, N: int, *, method: str = "auto", settings: Sett
     problem : StochasticLQ
     N : int
         Horizon (positive integer).
-    method : {"auto", "conic", "pce", "moment", "riccati"}
+    method : {"auto", "conic", "pce", "moment", "riccati", "structured"}
         ``"conic"`` is the causal PCE problem as the convex second-order cone program it
         is, solved by Clarabel (the reference, with certificates); ``"pce"`` the same problem
         as an IPOPT NLP; ``"moment"`` the reduced NLP in means, gains and variances;
-        ``"riccati"`` the closed form without chance constraints.  ``"auto"`` is
-        ``"riccati"`` without chance constraints and ``"conic"`` with them; at long horizons,
-        where the conic path is predicted to take more than ``settings.moment_first_above``
-        seconds (:func:`conic_seconds`), it first runs ``"moment"`` within that predicted time
-        and accepts its answer only when certified (the gain certificate and the a-posteriori
-        check), so the chain costs at most about twice the conic path.
+        ``"structured"`` the same convex problem by an interior-point method on the cone weights
+        whose every step is Riccati passes (:mod:`stochtp.transcribe.structured`; each answer
+        certified by its duality gap); ``"riccati"`` the closed form without chance constraints.
+        ``"auto"`` is ``"riccati"`` without chance constraints and ``"conic"`` with them; where the
+        conic path is predicted (:func:`conic_seconds`) to take more than
+        ``settings.structured["first_above"]`` seconds it first runs ``"structured"``, and at long
+        horizons, where that prediction exceeds ``settings.moment_first_above``, then ``"moment"``
+        within the predicted time; an answer is accepted only when certified (the duality gap, the
+        gain certificate, the a-posteriori check).
     settings : Settings or dict, optional
         Solver options, the retry ladder, thresholds and tolerances (:class:`~stochtp.Settings`, or a
         dict of its fields); the defaults when omitted.
@@ -317,7 +325,7 @@ def solve(problem: StochasticLQ, N: int, *, method: str = "auto", settings: Sett
         if x0_mean.shape != (problem.n,) or not np.all(np.isfinite(x0_mean)):
             raise ProblemError(f"x0_mean: expected a finite vector of shape ({problem.n},), got {x0_mean}")
     chain = _chain(problem, N, method, settings)
-    if any(step not in FEEDBACK_METHODS for step, _ in chain):
+    if chain[0][0] not in FEEDBACK_METHODS:
         check_memory(problem, N, settings.memory_fraction)  # these build the O(N·L) coefficient arrays
     lifting = lift(problem, N)
     check_data_feasibility(problem, lifting, x0_mean, settings=settings)
@@ -325,6 +333,8 @@ def solve(problem: StochasticLQ, N: int, *, method: str = "auto", settings: Sett
     attempts: list[Attempt] = []
     for step, (name, options) in enumerate(chain):
         last = step + 1 == len(chain)
+        if step and name not in FEEDBACK_METHODS:
+            check_memory(problem, N, settings.memory_fraction)
         try:
             sol = _attempt(name, problem, N, lifting, {**run, "settings": options}, attempts)
         except InfeasibleError as exc:

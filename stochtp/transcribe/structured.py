@@ -55,6 +55,9 @@ __all__ = ["StructuredProblem", "solve_structured", "green_matrix", "variance_ja
 #: is dropped from the earlier steps (the entries left out are below 1e-16 of the kept ones).
 _FORGOTTEN = 1e-8
 
+#: The weight of an output whose spread no weight moves (kept positive for the divisions; never updated).
+_NO_WEIGHT = 1e-300
+
 
 class StructuredProblem:
     """The data of one chance-constrained problem and horizon in the form the method works on.
@@ -91,24 +94,42 @@ class StructuredProblem:
         self.A, self.B = P.A, P.B
         self.n, self.m = P.n, P.m
         rows = P.chance_rows
-        self.R = len(rows)
-        self.c = np.array([r.c for r in rows], dtype=float)
-        self.d = np.array([r.d for r in rows], dtype=float)
+        # rows on the same output (e.g. its two bounds given as two one-sided rows) share one cone:
+        # one std bound t and one weight ν per step, each row's sides keeping their own λ
+        groups: list[list[int]] = []
+        for j, r in enumerate(rows):
+            for g in groups:
+                first = rows[g[0]]
+                if np.array_equal(first.c, r.c) and np.array_equal(first.d, r.d):
+                    g.append(j)
+                    break
+            else:
+                groups.append([j])
+        self.groups = groups
+        self.R = len(groups)
+        self.c = np.array([rows[g[0]].c for g in groups], dtype=float)
+        self.d = np.array([rows[g[0]].d for g in groups], dtype=float)
         valid = np.ones((N + 1, self.R), dtype=bool)
-        valid[N, [j for j, r in enumerate(rows) if r.involves_input]] = False
-        self.index = np.flatnonzero(valid.ravel())  # output i ↔ flat (step, row) position
+        valid[N, [j for j, g in enumerate(groups) if rows[g[0]].involves_input]] = False
+        self.index = np.flatnonzero(valid.ravel())  # output i ↔ flat (step, output row) position
         self.p = self.index.size
         self.step = self.index // self.R
-        self.row = self.index % self.R
-        self.lam = np.array([r.tightening for r in rows])[self.row]
-        side_out, side_sign, side_bound = [], [], []
-        for i, r in enumerate(self.row):
-            for name, bound in rows[r].sides:
-                side_out.append(i)
-                side_sign.append(1.0 if name == "upper" else -1.0)
-                side_bound.append(float(bound))
+        self.row = self.index % self.R  # the output row (group) of each output
+        side_out, side_sign, side_bound, side_lam, side_row = [], [], [], [], []
+        for i, g in enumerate(self.row):
+            for j in groups[g]:
+                for name, bound in rows[j].sides:
+                    side_out.append(i)
+                    side_sign.append(1.0 if name == "upper" else -1.0)
+                    side_bound.append(float(bound))
+                    side_lam.append(rows[j].tightening)
+                    side_row.append(j)
         self.side_out = np.array(side_out, dtype=int)
         self.side_sign = np.array(side_sign)
+        self.side_lam = np.array(side_lam)
+        self.side_row = np.array(side_row, dtype=int)  # the chance row of each side
+        self.lam = np.zeros(self.p)  # the largest tightening on each output
+        np.maximum.at(self.lam, self.side_out, self.side_lam)
         self.side_bound = np.array(side_bound)
         self.W = fresh_covariances(self.lifting)
         self.weights = P.fluctuation_weights
@@ -227,7 +248,7 @@ class StructuredProblem:
         np.maximum.at(size, r_side, np.abs(self.side_bound))
         np.maximum.at(size, self.row, self.lam * sigma)
         scale = size[r_side]
-        bin_ = self.side_sign * self.side_bound - self.lam[self.side_out] * sigma[self.side_out] - 3e-9 * scale
+        bin_ = self.side_sign * self.side_bound - self.side_lam * sigma[self.side_out] - 3e-9 * scale
         A = sp.vstack([Aeq, Ain]).tocsc()
         b = np.concatenate([np.concatenate(beq), bin_])
         cones = [clarabel.ZeroConeT(Aeq.shape[0]), clarabel.NonnegativeConeT(Ain.shape[0])]
@@ -341,7 +362,7 @@ def dual_bound(data: StructuredProblem, mu: np.ndarray, nu: np.ndarray) -> float
 
     With the cone of output ``i`` written ``‖y_i‖ ≤ t_i`` and its dual pair ``(η_i, ξ_i)``,
     ``‖ξ_i‖ ≤ η_i``, take ``ξ_i = 2 ν_i y_i`` (``y_i`` the fluctuation outputs under the gains of
-    ``ν``) and ``η_i = λ_i Σ_{sides} μ_j``; where ``2ν_i√v_i`` exceeds ``η_i`` the multipliers of that
+    ``ν``) and ``η_i = Σ_{sides} λ_j μ_j``; where ``2ν_i√v_i`` exceeds ``η_i`` the multipliers of that
     output are raised until the pair is feasible.  The fluctuations under the gains of ``ν`` are then
     the exact minimisers of the Lagrangian's fluctuation part, whose value is the weighted Riccati
     cost ``Σ tr(P W)`` plus ``Σ ν_i v_i``; the mean's part is its LQ value with the linear terms of
@@ -349,16 +370,16 @@ def dual_bound(data: StructuredProblem, mu: np.ndarray, nu: np.ndarray) -> float
     """
     v, *_, value = data.fluctuations(nu)
     sigma = np.sqrt(np.maximum(v, 0.0))
-    need = 2.0 * nu * sigma / data.lam  # Σ_{sides} μ_j needed for a feasible dual pair
+    need = 2.0 * nu * sigma  # Σ_{sides} λ_j μ_j needed for a feasible dual pair
     mu = np.array(mu, dtype=float)
-    have = np.bincount(data.side_out, weights=mu, minlength=data.p)
+    have = np.bincount(data.side_out, weights=data.side_lam * mu, minlength=data.p)
     short = np.flatnonzero(need > have)
     for i in short:
         sides = np.flatnonzero(data.side_out == i)
         if have[i] > 0:
             mu[sides] *= need[i] / have[i]
         else:  # any side makes a feasible pair
-            mu[sides[0]] = need[i]
+            mu[sides[0]] = need[i] / data.side_lam[sides[0]]
     shat = np.bincount(data.side_out, weights=data.side_sign * mu, minlength=data.p)
     mean_part = data.mean_dual_value(shat) - float(mu @ (data.side_sign * data.side_bound))
     return mean_part + value + float(nu @ v)
@@ -382,7 +403,7 @@ def _ipm(data: StructuredProblem, options: dict, record: list):
     """The primal-dual iteration (module docstring); returns ``(mu, nu, iterations)``."""
     p, ps = data.p, data.side_out.size
     so, sg, lam = data.side_out, data.side_sign, data.lam
-    lam_s = lam[so]
+    lam_s = data.side_lam
     bhat = sg * data.side_bound
     tol, max_iter, switch = float(options["tol"]), int(options["max_iter"]), float(options["apex_switch"])
     line_search = bool(options["line_search"])
@@ -390,7 +411,6 @@ def _ipm(data: StructuredProblem, options: dict, record: list):
     has_u = np.any(dd != 0, axis=1)
     dnorm2 = np.maximum((dd ** 2).sum(1), 1e-300)
     kk = np.minimum(data.step, data.N - 1)
-    count = np.bincount(so, minlength=p)
 
     def outputs_of(side_values):  # Σ over the sides of each output
         return np.bincount(so, weights=side_values, minlength=p)
@@ -404,7 +424,8 @@ def _ipm(data: StructuredProblem, options: dict, record: list):
     floor = 0.1 * max(1e-3, float(np.abs(slack).mean()))
     w = np.maximum(t ** 2 - v, 1e-2 * t ** 2)
     t = np.sqrt(np.maximum(v, 0.0) + w)
-    v, K, Acl, G, Sig, _ = data.fluctuations(np.maximum(1e-2 * lam * count / (2 * t), 1e-8))
+    lam_sum = np.bincount(so, weights=lam_s, minlength=p)  # Σ_{sides} λ_j of each output
+    v, K, Acl, G, Sig, _ = data.fluctuations(np.maximum(1e-2 * lam_sum / (2 * t), 1e-8))
     w = np.maximum(t ** 2 - v, 1e-2 * t ** 2)
     t = np.sqrt(np.maximum(v, 0.0) + w)
     dGd = np.einsum("pi,pij,pj->p", dd, G[kk], dd)
@@ -418,7 +439,17 @@ def _ipm(data: StructuredProblem, options: dict, record: list):
     v, K, Acl, G, Sig, _ = data.fluctuations(nu)
     w = np.maximum(t ** 2 - v, 1e-2 * t ** 2)
     t = np.sqrt(np.maximum(v, 0.0) + w)
-    mu = (2 * nu * t / (lam * np.maximum(count, 1)))[so]
+    # outputs whose spread no weight moves (a state, or any output without initial spread, at k = 0):
+    # their std bound is their std, their weight stays 0; only the mean sees their constraint
+    fixed = (data.step == 0) & ((~has_u) | (float(np.abs(data.W[0]).max()) == 0.0))
+    if data.lifting.L == 1:
+        fixed[:] = True
+    nu[fixed] = _NO_WEIGHT
+    v, K, Acl, G, Sig, _ = data.fluctuations(nu)
+    w[fixed] = 0.0
+    t = np.sqrt(np.maximum(v, 0.0) + w)
+    mu = (2 * nu * t / np.maximum(lam_sum, 1e-300))[so]
+    mu = np.maximum(mu, 1e-3 * max(float(mu.max()), 1e-12))
     z = np.maximum(bhat - sg * data.y0[so] - lam_s * t[so], floor)
 
     def residuals(mu, z, w, nu, apex, target):
@@ -426,9 +457,10 @@ def _ipm(data: StructuredProblem, options: dict, record: list):
         t = np.sqrt(np.maximum(v, 0.0) + w)
         y = data.y0 - data.G @ outputs_of(sg * mu)
         r1 = sg * y[so] + lam_s * t[so] + z - bhat
-        r3 = lam * outputs_of(mu) - 2 * nu * t
-        r3 = np.where(apex, r3 / nu, r3)
-        c5 = np.where(apex, w - target / nu, nu * w - target)
+        r3 = outputs_of(lam_s * mu) - 2 * nu * t
+        r3 = np.where(apex, r3 / np.where(fixed, 1.0, nu), r3)
+        r3[fixed] = 0.0
+        c5 = np.where(apex, w - target / np.where(fixed, 1.0, nu), nu * w - target)
         return (v, K, Acl, G, Sig, t), r1, r3, c5
 
     last_step = 1.0
@@ -440,7 +472,7 @@ def _ipm(data: StructuredProblem, options: dict, record: list):
     least = (np.inf, np.inf, np.inf, 0)  # the least infeasibility, duality gap, residual; the last progress
     for it in range(max_iter + 1):
         dGd = np.einsum("pi,pij,pj->p", dd, G[kk], dd)
-        apex = has_u & (nu * dnorm2 ** 2 > switch * np.maximum(dGd, 1e-300))
+        apex = has_u & (nu * dnorm2 ** 2 > switch * np.maximum(dGd, 1e-300)) & ~fixed
         _, r1, r3, _ = residuals(mu, z, w, nu, apex, 0.0)
         gap = (mu @ z + nu @ w) / (ps + p)
         res = max(float(np.abs(r1).max()), float(np.abs(r3).max()))
@@ -471,46 +503,53 @@ def _ipm(data: StructuredProblem, options: dict, record: list):
         if it == max_iter or it - least[3] >= stall:
             break
         H = data.variance_jacobian(K, Acl, G, Sig)
-        om = 1.0 / nu
-        lmu = lam * outputs_of(mu)
+        om = np.where(fixed, 0.0, 1.0 / nu)
+        lmu = outputs_of(lam_s * mu)  # Σ λ_j μ_j
         J = np.where(apex, -nu ** 2, 1.0)  # dν = J dθ, θ = ν or ω
         E1 = np.where(apex, -2.0, -2 * nu)  # the t-stationarity row (divided by ν where apex)
         E2 = np.where(apex, lmu, -2 * t)
-        E3 = np.where(apex, lam * om, lam)
+        E3 = np.where(apex, om, 1.0)  # on d(Σ λ_j μ_j)
         HJ = H * J[None, :]
         q = mu / z
 
-        a_i = outputs_of(q)  # Σ over an output's sides of μ/z, and the same signed
-        b_i = outputs_of(sg * q)
-        Dt = 0.5 / t
+        # over an output's sides: Σ μ/z, Σ s λ μ/z, Σ λ² μ/z
+        a_i = outputs_of(q)
+        b_i = outputs_of(sg * lam_s * q)
+        c_i = outputs_of(lam_s ** 2 * q)
+        Dt = np.where(fixed, 0.0, 0.5 / np.where(fixed, 1.0, t))
         factors: dict = {}
 
         def factor(b_):
-            # unknowns (dŝ, dθ): dȳ = −G dŝ, dμ_j = q_j (s_j dȳ + λ dt + ρ_j), 2t dt = (HJ + diag b) dθ + a
+            # unknowns (dŝ, dθ): dȳ = −G dŝ, dμ_j = q_j (s_j dȳ + λ_j dt + ρ_j), 2t dt = (HJ + diag b) dθ + a
             key = float(b_[apex].sum()) if apex.any() else 0.0
             if key not in factors:
                 Kth = HJ + np.diag(b_)
                 M = np.empty((2 * p, 2 * p))
                 M[:p, :p] = data.G * a_i[:, None]
                 M[:p, :p][np.diag_indices(p)] += 1.0
-                M[:p, p:] = Kth * (-lam * b_i * Dt)[:, None]
+                M[:p, p:] = Kth * (-b_i * Dt)[:, None]
                 M[p:, :p] = data.G * (-E3 * b_i)[:, None]
-                M[p:, p:] = Kth * ((E1 + lam * E3 * a_i) * Dt)[:, None]
+                M[p:, p:] = Kth * ((E1 + E3 * c_i) * Dt)[:, None]
                 M[p:, p:][np.diag_indices(p)] += E2
+                M[p + np.flatnonzero(fixed), :] = 0.0
+                M[p + np.flatnonzero(fixed), p + np.flatnonzero(fixed)] = 1.0
                 factors[key] = (Kth, lu_factor(M, check_finite=False))
             return factors[key]
 
         def direction(r2, corr5, target, keep=0.0):
             # keep: share of the residuals r1, r3 the step leaves (their reduction matches the gap's)
             r5 = np.where(apex, w - target * om, nu * w + corr5 - target)
-            a_ = np.where(apex, -r5, -r5 / nu)  # dw = a + b dθ
-            b_ = np.where(apex, target, -w / nu)
+            nu_safe = np.where(fixed, 1.0, nu)
+            a_ = np.where(apex, -r5, -r5 / nu_safe)  # dw = a + b dθ
+            b_ = np.where(apex, target, -w / nu_safe)
+            a_[fixed], b_[fixed] = 0.0, 0.0  # dθ = dt = dw = 0 there
             Kth, lu = factor(b_)
             rho = (1 - keep) * r1 - r2 / mu
             e_i = outputs_of(sg * q * rho)
-            f_i = outputs_of(q * rho)
-            rhs = np.concatenate([e_i + lam * b_i * Dt * a_,
-                                  -(1 - keep) * r3 - E3 * f_i - (E1 + lam * E3 * a_i) * Dt * a_])
+            f_i = outputs_of(lam_s * q * rho)
+            rhs = np.concatenate([e_i + b_i * Dt * a_,
+                                  -(1 - keep) * r3 - E3 * f_i - (E1 + E3 * c_i) * Dt * a_])
+            rhs[p + np.flatnonzero(fixed)] = 0.0
             sol = lu_solve(lu, rhs, check_finite=False)
             if not np.all(np.isfinite(sol)):
                 raise np.linalg.LinAlgError("non-finite Newton step")
@@ -667,7 +706,7 @@ def _polished(data: StructuredProblem, mu: np.ndarray, nu: np.ndarray, settings:
     law = FeedbackLaw(K=K, x_mean=x, u_mean=u)
     # the weights that the QP's multipliers ask for (t-stationarity λ Σμ = 2νσ), for the dual pair
     sigma = np.sqrt(np.maximum(v, 0.0))
-    need = data.lam * np.bincount(data.side_out, weights=mu_qp, minlength=data.p)
+    need = np.bincount(data.side_out, weights=data.side_lam * mu_qp, minlength=data.p)
     nu_dual = np.where(sigma > 0, need / (2 * np.maximum(sigma, 1e-300)), nu)
     bound = max(dual_bound(data, mu_qp, nu_dual), dual_bound(data, mu_qp, nu))
     return law, bound, data.mean_cost(x, u) + value - float(nu @ v)
