@@ -11,7 +11,8 @@ infeasible one is certified by the conic path's certificate) (:func:`feasible_se
 plus the rows of the scale issue's table: ``n = 10, m = 4, N = 400``, ``n = 50, m = 10, N = 200``
 and the CSTR of the paper's Example 3 with ``P[x_B ≥ −0.3] ≥ 0.8`` at ``N = 1000``.
 
-Every (case, method) runs in a fresh process (peak memory is that process's maximum resident
+Methods: ``riccati`` (the baseline), ``structured`` (:mod:`stochtp.transcribe.structured`), ``moment``,
+``conic`` and ``auto``.  Every (case, method) runs in a fresh process (peak memory is that process's maximum resident
 set, the interpreter with stochtp imported included: ``baseline_mb``), three times on fresh
 problem objects (no cached transcription), and the median is kept.  ``riccati`` solves the same
 problem without its chance constraints: the ratio column is ``seconds / riccati seconds``.  A
@@ -46,10 +47,14 @@ RESULTS = ROOT / "results"
 GRID_N = (2, 4, 10, 20, 50)
 GRID_HORIZONS = (100, 400, 1000)
 GOALS = ((10, 4, 400), (50, 10, 200))
-METHODS = ("riccati", "moment", "conic", "auto")
+METHODS = ("riccati", "structured", "moment", "conic", "auto")
 #: Seconds per ``N · n⁴`` of the moment path (its Jacobian grows like n⁴ per step), measured on
 #: this machine at n = 10, N = 100 (6.3 s); used only to skip runs beyond the budget.
 MOMENT_RATE = 6.3 / (100 * 10 ** 4)
+#: The structured method's time ``a·p³ + b·N·n³ + c·N`` (``p`` constrained outputs: its dense Newton
+#: systems; the Riccati passes; the per-step overhead), fitted on this machine at n = 10 (N = 100, 400),
+#: n = 50 (N = 200) and the CSTR (N = 1000); used only to skip runs beyond the budget.
+STRUCTURED_RATE = (4.7e-9, 3.4e-7, 5e-3)
 
 
 def inputs_for(n: int) -> int:
@@ -151,13 +156,22 @@ def predicted(case: str, n: int, m: int, N: int, method: str, seed: int) -> floa
     problem = make(case, n, m, seed)
     conic = importlib.import_module("stochtp.solve").conic_seconds(problem, N)
     moment = MOMENT_RATE * N * n ** 4
+    p = sum(len(r.steps(N)) for r in problem.chance_rows)
+    a, b, c = STRUCTURED_RATE
+    structured = a * p ** 3 + b * N * n ** 3 + c * N
     if method == "conic":
         return conic
     if method == "moment":
         return moment
-    # auto: the moment path first where the conic path is predicted to be slow (its answer is then
-    # accepted when certified), else the conic path
-    return moment if conic > 2.0 else conic
+    if method == "structured":
+        return structured
+    # auto (stochtp.solve._chain): where the conic path is predicted to be slow, the structured method
+    # and, at long horizons, the moment path (first with few states); else the conic path
+    if conic <= 0.25:
+        return conic
+    if conic <= 2.0:
+        return structured
+    return min(moment, structured) if n < 6 else structured
 
 
 def cases(quick: bool):

@@ -112,7 +112,7 @@ STRUCTURED = {"tol": 1e-10, "max_iter": 100, "apex_switch": 0.9, "line_search": 
               "initial_weight": 1e-2,
               "max_outputs": 4000, "gap_tol": 1e-7, "balance": 0.0,
               "backtracks": 8, "neighbourhood": 10.0, "stall": 25,
-              "first_above": 0.25}
+              "first_above": 0.25, "min_states": 6}
 
 # field -> (default, kind); the order is the order of the documentation
 _FIELDS: dict[str, tuple[Any, str]] = {
@@ -294,8 +294,9 @@ def _checked(field: str, value):
                 raise ProblemError(f"{name}: unknown option {key!r}{_hint(key, STRUCTURED)} (expected some of "
                                    f"{sorted(STRUCTURED)})")
             what = {"max_iter": "an integer ≥ 1", "max_outputs": "an integer ≥ 1", "backtracks": "an integer ≥ 1", "stall": "an integer ≥ 1",
+                    "min_states": "an integer ≥ 1",
                     "line_search": "True or False", "retry_line_search": "True or False"}
-            if key in ("max_iter", "max_outputs", "backtracks", "stall"):
+            if key in ("max_iter", "max_outputs", "backtracks", "stall", "min_states"):
                 if isinstance(option, bool) or not isinstance(option, numbers.Integral) or option < 1:
                     raise ProblemError(f"{name}[{key!r}]: expected {what[key]}, got {option!r}")
             elif key in ("line_search", "retry_line_search"):

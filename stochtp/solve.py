@@ -211,19 +211,23 @@ def _chain(problem: StochasticLQ, N: int, method: str, settings: Settings) -> tu
     chain = tuple(("conic", s) for s in _conic_ladder(settings))
     if method == "auto":
         budget = conic_seconds(problem, N, settings)
+        structured = budget > settings.structured["first_above"]
         if budget > settings.moment_first_above:
-            # a long horizon: the reduced NLP first, within the conic path's predicted time (or the
-            # caller's wall-time limit, if shorter), so that the chain costs at most about twice the
-            # conic path
+            # a long horizon: the reduced NLP within the conic path's predicted time (or the caller's
+            # wall-time limit, if shorter), so that the chain costs at most about twice the conic path
             try:
                 wall = min(budget, float(settings.ipopt.get("max_wall_time", np.inf)))
             except (TypeError, ValueError):
                 wall = budget
-            chain = (("moment", settings.replace(ipopt={"max_wall_time": wall})), *chain)
-        if budget > settings.structured["first_above"]:
-            # the structured interior-point method first where the conic path is predicted to be slow:
-            # its answers are certified by their duality gap, and where it does not converge the
-            # chain goes on (benchmarks/bench_scale.py and bench_structured.py measure both)
+            moment = ("moment", settings.replace(ipopt={"max_wall_time": wall}))
+            # with few states the reduced NLP is the faster of the two, with more the structured
+            # method (benchmarks/bench_scale.py: 0.2 s against 1.3 s at n = 4, 6 s against 1 s at n = 10)
+            if problem.n < settings.structured["min_states"]:
+                return (moment, *((("structured", settings),) if structured else ()), *chain)
+            chain = (moment, *chain)
+        if structured:
+            # the structured interior-point method where the conic path is predicted to be slow: its
+            # answers are certified by their duality gap, and where it does not converge the chain goes on
             chain = (("structured", settings), *chain)
     return chain
 
@@ -260,9 +264,10 @@ def solve(problem: StochasticLQ, N: int, *, method: str = "auto", settings: Sett
         ``"auto"`` is ``"riccati"`` without chance constraints and ``"conic"`` with them; where the
         conic path is predicted (:func:`conic_seconds`) to take more than
         ``settings.structured["first_above"]`` seconds it first runs ``"structured"``, and at long
-        horizons, where that prediction exceeds ``settings.moment_first_above``, then ``"moment"``
-        within the predicted time; an answer is accepted only when certified (the duality gap, the
-        gain certificate, the a-posteriori check).
+        horizons, where that prediction exceeds ``settings.moment_first_above``, also ``"moment"``
+        within the predicted time (before ``"structured"`` for fewer than
+        ``settings.structured["min_states"]`` states, after it otherwise); an answer is accepted
+        only when certified (the duality gap, the gain certificate, the a-posteriori check).
     settings : Settings or dict, optional
         Solver options, the retry ladder, thresholds and tolerances (:class:`~stochtp.Settings`, or a
         dict of its fields); the defaults when omitted.

@@ -1,0 +1,307 @@
+"""The structured interior-point method (``method="structured"``) against independent references.
+
+* its two closed forms: the Jacobian of the output variances in the weights against central
+  differences of the Riccati/Lyapunov passes, the mean's Green's matrix against a dense KKT solve
+  of the mean's LQ problem;
+* its certificate: the dual bound is below the conic optimum for any multipliers and weights
+  (weak duality), and equal to it at the method's answer;
+* its answers: equal to the conic path's optimum (Clarabel on the full PCE SOCP) to 1e-7 on the
+  random family of the robustness issue, on the paper's examples, on the mass-spring-damper and on
+  the scale benchmark's n = 6, N = 40 problem; never an accepted answer on an infeasible problem;
+* its place in ``auto``'s chain, its failures (typed, recorded, followed by the next method) and its
+  settings.
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings as hsettings, strategies as hst
+
+import stochtp as st
+from stochtp.transcribe import structured as S
+
+from test_conic import random_problem
+from test_robust import msd_problem
+
+REL = 1e-7
+
+
+def _relerr(a: float, b: float) -> float:
+    return abs(a - b) / max(1.0, abs(b))
+
+
+@pytest.fixture(scope="module")
+def family():
+    """The random family of ``tests/test_conic.py``: (problem, N, kind, conic cost or None)."""
+    out = []
+    for seed in range(200):
+        problem, N, kind = random_problem(seed)
+        try:
+            ref = st.solve(problem, N, method="conic").cost
+        except st.InfeasibleError:
+            ref = None
+        out.append((seed, problem, N, kind, ref))
+    return out
+
+
+# -- the closed forms ---------------------------------------------------------------------------
+
+@pytest.mark.parametrize("seed", [1, 2, 5, 9, 22])
+def test_variance_jacobian_equals_central_differences(seed):
+    problem, N, _ = random_problem(seed)
+    data = S.StructuredProblem(problem, N)
+    rng = np.random.default_rng(seed)
+    nu = rng.uniform(0.1, 2.0, data.p)
+    H = S.variance_jacobian(data, nu)
+    eps = 1e-6
+    fd = np.empty_like(H)
+    for j in range(data.p):
+        e = np.zeros(data.p)
+        e[j] = eps
+        fd[:, j] = (data.fluctuations(nu + e)[0] - data.fluctuations(nu - e)[0]) / (2 * eps)
+    assert np.abs(H - fd).max() <= 1e-6 * max(1.0, np.abs(H).max())
+    assert np.allclose(H, H.T, atol=1e-12 * max(1.0, np.abs(H).max()))
+    assert np.linalg.eigvalsh(H).max() <= 1e-10 * max(1.0, np.abs(H).max())  # ∂v/∂ν ≼ 0
+
+
+def _dense_mean(problem, N, lifting, linear):
+    """The mean's LQ problem with extra linear terms, by one dense KKT solve (no Riccati)."""
+    n, m = problem.n, problem.m
+    nz = (N + 1) * n + N * m
+    Hq = np.zeros((nz, nz))
+    g = np.zeros(nz)
+    ix = lambda k: slice(k * n, (k + 1) * n)  # noqa: E731
+    iu = lambda k: slice((N + 1) * n + k * m, (N + 1) * n + (k + 1) * m)  # noqa: E731
+    for k in range(N):
+        Hq[ix(k), ix(k)] += 2 * problem.Q
+        Hq[iu(k), iu(k)] += 2 * problem.R
+        Hq[ix(k), iu(k)] += 2 * problem.S
+        Hq[iu(k), ix(k)] += 2 * problem.S.T
+        g[ix(k)] += problem.q + linear[0][k]
+        g[iu(k)] += problem.r + linear[1][k]
+    Hq[ix(N), ix(N)] += 2 * problem.Qf
+    g[ix(N)] += problem.qf + linear[0][N]
+    dist = lifting.noise_mean @ problem.E.T
+    Aeq = np.zeros(((N + 1) * n, nz))
+    beq = np.zeros((N + 1) * n)
+    Aeq[:n, ix(0)] = np.eye(n)
+    beq[:n] = lifting.initial[:, 0]
+    for k in range(N):
+        rows = slice((k + 1) * n, (k + 2) * n)
+        Aeq[rows, ix(k + 1)] = np.eye(n)
+        Aeq[rows, ix(k)] = -problem.A
+        Aeq[rows, iu(k)] = -problem.B
+        beq[rows] = dist[k]
+    kkt = np.block([[Hq, Aeq.T], [Aeq, np.zeros((Aeq.shape[0], Aeq.shape[0]))]])
+    z = np.linalg.solve(kkt, np.concatenate([-g, beq]))[:nz]
+    return z[:(N + 1) * n].reshape(N + 1, n), z[(N + 1) * n:].reshape(N, m)
+
+
+@pytest.mark.parametrize("seed", [1, 3, 6, 10])
+def test_mean_response_equals_a_dense_kkt_solve(seed):
+    problem, N, _ = random_problem(seed)
+    data = S.StructuredProblem(problem, N)
+    shat = np.random.default_rng(seed).normal(size=data.p)
+    x, u = _dense_mean(problem, N, data.lifting, data._linear_terms(shat))
+    y_dense = data.mean_outputs(x, u)
+    assert np.allclose(data.y0 - data.G @ shat, y_dense, atol=1e-9 * max(1.0, np.abs(y_dense).max()))
+    xs, us = data.mean_trajectory(shat)
+    assert np.allclose(xs, x, atol=1e-9 * max(1.0, np.abs(x).max()))
+
+
+# -- the certificate --------------------------------------------------------------------------------
+
+@hsettings(max_examples=25, deadline=None)
+@given(seed=hst.sampled_from([1, 5, 9, 13, 17, 25]), draw=hst.integers(0, 2 ** 31 - 1),
+       spread=hst.floats(-3.0, 3.0))
+def test_dual_bound_never_exceeds_the_conic_optimum(seed, draw, spread):
+    """Weak duality: any multipliers and weights give a lower bound on the optimum."""
+    problem, N, _ = random_problem(seed)
+    ref = _conic_cost(seed)
+    data = S.StructuredProblem(problem, N)
+    rng = np.random.default_rng(draw)
+    mu = rng.exponential(10.0 ** spread, data.side_out.size)
+    nu = rng.exponential(10.0 ** spread, data.p)
+    assert S.dual_bound(data, mu, nu) <= ref + 1e-9 * max(1.0, abs(ref))
+
+
+_CONIC: dict = {}
+
+
+def _conic_cost(seed: int) -> float:
+    if seed not in _CONIC:
+        problem, N, _ = random_problem(seed)
+        _CONIC[seed] = st.solve(problem, N, method="conic").cost
+    return _CONIC[seed]
+
+
+# -- the answers -------------------------------------------------------------------------------------
+
+def test_structured_equals_conic_on_the_random_family(family):
+    """Every accepted answer equals the conic optimum to 1e-7 (its means and variances to 1e-5);
+    no infeasible problem yields one; the method converges on at least 90 % of the feasible ones."""
+    solved, feasible, wrong, failed = 0, 0, [], []
+    for seed, problem, N, kind, ref in family:
+        feasible += ref is not None
+        try:
+            sol = st.solve(problem, N, method="structured")
+        except st.InfeasibleError:
+            assert ref is None, f"seed {seed}: a false infeasibility claim"
+            continue
+        except st.SolveError as exc:
+            assert exc.status in {"MaxIterations", "InsufficientProgress", "NumericalError", "check_failed"}
+            if ref is not None:
+                failed.append(seed)
+            continue
+        assert ref is not None, f"seed {seed}: an answer to an infeasible problem"
+        solved += 1
+        if _relerr(sol.cost, ref) > REL:
+            wrong.append((seed, sol.cost, ref))
+        gap = sol.stats["check"]["duality_gap"]
+        assert gap <= 1e-7
+        assert sol.cost - gap * max(1.0, abs(sol.cost)) <= ref + 1e-9 * max(1.0, abs(ref))  # the bound holds
+    assert not wrong
+    assert solved >= 0.9 * feasible, f"converged on {solved} of {feasible} (failed: {failed})"
+
+
+def test_moments_equal_the_conic_path():
+    for seed in (1, 9, 18, 26):
+        problem, N, _ = random_problem(seed)
+        a = st.solve(problem, N, method="structured")
+        b = st.solve(problem, N, method="conic")
+        scale = max(1.0, float(np.abs(b.state_mean).max()))
+        assert np.abs(a.state_mean - b.state_mean).max() <= 1e-5 * scale
+        assert np.abs(a.input_variance - b.input_variance).max() <= 1e-5 * max(1.0, float(b.input_variance.max()))
+
+
+@pytest.mark.parametrize("make,N", [
+    (lambda: st.examples.motivating(), 20),
+    (lambda: st.examples.cstr_variance().replace(chance=[st.Chance(state="xB", lower=-0.3, prob=0.8)]), 40),
+    (lambda: st.examples.four_tank(), 15),
+    (lambda: st.examples.four_tank(), 40),
+    (lambda: msd_problem(), 20),
+])
+def test_structured_equals_conic_on_the_paper_examples(make, N):
+    problem = make()
+    ref = st.solve(problem, N, method="conic")
+    sol = st.solve(problem, N, method="structured")
+    assert _relerr(sol.cost, ref.cost) <= REL
+    assert sol.stats["method"] == "structured" and sol.stats["check"]["duality_gap"] <= 1e-7
+
+
+def test_where_structured_does_not_converge_auto_still_returns_the_optimum():
+    """The paper's Example 2 (x+ = 2x + u + w, no state cost): from the runaway unconstrained spread the
+    iteration stalls; ``auto`` records the failed attempt and the conic path solves it."""
+    problem = st.examples.scalar_noise()
+    with pytest.raises(st.SolveError) as info:
+        st.solve(problem, 24, method="structured")
+    assert info.value.status in {"MaxIterations", "InsufficientProgress"}
+    ref = st.solve(problem, 24, method="conic")
+    sol = st.solve(problem, 24, settings=st.Settings(structured={"first_above": 0.0}))
+    assert [a["method"] for a in sol.stats["attempts"]][0] == "structured"
+    assert sol.stats["attempts"][0]["outcome"] == "failed"
+    assert _relerr(sol.cost, ref.cost) <= 1e-9
+
+
+@pytest.mark.parametrize("seed", [2, 38, 42, 114])
+def test_an_input_at_the_apex_of_its_cone(seed):
+    """Problems of the family with an input whose optimal spread is zero at some steps (the apex of its
+    cone, where its weight has no finite value)."""
+    problem, N, _ = random_problem(seed)
+    ref = st.solve(problem, N, method="conic")
+    assert float(np.sqrt(ref.input_variance).min()) < 1e-6  # the reference sits at the apex
+    sol = st.solve(problem, N, method="structured")
+    assert _relerr(sol.cost, ref.cost) <= REL
+
+
+def test_the_scale_benchmark_problem_with_n_6_and_N_40():
+    """The issue's own case: n = 6, N = 40, two-sided chance constraints on two states and an input."""
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location("bench_scale", Path(__file__).parents[1] / "benchmarks" / "bench_scale.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    problem = bench.scale_problem(6, 2, 0)
+    ref = st.solve(problem, 40, method="conic")
+    sol = st.solve(problem, 40, method="structured")
+    assert _relerr(sol.cost, ref.cost) <= REL
+
+
+# -- the chain, failures and settings ----------------------------------------------------------------
+
+def test_auto_runs_structured_first_where_the_conic_path_is_slow():
+    problem = st.examples.four_tank()
+    predicted = importlib.import_module("stochtp.solve").conic_seconds(problem, 30)
+    assert 0.25 < predicted <= 2.0  # structured first, no moment attempt
+    sol = st.solve(problem, 30)  # predicted conic time above settings.structured["first_above"]
+    first = sol.stats["attempts"][0]
+    assert first["method"] == "structured" and first["outcome"] == "accepted"
+    off = st.solve(problem, 30, settings=st.Settings(structured={"first_above": math.inf}))
+    assert [a["method"] for a in off.stats["attempts"]] == ["conic"]
+    assert _relerr(sol.cost, off.cost) <= REL
+
+
+def test_a_structured_attempt_that_does_not_converge_is_recorded_and_followed():
+    problem = msd_problem()
+    cramped = st.Settings(structured={"max_iter": 2, "retry_line_search": False, "first_above": 0.0})
+    with pytest.raises(st.SolveError) as info:
+        st.solve(problem, 30, method="structured", settings=cramped)
+    assert info.value.status == "MaxIterations"
+    sol = st.solve(problem, 30, settings=cramped)
+    outcomes = [(a["method"], a["status"], a["outcome"]) for a in sol.stats["attempts"]]
+    assert outcomes[0] == ("structured", "MaxIterations", "failed")
+    assert outcomes[-1][0] == "conic" and outcomes[-1][2] == "accepted"
+
+
+def test_infeasible_problems_are_certified_by_the_conic_path_after_a_structured_attempt(family):
+    seed, problem, N, *_ = next(f for f in family if f[4] is None and f[3] == "infeasible")
+    with pytest.raises(st.InfeasibleError) as info:
+        st.solve(problem, N, settings=st.Settings(structured={"first_above": 0.0}))
+    methods = [a["method"] for a in info.value.attempts]
+    assert methods[0] == "structured" and methods[-1] == "conic"
+
+
+def test_the_certificate_rejects_an_answer_off_the_optimum(monkeypatch):
+    """A law moved off the optimum with the same dual bound fails the duality-gap check."""
+    true = S.solve_structured
+
+    def shifted(*args, **kwargs):
+        raw = true(*args, **kwargs)
+        law = raw.feedback
+        raw.feedback = type(law)(K=law.K * 1.05, x_mean=law.x_mean, u_mean=law.u_mean)
+        return raw
+
+    solve_module = importlib.import_module("stochtp.solve")
+    monkeypatch.setattr(solve_module, "solve_structured", shifted)
+    problem, N, _ = random_problem(9)
+    with pytest.raises(st.SolveError) as info:
+        st.solve(problem, N, method="structured")
+    assert info.value.status == "check_failed"
+
+
+def test_more_outputs_than_allowed_is_declined():
+    problem = st.examples.scalar_noise()
+    with pytest.raises(st.SolveError) as info:
+        st.solve(problem, 50, method="structured", settings=st.Settings(structured={"max_outputs": 10}))
+    assert info.value.status == "TooLarge"
+
+
+@pytest.mark.parametrize("options,match", [
+    ({"tl": 1e-9}, "unknown option 'tl'"),
+    ({"max_iter": 0}, "max_iter"),
+    ({"line_search": "yes"}, "line_search"),
+    ({"gap_tol": -1.0}, "gap_tol"),
+])
+def test_structured_options_are_validated(options, match):
+    with pytest.raises(st.ProblemError, match=match):
+        st.Settings(structured=options)
+
+
+def test_no_chance_constraints_is_a_problem_error():
+    with pytest.raises(st.ProblemError, match="structured"):
+        S.StructuredProblem(st.examples.cstr_variance(), 10)
