@@ -451,13 +451,21 @@ class Settings:
         spectral radius of the closed loop is at least ``min``, and doubling stops at ``max``
         (:data:`STATIONARY_LAGS`).
     structured : dict, default ``STRUCTURED``
-        Options of the structured interior-point method (``method="structured"``, and ``auto``'s first
-        attempt with chance constraints): ``tol`` (``1e-10``) on its complementarity gap and residuals,
-        ``max_iter`` (``100``), ``apex_switch`` (``0.9``: an input output whose weight exceeds this share of
-        its curvature is iterated in ``1/ν``), ``line_search`` (``True``), ``initial_weight`` (``1e-2``),
-        ``max_outputs`` (``4000``: above that many constrained outputs it declines with status
-        ``TooLarge``), ``gap_tol`` (``1e-7``: the largest duality gap, relative to ``max(1, |cost|)``, of an
-        answer accepted; a larger one is status ``check_failed``) (:data:`STRUCTURED`).
+        Options of the structured interior-point method (``method="structured"``, and ``auto``'s attempt
+        where the conic path is predicted slow): ``tol`` (``1e-10``: the relative infeasibility it
+        iterates to, and a tenth of ``gap_tol`` on the duality gap), ``gap_tol`` (``1e-7``: the largest
+        duality gap, relative to ``max(1, |cost|)``, of an answer accepted; a larger one is status
+        ``check_failed``), ``max_iter`` (``100``), ``stall`` (``25``: iterations without progress before it
+        stops, status ``InsufficientProgress``), ``line_search`` (``False``: full Newton steps) and
+        ``retry_line_search`` (``True``: a second run with backtracking, ``backtracks`` halvings (``8``) within
+        the ``neighbourhood`` (``10``) of the residual-to-gap ratio of its start), ``apex_switch`` (``0.9``:
+        an input output whose weight exceeds this share of its curvature is iterated in ``1/ν``),
+        ``initial_weight`` (``1e-2``, times each output's natural scale), ``balance`` (``0``: a lower bound
+        on the centring where the residuals lag behind the gap), ``max_outputs`` (``4000``: above that many
+        constrained outputs it declines, status ``TooLarge``), ``first_above`` (``0.25``: ``auto`` runs it
+        where the conic path is predicted to take longer, in seconds; ``math.inf`` never) and ``min_states``
+        (``6``: at long horizons ``auto`` runs the reduced NLP before it below this many states)
+        (:data:`STRUCTURED`).
 
     Examples
     --------

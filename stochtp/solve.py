@@ -211,7 +211,10 @@ def _chain(problem: StochasticLQ, N: int, method: str, settings: Settings) -> tu
     chain = tuple(("conic", s) for s in _conic_ladder(settings))
     if method == "auto":
         budget = conic_seconds(problem, N, settings)
-        structured = budget > settings.structured["first_above"]
+        few_states = problem.n < settings.structured["min_states"]
+        # with few states the structured method is slower than the reduced NLP and no faster than the
+        # conic path below long horizons (benchmarks/bench_scale.py): there it runs only after the NLP
+        structured = budget > (settings.moment_first_above if few_states else settings.structured["first_above"])
         if budget > settings.moment_first_above:
             # a long horizon: the reduced NLP within the conic path's predicted time (or the caller's
             # wall-time limit, if shorter), so that the chain costs at most about twice the conic path
@@ -222,7 +225,7 @@ def _chain(problem: StochasticLQ, N: int, method: str, settings: Settings) -> tu
             moment = ("moment", settings.replace(ipopt={"max_wall_time": wall}))
             # with few states the reduced NLP is the faster of the two, with more the structured
             # method (benchmarks/bench_scale.py: 0.2 s against 1.3 s at n = 4, 6 s against 1 s at n = 10)
-            if problem.n < settings.structured["min_states"]:
+            if few_states:
                 return (moment, *((("structured", settings),) if structured else ()), *chain)
             chain = (moment, *chain)
         if structured:
@@ -261,13 +264,13 @@ def solve(problem: StochasticLQ, N: int, *, method: str = "auto", settings: Sett
         ``"structured"`` the same convex problem by an interior-point method on the cone weights
         whose every step is Riccati passes (:mod:`stochtp.transcribe.structured`; each answer
         certified by its duality gap); ``"riccati"`` the closed form without chance constraints.
-        ``"auto"`` is ``"riccati"`` without chance constraints and ``"conic"`` with them; where the
-        conic path is predicted (:func:`conic_seconds`) to take more than
-        ``settings.structured["first_above"]`` seconds it first runs ``"structured"``, and at long
-        horizons, where that prediction exceeds ``settings.moment_first_above``, also ``"moment"``
-        within the predicted time (before ``"structured"`` for fewer than
-        ``settings.structured["min_states"]`` states, after it otherwise); an answer is accepted
-        only when certified (the duality gap, the gain certificate, the a-posteriori check).
+        ``"auto"`` is ``"riccati"`` without chance constraints and ``"conic"`` with them; with at least
+        ``settings.structured["min_states"]`` states, where the conic path is predicted
+        (:func:`conic_seconds`) to take more than ``settings.structured["first_above"]`` seconds, it
+        first runs ``"structured"``; at long horizons, where that prediction exceeds
+        ``settings.moment_first_above``, also ``"moment"`` within the predicted time (first, and then
+        ``"structured"``, with fewer states); an answer is accepted only when certified (the duality gap,
+        the gain certificate, the a-posteriori check).
     settings : Settings or dict, optional
         Solver options, the retry ladder, thresholds and tolerances (:class:`~stochtp.Settings`, or a
         dict of its fields); the defaults when omitted.

@@ -171,10 +171,13 @@ def test_a_huge_horizon_is_a_problem_error_naming_n_and_the_memory():
     # the methods that build the O(N·L) coefficient arrays refuse such a horizon before allocating;
     # the closed form returns its answer in feedback form (tests/test_feedback.py)
     problem = st.examples.cstr().replace(chance=[st.Chance(state="xB", lower=-0.3, prob=0.8)])
+    # (auto's chain checks the memory before the first method that builds them: with the moment path
+    # switched off that is its first step; with it on, the feedback-form paths run first)
+    no_moment = st.Settings(moment_first_above=float("inf"))
     for N, method in ((10 ** 5, "auto"), (10 ** 6, "conic"), (10 ** 5, "pce")):
         t0 = time.perf_counter()
         with pytest.raises(st.ProblemError, match=rf"N = {N} needs .* GiB"):
-            st.solve(problem, N, method=method)
+            st.solve(problem, N, method=method, settings=no_moment)
         assert time.perf_counter() - t0 < 5.0
     # a long but feasible horizon is still solved
     assert st.solve(problem.replace(chance=()), 2000).success

@@ -201,7 +201,7 @@ def test_where_structured_does_not_converge_auto_still_returns_the_optimum():
         st.solve(problem, 24, method="structured")
     assert info.value.status in {"MaxIterations", "InsufficientProgress"}
     ref = st.solve(problem, 24, method="conic")
-    sol = st.solve(problem, 24, settings=st.Settings(structured={"first_above": 0.0}))
+    sol = st.solve(problem, 24, settings=st.Settings(structured={"first_above": 0.0, "min_states": 1}))
     assert [a["method"] for a in sol.stats["attempts"]][0] == "structured"
     assert sol.stats["attempts"][0]["outcome"] == "failed"
     assert _relerr(sol.cost, ref.cost) <= 1e-9
@@ -220,13 +220,7 @@ def test_an_input_at_the_apex_of_its_cone(seed):
 
 def test_the_scale_benchmark_problem_with_n_6_and_N_40():
     """The issue's own case: n = 6, N = 40, two-sided chance constraints on two states and an input."""
-    import importlib.util
-    from pathlib import Path
-
-    spec = importlib.util.spec_from_file_location("bench_scale", Path(__file__).parents[1] / "benchmarks" / "bench_scale.py")
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
-    problem = bench.scale_problem(6, 2, 0)
+    problem = _bench_scale().scale_problem(6, 2, 0)
     ref = st.solve(problem, 40, method="conic")
     sol = st.solve(problem, 40, method="structured")
     assert _relerr(sol.cost, ref.cost) <= REL
@@ -234,21 +228,34 @@ def test_the_scale_benchmark_problem_with_n_6_and_N_40():
 
 # -- the chain, failures and settings ----------------------------------------------------------------
 
+def _bench_scale():
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location("bench_scale", Path(__file__).parents[1] / "benchmarks" / "bench_scale.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    return bench
+
+
 def test_auto_runs_structured_first_where_the_conic_path_is_slow():
-    problem = st.examples.four_tank()
+    problem = _bench_scale().scale_problem(6, 2, 0)
     predicted = importlib.import_module("stochtp.solve").conic_seconds(problem, 30)
     assert 0.25 < predicted <= 2.0  # structured first, no moment attempt
-    sol = st.solve(problem, 30)  # predicted conic time above settings.structured["first_above"]
+    sol = st.solve(problem, 30)
     first = sol.stats["attempts"][0]
     assert first["method"] == "structured" and first["outcome"] == "accepted"
     off = st.solve(problem, 30, settings=st.Settings(structured={"first_above": math.inf}))
-    assert [a["method"] for a in off.stats["attempts"]] == ["conic"]
+    assert {a["method"] for a in off.stats["attempts"]} == {"conic"}
     assert _relerr(sol.cost, off.cost) <= REL
+    few = st.examples.four_tank()  # four states: the conic path, as before
+    assert {a["method"] for a in st.solve(few, 30).stats["attempts"]} == {"conic"}
 
 
 def test_a_structured_attempt_that_does_not_converge_is_recorded_and_followed():
     problem = msd_problem()
-    cramped = st.Settings(structured={"max_iter": 2, "retry_line_search": False, "first_above": 0.0})
+    cramped = st.Settings(structured={"max_iter": 2, "retry_line_search": False, "first_above": 0.0,
+                                      "min_states": 1})
     with pytest.raises(st.SolveError) as info:
         st.solve(problem, 30, method="structured", settings=cramped)
     assert info.value.status == "MaxIterations"
@@ -261,7 +268,7 @@ def test_a_structured_attempt_that_does_not_converge_is_recorded_and_followed():
 def test_infeasible_problems_are_certified_by_the_conic_path_after_a_structured_attempt(family):
     seed, problem, N, *_ = next(f for f in family if f[4] is None and f[3] == "infeasible")
     with pytest.raises(st.InfeasibleError) as info:
-        st.solve(problem, N, settings=st.Settings(structured={"first_above": 0.0}))
+        st.solve(problem, N, settings=st.Settings(structured={"first_above": 0.0, "min_states": 1}))
     methods = [a["method"] for a in info.value.attempts]
     assert methods[0] == "structured" and methods[-1] == "conic"
 
