@@ -26,6 +26,7 @@ Usage::
 
     python benchmarks/bench_scale.py            # the whole grid (about 20 minutes on 2 cores)
     python benchmarks/bench_scale.py --quick    # n ≤ 10, N ≤ 400
+    python benchmarks/bench_scale.py --methods auto --update   # re-measure one method, keep the rest
 """
 
 from __future__ import annotations
@@ -167,11 +168,11 @@ def predicted(case: str, n: int, m: int, N: int, method: str, seed: int) -> floa
         return structured
     # auto (stochtp.solve._chain): where the conic path is predicted to be slow, the structured method
     # and, at long horizons, the moment path (first with few states); else the conic path
-    if conic <= 0.25:
+    if conic <= 0.25 or (n < 6 and conic <= 2.0):
         return conic
     if conic <= 2.0:
         return structured
-    return min(moment, structured) if n < 6 else structured
+    return min(moment, structured)  # the one predicted faster runs first
 
 
 def cases(quick: bool):
@@ -203,6 +204,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--budget", type=float, default=120.0, help="skip runs predicted to take longer (s)")
+    ap.add_argument("--methods", nargs="+", choices=METHODS, default=list(METHODS),
+                    help="measure only these methods (with --update: replace their rows of results/scale.csv)")
+    ap.add_argument("--update", action="store_true", help="keep the other methods' rows of results/scale.csv")
     ap.add_argument("--one", nargs=7, metavar=("CASE", "n", "m", "N", "METHOD", "SEED", "REPEATS"),
                     help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -211,12 +215,16 @@ def main() -> None:
         print(json.dumps(one(case, int(n), int(m), int(N), method, int(seed), int(repeats), args.budget)))
         return
     rows = []
+    if args.update and (RESULTS / "scale.csv").exists():
+        old = pd.read_csv(RESULTS / "scale.csv")
+        rows = [r for r in old.drop(columns=["ratio_to_riccati"], errors="ignore").to_dict("records")
+                if r["method"] not in args.methods]
     seeds: dict = {}
     for case, n, m, N in cases(args.quick):
         if case == "random" and (n, m) not in seeds:
             seeds[n, m] = feasible_seed(n, m)
         seed = seeds.get((n, m), 0) if case == "random" else 0
-        for method in METHODS:
+        for method in args.methods:
             pred = predicted(case, n, m, N, method, seed)
             row = {"case": case, "n": n, "m": m, "N": N, "seed": seed, "method": method, "predicted_s": pred}
             if pred > args.budget:

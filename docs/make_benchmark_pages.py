@@ -268,14 +268,15 @@ def long_page(results: Path, plots: Plots) -> str:
 SCALE_INTRO = (
     "Random systems with n states, m inputs and noise on every state, two-sided chance constraints on two states "
     "and one input (prob 0.9, Cantelli), bounds at 75 % (states) and 90 % (input) of the unconstrained spread; "
-    "`riccati` solves the same "
-    "problem without its constraints. Each (case, method) runs in a fresh process, three times on fresh problem "
-    "objects (once where a run is predicted to take over a third of the budget), median kept; `peak MB` is "
-    "that process's peak resident set (`VmHWM`; the interpreter with stochtp imported takes about 195 MB). Runs "
-    "predicted to exceed the budget of 120 s are `skipped`, runs that exceed 180 s are stopped (`timeout`); "
-    "`auto` is `not_run` where it would start with a moment run that timed out. The conic path at n = 10 "
-    "does not finish in 180 s even at N = 100: it solves the full causal PCE problem, whose size grows "
-    "like N²·n·n_w.")
+    "`riccati` solves the same problem without its constraints. Methods: `structured` (the interior-point method "
+    "on the cone weights whose every step is Riccati passes), `moment` (the reduced NLP), `conic` (the full causal "
+    "PCE SOCP, Clarabel) and `auto` (the chain `st.solve` picks). Each (case, method) runs in a fresh process, "
+    "three times on fresh problem objects (once where a run is predicted to take over a third of the budget), "
+    "median kept; `peak MB` is that process's peak resident set (`VmHWM`; the interpreter with stochtp imported "
+    "takes about 195 MB). Runs predicted to exceed the budget of 120 s are `skipped` (the structured method's "
+    "dense Newton systems grow like the cube of the number of constrained outputs, rows × steps), runs that "
+    "exceed 180 s are stopped (`timeout`). The conic path at n = 10 does not finish in 180 s even at N = 100: it "
+    "solves the full causal PCE problem, whose size grows like N²·n·n_w.")
 
 
 @page("scale", "Scale: states and horizons")

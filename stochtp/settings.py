@@ -112,7 +112,7 @@ STRUCTURED = {"tol": 1e-10, "max_iter": 100, "apex_switch": 0.9, "line_search": 
               "initial_weight": 1e-2,
               "max_outputs": 4000, "gap_tol": 1e-7, "balance": 0.0,
               "backtracks": 8, "neighbourhood": 10.0, "stall": 25,
-              "first_above": 0.25, "min_states": 6}
+              "first_above": 0.25, "min_states": 6, "time": (4.7e-9, 3.4e-7, 5e-3), "moment_time": 6.3e-6}
 
 # field -> (default, kind); the order is the order of the documentation
 _FIELDS: dict[str, tuple[Any, str]] = {
@@ -302,6 +302,11 @@ def _checked(field: str, value):
             elif key in ("line_search", "retry_line_search"):
                 if not isinstance(option, bool):
                     raise ProblemError(f"{name}[{key!r}]: expected {what[key]}, got {option!r}")
+            elif key == "time":
+                if isinstance(option, (str, bytes)) or not hasattr(option, "__len__") or len(option) != 3:
+                    raise ProblemError(f"{name}[{key!r}]: expected three numbers (a, b, c) ≥ 0, got {option!r}")
+                for x in option:
+                    _real(x, f"{name}[{key!r}]", "three finite numbers (a, b, c) ≥ 0", lambda v: 0 <= v < math.inf)
             elif key == "first_above":
                 _real(option, f"{name}[{key!r}]", "a number of seconds ≥ 0 (math.inf: never)", lambda x: x >= 0)
             elif key == "balance":
@@ -463,8 +468,12 @@ class Settings:
         ``initial_weight`` (``1e-2``, times each output's natural scale), ``balance`` (``0``: a lower bound
         on the centring where the residuals lag behind the gap), ``max_outputs`` (``4000``: above that many
         constrained outputs it declines, status ``TooLarge``), ``first_above`` (``0.25``: ``auto`` runs it
-        where the conic path is predicted to take longer, in seconds; ``math.inf`` never) and ``min_states``
-        (``6``: at long horizons ``auto`` runs the reduced NLP before it below this many states)
+        where the conic path is predicted to take longer, in seconds; ``math.inf`` never), ``min_states``
+        (``6``: with fewer states ``auto`` runs it only at long horizons, with the reduced NLP), and the time
+        models ``auto`` orders the two by at long horizons: ``time`` (``(4.7e-9, 3.4e-7, 5e-3)``, seconds
+        ``a·p³ + b·N·n³ + c·N`` for ``p`` constrained outputs, :func:`stochtp.solve.structured_seconds`)
+        and ``moment_time`` (``6.3e-6``, seconds per ``N·n⁴`` of the reduced NLP,
+        :func:`stochtp.solve.moment_seconds`), fitted in ``benchmarks/bench_scale.py``
         (:data:`STRUCTURED`).
 
     Examples

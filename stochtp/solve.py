@@ -213,7 +213,7 @@ def _chain(problem: StochasticLQ, N: int, method: str, settings: Settings) -> tu
         budget = conic_seconds(problem, N, settings)
         few_states = problem.n < settings.structured["min_states"]
         # with few states the structured method is slower than the reduced NLP and no faster than the
-        # conic path below long horizons (benchmarks/bench_scale.py): there it runs only after the NLP
+        # conic path below long horizons (benchmarks/bench_scale.py): there it runs only with the NLP
         structured = budget > (settings.moment_first_above if few_states else settings.structured["first_above"])
         if budget > settings.moment_first_above:
             # a long horizon: the reduced NLP within the conic path's predicted time (or the caller's
@@ -223,16 +223,30 @@ def _chain(problem: StochasticLQ, N: int, method: str, settings: Settings) -> tu
             except (TypeError, ValueError):
                 wall = budget
             moment = ("moment", settings.replace(ipopt={"max_wall_time": wall}))
-            # with few states the reduced NLP is the faster of the two, with more the structured
-            # method (benchmarks/bench_scale.py: 0.2 s against 1.3 s at n = 4, 6 s against 1 s at n = 10)
-            if few_states:
-                return (moment, *((("structured", settings),) if structured else ()), *chain)
-            chain = (moment, *chain)
+            # the one predicted faster first (their time models, fitted in benchmarks/bench_scale.py)
+            if structured and structured_seconds(problem, N, settings) <= moment_seconds(problem, N, settings):
+                return (("structured", settings), moment, *chain)
+            return (moment, *((("structured", settings),) if structured else ()), *chain)
         if structured:
             # the structured interior-point method where the conic path is predicted to be slow: its
             # answers are certified by their duality gap, and where it does not converge the chain goes on
             chain = (("structured", settings), *chain)
     return chain
+
+
+def structured_seconds(problem: StochasticLQ, N: int, settings: Settings | None = None) -> float:
+    """The predicted time of ``method="structured"``: ``a·p³ + b·N·n³ + c·N`` with ``p`` the
+    constrained outputs (rows × steps: its dense Newton systems), the Riccati passes and the per-step
+    overhead; ``(a, b, c)`` is ``settings.structured["time"]``."""
+    a, b, c = resolve_settings(settings).structured["time"]
+    p = sum(len(r.steps(N)) for r in problem.chance_rows)
+    return float(a * p ** 3 + b * N * problem.n ** 3 + c * N)
+
+
+def moment_seconds(problem: StochasticLQ, N: int, settings: Settings | None = None) -> float:
+    """The predicted time of ``method="moment"``: ``r·N·n⁴`` (its Jacobian has about ``n⁴`` nonzeros per
+    step) with ``r`` = ``settings.structured["moment_time"]``."""
+    return float(resolve_settings(settings).structured["moment_time"] * N * problem.n ** 4)
 
 
 def conic_seconds(problem: StochasticLQ, N: int, settings: Settings | None = None) -> float:

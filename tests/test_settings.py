@@ -253,9 +253,12 @@ def test_auto_reads_its_thresholds_from_the_settings(scalar_noise):
     assert [a["method"] for a in st.solve(scalar_noise, 30).stats["attempts"]] == ["conic"]
     first = st.solve(scalar_noise, 30, settings=st.Settings(moment_first_above=0.0))
     assert [a["method"] for a in first.stats["attempts"]] == ["moment"]
-    # a predicted conic time of ~0 s: the moment NLP's wall-time limit stops it, the conic path answers
+    # a predicted conic time of ~0 s: the moment NLP's wall-time limit stops it; with one state the
+    # structured method comes next (it does not converge on this unstable problem without state cost,
+    # tests/test_structured.py), and the conic path answers
     hurried = st.solve(scalar_noise, 30, settings=st.Settings(moment_first_above=0.0, conic_time=(1e-30, 1.0)))
     assert [(a["method"], a["outcome"]) for a in hurried.stats["attempts"]] == [("moment", "failed"),
+                                                                                ("structured", "failed"),
                                                                                 ("conic", "accepted")]
     assert hurried.stats["attempts"][0]["status"] == "Maximum_WallTime_Exceeded"
     assert solve_module.conic_seconds(scalar_noise, 30, st.Settings(conic_time=(2.0, 1.0))) == pytest.approx(

@@ -38,9 +38,10 @@ the exact optimum; :func:`stochtp.solve` rejects an answer whose gap exceeds its
 from __future__ import annotations
 
 import time
+import warnings
 
 import numpy as np
-from scipy.linalg import lu_factor, lu_solve
+from scipy.linalg import LinAlgWarning, lu_factor, lu_solve
 
 from ..errors import ProblemError
 from ..lifting import Lifting, lift
@@ -533,7 +534,13 @@ def _ipm(data: StructuredProblem, options: dict, record: list):
                 M[p:, p:][np.diag_indices(p)] += E2
                 M[p + np.flatnonzero(fixed), :] = 0.0
                 M[p + np.flatnonzero(fixed), p + np.flatnonzero(fixed)] = 1.0
-                factors[key] = (Kth, lu_factor(M, check_finite=False))
+                with warnings.catch_warnings():
+                    # an ill-conditioned Newton system: a numerical failure of this run, not a warning
+                    warnings.simplefilter("error", LinAlgWarning)
+                    try:
+                        factors[key] = (Kth, lu_factor(M, check_finite=False))
+                    except LinAlgWarning as exc:
+                        raise np.linalg.LinAlgError(str(exc)) from None
             return factors[key]
 
         def direction(r2, corr5, target, keep=0.0):
