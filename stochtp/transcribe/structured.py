@@ -400,7 +400,7 @@ class _Failure(Exception):
         self.best = best  # (mu, nu) of the best iterate, or None
 
 
-def _ipm(data: StructuredProblem, options: dict, record: list):
+def _ipm(data: StructuredProblem, options: dict, record: list, start: tuple | None = None):
     """The primal-dual iteration (module docstring); returns ``(mu, nu, iterations)``."""
     p, ps = data.p, data.side_out.size
     so, sg, lam = data.side_out, data.side_sign, data.lam
@@ -452,6 +452,10 @@ def _ipm(data: StructuredProblem, options: dict, record: list):
     mu = (2 * nu * t / np.maximum(lam_sum, 1e-300))[so]
     mu = np.maximum(mu, 1e-3 * max(float(mu.max()), 1e-12))
     z = np.maximum(bhat - sg * data.y0[so] - lam_s * t[so], floor)
+    if start is not None:  # a restart from an earlier run's least infeasible iterate
+        mu, z, w, nu = (np.array(a, dtype=float) for a in start)
+        v, K, Acl, G, Sig, _ = data.fluctuations(nu)
+        t = np.sqrt(np.maximum(v, 0.0) + w)
 
     def residuals(mu, z, w, nu, apex, target):
         v, K, Acl, G, Sig, _ = data.fluctuations(nu)
@@ -470,6 +474,7 @@ def _ipm(data: StructuredProblem, options: dict, record: list):
     bound_size = np.zeros(data.R)
     np.maximum.at(bound_size, data.row[so], np.abs(data.side_bound))
     best = (np.inf, -1, mu, nu)  # the lowest score, where it was reached
+    closest = (np.inf, None)  # the least infeasibility and its iterate (mu, z, w, nu), to restart from
     least = (np.inf, np.inf, np.inf, 0)  # the least infeasibility, duality gap, residual; the last progress
     for it in range(max_iter + 1):
         dGd = np.einsum("pi,pij,pj->p", dd, G[kk], dd)
@@ -499,6 +504,8 @@ def _ipm(data: StructuredProblem, options: dict, record: list):
             return mu, nu, it
         if score < best[0]:
             best = (score, it, mu.copy(), nu.copy())
+        if infeasibility < closest[0]:
+            closest = (infeasibility, (mu.copy(), z.copy(), w.copy(), nu.copy()))
         if infeasibility < 0.99 * least[0] or certified < 0.99 * least[1] or res < 0.99 * least[2]:  # progress
             least = (min(infeasibility, least[0]), min(certified, least[1]), min(res, least[2]), it)
         if it == max_iter or it - least[3] >= stall:
@@ -637,9 +644,12 @@ def _ipm(data: StructuredProblem, options: dict, record: list):
         return mu, nu, it
     pair = (mu, nu) if at >= 0 else last
     if it == max_iter:
-        raise _Failure("MaxIterations", f"no convergence in {max_iter} iterations (gap {gap:.3g})", pair)
-    raise _Failure("InsufficientProgress", f"no progress in the last {stall} iterations (best at iteration "
-                   f"{at}: infeasibility and duality gap {score:.3g} times their tolerances)", pair)
+        failure = _Failure("MaxIterations", f"no convergence in {max_iter} iterations (gap {gap:.3g})", pair)
+    else:
+        failure = _Failure("InsufficientProgress", f"no progress in the last {stall} iterations (best at "
+                           f"iteration {at}: infeasibility and duality gap {score:.3g} times their tolerances)", pair)
+    failure.closest = closest[1]
+    raise failure
 
 
 def solve_structured(problem: StochasticLQ, N: int, lifting: Lifting | None = None, *,
@@ -677,12 +687,14 @@ def solve_structured(problem: StochasticLQ, N: int, lifting: Lifting | None = No
     ladder = [dict(options)]
     if options["retry_line_search"] and not options["line_search"]:
         ladder.append({**options, "line_search": True})
+    restart = None
     for rung, run_options in enumerate(ladder):
         try:
-            mu, nu, iterations = _ipm(data, run_options, record)
+            mu, nu, iterations = _ipm(data, run_options, record, restart)
             break
         except _Failure as exc:
             failure = exc
+            restart = getattr(exc, "closest", None)  # the next rung starts where this one came closest
             polished = None if exc.best is None else _polished(data, *exc.best, settings)
             if polished is not None:
                 law, bound, cost = polished
