@@ -110,7 +110,7 @@ STATIONARY_LAGS = (8, 4096)
 #: dense in them), and the largest relative duality gap of an answer accepted.
 STRUCTURED = {"tol": 1e-10, "max_iter": 100, "apex_switch": 0.9, "line_search": False, "retry_line_search": True,
               "initial_weight": 1e-2,
-              "max_outputs": 4000, "gap_tol": 1e-7, "balance": 0.0,
+              "max_outputs": 4000, "gap_tol": 1e-7,
               "backtracks": 8, "neighbourhood": 10.0, "stall": 25,
               "first_above": 0.25, "min_states": 6, "time": (4.7e-9, 3.4e-7, 5e-3), "moment_time": 6.3e-6}
 
@@ -309,8 +309,6 @@ def _checked(field: str, value):
                     _real(x, f"{name}[{key!r}]", "three finite numbers (a, b, c) ≥ 0", lambda v: 0 <= v < math.inf)
             elif key == "first_above":
                 _real(option, f"{name}[{key!r}]", "a number of seconds ≥ 0 (math.inf: never)", lambda x: x >= 0)
-            elif key == "balance":
-                _real(option, f"{name}[{key!r}]", "a finite number ≥ 0", lambda x: 0 <= x < math.inf)
             else:
                 _real(option, f"{name}[{key!r}]", "a positive finite number", lambda x: 0 < x < math.inf)
         return MappingProxyType(value)
@@ -462,11 +460,11 @@ class Settings:
         duality gap, relative to ``max(1, |cost|)``, of an answer accepted; a larger one is status
         ``check_failed``), ``max_iter`` (``100``), ``stall`` (``25``: iterations without progress before it
         stops, status ``InsufficientProgress``), ``line_search`` (``False``: full Newton steps) and
-        ``retry_line_search`` (``True``: a second run with backtracking, ``backtracks`` halvings (``8``) within
-        the ``neighbourhood`` (``10``) of the residual-to-gap ratio of its start), ``apex_switch`` (``0.9``:
+        ``retry_line_search`` (``True``: where the first run does not converge, a second one from its least
+        infeasible iterate, with backtracking: ``backtracks`` halvings (``8``) within the ``neighbourhood``
+        (``10``) of the residual-to-gap ratio of its start), ``apex_switch`` (``0.9``:
         an input output whose weight exceeds this share of its curvature is iterated in ``1/ν``),
-        ``initial_weight`` (``1e-2``, times each output's natural scale), ``balance`` (``0``: a lower bound
-        on the centring where the residuals lag behind the gap), ``max_outputs`` (``4000``: above that many
+        ``initial_weight`` (``1e-2``, times each output's natural scale), ``max_outputs`` (``4000``: above that many
         constrained outputs it declines, status ``TooLarge``), ``first_above`` (``0.25``: ``auto`` runs it
         where the conic path is predicted to take longer, in seconds; ``math.inf`` never), ``min_states``
         (``6``: with fewer states ``auto`` runs it only at long horizons, with the reduced NLP), and the time

@@ -8,7 +8,7 @@ functions, one forward Lyapunov pass the covariances ``Σ(k)`` and so the output
 ``v_i(ν) = ĉ_i'Σ(k_i)ĉ_i`` (``ĉ = c − K'd``).  The mean is a deterministic LQ problem; the
 multipliers ``μ`` of the tightened constraints ``±ȳ_i + λ_i t_i ≤ ±b`` enter it as linear terms, so
 its outputs are ``ȳ = ȳ₀ − G ŝ`` with ``ŝ_i = μ_upper − μ_lower`` and ``G`` the mean's output Green's
-matrix (:func:`green_matrix`, computed once).
+matrix (:attr:`StructuredProblem.G`, computed once).
 
 With ``t_i`` the std bound of output ``i`` and ``w_i = t_i² − v_i(ν) ≥ 0`` its slack, the optimality
 conditions of the SOCP in these variables are
@@ -50,7 +50,7 @@ from ..settings import Settings, resolve_settings
 from .base import RawSolution
 from .feedback import FeedbackLaw, fresh_covariances
 
-__all__ = ["StructuredProblem", "solve_structured", "green_matrix", "variance_jacobian", "dual_bound", "primal_dual"]
+__all__ = ["StructuredProblem", "solve_structured", "variance_jacobian", "dual_bound", "primal_dual"]
 
 #: Relative size below which the closed loop has forgotten an output: its column of the Jacobian
 #: is dropped from the earlier steps (the entries left out are below 1e-16 of the kept ones).
@@ -336,11 +336,6 @@ class StructuredProblem:
         return -2.0 * self._green(K, Acl, G, Sig)
 
 
-def green_matrix(data: StructuredProblem) -> np.ndarray:
-    """The mean's output Green's matrix ``G`` of ``data`` (see :class:`StructuredProblem`)."""
-    return data.G
-
-
 def variance_jacobian(data: StructuredProblem, nu: np.ndarray) -> np.ndarray:
     """``∂v/∂ν`` at the weights ``nu``: the closed form of :meth:`StructuredProblem.variance_jacobian`."""
     _, K, Acl, G, Sig, _ = data.fluctuations(nu)
@@ -550,19 +545,18 @@ def _ipm(data: StructuredProblem, options: dict, record: list, start: tuple | No
                         raise np.linalg.LinAlgError(str(exc)) from None
             return factors[key]
 
-        def direction(r2, corr5, target, keep=0.0):
-            # keep: share of the residuals r1, r3 the step leaves (their reduction matches the gap's)
+        def direction(r2, corr5, target):
             r5 = np.where(apex, w - target * om, nu * w + corr5 - target)
             nu_safe = np.where(fixed, 1.0, nu)
             a_ = np.where(apex, -r5, -r5 / nu_safe)  # dw = a + b dθ
             b_ = np.where(apex, target, -w / nu_safe)
             a_[fixed], b_[fixed] = 0.0, 0.0  # dθ = dt = dw = 0 there
             Kth, lu = factor(b_)
-            rho = (1 - keep) * r1 - r2 / mu
+            rho = r1 - r2 / mu
             e_i = outputs_of(sg * q * rho)
             f_i = outputs_of(lam_s * q * rho)
             rhs = np.concatenate([e_i + b_i * Dt * a_,
-                                  -(1 - keep) * r3 - E3 * f_i - (E1 + E3 * c_i) * Dt * a_])
+                                  -r3 - E3 * f_i - (E1 + E3 * c_i) * Dt * a_])
             rhs[p + np.flatnonzero(fixed)] = 0.0
             sol = lu_solve(lu, rhs, check_finite=False)
             if not np.all(np.isfinite(sol)):
@@ -591,13 +585,9 @@ def _ipm(data: StructuredProblem, options: dict, record: list, start: tuple | No
             sigma = min(1.0, gap_aff / gap) ** 3
             if last_step < 0.1:
                 sigma = max(sigma, 0.5)
-            # keep the gap from running ahead of the residuals (an infeasible start jams otherwise)
-            lag = (res / res0) / (gap / gap0)  # > 1: the residuals lag behind the gap
-            sigma = max(sigma, float(options["balance"]) * min(1.0, lag))
             tau = sigma * gap
             corr5 = np.where(apex, 0.0, dth_a * dw_a)
-            dmu, dz, dth, dw = direction(mu * z + dmu_a * dz_a - tau, corr5, tau,
-                                         keep=sigma if options["balance"] > 0 else 0.0)
+            dmu, dz, dth, dw = direction(mu * z + dmu_a * dz_a - tau, corr5, tau)
         except np.linalg.LinAlgError as exc:
             raise _Failure("NumericalError", f"singular Newton system at iteration {it} ({exc})") from None
         a = min(1.0, 0.99 * longest(dmu, dz, dth, dw))
