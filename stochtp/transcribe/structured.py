@@ -133,6 +133,7 @@ class StructuredProblem:
         np.maximum.at(self.lam, self.side_out, self.side_lam)
         self.side_bound = np.array(side_bound)
         self.W = fresh_covariances(self.lifting)
+        self._last_passes = None
         self.weights = P.fluctuation_weights
         self.x0 = (self.lifting.initial[:, 0] if x0_mean is None else np.asarray(x0_mean, dtype=float))
         self.dist = self.lifting.noise_mean @ P.E.T
@@ -268,7 +269,16 @@ class StructuredProblem:
 
         Returns ``(v, K, A_cl, G, Σ, value)``: the output variances, the gains, the closed loops,
         the matrices ``R + B'PB`` of each step, the covariances and the optimal weighted cost
-        ``Σ_k tr(P(k) W(k))`` (the fluctuations' cost plus ``Σ ν_i v_i``)."""
+        ``Σ_k tr(P(k) W(k))`` (the fluctuations' cost plus ``Σ ν_i v_i``).  The last result is kept:
+        the residuals, the certificate and the next Newton step of one iterate share its passes."""
+        key = np.asarray(nu, dtype=float).tobytes()
+        if self._last_passes is not None and self._last_passes[0] == key:
+            return self._last_passes[1]
+        out = self._fluctuations(np.asarray(nu, dtype=float))
+        self._last_passes = (key, out)
+        return out
+
+    def _fluctuations(self, nu: np.ndarray):
         N, R, A, B = self.N, self.R, self.A, self.B
         Qt, Rt, St = self.weights
         full = np.zeros((N + 1) * R)
