@@ -75,60 +75,68 @@ def riccati_values(A, B, Q, R, S, Qf, N: int) -> np.ndarray:
     return out
 
 
-def _affine_backward(problem: StochasticLQ, dist: np.ndarray, N: int, Qf_extra: np.ndarray | None = None):
+def _affine_backward(problem: StochasticLQ, dist: np.ndarray, N: int, Qf_extra: np.ndarray | None = None,
+                     linear: tuple[np.ndarray, np.ndarray] | None = None):
     """The backward pass of the mean's LQ problem (see :func:`affine_riccati`): the policy
     ``u = -K x - v`` of every step and the value function ``x'P x + 2p'x + c`` at ``k = 0``.
 
     Besides the recursions of ``P`` and ``p``, the constant obeys ``c ← c + d'P d + 2p'd − h_u'v``
     with ``h_u = B'(P d + p) + r/2`` and ``v = G⁻¹h_u`` (all at step ``k + 1``'s ``P``, ``p``), from
-    ``c(N) = 0``.
+    ``c(N) = 0``.  ``linear = (q_x (N+1, n), r_u (N, m))`` adds per-step linear terms ``q_x(k)'x + r_u(k)'u``
+    to the cost.  Returns ``K, v, G`` (``G = R + B'PB`` of every step) and ``(P, p, c)``.
     """
     P_, A, B = problem, problem.A, problem.B
     n, m = B.shape
     P = np.array(P_.Qf, dtype=float) + (0 if Qf_extra is None else Qf_extra)
-    pv = 0.5 * P_.qf
+    qx, ru = linear if linear is not None else (np.zeros((N + 1, n)), np.zeros((N, m)))
+    pv = 0.5 * (P_.qf + qx[N])
     const = 0.0
     K = np.empty((N, m, n))
     v = np.empty((N, m))
+    Gs = np.empty((N, m, m))
     for k in range(N - 1, -1, -1):
         BP = B.T @ P
-        G = P_.R + BP @ B
+        G = Gs[k] = P_.R + BP @ B
         Hux = BP @ A + P_.S.T
         nxt = P @ dist[k] + pv
-        hu = B.T @ nxt + 0.5 * P_.r
-        hx = 0.5 * P_.q + A.T @ nxt
+        hu = B.T @ nxt + 0.5 * (P_.r + ru[k])
+        hx = 0.5 * (P_.q + qx[k]) + A.T @ nxt
         sol = np.linalg.solve(G, np.column_stack([Hux, hu]))
         K[k], v[k] = sol[:, :n], sol[:, n]
         const += float(dist[k] @ P @ dist[k] + 2 * pv @ dist[k] - hu @ v[k])
         P = P_.Q + A.T @ P @ A - Hux.T @ K[k]
         P = 0.5 * (P + P.T)
         pv = hx - Hux.T @ v[k]
-    return K, v, (P, pv, const)
+    return K, v, Gs, (P, pv, const)
 
 
-def affine_value(problem: StochasticLQ, dist: np.ndarray, x0: np.ndarray, N: int) -> float:
+def affine_value(problem: StochasticLQ, dist: np.ndarray, x0: np.ndarray, N: int,
+                 linear: tuple[np.ndarray, np.ndarray] | None = None) -> float:
     """The optimal cost of the deterministic LQ problem of the *mean* of :func:`affine_riccati`
-    from ``x0``, ``V(0, x0) = x0'P x0 + 2p'x0 + c``, from its value function alone (no trajectory)."""
-    _, _, (P, pv, const) = _affine_backward(problem, dist, N)
+    from ``x0``, ``V(0, x0) = x0'P x0 + 2p'x0 + c``, from its value function alone (no trajectory);
+    ``linear`` as in :func:`affine_riccati`."""
+    _, _, _, (P, pv, const) = _affine_backward(problem, dist, N, linear=linear)
     x0 = np.asarray(x0, dtype=float)
     return float(x0 @ P @ x0 + 2 * pv @ x0 + const)
 
 
 def affine_riccati(problem: StochasticLQ, dist: np.ndarray, x0: np.ndarray, N: int,
-                   Qf_extra: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                   Qf_extra: np.ndarray | None = None,
+                   linear: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The exact optimum of the deterministic LQ problem of the *mean*.
 
     ``x(k+1) = A x + B u + d(k)`` with stage cost ``x'Qx + u'Ru + 2x'Su + q'x + r'u`` and
     terminal ``x'Qf x + qf'x``.  The value function ``x'P x + 2p'x + const`` gives
     ``u = -K x - v`` with ``G = R + B'PB``, ``K = G⁻¹(B'PA + S')``,
     ``v = G⁻¹(B'(P d + p) + r/2)``.  ``Qf_extra`` adds to the terminal weight (used only
-    to build stabilising initial guesses).
+    to build stabilising initial guesses); ``linear = (q_x (N+1, n), r_u (N, m))`` adds per-step linear
+    terms ``q_x(k)'x + r_u(k)'u`` (the structured method's multipliers).
 
     Returns the mean trajectory ``x (N+1, n)`` and ``u (N, m)``.
     """
     A, B = problem.A, problem.B
     n, m = B.shape
-    K, v, _ = _affine_backward(problem, dist, N, Qf_extra)
+    K, v, _, _ = _affine_backward(problem, dist, N, Qf_extra, linear)
     x = np.empty((N + 1, n))
     u = np.empty((N, m))
     x[0] = x0

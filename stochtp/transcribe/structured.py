@@ -48,7 +48,8 @@ from ..lifting import Lifting, lift
 from ..problem import StochasticLQ
 from ..settings import Settings, resolve_settings
 from .base import RawSolution
-from .feedback import FeedbackLaw, fresh_covariances
+from ..solution import stage_costs
+from .feedback import FeedbackLaw, _affine_backward, affine_riccati, affine_value, fresh_covariances
 
 __all__ = ["StructuredProblem", "solve_structured", "variance_jacobian", "dual_bound", "primal_dual"]
 
@@ -137,7 +138,7 @@ class StructuredProblem:
         self.weights = P.fluctuation_weights
         self.x0 = (self.lifting.initial[:, 0] if x0_mean is None else np.asarray(x0_mean, dtype=float))
         self.dist = self.lifting.noise_mean @ P.E.T
-        K, _, G, _ = self._mean_backward(np.zeros(self.p))
+        K, _, G, _ = _affine_backward(P, self.dist, N)
         self.G = 0.5 * self._green(K, self.A[None] - np.einsum("ij,kjl->kil", self.B, K), G, None)
         self.y0 = self.mean_outputs(*self.mean_trajectory(np.zeros(self.p)))
 
@@ -149,47 +150,13 @@ class StructuredProblem:
         full = full.reshape(self.N + 1, self.R)
         return full @ self.c, full[:self.N] @ self.d
 
-    def _mean_backward(self, shat: np.ndarray):
-        """Backward pass of the mean's LQ problem with the extra linear terms ``Σ ŝ_i y_i``
-        (value ``x'Px + 2p'x + const``; the recursion of
-        :func:`~stochtp.transcribe.feedback.affine_riccati` with time-varying linear terms).
-        Returns ``K, v, G`` per step and ``(P, p, const)`` at ``k = 0``."""
-        P_, A, B, N = self.problem, self.A, self.B, self.N
-        n, m = self.n, self.m
-        qx, ru = self._linear_terms(shat)
-        P = np.array(P_.Qf, dtype=float)
-        pv = 0.5 * (P_.qf + qx[N])
-        const = 0.0
-        K, v, G = np.empty((N, m, n)), np.empty((N, m)), np.empty((N, m, m))
-        for k in range(N - 1, -1, -1):
-            BP = B.T @ P
-            G[k] = P_.R + BP @ B
-            Hux = BP @ A + P_.S.T
-            nxt = P @ self.dist[k] + pv
-            hu = B.T @ nxt + 0.5 * (P_.r + ru[k])
-            hx = 0.5 * (P_.q + qx[k]) + A.T @ nxt
-            sol = np.linalg.solve(G[k], np.column_stack([Hux, hu]))
-            K[k], v[k] = sol[:, :n], sol[:, n]
-            const += float(self.dist[k] @ P @ self.dist[k] + 2 * pv @ self.dist[k] - hu @ v[k])
-            P = P_.Q + A.T @ P @ A - Hux.T @ K[k]
-            P = 0.5 * (P + P.T)
-            pv = hx - Hux.T @ v[k]
-        return K, v, G, (P, pv, const)
-
     def mean_trajectory(self, shat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The mean ``x (N+1, n)``, ``u (N, m)`` minimising the mean cost plus ``Σ ŝ_i ȳ_i``."""
-        K, v, _, _ = self._mean_backward(shat)
-        x, u = np.empty((self.N + 1, self.n)), np.empty((self.N, self.m))
-        x[0] = self.x0
-        for k in range(self.N):
-            u[k] = -K[k] @ x[k] - v[k]
-            x[k + 1] = self.A @ x[k] + self.B @ u[k] + self.dist[k]
-        return x, u
+        return affine_riccati(self.problem, self.dist, self.x0, self.N, linear=self._linear_terms(shat))
 
     def mean_dual_value(self, shat: np.ndarray) -> float:
         """``min`` over the mean of its cost plus ``Σ ŝ_i ȳ_i`` (the value function at ``x̄(0)``)."""
-        _, _, _, (P, pv, const) = self._mean_backward(shat)
-        return float(self.x0 @ P @ self.x0 + 2 * pv @ self.x0 + const)
+        return affine_value(self.problem, self.dist, self.x0, self.N, linear=self._linear_terms(shat))
 
     def mean_outputs(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         y = x @ self.c.T
@@ -198,10 +165,7 @@ class StructuredProblem:
 
     def mean_cost(self, x: np.ndarray, u: np.ndarray) -> float:
         """The mean's part of the cost of the trajectory ``x (N+1, n)``, ``u (N, m)``."""
-        P = self.problem
-        stage = (np.einsum("ki,ij,kj->", x[:-1], P.Q, x[:-1]) + np.einsum("ki,ij,kj->", u, P.R, u)
-                 + 2 * np.einsum("ki,ij,kj->", x[:-1], P.S, u) + float(np.sum(x[:-1] @ P.q)) + float(np.sum(u @ P.r)))
-        return float(stage + x[-1] @ P.Qf @ x[-1] + P.qf @ x[-1])
+        return float(stage_costs(self.problem, x[:, :, None], u[:, :, None]).sum())
 
     def polish_mean(self, sigma: np.ndarray, settings: Settings) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         """The mean's convex QP with the stds fixed: ``min`` mean cost subject to
