@@ -196,7 +196,7 @@ class _Controller:
         scales), built as :func:`stochtp.scaling.run_scaled` builds it so that the screen and
         the re-solves share one cached transcription; its problem and the state and input factors."""
         lifting = lift(self.ocp, self.N)
-        sc = problem_scaling(self.ocp, self.settings)
+        sc = problem_scaling(self.ocp, self.settings, solver=SOLVER_OF.get(self.kind))
         if sc.identity:
             problem, x_scale, u_scale = self.ocp, None, None
         else:

@@ -131,9 +131,17 @@ def _magnitudes(problem: StochasticLQ) -> tuple[np.ndarray, np.ndarray]:
     return mag_x, mag_u
 
 
-def choose_factors(problem: StochasticLQ, settings: Settings | None = None) -> tuple[np.ndarray, np.ndarray, float]:
+def choose_factors(problem: StochasticLQ, settings: Settings | None = None, *,
+                   solver: str | None = None) -> tuple[np.ndarray, np.ndarray, float]:
     """The factors ``(D_x, D_u, c_J)`` (powers of two) for ``problem``, with the bands of
-    ``settings`` (the defaults when omitted)."""
+    ``settings`` (the defaults when omitted).
+
+    With ``solver="ipopt"`` a cost above its band is not scaled down (``c_J ≤ 1``): IPOPT's
+    gradient-based NLP scaling already scales a large objective down to a maximal gradient of 100
+    (and its tests then hold for that), while it never scales a small one up.  Scaling a large cost
+    down as well makes its tolerance on the dual infeasibility relatively tighter than needed: the
+    paper's CSTR with a chance constraint at N = 1000 took 33 iterations with ``c_J = 8192`` and
+    13 without, to the same optimum (``benchmarks/bench_scale.py``)."""
     P, s = problem, resolve_settings(settings)
     mag_x, mag_u = _magnitudes(P)
     sx = _pow2(mag_x, s.state_band)
@@ -148,12 +156,14 @@ def choose_factors(problem: StochasticLQ, settings: Settings | None = None) -> t
     for c, d, w in P.variance_rows:
         mag_c = max(mag_c, w * float(np.abs(np.concatenate([sx * c, su * d])).max()) ** 2)
     cost = float(_pow2(mag_c, s.cost_band)[0])
+    if solver == "ipopt":
+        cost = min(cost, 1.0)
     return sx, su, cost
 
 
-def _build(problem: StochasticLQ, settings: Settings) -> Scaling:
+def _build(problem: StochasticLQ, settings: Settings, solver: str | None) -> Scaling:
     P = problem
-    sx, su, cf = choose_factors(P, settings)
+    sx, su, cf = choose_factors(P, settings, solver=solver)
     row_band = settings.row_band
     mag_x, mag_u = _magnitudes(P)
     mag_u = np.where(mag_u > 0, mag_u, su)
@@ -190,9 +200,10 @@ _SCALINGS: "weakref.WeakKeyDictionary[StochasticLQ, dict[tuple, Scaling]]" = wea
 _BANDS = ("state_band", "input_band", "cost_band", "row_band")
 
 
-def problem_scaling(problem: StochasticLQ, settings: Settings | None = None) -> Scaling:
+def problem_scaling(problem: StochasticLQ, settings: Settings | None = None, *, solver: str | None = None) -> Scaling:
     """The (cached) :class:`Scaling` of ``problem`` with the bands of ``settings`` (a
-    :class:`~stochtp.Settings`; the defaults when omitted).
+    :class:`~stochtp.Settings`; the defaults when omitted), for the NLP/conic ``solver`` that will
+    see the scaled problem (``"ipopt"`` leaves large costs to IPOPT: :func:`choose_factors`).
 
     Examples
     --------
@@ -209,22 +220,23 @@ def problem_scaling(problem: StochasticLQ, settings: Settings | None = None) -> 
         raise ProblemError(f"problem: expected a st.StochasticLQ, got {type(problem).__name__}")
     settings = resolve_settings(settings)
     per_problem = _SCALINGS.setdefault(problem, {})
-    key = settings.key(*_BANDS)
+    key = (settings.key(*_BANDS), solver == "ipopt")
     if key not in per_problem:
-        per_problem[key] = _build(problem, settings)
+        per_problem[key] = _build(problem, settings, solver if solver == "ipopt" else None)
     return per_problem[key]
 
 
 def run_scaled(method: Callable, problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mean, scaling: bool,
-               settings: Settings | None = None, **kwargs):
-    """Run a solution ``method`` on the scaled problem (the bands of ``settings``) and map its raw
-    solution back; ``method`` is called with ``settings=`` and ``kwargs``.
+               settings: Settings | None = None, solver: str | None = None, **kwargs):
+    """Run a solution ``method`` on the scaled problem (the bands of ``settings``; ``solver`` as in
+    :func:`problem_scaling`) and map its raw solution back; ``method`` is called with ``settings=``
+    and ``kwargs``.
 
     The scaled lifting is the original one with its fixed state coefficients divided by
     ``D_x`` (same basis, same order), so coefficients map back one to one.
     """
     settings = resolve_settings(settings)
-    sc = problem_scaling(problem, settings) if scaling else None
+    sc = problem_scaling(problem, settings, solver=solver) if scaling else None
     if sc is None or sc.identity:
         return method(problem, N, lifting, x0_mean=x0_mean, settings=settings, **kwargs)
     slift = dataclasses.replace(lifting, initial=lifting.initial / sc.x[:, None])

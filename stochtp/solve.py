@@ -478,7 +478,7 @@ def _run_method(name: str, problem: StochasticLQ, N: int, lifting: Lifting, *, x
     solver runs inside the method are added to ``inner``."""
     try:
         raw = run_scaled(METHODS[name], problem, N, lifting, x0_mean=x0_mean, scaling=scaling, settings=settings,
-                         warm=warm_start)
+                         solver=SOLVER_OF[name], warm=warm_start)
     except (SolveError, ProblemError):
         raise
     except RuntimeError as exc:  # an error inside CasADi/IPOPT: report it as a failed solve
@@ -497,7 +497,7 @@ def _run_method(name: str, problem: StochasticLQ, N: int, lifting: Lifting, *, x
     stats = {"method": name, "solver_status": raw.status, "iterations": raw.iterations, "build_s": raw.build_s,
              "solve_s": raw.solve_s, "warm": raw.warm}
     if scaling:
-        stats["scaling"] = problem_scaling(problem, settings).as_dict()
+        stats["scaling"] = problem_scaling(problem, settings, solver=SOLVER_OF[name]).as_dict()
     if check:
         if law is not None and raw.X is None:
             stats["check"] = verify_feedback(problem, lifting, law, sol.covariances, x0_mean=x0_mean,

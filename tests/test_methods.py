@@ -261,19 +261,23 @@ def test_nlp_paths_at_the_apex_of_a_cone_answer_right_or_refuse(seed, method):
     assert_equal_or_refused(nlp_outcome(seed, method, apex=True), ref, method)
 
 
-def test_a_stationary_point_of_the_moment_nlp_that_is_not_the_optimum_is_refused():
-    # seed 241: the reduced NLP (not convex) stops at its acceptable level at a feasible point 1.4e-4
-    # above the optimum; dynamics, causality and the chance constraint pass the a-posteriori check,
-    # but its gains are not the optimal gains at its own multipliers (relative residual 5e-3)
+def test_a_point_ipopt_accepts_that_is_not_the_optimum_is_refused():
+    # the reduced NLP is not convex: IPOPT can stop at a point it accepts (a stationary point, or its
+    # acceptable level) that is not the optimum.  Seed 241 once stopped at its acceptable level 1.4e-4
+    # above the optimum; the moment path now reaches the optimum there (IPOPT's path is sensitive to
+    # rounding in its start), so the acceptable level is forced after one iteration: dynamics, causality and the chance constraint pass the a-posteriori
+    # check, but the gains are not the optimal gains at the point's own multipliers
     problem, N, _, ref = with_active_chance(241)
-    for options in (None, TIGHT):
+    assert_same_solution(st.solve(problem, N, method="moment"), ref, rtol=REF_RTOL, cost_rtol=REF_COST_RTOL)
+    early = {"acceptable_iter": 1, "acceptable_tol": 1e3, "acceptable_dual_inf_tol": 1e10,
+             "acceptable_compl_inf_tol": 1e3, "acceptable_constr_viol_tol": 1e-9}
+    for options in (early, {**TIGHT, **early}):
         with pytest.raises(st.SolveError, match="not the optimal gains") as err:
             st.solve(problem, N, method="moment", solver_options=options)
         assert not isinstance(err.value, st.InfeasibleError)
         assert err.value.status == "check_failed" and err.value.horizon == N
-        # the restarts inside the reduced NLP are recorded before the run that was refused
-        outcomes = [(a["method"], a["outcome"]) for a in err.value.attempts]
-        assert outcomes[-1] == ("moment", "failed") and set(outcomes[:-1]) <= {("moment", "restarted")}
+        assert [(a["method"], a["outcome"], a["status"]) for a in err.value.attempts] == [
+            ("moment", "failed", "check_failed")]
     # the full PCE NLP finds the conic optimum; "auto" solves the convex problem, never the moment NLP
     assert_same_solution(st.solve(problem, N, method="pce", solver_options=TIGHT), ref, rtol=REF_RTOL,
                          cost_rtol=REF_COST_RTOL)

@@ -18,8 +18,19 @@ import scipy.linalg as sla
 from ..lifting import Lifting
 from ..problem import StochasticLQ
 
-__all__ = ["FeedbackLaw", "riccati_gains", "riccati_values", "affine_riccati", "affine_value", "stabilising_gain",
+__all__ = ["FeedbackLaw", "solve_small", "riccati_gains", "riccati_values", "affine_riccati", "affine_value", "stabilising_gain",
            "fresh_covariances", "propagate_fluctuations", "coefficient_arrays"]
+
+
+def solve_small(G: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """``G⁻¹ rhs`` for the small matrices of a Riccati step: a division when ``G`` is 1 × 1 (one
+    input), where :func:`numpy.linalg.solve`'s call overhead is most of a step's cost at long horizons."""
+    if G.shape[0] == 1:
+        g = G[0, 0]
+        if g == 0 or not np.isfinite(g):
+            raise np.linalg.LinAlgError("Singular matrix")
+        return rhs / g
+    return np.linalg.solve(G, rhs)
 
 
 def riccati_gains(A, B, Q, R, S, Qf, N: int) -> np.ndarray:
@@ -43,7 +54,7 @@ def riccati_gains(A, B, Q, R, S, Qf, N: int) -> np.ndarray:
     for k in range(N - 1, -1, -1):
         BP = B.T @ P
         Hux = BP @ A + S[k].T
-        K[k] = np.linalg.solve(R[k] + BP @ B, Hux)
+        K[k] = solve_small(R[k] + BP @ B, Hux)
         P = Q[k] + A.T @ P @ A - Hux.T @ K[k]
         P = 0.5 * (P + P.T)
     return K
@@ -69,7 +80,7 @@ def riccati_values(A, B, Q, R, S, Qf, N: int) -> np.ndarray:
     for k in range(N - 1, -1, -1):
         BP = B.T @ P
         Hux = BP @ A + S[k].T
-        P = Q[k] + A.T @ P @ A - Hux.T @ np.linalg.solve(R[k] + BP @ B, Hux)
+        P = Q[k] + A.T @ P @ A - Hux.T @ solve_small(R[k] + BP @ B, Hux)
         P = 0.5 * (P + P.T)
         out[k] = P
     return out
@@ -101,7 +112,7 @@ def _affine_backward(problem: StochasticLQ, dist: np.ndarray, N: int, Qf_extra: 
         nxt = P @ dist[k] + pv
         hu = B.T @ nxt + 0.5 * (P_.r + ru[k])
         hx = 0.5 * (P_.q + qx[k]) + A.T @ nxt
-        sol = np.linalg.solve(G, np.column_stack([Hux, hu]))
+        sol = solve_small(G, np.concatenate([Hux, hu[:, None]], axis=1))
         K[k], v[k] = sol[:, :n], sol[:, n]
         const += float(dist[k] @ P @ dist[k] + 2 * pv @ dist[k] - hu @ v[k])
         P = P_.Q + A.T @ P @ A - Hux.T @ K[k]

@@ -49,7 +49,7 @@ from ..problem import StochasticLQ
 from ..settings import Settings, resolve_settings
 from .base import RawSolution
 from ..solution import stage_costs
-from .feedback import FeedbackLaw, _affine_backward, affine_riccati, affine_value, fresh_covariances
+from .feedback import FeedbackLaw, _affine_backward, affine_riccati, affine_value, fresh_covariances, solve_small
 
 __all__ = ["StructuredProblem", "solve_structured", "variance_jacobian", "dual_bound", "primal_dual"]
 
@@ -258,7 +258,7 @@ class StructuredProblem:
             BP = B.T @ P
             G[k] = Rk[k] + BP @ B
             Hux = BP @ A + Sk[k].T
-            K[k] = np.linalg.solve(G[k], Hux)
+            K[k] = solve_small(G[k], Hux)
             P = Qk[k] + A.T @ P @ A - Hux.T @ K[k]
             P = 0.5 * (P + P.T)
             value += float(np.sum(P * self.W[k]))
@@ -292,7 +292,7 @@ class StructuredProblem:
             beta = np.concatenate([chat, Acl[step].T @ beta[:, :hi]], axis=1)
             top = np.concatenate([np.maximum(np.linalg.norm(chat, axis=0) + np.linalg.norm(self.d, axis=1), 1e-300),
                                   top[:hi]])
-            block = alpha.T @ np.linalg.solve(G[step], alpha)
+            block = alpha.T @ solve_small(G[step], alpha)
             if Sig is not None:
                 block *= beta.T @ Sig[step] @ beta
             width = block.shape[0]
