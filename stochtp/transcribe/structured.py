@@ -158,6 +158,13 @@ class StructuredProblem:
         """``min`` over the mean of its cost plus ``Σ ŝ_i ȳ_i`` (the value function at ``x̄(0)``)."""
         return affine_value(self.problem, self.dist, self.x0, self.N, linear=self._linear_terms(shat))
 
+    def outputs(self, shat: np.ndarray) -> np.ndarray:
+        """The mean's constrained outputs ``ȳ(ŝ)`` from its trajectory (one affine Riccati pass): exact,
+        where ``ȳ₀ − G ŝ`` carries the truncation of ``G`` (entries below 1e-8 of their column dropped),
+        which at long horizons adds up to ~1e-9 of the outputs.  The Newton steps use ``G``; every
+        residual, and so the convergence test, uses this."""
+        return self.mean_outputs(*self.mean_trajectory(shat))
+
     def mean_outputs(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         y = x @ self.c.T
         y[:self.N] += u @ self.d.T
@@ -322,7 +329,7 @@ def primal_dual(data: StructuredProblem, mu: np.ndarray, nu: np.ndarray) -> tupl
     shat = np.bincount(data.side_out, weights=data.side_sign * mu, minlength=data.p)
     v, *_, value = data.fluctuations(nu)
     # the mean minimises its cost plus ŝ'ȳ: its cost is that value minus ŝ'ȳ, ȳ = ȳ₀ − G ŝ
-    mean_cost = data.mean_dual_value(shat) - float(shat @ (data.y0 - data.G @ shat))
+    mean_cost = data.mean_dual_value(shat) - float(shat @ data.outputs(shat))
     return mean_cost + value - float(nu @ v), dual_bound(data, mu, nu)
 
 
@@ -429,7 +436,7 @@ def _ipm(data: StructuredProblem, options: dict, record: list, start: tuple | No
     def residuals(mu, z, w, nu, apex, target):
         v, K, Acl, G, Sig, _ = data.fluctuations(nu)
         t = np.sqrt(np.maximum(v, 0.0) + w)
-        y = data.y0 - data.G @ outputs_of(sg * mu)
+        y = data.outputs(outputs_of(sg * mu))
         r1 = sg * y[so] + lam_s * t[so] + z - bhat
         r3 = outputs_of(lam_s * mu) - 2 * nu * t
         r3 = np.where(apex, r3 / np.where(fixed, 1.0, nu), r3)
@@ -458,7 +465,7 @@ def _ipm(data: StructuredProblem, options: dict, record: list, start: tuple | No
         # optimality, measured as what the answer is held to: the tightened constraints (r1 bounds
         # their violation, since t ≥ σ and z ≥ 0) and the certified duality gap
         # relative to each row's size as the a-posteriori check measures it: its bounds, means and spreads
-        y_now = data.y0 - data.G @ outputs_of(sg * mu)
+        y_now = data.outputs(outputs_of(sg * mu))
         size = bound_size.copy()
         np.maximum.at(size, data.row, np.maximum(np.abs(y_now), lam * t))
         infeasibility = max(float((r1 / np.maximum(size[data.row[so]], 1e-300)).max()), 0.0)
