@@ -143,7 +143,8 @@ def _conic_cost(seed: int) -> float:
 
 def test_structured_equals_conic_on_the_random_family(family):
     """Every accepted answer equals the conic optimum to 1e-7 (its means and variances to 1e-5);
-    no infeasible problem yields one; the method converges on at least 90 % of the feasible ones."""
+    no infeasible problem yields one; the method converges on at least 95 % of the feasible ones
+    (measured: 146 of 150)."""
     solved, feasible, wrong, failed = 0, 0, [], []
     for seed, problem, N, kind, ref in family:
         feasible += ref is not None
@@ -165,7 +166,7 @@ def test_structured_equals_conic_on_the_random_family(family):
         assert gap <= 1e-7
         assert sol.cost - gap * max(1.0, abs(sol.cost)) <= ref + 1e-9 * max(1.0, abs(ref))  # the bound holds
     assert not wrong
-    assert solved >= 0.9 * feasible, f"converged on {solved} of {feasible} (failed: {failed})"
+    assert solved >= 0.95 * feasible, f"converged on {solved} of {feasible} (failed: {failed})"
 
 
 def test_moments_equal_the_conic_path():
@@ -216,6 +217,27 @@ def test_an_input_at_the_apex_of_its_cone(seed):
     assert float(np.sqrt(ref.input_variance).min()) < 1e-6  # the reference sits at the apex
     sol = st.solve(problem, N, method="structured")
     assert _relerr(sol.cost, ref.cost) <= REL
+
+
+@pytest.mark.parametrize("seed", [6, 110, 139, 186])
+def test_the_apex_rung_holds_runaway_inputs_at_their_apex(seed, monkeypatch):
+    """Where both interior-point runs stall with input weights running away, the apex rung holds those
+    inputs at the apex of their cones, releases those whose dual pair shows a nonzero spread, and solves
+    the rest: its answer equals conic's, certified."""
+    problem, N, _ = random_problem(seed)
+    ref = st.solve(problem, N, method="conic")
+    calls = []
+    original = S._ipm
+
+    def spy(data, options, record, start=None, forced=None):
+        calls.append(forced is not None)
+        return original(data, options, record, start, forced)
+
+    monkeypatch.setattr(S, "_ipm", spy)
+    sol = st.solve(problem, N, method="structured")
+    assert calls[:2] == [False, False] and all(calls[2:]) and len(calls) > 2
+    assert _relerr(sol.cost, ref.cost) <= REL
+    assert sol.stats["check"]["duality_gap"] <= 1e-7
 
 
 def test_the_scale_benchmark_problem_with_n_6_and_N_40():

@@ -60,6 +60,17 @@ _FORGOTTEN = 1e-8
 #: The weight of an output whose spread no weight moves (kept positive for the divisions; never updated).
 _NO_WEIGHT = 1e-300
 
+#: The weight, relative to its curvature, that holds an input output at the apex of its cone (the
+#: apex rung of :func:`solve_structured`): its std is then ~1e-8 of its unweighted size.
+_APEX_WEIGHT = 1e8
+
+#: An input output whose weight is above this fraction of its curvature at a failed run's best
+#: iterate is taken to be at the apex of its cone by the apex rung.
+_APEX_GUESS = 0.5
+
+#: Rounds of the apex rung (each releases the outputs whose dual pair shows a nonzero optimal spread).
+_APEX_ROUNDS = 4
+
 
 class StructuredProblem:
     """The data of one chance-constrained problem and horizon in the form the method works on.
@@ -376,8 +387,13 @@ class _Failure(Exception):
         self.best = best  # (mu, nu) of the best iterate, or None
 
 
-def _ipm(data: StructuredProblem, options: dict, record: list, start: tuple | None = None):
-    """The primal-dual iteration (module docstring); returns ``(mu, nu, iterations)``."""
+def _ipm(data: StructuredProblem, options: dict, record: list, start: tuple | None = None,
+         forced: np.ndarray | None = None):
+    """The primal-dual iteration (module docstring); returns ``(mu, nu, iterations)``.
+
+    ``forced`` (a mask of input outputs) holds those outputs at the apex of their cones: their weight
+    is fixed at ``_APEX_WEIGHT`` times their curvature, so their spread is ~1e-8 of its natural size,
+    and only the mean sees their constraint (as for the outputs whose spread no weight moves)."""
     p, ps = data.p, data.side_out.size
     so, sg, lam = data.side_out, data.side_sign, data.lam
     lam_s = data.side_lam
@@ -432,6 +448,14 @@ def _ipm(data: StructuredProblem, options: dict, record: list, start: tuple | No
         mu, z, w, nu = (np.array(a, dtype=float) for a in start)
         v, K, Acl, G, Sig, _ = data.fluctuations(nu)
         t = np.sqrt(np.maximum(v, 0.0) + w)
+    if forced is not None and (forced & ~fixed).any():
+        forced = forced & ~fixed
+        nu[forced] = _APEX_WEIGHT * scale[forced]
+        w[forced] = 0.0
+        fixed = fixed | forced
+        v, K, Acl, G, Sig, _ = data.fluctuations(nu)
+        t = np.sqrt(np.maximum(v, 0.0) + w)
+        z = np.maximum(z, floor)
 
     def residuals(mu, z, w, nu, apex, target):
         v, K, Acl, G, Sig, _ = data.fluctuations(nu)
@@ -674,8 +698,28 @@ def solve_structured(problem: StochasticLQ, N: int, lifting: Lifting | None = No
                                        solve_s=time.perf_counter() - t1, build_s=build, feedback=law,
                                        dual_bound=bound)
     else:
-        return RawSolution(X=None, U=None, status=failure.status, iterations=len(record),
-                           solve_s=time.perf_counter() - t1, build_s=build)
+        # the apex rung: the inputs whose weights ran away are held at the apex of their cones and
+        # the rest solved again; the certificate decides whether that guess was right
+        forced = None if failure.best is None else _apex_guess(data, failure.best[1])
+        if forced is None or not forced.any():
+            return RawSolution(X=None, U=None, status=failure.status, iterations=len(record),
+                               solve_s=time.perf_counter() - t1, build_s=build)
+        for _ in range(_APEX_ROUNDS):
+            try:
+                mu, nu, iterations = _ipm(data, {**options, "line_search": True}, record, None, forced)
+            except _Failure:
+                return RawSolution(X=None, U=None, status=failure.status, iterations=len(record),
+                                   solve_s=time.perf_counter() - t1, build_s=build)
+            # an output at the apex needs a dual pair with ‖ξ‖ = 2ν·std ≤ λΣμ; where that fails its
+            # optimal spread is not zero: release it and solve again
+            v = data.fluctuations(nu)[0]
+            need = 2.0 * nu * np.sqrt(np.maximum(v, 0.0))
+            have = np.bincount(data.side_out, weights=data.side_lam * mu, minlength=data.p)
+            release = forced & (need > (1.0 + 1e-6) * have)
+            if not release.any():
+                break
+            forced = forced & ~release
+        iterations = len(record)
     shat = np.bincount(data.side_out, weights=data.side_sign * mu, minlength=data.p)
     x_mean, u_mean = data.mean_trajectory(shat)
     _, K, *_ = data.fluctuations(nu)
@@ -683,6 +727,17 @@ def solve_structured(problem: StochasticLQ, N: int, lifting: Lifting | None = No
     bound = dual_bound(data, mu, nu)
     return RawSolution(X=None, U=None, status="Solved", iterations=iterations, solve_s=time.perf_counter() - t1,
                        build_s=build, feedback=law, dual_bound=bound)
+
+
+def _apex_guess(data: StructuredProblem, nu: np.ndarray) -> np.ndarray:
+    """The input outputs whose weights ``nu`` exceed ``_APEX_GUESS`` of their curvature
+    ``d'(R + B'PB)d / |d|⁴`` at zero weights: the candidates for the apex of their cones."""
+    dd = data.d[data.row]
+    has_u = np.any(dd != 0, axis=1)
+    dnorm2 = np.maximum((dd ** 2).sum(1), 1e-300)
+    _, _, _, G, _, _ = data.fluctuations(np.zeros(data.p))
+    dGd = np.einsum("pi,pij,pj->p", dd, G[np.minimum(data.step, data.N - 1)], dd)
+    return has_u & (data.step < data.N) & (nu * dnorm2 ** 2 > _APEX_GUESS * np.maximum(dGd, 1e-300))
 
 
 def _polished(data: StructuredProblem, mu: np.ndarray, nu: np.ndarray, settings: Settings):
