@@ -200,7 +200,9 @@ problem whose states are 1e-3 or whose cost is 1e-8 can stop at a point IPOPT ca
 percents (table above). `st.solve` solves instead the problem in `x = Dx x̃`, `u = Du ũ`, `J = cJ J̃`, each
 chance row divided by its typical size, with power-of-two factors taken from the data (magnitudes of `X0`,
 `E W`, bounds; the input that moves a state by its own size in one step; the scaled cost weights) and equal to
-one for data of order one, then maps the coefficients back.
+one for data of order one, then maps the coefficients back. For the IPOPT paths a large cost is not scaled
+down (`cJ ≤ 1`): IPOPT's own gradient-based scaling does that, and scaling it down as well made the CSTR with
+a chance constraint at N = 1000 take 33 iterations instead of 13.
 
 **Found on the way.** The squared chance form `λ²V ≤ (b − mean)²` alone also admits the mirror branch on the
 wrong side of the bound, so both NLPs impose the mean bound next to it. When IPOPT fails on the squared form
