@@ -27,6 +27,7 @@ Usage::
     python benchmarks/bench_scale.py            # the whole grid (about 20 minutes on 2 cores)
     python benchmarks/bench_scale.py --quick    # n ≤ 10, N ≤ 400
     python benchmarks/bench_scale.py --methods auto --update   # re-measure one method, keep the rest
+    python benchmarks/bench_scale.py --cases cstr_chance --update   # re-measure one case
 """
 
 from __future__ import annotations
@@ -207,6 +208,8 @@ def main() -> None:
     ap.add_argument("--methods", nargs="+", choices=METHODS, default=list(METHODS),
                     help="measure only these methods (with --update: replace their rows of results/scale.csv)")
     ap.add_argument("--update", action="store_true", help="keep the other methods' rows of results/scale.csv")
+    ap.add_argument("--cases", nargs="+", choices=("random", "cstr_chance"), default=None,
+                    help="measure only these cases (with --update: replace only their rows)")
     ap.add_argument("--one", nargs=7, metavar=("CASE", "n", "m", "N", "METHOD", "SEED", "REPEATS"),
                     help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -218,9 +221,11 @@ def main() -> None:
     if args.update and (RESULTS / "scale.csv").exists():
         old = pd.read_csv(RESULTS / "scale.csv")
         rows = [r for r in old.drop(columns=["ratio_to_riccati"], errors="ignore").to_dict("records")
-                if r["method"] not in args.methods]
+                if r["method"] not in args.methods or (args.cases is not None and r["case"] not in args.cases)]
     seeds: dict = {}
     for case, n, m, N in cases(args.quick):
+        if args.cases is not None and case not in args.cases:
+            continue
         if case == "random" and (n, m) not in seeds:
             seeds[n, m] = feasible_seed(n, m)
         seed = seeds.get((n, m), 0) if case == "random" else 0

@@ -276,7 +276,8 @@ SCALE_INTRO = (
     "takes about 195 MB). Runs predicted to exceed the budget of 120 s are `skipped` (the structured method's "
     "dense Newton systems grow like the cube of the number of constrained outputs, rows × steps), runs that "
     "exceed 180 s are stopped (`timeout`). The conic path at n = 10 does not finish in 180 s even at N = 100: it "
-    "solves the full causal PCE problem, whose size grows like N²·n·n_w. All rows are from one run.")
+    "solves the full causal PCE problem, whose size grows like N²·n·n_w. All rows are from one run, except the "
+    "CSTR rows, measured again after the last change (`--cases cstr_chance --update`).")
 
 
 @page("scale", "Scale: states and horizons")

@@ -19,7 +19,7 @@ from .problem import StochasticLQ
 from .scaling import problem_scaling, run_scaled
 from .settings import (CLOSED_FORM_RTOL, CONIC_RETRIES, CONIC_TIME, GAIN_TOL, MOMENT_FIRST_ABOVE, Settings,
                        resolve_settings)
-from .solution import Solution, stage_costs
+from .solution import Solution, SolverStats, stage_costs
 from .transcribe.conic import ConicTranscription
 from .transcribe.moment import MomentTranscription
 from .transcribe.base import RawSolution
@@ -509,7 +509,7 @@ def _run_method(name: str, problem: StochasticLQ, N: int, lifting: Lifting, *, x
             stats["check"]["closed_form_cost"] = _check_against_closed_form(problem, N, lifting, raw, x0_mean,
                                                                             settings)
         if raw.dual_bound is not None:
-            cost = float(law.stage_costs(problem, sol.covariances).sum())
+            cost = sol.cost
             gap = (cost - raw.dual_bound) / max(1.0, abs(cost))
             stats["check"]["duality_gap"] = gap
             if not gap <= settings.structured["gap_tol"]:
@@ -528,7 +528,9 @@ def _run_method(name: str, problem: StochasticLQ, N: int, lifting: Lifting, *, x
                     "non-convex NLP that is not the optimum; method='conic' (or 'auto') solves the convex "
                     "problem", status="check_failed", iterations=raw.iterations, horizon=N)
     if law is not None and raw.X is None:
-        return Solution(problem, N, lifting, status=raw.status, stats=stats, feedback=law)
+        # the checked solution itself: its covariances and stage costs are computed once
+        sol.stats = SolverStats.from_mapping(stats)
+        return sol
     return Solution(problem, N, lifting, raw.X, raw.U, status=raw.status, stats=stats)
 
 
