@@ -339,8 +339,7 @@ def primal_dual(data: StructuredProblem, mu: np.ndarray, nu: np.ndarray) -> tupl
     weights ``nu``) and the dual bound :func:`dual_bound` of the same pair."""
     shat = np.bincount(data.side_out, weights=data.side_sign * mu, minlength=data.p)
     v, *_, value = data.fluctuations(nu)
-    # the mean minimises its cost plus ŝ'ȳ: its cost is that value minus ŝ'ȳ, ȳ = ȳ₀ − G ŝ
-    mean_cost = data.mean_dual_value(shat) - float(shat @ data.outputs(shat))
+    mean_cost = data.mean_cost(*data.mean_trajectory(shat))
     return mean_cost + value - float(nu @ v), dual_bound(data, mu, nu)
 
 
@@ -412,6 +411,7 @@ def _ipm(data: StructuredProblem, options: dict, record: list, start: tuple | No
     # scale of each output (its curvature: d'(R + B'PB)d for an input, c'Q̃c for a state), the
     # multipliers that meet the t-stationarity, the slacks of the constraints (kept positive)
     v, K, Acl, G, Sig, _ = data.fluctuations(np.zeros(p))
+    dGd_free = np.einsum("pi,pij,pj->p", dd, G[kk], dd)  # the inputs' curvature without weights
     t = np.sqrt(np.maximum(v, 0.0)) * 1.05 + 1e-6 * (1.0 + np.sqrt(max(float(v.max()), 0.0)))
     slack = bhat - sg * data.y0[so] - lam_s * t[so]
     floor = 0.1 * max(1e-3, float(np.abs(slack).mean()))
@@ -466,7 +466,7 @@ def _ipm(data: StructuredProblem, options: dict, record: list, start: tuple | No
         r3 = np.where(apex, r3 / np.where(fixed, 1.0, nu), r3)
         r3[fixed] = 0.0
         c5 = np.where(apex, w - target / np.where(fixed, 1.0, nu), nu * w - target)
-        return (v, K, Acl, G, Sig, t), r1, r3, c5
+        return (v, K, Acl, G, Sig, t, y), r1, r3, c5
 
     last_step = 1.0
     gap = np.inf
@@ -479,7 +479,7 @@ def _ipm(data: StructuredProblem, options: dict, record: list, start: tuple | No
     for it in range(max_iter + 1):
         dGd = np.einsum("pi,pij,pj->p", dd, G[kk], dd)
         apex = has_u & (nu * dnorm2 ** 2 > switch * np.maximum(dGd, 1e-300)) & ~fixed
-        _, r1, r3, _ = residuals(mu, z, w, nu, apex, 0.0)
+        state, r1, r3, _ = residuals(mu, z, w, nu, apex, 0.0)
         gap = (mu @ z + nu @ w) / (ps + p)
         res = max(float(np.abs(r1).max()), float(np.abs(r3).max()))
         if it == 0:
@@ -489,7 +489,7 @@ def _ipm(data: StructuredProblem, options: dict, record: list, start: tuple | No
         # optimality, measured as what the answer is held to: the tightened constraints (r1 bounds
         # their violation, since t ≥ σ and z ≥ 0) and the certified duality gap
         # relative to each row's size as the a-posteriori check measures it: its bounds, means and spreads
-        y_now = data.outputs(outputs_of(sg * mu))
+        y_now = state[-1]
         size = bound_size.copy()
         np.maximum.at(size, data.row, np.maximum(np.abs(y_now), lam * t))
         infeasibility = max(float((r1 / np.maximum(size[data.row[so]], 1e-300)).max()), 0.0)
@@ -644,6 +644,8 @@ def _ipm(data: StructuredProblem, options: dict, record: list, start: tuple | No
         failure = _Failure("InsufficientProgress", f"no progress in the last {stall} iterations (best at "
                            f"iteration {at}: infeasibility and duality gap {score:.3g} times their tolerances)", pair)
     failure.closest = closest[1]
+    # the apex rung's guess: the inputs whose weights ran away, above _APEX_GUESS of their curvature
+    failure.apex = has_u & (data.step < data.N) & ~fixed & (pair[1] * dnorm2 ** 2 > _APEX_GUESS * dGd_free)
     raise failure
 
 
@@ -700,16 +702,16 @@ def solve_structured(problem: StochasticLQ, N: int, lifting: Lifting | None = No
     else:
         # the apex rung: the inputs whose weights ran away are held at the apex of their cones and
         # the rest solved again; the certificate decides whether that guess was right
-        forced = None if failure.best is None else _apex_guess(data, failure.best[1])
+        failed = RawSolution(X=None, U=None, status=failure.status, iterations=len(record),
+                             solve_s=time.perf_counter() - t1, build_s=build)
+        forced = getattr(failure, "apex", None)
         if forced is None or not forced.any():
-            return RawSolution(X=None, U=None, status=failure.status, iterations=len(record),
-                               solve_s=time.perf_counter() - t1, build_s=build)
+            return failed
         for _ in range(_APEX_ROUNDS):
             try:
                 mu, nu, iterations = _ipm(data, {**options, "line_search": True}, record, None, forced)
             except _Failure:
-                return RawSolution(X=None, U=None, status=failure.status, iterations=len(record),
-                                   solve_s=time.perf_counter() - t1, build_s=build)
+                return failed
             # an output at the apex needs a dual pair with ‖ξ‖ = 2ν·std ≤ λΣμ; where that fails its
             # optimal spread is not zero: release it and solve again
             v = data.fluctuations(nu)[0]
@@ -719,6 +721,8 @@ def solve_structured(problem: StochasticLQ, N: int, lifting: Lifting | None = No
             if not release.any():
                 break
             forced = forced & ~release
+        else:
+            return failed
         iterations = len(record)
     shat = np.bincount(data.side_out, weights=data.side_sign * mu, minlength=data.p)
     x_mean, u_mean = data.mean_trajectory(shat)
@@ -727,17 +731,6 @@ def solve_structured(problem: StochasticLQ, N: int, lifting: Lifting | None = No
     bound = dual_bound(data, mu, nu)
     return RawSolution(X=None, U=None, status="Solved", iterations=iterations, solve_s=time.perf_counter() - t1,
                        build_s=build, feedback=law, dual_bound=bound)
-
-
-def _apex_guess(data: StructuredProblem, nu: np.ndarray) -> np.ndarray:
-    """The input outputs whose weights ``nu`` exceed ``_APEX_GUESS`` of their curvature
-    ``d'(R + B'PB)d / |d|⁴`` at zero weights: the candidates for the apex of their cones."""
-    dd = data.d[data.row]
-    has_u = np.any(dd != 0, axis=1)
-    dnorm2 = np.maximum((dd ** 2).sum(1), 1e-300)
-    _, _, _, G, _, _ = data.fluctuations(np.zeros(data.p))
-    dGd = np.einsum("pi,pij,pj->p", dd, G[np.minimum(data.step, data.N - 1)], dd)
-    return has_u & (data.step < data.N) & (nu * dnorm2 ** 2 > _APEX_GUESS * np.maximum(dGd, 1e-300))
 
 
 def _polished(data: StructuredProblem, mu: np.ndarray, nu: np.ndarray, settings: Settings):
