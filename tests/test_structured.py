@@ -248,6 +248,25 @@ def test_the_scale_benchmark_problem_with_n_6_and_N_40():
     assert _relerr(sol.cost, ref.cost) <= REL
 
 
+def test_the_gap_is_not_driven_below_what_the_certificate_needs(monkeypatch):
+    """n = 10, m = 4, N = 20 of the scale benchmark: where the complementarity gap is let collapse to
+    1e-16 ahead of the residuals (measured: 40 iterations) the Newton steps stop reducing them; with
+    the gap held at what the certificate needs it converges in one run of at most 20 iterations, to
+    the conic optimum."""
+    problem = _bench_scale().scale_problem(10, 4, 0)
+    runs, real = [], S._ipm
+
+    def spy(*args, **kwargs):
+        runs.append(len(args[2]))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(S, "_ipm", spy)
+    sol = st.solve(problem, 20, method="structured")
+    assert len(runs) == 1 and sol.stats.iterations <= 20
+    ref = st.solve(problem, 20, method="conic")
+    assert _relerr(sol.cost, ref.cost) <= REL
+
+
 # -- the chain, failures and settings ----------------------------------------------------------------
 
 def _bench_scale():

@@ -68,6 +68,13 @@ _APEX_WEIGHT = 1e8
 #: iterate is taken to be at the apex of its cone by the apex rung.
 _APEX_GUESS = 0.5
 
+#: The complementarity gap is not driven below this fraction of what the certificate needs
+#: (``0.1·gap_tol·max(1, |cost|)`` spread over the complementarity pairs, the start's cost): where
+#: the gap collapses ahead of the residuals the Newton systems lose the accuracy that reduces them
+#: (n = 20, N = 100 of the scale benchmark: 87 iterations in two runs without it, 22 in one with it).
+#: Not in the apex rung, where it kept three apex problems of the test family from converging.
+_GAP_FLOOR = 1e-3
+
 #: Rounds of the apex rung (each releases the outputs whose dual pair shows a nonzero optimal spread).
 _APEX_ROUNDS = 4
 
@@ -484,6 +491,10 @@ def _ipm(data: StructuredProblem, options: dict, record: list, start: tuple | No
         res = max(float(np.abs(r1).max()), float(np.abs(r3).max()))
         if it == 0:
             gap0, res0 = gap, max(res, 1e-300)
+            # the complementarity the certificate needs, with three digits to spare (_GAP_FLOOR)
+            start_cost = abs(primal_dual(data, mu, nu)[0])
+            cost_scale = max(1.0, start_cost) if np.isfinite(start_cost) else 1.0
+            gap_floor = _GAP_FLOOR * 0.1 * gap_tol * cost_scale / (ps + p)
         if not (np.isfinite(gap) and np.isfinite(res)):
             raise _Failure("NumericalError", f"non-finite iterate at iteration {it}")
         # optimality, measured as what the answer is held to: the tightened constraints (r1 bounds
@@ -590,7 +601,7 @@ def _ipm(data: StructuredProblem, options: dict, record: list, start: tuple | No
             sigma = min(1.0, gap_aff / gap) ** 3
             if last_step < 0.1:
                 sigma = max(sigma, 0.5)
-            tau = sigma * gap
+            tau = max(sigma * gap, min(gap, gap_floor)) if forced is None else sigma * gap
             corr5 = np.where(apex, 0.0, dth_a * dw_a)
             dmu, dz, dth, dw = direction(mu * z + dmu_a * dz_a - tau, corr5, tau)
         except np.linalg.LinAlgError as exc:
