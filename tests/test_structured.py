@@ -113,6 +113,32 @@ def test_mean_response_equals_a_dense_kkt_solve(seed):
     assert np.allclose(xs, x, atol=1e-9 * max(1.0, np.abs(x).max()))
 
 
+@pytest.mark.parametrize("p,band,banded", [(40, 3, True), (40, 3, False), (60, 11, True), (7, 6, True)])
+def test_the_newton_system_in_band_storage_equals_a_dense_solve(p, band, banded, monkeypatch):
+    """The interleaved band factorisation against ``numpy.linalg.solve`` of the block matrix written
+    out densely, on random band matrices with held rows."""
+    rng = np.random.default_rng(p + band)
+    offset = np.abs(np.subtract.outer(np.arange(p), np.arange(p)))
+
+    def band_matrix():
+        X = rng.normal(size=(p, p))
+        return np.where(offset <= band, X + X.T, 0.0)
+
+    G, HJ = band_matrix(), band_matrix()
+    a, r12, r21, r22, b, e2 = (rng.normal(size=p) for _ in range(6))
+    fixed = rng.random(p) < 0.2
+    K = HJ + np.diag(b)
+    M = np.block([[np.eye(p) + a[:, None] * G, r12[:, None] * K],
+                  [r21[:, None] * G, r22[:, None] * K + np.diag(e2)]])
+    M[p + np.flatnonzero(fixed)] = 0.0
+    M[p + np.flatnonzero(fixed), p + np.flatnonzero(fixed)] = 1.0
+    rhs = rng.normal(size=2 * p)
+    monkeypatch.setattr(S, "_BAND_FRACTION", 10.0 if banded else 0.0)
+    newton = S._NewtonSystem(G, HJ, band, a, r12, r21, r22, b, e2, fixed)
+    assert newton.banded is banded
+    assert np.allclose(newton.solve(rhs), np.linalg.solve(M, rhs), rtol=1e-9, atol=1e-9)
+
+
 # -- the certificate --------------------------------------------------------------------------------
 
 @hsettings(max_examples=25, deadline=None)

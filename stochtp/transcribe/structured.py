@@ -42,6 +42,7 @@ import warnings
 
 import numpy as np
 from scipy.linalg import LinAlgWarning, lu_factor, lu_solve
+from scipy.linalg.lapack import dgbtrf, dgbtrs
 
 from ..errors import ProblemError
 from ..lifting import Lifting, lift
@@ -158,6 +159,7 @@ class StructuredProblem:
         self.dist = self.lifting.noise_mean @ P.E.T
         K, _, G, _ = _affine_backward(P, self.dist, N)
         self.G = 0.5 * self._green(K, self.A[None] - np.einsum("ij,kjl->kil", self.B, K), G, None)
+        self.G_band = self.last_band  # G[i, j] = 0 where |i − j| > G_band
         self.y0 = self.mean_outputs(*self.mean_trajectory(np.zeros(self.p)))
 
     # -- the mean -----------------------------------------------------------------------------
@@ -307,6 +309,8 @@ class StructuredProblem:
         under the closed loop, ``β_i(l)`` how its state does."""
         N, R = self.N, self.R
         full = np.zeros(((N + 1) * R, (N + 1) * R))
+        work = np.empty((2, full.size))  # the two factors of each step's block, written in place
+        band = 0  # the largest |i − j| of an entry kept
         beta = self.c.T.copy()  # β of the outputs of step N
         norms = np.linalg.norm(beta, axis=0)
         top = np.maximum(norms, 1e-300)
@@ -317,21 +321,25 @@ class StructuredProblem:
             beta = np.concatenate([chat, Acl[step].T @ beta[:, :hi]], axis=1)
             top = np.concatenate([np.maximum(np.linalg.norm(chat, axis=0) + np.linalg.norm(self.d, axis=1), 1e-300),
                                   top[:hi]])
-            block = alpha.T @ solve_small(G[step], alpha)
+            width = alpha.shape[1]
+            block = np.matmul(alpha.T, solve_small(G[step], alpha), out=work[0, :width * width].reshape(width, width))
             if Sig is not None:
-                block *= beta.T @ Sig[step] @ beta
-            width = block.shape[0]
+                spread = np.matmul(beta.T, Sig[step] @ beta, out=work[1, :width * width].reshape(width, width))
+                np.multiply(block, spread, out=block)
+            band = max(band, width - 1)
             full[step * R:step * R + width, step * R:step * R + width] += block
             # forget the outputs whose influence has decayed below _FORGOTTEN of its start
-            size = np.linalg.norm(beta, axis=0) + np.linalg.norm(alpha, axis=0)
+            size = np.sqrt(np.einsum("ij,ij->j", beta, beta)) + np.sqrt(np.einsum("ij,ij->j", alpha, alpha))
             keep = np.flatnonzero(size > _FORGOTTEN * top)
             hi = int(keep[-1]) + 1 if keep.size else R
             hi = max(hi, R)
             beta, top = beta[:, :hi], top[:hi]
+        self.last_band = band  # of the outputs' order too (``index`` only drops some of them)
         return full[np.ix_(self.index, self.index)]
 
     def variance_jacobian(self, K, Acl, G, Sig) -> np.ndarray:
-        """``H = ∂v/∂ν`` (symmetric, negative semidefinite): ``H_ij = −2 Σ_l (α_i'G_l⁻¹α_j)(β_i'Σ_l β_j)``."""
+        """``H = ∂v/∂ν`` (symmetric, negative semidefinite): ``H_ij = −2 Σ_l (α_i'G_l⁻¹α_j)(β_i'Σ_l β_j)``;
+        ``H[i, j] = 0`` where ``|i − j| > last_band``."""
         return -2.0 * self._green(K, Acl, G, Sig)
 
 
@@ -380,6 +388,98 @@ def dual_bound(data: StructuredProblem, mu: np.ndarray, nu: np.ndarray) -> float
 
 
 # -- the interior-point method ------------------------------------------------------------------
+
+#: The Newton system is factored as a band matrix (LAPACK's ``gbtrf``) where its half-bandwidth is
+#: below this fraction of its order, else densely (``getrf``).  Measured on 2 cores at order 2400:
+#: half-band 391 in 54 ms against 176–315 ms dense; half-band 1255 in 225 ms against 206 ms.
+_BAND_FRACTION = 0.3
+
+
+class _NewtonSystem:
+    """The Newton matrix of one iterate, factored once and solved for several right-hand sides:
+
+    ``[[I + diag(a) G, diag(r12) K], [diag(r21) G, diag(r22) K + diag(e2)]]`` with
+    ``K = HJ + diag(b)``, the rows ``fixed`` of its second block replaced by identity rows.
+
+    ``G`` and ``HJ`` vanish beyond the offset ``band`` from their diagonals (the closed loop forgets an
+    output: :meth:`StructuredProblem._green`), so with the unknowns interleaved per output,
+    ``(dŝ_1, dθ_1, dŝ_2, …)``, the matrix is a band matrix of half-bandwidth ``2·band + 1``."""
+
+    def __init__(self, G, HJ, band, a, r12, r21, r22, b, e2, fixed):
+        p = G.shape[0]
+        self.p = p
+        half = 2 * band + 1
+        self.banded = half < _BAND_FRACTION * 2 * p
+        if not self.banded:
+            M = np.empty((2 * p, 2 * p))
+            np.multiply(G, a[:, None], out=M[:p, :p])
+            M[:p, :p][np.diag_indices(p)] += 1.0
+            np.multiply(HJ, r12[:, None], out=M[:p, p:])
+            M[:p, p:][np.diag_indices(p)] += r12 * b
+            np.multiply(G, r21[:, None], out=M[p:, :p])
+            np.multiply(HJ, r22[:, None], out=M[p:, p:])
+            M[p:, p:][np.diag_indices(p)] += r22 * b + e2
+            rows = p + np.flatnonzero(fixed)
+            M[rows, :] = 0.0
+            M[rows, rows] = 1.0
+            with warnings.catch_warnings():
+                # an ill-conditioned Newton system: a numerical failure of this run, not a warning
+                warnings.simplefilter("error", LinAlgWarning)
+                try:
+                    self.lu = lu_factor(M, check_finite=False, overwrite_a=True)
+                except LinAlgWarning as exc:
+                    raise np.linalg.LinAlgError(str(exc)) from None
+            return
+        # the diagonals of offset e = -band..band of the four blocks, D[e + band, i] = X[i, i + e],
+        # written into LAPACK's band storage: entry (r, c) of the interleaved matrix at ab[kl + ku + r − c, c]
+        held = fixed.astype(float)
+        on = band  # the row of the main diagonal
+        Dg, Dh = _diagonals(G, band), _diagonals(HJ, band)
+        Dh[on] += b
+        D11 = a * Dg
+        D11[on] += 1.0
+        D12 = r12 * Dh
+        D21 = (r21 * (1.0 - held)) * Dg
+        D22 = (r22 * (1.0 - held)) * Dh
+        D22[on] = np.where(fixed, 1.0, D22[on] + e2)
+        kl = ku = half
+        ab = np.zeros((2 * kl + ku + 1, 2 * p))
+        for d in range(2 * band + 1):
+            e = d - band
+            lo, hi = max(0, -e), min(p, p - e)
+            for s, t, D in ((0, 0, D11), (0, 1, D12), (1, 0, D21), (1, 1, D22)):
+                start = 2 * (lo + e) + t
+                ab[kl + ku + s - t - 2 * e, start:start + 2 * (hi - lo):2] = D[d, lo:hi]
+        lu, piv, info = dgbtrf(ab, kl, ku, overwrite_ab=1)
+        if info != 0:
+            raise np.linalg.LinAlgError(f"singular Newton system (gbtrf info {info})")
+        self.lu, self.piv, self.kl, self.ku = lu, piv, kl, ku
+
+    def solve(self, rhs: np.ndarray) -> np.ndarray:
+        """The solution ``(dŝ, dθ)`` (stacked, not interleaved) for ``rhs`` stacked the same way."""
+        p = self.p
+        if not self.banded:
+            return lu_solve(self.lu, rhs, check_finite=False)
+        y = np.empty(2 * p)
+        y[0::2], y[1::2] = rhs[:p], rhs[p:]
+        x, info = dgbtrs(self.lu, self.kl, self.ku, y, self.piv)
+        if info != 0:
+            raise np.linalg.LinAlgError(f"band solve failed (gbtrs info {info})")
+        return np.concatenate([x[0::2], x[1::2]])
+
+
+def _diagonals(X: np.ndarray, band: int) -> np.ndarray:
+    """``D[e + band, i] = X[i, i + e]`` for ``e = -band..band`` (zero where ``i + e`` is outside)."""
+    p = X.shape[0]
+    flat = np.zeros(p * p + 2 * band + 2)
+    flat[band:band + p * p] = X.ravel()
+    D = np.lib.stride_tricks.as_strided(flat, shape=(2 * band + 1, p), strides=(8, 8 * (p + 1)),
+                                        writeable=False).copy()
+    e = np.arange(-band, band + 1)[:, None]
+    i = np.arange(p)[None, :]
+    D[(i + e < 0) | (i + e >= p)] = 0.0
+    return D
+
 
 def _step_to_boundary(x: np.ndarray, dx: np.ndarray) -> float:
     neg = dx < 0
@@ -522,6 +622,7 @@ def _ipm(data: StructuredProblem, options: dict, record: list, start: tuple | No
         if it == max_iter or it - least[3] >= stall:
             break
         H = data.variance_jacobian(K, Acl, G, Sig)
+        band = max(data.G_band, data.last_band)  # G and H vanish beyond it
         om = np.where(fixed, 0.0, 1.0 / nu)
         lmu = outputs_of(lam_s * mu)  # Σ λ_j μ_j
         J = np.where(apex, -nu ** 2, 1.0)  # dν = J dθ, θ = ν or ω
@@ -542,23 +643,8 @@ def _ipm(data: StructuredProblem, options: dict, record: list, start: tuple | No
             # unknowns (dŝ, dθ): dȳ = −G dŝ, dμ_j = q_j (s_j dȳ + λ_j dt + ρ_j), 2t dt = (HJ + diag b) dθ + a
             key = float(b_[apex].sum()) if apex.any() else 0.0
             if key not in factors:
-                Kth = HJ + np.diag(b_)
-                M = np.empty((2 * p, 2 * p))
-                M[:p, :p] = data.G * a_i[:, None]
-                M[:p, :p][np.diag_indices(p)] += 1.0
-                M[:p, p:] = Kth * (-b_i * Dt)[:, None]
-                M[p:, :p] = data.G * (-E3 * b_i)[:, None]
-                M[p:, p:] = Kth * ((E1 + E3 * c_i) * Dt)[:, None]
-                M[p:, p:][np.diag_indices(p)] += E2
-                M[p + np.flatnonzero(fixed), :] = 0.0
-                M[p + np.flatnonzero(fixed), p + np.flatnonzero(fixed)] = 1.0
-                with warnings.catch_warnings():
-                    # an ill-conditioned Newton system: a numerical failure of this run, not a warning
-                    warnings.simplefilter("error", LinAlgWarning)
-                    try:
-                        factors[key] = (Kth, lu_factor(M, check_finite=False))
-                    except LinAlgWarning as exc:
-                        raise np.linalg.LinAlgError(str(exc)) from None
+                factors[key] = _NewtonSystem(data.G, HJ, band, a_i,
+                                             -b_i * Dt, -E3 * b_i, (E1 + E3 * c_i) * Dt, b_, E2, fixed)
             return factors[key]
 
         def direction(r2, corr5, target):
@@ -567,18 +653,18 @@ def _ipm(data: StructuredProblem, options: dict, record: list, start: tuple | No
             a_ = np.where(apex, -r5, -r5 / nu_safe)  # dw = a + b dθ
             b_ = np.where(apex, target, -w / nu_safe)
             a_[fixed], b_[fixed] = 0.0, 0.0  # dθ = dt = dw = 0 there
-            Kth, lu = factor(b_)
+            newton = factor(b_)
             rho = r1 - r2 / mu
             e_i = outputs_of(sg * q * rho)
             f_i = outputs_of(lam_s * q * rho)
             rhs = np.concatenate([e_i + b_i * Dt * a_,
                                   -r3 - E3 * f_i - (E1 + E3 * c_i) * Dt * a_])
             rhs[p + np.flatnonzero(fixed)] = 0.0
-            sol = lu_solve(lu, rhs, check_finite=False)
+            sol = newton.solve(rhs)
             if not np.all(np.isfinite(sol)):
                 raise np.linalg.LinAlgError("non-finite Newton step")
             ds, dth = sol[:p], sol[p:]
-            dt = Dt * (Kth @ dth + a_)
+            dt = Dt * (HJ @ dth + b_ * dth + a_)
             dy = -data.G @ ds
             dmu = q * (sg * dy[so] + lam_s * dt[so] + rho)
             dz = (-r2 - z * dmu) / mu
