@@ -50,13 +50,6 @@ GRID_N = (2, 4, 10, 20, 50)
 GRID_HORIZONS = (100, 400, 1000)
 GOALS = ((10, 4, 400), (50, 10, 200))
 METHODS = ("riccati", "structured", "moment", "conic", "auto")
-#: Seconds per ``N · n⁴`` of the moment path (its Jacobian grows like n⁴ per step), measured on
-#: this machine at n = 10, N = 100 (6.3 s); used only to skip runs beyond the budget.
-MOMENT_RATE = 6.3 / (100 * 10 ** 4)
-#: The structured method's time ``a·p³ + b·N·n³ + c·N`` (``p`` constrained outputs: its dense Newton
-#: systems; the Riccati passes; the per-step overhead), fitted on this machine at n = 10 (N = 100, 400),
-#: n = 50 (N = 200) and the CSTR (N = 1000); used only to skip runs beyond the budget.
-STRUCTURED_RATE = (4.7e-9, 3.4e-7, 5e-3)
 
 
 def inputs_for(n: int) -> int:
@@ -156,11 +149,10 @@ def predicted(case: str, n: int, m: int, N: int, method: str, seed: int) -> floa
     if method == "riccati":
         return 0.0
     problem = make(case, n, m, seed)
-    conic = importlib.import_module("stochtp.solve").conic_seconds(problem, N)
-    moment = MOMENT_RATE * N * n ** 4
-    p = sum(len(r.steps(N)) for r in problem.chance_rows)
-    a, b, c = STRUCTURED_RATE
-    structured = a * p ** 3 + b * N * n ** 3 + c * N
+    models = importlib.import_module("stochtp.solve")  # the time models auto orders its chain by
+    conic = models.conic_seconds(problem, N)
+    moment = models.moment_seconds(problem, N)
+    structured = models.structured_seconds(problem, N)
     if method == "conic":
         return conic
     if method == "moment":

@@ -112,7 +112,7 @@ STRUCTURED = {"tol": 1e-10, "max_iter": 100, "apex_switch": 0.9, "line_search": 
               "initial_weight": 1e-2,
               "max_outputs": 4000, "gap_tol": 1e-7,
               "backtracks": 8, "neighbourhood": 10.0, "stall": 25,
-              "first_above": 0.25, "min_states": 6, "time": (4.7e-9, 3.4e-7, 5e-3), "moment_time": 6.3e-6}
+              "first_above": 0.25, "min_states": 6, "time": (6.8e-8, 1.4e-7, 4.5e-3), "moment_time": 6.3e-6}
 
 # field -> (default, kind); the order is the order of the documentation
 _FIELDS: dict[str, tuple[Any, str]] = {
@@ -468,8 +468,9 @@ class Settings:
         constrained outputs it declines, status ``TooLarge``), ``first_above`` (``0.25``: ``auto`` runs it
         where the conic path is predicted to take longer, in seconds; ``math.inf`` never), ``min_states``
         (``6``: with fewer states ``auto`` runs it only at long horizons, with the reduced NLP), and the time
-        models ``auto`` orders the two by at long horizons: ``time`` (``(4.7e-9, 3.4e-7, 5e-3)``, seconds
-        ``a·p³ + b·N·n³ + c·N`` for ``p`` constrained outputs, :func:`stochtp.solve.structured_seconds`)
+        models ``auto`` orders the two by at long horizons: ``time`` (``(6.8e-8, 1.4e-7, 4.5e-3)``, seconds
+        ``a·p·w² + b·N·n³ + c·N`` for ``p`` constrained outputs in a band ``w`` of them,
+        :func:`stochtp.solve.structured_seconds`)
         and ``moment_time`` (``6.3e-6``, seconds per ``N·n⁴`` of the reduced NLP,
         :func:`stochtp.solve.moment_seconds`), fitted in ``benchmarks/bench_scale.py``
         (:data:`STRUCTURED`).

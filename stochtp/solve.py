@@ -25,7 +25,7 @@ from .transcribe.moment import MomentTranscription
 from .transcribe.base import RawSolution
 from .transcribe.pce import PCETranscription
 from .transcribe.riccati import closed_form_cost, solve_riccati
-from .transcribe.structured import solve_structured
+from .transcribe.structured import memory_steps, solve_structured
 
 __all__ = ["solve", "Attempt", "METHODS"]
 
@@ -235,12 +235,16 @@ def _chain(problem: StochasticLQ, N: int, method: str, settings: Settings) -> tu
 
 
 def structured_seconds(problem: StochasticLQ, N: int, settings: Settings | None = None) -> float:
-    """The predicted time of ``method="structured"``: ``a·p³ + b·N·n³ + c·N`` with ``p`` the
-    constrained outputs (rows × steps: its dense Newton systems), the Riccati passes and the per-step
+    """The predicted time of ``method="structured"``: ``a·p·w² + b·N·n³ + c·N`` with ``p`` the
+    constrained outputs (rows × steps), ``w = min(p, R·(memory + 1))`` the band of its Newton systems
+    (``R`` distinct constrained outputs per step, the closed loop's memory
+    :func:`~stochtp.transcribe.structured.memory_steps`), the Riccati passes and the per-step
     overhead; ``(a, b, c)`` is ``settings.structured["time"]``."""
     a, b, c = resolve_settings(settings).structured["time"]
     p = sum(len(r.steps(N)) for r in problem.chance_rows)
-    return float(a * p ** 3 + b * N * problem.n ** 3 + c * N)
+    outputs = len({(tuple(r.c), tuple(r.d)) for r in problem.chance_rows})
+    w = min(float(p), outputs * (memory_steps(problem) + 1.0))
+    return float(a * p * w ** 2 + b * N * problem.n ** 3 + c * N)
 
 
 def moment_seconds(problem: StochasticLQ, N: int, settings: Settings | None = None) -> float:

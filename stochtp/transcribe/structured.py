@@ -50,9 +50,10 @@ from ..problem import StochasticLQ
 from ..settings import Settings, resolve_settings
 from .base import RawSolution
 from ..solution import stage_costs
-from .feedback import FeedbackLaw, _affine_backward, affine_riccati, affine_value, fresh_covariances, solve_small
+from .feedback import (FeedbackLaw, _affine_backward, affine_riccati, affine_value, fresh_covariances, solve_small,
+                       stabilising_gain)
 
-__all__ = ["StructuredProblem", "solve_structured", "variance_jacobian", "dual_bound", "primal_dual"]
+__all__ = ["StructuredProblem", "solve_structured", "variance_jacobian", "dual_bound", "primal_dual", "memory_steps"]
 
 #: Relative size below which the closed loop has forgotten an output: its column of the Jacobian
 #: is dropped from the earlier steps (the entries left out are below 1e-16 of the kept ones).
@@ -78,6 +79,32 @@ _GAP_FLOOR = 1e-3
 
 #: Rounds of the apex rung (each releases the outputs whose dual pair shows a nonzero optimal spread).
 _APEX_ROUNDS = 4
+
+
+def memory_steps(problem: StochasticLQ) -> float:
+    """The steps after which the stationary unconstrained closed loop ``A − B K∞`` (the DARE gain of
+    the fluctuation weights) has forgotten a state to ``_FORGOTTEN``: ``log(1e-8) / log ρ`` with ``ρ``
+    its spectral radius (``inf`` where no stabilising gain exists).
+
+    It predicts the band of the Green's matrices of :class:`StructuredProblem` (the chance
+    constraints' weights only shorten it).  Measured on the problems of ``benchmarks/bench_scale.py``:
+    144 steps against a band of 146 (the CSTR), 154 against 163 (n = 4), 60 against 65 (n = 10),
+    215 against 209 (n = 20), 107 against 105 (n = 50).
+
+    Examples
+    --------
+    >>> import stochtp as st
+    >>> round(memory_steps(st.examples.scalar_noise()), 1)  # x+ = 2x + u under u = -1.5x: ρ = 1/2
+    26.6
+    """
+    try:
+        K, _ = stabilising_gain(problem.A, problem.B, *problem.fluctuation_weights)
+    except np.linalg.LinAlgError:
+        return np.inf
+    rho = float(np.max(np.abs(np.linalg.eigvals(problem.A - problem.B @ K))))
+    if not rho < 1.0:
+        return np.inf
+    return float(np.log(_FORGOTTEN) / np.log(rho)) if rho > 0.0 else 1.0
 
 
 class StructuredProblem:
