@@ -113,6 +113,19 @@ def test_mean_response_equals_a_dense_kkt_solve(seed):
     assert np.allclose(xs, x, atol=1e-9 * max(1.0, np.abs(x).max()))
 
 
+@pytest.mark.parametrize("make,N", [
+    (lambda: st.examples.cstr_variance().replace(chance=[st.Chance(state="xB", lower=-0.3, prob=0.8)]), 300),
+    (lambda: _bench_scale().scale_problem(10, 4, 0), 150),
+])
+def test_the_closed_loops_memory_predicts_the_band_of_the_greens_matrix(make, N):
+    """:func:`memory_steps` (the DARE loop's spectral radius) against the band the truncation of
+    ``G`` actually keeps, in steps."""
+    problem = make()
+    data = S.StructuredProblem(problem, N)
+    kept = data.G_band / data.R
+    assert abs(kept - S.memory_steps(problem)) <= 0.15 * kept
+
+
 @pytest.mark.parametrize("p,band,banded", [(40, 3, True), (40, 3, False), (60, 11, True), (7, 6, True)])
 def test_the_newton_system_in_band_storage_equals_a_dense_solve(p, band, banded, monkeypatch):
     """The interleaved band factorisation against ``numpy.linalg.solve`` of the block matrix written
