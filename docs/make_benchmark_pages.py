@@ -273,11 +273,12 @@ SCALE_INTRO = (
     "PCE SOCP, Clarabel) and `auto` (the chain `st.solve` picks). Each (case, method) runs in a fresh process, "
     "three times on fresh problem objects (once where a run is predicted to take over a third of the budget), "
     "median kept; `peak MB` is that process's peak resident set (`VmHWM`; the interpreter with stochtp imported "
-    "takes about 195 MB). Runs predicted to exceed the budget of 120 s are `skipped` (the structured method's "
-    "dense Newton systems grow like the cube of the number of constrained outputs, rows × steps), runs that "
-    "exceed 180 s are stopped (`timeout`). The conic path at n = 10 does not finish in 180 s even at N = 100: it "
-    "solves the full causal PCE problem, whose size grows like N²·n·n_w. All rows are from one run, except the "
-    "CSTR rows, measured again after the last change (`--cases cstr_chance --update`).")
+    "takes about 195 MB). Runs predicted to exceed the budget of 120 s by the time models `auto` orders its chain "
+    "by (`stochtp.solve.structured_seconds`, `moment_seconds`, `conic_seconds`) are `skipped`, runs that exceed "
+    "180 s are stopped (`timeout`). The structured method's Newton systems are band matrices whose band is the "
+    "closed loop's memory (`stochtp.transcribe.structured.memory_steps`), so its cost grows like N at a fixed "
+    "system. The conic path at n = 10 does not finish in 180 s even at N = 100: it solves the full causal PCE "
+    "problem, whose size grows like N²·n·n_w. All rows are from one run.")
 
 
 @page("scale", "Scale: states and horizons")

@@ -19,10 +19,11 @@ conditions of the SOCP in these variables are
 
 They are the central path, at ``μz = νw = τ → 0``, of the SOC log-barrier problem (the weights
 ``ν = τ/w`` are exactly the barrier's stationarity in the fluctuations), so a primal-dual
-interior-point method with Mehrotra's predictor-corrector follows it.  Its Newton systems are
-dense in the ``p = rows × steps`` outputs only: the Jacobian ``H = ∂v/∂ν`` has the closed form of
-:func:`variance_jacobian` (``O(N·p·(n + m))`` per step of the horizon, truncated where the closed
-loop has forgotten an output to 1e-8), the mean enters through ``G``.  No coefficient array of the
+interior-point method with Mehrotra's predictor-corrector follows it.  Its Newton systems are in
+the ``p = rows × steps`` outputs only: the Jacobian ``H = ∂v/∂ν`` has the closed form of
+:func:`variance_jacobian`, the mean enters through ``G``; both are truncated where the closed loop
+has forgotten an output to 1e-8 (:func:`memory_steps`), so that the Newton matrix, its unknowns
+interleaved per output, is a band matrix (:class:`_NewtonSystem`).  No coefficient array of the
 PCE is ever formed; the answer is a :class:`~stochtp.transcribe.feedback.FeedbackLaw`.
 
 Where an input's optimal spread is zero (the apex of its cone) its weight grows without bound;
