@@ -112,7 +112,8 @@ STRUCTURED = {"tol": 1e-10, "max_iter": 100, "apex_switch": 0.9, "line_search": 
               "initial_weight": 1e-2,
               "max_outputs": 4000, "gap_tol": 1e-7,
               "backtracks": 8, "neighbourhood": 10.0, "stall": 25,
-              "first_above": 0.25, "min_states": 6, "time": (6.8e-8, 1.4e-7, 4.5e-3), "moment_time": 6.3e-6}
+              "first_above": 0.25, "min_states": 6, "time": (6.8e-8, 1.4e-7, 4.5e-3), "moment_time": 6.3e-6,
+              "max_seconds": math.inf}
 
 # field -> (default, kind); the order is the order of the documentation
 _FIELDS: dict[str, tuple[Any, str]] = {
@@ -309,6 +310,8 @@ def _checked(field: str, value):
                     _real(x, f"{name}[{key!r}]", "three finite numbers (a, b, c) ≥ 0", lambda v: 0 <= v < math.inf)
             elif key == "first_above":
                 _real(option, f"{name}[{key!r}]", "a number of seconds ≥ 0 (math.inf: never)", lambda x: x >= 0)
+            elif key == "max_seconds":
+                _real(option, f"{name}[{key!r}]", "a number of seconds > 0 (math.inf: no limit)", lambda x: x > 0)
             else:
                 _real(option, f"{name}[{key!r}]", "a positive finite number", lambda x: 0 < x < math.inf)
         return MappingProxyType(value)
@@ -467,7 +470,9 @@ class Settings:
         ``initial_weight`` (``1e-2``, times each output's natural scale), ``max_outputs`` (``4000``: above that many
         constrained outputs it declines, status ``TooLarge``), ``first_above`` (``0.25``: ``auto`` runs it
         where the conic path is predicted to take longer, in seconds; ``math.inf`` never), ``min_states``
-        (``6``: with fewer states ``auto`` runs it only at long horizons, with the reduced NLP), and the time
+        (``6``: with fewer states ``auto`` runs it only at long horizons, with the reduced NLP), ``max_seconds``
+        (``math.inf``: the wall time after which it stops, status ``TimeLimit``; ``auto`` limits its attempt to
+        four times the predicted time, at least 2 s), and the time
         models ``auto`` orders the two by at long horizons: ``time`` (``(6.8e-8, 1.4e-7, 4.5e-3)``, seconds
         ``a·p·w² + b·N·n³ + c·N`` for ``p`` constrained outputs in a band ``w`` of them,
         :func:`stochtp.solve.structured_seconds`)

@@ -225,13 +225,29 @@ def _chain(problem: StochasticLQ, N: int, method: str, settings: Settings) -> tu
             moment = ("moment", settings.replace(ipopt={"max_wall_time": wall}))
             # the one predicted faster first (their time models, fitted in benchmarks/bench_scale.py)
             if structured and structured_seconds(problem, N, settings) <= moment_seconds(problem, N, settings):
-                return (("structured", settings), moment, *chain)
-            return (moment, *((("structured", settings),) if structured else ()), *chain)
+                return (_structured_attempt(problem, N, settings), moment, *chain)
+            return (moment, *((_structured_attempt(problem, N, settings),) if structured else ()), *chain)
         if structured:
             # the structured interior-point method where the conic path is predicted to be slow: its
             # answers are certified by their duality gap, and where it does not converge the chain goes on
-            chain = (("structured", settings), *chain)
+            chain = (_structured_attempt(problem, N, settings), *chain)
     return chain
+
+
+#: ``auto`` stops a structured attempt after this many times its predicted time (at least
+#: ``_STRUCTURED_MIN_SECONDS``): one that has not converged by then is failing (a failing run can take
+#: six runs of up to ``max_iter`` iterations), and the chain goes on.  The time model is within 0.85–4
+#: times the measured time on the scale benchmark.
+_STRUCTURED_MARGIN = 4.0
+_STRUCTURED_MIN_SECONDS = 2.0
+
+
+def _structured_attempt(problem: StochasticLQ, N: int, settings: Settings) -> tuple[str, Settings]:
+    """``auto``'s structured attempt: its wall time limited to ``_STRUCTURED_MARGIN`` times its
+    predicted time (or the caller's ``max_seconds``, if shorter)."""
+    limit = max(_STRUCTURED_MARGIN * structured_seconds(problem, N, settings), _STRUCTURED_MIN_SECONDS)
+    limit = min(limit, float(settings.structured["max_seconds"]))
+    return "structured", settings.replace(structured={"max_seconds": limit})
 
 
 def structured_seconds(problem: StochasticLQ, N: int, settings: Settings | None = None) -> float:
@@ -443,7 +459,8 @@ def _raise_for_status(name: str, raw: RawSolution, problem: StochasticLQ, N: int
         if raw.status == "Solved":
             return
         what = {"TooLarge": "declined: more constrained outputs than Settings.structured['max_outputs']",
-                "MaxIterations": "stopped at its iteration limit", "NumericalError": "met a numerical error"}
+                "MaxIterations": "stopped at its iteration limit", "NumericalError": "met a numerical error",
+                "TimeLimit": "stopped at its time limit (Settings.structured['max_seconds'])"}
         raise SolveError(f"structured solve of horizon N = {N} {what.get(raw.status, 'failed')} "
                          f"(status {raw.status!r} after {raw.iterations} iterations)", status=raw.status,
                          iterations=raw.iterations, horizon=N)

@@ -22,6 +22,7 @@ import pytest
 from hypothesis import given, settings as hsettings, strategies as hst
 
 import stochtp as st
+from stochtp.solve import structured_seconds
 from stochtp.transcribe import structured as S
 
 from test_conic import random_problem
@@ -378,11 +379,33 @@ def test_more_outputs_than_allowed_is_declined():
     assert info.value.status == "TooLarge"
 
 
+def test_a_structured_run_stops_at_its_time_limit():
+    problem = _bench_scale().scale_problem(10, 4, 0)
+    with pytest.raises(st.SolveError) as info:
+        st.solve(problem, 100, method="structured", settings=st.Settings(structured={"max_seconds": 0.05}))
+    assert info.value.status == "TimeLimit"
+
+
+def test_auto_stops_a_failing_structured_attempt_at_a_multiple_of_its_predicted_time():
+    """Example 2, where the structured method does not converge, allowed 10 000 iterations without a
+    stall test: ``auto`` stops it at four times its predicted time (at least 2 s) and the conic path
+    answers."""
+    problem = st.examples.scalar_noise()
+    options = {"first_above": 0.0, "min_states": 1, "max_iter": 10_000, "stall": 10_000}
+    sol = st.solve(problem, 24, settings=st.Settings(structured=options))
+    first = sol.stats["attempts"][0]
+    assert (first["method"], first["status"]) == ("structured", "TimeLimit")
+    limit = max(4 * structured_seconds(problem, 24), 2.0)
+    assert first["seconds"] <= limit + 1.0  # the last iteration it began, and building its data
+    assert _relerr(sol.cost, st.solve(problem, 24, method="conic").cost) <= 1e-9
+
+
 @pytest.mark.parametrize("options,match", [
     ({"tl": 1e-9}, "unknown option 'tl'"),
     ({"max_iter": 0}, "max_iter"),
     ({"line_search": "yes"}, "line_search"),
     ({"gap_tol": -1.0}, "gap_tol"),
+    ({"max_seconds": 0.0}, "max_seconds"),
 ])
 def test_structured_options_are_validated(options, match):
     with pytest.raises(st.ProblemError, match=match):

@@ -611,7 +611,11 @@ def _ipm(data: StructuredProblem, options: dict, record: list, start: tuple | No
     best = (np.inf, -1, mu, nu)  # the lowest score, where it was reached
     closest = (np.inf, None)  # the least infeasibility and its iterate (mu, z, w, nu), to restart from
     least = (np.inf, np.inf, np.inf, 0)  # the least infeasibility, duality gap, residual; the last progress
+    deadline = float(options.get("deadline", np.inf))
     for it in range(max_iter + 1):
+        if time.perf_counter() > deadline:
+            raise _Failure("TimeLimit", f"stopped at its time limit at iteration {it} "
+                           f"(Settings.structured['max_seconds'] = {options['max_seconds']})")
         dGd = np.einsum("pi,pij,pj->p", dd, G[kk], dd)
         apex = has_u & (nu * dnorm2 ** 2 > switch * np.maximum(dGd, 1e-300)) & ~fixed
         state, r1, r3, _ = residuals(mu, z, w, nu, apex, 0.0)
@@ -781,7 +785,8 @@ def solve_structured(problem: StochasticLQ, N: int, lifting: Lifting | None = No
 
     Returns a :class:`~stochtp.transcribe.base.RawSolution` in feedback form (``X``, ``U`` are
     ``None``) with status ``"Solved"``, its ``dual_bound`` set (:func:`dual_bound`); or, where the
-    iteration does not converge, status ``"MaxIterations"``, ``"NumericalError"`` or ``"TooLarge"``
+    iteration does not converge, status ``"MaxIterations"``, ``"InsufficientProgress"``,
+    ``"NumericalError"``, ``"TimeLimit"`` (after ``settings.structured["max_seconds"]``) or ``"TooLarge"``
     (more outputs than ``settings.structured["max_outputs"]``) and no feedback law.
 
     Examples
@@ -806,6 +811,7 @@ def solve_structured(problem: StochasticLQ, N: int, lifting: Lifting | None = No
     t1 = time.perf_counter()
     settings = resolve_settings(settings)
     # full Newton steps first (fast where they work); then, if asked, again with backtracking
+    options = {**options, "deadline": t0 + float(options["max_seconds"])}
     ladder = [dict(options)]
     if options["retry_line_search"] and not options["line_search"]:
         ladder.append({**options, "line_search": True})
@@ -816,6 +822,9 @@ def solve_structured(problem: StochasticLQ, N: int, lifting: Lifting | None = No
             break
         except _Failure as exc:
             failure = exc
+            if exc.status == "TimeLimit":
+                return RawSolution(X=None, U=None, status=exc.status, iterations=len(record),
+                                   solve_s=time.perf_counter() - t1, build_s=build)
             restart = getattr(exc, "closest", None)  # the next rung starts where this one came closest
             polished = None if exc.best is None else _polished(data, *exc.best, settings)
             if polished is not None:
@@ -835,7 +844,9 @@ def solve_structured(problem: StochasticLQ, N: int, lifting: Lifting | None = No
         for _ in range(_APEX_ROUNDS):
             try:
                 mu, nu, iterations = _ipm(data, {**options, "line_search": True}, record, None, forced)
-            except _Failure:
+            except _Failure as exc:
+                if exc.status == "TimeLimit":
+                    failed.status = exc.status
                 return failed
             # an output at the apex needs a dual pair with ‖ξ‖ = 2ν·std ≤ λΣμ; where that fails its
             # optimal spread is not zero: release it and solve again
