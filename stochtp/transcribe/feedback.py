@@ -10,6 +10,7 @@ paths share: the Riccati recursions and the recovery of the full coefficient arr
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,7 +19,7 @@ import scipy.linalg as sla
 from ..lifting import Lifting
 from ..problem import StochasticLQ
 
-__all__ = ["FeedbackLaw", "solve_small", "riccati_gains", "riccati_values", "affine_riccati", "affine_value", "stabilising_gain",
+__all__ = ["FeedbackLaw", "solve_small", "riccati_gains", "riccati_values", "affine_riccati", "affine_value", "stabilising_gain", "stabilising_gains",
            "fresh_covariances", "propagate_fluctuations", "coefficient_arrays"]
 
 
@@ -186,6 +187,29 @@ def stabilising_gain(A, B, Q, R, S) -> tuple[np.ndarray, np.ndarray]:
         if np.all(np.isfinite(K)) and np.max(np.abs(np.linalg.eigvals(A - B @ K))) < 1.0 + 1e-9:
             return K, P
     raise np.linalg.LinAlgError("no stabilising gain found: (A, B) may not be stabilisable")
+
+
+
+# Stabilising gains depend only on the problem's weights, not on the horizon: kept per problem
+# (weakly) so that a sweep over horizons solves each DARE once.
+_GAINS: "weakref.WeakKeyDictionary[StochasticLQ, tuple]" = weakref.WeakKeyDictionary()
+
+
+def stabilising_gains(problem: StochasticLQ) -> tuple[np.ndarray, np.ndarray]:
+    """``(K₀, P_mean)``: a stabilising DARE gain of the fluctuation weights and the DARE
+    solution of the mean's weights (zeros where no stabilising solution exists), solved once per problem."""
+    if problem not in _GAINS:
+        n, m = problem.n, problem.m
+        try:
+            _, Pm = stabilising_gain(problem.A, problem.B, problem.Q, problem.R, problem.S)
+        except np.linalg.LinAlgError:
+            Pm = np.zeros((n, n))
+        try:
+            K0, _ = stabilising_gain(problem.A, problem.B, *problem.fluctuation_weights)
+        except np.linalg.LinAlgError:
+            K0 = np.zeros((m, n))
+        _GAINS[problem] = (K0, Pm)
+    return _GAINS[problem]
 
 
 def fresh_covariances(lifting: Lifting) -> np.ndarray:

@@ -33,7 +33,6 @@ After solving, the coefficients are recovered by propagating every germ through
 from __future__ import annotations
 
 import time
-import weakref
 
 import casadi as ca
 import numpy as np
@@ -42,7 +41,7 @@ import scipy.sparse as sp
 from ..errors import SUCCESS_STATUSES
 from ..lifting import Lifting, lift
 from ..problem import StochasticLQ
-from .feedback import FeedbackLaw, affine_riccati, fresh_covariances, riccati_gains, stabilising_gain
+from .feedback import FeedbackLaw, affine_riccati, fresh_covariances, riccati_gains, stabilising_gains
 from ..settings import Settings, resolve_settings
 from .base import RawSolution, cone_scale, iteration_count
 from .pce import nlpsol, to_casadi
@@ -53,28 +52,6 @@ __all__ = ["MomentTranscription"]
 # of IPOPT's default 3000 iterations is a failure of the squared form, not a caller's limit)
 _LIMITS = {"Maximum_Iterations_Exceeded": "max_iter", "Maximum_CpuTime_Exceeded": "max_cpu_time",
            "Maximum_WallTime_Exceeded": "max_wall_time", "User_Requested_Stop": None}
-
-# Stabilising gains depend only on the problem's weights, not on the horizon: kept per problem
-# (weakly) so that a sweep over horizons solves each DARE once.
-_GAINS: "weakref.WeakKeyDictionary[StochasticLQ, tuple]" = weakref.WeakKeyDictionary()
-
-
-def _stabilising_gains(problem: StochasticLQ) -> tuple[np.ndarray, np.ndarray]:
-    """``(K₀, P_mean)``: a stabilising DARE gain of the fluctuation weights and the DARE
-    solution of the mean's weights (zeros where no stabilising solution exists)."""
-    if problem not in _GAINS:
-        n, m = problem.n, problem.m
-        try:
-            _, Pm = stabilising_gain(problem.A, problem.B, problem.Q, problem.R, problem.S)
-        except np.linalg.LinAlgError:
-            Pm = np.zeros((n, n))
-        try:
-            K0, _ = stabilising_gain(problem.A, problem.B, *problem.fluctuation_weights)
-        except np.linalg.LinAlgError:
-            K0 = np.zeros((m, n))
-        _GAINS[problem] = (K0, Pm)
-    return _GAINS[problem]
-
 
 class MomentTranscription:
     """The reduced (mean, gain, covariance) NLP of one problem and horizon, built once.
@@ -462,7 +439,7 @@ class MomentTranscription:
         (from ``K = 0`` an unstable ``A`` makes ``Σ`` overflow at long horizons)."""
         P, N, lf = self.problem, self.N, self.lifting
         n, m = P.n, P.m
-        K0, Pm = _stabilising_gains(P)
+        K0, Pm = stabilising_gains(P)
         self._stable_start = None
         self._dist = lf.noise_mean @ P.E.T
         self._Pm = Pm

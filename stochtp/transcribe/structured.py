@@ -52,7 +52,7 @@ from ..settings import Settings, resolve_settings
 from .base import RawSolution
 from ..solution import stage_costs
 from .feedback import (FeedbackLaw, _affine_backward, affine_riccati, affine_value, fresh_covariances, solve_small,
-                       stabilising_gain)
+                       stabilising_gains)
 
 __all__ = ["StructuredProblem", "solve_structured", "variance_jacobian", "dual_bound", "primal_dual", "memory_steps"]
 
@@ -98,10 +98,7 @@ def memory_steps(problem: StochasticLQ) -> float:
     >>> round(memory_steps(st.examples.scalar_noise()), 1)  # x+ = 2x + u under u = -1.5x: ρ = 1/2
     26.6
     """
-    try:
-        K, _ = stabilising_gain(problem.A, problem.B, *problem.fluctuation_weights)
-    except np.linalg.LinAlgError:
-        return np.inf
+    K = stabilising_gains(problem)[0]  # zero where none exists: the open loop's ρ, ≥ 1 then
     rho = float(np.max(np.abs(np.linalg.eigvals(problem.A - problem.B @ K))))
     if not rho < 1.0:
         return np.inf
@@ -186,8 +183,8 @@ class StructuredProblem:
         self.x0 = (self.lifting.initial[:, 0] if x0_mean is None else np.asarray(x0_mean, dtype=float))
         self.dist = self.lifting.noise_mean @ P.E.T
         K, _, G, _ = _affine_backward(P, self.dist, N)
-        self.G = 0.5 * self._green(K, self.A[None] - np.einsum("ij,kjl->kil", self.B, K), G, None)
-        self.G_band = self.last_band  # G[i, j] = 0 where |i − j| > G_band
+        green, self.G_band = self._green(K, self.A[None] - np.einsum("ij,kjl->kil", self.B, K), G, None)
+        self.G = 0.5 * green  # G[i, j] = 0 where |i − j| > G_band
         self.y0 = self.mean_outputs(*self.mean_trajectory(np.zeros(self.p)))
 
     # -- the mean -----------------------------------------------------------------------------
@@ -328,7 +325,7 @@ class StructuredProblem:
         v = np.einsum("kri,kij,krj->kr", chat, Sig, chat).ravel()[self.index]
         return v, K, Acl, G, Sig, value
 
-    def _green(self, K, Acl, G, Sig) -> np.ndarray:
+    def _green(self, K, Acl, G, Sig) -> tuple[np.ndarray, int]:
         """``Σ_l (α_i(l)' G_l⁻¹ α_j(l)) · (β_i(l)' Σ_l β_j(l))`` over the steps ``l ≤ min(k_i, k_j)``
         (the second factor is 1 when ``Sig`` is None), for all pairs of outputs.
 
@@ -362,19 +359,20 @@ class StructuredProblem:
             hi = int(keep[-1]) + 1 if keep.size else R
             hi = max(hi, R)
             beta, top = beta[:, :hi], top[:hi]
-        self.last_band = band  # of the outputs' order too (``index`` only drops some of them)
-        return full[np.ix_(self.index, self.index)]
+        # the band holds in the outputs' order too (``index`` only drops some of them)
+        return full[np.ix_(self.index, self.index)], band
 
-    def variance_jacobian(self, K, Acl, G, Sig) -> np.ndarray:
-        """``H = ∂v/∂ν`` (symmetric, negative semidefinite): ``H_ij = −2 Σ_l (α_i'G_l⁻¹α_j)(β_i'Σ_l β_j)``;
-        ``H[i, j] = 0`` where ``|i − j| > last_band``."""
-        return -2.0 * self._green(K, Acl, G, Sig)
+    def variance_jacobian(self, K, Acl, G, Sig) -> tuple[np.ndarray, int]:
+        """``H = ∂v/∂ν`` (symmetric, negative semidefinite): ``H_ij = −2 Σ_l (α_i'G_l⁻¹α_j)(β_i'Σ_l β_j)``,
+        and its band: ``H[i, j] = 0`` where ``|i − j|`` exceeds it."""
+        green, band = self._green(K, Acl, G, Sig)
+        return -2.0 * green, band
 
 
 def variance_jacobian(data: StructuredProblem, nu: np.ndarray) -> np.ndarray:
     """``∂v/∂ν`` at the weights ``nu``: the closed form of :meth:`StructuredProblem.variance_jacobian`."""
     _, K, Acl, G, Sig, _ = data.fluctuations(nu)
-    return data.variance_jacobian(K, Acl, G, Sig)
+    return data.variance_jacobian(K, Acl, G, Sig)[0]
 
 
 def primal_dual(data: StructuredProblem, mu: np.ndarray, nu: np.ndarray) -> tuple[float, float]:
@@ -653,8 +651,8 @@ def _ipm(data: StructuredProblem, options: dict, record: list, start: tuple | No
             least = (min(infeasibility, least[0]), min(certified, least[1]), min(res, least[2]), it)
         if it == max_iter or it - least[3] >= stall:
             break
-        H = data.variance_jacobian(K, Acl, G, Sig)
-        band = max(data.G_band, data.last_band)  # G and H vanish beyond it
+        H, H_band = data.variance_jacobian(K, Acl, G, Sig)
+        band = max(data.G_band, H_band)  # G and H vanish beyond it
         om = np.where(fixed, 0.0, 1.0 / nu)
         lmu = outputs_of(lam_s * mu)  # Σ λ_j μ_j
         J = np.where(apex, -nu ** 2, 1.0)  # dν = J dθ, θ = ν or ω
