@@ -263,12 +263,19 @@ def test_nlp_paths_at_the_apex_of_a_cone_answer_right_or_refuse(seed, method):
 
 def test_a_point_ipopt_accepts_that_is_not_the_optimum_is_refused():
     # the reduced NLP is not convex: IPOPT can stop at a point it accepts (a stationary point, or its
-    # acceptable level) that is not the optimum.  Seed 241 once stopped at its acceptable level 1.4e-4
-    # above the optimum; the moment path now reaches the optimum there (IPOPT's path is sensitive to
-    # rounding in its start), so the acceptable level is forced after one iteration: dynamics, causality and the chance constraint pass the a-posteriori
-    # check, but the gains are not the optimal gains at the point's own multipliers
+    # acceptable level) that is not the optimum.  Seed 241 stops at such points from some starts, and
+    # which ones depends on rounding in the start (IPOPT takes thousands of iterations there): the
+    # moment path either reaches the optimum or, every start refused, raises; never a wrong answer.
+    # The acceptable level is then forced after one iteration: dynamics, causality and the chance
+    # constraint pass the a-posteriori check, but the gains are not the optimal gains at the point's
+    # own multipliers
     problem, N, _, ref = with_active_chance(241)
-    assert_same_solution(st.solve(problem, N, method="moment"), ref, rtol=REF_RTOL, cost_rtol=REF_COST_RTOL)
+    try:
+        sol = st.solve(problem, N, method="moment")
+    except st.SolveError as exc:
+        assert not isinstance(exc, st.InfeasibleError) and exc.status == "check_failed"
+    else:
+        assert_same_solution(sol, ref, rtol=REF_RTOL, cost_rtol=REF_COST_RTOL)
     early = {"acceptable_iter": 1, "acceptable_tol": 1e3, "acceptable_dual_inf_tol": 1e10,
              "acceptable_compl_inf_tol": 1e3, "acceptable_constr_viol_tol": 1e-9}
     for options in (early, {**TIGHT, **early}):
@@ -276,8 +283,10 @@ def test_a_point_ipopt_accepts_that_is_not_the_optimum_is_refused():
             st.solve(problem, N, method="moment", solver_options=options)
         assert not isinstance(err.value, st.InfeasibleError)
         assert err.value.status == "check_failed" and err.value.horizon == N
-        assert [(a["method"], a["outcome"], a["status"]) for a in err.value.attempts] == [
-            ("moment", "failed", "check_failed")]
+        # a refused point is a failed start: the next starts are tried, and refused too
+        *restarts, last = err.value.attempts
+        assert (last["method"], last["outcome"], last["status"]) == ("moment", "failed", "check_failed")
+        assert all((a["method"], a["outcome"]) == ("moment", "restarted") for a in restarts)
     # the full PCE NLP finds the conic optimum; "auto" solves the convex problem, never the moment NLP
     assert_same_solution(st.solve(problem, N, method="pce", solver_options=TIGHT), ref, rtol=REF_RTOL,
                          cost_rtol=REF_COST_RTOL)

@@ -148,7 +148,8 @@ def test_the_newton_system_in_band_storage_equals_a_dense_solve(p, band, banded,
     M[p + np.flatnonzero(fixed), p + np.flatnonzero(fixed)] = 1.0
     rhs = rng.normal(size=2 * p)
     monkeypatch.setattr(S, "_BAND_FRACTION", 10.0 if banded else 0.0)
-    newton = S._NewtonSystem(G, HJ, band, a, r12, r21, r22, b, e2, fixed)
+    newton = S._NewtonSystem(S.BandMatrix.from_dense(G, band), S.BandMatrix.from_dense(HJ, band), band,
+                             a, r12, r21, r22, b, e2, fixed)
     assert newton.banded is banded
     assert np.allclose(newton.solve(rhs), np.linalg.solve(M, rhs), rtol=1e-9, atol=1e-9)
 

@@ -19,7 +19,7 @@ import scipy.linalg as sla
 from ..lifting import Lifting
 from ..problem import StochasticLQ
 
-__all__ = ["FeedbackLaw", "solve_small", "riccati_gains", "riccati_values", "affine_riccati", "affine_value", "stabilising_gain", "stabilising_gains",
+__all__ = ["FeedbackLaw", "solve_small", "riccati_pass", "riccati_gains", "riccati_values", "affine_riccati", "affine_value", "stabilising_gain", "stabilising_gains",
            "fresh_covariances", "propagate_fluctuations", "coefficient_arrays"]
 
 
@@ -34,12 +34,56 @@ def solve_small(G: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     return np.linalg.solve(G, rhs)
 
 
-def riccati_gains(A, B, Q, R, S, Qf, N: int) -> np.ndarray:
-    """Gains ``K(k)``, ``k = 0..N-1``, of ``min Σ x'Qx + u'Ru + 2x'Su + x(N)'Qf x(N)``.
+#: A Riccati recursion with time-invariant data is a fixed map ``P(k+1) ↦ P(k)``; once it returns to
+#: a value it held within this many steps it repeats itself exactly (bit for bit), and the rest of
+#: the horizon is copied rather than computed.  Small systems reach such a cycle after a few
+#: hundred steps (the CSTR after 12, n = 4 of the scale benchmark after 165 with period 7).
+_REPEAT_WINDOW = 16
 
-    ``P(N) = Qf``; ``K = (R + B'PB)⁻¹(B'PA + S')``; ``P ← Q + A'PA − (A'PB + S)K``.
-    ``Q``, ``R``, ``S`` are one matrix each or one per step (arrays ``(N, ·, ·)``).
-    Returns an array ``(N, m, n)`` (``u = -K(k) x``).
+
+def riccati_pass(A, B, Q, R, S, Qf, N: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The backward Riccati recursion of ``min Σ x'Qx + u'Ru + 2x'Su + x(N)'Qf x(N)``.
+
+    ``P(N) = Qf``; ``G = R + B'PB``, ``K = G⁻¹(B'PA + S')``; ``P ← Q + A'PA − (A'PB + S)K``
+    (``P`` of step ``k + 1`` on the right).  ``Q``, ``R``, ``S`` are one matrix each or one per
+    step (arrays ``(N, ·, ·)``).  With one matrix each the recursion is a fixed map, and where it
+    comes back to a matrix it held within ``_REPEAT_WINDOW`` steps the remaining steps repeat that
+    cycle exactly and are copied.
+
+    Returns ``K (N, m, n)`` (``u = -K(k) x``), ``G (N, m, m)`` and ``P (N+1, n, n)``.
+    """
+    n, m = B.shape
+    invariant = all(np.ndim(M) == 2 for M in (Q, R, S))
+    Q, R, S = (np.broadcast_to(M, (N, *np.shape(M)[-2:])) for M in (Q, R, S))
+    K = np.empty((N, m, n))
+    Gs = np.empty((N, m, m))
+    Ps = np.empty((N + 1, n, n))
+    P = Ps[N] = np.array(Qf, dtype=float)
+    recent: dict[bytes, int] = {}
+    for k in range(N - 1, -1, -1):
+        if invariant:
+            key = P.tobytes()
+            first = recent.get(key)
+            if first is not None:
+                # P(k+1) = P(first+1): steps k, k-1, … repeat steps first, first-1, … exactly
+                idx = k + 1 + (np.arange(k + 1) - (k + 1)) % (first - k)
+                K[:k + 1], Gs[:k + 1], Ps[:k + 1] = K[idx], Gs[idx], Ps[idx]
+                return K, Gs, Ps
+            recent[key] = k
+            if len(recent) > _REPEAT_WINDOW:
+                del recent[next(iter(recent))]
+        BP = B.T @ P
+        Gs[k] = R[k] + BP @ B
+        Hux = BP @ A + S[k].T
+        K[k] = solve_small(Gs[k], Hux)
+        P = Q[k] + A.T @ P @ A - Hux.T @ K[k]
+        P = Ps[k] = 0.5 * (P + P.T)
+    return K, Gs, Ps
+
+
+def riccati_gains(A, B, Q, R, S, Qf, N: int) -> np.ndarray:
+    """Gains ``K(k)``, ``k = 0..N-1``, of ``min Σ x'Qx + u'Ru + 2x'Su + x(N)'Qf x(N)``
+    (:func:`riccati_pass`).  Returns an array ``(N, m, n)`` (``u = -K(k) x``).
 
     Examples
     --------
@@ -48,23 +92,12 @@ def riccati_gains(A, B, Q, R, S, Qf, N: int) -> np.ndarray:
     >>> round(float(K[0, 0, 0]), 6)  # the DARE gain (√5 − 1)/2 of x+ = x + u, Q = R = 1
     0.618034
     """
-    n, m = B.shape
-    Q, R, S = (np.broadcast_to(M, (N, *np.shape(M)[-2:])) for M in (Q, R, S))
-    K = np.empty((N, m, n))
-    P = np.array(Qf, dtype=float)
-    for k in range(N - 1, -1, -1):
-        BP = B.T @ P
-        Hux = BP @ A + S[k].T
-        K[k] = solve_small(R[k] + BP @ B, Hux)
-        P = Q[k] + A.T @ P @ A - Hux.T @ K[k]
-        P = 0.5 * (P + P.T)
-    return K
+    return riccati_pass(A, B, Q, R, S, Qf, N)[0]
 
 
 def riccati_values(A, B, Q, R, S, Qf, N: int) -> np.ndarray:
-    """The value matrices ``P(k)``, ``k = 0..N``, of the recursion of :func:`riccati_gains`
-    (``P(N) = Qf``): the optimal cost from step ``k`` on of a state ``x`` is ``x'P(k)x``.
-    Shape ``(N+1, n, n)``.
+    """The value matrices ``P(k)``, ``k = 0..N``, of :func:`riccati_pass` (``P(N) = Qf``): the
+    optimal cost from step ``k`` on of a state ``x`` is ``x'P(k)x``.  Shape ``(N+1, n, n)``.
 
     Examples
     --------
@@ -73,18 +106,32 @@ def riccati_values(A, B, Q, R, S, Qf, N: int) -> np.ndarray:
     >>> round(float(P[0, 0, 0]), 6), float(P[-1, 0, 0])  # the DARE solution (1 + √5)/2; Qf
     (1.618034, 0.0)
     """
-    n, m = B.shape
-    Q, R, S = (np.broadcast_to(M, (N, *np.shape(M)[-2:])) for M in (Q, R, S))
-    out = np.empty((N + 1, n, n))
-    P = np.array(Qf, dtype=float)
-    out[N] = P
-    for k in range(N - 1, -1, -1):
-        BP = B.T @ P
-        Hux = BP @ A + S[k].T
-        P = Q[k] + A.T @ P @ A - Hux.T @ solve_small(R[k] + BP @ B, Hux)
-        P = 0.5 * (P + P.T)
-        out[k] = P
-    return out
+    return riccati_pass(A, B, Q, R, S, Qf, N)[2]
+
+
+# The mean's Riccati pass depends on the problem, the horizon and the terminal weight only, not on
+# the linear terms: kept per problem (weakly, the last few horizons) for the structured method's
+# mean passes, two per iteration with new linear terms each.
+_MEAN_PASSES: "weakref.WeakKeyDictionary[StochasticLQ, dict]" = weakref.WeakKeyDictionary()
+_MEAN_PASSES_KEPT = 4
+
+
+def _mean_pass(problem: StochasticLQ, N: int, Qf_extra: np.ndarray | None):
+    """``(K, G, P, A − BK)`` of the mean's weights (:func:`riccati_pass`), computed once per
+    problem, horizon and ``Qf_extra``."""
+    key = (N, None if Qf_extra is None else np.asarray(Qf_extra, dtype=float).tobytes())
+    passes = _MEAN_PASSES.setdefault(problem, {})
+    if key not in passes:
+        P_ = problem
+        Qf = np.array(P_.Qf, dtype=float) + (0 if Qf_extra is None else Qf_extra)
+        K, G, P = riccati_pass(P_.A, P_.B, P_.Q, P_.R, P_.S, Qf, N)
+        Acl = P_.A[None] - np.einsum("ij,kjl->kil", P_.B, K)
+        if len(passes) >= _MEAN_PASSES_KEPT:
+            del passes[next(iter(passes))]
+        for M in (K, G, P, Acl):
+            M.setflags(write=False)  # shared by every caller
+        passes[key] = (K, G, P, Acl)
+    return passes[key]
 
 
 def _affine_backward(problem: StochasticLQ, dist: np.ndarray, N: int, Qf_extra: np.ndarray | None = None,
@@ -92,34 +139,30 @@ def _affine_backward(problem: StochasticLQ, dist: np.ndarray, N: int, Qf_extra: 
     """The backward pass of the mean's LQ problem (see :func:`affine_riccati`): the policy
     ``u = -K x - v`` of every step and the value function ``x'P x + 2p'x + c`` at ``k = 0``.
 
-    Besides the recursions of ``P`` and ``p``, the constant obeys ``c ← c + d'P d + 2p'd − h_u'v``
-    with ``h_u = B'(P d + p) + r/2`` and ``v = G⁻¹h_u`` (all at step ``k + 1``'s ``P``, ``p``), from
-    ``c(N) = 0``.  ``linear = (q_x (N+1, n), r_u (N, m))`` adds per-step linear terms ``q_x(k)'x + r_u(k)'u``
-    to the cost.  Returns ``K, v, G`` (``G = R + B'PB`` of every step) and ``(P, p, c)``.
+    ``K``, ``G = R + B'PB`` and ``P`` are the mean's Riccati pass (:func:`_mean_pass`).  With
+    ``n = P(k+1) d(k) + p(k+1)`` and ``h_u = B'n + (r + r_u(k))/2``: ``v = G⁻¹h_u``,
+    ``p(k) = (q + q_x(k))/2 + A'n − K'h_u = (A − BK)'n + (q + q_x(k))/2 − K'(r + r_u(k))/2`` (as
+    ``B'PA + S' = G K``), and the constant obeys ``c ← c + d'P d + 2p'd − h_u'v`` from ``c(N) = 0``.
+    ``linear = (q_x (N+1, n), r_u (N, m))`` adds per-step linear terms ``q_x(k)'x + r_u(k)'u`` to the
+    cost.  Returns ``K, v, G`` and ``(P(0), p(0), c(0))``.
     """
-    P_, A, B = problem, problem.A, problem.B
+    P_, B = problem, problem.B
     n, m = B.shape
-    P = np.array(P_.Qf, dtype=float) + (0 if Qf_extra is None else Qf_extra)
+    K, Gs, Ps, Acl = _mean_pass(problem, N, Qf_extra)
     qx, ru = linear if linear is not None else (np.zeros((N + 1, n)), np.zeros((N, m)))
-    pv = 0.5 * (P_.qf + qx[N])
-    const = 0.0
-    K = np.empty((N, m, n))
-    v = np.empty((N, m))
-    Gs = np.empty((N, m, m))
+    rr = 0.5 * (P_.r + ru)  # (N, m)
+    Pd = np.einsum("kij,kj->ki", Ps[1:], dist)  # P(k+1) d(k)
+    offset = 0.5 * (P_.q + qx[:N]) - np.einsum("kji,kj->ki", K, rr)
+    pv = np.empty((N + 1, n))
+    pv[N] = 0.5 * (P_.qf + qx[N])
     for k in range(N - 1, -1, -1):
-        BP = B.T @ P
-        G = Gs[k] = P_.R + BP @ B
-        Hux = BP @ A + P_.S.T
-        nxt = P @ dist[k] + pv
-        hu = B.T @ nxt + 0.5 * (P_.r + ru[k])
-        hx = 0.5 * (P_.q + qx[k]) + A.T @ nxt
-        sol = solve_small(G, np.concatenate([Hux, hu[:, None]], axis=1))
-        K[k], v[k] = sol[:, :n], sol[:, n]
-        const += float(dist[k] @ P @ dist[k] + 2 * pv @ dist[k] - hu @ v[k])
-        P = P_.Q + A.T @ P @ A - Hux.T @ K[k]
-        P = 0.5 * (P + P.T)
-        pv = hx - Hux.T @ v[k]
-    return K, v, Gs, (P, pv, const)
+        pv[k] = Acl[k].T @ (Pd[k] + pv[k + 1]) + offset[k]
+    nxt = Pd + pv[1:]
+    hu = nxt @ B + rr
+    v = hu / Gs[:, 0, 0, None] if m == 1 else np.linalg.solve(Gs, hu[:, :, None])[:, :, 0]
+    const = float(np.einsum("ki,ki->", dist, Pd) + 2.0 * np.einsum("ki,ki->", pv[1:], dist)
+                  - np.einsum("ki,ki->", hu, v))
+    return K, v, Gs, (Ps[0], pv[0], const)
 
 
 def affine_value(problem: StochasticLQ, dist: np.ndarray, x0: np.ndarray, N: int,
@@ -146,15 +189,16 @@ def affine_riccati(problem: StochasticLQ, dist: np.ndarray, x0: np.ndarray, N: i
 
     Returns the mean trajectory ``x (N+1, n)`` and ``u (N, m)``.
     """
-    A, B = problem.A, problem.B
-    n, m = B.shape
+    B = problem.B
+    n = B.shape[0]
     K, v, _, _ = _affine_backward(problem, dist, N, Qf_extra, linear)
+    Acl = _mean_pass(problem, N, Qf_extra)[3]
+    offset = dist - v @ B.T  # x(k+1) = (A − BK) x(k) − B v(k) + d(k)
     x = np.empty((N + 1, n))
-    u = np.empty((N, m))
     x[0] = x0
     for k in range(N):
-        u[k] = -K[k] @ x[k] - v[k]
-        x[k + 1] = A @ x[k] + B @ u[k] + dist[k]
+        x[k + 1] = Acl[k] @ x[k] + offset[k]
+    u = -np.einsum("kij,kj->ki", K, x[:N]) - v
     return x, u
 
 

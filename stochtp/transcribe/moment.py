@@ -554,13 +554,24 @@ class MomentTranscription:
                          "iterations": iteration_count(st), "seconds": time.perf_counter() - t_run})
             return out, st
 
+        residuals: dict[int, float] = {}
+
+        def optimal(out, st) -> bool:
+            # IPOPT's success, and gains that are the optimal gains at the point's own multipliers
+            # (:meth:`gain_residual`): the reduced NLP is not convex, and a point IPOPT accepts can be
+            # a stationary point that is not the optimum; the next start is tried then
+            if st.get("return_status") not in SUCCESS_STATUSES:
+                return False
+            residuals[id(out)] = r = self.gain_residual(np.asarray(out["x"]).ravel(), np.asarray(out["lam_g"]).ravel())
+            return r <= self.settings.gain_tol
+
         t0 = time.perf_counter()
         out, st = run(args, start)
         status = st.get("return_status", "unknown")
         iterations = iteration_count(st)
         first, first_stats = out, dict(st)
         caller_limit = status in _LIMITS and (_LIMITS[status] is None or _LIMITS[status] in self.settings.ipopt)
-        if (status not in SUCCESS_STATUSES and not caller_limit and self.n_chance and self.fluctuating
+        if (not optimal(out, st) and not caller_limit and self.n_chance and self.fluctuating
                 and not self.std_variables):
             if self._stable_start is not None:
                 # the same NLP from the stabilising gain (the reduced NLP is not convex: from the
@@ -569,8 +580,8 @@ class MomentTranscription:
                 retry.pop("lam_g0", None), retry.pop("lam_x0", None)
                 out, st = run(retry, "stabilising gain")
                 iterations += iteration_count(st)
-                if st.get("return_status") in SUCCESS_STATUSES:
-                    return self._raw(out, st, p, t0, iterations=iterations, runs=runs)
+                if optimal(out, st):
+                    return self._raw(out, st, p, t0, iterations=iterations, runs=runs, residual=residuals[id(out)])
             if self._fallback is None:
                 self._fallback = MomentTranscription(self.problem, self.N, lifting=self.lifting,
                                                      settings=self.settings, std_variables=True)
@@ -584,21 +595,23 @@ class MomentTranscription:
                 args["x0"] = raw.warm["x"][:self.nz]
                 args.pop("lam_g0", None), args.pop("lam_x0", None)
                 out, st = run(args, "σ form's optimum")
-                if st.get("return_status") in SUCCESS_STATUSES:
-                    return self._raw(out, st, p, t0, iterations=raw.iterations + iteration_count(st), runs=runs)
+                if optimal(out, st):
+                    return self._raw(out, st, p, t0, iterations=raw.iterations + iteration_count(st), runs=runs,
+                                     residual=residuals[id(out)])
                 raw.solve_s = time.perf_counter() - t0  # includes building the fallback
                 raw.runs = runs
                 return raw
             # both forms failed: report the squared form's failure
             out = first
             st = first_stats
-        return self._raw(out, st, p, t0, iterations=iterations, runs=runs)
+        return self._raw(out, st, p, t0, iterations=iterations, runs=runs, residual=residuals.get(id(out)))
 
-    def _raw(self, out, st, p, t0, iterations, runs=None) -> RawSolution:
+    def _raw(self, out, st, p, t0, iterations, runs=None, residual: float | None = None) -> RawSolution:
         zopt = np.asarray(out["x"]).ravel()
         lam_g = np.asarray(out["lam_g"]).ravel()
         law = self.feedback_law(zopt, p)
-        residual = self.gain_residual(zopt, lam_g)
+        if residual is None:
+            residual = self.gain_residual(zopt, lam_g)
         return RawSolution(X=None, U=None, feedback=law, status=st.get("return_status", "unknown"), iterations=iterations,
                            solve_s=time.perf_counter() - t0, build_s=self.build_s, objective=float(out["f"]),
                            warm={"x": zopt, "lam_g": lam_g, "lam_x": np.asarray(out["lam_x"]).ravel()},
@@ -646,10 +659,10 @@ class MomentTranscription:
         if self._variance_rows is not None:
             rows, r, k, factor = self._variance_rows
             mu = np.maximum(np.asarray(lam_g, dtype=float)[rows], 0.0)
-            for j in np.flatnonzero(mu):
-                row = P.chance_rows[r[j]]
-                cd = np.concatenate([row.c, row.d if k[j] < N else np.zeros(m)])
-                W[k[j]] += mu[j] * factor[j] * np.outer(cd, cd)
+            live = np.flatnonzero(mu)
+            cd = np.array([np.concatenate([row.c, row.d]) for row in P.chance_rows])[r[live]]
+            cd[k[live] == N, n:] = 0.0  # no input at the last step
+            np.add.at(W, k[live], (mu[live] * factor[live])[:, None, None] * np.einsum("ji,jl->jil", cd, cd))
         Qt, Rt, St = P.fluctuation_weights
         K, Sig = self.gains(z), self.covariances(z)
         K_mu = riccati_gains(P.A, P.B, Qt + W[:N, :n, :n], Rt + W[:N, n:, n:], St + W[:N, :n, n:],

@@ -51,10 +51,11 @@ from ..problem import StochasticLQ
 from ..settings import Settings, resolve_settings
 from .base import RawSolution
 from ..solution import stage_costs
-from .feedback import (FeedbackLaw, _affine_backward, affine_riccati, affine_value, fresh_covariances, solve_small,
+from .feedback import (FeedbackLaw, _mean_pass, affine_riccati, affine_value, fresh_covariances, solve_small,
                        stabilising_gains)
 
-__all__ = ["StructuredProblem", "solve_structured", "variance_jacobian", "dual_bound", "primal_dual", "memory_steps"]
+__all__ = ["StructuredProblem", "BandMatrix", "solve_structured", "variance_jacobian", "dual_bound", "primal_dual",
+           "memory_steps"]
 
 #: Relative size below which the closed loop has forgotten an output: its column of the Jacobian
 #: is dropped from the earlier steps (the entries left out are below 1e-16 of the kept ones).
@@ -123,8 +124,9 @@ class StructuredProblem:
         Number of constrained outputs (rows × their steps), ordered by step, then row.
     step, row : (p,) int arrays
         Step and chance row of each output.
-    G : (p, p) array
-        The mean's output Green's matrix: ``ȳ = ȳ₀ − G ŝ`` for linear terms ``ŝ_i y_i`` in the cost.
+    G : BandMatrix
+        The mean's output Green's matrix: ``ȳ = ȳ₀ − G ŝ`` for linear terms ``ŝ_i y_i`` in the cost
+        (zero beyond ``G.band`` from its diagonal).
     y0 : (p,) array
         The mean outputs of the unconstrained mean.
     """
@@ -151,6 +153,9 @@ class StructuredProblem:
                     break
             else:
                 groups.append([j])
+        # the rows that involve an input last: their outputs of step N (which do not exist) are
+        # then the last ones of the order, so that the outputs are a prefix of (step, row)
+        groups.sort(key=lambda g: rows[g[0]].involves_input)
         self.groups = groups
         self.R = len(groups)
         self.c = np.array([rows[g[0]].c for g in groups], dtype=float)
@@ -159,6 +164,7 @@ class StructuredProblem:
         valid[N, [j for j, g in enumerate(groups) if rows[g[0]].involves_input]] = False
         self.index = np.flatnonzero(valid.ravel())  # output i ↔ flat (step, output row) position
         self.p = self.index.size
+        assert np.array_equal(self.index, np.arange(self.p))
         self.step = self.index // self.R
         self.row = self.index % self.R  # the output row (group) of each output
         side_out, side_sign, side_bound, side_lam, side_row = [], [], [], [], []
@@ -182,9 +188,8 @@ class StructuredProblem:
         self.weights = P.fluctuation_weights
         self.x0 = (self.lifting.initial[:, 0] if x0_mean is None else np.asarray(x0_mean, dtype=float))
         self.dist = self.lifting.noise_mean @ P.E.T
-        K, _, G, _ = _affine_backward(P, self.dist, N)
-        green, self.G_band = self._green(K, self.A[None] - np.einsum("ij,kjl->kil", self.B, K), G, None)
-        self.G = 0.5 * green  # G[i, j] = 0 where |i − j| > G_band
+        K, G, _, Acl = _mean_pass(P, N, None)
+        self.G = self._green(K, Acl, G, None).scaled(0.5)
         self.y0 = self.mean_outputs(*self.mean_trajectory(np.zeros(self.p)))
 
     # -- the mean -----------------------------------------------------------------------------
@@ -325,16 +330,24 @@ class StructuredProblem:
         v = np.einsum("kri,kij,krj->kr", chat, Sig, chat).ravel()[self.index]
         return v, K, Acl, G, Sig, value
 
-    def _green(self, K, Acl, G, Sig) -> tuple[np.ndarray, int]:
+    @property
+    def G_band(self) -> int:
+        """The band of :attr:`G` (in outputs)."""
+        return self.G.band
+
+    def _green(self, K, Acl, G, Sig) -> BandMatrix:
         """``Σ_l (α_i(l)' G_l⁻¹ α_j(l)) · (β_i(l)' Σ_l β_j(l))`` over the steps ``l ≤ min(k_i, k_j)``
-        (the second factor is 1 when ``Sig`` is None), for all pairs of outputs.
+        (the second factor is 1 when ``Sig`` is None), for all pairs of outputs, in band storage.
 
         ``β_i(k_i) = ĉ_i``, ``β_i(l) = A_cl(l)'β_i(l+1)`` and ``α_i(k_i) = d_i``,
         ``α_i(l) = B'β_i(l+1)`` below: ``α_i(l)`` is how the input of step ``l`` moves output ``i``
-        under the closed loop, ``β_i(l)`` how its state does."""
-        N, R = self.N, self.R
-        full = np.zeros(((N + 1) * R, (N + 1) * R))
-        work = np.empty((2, full.size))  # the two factors of each step's block, written in place
+        under the closed loop, ``β_i(l)`` how its state does.  Each step adds one dense block on the
+        diagonal, of the outputs from that step on which the closed loop still remembers."""
+        N, R, p = self.N, self.R, self.p
+        total = (N + 1) * R
+        cap = min(4 * R, total)  # the half-width held so far (grown when a block needs more)
+        store = np.zeros((total, 2 * cap + 1))  # store[i, cap + e] = entry (i, i + e)
+        work = np.empty((2, 0))  # the two factors of each step's block, written in place
         band = 0  # the largest |i − j| of an entry kept
         beta = self.c.T.copy()  # β of the outputs of step N
         norms = np.linalg.norm(beta, axis=0)
@@ -347,32 +360,45 @@ class StructuredProblem:
             top = np.concatenate([np.maximum(np.linalg.norm(chat, axis=0) + np.linalg.norm(self.d, axis=1), 1e-300),
                                   top[:hi]])
             width = alpha.shape[1]
+            if work.shape[1] < width * width:
+                work = np.empty((2, width * width))
             block = np.matmul(alpha.T, solve_small(G[step], alpha), out=work[0, :width * width].reshape(width, width))
             if Sig is not None:
                 spread = np.matmul(beta.T, Sig[step] @ beta, out=work[1, :width * width].reshape(width, width))
                 np.multiply(block, spread, out=block)
             band = max(band, width - 1)
-            full[step * R:step * R + width, step * R:step * R + width] += block
+            if width - 1 > cap:
+                wider = max(width - 1, min(2 * cap, total))
+                grown = np.zeros((total, 2 * wider + 1))
+                grown[:, wider - cap:wider + cap + 1] = store
+                store, cap = grown, wider
+            # the block's entry (a, b) is store[step·R + a, cap + b − a]: a strided view of the store
+            first = step * R
+            flat = store.reshape(-1)[first * (2 * cap + 1) + cap:]
+            view = np.lib.stride_tricks.as_strided(flat, shape=(width, width), strides=(16 * cap, 8))
+            view += block
             # forget the outputs whose influence has decayed below _FORGOTTEN of its start
             size = np.sqrt(np.einsum("ij,ij->j", beta, beta)) + np.sqrt(np.einsum("ij,ij->j", alpha, alpha))
             keep = np.flatnonzero(size > _FORGOTTEN * top)
             hi = int(keep[-1]) + 1 if keep.size else R
             hi = max(hi, R)
             beta, top = beta[:, :hi], top[:hi]
-        # the band holds in the outputs' order too (``index`` only drops some of them)
-        return full[np.ix_(self.index, self.index)], band
+        # the outputs are the first p of (step, row) (the missing ones, inputs at step N, are last)
+        rows = store[:p, cap - band:cap + band + 1].copy()
+        rows[np.arange(p)[:, None] + np.arange(-band, band + 1)[None, :] >= p] = 0.0
+        return BandMatrix(rows)
 
-    def variance_jacobian(self, K, Acl, G, Sig) -> tuple[np.ndarray, int]:
+    def variance_jacobian(self, K, Acl, G, Sig) -> BandMatrix:
         """``H = ∂v/∂ν`` (symmetric, negative semidefinite): ``H_ij = −2 Σ_l (α_i'G_l⁻¹α_j)(β_i'Σ_l β_j)``,
-        and its band: ``H[i, j] = 0`` where ``|i − j|`` exceeds it."""
-        green, band = self._green(K, Acl, G, Sig)
-        return -2.0 * green, band
+        in band storage (zero beyond ``H.band`` from its diagonal)."""
+        return self._green(K, Acl, G, Sig).scaled(-2.0)
 
 
 def variance_jacobian(data: StructuredProblem, nu: np.ndarray) -> np.ndarray:
-    """``∂v/∂ν`` at the weights ``nu``: the closed form of :meth:`StructuredProblem.variance_jacobian`."""
+    """``∂v/∂ν`` at the weights ``nu`` as a dense ``(p, p)`` array: the closed form of
+    :meth:`StructuredProblem.variance_jacobian`."""
     _, K, Acl, G, Sig, _ = data.fluctuations(nu)
-    return data.variance_jacobian(K, Acl, G, Sig)[0]
+    return data.variance_jacobian(K, Acl, G, Sig).toarray()
 
 
 def primal_dual(data: StructuredProblem, mu: np.ndarray, nu: np.ndarray) -> tuple[float, float]:
@@ -413,6 +439,68 @@ def dual_bound(data: StructuredProblem, mu: np.ndarray, nu: np.ndarray) -> float
     return mean_part + value + float(nu @ v)
 
 
+class BandMatrix:
+    """A square matrix that vanishes beyond ``band`` from its diagonal, stored by rows:
+    ``rows[i, band + e]`` is its entry ``(i, i + e)`` (zero where ``i + e`` is outside).
+
+    Holds ``p·(2·band + 1)`` numbers instead of ``p²``; ``M @ x`` is one pass over them.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> X = np.array([[2.0, 1.0, 0.0], [1.0, 2.0, 1.0], [0.0, 1.0, 2.0]])
+    >>> M = BandMatrix.from_dense(X, 1)
+    >>> M @ np.ones(3), np.array_equal(M.toarray(), X)
+    (array([3., 4., 3.]), True)
+    """
+
+    def __init__(self, rows: np.ndarray):
+        self.rows = rows
+        self.p = rows.shape[0]
+        self.band = (rows.shape[1] - 1) // 2
+        self.shape = (self.p, self.p)
+
+    @classmethod
+    def from_dense(cls, X: np.ndarray, band: int) -> BandMatrix:
+        """The band of ``X`` (its entries beyond ``band`` are dropped)."""
+        p = X.shape[0]
+        rows = np.zeros((p, 2 * band + 1))
+        for e in range(-band, band + 1):
+            i = np.arange(max(0, -e), min(p, p - e))
+            rows[i, band + e] = X[i, i + e]
+        return cls(rows)
+
+    def _shifted(self, x: np.ndarray) -> np.ndarray:
+        """``S[i, band + e] = x[i + e]`` (zero outside), a read-only view of a padded copy."""
+        b = self.band
+        pad = np.zeros(self.p + 2 * b)
+        pad[b:b + self.p] = x
+        return np.lib.stride_tricks.as_strided(pad, shape=(self.p, 2 * b + 1), strides=(8, 8), writeable=False)
+
+    def __matmul__(self, x: np.ndarray) -> np.ndarray:
+        return np.einsum("ij,ij->i", self.rows, self._shifted(np.asarray(x, dtype=float)))
+
+    def scaled(self, factor: float) -> BandMatrix:
+        return BandMatrix(self.rows * factor)
+
+    def scale_columns(self, J: np.ndarray) -> BandMatrix:
+        """``M · diag(J)``."""
+        return BandMatrix(self.rows * self._shifted(J))
+
+    def diagonals(self, band: int) -> np.ndarray:
+        """``D[band + e, i]`` = entry ``(i, i + e)`` for ``e = -band..band`` (``band ≥ self.band``)."""
+        D = np.zeros((2 * band + 1, self.p))
+        D[band - self.band:band + self.band + 1] = self.rows.T
+        return D
+
+    def toarray(self) -> np.ndarray:
+        X = np.zeros((self.p, self.p))
+        for e in range(-self.band, self.band + 1):
+            i = np.arange(max(0, -e), min(self.p, self.p - e))
+            X[i, i + e] = self.rows[i, self.band + e]
+        return X
+
+
 # -- the interior-point method ------------------------------------------------------------------
 
 #: The Newton system is factored as a band matrix (LAPACK's ``gbtrf``) where its half-bandwidth is
@@ -431,13 +519,14 @@ class _NewtonSystem:
     output: :meth:`StructuredProblem._green`), so with the unknowns interleaved per output,
     ``(dŝ_1, dθ_1, dŝ_2, …)``, the matrix is a band matrix of half-bandwidth ``2·band + 1``."""
 
-    def __init__(self, G, HJ, band, a, r12, r21, r22, b, e2, fixed):
-        p = G.shape[0]
+    def __init__(self, G: BandMatrix, HJ: BandMatrix, band, a, r12, r21, r22, b, e2, fixed):
+        p = G.p
         self.p = p
         half = 2 * band + 1
         self.banded = half < _BAND_FRACTION * 2 * p
         if not self.banded:
             M = np.empty((2 * p, 2 * p))
+            G, HJ = G.toarray(), HJ.toarray()
             np.multiply(G, a[:, None], out=M[:p, :p])
             M[:p, :p][np.diag_indices(p)] += 1.0
             np.multiply(HJ, r12[:, None], out=M[:p, p:])
@@ -460,7 +549,7 @@ class _NewtonSystem:
         # written into LAPACK's band storage: entry (r, c) of the interleaved matrix at ab[kl + ku + r − c, c]
         held = fixed.astype(float)
         on = band  # the row of the main diagonal
-        Dg, Dh = _diagonals(G, band), _diagonals(HJ, band)
+        Dg, Dh = G.diagonals(band), HJ.diagonals(band)
         Dh[on] += b
         D11 = a * Dg
         D11[on] += 1.0
@@ -492,19 +581,6 @@ class _NewtonSystem:
         if info != 0:
             raise np.linalg.LinAlgError(f"band solve failed (gbtrs info {info})")
         return np.concatenate([x[0::2], x[1::2]])
-
-
-def _diagonals(X: np.ndarray, band: int) -> np.ndarray:
-    """``D[e + band, i] = X[i, i + e]`` for ``e = -band..band`` (zero where ``i + e`` is outside)."""
-    p = X.shape[0]
-    flat = np.zeros(p * p + 2 * band + 2)
-    flat[band:band + p * p] = X.ravel()
-    D = np.lib.stride_tricks.as_strided(flat, shape=(2 * band + 1, p), strides=(8, 8 * (p + 1)),
-                                        writeable=False).copy()
-    e = np.arange(-band, band + 1)[:, None]
-    i = np.arange(p)[None, :]
-    D[(i + e < 0) | (i + e >= p)] = 0.0
-    return D
 
 
 def _step_to_boundary(x: np.ndarray, dx: np.ndarray) -> float:
@@ -651,15 +727,15 @@ def _ipm(data: StructuredProblem, options: dict, record: list, start: tuple | No
             least = (min(infeasibility, least[0]), min(certified, least[1]), min(res, least[2]), it)
         if it == max_iter or it - least[3] >= stall:
             break
-        H, H_band = data.variance_jacobian(K, Acl, G, Sig)
-        band = max(data.G_band, H_band)  # G and H vanish beyond it
+        H = data.variance_jacobian(K, Acl, G, Sig)
+        band = max(data.G.band, H.band)  # G and H vanish beyond it
         om = np.where(fixed, 0.0, 1.0 / nu)
         lmu = outputs_of(lam_s * mu)  # Σ λ_j μ_j
         J = np.where(apex, -nu ** 2, 1.0)  # dν = J dθ, θ = ν or ω
         E1 = np.where(apex, -2.0, -2 * nu)  # the t-stationarity row (divided by ν where apex)
         E2 = np.where(apex, lmu, -2 * t)
         E3 = np.where(apex, om, 1.0)  # on d(Σ λ_j μ_j)
-        HJ = H * J[None, :]
+        HJ = H.scale_columns(J)
         q = mu / z
 
         # over an output's sides: Σ μ/z, Σ s λ μ/z, Σ λ² μ/z
@@ -695,7 +771,7 @@ def _ipm(data: StructuredProblem, options: dict, record: list, start: tuple | No
                 raise np.linalg.LinAlgError("non-finite Newton step")
             ds, dth = sol[:p], sol[p:]
             dt = Dt * (HJ @ dth + b_ * dth + a_)
-            dy = -data.G @ ds
+            dy = -(data.G @ ds)
             dmu = q * (sg * dy[so] + lam_s * dt[so] + rho)
             dz = (-r2 - z * dmu) / mu
             dw = a_ + b_ * dth
