@@ -377,6 +377,28 @@ def test_riccati_middle_is_the_dare_and_lyapunov_limit():
     assert np.abs(sol.state_mean[k]).max() < 1e-9
 
 
+@pytest.mark.parametrize("n,m,seed", [(1, 1, 0), (2, 1, 1), (2, 2, 2), (4, 2, 3), (6, 3, 4)])
+def test_a_riccati_recursion_that_repeats_is_copied_exactly(n, m, seed):
+    """With time-invariant weights the recursion copies its steps once it returns to a matrix it held
+    (:func:`~stochtp.transcribe.feedback.riccati_pass`); the same weights given per step (no copying)
+    must give the same gains, value matrices and ``R + B'PB`` bit for bit, and the gains the DARE's."""
+    from stochtp.transcribe.feedback import riccati_pass
+
+    rng = np.random.default_rng(seed)
+    A = rng.normal(size=(n, n)) * 0.6
+    B = rng.normal(size=(n, m))
+    X = rng.normal(size=(n, n))
+    Q, R, S = X @ X.T + 0.1 * np.eye(n), np.eye(m) * 0.5, np.zeros((n, m))
+    N = 600
+    copied = riccati_pass(A, B, Q, R, S, np.eye(n), N)
+    stepped = riccati_pass(A, B, np.broadcast_to(Q, (N, n, n)), np.broadcast_to(R, (N, m, m)),
+                           np.broadcast_to(S, (N, n, m)), np.eye(n), N)
+    for a, b in zip(copied, stepped):
+        assert np.array_equal(a, b)
+    P = sla.solve_discrete_are(A, B, Q, R)
+    np.testing.assert_allclose(copied[0][0], np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A), rtol=1e-9, atol=1e-12)
+
+
 def test_riccati_gains_match_scipy_dare_for_long_horizons():
     A, B = np.array([[2.0]]), np.array([[1.0]])
     K = riccati_gains(A, B, np.eye(1), np.eye(1), np.zeros((1, 1)), np.zeros((1, 1)), 200)

@@ -154,6 +154,24 @@ def test_the_newton_system_in_band_storage_equals_a_dense_solve(p, band, banded,
     assert np.allclose(newton.solve(rhs), np.linalg.solve(M, rhs), rtol=1e-9, atol=1e-9)
 
 
+@hsettings(max_examples=30, deadline=None)
+@given(p=hst.integers(1, 30), band=hst.integers(0, 12), draw=hst.integers(0, 2 ** 31 - 1))
+def test_a_band_matrix_acts_as_its_dense_matrix(p, band, draw):
+    """:class:`BandMatrix` products, column scaling and diagonals against the dense matrix."""
+    rng = np.random.default_rng(draw)
+    offset = np.abs(np.subtract.outer(np.arange(p), np.arange(p)))
+    X = np.where(offset <= band, rng.normal(size=(p, p)), 0.0)
+    M = S.BandMatrix.from_dense(X, band)
+    x, J = rng.normal(size=p), rng.normal(size=p)
+    assert np.array_equal(M.toarray(), X)
+    np.testing.assert_allclose(M @ x, X @ x, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(M.scale_columns(J).toarray(), X * J[None, :], rtol=1e-15, atol=0)
+    D = M.diagonals(band + 2)
+    for e in range(-band - 2, band + 3):
+        i = np.arange(max(0, -e), min(p, p - e))
+        assert np.array_equal(D[band + 2 + e, i], X[i, i + e] if abs(e) <= band else np.zeros(i.size))
+
+
 # -- the certificate --------------------------------------------------------------------------------
 
 @hsettings(max_examples=25, deadline=None)

@@ -280,6 +280,9 @@ class MomentTranscription:
         opts = {"print_time": False, "expand": False, "ipopt": ip, **derivatives}
         opts.update(settings.casadi)
         self.solver = nlpsol("stochtp_moment", nlp, opts)
+        # the NLP and its written-out derivatives as handed to IPOPT (for other NLP solvers: see
+        # benchmarks/bench_fatrop.py)
+        self.nlp, self.nlp_derivatives = nlp, derivatives
         self.n_sigma = int(sig.numel())
         self.nz = nb * N + self.n_sigma
 

@@ -353,16 +353,17 @@ class StructuredProblem:
         norms = np.linalg.norm(beta, axis=0)
         top = np.maximum(norms, 1e-300)
         hi = R  # columns l·R .. l·R + hi are still remembered by the closed loop
+        G_inv = np.linalg.inv(G)  # (N, m, m): one batched inversion instead of a solve per step
+        d_norms = np.linalg.norm(self.d, axis=1)
         for step in range(N - 1, -1, -1):
             chat = self.c.T - K[step].T @ self.d.T
             alpha = np.concatenate([self.d.T, self.B.T @ beta[:, :hi]], axis=1)
             beta = np.concatenate([chat, Acl[step].T @ beta[:, :hi]], axis=1)
-            top = np.concatenate([np.maximum(np.linalg.norm(chat, axis=0) + np.linalg.norm(self.d, axis=1), 1e-300),
-                                  top[:hi]])
+            top = np.concatenate([np.maximum(np.sqrt(np.einsum("ij,ij->j", chat, chat)) + d_norms, 1e-300), top[:hi]])
             width = alpha.shape[1]
             if work.shape[1] < width * width:
                 work = np.empty((2, width * width))
-            block = np.matmul(alpha.T, solve_small(G[step], alpha), out=work[0, :width * width].reshape(width, width))
+            block = np.matmul(alpha.T, G_inv[step] @ alpha, out=work[0, :width * width].reshape(width, width))
             if Sig is not None:
                 spread = np.matmul(beta.T, Sig[step] @ beta, out=work[1, :width * width].reshape(width, width))
                 np.multiply(block, spread, out=block)
