@@ -313,7 +313,22 @@ def scale_page(results: Path, plots: Plots) -> str:
         if len(fit):
             lines += ["## Exponents", "", "A fit `seconds ≈ a · n^p · N^q` over the solved runs of each method:",
                       "", table(fit, {c: lambda v: fmt(v, 3) for c in ("a", "exponent_n", "exponent_N")}), ""]
+    if have(results, ["fatrop.csv"]):
+        fat = pd.read_csv(results / "fatrop.csv")
+        lines += ["## The reduced NLP by fatrop", "", FATROP_INTRO, "",
+                  table(fat, {"build_s": lambda v: fmt(v, 3), "solve_s": lambda v: fmt(v, 3),
+                              "cost_vs_ipopt": lambda v: f"{v:.1e}"}), ""]
     return "\n".join(lines)
+
+
+FATROP_INTRO = (
+    "`python benchmarks/bench_fatrop.py` (`results/fatrop.csv`): the moment path's NLP on the CSTR, with the same "
+    "written-out derivatives, solved by IPOPT (the moment path) and by fatrop (CasADi's structure-exploiting "
+    "interior-point NLP solver, a Riccati recursion per Newton step; rows ordered by stage, manual structure). "
+    "Medians of 3 in one process; fatrop's build includes the transcription's. Fatrop's solve is 10–40 % "
+    "shorter, but CasADi's fatrop interface takes a time quadratic in N to set up, and at the moment path's "
+    "tolerance 1e-10 it stops unconverged (it runs at 1e-8 here, and ends 2e-8 below IPOPT's cost): the moment "
+    "path stays with IPOPT.")
 
 
 SOLVERS_INTRO = (

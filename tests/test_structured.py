@@ -51,8 +51,15 @@ def family():
 
 # -- the closed forms ---------------------------------------------------------------------------
 
+@pytest.fixture
+def untruncated(monkeypatch):
+    """The Green's matrices kept to rounding (the closed forms' exactness); the method truncates them
+    at ``_FORGOTTEN`` for its Newton steps only."""
+    monkeypatch.setattr(S, "_FORGOTTEN", 1e-16)
+
+
 @pytest.mark.parametrize("seed", [1, 2, 5, 9, 22])
-def test_variance_jacobian_equals_central_differences(seed):
+def test_variance_jacobian_equals_central_differences(seed, untruncated):
     problem, N, _ = random_problem(seed)
     data = S.StructuredProblem(problem, N)
     rng = np.random.default_rng(seed)
@@ -103,13 +110,18 @@ def _dense_mean(problem, N, lifting, linear):
 
 
 @pytest.mark.parametrize("seed", [1, 3, 6, 10])
-def test_mean_response_equals_a_dense_kkt_solve(seed):
+def test_mean_response_equals_a_dense_kkt_solve(seed, monkeypatch):
     problem, N, _ = random_problem(seed)
     data = S.StructuredProblem(problem, N)
     shat = np.random.default_rng(seed).normal(size=data.p)
     x, u = _dense_mean(problem, N, data.lifting, data._linear_terms(shat))
     y_dense = data.mean_outputs(x, u)
-    assert np.allclose(data.y0 - data.G @ shat, y_dense, atol=1e-9 * max(1.0, np.abs(y_dense).max()))
+    size = max(1.0, np.abs(y_dense).max())
+    # the truncated Green's matrix the Newton steps use is within its truncation of the response
+    assert np.abs(data.y0 - data.G @ shat - y_dense).max() <= 10 * S._FORGOTTEN * size
+    monkeypatch.setattr(S, "_FORGOTTEN", 1e-16)  # kept to rounding: the closed form itself
+    exact = S.StructuredProblem(problem, N)
+    assert np.allclose(exact.y0 - exact.G @ shat, y_dense, atol=1e-9 * size)
     xs, us = data.mean_trajectory(shat)
     assert np.allclose(xs, x, atol=1e-9 * max(1.0, np.abs(x).max()))
 

@@ -22,7 +22,7 @@ They are the central path, at ``μz = νw = τ → 0``, of the SOC log-barrier p
 interior-point method with Mehrotra's predictor-corrector follows it.  Its Newton systems are in
 the ``p = rows × steps`` outputs only: the Jacobian ``H = ∂v/∂ν`` has the closed form of
 :func:`variance_jacobian`, the mean enters through ``G``; both are truncated where the closed loop
-has forgotten an output to 1e-8 (:func:`memory_steps`), so that the Newton matrix, its unknowns
+has forgotten an output to 1e-3 (:func:`memory_steps`), so that the Newton matrix, its unknowns
 interleaved per output, is a band matrix (:class:`_NewtonSystem`).  No coefficient array of the
 PCE is ever formed; the answer is a :class:`~stochtp.transcribe.feedback.FeedbackLaw`.
 
@@ -57,9 +57,13 @@ from .feedback import (FeedbackLaw, _mean_pass, affine_riccati, affine_value, fr
 __all__ = ["StructuredProblem", "BandMatrix", "solve_structured", "variance_jacobian", "dual_bound", "primal_dual",
            "memory_steps"]
 
-#: Relative size below which the closed loop has forgotten an output: its column of the Jacobian
-#: is dropped from the earlier steps (the entries left out are below 1e-16 of the kept ones).
-_FORGOTTEN = 1e-8
+#: Relative size below which the closed loop has forgotten an output: its column of the Green's
+#: matrices is dropped from the earlier steps.  Only the Newton steps use them (their Jacobians are
+#: then accurate to about this much); the residuals, the convergence test and the certificate are
+#: exact.  Measured against 1e-8 (the Jacobians to rounding): the same iterations on the random
+#: family (146 of 150 feasible problems, 1620 iterations against 1611) and on the scale benchmark
+#: (n = 10, N = 400: 15 in 1.0 s against 2.2 s; n = 20, N = 400: 21 in 4.4 s against 20 in 19.5 s).
+_FORGOTTEN = 1e-3
 
 #: The weight of an output whose spread no weight moves (kept positive for the divisions; never updated).
 _NO_WEIGHT = 1e-300
@@ -85,25 +89,41 @@ _APEX_ROUNDS = 4
 
 def memory_steps(problem: StochasticLQ) -> float:
     """The steps after which the stationary unconstrained closed loop ``A − B K∞`` (the DARE gain of
-    the fluctuation weights) has forgotten a state to ``_FORGOTTEN``: ``log(1e-8) / log ρ`` with ``ρ``
-    its spectral radius (``inf`` where no stabilising gain exists).
+    the fluctuation weights) has forgotten the constrained outputs to ``_FORGOTTEN``, as
+    :meth:`StructuredProblem._green` measures it: the first ``j`` at which every output's
+    ``‖β(j)‖ + ‖α(j)‖`` (``β(j) = A_cl'ʲ ĉ``, ``α(j) = B'β(j − 1)``, ``ĉ = c − K∞'d``) is below
+    ``_FORGOTTEN`` of ``‖ĉ‖ + ‖d‖``; ``inf`` where no stabilising gain exists.  About
+    ``log(1e-3) / log ρ`` with ``ρ`` the loop's spectral radius, plus its transient.
 
     It predicts the band of the Green's matrices of :class:`StructuredProblem` (the chance
-    constraints' weights only shorten it).  Measured on the problems of ``benchmarks/bench_scale.py``:
-    144 steps against a band of 146 (the CSTR), 154 against 163 (n = 4), 60 against 65 (n = 10),
-    215 against 209 (n = 20), 107 against 105 (n = 50).
+    constraints' weights only shorten it).  Measured on the problems of ``benchmarks/bench_scale.py``
+    (prediction against the band, in steps): 57 against 57 (the CSTR), 60 against 66 (n = 4),
+    26 against 28 (n = 10), 74 against 74 (n = 20), 39 against 40 (n = 50).
 
     Examples
     --------
     >>> import stochtp as st
-    >>> round(memory_steps(st.examples.scalar_noise()), 1)  # x+ = 2x + u under u = -1.5x: ρ = 1/2
-    26.6
+    >>> memory_steps(st.examples.scalar_noise())  # x+ = 2x + u under u = -1.5x: 3·2⁻ʲ ≤ 1e-3
+    12.0
     """
     K = stabilising_gains(problem)[0]  # zero where none exists: the open loop's ρ, ≥ 1 then
-    rho = float(np.max(np.abs(np.linalg.eigvals(problem.A - problem.B @ K))))
+    Acl = problem.A - problem.B @ K
+    rho = float(np.max(np.abs(np.linalg.eigvals(Acl))))
     if not rho < 1.0:
         return np.inf
-    return float(np.log(_FORGOTTEN) / np.log(rho)) if rho > 0.0 else 1.0
+    asymptotic = float(np.log(_FORGOTTEN) / np.log(rho)) if rho > 0.0 else 1.0
+    rows = problem.chance_rows
+    if not rows:
+        return asymptotic
+    c = np.array([r.c for r in rows], dtype=float).T  # (n, rows)
+    d = np.array([r.d for r in rows], dtype=float).T  # (m, rows)
+    beta = c - K.T @ d
+    top = np.maximum(np.linalg.norm(beta, axis=0) + np.linalg.norm(d, axis=0), 1e-300)
+    for j in range(1, 4 * int(np.ceil(asymptotic)) + 10):
+        alpha, beta = problem.B.T @ beta, Acl.T @ beta
+        if np.all(np.linalg.norm(beta, axis=0) + np.linalg.norm(alpha, axis=0) <= _FORGOTTEN * top):
+            return float(j)
+    return asymptotic
 
 
 class StructuredProblem:
@@ -210,8 +230,8 @@ class StructuredProblem:
 
     def outputs(self, shat: np.ndarray) -> np.ndarray:
         """The mean's constrained outputs ``ȳ(ŝ)`` from its trajectory (one affine Riccati pass): exact,
-        where ``ȳ₀ − G ŝ`` carries the truncation of ``G`` (entries below 1e-8 of their column dropped),
-        which at long horizons adds up to ~1e-9 of the outputs.  The Newton steps use ``G``; every
+        where ``ȳ₀ − G ŝ`` carries the truncation of ``G`` (entries below ``_FORGOTTEN`` of their column
+        dropped).  The Newton steps use ``G``; every
         residual, and so the convergence test, uses this."""
         return self.mean_outputs(*self.mean_trajectory(shat))
 
