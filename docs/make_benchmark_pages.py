@@ -276,7 +276,7 @@ SCALE_INTRO = (
     "takes about 195 MB). Runs predicted to exceed the budget of 120 s by the time models `auto` orders its chain "
     "by (`stochtp.solve.structured_seconds`, `moment_seconds`, `conic_seconds`) are `skipped`, runs that exceed "
     "180 s are stopped (`timeout`). The structured method's Newton systems are band matrices whose band is the "
-    "closed loop's memory (`stochtp.transcribe.structured.memory_steps`), so its cost grows like N at a fixed "
+    "closed loop's memory to 1e-3 (`stochtp.transcribe.structured.memory_steps`), so its cost grows like N at a fixed "
     "system. The conic path at n = 10 does not finish in 180 s even at N = 100: it solves the full causal PCE "
     "problem, whose size grows like N²·n·n_w. All rows are from one run.")
 
@@ -317,7 +317,7 @@ def scale_page(results: Path, plots: Plots) -> str:
         fat = pd.read_csv(results / "fatrop.csv")
         lines += ["## The reduced NLP by fatrop", "", FATROP_INTRO, "",
                   table(fat, {"build_s": lambda v: fmt(v, 3), "solve_s": lambda v: fmt(v, 3),
-                              "cost_vs_ipopt": lambda v: f"{v:.1e}"}), ""]
+                              "cost": lambda v: f"{v:.10g}", "cost_vs_ipopt": lambda v: f"{v:.1e}"}), ""]
     return "\n".join(lines)
 
 
