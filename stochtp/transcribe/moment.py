@@ -555,36 +555,33 @@ class MomentTranscription:
             st = self.solver.stats()
             runs.append({"form": form, "start": start, "status": st.get("return_status", "unknown"),
                          "iterations": iteration_count(st), "seconds": time.perf_counter() - t_run})
-            return out, st
+            # the gain check of a point IPOPT accepts (:meth:`gain_residual`): the reduced NLP is not
+            # convex, and such a point can be a stationary point that is not the optimum
+            residual = None
+            if st.get("return_status") in SUCCESS_STATUSES:
+                residual = self.gain_residual(np.asarray(out["x"]).ravel(), np.asarray(out["lam_g"]).ravel())
+            return out, st, residual
 
-        residuals: dict[int, float] = {}
-
-        def optimal(out, st) -> bool:
-            # IPOPT's success, and gains that are the optimal gains at the point's own multipliers
-            # (:meth:`gain_residual`): the reduced NLP is not convex, and a point IPOPT accepts can be
-            # a stationary point that is not the optimum; the next start is tried then
-            if st.get("return_status") not in SUCCESS_STATUSES:
-                return False
-            residuals[id(out)] = r = self.gain_residual(np.asarray(out["x"]).ravel(), np.asarray(out["lam_g"]).ravel())
-            return r <= self.settings.gain_tol
+        def optimal(residual) -> bool:  # IPOPT's success and the gain check: else the next start
+            return residual is not None and residual <= self.settings.gain_tol
 
         t0 = time.perf_counter()
-        out, st = run(args, start)
+        out, st, residual = run(args, start)
         status = st.get("return_status", "unknown")
         iterations = iteration_count(st)
-        first, first_stats = out, dict(st)
+        first, first_stats, first_residual = out, dict(st), residual
         caller_limit = status in _LIMITS and (_LIMITS[status] is None or _LIMITS[status] in self.settings.ipopt)
-        if (not optimal(out, st) and not caller_limit and self.n_chance and self.fluctuating
+        if (not optimal(residual) and not caller_limit and self.n_chance and self.fluctuating
                 and not self.std_variables):
             if self._stable_start is not None:
                 # the same NLP from the stabilising gain (the reduced NLP is not convex: from the
                 # unconstrained Riccati gains IPOPT can end in a local minimum of the infeasibility)
                 retry = {**args, "x0": self._guess(p, self._stable_start)}
                 retry.pop("lam_g0", None), retry.pop("lam_x0", None)
-                out, st = run(retry, "stabilising gain")
+                out, st, residual = run(retry, "stabilising gain")
                 iterations += iteration_count(st)
-                if optimal(out, st):
-                    return self._raw(out, st, p, t0, iterations=iterations, runs=runs, residual=residuals[id(out)])
+                if optimal(residual):
+                    return self._raw(out, st, p, t0, iterations=iterations, runs=runs, residual=residual)
             if self._fallback is None:
                 self._fallback = MomentTranscription(self.problem, self.N, lifting=self.lifting,
                                                      settings=self.settings, std_variables=True)
@@ -597,17 +594,16 @@ class MomentTranscription:
                 # cone) is the more accurate of the two
                 args["x0"] = raw.warm["x"][:self.nz]
                 args.pop("lam_g0", None), args.pop("lam_x0", None)
-                out, st = run(args, "σ form's optimum")
-                if optimal(out, st):
+                out, st, residual = run(args, "σ form's optimum")
+                if optimal(residual):
                     return self._raw(out, st, p, t0, iterations=raw.iterations + iteration_count(st), runs=runs,
-                                     residual=residuals[id(out)])
+                                     residual=residual)
                 raw.solve_s = time.perf_counter() - t0  # includes building the fallback
                 raw.runs = runs
                 return raw
             # both forms failed: report the squared form's failure
-            out = first
-            st = first_stats
-        return self._raw(out, st, p, t0, iterations=iterations, runs=runs, residual=residuals.get(id(out)))
+            out, st, residual = first, first_stats, first_residual
+        return self._raw(out, st, p, t0, iterations=iterations, runs=runs, residual=residual)
 
     def _raw(self, out, st, p, t0, iterations, runs=None, residual: float | None = None) -> RawSolution:
         zopt = np.asarray(out["x"]).ravel()
