@@ -262,7 +262,14 @@ def fresh_covariances(lifting: Lifting) -> np.ndarray:
     init = lifting.initial[:, 1:]
     n = init.shape[0]
     out = np.zeros((lifting.N + 1, n, n))
-    np.add.at(out, lifting.birth[1:], np.einsum("ib,jb->bij", init, init))
+    # one Gram matrix per step of the basis functions born there (not one n × n outer product per
+    # basis function: (L, n, n) numbers, 1 GB at n = 50, N = 1000)
+    order = np.argsort(lifting.birth[1:], kind="stable")
+    birth, init = lifting.birth[1:][order], init[:, order]
+    bounds = np.searchsorted(birth, np.arange(lifting.N + 2))
+    for k in np.flatnonzero(np.diff(bounds)):
+        born = init[:, bounds[k]:bounds[k + 1]]
+        out[k] = born @ born.T
     return out
 
 
