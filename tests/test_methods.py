@@ -561,7 +561,8 @@ def test_moment_path_retries_from_the_stabilising_gain():
     nlp = MomentTranscription(problem, N)
     p = nlp.lifting.initial[:, 0]
     nlp.solver(x0=nlp._guess(p), p=p, lbg=nlp.lbg, ubg=nlp.ubg, lbx=nlp.lbx, ubx=nlp.ubx)
-    assert nlp.solver.stats()["return_status"] == "Infeasible_Problem_Detected"  # the first start alone
+    # the first start alone fails (how, infeasibility or the iteration limit, moves with rounding in it)
+    assert nlp.solver.stats()["return_status"] in ("Infeasible_Problem_Detected", "Maximum_Iterations_Exceeded")
     full = st.solve(problem, N, method="pce", solver_options=TIGHT)
     sol = st.solve(problem, N, method="moment", solver_options=TIGHT)
     assert_same_solution(sol, full)
