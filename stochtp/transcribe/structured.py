@@ -43,7 +43,7 @@ import warnings
 
 import numpy as np
 from scipy.linalg import LinAlgWarning, lu_factor, lu_solve
-from scipy.linalg.lapack import dgbtrf, dgbtrs
+from scipy.linalg.lapack import dgbtrf, dgbtrs, dposv
 
 from ..errors import ProblemError
 from ..lifting import Lifting, lift
@@ -320,34 +320,47 @@ class StructuredProblem:
         return out
 
     def _fluctuations(self, nu: np.ndarray):
-        N, R, A, B = self.N, self.R, self.A, self.B
+        N, R, A, B, n, m = self.N, self.R, self.A, self.B, self.n, self.m
         Qt, Rt, St = self.weights
         full = np.zeros((N + 1) * R)
         full[self.index] = nu
         full = full.reshape(N + 1, R)
-        Qk = Qt + np.einsum("kr,ri,rj->kij", full, self.c, self.c)
-        Rk = Rt + np.einsum("kr,ri,rj->kij", full[:N], self.d, self.d)
-        Sk = St + np.einsum("kr,ri,rj->kij", full[:N], self.c, self.d)
-        P = self.problem.Qf + Qk[N] - Qt
-        value = float(np.sum(P * self.W[N]))
-        K, G = np.empty((N, self.m, self.n)), np.empty((N, self.m, self.m))
+        # each step's joint (x, u) weight: the fluctuation weights plus ν_i g_i g_i', g_i = (c_i, d_i)
+        g = np.concatenate([self.c, self.d], axis=1)
+        Wk = np.matmul(g.T[None] * full[:, None, :], g)
+        Wk[:, :n, :n] += Qt
+        Wk[:, n:, n:] += Rt
+        Wk[:, :n, n:] += St
+        Wk[:, n:, :n] += St.T
+        AB = np.concatenate([A, B], axis=1)
+        ABT = AB.T.copy()
+        P = self.problem.Qf + Wk[N, :n, :n] - Qt
+        value = float(np.vdot(P, self.W[N]))
+        K, G = np.empty((N, m, n)), np.empty((N, m, m))
         for k in range(N - 1, -1, -1):
-            BP = B.T @ P
-            G[k] = Rk[k] + BP @ B
-            Hux = BP @ A + Sk[k].T
-            K[k] = solve_small(G[k], Hux)
-            P = Qk[k] + A.T @ P @ A - Hux.T @ K[k]
-            P = 0.5 * (P + P.T)
-            value += float(np.sum(P * self.W[k]))
-        Acl = A[None] - np.einsum("ij,kjl->kil", B, K)
-        Sig = np.empty((N + 1, self.n, self.n))
+            # M = [A B]'P[A B] + W(k): G = M_uu, K = G⁻¹M_ux, P ← M_xx − M_xu K
+            M = ABT @ P @ AB
+            M += Wk[k]
+            G[k] = M[n:, n:]
+            if m == 1:
+                K[k] = solve_small(G[k], M[n:, :n])
+            else:
+                _, K[k], info = dposv(G[k], M[n:, :n])
+                if info != 0:  # not positive definite to working precision: LU, or its error
+                    K[k] = solve_small(G[k], M[n:, :n])
+            P = M[:n, :n] - M[:n, n:] @ K[k]
+            P += P.T
+            P *= 0.5
+            value += float(np.vdot(P, self.W[k]))
+        Acl = A[None] - np.matmul(B, K)
+        Sig = np.empty((N + 1, n, n))
         Sig[0] = self.W[0]
         for k in range(N):
-            Sig[k + 1] = Acl[k] @ Sig[k] @ Acl[k].T + self.W[k + 1]
-        chat = np.empty((N + 1, R, self.n))
-        chat[:N] = self.c[None] - np.einsum("kji,rj->kri", K, self.d)
+            np.add(Acl[k] @ Sig[k] @ Acl[k].T, self.W[k + 1], out=Sig[k + 1])
+        chat = np.empty((N + 1, R, n))
+        chat[:N] = self.c[None] - np.matmul(self.d[None], K)
         chat[N] = self.c
-        v = np.einsum("kri,kij,krj->kr", chat, Sig, chat).ravel()[self.index]
+        v = np.einsum("kri,kri->kr", np.matmul(chat, Sig), chat).ravel()[self.index]
         return v, K, Acl, G, Sig, value
 
     @property
@@ -362,30 +375,45 @@ class StructuredProblem:
         ``β_i(k_i) = ĉ_i``, ``β_i(l) = A_cl(l)'β_i(l+1)`` and ``α_i(k_i) = d_i``,
         ``α_i(l) = B'β_i(l+1)`` below: ``α_i(l)`` is how the input of step ``l`` moves output ``i``
         under the closed loop, ``β_i(l)`` how its state does.  Each step adds one dense block on the
-        diagonal, of the outputs from that step on which the closed loop still remembers."""
-        N, R, p = self.N, self.R, self.p
+        diagonal, of the outputs from that step on which the closed loop still remembers.
+
+        A column is forgotten where its ``‖β‖ + ‖α‖`` falls below ``_FORGOTTEN`` of its start.  The
+        terms of the variance Jacobian (``Sig`` given) are products of two such factors per output,
+        ``(α_i'G⁻¹α_j)(β_i'Σβ_j)``, so there a column is forgotten at ``√_FORGOTTEN``: its terms are
+        then below ``_FORGOTTEN`` of its first, as those of the mean's ``G`` are at ``_FORGOTTEN``."""
+        N, R, p, n = self.N, self.R, self.p, self.n
+        forgotten = _FORGOTTEN if Sig is None else float(np.sqrt(_FORGOTTEN))
         total = (N + 1) * R
         cap = min(4 * R, total)  # the half-width held so far (grown when a block needs more)
         store = np.zeros((total, 2 * cap + 1))  # store[i, cap + e] = entry (i, i + e)
         work = np.empty((2, 0))  # the two factors of each step's block, written in place
         band = 0  # the largest |i − j| of an entry kept
-        beta = self.c.T.copy()  # β of the outputs of step N
-        norms = np.linalg.norm(beta, axis=0)
-        top = np.maximum(norms, 1e-300)
-        hi = R  # columns l·R .. l·R + hi are still remembered by the closed loop
+        # β and α of every output, by its flat index (step·R + row), overwritten as the pass goes
+        # back: at step l the live columns are those of the outputs of steps l, l + 1, …
+        chat = self.c.T[None] - np.matmul(K.transpose(0, 2, 1), self.d.T[None])  # (N, n, R)
+        beta = np.zeros((n, total))
+        alpha = np.zeros((self.m, total))
+        beta[:, N * R:] = self.c.T
+        top = np.empty(total)  # each output's ‖ĉ‖ + ‖d‖ at its own step
+        top[:N * R] = (np.linalg.norm(chat, axis=1) + np.linalg.norm(self.d, axis=1)).ravel()
+        top[N * R:] = np.linalg.norm(self.c, axis=1)
+        np.maximum(top, 1e-300, out=top)
+        hi = R  # the outputs from step l + 1 on that the closed loop still remembers
         G_inv = np.linalg.inv(G)  # (N, m, m): one batched inversion instead of a solve per step
-        d_norms = np.linalg.norm(self.d, axis=1)
+        BT, dT = self.B.T, self.d.T
         for step in range(N - 1, -1, -1):
-            chat = self.c.T - K[step].T @ self.d.T
-            alpha = np.concatenate([self.d.T, self.B.T @ beta[:, :hi]], axis=1)
-            beta = np.concatenate([chat, Acl[step].T @ beta[:, :hi]], axis=1)
-            top = np.concatenate([np.maximum(np.sqrt(np.einsum("ij,ij->j", chat, chat)) + d_norms, 1e-300), top[:hi]])
-            width = alpha.shape[1]
+            lo, nxt = step * R, step * R + R
+            alpha[:, nxt:nxt + hi] = BT @ beta[:, nxt:nxt + hi]
+            beta[:, nxt:nxt + hi] = Acl[step].T @ beta[:, nxt:nxt + hi]
+            alpha[:, lo:nxt] = dT
+            beta[:, lo:nxt] = chat[step]
+            width = R + hi
+            a_l, b_l = alpha[:, lo:lo + width], beta[:, lo:lo + width]
             if work.shape[1] < width * width:
                 work = np.empty((2, width * width))
-            block = np.matmul(alpha.T, G_inv[step] @ alpha, out=work[0, :width * width].reshape(width, width))
+            block = np.matmul(a_l.T, G_inv[step] @ a_l, out=work[0, :width * width].reshape(width, width))
             if Sig is not None:
-                spread = np.matmul(beta.T, Sig[step] @ beta, out=work[1, :width * width].reshape(width, width))
+                spread = np.matmul(b_l.T, Sig[step] @ b_l, out=work[1, :width * width].reshape(width, width))
                 np.multiply(block, spread, out=block)
             band = max(band, width - 1)
             if width - 1 > cap:
@@ -393,17 +421,14 @@ class StructuredProblem:
                 grown = np.zeros((total, 2 * wider + 1))
                 grown[:, wider - cap:wider + cap + 1] = store
                 store, cap = grown, wider
-            # the block's entry (a, b) is store[step·R + a, cap + b − a]: a strided view of the store
-            first = step * R
-            flat = store.reshape(-1)[first * (2 * cap + 1) + cap:]
-            view = np.lib.stride_tricks.as_strided(flat, shape=(width, width), strides=(16 * cap, 8))
+            # the block's entry (a, b) is store[lo + a, cap + b − a]: a strided view of the store
+            view = np.ndarray((width, width), dtype=float, buffer=store, offset=8 * (lo * (2 * cap + 1) + cap),
+                              strides=(16 * cap, 8))
             view += block
-            # forget the outputs whose influence has decayed below _FORGOTTEN of its start
-            size = np.sqrt(np.einsum("ij,ij->j", beta, beta)) + np.sqrt(np.einsum("ij,ij->j", alpha, alpha))
-            keep = np.flatnonzero(size > _FORGOTTEN * top)
-            hi = int(keep[-1]) + 1 if keep.size else R
-            hi = max(hi, R)
-            beta, top = beta[:, :hi], top[:hi]
+            # forget the outputs whose influence has decayed below `forgotten` of its start
+            size = np.sqrt(np.einsum("ij,ij->j", b_l, b_l)) + np.sqrt(np.einsum("ij,ij->j", a_l, a_l))
+            keep = np.flatnonzero(size > forgotten * top[lo:lo + width])
+            hi = max(int(keep[-1]) + 1 if keep.size else R, R)
         # the outputs are the first p of (step, row) (the missing ones, inputs at step N, are last)
         rows = store[:p, cap - band:cap + band + 1].copy()
         rows[np.arange(p)[:, None] + np.arange(-band, band + 1)[None, :] >= p] = 0.0
@@ -480,6 +505,7 @@ class BandMatrix:
         self.p = rows.shape[0]
         self.band = (rows.shape[1] - 1) // 2
         self.shape = (self.p, self.p)
+        self._diagonals = None
 
     @classmethod
     def from_dense(cls, X: np.ndarray, band: int) -> BandMatrix:
@@ -509,10 +535,15 @@ class BandMatrix:
         return BandMatrix(self.rows * self._shifted(J))
 
     def diagonals(self, band: int) -> np.ndarray:
-        """``D[band + e, i]`` = entry ``(i, i + e)`` for ``e = -band..band`` (``band ≥ self.band``)."""
-        D = np.zeros((2 * band + 1, self.p))
-        D[band - self.band:band + self.band + 1] = self.rows.T
-        return D
+        """``D[band + e, i]`` = entry ``(i, i + e)`` for ``e = -band..band`` (``band ≥ self.band``).
+        Kept for the next call with the same ``band`` (read-only: the mean's ``G`` is the same
+        matrix at every iterate)."""
+        if self._diagonals is None or self._diagonals.shape[0] != 2 * band + 1:
+            D = np.zeros((2 * band + 1, self.p))
+            D[band - self.band:band + self.band + 1] = self.rows.T
+            D.flags.writeable = False
+            self._diagonals = D
+        return self._diagonals
 
     def toarray(self) -> np.ndarray:
         X = np.zeros((self.p, self.p))
@@ -570,7 +601,7 @@ class _NewtonSystem:
         # written into LAPACK's band storage: entry (r, c) of the interleaved matrix at ab[kl + ku + r − c, c]
         held = fixed.astype(float)
         on = band  # the row of the main diagonal
-        Dg, Dh = G.diagonals(band), HJ.diagonals(band)
+        Dg, Dh = G.diagonals(band), HJ.diagonals(band).copy()
         Dh[on] += b
         D11 = a * Dg
         D11[on] += 1.0
