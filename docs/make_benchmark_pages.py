@@ -278,10 +278,7 @@ SCALE_INTRO = (
     "180 s are stopped (`timeout`). The structured method's Newton systems are band matrices whose band is the "
     "closed loop's memory to 1e-3 (`stochtp.transcribe.structured.memory_steps`), so its cost grows like N at a fixed "
     "system. The conic path at n = 10 does not finish in 180 s even at N = 100: it solves the full causal PCE "
-    "problem, whose size grows like N²·n·n_w. The `riccati`, `structured` and `auto` rows are from one run; the "
-    "`moment` and `conic` rows from the run before it, whose code differed from the last only in the covariances "
-    "of the fresh noise (one Gram matrix per step, not an outer product per basis function), which matters only "
-    "at large n·N.")
+    "problem, whose size grows like N²·n·n_w. All rows are from one run of the whole grid.")
 
 
 @page("scale", "Scale: states and horizons")

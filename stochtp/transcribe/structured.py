@@ -63,6 +63,8 @@ __all__ = ["StructuredProblem", "BandMatrix", "solve_structured", "variance_jaco
 #: exact.  Measured against 1e-8 (the Jacobians to rounding): the same iterations on the random
 #: family (146 of 150 feasible problems, 1620 iterations against 1611) and on the scale benchmark
 #: (n = 10, N = 400: 15 in 1.0 s against 2.2 s; n = 20, N = 400: 21 in 4.4 s against 20 in 19.5 s).
+#: The variance Jacobian's columns are dropped at its square root (:meth:`StructuredProblem._green`):
+#: the same 146 of 150 in 1618 iterations.
 _FORGOTTEN = 1e-3
 
 #: The weight of an output whose spread no weight moves (kept positive for the divisions; never updated).
@@ -95,8 +97,9 @@ def memory_steps(problem: StochasticLQ) -> float:
     ``_FORGOTTEN`` of ``‖ĉ‖ + ‖d‖``; ``inf`` where no stabilising gain exists.  About
     ``log(1e-3) / log ρ`` with ``ρ`` the loop's spectral radius, plus its transient.
 
-    It predicts the band of the Green's matrices of :class:`StructuredProblem` (the chance
-    constraints' weights only shorten it).  Measured on the problems of ``benchmarks/bench_scale.py``
+    It predicts the band of the mean's Green's matrix :attr:`StructuredProblem.G`, and so of the
+    Newton systems (the chance constraints' weights only shorten it; the variance Jacobian's
+    band, truncated at ``√_FORGOTTEN``, is about half of it).  Measured on the problems of ``benchmarks/bench_scale.py``
     (prediction against the band, in steps): 57 against 57 (the CSTR), 60 against 66 (n = 4),
     26 against 28 (n = 10), 74 against 74 (n = 20), 39 against 40 (n = 50).
 
