@@ -215,7 +215,7 @@ def _conic_cost(seed: int) -> float:
 def test_structured_equals_conic_on_the_random_family(family):
     """Every accepted answer equals the conic optimum to 1e-7 (its means and variances to 1e-5);
     no infeasible problem yields one; the method converges on at least 95 % of the feasible ones
-    (measured: 146 of 150)."""
+    (measured: 148 of 150)."""
     solved, feasible, wrong, failed = 0, 0, [], []
     for seed, problem, N, kind, ref in family:
         feasible += ref is not None
@@ -300,13 +300,34 @@ def test_the_apex_rung_holds_runaway_inputs_at_their_apex(seed, monkeypatch):
     calls = []
     original = S._ipm
 
-    def spy(data, options, record, start=None, forced=None):
+    def spy(data, options, record, start=None, forced=None, free_curvature=False):
         calls.append(forced is not None)
-        return original(data, options, record, start, forced)
+        return original(data, options, record, start, forced, free_curvature)
 
     monkeypatch.setattr(S, "_ipm", spy)
     sol = st.solve(problem, N, method="structured")
     assert calls[:2] == [False, False] and all(calls[2:]) and len(calls) > 2
+    assert _relerr(sol.cost, ref.cost) <= REL
+    assert sol.stats["check"]["duality_gap"] <= 1e-7
+
+
+@pytest.mark.parametrize("seed", [30, 82])
+def test_a_fresh_start_in_the_unweighted_curvature_solves_what_the_first_start_does_not(seed, monkeypatch):
+    """Problems whose input rows the numerical scaling rescales: from the first start (weights scaled by
+    the curvature under small weights of a fixed size, which depends on the units of the outputs) both runs
+    stall; the fresh start scaled by the curvature without weights converges to conic's optimum."""
+    problem, N, _ = random_problem(seed)
+    ref = st.solve(problem, N, method="conic")
+    calls = []
+    original = S._ipm
+
+    def spy(data, options, record, start=None, forced=None, free_curvature=False):
+        calls.append(free_curvature)
+        return original(data, options, record, start, forced, free_curvature)
+
+    monkeypatch.setattr(S, "_ipm", spy)
+    sol = st.solve(problem, N, method="structured")
+    assert calls[-1] and not any(calls[:-1]) and len(calls) >= 3
     assert _relerr(sol.cost, ref.cost) <= REL
     assert sol.stats["check"]["duality_gap"] <= 1e-7
 

@@ -651,12 +651,16 @@ class _Failure(Exception):
 
 
 def _ipm(data: StructuredProblem, options: dict, record: list, start: tuple | None = None,
-         forced: np.ndarray | None = None):
+         forced: np.ndarray | None = None, free_curvature: bool = False):
     """The primal-dual iteration (module docstring); returns ``(mu, nu, iterations)``.
 
     ``forced`` (a mask of input outputs) holds those outputs at the apex of their cones: their weight
     is fixed at ``_APEX_WEIGHT`` times their curvature, so their spread is ~1e-8 of its natural size,
-    and only the mean sees their constraint (as for the outputs whose spread no weight moves)."""
+    and only the mean sees their constraint (as for the outputs whose spread no weight moves).
+
+    ``free_curvature`` scales the inputs' starting weights by their curvature without weights,
+    ``d'(R + B'PB)d``, instead of that under the small weights ``λ/(2t)/100`` (whose size depends on the
+    units of the outputs)."""
     p, ps = data.p, data.side_out.size
     so, sg, lam = data.side_out, data.side_sign, data.lam
     lam_s = data.side_lam
@@ -689,7 +693,7 @@ def _ipm(data: StructuredProblem, options: dict, record: list, start: tuple | No
     cc = data.c[data.row]
     cQc = np.einsum("pi,ij,pj->p", cc, data.weights[0], cc)
     cnorm2 = (cc ** 2).sum(1)
-    curvature, size = np.where(has_u, dGd, cQc), np.where(has_u, dnorm2, cnorm2) ** 2
+    curvature, size = np.where(has_u, dGd_free if free_curvature else dGd, cQc), np.where(has_u, dnorm2, cnorm2) ** 2
     scale = np.ones(p)
     np.divide(curvature, size, out=scale, where=(size > 0) & (curvature > 0))
     nu = float(options["initial_weight"]) * scale
@@ -963,31 +967,22 @@ def solve_structured(problem: StochasticLQ, N: int, lifting: Lifting | None = No
                                        solve_s=time.perf_counter() - t1, build_s=build, feedback=law,
                                        dual_bound=bound)
     else:
-        # the apex rung: the inputs whose weights ran away are held at the apex of their cones and
-        # the rest solved again; the certificate decides whether that guess was right
         failed = RawSolution(X=None, U=None, status=failure.status, iterations=len(record),
                              solve_s=time.perf_counter() - t1, build_s=build)
-        forced = getattr(failure, "apex", None)
-        if forced is None or not forced.any():
+        try:
+            solved = _apex_rung(data, options, record, getattr(failure, "apex", None))
+            if solved is None and options["retry_line_search"]:
+                # a fresh start whose weights do not depend on the units of the outputs
+                mu, nu, _ = _ipm(data, options, record, free_curvature=True)
+                solved = (mu, nu)
+        except _Failure as exc:
+            if exc.status == "TimeLimit":
+                failed.status = exc.status
+            solved = None
+        if solved is None:
+            failed.iterations = len(record)
             return failed
-        for _ in range(_APEX_ROUNDS):
-            try:
-                mu, nu, iterations = _ipm(data, {**options, "line_search": True}, record, None, forced)
-            except _Failure as exc:
-                if exc.status == "TimeLimit":
-                    failed.status = exc.status
-                return failed
-            # an output at the apex needs a dual pair with ‖ξ‖ = 2ν·std ≤ λΣμ; where that fails its
-            # optimal spread is not zero: release it and solve again
-            v = data.fluctuations(nu)[0]
-            need = 2.0 * nu * np.sqrt(np.maximum(v, 0.0))
-            have = np.bincount(data.side_out, weights=data.side_lam * mu, minlength=data.p)
-            release = forced & (need > (1.0 + 1e-6) * have)
-            if not release.any():
-                break
-            forced = forced & ~release
-        else:
-            return failed
+        mu, nu = solved
         iterations = len(record)
     shat = np.bincount(data.side_out, weights=data.side_sign * mu, minlength=data.p)
     x_mean, u_mean = data.mean_trajectory(shat)
@@ -996,6 +991,32 @@ def solve_structured(problem: StochasticLQ, N: int, lifting: Lifting | None = No
     bound = dual_bound(data, mu, nu)
     return RawSolution(X=None, U=None, status="Solved", iterations=iterations, solve_s=time.perf_counter() - t1,
                        build_s=build, feedback=law, dual_bound=bound)
+
+
+def _apex_rung(data: StructuredProblem, options: dict, record: list, forced: np.ndarray | None):
+    """The inputs ``forced`` (whose weights ran away) held at the apex of their cones and the rest
+    solved again, releasing every held output whose dual pair shows a nonzero optimal spread; the
+    certificate decides whether the guess was right.  ``(mu, nu)``, or ``None`` where it fails;
+    raises the :class:`_Failure` of a time limit."""
+    if forced is None or not forced.any():
+        return None
+    for _ in range(_APEX_ROUNDS):
+        try:
+            mu, nu, _ = _ipm(data, {**options, "line_search": True}, record, None, forced)
+        except _Failure as exc:
+            if exc.status == "TimeLimit":
+                raise
+            return None
+        # an output at the apex needs a dual pair with ‖ξ‖ = 2ν·std ≤ λΣμ; where that fails its
+        # optimal spread is not zero: release it and solve again
+        v = data.fluctuations(nu)[0]
+        need = 2.0 * nu * np.sqrt(np.maximum(v, 0.0))
+        have = np.bincount(data.side_out, weights=data.side_lam * mu, minlength=data.p)
+        release = forced & (need > (1.0 + 1e-6) * have)
+        if not release.any():
+            return mu, nu
+        forced = forced & ~release
+    return None
 
 
 def _polished(data: StructuredProblem, mu: np.ndarray, nu: np.ndarray, settings: Settings):
