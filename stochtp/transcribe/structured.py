@@ -971,8 +971,7 @@ def solve_structured(problem: StochasticLQ, N: int, lifting: Lifting | None = No
                              solve_s=time.perf_counter() - t1, build_s=build)
         try:
             solved = _apex_rung(data, options, record, getattr(failure, "apex", None))
-            if solved is None and options["retry_line_search"]:
-                # a fresh start whose weights do not depend on the units of the outputs
+            if solved is None:  # a fresh start whose weights do not depend on the units of the outputs
                 mu, nu, _ = _ipm(data, options, record, free_curvature=True)
                 solved = (mu, nu)
         except _Failure as exc:
