@@ -22,7 +22,8 @@ They are the central path, at ``μz = νw = τ → 0``, of the SOC log-barrier p
 interior-point method with Mehrotra's predictor-corrector follows it.  Its Newton systems are in
 the ``p = rows × steps`` outputs only: the Jacobian ``H = ∂v/∂ν`` has the closed form of
 :func:`variance_jacobian`, the mean enters through ``G``; both are truncated where the closed loop
-has forgotten an output to 1e-3 (:func:`memory_steps`), so that the Newton matrix, its unknowns
+has forgotten an output to 1e-3 (:func:`memory_steps`; ``H``'s columns at √1e-3, its terms being
+products of two propagations), so that the Newton matrix, its unknowns
 interleaved per output, is a band matrix (:class:`_NewtonSystem`).  No coefficient array of the
 PCE is ever formed; the answer is a :class:`~stochtp.transcribe.feedback.FeedbackLaw`.
 
