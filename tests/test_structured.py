@@ -126,6 +126,23 @@ def test_mean_response_equals_a_dense_kkt_solve(seed, monkeypatch):
     assert np.allclose(xs, x, atol=1e-9 * max(1.0, np.abs(x).max()))
 
 
+@pytest.mark.parametrize("n,m,N", [(6, 2, 60), (10, 4, 100)])
+def test_the_truncated_variance_jacobian_is_within_its_truncation(n, m, N, monkeypatch):
+    """The Jacobian the Newton steps use, its columns dropped at √_FORGOTTEN, differs from the closed
+    form kept to rounding (itself checked against central differences above) by at most 10·_FORGOTTEN of
+    √(H_ii H_jj) in every entry (measured: 3e-4 and 1.5e-4)."""
+    problem = _bench_scale().scale_problem(n, m, 0)
+    nu = np.random.default_rng(n).random(S.StructuredProblem(problem, N).p) * 0.1
+    data = S.StructuredProblem(problem, N)
+    H = data.variance_jacobian(*data.fluctuations(nu)[1:5])
+    monkeypatch.setattr(S, "_FORGOTTEN", 1e-16)
+    exact = S.StructuredProblem(problem, N)
+    H_exact = exact.variance_jacobian(*exact.fluctuations(nu)[1:5]).toarray()
+    scale = np.sqrt(np.outer(np.abs(np.diag(H_exact)), np.abs(np.diag(H_exact))))
+    assert H.band < exact.variance_jacobian(*exact.fluctuations(nu)[1:5]).band  # it does truncate
+    assert np.all(np.abs(H.toarray() - H_exact) <= 10 * 1e-3 * scale)
+
+
 @pytest.mark.parametrize("make,N", [
     (lambda: st.examples.cstr_variance().replace(chance=[st.Chance(state="xB", lower=-0.3, prob=0.8)]), 300),
     (lambda: _bench_scale().scale_problem(10, 4, 0), 150),
