@@ -82,14 +82,17 @@ def check_data_feasibility(problem: StochasticLQ, lifting: Lifting, x0_mean: np.
                     f"distribution alone: mean {row.c @ mean0:.6g}, std {std:.6g}, λ = {row.tightening:.6g}",
                     status="infeasible_initial", horizon=N)
             if row.two_sided:
-                for k in range(1, N + 1):
-                    fresh = (lifting.birth == k)
-                    std_k = float(np.sqrt(np.sum((row.c @ lifting.initial[:, fresh]) ** 2)))
-                    if 2 * row.tightening * std_k > (row.upper - row.lower) * (1 + tol):
-                        raise InfeasibleError(
-                            f"chance constraint {row.index} ({row.label}) cannot hold at k = {k}: the noise "
-                            f"entering at that step alone has std {std_k:.6g}, and λ·std exceeds half the "
-                            f"width {(row.upper - row.lower) / 2:.6g}", status="infeasible_noise", horizon=N)
+                # the std of c'X(k) that the noise born at step k alone gives, for every k at once
+                fresh = np.bincount(lifting.birth, weights=(row.c @ lifting.initial) ** 2, minlength=N + 1)
+                too_wide = np.flatnonzero(2 * row.tightening * np.sqrt(fresh[1:N + 1])
+                                          > (row.upper - row.lower) * (1 + tol))
+                if too_wide.size:
+                    k = int(too_wide[0]) + 1
+                    std_k = float(np.sqrt(fresh[k]))
+                    raise InfeasibleError(
+                        f"chance constraint {row.index} ({row.label}) cannot hold at k = {k}: the noise "
+                        f"entering at that step alone has std {std_k:.6g}, and λ·std exceeds half the "
+                        f"width {(row.upper - row.lower) / 2:.6g}", status="infeasible_noise", horizon=N)
     check_parallel_feasibility(problem, lifting, tol)
 
 

@@ -76,6 +76,35 @@ def test_variance_jacobian_equals_central_differences(seed, untruncated):
     assert np.linalg.eigvalsh(H).max() <= 1e-10 * max(1.0, np.abs(H).max())  # ∂v/∂ν ≼ 0
 
 
+@pytest.mark.parametrize("seed", [1, 4, 9, 22])
+def test_the_fluctuation_pass_equals_the_generic_riccati_pass(seed):
+    """The compiled Riccati and covariance passes of the fluctuations (:mod:`stochtp.transcribe._kernels`)
+    against :func:`~stochtp.transcribe.feedback.riccati_pass` with per-step weights ``Q̃ + ν c c'``
+    and the covariance recursion written out, at random weights."""
+    from stochtp.transcribe.feedback import riccati_pass
+
+    problem, N, _ = random_problem(seed)
+    data = S.StructuredProblem(problem, N)
+    nu = np.random.default_rng(seed).uniform(0.0, 3.0, data.p)
+    v, K, Acl, G, Sig, value = data.fluctuations(nu)
+    n, Qt, Rt, St = problem.n, *problem.fluctuation_weights
+    g = np.concatenate([data.c, data.d], axis=1)
+    weight = np.zeros((N + 1, data.R))
+    weight.ravel()[data.index] = nu
+    Wk = np.einsum("kr,ri,rj->kij", weight, g, g)
+    Kr, Gr, Pr = riccati_pass(problem.A, problem.B, Qt + Wk[:N, :n, :n], Rt + Wk[:N, n:, n:], St + Wk[:N, :n, n:],
+                              problem.Qf + Wk[N, :n, :n], N)
+    np.testing.assert_allclose(K, Kr, rtol=1e-10, atol=1e-10 * np.abs(Kr).max())
+    np.testing.assert_allclose(G, Gr, rtol=1e-10, atol=1e-10 * np.abs(Gr).max())
+    assert value == pytest.approx(float(np.einsum("kij,kij->", Pr, data.W)), rel=1e-10)
+    cov = [data.W[0]]
+    for k in range(N):
+        cov.append(Acl[k] @ cov[-1] @ Acl[k].T + data.W[k + 1])
+    np.testing.assert_allclose(Sig, np.array(cov), rtol=1e-12, atol=1e-12 * np.abs(Sig).max())
+    chat = np.concatenate([data.c[None] - np.einsum("rm,kmn->krn", data.d, K), data.c[None]])
+    np.testing.assert_allclose(v, np.einsum("kri,kij,krj->kr", chat, Sig, chat).ravel()[data.index], rtol=1e-10)
+
+
 def _dense_mean(problem, N, lifting, linear):
     """The mean's LQ problem with extra linear terms, by one dense KKT solve (no Riccati)."""
     n, m = problem.n, problem.m
@@ -159,7 +188,8 @@ def test_the_closed_loops_memory_predicts_the_band_of_the_greens_matrix(make, N)
 @pytest.mark.parametrize("p,band,banded", [(40, 3, True), (40, 3, False), (60, 11, True), (7, 6, True)])
 def test_the_newton_system_in_band_storage_equals_a_dense_solve(p, band, banded, monkeypatch):
     """The interleaved band factorisation against ``numpy.linalg.solve`` of the block matrix written
-    out densely, on random band matrices with held rows."""
+    out densely, on random symmetric band matrices with held rows; a second system written into the
+    first one's band storage (as the iterates reuse it) solves as its own dense matrix."""
     rng = np.random.default_rng(p + band)
     offset = np.abs(np.subtract.outer(np.arange(p), np.arange(p)))
 
@@ -167,26 +197,31 @@ def test_the_newton_system_in_band_storage_equals_a_dense_solve(p, band, banded,
         X = rng.normal(size=(p, p))
         return np.where(offset <= band, X + X.T, 0.0)
 
-    G, HJ = band_matrix(), band_matrix()
-    a, r12, r21, r22, b, e2 = (rng.normal(size=p) for _ in range(6))
-    fixed = rng.random(p) < 0.2
-    K = HJ + np.diag(b)
-    M = np.block([[np.eye(p) + a[:, None] * G, r12[:, None] * K],
-                  [r21[:, None] * G, r22[:, None] * K + np.diag(e2)]])
-    M[p + np.flatnonzero(fixed)] = 0.0
-    M[p + np.flatnonzero(fixed), p + np.flatnonzero(fixed)] = 1.0
-    rhs = rng.normal(size=2 * p)
     monkeypatch.setattr(S, "_BAND_FRACTION", 10.0 if banded else 0.0)
-    newton = S._NewtonSystem(S.BandMatrix.from_dense(G, band), S.BandMatrix.from_dense(HJ, band), band,
-                             a, r12, r21, r22, b, e2, fixed)
-    assert newton.banded is banded
-    assert np.allclose(newton.solve(rhs), np.linalg.solve(M, rhs), rtol=1e-9, atol=1e-9)
+    buffer = None
+    for _ in range(2):
+        G, H = band_matrix(), band_matrix()
+        J, a, r12, r21, r22, b, e2 = (rng.normal(size=p) for _ in range(7))
+        fixed = rng.random(p) < 0.2
+        K = H * J[None, :] + np.diag(b)
+        M = np.block([[np.eye(p) + a[:, None] * G, r12[:, None] * K],
+                      [r21[:, None] * G, r22[:, None] * K + np.diag(e2)]])
+        M[p + np.flatnonzero(fixed)] = 0.0
+        M[p + np.flatnonzero(fixed), p + np.flatnonzero(fixed)] = 1.0
+        rhs = rng.normal(size=2 * p)
+        newton = S._NewtonSystem(S.BandMatrix.from_dense(G, band), S.BandMatrix.from_dense(H, band), J, band,
+                                 a, r12, r21, r22, b, e2, fixed, buffer)
+        assert newton.banded is banded
+        assert np.allclose(newton.solve(rhs), np.linalg.solve(M, rhs), rtol=1e-9, atol=1e-9)
+        if banded:
+            assert buffer is None or newton.buffer is buffer
+            buffer = newton.buffer
 
 
 @hsettings(max_examples=30, deadline=None)
 @given(p=hst.integers(1, 30), band=hst.integers(0, 12), draw=hst.integers(0, 2 ** 31 - 1))
 def test_a_band_matrix_acts_as_its_dense_matrix(p, band, draw):
-    """:class:`BandMatrix` products, column scaling and diagonals against the dense matrix."""
+    """:class:`BandMatrix` products and column scaling against the dense matrix."""
     rng = np.random.default_rng(draw)
     offset = np.abs(np.subtract.outer(np.arange(p), np.arange(p)))
     X = np.where(offset <= band, rng.normal(size=(p, p)), 0.0)
@@ -195,10 +230,6 @@ def test_a_band_matrix_acts_as_its_dense_matrix(p, band, draw):
     assert np.array_equal(M.toarray(), X)
     np.testing.assert_allclose(M @ x, X @ x, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(M.scale_columns(J).toarray(), X * J[None, :], rtol=1e-15, atol=0)
-    D = M.diagonals(band + 2)
-    for e in range(-band - 2, band + 3):
-        i = np.arange(max(0, -e), min(p, p - e))
-        assert np.array_equal(D[band + 2 + e, i], X[i, i + e] if abs(e) <= band else np.zeros(i.size))
 
 
 # -- the certificate --------------------------------------------------------------------------------

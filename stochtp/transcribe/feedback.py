@@ -18,6 +18,7 @@ import scipy.linalg as sla
 
 from ..lifting import Lifting
 from ..problem import StochasticLQ
+from ._kernels import backward_affine, forward_affine
 
 __all__ = ["FeedbackLaw", "solve_small", "riccati_pass", "riccati_gains", "riccati_values", "affine_riccati", "affine_value", "stabilising_gain", "stabilising_gains",
            "fresh_covariances", "propagate_fluctuations", "coefficient_arrays"]
@@ -153,10 +154,7 @@ def _affine_backward(problem: StochasticLQ, dist: np.ndarray, N: int, Qf_extra: 
     rr = 0.5 * (P_.r + ru)  # (N, m)
     Pd = np.einsum("kij,kj->ki", Ps[1:], dist)  # P(k+1) d(k)
     offset = 0.5 * (P_.q + qx[:N]) - np.einsum("kji,kj->ki", K, rr)
-    pv = np.empty((N + 1, n))
-    pv[N] = 0.5 * (P_.qf + qx[N])
-    for k in range(N - 1, -1, -1):
-        pv[k] = Acl[k].T @ (Pd[k] + pv[k + 1]) + offset[k]
+    pv = backward_affine(Acl, np.stack([Pd, offset]), 0.5 * (P_.qf + qx[N]))
     nxt = Pd + pv[1:]
     hu = nxt @ B + rr
     v = hu / Gs[:, 0, 0, None] if m == 1 else np.linalg.solve(Gs, hu[:, :, None])[:, :, 0]
@@ -190,14 +188,10 @@ def affine_riccati(problem: StochasticLQ, dist: np.ndarray, x0: np.ndarray, N: i
     Returns the mean trajectory ``x (N+1, n)`` and ``u (N, m)``.
     """
     B = problem.B
-    n = B.shape[0]
     K, v, _, _ = _affine_backward(problem, dist, N, Qf_extra, linear)
     Acl = _mean_pass(problem, N, Qf_extra)[3]
     offset = dist - v @ B.T  # x(k+1) = (A − BK) x(k) − B v(k) + d(k)
-    x = np.empty((N + 1, n))
-    x[0] = x0
-    for k in range(N):
-        x[k + 1] = Acl[k] @ x[k] + offset[k]
+    x = forward_affine(Acl, offset, np.asarray(x0, dtype=float))
     u = -np.einsum("kij,kj->ki", K, x[:N]) - v
     return x, u
 

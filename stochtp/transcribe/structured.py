@@ -44,7 +44,7 @@ import warnings
 
 import numpy as np
 from scipy.linalg import LinAlgWarning, lu_factor, lu_solve
-from scipy.linalg.lapack import dgbtrf, dgbtrs, dposv
+from scipy.linalg.lapack import dgbtrf, dgbtrs
 
 from ..errors import ProblemError
 from ..lifting import Lifting, lift
@@ -52,8 +52,8 @@ from ..problem import StochasticLQ
 from ..settings import Settings, resolve_settings
 from .base import RawSolution
 from ..solution import stage_costs
-from .feedback import (FeedbackLaw, _mean_pass, affine_riccati, affine_value, fresh_covariances, solve_small,
-                       stabilising_gains)
+from ._kernels import covariances, green_pass, newton_band, riccati_gains
+from .feedback import FeedbackLaw, _mean_pass, affine_riccati, affine_value, fresh_covariances, stabilising_gains
 
 __all__ = ["StructuredProblem", "BandMatrix", "solve_structured", "variance_jacobian", "dual_bound", "primal_dual",
            "memory_steps"]
@@ -324,7 +324,7 @@ class StructuredProblem:
         return out
 
     def _fluctuations(self, nu: np.ndarray):
-        N, R, A, B, n, m = self.N, self.R, self.A, self.B, self.n, self.m
+        N, R, A, B, n = self.N, self.R, self.A, self.B, self.n
         Qt, Rt, St = self.weights
         full = np.zeros((N + 1) * R)
         full[self.index] = nu
@@ -337,30 +337,12 @@ class StructuredProblem:
         Wk[:, :n, n:] += St
         Wk[:, n:, :n] += St.T
         AB = np.concatenate([A, B], axis=1)
-        ABT = AB.T.copy()
         P = self.problem.Qf + Wk[N, :n, :n] - Qt
-        value = float(np.vdot(P, self.W[N]))
-        K, G = np.empty((N, m, n)), np.empty((N, m, m))
-        for k in range(N - 1, -1, -1):
-            # M = [A B]'P[A B] + W(k): G = M_uu, K = G⁻¹M_ux, P ← M_xx − M_xu K
-            M = ABT @ P @ AB
-            M += Wk[k]
-            G[k] = M[n:, n:]
-            if m == 1:
-                K[k] = solve_small(G[k], M[n:, :n])
-            else:
-                _, K[k], info = dposv(G[k], M[n:, :n])
-                if info != 0:  # not positive definite to working precision: LU, or its error
-                    K[k] = solve_small(G[k], M[n:, :n])
-            P = M[:n, :n] - M[:n, n:] @ K[k]
-            P += P.T
-            P *= 0.5
-            value += float(np.vdot(P, self.W[k]))
+        K, G, value, failed = riccati_gains(AB, Wk, np.ascontiguousarray(P), self.W)
+        if failed >= 0:
+            raise np.linalg.LinAlgError(f"singular R + B'PB at step {failed} of the fluctuations' Riccati pass")
         Acl = A[None] - np.matmul(B, K)
-        Sig = np.empty((N + 1, n, n))
-        Sig[0] = self.W[0]
-        for k in range(N):
-            np.add(Acl[k] @ Sig[k] @ Acl[k].T, self.W[k + 1], out=Sig[k + 1])
+        Sig = covariances(Acl, self.W)
         chat = np.empty((N + 1, R, n))
         chat[:N] = self.c[None] - np.matmul(self.d[None], K)
         chat[N] = self.c
@@ -387,52 +369,15 @@ class StructuredProblem:
         then below ``_FORGOTTEN`` of its first, as those of the mean's ``G`` are at ``_FORGOTTEN``."""
         N, R, p, n = self.N, self.R, self.p, self.n
         forgotten = _FORGOTTEN if Sig is None else float(np.sqrt(_FORGOTTEN))
-        total = (N + 1) * R
-        cap = min(4 * R, total)  # the half-width held so far (grown when a block needs more)
-        store = np.zeros((total, 2 * cap + 1))  # store[i, cap + e] = entry (i, i + e)
-        work = np.empty((2, 0))  # the two factors of each step's block, written in place
-        band = 0  # the largest |i − j| of an entry kept
-        # β and α of every output, by its flat index (step·R + row), overwritten as the pass goes
-        # back: at step l the live columns are those of the outputs of steps l, l + 1, …
-        chat = self.c.T[None] - np.matmul(K.transpose(0, 2, 1), self.d.T[None])  # (N, n, R)
-        beta = np.zeros((n, total))
-        alpha = np.zeros((self.m, total))
-        beta[:, N * R:] = self.c.T
-        top = np.empty(total)  # each output's ‖ĉ‖ + ‖d‖ at its own step
-        top[:N * R] = (np.linalg.norm(chat, axis=1) + np.linalg.norm(self.d, axis=1)).ravel()
+        chat = self.c[None] - np.matmul(self.d[None], K)  # (N, R, n): ĉ_i' of each step's outputs
+        top = np.empty((N + 1) * R)  # each output's ‖ĉ‖ + ‖d‖ at its own step
+        top[:N * R] = (np.linalg.norm(chat, axis=2) + np.linalg.norm(self.d, axis=1)).ravel()
         top[N * R:] = np.linalg.norm(self.c, axis=1)
         np.maximum(top, 1e-300, out=top)
-        hi = R  # the outputs from step l + 1 on that the closed loop still remembers
         G_inv = np.linalg.inv(G)  # (N, m, m): one batched inversion instead of a solve per step
-        BT, dT = self.B.T, self.d.T
-        for step in range(N - 1, -1, -1):
-            lo, nxt = step * R, step * R + R
-            alpha[:, nxt:nxt + hi] = BT @ beta[:, nxt:nxt + hi]
-            beta[:, nxt:nxt + hi] = Acl[step].T @ beta[:, nxt:nxt + hi]
-            alpha[:, lo:nxt] = dT
-            beta[:, lo:nxt] = chat[step]
-            width = R + hi
-            a_l, b_l = alpha[:, lo:lo + width], beta[:, lo:lo + width]
-            if work.shape[1] < width * width:
-                work = np.empty((2, width * width))
-            block = np.matmul(a_l.T, G_inv[step] @ a_l, out=work[0, :width * width].reshape(width, width))
-            if Sig is not None:
-                spread = np.matmul(b_l.T, Sig[step] @ b_l, out=work[1, :width * width].reshape(width, width))
-                np.multiply(block, spread, out=block)
-            band = max(band, width - 1)
-            if width - 1 > cap:
-                wider = max(width - 1, min(2 * cap, total))
-                grown = np.zeros((total, 2 * wider + 1))
-                grown[:, wider - cap:wider + cap + 1] = store
-                store, cap = grown, wider
-            # the block's entry (a, b) is store[lo + a, cap + b − a]: a strided view of the store
-            view = np.ndarray((width, width), dtype=float, buffer=store, offset=8 * (lo * (2 * cap + 1) + cap),
-                              strides=(16 * cap, 8))
-            view += block
-            # forget the outputs whose influence has decayed below `forgotten` of its start
-            size = np.sqrt(np.einsum("ij,ij->j", b_l, b_l)) + np.sqrt(np.einsum("ij,ij->j", a_l, a_l))
-            keep = np.flatnonzero(size > forgotten * top[lo:lo + width])
-            hi = max(int(keep[-1]) + 1 if keep.size else R, R)
+        spread = Sig is not None
+        store, cap, band = green_pass(chat, self.c, self.d, np.ascontiguousarray(self.B), Acl, G_inv,
+                                      Sig if spread else np.zeros((1, n, n)), spread, forgotten, top)
         # the outputs are the first p of (step, row) (the missing ones, inputs at step N, are last)
         rows = store[:p, cap - band:cap + band + 1].copy()
         rows[np.arange(p)[:, None] + np.arange(-band, band + 1)[None, :] >= p] = 0.0
@@ -509,7 +454,6 @@ class BandMatrix:
         self.p = rows.shape[0]
         self.band = (rows.shape[1] - 1) // 2
         self.shape = (self.p, self.p)
-        self._diagonals = None
 
     @classmethod
     def from_dense(cls, X: np.ndarray, band: int) -> BandMatrix:
@@ -538,17 +482,6 @@ class BandMatrix:
         """``M · diag(J)``."""
         return BandMatrix(self.rows * self._shifted(J))
 
-    def diagonals(self, band: int) -> np.ndarray:
-        """``D[band + e, i]`` = entry ``(i, i + e)`` for ``e = -band..band`` (``band ≥ self.band``).
-        Kept for the next call with the same ``band`` (read-only: the mean's ``G`` is the same
-        matrix at every iterate)."""
-        if self._diagonals is None or self._diagonals.shape[0] != 2 * band + 1:
-            D = np.zeros((2 * band + 1, self.p))
-            D[band - self.band:band + self.band + 1] = self.rows.T
-            D.flags.writeable = False
-            self._diagonals = D
-        return self._diagonals
-
     def toarray(self) -> np.ndarray:
         X = np.zeros((self.p, self.p))
         for e in range(-self.band, self.band + 1):
@@ -569,20 +502,21 @@ class _NewtonSystem:
     """The Newton matrix of one iterate, factored once and solved for several right-hand sides:
 
     ``[[I + diag(a) G, diag(r12) K], [diag(r21) G, diag(r22) K + diag(e2)]]`` with
-    ``K = HJ + diag(b)``, the rows ``fixed`` of its second block replaced by identity rows.
+    ``K = H diag(J) + diag(b)``, the rows ``fixed`` of its second block replaced by identity rows.
 
-    ``G`` and ``HJ`` vanish beyond the offset ``band`` from their diagonals (the closed loop forgets an
+    ``G`` and ``H`` (symmetric) vanish beyond the offset ``band`` from their diagonals (the closed loop forgets an
     output: :meth:`StructuredProblem._green`), so with the unknowns interleaved per output,
     ``(dŝ_1, dθ_1, dŝ_2, …)``, the matrix is a band matrix of half-bandwidth ``2·band + 1``."""
 
-    def __init__(self, G: BandMatrix, HJ: BandMatrix, band, a, r12, r21, r22, b, e2, fixed):
+    def __init__(self, G: BandMatrix, H: BandMatrix, J, band, a, r12, r21, r22, b, e2, fixed,
+                 buffer: np.ndarray | None = None):
         p = G.p
         self.p = p
         half = 2 * band + 1
         self.banded = half < _BAND_FRACTION * 2 * p
         if not self.banded:
             M = np.empty((2 * p, 2 * p))
-            G, HJ = G.toarray(), HJ.toarray()
+            G, HJ = G.toarray(), H.toarray() * J[None, :]
             np.multiply(G, a[:, None], out=M[:p, :p])
             M[:p, :p][np.diag_indices(p)] += 1.0
             np.multiply(HJ, r12[:, None], out=M[:p, p:])
@@ -601,26 +535,10 @@ class _NewtonSystem:
                 except LinAlgWarning as exc:
                     raise np.linalg.LinAlgError(str(exc)) from None
             return
-        # the diagonals of offset e = -band..band of the four blocks, D[e + band, i] = X[i, i + e],
-        # written into LAPACK's band storage: entry (r, c) of the interleaved matrix at ab[kl + ku + r − c, c]
-        held = fixed.astype(float)
-        on = band  # the row of the main diagonal
-        Dg, Dh = G.diagonals(band), HJ.diagonals(band).copy()
-        Dh[on] += b
-        D11 = a * Dg
-        D11[on] += 1.0
-        D12 = r12 * Dh
-        D21 = (r21 * (1.0 - held)) * Dg
-        D22 = (r22 * (1.0 - held)) * Dh
-        D22[on] = np.where(fixed, 1.0, D22[on] + e2)
         kl = ku = half
-        ab = np.zeros((2 * kl + ku + 1, 2 * p))
-        for d in range(2 * band + 1):
-            e = d - band
-            lo, hi = max(0, -e), min(p, p - e)
-            for s, t, D in ((0, 0, D11), (0, 1, D12), (1, 0, D21), (1, 1, D22)):
-                start = 2 * (lo + e) + t
-                ab[kl + ku + s - t - 2 * e, start:start + 2 * (hi - lo):2] = D[d, lo:hi]
+        ab = newton_band(G.rows, H.rows, J, a, r12, r21, r22, b, e2, fixed, kl, ku,
+                         buffer if buffer is not None else np.empty((0, 0)).T)
+        self.buffer = ab  # overwritten by its factors; free for the next iterate's matrix
         lu, piv, info = dgbtrf(ab, kl, ku, overwrite_ab=1)
         if info != 0:
             raise np.linalg.LinAlgError(f"singular Newton system (gbtrf info {info})")
@@ -746,6 +664,7 @@ def _ipm(data: StructuredProblem, options: dict, record: list, start: tuple | No
     closest = (np.inf, None)  # the least infeasibility and its iterate (mu, z, w, nu), to restart from
     least = (np.inf, np.inf, np.inf, 0)  # the least infeasibility, duality gap, residual; the last progress
     deadline = float(options.get("deadline", np.inf))
+    buffers: list = []  # the band storage of the Newton systems, kept across iterates
     for it in range(max_iter + 1):
         if time.perf_counter() > deadline:
             raise _Failure("TimeLimit", f"stopped at its time limit at iteration {it} "
@@ -809,8 +728,11 @@ def _ipm(data: StructuredProblem, options: dict, record: list, start: tuple | No
             # unknowns (dŝ, dθ): dȳ = −G dŝ, dμ_j = q_j (s_j dȳ + λ_j dt + ρ_j), 2t dt = (HJ + diag b) dθ + a
             key = float(b_[apex].sum()) if apex.any() else 0.0
             if key not in factors:
-                factors[key] = _NewtonSystem(data.G, HJ, band, a_i,
-                                             -b_i * Dt, -E3 * b_i, (E1 + E3 * c_i) * Dt, b_, E2, fixed)
+                slot = len(factors)  # this iterate's systems reuse the band storage of the last one's
+                factors[key] = _NewtonSystem(data.G, H, J, band, a_i, -b_i * Dt, -E3 * b_i, (E1 + E3 * c_i) * Dt,
+                                             b_, E2, fixed, buffers[slot] if slot < len(buffers) else None)
+                if slot == len(buffers) and factors[key].banded:
+                    buffers.append(factors[key].buffer)
             return factors[key]
 
         def direction(r2, corr5, target):
@@ -844,6 +766,7 @@ def _ipm(data: StructuredProblem, options: dict, record: list, start: tuple | No
 
         def weights_at(a, dth):
             return np.where(apex, 1.0 / np.maximum(om + a * dth, 1e-300), nu + a * dth)
+
 
         try:
             dmu_a, dz_a, dth_a, dw_a = direction(mu * z, 0.0, 0.0)
