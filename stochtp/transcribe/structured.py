@@ -39,6 +39,7 @@ the exact optimum; :func:`stochtp.solve` rejects an answer whose gap exceeds its
 
 from __future__ import annotations
 
+import functools
 import time
 import warnings
 
@@ -536,8 +537,8 @@ class _NewtonSystem:
                     raise np.linalg.LinAlgError(str(exc)) from None
             return
         kl = ku = half
-        ab = newton_band(G.rows, H.rows, J, a, r12, r21, r22, b, e2, fixed, kl, ku,
-                         buffer if buffer is not None else np.empty((0, 0)).T)
+        ab, self.scale = newton_band(G.rows, H.rows, J, a, r12, r21, r22, b, e2, fixed, kl, ku,
+                                     buffer if buffer is not None else np.empty((0, 0)).T)
         self.buffer = ab  # overwritten by its factors; free for the next iterate's matrix
         lu, piv, info = dgbtrf(ab, kl, ku, overwrite_ab=1)
         if info != 0:
@@ -551,6 +552,7 @@ class _NewtonSystem:
             return lu_solve(self.lu, rhs, check_finite=False)
         y = np.empty(2 * p)
         y[0::2], y[1::2] = rhs[:p], rhs[p:]
+        y *= self.scale
         x, info = dgbtrs(self.lu, self.kl, self.ku, y, self.piv)
         if info != 0:
             raise np.linalg.LinAlgError(f"band solve failed (gbtrs info {info})")
@@ -855,6 +857,21 @@ def solve_structured(problem: StochasticLQ, N: int, lifting: Lifting | None = No
     >>> raw.status, raw.X is None
     ('Solved', True)
     """
+    with _blas_controller().limit(limits=1, user_api="blas"):
+        return _solve_structured(problem, N, lifting, x0_mean=x0_mean, settings=settings, warm=warm)
+
+
+@functools.cache
+def _blas_controller():
+    """The BLAS libraries' thread pools, which the structured solve runs on one thread: LAPACK's band
+    factorisation blocks its updates into small products, which a second thread slows (n = 10,
+    N = 400: 8.0 against 9.3 ms a factorisation on 2 cores; the whole solve 0.39 against 0.42 s)."""
+    from threadpoolctl import ThreadpoolController  # noqa: PLC0415
+
+    return ThreadpoolController()
+
+
+def _solve_structured(problem: StochasticLQ, N: int, lifting: Lifting | None, *, x0_mean, settings, warm) -> RawSolution:
     options = resolve_settings(settings).structured
     t0 = time.perf_counter()
     lf = lifting if lifting is not None else lift(problem, N)
