@@ -112,7 +112,7 @@ STRUCTURED = {"tol": 1e-10, "max_iter": 100, "apex_switch": 0.9, "line_search": 
               "initial_weight": 1e-2,
               "max_outputs": 4000, "gap_tol": 1e-7,
               "backtracks": 8, "neighbourhood": 10.0, "stall": 25,
-              "first_above": 0.25, "min_states": 6, "time": (6.8e-8, 1.4e-7, 4.5e-3), "moment_time": 6.3e-6,
+              "first_above": 0.25, "min_states": 6, "time": (3.6e-8, 3.4e-8, 2.1e-5), "moment_time": 6.3e-6,
               "max_seconds": math.inf}
 
 # field -> (default, kind); the order is the order of the documentation
@@ -472,8 +472,8 @@ class Settings:
         where the conic path is predicted to take longer, in seconds; ``math.inf`` never), ``min_states``
         (``6``: with fewer states ``auto`` runs it only at long horizons, with the reduced NLP), ``max_seconds``
         (``math.inf``: the wall time after which it stops, status ``TimeLimit``; ``auto`` limits its attempt to
-        four times the predicted time, at least 2 s), and the time
-        models ``auto`` orders the two by at long horizons: ``time`` (``(6.8e-8, 1.4e-7, 4.5e-3)``, seconds
+        eight times the predicted time, at least 2 s), and the time
+        models ``auto`` orders the two by at long horizons: ``time`` (``(3.6e-8, 3.4e-8, 2.1e-5)``, seconds
         ``a·p·w² + b·N·n³ + c·N`` for ``p`` constrained outputs in a band ``w`` of them,
         :func:`stochtp.solve.structured_seconds`)
         and ``moment_time`` (``6.3e-6``, seconds per ``N·n⁴`` of the reduced NLP,

@@ -236,9 +236,9 @@ def _chain(problem: StochasticLQ, N: int, method: str, settings: Settings) -> tu
 
 #: ``auto`` stops a structured attempt after this many times its predicted time (at least
 #: ``_STRUCTURED_MIN_SECONDS``): one that has not converged by then is failing (a failing run can take
-#: six runs of up to ``max_iter`` iterations), and the chain goes on.  The time model predicts 1.3–7
+#: six runs of up to ``max_iter`` iterations), and the chain goes on.  The time model predicts 0.7–1.3
 #: times the measured time on the scale benchmark.
-_STRUCTURED_MARGIN = 4.0
+_STRUCTURED_MARGIN = 8.0
 _STRUCTURED_MIN_SECONDS = 2.0
 
 

@@ -488,14 +488,14 @@ def test_a_structured_run_stops_at_its_time_limit():
 
 def test_auto_stops_a_failing_structured_attempt_at_a_multiple_of_its_predicted_time():
     """Example 2, where the structured method does not converge, allowed 10 000 iterations without a
-    stall test: ``auto`` stops it at four times its predicted time (at least 2 s) and the conic path
+    stall test: ``auto`` stops it at eight times its predicted time (at least 2 s) and the conic path
     answers."""
     problem = st.examples.scalar_noise()
     options = {"first_above": 0.0, "min_states": 1, "max_iter": 10_000, "stall": 10_000}
     sol = st.solve(problem, 24, settings=st.Settings(structured=options))
     first = sol.stats["attempts"][0]
     assert (first["method"], first["status"]) == ("structured", "TimeLimit")
-    limit = max(4 * structured_seconds(problem, 24), 2.0)
+    limit = max(8 * structured_seconds(problem, 24), 2.0)
     assert first["seconds"] <= limit + 1.0  # the last iteration it began, and building its data
     assert _relerr(sol.cost, st.solve(problem, 24, method="conic").cost) <= 1e-9
 
