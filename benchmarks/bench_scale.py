@@ -17,7 +17,7 @@ set, the interpreter with stochtp imported included: ``baseline_mb``), three tim
 problem objects (no cached transcription), and the median is kept.  ``riccati`` solves the same
 problem without its chance constraints: the ratio column is ``seconds / riccati seconds``.  A
 method whose predicted time exceeds the budget (``--budget``, 120 s by default: the conic path's
-:func:`stochtp.solve.conic_seconds`, the moment path's ``c · N · n⁴`` fitted on the first rows) is
+:func:`stochtp.solve.conic_seconds`, the moment path's ``r · N · n⁴ + s · N``) is
 recorded as ``skipped`` with the prediction.  Fits ``seconds ≈ a · n^p · N^q`` per method.
 
 Writes ``results/scale.csv`` and ``results/scale_fit.csv``.

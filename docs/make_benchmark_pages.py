@@ -273,7 +273,7 @@ SCALE_INTRO = (
     "PCE SOCP, Clarabel) and `auto` (the chain `st.solve` picks). Each (case, method) runs in a fresh process, "
     "three times on fresh problem objects (once where a run is predicted to take over a third of the budget), "
     "median kept; `peak MB` is that process's peak resident set (`VmHWM`; the interpreter with stochtp imported "
-    "takes about 195 MB). Runs predicted to exceed the budget of 120 s by the time models `auto` orders its chain "
+    "takes about 305 MB, 110 MB of it numba's compiler). Runs predicted to exceed the budget of 120 s by the time models `auto` orders its chain "
     "by (`stochtp.solve.structured_seconds`, `moment_seconds`, `conic_seconds`) are `skipped`, runs that exceed "
     "180 s are stopped (`timeout`). The structured method's Newton systems are band matrices whose band is the "
     "closed loop's memory to 1e-3 (`stochtp.transcribe.structured.memory_steps`), so its cost grows like N at a fixed "

@@ -264,9 +264,11 @@ def structured_seconds(problem: StochasticLQ, N: int, settings: Settings | None 
 
 
 def moment_seconds(problem: StochasticLQ, N: int, settings: Settings | None = None) -> float:
-    """The predicted time of ``method="moment"``: ``r·N·n⁴`` (its Jacobian has about ``n⁴`` nonzeros per
-    step) with ``r`` = ``settings.structured["moment_time"]``."""
-    return float(resolve_settings(settings).structured["moment_time"] * N * problem.n ** 4)
+    """The predicted time of ``method="moment"``: ``r·N·n⁴ + s·N`` (its Jacobian has about ``n⁴``
+    nonzeros per step; ``s`` the per-step cost of the rest) with ``(r, s)`` =
+    ``settings.structured["moment_time"]``."""
+    r, s = resolve_settings(settings).structured["moment_time"]
+    return float(r * N * problem.n ** 4 + s * N)
 
 
 def conic_seconds(problem: StochasticLQ, N: int, settings: Settings | None = None) -> float:

@@ -251,16 +251,19 @@ def test_the_conic_retry_ladder_is_the_settings_one(scalar_noise):
 
 def test_auto_reads_its_thresholds_from_the_settings(scalar_noise):
     assert [a["method"] for a in st.solve(scalar_noise, 30).stats["attempts"]] == ["conic"]
+    # a long horizon by the threshold: the structured method first (predicted faster than the reduced
+    # NLP, stochtp.solve.structured_seconds and moment_seconds), which does not converge on this unstable
+    # problem without state cost (tests/test_structured.py), then the reduced NLP answers
+    assert solve_module.structured_seconds(scalar_noise, 30) < solve_module.moment_seconds(scalar_noise, 30)
     first = st.solve(scalar_noise, 30, settings=st.Settings(moment_first_above=0.0))
-    assert [a["method"] for a in first.stats["attempts"]] == ["moment"]
-    # a predicted conic time of ~0 s: the moment NLP's wall-time limit stops it; with one state the
-    # structured method comes next (it does not converge on this unstable problem without state cost,
-    # tests/test_structured.py), and the conic path answers
+    assert [(a["method"], a["outcome"]) for a in first.stats["attempts"]] == [("structured", "failed"),
+                                                                              ("moment", "accepted")]
+    # a predicted conic time of ~0 s: the moment NLP's wall-time limit stops it, and the conic path answers
     hurried = st.solve(scalar_noise, 30, settings=st.Settings(moment_first_above=0.0, conic_time=(1e-30, 1.0)))
-    assert [(a["method"], a["outcome"]) for a in hurried.stats["attempts"]] == [("moment", "failed"),
-                                                                                ("structured", "failed"),
+    assert [(a["method"], a["outcome"]) for a in hurried.stats["attempts"]] == [("structured", "failed"),
+                                                                                ("moment", "failed"),
                                                                                 ("conic", "accepted")]
-    assert hurried.stats["attempts"][0]["status"] == "Maximum_WallTime_Exceeded"
+    assert hurried.stats["attempts"][1]["status"] == "Maximum_WallTime_Exceeded"
     assert solve_module.conic_seconds(scalar_noise, 30, st.Settings(conic_time=(2.0, 1.0))) == pytest.approx(
         2.0 * solve_module.conic_seconds(scalar_noise, 30, st.Settings(conic_time=(1.0, 1.0))))
 

@@ -25,7 +25,9 @@ the ``p = rows × steps`` outputs only: the Jacobian ``H = ∂v/∂ν`` has the 
 has forgotten an output to 1e-3 (:func:`memory_steps`; ``H``'s columns at √1e-3, its terms being
 products of two propagations), so that the Newton matrix, its unknowns
 interleaved per output, is a band matrix (:class:`_NewtonSystem`).  No coefficient array of the
-PCE is ever formed; the answer is a :class:`~stochtp.transcribe.feedback.FeedbackLaw`.
+PCE is ever formed; the answer is a :class:`~stochtp.transcribe.feedback.FeedbackLaw`.  The passes
+over the steps (Riccati, covariances, Green's matrices, the Newton matrix's band storage) are
+compiled (:mod:`~stochtp.transcribe._kernels`), and the solve runs BLAS on one thread.
 
 Where an input's optimal spread is zero (the apex of its cone) its weight grows without bound;
 those outputs are iterated in ``ω = 1/ν`` (the complementarity ``w = τω``), in which the apex is a
@@ -507,7 +509,8 @@ class _NewtonSystem:
 
     ``G`` and ``H`` (symmetric) vanish beyond the offset ``band`` from their diagonals (the closed loop forgets an
     output: :meth:`StructuredProblem._green`), so with the unknowns interleaved per output,
-    ``(dŝ_1, dθ_1, dŝ_2, …)``, the matrix is a band matrix of half-bandwidth ``2·band + 1``."""
+    ``(dŝ_1, dθ_1, dŝ_2, …)``, the matrix is a band matrix of half-bandwidth ``2·band + 1``, its rows
+    equilibrated before LAPACK's ``gbtrf`` factors it (:func:`~stochtp.transcribe._kernels.newton_band`)."""
 
     def __init__(self, G: BandMatrix, H: BandMatrix, J, band, a, r12, r21, r22, b, e2, fixed,
                  buffer: np.ndarray | None = None):
