@@ -354,9 +354,31 @@ def test_the_apex_rung_holds_runaway_inputs_at_their_apex(seed, monkeypatch):
 
     monkeypatch.setattr(S, "_ipm", spy)
     sol = st.solve(problem, N, method="structured")
-    assert calls[:2] == [False, False] and all(calls[2:]) and len(calls) > 2
+    held = calls.index(True)  # the ladder's runs (the coarse and the plain first run, the line search) stall
+    assert held >= 3 and not any(calls[:held]) and all(calls[held:])
     assert _relerr(sol.cost, ref.cost) <= REL
     assert sol.stats["check"]["duality_gap"] <= 1e-7
+
+
+def test_where_the_coarse_first_run_fails_the_plain_run_starts_afresh(monkeypatch):
+    """The first run's Newton steps use Jacobians truncated at ``_FORGOTTEN_EARLY`` while far from
+    feasible; where that run fails (here: made to), the next run is the plain one from the start, not from
+    the coarse run's iterate, and it converges to conic's optimum."""
+    problem, N, _ = random_problem(2)
+    ref = st.solve(problem, N, method="conic")
+    calls = []
+    original = S._ipm
+
+    def spy(data, options, record, start=None, forced=None, free_curvature=False):
+        calls.append((bool(options.get("coarse_start")), start is None))
+        if options.get("coarse_start"):
+            original(data, {**options, "max_iter": 3}, record, start, forced, free_curvature)  # raises
+        return original(data, options, record, start, forced, free_curvature)
+
+    monkeypatch.setattr(S, "_ipm", spy)
+    sol = st.solve(problem, N, method="structured")
+    assert calls == [(True, True), (False, True)]
+    assert _relerr(sol.cost, ref.cost) <= REL
 
 
 @pytest.mark.parametrize("seed", [30, 82])

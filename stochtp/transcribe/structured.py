@@ -23,8 +23,8 @@ interior-point method with Mehrotra's predictor-corrector follows it.  Its Newto
 the ``p = rows × steps`` outputs only: the Jacobian ``H = ∂v/∂ν`` has the closed form of
 :func:`variance_jacobian`, the mean enters through ``G``; both are truncated where the closed loop
 has forgotten an output to 1e-3 (:func:`memory_steps`; ``H``'s columns at √1e-3, its terms being
-products of two propagations), so that the Newton matrix, its unknowns
-interleaved per output, is a band matrix (:class:`_NewtonSystem`).  No coefficient array of the
+products of two propagations; the first run's steps at 1e-2 while far from feasible), so that the Newton
+matrix, its unknowns interleaved per output, is a band matrix (:class:`_NewtonSystem`).  No coefficient array of the
 PCE is ever formed; the answer is a :class:`~stochtp.transcribe.feedback.FeedbackLaw`.  The passes
 over the steps (Riccati, covariances, Green's matrices, the Newton matrix's band storage) are
 compiled (:mod:`~stochtp.transcribe._kernels`), and the solve runs BLAS on one thread.
@@ -70,6 +70,14 @@ __all__ = ["StructuredProblem", "BandMatrix", "solve_structured", "variance_jaco
 #: The variance Jacobian's columns are dropped at its square root (:meth:`StructuredProblem._green`):
 #: the same 146 of 150 in 1618 iterations.
 _FORGOTTEN = 1e-3
+
+#: Where the iterate's relative infeasibility is above ``_EARLY_INFEASIBILITY`` (its first iterations,
+#: whose steps the slacks block), the first run's Newton steps truncate the Green's matrices at
+#: ``_FORGOTTEN_EARLY``: bands about a third narrower, the same iterations on the scale grid
+#: (n = 10, N = 400: 0.34 against 0.39 s).  Where that run fails, the ladder of
+#: :func:`solve_structured` starts again with them at ``_FORGOTTEN``.
+_FORGOTTEN_EARLY = 1e-2
+_EARLY_INFEASIBILITY = 1e-2
 
 #: The weight of an output whose spread no weight moves (kept positive for the divisions; never updated).
 _NO_WEIGHT = 1e-300
@@ -217,6 +225,7 @@ class StructuredProblem:
         self.dist = self.lifting.noise_mean @ P.E.T
         K, G, _, Acl = _mean_pass(P, N, None)
         self.G = self._green(K, Acl, G, None).scaled(0.5)
+        self.G_early = self._green(K, Acl, G, None, _FORGOTTEN_EARLY).scaled(0.5)
         self.y0 = self.mean_outputs(*self.mean_trajectory(np.zeros(self.p)))
 
     # -- the mean -----------------------------------------------------------------------------
@@ -357,7 +366,7 @@ class StructuredProblem:
         """The band of :attr:`G` (in outputs)."""
         return self.G.band
 
-    def _green(self, K, Acl, G, Sig) -> BandMatrix:
+    def _green(self, K, Acl, G, Sig, forgotten: float | None = None) -> BandMatrix:
         """``Σ_l (α_i(l)' G_l⁻¹ α_j(l)) · (β_i(l)' Σ_l β_j(l))`` over the steps ``l ≤ min(k_i, k_j)``
         (the second factor is 1 when ``Sig`` is None), for all pairs of outputs, in band storage.
 
@@ -371,7 +380,8 @@ class StructuredProblem:
         ``(α_i'G⁻¹α_j)(β_i'Σβ_j)``, so there a column is forgotten at ``√_FORGOTTEN``: its terms are
         then below ``_FORGOTTEN`` of its first, as those of the mean's ``G`` are at ``_FORGOTTEN``."""
         N, R, p, n = self.N, self.R, self.p, self.n
-        forgotten = _FORGOTTEN if Sig is None else float(np.sqrt(_FORGOTTEN))
+        forgotten = _FORGOTTEN if forgotten is None else forgotten
+        forgotten = forgotten if Sig is None else float(np.sqrt(forgotten))
         chat = self.c[None] - np.matmul(self.d[None], K)  # (N, R, n): ĉ_i' of each step's outputs
         top = np.empty((N + 1) * R)  # each output's ‖ĉ‖ + ‖d‖ at its own step
         top[:N * R] = (np.linalg.norm(chat, axis=2) + np.linalg.norm(self.d, axis=1)).ravel()
@@ -386,10 +396,11 @@ class StructuredProblem:
         rows[np.arange(p)[:, None] + np.arange(-band, band + 1)[None, :] >= p] = 0.0
         return BandMatrix(rows)
 
-    def variance_jacobian(self, K, Acl, G, Sig) -> BandMatrix:
+    def variance_jacobian(self, K, Acl, G, Sig, forgotten: float | None = None) -> BandMatrix:
         """``H = ∂v/∂ν`` (symmetric, negative semidefinite): ``H_ij = −2 Σ_l (α_i'G_l⁻¹α_j)(β_i'Σ_l β_j)``,
-        in band storage (zero beyond ``H.band`` from its diagonal)."""
-        return self._green(K, Acl, G, Sig).scaled(-2.0)
+        in band storage (zero beyond ``H.band`` from its diagonal; its columns dropped at
+        ``√forgotten``, by default ``√_FORGOTTEN``: :meth:`_green`)."""
+        return self._green(K, Acl, G, Sig, forgotten).scaled(-2.0)
 
 
 def variance_jacobian(data: StructuredProblem, nu: np.ndarray) -> np.ndarray:
@@ -591,6 +602,7 @@ def _ipm(data: StructuredProblem, options: dict, record: list, start: tuple | No
     bhat = sg * data.side_bound
     tol, max_iter, switch = float(options["tol"]), int(options["max_iter"]), float(options["apex_switch"])
     line_search = bool(options["line_search"])
+    coarse_start = bool(options.get("coarse_start", False))
     dd = data.d[data.row]
     has_u = np.any(dd != 0, axis=1)
     dnorm2 = np.maximum((dd ** 2).sum(1), 1e-300)
@@ -711,8 +723,12 @@ def _ipm(data: StructuredProblem, options: dict, record: list, start: tuple | No
             least = (min(infeasibility, least[0]), min(certified, least[1]), min(res, least[2]), it)
         if it == max_iter or it - least[3] >= stall:
             break
-        H = data.variance_jacobian(K, Acl, G, Sig)
-        band = max(data.G.band, H.band)  # G and H vanish beyond it
+        # far from feasibility the Newton steps are short (blocked by the slacks) and their Jacobians
+        # need less accuracy: truncated at _FORGOTTEN_EARLY, a narrower band
+        early = coarse_start and infeasibility > _EARLY_INFEASIBILITY
+        Gm = data.G_early if early else data.G
+        H = data.variance_jacobian(K, Acl, G, Sig, _FORGOTTEN_EARLY if early else None)
+        band = max(Gm.band, H.band)  # G and H vanish beyond it
         om = np.where(fixed, 0.0, 1.0 / nu)
         lmu = outputs_of(lam_s * mu)  # Σ λ_j μ_j
         J = np.where(apex, -nu ** 2, 1.0)  # dν = J dθ, θ = ν or ω
@@ -734,10 +750,10 @@ def _ipm(data: StructuredProblem, options: dict, record: list, start: tuple | No
             key = float(b_[apex].sum()) if apex.any() else 0.0
             if key not in factors:
                 slot = len(factors)  # this iterate's systems reuse the band storage of the last one's
-                factors[key] = _NewtonSystem(data.G, H, J, band, a_i, -b_i * Dt, -E3 * b_i, (E1 + E3 * c_i) * Dt,
+                factors[key] = _NewtonSystem(Gm, H, J, band, a_i, -b_i * Dt, -E3 * b_i, (E1 + E3 * c_i) * Dt,
                                              b_, E2, fixed, buffers[slot] if slot < len(buffers) else None)
-                if slot == len(buffers) and factors[key].banded:
-                    buffers.append(factors[key].buffer)
+                if factors[key].banded:  # a new storage where the band changed
+                    buffers[slot:slot + 1] = [factors[key].buffer]
             return factors[key]
 
         def direction(r2, corr5, target):
@@ -758,7 +774,7 @@ def _ipm(data: StructuredProblem, options: dict, record: list, start: tuple | No
                 raise np.linalg.LinAlgError("non-finite Newton step")
             ds, dth = sol[:p], sol[p:]
             dt = Dt * (HJ @ dth + b_ * dth + a_)
-            dy = -(data.G @ ds)
+            dy = -(Gm @ ds)
             dmu = q * (sg * dy[so] + lam_s * dt[so] + rho)
             dz = (-r2 - z * dmu) / mu
             dw = a_ + b_ * dth
@@ -889,7 +905,9 @@ def _solve_structured(problem: StochasticLQ, N: int, lifting: Lifting | None, *,
     settings = resolve_settings(settings)
     # full Newton steps first (fast where they work); then, if asked, again with backtracking
     options = {**options, "deadline": t0 + float(options["max_seconds"])}
-    ladder = [dict(options)]
+    # the first run with coarse Jacobians while far from feasible (_FORGOTTEN_EARLY); where it fails, the
+    # same run with every Jacobian at _FORGOTTEN, and the ladder goes on from there
+    ladder = [{**options, "coarse_start": True}, dict(options)]
     if options["retry_line_search"] and not options["line_search"]:
         ladder.append({**options, "line_search": True})
     restart = None
@@ -902,7 +920,8 @@ def _solve_structured(problem: StochasticLQ, N: int, lifting: Lifting | None, *,
             if exc.status == "TimeLimit":
                 return RawSolution(X=None, U=None, status=exc.status, iterations=len(record),
                                    solve_s=time.perf_counter() - t1, build_s=build)
-            restart = getattr(exc, "closest", None)  # the next rung starts where this one came closest
+            # the next rung starts where this one came closest (the run after the coarse one afresh)
+            restart = None if run_options.get("coarse_start") else getattr(exc, "closest", None)
             polished = None if exc.best is None else _polished(data, *exc.best, settings)
             if polished is not None:
                 law, bound, cost = polished
