@@ -162,6 +162,8 @@ class StructuredProblem:
     G : BandMatrix
         The mean's output Green's matrix: ``ȳ = ȳ₀ − G ŝ`` for linear terms ``ŝ_i y_i`` in the cost
         (zero beyond ``G.band`` from its diagonal).
+    G_early : BandMatrix
+        ``G`` truncated at ``_FORGOTTEN_EARLY`` (the first run's Newton steps far from feasibility).
     y0 : (p,) array
         The mean outputs of the unconstrained mean.
     """
