@@ -1,4 +1,5 @@
-"""Compiled inner loops of the structured path (:mod:`~stochtp.transcribe.structured`).
+"""Compiled inner loops: the passes of the structured path (:mod:`~stochtp.transcribe.structured`) and
+the mean's affine passes of every method (:mod:`~stochtp.transcribe.feedback`).
 
 Each is a recursion over the steps of the horizon whose steps are a few small matrix products: in
 Python every product is a call of a few microseconds, which at ``n = 10`` and ``N = 400`` was most of
@@ -77,7 +78,7 @@ def _solve_spd(G, rhs):
 
 
 @njit(cache=True)
-def riccati_gains(AB, Wk, PN, W):
+def weighted_riccati(AB, Wk, PN, W):
     """The backward Riccati pass of the fluctuations with the joint stage weights ``Wk`` (``(N + 1, n + m,
     n + m)``, of ``(x, u)``) and terminal weight ``PN``: ``M = [A B]'P[A B] + W(k)``, ``G = M_uu``,
     ``K = G⁻¹M_ux``, ``P ← M_xx − M_xu K``.  Returns ``(K, G, value, failed)``: ``value`` is
@@ -105,14 +106,15 @@ def riccati_gains(AB, Wk, PN, W):
 
 
 @njit(cache=True)
-def covariances(Acl, W):
-    """``Σ(0) = W(0)``, ``Σ(k + 1) = A_cl(k) Σ(k) A_cl(k)' + W(k + 1)``."""
+def closed_loop_covariances(Acl, W):
+    """``Σ(0) = W(0)``, ``Σ(k + 1) = A_cl(k) Σ(k) A_cl(k)' + W(k + 1)``, kept symmetric."""
     N = Acl.shape[0]
     n = W.shape[1]
     Sig = np.empty((N + 1, n, n))
     Sig[0] = W[0]
     for k in range(N):
-        Sig[k + 1] = Acl[k] @ Sig[k] @ Acl[k].T + W[k + 1]
+        S = Acl[k] @ Sig[k] @ Acl[k].T + W[k + 1]
+        Sig[k + 1] = 0.5 * (S + S.T)
     return Sig
 
 

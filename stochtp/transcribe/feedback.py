@@ -18,7 +18,7 @@ import scipy.linalg as sla
 
 from ..lifting import Lifting
 from ..problem import StochasticLQ
-from ._kernels import backward_affine, forward_affine
+from ._kernels import backward_affine, closed_loop_covariances, forward_affine
 
 __all__ = ["FeedbackLaw", "solve_small", "riccati_pass", "riccati_gains", "riccati_values", "affine_riccati", "affine_value", "stabilising_gain", "stabilising_gains",
            "fresh_covariances", "propagate_fluctuations", "coefficient_arrays"]
@@ -323,15 +323,7 @@ class FeedbackLaw:
 
     def covariances(self, problem: StochasticLQ, lifting: Lifting) -> np.ndarray:
         """``Σ(k) = Cov X(k)``, ``k = 0..N``: ``Σ(k+1) = (A − B K) Σ(k) (A − B K)' + W(k+1)``."""
-        N = self.K.shape[0]
-        W = fresh_covariances(lifting)
-        Sig = np.empty((N + 1, problem.n, problem.n))
-        Sig[0] = W[0]
-        for k in range(N):
-            Acl = problem.A - problem.B @ self.K[k]
-            Sig[k + 1] = Acl @ Sig[k] @ Acl.T + W[k + 1]
-            Sig[k + 1] = 0.5 * (Sig[k + 1] + Sig[k + 1].T)
-        return Sig
+        return closed_loop_covariances(problem.A[None] - np.matmul(problem.B, self.K), fresh_covariances(lifting))
 
     def coefficients(self, problem: StochasticLQ, lifting: Lifting) -> tuple[np.ndarray, np.ndarray]:
         """The dense coefficient arrays ``X (N+1, n, L)``, ``U (N, m, L)``."""

@@ -55,7 +55,7 @@ from ..problem import StochasticLQ
 from ..settings import Settings, resolve_settings
 from .base import RawSolution
 from ..solution import stage_costs
-from ._kernels import covariances, green_pass, newton_band, riccati_gains
+from ._kernels import closed_loop_covariances, green_pass, newton_band, weighted_riccati
 from .feedback import FeedbackLaw, _mean_pass, affine_riccati, affine_value, fresh_covariances, stabilising_gains
 
 __all__ = ["StructuredProblem", "BandMatrix", "solve_structured", "variance_jacobian", "dual_bound", "primal_dual",
@@ -352,11 +352,11 @@ class StructuredProblem:
         Wk[:, n:, :n] += St.T
         AB = np.concatenate([A, B], axis=1)
         P = self.problem.Qf + Wk[N, :n, :n] - Qt
-        K, G, value, failed = riccati_gains(AB, Wk, np.ascontiguousarray(P), self.W)
+        K, G, value, failed = weighted_riccati(AB, Wk, np.ascontiguousarray(P), self.W)
         if failed >= 0:
             raise np.linalg.LinAlgError(f"singular R + B'PB at step {failed} of the fluctuations' Riccati pass")
         Acl = A[None] - np.matmul(B, K)
-        Sig = covariances(Acl, self.W)
+        Sig = closed_loop_covariances(Acl, self.W)
         chat = np.empty((N + 1, R, n))
         chat[:N] = self.c[None] - np.matmul(self.d[None], K)
         chat[N] = self.c
