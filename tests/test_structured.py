@@ -528,6 +528,8 @@ def test_auto_stops_a_failing_structured_attempt_at_a_multiple_of_its_predicted_
     ({"line_search": "yes"}, "line_search"),
     ({"gap_tol": -1.0}, "gap_tol"),
     ({"max_seconds": 0.0}, "max_seconds"),
+    ({"moment_time": 6.3e-6}, r"moment_time.*two numbers \(r, s\)"),
+    ({"moment_time": (6.5e-6, -1.0)}, "moment_time"),
 ])
 def test_structured_options_are_validated(options, match):
     with pytest.raises(st.ProblemError, match=match):
