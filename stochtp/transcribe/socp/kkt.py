@@ -1,0 +1,282 @@
+"""The Newton system of the conic interior-point method, solved by Riccati passes.
+
+With the slacks eliminated, each Newton step solves ``(P + A'H⁻¹A) Δv = ρ`` (``H = W'W``, the
+Nesterov–Todd scalings), i.e. minimises ``½ Δv'(P + A'H⁻¹A)Δv − ρ'Δv``.  For a second-order cone
+with scaling point ``w̄`` (``w̄'Jw̄ = 1``) and size ``η``,
+
+``H⁻¹ = η⁻² (2 ŵŵ' − J)``, ``ŵ = J w̄``, ``J = diag(1, −I)``,
+
+so the cone ``(t_g, λ r_g)`` adds ``½ η⁻² (λ²‖Δr‖² − Δt² + 2 (w̄₀Δt − λ w̄₁'Δr)²)``.  Its first part
+weighs every fluctuation basis function's output by the same ``ν_g = λ²/η²``: with the cost's
+weights, one time-varying LQ problem shared by all of them, factored by **one Riccati pass**
+(:class:`Riccati`).  The rest is low-rank: per cone the scalar ``φ_g = λ w̄₁'Δr_g`` and the spread
+``Δt_g``, per side the mean output ``Δȳ_g`` (the mean's LQ is factored once).  Eliminating the base
+LQ leaves a dense system in the ``G + C`` outputs ``(Δȳ, φ)``, whose matrix is
+``blockdiag(S_mean, S_φ)`` — the outputs' responses to forces on each other:
+
+``S_φ[g, h] = λ_g λ_h Σ_l (α_g(l)' G_l⁻¹ α_h(l)) · Σ_{b born ≤ l} w̄₁[g, b] w̄₁[h, b]``,
+
+``α_g(l)`` how the innovation ``v(l) = u(l) + K(l)x(l)`` of step ``l`` moves output ``g`` under the
+closed loop, ``G_l = R + B'P(l+1)B``: the sum over the basis functions of their Green's matrices,
+each started at its birth (:meth:`KKT.factor`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import cho_factor, cho_solve, lu_factor, lu_solve
+
+from .data import SOCPData
+
+__all__ = ["Riccati", "KKT"]
+
+
+class Riccati:
+    """The backward Riccati pass of the LQ problem ``min ½ Σ_k [x;u]' W_k [x;u] + ½ x_N' W_N x_N``
+    (``W_k`` of size n + m) and its gains, closed loops and innovation weights ``G_k = W_uu + B'P B``.
+    """
+
+    def __init__(self, A: np.ndarray, B: np.ndarray, W: np.ndarray, WN: np.ndarray):
+        n, m = A.shape[0], B.shape[1]
+        N = W.shape[0]
+        self.K = np.empty((N, m, n))
+        self.Acl = np.empty((N, n, n))
+        self.Gchol = []
+        self.Ginv = np.empty((N, m, m))
+        P = 0.5 * (WN + WN.T)
+        AB = np.hstack([A, B])
+        for k in range(N - 1, -1, -1):
+            M = W[k] + AB.T @ P @ AB
+            G = 0.5 * (M[n:, n:] + M[n:, n:].T)
+            c = cho_factor(G)
+            K = cho_solve(c, M[n:, :n])
+            self.K[k] = K
+            self.Acl[k] = A - B @ K
+            self.Ginv[k] = cho_solve(c, np.eye(m))
+            self.Gchol.append(c)
+            P = M[:n, :n] - M[:n, n:] @ K
+            P = 0.5 * (P + P.T)
+        self.Gchol.reverse()
+        self.N = N
+
+    def solve(self, d: SOCPData, qx: list, ru: list, cols: slice, out_x: list, out_u: list):
+        """``argmin ½ Σ [x;u]'W[x;u] + Σ qx'x + ru'u`` from ``x = 0`` at each column's birth, for the
+        columns ``cols`` of the per-step arrays; writes into ``out_x``/``out_u``."""
+        A, B, N = d.A, d.B, self.N
+        Lk = np.minimum(d.Lk, d.Lk[-1] if cols.stop is None else cols.stop)
+        lo = cols.start
+        kff = [None] * N
+        p = qx[N][:, lo:Lk[N]].copy()
+        for k in range(N - 1, -1, -1):
+            hi = Lk[k]
+            if hi <= lo:
+                p = qx[k][:, lo:hi].copy()
+                continue
+            nxt = p[:, :hi - lo]
+            r = ru[k][:, lo:hi]
+            g = r + B.T @ nxt
+            kff[k] = cho_solve(self.Gchol[k], g)
+            p = qx[k][:, lo:hi] + self.Acl[k].T @ nxt - self.K[k].T @ r
+        x = np.zeros((d.n, 0))
+        for k in range(N):
+            hi = Lk[k]
+            xk = np.zeros((d.n, max(hi - lo, 0)))
+            xk[:, :x.shape[1]] = x
+            out_x[k][:, lo:hi] = xk
+            if hi <= lo:
+                x = xk
+                continue
+            uk = -self.K[k] @ xk - kff[k]
+            out_u[k][:, lo:hi] = uk
+            x = A @ xk + B @ uk
+        xN = np.zeros((d.n, max(Lk[N] - lo, 0)))
+        xN[:, :x.shape[1]] = x
+        out_x[N][:, lo:Lk[N]] = xN
+
+
+def _stage_weights(Qw, Rw, Sw, N):
+    W = np.block([[Qw, Sw], [Sw.T, Rw]])
+    return np.repeat(2.0 * W[None], N, axis=0)
+
+
+class KKT:
+    """The Newton systems of one problem: the mean's LQ factored once, the fluctuations' per iterate.
+
+    Parameters
+    ----------
+    data : SOCPData
+    """
+
+    def __init__(self, data: SOCPData):
+        self.d = d = data
+        n, N = d.n, d.N
+        self.Wmean = _stage_weights(*d.mean_weights, N)
+        self.Wfl = _stage_weights(*d.fluct_weights, N)
+        self.WNfl = 2.0 * d.Qf
+        # the groups' output rows g = (c, d) per step, for the cone weights
+        self.g_vec = np.concatenate([d.g_c, d.g_d], axis=1)
+        del n
+
+    # -- Green's matrices ---------------------------------------------------------------------
+    def _alphas(self, ric: Riccati, steps, c, dd):
+        """``T[l]``: the rows ``α_g(l)'`` (m,) of the outputs at or after ``l`` (all outputs; zero
+        rows for the outputs before ``l``), as an ``(N, outputs, m)`` array."""
+        d = self.d
+        N, B = d.N, d.B
+        q = steps.size
+        T = np.zeros((N, q, d.m))
+        beta = np.zeros((d.n, q))
+        for l in range(N, -1, -1):
+            here = np.flatnonzero(steps == l)
+            if here.size:
+                if l < N:
+                    beta[:, here] = (c[here] - dd[here] @ ric.K[l]).T
+                else:
+                    beta[:, here] = c[here].T
+            if l == 0:
+                break
+            # α_g(l − 1) = B'β_g(l), then β_g(l − 1) = A_cl(l − 1)'β_g(l)
+            T[l - 1] = (B.T @ beta).T
+            beta = ric.Acl[l - 1].T @ beta
+            if l - 1 >= 0:
+                at = np.flatnonzero(steps == l - 1)
+                if at.size:
+                    T[l - 1, at] = dd[at]
+        return T
+
+    def _green(self, ric: Riccati, steps, c, dd, omega_of_step):
+        """``Σ_l (T_l G_l⁻¹ T_l') ∘ Ω_l`` over ``l`` (``Ω ≡ 1`` where ``omega_of_step`` is None)."""
+        T = self._alphas(ric, steps, c, dd)
+        q = steps.size
+        out = np.zeros((q, q))
+        N = self.d.N
+        if omega_of_step is None:
+            for l in range(N):
+                act = steps >= l
+                Tl = T[l][act]
+                out[np.ix_(act, act)] += Tl @ ric.Ginv[l] @ Tl.T
+            return out
+        Omega = np.zeros((q, q))
+        for l in range(N):
+            a0 = int(np.searchsorted(steps, l))  # outputs ordered by step: the active ones are a suffix
+            new = omega_of_step(l, a0)
+            if new is not None:
+                Omega[a0:, a0:] += new @ new.T
+            Tl = T[l][a0:]
+            out[a0:, a0:] += (Tl @ ric.Ginv[l] @ Tl.T) * Omega[a0:, a0:]
+        return out
+
+    # -- one iterate ----------------------------------------------------------------------------
+    def factor(self, eta: np.ndarray, w0: np.ndarray, w1: np.ndarray, dside: np.ndarray):
+        """Factor the Newton system at the scalings: cones' ``η`` (C,), ``w̄₀`` (C,), ``w̄₁`` (flat
+        bodies); sides' ``z/s`` (S,)."""
+        d = self.d
+        N, n = d.N, d.n
+        self.eta, self.w0, self.w1, self.dside = eta, w0, w1, dside
+        nu = (d.cone_lam / eta) ** 2
+        W = self.Wfl.copy()
+        WN = self.WNfl.copy()
+        gv = self.g_vec[d.cone_group]
+        steps = d.g_step[d.cone_group]
+        for c in range(d.C):
+            k = steps[c]
+            if k < N:
+                W[k] += nu[c] * np.outer(gv[c], gv[c])
+            else:
+                WN += nu[c] * np.outer(gv[c, :n], gv[c, :n])
+        self.fl = Riccati(d.A, d.B, W, WN)
+        # the sides' weights z/s on the mean outputs: the mean's own identity part
+        Wm = self.Wmean.copy()
+        WmN = self.WNfl.copy()
+        for j in range(d.S):
+            g = d.side_group[j]
+            k = d.g_step[g]
+            if k < N:
+                Wm[k] += dside[j] * np.outer(self.g_vec[g], self.g_vec[g])
+            else:
+                WmN += dside[j] * np.outer(self.g_vec[g, :n], self.g_vec[g, :n])
+        self.mean = Riccati(d.A, d.B, Wm, WmN)
+        self.S_mean = self._green(self.mean, d.g_step, d.g_c, d.g_d, None)
+        self.lw1 = w1.copy()  # λ_c w̄₁ per cone body
+        for c in range(d.C):
+            s0 = d.cone_start[c]
+            self.lw1[s0:s0 + d.cone_len[c]] *= d.cone_lam[c]
+        births = d.lifting.birth
+        lw1, start = self.lw1, d.cone_start
+
+        def omega(l, a0):
+            b = np.flatnonzero(births == l)
+            b = b[b >= 1]
+            if not b.size or a0 >= d.C:
+                return None
+            return lw1[start[a0:, None] + (b - 1)[None, :]]
+
+        cg = d.cone_group
+        self.S_phi = self._green(self.fl, steps, d.g_c[cg], d.g_d[cg], omega) if d.C else np.zeros((0, 0))
+        # the coupling: per group (Δȳ), per cone (φ, Δt)
+        G, C = d.G, d.C
+        has = d.side_cone >= 0
+        Dsig = np.bincount(d.side_cone[has], weights=dside[has] * d.side_sign[has], minlength=C)
+        Dcone = np.bincount(d.side_cone[has], weights=dside[has], minlength=C)
+        e2 = eta ** -2
+        self.Ftt = e2 * (2.0 * w0 ** 2 - 1.0) + Dcone
+        Fmt = Dsig  # (cone) between Δȳ of its group and Δt
+        Fpt = -2.0 * e2 * w0  # between φ and Δt
+        self.Fmt, self.Fpt = Fmt, Fpt
+        Ft = np.zeros((G + C, G + C))  # F̃ = F_cc − F_ct F_tt⁻¹ F_tc
+        # (the sides' Δȳ² terms are in the mean's Riccati pass: F̃ has no Δȳ diagonal of its own)
+        gi = cg
+        ci = G + np.arange(C)
+        Ft[ci, ci] = 2.0 * e2
+        Ft[gi, gi] -= Fmt ** 2 / self.Ftt
+        Ft[ci, ci] -= Fpt ** 2 / self.Ftt
+        Ft[gi, ci] -= Fmt * Fpt / self.Ftt
+        Ft[ci, gi] -= Fmt * Fpt / self.Ftt
+        self.Ftilde = Ft
+        S = np.zeros((G + C, G + C))
+        S[:G, :G] = self.S_mean
+        S[G:, G:] = self.S_phi
+        self.S = S
+        self.lu = lu_factor(np.eye(G + C) + Ft @ S)
+
+    def base_solve(self, qx: np.ndarray, ru: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``argmin ½Δv'M₀Δv + qx'Δx + ru'Δu`` (flat layouts), ``M₀`` the cost plus the cones'
+        identity parts; ``Δx`` zero at each basis function's birth."""
+        d = self.d
+        x = np.zeros_like(qx)
+        u = np.zeros_like(ru)
+        QX, RU, X, U = d.X_views(qx), d.U_views(ru), d.X_views(x), d.U_views(u)
+        self.mean.solve(d, QX, RU, slice(0, 1), X, U)
+        self.fl.solve(d, QX, RU, slice(1, None), X, U)
+        return x, u
+
+    def couplings(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """``(Δȳ (G), φ (C))`` of a direction."""
+        d = self.d
+        mean, body = d.outputs(x, u)
+        phi = np.add.reduceat(self.lw1 * body, d.cone_start) if d.C else np.zeros(0)
+        if d.C:
+            phi[d.cone_len == 0] = 0.0
+        return np.concatenate([mean, phi])
+
+    def solve(self, qx: np.ndarray, ru: np.ndarray, rt: np.ndarray):
+        """``Δv = argmin ½Δv'MΔv − ρ'Δv`` for ``ρ`` given as linear terms ``(qx, ru)`` on the states
+        and inputs and ``rt`` on the spreads.  Returns ``(Δx, Δu, Δt)``."""
+        d = self.d
+        G, C = d.G, d.C
+        x0, u0 = self.base_solve(-qx, -ru)
+        y0 = self.couplings(x0, u0)
+        h = np.zeros(G + C)
+        if C:
+            np.add.at(h, d.cone_group, self.Fmt * rt / self.Ftt)
+            h[G:] += self.Fpt * rt / self.Ftt
+        pi = lu_solve(self.lu, self.Ftilde @ y0 + h)
+        bw = np.repeat(pi[G:], d.cone_len) * self.lw1 if C else np.zeros(0)
+        cx, cu = d.output_terms(pi[:G], bw)
+        x1, u1 = self.base_solve(cx, cu)
+        x, u = x0 + x1, u0 + u1
+        c = self.couplings(x, u)
+        dt = np.zeros(C)
+        if C:
+            dt = (rt - self.Fmt * c[d.cone_group] - self.Fpt * c[G:]) / self.Ftt
+        return x, u, dt
