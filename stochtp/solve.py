@@ -95,6 +95,13 @@ def _solve_structured(problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mea
     return solve_structured(problem, N, lifting, x0_mean=x0_mean, settings=settings)
 
 
+def _solve_ipm(problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mean, settings: Settings,
+               warm=None) -> RawSolution:
+    from .transcribe.socp.method import solve_ipm  # noqa: PLC0415
+
+    return solve_ipm(problem, N, lifting, x0_mean=x0_mean, settings=settings)
+
+
 def compiled_conic(problem: StochasticLQ, N: int, solver_options: dict | None = None,
                    lifting: Lifting | None = None, soft: float | None = None,
                    settings: Settings | None = None) -> tuple[ConicTranscription, bool]:
@@ -132,14 +139,15 @@ METHODS: dict[str, Callable[..., RawSolution]] = {"conic": _solve_conic,
                                                   "pce": partial(_solve_nlp, "pce"),
                                                   "moment": partial(_solve_nlp, "moment"),
                                                   "riccati": _solve_riccati,
-                                                  "structured": _solve_structured}
+                                                  "structured": _solve_structured,
+                                                  "ipm": _solve_ipm}
 
 #: Methods that return their answer in feedback form (a FeedbackLaw): means, covariances and costs in
 #: O(N), the coefficient arrays only when asked for.
 FEEDBACK_METHODS = frozenset({"riccati", "moment", "structured"})
 
 #: Methods whose answer to a chance-constrained problem is certified by a convex solver.
-CONVEX_METHODS = frozenset({"conic"})
+CONVEX_METHODS = frozenset({"conic", "ipm"})
 
 
 @dataclass(frozen=True)
@@ -186,7 +194,8 @@ def _resolved_method(problem: StochasticLQ, method: str) -> str:
 
 
 #: The solver whose options the former ``solver_options=`` keyword holds, by (resolved) method.
-SOLVER_OF = {"conic": "clarabel", "pce": "ipopt", "moment": "ipopt", "riccati": None, "structured": None}
+SOLVER_OF = {"conic": "clarabel", "pce": "ipopt", "moment": "ipopt", "riccati": None, "structured": None,
+             "ipm": None}
 
 
 @functools.lru_cache(maxsize=64)
@@ -466,8 +475,8 @@ def _raise_for_status(name: str, raw: RawSolution, problem: StochasticLQ, N: int
         raise SolveError(f"structured solve of horizon N = {N} {what.get(raw.status, 'failed')} "
                          f"(status {raw.status!r} after {raw.iterations} iterations)", status=raw.status,
                          iterations=raw.iterations, horizon=N)
-    solver = "Clarabel" if name == "conic" else "IPOPT"
-    if name == "conic":
+    solver = {"conic": "Clarabel", "ipm": "the structured conic IPM"}.get(name, "IPOPT")
+    if name in ("conic", "ipm"):
         cert = raw.certificate
         if raw.status in CONIC_SUCCESS:
             return
@@ -475,16 +484,16 @@ def _raise_for_status(name: str, raw: RawSolution, problem: StochasticLQ, N: int
             # the solve ran on the scaled problem: the label of the user's own constraint
             cert = dataclasses.replace(cert, label=problem.chance_rows[cert.constraint].label)
             error = InfeasibleError(
-                f"the tightened chance constraints of horizon N = {N} admit no causal policy: Clarabel returned "
+                f"the tightened chance constraints of horizon N = {N} admit no causal policy: {solver} returned "
                 f"{raw.status!r} with a verified infeasibility certificate, which weighs most {cert}",
                 status=raw.status, iterations=raw.iterations, horizon=N)
             error.certificate = cert
             raise error
         if raw.status == "DualInfeasible":
-            raise UnboundedError(f"the cost of horizon N = {N} is unbounded below: Clarabel returned "
+            raise UnboundedError(f"the cost of horizon N = {N} is unbounded below: {solver} returned "
                                  f"{raw.status!r} (a dual infeasibility certificate)", status=raw.status,
                                  iterations=raw.iterations, horizon=N)
-        raise SolveError(f"conic solve of horizon N = {N} failed: Clarabel returned {raw.status!r} after "
+        raise SolveError(f"{name} solve of horizon N = {N} failed: {solver} returned {raw.status!r} after "
                          f"{raw.iterations} iterations", status=raw.status, iterations=raw.iterations, horizon=N)
     error = classify_status(raw.status)
     if error is not None:

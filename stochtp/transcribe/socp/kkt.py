@@ -75,7 +75,7 @@ class Riccati:
             nxt = p[:, :hi - lo]
             r = ru[k][:, lo:hi]
             g = r + B.T @ nxt
-            kff[k] = cho_solve(self.Gchol[k], g)
+            kff[k] = self.Ginv[k] @ g
             p = qx[k][:, lo:hi] + self.Acl[k].T @ nxt - self.K[k].T @ r
         x = np.zeros((d.n, 0))
         for k in range(N):

@@ -1,0 +1,117 @@
+"""``method="ipm"``: one problem and horizon through :func:`~.ipm.solve_socp`, returned as coefficient
+arrays, an infeasible one with the conic path's verified certificate."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ...lifting import Lifting
+from ...problem import StochasticLQ
+from ..base import RawSolution
+from .data import SOCPData
+from .ipm import IPMResult, IPMSettings, solve_socp
+
+__all__ = ["solve_ipm", "farkas_vector"]
+
+
+def solve_ipm(problem: StochasticLQ, N: int, lifting: Lifting | None = None, *, x0_mean=None,
+              settings=None, warm=None) -> RawSolution:
+    """Solve the causal PCE SOCP of ``problem`` over ``N`` steps by the structured conic IPM.
+
+    The status is the iteration's (``"Solved"``, ``"PrimalInfeasible"``, ``"MaxIterations"``,
+    ``"NumericalError"``, ``"InsufficientProgress"``, ``"TimeLimit"``); a ``"PrimalInfeasible"`` answer
+    carries the certificate of :meth:`~stochtp.transcribe.conic.ConicTranscription.certificate`, or
+    ``None`` when its Farkas vector does not pass that check.
+    """
+    t0 = time.perf_counter()
+    d = SOCPData(problem, N, lifting, x0_mean=x0_mean)
+    build_s = time.perf_counter() - t0
+    ipm_settings = IPMSettings()
+    if settings is not None and getattr(settings, "structured", None):
+        limit = settings.structured.get("max_seconds")
+        if limit is not None and np.isfinite(limit):
+            ipm_settings = IPMSettings(max_seconds=float(limit))
+    res = solve_socp(d, ipm_settings)
+    if res.status == "PrimalInfeasible":
+        from ..conic import ConicTranscription  # noqa: PLC0415
+
+        conic = ConicTranscription(problem, N, lifting=d.lifting)
+        p = d.initial[:, 0]
+        b = conic.b0 + conic.bp @ p
+        cert = conic.certificate(farkas_vector(d, conic, res), b)
+        return RawSolution(X=None, U=None, status=res.status if cert is not None else "NumericalError",
+                           iterations=res.iterations, solve_s=res.seconds, build_s=build_s, certificate=cert)
+    X, U = coefficient_arrays(d, res)
+    return RawSolution(X=X, U=U, status=res.status, iterations=res.iterations, solve_s=res.seconds,
+                       build_s=build_s, objective=res.objective)
+
+
+def coefficient_arrays(d: SOCPData, res: IPMResult) -> tuple[np.ndarray, np.ndarray]:
+    """The dense coefficient arrays ``X (N+1, n, L)``, ``U (N, m, L)`` of an answer."""
+    N, L = d.N, d.lifting.L
+    x = d.simulate(res.u, 1.0)
+    X = np.zeros((N + 1, d.n, L))
+    U = np.zeros((N, d.m, L))
+    for k, Xk in enumerate(d.X_views(x)):
+        X[k, :, :d.Lk[k]] = Xk
+    for k, Uk in enumerate(d.inputs(x, res.u)):
+        U[k, :, :d.Lk[k]] = Uk
+    return X, U
+
+
+def farkas_vector(d: SOCPData, conic, res: IPMResult) -> np.ndarray:
+    """The IPM's Farkas vector in the row order of ``conic`` (a
+    :class:`~stochtp.transcribe.conic.ConicTranscription` of the same problem): its sides' and cones'
+    multipliers as they are, the dynamics' multipliers the costates that make ``A'y`` vanish on the
+    states, ``y(k) = A'y(k + 1) − Σ_g c_g F_g(k + 1)`` (``F`` the weights ``A_in'y`` puts on each
+    output)."""
+    P = d.problem
+    N, n = d.N, d.n
+    y = np.zeros(conic.A.shape[0])
+    # sides: conic orders them (group, upper before lower), here (group, the row's order)
+    where = {(g, s): i for i, (g, s, _) in enumerate(conic.sides)}
+    z_side = res.z_side
+    for j in range(d.S):
+        y[conic.side_rows[where[(int(d.side_group[j]), float(d.side_sign[j]))]]] = z_side[j]
+    # cones: conic orders them by group, here by (step, group)
+    spread = [g for g in range(d.G) if d.g_has_cone[g]]
+    for i, g in enumerate(spread):
+        c = d.cone_of_group[g]
+        start = conic.cone_start[i]
+        y[start] = res.z_head[c]
+        s0 = d.cone_start[c]
+        y[start + 1:start + 1 + d.cone_len[c]] = res.z_body[s0:s0 + d.cone_len[c]]
+    # the weights on each output: mean Σ σ z_side (sides: σ(ȳ) + t ≥ ...), bodies −λ z_body
+    mean_w = np.bincount(d.side_group, weights=d.side_sign * z_side, minlength=d.G)
+    body_w = -np.repeat(d.cone_lam, d.cone_len) * res.z_body if d.C else np.zeros(0)
+    lf = d.lifting
+    L = lf.L
+    F = np.zeros((N + 1, n, L))  # Σ_g c_g F_g,b on x_b(k) (the problem's own output rows)
+    for k in range(N + 1):
+        gs = d.at_step[k]
+        if not gs.size:
+            continue
+        W = np.zeros((gs.size, d.Lk[k]))
+        W[:, 0] = mean_w[gs]
+        view = d.body_view(body_w, k)
+        if view is not None:
+            W[:, 1:] = view
+        c_orig = np.array([P.chance_rows[d.g_row[g]].c for g in gs], dtype=float)
+        F[k, :, :d.Lk[k]] = c_orig.T @ W
+    # costates of every pair (b, k), k = s_b..N−1: y(N−1) = −F(N), y(k) = A'y(k+1) − F(k+1)
+    A = np.asarray(P.A, dtype=float)
+    lam = np.zeros((n, L))
+    costate = np.zeros((N, n, L))
+    for k in range(N - 1, -1, -1):
+        lam = A.T @ lam - F[k + 1] if k < N - 1 else -F[N]
+        costate[k] = lam
+    rows = (conic.pair_start[conic.pb] + conic.pt)  # pair index of each (b, t)
+    ks = conic.pk
+    vals = costate[ks, :, conic.pb]  # (pairs, n)
+    neq = conic.Aeq.shape[0]
+    eq = np.zeros((conic.npairs, n))
+    eq[rows] = vals
+    y[:neq] = eq.ravel()
+    return y
