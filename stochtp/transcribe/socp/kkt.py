@@ -126,22 +126,21 @@ class KKT:
         q = steps.size
         T = np.zeros((N, q, d.m))
         beta = np.zeros((d.n, q))
-        for l in range(N, -1, -1):
-            here = np.flatnonzero(steps == l)
+        for j in range(N, -1, -1):
+            here = np.flatnonzero(steps == j)
             if here.size:
-                if l < N:
-                    beta[:, here] = (c[here] - dd[here] @ ric.K[l]).T
+                if j < N:
+                    beta[:, here] = (c[here] - dd[here] @ ric.K[j]).T
                 else:
                     beta[:, here] = c[here].T
-            if l == 0:
+            if j == 0:
                 break
-            # α_g(l − 1) = B'β_g(l), then β_g(l − 1) = A_cl(l − 1)'β_g(l)
-            T[l - 1] = (B.T @ beta).T
-            beta = ric.Acl[l - 1].T @ beta
-            if l - 1 >= 0:
-                at = np.flatnonzero(steps == l - 1)
-                if at.size:
-                    T[l - 1, at] = dd[at]
+            # α_g(j − 1) = B'β_g(j), then β_g(j − 1) = A_cl(j − 1)'β_g(j)
+            T[j - 1] = (B.T @ beta).T
+            beta = ric.Acl[j - 1].T @ beta
+            at = np.flatnonzero(steps == j - 1)
+            if at.size:
+                T[j - 1, at] = dd[at]
         return T
 
     def _green(self, ric: Riccati, steps, c, dd, omega_of_step):
@@ -151,19 +150,19 @@ class KKT:
         out = np.zeros((q, q))
         N = self.d.N
         if omega_of_step is None:
-            for l in range(N):
-                act = steps >= l
-                Tl = T[l][act]
-                out[np.ix_(act, act)] += Tl @ ric.Ginv[l] @ Tl.T
+            for j in range(N):
+                act = steps >= j
+                Tj = T[j][act]
+                out[np.ix_(act, act)] += Tj @ ric.Ginv[j] @ Tj.T
             return out
         Omega = np.zeros((q, q))
-        for l in range(N):
-            a0 = int(np.searchsorted(steps, l))  # outputs ordered by step: the active ones are a suffix
-            new = omega_of_step(l, a0)
+        for j in range(N):
+            a0 = int(np.searchsorted(steps, j))  # outputs ordered by step: the active ones are a suffix
+            new = omega_of_step(j, a0)
             if new is not None:
                 Omega[a0:, a0:] += new @ new.T
-            Tl = T[l][a0:]
-            out[a0:, a0:] += (Tl @ ric.Ginv[l] @ Tl.T) * Omega[a0:, a0:]
+            Tj = T[j][a0:]
+            out[a0:, a0:] += (Tj @ ric.Ginv[j] @ Tj.T) * Omega[a0:, a0:]
         return out
 
     # -- one iterate ----------------------------------------------------------------------------
@@ -204,8 +203,8 @@ class KKT:
         births = d.lifting.birth
         lw1, start = self.lw1, d.cone_start
 
-        def omega(l, a0):
-            b = np.flatnonzero(births == l)
+        def omega(j, a0):
+            b = np.flatnonzero(births == j)
             b = b[b >= 1]
             if not b.size or a0 >= d.C:
                 return None

@@ -1,0 +1,138 @@
+"""The structured conic interior-point method (``method="ipm"``) against the independent cvxpy reference.
+
+The problems are drawn here by their own process (not the scale benchmark's): open loops scaled to a
+spectral radius of 0.8, 1 or 1.1, cheap or expensive inputs, unit or zero initial means, one- and
+two-sided bounds on states and inputs set from the unconstrained optimum's spread over the first
+steps (binding in the transient) or over the whole horizon; some tight enough to be infeasible.
+"""
+
+import numpy as np
+import pytest
+from reference_socp import reference
+
+import stochtp as st
+from stochtp.transcribe.socp import SOCPData, solve_socp
+from stochtp.transcribe.socp.kkt import KKT
+
+
+def drawn_problem(seed: int):
+    """A random chance-constrained problem and horizon (see the module notes)."""
+    rng = np.random.default_rng(1000 + seed)
+    n = int(rng.integers(2, 5))
+    m = int(rng.integers(1, min(n, 3) + 1))
+    N = int(rng.integers(6, 16))
+    rho = (0.8, 1.0, 1.1)[seed % 3]
+    A = rng.normal(size=(n, n))
+    A *= rho / max(abs(np.linalg.eigvals(A)))
+    B = rng.normal(size=(n, m)) / np.sqrt(n)
+    R = (0.05 if seed % 2 else 3.0) * np.eye(m)
+    mean0 = rng.normal(size=n) if seed % 4 < 2 else np.zeros(n)
+    laws = [st.Normal(float(v), 0.05) if i % 2 else st.Uniform(float(v) - 0.1, float(v) + 0.1)
+            for i, v in enumerate(mean0)]
+    w = [st.Normal(0.0, 0.05) for _ in range(n)]
+    base = st.StochasticLQ(A, B, x0=laws, w=w, Q=np.eye(n), R=R)
+    free = st.solve(base, N, method="riccati")
+    horizon = slice(1, 5) if seed % 5 < 3 else slice(1, None)
+    chances = []
+    kinds = [("state", int(i)) for i in rng.choice(n, size=int(rng.integers(1, n + 1)), replace=False)]
+    if seed % 3 != 1:
+        kinds.append(("input", 0))
+    frac = 0.8 if seed % 7 else 0.05  # 0.05: far below what the noise allows
+    for kind, i in kinds:
+        mean = (free.input_mean if kind == "input" else free.state_mean)[horizon, i]
+        std = np.sqrt((free.input_variance if kind == "input" else free.state_variance)[horizon, i])
+        lam = 3.0
+        hi, lo = float((mean + lam * std).max()), float((mean - lam * std).min())
+        centre, half = 0.5 * (hi + lo), 0.5 * (hi - lo)
+        floor = lam * 0.05 if kind == "state" else 0.0  # λ·std of the noise entering a state
+        half = max(frac * half, 1.5 * floor) if frac > 0.5 else 1.02 * floor + 0.05 * half
+        side = rng.integers(3)
+        lower = centre - half if side != 1 else None
+        upper = centre + half if side != 2 else None
+        chances.append(st.Chance(**{kind: i}, lower=lower, upper=upper, prob=0.8))
+    return base.replace(chance=tuple(chances)), N
+
+
+SEEDS = range(24)
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_the_ipm_matches_the_reference_or_certifies_infeasibility(seed):
+    problem, N = drawn_problem(seed)
+    status, cost = reference(problem, N)
+    if status == "optimal":
+        sol = st.solve(problem, N, method="ipm")
+        assert sol.cost == pytest.approx(cost, rel=1e-6, abs=1e-8)
+        assert sol.stats["iterations"] <= 50
+    else:
+        assert status == "infeasible"
+        with pytest.raises(st.InfeasibleError):
+            st.solve(problem, N, method="ipm")
+
+
+def test_the_family_holds_feasible_and_infeasible_members():
+    statuses = {reference(*drawn_problem(s))[0] for s in SEEDS}
+    assert {"optimal", "infeasible"} <= statuses
+
+
+def test_an_infeasible_problem_comes_with_the_conic_paths_verified_certificate():
+    # drawn problem 0: its data pass the per-step check, the cones admit no policy
+    problem, N = drawn_problem(0)
+    status, _ = reference(problem, N)
+    assert status == "infeasible"
+    with pytest.raises(st.InfeasibleError) as info:
+        st.solve(problem, N, method="ipm")
+    cert = info.value.certificate
+    assert cert is not None and cert.gap < 0 and cert.residual < 1e-7
+
+
+def test_the_paper_example_with_its_unstable_open_loop_at_a_long_horizon():
+    # x+ = 2x + u + w: states simulated from open-loop inputs would grow like 2^k; the pre-stabilised
+    # inputs keep the iterates exact at N = 60
+    p = st.examples.scalar_noise()
+    sol = st.solve(p, 60, method="ipm")
+    ref = st.solve(p, 60, method="conic")
+    assert sol.cost == pytest.approx(ref.cost, rel=1e-8)
+    assert sol.stats["iterations"] <= 25
+
+
+def test_the_schur_complement_solve_is_the_newton_step_of_the_dense_kkt_system():
+    """At random scalings, the structured solve against ``(P + A'H⁻¹A)⁻¹ρ`` assembled column by column
+    from the operators (every input coefficient and spread a unit vector)."""
+    problem, N = drawn_problem(0)
+    d = SOCPData(problem, 5)
+    from stochtp.transcribe.socp.ipm import _Operators, _Scaling
+
+    ops = _Operators(d)
+    rng = np.random.default_rng(3)
+    # a random interior point (s, z) and its scalings
+    def interior():
+        side = rng.uniform(0.1, 2.0, d.S)
+        body = rng.normal(size=d.body_size)
+        head = np.sqrt(ops.cones.bsum(body * body)) + rng.uniform(0.01, 1.0, d.C)
+        return side, head, body
+    s, z = interior(), interior()
+    scal = _Scaling(ops.cones, s, z)
+    kkt = KKT(d)
+    kkt.factor(scal.eta, scal.w0, scal.w1, 1.0 / scal.side_w ** 2)
+
+    def M(du, dt):
+        Pu, _, _ = ops.grad(du, 0.0)
+        h = scal.W2inv(ops.Av(d.simulate(du, 0.0), du, dt))
+        g, gt = ops.At(h)
+        return np.concatenate([Pu + g, gt])
+
+    nv = d.nu + d.C
+    dense = np.column_stack([M(e[:d.nu], e[d.nu:]) for e in np.eye(nv)])
+    rho = rng.normal(size=nv)
+    _, du, dt = kkt.solve(np.zeros(int(d.x_off[-1])), rho[:d.nu], rho[d.nu:])
+    expected = np.linalg.solve(dense, rho)
+    assert np.allclose(np.concatenate([du, dt]), expected, rtol=1e-7, atol=1e-9 * np.abs(expected).max())
+
+
+def test_the_iteration_reports_its_history_and_stops_at_the_iteration_limit():
+    from stochtp.transcribe.socp.ipm import IPMSettings
+
+    problem, N = drawn_problem(0)
+    res = solve_socp(SOCPData(problem, N), IPMSettings(max_iter=2))
+    assert res.status == "MaxIterations" and len(res.history) == 3
