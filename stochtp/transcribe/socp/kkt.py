@@ -150,11 +150,10 @@ class KKT:
         out = np.zeros((q, q))
         N = self.d.N
         if omega_of_step is None:
-            for j in range(N):
-                act = steps >= j
-                Tj = T[j][act]
-                out[np.ix_(act, act)] += Tj @ ric.Ginv[j] @ Tj.T
-            return out
+            # T_j vanishes on the outputs before j: Σ_j T_j G_j⁻¹ T_j' is one product of (q, N·m) factors
+            L = np.linalg.cholesky(ric.Ginv)  # (N, m, m): G_j⁻¹ = L_j L_j'
+            F = np.matmul(T, L).transpose(1, 0, 2).reshape(q, -1)
+            return F @ F.T
         Omega = np.zeros((q, q))
         for j in range(N):
             a0 = int(np.searchsorted(steps, j))  # outputs ordered by step: the active ones are a suffix
