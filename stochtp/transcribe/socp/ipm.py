@@ -40,6 +40,8 @@ class IPMSettings:
         Fraction of the step to the cone boundary that is taken.
     refine_steps : int
         Iterative refinement steps of each KKT solve against the exact operators (at most).
+    refine_tol : float
+        Refinement stops once the KKT residual is below this fraction of the right-hand side.
     max_seconds : float or None
     """
 
@@ -50,6 +52,7 @@ class IPMSettings:
     step_fraction: float = 0.99
     max_seconds: float | None = None
     refine_steps: int = 3
+    refine_tol: float = 1e-11
 
 
 @dataclass
@@ -308,7 +311,7 @@ def solve_socp(d: SOCPData, settings: IPMSettings | None = None) -> IPMResult:
             if best is not None and err >= 0.5 * best:
                 break
             best = err
-            if err <= 1e-14 * size:
+            if err <= st.refine_tol * size:
                 break
             cu, ct, cz = kkt_once(e_u, e_t, e_z)
             u, t, dz = u + cu, t + ct, _add(dz, cz)
