@@ -478,7 +478,7 @@ def _raise_for_status(name: str, raw: RawSolution, problem: StochasticLQ, N: int
     solver = {"conic": "Clarabel", "ipm": "the structured conic IPM"}.get(name, "IPOPT")
     if name in ("conic", "ipm"):
         cert = raw.certificate
-        if raw.status in CONIC_SUCCESS:
+        if raw.status in CONIC_SUCCESS or (name == "ipm" and raw.status == "AlmostSolved"):
             return
         if cert is not None:
             # the solve ran on the scaled problem: the label of the user's own constraint

@@ -42,6 +42,9 @@ class IPMSettings:
         Iterative refinement steps of each KKT solve against the exact operators (at most).
     refine_tol : float
         Refinement stops once the KKT residual is below this fraction of the right-hand side.
+    almost_factor : float
+        Where the iteration stops short (a numerical error, no progress, the iteration limit), its best
+        iterate is returned as ``"AlmostSolved"`` if it meets the stopping test's tolerances times this.
     max_seconds : float or None
     """
 
@@ -53,6 +56,7 @@ class IPMSettings:
     max_seconds: float | None = None
     refine_steps: int = 3
     refine_tol: float = 1e-11
+    almost_factor: float = 100.0
 
 
 @dataclass
@@ -62,8 +66,8 @@ class IPMResult:
     Attributes
     ----------
     status : str
-        ``"Solved"``, ``"PrimalInfeasible"``, ``"DualInfeasible"``, ``"MaxIterations"``,
-        ``"TimeLimit"`` or ``"NumericalError"``.
+        ``"Solved"``, ``"AlmostSolved"`` (see :class:`IPMSettings`), ``"PrimalInfeasible"``,
+        ``"MaxIterations"``, ``"TimeLimit"``, ``"InsufficientProgress"`` or ``"NumericalError"``.
     u, t : arrays
         The inputs (flat, :class:`~.data.SOCPData`'s layout) and spreads of the answer.
     z_side, z_head, z_body : arrays
@@ -343,6 +347,7 @@ def solve_socp(d: SOCPData, settings: IPMSettings | None = None) -> IPMResult:
     history = []
     status = "MaxIterations"
     it = 0
+    best = None  # (merit, u, t, z, τ) of the iterate nearest to the stopping test
     for it in range(st.max_iter + 1):
         ops._tau_bound = tau * d.side_bound
         g, J, x = ops.grad(u, tau)
@@ -368,6 +373,9 @@ def solve_socp(d: SOCPData, settings: IPMSettings | None = None) -> IPMResult:
         if pres < st.tol_feas and dres < st.tol_feas and gap < st.tol_gap:
             status = "Solved"
             break
+        merit = max(pres / st.tol_feas, dres / st.tol_feas, gap / st.tol_gap)
+        if best is None or merit < best[0]:
+            best = (merit, u.copy(), t.copy(), tuple(a.copy() for a in z), tau)
         if bz < 0:
             Atz = max(float(np.max(np.abs(Atz_u))) if Atz_u.size else 0.0,
                       float(np.max(np.abs(Atz_t))) if Atz_t.size else 0.0)
@@ -437,6 +445,11 @@ def solve_socp(d: SOCPData, settings: IPMSettings | None = None) -> IPMResult:
         kappa += alpha * dkappa
     # -- the answer -----------------------------------------------------------------------------
     seconds = time.perf_counter() - t_start
+    if status in ("NumericalError", "InsufficientProgress", "MaxIterations") and best is not None \
+            and best[0] <= st.almost_factor:
+        # the iterate nearest to the test meets it to a factor almost_factor: Clarabel's "AlmostSolved"
+        _, u, t, z, tau = best
+        status = "AlmostSolved"
     if status == "PrimalInfeasible":
         return IPMResult(status, u / tau, t / tau, z[0], z[1], z[2], np.nan, it, seconds, history)
     uu, tt = u / tau, t / tau
