@@ -243,7 +243,7 @@ class SOCPData:
             gu = St.T @ Xk + Rt @ Uk
             gx[:, 0] = Qm @ Xk[:, 0] + Sm @ Uk[:, 0]
             gu[:, 0] = Rm @ Uk[:, 0] + Sm.T @ Xk[:, 0]
-            J += float(np.vdot(Xk, gx) + np.vdot(Uk, gu))
+            J += float(np.einsum("ij,ij->", Xk, gx) + np.einsum("ij,ij->", Uk, gu))
             J += tau * float(self.q_lin @ Xk[:, 0] + self.r_lin @ Uk[:, 0])
             gx *= 2.0
             gu *= 2.0
@@ -253,7 +253,7 @@ class SOCPData:
             RU[k][:] = gu
         XN = X[N]
         gN = self.Qf @ XN
-        J += float(np.vdot(XN, gN)) + tau * float(self.qf_lin @ XN[:, 0])
+        J += float(np.einsum("ij,ij->", XN, gN)) + tau * float(self.qf_lin @ XN[:, 0])
         gN *= 2.0
         gN[:, 0] += tau * self.qf_lin
         QX[N][:] = gN
