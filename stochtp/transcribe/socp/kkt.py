@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve, lu_factor, lu_solve
+from scipy.linalg.lapack import dgbtrf, dgbtrs
 
 from .data import SOCPData
 
@@ -94,6 +95,40 @@ class Riccati:
         out_x[N][:, lo:Lk[N]] = xN
 
 
+class _Factored:
+    """An LU factorisation of a square matrix, in LAPACK's band storage where its half-bandwidth (the
+    entries above ``1e-14`` of the largest) is under a third of its order, else dense."""
+
+    def __init__(self, M: np.ndarray):
+        q = M.shape[0]
+        big = np.abs(M) > 1e-14 * max(float(np.abs(M).max()), 1e-300) if q else np.zeros((0, 0), bool)
+        i, j = np.nonzero(big)
+        kl = int(np.max(i - j, initial=0))
+        ku = int(np.max(j - i, initial=0))
+        self.q = q
+        if q and max(kl, ku) < q / 3:
+            ab = np.zeros((2 * kl + ku + 1, q), order="F")
+            for e in range(-kl, ku + 1):  # diagonal e of M at row kl + ku − e
+                r = np.arange(max(0, -e), min(q, q - e))
+                ab[kl + ku - e, r + e] = M[r, r + e]
+            lub, piv, info = dgbtrf(ab, kl, ku)
+            if info > 0:
+                raise np.linalg.LinAlgError(f"singular Schur complement (pivot {info})")
+            self.band = (lub, piv, kl, ku)
+        else:
+            self.band = None
+            self.lu = lu_factor(M) if q else None
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        if not self.q:
+            return b.copy()
+        if self.band is not None:
+            lub, piv, kl, ku = self.band
+            x, info = dgbtrs(lub, kl, ku, b, piv)
+            return x
+        return lu_solve(self.lu, b)
+
+
 def _stage_weights(Qw, Rw, Sw, N):
     W = np.block([[Qw, Sw], [Sw.T, Rw]])
     return np.repeat(2.0 * W[None], N, axis=0)
@@ -115,6 +150,13 @@ class KKT:
         self.WNfl = 2.0 * d.Qf
         # the groups' output rows g = (c, d) per step, for the cone weights
         self.g_vec = np.concatenate([d.g_c, d.g_d], axis=1)
+        order = np.argsort(d.g_step, kind="stable")
+        perm = []
+        for g in order:
+            perm.append(g)
+            if d.cone_of_group[g] >= 0:
+                perm.append(d.G + d.cone_of_group[g])
+        self.perm = np.array(perm, dtype=int)
         del n
 
     # -- Green's matrices ---------------------------------------------------------------------
@@ -143,25 +185,66 @@ class KKT:
                 T[j - 1, at] = dd[at]
         return T
 
-    def _green(self, ric: Riccati, steps, c, dd, omega_of_step):
-        """``Σ_l (T_l G_l⁻¹ T_l') ∘ Ω_l`` over ``l`` (``Ω ≡ 1`` where ``omega_of_step`` is None)."""
-        T = self._alphas(ric, steps, c, dd)
-        q = steps.size
-        out = np.zeros((q, q))
-        N = self.d.N
-        if omega_of_step is None:
-            # T_j vanishes on the outputs before j: Σ_j T_j G_j⁻¹ T_j' is one product of (q, N·m) factors
-            L = np.linalg.cholesky(ric.Ginv)  # (N, m, m): G_j⁻¹ = L_j L_j'
-            F = np.matmul(T, L).transpose(1, 0, 2).reshape(q, -1)
-            return F @ F.T
-        Omega = np.zeros((q, q))
+    def _mean_green(self, ric: Riccati) -> np.ndarray:
+        """The mean's ``S = Σ_j T_j G_j⁻¹ T_j'`` over the groups: ``T_j`` vanishes on the outputs
+        before ``j``, so it is one product of ``(G, N·m)`` factors."""
+        d = self.d
+        T = self._alphas(ric, d.g_step, d.g_c, d.g_d)
+        L = np.linalg.cholesky(ric.Ginv)  # (N, m, m): G_j⁻¹ = L_j L_j'
+        F = np.matmul(T, L).transpose(1, 0, 2).reshape(d.G, -1)
+        return F @ F.T
+
+    def _phi_green(self, ric: Riccati, lw1: np.ndarray) -> np.ndarray:
+        """``S_φ = Σ_j (T_j G_j⁻¹ T_j') ∘ Ω_j`` with ``Ω_j[g, h] = Σ_{b ≥ 1 born ≤ j} lw1[g, b] lw1[h, b]``.
+
+        The cones are ordered by step.  ``T_j[g]`` (how the innovation of step ``j`` moves output ``g``)
+        fades as ``k_g − j`` grows where the closed loop forgets; each step's term is formed only on the
+        outputs within the window ``W`` of steps where some ``‖T_j[g]‖`` is above ``1e-7`` of its largest
+        (the refinement of each solve against the exact operators makes up for what is dropped).  Ω's
+        rows are formed when an output enters the window (one product over the basis functions born
+        so far), then updated by each step's births."""
+        d = self.d
+        N, C = d.N, d.C
+        steps = d.g_step[d.cone_group]
+        cg = d.cone_group
+        T = self._alphas(ric, steps, d.g_c[cg], d.g_d[cg])  # (N, C, m)
+        size = np.linalg.norm(T, axis=2)  # (N, C)
+        top = size.max(axis=0)
+        seen = size >= 1e-7 * np.maximum(top, 1e-300)[None, :]
+        first = np.where(seen.any(axis=0), seen.argmax(axis=0), steps)
+        window = int(np.max(steps - first)) if C else 0
+        Lk = d.Lk
+        births = d.lifting.birth
+        # λ w̄₁ of every cone as a (C, L) matrix: column b is basis function b (zero where not born)
+        Wmat = np.zeros((C, int(Lk[-1])))
+        for c in range(C):
+            s0, ln = d.cone_start[c], d.cone_len[c]
+            Wmat[c, 1:1 + ln] = lw1[s0:s0 + ln]
+        out = np.zeros((C, C))
+        Omega = np.zeros((C, C))
+        lo_prev, hi_prev = 0, 0
         for j in range(N):
-            a0 = int(np.searchsorted(steps, j))  # outputs ordered by step: the active ones are a suffix
-            new = omega_of_step(j, a0)
-            if new is not None:
-                Omega[a0:, a0:] += new @ new.T
-            Tj = T[j][a0:]
-            out[a0:, a0:] += (Tj @ ric.Ginv[j] @ Tj.T) * Omega[a0:, a0:]
+            lo = int(np.searchsorted(steps, j))
+            hi = int(np.searchsorted(steps, j + window, side="right"))
+            if lo >= hi:
+                continue
+            born = np.flatnonzero(births == j)
+            born = born[born >= 1]
+            old_lo, old_hi = max(lo, lo_prev), min(hi, hi_prev)
+            if born.size and old_hi > old_lo:  # the births of step j on the outputs already in the window
+                Wb = Wmat[old_lo:old_hi][:, born]
+                Omega[old_lo:old_hi, old_lo:old_hi] += Wb @ Wb.T
+            new_lo = max(lo, hi_prev)
+            if hi > new_lo:  # outputs entering the window: every basis function born by step j
+                cols = slice(1, int(Lk[j]))
+                rows = Wmat[new_lo:hi, cols]
+                block = rows @ Wmat[lo:hi, cols].T
+                Omega[new_lo:hi, lo:hi] = block
+                Omega[lo:hi, new_lo:hi] = block.T
+            lo_prev, hi_prev = lo, hi
+            Tj = T[j][lo:hi]
+            out[lo:hi, lo:hi] += (Tj @ ric.Ginv[j] @ Tj.T) * Omega[lo:hi, lo:hi]
+        self.window = window
         return out
 
     # -- one iterate ----------------------------------------------------------------------------
@@ -194,23 +277,12 @@ class KKT:
             else:
                 WmN += dside[j] * np.outer(self.g_vec[g, :n], self.g_vec[g, :n])
         self.mean = Riccati(d.A, d.B, Wm, WmN)
-        self.S_mean = self._green(self.mean, d.g_step, d.g_c, d.g_d, None)
+        self.S_mean = self._mean_green(self.mean)
         self.lw1 = w1.copy()  # λ_c w̄₁ per cone body
         for c in range(d.C):
             s0 = d.cone_start[c]
             self.lw1[s0:s0 + d.cone_len[c]] *= d.cone_lam[c]
-        births = d.lifting.birth
-        lw1, start = self.lw1, d.cone_start
-
-        def omega(j, a0):
-            b = np.flatnonzero(births == j)
-            b = b[b >= 1]
-            if not b.size or a0 >= d.C:
-                return None
-            return lw1[start[a0:, None] + (b - 1)[None, :]]
-
-        cg = d.cone_group
-        self.S_phi = self._green(self.fl, steps, d.g_c[cg], d.g_d[cg], omega) if d.C else np.zeros((0, 0))
+        self.S_phi = self._phi_green(self.fl, self.lw1) if d.C else np.zeros((0, 0))
         # the coupling: per group (Δȳ), per cone (φ, Δt)
         G, C = d.G, d.C
         has = d.side_cone >= 0
@@ -223,7 +295,7 @@ class KKT:
         self.Fmt, self.Fpt = Fmt, Fpt
         Ft = np.zeros((G + C, G + C))  # F̃ = F_cc − F_ct F_tt⁻¹ F_tc
         # (the sides' Δȳ² terms are in the mean's Riccati pass: F̃ has no Δȳ diagonal of its own)
-        gi = cg
+        gi = d.cone_group
         ci = G + np.arange(C)
         Ft[ci, ci] = 2.0 * e2
         Ft[gi, gi] -= Fmt ** 2 / self.Ftt
@@ -235,7 +307,10 @@ class KKT:
         S[:G, :G] = self.S_mean
         S[G:, G:] = self.S_phi
         self.S = S
-        self.lu = lu_factor(np.eye(G + C) + Ft @ S)
+        # the coupled unknowns ordered by step (each group's Δȳ, then its cone's φ): where the closed
+        # loops forget, I + F̃S is then a band matrix
+        Mp = (np.eye(G + C) + Ft @ S)[np.ix_(self.perm, self.perm)]
+        self.schur = _Factored(Mp)
 
     def base_solve(self, qx: np.ndarray, ru: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``argmin ½Δv'M₀Δv + qx'Δx + ru'Δu`` (flat layouts), ``M₀`` the cost plus the cones'
@@ -268,7 +343,8 @@ class KKT:
         if C:
             np.add.at(h, d.cone_group, self.Fmt * rt / self.Ftt)
             h[G:] += self.Fpt * rt / self.Ftt
-        pi = lu_solve(self.lu, self.Ftilde @ y0 + h)
+        pi = np.empty(G + C)
+        pi[self.perm] = self.schur.solve((self.Ftilde @ y0 + h)[self.perm])
         bw = np.repeat(pi[G:], d.cone_len) * self.lw1 if C else np.zeros(0)
         cx, cu = d.output_terms(pi[:G], bw)
         x1, u1 = self.base_solve(cx, cu)
