@@ -211,6 +211,14 @@ class _Scaling:
         return self.Winv(self.Winv(y))
 
 
+def _inf1(v) -> float:
+    return float(np.max(np.abs(v))) if v.size else 0.0
+
+
+def _inf(y) -> float:
+    return max((_inf1(a) for a in y), default=0.0)
+
+
 def _add(a, b, alpha=1.0):
     return tuple(x + alpha * y for x, y in zip(a, b))
 
@@ -241,6 +249,10 @@ class _Operators:
         tt = np.where(d.side_cone >= 0, t[np.maximum(d.side_cone, 0)] if d.C else 0.0, 0.0)
         return (d.side_sign * (self._tau_bound - mean[d.side_group]) - tt, t.copy(),
                 self.cones.rep(d.cone_lam) * body if d.C else np.zeros(0))
+
+    def Av_of(self, x, u, t, tau):
+        """``A v`` of the iterate (its states ``x`` simulated with the data scaled by ``τ``)."""
+        return _add(_scale(self.b, tau), self.s_of(x, u, t), -1.0)
 
     def Av(self, x, u, t):
         """``A v`` for a direction (``x = simulate(u, 0)``)."""
@@ -348,6 +360,7 @@ def solve_socp(d: SOCPData, settings: IPMSettings | None = None) -> IPMResult:
     status = "MaxIterations"
     it = 0
     best = None  # (merit, u, t, z, τ) of the iterate nearest to the stopping test
+    short = 0  # consecutive short steps
     for it in range(st.max_iter + 1):
         ops._tau_bound = tau * d.side_bound
         g, J, x = ops.grad(u, tau)
@@ -363,9 +376,12 @@ def solve_socp(d: SOCPData, settings: IPMSettings | None = None) -> IPMResult:
         r_tau = qv + bz + kappa + vPv / tau
         mu = (cones.dot(s, z) + tau * kappa) / (deg + 1)
         # convergence, in the normalised point
-        pres = max(float(np.max(np.abs(np.concatenate(rz)))) if deg else 0.0, 0.0) / tau / bnorm
-        dres = max(float(np.max(np.abs(rx_u))) if rx_u.size else 0.0,
-                   float(np.max(np.abs(rx_t))) if rx_t.size else 0.0) / tau / qnorm
+        # Clarabel's tests: each residual against the largest of the terms it is made of
+        Pv = g - tau * q
+        p_scale = max(bnorm, _inf(s) / tau, _inf(ops.Av_of(x, u, t, tau)) / tau)
+        d_scale = max(qnorm, _inf1(Pv) / tau, max(_inf1(Atz_u), _inf1(Atz_t)) / tau)
+        pres = (_inf(rz) if deg else 0.0) / tau / p_scale
+        dres = max(_inf1(rx_u), _inf1(rx_t)) / tau / d_scale
         pcost = 0.5 * vPv / tau ** 2 + qv / tau
         dcost = -0.5 * vPv / tau ** 2 - bz / tau
         gap = abs(pcost - dcost) / max(1.0, min(abs(pcost + ops.c0), abs(dcost + ops.c0)))
@@ -434,6 +450,10 @@ def solve_socp(d: SOCPData, settings: IPMSettings | None = None) -> IPMResult:
             history[-1]["error"] = str(err)
             break
         if not np.isfinite(alpha) or alpha <= 1e-10:
+            status = "InsufficientProgress"
+            break
+        short = short + 1 if alpha < 1e-2 else 0
+        if short >= 3:  # three steps in a row blocked by the cones: no progress left to make
             status = "InsufficientProgress"
             break
         history[-1].update(step=alpha, sigma=sigma)
