@@ -203,6 +203,8 @@ class KKT:
         (the refinement of each solve against the exact operators makes up for what is dropped).  Ω's
         rows are formed when an output enters the window (one product over the basis functions born
         so far), then updated by each step's births."""
+        from ._compiled import add_hadamard_block  # noqa: PLC0415  (numba, where it is used)
+
         d = self.d
         N, C = d.N, d.C
         steps = d.g_step[d.cone_group]
@@ -237,13 +239,12 @@ class KKT:
             new_lo = max(lo, hi_prev)
             if hi > new_lo:  # outputs entering the window: every basis function born by step j
                 cols = slice(1, int(Lk[j]))
-                rows = Wmat[new_lo:hi, cols]
-                block = rows @ Wmat[lo:hi, cols].T
-                Omega[new_lo:hi, lo:hi] = block
-                Omega[lo:hi, new_lo:hi] = block.T
+                # (window, L) @ (L, entrants): the long operand first (the other order leaves BLAS)
+                block = Wmat[lo:hi, cols] @ Wmat[new_lo:hi, cols].T
+                Omega[lo:hi, new_lo:hi] = block
+                Omega[new_lo:hi, lo:hi] = block.T
             lo_prev, hi_prev = lo, hi
-            Tj = T[j][lo:hi]
-            out[lo:hi, lo:hi] += (Tj @ ric.Ginv[j] @ Tj.T) * Omega[lo:hi, lo:hi]
+            add_hadamard_block(out, T[j], T[j] @ ric.Ginv[j], Omega, lo, hi)
         self.window = window
         return out
 
@@ -259,29 +260,23 @@ class KKT:
         WN = self.WNfl.copy()
         gv = self.g_vec[d.cone_group]
         steps = d.g_step[d.cone_group]
-        for c in range(d.C):
-            k = steps[c]
-            if k < N:
-                W[k] += nu[c] * np.outer(gv[c], gv[c])
-            else:
-                WN += nu[c] * np.outer(gv[c, :n], gv[c, :n])
+        outer = nu[:, None, None] * gv[:, :, None] * gv[:, None, :]
+        inner = steps < N
+        np.add.at(W, steps[inner], outer[inner])
+        WN += outer[~inner, :n, :n].sum(axis=0)
         self.fl = Riccati(d.A, d.B, W, WN)
         # the sides' weights z/s on the mean outputs: the mean's own identity part
         Wm = self.Wmean.copy()
         WmN = self.WNfl.copy()
-        for j in range(d.S):
-            g = d.side_group[j]
-            k = d.g_step[g]
-            if k < N:
-                Wm[k] += dside[j] * np.outer(self.g_vec[g], self.g_vec[g])
-            else:
-                WmN += dside[j] * np.outer(self.g_vec[g, :n], self.g_vec[g, :n])
+        sv = self.g_vec[d.side_group]
+        outer = dside[:, None, None] * sv[:, :, None] * sv[:, None, :]
+        sk = d.g_step[d.side_group]
+        inner = sk < N
+        np.add.at(Wm, sk[inner], outer[inner])
+        WmN += outer[~inner, :n, :n].sum(axis=0)
         self.mean = Riccati(d.A, d.B, Wm, WmN)
         self.S_mean = self._mean_green(self.mean)
-        self.lw1 = w1.copy()  # λ_c w̄₁ per cone body
-        for c in range(d.C):
-            s0 = d.cone_start[c]
-            self.lw1[s0:s0 + d.cone_len[c]] *= d.cone_lam[c]
+        self.lw1 = w1 * np.repeat(d.cone_lam, d.cone_len)  # λ_c w̄₁ per cone body
         self.S_phi = self._phi_green(self.fl, self.lw1) if d.C else np.zeros((0, 0))
         # the coupling: per group (Δȳ), per cone (φ, Δt)
         G, C = d.G, d.C
