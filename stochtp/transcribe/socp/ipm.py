@@ -306,7 +306,7 @@ def solve_socp(d: SOCPData, settings: IPMSettings | None = None) -> IPMResult:
         dz = scal.W2inv(_add(ops.Av(x, u, t), rz, -1.0))
         return u, t, dz
 
-    def kkt_solve(rx_u, rx_t, rz):
+    def kkt_solve(rx_u, rx_t, rz, refine=True):
         """``[[P, A'], [A, −H]] [Δv; Δz] = [rx; rz]``, with iterative refinement against the exact
         operators (the Schur complement in the outputs loses digits as the scalings grow)."""
         u, t, dz = kkt_once(rx_u, rx_t, rz)
@@ -314,7 +314,7 @@ def solve_socp(d: SOCPData, settings: IPMSettings | None = None) -> IPMResult:
                    float(np.max(np.abs(rx_t))) if rx_t.size else 0.0,
                    float(np.max(np.abs(np.concatenate(rz)))) if deg else 0.0, 1e-300)
         best = None
-        for _ in range(st.refine_steps):
+        for _ in range(st.refine_steps if refine else 0):
             Pu, _, _ = ops.grad(u, 0.0)
             Atz_u, Atz_t = ops.At(dz)
             e_u = rx_u - Pu - Atz_u
@@ -414,10 +414,10 @@ def solve_socp(d: SOCPData, settings: IPMSettings | None = None) -> IPMResult:
             two_xi_q = 2.0 * g / tau - q  # 2Pξ + q with P v = g − τ q
             denom = kappa / tau + vPv / tau ** 2 - float(two_xi_q @ u1) - cones.dot(b, z1)
 
-            def direction(ds_rhs, d_kappa, sigma):
+            def direction(ds_rhs, d_kappa, sigma, refine=True):
                 lam_ds = cones.inv_circ(lam, ds_rhs)
                 rz2 = _add(_scale(rz, -(1.0 - sigma)), scal.W(lam_ds))
-                u2, t2, z2 = kkt_solve(-(1.0 - sigma) * rx_u, -(1.0 - sigma) * rx_t, rz2)
+                u2, t2, z2 = kkt_solve(-(1.0 - sigma) * rx_u, -(1.0 - sigma) * rx_t, rz2, refine)
                 dtau = ((1.0 - sigma) * r_tau - d_kappa / tau + float(two_xi_q @ u2) + cones.dot(b, z2)) / denom
                 du, dt = u2 + dtau * u1, t2 + dtau * t1
                 dz = _add(z2, z1, dtau)
@@ -435,7 +435,7 @@ def solve_socp(d: SOCPData, settings: IPMSettings | None = None) -> IPMResult:
 
             # predictor
             ds_aff = cones.circ(lam, lam)
-            aff = direction(ds_aff, tau * kappa, 0.0)
+            aff = direction(ds_aff, tau * kappa, 0.0, refine=False)  # only its step length and corrector term are used
             alpha_aff = min(1.0, step_length(*aff[2:]))
             sigma = (1.0 - alpha_aff) ** 3
             # corrector: Mehrotra's second-order term in the scaled space
