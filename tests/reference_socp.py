@@ -79,4 +79,10 @@ def reference(problem, N: int, x0_mean=None):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)  # "Solution may be inaccurate": the status says it
             prob.solve(solver=cp.CLARABEL)
+    for tol in (1e-8, 1e-7):  # near the apex of a cone Clarabel can stall short of the tighter tolerances
+        if not prob.status.endswith("_inaccurate"):
+            break
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)
+            prob.solve(solver=cp.CLARABEL, tol_gap_abs=tol, tol_gap_rel=tol, tol_feas=tol)
     return prob.status, (float(prob.value) if prob.status == "optimal" else None)

@@ -58,7 +58,7 @@ from scipy import stats
 
 import stochtp as st
 
-__all__ = ["Bound", "Law", "Member", "family", "member", "subset", "test_names", "composition",
+__all__ = ["Bound", "Law", "Member", "family", "member", "subset", "selection", "choose_selection", "composition",
            "random_member", "infeasible_member", "apex_members", "policy_moments", "tightening",
            "SMALL_ROWS", "MEDIUM_ROWS"]
 
@@ -374,6 +374,7 @@ class Built:
     feasible: bool | None
     reason: str
     rows: int
+    binds: bool | None = None
 
 
 @dataclass
@@ -439,6 +440,11 @@ class Member:
         return self.built.bounds
 
     @property
+    def binds(self) -> bool | None:
+        """Whether the unconstrained optimum violates a tightened bound (random members; ``None`` elsewhere)."""
+        return self.built.binds
+
+    @property
     def cone_rows(self) -> int:
         return self.built.rows
 
@@ -451,7 +457,7 @@ class Member:
         """The metadata as one flat record (for a CSV)."""
         return {"member": self.name, "kind": self.kind, "seed": self.seed, "n": self.n, "m": self.m,
                 "nw": self.nw, "N": self.N, "size": self.size, "cone_rows": self.cone_rows,
-                "feasible": self.feasible, **{k: self.tags.get(k, "") for k in TAG_KEYS}}
+                "feasible": self.feasible, "binds": self.binds, **{k: self.tags.get(k, "") for k in TAG_KEYS}}
 
 
 TAG_KEYS = ("open_loop", "inputs", "binding", "sides", "on", "outputs", "noise", "rule", "apex", "infeasible")
@@ -680,6 +686,19 @@ def _place(free_lo, free_hi, wit_lo, wit_hi, side, theta):
     return lower, upper, binding
 
 
+def _narrower_than_noise(system: System, bounds) -> str:
+    """Why a two-sided state band is narrower than ``λ`` times the std of the noise entering that state in
+    one step (no causal input cancels it), or ``""``."""
+    W = system.noise_cov()
+    for b in bounds:
+        if b.kind == "state" and b.lower is not None and b.upper is not None:
+            sigma = math.sqrt(max(W[b.index, b.index], 0.0))
+            if b.lam * sigma > 0.5 * (b.upper - b.lower):
+                return (f"x{b.index + 1}(k) takes noise of std {sigma:.4g} in one step that no input can cancel: "
+                        f"λ·std = {b.lam * sigma:.4g} > half-width {0.5 * (b.upper - b.lower):.4g}")
+    return ""
+
+
 def random_member(seed: int, name: str | None = None, **plan_overrides) -> Member:
     """A random member (see the module docstring): its plan now, its problem on first use.
 
@@ -763,12 +782,18 @@ def random_member(seed: int, name: str | None = None, **plan_overrides) -> Membe
                 bounds.append(Bound(kind, i, lo, hi, plan["prob"], plan["rule"]))
             bounds = tuple(bounds)
             value, label = find_witness(system, N, bounds, candidates)
+            narrow = _narrower_than_noise(system, bounds)
             if value > 1e-6:
                 feasible, reason = True, f"witness {label} meets every tightened constraint (margin {value:.3g})"
+            elif narrow:
+                feasible, reason = False, narrow
             else:
                 feasible, reason = None, "bounds at 75 % of the unconstrained spread; no witness found"
+        binds = margin(free, bounds) < -1e-9
+        if not binds:
+            reason += "; the unconstrained optimum meets the bounds (not binding)"
         problem = system.problem(bounds)
-        return Built(problem, bounds, feasible, reason, cone_rows(system.x0, system.w, N, bounds))
+        return Built(problem, bounds, feasible, reason, cone_rows(system.x0, system.w, N, bounds), binds)
 
     return Member(name or f"random-{seed:03d}", "random", seed, plan["N"], plan["n"], plan["m"], plan["nw"], tags,
                   recipe)
@@ -1084,25 +1109,60 @@ def member(name: str) -> Member:
 
 
 def subset(which: str = "all", members: list[Member] | None = None) -> list[Member]:
-    """The members of one size class (``"small"``, ``"medium"``, ``"large"``), ``"all"``, or the test
-    selection ``"test"`` (:func:`test_names`)."""
+    """The members of one size class (``"small"``, ``"medium"``, ``"large"``), ``"all"``, or the fast
+    suite's ``"selection"`` (:func:`selection`)."""
     members = family() if members is None else members
     if which == "all":
         return list(members)
-    if which == "test":
-        names = set(test_names())
+    if which == "selection":
+        names = set(selection())
         return [m for m in members if m.name in names]
     if which not in ("small", "medium", "large"):
-        raise ValueError(f"subset: expected 'all', 'test', 'small', 'medium' or 'large', got {which!r}")
+        raise ValueError(f"subset: expected 'all', 'selection', 'small', 'medium' or 'large', got {which!r}")
     return [m for m in members if m.size == which]
 
 
-def test_names() -> list[str]:
-    """The seeded selection of small members the fast test suite checks against the reference."""
-    return list(TEST_NAMES)
+def selection() -> list[str]:
+    """The selection of small members the fast test suite checks against the reference
+    (:data:`SELECTION`, the result of :func:`choose_selection` on the family, kept as a literal so that
+    the tests need not build the whole family to find it)."""
+    return list(SELECTION)
 
 
-TEST_NAMES: tuple[str, ...] = ()
+def choose_selection(members: list[Member] | None = None) -> list[str]:
+    """The rule behind :data:`SELECTION`: among the small members, by fewest cone rows, the random member
+    with a witness of each regime (open loop × input cost × binding), the one with mixed sides and the one
+    with three outputs if those are not yet among them, the random member without a witness, the two
+    smallest infeasible members of the ``delay`` and ``input-limited`` kinds and the smallest of the
+    ``noise`` kind, and the smallest inventory, quadrotor, thermal, tanks and pinned members."""
+    members = family() if members is None else members
+    small = sorted((m for m in members if m.size == "small"), key=lambda m: (m.cone_rows, m.name))
+    rand = [m for m in small if m.kind == "random"]
+    picks: list[Member] = []
+    for ol in OPEN_LOOPS:
+        for cost in INPUT_COSTS:
+            for binding in BINDINGS:
+                picks += [next(m for m in rand if m.feasible is True and (m.tags["open_loop"], m.tags["inputs"],
+                                                                           m.tags["binding"]) == (ol, cost, binding))]
+    if not any(m.tags["sides"] == "mixed" for m in picks):
+        picks.append(next(m for m in rand if m.feasible is True and m.tags["sides"] == "mixed"))
+    if not any(m.tags["outputs"] == 3 for m in picks):
+        picks.append(next(m for m in rand if m.feasible is True and m.tags["outputs"] == 3))
+    picks += [m for m in rand if m.feasible is not True][:1]
+    for how, count in (("delay", 2), ("input-limited", 2), ("noise", 1)):
+        picks += [m for m in small if m.kind == "infeasible" and m.tags["infeasible"] == how][:count]
+    for kind in ("inventory", "quadrotor", "thermal", "tanks", "pinned"):
+        picks += [m for m in small if m.kind == kind][:1]
+    return [m.name for m in picks]
+
+
+#: The fast suite's members (:func:`choose_selection` of the family).
+SELECTION: tuple[str, ...] = (
+    "random-156", "random-126", "random-039", "random-129", "random-109", "random-127", "random-136", "random-034",
+    "random-026", "random-152", "random-053", "random-059", "random-060", "random-087", "infeasible-delay-710",
+    "infeasible-delay-707", "infeasible-input-limited-705", "infeasible-input-limited-702", "infeasible-noise-712",
+    "inventory-N10", "quadrotor-N12", "thermal-N12", "tanks3-first-N10", "pinned-900-N12",
+)
 
 
 def composition(members: list[Member] | None = None):

@@ -1,0 +1,147 @@
+"""The test family (:mod:`helpers.family`) against the independent cvxpy reference (:mod:`reference_socp`).
+
+The fast suite checks a seeded selection of small members that spans every regime of the family
+(:data:`helpers.family.SELECTION`): every method of :data:`METHODS` must return the reference optimum to
+``1e-7`` (relative to ``max(1, |cost|)``) where the reference is optimal, and raise ``st.InfeasibleError``
+where it is infeasible, with a certificate (the conic path's) or, for a band narrower than the noise of one
+step, the check of the data.  The family's own claims are checked against the reference too: a member with a
+witness is feasible, a member proved infeasible is infeasible, and the bounds of a random member bind (the
+optimum costs more than the unconstrained one, where the unconstrained optimum violates them).
+
+Adding a method is adding it to :data:`METHODS`.  ``KNOWN`` marks the (member, method) pairs that fail
+with today's code, as non-strict expected failures with the reason.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import pytest
+
+import stochtp as st
+from helpers.family import (
+    BINDINGS, INPUT_COSTS, LAWS, OPEN_LOOPS, family, member, choose_selection, subset, selection)
+from reference_socp import reference
+
+RTOL = 1e-7
+#: The statuses of an ``InfeasibleError`` raised by the checks of the data before any solver runs.
+DATA_STATUSES = ("infeasible_initial", "infeasible_noise", "infeasible_constraints")
+
+#: The methods checked on the selection.
+METHODS = ["conic", "auto"]
+
+#: Methods checked too, with the whole selection as expected failures while they fail there.
+PENDING = {"structured": "today's structured method does not converge on many members (InsufficientProgress) "
+                         "and cannot certify infeasibility (issue #24)"}
+
+#: (member, method) pairs that fail with today's code.
+KNOWN = {
+    ("pinned-900-N12", "conic"): "false check_failed: u1 is pinned at 0 (u1 ≤ 0 and u1 ≥ 0), its mean and std are "
+                                 "round-off, and the a-posteriori check measures the violation against their own "
+                                 "size (issue #24, the a-posteriori check)",
+    ("pinned-900-N12", "auto"): "the same false check_failed on the conic path that auto ends with",
+}
+
+
+def _cases():
+    out = []
+    for name in selection():
+        for method in [*METHODS, *PENDING]:
+            marks = []
+            if (name, method) in KNOWN:
+                marks.append(pytest.mark.xfail(strict=False, reason=KNOWN[(name, method)]))
+            elif method in PENDING:
+                marks += [pytest.mark.xfail(strict=False, reason=PENDING[method]), pytest.mark.slow]
+            out.append(pytest.param(name, method, marks=marks, id=f"{name}-{method}"))
+    return out
+
+
+@functools.lru_cache(maxsize=None)
+def _reference(name: str):
+    m = member(name)
+    return reference(m.fresh(), m.N)
+
+
+@pytest.mark.parametrize("name, method", _cases())
+def test_member_matches_the_reference(name, method):
+    m = member(name)
+    status, ref_cost = _reference(name)
+    assert status in ("optimal", "infeasible"), f"{name}: the reference returned {status!r}"
+    if status == "infeasible":
+        with pytest.raises(st.InfeasibleError) as info:
+            st.solve(m.fresh(), m.N, method=method)
+        exc = info.value
+        if m.tags.get("infeasible") in ("delay", "input-limited"):  # the data alone do not show these
+            assert getattr(exc, "certificate", None) is not None, f"{name}: no certificate ({exc.status})"
+        else:  # a certificate, or the check of the data
+            assert getattr(exc, "certificate", None) is not None or exc.status in DATA_STATUSES, (name, exc.status)
+        return
+    sol = st.solve(m.fresh(), m.N, method=method)
+    assert abs(sol.cost - ref_cost) <= RTOL * max(1.0, abs(ref_cost)), (name, method, sol.cost, ref_cost)
+
+
+@pytest.mark.parametrize("name", selection())
+def test_family_claims_hold_for_the_reference(name):
+    m = member(name)
+    status, ref_cost = _reference(name)
+    if m.feasible is True:
+        assert status == "optimal", f"{name}: {m.reason}, but the reference says {status}"
+    elif m.feasible is False:
+        assert status == "infeasible", f"{name}: {m.reason}, but the reference says {status}"
+    if m.binds and status == "optimal":
+        free = st.solve(m.fresh().replace(chance=()), m.N, method="riccati").cost
+        assert ref_cost > free * (1 + 1e-9) + 1e-12, f"{name}: the bounds do not bind"
+
+
+def test_selection_spans_every_regime():
+    chosen = [member(n) for n in selection()]
+    tags = lambda key: {m.tags.get(key) for m in chosen}  # noqa: E731
+    rand = [m for m in chosen if m.kind == "random"]
+    assert {(m.tags["open_loop"], m.tags["inputs"], m.tags["binding"]) for m in rand} >= \
+        {(a, b, c) for a in OPEN_LOOPS for b in INPUT_COSTS for c in BINDINGS}
+    assert tags("sides") >= {"one", "two", "mixed"} and tags("on") >= {"states", "inputs", "both"}
+    assert {m.tags["noise"] for m in chosen} >= set(LAWS)
+    assert {m.tags["rule"] for m in chosen} == {"cantelli", "gaussian"}
+    assert "all" in tags("outputs")
+    assert sum(m.feasible is False for m in chosen) >= 3
+    assert sum(bool(m.tags.get("apex")) for m in chosen) >= 3
+    assert all(m.size == "small" for m in chosen)
+
+
+def test_family_plans_cover_the_regimes():
+    members = family()
+    assert len(members) >= 200
+    assert len({m.name for m in members}) == len(members)
+    assert {m.tags["open_loop"] for m in members} == set(OPEN_LOOPS)
+    assert {m.tags["inputs"] for m in members} == set(INPUT_COSTS)
+    assert {m.tags["binding"] for m in members} == set(BINDINGS)
+    assert {m.tags["noise"] for m in members} == set(LAWS)
+    assert min(m.n for m in members) == 2 and max(m.n for m in members) >= 50
+    assert min(m.N for m in members) == 10 and max(m.N for m in members) >= 900
+    assert all(1 <= m.m <= max(1, round(m.n / 3)) or m.kind != "random" for m in members)
+    assert {m.tags.get("infeasible") for m in members if m.kind == "infeasible"} == {"noise", "delay", "input-limited"}
+    assert {m.kind for m in members if m.tags.get("apex")} >= {"inventory", "quadrotor", "thermal", "tanks", "pinned"}
+
+
+def test_members_are_reproducible():
+    from helpers.family import random_member
+
+    a, b = random_member(7).problem, random_member(7).problem
+    assert np.array_equal(a.A, b.A) and np.array_equal(a.B, b.B)
+    assert [(c.lower, c.upper) for c in a.chance] == [(c.lower, c.upper) for c in b.chance]
+
+
+@pytest.mark.slow
+def test_selection_is_the_rule():
+    assert choose_selection() == selection()
+
+
+@pytest.mark.slow
+def test_sizes_of_the_whole_family():
+    members = family()
+    sizes = [m.size for m in members]
+    assert {"small", "medium", "large"} <= set(sizes)
+    assert sizes.count("small") + sizes.count("medium") > sizes.count("large")
+    assert len(subset("small")) == sizes.count("small")
+    assert sum(m.feasible is False for m in members) >= 15
