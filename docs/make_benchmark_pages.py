@@ -484,6 +484,82 @@ def mpc_page(results: Path, plots: Plots) -> str:
     return "\n".join(lines)
 
 
+FASTPATH_INTRO = (
+    "Every method on the test family of `tests/helpers/family.py` (`python benchmarks/family.py` prints its "
+    "composition): seeded random systems with stable, marginal and unstable open loops, cheap and expensive "
+    "inputs, bounds that bind in the transient or in the middle, one- and two-sided, on states and on inputs, "
+    "from one output to every state; infeasible members whose bounds are tighter than the noise allows; apex "
+    "members (pinned inputs, a 3-echelon inventory, a quadrotor near hover, a thermal network, chains of tanks). "
+    "`feasible` is the family's own verdict (a witness policy, or a proof of infeasibility), else the conic "
+    "path's answer. A method *converged* on a feasible member when it returned conic's cost to 1e-7; it "
+    "*certified* an infeasible one when it raised `InfeasibleError`. Each call has a wall-time limit; the "
+    "ratios are to the Riccati solve of the same problem without its chance constraints and to the fastest "
+    "single method (`conic` or `structured`) on that member.")
+
+_FASTPATH_COLUMNS = {
+    "method": "method", "feasible": "feasible", "converged": "converged", "share_converged": "share converged",
+    "infeasible": "infeasible", "certified": "certified", "share_certified": "share certified", "wrong": "wrong",
+    "failed": "failed", "timeouts": "timeouts", "median_iterations": "median iterations",
+    "max_iterations": "max iterations", "median_s_per_iteration": "median s / iteration",
+    "max_cost_rel_err": "max cost error vs conic", "median_ratio_to_riccati": "median × riccati",
+    "max_ratio_to_riccati_n10_N400": "max × riccati (n = 10, N = 400)",
+    "median_ratio_to_fastest": "median × fastest", "max_ratio_to_fastest": "max × fastest"}
+
+
+def _fastpath_tables(raw: pd.DataFrame, summary: pd.DataFrame) -> list[str]:
+    shown = summary[[c for c in _FASTPATH_COLUMNS if c in summary.columns]].rename(columns=_FASTPATH_COLUMNS)
+    pct = lambda v: "—" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{100 * float(v):.0f} %"  # noqa: E731
+    lines = [table(shown, {"share converged": pct, "share certified": pct, "median s / iteration": seconds,
+                           "max cost error vs conic": lambda v: fmt(v, 2)}), ""]
+    if raw is None or not {"method", "outcome", "size"} <= set(raw.columns):
+        return lines
+    solved = raw[raw["outcome"] == "solved"]
+    grp = solved.groupby(["method", "size"], sort=True)
+    by = grp.agg(solved=("member", "size"), median_iterations=("iterations", "median"),
+                 p90_iterations=("iterations", lambda v: float(np.percentile(v, 90))),
+                 median_s=("seconds", "median"), median_ratio=("ratio_to_riccati", "median"),
+                 max_ratio=("ratio_to_riccati", "max")).reset_index()
+    by = by.rename(columns={"median_iterations": "median iterations", "p90_iterations": "90th pct iterations",
+                            "median_s": "median time", "median_ratio": "median × riccati", "max_ratio": "max × riccati"})
+    lines += ["By size class (solved calls only):", "", table(by, {"median time": seconds}), ""]
+    outcomes = raw.assign(cell=raw["outcome"].astype(str)).pivot_table(index="method", columns="cell", values="member",
+                                                                        aggfunc="count", fill_value=0).reset_index()
+    outcomes.columns.name = None
+    lines += ["Outcomes per method (calls):", "", table(outcomes), ""]
+    return lines
+
+
+@page("fastpath", "The fast path on the test family")
+def fastpath_page(results: Path, plots: Plots) -> str:
+    title, command = PAGES["fastpath"][0], "python benchmarks/bench_fastpath.py"
+    sources = ["fastpath.csv", "fastpath_summary.csv", "fastpath_before.csv", "fastpath_before_summary.csv"]
+    runs = [(name, label) for name, label in (("fastpath", "Now"), ("fastpath_before", "Before the rewrite"))
+            if have(results, [f"{name}_summary.csv"])]
+    if not runs:
+        return missing(title, command, sources, FASTPATH_INTRO)
+    lines = header(title, command, sources, FASTPATH_INTRO)
+    if have(results, ["family.csv"]):
+        fam = pd.read_csv(results / "family.csv", keep_default_na=False)
+        fam["feasible"] = fam["feasible"].replace({"": "unknown"})
+        comp = pd.crosstab([fam["kind"]], [fam["size"]]).reset_index()
+        comp.columns.name = None
+        feas = pd.crosstab(fam["kind"], fam["feasible"]).reset_index()
+        feas.columns.name = None
+        lines += ["## The family", "", f"{len(fam)} members (`python benchmarks/family.py --csv`, "
+                  "`results/family.csv`). By kind and size class:", "", table(comp), "",
+                  "By kind and the family's verdict on feasibility:", "", table(feas), ""]
+    for name, label in runs:
+        summary = pd.read_csv(results / f"{name}_summary.csv")
+        raw = (pd.read_csv(results / f"{name}.csv", keep_default_na=False, na_values=[""])
+               if have(results, [f"{name}.csv"]) else None)
+        where = ""
+        if raw is not None and "size" in raw.columns:
+            where = f" on the {', '.join(sorted(raw['size'].unique()))} members ({raw['member'].nunique()})"
+        lines += [f"## {label}", "", f"`results/{name}_summary.csv`{where}:", ""]
+        lines += _fastpath_tables(raw, summary)
+    return "\n".join(lines)
+
+
 # -- driver -------------------------------------------------------------------------------------
 
 def _write_text(path: Path, text: str) -> None:

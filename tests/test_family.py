@@ -145,3 +145,56 @@ def test_sizes_of_the_whole_family():
     assert sizes.count("small") + sizes.count("medium") > sizes.count("large")
     assert len(subset("small")) == sizes.count("small")
     assert sum(m.feasible is False for m in members) >= 15
+
+
+def _bench():
+    from pathlib import Path
+
+    from conftest import load_script
+
+    return load_script(Path(__file__).resolve().parents[1] / "benchmarks" / "bench_fastpath.py", "bench_fastpath")
+
+
+def _rows():
+    """A synthetic results table: two members, every method."""
+    base = {"n": 10, "m": 3, "N": 400, "size": "large", "kind": "random"}
+    rows = []
+    for name, feasible, outs in (
+            ("a", True, {"riccati": ("solved", 1.0, 0.1, 0), "conic": ("solved", 2.0, 5.0, 20),
+                         "structured": ("solved", 2.0 + 1e-9, 0.5, 25), "auto": ("solved", 2.0, 0.8, 25)}),
+            ("b", False, {"riccati": ("solved", 1.0, 0.1, 0), "conic": ("infeasible", np.nan, 1.0, 10),
+                          "structured": ("failed", np.nan, 3.0, 300), "auto": ("infeasible", np.nan, 4.0, 10)})):
+        for method, (outcome, cost, secs, its) in outs.items():
+            rows.append({**base, "member": name, "feasible": feasible, "method": method, "outcome": outcome,
+                         "cost": cost, "seconds": secs, "iterations": its})
+    return rows
+
+
+def test_fastpath_summary_counts_and_ratios():
+    bench = _bench()
+    df = bench.derive(__import__("pandas").DataFrame(_rows()))
+    s = bench.summarise(df).set_index("method")
+    assert s.loc["structured", "share_converged"] == 1.0 and s.loc["structured", "share_certified"] == 0.0
+    assert s.loc["conic", "share_certified"] == 1.0 and s.loc["auto", "certified"] == 1
+    assert s.loc["structured", "max_cost_rel_err"] == pytest.approx(0.5e-9)
+    assert s.loc["structured", "max_ratio_to_riccati_n10_N400"] == pytest.approx(5.0)
+    # auto against the fastest single method that solved: structured's 0.5 s on member a
+    assert s.loc["auto", "max_ratio_to_fastest"] == pytest.approx(1.6)
+    assert s.loc["structured", "median_iterations"] == 25
+
+
+def test_fastpath_page_is_generated_from_the_summary(tmp_path):
+    from pathlib import Path
+
+    import pandas as pd
+    from conftest import load_script
+
+    pages = load_script(Path(__file__).resolve().parents[1] / "docs" / "make_benchmark_pages.py", "pages_fastpath")
+    bench = _bench()
+    df = bench.derive(pd.DataFrame(_rows()))
+    df.to_csv(tmp_path / "fastpath_before.csv", index=False)
+    bench.summarise(df).to_csv(tmp_path / "fastpath_before_summary.csv", index=False)
+    text = pages.fastpath_page(tmp_path, pages.Plots(tmp_path))
+    assert "## Before the rewrite" in text and "## Now" not in text
+    assert "| structured | 1 | 1 | 100 % | 1 | 0 | 0 % |" in text
+    assert "have not been generated yet" in pages.fastpath_page(tmp_path / "none", pages.Plots(tmp_path))
