@@ -246,14 +246,15 @@ def _n10_N400(df):
 
 
 def summarise(df: pd.DataFrame) -> pd.DataFrame:
-    """One row per method: shares converged (of the feasible members) and certified (of the infeasible
-    ones), wrong answers, iterations, largest cost difference to conic, ratios to riccati (at n = 10,
+    """One row per method: shares converged (of the feasible members it ran on, not skipped) and certified
+    (of the infeasible ones), wrong answers, iterations, largest cost difference to conic, ratios to riccati (at n = 10,
     N = 400 and overall) and to the fastest single method."""
     rows = []
     for method, g in df.groupby("method", sort=False):
-        truth = g["truth"]
-        feas = g[truth.eq(True)] if method != "riccati" else g
-        infeas = g[truth.eq(False)] if method != "riccati" else g.iloc[0:0]
+        ran = g[g.outcome != "skipped"]  # the shares are of the members the method ran on
+        truth = ran["truth"]
+        feas = ran[truth.eq(True)] if method != "riccati" else ran
+        infeas = ran[truth.eq(False)] if method != "riccati" else ran.iloc[0:0]
         solved = g[g.outcome == "solved"]
         wrong = solved[(solved["truth"].eq(False)) | (solved["cost_rel_err"] > COST_RTOL)] if method != "riccati" \
             else solved.iloc[0:0]
@@ -310,7 +311,9 @@ def main(argv=None) -> int:
                                                   "s_per_iteration", "truth")]
         df = derive(df[base])
         df.to_csv(RESULTS / f"{args.out}.csv", index=False)
-        print(summarise(df).to_string())
+        summary = summarise(df)
+        summary.to_csv(RESULTS / f"{args.out}_summary.csv", index=False)
+        print(summary.to_string())
         return 0
 
     from helpers.family import member as get_member, subset

@@ -522,6 +522,17 @@ def _fastpath_tables(raw: pd.DataFrame, summary: pd.DataFrame) -> list[str]:
     by = by.rename(columns={"median_iterations": "median iterations", "p90_iterations": "90th pct iterations",
                             "median_s": "median time", "median_ratio": "median × riccati", "max_ratio": "max × riccati"})
     lines += ["By size class (solved calls only):", "", table(by, {"median time": seconds}), ""]
+    bins = solved.assign(
+        n_range=pd.cut(solved["n"], [1, 5, 12, 50], labels=["2–5", "6–12", "13–50"]).astype(str),
+        N_range=pd.cut(solved["N"], [9, 40, 200, 1000], labels=["10–40", "41–200", "201–1000"]).astype(str))
+    grid = (bins[bins["method"] != "riccati"].groupby(["method", "n_range", "N_range"], sort=True)
+            .agg(solved=("member", "size"), median_iterations=("iterations", "median"),
+                 median_s_per_iteration=("s_per_iteration", "median"), median_ratio=("ratio_to_riccati", "median"),
+                 max_ratio=("ratio_to_riccati", "max")).reset_index()
+            .rename(columns={"n_range": "n", "N_range": "N", "median_iterations": "median iterations",
+                             "median_s_per_iteration": "median s / iteration", "median_ratio": "median × riccati",
+                             "max_ratio": "max × riccati"}))
+    lines += ["Against n and N (solved calls only):", "", table(grid, {"median s / iteration": seconds}), ""]
     outcomes = raw.assign(cell=raw["outcome"].astype(str)).pivot_table(index="method", columns="cell", values="member",
                                                                         aggfunc="count", fill_value=0).reset_index()
     outcomes.columns.name = None
