@@ -9,7 +9,7 @@ witness is feasible, a member proved infeasible is infeasible, and the bounds of
 optimum costs more than the unconstrained one, where the unconstrained optimum violates them).
 
 Adding a method is adding it to :data:`METHODS`.  ``KNOWN`` marks the (member, method) pairs that fail
-with today's code, as non-strict expected failures with the reason.
+with today's code, as non-strict expected failures with the reason: once a method passes there, its entries go.
 """
 
 from __future__ import annotations
@@ -29,30 +29,41 @@ RTOL = 1e-7
 DATA_STATUSES = ("infeasible_initial", "infeasible_noise", "infeasible_constraints")
 
 #: The methods checked on the selection.
-METHODS = ["conic", "auto"]
+METHODS = ["conic", "auto", "structured"]
 
-#: Methods checked too, with the whole selection as expected failures while they fail there.
-PENDING = {"structured": "today's structured method does not converge on many members (InsufficientProgress) "
-                         "and cannot certify infeasibility (issue #24)"}
+_STALLS = ("today's structured method stops with InsufficientProgress short of the optimum "
+           "(issue #24: the rewrite as a conic interior-point method)")
+_NO_CERTIFICATE = ("today's structured method cannot certify infeasibility: it stops with InsufficientProgress "
+                   "(issue #24: the homogeneous self-dual embedding)")
 
-#: (member, method) pairs that fail with today's code.
+#: (member, method) pairs that fail with today's code, as non-strict expected failures; those of the
+#: structured method run in the slow suite (each takes up to a few seconds to fail).
 KNOWN = {
     ("pinned-900-N12", "conic"): "false check_failed: u1 is pinned at 0 (u1 ≤ 0 and u1 ≥ 0), its mean and std are "
                                  "round-off, and the a-posteriori check measures the violation against their own "
                                  "size (issue #24, the a-posteriori check)",
     ("pinned-900-N12", "auto"): "the same false check_failed on the conic path that auto ends with",
+    ("pinned-900-N12", "structured"): _STALLS,
+    ("random-053", "structured"): _STALLS,
+    ("tanks3-first-N10", "structured"): _STALLS,
+    ("quadrotor-N12", "structured"): "today's structured method stops at its iteration limit (MaxIterations) "
+                                     "(issue #24: the rewrite as a conic interior-point method)",
+    ("infeasible-delay-707", "structured"): _NO_CERTIFICATE,
+    ("infeasible-delay-710", "structured"): _NO_CERTIFICATE,
+    ("infeasible-input-limited-702", "structured"): _NO_CERTIFICATE,
+    ("infeasible-input-limited-705", "structured"): _NO_CERTIFICATE,
 }
 
 
 def _cases():
     out = []
     for name in selection():
-        for method in [*METHODS, *PENDING]:
+        for method in METHODS:
             marks = []
             if (name, method) in KNOWN:
                 marks.append(pytest.mark.xfail(strict=False, reason=KNOWN[(name, method)]))
-            elif method in PENDING:
-                marks += [pytest.mark.xfail(strict=False, reason=PENDING[method]), pytest.mark.slow]
+                if method == "structured":
+                    marks.append(pytest.mark.slow)
             out.append(pytest.param(name, method, marks=marks, id=f"{name}-{method}"))
     return out
 
