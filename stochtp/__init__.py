@@ -24,6 +24,7 @@ from . import examples
 from .distributions import Beta, Chaos, Deterministic, Gamma, MultivariateNormal, Normal, Uniform
 from .errors import InfeasibleError, ProblemError, SolveError, UnboundedError
 from .problem import Chance, StochasticLQ, Variance
+from .polynomial import PolynomialOCP, PolynomialSolution
 from .settings import Settings
 from .solution import Solution
 from .solve import Attempt, solve
@@ -63,7 +64,7 @@ __version__ = _version()
 
 __all__ = [
     "Beta", "Chaos", "Deterministic", "Gamma", "MultivariateNormal", "Normal", "Uniform",
-    "Chance", "StochasticLQ", "Variance",
+    "Chance", "StochasticLQ", "Variance", "PolynomialOCP", "PolynomialSolution",
     "Solution", "solve", "Settings", "Attempt", "Certificate", "Sweep", "sweep",
     "load_spec", "load_sweep", "SweepSpec", "SpecError", "StoreError",
     "ProblemError", "SolveError", "InfeasibleError", "UnboundedError",

@@ -15,6 +15,7 @@ import numpy as np
 from .checks import basis_size, check_data_feasibility, check_memory, check_solve_options, verify, verify_feedback
 from .errors import InfeasibleError, ProblemError, SolveError, UnboundedError, classify_status
 from .lifting import Lifting, lift
+from .polynomial import PolynomialOCP
 from .problem import StochasticLQ
 from .scaling import problem_scaling, run_scaled
 from .settings import (CLOSED_FORM_RTOL, CONIC_RETRIES, CONIC_TIME, GAIN_TOL, MOMENT_FIRST_ABOVE, Settings,
@@ -361,6 +362,13 @@ def solve(problem: StochasticLQ, N: int, *, method: str = "auto", settings: Sett
     >>> sol.success, round(float(sol.state_variance[12, 0]), 4)  # the turnpike: Var x → 1/3
     (True, 0.3333)
     """
+    if isinstance(problem, PolynomialOCP):
+        from .transcribe.galerkin import solve_galerkin  # noqa: PLC0415
+
+        if x0_mean is not None:
+            raise ProblemError("x0_mean: not supported for a PolynomialOCP (give x0= to the problem)")
+        return solve_galerkin(problem, check_horizon(N), method=method, settings=settings,
+                              solver_options=solver_options, casadi_options=casadi_options, warm_start=warm_start)
     if not isinstance(problem, StochasticLQ):
         raise ProblemError(f"problem: expected a st.StochasticLQ, got {type(problem).__name__}")
     N = check_horizon(N)

@@ -1,0 +1,520 @@
+"""Galerkin PCE of polynomial dynamics: the causal truncated basis, the exact projection, one NLP.
+
+**Basis.**  The germs of step ``k`` are those of ``X0`` and ``Θ`` and those of ``W(j)`` for
+``k − K ≤ j ≤ k − 1`` (all ``j < k`` without a memory cap ``K``).  The basis ``B_k`` of ``X(k)``
+and ``U(k)`` is every product of orthonormal polynomials of these germs of total degree at most
+``d``.  Causality holds by construction: ``U(k)`` sees ``W(0..k−1)`` only.
+
+**Projection.**  ``f`` is evaluated instruction by instruction on chaos expansions: sums are
+exact, and the product of two expansions is expanded exactly with the univariate linearisation
+coefficients ``E[ψ_a ψ_b ψ_c]`` of each germ's family (Gauss quadrature with ``a + b + 1`` nodes,
+exact), the multivariate ones being their products over the germs.  No intermediate result is
+truncated, so the coefficients of ``f(X(k), U(k), W(k), Θ)`` are exact; ``X(k+1)`` keeps those on
+``B_{k+1}`` (the Galerkin projection, the basis being orthonormal) and the mean square of the
+rest is reported as the truncation error.  Expected costs are the mean coefficients of the cost
+polynomials, exact too.
+
+**NLP.**  Multiple shooting: the coefficients of ``U(k)`` and ``X(k+1)`` are the variables, the
+projected dynamics equality constraints.  With a memory cap every step from ``K`` on has the same
+basis up to the shift of the noise steps, so its projection is one CasADi function called at each
+of them.  Chance constraints are ``m ≤ b`` and ``κ(λ²v − (b − m)²) ≤ 0`` as in
+:mod:`stochtp.transcribe.pce`.  IPOPT solves it with exact derivatives.
+"""
+
+from __future__ import annotations
+
+import time
+from functools import lru_cache
+from itertools import product as cartesian
+
+import casadi as ca
+import numpy as np
+import scipy.sparse as sp
+
+from ..basis import Family
+from ..checks import _physical_memory
+from ..errors import ProblemError, SolveError, classify_status
+from ..polynomial import PolynomialOCP, PolynomialSolution
+from ..settings import Settings, resolve_settings
+from .base import cone_scale, iteration_count
+from .pce import to_casadi
+
+__all__ = ["solve_galerkin", "GalerkinTranscription", "step_basis", "linearisation"]
+
+#: Estimated bytes per symbolic operation of the projection (CasADi SX node plus bookkeeping).
+BYTES_PER_TERM = 200.0
+#: The largest estimated number of symbolic terms the projection may take.
+MAX_TERMS = 3e7
+
+
+@lru_cache(maxsize=None)
+def linearisation(family: Family, a: int, b: int) -> tuple[tuple[int, float], ...]:
+    """``ψ_a ψ_b = Σ_c t_c ψ_c`` for one orthonormal family: the pairs ``(c, t_c)``, ``t_c =
+    E[ψ_a ψ_b ψ_c]``, exact by Gauss quadrature with ``a + b + 1`` nodes.
+
+    Examples
+    --------
+    >>> from stochtp.basis import family
+    >>> [(c, round(t, 12)) for c, t in linearisation(family("hermite"), 1, 1)]  # ζ² = 1 + √2 ψ_2
+    [(0, 1.0), (2, 1.414213562373)]
+    """
+    z, w = family.quadrature(a + b + 1)
+    P = family.evaluate(a + b, z)
+    t = (w * P[:, a] * P[:, b]) @ P
+    return tuple((c, float(v)) for c, v in enumerate(t) if abs(v) > 1e-12 * max(1.0, np.abs(t).max()))
+
+
+def _indices(germs: list, d: int) -> list[tuple]:
+    """All multi-indices ``((germ, degree), …)`` over ``germs`` of total degree ≤ ``d``, by degree."""
+    out = [()]
+
+    def grow(start: int, left: int, prefix: tuple):
+        for g in range(start, len(germs)):
+            for e in range(1, left + 1):
+                index = prefix + ((germs[g], e),)
+                out.append(index)
+                grow(g + 1, left - e, index)
+
+    grow(0, d, ())
+    # the germs of an index in sorted order: the one form the products produce
+    return sorted((tuple(sorted(ix)) for ix in out), key=lambda ix: sum(e for _, e in ix))
+
+
+def _window(problem: PolynomialOCP, k: int) -> int:
+    return k if problem.memory is None else min(k, problem.memory)
+
+
+def step_basis(problem: PolynomialOCP, window: int) -> tuple[tuple, ...]:
+    """The basis of a step whose noise window holds ``window`` steps, as relative multi-indices:
+    germ keys ``("x0", -1, i)``, ``("theta", -1, i)`` and ``("w", lag, i)`` (``W(k − lag)``)."""
+    germs = ([("x0", -1, i) for i in range(len(problem.x0.germs))]
+             + [("theta", -1, i) for i in range(len(problem.theta.germs))]
+             + [("w", lag, i) for lag in range(1, window + 1) for i in range(len(problem.w.germs))])
+    return tuple(_indices(germs, problem.degree))
+
+
+def absolute(index: tuple, k: int) -> tuple:
+    """A relative multi-index of step ``k`` with the noise germs named by their time ``j``."""
+    return tuple(((s, k - lag if s == "w" else -1, i), e) for (s, lag, i), e in index)
+
+
+class Expansion:
+    """A chaos expansion: its multi-indices ``keys`` and the column ``vec`` of its coefficients
+    (``DM`` when numeric, ``SX`` when symbolic)."""
+
+    __slots__ = ("keys", "vec")
+
+    def __init__(self, keys: tuple, vec):
+        self.keys, self.vec = keys, vec
+
+    @property
+    def literal(self) -> bool:
+        return self.keys == ((),) and isinstance(self.vec, ca.DM)
+
+    def value(self) -> float:
+        return float(self.vec[0])
+
+
+def _numeric(e: dict) -> Expansion:
+    keys = tuple(e)
+    return Expansion(keys, ca.DM([float(e[k]) for k in keys]))
+
+
+class _Algebra:
+    """Exact arithmetic on chaos expansions, vectorised: a product of two expansions is
+    ``S (a[I] ∘ b[J])`` with ``S`` the sparse matrix of the linearisation coefficients of the pairs."""
+
+    def __init__(self, families: dict):
+        self.families = families
+        self._pairs: dict = {}
+        self._plans: dict = {}
+
+    def expand(self, a: tuple, b: tuple) -> list[tuple[tuple, float]]:
+        key = (a, b)
+        if key not in self._pairs:
+            da, db = dict(a), dict(b)
+            factors = []
+            for g in sorted(set(da) | set(db)):
+                i, j = da.get(g, 0), db.get(g, 0)
+                if i and j:
+                    factors.append([((g, c), t) for c, t in linearisation(self.families[g], i, j)])
+                else:
+                    factors.append([((g, i or j), 1.0)])
+            terms = []
+            for combo in cartesian(*factors):
+                t = 1.0
+                index = []
+                for (g, c), v in combo:
+                    t *= v
+                    if c:
+                        index.append((g, c))
+                terms.append((tuple(index), t))
+            self._pairs[key] = terms
+        return self._pairs[key]
+
+    def _plan(self, ka: tuple, kb: tuple):
+        key = (ka, kb)
+        if key not in self._plans:
+            where: dict = {}
+            left, right, rows, vals = [], [], [], []
+            for i, ia in enumerate(ka):
+                for j, ib in enumerate(kb):
+                    for ic, t in self.expand(ia, ib):
+                        left.append(i)
+                        right.append(j)
+                        rows.append(where.setdefault(ic, len(where)))
+                        vals.append(t)
+            S = sp.csc_matrix((vals, (rows, np.arange(len(vals)))), shape=(len(where), len(vals)))
+            self._plans[key] = (tuple(where), left, right, to_casadi(S))
+        return self._plans[key]
+
+    def mul(self, a: Expansion, b: Expansion) -> Expansion:
+        keys, left, right, S = self._plan(a.keys, b.keys)
+        return Expansion(keys, ca.mtimes(S, a.vec[left] * b.vec[right]))
+
+    def add(self, a: Expansion, b: Expansion, sign: float = 1.0) -> Expansion:
+        if a.keys == b.keys:
+            return Expansion(a.keys, a.vec + sign * b.vec)
+        where = {k: i for i, k in enumerate(a.keys)}
+        keys = list(a.keys)
+        for k in b.keys:
+            if k not in where:
+                where[k] = len(keys)
+                keys.append(k)
+        rows = [where[k] for k in b.keys]
+        Pb = sp.csc_matrix((np.full(len(rows), sign), (rows, np.arange(len(rows)))), shape=(len(keys), len(b.keys)))
+        Pa = sp.eye(len(keys), len(a.keys), format="csc")
+        return Expansion(tuple(keys), ca.mtimes(to_casadi(Pa), a.vec) + ca.mtimes(to_casadi(Pb), b.vec))
+
+    @staticmethod
+    def scale(a: Expansion, s: float) -> Expansion:
+        return Expansion(a.keys, s * a.vec)
+
+    def power(self, a: Expansion, p: int) -> Expansion:
+        out, base = Expansion(((),), ca.DM([1.0])), a
+        while p:
+            if p & 1:
+                out = self.mul(out, base)
+            p >>= 1
+            if p:
+                base = self.mul(base, base)
+        return out
+
+
+def interpret(F: ca.Function, inputs: list[list[Expansion]], alg: _Algebra) -> list[list[Expansion]]:
+    """Evaluate an SX function (checked polynomial) on chaos expansions: one list of expansions per
+    input (one per entry), the same for the outputs."""
+    exprs = None
+    reg: dict[int, Expansion] = {}
+    zero = Expansion(((),), ca.DM([0.0]))
+    outs = [[zero for _ in range(F.nnz_out(j))] for j in range(F.n_out())]
+    for k in range(F.n_instructions()):
+        op = F.instruction_id(k)
+        i, o = F.instruction_input(k), F.instruction_output(k)
+        if op == ca.OP_INPUT:
+            reg[o[0]] = inputs[i[0]][i[1]]
+        elif op == ca.OP_OUTPUT:
+            outs[o[0]][o[1]] = reg[i[0]]
+        elif op == ca.OP_CONST:
+            reg[o[0]] = Expansion(((),), ca.DM([float(F.instruction_constant(k))]))
+        elif op == ca.OP_ADD:
+            reg[o[0]] = alg.add(reg[i[0]], reg[i[1]])
+        elif op == ca.OP_SUB:
+            reg[o[0]] = alg.add(reg[i[0]], reg[i[1]], -1.0)
+        elif op == ca.OP_MUL:
+            a, b = reg[i[0]], reg[i[1]]
+            reg[o[0]] = (alg.scale(b, a.value()) if a.literal else alg.scale(a, b.value()) if b.literal
+                         else alg.mul(a, b))
+        elif op == ca.OP_NEG:
+            reg[o[0]] = alg.scale(reg[i[0]], -1.0)
+        elif op == ca.OP_TWICE:
+            reg[o[0]] = alg.scale(reg[i[0]], 2.0)
+        elif op == ca.OP_SQ:
+            reg[o[0]] = alg.mul(reg[i[0]], reg[i[0]])
+        elif op == ca.OP_DIV and reg[i[1]].literal:
+            reg[o[0]] = alg.scale(reg[i[0]], 1.0 / reg[i[1]].value())
+        elif op in (ca.OP_POW, ca.OP_CONSTPOW) and reg[i[1]].literal and not reg[i[0]].literal:
+            reg[o[0]] = alg.power(reg[i[0]], int(reg[i[1]].value()))
+        else:  # an operation on constants only (polynomial_degree refused the others)
+            if exprs is None:
+                exprs = F.instructions_sx()
+            reg[o[0]] = Expansion(((),), ca.DM([float(ca.evalf(exprs[k]))]))
+    return outs
+
+
+def _products(F: ca.Function) -> int:
+    return sum(F.instruction_id(k) in (ca.OP_MUL, ca.OP_SQ) for k in range(F.n_instructions()))
+
+
+def check_size(problem: PolynomialOCP, N: int, fraction: float = 0.5) -> dict:
+    """Guard the basis size before building: the counts, or a :class:`ProblemError` giving them
+    and the memory the projection would need."""
+    L = problem.basis_sizes(N)
+    coefficients = int(problem.n * L.sum() + problem.m * L[:-1].sum())
+    distinct = sorted({(_window(problem, k), _window(problem, k + 1)) for k in range(N)})
+    nwg = len(problem.w.germs)
+    products = _products(problem.f_function) + _products(problem.stage_function)
+    terms = 0.0
+    for win, _ in distinct:
+        Lin = float(L[min(win, N)])
+        Lw = Lin * (1 + nwg)  # the current noise's germs enter the step too
+        terms += max(products, 1) * Lw * Lw * (1 + problem.degree)
+    need = BYTES_PER_TERM * terms + 8.0 * coefficients
+    have = fraction * _physical_memory()
+    if terms > MAX_TERMS or need > have:
+        hint = "give memory=K (a memory cap)" if problem.memory is None else "lower the memory K"
+        raise ProblemError(
+            f"degree/memory: the Galerkin basis of horizon N = {N} has {int(L.max())} functions at its largest "
+            f"step ({coefficients} coefficients in all); projecting the dynamics on it would take about "
+            f"{terms:.3g} symbolic terms (~{need / 2**30:.3g} GiB, limit {min(have, MAX_TERMS * BYTES_PER_TERM) / 2**30:.3g}"
+            f" GiB): {hint} or a lower degree")
+    return {"basis": L, "coefficients": coefficients, "terms": terms, "memory_bytes": need}
+
+
+class GalerkinTranscription:
+    """The Galerkin PCE NLP of one :class:`~stochtp.PolynomialOCP` and horizon, built once.
+
+    Parameters
+    ----------
+    problem : PolynomialOCP
+    N : int
+    settings : Settings, optional
+        IPOPT options (``ipopt``, ``ipopt_chance`` with chance constraints) and CasADi options.
+    """
+
+    def __init__(self, problem: PolynomialOCP, N: int, settings: Settings | None = None):
+        t0 = time.perf_counter()
+        self.problem, self.N = problem, N
+        self.settings = resolve_settings(settings, solver="ipopt")
+        P = problem
+        fam = {("x0", -1, i): g.family for i, g in enumerate(P.x0.germs)}
+        fam.update({("theta", -1, i): g.family for i, g in enumerate(P.theta.germs)})
+        top = N if P.memory is None else P.memory
+        for lag in range(0, top + 2):
+            fam.update({("w", lag, i): g.family for i, g in enumerate(P.w.germs)})
+        self.alg = _Algebra(fam)
+        self._bases: dict[int, tuple] = {}
+        self._steps: dict[tuple, ca.Function] = {}
+        self._costs: dict[int, ca.Function] = {}
+        self.windows = [_window(P, k) for k in range(N + 1)]
+        self.bases = [self.basis(w) for w in self.windows]
+        self._build()
+        self.build_s = time.perf_counter() - t0
+
+    def basis(self, window: int) -> tuple:
+        if window not in self._bases:
+            self._bases[window] = step_basis(self.problem, window)
+        return self._bases[window]
+
+    # -- chaos of the fixed random inputs ------------------------------------------------------
+    def _fixed(self, vc, source: str, lag: int) -> list[dict]:
+        out = []
+        for r in range(vc.dimension):
+            e = {(): float(vc.mean[r])}
+            for i, g in enumerate(vc.germs):
+                for d in range(g.degree):
+                    if g.coefficients[r, d] != 0:
+                        e[(((source, lag, i), d + 1),)] = float(g.coefficients[r, d])
+            out.append(e)
+        return out
+
+    def x0_coefficients(self) -> np.ndarray:
+        """``X(0)`` on the basis of step 0: ``(n, L_0)``."""
+        B = self.bases[0]
+        where = {b: i for i, b in enumerate(B)}
+        X = np.zeros((self.problem.n, len(B)))
+        for r, e in enumerate(self._fixed(self.problem.x0, "x0", -1)):
+            for index, v in e.items():
+                X[r, where[index]] = v
+        return X
+
+    @staticmethod
+    def _expansions(sym, rows: int, B: tuple) -> list[Expansion]:
+        L = len(B)
+        return [Expansion(B, sym[r * L:(r + 1) * L]) for r in range(rows)]
+
+    # -- the projected step and the costs ------------------------------------------------------
+    def step(self, w_in: int, w_out: int) -> ca.Function:
+        """``(X(k), U(k)) -> (X(k+1), dropped)`` for a step with noise windows ``w_in``, ``w_out``."""
+        key = (w_in, w_out)
+        if key not in self._steps:
+            P = self.problem
+            Bi, Bo = self.basis(w_in), self.basis(w_out)
+            xs, us = ca.SX.sym("x", P.n * len(Bi)), ca.SX.sym("u", P.m * len(Bi))
+            ins = [self._expansions(xs, P.n, Bi), self._expansions(us, P.m, Bi),
+                   [_numeric(e) for e in self._fixed(P.w, "w", 0)],
+                   [_numeric(e) for e in self._fixed(P.theta, "theta", -1)]]
+            outs = interpret(P.f_function, ins, self.alg)[0]
+            where = {b: i for i, b in enumerate(Bo)}
+            xn, dropped = [], []
+            for e in outs:
+                shifted = [tuple(((s, lag + 1 if s == "w" else lag, i), d) for (s, lag, i), d in index)
+                           for index in e.keys]
+                kept = [(where[b], j) for j, b in enumerate(shifted) if b in where]
+                lost = [j for j, b in enumerate(shifted) if b not in where]
+                place = sp.csc_matrix((np.ones(len(kept)), ([r for r, _ in kept], [j for _, j in kept])),
+                                      shape=(len(Bo), len(shifted)))
+                vec = ca.SX(e.vec)
+                xn.append(ca.mtimes(to_casadi(place), vec))
+                dropped.append(ca.sumsqr(vec[lost]) if lost else ca.SX(0))
+            self._steps[key] = ca.Function(f"galerkin_step_{w_in}_{w_out}", [xs, us],
+                                           [ca.densify(ca.vertcat(*xn)), ca.vertcat(*dropped)],
+                                           ["x", "u"], ["x_next", "dropped"])
+        return self._steps[key]
+
+    def stage(self, window: int, terminal: bool = False) -> ca.Function:
+        """The expected stage (or terminal) cost on the basis of a step with ``window``."""
+        key = (window, terminal)
+        if key not in self._costs:
+            P = self.problem
+            B = self.basis(window)
+            xs, us = ca.SX.sym("x", P.n * len(B)), ca.SX.sym("u", P.m * len(B))
+            if terminal:
+                e = interpret(P.terminal_function, [self._expansions(xs, P.n, B)], self.alg)[0][0]
+            else:
+                e = interpret(P.stage_function, [self._expansions(xs, P.n, B), self._expansions(us, P.m, B)],
+                              self.alg)[0][0]
+            mean = ca.SX(e.vec[e.keys.index(())]) if () in e.keys else ca.SX(0)
+            self._costs[key] = ca.Function("galerkin_cost", [xs, us], [mean])
+        return self._costs[key]
+
+    # -- the NLP -------------------------------------------------------------------------------
+    def _build(self):
+        P, N = self.problem, self.N
+        L = [len(B) for B in self.bases]
+        self.X0 = self.x0_coefficients()
+        U = [ca.SX.sym(f"U{k}", P.m * L[k]) for k in range(N)]
+        X = [ca.SX(ca.DM(self.X0.ravel()))] + [ca.SX.sym(f"X{k}", P.n * L[k]) for k in range(1, N + 1)]
+        self._U_sizes = [P.m * L[k] for k in range(N)]
+        self._X_sizes = [P.n * L[k] for k in range(1, N + 1)]
+        z = []
+        for k in range(N):
+            z += [U[k], X[k + 1]]
+        g, lbg, ubg = [], [], []
+        cost = 0
+        for k in range(N):
+            F = self.step(self.windows[k], self.windows[k + 1])
+            g.append(X[k + 1] - F(X[k], U[k])[0])
+            lbg.append(np.zeros(P.n * L[k + 1]))
+            ubg.append(np.zeros(P.n * L[k + 1]))
+            cost = cost + self.stage(self.windows[k])(X[k], U[k])
+        cost = cost + self.stage(self.windows[N], terminal=True)(X[N], ca.SX(P.m * L[N], 1))
+        self.n_eq = int(sum(np.size(v) for v in lbg))
+        for row in P.chance_rows:
+            for k in (range(N) if row.involves_input else range(1, N + 1)):
+                Xk = ca.reshape(X[k], L[k], P.n).T
+                y = ca.mtimes(ca.DM(row.c).T, Xk)
+                if row.involves_input:
+                    y = y + ca.mtimes(ca.DM(row.d).T, ca.reshape(U[k], L[k], P.m).T)
+                mean, var = y[0], ca.sumsqr(y[1:])
+                g.append(mean)
+                lbg.append([-np.inf if row.lower is None else row.lower])
+                ubg.append([np.inf if row.upper is None else row.upper])
+                for _, b in row.sides:
+                    kappa = float(cone_scale(b))
+                    g.append(kappa * (row.tightening ** 2 * var - (b - mean) ** 2))
+                    lbg.append([-np.inf])
+                    ubg.append([0.0])
+        self.z_parts = z
+        zz = ca.vertcat(*z)
+        self.nz = int(zz.numel())
+        ip = dict(self.settings.ipopt)
+        if P.chance_rows:
+            ip = {**self.settings.ipopt_chance, **ip}
+        opts = {"print_time": False, "ipopt": ip, **self.settings.casadi}
+        self.solver = ca.nlpsol("stochtp_galerkin", "ipopt", {"x": zz, "f": cost, "g": ca.vertcat(*g)}, opts)
+        self.lbg = np.concatenate([np.ravel(v) for v in lbg]).astype(float)
+        self.ubg = np.concatenate([np.ravel(v) for v in ubg]).astype(float)
+
+    def initial_guess(self) -> np.ndarray:
+        """``U = 0`` and ``X(k)`` equal to ``X(0)`` on the germs of ``X0`` (zero elsewhere)."""
+        P = self.problem
+        where0 = {b: i for i, b in enumerate(self.bases[0])}
+        parts = []
+        for k in range(self.N):
+            parts.append(np.zeros(P.m * len(self.bases[k])))
+            B = self.bases[k + 1]
+            Xk = np.zeros((P.n, len(B)))
+            for b, index in enumerate(B):
+                if index in where0:
+                    Xk[:, b] = self.X0[:, where0[index]]
+            parts.append(Xk.ravel())
+        return np.concatenate(parts)
+
+    def solve(self, warm: dict | None = None) -> PolynomialSolution:
+        """Solve the NLP; a :class:`~stochtp.SolveError` with IPOPT's status when it fails."""
+        P, N = self.problem, self.N
+        args = {"lbg": self.lbg, "ubg": self.ubg, "x0": self.initial_guess()}
+        if warm is not None:
+            if np.shape(warm.get("x")) != (self.nz,):
+                raise ProblemError(f"warm_start: expected 'x' of shape ({self.nz},) for this problem and horizon "
+                                   f"N = {N}, got {np.shape(warm.get('x'))}")
+            args.update({"x0": warm["x"], "lam_g0": warm["lam_g"], "lam_x0": warm["lam_x"]})
+        t0 = time.perf_counter()
+        try:
+            out = self.solver(**args)
+        except RuntimeError as exc:
+            raise SolveError(f"galerkin solve of horizon N = {N} failed inside the solver: {exc}",
+                             status="solver_exception", horizon=N) from exc
+        solve_s = time.perf_counter() - t0
+        st = self.solver.stats()
+        status = st.get("return_status", "unknown")
+        iters = iteration_count(st)
+        error = classify_status(status)
+        if error is not None:
+            raise error(f"galerkin solve of horizon N = {N} failed: IPOPT returned {status!r} after {iters} "
+                        "iterations", status=status, iterations=iters, horizon=N)
+        zopt = np.asarray(out["x"]).ravel()
+        if not np.all(np.isfinite(zopt)):
+            raise SolveError(f"galerkin solve of horizon N = {N} returned non-finite coefficients",
+                             status="non_finite", iterations=iters, horizon=N)
+        Xs, Us, pos = [self.X0], [], 0
+        for k in range(N):
+            Lk, Lk1 = len(self.bases[k]), len(self.bases[k + 1])
+            Us.append(zopt[pos:pos + P.m * Lk].reshape(P.m, Lk))
+            pos += P.m * Lk
+            Xs.append(zopt[pos:pos + P.n * Lk1].reshape(P.n, Lk1))
+            pos += P.n * Lk1
+        costs = np.empty(N + 1)
+        trunc = np.empty((N, P.n))
+        for k in range(N):
+            costs[k] = float(self.stage(self.windows[k])(Xs[k].ravel(), Us[k].ravel()))
+            trunc[k] = np.asarray(self.step(self.windows[k], self.windows[k + 1])(Xs[k].ravel(), Us[k].ravel())[1]).ravel()
+        costs[N] = float(self.stage(self.windows[N], True)(Xs[N].ravel(), np.zeros(P.m * len(self.bases[N]))))
+        bases = [tuple(absolute(b, k) for b in B) for k, B in enumerate(self.bases)]
+        stats = {"method": "galerkin", "solver_status": status, "iterations": iters, "build_s": self.build_s,
+                 "solve_s": solve_s, "variables": self.nz, "objective": float(out["f"]),
+                 "warm": {"x": zopt, "lam_g": np.asarray(out["lam_g"]).ravel(),
+                          "lam_x": np.asarray(out["lam_x"]).ravel()}}
+        return PolynomialSolution(P, N, Xs, Us, bases, costs, trunc, status, stats)
+
+
+def _check_initial(problem: PolynomialOCP):
+    """Tightened state constraints at ``k = 0`` hold for the data (else :class:`InfeasibleError`)."""
+    from ..errors import InfeasibleError  # noqa: PLC0415
+
+    mean, cov = problem.x0.mean, problem.x0.covariance
+    for row in problem.chance_rows:
+        if row.involves_input:
+            continue
+        m, s = float(row.c @ mean), float(np.sqrt(max(row.c @ cov @ row.c, 0.0)))
+        for side, _ in row.sides:
+            if row.margin(side, m, s) < -1e-9 * row.scale:
+                raise InfeasibleError(f"x0: the initial state violates the tightened chance constraint "
+                                      f"{row.label} at k = 0 (mean {m:.6g}, std {s:.6g})",
+                                      status="infeasible_data", horizon=None)
+
+
+def solve_galerkin(problem: PolynomialOCP, N: int, *, method: str = "auto", settings: Settings | None = None,
+                   solver_options: dict | None = None, casadi_options: dict | None = None,
+                   warm_start: dict | None = None) -> PolynomialSolution:
+    """Solve a :class:`~stochtp.PolynomialOCP` over horizon ``N`` by Galerkin PCE (``st.solve``'s
+    path for this problem type)."""
+    if method not in ("auto", "galerkin"):
+        raise ProblemError(f"method: a PolynomialOCP is solved by 'galerkin' (or 'auto'), got {method!r}")
+    settings = resolve_settings(settings, solver="ipopt", solver_options=solver_options,
+                                casadi_options=casadi_options)
+    check_size(problem, N, settings.memory_fraction)
+    _check_initial(problem)
+    nlp = GalerkinTranscription(problem, N, settings=settings)
+    return nlp.solve(warm=warm_start)
