@@ -197,8 +197,7 @@ class PolynomialOCP:
         self.w, nw, self._w_input = _chaos(w, "w", allow_empty=True)
         self.theta, nth, self._theta_input = _chaos(theta, "theta", allow_empty=True)
         if inputs is None:
-            m = 1 if input_names is None else len(_names(input_names, len(list(input_names)) or 1, "u",
-                                                        "input_names"))
+            m = 1 if input_names is None or isinstance(input_names, str) else len(tuple(input_names)) or 1
         else:
             m = _positive_int(inputs, "inputs", "a positive number of inputs")
         self.n, self.m, self.nw, self.ntheta = n, m, nw, nth
@@ -386,21 +385,21 @@ class PolynomialSolution:
                 out.setdefault(b, len(out))
         return out
 
-    def _term(self, index) -> str:
-        P = self.problem
+    @staticmethod
+    def _term(index) -> str:
         if not index:
             return "1"
         parts = []
         for (src, j, c), d in index:
-            name = {"x0": f"x0:{P.state_names[c] if c < P.n else c}",
-                    "theta": f"theta:{P.theta_names[c] if c < P.ntheta else c}"}.get(src, f"w{c + 1}({j})")
+            name = f"{src}{c + 1}" if j < 0 else f"{src}{c + 1}({j})"
             parts.append(name if d == 1 else f"{name}^{d}")
         return "·".join(parts)
 
     @cached_property
     def basis(self) -> pd.DataFrame:
-        """The basis functions of the horizon: ``basis, term, degree`` (``term`` names the product of
-        germs, e.g. ``x0:x·w1(3)^2``)."""
+        """The basis functions of the horizon: ``basis, term, degree``.  ``term`` names the product of
+        germs: ``x01`` is the first germ of ``X0``, ``theta1`` that of ``Θ``, ``w1(3)^2`` the second
+        orthonormal polynomial of the first germ of ``W(3)``."""
         idx = list(self._labels)
         return pd.DataFrame({"basis": np.arange(len(idx)), "term": [self._term(b) for b in idx],
                              "degree": [sum(d for _, d in b) for b in idx]})

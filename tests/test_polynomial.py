@@ -1,0 +1,190 @@
+"""PolynomialOCP and its Galerkin PCE solution: against the LQ paths, the true system and itself."""
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import stochtp as st
+from stochtp.transcribe.galerkin import linearisation
+
+
+def example1(theta=None, degree=1, memory=None):
+    """Example 1 of the paper (x+ = a x + u + w) as a PolynomialOCP; ``a`` is θ when given."""
+    f = (lambda x, u, w, th: th[0] * x + u + w) if theta is not None else (lambda x, u, w, th: 2 * x + u + w)
+    return st.PolynomialOCP(f, x0=st.Uniform(0.6, 1.4), w=st.Normal(0, 0.5), theta=theta,
+                            stage_cost=lambda x, u: u[0] ** 2, degree=degree, memory=memory,
+                            chance=st.Chance(state=0, lower=-2, upper=2, prob=0.8),
+                            state_names=["x"], input_names=["u"])
+
+
+def cubic(degree, memory=1):
+    return st.PolynomialOCP(lambda x, u, w, th: x - 0.1 * x ** 3 + u + w, x0=st.Normal(1.5, 0.3),
+                            w=st.Normal(0, 0.2), stage_cost=lambda x, u: x[0] ** 2 + u[0] ** 2,
+                            terminal_cost=lambda x: x[0] ** 2, degree=degree, memory=memory)
+
+
+def compare(sol, ref, tol):
+    assert sol.cost == pytest.approx(ref.cost, rel=tol, abs=tol)
+    for a, b in ((sol.state_mean, ref.state_mean), (sol.state_variance, ref.state_variance),
+                 (sol.input_mean, ref.input_mean), (sol.input_variance, ref.input_variance)):
+        np.testing.assert_allclose(a, b, rtol=tol, atol=tol)
+
+
+# -- (a) linear dynamics, quadratic cost: the LQ answer ------------------------------------------
+
+def test_linear_scalar_matches_the_lq_nlp_and_the_conic_path():
+    N = 8
+    sol = st.solve(example1(), N)
+    assert sol.success and sol.stats["method"] == "galerkin"
+    compare(sol, st.solve(st.examples.scalar_noise(), N, method="pce"), 1e-8)
+    # the convex path to its own accuracy (its optimum is within ~1e-7 of the exact one)
+    compare(sol, st.solve(st.examples.scalar_noise(), N, method="conic"), 1e-5)
+    assert np.all(sol.truncation == 0.0)  # a linear map on the degree-1 causal basis is exact
+
+
+def test_linear_two_states_match_the_closed_form():
+    A, B = np.array([[0.9, 0.2], [-0.1, 0.8]]), np.array([[0.0], [0.5]])
+    Q, R, Qf = np.diag([1.0, 2.0]), np.array([[0.3]]), np.eye(2)
+    lq = st.StochasticLQ(A, B, x0=[st.Normal(1.0, 0.2), st.Uniform(-0.5, 0.5)],
+                         w=[st.Normal(0, 0.1), st.Uniform(-0.1, 0.1)], Q=Q, R=R, Qf=Qf, q=[0.5, 0.0])
+
+    def f(x, u, w, th):
+        return ca.mtimes(ca.DM(A), x) + ca.mtimes(ca.DM(B), u) + w
+
+    p = st.PolynomialOCP(f, x0=[st.Normal(1.0, 0.2), st.Uniform(-0.5, 0.5)],
+                         w=[st.Normal(0, 0.1), st.Uniform(-0.1, 0.1)],
+                         stage_cost=lambda x, u: ca.bilin(ca.DM(Q), x) + ca.bilin(ca.DM(R), u) + 0.5 * x[0],
+                         terminal_cost=lambda x: ca.bilin(ca.DM(Qf), x), degree=2)
+    N = 6
+    sol = st.solve(p, N)
+    ref = st.solve(lq, N, method="riccati")
+    compare(sol, ref, 1e-7)
+    # the degree-2 coefficients of a linear problem vanish
+    frame = sol.coefficients.merge(sol.basis, on="basis")
+    assert frame.query("degree == 2")["value"].abs().max() < 1e-8
+
+
+# -- (b) an uncertain gain: the PCE moments against the true system ---------------------------
+
+def test_uncertain_gain_monte_carlo_of_the_true_system():
+    sol = st.solve(example1(theta=st.Uniform(1.8, 2.2), degree=3), 6)
+    assert sol.success
+    runs = 10_000
+    traj = sol.simulate(runs, seed=7, moments=False)
+    for (k, var), g in traj.groupby(["k", "variable"]):
+        v = g["value"].to_numpy()
+        pce = sol.moments.query("k == @k and variable == @var").iloc[0]
+        mean, s2 = v.mean(), v.var(ddof=1)
+        m4 = np.mean((v - mean) ** 4)
+        assert abs(mean - pce["mean"]) <= 4 * np.sqrt(s2 / runs) + 1e-12, (k, var)
+        assert abs(s2 - pce["variance"]) <= 4 * np.sqrt(max(m4 - s2 ** 2, 0) / runs) + 1e-12, (k, var)
+    mc = sol.simulate(runs, seed=7)
+    assert list(mc.columns) == ["k", "variable", "mean", "variance", "runs"]
+    # the input may depend on θ: its chaos has θ germs
+    terms = sol.coefficients.merge(sol.basis, on="basis").query("variable == 'u' and k == 0")
+    assert terms[terms["term"].str.contains("theta")]["value"].abs().max() > 1e-3
+
+
+def test_causality_of_the_basis():
+    sol = st.solve(example1(degree=2, memory=2), 5)
+    for k, B in enumerate(sol.bases):
+        times = [j for index in B for (src, j, _), _ in index if src == "w"]
+        assert all(k - 2 <= j < k for j in times), k
+    assert len(sol.bases[5]) == len(sol.bases[2])  # C(3 + 2, 2) = 10 from k = K on
+
+
+# -- (c) non-polynomial terms are refused, naming them -----------------------------------------
+
+@pytest.mark.parametrize("f, term", [
+    (lambda x, u, w, th: ca.exp(x) + u, r"'exp'.*exp\(x1\)"),
+    (lambda x, u, w, th: ca.sin(x) + u + w, r"'sin'.*sin\(x1\)"),
+    (lambda x, u, w, th: 1 / x + u, r"1\./x1"),
+    (lambda x, u, w, th: x / (1 + x ** 2) + u, r"division by an expression"),
+    (lambda x, u, w, th: ca.sqrt(x) + u, r"'sqrt'"),
+    (lambda x, u, w, th: x ** 2.5 + u, r"power with a non-integer"),
+    (lambda x, u, w, th: x ** u + w, r"power with a non-integer or variable exponent"),
+])
+def test_non_polynomial_dynamics_are_refused(f, term):
+    with pytest.raises(st.ProblemError, match=r"^f: expected a polynomial.*" + term):
+        st.PolynomialOCP(f, x0=st.Normal(1, 0.1), w=st.Normal(0, 0.1))
+
+
+def test_non_polynomial_cost_is_refused():
+    with pytest.raises(st.ProblemError, match=r"^stage_cost: expected a polynomial.*'fabs'"):
+        st.PolynomialOCP(lambda x, u, w, th: x + u, x0=st.Normal(1, 0.1), stage_cost=lambda x, u: ca.fabs(u))
+    # constants may go through any function
+    p = st.PolynomialOCP(lambda x, u, w, th: np.exp(0.1) * x + u, x0=st.Normal(1, 0.1))
+    assert p.f_degree == 1
+
+
+# -- (d) bad input, each naming its argument ---------------------------------------------------
+
+GOOD = dict(f=lambda x, u, w, th: x + u + w, x0=st.Normal(1, 0.1), w=st.Normal(0, 0.1))
+
+
+@pytest.mark.parametrize("changes, message", [
+    ({"degree": 0}, r"^degree: expected a positive integer"),
+    ({"degree": 2.5}, r"^degree: expected a positive integer"),
+    ({"degree": 13}, r"^degree: expected a positive integer chaos degree \(at most 12\)"),
+    ({"x0": st.Chaos("hermite", [1.0, 0.1, 0.1, 0.1]), "degree": 2}, r"^degree: expected at least the chaos degree 3 of x0"),
+    ({"memory": 0}, r"^memory: expected a positive number"),
+    ({"memory": 1.5}, r"^memory: expected a positive number"),
+    ({"f": lambda x, u, w, th: ca.vertcat(x, x)}, r"^f: expected 1 entries|^f: expected a scalar"),
+    ({"f": "x + u"}, r"^f: expected a function"),
+    ({"f": lambda x, u, w, th: x + th[3]}, r"^f: calling it with CasADi symbols raised"),
+    ({"x0": "normal"}, r"^x0"),
+    ({"x0": []}, r"^x0: expected a list of distributions"),
+    ({"w": lambda k: [st.Normal()]}, r"^w: .*callable"),
+    ({"stage_cost": lambda x, u: ca.vertcat(x, u)}, r"^stage_cost: expected a scalar"),
+    ({"chance": st.Chance(state="y", upper=1)}, r"^chance\[0\]\.state: unknown state name 'y'"),
+    ({"chance": "x1 <= 1"}, r"^chance: expected a st.Chance"),
+    ({"inputs": 0}, r"^inputs: expected a positive number"),
+    ({"state_names": ["a", "b"]}, r"^state_names: expected 1 non-empty strings"),
+])
+def test_bad_problem_input(changes, message):
+    with pytest.raises(st.ProblemError, match=message):
+        st.PolynomialOCP(**{**GOOD, **changes})
+
+
+def test_bad_solve_input_and_the_basis_guard():
+    p = st.PolynomialOCP(**GOOD, degree=3)
+    with pytest.raises(st.ProblemError, match=r"^N: expected a positive integer"):
+        st.solve(p, 0)
+    with pytest.raises(st.ProblemError, match=r"^method: a PolynomialOCP is solved by 'galerkin'"):
+        st.solve(p, 3, method="conic")
+    with pytest.raises(st.ProblemError, match=r"^degree/memory: .* N = 400 has \d+ functions .* coefficients.*"
+                                              r"GiB.*memory=K"):
+        st.solve(p, 400)
+    with pytest.raises(AttributeError, match="immutable"):
+        p.degree = 2
+
+
+def test_infeasible_and_failed_solves_are_typed():
+    p = example1().__class__(lambda x, u, w, th: 2 * x + u + w, x0=st.Uniform(1.6, 2.4), w=st.Normal(0, 0.5),
+                             stage_cost=lambda x, u: u[0] ** 2, chance=st.Chance(state=0, upper=2, prob=0.8))
+    with pytest.raises(st.InfeasibleError, match="k = 0"):
+        st.solve(p, 3)
+    with pytest.raises(st.SolveError) as info:
+        st.solve(example1(), 6, solver_options={"max_iter": 1})
+    assert info.value.status == "Maximum_Iterations_Exceeded" and info.value.horizon == 6
+
+
+# -- (e) convergence in the degree; the exact linearisation coefficients ---------------------
+
+def test_cost_converges_in_degree():
+    costs = [st.solve(cubic(d), 4).cost for d in (2, 3, 4)]
+    assert abs(costs[2] - costs[1]) < abs(costs[1] - costs[0])
+    assert abs(costs[2] - costs[1]) < 1e-4 * abs(costs[2])
+
+
+@pytest.mark.parametrize("name", ["hermite", "legendre", "laguerre", "jacobi"])
+def test_linearisation_coefficients_against_monte_carlo_free_quadrature(name):
+    from stochtp.basis import family
+
+    fam = family(name, 0.5, 1.5)
+    z, w = fam.quadrature(20)
+    P = fam.evaluate(6, z)
+    for a, b in ((1, 1), (2, 3), (3, 3)):
+        t = dict(linearisation(fam, a, b))
+        for c in range(7):
+            assert t.get(c, 0.0) == pytest.approx(np.sum(w * P[:, a] * P[:, b] * P[:, c]), abs=1e-10)
