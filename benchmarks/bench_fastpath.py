@@ -55,9 +55,9 @@ ROOT = Path(__file__).resolve().parent
 RESULTS = ROOT / "results"
 sys.path.insert(0, str(ROOT.parent / "tests"))
 
-METHODS = ("conic", "structured", "auto", "riccati")
+METHODS = ("conic", "ipm", "structured", "auto", "riccati")
 #: Single methods that solve the constrained problem: the fastest of them is what ``auto`` is held to.
-SINGLE = ("conic", "structured")
+SINGLE = ("conic", "ipm", "structured")
 #: Relative cost difference to conic's above which a solution counts as wrong.
 COST_RTOL = 1e-7
 
@@ -69,7 +69,7 @@ def _settings(st, method: str, limit: float):
     fields = {}
     if method in ("conic", "auto"):
         fields["clarabel"] = {"time_limit": float(limit)}
-    if method in ("structured", "auto"):
+    if method in ("structured", "ipm", "auto"):
         fields["structured"] = {"max_seconds": float(limit)}
     if method == "auto":
         fields["ipopt"] = {"max_wall_time": float(limit)}
@@ -137,7 +137,7 @@ def _warm_up(st) -> None:
     p = st.StochasticLQ([[1.0, 0.1], [0.0, 1.0]], [[0.0], [0.1]], x0=[st.Normal(0.5, 0.01), st.Normal(0, 0.01)],
                         w=[st.Normal(0, 0.02), st.Normal(0, 0.02)], Q=np.eye(2), R=0.1, Qf=np.eye(2),
                         chance=[st.Chance(state=0, lower=-0.6, upper=0.6, prob=0.9)])
-    for method in ("conic", "structured", "riccati"):
+    for method in ("conic", "ipm", "structured", "riccati"):
         try:
             st.solve(p if method != "riccati" else p.replace(chance=()), 12, method=method)
         except st.SolveError:
@@ -209,7 +209,7 @@ class Worker:
 
 def _call_timeout(method: str, limit: float, repeats: int) -> float:
     """How long a call may take before its worker is stopped: the limits of every run it can make."""
-    runs = {"conic": 3, "structured": 1.5, "auto": 5, "riccati": 1}[method]
+    runs = {"conic": 3, "ipm": 3, "structured": 1.5, "auto": 5, "riccati": 1}[method]
     return repeats * (runs * limit + 30.0) + 30.0
 
 
@@ -324,7 +324,7 @@ def main(argv=None) -> int:
     members = [get_member(n) for n in args.members] if args.members else subset(args.subset)
     if args.limit:
         members = members[:args.limit]
-    order = [m for m in ("riccati", "conic", "structured", "auto") if m in args.methods]
+    order = [m for m in ("riccati", "conic", "ipm", "structured", "auto") if m in args.methods]
     rows: list[dict] = []
     w = Worker()
     t_start = time.perf_counter()

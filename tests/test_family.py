@@ -29,7 +29,7 @@ RTOL = 1e-7
 DATA_STATUSES = ("infeasible_initial", "infeasible_noise", "infeasible_constraints")
 
 #: The methods checked on the selection.
-METHODS = ["conic", "auto", "structured"]
+METHODS = ["conic", "auto", "structured", "ipm"]
 
 _STALLS = ("today's structured method stops with InsufficientProgress short of the optimum "
            "(issue #24: the rewrite as a conic interior-point method)")
@@ -43,6 +43,7 @@ KNOWN = {
                                  "round-off, and the a-posteriori check measures the violation against their own "
                                  "size (issue #24, the a-posteriori check)",
     ("pinned-900-N12", "auto"): "the same false check_failed on the conic path that auto ends with",
+    ("pinned-900-N12", "ipm"): "the same false check_failed of the a-posteriori check on the pinned input",
     ("pinned-900-N12", "structured"): _STALLS,
     ("random-053", "structured"): _STALLS,
     ("tanks3-first-N10", "structured"): _STALLS,
