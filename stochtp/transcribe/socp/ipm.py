@@ -435,7 +435,7 @@ def solve_socp(d: SOCPData, settings: IPMSettings | None = None) -> IPMResult:
 
             # predictor
             ds_aff = cones.circ(lam, lam)
-            aff = direction(ds_aff, tau * kappa, 0.0, refine=False)  # only its step length and corrector term are used
+            aff = direction(ds_aff, tau * kappa, 0.0)
             alpha_aff = min(1.0, step_length(*aff[2:]))
             sigma = (1.0 - alpha_aff) ** 3
             # corrector: Mehrotra's second-order term in the scaled space
