@@ -11,10 +11,11 @@ from scipy import stats
 from .errors import InfeasibleError, ProblemError, SolveError
 from .lifting import Lifting
 from .problem import StochasticLQ
+from .scaling import choose_factors
 from .settings import FEASIBILITY_TOL, MEMORY_FRACTION, Settings, resolve_settings
 
 __all__ = ["check_data_feasibility", "check_memory", "check_parallel_feasibility", "check_solve_options",
-           "verify", "verify_feedback", "basis_size", "MEMORY_FRACTION", "FEASIBILITY_TOL"]
+           "verify", "verify_feedback", "problem_scale", "basis_size", "MEMORY_FRACTION", "FEASIBILITY_TOL"]
 
 
 def basis_size(problem: StochasticLQ, N: int) -> int:
@@ -215,13 +216,39 @@ def _absmax(a: np.ndarray) -> np.ndarray:
     return np.maximum(a.max(axis=(0, 2), initial=0.0), -a.min(axis=(0, 2), initial=0.0))
 
 
+def problem_scale(problem: StochasticLQ, x_size: np.ndarray, u_size: np.ndarray,
+                  settings: Settings | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The scale of each state and input of a solution whose states and inputs have the largest
+    magnitudes ``x_size`` ``(n,)`` and ``u_size`` ``(m,)``: the largest of them in the units of the
+    problem's scaling (:func:`stochtp.scaling.choose_factors`, powers of two from the data, one
+    for data of order one), mapped back to each variable's units.
+
+    A state that the solution leaves at zero (one the inputs and the noise do not reach within the
+    horizon) has round-off for its own size; its residuals are measured against this scale, the
+    size of the problem's variables, not against that round-off.
+
+    Examples
+    --------
+    >>> import numpy as np, stochtp as st
+    >>> from stochtp.checks import problem_scale
+    >>> p = st.StochasticLQ(np.eye(2), [[1.0], [0.0]], [[1.0], [0.0]], x0=[st.Normal(0, 1), st.Deterministic(0.0)],
+    ...                     w=[st.Normal(0, 1)], R=1.0)
+    >>> [v.tolist() for v in problem_scale(p, np.array([2.0, 1e-30]), np.array([0.5]))]
+    [[2.0, 2.0], [2.0]]
+    """
+    sx, su, _ = choose_factors(problem, settings)
+    largest = max(float(np.max(x_size / sx, initial=0.0)), float(np.max(u_size / su, initial=0.0)))
+    return sx * largest, su * largest
+
+
 def _dynamics_and_causality(P: StochasticLQ, lifting: Lifting, X: np.ndarray, U: np.ndarray,
-                            chunk: int = 32):
-    """Relative dynamics and causality residuals, and the per-state sizes of ``X`` and ``U``.
+                            settings: Settings | None = None, chunk: int = 32):
+    """Relative dynamics and causality residuals, and the per-state scales of ``X`` and ``U``.
 
     The residual ``X(k+1) - A X(k) - B U(k) - E W(k)`` is formed a few steps at a time, so the
     temporaries stay small (at N = 1000 the coefficient arrays hold tens of MB); each state's
-    residual is relative to the largest of its terms ``X(k+1)``, ``A X(k)``, ``B U(k)``, ``E W(k)``.
+    residual is relative to the largest of its terms ``X(k+1)``, ``|A||X(k)|``, ``|B||U(k)|``,
+    ``E W(k)`` over the trajectory, and at least to the problem's scale (:func:`problem_scale`).
     ``E W(k)`` is sparse: the noise mean on column 0 and each noise germ's column at its own step.
     """
     N = lifting.N
@@ -234,6 +261,7 @@ def _dynamics_and_causality(P: StochasticLQ, lifting: Lifting, X: np.ndarray, U:
                                          np.abs(ew_germs).max(axis=0, initial=0.0))
     x_size, u_size = _absmax(X[:1]), np.zeros(m)
     future_u = np.zeros(m)
+    absA, absB = np.abs(P.A), np.abs(P.B)
     # causality: the basis functions are ordered by birth, so those not yet born at k are a tail
     alive = np.searchsorted(lifting.birth, np.arange(N + 1), side="right")
     future_x = np.abs(X[0, :, alive[0]:]).max(axis=1, initial=0.0)
@@ -244,7 +272,9 @@ def _dynamics_and_causality(P: StochasticLQ, lifting: Lifting, X: np.ndarray, U:
         BU = P.B @ Uc
         x_size = np.maximum(x_size, _absmax(Xn))
         u_size = np.maximum(u_size, _absmax(Uc))
-        scale = np.maximum(scale, np.maximum(np.maximum(_absmax(Xn), _absmax(AX)), _absmax(BU)))
+        # the sizes of the terms of each row: |A||X(k)| and |B||U(k)| bound the sums' magnitudes
+        terms = absA @ np.abs(X[k0:k1]).max(axis=2).T + absB @ np.abs(Uc).max(axis=2).T  # (n, steps)
+        scale = np.maximum(scale, np.maximum(_absmax(Xn), terms.max(axis=1, initial=0.0)))
         r = Xn - AX
         r -= BU
         r[:, :, 0] -= ew_mean[k0:k1]
@@ -254,8 +284,10 @@ def _dynamics_and_causality(P: StochasticLQ, lifting: Lifting, X: np.ndarray, U:
         for k in range(k0, k1):
             future_x = np.maximum(future_x, np.abs(X[k + 1, :, alive[k + 1]:]).max(axis=1, initial=0.0))
             future_u = np.maximum(future_u, np.abs(U[k, :, alive[k]:]).max(axis=1, initial=0.0))
-    return (_relative(dyn, scale) if N else 0.0, _relative(future_x, x_size), _relative(future_u, u_size),
-            x_size, u_size)
+    x_floor, u_floor = problem_scale(P, x_size, u_size, settings)
+    x_scale, u_scale = np.maximum(x_size, x_floor), np.maximum(u_size, u_floor)
+    return (_relative(dyn, np.maximum(scale, x_floor)) if N else 0.0, _relative(future_x, x_scale),
+            _relative(future_u, u_scale), x_scale, u_scale)
 
 
 def verify(problem: StochasticLQ, lifting: Lifting, X: np.ndarray, U: np.ndarray, *,
@@ -269,12 +301,14 @@ def verify(problem: StochasticLQ, lifting: Lifting, X: np.ndarray, U: np.ndarray
     of ``settings`` (a :class:`~stochtp.Settings`, the defaults when omitted).
 
     Checks, each relative to the magnitude of the quantities involved (so that the test
-    means the same for states of size 1e-4 and 1e4):
+    means the same for states of size 1e-4 and 1e4), and never to less than the problem's scale
+    (:func:`problem_scale`: the largest variable of the solution in the units of the problem's
+    scaling), so that a state the solution leaves at zero is not judged against its own round-off:
 
     * the lifted dynamics residual of every state, relative to the largest of the terms
-      ``X(k+1)``, ``A X(k)``, ``B U(k)``, ``E W(k)`` of that state;
+      ``X(k+1)``, ``|A||X(k)|``, ``|B||U(k)|``, ``E W(k)`` of that state over the trajectory;
     * the initial coefficients against the data;
-    * causality: coefficients on germs not yet realised, relative to the variable's size;
+    * causality: coefficients on germs not yet realised, relative to the variable's scale;
     * the tightened chance constraints ``mean ± λ·std`` against their bounds, relative to the
       largest of the bound, the mean and ``λ·std`` of that constraint (``chance_rtol``);
     * the probability each side promises: the violation probability that the constraint's rule
@@ -305,12 +339,12 @@ def verify(problem: StochasticLQ, lifting: Lifting, X: np.ndarray, U: np.ndarray
     if X.shape != (N + 1, P.n, lifting.L) or U.shape != (N, P.m, lifting.L):
         raise ProblemError(f"X, U: expected shapes {(N + 1, P.n, lifting.L)} and {(N, P.m, lifting.L)}, "
                            f"got {X.shape} and {U.shape}")
-    dyn_res, caus_x, caus_u, x_size, u_size = _dynamics_and_causality(P, lifting, X, U)
+    dyn_res, caus_x, caus_u, x_scale, _ = _dynamics_and_causality(P, lifting, X, U, s)
     expected0 = lifting.initial[:, :lifting.alive(0)].copy()
     if x0_mean is not None:
         expected0[:, 0] = x0_mean
     init_err = np.abs(X[0][:, :expected0.shape[1]] - expected0).max(axis=1)
-    init_res = _relative(init_err, np.maximum(np.abs(expected0).max(axis=1), x_size))
+    init_res = _relative(init_err, np.maximum(np.abs(expected0).max(axis=1), x_scale))
     def row_moments(row):
         steps = list(row.steps(N))
         y = (row.c @ X)[steps]  # (steps, L); the product first: no copy of X's steps
@@ -357,7 +391,9 @@ def verify_feedback(problem: StochasticLQ, lifting: Lifting, law, Sigma: np.ndar
 
     The fluctuations of such a policy satisfy the lifted dynamics and causality by construction
     (every germ enters at its birth and moves through ``A − B K(k)``), so those residuals are the
-    mean's: its dynamics ``x̄(k+1) = A x̄ + B ū + E w̄(k)`` and its initial value.  The chance
+    mean's: its dynamics ``x̄(k+1) = A x̄ + B ū + E w̄(k)`` and its initial value, each state's
+    relative to the largest of its terms and at least to the problem's scale (:func:`problem_scale`
+    of the means' and standard deviations' magnitudes).  The chance
     constraints and the probabilities they promise are checked as by :func:`verify`, from the
     means and standard deviations of the constrained outputs.  Raises :class:`SolveError` when a
     residual exceeds its tolerance; returns the residuals.
@@ -368,11 +404,15 @@ def verify_feedback(problem: StochasticLQ, lifting: Lifting, law, Sigma: np.ndar
     dist = lifting.noise_mean @ P.E.T
     Ax, Bu = x[:-1] @ P.A.T, u @ P.B.T
     res = x[1:] - Ax - Bu - dist
-    size = np.maximum.reduce([np.abs(x[1:]), np.abs(Ax), np.abs(Bu), np.abs(dist)]).max(axis=0)
+    terms = np.abs(x[:-1]) @ np.abs(P.A).T + np.abs(u) @ np.abs(P.B).T
+    size = np.maximum.reduce([np.abs(x[1:]), terms, np.abs(dist)]).max(axis=0, initial=0.0)
     x_size = np.maximum(np.abs(x).max(axis=0), np.sqrt(np.max(np.diagonal(Sigma, axis1=1, axis2=2), axis=0)))
-    dyn_res = _relative(np.abs(res).max(axis=0), np.maximum(size, x_size))
+    u_var = np.einsum("kmn,knl,kml->km", law.K, Sigma[:-1], law.K)  # diag K Σ K'
+    u_size = np.maximum(np.abs(u).max(axis=0, initial=0.0), np.sqrt(np.maximum(u_var, 0.0)).max(axis=0, initial=0.0))
+    x_scale = np.maximum(x_size, problem_scale(P, x_size, u_size, s)[0])
+    dyn_res = _relative(np.abs(res).max(axis=0, initial=0.0), np.maximum(size, x_scale))
     expected0 = lifting.initial[:, 0] if x0_mean is None else np.asarray(x0_mean, dtype=float)
-    init_res = _relative(np.abs(x[0] - expected0), np.maximum(np.abs(expected0), x_size))
+    init_res = _relative(np.abs(x[0] - expected0), np.maximum(np.abs(expected0), x_scale))
     chance_res, prob_short = _chance_report(
         P, lambda row: law.output_moments(Sigma, row.c, row.d, row.steps(N)), s.check_chance_rtol)
     report = {"dynamics_residual": dyn_res, "initial_residual": init_res, "causality_residual": 0.0,
