@@ -54,7 +54,7 @@ def main() -> None:
                     try:
                         sol = st.solve(make(), N, method=method)
                         outcome, cost = "solved", sol.cost
-                        path = "+".join(a["method"] for a in sol.stats["attempts"])
+                        path = "+".join(a.method for a in sol.stats["attempts"])
                     except st.SolveError as exc:
                         outcome, cost, path = type(exc).__name__ + ":" + exc.status, np.nan, ""
                     secs = time.perf_counter() - t0

@@ -132,7 +132,7 @@ def one(case: str, n: int, m: int, N: int, method: str, seed: int, repeats: int,
             _ = sol.moments  # the means and variances every analysis starts from
             times.append(time.perf_counter() - t0)
             out = {"outcome": "solved", "cost": sol.cost, "iterations": int(sol.stats.iterations or 0),
-                   "path": "+".join(a["method"] for a in sol.stats.attempts)}
+                   "path": "+".join(a.method for a in sol.stats.attempts)}
         except (st.SolveError, st.ProblemError) as exc:
             times.append(time.perf_counter() - t0)
             out = {"outcome": f"{type(exc).__name__}:{getattr(exc, 'status', '')}", "cost": np.nan,

@@ -85,6 +85,8 @@ def _sweep_command(args) -> int:
     except SolveError as exc:
         print(f"stochtp sweep: a point failed ({type(exc).__name__}, status {exc.status!r}): {exc}",
               file=sys.stderr)
+        if exc.attempts:
+            print(f"  solver runs: {'; '.join(map(str, exc.attempts))}", file=sys.stderr)
         return 1
     from pathlib import Path  # noqa: PLC0415
 
@@ -97,6 +99,8 @@ def _sweep_command(args) -> int:
     for key, exc in sw.failures.items():
         print(f"  failed: N = {sw._N(key)} {sw.params(key) or ''} {type(exc).__name__} ({exc.status}): {exc}",
               file=sys.stderr)
+        if exc.attempts:
+            print(f"    solver runs: {'; '.join(map(str, exc.attempts))}", file=sys.stderr)
     return 1 if sw.failures else 0
 
 

@@ -47,6 +47,9 @@ class SolveError(RuntimeError):
         Iterations the solver made, when it ran.
     horizon : int or None
         The horizon ``N`` of the failed problem.
+    attempts : list of Attempt
+        Every solver run of the :func:`~stochtp.solve` call that raised it, in order
+        (:class:`~stochtp.Attempt`; empty for an error raised before any solver ran).
     """
 
     def __init__(self, message: str, *, status: str = "unknown", iterations: int | None = None,
@@ -55,9 +58,13 @@ class SolveError(RuntimeError):
         self.status = status
         self.iterations = iterations
         self.horizon = horizon
+        self.attempts: list = []
 
-    def __reduce__(self):  # keep the attributes across process boundaries
-        return (_rebuild, (type(self), str(self), self.status, self.iterations, self.horizon))
+    def __reduce__(self):
+        # the attributes, those set after construction included (attempts, certificate), cross
+        # process boundaries
+        state = {k: v for k, v in self.__dict__.items() if k not in ("status", "iterations", "horizon")}
+        return (_rebuild, (type(self), str(self), self.status, self.iterations, self.horizon), state)
 
 
 class InfeasibleError(SolveError):

@@ -305,7 +305,8 @@ def _worker_controller(task: _Task):
 
 
 def _failure(run: int, k: int, exc: SolveError) -> dict:
-    return {"run": run, "k": k, "status": exc.status, "error": type(exc).__name__, "message": str(exc)}
+    return {"run": run, "k": k, "status": exc.status, "error": type(exc).__name__, "message": str(exc),
+            "attempts": tuple(getattr(exc, "attempts", ()))}
 
 
 def _run_chunk(task: _Task, ctrl: "_Controller | None" = None) -> dict:
@@ -659,8 +660,9 @@ class ClosedLoop:
     iterations : (runs, steps) int array
         Solver iterations of each re-solved (softened: of the softened) step; 0 for explicit steps.
     failures : DataFrame
-        ``run, k, status, error, message`` of every run that stopped: its OCP failed and was
-        not softened (the run stops there).
+        ``run, k, status, error, message, attempts`` of every run that stopped: its OCP failed and
+        was not softened (the run stops there); ``attempts`` the solver runs of that OCP's solve (a
+        tuple of :class:`~stochtp.Attempt`).
     softened : DataFrame
         ``run, k, status, constraint, step, slack`` of every softened step: the status of the
         hard solve (``"PrimalInfeasible"`` with a certificate, ``"infeasible_initial"`` for a
@@ -680,7 +682,7 @@ class ClosedLoop:
         self.problem, self.N, self.steps = problem, N, steps
         self.states, self.inputs, self.noise = states, inputs, noise
         self.solve_s, self.path, self.iterations = solve_s, path, iterations
-        self.failures = pd.DataFrame(failures, columns=["run", "k", "status", "error", "message"])
+        self.failures = pd.DataFrame(failures, columns=["run", "k", "status", "error", "message", "attempts"])
         self.softened = pd.DataFrame(softened or [], columns=["run", "k", "status", "constraint", "step", "slack"])
         self.stats = stats
 

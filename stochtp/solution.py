@@ -19,7 +19,7 @@ from .lifting import Lifting
 from .problem import StochasticLQ
 from .transcribe.feedback import FeedbackLaw
 
-__all__ = ["Solution", "SolverStats", "stage_costs"]
+__all__ = ["Solution", "SolverStats", "Attempt", "stage_costs"]
 
 
 def stage_costs(problem: StochasticLQ, X: np.ndarray, U: np.ndarray) -> np.ndarray:
@@ -42,6 +42,84 @@ def stage_costs(problem: StochasticLQ, X: np.ndarray, U: np.ndarray) -> np.ndarr
 
 
 @dataclass(frozen=True)
+class Attempt:
+    """One solver run of a :func:`~stochtp.solve` call.
+
+    Attributes
+    ----------
+    method : str
+        ``"conic"``, ``"pce"``, ``"moment"``, ``"structured"`` or ``"riccati"``.
+    status : str
+        The solver's raw status (``"closed_form"`` for the Riccati path, stochtp's own
+        ``"check_failed"`` when the answer failed the a-posteriori check, ``"time_limit"`` when the
+        call's ``Settings.time_limit`` left no time for it).
+    iterations : int
+    seconds : float
+        Build plus solve time of this attempt.
+    outcome : str
+        ``"accepted"``, ``"restarted"`` (a run inside a method after which the method ran its solver
+        again: the reduced NLP's restarts), or why the chain moved on / stopped: ``"failed"``,
+        ``"infeasible"`` (with a certificate), ``"unbounded"``, ``"infeasible_claim"`` (a non-convex
+        solver's report of infeasibility, no proof: the convex problem decides), ``"not_certified"``
+        (such a claim that the convex problem contradicts), ``"budget"`` (stopped at the share of the
+        call's time ``auto`` gave it, the chain going on), ``"time_limit"`` (stopped, or not started,
+        because the call's ``Settings.time_limit`` ran out).
+    message : str
+    budget : float or None
+        The wall time (seconds) the attempt was given, ``None`` for no limit.
+
+    Examples
+    --------
+    >>> import stochtp as st
+    >>> a = st.solve(st.examples.scalar_noise(), 10).stats["attempts"][0]
+    >>> a.method, a.outcome
+    ('conic', 'accepted')
+    >>> st.Attempt.from_dict(a.as_dict()) == a
+    True
+    """
+
+    method: str
+    status: str
+    iterations: int
+    seconds: float
+    outcome: str
+    message: str = ""
+    budget: float | None = None
+
+    def as_dict(self) -> dict:
+        """The attempt as plain data (a JSON object)."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    @classmethod
+    def from_dict(cls, data: "Mapping[str, Any] | Attempt") -> "Attempt":
+        """An attempt from :meth:`as_dict`'s plain data (an :class:`Attempt` is returned as it is).
+
+        Raises :class:`~stochtp.ProblemError` for a mapping without the fields of an attempt, or
+        with others."""
+        if isinstance(data, Attempt):
+            return data
+        if not isinstance(data, Mapping):
+            raise ProblemError(f"Attempt: expected a mapping of its fields, got {type(data).__name__}")
+        names = [f.name for f in fields(cls)]
+        unknown = sorted(set(data) - set(names))
+        missing = [n for n in ("method", "status", "iterations", "seconds", "outcome") if n not in data]
+        if unknown or missing:
+            raise ProblemError(f"Attempt: expected the fields {names}; "
+                               + (f"unknown {unknown}" if unknown else f"missing {missing}"))
+        return cls(**dict(data))
+
+    @staticmethod
+    def frame(attempts) -> pd.DataFrame:
+        """The attempts as a table, one row per attempt, the columns their fields."""
+        return pd.DataFrame([Attempt.from_dict(a).as_dict() for a in attempts],
+                            columns=[f.name for f in fields(Attempt)])
+
+    def __str__(self) -> str:
+        return (f"{self.method} ({self.status}, {self.iterations} iterations, {self.seconds:.3g} s): "
+                f"{self.outcome}")
+
+
+@dataclass(frozen=True)
 class SolverStats(Mapping):
     """What the solve of a :class:`Solution` did: a typed, read-only record.
 
@@ -60,8 +138,8 @@ class SolverStats(Mapping):
     iterations : int
     build_s, solve_s : float
         Seconds spent building the transcription (0 when it was cached) and solving it.
-    attempts : tuple of dict
-        Every solver run of the :func:`~stochtp.solve` call (:class:`~stochtp.Attempt` as dicts).
+    attempts : tuple of Attempt
+        Every solver run of the :func:`~stochtp.solve` call, in order (:class:`Attempt`).
     check : dict or None
         The residuals of the a-posteriori check (:func:`stochtp.checks.verify`).
     scaling : dict or None
@@ -93,7 +171,7 @@ class SolverStats(Mapping):
         names = {f.name for f in fields(cls)} - {"extra"}
         known = {k: data.pop(k) for k in list(data) if k in names}
         if "attempts" in known:
-            known["attempts"] = tuple(known["attempts"])
+            known["attempts"] = tuple(Attempt.from_dict(a) for a in known["attempts"])
         extra = dict(data.pop("extra", None) or {})
         extra.update(data)  # the keys no field holds
         return cls(**known, extra=extra)
@@ -102,6 +180,13 @@ class SolverStats(Mapping):
         out = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "extra"}
         out["attempts"] = list(self.attempts)
         out.update(self.extra)
+        return out
+
+    def as_dict(self) -> dict:
+        """The record as plain data, for JSON: its attempts as dicts (:meth:`Attempt.as_dict`), without
+        the warm start (arrays for the NLP of this process only)."""
+        out = {k: v for k, v in self._as_dict().items() if k != "warm"}
+        out["attempts"] = [a.as_dict() for a in self.attempts]
         return out
 
     def replace(self, **changes) -> "SolverStats":

@@ -6,7 +6,6 @@ import dataclasses
 import functools
 import time
 import weakref
-from dataclasses import dataclass
 from functools import partial
 from typing import Callable
 
@@ -19,7 +18,7 @@ from .problem import StochasticLQ
 from .scaling import problem_scaling, run_scaled
 from .settings import (CLOSED_FORM_RTOL, CONIC_RETRIES, CONIC_TIME, GAIN_TOL, MOMENT_FIRST_ABOVE, Settings,
                        resolve_settings)
-from .solution import Solution, SolverStats, stage_costs
+from .solution import Attempt, Solution, SolverStats, stage_costs
 from .transcribe.conic import ConicTranscription
 from .transcribe.moment import MomentTranscription
 from .transcribe.base import RawSolution
@@ -140,39 +139,6 @@ FEEDBACK_METHODS = frozenset({"riccati", "moment", "structured"})
 
 #: Methods whose answer to a chance-constrained problem is certified by a convex solver.
 CONVEX_METHODS = frozenset({"conic"})
-
-
-@dataclass(frozen=True)
-class Attempt:
-    """One solver run of a :func:`solve` call.
-
-    Attributes
-    ----------
-    method : str
-    status : str
-        The solver's raw status (``"closed_form"`` for the Riccati path, stochtp's own
-        ``"check_failed"`` when the answer failed the a-posteriori check).
-    iterations : int
-    seconds : float
-        Build plus solve time of this attempt.
-    outcome : str
-        ``"accepted"``, ``"restarted"`` (a run inside a method after which the method ran its solver
-        again: the reduced NLP's restarts), or why the chain moved on / stopped: ``"failed"``, ``"infeasible"``
-        (with a certificate), ``"unbounded"``, ``"infeasible_claim"`` (a non-convex solver's
-        report of infeasibility, no proof: the convex problem decides), ``"not_certified"``
-        (such a claim that the convex problem contradicts).
-    message : str
-    """
-
-    method: str
-    status: str
-    iterations: int
-    seconds: float
-    outcome: str
-    message: str = ""
-
-    def as_dict(self) -> dict:
-        return dict(self.__dict__)
 
 
 #: Solver outcomes after which the chain tries its next step (anything else is final).
@@ -330,7 +296,7 @@ def solve(problem: StochasticLQ, N: int, *, method: str = "auto", settings: Sett
     Returns
     -------
     Solution
-        ``sol.stats["attempts"]`` lists every solver run of this call (:class:`Attempt` as dicts).
+        ``sol.stats["attempts"]`` lists every solver run of this call (:class:`Attempt`).
 
     Raises
     ------
@@ -387,7 +353,7 @@ def solve(problem: StochasticLQ, N: int, *, method: str = "auto", settings: Sett
             # a non-convex solver giving up is no proof: the convex problem decides (next in the
             # chain, or run now)
             if not last:
-                attempts[-1] = Attempt(**{**attempts[-1].as_dict(), "outcome": "infeasible_claim"})
+                attempts[-1] = dataclasses.replace(attempts[-1], outcome="infeasible_claim")
                 continue
             _certify(problem, N, lifting, run, attempts, exc)
             raise AssertionError("unreachable")  # _certify always raises
@@ -395,7 +361,7 @@ def solve(problem: StochasticLQ, N: int, *, method: str = "auto", settings: Sett
             if not last and (exc.status in RETRY_STATUSES or name not in CONVEX_METHODS):
                 continue
             raise
-        sol.stats = sol.stats.replace(attempts=tuple(a.as_dict() for a in attempts))
+        sol.stats = sol.stats.replace(attempts=tuple(attempts))
         return sol
     raise AssertionError("unreachable")  # the chain is never empty, and its last attempt raises
 
@@ -423,7 +389,7 @@ def _attempt(name: str, problem: StochasticLQ, N: int, lifting: Lifting, run: di
         restarts()
         attempts.append(Attempt(name, exc.status, int(exc.iterations or 0), time.perf_counter() - t0, outcome,
                                 str(exc)))
-        exc.attempts = [a.as_dict() for a in attempts]
+        exc.attempts = list(attempts)
         raise
     last = restarts()
     attempts.append(Attempt(name, sol.status, int(sol.stats.get("iterations") or 0), time.perf_counter() - t0,
@@ -437,19 +403,19 @@ def _certify(problem: StochasticLQ, N: int, lifting: Lifting, run: dict, attempt
     (:class:`InfeasibleError` with the certificate) or contradicts it (:class:`SolveError`)."""
     conic_run = {**run, "warm_start": None}
     claim_at = len(attempts) - 1
-    attempts[claim_at] = Attempt(**{**attempts[claim_at].as_dict(), "outcome": "infeasible_claim"})
+    attempts[claim_at] = dataclasses.replace(attempts[claim_at], outcome="infeasible_claim")
     try:
         _attempt("conic", problem, N, lifting, conic_run, attempts)
     except SolveError as exc:
         if isinstance(exc, InfeasibleError):
             exc.claim = str(claim)
         raise
-    attempts[claim_at] = Attempt(**{**attempts[claim_at].as_dict(), "outcome": "not_certified"})
+    attempts[claim_at] = dataclasses.replace(attempts[claim_at], outcome="not_certified")
     error = SolveError(f"{attempts[0].method} solve of horizon N = {N} reported {claim.status!r}, but the "
                        "problem is feasible: the convex SOCP (method='conic') solves it; a non-convex solver's "
                        "report of infeasibility is no proof", status=claim.status,
                        iterations=claim.iterations, horizon=N)
-    error.attempts = [a.as_dict() for a in attempts]
+    error.attempts = list(attempts)
     raise error
 
 

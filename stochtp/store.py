@@ -18,7 +18,9 @@ read as a result.  Results are Parquet and JSON only, never pickle.
 
 A failed point is listed too, without a file: its manifest entry holds ``ok: false``, the
 ``error`` class (``InfeasibleError``, ``SolveError``, ...), the solver's ``status``, the
-``message``, the ``iterations`` (``null`` when unknown) and the number of ``attempts``.
+``message``, the ``iterations`` (``null`` when unknown), the solver ``runs`` of the call that failed
+(:meth:`stochtp.Attempt.as_dict` of each) and the number of ``attempts`` at the point.  A solved point's
+solver statistics hold its runs the same way (``stats.attempts``, plain dicts).
 
 Files are created with the permissions of an ordinary file, ``0o666`` less the process umask.
 """
@@ -305,7 +307,8 @@ class ResultStore:
         """``point name -> manifest entry`` of the finished points that failed (no result file).
 
         Each entry holds ``error`` (the error class), ``status`` (the solver's), ``message``,
-        ``iterations`` (``None`` when unknown) and ``attempts``.
+        ``iterations`` (``None`` when unknown), ``runs`` (the solver runs of the call, as dicts) and
+        ``attempts`` (how many times the point was solved).
         """
         return {name: entry for name, entry in self.manifest["points"].items() if "file" not in entry}
 

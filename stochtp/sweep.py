@@ -30,7 +30,7 @@ from .errors import ProblemError, SolveError
 from .lifting import lift
 from .problem import StochasticLQ
 from .settings import Settings, resolve_settings
-from .solution import Solution
+from .solution import Attempt, Solution, SolverStats
 from .solve import METHODS, check_horizon, solve
 from .spec import grid_points, problem_from_dict, with_parameters
 from .store import MANIFEST, ResultStore, StoreError
@@ -129,6 +129,30 @@ class Sweep:
             rows.append({**row, **self.params(key)})
         return pd.DataFrame(rows, columns=[*_SUMMARY, *self.grid])
 
+    @cached_property
+    def attempts(self) -> pd.DataFrame:
+        """``N, <grid parameters>, attempt, <the fields of an Attempt>``: one row per solver run of
+        every point, solved or failed (:attr:`Solution.stats.attempts <stochtp.solution.SolverStats>`,
+        ``SolveError.attempts``), ``attempt`` numbering the runs of a point from 0.
+
+        Examples
+        --------
+        >>> import stochtp as st
+        >>> sw = st.sweep(st.examples.scalar_noise(), [4, 8], progress=False)
+        >>> sw.attempts[["N", "attempt", "method", "outcome"]].values.tolist()
+        [[4, 0, 'conic', 'accepted'], [8, 0, 'conic', 'accepted']]
+        """
+        frames = []
+        for key in self._keys([*self.solutions, *self.failures]):
+            runs = self.solutions[key].stats.attempts if key in self.solutions else self.failures[key].attempts
+            frame = Attempt.frame(runs)
+            frame.insert(0, "attempt", np.arange(len(frame)))
+            frames.append(frame.assign(N=self._N(key), **self.params(key)))
+        columns = ["N", *self.grid, "attempt", *Attempt.frame(()).columns]
+        if not frames:
+            return pd.DataFrame(columns=columns)
+        return pd.concat(frames, ignore_index=True)[columns]
+
     @property
     def ok(self) -> bool:
         """Whether every point was solved."""
@@ -217,29 +241,34 @@ class _Point:
         return safe if safe == text else f"{safe}_{zlib.crc32(text.encode()):08x}"
 
 
-def _plain_stats(stats: dict) -> dict:
-    return {k: v for k, v in stats.items() if k != "warm"}
+def _plain_stats(stats: SolverStats) -> dict:
+    return SolverStats.from_mapping(stats).as_dict()
 
 
 def _failure(exc: SolveError) -> dict:
     return {"ok": False, "error": type(exc).__name__, "message": str(exc), "status": exc.status,
-            "iterations": exc.iterations, "horizon": exc.horizon}
+            "iterations": exc.iterations, "horizon": exc.horizon,
+            "runs": [a.as_dict() for a in getattr(exc, "attempts", ())]}
 
 
 def _error_from(record: Mapping[str, Any]) -> SolveError:
     cls = getattr(_errors, str(record.get("error")), SolveError)
     if not (isinstance(cls, type) and issubclass(cls, SolveError)):
         cls = SolveError
-    return cls(record.get("message", ""), status=record.get("status", "unknown"),
-               iterations=record.get("iterations"), horizon=record.get("horizon"))
+    error = cls(record.get("message", ""), status=record.get("status", "unknown"),
+                iterations=record.get("iterations"), horizon=record.get("horizon"))
+    error.attempts = [Attempt.from_dict(a) for a in record.get("runs") or ()]
+    return error
 
 
 def solve_point(spec: dict, N: int, method: str = "auto", solver_options: dict | None = None,
                 casadi_options: dict | None = None, settings: Settings | None = None) -> dict:
     """Solve one point from its plain spec and return plain data (the task an executor runs).
 
-    Returns ``{"ok": True, "X", "U", "status", "cost", "stats"}`` or, for a failed solve,
-    ``{"ok": False, "error", "message", "status", "iterations", "horizon"}``.
+    Returns ``{"ok": True, "X", "U", "status", "cost", "stats"}`` (``stats`` as plain data,
+    :meth:`~stochtp.solution.SolverStats.as_dict`) or, for a failed solve,
+    ``{"ok": False, "error", "message", "status", "iterations", "horizon", "runs"}`` (``runs`` the
+    solver runs of the call, :meth:`~stochtp.Attempt.as_dict`).
 
     Examples
     --------
@@ -283,8 +312,8 @@ def sweep(problem: StochasticLQ | Callable[..., StochasticLQ], horizons: Iterabl
     store : path, optional
         A results directory: each finished point is written atomically and points already solved
         there are loaded instead of solved again.  A failed point is recorded with why it failed
-        (``error``, ``status``, ``message``, ``iterations`` and ``attempts`` in its manifest
-        entry).  A store of another problem, method or stochtp version is refused
+        (``error``, ``status``, ``message``, ``iterations``, the solver ``runs`` of the call and the
+        number of ``attempts`` at the point in its manifest entry).  A store of another problem, method or stochtp version is refused
         (:class:`~stochtp.store.StoreError`).
     progress : bool
         Show a tqdm progress bar.

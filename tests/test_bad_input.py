@@ -415,14 +415,14 @@ def test_ipopt_infeasibility_is_an_infeasible_error(reliability_record):
     assert cert.constraint == 1 and cert.side == "lower" and cert.label == p.chance_rows[1].label  # x ≥ 5
     assert "Infeasible_Problem_Detected" in err.value.claim  # what IPOPT said
     runs = err.value.attempts
-    assert [a["method"] for a in runs] == ["pce", "conic"]
-    assert runs[0]["status"] == "Infeasible_Problem_Detected" and runs[0]["iterations"] > 0
-    assert (runs[1]["status"], runs[1]["outcome"]) == ("PrimalInfeasible", "infeasible")
+    assert [a.method for a in runs] == ["pce", "conic"]
+    assert runs[0].status == "Infeasible_Problem_Detected" and runs[0].iterations > 0
+    assert (runs[1].status, runs[1].outcome) == ("PrimalInfeasible", "infeasible")
     # the conic path alone (and "auto") gives the same certificate, in one run
     for method in ("conic", "auto"):
         with pytest.raises(st.InfeasibleError) as direct:
             st.solve(p, 4, method=method)
-        assert direct.value.certificate.constraint == 1 and [a["method"] for a in direct.value.attempts] == ["conic"]
+        assert direct.value.certificate.constraint == 1 and [a.method for a in direct.value.attempts] == ["conic"]
     reliability_record.setdefault("outcomes", []).append(
         {"case": "x ≥ 5 from x0 = 6 with |u| ≤ 0.1, x+ = 0.5x + u", "error": type(err.value).__name__,
          "status": err.value.status, "message": str(err.value)})
@@ -480,14 +480,14 @@ def test_auto_solves_the_convex_problem_and_never_an_nlp(monkeypatch):
     sol = st.solve(p, 12)
     assert calls == []  # neither NLP ran
     assert sol.stats["method"] == "conic" and sol.status == "Solved"
-    assert [(a["method"], a["outcome"]) for a in sol.stats["attempts"]] == [("conic", "accepted")]
+    assert [(a.method, a.outcome) for a in sol.stats["attempts"]] == [("conic", "accepted")]
     assert "fallback" not in sol.stats and "polished" not in sol.stats
     assert sol.stats["check"]["chance_violation"] <= 1e-9
     for method in ("moment", "pce"):  # an explicit method is never replaced
         with pytest.raises(st.SolveError, match="Restoration_Failed") as err:
             st.solve(p, 12, method=method)
         assert type(err.value) is st.SolveError and err.value.status == "Restoration_Failed"
-        assert [(a["method"], a["outcome"]) for a in err.value.attempts] == [(method, "failed")]
+        assert [(a.method, a.outcome) for a in err.value.attempts] == [(method, "failed")]
     assert calls == [12, 12]
 
 
@@ -501,7 +501,7 @@ def test_an_nlp_claiming_a_feasible_problem_infeasible_is_contradicted(monkeypat
         st.solve(p, 12, method="pce")
     assert not isinstance(err.value, st.InfeasibleError)
     assert err.value.status == "Infeasible_Problem_Detected" and err.value.horizon == 12
-    assert [(a["method"], a["outcome"]) for a in err.value.attempts] == [("pce", "not_certified"),
+    assert [(a.method, a.outcome) for a in err.value.attempts] == [("pce", "not_certified"),
                                                                          ("conic", "accepted")]
     assert st.solve(p, 12).success  # the problem is feasible indeed
     reliability_record.setdefault("outcomes", []).append(
@@ -546,7 +546,7 @@ def test_a_point_missing_only_a_chance_constraint_is_refused_not_re_solved(monke
         assert calls == [st.Settings(ipopt=options or {})]  # one run, with those options: no polishing re-solve
         assert "chance_violation" in err.value.failed and "dynamics_residual" not in err.value.failed
         assert err.value.status == "check_failed" and not isinstance(err.value, st.InfeasibleError)
-        assert [(a["method"], a["status"], a["outcome"]) for a in err.value.attempts] == \
+        assert [(a.method, a.status, a.outcome) for a in err.value.attempts] == \
             [("pce", "check_failed", "failed")]
     # "auto" never calls the NLP: the conic path answers, inside the constraint
     calls.clear()

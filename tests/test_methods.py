@@ -212,7 +212,7 @@ def assert_equal_or_refused(out, ref: st.Solution, method: str):
     claim of infeasibility (the problem is feasible: the conic path solved it)."""
     if isinstance(out, st.SolveError):
         assert not isinstance(out, st.InfeasibleError), f"{method} claims a feasible problem infeasible: {out}"
-        assert out.status and out.attempts and out.attempts[0]["method"] == method, (out.status, out.attempts)
+        assert out.status and out.attempts and out.attempts[0].method == method, (out.status, out.attempts)
         return False
     assert out.stats["method"] == method
     assert_same_solution(out, ref, rtol=REF_RTOL, cost_rtol=REF_COST_RTOL)
@@ -285,13 +285,13 @@ def test_a_point_ipopt_accepts_that_is_not_the_optimum_is_refused():
         assert err.value.status == "check_failed" and err.value.horizon == N
         # a refused point is a failed start: the next starts are tried, and refused too
         *restarts, last = err.value.attempts
-        assert (last["method"], last["outcome"], last["status"]) == ("moment", "failed", "check_failed")
-        assert all((a["method"], a["outcome"]) == ("moment", "restarted") for a in restarts)
+        assert (last.method, last.outcome, last.status) == ("moment", "failed", "check_failed")
+        assert all((a.method, a.outcome) == ("moment", "restarted") for a in restarts)
     # the full PCE NLP finds the conic optimum; "auto" solves the convex problem, never the moment NLP
     assert_same_solution(st.solve(problem, N, method="pce", solver_options=TIGHT), ref, rtol=REF_RTOL,
                          cost_rtol=REF_COST_RTOL)
     sol = st.solve(problem, N)
-    assert sol.stats["method"] == "conic" and [a["method"] for a in sol.stats["attempts"]] == ["conic"]
+    assert sol.stats["method"] == "conic" and [a.method for a in sol.stats["attempts"]] == ["conic"]
 
 
 def test_random_cases_cover_the_required_variety():
@@ -431,18 +431,18 @@ def test_example1_N1000_via_moment_path_matches_dare_and_lyapunov(scalar_noise):
 def test_auto_picks_riccati_without_and_conic_with_chance_constraints(scalar_noise, cstr):
     free = st.solve(cstr, 10)
     assert free.stats["method"] == "riccati" and free.status == "closed_form"
-    assert [(a["method"], a["status"], a["outcome"]) for a in free.stats["attempts"]] == \
+    assert [(a.method, a.status, a.outcome) for a in free.stats["attempts"]] == \
         [("riccati", "closed_form", "accepted")]
     sol = st.solve(scalar_noise, 10)
     assert sol.stats["method"] == "conic" and sol.status == "Solved"
     (attempt,) = sol.stats["attempts"]  # one solver run: no fallback, no polish
-    assert attempt["method"] == "conic" and attempt["outcome"] == "accepted" and attempt["status"] == "Solved"
-    assert attempt["iterations"] == sol.stats["iterations"] > 0 and attempt["seconds"] > 0
+    assert attempt.method == "conic" and attempt.outcome == "accepted" and attempt.status == "Solved"
+    assert attempt.iterations == sol.stats["iterations"] > 0 and attempt.seconds > 0
     # the answer of "auto" is the optimum the independent NLP finds
     assert_same_solution(sol, st.solve(scalar_noise, 10, method="pce", solver_options=TIGHT), rtol=REF_RTOL,
                          cost_rtol=REF_COST_RTOL)
     explicit = st.solve(cstr, 10, method="pce")
-    assert explicit.stats["method"] == "pce" and [a["method"] for a in explicit.stats["attempts"]] == ["pce"]
+    assert explicit.stats["method"] == "pce" and [a.method for a in explicit.stats["attempts"]] == ["pce"]
 
 
 def test_moment_path_is_parametric_in_the_initial_mean_and_warm_starts(scalar_noise, monkeypatch):

@@ -71,7 +71,7 @@ def assert_refusal(exc: st.SolveError, method: str) -> None:
     """A method's failure on a feasible problem: a plain refusal with a status, never a claim of
     infeasibility (the reference solved the problem)."""
     assert not isinstance(exc, st.InfeasibleError), f"{method} claims a feasible problem infeasible: {exc}"
-    assert exc.status and exc.attempts and exc.attempts[0]["method"] == method, (exc.status, exc.attempts)
+    assert exc.status and exc.attempts and exc.attempts[0].method == method, (exc.status, exc.attempts)
 
 
 # --- random problems as plain parameters (so that tests can transform them) ----------------------
@@ -451,13 +451,13 @@ def test_auto_method_answers_every_feasible_problem(reliability_record):
             sol = st.solve(P, spec.N)  # "auto" answers a feasible problem
         except st.SolveError as exc:  # or refuses it honestly, rarely (counted below)
             assert not isinstance(exc, st.InfeasibleError), exc
-            assert exc.status and exc.attempts[-1]["method"] == expected, exc.attempts
+            assert exc.status and exc.attempts[-1].method == expected, exc.attempts
             refused.append(f"seed {spec.seed}, {mode}: {exc.status}")
             return
         assert sol.stats["method"] == expected
         attempts = sol.stats["attempts"]  # every solver run, the accepted one last
-        assert (attempts[-1]["method"], attempts[-1]["outcome"]) == (expected, "accepted")
-        assert all(a["outcome"] == "failed" for a in attempts[:-1]), attempts
+        assert (attempts[-1].method, attempts[-1].outcome) == (expected, "accepted")
+        assert all(a.outcome == "failed" for a in attempts[:-1]), attempts
         # against the independent NLPs (IPOPT): the full PCE NLP, else the moment NLP, where they answer
         for method in ("pce", "moment"):
             try:

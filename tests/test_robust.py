@@ -79,7 +79,7 @@ def test_the_pce_path_is_never_wrongly_infeasible_on_the_mass_spring_damper():
         except st.InfeasibleError as exc:  # pragma: no cover - the failure this test guards against
             pytest.fail(f"N = {N}: pce raised InfeasibleError on a feasible problem: {exc}")
         except st.SolveError as exc:
-            assert exc.status and any(a["method"] == "pce" for a in exc.attempts)
+            assert exc.status and any(a.method == "pce" for a in exc.attempts)
         else:
             status, cost = reference(msd_problem(), N)
             assert abs(sol.cost - cost) <= 1e-7 * abs(cost)
@@ -115,12 +115,12 @@ def test_an_nlp_claim_of_infeasibility_becomes_a_certified_error(monkeypatch):
     with pytest.raises(st.InfeasibleError) as err:
         st.solve(variance_growth(), 50, method="pce")
     assert isinstance(err.value.certificate, Certificate)
-    assert [a["outcome"] for a in err.value.attempts] == ["infeasible_claim", "infeasible"]
+    assert [a.outcome for a in err.value.attempts] == ["infeasible_claim", "infeasible"]
     # on a feasible one the claim is refused: a SolveError, not an InfeasibleError
     with pytest.raises(st.SolveError, match="no proof") as err:
         st.solve(msd_problem(), 20, method="pce")
     assert not isinstance(err.value, st.InfeasibleError)
-    assert [a["outcome"] for a in err.value.attempts] == ["not_certified", "accepted"]
+    assert [a.outcome for a in err.value.attempts] == ["not_certified", "accepted"]
 
 
 def test_the_apex_point_of_a_chance_constraint_is_refused():
@@ -208,16 +208,16 @@ def test_the_reduced_nlps_restarts_are_recorded_as_attempts():
     with pytest.raises(st.SolveError) as err:
         st.solve(msd_problem(), 10, method="moment")
     att = err.value.attempts
-    assert [a["outcome"] for a in att[:2]] == ["restarted", "restarted"]
-    assert att[0]["message"].endswith("unconstrained Riccati gains") and att[1]["message"].endswith("stabilising gain")
-    final = [a for a in att if a["method"] == "moment"][-1]
-    if final["status"] == "Infeasible_Problem_Detected":
-        assert final["outcome"] == "not_certified"
-        assert att[-1]["method"] == "conic" and att[-1]["outcome"] == "accepted"
+    assert [a.outcome for a in att[:2]] == ["restarted", "restarted"]
+    assert att[0].message.endswith("unconstrained Riccati gains") and att[1].message.endswith("stabilising gain")
+    final = [a for a in att if a.method == "moment"][-1]
+    if final.status == "Infeasible_Problem_Detected":
+        assert final.outcome == "not_certified"
+        assert att[-1].method == "conic" and att[-1].outcome == "accepted"
     else:
-        assert att[-1] is final and final["outcome"] == "failed" and not isinstance(err.value, st.InfeasibleError)
-    assert sum(a["iterations"] for a in att if a["method"] == "moment" and a["outcome"] == "restarted") \
-        <= next(a["iterations"] for a in att if a["method"] == "moment" and a["outcome"] != "restarted")
+        assert att[-1] is final and final.outcome == "failed" and not isinstance(err.value, st.InfeasibleError)
+    assert sum(a.iterations for a in att if a.method == "moment" and a.outcome == "restarted") \
+        <= next(a.iterations for a in att if a.method == "moment" and a.outcome != "restarted")
 
 
 def test_one_margin_for_every_check_of_a_tightened_constraint():

@@ -238,32 +238,32 @@ def test_the_conic_retry_ladder_is_the_settings_one(scalar_noise):
     stalled = st.Settings(clarabel={"max_iter": 1})
     with pytest.raises(st.SolveError) as info:
         st.solve(scalar_noise, 8, settings=stalled)
-    assert [(a["method"], a["status"]) for a in info.value.attempts] == [("conic", "MaxIterations")] * 3
+    assert [(a.method, a.status) for a in info.value.attempts] == [("conic", "MaxIterations")] * 3
     with pytest.raises(st.SolveError) as info:
         st.solve(scalar_noise, 8, settings=stalled.replace(conic_retries=()))
     assert len(info.value.attempts) == 1
     sol = st.solve(scalar_noise, 8, settings=stalled.replace(conic_retries=({"max_iter": 200},)))
-    assert [(a["status"], a["outcome"]) for a in sol.stats["attempts"]] == [("MaxIterations", "failed"),
+    assert [(a.status, a.outcome) for a in sol.stats["attempts"]] == [("MaxIterations", "failed"),
                                                                             ("Solved", "accepted")]
     ref = st.solve(scalar_noise, 8)
     np.testing.assert_allclose(sol.X, ref.X, rtol=0, atol=1e-12)
 
 
 def test_auto_reads_its_thresholds_from_the_settings(scalar_noise):
-    assert [a["method"] for a in st.solve(scalar_noise, 30).stats["attempts"]] == ["conic"]
+    assert [a.method for a in st.solve(scalar_noise, 30).stats["attempts"]] == ["conic"]
     # a long horizon by the threshold: the structured method first (predicted faster than the reduced
     # NLP, stochtp.solve.structured_seconds and moment_seconds), which does not converge on this unstable
     # problem without state cost (tests/test_structured.py), then the reduced NLP answers
     assert solve_module.structured_seconds(scalar_noise, 30) < solve_module.moment_seconds(scalar_noise, 30)
     first = st.solve(scalar_noise, 30, settings=st.Settings(moment_first_above=0.0))
-    assert [(a["method"], a["outcome"]) for a in first.stats["attempts"]] == [("structured", "failed"),
+    assert [(a.method, a.outcome) for a in first.stats["attempts"]] == [("structured", "failed"),
                                                                               ("moment", "accepted")]
     # a predicted conic time of ~0 s: the moment NLP's wall-time limit stops it, and the conic path answers
     hurried = st.solve(scalar_noise, 30, settings=st.Settings(moment_first_above=0.0, conic_time=(1e-30, 1.0)))
-    assert [(a["method"], a["outcome"]) for a in hurried.stats["attempts"]] == [("structured", "failed"),
+    assert [(a.method, a.outcome) for a in hurried.stats["attempts"]] == [("structured", "failed"),
                                                                                 ("moment", "failed"),
                                                                                 ("conic", "accepted")]
-    assert hurried.stats["attempts"][1]["status"] == "Maximum_WallTime_Exceeded"
+    assert hurried.stats["attempts"][1].status == "Maximum_WallTime_Exceeded"
     assert solve_module.conic_seconds(scalar_noise, 30, st.Settings(conic_time=(2.0, 1.0))) == pytest.approx(
         2.0 * solve_module.conic_seconds(scalar_noise, 30, st.Settings(conic_time=(1.0, 1.0))))
 

@@ -322,8 +322,8 @@ def test_where_structured_does_not_converge_auto_still_returns_the_optimum():
     assert info.value.status in {"MaxIterations", "InsufficientProgress"}
     ref = st.solve(problem, 24, method="conic")
     sol = st.solve(problem, 24, settings=st.Settings(structured={"first_above": 0.0, "min_states": 1}))
-    assert [a["method"] for a in sol.stats["attempts"]][0] == "structured"
-    assert sol.stats["attempts"][0]["outcome"] == "failed"
+    assert [a.method for a in sol.stats["attempts"]][0] == "structured"
+    assert sol.stats["attempts"][0].outcome == "failed"
     assert _relerr(sol.cost, ref.cost) <= 1e-9
 
 
@@ -447,12 +447,12 @@ def test_auto_runs_structured_first_where_the_conic_path_is_slow():
     assert 0.25 < predicted <= 2.0  # structured first, no moment attempt
     sol = st.solve(problem, 30)
     first = sol.stats["attempts"][0]
-    assert first["method"] == "structured" and first["outcome"] == "accepted"
+    assert first.method == "structured" and first.outcome == "accepted"
     off = st.solve(problem, 30, settings=st.Settings(structured={"first_above": math.inf}))
-    assert {a["method"] for a in off.stats["attempts"]} == {"conic"}
+    assert {a.method for a in off.stats["attempts"]} == {"conic"}
     assert _relerr(sol.cost, off.cost) <= REL
     few = st.examples.four_tank()  # four states: the conic path, as before
-    assert {a["method"] for a in st.solve(few, 30).stats["attempts"]} == {"conic"}
+    assert {a.method for a in st.solve(few, 30).stats["attempts"]} == {"conic"}
 
 
 def test_a_structured_attempt_that_does_not_converge_is_recorded_and_followed():
@@ -463,7 +463,7 @@ def test_a_structured_attempt_that_does_not_converge_is_recorded_and_followed():
         st.solve(problem, 30, method="structured", settings=cramped)
     assert info.value.status == "MaxIterations"
     sol = st.solve(problem, 30, settings=cramped)
-    outcomes = [(a["method"], a["status"], a["outcome"]) for a in sol.stats["attempts"]]
+    outcomes = [(a.method, a.status, a.outcome) for a in sol.stats["attempts"]]
     assert outcomes[0] == ("structured", "MaxIterations", "failed")
     assert outcomes[-1][0] == "conic" and outcomes[-1][2] == "accepted"
 
@@ -472,7 +472,7 @@ def test_infeasible_problems_are_certified_by_the_conic_path_after_a_structured_
     seed, problem, N, *_ = next(f for f in family if f[4] is None and f[3] == "infeasible")
     with pytest.raises(st.InfeasibleError) as info:
         st.solve(problem, N, settings=st.Settings(structured={"first_above": 0.0, "min_states": 1}))
-    methods = [a["method"] for a in info.value.attempts]
+    methods = [a.method for a in info.value.attempts]
     assert methods[0] == "structured" and methods[-1] == "conic"
 
 
@@ -516,9 +516,9 @@ def test_auto_stops_a_failing_structured_attempt_at_a_multiple_of_its_predicted_
     options = {"first_above": 0.0, "min_states": 1, "max_iter": 10_000, "stall": 10_000}
     sol = st.solve(problem, 24, settings=st.Settings(structured=options))
     first = sol.stats["attempts"][0]
-    assert (first["method"], first["status"]) == ("structured", "TimeLimit")
+    assert (first.method, first.status) == ("structured", "TimeLimit")
     limit = max(8 * structured_seconds(problem, 24), 2.0)
-    assert first["seconds"] <= limit + 1.0  # the last iteration it began, and building its data
+    assert first.seconds <= limit + 1.0  # the last iteration it began, and building its data
     assert _relerr(sol.cost, st.solve(problem, 24, method="conic").cost) <= 1e-9
 
 
