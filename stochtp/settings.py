@@ -117,6 +117,7 @@ STRUCTURED = {"tol": 1e-10, "max_iter": 100, "apex_switch": 0.9, "line_search": 
 
 # field -> (default, kind); the order is the order of the documentation
 _FIELDS: dict[str, tuple[Any, str]] = {
+    "time_limit": (None, "time_limit"),
     "ipopt": (DEFAULT_IPOPT, "ipopt"),
     "ipopt_chance": (TIGHT_IPOPT, "ipopt"),
     "casadi": ({}, "casadi"),
@@ -341,6 +342,10 @@ def _checked(field: str, value):
                 or not 1 <= int(value[0]) <= int(value[1]):
             raise ProblemError(f"{name}: expected {what}, got {value!r}")
         return (int(value[0]), int(value[1]))
+    if kind == "time_limit":
+        if value is None:
+            return None
+        return _real(value, name, "a positive number of seconds or None (no limit)", lambda x: x > 0)
     if kind == "threshold":
         return _real(value, name, "a number of seconds ≥ 0 (math.inf: never)", lambda x: x >= 0)
     if kind == "positive":
@@ -380,6 +385,14 @@ class Settings:
 
     Parameters
     ----------
+    time_limit : float or None, default ``None``
+        Seconds for the whole of one :func:`stochtp.solve` call (each point of a sweep, each OCP of
+        ``st.mpc``), every attempt of ``auto``'s chain and the conic path's retries included; ``None``
+        sets no limit.  The remaining time is passed down to each solver run (IPOPT is stopped between
+        iterations, Clarabel gets its ``time_limit``, the structured method its ``max_seconds``); when it
+        runs out the call raises a :class:`~stochtp.SolveError` with status ``"time_limit"`` whose message
+        and ``attempts`` list every attempt made.  Building a transcription, a solver's setup and an
+        iteration under way are not interrupted, and an answer that arrives is returned.
     ipopt : dict, default ``{"print_level": 0, "sb": "yes"}``
         IPOPT options of every NLP (``method="pce"``, ``"moment"``, and ``auto``'s moment attempt),
         applied last: over the options each NLP sets for its structure (e.g. ``hessian_constant``
@@ -406,9 +419,10 @@ class Settings:
         Clarabel settings of the stationary cone program of ``st.stationary`` (over Clarabel's own
         defaults, :data:`STATIONARY_CLARABEL`).
     moment_first_above : float, default ``2.0``
-        ``method="auto"`` with chance constraints runs the reduced ``moment`` NLP first, within the
-        predicted time of the conic path, where that prediction exceeds this many seconds
-        (:data:`MOMENT_FIRST_ABOVE`); ``math.inf`` never does.
+        ``method="auto"`` with chance constraints runs the reduced ``moment`` NLP before the conic path
+        where the conic path's predicted time exceeds this many seconds (:data:`MOMENT_FIRST_ABOVE`);
+        ``math.inf`` never does.  Its budget is the predicted time of what follows it
+        (:func:`stochtp.solve`).
     conic_time : (float, float), default ``(3.6e-6, 1.34)``
         ``(a, p)`` of the conic path's predicted time ``a · rows^p`` seconds, ``rows`` the number of cone
         rows (:data:`CONIC_TIME`, fitted in ``benchmarks/bench_long.py``).
@@ -476,9 +490,9 @@ class Settings:
         constrained outputs it declines, status ``TooLarge``), ``first_above`` (``0.25``: ``auto`` runs it
         where the conic path is predicted to take longer, in seconds; ``math.inf`` never), ``min_states``
         (``6``: with fewer states ``auto`` runs it only at long horizons, with the reduced NLP), ``max_seconds``
-        (``math.inf``: the wall time after which it stops, status ``TimeLimit``; ``auto`` limits its attempt to
-        eight times the predicted time, at least 2 s), and the time
-        models ``auto`` orders the two by at long horizons: ``time`` (``(3.6e-8, 3.4e-8, 2.1e-5)``, seconds
+        (``math.inf``: the wall time after which it stops, status ``TimeLimit``; ``auto`` gives its attempt the
+        smaller of this and the budget of its chain, :func:`stochtp.solve`), and the time
+        models ``auto`` orders its attempts by and budgets them with: ``time`` (``(3.6e-8, 3.4e-8, 2.1e-5)``, seconds
         ``a·p·w² + b·N·n³ + c·N`` for ``p`` constrained outputs in a band ``w`` of them,
         :func:`stochtp.solve.structured_seconds`)
         and ``moment_time`` (``(6.5e-6, 2.6e-4)``, seconds ``r·N·n⁴ + s·N`` of the reduced NLP,
@@ -505,6 +519,7 @@ class Settings:
     Settings: unknown field 'gain_tolerance'; did you mean 'gain_tol'?
     """
 
+    time_limit: float | None
     ipopt: Mapping[str, Any]
     ipopt_chance: Mapping[str, Any]
     casadi: Mapping[str, Any]

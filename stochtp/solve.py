@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 import time
 import weakref
+from dataclasses import dataclass
 from functools import partial
 from typing import Callable
 
@@ -26,7 +28,7 @@ from .transcribe.pce import PCETranscription
 from .transcribe.riccati import closed_form_cost, solve_riccati
 from .transcribe.structured import memory_steps, solve_structured
 
-__all__ = ["solve", "Attempt", "METHODS"]
+__all__ = ["solve", "Attempt", "METHODS", "MIN_BUDGET"]
 
 # the defaults of Settings' fields, importable here as before (the code reads the settings object)
 __all__ += ["CLOSED_FORM_RTOL", "CONIC_RETRIES", "CONIC_TIME", "GAIN_TOL", "MOMENT_FIRST_ABOVE"]
@@ -69,8 +71,9 @@ def compiled(problem: StochasticLQ, N: int, ipopt_options: dict | None = None,
 
 
 def _solve_nlp(kind: str, problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mean, settings: Settings,
-               warm) -> RawSolution:
-    """Re-solve the cached NLP (``kind`` "pce" or "moment") of ``problem`` over ``N``."""
+               warm, deadline: float = math.inf) -> RawSolution:
+    """Re-solve the cached NLP (``kind`` "pce" or "moment") of ``problem`` over ``N``, IPOPT stopped at the
+    first iteration after ``deadline`` (a :func:`time.perf_counter` time)."""
     nlp, built = compiled(problem, N, lifting=lifting, kind=kind, settings=settings)
     if warm is not None and kind == "pce":
         sizes = {"x": nlp.nz, "lam_x": nlp.nz, "lam_g": len(nlp.lbg)}
@@ -78,19 +81,27 @@ def _solve_nlp(kind: str, problem: StochasticLQ, N: int, lifting: Lifting, *, x0
             if np.shape(warm[key]) != (size,):
                 raise ProblemError(f"warm_start: expected {key!r} of shape ({size},) for this problem and "
                                    f"horizon N = {N}, got {np.shape(warm[key])}")
-    raw = nlp.solve(x0_mean, warm=warm)
+    raw = nlp.solve(x0_mean, warm=warm, deadline=deadline)
     if not built:
         raw.build_s = 0.0
     return raw
 
 
 def _solve_riccati(problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mean, settings: Settings | None = None,
-                   warm=None) -> RawSolution:
+                   warm=None, deadline: float = math.inf) -> RawSolution:
     return solve_riccati(problem, N, lifting, x0_mean=x0_mean, coefficients=False)
 
 
+def _remaining(deadline: float) -> float:
+    """Seconds left until ``deadline`` (at least a millisecond: the solver then stops at once)."""
+    return max(deadline - time.perf_counter(), 1e-3)
+
+
 def _solve_structured(problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mean, settings: Settings,
-                      warm=None) -> RawSolution:
+                      warm=None, deadline: float = math.inf) -> RawSolution:
+    if math.isfinite(deadline):
+        limit = min(float(settings.structured["max_seconds"]), _remaining(deadline))
+        settings = settings.replace(structured={"max_seconds": limit})
     return solve_structured(problem, N, lifting, x0_mean=x0_mean, settings=settings)
 
 
@@ -109,9 +120,10 @@ def compiled_conic(problem: StochasticLQ, N: int, solver_options: dict | None = 
 
 
 def _solve_conic(problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mean, settings: Settings,
-                 warm) -> RawSolution:
+                 warm, deadline: float = math.inf) -> RawSolution:
     socp, built = compiled_conic(problem, N, lifting=lifting, settings=settings)
-    raw = socp.solve(x0_mean, cost_scale=cost_magnitude(problem, N, lifting, x0_mean))
+    scale = cost_magnitude(problem, N, lifting, x0_mean)
+    raw = socp.solve(x0_mean, cost_scale=scale, time_limit=_remaining(deadline) if math.isfinite(deadline) else None)
     if not built:
         raw.build_s = 0.0
     return raw
@@ -126,7 +138,8 @@ def cost_magnitude(problem: StochasticLQ, N: int, lifting: Lifting, x0_mean=None
     return J if np.isfinite(J) and J > 1e-12 else 1.0
 
 
-#: The solution methods: name -> callable(problem, N, lifting, **kw) -> RawSolution.
+#: The solution methods: name -> callable(problem, N, lifting, *, x0_mean, settings, warm, deadline) ->
+#: RawSolution, ``deadline`` a :func:`time.perf_counter` time the method's solver stops at (``math.inf``: none).
 METHODS: dict[str, Callable[..., RawSolution]] = {"conic": _solve_conic,
                                                   "pce": partial(_solve_nlp, "pce"),
                                                   "moment": partial(_solve_nlp, "moment"),
@@ -162,58 +175,58 @@ def _conic_ladder(settings: Settings) -> tuple[Settings, ...]:
     return (settings, *(settings.replace(clarabel=step) for step in settings.conic_retries))
 
 
-def _chain(problem: StochasticLQ, N: int, method: str, settings: Settings) -> tuple[tuple[str, Settings], ...]:
-    """The solver runs a call makes, in order, as ``(method, settings)``.
+@dataclass(frozen=True)
+class _Step:
+    """One step of a call's chain: the method, its settings, its predicted time and its budget, the
+    time from the start of the call at which it is stopped (``math.inf``: none but the call's
+    ``Settings.time_limit``)."""
+
+    method: str
+    settings: Settings
+    predicted: float = math.nan
+    budget: float = math.inf
+
+
+#: ``auto``'s smallest budget, in seconds from the start of the call, of an attempt before the last.
+MIN_BUDGET = 0.5
+
+
+def _chain(problem: StochasticLQ, N: int, method: str, settings: Settings) -> tuple[_Step, ...]:
+    """The solver runs a call makes, in order.
 
     ``"auto"`` is the closed form without chance constraints and the convex SOCP with them (its
     certificates decide infeasibility, so no other method runs after it).  The conic path retries
     with the steps of ``settings.conic_retries`` applied over ``settings.clarabel`` (by default
     looser tolerances, :data:`~stochtp.settings.CONIC_RETRIES`) when a run stalls short of its
     tolerances or fails the check; with ``conic_retries=()`` it runs once.
+
+    Where the conic path is predicted slow, ``auto`` runs ``structured`` and/or ``moment`` before it,
+    the one predicted faster first (:func:`structured_seconds`, :func:`moment_seconds`,
+    :func:`conic_seconds`).  Each of them is stopped once the call has taken the predicted time of the
+    cheapest method after it (at least :data:`MIN_BUDGET`): an attempt predicted much cheaper than
+    what follows runs until it converges or fails by its own tests, and the time spent before any
+    method of the chain is at most about that method's own, so that the chain costs at most about
+    twice the method that answers.
     """
     name = _resolved_method(problem, method)
     if name != "conic":
-        return ((name, settings),)
-    chain = tuple(("conic", s) for s in _conic_ladder(settings))
-    if method == "auto":
-        budget = conic_seconds(problem, N, settings)
-        few_states = problem.n < settings.structured["min_states"]
-        # with few states the structured method is slower than the reduced NLP and no faster than the
-        # conic path below long horizons (benchmarks/bench_scale.py): there it runs only with the NLP
-        structured = budget > (settings.moment_first_above if few_states else settings.structured["first_above"])
-        if budget > settings.moment_first_above:
-            # a long horizon: the reduced NLP within the conic path's predicted time (or the caller's
-            # wall-time limit, if shorter), so that the chain costs at most about twice the conic path
-            try:
-                wall = min(budget, float(settings.ipopt.get("max_wall_time", np.inf)))
-            except (TypeError, ValueError):
-                wall = budget
-            moment = ("moment", settings.replace(ipopt={"max_wall_time": wall}))
-            # the one predicted faster first (their time models, fitted in benchmarks/bench_scale.py)
-            if structured and structured_seconds(problem, N, settings) <= moment_seconds(problem, N, settings):
-                return (_structured_attempt(problem, N, settings), moment, *chain)
-            return (moment, *((_structured_attempt(problem, N, settings),) if structured else ()), *chain)
-        if structured:
-            # the structured interior-point method where the conic path is predicted to be slow: its
-            # answers are certified by their duality gap, and where it does not converge the chain goes on
-            chain = (_structured_attempt(problem, N, settings), *chain)
-    return chain
-
-
-#: ``auto`` stops a structured attempt after this many times its predicted time (at least
-#: ``_STRUCTURED_MIN_SECONDS``): one that has not converged by then is failing (a failing run can take
-#: six runs of up to ``max_iter`` iterations), and the chain goes on.  The time model predicts 0.7–1.3
-#: times the measured time on the scale benchmark.
-_STRUCTURED_MARGIN = 8.0
-_STRUCTURED_MIN_SECONDS = 2.0
-
-
-def _structured_attempt(problem: StochasticLQ, N: int, settings: Settings) -> tuple[str, Settings]:
-    """``auto``'s structured attempt: its wall time limited to ``_STRUCTURED_MARGIN`` times its
-    predicted time (or the caller's ``max_seconds``, if shorter)."""
-    limit = max(_STRUCTURED_MARGIN * structured_seconds(problem, N, settings), _STRUCTURED_MIN_SECONDS)
-    limit = min(limit, float(settings.structured["max_seconds"]))
-    return "structured", settings.replace(structured={"max_seconds": limit})
+        return (_Step(name, settings),)
+    conic = tuple(_Step("conic", s) for s in _conic_ladder(settings))
+    if method != "auto":
+        return conic
+    predicted = conic_seconds(problem, N, settings)
+    few_states = problem.n < settings.structured["min_states"]
+    first: list[tuple[str, float]] = []
+    # with few states the structured method is slower than the reduced NLP and no faster than the
+    # conic path below long horizons (benchmarks/bench_scale.py): there it runs only with the NLP
+    if predicted > (settings.moment_first_above if few_states else settings.structured["first_above"]):
+        first.append(("structured", structured_seconds(problem, N, settings)))
+    if predicted > settings.moment_first_above:
+        first.append(("moment", moment_seconds(problem, N, settings)))
+    first.sort(key=lambda item: item[1])  # the one predicted faster first (structured on a tie)
+    later = [t for _, t in first[1:]] + [predicted]
+    steps = tuple(_Step(m, settings, t, max(min(later[i:]), MIN_BUDGET)) for i, (m, t) in enumerate(first))
+    return (*steps, *conic)
 
 
 def structured_seconds(problem: StochasticLQ, N: int, settings: Settings | None = None) -> float:
@@ -270,9 +283,12 @@ def solve(problem: StochasticLQ, N: int, *, method: str = "auto", settings: Sett
         ``settings.structured["min_states"]`` states, where the conic path is predicted
         (:func:`conic_seconds`) to take more than ``settings.structured["first_above"]`` seconds, it
         first runs ``"structured"``; at long horizons, where that prediction exceeds
-        ``settings.moment_first_above``, also ``"moment"`` within the predicted time (first, and then
-        ``"structured"``, with fewer states); an answer is accepted only when certified (the duality gap,
-        the gain certificate, the a-posteriori check).
+        ``settings.moment_first_above``, also ``"moment"`` (with fewer states, both only there), the one
+        predicted faster first.  Each attempt before the conic path is stopped once the call has taken
+        the predicted time of the cheapest method after it (at least :data:`MIN_BUDGET` seconds), so that
+        an attempt predicted much cheaper runs until it converges or fails by its own tests, and the
+        time spent before the method that answers is about that method's own; an answer is accepted only
+        when certified (the duality gap, the gain certificate, the a-posteriori check).
     settings : Settings or dict, optional
         Solver options, the retry ladder, thresholds and tolerances (:class:`~stochtp.Settings`, or a
         dict of its fields); the defaults when omitted.
@@ -293,6 +309,10 @@ def solve(problem: StochasticLQ, N: int, *, method: str = "auto", settings: Sett
         Solve the problem in scaled variables (powers of two chosen from the data, see
         :mod:`stochtp.scaling`) and map the solution back; a no-op for well-scaled data.
 
+    ``settings.time_limit`` (seconds) bounds the whole call: the remaining time is passed down to each
+    solver run, and when it runs out the call raises a :class:`SolveError` with status
+    ``"time_limit"`` that lists every attempt made.
+
     Returns
     -------
     Solution
@@ -309,7 +329,8 @@ def solve(problem: StochasticLQ, N: int, *, method: str = "auto", settings: Sett
     UnboundedError
         The cost is unbounded below (a dual certificate).
     SolveError
-        Any other failure, with the solver's status.
+        Any other failure, with the solver's status (``"time_limit"`` where ``settings.time_limit`` ran
+        out) and ``attempts``.
 
     Examples
     --------
@@ -318,6 +339,7 @@ def solve(problem: StochasticLQ, N: int, *, method: str = "auto", settings: Sett
     >>> sol.success, round(float(sol.state_variance[12, 0]), 4)  # the turnpike: Var x → 1/3
     (True, 0.3333)
     """
+    t_start = time.perf_counter()
     if not isinstance(problem, StochasticLQ):
         raise ProblemError(f"problem: expected a st.StochasticLQ, got {type(problem).__name__}")
     N = check_horizon(N)
@@ -335,18 +357,31 @@ def solve(problem: StochasticLQ, N: int, *, method: str = "auto", settings: Sett
         if x0_mean.shape != (problem.n,) or not np.all(np.isfinite(x0_mean)):
             raise ProblemError(f"x0_mean: expected a finite vector of shape ({problem.n},), got {x0_mean}")
     chain = _chain(problem, N, method, settings)
-    if chain[0][0] not in FEEDBACK_METHODS:
+    if chain[0].method not in FEEDBACK_METHODS:
         check_memory(problem, N, settings.memory_fraction)  # these build the O(N·L) coefficient arrays
     lifting = lift(problem, N)
     check_data_feasibility(problem, lifting, x0_mean, settings=settings)
+    limit = settings.time_limit
+    hard = t_start + limit if limit is not None else math.inf
     run = dict(x0_mean=x0_mean, settings=settings, warm_start=warm_start, check=check, scaling=scaling)
     attempts: list[Attempt] = []
-    for step, (name, options) in enumerate(chain):
+    for step, planned in enumerate(chain):
+        name = planned.method
         last = step + 1 == len(chain)
+        now = time.perf_counter()
+        if now >= hard:
+            raise _out_of_time(N, limit, now - t_start, attempts)
+        deadline = min(hard, t_start + planned.budget)
+        if now >= deadline:  # the attempts before it took its budget
+            attempts.append(Attempt(name, "not_started", 0, 0.0, "budget",
+                                    f"not started: the call had taken {now - t_start:.3g} s of its budget of "
+                                    f"{planned.budget:.3g} s", budget=0.0))
+            continue
         if step and name not in FEEDBACK_METHODS:
             check_memory(problem, N, settings.memory_fraction)
         try:
-            sol = _attempt(name, problem, N, lifting, {**run, "settings": options}, attempts)
+            sol = _attempt(name, problem, N, lifting, {**run, "settings": planned.settings}, attempts,
+                           deadline=deadline, hard=hard)
         except InfeasibleError as exc:
             if name in CONVEX_METHODS or not problem.chance_rows:
                 raise
@@ -355,60 +390,89 @@ def solve(problem: StochasticLQ, N: int, *, method: str = "auto", settings: Sett
             if not last:
                 attempts[-1] = dataclasses.replace(attempts[-1], outcome="infeasible_claim")
                 continue
-            _certify(problem, N, lifting, run, attempts, exc)
+            _certify(problem, N, lifting, run, attempts, exc, hard=hard, t_start=t_start, limit=limit)
             raise AssertionError("unreachable")  # _certify always raises
         except SolveError as exc:
+            if attempts[-1].outcome == "time_limit":
+                raise _out_of_time(N, limit, time.perf_counter() - t_start, attempts) from exc
             if not last and (exc.status in RETRY_STATUSES or name not in CONVEX_METHODS):
                 continue
             raise
         sol.stats = sol.stats.replace(attempts=tuple(attempts))
         return sol
-    raise AssertionError("unreachable")  # the chain is never empty, and its last attempt raises
+    raise AssertionError("unreachable")  # the chain's last step has no budget of its own, and raises
+
+
+#: Statuses of a solver stopped at a wall-time limit: the structured method's, Clarabel's, IPOPT's
+#: at the deadline of :class:`~stochtp.transcribe.pce.Deadline` and at its own limits.
+TIME_STATUSES = frozenset({"TimeLimit", "MaxTime", "User_Requested_Stop", "Maximum_WallTime_Exceeded",
+                           "Maximum_CpuTime_Exceeded"})
+
+
+def _out_of_time(N: int, limit: float, elapsed: float, attempts: list[Attempt]) -> SolveError:
+    """The :class:`SolveError` (status ``"time_limit"``) of a call whose ``Settings.time_limit`` ran out;
+    its message and ``attempts`` list every attempt made."""
+    made = "; ".join(map(str, attempts)) if attempts else "none"
+    error = SolveError(f"solve of horizon N = {N}: the time limit of {limit:g} s (Settings.time_limit) ran out "
+                       f"after {elapsed:.3g} s without an answer; attempts: {made}", status="time_limit",
+                       iterations=attempts[-1].iterations if attempts else None, horizon=N)
+    error.attempts = list(attempts)
+    return error
 
 
 def _attempt(name: str, problem: StochasticLQ, N: int, lifting: Lifting, run: dict,
-             attempts: list[Attempt]) -> Solution:
-    """Run one method, record it in ``attempts`` and return its checked solution (or raise).
+             attempts: list[Attempt], *, deadline: float = math.inf, hard: float = math.inf) -> Solution:
+    """Run one method until ``deadline`` (a :func:`time.perf_counter` time; ``hard`` that of the call's
+    ``Settings.time_limit``), record it in ``attempts`` and return its checked solution (or raise).
 
     A method that runs its solver more than once (the reduced NLP's restarts) adds one attempt per
-    run before its last, with outcome ``"restarted"``."""
+    run before its last, with outcome ``"restarted"``.  A run the deadline stopped has outcome
+    ``"time_limit"`` where the deadline is the call's and ``"budget"`` where it is ``auto``'s budget
+    of the attempt."""
     t0 = time.perf_counter()
+    budget = deadline - t0 if math.isfinite(deadline) else None
     inner: list[dict] = []
 
     def restarts() -> str:
         for r in inner[:-1]:
             attempts.append(Attempt(name, r["status"], int(r["iterations"]), float(r["seconds"]), "restarted",
-                                    f"{r['form']} from the {r['start']}"))
+                                    f"{r['form']} from the {r['start']}", budget=budget))
         return f"{inner[-1]['form']} from the {inner[-1]['start']}" if inner else ""
 
     try:
-        sol = _run_method(name, problem, N, lifting, inner=inner, **run)
+        sol = _run_method(name, problem, N, lifting, inner=inner, deadline=deadline, **run)
     except SolveError as exc:
         outcome = ("infeasible" if isinstance(exc, InfeasibleError) else
                    "unbounded" if isinstance(exc, UnboundedError) else "failed")
+        if exc.status in TIME_STATUSES and time.perf_counter() >= deadline:
+            outcome = "time_limit" if deadline >= hard else "budget"
         restarts()
         attempts.append(Attempt(name, exc.status, int(exc.iterations or 0), time.perf_counter() - t0, outcome,
-                                str(exc)))
+                                str(exc), budget=budget))
         exc.attempts = list(attempts)
         raise
     last = restarts()
     attempts.append(Attempt(name, sol.status, int(sol.stats.get("iterations") or 0), time.perf_counter() - t0,
-                            "accepted", last))
+                            "accepted", last, budget=budget))
     return sol
 
 
 def _certify(problem: StochasticLQ, N: int, lifting: Lifting, run: dict, attempts: list[Attempt],
-             claim: InfeasibleError):
+             claim: InfeasibleError, *, hard: float = math.inf, t_start: float = 0.0, limit: float | None = None):
     """An NLP reported infeasibility: solve the convex problem, which either certifies it
     (:class:`InfeasibleError` with the certificate) or contradicts it (:class:`SolveError`)."""
     conic_run = {**run, "warm_start": None}
     claim_at = len(attempts) - 1
     attempts[claim_at] = dataclasses.replace(attempts[claim_at], outcome="infeasible_claim")
+    if time.perf_counter() >= hard:
+        raise _out_of_time(N, limit, time.perf_counter() - t_start, attempts) from claim
     try:
-        _attempt("conic", problem, N, lifting, conic_run, attempts)
+        _attempt("conic", problem, N, lifting, conic_run, attempts, deadline=hard, hard=hard)
     except SolveError as exc:
         if isinstance(exc, InfeasibleError):
             exc.claim = str(claim)
+        if attempts[-1].outcome == "time_limit":
+            raise _out_of_time(N, limit, time.perf_counter() - t_start, attempts) from exc
         raise
     attempts[claim_at] = dataclasses.replace(attempts[claim_at], outcome="not_certified")
     error = SolveError(f"{attempts[0].method} solve of horizon N = {N} reported {claim.status!r}, but the "
@@ -428,7 +492,7 @@ def _raise_for_status(name: str, raw: RawSolution, problem: StochasticLQ, N: int
             return
         what = {"TooLarge": "declined: more constrained outputs than Settings.structured['max_outputs']",
                 "MaxIterations": "stopped at its iteration limit", "NumericalError": "met a numerical error",
-                "TimeLimit": "stopped at its time limit (Settings.structured['max_seconds'])"}
+                "TimeLimit": "stopped at its time limit (Settings.structured['max_seconds'], or the call's budget)"}
         raise SolveError(f"structured solve of horizon N = {N} {what.get(raw.status, 'failed')} "
                          f"(status {raw.status!r} after {raw.iterations} iterations)", status=raw.status,
                          iterations=raw.iterations, horizon=N)
@@ -454,20 +518,21 @@ def _raise_for_status(name: str, raw: RawSolution, problem: StochasticLQ, N: int
                          f"{raw.iterations} iterations", status=raw.status, iterations=raw.iterations, horizon=N)
     error = classify_status(raw.status)
     if error is not None:
+        why = " (stopped at the call's deadline)" if raw.status == "User_Requested_Stop" else ""
         raise error(f"{name} solve of horizon N = {N} failed: {solver} returned {raw.status!r} after "
-                    f"{raw.iterations} iterations", status=raw.status, iterations=raw.iterations, horizon=N)
+                    f"{raw.iterations} iterations{why}", status=raw.status, iterations=raw.iterations, horizon=N)
 
 
 #: Clarabel statuses returned as solutions (after the a-posteriori check).
 CONIC_SUCCESS = frozenset({"Solved"})
 
 def _run_method(name: str, problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mean, settings: Settings,
-                warm_start, check, scaling, inner: list | None = None) -> Solution:
-    """Run one method with ``settings``, classify its outcome, check the answer a posteriori; the
-    solver runs inside the method are added to ``inner``."""
+                warm_start, check, scaling, inner: list | None = None, deadline: float = math.inf) -> Solution:
+    """Run one method with ``settings`` until ``deadline`` (a :func:`time.perf_counter` time), classify
+    its outcome, check the answer a posteriori; the solver runs inside the method are added to ``inner``."""
     try:
         raw = run_scaled(METHODS[name], problem, N, lifting, x0_mean=x0_mean, scaling=scaling, settings=settings,
-                         solver=SOLVER_OF[name], warm=warm_start)
+                         solver=SOLVER_OF[name], warm=warm_start, deadline=deadline)
     except (SolveError, ProblemError):
         raise
     except RuntimeError as exc:  # an error inside CasADi/IPOPT: report it as a failed solve

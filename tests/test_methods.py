@@ -460,9 +460,9 @@ def test_moment_path_is_parametric_in_the_initial_mean_and_warm_starts(scalar_no
     seen = []
     original = type(nlp).solve
 
-    def spy(self, x0_mean=None, warm=None):
+    def spy(self, x0_mean=None, warm=None, **kw):
         seen.append((self, warm))
-        return original(self, x0_mean, warm=warm)
+        return original(self, x0_mean, warm=warm, **kw)
 
     monkeypatch.setattr(type(nlp), "solve", spy)
     again = st.solve(scalar_noise, N, method="moment", x0_mean=[-0.8], solver_options=TIGHT,

@@ -249,21 +249,22 @@ def test_the_conic_retry_ladder_is_the_settings_one(scalar_noise):
     np.testing.assert_allclose(sol.X, ref.X, rtol=0, atol=1e-12)
 
 
-def test_auto_reads_its_thresholds_from_the_settings(scalar_noise):
+def test_auto_reads_its_thresholds_from_the_settings(scalar_noise, monkeypatch):
     assert [a.method for a in st.solve(scalar_noise, 30).stats["attempts"]] == ["conic"]
     # a long horizon by the threshold: the structured method first (predicted faster than the reduced
     # NLP, stochtp.solve.structured_seconds and moment_seconds), which does not converge on this unstable
-    # problem without state cost (tests/test_structured.py), then the reduced NLP answers
+    # problem without state cost (tests/test_structured.py), then the reduced NLP answers (given budgets
+    # above the time each takes here)
     assert solve_module.structured_seconds(scalar_noise, 30) < solve_module.moment_seconds(scalar_noise, 30)
+    monkeypatch.setattr(solve_module, "MIN_BUDGET", 600.0)
     first = st.solve(scalar_noise, 30, settings=st.Settings(moment_first_above=0.0))
     assert [(a.method, a.outcome) for a in first.stats["attempts"]] == [("structured", "failed"),
                                                                               ("moment", "accepted")]
-    # a predicted conic time of ~0 s: the moment NLP's wall-time limit stops it, and the conic path answers
+    # no budget below the predicted conic time of ~0 s: neither starts, and the conic path answers
+    monkeypatch.setattr(solve_module, "MIN_BUDGET", 0.0)
     hurried = st.solve(scalar_noise, 30, settings=st.Settings(moment_first_above=0.0, conic_time=(1e-30, 1.0)))
-    assert [(a.method, a.outcome) for a in hurried.stats["attempts"]] == [("structured", "failed"),
-                                                                                ("moment", "failed"),
-                                                                                ("conic", "accepted")]
-    assert hurried.stats["attempts"][1].status == "Maximum_WallTime_Exceeded"
+    assert [(a.method, a.status, a.outcome) for a in hurried.stats["attempts"]] == [
+        ("structured", "not_started", "budget"), ("moment", "not_started", "budget"), ("conic", "Solved", "accepted")]
     assert solve_module.conic_seconds(scalar_noise, 30, st.Settings(conic_time=(2.0, 1.0))) == pytest.approx(
         2.0 * solve_module.conic_seconds(scalar_noise, 30, st.Settings(conic_time=(1.0, 1.0))))
 

@@ -323,7 +323,8 @@ def test_where_structured_does_not_converge_auto_still_returns_the_optimum():
     ref = st.solve(problem, 24, method="conic")
     sol = st.solve(problem, 24, settings=st.Settings(structured={"first_above": 0.0, "min_states": 1}))
     assert [a.method for a in sol.stats["attempts"]][0] == "structured"
-    assert sol.stats["attempts"][0].outcome == "failed"
+    # it fails by its own tests, or first runs out of the budget auto gives it (stochtp.solve.MIN_BUDGET here)
+    assert sol.stats["attempts"][0].outcome in {"failed", "budget"}
     assert _relerr(sol.cost, ref.cost) <= 1e-9
 
 
@@ -508,17 +509,19 @@ def test_a_structured_run_stops_at_its_time_limit():
     assert info.value.status == "TimeLimit"
 
 
-def test_auto_stops_a_failing_structured_attempt_at_a_multiple_of_its_predicted_time():
+def test_auto_stops_a_failing_structured_attempt_at_its_budget():
     """Example 2, where the structured method does not converge, allowed 10 000 iterations without a
-    stall test: ``auto`` stops it at eight times its predicted time (at least 2 s) and the conic path
-    answers."""
+    stall test: ``auto`` stops it once the call has taken the conic path's predicted time (at least
+    ``MIN_BUDGET``), and the conic path answers."""
     problem = st.examples.scalar_noise()
     options = {"first_above": 0.0, "min_states": 1, "max_iter": 10_000, "stall": 10_000}
     sol = st.solve(problem, 24, settings=st.Settings(structured=options))
     first = sol.stats["attempts"][0]
-    assert (first.method, first.status) == ("structured", "TimeLimit")
-    limit = max(8 * structured_seconds(problem, 24), 2.0)
-    assert first.seconds <= limit + 1.0  # the last iteration it began, and building its data
+    assert (first.method, first.status, first.outcome) == ("structured", "TimeLimit", "budget")
+    solve_module = importlib.import_module("stochtp.solve")
+    budget = max(solve_module.conic_seconds(problem, 24), solve_module.MIN_BUDGET)
+    assert structured_seconds(problem, 24) < budget and first.budget <= budget
+    assert first.seconds <= budget + 0.5  # the last iteration it began, and building its data
     assert _relerr(sol.cost, st.solve(problem, 24, method="conic").cost) <= 1e-9
 
 

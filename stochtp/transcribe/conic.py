@@ -205,17 +205,26 @@ class ConicTranscription(CausalQP):
 
     # -- solving -----------------------------------------------------------------------------
     def solve(self, x0_mean: np.ndarray | None = None, warm: dict | None = None,
-              cost_scale: float = 1.0) -> RawSolution:
+              cost_scale: float = 1.0, time_limit: float | None = None) -> RawSolution:
         """Solve for the mean ``x0_mean`` of ``X(0)`` (the problem's by default).
 
         ``cost_scale`` divides the objective handed to Clarabel (the returned objective is in the
         problem's units): Clarabel's gap tolerances are absolute for objectives below one, so an
-        objective scaled to order one makes them relative to the cost.  ``warm`` is accepted for
-        the interface of the other methods and ignored: an interior-point method gains nothing
-        from a previous optimum.
+        objective scaled to order one makes them relative to the cost.  ``time_limit`` (seconds)
+        is Clarabel's ``time_limit`` for this solve (the smaller of it and the settings' one);
+        Clarabel tests it between iterations, after its setup and first factorisation, and stops
+        with status ``"MaxTime"``.  ``warm`` is accepted for the interface of the other methods and
+        ignored: an interior-point method gains nothing from a previous optimum.
         """
         if not (np.isfinite(cost_scale) and cost_scale > 0):
             raise ProblemError(f"cost_scale: expected a positive number, got {cost_scale!r}")
+        settings = self.clarabel
+        if time_limit is not None:
+            if not time_limit > 0:
+                raise ProblemError(f"time_limit: expected a positive number of seconds, got {time_limit!r}")
+            limit = min(float(time_limit), float(self.settings.clarabel.get("time_limit", np.inf)))
+            settings = clarabel_settings({**self.settings.clarabel, "time_limit": limit}, base=None,
+                                         argname="Settings.clarabel")
         lf = self.lifting
         p = lf.initial[:, 0] if x0_mean is None else np.asarray(x0_mean, dtype=float)
         b = self.b0 + self.bp @ p
@@ -225,7 +234,7 @@ class ConicTranscription(CausalQP):
         # ~30 % but its answer then depends, at the level of rounding, on the solves before it, and
         # closed-loop runs must not depend on which worker ran them
         P = self.P if cost_scale == 1.0 else self.P / cost_scale
-        solver = clarabel.DefaultSolver(P, q, self.A, b, self.cone_list, self.clarabel)
+        solver = clarabel.DefaultSolver(P, q, self.A, b, self.cone_list, settings)
         out = solver.solve()
         solve_s = time.perf_counter() - t0
         status = str(out.status).split(".")[-1]

@@ -32,6 +32,7 @@ After solving, the coefficients are recovered by propagating every germ through
 
 from __future__ import annotations
 
+import math
 import time
 
 import casadi as ca
@@ -44,7 +45,7 @@ from ..problem import StochasticLQ
 from .feedback import FeedbackLaw, affine_riccati, fresh_covariances, riccati_gains, stabilising_gains
 from ..settings import Settings, resolve_settings
 from .base import RawSolution, cone_scale, iteration_count
-from .pce import nlpsol, to_casadi
+from .pce import nlp_deadline, nlpsol, to_casadi
 
 __all__ = ["MomentTranscription"]
 
@@ -277,7 +278,8 @@ class MomentTranscription:
         else:
             ip = dict(settings.ipopt_chance)
         ip.update(settings.ipopt)
-        opts = {"print_time": False, "expand": False, "ipopt": ip, **derivatives}
+        self.deadline = nlp_deadline(nlp)
+        opts = {"print_time": False, "expand": False, "ipopt": ip, **derivatives, "iteration_callback": self.deadline}
         opts.update(settings.casadi)
         self.solver = nlpsol("stochtp_moment", nlp, opts)
         # the NLP and its written-out derivatives as handed to IPOPT (for other NLP solvers: see
@@ -530,12 +532,15 @@ class MomentTranscription:
         return total
 
     # -- solving -----------------------------------------------------------------------------
-    def solve(self, x0_mean: np.ndarray | None = None, warm: dict | None = None) -> RawSolution:
+    def solve(self, x0_mean: np.ndarray | None = None, warm: dict | None = None,
+              deadline: float = math.inf) -> RawSolution:
         """Solve for the mean ``x0_mean`` of ``X(0)`` (the problem's by default).
 
         Every IPOPT run is recorded in the result's ``runs`` (form, start, status, iterations,
         seconds), in order: the squared form from the Riccati (or warm) start, from the stabilising
-        gain, the σ form, and the squared form polished from the σ form's optimum.
+        gain, the σ form, and the squared form polished from the σ form's optimum.  ``deadline`` (a
+        :func:`time.perf_counter` time) bounds them all: IPOPT stops at the first iteration after it
+        (status ``"User_Requested_Stop"``), and no run starts after it.
         """
         lf = self.lifting
         p = lf.initial[:, 0] if x0_mean is None else np.asarray(x0_mean, dtype=float)
@@ -551,7 +556,11 @@ class MomentTranscription:
 
         def run(arguments, start):
             t_run = time.perf_counter()
-            out = self.solver(**arguments)
+            self.deadline.at = float(deadline)
+            try:
+                out = self.solver(**arguments)
+            finally:
+                self.deadline.at = math.inf
             st = self.solver.stats()
             runs.append({"form": form, "start": start, "status": st.get("return_status", "unknown"),
                          "iterations": iteration_count(st), "seconds": time.perf_counter() - t_run})
@@ -571,7 +580,11 @@ class MomentTranscription:
         iterations = iteration_count(st)
         first, first_stats, first_residual = out, dict(st), residual
         caller_limit = status in _LIMITS and (_LIMITS[status] is None or _LIMITS[status] in self.settings.ipopt)
-        if (not optimal(residual) and not caller_limit and self.n_chance and self.fluctuating
+
+        def late() -> bool:
+            return time.perf_counter() > deadline
+
+        if (not optimal(residual) and not caller_limit and not late() and self.n_chance and self.fluctuating
                 and not self.std_variables):
             if self._stable_start is not None:
                 # the same NLP from the stabilising gain (the reduced NLP is not convex: from the
@@ -580,15 +593,20 @@ class MomentTranscription:
                 retry.pop("lam_g0", None), retry.pop("lam_x0", None)
                 out, st, residual = run(retry, "stabilising gain")
                 iterations += iteration_count(st)
-                if optimal(residual):
+                if optimal(residual) or late():
                     return self._raw(out, st, p, t0, iterations=iterations, runs=runs, residual=residual)
             if self._fallback is None:
                 self._fallback = MomentTranscription(self.problem, self.N, lifting=self.lifting,
                                                      settings=self.settings, std_variables=True)
-            raw = self._fallback.solve(x0_mean, warm=warm)
+            raw = self._fallback.solve(x0_mean, warm=warm, deadline=deadline)
             runs.extend(raw.runs or [])
             raw.iterations += iterations
             raw.build_s = self.build_s
+            if raw.status == "User_Requested_Stop" or (raw.status in SUCCESS_STATUSES and late()):
+                # the deadline stopped the σ form, or leaves no time to polish its optimum
+                raw.solve_s = time.perf_counter() - t0
+                raw.runs = runs
+                return raw
             if raw.status in SUCCESS_STATUSES:
                 # polish: the squared form from the σ form's optimum (on the right branch of the
                 # cone) is the more accurate of the two

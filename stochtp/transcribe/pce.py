@@ -9,6 +9,7 @@ for chance-constrained problems; this NLP stays for comparison and warm-started 
 
 from __future__ import annotations
 
+import math
 import time
 
 import casadi as ca
@@ -22,7 +23,7 @@ from ..settings import Settings, resolve_settings
 from .base import DEFAULT_IPOPT, RawSolution, cone_scale, iteration_count
 from .causal import CausalQP
 
-__all__ = ["PCETranscription", "RawSolution", "cone_scale", "iteration_count", "to_casadi", "DEFAULT_IPOPT"]
+__all__ = ["PCETranscription", "Deadline", "RawSolution", "cone_scale", "iteration_count", "to_casadi", "DEFAULT_IPOPT"]
 
 
 def to_casadi(M: sp.spmatrix) -> ca.DM:
@@ -33,6 +34,65 @@ def to_casadi(M: sp.spmatrix) -> ca.DM:
                            M.indices.astype(np.int64).tolist())
     # through a list: several times faster than handing CasADi the numpy array
     return ca.DM(sparsity, ca.DM(M.data.tolist()))
+
+
+class Deadline(ca.Callback):
+    """An IPOPT iteration callback that stops the run (status ``"User_Requested_Stop"``) at the first
+    iteration that begins after ``at`` (a :func:`time.perf_counter` time; ``math.inf``: never).
+
+    Built once with the NLP, so that the deadline of each solve is set without rebuilding it
+    (IPOPT's own ``max_wall_time`` is an option fixed when CasADi builds the solver, and it bounds
+    each IPOPT run, not a method's several runs).  ``stops`` counts the runs it stopped.
+
+    Examples
+    --------
+    >>> import time, casadi as ca
+    >>> from stochtp.transcribe.pce import Deadline, nlpsol
+    >>> x = ca.MX.sym("x", 2)
+    >>> nlp = {"x": x, "f": ca.sumsqr(x - 1) + ca.sum1(ca.exp(x)), "g": x[0] - x[1]}
+    >>> deadline = Deadline(2, 1, 0)
+    >>> solver = nlpsol("f", nlp, {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes"},
+    ...                            "iteration_callback": deadline})
+    >>> _ = solver(x0=[3.0, -2.0], lbg=0, ubg=0); solver.stats()["return_status"]
+    'Solve_Succeeded'
+    >>> deadline.at = time.perf_counter()
+    >>> _ = solver(x0=[3.0, -2.0], lbg=0, ubg=0); solver.stats()["return_status"], deadline.stops
+    ('User_Requested_Stop', 1)
+    """
+
+    def __init__(self, nx: int, ng: int, np_: int):
+        ca.Callback.__init__(self)
+        self._sizes = {"x": nx, "lam_x": nx, "g": ng, "lam_g": ng, "lam_p": np_, "f": 1}
+        self.at = math.inf
+        self.stops = 0
+        self.construct("stochtp_deadline", {})
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "stop"
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(self._sizes[ca.nlpsol_out(i)], 1)
+
+    def eval(self, arg):
+        if time.perf_counter() > self.at:
+            self.stops += 1
+            return [1]
+        return [0]
+
+
+def nlp_deadline(nlp: dict) -> Deadline:
+    """The :class:`Deadline` callback of an NLP ``{"x", "p", "g", ...}``."""
+    size = lambda key: int(nlp[key].numel()) if key in nlp else 0  # noqa: E731
+    return Deadline(size("x"), size("g"), size("p"))
 
 
 def nlpsol(name: str, nlp: dict, options: dict):
@@ -164,22 +224,31 @@ class PCETranscription(CausalQP):
         else:
             ip.update({"jac_c_constant": "yes", **settings.ipopt_chance})
         ip.update(settings.ipopt)
-        opts = {"print_time": False, "ipopt": ip, "grad_f": grad_f, "jac_g": jac_g, "hess_lag": hess_lag}
+        self.deadline = nlp_deadline(nlp)
+        opts = {"print_time": False, "ipopt": ip, "grad_f": grad_f, "jac_g": jac_g, "hess_lag": hess_lag,
+                "iteration_callback": self.deadline}
         opts.update(settings.casadi)
         self.solver = nlpsol("stochtp_pce", nlp, opts)
         self.lbg = np.concatenate(lbg)
         self.ubg = np.concatenate(ubg)
 
     # -- solving -----------------------------------------------------------------------------
-    def solve(self, x0_mean: np.ndarray | None = None, warm: dict | None = None) -> RawSolution:
-        """Solve for the mean ``x0_mean`` of ``X(0)`` (the problem's by default)."""
+    def solve(self, x0_mean: np.ndarray | None = None, warm: dict | None = None,
+              deadline: float = math.inf) -> RawSolution:
+        """Solve for the mean ``x0_mean`` of ``X(0)`` (the problem's by default); IPOPT stops at the
+        first iteration after ``deadline`` (a :func:`time.perf_counter` time), status
+        ``"User_Requested_Stop"``."""
         lf = self.lifting
         p = lf.initial[:, 0] if x0_mean is None else np.asarray(x0_mean, dtype=float)
         args = {"p": p, "lbg": self.lbg, "ubg": self.ubg, "x0": 0.0}
         if warm is not None:
             args.update({"x0": warm["x"], "lam_g0": warm["lam_g"], "lam_x0": warm["lam_x"]})
         t0 = time.perf_counter()
-        out = self.solver(**args)
+        self.deadline.at = float(deadline)
+        try:
+            out = self.solver(**args)
+        finally:
+            self.deadline.at = math.inf
         solve_s = time.perf_counter() - t0
         st = self.solver.stats()
         zopt = np.asarray(out["x"]).ravel()

@@ -1,0 +1,159 @@
+"""``auto`` always answers: each attempt's budget is the predicted time of what follows it, and
+``Settings.time_limit`` bounds a whole call, passed down to every solver run."""
+
+import importlib
+import math
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+import stochtp as st
+
+sys.path.insert(0, str(Path(__file__).parent))
+from test_robust import msd_problem  # noqa: E402
+
+solve_module = importlib.import_module("stochtp.solve")
+
+#: the structured method without its own stopping tests: on Example 2 (where it does not converge) it
+#: runs until a time limit stops it
+ENDLESS = {"first_above": 0.0, "min_states": 1, "max_iter": 10_000, "stall": 10_000}
+
+
+def _bench_scale():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("bench_scale", Path(__file__).parents[1] / "benchmarks" / "bench_scale.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    return bench
+
+
+@pytest.fixture(scope="module", autouse=True)
+def compiled_kernels():
+    """The structured method's compiled kernels loaded (numba's cache, once per process), so that the
+    time limits below meet its iterations."""
+    with pytest.raises(st.SolveError):
+        st.solve(st.examples.scalar_noise(), 4, method="structured", settings=st.Settings(structured={"max_iter": 1}))
+
+
+@pytest.mark.parametrize("value", [0, -1.0, "10", True, math.nan, [1.0]])
+def test_the_time_limit_is_a_positive_number_or_none(value):
+    with pytest.raises(ValueError, match="Settings.time_limit"):
+        st.Settings(time_limit=value)
+
+
+def test_the_time_limit_defaults_to_none():
+    assert st.Settings().time_limit is None
+    assert st.Settings(time_limit=2.5).time_limit == 2.5 and st.Settings(time_limit=math.inf).time_limit == math.inf
+    assert st.Settings(time_limit=2.5).replace(time_limit=None).time_limit is None
+
+
+def _timed(problem, N, **kw):
+    t0 = time.perf_counter()
+    with pytest.raises(st.SolveError) as err:
+        st.solve(problem, N, **kw)
+    return err.value, time.perf_counter() - t0
+
+
+def _lists_its_attempts(error):
+    assert error.status == "time_limit" and error.attempts
+    assert error.attempts[-1].outcome == "time_limit"
+    for a in error.attempts:
+        assert str(a) in str(error)
+
+
+def test_the_time_limit_stops_the_reduced_nlp_across_its_restarts():
+    # the moment path fails on the mass-spring-damper after two IPOPT runs of 3000 iterations each
+    # (over 10 s); the deadline stops them all
+    problem = msd_problem()
+    error, seconds = _timed(problem, 10, method="moment", settings=st.Settings(time_limit=1.0))
+    _lists_its_attempts(error)
+    assert error.attempts[-1].status == "User_Requested_Stop" and error.attempts[-1].method == "moment"
+    assert error.attempts[-1].iterations > 0  # stopped while iterating, not before
+    assert seconds < 3.0
+
+
+def test_the_time_limit_stops_the_structured_method():
+    error, seconds = _timed(st.examples.scalar_noise(), 24, method="structured",
+                            settings=st.Settings(structured=ENDLESS, time_limit=0.3))
+    _lists_its_attempts(error)
+    assert error.attempts[-1].status == "TimeLimit" and error.attempts[-1].iterations > 0
+    assert seconds < 1.5
+
+
+@pytest.mark.parametrize("method, status", [("conic", "MaxTime"), ("pce", "User_Requested_Stop")])
+def test_the_time_limit_stops_the_conic_path_and_the_pce_nlp(method, status):
+    # 1.7 s (conic, two runs) and 5.5 s (pce) to the optimum here without a limit
+    problem = _bench_scale().scale_problem(6, 2, 0)
+    error, seconds = _timed(problem, 30, method=method, settings=st.Settings(time_limit=0.2))
+    _lists_its_attempts(error)
+    assert error.attempts[-1].status == status
+    assert seconds < 3.0  # building the transcription, the solver's setup and an iteration are not interrupted
+
+
+def test_auto_with_a_time_limit_lists_every_attempt():
+    # the conic path takes over a second here (two runs), a structured attempt of two iterations a
+    # fraction of that
+    problem = _bench_scale().scale_problem(6, 2, 0)
+    cramped = {"max_iter": 2, "retry_line_search": False}
+    error, seconds = _timed(problem, 30, settings=st.Settings(structured=cramped, time_limit=0.8))
+    _lists_its_attempts(error)
+    outcomes = [(a.method, a.outcome) for a in error.attempts]
+    assert outcomes[0] == ("structured", "failed") and outcomes[-1] == ("conic", "time_limit")
+    assert all(o == ("conic", "failed") for o in outcomes[1:-1])
+    assert error.attempts[-1].budget < 0.8
+    assert seconds < 3.0
+
+
+def test_each_attempt_is_budgeted_by_the_methods_after_it(monkeypatch):
+    problem = _bench_scale().scale_problem(6, 2, 0)
+    settings = st.Settings(moment_first_above=0.0, structured={"first_above": 0.0})
+    chain = solve_module._chain(problem, 30, "auto", settings)
+    s, m, c = (solve_module.structured_seconds(problem, 30), solve_module.moment_seconds(problem, 30),
+               solve_module.conic_seconds(problem, 30))
+    assert s < m  # the structured method first, then the reduced NLP, then the conic path's ladder
+    assert [step.method for step in chain] == ["structured", "moment", "conic", "conic", "conic"]
+    assert chain[0].budget == max(min(m, c), solve_module.MIN_BUDGET)
+    assert chain[1].budget == max(c, solve_module.MIN_BUDGET)
+    assert all(step.budget == math.inf for step in chain[2:])
+    monkeypatch.setattr(solve_module, "MIN_BUDGET", 0.0)
+    assert solve_module._chain(problem, 30, "auto", settings)[1].budget == c
+    # no auto: one method, no budget
+    assert [(x.method, x.budget) for x in solve_module._chain(problem, 30, "structured", settings)] == \
+        [("structured", math.inf)]
+
+
+def test_a_failing_attempt_runs_until_the_predicted_time_of_the_conic_path():
+    # the conic path predicted at 1.5 s (conic_time, rows^1): the structured attempt, predicted far
+    # cheaper and never stopping by its own tests, is stopped when the call has taken that long
+    problem = st.examples.scalar_noise()
+    rows = solve_module.conic_seconds(problem, 24, st.Settings(conic_time=(1.0, 1.0)))
+    settings = st.Settings(structured=ENDLESS, conic_time=(1.5 / rows, 1.0))
+    predicted = solve_module.conic_seconds(problem, 24, settings)
+    assert predicted == pytest.approx(1.5) and solve_module.structured_seconds(problem, 24, settings) < 0.01
+    sol = st.solve(problem, 24, settings=settings)
+    first, last = sol.stats.attempts[0], sol.stats.attempts[-1]
+    assert (first.method, first.status, first.outcome) == ("structured", "TimeLimit", "budget")
+    assert predicted - 0.2 < first.budget <= predicted and first.seconds <= predicted + 0.3
+    assert (last.method, last.outcome) == ("conic", "accepted")
+    ref = st.solve(problem, 24, method="conic")
+    assert sol.cost == pytest.approx(ref.cost, rel=1e-9)
+
+
+def test_auto_answers_within_about_twice_the_time_of_the_method_that_answers():
+    # a structured attempt that never converges in front of a conic path predicted at ~0.01 s: it gets
+    # MIN_BUDGET, and the whole call at most 2t + MIN_BUDGET (t the conic path's own time), plus the
+    # iteration under way when the budget ran out and the checks
+    problem = st.examples.scalar_noise()
+    st.solve(problem, 24, method="conic")  # built once, as the chain finds it
+    t0 = time.perf_counter()
+    ref = st.solve(problem, 24, method="conic")
+    t = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    sol = st.solve(problem, 24, settings=st.Settings(structured=ENDLESS))
+    total = time.perf_counter() - t0
+    assert [a.outcome for a in sol.stats.attempts] == ["budget", "accepted"]
+    assert sol.cost == pytest.approx(ref.cost, rel=1e-9)
+    assert total <= 2 * t + solve_module.MIN_BUDGET + 0.25, (total, t)
