@@ -51,8 +51,8 @@ class Attempt:
         ``"conic"``, ``"pce"``, ``"moment"``, ``"structured"`` or ``"riccati"``.
     status : str
         The solver's raw status (``"closed_form"`` for the Riccati path, stochtp's own
-        ``"check_failed"`` when the answer failed the a-posteriori check, ``"time_limit"`` when the
-        call's ``Settings.time_limit`` left no time for it).
+        ``"check_failed"`` when the answer failed the a-posteriori check, ``"not_started"`` for an
+        attempt of ``auto`` whose budget the attempts before it took).
     iterations : int
     seconds : float
         Build plus solve time of this attempt.
@@ -61,9 +61,10 @@ class Attempt:
         again: the reduced NLP's restarts), or why the chain moved on / stopped: ``"failed"``,
         ``"infeasible"`` (with a certificate), ``"unbounded"``, ``"infeasible_claim"`` (a non-convex
         solver's report of infeasibility, no proof: the convex problem decides), ``"not_certified"``
-        (such a claim that the convex problem contradicts), ``"budget"`` (stopped at the share of the
-        call's time ``auto`` gave it, the chain going on), ``"time_limit"`` (stopped, or not started,
-        because the call's ``Settings.time_limit`` ran out).
+        (such a claim that the convex problem contradicts), ``"budget"`` (stopped at, or failed past,
+        the time ``auto`` gave it, the chain going on; status ``"not_started"`` where the attempts
+        before it took that time), ``"time_limit"`` (stopped at, or failed past, the call's
+        ``Settings.time_limit``).
     message : str
     budget : float or None
         The wall time (seconds) the attempt was given, ``None`` for no limit.

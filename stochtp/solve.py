@@ -403,12 +403,6 @@ def solve(problem: StochasticLQ, N: int, *, method: str = "auto", settings: Sett
     raise AssertionError("unreachable")  # the chain's last step has no budget of its own, and raises
 
 
-#: Statuses of a solver stopped at a wall-time limit: the structured method's, Clarabel's, IPOPT's
-#: at the deadline of :class:`~stochtp.transcribe.pce.Deadline` and at its own limits.
-TIME_STATUSES = frozenset({"TimeLimit", "MaxTime", "User_Requested_Stop", "Maximum_WallTime_Exceeded",
-                           "Maximum_CpuTime_Exceeded"})
-
-
 def _out_of_time(N: int, limit: float, elapsed: float, attempts: list[Attempt]) -> SolveError:
     """The :class:`SolveError` (status ``"time_limit"``) of a call whose ``Settings.time_limit`` ran out;
     its message and ``attempts`` list every attempt made."""
@@ -426,9 +420,9 @@ def _attempt(name: str, problem: StochasticLQ, N: int, lifting: Lifting, run: di
     ``Settings.time_limit``), record it in ``attempts`` and return its checked solution (or raise).
 
     A method that runs its solver more than once (the reduced NLP's restarts) adds one attempt per
-    run before its last, with outcome ``"restarted"``.  A run the deadline stopped has outcome
-    ``"time_limit"`` where the deadline is the call's and ``"budget"`` where it is ``auto``'s budget
-    of the attempt."""
+    run before its last, with outcome ``"restarted"``.  A run that fails at or past the deadline has
+    outcome ``"time_limit"`` where the deadline is the call's and ``"budget"`` where it is ``auto``'s
+    budget of the attempt."""
     t0 = time.perf_counter()
     budget = deadline - t0 if math.isfinite(deadline) else None
     inner: list[dict] = []
@@ -444,7 +438,9 @@ def _attempt(name: str, problem: StochasticLQ, N: int, lifting: Lifting, run: di
     except SolveError as exc:
         outcome = ("infeasible" if isinstance(exc, InfeasibleError) else
                    "unbounded" if isinstance(exc, UnboundedError) else "failed")
-        if exc.status in TIME_STATUSES and time.perf_counter() >= deadline:
+        if outcome == "failed" and time.perf_counter() >= deadline:
+            # stopped at its deadline (TimeLimit, MaxTime, User_Requested_Stop, or Clarabel's AlmostSolved
+            # for an iterate near its tolerances when the time ran out), or failing past it
             outcome = "time_limit" if deadline >= hard else "budget"
         restarts()
         attempts.append(Attempt(name, exc.status, int(exc.iterations or 0), time.perf_counter() - t0, outcome,
