@@ -113,7 +113,7 @@ STRUCTURED = {"tol": 1e-10, "max_iter": 100, "apex_switch": 0.9, "line_search": 
               "max_outputs": 4000, "gap_tol": 1e-7,
               "backtracks": 8, "neighbourhood": 10.0, "stall": 25,
               "first_above": 0.25, "min_states": 6, "time": (3.6e-8, 3.4e-8, 2.1e-5), "moment_time": (6.5e-6, 2.6e-4),
-              "max_seconds": math.inf}
+              "ipm_time": (2.7e-6, 3e-2, 0.3), "max_seconds": math.inf}
 
 # field -> (default, kind); the order is the order of the documentation
 _FIELDS: dict[str, tuple[Any, str]] = {
@@ -309,6 +309,11 @@ def _checked(field: str, value):
                     raise ProblemError(f"{name}[{key!r}]: expected three numbers (a, b, c) ≥ 0, got {option!r}")
                 for x in option:
                     _real(x, f"{name}[{key!r}]", "three finite numbers (a, b, c) ≥ 0", lambda v: 0 <= v < math.inf)
+            elif key == "ipm_time":
+                if isinstance(option, (str, bytes)) or not hasattr(option, "__len__") or len(option) != 3:
+                    raise ProblemError(f"{name}[{key!r}]: expected three numbers (a, b, c) ≥ 0, got {option!r}")
+                for x in option:
+                    _real(x, f"{name}[{key!r}]", "three finite numbers (a, b, c) ≥ 0", lambda v: 0 <= v < math.inf)
             elif key == "moment_time":
                 if isinstance(option, (str, bytes)) or not hasattr(option, "__len__") or len(option) != 2:
                     raise ProblemError(f"{name}[{key!r}]: expected two numbers (r, s) ≥ 0, got {option!r}")
@@ -495,8 +500,11 @@ class Settings:
         models ``auto`` orders its attempts by and budgets them with: ``time`` (``(3.6e-8, 3.4e-8, 2.1e-5)``, seconds
         ``a·p·w² + b·N·n³ + c·N`` for ``p`` constrained outputs in a band ``w`` of them,
         :func:`stochtp.solve.structured_seconds`)
-        and ``moment_time`` (``(6.5e-6, 2.6e-4)``, seconds ``r·N·n⁴ + s·N`` of the reduced NLP,
-        :func:`stochtp.solve.moment_seconds`), fitted in ``benchmarks/bench_scale.py``
+        ``moment_time`` (``(6.5e-6, 2.6e-4)``, seconds ``r·N·n⁴ + s·N`` of the reduced NLP,
+        :func:`stochtp.solve.moment_seconds`), fitted in ``benchmarks/bench_scale.py``, and
+        ``ipm_time`` (``(2.7e-6, 3e-2, 0.3)``, seconds ``a·W + b·N + c`` of ``method="ipm"`` with ``W``
+        the work of one pass over its coefficients, :func:`stochtp.solve.ipm_seconds`, fitted in
+        ``benchmarks/bench_fastpath.py``
         (:data:`STRUCTURED`).
 
     Examples

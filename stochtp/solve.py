@@ -213,9 +213,10 @@ def _chain(problem: StochasticLQ, N: int, method: str, settings: Settings) -> tu
     looser tolerances, :data:`~stochtp.settings.CONIC_RETRIES`) when a run stalls short of its
     tolerances or fails the check; with ``conic_retries=()`` it runs once.
 
-    Where the conic path is predicted slow, ``auto`` runs ``structured`` and/or ``moment`` before it,
-    the one predicted faster first (:func:`structured_seconds`, :func:`moment_seconds`,
-    :func:`conic_seconds`).  Each of them is stopped once the call has taken the predicted time of the
+    Where the conic path is predicted slow, ``auto`` runs ``structured``, ``moment`` and/or ``ipm`` before
+    it, the one predicted faster first (:func:`structured_seconds`, :func:`moment_seconds`,
+    :func:`ipm_seconds`, :func:`conic_seconds`); ``ipm`` is convex, so its certified infeasibility ends
+    the chain.  Each of them is stopped once the call has taken the predicted time of the
     cheapest method after it (at least :data:`MIN_BUDGET`): an attempt predicted much cheaper than
     what follows runs until it converges or fails by its own tests, and the time spent before any
     method of the chain is at most about that method's own, so that the chain costs at most about
@@ -236,6 +237,12 @@ def _chain(problem: StochasticLQ, N: int, method: str, settings: Settings) -> tu
         first.append(("structured", structured_seconds(problem, N, settings)))
     if predicted > settings.moment_first_above:
         first.append(("moment", moment_seconds(problem, N, settings)))
+    if predicted > settings.structured["first_above"]:
+        # the structured conic IPM: convex, so its answer (a solution or a certified infeasibility)
+        # ends the chain like the conic path's; first where it is predicted faster than that path
+        ipm = ipm_seconds(problem, N, settings)
+        if ipm < predicted:
+            first.append(("ipm", ipm))
     first.sort(key=lambda item: item[1])  # the one predicted faster first (structured on a tie)
     later = [t for _, t in first[1:]] + [predicted]
     steps = tuple(_Step(m, settings, t, max(min(later[i:]), MIN_BUDGET)) for i, (m, t) in enumerate(first))
@@ -253,6 +260,17 @@ def structured_seconds(problem: StochasticLQ, N: int, settings: Settings | None 
     outputs = len({(tuple(r.c), tuple(r.d)) for r in problem.chance_rows})
     w = min(float(p), outputs * (memory_steps(problem) + 1.0))
     return float(a * p * w ** 2 + b * N * problem.n ** 3 + c * N)
+
+
+def ipm_seconds(problem: StochasticLQ, N: int, settings: Settings | None = None) -> float:
+    """The predicted time of ``method="ipm"``: ``a·W + b·N + c`` with ``W = n(n + m)·Σ_k L_k`` the work of
+    one pass over its coefficients (``L_k`` the basis functions born by step ``k``), the per-step
+    overhead of its passes and a constant; ``(a, b, c)`` is ``settings.structured["ipm_time"]``."""
+    a, b, c = resolve_settings(settings).structured["ipm_time"]
+    L0 = basis_size(problem, 0)
+    grow = basis_size(problem, 1) - L0 if problem.iid else (basis_size(problem, N) - L0) / max(N, 1)
+    coefficients = N * L0 + grow * N * N / 2.0
+    return float(a * problem.n * (problem.n + problem.m) * coefficients + b * N + c)
 
 
 def moment_seconds(problem: StochasticLQ, N: int, settings: Settings | None = None) -> float:
@@ -285,18 +303,21 @@ def solve(problem: StochasticLQ, N: int, *, method: str = "auto", settings: Sett
     problem : StochasticLQ
     N : int
         Horizon (positive integer).
-    method : {"auto", "conic", "pce", "moment", "riccati", "structured"}
+    method : {"auto", "conic", "ipm", "pce", "moment", "riccati", "structured"}
         ``"conic"`` is the causal PCE problem as the convex second-order cone program it
         is, solved by Clarabel (the reference, with certificates); ``"pce"`` the same problem
         as an IPOPT NLP; ``"moment"`` the reduced NLP in means, gains and variances;
         ``"structured"`` the same convex problem by an interior-point method on the cone weights
         whose every step is Riccati passes (:mod:`stochtp.transcribe.structured`; each answer
-        certified by its duality gap); ``"riccati"`` the closed form without chance constraints.
+        certified by its duality gap); ``"ipm"`` the convex SOCP itself by a conic interior-point
+        method whose Newton steps are Riccati passes (:mod:`stochtp.transcribe.socp`; infeasibility
+        certified); ``"riccati"`` the closed form without chance constraints.
         ``"auto"`` is ``"riccati"`` without chance constraints and ``"conic"`` with them; with at least
         ``settings.structured["min_states"]`` states, where the conic path is predicted
         (:func:`conic_seconds`) to take more than ``settings.structured["first_above"]`` seconds, it
         first runs ``"structured"``; at long horizons, where that prediction exceeds
-        ``settings.moment_first_above``, also ``"moment"`` (with fewer states, both only there), the one
+        ``settings.moment_first_above``, also ``"moment"`` (with fewer states, both only there), and
+        ``"ipm"`` where it is predicted faster than the conic path (:func:`ipm_seconds`), the one
         predicted faster first.  Each attempt before the conic path is stopped once the call has taken
         the predicted time of the cheapest method after it (at least :data:`MIN_BUDGET` seconds), so that
         an attempt predicted much cheaper runs until it converges or fails by its own tests, and the

@@ -18,7 +18,8 @@ solve_module = importlib.import_module("stochtp.solve")
 
 #: the structured method without its own stopping tests: on Example 2 (where it does not converge) it
 #: runs until a time limit stops it
-ENDLESS = {"first_above": 0.0, "min_states": 1, "max_iter": 10_000, "stall": 10_000}
+# structured first and iterating for ever; ipm predicted slower than every other method, so not in the chain
+ENDLESS = {"first_above": 0.0, "min_states": 1, "max_iter": 10_000, "stall": 10_000, "ipm_time": (0.0, 0.0, 1e9)}
 
 
 def _bench_scale():

@@ -136,3 +136,24 @@ def test_the_iteration_reports_its_history_and_stops_at_the_iteration_limit():
     problem, N = drawn_problem(0)
     res = solve_socp(SOCPData(problem, N), IPMSettings(max_iter=2))
     assert res.status == "MaxIterations" and len(res.history) == 3
+
+
+def test_auto_ends_with_the_ipm_where_the_conic_path_is_predicted_slow():
+    """With the conic path predicted slow, ``auto`` runs the ipm before it: an infeasible member whose
+    proof needs a certificate (no input reaches the state within a step) ends with the ipm's, and a
+    member the fast attempts do not solve gets the reference optimum from it; the conic path never runs."""
+    from helpers.family import member
+
+    slow_conic = st.Settings(conic_time=(1.0, 1.0))
+    infeasible = member("infeasible-delay-710")
+    with pytest.raises(st.InfeasibleError) as info:
+        st.solve(infeasible.problem, infeasible.N, settings=slow_conic)
+    assert info.value.certificate is not None
+    assert [a.method for a in info.value.attempts][-1] == "ipm"
+    assert "conic" not in [a.method for a in info.value.attempts]
+    feasible = member("random-053")
+    status, cost = reference(feasible.problem, feasible.N)
+    assert status == "optimal"
+    sol = st.solve(feasible.problem, feasible.N, settings=slow_conic)
+    assert sol.cost == pytest.approx(cost, rel=1e-7)
+    assert "conic" not in [a.method for a in sol.stats.attempts]
