@@ -352,7 +352,8 @@ def verify(problem: StochasticLQ, lifting: Lifting, X: np.ndarray, U: np.ndarray
             y = y + (row.d @ U)[steps]
         return y[:, 0], np.sqrt(np.sum(y[:, 1:] ** 2, axis=1))
 
-    chance_res, prob_short = _chance_report(P, row_moments, chance_rtol)
+    sx, su = problem_scale(P, _absmax(X), _absmax(U), s)
+    chance_res, prob_short = _chance_report(P, row_moments, chance_rtol, sx, su)
     report = {"dynamics_residual": dyn_res, "initial_residual": init_res,
               "causality_residual": max(caus_x, caus_u), "chance_violation": chance_res,
               "probability_shortfall": max(prob_short, 0.0)}
@@ -362,14 +363,21 @@ def verify(problem: StochasticLQ, lifting: Lifting, X: np.ndarray, U: np.ndarray
     return report
 
 
-def _chance_report(P: StochasticLQ, row_moments, chance_rtol: float) -> tuple[float, float]:
+def _chance_report(P: StochasticLQ, row_moments, chance_rtol: float, x_scale=None, u_scale=None) -> tuple[float, float]:
     """The largest tightened-constraint violation (relative) and probability shortfall over the
-    chance rows, given ``row_moments(row) -> (mean, std)`` over the row's steps."""
+    chance rows, given ``row_moments(row) -> (mean, std)`` over the row's steps.
+
+    A violation is relative to the largest of the bounds, the output's mean and ``λ·std``, and at
+    least to the output's size at the problem's scale, ``|c|'x_scale + |d|'u_scale``
+    (:func:`problem_scale`): an input pinned at a bound of zero has round-off for its mean and std."""
     chance_res, prob_short = 0.0, 0.0
     for row in P.chance_rows:
         mean, std = row_moments(row)
+        floor = 0.0
+        if x_scale is not None:
+            floor = float(np.abs(row.c) @ x_scale + (np.abs(row.d) @ u_scale if u_scale is not None else 0.0))
         scale = max(max(abs(b) for _, b in row.sides), float(np.abs(mean).max()),
-                    float(row.tightening * std.max()))
+                    float(row.tightening * std.max()), floor)
         spread = row.tightening * std
         for side, b in row.sides:
             gap = (b - mean) if side == "upper" else (mean - b)  # ≥ 0 on the feasible side
@@ -409,12 +417,13 @@ def verify_feedback(problem: StochasticLQ, lifting: Lifting, law, Sigma: np.ndar
     x_size = np.maximum(np.abs(x).max(axis=0), np.sqrt(np.max(np.diagonal(Sigma, axis1=1, axis2=2), axis=0)))
     u_var = np.einsum("kmn,knl,kml->km", law.K, Sigma[:-1], law.K)  # diag K Σ K'
     u_size = np.maximum(np.abs(u).max(axis=0, initial=0.0), np.sqrt(np.maximum(u_var, 0.0)).max(axis=0, initial=0.0))
-    x_scale = np.maximum(x_size, problem_scale(P, x_size, u_size, s)[0])
+    sx, su = problem_scale(P, x_size, u_size, s)
+    x_scale = np.maximum(x_size, sx)
     dyn_res = _relative(np.abs(res).max(axis=0, initial=0.0), np.maximum(size, x_scale))
     expected0 = lifting.initial[:, 0] if x0_mean is None else np.asarray(x0_mean, dtype=float)
     init_res = _relative(np.abs(x[0] - expected0), np.maximum(np.abs(expected0), x_scale))
     chance_res, prob_short = _chance_report(
-        P, lambda row: law.output_moments(Sigma, row.c, row.d, row.steps(N)), s.check_chance_rtol)
+        P, lambda row: law.output_moments(Sigma, row.c, row.d, row.steps(N)), s.check_chance_rtol, sx, su)
     report = {"dynamics_residual": dyn_res, "initial_residual": init_res, "causality_residual": 0.0,
               "chance_violation": chance_res, "probability_shortfall": max(prob_short, 0.0)}
     tolerance = {"dynamics_residual": s.check_rtol, "initial_residual": s.check_rtol, "causality_residual": s.check_rtol,

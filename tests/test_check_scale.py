@@ -127,3 +127,27 @@ def test_a_wrong_feedback_law_fails_the_check():
     with pytest.raises(st.SolveError, match="dynamics_residual"):
         verify_feedback(problem, sol.lifting, wrong, sol.covariances)
     assert verify_feedback(problem, sol.lifting, law, sol.covariances)["dynamics_residual"] < 1e-9
+
+
+def test_a_pinned_input_at_a_zero_bound_passes_and_a_violation_of_it_still_fails():
+    """An input held at 0 by ``u ≤ 0`` and ``u ≥ 0``: its mean and std are round-off, which the check
+    measures against the output's size at the problem's scale, not against themselves; moving its mean
+    past the bound by 1e-6 of that size still fails."""
+    from helpers.family import member
+
+    from stochtp.checks import verify
+
+    m = member("pinned-900-N12")
+    sol = st.solve(m.problem, m.N, method="conic")
+    row = next(r for r in sol.problem.chance_rows if r.involves_input and r.upper == 0.0)
+    i = int(np.flatnonzero(row.d)[0])
+    assert np.abs(sol.U[:, i, :]).max() < 1e-8  # pinned
+    verify(sol.problem, sol.lifting, sol.X, sol.U)
+    U, X = sol.U.copy(), sol.X.copy()
+    delta = 1e-6 * max(1.0, float(np.abs(sol.U).max()))
+    U[-1, i, 0] += delta  # the last input's mean past its bound, the last state moved with it
+    X[-1, :, 0] += sol.problem.B[:, i] * delta
+    report = verify(sol.problem, sol.lifting, sol.X, sol.U)
+    assert report["dynamics_residual"] < 1e-9
+    with pytest.raises(st.SolveError, match="chance_violation"):
+        verify(sol.problem, sol.lifting, X, U)

@@ -39,11 +39,6 @@ _NO_CERTIFICATE = ("today's structured method cannot certify infeasibility: it s
 #: (member, method) pairs that fail with today's code, as non-strict expected failures; those of the
 #: structured method run in the slow suite (each takes up to a few seconds to fail).
 KNOWN = {
-    ("pinned-900-N12", "conic"): "false check_failed: u1 is pinned at 0 (u1 ≤ 0 and u1 ≥ 0), its mean and std are "
-                                 "round-off, and the a-posteriori check measures the violation against their own "
-                                 "size (issue #24, the a-posteriori check)",
-    ("pinned-900-N12", "auto"): "the same false check_failed on the conic path that auto ends with",
-    ("pinned-900-N12", "ipm"): "the same false check_failed of the a-posteriori check on the pinned input",
     ("pinned-900-N12", "structured"): _STALLS,
     ("random-053", "structured"): _STALLS,
     ("tanks3-first-N10", "structured"): _STALLS,
