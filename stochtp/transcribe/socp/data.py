@@ -40,10 +40,12 @@ class SOCPData:
     lifting : Lifting, optional
     x0_mean : (n,) array, optional
         Replaces the mean of ``X(0)``.
+    cost_scale : float
+        The cost is divided by it (:meth:`cost_terms` returns the divided cost).
     """
 
     def __init__(self, problem: StochasticLQ, N: int, lifting: Lifting | None = None, *,
-                 x0_mean: np.ndarray | None = None):
+                 x0_mean: np.ndarray | None = None, cost_scale: float = 1.0):
         P = problem
         self.problem, self.N = P, N
         self.lifting = lf = lifting if lifting is not None else lift(P, N)
@@ -66,10 +68,13 @@ class SOCPData:
         def transformed(Q, R, S):
             return Q - S @ Kbar - Kbar.T @ S.T + Kbar.T @ R @ Kbar, R, S - Kbar.T @ R
 
-        self.mean_weights = transformed(P.Q, P.R, P.S)
-        self.fluct_weights = transformed(*P.fluctuation_weights)
-        self.q_lin, self.r_lin, self.qf_lin = P.q - Kbar.T @ P.r, P.r, P.qf
-        self.Qf = P.Qf
+        # the cost divided by cost_scale (an objective of order one: the embedding's τ then stays of order one)
+        c = 1.0 / float(cost_scale)
+        self.cost_scale = float(cost_scale)
+        self.mean_weights = tuple(c * W for W in transformed(P.Q, P.R, P.S))
+        self.fluct_weights = tuple(c * W for W in transformed(*P.fluctuation_weights))
+        self.q_lin, self.r_lin, self.qf_lin = c * (P.q - Kbar.T @ P.r), c * P.r, c * P.qf
+        self.Qf = c * P.Qf
         # per-step offsets of the flat arrays: inputs (m × L_k, k < N), states (n × L_k, k ≤ N)
         self.u_off = np.concatenate([[0], np.cumsum(m * self.Lk[:N])])
         self.x_off = np.concatenate([[0], np.cumsum(n * self.Lk)])

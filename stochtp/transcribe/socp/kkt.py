@@ -49,7 +49,13 @@ class Riccati:
         for k in range(N - 1, -1, -1):
             M = W[k] + AB.T @ P @ AB
             G = 0.5 * (M[n:, n:] + M[n:, n:].T)
-            c = cho_factor(G)
+            try:
+                c = cho_factor(G)
+            except np.linalg.LinAlgError:
+                # positive definite in exact arithmetic (the cost's and the cones' weights): lost to rounding
+                # under the large weights of active cones near the optimum; a static regularisation, which the
+                # refinement of each solve against the exact operators makes up for
+                c = cho_factor(G + 1e-12 * float(np.abs(np.diag(G)).max()) * np.eye(m))
             K = cho_solve(c, M[n:, :n])
             self.K[k] = K
             self.Acl[k] = A - B @ K

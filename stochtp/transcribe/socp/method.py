@@ -7,7 +7,7 @@ import time
 
 import numpy as np
 
-from ...lifting import Lifting
+from ...lifting import Lifting, lift
 from ...problem import StochasticLQ
 from ..base import RawSolution
 from .data import SOCPData
@@ -25,8 +25,11 @@ def solve_ipm(problem: StochasticLQ, N: int, lifting: Lifting | None = None, *, 
     carries the certificate of :meth:`~stochtp.transcribe.conic.ConicTranscription.certificate`, or
     ``None`` when its Farkas vector does not pass that check.
     """
+    from ...solve import cost_magnitude  # noqa: PLC0415  (the closed form's cost, O(N·n³))
+
     t0 = time.perf_counter()
-    d = SOCPData(problem, N, lifting, x0_mean=x0_mean)
+    lifting = lifting if lifting is not None else lift(problem, N)
+    d = SOCPData(problem, N, lifting, x0_mean=x0_mean, cost_scale=cost_magnitude(problem, N, lifting, x0_mean))
     build_s = time.perf_counter() - t0
     ipm_settings = IPMSettings()
     if settings is not None and getattr(settings, "structured", None):
@@ -45,7 +48,7 @@ def solve_ipm(problem: StochasticLQ, N: int, lifting: Lifting | None = None, *, 
                            iterations=res.iterations, solve_s=res.seconds, build_s=build_s, certificate=cert)
     X, U = coefficient_arrays(d, res)
     return RawSolution(X=X, U=U, status=res.status, iterations=res.iterations, solve_s=res.seconds,
-                       build_s=build_s, objective=res.objective)
+                       build_s=build_s, objective=res.objective * d.cost_scale)
 
 
 def coefficient_arrays(d: SOCPData, res: IPMResult) -> tuple[np.ndarray, np.ndarray]:
