@@ -388,10 +388,7 @@ def _raise_if_failed(report: dict, tolerance: dict, status: str, iterations, N: 
     tolerances; ``error.failed`` names them and ``error.report`` holds the report."""
     failed = [k for k, v in report.items() if not v <= tolerance[k]]
     if failed:
-        error = SolveError(f"the solver reported {status!r} but the solution fails the a-posteriori check "
-                           f"({', '.join(f'{k} = {report[k]:.3g} > {tolerance[k]:g}' for k in failed)}; "
-                           "residuals relative to the problem's scale)",
-                           status="check_failed", iterations=iterations, horizon=N)
-        error.failed = tuple(failed)  # which of the report's residuals failed
-        error.report = report
-        raise error
+        raise SolveError(f"the solver reported {status!r} but the solution fails the a-posteriori check "
+                         f"({', '.join(f'{k} = {report[k]:.3g} > {tolerance[k]:g}' for k in failed)}; "
+                         "residuals relative to the problem's scale)",
+                         status="check_failed", iterations=iterations, horizon=N, failed=failed, report=report)

@@ -445,12 +445,10 @@ def _certify(problem: StochasticLQ, N: int, lifting: Lifting, run: dict, attempt
             exc.claim = str(claim)
         raise
     attempts[claim_at] = Attempt(**{**attempts[claim_at].as_dict(), "outcome": "not_certified"})
-    error = SolveError(f"{attempts[0].method} solve of horizon N = {N} reported {claim.status!r}, but the "
-                       "problem is feasible: the convex SOCP (method='conic') solves it; a non-convex solver's "
-                       "report of infeasibility is no proof", status=claim.status,
-                       iterations=claim.iterations, horizon=N)
-    error.attempts = [a.as_dict() for a in attempts]
-    raise error
+    raise SolveError(f"{attempts[0].method} solve of horizon N = {N} reported {claim.status!r}, but the "
+                     "problem is feasible: the convex SOCP (method='conic') solves it; a non-convex solver's "
+                     "report of infeasibility is no proof", status=claim.status,
+                     iterations=claim.iterations, horizon=N, attempts=[a.as_dict() for a in attempts])
 
 
 def _raise_for_status(name: str, raw: RawSolution, problem: StochasticLQ, N: int) -> None:
@@ -474,12 +472,10 @@ def _raise_for_status(name: str, raw: RawSolution, problem: StochasticLQ, N: int
         if cert is not None:
             # the solve ran on the scaled problem: the label of the user's own constraint
             cert = dataclasses.replace(cert, label=problem.chance_rows[cert.constraint].label)
-            error = InfeasibleError(
+            raise InfeasibleError(
                 f"the tightened chance constraints of horizon N = {N} admit no causal policy: Clarabel returned "
                 f"{raw.status!r} with a verified infeasibility certificate, which weighs most {cert}",
-                status=raw.status, iterations=raw.iterations, horizon=N)
-            error.certificate = cert
-            raise error
+                status=raw.status, iterations=raw.iterations, horizon=N, certificate=cert)
         if raw.status == "DualInfeasible":
             raise UnboundedError(f"the cost of horizon N = {N} is unbounded below: Clarabel returned "
                                  f"{raw.status!r} (a dual infeasibility certificate)", status=raw.status,

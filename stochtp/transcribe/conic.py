@@ -23,13 +23,12 @@ whenever that exists (an exact ℓ1 penalty).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 
 import clarabel
 import numpy as np
 import scipy.sparse as sp
 
-from ..errors import ProblemError
+from ..errors import Certificate, ProblemError
 from ..lifting import Lifting
 from ..problem import StochasticLQ
 from ..settings import Settings, resolve_settings
@@ -37,41 +36,6 @@ from .base import DEFAULT_CLARABEL, RawSolution, clarabel_settings
 from .causal import CausalQP
 
 __all__ = ["ConicTranscription", "Certificate", "DEFAULT_CLARABEL", "clarabel_settings"]
-
-
-@dataclass(frozen=True)
-class Certificate:
-    """A verified primal infeasibility certificate, reduced to what a user acts on.
-
-    Attributes
-    ----------
-    constraint : int
-        Index in ``problem.chance`` of the constraint the certificate weighs most.
-    side : str
-        ``"lower"`` or ``"upper"``.
-    step : int
-        The step ``k`` of that cone.
-    weight : float
-        Its share of the certificate's total weight (0..1).
-    label : str
-        The constraint's label.
-    residual : float
-        ``‖A'y‖∞ / ‖|A|'|y|‖∞``, the relative violation of the Farkas condition ``A'y = 0``.
-    gap : float
-        ``b'y / (‖b‖∞ ‖y‖₁)`` (< 0 for a certificate).
-    """
-
-    constraint: int
-    side: str
-    step: int
-    weight: float
-    label: str
-    residual: float
-    gap: float
-
-    def __str__(self) -> str:
-        return (f"{self.label}, {self.side} side at k = {self.step} ({100 * self.weight:.0f} % of the "
-                f"certificate's weight)")
 
 
 class ConicTranscription(CausalQP):
