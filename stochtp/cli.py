@@ -47,7 +47,6 @@ def _add_sweep_parser(sub) -> None:
 def _sweep_command(args) -> int:
     from concurrent.futures import ProcessPoolExecutor  # noqa: PLC0415
 
-    from .solve import METHODS  # noqa: PLC0415
     from .spec import load_spec  # noqa: PLC0415
     from .store import atomic_write_bytes  # noqa: PLC0415
 
@@ -56,8 +55,6 @@ def _sweep_command(args) -> int:
         return 2
     try:
         spec = load_spec(args.spec)
-        if spec.method != "auto" and spec.method not in METHODS:
-            raise spec.error("sweep.method", f"expected 'auto' or one of {sorted(METHODS)}, got {spec.method!r}")
         client = None
         if args.dask:
             try:

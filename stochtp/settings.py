@@ -30,11 +30,15 @@ from .errors import ProblemError
 from .transcribe.base import DEFAULT_CLARABEL, DEFAULT_IPOPT, TIGHT_IPOPT, clarabel_settings
 from .transcribe.ipopt_options import IPOPT_OPTIONS
 
-__all__ = ["Settings", "DEFAULT_SETTINGS", "resolve_settings", "check_ipopt_options", "check_casadi_options",
+__all__ = ["Settings", "DEFAULT_SETTINGS", "METHOD_NAMES", "resolve_settings", "check_ipopt_options", "check_casadi_options",
            "CONIC_RETRIES", "MOMENT_FIRST_ABOVE", "CONIC_TIME", "GAIN_TOL", "CHECK_RTOL", "CHECK_CHANCE_RTOL",
            "CHECK_PROB_TOL", "FEASIBILITY_TOL", "CLOSED_FORM_RTOL", "MEMORY_FRACTION", "STATE_BAND", "INPUT_BAND",
            "COST_BAND", "ROW_BAND", "SCREEN_MARGIN", "STATIONARY_CLARABEL", "STATIONARY_ACTIVE_TOL",
            "STATIONARY_CHECK_TOL", "STATIONARY_LAG_TOL", "STATIONARY_LAGS", "STRUCTURED"]
+
+#: The solution methods of :func:`~stochtp.solve`, :func:`~stochtp.sweep`, :func:`~stochtp.mpc` and spec
+#: files (``"auto"`` picks among them): the one list every layer validates a method name against.
+METHOD_NAMES = ("conic", "pce", "moment", "structured", "riccati")
 
 #: Clarabel settings of the conic path's later attempts, after one that stopped short of its
 #: tolerances (``AlmostSolved``, ``InsufficientProgress``): Clarabel's own defaults, then 1e-7.

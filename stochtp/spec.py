@@ -21,6 +21,7 @@ error inside a distribution names its key, e.g. ``system.x0[0].std``.
 
 from __future__ import annotations
 
+import difflib
 import math
 import re
 import tomllib
@@ -32,6 +33,7 @@ from typing import Any, Mapping, Sequence
 from .distributions import MultivariateNormal, distribution_from_spec
 from .errors import ProblemError
 from .problem import Chance, StochasticLQ, Variance
+from .settings import METHOD_NAMES
 
 __all__ = ["problem_from_dict", "load_spec", "parse_spec", "SweepSpec", "SpecError", "GRID_PARAMETERS",
            "with_parameters", "grid_points"]
@@ -439,6 +441,10 @@ def parse_spec(text: str, path: str = "<spec>") -> SweepSpec:
     method = sw.get("method", "auto")
     if not isinstance(method, str):
         fail(f"expected a method name (string), got {method!r}", "sweep", 0, "method")
+    if method != "auto" and method not in METHOD_NAMES:
+        close = difflib.get_close_matches(method, ["auto", *METHOD_NAMES], n=1)
+        fail(f"expected 'auto' or one of {sorted(METHOD_NAMES)}, got {method!r}"
+             + (f"; did you mean {close[0]!r}?" if close else ""), "sweep", 0, "method")
     grid = {}
     for name in GRID_PARAMETERS:
         if name not in sw:

@@ -270,3 +270,33 @@ def test_spec_file_round_trip(drawn):
     direct = problem_from_dict({**{k: v for k, v in system.items() if k not in ("states", "inputs")},
                                 "state_names": system["states"], "input_names": system["inputs"], **cost, **rows})
     assert spec.problem.spec_hash() == direct.spec_hash()
+
+
+def test_a_misspelt_method_is_refused_when_the_spec_loads(tmp_path):
+    text = ISSUE_SPEC.replace("horizons = [10, 20, 40, 80]", 'horizons = [10, 20, 40, 80]\nmethod = "conicc"')
+    path = tmp_path / "typo.toml"
+    path.write_text(text, encoding="utf-8")
+    with pytest.raises(SpecError) as info:
+        st.load_spec(path)
+    err = info.value
+    assert err.key == "sweep.method" and err.line == text.splitlines().index('method = "conicc"') + 1
+    for name in ("auto", "conic", "pce", "moment", "structured", "riccati"):
+        assert repr(name) in str(err), name
+    assert "did you mean 'conic'?" in str(err)
+
+
+@pytest.mark.parametrize("method", ["auto", "conic", "pce", "moment", "structured", "riccati"])
+def test_every_method_of_solve_loads_from_a_spec(method):
+    spec = parse_spec(ISSUE_SPEC.replace("horizons = [10, 20, 40, 80]",
+                                         f'horizons = [10, 20, 40, 80]\nmethod = "{method}"'))
+    assert spec.method == method
+
+
+def test_the_spec_layer_knows_the_methods_solve_runs():
+    from stochtp.settings import METHOD_NAMES
+    from stochtp.solve import METHODS
+
+    assert sorted(METHOD_NAMES) == sorted(METHODS)
+    guide = (ROOT / "docs" / "guide" / "spec-files.md").read_text(encoding="utf-8")
+    row = next(line for line in guide.splitlines() if line.startswith("| `method` |"))
+    assert all(f'"{name}"' in row for name in ("auto", *METHOD_NAMES))
