@@ -20,7 +20,6 @@ from typing import Iterator, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy import stats
 
 from .basis import Family, family
 from .basis import family as _family  # Chaos takes a parameter called ``family``
@@ -150,28 +149,36 @@ class Distribution:
 
 
 class _Affine(Distribution):
-    """A law that is an increasing affine image of its family's germ."""
+    """A law that is an increasing affine image of its family's germ: the chaos ``[mean, std]`` on
+    ``ψ_1``, or ``[mean]`` and no germ (as :class:`Deterministic`) when its spread is zero."""
 
-    def __init__(self, law, fam: Family):
-        self._law = law
-        self.family = fam
-        self.coefficients = np.array([float(law.mean()), float(law.std())])
+    def __init__(self, mean: float, std: float, fam: Family):
+        self.family = fam if std > 0 else None
+        self.coefficients = np.array([mean, std] if std > 0 else [mean])
         self.coefficients.setflags(write=False)
+
+    def _frozen(self):
+        raise NotImplementedError
 
     @property
     def law(self):
         """The law as a frozen :mod:`scipy.stats` distribution."""
-        return self._law
+        if self.family is None:
+            raise ProblemError(f"{self!r} is a deterministic value (zero spread): it has no scipy.stats law")
+        return self._frozen()
 
     def pdf(self, x):
-        return self._law.pdf(x)
+        if self.family is None:
+            raise ProblemError(f"{self!r} is a deterministic value (zero spread): it has no density")
+        return self.law.pdf(x)
 
 
 class Normal(_Affine):
     """Gaussian ``N(mean, std²)``; germ: Hermite.
 
     Its parameters are its moments: :attr:`mean` and :attr:`std` (as for every
-    :class:`Distribution`) return exactly the values given.
+    :class:`Distribution`) return exactly the values given.  ``std = 0`` is the known value
+    ``mean``: no germ, exactly as ``Deterministic(mean)`` in every method.
 
     Examples
     --------
@@ -186,7 +193,12 @@ class Normal(_Affine):
         self._mean, self._std = _finite("Normal mean", mean), _finite("Normal std", std)
         if self._std < 0:
             raise ProblemError(f"Normal std: expected >= 0, got {self._std}")
-        super().__init__(stats.norm(self._mean, self._std), family("hermite"))
+        super().__init__(self._mean, self._std, family("hermite"))
+
+    def _frozen(self):
+        from scipy import stats  # noqa: PLC0415  (only where a density or quantile is computed)
+
+        return stats.norm(self._mean, self._std)
 
     @property
     def mean(self) -> float:
@@ -221,7 +233,13 @@ class Uniform(_Affine):
         self.low, self.high = _finite("Uniform low", low), _finite("Uniform high", high)
         if not self.low < self.high:
             raise ProblemError(f"Uniform: expected low < high, got low={self.low}, high={self.high}")
-        super().__init__(stats.uniform(self.low, self.high - self.low), family("legendre"))
+        width = self.high - self.low  # the moments as scipy.stats computes them, to the last bit
+        super().__init__(width * 0.5 + self.low, float(np.sqrt((1.0 / 12.0) * width * width)), family("legendre"))
+
+    def _frozen(self):
+        from scipy import stats  # noqa: PLC0415
+
+        return stats.uniform(self.low, self.high - self.low)
 
     def to_spec(self):
         return {"dist": "uniform", "low": self.low, "high": self.high}
@@ -237,8 +255,15 @@ class Beta(_Affine):
             raise ProblemError(f"Beta: expected shapes a > 0 and b > 0, got a={self.a}, b={self.b}")
         if not self.low < self.high:
             raise ProblemError(f"Beta: expected low < high, got low={self.low}, high={self.high}")
-        super().__init__(stats.beta(self.a, self.b, loc=self.low, scale=self.high - self.low),
+        a, b, width = self.a, self.b, self.high - self.low
+        variance = a * b / ((a + b) ** 2 * (a + b + 1.0))
+        super().__init__(a / (a + b) * width + self.low, float(np.sqrt(variance * width * width)),
                          family("jacobi", alpha=self.b - 1.0, beta=self.a - 1.0))
+
+    def _frozen(self):
+        from scipy import stats  # noqa: PLC0415
+
+        return stats.beta(self.a, self.b, loc=self.low, scale=self.high - self.low)
 
     def to_spec(self):
         return {"dist": "beta", "a": self.a, "b": self.b, "low": self.low, "high": self.high}
@@ -254,8 +279,13 @@ class Gamma(_Affine):
             raise ProblemError(f"Gamma shape: expected > 0, got {self.shape}")
         if self.scale <= 0:
             raise ProblemError(f"Gamma scale: expected > 0, got {self.scale}")
-        super().__init__(stats.gamma(self.shape, loc=self.loc, scale=self.scale),
+        super().__init__(self.shape * self.scale + self.loc, float(np.sqrt(self.shape * self.scale * self.scale)),
                          family("laguerre", alpha=self.shape - 1.0))
+
+    def _frozen(self):
+        from scipy import stats  # noqa: PLC0415
+
+        return stats.gamma(self.shape, loc=self.loc, scale=self.scale)
 
     def to_spec(self):
         return {"dist": "gamma", "shape": self.shape, "scale": self.scale, "loc": self.loc}
