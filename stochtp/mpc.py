@@ -247,8 +247,24 @@ class _Controller:
                     return int(row.index), 0
         return None
 
-    def soft_input(self, x: np.ndarray) -> tuple[np.ndarray, float, int]:
-        """``(u, largest slack, iterations)`` of the softened SOCP from ``x``; raises
+    def measured_violation(self, x: np.ndarray) -> np.ndarray:
+        """How far the measured state ``x`` lies outside the bounds of each chance constraint, one
+        entry per ``problem.chance`` (in the constraint's units; 0 inside its bounds, NaN for a
+        constraint on an input, which the measured state alone does not decide).  A measured state
+        is deterministic, so its constraints at ``k = 0`` are the bounds themselves."""
+        out = np.full(len(self.ocp.chance_rows), np.nan)
+        for row in self.ocp.chance_rows:
+            if row.involves_input:
+                continue
+            y = float(row.c @ x)
+            below = row.lower - y if row.lower is not None else 0.0
+            above = y - row.upper if row.upper is not None else 0.0
+            out[row.index] = max(0.0, below, above)
+        return out
+
+    def soft_input(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+        """``(u, largest slack, slack sum, iterations)`` of the softened SOCP from ``x``, the slacks
+        per chance constraint (over its cones, in the constraint's units); raises
         :class:`SolveError` unless Clarabel solves it."""
         socp, built = compiled_conic(self.ocp, self.N, soft=self.soften, settings=self.settings)
         self.builds += int(built)
@@ -257,7 +273,21 @@ class _Controller:
             raise SolveError(f"softened conic solve of horizon N = {self.N} (penalty {self.soften:g}) failed: "
                              f"Clarabel returned {raw.status!r} after {raw.iterations} iterations",
                              status=raw.status, iterations=raw.iterations, horizon=self.N)
-        return raw.U[0, :, 0].copy(), float(np.max(raw.slack, initial=0.0)), int(raw.iterations)
+        largest, total = socp.constraint_slacks(raw.slack)
+        return raw.U[0, :, 0].copy(), largest, total, int(raw.iterations)
+
+    def softened_rows(self, run: int, k: int, x: np.ndarray, largest: np.ndarray,
+                      total: np.ndarray) -> list[dict]:
+        """The rows of :attr:`ClosedLoop.softening` of one softened step."""
+        violation = self.measured_violation(x)
+        out = []
+        for row in self.ocp.chance_rows:
+            i = row.index
+            out.append({"run": run, "k": k, "constraint": i, "label": row.label,
+                        "measured": np.nan if row.involves_input else float(row.c @ x),
+                        "violation": float(violation[i]), "slack": float(largest[i]),
+                        "slack_sum": float(total[i])})
+        return out
 
 
 @dataclass(frozen=True)
@@ -308,6 +338,16 @@ def _failure(run: int, k: int, exc: SolveError) -> dict:
     return {"run": run, "k": k, "status": exc.status, "error": type(exc).__name__, "message": str(exc)}
 
 
+def _softened(run: int, k: int, status: str, cause: tuple[int, int], detail: list[dict]) -> dict:
+    """The row of :attr:`ClosedLoop.softened` of one softened step, from its rows of
+    :attr:`ClosedLoop.softening` (one per chance constraint)."""
+    violations = [d["violation"] for d in detail if np.isfinite(d["violation"])]
+    return {"run": run, "k": k, "status": status, "constraint": cause[0], "step": cause[1],
+            "slack": max((d["slack"] for d in detail), default=0.0),
+            "slack_sum": float(sum(d["slack_sum"] for d in detail)),
+            "violation": max(violations, default=0.0)}
+
+
 def _run_chunk(task: _Task, ctrl: "_Controller | None" = None) -> dict:
     """Run the closed loop for the task's runs with one controller.
 
@@ -326,7 +366,7 @@ def _run_chunk(task: _Task, ctrl: "_Controller | None" = None) -> dict:
     secs = np.full((R, S), np.nan)
     path = np.full((R, S), NOT_REACHED, dtype=np.int8)
     iters = np.zeros((R, S), dtype=np.int32)
-    failures, softened = [], []
+    failures, softened, softening = [], [], []
     A, B, E = P.A, P.B, P.E
     noise = P.noise(0)
     for i, (entropy, key) in enumerate(task.seeds):
@@ -362,10 +402,11 @@ def _run_chunk(task: _Task, ctrl: "_Controller | None" = None) -> dict:
                         alive[i] = False
                     else:
                         try:
-                            U[i, k], slack, iters[i, k] = ctrl.soft_input(X[i, k])
+                            U[i, k], largest, total, iters[i, k] = ctrl.soft_input(X[i, k])
                             path[i, k] = SOFTENED
-                            softened.append({"run": task.runs[i], "k": k, "status": exc.status,
-                                             "constraint": cause[0], "step": cause[1], "slack": slack})
+                            detail = ctrl.softened_rows(task.runs[i], k, X[i, k], largest, total)
+                            softening.extend(detail)
+                            softened.append(_softened(task.runs[i], k, exc.status, cause, detail))
                         except SolveError as soft_exc:
                             failures.append(_failure(task.runs[i], k, soft_exc))
                             alive[i] = False
@@ -377,10 +418,11 @@ def _run_chunk(task: _Task, ctrl: "_Controller | None" = None) -> dict:
                     try:
                         if not stalled:
                             raise exc
-                        U[i, k], slack, iters[i, k] = ctrl.soft_input(X[i, k])
+                        U[i, k], largest, total, iters[i, k] = ctrl.soft_input(X[i, k])
                         path[i, k] = SOFTENED
-                        softened.append({"run": task.runs[i], "k": k, "status": exc.status,
-                                         "constraint": -1, "step": -1, "slack": slack})
+                        detail = ctrl.softened_rows(task.runs[i], k, X[i, k], largest, total)
+                        softening.extend(detail)
+                        softened.append(_softened(task.runs[i], k, exc.status, (-1, -1), detail))
                     except SolveError as final:
                         failures.append(_failure(task.runs[i], k, final))
                         alive[i] = False
@@ -388,7 +430,7 @@ def _run_chunk(task: _Task, ctrl: "_Controller | None" = None) -> dict:
             go = idx[alive[idx]]
             X[go, k + 1] = _rows_times(X[go, k], A) + _rows_times(U[go, k], B) + _rows_times(W[go, k], E)
     return {"runs": np.asarray(task.runs), "X": X, "U": U, "W": W, "solve_s": secs, "path": path,
-            "iterations": iters, "failures": failures, "softened": softened,
+            "iterations": iters, "failures": failures, "softened": softened, "softening": softening,
             "builds": ctrl.builds - builds_before}
 
 
@@ -662,13 +704,22 @@ class ClosedLoop:
         ``run, k, status, error, message`` of every run that stopped: its OCP failed and was
         not softened (the run stops there).
     softened : DataFrame
-        ``run, k, status, constraint, step, slack`` of every softened step: the status of the
-        hard solve (``"PrimalInfeasible"`` with a certificate, ``"infeasible_initial"`` for a
-        measured state outside a state constraint), the index in ``problem.chance`` of the
+        ``run, k, status, constraint, step, slack, slack_sum, violation`` of every softened step: the
+        status of the hard solve (``"PrimalInfeasible"`` with a certificate, ``"infeasible_initial"``
+        for a measured state outside a state constraint), the index in ``problem.chance`` of the
         constraint that proves the infeasibility and its step in the OCP's horizon (the cone the
         certificate weighs most; ``0`` for the measured state; ``-1`` for both where the hard solve
-        stalled without a certificate, e.g. ``"MaxIterations"`` at the boundary of feasibility), and the
-        largest slack of the softened solve (in the constraint's units).
+        stalled without a certificate, e.g. ``"MaxIterations"`` at the boundary of feasibility), the
+        largest slack of the softened solve and the sum of its slacks (the softening it used, in the
+        constraints' units), and how far the measured state lies outside the bounds of the chance
+        constraints, the largest over them (0 inside every one).  The softened SOCP leaves out the
+        constraints at ``k = 0`` on the measured state, which no input changes: a measured state
+        beyond a bound shows in ``violation``, not in the slacks.
+    softening : DataFrame
+        ``run, k, constraint, label, measured, violation, slack, slack_sum``: one row per softened
+        step and chance constraint, its output at the measured state (NaN for a constraint on an
+        input), how far that lies outside its bounds (0 inside, NaN for a constraint on an input),
+        and the largest slack and the sum of the slacks of its cones in the softened solve.
     stats : dict
         ``wall_s`` (the whole call), ``builds`` (transcription builds over all workers),
         ``chunks``, ``method``, ``screen``, ``soften`` (the penalty weight, ``None`` when off),
@@ -676,12 +727,15 @@ class ClosedLoop:
     """
 
     def __init__(self, problem, N, steps, states, inputs, noise, solve_s, path, iterations, failures, stats,
-                 softened=None):
+                 softened=None, softening=None):
         self.problem, self.N, self.steps = problem, N, steps
         self.states, self.inputs, self.noise = states, inputs, noise
         self.solve_s, self.path, self.iterations = solve_s, path, iterations
         self.failures = pd.DataFrame(failures, columns=["run", "k", "status", "error", "message"])
-        self.softened = pd.DataFrame(softened or [], columns=["run", "k", "status", "constraint", "step", "slack"])
+        self.softened = pd.DataFrame(softened or [], columns=["run", "k", "status", "constraint", "step", "slack",
+                                                              "slack_sum", "violation"])
+        self.softening = pd.DataFrame(softening or [], columns=["run", "k", "constraint", "label", "measured",
+                                                                "violation", "slack", "slack_sum"])
         self.stats = stats
 
     @classmethod
@@ -690,14 +744,15 @@ class ClosedLoop:
         cat = {key: np.concatenate([r[key] for r in results])[order]
                for key in ("X", "U", "W", "solve_s", "path", "iterations")}
 
-        def by_step(key):
+        def by_step(key):  # stable: the rows of one step keep their order
             return sorted((f for r in results for f in r[key]), key=lambda f: (f["run"], f["k"]))
 
         stats = {"wall_s": wall_s, "builds": int(sum(r["builds"] for r in results)),
                  "chunks": len(results), "method": method,
                  "screen": bool(screen), "soften": soften, "seed": seed.entropy}
         return cls(problem, N, steps, cat["X"], cat["U"], cat["W"], cat["solve_s"], cat["path"],
-                   cat["iterations"], by_step("failures"), stats, softened=by_step("softened"))
+                   cat["iterations"], by_step("failures"), stats, softened=by_step("softened"),
+                   softening=by_step("softening"))
 
     @property
     def runs(self) -> int:

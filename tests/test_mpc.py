@@ -198,6 +198,42 @@ def test_measured_state_outside_a_state_constraint_is_softened_by_default():
     assert cl.summary.solve_time.loc[0, "softened"] == len(cl.softened) == int((cl.path == 2).sum())
 
 
+def test_a_softened_step_reports_how_far_the_measured_state_violates_each_constraint():
+    # measured states beyond |x| <= 2: the softened SOCP leaves the measured state's own constraint out
+    # (no input changes it), so its slacks stay small; the violation is read off the state itself
+    problem = st.examples.scalar_noise()
+    cl = st.mpc(problem, 6, 8, runs=12, seed=7, x0=[st.Uniform(1.0, 2.6)], progress=False)
+    sv, detail = cl.softened, cl.softening
+    assert len(sv) > 3 and len(detail) == len(sv) * len(problem.chance)  # one constraint
+    x = cl.states[sv["run"].to_numpy(), sv["k"].to_numpy(), 0]
+    assert (np.abs(x) > 2).all()
+    np.testing.assert_allclose(sv["violation"], np.abs(x) - 2.0, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(detail["measured"], x, rtol=0, atol=0)
+    np.testing.assert_allclose(detail["violation"], np.abs(x) - 2.0, rtol=0, atol=1e-12)
+    assert (detail["label"] == problem.chance_rows[0].label).all()
+    assert sv["violation"].max() > 0.1 and sv["violation"].max() > 1e3 * sv["slack"].max()
+    assert (sv["slack_sum"] >= sv["slack"]).all() and (detail["slack"] <= detail["slack_sum"]).all()
+    np.testing.assert_allclose(sv["slack_sum"], detail.groupby(["run", "k"])["slack_sum"].sum().to_numpy())
+
+
+def test_the_softening_used_shows_in_the_slacks_when_the_constraint_cannot_be_met_later():
+    # x+ = 2x + u + w with |u| <= 0.5 and |x| <= 2: from x = 1.9 no input keeps the mean within the
+    # tightened bound, so the softened solve must use its slacks on later steps
+    p = st.StochasticLQ(2.0, 1.0, x0=[1.9], w=[st.Normal(0, 0.1)], R=1.0,
+                        chance=[st.Chance(state=0, lower=-2, upper=2, prob=0.8),
+                                st.Chance(input=0, lower=-0.5, upper=0.5, prob=0.8)])
+    cl = st.mpc(p, 6, 1, runs=1, seed=0, x0=[1.9], progress=False)
+    row = cl.softened.iloc[0]
+    assert cl.path[0, 0] == 2 and row["violation"] == 0.0  # inside its bounds, but doomed
+    detail = cl.softening.set_index("constraint")
+    assert np.isnan(detail.loc[1, "measured"]) and np.isnan(detail.loc[1, "violation"])
+    assert detail.loc[0, "measured"] == 1.9 and detail.loc[0, "violation"] == 0.0
+    # x(1) = 3.8 + u(0) + w with std 0.1 and λ = 3 (Cantelli, 0.1 a side): E x(1) + 0.3 ≤ 2 + t_x needs
+    # t_x ≥ 2.1 + u(0), and u(0) ≥ -0.5 - t_u, so the slacks of x(1) and u(0) add up to at least 1.6
+    assert row["slack_sum"] >= 1.6 - 1e-6 and row["slack"] <= row["slack_sum"]
+    assert detail["slack_sum"].sum() == pytest.approx(row["slack_sum"], rel=1e-12)
+
+
 def test_reproducible_by_seed_across_executors():
     problem = st.examples.four_tank()
     kw = dict(runs=6, seed=123, x0=st.examples.FOUR_TANK_MPC["x0"], progress=False)

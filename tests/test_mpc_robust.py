@@ -42,13 +42,20 @@ def test_closed_loop_has_no_failures_and_takes_every_path(loop):
     assert loop.stats["method"] == "auto" and loop.stats["soften"] == 1e4
     assert set(np.unique(loop.path)) == {0, 1, 2}
     sv = loop.softened
-    assert list(sv.columns) == ["run", "k", "status", "constraint", "step", "slack"]
+    assert list(sv.columns) == ["run", "k", "status", "constraint", "step", "slack", "slack_sum", "violation"]
     np.testing.assert_array_equal(np.sort(np.flatnonzero((loop.path == 2).ravel())),
                                   np.sort(sv["run"].to_numpy() * STEPS + sv["k"].to_numpy()))
     # the position bound is what the noise defeats, somewhere in the horizon, by a little
     assert set(sv["status"]) <= {"PrimalInfeasible", "AlmostPrimalInfeasible", "infeasible_initial"}
     assert (sv["constraint"] == 1).all() and sv["step"].between(0, N).all()
     assert (sv["slack"] > 0).all() and (sv["slack"] < 0.1).all()
+    # the measured state's own violation of the position bound, read off the states
+    row = problem().chance_rows[1]
+    y = np.einsum("rki,i->rk", loop.states[:, :-1], row.c)[sv["run"], sv["k"]]
+    beyond = np.maximum.reduce([np.zeros_like(y), (row.lower - y) if row.lower is not None else 0 * y,
+                                (y - row.upper) if row.upper is not None else 0 * y])
+    np.testing.assert_allclose(sv["violation"], beyond, rtol=0, atol=1e-12)
+    assert ((sv["violation"] > 0) == (sv["status"] == "infeasible_initial")).all()
     t = loop.summary.solve_time.iloc[0]
     assert (t["explicit"], t["nlp"], t["softened"], t["failures"]) == (
         (loop.path == 0).sum(), (loop.path == 1).sum(), (loop.path == 2).sum(), 0)

@@ -202,6 +202,24 @@ class ConicTranscription(CausalQP):
                            certificate=self.certificate(y, b) if infeasible else None,
                            slack=z[self.soft_col:] if self.soft is not None else None)
 
+    def constraint_slacks(self, slack: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(largest, total)``: the largest slack and the sum of the slacks of each chance constraint
+        (one entry per ``problem.chance``, over its steps and sides), from the slacks of a softened
+        solve (``RawSolution.slack``, one per side of a cone; a negative rounding residue counts as 0)."""
+        if self.soft is None:
+            raise ProblemError("constraint_slacks: this transcription is not softened (soft=None)")
+        slack = np.asarray(slack, dtype=float)
+        if slack.shape != (len(self.sides),):
+            raise ProblemError(f"slack: expected one slack per cone side, shape ({len(self.sides)},), "
+                               f"got {slack.shape}")
+        rows = len(self.problem.chance_rows)
+        largest, total = np.zeros(rows), np.zeros(rows)
+        for (group, _, _), t in zip(self.sides, np.maximum(slack, 0.0)):
+            i = self.groups[group][0].index
+            largest[i] = max(largest[i], t)
+            total[i] += t
+        return largest, total
+
     def certificate(self, y: np.ndarray, b: np.ndarray) -> Certificate | None:
         """Check a Farkas vector ``y`` (``y ∈ K*``, ``A'y ≈ 0``, ``b'y < 0``) in numpy and reduce it
         to the cone it weighs most; ``None`` when ``y`` is no certificate.
