@@ -20,22 +20,68 @@ with (solver options, the retry ladder, thresholds, the check's tolerances):
 place it is written).
 """
 
-from . import examples
-from .distributions import Beta, Chaos, Deterministic, Gamma, MultivariateNormal, Normal, Uniform
-from .errors import InfeasibleError, ProblemError, SolveError, UnboundedError
-from .problem import Chance, StochasticLQ, Variance
-from .settings import Settings
-from .solution import Solution
-from .solve import Attempt, solve
-from .spec import SpecError, SweepSpec, load_spec
-from .store import StoreError
-from .sweep import Sweep, load_sweep, sweep
-from .stationary import ActiveConstraint, PeriodicStationary, Stationary, StationaryPhase, stationary
-from .density import DensityApproximationWarning, ScalarChaos
-from .turnpike import Rate, Turnpike, coefficient_distance, fixed_noise_experiment, turnpike
-from .dissipativity import Dissipativity, dissipativity, l2_distance
-from .mpc import ClosedLoop, ClosedLoopSummary, StationaryComparison, mpc, plot_closed_loop
-from .transcribe.conic import Certificate
+import importlib
+import sys
+import types
+
+#: Where each public name lives: ``name -> submodule`` (``None``: the name is the submodule itself).
+#: Nothing is imported before a name is first used, so ``import stochtp`` costs only this file;
+#: a name's module imports what that module needs.
+_EXPORTS = {
+    **dict.fromkeys(("Beta", "Chaos", "Deterministic", "Gamma", "MultivariateNormal", "Normal", "Uniform"),
+                    "distributions"),
+    **dict.fromkeys(("InfeasibleError", "ProblemError", "SolveError", "UnboundedError", "Certificate"), "errors"),
+    **dict.fromkeys(("Chance", "StochasticLQ", "Variance"), "problem"),
+    "Settings": "settings",
+    "Solution": "solution",
+    **dict.fromkeys(("Attempt", "solve"), "solve"),
+    **dict.fromkeys(("SpecError", "SweepSpec", "load_spec"), "spec"),
+    "StoreError": "store",
+    **dict.fromkeys(("Sweep", "load_sweep", "sweep"), "sweep"),
+    **dict.fromkeys(("ActiveConstraint", "PeriodicStationary", "Stationary", "StationaryPhase", "stationary"),
+                    "stationary"),
+    **dict.fromkeys(("DensityApproximationWarning", "ScalarChaos"), "density"),
+    **dict.fromkeys(("Rate", "Turnpike", "coefficient_distance", "fixed_noise_experiment", "turnpike"), "turnpike"),
+    **dict.fromkeys(("Dissipativity", "dissipativity", "l2_distance"), "dissipativity"),
+    **dict.fromkeys(("ClosedLoop", "ClosedLoopSummary", "StationaryComparison", "mpc", "plot_closed_loop"), "mpc"),
+    "examples": None,
+}
+
+#: Public functions named like the submodule that defines them (``st.solve`` is the function, the
+#: module is ``sys.modules["stochtp.solve"]``).
+_SHADOWED = frozenset(name for name, module in _EXPORTS.items() if name == module)
+
+
+class _Package(types.ModuleType):
+    """The package module: importing a submodule binds it as an attribute of its package, which would
+    replace a public function of the same name (``solve``, ``sweep``, ``stationary``, ``turnpike``,
+    ``dissipativity``, ``mpc``); the function is kept."""
+
+    def __setattr__(self, name, value):
+        if name in _SHADOWED and isinstance(value, types.ModuleType):
+            return
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package
+
+
+def __getattr__(name: str):
+    if name == "__version__":
+        value = _version()
+    elif name in _EXPORTS:
+        module = _EXPORTS[name]
+        value = importlib.import_module(f"{__name__}.{module or name}")
+        if module is not None:
+            value = getattr(value, name)
+    else:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_EXPORTS) | {"__version__"})
 
 
 def _version() -> str:
@@ -58,8 +104,6 @@ def _version() -> str:
         pass
     return "0+unknown"
 
-
-__version__ = _version()
 
 __all__ = [
     "Beta", "Chaos", "Deterministic", "Gamma", "MultivariateNormal", "Normal", "Uniform",

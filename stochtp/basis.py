@@ -27,7 +27,7 @@ from functools import cached_property
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy import special, stats
+from scipy import special
 
 from .errors import ProblemError
 
@@ -70,6 +70,8 @@ class Family:
     @cached_property
     def germ(self):
         """The germ's law as a frozen :mod:`scipy.stats` distribution."""
+        from scipy import stats  # noqa: PLC0415  (only where germs are drawn or mapped)
+
         if self.name == "hermite":
             return stats.norm()
         if self.name == "legendre":
@@ -81,8 +83,8 @@ class Family:
 
     @property
     def support(self) -> tuple[float, float]:
-        lo, hi = self.germ.support()
-        return float(lo), float(hi)
+        """The interval the germ takes its values in."""
+        return _SUPPORTS[self.name]
 
     def sample(self, size, rng: np.random.Generator) -> np.ndarray:
         """Draw germ values ``ζ`` of the given size."""
@@ -177,6 +179,7 @@ class Family:
 
 
 _FAMILIES = ("hermite", "legendre", "laguerre", "jacobi")
+_SUPPORTS = {"hermite": (-np.inf, np.inf), "legendre": (-1.0, 1.0), "laguerre": (0.0, np.inf), "jacobi": (-1.0, 1.0)}
 
 
 def family(name: str, alpha: float = 0.0, beta: float = 0.0) -> Family:

@@ -6,7 +6,7 @@ from __future__ import annotations
 import os
 
 import numpy as np
-from scipy import stats
+from scipy.special import ndtr
 
 from .errors import InfeasibleError, ProblemError, SolveError
 from .lifting import Lifting
@@ -195,7 +195,7 @@ def violation_probability(rule: str, gap: np.ndarray, std: np.ndarray) -> np.nda
     gap, std = np.asarray(gap, dtype=float), np.asarray(std, dtype=float)
     with np.errstate(divide="ignore", invalid="ignore"):
         if rule == "gaussian":
-            out = stats.norm.sf(gap / std)
+            out = ndtr(-(gap / std))  # the normal tail P[Z > gap / std]
         else:
             out = np.where(gap > 0, std ** 2 / (std ** 2 + gap ** 2), 1.0)
     out = np.where(std > 0, out, np.where(gap >= 0, 0.0, 1.0))

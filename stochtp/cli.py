@@ -7,7 +7,6 @@ import os
 import sys
 
 from .errors import ProblemError, SolveError
-from .sweep import sweep
 
 __all__ = ["main"]
 
@@ -48,6 +47,7 @@ def _sweep_command(args) -> int:
     from concurrent.futures import ProcessPoolExecutor  # noqa: PLC0415
 
     from .spec import load_spec  # noqa: PLC0415
+    from .sweep import sweep  # noqa: PLC0415
     from .store import atomic_write_bytes  # noqa: PLC0415
 
     if args.workers < 1:

@@ -37,7 +37,7 @@ from typing import Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy import interpolate, special, stats
+from scipy import special
 
 from .basis import Family
 from .errors import ProblemError
@@ -208,6 +208,8 @@ class ScalarChaos:
             Force ``"inversion"`` (degree-one chaos) or ``"kde"``; by default the exact
             closed form when there is one (see :attr:`method`).
         """
+        from scipy import stats  # noqa: PLC0415  (only where a density is computed)
+
         x = np.asarray(x, dtype=float)
         m = self._pick(method)
         if m == "normal":
@@ -234,6 +236,8 @@ class ScalarChaos:
 
     def cdf(self, x: ArrayLike, *, method: str | None = None) -> np.ndarray:
         """Distribution function ``P[Y ≤ x]``."""
+        from scipy import stats  # noqa: PLC0415
+
         x = np.asarray(x, dtype=float)
         if self.method == "constant":
             return (x >= self.mean).astype(float)
@@ -409,6 +413,8 @@ class ScalarChaos:
         else:
             c[1:M] = phi[1:] * np.exp(-1j * n * h * lo)
             vals = h / np.pi * (0.5 + np.real(np.fft.fft(c)))
+        from scipy import interpolate  # noqa: PLC0415
+
         spline = interpolate.CubicSpline(grid, vals)
         self._cache[key] = spline
         return spline
@@ -462,6 +468,8 @@ class ScalarChaos:
 
     def _kde(self):
         if "kde" not in self._cache:
+            from scipy import stats  # noqa: PLC0415
+
             self._cache["kde"] = stats.gaussian_kde(self.sample(_KDE_DRAWS, seed=0))
         return self._cache["kde"]
 

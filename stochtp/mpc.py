@@ -59,7 +59,6 @@ from typing import Any, Sequence
 
 import numpy as np
 import pandas as pd
-from scipy import stats
 
 from .distributions import Deterministic
 from .errors import InfeasibleError, ProblemError, SolveError
@@ -871,6 +870,8 @@ class ClosedLoop:
         mean = float(np.mean(full)) if cnt else np.nan
         # fewer than two completed runs: no spread to estimate, so NaN intervals (never a ddof warning)
         se = float(np.std(full, ddof=1) / np.sqrt(cnt)) if cnt > 1 else np.nan
+        from scipy import stats  # noqa: PLC0415  (only where a quantile is computed)
+
         half = float(stats.t.ppf(0.5 + level / 2, cnt - 1) * se) if cnt > 1 else np.nan
         cost = pd.DataFrame([{"runs": cnt, "burn_in": burn_in, "mean": mean, "std_error": se,
                               "ci_low": mean - half, "ci_high": mean + half, "level": level}])
@@ -883,6 +884,8 @@ class ClosedLoop:
         return self.summarize()
 
     def _violations(self, level: float) -> pd.DataFrame:
+        from scipy import stats  # noqa: PLC0415
+
         rows = []
         for row in self.problem.chance_rows:
             K = self.steps if row.involves_input else self.steps + 1

@@ -21,7 +21,6 @@ from typing import Callable, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy import stats
 
 from .distributions import Distribution, MultivariateNormal, VectorChaos, vector_chaos
 from .errors import ProblemError
@@ -45,7 +44,9 @@ def tightening_factor(risk: float, rule: str) -> float:
         raise ProblemError(f"rule: expected one of {list(_RULES)}, got {rule!r}")
     if rule == "cantelli":
         return float(np.sqrt((1.0 - risk) / risk))
-    return float(stats.norm.ppf(1.0 - risk))
+    from scipy.special import ndtri  # noqa: PLC0415  (the normal quantile, as scipy.stats.norm.ppf computes it)
+
+    return float(ndtri(1.0 - risk))
 
 
 def _resolve_index(value, names: Sequence[str], what: str, argname: str) -> int:

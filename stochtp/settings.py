@@ -238,7 +238,7 @@ def check_casadi_options(options: Mapping[str, Any], argname: str) -> None:
     """Raise :class:`~stochtp.ProblemError` naming ``argname`` and an option that CasADi's ``nlpsol``
     does not have (with the close matches), or ``"ipopt"``, whose options belong in
     :attr:`Settings.ipopt`."""
-    names = _casadi_names()
+    names = _casadi_names() if options else frozenset()  # CasADi is asked only about a name given
     for key in options:
         if not isinstance(key, str):
             raise ProblemError(f"{argname}: expected CasADi option names (str), got {key!r}")
@@ -290,7 +290,8 @@ def _checked(field: str, value):
         return MappingProxyType(value)
     if kind == "clarabel":
         value = _mapping(value, name)
-        clarabel_settings(value, base=None, argname=name)
+        if _freeze(value) != _freeze(_FIELDS[field][0]):  # the defaults are checked against Clarabel by the tests
+            clarabel_settings(value, base=None, argname=name)
         return MappingProxyType(value)
     if kind == "structured":
         value = _mapping(value, name)
@@ -330,7 +331,8 @@ def _checked(field: str, value):
         steps = []
         for i, step in enumerate(value):
             step = _mapping(step, f"{name}[{i}]")
-            clarabel_settings(step, base=None, argname=f"{name}[{i}]")
+            if _freeze(step) not in map(_freeze, _FIELDS[field][0]):  # a default rung: checked by the tests
+                clarabel_settings(step, base=None, argname=f"{name}[{i}]")
             steps.append(MappingProxyType(step))
         return tuple(steps)
     if kind == "pair":

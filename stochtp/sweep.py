@@ -23,7 +23,6 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 import pandas as pd
-from tqdm import tqdm
 
 from . import errors as _errors
 from .errors import ProblemError, SolveError
@@ -393,6 +392,8 @@ def _run(points, db, out, method, settings, solver_options, casadi_options, exec
             _load_point(db, pt, p, out, errors)
         else:
             pending.append((pt, p))
+
+    from tqdm import tqdm  # noqa: PLC0415
 
     bar = tqdm(total=len(points), initial=len(points) - len(pending), desc="sweep", unit="point",
                disable=not progress, leave=False)

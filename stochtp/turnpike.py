@@ -16,7 +16,6 @@ from typing import Iterable, Mapping
 import numpy as np
 import pandas as pd
 from numpy.typing import ArrayLike
-from scipy import stats as _stats
 
 from .errors import ProblemError
 from .problem import StochasticLQ
@@ -310,6 +309,8 @@ def fit_rate(distances: pd.DataFrame, floor: float = 1e-9) -> Rate:
         return Rate(q=0.0, C=top, depths=int(keep.sum()), C_by_N={})
     depth = np.minimum(k, N - k)
     env = pd.Series(dist[keep]).groupby(depth[keep]).max()
+    from scipy import stats as _stats  # noqa: PLC0415
+
     slope = _stats.linregress(env.index.to_numpy(dtype=float), np.log(env.to_numpy())).slope \
         if len(env) > 1 else 0.0
 

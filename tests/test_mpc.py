@@ -1,6 +1,7 @@
 """Closed-loop stochastic MPC: checked against the open-loop PCE solution, an independent
 receding-horizon Riccati loop, the analytic stationary cost of the CSTR, and direct counts."""
 
+import importlib
 from concurrent.futures import ProcessPoolExecutor
 from types import SimpleNamespace
 
@@ -87,9 +88,8 @@ def test_explicit_screening_agrees_with_the_nlp_where_constraints_bind():
 
 
 def test_results_do_not_depend_on_the_lockstep_blocks(monkeypatch):
-    import sys
 
-    mpc_module = sys.modules["stochtp.mpc"]  # the module (st.mpc is the function)
+    mpc_module = importlib.import_module("stochtp.mpc")  # the module (st.mpc is the function)
     problem = st.examples.four_tank().replace(chance=[st.Chance(state="x1", upper=1.0, prob=0.9)])
     kw = dict(runs=5, seed=9, x0=[st.Uniform(0.5, 0.9)] + [st.Uniform(0.0, 0.5)] * 3, progress=False)
     whole = st.mpc(problem, 10, 6, **kw)

@@ -3,7 +3,7 @@ conic optimum, and steps whose OCP is proved infeasible are softened instead of 
 the run.  The plant is a mass–spring–damper with a first-order actuator, whose position
 bound the closed loop reaches often enough for all three paths to be taken."""
 
-import sys
+import importlib
 
 import numpy as np
 import pytest
@@ -13,7 +13,7 @@ from stochtp.solve import compiled_conic
 
 from test_robust import msd_problem
 
-mpc_module = sys.modules["stochtp.mpc"]  # the module (st.mpc is the function)
+mpc_module = importlib.import_module("stochtp.mpc")  # the module (st.mpc is the function)
 
 N, STEPS = 15, 40
 

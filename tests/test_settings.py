@@ -3,8 +3,8 @@ keep the defaults, the former keywords merge into it (and win), and unknown name
 the close matches before any solver runs."""
 
 import dataclasses
+import importlib
 import pickle
-import sys
 from types import SimpleNamespace
 
 import numpy as np
@@ -19,9 +19,9 @@ from stochtp.transcribe import pce as pce_module
 from stochtp.transcribe.base import DEFAULT_CLARABEL, DEFAULT_IPOPT, TIGHT_IPOPT
 from stochtp.transcribe.ipopt_options import IPOPT_OPTIONS
 
-solve_module = sys.modules["stochtp.solve"]
-checks_module = sys.modules["stochtp.checks"]
-stationary_module = sys.modules["stochtp.stationary"]  # st.stationary is the function
+solve_module = importlib.import_module("stochtp.solve")
+checks_module = importlib.import_module("stochtp.checks")
+stationary_module = importlib.import_module("stochtp.stationary")  # st.stationary is the function
 
 
 @pytest.fixture
@@ -35,7 +35,7 @@ def captured_nlp_options(monkeypatch):
         return original(name, nlp, options)
 
     monkeypatch.setattr(pce_module, "nlpsol", capture)
-    monkeypatch.setattr(sys.modules["stochtp.transcribe.moment"], "nlpsol", capture)
+    monkeypatch.setattr(importlib.import_module("stochtp.transcribe.moment"), "nlpsol", capture)
     return seen
 
 
@@ -54,15 +54,15 @@ def test_defaults_are_the_documented_module_constants():
     assert [dict(r) for r in s.conic_retries] == list(solve_module.CONIC_RETRIES)
     assert (s.moment_first_above, s.conic_time, s.gain_tol) == (solve_module.MOMENT_FIRST_ABOVE,
                                                               solve_module.CONIC_TIME, solve_module.GAIN_TOL)
-    scaling = sys.modules["stochtp.scaling"]
+    scaling = importlib.import_module("stochtp.scaling")
     assert (s.state_band, s.input_band, s.cost_band, s.row_band) == (
         scaling.STATE_BAND, scaling.INPUT_BAND, scaling.COST_BAND, scaling.ROW_BAND)
     assert (s.check_rtol, s.check_chance_rtol, s.check_prob_tol) == (1e-6, 1e-9, 5e-7)
-    assert s.memory_fraction == sys.modules["stochtp.checks"].MEMORY_FRACTION
+    assert s.memory_fraction == importlib.import_module("stochtp.checks").MEMORY_FRACTION
     # the tolerances that were module constants: the defaults are today's values, still importable
     assert (s.feasibility_tol, s.closed_form_rtol, s.screen_margin) == (1e-9, 1e-6, 1e-9)
     assert (checks_module.FEASIBILITY_TOL, solve_module.CLOSED_FORM_RTOL,
-            sys.modules["stochtp.mpc"].SCREEN_MARGIN) == (1e-9, 1e-6, 1e-9)
+            importlib.import_module("stochtp.mpc").SCREEN_MARGIN) == (1e-9, 1e-6, 1e-9)
     assert (s.stationary_active_tol, s.stationary_check_tol, s.stationary_lag_tol, s.stationary_lags) == (
         1e-6, 1e-9, 1e-11, (8, 4096))
     assert (stationary_module.ACTIVE_TOL, stationary_module.CHECK_TOL, stationary_module.LAG_TOL,
@@ -71,6 +71,30 @@ def test_defaults_are_the_documented_module_constants():
     doc = st.Settings.__doc__
     for f in dataclasses.fields(st.Settings):
         assert f.name in doc, f.name
+
+
+def test_the_default_solver_options_are_valid_for_the_installed_solvers():
+    # Settings() does not ask Clarabel or IPOPT about its own defaults (nothing is imported for it):
+    # they are checked here
+    from stochtp.settings import check_ipopt_options
+    from stochtp.transcribe.base import clarabel_names, clarabel_settings
+
+    s = st.Settings()
+    for name in ("clarabel", "clarabel_stationary"):
+        assert set(getattr(s, name)) <= clarabel_names()
+        clarabel_settings(getattr(s, name), base=None, argname=name)
+    for i, step in enumerate(s.conic_retries):
+        clarabel_settings(step, base=None, argname=f"conic_retries[{i}]")
+    for name in ("ipopt", "ipopt_chance"):
+        check_ipopt_options(getattr(s, name), name)
+    settings_module.check_casadi_options(s.casadi, "casadi")
+
+
+def test_a_changed_value_of_a_default_key_is_still_checked():
+    with pytest.raises(st.ProblemError, match="Settings.clarabel"):
+        st.Settings(clarabel={"max_iter": "many"})
+    with pytest.raises(st.ProblemError, match=r"Settings.conic_retries\[0\]"):
+        st.Settings(conic_retries=[{"tol_gap_abs": "small"}])
 
 
 def test_partial_options_keep_the_defaults_and_none_removes_a_key():
@@ -178,7 +202,7 @@ def test_an_unknown_ipopt_option_is_refused_before_casadi(scalar_noise, method, 
         raise AssertionError("CasADi saw the options")
 
     monkeypatch.setattr(pce_module, "nlpsol", refuse)
-    monkeypatch.setattr(sys.modules["stochtp.transcribe.moment"], "nlpsol", refuse)
+    monkeypatch.setattr(importlib.import_module("stochtp.transcribe.moment"), "nlpsol", refuse)
     with pytest.raises(st.ProblemError, match=r"^solver_options: 'print_levl' is not an IPOPT option; "
                                               r"did you mean 'print_level'"):
         st.solve(fresh(scalar_noise), 6, method=method, solver_options={"print_levl": 3})
@@ -285,7 +309,7 @@ def test_the_check_tolerances_are_the_settings_ones(scalar_noise):
     with pytest.raises(st.SolveError, match="dynamics_residual") as info:
         st.solve(scalar_noise, 8, settings=st.Settings(check_rtol=dyn / 10, conic_retries=()))
     assert info.value.status == "check_failed" and info.value.failed == ("dynamics_residual",)
-    verify = sys.modules["stochtp.checks"].verify
+    verify = importlib.import_module("stochtp.checks").verify
     with pytest.raises(st.SolveError, match="dynamics_residual"):
         verify(sol.problem, sol.lifting, sol.X, sol.U, settings=st.Settings(check_rtol=dyn / 10))
     assert verify(sol.problem, sol.lifting, sol.X, sol.U, rtol=dyn * 10,
@@ -420,7 +444,7 @@ def test_an_acceptable_ipopt_stop_is_held_to_the_settings_tolerance(scalar_noise
 
 
 def test_the_mpc_screen_margin_is_the_settings_one(scalar_noise):
-    mpc_module = sys.modules["stochtp.mpc"]
+    mpc_module = importlib.import_module("stochtp.mpc")
     # four tanks without noise: the ±2 chance constraints stay inactive, every step passes the screen
     problem = st.examples.four_tank().replace(w=[st.Deterministic(0.0)] * 4)
     default = st.mpc(problem, 10, 4, runs=2, seed=0, progress=False)

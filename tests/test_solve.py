@@ -1,6 +1,8 @@
 """The full causal PCE path against independent references: DARE/Lyapunov, Riccati, Monte Carlo,
 scipy.optimize, and the paper's closed forms."""
 
+import importlib
+
 import numpy as np
 import pytest
 from scipy import optimize, stats
@@ -311,7 +313,6 @@ def test_cost_magnitude_is_the_closed_form_cost_without_its_arrays(case):
 
 
 def test_cost_magnitude_builds_no_coefficient_array(monkeypatch):
-    import sys
 
     from stochtp.lifting import lift
     from stochtp.solve import cost_magnitude
@@ -323,8 +324,8 @@ def test_cost_magnitude_builds_no_coefficient_array(monkeypatch):
     lifting = lift(problem, N)
     expected = _old_cost_magnitude(problem, N, lifting)
     assert expected > 1.0
-    monkeypatch.setattr(sys.modules["stochtp.solve"], "solve_riccati", refuse)
-    monkeypatch.setattr(sys.modules["stochtp.transcribe.riccati"], "coefficient_arrays", refuse)
+    monkeypatch.setattr(importlib.import_module("stochtp.solve"), "solve_riccati", refuse)
+    monkeypatch.setattr(importlib.import_module("stochtp.transcribe.riccati"), "coefficient_arrays", refuse)
     assert cost_magnitude(problem, N, lifting) == pytest.approx(expected, rel=1e-11)
     # the conic path uses it: solving the problem builds no closed-form arrays either
     assert st.solve(problem, N, method="conic").stats["method"] == "conic"

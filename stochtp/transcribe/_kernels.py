@@ -3,17 +3,32 @@ the mean's affine passes of every method (:mod:`~stochtp.transcribe.feedback`).
 
 Each is a recursion over the steps of the horizon whose steps are a few small matrix products: in
 Python every product is a call of a few microseconds, which at ``n = 10`` and ``N = 400`` was most of
-an iterate's time.  Compiled by numba (cached on disk after the first call); the small products
-still go to BLAS through ``np.dot``.
+an iterate's time.  The small products still go to BLAS through ``np.dot``.
+
+numba compiles a kernel on its first call, not when this module is imported (numba itself is imported
+then), and caches it on disk: the first process after installing compiles (several seconds, announced
+once by a warning of the ``stochtp`` logger), every later one loads the cache (a few tenths of a second).  What makes a
+compilation long is kept out of the kernels: an array assigned to a slice (numba compiles the
+formatting of its shape-mismatch error, seconds on its own) is written element by element, and the
+arguments a kernel only reads are passed as read-only C-contiguous arrays, so that each kernel is
+compiled for one type signature whatever its callers hand it (a writeable and a read-only array are
+two signatures to numba).
 """
 
 from __future__ import annotations
 
+import functools
+import logging
+import threading
+
 import numpy as np
-from numba import njit
+
+__all__ = ["weighted_riccati", "closed_loop_covariances", "green_pass", "newton_band", "backward_affine",
+           "forward_affine", "Kernel"]
+
+_LOG = logging.getLogger("stochtp")
 
 
-@njit(cache=True)
 def _solve_spd(G, rhs):
     """``G⁻¹ rhs`` for a small symmetric ``G``: Cholesky, or LU with partial pivoting where ``G`` is
     not positive definite to working precision.  Returns ``(X, ok)``; ``ok`` is False if ``G`` is
@@ -77,7 +92,15 @@ def _solve_spd(G, rhs):
     return X, True
 
 
-@njit(cache=True)
+def _trace_product(P, W):
+    """``Σ_ij P_ij W_ij``, summed in the order of ``np.sum(P * W)``."""
+    s = 0.0
+    for i in range(P.shape[0]):
+        for j in range(P.shape[1]):
+            s += P[i, j] * W[i, j]
+    return s
+
+
 def weighted_riccati(AB, Wk, PN, W):
     """The backward Riccati pass of the fluctuations with the joint stage weights ``Wk`` (``(N + 1, n + m,
     n + m)``, of ``(x, u)``) and terminal weight ``PN``: ``M = [A B]'P[A B] + W(k)``, ``G = M_uu``,
@@ -89,36 +112,60 @@ def weighted_riccati(AB, Wk, PN, W):
     K = np.empty((N, m, n))
     Gs = np.empty((N, m, m))
     P = PN.copy()
-    value = np.sum(P * W[N])
+    value = _trace_product(P, W[N])
     ABT = np.ascontiguousarray(AB.T)
+    Guu = np.empty((m, m))
+    Mux = np.empty((m, n))
+    Mxu = np.empty((n, m))
     for k in range(N - 1, -1, -1):
-        M = ABT @ (P @ AB) + Wk[k]
-        Guu = np.ascontiguousarray(M[n:, n:])
-        Gs[k] = Guu
-        Kk, ok = _solve_spd(Guu, np.ascontiguousarray(M[n:, :n]))
+        M = ABT @ (P @ AB)
+        for i in range(n + m):
+            for j in range(n + m):
+                M[i, j] += Wk[k, i, j]
+        for i in range(m):
+            for j in range(m):
+                Guu[i, j] = M[n + i, n + j]
+                Gs[k, i, j] = M[n + i, n + j]
+            for j in range(n):
+                Mux[i, j] = M[n + i, j]
+        Kk, ok = _solve_spd(Guu, Mux)
         if not ok:
             return K, Gs, value, k
-        K[k] = Kk
-        P = M[:n, :n] - np.ascontiguousarray(M[:n, n:]) @ Kk
-        P = 0.5 * (P + P.T)
-        value += np.sum(P * W[k])
+        for i in range(m):
+            for j in range(n):
+                K[k, i, j] = Kk[i, j]
+        for i in range(n):
+            for j in range(m):
+                Mxu[i, j] = M[i, n + j]
+        T = Mxu @ Kk
+        for i in range(n):
+            for j in range(n):
+                P[i, j] = M[i, j] - T[i, j]
+        for i in range(n):
+            for j in range(i + 1, n):
+                s = 0.5 * (P[i, j] + P[j, i])
+                P[i, j] = s
+                P[j, i] = s
+        value += _trace_product(P, W[k])
     return K, Gs, value, -1
 
 
-@njit(cache=True)
 def closed_loop_covariances(Acl, W):
     """``Σ(0) = W(0)``, ``Σ(k + 1) = A_cl(k) Σ(k) A_cl(k)' + W(k + 1)``, kept symmetric."""
     N = Acl.shape[0]
     n = W.shape[1]
     Sig = np.empty((N + 1, n, n))
-    Sig[0] = W[0]
+    for i in range(n):
+        for j in range(n):
+            Sig[0, i, j] = W[0, i, j]
     for k in range(N):
-        S = Acl[k] @ Sig[k] @ Acl[k].T + W[k + 1]
-        Sig[k + 1] = 0.5 * (S + S.T)
+        S = Acl[k] @ Sig[k] @ Acl[k].T
+        for i in range(n):
+            for j in range(n):
+                Sig[k + 1, i, j] = 0.5 * ((S[i, j] + W[k + 1, i, j]) + (S[j, i] + W[k + 1, j, i]))
     return Sig
 
 
-@njit(cache=True)
 def green_pass(chat, c, d, B, Acl, G_inv, Sig, with_spread, forgotten, top):
     """The backward pass of :meth:`StructuredProblem._green` over ``β`` and ``α`` held by rows
     (``beta[i]`` is ``β_i(l)'``).  Returns ``(store, cap, band)``: ``store[i, cap + e]`` is entry
@@ -130,27 +177,42 @@ def green_pass(chat, c, d, B, Acl, G_inv, Sig, with_spread, forgotten, top):
     store = np.zeros((total, 2 * cap + 1))
     beta = np.zeros((total, n))
     alpha = np.zeros((total, m))
-    beta[N * R:] = c
+    for i in range(R):
+        for j in range(n):
+            beta[N * R + i, j] = c[i, j]
     band = 0
     hi = R
     for step in range(N - 1, -1, -1):
         lo, nxt = step * R, step * R + R
         live = beta[nxt:nxt + hi]
-        alpha[nxt:nxt + hi] = live @ B
-        beta[nxt:nxt + hi] = live @ Acl[step]
-        alpha[lo:nxt] = d
-        beta[lo:nxt] = chat[step]
+        la = live @ B
+        lb = live @ Acl[step]
+        for i in range(live.shape[0]):
+            for j in range(m):
+                alpha[nxt + i, j] = la[i, j]
+            for j in range(n):
+                beta[nxt + i, j] = lb[i, j]
+        for i in range(R):
+            for j in range(m):
+                alpha[lo + i, j] = d[i, j]
+            for j in range(n):
+                beta[lo + i, j] = chat[step, i, j]
         width = R + hi
         a_l = alpha[lo:lo + width]
         b_l = beta[lo:lo + width]
         block = (a_l @ G_inv[step]) @ a_l.T
         if with_spread:
-            block *= (b_l @ Sig[step]) @ b_l.T
+            spread = (b_l @ Sig[step]) @ b_l.T
+            for i in range(width):
+                for j in range(width):
+                    block[i, j] *= spread[i, j]
         band = max(band, width - 1)
         if width - 1 > cap:
             wider = max(width - 1, min(2 * cap, total))
             grown = np.zeros((total, 2 * wider + 1))
-            grown[:, wider - cap:wider + cap + 1] = store
+            for i in range(total):
+                for j in range(2 * cap + 1):
+                    grown[i, wider - cap + j] = store[i, j]
             store, cap = grown, wider
         for i in range(width):
             row = lo + i
@@ -171,7 +233,6 @@ def green_pass(chat, c, d, B, Acl, G_inv, Sig, with_spread, forgotten, top):
     return store, cap, band
 
 
-@njit(cache=True)
 def newton_band(G_rows, H_rows, J, a, r12, r21, r22, b, e2, fixed, kl, ku, out):
     """The Newton matrix of :class:`~stochtp.transcribe.structured._NewtonSystem`, its unknowns
     interleaved per output and each row divided by its largest entry, in LAPACK's band storage for
@@ -209,8 +270,9 @@ def newton_band(G_rows, H_rows, J, a, r12, r21, r22, b, e2, fixed, kl, ku, out):
         scale[2 * i + 1] = 1.0 / bottom if bottom > 0.0 else 1.0
     for j in range(p):
         cs, ct = 2 * j, 2 * j + 1  # the columns of dŝ_j and dθ_j
-        ab[kl:, cs] = 0.0
-        ab[kl:, ct] = 0.0
+        for r in range(kl, ab.shape[0]):
+            ab[r, cs] = 0.0
+            ab[r, ct] = 0.0
         for i in range(max(0, j - bg), min(p, j + bg + 1)):
             g = G_rows[j, bg + i - j]
             ab[on + 2 * i - cs, cs] = scale[2 * i] * (a[i] * g + (1.0 if i == j else 0.0))
@@ -228,13 +290,13 @@ def newton_band(G_rows, H_rows, J, a, r12, r21, r22, b, e2, fixed, kl, ku, out):
     return ab, scale
 
 
-@njit(cache=True)
 def backward_affine(Acl, b, last):
     """``p(N) = last``, ``p(k) = A_cl(k)'(b(k) + p(k + 1)) + c(k)`` for ``b = (b(k), c(k))`` stacked as
     ``(2, N, n)``: the linear part of the mean's value function (:func:`~stochtp.transcribe.feedback._affine_backward`)."""
     N, n = Acl.shape[0], Acl.shape[1]
     p = np.empty((N + 1, n))
-    p[N] = last
+    for i in range(n):
+        p[N, i] = last[i]
     for k in range(N - 1, -1, -1):
         for i in range(n):
             s = b[1, k, i]
@@ -244,12 +306,12 @@ def backward_affine(Acl, b, last):
     return p
 
 
-@njit(cache=True)
 def forward_affine(Acl, offset, x0):
     """``x(0) = x0``, ``x(k + 1) = A_cl(k) x(k) + offset(k)``."""
     N, n = Acl.shape[0], Acl.shape[1]
     x = np.empty((N + 1, n))
-    x[0] = x0
+    for i in range(n):
+        x[0, i] = x0[i]
     for k in range(N):
         for i in range(n):
             s = offset[k, i]
@@ -257,3 +319,119 @@ def forward_affine(Acl, offset, x0):
                 s += Acl[k, i, j] * x[k, j]
             x[k + 1, i] = s
     return x
+
+
+# --- compiled on first call ---------------------------------------------------------------------------
+
+#: Compiled functions the kernels call (numba resolves them when it compiles a kernel).
+_HELPERS = ("_solve_spd", "_trace_product")
+
+_LOCK = threading.Lock()
+_JIT = None
+
+
+def _announcer(listener_class):
+    """A numba event listener (a subclass of ``listener_class``, numba's ``Listener``) that logs one
+    warning, the first time in this process that numba compiles one of these kernels; numba loads them
+    from its cache otherwise, and then sends no event."""
+
+    class Announcer(listener_class):
+        announced = False
+
+        def on_start(self, event):
+            dispatcher = event.data["dispatcher"]
+            if self.announced or getattr(dispatcher.py_func, "__module__", None) != __name__:
+                return
+            self.announced = True
+            where = getattr(getattr(dispatcher, "stats", None), "cache_path", None)
+            _LOG.warning("stochtp: numba is compiling stochtp's kernels, once after installing or upgrading "
+                         "(several seconds)%s", f"; they are cached in {where}" if where else "")
+
+        def on_end(self, event):
+            pass
+
+    return Announcer()
+
+
+def _jit():
+    """numba's ``njit(cache=True)``, numba imported and the helpers compiled-on-demand on first use."""
+    global _JIT
+    with _LOCK:
+        if _JIT is None:
+            from numba import njit  # noqa: PLC0415  (only where a compiled kernel runs)
+            from numba.core import event  # noqa: PLC0415
+
+            event.register("numba:compile", _announcer(event.Listener))
+            jit = njit(cache=True)
+            module = globals()
+            for name in _HELPERS:
+                module[name] = jit(module[name])
+            _JIT = jit
+    return _JIT
+
+
+def _read_only(a):
+    """``a`` as a read-only C-contiguous array (a view where it already is C-contiguous)."""
+    if not isinstance(a, np.ndarray):
+        return a
+    a = np.ascontiguousarray(a)
+    if a.flags.writeable:
+        a = a.view()
+        a.flags.writeable = False
+    return a
+
+
+class Kernel:
+    """A kernel compiled by numba on its first call.
+
+    Parameters
+    ----------
+    py_func : callable
+        The kernel in Python (numba's dialect), as :attr:`py_func`.
+    writes : sequence of int
+        The positions of the arguments it writes into; every other array argument is read only and
+        is handed over as a read-only C-contiguous array, one compiled signature for all callers.
+    """
+
+    def __init__(self, py_func, writes=()):
+        self.py_func = py_func
+        self.writes = frozenset(writes)
+        self._dispatcher = None
+        functools.update_wrapper(self, py_func)
+
+    @property
+    def dispatcher(self):
+        """numba's dispatcher of the kernel (created, not compiled, on first access)."""
+        if self._dispatcher is None:
+            self._dispatcher = _jit()(self.py_func)
+        return self._dispatcher
+
+    def prepare(self, args: tuple) -> tuple:
+        return tuple(a if i in self.writes else _read_only(a) for i, a in enumerate(args))
+
+    def __call__(self, *args):
+        return self.dispatcher(*self.prepare(args))
+
+    def __repr__(self) -> str:
+        return f"<stochtp kernel {self.py_func.__name__}>"
+
+
+class _NewtonBand(Kernel):
+    """:func:`newton_band`, whose buffer ``out`` is used only where it has the band's shape: any other
+    is replaced by a Fortran-ordered one of a shape the band never has (its column count ``2p`` is
+    even), so the kernel is compiled once, for a Fortran-ordered buffer."""
+
+    def prepare(self, args: tuple) -> tuple:
+        args = super().prepare(args)
+        G_rows, kl, ku, out = args[0], args[10], args[11], args[12]
+        if out.shape != (2 * kl + ku + 1, 2 * G_rows.shape[0]):
+            args = args[:12] + (np.empty((2, 3), order="F"),)
+        return args
+
+
+weighted_riccati = Kernel(weighted_riccati)
+closed_loop_covariances = Kernel(closed_loop_covariances)
+green_pass = Kernel(green_pass)
+newton_band = _NewtonBand(newton_band, writes=(12,))
+backward_affine = Kernel(backward_affine)
+forward_affine = Kernel(forward_affine)

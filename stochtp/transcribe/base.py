@@ -9,14 +9,18 @@ from __future__ import annotations
 
 import difflib
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import TYPE_CHECKING, Any, Mapping
 
-import clarabel
+import functools
+
 import numpy as np
 
 from ..errors import ProblemError
 
-__all__ = ["RawSolution", "DEFAULT_IPOPT", "TIGHT_IPOPT", "DEFAULT_CLARABEL", "CLARABEL_SETTINGS",
+if TYPE_CHECKING:
+    import clarabel
+
+__all__ = ["RawSolution", "DEFAULT_IPOPT", "TIGHT_IPOPT", "DEFAULT_CLARABEL", "clarabel_names",
            "clarabel_settings", "cone_scale", "iteration_count"]
 
 #: IPOPT options every NLP starts from: silent.
@@ -34,9 +38,19 @@ TIGHT_IPOPT = {"tol": 1e-10, "constr_viol_tol": 1e-10, "bound_relax_factor": 1e-
 DEFAULT_CLARABEL = {"verbose": False, "tol_gap_abs": 1e-9, "tol_gap_rel": 1e-9, "tol_feas": 1e-9,
                     "tol_ktratio": 1e-8, "max_iter": 200}
 
-#: The names of Clarabel's settings (the attributes of ``clarabel.DefaultSettings()``).
-CLARABEL_SETTINGS = frozenset(a for a in dir(clarabel.DefaultSettings())
-                              if not a.startswith("_") and a != "default")
+
+@functools.lru_cache(maxsize=1)
+def clarabel_names() -> frozenset[str]:
+    """The names of Clarabel's settings (the attributes of ``clarabel.DefaultSettings()``)."""
+    import clarabel  # noqa: PLC0415  (only where a conic problem is set up)
+
+    return frozenset(a for a in dir(clarabel.DefaultSettings()) if not a.startswith("_") and a != "default")
+
+
+def __getattr__(name: str):
+    if name == "CLARABEL_SETTINGS":  # the names of Clarabel's settings, read from Clarabel on first use
+        return clarabel_names()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def clarabel_settings(options: Mapping[str, Any] | None, *, base: Mapping[str, Any] | None = DEFAULT_CLARABEL,
@@ -47,13 +61,16 @@ def clarabel_settings(options: Mapping[str, Any] | None, *, base: Mapping[str, A
     Raises :class:`~stochtp.ProblemError` naming ``argname`` and an unknown key (with the close
     matches among Clarabel's settings), or a value Clarabel refuses.
     """
+    import clarabel  # noqa: PLC0415
+
+    names = clarabel_names()
     settings = clarabel.DefaultSettings()
     for key, value in {**(base or {}), **(options or {})}.items():
-        if key not in CLARABEL_SETTINGS:
-            close = difflib.get_close_matches(str(key), sorted(CLARABEL_SETTINGS), n=3)
+        if key not in names:
+            close = difflib.get_close_matches(str(key), sorted(names), n=3)
             hint = f"; did you mean {', '.join(map(repr, close))}?" if close else ""
             raise ProblemError(f"{argname}: {key!r} is not a Clarabel setting{hint} (expected one of "
-                               f"{sorted(CLARABEL_SETTINGS)})")
+                               f"{sorted(names)})")
         try:
             setattr(settings, key, value)
         except (TypeError, ValueError, OverflowError) as exc:

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import time
 
-import clarabel
 import numpy as np
 import scipy.sparse as sp
 
@@ -146,6 +145,8 @@ class ConicTranscription(CausalQP):
         self.A = sp.vstack(blocks, format="csc")
         self.b0 = np.concatenate(b0)
         self.bp = sp.vstack(bp, format="csr")
+        import clarabel  # noqa: PLC0415  (only where a conic problem is built)
+
         cones = [clarabel.ZeroConeT(neq)]
         if ns + n_soft:
             cones.append(clarabel.NonnegativeConeT(ns + n_soft))
@@ -189,6 +190,8 @@ class ConicTranscription(CausalQP):
         # ~30 % but its answer then depends, at the level of rounding, on the solves before it, and
         # closed-loop runs must not depend on which worker ran them
         P = self.P if cost_scale == 1.0 else self.P / cost_scale
+        import clarabel  # noqa: PLC0415
+
         solver = clarabel.DefaultSolver(P, q, self.A, b, self.cone_list, self.clarabel)
         out = solver.solve()
         solve_s = time.perf_counter() - t0

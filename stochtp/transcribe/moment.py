@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import time
 
-import casadi as ca
 import numpy as np
 import scipy.sparse as sp
 
@@ -124,6 +123,8 @@ class MomentTranscription:
 
     # -- the NLP -----------------------------------------------------------------------------
     def _build(self, settings: Settings):
+        import casadi as ca  # noqa: PLC0415  (CasADi only for the NLP methods)
+
         P, N, lf = self.problem, self.N, self.lifting
         n, m = P.n, P.m
         A, B = ca.DM(P.A), ca.DM(P.B)
@@ -297,6 +298,8 @@ class MomentTranscription:
         CasADi's MX algorithmic differentiation of the mapped step this evaluates the Jacobian and
         the Hessian about three times faster and spares the differentiation at build time.
         """
+        import casadi as ca  # noqa: PLC0415  (CasADi only for the NLP methods)
+
         P, N = self.problem, self.N
         n, m = P.n, P.m
         nt, nr, nb = n * (n + 1) // 2, len(P.chance_rows), self.block

@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import time
 
-import casadi as ca
+from typing import TYPE_CHECKING
+
 import numpy as np
 import scipy.sparse as sp
 
@@ -22,11 +23,16 @@ from ..settings import Settings, resolve_settings
 from .base import DEFAULT_IPOPT, RawSolution, cone_scale, iteration_count
 from .causal import CausalQP
 
+if TYPE_CHECKING:
+    import casadi as ca
+
 __all__ = ["PCETranscription", "RawSolution", "cone_scale", "iteration_count", "to_casadi", "DEFAULT_IPOPT"]
 
 
 def to_casadi(M: sp.spmatrix) -> ca.DM:
     """A scipy sparse matrix as a CasADi sparse ``DM`` (structure kept)."""
+    import casadi as ca  # noqa: PLC0415  (CasADi only for the NLP methods)
+
     M = sp.csc_matrix(M)
     M.sort_indices()
     sparsity = ca.Sparsity(M.shape[0], M.shape[1], M.indptr.astype(np.int64).tolist(),
@@ -39,6 +45,8 @@ def nlpsol(name: str, nlp: dict, options: dict):
     """``casadi.nlpsol(name, "ipopt", nlp, options)``; options CasADi refuses while building the
     solver (a value of the wrong type: the names are checked before) are a
     :class:`~stochtp.ProblemError`."""
+    import casadi as ca  # noqa: PLC0415  (CasADi only for the NLP methods)
+
     try:
         return ca.nlpsol(name, "ipopt", nlp, options)
     except RuntimeError as exc:
@@ -84,6 +92,8 @@ class PCETranscription(CausalQP):
           ``s_i = κ_i (λ_i² v_i − (b_i − m_i)²)``, ``∇s_i = 2κ_i (λ_i² Σ_b r_b ∇r_b + (b_i − m_i) ∇m_i)``;
         * the Hessian of the Lagrangian is ``σ H + 2 R' diag(S'(μ∘κ∘λ²)) R − 2 M' diag(μ∘κ) M``.
         """
+        import casadi as ca  # noqa: PLC0415  (CasADi only for the NLP methods)
+
         P = self.problem
         z = ca.MX.sym("z", self.nz)
         p = ca.MX.sym("p", P.n)
