@@ -484,6 +484,35 @@ def mpc_page(results: Path, plots: Plots) -> str:
     return "\n".join(lines)
 
 
+STARTUP_INTRO = (
+    "What a new process pays before and during its first solve, each case in a fresh interpreter (the median of "
+    "the repeats): the import of `numpy` and `pandas` (the baseline), of `stochtp`, of `stochtp` with every "
+    "public name resolved, `stochtp --help`, and the first structured solve of the CSTR with "
+    "P[x_B ≥ −0.3] ≥ 0.8 at N = 200, with numba's cache empty (the first process after installing: the "
+    "kernels compile, announced by one warning) and filled by an earlier process. The import cases time the "
+    "whole process, the solve cases the solve call alone (`process` is the whole process).")
+
+
+@page("startup", "Startup: imports and the first solve")
+def startup_page(results: Path, plots: Plots) -> str:
+    title, command = PAGES["startup"][0], "python benchmarks/bench_startup.py"
+    if not have(results, ["startup.csv"]):
+        return missing(title, command, ["startup.csv"], STARTUP_INTRO)
+    raw = pd.read_csv(results / "startup.csv")
+    frame = raw.rename(columns={"seconds": "median", "min_s": "min", "max_s": "max",
+                                "process_s": "process", "peak_mb": "peak MB", "over_baseline_s": "over baseline",
+                                "announced": "compiles announced"})
+    frame = frame[["what", "median", "min", "max", "over baseline", "process", "peak MB", "repeats",
+                   "compiles announced"]]
+    lines = header(title, command, ["startup.csv"], STARTUP_INTRO)
+    def signed(v) -> str:
+        return seconds(v) if v is None or not np.isfinite(v) else ("+" if v >= 0 else "−") + seconds(abs(v))
+
+    lines += [table(frame, {c: seconds for c in ("median", "min", "max", "process")}
+                    | {"over baseline": signed, "peak MB": lambda v: fmt(v, 3)}), ""]
+    return "\n".join(lines)
+
+
 # -- driver -------------------------------------------------------------------------------------
 
 def _write_text(path: Path, text: str) -> None:

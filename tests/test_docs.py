@@ -73,6 +73,9 @@ def test_benchmark_pages_come_from_the_results_files(tmp_path):
     row = summary.iloc[0]
     assert f"| {row['method']} | {row['problems']} | {row['right']} |" in written["robust"]
     assert (out / "solvers_time.png").is_file()
+    startup = pd.read_csv(results / "startup.csv").set_index("case")
+    assert f"| {startup.loc['import', 'what']} | {pages.seconds(startup.loc['import', 'seconds'])} |" \
+        in written["startup"]
 
     # with long.csv present: one table per problem, the plot, the fit
     rows = [{"problem": prob, "N": N, "method": method, "rep": rep, "seconds": 1e-3 * N * (rep + 1),
