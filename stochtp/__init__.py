@@ -18,6 +18,10 @@ with (solver options, the retry ladder, thresholds, the check's tolerances):
 
 ``st.__version__`` is the version of the installed distribution (``pyproject.toml`` is the one
 place it is written).
+
+``import stochtp`` imports nothing else: each name imports its module when it is first used, and
+each module the dependencies it needs (CasADi, Clarabel, numba, matplotlib, ``scipy.stats``) where
+it uses them.
 """
 
 import importlib
