@@ -6,7 +6,7 @@ from __future__ import annotations
 import os
 
 import numpy as np
-from scipy import stats
+from scipy.special import ndtr
 
 from .errors import InfeasibleError, ProblemError, SolveError
 from .lifting import Lifting
@@ -196,7 +196,7 @@ def violation_probability(rule: str, gap: np.ndarray, std: np.ndarray) -> np.nda
     gap, std = np.asarray(gap, dtype=float), np.asarray(std, dtype=float)
     with np.errstate(divide="ignore", invalid="ignore"):
         if rule == "gaussian":
-            out = stats.norm.sf(gap / std)
+            out = ndtr(-(gap / std))  # the normal tail P[Z > gap / std]
         else:
             out = np.where(gap > 0, std ** 2 / (std ** 2 + gap ** 2), 1.0)
     out = np.where(std > 0, out, np.where(gap >= 0, 0.0, 1.0))
@@ -437,10 +437,7 @@ def _raise_if_failed(report: dict, tolerance: dict, status: str, iterations, N: 
     tolerances; ``error.failed`` names them and ``error.report`` holds the report."""
     failed = [k for k, v in report.items() if not v <= tolerance[k]]
     if failed:
-        error = SolveError(f"the solver reported {status!r} but the solution fails the a-posteriori check "
-                           f"({', '.join(f'{k} = {report[k]:.3g} > {tolerance[k]:g}' for k in failed)}; "
-                           "residuals relative to the problem's scale)",
-                           status="check_failed", iterations=iterations, horizon=N)
-        error.failed = tuple(failed)  # which of the report's residuals failed
-        error.report = report
-        raise error
+        raise SolveError(f"the solver reported {status!r} but the solution fails the a-posteriori check "
+                         f"({', '.join(f'{k} = {report[k]:.3g} > {tolerance[k]:g}' for k in failed)}; "
+                         "residuals relative to the problem's scale)",
+                         status="check_failed", iterations=iterations, horizon=N, failed=failed, report=report)

@@ -30,11 +30,15 @@ from .errors import ProblemError
 from .transcribe.base import DEFAULT_CLARABEL, DEFAULT_IPOPT, TIGHT_IPOPT, clarabel_settings
 from .transcribe.ipopt_options import IPOPT_OPTIONS
 
-__all__ = ["Settings", "DEFAULT_SETTINGS", "resolve_settings", "check_ipopt_options", "check_casadi_options",
+__all__ = ["Settings", "DEFAULT_SETTINGS", "METHOD_NAMES", "resolve_settings", "check_ipopt_options", "check_casadi_options",
            "CONIC_RETRIES", "MOMENT_FIRST_ABOVE", "CONIC_TIME", "GAIN_TOL", "CHECK_RTOL", "CHECK_CHANCE_RTOL",
            "CHECK_PROB_TOL", "FEASIBILITY_TOL", "CLOSED_FORM_RTOL", "MEMORY_FRACTION", "STATE_BAND", "INPUT_BAND",
            "COST_BAND", "ROW_BAND", "SCREEN_MARGIN", "STATIONARY_CLARABEL", "STATIONARY_ACTIVE_TOL",
            "STATIONARY_CHECK_TOL", "STATIONARY_LAG_TOL", "STATIONARY_LAGS", "STRUCTURED"]
+
+#: The solution methods of :func:`~stochtp.solve`, :func:`~stochtp.sweep`, :func:`~stochtp.mpc` and spec
+#: files (``"auto"`` picks among them): the one list every layer validates a method name against.
+METHOD_NAMES = ("conic", "pce", "moment", "structured", "riccati")
 
 #: Clarabel settings of the conic path's later attempts, after one that stopped short of its
 #: tolerances (``AlmostSolved``, ``InsufficientProgress``): Clarabel's own defaults, then 1e-7.
@@ -235,7 +239,7 @@ def check_casadi_options(options: Mapping[str, Any], argname: str) -> None:
     """Raise :class:`~stochtp.ProblemError` naming ``argname`` and an option that CasADi's ``nlpsol``
     does not have (with the close matches), or ``"ipopt"``, whose options belong in
     :attr:`Settings.ipopt`."""
-    names = _casadi_names()
+    names = _casadi_names() if options else frozenset()  # CasADi is asked only about a name given
     for key in options:
         if not isinstance(key, str):
             raise ProblemError(f"{argname}: expected CasADi option names (str), got {key!r}")
@@ -287,7 +291,8 @@ def _checked(field: str, value):
         return MappingProxyType(value)
     if kind == "clarabel":
         value = _mapping(value, name)
-        clarabel_settings(value, base=None, argname=name)
+        if _freeze(value) != _freeze(_FIELDS[field][0]):  # the defaults are checked against Clarabel by the tests
+            clarabel_settings(value, base=None, argname=name)
         return MappingProxyType(value)
     if kind == "structured":
         value = _mapping(value, name)
@@ -332,7 +337,8 @@ def _checked(field: str, value):
         steps = []
         for i, step in enumerate(value):
             step = _mapping(step, f"{name}[{i}]")
-            clarabel_settings(step, base=None, argname=f"{name}[{i}]")
+            if _freeze(step) not in map(_freeze, _FIELDS[field][0]):  # a default rung: checked by the tests
+                clarabel_settings(step, base=None, argname=f"{name}[{i}]")
             steps.append(MappingProxyType(step))
         return tuple(steps)
     if kind == "pair":

@@ -23,13 +23,11 @@ whenever that exists (an exact ℓ1 penalty).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 
-import clarabel
 import numpy as np
 import scipy.sparse as sp
 
-from ..errors import ProblemError
+from ..errors import Certificate, ProblemError
 from ..lifting import Lifting
 from ..problem import StochasticLQ
 from ..settings import Settings, resolve_settings
@@ -37,41 +35,6 @@ from .base import DEFAULT_CLARABEL, RawSolution, clarabel_settings
 from .causal import CausalQP
 
 __all__ = ["ConicTranscription", "Certificate", "DEFAULT_CLARABEL", "clarabel_settings"]
-
-
-@dataclass(frozen=True)
-class Certificate:
-    """A verified primal infeasibility certificate, reduced to what a user acts on.
-
-    Attributes
-    ----------
-    constraint : int
-        Index in ``problem.chance`` of the constraint the certificate weighs most.
-    side : str
-        ``"lower"`` or ``"upper"``.
-    step : int
-        The step ``k`` of that cone.
-    weight : float
-        Its share of the certificate's total weight (0..1).
-    label : str
-        The constraint's label.
-    residual : float
-        ``‖A'y‖∞ / ‖|A|'|y|‖∞``, the relative violation of the Farkas condition ``A'y = 0``.
-    gap : float
-        ``b'y / (‖b‖∞ ‖y‖₁)`` (< 0 for a certificate).
-    """
-
-    constraint: int
-    side: str
-    step: int
-    weight: float
-    label: str
-    residual: float
-    gap: float
-
-    def __str__(self) -> str:
-        return (f"{self.label}, {self.side} side at k = {self.step} ({100 * self.weight:.0f} % of the "
-                f"certificate's weight)")
 
 
 class ConicTranscription(CausalQP):
@@ -182,6 +145,8 @@ class ConicTranscription(CausalQP):
         self.A = sp.vstack(blocks, format="csc")
         self.b0 = np.concatenate(b0)
         self.bp = sp.vstack(bp, format="csr")
+        import clarabel  # noqa: PLC0415  (only where a conic problem is built)
+
         cones = [clarabel.ZeroConeT(neq)]
         if ns + n_soft:
             cones.append(clarabel.NonnegativeConeT(ns + n_soft))
@@ -234,6 +199,8 @@ class ConicTranscription(CausalQP):
         # ~30 % but its answer then depends, at the level of rounding, on the solves before it, and
         # closed-loop runs must not depend on which worker ran them
         P = self.P if cost_scale == 1.0 else self.P / cost_scale
+        import clarabel  # noqa: PLC0415
+
         solver = clarabel.DefaultSolver(P, q, self.A, b, self.cone_list, settings)
         out = solver.solve()
         solve_s = time.perf_counter() - t0
@@ -246,6 +213,24 @@ class ConicTranscription(CausalQP):
                            build_s=self.build_s, objective=float(out.obj_val) * cost_scale,
                            certificate=self.certificate(y, b) if infeasible else None,
                            slack=z[self.soft_col:] if self.soft is not None else None)
+
+    def constraint_slacks(self, slack: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(largest, total)``: the largest slack and the sum of the slacks of each chance constraint
+        (one entry per ``problem.chance``, over its steps and sides), from the slacks of a softened
+        solve (``RawSolution.slack``, one per side of a cone; a negative rounding residue counts as 0)."""
+        if self.soft is None:
+            raise ProblemError("constraint_slacks: this transcription is not softened (soft=None)")
+        slack = np.asarray(slack, dtype=float)
+        if slack.shape != (len(self.sides),):
+            raise ProblemError(f"slack: expected one slack per cone side, shape ({len(self.sides)},), "
+                               f"got {slack.shape}")
+        rows = len(self.problem.chance_rows)
+        largest, total = np.zeros(rows), np.zeros(rows)
+        for (group, _, _), t in zip(self.sides, np.maximum(slack, 0.0)):
+            i = self.groups[group][0].index
+            largest[i] = max(largest[i], t)
+            total[i] += t
+        return largest, total
 
     def certificate(self, y: np.ndarray, b: np.ndarray) -> Certificate | None:
         """Check a Farkas vector ``y`` (``y ∈ K*``, ``A'y ≈ 0``, ``b'y < 0``) in numpy and reduce it

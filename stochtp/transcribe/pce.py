@@ -12,7 +12,8 @@ from __future__ import annotations
 import math
 import time
 
-import casadi as ca
+from typing import TYPE_CHECKING
+
 import numpy as np
 import scipy.sparse as sp
 
@@ -23,11 +24,18 @@ from ..settings import Settings, resolve_settings
 from .base import DEFAULT_IPOPT, RawSolution, cone_scale, iteration_count
 from .causal import CausalQP
 
-__all__ = ["PCETranscription", "Deadline", "RawSolution", "cone_scale", "iteration_count", "to_casadi", "DEFAULT_IPOPT"]
+if TYPE_CHECKING:
+    import casadi as ca
+
+    from .deadline import Deadline
+
+__all__ = ["PCETranscription", "RawSolution", "cone_scale", "iteration_count", "to_casadi", "DEFAULT_IPOPT"]
 
 
 def to_casadi(M: sp.spmatrix) -> ca.DM:
     """A scipy sparse matrix as a CasADi sparse ``DM`` (structure kept)."""
+    import casadi as ca  # noqa: PLC0415  (CasADi only for the NLP methods)
+
     M = sp.csc_matrix(M)
     M.sort_indices()
     sparsity = ca.Sparsity(M.shape[0], M.shape[1], M.indptr.astype(np.int64).tolist(),
@@ -36,61 +44,10 @@ def to_casadi(M: sp.spmatrix) -> ca.DM:
     return ca.DM(sparsity, ca.DM(M.data.tolist()))
 
 
-class Deadline(ca.Callback):
-    """An IPOPT iteration callback that stops the run (status ``"User_Requested_Stop"``) at the first
-    iteration that begins after ``at`` (a :func:`time.perf_counter` time; ``math.inf``: never).
-
-    Built once with the NLP, so that the deadline of each solve is set without rebuilding it
-    (IPOPT's own ``max_wall_time`` is an option fixed when CasADi builds the solver, and it bounds
-    each IPOPT run, not a method's several runs).  ``stops`` counts the runs it stopped.
-
-    Examples
-    --------
-    >>> import time, casadi as ca
-    >>> from stochtp.transcribe.pce import Deadline, nlpsol
-    >>> x = ca.MX.sym("x", 2)
-    >>> nlp = {"x": x, "f": ca.sumsqr(x - 1) + ca.sum1(ca.exp(x)), "g": x[0] - x[1]}
-    >>> deadline = Deadline(2, 1, 0)
-    >>> solver = nlpsol("f", nlp, {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes"},
-    ...                            "iteration_callback": deadline})
-    >>> _ = solver(x0=[3.0, -2.0], lbg=0, ubg=0); solver.stats()["return_status"]
-    'Solve_Succeeded'
-    >>> deadline.at = time.perf_counter()
-    >>> _ = solver(x0=[3.0, -2.0], lbg=0, ubg=0); solver.stats()["return_status"], deadline.stops
-    ('User_Requested_Stop', 1)
-    """
-
-    def __init__(self, nx: int, ng: int, np_: int):
-        ca.Callback.__init__(self)
-        self._sizes = {"x": nx, "lam_x": nx, "g": ng, "lam_g": ng, "lam_p": np_, "f": 1}
-        self.at = math.inf
-        self.stops = 0
-        self.construct("stochtp_deadline", {})
-
-    def get_n_in(self):
-        return ca.nlpsol_n_out()
-
-    def get_n_out(self):
-        return 1
-
-    def get_name_in(self, i):
-        return ca.nlpsol_out(i)
-
-    def get_name_out(self, i):
-        return "stop"
-
-    def get_sparsity_in(self, i):
-        return ca.Sparsity.dense(self._sizes[ca.nlpsol_out(i)], 1)
-
-    def eval(self, arg):
-        if time.perf_counter() > self.at:
-            self.stops += 1
-            return [1]
-        return [0]
-
-
 def nlp_deadline(nlp: dict) -> Deadline:
-    """The :class:`Deadline` callback of an NLP ``{"x", "p", "g", ...}``."""
+    """The :class:`~stochtp.transcribe.deadline.Deadline` callback of an NLP ``{"x", "p", "g", ...}``."""
+    from .deadline import Deadline  # noqa: PLC0415  (CasADi only for the NLP methods)
+
     size = lambda key: int(nlp[key].numel()) if key in nlp else 0  # noqa: E731
     return Deadline(size("x"), size("g"), size("p"))
 
@@ -99,6 +56,8 @@ def nlpsol(name: str, nlp: dict, options: dict):
     """``casadi.nlpsol(name, "ipopt", nlp, options)``; options CasADi refuses while building the
     solver (a value of the wrong type: the names are checked before) are a
     :class:`~stochtp.ProblemError`."""
+    import casadi as ca  # noqa: PLC0415  (CasADi only for the NLP methods)
+
     try:
         return ca.nlpsol(name, "ipopt", nlp, options)
     except RuntimeError as exc:
@@ -144,6 +103,8 @@ class PCETranscription(CausalQP):
           ``s_i = κ_i (λ_i² v_i − (b_i − m_i)²)``, ``∇s_i = 2κ_i (λ_i² Σ_b r_b ∇r_b + (b_i − m_i) ∇m_i)``;
         * the Hessian of the Lagrangian is ``σ H + 2 R' diag(S'(μ∘κ∘λ²)) R − 2 M' diag(μ∘κ) M``.
         """
+        import casadi as ca  # noqa: PLC0415  (CasADi only for the NLP methods)
+
         P = self.problem
         z = ca.MX.sym("z", self.nz)
         p = ca.MX.sym("p", P.n)
