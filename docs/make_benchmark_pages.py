@@ -568,6 +568,9 @@ def fastpath_page(results: Path, plots: Plots) -> str:
             where = f" on the {', '.join(sorted(raw['size'].unique()))} members ({raw['member'].nunique()})"
         lines += [f"## {label}", "", f"`results/{name}_summary.csv`{where}:", ""]
         lines += _fastpath_tables(raw, summary)
+    return "\n".join(lines)
+
+
 STARTUP_INTRO = (
     "What a new process pays before and during its first solve, each case in a fresh interpreter (the median of "
     "the repeats): the import of `numpy` and `pandas` (the baseline), of `stochtp`, of `stochtp` with every "

@@ -13,7 +13,7 @@ The result types the functions return are exported too (:class:`Solution`, :clas
 for ``isinstance`` checks and annotations.  :class:`Settings` holds everything a solve can be tuned
 with (solver options, the retry ladder, thresholds, the check's tolerances):
 
->>> st.Attempt(**sol.stats["attempts"][0]).outcome
+>>> sol.stats["attempts"][0].outcome
 'accepted'
 
 ``st.__version__`` is the version of the installed distribution (``pyproject.toml`` is the one

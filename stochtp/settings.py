@@ -38,7 +38,7 @@ __all__ = ["Settings", "DEFAULT_SETTINGS", "METHOD_NAMES", "resolve_settings", "
 
 #: The solution methods of :func:`~stochtp.solve`, :func:`~stochtp.sweep`, :func:`~stochtp.mpc` and spec
 #: files (``"auto"`` picks among them): the one list every layer validates a method name against.
-METHOD_NAMES = ("conic", "pce", "moment", "structured", "riccati")
+METHOD_NAMES = ("conic", "pce", "moment", "structured", "ipm", "riccati")
 
 #: Clarabel settings of the conic path's later attempts, after one that stopped short of its
 #: tolerances (``AlmostSolved``, ``InsufficientProgress``): Clarabel's own defaults, then 1e-7.

@@ -43,7 +43,7 @@ def test_a_certified_infeasible_error_keeps_its_certificate_claim_and_attempts()
     for name in SOLVE_FIELDS:
         assert getattr(back, name) == getattr(err, name), name
     assert back.certificate.constraint == 1 and back.certificate.side == "lower"
-    assert [a["method"] for a in back.attempts] == ["pce", "conic"]
+    assert [a.method for a in back.attempts] == ["pce", "conic"]
 
 
 def test_an_error_raised_in_a_worker_process_arrives_with_its_evidence():
@@ -55,8 +55,7 @@ def test_an_error_raised_in_a_worker_process_arrives_with_its_evidence():
     assert err.status == "PrimalInfeasible" and err.horizon == 4
     assert err.certificate is not None and err.certificate.label == _infeasible_problem().chance_rows[1].label
     assert "Infeasible_Problem_Detected" in err.claim
-    assert [(a["method"], a["outcome"]) for a in err.attempts] == [("pce", "infeasible_claim"),
-                                                                   ("conic", "infeasible")]
+    assert [(a.method, a.outcome) for a in err.attempts] == [("pce", "infeasible_claim"), ("conic", "infeasible")]
 
 
 @pytest.mark.parametrize("cls", [SolveError, st.InfeasibleError, st.UnboundedError])
@@ -64,8 +63,8 @@ def test_every_field_of_a_solve_error_survives_pickling(cls):
     cert = Certificate(constraint=2, side="upper", step=7, weight=0.25, label="P[x ≤ 1] ≥ 0.9",
                        residual=1e-12, gap=-0.5)
     fields = dict(status="some_status", iterations=17, horizon=40,
-                  attempts=[{"method": "conic", "status": "some_status", "iterations": 17, "seconds": 0.5,
-                             "outcome": "failed", "detail": ""}],
+                  attempts=[st.Attempt(method="conic", status="some_status", iterations=17, seconds=0.5,
+                                       outcome="failed", message="")],
                   certificate=cert, claim="IPOPT said so", failed=("dynamics_residual",),
                   report={"dynamics_residual": 1.5})
     err = cls("what happened", **fields)
