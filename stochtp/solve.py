@@ -98,22 +98,24 @@ def _remaining(deadline: float) -> float:
     return max(deadline - time.perf_counter(), 1e-3)
 
 
+def _until(settings: Settings, deadline: float) -> Settings:
+    """``settings`` with the structured methods' wall time (``structured["max_seconds"]``) cut at ``deadline``."""
+    if not math.isfinite(deadline):
+        return settings
+    limit = min(float(settings.structured["max_seconds"]), _remaining(deadline))
+    return settings.replace(structured={"max_seconds": limit})
+
+
 def _solve_structured(problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mean, settings: Settings,
                       warm=None, deadline: float = math.inf) -> RawSolution:
-    if math.isfinite(deadline):
-        limit = min(float(settings.structured["max_seconds"]), _remaining(deadline))
-        settings = settings.replace(structured={"max_seconds": limit})
-    return solve_structured(problem, N, lifting, x0_mean=x0_mean, settings=settings)
+    return solve_structured(problem, N, lifting, x0_mean=x0_mean, settings=_until(settings, deadline))
 
 
 def _solve_ipm(problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mean, settings: Settings,
                warm=None, deadline: float = math.inf) -> RawSolution:
     from .transcribe.socp.method import solve_ipm  # noqa: PLC0415
 
-    if math.isfinite(deadline):
-        limit = min(float(settings.structured["max_seconds"]), _remaining(deadline))
-        settings = settings.replace(structured={"max_seconds": limit})
-    return solve_ipm(problem, N, lifting, x0_mean=x0_mean, settings=settings)
+    return solve_ipm(problem, N, lifting, x0_mean=x0_mean, settings=_until(settings, deadline))
 
 
 def compiled_conic(problem: StochasticLQ, N: int, solver_options: dict | None = None,
