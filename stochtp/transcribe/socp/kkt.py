@@ -42,7 +42,6 @@ class Riccati:
         N = W.shape[0]
         self.K = np.empty((N, m, n))
         self.Acl = np.empty((N, n, n))
-        self.Gchol = []
         self.Ginv = np.empty((N, m, m))
         P = 0.5 * (WN + WN.T)
         AB = np.hstack([A, B])
@@ -60,10 +59,8 @@ class Riccati:
             self.K[k] = K
             self.Acl[k] = A - B @ K
             self.Ginv[k] = cho_solve(c, np.eye(m))
-            self.Gchol.append(c)
             P = M[:n, :n] - M[:n, n:] @ K
             P = 0.5 * (P + P.T)
-        self.Gchol.reverse()
         self.N = N
 
     def solve(self, d: SOCPData, qx: list, ru: list, cols: slice, out_x: list, out_u: list):
@@ -150,7 +147,7 @@ class KKT:
 
     def __init__(self, data: SOCPData):
         self.d = d = data
-        n, N = d.n, d.N
+        N = d.N
         self.Wmean = _stage_weights(*d.mean_weights, N)
         self.Wfl = _stage_weights(*d.fluct_weights, N)
         self.WNfl = 2.0 * d.Qf
@@ -163,7 +160,6 @@ class KKT:
             if d.cone_of_group[g] >= 0:
                 perm.append(d.G + d.cone_of_group[g])
         self.perm = np.array(perm, dtype=int)
-        del n
 
     # -- Green's matrices ---------------------------------------------------------------------
     def _alphas(self, ric: Riccati, steps, c, dd):
