@@ -248,7 +248,10 @@ def _chain(problem: StochasticLQ, N: int, method: str, settings: Settings) -> tu
     first.sort(key=lambda item: item[1])  # the one predicted faster first (structured on a tie)
     later = [t for _, t in first[1:]] + [predicted]
     steps = tuple(_Step(m, settings, t, max(min(later[i:]), MIN_BUDGET)) for i, (m, t) in enumerate(first))
-    return (*steps, *conic)
+    # where every run of the conic path stops short (a numerical error, its iteration limit), the other
+    # convex method: the structured conic IPM, if it has not run already
+    rescue = () if any(m == "ipm" for m, _ in first) else (_Step("ipm", settings),)
+    return (*steps, *conic, *rescue)
 
 
 def structured_seconds(problem: StochasticLQ, N: int, settings: Settings | None = None) -> float:

@@ -114,8 +114,9 @@ def test_each_attempt_is_budgeted_by_the_methods_after_it(monkeypatch):
     chain = solve_module._chain(problem, 30, "auto", settings)
     s, m, c = (solve_module.structured_seconds(problem, 30), solve_module.moment_seconds(problem, 30),
                solve_module.conic_seconds(problem, 30))
-    assert s < m  # the structured method first, then the reduced NLP, then the conic path's ladder
-    assert [step.method for step in chain] == ["structured", "moment", "conic", "conic", "conic"]
+    assert s < m  # the structured method first, then the reduced NLP, the conic path's ladder, the ipm
+    assert solve_module.ipm_seconds(problem, 30) > c  # so the ipm comes after the ladder, as its rescue
+    assert [step.method for step in chain] == ["structured", "moment", "conic", "conic", "conic", "ipm"]
     assert chain[0].budget == max(min(m, c), solve_module.MIN_BUDGET)
     assert chain[1].budget == max(c, solve_module.MIN_BUDGET)
     assert all(step.budget == math.inf for step in chain[2:])

@@ -157,3 +157,17 @@ def test_auto_ends_with_the_ipm_where_the_conic_path_is_predicted_slow():
     sol = st.solve(feasible.problem, feasible.N, settings=slow_conic)
     assert sol.cost == pytest.approx(cost, rel=1e-7)
     assert "conic" not in [a.method for a in sol.stats.attempts]
+
+
+def test_auto_certifies_through_the_ipm_where_every_run_of_the_conic_path_stops_short():
+    """A delay-infeasible member on which Clarabel stops with NumericalError at every rung of its
+    ladder (through cvxpy too): ``auto`` then runs the other convex method, whose certificate proves the
+    infeasibility."""
+    from helpers.family import member
+
+    m = member("infeasible-delay-713")
+    assert m.feasible is False  # by the family's construction (a band narrower than two steps of noise)
+    with pytest.raises(st.InfeasibleError) as info:
+        st.solve(m.problem, m.N)
+    assert info.value.certificate is not None
+    assert [a.method for a in info.value.attempts][-1] == "ipm"

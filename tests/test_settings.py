@@ -261,11 +261,16 @@ def test_clarabel_settings_are_merged_and_the_keyword_wins(scalar_noise):
 def test_the_conic_retry_ladder_is_the_settings_one(scalar_noise):
     stalled = st.Settings(clarabel={"max_iter": 1})
     with pytest.raises(st.SolveError) as info:
-        st.solve(scalar_noise, 8, settings=stalled)
+        st.solve(scalar_noise, 8, method="conic", settings=stalled)
     assert [(a.method, a.status) for a in info.value.attempts] == [("conic", "MaxIterations")] * 3
     with pytest.raises(st.SolveError) as info:
-        st.solve(scalar_noise, 8, settings=stalled.replace(conic_retries=()))
+        st.solve(scalar_noise, 8, method="conic", settings=stalled.replace(conic_retries=()))
     assert len(info.value.attempts) == 1
+    # auto: where every run of the ladder stops short, the other convex method answers
+    rescued = st.solve(scalar_noise, 8, settings=stalled)
+    assert [(a.method, a.status) for a in rescued.stats["attempts"]] == [("conic", "MaxIterations")] * 3 + \
+        [("ipm", "Solved")]
+    assert rescued.cost == pytest.approx(st.solve(scalar_noise, 8).cost, rel=1e-8)
     sol = st.solve(scalar_noise, 8, settings=stalled.replace(conic_retries=({"max_iter": 200},)))
     assert [(a.status, a.outcome) for a in sol.stats["attempts"]] == [("MaxIterations", "failed"),
                                                                             ("Solved", "accepted")]
@@ -340,12 +345,12 @@ def test_stationary_and_mpc_and_sweep_take_the_settings(scalar_noise, tmp_path):
                       solver_options={"max_iter": 100})
     assert s.stats["status"] == "Solved"
     # every re-solve of the closed loop with a Clarabel that may not iterate fails, the softened one too
-    cl = st.mpc(scalar_noise, 6, 2, runs=2, seed=0, screen=False, progress=False,
+    cl = st.mpc(scalar_noise, 6, 2, runs=2, seed=0, screen=False, progress=False, method="conic",
                 settings=st.Settings(clarabel={"max_iter": 1}, conic_retries=()))
     assert len(cl.failures) == 2 and set(cl.failures["status"]) == {"MaxIterations"}
     assert st.mpc(scalar_noise, 6, 2, runs=2, seed=0, screen=False, progress=False).failures.empty
     # a sweep solves every point with them, and its store records them
-    sw = st.sweep(scalar_noise, [4, 6], settings=st.Settings(clarabel={"max_iter": 1}, conic_retries=()),
+    sw = st.sweep(scalar_noise, [4, 6], method="conic", settings=st.Settings(clarabel={"max_iter": 1}, conic_retries=()),
                   errors="record", progress=False)
     assert set(sw.summary["status"]) == {"MaxIterations"}
     st.sweep(scalar_noise, [4], store=tmp_path, progress=False, settings=st.Settings(gain_tol=1e-5))
