@@ -300,10 +300,10 @@ def test_sequential_sweep_reuses_the_compiled_builds(monkeypatch):
     assert list(again.summary["cost"]) == list(first.summary["cost"])
 
 
-@pytest.mark.parametrize("method,status", [("auto", "MaxIterations"), ("pce", "Maximum_Iterations_Exceeded")])
+@pytest.mark.parametrize("method,status", [("conic", "MaxIterations"), ("pce", "Maximum_Iterations_Exceeded")])
 def test_a_solver_failure_is_recorded_with_its_status(pool, method, status):
-    # an iteration limit of 2 cannot reach the optimum of Example 1 at N = 4 and 6 ("auto": the
-    # conic path)
+    # an iteration limit of 2 cannot reach the optimum of Example 1 at N = 4 and 6 (with "auto" the
+    # structured conic IPM, which solver_options do not limit, answers after the conic path's ladder)
     for ex in (None, pool):
         sw = st.sweep(st.examples.scalar_noise(), [4, 6], method=method, solver_options={"max_iter": 2},
                       errors="record", progress=False, executor=ex)
