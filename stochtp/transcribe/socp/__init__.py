@@ -9,7 +9,9 @@ lifted dynamics built into the variables and a KKT solve made of Riccati passes:
 * :mod:`.kkt`: the Newton system — one Riccati pass shared by every fluctuation basis function for
   the identity part of the cones' scalings, and a dense Schur complement in the constrained
   outputs for their low-rank parts, the spreads and the sides;
-* :mod:`.ipm`: the iteration, its termination tests and its certificates.
+* :mod:`.ipm`: the iteration, its termination tests and its certificates;
+* :mod:`.method`: ``method="ipm"`` of :func:`stochtp.solve`: the answer as coefficient arrays, an infeasible
+  problem's Farkas vector in the conic path's rows, checked there.
 """
 
 from .ipm import IPMResult, solve_socp
