@@ -98,6 +98,7 @@ class SOCPData:
         G = self.G = self.g_row.size
         self.g_c = np.array([rows[j].c for j in g_row], dtype=float).reshape(G, self.n)
         self.g_d = np.array([rows[j].d for j in g_row], dtype=float).reshape(G, self.m)
+        self.g_c_problem = self.g_c  # the rows of the problem's own inputs u
         self.g_c = self.g_c - self.g_d @ self.Kbar  # c'x + d'u = (c − K̄'d)'x + d'ũ
         self.g_lam = np.array([rows[j].tightening for j in g_row], dtype=float)
         self.g_has_cone = self.Lk[self.g_step] > 1
@@ -198,8 +199,11 @@ class SOCPData:
                 view[:] = Y[:, 1:]
         return mean, body
 
-    def output_terms(self, mean_w: np.ndarray, body_w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Linear terms ``(qx, ru)`` on the states and inputs (flat) of ``Σ_g mean_w_g ȳ_g + body_w'r``."""
+    def output_terms(self, mean_w: np.ndarray, body_w: np.ndarray, *,
+                     problem_inputs: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """Linear terms ``(qx, ru)`` on the states and inputs (flat) of ``Σ_g mean_w_g ȳ_g + body_w'r``;
+        in the problem's own inputs ``u`` where ``problem_inputs``, else in the variables ``ũ``."""
+        g_c = self.g_c_problem if problem_inputs else self.g_c
         qx = np.zeros(int(self.x_off[-1]))
         ru = np.zeros(self.nu)
         QX, RU = self.X_views(qx), self.U_views(ru)
@@ -212,7 +216,7 @@ class SOCPData:
             view = self.body_view(body_w, k)
             if view is not None:
                 F[:, 1:] = view
-            QX[k][:] = self.g_c[gs].T @ F
+            QX[k][:] = g_c[gs].T @ F
             if k < self.N:
                 RU[k][:] = self.g_d[gs].T @ F
         return qx, ru

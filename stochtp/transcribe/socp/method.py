@@ -86,23 +86,15 @@ def farkas_vector(d: SOCPData, conic, res: IPMResult) -> np.ndarray:
         y[start] = res.z_head[c]
         s0 = d.cone_start[c]
         y[start + 1:start + 1 + d.cone_len[c]] = res.z_body[s0:s0 + d.cone_len[c]]
-    # the weights on each output: mean Σ σ z_side (sides: σ(ȳ) + t ≥ ...), bodies −λ z_body
+    # A_in'y on the states x_b(k), in the problem's own variables (x, u): the outputs' weights of the sides
+    # (σ z_side on the mean) and of the cones (−λ z_body)
     mean_w = np.bincount(d.side_group, weights=d.side_sign * z_side, minlength=d.G)
     body_w = -np.repeat(d.cone_lam, d.cone_len) * res.z_body if d.C else np.zeros(0)
-    lf = d.lifting
-    L = lf.L
-    F = np.zeros((N + 1, n, L))  # Σ_g c_g F_g,b on x_b(k) (the problem's own output rows)
-    for k in range(N + 1):
-        gs = d.at_step[k]
-        if not gs.size:
-            continue
-        W = np.zeros((gs.size, d.Lk[k]))
-        W[:, 0] = mean_w[gs]
-        view = d.body_view(body_w, k)
-        if view is not None:
-            W[:, 1:] = view
-        c_orig = np.array([P.chance_rows[d.g_row[g]].c for g in gs], dtype=float)
-        F[k, :, :d.Lk[k]] = c_orig.T @ W
+    qx, _ = d.output_terms(mean_w, body_w, problem_inputs=True)
+    L = d.lifting.L
+    F = np.zeros((N + 1, n, L))
+    for k, QX in enumerate(d.X_views(qx)):
+        F[k, :, :d.Lk[k]] = QX
     # costates of every pair (b, k), k = s_b..N−1: y(N−1) = −F(N), y(k) = A'y(k+1) − F(k+1)
     A = np.asarray(P.A, dtype=float)
     lam = np.zeros((n, L))
