@@ -76,8 +76,9 @@ class SOCPData:
         self.q_lin, self.r_lin, self.qf_lin = c * (P.q - Kbar.T @ P.r), c * P.r, c * P.qf
         self.Qf = c * P.Qf
         # per-step offsets of the flat arrays: inputs (m × L_k, k < N), states (n × L_k, k ≤ N)
-        self.u_off = np.concatenate([[0], np.cumsum(m * self.Lk[:N])])
-        self.x_off = np.concatenate([[0], np.cumsum(n * self.Lk)])
+        self.Lk = self.Lk.astype(np.int64)
+        self.u_off = np.concatenate([[0], np.cumsum(m * self.Lk[:N])]).astype(np.int64)
+        self.x_off = np.concatenate([[0], np.cumsum(n * self.Lk)]).astype(np.int64)
         self._groups()
 
     # -- layout ------------------------------------------------------------------------------
@@ -105,6 +106,8 @@ class SOCPData:
         # the groups of each step, and the cones ordered by (step, group)
         self.at_step = [np.flatnonzero(self.g_step == k) for k in range(N + 1)]
         order = np.concatenate(self.at_step) if G else np.zeros(0, int)
+        self.grp_idx = order.astype(np.int64)  # the groups by step, step k's at grp_ptr[k]:grp_ptr[k + 1]
+        self.grp_ptr = np.concatenate([[0], np.cumsum([a.size for a in self.at_step])]).astype(np.int64)
         cone_groups = order[self.g_has_cone[order]]
         self.cone_group = cone_groups
         self.C = cone_groups.size
@@ -136,6 +139,9 @@ class SOCPData:
         self.side_bound = np.array(s_bound)
         self.S = self.side_group.size
         self.side_cone = self.cone_of_group[self.side_group]  # −1: no spread on that side
+        self._outputs_args = (np.ascontiguousarray(self.g_c), np.ascontiguousarray(self.g_d), self.grp_ptr,
+                              self.grp_idx, self.cone_of_group.astype(np.int64),
+                              self.cone_start.astype(np.int64), self.Lk, self.x_off, self.u_off)
 
     # -- flat arrays and their per-step views --------------------------------------------------
     @property
@@ -156,114 +162,54 @@ class SOCPData:
         X, U = self.X_views(x), self.U_views(u)
         return [U[k] - self.Kbar @ X[k] for k in range(self.N)]
 
-    def body_view(self, body: np.ndarray, k: int) -> np.ndarray | None:
-        """The ``(cones, L_k − 1)`` block of step ``k`` in flat cone bodies."""
-        sc = self.step_cones[k]
-        if sc is None:
-            return None
-        start, count, length, _ = sc
-        return body[start:start + count * length].reshape(count, length)
-
     # -- the linear maps -----------------------------------------------------------------------
     def simulate(self, u: np.ndarray, tau: float) -> np.ndarray:
         """The states of the inputs ``u`` (flat) under the lifted dynamics with data scaled by ``τ``."""
-        A, B, N, Lk = self.A, self.B, self.N, self.Lk
         x = np.empty(int(self.x_off[-1]))
-        X, U = self.X_views(x), self.U_views(u)
-        X[0][:] = tau * self.initial[:, :Lk[0]]
-        for k in range(N):
-            L = Lk[k]
-            nxt = X[k + 1]
-            np.matmul(A, X[k], out=nxt[:, :L])
-            nxt[:, :L] += B @ U[k]
-            nxt[:, 0] += tau * self.dist[k]
-            nxt[:, L:] = tau * self.initial[:, L:Lk[k + 1]]
+        _k().simulate(self.A, self.B, self.initial, self.dist, float(tau), self.Lk, self.x_off, self.u_off,
+                      u, x)
         return x
 
     def outputs(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(mean, body)``: every group's mean output ``ȳ_g`` (G,) and the cones' fluctuation outputs
         ``r_g`` (flat bodies)."""
-        X, U = self.X_views(x), self.U_views(u)
         mean = np.zeros(self.G)
         body = np.zeros(self.body_size)
-        for k in range(self.N + 1):
-            gs = self.at_step[k]
-            if not gs.size:
-                continue
-            Y = self.g_c[gs] @ X[k]
-            if k < self.N:
-                Y += self.g_d[gs] @ U[k]
-            mean[gs] = Y[:, 0]
-            view = self.body_view(body, k)
-            if view is not None:
-                view[:] = Y[:, 1:]
+        _k().outputs(*self._outputs_args, x, u, mean, body)
         return mean, body
 
     def output_terms(self, mean_w: np.ndarray, body_w: np.ndarray, *,
                      problem_inputs: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """Linear terms ``(qx, ru)`` on the states and inputs (flat) of ``Σ_g mean_w_g ȳ_g + body_w'r``;
         in the problem's own inputs ``u`` where ``problem_inputs``, else in the variables ``ũ``."""
-        g_c = self.g_c_problem if problem_inputs else self.g_c
-        qx = np.zeros(int(self.x_off[-1]))
-        ru = np.zeros(self.nu)
-        QX, RU = self.X_views(qx), self.U_views(ru)
-        for k in range(self.N + 1):
-            gs = self.at_step[k]
-            if not gs.size:
-                continue
-            F = np.zeros((gs.size, self.Lk[k]))
-            F[:, 0] = mean_w[gs]
-            view = self.body_view(body_w, k)
-            if view is not None:
-                F[:, 1:] = view
-            QX[k][:] = g_c[gs].T @ F
-            if k < self.N:
-                RU[k][:] = self.g_d[gs].T @ F
+        qx = np.empty(int(self.x_off[-1]))
+        ru = np.empty(self.nu)
+        args = self._outputs_args
+        if problem_inputs:
+            args = (np.ascontiguousarray(self.g_c_problem), *args[1:])
+        _k().output_terms(*args, np.asarray(mean_w, float), np.asarray(body_w, float), qx, ru)
         return qx, ru
 
     def adjoint(self, qx: np.ndarray, ru: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The gradient in the inputs of ``qx'x + ru'u`` with ``x = simulate(u, 0)``, and the costates
         ``λ_k = qx_k + A'λ_{k+1}`` (flat, the states' layout)."""
-        A, B, N, Lk = self.A, self.B, self.N, self.Lk
         lam = np.empty_like(qx)
         grad = np.empty_like(ru)
-        LAM, QX, RU, GR = self.X_views(lam), self.X_views(qx), self.U_views(ru), self.U_views(grad)
-        LAM[N][:] = QX[N]
-        for k in range(N - 1, -1, -1):
-            nxt = LAM[k + 1][:, :Lk[k]]
-            GR[k][:] = RU[k] + B.T @ nxt
-            LAM[k][:] = QX[k] + A.T @ nxt
+        _k().adjoint(self.A, self.B, self.Lk, self.x_off, self.u_off, qx, ru, grad, lam)
         return grad, lam
 
     def cost_terms(self, x: np.ndarray, u: np.ndarray, tau: float) -> tuple[np.ndarray, np.ndarray, float]:
         """``(qx, ru, J)``: the cost ``J`` of ``(x, u)`` with its linear terms scaled by ``τ`` and its
         partial derivatives in the states and inputs (flat)."""
-        N = self.N
-        X, U = self.X_views(x), self.U_views(u)
         qx = np.empty_like(x)
         ru = np.empty_like(u)
-        QX, RU = self.X_views(qx), self.U_views(ru)
-        Qm, Rm, Sm = self.mean_weights
-        Qt, Rt, St = self.fluct_weights
-        J = 0.0
-        for k in range(N):
-            Xk, Uk = X[k], U[k]
-            gx = Qt @ Xk + St @ Uk
-            gu = St.T @ Xk + Rt @ Uk
-            gx[:, 0] = Qm @ Xk[:, 0] + Sm @ Uk[:, 0]
-            gu[:, 0] = Rm @ Uk[:, 0] + Sm.T @ Xk[:, 0]
-            J += float(np.einsum("ij,ij->", Xk, gx) + np.einsum("ij,ij->", Uk, gu))
-            J += tau * float(self.q_lin @ Xk[:, 0] + self.r_lin @ Uk[:, 0])
-            gx *= 2.0
-            gu *= 2.0
-            gx[:, 0] += tau * self.q_lin
-            gu[:, 0] += tau * self.r_lin
-            QX[k][:] = gx
-            RU[k][:] = gu
-        XN = X[N]
-        gN = self.Qf @ XN
-        J += float(np.einsum("ij,ij->", XN, gN)) + tau * float(self.qf_lin @ XN[:, 0])
-        gN *= 2.0
-        gN[:, 0] += tau * self.qf_lin
-        QX[N][:] = gN
-        return qx, ru, J
+        J = _k().cost_terms(*self.mean_weights, *self.fluct_weights, self.Qf, self.q_lin, self.r_lin,
+                            self.qf_lin, float(tau), self.Lk, self.x_off, self.u_off, x, u, qx, ru)
+        return qx, ru, float(J)
+
+
+def _k():
+    """The compiled passes (numba, imported where they are first used)."""
+    from . import _compiled  # noqa: PLC0415
+
+    return _compiled

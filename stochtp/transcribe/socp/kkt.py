@@ -24,7 +24,7 @@ each started at its birth (:meth:`KKT.factor`).
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import cho_factor, cho_solve, lu_factor, lu_solve
+from scipy.linalg import lu_factor, lu_solve
 from scipy.linalg.lapack import dgbtrf, dgbtrs
 
 from .data import SOCPData
@@ -35,67 +35,33 @@ __all__ = ["Riccati", "KKT"]
 class Riccati:
     """The backward Riccati pass of the LQ problem ``min ½ Σ_k [x;u]' W_k [x;u] + ½ x_N' W_N x_N``
     (``W_k`` of size n + m) and its gains, closed loops and innovation weights ``G_k = W_uu + B'P B``.
+
+    ``G_k`` is positive definite in exact arithmetic (the cost's and the cones' weights); where rounding
+    under the large weights of active cones near the optimum costs it that, a static regularisation
+    is added, which the refinement of each solve against the exact operators makes up for.
     """
 
     def __init__(self, A: np.ndarray, B: np.ndarray, W: np.ndarray, WN: np.ndarray):
+        from ._compiled import riccati_factor  # noqa: PLC0415  (numba, where it is used)
+
         n, m = A.shape[0], B.shape[1]
         N = W.shape[0]
         self.K = np.empty((N, m, n))
         self.Acl = np.empty((N, n, n))
         self.Ginv = np.empty((N, m, m))
-        P = 0.5 * (WN + WN.T)
-        AB = np.hstack([A, B])
-        for k in range(N - 1, -1, -1):
-            M = W[k] + AB.T @ P @ AB
-            G = 0.5 * (M[n:, n:] + M[n:, n:].T)
-            try:
-                c = cho_factor(G)
-            except np.linalg.LinAlgError:
-                # positive definite in exact arithmetic (the cost's and the cones' weights): lost to rounding
-                # under the large weights of active cones near the optimum; a static regularisation, which the
-                # refinement of each solve against the exact operators makes up for
-                c = cho_factor(G + 1e-12 * float(np.abs(np.diag(G)).max()) * np.eye(m))
-            K = cho_solve(c, M[n:, :n])
-            self.K[k] = K
-            self.Acl[k] = A - B @ K
-            self.Ginv[k] = cho_solve(c, np.eye(m))
-            P = M[:n, :n] - M[:n, n:] @ K
-            P = 0.5 * (P + P.T)
+        if riccati_factor(np.ascontiguousarray(A), np.ascontiguousarray(B), np.ascontiguousarray(W),
+                          np.ascontiguousarray(WN), self.K, self.Acl, self.Ginv) < 0:
+            raise np.linalg.LinAlgError("the Riccati pass lost positive definiteness")
         self.N = N
 
-    def solve(self, d: SOCPData, qx: list, ru: list, cols: slice, out_x: list, out_u: list):
+    def solve(self, d: SOCPData, qx: np.ndarray, ru: np.ndarray, lo: int, cap: int, x: np.ndarray,
+              u: np.ndarray):
         """``argmin ½ Σ [x;u]'W[x;u] + Σ qx'x + ru'u`` from ``x = 0`` at each column's birth, for the
-        columns ``cols`` of the per-step arrays; writes into ``out_x``/``out_u``."""
-        A, B, N = d.A, d.B, self.N
-        Lk = np.minimum(d.Lk, d.Lk[-1] if cols.stop is None else cols.stop)
-        lo = cols.start
-        kff = [None] * N
-        p = qx[N][:, lo:Lk[N]].copy()
-        for k in range(N - 1, -1, -1):
-            hi = Lk[k]
-            if hi <= lo:
-                p = qx[k][:, lo:hi].copy()
-                continue
-            nxt = p[:, :hi - lo]
-            r = ru[k][:, lo:hi]
-            g = r + B.T @ nxt
-            kff[k] = self.Ginv[k] @ g
-            p = qx[k][:, lo:hi] + self.Acl[k].T @ nxt - self.K[k].T @ r
-        x = np.zeros((d.n, 0))
-        for k in range(N):
-            hi = Lk[k]
-            xk = np.zeros((d.n, max(hi - lo, 0)))
-            xk[:, :x.shape[1]] = x
-            out_x[k][:, lo:hi] = xk
-            if hi <= lo:
-                x = xk
-                continue
-            uk = -self.K[k] @ xk - kff[k]
-            out_u[k][:, lo:hi] = uk
-            x = A @ xk + B @ uk
-        xN = np.zeros((d.n, max(Lk[N] - lo, 0)))
-        xN[:, :x.shape[1]] = x
-        out_x[N][:, lo:Lk[N]] = xN
+        columns ``[lo, min(L_k, cap))`` of the flat arrays; writes them into ``x`` and ``u``."""
+        from ._compiled import riccati_solve  # noqa: PLC0415
+
+        riccati_solve(d.A, d.B, self.K, self.Acl, self.Ginv, d.Lk, d.x_off, d.u_off, int(lo), int(cap),
+                      qx, ru, x, u, np.empty_like(ru))
 
 
 class _Factored:
@@ -313,11 +279,10 @@ class KKT:
         """``argmin ½Δv'M₀Δv + qx'Δx + ru'Δu`` (flat layouts), ``M₀`` the cost plus the cones'
         identity parts; ``Δx`` zero at each basis function's birth."""
         d = self.d
-        x = np.zeros_like(qx)
-        u = np.zeros_like(ru)
-        QX, RU, X, U = d.X_views(qx), d.U_views(ru), d.X_views(x), d.U_views(u)
-        self.mean.solve(d, QX, RU, slice(0, 1), X, U)
-        self.fl.solve(d, QX, RU, slice(1, None), X, U)
+        x = np.empty_like(qx)
+        u = np.empty_like(ru)
+        self.mean.solve(d, qx, ru, 0, 1, x, u)
+        self.fl.solve(d, qx, ru, 1, int(d.Lk[-1]), x, u)
         return x, u
 
     def couplings(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
