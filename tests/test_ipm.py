@@ -125,7 +125,7 @@ def test_the_schur_complement_solve_is_the_newton_step_of_the_dense_kkt_system()
     nv = d.nu + d.C
     dense = np.column_stack([M(e[:d.nu], e[d.nu:]) for e in np.eye(nv)])
     rho = rng.normal(size=nv)
-    _, du, dt = kkt.solve(np.zeros(int(d.x_off[-1])), rho[:d.nu], rho[d.nu:])
+    _, du, dt, _ = kkt.solve(np.zeros(int(d.x_off[-1])), rho[:d.nu], rho[d.nu:])
     expected = np.linalg.solve(dense, rho)
     assert np.allclose(np.concatenate([du, dt]), expected, rtol=1e-7, atol=1e-9 * np.abs(expected).max())
 

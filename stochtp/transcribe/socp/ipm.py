@@ -96,7 +96,6 @@ class _Cones:
     def __init__(self, d: SOCPData):
         self.d = d
         self.start = d.cone_start
-        self.seg = np.repeat(np.arange(d.C), d.cone_len)
         self.empty = d.cone_len == 0
 
     def bsum(self, v):
@@ -109,7 +108,7 @@ class _Cones:
 
     def rep(self, c):
         """A per-cone array spread over the bodies."""
-        return c[self.seg]
+        return np.repeat(c, self.d.cone_len)
 
     def det(self, head, body):
         """``s₀² − ‖s₁‖²`` in the factored form."""
@@ -242,22 +241,23 @@ class _Operators:
         self.b = (d.side_sign * (d.side_bound - self.mean0[d.side_group]), np.zeros(d.C),
                   self.cones.rep(d.cone_lam) * self.body0 if d.C else np.zeros(0))
 
-    def s_of(self, x, u, t):
-        """``b τ − A v`` from the states ``x`` of ``(u, τ)``: the slacks the constraints require."""
+    def s_of(self, x, u, t, outputs=None):
+        """``b τ − A v`` from the states ``x`` of ``(u, τ)``: the slacks the constraints require (from
+        their ``outputs``, :meth:`SOCPData.outputs`, if given)."""
         d = self.d
-        mean, body = d.outputs(x, u)
+        mean, body = d.outputs(x, u) if outputs is None else outputs
         tt = np.where(d.side_cone >= 0, t[np.maximum(d.side_cone, 0)] if d.C else 0.0, 0.0)
         return (d.side_sign * (self._tau_bound - mean[d.side_group]) - tt, t.copy(),
                 self.cones.rep(d.cone_lam) * body if d.C else np.zeros(0))
 
-    def Av_of(self, x, u, t, tau):
-        """``A v`` of the iterate (its states ``x`` simulated with the data scaled by ``τ``)."""
-        return _add(_scale(self.b, tau), self.s_of(x, u, t), -1.0)
+    def Av_of(self, s_req, tau):
+        """``A v`` of the iterate from its required slacks ``s_req`` (:meth:`s_of`)."""
+        return _add(_scale(self.b, tau), s_req, -1.0)
 
-    def Av(self, x, u, t):
-        """``A v`` for a direction (``x = simulate(u, 0)``)."""
+    def Av(self, x, u, t, outputs=None):
+        """``A v`` for a direction (``x = simulate(u, 0)``; from its ``outputs`` if given)."""
         d = self.d
-        mean, body = d.outputs(x, u)
+        mean, body = d.outputs(x, u) if outputs is None else outputs
         tt = np.where(d.side_cone >= 0, t[np.maximum(d.side_cone, 0)] if d.C else 0.0, 0.0)
         return (d.side_sign * mean[d.side_group] + tt, -t, -self.cones.rep(d.cone_lam) * body if d.C else np.zeros(0))
 
@@ -277,12 +277,23 @@ class _Operators:
         return g, t_part
 
     def grad(self, u, tau):
-        """``(P v + q τ, J(v, τ))`` with ``J`` the cost (its data part scaled by ``τ``)."""
+        """``(P v + q τ, J(v, τ), x)`` with ``J`` the cost (its data part scaled by ``τ``) and ``x`` the
+        states of ``(u, τ)``."""
         d = self.d
         x = d.simulate(u, tau)
         qx, ru, J = d.cost_terms(x, u, tau)
         g, _ = d.adjoint(qx, ru)
         return g, J, x
+
+    def P_At(self, u, y):
+        """``(P v + A'y (inputs), A'y (spreads), x)`` for a direction ``v = (u, ·)``, ``x`` its states: the
+        cost's and the constraints' linear terms on the states summed before one adjoint pass."""
+        d = self.d
+        x = d.simulate(u, 0.0)
+        qx, ru, _ = d.cost_terms(x, u, 0.0)
+        aqx, aru, t_part = self.At_terms(y)
+        g, _ = d.adjoint(qx + aqx, ru + aru)
+        return g, t_part, x
 
 
 def solve_socp(d: SOCPData, settings: IPMSettings | None = None) -> IPMResult:
@@ -302,8 +313,8 @@ def solve_socp(d: SOCPData, settings: IPMSettings | None = None) -> IPMResult:
     def kkt_once(rx_u, rx_t, rz):
         h = scal.W2inv(rz)
         qx, ru, tp = ops.At_terms(h)
-        x, u, t = kkt.solve(qx, ru + rx_u, tp + rx_t)
-        dz = scal.W2inv(_add(ops.Av(x, u, t), rz, -1.0))
+        x, u, t, outputs = kkt.solve(qx, ru + rx_u, tp + rx_t)
+        dz = scal.W2inv(_add(ops.Av(x, u, t, outputs), rz, -1.0))
         return u, t, dz
 
     def kkt_solve(rx_u, rx_t, rz, refine=True):
@@ -315,11 +326,9 @@ def solve_socp(d: SOCPData, settings: IPMSettings | None = None) -> IPMResult:
                    float(np.max(np.abs(np.concatenate(rz)))) if deg else 0.0, 1e-300)
         best = None
         for _ in range(st.refine_steps if refine else 0):
-            Pu, _, _ = ops.grad(u, 0.0)
-            Atz_u, Atz_t = ops.At(dz)
-            e_u = rx_u - Pu - Atz_u
+            PAtz_u, Atz_t, x = ops.P_At(u, dz)
+            e_u = rx_u - PAtz_u
             e_t = rx_t - Atz_t
-            x = d.simulate(u, 0.0)
             e_z = _add(rz, _add(ops.Av(x, u, t), scal.W2(dz), -1.0), -1.0)
             err = max(float(np.max(np.abs(e_u))) if e_u.size else 0.0,
                       float(np.max(np.abs(e_t))) if e_t.size else 0.0,
@@ -367,7 +376,8 @@ def solve_socp(d: SOCPData, settings: IPMSettings | None = None) -> IPMResult:
         Atz_u, Atz_t = ops.At(z)
         rx_u = g + Atz_u
         rx_t = Atz_t
-        rz = _add(s, ops.s_of(x, u, t), -1.0)
+        s_req = ops.s_of(x, u, t)
+        rz = _add(s, s_req, -1.0)
         a = float(u @ g)
         bJ = J - tau * tau * ops.c0
         vPv = 2.0 * (a - bJ)
@@ -378,7 +388,7 @@ def solve_socp(d: SOCPData, settings: IPMSettings | None = None) -> IPMResult:
         # convergence, in the normalised point
         # Clarabel's tests: each residual against the largest of the terms it is made of
         Pv = g - tau * q
-        p_scale = max(bnorm, _inf(s) / tau, _inf(ops.Av_of(x, u, t, tau)) / tau)
+        p_scale = max(bnorm, _inf(s) / tau, _inf(ops.Av_of(s_req, tau)) / tau)
         d_scale = max(qnorm, _inf1(Pv) / tau, max(_inf1(Atz_u), _inf1(Atz_t)) / tau)
         pres = (_inf(rz) if deg else 0.0) / tau / p_scale
         dres = max(_inf1(rx_u), _inf1(rx_t)) / tau / d_scale

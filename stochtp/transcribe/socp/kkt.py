@@ -26,6 +26,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import lu_factor, lu_solve
 from scipy.linalg.lapack import dgbtrf, dgbtrs
+from scipy.sparse import csr_matrix
 
 from .data import SOCPData
 
@@ -256,23 +257,23 @@ class KKT:
         Fmt = Dsig  # (cone) between Δȳ of its group and Δt
         Fpt = -2.0 * e2 * w0  # between φ and Δt
         self.Fmt, self.Fpt = Fmt, Fpt
-        Ft = np.zeros((G + C, G + C))  # F̃ = F_cc − F_ct F_tt⁻¹ F_tc
-        # (the sides' Δȳ² terms are in the mean's Riccati pass: F̃ has no Δȳ diagonal of its own)
+        # F̃ = F_cc − F_ct F_tt⁻¹ F_tc, sparse: per cone its group's Δȳ and its φ (the sides' Δȳ² terms are
+        # in the mean's Riccati pass, so F̃ has no Δȳ diagonal of its own)
         gi = d.cone_group
         ci = G + np.arange(C)
-        Ft[ci, ci] = 2.0 * e2
-        Ft[gi, gi] -= Fmt ** 2 / self.Ftt
-        Ft[ci, ci] -= Fpt ** 2 / self.Ftt
-        Ft[gi, ci] -= Fmt * Fpt / self.Ftt
-        Ft[ci, gi] -= Fmt * Fpt / self.Ftt
+        rows = np.concatenate([ci, gi, ci, gi, ci])
+        cols = np.concatenate([ci, gi, ci, ci, gi])
+        vals = np.concatenate([np.full(C, 2.0) * e2, -Fmt ** 2 / self.Ftt, -Fpt ** 2 / self.Ftt,
+                               -Fmt * Fpt / self.Ftt, -Fmt * Fpt / self.Ftt])
+        Ft = csr_matrix((vals, (rows, cols)), shape=(G + C, G + C))
         self.Ftilde = Ft
-        S = np.zeros((G + C, G + C))
-        S[:G, :G] = self.S_mean
-        S[G:, G:] = self.S_phi
-        self.S = S
-        # the coupled unknowns ordered by step (each group's Δȳ, then its cone's φ): where the closed
-        # loops forget, I + F̃S is then a band matrix
-        Mp = (np.eye(G + C) + Ft @ S)[np.ix_(self.perm, self.perm)]
+        # I + F̃S with S = blockdiag(S_mean, S_φ), ordered by step (each group's Δȳ, then its cone's φ):
+        # where the closed loops forget, a band matrix
+        M = np.empty((G + C, G + C))
+        M[:, :G] = Ft[:, :G] @ self.S_mean
+        M[:, G:] = Ft[:, G:] @ self.S_phi
+        M[np.arange(G + C), np.arange(G + C)] += 1.0
+        Mp = M[np.ix_(self.perm, self.perm)]
         self.schur = _Factored(Mp)
 
     def base_solve(self, qx: np.ndarray, ru: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -285,10 +286,10 @@ class KKT:
         self.fl.solve(d, qx, ru, 1, int(d.Lk[-1]), x, u)
         return x, u
 
-    def couplings(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """``(Δȳ (G), φ (C))`` of a direction."""
+    def couplings(self, x: np.ndarray, u: np.ndarray, outputs=None) -> np.ndarray:
+        """``(Δȳ (G), φ (C))`` of a direction (from its ``outputs``, :meth:`SOCPData.outputs`, if given)."""
         d = self.d
-        mean, body = d.outputs(x, u)
+        mean, body = d.outputs(x, u) if outputs is None else outputs
         phi = np.add.reduceat(self.lw1 * body, d.cone_start) if d.C else np.zeros(0)
         if d.C:
             phi[d.cone_len == 0] = 0.0
@@ -296,7 +297,7 @@ class KKT:
 
     def solve(self, qx: np.ndarray, ru: np.ndarray, rt: np.ndarray):
         """``Δv = argmin ½Δv'MΔv − ρ'Δv`` for ``ρ`` given as linear terms ``(qx, ru)`` on the states
-        and inputs and ``rt`` on the spreads.  Returns ``(Δx, Δu, Δt)``."""
+        and inputs and ``rt`` on the spreads.  Returns ``(Δx, Δu, Δt)`` and the outputs of ``(Δx, Δu)``."""
         d = self.d
         G, C = d.G, d.C
         x0, u0 = self.base_solve(-qx, -ru)
@@ -311,8 +312,9 @@ class KKT:
         cx, cu = d.output_terms(pi[:G], bw)
         x1, u1 = self.base_solve(cx, cu)
         x, u = x0 + x1, u0 + u1
-        c = self.couplings(x, u)
+        outputs = d.outputs(x, u)
+        c = self.couplings(x, u, outputs)
         dt = np.zeros(C)
         if C:
             dt = (rt - self.Fmt * c[d.cone_group] - self.Fpt * c[G:]) / self.Ftt
-        return x, u, dt
+        return x, u, dt, outputs
