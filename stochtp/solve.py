@@ -215,14 +215,16 @@ def _chain(problem: StochasticLQ, N: int, method: str, settings: Settings) -> tu
     looser tolerances, :data:`~stochtp.settings.CONIC_RETRIES`) when a run stalls short of its
     tolerances or fails the check; with ``conic_retries=()`` it runs once.
 
-    Where the conic path is predicted slow, ``auto`` runs ``structured``, ``moment`` and/or ``ipm`` before
-    it, the one predicted faster first (:func:`structured_seconds`, :func:`moment_seconds`,
-    :func:`ipm_seconds`, :func:`conic_seconds`); ``ipm`` is convex, so its certified infeasibility ends
-    the chain.  Each of them is stopped once the call has taken the predicted time of the
-    cheapest method after it (at least :data:`MIN_BUDGET`): an attempt predicted much cheaper than
-    what follows runs until it converges or fails by its own tests, and the time spent before any
-    method of the chain is at most about that method's own, so that the chain costs at most about
-    twice the method that answers.
+    Before the conic path, ``auto`` runs the methods predicted faster than it
+    (:func:`structured_seconds`, :func:`ipm_seconds`, :func:`moment_seconds`, :func:`conic_seconds`),
+    the one predicted faster first: ``structured`` where the conic path is predicted to take more than
+    ``settings.structured["first_above"]`` seconds, ``moment`` where it is predicted to take more than
+    ``settings.moment_first_above``, and ``ipm`` wherever it is predicted faster.  ``ipm`` is convex,
+    so its answer (a solution or a certified infeasibility) ends the chain.  Each of them is stopped
+    once the call has taken the predicted time of the cheapest method after it (at least
+    :data:`MIN_BUDGET`): an attempt predicted much cheaper than what follows runs until it converges or
+    fails by its own tests, and the time spent before any method of the chain is at most about that
+    method's own, so that the chain costs at most about twice the method that answers.
     """
     name = _resolved_method(problem, method)
     if name != "conic":
@@ -231,21 +233,12 @@ def _chain(problem: StochasticLQ, N: int, method: str, settings: Settings) -> tu
     if method != "auto":
         return conic
     predicted = conic_seconds(problem, N, settings)
-    few_states = problem.n < settings.structured["min_states"]
-    first: list[tuple[str, float]] = []
-    # with few states the structured method is slower than the reduced NLP and no faster than the
-    # conic path below long horizons (benchmarks/bench_scale.py): there it runs only with the NLP
-    if predicted > (settings.moment_first_above if few_states else settings.structured["first_above"]):
-        first.append(("structured", structured_seconds(problem, N, settings)))
+    candidates = [("ipm", ipm_seconds(problem, N, settings))]
+    if predicted > settings.structured["first_above"] and problem.n >= settings.structured["min_states"]:
+        candidates.append(("structured", structured_seconds(problem, N, settings)))
     if predicted > settings.moment_first_above:
-        first.append(("moment", moment_seconds(problem, N, settings)))
-    if predicted > settings.structured["first_above"]:
-        # the structured conic IPM: convex, so its answer (a solution or a certified infeasibility)
-        # ends the chain like the conic path's; first where it is predicted faster than that path
-        ipm = ipm_seconds(problem, N, settings)
-        if ipm < predicted:
-            first.append(("ipm", ipm))
-    first.sort(key=lambda item: item[1])  # the one predicted faster first (structured on a tie)
+        candidates.append(("moment", moment_seconds(problem, N, settings)))
+    first = sorted((c for c in candidates if c[1] < predicted), key=lambda item: item[1])
     later = [t for _, t in first[1:]] + [predicted]
     steps = tuple(_Step(m, settings, t, max(min(later[i:]), MIN_BUDGET)) for i, (m, t) in enumerate(first))
     # where every run of the conic path stops short (a numerical error, its iteration limit), the other
@@ -317,13 +310,12 @@ def solve(problem: StochasticLQ, N: int, *, method: str = "auto", settings: Sett
         certified by its duality gap); ``"ipm"`` the convex SOCP itself by a conic interior-point
         method whose Newton steps are Riccati passes (:mod:`stochtp.transcribe.socp`; infeasibility
         certified); ``"riccati"`` the closed form without chance constraints.
-        ``"auto"`` is ``"riccati"`` without chance constraints and ``"conic"`` with them; with at least
-        ``settings.structured["min_states"]`` states, where the conic path is predicted
-        (:func:`conic_seconds`) to take more than ``settings.structured["first_above"]`` seconds, it
-        first runs ``"structured"``; at long horizons, where that prediction exceeds
-        ``settings.moment_first_above``, also ``"moment"`` (with fewer states, both only there), and
-        ``"ipm"`` where it is predicted faster than the conic path (:func:`ipm_seconds`), the one
-        predicted faster first.  Each attempt before the conic path is stopped once the call has taken
+        ``"auto"`` is ``"riccati"`` without chance constraints and ``"conic"`` with them, preceded by
+        the methods predicted faster than the conic path (:func:`conic_seconds`), the one predicted
+        faster first: ``"ipm"`` (:func:`ipm_seconds`), ``"structured"`` (:func:`structured_seconds`;
+        with at least ``settings.structured["min_states"]`` states, where the conic path is predicted to
+        take more than ``settings.structured["first_above"]`` seconds) and, at long horizons, where that
+        prediction exceeds ``settings.moment_first_above``, ``"moment"`` (:func:`moment_seconds`).  Each attempt before the conic path is stopped once the call has taken
         the predicted time of the cheapest method after it (at least :data:`MIN_BUDGET` seconds), so that
         an attempt predicted much cheaper runs until it converges or fails by its own tests, and the
         time spent before the method that answers is about that method's own; an answer is accepted only

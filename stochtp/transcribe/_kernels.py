@@ -340,7 +340,7 @@ def _announcer(listener_class):
 
         def on_start(self, event):
             dispatcher = event.data["dispatcher"]
-            if self.announced or getattr(dispatcher.py_func, "__module__", None) != __name__:
+            if self.announced or not str(getattr(dispatcher.py_func, "__module__", "")).startswith("stochtp."):
                 return
             self.announced = True
             where = getattr(getattr(dispatcher, "stats", None), "cache_path", None)

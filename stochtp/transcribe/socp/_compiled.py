@@ -1,18 +1,21 @@
-"""The compiled passes of the conic IPM over the per-step coefficient arrays (numba, cached on disk).
+"""The compiled passes of the conic IPM over the per-step coefficient arrays.
 
 Every array is flat in :class:`~.data.SOCPData`'s layout: step ``k``'s states are the row-major
 ``(n, L_k)`` block at ``x_off[k]``, its inputs the ``(m, L_k)`` block at ``u_off[k]``; column ``b`` is
 basis function ``b`` (the mean first).  Each pass is one sweep over the steps, so a Newton solve costs a
 few memory passes over the coefficients and no per-step interpreter overhead.
+
+They are :class:`~stochtp.transcribe._kernels.Kernel` objects: compiled by numba on their first call
+(announced once), cached on disk, with one signature whatever their callers hand them.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from .._kernels import Kernel, _jit
 
 
-@njit(cache=True)
 def simulate(A, B, initial, dist, tau, Lk, x_off, u_off, u, x):
     """``x ← X(u, τ)``: ``X_{k+1}[:, :L_k] = A X_k + B U_k`` (plus ``τ·dist_k`` on the mean), the basis
     functions born at ``k + 1`` entering at ``τ·initial``; ``X_0 = τ·initial[:, :L_0]``."""
@@ -45,7 +48,6 @@ def simulate(A, B, initial, dist, tau, Lk, x_off, u_off, u, x):
             x[row:row + L] = t
             x[row + L:row + Ln] = tau * initial[i, L:Ln]
 
-@njit(cache=True)
 def outputs(gc, gd, grp_ptr, grp_idx, cone_of_group, cone_start, Lk, x_off, u_off, x, u, mean, body):
     """``mean[g] ← ȳ_g`` and the cone bodies ``r_g`` of ``c_g'X_k + d_g'U_k`` (``d`` absent at ``N``)."""
     n, m = gc.shape[1], gd.shape[1]
@@ -82,7 +84,6 @@ def outputs(gc, gd, grp_ptr, grp_idx, cone_of_group, cone_start, Lk, x_off, u_of
                             body[s0 + b] += w * u[src + b]
 
 
-@njit(cache=True)
 def output_terms(gc, gd, grp_ptr, grp_idx, cone_of_group, cone_start, Lk, x_off, u_off, mean_w, body_w,
                  qx, ru):
     """``(qx, ru) ←`` the linear terms on the states and inputs of ``Σ_g mean_w_g ȳ_g + body_w'r``."""
@@ -117,7 +118,6 @@ def output_terms(gc, gd, grp_ptr, grp_idx, cone_of_group, cone_start, Lk, x_off,
                             ru[dst + b] += w * body_w[s0 + b]
 
 
-@njit(cache=True)
 def adjoint(A, B, Lk, x_off, u_off, qx, ru, grad, lam):
     """``λ_N = qx_N``, ``λ_k = qx_k + A'λ_{k+1}[:, :L_k]`` and ``grad_k = ru_k + B'λ_{k+1}[:, :L_k]``."""
     n, m = B.shape
@@ -147,7 +147,6 @@ def adjoint(A, B, Lk, x_off, u_off, qx, ru, grad, lam):
                         t[b] += a * src[b]
             grad[ou + j * L:ou + (j + 1) * L] = t
 
-@njit(cache=True)
 def _quad_step(Q, R, S, X, U, ox, ou, L, lo, hi, gx, gu, tmp):
     """``gx = Q X + S U``, ``gu = S'X + R U`` on the columns ``[lo, hi)`` of one step's blocks; returns
     ``Σ X∘gx + U∘gu`` over them."""
@@ -178,7 +177,6 @@ def _quad_step(Q, R, S, X, U, ox, ou, L, lo, hi, gx, gu, tmp):
             J += t[b] * own[b]
     return J
 
-@njit(cache=True)
 def cost_terms(Qm, Rm, Sm, Qt, Rt, St, Qf, q_lin, r_lin, qf_lin, tau, Lk, x_off, u_off, x, u, qx, ru):
     """``(qx, ru) ←`` the cost's partial derivatives; returns the cost ``J`` (the mean column weighed by
     the mean's weights, the others by the fluctuations', the linear terms scaled by ``τ``)."""
@@ -218,7 +216,6 @@ def cost_terms(Qm, Rm, Sm, Qt, Rt, St, Qf, q_lin, r_lin, qf_lin, tau, Lk, x_off,
         qx[ox + i * L] += tau * qf_lin[i]
     return J
 
-@njit(cache=True)
 def _cholesky(G, Lc):
     """``G = Lc Lc'`` (lower); ``False`` where a pivot is not positive."""
     m = G.shape[0]
@@ -239,7 +236,6 @@ def _cholesky(G, Lc):
     return True
 
 
-@njit(cache=True)
 def riccati_factor(A, B, W, WN, K, Acl, Ginv):
     """The backward Riccati pass of ``min ½ Σ_k [x;u]'W_k[x;u] + ½ x_N'W_N x_N``: writes the gains
     ``K_k``, closed loops ``A − B K_k`` and ``G_k⁻¹``, ``G_k = W_uu + B'P_{k+1}B`` (a static
@@ -274,7 +270,6 @@ def riccati_factor(A, B, W, WN, K, Acl, Ginv):
     return regularised
 
 
-@njit(cache=True)
 def riccati_solve(A, B, K, Acl, Ginv, Lk, x_off, u_off, lo, cap, qx, ru, x, u, kff):
     """``argmin ½ Σ [x;u]'W[x;u] + Σ qx'x + ru'u`` with ``x = 0`` at each column's birth, for the
     columns ``[lo, min(L_k, cap))`` of every step (the factors of :func:`riccati_factor`); writes
@@ -362,7 +357,6 @@ def riccati_solve(A, B, K, Acl, Ginv, Lk, x_off, u_off, lo, cap, qx, ru, x, u, k
             x[on + i * Ln + lo:on + i * Ln + lo + w] = tw
             x[on + i * Ln + lo + w:on + i * Ln + lo + wn] = 0.0
 
-@njit(cache=True)
 def add_hadamard_block(out, T, Y, Omega, lo, hi):
     """``out[lo:hi, lo:hi] += (T Y') ∘ Ω[lo:hi, lo:hi]`` for ``T``, ``Y`` of shape ``(C, m)``, formed on
     the upper triangle and mirrored (the block is symmetric)."""
@@ -376,3 +370,32 @@ def add_hadamard_block(out, T, Y, Omega, lo, hi):
             out[i, j] += v
             if j != i:
                 out[j, i] += v
+
+
+#: Compiled functions the kernels call (compiled with the first kernel).
+_HELPERS = ("_quad_step", "_cholesky")
+
+
+class _Kernel(Kernel):
+    """A kernel of this module: its helpers are compiled before it."""
+
+    @property
+    def dispatcher(self):
+        if self._dispatcher is None:
+            jit = _jit()
+            module = globals()
+            for name in _HELPERS:
+                if not hasattr(module[name], "py_func"):
+                    module[name] = jit(module[name])
+            self._dispatcher = jit(self.py_func)
+        return self._dispatcher
+
+
+simulate = _Kernel(simulate, writes=(9,))
+outputs = _Kernel(outputs, writes=(11, 12))
+output_terms = _Kernel(output_terms, writes=(11, 12))
+adjoint = _Kernel(adjoint, writes=(7, 8))
+cost_terms = _Kernel(cost_terms, writes=(16, 17))
+riccati_factor = _Kernel(riccati_factor, writes=(4, 5, 6))
+riccati_solve = _Kernel(riccati_solve, writes=(12, 13, 14))
+add_hadamard_block = _Kernel(add_hadamard_block, writes=(0,))

@@ -36,7 +36,12 @@ def solve_ipm(problem: StochasticLQ, N: int, lifting: Lifting | None = None, *, 
         limit = settings.structured.get("max_seconds")
         if limit is not None and np.isfinite(limit):
             ipm_settings = IPMSettings(max_seconds=float(limit))
-    res = solve_socp(d, ipm_settings)
+    from ..structured import _blas_controller  # noqa: PLC0415
+
+    # BLAS on one thread: the Schur complement's factorisation and the Riccati passes' small products,
+    # which a second thread slows (and a loaded machine far more)
+    with _blas_controller().limit(limits=1, user_api="blas"):
+        res = solve_socp(d, ipm_settings)
     if res.status == "PrimalInfeasible":
         from ..conic import ConicTranscription  # noqa: PLC0415
 
