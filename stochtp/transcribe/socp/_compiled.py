@@ -216,15 +216,23 @@ def cost_terms(Qm, Rm, Sm, Qt, Rt, St, Qf, q_lin, r_lin, qf_lin, tau, Lk, x_off,
         qx[ox + i * L] += tau * qf_lin[i]
     return J
 
-def _cholesky(G, Lc):
-    """``G = Lc Lc'`` (lower); ``False`` where a pivot is not positive."""
+def _cholesky(G, Lc, eps, delta):
+    """``G = Lc Lc'`` (lower) with dynamic regularisation, as Clarabel's LDL does: a pivot at or below
+    ``eps`` times its diagonal entry is replaced by ``delta`` times it (``delta`` times the largest
+    diagonal entry where that is not positive).  Returns how many were."""
     m = G.shape[0]
+    replaced = 0
+    top = 1e-300
+    for j in range(m):
+        top = max(top, abs(G[j, j]))
     for j in range(m):
         s = G[j, j]
+        own = G[j, j] if G[j, j] > 0.0 else top
         for p in range(j):
             s -= Lc[j, p] * Lc[j, p]
-        if not s > 0.0:
-            return False
+        if not s > eps * own:
+            s = delta * own
+            replaced += 1
         Lc[j, j] = np.sqrt(s)
         for i in range(j + 1, m):
             s = G[i, j]
@@ -233,41 +241,81 @@ def _cholesky(G, Lc):
             Lc[i, j] = s / Lc[j, j]
         for i in range(j):
             Lc[i, j] = 0.0
-    return True
+    return replaced
 
 
-def riccati_factor(A, B, W, WN, K, Acl, Ginv):
-    """The backward Riccati pass of ``min ½ Σ_k [x;u]'W_k[x;u] + ½ x_N'W_N x_N``: writes the gains
-    ``K_k``, closed loops ``A − B K_k`` and ``G_k⁻¹``, ``G_k = W_uu + B'P_{k+1}B`` (a static
-    regularisation ``1e-12·max diag`` where rounding has cost ``G_k`` its positive definiteness); returns
-    how many steps needed it."""
+def _chol_solve(Lc, R):
+    """``(Lc Lc')⁻¹ R`` by forward and back substitution (backward stable, unlike an explicit
+    inverse)."""
+    m, c = R.shape
+    X = R.copy()
+    for col in range(c):
+        for i in range(m):
+            s = X[i, col]
+            for p in range(i):
+                s -= Lc[i, p] * X[p, col]
+            X[i, col] = s / Lc[i, i]
+        for i in range(m - 1, -1, -1):
+            s = X[i, col]
+            for p in range(i + 1, m):
+                s -= Lc[p, i] * X[p, col]
+            X[i, col] = s / Lc[i, i]
+    return X
+
+
+def riccati_factor(A, B, W, WN, row_ptr, row_vec, row_w, K, Acl, Ginv):
+    """The backward Riccati pass of ``min ½ Σ_k [x;u]'(W_k + Σ_r w_r g_r g_r')[x;u] + ½ x_N'W_N x_N``,
+    the rank-one weights ``w_r g_r g_r'`` of step ``k`` at ``row_ptr[k]:row_ptr[k + 1]``: writes the gains
+    ``K_k``, closed loops ``A − B K_k`` and ``G_k⁻¹``, ``G_k = W_uu + Σ w_r d_r d_r' + B'P_{k+1}B``.
+
+    The cost-to-go is updated in Joseph's form, ``P_k = [I; −K]'W_k[I; −K] + Σ_r w_r (c_r − K'd_r)(c_r −
+    K'd_r)' + A_cl'P_{k+1}A_cl``, so that the weights of cones near their apex (``w_r`` of order
+    ``1/η²``, unbounded) do not cancel against themselves in ``P``.  ``G_k`` is factored with dynamic
+    regularisation: a pivot at or below ``1e-14`` of its own diagonal entry (every digit lost) is replaced
+    by ``1e-8`` of it, which the refinement of each solve against the exact operators makes up for;
+    returns how many pivots were replaced."""
     n, m = B.shape
     N = W.shape[0]
     AB = np.hstack((A, B))
     P = 0.5 * (WN + WN.T)
     Lc = np.zeros((m, m))
     eye = np.eye(m)
-    regularised = 0
+    IK = np.zeros((n + m, n))
+    for i in range(n):
+        IK[i, i] = 1.0
+    replaced = 0
     for k in range(N - 1, -1, -1):
         M = W[k] + AB.T @ P @ AB
+        for r in range(row_ptr[k], row_ptr[k + 1]):
+            g = row_vec[r]
+            w = row_w[r]
+            for i in range(n + m):
+                for j in range(n + m):
+                    M[i, j] += w * g[i] * g[j]
         G = 0.5 * (M[n:, n:] + M[n:, n:].T)
-        if not _cholesky(G, Lc):
-            top = 0.0
-            for i in range(m):
-                top = max(top, abs(G[i, i]))
-            G = G + 1e-12 * top * eye
-            regularised += 1
-            if not _cholesky(G, Lc):
-                return -1
-        Li = np.linalg.solve(Lc, eye)  # Lc⁻¹ (triangular, m small)
-        Gi = Li.T @ Li
-        Kk = Gi @ np.ascontiguousarray(M[n:, :n])
+        replaced += _cholesky(G, Lc, 1e-14, 1e-8)
+        Kk = _chol_solve(Lc, np.ascontiguousarray(M[n:, :n]))
+        Gi = _chol_solve(Lc, eye)
         K[k] = Kk
-        Acl[k] = A - B @ Kk
+        Ak = A - B @ Kk
+        Acl[k] = Ak
         Ginv[k] = Gi
-        P = M[:n, :n] - np.ascontiguousarray(M[:n, n:]) @ Kk
+        IK[n:, :] = -Kk
+        P = IK.T @ W[k] @ IK + Ak.T @ P @ Ak
+        for r in range(row_ptr[k], row_ptr[k + 1]):
+            g = row_vec[r]
+            w = row_w[r]
+            v = np.empty(n)
+            for i in range(n):
+                acc = g[i]
+                for j in range(m):
+                    acc -= Kk[j, i] * g[n + j]
+                v[i] = acc
+            for i in range(n):
+                for j in range(n):
+                    P[i, j] += w * v[i] * v[j]
         P = 0.5 * (P + P.T)
-    return regularised
+    return replaced
 
 
 def riccati_solve(A, B, K, Acl, Ginv, Lk, x_off, u_off, lo, cap, qx, ru, x, u, kff):
@@ -373,7 +421,7 @@ def add_hadamard_block(out, T, Y, Omega, lo, hi):
 
 
 #: Compiled functions the kernels call (compiled with the first kernel).
-_HELPERS = ("_quad_step", "_cholesky")
+_HELPERS = ("_quad_step", "_cholesky", "_chol_solve")
 
 
 class _Kernel(Kernel):
@@ -396,6 +444,6 @@ outputs = _Kernel(outputs, writes=(11, 12))
 output_terms = _Kernel(output_terms, writes=(11, 12))
 adjoint = _Kernel(adjoint, writes=(7, 8))
 cost_terms = _Kernel(cost_terms, writes=(16, 17))
-riccati_factor = _Kernel(riccati_factor, writes=(4, 5, 6))
+riccati_factor = _Kernel(riccati_factor, writes=(7, 8, 9))
 riccati_solve = _Kernel(riccati_solve, writes=(12, 13, 14))
 add_hadamard_block = _Kernel(add_hadamard_block, writes=(0,))

@@ -317,6 +317,8 @@ def solve_socp(d: SOCPData, settings: IPMSettings | None = None) -> IPMResult:
         dz = scal.W2inv(_add(ops.Av(x, u, t, outputs), rz, -1.0))
         return u, t, dz
 
+    kkt_error = [0.0]  # the largest relative residual of this iterate's refined KKT solves
+
     def kkt_solve(rx_u, rx_t, rz, refine=True):
         """``[[P, A'], [A, −H]] [Δv; Δz] = [rx; rz]``, with iterative refinement against the exact
         operators (the Schur complement in the outputs loses digits as the scalings grow)."""
@@ -333,13 +335,17 @@ def solve_socp(d: SOCPData, settings: IPMSettings | None = None) -> IPMResult:
             err = max(float(np.max(np.abs(e_u))) if e_u.size else 0.0,
                       float(np.max(np.abs(e_t))) if e_t.size else 0.0,
                       float(np.max(np.abs(np.concatenate(e_z)))) if deg else 0.0)
-            if best is not None and err >= 0.5 * best:
+            if best is not None and err >= 0.5 * best[0]:
+                if err > best[0]:  # the last correction made it worse: the one before
+                    err, u, t, dz = best
                 break
-            best = err
+            best = (err, u, t, dz)
             if err <= st.refine_tol * size:
                 break
             cu, ct, cz = kkt_once(e_u, e_t, e_z)
             u, t, dz = u + cu, t + ct, _add(dz, cz)
+        if best is not None:
+            kkt_error[0] = max(kkt_error[0], best[0] / size)
         return u, t, dz
 
     # -- the start: the KKT system with H = I, then both points shifted into the cones -------
@@ -396,6 +402,10 @@ def solve_socp(d: SOCPData, settings: IPMSettings | None = None) -> IPMResult:
         dcost = -0.5 * vPv / tau ** 2 - bz / tau
         gap = abs(pcost - dcost) / max(1.0, min(abs(pcost + ops.c0), abs(dcost + ops.c0)))
         history.append(dict(mu=mu, pres=pres, dres=dres, gap=gap, tau=tau, kappa=kappa))
+        if not np.isfinite([mu, pres, dres, gap, tau, kappa]).all():
+            status = "NumericalError"
+            history[-1]["error"] = "the iterate is not finite"
+            break
         if pres < st.tol_feas and dres < st.tol_feas and gap < st.tol_gap:
             status = "Solved"
             break
@@ -418,6 +428,7 @@ def solve_socp(d: SOCPData, settings: IPMSettings | None = None) -> IPMResult:
         try:
             scal = _Scaling(cones, s, z)
             kkt.factor(scal.eta, scal.w0, scal.w1, 1.0 / scal.side_w ** 2)
+            kkt_error[0] = 0.0
             lam = scal.lam
             # the embedding's constant column: K [x1; z1] = [−q; b]
             u1, t1, z1 = kkt_solve(-q, np.zeros(C), b)
@@ -466,7 +477,7 @@ def solve_socp(d: SOCPData, settings: IPMSettings | None = None) -> IPMResult:
         if short >= 3:  # three steps in a row blocked by the cones: no progress left to make
             status = "InsufficientProgress"
             break
-        history[-1].update(step=alpha, sigma=sigma)
+        history[-1].update(step=alpha, sigma=sigma, kkt_error=kkt_error[0])
         u = u + alpha * du
         t = t + alpha * dt
         z = _add(z, dz, alpha)

@@ -34,15 +34,18 @@ __all__ = ["Riccati", "KKT"]
 
 
 class Riccati:
-    """The backward Riccati pass of the LQ problem ``min ½ Σ_k [x;u]' W_k [x;u] + ½ x_N' W_N x_N``
-    (``W_k`` of size n + m) and its gains, closed loops and innovation weights ``G_k = W_uu + B'P B``.
+    """The backward Riccati pass of the LQ problem ``min ½ Σ_k [x;u]'(W + Σ_r w_r g_r g_r')[x;u] + ½ x_N'
+    W_N x_N`` (``W`` of size n + m, the rank-one weights ``w_r g_r g_r'`` of rows ``r`` at steps
+    ``steps_r < N``) and its gains, closed loops and innovation weights ``G_k = W_uu + B'P B``.
 
     ``G_k`` is positive definite in exact arithmetic (the cost's and the cones' weights); where rounding
-    under the large weights of active cones near the optimum costs it that, a static regularisation
-    is added, which the refinement of each solve against the exact operators makes up for.
+    under the large weights of active cones near the optimum or of an infeasible problem's vanishing
+    ``τ`` costs it that, its factorisation is regularised dynamically
+    (:func:`~._compiled.riccati_factor`).
     """
 
-    def __init__(self, A: np.ndarray, B: np.ndarray, W: np.ndarray, WN: np.ndarray):
+    def __init__(self, A: np.ndarray, B: np.ndarray, W: np.ndarray, WN: np.ndarray, steps: np.ndarray,
+                 rows: np.ndarray, weights: np.ndarray):
         from ._compiled import riccati_factor  # noqa: PLC0415  (numba, where it is used)
 
         n, m = A.shape[0], B.shape[1]
@@ -50,9 +53,10 @@ class Riccati:
         self.K = np.empty((N, m, n))
         self.Acl = np.empty((N, n, n))
         self.Ginv = np.empty((N, m, m))
-        if riccati_factor(np.ascontiguousarray(A), np.ascontiguousarray(B), np.ascontiguousarray(W),
-                          np.ascontiguousarray(WN), self.K, self.Acl, self.Ginv) < 0:
-            raise np.linalg.LinAlgError("the Riccati pass lost positive definiteness")
+        order = np.argsort(steps, kind="stable")
+        ptr = np.searchsorted(steps[order], np.arange(N + 1)).astype(np.int64)
+        self.regularised = riccati_factor(A, B, W, WN, ptr, np.ascontiguousarray(rows[order]),
+                                          np.ascontiguousarray(weights[order]), self.K, self.Acl, self.Ginv)
         self.N = N
 
     def solve(self, d: SOCPData, qx: np.ndarray, ru: np.ndarray, lo: int, cap: int, x: np.ndarray,
@@ -217,33 +221,27 @@ class KKT:
         self.window = window
         return out
 
+    def _riccati(self, W: np.ndarray, groups: np.ndarray, weights: np.ndarray) -> Riccati:
+        """The Riccati pass of the stage weights ``W`` plus ``weights`` on the outputs of ``groups``
+        (those of step ``N`` in the terminal weight)."""
+        d = self.d
+        N, n = d.N, d.n
+        g = self.g_vec[groups]
+        steps = d.g_step[groups]
+        last = steps == N
+        WN = self.WNfl + (weights[last, None, None] * g[last, :n, None] * g[last, None, :n]).sum(axis=0)
+        return Riccati(d.A, d.B, W, WN, steps[~last], g[~last], weights[~last])
+
     # -- one iterate ----------------------------------------------------------------------------
     def factor(self, eta: np.ndarray, w0: np.ndarray, w1: np.ndarray, dside: np.ndarray):
         """Factor the Newton system at the scalings: cones' ``η`` (C,), ``w̄₀`` (C,), ``w̄₁`` (flat
         bodies); sides' ``z/s`` (S,)."""
         d = self.d
-        N, n = d.N, d.n
         self.eta, self.w0, self.w1, self.dside = eta, w0, w1, dside
         nu = (d.cone_lam / eta) ** 2
-        W = self.Wfl.copy()
-        WN = self.WNfl.copy()
-        gv = self.g_vec[d.cone_group]
-        steps = d.g_step[d.cone_group]
-        outer = nu[:, None, None] * gv[:, :, None] * gv[:, None, :]
-        inner = steps < N
-        np.add.at(W, steps[inner], outer[inner])
-        WN += outer[~inner, :n, :n].sum(axis=0)
-        self.fl = Riccati(d.A, d.B, W, WN)
+        self.fl = self._riccati(self.Wfl, d.cone_group, nu)
         # the sides' weights z/s on the mean outputs: the mean's own identity part
-        Wm = self.Wmean.copy()
-        WmN = self.WNfl.copy()
-        sv = self.g_vec[d.side_group]
-        outer = dside[:, None, None] * sv[:, :, None] * sv[:, None, :]
-        sk = d.g_step[d.side_group]
-        inner = sk < N
-        np.add.at(Wm, sk[inner], outer[inner])
-        WmN += outer[~inner, :n, :n].sum(axis=0)
-        self.mean = Riccati(d.A, d.B, Wm, WmN)
+        self.mean = self._riccati(self.Wmean, d.side_group, dside)
         self.S_mean = self._mean_green(self.mean)
         self.lw1 = w1 * np.repeat(d.cone_lam, d.cone_len)  # λ_c w̄₁ per cone body
         self.S_phi = self._phi_green(self.fl, self.lw1) if d.C else np.zeros((0, 0))
