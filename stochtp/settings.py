@@ -116,8 +116,8 @@ STRUCTURED = {"tol": 1e-10, "max_iter": 100, "apex_switch": 0.9, "line_search": 
               "initial_weight": 1e-2,
               "max_outputs": 4000, "gap_tol": 1e-7,
               "backtracks": 8, "neighbourhood": 10.0, "stall": 25,
-              "first_above": 0.0, "min_states": 1, "time": (3.6e-8, 3.4e-8, 2.1e-5), "moment_time": (6.5e-6, 2.6e-4),
-              "ipm_time": (2.7e-6, 3e-2, 0.3), "max_seconds": math.inf}
+              "first_above": 0.25, "min_states": 6, "time": (3.6e-8, 3.4e-8, 2.1e-5), "moment_time": (6.5e-6, 2.6e-4),
+              "ipm_time": (2.7e-6, 3e-2, 0.3), "ipm_max_bytes": 2e9, "max_seconds": math.inf}
 
 # field -> (default, kind); the order is the order of the documentation
 _FIELDS: dict[str, tuple[Any, str]] = {
@@ -498,9 +498,9 @@ class Settings:
         (``10``) of the residual-to-gap ratio of its start), ``apex_switch`` (``0.9``:
         an input output whose weight exceeds this share of its curvature is iterated in ``1/ν``),
         ``initial_weight`` (``1e-2``, times each output's natural scale), ``max_outputs`` (``4000``: above that many
-        constrained outputs it declines, status ``TooLarge``), ``first_above`` (``0.0``: ``auto`` runs it
-        only where the conic path is predicted to take longer, in seconds; ``math.inf`` never), ``min_states``
-        (``1``: with fewer states ``auto`` does not run it), ``max_seconds``
+        constrained outputs it declines, status ``TooLarge``), ``first_above`` (``0.25``: ``auto`` runs it
+        where the conic path is predicted to take longer, in seconds; ``math.inf`` never), ``min_states``
+        (``6``: with fewer states ``auto`` runs it only at long horizons, with the reduced NLP), ``max_seconds``
         (``math.inf``: the wall time after which it stops, status ``TimeLimit``; ``auto`` gives its attempt the
         smaller of this and the budget of its chain, :func:`stochtp.solve`), and the time
         models ``auto`` orders its attempts by and budgets them with: ``time`` (``(3.6e-8, 3.4e-8, 2.1e-5)``, seconds
@@ -510,7 +510,9 @@ class Settings:
         :func:`stochtp.solve.moment_seconds`), fitted in ``benchmarks/bench_scale.py``, and
         ``ipm_time`` (``(2.7e-6, 3e-2, 0.3)``, seconds ``a·W + b·N + c`` of ``method="ipm"`` with ``W``
         the work of one pass over its coefficients, :func:`stochtp.solve.ipm_seconds`, fitted in
-        ``benchmarks/bench_fastpath.py``
+        ``benchmarks/bench_fastpath.py``; ``ipm_max_bytes`` (``2e9``: ``method="ipm"`` declines, status
+        ``TooLarge``, where its arrays are predicted to take more memory, :func:`stochtp.solve.ipm_bytes`,
+        and ``auto`` does not run it)
         (:data:`STRUCTURED`).
 
     Examples

@@ -218,8 +218,10 @@ def _chain(problem: StochasticLQ, N: int, method: str, settings: Settings) -> tu
     Before the conic path, ``auto`` runs the methods predicted faster than it
     (:func:`structured_seconds`, :func:`ipm_seconds`, :func:`moment_seconds`, :func:`conic_seconds`),
     the one predicted faster first: ``structured`` where the conic path is predicted to take more than
-    ``settings.structured["first_above"]`` seconds, ``moment`` where it is predicted to take more than
-    ``settings.moment_first_above``, and ``ipm`` wherever it is predicted faster.  ``ipm`` is convex,
+    ``settings.structured["first_above"]`` seconds (with fewer than ``settings.structured["min_states"]``
+    states, more than ``settings.moment_first_above``), ``moment`` where it is predicted to take more
+    than ``settings.moment_first_above``, and ``ipm`` wherever it is predicted faster and its arrays fit
+    (:func:`ipm_bytes`, ``settings.structured["ipm_max_bytes"]``).  ``ipm`` is convex,
     so its answer (a solution or a certified infeasibility) ends the chain.  Each of them is stopped
     once the call has taken the predicted time of the cheapest method after it (at least
     :data:`MIN_BUDGET`): an attempt predicted much cheaper than what follows runs until it converges or
@@ -233,8 +235,12 @@ def _chain(problem: StochasticLQ, N: int, method: str, settings: Settings) -> tu
     if method != "auto":
         return conic
     predicted = conic_seconds(problem, N, settings)
-    candidates = [("ipm", ipm_seconds(problem, N, settings))]
-    if predicted > settings.structured["first_above"] and problem.n >= settings.structured["min_states"]:
+    fits = ipm_bytes(problem, N) <= settings.structured["ipm_max_bytes"]
+    candidates = [("ipm", ipm_seconds(problem, N, settings))] if fits else []
+    # with few states the structured method is slower than the reduced NLP and no faster than the
+    # conic path below long horizons (benchmarks/bench_scale.py): there it runs only with the NLP
+    few_states = problem.n < settings.structured["min_states"]
+    if predicted > (settings.moment_first_above if few_states else settings.structured["first_above"]):
         candidates.append(("structured", structured_seconds(problem, N, settings)))
     if predicted > settings.moment_first_above:
         candidates.append(("moment", moment_seconds(problem, N, settings)))
@@ -243,7 +249,7 @@ def _chain(problem: StochasticLQ, N: int, method: str, settings: Settings) -> tu
     steps = tuple(_Step(m, settings, t, max(min(later[i:]), MIN_BUDGET)) for i, (m, t) in enumerate(first))
     # where every run of the conic path stops short (a numerical error, its iteration limit), the other
     # convex method: the structured conic IPM, if it has not run already
-    rescue = () if any(m == "ipm" for m, _ in first) else (_Step("ipm", settings),)
+    rescue = () if any(m == "ipm" for m, _ in first) or not fits else (_Step("ipm", settings),)
     return (*steps, *conic, *rescue)
 
 
@@ -260,15 +266,32 @@ def structured_seconds(problem: StochasticLQ, N: int, settings: Settings | None 
     return float(a * p * w ** 2 + b * N * problem.n ** 3 + c * N)
 
 
+def _causal_coefficients(problem: StochasticLQ, N: int) -> float:
+    """``Σ_k L_k``, ``L_k`` the basis functions born by step ``k``: the coefficients of one state."""
+    L0 = basis_size(problem, 0)
+    grow = basis_size(problem, 1) - L0 if problem.iid else (basis_size(problem, N) - L0) / max(N, 1)
+    return N * L0 + grow * N * N / 2.0
+
+
 def ipm_seconds(problem: StochasticLQ, N: int, settings: Settings | None = None) -> float:
     """The predicted time of ``method="ipm"``: ``a·W + b·N + c`` with ``W = n(n + m)·Σ_k L_k`` the work of
     one pass over its coefficients (``L_k`` the basis functions born by step ``k``), the per-step
     overhead of its passes and a constant; ``(a, b, c)`` is ``settings.structured["ipm_time"]``."""
     a, b, c = resolve_settings(settings).structured["ipm_time"]
-    L0 = basis_size(problem, 0)
-    grow = basis_size(problem, 1) - L0 if problem.iid else (basis_size(problem, N) - L0) / max(N, 1)
-    coefficients = N * L0 + grow * N * N / 2.0
-    return float(a * problem.n * (problem.n + problem.m) * coefficients + b * N + c)
+    work = problem.n * (problem.n + problem.m) * _causal_coefficients(problem, N)
+    return float(a * work + b * N + c)
+
+
+#: The arrays of the states' size (``n·Σ_k L_k`` numbers) that ``method="ipm"`` holds at its peak: the
+#: iterate and its costates, the right-hand sides, directions and refinements of its Newton solves, and the
+#: dense coefficient arrays of its answer (measured with ``tracemalloc``: 22 at n = 10, N = 100).
+IPM_ARRAYS = 24
+
+
+def ipm_bytes(problem: StochasticLQ, N: int) -> float:
+    """The predicted peak memory of ``method="ipm"`` in bytes: :data:`IPM_ARRAYS` arrays of ``n·Σ_k L_k``
+    doubles."""
+    return float(8 * IPM_ARRAYS * problem.n * _causal_coefficients(problem, N))
 
 
 def moment_seconds(problem: StochasticLQ, N: int, settings: Settings | None = None) -> float:
@@ -312,10 +335,12 @@ def solve(problem: StochasticLQ, N: int, *, method: str = "auto", settings: Sett
         certified); ``"riccati"`` the closed form without chance constraints.
         ``"auto"`` is ``"riccati"`` without chance constraints and ``"conic"`` with them, preceded by
         the methods predicted faster than the conic path (:func:`conic_seconds`), the one predicted
-        faster first: ``"ipm"`` (:func:`ipm_seconds`), ``"structured"`` (:func:`structured_seconds`;
-        with at least ``settings.structured["min_states"]`` states, where the conic path is predicted to
-        take more than ``settings.structured["first_above"]`` seconds) and, at long horizons, where that
-        prediction exceeds ``settings.moment_first_above``, ``"moment"`` (:func:`moment_seconds`).  Each attempt before the conic path is stopped once the call has taken
+        faster first: ``"ipm"`` (:func:`ipm_seconds`, where its arrays fit in
+        ``settings.structured["ipm_max_bytes"]``), ``"structured"`` (:func:`structured_seconds`; with at
+        least ``settings.structured["min_states"]`` states, where the conic path is predicted to take
+        more than ``settings.structured["first_above"]`` seconds) and, at long horizons, where that
+        prediction exceeds ``settings.moment_first_above``, ``"moment"`` (:func:`moment_seconds`; with
+        fewer states, ``"structured"`` too only there).  Each attempt before the conic path is stopped once the call has taken
         the predicted time of the cheapest method after it (at least :data:`MIN_BUDGET` seconds), so that
         an attempt predicted much cheaper runs until it converges or fails by its own tests, and the
         time spent before the method that answers is about that method's own; an answer is accepted only
@@ -529,6 +554,10 @@ def _raise_for_status(name: str, raw: RawSolution, problem: StochasticLQ, N: int
                          f"(status {raw.status!r} after {raw.iterations} iterations)", status=raw.status,
                          iterations=raw.iterations, horizon=N)
     solver = {"conic": "Clarabel", "ipm": "the structured conic IPM"}.get(name, "IPOPT")
+    if name == "ipm" and raw.status == "TooLarge":
+        raise SolveError(f"ipm solve of horizon N = {N} declined: its arrays would take about "
+                         f"{ipm_bytes(problem, N) / 1e9:.3g} GB, more than Settings.structured['ipm_max_bytes']",
+                         status=raw.status, iterations=0, horizon=N)
     if name in ("conic", "ipm"):
         cert = raw.certificate
         if raw.status in CONIC_SUCCESS or (name == "ipm" and raw.status == "AlmostSolved"):

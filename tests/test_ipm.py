@@ -6,6 +6,9 @@ two-sided bounds on states and inputs set from the unconstrained optimum's sprea
 steps (binding in the transient) or over the whole horizon; some tight enough to be infeasible.
 """
 
+import importlib
+import math
+
 import numpy as np
 import pytest
 from reference_socp import reference
@@ -171,3 +174,39 @@ def test_auto_certifies_through_the_ipm_where_every_run_of_the_conic_path_stops_
         st.solve(m.problem, m.N)
     assert info.value.certificate is not None
     assert [a.method for a in info.value.attempts][-1] == "ipm"
+
+
+@pytest.mark.slow
+def test_an_input_pinned_at_the_apex_for_many_steps():
+    """``P[u1 ≤ 0] ≥ 0.9`` and ``P[0 ≤ u1] ≥ 0.9`` pin an input at the apex of its cones for 120 steps:
+    their weights grow like 1/η² without bound, and through the pre-stabilised inputs they weigh the
+    states too.  The Riccati pass keeps its cost-to-go in Joseph's form, so they do not cancel in it;
+    the answer is the conic path's."""
+    from helpers.family import member
+
+    m = member("pinned-904-N120")
+    sol = st.solve(m.problem, m.N, method="ipm")
+    ref = st.solve(m.problem, m.N, method="conic")
+    assert sol.stats.iterations <= 50
+    assert abs(sol.cost - ref.cost) <= 1e-7 * max(1.0, abs(ref.cost))
+    assert float(np.abs(sol.input_variance[:, 0]).max()) <= 1e-8 * max(1.0, float(sol.input_variance.max()))
+
+
+def test_the_ipm_declines_a_problem_whose_arrays_would_not_fit():
+    """Above ``Settings.structured["ipm_max_bytes"]`` the IPM declines (status ``TooLarge``, with the memory it
+    would need) and ``auto`` does not run it: the conic path answers alone."""
+    problem = st.examples.scalar_noise()
+    N = 30
+    need = importlib.import_module("stochtp.solve").ipm_bytes(problem, N)
+    # the estimate holds the states' coefficients, n·Σ_k L_k doubles, a few dozen times
+    lifting = importlib.import_module("stochtp.lifting").lift(problem, N)
+    per_state = sum(lifting.alive(k) for k in range(N + 1)) * problem.n * 8
+    assert 10 * per_state <= need <= 40 * per_state
+    small = st.Settings(structured={"ipm_max_bytes": need / 2})
+    with pytest.raises(st.SolveError, match="ipm_max_bytes") as info:
+        st.solve(problem, N, method="ipm", settings=small)
+    assert info.value.status == "TooLarge"
+    sol = st.solve(problem, N, settings=small.replace(structured={"ipm_max_bytes": need / 2, "first_above": math.inf}))
+    assert [a.method for a in sol.stats["attempts"]] == ["conic"]
+    ref = st.solve(problem, N, method="conic")
+    assert abs(sol.cost - ref.cost) <= 1e-9 * abs(ref.cost)

@@ -289,11 +289,10 @@ def test_auto_reads_its_thresholds_from_the_settings(scalar_noise, monkeypatch):
     first = st.solve(scalar_noise, 30, settings=st.Settings(moment_first_above=0.0))
     assert [(a.method, a.outcome) for a in first.stats["attempts"]] == [("structured", "failed"),
                                                                               ("moment", "accepted")]
-    # no budget below the predicted conic time of ~0 s: neither starts, and the conic path answers
+    # the conic path predicted at ~0 s: no method is predicted faster, and it runs alone
     monkeypatch.setattr(solve_module, "MIN_BUDGET", 0.0)
     hurried = st.solve(scalar_noise, 30, settings=st.Settings(moment_first_above=0.0, conic_time=(1e-30, 1.0)))
-    assert [(a.method, a.status, a.outcome) for a in hurried.stats["attempts"]] == [
-        ("structured", "not_started", "budget"), ("moment", "not_started", "budget"), ("conic", "Solved", "accepted")]
+    assert [(a.method, a.status, a.outcome) for a in hurried.stats["attempts"]] == [("conic", "Solved", "accepted")]
     assert solve_module.conic_seconds(scalar_noise, 30, st.Settings(conic_time=(2.0, 1.0))) == pytest.approx(
         2.0 * solve_module.conic_seconds(scalar_noise, 30, st.Settings(conic_time=(1.0, 1.0))))
 

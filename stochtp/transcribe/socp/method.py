@@ -25,9 +25,12 @@ def solve_ipm(problem: StochasticLQ, N: int, lifting: Lifting | None = None, *, 
     carries the certificate of :meth:`~stochtp.transcribe.conic.ConicTranscription.certificate`, or
     ``None`` when its Farkas vector does not pass that check.
     """
-    from ...solve import cost_magnitude  # noqa: PLC0415  (the closed form's cost, O(N·n³))
+    from ...settings import resolve_settings  # noqa: PLC0415
+    from ...solve import cost_magnitude, ipm_bytes  # noqa: PLC0415  (the closed form's cost, O(N·n³))
 
     t0 = time.perf_counter()
+    if ipm_bytes(problem, N) > resolve_settings(settings).structured["ipm_max_bytes"]:
+        return RawSolution(X=None, U=None, status="TooLarge", iterations=0, solve_s=0.0, build_s=0.0)
     lifting = lifting if lifting is not None else lift(problem, N)
     d = SOCPData(problem, N, lifting, x0_mean=x0_mean, cost_scale=cost_magnitude(problem, N, lifting, x0_mean))
     build_s = time.perf_counter() - t0
