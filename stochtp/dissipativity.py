@@ -117,6 +117,7 @@ import pandas as pd
 import scipy.linalg as sla
 
 from .errors import ProblemError, SolveError
+from .lq import closed_loop_covariances, solve_clarabel
 from .problem import StochasticLQ
 from .solution import Solution
 from .stationary import Stationary, stationary as _stationary
@@ -184,10 +185,9 @@ def coupled_stationary(sol: Solution, stationary: Stationary) -> Coupled:
     U = np.zeros((N, P.m, lf.L))
     U[:, :, 1:] = -np.einsum("ij,kjb->kib", K, X[:N, :, 1:])
     U[:, :, 0] = stationary.input_mean
-    pre = np.empty((N + 1, P.n, P.n))
-    pre[0] = stationary.state_covariance
-    for k in range(N):
-        pre[k + 1] = Acl @ pre[k] @ Acl.T
+    fresh = np.zeros((N + 1, P.n, P.n))
+    fresh[0] = stationary.state_covariance
+    pre = closed_loop_covariances(np.broadcast_to(Acl, (N, P.n, P.n)), fresh)
     return Coupled(X, U, pre, K)
 
 
@@ -329,8 +329,7 @@ def _sym_basis(n: int) -> list[np.ndarray]:
 def _lyapunov_augmentation(M: np.ndarray, A: np.ndarray, B: np.ndarray) -> np.ndarray:
     """``Y ⪰ 0`` with ``T_M(Y) ≻ 0``: the largest attainable ``λ_min T_M(Y)`` first, then the
     trace-minimal ``Y`` keeping :data:`ALPHA_FRACTION` of it (two semidefinite programs)."""
-    import clarabel  # noqa: PLC0415
-    import scipy.sparse as sp  # noqa: PLC0415
+    import scipy.sparse as sp
 
     n, m = B.shape
     basis = _sym_basis(n)
@@ -339,19 +338,16 @@ def _lyapunov_augmentation(M: np.ndarray, A: np.ndarray, B: np.ndarray) -> np.nd
     # T_M(Y) - t I ⪰ 0 and Y ⪰ 0, written as b - A x in the PSD triangle cones, x = (y, t)
     A1 = np.column_stack([-_svec(dissipation_matrix(zero, A, B, E)) for E in basis] + [_svec(np.eye(n + m))])
     A2 = np.column_stack([-_svec(E) for E in basis] + [np.zeros(p)])
-    cones = [clarabel.PSDTriangleConeT(n + m), clarabel.PSDTriangleConeT(n)]
-    settings = clarabel.DefaultSettings()
-    settings.verbose = False
+    cones = [("psd", n + m), ("psd", n)]
 
     def run(q, rows, b, extra_cones):
         Am = sp.csc_matrix(np.vstack([*rows, A1, A2]))
         bm = np.concatenate([*b, _svec(M), np.zeros(p)])
-        res = clarabel.DefaultSolver(sp.csc_matrix((p + 1, p + 1)), q, Am, bm, extra_cones + cones,
-                                     settings).solve()
-        if str(res.status) not in ("Solved", "AlmostSolved"):
+        res = solve_clarabel(sp.csc_matrix((p + 1, p + 1)), q, Am, bm, extra_cones + cones)
+        if res.status not in ("Solved", "AlmostSolved"):
             raise SolveError(f"the storage's semidefinite program ended with Clarabel status {res.status}",
-                             status=str(res.status))
-        x = np.asarray(res.x)
+                             status=res.status)
+        x = res.x
         return sum(xi * E for xi, E in zip(x[:p], basis)), float(x[-1])
 
     q = np.zeros(p + 1)
@@ -360,7 +356,7 @@ def _lyapunov_augmentation(M: np.ndarray, A: np.ndarray, B: np.ndarray) -> np.nd
     q = np.array([np.trace(E) for E in basis] + [0.0])
     row = np.zeros((1, p + 1))
     row[0, -1] = -1.0
-    Y, _ = run(q, [row], [np.array([-ALPHA_FRACTION * best])], [clarabel.NonnegativeConeT(1)])
+    Y, _ = run(q, [row], [np.array([-ALPHA_FRACTION * best])], [("nonnegative", 1)])
     w, V = np.linalg.eigh(0.5 * (Y + Y.T))
     return (V * np.maximum(w, 0.0)) @ V.T
 

@@ -27,14 +27,23 @@ from types import MappingProxyType
 from typing import Any, Mapping
 
 from .errors import ProblemError
-from .transcribe.base import DEFAULT_CLARABEL, DEFAULT_IPOPT, TIGHT_IPOPT, clarabel_settings
-from .transcribe.ipopt_options import IPOPT_OPTIONS
+from .ipopt_options import IPOPT_OPTIONS
+from .lq import DEFAULT_CLARABEL, clarabel_settings
 
 __all__ = ["Settings", "DEFAULT_SETTINGS", "METHOD_NAMES", "resolve_settings", "check_ipopt_options", "check_casadi_options",
            "CONIC_RETRIES", "MOMENT_FIRST_ABOVE", "CONIC_TIME", "GAIN_TOL", "CHECK_RTOL", "CHECK_CHANCE_RTOL",
            "CHECK_PROB_TOL", "FEASIBILITY_TOL", "CLOSED_FORM_RTOL", "MEMORY_FRACTION", "STATE_BAND", "INPUT_BAND",
            "COST_BAND", "ROW_BAND", "SCREEN_MARGIN", "STATIONARY_CLARABEL", "STATIONARY_ACTIVE_TOL",
-           "STATIONARY_CHECK_TOL", "STATIONARY_LAG_TOL", "STATIONARY_LAGS", "STRUCTURED"]
+           "STATIONARY_CHECK_TOL", "STATIONARY_LAG_TOL", "STATIONARY_LAGS", "STRUCTURED", "DEFAULT_IPOPT", "TIGHT_IPOPT"]
+
+#: IPOPT options every NLP starts from: silent.
+DEFAULT_IPOPT = {"print_level": 0, "sb": "yes"}
+
+#: IPOPT options added where an NLP has chance constraints: a returned point must meet every
+#: tightened constraint to 1e-9 of its scale (:func:`stochtp.checks.verify`), and IPOPT's default
+#: relaxation of the bounds by 1e-8 and its tolerance of 1e-8 let the squared cone rows exceed
+#: that; with these the optimum is within 1e-7 (relative) of the conic path's.
+TIGHT_IPOPT = {"tol": 1e-10, "constr_viol_tol": 1e-10, "bound_relax_factor": 1e-12}
 
 #: The solution methods of :func:`~stochtp.solve`, :func:`~stochtp.sweep`, :func:`~stochtp.mpc` and spec
 #: files (``"auto"`` picks among them): the one list every layer validates a method name against.
@@ -164,7 +173,7 @@ def _hint(key: str, names) -> str:
 @functools.lru_cache(maxsize=None)
 def _ipopt_knows(key: str) -> bool:
     """Whether the installed IPOPT registers an option ``key`` (for names of a newer IPOPT than the
-    list of :mod:`stochtp.transcribe.ipopt_options`): CasADi refuses an unknown name while building
+    list of :mod:`stochtp.ipopt_options`): CasADi refuses an unknown name while building
     the solver ("No such IPOPT option"), and a known one with a value of the wrong type otherwise."""
     import casadi as ca  # noqa: PLC0415
 
@@ -408,11 +417,11 @@ class Settings:
         IPOPT options of every NLP (``method="pce"``, ``"moment"``, and ``auto``'s moment attempt),
         applied last: over the options each NLP sets for its structure (e.g. ``hessian_constant``
         for a QP, ``mumps_pivot_order``) and over ``ipopt_chance``.  The names are checked against
-        IPOPT's (:data:`stochtp.transcribe.ipopt_options.IPOPT_OPTIONS`, then the installed IPOPT).
-        Default: :data:`stochtp.transcribe.base.DEFAULT_IPOPT` (silent).
+        IPOPT's (:data:`stochtp.ipopt_options.IPOPT_OPTIONS`, then the installed IPOPT).
+        Default: :data:`DEFAULT_IPOPT` (silent).
     ipopt_chance : dict, default ``{"tol": 1e-10, "constr_viol_tol": 1e-10, "bound_relax_factor": 1e-12}``
         IPOPT options added where an NLP has chance constraints, so that its optimum meets the
-        a-posteriori check (:data:`stochtp.transcribe.base.TIGHT_IPOPT`).
+        a-posteriori check (:data:`TIGHT_IPOPT`).
     casadi : dict, default ``{}``
         Options of CasADi's ``nlpsol`` (e.g. ``{"expand": True}``), applied over stochtp's
         (``print_time=False``, the derivatives it writes out).  ``"ipopt"`` is refused: IPOPT's options
@@ -420,7 +429,7 @@ class Settings:
     clarabel : dict, default ``{"verbose": False, "tol_gap_abs": 1e-9, "tol_gap_rel": 1e-9, "tol_feas": 1e-9, "tol_ktratio": 1e-8, "max_iter": 200}``
         Clarabel settings of the conic path (``method="conic"``, ``auto`` with chance constraints,
         the OCPs of ``st.mpc``), over Clarabel's own defaults
-        (:data:`stochtp.transcribe.base.DEFAULT_CLARABEL`).
+        (:data:`stochtp.lq.DEFAULT_CLARABEL`).
     conic_retries : sequence of dicts, default ``CONIC_RETRIES`` (tolerances ``1e-8``, then ``1e-7``)
         The conic path's ladder: after a run that stops short of its tolerances (``AlmostSolved``,
         ``InsufficientProgress``, ``NumericalError``, ``MaxIterations``) or whose answer fails the

@@ -80,7 +80,7 @@ from .errors import InfeasibleError, ProblemError, SolveError, UnboundedError
 from .problem import StochasticLQ
 from .settings import (STATIONARY_ACTIVE_TOL, STATIONARY_CHECK_TOL, STATIONARY_LAG_TOL, STATIONARY_LAGS, Settings,
                        resolve_settings)
-from .transcribe.base import clarabel_settings
+from .lq import clarabel_settings, closed_loop_covariances, dare, lyapunov, lyapunov_residual, solve_clarabel
 
 __all__ = ["Stationary", "ActiveConstraint", "stationary", "PeriodicStationary", "StationaryPhase",
            "periodic_stationary", "check_period"]
@@ -457,22 +457,18 @@ def steady_state_qp(P: StochasticLQ) -> tuple[np.ndarray, np.ndarray]:
 
 def riccati_gain(P: StochasticLQ) -> np.ndarray:
     """LQR gain ``K`` (m, n) of the fluctuation weights (DARE with cross term)."""
-    Qt, Rt, St = P.fluctuation_weights
     try:
-        X = sla.solve_discrete_are(P.A, P.B, Qt, Rt, s=St)
+        return dare(P.A, P.B, *P.fluctuation_weights)[0]
     except (np.linalg.LinAlgError, ValueError) as exc:
         raise SolveError(f"the stationary Riccati equation has no stabilising solution: {exc}",
                          status="dare_failed") from None
-    return np.linalg.solve(Rt + P.B.T @ X @ P.B, P.B.T @ X @ P.A + St.T)
 
 
 def riccati_pair(P: StochasticLQ) -> tuple[np.ndarray, np.ndarray]:
     """LQR gain of the fluctuation weights (DARE with cross term) and its Lyapunov covariance."""
     K = riccati_gain(P)
     Acl = P.A - P.B @ K
-    Wc = P.E @ P.noise(0).covariance @ P.E.T
-    Sigma = sla.solve_discrete_lyapunov(Acl, Wc)
-    return K, 0.5 * (Sigma + Sigma.T)
+    return K, lyapunov(Acl, P.E @ P.noise(0).covariance @ P.E.T)
 
 
 def _violated(P: StochasticLQ, xbar, ubar, K, Sigma, tol=CHECK_TOL) -> list[str]:
@@ -547,8 +543,6 @@ def _solve_conic(P: StochasticLQ, T: int, KT: np.ndarray, EL: np.ndarray, settin
     recursion (zero cone), ``b_u - g'z̄ - λσ_j ≥ 0`` / ``g'z̄ - b_l - λσ_j ≥ 0`` (nonnegative), and
     ``(σ_j, [g'Ψ(i)]_i, F_j Φx(T) L_w) ∈ SOC`` with ``F_j'F_j`` the tail's variance form.
     """
-    import clarabel  # noqa: PLC0415
-
     n, m, r = P.n, P.m, EL.shape[1]
     nz = n + m
     rows = P.chance_rows
@@ -602,7 +596,7 @@ def _solve_conic(P: StochasticLQ, T: int, KT: np.ndarray, EL: np.ndarray, settin
         bb.append(np.zeros(T * n * r))
         row0 += T * n * r
     n_eq = row0
-    cones = [clarabel.ZeroConeT(n_eq)]
+    cones = [("zero", n_eq)]
 
     side_rows = []
     for j, row in enumerate(rows):
@@ -614,7 +608,7 @@ def _solve_conic(P: StochasticLQ, T: int, KT: np.ndarray, EL: np.ndarray, settin
             bb.append([sign * bound])
             side_rows.append((j, side))
             row0 += 1
-    cones.append(clarabel.NonnegativeConeT(len(side_rows)))
+    cones.append(("nonnegative", len(side_rows)))
 
     for j, row in enumerate(rows):
         g = np.concatenate([row.c, row.d])
@@ -634,16 +628,15 @@ def _solve_conic(P: StochasticLQ, T: int, KT: np.ndarray, EL: np.ndarray, settin
                 put(row0 + k * nf + rr, o_tail + k * n + cc, -F)
             row0 += r * nf
         bb.append(np.zeros(row0 - start))
-        cones.append(clarabel.SecondOrderConeT(row0 - start) if row0 - start >= 2
-                     else clarabel.NonnegativeConeT(row0 - start))
+        cones.append(("soc" if row0 - start >= 2 else "nonnegative", row0 - start))
 
     vals = np.concatenate(vi)
     nonzero = vals != 0
     Am = sp.csc_matrix((vals[nonzero], (np.concatenate(ri)[nonzero], np.concatenate(ci)[nonzero])),
                        shape=(row0, nv))
     b = np.concatenate([np.ravel(x) for x in bb]).astype(float)
-    solution = clarabel.DefaultSolver(Pm, q, Am, b, cones, settings).solve()
-    x, z = np.asarray(solution.x, dtype=float), np.asarray(solution.z, dtype=float)
+    solution = solve_clarabel(Pm, q, Am, b, cones, settings)
+    x, z = solution.x, solution.z
 
     C = np.zeros((nz, nz))
     if r and x.size == nv:
@@ -657,7 +650,7 @@ def _solve_conic(P: StochasticLQ, T: int, KT: np.ndarray, EL: np.ndarray, settin
     mult = {key: max(float(z[n_eq + i]), 0.0) if z.size == row0 else np.nan for i, key in enumerate(side_rows)}
     margins = {(j, side): row.margin(side, float(np.concatenate([row.c, row.d]) @ mean), float(std[j]))
                for j, row in enumerate(rows) for side, _ in row.sides}
-    return _Conic(T, str(solution.status), int(solution.iterations), float(solution.obj_val), mean,
+    return _Conic(T, solution.status, solution.iterations, solution.objective, mean,
                   0.5 * (C + C.T), std, mult, margins, z, side_rows, n_eq)
 
 
@@ -752,9 +745,7 @@ def _constrained_gain(P: StochasticLQ, W: np.ndarray, apex: list) -> tuple[np.nd
     ``T = -D⁺C`` and ``N`` a basis of the null space of ``D``."""
     n = P.n
     if not apex:
-        Qt, St, Rt = W[:n, :n], W[:n, n:], W[n:, n:]
-        X = sla.solve_discrete_are(P.A, P.B, Qt, Rt, s=St)
-        return np.linalg.solve(Rt + P.B.T @ X @ P.B, P.B.T @ X @ P.A + St.T), X
+        return dare(P.A, P.B, W[:n, :n], W[n:, n:], W[:n, n:])
     D = np.array([P.chance_rows[j].d for j in apex])
     C = np.array([P.chance_rows[j].c for j in apex])
     if np.linalg.matrix_rank(D) < len(apex):
@@ -770,8 +761,7 @@ def _constrained_gain(P: StochasticLQ, W: np.ndarray, apex: list) -> tuple[np.nd
             raise _PolishFailed("the fluctuations of the outputs cannot vanish under a stabilising gain")
         return -Tx, sla.solve_discrete_lyapunov(Ar.T, Qr)
     Br = P.B @ N
-    X = sla.solve_discrete_are(Ar, Br, Qr, Rr, s=Sr)
-    Kv = np.linalg.solve(Rr + Br.T @ X @ Br, Br.T @ X @ Ar + Sr.T)
+    Kv, X = dare(Ar, Br, Qr, Rr, Sr)
     return -Tx + N @ Kv, X
 
 
@@ -846,8 +836,7 @@ class _Conditions:
             Acl = P.A - P.B @ K
             if not max(abs(np.linalg.eigvals(Acl))) < 1:
                 raise _PolishFailed("the augmented Riccati gain does not stabilise A - BK")
-            Sigma = sla.solve_discrete_lyapunov(Acl, self.Wc)
-            Sigma = 0.5 * (Sigma + Sigma.T)
+            Sigma = lyapunov(Acl, self.Wc)
             C = joint_covariance(Sigma, K)
             s = np.sqrt(np.maximum(np.einsum("ia,ab,ib->i", self.g, C, self.g), 0.0))
             if np.any(s[self.free] <= 0):
@@ -1146,7 +1135,7 @@ def _solve_constrained(P: StochasticLQ, KT: np.ndarray, settings, violated: list
         if not max(abs(np.linalg.eigvals(Acl))) < 1:
             raise SolveError("the gain of the stationary cone program's policy does not stabilise A - BK",
                              status="check_failed", iterations=iterations)
-        Sigma = sla.solve_discrete_lyapunov(Acl, Wc)
+        Sigma = lyapunov(Acl, Wc)
         stats["polish"] = {"converged": False, "reason": failure}
     stats["solve_s"] = time.perf_counter() - t0
     return Stationary(P, xbar, ubar, K, Sigma, method="conic", stats=stats, tol=options.stationary_active_tol)
@@ -1277,7 +1266,7 @@ def _residuals(P: StochasticLQ, s: Stationary) -> dict:
     Acl = s.closed_loop
     Wc = P.E @ P.noise(0).covariance @ P.E.T
     scale = 1.0 + float(np.abs(s.state_covariance).max())
-    lyap = float(np.abs(s.state_covariance - Acl @ s.state_covariance @ Acl.T - Wc).max()) / scale
+    lyap = lyapunov_residual(Acl, s.state_covariance, Wc) / scale
     ss = float(np.abs(s.state_mean - P.A @ s.state_mean - P.B @ s.input_mean
                       - P.E @ P.noise(0).mean).max()) / (1.0 + float(np.abs(s.mean).max()))
     viol = 0.0
@@ -1435,16 +1424,10 @@ def periodic_lyapunov(Acl: np.ndarray, Wcs) -> np.ndarray:
     """
     Wcs = [np.asarray(W, dtype=float) for W in Wcs]
     p = len(Wcs)
-    acc = np.zeros_like(Acl, dtype=float)
-    for W in Wcs:  # Σ(p) from Σ(0) = 0
-        acc = Acl @ acc @ Acl.T + W
-    Phi = np.linalg.matrix_power(Acl, p)
-    S = sla.solve_discrete_lyapunov(Phi, 0.5 * (acc + acc.T))
-    out = [0.5 * (S + S.T)]
-    for W in Wcs[:-1]:
-        S = Acl @ out[-1] @ Acl.T + W
-        out.append(0.5 * (S + S.T))
-    return np.stack(out)
+    steps = np.broadcast_to(Acl, (p, *Acl.shape))
+    forced = closed_loop_covariances(steps, np.stack([np.zeros_like(Acl, dtype=float), *Wcs]))[-1]  # Σ(p), Σ(0) = 0
+    S0 = lyapunov(np.linalg.matrix_power(Acl, p), forced)
+    return closed_loop_covariances(steps[:-1], np.stack([S0, *Wcs[:-1]]))
 
 
 class StationaryPhase(_StationaryLaw):
@@ -1617,7 +1600,7 @@ def _periodic_residuals(P: StochasticLQ, o: PeriodicStationary) -> dict:
     for j in range(p):
         nxt = (j + 1) % p
         Wc = P.E @ P.noise(j).covariance @ P.E.T
-        lyap = max(lyap, float(np.abs(S[nxt] - Acl @ S[j] @ Acl.T - Wc).max()) / scale)
+        lyap = max(lyap, lyapunov_residual(Acl, S[j], Wc, S[nxt]) / scale)
         ss = max(ss, float(np.abs(xb[nxt] - P.A @ xb[j] - P.B @ ub[j] - P.E @ P.noise(j).mean).max()) / mscale)
     for r in o.constraints.itertuples():
         viol = max(viol, -r.margin / P.chance_rows[r.constraint].scale)

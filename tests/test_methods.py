@@ -18,7 +18,7 @@ import scipy.linalg as sla
 import stochtp as st
 from stochtp.solve import compiled
 from stochtp.transcribe.moment import MomentTranscription
-from stochtp.transcribe.feedback import riccati_gains, stabilising_gain
+from stochtp.lq import riccati_pass, stabilising_dare
 from stochtp.transcribe.riccati import solve_riccati
 
 TIGHT = {"tol": 1e-10}
@@ -380,10 +380,8 @@ def test_riccati_middle_is_the_dare_and_lyapunov_limit():
 @pytest.mark.parametrize("n,m,seed", [(1, 1, 0), (2, 1, 1), (2, 2, 2), (4, 2, 3), (6, 3, 4)])
 def test_a_riccati_recursion_that_repeats_is_copied_exactly(n, m, seed):
     """With time-invariant weights the recursion copies its steps once it returns to a matrix it held
-    (:func:`~stochtp.transcribe.feedback.riccati_pass`); the same weights given per step (no copying)
+    (:func:`~stochtp.lq.riccati_pass`); the same weights given per step (no copying)
     must give the same gains, value matrices and ``R + B'PB`` bit for bit, and the gains the DARE's."""
-    from stochtp.transcribe.feedback import riccati_pass
-
     rng = np.random.default_rng(seed)
     A = rng.normal(size=(n, n)) * 0.6
     B = rng.normal(size=(n, m))
@@ -401,14 +399,14 @@ def test_a_riccati_recursion_that_repeats_is_copied_exactly(n, m, seed):
 
 def test_riccati_gains_match_scipy_dare_for_long_horizons():
     A, B = np.array([[2.0]]), np.array([[1.0]])
-    K = riccati_gains(A, B, np.eye(1), np.eye(1), np.zeros((1, 1)), np.zeros((1, 1)), 200)
+    K = riccati_pass(A, B, np.eye(1), np.eye(1), np.zeros((1, 1)), np.zeros((1, 1)), 200)[0]
     P = sla.solve_discrete_are(A, B, np.eye(1), np.eye(1))
     assert np.isclose(K[0, 0, 0], (P / (1 + P))[0, 0] * 2, rtol=1e-12)
     assert np.isclose(K[-1, 0, 0], 0.0)  # no terminal weight: the last input does nothing
 
 
 def test_stabilising_gain_for_zero_state_weight_is_the_minimum_energy_gain():
-    K, P = stabilising_gain(np.array([[2.0]]), np.array([[1.0]]), np.zeros((1, 1)), np.eye(1), np.zeros((1, 1)))
+    K, P = stabilising_dare(np.array([[2.0]]), np.array([[1.0]]), np.zeros((1, 1)), np.eye(1), np.zeros((1, 1)))
     assert np.isclose(K[0, 0], 1.5) and np.isclose(P[0, 0], 3.0)  # P = 4P/(1+P): P = 3
 
 
@@ -530,7 +528,7 @@ def test_moment_guess_keeps_the_mean_inside_the_bounds_on_short_horizons(scalar_
     assert np.abs(X[:, :, 0]).max() <= 2.0  # the start's mean E x(k) is inside |x| ≤ 2 at every step
 
 
-def test_moment_path_retries_from_the_stabilising_gain():
+def test_moment_path_retries_from_the_stabilising_dare():
     # a random problem of the property tests: two-sided state constraint active at k = 1; from the
     # unconstrained Riccati gains both forms of the reduced NLP end in a local minimum of the
     # infeasibility, from the stabilising DARE gain the squared form finds the full optimum
@@ -580,7 +578,7 @@ def test_gain_certificate_sees_a_wrong_gain(scalar_noise):
     assert nlp.gain_residual(z, lam) < 1e-7
     K = nlp.gains(z)
     assert np.ptp(K[:20, 0, 0]) > 1e-3  # time-varying: the constraint multipliers shape the gains
-    free = riccati_gains(scalar_noise.A, scalar_noise.B, *scalar_noise.fluctuation_weights, scalar_noise.Qf, 24)
+    free = riccati_pass(scalar_noise.A, scalar_noise.B, *scalar_noise.fluctuation_weights, scalar_noise.Qf, 24)[0]
     assert np.abs(K[:20] - free[:20]).max() > 1e-2  # and they differ from the unconstrained Riccati gains
     bad = z.copy()
     bad[12 * nlp.block + scalar_noise.m] *= 1.1  # K(12), stored after ū(12)
@@ -653,4 +651,4 @@ def test_non_iid_noise_all_paths_agree():
 def test_stabilising_gain_refuses_an_unstabilisable_pair():
     # x+ = 2x with no input acting on it: no gain stabilises it
     with pytest.raises(np.linalg.LinAlgError, match="stabilisable"):
-        stabilising_gain(np.array([[2.0]]), np.zeros((1, 1)), np.eye(1), np.eye(1), np.zeros((1, 1)))
+        stabilising_dare(np.array([[2.0]]), np.zeros((1, 1)), np.eye(1), np.eye(1), np.zeros((1, 1)))

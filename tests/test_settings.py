@@ -16,8 +16,9 @@ from stochtp.lifting import lift
 from stochtp.settings import DEFAULT_SETTINGS, resolve_settings
 from stochtp.store import StoreError
 from stochtp.transcribe import pce as pce_module
-from stochtp.transcribe.base import DEFAULT_CLARABEL, DEFAULT_IPOPT, TIGHT_IPOPT
-from stochtp.transcribe.ipopt_options import IPOPT_OPTIONS
+from stochtp.ipopt_options import IPOPT_OPTIONS
+from stochtp.lq import DEFAULT_CLARABEL
+from stochtp.settings import DEFAULT_IPOPT, TIGHT_IPOPT
 
 solve_module = importlib.import_module("stochtp.solve")
 checks_module = importlib.import_module("stochtp.checks")
@@ -77,7 +78,7 @@ def test_the_default_solver_options_are_valid_for_the_installed_solvers():
     # Settings() does not ask Clarabel or IPOPT about its own defaults (nothing is imported for it):
     # they are checked here
     from stochtp.settings import check_ipopt_options
-    from stochtp.transcribe.base import clarabel_names, clarabel_settings
+    from stochtp.lq import clarabel_names, clarabel_settings
 
     s = st.Settings()
     for name in ("clarabel", "clarabel_stationary"):

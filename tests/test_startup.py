@@ -96,7 +96,7 @@ ANNOUNCED = "numba is compiling stochtp's kernels"
 def test_the_kernels_compile_on_first_call_and_say_so_once(tmp_path):
     code = """
         import numpy as np
-        from stochtp.transcribe import _kernels as K
+        from stochtp import _kernels as K
         Acl = np.tile(0.5 * np.eye(2), (4, 1, 1))
         x = K.forward_affine(Acl, np.zeros((4, 2)), np.array([1.0, 2.0]))
         assert np.allclose(x[-1], [0.0625, 0.125])            # x(k) = 0.5^k x(0)
@@ -120,7 +120,7 @@ def test_a_kernel_is_compiled_once_whatever_its_callers_hand_it():
     # writeable or read-only, C- or Fortran-ordered inputs: one compiled signature
     code = """
         import numpy as np
-        from stochtp.transcribe import _kernels as K
+        from stochtp import _kernels as K
         Acl = np.tile(0.5 * np.eye(2), (3, 1, 1))
         offset = np.zeros((3, 2))
         frozen = Acl.copy(); frozen.flags.writeable = False

@@ -78,10 +78,10 @@ def test_variance_jacobian_equals_central_differences(seed, untruncated):
 
 @pytest.mark.parametrize("seed", [1, 4, 9, 22])
 def test_the_fluctuation_pass_equals_the_generic_riccati_pass(seed):
-    """The compiled Riccati and covariance passes of the fluctuations (:mod:`stochtp.transcribe._kernels`)
-    against :func:`~stochtp.transcribe.feedback.riccati_pass` with per-step weights ``Q̃ + ν c c'``
+    """The compiled Riccati and covariance passes of the fluctuations (:mod:`stochtp._kernels`)
+    against :func:`~stochtp.lq.riccati_pass` with per-step weights ``Q̃ + ν c c'``
     and the covariance recursion written out, at random weights."""
-    from stochtp.transcribe.feedback import riccati_pass
+    from stochtp.lq import riccati_pass
 
     problem, N, _ = random_problem(seed)
     data = S.StructuredProblem(problem, N)

@@ -1,81 +1,13 @@
-"""What every method shares: the raw result of a transcription and the solver defaults.
-
-The dictionaries here are the defaults of the fields of :class:`stochtp.Settings`
-(``ipopt``, ``ipopt_chance``, ``clarabel``); the transcriptions read their options from the
-settings object they are given, not from these constants.
-"""
+"""What every method shares: the raw result of a transcription, IPOPT's iteration count and the
+scale of a squared cone row."""
 
 from __future__ import annotations
 
-import difflib
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Mapping
-
-import functools
 
 import numpy as np
 
-from ..errors import ProblemError
-
-if TYPE_CHECKING:
-    import clarabel
-
-__all__ = ["RawSolution", "DEFAULT_IPOPT", "TIGHT_IPOPT", "DEFAULT_CLARABEL", "clarabel_names",
-           "clarabel_settings", "cone_scale", "iteration_count"]
-
-#: IPOPT options every NLP starts from: silent.
-DEFAULT_IPOPT = {"print_level": 0, "sb": "yes"}
-
-#: IPOPT options added where an NLP has chance constraints: a returned point must meet every
-#: tightened constraint to 1e-9 of its scale (:func:`stochtp.checks.verify`), and IPOPT's default
-#: relaxation of the bounds by 1e-8 and its tolerance of 1e-8 let the squared cone rows exceed
-#: that; with these the optimum is within 1e-7 (relative) of the conic path's.
-TIGHT_IPOPT = {"tol": 1e-10, "constr_viol_tol": 1e-10, "bound_relax_factor": 1e-12}
-
-#: Clarabel settings every conic solve starts from: silent, and tolerances that put the
-#: optimum within 1e-7 (relative) of the exact one (the defaults of 1e-8 leave ~1e-6 on
-#: badly scaled problems; measured in ``benchmarks/bench_robust.py``).
-DEFAULT_CLARABEL = {"verbose": False, "tol_gap_abs": 1e-9, "tol_gap_rel": 1e-9, "tol_feas": 1e-9,
-                    "tol_ktratio": 1e-8, "max_iter": 200}
-
-
-@functools.lru_cache(maxsize=1)
-def clarabel_names() -> frozenset[str]:
-    """The names of Clarabel's settings (the attributes of ``clarabel.DefaultSettings()``)."""
-    import clarabel  # noqa: PLC0415  (only where a conic problem is set up)
-
-    return frozenset(a for a in dir(clarabel.DefaultSettings()) if not a.startswith("_") and a != "default")
-
-
-def __getattr__(name: str):
-    if name == "CLARABEL_SETTINGS":  # the names of Clarabel's settings, read from Clarabel on first use
-        return clarabel_names()
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def clarabel_settings(options: Mapping[str, Any] | None, *, base: Mapping[str, Any] | None = DEFAULT_CLARABEL,
-                      argname: str = "solver_options") -> clarabel.DefaultSettings:
-    """Clarabel settings: Clarabel's defaults, then ``base`` (:data:`DEFAULT_CLARABEL` unless given;
-    ``None`` for none), then ``options``.
-
-    Raises :class:`~stochtp.ProblemError` naming ``argname`` and an unknown key (with the close
-    matches among Clarabel's settings), or a value Clarabel refuses.
-    """
-    import clarabel  # noqa: PLC0415
-
-    names = clarabel_names()
-    settings = clarabel.DefaultSettings()
-    for key, value in {**(base or {}), **(options or {})}.items():
-        if key not in names:
-            close = difflib.get_close_matches(str(key), sorted(names), n=3)
-            hint = f"; did you mean {', '.join(map(repr, close))}?" if close else ""
-            raise ProblemError(f"{argname}: {key!r} is not a Clarabel setting{hint} (expected one of "
-                               f"{sorted(names)})")
-        try:
-            setattr(settings, key, value)
-        except (TypeError, ValueError, OverflowError) as exc:
-            raise ProblemError(f"{argname}: Clarabel setting {key!r} cannot be {value!r} ({exc})") from None
-    return settings
+__all__ = ["RawSolution", "cone_scale", "iteration_count"]
 
 
 @dataclass

@@ -31,10 +31,11 @@ from ..errors import Certificate, ProblemError
 from ..lifting import Lifting
 from ..problem import StochasticLQ
 from ..settings import Settings, resolve_settings
-from .base import DEFAULT_CLARABEL, RawSolution, clarabel_settings
+from ..lq import clarabel_settings, solve_clarabel
+from .base import RawSolution
 from .causal import CausalQP
 
-__all__ = ["ConicTranscription", "Certificate", "DEFAULT_CLARABEL", "clarabel_settings"]
+__all__ = ["ConicTranscription", "Certificate"]
 
 
 class ConicTranscription(CausalQP):
@@ -51,7 +52,7 @@ class ConicTranscription(CausalQP):
         Exact-penalty weight of softened chance constraints (see the module notes).
     settings : Settings, optional
         Where the Clarabel settings come from (``clarabel``, by default
-        :data:`~stochtp.transcribe.base.DEFAULT_CLARABEL`); the defaults when omitted.
+        :data:`~stochtp.lq.DEFAULT_CLARABEL`); the defaults when omitted.
 
     Examples
     --------
@@ -145,12 +146,10 @@ class ConicTranscription(CausalQP):
         self.A = sp.vstack(blocks, format="csc")
         self.b0 = np.concatenate(b0)
         self.bp = sp.vstack(bp, format="csr")
-        import clarabel  # noqa: PLC0415  (only where a conic problem is built)
-
-        cones = [clarabel.ZeroConeT(neq)]
+        cones = [("zero", neq)]
         if ns + n_soft:
-            cones.append(clarabel.NonnegativeConeT(ns + n_soft))
-        cones += [clarabel.SecondOrderConeT(d) for d in dims]
+            cones.append(("nonnegative", ns + n_soft))
+        cones += [("soc", d) for d in dims]
         self.cone_list = cones
         self.side_rows = neq + np.arange(ns)  # the row of each side (its multiplier, its certificate weight)
         self.cone_start = neq + ns + n_soft + np.concatenate([[0], np.cumsum(dims)[:-1]]).astype(int) \
@@ -199,18 +198,13 @@ class ConicTranscription(CausalQP):
         # ~30 % but its answer then depends, at the level of rounding, on the solves before it, and
         # closed-loop runs must not depend on which worker ran them
         P = self.P if cost_scale == 1.0 else self.P / cost_scale
-        import clarabel  # noqa: PLC0415
-
-        solver = clarabel.DefaultSolver(P, q, self.A, b, self.cone_list, settings)
-        out = solver.solve()
+        out = solve_clarabel(P, q, self.A, b, self.cone_list, settings)
         solve_s = time.perf_counter() - t0
-        status = str(out.status).split(".")[-1]
-        z = np.asarray(out.x, dtype=float)
-        y = np.asarray(out.z, dtype=float)
+        status, z, y = out.status, out.x, out.z
         X, U = self.coefficients(z[:self.nz], p)
         infeasible = status in ("PrimalInfeasible", "AlmostPrimalInfeasible")
-        return RawSolution(X=X, U=U, status=status, iterations=int(out.iterations), solve_s=solve_s,
-                           build_s=self.build_s, objective=float(out.obj_val) * cost_scale,
+        return RawSolution(X=X, U=U, status=status, iterations=out.iterations, solve_s=solve_s,
+                           build_s=self.build_s, objective=out.objective * cost_scale,
                            certificate=self.certificate(y, b) if infeasible else None,
                            slack=z[self.soft_col:] if self.soft is not None else None)
 

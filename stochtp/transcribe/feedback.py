@@ -5,7 +5,7 @@ fluctuation basis function ``b ≥ 1`` obeys the same time-varying LQ problem fr
 birth ``s_b`` on, so its optimal coefficients are ``u_b(k) = -K(k) x_b(k)`` with one gain
 sequence ``K(k)`` shared by all of them.  This module holds the pieces the closed-form
 (:mod:`~stochtp.transcribe.riccati`) and the reduced (:mod:`~stochtp.transcribe.moment`)
-paths share: the Riccati recursions and the recovery of the full coefficient arrays.
+paths share: the mean's affine passes, the stabilising gains and the recovery of the full coefficient arrays.
 """
 
 from __future__ import annotations
@@ -14,100 +14,14 @@ import weakref
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg as sla
 
+from .._kernels import backward_affine, forward_affine
 from ..lifting import Lifting
+from ..lq import closed_loop_covariances, riccati_pass, stabilising_dare
 from ..problem import StochasticLQ
-from ._kernels import backward_affine, closed_loop_covariances, forward_affine
 
-__all__ = ["FeedbackLaw", "solve_small", "riccati_pass", "riccati_gains", "riccati_values", "affine_riccati", "affine_value", "stabilising_gain", "stabilising_gains",
-           "fresh_covariances", "propagate_fluctuations", "coefficient_arrays"]
-
-
-def solve_small(G: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-    """``G⁻¹ rhs`` for the small matrices of a Riccati step: a division when ``G`` is 1 × 1 (one
-    input), where :func:`numpy.linalg.solve`'s call overhead is most of a step's cost at long horizons."""
-    if G.shape[0] == 1:
-        g = G[0, 0]
-        if g == 0 or not np.isfinite(g):
-            raise np.linalg.LinAlgError("Singular matrix")
-        return rhs / g
-    return np.linalg.solve(G, rhs)
-
-
-#: A Riccati recursion with time-invariant data is a fixed map ``P(k+1) ↦ P(k)``; once it returns to
-#: a value it held within this many steps it repeats itself exactly (bit for bit), and the rest of
-#: the horizon is copied rather than computed.  Small systems reach such a cycle after a few
-#: hundred steps (the CSTR after 12, n = 4 of the scale benchmark after 165 with period 7).
-_REPEAT_WINDOW = 16
-
-
-def riccati_pass(A, B, Q, R, S, Qf, N: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The backward Riccati recursion of ``min Σ x'Qx + u'Ru + 2x'Su + x(N)'Qf x(N)``.
-
-    ``P(N) = Qf``; ``G = R + B'PB``, ``K = G⁻¹(B'PA + S')``; ``P ← Q + A'PA − (A'PB + S)K``
-    (``P`` of step ``k + 1`` on the right).  ``Q``, ``R``, ``S`` are one matrix each or one per
-    step (arrays ``(N, ·, ·)``).  With one matrix each the recursion is a fixed map, and where it
-    comes back to a matrix it held within ``_REPEAT_WINDOW`` steps the remaining steps repeat that
-    cycle exactly and are copied.
-
-    Returns ``K (N, m, n)`` (``u = -K(k) x``), ``G (N, m, m)`` and ``P (N+1, n, n)``.
-    """
-    n, m = B.shape
-    invariant = all(np.ndim(M) == 2 for M in (Q, R, S))
-    Q, R, S = (np.broadcast_to(M, (N, *np.shape(M)[-2:])) for M in (Q, R, S))
-    K = np.empty((N, m, n))
-    Gs = np.empty((N, m, m))
-    Ps = np.empty((N + 1, n, n))
-    P = Ps[N] = np.array(Qf, dtype=float)
-    recent: dict[bytes, int] = {}
-    for k in range(N - 1, -1, -1):
-        if invariant:
-            key = P.tobytes()
-            first = recent.get(key)
-            if first is not None:
-                # P(k+1) = P(first+1): steps k, k-1, … repeat steps first, first-1, … exactly
-                idx = k + 1 + (np.arange(k + 1) - (k + 1)) % (first - k)
-                K[:k + 1], Gs[:k + 1], Ps[:k + 1] = K[idx], Gs[idx], Ps[idx]
-                return K, Gs, Ps
-            recent[key] = k
-            if len(recent) > _REPEAT_WINDOW:
-                del recent[next(iter(recent))]
-        BP = B.T @ P
-        Gs[k] = R[k] + BP @ B
-        Hux = BP @ A + S[k].T
-        K[k] = solve_small(Gs[k], Hux)
-        P = Q[k] + A.T @ P @ A - Hux.T @ K[k]
-        P = Ps[k] = 0.5 * (P + P.T)
-    return K, Gs, Ps
-
-
-def riccati_gains(A, B, Q, R, S, Qf, N: int) -> np.ndarray:
-    """Gains ``K(k)``, ``k = 0..N-1``, of ``min Σ x'Qx + u'Ru + 2x'Su + x(N)'Qf x(N)``
-    (:func:`riccati_pass`).  Returns an array ``(N, m, n)`` (``u = -K(k) x``).
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> K = riccati_gains(np.eye(1), np.eye(1), np.eye(1), np.eye(1), np.zeros((1, 1)), np.zeros((1, 1)), 30)
-    >>> round(float(K[0, 0, 0]), 6)  # the DARE gain (√5 − 1)/2 of x+ = x + u, Q = R = 1
-    0.618034
-    """
-    return riccati_pass(A, B, Q, R, S, Qf, N)[0]
-
-
-def riccati_values(A, B, Q, R, S, Qf, N: int) -> np.ndarray:
-    """The value matrices ``P(k)``, ``k = 0..N``, of :func:`riccati_pass` (``P(N) = Qf``): the
-    optimal cost from step ``k`` on of a state ``x`` is ``x'P(k)x``.  Shape ``(N+1, n, n)``.
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> P = riccati_values(np.eye(1), np.eye(1), np.eye(1), np.eye(1), np.zeros((1, 1)), np.zeros((1, 1)), 30)
-    >>> round(float(P[0, 0, 0]), 6), float(P[-1, 0, 0])  # the DARE solution (1 + √5)/2; Qf
-    (1.618034, 0.0)
-    """
-    return riccati_pass(A, B, Q, R, S, Qf, N)[2]
+__all__ = ["FeedbackLaw", "affine_riccati", "affine_value", "stabilising_gains", "fresh_covariances",
+           "propagate_fluctuations", "coefficient_arrays"]
 
 
 # The mean's Riccati pass depends on the problem, the horizon and the terminal weight only, not on
@@ -118,7 +32,7 @@ _MEAN_PASSES_KEPT = 4
 
 
 def _mean_pass(problem: StochasticLQ, N: int, Qf_extra: np.ndarray | None):
-    """``(K, G, P, A − BK)`` of the mean's weights (:func:`riccati_pass`), computed once per
+    """``(K, G, P, A − BK)`` of the mean's weights (:func:`~stochtp.lq.riccati_pass`), computed once per
     problem, horizon and ``Qf_extra``."""
     key = (N, None if Qf_extra is None else np.asarray(Qf_extra, dtype=float).tobytes())
     passes = _MEAN_PASSES.setdefault(problem, {})
@@ -196,38 +110,6 @@ def affine_riccati(problem: StochasticLQ, dist: np.ndarray, x0: np.ndarray, N: i
     return x, u
 
 
-def stabilising_gain(A, B, Q, R, S) -> tuple[np.ndarray, np.ndarray]:
-    """A stabilising gain ``K`` (and its ``P``) from the DARE of the weights ``(Q, R, S)``.
-
-    Where the DARE has no stabilising solution for these weights (e.g. an unobservable
-    mode on the unit circle) a small multiple of the identity is added to ``Q``.
-
-    Raises
-    ------
-    numpy.linalg.LinAlgError
-        When ``(A, B)`` is not stabilisable.
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> K, P = stabilising_gain(np.array([[2.0]]), np.eye(1), np.zeros((1, 1)), np.eye(1), np.zeros((1, 1)))
-    >>> round(float(K[0, 0]), 9), round(float(P[0, 0]), 9)  # the minimum-energy gain of x+ = 2x + u
-    (1.5, 3.0)
-    """
-    n = A.shape[0]
-    scale = max(1.0, float(np.abs(Q).max()), float(np.abs(R).max()))
-    for eps in (0.0, 1e-8, 1e-5, 1e-2):
-        try:
-            P = sla.solve_discrete_are(A, B, Q + eps * scale * np.eye(n), R, s=S)
-        except (np.linalg.LinAlgError, ValueError):
-            continue
-        K = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A + S.T)
-        if np.all(np.isfinite(K)) and np.max(np.abs(np.linalg.eigvals(A - B @ K))) < 1.0 + 1e-9:
-            return K, P
-    raise np.linalg.LinAlgError("no stabilising gain found: (A, B) may not be stabilisable")
-
-
-
 # Stabilising gains depend only on the problem's weights, not on the horizon: kept per problem
 # (weakly) so that a sweep over horizons solves each DARE once.
 _GAINS: "weakref.WeakKeyDictionary[StochasticLQ, tuple]" = weakref.WeakKeyDictionary()
@@ -239,11 +121,11 @@ def stabilising_gains(problem: StochasticLQ) -> tuple[np.ndarray, np.ndarray]:
     if problem not in _GAINS:
         n, m = problem.n, problem.m
         try:
-            _, Pm = stabilising_gain(problem.A, problem.B, problem.Q, problem.R, problem.S)
+            _, Pm = stabilising_dare(problem.A, problem.B, problem.Q, problem.R, problem.S)
         except np.linalg.LinAlgError:
             Pm = np.zeros((n, n))
         try:
-            K0, _ = stabilising_gain(problem.A, problem.B, *problem.fluctuation_weights)
+            K0, _ = stabilising_dare(problem.A, problem.B, *problem.fluctuation_weights)
         except np.linalg.LinAlgError:
             K0 = np.zeros((m, n))
         _GAINS[problem] = (K0, Pm)

@@ -41,7 +41,8 @@ import scipy.sparse as sp
 from ..errors import SUCCESS_STATUSES
 from ..lifting import Lifting, lift
 from ..problem import StochasticLQ
-from .feedback import FeedbackLaw, affine_riccati, fresh_covariances, riccati_gains, stabilising_gains
+from ..lq import closed_loop_covariances, riccati_pass
+from .feedback import FeedbackLaw, affine_riccati, fresh_covariances, stabilising_gains
 from ..settings import Settings, resolve_settings
 from .base import RawSolution, cone_scale, iteration_count
 from .pce import nlp_deadline, nlpsol, to_casadi
@@ -455,7 +456,7 @@ class MomentTranscription:
         ubx = np.full((self.block, N), np.inf)
         if self.fluctuating:
             iu, ju = np.triu_indices(n)
-            exact = riccati_gains(P.A, P.B, *P.fluctuation_weights, P.Qf, N)
+            exact = riccati_pass(P.A, P.B, *P.fluctuation_weights, P.Qf, N)[0]
             stable = np.broadcast_to(K0, (N, m, n))
             S_exact, S_stable = self._propagate_covariance(exact), self._propagate_covariance(stable)
             size = lambda S: float(np.max(np.abs(S))) if np.all(np.isfinite(S)) else np.inf  # noqa: E731
@@ -483,14 +484,7 @@ class MomentTranscription:
     def _propagate_covariance(self, K: np.ndarray) -> np.ndarray:
         """``Σ(k+1) = (A − BK(k)) Σ(k) (A − BK(k))' + W(k+1)``, ``k = 0..N-1``: shape ``(N, n, n)``."""
         P = self.problem
-        out = np.empty((self.N, P.n, P.n))
-        Sig = self.W[0]
-        with np.errstate(over="ignore", invalid="ignore"):
-            for k in range(self.N):
-                Acl = P.A - P.B @ K[k]
-                Sig = Acl @ Sig @ Acl.T + self.W[k + 1]
-                out[k] = Sig
-        return out
+        return closed_loop_covariances(P.A[None] - np.matmul(P.B, K), self.W)[1:]
 
     def _guess(self, p: np.ndarray, start: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
         """The initial point for mean ``p``: the mean guess with the gains and covariances of
@@ -685,8 +679,8 @@ class MomentTranscription:
             np.add.at(W, k[live], (mu[live] * factor[live])[:, None, None] * np.einsum("ji,jl->jil", cd, cd))
         Qt, Rt, St = P.fluctuation_weights
         K, Sig = self.gains(z), self.covariances(z)
-        K_mu = riccati_gains(P.A, P.B, Qt + W[:N, :n, :n], Rt + W[:N, n:, n:], St + W[:N, :n, n:],
-                             P.Qf + W[N, :n, :n], N)
+        K_mu = riccati_pass(P.A, P.B, Qt + W[:N, :n, :n], Rt + W[:N, n:, n:], St + W[:N, :n, n:],
+                            P.Qf + W[N, :n, :n], N)[0]
         D = K - K_mu
 
         def size(M):  # max over the steps of ‖M(k) Σ(k)^½‖_F

@@ -21,7 +21,7 @@ from ..errors import ProblemError
 from ..lifting import Lifting
 from ..problem import StochasticLQ
 from ..settings import Settings, resolve_settings
-from .base import DEFAULT_IPOPT, RawSolution, cone_scale, iteration_count
+from .base import RawSolution, cone_scale, iteration_count
 from .causal import CausalQP
 
 if TYPE_CHECKING:
@@ -29,7 +29,7 @@ if TYPE_CHECKING:
 
     from .deadline import Deadline
 
-__all__ = ["PCETranscription", "RawSolution", "cone_scale", "iteration_count", "to_casadi", "DEFAULT_IPOPT"]
+__all__ = ["PCETranscription", "RawSolution", "cone_scale", "iteration_count", "to_casadi"]
 
 
 def to_casadi(M: sp.spmatrix) -> ca.DM:

@@ -22,7 +22,8 @@ import numpy as np
 from ..errors import ProblemError
 from ..lifting import Lifting, lift
 from ..problem import StochasticLQ
-from .feedback import FeedbackLaw, affine_riccati, affine_value, coefficient_arrays, fresh_covariances, riccati_gains, riccati_values
+from ..lq import riccati_pass
+from .feedback import FeedbackLaw, affine_riccati, affine_value, coefficient_arrays, fresh_covariances
 from .base import RawSolution
 
 __all__ = ["solve_riccati", "closed_form_cost"]
@@ -36,7 +37,7 @@ def closed_form_cost(problem: StochasticLQ, N: int, lifting: Lifting | None = No
     The mean's deterministic LQ costs ``V(0, x̄0)`` (:func:`~stochtp.transcribe.feedback.affine_value`);
     a fluctuation basis function born at ``s_b`` with ``x_b(s_b)`` fixed costs ``x_b(s_b)'P̃(s_b)x_b(s_b)``
     from then on under its optimal gains, ``P̃`` the value matrices of the fluctuation weights
-    (:func:`~stochtp.transcribe.feedback.riccati_values`), so all of them together cost
+    (:func:`~stochtp.lq.riccati_pass`), so all of them together cost
     ``Σ_k tr(P̃(k) W(k))`` with ``W(k)`` the covariance born at step ``k``
     (:func:`~stochtp.transcribe.feedback.fresh_covariances`).  Equal to the summed
     :func:`~stochtp.solution.stage_costs` of :func:`solve_riccati`'s solution.
@@ -54,7 +55,7 @@ def closed_form_cost(problem: StochasticLQ, N: int, lifting: Lifting | None = No
     x0 = lf.initial[:, 0] if x0_mean is None else np.asarray(x0_mean, dtype=float)
     mean = affine_value(problem, lf.noise_mean @ problem.E.T, x0, N)
     Qt, Rt, St = problem.fluctuation_weights
-    P = riccati_values(problem.A, problem.B, Qt, Rt, St, problem.Qf, N)
+    P = riccati_pass(problem.A, problem.B, Qt, Rt, St, problem.Qf, N)[2]
     return mean + float(np.einsum("kij,kji->", P, fresh_covariances(lf)))
 
 
@@ -101,7 +102,7 @@ def solve_riccati(problem: StochasticLQ, N: int, lifting: Lifting | None = None,
     dist = lf.noise_mean @ problem.E.T
     x_mean, u_mean = affine_riccati(problem, dist, x0, N)
     Qt, Rt, St = problem.fluctuation_weights
-    K = riccati_gains(problem.A, problem.B, Qt, Rt, St, problem.Qf, N)
+    K = riccati_pass(problem.A, problem.B, Qt, Rt, St, problem.Qf, N)[0]
     law = FeedbackLaw(K=K, x_mean=x_mean, u_mean=u_mean)
     X, U = coefficient_arrays(problem, lf, K, x_mean, u_mean) if coefficients else (None, None)
     elapsed = time.perf_counter() - t0

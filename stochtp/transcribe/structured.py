@@ -27,7 +27,7 @@ products of two propagations; the first run's steps at 1e-2 while far from feasi
 matrix, its unknowns interleaved per output, is a band matrix (:class:`_NewtonSystem`).  No coefficient array of the
 PCE is ever formed; the answer is a :class:`~stochtp.transcribe.feedback.FeedbackLaw`.  The passes
 over the steps (Riccati, covariances, Green's matrices, the Newton matrix's band storage) are
-compiled (:mod:`~stochtp.transcribe._kernels`), and the solve runs BLAS on one thread.
+compiled (:mod:`~stochtp._kernels`), and the solve runs BLAS on one thread.
 
 Where an input's optimal spread is zero (the apex of its cone) its weight grows without bound;
 those outputs are iterated in ``ω = 1/ν`` (the complementarity ``w = τω``), in which the apex is a
@@ -55,7 +55,8 @@ from ..problem import StochasticLQ
 from ..settings import Settings, resolve_settings
 from .base import RawSolution
 from ..solution import stage_costs
-from ._kernels import closed_loop_covariances, green_pass, newton_band, weighted_riccati
+from .._kernels import green_pass, newton_band
+from ..lq import closed_loop_covariances, weighted_riccati
 from .feedback import FeedbackLaw, _mean_pass, affine_riccati, affine_value, fresh_covariances, stabilising_gains
 
 __all__ = ["StructuredProblem", "BandMatrix", "solve_structured", "variance_jacobian", "dual_bound", "primal_dual",
@@ -267,10 +268,9 @@ class StructuredProblem:
         ``±ȳ_i + λ_i σ_i ≤ ±b`` (the bounds moved inside by 3e-9 of
         each row's size, more than Clarabel's tolerance), solved by Clarabel.
         Returns ``(x, u, μ)`` (the sides' multipliers), or ``None`` if Clarabel does not solve it."""
-        import clarabel  # noqa: PLC0415
-        import scipy.sparse as sp  # noqa: PLC0415
+        import scipy.sparse as sp
 
-        from .base import clarabel_settings  # noqa: PLC0415
+        from ..lq import clarabel_settings, solve_clarabel
 
         P_, N, n, m = self.problem, self.N, self.n, self.m
         nx, nu_ = (N + 1) * n, N * m
@@ -312,14 +312,12 @@ class StructuredProblem:
         bin_ = self.side_sign * self.side_bound - self.side_lam * sigma[self.side_out] - 3e-9 * scale
         A = sp.vstack([Aeq, Ain]).tocsc()
         b = np.concatenate([np.concatenate(beq), bin_])
-        cones = [clarabel.ZeroConeT(Aeq.shape[0]), clarabel.NonnegativeConeT(Ain.shape[0])]
-        solver = clarabel.DefaultSolver(sp.triu(2.0 * Pm).tocsc(), q, A, b, cones, clarabel_settings(settings.clarabel))
-        out = solver.solve()
-        if str(out.status).split(".")[-1] != "Solved":
+        cones = [("zero", Aeq.shape[0]), ("nonnegative", Ain.shape[0])]
+        out = solve_clarabel(sp.triu(2.0 * Pm).tocsc(), q, A, b, cones, clarabel_settings(settings.clarabel))
+        if out.status != "Solved":
             return None
-        zopt = np.asarray(out.x, dtype=float)
-        stacked = np.concatenate([zopt, np.zeros(m)]).reshape(N + 1, blk)
-        mu = np.maximum(np.asarray(out.z, dtype=float)[Aeq.shape[0]:], 0.0)
+        stacked = np.concatenate([out.x, np.zeros(m)]).reshape(N + 1, blk)
+        mu = np.maximum(out.z[Aeq.shape[0]:], 0.0)
         return stacked[:, :n].copy(), stacked[:N, n:].copy(), mu
 
     # -- the fluctuations ---------------------------------------------------------------------
@@ -523,7 +521,7 @@ class _NewtonSystem:
     ``G`` and ``H`` (symmetric) vanish beyond the offset ``band`` from their diagonals (the closed loop forgets an
     output: :meth:`StructuredProblem._green`), so with the unknowns interleaved per output,
     ``(dŝ_1, dθ_1, dŝ_2, …)``, the matrix is a band matrix of half-bandwidth ``2·band + 1``, its rows
-    equilibrated before LAPACK's ``gbtrf`` factors it (:func:`~stochtp.transcribe._kernels.newton_band`)."""
+    equilibrated before LAPACK's ``gbtrf`` factors it (:func:`~stochtp._kernels.newton_band`)."""
 
     def __init__(self, G: BandMatrix, H: BandMatrix, J, band, a, r12, r21, r22, b, e2, fixed,
                  buffer: np.ndarray | None = None):

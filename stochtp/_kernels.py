@@ -1,5 +1,6 @@
-"""Compiled inner loops: the passes of the structured path (:mod:`~stochtp.transcribe.structured`) and
-the mean's affine passes of every method (:mod:`~stochtp.transcribe.feedback`).
+"""Compiled inner loops: the twin of :mod:`stochtp.lq` (the Riccati pass with joint per-step weights, the
+closed-loop covariance recursion), the passes of the structured path (:mod:`~stochtp.transcribe.structured`)
+and the mean's affine passes of every method (:mod:`~stochtp.transcribe.feedback`).
 
 Each is a recursion over the steps of the horizon whose steps are a few small matrix products: in
 Python every product is a call of a few microseconds, which at ``n = 10`` and ``N = 400`` was most of
