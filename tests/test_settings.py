@@ -22,7 +22,7 @@ from stochtp.settings import DEFAULT_IPOPT, TIGHT_IPOPT
 
 solve_module = importlib.import_module("stochtp.solve")
 checks_module = importlib.import_module("stochtp.checks")
-stationary_module = importlib.import_module("stochtp.stationary")  # st.stationary is the function
+stationary_pair = importlib.import_module("stochtp.stationary.pair")
 
 
 @pytest.fixture
@@ -66,8 +66,6 @@ def test_defaults_are_the_documented_module_constants():
             importlib.import_module("stochtp.mpc").SCREEN_MARGIN) == (1e-9, 1e-6, 1e-9)
     assert (s.stationary_active_tol, s.stationary_check_tol, s.stationary_lag_tol, s.stationary_lags) == (
         1e-6, 1e-9, 1e-11, (8, 4096))
-    assert (stationary_module.ACTIVE_TOL, stationary_module.CHECK_TOL, stationary_module.LAG_TOL,
-            stationary_module.MIN_LAGS, stationary_module.MAX_LAGS) == (1e-6, 1e-9, 1e-11, 8, 4096)
     # every field is documented with its default in the class docstring
     doc = st.Settings.__doc__
     for f in dataclasses.fields(st.Settings):
@@ -482,8 +480,8 @@ def test_the_stationary_active_and_check_tolerances_are_the_settings_ones(scalar
     loose = st.stationary(p, settings=st.Settings(stationary_check_tol=1e-8))
     assert loose.method == "riccati" and 0 < loose.stats["chance_violation"] <= 1e-8
     # the a-posteriori check of the answer reads the same field: a Lyapunov residual of 5e-9 (simulated)
-    original = stationary_module._residuals
-    monkeypatch.setattr(stationary_module, "_residuals",
+    original = stationary_pair._residuals
+    monkeypatch.setattr(stationary_pair, "_residuals",
                         lambda P, out: {**original(P, out), "lyapunov_residual": 5e-9})
     with pytest.raises(st.SolveError, match="fails the a-posteriori check: lyapunov_residual = 5e-09") as info:
         st.stationary(p)
@@ -501,7 +499,7 @@ def test_the_stationary_lags_are_the_settings_ones(monkeypatch):
     # without the exact refinement the lags double until the cost settles (stationary_lag_tol) or reach the
     # largest number (stationary_lags[1]); a cost that keeps moving by 1e-4/T shows which one stops it
     seen = []
-    original = stationary_module._checked_conic
+    original = stationary_pair._checked_conic
 
     def drifting(P, T, *args):
         seen.append(T)
@@ -509,10 +507,10 @@ def test_the_stationary_lags_are_the_settings_ones(monkeypatch):
         return dataclasses.replace(out, cost=out.cost * (1 + 1e-4 / T))
 
     def no_polish(*args):
-        raise stationary_module._PolishFailed("switched off by the test")
+        raise stationary_pair._PolishFailed("switched off by the test")
 
-    monkeypatch.setattr(stationary_module, "_checked_conic", drifting)
-    monkeypatch.setattr(stationary_module, "_polish", no_polish)
+    monkeypatch.setattr(stationary_pair, "_checked_conic", drifting)
+    monkeypatch.setattr(stationary_pair, "_polish", no_polish)
 
     def lags(**fields):
         seen.clear()

@@ -1,0 +1,434 @@
+"""The stationary laws a solve returns: :class:`Stationary` (one pair), :class:`PeriodicStationary`
+and its phases (:class:`StationaryPhase`), with their moments, chance constraints and chaos over the
+past noise."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+import pandas as pd
+from numpy.typing import ArrayLike
+
+from ..density import ScalarChaos
+from ..distributions import VectorChaos
+from ..errors import ProblemError, SolveError
+from ..problem import StochasticLQ
+from ..settings import (STATIONARY_ACTIVE_TOL)
+
+
+@dataclass(frozen=True)
+class ActiveConstraint:
+    """One side of a chance constraint that binds at the stationary optimum."""
+
+    index: int  #: position in ``problem.chance``
+    side: str  #: ``"lower"`` or ``"upper"``
+    label: str  #: e.g. ``"P[-1.6 ≤ x ≤ 1.6] ≥ 0.8"``
+
+    def __str__(self) -> str:
+        return f"{self.label} ({self.side})"
+
+
+class _StationaryLaw:
+    """The law of a stationary pair ``(X, U)`` with ``U - ū = -K (X - x̄)``: its moments, its
+    chance constraints and its chaos over the past noise (the shared part of :class:`Stationary`
+    and :class:`StationaryPhase`)."""
+
+    def __init__(self, problem: StochasticLQ, xbar, ubar, K, Sigma, *, method: str, stats: dict,
+                 tol: float = STATIONARY_ACTIVE_TOL):
+        self.problem = problem
+        self.state_mean = np.asarray(xbar, dtype=float).reshape(problem.n)
+        self.input_mean = np.asarray(ubar, dtype=float).reshape(problem.m)
+        self.gain = np.asarray(K, dtype=float).reshape(problem.m, problem.n)
+        S = np.asarray(Sigma, dtype=float).reshape(problem.n, problem.n)
+        self.state_covariance = 0.5 * (S + S.T)
+        self.method = method
+        self.stats = dict(stats)
+        self._tol = tol
+
+    # -- moments -----------------------------------------------------------------------------
+    @property
+    def closed_loop(self) -> np.ndarray:
+        """``A - B K``."""
+        return self.problem.A - self.problem.B @ self.gain
+
+    @property
+    def mean(self) -> np.ndarray:
+        """Mean of ``(X, U)``: ``(x̄, ū)``, shape (n + m,)."""
+        return np.concatenate([self.state_mean, self.input_mean])
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """Joint covariance of ``(X, U)``: ``[[Σ, -ΣK'], [-KΣ, KΣK']]``."""
+        return joint_covariance(self.state_covariance, self.gain)
+
+    @cached_property
+    def moments(self) -> pd.DataFrame:
+        """Tidy frame ``variable, mean, variance`` (states then inputs): the columns of
+        :attr:`stochtp.Solution.moments` without ``k``, the law being the same at every step."""
+        return pd.DataFrame({"variable": list(self.problem.variables), "mean": self.mean,
+                             "variance": np.diag(self.covariance).copy()})
+
+    @cached_property
+    def stage_cost(self) -> float:
+        """``E[x'Qx + u'Ru + 2x'Su + q'x + r'u] + Σ weight·V[c'x + d'u]`` at stationarity."""
+        return stationary_stage_cost(self.problem, self.state_mean, self.input_mean, self.state_covariance,
+                                     self.gain)
+
+    # -- constraints -------------------------------------------------------------------------
+    @cached_property
+    def constraints(self) -> pd.DataFrame:
+        """Per chance constraint and side: ``constraint, side, label, mean, std, tightening,
+        bound, margin, active`` (``margin`` = distance of ``mean ± λ·std`` inside the bound)."""
+        rows = []
+        for row in self.problem.chance_rows:
+            mean, std = self._output_moments(row.c, row.d)
+            for side, bound in row.sides:
+                margin = row.margin(side, mean, std)
+                rows.append({"constraint": row.index, "side": side, "label": row.label, "mean": mean,
+                             "std": std, "tightening": row.tightening, "bound": bound, "margin": margin,
+                             "active": bool(margin <= self._tol * row.scale)})
+        cols = ["constraint", "side", "label", "mean", "std", "tightening", "bound", "margin", "active"]
+        return pd.DataFrame(rows, columns=cols)
+
+    @cached_property
+    def active(self) -> list[ActiveConstraint]:
+        """The chance-constraint sides that bind at the optimum."""
+        f = self.constraints
+        return [ActiveConstraint(int(r.constraint), str(r.side), str(r.label))
+                for r in f.itertuples() if r.active]
+
+    def _output_moments(self, c: np.ndarray, d: np.ndarray) -> tuple[float, float]:
+        cd = np.concatenate([c, d])
+        return float(cd @ self.mean), float(np.sqrt(max(cd @ self.covariance @ cd, 0.0)))
+
+    # -- the infinite PCE --------------------------------------------------------------------
+    def _lag_step(self, i: int) -> int:
+        """The step ``j`` whose law ``problem.noise(j)`` is the law of ``W(-1-i)``."""
+        return 0
+
+    @cached_property
+    def truncation(self) -> int:
+        """Number of past noise steps kept: the remainder ``Acl^T Σ Acl'^T`` of the series
+        is below 1e-12 of the variance (trace)."""
+        return truncation_length(self.closed_loop, self.state_covariance)
+
+    def _output_row(self, variable) -> tuple[np.ndarray, np.ndarray, str]:
+        """``(c, d, name)`` of a state or input given by name."""
+        c, d = self.problem.output(variable)
+        return c, d, variable
+
+    def chaos(self, variable: str) -> ScalarChaos:
+        """The (truncated) stationary chaos of one state or input, a :class:`ScalarChaos`.
+
+        ``c'X̄ + d'Ū = c'x̄ + d'ū + Σ_i (c - K'd)' Acl^i E (W(-1-i) - E W)``.
+        """
+        c, d, _ = self._output_row(variable)
+        return self._output_chaos(c, d)
+
+    def _output_chaos(self, c, d) -> ScalarChaos:
+        row = c - self.gain.T @ d  # X̄ - x̄ enters c'X + d'U through c - K'd
+        families, coefs = [], []
+        powers = _closed_loop_rows(row, self.closed_loop, self.truncation) @ self.problem.E  # (T, n_w)
+        for i in range(self.truncation):
+            noise: VectorChaos = self.problem.noise(self._lag_step(i))
+            for g in noise.germs:
+                a = powers[i] @ g.coefficients
+                if np.any(a != 0):
+                    families.append(g.family)
+                    coefs.append(a)
+        mean = float(c @ self.state_mean + d @ self.input_mean)
+        return ScalarChaos(mean, tuple(families), tuple(coefs))
+
+    def sample(self, n: int, seed: int | np.random.Generator | None = None) -> pd.DataFrame:
+        """``n`` draws of the stationary pair from its PCE: frame ``sample, variable, value``.
+
+        Each draw uses ``truncation`` past noise steps, sampled through their germs (so
+        non-Gaussian noise keeps its law).
+        """
+        X, U = self.sample_arrays(n, seed)
+        P = self.problem
+        V = np.hstack([X, U])
+        return pd.DataFrame({"sample": np.repeat(np.arange(n), P.n + P.m),
+                             "variable": np.tile(np.asarray(P.variables, dtype=object), n),
+                             "value": V.ravel()})
+
+    def sample_arrays(self, n: int, seed: int | np.random.Generator | None = None):
+        """Draws as arrays: states ``(n, n_x)`` and inputs ``(n, n_u)``."""
+        if isinstance(n, (bool, np.bool_)) or not isinstance(n, (int, np.integer)) or n < 1:
+            raise ProblemError(f"n: expected a positive number of samples, got {n!r}")
+        rng = np.random.default_rng(seed)
+        P, T = self.problem, self.truncation
+        steps = np.array([self._lag_step(i) for i in range(T)])
+        # fluctuations of W(-1-i), i = 0..T-1: (n, T, n_w)
+        dw = np.zeros((n, T, P.nw))
+        for step in np.unique(steps):
+            lags = np.flatnonzero(steps == step)
+            for g in P.noise(int(step)).germs:
+                z = g.family.sample((n, lags.size), rng)
+                dw[:, lags] += g.family.evaluate(g.degree, z)[..., 1:] @ g.coefficients.T
+        powers = np.stack(_closed_loop_powers(self.closed_loop, T))  # (T, n, n)
+        dx = np.einsum("tij,jw,stw->si", powers, P.E, dw)
+        X = self.state_mean + dx
+        U = self.input_mean - dx @ self.gain.T
+        return X, U
+
+    def pdf(self, variable: str, x: ArrayLike) -> np.ndarray:
+        """Density of one stationary state or input at ``x`` (exact for degree-1 noise; see
+        :mod:`stochtp.density`)."""
+        return self.chaos(variable).pdf(x)
+
+    def cdf(self, variable: str, x: ArrayLike) -> np.ndarray:
+        """Distribution function of one stationary state or input at ``x``."""
+        return self.chaos(variable).cdf(x)
+
+    def probability(self, variable: str, lower: float | None = None, upper: float | None = None) -> float:
+        """``P[lower ≤ variable ≤ upper]`` under the stationary distribution."""
+        return self.chaos(variable).probability(lower, upper)
+
+
+class Stationary(_StationaryLaw):
+    """The optimal stationary pair of a problem (see :func:`stationary`).
+
+    Attributes
+    ----------
+    problem : StochasticLQ
+    state_mean, input_mean : ndarray
+        ``x̄`` (n,) and ``ū`` (m,).
+    gain : ndarray
+        ``K`` (m, n): ``U - ū = -K (X - x̄)``.
+    state_covariance : ndarray
+        ``Σ`` (n, n).
+    stage_cost : float
+        The optimal stationary stage cost (expected cost plus variance penalties).
+    active : list of ActiveConstraint
+        The chance-constraint sides that bind (empty when none does).
+    method : str
+        ``"riccati"`` (steady-state QP + DARE/Lyapunov: no chance constraint binds) or
+        ``"conic"`` (the cone program and its exact refinement).
+    stats : dict
+        ``status`` (``"closed_form"`` or Clarabel's status of the last cone program),
+        ``iterations`` and the a-posteriori residuals (``spectral_radius``,
+        ``lyapunov_residual``, ``steady_state_residual``, ``chance_violation``).  For
+        ``"conic"`` also: ``lags`` (free lags of the last cone program), ``solves``,
+        ``conic_cost`` (its cost, an upper bound), ``polish`` (``converged``, Newton iterations and
+        residual, or the ``reason`` it failed), ``multipliers`` (``"label (side)" -> μ`` of the
+        binding sides), ``variance_weights`` (``label -> ν``), ``deterministic_outputs`` (rows
+        whose output has zero variance at the optimum), ``violated_by_unconstrained`` and
+        ``solve_s``.
+    """
+
+    def __repr__(self) -> str:
+        act = ", ".join(map(str, self.active)) or "none"
+        return (f"Stationary(method={self.method!r}, stage_cost={self.stage_cost:.6g}, "
+                f"mean={np.round(self.mean, 6).tolist()}, active=[{act}])")
+
+
+def joint_covariance(Sigma: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """``Cov(X, U)`` for ``U - ū = -K (X - x̄)``."""
+    SK = Sigma @ K.T
+    return np.block([[Sigma, -SK], [-SK.T, K @ SK]])
+
+
+def stationary_stage_cost(P: StochasticLQ, xbar, ubar, Sigma, K) -> float:
+    """Stage cost of a stationary pair: mean part plus ``tr(W̃ Cov(X, U))``."""
+    Qt, Rt, St = P.fluctuation_weights
+    W = np.block([[Qt, St], [St.T, Rt]])
+    mean = xbar @ P.Q @ xbar + ubar @ P.R @ ubar + 2 * xbar @ P.S @ ubar + P.q @ xbar + P.r @ ubar
+    return float(mean + np.sum(W * joint_covariance(Sigma, K)))
+
+
+def _closed_loop_powers(Acl: np.ndarray, T: int) -> list[np.ndarray]:
+    out, M = [], np.eye(Acl.shape[0])
+    for _ in range(T):
+        out.append(M)
+        M = Acl @ M
+    return out
+
+
+def _closed_loop_rows(row: np.ndarray, Acl: np.ndarray, T: int) -> np.ndarray:
+    """``row' Acl^i`` for i = 0..T-1, shape (T, n)."""
+    out = np.empty((T, Acl.shape[0]))
+    v = row.astype(float)
+    for i in range(T):
+        out[i] = v
+        v = v @ Acl
+    return out
+
+
+def truncation_length(Acl: np.ndarray, Sigma: np.ndarray, rel: float = 1e-12, cap: int = 100_000) -> int:
+    """Smallest ``T`` with ``tr(Acl^T Σ Acl'^T) ≤ rel·tr(Σ)`` (the remainder of the series)."""
+    total = float(np.trace(Sigma))
+    if total <= 0:
+        return 1
+    M, T = Sigma.copy(), 0
+    while float(np.trace(M)) > rel * total:
+        M = Acl @ M @ Acl.T
+        T += 1
+        if T > cap:
+            raise SolveError(f"the stationary series does not converge within {cap} terms "
+                             f"(spectral radius of A - BK = {max(abs(np.linalg.eigvals(Acl))):.6g})",
+                             status="not_stable")
+    return max(T, 1)
+
+
+class StationaryPhase(_StationaryLaw):
+    """One phase of a :class:`PeriodicStationary` orbit: the law of ``(X(k), U(k))`` at the
+    steps ``k ≡ phase (mod period)``.
+
+    It has the moments, chance-constraint frame, chaos, samples and densities of
+    :class:`Stationary`, with the periodic noise: ``X(k) - x̄(phase) =
+    Σ_i (A-BK)^i E (W(k-1-i) - E W(k-1-i))``.  Its ``stage_cost`` is the expected stage cost at
+    this phase.  It is not a :class:`Stationary` (whose consumers assume time-invariant laws).
+
+    Attributes
+    ----------
+    phase, period : int
+    orbit : PeriodicStationary
+    problem, state_mean, input_mean, gain, state_covariance, method, stats
+        As in :class:`Stationary`, for this phase.
+    """
+
+    def __init__(self, orbit: "PeriodicStationary", phase: int, xbar, ubar, K, Sigma, *, tol: float = STATIONARY_ACTIVE_TOL):
+        super().__init__(orbit.problem, xbar, ubar, K, Sigma, method=orbit.method,
+                         stats={"status": "closed_form", "phase": int(phase), "period": orbit.period}, tol=tol)
+        self.orbit = orbit
+        self.phase = int(phase)
+        self.period = orbit.period
+
+    def _lag_step(self, i: int) -> int:
+        return (self.phase - 1 - i) % self.period
+
+    @cached_property
+    def truncation(self) -> int:
+        """Number of past noise steps kept (as :attr:`Stationary.truncation`, for the largest
+        covariance of the orbit)."""
+        return max(truncation_length(self.closed_loop, S) for S in self.orbit.state_covariance)
+
+    def __repr__(self) -> str:
+        return (f"StationaryPhase(phase={self.phase}, period={self.period}, stage_cost={self.stage_cost:.6g}, "
+                f"mean={np.round(self.mean, 6).tolist()})")
+
+
+class PeriodicStationary:
+    """The optimal periodic orbit of a problem with periodic noise (see :func:`periodic_stationary`).
+
+    The orbit is ``period`` laws, one per phase: ``(X(k), U(k))`` for ``k ≡ j (mod period)``
+    has the mean ``(x̄(j), ū(j))`` and the state covariance ``Σ(j)``, with the time-invariant
+    fluctuation gain ``U - ū(j) = -K (X - x̄(j))``.
+
+    Attributes
+    ----------
+    problem : StochasticLQ
+    period : int
+    phases : tuple of StationaryPhase
+        One per phase (``at(k)`` picks phase ``k mod period``).
+    state_mean, input_mean : ndarray
+        ``x̄(j)`` (period, n) and ``ū(j)`` (period, m).
+    gain : ndarray
+        ``K`` per phase, (period, m, n) (all equal: the DARE gain).
+    state_covariance : ndarray
+        ``Σ(j)``, (period, n, n).
+    stage_cost : float
+        The average stage cost over one period (expected cost plus variance penalties).
+    method : str
+        ``"riccati"``: the periodic KKT system, the DARE and the periodic Lyapunov equation.
+    stats : dict
+        ``status`` (``"closed_form"``), ``iterations`` (0), ``period`` and the a-posteriori
+        residuals ``spectral_radius`` (of ``A - BK``), ``monodromy_spectral_radius`` (of
+        ``(A - BK)^period``), ``lyapunov_residual``, ``steady_state_residual`` (of the periodic
+        mean dynamics) and ``chance_violation``.
+    """
+
+    def __init__(self, problem: StochasticLQ, period: int, xbar, ubar, K, Sigma, *, stats: dict,
+                 tol: float = STATIONARY_ACTIVE_TOL):
+        p, n, m = int(period), problem.n, problem.m
+        self.problem = problem
+        self.period = p
+        self.method = "riccati"
+        self.stats = dict(stats)
+        xbar = np.asarray(xbar, dtype=float).reshape(p, n)
+        ubar = np.asarray(ubar, dtype=float).reshape(p, m)
+        Sigma = np.asarray(Sigma, dtype=float).reshape(p, n, n)
+        K = np.asarray(K, dtype=float).reshape(m, n)
+        self.phases = tuple(StationaryPhase(self, j, xbar[j], ubar[j], K, Sigma[j], tol=tol) for j in range(p))
+
+    def at(self, k: int) -> StationaryPhase:
+        """The phase of step ``k``: ``phases[k mod period]``."""
+        if isinstance(k, (bool, np.bool_)) or not isinstance(k, (int, np.integer)):
+            raise ProblemError(f"k: expected an integer step, got {k!r}")
+        return self.phases[int(k) % self.period]
+
+    # -- per-phase arrays ---------------------------------------------------------------------
+    @property
+    def state_mean(self) -> np.ndarray:
+        return np.stack([ph.state_mean for ph in self.phases])
+
+    @property
+    def input_mean(self) -> np.ndarray:
+        return np.stack([ph.input_mean for ph in self.phases])
+
+    @property
+    def gain(self) -> np.ndarray:
+        return np.stack([ph.gain for ph in self.phases])
+
+    @property
+    def state_covariance(self) -> np.ndarray:
+        return np.stack([ph.state_covariance for ph in self.phases])
+
+    @property
+    def mean(self) -> np.ndarray:
+        """Means of ``(X, U)`` per phase, (period, n + m)."""
+        return np.stack([ph.mean for ph in self.phases])
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """Joint covariances of ``(X, U)`` per phase, (period, n + m, n + m)."""
+        return np.stack([ph.covariance for ph in self.phases])
+
+    @property
+    def closed_loop(self) -> np.ndarray:
+        """``A - B K`` (time-invariant)."""
+        return self.phases[0].closed_loop
+
+    @property
+    def monodromy(self) -> np.ndarray:
+        """``(A - B K)^period``: the map of the fluctuations over one period."""
+        return np.linalg.matrix_power(self.closed_loop, self.period)
+
+    # -- frames and costs ---------------------------------------------------------------------
+    @cached_property
+    def moments(self) -> pd.DataFrame:
+        """Tidy frame ``phase, variable, mean, variance`` (per phase: states then inputs): the
+        columns of :attr:`stochtp.Solution.moments`, with the phase ``k mod period`` in the place of
+        ``k``."""
+        frames = [ph.moments.assign(phase=ph.phase) for ph in self.phases]
+        return pd.concat(frames, ignore_index=True)[["phase", "variable", "mean", "variance"]]
+
+    @cached_property
+    def stage_costs(self) -> np.ndarray:
+        """The expected stage cost of each phase, (period,)."""
+        return np.array([ph.stage_cost for ph in self.phases])
+
+    @cached_property
+    def stage_cost(self) -> float:
+        """The average stage cost over one period."""
+        return float(self.stage_costs.mean())
+
+    @cached_property
+    def constraints(self) -> pd.DataFrame:
+        """:attr:`Stationary.constraints` per phase, with a first column ``phase``."""
+        frames = [ph.constraints.assign(phase=ph.phase) for ph in self.phases]
+        out = pd.concat(frames, ignore_index=True)
+        return out[["phase"] + [c for c in out.columns if c != "phase"]]
+
+    @cached_property
+    def active(self) -> list[tuple[int, ActiveConstraint]]:
+        """``(phase, side)`` of the chance-constraint sides at their bound (within the
+        tolerance ``Settings.stationary_active_tol``)."""
+        return [(ph.phase, a) for ph in self.phases for a in ph.active]
+
+    def __repr__(self) -> str:
+        return (f"PeriodicStationary(period={self.period}, method={self.method!r}, "
+                f"stage_cost={self.stage_cost:.6g}, mean={np.round(self.mean, 6).tolist()})")
