@@ -110,172 +110,24 @@ it: the storage and the rotated cost are then those of the pair without chance c
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
 import scipy.linalg as sla
 
 from .errors import ProblemError, SolveError
-from .lq import closed_loop_covariances, solve_clarabel
+from .lq import solve_clarabel
 from .problem import StochasticLQ
 from .solution import Solution
 from .stationary import Stationary, stationary as _stationary
-from .turnpike import _same_problem, gaussian_w2
+from .metrics import check_solution, deviation, l2_frames, pre_joint, same_problem
 
-__all__ = ["Dissipativity", "dissipativity", "l2_distance", "coupled_stationary"]
+__all__ = ["Dissipativity", "dissipativity"]
 
 #: Relative tolerance of definiteness and of the PBH rank test.
 TOL = 1e-9
 #: The augmented storage keeps at least this fraction of the largest attainable ``α``.
 ALPHA_FRACTION = 0.9
-
-
-# --- the coupled stationary process -------------------------------------------------------------
-
-@dataclass(frozen=True)
-class Coupled:
-    """The stationary process ``(X^s, U^s)`` on the germs of one solution.
-
-    ``X``, ``U`` are its coefficients on the solution's basis (shapes of ``sol.X``, ``sol.U``);
-    ``pre[k] = A_K^k Σ A_K^k'`` is the covariance of its part from before time 0.
-    """
-
-    X: np.ndarray
-    U: np.ndarray
-    pre: np.ndarray
-    gain: np.ndarray
-
-
-def coupled_stationary(sol: Solution, stationary: Stationary) -> Coupled:
-    """The stationary process of ``stationary`` coupled to the noise of ``sol``.
-
-    Parameters
-    ----------
-    sol : Solution
-    stationary : Stationary
-
-    Returns
-    -------
-    Coupled
-        ``X`` (N+1, n, L) and ``U`` (N, m, L) coefficients on ``sol.lifting`` and ``pre``
-        (N+1, n, n), the covariance of the part from before time 0.
-
-    Examples
-    --------
-    Example 1: ``X^s(k)`` has the coefficient ``0.5^(k-1-j)·0.5`` on the germ of ``W(j)``.
-
-    >>> import stochtp as st
-    >>> from stochtp.dissipativity import coupled_stationary
-    >>> p = st.examples.scalar_noise()
-    >>> sol = st.solve(p, 4)
-    >>> c = coupled_stationary(sol, st.stationary(p))
-    >>> [round(float(v), 6) for v in c.X[3, 0, sol.lifting.source == "w"]]
-    [0.125, 0.25, 0.5, 0.0]
-    """
-    P, lf, N = sol.problem, sol.lifting, sol.N
-    Acl, K = stationary.closed_loop, stationary.gain
-    noise = lf.source == "w"
-    X = np.zeros((N + 1, P.n, lf.L))
-    for k in range(N):
-        X[k + 1] = Acl @ X[k]
-        born = noise & (lf.birth == k + 1)
-        X[k + 1][:, born] = lf.initial[:, born]
-    X[:, :, 0] = stationary.state_mean
-    U = np.zeros((N, P.m, lf.L))
-    U[:, :, 1:] = -np.einsum("ij,kjb->kib", K, X[:N, :, 1:])
-    U[:, :, 0] = stationary.input_mean
-    fresh = np.zeros((N + 1, P.n, P.n))
-    fresh[0] = stationary.state_covariance
-    pre = closed_loop_covariances(np.broadcast_to(Acl, (N, P.n, P.n)), fresh)
-    return Coupled(X, U, pre, K)
-
-
-def _pre_joint(pre: np.ndarray, K: np.ndarray) -> np.ndarray:
-    """Covariance of ``(δx, δu)`` from before time 0: ``[I; -K] pre [I; -K]'`` per step."""
-    n = pre.shape[1]
-    G = np.vstack([np.eye(n), -K])
-    return np.einsum("ij,kjl,ml->kim", G, pre, G)
-
-
-def _check_solution(sol, problem: StochasticLQ, argname: str = "sol") -> Solution:
-    if not isinstance(sol, Solution):
-        raise ProblemError(f"{argname}: expected a st.Solution, got {type(sol).__name__}")
-    if list(sol.problem.variables) != list(problem.variables) or not _same_problem(sol.problem, problem):
-        raise ProblemError(f"{argname}: the solution belongs to a different problem")
-    return sol
-
-
-def _deviation(sol: Solution, stationary: Stationary):
-    """Coefficients of ``δx`` (N+1, n, L), ``δu`` (N, m, L) and the coupled process."""
-    c = coupled_stationary(sol, stationary)
-    return sol.X - c.X, sol.U - c.U, c
-
-
-def _l2_frames(sol: Solution, stationary: Stationary) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """The distance frame of :func:`l2_distance` and the per-variable L² distances."""
-    P, N = sol.problem, sol.N
-    dX, dU, c = _deviation(sol, stationary)
-    pre_u = np.einsum("ij,kjl,ml->kim", c.gain, c.pre[:N], c.gain)
-    x2 = np.sum(dX ** 2, axis=2) + np.einsum("kii->ki", c.pre)  # (N+1, n)
-    u2 = np.sum(dU ** 2, axis=2) + np.einsum("kii->ki", pre_u)  # (N, m)
-    state = np.sqrt(x2.sum(axis=1))
-    inp = np.full(N + 1, np.nan)
-    inp[:N] = np.sqrt(u2.sum(axis=1))
-    joint = state.copy()
-    joint[:N] = np.sqrt(x2[:N].sum(axis=1) + u2.sum(axis=1))
-    mbar, Cbar = stationary.mean, stationary.covariance
-    lower = np.empty(N + 1)
-    for k in range(N + 1):
-        d = P.n + P.m if k < N else P.n
-        mean = np.concatenate([sol.state_mean[k], sol.input_mean[k]]) if k < N else sol.state_mean[k]
-        lower[k] = gaussian_w2(mean, sol.covariance(k), mbar[:d], Cbar[:d, :d])
-    frame = pd.DataFrame({"k": np.arange(N + 1), "l2": joint, "state_l2": state, "input_l2": inp,
-                          "w2_bound": joint, "w2_lower": np.minimum(lower, joint)})
-    names = list(P.variables)
-    per = [(k, names[i], float(np.sqrt(x2[k, i]))) for k in range(N + 1) for i in range(P.n)]
-    per += [(k, names[P.n + i], float(np.sqrt(u2[k, i]))) for k in range(N) for i in range(P.m)]
-    per.sort(key=lambda t: (t[0], names.index(t[1])))
-    return frame, pd.DataFrame(per, columns=["k", "variable", "distance"])
-
-
-def l2_distance(sol: Solution, stationary: Stationary | None = None) -> pd.DataFrame:
-    """Pathwise L² distance of a solution to the stationary process coupled to its noise.
-
-    Parameters
-    ----------
-    sol : Solution
-    stationary : Stationary, optional
-        ``st.stationary(sol.problem)`` by default.
-
-    Returns
-    -------
-    DataFrame
-        ``k`` (0..N), ``l2`` (``‖(X, U)(k) - (X^s, U^s)(k)‖_L2``; states only at ``k = N``),
-        ``state_l2``, ``input_l2`` (NaN at ``k = N``), ``w2_bound`` (the same as ``l2``: an upper
-        bound on the Wasserstein-2 distance of the laws) and ``w2_lower`` (the Gaussian W2 of the
-        moments, Gelbrich's lower bound; exact W2 for Gaussian problems).
-
-    Examples
-    --------
-    >>> import stochtp as st
-    >>> p = st.examples.cstr()
-    >>> f = st.l2_distance(st.solve(p, 80), st.stationary(p))
-    >>> bool((f["w2_lower"] <= f["w2_bound"]).all()), bool(f["l2"].iloc[40] < 1e-2)
-    (True, True)
-    """
-    if not isinstance(sol, Solution):
-        raise ProblemError(f"sol: expected a st.Solution, got {type(sol).__name__}")
-    if stationary is None:
-        stationary = _stationary(sol.problem)
-    if not isinstance(stationary, Stationary):
-        raise ProblemError(f"stationary: expected a st.Stationary, got {type(stationary).__name__}")
-    if list(stationary.problem.variables) != list(sol.problem.variables):
-        raise ProblemError(f"stationary: its variables {list(stationary.problem.variables)} differ from the "
-                           f"solution's {list(sol.problem.variables)}")
-    if not sol.problem.iid:
-        raise ProblemError("sol: the coupled stationary process needs i.i.d. noise")
-    return _l2_frames(sol, stationary)[0]
 
 
 # --- strictness ----------------------------------------------------------------------------------
@@ -461,8 +313,8 @@ class Dissipativity:
 
     # -- storage and rotated cost ----------------------------------------------------------------
     def _parts(self, sol: Solution):
-        sol = _check_solution(sol, self.problem)
-        dX, dU, c = _deviation(sol, self.reference)
+        sol = check_solution(sol, self.problem)
+        dX, dU, c = deviation(sol, self.reference)
         tr_pre = np.einsum("ij,kji->k", self.P, c.pre)
         cross = np.einsum("kib,ij,kjb->k", dX[:, :, 1:], self.P, c.X[:, :, 1:]) - tr_pre
         storage = -dX[:, :, 0] @ self.multiplier - 2 * cross
@@ -475,7 +327,7 @@ class Dissipativity:
             aug = np.zeros_like(storage)
         N = sol.N
         dev2 = (np.sum(dX[:N] ** 2, axis=(1, 2)) + np.sum(dU ** 2, axis=(1, 2))
-                + np.einsum("kii->k", _pre_joint(c.pre[:N], c.gain)))
+                + np.einsum("kii->k", pre_joint(c.pre[:N], c.gain)))
         return sol, storage, storage + aug, dev2
 
     def storage(self, sol: Solution) -> pd.DataFrame:
@@ -547,7 +399,7 @@ class Dissipativity:
         >>> list(f.columns)
         ['k', 'l2', 'state_l2', 'input_l2', 'w2_bound', 'w2_lower']
         """
-        return _l2_frames(_check_solution(sol, self.problem), self.stationary)[0]
+        return l2_frames(check_solution(sol, self.problem), self.stationary)[0]
 
     def probability_bound(self, sol: Solution, eps: float) -> pd.DataFrame:
         """Chebyshev's bound ``P[|X(k) - X^s(k)| ≥ eps] ≤ ‖X(k) - X^s(k)‖²_L2 / eps²`` (Euclidean
@@ -651,7 +503,7 @@ def dissipativity(problem: StochasticLQ, stationary: Stationary | None = None) -
         stationary = _stationary(problem)
     if not isinstance(stationary, Stationary):
         raise ProblemError(f"stationary: expected a st.Stationary, got {type(stationary).__name__}")
-    if not _same_problem(stationary.problem, problem):
+    if not same_problem(stationary.problem, problem):
         raise ProblemError("stationary: it belongs to a different problem")
     reference = stationary if not stationary.active else _stationary(problem.replace(chance=()))
     return Dissipativity(problem, stationary, reference)

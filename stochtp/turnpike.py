@@ -17,7 +17,9 @@ import numpy as np
 import pandas as pd
 from numpy.typing import ArrayLike
 
+from .dissipativity import dissipativity
 from .errors import ProblemError
+from .metrics import gaussian_w2, l2_frames, same_problem
 from .problem import StochasticLQ
 from .solution import Solution
 from .solve import check_horizon, solve
@@ -95,15 +97,6 @@ class Turnpike:
         return int(self.counts["count"].max())
 
 
-def _same_problem(a: StochasticLQ, b: StochasticLQ) -> bool:
-    if a is b:
-        return True
-    try:
-        return a.spec_hash() == b.spec_hash()
-    except ProblemError:  # callable noise has no plain spec
-        return False
-
-
 def _solutions(sweep) -> dict[int, Solution]:
     """``N -> Solution`` of one problem, from a sweep, a mapping or a list."""
     if isinstance(sweep, Sweep):
@@ -124,35 +117,13 @@ def _solutions(sweep) -> dict[int, Solution]:
     if not values or not all(isinstance(v, Solution) for v in values):
         raise ProblemError("sweep: expected at least one st.Solution (and nothing else)")
     first = values[0].problem
-    if not all(_same_problem(v.problem, first) for v in values):
+    if not all(same_problem(v.problem, first) for v in values):
         raise ProblemError("sweep: the solutions belong to different problems")
     sols = {v.N: v for v in values}
     if len(sols) != len(values):
         raise ProblemError("sweep: two solutions share a horizon N")
     return dict(sorted(sols.items()))
 
-
-def _psd_sqrt(M: np.ndarray) -> np.ndarray:
-    w, V = np.linalg.eigh(0.5 * (M + M.T))
-    return (V * np.sqrt(np.maximum(w, 0.0))) @ V.T
-
-
-def gaussian_w2(m1, C1, m2, C2) -> float:
-    """Wasserstein-2 distance between ``N(m1, C1)`` and ``N(m2, C2)`` (Bures formula).
-
-    For other laws with these moments it is Gelbrich's lower bound on their W2 distance.
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> from stochtp.turnpike import gaussian_w2
-    >>> round(gaussian_w2([0.0], np.eye(1), [3.0], 4 * np.eye(1)), 12)  # sqrt(3² + (1 - 2)²)
-    3.162277660168
-    """
-    S2 = _psd_sqrt(C2)
-    cross = _psd_sqrt(S2 @ C1 @ S2)
-    val = float(np.sum((np.asarray(m1) - m2) ** 2) + np.trace(C1) + np.trace(C2) - 2 * np.trace(cross))
-    return float(np.sqrt(max(val, 0.0)))
 
 
 def turnpike(sweep: Sweep | Mapping[int, Solution] | Iterable[Solution],
@@ -236,9 +207,8 @@ def turnpike(sweep: Sweep | Mapping[int, Solution] | Iterable[Solution],
     rows, per_var = [], []
     for N, sol in sols.items():
         if metric == "l2":
-            from .dissipativity import _l2_frames  # noqa: PLC0415
 
-            joint, each = _l2_frames(sol, stationary)
+            joint, each = l2_frames(sol, stationary)
             rows.extend((N, int(k), float(v)) for k, v in zip(joint["k"], joint["l2"]))
             per_var.extend((N, int(r.k), r.variable, float(r.distance)) for r in each.itertuples())
             continue
@@ -276,7 +246,6 @@ def turnpike(sweep: Sweep | Mapping[int, Solution] | Iterable[Solution],
 def _certified_bounds(problem, stationary, sols, horizons, eps: float) -> pd.Series:
     """The dissipativity certificate's bound on each count (``<NA>`` where no certificate applies:
     not strictly dissipative, or a chance constraint binds at the stationary optimum)."""
-    from .dissipativity import dissipativity  # noqa: PLC0415
 
     d = dissipativity(problem, stationary)
     values = [d.bound(sols[N], eps) if d.strict and d.applies else pd.NA for N in horizons]

@@ -15,7 +15,8 @@ import scipy.linalg as sla
 import stochtp as st
 from stochtp import plotting
 from stochtp.solution import Solution
-from stochtp.turnpike import RateFitWarning, gaussian_w2
+from stochtp.metrics import gaussian_w2
+from stochtp.turnpike import RateFitWarning
 
 
 # --- problems ------------------------------------------------------------------------------------

@@ -89,7 +89,7 @@ def test_explicit_screening_agrees_with_the_nlp_where_constraints_bind():
 
 def test_results_do_not_depend_on_the_lockstep_blocks(monkeypatch):
 
-    mpc_module = importlib.import_module("stochtp.mpc")  # the module (st.mpc is the function)
+    mpc_module = importlib.import_module("stochtp.mpc.runner")
     problem = st.examples.four_tank().replace(chance=[st.Chance(state="x1", upper=1.0, prob=0.9)])
     kw = dict(runs=5, seed=9, x0=[st.Uniform(0.5, 0.9)] + [st.Uniform(0.0, 0.5)] * 3, progress=False)
     whole = st.mpc(problem, 10, 6, **kw)
@@ -424,8 +424,8 @@ def test_mpc_reads_the_transcription_only_through_its_screen():
     import ast
     from pathlib import Path
 
-    source = (Path(st.__file__).parent / "mpc.py").read_text(encoding="utf-8")
-    used = {n.attr for n in ast.walk(ast.parse(source)) if isinstance(n, ast.Attribute)}
+    used = {n.attr for path in sorted((Path(st.__file__).parent / "mpc").glob("*.py"))
+            for n in ast.walk(ast.parse(path.read_text(encoding="utf-8"))) if isinstance(n, ast.Attribute)}
     internals = {"Aeq", "beq", "Bp", "H", "Cp", "M", "m0", "Mp", "r0", "Ssum", "uidx", "xidx", "groups",
                  "group_rows", "nz", "bounds"}
     assert not used & internals, sorted(used & internals)

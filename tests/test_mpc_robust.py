@@ -13,7 +13,7 @@ from stochtp.solve import compiled_conic
 
 from test_robust import msd_problem
 
-mpc_module = importlib.import_module("stochtp.mpc")  # the module (st.mpc is the function)
+mpc_module = importlib.import_module("stochtp.mpc.controller")
 
 N, STEPS = 15, 40
 

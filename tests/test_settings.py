@@ -60,10 +60,8 @@ def test_defaults_are_the_documented_module_constants():
         scaling.STATE_BAND, scaling.INPUT_BAND, scaling.COST_BAND, scaling.ROW_BAND)
     assert (s.check_rtol, s.check_chance_rtol, s.check_prob_tol) == (1e-6, 1e-9, 5e-7)
     assert s.memory_fraction == importlib.import_module("stochtp.checks").MEMORY_FRACTION
-    # the tolerances that were module constants: the defaults are today's values, still importable
     assert (s.feasibility_tol, s.closed_form_rtol, s.screen_margin) == (1e-9, 1e-6, 1e-9)
-    assert (checks_module.FEASIBILITY_TOL, solve_module.CLOSED_FORM_RTOL,
-            importlib.import_module("stochtp.mpc").SCREEN_MARGIN) == (1e-9, 1e-6, 1e-9)
+    assert (checks_module.FEASIBILITY_TOL, solve_module.CLOSED_FORM_RTOL) == (1e-9, 1e-6)
     assert (s.stationary_active_tol, s.stationary_check_tol, s.stationary_lag_tol, s.stationary_lags) == (
         1e-6, 1e-9, 1e-11, (8, 4096))
     # every field is documented with its default in the class docstring
@@ -449,7 +447,7 @@ def test_an_acceptable_ipopt_stop_is_held_to_the_settings_tolerance(scalar_noise
 
 
 def test_the_mpc_screen_margin_is_the_settings_one(scalar_noise):
-    mpc_module = importlib.import_module("stochtp.mpc")
+    mpc_module = importlib.import_module("stochtp.mpc.controller")
     # four tanks without noise: the ±2 chance constraints stay inactive, every step passes the screen
     problem = st.examples.four_tank().replace(w=[st.Deterministic(0.0)] * 4)
     default = st.mpc(problem, 10, 4, runs=2, seed=0, progress=False)

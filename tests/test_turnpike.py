@@ -95,7 +95,7 @@ def test_a_rate_from_a_single_horizon_warns_and_keeps_the_fit(example1_sweep, sc
 
 
 def test_gaussian_w2_against_the_commuting_closed_form():
-    from stochtp.turnpike import gaussian_w2
+    from stochtp.metrics import gaussian_w2
 
     m1, m2 = np.array([0.0, 1.0]), np.array([0.5, -1.0])
     C1, C2 = np.diag([1.0, 4.0]), np.diag([0.25, 1.0])

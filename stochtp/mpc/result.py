@@ -1,0 +1,471 @@
+"""What ``st.mpc`` returns: :class:`ClosedLoop` (the realised states, inputs and noise, the path of
+every step), its summary, its comparison with the optimal stationary pair, and its figure."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+from typing import Sequence
+
+import numpy as np
+import pandas as pd
+
+from ..errors import ProblemError
+from ..metrics import gaussian_w2
+from ..stationary import stationary as _stationary
+from .controller import EXPLICIT, RESOLVED, SOFTENED
+
+
+def _ensemble_moments(V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and unbiased variance over the runs (axis 0), skipping NaN (stopped runs).
+
+    The arithmetic of ``np.nanmean`` / ``np.nanvar(ddof=1)``, but a slice with no finite value
+    has a NaN mean and one with fewer than two a NaN variance, without a RuntimeWarning.
+    """
+    ok = np.isfinite(V)
+    cnt = ok.sum(axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = np.where(cnt > 0, np.where(ok, V, 0.0).sum(axis=0) / np.maximum(cnt, 1), np.nan)
+        dev = np.where(ok, V - mean, 0.0)
+        var = np.where(cnt > 1, (dev * dev).sum(axis=0) / np.maximum(cnt - 1, 1), np.nan)
+    return mean, var
+
+
+@dataclass
+class ClosedLoopSummary:
+    """The closed loop in numbers.
+
+    Attributes
+    ----------
+    cost : DataFrame
+        One row: ``runs, burn_in, mean, std_error, ci_low, ci_high, level`` of the per-run
+        average stage cost (runs that completed every step); ``std_error`` and the Student-t
+        interval are NaN with fewer than two completed runs (``mean`` too with none).
+    run_costs : DataFrame
+        ``run, steps, average_cost``.
+    violations : DataFrame
+        ``constraint, label, k, runs, violations, frequency, ci_low, ci_high, allowed_risk``:
+        the empirical frequency of violating each chance constraint at each step (the
+        Clopper–Pearson interval at ``level``) next to its allowed risk ``1 - prob``.
+    solve_time : DataFrame
+        One row: ``steps, explicit, nlp, softened, median_s, mean_s, p95_s, max_s,
+        nlp_median_s, nlp_iterations, total_s, wall_s, builds, failures, reached``: the steps
+        solved explicitly (``path`` 0), by an OCP re-solve (``nlp``: ``path`` 1, whatever the
+        method; ``nlp_median_s`` and ``nlp_iterations`` are of these), by the softened OCP
+        (``path`` 2), and the runs that stopped (``failures``).
+    """
+
+    cost: pd.DataFrame
+    run_costs: pd.DataFrame
+    violations: pd.DataFrame
+    solve_time: pd.DataFrame
+
+    def __repr__(self) -> str:
+        worst = self.violations.groupby("label", sort=False)[["frequency", "allowed_risk"]].max()
+        return (f"ClosedLoopSummary\n-- average stage cost --\n{self.cost.to_string(index=False)}\n"
+                f"-- max violation frequency over k --\n{worst.to_string()}\n"
+                f"-- solve time --\n{self.solve_time.to_string(index=False)}")
+
+
+@dataclass
+class StationaryComparison:
+    """The closed loop against the optimal stationary pair.
+
+    Attributes
+    ----------
+    cost : DataFrame
+        One row: ``closed_loop, ci_low, ci_high, stationary, gap, within_ci`` (NaN interval and
+        ``within_ci`` false with fewer than two completed runs).
+    moments : DataFrame
+        ``k, variable, mean, variance, runs, stationary_mean, stationary_variance``: the closed-loop
+        ensemble moments at each step (:attr:`ClosedLoop.moments`) beside the stationary pair's.
+    distance : DataFrame
+        ``k, moments, wasserstein2``: the metrics of :func:`stochtp.turnpike` between the
+        closed-loop ensemble of ``(X(k), U(k))`` (states only at ``k = steps``) and the
+        stationary pair: ``moments`` is ``max_v max(|E v - E v̄|, |V v - V v̄|)`` over the
+        variables, ``wasserstein2`` the W2 distance of the moments (Bures formula: exact for
+        Gaussians, Gelbrich's lower bound otherwise).
+    """
+
+    cost: pd.DataFrame
+    moments: pd.DataFrame
+    distance: pd.DataFrame
+
+
+class ClosedLoop:
+    """Closed-loop trajectories of :func:`mpc` and what they say.
+
+    Attributes
+    ----------
+    problem : StochasticLQ
+        With the law of the runs' initial state as its ``x0``.
+    N, steps, runs : int
+    states : (runs, steps+1, n) array
+        NaN after a run's failure.
+    inputs : (runs, steps, m) array
+    noise : (runs, steps, n_w) array
+        The realised noise.
+    solve_s : (runs, steps) array
+        Seconds of each step's OCP solve (an explicit step carries its share of the batched
+        check of its chunk's runs; a re-solved step its re-solve on top, a softened step the
+        hard and the softened solve).
+    path : (runs, steps) int array
+        ``0`` explicit solution, ``1`` OCP re-solve, ``2`` softened OCP (the hard OCP was
+        proved infeasible from the measured state), ``-1`` not reached.
+    iterations : (runs, steps) int array
+        Solver iterations of each re-solved (softened: of the softened) step; 0 for explicit steps.
+    failures : DataFrame
+        ``run, k, status, error, message, attempts`` of every run that stopped: its OCP failed and
+        was not softened (the run stops there); ``attempts`` the solver runs of that OCP's solve (a
+        tuple of :class:`~stochtp.Attempt`).
+    softened : DataFrame
+        ``run, k, status, constraint, step, slack, slack_sum, violation`` of every softened step: the
+        status of the hard solve (``"PrimalInfeasible"`` with a certificate, ``"infeasible_initial"``
+        for a measured state outside a state constraint), the index in ``problem.chance`` of the
+        constraint that proves the infeasibility and its step in the OCP's horizon (the cone the
+        certificate weighs most; ``0`` for the measured state; ``-1`` for both where the hard solve
+        stalled without a certificate, e.g. ``"MaxIterations"`` at the boundary of feasibility), the
+        largest slack of the softened solve and the sum of its slacks (the softening it used, in the
+        constraints' units), and how far the measured state lies outside the bounds of the chance
+        constraints, the largest over them (0 inside every one).  The softened SOCP leaves out the
+        constraints at ``k = 0`` on the measured state, which no input changes: a measured state
+        beyond a bound shows in ``violation``, not in the slacks.
+    softening : DataFrame
+        ``run, k, constraint, label, measured, violation, slack, slack_sum``: one row per softened
+        step and chance constraint, its output at the measured state (NaN for a constraint on an
+        input), how far that lies outside its bounds (0 inside, NaN for a constraint on an input),
+        and the largest slack and the sum of the slacks of its cones in the softened solve.
+    stats : dict
+        ``wall_s`` (the whole call), ``builds`` (transcription builds over all workers),
+        ``chunks``, ``method``, ``screen``, ``soften`` (the penalty weight, ``None`` when off),
+        ``seed`` (the root SeedSequence's entropy).
+    """
+
+    def __init__(self, problem, N, steps, states, inputs, noise, solve_s, path, iterations, failures, stats,
+                 softened=None, softening=None):
+        self.problem, self.N, self.steps = problem, N, steps
+        self.states, self.inputs, self.noise = states, inputs, noise
+        self.solve_s, self.path, self.iterations = solve_s, path, iterations
+        self.failures = pd.DataFrame(failures, columns=["run", "k", "status", "error", "message", "attempts"])
+        self.softened = pd.DataFrame(softened or [], columns=["run", "k", "status", "constraint", "step", "slack",
+                                                              "slack_sum", "violation"])
+        self.softening = pd.DataFrame(softening or [], columns=["run", "k", "constraint", "label", "measured",
+                                                                "violation", "slack", "slack_sum"])
+        self.stats = stats
+
+    @classmethod
+    def _from_chunks(cls, problem, N, steps, results, *, seed, method, screen, soften, wall_s):
+        order = np.argsort(np.concatenate([r["runs"] for r in results]))
+        cat = {key: np.concatenate([r[key] for r in results])[order]
+               for key in ("X", "U", "W", "solve_s", "path", "iterations")}
+
+        def by_step(key):  # stable: the rows of one step keep their order
+            return sorted((f for r in results for f in r[key]), key=lambda f: (f["run"], f["k"]))
+
+        stats = {"wall_s": wall_s, "builds": int(sum(r["builds"] for r in results)),
+                 "chunks": len(results), "method": method,
+                 "screen": bool(screen), "soften": soften, "seed": seed.entropy}
+        return cls(problem, N, steps, cat["X"], cat["U"], cat["W"], cat["solve_s"], cat["path"],
+                   cat["iterations"], by_step("failures"), stats, softened=by_step("softened"),
+                   softening=by_step("softening"))
+
+    @property
+    def runs(self) -> int:
+        return self.states.shape[0]
+
+    @cached_property
+    def completed(self) -> np.ndarray:
+        """Boolean mask of the runs that completed every step."""
+        return np.all(np.isfinite(self.inputs), axis=(1, 2))
+
+    # -- frames ------------------------------------------------------------------------------
+    @cached_property
+    def trajectories(self) -> pd.DataFrame:
+        """Long frame ``run, k, variable, value`` (states k = 0..steps, inputs k = 0..steps-1).
+
+        Examples
+        --------
+        >>> import stochtp as st
+        >>> cl = st.mpc(st.examples.cstr(), 10, 3, runs=2, seed=0, progress=False)
+        >>> cl.trajectories.shape[0]              # 2 runs × (4 steps × 2 states + 3 steps × 1 input)
+        22
+        """
+        P = self.problem
+        frames = []
+        for names, V in ((P.state_names, self.states), (P.input_names, self.inputs)):
+            R, K, d = V.shape
+            frames.append(pd.DataFrame({
+                "run": np.repeat(np.arange(R), K * d), "k": np.tile(np.repeat(np.arange(K), d), R),
+                "variable": np.tile(np.asarray(names, dtype=object), R * K), "value": V.ravel()}))
+        out = pd.concat(frames, ignore_index=True)
+        return out[np.isfinite(out["value"].to_numpy())].reset_index(drop=True)
+
+    def stage_costs(self) -> np.ndarray:
+        """Realised stage costs ``(runs, steps)`` (NaN where a run stopped).
+
+        ``x'Qx + u'Ru + 2x'Su + q'x + r'u``, plus for each variance penalty
+        ``weight·(y - ȳ_k)²`` with ``ȳ_k`` the ensemble mean of ``y = c'x + d'u`` at step ``k``,
+        so that the mean over runs is the empirical expected stage cost of the problem.
+        """
+        P = self.problem
+        X, U = self.states[:, :-1], self.inputs
+        cost = (np.einsum("rki,ij,rkj->rk", X, P.Q, X) + np.einsum("rki,ij,rkj->rk", U, P.R, U)
+                + 2 * np.einsum("rki,ij,rkj->rk", X, P.S, U) + X @ P.q + U @ P.r)
+        for c, d, w in P.variance_rows:
+            y = X @ c + U @ d
+            cost = cost + w * (y - _ensemble_moments(y)[0]) ** 2
+        return cost
+
+    class _MomentsFrame(pd.DataFrame):
+        """The frame of :attr:`ClosedLoop.moments`; calling it, as the former method, is deprecated."""
+
+        def __call__(self) -> pd.DataFrame:
+            import warnings  # noqa: PLC0415
+
+            warnings.warn("ClosedLoop.moments is a property (as Solution.moments): write cl.moments, not "
+                          "cl.moments()", DeprecationWarning, stacklevel=2)
+            return pd.DataFrame(self)
+
+    @property
+    def moments(self) -> pd.DataFrame:
+        """Ensemble moments at each step: ``k, variable, mean, variance, runs`` (unbiased; NaN
+        variance where fewer than two runs are alive; ``runs`` the runs alive at that step).
+
+        The columns of :attr:`Solution.moments` (``k, variable, mean, variance``), in its order, with
+        ``runs`` after them.  A property, as :attr:`Solution.moments` (a new frame at each access);
+        the former call ``cl.moments()`` still works and warns (``DeprecationWarning``).
+
+        Examples
+        --------
+        >>> import stochtp as st
+        >>> cl = st.mpc(st.examples.scalar_noise(), 6, 3, runs=4, seed=0, progress=False)
+        >>> list(cl.moments.columns)
+        ['k', 'variable', 'mean', 'variance', 'runs']
+        """
+        return ClosedLoop._MomentsFrame(self._moments())
+
+    def _moments(self) -> pd.DataFrame:
+        P = self.problem
+        frames = []
+        for names, V in ((P.state_names, self.states), (P.input_names, self.inputs)):
+            alive = np.isfinite(V[:, :, 0])
+            cnt = alive.sum(axis=0)
+            mean, var = _ensemble_moments(V)  # NaN variance where fewer than two runs are alive
+            K = V.shape[1]
+            frames.append(pd.DataFrame({
+                "k": np.repeat(np.arange(K), len(names)),
+                "variable": np.tile(np.asarray(names, dtype=object), K),
+                "mean": mean.ravel(), "variance": var.ravel(), "runs": np.repeat(cnt, len(names))}))
+        return pd.concat(frames, ignore_index=True)
+
+    # -- summary -----------------------------------------------------------------------------
+    def summarize(self, burn_in: int = 0, level: float = 0.95) -> ClosedLoopSummary:
+        """The :class:`ClosedLoopSummary`, averaging the stage cost over ``k ≥ burn_in``.
+
+        Examples
+        --------
+        >>> import stochtp as st
+        >>> cl = st.mpc(st.examples.scalar_noise(), 6, 4, runs=5, seed=0, progress=False)
+        >>> s = cl.summarize(burn_in=1)
+        >>> int(s.cost.loc[0, "runs"]), round(float(s.violations["allowed_risk"].iloc[0]), 12)
+        (5, 0.2)
+        """
+        if isinstance(burn_in, (bool, np.bool_)) or not isinstance(burn_in, (int, np.integer)) \
+                or not 0 <= burn_in < self.steps:
+            raise ProblemError(f"burn_in: expected an integer step in 0..{self.steps - 1}, got {burn_in!r}")
+        if not 0.0 < float(level) < 1.0:
+            raise ProblemError(f"level: expected a confidence level in (0, 1), got {level!r}")
+        ell = self.stage_costs()[:, burn_in:]
+        done = np.isfinite(ell).sum(axis=1)
+        with np.errstate(invalid="ignore"):
+            avg = np.where(done > 0, np.nansum(ell, axis=1) / np.maximum(done, 1), np.nan)
+        run_costs = pd.DataFrame({"run": np.arange(self.runs), "steps": np.isfinite(self.inputs[:, :, 0]).sum(axis=1),
+                                  "average_cost": avg})
+        full = avg[self.completed]
+        cnt = full.size
+        mean = float(np.mean(full)) if cnt else np.nan
+        # fewer than two completed runs: no spread to estimate, so NaN intervals (never a ddof warning)
+        se = float(np.std(full, ddof=1) / np.sqrt(cnt)) if cnt > 1 else np.nan
+        from scipy import stats  # noqa: PLC0415  (only where a quantile is computed)
+
+        half = float(stats.t.ppf(0.5 + level / 2, cnt - 1) * se) if cnt > 1 else np.nan
+        cost = pd.DataFrame([{"runs": cnt, "burn_in": burn_in, "mean": mean, "std_error": se,
+                              "ci_low": mean - half, "ci_high": mean + half, "level": level}])
+        return ClosedLoopSummary(cost=cost, run_costs=run_costs, violations=self._violations(level),
+                                 solve_time=self._solve_time())
+
+    @cached_property
+    def summary(self) -> ClosedLoopSummary:
+        """:meth:`summarize` with ``burn_in = 0`` and 95 % intervals."""
+        return self.summarize()
+
+    def _violations(self, level: float) -> pd.DataFrame:
+        from scipy import stats  # noqa: PLC0415
+
+        rows = []
+        for row in self.problem.chance_rows:
+            K = self.steps if row.involves_input else self.steps + 1
+            X = self.states[:, :K]
+            y = X @ row.c
+            if row.involves_input:
+                y = y + self.inputs @ row.d
+            alive = np.isfinite(y)
+            bad = np.zeros_like(alive)
+            if row.lower is not None:
+                bad |= alive & (y < row.lower)
+            if row.upper is not None:
+                bad |= alive & (y > row.upper)
+            for k in range(K):
+                n_k, v_k = int(alive[:, k].sum()), int(bad[:, k].sum())
+                lo, hi = (stats.binomtest(v_k, n_k).proportion_ci(level, method="exact") if n_k
+                          else (np.nan, np.nan))
+                rows.append({"constraint": row.index, "label": row.label, "k": k, "runs": n_k, "violations": v_k,
+                             "frequency": v_k / n_k if n_k else np.nan, "ci_low": float(lo), "ci_high": float(hi),
+                             "allowed_risk": 1.0 - row.prob})
+        cols = ["constraint", "label", "k", "runs", "violations", "frequency", "ci_low", "ci_high", "allowed_risk"]
+        return pd.DataFrame(rows, columns=cols)
+
+    def _solve_time(self) -> pd.DataFrame:
+        reached = self.path >= 0
+        t = self.solve_s[np.isfinite(self.solve_s)]
+        nlp = self.path == RESOLVED
+        return pd.DataFrame([{
+            "steps": int(t.size), "explicit": int((self.path == EXPLICIT).sum()), "nlp": int(nlp.sum()),
+            "softened": int((self.path == SOFTENED).sum()),
+            "median_s": float(np.median(t)) if t.size else np.nan, "mean_s": float(np.mean(t)) if t.size else np.nan,
+            "p95_s": float(np.percentile(t, 95)) if t.size else np.nan, "max_s": float(t.max()) if t.size else np.nan,
+            "nlp_median_s": float(np.median(self.solve_s[nlp])) if nlp.any() else np.nan,
+            "nlp_iterations": float(np.mean(self.iterations[nlp])) if nlp.any() else np.nan,
+            "total_s": float(t.sum()), "wall_s": self.stats["wall_s"], "builds": self.stats["builds"],
+            "failures": len(self.failures), "reached": int(reached.sum())}])
+
+    # -- the turnpike check ------------------------------------------------------------------
+    def compare(self, stationary=None, *, burn_in: int = 0, level: float = 0.95) -> StationaryComparison:
+        """Compare with the optimal stationary pair (``st.stationary(problem)`` by default).
+
+        ``stationary`` is any object with ``moments`` (``variable, mean, variance``, as
+        :attr:`stochtp.Stationary.moments`),
+        ``covariance`` (joint, states first) and ``stage_cost``.
+
+        Examples
+        --------
+        >>> import stochtp as st
+        >>> cl = st.mpc(st.examples.cstr(), 20, 30, runs=20, seed=0, progress=False)
+        >>> cmp = cl.compare(burn_in=10)       # against st.stationary(problem)
+        >>> sorted(cmp.distance.columns)
+        ['k', 'moments', 'wasserstein2']
+        """
+        if stationary is None:
+            stationary = _stationary(self.problem)
+        for attr in ("moments", "covariance", "stage_cost"):
+            if not hasattr(stationary, attr):
+                raise ProblemError(f"stationary: expected an object with .{attr} (st.stationary's result), "
+                                   f"got {type(stationary).__name__}")
+        P = self.problem
+        sm = stationary.moments.set_index("variable")
+        missing = [v for v in P.variables if v not in sm.index]
+        if missing:
+            raise ProblemError(f"stationary: its moments lack the variables {missing}")
+        s = self.summarize(burn_in=burn_in, level=level).cost.iloc[0]
+        stage = float(stationary.stage_cost)
+        cost = pd.DataFrame([{"closed_loop": s["mean"], "ci_low": s["ci_low"], "ci_high": s["ci_high"],
+                              "stationary": stage, "gap": s["mean"] - stage,
+                              "within_ci": bool(s["ci_low"] <= stage <= s["ci_high"])}])
+        mom = self._moments()
+        mom["stationary_mean"] = sm.loc[mom["variable"], "mean"].to_numpy()
+        mom["stationary_variance"] = sm.loc[mom["variable"], "variance"].to_numpy()
+        # the metrics of st.turnpike, on the closed-loop ensemble: joint (X(k), U(k)), states only at k = steps
+        mbar = np.concatenate([sm.loc[list(P.variables), "mean"].to_numpy(dtype=float)])
+        Cbar = np.asarray(stationary.covariance, dtype=float)
+        vbar = np.diag(Cbar)
+        rows = []
+        for k in range(self.steps + 1):
+            Z = self.states[:, k] if k == self.steps else np.hstack([self.states[:, k], self.inputs[:, k]])
+            Z = Z[np.all(np.isfinite(Z), axis=1)]
+            if Z.shape[0] < 2:
+                rows.append({"k": k, "moments": np.nan, "wasserstein2": np.nan})
+                continue
+            d = Z.shape[1]
+            mean, C = Z.mean(axis=0), np.atleast_2d(np.cov(Z, rowvar=False))
+            rows.append({"k": k,
+                         "moments": float(np.max(np.maximum(np.abs(mean - mbar[:d]), np.abs(np.diag(C) - vbar[:d])))),
+                         "wasserstein2": gaussian_w2(mean, C, mbar[:d], Cbar[:d, :d])})
+        return StationaryComparison(cost=cost, moments=mom, distance=pd.DataFrame(rows))
+
+    def plot(self, **kwargs):
+        """:func:`plot_closed_loop` of this closed loop."""
+        return plot_closed_loop(self, **kwargs)
+
+    def __repr__(self) -> str:
+        return (f"ClosedLoop(N={self.N}, steps={self.steps}, runs={self.runs}, failures={len(self.failures)}, "
+                f"softened={len(self.softened)}, wall_s={self.stats['wall_s']:.3g})")
+
+
+def plot_closed_loop(closed_loop: ClosedLoop, variables: Sequence[str] | None = None, stationary=None,
+                     comparison: StationaryComparison | None = None, n_trajectories: int = 10, fig=None):
+    """Closed-loop realisations with the ensemble mean ± 2 std and the stationary mean ± 2 std,
+    and (given ``stationary`` or ``comparison``) the Wasserstein-2 distance to the stationary
+    distribution over ``k``: one panel per variable (and one for the distance), drawn into ``fig``
+    (a :class:`~matplotlib.figure.Figure` or :class:`~matplotlib.figure.SubFigure`) or a new figure
+    made without pyplot, as the several-panel figures of :mod:`stochtp.plotting`.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Examples
+    --------
+    >>> import stochtp as st
+    >>> cl = st.mpc(st.examples.cstr(), 10, 8, runs=20, seed=0, progress=False)
+    >>> fig = st.plot_closed_loop(cl)
+    >>> len(fig.axes)
+    3
+    """
+    from matplotlib.figure import Figure
+
+    if not isinstance(closed_loop, ClosedLoop):
+        raise ProblemError(f"closed_loop: expected the st.ClosedLoop of st.mpc, got {type(closed_loop).__name__}")
+    P = closed_loop.problem
+    names = list(variables) if variables is not None else list(P.variables)
+    unknown = [v for v in names if v not in P.variables]
+    if unknown:
+        raise ProblemError(f"variables: unknown {unknown}; expected names from {list(P.variables)}")
+    if comparison is None and stationary is not None:
+        comparison = closed_loop.compare(stationary)
+    panels = len(names) + (comparison is not None)
+    if fig is None:
+        fig = Figure(figsize=(7, 1.9 * panels), layout="constrained")
+    axes = fig.subplots(panels, 1, sharex=True, squeeze=False)[:, 0]
+    mom = closed_loop.moments
+    rows = {r.index: r for r in P.chance_rows}
+    for ax, name in zip(axes, names):
+        is_state = name in P.state_names
+        V = closed_loop.states if is_state else closed_loop.inputs
+        j = (P.state_names if is_state else P.input_names).index(name)
+        k = np.arange(V.shape[1])
+        ax.plot(k, V[:n_trajectories, :, j].T, lw=0.6, alpha=0.6, color="0.5")
+        mv = mom[mom["variable"] == name]
+        mean, std = mv["mean"].to_numpy(), np.sqrt(mv["variance"].to_numpy())
+        ax.plot(mv["k"], mean, color="C0", lw=1.5, label="closed-loop mean ± 2 std")
+        ax.fill_between(mv["k"], mean - 2 * std, mean + 2 * std, color="C0", alpha=0.2)
+        if comparison is not None:
+            sm = comparison.moments[comparison.moments["variable"] == name].iloc[0]
+            s_std = np.sqrt(sm["stationary_variance"])
+            for level, style in ((sm["stationary_mean"], "-"), (sm["stationary_mean"] - 2 * s_std, ":"),
+                                 (sm["stationary_mean"] + 2 * s_std, ":")):
+                ax.axhline(level, color="C3", ls=style, lw=1.0)
+            ax.plot([], [], color="C3", lw=1.0, label="stationary mean ± 2 std")
+        for row in rows.values():
+            vec = row.c if is_state else row.d
+            if np.count_nonzero(vec) == 1 and vec[j] == 1:
+                for _, b in row.sides:
+                    ax.axhline(b, color="k", ls="--", lw=0.8)
+        ax.set_ylabel(name)
+    axes[0].legend(loc="upper right", fontsize="small")
+    if comparison is not None:
+        d = comparison.distance
+        axes[-1].semilogy(d["k"], d["wasserstein2"], color="C3", label="W2 (moments) to stationary")
+        axes[-1].set_ylabel("distance")
+        axes[-1].legend(loc="upper right", fontsize="small")
+    axes[-1].set_xlabel("k")
+    return fig
