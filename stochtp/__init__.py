@@ -74,7 +74,9 @@ sys.modules[__name__].__class__ = _Package
 
 def __getattr__(name: str):
     if name == "__version__":
-        value = _version()
+        from .version import version
+
+        value = version()
     elif name in _EXPORTS:
         module = _EXPORTS[name]
         value = importlib.import_module(f"{__name__}.{module or name}")
@@ -88,27 +90,6 @@ def __getattr__(name: str):
 
 def __dir__() -> list[str]:
     return sorted(set(globals()) | set(_EXPORTS) | {"__version__"})
-
-
-def _version() -> str:
-    """The version of the installed distribution; in a tree that is not installed, the one of its
-    ``pyproject.toml``. ``pyproject.toml`` is the one place the version is written."""
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        return version("stochtp")
-    except PackageNotFoundError:
-        pass
-    import tomllib
-    from pathlib import Path
-
-    try:
-        project = tomllib.loads((Path(__file__).resolve().parent.parent / "pyproject.toml").read_text("utf-8"))
-        if project["project"]["name"] == "stochtp":
-            return str(project["project"]["version"])
-    except (OSError, KeyError, TypeError, tomllib.TOMLDecodeError):
-        pass
-    return "0+unknown"
 
 
 __all__ = [

@@ -7,6 +7,7 @@
   regularisation ladder that finds a stabilising one where the weights leave a mode undetectable;
 * :func:`closed_loop_covariances`: ``Σ(k+1) = A_cl(k) Σ(k) A_cl(k)' + W(k+1)``, kept symmetric;
   :func:`lyapunov` and :func:`lyapunov_residual`: its fixed point and how far a matrix is from it;
+* :func:`stage_costs`: the expected stage costs of chaos coefficients;
 * :func:`clarabel_settings` and :func:`solve_clarabel`: Clarabel's settings from a mapping (checked,
   with close matches for an unknown name) and one solve, its status read as one word.
 
@@ -31,7 +32,7 @@ if TYPE_CHECKING:
 
 __all__ = ["solve_small", "riccati_pass", "weighted_riccati", "dare_gain", "dare", "stabilising_dare",
            "closed_loop_covariances", "lyapunov", "lyapunov_residual", "DEFAULT_CLARABEL", "clarabel_names",
-           "clarabel_settings", "ClarabelResult", "solve_clarabel"]
+           "clarabel_settings", "ClarabelResult", "solve_clarabel", "stage_costs"]
 
 
 # -- the finite-horizon Riccati pass ------------------------------------------------------------------
@@ -182,6 +183,27 @@ def lyapunov_residual(Acl: np.ndarray, Sigma: np.ndarray, W: np.ndarray, Sigma_n
     """
     after = Sigma if Sigma_next is None else Sigma_next
     return float(np.abs(after - Acl @ Sigma @ Acl.T - W).max())
+
+
+# -- the expected cost of chaos coefficients ---------------------------------------------------------
+def stage_costs(problem, X: np.ndarray, U: np.ndarray) -> np.ndarray:
+    """Expected stage costs ``ℓ(k)``, ``k = 0..N-1``, and the terminal cost as entry ``N``.
+
+    Evaluated from the coefficients ``X (N+1, n, L)``, ``U (N, m, L)`` of a
+    :class:`~stochtp.StochasticLQ` ``problem`` on an orthonormal basis: ``E[x'Qx] = Σ_b x_b'Q x_b`` and
+    ``V[y] = Σ_{b≥1} y_b²``.
+    """
+    P = problem
+    Xs, Xn = X[:-1], X[-1]
+    quad = (np.einsum("kib,ij,kjb->k", Xs, P.Q, Xs) + np.einsum("kib,ij,kjb->k", U, P.R, U)
+            + 2 * np.einsum("kib,ij,kjb->k", Xs, P.S, U))
+    lin = Xs[:, :, 0] @ P.q + U[:, :, 0] @ P.r
+    var = np.zeros(len(quad))
+    for c, d, w in P.variance_rows:
+        y = np.einsum("i,kib->kb", c, Xs[:, :, 1:]) + np.einsum("i,kib->kb", d, U[:, :, 1:])
+        var += w * np.sum(y * y, axis=1)
+    terminal = np.einsum("ib,ij,jb->", Xn, P.Qf, Xn) + Xn[:, 0] @ P.qf
+    return np.concatenate([quad + lin + var, [terminal]])
 
 
 # -- Clarabel -----------------------------------------------------------------------------------------

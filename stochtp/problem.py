@@ -22,11 +22,12 @@ from typing import Callable, Sequence
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .distributions import Distribution, MultivariateNormal, VectorChaos, vector_chaos
+from .distributions import Distribution, MultivariateNormal, VectorChaos, distribution_from_spec, vector_chaos
 from .errors import ProblemError
 from .validate import real_array, real_number
 
-__all__ = ["Variance", "Chance", "StochasticLQ", "tightening_factor"]
+__all__ = ["Variance", "Chance", "StochasticLQ", "tightening_factor", "problem_from_dict", "names_of", "distributions_of",
+           "ROW_KEYS", "NAME_ALIASES"]
 
 _RULES = ("cantelli", "gaussian")
 
@@ -553,8 +554,6 @@ class StochasticLQ:
     def __reduce__(self):
         # Ship problems between processes as their plain spec, never as live objects.
         if self._noise_fn is None:
-            from .spec import problem_from_dict  # noqa: PLC0415
-
             return (problem_from_dict, (self.to_spec(),))
         return (_from_state, (self.__dict__.copy(),))
 
@@ -567,3 +566,57 @@ def _from_state(state: dict) -> StochasticLQ:
     obj = StochasticLQ.__new__(StochasticLQ)
     obj.__dict__.update(state)
     return obj
+
+
+# -- the plain spec of a problem -------------------------------------------------------------------
+ROW_KEYS = {"variance": {"state", "input", "c", "d", "weight"},
+             "chance": {"state", "input", "c", "d", "lower", "upper", "prob", "rule"}}
+#: The other spelling of the name lists: the spec key ``states`` is the argument ``state_names``.
+NAME_ALIASES = {"states": "state_names", "inputs": "input_names"}
+
+
+def names_of(table: dict, where: str = "") -> dict:
+    """``{"state_names": ..., "input_names": ...}`` from ``states``/``state_names`` (and inputs) of
+    ``table``, which loses those keys; both spellings of one is an error."""
+    out = {}
+    for short, long in NAME_ALIASES.items():
+        if short in table and long in table:
+            raise ProblemError(f"{where}{long}: give {short} or {long}, not both (they are the same list)")
+        if short in table or long in table:
+            out[long] = table.pop(short) if short in table else table.pop(long)
+    return out
+
+
+def distributions_of(value, where):
+    """The distribution (or list of them) of a spec's ``x0`` or ``w`` entry, ``where`` naming it in errors."""
+    if isinstance(value, dict):
+        return distribution_from_spec(value, where)
+    if not isinstance(value, (list, tuple)):
+        raise ProblemError(f"{where}: expected a list of distribution tables, got {value!r}")
+    return [distribution_from_spec(v, f"{where}[{i}]") for i, v in enumerate(value)]
+
+
+def problem_from_dict(spec: dict) -> StochasticLQ:
+    """Build a problem from the dict of :meth:`StochasticLQ.to_spec`."""
+    spec = dict(spec)
+    rows = {}
+    for kind, cls in (("variance", Variance), ("chance", Chance)):
+        items = []
+        for i, row in enumerate(spec.pop(kind, []) or []):
+            if not isinstance(row, dict):
+                raise ProblemError(f"{kind}[{i}]: expected a table, got {row!r}")
+            unknown = set(row) - ROW_KEYS[kind]
+            if unknown:
+                raise ProblemError(f"{kind}[{i}]: unknown key(s) {sorted(unknown)}; expected {sorted(ROW_KEYS[kind])}")
+            items.append(cls(**row))
+        rows[kind] = items
+    for key in ("A", "B", "x0", "w"):
+        if key not in spec:
+            raise ProblemError(f"{key}: missing (required)")
+    x0 = distributions_of(spec.pop("x0"), "x0")
+    w = distributions_of(spec.pop("w"), "w")
+    A, B, E = spec.pop("A"), spec.pop("B"), spec.pop("E", None)
+    x0 = x0 if isinstance(x0, (list, MultivariateNormal)) else [x0]
+    w = w if isinstance(w, (list, MultivariateNormal)) else [w]
+    names = names_of(spec)
+    return StochasticLQ(A, B, E, x0=x0, w=w, **rows, **names, **spec)

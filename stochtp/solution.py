@@ -16,29 +16,11 @@ from .checks import check_memory
 from .distributions import Distribution, MultivariateNormal, VectorChaos
 from .errors import SUCCESS_STATUSES, ProblemError
 from .lifting import Lifting
+from .lq import stage_costs
 from .problem import StochasticLQ
 from .transcribe.feedback import FeedbackLaw
 
-__all__ = ["Solution", "SolverStats", "Attempt", "stage_costs"]
-
-
-def stage_costs(problem: StochasticLQ, X: np.ndarray, U: np.ndarray) -> np.ndarray:
-    """Expected stage costs ``ℓ(k)``, ``k = 0..N-1``, and the terminal cost as entry ``N``.
-
-    Evaluated from orthonormal coefficients: ``E[x'Qx] = Σ_b x_b'Q x_b`` and
-    ``V[y] = Σ_{b≥1} y_b²``.
-    """
-    P = problem
-    Xs, Xn = X[:-1], X[-1]
-    quad = (np.einsum("kib,ij,kjb->k", Xs, P.Q, Xs) + np.einsum("kib,ij,kjb->k", U, P.R, U)
-            + 2 * np.einsum("kib,ij,kjb->k", Xs, P.S, U))
-    lin = Xs[:, :, 0] @ P.q + U[:, :, 0] @ P.r
-    var = np.zeros(len(quad))
-    for c, d, w in P.variance_rows:
-        y = np.einsum("i,kib->kb", c, Xs[:, :, 1:]) + np.einsum("i,kib->kb", d, U[:, :, 1:])
-        var += w * np.sum(y * y, axis=1)
-    terminal = np.einsum("ib,ij,jb->", Xn, P.Qf, Xn) + Xn[:, 0] @ P.qf
-    return np.concatenate([quad + lin + var, [terminal]])
+__all__ = ["Solution", "SolverStats", "Attempt"]
 
 
 @dataclass(frozen=True)

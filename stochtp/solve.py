@@ -21,12 +21,13 @@ from .problem import StochasticLQ
 from .scaling import problem_scaling, run_scaled
 from .settings import (CLOSED_FORM_RTOL, CONIC_RETRIES, CONIC_TIME, GAIN_TOL, MOMENT_FIRST_ABOVE, Settings,
                        resolve_settings)
-from .solution import Attempt, Solution, SolverStats, stage_costs
+from .lq import stage_costs
+from .solution import Attempt, Solution, SolverStats
 from .transcribe.conic import ConicTranscription
 from .transcribe.moment import MomentTranscription
 from .transcribe.base import RawSolution
 from .transcribe.pce import PCETranscription
-from .transcribe.riccati import closed_form_cost, solve_riccati
+from .transcribe.riccati import cost_magnitude, solve_riccati
 from .transcribe.structured import memory_steps, solve_structured
 
 __all__ = ["solve", "Attempt", "METHODS", "MIN_BUDGET"]
@@ -140,15 +141,6 @@ def _solve_conic(problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mean, se
     if not built:
         raw.build_s = 0.0
     return raw
-
-
-def cost_magnitude(problem: StochasticLQ, N: int, lifting: Lifting, x0_mean=None) -> float:
-    """The magnitude of the optimal cost without chance constraints: the scale of the conic path's
-    objective, so that its gap tolerance is relative to the cost (a cost of 0.7 in data whose weights
-    are of order 1e5 otherwise ends 1e-5 above the optimum).  From the closed form's value functions
-    (:func:`~stochtp.transcribe.riccati.closed_form_cost`, O(N·n³)), without its coefficient arrays."""
-    J = abs(closed_form_cost(problem, N, lifting, x0_mean=x0_mean))
-    return J if np.isfinite(J) and J > 1e-12 else 1.0
 
 
 #: The solution methods: name -> callable(problem, N, lifting, *, x0_mean, settings, warm, deadline) ->

@@ -14,7 +14,7 @@ documentation, ``docs/guide/spec-files.md``):
 
 The names of the states and inputs may be given as ``states``/``inputs`` or as
 ``state_names``/``input_names`` (the arguments of :class:`~stochtp.StochasticLQ`), in a spec file
-as in the dict of :func:`problem_from_dict`; giving both spellings of one is an error.  Every
+as in the dict of :func:`~stochtp.problem.problem_from_dict`; giving both spellings of one is an error.  Every
 ``[[variance]]`` table needs its ``weight`` (a ``[sweep]`` ``gamma`` grid then overrides it).  An
 error inside a distribution names its key, e.g. ``system.x0[0].std``.
 """
@@ -30,65 +30,13 @@ from itertools import product
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
-from .distributions import MultivariateNormal, distribution_from_spec
+from .distributions import MultivariateNormal
 from .errors import ProblemError
-from .problem import Chance, StochasticLQ, Variance
+from .problem import NAME_ALIASES, ROW_KEYS, Chance, StochasticLQ, Variance, distributions_of
 from .settings import METHOD_NAMES
 
-__all__ = ["problem_from_dict", "load_spec", "parse_spec", "SweepSpec", "SpecError", "GRID_PARAMETERS",
+__all__ = ["load_spec", "parse_spec", "SweepSpec", "SpecError", "GRID_PARAMETERS",
            "with_parameters", "grid_points"]
-
-_ROW_KEYS = {"variance": {"state", "input", "c", "d", "weight"},
-             "chance": {"state", "input", "c", "d", "lower", "upper", "prob", "rule"}}
-#: The other spelling of the name lists: the spec key ``states`` is the argument ``state_names``.
-_NAME_ALIASES = {"states": "state_names", "inputs": "input_names"}
-
-
-def _names_of(table: dict, where: str = "") -> dict:
-    """``{"state_names": ..., "input_names": ...}`` from ``states``/``state_names`` (and inputs) of
-    ``table``, which loses those keys; both spellings of one is an error."""
-    out = {}
-    for short, long in _NAME_ALIASES.items():
-        if short in table and long in table:
-            raise ProblemError(f"{where}{long}: give {short} or {long}, not both (they are the same list)")
-        if short in table or long in table:
-            out[long] = table.pop(short) if short in table else table.pop(long)
-    return out
-
-
-def _dists(value, where):
-    if isinstance(value, dict):
-        return distribution_from_spec(value, where)
-    if not isinstance(value, (list, tuple)):
-        raise ProblemError(f"{where}: expected a list of distribution tables, got {value!r}")
-    return [distribution_from_spec(v, f"{where}[{i}]") for i, v in enumerate(value)]
-
-
-def problem_from_dict(spec: dict) -> StochasticLQ:
-    """Build a problem from the dict of :meth:`StochasticLQ.to_spec`."""
-    spec = dict(spec)
-    rows = {}
-    for kind, cls in (("variance", Variance), ("chance", Chance)):
-        items = []
-        for i, row in enumerate(spec.pop(kind, []) or []):
-            if not isinstance(row, dict):
-                raise ProblemError(f"{kind}[{i}]: expected a table, got {row!r}")
-            unknown = set(row) - _ROW_KEYS[kind]
-            if unknown:
-                raise ProblemError(f"{kind}[{i}]: unknown key(s) {sorted(unknown)}; expected {sorted(_ROW_KEYS[kind])}")
-            items.append(cls(**row))
-        rows[kind] = items
-    for key in ("A", "B", "x0", "w"):
-        if key not in spec:
-            raise ProblemError(f"{key}: missing (required)")
-    x0 = _dists(spec.pop("x0"), "x0")
-    w = _dists(spec.pop("w"), "w")
-    A, B, E = spec.pop("A"), spec.pop("B"), spec.pop("E", None)
-    x0 = x0 if isinstance(x0, (list, MultivariateNormal)) else [x0]
-    w = w if isinstance(w, (list, MultivariateNormal)) else [w]
-    names = _names_of(spec)
-    return StochasticLQ(A, B, E, x0=x0, w=w, **rows, **names, **spec)
-
 
 # --- grid parameters ---------------------------------------------------------------------------
 
@@ -354,19 +302,19 @@ def parse_spec(text: str, path: str = "<spec>") -> SweepSpec:
             fail(f"expected [[{kind}]] tables", key=kind, label=kind)
         for i, row in enumerate(rows):
             for key in row:
-                if key not in _ROW_KEYS[kind]:
-                    fail(f"unknown key; expected one of {sorted(_ROW_KEYS[kind])}", kind, i, key,
+                if key not in ROW_KEYS[kind]:
+                    fail(f"unknown key; expected one of {sorted(ROW_KEYS[kind])}", kind, i, key,
                          label=f"{kind}[{i}].{key}")
             if kind == "variance" and "weight" not in row:
                 fail("missing (required): the weight of the penalty weight · V[output], a number >= 0",
                      kind, i, None, label=f"{kind}[{i}].weight")
 
     system, cost, sw = data["system"], data.get("cost", {}), data["sweep"]
-    for short, long in _NAME_ALIASES.items():
+    for short, long in NAME_ALIASES.items():
         if short in system and long in system:
             second = max((short, long), key=lambda k: lines.line("system", 0, k) or 0)
             fail(f"give {short} or {long}, not both (they are the same list)", "system", 0, second)
-    name_key = {long: (long if long in system else short) for short, long in _NAME_ALIASES.items()}
+    name_key = {long: (long if long in system else short) for short, long in NAME_ALIASES.items()}
     # types, key by key
     for section, table in (("system", system), ("cost", cost)):
         for key, value in table.items():
@@ -404,7 +352,7 @@ def parse_spec(text: str, path: str = "<spec>") -> SweepSpec:
             try:
                 items.append(cls(**row))
             except ProblemError as exc:
-                key = _key_in_message(str(exc), _ROW_KEYS[kind])
+                key = _key_in_message(str(exc), ROW_KEYS[kind])
                 fail(_message_tail(str(exc)), kind, i, key, label=f"{kind}[{i}]" + (f".{key}" if key else ""))
         built[kind] = items
 
@@ -413,7 +361,7 @@ def parse_spec(text: str, path: str = "<spec>") -> SweepSpec:
     for key in ("x0", "w"):
         value = system[key]
         try:
-            d = _dists(value, key)
+            d = distributions_of(value, key)
         except ProblemError as exc:
             head, sep, tail = str(exc).partition(":")
             head = head.strip()

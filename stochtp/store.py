@@ -45,6 +45,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from .errors import ProblemError
+from .version import version
 
 __all__ = ["ResultStore", "StoreError", "atomic_write_bytes", "STORE_FORMAT"]
 
@@ -57,12 +58,6 @@ _META_KEY = b"stochtp"
 
 class StoreError(ProblemError):
     """A store that cannot be used for this sweep: other problem, other version, damaged files."""
-
-
-def _version() -> str:
-    from . import __version__  # noqa: PLC0415  (the package is fully imported by the time a store opens)
-
-    return __version__
 
 
 def _fsync_dir(path: Path) -> None:
@@ -209,7 +204,7 @@ class ResultStore:
                     self.manifest["problem"] = spec
                     self._write_manifest()
             else:
-                self.manifest = {"format": STORE_FORMAT, "stochtp_version": _version(),
+                self.manifest = {"format": STORE_FORMAT, "stochtp_version": version(),
                                  "identity": self.identity, "created": _now(), "points": {}, "problem": spec}
                 self._write_manifest()
             for tmp in self.path.glob(".tmp-*"):  # left by a kill mid-write: never a result
@@ -277,9 +272,9 @@ class ResultStore:
 
     def _check_identity(self) -> None:
         m = self.manifest
-        if m.get("stochtp_version") != _version():
+        if m.get("stochtp_version") != version():
             raise StoreError(f"store {self.path} was written by stochtp {m.get('stochtp_version')}, this is "
-                             f"{_version()}: refusing to mix results (use a new directory)")
+                             f"{version()}: refusing to mix results (use a new directory)")
         theirs = m.get("identity", {})
         for key in sorted(set(theirs) | set(self.identity)):
             if theirs.get(key) != self.identity.get(key):
@@ -320,7 +315,7 @@ class ResultStore:
         entry = dict(entry, finished=_now())
         if X is not None:
             meta = dict(meta or {}, shapes={"X": list(X.shape), "U": list(U.shape)},
-                        stochtp_version=_version())
+                        stochtp_version=version())
             sink = pa.BufferOutputStream()
             pq.write_table(_table(X, U, json.loads(json.dumps(meta, default=_json_default))), sink)
             file = f"{name}.parquet"
@@ -346,9 +341,9 @@ class ResultStore:
         if raw is None:
             raise StoreError(f"store {self.path}: {entry['file']} has no stochtp metadata")
         meta = json.loads(raw)
-        if meta.get("stochtp_version") != _version():
+        if meta.get("stochtp_version") != version():
             raise StoreError(f"store {self.path}: {entry['file']} was written by stochtp "
-                             f"{meta.get('stochtp_version')}, this is {_version()}")
+                             f"{meta.get('stochtp_version')}, this is {version()}")
         X, U = _arrays(table, meta["shapes"])
         return entry, X, U, meta
 

@@ -27,11 +27,11 @@ import pandas as pd
 from . import errors as _errors
 from .errors import ProblemError, SolveError
 from .lifting import lift
-from .problem import StochasticLQ
+from .problem import StochasticLQ, problem_from_dict
 from .settings import Settings, resolve_settings
 from .solution import Attempt, Solution, SolverStats
 from .solve import METHODS, check_horizon, solve
-from .spec import grid_points, problem_from_dict, with_parameters
+from .spec import grid_points, with_parameters
 from .store import MANIFEST, ResultStore, StoreError
 
 __all__ = ["Sweep", "sweep", "load_sweep"]

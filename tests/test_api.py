@@ -8,7 +8,8 @@ import pytest
 
 import stochtp as st
 from stochtp.density import DensityApproximationWarning
-from stochtp.spec import SpecError, parse_spec, problem_from_dict
+from stochtp.problem import problem_from_dict
+from stochtp.spec import SpecError, parse_spec
 
 SCALAR_SPEC = """
 [system]

@@ -3,7 +3,7 @@
 ``O(N)`` from the gains; the coefficient arrays are built only when asked for.
 
 Every view is compared with the same quantity computed from the coefficient arrays (sums of
-squares of PCE coefficients, :func:`stochtp.solution.stage_costs`), the covariances with
+squares of PCE coefficients, :func:`stochtp.lq.stage_costs`), the covariances with
 scipy's Lyapunov solver, and a corrupted law must fail the a-posteriori check.
 """
 
@@ -14,7 +14,8 @@ import pytest
 import scipy.linalg as sla
 
 import stochtp as st
-from stochtp.solution import Solution, stage_costs
+from stochtp.lq import stage_costs
+from stochtp.solution import Solution
 
 from test_conic import random_problem
 

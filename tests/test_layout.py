@@ -1,11 +1,10 @@
-"""The package's layering: the module-level imports of ``stochtp/*.py`` and ``stochtp/transcribe/*.py``
-form no cycle, read from the source with :mod:`ast` (nothing is imported to check it).
+"""The package's layering: every import of a ``stochtp`` module, at module level or inside a function,
+points down, so that together they form no cycle. Read from the source with :mod:`ast` (nothing is
+imported to check it), over every module of the package and its subpackages.
 
-The layers follow the data flow: distributions → basis → problem → transcription → solution →
-analysis, with ``spec`` (plain dicts and TOML → problems) above ``problem``. A module may still import
-a higher one inside a function (a lazy import, run once the package is fully imported); those that
-close a cycle are listed in :data:`LAZY`, with the reason, so that a new one is a decision, not an
-accident.
+The layers follow the data flow: distributions → basis → problem → kernels → methods → solution →
+analysis, with ``spec`` (plain dicts and TOML → problems) above ``problem``; ``docs/architecture.md``
+names them.
 
 The version is written once, in ``pyproject.toml``; ``st.__version__`` reads it.
 """
@@ -27,21 +26,10 @@ import stochtp as st
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGE = ROOT / "stochtp"
 
-#: Lazy imports (inside a function) that would close a cycle at module level: importer → imported.
-LAZY = {
-    ("stochtp.problem", "stochtp.spec"):
-        "StochasticLQ.__reduce__ pickles a problem as its plain spec, rebuilt by spec.problem_from_dict",
-    ("stochtp.store", "stochtp"):
-        "the package version, written into and checked against a store's manifest",
-    ("stochtp.turnpike", "stochtp.dissipativity"):
-        "the pathwise L2 distance of st.turnpike(metric='l2') is computed by the dissipativity module",
-}
-
-
 # -- the import graph, from the source ---------------------------------------------------------------
 def _modules(package: Path) -> dict[str, Path]:
-    """Module name → file, for ``package/*.py`` and ``package/transcribe/*.py``."""
-    files = sorted(package.glob("*.py")) + sorted((package / "transcribe").glob("*.py"))
+    """Module name → file, for every ``*.py`` of ``package`` and of its subpackages."""
+    files = sorted(package.rglob("*.py"))
     out = {}
     for path in files:
         parts = list(path.relative_to(package.parent).with_suffix("").parts)
@@ -146,19 +134,37 @@ def test_the_module_level_imports_form_no_cycle():
     assert cycle is None, "module-level import cycle: " + " → ".join(cycle)
 
 
+def _every_import(package: Path) -> dict[str, set[str]]:
+    """For each module, the package modules it imports, at module level or inside a function."""
+    top, lazy = import_graph(package)
+    return {m: top[m] | lazy[m] for m in top}
+
+
 def test_problem_sits_below_spec():
     top, lazy = import_graph(PACKAGE)
+    every = _every_import(PACKAGE)
     assert "stochtp.problem" in top["stochtp.spec"]
     for upper in ("stochtp.spec", "stochtp.solve", "stochtp.sweep", "stochtp.stationary", "stochtp"):
-        assert not _reaches(top, "stochtp.problem", upper), f"stochtp.problem imports {upper} at module level"
-    assert lazy["stochtp.problem"] <= {"stochtp.spec"}
+        assert not _reaches(every, "stochtp.problem", upper), f"stochtp.problem imports {upper}"
+    assert not lazy["stochtp.problem"]
 
 
-def test_every_lazy_import_that_closes_a_cycle_is_noted():
+def test_the_subpackages_are_read():
+    top, lazy = import_graph(PACKAGE)
+    assert {"stochtp.stationary.pair", "stochtp.mpc.runner", "stochtp.lq", "stochtp.metrics"} <= set(top)
+    assert "stochtp.stationary.cone_program" in top["stochtp.stationary.pair"]
+    assert "stochtp.transcribe.galerkin" in lazy["stochtp.solve"]  # a function-level import is seen
+
+
+def test_no_import_points_up():
+    cycle = find_cycle(_every_import(PACKAGE))
+    assert cycle is None, ("an import, at module level or inside a function, closes a cycle (move the code to "
+                           "the layer it belongs to): " + " → ".join(cycle))
+
+
+def test_no_lazy_import_closes_a_cycle():
     closing = cycle_closing_lazy_imports(PACKAGE)
-    unnoted = closing - set(LAZY)
-    assert not unnoted, (f"lazy imports that close a cycle, not in LAZY (add them with the reason, or "
-                         f"move the code to the layer it belongs to): {sorted(unnoted)}")
+    assert not closing, f"lazy imports that close a cycle: {sorted(closing)}"
 
 
 def test_a_pickled_problem_is_rebuilt_through_its_spec():
@@ -172,6 +178,7 @@ def _package(tmp_path: Path, files: dict[str, str]) -> Path:
     root = tmp_path / "stochtp"
     (root / "transcribe").mkdir(parents=True)
     for rel, text in {"__init__.py": "", "transcribe/__init__.py": "", **files}.items():
+        (root / rel).parent.mkdir(parents=True, exist_ok=True)
         (root / rel).write_text(textwrap.dedent(text), encoding="utf-8")
     return root
 
@@ -229,6 +236,19 @@ def test_lazy_and_type_checking_imports_are_not_module_level(tmp_path):
     assert top["stochtp.spec"] == {"stochtp.problem", "stochtp.errors"}  # `from . import errors`: the submodule
     assert find_cycle(top) is None
     assert cycle_closing_lazy_imports(pkg) == {("stochtp.problem", "stochtp.spec")}
+    cycle = find_cycle(_every_import(pkg))  # the lazy import closes a cycle of the whole graph
+    assert cycle is not None and set(cycle) == {"stochtp.problem", "stochtp.spec"}
+
+
+def test_the_check_reads_subpackages(tmp_path):
+    pkg = _package(tmp_path, {
+        "lq.py": "def gain():\n    from .mpc.runner import mpc\n",
+        "mpc/__init__.py": "from .runner import mpc\n",
+        "mpc/runner.py": "from ..lq import gain\n",
+    })
+    top, lazy = import_graph(pkg)
+    assert top["stochtp.mpc.runner"] == {"stochtp.lq"} and lazy["stochtp.lq"] == {"stochtp.mpc", "stochtp.mpc.runner"}
+    assert find_cycle(top) is None and find_cycle(_every_import(pkg)) is not None
 
 
 # -- one version ----------------------------------------------------------------------------------------
@@ -247,4 +267,6 @@ def test_an_uninstalled_tree_reads_its_pyproject(monkeypatch):
         raise importlib.metadata.PackageNotFoundError(name)
 
     monkeypatch.setattr(importlib.metadata, "version", missing)
-    assert st._version() == _pyproject_version()
+    from stochtp.version import version
+
+    assert version() == _pyproject_version()

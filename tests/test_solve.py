@@ -271,7 +271,7 @@ def test_an_unavailable_linear_solver_is_a_typed_error_with_zero_iterations(scal
 
 def _old_cost_magnitude(problem, N, lifting, x0_mean=None):
     """The former computation: the closed form's coefficient arrays and their summed stage costs."""
-    from stochtp.solution import stage_costs
+    from stochtp.lq import stage_costs
     from stochtp.transcribe.riccati import solve_riccati
 
     free = problem.replace(chance=())
@@ -303,7 +303,7 @@ def _value_function_problems():
 @pytest.mark.parametrize("case", range(6))
 def test_cost_magnitude_is_the_closed_form_cost_without_its_arrays(case):
     from stochtp.lifting import lift
-    from stochtp.solve import cost_magnitude
+    from stochtp.transcribe.riccati import cost_magnitude
 
     problem, N, x0 = _value_function_problems()[case]
     lifting = lift(problem, N)
@@ -315,7 +315,7 @@ def test_cost_magnitude_is_the_closed_form_cost_without_its_arrays(case):
 def test_cost_magnitude_builds_no_coefficient_array(monkeypatch):
 
     from stochtp.lifting import lift
-    from stochtp.solve import cost_magnitude
+    from stochtp.transcribe.riccati import cost_magnitude
 
     def refuse(*args, **kwargs):
         raise AssertionError("the coefficient arrays were built")

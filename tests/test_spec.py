@@ -216,7 +216,7 @@ prob = 0.75
 
 from hypothesis import given, settings, strategies as hs  # noqa: E402
 
-from stochtp.spec import problem_from_dict  # noqa: E402
+from stochtp.problem import problem_from_dict  # noqa: E402
 
 
 def _toml_value(v) -> str:

@@ -163,7 +163,7 @@ def test_callable_noise_cannot_be_shipped(pool):
 # --- reproducibility ---------------------------------------------------------------------------
 
 def _samples_in_worker(spec, N, n, seed):
-    from stochtp.spec import problem_from_dict
+    from stochtp.problem import problem_from_dict
 
     sol = st.solve(problem_from_dict(spec), N)
     Xs, Us = sol.sample_arrays(n, seed)

@@ -14,10 +14,9 @@ import numpy as np
 
 from ..distributions import Deterministic
 from ..errors import InfeasibleError, ProblemError, SolveError
-from ..problem import StochasticLQ
+from ..problem import StochasticLQ, problem_from_dict
 from ..settings import Settings, resolve_settings
 from ..solve import SOLVER_OF, check_horizon
-from ..spec import problem_from_dict
 from .controller import EXPLICIT, NOT_REACHED, RESOLVED, SOFTEN, SOFTENED, _Controller, _STALLED
 from .result import ClosedLoop
 from .screen import _rows_times

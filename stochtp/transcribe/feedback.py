@@ -271,7 +271,7 @@ class FeedbackLaw:
 
     def stage_costs(self, problem: StochasticLQ, Sigma: np.ndarray) -> np.ndarray:
         """Expected stage costs ``k = 0..N-1`` and the terminal cost (the convention of
-        :func:`stochtp.solution.stage_costs`), from the means and covariances."""
+        :func:`stochtp.lq.stage_costs`), from the means and covariances."""
         P = problem
         x, u, K = self.x_mean, self.u_mean, self.K
         Sx = Sigma[:-1]

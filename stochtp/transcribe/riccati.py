@@ -26,7 +26,7 @@ from ..lq import riccati_pass
 from .feedback import FeedbackLaw, affine_riccati, affine_value, coefficient_arrays, fresh_covariances
 from .base import RawSolution
 
-__all__ = ["solve_riccati", "closed_form_cost"]
+__all__ = ["solve_riccati", "closed_form_cost", "cost_magnitude"]
 
 
 def closed_form_cost(problem: StochasticLQ, N: int, lifting: Lifting | None = None, *,
@@ -40,12 +40,12 @@ def closed_form_cost(problem: StochasticLQ, N: int, lifting: Lifting | None = No
     (:func:`~stochtp.lq.riccati_pass`), so all of them together cost
     ``Σ_k tr(P̃(k) W(k))`` with ``W(k)`` the covariance born at step ``k``
     (:func:`~stochtp.transcribe.feedback.fresh_covariances`).  Equal to the summed
-    :func:`~stochtp.solution.stage_costs` of :func:`solve_riccati`'s solution.
+    :func:`~stochtp.lq.stage_costs` of :func:`solve_riccati`'s solution.
 
     Examples
     --------
     >>> import stochtp as st
-    >>> from stochtp.solution import stage_costs
+    >>> from stochtp.lq import stage_costs
     >>> p = st.examples.cstr_variance()
     >>> raw = solve_riccati(p, 30)
     >>> bool(abs(closed_form_cost(p, 30) - stage_costs(p, raw.X, raw.U).sum()) < 1e-9)
@@ -57,6 +57,15 @@ def closed_form_cost(problem: StochasticLQ, N: int, lifting: Lifting | None = No
     Qt, Rt, St = problem.fluctuation_weights
     P = riccati_pass(problem.A, problem.B, Qt, Rt, St, problem.Qf, N)[2]
     return mean + float(np.einsum("kij,kji->", P, fresh_covariances(lf)))
+
+
+def cost_magnitude(problem: StochasticLQ, N: int, lifting: Lifting, x0_mean=None) -> float:
+    """The magnitude of the optimal cost without chance constraints: the scale of the conic path's
+    objective, so that its gap tolerance is relative to the cost (a cost of 0.7 in data whose weights
+    are of order 1e5 otherwise ends 1e-5 above the optimum).  From the closed form's value functions
+    (:func:`closed_form_cost`, O(N·n³)), without its coefficient arrays."""
+    J = abs(closed_form_cost(problem, N, lifting, x0_mean=x0_mean))
+    return J if np.isfinite(J) and J > 1e-12 else 1.0
 
 
 def solve_riccati(problem: StochasticLQ, N: int, lifting: Lifting | None = None, *,

@@ -54,9 +54,8 @@ from ..lifting import Lifting, lift
 from ..problem import StochasticLQ
 from ..settings import Settings, resolve_settings
 from .base import RawSolution
-from ..solution import stage_costs
 from .._kernels import green_pass, newton_band
-from ..lq import closed_loop_covariances, weighted_riccati
+from ..lq import closed_loop_covariances, stage_costs, weighted_riccati
 from .feedback import FeedbackLaw, _mean_pass, affine_riccati, affine_value, fresh_covariances, stabilising_gains
 
 __all__ = ["StructuredProblem", "BandMatrix", "solve_structured", "variance_jacobian", "dual_bound", "primal_dual",

@@ -25,7 +25,7 @@ def solve_ipm(problem: StochasticLQ, N: int, lifting: Lifting | None = None, *, 
     carries the certificate of :meth:`~stochtp.transcribe.conic.ConicTranscription.certificate`, or
     ``None`` when its Farkas vector does not pass that check.
     """
-    from ...solve import cost_magnitude  # noqa: PLC0415  (the closed form's cost, O(N·n³))
+    from ..riccati import cost_magnitude  # (the closed form's cost, O(N·n³))
 
     t0 = time.perf_counter()
     lifting = lifting if lifting is not None else lift(problem, N)
