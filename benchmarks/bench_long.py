@@ -2,7 +2,7 @@
 
 Problems: the CSTR with its variance penalty and a chance constraint on x_B (the paper's
 Example 3 with ``P[x_B ≥ −0.3] ≥ 0.8``), the paper's Example 1 and the mass-spring-damper of
-``tests/test_robust.py``.  Each horizon is solved cold (a fresh problem object) three times per
+``tests/helpers/problems.py``.  Each horizon is solved cold (a fresh problem object) three times per
 method (once where a run takes over 20 s) and the median is kept.  Also fits the conic path's
 time against its number of cone rows, ``a · rows^p`` (``stochtp.solve.CONIC_TIME``).
 
@@ -28,7 +28,7 @@ from stochtp.lifting import lift
 ROOT = Path(__file__).resolve().parent
 RESULTS = ROOT / "results"
 sys.path.insert(0, str(ROOT.parent / "tests"))
-from test_robust import msd_problem  # noqa: E402
+from helpers.problems import msd_problem  # noqa: E402
 
 CASES = {
     "cstr_chance": (lambda: st.examples.cstr_variance().replace(chance=[st.Chance(state="xB", lower=-0.3, prob=0.8)]),

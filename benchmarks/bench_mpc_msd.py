@@ -1,4 +1,4 @@
-"""Closed-loop MPC on the mass-spring-damper of ``tests/test_robust.py`` (N = 15), where the input
+"""Closed-loop MPC on the mass-spring-damper of ``tests/helpers/problems.py`` (N = 15), where the input
 and position chance constraints bind and some measured states leave the OCP infeasible.
 
 Runs ``st.mpc(problem, 15, steps, runs=runs, seed=1)`` in this process and on a
@@ -28,7 +28,7 @@ import stochtp as st
 ROOT = Path(__file__).resolve().parent
 RESULTS = ROOT / "results"
 sys.path.insert(0, str(ROOT.parent / "tests"))
-from test_robust import msd_problem  # noqa: E402
+from helpers.problems import msd_problem  # noqa: E402
 
 
 def one(runs: int, steps: int, workers: int) -> dict:

@@ -1,6 +1,6 @@
 """Every method on a random family of user problems, against an independent reference.
 
-The family is the one of the test suite (``tests/test_conic.py``): 1–5 states, 1–3 inputs, one
+The family is the one of the test suite (``tests/helpers/problems.py``): 1–5 states, 1–3 inputs, one
 or two input or state chance constraints, one- or two-sided, with bounds loose, near activation,
 tight, or infeasible (inputs that can hardly act), here at horizons N = 10 and 20.  Each problem is
 solved cold (a fresh problem object, nothing cached) by ``auto``, ``conic``, ``pce``, ``moment``
@@ -11,7 +11,7 @@ or an ``InfeasibleError`` where the reference is infeasible), wrongly infeasible
 and the median time ratio to ``conic`` and to cvxpy on the same problem.  The NLP paths get an
 IPOPT wall-time limit of 60 s per solve (a solve that hits it counts as failed).
 
-Also the mass-spring-damper of ``tests/test_robust.py`` (input and position chance constraints)
+Also the mass-spring-damper of ``tests/helpers/problems.py`` (input and position chance constraints)
 at N = 20, 30, 45: ``auto``, ``conic`` and cvxpy + Clarabel, build + solve, median of 3.
 
 Writes ``results/robust.csv`` (one row per problem and method), ``results/robust_summary.csv`` and
@@ -38,8 +38,8 @@ ROOT = Path(__file__).resolve().parent
 RESULTS = ROOT / "results"
 sys.path.insert(0, str(ROOT.parent / "tests"))
 from reference_socp import reference  # noqa: E402
-from test_conic import random_problem  # noqa: E402
-from test_robust import msd_problem  # noqa: E402
+from helpers.problems import random_problem  # noqa: E402
+from helpers.problems import msd_problem  # noqa: E402
 
 METHODS = ("auto", "conic", "pce", "moment")
 NLP_LIMIT = {"max_wall_time": 60.0}

@@ -283,7 +283,7 @@ def worker(spec: dict) -> None:
     """Run one (path, problem) series and print one JSON line per run."""
     try:  # warm-up (imports, first-call costs), not recorded
         run_path(spec["path"], spec["problem"], min(spec["horizons"]))
-    except Exception:  # noqa: BLE001 - the timed runs below report the error
+    except Exception:  # the timed runs below report the error
         pass
     for N in spec["horizons"]:
         for rep in range(spec["repeat"]):

@@ -205,7 +205,7 @@ def robust_page(results: Path, plots: Plots) -> str:
         trial = pd.read_csv(results / "robust_trial.csv").rename(columns={
             "seconds": "median time", "ratio_to_cvxpy": "time / cvxpy", "cost_rel_to_cvxpy": "cost − cvxpy's (relative)"})
         lines += ["## The mass–spring–damper", "",
-                  "Input and position chance constraints (`tests/test_robust.py`), build + solve, median of 3 "
+                  "Input and position chance constraints (`tests/helpers/problems.py`), build + solve, median of 3 "
                   "(`python benchmarks/bench_robust.py --trial`, `results/robust_trial.csv`).", "",
                   table(trial, {"median time": seconds}), ""]
     return "\n".join(lines)
@@ -477,7 +477,7 @@ def mpc_page(results: Path, plots: Plots) -> str:
             "wall_s": "wall", "failed_runs": "failed runs", "explicit_steps": "explicit steps",
             "resolved_steps": "re-solved steps", "softened_steps": "softened steps", "median_step_s": "median step"})
         lines += ["## Where the constraints bind: the mass–spring–damper", "",
-                  "`st.mpc` on the mass–spring–damper of `tests/test_robust.py`, N = 15, conic re-solves, "
+                  "`st.mpc` on the mass–spring–damper of `tests/helpers/problems.py`, N = 15, conic re-solves, "
                   "certified-infeasible steps softened (`python benchmarks/bench_mpc_msd.py`, "
                   "`results/mpc_msd.csv`; the wall time of the call, worker start included).", "",
                   table(msd, {"wall": seconds, "median step": seconds}), ""]

@@ -359,8 +359,8 @@ def _jit():
     global _JIT
     with _LOCK:
         if _JIT is None:
-            from numba import njit  # noqa: PLC0415  (only where a compiled kernel runs)
-            from numba.core import event  # noqa: PLC0415
+            from numba import njit  # only where a compiled kernel runs
+            from numba.core import event
 
             event.register("numba:compile", _announcer(event.Listener))
             jit = njit(cache=True)

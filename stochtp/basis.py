@@ -70,7 +70,7 @@ class Family:
     @cached_property
     def germ(self):
         """The germ's law as a frozen :mod:`scipy.stats` distribution."""
-        from scipy import stats  # noqa: PLC0415  (only where germs are drawn or mapped)
+        from scipy import stats  # only where germs are drawn or mapped
 
         if self.name == "hermite":
             return stats.norm()

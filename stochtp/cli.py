@@ -44,11 +44,11 @@ def _add_sweep_parser(sub) -> None:
 
 
 def _sweep_command(args) -> int:
-    from concurrent.futures import ProcessPoolExecutor  # noqa: PLC0415
+    from concurrent.futures import ProcessPoolExecutor
 
-    from .spec import load_spec  # noqa: PLC0415
-    from .sweep import sweep  # noqa: PLC0415
-    from .store import atomic_write_bytes  # noqa: PLC0415
+    from .spec import load_spec
+    from .sweep import sweep
+    from .store import atomic_write_bytes
 
     if args.workers < 1:
         print(f"stochtp sweep: error: --workers: expected a positive integer, got {args.workers}", file=sys.stderr)
@@ -58,7 +58,7 @@ def _sweep_command(args) -> int:
         client = None
         if args.dask:
             try:
-                from distributed import Client  # noqa: PLC0415
+                from distributed import Client
             except ImportError:
                 print("stochtp sweep: error: --dask needs dask.distributed (pip install \"stochtp[dask]\")",
                       file=sys.stderr)
@@ -85,7 +85,7 @@ def _sweep_command(args) -> int:
         if exc.attempts:
             print(f"  solver runs: {'; '.join(map(str, exc.attempts))}", file=sys.stderr)
         return 1
-    from pathlib import Path  # noqa: PLC0415
+    from pathlib import Path
 
     out = Path(args.out)
     atomic_write_bytes(out / "summary.csv", sw.summary.to_csv(index=False).encode())

@@ -33,7 +33,6 @@ import warnings
 from dataclasses import dataclass, field
 from functools import cached_property
 from math import factorial
-from typing import Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -208,7 +207,7 @@ class ScalarChaos:
             Force ``"inversion"`` (degree-one chaos) or ``"kde"``; by default the exact
             closed form when there is one (see :attr:`method`).
         """
-        from scipy import stats  # noqa: PLC0415  (only where a density is computed)
+        from scipy import stats  # only where a density is computed
 
         x = np.asarray(x, dtype=float)
         m = self._pick(method)
@@ -236,7 +235,7 @@ class ScalarChaos:
 
     def cdf(self, x: ArrayLike, *, method: str | None = None) -> np.ndarray:
         """Distribution function ``P[Y ≤ x]``."""
-        from scipy import stats  # noqa: PLC0415
+        from scipy import stats
 
         x = np.asarray(x, dtype=float)
         if self.method == "constant":
@@ -413,7 +412,7 @@ class ScalarChaos:
         else:
             c[1:M] = phi[1:] * np.exp(-1j * n * h * lo)
             vals = h / np.pi * (0.5 + np.real(np.fft.fft(c)))
-        from scipy import interpolate  # noqa: PLC0415
+        from scipy import interpolate
 
         spline = interpolate.CubicSpline(grid, vals)
         self._cache[key] = spline
@@ -468,7 +467,7 @@ class ScalarChaos:
 
     def _kde(self):
         if "kde" not in self._cache:
-            from scipy import stats  # noqa: PLC0415
+            from scipy import stats
 
             self._cache["kde"] = stats.gaussian_kde(self.sample(_KDE_DRAWS, seed=0))
         return self._cache["kde"]
@@ -565,8 +564,3 @@ def probability(chaos, lower: float | None = None, upper: float | None = None) -
     0.25
     """
     return _as_chaos(chaos).probability(lower, upper)
-
-
-def chaos_from_coefficients(mean: float, families: Sequence[Family], coefficients: Sequence) -> ScalarChaos:
-    """Build a :class:`ScalarChaos` (alias of the constructor for functional use)."""
-    return ScalarChaos(mean, tuple(families), tuple(coefficients))

@@ -196,7 +196,7 @@ class Normal(_Affine):
         super().__init__(self._mean, self._std, family("hermite"))
 
     def _frozen(self):
-        from scipy import stats  # noqa: PLC0415  (only where a density or quantile is computed)
+        from scipy import stats  # only where a density or quantile is computed
 
         return stats.norm(self._mean, self._std)
 
@@ -237,7 +237,7 @@ class Uniform(_Affine):
         super().__init__(width * 0.5 + self.low, float(np.sqrt((1.0 / 12.0) * width * width)), family("legendre"))
 
     def _frozen(self):
-        from scipy import stats  # noqa: PLC0415
+        from scipy import stats
 
         return stats.uniform(self.low, self.high - self.low)
 
@@ -261,7 +261,7 @@ class Beta(_Affine):
                          family("jacobi", alpha=self.b - 1.0, beta=self.a - 1.0))
 
     def _frozen(self):
-        from scipy import stats  # noqa: PLC0415
+        from scipy import stats
 
         return stats.beta(self.a, self.b, loc=self.low, scale=self.high - self.low)
 
@@ -283,7 +283,7 @@ class Gamma(_Affine):
                          family("laguerre", alpha=self.shape - 1.0))
 
     def _frozen(self):
-        from scipy import stats  # noqa: PLC0415
+        from scipy import stats
 
         return stats.gamma(self.shape, loc=self.loc, scale=self.scale)
 
@@ -362,7 +362,7 @@ class Chaos(Distribution):
         self.coefficients.setflags(write=False)
 
     def pdf(self, x):
-        from .density import chaos_pdf  # noqa: PLC0415  (density builds on this module)
+        from .density import chaos_pdf  # density builds on this module
 
         return chaos_pdf(self, x)
 

@@ -537,7 +537,7 @@ def dissipativity_frame(sources: dict, eps: float, stationaries: dict | None = N
     >>> bool(row["strict"]), bool(row["alpha"] > 0), int(row["N"]), bool(row["count"] <= row["bound"])
     (True, True, 40, True)
     """
-    from .dissipativity import _check_eps, dissipativity  # noqa: PLC0415
+    from .dissipativity import _check_eps, dissipativity
 
     eps = _check_eps(eps)
     if not isinstance(sources, dict):

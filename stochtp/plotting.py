@@ -779,7 +779,7 @@ def dissipation(d, sol, *, ax: Axes | None = None) -> Axes:
     >>> ax.get_lines()[0].get_label(), ax.get_xlabel()
     ('rotated cost', '$k$')
     """
-    from .dissipativity import Dissipativity  # noqa: PLC0415
+    from .dissipativity import Dissipativity
 
     if not isinstance(d, Dissipativity):
         raise ProblemError(f"d: expected a st.Dissipativity, got {type(d).__name__}")

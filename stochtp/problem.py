@@ -45,7 +45,7 @@ def tightening_factor(risk: float, rule: str) -> float:
         raise ProblemError(f"rule: expected one of {list(_RULES)}, got {rule!r}")
     if rule == "cantelli":
         return float(np.sqrt((1.0 - risk) / risk))
-    from scipy.special import ndtri  # noqa: PLC0415  (the normal quantile, as scipy.stats.norm.ppf computes it)
+    from scipy.special import ndtri  # the normal quantile, as scipy.stats.norm.ppf computes it
 
     return float(ndtri(1.0 - risk))
 

@@ -175,7 +175,7 @@ def _ipopt_knows(key: str) -> bool:
     """Whether the installed IPOPT registers an option ``key`` (for names of a newer IPOPT than the
     list of :mod:`stochtp.ipopt_options`): CasADi refuses an unknown name while building
     the solver ("No such IPOPT option"), and a known one with a value of the wrong type otherwise."""
-    import casadi as ca  # noqa: PLC0415
+    import casadi as ca
 
     x = ca.MX.sym("x")
     try:
@@ -189,8 +189,8 @@ def _ipopt_knows(key: str) -> bool:
 @contextlib.contextmanager
 def _quiet_stdout():
     """Silence file descriptor 1 (output of C libraries) for the duration of the block."""
-    import os  # noqa: PLC0415
-    import sys  # noqa: PLC0415
+    import os
+    import sys
 
     try:
         sys.stdout.flush()
@@ -234,7 +234,7 @@ def check_ipopt_options(options: Mapping[str, Any], argname: str) -> None:
 def _casadi_names() -> frozenset[str]:
     """The option names of CasADi's ``nlpsol`` with the IPOPT plugin (from ``print_options`` of a
     tiny instance; empty when that output cannot be read, and the names are then not checked)."""
-    import casadi as ca  # noqa: PLC0415
+    import casadi as ca
 
     x = ca.MX.sym("x")
     solver = ca.nlpsol("stochtp_probe", "ipopt", {"x": x, "f": x * x}, {"print_time": False})

@@ -458,7 +458,7 @@ class Solution:
         return c, d, self.N if variable in self.problem.state_names else self.N - 1
 
     def _output_chaos(self, c: np.ndarray, d: np.ndarray, k: int):
-        from .density import ScalarChaos  # noqa: PLC0415
+        from .density import ScalarChaos
 
         lf = self.lifting
         if self.feedback is not None:  # one step from the gains, not the arrays
@@ -527,9 +527,9 @@ class Solution:
         >>> bool((rep["exact"] >= rep["prob"]).all())  # Cantelli is distribution-free
         True
         """
-        from scipy import stats as _stats  # noqa: PLC0415
+        from scipy import stats as _stats
 
-        from .density import DensityApproximationWarning  # noqa: PLC0415
+        from .density import DensityApproximationWarning
 
         if not isinstance(confidence, (int, float)) or not 0 < confidence < 1:
             raise ProblemError(f"confidence: expected a level in (0, 1), got {confidence!r}")

@@ -114,7 +114,7 @@ def _solve_structured(problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mea
 
 def _solve_ipm(problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mean, settings: Settings,
                warm=None, deadline: float = math.inf) -> RawSolution:
-    from .transcribe.socp.method import solve_ipm  # noqa: PLC0415
+    from .transcribe.socp.method import solve_ipm
 
     return solve_ipm(problem, N, lifting, x0_mean=x0_mean, settings=_until(settings, deadline))
 
@@ -372,7 +372,7 @@ def solve(problem: StochasticLQ, N: int, *, method: str = "auto", settings: Sett
     """
     t_start = time.perf_counter()
     if isinstance(problem, PolynomialOCP):
-        from .transcribe.galerkin import solve_galerkin  # noqa: PLC0415
+        from .transcribe.galerkin import solve_galerkin
 
         if x0_mean is not None:
             raise ProblemError("x0_mean: not supported for a PolynomialOCP (give x0= to the problem)")

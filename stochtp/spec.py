@@ -53,7 +53,7 @@ def _set_prob(problem: StochasticLQ, value: float) -> StochasticLQ:
 
 
 def _replace(obj, **changes):
-    from dataclasses import replace  # noqa: PLC0415
+    from dataclasses import replace
 
     return replace(obj, **changes)
 

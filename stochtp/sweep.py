@@ -422,7 +422,7 @@ def _run(points, db, out, method, settings, solver_options, casadi_options, exec
         else:
             pending.append((pt, p))
 
-    from tqdm import tqdm  # noqa: PLC0415
+    from tqdm import tqdm
 
     bar = tqdm(total=len(points), initial=len(points) - len(pending), desc="sweep", unit="point",
                disable=not progress, leave=False)

@@ -278,7 +278,7 @@ def fit_rate(distances: pd.DataFrame, floor: float = 1e-9) -> Rate:
         return Rate(q=0.0, C=top, depths=int(keep.sum()), C_by_N={})
     depth = np.minimum(k, N - k)
     env = pd.Series(dist[keep]).groupby(depth[keep]).max()
-    from scipy import stats as _stats  # noqa: PLC0415
+    from scipy import stats as _stats
 
     slope = _stats.linregress(env.index.to_numpy(dtype=float), np.log(env.to_numpy())).slope \
         if len(env) > 1 else 0.0

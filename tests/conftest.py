@@ -124,7 +124,7 @@ def affine_riccati(A, B, E, Q, R, S, q, r, Qf, qf, N, mu0, Sigma0, w_mean, w_cov
 
 def load_script(path, name: str):
     """A Python file that is not part of the package (a docs or notebooks script) as a module."""
-    import importlib.util  # noqa: PLC0415
+    import importlib.util
 
     spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)

@@ -307,7 +307,7 @@ def test_bad_input_is_refused_with_a_named_argument(case, reliability_record):
     if case.open_issue:
         try:
             case.thunk()
-        except Exception as exc:  # noqa: BLE001  (recorded as it is: the gap is the point)
+        except Exception as exc:  # recorded as it is: the gap is the point
             reliability_record.setdefault("open_inputs", []).append(
                 {"call": case.call, "error": type(exc).__name__, "message": str(exc), "issue": case.open_issue})
     err = _run(case)

@@ -17,7 +17,7 @@ import stochtp as st
 from stochtp.lq import stage_costs
 from stochtp.solution import Solution
 
-from test_conic import random_problem
+from helpers.problems import random_problem
 
 
 def _from_arrays(sol: Solution) -> Solution:
@@ -84,7 +84,7 @@ def test_a_horizon_too_long_for_the_coefficient_arrays_is_solved_in_feedback_for
     assert sol.stage_costs[N // 2] == pytest.approx(float(np.trace((p.Q + K.T @ p.R @ K) @ Sigma)), rel=1e-9)
     assert sol.moments.shape == (3 * N + 2, 4)
     with pytest.raises(st.ProblemError, match=r"N: horizon N = 40000 needs .* GiB"):
-        sol.X  # noqa: B018
+        sol.X
 
 
 def test_a_corrupted_feedback_law_fails_the_check(monkeypatch):

@@ -11,7 +11,7 @@ import pytest
 import stochtp as st
 from stochtp.solve import compiled_conic
 
-from test_robust import msd_problem
+from helpers.problems import msd_problem
 
 mpc_module = importlib.import_module("stochtp.mpc.controller")
 

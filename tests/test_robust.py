@@ -7,39 +7,17 @@ The reference for every optimum is the causal PCE SOCP written independently in 
 from __future__ import annotations
 
 import importlib
-import time
+import tracemalloc
 
 import numpy as np
 import pytest
-import scipy.linalg as sla
 
 import stochtp as st
 from stochtp.checks import verify, violation_probability
 from stochtp.transcribe.conic import Certificate
 
+from helpers.problems import msd_problem
 from reference_socp import reference
-
-
-def msd(dt=0.1, m=1.0, k=2.0, c=0.4, tau=0.2):
-    """A mass-spring-damper with an actuator lag, discretised exactly."""
-    Ac = np.array([[0, 1, 0], [-k / m, -c / m, 1 / m], [0, 0, -1 / tau]])
-    Bc = np.array([[0], [0], [1 / tau]])
-    M = np.zeros((4, 4))
-    M[:3, :3], M[:3, 3:] = Ac, Bc
-    Md = sla.expm(M * dt)
-    return Md[:3, :3], Md[:3, 3:]
-
-
-def msd_problem(pmax=0.3, chance=("u", "p")):
-    A, B = msd()
-    ch = []
-    if "u" in chance:
-        ch.append(st.Chance(input=0, lower=-1.0, upper=1.0, prob=0.9))
-    if "p" in chance:
-        ch.append(st.Chance(state=0, lower=-pmax, upper=1.5, prob=0.9))
-    return st.StochasticLQ(A, B, np.eye(3), x0=[st.Normal(1.0, 0.05), st.Normal(0.0, 0.05), st.Normal(0.0, 0.01)],
-                           w=[st.Normal(0, 0.01), st.Normal(0, 0.02), st.Normal(0, 0.01)],
-                           Q=np.diag([10.0, 1.0, 0.0]), R=0.1, Qf=np.diag([10.0, 1.0, 0.0]), chance=ch)
 
 
 def variance_growth(umax=1e-3):
@@ -85,12 +63,11 @@ def test_the_pce_path_is_never_wrongly_infeasible_on_the_mass_spring_damper():
             assert abs(sol.cost - cost) <= 1e-7 * abs(cost)
 
 
-def test_a_truly_infeasible_problem_is_certified_quickly():
+def test_a_truly_infeasible_problem_is_certified():
+    # its time is measured with the infeasible members of benchmarks/bench_robust.py
     problem = variance_growth()
-    t0 = time.perf_counter()
     with pytest.raises(st.InfeasibleError) as err:
         st.solve(problem, 50)
-    assert time.perf_counter() - t0 < 10.0  # minutes before; a fraction of a second now
     cert = err.value.certificate
     assert isinstance(cert, Certificate) and cert.constraint in (0, 1) and 0 <= cert.step <= 50
     assert cert.gap < 0 and cert.residual < 1e-6
@@ -174,11 +151,16 @@ def test_a_huge_horizon_is_a_problem_error_naming_n_and_the_memory():
     # (auto's chain checks the memory before the first method that builds them: with the moment path
     # switched off that is its first step; with it on, the feedback-form paths run first)
     no_moment = st.Settings(moment_first_above=float("inf"))
+    st.solve(problem, 5)  # what a first solve imports and caches is not counted below
     for N, method in ((10 ** 5, "auto"), (10 ** 6, "conic"), (10 ** 5, "pce")):
-        t0 = time.perf_counter()
-        with pytest.raises(st.ProblemError, match=rf"N = {N} needs .* GiB"):
-            st.solve(problem, N, method=method, settings=no_moment)
-        assert time.perf_counter() - t0 < 5.0
+        tracemalloc.start()
+        try:
+            with pytest.raises(st.ProblemError, match=rf"N = {N} needs .* GiB"):
+                st.solve(problem, N, method=method, settings=no_moment)
+            peak = tracemalloc.get_traced_memory()[1]
+        finally:
+            tracemalloc.stop()
+        assert peak < 64 * 2 ** 20, (N, method, peak)  # refused before any array of the horizon's size
     # a long but feasible horizon is still solved
     assert st.solve(problem.replace(chance=()), 2000).success
 

@@ -12,7 +12,7 @@ import scipy.linalg as sla
 
 import stochtp as st
 
-from test_robust import msd, msd_problem
+from helpers.problems import msd, msd_problem
 
 PMAX = (0.2, 0.15, 0.12, 0.11, 0.108, 0.105, 0.1, 0.09, 0.07, 0.05, 0.03, 0.01)
 

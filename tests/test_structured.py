@@ -25,8 +25,7 @@ import stochtp as st
 from stochtp.solve import structured_seconds
 from stochtp.transcribe import structured as S
 
-from test_conic import random_problem
-from test_robust import msd_problem
+from helpers.problems import msd_problem, random_problem
 
 REL = 1e-7
 

@@ -220,7 +220,7 @@ class ClosedLoop:
         """The frame of :attr:`ClosedLoop.moments`; calling it, as the former method, is deprecated."""
 
         def __call__(self) -> pd.DataFrame:
-            import warnings  # noqa: PLC0415
+            import warnings
 
             warnings.warn("ClosedLoop.moments is a property (as Solution.moments): write cl.moments, not "
                           "cl.moments()", DeprecationWarning, stacklevel=2)
@@ -286,7 +286,7 @@ class ClosedLoop:
         mean = float(np.mean(full)) if cnt else np.nan
         # fewer than two completed runs: no spread to estimate, so NaN intervals (never a ddof warning)
         se = float(np.std(full, ddof=1) / np.sqrt(cnt)) if cnt > 1 else np.nan
-        from scipy import stats  # noqa: PLC0415  (only where a quantile is computed)
+        from scipy import stats  # only where a quantile is computed
 
         half = float(stats.t.ppf(0.5 + level / 2, cnt - 1) * se) if cnt > 1 else np.nan
         cost = pd.DataFrame([{"runs": cnt, "burn_in": burn_in, "mean": mean, "std_error": se,
@@ -300,7 +300,7 @@ class ClosedLoop:
         return self.summarize()
 
     def _violations(self, level: float) -> pd.DataFrame:
-        from scipy import stats  # noqa: PLC0415
+        from scipy import stats
 
         rows = []
         for row in self.problem.chance_rows:

@@ -317,7 +317,7 @@ def mpc(problem: StochasticLQ, N: int, steps: int, *, runs: int = 1,
         return _Task(problem.to_spec() if ship else problem, N, steps, tuple(int(i) for i in idx),
                      tuple(seeds[i] for i in idx), method, bool(screen), soften, settings)
 
-    from tqdm import tqdm  # noqa: PLC0415
+    from tqdm import tqdm
 
     bar = tqdm(total=runs, desc=f"mpc N={N}", disable=not progress, leave=False)
     results = []

@@ -125,7 +125,7 @@ class MomentTranscription:
 
     # -- the NLP -----------------------------------------------------------------------------
     def _build(self, settings: Settings):
-        import casadi as ca  # noqa: PLC0415  (CasADi only for the NLP methods)
+        import casadi as ca  # CasADi only for the NLP methods
 
         P, N, lf = self.problem, self.N, self.lifting
         n, m = P.n, P.m
@@ -301,7 +301,7 @@ class MomentTranscription:
         CasADi's MX algorithmic differentiation of the mapped step this evaluates the Jacobian and
         the Hessian about three times faster and spares the differentiation at build time.
         """
-        import casadi as ca  # noqa: PLC0415  (CasADi only for the NLP methods)
+        import casadi as ca  # CasADi only for the NLP methods
 
         P, N = self.problem, self.N
         n, m = P.n, P.m

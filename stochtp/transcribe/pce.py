@@ -34,7 +34,7 @@ __all__ = ["PCETranscription", "RawSolution", "cone_scale", "iteration_count", "
 
 def to_casadi(M: sp.spmatrix) -> ca.DM:
     """A scipy sparse matrix as a CasADi sparse ``DM`` (structure kept)."""
-    import casadi as ca  # noqa: PLC0415  (CasADi only for the NLP methods)
+    import casadi as ca  # CasADi only for the NLP methods
 
     M = sp.csc_matrix(M)
     M.sort_indices()
@@ -46,7 +46,7 @@ def to_casadi(M: sp.spmatrix) -> ca.DM:
 
 def nlp_deadline(nlp: dict) -> Deadline:
     """The :class:`~stochtp.transcribe.deadline.Deadline` callback of an NLP ``{"x", "p", "g", ...}``."""
-    from .deadline import Deadline  # noqa: PLC0415  (CasADi only for the NLP methods)
+    from .deadline import Deadline  # CasADi only for the NLP methods
 
     size = lambda key: int(nlp[key].numel()) if key in nlp else 0  # noqa: E731
     return Deadline(size("x"), size("g"), size("p"))
@@ -56,7 +56,7 @@ def nlpsol(name: str, nlp: dict, options: dict):
     """``casadi.nlpsol(name, "ipopt", nlp, options)``; options CasADi refuses while building the
     solver (a value of the wrong type: the names are checked before) are a
     :class:`~stochtp.ProblemError`."""
-    import casadi as ca  # noqa: PLC0415  (CasADi only for the NLP methods)
+    import casadi as ca  # CasADi only for the NLP methods
 
     try:
         return ca.nlpsol(name, "ipopt", nlp, options)
@@ -103,7 +103,7 @@ class PCETranscription(CausalQP):
           ``s_i = κ_i (λ_i² v_i − (b_i − m_i)²)``, ``∇s_i = 2κ_i (λ_i² Σ_b r_b ∇r_b + (b_i − m_i) ∇m_i)``;
         * the Hessian of the Lagrangian is ``σ H + 2 R' diag(S'(μ∘κ∘λ²)) R − 2 M' diag(μ∘κ) M``.
         """
-        import casadi as ca  # noqa: PLC0415  (CasADi only for the NLP methods)
+        import casadi as ca  # CasADi only for the NLP methods
 
         P = self.problem
         z = ca.MX.sym("z", self.nz)

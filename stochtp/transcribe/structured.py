@@ -884,7 +884,7 @@ def _blas_controller():
     """The BLAS libraries' thread pools, which the structured solve runs on one thread: LAPACK's band
     factorisation blocks its updates into small products, which a second thread slows (n = 10,
     N = 400: 8.0 against 9.3 ms a factorisation on 2 cores; the whole solve 0.39 against 0.42 s)."""
-    from threadpoolctl import ThreadpoolController  # noqa: PLC0415
+    from threadpoolctl import ThreadpoolController
 
     return ThreadpoolController()
 
