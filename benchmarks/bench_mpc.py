@@ -43,7 +43,7 @@ sys.path.insert(0, str(ROOT))
 
 import stochtp as st  # noqa: E402
 from stochtp.mpc.screen import _ExplicitMap  # noqa: E402
-from stochtp.solve import compiled  # noqa: E402
+from stochtp.methods import compiled  # noqa: E402
 from stochtp.transcribe.pce import PCETranscription  # noqa: E402
 
 

@@ -265,7 +265,7 @@ def run_path(path: str, problem_name: str, N: int) -> float:
     """Build and solve once, cold; returns the optimal cost."""
     import stochtp as st
     from stochtp.lifting import lift
-    from stochtp.solve import METHODS
+    from stochtp.methods import METHODS
 
     problem = make_problem(problem_name)  # a fresh object: no compiled NLP is reused
     if path in ("pce", "moment", "riccati"):
@@ -273,7 +273,7 @@ def run_path(path: str, problem_name: str, N: int) -> float:
     if path == "riccati_raw":
         from stochtp.solution import stage_costs
 
-        raw = METHODS["riccati"](problem, N, lift(problem, N), x0_mean=None, settings=st.Settings(), warm=None)
+        raw = METHODS["riccati"].run(problem, N, lift(problem, N), x0_mean=None, settings=st.Settings(), warm=None)
         return float(stage_costs(problem, raw.X, raw.U).sum())
     return {"opti": solve_opti, "opti_full": solve_opti_full, "cvxpy": solve_cvxpy,
             "numpy": solve_numpy}[path](problem, N)

@@ -20,7 +20,22 @@ from .lq import stage_costs
 from .problem import StochasticLQ
 from .transcribe.feedback import FeedbackLaw
 
-__all__ = ["Solution", "SolverStats", "Attempt"]
+__all__ = ["Solution", "SolverStats", "Attempt", "OUTCOMES"]
+
+
+#: The outcomes of an :class:`Attempt`, with their meaning: the one vocabulary of every run of a call.
+OUTCOMES = {
+    "accepted": "its answer passed the a-posteriori check and is the call's",
+    "restarted": "a run inside a method after which the method ran its solver again (the reduced NLP's restarts)",
+    "failed": "its solver stopped without an answer, or its answer failed the a-posteriori check",
+    "infeasible": "a convex solver proved infeasibility (a verified certificate)",
+    "unbounded": "a dual certificate: the cost is unbounded below",
+    "infeasible_claim": "a non-convex solver reported infeasibility, which is no proof: the convex problem decides",
+    "not_certified": "an infeasibility claim that the convex problem contradicts",
+    "budget": ("stopped at, or failed past, the time auto gave it, the chain going on (status 'not_started' "
+               "where the attempts before it took that time)"),
+    "time_limit": "stopped at, or failed past, the call's Settings.time_limit",
+}
 
 
 @dataclass(frozen=True)
@@ -30,7 +45,7 @@ class Attempt:
     Attributes
     ----------
     method : str
-        ``"conic"``, ``"pce"``, ``"moment"``, ``"structured"`` or ``"riccati"``.
+        The name of a method of :data:`stochtp.methods.METHODS`.
     status : str
         The solver's raw status (``"closed_form"`` for the Riccati path, stochtp's own
         ``"check_failed"`` when the answer failed the a-posteriori check, ``"not_started"`` for an
@@ -39,14 +54,8 @@ class Attempt:
     seconds : float
         Build plus solve time of this attempt.
     outcome : str
-        ``"accepted"``, ``"restarted"`` (a run inside a method after which the method ran its solver
-        again: the reduced NLP's restarts), or why the chain moved on / stopped: ``"failed"``,
-        ``"infeasible"`` (with a certificate), ``"unbounded"``, ``"infeasible_claim"`` (a non-convex
-        solver's report of infeasibility, no proof: the convex problem decides), ``"not_certified"``
-        (such a claim that the convex problem contradicts), ``"budget"`` (stopped at, or failed past,
-        the time ``auto`` gave it, the chain going on; status ``"not_started"`` where the attempts
-        before it took that time), ``"time_limit"`` (stopped at, or failed past, the call's
-        ``Settings.time_limit``).
+        One of :data:`OUTCOMES`: ``"accepted"``, ``"restarted"``, or why the chain moved on or
+        stopped.
     message : str
     budget : float or None
         The wall time (seconds) the attempt was given, ``None`` for no limit.
@@ -68,6 +77,10 @@ class Attempt:
     outcome: str
     message: str = ""
     budget: float | None = None
+
+    def __post_init__(self):
+        if self.outcome not in OUTCOMES:
+            raise ProblemError(f"Attempt: outcome {self.outcome!r} is not one of {sorted(OUTCOMES)}")
 
     def as_dict(self) -> dict:
         """The attempt as plain data (a JSON object)."""

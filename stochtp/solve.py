@@ -6,34 +6,25 @@ import dataclasses
 import functools
 import math
 import time
-import weakref
 from dataclasses import dataclass
-from functools import partial
-from typing import Callable
 
 import numpy as np
 
 from .checks import basis_size, check_data_feasibility, check_memory, check_solve_options, verify, verify_feedback
-from .errors import InfeasibleError, ProblemError, SolveError, UnboundedError, classify_status
+from .errors import InfeasibleError, ProblemError, SolveError, UnboundedError
 from .lifting import Lifting, lift
 from .polynomial import PolynomialOCP
 from .problem import StochasticLQ
 from .scaling import problem_scaling, run_scaled
-from .settings import (CLOSED_FORM_RTOL, CONIC_RETRIES, CONIC_TIME, GAIN_TOL, MOMENT_FIRST_ABOVE, Settings,
-                       resolve_settings)
+from .settings import Settings, resolve_settings
 from .lq import stage_costs
+from .methods import METHODS
 from .solution import Attempt, Solution, SolverStats
-from .transcribe.conic import ConicTranscription
-from .transcribe.moment import MomentTranscription
 from .transcribe.base import RawSolution
-from .transcribe.pce import PCETranscription
-from .transcribe.riccati import cost_magnitude, solve_riccati
-from .transcribe.structured import memory_steps, solve_structured
+from .transcribe.riccati import solve_riccati
+from .transcribe.structured import memory_steps
 
-__all__ = ["solve", "Attempt", "METHODS", "MIN_BUDGET"]
-
-# the defaults of Settings' fields, importable here as before (the code reads the settings object)
-__all__ += ["CLOSED_FORM_RTOL", "CONIC_RETRIES", "CONIC_TIME", "GAIN_TOL", "MOMENT_FIRST_ABOVE"]
+__all__ = ["solve", "Attempt", "MIN_BUDGET"]
 
 
 def check_horizon(N, argname: str = "N") -> int:
@@ -41,123 +32,6 @@ def check_horizon(N, argname: str = "N") -> int:
     if isinstance(N, (bool, np.bool_)) or not isinstance(N, (int, np.integer)) or N < 1:
         raise ProblemError(f"{argname}: expected a positive integer horizon, got {N!r}")
     return int(N)
-
-
-# Compiled NLPs, kept per problem object (weakly) and keyed by horizon and the settings they were
-# built with, so that re-solves (sweeps with warm starts, closed-loop MPC) never rebuild.
-_COMPILED: "weakref.WeakKeyDictionary[StochasticLQ, dict]" = weakref.WeakKeyDictionary()
-
-#: The fields of the settings an NLP transcription is built from (its cache key).
-NLP_FIELDS = ("ipopt", "ipopt_chance", "casadi")
-
-#: The NLP transcriptions that ``compiled`` caches, by method name.
-TRANSCRIPTIONS = {"pce": PCETranscription, "moment": MomentTranscription}
-
-
-def compiled(problem: StochasticLQ, N: int, ipopt_options: dict | None = None,
-             casadi_options: dict | None = None, lifting: Lifting | None = None,
-             kind: str = "pce", settings: Settings | None = None) -> tuple[PCETranscription | MomentTranscription, bool]:
-    """The (cached) transcription ``kind`` ("pce" full PCE, "moment" reduced) of ``problem``
-    over horizon ``N``, and whether it was built by this call.  Its IPOPT and CasADi options are
-    those of ``settings`` with ``ipopt_options``, ``casadi_options`` merged in."""
-    if kind not in TRANSCRIPTIONS:
-        raise ProblemError(f"kind: expected one of {sorted(TRANSCRIPTIONS)}, got {kind!r}")
-    settings = resolve_settings(settings, solver="ipopt", solver_options=ipopt_options,
-                                casadi_options=casadi_options)
-    per_problem = _COMPILED.setdefault(problem, {})
-    key = (kind, N, settings.key(*NLP_FIELDS))
-    built = key not in per_problem
-    if built:
-        per_problem[key] = TRANSCRIPTIONS[kind](problem, N, lifting=lifting, settings=settings)
-    return per_problem[key], built
-
-
-def _solve_nlp(kind: str, problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mean, settings: Settings,
-               warm, deadline: float = math.inf) -> RawSolution:
-    """Re-solve the cached NLP (``kind`` "pce" or "moment") of ``problem`` over ``N``, IPOPT stopped at the
-    first iteration after ``deadline`` (a :func:`time.perf_counter` time)."""
-    nlp, built = compiled(problem, N, lifting=lifting, kind=kind, settings=settings)
-    if warm is not None and kind == "pce":
-        sizes = {"x": nlp.nz, "lam_x": nlp.nz, "lam_g": len(nlp.lbg)}
-        for key, size in sizes.items():
-            if np.shape(warm[key]) != (size,):
-                raise ProblemError(f"warm_start: expected {key!r} of shape ({size},) for this problem and "
-                                   f"horizon N = {N}, got {np.shape(warm[key])}")
-    raw = nlp.solve(x0_mean, warm=warm, deadline=deadline)
-    if not built:
-        raw.build_s = 0.0
-    return raw
-
-
-def _solve_riccati(problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mean, settings: Settings | None = None,
-                   warm=None, deadline: float = math.inf) -> RawSolution:
-    return solve_riccati(problem, N, lifting, x0_mean=x0_mean, coefficients=False)
-
-
-def _remaining(deadline: float) -> float:
-    """Seconds left until ``deadline`` (at least a millisecond: the solver then stops at once)."""
-    return max(deadline - time.perf_counter(), 1e-3)
-
-
-def _until(settings: Settings, deadline: float) -> Settings:
-    """``settings`` with the structured methods' wall time (``structured["max_seconds"]``) cut at ``deadline``."""
-    if not math.isfinite(deadline):
-        return settings
-    limit = min(float(settings.structured["max_seconds"]), _remaining(deadline))
-    return settings.replace(structured={"max_seconds": limit})
-
-
-def _solve_structured(problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mean, settings: Settings,
-                      warm=None, deadline: float = math.inf) -> RawSolution:
-    return solve_structured(problem, N, lifting, x0_mean=x0_mean, settings=_until(settings, deadline))
-
-
-def _solve_ipm(problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mean, settings: Settings,
-               warm=None, deadline: float = math.inf) -> RawSolution:
-    from .transcribe.socp.method import solve_ipm
-
-    return solve_ipm(problem, N, lifting, x0_mean=x0_mean, settings=_until(settings, deadline))
-
-
-def compiled_conic(problem: StochasticLQ, N: int, solver_options: dict | None = None,
-                   lifting: Lifting | None = None, soft: float | None = None,
-                   settings: Settings | None = None) -> tuple[ConicTranscription, bool]:
-    """The (cached) conic transcription of ``problem`` over ``N``, and whether this call built it.
-    Its Clarabel settings are ``settings.clarabel`` with ``solver_options`` merged in."""
-    settings = resolve_settings(settings, solver="clarabel", solver_options=solver_options)
-    per_problem = _COMPILED.setdefault(problem, {})
-    key = ("conic", N, settings.key("clarabel"), soft)
-    built = key not in per_problem
-    if built:
-        per_problem[key] = ConicTranscription(problem, N, lifting=lifting, soft=soft, settings=settings)
-    return per_problem[key], built
-
-
-def _solve_conic(problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mean, settings: Settings,
-                 warm, deadline: float = math.inf) -> RawSolution:
-    socp, built = compiled_conic(problem, N, lifting=lifting, settings=settings)
-    scale = cost_magnitude(problem, N, lifting, x0_mean)
-    raw = socp.solve(x0_mean, cost_scale=scale, time_limit=_remaining(deadline) if math.isfinite(deadline) else None)
-    if not built:
-        raw.build_s = 0.0
-    return raw
-
-
-#: The solution methods: name -> callable(problem, N, lifting, *, x0_mean, settings, warm, deadline) ->
-#: RawSolution, ``deadline`` a :func:`time.perf_counter` time the method's solver stops at (``math.inf``: none).
-METHODS: dict[str, Callable[..., RawSolution]] = {"conic": _solve_conic,
-                                                  "pce": partial(_solve_nlp, "pce"),
-                                                  "moment": partial(_solve_nlp, "moment"),
-                                                  "riccati": _solve_riccati,
-                                                  "structured": _solve_structured,
-                                                  "ipm": _solve_ipm}
-
-#: Methods that return their answer in feedback form (a FeedbackLaw): means, covariances and costs in
-#: O(N), the coefficient arrays only when asked for.
-FEEDBACK_METHODS = frozenset({"riccati", "moment", "structured"})
-
-#: Methods whose answer to a chance-constrained problem is certified by a convex solver.
-CONVEX_METHODS = frozenset({"conic", "ipm"})
 
 
 #: Solver outcomes after which the chain tries its next step (anything else is final).
@@ -168,11 +42,6 @@ RETRY_STATUSES = frozenset({"AlmostSolved", "InsufficientProgress", "NumericalEr
 def _resolved_method(problem: StochasticLQ, method: str) -> str:
     """The method a call's first conic or closed-form run uses ("auto" resolved)."""
     return ("riccati" if not problem.chance_rows else "conic") if method == "auto" else method
-
-
-#: The solver whose options the former ``solver_options=`` keyword holds, by (resolved) method.
-SOLVER_OF = {"conic": "clarabel", "pce": "ipopt", "moment": "ipopt", "riccati": None, "structured": None,
-             "ipm": None}
 
 
 @functools.lru_cache(maxsize=64)
@@ -388,14 +257,14 @@ def solve(problem: StochasticLQ, N: int, *, method: str = "auto", settings: Sett
     if casadi_options and name == "conic":
         raise ProblemError("casadi_options: method 'conic' calls Clarabel directly, not through CasADi; "
                            "pass Clarabel settings as solver_options (or Settings(clarabel=...))")
-    settings = resolve_settings(settings, solver=SOLVER_OF[name], solver_options=solver_options,
+    settings = resolve_settings(settings, solver=METHODS[name].solver, solver_options=solver_options,
                                 casadi_options=casadi_options)
     if x0_mean is not None:
         x0_mean = np.atleast_1d(np.asarray(x0_mean, dtype=float))
         if x0_mean.shape != (problem.n,) or not np.all(np.isfinite(x0_mean)):
             raise ProblemError(f"x0_mean: expected a finite vector of shape ({problem.n},), got {x0_mean}")
     chain = _chain(problem, N, method, settings)
-    if chain[0].method not in FEEDBACK_METHODS:
+    if not METHODS[chain[0].method].feedback:
         check_memory(problem, N, settings.memory_fraction)  # these build the O(N·L) coefficient arrays
     lifting = lift(problem, N)
     check_data_feasibility(problem, lifting, x0_mean, settings=settings)
@@ -415,13 +284,13 @@ def solve(problem: StochasticLQ, N: int, *, method: str = "auto", settings: Sett
                                     f"not started: the call had taken {now - t_start:.3g} s of its budget of "
                                     f"{planned.budget:.3g} s", budget=0.0))
             continue
-        if step and name not in FEEDBACK_METHODS:
+        if step and not METHODS[name].feedback:
             check_memory(problem, N, settings.memory_fraction)
         try:
             sol = _attempt(name, problem, N, lifting, {**run, "settings": planned.settings}, attempts,
                            deadline=deadline, hard=hard)
         except InfeasibleError as exc:
-            if name in CONVEX_METHODS or not problem.chance_rows:
+            if METHODS[name].convex or not problem.chance_rows:
                 raise
             # a non-convex solver giving up is no proof: the convex problem decides (next in the
             # chain, or run now)
@@ -433,7 +302,7 @@ def solve(problem: StochasticLQ, N: int, *, method: str = "auto", settings: Sett
         except SolveError as exc:
             if attempts[-1].outcome == "time_limit":
                 raise _out_of_time(N, limit, time.perf_counter() - t_start, attempts) from exc
-            if not last and (exc.status in RETRY_STATUSES or name not in CONVEX_METHODS):
+            if not last and (exc.status in RETRY_STATUSES or not METHODS[name].convex):
                 continue
             raise
         sol.stats = sol.stats.replace(attempts=tuple(attempts))
@@ -515,54 +384,15 @@ def _certify(problem: StochasticLQ, N: int, lifting: Lifting, run: dict, attempt
                      iterations=claim.iterations, horizon=N, attempts=list(attempts))
 
 
-def _raise_for_status(name: str, raw: RawSolution, problem: StochasticLQ, N: int) -> None:
-    """The typed error of a solver outcome that is not a solution."""
-    if raw.status == "closed_form":
-        return
-    if name == "structured":
-        if raw.status == "Solved":
-            return
-        what = {"TooLarge": "declined: more constrained outputs than Settings.structured['max_outputs']",
-                "MaxIterations": "stopped at its iteration limit", "NumericalError": "met a numerical error",
-                "TimeLimit": "stopped at its time limit (Settings.structured['max_seconds'], or the call's budget)"}
-        raise SolveError(f"structured solve of horizon N = {N} {what.get(raw.status, 'failed')} "
-                         f"(status {raw.status!r} after {raw.iterations} iterations)", status=raw.status,
-                         iterations=raw.iterations, horizon=N)
-    solver = {"conic": "Clarabel", "ipm": "the structured conic IPM"}.get(name, "IPOPT")
-    if name in ("conic", "ipm"):
-        cert = raw.certificate
-        if raw.status in CONIC_SUCCESS or (name == "ipm" and raw.status == "AlmostSolved"):
-            return
-        if cert is not None:
-            # the solve ran on the scaled problem: the label of the user's own constraint
-            cert = dataclasses.replace(cert, label=problem.chance_rows[cert.constraint].label)
-            raise InfeasibleError(
-                f"the tightened chance constraints of horizon N = {N} admit no causal policy: {solver} returned "
-                f"{raw.status!r} with a verified infeasibility certificate, which weighs most {cert}",
-                status=raw.status, iterations=raw.iterations, horizon=N, certificate=cert)
-        if raw.status == "DualInfeasible":
-            raise UnboundedError(f"the cost of horizon N = {N} is unbounded below: {solver} returned "
-                                 f"{raw.status!r} (a dual infeasibility certificate)", status=raw.status,
-                                 iterations=raw.iterations, horizon=N)
-        raise SolveError(f"{name} solve of horizon N = {N} failed: {solver} returned {raw.status!r} after "
-                         f"{raw.iterations} iterations", status=raw.status, iterations=raw.iterations, horizon=N)
-    error = classify_status(raw.status)
-    if error is not None:
-        why = " (stopped at the call's deadline)" if raw.status == "User_Requested_Stop" else ""
-        raise error(f"{name} solve of horizon N = {N} failed: {solver} returned {raw.status!r} after "
-                    f"{raw.iterations} iterations{why}", status=raw.status, iterations=raw.iterations, horizon=N)
-
-
-#: Clarabel statuses returned as solutions (after the a-posteriori check).
-CONIC_SUCCESS = frozenset({"Solved"})
-
 def _run_method(name: str, problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mean, settings: Settings,
                 warm_start, check, scaling, inner: list | None = None, deadline: float = math.inf) -> Solution:
     """Run one method with ``settings`` until ``deadline`` (a :func:`time.perf_counter` time), classify
     its outcome, check the answer a posteriori; the solver runs inside the method are added to ``inner``."""
+    method = METHODS[name]
+    warm = {"warm": warm_start} if method.warm_start else {}
     try:
-        raw = run_scaled(METHODS[name], problem, N, lifting, x0_mean=x0_mean, scaling=scaling, settings=settings,
-                         solver=SOLVER_OF[name], warm=warm_start, deadline=deadline)
+        raw = run_scaled(method.run, problem, N, lifting, x0_mean=x0_mean, scaling=scaling, settings=settings,
+                         solver=method.solver, deadline=deadline, **warm)
     except (SolveError, ProblemError):
         raise
     except RuntimeError as exc:  # an error inside CasADi/IPOPT: report it as a failed solve
@@ -570,7 +400,7 @@ def _run_method(name: str, problem: StochasticLQ, N: int, lifting: Lifting, *, x
                          status="solver_exception", horizon=N) from exc
     if inner is not None and raw.runs:
         inner.extend(raw.runs)
-    _raise_for_status(name, raw, problem, N)
+    method.outcome(raw, problem, N)
     law = raw.feedback
     arrays = (law.K, law.x_mean, law.u_mean) if law is not None and raw.X is None else (raw.X, raw.U)
     if not all(np.all(np.isfinite(a)) for a in arrays):
@@ -581,7 +411,7 @@ def _run_method(name: str, problem: StochasticLQ, N: int, lifting: Lifting, *, x
     stats = {"method": name, "solver_status": raw.status, "iterations": raw.iterations, "build_s": raw.build_s,
              "solve_s": raw.solve_s, "warm": raw.warm}
     if scaling:
-        stats["scaling"] = problem_scaling(problem, settings, solver=SOLVER_OF[name]).as_dict()
+        stats["scaling"] = problem_scaling(problem, settings, solver=method.solver).as_dict()
     if check:
         if law is not None and raw.X is None:
             stats["check"] = verify_feedback(problem, lifting, law, sol.covariances, x0_mean=x0_mean,

@@ -30,7 +30,8 @@ from .lifting import lift
 from .problem import StochasticLQ, problem_from_dict
 from .settings import Settings, resolve_settings
 from .solution import Attempt, Solution, SolverStats
-from .solve import METHODS, check_horizon, solve
+from .methods import METHODS
+from .solve import check_horizon, solve
 from .spec import grid_points, with_parameters
 from .store import MANIFEST, ResultStore, StoreError
 

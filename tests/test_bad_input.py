@@ -336,9 +336,9 @@ def test_data_infeasibility_is_typed_before_any_solve(case, reliability_record, 
 
 def _corrupting(kind):
     """A solution method returning the true optimum with one defect, and 'Solve_Succeeded'."""
-    from stochtp.solve import METHODS as methods
+    from stochtp.methods import METHODS as methods
 
-    true_pce = methods["pce"]
+    true_pce = methods["pce"].run
 
     def method(problem, N, lifting, **kw):
         raw = true_pce(problem, N, lifting, **kw)
@@ -363,7 +363,7 @@ OUTCOME = importlib.import_module("stochtp.solve")
     ("non_finite", "non_finite", r"non-finite coefficients"),
 ])
 def test_a_corrupted_solution_is_never_returned_as_success(kind, status, match, monkeypatch, reliability_record):
-    monkeypatch.setitem(OUTCOME.METHODS, "pce", _corrupting(kind))
+    monkeypatch.setitem(OUTCOME.METHODS, "pce", OUTCOME.METHODS["pce"].replace(run=_corrupting(kind)))
     with pytest.raises(st.SolveError, match=match) as err:
         st.solve(st.examples.scalar_noise(), 6, method="pce")
     assert err.value.status == status and err.value.horizon == 6
@@ -376,14 +376,14 @@ def test_a_solution_violating_a_chance_constraint_is_refused(monkeypatch, reliab
     # the optimum without the constraint: consistent dynamics and causality, same basis, but it
     # breaks P[-2 ≤ x ≤ 2] ≥ 0.8 near the end of the horizon
     free = st.solve(st.examples.scalar_noise().replace(chance=[]), 12, method="pce")
-    true_pce = OUTCOME.METHODS["pce"]
+    true_pce = OUTCOME.METHODS["pce"].run
 
     def method(problem, N, lifting, **kw):
         raw = true_pce(problem, N, lifting, **kw)
         raw.X, raw.U = free.X.copy(), free.U.copy()
         return raw
 
-    monkeypatch.setitem(OUTCOME.METHODS, "pce", method)
+    monkeypatch.setitem(OUTCOME.METHODS, "pce", OUTCOME.METHODS["pce"].replace(run=method))
     with pytest.raises(st.SolveError, match=r"chance_violation = .* > 1e-09") as err:
         st.solve(st.examples.scalar_noise(), 12, method="pce")
     assert err.value.status == "check_failed"
@@ -449,7 +449,7 @@ def test_an_exception_inside_the_solver_is_a_solve_error(monkeypatch, reliabilit
     def method(problem, N, lifting, **kw):
         raise RuntimeError("Error in Function::call for 'stochtp_pce' [IpoptInterface]")
 
-    monkeypatch.setitem(OUTCOME.METHODS, "pce", method)
+    monkeypatch.setitem(OUTCOME.METHODS, "pce", OUTCOME.METHODS["pce"].replace(run=method))
     with pytest.raises(st.SolveError, match=r"failed inside the solver") as err:
         st.solve(st.examples.scalar_noise(), 5, method="pce")
     assert err.value.status == "solver_exception" and isinstance(err.value.__cause__, RuntimeError)
@@ -460,7 +460,7 @@ def test_an_exception_inside_the_solver_is_a_solve_error(monkeypatch, reliabilit
 
 def _reporting(status, calls=None):
     """A solution method that runs the true full PCE NLP and reports ``status`` instead."""
-    true_pce = OUTCOME.METHODS["pce"]
+    true_pce = OUTCOME.METHODS["pce"].run
 
     def method(problem, N, lifting, **kw):
         if calls is not None:
@@ -475,8 +475,8 @@ def _reporting(status, calls=None):
 def test_auto_solves_the_convex_problem_and_never_an_nlp(monkeypatch):
     p = st.examples.scalar_noise()
     calls = []
-    monkeypatch.setitem(OUTCOME.METHODS, "moment", _reporting("Restoration_Failed", calls))
-    monkeypatch.setitem(OUTCOME.METHODS, "pce", _reporting("Restoration_Failed", calls))
+    monkeypatch.setitem(OUTCOME.METHODS, "moment", OUTCOME.METHODS["moment"].replace(run=_reporting("Restoration_Failed", calls)))
+    monkeypatch.setitem(OUTCOME.METHODS, "pce", OUTCOME.METHODS["pce"].replace(run=_reporting("Restoration_Failed", calls)))
     sol = st.solve(p, 12)
     assert calls == []  # neither NLP ran
     assert sol.stats["method"] == "conic" and sol.status == "Solved"
@@ -494,7 +494,7 @@ def test_auto_solves_the_convex_problem_and_never_an_nlp(monkeypatch):
 def test_an_nlp_claiming_a_feasible_problem_infeasible_is_contradicted(monkeypatch, reliability_record):
     # IPOPT's report of infeasibility on Example 1, which is feasible: the conic path solves it, so the
     # claim is refused as unproved, never raised as an InfeasibleError
-    monkeypatch.setitem(OUTCOME.METHODS, "pce", _reporting("Infeasible_Problem_Detected"))
+    monkeypatch.setitem(OUTCOME.METHODS, "pce", OUTCOME.METHODS["pce"].replace(run=_reporting("Infeasible_Problem_Detected")))
     p = st.examples.scalar_noise()
     with pytest.raises(st.SolveError, match=r"reported 'Infeasible_Problem_Detected', but the problem is "
                                             r"feasible.*no proof") as err:
@@ -523,7 +523,7 @@ def test_statuses_map_to_their_error_classes():
 
 
 def test_a_point_missing_only_a_chance_constraint_is_refused_not_re_solved(monkeypatch):
-    true_pce = OUTCOME.METHODS["pce"]
+    true_pce = OUTCOME.METHODS["pce"].run
     calls = []
 
     def method(problem, N, lifting, **kw):
@@ -537,7 +537,7 @@ def test_a_point_missing_only_a_chance_constraint_is_refused_not_re_solved(monke
         raw.U[N - 1, :, seen] += delta
         return raw
 
-    monkeypatch.setitem(OUTCOME.METHODS, "pce", method)
+    monkeypatch.setitem(OUTCOME.METHODS, "pce", OUTCOME.METHODS["pce"].replace(run=method))
     p = st.examples.scalar_noise()
     for options in (None, {"tol": 1e-8}):
         calls.clear()

@@ -93,7 +93,7 @@ def test_a_corrupted_feedback_law_fails_the_check(monkeypatch):
 
     solve_module = importlib.import_module("stochtp.solve")
 
-    true = solve_module.METHODS["riccati"]
+    true = solve_module.METHODS["riccati"].run
 
     def corrupted(problem, N, lifting, **kw):
         raw = true(problem, N, lifting, **kw)
@@ -102,7 +102,7 @@ def test_a_corrupted_feedback_law_fails_the_check(monkeypatch):
         raw.feedback = dataclasses.replace(raw.feedback, x_mean=x)
         return raw
 
-    monkeypatch.setitem(solve_module.METHODS, "riccati", corrupted)
+    monkeypatch.setitem(solve_module.METHODS, "riccati", solve_module.METHODS["riccati"].replace(run=corrupted))
     with pytest.raises(st.SolveError, match=r"dynamics_residual = .* > 1e-06") as err:
         st.solve(st.examples.scalar_noise().replace(chance=()), 8)
     assert err.value.status == "check_failed"

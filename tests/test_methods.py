@@ -16,7 +16,7 @@ import pytest
 import scipy.linalg as sla
 
 import stochtp as st
-from stochtp.solve import compiled
+from stochtp.methods import compiled
 from stochtp.transcribe.moment import MomentTranscription
 from stochtp.lq import riccati_pass, stabilising_dare
 from stochtp.transcribe.riccati import solve_riccati

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import stochtp as st
-from stochtp.solve import compiled_conic
+from stochtp.methods import compiled_conic
 
 from helpers.problems import msd_problem
 

@@ -30,7 +30,7 @@ from scipy import stats
 
 import stochtp as st
 from conftest import affine_riccati, realise_closed_loop
-from stochtp.solve import METHODS
+from stochtp.methods import METHODS
 
 PROFILE = settings(deadline=None, derandomize=True, database=None, print_blob=True,
                    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])

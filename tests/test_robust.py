@@ -87,7 +87,7 @@ def test_an_nlp_claim_of_infeasibility_becomes_a_certified_error(monkeypatch):
         U = np.zeros((N, problem.m, lifting.L))
         return RawSolution(X=X, U=U, status="Infeasible_Problem_Detected", iterations=7, solve_s=0.0, build_s=0.0)
 
-    monkeypatch.setitem(solve_module.METHODS, "pce", claims_infeasible)
+    monkeypatch.setitem(solve_module.METHODS, "pce", solve_module.METHODS["pce"].replace(run=claims_infeasible))
     # on a truly infeasible problem the convex solver's certificate makes the error
     with pytest.raises(st.InfeasibleError) as err:
         st.solve(variance_growth(), 50, method="pce")

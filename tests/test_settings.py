@@ -52,16 +52,16 @@ def test_defaults_are_the_documented_module_constants():
     assert s == DEFAULT_SETTINGS and repr(s) == "Settings()"
     assert dict(s.ipopt) == DEFAULT_IPOPT and dict(s.ipopt_chance) == TIGHT_IPOPT
     assert dict(s.clarabel) == DEFAULT_CLARABEL and dict(s.casadi) == {}
-    assert [dict(r) for r in s.conic_retries] == list(solve_module.CONIC_RETRIES)
-    assert (s.moment_first_above, s.conic_time, s.gain_tol) == (solve_module.MOMENT_FIRST_ABOVE,
-                                                              solve_module.CONIC_TIME, solve_module.GAIN_TOL)
+    assert [dict(r) for r in s.conic_retries] == list(settings_module.CONIC_RETRIES)
+    assert (s.moment_first_above, s.conic_time, s.gain_tol) == (settings_module.MOMENT_FIRST_ABOVE,
+                                                              settings_module.CONIC_TIME, settings_module.GAIN_TOL)
     scaling = importlib.import_module("stochtp.scaling")
     assert (s.state_band, s.input_band, s.cost_band, s.row_band) == (
         scaling.STATE_BAND, scaling.INPUT_BAND, scaling.COST_BAND, scaling.ROW_BAND)
     assert (s.check_rtol, s.check_chance_rtol, s.check_prob_tol) == (1e-6, 1e-9, 5e-7)
     assert s.memory_fraction == importlib.import_module("stochtp.checks").MEMORY_FRACTION
     assert (s.feasibility_tol, s.closed_form_rtol, s.screen_margin) == (1e-9, 1e-6, 1e-9)
-    assert (checks_module.FEASIBILITY_TOL, solve_module.CLOSED_FORM_RTOL) == (1e-9, 1e-6)
+    assert (checks_module.FEASIBILITY_TOL, settings_module.CLOSED_FORM_RTOL) == (1e-9, 1e-6)
     assert (s.stationary_active_tol, s.stationary_check_tol, s.stationary_lag_tol, s.stationary_lags) == (
         1e-6, 1e-9, 1e-11, (8, 4096))
     # every field is documented with its default in the class docstring
@@ -251,7 +251,7 @@ def test_clarabel_settings_are_merged_and_the_keyword_wins(scalar_noise):
     np.testing.assert_array_equal(a.X, b.X)
     p = fresh(scalar_noise)
     st.solve(p, 8, settings=st.Settings(clarabel={"max_iter": 1, "verbose": False}), solver_options={"max_iter": 150})
-    (socp,) = [v for k, v in solve_module._COMPILED[p].items() if k[0] == "conic"]
+    (socp,) = [v for k, v in importlib.import_module("stochtp.methods")._COMPILED[p].items() if k[0] == "conic"]
     assert socp.clarabel.max_iter == 150 and socp.clarabel.tol_gap_abs == 1e-9  # the keyword, the defaults
 
 
@@ -298,11 +298,11 @@ def test_auto_reads_its_thresholds_from_the_settings(scalar_noise, monkeypatch):
 def test_the_gain_certificate_tolerance_is_the_settings_one(scalar_noise):
     sol = st.solve(scalar_noise, 12, method="moment")
     residual = sol.stats["check"]["gain_residual"]
-    assert 0 < residual <= solve_module.GAIN_TOL
+    assert 0 < residual <= settings_module.GAIN_TOL
     with pytest.raises(st.SolveError, match="not the optimal gains") as info:
         st.solve(scalar_noise, 12, method="moment", settings=st.Settings(gain_tol=residual / 10))
     assert info.value.status == "check_failed"
-    assert solve_module.GAIN_TOL == 1e-6  # the module constant is the default, not changed
+    assert settings_module.GAIN_TOL == 1e-6  # the default, not changed
 
 
 def test_the_check_tolerances_are_the_settings_ones(scalar_noise):

@@ -294,7 +294,7 @@ def test_every_method_of_solve_loads_from_a_spec(method):
 
 def test_the_spec_layer_knows_the_methods_solve_runs():
     from stochtp.settings import METHOD_NAMES
-    from stochtp.solve import METHODS
+    from stochtp.methods import METHODS
 
     assert sorted(METHOD_NAMES) == sorted(METHODS)
     guide = (ROOT / "docs" / "guide" / "spec-files.md").read_text(encoding="utf-8")

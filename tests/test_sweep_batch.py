@@ -279,7 +279,7 @@ def test_cli_sweep_entry_point_with_workers(tmp_path):
 
 
 def test_sequential_sweep_reuses_the_compiled_builds(monkeypatch):
-    solve_module = importlib.import_module("stochtp.solve")  # st.solve is the function
+    methods_module = importlib.import_module("stochtp.methods")
     built = []
 
     def counting(cls):
@@ -288,9 +288,9 @@ def test_sequential_sweep_reuses_the_compiled_builds(monkeypatch):
             return cls(*args, **kwargs)
         return make
 
-    monkeypatch.setattr(solve_module, "ConicTranscription", counting(solve_module.ConicTranscription))
-    for kind, cls in list(solve_module.TRANSCRIPTIONS.items()):
-        monkeypatch.setitem(solve_module.TRANSCRIPTIONS, kind, counting(cls))
+    monkeypatch.setattr(methods_module, "ConicTranscription", counting(methods_module.ConicTranscription))
+    for kind, cls in list(methods_module.TRANSCRIPTIONS.items()):
+        monkeypatch.setitem(methods_module.TRANSCRIPTIONS, kind, counting(cls))
     p = st.examples.scalar_noise(upper=2.5)  # an object of this test alone
     first = st.sweep(p, [4, 8], progress=False)
     assert {N for _, N in built} == {4, 8}  # the first sweep builds one transcription per horizon

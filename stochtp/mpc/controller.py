@@ -13,7 +13,8 @@ from ..lifting import lift
 from ..problem import StochasticLQ
 from ..scaling import problem_scaling
 from ..settings import Settings
-from ..solve import SOLVER_OF, compiled, compiled_conic, solve
+from ..methods import METHODS, compiled, compiled_conic
+from ..solve import solve
 from .screen import _ExplicitMap
 
 
@@ -60,7 +61,7 @@ class _Controller:
         scales), built as :func:`stochtp.scaling.run_scaled` builds it so that the screen and
         the re-solves share one cached transcription; its problem and the state and input factors."""
         lifting = lift(self.ocp, self.N)
-        sc = problem_scaling(self.ocp, self.settings, solver=SOLVER_OF.get(self.kind))
+        sc = problem_scaling(self.ocp, self.settings, solver=METHODS[self.kind].solver if self.kind in METHODS else None)
         if sc.identity:
             problem, x_scale, u_scale = self.ocp, None, None
         else:

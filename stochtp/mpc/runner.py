@@ -16,7 +16,8 @@ from ..distributions import Deterministic
 from ..errors import InfeasibleError, ProblemError, SolveError
 from ..problem import StochasticLQ, problem_from_dict
 from ..settings import Settings, resolve_settings
-from ..solve import SOLVER_OF, check_horizon
+from ..methods import METHODS
+from ..solve import check_horizon
 from .controller import EXPLICIT, NOT_REACHED, RESOLVED, SOFTEN, SOFTENED, _Controller, _STALLED
 from .result import ClosedLoop
 from .screen import _rows_times
@@ -292,15 +293,13 @@ def mpc(problem: StochasticLQ, N: int, steps: int, *, runs: int = 1,
                                    f"distribution per state, got {x0!r}")
             x0 = [Deterministic(float(v)) for v in arr]
         problem = problem.replace(x0=x0)
-    from ..solve import METHODS  # (the registry grows as methods are added)
-
     if not isinstance(method, str) or (method != "auto" and method not in METHODS):
         raise ProblemError(f"method: expected 'auto' or one of {sorted(METHODS)}, got {method!r}")
     for name, value in (("solver_options", solver_options), ("casadi_options", casadi_options)):
         if value is not None and not isinstance(value, dict):
             raise ProblemError(f"{name}: expected a dict of option name (str) -> value, got {value!r}")
     kind = method if method != "auto" else ("conic" if problem.chance_rows else "riccati")
-    settings = resolve_settings(settings, solver=SOLVER_OF[kind], solver_options=solver_options,
+    settings = resolve_settings(settings, solver=METHODS[kind].solver, solver_options=solver_options,
                                 casadi_options=casadi_options)
     if executor is not None and not isinstance(executor, Executor):
         raise ProblemError(f"executor: expected a concurrent.futures.Executor or None, got {type(executor).__name__}")

@@ -168,8 +168,8 @@ class ConicTranscription(CausalQP):
         return q
 
     # -- solving -----------------------------------------------------------------------------
-    def solve(self, x0_mean: np.ndarray | None = None, warm: dict | None = None,
-              cost_scale: float = 1.0, time_limit: float | None = None) -> RawSolution:
+    def solve(self, x0_mean: np.ndarray | None = None, cost_scale: float = 1.0,
+              time_limit: float | None = None) -> RawSolution:
         """Solve for the mean ``x0_mean`` of ``X(0)`` (the problem's by default).
 
         ``cost_scale`` divides the objective handed to Clarabel (the returned objective is in the
@@ -177,8 +177,7 @@ class ConicTranscription(CausalQP):
         objective scaled to order one makes them relative to the cost.  ``time_limit`` (seconds)
         is Clarabel's ``time_limit`` for this solve (the smaller of it and the settings' one);
         Clarabel tests it between iterations, after its setup and first factorisation, and stops
-        with status ``"MaxTime"``.  ``warm`` is accepted for the interface of the other methods and
-        ignored: an interior-point method gains nothing from a previous optimum.
+        with status ``"MaxTime"``.
         """
         if not (np.isfinite(cost_scale) and cost_scale > 0):
             raise ProblemError(f"cost_scale: expected a positive number, got {cost_scale!r}")

@@ -856,8 +856,7 @@ def _ipm(data: StructuredProblem, options: dict, record: list, start: tuple | No
 
 
 def solve_structured(problem: StochasticLQ, N: int, lifting: Lifting | None = None, *,
-                     x0_mean: np.ndarray | None = None, settings: Settings | None = None,
-                     warm=None) -> RawSolution:
+                     x0_mean: np.ndarray | None = None, settings: Settings | None = None) -> RawSolution:
     """Solve the chance-constrained problem by the structured interior-point method.
 
     Returns a :class:`~stochtp.transcribe.base.RawSolution` in feedback form (``X``, ``U`` are
@@ -876,7 +875,7 @@ def solve_structured(problem: StochasticLQ, N: int, lifting: Lifting | None = No
     ('Solved', True)
     """
     with _blas_controller().limit(limits=1, user_api="blas"):
-        return _solve_structured(problem, N, lifting, x0_mean=x0_mean, settings=settings, warm=warm)
+        return _solve_structured(problem, N, lifting, x0_mean=x0_mean, settings=settings)
 
 
 @functools.cache
@@ -889,7 +888,7 @@ def _blas_controller():
     return ThreadpoolController()
 
 
-def _solve_structured(problem: StochasticLQ, N: int, lifting: Lifting | None, *, x0_mean, settings, warm) -> RawSolution:
+def _solve_structured(problem: StochasticLQ, N: int, lifting: Lifting | None, *, x0_mean, settings) -> RawSolution:
     options = resolve_settings(settings).structured
     t0 = time.perf_counter()
     lf = lifting if lifting is not None else lift(problem, N)
