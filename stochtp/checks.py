@@ -12,10 +12,10 @@ from .errors import InfeasibleError, ProblemError, SolveError
 from .lifting import Lifting
 from .problem import StochasticLQ
 from .scaling import choose_factors
-from .settings import FEASIBILITY_TOL, MEMORY_FRACTION, Settings, resolve_settings
+from .settings import MEMORY_FRACTION, Settings, resolve_settings
 
 __all__ = ["check_data_feasibility", "check_memory", "check_parallel_feasibility", "check_solve_options",
-           "verify", "verify_feedback", "problem_scale", "basis_size", "MEMORY_FRACTION", "FEASIBILITY_TOL"]
+           "verify", "verify_feedback", "problem_scale", "basis_size"]
 
 
 def basis_size(problem: StochasticLQ, N: int) -> int:

@@ -35,13 +35,12 @@ from .distributions import (Beta, Chaos, Deterministic, Distribution, Gamma, Mul
 from .errors import ProblemError
 from .lifting import Lifting
 from .problem import Chance, StochasticLQ, Variance
-from .settings import COST_BAND, INPUT_BAND, ROW_BAND, STATE_BAND, Settings, resolve_settings
+from .settings import Settings, resolve_settings
 
 __all__ = ["Scaling", "problem_scaling", "run_scaled"]
 
-# Magnitudes inside [1/band, band] are left alone (factor 1); the bands are fields of the settings
-# (state_band, input_band, cost_band, row_band), whose defaults these are.
-__all__ += ["STATE_BAND", "INPUT_BAND", "COST_BAND", "ROW_BAND"]
+# Magnitudes inside [1/band, band] are left alone (factor 1); the bands are the fields state_band,
+# input_band, cost_band and row_band of the settings.
 
 
 @dataclass(frozen=True)

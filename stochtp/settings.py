@@ -5,12 +5,12 @@ the options of IPOPT, of CasADi's ``nlpsol`` plugin and of Clarabel, the conic p
 ladder, the threshold at which ``method="auto"`` tries the reduced NLP first, the certificate
 tolerance of that NLP, the tolerances of the a-posteriori check and of the checks of the data, the
 memory limit, the bands of the numerical scaling, MPC's screen margin and the tolerances and lag
-limits of ``st.stationary``.  Every field has a documented default (the module constants named in
-:class:`Settings`, which stay importable where they were), unknown fields and unknown solver
-option names are a :class:`~stochtp.ProblemError` raised before any solver runs.
+limits of ``st.stationary``.  Every field has a documented default (a constant of this module,
+named in :class:`Settings`); unknown fields and unknown solver option names are a
+:class:`~stochtp.ProblemError` raised before any solver runs.
 
-The former keywords ``solver_options=`` and ``casadi_options=`` keep working: they are merged into
-the settings, over the field of the method's solver (:func:`resolve_settings`), and their keys win.
+The keywords ``solver_options=`` and ``casadi_options=`` are merged into the settings, over the field
+of the method's solver (:func:`resolve_settings`), and their keys win.
 """
 
 from __future__ import annotations
@@ -662,7 +662,7 @@ def resolve_settings(settings: "Settings | Mapping[str, Any] | None", *, solver:
                      solver_options: Mapping[str, Any] | None = None,
                      casadi_options: Mapping[str, Any] | None = None) -> Settings:
     """The settings of a call: ``settings`` (a :class:`Settings`, a dict of its fields, or ``None`` for
-    the defaults) with the former keywords merged in, whose keys win: ``solver_options`` into the
+    the defaults) with the keywords merged in, whose keys win: ``solver_options`` into the
     field ``solver`` (``"ipopt"``, ``"clarabel"`` or ``"clarabel_stationary"``; ``None``: a method
     without a solver, the options are not used) and ``casadi_options`` into ``casadi``.
 

@@ -55,13 +55,12 @@ def test_defaults_are_the_documented_module_constants():
     assert [dict(r) for r in s.conic_retries] == list(settings_module.CONIC_RETRIES)
     assert (s.moment_first_above, s.conic_time, s.gain_tol) == (settings_module.MOMENT_FIRST_ABOVE,
                                                               settings_module.CONIC_TIME, settings_module.GAIN_TOL)
-    scaling = importlib.import_module("stochtp.scaling")
     assert (s.state_band, s.input_band, s.cost_band, s.row_band) == (
-        scaling.STATE_BAND, scaling.INPUT_BAND, scaling.COST_BAND, scaling.ROW_BAND)
+        settings_module.STATE_BAND, settings_module.INPUT_BAND, settings_module.COST_BAND, settings_module.ROW_BAND)
     assert (s.check_rtol, s.check_chance_rtol, s.check_prob_tol) == (1e-6, 1e-9, 5e-7)
-    assert s.memory_fraction == importlib.import_module("stochtp.checks").MEMORY_FRACTION
+    assert s.memory_fraction == settings_module.MEMORY_FRACTION
     assert (s.feasibility_tol, s.closed_form_rtol, s.screen_margin) == (1e-9, 1e-6, 1e-9)
-    assert (checks_module.FEASIBILITY_TOL, settings_module.CLOSED_FORM_RTOL) == (1e-9, 1e-6)
+    assert (settings_module.FEASIBILITY_TOL, settings_module.CLOSED_FORM_RTOL) == (1e-9, 1e-6)
     assert (s.stationary_active_tol, s.stationary_check_tol, s.stationary_lag_tol, s.stationary_lags) == (
         1e-6, 1e-9, 1e-11, (8, 4096))
     # every field is documented with its default in the class docstring
