@@ -325,6 +325,7 @@ def test_cost_magnitude_builds_no_coefficient_array(monkeypatch):
     expected = _old_cost_magnitude(problem, N, lifting)
     assert expected > 1.0
     monkeypatch.setattr(importlib.import_module("stochtp.solve"), "solve_riccati", refuse)
+    monkeypatch.setattr(importlib.import_module("stochtp.methods"), "solve_riccati", refuse)
     monkeypatch.setattr(importlib.import_module("stochtp.transcribe.riccati"), "coefficient_arrays", refuse)
     assert cost_magnitude(problem, N, lifting) == pytest.approx(expected, rel=1e-11)
     # the conic path uses it: solving the problem builds no closed-form arrays either

@@ -486,8 +486,7 @@ def test_the_certificate_rejects_an_answer_off_the_optimum(monkeypatch):
         raw.feedback = type(law)(K=law.K * 1.05, x_mean=law.x_mean, u_mean=law.u_mean)
         return raw
 
-    solve_module = importlib.import_module("stochtp.solve")
-    monkeypatch.setattr(solve_module, "solve_structured", shifted)
+    monkeypatch.setattr(importlib.import_module("stochtp.methods"), "solve_structured", shifted)
     problem, N, _ = random_problem(9)
     with pytest.raises(st.SolveError) as info:
         st.solve(problem, N, method="structured")
