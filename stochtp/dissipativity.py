@@ -417,7 +417,7 @@ class Dissipativity:
         >>> float(f["probability"].iloc[0]), bool(f["probability"].iloc[40] < 0.01)
         (1.0, True)
         """
-        eps = _check_eps(eps)
+        eps = check_eps(eps)
         f = self.distance(sol)
         return pd.DataFrame({"k": f["k"], "state_l2": f["state_l2"],
                              "probability": np.minimum(1.0, f["state_l2"] ** 2 / eps ** 2)})
@@ -444,7 +444,7 @@ class Dissipativity:
         >>> count <= d.bound(sol, 0.05)
         True
         """
-        eps = _check_eps(eps)
+        eps = check_eps(eps)
         if not self.strict:
             raise ProblemError(f"no certified bound: {self.reason}")
         if not self.applies:
@@ -457,7 +457,8 @@ class Dissipativity:
         return f"Dissipativity(strict={self.strict}, alpha={alpha}, applies={self.applies})"
 
 
-def _check_eps(eps) -> float:
+def check_eps(eps) -> float:
+    """``eps`` as a float, refused (:class:`~stochtp.ProblemError`) unless a positive finite threshold."""
     if isinstance(eps, (bool, np.bool_)) or not isinstance(eps, (int, float, np.floating, np.integer)) \
             or not np.isfinite(eps) or eps <= 0:
         raise ProblemError(f"eps: expected a positive threshold, got {eps!r}")

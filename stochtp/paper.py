@@ -537,9 +537,9 @@ def dissipativity_frame(sources: dict, eps: float, stationaries: dict | None = N
     >>> bool(row["strict"]), bool(row["alpha"] > 0), int(row["N"]), bool(row["count"] <= row["bound"])
     (True, True, 40, True)
     """
-    from .dissipativity import _check_eps, dissipativity
+    from .dissipativity import check_eps, dissipativity
 
-    eps = _check_eps(eps)
+    eps = check_eps(eps)
     if not isinstance(sources, dict):
         raise ProblemError(f"sources: expected a dict name → sweep or solutions, got {type(sources).__name__}")
     stationaries = stationaries or {}

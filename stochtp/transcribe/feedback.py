@@ -20,7 +20,7 @@ from ..lifting import Lifting
 from ..lq import closed_loop_covariances, riccati_pass, stabilising_dare
 from ..problem import StochasticLQ
 
-__all__ = ["FeedbackLaw", "affine_riccati", "affine_value", "stabilising_gains", "fresh_covariances",
+__all__ = ["FeedbackLaw", "mean_pass", "affine_riccati", "affine_value", "stabilising_gains", "fresh_covariances",
            "propagate_fluctuations", "coefficient_arrays"]
 
 
@@ -31,7 +31,7 @@ _MEAN_PASSES: "weakref.WeakKeyDictionary[StochasticLQ, dict]" = weakref.WeakKeyD
 _MEAN_PASSES_KEPT = 4
 
 
-def _mean_pass(problem: StochasticLQ, N: int, Qf_extra: np.ndarray | None):
+def mean_pass(problem: StochasticLQ, N: int, Qf_extra: np.ndarray | None):
     """``(K, G, P, A − BK)`` of the mean's weights (:func:`~stochtp.lq.riccati_pass`), computed once per
     problem, horizon and ``Qf_extra``."""
     key = (N, None if Qf_extra is None else np.asarray(Qf_extra, dtype=float).tobytes())
@@ -54,7 +54,7 @@ def _affine_backward(problem: StochasticLQ, dist: np.ndarray, N: int, Qf_extra: 
     """The backward pass of the mean's LQ problem (see :func:`affine_riccati`): the policy
     ``u = -K x - v`` of every step and the value function ``x'P x + 2p'x + c`` at ``k = 0``.
 
-    ``K``, ``G = R + B'PB`` and ``P`` are the mean's Riccati pass (:func:`_mean_pass`).  With
+    ``K``, ``G = R + B'PB`` and ``P`` are the mean's Riccati pass (:func:`mean_pass`).  With
     ``n = P(k+1) d(k) + p(k+1)`` and ``h_u = B'n + (r + r_u(k))/2``: ``v = G⁻¹h_u``,
     ``p(k) = (q + q_x(k))/2 + A'n − K'h_u = (A − BK)'n + (q + q_x(k))/2 − K'(r + r_u(k))/2`` (as
     ``B'PA + S' = G K``), and the constant obeys ``c ← c + d'P d + 2p'd − h_u'v`` from ``c(N) = 0``.
@@ -63,7 +63,7 @@ def _affine_backward(problem: StochasticLQ, dist: np.ndarray, N: int, Qf_extra: 
     """
     P_, B = problem, problem.B
     n, m = B.shape
-    K, Gs, Ps, Acl = _mean_pass(problem, N, Qf_extra)
+    K, Gs, Ps, Acl = mean_pass(problem, N, Qf_extra)
     qx, ru = linear if linear is not None else (np.zeros((N + 1, n)), np.zeros((N, m)))
     rr = 0.5 * (P_.r + ru)  # (N, m)
     Pd = np.einsum("kij,kj->ki", Ps[1:], dist)  # P(k+1) d(k)
@@ -103,7 +103,7 @@ def affine_riccati(problem: StochasticLQ, dist: np.ndarray, x0: np.ndarray, N: i
     """
     B = problem.B
     K, v, _, _ = _affine_backward(problem, dist, N, Qf_extra, linear)
-    Acl = _mean_pass(problem, N, Qf_extra)[3]
+    Acl = mean_pass(problem, N, Qf_extra)[3]
     offset = dist - v @ B.T  # x(k+1) = (A − BK) x(k) − B v(k) + d(k)
     x = forward_affine(Acl, offset, np.asarray(x0, dtype=float))
     u = -np.einsum("kij,kj->ki", K, x[:N]) - v

@@ -56,7 +56,7 @@ from ..settings import Settings, resolve_settings
 from .base import RawSolution
 from .._kernels import green_pass, newton_band
 from ..lq import closed_loop_covariances, stage_costs, weighted_riccati
-from .feedback import FeedbackLaw, _mean_pass, affine_riccati, affine_value, fresh_covariances, stabilising_gains
+from .feedback import FeedbackLaw, mean_pass, affine_riccati, affine_value, fresh_covariances, stabilising_gains
 
 __all__ = ["StructuredProblem", "BandMatrix", "solve_structured", "variance_jacobian", "dual_bound", "primal_dual",
            "memory_steps"]
@@ -225,7 +225,7 @@ class StructuredProblem:
         self.weights = P.fluctuation_weights
         self.x0 = (self.lifting.initial[:, 0] if x0_mean is None else np.asarray(x0_mean, dtype=float))
         self.dist = self.lifting.noise_mean @ P.E.T
-        K, G, _, Acl = _mean_pass(P, N, None)
+        K, G, _, Acl = mean_pass(P, N, None)
         self.G = self._green(K, Acl, G, None).scaled(0.5)
         self.G_early = self._green(K, Acl, G, None, _FORGOTTEN_EARLY).scaled(0.5)
         self.y0 = self.mean_outputs(*self.mean_trajectory(np.zeros(self.p)))
