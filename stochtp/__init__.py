@@ -46,7 +46,8 @@ _EXPORTS = {
                     "stationary"),
     **dict.fromkeys(("DensityApproximationWarning", "ScalarChaos"), "density"),
     **dict.fromkeys(("Rate", "Turnpike", "coefficient_distance", "fixed_noise_experiment", "turnpike"), "turnpike"),
-    **dict.fromkeys(("Dissipativity", "dissipativity", "l2_distance"), "dissipativity"),
+    **dict.fromkeys(("Dissipativity", "dissipativity"), "dissipativity"),
+    "l2_distance": "metrics",
     **dict.fromkeys(("ClosedLoop", "ClosedLoopSummary", "StationaryComparison", "mpc", "plot_closed_loop"), "mpc"),
     **dict.fromkeys(("PolynomialOCP", "PolynomialSolution"), "polynomial"),
     "examples": None,
@@ -73,7 +74,9 @@ sys.modules[__name__].__class__ = _Package
 
 def __getattr__(name: str):
     if name == "__version__":
-        value = _version()
+        from .version import version
+
+        value = version()
     elif name in _EXPORTS:
         module = _EXPORTS[name]
         value = importlib.import_module(f"{__name__}.{module or name}")
@@ -87,27 +90,6 @@ def __getattr__(name: str):
 
 def __dir__() -> list[str]:
     return sorted(set(globals()) | set(_EXPORTS) | {"__version__"})
-
-
-def _version() -> str:
-    """The version of the installed distribution; in a tree that is not installed, the one of its
-    ``pyproject.toml``. ``pyproject.toml`` is the one place the version is written."""
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        return version("stochtp")
-    except PackageNotFoundError:
-        pass
-    import tomllib
-    from pathlib import Path
-
-    try:
-        project = tomllib.loads((Path(__file__).resolve().parent.parent / "pyproject.toml").read_text("utf-8"))
-        if project["project"]["name"] == "stochtp":
-            return str(project["project"]["version"])
-    except (OSError, KeyError, TypeError, tomllib.TOMLDecodeError):
-        pass
-    return "0+unknown"
 
 
 __all__ = [

@@ -110,172 +110,24 @@ it: the storage and the rotated cost are then those of the pair without chance c
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
 import scipy.linalg as sla
 
 from .errors import ProblemError, SolveError
+from .lq import solve_clarabel
 from .problem import StochasticLQ
 from .solution import Solution
 from .stationary import Stationary, stationary as _stationary
-from .turnpike import _same_problem, gaussian_w2
+from .metrics import check_solution, deviation, l2_frames, pre_joint, same_problem
 
-__all__ = ["Dissipativity", "dissipativity", "l2_distance", "coupled_stationary"]
+__all__ = ["Dissipativity", "dissipativity"]
 
 #: Relative tolerance of definiteness and of the PBH rank test.
 TOL = 1e-9
 #: The augmented storage keeps at least this fraction of the largest attainable ``α``.
 ALPHA_FRACTION = 0.9
-
-
-# --- the coupled stationary process -------------------------------------------------------------
-
-@dataclass(frozen=True)
-class Coupled:
-    """The stationary process ``(X^s, U^s)`` on the germs of one solution.
-
-    ``X``, ``U`` are its coefficients on the solution's basis (shapes of ``sol.X``, ``sol.U``);
-    ``pre[k] = A_K^k Σ A_K^k'`` is the covariance of its part from before time 0.
-    """
-
-    X: np.ndarray
-    U: np.ndarray
-    pre: np.ndarray
-    gain: np.ndarray
-
-
-def coupled_stationary(sol: Solution, stationary: Stationary) -> Coupled:
-    """The stationary process of ``stationary`` coupled to the noise of ``sol``.
-
-    Parameters
-    ----------
-    sol : Solution
-    stationary : Stationary
-
-    Returns
-    -------
-    Coupled
-        ``X`` (N+1, n, L) and ``U`` (N, m, L) coefficients on ``sol.lifting`` and ``pre``
-        (N+1, n, n), the covariance of the part from before time 0.
-
-    Examples
-    --------
-    Example 1: ``X^s(k)`` has the coefficient ``0.5^(k-1-j)·0.5`` on the germ of ``W(j)``.
-
-    >>> import stochtp as st
-    >>> from stochtp.dissipativity import coupled_stationary
-    >>> p = st.examples.scalar_noise()
-    >>> sol = st.solve(p, 4)
-    >>> c = coupled_stationary(sol, st.stationary(p))
-    >>> [round(float(v), 6) for v in c.X[3, 0, sol.lifting.source == "w"]]
-    [0.125, 0.25, 0.5, 0.0]
-    """
-    P, lf, N = sol.problem, sol.lifting, sol.N
-    Acl, K = stationary.closed_loop, stationary.gain
-    noise = lf.source == "w"
-    X = np.zeros((N + 1, P.n, lf.L))
-    for k in range(N):
-        X[k + 1] = Acl @ X[k]
-        born = noise & (lf.birth == k + 1)
-        X[k + 1][:, born] = lf.initial[:, born]
-    X[:, :, 0] = stationary.state_mean
-    U = np.zeros((N, P.m, lf.L))
-    U[:, :, 1:] = -np.einsum("ij,kjb->kib", K, X[:N, :, 1:])
-    U[:, :, 0] = stationary.input_mean
-    pre = np.empty((N + 1, P.n, P.n))
-    pre[0] = stationary.state_covariance
-    for k in range(N):
-        pre[k + 1] = Acl @ pre[k] @ Acl.T
-    return Coupled(X, U, pre, K)
-
-
-def _pre_joint(pre: np.ndarray, K: np.ndarray) -> np.ndarray:
-    """Covariance of ``(δx, δu)`` from before time 0: ``[I; -K] pre [I; -K]'`` per step."""
-    n = pre.shape[1]
-    G = np.vstack([np.eye(n), -K])
-    return np.einsum("ij,kjl,ml->kim", G, pre, G)
-
-
-def _check_solution(sol, problem: StochasticLQ, argname: str = "sol") -> Solution:
-    if not isinstance(sol, Solution):
-        raise ProblemError(f"{argname}: expected a st.Solution, got {type(sol).__name__}")
-    if list(sol.problem.variables) != list(problem.variables) or not _same_problem(sol.problem, problem):
-        raise ProblemError(f"{argname}: the solution belongs to a different problem")
-    return sol
-
-
-def _deviation(sol: Solution, stationary: Stationary):
-    """Coefficients of ``δx`` (N+1, n, L), ``δu`` (N, m, L) and the coupled process."""
-    c = coupled_stationary(sol, stationary)
-    return sol.X - c.X, sol.U - c.U, c
-
-
-def _l2_frames(sol: Solution, stationary: Stationary) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """The distance frame of :func:`l2_distance` and the per-variable L² distances."""
-    P, N = sol.problem, sol.N
-    dX, dU, c = _deviation(sol, stationary)
-    pre_u = np.einsum("ij,kjl,ml->kim", c.gain, c.pre[:N], c.gain)
-    x2 = np.sum(dX ** 2, axis=2) + np.einsum("kii->ki", c.pre)  # (N+1, n)
-    u2 = np.sum(dU ** 2, axis=2) + np.einsum("kii->ki", pre_u)  # (N, m)
-    state = np.sqrt(x2.sum(axis=1))
-    inp = np.full(N + 1, np.nan)
-    inp[:N] = np.sqrt(u2.sum(axis=1))
-    joint = state.copy()
-    joint[:N] = np.sqrt(x2[:N].sum(axis=1) + u2.sum(axis=1))
-    mbar, Cbar = stationary.mean, stationary.covariance
-    lower = np.empty(N + 1)
-    for k in range(N + 1):
-        d = P.n + P.m if k < N else P.n
-        mean = np.concatenate([sol.state_mean[k], sol.input_mean[k]]) if k < N else sol.state_mean[k]
-        lower[k] = gaussian_w2(mean, sol.covariance(k), mbar[:d], Cbar[:d, :d])
-    frame = pd.DataFrame({"k": np.arange(N + 1), "l2": joint, "state_l2": state, "input_l2": inp,
-                          "w2_bound": joint, "w2_lower": np.minimum(lower, joint)})
-    names = list(P.variables)
-    per = [(k, names[i], float(np.sqrt(x2[k, i]))) for k in range(N + 1) for i in range(P.n)]
-    per += [(k, names[P.n + i], float(np.sqrt(u2[k, i]))) for k in range(N) for i in range(P.m)]
-    per.sort(key=lambda t: (t[0], names.index(t[1])))
-    return frame, pd.DataFrame(per, columns=["k", "variable", "distance"])
-
-
-def l2_distance(sol: Solution, stationary: Stationary | None = None) -> pd.DataFrame:
-    """Pathwise L² distance of a solution to the stationary process coupled to its noise.
-
-    Parameters
-    ----------
-    sol : Solution
-    stationary : Stationary, optional
-        ``st.stationary(sol.problem)`` by default.
-
-    Returns
-    -------
-    DataFrame
-        ``k`` (0..N), ``l2`` (``‖(X, U)(k) - (X^s, U^s)(k)‖_L2``; states only at ``k = N``),
-        ``state_l2``, ``input_l2`` (NaN at ``k = N``), ``w2_bound`` (the same as ``l2``: an upper
-        bound on the Wasserstein-2 distance of the laws) and ``w2_lower`` (the Gaussian W2 of the
-        moments, Gelbrich's lower bound; exact W2 for Gaussian problems).
-
-    Examples
-    --------
-    >>> import stochtp as st
-    >>> p = st.examples.cstr()
-    >>> f = st.l2_distance(st.solve(p, 80), st.stationary(p))
-    >>> bool((f["w2_lower"] <= f["w2_bound"]).all()), bool(f["l2"].iloc[40] < 1e-2)
-    (True, True)
-    """
-    if not isinstance(sol, Solution):
-        raise ProblemError(f"sol: expected a st.Solution, got {type(sol).__name__}")
-    if stationary is None:
-        stationary = _stationary(sol.problem)
-    if not isinstance(stationary, Stationary):
-        raise ProblemError(f"stationary: expected a st.Stationary, got {type(stationary).__name__}")
-    if list(stationary.problem.variables) != list(sol.problem.variables):
-        raise ProblemError(f"stationary: its variables {list(stationary.problem.variables)} differ from the "
-                           f"solution's {list(sol.problem.variables)}")
-    if not sol.problem.iid:
-        raise ProblemError("sol: the coupled stationary process needs i.i.d. noise")
-    return _l2_frames(sol, stationary)[0]
 
 
 # --- strictness ----------------------------------------------------------------------------------
@@ -329,8 +181,7 @@ def _sym_basis(n: int) -> list[np.ndarray]:
 def _lyapunov_augmentation(M: np.ndarray, A: np.ndarray, B: np.ndarray) -> np.ndarray:
     """``Y ⪰ 0`` with ``T_M(Y) ≻ 0``: the largest attainable ``λ_min T_M(Y)`` first, then the
     trace-minimal ``Y`` keeping :data:`ALPHA_FRACTION` of it (two semidefinite programs)."""
-    import clarabel  # noqa: PLC0415
-    import scipy.sparse as sp  # noqa: PLC0415
+    import scipy.sparse as sp
 
     n, m = B.shape
     basis = _sym_basis(n)
@@ -339,19 +190,16 @@ def _lyapunov_augmentation(M: np.ndarray, A: np.ndarray, B: np.ndarray) -> np.nd
     # T_M(Y) - t I ⪰ 0 and Y ⪰ 0, written as b - A x in the PSD triangle cones, x = (y, t)
     A1 = np.column_stack([-_svec(dissipation_matrix(zero, A, B, E)) for E in basis] + [_svec(np.eye(n + m))])
     A2 = np.column_stack([-_svec(E) for E in basis] + [np.zeros(p)])
-    cones = [clarabel.PSDTriangleConeT(n + m), clarabel.PSDTriangleConeT(n)]
-    settings = clarabel.DefaultSettings()
-    settings.verbose = False
+    cones = [("psd", n + m), ("psd", n)]
 
     def run(q, rows, b, extra_cones):
         Am = sp.csc_matrix(np.vstack([*rows, A1, A2]))
         bm = np.concatenate([*b, _svec(M), np.zeros(p)])
-        res = clarabel.DefaultSolver(sp.csc_matrix((p + 1, p + 1)), q, Am, bm, extra_cones + cones,
-                                     settings).solve()
-        if str(res.status) not in ("Solved", "AlmostSolved"):
+        res = solve_clarabel(sp.csc_matrix((p + 1, p + 1)), q, Am, bm, extra_cones + cones)
+        if res.status not in ("Solved", "AlmostSolved"):
             raise SolveError(f"the storage's semidefinite program ended with Clarabel status {res.status}",
-                             status=str(res.status))
-        x = np.asarray(res.x)
+                             status=res.status)
+        x = res.x
         return sum(xi * E for xi, E in zip(x[:p], basis)), float(x[-1])
 
     q = np.zeros(p + 1)
@@ -360,7 +208,7 @@ def _lyapunov_augmentation(M: np.ndarray, A: np.ndarray, B: np.ndarray) -> np.nd
     q = np.array([np.trace(E) for E in basis] + [0.0])
     row = np.zeros((1, p + 1))
     row[0, -1] = -1.0
-    Y, _ = run(q, [row], [np.array([-ALPHA_FRACTION * best])], [clarabel.NonnegativeConeT(1)])
+    Y, _ = run(q, [row], [np.array([-ALPHA_FRACTION * best])], [("nonnegative", 1)])
     w, V = np.linalg.eigh(0.5 * (Y + Y.T))
     return (V * np.maximum(w, 0.0)) @ V.T
 
@@ -465,8 +313,8 @@ class Dissipativity:
 
     # -- storage and rotated cost ----------------------------------------------------------------
     def _parts(self, sol: Solution):
-        sol = _check_solution(sol, self.problem)
-        dX, dU, c = _deviation(sol, self.reference)
+        sol = check_solution(sol, self.problem)
+        dX, dU, c = deviation(sol, self.reference)
         tr_pre = np.einsum("ij,kji->k", self.P, c.pre)
         cross = np.einsum("kib,ij,kjb->k", dX[:, :, 1:], self.P, c.X[:, :, 1:]) - tr_pre
         storage = -dX[:, :, 0] @ self.multiplier - 2 * cross
@@ -479,7 +327,7 @@ class Dissipativity:
             aug = np.zeros_like(storage)
         N = sol.N
         dev2 = (np.sum(dX[:N] ** 2, axis=(1, 2)) + np.sum(dU ** 2, axis=(1, 2))
-                + np.einsum("kii->k", _pre_joint(c.pre[:N], c.gain)))
+                + np.einsum("kii->k", pre_joint(c.pre[:N], c.gain)))
         return sol, storage, storage + aug, dev2
 
     def storage(self, sol: Solution) -> pd.DataFrame:
@@ -551,7 +399,7 @@ class Dissipativity:
         >>> list(f.columns)
         ['k', 'l2', 'state_l2', 'input_l2', 'w2_bound', 'w2_lower']
         """
-        return _l2_frames(_check_solution(sol, self.problem), self.stationary)[0]
+        return l2_frames(check_solution(sol, self.problem), self.stationary)[0]
 
     def probability_bound(self, sol: Solution, eps: float) -> pd.DataFrame:
         """Chebyshev's bound ``P[|X(k) - X^s(k)| ≥ eps] ≤ ‖X(k) - X^s(k)‖²_L2 / eps²`` (Euclidean
@@ -569,7 +417,7 @@ class Dissipativity:
         >>> float(f["probability"].iloc[0]), bool(f["probability"].iloc[40] < 0.01)
         (1.0, True)
         """
-        eps = _check_eps(eps)
+        eps = check_eps(eps)
         f = self.distance(sol)
         return pd.DataFrame({"k": f["k"], "state_l2": f["state_l2"],
                              "probability": np.minimum(1.0, f["state_l2"] ** 2 / eps ** 2)})
@@ -596,7 +444,7 @@ class Dissipativity:
         >>> count <= d.bound(sol, 0.05)
         True
         """
-        eps = _check_eps(eps)
+        eps = check_eps(eps)
         if not self.strict:
             raise ProblemError(f"no certified bound: {self.reason}")
         if not self.applies:
@@ -609,7 +457,8 @@ class Dissipativity:
         return f"Dissipativity(strict={self.strict}, alpha={alpha}, applies={self.applies})"
 
 
-def _check_eps(eps) -> float:
+def check_eps(eps) -> float:
+    """``eps`` as a float, refused (:class:`~stochtp.ProblemError`) unless a positive finite threshold."""
     if isinstance(eps, (bool, np.bool_)) or not isinstance(eps, (int, float, np.floating, np.integer)) \
             or not np.isfinite(eps) or eps <= 0:
         raise ProblemError(f"eps: expected a positive threshold, got {eps!r}")
@@ -655,7 +504,7 @@ def dissipativity(problem: StochasticLQ, stationary: Stationary | None = None) -
         stationary = _stationary(problem)
     if not isinstance(stationary, Stationary):
         raise ProblemError(f"stationary: expected a st.Stationary, got {type(stationary).__name__}")
-    if not _same_problem(stationary.problem, problem):
+    if not same_problem(stationary.problem, problem):
         raise ProblemError("stationary: it belongs to a different problem")
     reference = stationary if not stationary.active else _stationary(problem.replace(chance=()))
     return Dissipativity(problem, stationary, reference)

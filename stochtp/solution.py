@@ -16,29 +16,26 @@ from .checks import check_memory
 from .distributions import Distribution, MultivariateNormal, VectorChaos
 from .errors import SUCCESS_STATUSES, ProblemError
 from .lifting import Lifting
+from .lq import stage_costs
 from .problem import StochasticLQ
 from .transcribe.feedback import FeedbackLaw
 
-__all__ = ["Solution", "SolverStats", "Attempt", "stage_costs"]
+__all__ = ["Solution", "SolverStats", "Attempt", "OUTCOMES"]
 
 
-def stage_costs(problem: StochasticLQ, X: np.ndarray, U: np.ndarray) -> np.ndarray:
-    """Expected stage costs ``ℓ(k)``, ``k = 0..N-1``, and the terminal cost as entry ``N``.
-
-    Evaluated from orthonormal coefficients: ``E[x'Qx] = Σ_b x_b'Q x_b`` and
-    ``V[y] = Σ_{b≥1} y_b²``.
-    """
-    P = problem
-    Xs, Xn = X[:-1], X[-1]
-    quad = (np.einsum("kib,ij,kjb->k", Xs, P.Q, Xs) + np.einsum("kib,ij,kjb->k", U, P.R, U)
-            + 2 * np.einsum("kib,ij,kjb->k", Xs, P.S, U))
-    lin = Xs[:, :, 0] @ P.q + U[:, :, 0] @ P.r
-    var = np.zeros(len(quad))
-    for c, d, w in P.variance_rows:
-        y = np.einsum("i,kib->kb", c, Xs[:, :, 1:]) + np.einsum("i,kib->kb", d, U[:, :, 1:])
-        var += w * np.sum(y * y, axis=1)
-    terminal = np.einsum("ib,ij,jb->", Xn, P.Qf, Xn) + Xn[:, 0] @ P.qf
-    return np.concatenate([quad + lin + var, [terminal]])
+#: The outcomes of an :class:`Attempt`, with their meaning: the one vocabulary of every run of a call.
+OUTCOMES = {
+    "accepted": "its answer passed the a-posteriori check and is the call's",
+    "restarted": "a run inside a method after which the method ran its solver again (the reduced NLP's restarts)",
+    "failed": "its solver stopped without an answer, or its answer failed the a-posteriori check",
+    "infeasible": "a convex solver proved infeasibility (a verified certificate)",
+    "unbounded": "a dual certificate: the cost is unbounded below",
+    "infeasible_claim": "a non-convex solver reported infeasibility, which is no proof: the convex problem decides",
+    "not_certified": "an infeasibility claim that the convex problem contradicts",
+    "budget": ("stopped at, or failed past, the time auto gave it, the chain going on (status 'not_started' "
+               "where the attempts before it took that time)"),
+    "time_limit": "stopped at, or failed past, the call's Settings.time_limit",
+}
 
 
 @dataclass(frozen=True)
@@ -48,7 +45,7 @@ class Attempt:
     Attributes
     ----------
     method : str
-        ``"conic"``, ``"pce"``, ``"moment"``, ``"structured"`` or ``"riccati"``.
+        The name of a method of :data:`stochtp.methods.METHODS`.
     status : str
         The solver's raw status (``"closed_form"`` for the Riccati path, stochtp's own
         ``"check_failed"`` when the answer failed the a-posteriori check, ``"not_started"`` for an
@@ -57,14 +54,8 @@ class Attempt:
     seconds : float
         Build plus solve time of this attempt.
     outcome : str
-        ``"accepted"``, ``"restarted"`` (a run inside a method after which the method ran its solver
-        again: the reduced NLP's restarts), or why the chain moved on / stopped: ``"failed"``,
-        ``"infeasible"`` (with a certificate), ``"unbounded"``, ``"infeasible_claim"`` (a non-convex
-        solver's report of infeasibility, no proof: the convex problem decides), ``"not_certified"``
-        (such a claim that the convex problem contradicts), ``"budget"`` (stopped at, or failed past,
-        the time ``auto`` gave it, the chain going on; status ``"not_started"`` where the attempts
-        before it took that time), ``"time_limit"`` (stopped at, or failed past, the call's
-        ``Settings.time_limit``).
+        One of :data:`OUTCOMES`: ``"accepted"``, ``"restarted"``, or why the chain moved on or
+        stopped.
     message : str
     budget : float or None
         The wall time (seconds) the attempt was given, ``None`` for no limit.
@@ -86,6 +77,10 @@ class Attempt:
     outcome: str
     message: str = ""
     budget: float | None = None
+
+    def __post_init__(self):
+        if self.outcome not in OUTCOMES:
+            raise ProblemError(f"Attempt: outcome {self.outcome!r} is not one of {sorted(OUTCOMES)}")
 
     def as_dict(self) -> dict:
         """The attempt as plain data (a JSON object)."""
@@ -476,7 +471,7 @@ class Solution:
         return c, d, self.N if variable in self.problem.state_names else self.N - 1
 
     def _output_chaos(self, c: np.ndarray, d: np.ndarray, k: int):
-        from .density import ScalarChaos  # noqa: PLC0415
+        from .density import ScalarChaos
 
         lf = self.lifting
         if self.feedback is not None:  # one step from the gains, not the arrays
@@ -545,9 +540,9 @@ class Solution:
         >>> bool((rep["exact"] >= rep["prob"]).all())  # Cantelli is distribution-free
         True
         """
-        from scipy import stats as _stats  # noqa: PLC0415
+        from scipy import stats as _stats
 
-        from .density import DensityApproximationWarning  # noqa: PLC0415
+        from .density import DensityApproximationWarning
 
         if not isinstance(confidence, (int, float)) or not 0 < confidence < 1:
             raise ProblemError(f"confidence: expected a level in (0, 1), got {confidence!r}")

@@ -27,11 +27,12 @@ import pandas as pd
 from . import errors as _errors
 from .errors import ProblemError, SolveError
 from .lifting import lift
-from .problem import StochasticLQ
+from .problem import StochasticLQ, problem_from_dict
 from .settings import Settings, resolve_settings
 from .solution import Attempt, Solution, SolverStats
-from .solve import METHODS, check_horizon, solve
-from .spec import grid_points, problem_from_dict, with_parameters
+from .methods import METHODS
+from .solve import check_horizon, solve
+from .spec import grid_points, with_parameters
 from .store import MANIFEST, ResultStore, StoreError
 
 __all__ = ["Sweep", "sweep", "load_sweep"]
@@ -422,7 +423,7 @@ def _run(points, db, out, method, settings, solver_options, casadi_options, exec
         else:
             pending.append((pt, p))
 
-    from tqdm import tqdm  # noqa: PLC0415
+    from tqdm import tqdm
 
     bar = tqdm(total=len(points), initial=len(points) - len(pending), desc="sweep", unit="point",
                disable=not progress, leave=False)

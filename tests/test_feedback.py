@@ -3,7 +3,7 @@
 ``O(N)`` from the gains; the coefficient arrays are built only when asked for.
 
 Every view is compared with the same quantity computed from the coefficient arrays (sums of
-squares of PCE coefficients, :func:`stochtp.solution.stage_costs`), the covariances with
+squares of PCE coefficients, :func:`stochtp.lq.stage_costs`), the covariances with
 scipy's Lyapunov solver, and a corrupted law must fail the a-posteriori check.
 """
 
@@ -14,9 +14,10 @@ import pytest
 import scipy.linalg as sla
 
 import stochtp as st
-from stochtp.solution import Solution, stage_costs
+from stochtp.lq import stage_costs
+from stochtp.solution import Solution
 
-from test_conic import random_problem
+from helpers.problems import random_problem
 
 
 def _from_arrays(sol: Solution) -> Solution:
@@ -83,7 +84,7 @@ def test_a_horizon_too_long_for_the_coefficient_arrays_is_solved_in_feedback_for
     assert sol.stage_costs[N // 2] == pytest.approx(float(np.trace((p.Q + K.T @ p.R @ K) @ Sigma)), rel=1e-9)
     assert sol.moments.shape == (3 * N + 2, 4)
     with pytest.raises(st.ProblemError, match=r"N: horizon N = 40000 needs .* GiB"):
-        sol.X  # noqa: B018
+        sol.X
 
 
 def test_a_corrupted_feedback_law_fails_the_check(monkeypatch):
@@ -92,7 +93,7 @@ def test_a_corrupted_feedback_law_fails_the_check(monkeypatch):
 
     solve_module = importlib.import_module("stochtp.solve")
 
-    true = solve_module.METHODS["riccati"]
+    true = solve_module.METHODS["riccati"].run
 
     def corrupted(problem, N, lifting, **kw):
         raw = true(problem, N, lifting, **kw)
@@ -101,7 +102,7 @@ def test_a_corrupted_feedback_law_fails_the_check(monkeypatch):
         raw.feedback = dataclasses.replace(raw.feedback, x_mean=x)
         return raw
 
-    monkeypatch.setitem(solve_module.METHODS, "riccati", corrupted)
+    monkeypatch.setitem(solve_module.METHODS, "riccati", solve_module.METHODS["riccati"].replace(run=corrupted))
     with pytest.raises(st.SolveError, match=r"dynamics_residual = .* > 1e-06") as err:
         st.solve(st.examples.scalar_noise().replace(chance=()), 8)
     assert err.value.status == "check_failed"

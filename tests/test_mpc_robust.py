@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 
 import stochtp as st
-from stochtp.solve import compiled_conic
+from stochtp.methods import compiled_conic
 
-from test_robust import msd_problem
+from helpers.problems import msd_problem
 
-mpc_module = importlib.import_module("stochtp.mpc")  # the module (st.mpc is the function)
+mpc_module = importlib.import_module("stochtp.mpc.controller")
 
 N, STEPS = 15, 40
 

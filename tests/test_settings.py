@@ -16,12 +16,13 @@ from stochtp.lifting import lift
 from stochtp.settings import DEFAULT_SETTINGS, resolve_settings
 from stochtp.store import StoreError
 from stochtp.transcribe import pce as pce_module
-from stochtp.transcribe.base import DEFAULT_CLARABEL, DEFAULT_IPOPT, TIGHT_IPOPT
-from stochtp.transcribe.ipopt_options import IPOPT_OPTIONS
+from stochtp.ipopt_options import IPOPT_OPTIONS
+from stochtp.lq import DEFAULT_CLARABEL
+from stochtp.settings import DEFAULT_IPOPT, TIGHT_IPOPT
 
 solve_module = importlib.import_module("stochtp.solve")
 checks_module = importlib.import_module("stochtp.checks")
-stationary_module = importlib.import_module("stochtp.stationary")  # st.stationary is the function
+stationary_pair = importlib.import_module("stochtp.stationary.pair")
 
 
 @pytest.fixture
@@ -51,22 +52,17 @@ def test_defaults_are_the_documented_module_constants():
     assert s == DEFAULT_SETTINGS and repr(s) == "Settings()"
     assert dict(s.ipopt) == DEFAULT_IPOPT and dict(s.ipopt_chance) == TIGHT_IPOPT
     assert dict(s.clarabel) == DEFAULT_CLARABEL and dict(s.casadi) == {}
-    assert [dict(r) for r in s.conic_retries] == list(solve_module.CONIC_RETRIES)
-    assert (s.moment_first_above, s.conic_time, s.gain_tol) == (solve_module.MOMENT_FIRST_ABOVE,
-                                                              solve_module.CONIC_TIME, solve_module.GAIN_TOL)
-    scaling = importlib.import_module("stochtp.scaling")
+    assert [dict(r) for r in s.conic_retries] == list(settings_module.CONIC_RETRIES)
+    assert (s.moment_first_above, s.conic_time, s.gain_tol) == (settings_module.MOMENT_FIRST_ABOVE,
+                                                              settings_module.CONIC_TIME, settings_module.GAIN_TOL)
     assert (s.state_band, s.input_band, s.cost_band, s.row_band) == (
-        scaling.STATE_BAND, scaling.INPUT_BAND, scaling.COST_BAND, scaling.ROW_BAND)
+        settings_module.STATE_BAND, settings_module.INPUT_BAND, settings_module.COST_BAND, settings_module.ROW_BAND)
     assert (s.check_rtol, s.check_chance_rtol, s.check_prob_tol) == (1e-6, 1e-9, 5e-7)
-    assert s.memory_fraction == importlib.import_module("stochtp.checks").MEMORY_FRACTION
-    # the tolerances that were module constants: the defaults are today's values, still importable
+    assert s.memory_fraction == settings_module.MEMORY_FRACTION
     assert (s.feasibility_tol, s.closed_form_rtol, s.screen_margin) == (1e-9, 1e-6, 1e-9)
-    assert (checks_module.FEASIBILITY_TOL, solve_module.CLOSED_FORM_RTOL,
-            importlib.import_module("stochtp.mpc").SCREEN_MARGIN) == (1e-9, 1e-6, 1e-9)
+    assert (settings_module.FEASIBILITY_TOL, settings_module.CLOSED_FORM_RTOL) == (1e-9, 1e-6)
     assert (s.stationary_active_tol, s.stationary_check_tol, s.stationary_lag_tol, s.stationary_lags) == (
         1e-6, 1e-9, 1e-11, (8, 4096))
-    assert (stationary_module.ACTIVE_TOL, stationary_module.CHECK_TOL, stationary_module.LAG_TOL,
-            stationary_module.MIN_LAGS, stationary_module.MAX_LAGS) == (1e-6, 1e-9, 1e-11, 8, 4096)
     # every field is documented with its default in the class docstring
     doc = st.Settings.__doc__
     for f in dataclasses.fields(st.Settings):
@@ -77,7 +73,7 @@ def test_the_default_solver_options_are_valid_for_the_installed_solvers():
     # Settings() does not ask Clarabel or IPOPT about its own defaults (nothing is imported for it):
     # they are checked here
     from stochtp.settings import check_ipopt_options
-    from stochtp.transcribe.base import clarabel_names, clarabel_settings
+    from stochtp.lq import clarabel_names, clarabel_settings
 
     s = st.Settings()
     for name in ("clarabel", "clarabel_stationary"):
@@ -254,7 +250,7 @@ def test_clarabel_settings_are_merged_and_the_keyword_wins(scalar_noise):
     np.testing.assert_array_equal(a.X, b.X)
     p = fresh(scalar_noise)
     st.solve(p, 8, settings=st.Settings(clarabel={"max_iter": 1, "verbose": False}), solver_options={"max_iter": 150})
-    (socp,) = [v for k, v in solve_module._COMPILED[p].items() if k[0] == "conic"]
+    (socp,) = [v for k, v in importlib.import_module("stochtp.methods")._COMPILED[p].items() if k[0] == "conic"]
     assert socp.clarabel.max_iter == 150 and socp.clarabel.tol_gap_abs == 1e-9  # the keyword, the defaults
 
 
@@ -300,11 +296,11 @@ def test_auto_reads_its_thresholds_from_the_settings(scalar_noise, monkeypatch):
 def test_the_gain_certificate_tolerance_is_the_settings_one(scalar_noise):
     sol = st.solve(scalar_noise, 12, method="moment")
     residual = sol.stats["check"]["gain_residual"]
-    assert 0 < residual <= solve_module.GAIN_TOL
+    assert 0 < residual <= settings_module.GAIN_TOL
     with pytest.raises(st.SolveError, match="not the optimal gains") as info:
         st.solve(scalar_noise, 12, method="moment", settings=st.Settings(gain_tol=residual / 10))
     assert info.value.status == "check_failed"
-    assert solve_module.GAIN_TOL == 1e-6  # the module constant is the default, not changed
+    assert settings_module.GAIN_TOL == 1e-6  # the default, not changed
 
 
 def test_the_check_tolerances_are_the_settings_ones(scalar_noise):
@@ -449,7 +445,7 @@ def test_an_acceptable_ipopt_stop_is_held_to_the_settings_tolerance(scalar_noise
 
 
 def test_the_mpc_screen_margin_is_the_settings_one(scalar_noise):
-    mpc_module = importlib.import_module("stochtp.mpc")
+    mpc_module = importlib.import_module("stochtp.mpc.controller")
     # four tanks without noise: the ±2 chance constraints stay inactive, every step passes the screen
     problem = st.examples.four_tank().replace(w=[st.Deterministic(0.0)] * 4)
     default = st.mpc(problem, 10, 4, runs=2, seed=0, progress=False)
@@ -480,8 +476,8 @@ def test_the_stationary_active_and_check_tolerances_are_the_settings_ones(scalar
     loose = st.stationary(p, settings=st.Settings(stationary_check_tol=1e-8))
     assert loose.method == "riccati" and 0 < loose.stats["chance_violation"] <= 1e-8
     # the a-posteriori check of the answer reads the same field: a Lyapunov residual of 5e-9 (simulated)
-    original = stationary_module._residuals
-    monkeypatch.setattr(stationary_module, "_residuals",
+    original = stationary_pair._residuals
+    monkeypatch.setattr(stationary_pair, "_residuals",
                         lambda P, out: {**original(P, out), "lyapunov_residual": 5e-9})
     with pytest.raises(st.SolveError, match="fails the a-posteriori check: lyapunov_residual = 5e-09") as info:
         st.stationary(p)
@@ -499,7 +495,7 @@ def test_the_stationary_lags_are_the_settings_ones(monkeypatch):
     # without the exact refinement the lags double until the cost settles (stationary_lag_tol) or reach the
     # largest number (stationary_lags[1]); a cost that keeps moving by 1e-4/T shows which one stops it
     seen = []
-    original = stationary_module._checked_conic
+    original = stationary_pair._checked_conic
 
     def drifting(P, T, *args):
         seen.append(T)
@@ -507,10 +503,10 @@ def test_the_stationary_lags_are_the_settings_ones(monkeypatch):
         return dataclasses.replace(out, cost=out.cost * (1 + 1e-4 / T))
 
     def no_polish(*args):
-        raise stationary_module._PolishFailed("switched off by the test")
+        raise stationary_pair._PolishFailed("switched off by the test")
 
-    monkeypatch.setattr(stationary_module, "_checked_conic", drifting)
-    monkeypatch.setattr(stationary_module, "_polish", no_polish)
+    monkeypatch.setattr(stationary_pair, "_checked_conic", drifting)
+    monkeypatch.setattr(stationary_pair, "_polish", no_polish)
 
     def lags(**fields):
         seen.clear()

@@ -25,8 +25,7 @@ import stochtp as st
 from stochtp.solve import structured_seconds
 from stochtp.transcribe import structured as S
 
-from test_conic import random_problem
-from test_robust import msd_problem
+from helpers.problems import msd_problem, random_problem
 
 REL = 1e-7
 
@@ -78,10 +77,10 @@ def test_variance_jacobian_equals_central_differences(seed, untruncated):
 
 @pytest.mark.parametrize("seed", [1, 4, 9, 22])
 def test_the_fluctuation_pass_equals_the_generic_riccati_pass(seed):
-    """The compiled Riccati and covariance passes of the fluctuations (:mod:`stochtp.transcribe._kernels`)
-    against :func:`~stochtp.transcribe.feedback.riccati_pass` with per-step weights ``Q̃ + ν c c'``
+    """The compiled Riccati and covariance passes of the fluctuations (:mod:`stochtp._kernels`)
+    against :func:`~stochtp.lq.riccati_pass` with per-step weights ``Q̃ + ν c c'``
     and the covariance recursion written out, at random weights."""
-    from stochtp.transcribe.feedback import riccati_pass
+    from stochtp.lq import riccati_pass
 
     problem, N, _ = random_problem(seed)
     data = S.StructuredProblem(problem, N)
@@ -487,8 +486,7 @@ def test_the_certificate_rejects_an_answer_off_the_optimum(monkeypatch):
         raw.feedback = type(law)(K=law.K * 1.05, x_mean=law.x_mean, u_mean=law.u_mean)
         return raw
 
-    solve_module = importlib.import_module("stochtp.solve")
-    monkeypatch.setattr(solve_module, "solve_structured", shifted)
+    monkeypatch.setattr(importlib.import_module("stochtp.methods"), "solve_structured", shifted)
     problem, N, _ = random_problem(9)
     with pytest.raises(st.SolveError) as info:
         st.solve(problem, N, method="structured")

@@ -5,7 +5,7 @@ Every array is flat in :class:`~.data.SOCPData`'s layout: step ``k``'s states ar
 basis function ``b`` (the mean first).  Each pass is one sweep over the steps, so a Newton solve costs a
 few memory passes over the coefficients and no per-step interpreter overhead.
 
-They are :class:`~stochtp.transcribe._kernels.Kernel` objects: compiled by numba on their first call
+They are :class:`~stochtp._kernels.Kernel` objects: compiled by numba on their first call
 (announced once), cached on disk, with one signature whatever their callers hand them.
 """
 
@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._kernels import Kernel, _jit
+from ..._kernels import Kernel, _jit
 
 
 def simulate(A, B, initial, dist, tau, Lk, x_off, u_off, u, x):

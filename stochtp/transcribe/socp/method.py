@@ -7,13 +7,33 @@ import time
 
 import numpy as np
 
+from ...checks import basis_size
 from ...lifting import Lifting, lift
+from ...settings import resolve_settings
 from ...problem import StochasticLQ
 from ..base import RawSolution
 from .data import SOCPData
 from .ipm import IPMResult, IPMSettings, solve_socp
 
-__all__ = ["solve_ipm", "farkas_vector"]
+__all__ = ["solve_ipm", "farkas_vector", "causal_coefficients", "ipm_bytes", "IPM_ARRAYS"]
+
+#: The arrays of the states' size (``n·Σ_k L_k`` numbers) that ``method="ipm"`` holds at its peak: the
+#: iterate and its costates, the right-hand sides, directions and refinements of its Newton solves, and the
+#: dense coefficient arrays of its answer (measured with ``tracemalloc``: 22 at n = 10, N = 100).
+IPM_ARRAYS = 24
+
+
+def causal_coefficients(problem: StochasticLQ, N: int) -> float:
+    """``Σ_k L_k``, ``L_k`` the basis functions born by step ``k``: the coefficients of one state."""
+    L0 = basis_size(problem, 0)
+    grow = basis_size(problem, 1) - L0 if problem.iid else (basis_size(problem, N) - L0) / max(N, 1)
+    return N * L0 + grow * N * N / 2.0
+
+
+def ipm_bytes(problem: StochasticLQ, N: int) -> float:
+    """The predicted peak memory of ``method="ipm"`` in bytes: :data:`IPM_ARRAYS` arrays of ``n·Σ_k L_k``
+    doubles."""
+    return float(8 * IPM_ARRAYS * problem.n * causal_coefficients(problem, N))
 
 
 def solve_ipm(problem: StochasticLQ, N: int, lifting: Lifting | None = None, *, x0_mean=None,
@@ -21,12 +41,12 @@ def solve_ipm(problem: StochasticLQ, N: int, lifting: Lifting | None = None, *, 
     """Solve the causal PCE SOCP of ``problem`` over ``N`` steps by the structured conic IPM.
 
     The status is the iteration's (``"Solved"``, ``"PrimalInfeasible"``, ``"MaxIterations"``,
-    ``"NumericalError"``, ``"InsufficientProgress"``, ``"TimeLimit"``); a ``"PrimalInfeasible"`` answer
+    ``"NumericalError"``, ``"InsufficientProgress"``, ``"TimeLimit"``, or ``"TooLarge"`` where its arrays
+    would take more than ``settings.structured["ipm_max_bytes"]``); a ``"PrimalInfeasible"`` answer
     carries the certificate of :meth:`~stochtp.transcribe.conic.ConicTranscription.certificate`, or
     ``None`` when its Farkas vector does not pass that check.
     """
-    from ...settings import resolve_settings  # noqa: PLC0415
-    from ...solve import cost_magnitude, ipm_bytes  # noqa: PLC0415  (the closed form's cost, O(N·n³))
+    from ..riccati import cost_magnitude  # (the closed form's cost, O(N·n³))
 
     t0 = time.perf_counter()
     if ipm_bytes(problem, N) > resolve_settings(settings).structured["ipm_max_bytes"]:
