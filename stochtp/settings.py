@@ -126,7 +126,8 @@ STRUCTURED = {"tol": 1e-10, "max_iter": 100, "apex_switch": 0.9, "line_search": 
               "max_outputs": 4000, "gap_tol": 1e-7,
               "backtracks": 8, "neighbourhood": 10.0, "stall": 25,
               "first_above": 0.25, "min_states": 6, "time": (3.6e-8, 3.4e-8, 2.1e-5), "moment_time": (6.5e-6, 2.6e-4),
-              "ipm_time": (2.7e-6, 3e-2, 0.3), "ipm_max_bytes": 2e9, "max_seconds": math.inf}
+              "ipm_time": (2.7e-6, 3e-2, 0.3), "ipm_max_bytes": 2e9, "ipm_window_tol": 1e-7,
+              "max_seconds": math.inf}
 
 # field -> (default, kind); the order is the order of the documentation
 _FIELDS: dict[str, tuple[Any, str]] = {
@@ -335,6 +336,8 @@ def _checked(field: str, value):
                     _real(x, f"{name}[{key!r}]", "two finite numbers (r, s) ≥ 0", lambda v: 0 <= v < math.inf)
             elif key == "first_above":
                 _real(option, f"{name}[{key!r}]", "a number of seconds ≥ 0 (math.inf: never)", lambda x: x >= 0)
+            elif key == "ipm_window_tol":
+                _real(option, f"{name}[{key!r}]", "a number in [0, 1) (0: exact Newton steps)", lambda x: 0 <= x < 1)
             elif key == "max_seconds":
                 _real(option, f"{name}[{key!r}]", "a number of seconds > 0 (math.inf: no limit)", lambda x: x > 0)
             else:
@@ -521,7 +524,9 @@ class Settings:
         the work of one pass over its coefficients, :func:`stochtp.solve.ipm_seconds`, fitted in
         ``benchmarks/bench_fastpath.py``; ``ipm_max_bytes`` (``2e9``: ``method="ipm"`` declines, status
         ``TooLarge``, where its arrays are predicted to take more memory, :func:`stochtp.solve.ipm_bytes`,
-        and ``auto`` does not run it)
+        and ``auto`` does not run it), ``ipm_window_tol`` (``1e-7``: the window of its Schur complement, the
+        steps over which an output's Green's matrix stays above this fraction of its largest, the rest made up
+        for by refinement; ``0``: exact Newton steps)
         (:data:`STRUCTURED`).
 
     Examples

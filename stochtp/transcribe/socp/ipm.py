@@ -42,6 +42,10 @@ class IPMSettings:
         Iterative refinement steps of each KKT solve against the exact operators (at most).
     refine_tol : float
         Refinement stops once the KKT residual is below this fraction of the right-hand side.
+    window_tol : float
+        The window of the Schur complement (:class:`~.kkt.KKT`): ``1e-7`` drops the terms of outputs the
+        closed loop has forgotten to that fraction, which the refinement makes up for; ``0`` keeps them all
+        (exact Newton steps, at the cost of a dense Schur complement).
     almost_factor : float
         Where the iteration stops short (a numerical error, no progress, the iteration limit), its best
         iterate is returned as ``"AlmostSolved"`` if it meets the stopping test's tolerances times this.
@@ -57,6 +61,7 @@ class IPMSettings:
     refine_steps: int = 3
     refine_tol: float = 1e-11
     almost_factor: float = 100.0
+    window_tol: float = 1e-7
 
 
 @dataclass
@@ -302,7 +307,7 @@ def solve_socp(d: SOCPData, settings: IPMSettings | None = None) -> IPMResult:
     t_start = time.perf_counter()
     ops = _Operators(d)
     cones = ops.cones
-    kkt = KKT(d)
+    kkt = KKT(d, window_tol=st.window_tol)
     S, C = d.S, d.C
     deg = S + C
     ops._tau_bound = d.side_bound  # replaced per iterate by τ·b

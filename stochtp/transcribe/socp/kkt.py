@@ -114,10 +114,14 @@ class KKT:
     Parameters
     ----------
     data : SOCPData
+    window_tol : float
+        The Schur complement's window (:meth:`_phi_green`): the steps over which an output's Green's
+        matrix stays above this fraction of its largest; ``0`` forms it whole (an exact Newton step).
     """
 
-    def __init__(self, data: SOCPData):
+    def __init__(self, data: SOCPData, window_tol: float = 1e-7):
         self.d = d = data
+        self.window_tol = float(window_tol)
         N = d.N
         self.Wmean = _stage_weights(*d.mean_weights, N)
         self.Wfl = _stage_weights(*d.fluct_weights, N)
@@ -172,7 +176,7 @@ class KKT:
 
         The cones are ordered by step.  ``T_j[g]`` (how the innovation of step ``j`` moves output ``g``)
         fades as ``k_g − j`` grows where the closed loop forgets; each step's term is formed only on the
-        outputs within the window ``W`` of steps where some ``‖T_j[g]‖`` is above ``1e-7`` of its largest
+        outputs within the window ``W`` of steps where some ``‖T_j[g]‖`` is above ``window_tol`` of its largest
         (the refinement of each solve against the exact operators makes up for what is dropped).  Ω's
         rows are formed when an output enters the window (one product over the basis functions born
         so far), then updated by each step's births."""
@@ -185,7 +189,7 @@ class KKT:
         T = self._alphas(ric, steps, d.g_c[cg], d.g_d[cg])  # (N, C, m)
         size = np.linalg.norm(T, axis=2)  # (N, C)
         top = size.max(axis=0)
-        seen = size >= 1e-7 * np.maximum(top, 1e-300)[None, :]
+        seen = size >= self.window_tol * np.maximum(top, 1e-300)[None, :]
         first = np.where(seen.any(axis=0), seen.argmax(axis=0), steps)
         window = int(np.max(steps - first)) if C else 0
         Lk = d.Lk

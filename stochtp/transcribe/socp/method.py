@@ -54,11 +54,10 @@ def solve_ipm(problem: StochasticLQ, N: int, lifting: Lifting | None = None, *, 
     lifting = lifting if lifting is not None else lift(problem, N)
     d = SOCPData(problem, N, lifting, x0_mean=x0_mean, cost_scale=cost_magnitude(problem, N, lifting, x0_mean))
     build_s = time.perf_counter() - t0
-    ipm_settings = IPMSettings()
-    if settings is not None and getattr(settings, "structured", None):
-        limit = settings.structured.get("max_seconds")
-        if limit is not None and np.isfinite(limit):
-            ipm_settings = IPMSettings(max_seconds=float(limit))
+    options = resolve_settings(settings).structured
+    limit = options["max_seconds"]
+    ipm_settings = IPMSettings(max_seconds=float(limit) if np.isfinite(limit) else None,
+                               window_tol=float(options["ipm_window_tol"]))
     from ..structured import _blas_controller  # noqa: PLC0415
 
     # BLAS on one thread: the Schur complement's factorisation and the Riccati passes' small products,
