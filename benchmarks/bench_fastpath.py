@@ -55,7 +55,10 @@ ROOT = Path(__file__).resolve().parent
 RESULTS = ROOT / "results"
 sys.path.insert(0, str(ROOT.parent / "tests"))
 
-METHODS = ("conic", "ipm", "structured", "auto", "riccati")
+METHODS = ("conic", "ipm", "structured", "auto", "riccati", "ipm_exact")
+#: Benchmark variants of a method: ``ipm_exact`` is ``ipm`` with exact Newton steps (the whole Schur
+#: complement, ``Settings.structured["ipm_window_tol"] = 0``), against its windowed default.
+VARIANTS = {"ipm_exact": ("ipm", {"ipm_window_tol": 0.0})}
 #: Single methods that solve the constrained problem: the fastest of them is what ``auto`` is held to.
 SINGLE = ("conic", "ipm", "structured")
 #: Relative cost difference to conic's above which a solution counts as wrong.
@@ -67,10 +70,13 @@ COST_RTOL = 1e-7
 def _settings(st, method: str, limit: float):
     """``st.Settings`` with every wall-time limit the method has set to ``limit`` seconds."""
     fields = {}
+    method, extra = VARIANTS.get(method, (method, {}))
+    if extra:
+        fields["structured"] = dict(extra)
     if method in ("conic", "auto"):
         fields["clarabel"] = {"time_limit": float(limit)}
     if method in ("structured", "ipm", "auto"):
-        fields["structured"] = {"max_seconds": float(limit)}
+        fields["structured"] = {**fields.get("structured", {}), "max_seconds": float(limit)}
     if method == "auto":
         fields["ipopt"] = {"max_wall_time": float(limit)}
     if "time_limit" in getattr(st.Settings, "__dataclass_fields__", {}):
@@ -99,7 +105,7 @@ def run_one(st, member, method: str, repeats: int, limit: float, repeat_below: f
         settings = _settings(st, method, limit)
         t0 = time.perf_counter()
         try:
-            sol = st.solve(problem, member.N, method=method, settings=settings)
+            sol = st.solve(problem, member.N, method=VARIANTS.get(method, (method,))[0], settings=settings)
             _ = sol.moments  # the means and variances every analysis starts from
             times.append(time.perf_counter() - t0)
             attempts = _attempts(sol)
@@ -209,7 +215,7 @@ class Worker:
 
 def _call_timeout(method: str, limit: float, repeats: int) -> float:
     """How long a call may take before its worker is stopped: the limits of every run it can make."""
-    runs = {"conic": 3, "ipm": 3, "structured": 1.5, "auto": 5, "riccati": 1}[method]
+    runs = {"conic": 3, "ipm": 3, "structured": 1.5, "auto": 5, "riccati": 1, "ipm_exact": 3}[method]
     return repeats * (runs * limit + 30.0) + 30.0
 
 
@@ -324,7 +330,7 @@ def main(argv=None) -> int:
     members = [get_member(n) for n in args.members] if args.members else subset(args.subset)
     if args.limit:
         members = members[:args.limit]
-    order = [m for m in ("riccati", "conic", "ipm", "structured", "auto") if m in args.methods]
+    order = [m for m in ("riccati", "conic", "ipm", "ipm_exact", "structured", "auto") if m in args.methods]
     rows: list[dict] = []
     w = Worker()
     t_start = time.perf_counter()

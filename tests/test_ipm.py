@@ -178,18 +178,22 @@ def test_auto_certifies_through_the_ipm_where_every_run_of_the_conic_path_stops_
 
 @pytest.mark.slow
 def test_an_input_pinned_at_the_apex_for_many_steps():
-    """``P[u1 ≤ 0] ≥ 0.9`` and ``P[0 ≤ u1] ≥ 0.9`` pin an input at the apex of its cones for 120 steps:
+    """``P[u1 ≤ 0] ≥ 0.9`` and ``P[0 ≤ u1] ≥ 0.9`` pin an input at the apex of its cones for 80 steps:
     their weights grow like 1/η² without bound, and through the pre-stabilised inputs they weigh the
-    states too.  The Riccati pass keeps its cost-to-go in Joseph's form, so they do not cancel in it;
-    the answer is the conic path's."""
+    states too.  The Riccati pass keeps its cost-to-go in Joseph's form, so they do not cancel in it.
+    The reference is independent: u1 = 0 is the only policy for the pinned input, so the optimum is the
+    conic path's on the problem without it (no apex there)."""
     from helpers.family import member
 
     m = member("pinned-904-N120")
-    sol = st.solve(m.problem, m.N, method="ipm")
-    ref = st.solve(m.problem, m.N, method="conic")
+    p, N = m.problem, 80
+    sol = st.solve(p, N, method="ipm")
     assert sol.stats.iterations <= 50
-    assert abs(sol.cost - ref.cost) <= 1e-7 * max(1.0, abs(ref.cost))
-    assert float(np.abs(sol.input_variance[:, 0]).max()) <= 1e-8 * max(1.0, float(sol.input_variance.max()))
+    assert float(np.abs(sol.input_mean[:, 0]).max()) <= 1e-8 and float(sol.input_variance[:, 0].max()) <= 1e-12
+    without = p.replace(B=np.asarray(p.B)[:, 1:], R=np.asarray(p.R)[1:, 1:], S=np.asarray(p.S)[:, 1:],
+                        r=np.asarray(p.r)[1:], chance=[st.Chance(input=0, lower=0.0, prob=0.8, rule=p.chance[2].rule)], input_names=None)
+    ref = st.solve(without, N, method="conic")
+    assert abs(sol.cost - ref.cost) <= 1e-7 * abs(ref.cost)
 
 
 def test_the_ipm_declines_a_problem_whose_arrays_would_not_fit():
