@@ -126,7 +126,7 @@ STRUCTURED = {"tol": 1e-10, "max_iter": 100, "apex_switch": 0.9, "line_search": 
               "max_outputs": 4000, "gap_tol": 1e-7,
               "backtracks": 8, "neighbourhood": 10.0, "stall": 25,
               "first_above": 0.25, "min_states": 6, "time": (3.6e-8, 3.4e-8, 2.1e-5), "moment_time": (6.5e-6, 2.6e-4),
-              "ipm_time": (2.7e-6, 3e-2, 0.3), "ipm_max_bytes": 2e9, "ipm_window_tol": 1e-7,
+              "ipm_time": (3.5e-7, 5.7e-6, 0.16), "ipm_max_bytes": 2e9, "ipm_window_tol": 1e-7,
               "max_seconds": math.inf}
 
 # field -> (default, kind); the order is the order of the documentation
@@ -520,9 +520,9 @@ class Settings:
         :func:`stochtp.solve.structured_seconds`)
         ``moment_time`` (``(6.5e-6, 2.6e-4)``, seconds ``r·N·n⁴ + s·N`` of the reduced NLP,
         :func:`stochtp.solve.moment_seconds`), fitted in ``benchmarks/bench_scale.py``, and
-        ``ipm_time`` (``(2.7e-6, 3e-2, 0.3)``, seconds ``a·W + b·N + c`` of ``method="ipm"`` with ``W``
-        the work of one pass over its coefficients, :func:`stochtp.solve.ipm_seconds`, fitted in
-        ``benchmarks/bench_fastpath.py``; ``ipm_max_bytes`` (``2e9``: ``method="ipm"`` declines, status
+        ``ipm_time`` (``(3.5e-7, 5.7e-6, 0.16)``, seconds ``a·W + b·p² + c`` of ``method="ipm"`` with ``W``
+        the work of one pass over its coefficients and ``p`` the constrained outputs,
+        :func:`stochtp.solve.ipm_seconds`, fitted on the family's runs of ``benchmarks/bench_fastpath.py``; ``ipm_max_bytes`` (``2e9``: ``method="ipm"`` declines, status
         ``TooLarge``, where its arrays are predicted to take more memory, :func:`stochtp.solve.ipm_bytes`,
         and ``auto`` does not run it), ``ipm_window_tol`` (``1e-7``: the window of its Schur complement, the
         steps over which an output's Green's matrix stays above this fraction of its largest, the rest made up

@@ -129,12 +129,14 @@ def structured_seconds(problem: StochasticLQ, N: int, settings: Settings | None 
 
 
 def ipm_seconds(problem: StochasticLQ, N: int, settings: Settings | None = None) -> float:
-    """The predicted time of ``method="ipm"``: ``a·W + b·N + c`` with ``W = n(n + m)·Σ_k L_k`` the work of
-    one pass over its coefficients (``L_k`` the basis functions born by step ``k``), the per-step
-    overhead of its passes and a constant; ``(a, b, c)`` is ``settings.structured["ipm_time"]``."""
+    """The predicted time of ``method="ipm"``: ``a·W + b·p² + c`` with ``W = n(n + m)·Σ_k L_k`` the work of
+    one pass over its coefficients (``L_k`` the basis functions born by step ``k``), ``p`` the constrained
+    outputs (rows × steps: its Schur complement is formed and factored in them) and a constant;
+    ``(a, b, c)`` is ``settings.structured["ipm_time"]``."""
     a, b, c = resolve_settings(settings).structured["ipm_time"]
     work = problem.n * (problem.n + problem.m) * causal_coefficients(problem, N)
-    return float(a * work + b * N + c)
+    outputs = sum(len(r.steps(N)) for r in problem.chance_rows)
+    return float(a * work + b * outputs ** 2 + c)
 
 
 def moment_seconds(problem: StochasticLQ, N: int, settings: Settings | None = None) -> float:

@@ -96,9 +96,9 @@ def test_the_time_limit_stops_the_conic_path_and_the_pce_nlp(method, status):
 
 def test_auto_with_a_time_limit_lists_every_attempt():
     # the conic path takes over a second here (two runs), a structured attempt of two iterations a
-    # fraction of that
+    # fraction of that; the ipm left out (its arrays allowed no memory)
     problem = _bench_scale().scale_problem(6, 2, 0)
-    cramped = {"max_iter": 2, "retry_line_search": False}
+    cramped = {"max_iter": 2, "retry_line_search": False, "ipm_max_bytes": 1.0}
     error, seconds = _timed(problem, 30, settings=st.Settings(structured=cramped, time_limit=0.8))
     _lists_its_attempts(error)
     outcomes = [(a.method, a.outcome) for a in error.attempts]
@@ -110,18 +110,25 @@ def test_auto_with_a_time_limit_lists_every_attempt():
 
 def test_each_attempt_is_budgeted_by_the_methods_after_it(monkeypatch):
     problem = _bench_scale().scale_problem(6, 2, 0)
-    settings = st.Settings(moment_first_above=0.0, structured={"first_above": 0.0})
-    chain = solve_module._chain(problem, 30, "auto", settings)
     s, m, c = (solve_module.structured_seconds(problem, 30), solve_module.moment_seconds(problem, 30),
                solve_module.conic_seconds(problem, 30))
-    assert s < m  # the structured method first, then the reduced NLP, the conic path's ladder, the ipm
-    assert solve_module.ipm_seconds(problem, 30) > c  # so the ipm comes after the ladder, as its rescue
+    assert s < m < c  # the structured method first, then the reduced NLP, then the conic path's ladder
+    # the ipm predicted slower than the conic path: after its ladder, as its rescue
+    settings = st.Settings(moment_first_above=0.0, structured={"first_above": 0.0, "ipm_time": (0.0, 0.0, 2 * c)})
+    chain = solve_module._chain(problem, 30, "auto", settings)
     assert [step.method for step in chain] == ["structured", "moment", "conic", "conic", "conic", "ipm"]
     assert chain[0].budget == max(min(m, c), solve_module.MIN_BUDGET)
     assert chain[1].budget == max(c, solve_module.MIN_BUDGET)
     assert all(step.budget == math.inf for step in chain[2:])
+    # predicted between the structured method and the reduced NLP: second, and the budget of the first
+    between = (s + m) / 2
+    settings = settings.replace(structured={"first_above": 0.0, "ipm_time": (0.0, 0.0, between)})
+    chain = solve_module._chain(problem, 30, "auto", settings)
+    assert [step.method for step in chain] == ["structured", "ipm", "moment", "conic", "conic", "conic"]
+    assert chain[0].budget == max(between, solve_module.MIN_BUDGET)
+    assert chain[1].budget == max(m, solve_module.MIN_BUDGET)
     monkeypatch.setattr(solve_module, "MIN_BUDGET", 0.0)
-    assert solve_module._chain(problem, 30, "auto", settings)[1].budget == c
+    assert solve_module._chain(problem, 30, "auto", settings)[2].budget == c
     # no auto: one method, no budget
     assert [(x.method, x.budget) for x in solve_module._chain(problem, 30, "structured", settings)] == \
         [("structured", math.inf)]

@@ -36,7 +36,7 @@ def test_auto_solves_the_mass_spring_damper_at_the_reference_optimum(N):
     sol = st.solve(problem, N)
     status, cost = reference(problem, N)
     assert status == "optimal"
-    assert sol.stats["method"] == "conic" and len(sol.stats["attempts"]) == 1
+    assert sol.stats["method"] in ("conic", "ipm") and len(sol.stats["attempts"]) == 1  # one convex run
     assert abs(sol.cost - cost) <= 1e-7 * abs(cost)
     assert sol.stats["check"]["chance_violation"] <= 1e-9
 

@@ -448,11 +448,13 @@ def test_auto_runs_structured_first_where_the_conic_path_is_slow():
     sol = st.solve(problem, 30)
     first = sol.stats["attempts"][0]
     assert first.method == "structured" and first.outcome == "accepted"
-    off = st.solve(problem, 30, settings=st.Settings(structured={"first_above": math.inf}))
+    # neither the structured method nor the ipm (predicted slower than the conic path): the conic path alone
+    off = st.solve(problem, 30, settings=st.Settings(structured={"first_above": math.inf,
+                                                                 "ipm_time": (0.0, 0.0, 1e9)}))
     assert {a.method for a in off.stats["attempts"]} == {"conic"}
     assert _relerr(sol.cost, off.cost) <= REL
-    few = st.examples.four_tank()  # four states: the conic path, as before
-    assert {a.method for a in st.solve(few, 30).stats["attempts"]} == {"conic"}
+    few = st.examples.four_tank()  # four states: no structured attempt
+    assert "structured" not in {a.method for a in st.solve(few, 30).stats["attempts"]}
 
 
 def test_a_structured_attempt_that_does_not_converge_is_recorded_and_followed():
