@@ -494,7 +494,10 @@ FASTPATH_INTRO = (
     "path's answer. A method *converged* on a feasible member when it returned conic's cost to 1e-7; it "
     "*certified* an infeasible one when it raised `InfeasibleError`. Each call has a wall-time limit; the "
     "ratios are to the Riccati solve of the same problem without its chance constraints and to the fastest "
-    "single method (`conic` or `structured`) on that member.")
+    "single method (`conic`, `ipm` or `structured`, solved) on that member. `ipm_exact` is `ipm` with exact "
+    "Newton steps (its whole Schur complement, `Settings.structured[\"ipm_window_tol\"] = 0`), against the "
+    "windowed default whose dropped terms the refinement makes up for. Where the conic path was not run on a "
+    "subset, the cost errors are against the conic runs of the same members in another file of the same day.")
 
 _FASTPATH_COLUMNS = {
     "method": "method", "feasible": "feasible", "converged": "converged", "share_converged": "share converged",
@@ -543,9 +546,10 @@ def _fastpath_tables(raw: pd.DataFrame, summary: pd.DataFrame) -> list[str]:
 @page("fastpath", "The fast path on the test family")
 def fastpath_page(results: Path, plots: Plots) -> str:
     title, command = PAGES["fastpath"][0], "python benchmarks/bench_fastpath.py"
-    sources = ["fastpath.csv", "fastpath_summary.csv", "fastpath_before.csv", "fastpath_before_summary.csv"]
-    runs = [(name, label) for name, label in (("fastpath", "Now"), ("fastpath_before", "Before the rewrite"))
-            if have(results, [f"{name}_summary.csv"])]
+    named = (("fastpath", "Small members"), ("fastpath_medium", "Medium members"),
+             ("fastpath_n10_N400", "n = 10, N = 400"), ("fastpath_before", "Before the rewrite"))
+    sources = [f"{name}{end}" for name, _ in named for end in (".csv", "_summary.csv")]
+    runs = [(name, label) for name, label in named if have(results, [f"{name}_summary.csv"])]
     if not runs:
         return missing(title, command, sources, FASTPATH_INTRO)
     lines = header(title, command, sources, FASTPATH_INTRO)

@@ -30,41 +30,66 @@ __all__ = ["weighted_riccati", "closed_loop_covariances", "green_pass", "newton_
 _LOG = logging.getLogger("stochtp")
 
 
+def _cholesky(G, L, eps, delta):
+    """``G = L L'`` (lower) for a small symmetric ``G``, with Clarabel's dynamic regularisation: a pivot
+    at or below ``eps`` times its diagonal entry (every digit of it lost) is replaced by ``delta`` times
+    it (times the largest diagonal entry where that is not positive).  Returns how many pivots were
+    replaced; with ``delta ≤ 0`` none is, and ``-1`` says that ``G`` is not positive definite to working
+    precision."""
+    m = G.shape[0]
+    replaced = 0
+    top = 1e-300
+    for j in range(m):
+        top = max(top, abs(G[j, j]))
+    for j in range(m):
+        s = G[j, j]
+        own = G[j, j] if G[j, j] > 0.0 else top
+        for p in range(j):
+            s -= L[j, p] * L[j, p]
+        if not s > eps * own:
+            if not delta > 0.0:
+                return -1
+            s = delta * own
+            replaced += 1
+        L[j, j] = np.sqrt(s)
+        for i in range(j + 1, m):
+            s = G[i, j]
+            for p in range(j):
+                s -= L[i, p] * L[j, p]
+            L[i, j] = s / L[j, j]
+        for i in range(j):
+            L[i, j] = 0.0
+    return replaced
+
+
+def _cholesky_solve(L, R):
+    """``(L L')⁻¹ R`` by forward and back substitution (backward stable, unlike an explicit inverse)."""
+    m, c = R.shape
+    X = R.copy()
+    for col in range(c):
+        for i in range(m):
+            s = X[i, col]
+            for p in range(i):
+                s -= L[i, p] * X[p, col]
+            X[i, col] = s / L[i, i]
+        for i in range(m - 1, -1, -1):
+            s = X[i, col]
+            for p in range(i + 1, m):
+                s -= L[p, i] * X[p, col]
+            X[i, col] = s / L[i, i]
+    return X
+
+
 def _solve_spd(G, rhs):
     """``G⁻¹ rhs`` for a small symmetric ``G``: Cholesky, or LU with partial pivoting where ``G`` is
     not positive definite to working precision.  Returns ``(X, ok)``; ``ok`` is False if ``G`` is
     singular (a zero pivot)."""
     m = G.shape[0]
     L = np.zeros((m, m))
-    spd = True
-    for j in range(m):
-        s = G[j, j]
-        for k in range(j):
-            s -= L[j, k] * L[j, k]
-        if not s > 0.0:
-            spd = False
-            break
-        L[j, j] = np.sqrt(s)
-        for i in range(j + 1, m):
-            s = G[i, j]
-            for k in range(j):
-                s -= L[i, k] * L[j, k]
-            L[i, j] = s / L[j, j]
+    if _cholesky(G, L, 0.0, 0.0) == 0:
+        return _cholesky_solve(L, rhs), True
     X = rhs.copy()
     cols = X.shape[1]
-    if spd:
-        for c in range(cols):
-            for i in range(m):  # L y = b
-                s = X[i, c]
-                for k in range(i):
-                    s -= L[i, k] * X[k, c]
-                X[i, c] = s / L[i, i]
-            for i in range(m - 1, -1, -1):  # L' x = y
-                s = X[i, c]
-                for k in range(i + 1, m):
-                    s -= L[k, i] * X[k, c]
-                X[i, c] = s / L[i, i]
-        return X, True
     U = G.copy()
     for j in range(m):
         piv = j
@@ -325,7 +350,7 @@ def forward_affine(Acl, offset, x0):
 # --- compiled on first call ---------------------------------------------------------------------------
 
 #: Compiled functions the kernels call (numba resolves them when it compiles a kernel).
-_HELPERS = ("_solve_spd", "_trace_product")
+_HELPERS = ("_cholesky", "_cholesky_solve", "_solve_spd", "_trace_product")
 
 _LOCK = threading.Lock()
 _JIT = None

@@ -13,13 +13,33 @@ from __future__ import annotations
 
 import numpy as np
 
+from ... import _kernels
 from ..._kernels import Kernel, _jit
+
+
+def _add_rows(t, coeffs, arr, start, stride, sign):
+    """``t += sign·Σ_j coeffs[j]·arr[start + j·stride : start + j·stride + len(t)]``: a combination of the
+    rows of one step's block (every pass below is made of these)."""
+    w = t.size
+    for j in range(coeffs.size):
+        a = sign * coeffs[j]
+        if a != 0.0:
+            src = arr[start + j * stride:start + j * stride + w]
+            for b in range(w):
+                t[b] += a * src[b]
+
+
+def _axpy(t, a, v):
+    """``t += a·v``."""
+    if a != 0.0:
+        for b in range(t.size):
+            t[b] += a * v[b]
 
 
 def simulate(A, B, initial, dist, tau, Lk, x_off, u_off, u, x):
     """``x ← X(u, τ)``: ``X_{k+1}[:, :L_k] = A X_k + B U_k`` (plus ``τ·dist_k`` on the mean), the basis
     functions born at ``k + 1`` entering at ``τ·initial``; ``X_0 = τ·initial[:, :L_0]``."""
-    n, m = B.shape
+    n = A.shape[0]
     N = Lk.size - 1
     L0 = Lk[0]
     for i in range(n):
@@ -27,61 +47,34 @@ def simulate(A, B, initial, dist, tau, Lk, x_off, u_off, u, x):
     tmp = np.empty(Lk[N])
     for k in range(N):
         L, Ln = Lk[k], Lk[k + 1]
-        ox, on, ou = x_off[k], x_off[k + 1], u_off[k]
         t = tmp[:L]
         for i in range(n):
             t[:] = 0.0
-            for j in range(n):
-                a = A[i, j]
-                if a != 0.0:
-                    src = x[ox + j * L:ox + (j + 1) * L]
-                    for b in range(L):
-                        t[b] += a * src[b]
-            for j in range(m):
-                a = B[i, j]
-                if a != 0.0:
-                    src = u[ou + j * L:ou + (j + 1) * L]
-                    for b in range(L):
-                        t[b] += a * src[b]
+            _add_rows(t, A[i], x, x_off[k], L, 1.0)
+            _add_rows(t, B[i], u, u_off[k], L, 1.0)
             t[0] += tau * dist[k, i]
-            row = on + i * Ln
+            row = x_off[k + 1] + i * Ln
             x[row:row + L] = t
             x[row + L:row + Ln] = tau * initial[i, L:Ln]
 
+
 def outputs(gc, gd, grp_ptr, grp_idx, cone_of_group, cone_start, Lk, x_off, u_off, x, u, mean, body):
     """``mean[g] ← ȳ_g`` and the cone bodies ``r_g`` of ``c_g'X_k + d_g'U_k`` (``d`` absent at ``N``)."""
-    n, m = gc.shape[1], gd.shape[1]
     N = Lk.size - 1
+    tmp = np.empty(Lk[N])
     for k in range(N + 1):
         L = Lk[k]
+        y = tmp[:L]  # the group's output on every basis function born by k
         for p in range(grp_ptr[k], grp_ptr[k + 1]):
             g = grp_idx[p]
+            y[:] = 0.0
+            _add_rows(y, gc[g], x, x_off[k], L, 1.0)
+            if k < N:
+                _add_rows(y, gd[g], u, u_off[k], L, 1.0)
+            mean[g] = y[0]
             c = cone_of_group[g]
-            acc = 0.0
-            for i in range(n):
-                acc += gc[g, i] * x[x_off[k] + i * L]
-            if k < N:
-                for j in range(m):
-                    acc += gd[g, j] * u[u_off[k] + j * L]
-            mean[g] = acc
-            if c < 0:
-                continue
-            s0 = cone_start[c] - 1  # body entry of basis function b ≥ 1
-            for b in range(1, L):
-                body[s0 + b] = 0.0
-            for i in range(n):
-                w = gc[g, i]
-                if w != 0.0:
-                    src = x_off[k] + i * L
-                    for b in range(1, L):
-                        body[s0 + b] += w * x[src + b]
-            if k < N:
-                for j in range(m):
-                    w = gd[g, j]
-                    if w != 0.0:
-                        src = u_off[k] + j * L
-                        for b in range(1, L):
-                            body[s0 + b] += w * u[src + b]
+            if c >= 0:
+                body[cone_start[c]:cone_start[c] + L - 1] = y[1:]
 
 
 def output_terms(gc, gd, grp_ptr, grp_idx, cone_of_group, cone_start, Lk, x_off, u_off, mean_w, body_w,
@@ -91,31 +84,22 @@ def output_terms(gc, gd, grp_ptr, grp_idx, cone_of_group, cone_start, Lk, x_off,
     N = Lk.size - 1
     qx[:] = 0.0
     ru[:] = 0.0
+    tmp = np.empty(Lk[N])
     for k in range(N + 1):
         L = Lk[k]
+        f = tmp[:L]  # the group's weights on its output's basis functions
         for p in range(grp_ptr[k], grp_ptr[k + 1]):
             g = grp_idx[p]
             c = cone_of_group[g]
-            s0 = cone_start[c] - 1 if c >= 0 else 0
+            f[:] = 0.0
+            f[0] = mean_w[g]
+            if c >= 0:
+                f[1:] = body_w[cone_start[c]:cone_start[c] + L - 1]
             for i in range(n):
-                w = gc[g, i]
-                if w == 0.0:
-                    continue
-                dst = x_off[k] + i * L
-                qx[dst] += w * mean_w[g]
-                if c >= 0:
-                    for b in range(1, L):
-                        qx[dst + b] += w * body_w[s0 + b]
+                _axpy(qx[x_off[k] + i * L:x_off[k] + (i + 1) * L], gc[g, i], f)
             if k < N:
                 for j in range(m):
-                    w = gd[g, j]
-                    if w == 0.0:
-                        continue
-                    dst = u_off[k] + j * L
-                    ru[dst] += w * mean_w[g]
-                    if c >= 0:
-                        for b in range(1, L):
-                            ru[dst + b] += w * body_w[s0 + b]
+                    _axpy(ru[u_off[k] + j * L:u_off[k] + (j + 1) * L], gd[g, j], f)
 
 
 def adjoint(A, B, Lk, x_off, u_off, qx, ru, grad, lam):
@@ -126,26 +110,17 @@ def adjoint(A, B, Lk, x_off, u_off, qx, ru, grad, lam):
     tmp = np.empty(Lk[N])
     for k in range(N - 1, -1, -1):
         L, Ln = Lk[k], Lk[k + 1]
-        ox, on, ou = x_off[k], x_off[k + 1], u_off[k]
+        ox, ou = x_off[k], u_off[k]
         t = tmp[:L]
         for i in range(n):
             t[:] = qx[ox + i * L:ox + (i + 1) * L]
-            for r in range(n):
-                a = A[r, i]
-                if a != 0.0:
-                    src = lam[on + r * Ln:on + r * Ln + L]
-                    for b in range(L):
-                        t[b] += a * src[b]
+            _add_rows(t, A[:, i], lam, x_off[k + 1], Ln, 1.0)
             lam[ox + i * L:ox + (i + 1) * L] = t
         for j in range(m):
             t[:] = ru[ou + j * L:ou + (j + 1) * L]
-            for r in range(n):
-                a = B[r, j]
-                if a != 0.0:
-                    src = lam[on + r * Ln:on + r * Ln + L]
-                    for b in range(L):
-                        t[b] += a * src[b]
+            _add_rows(t, B[:, j], lam, x_off[k + 1], Ln, 1.0)
             grad[ou + j * L:ou + (j + 1) * L] = t
+
 
 def _quad_step(Q, R, S, X, U, ox, ou, L, lo, hi, gx, gu, tmp):
     """``gx = Q X + S U``, ``gu = S'X + R U`` on the columns ``[lo, hi)`` of one step's blocks; returns
@@ -153,29 +128,20 @@ def _quad_step(Q, R, S, X, U, ox, ou, L, lo, hi, gx, gu, tmp):
     n, m = S.shape
     J = 0.0
     t = tmp[:hi - lo]
-    for i in range(n + m):
+    for i in range(n):
         t[:] = 0.0
-        for j in range(n):
-            a = Q[i, j] if i < n else S[j, i - n]
-            if a != 0.0:
-                src = X[ox + j * L + lo:ox + j * L + hi]
-                for b in range(hi - lo):
-                    t[b] += a * src[b]
-        for j in range(m):
-            a = S[i, j] if i < n else R[i - n, j]
-            if a != 0.0:
-                src = U[ou + j * L + lo:ou + j * L + hi]
-                for b in range(hi - lo):
-                    t[b] += a * src[b]
-        if i < n:
-            own = X[ox + i * L + lo:ox + i * L + hi]
-            gx[ox + i * L + lo:ox + i * L + hi] = t
-        else:
-            own = U[ou + (i - n) * L + lo:ou + (i - n) * L + hi]
-            gu[ou + (i - n) * L + lo:ou + (i - n) * L + hi] = t
-        for b in range(hi - lo):
-            J += t[b] * own[b]
+        _add_rows(t, Q[i], X, ox + lo, L, 1.0)
+        _add_rows(t, S[i], U, ou + lo, L, 1.0)
+        gx[ox + i * L + lo:ox + i * L + hi] = t
+        J += np.dot(t, X[ox + i * L + lo:ox + i * L + hi])
+    for i in range(m):
+        t[:] = 0.0
+        _add_rows(t, S[:, i], X, ox + lo, L, 1.0)
+        _add_rows(t, R[i], U, ou + lo, L, 1.0)
+        gu[ou + i * L + lo:ou + i * L + hi] = t
+        J += np.dot(t, U[ou + i * L + lo:ou + i * L + hi])
     return J
+
 
 def cost_terms(Qm, Rm, Sm, Qt, Rt, St, Qf, q_lin, r_lin, qf_lin, tau, Lk, x_off, u_off, x, u, qx, ru):
     """``(qx, ru) ←`` the cost's partial derivatives; returns the cost ``J`` (the mean column weighed by
@@ -188,79 +154,23 @@ def cost_terms(Qm, Rm, Sm, Qt, Rt, St, Qf, q_lin, r_lin, qf_lin, tau, Lk, x_off,
         L, ox, ou = Lk[k], x_off[k], u_off[k]
         J += _quad_step(Qm, Rm, Sm, x, u, ox, ou, L, 0, 1, qx, ru, tmp)
         J += _quad_step(Qt, Rt, St, x, u, ox, ou, L, 1, L, qx, ru, tmp)
-        for i in range(n):
-            J += tau * q_lin[i] * x[ox + i * L]
-        for j in range(m):
-            J += tau * r_lin[j] * u[ou + j * L]
         qx[ox:ox + n * L] *= 2.0
         ru[ou:ou + m * L] *= 2.0
         for i in range(n):
+            J += tau * q_lin[i] * x[ox + i * L]
             qx[ox + i * L] += tau * q_lin[i]
         for j in range(m):
+            J += tau * r_lin[j] * u[ou + j * L]
             ru[ou + j * L] += tau * r_lin[j]
     L, ox = Lk[N], x_off[N]
     t = tmp[:L]
     for i in range(n):
         t[:] = 0.0
-        for j in range(n):
-            a = Qf[i, j]
-            if a != 0.0:
-                src = x[ox + j * L:ox + (j + 1) * L]
-                for b in range(L):
-                    t[b] += a * src[b]
-        own = x[ox + i * L:ox + (i + 1) * L]
-        for b in range(L):
-            J += t[b] * own[b]
+        _add_rows(t, Qf[i], x, ox, L, 1.0)
+        J += np.dot(t, x[ox + i * L:ox + (i + 1) * L]) + tau * qf_lin[i] * x[ox + i * L]
         qx[ox + i * L:ox + (i + 1) * L] = 2.0 * t
-        J += tau * qf_lin[i] * x[ox + i * L]
         qx[ox + i * L] += tau * qf_lin[i]
     return J
-
-def _cholesky(G, Lc, eps, delta):
-    """``G = Lc Lc'`` (lower) with dynamic regularisation, as Clarabel's LDL does: a pivot at or below
-    ``eps`` times its diagonal entry is replaced by ``delta`` times it (``delta`` times the largest
-    diagonal entry where that is not positive).  Returns how many were."""
-    m = G.shape[0]
-    replaced = 0
-    top = 1e-300
-    for j in range(m):
-        top = max(top, abs(G[j, j]))
-    for j in range(m):
-        s = G[j, j]
-        own = G[j, j] if G[j, j] > 0.0 else top
-        for p in range(j):
-            s -= Lc[j, p] * Lc[j, p]
-        if not s > eps * own:
-            s = delta * own
-            replaced += 1
-        Lc[j, j] = np.sqrt(s)
-        for i in range(j + 1, m):
-            s = G[i, j]
-            for p in range(j):
-                s -= Lc[i, p] * Lc[j, p]
-            Lc[i, j] = s / Lc[j, j]
-        for i in range(j):
-            Lc[i, j] = 0.0
-    return replaced
-
-
-def _chol_solve(Lc, R):
-    """``(Lc Lc')⁻¹ R`` by forward and back substitution (backward stable, unlike an explicit
-    inverse)."""
-    m, c = R.shape
-    X = R.copy()
-    for col in range(c):
-        for i in range(m):
-            s = X[i, col]
-            for p in range(i):
-                s -= Lc[i, p] * X[p, col]
-            X[i, col] = s / Lc[i, i]
-        for i in range(m - 1, -1, -1):
-            s = X[i, col]
-            for p in range(i + 1, m):
-                s -= Lc[p, i] * X[p, col]
-            X[i, col] = s / Lc[i, i]
-    return X
 
 
 def riccati_factor(A, B, W, WN, row_ptr, row_vec, row_w, K, Acl, Ginv):
@@ -294,8 +204,8 @@ def riccati_factor(A, B, W, WN, row_ptr, row_vec, row_w, K, Acl, Ginv):
                     M[i, j] += w * g[i] * g[j]
         G = 0.5 * (M[n:, n:] + M[n:, n:].T)
         replaced += _cholesky(G, Lc, 1e-14, 1e-8)
-        Kk = _chol_solve(Lc, np.ascontiguousarray(M[n:, :n]))
-        Gi = _chol_solve(Lc, eye)
+        Kk = _cholesky_solve(Lc, np.ascontiguousarray(M[n:, :n]))
+        Gi = _cholesky_solve(Lc, eye)
         K[k] = Kk
         Ak = A - B @ Kk
         Acl[k] = Ak
@@ -325,50 +235,33 @@ def riccati_solve(A, B, K, Acl, Ginv, Lk, x_off, u_off, lo, cap, qx, ru, x, u, k
     n, m = B.shape
     N = Lk.size - 1
     top = max(min(Lk[N], cap) - lo, 0)
-    p = np.zeros((n, top))  # the costate p_{k+1} on the columns alive at k + 1
-    pn = np.zeros((n, top))
-    g = np.zeros((m, top))
+    p = np.zeros(n * top)  # the costate p_{k+1} on the columns alive at k + 1, row-major (n, w_{k+1})
+    pn = np.zeros(n * top)
+    g = np.zeros(m * top)
     t = np.empty(top)
     for i in range(n):
-        p[i, :top] = qx[x_off[N] + i * Lk[N] + lo:x_off[N] + i * Lk[N] + lo + top]
+        p[i * top:(i + 1) * top] = qx[x_off[N] + i * Lk[N] + lo:x_off[N] + i * Lk[N] + lo + top]
+    wp = top
     # backward: p_k = qx_k + A_cl'p_{k+1} − K'r_k, feedforwards G⁻¹(r_k + B'p_{k+1})
     for k in range(N - 1, -1, -1):
         L = Lk[k]
         w = max(min(L, cap) - lo, 0)
-        ox, ou = x_off[k], u_off[k]
+        ox, ou = x_off[k] + lo, u_off[k] + lo
         for j in range(m):
-            gj = g[j, :w]
-            gj[:] = ru[ou + j * L + lo:ou + j * L + lo + w]
-            for r in range(n):
-                a = B[r, j]
-                if a != 0.0:
-                    pr = p[r, :w]
-                    for b in range(w):
-                        gj[b] += a * pr[b]
+            gj = g[j * w:(j + 1) * w]
+            gj[:] = ru[ou + j * L:ou + j * L + w]
+            _add_rows(gj, B[:, j], p, 0, wp, 1.0)
         for j in range(m):
-            t[:w] = 0.0
-            for i in range(m):
-                a = Ginv[k, j, i]
-                gi = g[i, :w]
-                for b in range(w):
-                    t[b] += a * gi[b]
-            kff[ou + j * L + lo:ou + j * L + lo + w] = t[:w]
+            tw = t[:w]
+            tw[:] = 0.0
+            _add_rows(tw, Ginv[k, j], g, 0, w, 1.0)
+            kff[ou + j * L:ou + j * L + w] = tw
         for i in range(n):
-            q = pn[i, :w]
-            q[:] = qx[ox + i * L + lo:ox + i * L + lo + w]
-            for r in range(n):
-                a = Acl[k, r, i]
-                if a != 0.0:
-                    pr = p[r, :w]
-                    for b in range(w):
-                        q[b] += a * pr[b]
-            for j in range(m):
-                a = K[k, j, i]
-                if a != 0.0:
-                    rj = ru[ou + j * L + lo:ou + j * L + lo + w]
-                    for b in range(w):
-                        q[b] -= a * rj[b]
-        p, pn = pn, p
+            q = pn[i * w:(i + 1) * w]
+            q[:] = qx[ox + i * L:ox + i * L + w]
+            _add_rows(q, Acl[k, :, i], p, 0, wp, 1.0)
+            _add_rows(q, K[k, :, i], ru, ou, L, -1.0)
+        p, pn, wp = pn, p, w
     # forward: x_k from zero at birth, u_k = −K_k x_k − kff_k
     L0 = Lk[0]
     w0 = max(min(L0, cap) - lo, 0)
@@ -377,33 +270,19 @@ def riccati_solve(A, B, K, Acl, Ginv, Lk, x_off, u_off, lo, cap, qx, ru, x, u, k
     for k in range(N):
         L, Ln = Lk[k], Lk[k + 1]
         w, wn = max(min(L, cap) - lo, 0), max(min(Ln, cap) - lo, 0)
-        ox, ou, on = x_off[k], u_off[k], x_off[k + 1]
+        ox, ou, on = x_off[k] + lo, u_off[k] + lo, x_off[k + 1] + lo
         tw = t[:w]
         for j in range(m):
-            tw[:] = kff[ou + j * L + lo:ou + j * L + lo + w]
-            for i in range(n):
-                a = K[k, j, i]
-                if a != 0.0:
-                    xi = x[ox + i * L + lo:ox + i * L + lo + w]
-                    for b in range(w):
-                        tw[b] += a * xi[b]
-            u[ou + j * L + lo:ou + j * L + lo + w] = -tw
+            tw[:] = 0.0
+            _add_rows(tw, K[k, j], x, ox, L, 1.0)
+            u[ou + j * L:ou + j * L + w] = -tw - kff[ou + j * L:ou + j * L + w]
         for i in range(n):
             tw[:] = 0.0
-            for r in range(n):
-                a = A[i, r]
-                if a != 0.0:
-                    xr = x[ox + r * L + lo:ox + r * L + lo + w]
-                    for b in range(w):
-                        tw[b] += a * xr[b]
-            for j in range(m):
-                a = B[i, j]
-                if a != 0.0:
-                    uj = u[ou + j * L + lo:ou + j * L + lo + w]
-                    for b in range(w):
-                        tw[b] += a * uj[b]
-            x[on + i * Ln + lo:on + i * Ln + lo + w] = tw
-            x[on + i * Ln + lo + w:on + i * Ln + lo + wn] = 0.0
+            _add_rows(tw, A[i], x, ox, L, 1.0)
+            _add_rows(tw, B[i], u, ou, L, 1.0)
+            x[on + i * Ln:on + i * Ln + w] = tw
+            x[on + i * Ln + w:on + i * Ln + wn] = 0.0
+
 
 def add_hadamard_block(out, T, Y, Omega, lo, hi):
     """``out[lo:hi, lo:hi] += (T Y') ∘ Ω[lo:hi, lo:hi]`` for ``T``, ``Y`` of shape ``(C, m)``, formed on
@@ -420,8 +299,10 @@ def add_hadamard_block(out, T, Y, Omega, lo, hi):
                 out[j, i] += v
 
 
-#: Compiled functions the kernels call (compiled with the first kernel).
-_HELPERS = ("_quad_step", "_cholesky", "_chol_solve")
+#: Compiled functions the kernels call (compiled with the first kernel): this module's own, and the
+#: factorisation of :mod:`stochtp._kernels`.
+_HELPERS = ("_axpy", "_add_rows", "_quad_step")
+_SHARED = ("_cholesky", "_cholesky_solve")
 
 
 class _Kernel(Kernel):
@@ -430,13 +311,19 @@ class _Kernel(Kernel):
     @property
     def dispatcher(self):
         if self._dispatcher is None:
-            jit = _jit()
+            jit = _jit()  # compiles stochtp._kernels' helpers
             module = globals()
             for name in _HELPERS:
                 if not hasattr(module[name], "py_func"):
                     module[name] = jit(module[name])
+            for name in _SHARED:
+                module[name] = getattr(_kernels, name)
             self._dispatcher = jit(self.py_func)
         return self._dispatcher
+
+
+_cholesky = _kernels._cholesky
+_cholesky_solve = _kernels._cholesky_solve
 
 
 simulate = _Kernel(simulate, writes=(9,))
