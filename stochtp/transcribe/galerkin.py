@@ -152,24 +152,31 @@ class _Algebra:
             self._pairs[key] = terms
         return self._pairs[key]
 
-    def _plan(self, ka: tuple, kb: tuple):
-        key = (ka, kb)
+    def _plan(self, ka: tuple, kb: tuple, cap: int | None):
+        key = (ka, kb, cap)
         if key not in self._plans:
             where: dict = {}
             left, right, rows, vals = [], [], [], []
             for i, ia in enumerate(ka):
                 for j, ib in enumerate(kb):
                     for ic, t in self.expand(ia, ib):
+                        if cap is not None and sum(e for _, e in ic) > cap:
+                            continue
                         left.append(i)
                         right.append(j)
                         rows.append(where.setdefault(ic, len(where)))
                         vals.append(t)
+            if not where:
+                where[()] = 0
             S = sp.csc_matrix((vals, (rows, np.arange(len(vals)))), shape=(len(where), len(vals)))
             self._plans[key] = (tuple(where), left, right, to_casadi(S))
         return self._plans[key]
 
-    def mul(self, a: Expansion, b: Expansion) -> Expansion:
-        keys, left, right, S = self._plan(a.keys, b.keys)
+    def mul(self, a: Expansion, b: Expansion, cap: int | None = None) -> Expansion:
+        """``a·b`` exactly, keeping only the terms of total degree ``≤ cap`` (all when ``None``)."""
+        keys, left, right, S = self._plan(a.keys, b.keys, cap)
+        if not left:
+            return Expansion(keys, ca.DM([0.0]))
         return Expansion(keys, ca.mtimes(S, a.vec[left] * b.vec[right]))
 
     def add(self, a: Expansion, b: Expansion, sign: float = 1.0) -> Expansion:
@@ -190,31 +197,116 @@ class _Algebra:
     def scale(a: Expansion, s: float) -> Expansion:
         return Expansion(a.keys, s * a.vec)
 
-    def power(self, a: Expansion, p: int) -> Expansion:
-        out, base = Expansion(((),), ca.DM([1.0])), a
+    def power(self, a: Expansion, p: int, cap: int | None = None) -> Expansion:
+        """``a**p`` by repeated squaring; the last product keeps the terms of degree ``≤ cap``."""
+        out, base = None, a
         while p:
             if p & 1:
-                out = self.mul(out, base)
+                out = base if out is None else self.mul(out, base, cap if p == 1 else None)
             p >>= 1
             if p:
                 base = self.mul(base, base)
-        return out
+        return Expansion(((),), ca.DM([1.0])) if out is None else out
 
 
-def interpret(F: ca.Function, inputs: list[list[Expansion]], alg: _Algebra) -> list[list[Expansion]]:
-    """Evaluate an SX function (checked polynomial) on chaos expansions: one list of expansions per
-    input (one per entry), the same for the outputs."""
+def _degree(e: Expansion) -> int:
+    return max(sum(d for _, d in key) for key in e.keys)
+
+
+def _needs(F: ca.Function, inputs: list[list[Expansion]], cap: int | None) -> list:
+    """The degree to which each instruction's result is needed, for outputs needed to ``cap``.
+
+    A term of degree ``p`` times one of degree ``q`` has components of total degree at least
+    ``|p − q|`` only (``E[ψ_a ψ_b ψ_c] = 0`` unless ``|a_g − b_g| ≤ c_g`` in every germ ``g``), so
+    where a product ``r = a·b`` is needed to degree ``D``, ``a`` is needed to ``D + deg b`` and its
+    terms above that contribute nothing: dropping them, and the product's terms above ``D``,
+    keeps every needed coefficient exact.  ``a**p`` needs ``a`` to ``D + (p − 1) deg a``; sums pass
+    the need on.  ``cap = None``: no cap.  CasADi reuses the registers of its work vector, so the
+    needs are per instruction (``-1``: the result is not used)."""
+    n = F.n_instructions()
+    if cap is None:
+        return [None] * n
     exprs = None
+    deg: dict[int, int] = {}
+    const: dict[int, float] = {}
+    argdeg = []
+    for k in range(n):
+        op = F.instruction_id(k)
+        i, o = F.instruction_input(k), F.instruction_output(k)
+        args = [] if op in (ca.OP_INPUT, ca.OP_CONST) else [deg.get(j, 0) for j in i]
+        argdeg.append(args)
+        if op == ca.OP_OUTPUT:
+            continue
+        const.pop(o[0], None)
+        if op == ca.OP_INPUT:
+            d = _degree(inputs[i[0]][i[1]])
+        elif op == ca.OP_CONST:
+            d = 0
+            const[o[0]] = float(F.instruction_constant(k))
+        elif all(a == 0 for a in args):
+            if exprs is None:
+                exprs = F.instructions_sx()
+            d = 0
+            if all(j in const for j in i):
+                const[o[0]] = float(ca.evalf(exprs[k]))
+        elif op in (ca.OP_ADD, ca.OP_SUB):
+            d = max(args)
+        elif op == ca.OP_MUL:
+            d = args[0] + args[1]
+        elif op == ca.OP_SQ:
+            d = 2 * args[0]
+        elif op in (ca.OP_POW, ca.OP_CONSTPOW):
+            d = args[0] * int(const[i[1]])
+        else:  # negation, doubling, division by a constant
+            d = args[0]
+        deg[o[0]] = d
+        argdeg[k] = (args, int(const[i[1]]) if op in (ca.OP_POW, ca.OP_CONSTPOW) and i[1] in const else 1)
+    need: dict[int, int] = {}
+    out = [-1] * n
+    for k in range(n - 1, -1, -1):
+        op = F.instruction_id(k)
+        i, o = F.instruction_input(k), F.instruction_output(k)
+        if op == ca.OP_OUTPUT:
+            need[i[0]] = max(need.get(i[0], -1), cap)
+            continue
+        D = need.pop(o[0], -1)
+        out[k] = D
+        if D < 0 or op in (ca.OP_INPUT, ca.OP_CONST):
+            continue
+        args, p = argdeg[k]
+        if op == ca.OP_MUL:
+            pass_on = [D + args[1], D + args[0]]
+        elif op == ca.OP_SQ:
+            pass_on = [D + args[0]]
+        elif op in (ca.OP_POW, ca.OP_CONSTPOW):
+            pass_on = [D + (p - 1) * args[0], 0]
+        else:
+            pass_on = [D] * len(i)
+        for j, dj in zip(i, pass_on):
+            need[j] = max(need.get(j, -1), dj)
+    return out
+
+
+def interpret(F: ca.Function, inputs: list[list[Expansion]], alg: _Algebra,
+              cap: int | None = None) -> list[list[Expansion]]:
+    """Evaluate an SX function (checked polynomial) on chaos expansions: one list of expansions per
+    input (one per entry), the same for the outputs.  With ``cap``, the outputs' terms of degree at
+    most ``cap`` are exact and those above may be missing (see :func:`_needs`)."""
+    exprs = None
+    need = _needs(F, inputs, cap)
     reg: dict[int, Expansion] = {}
     zero = Expansion(((),), ca.DM([0.0]))
     outs = [[zero for _ in range(F.nnz_out(j))] for j in range(F.n_out())]
     for k in range(F.n_instructions()):
         op = F.instruction_id(k)
         i, o = F.instruction_input(k), F.instruction_output(k)
-        if op == ca.OP_INPUT:
-            reg[o[0]] = inputs[i[0]][i[1]]
-        elif op == ca.OP_OUTPUT:
+        D = need[k]
+        if op == ca.OP_OUTPUT:
             outs[o[0]][o[1]] = reg[i[0]]
+        elif D is not None and D < 0:
+            reg[o[0]] = zero  # the result is not used
+        elif op == ca.OP_INPUT:
+            reg[o[0]] = inputs[i[0]][i[1]]
         elif op == ca.OP_CONST:
             reg[o[0]] = Expansion(((),), ca.DM([float(F.instruction_constant(k))]))
         elif op == ca.OP_ADD:
@@ -224,17 +316,17 @@ def interpret(F: ca.Function, inputs: list[list[Expansion]], alg: _Algebra) -> l
         elif op == ca.OP_MUL:
             a, b = reg[i[0]], reg[i[1]]
             reg[o[0]] = (alg.scale(b, a.value()) if a.literal else alg.scale(a, b.value()) if b.literal
-                         else alg.mul(a, b))
+                         else alg.mul(a, b, D))
         elif op == ca.OP_NEG:
             reg[o[0]] = alg.scale(reg[i[0]], -1.0)
         elif op == ca.OP_TWICE:
             reg[o[0]] = alg.scale(reg[i[0]], 2.0)
         elif op == ca.OP_SQ:
-            reg[o[0]] = alg.mul(reg[i[0]], reg[i[0]])
+            reg[o[0]] = alg.mul(reg[i[0]], reg[i[0]], D)
         elif op == ca.OP_DIV and reg[i[1]].literal:
             reg[o[0]] = alg.scale(reg[i[0]], 1.0 / reg[i[1]].value())
         elif op in (ca.OP_POW, ca.OP_CONSTPOW) and reg[i[1]].literal and not reg[i[0]].literal:
-            reg[o[0]] = alg.power(reg[i[0]], int(reg[i[1]].value()))
+            reg[o[0]] = alg.power(reg[i[0]], int(reg[i[1]].value()), D)
         else:  # an operation on constants only (polynomial_degree refused the others)
             if exprs is None:
                 exprs = F.instructions_sx()
@@ -334,33 +426,61 @@ class GalerkinTranscription:
         return [Expansion(B, sym[r * L:(r + 1) * L]) for r in range(rows)]
 
     # -- the projected step and the costs ------------------------------------------------------
+    def _project(self, w_in: int, w_out: int, xs, us, cap: int | None) -> tuple[list, list]:
+        """``f`` on the chaos of one step, per state: the coefficients on ``B_{k+1}`` (the Galerkin
+        projection) and the sum of squares of the rest (exact only without ``cap``)."""
+        P = self.problem
+        Bi, Bo = self.basis(w_in), self.basis(w_out)
+        ins = [self._expansions(xs, P.n, Bi), self._expansions(us, P.m, Bi),
+               [_numeric(e) for e in self._fixed(P.w, "w", 0)],
+               [_numeric(e) for e in self._fixed(P.theta, "theta", -1)]]
+        outs = interpret(P.f_function, ins, self.alg, cap)[0]
+        where = {b: i for i, b in enumerate(Bo)}
+        xn, dropped = [], []
+        for e in outs:
+            shifted = [tuple(((s, lag + 1 if s == "w" else lag, i), d) for (s, lag, i), d in index)
+                       for index in e.keys]
+            kept = [(where[b], j) for j, b in enumerate(shifted) if b in where]
+            lost = [j for j, b in enumerate(shifted) if b not in where]
+            place = sp.csc_matrix((np.ones(len(kept)), ([r for r, _ in kept], [j for _, j in kept])),
+                                  shape=(len(Bo), len(shifted)))
+            xn.append(ca.mtimes(to_casadi(place), e.vec))
+            dropped.append(ca.sumsqr(e.vec[lost]) if lost else 0.0)
+        return xn, dropped
+
     def step(self, w_in: int, w_out: int) -> ca.Function:
-        """``(X(k), U(k)) -> (X(k+1), dropped)`` for a step with noise windows ``w_in``, ``w_out``."""
+        """``X(k) , U(k) -> X(k+1)`` for a step with noise windows ``w_in``, ``w_out``: the Galerkin
+        projection of ``f``, with only the products that reach a coefficient of ``B_{k+1}``
+        (:func:`_needs` with the degree cap)."""
         key = (w_in, w_out)
         if key not in self._steps:
             P = self.problem
-            Bi, Bo = self.basis(w_in), self.basis(w_out)
+            Bi = self.basis(w_in)
             xs, us = ca.SX.sym("x", P.n * len(Bi)), ca.SX.sym("u", P.m * len(Bi))
-            ins = [self._expansions(xs, P.n, Bi), self._expansions(us, P.m, Bi),
-                   [_numeric(e) for e in self._fixed(P.w, "w", 0)],
-                   [_numeric(e) for e in self._fixed(P.theta, "theta", -1)]]
-            outs = interpret(P.f_function, ins, self.alg)[0]
-            where = {b: i for i, b in enumerate(Bo)}
-            xn, dropped = [], []
-            for e in outs:
-                shifted = [tuple(((s, lag + 1 if s == "w" else lag, i), d) for (s, lag, i), d in index)
-                           for index in e.keys]
-                kept = [(where[b], j) for j, b in enumerate(shifted) if b in where]
-                lost = [j for j, b in enumerate(shifted) if b not in where]
-                place = sp.csc_matrix((np.ones(len(kept)), ([r for r, _ in kept], [j for _, j in kept])),
-                                      shape=(len(Bo), len(shifted)))
-                vec = ca.SX(e.vec)
-                xn.append(ca.mtimes(to_casadi(place), vec))
-                dropped.append(ca.sumsqr(vec[lost]) if lost else ca.SX(0))
+            xn, _ = self._project(w_in, w_out, xs, us, P.degree)
             self._steps[key] = ca.Function(f"galerkin_step_{w_in}_{w_out}", [xs, us],
-                                           [ca.densify(ca.vertcat(*xn)), ca.vertcat(*dropped)],
-                                           ["x", "u"], ["x_next", "dropped"])
+                                           [ca.densify(ca.vertcat(*[ca.SX(v) for v in xn]))],
+                                           ["x", "u"], ["x_next"])
         return self._steps[key]
+
+    def dropped(self, k: int, X: np.ndarray, U: np.ndarray) -> np.ndarray:
+        """``E[(f − Πf)²]`` per state at step ``k`` for the coefficients ``X`` ``(n, L_k)`` and ``U``
+        ``(m, L_k)``: the sum of squares of what the projection drops, from the full product (an SX
+        function per pattern of :meth:`_block_pattern`, built when first asked for)."""
+        P = self.problem
+        w_in, w_out = self._block_pattern(k)
+        key = ("dropped", w_in, w_out)
+        if key not in self._steps:
+            L = len(self.basis(w_in))
+            xs, us = ca.SX.sym("x", P.n * L), ca.SX.sym("u", P.m * L)
+            _, lost = self._project(w_in, w_out, xs, us, None)
+            self._steps[key] = ca.Function("galerkin_dropped", [xs, us], [ca.vertcat(*[ca.SX(v) for v in lost])])
+        Lb = len(self.basis(w_in))
+        xe = np.zeros(P.n * Lb)
+        ue = np.zeros(P.m * Lb)
+        xe[self._positions(self.windows[k], w_in, P.n)] = X.ravel()
+        ue[self._positions(self.windows[k], w_in, P.m)] = U.ravel()
+        return np.asarray(self._steps[key](xe, ue)).ravel()
 
     def stage(self, window: int, terminal: bool = False) -> ca.Function:
         """The expected stage (or terminal) cost on the basis of a step with ``window``."""
@@ -370,61 +490,225 @@ class GalerkinTranscription:
             B = self.basis(window)
             xs, us = ca.SX.sym("x", P.n * len(B)), ca.SX.sym("u", P.m * len(B))
             if terminal:
-                e = interpret(P.terminal_function, [self._expansions(xs, P.n, B)], self.alg)[0][0]
+                e = interpret(P.terminal_function, [self._expansions(xs, P.n, B)], self.alg, 0)[0][0]
             else:
                 e = interpret(P.stage_function, [self._expansions(xs, P.n, B), self._expansions(us, P.m, B)],
-                              self.alg)[0][0]
+                              self.alg, 0)[0][0]
             mean = ca.SX(e.vec[e.keys.index(())]) if () in e.keys else ca.SX(0)
             self._costs[key] = ca.Function("galerkin_cost", [xs, us], [mean])
         return self._costs[key]
 
     # -- the NLP -------------------------------------------------------------------------------
+    def _chance_rows(self, terminal: bool) -> list[tuple[object, int]]:
+        """The chance constraint entries of a stage's block: ``(row, entries)`` for every row (the
+        terminal block: the state rows only)."""
+        return [(row, 1 + len(row.sides)) for row in self.problem.chance_rows
+                if not (terminal and row.involves_input)]
+
+    def _chance_values(self, xs, us, L: int, terminal: bool) -> list:
+        """The chance constraints of one stage on its coefficient vectors: per row, the mean ``m``
+        (bounded by ``lower``/``upper``) and per side ``κ(λ²v − (b − m)²) ≤ 0`` (``v`` the variance,
+        the sum of squares of the non-constant coefficients)."""
+        P = self.problem
+        out = []
+        for row, _ in self._chance_rows(terminal):
+            y = ca.mtimes(ca.DM(row.c).T, ca.reshape(xs, L, P.n).T)
+            if row.involves_input:
+                y = y + ca.mtimes(ca.DM(row.d).T, ca.reshape(us, L, P.m).T)
+            mean, var = y[0], ca.sumsqr(y[1:])
+            out.append(mean)
+            for _, b in row.sides:
+                out.append(float(cone_scale(b)) * (row.tightening ** 2 * var - (b - mean) ** 2))
+        return out
+
+    def _chance_selection(self, k: int) -> tuple[list[int], list, list]:
+        """The entries of the block's chance rows that apply at time ``k`` (inputs' rows at
+        ``k = 0``, state rows at ``k = N``, all in between) and their bounds."""
+        terminal = k == self.N
+        keep, lb, ub, pos = [], [], [], 0
+        for row, size in self._chance_rows(terminal):
+            if k > 0 or row.involves_input:
+                keep += list(range(pos, pos + size))
+                lb.append(-np.inf if row.lower is None else row.lower)
+                ub.append(np.inf if row.upper is None else row.upper)
+                lb += [-np.inf] * len(row.sides)
+                ub += [0.0] * len(row.sides)
+            pos += size
+        return keep, lb, ub
+
+    def _block_pattern(self, k: int) -> tuple[int, int]:
+        """The noise windows of the block function step ``k`` uses.  With a memory cap every step
+        uses the full pattern ``(K, K)``: a step of the opening ``k < K`` has the basis ``B_k ⊂ B_K``
+        (lags ``1..k``) and maps into ``B_{k+1} ⊂ B_K``; embedded into ``B_K`` with zeros, the full
+        step loses only the terms of lag ``K + 1``, which are zero, so restricting its result to
+        ``B_{k+1}`` is the step itself."""
+        if k == self.N:
+            return (self.windows[k], -1)
+        if self.problem.memory is not None:
+            K = self.problem.memory
+            return (K, K)
+        return (self.windows[k], self.windows[k + 1])
+
+    def _positions(self, small: int, big: int, rows: int) -> list[int]:
+        """Where the coefficients of ``rows`` variables on ``B_small`` sit among those on ``B_big``."""
+        where = {b: i for i, b in enumerate(self.basis(big))}
+        Bs, Lb = self.basis(small), len(self.basis(big))
+        return [r * Lb + where[b] for r in range(rows) for b in Bs]
+
+    def stage_block(self, k: int) -> tuple[ca.Function, ca.Function, ca.Function]:
+        """The constraints of a stage and their derivatives, SX functions built once per pattern
+        (:meth:`_block_pattern`):
+
+        - ``g(x, u) = [−F(x, u); c(x, u)]``, the projected step and the chance rows (the defect is
+          ``X(k+1) + g`` on its rows, linear in ``X(k+1)``), in the stage order fatrop expects too;
+        - ``J(x, u) = ∂g/∂(x, u)``;
+        - ``H(x, u, σ, λ)``, the upper triangle of ``∇²(σ ℓ + λ'g)`` in ``(x, u)``.
+
+        The terminal stage ``k = N`` has ``g = c(x)`` (the state rows) and the terminal cost."""
+        P = self.problem
+        w_in, w_out = self._block_pattern(k)
+        terminal = w_out < 0
+        key = ("block", w_in, w_out)
+        if key not in self._steps:
+            L = len(self.basis(w_in))
+            xs, us = ca.SX.sym("x", P.n * L), ca.SX.sym("u", P.m * L)
+            parts = self._chance_values(xs, us, L, terminal)
+            if terminal:
+                cost = self.stage(w_in, terminal=True)(xs, us)
+            else:
+                parts.insert(0, -self.step(w_in, w_out)(xs, us))
+                cost = self.stage(w_in)(xs, us)
+            g = ca.vertcat(*parts) if parts else ca.SX(0, 1)
+            v = ca.vertcat(xs, us)
+            sigma, lam = ca.SX.sym("sigma"), ca.SX.sym("lam", g.numel())
+            lag = sigma * cost + (ca.dot(lam, g) if g.numel() else 0)
+            H = ca.triu(ca.hessian(lag, v)[0])
+            name = f"galerkin_block_{w_in}_{'terminal' if terminal else w_out}"
+            self._steps[key] = (ca.Function(name + "_g", [xs, us], [g]),
+                                ca.Function(name + "_jac", [xs, us], [ca.jacobian(g, v)]),
+                                ca.Function(name + "_hess", [xs, us, sigma, lam], [H]))
+        return self._steps[key]
+
+    def _stage_maps(self, k: int) -> dict:
+        """How stage ``k``'s variables and rows sit in its block function: the positions of
+        ``X(k)`` and ``U(k)`` among the block's ``(x, u)``, of ``X(k+1)``'s defect rows and of the
+        chance entries that apply among the block's rows, and the block's sizes."""
+        P, N = self.problem, self.N
+        w_in, w_out = self._block_pattern(k)
+        Lb = len(self.basis(w_in))
+        nxb, nub = P.n * Lb, P.m * Lb
+        xpos = self._positions(self.windows[k], w_in, P.n)
+        upos = [nxb + i for i in self._positions(self.windows[k], w_in, P.m)] if k < N else []
+        keep, lb, ub = self._chance_selection(k)
+        if k < N:
+            dpos = self._positions(self.windows[k + 1], w_out, P.n)
+            nd = P.n * len(self.basis(w_out))
+        else:
+            dpos, nd = [], 0
+        rows = dpos + [nd + i for i in keep]
+        cols = (upos if k == 0 else xpos + upos)
+        return {"xpos": xpos, "upos": upos, "rows": rows, "cols": cols, "nxb": nxb, "nub": nub, "lb": lb, "ub": ub}
+
+    @staticmethod
+    def _embed(v, positions: list[int], size: int):
+        """``v`` placed at ``positions`` of a zero vector of ``size`` entries."""
+        if len(positions) == size and positions == list(range(size)):
+            return v
+        E = sp.csc_matrix((np.ones(len(positions)), (positions, np.arange(len(positions)))),
+                          shape=(size, len(positions)))
+        return ca.mtimes(to_casadi(E), v)
+
     def _build(self):
+        """The NLP over ``z = (U(0), X(1), U(1), …, X(N))``, in MX.
+
+        Each stage's projection is an SX function of the coefficient vectors, built once per
+        pattern (with a memory cap one for every step, :meth:`_block_pattern`), and the NLP calls
+        it at every step instead of inlining it.  The constraint Jacobian and the Hessian of the
+        Lagrangian are assembled from the blocks of :meth:`stage_block`: the Lagrangian is a sum of
+        stage terms in ``(X(k), U(k))`` (the defect is linear in ``X(k+1)``), so its Hessian is block
+        diagonal over ``(U(0)), (X(1), U(1)), …, (X(N))``, and the Jacobian is block bidiagonal with
+        identity blocks on ``X(k+1)``."""
         P, N = self.problem, self.N
         L = [len(B) for B in self.bases]
         self.X0 = self.x0_coefficients()
-        U = [ca.SX.sym(f"U{k}", P.m * L[k]) for k in range(N)]
-        X = [ca.SX(ca.DM(self.X0.ravel()))] + [ca.SX.sym(f"X{k}", P.n * L[k]) for k in range(1, N + 1)]
         self._U_sizes = [P.m * L[k] for k in range(N)]
         self._X_sizes = [P.n * L[k] for k in range(1, N + 1)]
-        z = []
+        sizes = []
         for k in range(N):
-            z += [U[k], X[k + 1]]
-        g, lbg, ubg = [], [], []
+            sizes += [self._U_sizes[k], self._X_sizes[k]]
+        offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
+        self.nz = int(offsets[-1])
+        zz = ca.MX.sym("z", self.nz)
+        parts = ca.vertsplit(zz, offsets.tolist())
+        U = list(parts[0::2])
+        X = [ca.MX(ca.DM(self.X0.ravel()))] + list(parts[1::2])
+        maps = [self._stage_maps(k) for k in range(N + 1)]
+        xe, ue = [], []
+        for k in range(N + 1):
+            mp = maps[k]
+            xe.append(self._embed(X[k], mp["xpos"], mp["nxb"]))
+            ue.append(self._embed(U[k], mp["upos"] and [i - mp["nxb"] for i in mp["upos"]], mp["nub"])
+                      if k < N else ca.DM.zeros(mp["nub"], 1))
+        g, lbg, ubg, rows = [], [], [], []
         cost = 0
-        for k in range(N):
-            F = self.step(self.windows[k], self.windows[k + 1])
-            g.append(X[k + 1] - F(X[k], U[k])[0])
-            lbg.append(np.zeros(P.n * L[k + 1]))
-            ubg.append(np.zeros(P.n * L[k + 1]))
-            cost = cost + self.stage(self.windows[k])(X[k], U[k])
-        cost = cost + self.stage(self.windows[N], terminal=True)(X[N], ca.SX(P.m * L[N], 1))
-        self.n_eq = int(sum(np.size(v) for v in lbg))
-        for row in P.chance_rows:
-            for k in (range(N) if row.involves_input else range(1, N + 1)):
-                Xk = ca.reshape(X[k], L[k], P.n).T
-                y = ca.mtimes(ca.DM(row.c).T, Xk)
-                if row.involves_input:
-                    y = y + ca.mtimes(ca.DM(row.d).T, ca.reshape(U[k], L[k], P.m).T)
-                mean, var = y[0], ca.sumsqr(y[1:])
-                g.append(mean)
-                lbg.append([-np.inf if row.lower is None else row.lower])
-                ubg.append([np.inf if row.upper is None else row.upper])
-                for _, b in row.sides:
-                    kappa = float(cone_scale(b))
-                    g.append(kappa * (row.tightening ** 2 * var - (b - mean) ** 2))
-                    lbg.append([-np.inf])
-                    ubg.append([0.0])
-        self.z_parts = z
-        zz = ca.vertcat(*z)
-        self.nz = int(zz.numel())
-        ip = dict(self.settings.ipopt)
+        for k in range(N + 1):
+            mp = maps[k]
+            Gk = self.stage_block(k)[0](xe[k], ue[k])[mp["rows"]]
+            if k < N:
+                nx = P.n * L[k + 1]
+                Gk = Gk + ca.vertcat(X[k + 1], ca.MX(len(mp["lb"]), 1))
+                lbg += [0.0] * nx + mp["lb"]
+                ubg += [0.0] * nx + mp["ub"]
+                cost = cost + self.stage(self.windows[k])(X[k], U[k])
+            else:
+                lbg += mp["lb"]
+                ubg += mp["ub"]
+                cost = cost + self.stage(self.windows[N], terminal=True)(X[N], ca.DM.zeros(P.m * L[N], 1))
+            g.append(Gk)
+            rows.append(len(mp["rows"]))
+        self.n_eq = int(sum(self._X_sizes))
+        self.z_parts = parts
+        gg = ca.vertcat(*g)
+        ng = int(sum(rows))
+
+        # the constraint Jacobian, block row by block row
+        blocks = []
+        for k in range(N + 1):
+            mp = maps[k]
+            J = self.stage_block(k)[1](xe[k], ue[k])[mp["rows"], mp["cols"]]
+            left = 0 if k == 0 else int(offsets[2 * k - 1])
+            cols = [ca.MX(rows[k], left), J]
+            if k < N:
+                nx = P.n * L[k + 1]
+                eye = ca.DM(ca.Sparsity.diag(nx), 1.0)
+                cols.append(ca.vertcat(eye, ca.DM(rows[k] - nx, nx)))
+            used = sum(int(c.shape[1]) for c in cols)
+            if used < self.nz:
+                cols.append(ca.MX(rows[k], self.nz - used))
+            blocks.append(ca.horzcat(*cols))
+        jac = ca.vertcat(*blocks)
+        # the Hessian of the Lagrangian: block diagonal
+        sigma, lam = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", ng)
+        lams = ca.vertsplit(lam, np.concatenate([[0], np.cumsum(rows)]).astype(int).tolist())
+        hess = []
+        for k in range(N + 1):
+            mp = maps[k]
+            nrows = self.stage_block(k)[0].nnz_out(0)
+            lk = self._embed(lams[k], mp["rows"], nrows)
+            hess.append(self.stage_block(k)[2](xe[k], ue[k], sigma, lk)[mp["cols"], mp["cols"]])
+        H = ca.diagcat(*hess)
+        p = ca.MX(0, 1)
+        ip = {"mumps_pivot_order": 2, **self.settings.ipopt}  # AMF: measured fastest on these KKT systems
         if P.chance_rows:
             ip = {**self.settings.ipopt_chance, **ip}
-        opts = {"print_time": False, "ipopt": ip, **self.settings.casadi}
-        self.solver = ca.nlpsol("stochtp_galerkin", "ipopt", {"x": zz, "f": cost, "g": ca.vertcat(*g)}, opts)
-        self.lbg = np.concatenate([np.ravel(v) for v in lbg]).astype(float)
-        self.ubg = np.concatenate([np.ravel(v) for v in ubg]).astype(float)
+        opts = {"print_time": False, "ipopt": ip, **self.settings.casadi,
+                "jac_g": ca.Function("nlp_jac_g", [zz, p], [gg, jac], ["x", "p"], ["g", "jac_g_x"]),
+                "hess_lag": ca.Function("nlp_hess_l", [zz, p, sigma, lam], [H],
+                                        ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])}
+        self.nlp = {"x": zz, "f": cost, "g": gg}
+        self.solver = ca.nlpsol("stochtp_galerkin", "ipopt", self.nlp, opts)
+        self.lbg = np.asarray(lbg, dtype=float)
+        self.ubg = np.asarray(ubg, dtype=float)
 
     def initial_guess(self) -> np.ndarray:
         """``U = 0`` and ``X(k)`` equal to ``X(0)`` on the germs of ``X0`` (zero elsewhere)."""
@@ -479,7 +763,7 @@ class GalerkinTranscription:
         trunc = np.empty((N, P.n))
         for k in range(N):
             costs[k] = float(self.stage(self.windows[k])(Xs[k].ravel(), Us[k].ravel()))
-            trunc[k] = np.asarray(self.step(self.windows[k], self.windows[k + 1])(Xs[k].ravel(), Us[k].ravel())[1]).ravel()
+            trunc[k] = self.dropped(k, Xs[k], Us[k])
         costs[N] = float(self.stage(self.windows[N], True)(Xs[N].ravel(), np.zeros(P.m * len(self.bases[N]))))
         bases = [tuple(absolute(b, k) for b in B) for k, B in enumerate(self.bases)]
         stats = {"method": "galerkin", "solver_status": status, "iterations": iters, "build_s": self.build_s,
