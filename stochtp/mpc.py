@@ -525,6 +525,13 @@ def mpc(problem: StochasticLQ, N: int, steps: int, *, runs: int = 1,
     >>> cl.states.shape, len(cl.failures), len(cl.softened)
     ((3, 6, 2), 0, 0)
     """
+    from .polynomial import PolynomialOCP  # noqa: PLC0415
+
+    if isinstance(problem, PolynomialOCP):  # the true nonlinear plant: stochtp.polynomial_analysis
+        from .polynomial_analysis import polynomial_mpc  # noqa: PLC0415
+
+        return polynomial_mpc(problem, N, steps, runs=runs, seed=seed, x0=x0, settings=settings,
+                              solver_options=solver_options, casadi_options=casadi_options, progress=progress)
     t_start = time.perf_counter()
     if not isinstance(problem, StochasticLQ):
         raise ProblemError(f"problem: expected a st.StochasticLQ, got {type(problem).__name__}")

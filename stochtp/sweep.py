@@ -340,6 +340,16 @@ def sweep(problem: StochasticLQ | Callable[..., StochasticLQ], horizons: Iterabl
     >>> list(sw.summary.columns)
     ['N', 'cost', 'status', 'iterations', 'build_s', 'solve_s', 'gamma']
     """
+    from .polynomial import PolynomialOCP  # noqa: PLC0415
+
+    if isinstance(problem, PolynomialOCP):  # Galerkin PCE, one horizon after the other
+        from .polynomial_analysis import polynomial_sweep  # noqa: PLC0415
+
+        if grid or store is not None or executor is not None or method not in ("auto", "galerkin"):
+            raise ProblemError("problem: a PolynomialOCP is swept over horizons only (no grid, store, executor; "
+                               "method 'galerkin')")
+        return polynomial_sweep(problem, horizons, settings=settings, solver_options=solver_options,
+                                casadi_options=casadi_options, progress=progress, errors=errors)
     base = problem if isinstance(problem, StochasticLQ) else None
     if base is None and not callable(problem):
         raise ProblemError(f"problem: expected a st.StochasticLQ or a function make_problem(**params), "

@@ -209,6 +209,10 @@ def turnpike(sweep: Sweep | Mapping[int, Solution] | Iterable[Solution],
     >>> round(tp.rate.q, 2), tp.rate.turnpike
     (0.88, True)
     """
+    from .polynomial_analysis import holds_polynomial, polynomial_turnpike  # noqa: PLC0415
+
+    if holds_polynomial(sweep):  # PCE solutions of a PolynomialOCP: moment distances to a reference
+        return polynomial_turnpike(sweep, stationary, eps=eps, metric=metric)
     sols = _solutions(sweep)
     if isinstance(eps, (bool, np.bool_)) or not isinstance(eps, (int, float, np.floating)) \
             or not np.isfinite(eps) or eps <= 0:

@@ -36,6 +36,7 @@ from ..checks import _physical_memory
 from ..errors import ProblemError, SolveError, classify_status
 from ..polynomial import PolynomialOCP, PolynomialSolution
 from ..settings import Settings, resolve_settings
+from ..solution import Attempt, SolverStats
 from .base import cone_scale, iteration_count
 from .pce import to_casadi
 
@@ -641,7 +642,9 @@ class GalerkinTranscription:
         zz = ca.MX.sym("z", self.nz)
         parts = ca.vertsplit(zz, offsets.tolist())
         U = list(parts[0::2])
-        X = [ca.MX(ca.DM(self.X0.ravel()))] + list(parts[1::2])
+        # X(0)'s coefficients are the NLP's parameter: MPC re-solves from a measured state
+        p = ca.MX.sym("x0", P.n * L[0])
+        X = [p] + list(parts[1::2])
         maps = [self._stage_maps(k) for k in range(N + 1)]
         xe, ue = [], []
         for k in range(N + 1):
@@ -697,7 +700,6 @@ class GalerkinTranscription:
             lk = self._embed(lams[k], mp["rows"], nrows)
             hess.append(self.stage_block(k)[2](xe[k], ue[k], sigma, lk)[mp["cols"], mp["cols"]])
         H = ca.diagcat(*hess)
-        p = ca.MX(0, 1)
         ip = {"mumps_pivot_order": 2, **self.settings.ipopt}  # AMF: measured fastest on these KKT systems
         if P.chance_rows:
             ip = {**self.settings.ipopt_chance, **ip}
@@ -705,14 +707,15 @@ class GalerkinTranscription:
                 "jac_g": ca.Function("nlp_jac_g", [zz, p], [gg, jac], ["x", "p"], ["g", "jac_g_x"]),
                 "hess_lag": ca.Function("nlp_hess_l", [zz, p, sigma, lam], [H],
                                         ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])}
-        self.nlp = {"x": zz, "f": cost, "g": gg}
+        self.nlp = {"x": zz, "p": p, "f": cost, "g": gg}
         self.solver = ca.nlpsol("stochtp_galerkin", "ipopt", self.nlp, opts)
         self.lbg = np.asarray(lbg, dtype=float)
         self.ubg = np.asarray(ubg, dtype=float)
 
-    def initial_guess(self) -> np.ndarray:
+    def initial_guess(self, X0: np.ndarray | None = None) -> np.ndarray:
         """``U = 0`` and ``X(k)`` equal to ``X(0)`` on the germs of ``X0`` (zero elsewhere)."""
         P = self.problem
+        X0 = self.X0 if X0 is None else X0
         where0 = {b: i for i, b in enumerate(self.bases[0])}
         parts = []
         for k in range(self.N):
@@ -721,38 +724,51 @@ class GalerkinTranscription:
             Xk = np.zeros((P.n, len(B)))
             for b, index in enumerate(B):
                 if index in where0:
-                    Xk[:, b] = self.X0[:, where0[index]]
+                    Xk[:, b] = X0[:, where0[index]]
             parts.append(Xk.ravel())
         return np.concatenate(parts)
 
-    def solve(self, warm: dict | None = None) -> PolynomialSolution:
-        """Solve the NLP; a :class:`~stochtp.SolveError` with IPOPT's status when it fails."""
+    def solve(self, warm: dict | None = None, x0: np.ndarray | None = None) -> PolynomialSolution:
+        """Solve the NLP; a :class:`~stochtp.SolveError` with IPOPT's status when it fails.
+
+        ``x0``: the coefficients ``(n, L_0)`` of ``X(0)`` on the basis of step 0 (the problem's
+        ``x0`` by default; a measured state has its value as the constant coefficient)."""
         P, N = self.problem, self.N
-        args = {"lbg": self.lbg, "ubg": self.ubg, "x0": self.initial_guess()}
+        X0 = self.X0 if x0 is None else np.asarray(x0, dtype=float).reshape(self.X0.shape)
+        args = {"lbg": self.lbg, "ubg": self.ubg, "x0": self.initial_guess(X0), "p": X0.ravel()}
         if warm is not None:
             if np.shape(warm.get("x")) != (self.nz,):
                 raise ProblemError(f"warm_start: expected 'x' of shape ({self.nz},) for this problem and horizon "
                                    f"N = {N}, got {np.shape(warm.get('x'))}")
             args.update({"x0": warm["x"], "lam_g0": warm["lam_g"], "lam_x0": warm["lam_x"]})
         t0 = time.perf_counter()
+
+        def attempt(status, iters, outcome, message=""):
+            return Attempt("galerkin", status, int(iters or 0), self.build_s + time.perf_counter() - t0, outcome,
+                           message)
+
         try:
             out = self.solver(**args)
         except RuntimeError as exc:
-            raise SolveError(f"galerkin solve of horizon N = {N} failed inside the solver: {exc}",
-                             status="solver_exception", horizon=N) from exc
+            message = f"galerkin solve of horizon N = {N} failed inside the solver: {exc}"
+            raise SolveError(message, status="solver_exception", horizon=N,
+                             attempts=[attempt("solver_exception", 0, "failed", message)]) from exc
         solve_s = time.perf_counter() - t0
         st = self.solver.stats()
         status = st.get("return_status", "unknown")
         iters = iteration_count(st)
         error = classify_status(status)
         if error is not None:
-            raise error(f"galerkin solve of horizon N = {N} failed: IPOPT returned {status!r} after {iters} "
-                        "iterations", status=status, iterations=iters, horizon=N)
+            message = f"galerkin solve of horizon N = {N} failed: IPOPT returned {status!r} after {iters} iterations"
+            outcome = "infeasible_claim" if "Infeasible" in status else "failed"
+            raise error(message, status=status, iterations=iters, horizon=N,
+                        attempts=[attempt(status, iters, outcome, message)])
         zopt = np.asarray(out["x"]).ravel()
         if not np.all(np.isfinite(zopt)):
-            raise SolveError(f"galerkin solve of horizon N = {N} returned non-finite coefficients",
-                             status="non_finite", iterations=iters, horizon=N)
-        Xs, Us, pos = [self.X0], [], 0
+            message = f"galerkin solve of horizon N = {N} returned non-finite coefficients"
+            raise SolveError(message, status="non_finite", iterations=iters, horizon=N,
+                             attempts=[attempt("non_finite", iters, "failed", message)])
+        Xs, Us, pos = [X0], [], 0
         for k in range(N):
             Lk, Lk1 = len(self.bases[k]), len(self.bases[k + 1])
             Us.append(zopt[pos:pos + P.m * Lk].reshape(P.m, Lk))
@@ -766,10 +782,12 @@ class GalerkinTranscription:
             trunc[k] = self.dropped(k, Xs[k], Us[k])
         costs[N] = float(self.stage(self.windows[N], True)(Xs[N].ravel(), np.zeros(P.m * len(self.bases[N]))))
         bases = [tuple(absolute(b, k) for b in B) for k, B in enumerate(self.bases)]
-        stats = {"method": "galerkin", "solver_status": status, "iterations": iters, "build_s": self.build_s,
-                 "solve_s": solve_s, "variables": self.nz, "objective": float(out["f"]),
-                 "warm": {"x": zopt, "lam_g": np.asarray(out["lam_g"]).ravel(),
-                          "lam_x": np.asarray(out["lam_x"]).ravel()}}
+        stats = SolverStats.from_mapping(
+            {"method": "galerkin", "solver_status": status, "iterations": iters, "build_s": self.build_s,
+             "solve_s": solve_s, "variables": self.nz, "objective": float(out["f"]),
+             "attempts": [attempt(status, iters, "accepted").as_dict()],
+             "warm": {"x": zopt, "lam_g": np.asarray(out["lam_g"]).ravel(),
+                      "lam_x": np.asarray(out["lam_x"]).ravel()}})
         return PolynomialSolution(P, N, Xs, Us, bases, costs, trunc, status, stats)
 
 

@@ -1,0 +1,390 @@
+"""Sweeps, turnpikes and closed-loop MPC of a :class:`~stochtp.PolynomialOCP`.
+
+``st.sweep``, ``st.turnpike`` and ``st.mpc`` hand a :class:`~stochtp.PolynomialOCP` (or its
+solutions) to the functions here.
+
+**Turnpike reference.**  The optimal stationary pair of polynomial dynamics is not computed here,
+so the reference of the moment distances is the solution of the longest horizon at its middle
+step ``k = ⌊N_max / 2⌋``: with a turnpike, the optimal laws of long horizons stay near the
+stationary one away from both ends, and the middle of the longest horizon is the best estimate of
+it the sweep holds.  :attr:`PolynomialTurnpike.reference` says so.
+
+**MPC.**  The plant is ``f`` itself, driven by sampled parameters ``θ`` (one per run, drawn from
+the problem's ``theta``) and sampled noise.  At every step the OCP is re-solved from the measured
+state, which becomes the constant coefficient of ``X(0)``: the NLP is built once, ``X(0)``'s
+coefficients being its parameter.  The controller does not know ``θ``: it applies the mean of
+``U(0)``, the constant coefficient, which is the input a policy that may depend on ``θ`` gives in
+expectation over the prior.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+from scipy import stats as _stats
+
+from .errors import ProblemError, SolveError
+from .polynomial import PolynomialOCP, PolynomialSolution
+from .settings import Settings, resolve_settings
+from .sweep import Sweep
+from .turnpike import Turnpike, fit_rate
+
+__all__ = ["polynomial_sweep", "polynomial_turnpike", "PolynomialTurnpike", "polynomial_mpc",
+           "PolynomialClosedLoop"]
+
+
+def _horizons(horizons) -> list[int]:
+    from .solve import check_horizon  # noqa: PLC0415
+
+    try:
+        hs = sorted({check_horizon(N, "horizons") for N in horizons})
+    except TypeError:
+        raise ProblemError(f"horizons: expected an iterable of positive integers, got {horizons!r}") from None
+    if not hs:
+        raise ProblemError("horizons: expected at least one horizon")
+    return hs
+
+
+def polynomial_sweep(problem: PolynomialOCP, horizons, *, settings: Settings | None = None,
+                     solver_options: dict | None = None, casadi_options: dict | None = None,
+                     progress: bool = False, errors: str = "raise") -> Sweep:
+    """Solve a :class:`~stochtp.PolynomialOCP` for every horizon (``st.sweep``'s path for it).
+
+    Parameters
+    ----------
+    problem : PolynomialOCP
+    horizons : iterable of int
+    settings, solver_options, casadi_options
+        As in :func:`stochtp.solve`.
+    progress : bool
+        Show a tqdm progress bar.
+    errors : {"raise", "record"}
+        Stop at the first failed horizon with its typed error, or record it in
+        :attr:`Sweep.failures` and go on.
+
+    Returns
+    -------
+    Sweep
+        ``solutions`` maps ``N`` to a :class:`~stochtp.PolynomialSolution`.
+    """
+    from .transcribe.galerkin import solve_galerkin  # noqa: PLC0415
+
+    if not isinstance(problem, PolynomialOCP):
+        raise ProblemError(f"problem: expected a st.PolynomialOCP, got {type(problem).__name__}")
+    if errors not in ("raise", "record"):
+        raise ProblemError(f"errors: expected one of ['raise', 'record'], got {errors!r}")
+    hs = _horizons(horizons)
+    out = Sweep(problem, order=list(hs))
+    iterator = hs
+    if progress:
+        from tqdm.auto import tqdm  # noqa: PLC0415
+
+        iterator = tqdm(hs, desc="galerkin sweep")
+    for N in iterator:
+        try:
+            out.solutions[N] = solve_galerkin(problem, N, settings=settings, solver_options=solver_options,
+                                              casadi_options=casadi_options)
+        except SolveError as exc:
+            if errors == "raise":
+                raise
+            out.failures[N] = exc
+    return out
+
+
+@dataclass(frozen=True)
+class PolynomialTurnpike(Turnpike):
+    """:class:`~stochtp.turnpike.Turnpike` of PCE solutions of a :class:`~stochtp.PolynomialOCP`.
+
+    Attributes
+    ----------
+    reference : str
+        Which law the distances are to (``"middle of the longest horizon, N = 100, k = 50"`` or
+        ``"given"``).
+    reference_moments : DataFrame
+        ``variable, mean, variance`` of the reference.
+    """
+
+    reference: str = ""
+    reference_moments: pd.DataFrame = field(default_factory=pd.DataFrame)
+
+
+def holds_polynomial(sweep) -> bool:
+    """Whether ``sweep`` (a Sweep, a dict or a sequence of solutions, or one) holds PCE solutions
+    of a :class:`~stochtp.PolynomialOCP`."""
+    if isinstance(sweep, Sweep):
+        values = list(sweep.solutions.values())
+    elif isinstance(sweep, dict):
+        values = list(sweep.values())
+    elif isinstance(sweep, (list, tuple)):
+        values = list(sweep)
+    else:
+        values = [sweep]
+    return bool(values) and isinstance(values[0], PolynomialSolution)
+
+
+def _polynomial_solutions(sweep) -> dict[int, PolynomialSolution]:
+    if isinstance(sweep, Sweep):
+        values = list(sweep.solutions.values())
+    elif isinstance(sweep, dict):
+        values = list(sweep.values())
+    elif isinstance(sweep, PolynomialSolution):
+        values = [sweep]
+    else:
+        values = list(sweep)
+    if not values or not all(isinstance(v, PolynomialSolution) for v in values):
+        raise ProblemError("sweep: expected st.PolynomialSolution objects (and nothing else)")
+    first = values[0].problem
+    if not all(v.problem is first for v in values):
+        raise ProblemError("sweep: the solutions belong to different problems")
+    sols = {v.N: v for v in values}
+    if len(sols) != len(values):
+        raise ProblemError("sweep: two solutions share a horizon N")
+    return dict(sorted(sols.items()))
+
+
+def polynomial_turnpike(sweep, reference: pd.DataFrame | None = None, *, eps: float = 1e-3,
+                        metric: str = "moments") -> PolynomialTurnpike:
+    """Moment distances of PCE solutions over several horizons to a reference law.
+
+    Parameters
+    ----------
+    sweep : Sweep, dict N -> PolynomialSolution, or list of them
+    reference : DataFrame, optional
+        ``variable, mean, variance`` of the reference; the middle step of the longest horizon by
+        default (see the module notes).
+    eps : float
+        Threshold of the counts.
+    metric : {"moments"}
+        ``max_v max(|E v(k) − E v̄|, |V v(k) − V v̄|)`` over the states and inputs ``v``.
+
+    Returns
+    -------
+    PolynomialTurnpike
+
+    Examples
+    --------
+    >>> import stochtp as st
+    >>> p = st.PolynomialOCP(lambda x, u, w, th: x - 0.1 * x**3 + u + w, x0=st.Normal(1.5, 0.1),
+    ...                      w=st.Normal(0, 0.1), stage_cost=lambda x, u: x[0]**2 + u[0]**2,
+    ...                      degree=2, memory=1)
+    >>> tp = st.turnpike(st.sweep(p, [10, 20]))
+    >>> tp.reference
+    'middle of the longest horizon, N = 20, k = 10'
+    """
+    sols = _polynomial_solutions(sweep)
+    if isinstance(eps, (bool, np.bool_)) or not isinstance(eps, (int, float, np.floating)) \
+            or not np.isfinite(eps) or eps <= 0:
+        raise ProblemError(f"eps: expected a positive threshold, got {eps!r}")
+    if metric != "moments":
+        raise ProblemError(f"metric: a PolynomialOCP's turnpike is measured in moments ('moments'), got {metric!r}")
+    P = next(iter(sols.values())).problem
+    names = list(P.state_names) + list(P.input_names)
+    if reference is None:
+        Nmax = max(sols)
+        kmid = Nmax // 2
+        ref = sols[Nmax].moments.query("k == @kmid")[["variable", "mean", "variance"]].reset_index(drop=True)
+        label = f"middle of the longest horizon, N = {Nmax}, k = {kmid}"
+    else:
+        if not isinstance(reference, pd.DataFrame) or not {"variable", "mean", "variance"} <= set(reference.columns):
+            raise ProblemError("reference: expected a DataFrame with columns variable, mean, variance")
+        ref = reference[["variable", "mean", "variance"]].reset_index(drop=True)
+        missing = set(names) - set(ref["variable"])
+        if missing:
+            raise ProblemError(f"reference: no moments of {sorted(missing)}")
+        label = "given"
+    rmean = dict(zip(ref["variable"], ref["mean"]))
+    rvar = dict(zip(ref["variable"], ref["variance"]))
+    rows, per_var = [], []
+    for N, sol in sols.items():
+        mom = sol.moments
+        d = np.maximum(np.abs(mom["mean"].to_numpy() - mom["variable"].map(rmean).to_numpy()),
+                       np.abs(mom["variance"].to_numpy() - mom["variable"].map(rvar).to_numpy()))
+        frame = pd.DataFrame({"N": N, "k": mom["k"].to_numpy(), "variable": mom["variable"].to_numpy(),
+                              "distance": d})
+        per_var.append(frame)
+        rows.append(frame.groupby(["N", "k"], as_index=False)["distance"].max())
+    distances = pd.concat(rows, ignore_index=True)
+    by_variable = pd.concat(per_var, ignore_index=True)
+    counts = (distances.assign(away=distances["distance"] > eps).groupby("N", as_index=False)
+              .agg(count=("away", "sum"), steps=("k", "size")))
+    counts["count"] = counts["count"].astype(int)
+    return PolynomialTurnpike(distances, by_variable, counts, fit_rate(distances), float(eps), metric,
+                              reference=label, reference_moments=ref)
+
+
+# -- closed-loop MPC on the true plant -----------------------------------------------------------
+
+@dataclass
+class PolynomialClosedLoop:
+    """Closed-loop Monte Carlo of :func:`polynomial_mpc` on the true nonlinear plant.
+
+    Attributes
+    ----------
+    problem : PolynomialOCP
+    N, steps, runs : int
+    states : (runs, steps+1, n) array
+        NaN after a run's failure.
+    inputs : (runs, steps, m) array
+    theta : (runs, n_θ) array
+        The parameters of each run's plant.
+    noise : (runs, steps, n_w) array
+    solve_s : (runs, steps) array
+    failures : DataFrame
+        ``run, step, status, message`` of the re-solves that failed (the run stops there).
+    """
+
+    problem: PolynomialOCP
+    N: int
+    steps: int
+    runs: int
+    states: np.ndarray
+    inputs: np.ndarray
+    theta: np.ndarray
+    noise: np.ndarray
+    solve_s: np.ndarray
+    failures: pd.DataFrame
+    wall_s: float = 0.0
+
+    @property
+    def moments(self) -> pd.DataFrame:
+        """``k, variable, mean, variance, runs`` of the closed-loop states and inputs."""
+        P = self.problem
+        frames = []
+        for names, V in ((P.state_names, self.states), (P.input_names, self.inputs)):
+            for i, name in enumerate(names):
+                v = V[:, :, i]
+                frames.append(pd.DataFrame({"k": np.arange(V.shape[1]), "variable": name,
+                                            "mean": np.nanmean(v, axis=0), "variance": np.nanvar(v, axis=0, ddof=1),
+                                            "runs": np.sum(np.isfinite(v), axis=0)}))
+        return pd.concat(frames, ignore_index=True)
+
+    def violations(self, level: float = 0.95) -> pd.DataFrame:
+        """``constraint, label, k, runs, violations, frequency, ci_low, ci_high, allowed_risk``: the
+        frequency with which the closed loop violates each chance constraint at each step, with its
+        Clopper–Pearson interval at ``level``, next to the allowed risk ``1 − prob``."""
+        P = self.problem
+        rows = []
+        for row in P.chance_rows:
+            for k in range(self.steps + (0 if row.involves_input else 1)):
+                if not row.involves_input and k == 0:
+                    continue
+                y = self.states[:, k] @ row.c
+                if row.involves_input:
+                    y = y + self.inputs[:, k] @ row.d
+                y = y[np.isfinite(y)]
+                bad = np.zeros(y.size, dtype=bool)
+                if row.lower is not None:
+                    bad |= y < row.lower
+                if row.upper is not None:
+                    bad |= y > row.upper
+                n, v = int(y.size), int(bad.sum())
+                lo = _stats.beta.ppf((1 - level) / 2, v, n - v + 1) if v > 0 else 0.0
+                hi = _stats.beta.ppf(1 - (1 - level) / 2, v + 1, n - v) if v < n else 1.0
+                rows.append((row.index, row.label, k, n, v, v / max(n, 1), lo, hi, 1 - row.prob))
+        return pd.DataFrame(rows, columns=["constraint", "label", "k", "runs", "violations", "frequency",
+                                           "ci_low", "ci_high", "allowed_risk"])
+
+
+def _sample(vc, runs: int, rng: np.random.Generator) -> np.ndarray:
+    if not vc.germs:
+        return np.tile(vc.mean, (runs, 1))
+    return vc.from_germs([g.family.sample(runs, rng) for g in vc.germs])
+
+
+def polynomial_mpc(problem: PolynomialOCP, N: int, steps: int, *, runs: int = 1, seed: int | None = None,
+                   x0=None, settings: Settings | None = None, solver_options: dict | None = None,
+                   casadi_options: dict | None = None, progress: bool = False) -> PolynomialClosedLoop:
+    """Closed-loop stochastic MPC of a :class:`~stochtp.PolynomialOCP` on the true plant
+    (``st.mpc``'s path for it; see the module notes).
+
+    Parameters
+    ----------
+    problem : PolynomialOCP
+    N : int
+        Prediction horizon.
+    steps : int
+        Closed-loop steps per run.
+    runs : int
+        Independent realisations: initial state (from ``x0`` or the problem's), parameters, noise.
+    seed : int, optional
+    x0 : array_like (n,), optional
+        A fixed initial state of every run.
+    settings, solver_options, casadi_options
+        As in :func:`stochtp.solve`.
+
+    Returns
+    -------
+    PolynomialClosedLoop
+
+    Examples
+    --------
+    >>> import stochtp as st
+    >>> p = st.PolynomialOCP(lambda x, u, w, th: th[0] * x + u + w, x0=st.Uniform(0.6, 1.4),
+    ...                      w=st.Normal(0, 0.5), theta=st.Uniform(1.8, 2.2),
+    ...                      stage_cost=lambda x, u: x[0]**2 + u[0]**2, degree=2, memory=1)
+    >>> cl = st.mpc(p, 5, 4, runs=3, seed=1)
+    >>> cl.states.shape, len(cl.failures)
+    ((3, 5, 1), 0)
+    """
+    from .solve import check_horizon  # noqa: PLC0415
+    from .transcribe.galerkin import GalerkinTranscription, check_size  # noqa: PLC0415
+
+    t_start = time.perf_counter()
+    if not isinstance(problem, PolynomialOCP):
+        raise ProblemError(f"problem: expected a st.PolynomialOCP, got {type(problem).__name__}")
+    N = check_horizon(N)
+    for name, value in (("steps", steps), ("runs", runs)):
+        if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < 1:
+            raise ProblemError(f"{name}: expected a positive integer, got {value!r}")
+    steps, runs = int(steps), int(runs)
+    P = problem
+    if x0 is not None:
+        try:
+            x0 = np.asarray(x0, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            raise ProblemError(f"x0: expected a finite initial state of shape ({P.n},), got {x0!r}") from None
+        if x0.shape != (P.n,) or not np.all(np.isfinite(x0)):
+            raise ProblemError(f"x0: expected a finite initial state of shape ({P.n},), got {x0!r}")
+    settings = resolve_settings(settings, solver="ipopt", solver_options=solver_options,
+                                casadi_options=casadi_options)
+    check_size(P, N, settings.memory_fraction)
+    T = GalerkinTranscription(P, N, settings=settings)
+    B0 = T.bases[0]
+    const = B0.index(())
+    rng = np.random.default_rng(seed)
+    X = np.full((runs, steps + 1, P.n), np.nan)
+    U = np.full((runs, steps, P.m), np.nan)
+    W = np.zeros((runs, steps, P.nw))
+    X[:, 0] = np.tile(x0, (runs, 1)) if x0 is not None else _sample(P.x0, runs, rng)
+    theta = _sample(P.theta, runs, rng) if P.ntheta else np.zeros((runs, 0))
+    if P.nw:
+        W[:] = _sample(P.w, runs * steps, rng).reshape(runs, steps, P.nw)
+    F = P.f_function
+    solve_s = np.full((runs, steps), np.nan)
+    failures = []
+    iterator = range(runs)
+    if progress:
+        from tqdm.auto import tqdm  # noqa: PLC0415
+
+        iterator = tqdm(iterator, desc="polynomial mpc")
+    for r in iterator:
+        warm = None
+        for t in range(steps):
+            coeffs = np.zeros((P.n, len(B0)))
+            coeffs[:, const] = X[r, t]
+            t0 = time.perf_counter()
+            try:
+                sol = T.solve(warm=warm, x0=coeffs)
+            except SolveError as exc:
+                failures.append((r, t, exc.status, str(exc)))
+                break
+            solve_s[r, t] = time.perf_counter() - t0
+            warm = sol.stats.warm
+            U[r, t] = sol.U[0][:, const]
+            X[r, t + 1] = np.asarray(F(X[r, t], U[r, t], W[r, t], theta[r])).ravel()
+    return PolynomialClosedLoop(P, N, steps, runs, X, U, theta, W, solve_s,
+                                pd.DataFrame(failures, columns=["run", "step", "status", "message"]),
+                                time.perf_counter() - t_start)
