@@ -153,8 +153,8 @@ def polynomial_turnpike(sweep, reference: pd.DataFrame | None = None, *, eps: fl
     ----------
     sweep : Sweep, dict N -> PolynomialSolution, or list of them
     reference : DataFrame, optional
-        ``variable, mean, variance`` of the reference; the middle step of the longest horizon by
-        default (see the module notes).
+        ``variable, mean, variance`` of the reference (``st.turnpike``'s ``stationary``); the middle
+        step of the longest horizon by default (see the module notes).
     eps : float
         Threshold of the counts.
     metric : {"moments"}
@@ -189,11 +189,12 @@ def polynomial_turnpike(sweep, reference: pd.DataFrame | None = None, *, eps: fl
         label = f"middle of the longest horizon, N = {Nmax}, k = {kmid}"
     else:
         if not isinstance(reference, pd.DataFrame) or not {"variable", "mean", "variance"} <= set(reference.columns):
-            raise ProblemError("reference: expected a DataFrame with columns variable, mean, variance")
+            raise ProblemError("stationary: for the solutions of a PolynomialOCP, expected the reference as a "
+                               "DataFrame with columns variable, mean, variance")
         ref = reference[["variable", "mean", "variance"]].reset_index(drop=True)
         missing = set(names) - set(ref["variable"])
         if missing:
-            raise ProblemError(f"reference: no moments of {sorted(missing)}")
+            raise ProblemError(f"stationary: the reference has no moments of {sorted(missing)}")
         label = "given"
     rmean = dict(zip(ref["variable"], ref["mean"]))
     rvar = dict(zip(ref["variable"], ref["variance"]))

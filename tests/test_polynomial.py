@@ -2,6 +2,7 @@
 
 import casadi as ca
 import numpy as np
+import pandas as pd
 import pytest
 
 import stochtp as st
@@ -167,6 +168,13 @@ def test_infeasible_and_failed_solves_are_typed():
     with pytest.raises(st.SolveError) as info:
         st.solve(example1(), 6, solver_options={"max_iter": 1})
     assert info.value.status == "Maximum_Iterations_Exceeded" and info.value.horizon == 6
+    (attempt,) = info.value.attempts
+    assert (attempt.method, attempt.status, attempt.iterations, attempt.outcome) == \
+        ("galerkin", "Maximum_Iterations_Exceeded", 1, "failed")
+    # an accepted solve records its one attempt too
+    ok = st.solve(example1(), 6)
+    assert [a.outcome for a in ok.stats.attempts] == ["accepted"]
+    assert ok.stats.attempts[0].iterations == ok.stats.iterations
 
 
 # -- (e) convergence in the degree; the exact linearisation coefficients ---------------------
@@ -188,3 +196,105 @@ def test_linearisation_coefficients_against_monte_carlo_free_quadrature(name):
         t = dict(linearisation(fam, a, b))
         for c in range(7):
             assert t.get(c, 0.0) == pytest.approx(np.sum(w * P[:, a] * P[:, b] * P[:, c]), abs=1e-10)
+
+
+# -- (f) the paper's examples as PolynomialOCPs: the LQ answer to 1e-8 ---------------------------
+
+def as_polynomial(lq, degree=1):
+    """A StochasticLQ without variance penalties as a PolynomialOCP: f = Ax + Bu + w, the same
+    quadratic and linear costs."""
+    A, B = ca.DM(lq.A), ca.DM(lq.B)
+    Q, R, Qf = ca.DM(lq.Q), ca.DM(lq.R), ca.DM(lq.Qf)
+    q, r, qf = ca.DM(lq.q), ca.DM(lq.r), ca.DM(getattr(lq, "qf", np.zeros(lq.n)))
+    return st.PolynomialOCP(lambda x, u, w, th: ca.mtimes(A, x) + ca.mtimes(B, u) + w,
+                            x0=lq._x0_input, w=lq._w_input,
+                            stage_cost=lambda x, u: ca.bilin(Q, x) + ca.bilin(R, u) + ca.dot(q, x) + ca.dot(r, u),
+                            terminal_cost=lambda x: ca.bilin(Qf, x) + ca.dot(qf, x),
+                            chance=lq.chance, degree=degree, state_names=lq.state_names,
+                            input_names=lq.input_names)
+
+
+def test_paper_example_2_cstr_matches_the_closed_form():
+    lq = st.examples.cstr()
+    N = 8
+    sol = st.solve(as_polynomial(lq), N)
+    compare(sol, st.solve(lq, N, method="riccati"), 1e-8)
+
+
+def test_paper_example_1_at_another_horizon_matches_the_lq_nlp():
+    lq = st.examples.scalar_noise()
+    sol = st.solve(as_polynomial(lq), 12)
+    compare(sol, st.solve(lq, 12, method="pce"), 1e-8)
+
+
+# -- (g) sweeps, turnpikes and MPC of a PolynomialOCP --------------------------------------------
+
+def test_turnpike_of_a_linear_problem_equals_the_lq_turnpike():
+    """Example 1 as a PolynomialOCP, with the LQ stationary pair as the reference: the moment
+    distances equal st.turnpike's on the LQ sweep (an independent path)."""
+    lq = st.examples.scalar_noise()
+    horizons = [6, 10]
+    sw = st.sweep(as_polynomial(lq), horizons, progress=False)
+    assert sw.summary["status"].eq("Solve_Succeeded").all()
+    stat = st.stationary(lq)
+    ref = pd.DataFrame({"variable": list(stat.problem.variables), "mean": stat.mean,
+                        "variance": np.diag(stat.covariance)})
+    tp = st.turnpike(sw, ref, eps=1e-2)
+    assert tp.reference == "given"
+    want = st.turnpike(st.sweep(lq, horizons, method="pce", progress=False), stat, eps=1e-2)
+    got = tp.distances.merge(want.distances, on=["N", "k"], suffixes=("", "_lq"))
+    assert len(got) == len(want.distances)
+    np.testing.assert_allclose(got["distance"], got["distance_lq"], atol=1e-7)
+    assert tp.counts["count"].tolist() == want.counts["count"].tolist()
+    # without a reference: the middle of the longest horizon, said so; zero distance there
+    mid = st.turnpike(sw)
+    assert mid.reference == "middle of the longest horizon, N = 10, k = 5"
+    assert mid.distances.query("N == 10 and k == 5")["distance"].iloc[0] == 0.0
+
+
+def test_mpc_on_the_true_plant_applies_the_lq_first_input():
+    """Unconstrained linear-quadratic MPC: the applied input is the mean of U(0) of the OCP from the
+    measured state, which the Riccati closed form gives independently; the plant is f itself."""
+    A, B = np.array([[1.0, 0.1], [0.0, 1.0]]), np.array([[0.0], [0.1]])
+    lq = st.StochasticLQ(A, B, x0=[st.Normal(1.0, 0.1), st.Normal(0.0, 0.1)], w=[st.Normal(0, 0.05)] * 2,
+                         Q=np.eye(2), R=np.array([[0.5]]), Qf=np.eye(2))
+    p = as_polynomial(lq)
+    cl = st.mpc(p, 6, 4, runs=2, seed=3, progress=False)
+    assert cl.failures.empty and np.all(np.isfinite(cl.states))
+    for r in range(2):
+        for t in range(4):
+            x = cl.states[r, t]
+            ref = st.solve(lq.replace(x0=[st.Deterministic(v) for v in x]), 6, method="riccati")
+            np.testing.assert_allclose(cl.inputs[r, t], ref.input_mean[0], atol=1e-7)
+            np.testing.assert_allclose(cl.states[r, t + 1], A @ x + B @ cl.inputs[r, t] + cl.noise[r, t],
+                                       atol=1e-12)
+
+
+def test_mpc_keeps_the_chance_constraint_on_the_true_plant():
+    """Example 1 with an uncertain gain in closed loop: the violation frequency of P[|x| ≤ 2] ≥ 0.8
+    is below the allowed risk 0.2 at every step (Clopper–Pearson lower bound at 95 %)."""
+    p = example1(theta=st.Uniform(1.8, 2.2), degree=2, memory=2)
+    cl = st.mpc(p, 4, 5, runs=60, seed=2, progress=False)
+    assert cl.failures.empty
+    v = cl.violations()
+    assert (v["ci_low"] <= v["allowed_risk"]).all()
+    assert cl.theta.min() >= 1.8 and cl.theta.max() <= 2.2 and cl.theta.std() > 0.05
+
+
+def test_analysis_bad_input():
+    p = example1()
+    with pytest.raises(st.ProblemError, match=r"^problem: a PolynomialOCP is swept over horizons only"):
+        st.sweep(p, [3], grid={"gamma": [1.0]})
+    with pytest.raises(st.ProblemError, match=r"^horizons: expected"):
+        st.sweep(p, [], progress=False)
+    sw = st.sweep(p, [3, 4], progress=False)
+    with pytest.raises(st.ProblemError, match=r"^metric: a PolynomialOCP's turnpike is measured in moments"):
+        st.turnpike(sw, metric="l2")
+    with pytest.raises(st.ProblemError, match=r"^stationary: for the solutions of a PolynomialOCP"):
+        st.turnpike(sw, np.zeros(2))
+    with pytest.raises(st.ProblemError, match=r"^stationary: the reference has no moments of \['u'\]"):
+        st.turnpike(sw, pd.DataFrame({"variable": ["x"], "mean": [0.0], "variance": [1.0]}))
+    with pytest.raises(st.ProblemError, match=r"^x0: expected a finite initial state of shape \(1,\)"):
+        st.mpc(p, 3, 2, x0=[1.0, 2.0], progress=False)
+    with pytest.raises(st.ProblemError, match=r"^steps: expected a positive integer"):
+        st.mpc(p, 3, 0, progress=False)
