@@ -20,7 +20,8 @@ options (``expand=True``, the usual way to get SX speed out of ``Opti``).  Its o
 stochtp's (the column ``cost_vs_opti``), an independent check of the projection.
 
 Each case runs in a fresh process (its peak resident memory is the case's own); the headline case
-is repeated and the medians are reported.  Writes ``results/nonlinear.csv``: ``case, formulation,
+is repeated, the two formulations interleaved so that both see the same load of the machine, and
+the medians are reported.  Writes ``results/nonlinear.csv``: ``case, formulation,
 N, degree, memory, basis, variables, build_s, solve_s, total_s, iterations, cost, cost_vs_opti,
 peak_rss_mb, repeats``, and prints it.
 
@@ -253,8 +254,12 @@ def main(argv: list[str]) -> pd.DataFrame:
         print(json.dumps(run_case(argv[1], *map(int, argv[2:5]))))
         return pd.DataFrame()
     rows = []
-    for formulation in ("stochtp", "opti"):
-        rows.append(summarise([fresh(formulation, 100, 2, 10) for _ in range(REPEATS)], "headline"))
+    runs: dict = {"stochtp": [], "opti": []}
+    for _ in range(REPEATS):  # interleaved: both formulations see the same load of the machine
+        for formulation in runs:
+            runs[formulation].append(fresh(formulation, 100, 2, 10))
+    for formulation, done in runs.items():
+        rows.append(summarise(done, "headline"))
         print(pd.DataFrame(rows[-1:]).to_string(index=False), flush=True)
     if "--quick" not in argv:
         grid = ([(N, 2, 10) for N in (25, 50)] + [(50, d, 5) for d in (1, 2, 3)]

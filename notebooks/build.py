@@ -360,6 +360,95 @@ NOTEBOOKS["07_dissipativity"] = [
         "print('bounds ±1.7, applies:', st.dissipativity(st.examples.scalar_noise(-1.7, 1.7)).applies)"),
 ]
 
+NOTEBOOKS["08_nonlinear"] = [
+    new_markdown_cell(
+        "# 8. Nonlinear dynamics: the Van de Vusse reactor by Galerkin PCE\n\n"
+        "`st.PolynomialOCP` takes polynomial dynamics $x^+ = f(x, u, w, \\theta)$ as a Python function of "
+        "CasADi symbols and solves the stochastic OCP by Galerkin projection on a causal chaos basis "
+        "(total degree $d$, memory $K$: only the germs of the last $K$ noise steps). The isothermal "
+        "Van de Vusse reactor,\n\n"
+        "$$\\dot x_1 = -k_1 x_1 - k_3 x_1^2 + (1 - x_1)u, \\qquad \\dot x_2 = k_1 x_1 - k_2 x_2 - x_2 u,"
+        "\\qquad k = (50, 100, 100),$$\n\n"
+        "discretised by explicit Euler ($h = 0.002$, which keeps it polynomial), tracks its steady state "
+        "$(0.25, 0.1)$ at $u = 25$ from a random initial state, with additive noise on $x_1$ and the chance "
+        "constraint $P[x_2 \\ge 0.06] \\ge 0.9$.\n\n" + TURNPIKE + " Polynomial dynamics have no "
+        "stationary pair computed here, so the reference of the moment distances is the middle of the "
+        "longest horizon."),
+    new_code_cell(SETUP + """
+import casadi as ca
+import matplotlib.pyplot as plt
+
+H, K1, K2, K3 = 0.002, 50.0, 100.0, 100.0
+
+
+def reactor(degree=2, memory=3):
+    def f(x, u, w, th):
+        x1, x2 = x[0], x[1]
+        return [x1 + H * (-K1 * x1 - K3 * x1 ** 2 + (1 - x1) * u[0]) + w[0],
+                x2 + H * (K1 * x1 - K2 * x2 - x2 * u[0])]
+
+    return st.PolynomialOCP(
+        f, x0=[st.Normal(0.4, 0.02), st.Normal(0.1, 0.005)], w=[st.Normal(0.0, 0.002)],
+        stage_cost=lambda x, u: (x[0] - 0.25) ** 2 + (x[1] - 0.1) ** 2 + 1e-4 * (u[0] - 25.0) ** 2,
+        terminal_cost=lambda x: (x[0] - 0.25) ** 2 + (x[1] - 0.1) ** 2,
+        chance=st.Chance(state="x2", lower=0.06, prob=0.9), degree=degree, memory=memory,
+        state_names=["x1", "x2"], input_names=["u"])
+
+
+N = 10 if FAST else 30
+problem = reactor()
+problem"""),
+    new_markdown_cell(
+        "## The moments\n\n`st.solve` builds one NLP over the chaos coefficients and solves it with IPOPT. "
+        "`sol.moments` holds the PCE means and variances; `sol.truncation` what the projection dropped "
+        "at each step (the degree and memory caps)."),
+    new_code_cell(
+        "sol = st.solve(problem, N)\n"
+        "print(sol, f\"build {sol.stats['build_s']:.2f} s, solve {sol.stats['solve_s']:.2f} s\")\n"
+        "print('largest truncation per step:', float(sol.truncation.max()))\n"
+        "sol.moments.pivot_table(index='k', columns='variable', values=['mean', 'variance']).head()"),
+    new_markdown_cell(
+        "## PCE against Monte Carlo of the true system\n\n"
+        "`sol.simulate(runs, seed)` draws the germs, evaluates the input chaos at the realised germs "
+        "(the causal policy) and simulates the true $f$, without projection. The bands are two standard "
+        "errors of the Monte Carlo mean."),
+    new_code_cell(
+        "runs = 2000 if FAST else 10_000\n"
+        "mc = sol.simulate(runs, seed=1)\n"
+        "both = sol.moments.merge(mc, on=['k', 'variable'], suffixes=('_pce', '_mc'))\n"
+        "both['z_mean'] = (both['mean_pce'] - both['mean_mc']) / np.sqrt(both['variance_mc'] / runs)\n"
+        "fig, axes = plt.subplots(1, 3, figsize=(12, 3))\n"
+        "for ax, var in zip(axes, ['x1', 'x2', 'u']):\n"
+        "    g = both[both['variable'] == var]\n"
+        "    se = 2 * np.sqrt(g['variance_mc'] / runs)\n"
+        "    ax.fill_between(g['k'], g['mean_mc'] - se, g['mean_mc'] + se, alpha=0.3, label='Monte Carlo ± 2 se')\n"
+        "    ax.plot(g['k'], g['mean_pce'], 'k.', label='PCE')\n"
+        "    ax.set_title(f'mean of {var}')\n"
+        "axes[0].legend()\n"
+        "both.groupby('variable')['z_mean'].agg(lambda z: float(np.abs(z).max()))"),
+    new_markdown_cell(
+        "The chance constraint on the true system: the fraction of runs with $x_2 < 0.06$ at each step "
+        "against the allowed risk $0.1$ (Cantelli's tightening is conservative)."),
+    new_code_cell(
+        "traj = sol.simulate(runs, seed=2, moments=False)\n"
+        "x2 = traj[traj['variable'] == 'x2']\n"
+        "freq = x2.groupby('k')['value'].apply(lambda v: float(np.mean(v < 0.06)))\n"
+        "freq.max(), 0.1"),
+    new_markdown_cell(
+        "## The turnpike\n\nA sweep over horizons; `st.turnpike` measures the moment distance of every "
+        "step to the reference and counts the steps farther than `eps`. With a turnpike the counts stay "
+        "bounded as $N$ grows."),
+    new_code_cell(
+        "horizons = [10, 20] if FAST else [10, 20, 40, 60]\n"
+        "sw = st.sweep(reactor(memory=2), horizons, progress=False)\n"
+        "tp = st.turnpike(sw, eps=1e-3)\n"
+        "print(tp.reference)\n"
+        "for N, g in tp.distances.groupby('N'):\n"
+        "    plt.semilogy(g['k'], g['distance'], label=f'N = {N}')\n"
+        "plt.xlabel('k'); plt.ylabel('moment distance'); plt.legend()\n"
+        "tp.counts"),
+]
+
 def build(directory: Path = HERE) -> list[Path]:
     """Write every notebook (no outputs) and return their paths."""
     paths = []
