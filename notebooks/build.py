@@ -445,7 +445,9 @@ problem"""),
         "print(tp.reference)\n"
         "for N, g in tp.distances.groupby('N'):\n"
         "    plt.semilogy(g['k'], g['distance'], label=f'N = {N}')\n"
-        "plt.xlabel('k'); plt.ylabel('moment distance'); plt.legend()\n"
+        "plt.xlabel('k')\n"
+        "plt.ylabel('moment distance')\n"
+        "plt.legend()\n"
         "tp.counts"),
 ]
 
