@@ -261,6 +261,9 @@ class PolynomialOCP:
             raise ProblemError(f"{argname}: expected a function of CasADi symbols, got {type(fn).__name__}")
         try:
             out = fn(*args)
+            if out is None or isinstance(out, (str, bytes, dict)):
+                what = "a scalar expression" if size == 1 else f"{size} polynomial expressions (an SX vector or a list)"
+                raise ProblemError(f"{argname}: expected {what}, got {type(out).__name__} {out!r}")
             if isinstance(out, (list, tuple)):
                 out = ca.vertcat(*out)
             out = ca.densify(ca.SX(out))
@@ -464,6 +467,9 @@ class PolynomialSolution:
         if isinstance(runs, (bool, np.bool_)) or not isinstance(runs, (int, np.integer)) or runs < 2:
             raise ProblemError(f"runs: expected an integer number of runs >= 2, got {runs!r}")
         P, N, runs = self.problem, self.N, int(runs)
+        if not (seed is None or isinstance(seed, np.random.Generator)
+                or (isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_)) and seed >= 0)):
+            raise ProblemError(f"seed: expected a non-negative integer, a numpy Generator or None, got {seed!r}")
         rng = np.random.default_rng(seed)
         z = self._germ_samples(runs, rng)
         fam = self._families()

@@ -140,6 +140,15 @@ GOOD = dict(f=lambda x, u, w, th: x + u + w, x0=st.Normal(1, 0.1), w=st.Normal(0
     ({"chance": st.Chance(state="y", upper=1)}, r"^chance\[0\]\.state: unknown state name 'y'"),
     ({"chance": "x1 <= 1"}, r"^chance: expected a st.Chance"),
     ({"inputs": 0}, r"^inputs: expected a positive number"),
+    ({"f": lambda x, u, w, th: None}, r"^f: expected a scalar expression, got NoneType"),
+    ({"f": lambda x, u, w, th: x + w[1]}, r"^f: calling it with CasADi symbols raised"),
+    ({"terminal_cost": lambda x: ca.vertcat(x, x)}, r"^terminal_cost: expected a scalar, got shape \(2, 1\)"),
+    ({"stage_cost": lambda x: x[0]}, r"^stage_cost: calling it with CasADi symbols raised TypeError"),
+    ({"theta": [1, "a"]}, r"^theta\[1\]: expected a stochtp distribution"),
+    ({"memory": True}, r"^memory: expected a positive number"),
+    ({"degree": True}, r"^degree: expected a positive integer"),
+    ({"theta": st.Uniform(0, 1), "theta_names": ["a", "b"]}, r"^theta_names: expected 1 non-empty strings"),
+    ({"chance": st.Chance(input=3, upper=1)}, r"^chance\[0\]\.input: input index 3 out of range"),
     ({"state_names": ["a", "b"]}, r"^state_names: expected 1 non-empty strings"),
 ])
 def test_bad_problem_input(changes, message):
@@ -158,6 +167,13 @@ def test_bad_solve_input_and_the_basis_guard():
         st.solve(p, 400)
     with pytest.raises(AttributeError, match="immutable"):
         p.degree = 2
+    with pytest.raises(st.ProblemError, match=r"^warm_start: expected 'x' of shape"):
+        st.solve(p, 3, warm_start={"x": np.zeros(2)})
+    sol = st.solve(p, 2)
+    with pytest.raises(st.ProblemError, match=r"^seed: expected a non-negative integer"):
+        sol.simulate(10, seed="a")
+    with pytest.raises(st.ProblemError, match=r"^runs: expected an integer number of runs >= 2"):
+        sol.simulate(1)
 
 
 def test_infeasible_and_failed_solves_are_typed():
