@@ -11,7 +11,7 @@ The three problems (each with a random ``X0``, additive noise and a chance const
 - **vanderpol**: ``ẋ₁ = x₂, ẋ₂ = −0.1(1 − x₁²)x₂ − x₁ + u``, explicit Euler with ``h = 0.1``
   (degree 3; RK4 would raise it to 81); stochtp's choices: ``X0 ~ N((1, 0), 0.1²I)``, noise
   ``N(0, 0.05²)`` on ``x₂``, cost ``x₁² + x₂² + 0.1u²`` (terminal ``x₁² + x₂²``),
-  ``P[x₂ ≥ −0.4] ≥ 0.9``.
+  ``P[x₂ ≥ −0.6] ≥ 0.9``.
 - **example1**: the paper's Example 1 (``x+ = a x + u + w``, ``X0 ~ U(0.6, 1.4)``, ``w ~ N(0,
   0.5²)``, cost ``E[u²]``, ``P[−2 ≤ x ≤ 2] ≥ 0.8``) with the uncertain gain ``a ~ U(1.8, 2.2)``.
 
@@ -20,10 +20,10 @@ the standard errors of the sample mean and variance are ``σ/√n`` and ``√((m
 constraints' violation frequencies carry a Clopper–Pearson interval at 95 %.
 
 Writes ``results/nonlinear_convergence.csv`` (``problem, study, degree, memory, N, cost, variable,
-mean_N, variance_N, truncation, build_s, solve_s``), ``results/nonlinear_mc.csv`` (``problem, k,
-variable, pce_mean, mc_mean, mean_se, pce_variance, mc_variance, variance_se``),
-``results/nonlinear_chance.csv`` (``problem, k, runs, violations, frequency, ci_low, ci_high,
-allowed_risk``), ``results/nonlinear_turnpike.csv`` (``problem, N, k, distance``) and
+mean_N, variance_N, truncation, build_s, solve_s``), ``results/nonlinear_mc.csv`` (``problem, degree,
+memory, k, variable, pce_mean, mc_mean, mean_se, pce_variance, mc_variance, variance_se``),
+``results/nonlinear_chance.csv`` (``problem, degree, memory, constraint, k, runs, violations,
+frequency, ci_low, ci_high, allowed_risk``), ``results/nonlinear_turnpike.csv`` (``problem, N, k, distance``) and
 ``results/nonlinear_anchors.md`` (the tables of the guide page).
 
 Usage::
@@ -61,7 +61,7 @@ def vanderpol(degree: int = 2, memory: int | None = 3) -> st.PolynomialOCP:
     return st.PolynomialOCP(f, x0=[st.Normal(1.0, 0.1), st.Normal(0.0, 0.1)], w=[st.Normal(0.0, 0.05)],
                             stage_cost=lambda x, u: x[0] ** 2 + x[1] ** 2 + 0.1 * u[0] ** 2,
                             terminal_cost=lambda x: x[0] ** 2 + x[1] ** 2,
-                            chance=st.Chance(state="x2", lower=-0.4, prob=0.9), degree=degree, memory=memory,
+                            chance=st.Chance(state="x2", lower=-0.6, prob=0.9), degree=degree, memory=memory,
                             state_names=["x1", "x2"], input_names=["u"])
 
 
@@ -72,11 +72,11 @@ def example1(degree: int = 2, memory: int | None = None) -> st.PolynomialOCP:
                             memory=memory, state_names=["x"], input_names=["u"], theta_names=["a"])
 
 
-#: problem -> (builder, horizon, degree study at memory K, memory study at degree d, MC case, turnpike case)
+#: problem -> (builder, horizon, degree study at memory K, memory study at degree d, MC cases, turnpike case)
 ANCHORS = {
-    "reactor": (reactor, 20, ((1, 2, 3, 4), 2), ((1, 2, 3, 5, 8), 2), (2, 5), (2, 2)),
-    "vanderpol": (vanderpol, 20, ((1, 2, 3), 2), ((1, 2, 3, 4, 6), 2), (2, 6), (2, 2)),
-    "example1": (example1, 10, ((1, 2, 3, 4), 3), ((1, 2, 3, 5, None), 2), (3, None), (2, 2)),
+    "reactor": (reactor, 20, ((1, 2, 3, 4), 2), ((1, 2, 3, 5, 8), 2), ((2, 2), (2, 5), (2, 10)), (2, 2)),
+    "vanderpol": (vanderpol, 20, ((1, 2, 3), 2), ((1, 2, 3, 4, 6), 2), ((2, 2), (2, 4), (2, 6)), (2, 2)),
+    "example1": (example1, 10, ((1, 2, 3, 4), 3), ((1, 2, 3, 5, None), 2), ((3, 3), (3, None)), (2, 2)),
 }
 TURNPIKE_HORIZONS = (10, 20, 40, 60, 100)
 
@@ -97,8 +97,8 @@ def convergence(name: str) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def monte_carlo(name: str) -> tuple[pd.DataFrame, pd.DataFrame]:
-    build, N, _, _, (deg, mem), _ = ANCHORS[name]
+def monte_carlo(name: str, deg: int, mem: int | None) -> tuple[pd.DataFrame, pd.DataFrame]:
+    build, N, _, _, _, _ = ANCHORS[name]
     p = build(deg, mem)
     sol = st.solve(p, N)
     traj = sol.simulate(RUNS, seed=SEED, moments=False)
@@ -125,9 +125,10 @@ def monte_carlo(name: str) -> tuple[pd.DataFrame, pd.DataFrame]:
             n, v = y.size, int(bad.sum())
             lo = stats.beta.ppf(0.025, v, n - v + 1) if v > 0 else 0.0
             hi = stats.beta.ppf(0.975, v + 1, n - v) if v < n else 1.0
-            chance.append({"problem": name, "constraint": row.label, "k": k, "runs": n, "violations": v,
+            chance.append({"problem": name, "degree": deg, "memory": mem if mem else N, "constraint": row.label,
+                           "k": k, "runs": n, "violations": v,
                            "frequency": v / n, "ci_low": lo, "ci_high": hi, "allowed_risk": 1 - row.prob})
-    print(name, "monte carlo done", flush=True)
+    print(name, deg, mem, "monte carlo done", flush=True)
     return pd.DataFrame(rows), pd.DataFrame(chance)
 
 
@@ -155,17 +156,17 @@ def tables(conv, mc, chance, counts, references) -> str:
     show = first[["problem", "study", "degree", "memory", "cost", "Δcost", "variable", "mean_N", "variance_N",
                   "truncation"]]
     out += ["**Convergence** (cost, and the first state's mean and variance at `k = N`):", "", _md(show, ".6g"), ""]
-    mc = mc.assign(z_mean=(mc["pce_mean"] - mc["mc_mean"]) / mc["mean_se"],
-                   z_variance=(mc["pce_variance"] - mc["mc_variance"]) / mc["variance_se"],
-                   rel_variance=(mc["pce_variance"] - mc["mc_variance"]) / mc["mc_variance"])
+    mc = mc.reset_index(drop=True)
+    mc = mc.assign(abs_mean=(mc["pce_mean"] - mc["mc_mean"]).abs(),
+                   z_mean=((mc["pce_mean"] - mc["mc_mean"]) / mc["mean_se"]).abs(),
+                   z_variance=((mc["pce_variance"] - mc["mc_variance"]) / mc["variance_se"]).abs(),
+                   rel_variance=((mc["pce_variance"] - mc["mc_variance"]) / mc["mc_variance"]).abs())
     summ = mc.groupby(["problem", "degree", "memory"], sort=False).agg(
-        max_abs_mean_diff=("pce_mean", lambda s: float(np.max(np.abs(s - mc.loc[s.index, "mc_mean"])))),
-        max_abs_z_mean=("z_mean", lambda s: float(np.max(np.abs(s)))),
-        max_rel_variance_diff=("rel_variance", lambda s: float(np.max(np.abs(s)))),
-        max_abs_z_variance=("z_variance", lambda s: float(np.max(np.abs(s))))).reset_index()
+        max_abs_mean_diff=("abs_mean", "max"), max_z_mean=("z_mean", "max"),
+        max_rel_variance_diff=("rel_variance", "max"), max_z_variance=("z_variance", "max")).reset_index()
     out += [f"**PCE against Monte Carlo of the true system** ({RUNS} runs; `z` = difference over its standard "
             "error, max over `k` and the variables):", "", _md(summ), ""]
-    ch = chance.groupby(["problem", "constraint"], sort=False).agg(
+    ch = chance.groupby(["problem", "degree", "memory", "constraint"], sort=False).agg(
         allowed_risk=("allowed_risk", "first"), max_frequency=("frequency", "max"),
         max_ci_low=("ci_low", "max"), max_ci_high=("ci_high", "max")).reset_index()
     ch["met"] = ch["max_ci_low"] <= ch["allowed_risk"]
@@ -183,9 +184,10 @@ def main() -> None:
     conv, mcs, chances, dists, counts, refs = [], [], [], [], [], {}
     for name in ANCHORS:
         conv.append(convergence(name))
-        mc, ch = monte_carlo(name)
-        mcs.append(mc)
-        chances.append(ch)
+        for deg, mem in ANCHORS[name][4]:
+            mc, ch = monte_carlo(name, deg, mem)
+            mcs.append(mc)
+            chances.append(ch)
         d, ref, c = turnpike(name)
         dists.append(d)
         counts.append(c)

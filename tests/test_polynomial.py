@@ -314,3 +314,78 @@ def test_analysis_bad_input():
         st.mpc(p, 3, 2, x0=[1.0, 2.0], progress=False)
     with pytest.raises(st.ProblemError, match=r"^steps: expected a positive integer"):
         st.mpc(p, 3, 0, progress=False)
+
+
+# -- (h) the nonlinear anchors -----------------------------------------------------------------
+
+def _bench():
+    from pathlib import Path
+
+    from conftest import load_script
+
+    return load_script(Path(__file__).resolve().parents[1] / "benchmarks" / "bench_nonlinear.py", "bench_nonlinear")
+
+
+def _mc_agrees(sol, runs, seed, z=4.5):
+    """Every PCE mean and variance within ``z`` standard errors of the Monte Carlo of the true system."""
+    traj = sol.simulate(runs, seed=seed, moments=False)
+    worst = 0.0
+    for (k, var), g in traj.groupby(["k", "variable"]):
+        v = g["value"].to_numpy()
+        pce = sol.moments.query("k == @k and variable == @var").iloc[0]
+        m, s2 = v.mean(), v.var(ddof=1)
+        se_m, se_v = np.sqrt(s2 / runs), np.sqrt(max(np.mean((v - m) ** 4) - s2 ** 2, 0) / runs)
+        if se_m > 0:
+            worst = max(worst, abs(m - pce["mean"]) / se_m)
+        if se_v > 0:
+            worst = max(worst, abs(s2 - pce["variance"]) / se_v)
+    assert worst < z, worst
+    return traj
+
+
+def test_reactor_equals_a_hand_written_lifted_nlp():
+    """The Van de Vusse reactor: stochtp's Galerkin NLP against the same lifted NLP written by hand
+    with casadi.Opti from the closed-form Hermite triple products (benchmarks/bench_nonlinear.py)."""
+    bench = _bench()
+    for N, degree, K in ((6, 2, 2), (5, 3, 1)):
+        sol = st.solve(bench.reactor(degree, K), N)
+        ref = bench.opti_reactor(N, degree, K, options={**st.Settings().ipopt_chance, **st.Settings().ipopt})
+        assert ref["status"] == "Solve_Succeeded"
+        assert sol.cost == pytest.approx(ref["cost"], rel=1e-9)
+        assert sol.stats["variables"] == ref["variables"]
+
+
+def test_reactor_against_the_true_system_and_its_chance_constraint():
+    bench = _bench()
+    N = 8
+    sol = st.solve(bench.reactor(2, N), N)  # memory = N: no memory truncation
+    traj = _mc_agrees(sol, 4000, seed=5)
+    x2 = traj.query("variable == 'x2' and k >= 1")
+    from scipy import stats
+
+    for k, g in x2.groupby("k"):
+        bad = int(np.sum(g["value"] < 0.06))
+        low = stats.beta.ppf(0.025, bad, len(g) - bad + 1) if bad else 0.0
+        assert low <= 0.1, k
+
+
+def test_reactor_cost_converges_in_the_memory():
+    bench = _bench()
+    N = 6
+    costs = {K: st.solve(bench.reactor(2, K), N).cost for K in (1, 2, 4, 6)}
+    gaps = [abs(costs[K] - costs[6]) for K in (1, 2, 4)]
+    assert gaps[0] > gaps[1] > gaps[2] > 0
+
+
+def test_van_der_pol_against_the_true_system():
+    h = 0.1
+
+    def f(x, u, w, th):
+        return [x[0] + h * x[1], x[1] + h * (-0.1 * (1 - x[0] ** 2) * x[1] - x[0] + u[0]) + w[0]]
+
+    p = st.PolynomialOCP(f, x0=[st.Normal(1.0, 0.1), st.Normal(0.0, 0.1)], w=[st.Normal(0.0, 0.05)],
+                         stage_cost=lambda x, u: x[0] ** 2 + x[1] ** 2 + 0.1 * u[0] ** 2,
+                         chance=st.Chance(state=1, lower=-0.6, prob=0.9), degree=2)
+    sol = st.solve(p, 5)
+    assert p.f_degree == 3
+    _mc_agrees(sol, 4000, seed=9)
