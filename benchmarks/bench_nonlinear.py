@@ -23,12 +23,14 @@ Each case runs in a fresh process (its peak resident memory is the case's own); 
 is repeated, the two formulations interleaved so that both see the same load of the machine, and
 the medians are reported.  Writes ``results/nonlinear.csv``: ``case, formulation,
 N, degree, memory, basis, variables, build_s, solve_s, total_s, iterations, cost, cost_vs_opti,
-peak_rss_mb, repeats``, and prints it.
+peak_rss_mb, repeats, total_vs_opti``, prints it and writes it into the guide page
+``docs/guide/nonlinear.md``.
 
 Usage::
 
     python benchmarks/bench_nonlinear.py            # headline (N = 100, degree 2, K = 10, both) and the grid
     python benchmarks/bench_nonlinear.py --quick    # the headline case only
+    python benchmarks/bench_nonlinear.py --docs     # the guide's table from results/nonlinear.csv
 """
 
 from __future__ import annotations
@@ -249,10 +251,29 @@ def summarise(rows: list[dict], case: str) -> dict:
     return out
 
 
+def write_docs(frame: pd.DataFrame, page: Path = ROOT.parent / "docs" / "guide" / "nonlinear.md") -> None:
+    """The table of the guide page, between its markers ``<!-- perf:start -->`` and ``<!-- perf:end -->``."""
+    cols = ["case", "formulation", "N", "degree", "memory", "basis", "variables", "build_s", "solve_s", "total_s",
+            "iterations", "peak_rss_mb", "cost_vs_opti", "total_vs_opti"]
+    lines = ["| " + " | ".join(cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
+    for r in frame[cols].itertuples(index=False):
+        lines.append("| " + " | ".join(format(v, ".3g") if isinstance(v, float) else str(v) for v in r) + " |")
+    text = ("<!-- written by benchmarks/bench_nonlinear.py from results/nonlinear.csv -->\n\n"
+            + "\n".join(lines))
+    doc = page.read_text(encoding="utf-8")
+    head, rest = doc.split("<!-- perf:start -->")
+    _, tail = rest.split("<!-- perf:end -->")
+    page.write_text(head + "<!-- perf:start -->\n" + text + "\n<!-- perf:end -->" + tail, encoding="utf-8")
+
+
 def main(argv: list[str]) -> pd.DataFrame:
     if argv[:1] == ["--case"]:
         print(json.dumps(run_case(argv[1], *map(int, argv[2:5]))))
         return pd.DataFrame()
+    if argv[:1] == ["--docs"]:  # the guide's table from the results file, nothing run
+        frame = pd.read_csv(ROOT / "results" / "nonlinear.csv")
+        write_docs(frame)
+        return frame
     rows = []
     runs: dict = {"stochtp": [], "opti": []}
     for _ in range(REPEATS):  # interleaved: both formulations see the same load of the machine
@@ -262,8 +283,7 @@ def main(argv: list[str]) -> pd.DataFrame:
         rows.append(summarise(done, "headline"))
         print(pd.DataFrame(rows[-1:]).to_string(index=False), flush=True)
     if "--quick" not in argv:
-        grid = ([(N, 2, 10) for N in (25, 50)] + [(50, d, 5) for d in (1, 2, 3)]
-                + [(50, 2, K) for K in (2, 5)])
+        grid = ([(N, 2, 10) for N in (25, 50)] + [(50, d, 5) for d in (1, 2, 3)] + [(50, 2, 2)])
         for N, d, K in grid:
             rows.append(summarise([fresh("stochtp", N, d, K)], "grid"))
             print(pd.DataFrame(rows[-1:]).to_string(index=False), flush=True)
@@ -275,6 +295,7 @@ def main(argv: list[str]) -> pd.DataFrame:
     frame["total_vs_opti"] = frame["total_s"] / base
     (ROOT / "results").mkdir(exist_ok=True)
     frame.to_csv(ROOT / "results" / "nonlinear.csv", index=False)
+    write_docs(frame)
     print(frame.to_string(index=False))
     return frame
 

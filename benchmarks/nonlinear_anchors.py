@@ -24,7 +24,7 @@ mean_N, variance_N, truncation, build_s, solve_s``), ``results/nonlinear_mc.csv`
 memory, k, variable, pce_mean, mc_mean, mean_se, pce_variance, mc_variance, variance_se``),
 ``results/nonlinear_chance.csv`` (``problem, degree, memory, constraint, k, runs, violations,
 frequency, ci_low, ci_high, allowed_risk``), ``results/nonlinear_turnpike.csv`` (``problem, N, k, distance``) and
-``results/nonlinear_anchors.md`` (the tables of the guide page).
+``results/nonlinear_anchors.md``, the tables it also writes into ``docs/guide/nonlinear.md``.
 
 Usage::
 
@@ -79,6 +79,7 @@ ANCHORS = {
     "example1": (example1, 10, ((1, 2, 3, 4), 3), ((1, 2, 3, 5, None), 2), ((3, 3), (3, None)), (2, 2)),
 }
 TURNPIKE_HORIZONS = (10, 20, 40, 60, 100)
+EPS = (1e-3, 1e-2)
 
 
 def convergence(name: str) -> pd.DataFrame:
@@ -135,9 +136,12 @@ def monte_carlo(name: str, deg: int, mem: int | None) -> tuple[pd.DataFrame, pd.
 def turnpike(name: str) -> tuple[pd.DataFrame, str, pd.DataFrame]:
     build, _, _, _, _, (deg, mem) = ANCHORS[name]
     sw = st.sweep(build(deg, mem), TURNPIKE_HORIZONS, progress=False)
-    tp = st.turnpike(sw, eps=1e-3)
-    print(name, "turnpike", tp.counts["count"].tolist(), flush=True)
-    return tp.distances.assign(problem=name, degree=deg, memory=mem), tp.reference, tp.counts.assign(problem=name)
+    counts = []
+    for eps in EPS:
+        tp = st.turnpike(sw, eps=eps)
+        counts.append(tp.counts.assign(problem=name, eps=eps, reference=tp.reference))
+        print(name, "turnpike", eps, tp.counts["count"].tolist(), flush=True)
+    return tp.distances.assign(problem=name, degree=deg, memory=mem), tp.reference, pd.concat(counts)
 
 
 def _md(frame: pd.DataFrame, floatfmt: str = ".3g") -> str:
@@ -172,11 +176,20 @@ def tables(conv, mc, chance, counts, references) -> str:
     ch["met"] = ch["max_ci_low"] <= ch["allowed_risk"]
     out += ["**Chance constraints on the true system** (violation frequency over `k = 1..N`, Clopper–Pearson 95 %):",
             "", _md(ch), ""]
-    cw = counts.pivot_table(index="problem", columns="N", values="count").reset_index()
-    cw.columns = ["problem"] + [f"N = {c}" for c in cw.columns[1:]]
+    cw = counts.pivot_table(index=["problem", "eps"], columns="N", values="count", sort=False).reset_index()
+    cw.columns = ["problem", "eps"] + [f"N = {c}" for c in cw.columns[2:]]
     cw["reference"] = cw["problem"].map(references)
-    out += ["**Turnpike**: steps with moment distance > 1e-3 to the reference, per horizon:", "", _md(cw), ""]
+    out += ["**Turnpike**: steps with moment distance > eps to the reference, per horizon:", "", _md(cw), ""]
     return "\n".join(out)
+
+
+def write_docs(text: str, page: Path = ROOT.parent / "docs" / "guide" / "nonlinear.md") -> None:
+    """Put the tables between the page's markers ``<!-- anchors:start -->`` and ``<!-- anchors:end -->``."""
+    doc = page.read_text(encoding="utf-8")
+    start, end = "<!-- anchors:start -->", "<!-- anchors:end -->"
+    head, rest = doc.split(start)
+    _, tail = rest.split(end)
+    page.write_text(head + start + "\n" + text + "\n" + end + tail, encoding="utf-8")
 
 
 def main() -> None:
@@ -203,6 +216,7 @@ def main() -> None:
     counts.to_csv(out / "nonlinear_turnpike_counts.csv", index=False)
     text = tables(conv, mc, chance, counts, refs)
     (out / "nonlinear_anchors.md").write_text(text + "\n")
+    write_docs(text)
     print(text)
     print(f"{time.perf_counter() - t0:.0f} s")
 
