@@ -49,6 +49,7 @@ _EXPORTS = {
     **dict.fromkeys(("Dissipativity", "dissipativity", "l2_distance"), "dissipativity"),
     **dict.fromkeys(("ClosedLoop", "ClosedLoopSummary", "StationaryComparison", "mpc", "plot_closed_loop"), "mpc"),
     **dict.fromkeys(("PolynomialOCP", "PolynomialSolution"), "polynomial"),
+    **dict.fromkeys(("PolynomialTurnpike", "PolynomialClosedLoop"), "polynomial_analysis"),
     "examples": None,
 }
 
@@ -120,5 +121,6 @@ __all__ = [
     "Turnpike", "Rate", "turnpike", "coefficient_distance", "fixed_noise_experiment",
     "Dissipativity", "dissipativity", "l2_distance",
     "mpc", "ClosedLoop", "ClosedLoopSummary", "StationaryComparison", "plot_closed_loop",
+    "PolynomialOCP", "PolynomialSolution", "PolynomialTurnpike", "PolynomialClosedLoop",
     "examples", "__version__",
 ]

@@ -35,6 +35,10 @@ LAZY = {
         "the package version, written into and checked against a store's manifest",
     ("stochtp.turnpike", "stochtp.dissipativity"):
         "the pathwise L2 distance of st.turnpike(metric='l2') is computed by the dissipativity module",
+    ("stochtp.sweep", "stochtp.polynomial_analysis"):
+        "st.sweep of a PolynomialOCP dispatches to its sweep over horizons, which returns a Sweep",
+    ("stochtp.turnpike", "stochtp.polynomial_analysis"):
+        "st.turnpike of PolynomialSolutions dispatches to the moment turnpike, whose result is a Turnpike",
 }
 
 
