@@ -15,10 +15,13 @@ rest is reported as the truncation error.  Expected costs are the mean coefficie
 polynomials, exact too.
 
 **NLP.**  Multiple shooting: the coefficients of ``U(k)`` and ``X(k+1)`` are the variables, the
-projected dynamics equality constraints.  With a memory cap every step from ``K`` on has the same
-basis up to the shift of the noise steps, so its projection is one CasADi function called at each
-of them.  Chance constraints are ``m ≤ b`` and ``κ(λ²v − (b − m)²) ≤ 0`` as in
-:mod:`stochtp.transcribe.pce`.  IPOPT solves it with exact derivatives.
+projected dynamics equality constraints, ``X(0)``'s coefficients the NLP's parameter.  Each stage's
+projection, its Jacobian and the Hessian of its Lagrangian are SX functions built once per pattern
+of noise windows (with a memory cap one for every step, the opening steps embedded into it) and
+called on the MX variables; the constraint Jacobian (block bidiagonal) and the Hessian of the
+Lagrangian (block diagonal) are assembled from their blocks and handed to IPOPT, which solves with
+these exact derivatives.  Chance constraints are ``m ≤ b`` and ``κ(λ²v − (b − m)²) ≤ 0`` as in
+:mod:`stochtp.transcribe.pce`.
 """
 
 from __future__ import annotations
@@ -542,11 +545,11 @@ class GalerkinTranscription:
         uses the full pattern ``(K, K)``: a step of the opening ``k < K`` has the basis ``B_k ⊂ B_K``
         (lags ``1..k``) and maps into ``B_{k+1} ⊂ B_K``; embedded into ``B_K`` with zeros, the full
         step loses only the terms of lag ``K + 1``, which are zero, so restricting its result to
-        ``B_{k+1}`` is the step itself."""
+        ``B_{k+1}`` is the step itself.  A memory of ``N`` steps or more caps nothing: one pattern per step."""
         if k == self.N:
             return (self.windows[k], -1)
-        if self.problem.memory is not None:
-            K = self.problem.memory
+        K = self.problem.memory
+        if K is not None and K < self.N:  # the full pattern occurs (at k = K..N-1)
             return (K, K)
         return (self.windows[k], self.windows[k + 1])
 
