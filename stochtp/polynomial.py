@@ -18,7 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import cached_property
 from math import comb
-from typing import Callable, Sequence
+from typing import TYPE_CHECKING, Callable, Sequence
 
 import numpy as np
 import pandas as pd
@@ -26,6 +26,9 @@ import pandas as pd
 from .distributions import Distribution, MultivariateNormal, VectorChaos, vector_chaos
 from .errors import ProblemError
 from .problem import Chance, ChanceRow, _names, _output_label, _resolve_row, _row_sequence
+
+if TYPE_CHECKING:
+    from .solution import SolverStats
 
 __all__ = ["PolynomialOCP", "PolynomialSolution", "polynomial_degree"]
 
@@ -325,8 +328,10 @@ class PolynomialSolution:
         error.
     status : str
         IPOPT's return status.
-    stats : dict
-        ``method``, ``iterations``, ``build_s``, ``solve_s``, ``variables``.
+    stats : SolverStats
+        ``method`` (``"galerkin"``), ``iterations``, ``build_s``, ``solve_s``, ``attempts`` (one
+        :class:`~stochtp.Attempt`), ``warm`` (the primal-dual point of the NLP); ``variables`` and
+        ``objective`` among its extra keys (``stats["variables"]``).
     """
 
     problem: PolynomialOCP
@@ -337,7 +342,7 @@ class PolynomialSolution:
     stage_costs: np.ndarray
     truncation: np.ndarray
     status: str
-    stats: dict
+    stats: SolverStats
 
     @property
     def success(self) -> bool:
