@@ -32,6 +32,7 @@ Usage::
     python benchmarks/bench_nonlinear.py --quick    # the headline case only
     python benchmarks/bench_nonlinear.py --docs     # the guide's table from results/nonlinear.csv
     python benchmarks/bench_nonlinear.py --mpc      # closed-loop MPC, 100 runs × 40 steps: results/nonlinear_mpc.csv
+    python benchmarks/bench_nonlinear.py --fatrop   # IPOPT against fatrop on the same NLP: results/nonlinear_fatrop.csv
 """
 
 from __future__ import annotations
@@ -283,6 +284,53 @@ def mpc_case(runs: int = 100, steps: int = 40, N: int = 10, memory: int = 3) -> 
                           "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}])
 
 
+def fatrop_case(N: int, degree: int = 2, memory: int = 10) -> list[dict]:
+    """The same Galerkin NLP by IPOPT and by fatrop (CasADi's structure-exploiting interior-point
+    solver), in this process.  stochtp's NLP is already stagewise: ``z = (U(0), X(1), U(1), …, X(N))``,
+    per stage the dynamics rows ``X(k+1) − F(X(k), U(k))`` before that stage's chance rows, so fatrop's
+    manual structure is the stage sizes; its derivatives are stochtp's block-assembled ones (the
+    Hessian completed from its upper triangle).  fatrop runs at ``tol = 1e-8``."""
+    import casadi as ca  # noqa: PLC0415
+
+    from stochtp.transcribe.galerkin import GalerkinTranscription  # noqa: PLC0415
+
+    p = reactor(degree, memory)
+    t0 = time.perf_counter()
+    T = GalerkinTranscription(p, N)
+    built = time.perf_counter()
+    sol = T.solve()
+    rows = [{"N": N, "degree": degree, "memory": memory, "solver": "ipopt", "build_s": built - t0,
+             "solve_s": time.perf_counter() - built, "iterations": sol.stats["iterations"], "cost": sol.cost}]
+    t1 = time.perf_counter()
+    jac, hess = T.solver.get_function("nlp_jac_g"), T.solver.get_function("nlp_hess_l")
+    z, par = ca.MX.sym("z", T.nz), ca.MX.sym("p", T.X0.size)
+    lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", T.lbg.size)
+    g, J = jac(z, par)
+    grad = ca.Function("grad", [T.nlp["x"], T.nlp["p"]], [ca.gradient(T.nlp["f"], T.nlp["x"])])(z, par)
+    upper = hess(z, par, lam_f, lam_g)
+    cache = {"nlp_grad_f": ca.Function("nlp_grad_f", [z, par], [grad]),
+             "nlp_jac_g": ca.Function("nlp_jac_g", [z, par], [g, J]),
+             "nlp_hess_l": ca.Function("nlp_hess_l", [z, par, lam_f, lam_g],
+                                       [lam_f * grad + ca.mtimes(J.T, lam_g), upper + upper.T - ca.diag(ca.diag(upper))])}
+    L = [len(B) for B in T.bases]
+    options = {"print_time": False, "cache": cache, "structure_detection": "manual", "N": N,
+               "nx": [0] + [p.n * L[k] for k in range(1, N + 1)], "nu": [p.m * L[k] for k in range(N)] + [0],
+               "ng": [len(T._chance_selection(k)[1]) for k in range(N + 1)],
+               "fatrop": {"print_level": 0, "tol": 1e-8}}
+    solver = ca.nlpsol("galerkin_fatrop", "fatrop", T.nlp, options)
+    t2 = time.perf_counter()
+    out = solver(x0=T.initial_guess(), p=T.X0.ravel(), lbg=T.lbg, ubg=T.ubg)
+    t3 = time.perf_counter()
+    stats = solver.stats()
+    if not stats["success"]:
+        raise RuntimeError(f"fatrop failed at N = {N}: {stats['return_status']}")
+    rows.append({"N": N, "degree": degree, "memory": memory, "solver": "fatrop", "build_s": (built - t0) + (t2 - t1),
+                 "solve_s": t3 - t2, "iterations": int(stats["iter_count"]), "cost": float(out["f"])})
+    for r in rows:
+        r["cost_vs_ipopt"] = (r["cost"] - sol.cost) / abs(sol.cost)
+    return rows
+
+
 def main(argv: list[str]) -> pd.DataFrame:
     if argv[:1] == ["--case"]:
         print(json.dumps(run_case(argv[1], *map(int, argv[2:5]))))
@@ -291,6 +339,20 @@ def main(argv: list[str]) -> pd.DataFrame:
         frame = mpc_case()
         (ROOT / "results").mkdir(exist_ok=True)
         frame.to_csv(ROOT / "results" / "nonlinear_mpc.csv", index=False)
+        print(frame.to_string(index=False))
+        return frame
+    if argv[:1] == ["--fatrop"]:  # IPOPT against fatrop on the same NLP, N = 20, 50, 100
+        import os  # noqa: PLC0415
+        import tempfile  # noqa: PLC0415
+
+        rows = []
+        with tempfile.TemporaryDirectory() as scratch:
+            os.chdir(scratch)  # the fatrop interface may write files to the working directory
+            for N in (20, 50, 100):
+                rows += fatrop_case(N)
+                print(pd.DataFrame(rows[-2:]).to_string(index=False), flush=True)
+        frame = pd.DataFrame(rows)
+        frame.to_csv(ROOT / "results" / "nonlinear_fatrop.csv", index=False)
         print(frame.to_string(index=False))
         return frame
     if argv[:1] == ["--docs"]:  # the guide's table from the results file, nothing run
