@@ -217,8 +217,9 @@ def opti_reactor(N: int, degree: int, memory: int, *, options: dict) -> dict:
 def run_case(formulation: str, N: int, degree: int, memory: int) -> dict:
     p = reactor(degree, memory)
     if formulation == "stochtp":
+        solve = st.solve  # imported before the clock starts, as casadi is for the baseline
         t0 = time.perf_counter()
-        sol = st.solve(p, N)
+        sol = solve(p, N)
         total = time.perf_counter() - t0
         out = {"build_s": sol.stats["build_s"], "solve_s": sol.stats["solve_s"], "total_s": total,
                "iterations": sol.stats["iterations"], "cost": sol.cost, "variables": sol.stats["variables"]}

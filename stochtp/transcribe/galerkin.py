@@ -610,7 +610,7 @@ class GalerkinTranscription:
         else:
             dpos, nd = [], 0
         rows = dpos + [nd + i for i in keep]
-        cols = (upos if k == 0 else xpos + upos)
+        cols = upos if k == 0 else xpos + upos  # X(0) is the parameter, not a variable
         return {"xpos": xpos, "upos": upos, "rows": rows, "cols": cols, "nxb": nxb, "nub": nub, "lb": lb, "ub": ub}
 
     @staticmethod
@@ -653,8 +653,10 @@ class GalerkinTranscription:
         for k in range(N + 1):
             mp = maps[k]
             xe.append(self._embed(X[k], mp["xpos"], mp["nxb"]))
-            ue.append(self._embed(U[k], mp["upos"] and [i - mp["nxb"] for i in mp["upos"]], mp["nub"])
-                      if k < N else ca.DM.zeros(mp["nub"], 1))
+            if k < N:
+                ue.append(self._embed(U[k], [i - mp["nxb"] for i in mp["upos"]], mp["nub"]))
+            else:
+                ue.append(ca.DM.zeros(mp["nub"], 1))
         g, lbg, ubg, rows = [], [], [], []
         cost = 0
         for k in range(N + 1):
