@@ -50,6 +50,8 @@ _EXPORTS = {
     "l2_distance": "metrics",
     **dict.fromkeys(("ClosedLoop", "ClosedLoopSummary", "StationaryComparison", "mpc", "plot_closed_loop"), "mpc"),
     **dict.fromkeys(("PolynomialOCP", "PolynomialSolution"), "polynomial"),
+    "PolynomialTurnpike": "turnpike",
+    "PolynomialClosedLoop": "mpc",
     "examples": None,
 }
 
@@ -102,5 +104,6 @@ __all__ = [
     "Turnpike", "Rate", "turnpike", "coefficient_distance", "fixed_noise_experiment",
     "Dissipativity", "dissipativity", "l2_distance",
     "mpc", "ClosedLoop", "ClosedLoopSummary", "StationaryComparison", "plot_closed_loop",
+    "PolynomialOCP", "PolynomialSolution", "PolynomialTurnpike", "PolynomialClosedLoop",
     "examples", "__version__",
 ]

@@ -18,7 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import cached_property
 from math import comb
-from typing import Callable, Sequence
+from typing import TYPE_CHECKING, Callable, Sequence
 
 import numpy as np
 import pandas as pd
@@ -26,6 +26,9 @@ import pandas as pd
 from .distributions import Distribution, MultivariateNormal, VectorChaos, vector_chaos
 from .errors import ProblemError
 from .problem import Chance, ChanceRow, _names, _output_label, _resolve_row, _row_sequence
+
+if TYPE_CHECKING:
+    from .solution import SolverStats
 
 __all__ = ["PolynomialOCP", "PolynomialSolution", "polynomial_degree"]
 
@@ -261,6 +264,9 @@ class PolynomialOCP:
             raise ProblemError(f"{argname}: expected a function of CasADi symbols, got {type(fn).__name__}")
         try:
             out = fn(*args)
+            if out is None or isinstance(out, (str, bytes, dict)):
+                what = "a scalar expression" if size == 1 else f"{size} polynomial expressions (an SX vector or a list)"
+                raise ProblemError(f"{argname}: expected {what}, got {type(out).__name__} {out!r}")
             if isinstance(out, (list, tuple)):
                 out = ca.vertcat(*out)
             out = ca.densify(ca.SX(out))
@@ -322,8 +328,10 @@ class PolynomialSolution:
         error.
     status : str
         IPOPT's return status.
-    stats : dict
-        ``method``, ``iterations``, ``build_s``, ``solve_s``, ``variables``.
+    stats : SolverStats
+        ``method`` (``"galerkin"``), ``iterations``, ``build_s``, ``solve_s``, ``attempts`` (one
+        :class:`~stochtp.Attempt`), ``warm`` (the primal-dual point of the NLP); ``variables`` and
+        ``objective`` among its extra keys (``stats["variables"]``).
     """
 
     problem: PolynomialOCP
@@ -334,7 +342,7 @@ class PolynomialSolution:
     stage_costs: np.ndarray
     truncation: np.ndarray
     status: str
-    stats: dict
+    stats: SolverStats
 
     @property
     def success(self) -> bool:
@@ -464,6 +472,9 @@ class PolynomialSolution:
         if isinstance(runs, (bool, np.bool_)) or not isinstance(runs, (int, np.integer)) or runs < 2:
             raise ProblemError(f"runs: expected an integer number of runs >= 2, got {runs!r}")
         P, N, runs = self.problem, self.N, int(runs)
+        if not (seed is None or isinstance(seed, np.random.Generator)
+                or (isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_)) and seed >= 0)):
+            raise ProblemError(f"seed: expected a non-negative integer, a numpy Generator or None, got {seed!r}")
         rng = np.random.default_rng(seed)
         z = self._germ_samples(runs, rng)
         fam = self._families()

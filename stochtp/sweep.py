@@ -27,6 +27,7 @@ import pandas as pd
 from . import errors as _errors
 from .errors import ProblemError, SolveError
 from .lifting import lift
+from .polynomial import PolynomialOCP
 from .problem import StochasticLQ, problem_from_dict
 from .settings import Settings, resolve_settings
 from .solution import Attempt, Solution, SolverStats
@@ -341,6 +342,12 @@ def sweep(problem: StochasticLQ | Callable[..., StochasticLQ], horizons: Iterabl
     >>> list(sw.summary.columns)
     ['N', 'cost', 'status', 'iterations', 'build_s', 'solve_s', 'gamma']
     """
+    if isinstance(problem, PolynomialOCP):  # Galerkin PCE, one horizon after the other
+        if grid or store is not None or executor is not None or method not in ("auto", "galerkin"):
+            raise ProblemError("problem: a PolynomialOCP is swept over horizons only (no grid, store, executor; "
+                               "method 'galerkin')")
+        return polynomial_sweep(problem, horizons, settings=settings, solver_options=solver_options,
+                                casadi_options=casadi_options, progress=progress, errors=errors)
     base = problem if isinstance(problem, StochasticLQ) else None
     if base is None and not callable(problem):
         raise ProblemError(f"problem: expected a st.StochasticLQ or a function make_problem(**params), "
@@ -567,4 +574,61 @@ def load_sweep(store: str | Path) -> Sweep:
     elif db.identity.get("spec_hash") and out.solutions and not names:
         out.problem = next(iter(out.solutions.values())).problem
     out.order.sort(key=lambda k: (k[1:], k[0]) if isinstance(k, tuple) else k)
+    return out
+
+
+# -- polynomial dynamics -------------------------------------------------------------------------------
+def _polynomial_horizons(horizons) -> list[int]:
+    try:
+        hs = sorted({check_horizon(N, "horizons") for N in horizons})
+    except TypeError:
+        raise ProblemError(f"horizons: expected an iterable of positive integers, got {horizons!r}") from None
+    if not hs:
+        raise ProblemError("horizons: expected at least one horizon")
+    return hs
+
+
+def polynomial_sweep(problem: PolynomialOCP, horizons, *, settings: Settings | None = None,
+                     solver_options: dict | None = None, casadi_options: dict | None = None,
+                     progress: bool = False, errors: str = "raise") -> Sweep:
+    """Solve a :class:`~stochtp.PolynomialOCP` for every horizon (``st.sweep``'s path for it).
+
+    Parameters
+    ----------
+    problem : PolynomialOCP
+    horizons : iterable of int
+    settings, solver_options, casadi_options
+        As in :func:`stochtp.solve`.
+    progress : bool
+        Show a tqdm progress bar.
+    errors : {"raise", "record"}
+        Stop at the first failed horizon with its typed error, or record it in
+        :attr:`Sweep.failures` and go on.
+
+    Returns
+    -------
+    Sweep
+        ``solutions`` maps ``N`` to a :class:`~stochtp.PolynomialSolution`.
+    """
+    from .transcribe.galerkin import solve_galerkin  # noqa: PLC0415
+
+    if not isinstance(problem, PolynomialOCP):
+        raise ProblemError(f"problem: expected a st.PolynomialOCP, got {type(problem).__name__}")
+    if errors not in ("raise", "record"):
+        raise ProblemError(f"errors: expected one of ['raise', 'record'], got {errors!r}")
+    hs = _polynomial_horizons(horizons)
+    out = Sweep(problem, order=list(hs))
+    iterator = hs
+    if progress:
+        from tqdm.auto import tqdm  # noqa: PLC0415
+
+        iterator = tqdm(hs, desc="galerkin sweep")
+    for N in iterator:
+        try:
+            out.solutions[N] = solve_galerkin(problem, N, settings=settings, solver_options=solver_options,
+                                              casadi_options=casadi_options)
+        except SolveError as exc:
+            if errors == "raise":
+                raise
+            out.failures[N] = exc
     return out

@@ -10,7 +10,7 @@ with a turnpike has counts bounded independently of ``N``; without one, they gro
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Iterable, Mapping
 
 import numpy as np
@@ -20,13 +20,15 @@ from numpy.typing import ArrayLike
 from .dissipativity import dissipativity
 from .errors import ProblemError
 from .metrics import gaussian_w2, l2_frames, same_problem
+from .polynomial import PolynomialSolution
 from .problem import StochasticLQ
 from .solution import Solution
 from .solve import check_horizon, solve
 from .stationary import PeriodicStationary, Stationary, stationary as _stationary
 from .sweep import Sweep
 
-__all__ = ["Turnpike", "Rate", "RateFitWarning", "turnpike", "coefficient_distance", "fixed_noise_experiment", "METRICS"]
+__all__ = ["Turnpike", "Rate", "RateFitWarning", "turnpike", "coefficient_distance", "fixed_noise_experiment", "METRICS",
+           "PolynomialTurnpike"]
 
 #: The distances to the stationary pair.
 METRICS = ("moments", "wasserstein2", "l2")
@@ -180,6 +182,8 @@ def turnpike(sweep: Sweep | Mapping[int, Solution] | Iterable[Solution],
     >>> round(tp.rate.q, 2), tp.rate.turnpike
     (0.88, True)
     """
+    if holds_polynomial(sweep):  # PCE solutions of a PolynomialOCP: moment distances to a reference
+        return polynomial_turnpike(sweep, stationary, eps=eps, metric=metric)
     sols = _solutions(sweep)
     if isinstance(eps, (bool, np.bool_)) or not isinstance(eps, (int, float, np.floating)) \
             or not np.isfinite(eps) or eps <= 0:
@@ -420,3 +424,129 @@ def fixed_noise_experiment(problem: StochasticLQ, horizons: Iterable[int], x0s: 
     out.attrs["noise"] = w.tolist()
     out.attrs["x0"] = x0.tolist()
     return out
+
+
+# -- polynomial dynamics: moment distances -----------------------------------------------------------
+@dataclass(frozen=True)
+class PolynomialTurnpike(Turnpike):
+    """:class:`~stochtp.turnpike.Turnpike` of PCE solutions of a :class:`~stochtp.PolynomialOCP`.
+
+    Attributes
+    ----------
+    reference : str
+        Which law the distances are to (``"middle of the longest horizon, N = 100, k = 50"`` or
+        ``"given"``).
+    reference_moments : DataFrame
+        ``variable, mean, variance`` of the reference.
+    """
+
+    reference: str = ""
+    reference_moments: pd.DataFrame = field(default_factory=pd.DataFrame)
+
+
+def holds_polynomial(sweep) -> bool:
+    """Whether ``sweep`` (a Sweep, a dict or a sequence of solutions, or one) holds PCE solutions
+    of a :class:`~stochtp.PolynomialOCP`."""
+    if isinstance(sweep, Sweep):
+        values = list(sweep.solutions.values())
+    elif isinstance(sweep, dict):
+        values = list(sweep.values())
+    elif isinstance(sweep, (list, tuple)):
+        values = list(sweep)
+    else:
+        values = [sweep]
+    return bool(values) and isinstance(values[0], PolynomialSolution)
+
+
+def _polynomial_solutions(sweep) -> dict[int, PolynomialSolution]:
+    if isinstance(sweep, Sweep):
+        values = list(sweep.solutions.values())
+    elif isinstance(sweep, dict):
+        values = list(sweep.values())
+    elif isinstance(sweep, PolynomialSolution):
+        values = [sweep]
+    else:
+        values = list(sweep)
+    if not values or not all(isinstance(v, PolynomialSolution) for v in values):
+        raise ProblemError("sweep: expected st.PolynomialSolution objects (and nothing else)")
+    first = values[0].problem
+    if not all(v.problem is first for v in values):
+        raise ProblemError("sweep: the solutions belong to different problems")
+    sols = {v.N: v for v in values}
+    if len(sols) != len(values):
+        raise ProblemError("sweep: two solutions share a horizon N")
+    return dict(sorted(sols.items()))
+
+
+def polynomial_turnpike(sweep, reference: pd.DataFrame | None = None, *, eps: float = 1e-3,
+                        metric: str = "moments") -> PolynomialTurnpike:
+    """Moment distances of PCE solutions over several horizons to a reference law.
+
+    Parameters
+    ----------
+    sweep : Sweep, dict N -> PolynomialSolution, or list of them
+    reference : DataFrame, optional
+        ``variable, mean, variance`` of the reference (``st.turnpike``'s ``stationary``); the middle
+        step of the longest horizon by default (see the module notes).
+    eps : float
+        Threshold of the counts.
+    metric : {"moments"}
+        ``max_v max(|E v(k) − E v̄|, |V v(k) − V v̄|)`` over the states and inputs ``v``.
+
+    Returns
+    -------
+    PolynomialTurnpike
+
+    Examples
+    --------
+    >>> import stochtp as st
+    >>> p = st.PolynomialOCP(lambda x, u, w, th: x - 0.1 * x**3 + u + w, x0=st.Normal(1.5, 0.1),
+    ...                      w=st.Normal(0, 0.1), stage_cost=lambda x, u: x[0]**2 + u[0]**2,
+    ...                      degree=2, memory=1)
+    >>> tp = st.turnpike(st.sweep(p, [10, 20]))
+    >>> tp.reference
+    'middle of the longest horizon, N = 20, k = 10'
+    """
+    sols = _polynomial_solutions(sweep)
+    if isinstance(eps, (bool, np.bool_)) or not isinstance(eps, (int, float, np.floating)) \
+            or not np.isfinite(eps) or eps <= 0:
+        raise ProblemError(f"eps: expected a positive threshold, got {eps!r}")
+    if metric != "moments":
+        raise ProblemError(f"metric: a PolynomialOCP's turnpike is measured in moments ('moments'), got {metric!r}")
+    P = next(iter(sols.values())).problem
+    names = list(P.state_names) + list(P.input_names)
+    if reference is None:
+        Nmax = max(sols)
+        kmid = Nmax // 2
+        ref = sols[Nmax].moments.query("k == @kmid")[["variable", "mean", "variance"]].reset_index(drop=True)
+        label = f"middle of the longest horizon, N = {Nmax}, k = {kmid}"
+    else:
+        if not isinstance(reference, pd.DataFrame) or not {"variable", "mean", "variance"} <= set(reference.columns):
+            raise ProblemError("stationary: for the solutions of a PolynomialOCP, expected the reference as a "
+                               "DataFrame with columns variable, mean, variance")
+        ref = reference[["variable", "mean", "variance"]].reset_index(drop=True)
+        missing = set(names) - set(ref["variable"])
+        if missing:
+            raise ProblemError(f"stationary: the reference has no moments of {sorted(missing)}")
+        label = "given"
+    rmean = dict(zip(ref["variable"], ref["mean"]))
+    rvar = dict(zip(ref["variable"], ref["variance"]))
+    rows, per_var = [], []
+    for N, sol in sols.items():
+        mom = sol.moments
+        d = np.maximum(np.abs(mom["mean"].to_numpy() - mom["variable"].map(rmean).to_numpy()),
+                       np.abs(mom["variance"].to_numpy() - mom["variable"].map(rvar).to_numpy()))
+        frame = pd.DataFrame({"N": N, "k": mom["k"].to_numpy(), "variable": mom["variable"].to_numpy(),
+                              "distance": d})
+        per_var.append(frame)
+        rows.append(frame.groupby(["N", "k"], as_index=False)["distance"].max())
+    distances = pd.concat(rows, ignore_index=True)
+    by_variable = pd.concat(per_var, ignore_index=True)
+    counts = (distances.assign(away=distances["distance"] > eps).groupby("N", as_index=False)
+              .agg(count=("away", "sum"), steps=("k", "size")))
+    counts["count"] = counts["count"].astype(int)
+    return PolynomialTurnpike(distances, by_variable, counts, fit_rate(distances), float(eps), metric,
+                              reference=label, reference_moments=ref)
+
+
+# -- closed-loop MPC on the true plant -----------------------------------------------------------

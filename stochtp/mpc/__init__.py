@@ -46,11 +46,14 @@ Each step's ``path`` is ``0`` explicit solution, ``1`` OCP re-solve, ``2`` softe
 ``-1`` not reached.
 
 The modules: :mod:`~stochtp.mpc.screen` (the explicit screen), :mod:`~stochtp.mpc.controller` (one
-horizon's controller), :mod:`~stochtp.mpc.runner` (``st.mpc``) and :mod:`~stochtp.mpc.result`
-(:class:`ClosedLoop` and its figure).
+horizon's controller), :mod:`~stochtp.mpc.runner` (``st.mpc``), :mod:`~stochtp.mpc.result`
+(:class:`ClosedLoop` and its figure) and :mod:`~stochtp.mpc.polynomial` (a
+:class:`~stochtp.PolynomialOCP` on its true nonlinear plant).
 """
 
+from .polynomial import PolynomialClosedLoop
 from .result import ClosedLoop, ClosedLoopSummary, StationaryComparison, plot_closed_loop
 from .runner import mpc
 
-__all__ = ["mpc", "ClosedLoop", "ClosedLoopSummary", "StationaryComparison", "plot_closed_loop"]
+__all__ = ["mpc", "ClosedLoop", "ClosedLoopSummary", "StationaryComparison", "plot_closed_loop",
+           "PolynomialClosedLoop"]

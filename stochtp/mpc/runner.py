@@ -14,10 +14,12 @@ import numpy as np
 
 from ..distributions import Deterministic
 from ..errors import InfeasibleError, ProblemError, SolveError
+from ..polynomial import PolynomialOCP
 from ..problem import StochasticLQ, problem_from_dict
 from ..settings import Settings, resolve_settings
 from ..methods import METHODS
 from ..solve import check_horizon
+from .polynomial import polynomial_mpc
 from .controller import EXPLICIT, NOT_REACHED, RESOLVED, SOFTEN, SOFTENED, _Controller, _STALLED
 from .result import ClosedLoop
 from .screen import _rows_times
@@ -270,6 +272,9 @@ def mpc(problem: StochasticLQ, N: int, steps: int, *, runs: int = 1,
     >>> cl.states.shape, len(cl.failures), len(cl.softened)
     ((3, 6, 2), 0, 0)
     """
+    if isinstance(problem, PolynomialOCP):  # the true nonlinear plant: stochtp.mpc.polynomial
+        return polynomial_mpc(problem, N, steps, runs=runs, seed=seed, x0=x0, settings=settings,
+                              solver_options=solver_options, casadi_options=casadi_options, progress=progress)
     t_start = time.perf_counter()
     if not isinstance(problem, StochasticLQ):
         raise ProblemError(f"problem: expected a st.StochasticLQ, got {type(problem).__name__}")
