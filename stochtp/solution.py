@@ -32,8 +32,7 @@ OUTCOMES = {
     "unbounded": "a dual certificate: the cost is unbounded below",
     "infeasible_claim": "a non-convex solver reported infeasibility, which is no proof: the convex problem decides",
     "not_certified": "an infeasibility claim that the convex problem contradicts",
-    "budget": ("stopped at, or failed past, the time auto gave it, the chain going on (status 'not_started' "
-               "where the attempts before it took that time)"),
+    "budget": "stopped at, or failed past, the time auto gave it, the chain going on",
     "time_limit": "stopped at, or failed past, the call's Settings.time_limit",
 }
 
@@ -48,8 +47,7 @@ class Attempt:
         The name of a method of :data:`stochtp.methods.METHODS`.
     status : str
         The solver's raw status (``"closed_form"`` for the Riccati path, stochtp's own
-        ``"check_failed"`` when the answer failed the a-posteriori check, ``"not_started"`` for an
-        attempt of ``auto`` whose budget the attempts before it took).
+        ``"check_failed"`` when the answer failed the a-posteriori check).
     iterations : int
     seconds : float
         Build plus solve time of this attempt.

@@ -55,7 +55,7 @@ def _conic_ladder(settings: Settings) -> tuple[Settings, ...]:
 @dataclass(frozen=True)
 class _Step:
     """One step of a call's chain: the method, its settings, its predicted time and its budget, the
-    time from the start of the call at which it is stopped (``math.inf``: none but the call's
+    seconds from its own start after which it is stopped (``math.inf``: none but the call's
     ``Settings.time_limit``)."""
 
     method: str
@@ -64,7 +64,7 @@ class _Step:
     budget: float = math.inf
 
 
-#: ``auto``'s smallest budget, in seconds from the start of the call, of an attempt before the last.
+#: ``auto``'s smallest budget, in seconds from its own start, of an attempt before the conic path.
 MIN_BUDGET = 0.5
 
 
@@ -85,10 +85,11 @@ def _chain(problem: StochasticLQ, N: int, method: str, settings: Settings) -> tu
     than ``settings.moment_first_above``, and ``ipm`` wherever it is predicted faster and its arrays fit
     (:func:`ipm_bytes`, ``settings.structured["ipm_max_bytes"]``).  ``ipm`` is convex,
     so its answer (a solution or a certified infeasibility) ends the chain.  Each of them is stopped
-    once the call has taken the predicted time of the cheapest method after it (at least
+    once it has run for the predicted time of the cheapest method after it (at least
     :data:`MIN_BUDGET`): an attempt predicted much cheaper than what follows runs until it converges or
-    fails by its own tests, and the time spent before any method of the chain is at most about that
-    method's own, so that the chain costs at most about twice the method that answers.
+    fails by its own tests, and each attempt before the method that answers takes at most about that
+    method's predicted time, so that with one failed attempt before it the chain costs at most about
+    twice the method that answers, plus :data:`MIN_BUDGET`.
     """
     name = _resolved_method(problem, method)
     if name != "conic":
@@ -279,12 +280,7 @@ def solve(problem: StochasticLQ, N: int, *, method: str = "auto", settings: Sett
         now = time.perf_counter()
         if now >= hard:
             raise _out_of_time(N, limit, now - t_start, attempts)
-        deadline = min(hard, t_start + planned.budget)
-        if now >= deadline:  # the attempts before it took its budget
-            attempts.append(Attempt(name, "not_started", 0, 0.0, "budget",
-                                    f"not started: the call had taken {now - t_start:.3g} s of its budget of "
-                                    f"{planned.budget:.3g} s", budget=0.0))
-            continue
+        deadline = min(hard, now + planned.budget)
         if step and not METHODS[name].feedback:
             check_memory(problem, N, settings.memory_fraction)
         try:
