@@ -152,8 +152,9 @@ def _warm_up(st) -> None:
 
 def worker() -> int:
     """Serve requests (one JSON object per line on stdin), answer one JSON object per line on stdout."""
-    import stochtp as st
     from helpers.family import member as get_member
+
+    import stochtp as st
 
     _warm_up(st)
     print(json.dumps({"ready": True}), flush=True)
@@ -322,9 +323,10 @@ def main(argv=None) -> int:
         print(summary.to_string())
         return 0
 
-    from helpers.family import member as get_member, subset
-
     import importlib
+
+    from helpers.family import member as get_member
+    from helpers.family import subset
 
     models = importlib.import_module("stochtp.solve")
     members = [get_member(n) for n in args.members] if args.members else subset(args.subset)

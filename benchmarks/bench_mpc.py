@@ -42,8 +42,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import stochtp as st  # noqa: E402
-from stochtp.mpc.screen import _ExplicitMap  # noqa: E402
 from stochtp.methods import compiled  # noqa: E402
+from stochtp.mpc.screen import _ExplicitMap  # noqa: E402
 from stochtp.transcribe.pce import PCETranscription  # noqa: E402
 
 

@@ -113,7 +113,7 @@ def _product(ia: dict, ib: dict) -> list[tuple[dict, float]]:
 
 def opti_reactor(N: int, degree: int, memory: int, *, options: dict) -> dict:
     """The lifted reactor NLP written by hand with ``casadi.Opti``; build and solve times, cost."""
-    import casadi as ca  # noqa: PLC0415
+    import casadi as ca
 
     t0 = time.perf_counter()
     lam = reactor(degree, memory).chance_rows[0].tightening
@@ -291,9 +291,9 @@ def fatrop_case(N: int, degree: int = 2, memory: int = 10) -> list[dict]:
     per stage the dynamics rows ``X(k+1) − F(X(k), U(k))`` before that stage's chance rows, so fatrop's
     manual structure is the stage sizes; its derivatives are stochtp's block-assembled ones (the
     Hessian completed from its upper triangle).  fatrop runs at ``tol = 1e-8``."""
-    import casadi as ca  # noqa: PLC0415
+    import casadi as ca
 
-    from stochtp.transcribe.galerkin import GalerkinTranscription  # noqa: PLC0415
+    from stochtp.transcribe.galerkin import GalerkinTranscription
 
     p = reactor(degree, memory)
     t0 = time.perf_counter()
@@ -343,8 +343,8 @@ def main(argv: list[str]) -> pd.DataFrame:
         print(frame.to_string(index=False))
         return frame
     if argv[:1] == ["--fatrop"]:  # IPOPT against fatrop on the same NLP, N = 20, 50, 100
-        import os  # noqa: PLC0415
-        import tempfile  # noqa: PLC0415
+        import os
+        import tempfile
 
         rows = []
         with tempfile.TemporaryDirectory() as scratch:

@@ -37,9 +37,11 @@ import stochtp as st
 ROOT = Path(__file__).resolve().parent
 RESULTS = ROOT / "results"
 sys.path.insert(0, str(ROOT.parent / "tests"))
+from helpers.problems import (  # noqa: E402
+    msd_problem,
+    random_problem,
+)
 from reference_socp import reference  # noqa: E402
-from helpers.problems import random_problem  # noqa: E402
-from helpers.problems import msd_problem  # noqa: E402
 
 METHODS = ("auto", "conic", "pce", "moment")
 NLP_LIMIT = {"max_wall_time": 60.0}

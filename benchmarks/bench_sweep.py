@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout's stochtp
-import stochtp as st  # noqa: E402
+import stochtp as st
 
 
 def _burn(n: int) -> float:

@@ -23,8 +23,8 @@ import pandas as pd
 
 import stochtp as st
 from stochtp.lifting import lift
-from stochtp.scaling import problem_scaling
 from stochtp.methods import compiled
+from stochtp.scaling import problem_scaling
 
 RESULTS = Path(__file__).resolve().parent / "results"
 CASES = [("cstr_chance", 70, 80), ("cstr_chance", 150, 160), ("scalar_noise", 40, 48), ("scalar_noise", 80, 96)]

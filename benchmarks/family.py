@@ -20,8 +20,20 @@ RESULTS = ROOT / "results"
 sys.path.insert(0, str(ROOT.parent / "tests"))
 
 from helpers.family import (  # noqa: E402, F401
-    MEDIUM_ROWS, SMALL_ROWS, TAG_KEYS, Bound, Member, apex_members, composition, family, infeasible_member, member,
-    random_member, subset, selection)
+    MEDIUM_ROWS,
+    SMALL_ROWS,
+    TAG_KEYS,
+    Bound,
+    Member,
+    apex_members,
+    composition,
+    family,
+    infeasible_member,
+    member,
+    random_member,
+    selection,
+    subset,
+)
 
 
 def counts(frame):

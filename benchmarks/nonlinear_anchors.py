@@ -44,8 +44,9 @@ from scipy import stats
 ROOT = Path(__file__).resolve().parent
 sys.path.insert(0, str(ROOT))
 
-import stochtp as st  # noqa: E402
 from bench_nonlinear import reactor  # noqa: E402
+
+import stochtp as st  # noqa: E402
 
 RUNS = 10_000
 SEED = 2027

@@ -47,8 +47,8 @@ def _sweep_command(args) -> int:
     from concurrent.futures import ProcessPoolExecutor
 
     from .spec import load_spec
-    from .sweep import sweep
     from .store import atomic_write_bytes
+    from .sweep import sweep
 
     if args.workers < 1:
         print(f"stochtp sweep: error: --workers: expected a positive integer, got {args.workers}", file=sys.stderr)

@@ -110,17 +110,17 @@ it: the storage and the rotated cost are then those of the pair without chance c
 
 from __future__ import annotations
 
-
 import numpy as np
 import pandas as pd
 import scipy.linalg as sla
 
 from .errors import ProblemError, SolveError
 from .lq import solve_clarabel
+from .metrics import check_solution, deviation, l2_frames, pre_joint, same_problem
 from .problem import StochasticLQ
 from .solution import Solution
-from .stationary import Stationary, stationary as _stationary
-from .metrics import check_solution, deviation, l2_frames, pre_joint, same_problem
+from .stationary import Stationary
+from .stationary import stationary as _stationary
 
 __all__ = ["Dissipativity", "dissipativity"]
 

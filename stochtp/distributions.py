@@ -14,9 +14,9 @@ coefficient matrix ``(dimension, degree)`` on ``ψ_1..ψ_degree`` of that germ.
 from __future__ import annotations
 
 import warnings
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from typing import Iterator, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike

@@ -23,9 +23,9 @@ import dataclasses
 import math
 import time
 import weakref
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import partial
-from typing import Callable
 
 import numpy as np
 
@@ -73,7 +73,7 @@ class Method:
     name: str
     run: Callable[..., RawSolution]
     solver: str | None
-    classify: Callable[["Method", RawSolution, StochasticLQ, int], None]
+    classify: Callable[[Method, RawSolution, StochasticLQ, int], None]
     convex: bool = False
     feedback: bool = False
     warm_start: bool = False
@@ -84,7 +84,7 @@ class Method:
         if raw.status != "closed_form":
             self.classify(self, raw, problem, N)
 
-    def replace(self, **changes) -> "Method":
+    def replace(self, **changes) -> Method:
         """This method with ``changes`` to its fields (e.g. another ``run``)."""
         return dataclasses.replace(self, **changes)
 
@@ -102,7 +102,7 @@ def register(method: Method) -> Method:
 
 
 # -- the cached transcriptions ------------------------------------------------------------------------
-_COMPILED: "weakref.WeakKeyDictionary[StochasticLQ, dict]" = weakref.WeakKeyDictionary()
+_COMPILED: weakref.WeakKeyDictionary[StochasticLQ, dict] = weakref.WeakKeyDictionary()
 
 #: The fields of the settings an NLP transcription is built from (its cache key).
 NLP_FIELDS = ("ipopt", "ipopt_chance", "casadi")

@@ -14,7 +14,8 @@ from .errors import ProblemError
 from .lq import closed_loop_covariances
 from .problem import StochasticLQ
 from .solution import Solution
-from .stationary import Stationary, stationary as _stationary
+from .stationary import Stationary
+from .stationary import stationary as _stationary
 
 __all__ = ["same_problem", "psd_sqrt", "gaussian_w2", "Coupled", "coupled_stationary", "l2_frames", "l2_distance"]
 

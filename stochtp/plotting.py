@@ -37,7 +37,7 @@ What a function takes and returns depends only on how many panels it draws, neve
 from __future__ import annotations
 
 import re
-from typing import Iterable, Sequence
+from collections.abc import Iterable, Sequence
 
 import matplotlib as mpl
 import numpy as np

@@ -15,10 +15,11 @@ CasADi is imported only when a problem is built.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import cached_property
 from math import comb
-from typing import TYPE_CHECKING, Callable, Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
@@ -58,7 +59,7 @@ def polynomial_degree(F, argname: str = "f") -> int:
     >>> polynomial_degree(ca.Function("f", [x], [x - 0.1 * x**3]))
     3
     """
-    import casadi as ca  # noqa: PLC0415
+    import casadi as ca
 
     names = _op_names(ca)
     exprs = None
@@ -194,7 +195,7 @@ class PolynomialOCP:
                  degree: int = 2, memory: int | None = None, inputs: int | None = None,
                  state_names: Sequence[str] | None = None, input_names: Sequence[str] | None = None,
                  theta_names: Sequence[str] | None = None):
-        import casadi as ca  # noqa: PLC0415
+        import casadi as ca
 
         self.x0, n, self._x0_input = _chaos(x0, "x0", allow_empty=False)
         self.w, nw, self._w_input = _chaos(w, "w", allow_empty=True)
@@ -258,7 +259,7 @@ class PolynomialOCP:
 
     def _call(self, fn, argname: str, args, size: int):
         """``fn(*args)`` as a dense SX column of ``size`` entries (a ProblemError naming ``argname``)."""
-        import casadi as ca  # noqa: PLC0415
+        import casadi as ca
 
         if not callable(fn):
             raise ProblemError(f"{argname}: expected a function of CasADi symbols, got {type(fn).__name__}")

@@ -15,9 +15,9 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Callable, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -501,7 +501,7 @@ class StochasticLQ:
         return self.state_names + self.input_names
 
     # -- copies and identity -----------------------------------------------------------------
-    def replace(self, **changes) -> "StochasticLQ":
+    def replace(self, **changes) -> StochasticLQ:
         """A new problem with some arguments changed (validated again)."""
         args = dict(A=self.A, B=self.B, E=self.E, x0=self._x0_input, w=self._w_input, Q=self.Q, R=self.R,
                     S=self.S, q=self.q, r=self.r, Qf=self.Qf, qf=self.qf, variance=self.variance,

@@ -25,13 +25,12 @@ from __future__ import annotations
 
 import dataclasses
 import weakref
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
-from .distributions import (Beta, Chaos, Deterministic, Distribution, Gamma, MultivariateNormal, Normal,
-                            Uniform)
+from .distributions import Beta, Chaos, Deterministic, Distribution, Gamma, MultivariateNormal, Normal, Uniform
 from .errors import ProblemError
 from .lifting import Lifting
 from .problem import Chance, StochasticLQ, Variance
@@ -195,7 +194,7 @@ def _build(problem: StochasticLQ, settings: Settings, solver: str | None) -> Sca
 
 
 # one scaling per problem object and bands, so that the compiled NLPs of the scaled problem are reused
-_SCALINGS: "weakref.WeakKeyDictionary[StochasticLQ, dict[tuple, Scaling]]" = weakref.WeakKeyDictionary()
+_SCALINGS: weakref.WeakKeyDictionary[StochasticLQ, dict[tuple, Scaling]] = weakref.WeakKeyDictionary()
 _BANDS = ("state_band", "input_band", "cost_band", "row_band")
 
 

@@ -22,9 +22,10 @@ import io
 import math
 import numbers
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
-from typing import Any, Mapping
+from typing import Any
 
 from .errors import ProblemError
 from .ipopt_options import IPOPT_OPTIONS
@@ -171,7 +172,7 @@ def _hint(key: str, names) -> str:
 
 # --- solver option names ------------------------------------------------------------------------
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _ipopt_knows(key: str) -> bool:
     """Whether the installed IPOPT registers an option ``key`` (for names of a newer IPOPT than the
     list of :mod:`stochtp.ipopt_options`): CasADi refuses an unknown name while building
@@ -593,13 +594,13 @@ class Settings:
             object.__setattr__(self, name, _checked(name, values[name]))
 
     @classmethod
-    def _make(cls, values: dict) -> "Settings":
+    def _make(cls, values: dict) -> Settings:
         """A settings object of exactly these field values (no merge over the defaults)."""
         out = object.__new__(cls)
         out._set({**{n: d for n, (d, _) in _FIELDS.items()}, **values})
         return out
 
-    def replace(self, **changes: Any) -> "Settings":
+    def replace(self, **changes: Any) -> Settings:
         """A copy with ``changes``: a dictionary field merged over its current value (``None`` removes
         a key), any other field replaced.
 
@@ -665,7 +666,7 @@ DEFAULT_SETTINGS = Settings()
 _SOLVER_FIELDS = {"ipopt": "ipopt", "clarabel": "clarabel", "clarabel_stationary": "clarabel_stationary"}
 
 
-def resolve_settings(settings: "Settings | Mapping[str, Any] | None", *, solver: str | None = None,
+def resolve_settings(settings: Settings | Mapping[str, Any] | None, *, solver: str | None = None,
                      solver_options: Mapping[str, Any] | None = None,
                      casadi_options: Mapping[str, Any] | None = None) -> Settings:
     """The settings of a call: ``settings`` (a :class:`Settings`, a dict of its fields, or ``None`` for

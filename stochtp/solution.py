@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import warnings
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field, fields, replace
 from functools import cached_property
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -85,7 +85,7 @@ class Attempt:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
     @classmethod
-    def from_dict(cls, data: "Mapping[str, Any] | Attempt") -> "Attempt":
+    def from_dict(cls, data: Mapping[str, Any] | Attempt) -> Attempt:
         """An attempt from :meth:`as_dict`'s plain data (an :class:`Attempt` is returned as it is).
 
         Raises :class:`~stochtp.ProblemError` for a mapping without the fields of an attempt, or
@@ -157,7 +157,7 @@ class SolverStats(Mapping):
     extra: dict = field(default_factory=dict)
 
     @classmethod
-    def from_mapping(cls, data: "Mapping[str, Any] | SolverStats | None") -> "SolverStats":
+    def from_mapping(cls, data: Mapping[str, Any] | SolverStats | None) -> SolverStats:
         """A record from a mapping (a stored solution's stats); unknown keys go to ``extra``."""
         if isinstance(data, SolverStats):
             return data
@@ -183,7 +183,7 @@ class SolverStats(Mapping):
         out["attempts"] = [a.as_dict() for a in self.attempts]
         return out
 
-    def replace(self, **changes) -> "SolverStats":
+    def replace(self, **changes) -> SolverStats:
         """A copy with some fields changed (the record itself is read-only)."""
         return replace(self, **changes)
 

@@ -13,16 +13,16 @@ import numpy as np
 from .checks import basis_size, check_data_feasibility, check_memory, check_solve_options, verify, verify_feedback
 from .errors import InfeasibleError, ProblemError, SolveError, UnboundedError
 from .lifting import Lifting, lift
+from .lq import stage_costs
+from .methods import METHODS
 from .polynomial import PolynomialOCP
 from .problem import StochasticLQ
 from .scaling import problem_scaling, run_scaled
 from .settings import Settings, resolve_settings
-from .lq import stage_costs
-from .methods import METHODS
 from .solution import Attempt, Solution, SolverStats
 from .transcribe.base import RawSolution
-from .transcribe.socp.method import causal_coefficients, ipm_bytes
 from .transcribe.riccati import solve_riccati
+from .transcribe.socp.method import causal_coefficients, ipm_bytes
 from .transcribe.structured import memory_steps
 
 __all__ = ["solve", "Attempt", "MIN_BUDGET"]

@@ -24,11 +24,13 @@ from __future__ import annotations
 import difflib
 import math
 import re
-import tomllib
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from itertools import product
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
+
+import tomllib
 
 from .distributions import MultivariateNormal
 from .errors import ProblemError
@@ -152,7 +154,7 @@ class SweepSpec:
     path: str = "<spec>"
     lines: dict[str, int] = field(default_factory=dict, repr=False)
 
-    def error(self, key: str, message: str) -> "SpecError":
+    def error(self, key: str, message: str) -> SpecError:
         """A :class:`SpecError` at the line of ``key`` (``"sweep.method"``), for checks made later."""
         return SpecError(message, path=self.path, line=self.lines.get(key), key=key)
 

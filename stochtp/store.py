@@ -234,7 +234,7 @@ class ResultStore:
             self._lock.close()
             self._lock = None
 
-    def __enter__(self) -> "ResultStore":
+    def __enter__(self) -> ResultStore:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -244,7 +244,7 @@ class ResultStore:
         self.close()
 
     @classmethod
-    def existing(cls, path: str | Path) -> "ResultStore":
+    def existing(cls, path: str | Path) -> ResultStore:
         """Open a store for reading, whatever sweep wrote it (its stochtp version is still checked)."""
         path = Path(path)
         if not (path / MANIFEST).is_file():

@@ -15,11 +15,12 @@ from __future__ import annotations
 import math
 import re
 import zlib
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import Executor, as_completed
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
-from typing import Any, Callable, Iterable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -27,11 +28,11 @@ import pandas as pd
 from . import errors as _errors
 from .errors import ProblemError, SolveError
 from .lifting import lift
+from .methods import METHODS
 from .polynomial import PolynomialOCP
 from .problem import StochasticLQ, problem_from_dict
 from .settings import Settings, resolve_settings
 from .solution import Attempt, Solution, SolverStats
-from .methods import METHODS
 from .solve import check_horizon, solve
 from .spec import grid_points, with_parameters
 from .store import MANIFEST, ResultStore, StoreError
@@ -610,7 +611,7 @@ def polynomial_sweep(problem: PolynomialOCP, horizons, *, settings: Settings | N
     Sweep
         ``solutions`` maps ``N`` to a :class:`~stochtp.PolynomialSolution`.
     """
-    from .transcribe.galerkin import solve_galerkin  # noqa: PLC0415
+    from .transcribe.galerkin import solve_galerkin
 
     if not isinstance(problem, PolynomialOCP):
         raise ProblemError(f"problem: expected a st.PolynomialOCP, got {type(problem).__name__}")
@@ -620,7 +621,7 @@ def polynomial_sweep(problem: PolynomialOCP, horizons, *, settings: Settings | N
     out = Sweep(problem, order=list(hs))
     iterator = hs
     if progress:
-        from tqdm.auto import tqdm  # noqa: PLC0415
+        from tqdm.auto import tqdm
 
         iterator = tqdm(hs, desc="galerkin sweep")
     for N in iterator:

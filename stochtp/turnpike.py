@@ -10,8 +10,8 @@ with a turnpike has counts bounded independently of ``N``; without one, they gro
 from __future__ import annotations
 
 import warnings
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
-from typing import Iterable, Mapping
 
 import numpy as np
 import pandas as pd
@@ -24,7 +24,8 @@ from .polynomial import PolynomialSolution
 from .problem import StochasticLQ
 from .solution import Solution
 from .solve import check_horizon, solve
-from .stationary import PeriodicStationary, Stationary, stationary as _stationary
+from .stationary import PeriodicStationary, Stationary
+from .stationary import stationary as _stationary
 from .sweep import Sweep
 
 __all__ = ["Turnpike", "Rate", "RateFitWarning", "turnpike", "coefficient_distance", "fixed_noise_experiment", "METRICS",

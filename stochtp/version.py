@@ -13,8 +13,9 @@ def version() -> str:
         return version("stochtp")
     except PackageNotFoundError:
         pass
-    import tomllib
     from pathlib import Path
+
+    import tomllib
 
     try:
         project = tomllib.loads((Path(__file__).resolve().parent.parent / "pyproject.toml").read_text("utf-8"))

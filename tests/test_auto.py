@@ -12,7 +12,7 @@ import pytest
 import stochtp as st
 
 sys.path.insert(0, str(Path(__file__).parent))
-from helpers.problems import msd_problem  # noqa: E402
+from helpers.problems import msd_problem
 
 solve_module = importlib.import_module("stochtp.solve")
 

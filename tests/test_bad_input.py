@@ -8,8 +8,8 @@ the source of the table in ``docs/reliability.md`` (``benchmarks/reliability_tab
 from __future__ import annotations
 
 import importlib
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 import pytest

@@ -11,12 +11,11 @@ and never call a feasible problem infeasible.
 from __future__ import annotations
 
 import pytest
+from helpers.problems import KINDS, random_problem
+from reference_socp import reference
 
 import stochtp as st
 from stochtp.transcribe.conic import Certificate
-
-from helpers.problems import KINDS, random_problem
-from reference_socp import reference
 
 SEEDS = range(200)
 BLOCKS = 10

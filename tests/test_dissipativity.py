@@ -14,10 +14,9 @@ import scipy.linalg as sla
 
 import stochtp as st
 from stochtp import plotting
-from stochtp.solution import Solution
 from stochtp.metrics import gaussian_w2
+from stochtp.solution import Solution
 from stochtp.turnpike import RateFitWarning
-
 
 # --- problems ------------------------------------------------------------------------------------
 

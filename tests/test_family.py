@@ -18,11 +18,10 @@ import functools
 
 import numpy as np
 import pytest
+from helpers.family import BINDINGS, INPUT_COSTS, LAWS, OPEN_LOOPS, choose_selection, family, member, selection, subset
+from reference_socp import reference
 
 import stochtp as st
-from helpers.family import (
-    BINDINGS, INPUT_COSTS, LAWS, OPEN_LOOPS, family, member, choose_selection, subset, selection)
-from reference_socp import reference
 
 RTOL = 1e-7
 #: The statuses of an ``InfeasibleError`` raised by the checks of the data before any solver runs.
@@ -64,7 +63,7 @@ def _cases():
     return out
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _reference(name: str):
     m = member(name)
     return reference(m.fresh(), m.N)

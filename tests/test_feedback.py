@@ -12,12 +12,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.linalg as sla
+from helpers.problems import random_problem
 
 import stochtp as st
 from stochtp.lq import stage_costs
 from stochtp.solution import Solution
-
-from helpers.problems import random_problem
 
 
 def _from_arrays(sol: Solution) -> Solution:

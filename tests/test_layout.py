@@ -16,10 +16,10 @@ import graphlib
 import importlib.metadata
 import pickle
 import textwrap
-import tomllib
 from pathlib import Path
 
 import pytest
+import tomllib
 
 import stochtp as st
 

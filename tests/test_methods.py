@@ -16,9 +16,9 @@ import pytest
 import scipy.linalg as sla
 
 import stochtp as st
+from stochtp.lq import riccati_pass, stabilising_dare
 from stochtp.methods import compiled
 from stochtp.transcribe.moment import MomentTranscription
-from stochtp.lq import riccati_pass, stabilising_dare
 from stochtp.transcribe.riccati import solve_riccati
 
 TIGHT = {"tol": 1e-10}
@@ -151,7 +151,7 @@ def _at_apex(sol: st.Solution, free: st.Solution, row) -> bool:
     return False
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def with_active_chance(seed: int, apex: bool = False):
     """The random problem of ``seed`` with one chance constraint that cuts into the
     unconstrained optimum (bounds moved inwards from its extremes, relaxed until the conic
@@ -196,7 +196,7 @@ def with_active_chance(seed: int, apex: bool = False):
     pytest.fail(f"seed {seed}: no feasible active chance constraint found" + (" at an apex" if apex else ""))
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def nlp_outcome(seed: int, method: str, apex: bool = False):
     """``method``'s answer to the problem of :func:`with_active_chance`: a Solution or the
     SolveError it raised."""

@@ -7,11 +7,10 @@ import importlib
 
 import numpy as np
 import pytest
+from helpers.problems import msd_problem
 
 import stochtp as st
 from stochtp.methods import compiled_conic
-
-from helpers.problems import msd_problem
 
 mpc_module = importlib.import_module("stochtp.mpc.controller")
 

@@ -10,17 +10,16 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.image  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
-import pytest  # noqa: E402
-import scipy.integrate as si  # noqa: E402
-import scipy.stats as ss  # noqa: E402
+import matplotlib.image
+import numpy as np
+import pandas as pd
+import pytest
+import scipy.integrate as si
+import scipy.stats as ss
+from conftest import closed_loop_covariance, lqr
 
-import stochtp as st  # noqa: E402
-from stochtp import paper  # noqa: E402
-
-from conftest import closed_loop_covariance, lqr  # noqa: E402
+import stochtp as st
+from stochtp import paper
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER_FIGURES = ["fig01_motivating", "fig02_scalar_samples", "fig03_scalar_coefficients",

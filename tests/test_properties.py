@@ -24,12 +24,12 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pytest
+from conftest import affine_riccati, realise_closed_loop
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as hs
 from scipy import stats
 
 import stochtp as st
-from conftest import affine_riccati, realise_closed_loop
 from stochtp.methods import METHODS
 
 PROFILE = settings(deadline=None, derandomize=True, database=None, print_blob=True,

@@ -11,13 +11,12 @@ import tracemalloc
 
 import numpy as np
 import pytest
+from helpers.problems import msd_problem
+from reference_socp import reference
 
 import stochtp as st
 from stochtp.checks import verify, violation_probability
 from stochtp.transcribe.conic import Certificate
-
-from helpers.problems import msd_problem
-from reference_socp import reference
 
 
 def variance_growth(umax=1e-3):

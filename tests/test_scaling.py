@@ -12,9 +12,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import affine_riccati
 
 import stochtp as st
-from conftest import affine_riccati
 from stochtp.scaling import problem_scaling
 
 N1 = 40  # Example 1: the middle k = 20 is within 1e-7 of the stationary pair

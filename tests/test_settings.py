@@ -12,13 +12,12 @@ import pytest
 
 import stochtp as st
 from stochtp import settings as settings_module
+from stochtp.ipopt_options import IPOPT_OPTIONS
 from stochtp.lifting import lift
-from stochtp.settings import DEFAULT_SETTINGS, resolve_settings
+from stochtp.lq import DEFAULT_CLARABEL
+from stochtp.settings import DEFAULT_IPOPT, DEFAULT_SETTINGS, TIGHT_IPOPT, resolve_settings
 from stochtp.store import StoreError
 from stochtp.transcribe import pce as pce_module
-from stochtp.ipopt_options import IPOPT_OPTIONS
-from stochtp.lq import DEFAULT_CLARABEL
-from stochtp.settings import DEFAULT_IPOPT, TIGHT_IPOPT
 
 solve_module = importlib.import_module("stochtp.solve")
 checks_module = importlib.import_module("stochtp.checks")
@@ -72,8 +71,8 @@ def test_defaults_are_the_documented_module_constants():
 def test_the_default_solver_options_are_valid_for_the_installed_solvers():
     # Settings() does not ask Clarabel or IPOPT about its own defaults (nothing is imported for it):
     # they are checked here
-    from stochtp.settings import check_ipopt_options
     from stochtp.lq import clarabel_names, clarabel_settings
+    from stochtp.settings import check_ipopt_options
 
     s = st.Settings()
     for name in ("clarabel", "clarabel_stationary"):

@@ -5,10 +5,10 @@ import importlib
 
 import numpy as np
 import pytest
+from conftest import closed_loop_covariance, lqr, realise_closed_loop
 from scipy import optimize, stats
 
 import stochtp as st
-from conftest import closed_loop_covariance, lqr, realise_closed_loop
 
 CSTR_A = np.array([[0.76, 0.0], [0.12, 0.88]])
 CSTR_B = np.array([[0.005], [-0.005]])

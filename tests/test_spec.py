@@ -214,7 +214,8 @@ prob = 0.75
 
 # --- property: any problem written as a spec file reads back as the same problem --------------
 
-from hypothesis import given, settings, strategies as hs  # noqa: E402
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as hs  # noqa: E402
 
 from stochtp.problem import problem_from_dict  # noqa: E402
 
@@ -293,8 +294,8 @@ def test_every_method_of_solve_loads_from_a_spec(method):
 
 
 def test_the_spec_layer_knows_the_methods_solve_runs():
-    from stochtp.settings import METHOD_NAMES
     from stochtp.methods import METHODS
+    from stochtp.settings import METHOD_NAMES
 
     assert sorted(METHOD_NAMES) == sorted(METHODS)
     guide = (ROOT / "docs" / "guide" / "spec-files.md").read_text(encoding="utf-8")

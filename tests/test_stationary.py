@@ -5,11 +5,10 @@ and a Monte Carlo simulation of the real closed loop."""
 
 import numpy as np
 import pytest
+from conftest import closed_loop_covariance, lqr
 from scipy import stats
 
 import stochtp as st
-from conftest import closed_loop_covariance, lqr
-
 
 CSTR_A = np.array([[0.76, 0.0], [0.12, 0.88]])
 CSTR_B = np.array([[0.005], [-0.005]])

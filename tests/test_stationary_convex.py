@@ -9,10 +9,9 @@ The running example is a mass-spring-damper with an actuator lag whose position 
 import numpy as np
 import pytest
 import scipy.linalg as sla
+from helpers.problems import msd, msd_problem
 
 import stochtp as st
-
-from helpers.problems import msd, msd_problem
 
 PMAX = (0.2, 0.15, 0.12, 0.11, 0.108, 0.105, 0.1, 0.09, 0.07, 0.05, 0.03, 0.01)
 

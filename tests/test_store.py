@@ -164,7 +164,7 @@ def test_other_problem_from_the_same_function_is_refused(tmp_path):
 
     st.sweep(make, [4], grid={"prob": [0.8]}, store=tmp_path, progress=False)
 
-    def make(prob):  # noqa: F811  (same name, other problem)
+    def make(prob):
         return st.examples.scalar_noise(upper=3.0, prob=prob)
 
     with pytest.raises(StoreError, match="another problem spec"):

@@ -19,13 +19,14 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings as hsettings, strategies as hst
+from helpers.problems import msd_problem, random_problem
+from hypothesis import given
+from hypothesis import settings as hsettings
+from hypothesis import strategies as hst
 
 import stochtp as st
 from stochtp.solve import structured_seconds
 from stochtp.transcribe import structured as S
-
-from helpers.problems import msd_problem, random_problem
 
 REL = 1e-7
 

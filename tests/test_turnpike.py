@@ -8,9 +8,9 @@ import warnings
 import numpy as np
 import pytest
 import scipy.linalg as sla
+from conftest import lqr
 
 import stochtp as st
-from conftest import lqr
 
 CSTR_A = np.array([[0.76, 0.0], [0.12, 0.88]])
 

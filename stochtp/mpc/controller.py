@@ -10,13 +10,12 @@ import numpy as np
 from ..distributions import Deterministic
 from ..errors import InfeasibleError, SolveError
 from ..lifting import lift
+from ..methods import METHODS, compiled, compiled_conic
 from ..problem import StochasticLQ
 from ..scaling import problem_scaling
 from ..settings import Settings
-from ..methods import METHODS, compiled, compiled_conic
 from ..solve import solve
 from .screen import _ExplicitMap
-
 
 #: Clarabel statuses of a hard conic re-solve that decide nothing (no optimum, no certificate): the
 #: step goes to the softened SOCP (measured: 1 step of 50 000 in the 1000 x 50 mass-spring-damper run,

@@ -173,7 +173,7 @@ def polynomial_mpc(problem: PolynomialOCP, N: int, steps: int, *, runs: int = 1,
     failures = []
     iterator = range(runs)
     if progress:
-        from tqdm.auto import tqdm  # noqa: PLC0415
+        from tqdm.auto import tqdm
 
         iterator = tqdm(iterator, desc="polynomial mpc")
     for r in iterator:

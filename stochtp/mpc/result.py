@@ -3,9 +3,9 @@ every step), its summary, its comparison with the optimal stationary pair, and i
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Sequence
 
 import numpy as np
 import pandas as pd

@@ -14,13 +14,13 @@ import numpy as np
 
 from ..distributions import Deterministic
 from ..errors import InfeasibleError, ProblemError, SolveError
+from ..methods import METHODS
 from ..polynomial import PolynomialOCP
 from ..problem import StochasticLQ, problem_from_dict
 from ..settings import Settings, resolve_settings
-from ..methods import METHODS
 from ..solve import check_horizon
+from .controller import _STALLED, EXPLICIT, NOT_REACHED, RESOLVED, SOFTEN, SOFTENED, _Controller
 from .polynomial import polynomial_mpc
-from .controller import EXPLICIT, NOT_REACHED, RESOLVED, SOFTEN, SOFTENED, _Controller, _STALLED
 from .result import ClosedLoop
 from .screen import _rows_times
 
@@ -97,7 +97,7 @@ def _softened(run: int, k: int, status: str, cause: tuple[int, int], detail: lis
             "violation": max(violations, default=0.0)}
 
 
-def _run_chunk(task: _Task, ctrl: "_Controller | None" = None) -> dict:
+def _run_chunk(task: _Task, ctrl: _Controller | None = None) -> dict:
     """Run the closed loop for the task's runs with one controller.
 
     In a worker process (``task.problem`` a spec) the controller is the worker's cached
@@ -187,7 +187,7 @@ def mpc(problem: StochasticLQ, N: int, steps: int, *, runs: int = 1,
         seed: int | np.random.SeedSequence | None = None, x0=None, executor: Executor | None = None,
         progress: bool = True, method: str = "auto", screen: bool = True, soften: float | None = SOFTEN,
         chunks: int | None = None, settings: Settings | None = None, solver_options: dict | None = None,
-        casadi_options: dict | None = None) -> "ClosedLoop":
+        casadi_options: dict | None = None) -> ClosedLoop:
     """Closed-loop stochastic MPC on the PCE OCP, over ``runs`` noise realisations.
 
     At each step the OCP of horizon ``N`` is solved from the measured state (transcribed

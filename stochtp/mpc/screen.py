@@ -3,7 +3,6 @@ affine in the measured state, and the check that it meets every tightened chance
 
 from __future__ import annotations
 
-
 import numpy as np
 
 from ..problem import StochasticLQ

@@ -4,14 +4,13 @@ tightened constraints that pair violates."""
 
 from __future__ import annotations
 
-
 import numpy as np
 import scipy.linalg as sla
 
 from ..errors import InfeasibleError, ProblemError, SolveError, UnboundedError
 from ..lq import dare, lyapunov
 from ..problem import StochasticLQ
-from ..settings import (STATIONARY_CHECK_TOL)
+from ..settings import STATIONARY_CHECK_TOL
 from .result import joint_covariance
 
 

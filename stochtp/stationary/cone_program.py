@@ -13,7 +13,7 @@ import scipy.sparse as sp
 from ..errors import InfeasibleError, SolveError, UnboundedError
 from ..lq import solve_clarabel
 from ..problem import StochasticLQ
-from ..settings import (STATIONARY_LAGS)
+from ..settings import STATIONARY_LAGS
 
 
 def _noise_factor(P: StochasticLQ) -> np.ndarray:

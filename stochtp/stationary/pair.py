@@ -10,12 +10,11 @@ import numpy as np
 from ..errors import ProblemError, SolveError, UnboundedError
 from ..lq import clarabel_settings, lyapunov, lyapunov_residual
 from ..problem import StochasticLQ
-from ..settings import (Settings,
-                        resolve_settings)
+from ..settings import Settings, resolve_settings
 from .closed_form import _violated, check_stationary_data, riccati_pair, steady_state_qp
-from .cone_program import _Undecided, _checked_conic, _conic_gain, _lags, _noise_factor
+from .cone_program import _checked_conic, _conic_gain, _lags, _noise_factor, _Undecided
 from .periodic import periodic_stationary
-from .polish import _PolishFailed, _polish
+from .polish import _polish, _PolishFailed
 from .result import PeriodicStationary, Stationary, stationary_stage_cost
 
 

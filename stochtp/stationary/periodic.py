@@ -4,15 +4,13 @@ equation)."""
 
 from __future__ import annotations
 
-
 import numpy as np
 
 from ..distributions import VectorChaos
 from ..errors import InfeasibleError, ProblemError, SolveError, UnboundedError
 from ..lq import closed_loop_covariances, lyapunov, lyapunov_residual
 from ..problem import StochasticLQ
-from ..settings import (Settings,
-                        resolve_settings)
+from ..settings import Settings, resolve_settings
 from .closed_form import _violated, check_stationary_data, riccati_gain
 from .result import PeriodicStationary
 

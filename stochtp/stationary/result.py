@@ -15,7 +15,7 @@ from ..density import ScalarChaos
 from ..distributions import VectorChaos
 from ..errors import ProblemError, SolveError
 from ..problem import StochasticLQ
-from ..settings import (STATIONARY_ACTIVE_TOL)
+from ..settings import STATIONARY_ACTIVE_TOL
 
 
 @dataclass(frozen=True)
@@ -290,7 +290,7 @@ class StationaryPhase(_StationaryLaw):
         As in :class:`Stationary`, for this phase.
     """
 
-    def __init__(self, orbit: "PeriodicStationary", phase: int, xbar, ubar, K, Sigma, *, tol: float = STATIONARY_ACTIVE_TOL):
+    def __init__(self, orbit: PeriodicStationary, phase: int, xbar, ubar, K, Sigma, *, tol: float = STATIONARY_ACTIVE_TOL):
         super().__init__(orbit.problem, xbar, ubar, K, Sigma, method=orbit.method,
                          stats={"status": "closed_form", "phase": int(phase), "period": orbit.period}, tol=tol)
         self.orbit = orbit

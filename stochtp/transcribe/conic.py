@@ -29,9 +29,9 @@ import scipy.sparse as sp
 
 from ..errors import Certificate, ProblemError
 from ..lifting import Lifting
+from ..lq import clarabel_settings, solve_clarabel
 from ..problem import StochasticLQ
 from ..settings import Settings, resolve_settings
-from ..lq import clarabel_settings, solve_clarabel
 from .base import RawSolution
 from .causal import CausalQP
 

@@ -27,7 +27,7 @@ __all__ = ["FeedbackLaw", "mean_pass", "affine_riccati", "affine_value", "stabil
 # The mean's Riccati pass depends on the problem, the horizon and the terminal weight only, not on
 # the linear terms: kept per problem (weakly, the last few horizons) for the structured method's
 # mean passes, two per iteration with new linear terms each.
-_MEAN_PASSES: "weakref.WeakKeyDictionary[StochasticLQ, dict]" = weakref.WeakKeyDictionary()
+_MEAN_PASSES: weakref.WeakKeyDictionary[StochasticLQ, dict] = weakref.WeakKeyDictionary()
 _MEAN_PASSES_KEPT = 4
 
 
@@ -112,7 +112,7 @@ def affine_riccati(problem: StochasticLQ, dist: np.ndarray, x0: np.ndarray, N: i
 
 # Stabilising gains depend only on the problem's weights, not on the horizon: kept per problem
 # (weakly) so that a sweep over horizons solves each DARE once.
-_GAINS: "weakref.WeakKeyDictionary[StochasticLQ, tuple]" = weakref.WeakKeyDictionary()
+_GAINS: weakref.WeakKeyDictionary[StochasticLQ, tuple] = weakref.WeakKeyDictionary()
 
 
 def stabilising_gains(problem: StochasticLQ) -> tuple[np.ndarray, np.ndarray]:
@@ -251,7 +251,7 @@ class FeedbackLaw:
             x[:, k + 1] = x[:, k] @ P.A.T + u[:, k] @ P.B.T + w @ P.E.T
         return x, u
 
-    def scaled(self, x: np.ndarray, u: np.ndarray) -> "FeedbackLaw":
+    def scaled(self, x: np.ndarray, u: np.ndarray) -> FeedbackLaw:
         """The law in the variables ``X = x · X̃``, ``U = u · Ũ`` of the law ``self`` in ``X̃, Ũ``."""
         return FeedbackLaw(K=u[None, :, None] * self.K / x[None, None, :], x_mean=self.x_mean * x,
                            u_mean=self.u_mean * u)

@@ -27,7 +27,7 @@ these exact derivatives.  Chance constraints are ``m ≤ b`` and ``κ(λ²v − 
 from __future__ import annotations
 
 import time
-from functools import lru_cache
+from functools import cache
 from itertools import product as cartesian
 
 import casadi as ca
@@ -51,7 +51,7 @@ BYTES_PER_TERM = 200.0
 MAX_TERMS = 3e7
 
 
-@lru_cache(maxsize=None)
+@cache
 def linearisation(family: Family, a: int, b: int) -> tuple[tuple[int, float], ...]:
     """``ψ_a ψ_b = Σ_c t_c ψ_c`` for one orthonormal family: the pairs ``(c, t_c)``, ``t_c =
     E[ψ_a ψ_b ψ_c]``, exact by Gauss quadrature with ``a + b + 1`` nodes.
@@ -798,7 +798,7 @@ class GalerkinTranscription:
 
 def _check_initial(problem: PolynomialOCP):
     """Tightened state constraints at ``k = 0`` hold for the data (else :class:`InfeasibleError`)."""
-    from ..errors import InfeasibleError  # noqa: PLC0415
+    from ..errors import InfeasibleError
 
     mean, cov = problem.x0.mean, problem.x0.covariance
     for row in problem.chance_rows:

@@ -40,11 +40,11 @@ import scipy.sparse as sp
 
 from ..errors import SUCCESS_STATUSES
 from ..lifting import Lifting, lift
-from ..problem import StochasticLQ
 from ..lq import closed_loop_covariances, riccati_pass
-from .feedback import FeedbackLaw, affine_riccati, fresh_covariances, stabilising_gains
+from ..problem import StochasticLQ
 from ..settings import Settings, resolve_settings
 from .base import RawSolution, cone_scale, iteration_count
+from .feedback import FeedbackLaw, affine_riccati, fresh_covariances, stabilising_gains
 from .pce import nlp_deadline, nlpsol, to_casadi
 
 __all__ = ["MomentTranscription"]

@@ -21,10 +21,10 @@ import numpy as np
 
 from ..errors import ProblemError
 from ..lifting import Lifting, lift
-from ..problem import StochasticLQ
 from ..lq import riccati_pass
-from .feedback import FeedbackLaw, affine_riccati, affine_value, coefficient_arrays, fresh_covariances
+from ..problem import StochasticLQ
 from .base import RawSolution
+from .feedback import FeedbackLaw, affine_riccati, affine_value, coefficient_arrays, fresh_covariances
 
 __all__ = ["solve_riccati", "closed_form_cost", "cost_magnitude"]
 

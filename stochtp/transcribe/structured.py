@@ -49,14 +49,14 @@ import numpy as np
 from scipy.linalg import LinAlgWarning, lu_factor, lu_solve
 from scipy.linalg.lapack import dgbtrf, dgbtrs
 
+from .._kernels import green_pass, newton_band
 from ..errors import ProblemError
 from ..lifting import Lifting, lift
+from ..lq import closed_loop_covariances, stage_costs, weighted_riccati
 from ..problem import StochasticLQ
 from ..settings import Settings, resolve_settings
 from .base import RawSolution
-from .._kernels import green_pass, newton_band
-from ..lq import closed_loop_covariances, stage_costs, weighted_riccati
-from .feedback import FeedbackLaw, mean_pass, affine_riccati, affine_value, fresh_covariances, stabilising_gains
+from .feedback import FeedbackLaw, affine_riccati, affine_value, fresh_covariances, mean_pass, stabilising_gains
 
 __all__ = ["StructuredProblem", "BandMatrix", "solve_structured", "variance_jacobian", "dual_bound", "primal_dual",
            "memory_steps"]

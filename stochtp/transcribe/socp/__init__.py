@@ -14,7 +14,7 @@ lifted dynamics built into the variables and a KKT solve made of Riccati passes:
   problem's Farkas vector in the conic path's rows, checked there.
 """
 
-from .ipm import IPMResult, solve_socp
 from .data import SOCPData
+from .ipm import IPMResult, solve_socp
 
 __all__ = ["IPMResult", "SOCPData", "solve_socp"]

@@ -59,7 +59,7 @@ class SOCPData:
         # inputs pre-stabilised, u = ũ − K̄x with K̄ a stabilising DARE gain: the variables are ũ, so
         # that states simulated from them do not grow like |λ_max(A)|^k (an invertible change of
         # variables: weights, linear terms and output rows transformed alike)
-        from ..feedback import stabilising_gains  # noqa: PLC0415
+        from ..feedback import stabilising_gains
 
         Kbar = np.asarray(stabilising_gains(P)[0], dtype=float)
         self.Kbar = Kbar
@@ -210,6 +210,6 @@ class SOCPData:
 
 def _k():
     """The compiled passes (numba, imported where they are first used)."""
-    from . import _compiled  # noqa: PLC0415
+    from . import _compiled
 
     return _compiled

@@ -46,7 +46,7 @@ class Riccati:
 
     def __init__(self, A: np.ndarray, B: np.ndarray, W: np.ndarray, WN: np.ndarray, steps: np.ndarray,
                  rows: np.ndarray, weights: np.ndarray):
-        from ._compiled import riccati_factor  # noqa: PLC0415  (numba, where it is used)
+        from ._compiled import riccati_factor
 
         n, m = A.shape[0], B.shape[1]
         N = W.shape[0]
@@ -63,7 +63,7 @@ class Riccati:
               u: np.ndarray):
         """``argmin ½ Σ [x;u]'W[x;u] + Σ qx'x + ru'u`` from ``x = 0`` at each column's birth, for the
         columns ``[lo, min(L_k, cap))`` of the flat arrays; writes them into ``x`` and ``u``."""
-        from ._compiled import riccati_solve  # noqa: PLC0415
+        from ._compiled import riccati_solve
 
         riccati_solve(d.A, d.B, self.K, self.Acl, self.Ginv, d.Lk, d.x_off, d.u_off, int(lo), int(cap),
                       qx, ru, x, u, np.empty_like(ru))
@@ -180,7 +180,7 @@ class KKT:
         (the refinement of each solve against the exact operators makes up for what is dropped).  Ω's
         rows are formed when an output enters the window (one product over the basis functions born
         so far), then updated by each step's births."""
-        from ._compiled import add_hadamard_block  # noqa: PLC0415  (numba, where it is used)
+        from ._compiled import add_hadamard_block
 
         d = self.d
         N, C = d.N, d.C

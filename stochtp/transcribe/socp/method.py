@@ -9,8 +9,8 @@ import numpy as np
 
 from ...checks import basis_size
 from ...lifting import Lifting, lift
-from ...settings import resolve_settings
 from ...problem import StochasticLQ
+from ...settings import resolve_settings
 from ..base import RawSolution
 from .data import SOCPData
 from .ipm import IPMResult, IPMSettings, solve_socp
@@ -58,14 +58,14 @@ def solve_ipm(problem: StochasticLQ, N: int, lifting: Lifting | None = None, *, 
     limit = options["max_seconds"]
     ipm_settings = IPMSettings(max_seconds=float(limit) if np.isfinite(limit) else None,
                                window_tol=float(options["ipm_window_tol"]))
-    from ..structured import _blas_controller  # noqa: PLC0415
+    from ..structured import _blas_controller
 
     # BLAS on one thread: the Schur complement's factorisation and the Riccati passes' small products,
     # which a second thread slows (and a loaded machine far more)
     with _blas_controller().limit(limits=1, user_api="blas"):
         res = solve_socp(d, ipm_settings)
     if res.status == "PrimalInfeasible":
-        from ..conic import ConicTranscription  # noqa: PLC0415
+        from ..conic import ConicTranscription
 
         conic = ConicTranscription(problem, N, lifting=d.lifting)
         p = d.initial[:, 0]
