@@ -14,7 +14,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
-from scipy import stats as _stats
 
 from ..errors import ProblemError, SolveError
 from ..polynomial import PolynomialOCP
@@ -72,6 +71,8 @@ class PolynomialClosedLoop:
         """``constraint, label, k, runs, violations, frequency, ci_low, ci_high, allowed_risk``: the
         frequency with which the closed loop violates each chance constraint at each step, with its
         Clopper–Pearson interval at ``level``, next to the allowed risk ``1 − prob``."""
+        from scipy import stats as _stats  # scipy.stats only where a frequency's interval is asked for
+
         P = self.problem
         rows = []
         for row in P.chance_rows:
