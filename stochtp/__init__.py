@@ -42,7 +42,8 @@ _EXPORTS = {
     **dict.fromkeys(("SpecError", "SweepSpec", "load_spec"), "spec"),
     "StoreError": "store",
     **dict.fromkeys(("Sweep", "load_sweep", "sweep"), "sweep"),
-    **dict.fromkeys(("ActiveConstraint", "PeriodicStationary", "Stationary", "StationaryPhase", "stationary"),
+    **dict.fromkeys(("ActiveConstraint", "PeriodicStationary", "PolynomialStationary", "Stationary",
+                    "StationaryPhase", "stationary"),
                     "stationary"),
     **dict.fromkeys(("DensityApproximationWarning", "ScalarChaos"), "density"),
     **dict.fromkeys(("Rate", "Turnpike", "coefficient_distance", "fixed_noise_experiment", "turnpike"), "turnpike"),
@@ -104,6 +105,6 @@ __all__ = [
     "Turnpike", "Rate", "turnpike", "coefficient_distance", "fixed_noise_experiment",
     "Dissipativity", "dissipativity", "l2_distance",
     "mpc", "ClosedLoop", "ClosedLoopSummary", "StationaryComparison", "plot_closed_loop",
-    "PolynomialOCP", "PolynomialSolution", "PolynomialTurnpike", "PolynomialClosedLoop",
+    "PolynomialOCP", "PolynomialSolution", "PolynomialStationary", "PolynomialTurnpike", "PolynomialClosedLoop",
     "examples", "__version__",
 ]

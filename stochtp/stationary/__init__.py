@@ -64,12 +64,15 @@ constraints, whose optimal gains are periodic too, are not supported yet.
 The modules: :mod:`~stochtp.stationary.result` (the result types), :mod:`~stochtp.stationary.closed_form`
 (the data's checks, the steady-state QP, the DARE pair), :mod:`~stochtp.stationary.cone_program` (the
 system-level cone program), :mod:`~stochtp.stationary.polish` (the exact answer from its multipliers),
-:mod:`~stochtp.stationary.pair` (``st.stationary``) and :mod:`~stochtp.stationary.periodic` (the orbits).
+:mod:`~stochtp.stationary.pair` (``st.stationary``) , :mod:`~stochtp.stationary.periodic` (the orbits) and :mod:`~stochtp.stationary.polynomial` (the
+stationary chaos of a :class:`~stochtp.PolynomialOCP` at a memory cap, the fixed point of its
+Galerkin step).
 """
 
 from .pair import stationary
 from .periodic import check_period, periodic_stationary
+from .polynomial import PolynomialStationary, stationary_polynomial
 from .result import ActiveConstraint, PeriodicStationary, Stationary, StationaryPhase
 
 __all__ = ["Stationary", "ActiveConstraint", "stationary", "PeriodicStationary", "StationaryPhase",
-           "periodic_stationary", "check_period"]
+           "periodic_stationary", "check_period", "PolynomialStationary", "stationary_polynomial"]

@@ -9,12 +9,14 @@ import numpy as np
 
 from ..errors import ProblemError, SolveError, UnboundedError
 from ..lq import clarabel_settings, lyapunov, lyapunov_residual
+from ..polynomial import PolynomialOCP
 from ..problem import StochasticLQ
 from ..settings import Settings, resolve_settings
 from .closed_form import _violated, check_stationary_data, riccati_pair, steady_state_qp
 from .cone_program import _checked_conic, _conic_gain, _lags, _noise_factor, _Undecided
 from .periodic import periodic_stationary
 from .polish import _polish, _PolishFailed
+from .polynomial import PolynomialStationary, stationary_polynomial
 from .result import PeriodicStationary, Stationary, stationary_stage_cost
 
 
@@ -87,14 +89,18 @@ def _solve_constrained(P: StochasticLQ, KT: np.ndarray, settings, violated: list
     return Stationary(P, xbar, ubar, K, Sigma, method="conic", stats=stats, tol=options.stationary_active_tol)
 
 
-def stationary(problem: StochasticLQ, *, settings: Settings | None = None, solver_options: dict | None = None,
-               period: int | None = None) -> Stationary | PeriodicStationary:
+def stationary(problem: StochasticLQ | PolynomialOCP, *, settings: Settings | None = None,
+               solver_options: dict | None = None, period: int | None = None, memory: int | None = None,
+               degree: int | None = None) -> Stationary | PeriodicStationary | PolynomialStationary:
     """The optimal stationary pair of ``problem``, or its optimal ``period``-periodic orbit.
 
     Parameters
     ----------
-    problem : StochasticLQ
-        With i.i.d. noise, or (with ``period``) noise whose law is periodic in ``k``.
+    problem : StochasticLQ or PolynomialOCP
+        With i.i.d. noise, or (with ``period``) noise whose law is periodic in ``k``.  A
+        :class:`~stochtp.PolynomialOCP` is solved by
+        :func:`~stochtp.stationary.polynomial.stationary_polynomial` (its ``memory`` and
+        ``degree``; ``settings`` and ``solver_options`` are then IPOPT's).
     settings : Settings or dict, optional
         Its field ``clarabel_stationary`` holds the Clarabel settings of the constrained case (by
         default Clarabel's own, silent); ``stationary_active_tol``, ``stationary_check_tol``,
@@ -111,6 +117,9 @@ def stationary(problem: StochasticLQ, *, settings: Settings | None = None, solve
         be ``p``-periodic in law: the laws of ``W(k)`` and ``W(k + p)`` are compared for
         ``k = 0..2p-1`` (:func:`check_period`).  ``None`` (the default)
         asks for the stationary pair of i.i.d. noise.
+    memory, degree : int, optional
+        For a :class:`~stochtp.PolynomialOCP` only: the memory ``K`` and the degree cap of the
+        chaos basis (the problem's by default).
 
     Returns
     -------
@@ -161,6 +170,13 @@ def stationary(problem: StochasticLQ, *, settings: Settings | None = None, solve
     >>> o.period, [round(float(S[0, 0]), 12) for S in o.state_covariance]
     (2, [1.133333333333, 0.533333333333])
     """
+    if isinstance(problem, PolynomialOCP):
+        if period is not None:
+            raise ProblemError(f"period: a PolynomialOCP has i.i.d. noise, no periodic orbit (got {period!r})")
+        return stationary_polynomial(problem, memory, degree, settings, solver_options=solver_options)
+    if memory is not None or degree is not None:
+        raise ProblemError("memory/degree: these caps belong to the chaos basis of a PolynomialOCP; a "
+                           "StochasticLQ's stationary pair has none")
     if not isinstance(problem, StochasticLQ):
         raise ProblemError(f"problem: expected a st.StochasticLQ, got {type(problem).__name__}")
     if solver_options is not None and not isinstance(solver_options, dict):

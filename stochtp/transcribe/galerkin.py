@@ -376,9 +376,12 @@ class GalerkinTranscription:
     N : int
     settings : Settings, optional
         IPOPT options (``ipopt``, ``ipopt_chance`` with chance constraints) and CasADi options.
+    build : bool
+        ``False``: the bases and the step functions only (:meth:`step`, :meth:`stage_block`,
+        :meth:`stage`, :meth:`dropped`), without the horizon's NLP.
     """
 
-    def __init__(self, problem: PolynomialOCP, N: int, settings: Settings | None = None):
+    def __init__(self, problem: PolynomialOCP, N: int, settings: Settings | None = None, *, build: bool = True):
         t0 = time.perf_counter()
         self.problem, self.N = problem, N
         self.settings = resolve_settings(settings, solver="ipopt")
@@ -394,7 +397,8 @@ class GalerkinTranscription:
         self._costs: dict[int, ca.Function] = {}
         self.windows = [_window(P, k) for k in range(N + 1)]
         self.bases = [self.basis(w) for w in self.windows]
-        self._build()
+        if build:
+            self._build()
         self.build_s = time.perf_counter() - t0
 
     def basis(self, window: int) -> tuple:
