@@ -543,3 +543,20 @@ def test_structured_options_are_validated(options, match):
 def test_no_chance_constraints_is_a_problem_error():
     with pytest.raises(st.ProblemError, match="structured"):
         S.StructuredProblem(st.examples.cstr_variance(), 10)
+
+
+def test_a_singular_riccati_pass_of_the_weights_is_a_typed_failure_and_auto_certifies():
+    """On an infeasible member of the family the weights run away until a Riccati pass of the
+    structured method meets a singular R + B'PB: a ``SolveError`` with status ``NumericalError`` (not a
+    bare ``LinAlgError``), after which ``auto`` certifies the infeasibility by the ipm."""
+    from helpers.family import member
+
+    m = member("infeasible-delay-716")
+    assert m.feasible is False
+    with pytest.raises(st.SolveError) as info:
+        st.solve(m.problem, m.N, method="structured")
+    assert info.value.status == "NumericalError" and not isinstance(info.value, st.InfeasibleError)
+    with pytest.raises(st.InfeasibleError) as info:
+        st.solve(m.problem, m.N)
+    assert info.value.certificate is not None
+    assert [a.method for a in info.value.attempts][-1] == "ipm"

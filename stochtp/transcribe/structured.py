@@ -874,8 +874,15 @@ def solve_structured(problem: StochasticLQ, N: int, lifting: Lifting | None = No
     >>> raw.status, raw.X is None
     ('Solved', True)
     """
+    t0 = time.perf_counter()
     with _blas_controller().limit(limits=1, user_api="blas"):
-        return _solve_structured(problem, N, lifting, x0_mean=x0_mean, settings=settings)
+        try:
+            return _solve_structured(problem, N, lifting, x0_mean=x0_mean, settings=settings)
+        except np.linalg.LinAlgError:
+            # a Riccati pass of the weights whose R + B'PB is singular (the weights of an infeasible
+            # problem's outputs run away): the iteration's numerical failure, which auto moves on from
+            return RawSolution(X=None, U=None, status="NumericalError", iterations=0,
+                               solve_s=time.perf_counter() - t0, build_s=0.0)
 
 
 @functools.cache
