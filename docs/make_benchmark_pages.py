@@ -496,8 +496,10 @@ FASTPATH_INTRO = (
     "ratios are to the Riccati solve of the same problem without its chance constraints and to the fastest "
     "single method (`conic`, `ipm` or `structured`, solved) on that member. `ipm_exact` is `ipm` with exact "
     "Newton steps (its whole Schur complement, `Settings.structured[\"ipm_window_tol\"] = 0`), against the "
-    "windowed default whose dropped terms the refinement makes up for. Where the conic path was not run on a "
-    "subset, the cost errors are against the conic runs of the same members in another file of the same day.")
+    "windowed default whose dropped terms the refinement makes up for. On the medium members the conic rows "
+    "come from a separate run of the same day (60 s limit, a more loaded machine), the others' from one run; on "
+    "the n = 10, N = 400 members the conic path is not run (its predicted time is hours) and the cost errors "
+    "are not computed.")
 
 _FASTPATH_COLUMNS = {
     "method": "method", "feasible": "feasible", "converged": "converged", "share_converged": "share converged",
