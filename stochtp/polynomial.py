@@ -26,7 +26,7 @@ import pandas as pd
 
 from .distributions import Distribution, MultivariateNormal, VectorChaos, vector_chaos
 from .errors import ProblemError
-from .problem import Chance, ChanceRow, _names, _output_label, _resolve_row, _row_sequence
+from .problem import Chance, ChanceRow, Variance, _names, _output_label, _resolve_row, _row_sequence
 
 if TYPE_CHECKING:
     from .solution import SolverStats
@@ -167,6 +167,9 @@ class PolynomialOCP:
     terminal_cost : callable ``x -> scalar``, optional
     chance : :class:`~stochtp.Chance` or a sequence of them
         On states and inputs; tightened with ``mean ± λ·std`` as for :class:`~stochtp.StochasticLQ`.
+    variance : :class:`~stochtp.Variance` or a sequence of them
+        ``weight·V[c'x + d'u]`` added to every stage cost, as for :class:`~stochtp.StochasticLQ` (a
+        variance is no expectation of a polynomial of the state, so it has an argument of its own).
     degree : int
         The total-degree cap of the chaos basis (at least the chaos degree of ``x0``, ``w`` and
         ``theta``).
@@ -192,7 +195,7 @@ class PolynomialOCP:
 
     def __init__(self, f: Callable, x0, w=None, theta=None, *, stage_cost: Callable | None = None,
                  terminal_cost: Callable | None = None, chance: Sequence[Chance] | Chance = (),
-                 degree: int = 2, memory: int | None = None, inputs: int | None = None,
+                 variance: Sequence[Variance] | Variance = (), degree: int = 2, memory: int | None = None, inputs: int | None = None,
                  state_names: Sequence[str] | None = None, input_names: Sequence[str] | None = None,
                  theta_names: Sequence[str] | None = None):
         import casadi as ca
@@ -255,6 +258,16 @@ class PolynomialOCP:
                                   None if ch.upper is None else float(ch.upper), ch.tightening, float(ch.prob),
                                   ch.rule, f"P[{lo}{label}{hi}] ≥ {float(ch.prob):g}"))
         self.chance_rows = tuple(rows)
+        # weight·V[c'x + d'u] in every stage cost: the sum of squares of the output's coefficients on the
+        # basis functions other than the constant (the basis is orthonormal)
+        self.variance = _row_sequence(variance, Variance, "variance")
+        vrows = []
+        for i, v in enumerate(self.variance):
+            if not isinstance(v, Variance):
+                raise ProblemError(f"variance[{i}]: expected st.Variance, got {v!r}")
+            c, d = _resolve_row(v, n, m, self.state_names, self.input_names, f"variance[{i}]")
+            vrows.append((c, d, float(v.weight)))
+        self.variance_rows = tuple(vrows)
         self._frozen = True
 
     def _call(self, fn, argname: str, args, size: int):

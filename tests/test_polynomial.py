@@ -217,8 +217,8 @@ def test_linearisation_coefficients_against_monte_carlo_free_quadrature(name):
 # -- (f) the paper's examples as PolynomialOCPs: the LQ answer to 1e-8 ---------------------------
 
 def as_polynomial(lq, degree=1):
-    """A StochasticLQ without variance penalties as a PolynomialOCP: f = Ax + Bu + w, the same
-    quadratic and linear costs."""
+    """A StochasticLQ as a PolynomialOCP: f = Ax + Bu + w, the same quadratic and linear costs and
+    variance penalties."""
     A, B = ca.DM(lq.A), ca.DM(lq.B)
     Q, R, Qf = ca.DM(lq.Q), ca.DM(lq.R), ca.DM(lq.Qf)
     q, r, qf = ca.DM(lq.q), ca.DM(lq.r), ca.DM(getattr(lq, "qf", np.zeros(lq.n)))
@@ -226,7 +226,7 @@ def as_polynomial(lq, degree=1):
                             x0=lq._x0_input, w=lq._w_input,
                             stage_cost=lambda x, u: ca.bilin(Q, x) + ca.bilin(R, u) + ca.dot(q, x) + ca.dot(r, u),
                             terminal_cost=lambda x: ca.bilin(Qf, x) + ca.dot(qf, x),
-                            chance=lq.chance, degree=degree, state_names=lq.state_names,
+                            chance=lq.chance, variance=lq.variance, degree=degree, state_names=lq.state_names,
                             input_names=lq.input_names)
 
 
@@ -235,6 +235,18 @@ def test_paper_example_2_cstr_matches_the_closed_form():
     N = 8
     sol = st.solve(as_polynomial(lq), N)
     compare(sol, st.solve(lq, N, method="riccati"), 1e-8)
+
+
+def test_paper_example_3_the_variance_penalty_matches_the_closed_form():
+    """Example 3 (Example 2 with 10⁴·V[x_A] in every stage cost): the variance penalty of the
+    PolynomialOCP against the LQ closed form, and against the LQ answer without it."""
+    lq = st.examples.cstr_variance()
+    N = 8
+    sol = st.solve(as_polynomial(lq), N)
+    ref = st.solve(lq, N, method="riccati")
+    compare(sol, ref, 1e-8)
+    plain = st.solve(st.examples.cstr(), N, method="riccati")  # the penalty changes the answer
+    assert float(sol.state_variance[1:N, 0].max()) < 0.6 * float(plain.state_variance[1:N, 0].max())
 
 
 def test_paper_example_1_at_another_horizon_matches_the_lq_nlp():

@@ -503,6 +503,15 @@ class GalerkinTranscription:
                 e = interpret(P.stage_function, [self._expansions(xs, P.n, B), self._expansions(us, P.m, B)],
                               self.alg, 0)[0][0]
             mean = ca.SX(e.vec[e.keys.index(())]) if () in e.keys else ca.SX(0)
+            if not terminal and P.variance_rows:
+                # the variance penalties: weight·Σ_b (c'X_b + d'U_b)² over the non-constant basis functions
+                L = len(B)
+                X = ca.reshape(xs, L, P.n).T  # row r: state r's coefficients
+                Um = ca.reshape(us, L, P.m).T
+                keep = ca.DM([0.0 if b == () else 1.0 for b in B]).T
+                for c, d, w in P.variance_rows:
+                    y = ca.mtimes(ca.DM(c).T, X) + ca.mtimes(ca.DM(d).T, Um)
+                    mean = mean + w * ca.sumsqr(y * keep)
             self._costs[key] = ca.Function("galerkin_cost", [xs, us], [mean])
         return self._costs[key]
 
