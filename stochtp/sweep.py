@@ -591,7 +591,7 @@ def _polynomial_horizons(horizons) -> list[int]:
 
 def polynomial_sweep(problem: PolynomialOCP, horizons, *, settings: Settings | None = None,
                      solver_options: dict | None = None, casadi_options: dict | None = None,
-                     progress: bool = False, errors: str = "raise") -> Sweep:
+                     progress: bool = False, errors: str = "raise", warm_start: bool = True) -> Sweep:
     """Solve a :class:`~stochtp.PolynomialOCP` for every horizon (``st.sweep``'s path for it).
 
     Parameters
@@ -605,6 +605,10 @@ def polynomial_sweep(problem: PolynomialOCP, horizons, *, settings: Settings | N
     errors : {"raise", "record"}
         Stop at the first failed horizon with its typed error, or record it in
         :attr:`Sweep.failures` and go on.
+    warm_start : bool
+        Start each horizon's NLP from the solution of the one before, stretched at its middle
+        (:meth:`~stochtp.transcribe.galerkin.GalerkinTranscription.guess_from`); the horizons run in
+        increasing order.
 
     Returns
     -------
@@ -624,10 +628,12 @@ def polynomial_sweep(problem: PolynomialOCP, horizons, *, settings: Settings | N
         from tqdm.auto import tqdm
 
         iterator = tqdm(hs, desc="galerkin sweep")
+    previous = None  # each horizon starts from the one before, stretched at its middle (the turnpike)
     for N in iterator:
         try:
-            out.solutions[N] = solve_galerkin(problem, N, settings=settings, solver_options=solver_options,
-                                              casadi_options=casadi_options)
+            out.solutions[N] = previous = solve_galerkin(
+                problem, N, settings=settings, solver_options=solver_options, casadi_options=casadi_options,
+                guess_from=previous if warm_start else None)
         except SolveError as exc:
             if errors == "raise":
                 raise

@@ -401,3 +401,22 @@ def test_van_der_pol_against_the_true_system():
     sol = st.solve(p, 5)
     assert p.f_degree == 3
     _mc_agrees(sol, 4000, seed=9)
+
+
+def test_a_sweep_starts_each_horizon_from_the_one_before():
+    """The warm start of a sweep (the previous horizon stretched at its middle) reaches the same optimum
+    as a cold start at every horizon, in no more IPOPT iterations; a variance penalty of a bad type is
+    refused naming it."""
+    reactor = _bench().reactor(degree=2, memory=3)
+    horizons = [10, 16, 22]
+    from stochtp.sweep import polynomial_sweep
+
+    cold = polynomial_sweep(reactor, horizons, warm_start=False)
+    warm = polynomial_sweep(reactor, horizons, warm_start=True)
+    for N in horizons:
+        assert warm.solutions[N].cost == pytest.approx(cold.solutions[N].cost, rel=1e-8)
+    assert sum(warm.solutions[N].stats.iterations for N in horizons[1:]) <= \
+        sum(cold.solutions[N].stats.iterations for N in horizons[1:])
+    with pytest.raises(st.ProblemError, match=r"variance\[0\]"):
+        st.PolynomialOCP(lambda x, u, w, th: x + u + w, x0=st.Normal(0, 1), w=st.Normal(0, 1),
+                         variance=[st.Chance(state=0, upper=1.0, prob=0.9)])

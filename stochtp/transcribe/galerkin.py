@@ -746,14 +746,48 @@ class GalerkinTranscription:
             parts.append(Xk.ravel())
         return np.concatenate(parts)
 
-    def solve(self, warm: dict | None = None, x0: np.ndarray | None = None) -> PolynomialSolution:
+    def guess_from(self, other: PolynomialSolution) -> np.ndarray:
+        """A primal starting point from the solution of another horizon ``N'`` of the same problem,
+        stretched at its middle (the turnpike): step ``j`` takes step ``j`` of ``other`` in the first
+        half, the step as far from its end in the last, and its middle step ``⌊N'/2⌋`` in between.  A
+        step whose basis differs from the one it would take (an opening step before the memory ``K`` is
+        reached) keeps :meth:`initial_guess`."""
+        P, N = self.problem, self.N
+        if other.problem is not P:
+            raise ProblemError("warm_start: expected a solution of the same PolynomialOCP")
+        No = other.N
+        half = No // 2
+
+        def source(j: int, last: int) -> int:
+            jo = j if j <= half else (No - (N - j) if N - j < No - half else half)
+            return min(jo, last)
+
+        default = self.initial_guess()
+        parts, pos = [], 0
+        for k in range(N):
+            for which, j, size, blocks, last in (("u", k, P.m * len(self.bases[k]), other.U, No - 1),
+                                                 ("x", k + 1, P.n * len(self.bases[k + 1]), other.X, No)):
+                jo = source(j, last)
+                block = default[pos:pos + size]
+                if _window(P, jo) == self.windows[j] and blocks[jo].size == size:
+                    block = np.asarray(blocks[jo], dtype=float).ravel()
+                parts.append(block)
+                pos += size
+        return np.concatenate(parts)
+
+    def solve(self, warm: dict | None = None, x0: np.ndarray | None = None,
+              guess: np.ndarray | None = None) -> PolynomialSolution:
         """Solve the NLP; a :class:`~stochtp.SolveError` with IPOPT's status when it fails.
 
         ``x0``: the coefficients ``(n, L_0)`` of ``X(0)`` on the basis of step 0 (the problem's
-        ``x0`` by default; a measured state has its value as the constant coefficient)."""
+        ``x0`` by default; a measured state has its value as the constant coefficient).  ``guess``:
+        a primal starting point (:meth:`guess_from`) instead of :meth:`initial_guess`."""
         P, N = self.problem, self.N
         X0 = self.X0 if x0 is None else np.asarray(x0, dtype=float).reshape(self.X0.shape)
-        args = {"lbg": self.lbg, "ubg": self.ubg, "x0": self.initial_guess(X0), "p": X0.ravel()}
+        start = self.initial_guess(X0) if guess is None else np.asarray(guess, dtype=float)
+        if start.shape != (self.nz,):
+            raise ProblemError(f"guess: expected a starting point of shape ({self.nz},), got {start.shape}")
+        args = {"lbg": self.lbg, "ubg": self.ubg, "x0": start, "p": X0.ravel()}
         if warm is not None:
             if np.shape(warm.get("x")) != (self.nz,):
                 raise ProblemError(f"warm_start: expected 'x' of shape ({self.nz},) for this problem and horizon "
@@ -827,9 +861,10 @@ def _check_initial(problem: PolynomialOCP):
 
 def solve_galerkin(problem: PolynomialOCP, N: int, *, method: str = "auto", settings: Settings | None = None,
                    solver_options: dict | None = None, casadi_options: dict | None = None,
-                   warm_start: dict | None = None) -> PolynomialSolution:
+                   warm_start: dict | None = None, guess_from: PolynomialSolution | None = None) -> PolynomialSolution:
     """Solve a :class:`~stochtp.PolynomialOCP` over horizon ``N`` by Galerkin PCE (``st.solve``'s
-    path for this problem type)."""
+    path for this problem type); ``guess_from``: another horizon's solution, the starting point
+    (:meth:`GalerkinTranscription.guess_from`)."""
     if method not in ("auto", "galerkin"):
         raise ProblemError(f"method: a PolynomialOCP is solved by 'galerkin' (or 'auto'), got {method!r}")
     settings = resolve_settings(settings, solver="ipopt", solver_options=solver_options,
@@ -837,4 +872,4 @@ def solve_galerkin(problem: PolynomialOCP, N: int, *, method: str = "auto", sett
     check_size(problem, N, settings.memory_fraction)
     _check_initial(problem)
     nlp = GalerkinTranscription(problem, N, settings=settings)
-    return nlp.solve(warm=warm_start)
+    return nlp.solve(warm=warm_start, guess=None if guess_from is None else nlp.guess_from(guess_from))
