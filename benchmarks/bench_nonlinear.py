@@ -31,7 +31,7 @@ Usage::
     python benchmarks/bench_nonlinear.py            # headline (N = 100, degree 2, K = 10, both) and the grid
     python benchmarks/bench_nonlinear.py --quick    # the headline case only
     python benchmarks/bench_nonlinear.py --docs     # the guide's table from results/nonlinear.csv
-    python benchmarks/bench_nonlinear.py --mpc      # closed-loop MPC, 100 runs × 40 steps: results/nonlinear_mpc.csv
+    python benchmarks/bench_nonlinear.py --mpc      # closed-loop MPC, 100 runs × 40 steps, 1 and 2 workers: results/nonlinear_mpc.csv
     python benchmarks/bench_nonlinear.py --fatrop   # IPOPT against fatrop on the same NLP: results/nonlinear_fatrop.csv
 """
 
@@ -269,15 +269,23 @@ def write_docs(frame: pd.DataFrame, page: Path = ROOT.parent / "docs" / "guide" 
     page.write_text(head + "<!-- perf:start -->\n" + text + "\n<!-- perf:end -->" + tail, encoding="utf-8")
 
 
-def mpc_case(runs: int = 100, steps: int = 40, N: int = 10, memory: int = 3) -> pd.DataFrame:
-    """Closed-loop MPC of the reactor on the true plant, in this process: wall time, per-step solve
-    times, failures and the largest violation frequency of ``P[x₂ ≥ 0.06] ≥ 0.9``."""
+def mpc_case(runs: int = 100, steps: int = 40, N: int = 10, memory: int = 3, workers: int = 0) -> pd.DataFrame:
+    """Closed-loop MPC of the reactor on the true plant, in this process (``workers = 0``) or on a pool
+    of worker processes: wall time, per-step solve times, failures and the largest violation frequency of
+    ``P[x₂ ≥ 0.06] ≥ 0.9``."""
+    from concurrent.futures import ProcessPoolExecutor
+
     p = reactor(2, memory)
     t0 = time.perf_counter()
-    cl = st.mpc(p, N, steps, runs=runs, seed=0, progress=False)
+    if workers:
+        with ProcessPoolExecutor(workers) as pool:
+            cl = st.mpc(p, N, steps, runs=runs, seed=0, executor=pool, chunks=workers, progress=False)
+    else:
+        cl = st.mpc(p, N, steps, runs=runs, seed=0, progress=False)
     wall = time.perf_counter() - t0
     v = cl.violations()
-    return pd.DataFrame([{"runs": runs, "steps": steps, "N": N, "degree": 2, "memory": memory, "wall_s": wall,
+    return pd.DataFrame([{"runs": runs, "steps": steps, "N": N, "degree": 2, "memory": memory, "workers": workers,
+                          "wall_s": wall,
                           "median_solve_s": float(np.nanmedian(cl.solve_s)),
                           "p95_solve_s": float(np.nanpercentile(cl.solve_s, 95)), "failures": len(cl.failures),
                           "max_violation_frequency": float(v["frequency"].max()),
@@ -336,8 +344,8 @@ def main(argv: list[str]) -> pd.DataFrame:
     if argv[:1] == ["--case"]:
         print(json.dumps(run_case(argv[1], *map(int, argv[2:5]))))
         return pd.DataFrame()
-    if argv[:1] == ["--mpc"]:  # 100 runs × 40 steps, one process
-        frame = mpc_case()
+    if argv[:1] == ["--mpc"]:  # 100 runs × 40 steps, in one process and on 2 workers
+        frame = pd.concat([mpc_case(workers=0), mpc_case(workers=2)], ignore_index=True)
         (ROOT / "results").mkdir(exist_ok=True)
         frame.to_csv(ROOT / "results" / "nonlinear_mpc.csv", index=False)
         print(frame.to_string(index=False))

@@ -139,6 +139,20 @@ def _chaos(value, argname: str, allow_empty: bool) -> tuple[VectorChaos, int, ob
     return vector_chaos(value, size, argname), size, value
 
 
+class _Evaluate:
+    """A CasADi function as the callable a :class:`PolynomialOCP` is given (picklable, unlike a lambda)."""
+
+    def __init__(self, function):
+        self.function = function
+
+    def __call__(self, *args):
+        return self.function(*args)
+
+
+def _rebuild(f, kwargs) -> PolynomialOCP:
+    return PolynomialOCP(f, **kwargs)
+
+
 def _positive_int(value, argname: str, expected: str) -> int:
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < 1:
         raise ProblemError(f"{argname}: expected {expected}, got {value!r}")
@@ -300,6 +314,16 @@ class PolynomialOCP:
 
     def __delattr__(self, name):
         raise AttributeError(f"PolynomialOCP is immutable: cannot delete {name!r}")
+
+    def __reduce__(self):
+        """Pickled as its CasADi functions (which pickle) and its other arguments, so that a problem
+        given by lambdas reaches the worker processes of an executor (``st.mpc(..., executor=)``)."""
+        args = dict(x0=self._x0_input, w=self._w_input, theta=self._theta_input,
+                    stage_cost=_Evaluate(self.stage_function), terminal_cost=_Evaluate(self.terminal_function),
+                    chance=self.chance, variance=self.variance, degree=self.degree, memory=self.memory,
+                    inputs=self.m, state_names=self.state_names, input_names=self.input_names,
+                    theta_names=self.theta_names)
+        return (_rebuild, (_Evaluate(self.f_function), args))
 
     @property
     def variables(self) -> tuple[str, ...]:

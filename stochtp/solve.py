@@ -299,7 +299,10 @@ def solve(problem: StochasticLQ, N: int, *, method: str = "auto", settings: Sett
         except SolveError as exc:
             if attempts[-1].outcome == "time_limit":
                 raise _out_of_time(N, limit, time.perf_counter() - t_start, attempts) from exc
-            if not last and (exc.status in RETRY_STATUSES or not METHODS[name].convex):
+            # a convex method's answer ends the chain, its failure does not: stopped short (a retry
+            # status) or at auto's budget, the next method runs
+            if not last and (exc.status in RETRY_STATUSES or not METHODS[name].convex
+                             or attempts[-1].outcome == "budget"):
                 continue
             raise
         sol.stats = sol.stats.replace(attempts=tuple(attempts))

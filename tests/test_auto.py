@@ -166,3 +166,16 @@ def test_auto_answers_within_about_twice_the_time_of_the_method_that_answers():
     assert [a.outcome for a in sol.stats.attempts] == ["budget", "accepted"]
     assert sol.cost == pytest.approx(ref.cost, rel=1e-9)
     assert total <= 2 * t + solve_module.MIN_BUDGET + 0.25, (total, t)
+
+
+def test_a_convex_attempt_stopped_at_its_budget_hands_over_to_the_conic_path(monkeypatch):
+    """The ipm first (predicted faster) but stopped at its budget: a convex method's failure is no
+    answer, so the chain goes on to the conic path."""
+    problem = st.examples.scalar_noise()
+    monkeypatch.setattr(solve_module, "MIN_BUDGET", 0.0)
+    rows = solve_module.conic_seconds(problem, 20, st.Settings(conic_time=(1.0, 1.0)))
+    settings = st.Settings(conic_time=(1e-6 / rows, 1.0), structured={"ipm_time": (0.0, 0.0, 1e-9)})
+    sol = st.solve(problem, 20, settings=settings)
+    assert [(a.method, a.outcome) for a in sol.stats["attempts"]] == [("ipm", "budget"), ("conic", "accepted")]
+    assert sol.stats["attempts"][0].status == "TimeLimit"
+    assert abs(sol.cost - st.solve(problem, 20, method="conic").cost) <= 1e-9 * abs(sol.cost)

@@ -309,6 +309,22 @@ def test_mpc_keeps_the_chance_constraint_on_the_true_plant():
     assert cl.theta.min() >= 1.8 and cl.theta.max() <= 2.2 and cl.theta.std() > 0.05
 
 
+def test_mpc_on_workers_is_the_serial_closed_loop():
+    """The runs split into chunks on the worker processes of an executor (the problem, given by lambdas,
+    pickled as its CasADi functions): the same realisations and the same closed loop as in one process."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    p = example1(theta=st.Uniform(1.8, 2.2), degree=2, memory=2)
+    serial = st.mpc(p, 4, 3, runs=6, seed=5, progress=False)
+    with ProcessPoolExecutor(2) as pool:
+        parallel = st.mpc(p, 4, 3, runs=6, seed=5, executor=pool, chunks=3, progress=False)
+    assert serial.failures.empty and parallel.failures.empty
+    np.testing.assert_allclose(parallel.states, serial.states, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(parallel.inputs, serial.inputs, rtol=1e-9, atol=1e-12)
+    with pytest.raises(st.ProblemError, match=r"^chunks: expected a positive integer"):
+        st.mpc(p, 4, 3, chunks=0, progress=False)
+
+
 def test_analysis_bad_input():
     p = example1()
     with pytest.raises(st.ProblemError, match=r"^problem: a PolynomialOCP is swept over horizons only"):

@@ -10,6 +10,7 @@ the input a policy that may depend on ``θ`` gives in expectation over the prior
 from __future__ import annotations
 
 import time
+from concurrent.futures import Executor, as_completed
 from dataclasses import dataclass
 
 import numpy as np
@@ -102,73 +103,20 @@ def _sample(vc, runs: int, rng: np.random.Generator) -> np.ndarray:
     return vc.from_germs([g.family.sample(runs, rng) for g in vc.germs])
 
 
-def polynomial_mpc(problem: PolynomialOCP, N: int, steps: int, *, runs: int = 1, seed: int | None = None,
-                   x0=None, settings: Settings | None = None, solver_options: dict | None = None,
-                   casadi_options: dict | None = None, progress: bool = False) -> PolynomialClosedLoop:
-    """Closed-loop stochastic MPC of a :class:`~stochtp.PolynomialOCP` on the true plant
-    (``st.mpc``'s path for it; see the module notes).
+def _runs(P: PolynomialOCP, N: int, settings: Settings, x_start: np.ndarray, theta: np.ndarray, W: np.ndarray,
+          progress: bool) -> tuple:
+    """The closed loops of the runs starting at ``x_start`` (runs × n) with parameters ``theta`` and noise
+    ``W`` (runs × steps × n_w): the NLP of horizon ``N`` built once, re-solved from each measured state.
+    Returns ``(X, U, solve_s, failures)``."""
+    from ..transcribe.galerkin import GalerkinTranscription
 
-    Parameters
-    ----------
-    problem : PolynomialOCP
-    N : int
-        Prediction horizon.
-    steps : int
-        Closed-loop steps per run.
-    runs : int
-        Independent realisations: initial state (from ``x0`` or the problem's), parameters, noise.
-    seed : int, optional
-    x0 : array_like (n,), optional
-        A fixed initial state of every run.
-    settings, solver_options, casadi_options
-        As in :func:`stochtp.solve`.
-
-    Returns
-    -------
-    PolynomialClosedLoop
-
-    Examples
-    --------
-    >>> import stochtp as st
-    >>> p = st.PolynomialOCP(lambda x, u, w, th: th[0] * x + u + w, x0=st.Uniform(0.6, 1.4),
-    ...                      w=st.Normal(0, 0.5), theta=st.Uniform(1.8, 2.2),
-    ...                      stage_cost=lambda x, u: x[0]**2 + u[0]**2, degree=2, memory=1)
-    >>> cl = st.mpc(p, 5, 4, runs=3, seed=1)
-    >>> cl.states.shape, len(cl.failures)
-    ((3, 5, 1), 0)
-    """
-    from ..transcribe.galerkin import GalerkinTranscription, check_size
-
-    t_start = time.perf_counter()
-    if not isinstance(problem, PolynomialOCP):
-        raise ProblemError(f"problem: expected a st.PolynomialOCP, got {type(problem).__name__}")
-    N = check_horizon(N)
-    for name, value in (("steps", steps), ("runs", runs)):
-        if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < 1:
-            raise ProblemError(f"{name}: expected a positive integer, got {value!r}")
-    steps, runs = int(steps), int(runs)
-    P = problem
-    if x0 is not None:
-        try:
-            x0 = np.asarray(x0, dtype=float).reshape(-1)
-        except (TypeError, ValueError):
-            raise ProblemError(f"x0: expected a finite initial state of shape ({P.n},), got {x0!r}") from None
-        if x0.shape != (P.n,) or not np.all(np.isfinite(x0)):
-            raise ProblemError(f"x0: expected a finite initial state of shape ({P.n},), got {x0!r}")
-    settings = resolve_settings(settings, solver="ipopt", solver_options=solver_options,
-                                casadi_options=casadi_options)
-    check_size(P, N, settings.memory_fraction)
+    runs, steps = W.shape[0], W.shape[1]
     T = GalerkinTranscription(P, N, settings=settings)
     B0 = T.bases[0]
     const = B0.index(())
-    rng = np.random.default_rng(seed)
     X = np.full((runs, steps + 1, P.n), np.nan)
     U = np.full((runs, steps, P.m), np.nan)
-    W = np.zeros((runs, steps, P.nw))
-    X[:, 0] = np.tile(x0, (runs, 1)) if x0 is not None else _sample(P.x0, runs, rng)
-    theta = _sample(P.theta, runs, rng) if P.ntheta else np.zeros((runs, 0))
-    if P.nw:
-        W[:] = _sample(P.w, runs * steps, rng).reshape(runs, steps, P.nw)
+    X[:, 0] = x_start
     F = P.f_function
     solve_s = np.full((runs, steps), np.nan)
     failures = []
@@ -192,6 +140,100 @@ def polynomial_mpc(problem: PolynomialOCP, N: int, steps: int, *, runs: int = 1,
             warm = sol.stats.warm
             U[r, t] = sol.U[0][:, const]
             X[r, t + 1] = np.asarray(F(X[r, t], U[r, t], W[r, t], theta[r])).ravel()
+    return X, U, solve_s, failures
+
+
+def polynomial_mpc(problem: PolynomialOCP, N: int, steps: int, *, runs: int = 1, seed: int | None = None,
+                   x0=None, executor: Executor | None = None, chunks: int | None = None,
+                   settings: Settings | None = None, solver_options: dict | None = None,
+                   casadi_options: dict | None = None, progress: bool = False) -> PolynomialClosedLoop:
+    """Closed-loop stochastic MPC of a :class:`~stochtp.PolynomialOCP` on the true plant
+    (``st.mpc``'s path for it; see the module notes).
+
+    Parameters
+    ----------
+    problem : PolynomialOCP
+    N : int
+        Prediction horizon.
+    steps : int
+        Closed-loop steps per run.
+    runs : int
+        Independent realisations: initial state (from ``x0`` or the problem's), parameters, noise.
+    seed : int, optional
+    x0 : array_like (n,), optional
+        A fixed initial state of every run.
+    executor : concurrent.futures.Executor, optional
+        Runs the chunks of runs in its workers (each builds its NLP once); the realisations are drawn
+        here, so the answer is the same with or without it.
+    chunks : int, optional
+        How many chunks the runs are split into with an executor (``min(runs, 4)`` by default).
+    settings, solver_options, casadi_options
+        As in :func:`stochtp.solve`.
+
+    Returns
+    -------
+    PolynomialClosedLoop
+
+    Examples
+    --------
+    >>> import stochtp as st
+    >>> p = st.PolynomialOCP(lambda x, u, w, th: th[0] * x + u + w, x0=st.Uniform(0.6, 1.4),
+    ...                      w=st.Normal(0, 0.5), theta=st.Uniform(1.8, 2.2),
+    ...                      stage_cost=lambda x, u: x[0]**2 + u[0]**2, degree=2, memory=1)
+    >>> cl = st.mpc(p, 5, 4, runs=3, seed=1)
+    >>> cl.states.shape, len(cl.failures)
+    ((3, 5, 1), 0)
+    """
+    from ..transcribe.galerkin import check_size
+
+    t_start = time.perf_counter()
+    if not isinstance(problem, PolynomialOCP):
+        raise ProblemError(f"problem: expected a st.PolynomialOCP, got {type(problem).__name__}")
+    N = check_horizon(N)
+    for name, value in (("steps", steps), ("runs", runs)):
+        if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < 1:
+            raise ProblemError(f"{name}: expected a positive integer, got {value!r}")
+    steps, runs = int(steps), int(runs)
+    P = problem
+    if x0 is not None:
+        try:
+            x0 = np.asarray(x0, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            raise ProblemError(f"x0: expected a finite initial state of shape ({P.n},), got {x0!r}") from None
+        if x0.shape != (P.n,) or not np.all(np.isfinite(x0)):
+            raise ProblemError(f"x0: expected a finite initial state of shape ({P.n},), got {x0!r}")
+    settings = resolve_settings(settings, solver="ipopt", solver_options=solver_options,
+                                casadi_options=casadi_options)
+    check_size(P, N, settings.memory_fraction)
+    if chunks is not None and (isinstance(chunks, (bool, np.bool_)) or not isinstance(chunks, (int, np.integer))
+                               or chunks < 1):
+        raise ProblemError(f"chunks: expected a positive integer, got {chunks!r}")
+    rng = np.random.default_rng(seed)
+    X = np.full((runs, steps + 1, P.n), np.nan)
+    U = np.full((runs, steps, P.m), np.nan)
+    W = np.zeros((runs, steps, P.nw))
+    X[:, 0] = np.tile(x0, (runs, 1)) if x0 is not None else _sample(P.x0, runs, rng)
+    theta = _sample(P.theta, runs, rng) if P.ntheta else np.zeros((runs, 0))
+    if P.nw:
+        W[:] = _sample(P.w, runs * steps, rng).reshape(runs, steps, P.nw)
+    solve_s = np.full((runs, steps), np.nan)
+    failures = []
+    if executor is None:
+        parts = [(np.arange(runs), _runs(P, N, settings, X[:, 0], theta, W, progress))]
+    else:
+        pieces = np.array_split(np.arange(runs), min(runs, int(chunks) if chunks is not None else 4))
+        futures = {executor.submit(_runs, P, N, settings, X[idx, 0], theta[idx], W[idx], False): idx
+                   for idx in pieces if idx.size}
+        done = as_completed(futures)
+        if progress:
+            from tqdm.auto import tqdm
+
+            done = tqdm(done, total=len(futures), desc="polynomial mpc")
+        parts = [(futures[f], f.result()) for f in done]
+    for idx, (Xc, Uc, sc, fc) in parts:
+        X[idx], U[idx], solve_s[idx] = Xc, Uc, sc
+        failures += [(int(idx[r]), t, status, message) for r, t, status, message in fc]
+    failures.sort()
     return PolynomialClosedLoop(P, N, steps, runs, X, U, theta, W, solve_s,
                                 pd.DataFrame(failures, columns=["run", "step", "status", "message"]),
                                 time.perf_counter() - t_start)

@@ -273,8 +273,9 @@ def mpc(problem: StochasticLQ, N: int, steps: int, *, runs: int = 1,
     ((3, 6, 2), 0, 0)
     """
     if isinstance(problem, PolynomialOCP):  # the true nonlinear plant: stochtp.mpc.polynomial
-        return polynomial_mpc(problem, N, steps, runs=runs, seed=seed, x0=x0, settings=settings,
-                              solver_options=solver_options, casadi_options=casadi_options, progress=progress)
+        return polynomial_mpc(problem, N, steps, runs=runs, seed=seed, x0=x0, executor=executor, chunks=chunks,
+                              settings=settings, solver_options=solver_options, casadi_options=casadi_options,
+                              progress=progress)
     t_start = time.perf_counter()
     if not isinstance(problem, StochasticLQ):
         raise ProblemError(f"problem: expected a st.StochasticLQ, got {type(problem).__name__}")
