@@ -114,7 +114,7 @@ def monte_carlo(name: str, deg: int, mem: int | None) -> tuple[pd.DataFrame, pd.
                      "pce_mean": pce["mean"], "mc_mean": m, "mean_se": np.sqrt(s2 / v.size),
                      "pce_variance": pce["variance"], "mc_variance": s2,
                      "variance_se": np.sqrt(max(m4 - s2 ** 2, 0.0) / v.size)})
-    wide = traj.pivot_table(index=["run", "k"], columns="variable", values="value").reset_index()
+    wide = traj.pivot_table(index=["sample", "k"], columns="variable", values="value").reset_index()
     chance = []
     for row in p.chance_rows:
         for k in range(1, N + 1):

@@ -494,7 +494,8 @@ class PolynomialSolution:
         seed : int or Generator, optional
         moments : bool
             ``True``: the frame ``k, variable, mean, variance, runs`` of the sample moments (compare
-            with :attr:`moments`); ``False``: the trajectories ``run, k, variable, value``.
+            with :attr:`moments`); ``False``: the trajectories ``sample, k, variable, value`` (the frame of
+            :meth:`stochtp.Solution.sample`, for :func:`stochtp.plotting.sample_trajectories`).
 
         Examples
         --------
@@ -559,7 +560,7 @@ class PolynomialSolution:
         frames = []
         for names, V in ((P.state_names, xs), (P.input_names, us)):
             S, K, d = V.shape
-            frames.append(pd.DataFrame({"run": np.repeat(np.arange(S), K * d),
+            frames.append(pd.DataFrame({"sample": np.repeat(np.arange(S), K * d),
                                         "k": np.tile(np.repeat(np.arange(K), d), S),
                                         "variable": np.tile(np.asarray(names, dtype=object), S * K),
                                         "value": V.ravel()}))
