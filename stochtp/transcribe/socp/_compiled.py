@@ -173,6 +173,24 @@ def cost_terms(Qm, Rm, Sm, Qt, Rt, St, Qf, q_lin, r_lin, qf_lin, tau, Lk, x_off,
     return J
 
 
+def _mul(X, Y, transpose_x):
+    """``X Y`` (or ``X'Y``) of small matrices by loops: numba compiles these far faster than its BLAS
+    path, and at these sizes they run as fast."""
+    if transpose_x:
+        b, a = X.shape
+    else:
+        a, b = X.shape
+    c = Y.shape[1]
+    Z = np.zeros((a, c))
+    for i in range(a):
+        for k in range(b):
+            x = X[k, i] if transpose_x else X[i, k]
+            if x != 0.0:
+                for j in range(c):
+                    Z[i, j] += x * Y[k, j]
+    return Z
+
+
 def riccati_factor(A, B, W, WN, row_ptr, row_vec, row_w, K, Acl, Ginv):
     """The backward Riccati pass of ``min ½ Σ_k [x;u]'(W_k + Σ_r w_r g_r g_r')[x;u] + ½ x_N'W_N x_N``,
     the rank-one weights ``w_r g_r g_r'`` of step ``k`` at ``row_ptr[k]:row_ptr[k + 1]``: writes the gains
@@ -186,45 +204,72 @@ def riccati_factor(A, B, W, WN, row_ptr, row_vec, row_w, K, Acl, Ginv):
     returns how many pivots were replaced."""
     n, m = B.shape
     N = W.shape[0]
-    AB = np.hstack((A, B))
-    P = 0.5 * (WN + WN.T)
+    AB = np.zeros((n, n + m))
+    for i in range(n):
+        for j in range(n):
+            AB[i, j] = A[i, j]
+        for j in range(m):
+            AB[i, n + j] = B[i, j]
+    P = np.zeros((n, n))
+    for i in range(n):
+        for j in range(n):
+            P[i, j] = 0.5 * (WN[i, j] + WN[j, i])
     Lc = np.zeros((m, m))
-    eye = np.eye(m)
+    eye = np.zeros((m, m))
+    for i in range(m):
+        eye[i, i] = 1.0
+    G = np.zeros((m, m))
+    Mux = np.zeros((m, n))
     IK = np.zeros((n + m, n))
     for i in range(n):
         IK[i, i] = 1.0
+    Wk = np.zeros((n + m, n + m))
     replaced = 0
     for k in range(N - 1, -1, -1):
-        M = W[k] + AB.T @ P @ AB
+        for i in range(n + m):
+            for j in range(n + m):
+                Wk[i, j] = W[k, i, j]
+        M = Wk + _mul(AB, _mul(P, AB, False), True)
         for r in range(row_ptr[k], row_ptr[k + 1]):
-            g = row_vec[r]
             w = row_w[r]
             for i in range(n + m):
                 for j in range(n + m):
-                    M[i, j] += w * g[i] * g[j]
-        G = 0.5 * (M[n:, n:] + M[n:, n:].T)
+                    M[i, j] += w * row_vec[r, i] * row_vec[r, j]
+        for i in range(m):
+            for j in range(m):
+                G[i, j] = 0.5 * (M[n + i, n + j] + M[n + j, n + i])
+            for j in range(n):
+                Mux[i, j] = M[n + i, j]
         replaced += _cholesky(G, Lc, 1e-14, 1e-8)
-        Kk = _cholesky_solve(Lc, np.ascontiguousarray(M[n:, :n]))
+        Kk = _cholesky_solve(Lc, Mux)
         Gi = _cholesky_solve(Lc, eye)
-        K[k] = Kk
-        Ak = A - B @ Kk
-        Acl[k] = Ak
-        Ginv[k] = Gi
-        IK[n:, :] = -Kk
-        P = IK.T @ W[k] @ IK + Ak.T @ P @ Ak
+        Ak = A - _mul(B, Kk, False)
+        for i in range(m):
+            for j in range(n):
+                K[k, i, j] = Kk[i, j]
+                IK[n + i, j] = -Kk[i, j]
+            for j in range(m):
+                Ginv[k, i, j] = Gi[i, j]
+        for i in range(n):
+            for j in range(n):
+                Acl[k, i, j] = Ak[i, j]
+        P = _mul(IK, _mul(Wk, IK, False), True) + _mul(Ak, _mul(P, Ak, False), True)
         for r in range(row_ptr[k], row_ptr[k + 1]):
-            g = row_vec[r]
             w = row_w[r]
             v = np.empty(n)
             for i in range(n):
-                acc = g[i]
+                acc = row_vec[r, i]
                 for j in range(m):
-                    acc -= Kk[j, i] * g[n + j]
+                    acc -= Kk[j, i] * row_vec[r, n + j]
                 v[i] = acc
             for i in range(n):
                 for j in range(n):
                     P[i, j] += w * v[i] * v[j]
-        P = 0.5 * (P + P.T)
+        for i in range(n):
+            for j in range(i + 1, n):
+                s = 0.5 * (P[i, j] + P[j, i])
+                P[i, j] = s
+                P[j, i] = s
     return replaced
 
 
@@ -301,7 +346,7 @@ def add_hadamard_block(out, T, Y, Omega, lo, hi):
 
 #: Compiled functions the kernels call (compiled with the first kernel): this module's own, and the
 #: factorisation of :mod:`stochtp._kernels`.
-_HELPERS = ("_axpy", "_add_rows", "_quad_step")
+_HELPERS = ("_axpy", "_add_rows", "_quad_step", "_mul")
 _SHARED = ("_cholesky", "_cholesky_solve")
 
 
