@@ -26,7 +26,7 @@ import pandas as pd
 
 from .distributions import Distribution, MultivariateNormal, VectorChaos, vector_chaos
 from .errors import ProblemError
-from .problem import Chance, ChanceRow, Variance, _names, _output_label, _resolve_row, _row_sequence
+from .problem import Chance, Variance, _names, _row_sequence, chance_rows, variance_rows
 
 if TYPE_CHECKING:
     from .solution import SolverStats
@@ -260,28 +260,11 @@ class PolynomialOCP:
                                polynomial_degree(self.terminal_function, "terminal_cost"))
 
         self.chance = _row_sequence(chance, Chance, "chance")
-        rows = []
-        for i, ch in enumerate(self.chance):
-            if not isinstance(ch, Chance):
-                raise ProblemError(f"chance[{i}]: expected st.Chance, got {ch!r}")
-            c, d = _resolve_row(ch, n, m, self.state_names, self.input_names, f"chance[{i}]")
-            label = _output_label(c, d, self.state_names, self.input_names)
-            lo = "" if ch.lower is None else f"{float(ch.lower):g} ≤ "
-            hi = "" if ch.upper is None else f" ≤ {float(ch.upper):g}"
-            rows.append(ChanceRow(i, c, d, None if ch.lower is None else float(ch.lower),
-                                  None if ch.upper is None else float(ch.upper), ch.tightening, float(ch.prob),
-                                  ch.rule, f"P[{lo}{label}{hi}] ≥ {float(ch.prob):g}"))
-        self.chance_rows = tuple(rows)
+        self.chance_rows = chance_rows(self.chance, n, m, self.state_names, self.input_names)
         # weight·V[c'x + d'u] in every stage cost: the sum of squares of the output's coefficients on the
         # basis functions other than the constant (the basis is orthonormal)
         self.variance = _row_sequence(variance, Variance, "variance")
-        vrows = []
-        for i, v in enumerate(self.variance):
-            if not isinstance(v, Variance):
-                raise ProblemError(f"variance[{i}]: expected st.Variance, got {v!r}")
-            c, d = _resolve_row(v, n, m, self.state_names, self.input_names, f"variance[{i}]")
-            vrows.append((c, d, float(v.weight)))
-        self.variance_rows = tuple(vrows)
+        self.variance_rows = variance_rows(self.variance, n, m, self.state_names, self.input_names)
         self._frozen = True
 
     def _call(self, fn, argname: str, args, size: int):

@@ -293,6 +293,33 @@ def _row_sequence(rows, cls, argname) -> tuple:
     return tuple(rows)
 
 
+def variance_rows(variance: Sequence[Variance], n: int, m: int, state_names, input_names) -> tuple:
+    """``(c, d, weight)`` of each :class:`Variance` (``variance[i]`` named in its errors)."""
+    rows = []
+    for i, v in enumerate(variance):
+        if not isinstance(v, Variance):
+            raise ProblemError(f"variance[{i}]: expected st.Variance, got {v!r}")
+        c, d = _resolve_row(v, n, m, state_names, input_names, f"variance[{i}]")
+        rows.append((c, d, float(v.weight)))
+    return tuple(rows)
+
+
+def chance_rows(chance: Sequence[Chance], n: int, m: int, state_names, input_names) -> tuple[ChanceRow, ...]:
+    """The :class:`ChanceRow` of each :class:`Chance` (``chance[i]`` named in its errors)."""
+    rows = []
+    for i, ch in enumerate(chance):
+        if not isinstance(ch, Chance):
+            raise ProblemError(f"chance[{i}]: expected st.Chance, got {ch!r}")
+        c, d = _resolve_row(ch, n, m, state_names, input_names, f"chance[{i}]")
+        label = _output_label(c, d, state_names, input_names)
+        lo = "" if ch.lower is None else f"{float(ch.lower):g} ≤ "
+        hi = "" if ch.upper is None else f" ≤ {float(ch.upper):g}"
+        rows.append(ChanceRow(i, c, d, None if ch.lower is None else float(ch.lower),
+                              None if ch.upper is None else float(ch.upper), ch.tightening, float(ch.prob),
+                              ch.rule, f"P[{lo}{label}{hi}] ≥ {float(ch.prob):g}"))
+    return tuple(rows)
+
+
 class StochasticLQ:
     """A stochastic linear-quadratic optimal control problem.
 
@@ -385,24 +412,8 @@ class StochasticLQ:
 
         self.variance = _row_sequence(variance, Variance, "variance")
         self.chance = _row_sequence(chance, Chance, "chance")
-        self.variance_rows = []
-        for i, v in enumerate(self.variance):
-            if not isinstance(v, Variance):
-                raise ProblemError(f"variance[{i}]: expected st.Variance, got {v!r}")
-            c, d = _resolve_row(v, n, m, self.state_names, self.input_names, f"variance[{i}]")
-            self.variance_rows.append((c, d, float(v.weight)))
-        self.chance_rows: list[ChanceRow] | tuple[ChanceRow, ...] = []
-        for i, ch in enumerate(self.chance):
-            if not isinstance(ch, Chance):
-                raise ProblemError(f"chance[{i}]: expected st.Chance, got {ch!r}")
-            c, d = _resolve_row(ch, n, m, self.state_names, self.input_names, f"chance[{i}]")
-            label = _output_label(c, d, self.state_names, self.input_names)
-            lo = "" if ch.lower is None else f"{float(ch.lower):g} ≤ "
-            hi = "" if ch.upper is None else f" ≤ {float(ch.upper):g}"
-            self.chance_rows.append(ChanceRow(
-                i, c, d, None if ch.lower is None else float(ch.lower),
-                None if ch.upper is None else float(ch.upper), ch.tightening, float(ch.prob), ch.rule,
-                f"P[{lo}{label}{hi}] ≥ {float(ch.prob):g}"))
+        self.variance_rows = variance_rows(self.variance, n, m, self.state_names, self.input_names)
+        self.chance_rows = chance_rows(self.chance, n, m, self.state_names, self.input_names)
 
         self._x0_input = x0
         self.x0 = vector_chaos(x0 if not (n == 1 and isinstance(x0, (Distribution, int, float))) else [x0], n, "x0")
@@ -417,8 +428,6 @@ class StochasticLQ:
             self._noise_fn = None
             w_list = w if not (nw == 1 and isinstance(w, (Distribution, int, float))) else [w]
             self._noise_iid = vector_chaos(w_list, nw, "w")
-        self.variance_rows = tuple(self.variance_rows)
-        self.chance_rows = tuple(self.chance_rows)
         self._frozen = True
 
     def __setattr__(self, name, value):

@@ -355,12 +355,7 @@ def sweep(problem: StochasticLQ | Callable[..., StochasticLQ], horizons: Iterabl
                            f"got {type(problem).__name__}")
     if base is None and not grid:
         raise ProblemError("grid: a function make_problem(**params) needs a grid of parameters")
-    try:
-        hs = sorted({check_horizon(N, "horizons") for N in horizons})
-    except TypeError:
-        raise ProblemError(f"horizons: expected an iterable of positive integers, got {horizons!r}") from None
-    if not hs:
-        raise ProblemError("horizons: expected at least one horizon")
+    hs = _horizons(horizons)
     if not isinstance(method, str) or (method != "auto" and method not in METHODS):
         raise ProblemError(f"method: expected 'auto' or one of {sorted(METHODS)}, got {method!r}")
     if errors not in _ERRORS:
@@ -578,8 +573,8 @@ def load_sweep(store: str | Path) -> Sweep:
     return out
 
 
-# -- polynomial dynamics -------------------------------------------------------------------------------
-def _polynomial_horizons(horizons) -> list[int]:
+def _horizons(horizons) -> list[int]:
+    """The distinct horizons, in increasing order (a ProblemError naming ``horizons`` otherwise)."""
     try:
         hs = sorted({check_horizon(N, "horizons") for N in horizons})
     except TypeError:
@@ -589,6 +584,7 @@ def _polynomial_horizons(horizons) -> list[int]:
     return hs
 
 
+# -- polynomial dynamics -------------------------------------------------------------------------------
 def polynomial_sweep(problem: PolynomialOCP, horizons, *, settings: Settings | None = None,
                      solver_options: dict | None = None, casadi_options: dict | None = None,
                      progress: bool = False, errors: str = "raise", warm_start: bool = True) -> Sweep:
@@ -621,7 +617,7 @@ def polynomial_sweep(problem: PolynomialOCP, horizons, *, settings: Settings | N
         raise ProblemError(f"problem: expected a st.PolynomialOCP, got {type(problem).__name__}")
     if errors not in ("raise", "record"):
         raise ProblemError(f"errors: expected one of ['raise', 'record'], got {errors!r}")
-    hs = _polynomial_horizons(horizons)
+    hs = _horizons(horizons)
     out = Sweep(problem, order=list(hs))
     iterator = hs
     if progress:
