@@ -25,7 +25,7 @@ import threading
 import numpy as np
 
 __all__ = ["weighted_riccati", "closed_loop_covariances", "green_pass", "newton_band", "backward_affine",
-           "forward_affine", "Kernel"]
+           "forward_affine", "Kernel", "KERNELS", "ready"]
 
 _LOG = logging.getLogger("stochtp")
 
@@ -435,6 +435,19 @@ class Kernel:
     def prepare(self, args: tuple) -> tuple:
         return tuple(a if i in self.writes else _read_only(a) for i, a in enumerate(args))
 
+    def ready(self) -> bool:
+        """Whether a call runs without compiling: the kernel is compiled in this process, or numba's
+        disk cache holds it for the current source (numba's index of cached signatures is empty where
+        the source changed).  A cache numba cannot read counts as not ready, which only makes
+        ``auto`` predict the compilation's time."""
+        dispatcher = self.dispatcher
+        if dispatcher.signatures:
+            return True
+        try:
+            return bool(dispatcher._cache._cache_file._load_index())
+        except (AttributeError, OSError, EOFError, ValueError):
+            return False
+
     def __call__(self, *args):
         return self.dispatcher(*self.prepare(args))
 
@@ -461,3 +474,11 @@ green_pass = Kernel(green_pass)
 newton_band = _NewtonBand(newton_band, writes=(12,))
 backward_affine = Kernel(backward_affine)
 forward_affine = Kernel(forward_affine)
+
+#: Every kernel of this module (the reduced structured method runs all of them).
+KERNELS = (weighted_riccati, closed_loop_covariances, green_pass, newton_band, backward_affine, forward_affine)
+
+
+def ready(kernels=KERNELS) -> bool:
+    """Whether every one of ``kernels`` runs without compiling (:meth:`Kernel.ready`)."""
+    return all(k.ready() for k in kernels)

@@ -31,6 +31,14 @@ def _bench_scale():
     return bench
 
 
+@pytest.fixture(autouse=True)
+def no_compilation_predicted(monkeypatch):
+    """The chains below are ordered by the time models alone, whether or not this machine's numba cache
+    holds the kernels (``COMPILE_SECONDS`` is tested in ``test_startup.py``)."""
+    for name in solve_module.COMPILE_SECONDS:
+        monkeypatch.setitem(solve_module.COMPILE_SECONDS, name, 0.0)
+
+
 @pytest.fixture(scope="module", autouse=True)
 def compiled_kernels():
     """The structured method's compiled kernels loaded (numba's cache, once per process), so that the

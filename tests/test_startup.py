@@ -12,6 +12,9 @@ import textwrap
 from pathlib import Path
 
 import pytest
+from helpers.problems import msd_problem
+
+import stochtp as st
 
 ROOT = Path(__file__).resolve().parents[1]
 HEAVY = ("scipy.stats", "casadi", "numba", "matplotlib", "clarabel")
@@ -97,6 +100,8 @@ def test_the_kernels_compile_on_first_call_and_say_so_once(tmp_path):
     code = """
         import numpy as np
         from stochtp import _kernels as K
+        three = (K.forward_affine, K.backward_affine, K.closed_loop_covariances)
+        print(K.ready(three))                                  # before any call: compiled or cached?
         Acl = np.tile(0.5 * np.eye(2), (4, 1, 1))
         x = K.forward_affine(Acl, np.zeros((4, 2)), np.array([1.0, 2.0]))
         assert np.allclose(x[-1], [0.0625, 0.125])            # x(k) = 0.5^k x(0)
@@ -104,8 +109,7 @@ def test_the_kernels_compile_on_first_call_and_say_so_once(tmp_path):
         assert np.allclose(p[0], [0.0625, 0.0625])
         sig = K.closed_loop_covariances(Acl, np.tile(np.eye(2), (5, 1, 1)))
         assert np.allclose(sig[1], 1.25 * np.eye(2))
-        print(sum(len(k.dispatcher.signatures) for k in (K.forward_affine, K.backward_affine,
-                                                          K.closed_loop_covariances)))
+        print(sum(len(k.dispatcher.signatures) for k in three), K.ready(three))
     """
     env = {"NUMBA_CACHE_DIR": str(tmp_path)}
     cold = _run(code, env)
@@ -113,7 +117,30 @@ def test_the_kernels_compile_on_first_call_and_say_so_once(tmp_path):
     assert str(tmp_path) in cold.stderr
     warm = _run(code, env)
     assert ANNOUNCED not in warm.stderr, warm.stderr  # loaded from the cache: nothing to say
-    assert cold.stdout.split() == warm.stdout.split() == ["3"]
+    assert cold.stdout.split() == ["False", "3", "True"]  # not ready before the first call, then compiled
+    assert warm.stdout.split() == ["True", "3", "True"]  # in the disk cache before any call
+
+
+def test_auto_predicts_the_compilation_where_the_kernels_are_not_ready(monkeypatch):
+    import importlib
+
+    from stochtp import _kernels
+    from stochtp.transcribe.socp import _compiled
+
+    solve = importlib.import_module("stochtp.solve")  # the module (stochtp.solve is the function)
+
+    p = msd_problem()
+    monkeypatch.setattr(_kernels.Kernel, "ready", lambda self: True)
+    ready = {m: getattr(solve, f"{m}_seconds")(p, 30) for m in ("ipm", "structured")}
+    monkeypatch.setattr(_kernels.Kernel, "ready", lambda self: self not in _compiled.KERNELS)
+    assert solve.ipm_seconds(p, 30) == pytest.approx(ready["ipm"] + solve.COMPILE_SECONDS["ipm"])
+    assert solve.structured_seconds(p, 30) == pytest.approx(ready["structured"])
+    monkeypatch.setattr(_kernels.Kernel, "ready", lambda self: self in _compiled.KERNELS)
+    assert solve.structured_seconds(p, 30) == pytest.approx(ready["structured"] + solve.COMPILE_SECONDS["structured"])
+    # the first solve of a small problem after installing is not held up by a compilation: the conic
+    # path, predicted far cheaper than the compilation, goes first
+    steps = [s.method for s in solve._chain(p, 30, "auto", st.Settings())]
+    assert steps[0] == "conic", steps
 
 
 def test_a_kernel_is_compiled_once_whatever_its_callers_hand_it():

@@ -379,3 +379,6 @@ cost_terms = _Kernel(cost_terms, writes=(16, 17))
 riccati_factor = _Kernel(riccati_factor, writes=(7, 8, 9))
 riccati_solve = _Kernel(riccati_solve, writes=(12, 13, 14))
 add_hadamard_block = _Kernel(add_hadamard_block, writes=(0,))
+
+#: Every kernel of the conic IPM (:func:`stochtp._kernels.ready` of these: whether its first solve compiles).
+KERNELS = (simulate, outputs, output_terms, adjoint, cost_terms, riccati_factor, riccati_solve, add_hadamard_block)
