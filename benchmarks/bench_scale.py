@@ -11,7 +11,8 @@ infeasible one is certified by the conic path's certificate) (:func:`feasible_se
 plus the rows of the scale issue's table: ``n = 10, m = 4, N = 400``, ``n = 50, m = 10, N = 200``
 and the CSTR of the paper's Example 3 with ``P[x_B ≥ −0.3] ≥ 0.8`` at ``N = 1000``.
 
-Methods: ``riccati`` (the baseline), ``structured`` (:mod:`stochtp.transcribe.structured`), ``moment``,
+Methods: ``riccati`` (the baseline), ``structured`` (:mod:`stochtp.transcribe.structured`), ``ipm``
+(:mod:`stochtp.transcribe.socp`), ``moment``,
 ``conic`` and ``auto``.  Every (case, method) runs in a fresh process (peak memory is that process's maximum resident
 set, the interpreter with stochtp imported included: ``baseline_mb``), three times on fresh
 problem objects (no cached transcription), and the median is kept.  ``riccati`` solves the same
@@ -28,6 +29,7 @@ Usage::
     python benchmarks/bench_scale.py --quick    # n ≤ 10, N ≤ 400
     python benchmarks/bench_scale.py --methods auto --update   # re-measure one method, keep the rest
     python benchmarks/bench_scale.py --cases cstr_chance --update   # re-measure one case
+    python benchmarks/bench_scale.py --goals --update   # re-measure the rows of the goals only
 """
 
 from __future__ import annotations
@@ -49,7 +51,7 @@ RESULTS = ROOT / "results"
 GRID_N = (2, 4, 10, 20, 50)
 GRID_HORIZONS = (100, 400, 1000)
 GOALS = ((10, 4, 400), (50, 10, 200))
-METHODS = ("riccati", "structured", "moment", "conic", "auto")
+METHODS = ("riccati", "structured", "ipm", "moment", "conic", "auto")
 
 
 def inputs_for(n: int) -> int:
@@ -144,33 +146,25 @@ def one(case: str, n: int, m: int, N: int, method: str, seed: int, repeats: int,
 
 
 def predicted(case: str, n: int, m: int, N: int, method: str, seed: int) -> float:
+    """The time ``stochtp.solve``'s models predict for ``method`` (``auto``: its chain's first attempt)."""
     import importlib
+
+    import stochtp as st
 
     if method == "riccati":
         return 0.0
     problem = make(case, n, m, seed)
     models = importlib.import_module("stochtp.solve")  # the time models auto orders its chain by
-    conic = models.conic_seconds(problem, N)
-    moment = models.moment_seconds(problem, N)
-    structured = models.structured_seconds(problem, N)
-    if method == "conic":
-        return conic
-    if method == "moment":
-        return moment
-    if method == "structured":
-        return structured
-    # auto (stochtp.solve._chain): where the conic path is predicted to be slow, the structured method
-    # and, at long horizons, the moment path (first with few states); else the conic path
-    if conic <= 0.25 or (n < 6 and conic <= 2.0):
-        return conic
-    if conic <= 2.0:
-        return structured
-    return min(moment, structured)  # the one predicted faster runs first
+    if method == "auto":
+        first = models._chain(problem, N, "auto", st.Settings())[0]
+        method = first.method
+    return {"conic": models.conic_seconds, "moment": models.moment_seconds, "structured": models.structured_seconds,
+            "ipm": models.ipm_seconds}[method](problem, N)
 
 
-def cases(quick: bool):
-    rows = [("random", n, inputs_for(n), N) for n in GRID_N for N in GRID_HORIZONS
-            if not quick or (n <= 10 and N <= 400)]
+def cases(quick: bool, goals: bool = False):
+    rows = [] if goals else [("random", n, inputs_for(n), N) for n in GRID_N for N in GRID_HORIZONS
+                             if not quick or (n <= 10 and N <= 400)]
     rows += [("random", n, m, N) for n, m, N in GOALS if not quick or n <= 10]
     rows.append(("cstr_chance", 2, 1, 1000))
     seen, unique = set(), []
@@ -196,6 +190,7 @@ def write(rows: list[dict]) -> pd.DataFrame:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--goals", action="store_true", help="only the issue's rows (n = 10, N = 400; n = 50, N = 200; the CSTR)")
     ap.add_argument("--budget", type=float, default=120.0, help="skip runs predicted to take longer (s)")
     ap.add_argument("--methods", nargs="+", choices=METHODS, default=list(METHODS),
                     help="measure only these methods (with --update: replace their rows of results/scale.csv)")
@@ -213,9 +208,10 @@ def main() -> None:
     if args.update and (RESULTS / "scale.csv").exists():
         old = pd.read_csv(RESULTS / "scale.csv")
         rows = [r for r in old.drop(columns=["ratio_to_riccati"], errors="ignore").to_dict("records")
-                if r["method"] not in args.methods or (args.cases is not None and r["case"] not in args.cases)]
+                if r["method"] not in args.methods or (args.cases is not None and r["case"] not in args.cases)
+                or (args.goals and (r["case"], r["n"], r["m"], r["N"]) not in cases(False, True))]
     seeds: dict = {}
-    for case, n, m, N in cases(args.quick):
+    for case, n, m, N in cases(args.quick, args.goals):
         if args.cases is not None and case not in args.cases:
             continue
         if case == "random" and (n, m) not in seeds:
