@@ -55,10 +55,12 @@ ROOT = Path(__file__).resolve().parent
 RESULTS = ROOT / "results"
 sys.path.insert(0, str(ROOT.parent / "tests"))
 
-METHODS = ("conic", "ipm", "structured", "auto", "riccati", "ipm_exact")
+METHODS = ("conic", "ipm", "structured", "auto", "riccati", "ipm_exact", "auto_ordered")
 #: Benchmark variants of a method: ``ipm_exact`` is ``ipm`` with exact Newton steps (the whole Schur
 #: complement, ``Settings.structured["ipm_window_tol"] = 0``), against its windowed default.
-VARIANTS = {"ipm_exact": ("ipm", {"ipm_window_tol": 0.0})}
+#: ``auto_ordered`` is ``auto`` with every method a candidate before the conic path, in the order of the
+#: predicted times alone (no threshold of the conic path's predicted time, no least number of states).
+VARIANTS = {"ipm_exact": ("ipm", {"ipm_window_tol": 0.0}), "auto_ordered": ("auto", {"first_above": 0.0, "min_states": 1})}
 #: Single methods that solve the constrained problem: the fastest of them is what ``auto`` is held to.
 SINGLE = ("conic", "ipm", "structured")
 #: Relative cost difference to conic's above which a solution counts as wrong.
