@@ -18,6 +18,11 @@ call, ``passes_per_iteration`` (its median over those runs: the count does not d
 ``floor_ratio = passes_per_iteration · iterations · pass_s / riccati_s`` is then the least ratio to Riccati
 an iteration made of these passes can reach, with ``iterations`` the median iteration count of the
 small members (``results/fastpath.csv``), whatever the Schur complement costs (it is left out).
+``least_ratio`` is the same with :data:`LEAST_PASSES` passes per iteration, fewer than any
+primal-dual iteration can make: its residuals need the iterate's states, outputs and costates (a
+simulation, an output pass and an adjoint), and each of its Newton solves (the predictor and the
+corrector) at least a Riccati solve and a simulation of the direction; the homogeneous embedding's
+third solve, the outputs of the directions and every refinement are left out.
 
 Writes ``results/ipm_floor.csv``.
 
@@ -38,6 +43,8 @@ import pandas as pd
 
 ROOT = Path(__file__).resolve().parent
 RESULTS = ROOT / "results"
+#: Passes over the coefficients that no primal-dual iteration can do without (see the module docstring).
+LEAST_PASSES = 3 + 2 * 2
 sys.path.insert(0, str(ROOT.parent / "tests"))
 
 
@@ -113,7 +120,8 @@ def main() -> None:
                      "pass_to_riccati": mean_pass / riccati_s,
                      "passes_per_iteration": float(np.median(per_iteration)),
                      "iterations": iterations,
-                     "floor_ratio": float(np.median(per_iteration)) * iterations * mean_pass / riccati_s})
+                     "floor_ratio": float(np.median(per_iteration)) * iterations * mean_pass / riccati_s,
+                     "least_passes": LEAST_PASSES, "least_ratio": LEAST_PASSES * iterations * mean_pass / riccati_s})
         print(rows[-1], flush=True)
     RESULTS.mkdir(exist_ok=True)
     pd.DataFrame(rows).to_csv(RESULTS / "ipm_floor.csv", index=False)
