@@ -86,7 +86,21 @@ autodoc_typehints = "none"
 numpydoc_show_class_members = False
 numpydoc_class_members_toctree = False
 numpydoc_attributes_as_param_list = True
-numpydoc_validation_checks: set[str] = set()
+# numpydoc's validation of every object the reference renders, with the checks tests/test_numpydoc.py
+# runs over the public API (a warning each, so an error under -W): no docstring (GL08), a parameter
+# not documented (PR01), a documented one that does not exist (PR02), one without a description (PR07)
+# or whose description starts in lower case (PR08), a return value without one (RT03), a summary in
+# the third person (SS05), closing quotes not on their own line (GL02).
+numpydoc_validation_checks = {"GL02", "GL08", "PR01", "PR02", "PR07", "PR08", "RT03", "SS05"}
+# Left out for now, docstrings being rewritten in the same release: the names of PENDING in
+# tests/test_numpydoc.py (which checks that the two agree) and the modules plotting,
+# transcribe.structured and transcribe.galerkin.
+numpydoc_validation_exclude = {
+    r"^stochtp\.(plotting|transcribe\.structured|transcribe\.galerkin)\.",
+    r"^stochtp\.(Settings|Solution|Attempt|Sweep|sweep|load_sweep|Stationary|PeriodicStationary|StationaryPhase"
+    r"|ActiveConstraint|ClosedLoop|ClosedLoopSummary|StationaryComparison|plot_closed_loop"
+    r"|Normal|Uniform|Beta|Gamma|Deterministic|Chaos|MultivariateNormal)(\.|$)",
+}
 
 # -- HTML ---------------------------------------------------------------------------------------
 html_theme = "pydata_sphinx_theme"
