@@ -19,7 +19,20 @@ __all__ = ["check_data_feasibility", "check_memory", "check_parallel_feasibility
 
 
 def basis_size(problem: StochasticLQ, N: int) -> int:
-    """The size ``L`` of the causal joint basis of horizon ``N``, without building it."""
+    """Count the functions ``L`` of the causal joint basis of horizon ``N``, without building it.
+
+    Parameters
+    ----------
+    problem : StochasticLQ
+        The problem: the germs of its initial state and of its noise at each step.
+    N : int
+        The horizon.
+
+    Returns
+    -------
+    int
+        ``1 +`` the degrees of the germs of ``X0`` and of ``W(0), …, W(N-1)``.
+    """
     L = 1 + sum(g.degree for g in problem.x0.germs)
     if problem.iid:
         return L + N * sum(g.degree for g in problem.noise(0).germs)
@@ -34,11 +47,26 @@ def _physical_memory() -> float:
 
 
 def check_memory(problem: StochasticLQ, N: int, fraction: float | None = None) -> None:
-    """Raise :class:`ProblemError` when the coefficient arrays ``X (N+1, n, L)`` and
-    ``U (N, m, L)`` of horizon ``N`` would take more than ``fraction`` of physical memory
-    (``Settings.memory_fraction``, :data:`~stochtp.settings.MEMORY_FRACTION`, by default).
+    """Refuse a horizon whose coefficient arrays would not fit in memory.
 
-    Their size grows like ``N²``: at ``N = 10⁵`` a two-state problem needs about 240 GB.
+    The arrays ``X (N+1, n, L)`` and ``U (N, m, L)`` of horizon ``N`` may take at most ``fraction``
+    of physical memory.  Their size grows like ``N²``: at ``N = 10⁵`` a two-state problem needs
+    about 240 GB.
+
+    Parameters
+    ----------
+    problem : StochasticLQ
+        The problem.
+    N : int
+        The horizon.
+    fraction : float, optional
+        The share of physical memory the arrays may take;
+        :data:`~stochtp.settings.MEMORY_FRACTION` by default.
+
+    Raises
+    ------
+    ProblemError
+        The arrays would take more than that.
     """
     fraction = MEMORY_FRACTION if fraction is None else fraction
     L = basis_size(problem, N)
@@ -68,6 +96,27 @@ def check_data_feasibility(problem: StochasticLQ, lifting: Lifting, x0_mean: np.
     ``tol`` (relative to each row's scale) is, unless given, the field ``feasibility_tol`` of
     ``settings`` (:data:`~stochtp.settings.FEASIBILITY_TOL`, ``1e-9``, by default); the same
     tolerance is passed to :func:`check_parallel_feasibility`.
+
+    Parameters
+    ----------
+    problem : StochasticLQ
+        The problem.
+    lifting : Lifting
+        The causal basis of the horizon (:class:`~stochtp.lifting.Lifting`): the initial
+        coefficients and the birth step of each germ.
+    x0_mean : numpy.ndarray, optional
+        The mean of the initial state, when it differs from the problem's (a closed-loop step);
+        the lifting's by default.
+    tol : float, optional
+        The tolerance relative to each row's scale.
+    settings : Settings, optional
+        Where ``tol`` is read from when it is not given.
+
+    Raises
+    ------
+    InfeasibleError
+        With status ``"infeasible_initial"``, ``"infeasible_noise"`` or
+        ``"infeasible_constraints"`` (from :func:`check_parallel_feasibility`).
     """
     tol = resolve_settings(settings).feasibility_tol if tol is None else tol
     N = lifting.N
@@ -131,7 +180,25 @@ def check_parallel_feasibility(problem: StochasticLQ, lifting: Lifting, tol: flo
 
     They contradict when that interval is empty by more than ``tol`` times the size of its ends;
     ``tol`` is, unless given, the field ``feasibility_tol`` of ``settings``
-    (:data:`~stochtp.settings.FEASIBILITY_TOL`, ``1e-9``, by default)."""
+    (:data:`~stochtp.settings.FEASIBILITY_TOL`, ``1e-9``, by default).
+
+    Parameters
+    ----------
+    problem : StochasticLQ
+        The problem.
+    lifting : Lifting
+        The causal basis of the horizon (:class:`~stochtp.lifting.Lifting`): the initial
+        coefficients and the birth step of each germ.
+    tol : float, optional
+        The tolerance relative to the size of the interval's ends.
+    settings : Settings, optional
+        Where ``tol`` is read from when it is not given.
+
+    Raises
+    ------
+    InfeasibleError
+        With status ``"infeasible_constraints"``.
+    """
     tol = resolve_settings(settings).feasibility_tol if tol is None else tol
     N = lifting.N
     for members in _parallel_groups(problem):
@@ -169,7 +236,27 @@ def check_parallel_feasibility(problem: StochasticLQ, lifting: Lifting, tol: flo
 
 
 def check_solve_options(solver_options, casadi_options, warm_start, check, scaling) -> None:
-    """Types of the options of :func:`stochtp.solve` (raise :class:`ProblemError`)."""
+    """Check the types of the options of :func:`stochtp.solve`.
+
+    Parameters
+    ----------
+    solver_options : dict or None
+        Option name (str) → value.
+    casadi_options : dict or None
+        Option name (str) → value.
+    warm_start : dict or None
+        A solution's ``stats['warm']``: the keys ``'x'``, ``'lam_g'``, ``'lam_x'``, each a finite
+        1-D numeric array.
+    check : bool
+        Must be ``True`` or ``False``.
+    scaling : bool
+        Must be ``True`` or ``False``.
+
+    Raises
+    ------
+    ProblemError
+        Naming the first option of the wrong kind.
+    """
     for name, value in (("solver_options", solver_options), ("casadi_options", casadi_options)):
         if value is None:
             continue
@@ -226,6 +313,24 @@ def problem_scale(problem: StochasticLQ, x_size: np.ndarray, u_size: np.ndarray,
     A state that the solution leaves at zero (one the inputs and the noise do not reach within the
     horizon) has round-off for its own size; its residuals are measured against this scale, the
     size of the problem's variables, not against that round-off.
+
+    Parameters
+    ----------
+    problem : StochasticLQ
+        The problem, whose data set the scaling.
+    x_size : numpy.ndarray
+        The largest magnitude of each state, ``(n,)``.
+    u_size : numpy.ndarray
+        The largest magnitude of each input, ``(m,)``.
+    settings : Settings, optional
+        The settings of the scaling; the defaults when omitted.
+
+    Returns
+    -------
+    x_scale : numpy.ndarray
+        The scale of each state, ``(n,)``.
+    u_scale : numpy.ndarray
+        The scale of each input, ``(m,)``.
 
     Examples
     --------
@@ -320,7 +425,46 @@ def verify(problem: StochasticLQ, lifting: Lifting, X: np.ndarray, U: np.ndarray
       (probability ½) although ``mean ± λ·std`` is within any absolute tolerance; this test
       refuses it.
 
-    Returns the residuals (dict).
+    Parameters
+    ----------
+    problem : StochasticLQ
+        The problem.
+    lifting : Lifting
+        The causal basis of the horizon (:class:`~stochtp.lifting.Lifting`): the initial
+        coefficients and the birth step of each germ.
+    X : numpy.ndarray
+        The state coefficients ``(N+1, n, L)``.
+    U : numpy.ndarray
+        The input coefficients ``(N, m, L)``.
+    x0_mean : numpy.ndarray, optional
+        The mean of the initial state the solution was solved from, when it differs from the
+        lifting's.
+    rtol : float, optional
+        The tolerance of the dynamics, initial and causality residuals.
+    chance_rtol : float, optional
+        The tolerance of the tightened chance constraints.
+    prob_tol : float, optional
+        The tolerance of the probabilities the constraints promise.
+    status : str
+        The solver's status, quoted in the error's message.
+    iterations : int, optional
+        The solver's iterations, kept on the error.
+    settings : Settings, optional
+        Where the tolerances not given are read from.
+
+    Returns
+    -------
+    dict
+        The residuals: ``dynamics_residual``, ``initial_residual``, ``causality_residual``,
+        ``chance_violation``, ``probability_shortfall``.
+
+    Raises
+    ------
+    SolveError
+        With status ``"check_failed"`` when a residual exceeds its tolerance (``error.failed``
+        names them, ``error.report`` holds the residuals).
+    ProblemError
+        ``X`` or ``U`` is not of the shape of the horizon and basis.
 
     Examples
     --------
@@ -394,8 +538,9 @@ def _chance_report(P: StochasticLQ, row_moments, chance_rtol: float, x_scale=Non
 def verify_feedback(problem: StochasticLQ, lifting: Lifting, law, Sigma: np.ndarray, *,
                     x0_mean: np.ndarray | None = None, status: str = "", iterations=None,
                     settings: Settings | None = None) -> dict:
-    """:func:`verify` for a policy in feedback form (a
-    :class:`~stochtp.transcribe.feedback.FeedbackLaw` and its covariances ``Sigma``), in ``O(N)``.
+    """Check a policy in feedback form a posteriori, as :func:`verify` does, in ``O(N)``.
+
+    The policy is a :class:`~stochtp.transcribe.feedback.FeedbackLaw` and its covariances ``Sigma``.
 
     The fluctuations of such a policy satisfy the lifted dynamics and causality by construction
     (every germ enters at its birth and moves through ``A − B K(k)``), so those residuals are the
@@ -403,8 +548,38 @@ def verify_feedback(problem: StochasticLQ, lifting: Lifting, law, Sigma: np.ndar
     relative to the largest of its terms and at least to the problem's scale (:func:`problem_scale`
     of the means' and standard deviations' magnitudes).  The chance
     constraints and the probabilities they promise are checked as by :func:`verify`, from the
-    means and standard deviations of the constrained outputs.  Raises :class:`SolveError` when a
-    residual exceeds its tolerance; returns the residuals.
+    means and standard deviations of the constrained outputs.
+
+    Parameters
+    ----------
+    problem : StochasticLQ
+        The problem.
+    lifting : Lifting
+        The causal basis of the horizon (:class:`~stochtp.lifting.Lifting`): the initial
+        coefficients and the birth step of each germ.
+    law : FeedbackLaw
+        The policy: its mean trajectories ``x_mean``, ``u_mean`` and its gains ``K``.
+    Sigma : numpy.ndarray
+        The state covariances of the closed loop, ``(N+1, n, n)``.
+    x0_mean : numpy.ndarray, optional
+        The mean of the initial state the policy was computed from, when it differs from the
+        lifting's.
+    status : str
+        The solver's status, quoted in the error's message.
+    iterations : int, optional
+        The solver's iterations, kept on the error.
+    settings : Settings, optional
+        Where the tolerances are read from; the defaults when omitted.
+
+    Returns
+    -------
+    dict
+        The residuals, under the names of :func:`verify` (``causality_residual`` is 0).
+
+    Raises
+    ------
+    SolveError
+        With status ``"check_failed"`` when a residual exceeds its tolerance.
     """
     P, N = problem, lifting.N
     s = resolve_settings(settings)

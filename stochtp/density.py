@@ -58,8 +58,10 @@ _REL_TOL = 1e-8  # target of the inversion relative to the peak (the tests ask 1
 
 
 class DensityApproximationWarning(UserWarning):
-    """A density that is not exact (kernel density estimate, or an inversion that did not
-    reach its accuracy target)."""
+    """A density that is not exact.
+
+    It is a kernel density estimate, or an inversion that did not reach its accuracy target.
+    """
 
 
 @dataclass(frozen=True, eq=False)
@@ -69,6 +71,7 @@ class ScalarChaos:
     Parameters
     ----------
     mean : float
+        The constant term, the mean of ``Y``.
     families : sequence of Family
         The law of each germ ``ζ_j``.
     coefficients : sequence of array_like
@@ -108,10 +111,12 @@ class ScalarChaos:
     # -- moments -----------------------------------------------------------------------------
     @property
     def variance(self) -> float:
+        """The variance of ``Y``, the sum of the squared coefficients."""
         return float(sum(np.sum(c ** 2) for c in self.coefficients))
 
     @property
     def std(self) -> float:
+        """The standard deviation of ``Y``."""
         return float(np.sqrt(self.variance))
 
     @cached_property
@@ -175,7 +180,20 @@ class ScalarChaos:
 
     # -- sampling and characteristic function ------------------------------------------------
     def sample(self, size: int, seed: int | np.random.Generator | None = None) -> np.ndarray:
-        """Draws of ``Y`` through its germs."""
+        """Draw ``Y`` through its germs.
+
+        Parameters
+        ----------
+        size : int
+            The number of draws.
+        seed : int or numpy.random.Generator, optional
+            The seed of the draws (or the generator to draw with); fresh entropy when omitted.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``size`` independent draws of ``Y``.
+        """
         rng = np.random.default_rng(seed)
         out = np.full(size, self.mean)
         for f, c in self._terms:
@@ -184,7 +202,23 @@ class ScalarChaos:
         return out
 
     def characteristic_function(self, t: ArrayLike) -> np.ndarray:
-        """``E[exp(i t Y)]`` (degree-one chaos only)."""
+        """Evaluate the characteristic function ``E[exp(i t Y)]`` (degree-one chaos only).
+
+        Parameters
+        ----------
+        t : array_like
+            The arguments.
+
+        Returns
+        -------
+        numpy.ndarray
+            Complex values, of the shape of ``t``.
+
+        Raises
+        ------
+        ProblemError
+            The chaos is of degree above one.
+        """
         self._require_affine("characteristic_function")
         t = np.asarray(t, dtype=float)
         out = np.exp(1j * t * self.mean)
@@ -198,14 +232,20 @@ class ScalarChaos:
 
     # -- density and distribution --------------------------------------------------------------
     def pdf(self, x: ArrayLike, *, method: str | None = None) -> np.ndarray:
-        """Density at ``x``.
+        """Evaluate the density at ``x``.
 
         Parameters
         ----------
         x : array_like
-        method : str, optional
-            Force ``"inversion"`` (degree-one chaos) or ``"kde"``; by default the exact
-            closed form when there is one (see :attr:`method`).
+            The points.
+    method : str, optional
+        Force ``"inversion"`` (degree-one chaos) or ``"kde"``; by default the exact
+        closed form when there is one (see :attr:`method`).
+
+        Returns
+        -------
+        numpy.ndarray
+            The density, of the shape of ``x``.
         """
         from scipy import stats  # only where a density is computed
 
@@ -234,7 +274,21 @@ class ScalarChaos:
         return self._kde().evaluate(x.ravel()).reshape(x.shape)
 
     def cdf(self, x: ArrayLike, *, method: str | None = None) -> np.ndarray:
-        """Distribution function ``P[Y ≤ x]``."""
+        """Evaluate the distribution function ``P[Y ≤ x]``.
+
+        Parameters
+        ----------
+        x : array_like
+            The points.
+    method : str, optional
+        Force ``"inversion"`` (degree-one chaos) or ``"kde"``; by default the exact
+        closed form when there is one (see :attr:`method`).
+
+        Returns
+        -------
+        numpy.ndarray
+            ``P[Y ≤ x]``, of the shape of ``x`` (a step for a constant).
+        """
         from scipy import stats
 
         x = np.asarray(x, dtype=float)
@@ -265,7 +319,28 @@ class ScalarChaos:
 
     def probability(self, lower: float | None = None, upper: float | None = None, *,
                     method: str | None = None) -> float:
-        """``P[lower ≤ Y ≤ upper]`` (a missing bound is infinite; an indicator for a constant)."""
+        """Compute ``P[lower ≤ Y ≤ upper]`` (an indicator for a constant).
+
+        Parameters
+        ----------
+        lower : float, optional
+            The lower bound; minus infinity when omitted.
+        upper : float, optional
+            The upper bound; infinity when omitted.
+    method : str, optional
+        Force ``"inversion"`` (degree-one chaos) or ``"kde"``; by default the exact
+        closed form when there is one (see :attr:`method`).
+
+        Returns
+        -------
+        float
+            The probability, in [0, 1].
+
+        Raises
+        ------
+        ProblemError
+            Neither bound is given, or ``lower > upper``.
+        """
         if lower is None and upper is None:
             raise ProblemError("probability: give lower=, upper= or both")
         if lower is not None and upper is not None and not float(lower) <= float(upper):

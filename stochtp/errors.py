@@ -39,9 +39,9 @@ class Certificate:
     """A verified primal infeasibility certificate, reduced to what a user acts on.
 
     It is the evidence of an :class:`InfeasibleError` raised by the conic path
-    (``exc.certificate``).
+    (``exc.certificate``).  Each parameter is kept as the attribute of the same name.
 
-    Attributes
+    Parameters
     ----------
     constraint : int
         Index in ``problem.chance`` of the constraint the certificate weighs most.
@@ -95,10 +95,13 @@ class ProblemError(_Picklable, ValueError):
 class SolveError(_Picklable, RuntimeError):
     """A solve that did not end in a verified optimum.
 
-    Every field is a keyword of the constructor and survives pickling.
+    Every field is a keyword of the constructor, kept as the attribute of the same name, and
+    survives pickling.
 
-    Attributes
+    Parameters
     ----------
+    message : str
+        The error's message (``str(exc)``).
     status : str
         The solver's return status (IPOPT's, or stochtp's own for checks made
         before or after the solver ran).
@@ -138,11 +141,23 @@ class SolveError(_Picklable, RuntimeError):
 
 
 class InfeasibleError(SolveError):
-    """The (tightened) problem has no feasible solution."""
+    """The (tightened) problem has no feasible solution.
+
+    Parameters
+    ----------
+    message, status, iterations, horizon, attempts, certificate, claim, failed, report
+        As for :class:`SolveError`.
+    """
 
 
 class UnboundedError(SolveError):
-    """The objective is unbounded below."""
+    """The objective is unbounded below.
+
+    Parameters
+    ----------
+    message, status, iterations, horizon, attempts, certificate, claim, failed, report
+        As for :class:`SolveError`.
+    """
 
 
 def classify_status(status: str) -> type[SolveError] | None:

@@ -23,6 +23,16 @@ def motivating(x0: float = 1.0) -> StochasticLQ:
     """The deterministic motivating example: ``x+ = 2x + u``, ``x ∈ [-2, 2]``, ``min Σ u²``.
 
     The state bound is a chance constraint on a deterministic state, i.e. a hard bound.
+
+    Parameters
+    ----------
+    x0 : float
+        The (deterministic) initial state.
+
+    Returns
+    -------
+    StochasticLQ
+        The problem, state ``x``, input ``u``.
     """
     return StochasticLQ(2.0, 1.0, x0=[Deterministic(x0)], w=[Deterministic(0.0)], R=1.0,
                         chance=[Chance(state="x", lower=-2.0, upper=2.0, prob=0.8)],
@@ -30,23 +40,58 @@ def motivating(x0: float = 1.0) -> StochasticLQ:
 
 
 def scalar_noise(lower: float = -2.0, upper: float = 2.0, prob: float = 0.8) -> StochasticLQ:
-    """Example 1: ``x+ = 2x + u + w``, ``x0 ~ U[0.6, 1.4]``, ``w ~ N(0, 0.5²)``,
-    ``min Σ E[u²]`` s.t. ``P[lower ≤ x ≤ upper] ≥ prob`` (Cantelli, λ = 3 at 0.8)."""
+    """Example 1: ``x+ = 2x + u + w``, ``x0 ~ U[0.6, 1.4]``, ``w ~ N(0, 0.5²)``.
+
+    The cost is ``min Σ E[u²]`` s.t. ``P[lower ≤ x ≤ upper] ≥ prob`` (Cantelli, λ = 3 at 0.8).
+
+    Parameters
+    ----------
+    lower : float
+        The lower bound of the state's chance constraint.
+    upper : float
+        Its upper bound.
+    prob : float
+        The probability the state must stay within ``[lower, upper]`` with, in (0, 1).
+
+    Returns
+    -------
+    StochasticLQ
+        The problem, state ``x``, input ``u``.
+    """
     return StochasticLQ(2.0, 1.0, x0=[Uniform(0.6, 1.4)], w=[Normal(0.0, 0.5)], R=1.0,
                         chance=[Chance(state="x", lower=lower, upper=upper, prob=prob)],
                         state_names=["x"], input_names=["u"])
 
 
 def cstr() -> StochasticLQ:
-    """Example 2: the linearised CSTR, ``ℓ = E[xA + 0.1u² + 24xB - 0.5u]``, uniform noise on
-    [-0.1, 0.1] per state, ``X0`` Gaussian with mean (0.5, 0.8) and std (0.05, 0.08)."""
+    """Example 2: the linearised CSTR, ``ℓ = E[xA + 0.1u² + 24xB - 0.5u]``.
+
+    The noise is uniform on [-0.1, 0.1] per state, ``X0`` Gaussian with mean (0.5, 0.8) and std
+    (0.05, 0.08).
+
+    Returns
+    -------
+    StochasticLQ
+        The problem, states ``xA, xB``, input ``u``.
+    """
     return StochasticLQ(_CSTR_A, _CSTR_B, x0=[Normal(0.5, 0.05), Normal(0.8, 0.08)],
                         w=[Uniform(-0.1, 0.1), Uniform(-0.1, 0.1)], R=[[0.1]], q=[1.0, 24.0], r=[-0.5],
                         state_names=["xA", "xB"], input_names=["u"])
 
 
 def cstr_variance(gamma: float = 1e4) -> StochasticLQ:
-    """Example 3: the CSTR with the variance penalty ``γ·V[xA]``."""
+    """Example 3: the CSTR with the variance penalty ``γ·V[xA]``.
+
+    Parameters
+    ----------
+    gamma : float
+        The weight ``γ`` of the variance of ``xA`` in the stage cost.
+
+    Returns
+    -------
+    StochasticLQ
+        The problem of :func:`cstr` with that penalty.
+    """
     return cstr().replace(variance=[Variance(state="xA", weight=gamma)])
 
 
@@ -77,6 +122,16 @@ def four_tank(x0=(1.0, 1.0, 1.0, 1.0)) -> StochasticLQ:
     closed-loop experiment (:data:`FOUR_TANK_MPC`) draws it uniformly on ``[-1, 1]⁴`` per run.
     The horizon of the source is ``N = 10``.
 
+    Parameters
+    ----------
+    x0 : sequence of 4 floats
+        The (deterministic) initial levels.
+
+    Returns
+    -------
+    StochasticLQ
+        The problem, states ``x1, …, x4``, inputs ``u1, u2``.
+
     Examples
     --------
     >>> import stochtp as st
@@ -106,10 +161,10 @@ def _cstr_periodic_noise(k: int) -> list:
 
 
 def cstr_periodic() -> StochasticLQ:
-    """The CSTR of :func:`cstr` with periodic noise: ``W(k)`` uniform on ``[-0.1, 0.1]`` per
-    state at even ``k`` and on ``[-0.2, 0.2]`` at odd ``k`` (period 2).
+    """The CSTR of :func:`cstr` with periodic noise (period 2).
 
-    Its turnpike is the periodic orbit ``st.stationary(p, period=2)``.
+    ``W(k)`` is uniform on ``[-0.1, 0.1]`` per state at even ``k`` and on ``[-0.2, 0.2]`` at odd
+    ``k``.  Its turnpike is the periodic orbit ``st.stationary(p, period=2)``.
 
     Examples
     --------
@@ -117,6 +172,11 @@ def cstr_periodic() -> StochasticLQ:
     >>> p = st.examples.cstr_periodic()
     >>> p.iid, p.nw, [round(float(p.noise(k).covariance[0, 0]), 6) for k in range(3)]
     (False, 2, [0.003333, 0.013333, 0.003333])
+
+    Returns
+    -------
+    StochasticLQ
+        The problem, its noise a function of the step.
     """
     return cstr().replace(w=_cstr_periodic_noise)
 

@@ -21,7 +21,19 @@ __all__ = ["same_problem", "psd_sqrt", "gaussian_w2", "Coupled", "coupled_statio
 
 
 def same_problem(a: StochasticLQ, b: StochasticLQ) -> bool:
-    """Whether ``a`` and ``b`` are the same problem (the same object or the same plain spec)."""
+    """Tell whether ``a`` and ``b`` are the same problem (the same object or the same plain spec).
+
+    Parameters
+    ----------
+    a, b : StochasticLQ
+        The two problems.
+
+    Returns
+    -------
+    bool
+        ``True`` for the same object or equal :meth:`~stochtp.StochasticLQ.spec_hash`; ``False``
+        otherwise, and for a problem without a plain spec (callable noise).
+    """
     if a is b:
         return True
     try:
@@ -31,7 +43,18 @@ def same_problem(a: StochasticLQ, b: StochasticLQ) -> bool:
 
 
 def psd_sqrt(M: np.ndarray) -> np.ndarray:
-    """The symmetric square root of the positive semidefinite part of ``M``."""
+    """Compute the symmetric square root of the positive semidefinite part of ``M``.
+
+    Parameters
+    ----------
+    M : numpy.ndarray
+        A square matrix; its symmetric part is used, negative eigenvalues set to 0.
+
+    Returns
+    -------
+    numpy.ndarray
+        The symmetric positive semidefinite ``S`` with ``S @ S`` the PSD part of ``(M + M')/2``.
+    """
     w, V = np.linalg.eigh(0.5 * (M + M.T))
     return (V * np.sqrt(np.maximum(w, 0.0))) @ V.T
 
@@ -40,6 +63,18 @@ def gaussian_w2(m1, C1, m2, C2) -> float:
     """Wasserstein-2 distance between ``N(m1, C1)`` and ``N(m2, C2)`` (Bures formula).
 
     For other laws with these moments it is Gelbrich's lower bound on their W2 distance.
+
+    Parameters
+    ----------
+    m1, m2 : array_like
+        The two means, of one length ``d``.
+    C1, C2 : numpy.ndarray
+        The two covariances, ``(d, d)``.
+
+    Returns
+    -------
+    float
+        ``sqrt(‖m1 - m2‖² + tr C1 + tr C2 - 2 tr (C2^½ C1 C2^½)^½)`` (clipped at 0 under the root).
 
     Examples
     --------
@@ -59,8 +94,18 @@ def gaussian_w2(m1, C1, m2, C2) -> float:
 class Coupled:
     """The stationary process ``(X^s, U^s)`` on the germs of one solution.
 
-    ``X``, ``U`` are its coefficients on the solution's basis (shapes of ``sol.X``, ``sol.U``);
-    ``pre[k] = A_K^k Σ A_K^k'`` is the covariance of its part from before time 0.
+    Each parameter is kept as the attribute of the same name.
+
+    Parameters
+    ----------
+    X : numpy.ndarray
+        Its state coefficients on the solution's basis, of the shape of ``sol.X``.
+    U : numpy.ndarray
+        Its input coefficients, of the shape of ``sol.U``.
+    pre : numpy.ndarray
+        ``pre[k] = A_K^k Σ A_K^k'`` (N+1, n, n), the covariance of its part from before time 0.
+    gain : numpy.ndarray
+        The stationary feedback gain ``K`` (``u = ū - K (x - x̄)``).
     """
 
     X: np.ndarray
@@ -75,7 +120,9 @@ def coupled_stationary(sol: Solution, stationary: Stationary) -> Coupled:
     Parameters
     ----------
     sol : Solution
+        A solution of a problem with i.i.d. noise; its germs drive the stationary process.
     stationary : Stationary
+        The optimal stationary pair of the same problem (its mean, covariance and gain).
 
     Returns
     -------
@@ -135,7 +182,23 @@ def deviation(sol: Solution, stationary: Stationary):
 
 
 def l2_frames(sol: Solution, stationary: Stationary) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """The distance frame of :func:`l2_distance` and the per-variable L² distances."""
+    """Compute the distance frame of :func:`l2_distance` and the per-variable L² distances.
+
+    Parameters
+    ----------
+    sol : Solution
+        The solution (not checked: :func:`l2_distance` checks it).
+    stationary : Stationary
+        The optimal stationary pair of the same problem.
+
+    Returns
+    -------
+    frame : pandas.DataFrame
+        The frame :func:`l2_distance` returns.
+    per_variable : pandas.DataFrame
+        ``k``, ``variable``, ``distance``: the L² distance of each state (k = 0..N) and input
+        (k < N) to its stationary counterpart.
+    """
     P, N = sol.problem, sol.N
     dX, dU, c = deviation(sol, stationary)
     pre_u = np.einsum("ij,kjl,ml->kim", c.gain, c.pre[:N], c.gain)
@@ -167,8 +230,9 @@ def l2_distance(sol: Solution, stationary: Stationary | None = None) -> pd.DataF
     Parameters
     ----------
     sol : Solution
+        A solution of a problem with i.i.d. noise.
     stationary : Stationary, optional
-        ``st.stationary(sol.problem)`` by default.
+        The optimal stationary pair of the same problem; ``st.stationary(sol.problem)`` by default.
 
     Returns
     -------
@@ -185,6 +249,12 @@ def l2_distance(sol: Solution, stationary: Stationary | None = None) -> pd.DataF
     >>> f = st.l2_distance(st.solve(p, 80), st.stationary(p))
     >>> bool((f["w2_lower"] <= f["w2_bound"]).all()), bool(f["l2"].iloc[40] < 1e-2)
     (True, True)
+
+    Raises
+    ------
+    ProblemError
+        ``sol`` is not a :class:`~stochtp.Solution`, ``stationary`` not a :class:`~stochtp.Stationary`
+        or of other variables, or the noise is not i.i.d.
     """
     if not isinstance(sol, Solution):
         raise ProblemError(f"sol: expected a st.Solution, got {type(sol).__name__}")

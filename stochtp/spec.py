@@ -117,9 +117,15 @@ def grid_points(grid: Mapping[str, Sequence[Any]] | None) -> list[dict[str, Any]
 class SpecError(ProblemError):
     """A bad spec file; the message names the file, the line and the key.
 
-    Attributes
+    Each keyword is kept as the attribute of the same name, ``message`` as ``reason``; the error's
+    text is ``"path:line: key: message"``.
+
+    Parameters
     ----------
+    message : str
+        What is wrong.
     path : str
+        The spec file (``"<spec>"`` for a text parsed without one).
     line : int or None
         1-based line of the offending key (``None`` for a missing section or key).
     key : str
@@ -136,15 +142,23 @@ class SpecError(ProblemError):
 class SweepSpec:
     """A parsed spec file: the problem, its horizons and the parameter grid.
 
-    Attributes
+    Each parameter is kept as the attribute of the same name.
+
+    Parameters
     ----------
     problem : StochasticLQ
         The base problem (grid parameters not applied).
     horizons : list of int
+        The horizons ``N`` of ``sweep.horizons``.
     grid : dict
         ``name -> list of values`` (``gamma``, ``prob``), in file order.
     method : str
+        The method of ``sweep.method`` (``"auto"`` when the file names none).
     path : str
+        The spec file (``"<spec>"`` for a text parsed without one).
+    lines : dict
+        ``"section.key" -> 1-based line`` of the keys of the file's sections, for the errors of
+        checks made later (:meth:`error`).
     """
 
     problem: StochasticLQ
@@ -155,7 +169,21 @@ class SweepSpec:
     lines: dict[str, int] = field(default_factory=dict, repr=False)
 
     def error(self, key: str, message: str) -> SpecError:
-        """A :class:`SpecError` at the line of ``key`` (``"sweep.method"``), for checks made later."""
+        """Make a :class:`SpecError` at the line of ``key``, for checks made later.
+
+        Parameters
+        ----------
+        key : str
+            The key, as ``section.key`` (``"sweep.method"``); its line is looked up in ``lines``
+            (``None`` when the file does not have it).
+        message : str
+            What is wrong.
+
+        Returns
+        -------
+        SpecError
+            The error, not raised.
+        """
         return SpecError(message, path=self.path, line=self.lines.get(key), key=key)
 
     def points(self) -> list[dict[str, float]]:
@@ -419,6 +447,16 @@ def parse_spec(text: str, path: str = "<spec>") -> SweepSpec:
 
 def load_spec(path: str | Path) -> SweepSpec:
     """Read a spec file (TOML): the problem, the horizons and the parameter grid.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The TOML file.
+
+    Returns
+    -------
+    SweepSpec
+        The problem, its horizons, the grid and the method the file names.
 
     Raises
     ------
