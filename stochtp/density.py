@@ -238,9 +238,9 @@ class ScalarChaos:
         ----------
         x : array_like
             The points.
-    method : str, optional
-        Force ``"inversion"`` (degree-one chaos) or ``"kde"``; by default the exact
-        closed form when there is one (see :attr:`method`).
+        method : str, optional
+            Force ``"inversion"`` (degree-one chaos) or ``"kde"``; by default the exact
+            closed form when there is one (see :attr:`method`).
 
         Returns
         -------
@@ -280,9 +280,9 @@ class ScalarChaos:
         ----------
         x : array_like
             The points.
-    method : str, optional
-        Force ``"inversion"`` (degree-one chaos) or ``"kde"``; by default the exact
-        closed form when there is one (see :attr:`method`).
+        method : str, optional
+            Force ``"inversion"`` (degree-one chaos) or ``"kde"``; by default the exact
+            closed form when there is one (see :attr:`method`).
 
         Returns
         -------
@@ -327,9 +327,9 @@ class ScalarChaos:
             The lower bound; minus infinity when omitted.
         upper : float, optional
             The upper bound; infinity when omitted.
-    method : str, optional
-        Force ``"inversion"`` (degree-one chaos) or ``"kde"``; by default the exact
-        closed form when there is one (see :attr:`method`).
+        method : str, optional
+            Force ``"inversion"`` (degree-one chaos) or ``"kde"``; by default the exact
+            closed form when there is one (see :attr:`method`).
 
         Returns
         -------

@@ -236,14 +236,22 @@ def _strictness(M: np.ndarray, A: np.ndarray, B: np.ndarray):
 class Dissipativity:
     """The dissipativity of a problem at its optimal stationary pair (see :func:`dissipativity`).
 
-    Attributes
+    Built by :func:`dissipativity`, which checks its arguments; the constructor solves the
+    fluctuation DARE and the steady-state KKT conditions.  Each parameter is kept as the attribute
+    of the same name.
+
+    Parameters
     ----------
     problem : StochasticLQ
+        The problem, with i.i.d. noise.
     stationary : Stationary
         The optimal stationary pair, ``st.stationary(problem)``.
     reference : Stationary
         The pair the storage is built on: :attr:`stationary`, or, when a chance constraint binds
         there, the pair of the problem without chance constraints.
+
+    Attributes
+    ----------
     P : ndarray
         ``(n, n)``: the stabilising DARE solution of the fluctuation weights.
     multiplier : ndarray
@@ -331,7 +339,12 @@ class Dissipativity:
         return sol, storage, storage + aug, dev2
 
     def storage(self, sol: Solution) -> pd.DataFrame:
-        """The storage along a solution.
+        """Evaluate the storage along a solution.
+
+        Parameters
+        ----------
+        sol : Solution
+            A solution of the same problem (any causal :class:`~stochtp.Solution`).
 
         Returns
         -------
@@ -351,7 +364,12 @@ class Dissipativity:
         return pd.DataFrame({"k": np.arange(lam.size), "storage": lam, "augmented": aug})
 
     def rotated(self, sol: Solution) -> pd.DataFrame:
-        """The rotated stage cost along a solution (any causal ``Solution`` of the problem).
+        """Evaluate the rotated stage cost along a solution.
+
+        Parameters
+        ----------
+        sol : Solution
+            A solution of the same problem (any causal :class:`~stochtp.Solution`).
 
         Returns
         -------
@@ -381,15 +399,38 @@ class Dissipativity:
                              "augmented": ell + aug[:-1] - aug[1:], "deviation": dev2, "lower": lower})
 
     def supply(self, sol: Solution) -> float:
-        """``J_N - Nℓ^s + λ_Y(0) - λ_Y(N)``: the sum of the augmented rotated costs (``J_N``
-        without the terminal cost)."""
+        """Sum the augmented rotated costs along a solution: ``J_N - Nℓ^s + λ_Y(0) - λ_Y(N)``.
+
+        ``J_N`` is without the terminal cost.
+
+        Parameters
+        ----------
+        sol : Solution
+            A solution of the same problem (any causal :class:`~stochtp.Solution`).
+
+        Returns
+        -------
+        float
+            The sum.
+        """
         sol, _, aug, _ = self._parts(sol)
         return float(sol.stage_costs[:sol.N].sum() - sol.N * self.reference.stage_cost + aug[0] - aug[-1])
 
     # -- distances and the certified count -------------------------------------------------------
     def distance(self, sol: Solution) -> pd.DataFrame:
-        """Pathwise L² distance to the coupled stationary process of :attr:`stationary`
-        (see :func:`l2_distance`).
+        """Compute the pathwise L² distance to the coupled stationary process of :attr:`stationary`.
+
+        See :func:`~stochtp.l2_distance`.
+
+        Parameters
+        ----------
+        sol : Solution
+            A solution of the same problem (any causal :class:`~stochtp.Solution`).
+
+        Returns
+        -------
+        DataFrame
+            The frame of :func:`~stochtp.l2_distance`.
 
         Examples
         --------
@@ -402,12 +443,21 @@ class Dissipativity:
         return l2_frames(check_solution(sol, self.problem), self.stationary)[0]
 
     def probability_bound(self, sol: Solution, eps: float) -> pd.DataFrame:
-        """Chebyshev's bound ``P[|X(k) - X^s(k)| ≥ eps] ≤ ‖X(k) - X^s(k)‖²_L2 / eps²`` (Euclidean
-        norm of the state deviation), capped at 1.
+        """Bound ``P[|X(k) - X^s(k)| ≥ eps]`` by Chebyshev: ``‖X(k) - X^s(k)‖²_L2 / eps²``, capped at 1.
+
+        The norm is the Euclidean norm of the state deviation.
+
+        Parameters
+        ----------
+        sol : Solution
+            A solution of the same problem (any causal :class:`~stochtp.Solution`).
+        eps : float
+            The threshold, positive.
 
         Returns
         -------
-        DataFrame ``k, state_l2, probability``.
+        DataFrame
+            ``k``, ``state_l2`` and ``probability`` (the bound).
 
         Examples
         --------
@@ -428,6 +478,18 @@ class Dissipativity:
         ``floor((J_N - Nℓ^s + λ_Y(0) - λ_Y(N)) / (α eps²)) + 1``: the steps ``k < N`` with
         ``‖δz(k)‖ > eps`` each take ``> α eps²`` of the sum of the augmented rotated costs, and
         the step ``N`` adds at most one.
+
+        Parameters
+        ----------
+        sol : Solution
+            A solution of the same problem (any causal :class:`~stochtp.Solution`).
+        eps : float
+            The threshold, positive.
+
+        Returns
+        -------
+        int
+            The bound on the count.
 
         Raises
         ------
@@ -458,7 +520,23 @@ class Dissipativity:
 
 
 def check_eps(eps) -> float:
-    """``eps`` as a float, refused (:class:`~stochtp.ProblemError`) unless a positive finite threshold."""
+    """Check a threshold: ``eps`` as a float.
+
+    Parameters
+    ----------
+    eps : float
+        The threshold.
+
+    Returns
+    -------
+    float
+        ``float(eps)``.
+
+    Raises
+    ------
+    ProblemError
+        ``eps`` is not a positive finite number (a bool is refused).
+    """
     if isinstance(eps, (bool, np.bool_)) or not isinstance(eps, (int, float, np.floating, np.integer)) \
             or not np.isfinite(eps) or eps <= 0:
         raise ProblemError(f"eps: expected a positive threshold, got {eps!r}")
@@ -466,8 +544,10 @@ def check_eps(eps) -> float:
 
 
 def dissipativity(problem: StochasticLQ, stationary: Stationary | None = None) -> Dissipativity:
-    """Storage, rotated cost and strict L² dissipativity of ``problem`` at its optimal
-    stationary pair (see the module docstring for the equations).
+    """Certify the strict L² dissipativity of ``problem`` at its optimal stationary pair.
+
+    The certificate holds the storage and the rotated cost (see the module docstring for the
+    equations).
 
     Parameters
     ----------
@@ -479,6 +559,8 @@ def dissipativity(problem: StochasticLQ, stationary: Stationary | None = None) -
     Returns
     -------
     Dissipativity
+        The storage, the rotated cost, whether they are strict (``strict``, ``alpha``) and whether
+        the certificate is one for the pair (``applies``).
 
     Raises
     ------

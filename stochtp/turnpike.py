@@ -36,9 +36,12 @@ METRICS = ("moments", "wasserstein2", "l2")
 
 
 class RateFitWarning(UserWarning):
-    """A turnpike rate fitted from a single horizon: ``q`` and ``C`` are still reported, but the
-    decay towards the turnpike and the growth of the constant with ``N`` are only separated by
-    several horizons, so the fit does not say whether there is a turnpike."""
+    """A turnpike rate fitted from a single horizon.
+
+    ``q`` and ``C`` are still reported, but the decay towards the turnpike and the growth of the
+    constant with ``N`` are only separated by several horizons, so the fit does not say whether
+    there is a turnpike.
+    """
 
 
 @dataclass(frozen=True)
@@ -47,13 +50,25 @@ class Rate:
 
     ``q < 1`` is a turnpike (the rate), ``q ≥ 1`` is none.  ``q`` is fitted by least squares
     on the log of the distances above the solver's noise floor (see :func:`fit_rate`); ``C``
-    is the smallest constant for which the bound holds at every point.
+    is the smallest constant for which the bound holds at every point.  Each parameter is kept as
+    the attribute of the same name.
+
+    Parameters
+    ----------
+    q : float
+        The fitted rate.
+    C : float
+        The smallest constant of the bound over all horizons, for the fitted ``q``.
+    depths : int
+        How many depths ``min(k, N-k)`` entered the fit.
+    C_by_N : dict, optional
+        ``N -> C_N``: the smallest constant of each horizon alone, for the fitted ``q``.
     """
 
     q: float
     C: float
-    depths: int  #: how many depths ``min(k, N-k)`` entered the fit
-    C_by_N: dict = None  #: the smallest constant of each horizon alone, for the fitted ``q``
+    depths: int  # how many depths ``min(k, N-k)`` entered the fit
+    C_by_N: dict = None  # the smallest constant of each horizon alone, for the fitted ``q``
 
     @property
     def growth(self) -> float:
@@ -63,9 +78,11 @@ class Rate:
 
     @property
     def turnpike(self) -> bool:
-        """``q < 1`` with a constant that does not grow with ``N`` (``growth ≤ 10``): the bound is
-        symmetric in ``k ↔ N-k``, so a distance that grows like ``4^k`` towards the end also fits
-        a ``q < 1``, but only with ``C_N`` growing like ``4^N``."""
+        """``q < 1`` with a constant that does not grow with ``N`` (``growth ≤ 10``).
+
+        The bound is symmetric in ``k ↔ N-k``, so a distance that grows like ``4^k`` towards the
+        end also fits a ``q < 1``, but only with ``C_N`` growing like ``4^N``.
+        """
         return self.q < 1.0 and self.growth <= 10.0
 
 
@@ -73,7 +90,9 @@ class Rate:
 class Turnpike:
     """The result of :func:`turnpike`.
 
-    Attributes
+    Each parameter is kept as the attribute of the same name.
+
+    Parameters
     ----------
     distances : DataFrame
         ``N, k, distance``: the distance of the joint law of all states and inputs at step
@@ -85,7 +104,9 @@ class Turnpike:
     rate : Rate
         The fitted exponential bound.
     eps : float
+        The threshold of the counts.
     metric : str
+        The distance, one of ``METRICS`` (``"moments"``, ``"wasserstein2"``, ``"l2"``).
     """
 
     distances: pd.DataFrame
@@ -97,6 +118,7 @@ class Turnpike:
 
     @property
     def max_count(self) -> int:
+        """The largest count over the horizons."""
         return int(self.counts["count"].max())
 
 
@@ -132,8 +154,10 @@ def _solutions(sweep) -> dict[int, Solution]:
 def turnpike(sweep: Sweep | Mapping[int, Solution] | Iterable[Solution],
              stationary: Stationary | PeriodicStationary | None = None,
              *, eps: float = 1e-3, metric: str = "moments") -> Turnpike:
-    """Distances of the solutions of a sweep to the optimal stationary pair, with the counts
-    of steps farther than ``eps`` and a fitted exponential rate.
+    """Measure the distances of the solutions of a sweep to the optimal stationary pair.
+
+    With the distances come the counts of steps farther than ``eps`` and a fitted exponential
+    rate.
 
     Parameters
     ----------
@@ -316,16 +340,22 @@ def _shared_prefix(a: Solution, b: Solution) -> int:
 
 
 def coefficient_distance(a: Solution, b: Solution) -> pd.DataFrame:
-    """L2 distance between the PCE coefficient trajectories of two solutions that share germs.
+    """Compute the L2 distance between the PCE coefficient trajectories of two solutions that share germs.
 
     Because the basis is orthonormal, ``sqrt(Σ_b (z_a,b(k) - z_b,b(k))²)`` is the distance
     ``E[(Z_a(k) - Z_b(k))²]^(1/2)`` of the two random variables realised on the same germs
     (e.g. two horizons of one problem, compared step by step from ``k = 0``).
 
+    Parameters
+    ----------
+    a, b : Solution
+        Two solutions of one problem (their common germs are those of the shorter horizon).
+
     Returns
     -------
-    DataFrame ``k, variable, distance`` for the states (``k = 0..min N``) and inputs
-    (``k = 0..min N - 1``); ``frame.attrs["l2"]`` holds the norm over the whole trajectory.
+    DataFrame
+        ``k, variable, distance`` for the states (``k = 0..min N``) and inputs
+        (``k = 0..min N - 1``); ``frame.attrs["l2"]`` holds the norm over the whole trajectory.
 
     Examples
     --------
@@ -357,13 +387,17 @@ def coefficient_distance(a: Solution, b: Solution) -> pd.DataFrame:
 def fixed_noise_experiment(problem: StochasticLQ, horizons: Iterable[int], x0s: int | ArrayLike,
                            seed: int | np.random.Generator | None = None, *, pairing: str = "product",
                            solutions: Mapping[int, Solution] | Sweep | None = None) -> pd.DataFrame:
-    """The paper's fixed-noise experiment: one noise realisation, several initial states and
-    horizons, each simulated under its optimal causal policy.
+    """Run the paper's fixed-noise experiment.
+
+    One noise realisation, several initial states and horizons, each simulated under its optimal
+    causal policy.
 
     Parameters
     ----------
     problem : StochasticLQ
+        The problem.
     horizons : iterable of int
+        The horizons ``N`` (positive).
     x0s : int or (s, n) array_like
         Initial states, or how many to draw from the problem's ``X0``.
     seed : int or Generator, optional
@@ -375,9 +409,10 @@ def fixed_noise_experiment(problem: StochasticLQ, horizons: Iterable[int], x0s: 
 
     Returns
     -------
-    DataFrame ``N, run, k, variable, value`` (``run`` indexes the initial state);
-    ``frame.attrs["noise"]`` holds the noise sequence and ``frame.attrs["x0"]`` the initial
-    states (lists).
+    DataFrame
+        ``N, run, k, variable, value`` (``run`` indexes the initial state);
+        ``frame.attrs["noise"]`` holds the noise sequence and ``frame.attrs["x0"]`` the initial
+        states (lists).
 
     Examples
     --------
@@ -430,10 +465,25 @@ def fixed_noise_experiment(problem: StochasticLQ, horizons: Iterable[int], x0s: 
 # -- polynomial dynamics: moment distances -----------------------------------------------------------
 @dataclass(frozen=True)
 class PolynomialTurnpike(Turnpike):
-    """:class:`~stochtp.turnpike.Turnpike` of PCE solutions of a :class:`~stochtp.PolynomialOCP`.
+    """The :class:`~stochtp.turnpike.Turnpike` of PCE solutions of a :class:`~stochtp.PolynomialOCP`.
 
-    Attributes
+    Each parameter is kept as the attribute of the same name.
+
+    Parameters
     ----------
+    distances : DataFrame
+        ``N, k, distance``: the distance of the joint law of all states and inputs at step
+        ``k`` (states only at ``k = N``) to the stationary pair.
+    by_variable : DataFrame
+        ``N, k, variable, distance``: the same per state and input.
+    counts : DataFrame
+        ``N, count, steps``: the number of steps with ``distance > eps`` out of ``steps``.
+    rate : Rate
+        The fitted exponential bound.
+    eps : float
+        The threshold of the counts.
+    metric : str
+        The distance, one of ``METRICS`` (``"moments"``, ``"wasserstein2"``, ``"l2"``).
     reference : str
         Which law the distances are to (``"middle of the longest horizon, N = 100, k = 50"`` or
         ``"given"``).
