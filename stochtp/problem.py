@@ -97,7 +97,21 @@ def _output_label(c, d, state_names, input_names) -> str:
 class Variance:
     """A variance penalty ``weight · V[c'x + d'u]`` in every stage cost.
 
-    Give the output as ``state=`` (index or name), ``input=``, or ``c=``/``d=``.
+    Give the output as ``state=`` (index or name), ``input=``, or ``c=``/``d=`` (exactly one of
+    the three; the problem checks it).  Each parameter is kept as the attribute of the same name.
+
+    Parameters
+    ----------
+    state : int or str, optional
+        The state the output is: its index or its name.
+    input : int or str, optional
+        The input the output is: its index or its name.
+    c : array_like, optional
+        The output's weights on the states, ``(n,)`` (zero when only ``d`` is given).
+    d : array_like, optional
+        The output's weights on the inputs, ``(m,)`` (zero when only ``c`` is given).
+    weight : float
+        The penalty's weight, a finite number ``≥ 0``.
     """
 
     state: int | str | None = None
@@ -120,6 +134,28 @@ class Chance:
     two-sided constraint splits the risk ``1 - prob`` equally between its sides
     (Cantelli then gives the paper's ``λ = sqrt((1+p)/(1-p))``, 3 at p = 0.8); a
     one-sided one takes all of it.  ``rule="gaussian"`` uses the normal quantile.
+
+    Give the output as for :class:`Variance`.  Each parameter is kept as the attribute of the same
+    name.
+
+    Parameters
+    ----------
+    state : int or str, optional
+        The state the output is: its index or its name.
+    input : int or str, optional
+        The input the output is: its index or its name.
+    c : array_like, optional
+        The output's weights on the states, ``(n,)`` (zero when only ``d`` is given).
+    d : array_like, optional
+        The output's weights on the inputs, ``(m,)`` (zero when only ``c`` is given).
+    lower : float, optional
+        The lower bound; none when omitted.
+    upper : float, optional
+        The upper bound (``> lower``); none when omitted.  At least one bound is given.
+    prob : float
+        The probability the output must stay within the bounds with, in (0, 1).
+    rule : {"cantelli", "gaussian"}
+        The tightening: Cantelli's distribution-free bound, or the normal quantile.
 
     Examples
     --------
@@ -154,10 +190,12 @@ class Chance:
 
     @property
     def two_sided(self) -> bool:
+        """Whether both bounds are given."""
         return self.lower is not None and self.upper is not None
 
     @property
     def risk_per_side(self) -> float:
+        """The risk ``1 - prob`` of each side: half of it for a two-sided constraint."""
         risk = 1.0 - float(self.prob)
         return risk / 2.0 if self.two_sided else risk
 
@@ -326,21 +364,26 @@ class StochasticLQ:
     Parameters
     ----------
     A : (n, n) array_like
-    B : (n, m) array_like (a length-n vector is one input)
+        The state matrix of ``X(k+1) = A X(k) + B U(k) + E W(k)``.
+    B : (n, m) array_like
+        The input matrix (a length-n vector is one input).
     E : (n, n_w) array_like, optional
         Noise input matrix, the identity by default.
-    x0 : list of distributions (one per state), a :class:`~stochtp.MultivariateNormal`,
-        or one distribution / number when ``n = 1``.
-    w : list of distributions (one per noise component, i.i.d. over time), a
-        :class:`~stochtp.MultivariateNormal`, or a callable ``k -> list`` for
-        non-i.i.d. noise.
+    x0 : list of distributions, MultivariateNormal, distribution or float
+        The law of the initial state: one distribution per state, a
+        :class:`~stochtp.MultivariateNormal`, or one distribution / number when ``n = 1``.
+    w : list of distributions, MultivariateNormal or callable
+        The law of the noise: one distribution per noise component (i.i.d. over time), a
+        :class:`~stochtp.MultivariateNormal`, or a callable ``k -> list`` for non-i.i.d. noise.
     Q, R, S, q, r, Qf, qf : array_like, optional
         Stage cost ``E[x'Qx + u'Ru + 2x'Su + q'x + r'u]`` and terminal cost
         ``E[x'Qf x + qf'x]``; zero by default.  ``R`` must be positive definite.
-    variance : sequence of :class:`Variance`
-    chance : sequence of :class:`Chance`
+    variance : sequence of Variance
+        The variance penalties of the stage cost (:class:`Variance`; one alone is accepted).
+    chance : sequence of Chance
+        The chance constraints, at every step (:class:`Chance`; one alone is accepted).
     state_names, input_names : sequence of str, optional
-        Default ``x1.., u1..``.
+        The names of the states and inputs; ``x1.., u1..`` by default.
 
     Examples
     --------
@@ -446,10 +489,20 @@ class StochasticLQ:
         return self._noise_fn is None
 
     def noise(self, k: int) -> VectorChaos:
-        """The chaos of ``W(k)``.
+        """Give the chaos of ``W(k)``.
 
         A noise callable is called once per step, and what it returns is validated (a
         :class:`~stochtp.ProblemError` naming ``w`` and the step otherwise) and kept.
+
+        Parameters
+        ----------
+        k : int
+            The step, ``≥ 0`` (any step for i.i.d. noise).
+
+        Returns
+        -------
+        VectorChaos
+            The chaos of the noise at that step.
         """
         if self._noise_iid is not None:
             return self._noise_iid
@@ -493,7 +546,20 @@ class StochasticLQ:
         return Qt, Rt, St
 
     def output(self, variable: str) -> tuple[np.ndarray, np.ndarray]:
-        """The output row ``(c, d)`` with ``c'x + d'u`` equal to the state or input ``variable``."""
+        """Give the output row ``(c, d)`` with ``c'x + d'u`` equal to the state or input ``variable``.
+
+        Parameters
+        ----------
+        variable : str
+            The name of a state or an input.
+
+        Returns
+        -------
+        c : numpy.ndarray
+            The weights on the states, ``(n,)``.
+        d : numpy.ndarray
+            The weights on the inputs, ``(m,)``.
+        """
         names = list(self.variables)
         if not isinstance(variable, str) or variable not in names:
             raise ProblemError(f"variable: expected one of {names}, got {variable!r}")
@@ -507,11 +573,28 @@ class StochasticLQ:
 
     @property
     def variables(self) -> tuple[str, ...]:
+        """The names of the states, then of the inputs."""
         return self.state_names + self.input_names
 
     # -- copies and identity -----------------------------------------------------------------
     def replace(self, **changes) -> StochasticLQ:
-        """A new problem with some arguments changed (validated again)."""
+        """Make a new problem with some arguments changed (validated again).
+
+        Parameters
+        ----------
+        **changes
+            Arguments of the constructor (``A``, ``w``, ``chance``, …) and their new values.
+
+        Returns
+        -------
+        StochasticLQ
+            The new problem; this one is unchanged.
+
+        Raises
+        ------
+        ProblemError
+            An unknown argument, or new values that are invalid.
+        """
         args = dict(A=self.A, B=self.B, E=self.E, x0=self._x0_input, w=self._w_input, Q=self.Q, R=self.R,
                     S=self.S, q=self.q, r=self.r, Qf=self.Qf, qf=self.qf, variance=self.variance,
                     chance=self.chance, state_names=self.state_names, input_names=self.input_names)
