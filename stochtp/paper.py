@@ -48,7 +48,9 @@ __all__ = ["StudyConfig", "PaperResult", "config", "run", "sample_frame", "aggre
 class StudyConfig:
     """The sizes of the study (the paper's by default; :func:`config` ``(fast=True)`` is smaller).
 
-    Attributes
+    Each parameter is kept as the attribute of the same name.
+
+    Parameters
     ----------
     horizons : dict
         Example name → horizons of its sweep.
@@ -73,6 +75,7 @@ class StudyConfig:
         Threshold on the pathwise L² distance of the dissipativity certificate (the measured
         count and the certified bound, at the longest horizon of each sweep).
     seed : int
+        The seed of the samples and of the fixed-noise experiment.
     """
 
     horizons: dict[str, tuple[int, ...]]
@@ -91,9 +94,20 @@ class StudyConfig:
 
 
 def config(fast: bool = False) -> StudyConfig:
-    """The paper's study (``fast=False``) or a smaller version of it (every other horizon,
-    fewer fixed-noise runs), with the same twelve figures.
+    """Give the sizes of the paper's study, or of a smaller version of it with the same twelve figures.
 
+    Parameters
+    ----------
+    fast : bool
+        ``False``: the paper's study; ``True``: every other horizon, fewer fixed-noise horizons.
+
+    Returns
+    -------
+    StudyConfig
+        The sizes.
+
+    Examples
+    --------
     >>> config(fast=True).horizons["cstr"]
     (10, 30, 50, 70)
     """
@@ -139,6 +153,23 @@ def sample_frame(source: Sweep | Solution, n: int = 16, seed: int = 0) -> pd.Dat
 
     Horizon ``N`` uses the seed ``seed + N``, so adding a horizon leaves the others unchanged.
 
+    Parameters
+    ----------
+    source : Sweep, Solution or dict
+        A :class:`~stochtp.Sweep` over horizons only, one :class:`~stochtp.Solution`, or a dict
+        ``N → Solution``.
+    n : int
+        Realisations per horizon.
+    seed : int
+        The base seed.
+
+    Returns
+    -------
+    DataFrame
+        ``N, sample, k, variable, value``.
+
+    Examples
+    --------
     >>> import stochtp as st
     >>> f = sample_frame(st.sweep(st.examples.scalar_noise(), [3, 6], progress=False), n=2)
     >>> f["N"].unique().tolist(), f["sample"].unique().tolist()
@@ -151,9 +182,23 @@ def sample_frame(source: Sweep | Solution, n: int = 16, seed: int = 0) -> pd.Dat
 
 
 def aggregated_coefficients(source: Sweep | Solution) -> pd.DataFrame:
-    """Monic PCE coefficients with the noise aggregated to ``z_Σ^w`` (Fig. 3):
-    frame ``N, k, variable, coefficient, value`` (see :func:`stochtp.plotting.aggregate_noise`).
+    """Aggregate the noise of the monic PCE coefficients to ``z_Σ^w`` (Fig. 3).
 
+    See :func:`stochtp.plotting.aggregate_noise`.
+
+    Parameters
+    ----------
+    source : Sweep, Solution or dict
+        A :class:`~stochtp.Sweep` over horizons only, one :class:`~stochtp.Solution`, or a dict
+        ``N → Solution``.
+
+    Returns
+    -------
+    DataFrame
+        ``N, k, variable, coefficient, value``.
+
+    Examples
+    --------
     >>> import stochtp as st
     >>> f = aggregated_coefficients(st.solve(st.examples.scalar_noise(), 6))
     >>> round(float(f.query("k == 0 and variable == 'x' and coefficient == '1'")["value"].iloc[0]), 12)
@@ -180,8 +225,11 @@ def pdf_frame(solution: Solution, variables: Sequence[str], steps: Sequence[int]
     Parameters
     ----------
     solution : Solution
+        The solution whose densities are evaluated.
     variables : list of str
+        The states and inputs.
     steps : list of int
+        The steps ``k``.
     samples : DataFrame
         ``k, variable, value`` (e.g. ``solution.sample(10_000)``): the grid spans their range.
     points : int
@@ -217,17 +265,22 @@ def _solve(problem: StochasticLQ, N: int) -> Solution:
 class PaperResult:
     """What :func:`run` wrote.
 
-    Attributes
+    Each parameter is kept as the attribute of the same name.
+
+    Parameters
     ----------
     out : Path
+        The output directory.
     figures : dict
         Figure name → list of files (PNG, PDF).
     frames : dict
         Frame name → list of files (Parquet, CSV).
     report : Path
+        The report, ``out/report.md``.
     sweeps : dict
         Example name → :class:`~stochtp.sweep.Sweep`.
     seconds : float
+        The time taken, in seconds.
     """
 
     out: Path
@@ -317,6 +370,7 @@ def run(out: str | Path = "stochtp-paper", *, fast: bool = False, progress: bool
     Returns
     -------
     PaperResult
+        The files written, the sweeps and the time taken.
     """
     t0 = time.perf_counter()
     if cfg is not None and not isinstance(cfg, StudyConfig):
@@ -491,8 +545,22 @@ def turnpike_distance_figure(distance: pd.DataFrame, eps: dict[str, float]) -> F
 
 
 def turnpike_frames(measure) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """The ``N, k, distance`` frame and the ``N, count, steps`` frame of ``st.turnpike(...)``.
+    """Give the ``N, k, distance`` frame and the ``N, count, steps`` frame of ``st.turnpike(...)``.
 
+    Parameters
+    ----------
+    measure : Turnpike
+        The result of :func:`stochtp.turnpike`.
+
+    Returns
+    -------
+    distance : DataFrame
+        Its ``distances``.
+    count : DataFrame
+        Its ``counts``.
+
+    Examples
+    --------
     >>> import stochtp as st
     >>> p = st.examples.scalar_noise()
     >>> distance, count = turnpike_frames(st.turnpike(st.sweep(p, [10, 20], progress=False), st.stationary(p)))

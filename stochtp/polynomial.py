@@ -169,8 +169,10 @@ class PolynomialOCP:
         length ``m``, ``w`` of length ``n_w``, ``theta`` of length ``n_θ``) returning ``n``
         polynomial expressions (an ``SX`` vector or a list).  Non-polynomial terms (``exp``, ``sin``,
         division by a state) are refused.
-    x0 : list of distributions (one per state), a :class:`~stochtp.MultivariateNormal`, or one
-        distribution when ``n = 1``; ``n`` is its dimension.
+    x0 : list of distributions, MultivariateNormal or distribution
+        The law of the initial state: one distribution per state, a
+        :class:`~stochtp.MultivariateNormal`, or one distribution when ``n = 1``; ``n`` is its
+        dimension.
     w : list of distributions, a :class:`~stochtp.MultivariateNormal`, or None
         The additive or multiplicative noise ``W(k)``, i.i.d. over time.
     theta : list of distributions, a :class:`~stochtp.MultivariateNormal`, or None
@@ -179,6 +181,7 @@ class PolynomialOCP:
     stage_cost : callable ``(x, u) -> scalar``, optional
         A polynomial; its expectation is taken by the chaos.  Zero by default.
     terminal_cost : callable ``x -> scalar``, optional
+        A polynomial, the terminal cost; its expectation is taken by the chaos.  Zero by default.
     chance : :class:`~stochtp.Chance` or a sequence of them
         On states and inputs; tightened with ``mean ± λ·std`` as for :class:`~stochtp.StochasticLQ`.
     variance : :class:`~stochtp.Variance` or a sequence of them
@@ -193,6 +196,7 @@ class PolynomialOCP:
     inputs : int, optional
         ``m``, the number of inputs: ``len(input_names)`` when those are given, otherwise 1.
     state_names, input_names, theta_names : sequence of str, optional
+        The names of the states, inputs and parameters; ``x1.., u1.., theta1..`` by default.
 
     Examples
     --------
@@ -310,10 +314,23 @@ class PolynomialOCP:
 
     @property
     def variables(self) -> tuple[str, ...]:
+        """The names of the states, then of the inputs."""
         return self.state_names + self.input_names
 
     def basis_sizes(self, N: int) -> np.ndarray:
-        """``L_k``, the size of the basis of ``X(k)`` and ``U(k)``, ``k = 0..N``, without building it."""
+        """Count ``L_k``, the size of the basis of ``X(k)`` and ``U(k)``, ``k = 0..N``, without building it.
+
+        Parameters
+        ----------
+        N : int
+            The horizon.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``(N+1,)`` integers: the number of multi-indices of total degree at most ``degree`` in the
+            germs of ``X0``, ``Θ`` and of the noise steps the basis of step ``k`` keeps.
+        """
         base = len(self.x0.germs) + len(self.theta.germs)
         nwg = len(self.w.germs)
         steps = np.arange(N + 1)
@@ -330,10 +347,14 @@ class PolynomialOCP:
 class PolynomialSolution:
     """The Galerkin PCE solution of a :class:`PolynomialOCP` over one horizon.
 
-    Attributes
+    Made by :func:`~stochtp.solve`.  Each parameter is kept as the attribute of the same name.
+
+    Parameters
     ----------
     problem : PolynomialOCP
+        The problem solved.
     N : int
+        The horizon.
     X, U : list of arrays
         ``X[k]`` of shape ``(n, L_k)`` (``k = 0..N``) and ``U[k]`` of shape ``(m, L_k)``
         (``k = 0..N-1``): orthonormal coefficients on the basis of step ``k``.
@@ -367,26 +388,32 @@ class PolynomialSolution:
 
     @property
     def success(self) -> bool:
+        """Whether IPOPT's status is a success (``Solve_Succeeded`` or ``Solved_To_Acceptable_Level``)."""
         return self.status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
     @property
     def cost(self) -> float:
+        """The expected cost, the sum of :attr:`stage_costs`."""
         return float(np.sum(self.stage_costs))
 
     @property
     def state_mean(self) -> np.ndarray:
+        """The state means ``(N+1, n)``."""
         return np.array([X[:, 0] for X in self.X])
 
     @property
     def input_mean(self) -> np.ndarray:
+        """The input means ``(N, m)``."""
         return np.array([U[:, 0] for U in self.U]).reshape(self.N, self.problem.m)
 
     @property
     def state_variance(self) -> np.ndarray:
+        """The state variances ``(N+1, n)``."""
         return np.array([np.sum(X[:, 1:] ** 2, axis=1) for X in self.X])
 
     @property
     def input_variance(self) -> np.ndarray:
+        """The input variances ``(N, m)``."""
         return np.array([np.sum(U[:, 1:] ** 2, axis=1) for U in self.U]).reshape(self.N, self.problem.m)
 
     @cached_property
@@ -403,6 +430,13 @@ class PolynomialSolution:
         return pd.concat(frames, ignore_index=True)
 
     def to_pandas(self) -> pd.DataFrame:
+        """Give the frame :attr:`moments`.
+
+        Returns
+        -------
+        DataFrame
+            ``k, variable, mean, variance``.
+        """
         return self.moments
 
     @cached_property
@@ -426,9 +460,11 @@ class PolynomialSolution:
 
     @cached_property
     def basis(self) -> pd.DataFrame:
-        """The basis functions of the horizon: ``basis, term, degree``.  ``term`` names the product of
-        germs: ``x01`` is the first germ of ``X0``, ``theta1`` that of ``Θ``, ``w1(3)^2`` the second
-        orthonormal polynomial of the first germ of ``W(3)``."""
+        """The basis functions of the horizon: ``basis, term, degree``.
+
+        ``term`` names the product of germs: ``x01`` is the first germ of ``X0``, ``theta1`` that of
+        ``Θ``, ``w1(3)^2`` the second orthonormal polynomial of the first germ of ``W(3)``.
+        """
         idx = list(self._labels)
         return pd.DataFrame({"basis": np.arange(len(idx)), "term": [self._term(b) for b in idx],
                              "degree": [sum(d for _, d in b) for b in idx]})
@@ -474,7 +510,10 @@ class PolynomialSolution:
         Parameters
         ----------
         runs : int
+            The number of simulated runs, at least 2.
         seed : int or Generator, optional
+            The seed of the draws (a non-negative integer), or the generator to draw with; fresh
+            entropy for ``None``.
         moments : bool
             ``True``: the frame ``k, variable, mean, variance, runs`` of the sample moments (compare
             with :attr:`moments`); ``False``: the trajectories ``sample, k, variable, value`` (the frame of

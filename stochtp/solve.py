@@ -185,9 +185,15 @@ def solve(problem: StochasticLQ, N: int, *, method: str = "auto", settings: Sett
           warm_start: dict | None = None, check: bool = True, scaling: bool = True) -> Solution:
     """Solve the stochastic LQ problem over horizon ``N``.
 
+    ``settings.time_limit`` (seconds) bounds the whole call: the remaining time is passed down to each
+    solver run, and when it runs out the call raises a :class:`SolveError` with status
+    ``"time_limit"`` that lists every attempt made.
+
     Parameters
     ----------
-    problem : StochasticLQ
+    problem : StochasticLQ or PolynomialOCP
+        The problem (a :class:`~stochtp.PolynomialOCP` is solved by its Galerkin transcription, and
+        returns a :class:`~stochtp.PolynomialSolution`).
     N : int
         Horizon (positive integer).
     method : {"auto", "conic", "ipm", "pce", "moment", "riccati", "structured"}
@@ -230,10 +236,6 @@ def solve(problem: StochasticLQ, N: int, *, method: str = "auto", settings: Sett
     scaling : bool
         Solve the problem in scaled variables (powers of two chosen from the data, see
         :mod:`stochtp.scaling`) and map the solution back; a no-op for well-scaled data.
-
-    ``settings.time_limit`` (seconds) bounds the whole call: the remaining time is passed down to each
-    solver run, and when it runs out the call raises a :class:`SolveError` with status
-    ``"time_limit"`` that lists every attempt made.
 
     Returns
     -------

@@ -8,6 +8,7 @@ reference (``numpydoc_validation_checks``, ``numpydoc_validation_exclude``).
 """
 
 import ast
+import functools
 import importlib
 import inspect
 import re
@@ -59,7 +60,8 @@ def _members(qualname: str, cls: type):
             seen.add(attr)
             if isinstance(value, (staticmethod, classmethod)):
                 value = getattr(cls, attr)
-            if inspect.isfunction(value) or inspect.ismethod(value) or isinstance(value, property):
+            if inspect.isfunction(value) or inspect.ismethod(value) \
+                    or isinstance(value, (property, functools.cached_property)):
                 yield f"{qualname}.{attr}", value
 
 

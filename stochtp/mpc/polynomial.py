@@ -28,19 +28,28 @@ __all__ = ["polynomial_mpc", "PolynomialClosedLoop"]
 class PolynomialClosedLoop:
     """Closed-loop Monte Carlo of :func:`polynomial_mpc` on the true nonlinear plant.
 
-    Attributes
+    Made by :func:`polynomial_mpc`.  Each parameter is kept as the attribute of the same name.
+
+    Parameters
     ----------
     problem : PolynomialOCP
+        The problem controlled.
     N, steps, runs : int
+        The prediction horizon, the closed-loop steps per run and the number of runs.
     states : (runs, steps+1, n) array
-        NaN after a run's failure.
+        The plant's states; NaN after a run's failure.
     inputs : (runs, steps, m) array
+        The inputs applied; NaN after a run's failure.
     theta : (runs, n_θ) array
         The parameters of each run's plant.
     noise : (runs, steps, n_w) array
+        The noise each run's plant was driven with.
     solve_s : (runs, steps) array
+        The time of each re-solve, in seconds (NaN where none was made).
     failures : DataFrame
         ``run, step, status, message`` of the re-solves that failed (the run stops there).
+    wall_s : float
+        The wall time of the whole call, in seconds.
     """
 
     problem: PolynomialOCP
@@ -69,9 +78,19 @@ class PolynomialClosedLoop:
         return pd.concat(frames, ignore_index=True)
 
     def violations(self, level: float = 0.95) -> pd.DataFrame:
-        """``constraint, label, k, runs, violations, frequency, ci_low, ci_high, allowed_risk``: the
-        frequency with which the closed loop violates each chance constraint at each step, with its
-        Clopper–Pearson interval at ``level``, next to the allowed risk ``1 − prob``."""
+        """Count how often the closed loop violates each chance constraint at each step.
+
+        Parameters
+        ----------
+        level : float
+            The confidence level of the Clopper–Pearson interval of each frequency, in (0, 1).
+
+        Returns
+        -------
+        DataFrame
+            ``constraint, label, k, runs, violations, frequency, ci_low, ci_high, allowed_risk``: the
+            frequency of violation with its interval, next to the allowed risk ``1 − prob``.
+        """
         from scipy import stats as _stats  # scipy.stats only where a frequency's interval is asked for
 
         P = self.problem
@@ -147,12 +166,14 @@ def polynomial_mpc(problem: PolynomialOCP, N: int, steps: int, *, runs: int = 1,
                    x0=None, executor: Executor | None = None, chunks: int | None = None,
                    settings: Settings | None = None, solver_options: dict | None = None,
                    casadi_options: dict | None = None, progress: bool = False) -> PolynomialClosedLoop:
-    """Closed-loop stochastic MPC of a :class:`~stochtp.PolynomialOCP` on the true plant
-    (``st.mpc``'s path for it; see the module notes).
+    """Run closed-loop stochastic MPC of a :class:`~stochtp.PolynomialOCP` on the true plant.
+
+    It is ``st.mpc``'s path for such a problem; see the module notes.
 
     Parameters
     ----------
     problem : PolynomialOCP
+        The problem, whose ``f`` is the plant.
     N : int
         Prediction horizon.
     steps : int
@@ -160,6 +181,7 @@ def polynomial_mpc(problem: PolynomialOCP, N: int, steps: int, *, runs: int = 1,
     runs : int
         Independent realisations: initial state (from ``x0`` or the problem's), parameters, noise.
     seed : int, optional
+        The seed of the realisations (drawn before any solve); fresh entropy when omitted.
     x0 : array_like (n,), optional
         A fixed initial state of every run.
     executor : concurrent.futures.Executor, optional
@@ -169,10 +191,13 @@ def polynomial_mpc(problem: PolynomialOCP, N: int, steps: int, *, runs: int = 1,
         How many chunks the runs are split into with an executor (``min(runs, 4)`` by default).
     settings, solver_options, casadi_options
         As in :func:`stochtp.solve`.
+    progress : bool
+        Show a progress bar (tqdm) over the runs, or over the chunks with an executor.
 
     Returns
     -------
     PolynomialClosedLoop
+        The states, inputs, parameters and noise of every run, and the failed re-solves.
 
     Examples
     --------

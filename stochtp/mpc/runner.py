@@ -256,6 +256,8 @@ def mpc(problem: StochasticLQ, N: int, steps: int, *, runs: int = 1,
     Returns
     -------
     ClosedLoop
+        The states, inputs and noise of every run, the path each step took, the softened steps and
+        the failures.
 
     Raises
     ------

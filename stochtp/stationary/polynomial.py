@@ -40,7 +40,9 @@ __all__ = ["PolynomialStationary", "stationary_polynomial"]
 class PolynomialStationary:
     """The optimal time-invariant chaos of a :class:`~stochtp.PolynomialOCP`'s lifted map at memory ``K``.
 
-    Attributes
+    Made by :func:`~stochtp.stationary`.  Each parameter is kept as the attribute of the same name.
+
+    Parameters
     ----------
     problem : PolynomialOCP
         The problem at the memory and degree solved (``problem.memory == memory``).
@@ -76,30 +78,44 @@ class PolynomialStationary:
 
     @property
     def state_mean(self) -> np.ndarray:
+        """The state mean ``(n,)``."""
         return self.X[:, 0].copy()
 
     @property
     def input_mean(self) -> np.ndarray:
+        """The input mean ``(m,)``."""
         return self.U[:, 0].copy()
 
     @property
     def state_variance(self) -> np.ndarray:
+        """The state variances ``(n,)``."""
         return np.sum(self.X[:, 1:] ** 2, axis=1)
 
     @property
     def input_variance(self) -> np.ndarray:
+        """The input variances ``(m,)``."""
         return np.sum(self.U[:, 1:] ** 2, axis=1)
 
     @cached_property
     def moments(self) -> pd.DataFrame:
-        """Tidy frame ``variable, mean, variance`` (states then inputs): the columns of
-        :attr:`stochtp.PolynomialSolution.moments` without ``k``, the law being the same at every step."""
+        """Tidy frame ``variable, mean, variance`` (states then inputs).
+
+        The columns of :attr:`stochtp.PolynomialSolution.moments` without ``k``, the law being the
+        same at every step.
+        """
         P = self.problem
         return pd.DataFrame({"variable": list(P.state_names) + list(P.input_names),
                              "mean": np.concatenate([self.state_mean, self.input_mean]),
                              "variance": np.concatenate([self.state_variance, self.input_variance])})
 
     def to_pandas(self) -> pd.DataFrame:
+        """Give the frame :attr:`moments`.
+
+        Returns
+        -------
+        DataFrame
+            ``variable, mean, variance``.
+        """
         return self.moments
 
     def __repr__(self) -> str:
