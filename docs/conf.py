@@ -92,10 +92,13 @@ numpydoc_attributes_as_param_list = True
 # or whose description starts in lower case (PR08), a return value without one (RT03), a summary in
 # the third person (SS05), closing quotes not on their own line (GL02).
 numpydoc_validation_checks = {"GL02", "GL08", "PR01", "PR02", "PR07", "PR08", "RT03", "SS05"}
-# Left out for now, docstrings being rewritten in the same release: the names of PENDING in
-# tests/test_numpydoc.py (which checks that the two agree) and the modules plotting,
-# transcribe.structured and transcribe.galerkin.
+# Left out: the plain constants the module pages render (numpydoc validates the docstring of their
+# value's type, a dict's or a tuple's; their own is the ``#:`` comment); and for now, docstrings being
+# rewritten in the same release, the names of PENDING in tests/test_numpydoc.py (which checks that the
+# two agree) and the modules plotting, transcribe.structured and transcribe.galerkin.
 numpydoc_validation_exclude = {
+    r"^stochtp\.examples\.(PAPER_HORIZONS|FOUR_TANK_MPC)$",
+    r"^stochtp\.paper\.PAPER_FIGURES$",
     r"^stochtp\.(plotting|transcribe\.structured|transcribe\.galerkin)\.",
     r"^stochtp\.(Settings|Solution|Attempt|Sweep|sweep|load_sweep|Stationary|PeriodicStationary|StationaryPhase"
     r"|ActiveConstraint|ClosedLoop|ClosedLoopSummary|StationaryComparison|plot_closed_loop"
