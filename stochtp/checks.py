@@ -276,10 +276,25 @@ def check_solve_options(solver_options, casadi_options, warm_start, check, scali
 
 
 def violation_probability(rule: str, gap: np.ndarray, std: np.ndarray) -> np.ndarray:
-    """The bound the tightening rule gives on ``P[side violated]`` for an output whose mean lies
-    ``gap`` inside its bound with standard deviation ``std``: Cantelli's ``σ²/(σ² + gap²)``
-    (``rule="cantelli"``) or ``1 − Φ(gap/σ)`` (``rule="gaussian"``); 1 where ``gap ≤ 0 < σ``
-    and 0 where ``σ = 0 ≤ gap``."""
+    """Bound ``P[side violated]`` as the tightening rule does.
+
+    The output's mean lies ``gap`` inside its bound, with standard deviation ``std``.
+
+    Parameters
+    ----------
+    rule : {"cantelli", "gaussian"}
+        Cantelli's ``σ²/(σ² + gap²)`` or the normal tail ``1 − Φ(gap/σ)``.
+    gap : numpy.ndarray
+        How far the mean lies inside the bound (negative outside).
+    std : numpy.ndarray
+        The standard deviation of the output (broadcast with ``gap``).
+
+    Returns
+    -------
+    numpy.ndarray
+        The bound on the violation probability: 1 where ``gap ≤ 0 < σ`` (Cantelli) and 0 where
+        ``σ = 0 ≤ gap``.
+    """
     gap, std = np.asarray(gap, dtype=float), np.asarray(std, dtype=float)
     with np.errstate(divide="ignore", invalid="ignore"):
         if rule == "gaussian":

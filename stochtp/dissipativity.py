@@ -153,8 +153,27 @@ def _undetectable(A: np.ndarray, B: np.ndarray, M: np.ndarray) -> list[complex]:
 
 
 def dissipation_matrix(M: np.ndarray, A: np.ndarray, B: np.ndarray, Y: np.ndarray) -> np.ndarray:
-    """``T_M(Y) = M + diag(Y, 0) - [A B]' Y [A B]``: the rotated cost of the storage augmented
-    by ``E[δx' Y δx]``, as a quadratic form in ``δz = (δx, δu)``."""
+    """Form ``T_M(Y) = M + diag(Y, 0) - [A B]' Y [A B]``.
+
+    It is the rotated cost of the storage augmented by ``E[δx' Y δx]``, as a quadratic form in
+    ``δz = (δx, δu)``.
+
+    Parameters
+    ----------
+    M : numpy.ndarray
+        The stage cost's form on ``δz``, ``(n+m, n+m)``.
+    A : numpy.ndarray
+        The state matrix, ``(n, n)``.
+    B : numpy.ndarray
+        The input matrix, ``(n, m)``.
+    Y : numpy.ndarray
+        The augmentation of the storage, symmetric ``(n, n)``.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``T_M(Y)``, symmetrised, ``(n+m, n+m)``.
+    """
     n = A.shape[0]
     AB = np.hstack([A, B])
     T = M - AB.T @ Y @ AB

@@ -161,13 +161,47 @@ def coupled_stationary(sol: Solution, stationary: Stationary) -> Coupled:
 
 
 def pre_joint(pre: np.ndarray, K: np.ndarray) -> np.ndarray:
-    """Covariance of ``(δx, δu)`` from before time 0: ``[I; -K] pre [I; -K]'`` per step."""
+    """Compute the covariance of ``(δx, δu)`` from before time 0: ``[I; -K] pre [I; -K]'`` per step.
+
+    Parameters
+    ----------
+    pre : numpy.ndarray
+        The state covariances of the part from before time 0, ``(steps, n, n)``.
+    K : numpy.ndarray
+        The stationary gain, ``(m, n)``.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(steps, n+m, n+m)``.
+    """
     n = pre.shape[1]
     G = np.vstack([np.eye(n), -K])
     return np.einsum("ij,kjl,ml->kim", G, pre, G)
 
 
 def check_solution(sol, problem: StochasticLQ, argname: str = "sol") -> Solution:
+    """Check that ``sol`` is a solution of ``problem``.
+
+    Parameters
+    ----------
+    sol : Solution
+        The object to check.
+    problem : StochasticLQ
+        The problem it must belong to (the same variables and :func:`same_problem`).
+    argname : str
+        The argument's name in the error.
+
+    Returns
+    -------
+    Solution
+        ``sol``.
+
+    Raises
+    ------
+    ProblemError
+        ``sol`` is not a :class:`~stochtp.Solution`, or one of another problem.
+    """
     if not isinstance(sol, Solution):
         raise ProblemError(f"{argname}: expected a st.Solution, got {type(sol).__name__}")
     if list(sol.problem.variables) != list(problem.variables) or not same_problem(sol.problem, problem):
@@ -176,7 +210,24 @@ def check_solution(sol, problem: StochasticLQ, argname: str = "sol") -> Solution
 
 
 def deviation(sol: Solution, stationary: Stationary):
-    """Coefficients of ``δx`` (N+1, n, L), ``δu`` (N, m, L) and the coupled process."""
+    """Compute the deviation of a solution from the coupled stationary process.
+
+    Parameters
+    ----------
+    sol : Solution
+        The solution.
+    stationary : Stationary
+        The optimal stationary pair of the same problem.
+
+    Returns
+    -------
+    dX : numpy.ndarray
+        The coefficients of ``δx``, ``(N+1, n, L)``.
+    dU : numpy.ndarray
+        The coefficients of ``δu``, ``(N, m, L)``.
+    coupled : Coupled
+        The coupled process (:func:`coupled_stationary`).
+    """
     c = coupled_stationary(sol, stationary)
     return sol.X - c.X, sol.U - c.U, c
 

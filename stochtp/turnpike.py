@@ -288,6 +288,19 @@ def fit_rate(distances: pd.DataFrame, floor: float = 1e-9) -> Rate:
     ``min(k, N-k)`` (over the points above the solver's noise floor); ``C`` is the smallest
     constant for which the bound holds at every point, ``C_by_N`` the same per horizon.
 
+    Parameters
+    ----------
+    distances : DataFrame
+        ``N, k, distance``.
+    floor : float
+        The solver's noise floor: only distances above it (and above ``1e-12`` times the largest)
+        enter the fit.
+
+    Returns
+    -------
+    Rate
+        The fitted bound.
+
     Examples
     --------
     >>> import pandas as pd
@@ -496,8 +509,18 @@ class PolynomialTurnpike(Turnpike):
 
 
 def holds_polynomial(sweep) -> bool:
-    """Whether ``sweep`` (a Sweep, a dict or a sequence of solutions, or one) holds PCE solutions
-    of a :class:`~stochtp.PolynomialOCP`."""
+    """Tell whether ``sweep`` holds PCE solutions of a :class:`~stochtp.PolynomialOCP`.
+
+    Parameters
+    ----------
+    sweep : Sweep, dict, list, tuple or solution
+        A sweep, a dict or a sequence of solutions, or one solution.
+
+    Returns
+    -------
+    bool
+        Whether its first solution is a :class:`~stochtp.PolynomialSolution`.
+    """
     if isinstance(sweep, Sweep):
         values = list(sweep.solutions.values())
     elif isinstance(sweep, dict):
@@ -531,11 +554,12 @@ def _polynomial_solutions(sweep) -> dict[int, PolynomialSolution]:
 
 def polynomial_turnpike(sweep, reference: pd.DataFrame | None = None, *, eps: float = 1e-3,
                         metric: str = "moments") -> PolynomialTurnpike:
-    """Moment distances of PCE solutions over several horizons to a reference law.
+    """Measure the moment distances of PCE solutions over several horizons to a reference law.
 
     Parameters
     ----------
     sweep : Sweep, dict N -> PolynomialSolution, or list of them
+        Solutions of one :class:`~stochtp.PolynomialOCP` over several horizons.
     reference : DataFrame, optional
         ``variable, mean, variance`` of the reference (``st.turnpike``'s ``stationary``); the middle
         step of the longest horizon by default (see the module notes).
@@ -547,6 +571,7 @@ def polynomial_turnpike(sweep, reference: pd.DataFrame | None = None, *, eps: fl
     Returns
     -------
     PolynomialTurnpike
+        The distances, counts and fitted rate, with the reference law.
 
     Examples
     --------

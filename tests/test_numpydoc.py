@@ -2,7 +2,7 @@
 
 Every public object of ``stochtp`` (``stochtp.__all__``, less its modules and plain constants), every
 public method and property that stochtp's own classes define for them, and the public objects of the
-submodules users call (``__all__`` of each module of ``SUBMODULES``) pass numpydoc's checks ``CHECKS``.
+submodules users call (those of each module of ``SUBMODULES``) pass numpydoc's checks ``CHECKS``.
 ``docs/conf.py`` reports the same checks, with the same objects left out, while Sphinx builds the
 reference (``numpydoc_validation_checks``, ``numpydoc_validation_exclude``).
 """
@@ -30,7 +30,8 @@ ROOT = Path(__file__).resolve().parents[1]
 #: GL02 the closing quotes not on the line after the text.
 CHECKS = frozenset({"GL02", "GL08", "PR01", "PR02", "PR07", "PR08", "RT03", "SS05"})
 
-#: The submodules whose public objects (their ``__all__``) users call by their module's name.
+#: The submodules whose public objects users call by their module's name: the names of their
+#: ``__all__`` and every function and class they define under a name without a leading underscore.
 #: ``stochtp.plotting`` is left for later (its functions are being split into packages).
 SUBMODULES = ("examples", "checks", "metrics", "turnpike", "dissipativity", "paper", "mpc.polynomial")
 
@@ -84,7 +85,9 @@ def _public_objects():
         yield from emit(f"stochtp.{name}", obj)
     for module_name in SUBMODULES:
         module = importlib.import_module(f"stochtp.{module_name}")
-        for name in module.__all__:
+        defined = [name for name, obj in vars(module).items()
+                   if not name.startswith("_") and getattr(obj, "__module__", None) == module.__name__]
+        for name in dict.fromkeys([*module.__all__, *defined]):
             obj = getattr(module, name)
             if name in PENDING or not (inspect.isclass(obj) or inspect.isfunction(obj)):
                 continue
