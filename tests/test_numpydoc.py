@@ -130,7 +130,12 @@ def test_pending_names_are_those_of_the_files_being_rewritten():
 def _conf_value(name: str):
     tree = ast.parse((ROOT / "docs" / "conf.py").read_text(encoding="utf-8"))
     for node in tree.body:
-        targets = node.targets if isinstance(node, ast.Assign) else [node.target] if isinstance(node, ast.AnnAssign) else []
+        if isinstance(node, ast.Assign):
+            targets = node.targets
+        elif isinstance(node, ast.AnnAssign):
+            targets = [node.target]
+        else:
+            continue
         if any(isinstance(t, ast.Name) and t.id == name for t in targets):
             return ast.literal_eval(node.value)
     raise AssertionError(f"docs/conf.py does not set {name}")
