@@ -334,7 +334,7 @@ def main(argv=None) -> int:
     members = [get_member(n) for n in args.members] if args.members else subset(args.subset)
     if args.limit:
         members = members[:args.limit]
-    order = [m for m in ("riccati", "conic", "ipm", "ipm_exact", "structured", "auto") if m in args.methods]
+    order = [m for m in dict.fromkeys(("riccati", *METHODS)) if m in args.methods]
     rows: list[dict] = []
     w = Worker()
     t_start = time.perf_counter()
