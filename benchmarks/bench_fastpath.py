@@ -218,7 +218,7 @@ class Worker:
 
 def _call_timeout(method: str, limit: float, repeats: int) -> float:
     """How long a call may take before its worker is stopped: the limits of every run it can make."""
-    runs = {"conic": 3, "ipm": 3, "structured": 1.5, "auto": 5, "riccati": 1, "ipm_exact": 3}[method]
+    runs = {"conic": 3, "ipm": 3, "structured": 1.5, "auto": 5, "riccati": 1}[VARIANTS.get(method, (method,))[0]]
     return repeats * (runs * limit + 30.0) + 30.0
 
 
