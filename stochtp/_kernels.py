@@ -260,7 +260,7 @@ def green_pass(chat, c, d, B, Acl, G_inv, Sig, with_spread, forgotten, top):
 
 
 def newton_band(G_rows, H_rows, J, a, r12, r21, r22, b, e2, fixed, kl, ku, out):
-    """The Newton matrix of :class:`~stochtp.transcribe.structured._NewtonSystem`, its unknowns
+    """The Newton matrix of :class:`~stochtp.transcribe.structured.linalg.NewtonSystem`, its unknowns
     interleaved per output and each row divided by its largest entry, in LAPACK's band storage for
     ``gbtrf``.
 

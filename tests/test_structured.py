@@ -27,6 +27,12 @@ from hypothesis import strategies as hst
 import stochtp as st
 from stochtp.solve import structured_seconds
 from stochtp.transcribe import structured as S
+from stochtp.transcribe.structured import method as structured_method
+
+#: The Green's matrices kept to rounding (the closed forms' exactness); the method truncates them at
+#: ``StructuredOptions.forgotten`` for its Newton steps only.
+UNTRUNCATED = S.StructuredOptions.from_settings().replace(forgotten=1e-16)
+FORGOTTEN = S.StructuredOptions.from_settings().forgotten
 
 REL = 1e-7
 
@@ -51,17 +57,10 @@ def family():
 
 # -- the closed forms ---------------------------------------------------------------------------
 
-@pytest.fixture
-def untruncated(monkeypatch):
-    """The Green's matrices kept to rounding (the closed forms' exactness); the method truncates them
-    at ``_FORGOTTEN`` for its Newton steps only."""
-    monkeypatch.setattr(S, "_FORGOTTEN", 1e-16)
-
-
 @pytest.mark.parametrize("seed", [1, 2, 5, 9, 22])
-def test_variance_jacobian_equals_central_differences(seed, untruncated):
+def test_variance_jacobian_equals_central_differences(seed):
     problem, N, _ = random_problem(seed)
-    data = S.StructuredProblem(problem, N)
+    data = S.StructuredProblem(problem, N, options=UNTRUNCATED)
     rng = np.random.default_rng(seed)
     nu = rng.uniform(0.1, 2.0, data.p)
     H = S.variance_jacobian(data, nu)
@@ -139,7 +138,7 @@ def _dense_mean(problem, N, lifting, linear):
 
 
 @pytest.mark.parametrize("seed", [1, 3, 6, 10])
-def test_mean_response_equals_a_dense_kkt_solve(seed, monkeypatch):
+def test_mean_response_equals_a_dense_kkt_solve(seed):
     problem, N, _ = random_problem(seed)
     data = S.StructuredProblem(problem, N)
     shat = np.random.default_rng(seed).normal(size=data.p)
@@ -147,29 +146,27 @@ def test_mean_response_equals_a_dense_kkt_solve(seed, monkeypatch):
     y_dense = data.mean_outputs(x, u)
     size = max(1.0, np.abs(y_dense).max())
     # the truncated Green's matrix the Newton steps use is within its truncation of the response
-    assert np.abs(data.y0 - data.G @ shat - y_dense).max() <= 10 * S._FORGOTTEN * size
-    monkeypatch.setattr(S, "_FORGOTTEN", 1e-16)  # kept to rounding: the closed form itself
-    exact = S.StructuredProblem(problem, N)
+    assert np.abs(data.y0 - data.G @ shat - y_dense).max() <= 10 * FORGOTTEN * size
+    exact = S.StructuredProblem(problem, N, options=UNTRUNCATED)  # kept to rounding: the closed form itself
     assert np.allclose(exact.y0 - exact.G @ shat, y_dense, atol=1e-9 * size)
     xs, us = data.mean_trajectory(shat)
     assert np.allclose(xs, x, atol=1e-9 * max(1.0, np.abs(x).max()))
 
 
 @pytest.mark.parametrize("n,m,N", [(6, 2, 60), (10, 4, 100)])
-def test_the_truncated_variance_jacobian_is_within_its_truncation(n, m, N, monkeypatch):
-    """The Jacobian the Newton steps use, its columns dropped at √_FORGOTTEN, differs from the closed
-    form kept to rounding (itself checked against central differences above) by at most 10·_FORGOTTEN of
+def test_the_truncated_variance_jacobian_is_within_its_truncation(n, m, N):
+    """The Jacobian the Newton steps use, its columns dropped at √forgotten, differs from the closed
+    form kept to rounding (itself checked against central differences above) by at most 10·forgotten of
     √(H_ii H_jj) in every entry (measured: 3e-4 and 1.5e-4)."""
     problem = _bench_scale().scale_problem(n, m, 0)
     nu = np.random.default_rng(n).random(S.StructuredProblem(problem, N).p) * 0.1
     data = S.StructuredProblem(problem, N)
     H = data.variance_jacobian(*data.fluctuations(nu)[1:5])
-    monkeypatch.setattr(S, "_FORGOTTEN", 1e-16)
-    exact = S.StructuredProblem(problem, N)
+    exact = S.StructuredProblem(problem, N, options=UNTRUNCATED)
     H_exact = exact.variance_jacobian(*exact.fluctuations(nu)[1:5]).toarray()
     scale = np.sqrt(np.outer(np.abs(np.diag(H_exact)), np.abs(np.diag(H_exact))))
     assert H.band < exact.variance_jacobian(*exact.fluctuations(nu)[1:5]).band  # it does truncate
-    assert np.all(np.abs(H.toarray() - H_exact) <= 10 * 1e-3 * scale)
+    assert np.all(np.abs(H.toarray() - H_exact) <= 10 * FORGOTTEN * scale)
 
 
 @pytest.mark.parametrize("make,N", [
@@ -186,7 +183,7 @@ def test_the_closed_loops_memory_predicts_the_band_of_the_greens_matrix(make, N)
 
 
 @pytest.mark.parametrize("p,band,banded", [(40, 3, True), (40, 3, False), (60, 11, True), (7, 6, True)])
-def test_the_newton_system_in_band_storage_equals_a_dense_solve(p, band, banded, monkeypatch):
+def test_the_newton_system_in_band_storage_equals_a_dense_solve(p, band, banded):
     """The interleaved band factorisation against ``numpy.linalg.solve`` of the block matrix written
     out densely, on random symmetric band matrices with held rows; a second system written into the
     first one's band storage (as the iterates reuse it) solves as its own dense matrix."""
@@ -197,7 +194,6 @@ def test_the_newton_system_in_band_storage_equals_a_dense_solve(p, band, banded,
         X = rng.normal(size=(p, p))
         return np.where(offset <= band, X + X.T, 0.0)
 
-    monkeypatch.setattr(S, "_BAND_FRACTION", 10.0 if banded else 0.0)
     buffer = None
     for _ in range(2):
         G, H = band_matrix(), band_matrix()
@@ -209,8 +205,8 @@ def test_the_newton_system_in_band_storage_equals_a_dense_solve(p, band, banded,
         M[p + np.flatnonzero(fixed)] = 0.0
         M[p + np.flatnonzero(fixed), p + np.flatnonzero(fixed)] = 1.0
         rhs = rng.normal(size=2 * p)
-        newton = S._NewtonSystem(S.BandMatrix.from_dense(G, band), S.BandMatrix.from_dense(H, band), J, band,
-                                 a, r12, r21, r22, b, e2, fixed, buffer)
+        newton = S.NewtonSystem(S.BandMatrix.from_dense(G, band), S.BandMatrix.from_dense(H, band), J, band,
+                                a, r12, r21, r22, b, e2, fixed, buffer, band_fraction=10.0 if banded else 0.0)
         assert newton.banded is banded
         assert np.allclose(newton.solve(rhs), np.linalg.solve(M, rhs), rtol=1e-9, atol=1e-9)
         if banded:
@@ -347,13 +343,13 @@ def test_the_apex_rung_holds_runaway_inputs_at_their_apex(seed, monkeypatch):
     problem, N, _ = random_problem(seed)
     ref = st.solve(problem, N, method="conic")
     calls = []
-    original = S._ipm
+    original = structured_method.interior_point
 
-    def spy(data, options, record, start=None, forced=None, free_curvature=False):
-        calls.append(forced is not None)
-        return original(data, options, record, start, forced, free_curvature)
+    def spy(data, options, record, **run):
+        calls.append(run.get("forced") is not None)
+        return original(data, options, record, **run)
 
-    monkeypatch.setattr(S, "_ipm", spy)
+    monkeypatch.setattr(structured_method, "interior_point", spy)
     sol = st.solve(problem, N, method="structured")
     held = calls.index(True)  # the ladder's runs (the coarse and the plain first run, the line search) stall
     assert held >= 3 and not any(calls[:held]) and all(calls[held:])
@@ -362,21 +358,21 @@ def test_the_apex_rung_holds_runaway_inputs_at_their_apex(seed, monkeypatch):
 
 
 def test_where_the_coarse_first_run_fails_the_plain_run_starts_afresh(monkeypatch):
-    """The first run's Newton steps use Jacobians truncated at ``_FORGOTTEN_EARLY`` while far from
+    """The first run's Newton steps use Jacobians truncated at ``forgotten_early`` while far from
     feasible; where that run fails (here: made to), the next run is the plain one from the start, not from
     the coarse run's iterate, and it converges to conic's optimum."""
     problem, N, _ = random_problem(2)
     ref = st.solve(problem, N, method="conic")
     calls = []
-    original = S._ipm
+    original = structured_method.interior_point
 
-    def spy(data, options, record, start=None, forced=None, free_curvature=False):
-        calls.append((bool(options.get("coarse_start")), start is None))
-        if options.get("coarse_start"):
-            original(data, {**options, "max_iter": 3}, record, start, forced, free_curvature)  # raises
-        return original(data, options, record, start, forced, free_curvature)
+    def spy(data, options, record, **run):
+        calls.append((run.get("coarse_start", False), run.get("start") is None))
+        if run.get("coarse_start"):
+            original(data, options.replace(max_iter=3), record, **run)  # raises
+        return original(data, options, record, **run)
 
-    monkeypatch.setattr(S, "_ipm", spy)
+    monkeypatch.setattr(structured_method, "interior_point", spy)
     sol = st.solve(problem, N, method="structured")
     assert calls == [(True, True), (False, True)]
     assert _relerr(sol.cost, ref.cost) <= REL
@@ -390,13 +386,13 @@ def test_a_fresh_start_in_the_unweighted_curvature_solves_what_the_first_start_d
     problem, N, _ = random_problem(seed)
     ref = st.solve(problem, N, method="conic")
     calls = []
-    original = S._ipm
+    original = structured_method.interior_point
 
-    def spy(data, options, record, start=None, forced=None, free_curvature=False):
-        calls.append(free_curvature)
-        return original(data, options, record, start, forced, free_curvature)
+    def spy(data, options, record, **run):
+        calls.append(run.get("free_curvature", False))
+        return original(data, options, record, **run)
 
-    monkeypatch.setattr(S, "_ipm", spy)
+    monkeypatch.setattr(structured_method, "interior_point", spy)
     sol = st.solve(problem, N, method="structured")
     assert calls[-1] and not any(calls[:-1]) and len(calls) >= 3
     assert _relerr(sol.cost, ref.cost) <= REL
@@ -417,13 +413,13 @@ def test_the_gap_is_not_driven_below_what_the_certificate_needs(monkeypatch):
     the gap held at what the certificate needs it converges in one run of at most 20 iterations, to
     the conic optimum."""
     problem = _bench_scale().scale_problem(10, 4, 0)
-    runs, real = [], S._ipm
+    runs, real = [], structured_method.interior_point
 
     def spy(*args, **kwargs):
         runs.append(len(args[2]))
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(S, "_ipm", spy)
+    monkeypatch.setattr(structured_method, "interior_point", spy)
     sol = st.solve(problem, 20, method="structured")
     assert len(runs) == 1 and sol.stats.iterations <= 20
     ref = st.solve(problem, 20, method="conic")

@@ -7,6 +7,7 @@ import time
 
 import numpy as np
 
+from ..._threads import one_blas_thread
 from ...checks import basis_size
 from ...lifting import Lifting, lift
 from ...problem import StochasticLQ
@@ -58,11 +59,9 @@ def solve_ipm(problem: StochasticLQ, N: int, lifting: Lifting | None = None, *, 
     limit = options["max_seconds"]
     ipm_settings = IPMSettings(max_seconds=float(limit) if np.isfinite(limit) else None,
                                window_tol=float(options["ipm_window_tol"]))
-    from ..structured import _blas_controller
-
     # BLAS on one thread: the Schur complement's factorisation and the Riccati passes' small products,
     # which a second thread slows (and a loaded machine far more)
-    with _blas_controller().limit(limits=1, user_api="blas"):
+    with one_blas_thread():
         res = solve_socp(d, ipm_settings)
     if res.status == "PrimalInfeasible":
         from ..conic import ConicTranscription
