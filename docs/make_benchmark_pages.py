@@ -12,6 +12,7 @@ to run it alone::
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 from collections.abc import Callable, Iterable, Sequence
@@ -33,10 +34,22 @@ MACHINE = ("2 cores (KVM guest; CPU model in `/proc/cpuinfo`: Intel(R) Xeon(R) P
 PAGES: dict[str, tuple[str, Callable]] = {}
 
 
-def page(name: str, title: str):
-    def register(fn):
-        PAGES[name] = (title, fn)
-        return fn
+def page(name: str, title: str, *, command: str, sources: Sequence[str], intro: str,
+         needs: Sequence[str] | None = None):
+    """Register the writer of one page: its title, the header (``intro``, the ``command`` that writes its
+    results ``sources``, the machine) above the lines that ``body(results, plots)`` returns.  Where the
+    results it needs (``needs``, default the first of ``sources``) are missing, or ``body`` returns
+    ``None``, the page says so instead."""
+    def register(body: Callable[[Path, Plots], list[str] | None]) -> Callable[[Path, Plots], str]:
+        @functools.wraps(body)
+        def write(results: Path, plots: Plots) -> str:
+            lines = body(results, plots) if have(results, sources[:1] if needs is None else needs) else None
+            if lines is None:
+                return missing(title, command, sources, intro)
+            return "\n".join(header(title, command, sources, intro) + lines)
+
+        PAGES[name] = (title, write)
+        return write
     return register
 
 
@@ -175,13 +188,11 @@ ROBUST_INTRO = (
     "infeasible problem. Times are medians over the problems; the ratios are medians of the per-problem ratios.")
 
 
-@page("robust", "Robustness: every method on random problems")
-def robust_page(results: Path, plots: Plots) -> str:
-    title, command = PAGES["robust"][0], "python benchmarks/bench_robust.py"
-    if not have(results, ["robust_summary.csv"]):
-        return missing(title, command, ["robust_summary.csv"], ROBUST_INTRO)
+@page("robust", "Robustness: every method on random problems", command="python benchmarks/bench_robust.py",
+      sources=["robust.csv", "robust_summary.csv"], intro=ROBUST_INTRO, needs=["robust_summary.csv"])
+def robust_page(results: Path, plots: Plots) -> list[str] | None:
     summary = pd.read_csv(results / "robust_summary.csv")
-    lines = header(title, command, ["robust.csv", "robust_summary.csv"], ROBUST_INTRO)
+    lines: list[str] = []
     for N, grp in summary.groupby("N", sort=True):
         lines += [f"## N = {N}", ""]
         cols = ["method", "problems", "right", "wrongly_infeasible", "failed", "off", "median_s", "ratio_to_conic",
@@ -208,7 +219,7 @@ def robust_page(results: Path, plots: Plots) -> str:
                   "Input and position chance constraints (`tests/helpers/problems.py`), build + solve, median of 3 "
                   "(`python benchmarks/bench_robust.py --trial`, `results/robust_trial.csv`).", "",
                   table(trial, {"median time": seconds}), ""]
-    return "\n".join(lines)
+    return lines
 
 
 LONG_INTRO = (
@@ -220,13 +231,11 @@ LONG_INTRO = (
     "and steps, the size that the conic path's time is fitted against.")
 
 
-@page("long", "Long horizons: conic, moment and auto")
-def long_page(results: Path, plots: Plots) -> str:
-    title, command = PAGES["long"][0], "python benchmarks/bench_long.py"
-    if not have(results, ["long.csv"]):
-        return missing(title, command, ["long.csv", "long_fit.csv"], LONG_INTRO)
+@page("long", "Long horizons: conic, moment and auto", command="python benchmarks/bench_long.py",
+      sources=["long.csv", "long_fit.csv"], intro=LONG_INTRO)
+def long_page(results: Path, plots: Plots) -> list[str] | None:
     raw = pd.read_csv(results / "long.csv", keep_default_na=False, na_values=[""])
-    lines = header(title, command, ["long.csv", "long_fit.csv"], LONG_INTRO)
+    lines: list[str] = []
     agg = {"seconds": ("seconds", "median"), "runs": ("seconds", "size")}
     for col in ("outcome", "attempts", "cone_rows", "cost"):
         if col in raw.columns:
@@ -262,7 +271,7 @@ def long_page(results: Path, plots: Plots) -> str:
                   "A fit `seconds ≈ a · rows^p` over the solved conic runs (`stochtp.solve.CONIC_TIME` holds the "
                   "constants `auto` uses to predict the conic path's time):", "",
                   table(fit, {"a": lambda v: fmt(v, 3), "p": lambda v: fmt(v, 3)}), ""]
-    return "\n".join(lines)
+    return lines
 
 
 SCALE_INTRO = (
@@ -281,14 +290,11 @@ SCALE_INTRO = (
     "problem, whose size grows like N²·n·n_w. All rows are from one run of the whole grid.")
 
 
-@page("scale", "Scale: states and horizons")
-def scale_page(results: Path, plots: Plots) -> str:
-    title, command = PAGES["scale"][0], "python benchmarks/bench_scale.py"
-    sources = ["scale.csv", "scale_fit.csv"]
-    if not have(results, ["scale.csv"]):
-        return missing(title, command, sources, SCALE_INTRO)
+@page("scale", "Scale: states and horizons", command="python benchmarks/bench_scale.py",
+      sources=["scale.csv", "scale_fit.csv"], intro=SCALE_INTRO)
+def scale_page(results: Path, plots: Plots) -> list[str] | None:
     raw = pd.read_csv(results / "scale.csv", keep_default_na=False, na_values=[""])
-    lines = header(title, command, sources, SCALE_INTRO)
+    lines: list[str] = []
     raw["cell"] = [seconds(t) if o == "solved" else ("skipped" if o == "skipped" else f"{o}")
                    for t, o in zip(raw["seconds"], raw["outcome"])]
     for case, sub in raw.groupby("case", sort=False):
@@ -318,7 +324,7 @@ def scale_page(results: Path, plots: Plots) -> str:
         lines += ["## The reduced NLP by fatrop", "", FATROP_INTRO, "",
                   table(fat, {"build_s": lambda v: fmt(v, 3), "solve_s": lambda v: fmt(v, 3),
                               "cost": lambda v: f"{v:.10g}", "cost_vs_ipopt": lambda v: f"{v:.1e}"}), ""]
-    return "\n".join(lines)
+    return lines
 
 
 FATROP_INTRO = (
@@ -343,14 +349,12 @@ SOLVERS_INTRO = (
     "[Long horizons](long.md) and [Robustness](robust.md) for it.")
 
 
-@page("solvers", "Solution paths against peers")
-def solvers_page(results: Path, plots: Plots) -> str:
-    title, command = PAGES["solvers"][0], "python benchmarks/bench_solvers.py"
-    sources = ["solvers.csv", "solvers_summary.csv", "solvers_exponents.csv"]
-    if not have(results, ["solvers_summary.csv"]):
-        return missing(title, command, sources, SOLVERS_INTRO)
+@page("solvers", "Solution paths against peers", command="python benchmarks/bench_solvers.py",
+      sources=["solvers.csv", "solvers_summary.csv", "solvers_exponents.csv"], intro=SOLVERS_INTRO,
+      needs=["solvers_summary.csv"])
+def solvers_page(results: Path, plots: Plots) -> list[str] | None:
     summary = pd.read_csv(results / "solvers_summary.csv")
-    lines = header(title, command, sources, SOLVERS_INTRO)
+    lines: list[str] = []
     problems = sorted(summary["problem"].unique())
     fig, axes = _figure(len(problems), width=3.0)
     for ax, name in zip(axes, problems):
@@ -376,7 +380,7 @@ def solvers_page(results: Path, plots: Plots) -> str:
         lines += ["## Growth with the horizon", "",
                   "Fitted exponent `p` of wall time ∝ N^p (N ≥ 40; `—` where the series is too short):", "",
                   table(wide, {c: (lambda v: fmt(v, 2)) for c in wide.columns if c != "path"}), ""]
-    return "\n".join(lines)
+    return lines
 
 
 STATES_INTRO = (
@@ -386,11 +390,9 @@ STATES_INTRO = (
     "PCE path (`pce`). Median of 3 runs of build + solve.")
 
 
-@page("states", "Growth with the number of states")
-def states_page(results: Path, plots: Plots) -> str:
-    title, command = PAGES["states"][0], "python benchmarks/bench_states.py"
-    if not have(results, ["states.csv"]):
-        return missing(title, command, ["states.csv"], STATES_INTRO)
+@page("states", "Growth with the number of states", command="python benchmarks/bench_states.py",
+      sources=["states.csv"], intro=STATES_INTRO)
+def states_page(results: Path, plots: Plots) -> list[str] | None:
     raw = pd.read_csv(results / "states.csv")
     med = raw.groupby(["n", "m", "method", "N"]).agg(seconds=("seconds", "median"),
                                                      iterations=("iterations", "median")).reset_index()
@@ -399,9 +401,9 @@ def states_page(results: Path, plots: Plots) -> str:
     order = sorted(wide.columns, key=lambda c: (c.split()[0], int(c.split()[-1])))
     wide = wide[order].reset_index()
     wide.columns.name = None
-    lines = header(title, command, ["states.csv"], STATES_INTRO)
+    lines: list[str] = []
     lines += [table(wide, {c: seconds for c in wide.columns if c not in ("n", "m")}), ""]
-    return "\n".join(lines)
+    return lines
 
 
 WARM_INTRO = (
@@ -411,18 +413,16 @@ WARM_INTRO = (
     "`warm_start_init_point` and a small `mu_init`. Medians of 3 runs.")
 
 
-@page("warm_start", "Warm starts across horizons")
-def warm_start_page(results: Path, plots: Plots) -> str:
-    title, command = PAGES["warm_start"][0], "python benchmarks/bench_warm_start.py"
-    if not have(results, ["warm_start.csv"]):
-        return missing(title, command, ["warm_start.csv"], WARM_INTRO)
+@page("warm_start", "Warm starts across horizons", command="python benchmarks/bench_warm_start.py",
+      sources=["warm_start.csv"], intro=WARM_INTRO)
+def warm_start_page(results: Path, plots: Plots) -> list[str] | None:
     raw = pd.read_csv(results / "warm_start.csv")
     med = (raw.groupby(["problem", "from_N", "N", "start"], sort=False)
            .agg(wall=("wall_s", "median"), iterations=("iterations", "median"), status=("status", "first"))
            .reset_index().rename(columns={"from_N": "from N", "wall": "wall time"}))
-    lines = header(title, command, ["warm_start.csv"], WARM_INTRO)
+    lines: list[str] = []
     lines += [table(med, {"wall time": seconds}), ""]
-    return "\n".join(lines)
+    return lines
 
 
 MPC_INTRO = (
@@ -438,13 +438,11 @@ _PER_STEP = [("rebuild_s", "rebuild the NLP every step (baseline)"),
              ("explicit_batched_s", "explicit screening, per run of a batch of runs in lockstep")]
 
 
-@page("mpc", "Closed-loop MPC")
-def mpc_page(results: Path, plots: Plots) -> str:
-    title, command = PAGES["mpc"][0], "python benchmarks/bench_mpc.py"
-    if not have(results, ["bench_mpc.json"]):
-        return missing(title, command, ["bench_mpc.json"], MPC_INTRO)
+@page("mpc", "Closed-loop MPC", command="python benchmarks/bench_mpc.py",
+      sources=["bench_mpc.json"], intro=MPC_INTRO)
+def mpc_page(results: Path, plots: Plots) -> list[str] | None:
     data = json.loads((results / "bench_mpc.json").read_text())
-    lines = header(title, command, ["bench_mpc.json"], MPC_INTRO)
+    lines: list[str] = []
     per = data.get("per_step", {})
     base = per.get("rebuild_s")
     rows = []
@@ -481,7 +479,7 @@ def mpc_page(results: Path, plots: Plots) -> str:
                   "certified-infeasible steps softened (`python benchmarks/bench_mpc_msd.py`, "
                   "`results/mpc_msd.csv`; the wall time of the call, worker start included).", "",
                   table(msd, {"wall": seconds, "median step": seconds}), ""]
-    return "\n".join(lines)
+    return lines
 
 
 FASTPATH_INTRO = (
@@ -545,16 +543,20 @@ def _fastpath_tables(raw: pd.DataFrame, summary: pd.DataFrame) -> list[str]:
     return lines
 
 
-@page("fastpath", "The fast path on the test family")
-def fastpath_page(results: Path, plots: Plots) -> str:
-    title, command = PAGES["fastpath"][0], "python benchmarks/bench_fastpath.py"
-    named = (("fastpath", "Small members"), ("fastpath_medium", "Medium members"),
-             ("fastpath_n10_N400", "n = 10, N = 400"), ("fastpath_before", "Before the rewrite"))
-    sources = [f"{name}{end}" for name, _ in named for end in (".csv", "_summary.csv")]
+#: The runs of ``bench_fastpath.py``: results name and section title.
+_FASTPATH_RUNS = (("fastpath", "Small members"), ("fastpath_medium", "Medium members"),
+                  ("fastpath_n10_N400", "n = 10, N = 400"), ("fastpath_before", "Before the rewrite"))
+
+
+@page("fastpath", "The fast path on the test family", command="python benchmarks/bench_fastpath.py",
+      sources=[f"{name}{end}" for name, _ in _FASTPATH_RUNS for end in (".csv", "_summary.csv")],
+      intro=FASTPATH_INTRO, needs=())
+def fastpath_page(results: Path, plots: Plots) -> list[str] | None:
+    named = _FASTPATH_RUNS
     runs = [(name, label) for name, label in named if have(results, [f"{name}_summary.csv"])]
     if not runs:
-        return missing(title, command, sources, FASTPATH_INTRO)
-    lines = header(title, command, sources, FASTPATH_INTRO)
+        return None
+    lines: list[str] = []
     if have(results, ["family.csv"]):
         fam = pd.read_csv(results / "family.csv", keep_default_na=False)
         fam["feasible"] = fam["feasible"].replace({"": "unknown"})
@@ -574,7 +576,7 @@ def fastpath_page(results: Path, plots: Plots) -> str:
             where = f" on the {', '.join(sorted(raw['size'].unique()))} members ({raw['member'].nunique()})"
         lines += [f"## {label}", "", f"`results/{name}_summary.csv`{where}:", ""]
         lines += _fastpath_tables(raw, summary)
-    return "\n".join(lines)
+    return lines
 
 
 STARTUP_INTRO = (
@@ -586,24 +588,22 @@ STARTUP_INTRO = (
     "whole process, the solve cases the solve call alone (`process` is the whole process).")
 
 
-@page("startup", "Startup: imports and the first solve")
-def startup_page(results: Path, plots: Plots) -> str:
-    title, command = PAGES["startup"][0], "python benchmarks/bench_startup.py"
-    if not have(results, ["startup.csv"]):
-        return missing(title, command, ["startup.csv"], STARTUP_INTRO)
+@page("startup", "Startup: imports and the first solve", command="python benchmarks/bench_startup.py",
+      sources=["startup.csv"], intro=STARTUP_INTRO)
+def startup_page(results: Path, plots: Plots) -> list[str] | None:
     raw = pd.read_csv(results / "startup.csv")
     frame = raw.rename(columns={"seconds": "median", "min_s": "min", "max_s": "max",
                                 "process_s": "process", "peak_mb": "peak MB", "over_baseline_s": "over baseline",
                                 "announced": "compiles announced"})
     frame = frame[["what", "median", "min", "max", "over baseline", "process", "peak MB", "repeats",
                    "compiles announced"]]
-    lines = header(title, command, ["startup.csv"], STARTUP_INTRO)
+    lines: list[str] = []
     def signed(v) -> str:
         return seconds(v) if v is None or not np.isfinite(v) else ("+" if v >= 0 else "−") + seconds(abs(v))
 
     lines += [table(frame, {c: seconds for c in ("median", "min", "max", "process")}
                     | {"over baseline": signed, "peak MB": lambda v: fmt(v, 3)}), ""]
-    return "\n".join(lines)
+    return lines
 
 
 # -- driver -------------------------------------------------------------------------------------
