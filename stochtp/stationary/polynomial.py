@@ -131,11 +131,11 @@ def _check_size(problem: PolynomialOCP, K: int, fraction: float) -> None:
     """Guard the size of the one step pattern the stationary NLP builds (the estimate of
     :func:`~stochtp.transcribe.galerkin.check_size` for the pattern ``(K, K)`` alone)."""
     from ..checks import _physical_memory
-    from ..transcribe.galerkin import BYTES_PER_TERM, MAX_TERMS, _products
+    from ..transcribe.galerkin.chaos import BYTES_PER_TERM, MAX_TERMS, product_count
 
     L = int(problem.basis_sizes(K)[-1])
     Lw = L * (1 + len(problem.w.germs))  # the current noise's germs enter the step too
-    products = _products(problem.f_function) + _products(problem.stage_function)
+    products = product_count(problem.f_function) + product_count(problem.stage_function)
     terms = float(max(products, 1) * Lw * Lw * (1 + problem.degree))
     need = BYTES_PER_TERM * terms + 8.0 * (problem.n + problem.m) * L
     have = fraction * _physical_memory()
