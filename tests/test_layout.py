@@ -154,6 +154,17 @@ def test_the_subpackages_are_read():
     assert {"stochtp.stationary.pair", "stochtp.mpc.runner", "stochtp.lq", "stochtp.metrics"} <= set(top)
     assert "stochtp.stationary.cone_program" in top["stochtp.stationary.pair"]
     assert "stochtp.transcribe.galerkin" in lazy["stochtp.solve"]  # a function-level import is seen
+    assert {"stochtp.transcribe.structured.ipm", "stochtp.transcribe.galerkin.chaos",
+            "stochtp.plotting.trajectories"} <= set(top)
+
+
+def test_the_methods_share_only_what_lies_below_them():
+    """The conic interior-point method and the structured one share the BLAS thread limit
+    (``stochtp._threads``), not each other's modules."""
+    every = _every_import(PACKAGE)
+    assert "stochtp._threads" in every["stochtp.transcribe.socp.method"]
+    assert not _reaches(every, "stochtp.transcribe.socp", "stochtp.transcribe.structured")
+    assert not _reaches(every, "stochtp.transcribe.structured", "stochtp.transcribe.socp")
 
 
 def test_no_import_points_up():
