@@ -32,6 +32,9 @@ from .options import StructuredOptions
 
 __all__ = ["Iterate", "Direction", "Failure", "interior_point"]
 
+#: The floor of a divisor: keeps a ratio finite where its denominator vanishes (not a tunable).
+_TINY = 1e-300
+
 
 @dataclass
 class Iterate:
@@ -106,7 +109,7 @@ def interior_point(data: StructuredProblem, options: StructuredOptions, record: 
     line_search = o.line_search
     dd = data.d[data.row]
     has_u = np.any(dd != 0, axis=1)
-    dnorm2 = np.maximum((dd ** 2).sum(1), 1e-300)
+    dnorm2 = np.maximum((dd ** 2).sum(1), _TINY)
     kk = np.minimum(data.step, data.N - 1)
 
     def outputs_of(side_values):  # Σ over the sides of each output
@@ -147,7 +150,7 @@ def interior_point(data: StructuredProblem, options: StructuredOptions, record: 
     v, K, Acl, G, Sig, _ = data.fluctuations(nu)
     w[fixed] = 0.0
     t = np.sqrt(np.maximum(v, 0.0) + w)
-    mu = (2 * nu * t / np.maximum(lam_sum, 1e-300))[so]
+    mu = (2 * nu * t / np.maximum(lam_sum, _TINY))[so]
     mu = np.maximum(mu, o.min_multiplier_fraction * max(float(mu.max()), o.min_multiplier))
     z = np.maximum(bhat - sg * data.y0[so] - lam_s * t[so], floor)
     if start is not None:  # a restart from an earlier run's least infeasible iterate
@@ -189,12 +192,12 @@ def interior_point(data: StructuredProblem, options: StructuredOptions, record: 
             raise Failure("TimeLimit", f"stopped at its time limit at iteration {it} "
                           f"(Settings.structured['max_seconds'] = {o.max_seconds})")
         dGd = np.einsum("pi,pij,pj->p", dd, G[kk], dd)
-        apex = has_u & (nu * dnorm2 ** 2 > switch * np.maximum(dGd, 1e-300)) & ~fixed
+        apex = has_u & (nu * dnorm2 ** 2 > switch * np.maximum(dGd, _TINY)) & ~fixed
         state, r1, r3, _ = residuals(Iterate(mu, z, w, nu, apex), 0.0)
         gap = (mu @ z + nu @ w) / (ps + p)
         res = max(float(np.abs(r1).max()), float(np.abs(r3).max()))
         if it == 0:
-            gap0, res0 = gap, max(res, 1e-300)
+            gap0, res0 = gap, max(res, _TINY)
             # the complementarity the certificate needs, with digits to spare (options.gap_floor)
             start_cost = abs(primal_dual(data, mu, nu)[0])
             cost_scale = max(1.0, start_cost) if np.isfinite(start_cost) else 1.0
@@ -207,7 +210,7 @@ def interior_point(data: StructuredProblem, options: StructuredOptions, record: 
         y_now = state[-1]
         size = bound_size.copy()
         np.maximum.at(size, data.row, np.maximum(np.abs(y_now), lam * t))
-        infeasibility = max(float((r1 / np.maximum(size[data.row[so]], 1e-300)).max()), 0.0)
+        infeasibility = max(float((r1 / np.maximum(size[data.row[so]], _TINY)).max()), 0.0)
         certified = np.inf
         if infeasibility <= o.certify_below * tol:
             cost, bound = primal_dual(data, mu, nu)
@@ -291,7 +294,7 @@ def interior_point(data: StructuredProblem, options: StructuredOptions, record: 
             return min(a, _step_to_boundary(om[apex], dth[apex]) if apex.any() else 1.0)
 
         def weights_at(a, dth):
-            return np.where(apex, 1.0 / np.maximum(om + a * dth, 1e-300), nu + a * dth)
+            return np.where(apex, 1.0 / np.maximum(om + a * dth, _TINY), nu + a * dth)
 
         try:
             affine = direction(mu * z, 0.0, 0.0)  # the predictor
