@@ -59,7 +59,7 @@ class StructuredOptions:
 
     # -- the start ---------------------------------------------------------------------------------
     #: The start's std bounds: this factor times the unconstrained stds, plus ``start_std_offset`` times
-    #: ``1 + `` the largest of them.
+    #: one plus the largest of them.
     start_std_factor: float = 1.05
     start_std_offset: float = 1e-6
     #: The least cone slack ``w = t² − v``, as a fraction of ``t²`` (the start keeps it positive).
