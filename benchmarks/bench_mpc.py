@@ -105,7 +105,7 @@ def per_step(states: int, seed: int = 0) -> dict:
     _ExplicitMap(nlp.explicit_screen(), nlp.problem)
     explicit_setup = time.perf_counter() - t0
     labels = ["rebuild", "resolve_solve", "resolve_transcription", "resolve_moment", "explicit"]
-    return {"cpu_s": dict(zip(labels, cpu.values())), "states": states, "rebuild_s": rebuild, "resolve_solve_s": resolve,
+    return {"cpu_s": dict(zip(labels, cpu.values(), strict=True)), "states": states, "rebuild_s": rebuild, "resolve_solve_s": resolve,
             "resolve_transcription_s": resolve_transcription, "resolve_moment_s": moment,
             "speedup_moment": rebuild / moment, "explicit_s": explicit, "explicit_batched_s": explicit_batched,
             "explicit_setup_s": explicit_setup, "speedup_resolve": rebuild / resolve,

@@ -373,7 +373,7 @@ def main(argv: list[str]) -> pd.DataFrame:
     for _ in range(REPEATS):  # interleaved: both formulations see the same load of the machine
         for formulation in runs:
             runs[formulation].append(fresh(formulation, 100, 2, 10))
-    for formulation, done in runs.items():
+    for done in runs.values():
         rows.append(summarise(done, "headline"))
         print(pd.DataFrame(rows[-1:]).to_string(index=False), flush=True)
     if "--quick" not in argv:

@@ -187,7 +187,7 @@ def write(rows: list[dict]) -> pd.DataFrame:
     df = pd.DataFrame(rows)
     ric = df[df.method == "riccati"].set_index(["case", "n", "m", "N"])["seconds"]
     df["ratio_to_riccati"] = [s / ric.get((c, n, m, N), np.nan) for c, n, m, N, s in
-                              zip(df.case, df.n, df.m, df.N, df.seconds)]
+                              zip(df.case, df.n, df.m, df.N, df.seconds, strict=True)]
     RESULTS.mkdir(exist_ok=True)
     df.to_csv(RESULTS / "scale.csv", index=False)
     return df

@@ -405,7 +405,7 @@ def main(argv=None) -> None:
     ref_cost = med[med["path"] == "pce"].set_index(["problem", "N"])["cost"]
     med["cost_rel_diff_vs_pce"] = [
         abs(c - ref_cost.get((p, n), np.nan)) / max(1.0, abs(ref_cost.get((p, n), np.nan)))
-        for p, n, c in zip(med["problem"], med["N"], med["cost"])]
+        for p, n, c in zip(med["problem"], med["N"], med["cost"], strict=True)]
     wide = med.pivot_table(index=["problem", "N"], columns="path", values="seconds")
     for peer in ("opti", "opti_full", "cvxpy"):
         if peer in wide and "pce" in wide:
@@ -469,7 +469,7 @@ def markdown_table(med: pd.DataFrame) -> str:
         if not secs:
             continue
 
-        def ratio(a, b):
+        def ratio(a, b, secs=secs, cpus=cpus):
             if a not in secs or b not in secs:
                 return "—"
             return f"{secs[a] / secs[b]:.1f}× ({cpus[a] / cpus[b]:.1f}×)"
@@ -505,7 +505,7 @@ def plot(med: pd.DataFrame, path: Path) -> None:
 
     probs = [p for p in ("cstr_variance", "cstr_chance", "scalar_noise") if p in set(med["problem"])]
     fig, axes = plt.subplots(1, len(probs), figsize=(5 * len(probs), 4), squeeze=False)
-    for ax, prob in zip(axes[0], probs):
+    for ax, prob in zip(axes[0], probs, strict=True):
         for i, (pth, d) in enumerate(med[med["problem"] == prob].groupby("path")):
             ax.loglog(d["N"], d["seconds"], "o-", label=pth, ms=3, color=COLORS.get(pth, f"C{i}"))
         ax.set_title(prob)

@@ -115,7 +115,7 @@ def main(argv: list[str] | None = None) -> int:
                .reset_index())
     base_s = float(summary.loc[summary["case"] == "baseline", "seconds"].iloc[0])
     summary["over_baseline_s"] = [s - base_s if c in ("import", "import_all", "help") else float("nan")
-                                  for c, s in zip(summary["case"], summary["seconds"])]
+                                  for c, s in zip(summary["case"], summary["seconds"], strict=True)]
     args.out.parent.mkdir(parents=True, exist_ok=True)
     summary.to_csv(args.out, index=False)
     print(summary.to_string(index=False))

@@ -43,9 +43,9 @@ def splice(sol: st.Solution, N: int) -> tuple[np.ndarray, np.ndarray]:
     P, src = sol.problem, sol.lifting
     Np, shift, middle = src.N, N - src.N, src.N // 2
     lf = lift(P, N)
-    index = {(int(t), int(c), int(d)): b for b, (t, c, d) in enumerate(zip(src.time, src.component, src.degree))}
+    index = {(int(t), int(c), int(d)): b for b, (t, c, d) in enumerate(zip(src.time, src.component, src.degree, strict=True))}
     X, U = np.zeros((N + 1, P.n, lf.L)), np.zeros((N, P.m, lf.L))
-    for b, (t, c, d) in enumerate(zip(lf.time, lf.component, lf.degree)):
+    for b, (t, c, d) in enumerate(zip(lf.time, lf.component, lf.degree, strict=True)):
         for k in range(N + 1):
             ks, ts = (k, int(t)) if k <= middle else (k - shift, int(t) if t < middle else int(t) - shift)
             bs = index.get((ts, int(c), int(d)))

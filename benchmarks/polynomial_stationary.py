@@ -42,7 +42,7 @@ def run() -> pd.DataFrame:
             for r in s.moments.itertuples():
                 row[f"{r.variable}_mean"] = r.mean
                 row[f"{r.variable}_variance"] = r.variance
-            for name, t in zip(s.problem.state_names, s.truncation):
+            for name, t in zip(s.problem.state_names, s.truncation, strict=True):
                 row[f"truncation_{name}"] = float(t)
             row.update({"iterations": s.stats["iterations"], "build_s": s.stats["build_s"],
                         "solve_s": s.stats["solve_s"]})

@@ -80,7 +80,7 @@ def table(frame: pd.DataFrame, formats: dict[str, Callable] | None = None) -> st
     cols = [str(c) for c in frame.columns]
     lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     for row in frame.itertuples(index=False):
-        cells = [formats.get(c, fmt)(v) for c, v in zip(cols, row)]
+        cells = [formats.get(c, fmt)(v) for c, v in zip(cols, row, strict=True)]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -195,7 +195,7 @@ def robust_page(results: Path, plots: Plots) -> str:
         if {"kind", "method", "verdict"} <= set(raw.columns):
             right = (raw.assign(right=raw["verdict"].eq("right"))
                      .groupby(["kind", "method"])["right"].agg(["sum", "count"]).reset_index())
-            right["cell"] = [f"{int(s)} / {int(c)}" for s, c in zip(right["sum"], right["count"])]
+            right["cell"] = [f"{int(s)} / {int(c)}" for s, c in zip(right["sum"], right["count"], strict=True)]
             wide = right.pivot(index="kind", columns="method", values="cell").reset_index()
             wide.columns.name = None
             lines += ["## Right answers by kind of bound", "",
@@ -234,7 +234,7 @@ def long_page(results: Path, plots: Plots) -> str:
     med = raw.groupby(["problem", "N", "method"], sort=True).agg(**agg).reset_index()
     problems = sorted(med["problem"].unique())
     fig, axes = _figure(len(problems))
-    for ax, name in zip(axes, problems):
+    for ax, name in zip(axes, problems, strict=True):
         sub = med[med["problem"] == name]
         if "outcome" in sub:
             sub = sub[sub["outcome"] == "solved"]
@@ -243,7 +243,7 @@ def long_page(results: Path, plots: Plots) -> str:
     for name in problems:
         sub = med[med["problem"] == name].copy()
         ok = sub["outcome"].eq("solved") if "outcome" in sub else pd.Series(True, index=sub.index)
-        sub["cell"] = [seconds(t) if good else f"{seconds(t)} (no solution)" for t, good in zip(sub["seconds"], ok)]
+        sub["cell"] = [seconds(t) if good else f"{seconds(t)} (no solution)" for t, good in zip(sub["seconds"], ok, strict=True)]
         wide = sub.pivot(index="N", columns="method", values="cell")
         wide.columns = [f"{c}" for c in wide.columns]
         wide = wide.reset_index()
@@ -290,7 +290,7 @@ def scale_page(results: Path, plots: Plots) -> str:
     raw = pd.read_csv(results / "scale.csv", keep_default_na=False, na_values=[""])
     lines = header(title, command, sources, SCALE_INTRO)
     raw["cell"] = [seconds(t) if o == "solved" else ("skipped" if o == "skipped" else f"{o}")
-                   for t, o in zip(raw["seconds"], raw["outcome"])]
+                   for t, o in zip(raw["seconds"], raw["outcome"], strict=True)]
     for case, sub in raw.groupby("case", sort=False):
         wide = sub.pivot_table(index=["n", "m", "N"], columns="method", values="cell", aggfunc="first")
         wide = wide.reset_index()
@@ -353,7 +353,7 @@ def solvers_page(results: Path, plots: Plots) -> str:
     lines = header(title, command, sources, SOLVERS_INTRO)
     problems = sorted(summary["problem"].unique())
     fig, axes = _figure(len(problems), width=3.0)
-    for ax, name in zip(axes, problems):
+    for ax, name in zip(axes, problems, strict=True):
         _loglog(ax, summary[summary["problem"] == name], "N", "seconds", "path", name, "wall seconds",
                 colors=_colors(summary["path"]))
     lines += [f"![build + solve time against N]({plots.save(fig, 'solvers_time.png')})", ""]
@@ -394,7 +394,7 @@ def states_page(results: Path, plots: Plots) -> str:
     raw = pd.read_csv(results / "states.csv")
     med = raw.groupby(["n", "m", "method", "N"]).agg(seconds=("seconds", "median"),
                                                      iterations=("iterations", "median")).reset_index()
-    med["column"] = [f"{m} N = {N}" for m, N in zip(med["method"], med["N"])]
+    med["column"] = [f"{m} N = {N}" for m, N in zip(med["method"], med["N"], strict=True)]
     wide = med.pivot(index=["n", "m"], columns="column", values="seconds")
     order = sorted(wide.columns, key=lambda c: (c.split()[0], int(c.split()[-1])))
     wide = wide[order].reset_index()

@@ -418,7 +418,7 @@ problem"""),
         "both = sol.moments.merge(mc, on=['k', 'variable'], suffixes=('_pce', '_mc'))\n"
         "both['z_mean'] = (both['mean_pce'] - both['mean_mc']) / np.sqrt(both['variance_mc'] / runs)\n"
         "fig, axes = plt.subplots(1, 3, figsize=(12, 3))\n"
-        "for ax, var in zip(axes, ['x1', 'x2', 'u']):\n"
+        "for ax, var in zip(axes, ['x1', 'x2', 'u'], strict=True):\n"
         "    g = both[both['variable'] == var]\n"
         "    se = 2 * np.sqrt(g['variance_mc'] / runs)\n"
         "    ax.fill_between(g['k'], g['mean_mc'] - se, g['mean_mc'] + se, alpha=0.3, label='Monte Carlo ± 2 se')\n"

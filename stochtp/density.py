@@ -118,7 +118,7 @@ class ScalarChaos:
     def _terms(self) -> list[tuple[Family, np.ndarray]]:
         """Germs that enter (nonzero coefficients), trailing zero degrees dropped."""
         out = []
-        for f, c in zip(self.families, self.coefficients):
+        for f, c in zip(self.families, self.coefficients, strict=True):
             nz = np.flatnonzero(c)
             if nz.size:
                 out.append((f, c[:nz[-1] + 1]))

@@ -200,7 +200,7 @@ def _lyapunov_augmentation(M: np.ndarray, A: np.ndarray, B: np.ndarray) -> np.nd
             raise SolveError(f"the storage's semidefinite program ended with Clarabel status {res.status}",
                              status=res.status)
         x = res.x
-        return sum(xi * E for xi, E in zip(x[:p], basis)), float(x[-1])
+        return sum(xi * E for xi, E in zip(x[:p], basis, strict=True)), float(x[-1])
 
     q = np.zeros(p + 1)
     q[-1] = -1.0

@@ -410,7 +410,7 @@ class VectorChaos:
         """Realisations ``(size, dimension)`` at the given germ values (one array per germ)."""
         size = np.shape(germ_values[0])[0] if germ_values else 1
         out = np.tile(self.mean, (size, 1))
-        for g, z in zip(self.germs, germ_values):
+        for g, z in zip(self.germs, germ_values, strict=True):
             out += g.family.evaluate(g.degree, z)[:, 1:] @ g.coefficients.T
         return out
 

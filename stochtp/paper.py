@@ -482,7 +482,7 @@ def turnpike_distance_figure(distance: pd.DataFrame, eps: dict[str, float]) -> F
     with mpl.rc_context(plotting.STYLE):
         fig = Figure(figsize=(plotting.WIDTH, 2.9), layout="constrained")
         axes = fig.subplots(1, len(eps), squeeze=False)[0]
-        for i, (ax, name) in enumerate(zip(axes, eps)):
+        for i, (ax, name) in enumerate(zip(axes, eps, strict=True)):
             d = distance[distance["example"] == name]
             plotting.turnpike_distance(d, eps=eps[name], ax=ax,
                                        ylabel="moment distance to the stationary pair" if i == 0 else "")

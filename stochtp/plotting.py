@@ -243,7 +243,7 @@ def horizon_trajectories(frame: pd.DataFrame, variables: Sequence[str] | None = 
     with mpl.rc_context(STYLE):
         fig = _figure(fig, WIDTH, 2.4)
         axes = fig.subplots(1, len(variables), sharex=True, squeeze=False)[0]
-        for ax, var in zip(axes, variables):
+        for ax, var in zip(axes, variables, strict=True):
             sub = frame[frame["variable"] == var]
             for N, g in sub.groupby("N"):
                 ax.plot(g["k"], g[value], color=colours[int(N)], marker=".", ms=3)
@@ -568,7 +568,7 @@ def pdf_ridges(samples: pd.DataFrame, pdfs: pd.DataFrame, variables: Sequence[st
     with mpl.rc_context(STYLE):
         fig = _figure(fig, WIDTH if len(variables) > 1 else WIDTH / 2, 3.2)
         axes = fig.subplots(1, len(variables), squeeze=False)[0]
-        for ax, var in zip(axes, variables):
+        for ax, var in zip(axes, variables, strict=True):
             P = pdfs[(pdfs["variable"] == var) & pdfs["k"].isin(steps)]
             S = samples[(samples["variable"] == var) & samples["k"].isin(steps)]
             lo, hi = np.percentile(S["value"], [0.05, 99.95])
@@ -639,7 +639,7 @@ def fixed_noise(frame: pd.DataFrame, variables: Sequence[str] | None = None, *,
     with mpl.rc_context(STYLE):
         fig = _figure(fig, WIDTH, 2.5)
         axes = fig.subplots(1, len(variables), sharex=True, squeeze=False)[0]
-        for ax, var in zip(axes, variables):
+        for ax, var in zip(axes, variables, strict=True):
             sub = frame[frame["variable"] == var]
             # longest horizon first, so that the shorter ones, which end earlier, stay visible on top
             for (N, run), g in sorted(sub.groupby(["N", "run"]), key=lambda item: -item[0][0]):

@@ -84,7 +84,7 @@ def _resolve_row(owner, n: int, m: int, state_names, input_names, argname: str):
 
 def _output_label(c, d, state_names, input_names) -> str:
     text = ""
-    for coef, name in [*zip(c, state_names), *zip(d, input_names)]:
+    for coef, name in [*zip(c, state_names, strict=True), *zip(d, input_names, strict=True)]:
         if coef == 0:
             continue
         sign = "-" if coef < 0 else "+"

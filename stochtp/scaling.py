@@ -105,7 +105,7 @@ def _scaled_x0(x0_input, factors: np.ndarray, n: int):
     if isinstance(x0_input, MultivariateNormal):
         return MultivariateNormal(x0_input.mean * factors, x0_input.cov * np.outer(factors, factors))
     items = [x0_input] if (n == 1 and isinstance(x0_input, (Distribution, int, float))) else list(x0_input)
-    out = [_scaled_distribution(d, f) for d, f in zip(items, factors)]
+    out = [_scaled_distribution(d, f) for d, f in zip(items, factors, strict=True)]
     return None if any(o is None for o in out) else out
 
 
@@ -180,7 +180,7 @@ def _build(problem: StochasticLQ, settings: Settings, solver: str | None) -> Sca
         return Scaling(np.ones(P.n), np.ones(P.m), 1.0, None)
     Dx, Du, iDx = np.diag(sx), np.diag(su), np.diag(1.0 / sx)
     chance = []
-    for row, rho in zip(P.chance_rows, rows_scale):
+    for row, rho in zip(P.chance_rows, rows_scale, strict=True):
         chance.append(Chance(c=sx * row.c / rho, d=su * row.d / rho,
                              lower=None if row.lower is None else row.lower / rho,
                              upper=None if row.upper is None else row.upper / rho,

@@ -589,7 +589,7 @@ def _germs_of(vc: VectorChaos, source, value: np.ndarray, argname: str) -> list[
             raise ProblemError(f"{argname}: the realisation {value} is outside the support of the "
                                "distribution's chaos")
         out = []
-        for g, ps in zip(vc.germs, psi):
+        for g, ps in zip(vc.germs, psi, strict=True):
             germ = g.family.germ
             out.append(float(germ.mean() + germ.std() * ps))
             lo, hi = g.family.support

@@ -295,7 +295,7 @@ def solve(problem: StochasticLQ, N: int, *, method: str = "auto", settings: Sett
                 attempts[-1] = dataclasses.replace(attempts[-1], outcome="infeasible_claim")
                 continue
             _certify(problem, N, lifting, run, attempts, exc, hard=hard, t_start=t_start, limit=limit)
-            raise AssertionError("unreachable")  # _certify always raises
+            raise AssertionError("unreachable") from exc  # _certify always raises
         except SolveError as exc:
             if attempts[-1].outcome == "time_limit":
                 raise _out_of_time(N, limit, time.perf_counter() - t_start, attempts) from exc

@@ -109,7 +109,7 @@ def grid_points(grid: Mapping[str, Sequence[Any]] | None) -> list[dict[str, Any]
         if len(set(map(repr, vals))) != len(vals):
             raise ProblemError(f"grid[{name!r}]: values must be distinct, got {list(vals)}")
         values.append(list(vals))
-    return [dict(zip(names, combo)) for combo in product(*values)]
+    return [dict(zip(names, combo, strict=True)) for combo in product(*values)]
 
 
 # --- TOML spec files ---------------------------------------------------------------------------

@@ -86,7 +86,7 @@ class Sweep:
 
     def params(self, key) -> dict[str, Any]:
         """The grid parameters of a point key (``{}`` without a grid)."""
-        return dict(zip(self.grid, key[1:])) if isinstance(key, tuple) else {}
+        return dict(zip(self.grid, key[1:], strict=True)) if isinstance(key, tuple) else {}
 
     def _keys(self, which: Iterable) -> list:
         rank = {k: i for i, k in enumerate(self.order)}
@@ -384,7 +384,7 @@ def sweep(problem: StochasticLQ | Callable[..., StochasticLQ], horizons: Iterabl
                 raise ProblemError(f"problem: make_problem(**{params}) returned {type(p).__name__}, "
                                    "expected a st.StochasticLQ")
         problems.append(p)
-    points = [(_Point(N, tuple(params.items())), p) for params, p in zip(combos, problems) for N in hs]
+    points = [(_Point(N, tuple(params.items())), p) for params, p in zip(combos, problems, strict=True) for N in hs]
     if executor is not None and not all(p.iid for _, p in points):
         raise ProblemError("executor: a problem with callable (non-i.i.d.) noise has no plain spec to ship; "
                            "run it without an executor")

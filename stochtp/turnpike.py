@@ -214,7 +214,7 @@ def turnpike(sweep: Sweep | Mapping[int, Solution] | Iterable[Solution],
         if metric == "l2":
 
             joint, each = l2_frames(sol, stationary)
-            rows.extend((N, int(k), float(v)) for k, v in zip(joint["k"], joint["l2"]))
+            rows.extend((N, int(k), float(v)) for k, v in zip(joint["k"], joint["l2"], strict=True))
             per_var.extend((N, int(r.k), r.variable, float(r.distance)) for r in each.itertuples())
             continue
         for k in range(N + 1):
@@ -530,8 +530,8 @@ def polynomial_turnpike(sweep, reference: pd.DataFrame | None = None, *, eps: fl
         if missing:
             raise ProblemError(f"stationary: the reference has no moments of {sorted(missing)}")
         label = "given"
-    rmean = dict(zip(ref["variable"], ref["mean"]))
-    rvar = dict(zip(ref["variable"], ref["variance"]))
+    rmean = dict(zip(ref["variable"], ref["mean"], strict=True))
+    rvar = dict(zip(ref["variable"], ref["variance"], strict=True))
     rows, per_var = [], []
     for N, sol in sols.items():
         mom = sol.moments

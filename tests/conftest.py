@@ -64,10 +64,10 @@ def realise_closed_loop(sol, n_samples, seed):
     phi = lf.germ_values(germs)
     U = np.einsum("kib,sb->ski", sol.U, phi)
     x = np.empty((n_samples, sol.N + 1, P.n))
-    x0_germs = [z for z, t in zip(germs, lf.germ_time) if t < 0]
+    x0_germs = [z for z, t in zip(germs, lf.germ_time, strict=True) if t < 0]
     x[:, 0] = P.x0.from_germs(x0_germs) if x0_germs else P.x0.mean
     for k in range(sol.N):
-        wk = P.noise(k).from_germs([z for z, t in zip(germs, lf.germ_time) if t == k])
+        wk = P.noise(k).from_germs([z for z, t in zip(germs, lf.germ_time, strict=True) if t == k])
         x[:, k + 1] = x[:, k] @ P.A.T + U[:, k] @ P.B.T + wk @ P.E.T
     return x, U
 

@@ -17,7 +17,7 @@ def test_orthonormal_under_germ_law(fam):
     gram = np.empty((deg + 1, deg + 1))
     for i in range(deg + 1):
         for j in range(deg + 1):
-            f = lambda z: fam.evaluate(deg, z)[i] * fam.evaluate(deg, z)[j] * fam.germ.pdf(z)  # noqa: E731
+            f = lambda z, i=i, j=j: fam.evaluate(deg, z)[i] * fam.evaluate(deg, z)[j] * fam.germ.pdf(z)  # noqa: E731
             gram[i, j] = integrate.quad(f, lo, hi, limit=200)[0]
     np.testing.assert_allclose(gram, np.eye(deg + 1), atol=1e-7)
 

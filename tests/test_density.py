@@ -149,7 +149,7 @@ def test_solution_densities_match_samples_and_integrate_to_one(scalar_noise, cst
     X, _ = c.sample_arrays(100_000, seed=5)
     for k in (2, 20):
         assert c.chaos("xB", k).method == "inversion"
-        assert stats.kstest(X[:, k, 1], lambda v: c.cdf("xB", k, v)).pvalue > 1e-3
+        assert stats.kstest(X[:, k, 1], lambda v, k=k: c.cdf("xB", k, v)).pvalue > 1e-3
 
 
 def test_constraint_report_exact_probability_is_above_prob_and_matches_monte_carlo(scalar_noise):

@@ -162,7 +162,7 @@ def test_the_storage_is_the_stated_formula():
     n = 200_000
     germs = [g.family.sample(n, rng) for g in lf.germs]
     X = np.einsum("kib,sb->ski", sol.X, lf.germ_values(germs))[:, :, 0]
-    w = np.column_stack([0.5 * z for z, t in zip(germs, lf.germ_time) if t >= 0])  # W(j) = 0.5 ξ_j
+    w = np.column_stack([0.5 * z for z, t in zip(germs, lf.germ_time, strict=True) if t >= 0])  # W(j) = 0.5 ξ_j
     s = d.stationary
     acl = float(s.closed_loop[0, 0])
     xs = np.empty_like(X)
@@ -221,7 +221,7 @@ def test_alpha_of_a_semidefinite_cost_is_a_verified_near_optimal_lyapunov_certif
     Qt, Rt, St = p.fluctuation_weights
     AB = np.hstack([p.A, p.B])
     alphas = []
-    for M, Y in zip((np.block([[p.Q, p.S], [p.S.T, p.R]]), np.block([[Qt, St], [St.T, Rt]])), d.lyapunov):
+    for M, Y in zip((np.block([[p.Q, p.S], [p.S.T, p.R]]), np.block([[Qt, St], [St.T, Rt]])), d.lyapunov, strict=True):
         assert np.linalg.eigvalsh(Y).min() >= -1e-12  # storage bounded below
         T = M + np.block([[Y, np.zeros((p.n, p.m))], [np.zeros((p.m, p.n + p.m))]]) - AB.T @ Y @ AB
         lam = np.linalg.eigvalsh(0.5 * (T + T.T)).min()

@@ -83,7 +83,7 @@ def test_a_normal_with_zero_std_is_a_known_value():
     with pytest.raises(st.ProblemError, match="no density"):
         d.pdf(1.5)
     with pytest.raises(st.ProblemError, match="no scipy.stats law"):
-        d.law
+        _ = d.law
     assert not vector_chaos([d], 1, "w").germs  # no germ: the basis of a problem does not grow
 
 

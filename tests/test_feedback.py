@@ -83,7 +83,7 @@ def test_a_horizon_too_long_for_the_coefficient_arrays_is_solved_in_feedback_for
     assert sol.stage_costs[N // 2] == pytest.approx(float(np.trace((p.Q + K.T @ p.R @ K) @ Sigma)), rel=1e-9)
     assert sol.moments.shape == (3 * N + 2, 4)
     with pytest.raises(st.ProblemError, match=r"N: horizon N = 40000 needs .* GiB"):
-        sol.X
+        _ = sol.X
 
 
 def test_a_corrupted_feedback_law_fails_the_check(monkeypatch):
@@ -122,5 +122,5 @@ def test_one_step_chaos_and_samples_come_from_the_gains_and_equal_the_arrays():
     for a, b in ((law[0], ref[0]), (law[3], ref[3])):
         assert a.mean == pytest.approx(b.mean, abs=1e-12) and a.variance == pytest.approx(b.variance, rel=1e-12)
     np.testing.assert_allclose(law[1], ref[1], rtol=0, atol=1e-12)
-    for a, b in zip(law[2], ref[2]):
+    for a, b in zip(law[2], ref[2], strict=True):
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-12 * (1 + np.abs(b).max()))

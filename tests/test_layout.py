@@ -83,7 +83,7 @@ def import_graph(package: Path) -> tuple[dict[str, set[str]], dict[str, set[str]
     for name, path in modules.items():
         is_package = path.name == "__init__.py"
 
-        def visit(node, inside_function: bool):
+        def visit(node, inside_function: bool, name=name, is_package=is_package):
             for child in ast.iter_child_nodes(node):
                 if _is_type_checking(child):
                     for sub in child.orelse:

@@ -242,7 +242,7 @@ def test_nlp_paths_equal_the_conic_path_with_active_chance_constraints(seed, met
 @pytest.mark.parametrize("method", NLP_METHODS)
 def test_nlp_paths_answer_most_random_problems(method):
     outcomes = [nlp_outcome(seed, method) for seed in RANDOM_SEEDS[:-1]]
-    refused = {seed: out.status for seed, out in zip(RANDOM_SEEDS[:-1], outcomes) if isinstance(out, st.SolveError)}
+    refused = {seed: out.status for seed, out in zip(RANDOM_SEEDS[:-1], outcomes, strict=True) if isinstance(out, st.SolveError)}
     assert len(refused) <= 0.2 * len(outcomes), refused
 
 
@@ -328,7 +328,7 @@ def test_moment_derivatives_equal_casadi_algorithmic_differentiation(seed):
             assert fa.name_in()[:fa.n_in()] == ["x", "p", "lam_f", "lam_g"][:fa.n_in()]
             ow, oa = fw(*args[:fw.n_in()]), fa(*args[:fa.n_in()])
             ow, oa = (ow if isinstance(ow, (list, tuple)) else [ow]), (oa if isinstance(oa, (list, tuple)) else [oa])
-            for a, b in zip(ow, oa):
+            for a, b in zip(ow, oa, strict=True):
                 a, b = np.array(ca.densify(a)), np.array(ca.densify(b))
                 if name == "nlp_hess_l":  # both upper triangles of the symmetric Hessian
                     a, b = np.triu(a + np.triu(a, 1).T), np.triu(b + np.triu(b, 1).T)
@@ -391,7 +391,7 @@ def test_a_riccati_recursion_that_repeats_is_copied_exactly(n, m, seed):
     copied = riccati_pass(A, B, Q, R, S, np.eye(n), N)
     stepped = riccati_pass(A, B, np.broadcast_to(Q, (N, n, n)), np.broadcast_to(R, (N, m, m)),
                            np.broadcast_to(S, (N, n, m)), np.eye(n), N)
-    for a, b in zip(copied, stepped):
+    for a, b in zip(copied, stepped, strict=True):
         assert np.array_equal(a, b)
     P = sla.solve_discrete_are(A, B, Q, R)
     np.testing.assert_allclose(copied[0][0], np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A), rtol=1e-9, atol=1e-12)

@@ -165,7 +165,7 @@ def test_infeasible_measured_state_is_recorded_and_other_runs_kept():
         outside = np.flatnonzero(np.abs(x[run]) > 2)
         if outside.size:
             expected.add((run, int(outside[0])))
-    got = set(zip(cl.failures["run"], cl.failures["k"]))
+    got = set(zip(cl.failures["run"], cl.failures["k"], strict=True))
     assert got == expected and len(got) >= 2
     assert set(cl.failures["status"]) == {"infeasible_initial"}
     assert set(cl.failures["error"]) == {"InfeasibleError"}
@@ -184,8 +184,8 @@ def test_measured_state_outside_a_state_constraint_is_softened_by_default():
     stopped = st.mpc(problem, 6, 8, soften=None, **kw)
     cl = st.mpc(problem, 6, 8, **kw)
     assert cl.failures.empty and cl.completed.all() and cl.stats["soften"] == 1e4
-    first = set(zip(stopped.failures["run"], stopped.failures["k"]))
-    got = set(zip(cl.softened["run"], cl.softened["k"]))
+    first = set(zip(stopped.failures["run"], stopped.failures["k"], strict=True))
+    got = set(zip(cl.softened["run"], cl.softened["k"], strict=True))
     assert first <= got
     assert set(cl.softened["status"]) == {"infeasible_initial"}
     assert (cl.softened["constraint"] == 0).all() and (cl.softened["step"] == 0).all()

@@ -64,7 +64,7 @@ def test_without_softening_the_same_runs_stop(loop):
     stopped = st.mpc(problem(), N, STEPS, runs=8, seed=1, progress=False, soften=None)
     assert stopped.softened.empty and not stopped.failures.empty
     first = loop.softened.groupby("run")["k"].min()
-    assert dict(zip(stopped.failures["run"], stopped.failures["k"])) == first.to_dict()
+    assert dict(zip(stopped.failures["run"], stopped.failures["k"], strict=True)) == first.to_dict()
     assert set(stopped.failures["error"]) == {"InfeasibleError"}
     for run, k in first.items():  # identical up to the first softened step
         np.testing.assert_array_equal(stopped.states[run, :k + 1], loop.states[run, :k + 1])
@@ -76,7 +76,7 @@ def test_explicit_and_re_solved_inputs_are_the_conic_optimum(loop):
     for code in (0, 1):
         runs, ks = np.nonzero(loop.path == code)
         pick = np.linspace(0, runs.size - 1, 4).astype(int)
-        for run, k in zip(runs[pick], ks[pick]):
+        for run, k in zip(runs[pick], ks[pick], strict=True):
             x = loop.states[run, k]
             ref = st.solve(ocp, N, method="conic", x0_mean=x).U[0, :, 0]
             np.testing.assert_allclose(loop.inputs[run, k], ref, rtol=0, atol=1e-7)

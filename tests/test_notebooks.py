@@ -56,7 +56,7 @@ def test_notebooks_run(tmp_path, monkeypatch):
                                                             "language": "python"}})
     NotebookClient(nb, kernel_name="python3", timeout=180, allow_errors=True,
                    resources={"metadata": {"path": str(tmp_path)}}).execute()
-    for cell, name in zip(nb.cells, owner):
+    for cell, name in zip(nb.cells, owner, strict=True):
         if cell.cell_type != "code":
             continue
         errors = [o for o in cell.outputs if o.output_type == "error"]

@@ -74,7 +74,7 @@ def test_horizon_trajectories_draws_the_frame():
     assert (ax_x.get_ylabel(), ax_u.get_ylabel(), ax_x.get_xlabel()) == ("$x$", "$u$", "$k$")
     lines = _lines(ax_x)
     assert len(lines) == 3
-    for line, N in zip(lines, [3, 6, 9]):
+    for line, N in zip(lines, [3, 6, 9], strict=True):
         np.testing.assert_array_equal(line.get_ydata(), sw[N].state_mean[:, 0])
     legend = [t.get_text() for t in fig.legends[0].get_texts()]
     assert legend == ["N = 3", "N = 6", "N = 9"]
@@ -159,7 +159,7 @@ def test_fixed_noise_figure_draws_one_noise_realisation(cstr_sweep):
     F = st.fixed_noise_experiment(P, [10, 20], 3, seed=4, solutions=cstr_sweep.solutions)
     # recover w(k) = x(k+1) - A x(k) - B u(k) from every trajectory: one and the same sequence
     noises = []
-    for (N, run), g in F.groupby(["N", "run"]):
+    for _, g in F.groupby(["N", "run"]):
         wide = g.pivot(index="k", columns="variable", values="value")
         x, u = wide[["xA", "xB"]].to_numpy(), wide["u"].to_numpy()[:-1, None]
         noises.append(x[1:] - x[:-1] @ P.A.T - u @ P.B.T)

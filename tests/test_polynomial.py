@@ -358,9 +358,10 @@ def _mc_agrees(sol, runs, seed, z=4.5):
     """Every PCE mean and variance within ``z`` standard errors of the Monte Carlo of the true system."""
     traj = sol.simulate(runs, seed=seed, moments=False)
     worst = 0.0
-    for (k, var), g in traj.groupby(["k", "variable"]):
+    moments = sol.moments.set_index(["k", "variable"])
+    for key, g in traj.groupby(["k", "variable"]):
         v = g["value"].to_numpy()
-        pce = sol.moments.query("k == @k and variable == @var").iloc[0]
+        pce = moments.loc[key]
         m, s2 = v.mean(), v.var(ddof=1)
         se_m, se_v = np.sqrt(s2 / runs), np.sqrt(max(np.mean((v - m) ** 4) - s2 ** 2, 0) / runs)
         if se_m > 0:

@@ -75,7 +75,7 @@ def test_linear_stationary_chaos_converges_in_the_memory_to_the_lq_closed_form()
         errors.append(max(abs(s.cost - ref.stage_cost),
                           float(np.max(np.abs(got["variance"] - want["variance"]))),
                           float(np.max(np.abs(got["mean"] - want["mean"])))))
-    assert all(a > b for a, b in zip(errors, errors[1:])), errors
+    assert all(a > b for a, b in zip(errors, errors[1:], strict=False)), errors
     assert errors[-1] < 1e-7, errors
 
 

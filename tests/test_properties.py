@@ -154,7 +154,7 @@ class Spec:
         if self.x0[0][0] == "mvnormal":
             mean, cov = self.x0[0][1]
             return st.MultivariateNormal(D * mean, cov * np.outer(D, D)), D * mean, cov * np.outer(D, D)
-        laws = [law(k, p, d) for (k, p), d in zip(self.x0, D)]
+        laws = [law(k, p, d) for (k, p), d in zip(self.x0, D, strict=True)]
         return [d for d, _, _ in laws], np.array([mu for _, mu, _ in laws]), np.diag([v for _, _, v in laws])
 
     def w_moments(self):
@@ -372,7 +372,7 @@ def test_raising_prob_never_lowers_the_cost(spec, probs, reliability_record):
     tight = with_chance(spec, "state_upper", rng, prob=probs[-1])
     what, i, lo, hi, _ = tight.chance[0]
     costs = [st.solve(spec.problem(chance=[(what, i, lo, hi, p)]), spec.N, method="pce").cost for p in probs]
-    assert all(b >= a - 1e-7 * max(1.0, abs(a)) for a, b in zip(costs, costs[1:])), costs
+    assert all(b >= a - 1e-7 * max(1.0, abs(a)) for a, b in zip(costs, costs[1:], strict=False)), costs
     record(reliability_record, "raising_prob", 0.0, active=int(costs[-1] > costs[0] * (1 + 1e-6) + 1e-9))
 
 
@@ -391,7 +391,7 @@ def test_every_coefficient_is_causal(spec, mode, reliability_record):
     # pathwise: redrawing the germs of W(j), j ≥ k, leaves U(0..k) and X(0..k) unchanged
     germs = [g.family.sample(64, rng) for g in lf.germs]
     k = int(rng.integers(spec.N))
-    redrawn = [g.family.sample(64, rng) if t >= k else z for g, z, t in zip(lf.germs, germs, lf.germ_time)]
+    redrawn = [g.family.sample(64, rng) if t >= k else z for g, z, t in zip(lf.germs, germs, lf.germ_time, strict=True)]
     U1 = np.einsum("kib,sb->ski", sol.U, lf.germ_values(germs))
     U2 = np.einsum("kib,sb->ski", sol.U, lf.germ_values(redrawn))
     np.testing.assert_array_equal(U1[:, :k + 1], U2[:, :k + 1])

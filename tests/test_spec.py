@@ -63,7 +63,7 @@ def test_cstr_spec_grid_gamma_zero_is_example_2():
     assert spec.grid == {"gamma": [0.0, 100.0, 10000.0]}
     p0 = with_parameters(spec.problem, {"gamma": 0.0})
     # a zero variance weight changes nothing in the fluctuation weights of Example 2
-    for a, b in zip(p0.fluctuation_weights, st.examples.cstr().fluctuation_weights):
+    for a, b in zip(p0.fluctuation_weights, st.examples.cstr().fluctuation_weights, strict=True):
         assert (a == b).all()
 
 

@@ -171,7 +171,7 @@ def test_stationary_is_the_limit_of_finite_horizon_middles(cstr):
         dist.append(np.abs(sol.state_mean[k] - s.state_mean).max()
                     + np.abs(sol.covariance(k)[:2, :2] - s.state_covariance).max())
     # the slow mode 0.88 sets the rate: the middle of N lies 0.88^(N/2) from the turnpike
-    for a, b, dN in zip(dist, dist[1:], (20, 40, 80)):
+    for a, b, dN in zip(dist, dist[1:], (20, 40, 80), strict=False):
         assert a / b > 0.5 * 0.88 ** (-dN / 2)
     assert dist[-1] < 1e-4
 

@@ -166,7 +166,7 @@ def test_the_pmax_scan_solves_at_every_bound_and_the_cost_falls_as_it_loosens(sc
             assert s.stage_cost >= free.stage_cost * (1 - 1e-12)
             costs.append(s.stage_cost)
         # a looser bound never costs more; every active one strictly more than the next looser
-        assert all(b <= a * (1 + 1e-12) for a, b in zip(costs, costs[1:]))
+        assert all(b <= a * (1 + 1e-12) for a, b in zip(costs, costs[1:], strict=False))
     # the bound binds between 0.11 (free) and 0.108 (active), as λ·std of the free position says
     lam = msd_problem(chance=("p",)).chance_rows[0].tightening
     edge = lam * np.sqrt(free.state_covariance[0, 0]) - free.state_mean[0]
@@ -262,7 +262,7 @@ def test_an_input_bound_that_forces_a_deterministic_input():
             check_optimality_conditions(s)
         assert s.stats["chance_violation"] <= 1e-12
         costs.append(s.stage_cost)
-    assert all(b < a for a, b in zip(costs, costs[1:]))
+    assert all(b < a for a, b in zip(costs, costs[1:], strict=False))
 
 
 #: n = 2..4, m = 1..2, A unstable for 21, 23, 27, 30; active at the optimum: one side of the

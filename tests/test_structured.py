@@ -265,7 +265,7 @@ def test_structured_equals_conic_on_the_random_family(family):
     no infeasible problem yields one; the method converges on at least 95 % of the feasible ones
     (measured: 148 of 150)."""
     solved, feasible, wrong, failed = 0, 0, [], []
-    for seed, problem, N, kind, ref in family:
+    for seed, problem, N, _, ref in family:
         feasible += ref is not None
         try:
             sol = st.solve(problem, N, method="structured")

@@ -438,7 +438,7 @@ def plot_closed_loop(closed_loop: ClosedLoop, variables: Sequence[str] | None = 
     axes = fig.subplots(panels, 1, sharex=True, squeeze=False)[:, 0]
     mom = closed_loop.moments
     rows = {r.index: r for r in P.chance_rows}
-    for ax, name in zip(axes, names):
+    for ax, name in zip(axes, names, strict=False):  # the last axes, past the names, hold the distance
         is_state = name in P.state_names
         V = closed_loop.states if is_state else closed_loop.inputs
         j = (P.state_names if is_state else P.input_names).index(name)

@@ -134,7 +134,7 @@ def _violated(P: StochasticLQ, xbar, ubar, K, Sigma, tol=STATIONARY_CHECK_TOL) -
     for row in P.chance_rows:
         cd = np.concatenate([row.c, row.d])
         y, std = float(cd @ mean), float(np.sqrt(max(cd @ cov @ cd, 0.0)))
-        for side, b in row.sides:
+        for side, _ in row.sides:
             if row.margin(side, y, std) < -tol * row.scale:
                 out.append(f"{row.label} ({side})")
     return out

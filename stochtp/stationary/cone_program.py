@@ -209,7 +209,7 @@ def _checked_conic(P: StochasticLQ, T: int, KT, EL, settings) -> _Conic:
             raise _Undecided(rel.status)
         z = rel.certificate[rel.n_eq:rel.n_eq + len(rel.side_rows)]
         weight = np.abs(z)
-        involved = sorted({j for (j, _), w in zip(rel.side_rows, weight) if w > 1e-6 * max(weight.max(), 1e-300)})
+        involved = sorted({j for (j, _), w in zip(rel.side_rows, weight, strict=True) if w > 1e-6 * max(weight.max(), 1e-300)})
         labels = ", ".join(f"{P.chance_rows[j].label}" for j in involved) or "the tightened chance constraints"
         raise InfeasibleError(f"stationary problem infeasible: no stationary pair satisfies {labels} (Clarabel "
                               f"returned a certificate of primal infeasibility for the relaxation over the first "

@@ -34,7 +34,7 @@ def _law_difference(a: VectorChaos, b: VectorChaos) -> str | None:
         return f"covariances {np.round(a.covariance, 12).tolist()} and {np.round(b.covariance, 12).tolist()}"
     if len(a.germs) != len(b.germs):
         return f"{len(a.germs)} and {len(b.germs)} germs"
-    for i, (g, h) in enumerate(zip(a.germs, b.germs)):
+    for i, (g, h) in enumerate(zip(a.germs, b.germs, strict=True)):
         if g.family != h.family:
             return f"germ {i}: families {_family_name(g.family)} and {_family_name(h.family)}"
         if g.component != h.component:

@@ -131,9 +131,9 @@ class _Conditions:
         self.sign = np.array([0.0 if len(act[j]) == 2 else (1.0 if "upper" in act[j] else -1.0)
                               for j in self.rows])
         self.bound = np.array([0.5 * (r.lower + r.upper) if len(act[j]) == 2
-                               else (r.upper if "upper" in act[j] else r.lower) for j, r in zip(self.rows, chance)])
+                               else (r.upper if "upper" in act[j] else r.lower) for j, r in zip(self.rows, chance, strict=True)])
         self.half = np.array([0.5 * (r.upper - r.lower) if len(act[j]) == 2 else 1.0
-                              for j, r in zip(self.rows, chance)])
+                              for j, r in zip(self.rows, chance, strict=True)])
         self.nu_scale = np.array([_nu_scale(P, j) for j in self.weighted])
         self.c1 = self.c2 = 1.0
         self.c4 = np.ones(self.q)
@@ -148,7 +148,7 @@ class _Conditions:
                 raise _PolishFailed("a variance weight is negative")
             nu = t * self.nu_scale
             try:
-                K, X = _constrained_gain(P, _joint_weight(P, dict(zip(self.weighted, nu))), self.apex)
+                K, X = _constrained_gain(P, _joint_weight(P, dict(zip(self.weighted, nu, strict=True))), self.apex)
             except (np.linalg.LinAlgError, ValueError) as exc:
                 raise _PolishFailed(f"the augmented Riccati equation failed: {exc}") from None
             Acl = P.A - P.B @ K
@@ -271,7 +271,7 @@ class _Conditions:
         """``(row, side) -> μ`` at ``w``."""
         _, _, pi, t = self.split(w)
         s, nu = self.fluctuation(t)[3:]
-        nu_of = dict(zip(self.weighted, nu))
+        nu_of = dict(zip(self.weighted, nu, strict=True))
         out = {}
         for k, j in enumerate(self.rows):
             if self.both[k]:
@@ -291,7 +291,7 @@ class _Conditions:
         n = self.n
         _, _, pi, t = self.split(w)
         K, X, Sigma, _, nu = self.fluctuation(t)
-        W = _joint_weight(self.P, dict(zip(self.weighted, nu)))
+        W = _joint_weight(self.P, dict(zip(self.weighted, nu, strict=True)))
         Mq = self.P.B.T @ X @ (self.P.A - self.P.B @ K) + W[n:, :n] - W[n:, n:] @ K
         D = np.array([self.P.chance_rows[j].d for j in self.apex])
         Gam = -2 * np.linalg.lstsq(D.T, Mq, rcond=None)[0]
@@ -346,8 +346,8 @@ def _polish(P: StochasticLQ, conic: _Conic, Wc: np.ndarray) -> _Polished:
         z, _, pi, t = cond.split(w)
         K, _, Sigma, _, nu = cond.fluctuation(t)
         mult = cond.multipliers(w)
-        nu0.update(zip(cond.weighted, nu))
-        pi0.update(zip(cond.rows, pi))
+        nu0.update(zip(cond.weighted, nu, strict=True))
+        pi0.update(zip(cond.rows, pi, strict=True))
         z0 = z
         scale = 1.0 + max((abs(v) for v in mult.values()), default=0.0)
         negative = [(mu, key) for key, mu in mult.items() if mu < -1e-9 * scale]
@@ -368,7 +368,7 @@ def _polish(P: StochasticLQ, conic: _Conic, Wc: np.ndarray) -> _Polished:
         for j, row in enumerate(rows):
             g = np.concatenate([row.c, row.d])
             y, s = float(g @ z), float(np.sqrt(max(g @ C @ g, 0.0)))
-            for side, bound in row.sides:
+            for side, _ in row.sides:
                 if side in act.get(j, ()):
                     continue
                 rel = row.margin(side, y, s) / row.scale
@@ -378,5 +378,5 @@ def _polish(P: StochasticLQ, conic: _Conic, Wc: np.ndarray) -> _Polished:
             act.setdefault(worst[1], set()).add(worst[2])
             continue
         resid = float(np.abs(cond.residual(w)).max())
-        return _Polished(z, K, Sigma, dict(zip(cond.weighted, nu)), sorted(apex), mult, iterations, resid, rounds)
+        return _Polished(z, K, Sigma, dict(zip(cond.weighted, nu, strict=True)), sorted(apex), mult, iterations, resid, rounds)
     raise _PolishFailed("the active set did not settle")

@@ -219,7 +219,7 @@ class ConicTranscription(CausalQP):
                                f"got {slack.shape}")
         rows = len(self.problem.chance_rows)
         largest, total = np.zeros(rows), np.zeros(rows)
-        for (group, _, _), t in zip(self.sides, np.maximum(slack, 0.0)):
+        for (group, _, _), t in zip(self.sides, np.maximum(slack, 0.0), strict=True):
             i = self.groups[group][0].index
             largest[i] = max(largest[i], t)
             total[i] += t
@@ -242,7 +242,7 @@ class ConicTranscription(CausalQP):
         nonneg = y[self.side_rows]
         if np.any(nonneg < -tol):
             return None
-        for start, size in zip(self.cone_start, self.cone_size):
+        for start, size in zip(self.cone_start, self.cone_size, strict=True):
             blk = y[start:start + size]
             if np.linalg.norm(blk[1:]) > blk[0] + tol:
                 return None

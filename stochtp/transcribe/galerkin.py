@@ -286,7 +286,7 @@ def _needs(F: ca.Function, inputs: list[list[Expansion]], cap: int | None) -> li
             pass_on = [D + (p - 1) * args[0], 0]
         else:
             pass_on = [D] * len(i)
-        for j, dj in zip(i, pass_on):
+        for j, dj in zip(i, pass_on, strict=True):
             need[j] = max(need.get(j, -1), dj)
     return out
 
@@ -765,7 +765,7 @@ class GalerkinTranscription:
         default = self.initial_guess()
         parts, pos = [], 0
         for k in range(N):
-            for which, j, size, blocks, last in (("u", k, P.m * len(self.bases[k]), other.U, No - 1),
+            for _, j, size, blocks, last in (("u", k, P.m * len(self.bases[k]), other.U, No - 1),
                                                  ("x", k + 1, P.n * len(self.bases[k + 1]), other.X, No)):
                 jo = source(j, last)
                 block = default[pos:pos + size]

@@ -267,7 +267,7 @@ class MomentTranscription:
                         ubg.append(np.zeros(sel.size))
             self._var_fun = ca.Function("chance_variance", [ca.vec(Z), p], [var])
         self.lbg, self.ubg = np.concatenate(lbg), np.concatenate(ubg)
-        self._variance_rows = tuple(np.concatenate(p_) for p_ in zip(*variance_rows)) if variance_rows else None
+        self._variance_rows = tuple(np.concatenate(p_) for p_ in zip(*variance_rows, strict=True)) if variance_rows else None
         nlp = {"x": ca.vertcat(ca.vec(Z), sig), "p": p, "f": f, "g": ca.vertcat(*g)}
         derivatives = {}
         if fl and not use_sigma and not settings.casadi.get("expand", False):
@@ -398,7 +398,7 @@ class MomentTranscription:
             order.sort_indices()
             sizes = [int(pt[2].numel()) for pt in parts]
             starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
-            flat = np.concatenate([pt[3] + st for pt, st in zip(parts, starts)])[order.data - 1]
+            flat = np.concatenate([pt[3] + st for pt, st in zip(parts, starts, strict=True)])[order.data - 1]
             # one constant selection matrix gathers every nonzero, in CSC order, from its source
             G = sp.csc_matrix((np.ones(flat.size), (np.arange(flat.size), flat)), shape=(flat.size, sum(sizes)))
             vals = ca.mtimes(to_casadi(G), ca.vertcat(*[pt[2] for pt in parts]))

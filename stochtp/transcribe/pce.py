@@ -127,7 +127,7 @@ class PCETranscription(CausalQP):
             var = ca.mtimes(to_casadi(self.Ssum), r * r)
             bounds_lo = np.full(len(self.groups), -np.inf)
             bounds_hi = np.full(len(self.groups), np.inf)
-            for gid, (row, k) in enumerate(self.groups):
+            for gid, (row, _) in enumerate(self.groups):
                 if row.lower is not None:
                     bounds_lo[gid] = row.lower
                 if row.upper is not None:

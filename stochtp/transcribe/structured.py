@@ -297,7 +297,7 @@ class StructuredProblem:
         k_side = self.step[self.side_out]
         r_side = self.row[self.side_out]
         rows, cols, vals = [], [], []
-        for j, (k, r) in enumerate(zip(k_side, r_side)):
+        for j, (k, r) in enumerate(zip(k_side, r_side, strict=True)):
             for i in np.flatnonzero(self.c[r]):
                 rows.append(j), cols.append(k * blk + i), vals.append(self.side_sign[j] * self.c[r, i])
             if k < N:
@@ -744,7 +744,8 @@ def _ipm(data: StructuredProblem, options: dict, record: list, start: tuple | No
         Dt = np.where(fixed, 0.0, 0.5 / np.where(fixed, 1.0, t))
         factors: dict = {}
 
-        def factor(b_):
+        def factor(b_, Gm=Gm, H=H, J=J, band=band, a_i=a_i, b_i=b_i, Dt=Dt, E1=E1, E2=E2, E3=E3, c_i=c_i,
+                   apex=apex, factors=factors):
             # unknowns (dŝ, dθ): dȳ = −G dŝ, dμ_j = q_j (s_j dȳ + λ_j dt + ρ_j), 2t dt = (HJ + diag b) dθ + a
             key = float(b_[apex].sum()) if apex.any() else 0.0
             if key not in factors:
@@ -755,7 +756,8 @@ def _ipm(data: StructuredProblem, options: dict, record: list, start: tuple | No
                     buffers[slot:slot + 1] = [factors[key].buffer]
             return factors[key]
 
-        def direction(r2, corr5, target):
+        def direction(r2, corr5, target, Gm=Gm, HJ=HJ, Dt=Dt, E1=E1, E3=E3, b_i=b_i, c_i=c_i, q=q, r1=r1, r3=r3,
+                      apex=apex, mu=mu, z=z, w=w, nu=nu, om=om):
             r5 = np.where(apex, w - target * om, nu * w + corr5 - target)
             nu_safe = np.where(fixed, 1.0, nu)
             a_ = np.where(apex, -r5, -r5 / nu_safe)  # dw = a + b dθ
@@ -779,12 +781,12 @@ def _ipm(data: StructuredProblem, options: dict, record: list, start: tuple | No
             dw = a_ + b_ * dth
             return dmu, dz, dth, dw
 
-        def longest(dmu, dz, dth, dw):
+        def longest(dmu, dz, dth, dw, mu=mu, z=z, w=w, nu=nu, om=om, apex=apex):
             a = min(_step_to_boundary(mu, dmu), _step_to_boundary(z, dz), _step_to_boundary(w, dw),
                     _step_to_boundary(nu[~apex], dth[~apex]))
             return min(a, _step_to_boundary(om[apex], dth[apex]) if apex.any() else 1.0)
 
-        def weights_at(a, dth):
+        def weights_at(a, dth, nu=nu, om=om, apex=apex):
             return np.where(apex, 1.0 / np.maximum(om + a * dth, 1e-300), nu + a * dth)
 
 
@@ -805,12 +807,13 @@ def _ipm(data: StructuredProblem, options: dict, record: list, start: tuple | No
         if line_search:
             # backtrack on the residual norm of the centred system; where the corrected direction
             # does not descend (its second-order terms dominate), the plain Newton direction does
-            def merit(r1, r3, c5, mu_, z_):
+            def merit(r1, r3, c5, mu_, z_, tau=tau):
                 return float(np.sqrt(r1 @ r1 + r3 @ r3 + np.sum((mu_ * z_ - tau) ** 2) + c5 @ c5))
             _, r1_0, r3_0, c5_0 = residuals(mu, z, w, nu, apex, tau)
             phi0 = merit(r1_0, r3_0, c5_0, mu, z)
 
-            def descends(a, dmu, dz, dth, dw):
+            def descends(a, dmu, dz, dth, dw, mu=mu, z=z, w=w, apex=apex, tau=tau, phi0=phi0, gap0=gap0,
+                         res0=res0):
                 mu_, z_, w_, nu_ = mu + a * dmu, z + a * dz, w + a * dw, weights_at(a, dth)
                 trial = residuals(mu_, z_, w_, nu_, apex, tau)
                 if not merit(*trial[1:], mu_, z_) <= (1 - 1e-4 * a) * phi0:
@@ -916,7 +919,7 @@ def _solve_structured(problem: StochasticLQ, N: int, lifting: Lifting | None, *,
     if options["retry_line_search"] and not options["line_search"]:
         ladder.append({**options, "line_search": True})
     restart = None
-    for rung, run_options in enumerate(ladder):
+    for run_options in ladder:
         try:
             mu, nu, iterations = _ipm(data, run_options, record, restart)
             break

@@ -740,7 +740,7 @@ def random_member(seed: int, name: str | None = None, **plan_overrides) -> Membe
             wit = policy_moments(system, K, np.zeros(system.m), N)
             theta = rng.uniform(0.3, 0.7)
             bounds, binding = [], 0
-            for (kind, i), s in zip(outputs, sides):
+            for (kind, i), s in zip(outputs, sides, strict=True):
                 lam = lam_two if s == "two" else lam_one
                 flo, fhi = envelope(free, kind, i, lam)
                 wlo, whi = envelope(wit, kind, i, lam)
@@ -768,7 +768,7 @@ def random_member(seed: int, name: str | None = None, **plan_overrides) -> Membe
         else:
             # no witness separates any side: bounds at 75 % of the unconstrained spread in the window
             bounds = []
-            for (kind, i), s in zip(outputs, sides):
+            for (kind, i), s in zip(outputs, sides, strict=True):
                 lam = lam_two if s == "two" else lam_one
                 flo, fhi = envelope(free, kind, i, lam)
                 win = _window(N, plan["binding"], kind)

@@ -224,7 +224,7 @@ def _inf(y) -> float:
 
 
 def _add(a, b, alpha=1.0):
-    return tuple(x + alpha * y for x, y in zip(a, b))
+    return tuple(x + alpha * y for x, y in zip(a, b, strict=True))
 
 
 def _scale(a, alpha):
@@ -440,7 +440,8 @@ def solve_socp(d: SOCPData, settings: IPMSettings | None = None) -> IPMResult:
             two_xi_q = 2.0 * g / tau - q  # 2Pξ + q with P v = g − τ q
             denom = kappa / tau + vPv / tau ** 2 - float(two_xi_q @ u1) - cones.dot(b, z1)
 
-            def direction(ds_rhs, d_kappa, sigma, refine=True):
+            def direction(ds_rhs, d_kappa, sigma, refine=True, lam=lam, scal=scal, rz=rz, rx_u=rx_u, rx_t=rx_t,
+                          r_tau=r_tau, tau=tau, kappa=kappa, two_xi_q=two_xi_q, u1=u1, t1=t1, z1=z1, denom=denom):
                 lam_ds = cones.inv_circ(lam, ds_rhs)
                 rz2 = _add(_scale(rz, -(1.0 - sigma)), scal.W(lam_ds))
                 u2, t2, z2 = kkt_solve(-(1.0 - sigma) * rx_u, -(1.0 - sigma) * rx_t, rz2, refine)
@@ -451,7 +452,7 @@ def solve_socp(d: SOCPData, settings: IPMSettings | None = None) -> IPMResult:
                 dkappa = -(d_kappa + kappa * dtau) / tau
                 return du, dt, dz, dss, dtau, dkappa
 
-            def step_length(dz, dss, dtau, dkappa):
+            def step_length(dz, dss, dtau, dkappa, s=s, z=z, tau=tau, kappa=kappa):
                 alpha = min(cones.max_step(s, dss), cones.max_step(z, dz))
                 if dtau < 0:
                     alpha = min(alpha, -tau / dtau)
