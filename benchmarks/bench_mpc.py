@@ -125,11 +125,11 @@ def experiment(workers: int, runs: int, steps: int, screen: bool, method: str = 
         cl = st.mpc(problem, cfg["N"], steps, runs=runs, seed=seed, x0=cfg["x0"], progress=False, screen=screen,
                     method=method)
     wall = time.perf_counter() - t0
-    t = cl.summary.solve_time.iloc[0]
-    worst = cl.summary.violations["frequency"].max()
+    t = cl.summary.iloc[0]
+    worst = cl.violations()["frequency"].max()
     return {"workers": workers, "runs": runs, "steps": steps, "screen": screen, "method": method, "mpc_wall_s": wall,
             "explicit_steps": int(t["explicit"]), "nlp_steps": int(t["nlp"]), "median_step_s": float(t["median_s"]),
-            "failures": int(t["failures"]), "average_cost": float(cl.summary.cost.loc[0, "mean"]),
+            "failures": int(t["failures"]), "average_cost": float(t["cost"]),
             "max_violation_frequency": float(worst)}
 
 

@@ -39,7 +39,7 @@ def one(runs: int, steps: int, workers: int) -> dict:
     else:
         cl = st.mpc(msd_problem(), 15, steps, runs=runs, seed=1, progress=False)
     wall = time.perf_counter() - t0
-    t = cl.summary.solve_time.iloc[0]
+    t = cl.summary.iloc[0]
     return {"runs": runs, "steps": steps, "workers": workers, "wall_s": wall, "failed_runs": len(cl.failures),
             "explicit_steps": int(t["explicit"]), "resolved_steps": int(t["nlp"]), "softened_steps": int(t["softened"]),
             "median_step_s": float(t["median_s"])}

@@ -289,7 +289,7 @@ def mpc_case(runs: int = 100, steps: int = 40, N: int = 10, memory: int = 3, wor
                           "median_solve_s": float(np.nanmedian(cl.solve_s)),
                           "p95_solve_s": float(np.nanpercentile(cl.solve_s, 95)), "failures": len(cl.failures),
                           "max_violation_frequency": float(v["frequency"].max()),
-                          "max_ci_high": float(v["ci_high"].max()), "allowed_risk": float(v["allowed_risk"].max()),
+                          "max_ci_high": float(v["ci_high"].max()), "allowed_risk": float((1 - v["prob"]).max()),
                           "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}])
 
 

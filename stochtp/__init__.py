@@ -9,11 +9,12 @@ The data flow: distributions → basis → problem → transcription → solutio
 
 The result types the functions return are exported too (:class:`Solution`, :class:`Sweep`,
 :class:`SweepSpec`, :class:`Stationary`, :class:`Turnpike`, :class:`ClosedLoop`,
-:class:`ClosedLoopSummary`, :class:`StationaryComparison`, :class:`Attempt`, :class:`Certificate`, …),
-for ``isinstance`` checks and annotations.  :class:`Settings` holds everything a solve can be tuned
+:class:`StationaryComparison`, :class:`Attempt`, :class:`Certificate`, …), and the typed records of
+what a call did (:class:`SolverStats`, :class:`StationaryStats`, :class:`ClosedLoopStats`), for
+``isinstance`` checks and annotations.  :class:`Settings` holds everything a solve can be tuned
 with (solver options, the retry ladder, thresholds, the check's tolerances):
 
->>> sol.stats["attempts"][0].outcome
+>>> sol.stats.attempts[0].outcome
 'accepted'
 
 ``st.__version__`` is the version of the installed distribution (``pyproject.toml`` is the one
@@ -37,19 +38,19 @@ _EXPORTS = {
     **dict.fromkeys(("InfeasibleError", "ProblemError", "SolveError", "UnboundedError", "Certificate"), "errors"),
     **dict.fromkeys(("Chance", "StochasticLQ", "Variance"), "problem"),
     "Settings": "settings",
-    "Solution": "solution",
+    **dict.fromkeys(("Solution", "SolverStats"), "solution"),
     **dict.fromkeys(("Attempt", "solve"), "solve"),
     **dict.fromkeys(("SpecError", "SweepSpec", "load_spec"), "spec"),
     "StoreError": "store",
     **dict.fromkeys(("Sweep", "load_sweep", "sweep"), "sweep"),
     **dict.fromkeys(("ActiveConstraint", "PeriodicStationary", "PolynomialStationary", "Stationary",
-                    "StationaryPhase", "stationary"),
+                    "StationaryPhase", "StationaryStats", "stationary"),
                     "stationary"),
     **dict.fromkeys(("DensityApproximationWarning", "ScalarChaos"), "density"),
     **dict.fromkeys(("Rate", "Turnpike", "coefficient_distance", "fixed_noise_experiment", "turnpike"), "turnpike"),
     **dict.fromkeys(("Dissipativity", "dissipativity"), "dissipativity"),
     "l2_distance": "metrics",
-    **dict.fromkeys(("ClosedLoop", "ClosedLoopSummary", "StationaryComparison", "mpc", "plot_closed_loop"), "mpc"),
+    **dict.fromkeys(("ClosedLoop", "ClosedLoopStats", "StationaryComparison", "mpc", "plot_closed_loop"), "mpc"),
     **dict.fromkeys(("PolynomialOCP", "PolynomialSolution"), "polynomial"),
     "PolynomialTurnpike": "turnpike",
     "PolynomialClosedLoop": "mpc",
@@ -98,13 +99,13 @@ def __dir__() -> list[str]:
 __all__ = [
     "Beta", "Chaos", "Deterministic", "Gamma", "MultivariateNormal", "Normal", "Uniform",
     "Chance", "StochasticLQ", "Variance",
-    "Solution", "solve", "Settings", "Attempt", "Certificate", "Sweep", "sweep",
+    "Solution", "SolverStats", "solve", "Settings", "Attempt", "Certificate", "Sweep", "sweep",
     "load_spec", "load_sweep", "SweepSpec", "SpecError", "StoreError",
     "ProblemError", "SolveError", "InfeasibleError", "UnboundedError",
-    "Stationary", "PeriodicStationary", "StationaryPhase", "ActiveConstraint", "stationary", "ScalarChaos", "DensityApproximationWarning",
+    "Stationary", "PeriodicStationary", "StationaryPhase", "StationaryStats", "ActiveConstraint", "stationary", "ScalarChaos", "DensityApproximationWarning",
     "Turnpike", "Rate", "turnpike", "coefficient_distance", "fixed_noise_experiment",
     "Dissipativity", "dissipativity", "l2_distance",
-    "mpc", "ClosedLoop", "ClosedLoopSummary", "StationaryComparison", "plot_closed_loop",
+    "mpc", "ClosedLoop", "ClosedLoopStats", "StationaryComparison", "plot_closed_loop",
     "PolynomialOCP", "PolynomialSolution", "PolynomialStationary", "PolynomialTurnpike", "PolynomialClosedLoop",
     "examples", "__version__",
 ]

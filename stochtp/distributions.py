@@ -13,7 +13,6 @@ coefficient matrix ``(dimension, degree)`` on ``ψ_1..ψ_degree`` of that germ.
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -210,18 +209,6 @@ class Normal(_Affine):
         """The standard deviation parameter (the law's standard deviation)."""
         return self._std
 
-    @property
-    def mean_(self) -> float:
-        """Deprecated alias of :attr:`mean`."""
-        warnings.warn("Normal.mean_ is deprecated; use Normal.mean", DeprecationWarning, stacklevel=2)
-        return self._mean
-
-    @property
-    def std_(self) -> float:
-        """Deprecated alias of :attr:`std`."""
-        warnings.warn("Normal.std_ is deprecated; use Normal.std", DeprecationWarning, stacklevel=2)
-        return self._std
-
     def to_spec(self):
         return {"dist": "normal", "mean": self._mean, "std": self._std}
 
@@ -314,7 +301,6 @@ class Chaos(Distribution):
     ----------
     family : {"hermite", "legendre", "laguerre", "jacobi"} or Family
         The germ's family (a :class:`~stochtp.basis.Family` carries its own ``alpha``, ``beta``).
-        ``family_name=`` is a deprecated alias.
     coefficients : sequence of float
         ``x_0, x_1, ...`` on the orthonormal polynomials of the germ (any degree).
     alpha, beta : float
@@ -333,13 +319,7 @@ class Chaos(Distribution):
     """
 
     def __init__(self, family: str | Family | None = None, coefficients: Sequence[float] | None = None, *,
-                 alpha: float = 0.0, beta: float = 0.0, family_name: str | None = None):
-        if family_name is not None:
-            warnings.warn("Chaos(family_name=...) is deprecated; use Chaos(family=...)", DeprecationWarning,
-                          stacklevel=2)
-            if family is not None:
-                raise ProblemError("Chaos: give family= only (family_name= is its deprecated alias)")
-            family = family_name
+                 alpha: float = 0.0, beta: float = 0.0):
         if family is None:
             raise ProblemError("Chaos family: missing; expected one of 'hermite', 'legendre', 'laguerre', "
                                "'jacobi'")

@@ -614,11 +614,12 @@ def _report(out: Path, result: PaperResult, cfg: StudyConfig, stat: dict, measur
                      "at k": int(worst["k"]), "min mc": audit["mc"].min(), "prob": audit["prob"].iloc[0],
                      "exact ≥ prob": bool((audit["exact"] >= audit["prob"] - 1e-9).all()),
                      # the exact probability inside the Monte Carlo interval (widened by 0.005) at every k
-                     "exact ≈ mc": bool(((audit["exact"] >= audit["mc_low"] - 5e-3)
-                                         & (audit["exact"] <= audit["mc_high"] + 5e-3)).all())})
+                     "exact ≈ mc": bool(((audit["exact"] >= audit["ci_low"] - 5e-3)
+                                         & (audit["exact"] <= audit["ci_high"] + 5e-3)).all())})
     parts += ["Per horizon, the worst step:", "", _markdown(pd.DataFrame(rows)), ""]
-    cols = ["label", "k", "mean", "std", "margin", "prob", "exact", "mc", "mc_low", "mc_high"]
-    audit = audits[cfg.pdf_horizon]
+    cols = ["label", "k", "side", "mean", "std", "margin", "prob", "exact", "mc", "ci_low", "ci_high"]
+    # one row per constraint and step: its side nearest to the bound
+    audit = audits[cfg.pdf_horizon].sort_values("margin", kind="stable").drop_duplicates(["constraint", "k"])
     parts += [f"N = {cfg.pdf_horizon}, the five steps of smallest exact probability:", "",
               _markdown(audit.nsmallest(5, "exact")[[c for c in cols if c in audit.columns]]), ""]
     path = out / "report.md"

@@ -20,7 +20,13 @@ from .lq import stage_costs
 from .problem import StochasticLQ
 from .transcribe.feedback import FeedbackLaw
 
-__all__ = ["Solution", "SolverStats", "Attempt", "OUTCOMES"]
+__all__ = ["Solution", "SolverStats", "Attempt", "OUTCOMES", "CONSTRAINT_COLUMNS"]
+
+#: The leading columns of every chance-constraint frame, one row per constraint and side:
+#: :meth:`Solution.constraint_report` (with ``k`` after ``label``), :attr:`stochtp.Stationary.constraints`
+#: and the periodic orbit's (``phase`` first). ``margin`` is the distance of ``mean ± tightening·std``
+#: inside the side's ``bound``, ``prob`` the probability the constraint promises.
+CONSTRAINT_COLUMNS = ("constraint", "label", "side", "bound", "mean", "std", "tightening", "margin", "prob")
 
 
 #: The outcomes of an :class:`Attempt`, with their meaning: the one vocabulary of every run of a call.
@@ -520,12 +526,21 @@ class Solution:
                           confidence: float = 0.95) -> pd.DataFrame:
         """Real satisfaction of every chance constraint next to its tightened bound.
 
-        Returns a frame with one row per constraint and step: ``constraint, label, k, mean,
-        std, tightening, margin`` (the smallest distance of ``mean ± λ·std`` inside a bound;
-        ≥ 0 when the tightened constraint holds), ``prob`` (required), ``exact`` (the
-        probability from the exact density), ``method`` (how it was computed), ``mc`` (the
-        fraction of ``n_samples`` PCE realisations inside the bounds) and ``mc_low``,
-        ``mc_high`` (its Wilson ``confidence`` interval).
+        A method, as it samples (``n_samples``, ``seed``, ``confidence``); the frame of the
+        argument-free :attr:`stochtp.Stationary.constraints` has the same first columns.
+
+        Returns
+        -------
+        DataFrame
+            One row per constraint, step and side (a two-sided constraint has two):
+            ``constraint`` (its index in ``problem.chance``), ``label``, ``k``, ``side``
+            (``"lower"`` or ``"upper"``), ``bound``, ``mean``, ``std``, ``tightening`` (``λ``),
+            ``margin`` (the distance of ``mean ± λ·std`` inside this side's bound; ≥ 0 when the
+            tightened constraint holds), ``prob`` (the probability promised), then for the whole
+            constraint at that step: ``exact`` (the probability from the exact density),
+            ``method`` (how it was computed), ``mc`` (the fraction of ``n_samples`` PCE
+            realisations inside the bounds) and ``ci_low``, ``ci_high`` (its Wilson
+            ``confidence`` interval).
 
         When some ``exact`` values are approximations (a kernel density estimate, or a capped
         inversion: see :mod:`stochtp.density`), one
@@ -560,21 +575,23 @@ class Solution:
                         inside &= ys <= row.upper
                     hits = int(inside.sum())
                     ci = _stats.binomtest(hits, n_samples).proportion_ci(confidence, method="wilson")
-                    margin = min(row.margin(side, chaos.mean, chaos.std) for side, _ in row.sides)
                     exact = chaos.probability(row.lower, row.upper)
-                    if chaos.method != "constant" and not chaos.exact:
-                        approximate[chaos.method] = approximate.get(chaos.method, 0) + 1
-                    rows.append({"constraint": row.index, "label": row.label, "k": k, "mean": chaos.mean,
-                                 "std": chaos.std, "tightening": row.tightening, "margin": margin,
-                                 "prob": row.prob, "exact": exact, "method": chaos.method,
-                                 "mc": hits / n_samples, "mc_low": ci.low, "mc_high": ci.high})
+                    for side, bound in row.sides:
+                        if chaos.method != "constant" and not chaos.exact:
+                            approximate[chaos.method] = approximate.get(chaos.method, 0) + 1
+                        rows.append({"constraint": row.index, "label": row.label, "k": k, "side": side,
+                                     "bound": bound, "mean": chaos.mean, "std": chaos.std,
+                                     "tightening": row.tightening,
+                                     "margin": row.margin(side, chaos.mean, chaos.std), "prob": row.prob,
+                                     "exact": exact, "method": chaos.method, "mc": hits / n_samples,
+                                     "ci_low": ci.low, "ci_high": ci.high})
         if approximate:
             how = ", ".join(f"{n} by {m!r}" for m, n in approximate.items())
             warnings.warn(f"constraint_report: the 'exact' probability of {sum(approximate.values())} of "
                           f"{len(rows)} rows is an approximation ({how}; see the 'method' column: 'kde' is a "
                           "Gaussian kernel density estimate, not exact)", DensityApproximationWarning, stacklevel=2)
-        cols = ["constraint", "label", "k", "mean", "std", "tightening", "margin", "prob", "exact", "method",
-                "mc", "mc_low", "mc_high"]
+        cols = [*CONSTRAINT_COLUMNS[:2], "k", *CONSTRAINT_COLUMNS[2:], "exact", "method", "mc", "ci_low",
+                "ci_high"]
         return pd.DataFrame(rows, columns=cols)
 
 

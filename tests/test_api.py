@@ -42,19 +42,16 @@ def test_chaos_takes_family_as_in_its_docstring_and_repr():
     assert w.family.name == "hermite" and w.variance == 1.0
     assert repr(w) == "Chaos(family='hermite', coefficients=[0.0, 1.0])"
     assert eval(repr(w), {"Chaos": st.Chaos}) == w
-    assert st.Chaos("hermite", [0, 1]) == w  # positional, as before
+    assert st.Chaos("hermite", [0, 1]) == w  # positional
     lag = st.Chaos(family="laguerre", coefficients=[1.0, 0.5], alpha=2.0)
     assert st.Chaos(family=lag.family, coefficients=[1.0, 0.5]) == lag
 
 
-def test_chaos_family_name_is_deprecated():
-    with pytest.warns(DeprecationWarning, match="family="):
-        w = st.Chaos(family_name="legendre", coefficients=[0.0, 0.3])
-    assert w == st.Chaos(family="legendre", coefficients=[0.0, 0.3])
-    with pytest.warns(DeprecationWarning), pytest.raises(st.ProblemError, match="family= only"):
-        st.Chaos(family="hermite", family_name="hermite", coefficients=[0, 1])
+def test_chaos_needs_a_family():
     with pytest.raises(st.ProblemError, match="Chaos family: missing"):
         st.Chaos(coefficients=[0, 1])
+    with pytest.raises(TypeError, match="family_name"):
+        st.Chaos(family_name="legendre", coefficients=[0.0, 0.3])
 
 
 # 2. Sweep.sample(n) without a seed ----------------------------------------------------------------
@@ -102,17 +99,18 @@ def test_normal_parameters_are_mean_and_std_like_uniform_low_high():
     assert d.to_spec() == {"dist": "normal", "mean": 1.5, "std": 0.25}
     tiny = st.Normal(0.0, 1e-170)  # the parameter exactly, not sqrt(std²) (which underflows)
     assert tiny.std == 1e-170
-    with pytest.warns(DeprecationWarning, match="Normal.mean"):
-        assert d.mean_ == 1.5
-    with pytest.warns(DeprecationWarning, match="Normal.std"):
-        assert d.std_ == 0.25
+    assert not hasattr(d, "mean_") and not hasattr(d, "std_")
 
 
-def test_no_stochtp_path_uses_the_deprecated_normal_names():
+def test_the_scaled_path_rebuilds_the_normal_laws():
     p = st.StochasticLQ(1.0, 1.0, x0=[st.Normal(1e3, 2e2)], w=[st.Normal(0.0, 1e2)], Q=1.0, R=1e-3)
     with warnings.catch_warnings():
-        warnings.simplefilter("error", DeprecationWarning)
-        assert st.solve(p, 4).success  # the scaled path rebuilds the Normal laws
+        warnings.simplefilter("error")
+        sol = st.solve(p, 4)
+    assert sol.success
+    # the state's mean and variance at k = 0 are the law's, whatever the scaling
+    assert sol.state_mean[0, 0] == pytest.approx(1e3, rel=1e-9)
+    assert sol.state_variance[0, 0] == pytest.approx(4e4, rel=1e-9)
 
 
 # 5. ClosedLoop.moments is a property ----------------------------------------------------------------
@@ -153,11 +151,10 @@ def test_moments_frames_share_one_column_vocabulary(closed_loop):
     assert (mom["runs"].to_numpy() == closed_loop.runs).all()
 
 
-def test_calling_closed_loop_moments_still_works_and_warns(closed_loop):
-    with pytest.warns(DeprecationWarning, match="property"):
-        old = closed_loop.moments()
-    assert type(old) is pd.DataFrame
-    pd.testing.assert_frame_equal(old, pd.DataFrame(closed_loop.moments))
+def test_closed_loop_moments_is_a_plain_frame(closed_loop):
+    assert type(closed_loop.moments) is pd.DataFrame
+    with pytest.raises(TypeError):
+        closed_loop.moments()
 
 
 # 6. Sweep keys -----------------------------------------------------------------------------------
@@ -292,3 +289,36 @@ def test_a_noise_callable_that_fails_later_is_a_problem_error_naming_it():
 
     with pytest.raises(st.ProblemError, match=r"^w: the noise callable raised ValueError.*at k = 2"):
         st.solve(_noise_problem(bad), 3)
+
+
+# 10. typed records of what a call did ------------------------------------------------------------------
+
+def test_the_stats_of_every_result_are_typed_read_only_records(closed_loop):
+    import dataclasses
+
+    problem = st.examples.scalar_noise()
+    sol, stat = st.solve(problem, 6), st.stationary(problem)
+    assert isinstance(sol.stats, st.SolverStats)
+    assert isinstance(stat.stats, st.StationaryStats) and isinstance(closed_loop.stats, st.ClosedLoopStats)
+    for record in (sol.stats, stat.stats, closed_loop.stats):
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            record.solve_s = 1.0
+        assert isinstance(record.as_dict(), dict)
+    # no chance constraint binds here: the closed form, whose check holds the spectral radius of
+    # A - BK = 2 - 1.5
+    assert stat.gain[0, 0] == pytest.approx(1.5)
+    assert stat.stats.solver_status == "closed_form" and stat.stats.check["spectral_radius"] == pytest.approx(0.5)
+    assert closed_loop.stats.as_dict()["builds"] == closed_loop.stats.builds >= 1
+    assert closed_loop.stats.wall_s == closed_loop.summary.loc[0, "wall_s"]
+
+
+def test_one_vocabulary_of_constraint_frames(closed_loop):
+    problem = st.examples.scalar_noise()
+    lead = ["constraint", "label", "side", "bound", "mean", "std", "tightening", "margin", "prob"]
+    assert list(st.stationary(problem).constraints.columns) == [*lead, "active"]
+    rep = st.solve(problem, 4).constraint_report(n_samples=100)
+    assert list(rep.columns[:10]) == [*lead[:2], "k", *lead[2:]]
+    v = closed_loop.violations()
+    assert {"constraint", "label", "k", "prob", "ci_low", "ci_high"} <= set(v.columns)
+    assert list(closed_loop.summary.columns[:6]) == ["N", "steps", "runs", "completed", "burn_in", "cost"]
+    assert len(closed_loop.summary) == 1 and isinstance(closed_loop.stage_costs, np.ndarray)

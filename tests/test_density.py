@@ -155,16 +155,24 @@ def test_solution_densities_match_samples_and_integrate_to_one(scalar_noise, cst
 def test_constraint_report_exact_probability_is_above_prob_and_matches_monte_carlo(scalar_noise):
     sol = st.solve(scalar_noise, 24)
     rep = sol.constraint_report(n_samples=20_000, seed=7, confidence=0.999)
-    assert list(rep["k"]) == list(range(25))
+    # the two sides of P[-2 ≤ x(k) ≤ 2] at each k = 0..24
+    assert list(rep["k"]) == [k for k in range(25) for _ in range(2)]
+    assert list(rep["side"]) == ["lower", "upper"] * 25 and list(rep["bound"]) == [-2.0, 2.0] * 25
+    assert list(rep.columns[:10]) == ["constraint", "label", "k", "side", "bound", "mean", "std", "tightening",
+                                      "margin", "prob"]
+    # the margin of each side from the moments: 2 - (mean + 3 std) and (mean - 3 std) + 2
+    lam = 3.0  # the two-sided tightening sqrt((1 + p) / (1 - p)) at p = 0.8
+    expect = np.where(rep["side"] == "upper", 2 - rep["mean"] - lam * rep["std"], rep["mean"] - lam * rep["std"] + 2)
+    np.testing.assert_allclose(rep["margin"], expect, atol=1e-12)
     assert (rep["margin"] >= -1e-7).all()
     # Cantelli's tightening is distribution-free: the real probability is at least prob
     assert (rep["exact"] >= rep["prob"]).all()
     # the constraint binds at k = N (Var x(N) = 4/9 at the edge): mean + 3·std = 2
     assert rep.iloc[-1]["std"] == pytest.approx(2 / 3, rel=1e-6)
     assert rep.iloc[-1]["exact"] == pytest.approx(2 * stats.norm.cdf(3.0) - 1, abs=1e-6)
-    inside = (rep["exact"] >= rep["mc_low"]) & (rep["exact"] <= rep["mc_high"])
-    assert inside.sum() >= len(rep) - 1
-    assert ((rep["mc_low"] <= rep["mc"]) & (rep["mc"] <= rep["mc_high"])).all()
+    inside = (rep["exact"] >= rep["ci_low"]) & (rep["exact"] <= rep["ci_high"])
+    assert inside.sum() >= len(rep) - 2  # one step's two rows
+    assert ((rep["ci_low"] <= rep["mc"]) & (rep["mc"] <= rep["ci_high"])).all()
 
 
 def test_bad_density_inputs(scalar_noise):

@@ -116,7 +116,7 @@ def test_nlp_is_built_once_and_re_solved(monkeypatch, method):
     cl = st.mpc(st.examples.scalar_noise(), 8, 6, runs=3, seed=4, progress=False, screen=False, method=method)
     name = {"pce": "PCETranscription", "moment": "MomentTranscription"}[method]
     assert calls == [(name, 8)]             # one build for 3 runs × 6 steps
-    assert cl.stats["builds"] == 1 and (cl.path == 1).all() and len(cl.failures) == 0
+    assert cl.stats.builds == 1 and (cl.path == 1).all() and len(cl.failures) == 0
 
 
 def test_cstr_closed_loop_cost_approaches_the_stationary_stage_cost():
@@ -140,11 +140,13 @@ def test_cstr_closed_loop_cost_approaches_the_stationary_stage_cost():
     assert late.max() < 0.15 * np.sqrt(np.trace(Sigma))
 
 
-def test_violation_frequencies_next_to_allowed_risk():
+def test_violation_frequencies_next_to_the_promised_probability():
     problem = st.examples.scalar_noise()
     cl = st.mpc(problem, 8, 10, runs=30, seed=5, progress=False)
-    v = cl.summary.violations
-    np.testing.assert_allclose(v["allowed_risk"], 0.2)
+    v = cl.violations()
+    assert list(v.columns) == ["constraint", "label", "k", "runs", "violations", "frequency", "ci_low", "ci_high",
+                               "prob"]
+    np.testing.assert_allclose(v["prob"], 0.8)
     assert list(v["k"]) == list(range(11))           # a state constraint: k = 0..steps
     # direct count from the trajectories frame
     x = cl.trajectories.query("variable == 'x'")
@@ -152,7 +154,7 @@ def test_violation_frequencies_next_to_allowed_risk():
     np.testing.assert_allclose(v.set_index("k")["frequency"], direct.reindex(v["k"]).to_numpy())
     assert (v["ci_low"] <= v["frequency"]).all() and (v["frequency"] <= v["ci_high"]).all()
     # the tightened OCP guarantees P[violation | x(k-1)] ≤ 0.2, so no step may be significantly above
-    assert (v["ci_low"] <= v["allowed_risk"]).all()
+    assert (v["ci_low"] <= 1 - v["prob"]).all()
 
 
 def test_infeasible_measured_state_is_recorded_and_other_runs_kept():
@@ -171,7 +173,7 @@ def test_infeasible_measured_state_is_recorded_and_other_runs_kept():
     assert set(cl.failures["error"]) == {"InfeasibleError"}
     ok = ~np.isin(np.arange(cl.runs), cl.failures["run"])
     assert ok.sum() >= 2 and np.isfinite(cl.inputs[ok]).all()
-    assert cl.summary.cost.loc[0, "runs"] == ok.sum()
+    assert cl.summary.loc[0, "completed"] == ok.sum() and cl.summary.loc[0, "runs"] == cl.runs
     for run, k in got:
         assert np.isnan(cl.inputs[run, k:]).all() and np.isfinite(cl.inputs[run, :k]).all()
     assert cl.softened.empty and not (cl.path == 2).any()
@@ -183,7 +185,7 @@ def test_measured_state_outside_a_state_constraint_is_softened_by_default():
     kw = dict(runs=12, seed=7, x0=[st.Uniform(1.0, 2.6)], progress=False)
     stopped = st.mpc(problem, 6, 8, soften=None, **kw)
     cl = st.mpc(problem, 6, 8, **kw)
-    assert cl.failures.empty and cl.completed.all() and cl.stats["soften"] == 1e4
+    assert cl.failures.empty and cl.completed.all() and cl.stats.soften == 1e4
     first = set(zip(stopped.failures["run"], stopped.failures["k"], strict=True))
     got = set(zip(cl.softened["run"], cl.softened["k"], strict=True))
     assert first <= got
@@ -195,7 +197,7 @@ def test_measured_state_outside_a_state_constraint_is_softened_by_default():
     # each run is identical to its stopped counterpart up to the step where that one stopped
     for run, k in first:
         np.testing.assert_array_equal(cl.states[run, :k + 1], stopped.states[run, :k + 1])
-    assert cl.summary.solve_time.loc[0, "softened"] == len(cl.softened) == int((cl.path == 2).sum())
+    assert cl.summary.loc[0, "softened"] == len(cl.softened) == int((cl.path == 2).sum())
 
 
 def test_a_softened_step_reports_how_far_the_measured_state_violates_each_constraint():
@@ -242,7 +244,7 @@ def test_reproducible_by_seed_across_executors():
         parallel = st.mpc(problem, 10, 5, executor=pool, chunks=3, **kw)
     np.testing.assert_array_equal(serial.states, parallel.states)
     np.testing.assert_array_equal(serial.inputs, parallel.inputs)
-    assert 1 <= parallel.stats["builds"] <= 2 and serial.stats["builds"] == 1  # once per worker process
+    assert 1 <= parallel.stats.builds <= 2 and serial.stats.builds == 1  # once per worker process
     again = st.mpc(problem, 10, 5, **{**kw, "seed": np.random.SeedSequence(123)})
     np.testing.assert_array_equal(again.states, serial.states)   # an int seed is its SeedSequence
     other = st.mpc(problem, 10, 5, **{**kw, "seed": 124})
@@ -355,10 +357,16 @@ def test_a_single_run_has_nan_intervals_and_no_warning():
     cl = st.mpc(st.examples.cstr(), 10, 5, runs=1, seed=1, progress=False)
     summary, summarized, cmp, mom = _interval_free(cl, burn_in=2)
     for s in (summary, summarized):
-        row = s.cost.iloc[0]
-        assert row["runs"] == 1 and np.isfinite(row["mean"])
+        assert len(s) == 1
+        row = s.iloc[0]
+        assert row["completed"] == 1 and np.isfinite(row["cost"])
         assert np.isnan([row["std_error"], row["ci_low"], row["ci_high"]]).all()
-    assert summary.cost.loc[0, "mean"] == pytest.approx(cl.stage_costs().mean())
+    # the realised stage costs by hand: x'Qx + u'Ru (+ 2x'Su, q'x, r'u of the reactor)
+    P = cl.problem
+    X, U = cl.states[0, :-1], cl.inputs[0]
+    ell = [x @ P.Q @ x + u @ P.R @ u + 2 * x @ P.S @ u + P.q @ x + P.r @ u for x, u in zip(X, U, strict=True)]
+    np.testing.assert_allclose(cl.stage_costs[0], ell, rtol=1e-12)
+    assert summary.loc[0, "cost"] == pytest.approx(np.mean(ell))
     c = cmp.cost.iloc[0]
     assert np.isfinite(c["closed_loop"]) and np.isnan([c["ci_low"], c["ci_high"]]).all() and not c["within_ci"]
     assert mom["variance"].isna().all() and np.isfinite(mom["mean"]).all() and (mom["runs"] == 1).all()
@@ -372,9 +380,9 @@ def test_one_or_no_completed_run_has_nan_intervals_and_no_warning(seed, complete
                 soften=None)
     assert cl.completed.sum() == completed and len(cl.failures) == 3 - completed
     summary, _, cmp, mom = _interval_free(cl)
-    row = summary.cost.iloc[0]
-    assert row["runs"] == completed and np.isnan([row["std_error"], row["ci_low"], row["ci_high"]]).all()
-    assert np.isfinite(row["mean"]) == bool(completed)
+    row = summary.iloc[0]
+    assert row["completed"] == completed and np.isnan([row["std_error"], row["ci_low"], row["ci_high"]]).all()
+    assert np.isfinite(row["cost"]) == bool(completed)
     assert np.isnan(cmp.cost.loc[0, ["ci_low", "ci_high"]].to_numpy(float)).all()
     alive = mom["runs"].to_numpy()
     assert mom["variance"][alive < 2].isna().all() and mom["mean"][alive == 0].isna().all()
@@ -390,8 +398,8 @@ def test_every_run_stopped_with_a_variance_penalty_gives_nan_and_no_warning():
                                           "error": "InfeasibleError", "message": ""} for r in range(2)],
                        base.stats)
     summary, _, cmp, mom = _interval_free(cl)
-    assert summary.cost.loc[0, "runs"] == 0 and summary.cost[["mean", "std_error", "ci_low"]].isna().all().all()
-    assert np.isnan(cl.stage_costs()[:, 2:]).all() and np.isfinite(cl.stage_costs()[:, :2]).all()
+    assert summary.loc[0, "completed"] == 0 and summary[["cost", "std_error", "ci_low"]].isna().all().all()
+    assert np.isnan(cl.stage_costs[:, 2:]).all() and np.isfinite(cl.stage_costs[:, :2]).all()
     assert mom.query("k >= 3")[["mean", "variance"]].isna().all().all()
     assert np.isnan(cmp.cost.loc[0, "closed_loop"])
 

@@ -38,7 +38,7 @@ def loop():
 
 def test_closed_loop_has_no_failures_and_takes_every_path(loop):
     assert loop.failures.empty and loop.completed.all()
-    assert loop.stats["method"] == "auto" and loop.stats["soften"] == 1e4
+    assert loop.stats.method == "auto" and loop.stats.soften == 1e4
     assert set(np.unique(loop.path)) == {0, 1, 2}
     sv = loop.softened
     assert list(sv.columns) == ["run", "k", "status", "constraint", "step", "slack", "slack_sum", "violation"]
@@ -55,7 +55,7 @@ def test_closed_loop_has_no_failures_and_takes_every_path(loop):
                                 (y - row.upper) if row.upper is not None else 0 * y])
     np.testing.assert_allclose(sv["violation"], beyond, rtol=0, atol=1e-12)
     assert ((sv["violation"] > 0) == (sv["status"] == "infeasible_initial")).all()
-    t = loop.summary.solve_time.iloc[0]
+    t = loop.summary.iloc[0]
     assert (t["explicit"], t["nlp"], t["softened"], t["failures"]) == (
         (loop.path == 0).sum(), (loop.path == 1).sum(), (loop.path == 2).sum(), 0)
 
@@ -155,7 +155,7 @@ def test_conic_path_builds_no_nlp(monkeypatch):
     cl = st.mpc(problem(), N, 10, runs=2, seed=1, x0=[0.3, 0.0, 0.0], progress=False)
     assert cl.failures.empty and (cl.path == 0).any() and (cl.path == 1).any()
     # the screen shares the transcription of the re-solves
-    assert cl.stats["builds"] == 1
+    assert cl.stats.builds == 1
 
 
 def test_softened_runs_do_not_depend_on_the_executor(loop):

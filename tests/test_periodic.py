@@ -190,7 +190,7 @@ def test_binding_chance_constraints_are_not_supported(scalar_noise):
     assert err.value.status == "not_supported" and "phase 0" in str(err.value)
     alternating = alternating.replace(chance=[st.Chance(state="x", lower=-2.1, upper=2.1, prob=0.8)])
     o = st.stationary(alternating, period=2)  # the band ±2.1 holds
-    assert o.stats["chance_violation"] == 0.0 and o.active == []
+    assert o.stats.check["chance_violation"] == 0.0 and o.active == []
     assert o.state_covariance[0][0, 0] == pytest.approx(0.4225 * 16 / 15, rel=1e-12)
     with pytest.raises(st.ProblemError, match="l2"):
         st.turnpike(st.solve(alternating, 10), o, metric="l2")

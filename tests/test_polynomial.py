@@ -305,7 +305,7 @@ def test_mpc_keeps_the_chance_constraint_on_the_true_plant():
     cl = st.mpc(p, 4, 5, runs=60, seed=2, progress=False)
     assert cl.failures.empty
     v = cl.violations()
-    assert (v["ci_low"] <= v["allowed_risk"]).all()
+    assert (v["prob"] == 0.8).all() and (v["ci_low"] <= 1 - v["prob"]).all()
     assert cl.theta.min() >= 1.8 and cl.theta.max() <= 2.2 and cl.theta.std() > 0.05
 
 

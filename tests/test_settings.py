@@ -337,7 +337,7 @@ def test_stationary_and_mpc_and_sweep_take_the_settings(scalar_noise, tmp_path):
     # the keyword wins over the settings object
     s = st.stationary(binding, settings=st.Settings(clarabel_stationary={"max_iter": 1}),
                       solver_options={"max_iter": 100})
-    assert s.stats["status"] == "Solved"
+    assert s.stats.solver_status == "Solved"
     # every re-solve of the closed loop with a Clarabel that may not iterate fails, the softened one too
     cl = st.mpc(scalar_noise, 6, 2, runs=2, seed=0, screen=False, progress=False, method="conic",
                 settings=st.Settings(clarabel={"max_iter": 1}, conic_retries=()))
@@ -473,7 +473,7 @@ def test_the_stationary_active_and_check_tolerances_are_the_settings_ones(scalar
     p = scalar_noise.replace(chance=[st.Chance(state="x", lower=-(width - 1e-8), upper=width - 1e-8)])
     assert st.stationary(p).method == "conic"
     loose = st.stationary(p, settings=st.Settings(stationary_check_tol=1e-8))
-    assert loose.method == "riccati" and 0 < loose.stats["chance_violation"] <= 1e-8
+    assert loose.method == "riccati" and 0 < loose.stats.check["chance_violation"] <= 1e-8
     # the a-posteriori check of the answer reads the same field: a Lyapunov residual of 5e-9 (simulated)
     original = stationary_pair._residuals
     monkeypatch.setattr(stationary_pair, "_residuals",
@@ -481,15 +481,15 @@ def test_the_stationary_active_and_check_tolerances_are_the_settings_ones(scalar
     with pytest.raises(st.SolveError, match="fails the a-posteriori check: lyapunov_residual = 5e-09") as info:
         st.stationary(p)
     assert info.value.status == "check_failed"
-    assert st.stationary(p, settings=st.Settings(stationary_check_tol=1e-8)).stats["lyapunov_residual"] == 5e-9
+    assert st.stationary(p, settings=st.Settings(stationary_check_tol=1e-8)).stats.check["lyapunov_residual"] == 5e-9
 
 
 def test_the_stationary_lags_are_the_settings_ones(monkeypatch):
     binding = st.examples.scalar_noise(-1.6, 1.6)
     s = st.stationary(binding)
-    assert s.method == "conic" and 8 <= s.stats["lags"] < 24
+    assert s.method == "conic" and 8 <= s.stats.lags < 24
     more = st.stationary(binding, settings=st.Settings(stationary_lags=(24, 64)))
-    assert more.stats["lags"] == 24
+    assert more.stats.lags == 24
     np.testing.assert_allclose(more.gain, s.gain, rtol=1e-9)
     # without the exact refinement the lags double until the cost settles (stationary_lag_tol) or reach the
     # largest number (stationary_lags[1]); a cost that keeps moving by 1e-4/T shows which one stops it

@@ -227,7 +227,7 @@ def test_the_cone_program_is_silent_and_reports_clarabel_failures(capfd):
     s = st.stationary(p)
     out, err = capfd.readouterr()
     assert out == "" and err == ""
-    assert s.stats["status"] == "Solved" and s.stats["polish"]["converged"]
+    assert s.stats.solver_status == "Solved" and s.stats.polish["converged"]
     with pytest.raises(st.SolveError) as info:
         st.stationary(p, solver_options={"max_iter": 1})
     assert info.value.status == "MaxIterations" and info.value.iterations == 1

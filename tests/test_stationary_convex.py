@@ -83,7 +83,7 @@ def satisfies(p, pair):
     """Whether the pair ``pair`` (a Stationary of another problem) satisfies the tightened
     constraints of ``p`` (to 1e-9 of each row's scale)."""
     on_p = st.Stationary(p, pair.state_mean, pair.input_mean, pair.gain, pair.state_covariance,
-                         method=pair.method, stats={})
+                         method=pair.method)
     f = on_p.constraints
     return bool((f["margin"] >= -1e-9 * np.maximum(1.0, f["bound"].abs())).all())
 
@@ -107,8 +107,8 @@ def check_optimality_conditions(s, rtol=1e-9):
     assert max(abs(np.linalg.eigvals(Acl))) < 1
     Sigma = sla.solve_discrete_lyapunov(Acl, P.E @ P.noise(0).covariance @ P.E.T)
     np.testing.assert_allclose(s.state_covariance, Sigma, rtol=1e-10, atol=1e-14 * np.abs(Sigma).max())
-    mult = {key: mu for key, mu in s.stats["multipliers"].items()}
-    weights = s.stats["variance_weights"]
+    mult = {key: mu for key, mu in s.stats.multipliers.items()}
+    weights = s.stats.variance_weights
     frame = s.constraints
     Qt, Rt, St = (M.copy() for M in P.fluctuation_weights)
     pi = np.zeros(n + m)
@@ -129,7 +129,7 @@ def check_optimality_conditions(s, rtol=1e-9):
             Qt += nu * np.outer(row.c, row.c)
             Rt += nu * np.outer(row.d, row.d)
             St += nu * np.outer(row.c, row.d)
-    if not s.stats.get("deterministic_outputs"):
+    if not s.stats.deterministic_outputs:
         X = sla.solve_discrete_are(P.A, P.B, Qt, Rt, s=St)
         K = np.linalg.solve(Rt + P.B.T @ X @ P.B, P.B.T @ X @ P.A + St.T)
         np.testing.assert_allclose(s.gain, K, rtol=rtol, atol=rtol * np.abs(K).max())
@@ -158,11 +158,11 @@ def test_the_pmax_scan_solves_at_every_bound_and_the_cost_falls_as_it_loosens(sc
             feasible = satisfies(p, free)
             assert s.method == ("riccati" if feasible else "conic"), (pmax, chance)
             if not feasible:
-                assert s.stats["polish"]["converged"] and s.stats["status"] in ("Solved", "AlmostSolved")
+                assert s.stats.polish["converged"] and s.stats.solver_status in ("Solved", "AlmostSolved")
                 assert any(a.index == len(chance) - 1 and a.side == "lower" for a in s.active)
                 check_optimality_conditions(s)
-            assert s.stats["chance_violation"] <= 1e-12
-            assert s.stats["spectral_radius"] < 1
+            assert s.stats.check["chance_violation"] <= 1e-12
+            assert s.stats.check["spectral_radius"] < 1
             assert s.stage_cost >= free.stage_cost * (1 - 1e-12)
             costs.append(s.stage_cost)
         # a looser bound never costs more; every active one strictly more than the next looser
@@ -251,16 +251,16 @@ def test_an_input_bound_that_forces_a_deterministic_input():
     costs = []
     for b in np.linspace(0.3, 0.56, 14):
         s = st.stationary(problem(float(b)))
-        assert s.method == "conic" and s.stats["polish"]["converged"]
+        assert s.method == "conic" and s.stats.polish["converged"]
         if b < 0.49:
             vx = 0.01 / (1 - 0.81)
-            assert s.gain[0, 0] == 0.0 and s.stats["deterministic_outputs"] == [s.problem.chance_rows[0].label]
+            assert s.gain[0, 0] == 0.0 and s.stats.deterministic_outputs == [s.problem.chance_rows[0].label]
             assert s.stage_cost == pytest.approx((10 * b) ** 2 + vx - 100 * b + 0.1 * b ** 2, rel=1e-12)
             assert s.state_covariance[0, 0] == pytest.approx(vx, rel=1e-12)
         if b > 0.5:
-            assert s.gain[0, 0] > 0 and not s.stats["deterministic_outputs"]
+            assert s.gain[0, 0] > 0 and not s.stats.deterministic_outputs
             check_optimality_conditions(s)
-        assert s.stats["chance_violation"] <= 1e-12
+        assert s.stats.check["chance_violation"] <= 1e-12
         costs.append(s.stage_cost)
     assert all(b < a for a, b in zip(costs, costs[1:], strict=False))
 
@@ -275,9 +275,9 @@ SEEDS = [9, 14, 21, 23, 27, 30, 32]
 def test_random_problems_near_activation(seed):
     p, free = random_problem(seed)
     s = st.stationary(p)
-    assert s.method == "conic" and s.active and s.stats["polish"]["converged"]
+    assert s.method == "conic" and s.active and s.stats.polish["converged"]
     check_optimality_conditions(s)
-    assert s.stats["chance_violation"] <= 1e-12
+    assert s.stats.check["chance_violation"] <= 1e-12
     # dearer than the unconstrained pair (which violates the bounds), no dearer than the optimum
     # of tighter bounds (feasible here)
     assert not satisfies(p, free)
@@ -307,7 +307,7 @@ def test_a_linear_cost_along_the_steady_states_bounded_only_by_a_chance_constrai
     s = st.stationary(p)
     assert s.method == "conic" and [(a.index, a.side) for a in s.active] == [(0, "lower")]
     # the mean's multiplier is the slope of the cost along the steady states
-    assert s.stats["multipliers"]["P[-2 ≤ x1] ≥ 0.8 (lower)"] == pytest.approx(1.0, rel=1e-12)
+    assert s.stats.multipliers["P[-2 ≤ x1] ≥ 0.8 (lower)"] == pytest.approx(1.0, rel=1e-12)
     check_optimality_conditions(s)
     with pytest.raises(st.UnboundedError, match="unbounded") as info:
         st.stationary(p.replace(chance=[st.Chance(state=0, upper=2.0, prob=0.8)]))

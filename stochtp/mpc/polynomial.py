@@ -20,6 +20,7 @@ from ..errors import ProblemError, SolveError
 from ..polynomial import PolynomialOCP
 from ..settings import Settings, resolve_settings
 from ..solve import check_horizon
+from .result import VIOLATION_COLUMNS
 
 __all__ = ["polynomial_mpc", "PolynomialClosedLoop"]
 
@@ -40,7 +41,8 @@ class PolynomialClosedLoop:
     noise : (runs, steps, n_w) array
     solve_s : (runs, steps) array
     failures : DataFrame
-        ``run, step, status, message`` of the re-solves that failed (the run stops there).
+        ``run, k, status, message`` of the re-solves that failed (the run stops there), ``k`` the
+        step, as in :attr:`stochtp.ClosedLoop.failures`.
     """
 
     problem: PolynomialOCP
@@ -69,9 +71,10 @@ class PolynomialClosedLoop:
         return pd.concat(frames, ignore_index=True)
 
     def violations(self, level: float = 0.95) -> pd.DataFrame:
-        """``constraint, label, k, runs, violations, frequency, ci_low, ci_high, allowed_risk``: the
+        """``constraint, label, k, runs, violations, frequency, ci_low, ci_high, prob``: the
         frequency with which the closed loop violates each chance constraint at each step, with its
-        Clopper–Pearson interval at ``level``, next to the allowed risk ``1 − prob``."""
+        Clopper–Pearson interval at ``level``, next to the probability ``prob`` the constraint promises
+        (the allowed risk is ``1 − prob``): the columns of :meth:`stochtp.ClosedLoop.violations`."""
         from scipy import stats as _stats  # scipy.stats only where a frequency's interval is asked for
 
         P = self.problem
@@ -92,9 +95,8 @@ class PolynomialClosedLoop:
                 n, v = int(y.size), int(bad.sum())
                 lo = _stats.beta.ppf((1 - level) / 2, v, n - v + 1) if v > 0 else 0.0
                 hi = _stats.beta.ppf(1 - (1 - level) / 2, v + 1, n - v) if v < n else 1.0
-                rows.append((row.index, row.label, k, n, v, v / max(n, 1), lo, hi, 1 - row.prob))
-        return pd.DataFrame(rows, columns=["constraint", "label", "k", "runs", "violations", "frequency",
-                                           "ci_low", "ci_high", "allowed_risk"])
+                rows.append((row.index, row.label, k, n, v, v / max(n, 1), lo, hi, row.prob))
+        return pd.DataFrame(rows, columns=list(VIOLATION_COLUMNS))
 
 
 def _sample(vc, runs: int, rng: np.random.Generator) -> np.ndarray:
@@ -235,5 +237,5 @@ def polynomial_mpc(problem: PolynomialOCP, N: int, steps: int, *, runs: int = 1,
         failures += [(int(idx[r]), t, status, message) for r, t, status, message in fc]
     failures.sort()
     return PolynomialClosedLoop(P, N, steps, runs, X, U, theta, W, solve_s,
-                                pd.DataFrame(failures, columns=["run", "step", "status", "message"]),
+                                pd.DataFrame(failures, columns=["run", "k", "status", "message"]),
                                 time.perf_counter() - t_start)

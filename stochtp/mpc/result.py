@@ -1,10 +1,10 @@
 """What ``st.mpc`` returns: :class:`ClosedLoop` (the realised states, inputs and noise, the path of
-every step), its summary, its comparison with the optimal stationary pair, and its figure."""
+every step), its stats (:class:`ClosedLoopStats`), summary and violations frames, its comparison with the optimal stationary pair, and its figure."""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, replace
 from functools import cached_property
 
 import numpy as np
@@ -31,40 +31,52 @@ def _ensemble_moments(V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return mean, var
 
 
-@dataclass
-class ClosedLoopSummary:
-    """The closed loop in numbers.
+@dataclass(frozen=True)
+class ClosedLoopStats:
+    """What the :func:`~stochtp.mpc` call of a :class:`ClosedLoop` did: a typed, read-only record.
 
     Attributes
     ----------
-    cost : DataFrame
-        One row: ``runs, burn_in, mean, std_error, ci_low, ci_high, level`` of the per-run
-        average stage cost (runs that completed every step); ``std_error`` and the Student-t
-        interval are NaN with fewer than two completed runs (``mean`` too with none).
-    run_costs : DataFrame
-        ``run, steps, average_cost``.
-    violations : DataFrame
-        ``constraint, label, k, runs, violations, frequency, ci_low, ci_high, allowed_risk``:
-        the empirical frequency of violating each chance constraint at each step (the
-        Clopper–Pearson interval at ``level``) next to its allowed risk ``1 - prob``.
-    solve_time : DataFrame
-        One row: ``steps, explicit, nlp, softened, median_s, mean_s, p95_s, max_s,
-        nlp_median_s, nlp_iterations, total_s, wall_s, builds, failures, reached``: the steps
-        solved explicitly (``path`` 0), by an OCP re-solve (``nlp``: ``path`` 1, whatever the
-        method; ``nlp_median_s`` and ``nlp_iterations`` are of these), by the softened OCP
-        (``path`` 2), and the runs that stopped (``failures``).
+    wall_s : float
+        Seconds of the whole call.
+    builds : int
+        Transcription builds over all workers.
+    chunks : int
+        The chunks the runs were split into.
+    method : str
+        The ``method=`` of the OCP solves.
+    screen : bool
+        Whether the explicit screen was on.
+    soften : float or None
+        The penalty weight of the softened OCP (``None`` when off).
+    seed : int or None
+        The entropy of the root ``SeedSequence``.
     """
 
-    cost: pd.DataFrame
-    run_costs: pd.DataFrame
-    violations: pd.DataFrame
-    solve_time: pd.DataFrame
+    wall_s: float = 0.0
+    builds: int = 0
+    chunks: int = 0
+    method: str = ""
+    screen: bool = False
+    soften: float | None = None
+    seed: int | None = None
 
-    def __repr__(self) -> str:
-        worst = self.violations.groupby("label", sort=False)[["frequency", "allowed_risk"]].max()
-        return (f"ClosedLoopSummary\n-- average stage cost --\n{self.cost.to_string(index=False)}\n"
-                f"-- max violation frequency over k --\n{worst.to_string()}\n"
-                f"-- solve time --\n{self.solve_time.to_string(index=False)}")
+    def as_dict(self) -> dict:
+        """The record as plain data (as :meth:`stochtp.SolverStats.as_dict`)."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    def replace(self, **changes) -> ClosedLoopStats:
+        """A copy with some fields changed (the record itself is read-only)."""
+        return replace(self, **changes)
+
+
+#: The columns of :meth:`ClosedLoop.summarize` (and :attr:`ClosedLoop.summary`), in order.
+SUMMARY_COLUMNS = ("N", "steps", "runs", "completed", "burn_in", "cost", "std_error", "ci_low", "ci_high", "level",
+                   "solves", "explicit", "nlp", "softened", "median_s", "mean_s", "p95_s", "max_s",
+                   "nlp_median_s", "nlp_iterations", "total_s", "wall_s", "builds", "failures", "reached")
+
+#: The columns of :meth:`ClosedLoop.violations` (and of ``PolynomialClosedLoop.violations``).
+VIOLATION_COLUMNS = ("constraint", "label", "k", "runs", "violations", "frequency", "ci_low", "ci_high", "prob")
 
 
 @dataclass
@@ -135,10 +147,14 @@ class ClosedLoop:
         step and chance constraint, its output at the measured state (NaN for a constraint on an
         input), how far that lies outside its bounds (0 inside, NaN for a constraint on an input),
         and the largest slack and the sum of the slacks of its cones in the softened solve.
-    stats : dict
+    stats : ClosedLoopStats
         ``wall_s`` (the whole call), ``builds`` (transcription builds over all workers),
         ``chunks``, ``method``, ``screen``, ``soften`` (the penalty weight, ``None`` when off),
         ``seed`` (the root SeedSequence's entropy).
+    summary : DataFrame
+        :meth:`summarize` with ``burn_in = 0`` and 95 % intervals: one row.
+    stage_costs : (runs, steps) array
+        The realised stage costs (NaN where a run stopped).
     """
 
     def __init__(self, problem, N, steps, states, inputs, noise, solve_s, path, iterations, failures, stats,
@@ -151,7 +167,7 @@ class ClosedLoop:
                                                               "slack_sum", "violation"])
         self.softening = pd.DataFrame(softening or [], columns=["run", "k", "constraint", "label", "measured",
                                                                 "violation", "slack", "slack_sum"])
-        self.stats = stats
+        self.stats = stats if isinstance(stats, ClosedLoopStats) else ClosedLoopStats(**stats)
 
     @classmethod
     def _from_chunks(cls, problem, N, steps, results, *, seed, method, screen, soften, wall_s):
@@ -162,9 +178,9 @@ class ClosedLoop:
         def by_step(key):  # stable: the rows of one step keep their order
             return sorted((f for r in results for f in r[key]), key=lambda f: (f["run"], f["k"]))
 
-        stats = {"wall_s": wall_s, "builds": int(sum(r["builds"] for r in results)),
-                 "chunks": len(results), "method": method,
-                 "screen": bool(screen), "soften": soften, "seed": seed.entropy}
+        stats = ClosedLoopStats(wall_s=wall_s, builds=int(sum(r["builds"] for r in results)),
+                                chunks=len(results), method=method, screen=bool(screen), soften=soften,
+                                seed=seed.entropy)
         return cls(problem, N, steps, cat["X"], cat["U"], cat["W"], cat["solve_s"], cat["path"],
                    cat["iterations"], by_step("failures"), stats, softened=by_step("softened"),
                    softening=by_step("softening"))
@@ -200,8 +216,10 @@ class ClosedLoop:
         out = pd.concat(frames, ignore_index=True)
         return out[np.isfinite(out["value"].to_numpy())].reset_index(drop=True)
 
+    @cached_property
     def stage_costs(self) -> np.ndarray:
-        """Realised stage costs ``(runs, steps)`` (NaN where a run stopped).
+        """Realised stage costs ``(runs, steps)`` (NaN where a run stopped), a property as
+        :attr:`stochtp.Solution.stage_costs`.
 
         ``x'Qx + u'Ru + 2x'Su + q'x + r'u``, plus for each variance penalty
         ``weight·(y - ȳ_k)²`` with ``ȳ_k`` the ensemble mean of ``y = c'x + d'u`` at step ``k``,
@@ -216,24 +234,13 @@ class ClosedLoop:
             cost = cost + w * (y - _ensemble_moments(y)[0]) ** 2
         return cost
 
-    class _MomentsFrame(pd.DataFrame):
-        """The frame of :attr:`ClosedLoop.moments`; calling it, as the former method, is deprecated."""
-
-        def __call__(self) -> pd.DataFrame:
-            import warnings
-
-            warnings.warn("ClosedLoop.moments is a property (as Solution.moments): write cl.moments, not "
-                          "cl.moments()", DeprecationWarning, stacklevel=2)
-            return pd.DataFrame(self)
-
     @property
     def moments(self) -> pd.DataFrame:
         """Ensemble moments at each step: ``k, variable, mean, variance, runs`` (unbiased; NaN
         variance where fewer than two runs are alive; ``runs`` the runs alive at that step).
 
         The columns of :attr:`Solution.moments` (``k, variable, mean, variance``), in its order, with
-        ``runs`` after them.  A property, as :attr:`Solution.moments` (a new frame at each access);
-        the former call ``cl.moments()`` still works and warns (``DeprecationWarning``).
+        ``runs`` after them.  A property, as :attr:`Solution.moments` (a new frame at each access).
 
         Examples
         --------
@@ -242,7 +249,7 @@ class ClosedLoop:
         >>> list(cl.moments.columns)
         ['k', 'variable', 'mean', 'variance', 'runs']
         """
-        return ClosedLoop._MomentsFrame(self._moments())
+        return self._moments()
 
     def _moments(self) -> pd.DataFrame:
         P = self.problem
@@ -259,28 +266,64 @@ class ClosedLoop:
         return pd.concat(frames, ignore_index=True)
 
     # -- summary -----------------------------------------------------------------------------
-    def summarize(self, burn_in: int = 0, level: float = 0.95) -> ClosedLoopSummary:
-        """The :class:`ClosedLoopSummary`, averaging the stage cost over ``k ≥ burn_in``.
+    def _check_burn_in(self, burn_in) -> int:
+        if isinstance(burn_in, (bool, np.bool_)) or not isinstance(burn_in, (int, np.integer)) \
+                or not 0 <= burn_in < self.steps:
+            raise ProblemError(f"burn_in: expected an integer step in 0..{self.steps - 1}, got {burn_in!r}")
+        return int(burn_in)
+
+    @staticmethod
+    def _check_level(level) -> float:
+        if not 0.0 < float(level) < 1.0:
+            raise ProblemError(f"level: expected a confidence level in (0, 1), got {level!r}")
+        return float(level)
+
+    def run_costs(self, burn_in: int = 0) -> pd.DataFrame:
+        """``run, steps, average_cost``: each run's steps and its average stage cost over ``k ≥ burn_in``.
+
+        Examples
+        --------
+        >>> import stochtp as st
+        >>> cl = st.mpc(st.examples.scalar_noise(), 6, 4, runs=3, seed=0, progress=False)
+        >>> list(cl.run_costs(burn_in=1).columns)
+        ['run', 'steps', 'average_cost']
+        """
+        burn_in = self._check_burn_in(burn_in)
+        ell = self.stage_costs[:, burn_in:]
+        done = np.isfinite(ell).sum(axis=1)
+        with np.errstate(invalid="ignore"):
+            avg = np.where(done > 0, np.nansum(ell, axis=1) / np.maximum(done, 1), np.nan)
+        return pd.DataFrame({"run": np.arange(self.runs), "steps": np.isfinite(self.inputs[:, :, 0]).sum(axis=1),
+                             "average_cost": avg})
+
+    def summarize(self, burn_in: int = 0, level: float = 0.95) -> pd.DataFrame:
+        """The closed loop in one row, averaging the stage cost over ``k ≥ burn_in``.
+
+        Returns
+        -------
+        DataFrame
+            One row, the columns :data:`SUMMARY_COLUMNS`: ``N, steps, runs``; ``completed`` (the runs
+            that completed every step); ``burn_in``; ``cost``, ``std_error``, ``ci_low``, ``ci_high``
+            (the mean over the completed runs of their average stage cost (:meth:`run_costs`), its
+            standard error and Student-t interval at ``level``, NaN with fewer than two completed
+            runs, ``cost`` too with none); ``level``; then the solve times: ``solves`` (the steps
+            solved), ``explicit`` (``path`` 0), ``nlp`` (an OCP re-solve, ``path`` 1, whatever the
+            method; ``nlp_median_s`` and ``nlp_iterations`` are of these), ``softened`` (``path``
+            2), ``median_s, mean_s, p95_s, max_s, total_s`` (seconds per solved step), ``wall_s``
+            and ``builds`` (of :attr:`stats`), ``failures`` (the runs that stopped) and ``reached``
+            (the steps reached).  A DataFrame, as :attr:`stochtp.Sweep.summary` (one row per point
+            there).
 
         Examples
         --------
         >>> import stochtp as st
         >>> cl = st.mpc(st.examples.scalar_noise(), 6, 4, runs=5, seed=0, progress=False)
         >>> s = cl.summarize(burn_in=1)
-        >>> int(s.cost.loc[0, "runs"]), round(float(s.violations["allowed_risk"].iloc[0]), 12)
-        (5, 0.2)
+        >>> int(s.loc[0, "completed"]), int(s.loc[0, "burn_in"])
+        (5, 1)
         """
-        if isinstance(burn_in, (bool, np.bool_)) or not isinstance(burn_in, (int, np.integer)) \
-                or not 0 <= burn_in < self.steps:
-            raise ProblemError(f"burn_in: expected an integer step in 0..{self.steps - 1}, got {burn_in!r}")
-        if not 0.0 < float(level) < 1.0:
-            raise ProblemError(f"level: expected a confidence level in (0, 1), got {level!r}")
-        ell = self.stage_costs()[:, burn_in:]
-        done = np.isfinite(ell).sum(axis=1)
-        with np.errstate(invalid="ignore"):
-            avg = np.where(done > 0, np.nansum(ell, axis=1) / np.maximum(done, 1), np.nan)
-        run_costs = pd.DataFrame({"run": np.arange(self.runs), "steps": np.isfinite(self.inputs[:, :, 0]).sum(axis=1),
-                                  "average_cost": avg})
+        burn_in, level = self._check_burn_in(burn_in), self._check_level(level)
+        avg = self.run_costs(burn_in)["average_cost"].to_numpy()
         full = avg[self.completed]
         cnt = full.size
         mean = float(np.mean(full)) if cnt else np.nan
@@ -289,17 +332,36 @@ class ClosedLoop:
         from scipy import stats  # only where a quantile is computed
 
         half = float(stats.t.ppf(0.5 + level / 2, cnt - 1) * se) if cnt > 1 else np.nan
-        cost = pd.DataFrame([{"runs": cnt, "burn_in": burn_in, "mean": mean, "std_error": se,
-                              "ci_low": mean - half, "ci_high": mean + half, "level": level}])
-        return ClosedLoopSummary(cost=cost, run_costs=run_costs, violations=self._violations(level),
-                                 solve_time=self._solve_time())
+        row = {"N": self.N, "steps": self.steps, "runs": self.runs, "completed": cnt, "burn_in": burn_in,
+               "cost": mean, "std_error": se, "ci_low": mean - half, "ci_high": mean + half, "level": level,
+               **self._solve_time()}
+        return pd.DataFrame([row], columns=list(SUMMARY_COLUMNS))
 
     @cached_property
-    def summary(self) -> ClosedLoopSummary:
-        """:meth:`summarize` with ``burn_in = 0`` and 95 % intervals."""
+    def summary(self) -> pd.DataFrame:
+        """:meth:`summarize` with ``burn_in = 0`` and 95 % intervals: one row."""
         return self.summarize()
 
-    def _violations(self, level: float) -> pd.DataFrame:
+    def violations(self, level: float = 0.95) -> pd.DataFrame:
+        """How often the closed loop violates each chance constraint at each step.
+
+        Returns
+        -------
+        DataFrame
+            The columns :data:`VIOLATION_COLUMNS`: ``constraint`` (its index in ``problem.chance``),
+            ``label``, ``k``, ``runs`` (alive at ``k``), ``violations``, ``frequency`` (their
+            fraction), ``ci_low``, ``ci_high`` (its Clopper–Pearson interval at ``level``) and
+            ``prob``, the probability the constraint promises (the allowed risk is ``1 - prob``):
+            the names of :meth:`stochtp.Solution.constraint_report` for the same quantities.
+
+        Examples
+        --------
+        >>> import stochtp as st
+        >>> cl = st.mpc(st.examples.scalar_noise(), 6, 4, runs=5, seed=0, progress=False)
+        >>> float(cl.violations()["prob"].iloc[0])
+        0.8
+        """
+        level = self._check_level(level)
         from scipy import stats
 
         rows = []
@@ -321,23 +383,22 @@ class ClosedLoop:
                           else (np.nan, np.nan))
                 rows.append({"constraint": row.index, "label": row.label, "k": k, "runs": n_k, "violations": v_k,
                              "frequency": v_k / n_k if n_k else np.nan, "ci_low": float(lo), "ci_high": float(hi),
-                             "allowed_risk": 1.0 - row.prob})
-        cols = ["constraint", "label", "k", "runs", "violations", "frequency", "ci_low", "ci_high", "allowed_risk"]
-        return pd.DataFrame(rows, columns=cols)
+                             "prob": row.prob})
+        return pd.DataFrame(rows, columns=list(VIOLATION_COLUMNS))
 
-    def _solve_time(self) -> pd.DataFrame:
+    def _solve_time(self) -> dict:
         reached = self.path >= 0
         t = self.solve_s[np.isfinite(self.solve_s)]
         nlp = self.path == RESOLVED
-        return pd.DataFrame([{
-            "steps": int(t.size), "explicit": int((self.path == EXPLICIT).sum()), "nlp": int(nlp.sum()),
+        return {
+            "solves": int(t.size), "explicit": int((self.path == EXPLICIT).sum()), "nlp": int(nlp.sum()),
             "softened": int((self.path == SOFTENED).sum()),
             "median_s": float(np.median(t)) if t.size else np.nan, "mean_s": float(np.mean(t)) if t.size else np.nan,
             "p95_s": float(np.percentile(t, 95)) if t.size else np.nan, "max_s": float(t.max()) if t.size else np.nan,
             "nlp_median_s": float(np.median(self.solve_s[nlp])) if nlp.any() else np.nan,
             "nlp_iterations": float(np.mean(self.iterations[nlp])) if nlp.any() else np.nan,
-            "total_s": float(t.sum()), "wall_s": self.stats["wall_s"], "builds": self.stats["builds"],
-            "failures": len(self.failures), "reached": int(reached.sum())}])
+            "total_s": float(t.sum()), "wall_s": self.stats.wall_s, "builds": self.stats.builds,
+            "failures": len(self.failures), "reached": int(reached.sum())}
 
     # -- the turnpike check ------------------------------------------------------------------
     def compare(self, stationary=None, *, burn_in: int = 0, level: float = 0.95) -> StationaryComparison:
@@ -366,10 +427,10 @@ class ClosedLoop:
         missing = [v for v in P.variables if v not in sm.index]
         if missing:
             raise ProblemError(f"stationary: its moments lack the variables {missing}")
-        s = self.summarize(burn_in=burn_in, level=level).cost.iloc[0]
+        s = self.summarize(burn_in=burn_in, level=level).iloc[0]
         stage = float(stationary.stage_cost)
-        cost = pd.DataFrame([{"closed_loop": s["mean"], "ci_low": s["ci_low"], "ci_high": s["ci_high"],
-                              "stationary": stage, "gap": s["mean"] - stage,
+        cost = pd.DataFrame([{"closed_loop": s["cost"], "ci_low": s["ci_low"], "ci_high": s["ci_high"],
+                              "stationary": stage, "gap": s["cost"] - stage,
                               "within_ci": bool(s["ci_low"] <= stage <= s["ci_high"])}])
         mom = self._moments()
         mom["stationary_mean"] = sm.loc[mom["variable"], "mean"].to_numpy()
@@ -398,7 +459,7 @@ class ClosedLoop:
 
     def __repr__(self) -> str:
         return (f"ClosedLoop(N={self.N}, steps={self.steps}, runs={self.runs}, failures={len(self.failures)}, "
-                f"softened={len(self.softened)}, wall_s={self.stats['wall_s']:.3g})")
+                f"softened={len(self.softened)}, wall_s={self.stats.wall_s:.3g})")
 
 
 def plot_closed_loop(closed_loop: ClosedLoop, variables: Sequence[str] | None = None, stationary=None,

@@ -72,7 +72,7 @@ Galerkin step).
 from .pair import stationary
 from .periodic import check_period, periodic_stationary
 from .polynomial import PolynomialStationary, stationary_polynomial
-from .result import ActiveConstraint, PeriodicStationary, Stationary, StationaryPhase
+from .result import ActiveConstraint, PeriodicStationary, Stationary, StationaryPhase, StationaryStats
 
-__all__ = ["Stationary", "ActiveConstraint", "stationary", "PeriodicStationary", "StationaryPhase",
+__all__ = ["Stationary", "StationaryStats", "ActiveConstraint", "stationary", "PeriodicStationary", "StationaryPhase",
            "periodic_stationary", "check_period", "PolynomialStationary", "stationary_polynomial"]

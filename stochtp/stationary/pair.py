@@ -17,7 +17,7 @@ from .cone_program import _checked_conic, _conic_gain, _lags, _noise_factor, _Un
 from .periodic import periodic_stationary
 from .polish import _polish, _PolishFailed
 from .polynomial import PolynomialStationary, stationary_polynomial
-from .result import PeriodicStationary, Stationary, stationary_stage_cost
+from .result import PeriodicStationary, Stationary, StationaryStats, stationary_stage_cost
 
 
 def _solve_constrained(P: StochasticLQ, KT: np.ndarray, settings, violated: list[str],
@@ -60,8 +60,8 @@ def _solve_constrained(P: StochasticLQ, KT: np.ndarray, settings, violated: list
         if settled or T >= max_lags:
             break
         previous, T = conic.cost, min(2 * T, max_lags)
-    stats = {"status": conic.status, "iterations": iterations, "solves": solves, "lags": conic.lags,
-             "conic_cost": conic.cost, "violated_by_unconstrained": violated}
+    stats = {"solver_status": conic.status, "iterations": iterations, "solves": solves, "lags": conic.lags,
+             "conic_cost": conic.cost, "violated_by_unconstrained": list(violated)}
     if polished is not None:
         xbar, ubar = polished.mean[:P.n], polished.mean[P.n:]
         K, Sigma = polished.gain, polished.covariance
@@ -86,7 +86,8 @@ def _solve_constrained(P: StochasticLQ, KT: np.ndarray, settings, violated: list
         Sigma = lyapunov(Acl, Wc)
         stats["polish"] = {"converged": False, "reason": failure}
     stats["solve_s"] = time.perf_counter() - t0
-    return Stationary(P, xbar, ubar, K, Sigma, method="conic", stats=stats, tol=options.stationary_active_tol)
+    return Stationary(P, xbar, ubar, K, Sigma, method="conic", stats=StationaryStats(**stats),
+                      tol=options.stationary_active_tol)
 
 
 def stationary(problem: StochasticLQ | PolynomialOCP, *, settings: Settings | None = None,
@@ -199,26 +200,26 @@ def stationary(problem: StochasticLQ | PolynomialOCP, *, settings: Settings | No
         violated = _violated(P, xbar, ubar, K, Sigma, tol=options.stationary_check_tol)
         if not violated:
             out = Stationary(P, xbar, ubar, K, Sigma, method="riccati",
-                             stats={"status": "closed_form", "iterations": 0}, tol=options.stationary_active_tol)
-            out.stats.update(_residuals(P, out))
-            if not out.stats["spectral_radius"] < 1:
+                             stats=StationaryStats(solver_status="closed_form"), tol=options.stationary_active_tol)
+            out.stats = out.stats.replace(check=_residuals(P, out))
+            if not out.stats.check["spectral_radius"] < 1:
                 raise SolveError(f"the stationary Riccati gain does not stabilise A - BK (spectral radius "
-                                 f"{out.stats['spectral_radius']:.6g})", status="not_stable")
+                                 f"{out.stats.check['spectral_radius']:.6g})", status="not_stable")
             return out
     else:
         violated = ["the steady-state cost is unbounded below without them"]
     out = _solve_constrained(P, K, settings, violated, options)
     res = _residuals(P, out)
-    out.stats.update(res)
-    iters = out.stats["iterations"]
+    out.stats = out.stats.replace(check=res)
+    iters = out.stats.iterations
     if not res["spectral_radius"] < 1:
         raise SolveError(f"the stationary gain does not stabilise A - BK (spectral radius "
                          f"{res['spectral_radius']:.6g})", status="check_failed", iterations=iters)
     bad = [k for k in ("lyapunov_residual", "steady_state_residual", "chance_violation")
            if res[k] > options.stationary_check_tol]
     if bad:
-        raise SolveError(f"the stationary pair ({out.stats['status']}, polish "
-                         f"{'converged' if out.stats['polish']['converged'] else 'failed'}) fails the a-posteriori "
+        raise SolveError(f"the stationary pair ({out.stats.solver_status}, polish "
+                         f"{'converged' if out.stats.polish['converged'] else 'failed'}) fails the a-posteriori "
                          "check: " + ", ".join(f"{k} = {res[k]:.3g}" for k in bad), status="check_failed",
                          iterations=iters)
     return out

@@ -12,7 +12,7 @@ from ..lq import closed_loop_covariances, lyapunov, lyapunov_residual
 from ..problem import StochasticLQ
 from ..settings import Settings, resolve_settings
 from .closed_form import _violated, check_stationary_data, riccati_gain
-from .result import PeriodicStationary
+from .result import PeriodicStationary, StationaryStats
 
 
 def _family_name(f) -> str:
@@ -273,7 +273,7 @@ def periodic_stationary(problem: StochasticLQ, period: int, *, settings: Setting
                          status="not_stable")
     Sigma = periodic_lyapunov(Acl, [P.E @ P.noise(j).covariance @ P.E.T for j in range(p)])
     out = PeriodicStationary(P, p, xbar, ubar, K, Sigma,
-                             stats={"status": "closed_form", "iterations": 0, "period": p},
+                             stats=StationaryStats(solver_status="closed_form", period=p),
                              tol=options.stationary_active_tol)
     violated = [f"{label} at phase {j}" for j in range(p)
                 for label in _violated(P, xbar[j], ubar[j], K, Sigma[j], tol=options.stationary_check_tol)]
@@ -281,7 +281,7 @@ def periodic_stationary(problem: StochasticLQ, period: int, *, settings: Setting
         raise _binding_unsupported("the unconstrained periodic orbit violates the tightened chance "
                                    "constraint(s) " + ", ".join(violated))
     res = _periodic_residuals(P, out)
-    out.stats.update(res)
+    out.stats = out.stats.replace(check=res)
     bad = [k for k in ("lyapunov_residual", "steady_state_residual") if res[k] > options.stationary_check_tol]
     if bad:
         raise SolveError("the periodic orbit fails the a-posteriori check: "

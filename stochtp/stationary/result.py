@@ -4,7 +4,7 @@ past noise."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field, fields, replace
 from functools import cached_property
 
 import numpy as np
@@ -16,6 +16,7 @@ from ..distributions import VectorChaos
 from ..errors import ProblemError, SolveError
 from ..problem import StochasticLQ
 from ..settings import STATIONARY_ACTIVE_TOL
+from ..solution import CONSTRAINT_COLUMNS
 
 
 @dataclass(frozen=True)
@@ -30,13 +31,76 @@ class ActiveConstraint:
         return f"{self.label} ({self.side})"
 
 
+@dataclass(frozen=True)
+class StationaryStats:
+    """What the solve of a stationary law did: a typed, read-only record (as
+    :class:`~stochtp.SolverStats` is a :class:`~stochtp.Solution`'s).
+
+    Attributes
+    ----------
+    solver_status : str
+        ``"closed_form"`` (the steady-state QP, DARE and Lyapunov equation) or Clarabel's status of
+        the last cone program.
+    iterations : int
+        Solver iterations (0 in closed form).
+    solve_s : float
+        Seconds of the solve (0 where not timed).
+    check : dict or None
+        The residuals of the a-posteriori check: ``spectral_radius`` (of ``A - BK``),
+        ``lyapunov_residual``, ``steady_state_residual``, ``chance_violation`` and, for a periodic
+        orbit, ``monodromy_spectral_radius`` (of ``(A - BK)^period``).
+    lags : int or None
+        Free lags of the last cone program (``"conic"`` only, as the five below).
+    solves : int or None
+        Cone programs solved.
+    conic_cost : float or None
+        The cost of the last cone program (an upper bound).
+    violated_by_unconstrained : list of str
+        The tightened constraints the unconstrained pair violates.
+    polish : dict or None
+        The exact refinement: ``converged``, its Newton iterations, residual and active-set
+        rounds, or the ``reason`` it failed.
+    multipliers : dict
+        ``"label (side)" -> μ`` of the binding sides.
+    variance_weights : dict
+        ``label -> ν`` of the tightened constraints' variance weights.
+    deterministic_outputs : list of str
+        The rows whose output has zero variance at the optimum.
+    period, phase : int or None
+        Of a periodic orbit and of one of its phases.
+    """
+
+    solver_status: str = ""
+    iterations: int = 0
+    solve_s: float = 0.0
+    check: dict | None = None
+    lags: int | None = None
+    solves: int | None = None
+    conic_cost: float | None = None
+    violated_by_unconstrained: list = field(default_factory=list)
+    polish: dict | None = None
+    multipliers: dict = field(default_factory=dict)
+    variance_weights: dict = field(default_factory=dict)
+    deterministic_outputs: list = field(default_factory=list)
+    period: int | None = None
+    phase: int | None = None
+
+    def as_dict(self) -> dict:
+        """The record as plain data (as :meth:`stochtp.SolverStats.as_dict`)."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    def replace(self, **changes) -> StationaryStats:
+        """A copy with some fields changed (the record itself is read-only)."""
+        return replace(self, **changes)
+
+
 class _StationaryLaw:
     """The law of a stationary pair ``(X, U)`` with ``U - ū = -K (X - x̄)``: its moments, its
     chance constraints and its chaos over the past noise (the shared part of :class:`Stationary`
     and :class:`StationaryPhase`)."""
 
-    def __init__(self, problem: StochasticLQ, xbar, ubar, K, Sigma, *, method: str, stats: dict,
-                 tol: float = STATIONARY_ACTIVE_TOL):
+    def __init__(self, problem: StochasticLQ, xbar, ubar, K, Sigma, *, method: str,
+                 stats: StationaryStats | None = None, tol: float = STATIONARY_ACTIVE_TOL):
         self.problem = problem
         self.state_mean = np.asarray(xbar, dtype=float).reshape(problem.n)
         self.input_mean = np.asarray(ubar, dtype=float).reshape(problem.m)
@@ -44,7 +108,7 @@ class _StationaryLaw:
         S = np.asarray(Sigma, dtype=float).reshape(problem.n, problem.n)
         self.state_covariance = 0.5 * (S + S.T)
         self.method = method
-        self.stats = dict(stats)
+        self.stats = StationaryStats() if stats is None else stats
         self._tol = tol
 
     # -- moments -----------------------------------------------------------------------------
@@ -79,18 +143,24 @@ class _StationaryLaw:
     # -- constraints -------------------------------------------------------------------------
     @cached_property
     def constraints(self) -> pd.DataFrame:
-        """Per chance constraint and side: ``constraint, side, label, mean, std, tightening,
-        bound, margin, active`` (``margin`` = distance of ``mean ± λ·std`` inside the bound)."""
+        """Per chance constraint and side: ``constraint, label, side, bound, mean, std, tightening,
+        margin, prob, active``.
+
+        The columns of :meth:`stochtp.Solution.constraint_report` (without its ``k`` and sampled
+        probabilities, the law being the same at every step): ``margin`` is the distance of
+        ``mean ± tightening·std`` inside the side's ``bound``, ``prob`` the probability promised,
+        ``active`` whether the side binds (``margin`` within ``Settings.stationary_active_tol`` of
+        the row's scale). A property: it takes no argument.
+        """
         rows = []
         for row in self.problem.chance_rows:
             mean, std = self._output_moments(row.c, row.d)
             for side, bound in row.sides:
                 margin = row.margin(side, mean, std)
-                rows.append({"constraint": row.index, "side": side, "label": row.label, "mean": mean,
-                             "std": std, "tightening": row.tightening, "bound": bound, "margin": margin,
-                             "active": bool(margin <= self._tol * row.scale)})
-        cols = ["constraint", "side", "label", "mean", "std", "tightening", "bound", "margin", "active"]
-        return pd.DataFrame(rows, columns=cols)
+                rows.append({"constraint": row.index, "label": row.label, "side": side, "bound": bound,
+                             "mean": mean, "std": std, "tightening": row.tightening, "margin": margin,
+                             "prob": row.prob, "active": bool(margin <= self._tol * row.scale)})
+        return pd.DataFrame(rows, columns=[*CONSTRAINT_COLUMNS, "active"])
 
     @cached_property
     def active(self) -> list[ActiveConstraint]:
@@ -207,16 +277,13 @@ class Stationary(_StationaryLaw):
     method : str
         ``"riccati"`` (steady-state QP + DARE/Lyapunov: no chance constraint binds) or
         ``"conic"`` (the cone program and its exact refinement).
-    stats : dict
-        ``status`` (``"closed_form"`` or Clarabel's status of the last cone program),
-        ``iterations`` and the a-posteriori residuals (``spectral_radius``,
-        ``lyapunov_residual``, ``steady_state_residual``, ``chance_violation``).  For
-        ``"conic"`` also: ``lags`` (free lags of the last cone program), ``solves``,
-        ``conic_cost`` (its cost, an upper bound), ``polish`` (``converged``, Newton iterations and
-        residual, or the ``reason`` it failed), ``multipliers`` (``"label (side)" -> μ`` of the
-        binding sides), ``variance_weights`` (``label -> ν``), ``deterministic_outputs`` (rows
-        whose output has zero variance at the optimum), ``violated_by_unconstrained`` and
-        ``solve_s``.
+    stats : StationaryStats
+        ``solver_status`` (``"closed_form"`` or Clarabel's status of the last cone program),
+        ``iterations``, ``solve_s`` and the a-posteriori residuals in ``check``
+        (``spectral_radius``, ``lyapunov_residual``, ``steady_state_residual``,
+        ``chance_violation``).  For ``"conic"`` also: ``lags``, ``solves``, ``conic_cost``,
+        ``polish``, ``multipliers``, ``variance_weights``, ``deterministic_outputs`` and
+        ``violated_by_unconstrained`` (see :class:`StationaryStats`).
     """
 
     def __repr__(self) -> str:
@@ -292,7 +359,8 @@ class StationaryPhase(_StationaryLaw):
 
     def __init__(self, orbit: PeriodicStationary, phase: int, xbar, ubar, K, Sigma, *, tol: float = STATIONARY_ACTIVE_TOL):
         super().__init__(orbit.problem, xbar, ubar, K, Sigma, method=orbit.method,
-                         stats={"status": "closed_form", "phase": int(phase), "period": orbit.period}, tol=tol)
+                         stats=StationaryStats(solver_status="closed_form", phase=int(phase), period=orbit.period),
+                         tol=tol)
         self.orbit = orbit
         self.phase = int(phase)
         self.period = orbit.period
@@ -334,20 +402,22 @@ class PeriodicStationary:
         The average stage cost over one period (expected cost plus variance penalties).
     method : str
         ``"riccati"``: the periodic KKT system, the DARE and the periodic Lyapunov equation.
-    stats : dict
-        ``status`` (``"closed_form"``), ``iterations`` (0), ``period`` and the a-posteriori
-        residuals ``spectral_radius`` (of ``A - BK``), ``monodromy_spectral_radius`` (of
-        ``(A - BK)^period``), ``lyapunov_residual``, ``steady_state_residual`` (of the periodic
+    stats : StationaryStats
+        ``solver_status`` (``"closed_form"``), ``iterations`` (0), ``period`` and in ``check`` the
+        a-posteriori residuals ``spectral_radius`` (of ``A - BK``), ``monodromy_spectral_radius``
+        (of ``(A - BK)^period``), ``lyapunov_residual``, ``steady_state_residual`` (of the periodic
         mean dynamics) and ``chance_violation``.
+    stage_costs : ndarray
+        The expected stage cost of each phase, (period,).
     """
 
-    def __init__(self, problem: StochasticLQ, period: int, xbar, ubar, K, Sigma, *, stats: dict,
-                 tol: float = STATIONARY_ACTIVE_TOL):
+    def __init__(self, problem: StochasticLQ, period: int, xbar, ubar, K, Sigma, *,
+                 stats: StationaryStats | None = None, tol: float = STATIONARY_ACTIVE_TOL):
         p, n, m = int(period), problem.n, problem.m
         self.problem = problem
         self.period = p
         self.method = "riccati"
-        self.stats = dict(stats)
+        self.stats = StationaryStats(solver_status="closed_form", period=p) if stats is None else stats
         xbar = np.asarray(xbar, dtype=float).reshape(p, n)
         ubar = np.asarray(ubar, dtype=float).reshape(p, m)
         Sigma = np.asarray(Sigma, dtype=float).reshape(p, n, n)
