@@ -4,7 +4,6 @@
 import importlib
 import math
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -51,11 +50,11 @@ def test_the_time_limit_defaults_to_none():
     assert st.Settings(time_limit=2.5).replace(time_limit=None).time_limit is None
 
 
-def _timed(problem, N, **kw):
-    t0 = time.perf_counter()
+def _stopped(problem, N, **kw):
+    """The error of a solve that must fail (how long it ran is measured by benchmarks/bench_time_limit.py)."""
     with pytest.raises(st.SolveError) as err:
         st.solve(problem, N, **kw)
-    return err.value, time.perf_counter() - t0
+    return err.value
 
 
 def _lists_its_attempts(error):
@@ -69,29 +68,28 @@ def test_the_time_limit_stops_the_reduced_nlp_across_its_restarts():
     # the moment path fails on the mass-spring-damper after two IPOPT runs of 3000 iterations each
     # (over 10 s); the deadline stops them all
     problem = msd_problem()
-    error, seconds = _timed(problem, 10, method="moment", settings=st.Settings(time_limit=1.0))
+    error = _stopped(problem, 10, method="moment", settings=st.Settings(time_limit=1.0))
     _lists_its_attempts(error)
     assert error.attempts[-1].status == "User_Requested_Stop" and error.attempts[-1].method == "moment"
     assert error.attempts[-1].iterations > 0  # stopped while iterating, not before
-    assert seconds < 3.0
+    assert sum(a.iterations for a in error.attempts) < 3000  # short of even one run's iteration cap
 
 
 def test_the_time_limit_stops_the_structured_method():
-    error, seconds = _timed(st.examples.scalar_noise(), 24, method="structured",
-                            settings=st.Settings(structured=ENDLESS, time_limit=0.3))
+    error = _stopped(st.examples.scalar_noise(), 24, method="structured",
+                     settings=st.Settings(structured=ENDLESS, time_limit=0.3))
     _lists_its_attempts(error)
-    assert error.attempts[-1].status == "TimeLimit" and error.attempts[-1].iterations > 0
-    assert seconds < 1.5
+    assert error.attempts[-1].status == "TimeLimit"
+    assert 0 < error.attempts[-1].iterations < ENDLESS["max_iter"]  # stopped by the limit, not its cap
 
 
 @pytest.mark.parametrize("method, status", [("conic", "MaxTime"), ("pce", "User_Requested_Stop")])
 def test_the_time_limit_stops_the_conic_path_and_the_pce_nlp(method, status):
     # 1.7 s (conic, two runs) and 5.5 s (pce) to the optimum here without a limit
     problem = _bench_scale().scale_problem(6, 2, 0)
-    error, seconds = _timed(problem, 30, method=method, settings=st.Settings(time_limit=0.2))
+    error = _stopped(problem, 30, method=method, settings=st.Settings(time_limit=0.2))
     _lists_its_attempts(error)
-    assert error.attempts[-1].status == status
-    assert seconds < 3.0  # building the transcription, the solver's setup and an iteration are not interrupted
+    assert error.attempts[-1].status == status  # the solver's own word for a stop at its time limit
 
 
 def test_auto_with_a_time_limit_lists_every_attempt():
@@ -99,13 +97,12 @@ def test_auto_with_a_time_limit_lists_every_attempt():
     # fraction of that; the ipm left out (its arrays allowed no memory)
     problem = _bench_scale().scale_problem(6, 2, 0)
     cramped = {"max_iter": 2, "retry_line_search": False, "ipm_max_bytes": 1.0}
-    error, seconds = _timed(problem, 30, settings=st.Settings(structured=cramped, time_limit=0.8))
+    error = _stopped(problem, 30, settings=st.Settings(structured=cramped, time_limit=0.8))
     _lists_its_attempts(error)
     outcomes = [(a.method, a.outcome) for a in error.attempts]
     assert outcomes[0] == ("structured", "failed") and outcomes[-1] == ("conic", "time_limit")
     assert all(o == ("conic", "failed") for o in outcomes[1:-1])
     assert error.attempts[-1].budget < 0.8
-    assert seconds < 3.0
 
 
 def test_each_attempt_is_budgeted_by_the_methods_after_it(monkeypatch):
@@ -145,27 +142,23 @@ def test_a_failing_attempt_runs_until_the_predicted_time_of_the_conic_path():
     sol = st.solve(problem, 24, settings=settings)
     first, last = sol.stats.attempts[0], sol.stats.attempts[-1]
     assert (first.method, first.status, first.outcome) == ("structured", "TimeLimit", "budget")
-    assert predicted - 0.2 < first.budget <= predicted and first.seconds <= predicted + 0.3
+    assert predicted - 0.2 < first.budget <= predicted
     assert (last.method, last.outcome) == ("conic", "accepted")
     ref = st.solve(problem, 24, method="conic")
     assert sol.cost == pytest.approx(ref.cost, rel=1e-9)
 
 
-def test_auto_answers_within_about_twice_the_time_of_the_method_that_answers():
+def test_auto_hands_over_at_the_budget_to_the_method_that_answers():
     # a structured attempt that never converges in front of a conic path predicted at ~0.01 s: it gets
-    # MIN_BUDGET, and the whole call at most 2t + MIN_BUDGET (t the conic path's own time), plus the
-    # iteration under way when the budget ran out and the checks
+    # MIN_BUDGET and hands over to the conic path (the whole call's time, about 2t + MIN_BUDGET with t
+    # the conic path's own, is measured by benchmarks/bench_time_limit.py)
     problem = st.examples.scalar_noise()
-    st.solve(problem, 24, method="conic")  # built once, as the chain finds it
-    t0 = time.perf_counter()
     ref = st.solve(problem, 24, method="conic")
-    t = time.perf_counter() - t0
-    t0 = time.perf_counter()
     sol = st.solve(problem, 24, settings=st.Settings(structured=ENDLESS))
-    total = time.perf_counter() - t0
-    assert [a.outcome for a in sol.stats.attempts] == ["budget", "accepted"]
+    first = sol.stats.attempts[0]
+    assert [(a.method, a.outcome) for a in sol.stats.attempts] == [("structured", "budget"), ("conic", "accepted")]
+    assert first.status == "TimeLimit" and first.budget <= solve_module.MIN_BUDGET + 1e-12
     assert sol.cost == pytest.approx(ref.cost, rel=1e-9)
-    assert total <= 2 * t + solve_module.MIN_BUDGET + 0.25, (total, t)
 
 
 def test_a_convex_attempt_stopped_at_its_budget_hands_over_to_the_conic_path(monkeypatch):

@@ -1,5 +1,8 @@
 """PolynomialOCP and its Galerkin PCE solution: against the LQ paths, the true system and itself."""
 
+import sys
+from pathlib import Path
+
 import casadi as ca
 import numpy as np
 import pandas as pd
@@ -7,6 +10,9 @@ import pytest
 
 import stochtp as st
 from stochtp.transcribe.galerkin import linearisation
+
+sys.path.insert(0, str(Path(__file__).parent))
+from helpers.polynomial import as_polynomial
 
 
 def example1(theta=None, degree=1, memory=None):
@@ -215,20 +221,6 @@ def test_linearisation_coefficients_against_monte_carlo_free_quadrature(name):
 
 
 # -- (f) the paper's examples as PolynomialOCPs: the LQ answer to 1e-8 ---------------------------
-
-def as_polynomial(lq, degree=1):
-    """A StochasticLQ as a PolynomialOCP: f = Ax + Bu + w, the same quadratic and linear costs and
-    variance penalties."""
-    A, B = ca.DM(lq.A), ca.DM(lq.B)
-    Q, R, Qf = ca.DM(lq.Q), ca.DM(lq.R), ca.DM(lq.Qf)
-    q, r, qf = ca.DM(lq.q), ca.DM(lq.r), ca.DM(getattr(lq, "qf", np.zeros(lq.n)))
-    return st.PolynomialOCP(lambda x, u, w, th: ca.mtimes(A, x) + ca.mtimes(B, u) + w,
-                            x0=lq._x0_input, w=lq._w_input,
-                            stage_cost=lambda x, u: ca.bilin(Q, x) + ca.bilin(R, u) + ca.dot(q, x) + ca.dot(r, u),
-                            terminal_cost=lambda x: ca.bilin(Qf, x) + ca.dot(qf, x),
-                            chance=lq.chance, variance=lq.variance, degree=degree, state_names=lq.state_names,
-                            input_names=lq.input_names)
-
 
 def test_paper_example_2_cstr_matches_the_closed_form():
     lq = st.examples.cstr()

@@ -1,15 +1,18 @@
 """The stationary problem of a PolynomialOCP (``st.stationary`` at a memory cap): against the LQ
 closed form, the finite-``K`` LQR recursion, the long-horizon OCP and bad input."""
 
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import scipy.linalg as sla
-from test_polynomial import as_polynomial
 
 import stochtp as st
 from stochtp.stationary import stationary_polynomial
+
+sys.path.insert(0, str(Path(__file__).parent))
+from helpers.polynomial import as_polynomial
 
 
 def cstr_tracking():
