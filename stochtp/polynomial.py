@@ -36,9 +36,6 @@ __all__ = ["PolynomialOCP", "PolynomialSolution", "polynomial_degree"]
 #: The largest chaos degree accepted.
 MAX_DEGREE = 12
 
-_POLY_OPS = ("OP_ADD", "OP_SUB", "OP_MUL", "OP_NEG", "OP_SQ", "OP_TWICE", "OP_DIV", "OP_POW", "OP_CONSTPOW")
-
-
 def _op_names(ca) -> dict[int, str]:
     return {getattr(ca, k): k for k in dir(ca) if k.startswith("OP_")}
 
