@@ -123,8 +123,8 @@ class Attempt:
 class SolverStats(Mapping):
     """What the solve of a :class:`Solution` did: a typed, read-only record.
 
-    It also reads like the mapping it replaces (``stats["iterations"]``, ``stats.get("check")``,
-    ``dict(stats)``), so code written against the former dict keeps working.
+    It also reads as a mapping of its fields (``stats["iterations"]``, ``stats.get("check")``,
+    ``dict(stats)``; keys outside the fields come from ``extra``).
 
     Attributes
     ----------
