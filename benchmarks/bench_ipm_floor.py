@@ -110,8 +110,9 @@ def main() -> None:
         u = np.zeros(d.nu)
         x = d.simulate(u, 1.0)
         mean_w, body_w = d.outputs(x, u)
-        kinds = {"simulate": lambda: d.simulate(u, 1.0), "adjoint": lambda: d.adjoint(x, np.zeros(d.nu)),
-                 "output_terms": lambda: d.output_terms(mean_w, body_w)}
+        kinds = {"simulate": lambda d=d, u=u: d.simulate(u, 1.0),
+                 "adjoint": lambda d=d, x=x: d.adjoint(x, np.zeros(d.nu)),
+                 "output_terms": lambda d=d, mean_w=mean_w, body_w=body_w: d.output_terms(mean_w, body_w)}
         kinds["simulate"]()  # compiled (or loaded) before timing
         pass_s = {k: _median(f) for k, f in kinds.items()}
         mean_pass = float(np.mean(list(pass_s.values())))

@@ -1,15 +1,18 @@
 """The stationary problem of a PolynomialOCP (``st.stationary`` at a memory cap): against the LQ
 closed form, the finite-``K`` LQR recursion, the long-horizon OCP and bad input."""
 
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import scipy.linalg as sla
-from test_polynomial import as_polynomial
 
 import stochtp as st
 from stochtp.stationary import stationary_polynomial
+
+sys.path.insert(0, str(Path(__file__).parent))
+from helpers.polynomial import as_polynomial
 
 
 def cstr_tracking():
@@ -75,7 +78,7 @@ def test_linear_stationary_chaos_converges_in_the_memory_to_the_lq_closed_form()
         errors.append(max(abs(s.cost - ref.stage_cost),
                           float(np.max(np.abs(got["variance"] - want["variance"]))),
                           float(np.max(np.abs(got["mean"] - want["mean"])))))
-    assert all(a > b for a, b in zip(errors, errors[1:])), errors
+    assert all(a > b for a, b in zip(errors, errors[1:], strict=False)), errors
     assert errors[-1] < 1e-7, errors
 
 

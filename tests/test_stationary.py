@@ -171,7 +171,7 @@ def test_stationary_is_the_limit_of_finite_horizon_middles(cstr):
         dist.append(np.abs(sol.state_mean[k] - s.state_mean).max()
                     + np.abs(sol.covariance(k)[:2, :2] - s.state_covariance).max())
     # the slow mode 0.88 sets the rate: the middle of N lies 0.88^(N/2) from the turnpike
-    for a, b, dN in zip(dist, dist[1:], (20, 40, 80)):
+    for a, b, dN in zip(dist, dist[1:], (20, 40, 80), strict=False):
         assert a / b > 0.5 * 0.88 ** (-dN / 2)
     assert dist[-1] < 1e-4
 
@@ -227,7 +227,7 @@ def test_the_cone_program_is_silent_and_reports_clarabel_failures(capfd):
     s = st.stationary(p)
     out, err = capfd.readouterr()
     assert out == "" and err == ""
-    assert s.stats["status"] == "Solved" and s.stats["polish"]["converged"]
+    assert s.stats.solver_status == "Solved" and s.stats.polish["converged"]
     with pytest.raises(st.SolveError) as info:
         st.stationary(p, solver_options={"max_iter": 1})
     assert info.value.status == "MaxIterations" and info.value.iterations == 1

@@ -133,7 +133,7 @@ def pdf_ridges(samples: pd.DataFrame, pdfs: pd.DataFrame, variables: Sequence[st
     with mpl.rc_context(STYLE):
         fig = figure_target(fig, WIDTH if len(variables) > 1 else WIDTH / 2, 3.2)
         axes = fig.subplots(1, len(variables), squeeze=False)[0]
-        for ax, var in zip(axes, variables):
+        for ax, var in zip(axes, variables, strict=True):
             P = pdfs[(pdfs["variable"] == var) & pdfs["k"].isin(steps)]
             S = samples[(samples["variable"] == var) & samples["k"].isin(steps)]
             lo, hi = np.percentile(S["value"], [0.05, 99.95])

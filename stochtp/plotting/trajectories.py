@@ -124,7 +124,7 @@ def horizon_trajectories(frame: pd.DataFrame, variables: Sequence[str] | None = 
     with mpl.rc_context(STYLE):
         fig = figure_target(fig, WIDTH, 2.4)
         axes = fig.subplots(1, len(variables), sharex=True, squeeze=False)[0]
-        for ax, var in zip(axes, variables):
+        for ax, var in zip(axes, variables, strict=True):
             sub = frame[frame["variable"] == var]
             for N, g in sub.groupby("N"):
                 ax.plot(g["k"], g[value], color=colours[int(N)], marker=".", ms=3)
@@ -366,7 +366,7 @@ def fixed_noise(frame: pd.DataFrame, variables: Sequence[str] | None = None, *,
     with mpl.rc_context(STYLE):
         fig = figure_target(fig, WIDTH, 2.5)
         axes = fig.subplots(1, len(variables), sharex=True, squeeze=False)[0]
-        for ax, var in zip(axes, variables):
+        for ax, var in zip(axes, variables, strict=True):
             sub = frame[frame["variable"] == var]
             # longest horizon first, so that the shorter ones, which end earlier, stay visible on top
             for (N, run), g in sorted(sub.groupby(["N", "run"]), key=lambda item: -item[0][0]):

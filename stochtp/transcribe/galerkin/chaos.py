@@ -278,7 +278,7 @@ def _needs(F: ca.Function, inputs: list[list[Expansion]], cap: int | None) -> li
             pass_on = [D + (p - 1) * args[0], 0]
         else:
             pass_on = [D] * len(i)
-        for j, dj in zip(i, pass_on):
+        for j, dj in zip(i, pass_on, strict=True):
             need[j] = max(need.get(j, -1), dj)
     return out
 

@@ -427,7 +427,7 @@ class GalerkinTranscription:
         default = self.initial_guess()
         parts, pos = [], 0
         for k in range(N):
-            for which, j, size, blocks, last in (("u", k, P.m * len(self.bases[k]), other.U, No - 1),
+            for _, j, size, blocks, last in (("u", k, P.m * len(self.bases[k]), other.U, No - 1),
                                                  ("x", k + 1, P.n * len(self.bases[k + 1]), other.X, No)):
                 jo = source(j, last)
                 block = default[pos:pos + size]

@@ -239,7 +239,7 @@ class StructuredProblem:
         k_side = self.step[self.side_out]
         r_side = self.row[self.side_out]
         rows, cols, vals = [], [], []
-        for j, (k, r) in enumerate(zip(k_side, r_side)):
+        for j, (k, r) in enumerate(zip(k_side, r_side, strict=True)):
             for i in np.flatnonzero(self.c[r]):
                 rows.append(j), cols.append(k * blk + i), vals.append(self.side_sign[j] * self.c[r, i])
             if k < N:

@@ -251,7 +251,9 @@ def interior_point(data: StructuredProblem, options: StructuredOptions, record: 
         Dt = np.where(fixed, 0.0, 0.5 / np.where(fixed, 1.0, t))
         factors: dict = {}
 
-        def factor(b_):
+        def factor(b_,
+                   apex=apex, factors=factors, Gm=Gm, H=H, J=J, band=band, a_i=a_i, b_i=b_i, Dt=Dt, E3=E3, E1=E1,
+                   c_i=c_i, E2=E2):
             # unknowns (dŝ, dθ): dȳ = −G dŝ, dμ_j = q_j (s_j dȳ + λ_j dt + ρ_j), 2t dt = (HJ + diag b) dθ + a
             key = float(b_[apex].sum()) if apex.any() else 0.0
             if key not in factors:
@@ -263,7 +265,9 @@ def interior_point(data: StructuredProblem, options: StructuredOptions, record: 
                     buffers[slot:slot + 1] = [factors[key].buffer]
             return factors[key]
 
-        def direction(r2, corr5, target):
+        def direction(r2, corr5, target,
+                      apex=apex, w=w, om=om, nu=nu, r1=r1, mu=mu, q=q, b_i=b_i, Dt=Dt, r3=r3, E3=E3, E1=E1, c_i=c_i,
+                      HJ=HJ, Gm=Gm, z=z):
             r5 = np.where(apex, w - target * om, nu * w + corr5 - target)
             nu_safe = np.where(fixed, 1.0, nu)
             a_ = np.where(apex, -r5, -r5 / nu_safe)  # dw = a + b dθ
@@ -287,13 +291,13 @@ def interior_point(data: StructuredProblem, options: StructuredOptions, record: 
             dw = a_ + b_ * dth
             return Direction(dmu, dz, dth, dw)
 
-        def longest(d: Direction):
+        def longest(d: Direction, mu=mu, z=z, w=w, nu=nu, apex=apex, om=om):
             dmu, dz, dth, dw = d.dmu, d.dz, d.dtheta, d.dw
             a = min(_step_to_boundary(mu, dmu), _step_to_boundary(z, dz), _step_to_boundary(w, dw),
                     _step_to_boundary(nu[~apex], dth[~apex]))
             return min(a, _step_to_boundary(om[apex], dth[apex]) if apex.any() else 1.0)
 
-        def weights_at(a, dth):
+        def weights_at(a, dth, apex=apex, om=om, nu=nu):
             return np.where(apex, 1.0 / np.maximum(om + a * dth, _TINY), nu + a * dth)
 
         try:
@@ -314,12 +318,12 @@ def interior_point(data: StructuredProblem, options: StructuredOptions, record: 
         if line_search:
             # backtrack on the residual norm of the centred system; where the corrected direction
             # does not descend (its second-order terms dominate), the plain Newton direction does
-            def merit(r1, r3, c5, mu_, z_):
+            def merit(r1, r3, c5, mu_, z_, tau=tau):
                 return float(np.sqrt(r1 @ r1 + r3 @ r3 + np.sum((mu_ * z_ - tau) ** 2) + c5 @ c5))
             _, r1_0, r3_0, c5_0 = residuals(Iterate(mu, z, w, nu, apex), tau)
             phi0 = merit(r1_0, r3_0, c5_0, mu, z)
 
-            def descends(a, d: Direction):
+            def descends(a, d: Direction, mu=mu, z=z, w=w, apex=apex, tau=tau, phi0=phi0, gap0=gap0, res0=res0):
                 mu_, z_, w_, nu_ = mu + a * d.dmu, z + a * d.dz, w + a * d.dw, weights_at(a, d.dtheta)
                 trial = residuals(Iterate(mu_, z_, w_, nu_, apex), tau)
                 if not merit(*trial[1:], mu_, z_) <= (1 - o.armijo * a) * phi0:
