@@ -549,7 +549,7 @@ _FASTPATH_RUNS = (("fastpath", "Small members"), ("fastpath_medium", "Medium mem
 
 
 @page("fastpath", "The fast path on the test family", command="python benchmarks/bench_fastpath.py",
-      sources=[f"{name}{end}" for name, _ in _FASTPATH_RUNS for end in (".csv", "_summary.csv")],
+      sources=[*(f"{name}{end}" for name, _ in _FASTPATH_RUNS for end in (".csv", "_summary.csv")), "ipm_floor.csv"],
       intro=FASTPATH_INTRO, needs=())
 def fastpath_page(results: Path, plots: Plots) -> list[str] | None:
     named = _FASTPATH_RUNS
@@ -576,7 +576,26 @@ def fastpath_page(results: Path, plots: Plots) -> list[str] | None:
             where = f" on the {', '.join(sorted(raw['size'].unique()))} members ({raw['member'].nunique()})"
         lines += [f"## {label}", "", f"`results/{name}_summary.csv`{where}:", ""]
         lines += _fastpath_tables(raw, summary)
+    if have(results, ["ipm_floor.csv"]):
+        lines += _ipm_floor(pd.read_csv(results / "ipm_floor.csv"))
     return lines
+
+
+def _ipm_floor(floor: pd.DataFrame) -> list[str]:
+    """The section of ``results/ipm_floor.csv`` (``benchmarks/bench_ipm_floor.py``)."""
+    shown = floor[["member", "coefficients", "riccati_s", "pass_s", "pass_to_riccati", "passes_per_iteration",
+                   "iterations", "floor_ratio", "least_ratio"]].rename(columns={
+        "riccati_s": "riccati", "pass_s": "one pass", "pass_to_riccati": "pass / riccati",
+        "passes_per_iteration": "passes / iteration", "floor_ratio": "× riccati at that count",
+        "least_ratio": f"× riccati at {int(floor['least_passes'].iloc[0])} passes"})
+    return ["## The ipm's floor at n = 10, N = 400", "",
+            "`python benchmarks/bench_ipm_floor.py`, `results/ipm_floor.csv`: one compiled pass over each member's "
+            "coefficients (the mean of a simulation, an adjoint and an output pass) against the unconstrained Riccati "
+            "solve, measured in the same process; the passes an iteration of `method=\"ipm\"` makes (counted on the "
+            "small and medium members) and the least any primal-dual iteration can make; times the median iteration "
+            "count of the small members. The Schur complement is left out, so these are lower bounds on the ratio "
+            "to Riccati of a conic interior-point method that holds its iterate in the coefficients.", "",
+            table(shown, {"riccati": seconds, "one pass": seconds}), ""]
 
 
 STARTUP_INTRO = (
