@@ -101,7 +101,7 @@ numpydoc_validation_exclude = {
     r"^stochtp\.paper\.PAPER_FIGURES$",
     r"^stochtp\.(plotting|transcribe\.structured|transcribe\.galerkin)\.",
     r"^stochtp\.(Settings|Solution|Attempt|Sweep|sweep|load_sweep|Stationary|PeriodicStationary|StationaryPhase"
-    r"|ActiveConstraint|ClosedLoop|ClosedLoopSummary|StationaryComparison|plot_closed_loop"
+    r"|ActiveConstraint|ClosedLoop|ClosedLoopSummary|StationaryComparison"
     r"|Normal|Uniform|Beta|Gamma|Deterministic|Chaos|MultivariateNormal)(\.|$)",
 }
 

@@ -50,7 +50,7 @@ _EXPORTS = {
     **dict.fromkeys(("Rate", "Turnpike", "coefficient_distance", "fixed_noise_experiment", "turnpike"), "turnpike"),
     **dict.fromkeys(("Dissipativity", "dissipativity"), "dissipativity"),
     "l2_distance": "metrics",
-    **dict.fromkeys(("ClosedLoop", "ClosedLoopStats", "StationaryComparison", "mpc", "plot_closed_loop"), "mpc"),
+    **dict.fromkeys(("ClosedLoop", "ClosedLoopStats", "StationaryComparison", "mpc"), "mpc"),
     **dict.fromkeys(("PolynomialOCP", "PolynomialSolution"), "polynomial"),
     "PolynomialTurnpike": "turnpike",
     "PolynomialClosedLoop": "mpc",
@@ -105,7 +105,7 @@ __all__ = [
     "Stationary", "PeriodicStationary", "StationaryPhase", "StationaryStats", "ActiveConstraint", "stationary", "ScalarChaos", "DensityApproximationWarning",
     "Turnpike", "Rate", "turnpike", "coefficient_distance", "fixed_noise_experiment",
     "Dissipativity", "dissipativity", "l2_distance",
-    "mpc", "ClosedLoop", "ClosedLoopStats", "StationaryComparison", "plot_closed_loop",
+    "mpc", "ClosedLoop", "ClosedLoopStats", "StationaryComparison",
     "PolynomialOCP", "PolynomialSolution", "PolynomialStationary", "PolynomialTurnpike", "PolynomialClosedLoop",
     "examples", "__version__",
 ]

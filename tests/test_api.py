@@ -125,7 +125,7 @@ def test_closed_loop_moments_is_a_property_like_solution_moments(closed_loop):
         warnings.simplefilter("error", DeprecationWarning)
         mom = closed_loop.moments
         closed_loop.compare()
-        st.plot_closed_loop(closed_loop)
+        st.plotting.closed_loop_trajectories(closed_loop)
     assert isinstance(mom, pd.DataFrame)
     assert list(mom.columns) == ["k", "variable", "mean", "variance", "runs"]
     assert len(mom) == 5 + 4  # x at k = 0..4, u at k = 0..3

@@ -264,7 +264,7 @@ CASES: list[Case] = [
     C("sweep(problem, [3]).sample(10, seed=-1)", lambda: st.sweep(st.examples.scalar_noise(), [3], progress=False).sample(10, -1), P, r"seed: expected a non-negative integer"),
     C("mpc(problem, 3, 4).summarize(burn_in=9)", lambda: _loop().summarize(burn_in=9), P, r"burn_in: expected an integer step in 0..3"),
     C("mpc(problem, 3, 4).summarize(level=1.5)", lambda: _loop().summarize(level=1.5), P, r"level: expected a confidence level in \(0, 1\)"),
-    C("plot_closed_loop('loop')", lambda: st.plot_closed_loop("loop"), P, r"closed_loop"),
+    C("plotting.closed_loop_trajectories('loop')", lambda: st.plotting.closed_loop_trajectories("loop"), P, r"closed_loop"),
     C("examples.motivating(x0='1')", lambda: st.examples.motivating(x0="1"), P, r"Deterministic value: expected a finite real number"),
     C("examples.scalar_noise(prob=2)", lambda: st.examples.scalar_noise(prob=2.0), P, r"Chance prob: expected a probability in \(0, 1\)"),
     C("examples.scalar_noise(lower=3)", lambda: st.examples.scalar_noise(lower=3.0), P, r"Chance: expected lower < upper"),

@@ -288,7 +288,7 @@ def test_compare_against_independent_stationary():
     d0 = cmp.distance.iloc[0]
     assert d0["moments"] == pytest.approx(max(Sigma.diagonal().max(), abs(du)), rel=1e-9)
     assert d0["wasserstein2"] == pytest.approx(np.sqrt(np.trace(Sigma) + du ** 2), rel=1e-9)
-    fig = cl.plot(stationary=stationary, variables=["xB", "u"])
+    fig = st.plotting.closed_loop_trajectories(cl, stationary=stationary, variables=["xB", "u"])
     assert len(fig.axes) == 3
     assert fig.axes[-1].get_lines()[0].get_ydata()[5] == pytest.approx(cmp.distance.loc[5, "wasserstein2"])
 
@@ -341,7 +341,7 @@ def test_bad_inputs():
     with pytest.raises(st.ProblemError, match="stationary"):
         cl.compare(stationary=object())
     with pytest.raises(st.ProblemError, match="variables"):
-        cl.plot(variables=["z"])
+        st.plotting.closed_loop_trajectories(cl, variables=["z"])
 
 
 def _interval_free(cl, burn_in=0):

@@ -42,7 +42,7 @@ PENDING = {
     "Solution", "Attempt",  # solution.py
     "Sweep", "sweep", "load_sweep",  # sweep.py
     "Stationary", "PeriodicStationary", "StationaryPhase", "ActiveConstraint",  # stationary/result.py
-    "ClosedLoop", "ClosedLoopSummary", "StationaryComparison", "plot_closed_loop",  # mpc/result.py
+    "ClosedLoop", "ClosedLoopSummary", "StationaryComparison",  # mpc/result.py
     "Normal", "Uniform", "Beta", "Gamma", "Deterministic", "Chaos", "MultivariateNormal",  # distributions.py
 }
 PENDING_FILES = {"settings.py", "solution.py", "sweep.py", "stationary/result.py", "mpc/result.py",

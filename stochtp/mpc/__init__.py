@@ -52,8 +52,8 @@ horizon's controller), :mod:`~stochtp.mpc.runner` (``st.mpc``), :mod:`~stochtp.m
 """
 
 from .polynomial import PolynomialClosedLoop
-from .result import ClosedLoop, ClosedLoopStats, StationaryComparison, plot_closed_loop
+from .result import ClosedLoop, ClosedLoopStats, StationaryComparison
 from .runner import mpc
 
-__all__ = ["mpc", "ClosedLoop", "ClosedLoopStats", "StationaryComparison", "plot_closed_loop",
+__all__ = ["mpc", "ClosedLoop", "ClosedLoopStats", "StationaryComparison",
            "PolynomialClosedLoop"]

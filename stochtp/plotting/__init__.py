@@ -14,7 +14,7 @@ What a function takes and returns depends only on how many panels it draws, neve
   series on one panel); otherwise into a new figure of its own size, ``ax.figure``.
 * **Several panels** (one per variable, horizon or coefficient: :func:`horizon_trajectories`,
   :func:`sample_trajectories`, :func:`coefficient_trajectories`, :func:`moment_trajectories`,
-  :func:`pdf_ridges`, :func:`fixed_noise`): keyword ``fig=None`` (a
+  :func:`pdf_ridges`, :func:`fixed_noise`, :func:`closed_loop_trajectories`): keyword ``fig=None`` (a
   :class:`~matplotlib.figure.Figure` or a :class:`~matplotlib.figure.SubFigure`, to place the
   panels in part of a larger figure) and that figure is returned, even when the data make it a
   single panel. The figure, not an array of Axes, because these functions draw figure-level
@@ -24,7 +24,8 @@ What a function takes and returns depends only on how many panels it draws, neve
 
 The modules, one per kind of figure: :mod:`.trajectories` (over ``k``: horizons, samples, coefficients,
 moments, a fixed noise), :mod:`.density` (histograms and PDFs), :mod:`.turnpike` (distances and counts),
-:mod:`.dissipation` (the rotated cost and the storage); :mod:`.conventions` holds what they share.
+:mod:`.dissipation` (the rotated cost and the storage), :mod:`.closed_loop` (MPC's realisations against the
+stationary distribution); :mod:`.conventions` holds what they share.
 
 >>> import stochtp as st
 >>> from stochtp import plotting
@@ -38,6 +39,7 @@ moments, a fixed noise), :mod:`.density` (histograms and PDFs), :mod:`.turnpike`
 ('log', [3.5, 2.4])
 """
 
+from .closed_loop import closed_loop_trajectories
 from .conventions import STYLE as STYLE  # the style and width of the paper's figures (stochtp.paper)
 from .conventions import WIDTH as WIDTH
 from .conventions import symbol
@@ -57,4 +59,5 @@ __all__ = [
     "symbol", "aggregate_noise",
     "horizon_trajectories", "sample_trajectories", "coefficient_trajectories", "moment_trajectories",
     "pdf_histogram", "pdf_ridges", "fixed_noise", "turnpike_distance", "turnpike_count", "dissipation",
+    "closed_loop_trajectories",
 ]
