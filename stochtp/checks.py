@@ -12,7 +12,7 @@ from .errors import InfeasibleError, ProblemError, SolveError
 from .lifting import Lifting
 from .problem import StochasticLQ
 from .scaling import choose_factors
-from .settings import MEMORY_FRACTION, Settings, resolve_settings
+from .settings import DEFAULT_SETTINGS, Settings, resolve_settings
 
 __all__ = ["check_data_feasibility", "check_memory", "check_parallel_feasibility", "check_solve_options",
            "verify", "verify_feedback", "problem_scale", "basis_size"]
@@ -36,11 +36,11 @@ def _physical_memory() -> float:
 def check_memory(problem: StochasticLQ, N: int, fraction: float | None = None) -> None:
     """Raise :class:`ProblemError` when the coefficient arrays ``X (N+1, n, L)`` and
     ``U (N, m, L)`` of horizon ``N`` would take more than ``fraction`` of physical memory
-    (``Settings.memory_fraction``, :data:`~stochtp.settings.MEMORY_FRACTION`, by default).
+    (``Settings.memory_fraction`` by default).
 
     Their size grows like ``N²``: at ``N = 10⁵`` a two-state problem needs about 240 GB.
     """
-    fraction = MEMORY_FRACTION if fraction is None else fraction
+    fraction = DEFAULT_SETTINGS.memory_fraction if fraction is None else fraction
     L = basis_size(problem, N)
     need = 8.0 * L * ((N + 1) * problem.n + N * problem.m)
     have = fraction * _physical_memory()
@@ -65,11 +65,11 @@ def check_data_feasibility(problem: StochasticLQ, lifting: Lifting, x0_mean: np.
       causal input can cancel; if ``λ·std`` of it exceeds half the width of a two-sided
       constraint, no mean can fit.
 
-    ``tol`` (relative to each row's scale) is, unless given, the field ``feasibility_tol`` of
-    ``settings`` (:data:`~stochtp.settings.FEASIBILITY_TOL`, ``1e-9``, by default); the same
+    ``tol`` (relative to each row's scale) is, unless given, ``settings.check.feasibility_tol``
+    (``1e-9`` by default); the same
     tolerance is passed to :func:`check_parallel_feasibility`.
     """
-    tol = resolve_settings(settings).feasibility_tol if tol is None else tol
+    tol = resolve_settings(settings).check.feasibility_tol if tol is None else tol
     N = lifting.N
     mean0 = lifting.initial[:, 0] if x0_mean is None else np.asarray(x0_mean, dtype=float)
     x0_coef = lifting.initial[:, 1:lifting.alive(0)]
@@ -130,9 +130,8 @@ def check_parallel_feasibility(problem: StochasticLQ, lifting: Lifting, tol: flo
     ``σ`` is the std that no causal input can remove (the fresh noise of a state-only output).
 
     They contradict when that interval is empty by more than ``tol`` times the size of its ends;
-    ``tol`` is, unless given, the field ``feasibility_tol`` of ``settings``
-    (:data:`~stochtp.settings.FEASIBILITY_TOL`, ``1e-9``, by default)."""
-    tol = resolve_settings(settings).feasibility_tol if tol is None else tol
+    ``tol`` is, unless given, ``settings.check.feasibility_tol`` (``1e-9`` by default)."""
+    tol = resolve_settings(settings).check.feasibility_tol if tol is None else tol
     N = lifting.N
     for members in _parallel_groups(problem):
         rows = [r for r, _, _ in members]
@@ -168,13 +167,8 @@ def check_parallel_feasibility(problem: StochasticLQ, lifting: Lifting, tol: flo
                     status="infeasible_constraints", horizon=N)
 
 
-def check_solve_options(solver_options, casadi_options, warm_start, check, scaling) -> None:
+def check_solve_options(warm_start, check, scaling) -> None:
     """Types of the options of :func:`stochtp.solve` (raise :class:`ProblemError`)."""
-    for name, value in (("solver_options", solver_options), ("casadi_options", casadi_options)):
-        if value is None:
-            continue
-        if not isinstance(value, dict) or not all(isinstance(k, str) for k in value):
-            raise ProblemError(f"{name}: expected a dict of option name (str) -> value, got {value!r}")
     if warm_start is not None:
         if not isinstance(warm_start, dict) or not {"x", "lam_g", "lam_x"} <= set(warm_start):
             raise ProblemError("warm_start: expected a dict with keys 'x', 'lam_g', 'lam_x' (a solution's "
@@ -296,9 +290,9 @@ def verify(problem: StochasticLQ, lifting: Lifting, X: np.ndarray, U: np.ndarray
            settings: Settings | None = None) -> dict:
     """Check a solution a posteriori; raise :class:`SolveError` when it fails.
 
-    The tolerances ``rtol``, ``chance_rtol`` and ``prob_tol`` are, unless given, the fields
-    ``check_rtol`` (``1e-6``), ``check_chance_rtol`` (``1e-9``) and ``check_prob_tol`` (``5e-7``)
-    of ``settings`` (a :class:`~stochtp.Settings`, the defaults when omitted).
+    The tolerances ``rtol``, ``chance_rtol`` and ``prob_tol`` are, unless given, those of
+    ``settings.check`` (``1e-6``, ``1e-9``, ``5e-7``; a :class:`~stochtp.Settings`, the defaults when
+    omitted).
 
     Checks, each relative to the magnitude of the quantities involved (so that the test
     means the same for states of size 1e-4 and 1e4), and never to less than the problem's scale
@@ -332,9 +326,9 @@ def verify(problem: StochasticLQ, lifting: Lifting, X: np.ndarray, U: np.ndarray
     """
     P, N = problem, lifting.N
     s = resolve_settings(settings)
-    rtol = s.check_rtol if rtol is None else rtol
-    chance_rtol = s.check_chance_rtol if chance_rtol is None else chance_rtol
-    prob_tol = s.check_prob_tol if prob_tol is None else prob_tol
+    rtol = s.check.rtol if rtol is None else rtol
+    chance_rtol = s.check.chance_rtol if chance_rtol is None else chance_rtol
+    prob_tol = s.check.prob_tol if prob_tol is None else prob_tol
     X, U = np.asarray(X, dtype=float), np.asarray(U, dtype=float)
     if X.shape != (N + 1, P.n, lifting.L) or U.shape != (N, P.m, lifting.L):
         raise ProblemError(f"X, U: expected shapes {(N + 1, P.n, lifting.L)} and {(N, P.m, lifting.L)}, "
@@ -423,11 +417,11 @@ def verify_feedback(problem: StochasticLQ, lifting: Lifting, law, Sigma: np.ndar
     expected0 = lifting.initial[:, 0] if x0_mean is None else np.asarray(x0_mean, dtype=float)
     init_res = _relative(np.abs(x[0] - expected0), np.maximum(np.abs(expected0), x_scale))
     chance_res, prob_short = _chance_report(
-        P, lambda row: law.output_moments(Sigma, row.c, row.d, row.steps(N)), s.check_chance_rtol, sx, su)
+        P, lambda row: law.output_moments(Sigma, row.c, row.d, row.steps(N)), s.check.chance_rtol, sx, su)
     report = {"dynamics_residual": dyn_res, "initial_residual": init_res, "causality_residual": 0.0,
               "chance_violation": chance_res, "probability_shortfall": max(prob_short, 0.0)}
-    tolerance = {"dynamics_residual": s.check_rtol, "initial_residual": s.check_rtol, "causality_residual": s.check_rtol,
-                 "chance_violation": s.check_chance_rtol, "probability_shortfall": s.check_prob_tol}
+    tolerance = {"dynamics_residual": s.check.rtol, "initial_residual": s.check.rtol, "causality_residual": s.check.rtol,
+                 "chance_violation": s.check.chance_rtol, "probability_shortfall": s.check.prob_tol}
     _raise_if_failed(report, tolerance, status, iterations, N)
     return report
 

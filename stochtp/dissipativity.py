@@ -118,36 +118,31 @@ from .errors import ProblemError, SolveError
 from .lq import solve_clarabel
 from .metrics import check_solution, deviation, l2_frames, pre_joint, same_problem
 from .problem import StochasticLQ
+from .settings import DissipativityOptions, Settings, resolve_settings
 from .solution import Solution
 from .stationary import Stationary
 from .stationary import stationary as _stationary
 
 __all__ = ["Dissipativity", "dissipativity"]
 
-#: Relative tolerance of definiteness and of the PBH rank test.
-TOL = 1e-9
-#: The augmented storage keeps at least this fraction of the largest attainable ``α``.
-ALPHA_FRACTION = 0.9
-
-
 # --- strictness ----------------------------------------------------------------------------------
 
-def _undetectable(A: np.ndarray, B: np.ndarray, M: np.ndarray) -> list[complex]:
+def _undetectable(A: np.ndarray, B: np.ndarray, M: np.ndarray, tol: float) -> list[complex]:
     """Modes ``|λ| ≥ 1`` of ``A - B R⁻¹S'`` that ``Q - S R⁻¹ S'`` does not see (PBH), for
-    ``M = [[Q, S], [S', R]]`` with ``R ≻ 0``."""
+    ``M = [[Q, S], [S', R]]`` with ``R ≻ 0``; ``tol`` is relative."""
     n = A.shape[0]
     Q, S, R = M[:n, :n], M[:n, n:], M[n:, n:]
     RS = np.linalg.solve(R, S.T)
     Ah, Qh = A - B @ RS, Q - S @ RS
     ev, V = np.linalg.eigh(0.5 * (Qh + Qh.T))
-    seen = ev > TOL * max(1.0, float(np.abs(ev).max()))
+    seen = ev > tol * max(1.0, float(np.abs(ev).max()))
     C = (V[:, seen] * np.sqrt(ev[seen])).T if seen.any() else np.zeros((1, n))
     bad = []
     for lam in np.linalg.eigvals(Ah):
-        if abs(lam) < 1 - TOL:
+        if abs(lam) < 1 - tol:
             continue
         sv = np.linalg.svd(np.vstack([Ah - lam * np.eye(n), C]), compute_uv=False)
-        if np.sum(sv > TOL * max(1.0, sv[0])) < n:
+        if np.sum(sv > tol * max(1.0, sv[0])) < n:
             bad.append(complex(lam))
     return bad
 
@@ -178,9 +173,9 @@ def _sym_basis(n: int) -> list[np.ndarray]:
     return out
 
 
-def _lyapunov_augmentation(M: np.ndarray, A: np.ndarray, B: np.ndarray) -> np.ndarray:
+def _lyapunov_augmentation(M: np.ndarray, A: np.ndarray, B: np.ndarray, fraction: float) -> np.ndarray:
     """``Y ⪰ 0`` with ``T_M(Y) ≻ 0``: the largest attainable ``λ_min T_M(Y)`` first, then the
-    trace-minimal ``Y`` keeping :data:`ALPHA_FRACTION` of it (two semidefinite programs)."""
+    trace-minimal ``Y`` keeping ``fraction`` of it (two semidefinite programs)."""
     import scipy.sparse as sp
 
     n, m = B.shape
@@ -208,22 +203,22 @@ def _lyapunov_augmentation(M: np.ndarray, A: np.ndarray, B: np.ndarray) -> np.nd
     q = np.array([np.trace(E) for E in basis] + [0.0])
     row = np.zeros((1, p + 1))
     row[0, -1] = -1.0
-    Y, _ = run(q, [row], [np.array([-ALPHA_FRACTION * best])], [("nonnegative", 1)])
+    Y, _ = run(q, [row], [np.array([-fraction * best])], [("nonnegative", 1)])
     w, V = np.linalg.eigh(0.5 * (Y + Y.T))
     return (V * np.maximum(w, 0.0)) @ V.T
 
 
-def _strictness(M: np.ndarray, A: np.ndarray, B: np.ndarray):
+def _strictness(M: np.ndarray, A: np.ndarray, B: np.ndarray, options: DissipativityOptions):
     """``(Y, α)`` for one block (``α > 0``), or ``(None, reason)`` when none exists."""
-    bad = _undetectable(A, B, M)
+    bad = _undetectable(A, B, M, options.tol)
     if bad:
         modes = ", ".join(f"{z.real:.6g}" if abs(z.imag) < 1e-12 else f"{z:.6g}" for z in bad)
         return None, modes
     n = A.shape[0]
     lam = float(np.linalg.eigvalsh(0.5 * (M + M.T)).min())
-    if lam > TOL * max(1.0, float(np.abs(M).max())):
+    if lam > options.tol * max(1.0, float(np.abs(M).max())):
         return np.zeros((n, n)), lam
-    Y = _lyapunov_augmentation(M, A, B)
+    Y = _lyapunov_augmentation(M, A, B, options.alpha_fraction)
     alpha = float(np.linalg.eigvalsh(dissipation_matrix(M, A, B, Y)).min())
     if not alpha > 0:
         raise SolveError(f"the pair is detectable, but the storage's semidefinite program returned no "
@@ -263,7 +258,8 @@ class Dissipativity:
         Why ``strict`` or ``applies`` is False (empty otherwise).
     """
 
-    def __init__(self, problem: StochasticLQ, stationary: Stationary, reference: Stationary):
+    def __init__(self, problem: StochasticLQ, stationary: Stationary, reference: Stationary,
+                 settings: Settings | None = None):
         self.problem, self.stationary, self.reference = problem, stationary, reference
         P = problem
         Qt, Rt, St = P.fluctuation_weights
@@ -292,8 +288,9 @@ class Dissipativity:
         self.multiplier = mu
 
         reasons = []
-        Ym, am = _strictness(H, P.A, P.B)
-        Yf, af = _strictness(Wt, P.A, P.B)
+        options = resolve_settings(settings).dissipativity
+        Ym, am = _strictness(H, P.A, P.B, options)
+        Yf, af = _strictness(Wt, P.A, P.B, options)
         if Ym is None or Yf is None:
             self.strict, self.alpha, self.lyapunov = False, None, None
             which = "H = [[Q, S], [S', R]]" if Ym is None else "the fluctuation weights [[Q̃, S̃], [S̃', R̃]]"
@@ -465,7 +462,8 @@ def check_eps(eps) -> float:
     return float(eps)
 
 
-def dissipativity(problem: StochasticLQ, stationary: Stationary | None = None) -> Dissipativity:
+def dissipativity(problem: StochasticLQ, stationary: Stationary | None = None, *,
+                  settings: Settings | None = None) -> Dissipativity:
     """Storage, rotated cost and strict L² dissipativity of ``problem`` at its optimal
     stationary pair (see the module docstring for the equations).
 
@@ -474,7 +472,11 @@ def dissipativity(problem: StochasticLQ, stationary: Stationary | None = None) -
     problem : StochasticLQ
         With i.i.d. noise.
     stationary : Stationary, optional
-        ``st.stationary(problem)`` by default.
+        ``st.stationary(problem, settings=settings)`` by default.
+    settings : Settings or dict, optional
+        Its section ``dissipativity`` holds the tolerance of the definiteness and rank tests and the
+        share of the largest ``α`` the augmented storage keeps (and ``stationary`` those of the
+        stationary pair); the defaults when omitted.
 
     Returns
     -------
@@ -500,11 +502,12 @@ def dissipativity(problem: StochasticLQ, stationary: Stationary | None = None) -
     """
     if not isinstance(problem, StochasticLQ):
         raise ProblemError(f"problem: expected a st.StochasticLQ, got {type(problem).__name__}")
+    settings = resolve_settings(settings)
     if stationary is None:
-        stationary = _stationary(problem)
+        stationary = _stationary(problem, settings=settings)
     if not isinstance(stationary, Stationary):
         raise ProblemError(f"stationary: expected a st.Stationary, got {type(stationary).__name__}")
     if not same_problem(stationary.problem, problem):
         raise ProblemError("stationary: it belongs to a different problem")
-    reference = stationary if not stationary.active else _stationary(problem.replace(chance=()))
-    return Dissipativity(problem, stationary, reference)
+    reference = stationary if not stationary.active else _stationary(problem.replace(chance=()), settings=settings)
+    return Dissipativity(problem, stationary, reference, settings)

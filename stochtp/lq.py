@@ -16,8 +16,6 @@ The compiled loops live in :mod:`stochtp._kernels` (numba, compiled on first cal
 
 from __future__ import annotations
 
-import difflib
-import functools
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -26,13 +24,13 @@ import numpy as np
 import scipy.linalg as sla
 
 from ._kernels import closed_loop_covariances, weighted_riccati
-from .errors import ProblemError
+from .settings import DEFAULT_CLARABEL, check_clarabel_options
 
 if TYPE_CHECKING:
     import clarabel
 
 __all__ = ["solve_small", "riccati_pass", "weighted_riccati", "dare_gain", "dare", "stabilising_dare",
-           "closed_loop_covariances", "lyapunov", "lyapunov_residual", "DEFAULT_CLARABEL", "clarabel_names",
+           "closed_loop_covariances", "lyapunov", "lyapunov_residual",
            "clarabel_settings", "ClarabelResult", "solve_clarabel", "stage_costs"]
 
 
@@ -208,44 +206,15 @@ def stage_costs(problem, X: np.ndarray, U: np.ndarray) -> np.ndarray:
 
 
 # -- Clarabel -----------------------------------------------------------------------------------------
-#: Clarabel settings every conic solve starts from: silent, and tolerances that put the
-#: optimum within 1e-7 (relative) of the exact one (the defaults of 1e-8 leave ~1e-6 on
-#: badly scaled problems; measured in ``benchmarks/bench_robust.py``).
-DEFAULT_CLARABEL = {"verbose": False, "tol_gap_abs": 1e-9, "tol_gap_rel": 1e-9, "tol_feas": 1e-9,
-                    "tol_ktratio": 1e-8, "max_iter": 200}
-
-
-@functools.lru_cache(maxsize=1)
-def clarabel_names() -> frozenset[str]:
-    """The names of Clarabel's settings (the attributes of ``clarabel.DefaultSettings()``)."""
-    import clarabel  # (only where a conic problem is set up)
-
-    return frozenset(a for a in dir(clarabel.DefaultSettings()) if not a.startswith("_") and a != "default")
-
-
 def clarabel_settings(options: Mapping[str, Any] | None, *, base: Mapping[str, Any] | None = DEFAULT_CLARABEL,
-                      argname: str = "solver_options") -> clarabel.DefaultSettings:
-    """Clarabel settings: Clarabel's defaults, then ``base`` (:data:`DEFAULT_CLARABEL` unless given;
-    ``None`` for none), then ``options``.
+                      argname: str = "Settings.clarabel") -> clarabel.DefaultSettings:
+    """Clarabel settings: Clarabel's defaults, then ``base`` (:data:`~stochtp.settings.DEFAULT_CLARABEL`
+    unless given; ``None`` for none), then ``options``.
 
     Raises :class:`~stochtp.ProblemError` naming ``argname`` and an unknown key (with the close
     matches among Clarabel's settings), or a value Clarabel refuses.
     """
-    import clarabel
-
-    names = clarabel_names()
-    settings = clarabel.DefaultSettings()
-    for key, value in {**(base or {}), **(options or {})}.items():
-        if key not in names:
-            close = difflib.get_close_matches(str(key), sorted(names), n=3)
-            hint = f"; did you mean {', '.join(map(repr, close))}?" if close else ""
-            raise ProblemError(f"{argname}: {key!r} is not a Clarabel setting{hint} (expected one of "
-                               f"{sorted(names)})")
-        try:
-            setattr(settings, key, value)
-        except (TypeError, ValueError, OverflowError) as exc:
-            raise ProblemError(f"{argname}: Clarabel setting {key!r} cannot be {value!r} ({exc})") from None
-    return settings
+    return check_clarabel_options({**(base or {}), **(options or {})}, argname)
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,7 @@
 """The solution methods of :func:`stochtp.solve`: one :class:`Method` object each, in :data:`METHODS`.
 
-A method is what :func:`stochtp.solve` needs to know of a transcription: its name, the solver whose
-options ``solver_options=`` holds, whether it is convex (its certified infeasibility ends a chain),
+A method is what :func:`stochtp.solve` needs to know of a transcription: its name, the solver it runs
+(whose options are a field of :class:`~stochtp.Settings`), whether it is convex (its certified infeasibility ends a chain),
 whether it answers in feedback form (a :class:`~stochtp.transcribe.feedback.FeedbackLaw`, its coefficient
 arrays built only when asked for, so no memory check), whether it takes a warm start, how to run it
 (``problem, N, lifting`` → a :class:`~stochtp.transcribe.base.RawSolution`) and how to classify the raw
@@ -55,7 +55,7 @@ class Method:
         ``run(problem, N, lifting, *, x0_mean, settings, deadline[, warm])`` → :class:`RawSolution`;
         ``deadline`` is the :func:`time.perf_counter` time its solver stops at (``math.inf``: none).
     solver : str or None
-        The field of :class:`~stochtp.Settings` whose options ``solver_options=`` holds
+        The solver it runs, the field of :class:`~stochtp.Settings` that holds its options
         (``"clarabel"``, ``"ipopt"``), ``None`` for none.
     convex : bool
         Its answer to a chance-constrained problem, and its infeasibility, are certified by a convex
@@ -111,16 +111,14 @@ NLP_FIELDS = ("ipopt", "ipopt_chance", "casadi")
 TRANSCRIPTIONS = {"pce": PCETranscription, "moment": MomentTranscription}
 
 
-def compiled(problem: StochasticLQ, N: int, ipopt_options: dict | None = None,
-             casadi_options: dict | None = None, lifting: Lifting | None = None,
-             kind: str = "pce", settings: Settings | None = None) -> tuple[PCETranscription | MomentTranscription, bool]:
+def compiled(problem: StochasticLQ, N: int, lifting: Lifting | None = None, kind: str = "pce",
+             settings: Settings | None = None) -> tuple[PCETranscription | MomentTranscription, bool]:
     """The (cached) transcription ``kind`` ("pce" full PCE, "moment" reduced) of ``problem``
     over horizon ``N``, and whether it was built by this call.  Its IPOPT and CasADi options are
-    those of ``settings`` with ``ipopt_options``, ``casadi_options`` merged in."""
+    those of ``settings``."""
     if kind not in TRANSCRIPTIONS:
         raise ProblemError(f"kind: expected one of {sorted(TRANSCRIPTIONS)}, got {kind!r}")
-    settings = resolve_settings(settings, solver="ipopt", solver_options=ipopt_options,
-                                casadi_options=casadi_options)
+    settings = resolve_settings(settings)
     per_problem = _COMPILED.setdefault(problem, {})
     key = (kind, N, settings.key(*NLP_FIELDS))
     built = key not in per_problem
@@ -129,12 +127,11 @@ def compiled(problem: StochasticLQ, N: int, ipopt_options: dict | None = None,
     return per_problem[key], built
 
 
-def compiled_conic(problem: StochasticLQ, N: int, solver_options: dict | None = None,
-                   lifting: Lifting | None = None, soft: float | None = None,
+def compiled_conic(problem: StochasticLQ, N: int, lifting: Lifting | None = None, soft: float | None = None,
                    settings: Settings | None = None) -> tuple[ConicTranscription, bool]:
     """The (cached) conic transcription of ``problem`` over ``N``, and whether this call built it.
-    Its Clarabel settings are ``settings.clarabel`` with ``solver_options`` merged in."""
-    settings = resolve_settings(settings, solver="clarabel", solver_options=solver_options)
+    Its Clarabel settings are ``settings.clarabel``."""
+    settings = resolve_settings(settings)
     per_problem = _COMPILED.setdefault(problem, {})
     key = ("conic", N, settings.key("clarabel"), soft)
     built = key not in per_problem
@@ -149,12 +146,13 @@ def _remaining(deadline: float) -> float:
     return max(deadline - time.perf_counter(), 1e-3)
 
 
-def _until(settings: Settings, deadline: float) -> Settings:
-    """``settings`` with the structured methods' wall time (``structured["max_seconds"]``) cut at ``deadline``."""
+def _until(settings: Settings, deadline: float, section: str) -> Settings:
+    """``settings`` with the wall time ``max_seconds`` of its ``section`` (``"structured"``, ``"ipm"``) cut at
+    ``deadline``."""
     if not math.isfinite(deadline):
         return settings
-    limit = min(float(settings.structured["max_seconds"]), _remaining(deadline))
-    return settings.replace(structured={"max_seconds": limit})
+    limit = min(float(getattr(settings, section).max_seconds), _remaining(deadline))
+    return settings.replace(**{section: {"max_seconds": limit}})
 
 
 def _solve_nlp(kind: str, problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mean, settings: Settings,
@@ -181,14 +179,14 @@ def _solve_riccati(problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mean, 
 
 def _solve_structured(problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mean, settings: Settings,
                       deadline: float = math.inf) -> RawSolution:
-    return solve_structured(problem, N, lifting, x0_mean=x0_mean, settings=_until(settings, deadline))
+    return solve_structured(problem, N, lifting, x0_mean=x0_mean, settings=_until(settings, deadline, "structured"))
 
 
 def _solve_ipm(problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mean, settings: Settings,
                deadline: float = math.inf) -> RawSolution:
     from .transcribe.socp.method import solve_ipm
 
-    return solve_ipm(problem, N, lifting, x0_mean=x0_mean, settings=_until(settings, deadline))
+    return solve_ipm(problem, N, lifting, x0_mean=x0_mean, settings=_until(settings, deadline, "ipm"))
 
 
 def _solve_conic(problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mean, settings: Settings,
@@ -246,7 +244,7 @@ def _classify_ipm(method: Method, raw: RawSolution, problem: StochasticLQ, N: in
         from .transcribe.socp.method import ipm_bytes
 
         raise SolveError(f"ipm solve of horizon N = {N} declined: its arrays would take about "
-                         f"{ipm_bytes(problem, N) / 1e9:.3g} GB, more than Settings.structured['ipm_max_bytes']",
+                         f"{ipm_bytes(problem, N) / 1e9:.3g} GB, more than Settings.ipm['max_bytes']",
                          status=raw.status, iterations=0, horizon=N)
     _classify_convex("the structured conic IPM", frozenset({"Solved", "AlmostSolved"}), method, raw, problem, N)
 

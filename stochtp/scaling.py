@@ -38,8 +38,8 @@ from .settings import Settings, resolve_settings
 
 __all__ = ["Scaling", "problem_scaling", "run_scaled"]
 
-# Magnitudes inside [1/band, band] are left alone (factor 1); the bands are the fields state_band,
-# input_band, cost_band and row_band of the settings.
+# Magnitudes inside [1/band, band] are left alone (factor 1); the bands are the options state_band,
+# input_band, cost_band and row_band of Settings.scaling.
 
 
 @dataclass(frozen=True)
@@ -142,18 +142,18 @@ def choose_factors(problem: StochasticLQ, settings: Settings | None = None, *,
     13 without, to the same optimum (``benchmarks/bench_scale.py``)."""
     P, s = problem, resolve_settings(settings)
     mag_x, mag_u = _magnitudes(P)
-    sx = _pow2(mag_x, s.state_band)
+    sx = _pow2(mag_x, s.scaling.state_band)
     # an input with no bound of its own: the input that moves a state by its magnitude in one step
     for j in np.flatnonzero(mag_u == 0):
         col = np.abs(P.B[:, j])
         mag_u[j] = np.min(mag_x[col > 0] / col[col > 0]) if np.any(col > 0) else 1.0
-    su = _pow2(mag_u, s.input_band)
+    su = _pow2(mag_u, s.scaling.input_band)
     Dx, Du = np.diag(sx), np.diag(su)
     weights = [Dx @ P.Q @ Dx, Du @ P.R @ Du, Dx @ P.S @ Du, sx * P.q, su * P.r, Dx @ P.Qf @ Dx, sx * P.qf]
     mag_c = max(float(np.abs(w).max(initial=0.0)) for w in weights)
     for c, d, w in P.variance_rows:
         mag_c = max(mag_c, w * float(np.abs(np.concatenate([sx * c, su * d])).max()) ** 2)
-    cost = float(_pow2(mag_c, s.cost_band)[0])
+    cost = float(_pow2(mag_c, s.scaling.cost_band)[0])
     if solver == "ipopt":
         cost = min(cost, 1.0)
     return sx, su, cost
@@ -162,7 +162,7 @@ def choose_factors(problem: StochasticLQ, settings: Settings | None = None, *,
 def _build(problem: StochasticLQ, settings: Settings, solver: str | None) -> Scaling:
     P = problem
     sx, su, cf = choose_factors(P, settings, solver=solver)
-    row_band = settings.row_band
+    row_band = settings.scaling.row_band
     mag_x, mag_u = _magnitudes(P)
     mag_u = np.where(mag_u > 0, mag_u, su)
     rows_scale = []
@@ -195,7 +195,6 @@ def _build(problem: StochasticLQ, settings: Settings, solver: str | None) -> Sca
 
 # one scaling per problem object and bands, so that the compiled NLPs of the scaled problem are reused
 _SCALINGS: weakref.WeakKeyDictionary[StochasticLQ, dict[tuple, Scaling]] = weakref.WeakKeyDictionary()
-_BANDS = ("state_band", "input_band", "cost_band", "row_band")
 
 
 def problem_scaling(problem: StochasticLQ, settings: Settings | None = None, *, solver: str | None = None) -> Scaling:
@@ -218,7 +217,7 @@ def problem_scaling(problem: StochasticLQ, settings: Settings | None = None, *, 
         raise ProblemError(f"problem: expected a st.StochasticLQ, got {type(problem).__name__}")
     settings = resolve_settings(settings)
     per_problem = _SCALINGS.setdefault(problem, {})
-    key = (settings.key(*_BANDS), solver == "ipopt")
+    key = (settings.key("scaling"), solver == "ipopt")
     if key not in per_problem:
         per_problem[key] = _build(problem, settings, solver if solver == "ipopt" else None)
     return per_problem[key]

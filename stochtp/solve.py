@@ -74,16 +74,16 @@ def _chain(problem: StochasticLQ, N: int, method: str, settings: Settings) -> tu
     ``"auto"`` is the closed form without chance constraints and the convex SOCP with them (its
     certificates decide infeasibility, so no other method runs after it).  The conic path retries
     with the steps of ``settings.conic_retries`` applied over ``settings.clarabel`` (by default
-    looser tolerances, :data:`~stochtp.settings.CONIC_RETRIES`) when a run stalls short of its
+    looser tolerances) when a run stalls short of its
     tolerances or fails the check; with ``conic_retries=()`` it runs once.
 
     Before the conic path, ``auto`` runs the methods predicted faster than it
     (:func:`structured_seconds`, :func:`ipm_seconds`, :func:`moment_seconds`, :func:`conic_seconds`),
     the one predicted faster first: ``structured`` where the conic path is predicted to take more than
-    ``settings.structured["first_above"]`` seconds (with fewer than ``settings.structured["min_states"]``
-    states, more than ``settings.moment_first_above``), ``moment`` where it is predicted to take more
-    than ``settings.moment_first_above``, and ``ipm`` wherever it is predicted faster and its arrays fit
-    (:func:`ipm_bytes`, ``settings.structured["ipm_max_bytes"]``).  ``ipm`` is convex,
+    ``settings.auto.structured_first_above`` seconds (with fewer than ``settings.auto.structured_min_states``
+    states, more than ``settings.auto.moment_first_above``), ``moment`` where it is predicted to take more
+    than ``settings.auto.moment_first_above``, and ``ipm`` wherever it is predicted faster and its arrays fit
+    (:func:`ipm_bytes`, ``settings.ipm.max_bytes``).  ``ipm`` is convex,
     so its answer (a solution or a certified infeasibility) ends the chain.  Each of them is stopped
     once it has run for the predicted time of the cheapest method after it (at least
     :data:`MIN_BUDGET`): an attempt predicted much cheaper than what follows runs until it converges or
@@ -98,14 +98,15 @@ def _chain(problem: StochasticLQ, N: int, method: str, settings: Settings) -> tu
     if method != "auto":
         return conic
     predicted = conic_seconds(problem, N, settings)
-    fits = ipm_bytes(problem, N) <= settings.structured["ipm_max_bytes"]
+    fits = ipm_bytes(problem, N) <= settings.ipm.max_bytes
     candidates = [("ipm", ipm_seconds(problem, N, settings))] if fits else []
     # with few states the structured method is slower than the reduced NLP and no faster than the
     # conic path below long horizons (benchmarks/bench_scale.py): there it runs only with the NLP
-    few_states = problem.n < settings.structured["min_states"]
-    if predicted > (settings.moment_first_above if few_states else settings.structured["first_above"]):
+    policy = settings.auto
+    few_states = problem.n < policy.structured_min_states
+    if predicted > (policy.moment_first_above if few_states else policy.structured_first_above):
         candidates.append(("structured", structured_seconds(problem, N, settings)))
-    if predicted > settings.moment_first_above:
+    if predicted > policy.moment_first_above:
         candidates.append(("moment", moment_seconds(problem, N, settings)))
     first = sorted((c for c in candidates if c[1] < predicted), key=lambda item: item[1])
     later = [t for _, t in first[1:]] + [predicted]
@@ -121,8 +122,8 @@ def structured_seconds(problem: StochasticLQ, N: int, settings: Settings | None 
     constrained outputs (rows × steps), ``w = min(p, R·(memory + 1))`` the band of its Newton systems
     (``R`` distinct constrained outputs per step, the closed loop's memory
     :func:`~stochtp.transcribe.structured.memory_steps`), the Riccati passes and the per-step
-    overhead; ``(a, b, c)`` is ``settings.structured["time"]``."""
-    a, b, c = resolve_settings(settings).structured["time"]
+    overhead; ``(a, b, c)`` is ``settings.auto.structured_time``."""
+    a, b, c = resolve_settings(settings).auto.structured_time
     p = sum(len(r.steps(N)) for r in problem.chance_rows)
     outputs = len({(tuple(r.c), tuple(r.d)) for r in problem.chance_rows})
     w = min(float(p), outputs * (memory_steps(problem) + 1.0))
@@ -133,8 +134,8 @@ def ipm_seconds(problem: StochasticLQ, N: int, settings: Settings | None = None)
     """The predicted time of ``method="ipm"``: ``a·W + b·p² + c`` with ``W = n(n + m)·Σ_k L_k`` the work of
     one pass over its coefficients (``L_k`` the basis functions born by step ``k``), ``p`` the constrained
     outputs (rows × steps: its Schur complement is formed and factored in them) and a constant;
-    ``(a, b, c)`` is ``settings.structured["ipm_time"]``."""
-    a, b, c = resolve_settings(settings).structured["ipm_time"]
+    ``(a, b, c)`` is ``settings.auto.ipm_time``."""
+    a, b, c = resolve_settings(settings).auto.ipm_time
     work = problem.n * (problem.n + problem.m) * causal_coefficients(problem, N)
     outputs = sum(len(r.steps(N)) for r in problem.chance_rows)
     return float(a * work + b * outputs ** 2 + c)
@@ -143,26 +144,25 @@ def ipm_seconds(problem: StochasticLQ, N: int, settings: Settings | None = None)
 def moment_seconds(problem: StochasticLQ, N: int, settings: Settings | None = None) -> float:
     """The predicted time of ``method="moment"``: ``r·N·n⁴ + s·N`` (its Jacobian has about ``n⁴``
     nonzeros per step; ``s`` the per-step cost of the rest) with ``(r, s)`` =
-    ``settings.structured["moment_time"]``."""
-    r, s = resolve_settings(settings).structured["moment_time"]
+    ``settings.auto.moment_time``."""
+    r, s = resolve_settings(settings).auto.moment_time
     return float(r * N * problem.n ** 4 + s * N)
 
 
 def conic_seconds(problem: StochasticLQ, N: int, settings: Settings | None = None) -> float:
     """The predicted time of the conic path on ``problem`` over ``N``: ``a · rows^p`` with ``(a, p)``
-    the field ``conic_time`` of ``settings`` (:data:`~stochtp.settings.CONIC_TIME` by default)."""
+    ``settings.auto.conic_time``."""
     if not problem.chance_rows:
         return 0.0
     L0 = basis_size(problem, 0)
     grow = basis_size(problem, 1) - L0 if problem.iid else (basis_size(problem, N) - L0) / max(N, 1)
     rows = len(problem.chance_rows) * (N + 1) * (L0 + grow * N / 2)
-    a, p = resolve_settings(settings).conic_time
+    a, p = resolve_settings(settings).auto.conic_time
     return float(a * rows ** p)
 
 
 def solve(problem: StochasticLQ, N: int, *, method: str = "auto", settings: Settings | None = None,
-          solver_options: dict | None = None, casadi_options: dict | None = None, x0_mean=None,
-          warm_start: dict | None = None, check: bool = True, scaling: bool = True) -> Solution:
+          x0_mean=None, warm_start: dict | None = None, check: bool = True, scaling: bool = True) -> Solution:
     """Solve the stochastic LQ problem over horizon ``N``.
 
     Parameters
@@ -182,25 +182,19 @@ def solve(problem: StochasticLQ, N: int, *, method: str = "auto", settings: Sett
         ``"auto"`` is ``"riccati"`` without chance constraints and ``"conic"`` with them, preceded by
         the methods predicted faster than the conic path (:func:`conic_seconds`), the one predicted
         faster first: ``"ipm"`` (:func:`ipm_seconds`, where its arrays fit in
-        ``settings.structured["ipm_max_bytes"]``), ``"structured"`` (:func:`structured_seconds`; with at
-        least ``settings.structured["min_states"]`` states, where the conic path is predicted to take
-        more than ``settings.structured["first_above"]`` seconds) and, at long horizons, where that
-        prediction exceeds ``settings.moment_first_above``, ``"moment"`` (:func:`moment_seconds`; with
+        ``settings.ipm.max_bytes``), ``"structured"`` (:func:`structured_seconds`; with at
+        least ``settings.auto.structured_min_states`` states, where the conic path is predicted to take
+        more than ``settings.auto.structured_first_above`` seconds) and, at long horizons, where that
+        prediction exceeds ``settings.auto.moment_first_above``, ``"moment"`` (:func:`moment_seconds`; with
         fewer states, ``"structured"`` too only there).  Each attempt before the conic path is stopped once the call has taken
         the predicted time of the cheapest method after it (at least :data:`MIN_BUDGET` seconds), so that
         an attempt predicted much cheaper runs until it converges or fails by its own tests, and the
         time spent before the method that answers is about that method's own; an answer is accepted only
         when certified (the duality gap, the gain certificate, the a-posteriori check).
     settings : Settings or dict, optional
-        Solver options, the retry ladder, thresholds and tolerances (:class:`~stochtp.Settings`, or a
-        dict of its fields); the defaults when omitted.
-    solver_options : dict, optional
-        Options of the method's solver, merged into ``settings`` (their keys win): Clarabel settings
-        (``settings.clarabel``) for ``"conic"`` and ``"auto"`` with chance constraints (e.g.
-        ``{"verbose": True}``), IPOPT options (``settings.ipopt``) for the NLPs (e.g.
-        ``{"print_level": 5}``); not used by ``"riccati"``.
-    casadi_options : dict, optional
-        CasADi ``nlpsol`` plugin options (NLP methods only), merged into ``settings.casadi``.
+        Solver options (``Settings(clarabel={"verbose": True})`` for the conic path,
+        ``Settings(ipopt={"print_level": 5})`` for the NLPs), the retry ladder, thresholds and
+        tolerances (:class:`~stochtp.Settings`, or a dict of its fields); the defaults when omitted.
     x0_mean : array_like, optional
         Replace the mean of ``X(0)`` (the problem's parameter; used by closed-loop MPC).
     warm_start : dict, optional
@@ -248,19 +242,14 @@ def solve(problem: StochasticLQ, N: int, *, method: str = "auto", settings: Sett
         if x0_mean is not None:
             raise ProblemError("x0_mean: not supported for a PolynomialOCP (give x0= to the problem)")
         return solve_galerkin(problem, check_horizon(N), method=method, settings=settings,
-                              solver_options=solver_options, casadi_options=casadi_options, warm_start=warm_start)
+                              warm_start=warm_start)
     if not isinstance(problem, StochasticLQ):
         raise ProblemError(f"problem: expected a st.StochasticLQ, got {type(problem).__name__}")
     N = check_horizon(N)
     if not isinstance(method, str) or (method != "auto" and method not in METHODS):
         raise ProblemError(f"method: expected 'auto' or one of {sorted(METHODS)}, got {method!r}")
-    check_solve_options(solver_options, casadi_options, warm_start, check, scaling)
-    name = _resolved_method(problem, method)
-    if casadi_options and name == "conic":
-        raise ProblemError("casadi_options: method 'conic' calls Clarabel directly, not through CasADi; "
-                           "pass Clarabel settings as solver_options (or Settings(clarabel=...))")
-    settings = resolve_settings(settings, solver=METHODS[name].solver, solver_options=solver_options,
-                                casadi_options=casadi_options)
+    check_solve_options(warm_start, check, scaling)
+    settings = resolve_settings(settings)
     if x0_mean is not None:
         x0_mean = np.atleast_1d(np.asarray(x0_mean, dtype=float))
         if x0_mean.shape != (problem.n,) or not np.all(np.isfinite(x0_mean)):
@@ -426,19 +415,19 @@ def _run_method(name: str, problem: StochasticLQ, N: int, lifting: Lifting, *, x
             cost = sol.cost
             gap = (cost - raw.dual_bound) / max(1.0, abs(cost))
             stats["check"]["duality_gap"] = gap
-            if not gap <= settings.structured["gap_tol"]:
+            if not gap <= settings.structured.gap_tol:
                 raise SolveError(
                     f"{name} solve of horizon N = {N}: its answer costs {cost:.10g}, but the dual bound of its "
                     f"multipliers is {raw.dual_bound:.10g} (relative gap {gap:.3g} > "
-                    f"{settings.structured['gap_tol']:g}): not certified optimal", status="check_failed",
+                    f"{settings.structured.gap_tol:g}): not certified optimal", status="check_failed",
                     iterations=raw.iterations, horizon=N)
         if raw.gain_residual is not None:
             stats["check"]["gain_residual"] = raw.gain_residual
-            if not raw.gain_residual <= settings.gain_tol:
+            if not raw.gain_residual <= settings.check.gain_tol:
                 raise SolveError(
                     f"{name} solve of horizon N = {N}: IPOPT reported {raw.status!r}, but the gains of this "
                     f"point are not the optimal gains of the full PCE problem at its multipliers (relative "
-                    f"residual {raw.gain_residual:.3g} > {settings.gain_tol:g}): a stationary point of the reduced, "
+                    f"residual {raw.gain_residual:.3g} > {settings.check.gain_tol:g}): a stationary point of the reduced, "
                     "non-convex NLP that is not the optimum; method='conic' (or 'auto') solves the convex "
                     "problem", status="check_failed", iterations=raw.iterations, horizon=N)
     if law is not None and raw.X is None:
@@ -453,7 +442,7 @@ def _check_against_closed_form(problem: StochasticLQ, N: int, lifting: Lifting, 
     """An IPOPT stop at its *acceptable* level is checked against the exact closed form of the
     problem without its chance constraints: equal costs when there are none, and never below it
     when there are (a constrained optimum cannot beat the unconstrained one), to the relative
-    tolerance ``settings.closed_form_rtol`` (:data:`~stochtp.settings.CLOSED_FORM_RTOL`).  Returns
+    tolerance ``settings.check.closed_form_rtol``.  Returns
     the closed-form cost; raises :class:`SolveError` when the solution contradicts it."""
     free = problem.replace(chance=()) if problem.chance_rows else problem
     ref = solve_riccati(free, N, lifting, x0_mean=x0_mean, coefficients=False)
@@ -463,7 +452,7 @@ def _check_against_closed_form(problem: StochasticLQ, N: int, lifting: Lifting, 
         cost = float(stage_costs(problem, raw.X, raw.U).sum())
     law = ref.feedback
     ref_cost = float(law.stage_costs(free, law.covariances(free, lifting)).sum())
-    tol = resolve_settings(settings).closed_form_rtol * max(1.0, abs(ref_cost))
+    tol = resolve_settings(settings).check.closed_form_rtol * max(1.0, abs(ref_cost))
     wrong = abs(cost - ref_cost) > tol if not problem.chance_rows else cost < ref_cost - tol
     if wrong:
         raise SolveError(

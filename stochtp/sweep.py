@@ -263,8 +263,7 @@ def _error_from(record: Mapping[str, Any]) -> SolveError:
     return error
 
 
-def solve_point(spec: dict, N: int, method: str = "auto", solver_options: dict | None = None,
-                casadi_options: dict | None = None, settings: Settings | None = None) -> dict:
+def solve_point(spec: dict, N: int, method: str = "auto", settings: Settings | None = None) -> dict:
     """Solve one point from its plain spec and return plain data (the task an executor runs).
 
     Returns ``{"ok": True, "X", "U", "status", "cost", "stats"}`` (``stats`` as plain data,
@@ -282,8 +281,7 @@ def solve_point(spec: dict, N: int, method: str = "auto", solver_options: dict |
     """
     problem = problem_from_dict(spec)
     try:
-        sol = solve(problem, N, method=method, settings=settings, solver_options=solver_options,
-                    casadi_options=casadi_options)
+        sol = solve(problem, N, method=method, settings=settings)
     except SolveError as exc:
         return _failure(exc)
     return {"ok": True, "X": sol.X, "U": sol.U, "status": sol.status, "cost": sol.cost,
@@ -293,8 +291,7 @@ def solve_point(spec: dict, N: int, method: str = "auto", solver_options: dict |
 # --- the sweep --------------------------------------------------------------------------------
 
 def sweep(problem: StochasticLQ | Callable[..., StochasticLQ], horizons: Iterable[int], *,
-          method: str = "auto", settings: Settings | None = None, solver_options: dict | None = None,
-          casadi_options: dict | None = None, executor: Executor | None = None, store: str | Path | None = None, progress: bool = True,
+          method: str = "auto", settings: Settings | None = None, executor: Executor | None = None, store: str | Path | None = None, progress: bool = True,
           errors: str = "raise", grid: Mapping[str, Sequence[Any]] | None = None,
           retry_failed: bool = True) -> Sweep:
     """Solve ``problem`` for every horizon in ``horizons`` (and every point of ``grid``).
@@ -306,8 +303,8 @@ def sweep(problem: StochasticLQ | Callable[..., StochasticLQ], horizons: Iterabl
         penalty) and ``prob`` (probability of every chance constraint); with a function, any
         keyword parameters it accepts.
     horizons : iterable of int
-    method, settings, solver_options, casadi_options
-        As in :func:`stochtp.solve` (the keywords' keys win over ``settings``).
+    method, settings
+        As in :func:`stochtp.solve`.
     executor : concurrent.futures.Executor, optional
         Where to solve the points (``ProcessPoolExecutor(k)``, or a dask ``Client.get_executor()``);
         in this process, one point after the other, by default.
@@ -347,8 +344,7 @@ def sweep(problem: StochasticLQ | Callable[..., StochasticLQ], horizons: Iterabl
         if grid or store is not None or executor is not None or method not in ("auto", "galerkin"):
             raise ProblemError("problem: a PolynomialOCP is swept over horizons only (no grid, store, executor; "
                                "method 'galerkin')")
-        return polynomial_sweep(problem, horizons, settings=settings, solver_options=solver_options,
-                                casadi_options=casadi_options, progress=progress, errors=errors)
+        return polynomial_sweep(problem, horizons, settings=settings, progress=progress, errors=errors)
     base = problem if isinstance(problem, StochasticLQ) else None
     if base is None and not callable(problem):
         raise ProblemError(f"problem: expected a st.StochasticLQ or a function make_problem(**params), "
@@ -364,9 +360,6 @@ def sweep(problem: StochasticLQ | Callable[..., StochasticLQ], horizons: Iterabl
         raise ProblemError(f"retry_failed: expected True or False, got {retry_failed!r}")
     if executor is not None and not isinstance(executor, Executor):
         raise ProblemError(f"executor: expected a concurrent.futures.Executor, got {type(executor).__name__}")
-    for name, opts in (("solver_options", solver_options), ("casadi_options", casadi_options)):
-        if opts is not None and not isinstance(opts, Mapping):
-            raise ProblemError(f"{name}: expected a dict, got {type(opts).__name__}")
     settings = resolve_settings(settings)
 
     # every point's problem is built (and validated) here, before any solve
@@ -396,14 +389,13 @@ def sweep(problem: StochasticLQ | Callable[..., StochasticLQ], horizons: Iterabl
             raise ProblemError("store: a problem with callable (non-i.i.d.) noise has no plain spec to store")
         identity = {"spec_hash": base.spec_hash() if base is not None else None,
                     "make_problem": None if base is not None else getattr(problem, "__qualname__", repr(problem)),
-                    "method": method, "grid": list(out.grid),
-                    "solver_options": _freeze(solver_options), "casadi_options": _freeze(casadi_options)}
+                    "method": method, "grid": list(out.grid)}
         if settings.changed():  # only settings that differ from the defaults: stores of before stay readable
             identity["settings"] = {k: repr(v) for k, v in sorted(settings.changed().items())}
         db = ResultStore(store, identity, problem=base.to_spec() if base is not None else None)
 
     try:
-        _run(points, db, out, method, settings, solver_options, casadi_options, executor, progress, errors,
+        _run(points, db, out, method, settings, executor, progress, errors,
              bool(retry_failed))
     finally:
         if db is not None:
@@ -411,7 +403,7 @@ def sweep(problem: StochasticLQ | Callable[..., StochasticLQ], horizons: Iterabl
     return out
 
 
-def _run(points, db, out, method, settings, solver_options, casadi_options, executor, progress, errors,
+def _run(points, db, out, method, settings, executor, progress, errors,
          retry_failed) -> None:
     pending = []
     finished = db.finished if db is not None else {}
@@ -434,16 +426,15 @@ def _run(points, db, out, method, settings, solver_options, casadi_options, exec
         if executor is None:
             for pt, p in pending:
                 try:
-                    sol = solve(p, pt.N, method=method, settings=settings, solver_options=solver_options,
-                                casadi_options=casadi_options)
+                    sol = solve(p, pt.N, method=method, settings=settings)
                 except SolveError as exc:
                     _record_failure(db, pt, p, exc, out, errors)
                 else:
                     _record_solution(db, pt, sol, out)
                 bar.update()
         else:
-            futures = {executor.submit(solve_point, p.to_spec(), pt.N, method, solver_options, casadi_options,
-                                       settings): (pt, p) for pt, p in pending}
+            futures = {executor.submit(solve_point, p.to_spec(), pt.N, method, settings): (pt, p)
+                       for pt, p in pending}
             try:
                 for fut in as_completed(futures):
                     pt, p = futures[fut]
@@ -461,10 +452,6 @@ def _run(points, db, out, method, settings, solver_options, casadi_options, exec
                 raise
     finally:
         bar.close()
-
-
-def _freeze(opts: Mapping | None) -> dict:
-    return {str(k): repr(v) for k, v in sorted((opts or {}).items())}
 
 
 def _entry(pt: _Point, p: StochasticLQ) -> dict:
@@ -586,7 +573,6 @@ def _horizons(horizons) -> list[int]:
 
 # -- polynomial dynamics -------------------------------------------------------------------------------
 def polynomial_sweep(problem: PolynomialOCP, horizons, *, settings: Settings | None = None,
-                     solver_options: dict | None = None, casadi_options: dict | None = None,
                      progress: bool = False, errors: str = "raise", warm_start: bool = True) -> Sweep:
     """Solve a :class:`~stochtp.PolynomialOCP` for every horizon (``st.sweep``'s path for it).
 
@@ -594,7 +580,7 @@ def polynomial_sweep(problem: PolynomialOCP, horizons, *, settings: Settings | N
     ----------
     problem : PolynomialOCP
     horizons : iterable of int
-    settings, solver_options, casadi_options
+    settings
         As in :func:`stochtp.solve`.
     progress : bool
         Show a tqdm progress bar.
@@ -628,8 +614,7 @@ def polynomial_sweep(problem: PolynomialOCP, horizons, *, settings: Settings | N
     for N in iterator:
         try:
             out.solutions[N] = previous = solve_galerkin(
-                problem, N, settings=settings, solver_options=solver_options, casadi_options=casadi_options,
-                guess_from=previous if warm_start else None)
+                problem, N, settings=settings, guess_from=previous if warm_start else None)
         except SolveError as exc:
             if errors == "raise":
                 raise

@@ -79,8 +79,8 @@ def test_a_store_writes_attempts_as_json_and_reads_them_back(tmp_path):
 def test_a_closed_loop_failure_lists_the_attempts_of_its_solve():
     problem = st.StochasticLQ(1.0, 1.0, x0=[st.Deterministic(0.0)], w=[st.Normal(0.0, 0.1)], R=1.0,
                               chance=[st.Chance(state=0, lower=-1.0, upper=1.0, prob=0.9)])
-    settings = st.Settings(clarabel={"max_iter": 1}, conic_retries=())
-    cl = st.mpc(problem, 4, 2, method="conic", screen=False, soften=None, settings=settings, progress=False)
+    settings = st.Settings(clarabel={"max_iter": 1}, conic_retries=(), mpc={"soften": None})
+    cl = st.mpc(problem, 4, 2, method="conic", screen=False, settings=settings, progress=False)
     assert len(cl.failures) == 1 and "attempts" in cl.failures.columns
     (a,) = cl.failures.iloc[0]["attempts"]
     assert isinstance(a, st.Attempt) and (a.method, a.status, a.outcome) == ("conic", "MaxIterations", "failed")

@@ -19,7 +19,8 @@ solve_module = importlib.import_module("stochtp.solve")
 #: the structured method without its own stopping tests: on Example 2 (where it does not converge) it
 #: runs until a time limit stops it
 # structured first and iterating for ever; ipm predicted slower than every other method, so not in the chain
-ENDLESS = {"first_above": 0.0, "min_states": 1, "max_iter": 10_000, "stall": 10_000, "ipm_time": (0.0, 0.0, 1e9)}
+ENDLESS = {"structured": {"max_iter": 10_000, "stall": 10_000},
+           "auto": {"structured_first_above": 0.0, "structured_min_states": 1, "ipm_time": (0.0, 0.0, 1e9)}}
 
 
 def _bench_scale():
@@ -78,7 +79,7 @@ def test_the_time_limit_stops_the_reduced_nlp_across_its_restarts():
 
 def test_the_time_limit_stops_the_structured_method():
     error, seconds = _timed(st.examples.scalar_noise(), 24, method="structured",
-                            settings=st.Settings(structured=ENDLESS, time_limit=0.3))
+                            settings=st.Settings(**ENDLESS, time_limit=0.3))
     _lists_its_attempts(error)
     assert error.attempts[-1].status == "TimeLimit" and error.attempts[-1].iterations > 0
     assert seconds < 1.5
@@ -98,8 +99,9 @@ def test_auto_with_a_time_limit_lists_every_attempt():
     # the conic path takes over a second here (two runs), a structured attempt of two iterations a
     # fraction of that; the ipm left out (its arrays allowed no memory)
     problem = _bench_scale().scale_problem(6, 2, 0)
-    cramped = {"max_iter": 2, "retry_line_search": False, "ipm_max_bytes": 1.0}
-    error, seconds = _timed(problem, 30, settings=st.Settings(structured=cramped, time_limit=0.8))
+    cramped = st.Settings(structured={"max_iter": 2, "retry_line_search": False}, ipm={"max_bytes": 1.0},
+                          time_limit=0.8)
+    error, seconds = _timed(problem, 30, settings=cramped)
     _lists_its_attempts(error)
     outcomes = [(a.method, a.outcome) for a in error.attempts]
     assert outcomes[0] == ("structured", "failed") and outcomes[-1] == ("conic", "time_limit")
@@ -114,7 +116,8 @@ def test_each_attempt_is_budgeted_by_the_methods_after_it(monkeypatch):
                solve_module.conic_seconds(problem, 30))
     assert s < m < c  # the structured method first, then the reduced NLP, then the conic path's ladder
     # the ipm predicted slower than the conic path: after its ladder, as its rescue
-    settings = st.Settings(moment_first_above=0.0, structured={"first_above": 0.0, "ipm_time": (0.0, 0.0, 2 * c)})
+    settings = st.Settings(auto={"moment_first_above": 0.0, "structured_first_above": 0.0,
+                                 "ipm_time": (0.0, 0.0, 2 * c)})
     chain = solve_module._chain(problem, 30, "auto", settings)
     assert [step.method for step in chain] == ["structured", "moment", "conic", "conic", "conic", "ipm"]
     assert chain[0].budget == max(min(m, c), solve_module.MIN_BUDGET)
@@ -122,7 +125,7 @@ def test_each_attempt_is_budgeted_by_the_methods_after_it(monkeypatch):
     assert all(step.budget == math.inf for step in chain[2:])
     # predicted between the structured method and the reduced NLP: second, and the budget of the first
     between = (s + m) / 2
-    settings = settings.replace(structured={"first_above": 0.0, "ipm_time": (0.0, 0.0, between)})
+    settings = settings.replace(auto={"structured_first_above": 0.0, "ipm_time": (0.0, 0.0, between)})
     chain = solve_module._chain(problem, 30, "auto", settings)
     assert [step.method for step in chain] == ["structured", "ipm", "moment", "conic", "conic", "conic"]
     assert chain[0].budget == max(between, solve_module.MIN_BUDGET)
@@ -138,8 +141,8 @@ def test_a_failing_attempt_runs_until_the_predicted_time_of_the_conic_path():
     # the conic path predicted at 1.5 s (conic_time, rows^1): the structured attempt, predicted far
     # cheaper and never stopping by its own tests, is stopped when the call has taken that long
     problem = st.examples.scalar_noise()
-    rows = solve_module.conic_seconds(problem, 24, st.Settings(conic_time=(1.0, 1.0)))
-    settings = st.Settings(structured=ENDLESS, conic_time=(1.5 / rows, 1.0))
+    rows = solve_module.conic_seconds(problem, 24, st.Settings(auto={"conic_time": (1.0, 1.0)}))
+    settings = st.Settings(**ENDLESS).replace(auto={"conic_time": (1.5 / rows, 1.0)})
     predicted = solve_module.conic_seconds(problem, 24, settings)
     assert predicted == pytest.approx(1.5) and solve_module.structured_seconds(problem, 24, settings) < 0.01
     sol = st.solve(problem, 24, settings=settings)
@@ -161,7 +164,7 @@ def test_auto_answers_within_about_twice_the_time_of_the_method_that_answers():
     ref = st.solve(problem, 24, method="conic")
     t = time.perf_counter() - t0
     t0 = time.perf_counter()
-    sol = st.solve(problem, 24, settings=st.Settings(structured=ENDLESS))
+    sol = st.solve(problem, 24, settings=st.Settings(**ENDLESS))
     total = time.perf_counter() - t0
     assert [a.outcome for a in sol.stats.attempts] == ["budget", "accepted"]
     assert sol.cost == pytest.approx(ref.cost, rel=1e-9)
@@ -173,8 +176,8 @@ def test_a_convex_attempt_stopped_at_its_budget_hands_over_to_the_conic_path(mon
     answer, so the chain goes on to the conic path."""
     problem = st.examples.scalar_noise()
     monkeypatch.setattr(solve_module, "MIN_BUDGET", 0.0)
-    rows = solve_module.conic_seconds(problem, 20, st.Settings(conic_time=(1.0, 1.0)))
-    settings = st.Settings(conic_time=(1e-6 / rows, 1.0), structured={"ipm_time": (0.0, 0.0, 1e-9)})
+    rows = solve_module.conic_seconds(problem, 20, st.Settings(auto={"conic_time": (1.0, 1.0)}))
+    settings = st.Settings(auto={"conic_time": (1e-6 / rows, 1.0), "ipm_time": (0.0, 0.0, 1e-9)})
     sol = st.solve(problem, 20, settings=settings)
     assert [(a.method, a.outcome) for a in sol.stats["attempts"]] == [("ipm", "budget"), ("conic", "accepted")]
     assert sol.stats["attempts"][0].status == "TimeLimit"

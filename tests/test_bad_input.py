@@ -228,9 +228,10 @@ CASES: list[Case] = [
     C("solve(problem, 5, method=['pce'])", lambda: st.solve(base(), 5, method=["pce"]), P, r"method: expected 'auto' or one of"),
     C("solve(problem, 5, x0_mean=[1, 2])", lambda: st.solve(base(), 5, x0_mean=[1, 2]), P, r"x0_mean: expected a finite vector of shape \(1,\)"),
     C("solve(problem, 5, x0_mean=[nan])", lambda: st.solve(base(), 5, x0_mean=[float("nan")]), P, r"x0_mean: expected a finite vector"),
-    C("solve(problem, 5, solver_options='tol=1e-9')", lambda: st.solve(base(), 5, solver_options="tol=1e-9"), P, r"solver_options: expected a dict of option name \(str\) -> value"),
-    C("solve(problem, 5, solver_options={1: 2})", lambda: st.solve(base(), 5, solver_options={1: 2}), P, r"solver_options: expected a dict"),
-    C("solve(problem, 5, casadi_options=[('expand', True)])", lambda: st.solve(base(), 5, casadi_options=[("expand", True)]), P, r"casadi_options: expected a dict"),
+    C("solve(problem, 5, settings={'clarabel': 'tol=1e-9'})", lambda: st.solve(base(), 5, settings={"clarabel": "tol=1e-9"}), P, r"Settings.clarabel: expected a dict of option name \(str\) -> value"),
+    C("solve(problem, 5, settings={'ipopt': {1: 2}})", lambda: st.solve(base(), 5, settings={"ipopt": {1: 2}}), P, r"Settings.ipopt: expected IPOPT option names \(str\)"),
+    C("solve(problem, 5, settings={'casadi': [('expand', True)]})", lambda: st.solve(base(), 5, settings={"casadi": [("expand", True)]}), P, r"Settings.casadi: expected a dict"),
+    C("solve(problem, 5, settings={'ipm': {'max_iter': 0}})", lambda: st.solve(base(), 5, settings={"ipm": {"max_iter": 0}}), P, r"Settings.ipm\['max_iter'\]: expected an integer ≥ 1, got 0"),
     C("solve(problem, 5, warm_start={'x': [0]})", lambda: st.solve(base(), 5, warm_start={"x": [0.0]}), P, r"warm_start: expected a dict with keys 'x', 'lam_g', 'lam_x'"),
     C("solve(problem, 5, method='pce', warm_start=<point of another horizon>)",
       lambda: st.solve(base(), 5, method="pce", warm_start=st.solve(base(), 3, method="pce").stats["warm"]), P,
@@ -542,7 +543,7 @@ def test_a_point_missing_only_a_chance_constraint_is_refused_not_re_solved(monke
     for options in (None, {"tol": 1e-8}):
         calls.clear()
         with pytest.raises(st.SolveError, match="chance_violation") as err:
-            st.solve(p, 12, method="pce", solver_options=options)
+            st.solve(p, 12, method="pce", settings=st.Settings(ipopt=options or {}))
         assert calls == [st.Settings(ipopt=options or {})]  # one run, with those options: no polishing re-solve
         assert "chance_violation" in err.value.failed and "dynamics_residual" not in err.value.failed
         assert err.value.status == "check_failed" and not isinstance(err.value, st.InfeasibleError)

@@ -147,7 +147,7 @@ def test_auto_ends_with_the_ipm_where_the_conic_path_is_predicted_slow():
     member the fast attempts do not solve gets the reference optimum from it; the conic path never runs."""
     from helpers.family import member
 
-    slow_conic = st.Settings(conic_time=(1.0, 1.0))
+    slow_conic = st.Settings(auto={"conic_time": (1.0, 1.0)})
     infeasible = member("infeasible-delay-710")
     with pytest.raises(st.InfeasibleError) as info:
         st.solve(infeasible.problem, infeasible.N, settings=slow_conic)
@@ -197,7 +197,7 @@ def test_an_input_pinned_at_the_apex_for_many_steps():
 
 
 def test_the_ipm_declines_a_problem_whose_arrays_would_not_fit():
-    """Above ``Settings.structured["ipm_max_bytes"]`` the IPM declines (status ``TooLarge``, with the memory it
+    """Above ``Settings.ipm.max_bytes`` the IPM declines (status ``TooLarge``, with the memory it
     would need) and ``auto`` does not run it: the conic path answers alone."""
     problem = st.examples.scalar_noise()
     N = 30
@@ -206,11 +206,11 @@ def test_the_ipm_declines_a_problem_whose_arrays_would_not_fit():
     lifting = importlib.import_module("stochtp.lifting").lift(problem, N)
     per_state = sum(lifting.alive(k) for k in range(N + 1)) * problem.n * 8
     assert 10 * per_state <= need <= 40 * per_state
-    small = st.Settings(structured={"ipm_max_bytes": need / 2})
-    with pytest.raises(st.SolveError, match="ipm_max_bytes") as info:
+    small = st.Settings(ipm={"max_bytes": need / 2})
+    with pytest.raises(st.SolveError, match=r"Settings.ipm\['max_bytes'\]") as info:
         st.solve(problem, N, method="ipm", settings=small)
     assert info.value.status == "TooLarge"
-    sol = st.solve(problem, N, settings=small.replace(structured={"ipm_max_bytes": need / 2, "first_above": math.inf}))
+    sol = st.solve(problem, N, settings=small.replace(auto={"structured_first_above": math.inf}))
     assert [a.method for a in sol.stats["attempts"]] == ["conic"]
     ref = st.solve(problem, N, method="conic")
     assert abs(sol.cost - ref.cost) <= 1e-9 * abs(ref.cost)

@@ -77,8 +77,8 @@ PAPER_CASES = {
 def test_moment_path_equals_full_pce_on_paper_examples(name):
     make, N = PAPER_CASES[name]
     problem = make()
-    full = st.solve(problem, N, method="pce", solver_options=TIGHT)
-    reduced = st.solve(problem, N, method="moment", solver_options=TIGHT)
+    full = st.solve(problem, N, method="pce", settings=st.Settings(ipopt=TIGHT))
+    reduced = st.solve(problem, N, method="moment", settings=st.Settings(ipopt=TIGHT))
     assert reduced.success and reduced.stats["method"] == "moment"
     assert_same_solution(reduced, full)
     for row in problem.chance_rows:  # the constraints the examples bring are active
@@ -91,7 +91,7 @@ def test_cstr_chance_constraint_is_active_in_the_middle():
     free = st.solve(st.examples.cstr_variance(), N, method="riccati")
     row = problem.chance_rows[0]
     assert chance_margin(free, row)[N // 2] > 0.02  # the unconstrained optimum violates it
-    sol = st.solve(problem, N, method="moment", solver_options=TIGHT)
+    sol = st.solve(problem, N, method="moment", settings=st.Settings(ipopt=TIGHT))
     assert abs(chance_margin(sol, row)[N // 2]) < 1e-7
     assert sol.cost > free.cost + 1.0
 
@@ -202,7 +202,7 @@ def nlp_outcome(seed: int, method: str, apex: bool = False):
     SolveError it raised."""
     problem, N, _, _ = with_active_chance(seed, apex)
     try:
-        return st.solve(problem, N, method=method, solver_options=TIGHT)
+        return st.solve(problem, N, method=method, settings=st.Settings(ipopt=TIGHT))
     except st.SolveError as exc:
         return exc
 
@@ -280,7 +280,7 @@ def test_a_point_ipopt_accepts_that_is_not_the_optimum_is_refused():
              "acceptable_compl_inf_tol": 1e3, "acceptable_constr_viol_tol": 1e-9}
     for options in (early, {**TIGHT, **early}):
         with pytest.raises(st.SolveError, match="not the optimal gains") as err:
-            st.solve(problem, N, method="moment", solver_options=options)
+            st.solve(problem, N, method="moment", settings=st.Settings(ipopt=options))
         assert not isinstance(err.value, st.InfeasibleError)
         assert err.value.status == "check_failed" and err.value.horizon == N
         # a refused point is a failed start: the next starts are tried, and refused too
@@ -288,7 +288,7 @@ def test_a_point_ipopt_accepts_that_is_not_the_optimum_is_refused():
         assert (last.method, last.outcome, last.status) == ("moment", "failed", "check_failed")
         assert all((a.method, a.outcome) == ("moment", "restarted") for a in restarts)
     # the full PCE NLP finds the conic optimum; "auto" solves the convex problem, never the moment NLP
-    assert_same_solution(st.solve(problem, N, method="pce", solver_options=TIGHT), ref, rtol=REF_RTOL,
+    assert_same_solution(st.solve(problem, N, method="pce", settings=st.Settings(ipopt=TIGHT)), ref, rtol=REF_RTOL,
                          cost_rtol=REF_COST_RTOL)
     sol = st.solve(problem, N)
     assert sol.stats["method"] == "conic" and [a.method for a in sol.stats["attempts"]] == ["conic"]
@@ -318,7 +318,7 @@ def test_moment_derivatives_equal_casadi_algorithmic_differentiation(seed):
     kinds = [dict(state=0, lower=-1.0), dict(input=0, upper=0.5), dict(state=base.n - 1, lower=-2.0, upper=2.0)]
     problem = base.replace(chance=[st.Chance(**kinds[seed % 3], prob=0.8), st.Chance(**kinds[(seed + 1) % 3], prob=0.9)])
     written = MomentTranscription(problem, N)
-    algorithmic = MomentTranscription(problem, N, casadi_options={"expand": True})
+    algorithmic = MomentTranscription(problem, N, settings=st.Settings(casadi={"expand": True}))
     assert written.nz == algorithmic.nz and written.lbg.size == algorithmic.lbg.size
     for name in ("nlp_grad_f", "nlp_jac_g", "nlp_hess_l"):
         fw, fa = written.solver.get_function(name), algorithmic.solver.get_function(name)
@@ -339,7 +339,7 @@ def test_moment_derivatives_equal_casadi_algorithmic_differentiation(seed):
 @pytest.mark.parametrize("seed", range(6))
 def test_riccati_equals_full_pce(seed):
     problem, N, _ = random_problem(100 + seed)
-    full = st.solve(problem, N, method="pce", solver_options=TIGHT)
+    full = st.solve(problem, N, method="pce", settings=st.Settings(ipopt=TIGHT))
     closed = st.solve(problem, N, method="riccati")
     assert closed.status == "closed_form" and closed.success
     assert_same_solution(closed, full, rtol=1e-8)
@@ -348,7 +348,7 @@ def test_riccati_equals_full_pce(seed):
 @pytest.mark.parametrize("make", [st.examples.cstr, st.examples.cstr_variance])
 def test_riccati_equals_full_pce_on_paper_examples(make):
     problem = make()
-    full = st.solve(problem, 60, method="pce", solver_options=TIGHT)
+    full = st.solve(problem, 60, method="pce", settings=st.Settings(ipopt=TIGHT))
     closed = st.solve(problem, 60, method="riccati")
     assert abs(closed.cost - full.cost) <= 1e-10 * abs(full.cost)
     assert_same_solution(closed, full, rtol=1e-8)
@@ -437,7 +437,7 @@ def test_auto_picks_riccati_without_and_conic_with_chance_constraints(scalar_noi
     assert attempt.method == "conic" and attempt.outcome == "accepted" and attempt.status == "Solved"
     assert attempt.iterations == sol.stats["iterations"] > 0 and attempt.seconds > 0
     # the answer of "auto" is the optimum the independent NLP finds
-    assert_same_solution(sol, st.solve(scalar_noise, 10, method="pce", solver_options=TIGHT), rtol=REF_RTOL,
+    assert_same_solution(sol, st.solve(scalar_noise, 10, method="pce", settings=st.Settings(ipopt=TIGHT)), rtol=REF_RTOL,
                          cost_rtol=REF_COST_RTOL)
     explicit = st.solve(cstr, 10, method="pce")
     assert explicit.stats["method"] == "pce" and [a.method for a in explicit.stats["attempts"]] == ["pce"]
@@ -447,10 +447,10 @@ def test_moment_path_is_parametric_in_the_initial_mean_and_warm_starts(scalar_no
     N = 15
     builds = []
     for x0 in (0.3, -0.8):
-        full = st.solve(scalar_noise, N, method="pce", x0_mean=[x0], solver_options=TIGHT)
-        red = st.solve(scalar_noise, N, method="moment", x0_mean=[x0], solver_options=TIGHT)
+        full = st.solve(scalar_noise, N, method="pce", x0_mean=[x0], settings=st.Settings(ipopt=TIGHT))
+        red = st.solve(scalar_noise, N, method="moment", x0_mean=[x0], settings=st.Settings(ipopt=TIGHT))
         assert_same_solution(red, full)
-        nlp, built = compiled(scalar_noise, N, TIGHT, None, kind="moment")
+        nlp, built = compiled(scalar_noise, N, kind="moment", settings=st.Settings(ipopt=TIGHT))
         assert not built
         builds.append(nlp)
     assert builds[0] is builds[1]  # the second initial mean re-solves the same build
@@ -463,7 +463,7 @@ def test_moment_path_is_parametric_in_the_initial_mean_and_warm_starts(scalar_no
         return original(self, x0_mean, warm=warm, **kw)
 
     monkeypatch.setattr(type(nlp), "solve", spy)
-    again = st.solve(scalar_noise, N, method="moment", x0_mean=[-0.8], solver_options=TIGHT,
+    again = st.solve(scalar_noise, N, method="moment", x0_mean=[-0.8], settings=st.Settings(ipopt=TIGHT),
                      warm_start=red.stats["warm"])
     assert seen[0][0] is nlp and np.size(seen[0][1]["x"]) == nlp.nz
     np.testing.assert_array_equal(seen[0][1]["x"], red.stats["warm"]["x"])
@@ -471,7 +471,7 @@ def test_moment_path_is_parametric_in_the_initial_mean_and_warm_starts(scalar_no
 
 
 def test_riccati_path_with_x0_mean_equals_full_pce(cstr_variance):
-    full = st.solve(cstr_variance, 30, method="pce", x0_mean=[0.2, 0.1], solver_options=TIGHT)
+    full = st.solve(cstr_variance, 30, method="pce", x0_mean=[0.2, 0.1], settings=st.Settings(ipopt=TIGHT))
     closed = st.solve(cstr_variance, 30, method="riccati", x0_mean=[0.2, 0.1])
     assert_same_solution(closed, full, rtol=1e-8)
 
@@ -504,8 +504,8 @@ def test_std_variable_form_equals_full_pce_on_example1(scalar_noise):
     from stochtp.transcribe.moment import MomentTranscription
 
     N = 24
-    full = st.solve(scalar_noise, N, method="pce", solver_options=TIGHT)
-    nlp = MomentTranscription(scalar_noise, N, ipopt_options=TIGHT, std_variables=True)
+    full = st.solve(scalar_noise, N, method="pce", settings=st.Settings(ipopt=TIGHT))
+    nlp = MomentTranscription(scalar_noise, N, settings=st.Settings(ipopt=TIGHT), std_variables=True)
     raw = nlp.solve()
     assert raw.status == "Solve_Succeeded"
     X, U = raw.feedback.coefficients(nlp.problem, nlp.lifting)
@@ -519,10 +519,10 @@ def test_moment_guess_keeps_the_mean_inside_the_bounds_on_short_horizons(scalar_
     # Example 1 has no terminal weight: at N ≤ 7 the unconstrained mean is u = 0, x̄ = 2, 4, …, 2^N,
     # far outside |x| ≤ 2, and the squared form started there needed 178-291 iterations; started from
     # the stabilised mean it takes as many as at longer horizons
-    full = st.solve(scalar_noise, N, method="pce", solver_options=TIGHT)
-    sol = st.solve(scalar_noise, N, method="moment", solver_options=TIGHT)
+    full = st.solve(scalar_noise, N, method="pce", settings=st.Settings(ipopt=TIGHT))
+    sol = st.solve(scalar_noise, N, method="moment", settings=st.Settings(ipopt=TIGHT))
     assert_same_solution(sol, full)
-    nlp, _ = compiled(scalar_noise, N, TIGHT, None, kind="moment")
+    nlp, _ = compiled(scalar_noise, N, kind="moment", settings=st.Settings(ipopt=TIGHT))
     p = nlp.lifting.initial[:, 0]
     X, _ = nlp.coefficients(nlp._guess(p), p)
     assert np.abs(X[:, :, 0]).max() <= 2.0  # the start's mean E x(k) is inside |x| ≤ 2 at every step
@@ -561,8 +561,8 @@ def test_moment_path_retries_from_the_stabilising_dare():
     nlp.solver(x0=nlp._guess(p), p=p, lbg=nlp.lbg, ubg=nlp.ubg, lbx=nlp.lbx, ubx=nlp.ubx)
     # the first start alone fails (how, infeasibility or the iteration limit, moves with rounding in it)
     assert nlp.solver.stats()["return_status"] in ("Infeasible_Problem_Detected", "Maximum_Iterations_Exceeded")
-    full = st.solve(problem, N, method="pce", solver_options=TIGHT)
-    sol = st.solve(problem, N, method="moment", solver_options=TIGHT)
+    full = st.solve(problem, N, method="pce", settings=st.Settings(ipopt=TIGHT))
+    sol = st.solve(problem, N, method="moment", settings=st.Settings(ipopt=TIGHT))
     assert_same_solution(sol, full)
 
 
@@ -572,7 +572,7 @@ def test_gain_certificate_sees_a_wrong_gain(scalar_noise):
     # shows up in the residual at that size, the optimum's own residual is at the solver's tolerance
     from stochtp.transcribe.moment import MomentTranscription
 
-    nlp = MomentTranscription(scalar_noise, 24, ipopt_options=TIGHT)
+    nlp = MomentTranscription(scalar_noise, 24, settings=st.Settings(ipopt=TIGHT))
     raw = nlp.solve()
     z, lam = raw.warm["x"], raw.warm["lam_g"]
     assert nlp.gain_residual(z, lam) < 1e-7
@@ -608,8 +608,8 @@ def test_fallback_to_std_variables_when_the_squared_form_fails(scalar_noise):
     from stochtp.transcribe.moment import MomentTranscription
 
     N = 18
-    full = st.solve(scalar_noise, N, method="pce", solver_options=TIGHT)
-    nlp = MomentTranscription(scalar_noise, N, ipopt_options=TIGHT)
+    full = st.solve(scalar_noise, N, method="pce", settings=st.Settings(ipopt=TIGHT))
+    nlp = MomentTranscription(scalar_noise, N, settings=st.Settings(ipopt=TIGHT))
     nlp.solver = _FailsOnce(nlp.solver)
     raw = nlp.solve()
     assert nlp._fallback is not None and nlp.solver.calls == 2  # σ form, then the polish
@@ -623,9 +623,9 @@ def test_unstable_deterministic_start_with_the_bound_active_everywhere():
     # failed here from a poor initial guess)
     base, N, _ = random_problem(14)
     problem = base.replace(chance=[st.Chance(state=0, lower=-1.317016304568634, prob=0.8)])
-    full = st.solve(problem, N, method="pce", solver_options=TIGHT)
+    full = st.solve(problem, N, method="pce", settings=st.Settings(ipopt=TIGHT))
     assert chance_margin(full, problem.chance_rows[0]).max() > -1e-6
-    assert_same_solution(st.solve(problem, N, method="moment", solver_options=TIGHT), full)
+    assert_same_solution(st.solve(problem, N, method="moment", settings=st.Settings(ipopt=TIGHT)), full)
 
 
 def test_non_iid_noise_all_paths_agree():
@@ -638,14 +638,14 @@ def test_non_iid_noise_all_paths_agree():
     base = st.StochasticLQ(A, B, x0=[st.Normal(0.5, 0.1), st.Uniform(-0.2, 0.2)], w=noise,
                            Q=np.eye(2), R=[[0.5]], q=[0.3, -0.2])
     N = 12
-    full = st.solve(base, N, method="pce", solver_options=TIGHT)
+    full = st.solve(base, N, method="pce", settings=st.Settings(ipopt=TIGHT))
     assert_same_solution(st.solve(base, N, method="riccati"), full, rtol=1e-8)
     y = full.X[1:, 0]
     upper = np.max(y[:, 0] + 2 * np.sqrt(np.sum(y[:, 1:] ** 2, axis=1))) - 0.1
     problem = base.replace(chance=[st.Chance(state=0, upper=upper, prob=0.8)])
-    full = st.solve(problem, N, method="pce", solver_options=TIGHT)
+    full = st.solve(problem, N, method="pce", settings=st.Settings(ipopt=TIGHT))
     assert chance_margin(full, problem.chance_rows[0]).max() > -1e-6  # active
-    assert_same_solution(st.solve(problem, N, method="moment", solver_options=TIGHT), full)
+    assert_same_solution(st.solve(problem, N, method="moment", settings=st.Settings(ipopt=TIGHT)), full)
 
 
 def test_stabilising_gain_refuses_an_unstabilisable_pair():

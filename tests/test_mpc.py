@@ -157,7 +157,7 @@ def test_violation_frequencies_next_to_allowed_risk():
 
 def test_infeasible_measured_state_is_recorded_and_other_runs_kept():
     problem = st.examples.scalar_noise()
-    cl = st.mpc(problem, 6, 8, runs=12, seed=7, x0=[st.Uniform(1.0, 2.6)], progress=False, soften=None)
+    cl = st.mpc(problem, 6, 8, runs=12, seed=7, x0=[st.Uniform(1.0, 2.6)], progress=False, settings=st.Settings(mpc={"soften": None}))
     x = cl.states[:, :, 0]
     # a deterministic state outside [-2, 2] is the only way the OCP of this problem is infeasible
     expected = set()
@@ -181,7 +181,7 @@ def test_measured_state_outside_a_state_constraint_is_softened_by_default():
     # the same runs as above: by default the steps that stopped them are softened instead
     problem = st.examples.scalar_noise()
     kw = dict(runs=12, seed=7, x0=[st.Uniform(1.0, 2.6)], progress=False)
-    stopped = st.mpc(problem, 6, 8, soften=None, **kw)
+    stopped = st.mpc(problem, 6, 8, settings=st.Settings(mpc={"soften": None}), **kw)
     cl = st.mpc(problem, 6, 8, **kw)
     assert cl.failures.empty and cl.completed.all() and cl.stats["soften"] == 1e4
     first = set(zip(stopped.failures["run"], stopped.failures["k"]))
@@ -325,7 +325,7 @@ def test_bad_inputs():
         st.mpc(p, 5, 3, chunks=0, progress=False)
     for bad in (0.0, -1.0, np.inf, np.nan, True, "1e4"):
         with pytest.raises(st.ProblemError, match="soften"):
-            st.mpc(p, 5, 3, soften=bad, progress=False)
+            st.mpc(p, 5, 3, settings={"mpc": {"soften": bad}}, progress=False)
     with pytest.raises(TypeError):
         st.mpc(p, 5, 3, 2)  # everything after steps is keyword-only
     periodic = p.replace(w=lambda k: [st.Normal(0.0, 0.5 if k % 2 else 0.2)])
@@ -369,7 +369,7 @@ def test_a_single_run_has_nan_intervals_and_no_warning():
 def test_one_or_no_completed_run_has_nan_intervals_and_no_warning(seed, completed):
     # starts beyond the bound x <= 2 make the OCP infeasible there: those runs stop at k = 0
     cl = st.mpc(st.examples.scalar_noise(), 6, 4, runs=3, seed=seed, x0=[st.Uniform(1.5, 2.6)], progress=False,
-                soften=None)
+                settings=st.Settings(mpc={"soften": None}))
     assert cl.completed.sum() == completed and len(cl.failures) == 3 - completed
     summary, _, cmp, mom = _interval_free(cl)
     row = summary.cost.iloc[0]

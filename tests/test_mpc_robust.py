@@ -61,7 +61,7 @@ def test_closed_loop_has_no_failures_and_takes_every_path(loop):
 
 
 def test_without_softening_the_same_runs_stop(loop):
-    stopped = st.mpc(problem(), N, STEPS, runs=8, seed=1, progress=False, soften=None)
+    stopped = st.mpc(problem(), N, STEPS, runs=8, seed=1, progress=False, settings=st.Settings(mpc={"soften": None}))
     assert stopped.softened.empty and not stopped.failures.empty
     first = loop.softened.groupby("run")["k"].min()
     assert dict(zip(stopped.failures["run"], stopped.failures["k"])) == first.to_dict()
@@ -139,7 +139,7 @@ def test_infeasible_measured_state_is_softened_and_the_run_goes_on(x, status):
     assert slack[-1] < slack[0]
     assert cl.path[0, -1] == 0  # back where no constraint binds
     # without softening the run stops at that step
-    stopped = st.mpc(P, N, 3, runs=2, seed=3, x0=x, progress=False, soften=None)
+    stopped = st.mpc(P, N, 3, runs=2, seed=3, x0=x, progress=False, settings=st.Settings(mpc={"soften": None}))
     f = stopped.failures
     assert list(f["run"]) == [0, 1] and list(f["k"]) == [0, 0] and set(f["status"]) == {status}
     assert (stopped.path == -1).all() and np.isnan(stopped.inputs).all() and stopped.softened.empty
@@ -183,5 +183,5 @@ def test_a_state_on_the_boundary_of_feasibility_is_softened_not_a_dead_run():
     assert row["status"] in mpc_module._STALLED and (row["constraint"], row["step"]) == (-1, -1)
     assert 0 <= row["slack"] < 1e-3
     # without softening the run stops there, with the solver's status
-    hard = st.mpc(problem(), N, 1, runs=1, x0=x, progress=False, soften=None)
+    hard = st.mpc(problem(), N, 1, runs=1, x0=x, progress=False, settings=st.Settings(mpc={"soften": None}))
     assert len(hard.failures) == 1 and hard.failures.iloc[0]["status"] in mpc_module._STALLED

@@ -182,7 +182,7 @@ def test_infeasible_and_failed_solves_are_typed():
     with pytest.raises(st.InfeasibleError, match="k = 0"):
         st.solve(p, 3)
     with pytest.raises(st.SolveError) as info:
-        st.solve(example1(), 6, solver_options={"max_iter": 1})
+        st.solve(example1(), 6, settings=st.Settings(ipopt={"max_iter": 1}))
     assert info.value.status == "Maximum_Iterations_Exceeded" and info.value.horizon == 6
     (attempt,) = info.value.attempts
     assert (attempt.method, attempt.status, attempt.iterations, attempt.outcome) == \

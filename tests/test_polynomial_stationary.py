@@ -129,8 +129,8 @@ def test_bad_input_names_the_argument():
         st.stationary(st.examples.scalar_noise(), memory=2)
     with pytest.raises(st.ProblemError, match=r"^problem: expected a st.PolynomialOCP"):
         stationary_polynomial(st.examples.scalar_noise())
-    with pytest.raises(st.ProblemError, match=r"^solver_options: expected a dict"):
-        st.stationary(p, memory=2, solver_options=3)
+    with pytest.raises(st.ProblemError, match=r"^Settings.ipopt: expected a dict"):
+        st.stationary(p, memory=2, settings={"ipopt": 3})
 
 
 def test_failures_are_typed_with_the_ipopt_status():

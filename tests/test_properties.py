@@ -343,8 +343,8 @@ def test_scaling_the_state_scales_the_solution(spec, mode, log_dx, log_du, relia
     # a tight IPOPT tolerance and no relaxation of the constraint bounds (IPOPT's default relaxes
     # them by 1e-8 in absolute terms, which moves the optimum by ~1e-6 at small scales), so that
     # what is compared is the formulation, not where IPOPT stopped
-    ref = st.solve(spec.problem(), spec.N, method="pce", solver_options=TIGHT)
-    sol = st.solve(spec.problem(Dx, Du), spec.N, method="pce", solver_options=TIGHT)
+    ref = st.solve(spec.problem(), spec.N, method="pce", settings=st.Settings(ipopt=TIGHT))
+    sol = st.solve(spec.problem(Dx, Du), spec.N, method="pce", settings=st.Settings(ipopt=TIGHT))
     gaps = [abs(sol.cost - ref.cost) / max(abs(ref.cost), 1.0), moment_gap(sol, ref, Dx, Du)]
     assert gaps[0] < 1e-9 and gaps[1] < 1e-7, gaps
     record(reliability_record, "pce_vs_pce_in_scaled_coordinates", max(gaps))

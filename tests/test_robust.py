@@ -149,7 +149,7 @@ def test_a_huge_horizon_is_a_problem_error_naming_n_and_the_memory():
     problem = st.examples.cstr().replace(chance=[st.Chance(state="xB", lower=-0.3, prob=0.8)])
     # (auto's chain checks the memory before the first method that builds them: with the moment path
     # switched off that is its first step; with it on, the feedback-form paths run first)
-    no_moment = st.Settings(moment_first_above=float("inf"))
+    no_moment = st.Settings(auto={"moment_first_above": float("inf")})
     st.solve(problem, 5)  # what a first solve imports and caches is not counted below
     for N, method in ((10 ** 5, "auto"), (10 ** 6, "conic"), (10 ** 5, "pce")):
         tracemalloc.start()

@@ -112,9 +112,9 @@ def test_badly_scaled_cstr_with_chance_constraints_is_unit_invariant(label, gamm
     N = 40
     tight = {"tol": 1e-10, "bound_relax_factor": 0.0}
     row = lambda s: [st.Chance(state="xB", lower=0.5 * s, prob=0.9)]  # noqa: E731
-    ref = st.solve(cstr(gamma, 1.0, row(1.0)), N, method="pce", solver_options=tight)
+    ref = st.solve(cstr(gamma, 1.0, row(1.0)), N, method="pce", settings=st.Settings(ipopt=tight))
     p = cstr(gamma, units, row(units))
-    sol = st.solve(p, N, method="pce", solver_options=tight)
+    sol = st.solve(p, N, method="pce", settings=st.Settings(ipopt=tight))
     assert ref.stats["check"]["chance_violation"] < 1e-8
     # the constraint is active: the unconstrained CSTR drives xB below 0.5
     free = st.solve(cstr(gamma, 1.0), N, method="pce")

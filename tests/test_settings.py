@@ -1,10 +1,11 @@
-"""One settings object, ``st.Settings``: every field reaches the code that uses it, partial options
-keep the defaults, the former keywords merge into it (and win), and unknown names are refused with
-the close matches before any solver runs."""
+"""One settings object, ``st.Settings``: every option is declared once (its default, its check, its
+documentation), every field reaches the code that uses it, partial options keep the defaults, and
+unknown names are refused with the close matches before any solver runs."""
 
 import dataclasses
 import importlib
 import pickle
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -14,8 +15,7 @@ import stochtp as st
 from stochtp import settings as settings_module
 from stochtp.ipopt_options import IPOPT_OPTIONS
 from stochtp.lifting import lift
-from stochtp.lq import DEFAULT_CLARABEL
-from stochtp.settings import DEFAULT_IPOPT, DEFAULT_SETTINGS, TIGHT_IPOPT, resolve_settings
+from stochtp.settings import DEFAULT_CLARABEL, DEFAULT_IPOPT, DEFAULT_SETTINGS, SECTIONS, TIGHT_IPOPT, resolve_settings
 from stochtp.store import StoreError
 from stochtp.transcribe import pce as pce_module
 
@@ -46,38 +46,56 @@ def fresh(problem):
 
 # --- the object --------------------------------------------------------------------------------
 
-def test_defaults_are_the_documented_module_constants():
+def test_defaults_are_the_declared_ones():
     s = st.Settings()
-    assert s == DEFAULT_SETTINGS and repr(s) == "Settings()"
+    assert s == DEFAULT_SETTINGS and repr(s) == "Settings()" and s.changed() == {}
     assert dict(s.ipopt) == DEFAULT_IPOPT and dict(s.ipopt_chance) == TIGHT_IPOPT
     assert dict(s.clarabel) == DEFAULT_CLARABEL and dict(s.casadi) == {}
-    assert [dict(r) for r in s.conic_retries] == list(settings_module.CONIC_RETRIES)
-    assert (s.moment_first_above, s.conic_time, s.gain_tol) == (settings_module.MOMENT_FIRST_ABOVE,
-                                                              settings_module.CONIC_TIME, settings_module.GAIN_TOL)
-    assert (s.state_band, s.input_band, s.cost_band, s.row_band) == (
-        settings_module.STATE_BAND, settings_module.INPUT_BAND, settings_module.COST_BAND, settings_module.ROW_BAND)
-    assert (s.check_rtol, s.check_chance_rtol, s.check_prob_tol) == (1e-6, 1e-9, 5e-7)
-    assert s.memory_fraction == settings_module.MEMORY_FRACTION
-    assert (s.feasibility_tol, s.closed_form_rtol, s.screen_margin) == (1e-9, 1e-6, 1e-9)
-    assert (settings_module.FEASIBILITY_TOL, settings_module.CLOSED_FORM_RTOL) == (1e-9, 1e-6)
-    assert (s.stationary_active_tol, s.stationary_check_tol, s.stationary_lag_tol, s.stationary_lags) == (
+    assert [dict(r) for r in s.conic_retries] == [{"tol_gap_abs": 1e-8, "tol_gap_rel": 1e-8, "tol_feas": 1e-8},
+                                                  {"tol_gap_abs": 1e-7, "tol_gap_rel": 1e-7, "tol_feas": 1e-7}]
+    assert (s.auto.moment_first_above, s.auto.conic_time, s.check.gain_tol) == (2.0, (3.6e-6, 1.34), 1e-6)
+    assert (s.scaling.state_band, s.scaling.input_band, s.scaling.cost_band, s.scaling.row_band) == (8, 8, 16, 2)
+    assert (s.check.rtol, s.check.chance_rtol, s.check.prob_tol) == (1e-6, 1e-9, 5e-7)
+    assert s.memory_fraction == 0.5 and s.time_limit is None
+    assert (s.check.feasibility_tol, s.check.closed_form_rtol, s.mpc.screen_margin) == (1e-9, 1e-6, 1e-9)
+    assert (s.stationary.active_tol, s.stationary.check_tol, s.stationary.lag_tol, s.stationary.lags) == (
         1e-6, 1e-9, 1e-11, (8, 4096))
-    # every field is documented with its default in the class docstring
-    doc = st.Settings.__doc__
-    for f in dataclasses.fields(st.Settings):
-        assert f.name in doc, f.name
+    assert (s.mpc.soften, s.dissipativity.tol, s.dissipativity.alpha_fraction) == (1e4, 1e-9, 0.9)
+    assert (s.ipm.max_iter, s.ipm.window_tol, s.ipm.max_bytes) == (100, 1e-7, 2e9)
+    assert (s.structured.tol, s.structured.max_outputs, s.auto.structured_first_above) == (1e-10, 4000, 0.25)
+
+
+def _documented_fields(cls):
+    """The names of the ``Parameters`` entries of ``cls``'s docstring."""
+    doc = cls.__doc__.split("Parameters\n----------\n")[1].split("\n\n")[0]
+    return [line.split(" : ")[0] for line in doc.splitlines() if line and not line.startswith(" ")]
+
+
+@pytest.mark.parametrize("cls", [st.Settings, *SECTIONS.values()], ids=lambda c: c.__name__)
+def test_every_option_is_declared_once_and_documented_from_its_declaration(cls):
+    # the docstring's Parameters are the fields, in order, each with its default and its meaning
+    fields = dataclasses.fields(cls)
+    assert _documented_fields(cls) == [f.name for f in fields]
+    for f in fields:
+        assert "section" in f.metadata or callable(f.metadata["check"]), f.name
+        assert " ".join(f.metadata["doc"].split()) in " ".join(cls.__doc__.split()), f.name
+    # the sections are the fields of Settings that hold them, and the API reference shows each one
+    assert [f.name for f in dataclasses.fields(st.Settings) if "section" in f.metadata] == list(SECTIONS)
+    api = (Path(__file__).resolve().parent.parent / "docs" / "api.md").read_text(encoding="utf-8")
+    if cls is not st.Settings:
+        assert f"   settings.{cls.__name__}\n" in api
 
 
 def test_the_default_solver_options_are_valid_for_the_installed_solvers():
     # Settings() does not ask Clarabel or IPOPT about its own defaults (nothing is imported for it):
     # they are checked here
-    from stochtp.lq import clarabel_names, clarabel_settings
-    from stochtp.settings import check_ipopt_options
+    from stochtp.lq import clarabel_settings
+    from stochtp.settings import check_ipopt_options, clarabel_names
 
     s = st.Settings()
-    for name in ("clarabel", "clarabel_stationary"):
-        assert set(getattr(s, name)) <= clarabel_names()
-        clarabel_settings(getattr(s, name), base=None, argname=name)
+    for name, options in (("clarabel", s.clarabel), ("stationary", s.stationary.clarabel)):
+        assert set(options) <= clarabel_names()
+        clarabel_settings(options, base=None, argname=name)
     for i, step in enumerate(s.conic_retries):
         clarabel_settings(step, base=None, argname=f"conic_retries[{i}]")
     for name in ("ipopt", "ipopt_chance"):
@@ -101,32 +119,107 @@ def test_partial_options_keep_the_defaults_and_none_removes_a_key():
     r = s.replace(ipopt={"tol": 1e-9}, clarabel={"verbose": None})
     assert dict(r.ipopt) == {"print_level": 5, "sb": "yes", "tol": 1e-9}
     assert "verbose" not in r.clarabel and r.clarabel["max_iter"] == 50
-    assert dict(st.Settings(ipopt={"sb": None}).replace(gain_tol=1e-5).ipopt) == {"print_level": 0}
+    assert dict(st.Settings(ipopt={"sb": None}).replace(check={"gain_tol": 1e-5}).ipopt) == {"print_level": 0}
     assert s.changed() == {"ipopt": {"print_level": 5, "sb": "yes"}, "clarabel": {**DEFAULT_CLARABEL, "max_iter": 50}}
 
 
-def test_settings_are_immutable_hashable_and_pickle():
-    s = st.Settings(ipopt={"tol": 1e-9}, conic_retries=({"tol_feas": 1e-7},), gain_tol=1e-5)
+def test_a_section_is_merged_over_its_defaults_and_replace_merges_over_the_current_value():
+    s = st.Settings(ipm={"max_iter": 50}, auto={"ipm_time": (1e-7, 1e-6, 0.1)})
+    assert (s.ipm.max_iter, s.ipm.tol_feas, s.ipm.window_tol) == (50, 1e-8, 1e-7)
+    assert s.auto.ipm_time == (1e-7, 1e-6, 0.1) and s.auto.conic_time == (3.6e-6, 1.34)
+    r = s.replace(ipm={"tol_gap": 1e-9}, auto={"ipm_time": [2e-7, 1e-6, 0.1]})
+    assert (r.ipm.max_iter, r.ipm.tol_gap, r.auto.ipm_time) == (50, 1e-9, (2e-7, 1e-6, 0.1))
+    assert s.ipm.tol_gap == 1e-8  # the original is unchanged
+    assert s.changed() == {"ipm": {"max_iter": 50}, "auto": {"ipm_time": [1e-7, 1e-6, 0.1]}}
+    assert repr(s) == "Settings(ipm={'max_iter': 50}, auto={'ipm_time': (1e-07, 1e-06, 0.1)})"
+    assert repr(s.ipm) == "IPMOptions(max_iter=50)"
+    # a whole section object replaces the section
+    section = settings_module.IPMOptions(max_iter=7)
+    assert st.Settings(ipm=section).ipm is section and r.replace(ipm=section).ipm.tol_gap == 1e-8
+    # a dict inside a section is merged too (None removes a key)
+    t = st.Settings(stationary={"clarabel": {"max_iter": 5}}).replace(stationary={"clarabel": {"verbose": None}})
+    assert dict(t.stationary.clarabel) == {"max_iter": 5}
+    # a section reads as a mapping of its options (e.g. to pass them on)
+    assert s.structured["tol"] == s.structured.tol and {**s.ipm}["max_iter"] == 50 and len(s.ipm) == 6
+    with pytest.raises(KeyError):
+        s.ipm["tol"]
+    # a dict of the sections' plain data is a Settings
+    assert resolve_settings(s.as_dict()) == st.Settings._make(s.as_dict()) == s
+
+
+def test_every_section_and_field_kind_is_validated_by_name():
+    cases = [
+        ({"ipm": {"max_iter": 0}}, r"Settings.ipm\['max_iter'\]: expected an integer ≥ 1, got 0"),
+        ({"ipm": {"max_iter": 2.5}}, r"Settings.ipm\['max_iter'\]: expected an integer"),
+        ({"ipm": {"window_tol": 1.0}}, r"Settings.ipm\['window_tol'\]: expected a number in \[0, 1\)"),
+        ({"ipm": {"max_seconds": 0}}, r"Settings.ipm\['max_seconds'\]: expected a number of seconds > 0"),
+        ({"ipm": {"max_iters": 5}}, r"Settings.ipm: unknown option 'max_iters'; did you mean 'max_iter'"),
+        ({"ipm": 5}, r"Settings.ipm: expected a dict of its options \(or a st.settings.IPMOptions\), got 5"),
+        ({"ipm": settings_module.StructuredOptions()}, r"Settings.ipm: expected a dict of its options"),
+        ({"structured": {"line_search": 1}}, r"Settings.structured\['line_search'\]: expected True or False"),
+        ({"structured": {"gap_tol": -1.0}}, r"Settings.structured\['gap_tol'\]: expected a positive finite"),
+        ({"structured": {"first_above": 1.0}}, r"Settings.structured: unknown option 'first_above'"),
+        ({"auto": {"structured_first_above": -1}}, r"Settings.auto\['structured_first_above'\]: expected a "
+                                                    r"number of seconds ≥ 0"),
+        ({"auto": {"structured_time": (1.0, 2.0)}}, r"Settings.auto\['structured_time'\]: expected 3 finite"),
+        ({"auto": {"moment_time": (1.0, -2.0)}}, r"Settings.auto\['moment_time'\]: expected 2 finite numbers"),
+        ({"auto": {"conic_time": (1e-6, 0.0)}}, r"Settings.auto\['conic_time'\]: expected 2 finite numbers "
+                                                r"\(a, p\) > 0"),
+        ({"auto": {"structured_min_states": True}}, r"Settings.auto\['structured_min_states'\]"),
+        ({"check": {"rtol": float("nan")}}, r"Settings.check\['rtol'\]: expected a positive finite number"),
+        ({"check": {"gain_tol": "1e-6"}}, r"Settings.check\['gain_tol'\]"),
+        ({"scaling": {"row_band": 1.0}}, r"Settings.scaling\['row_band'\]: expected a finite number > 1"),
+        ({"stationary": {"clarabel": {"verbos": True}}}, r"Settings.stationary\['clarabel'\]: 'verbos' .*'verbose'"),
+        ({"stationary": {"clarabel": 3}}, r"Settings.stationary\['clarabel'\]: expected a dict"),
+        ({"stationary": {"lags": (16, 8)}}, r"Settings.stationary\['lags'\]: .*1 ≤ min ≤ max"),
+        ({"mpc": {"soften": 0.0}}, r"Settings.mpc\['soften'\]: expected a positive finite penalty weight or None"),
+        ({"mpc": {"screen_margin": -1.0}}, r"Settings.mpc\['screen_margin'\]: expected a finite number ≥ 0"),
+        ({"dissipativity": {"alpha_fraction": 1.0}}, r"Settings.dissipativity\['alpha_fraction'\]: expected a "
+                                                     r"fraction in \(0, 1\)"),
+        ({"dissipativity": {"tol": 0}}, r"Settings.dissipativity\['tol'\]"),
+        ({"time_limit": 0}, r"Settings.time_limit: expected a positive number of seconds or None"),
+    ]
+    for fields, message in cases:
+        with pytest.raises(st.ProblemError, match=message):
+            st.Settings(**fields)
+        with pytest.raises(st.ProblemError, match=message):
+            st.Settings().replace(**fields)
+    with pytest.raises(st.ProblemError, match=r"Settings.ipm\['max_iter'\]"):
+        settings_module.IPMOptions(max_iter=-1)
+    # the sections are immutable and hashable
     with pytest.raises(dataclasses.FrozenInstanceError):
-        s.gain_tol = 1.0
+        DEFAULT_SETTINGS.ipm.max_iter = 3
+    assert hash(settings_module.IPMOptions(max_iter=7)) == hash(st.Settings(ipm={"max_iter": 7}).ipm)
+
+
+def test_settings_are_immutable_hashable_and_pickle():
+    s = st.Settings(ipopt={"tol": 1e-9}, conic_retries=({"tol_feas": 1e-7},), check={"gain_tol": 1e-5},
+                    stationary={"clarabel": {"max_iter": 5}, "lags": (4, 8)}, mpc={"soften": None})
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        s.check = None
     with pytest.raises(TypeError):
         s.ipopt["tol"] = 1.0
     with pytest.raises(TypeError):
         s.conic_retries[0]["tol_feas"] = 1.0
     back = pickle.loads(pickle.dumps(s))
     assert back == s and hash(back) == hash(s) and back.as_dict() == s.as_dict()
-    assert s != st.Settings(ipopt={"tol": 1e-8}, conic_retries=({"tol_feas": 1e-7},), gain_tol=1e-5)
+    assert back.mpc.soften is None and back.stationary.lags == (4, 8) and back.stationary.clarabel["max_iter"] == 5
+    assert s != st.Settings(ipopt={"tol": 1e-8}, conic_retries=({"tol_feas": 1e-7},), check={"gain_tol": 1e-5})
+    assert s != s.replace(check={"gain_tol": 1e-4}) and s == s.replace(check={"gain_tol": 1e-5})
+    assert s.key("check") != DEFAULT_SETTINGS.key("check") and s.key("ipm") == DEFAULT_SETTINGS.key("ipm")
     assert len({s, back, st.Settings()}) == 2
 
 
 def test_unknown_fields_are_named_with_the_valid_ones():
-    with pytest.raises(st.ProblemError, match=r"Settings: unknown field 'gain_tolerance'; did you mean "
-                                              r"'gain_tol'\?") as info:
-        st.Settings(gain_tolerance=1e-5)
-    for name in ("ipopt", "clarabel", "conic_retries", "check_prob_tol", "row_band"):
+    with pytest.raises(st.ProblemError, match=r"Settings: unknown field 'chek'; did you mean "
+                                              r"'check'\?") as info:
+        st.Settings(chek={"gain_tol": 1e-5})
+    for name in ("ipopt", "clarabel", "conic_retries", *SECTIONS):
         assert name in str(info.value)
     with pytest.raises(st.ProblemError, match="Settings.replace: unknown field 'ipopt_options'"):
         st.Settings().replace(ipopt_options={})
+    with pytest.raises(st.ProblemError, match="Settings: unknown field 'gain_tol'"):
+        st.Settings(gain_tol=1e-5)
     assert issubclass(st.ProblemError, ValueError)
 
 
@@ -138,34 +231,33 @@ def test_unknown_fields_are_named_with_the_valid_ones():
     (dict(clarabel={"max_iter": "many"}), r"Settings.clarabel: Clarabel setting 'max_iter' cannot be 'many'"),
     (dict(conic_retries=({"tol_feas": 1e-7}, {"tolfeas": 1e-6})), r"Settings.conic_retries\[1\]: 'tolfeas' .*'tol_feas'"),
     (dict(conic_retries={"tol_feas": 1e-7}), r"Settings.conic_retries: expected a sequence of dicts"),
-    (dict(clarabel_stationary={"verbos": True}), r"Settings.clarabel_stationary: 'verbos' .*'verbose'"),
     (dict(casadi={"expnd": True}), r"Settings.casadi: 'expnd' is not an option of CasADi's nlpsol; did you mean 'expand'"),
     (dict(casadi={"ipopt": {"tol": 1e-8}}), r"Settings.casadi: IPOPT's options are not CasADi options here"),
     (dict(ipopt="tol=1e-8"), r"Settings.ipopt: expected a dict of option name \(str\) -> value"),
     (dict(ipopt={3: 1}), r"Settings.ipopt: expected IPOPT option names \(str\), got 3"),
-    (dict(gain_tol=0.0), r"Settings.gain_tol: expected a positive finite number, got 0.0"),
-    (dict(check_rtol=float("nan")), r"Settings.check_rtol: expected a positive finite number"),
-    (dict(moment_first_above=-1), r"Settings.moment_first_above: expected a number of seconds ≥ 0"),
-    (dict(moment_first_above=True), r"Settings.moment_first_above"),
-    (dict(conic_time=(1e-6,)), r"Settings.conic_time: expected a pair"),
-    (dict(conic_time=(1e-6, -1.0)), r"Settings.conic_time: expected a pair \(a, p\) of positive finite numbers"),
+    (dict(check={"gain_tol": 0.0}), r"Settings.check\['gain_tol'\]: expected a positive finite number, got 0.0"),
+    (dict(check={"rtol": float("nan")}), r"Settings.check\['rtol'\]: expected a positive finite number"),
+    (dict(auto={"moment_first_above": -1}), r"Settings.auto\['moment_first_above'\]: expected a number of seconds ≥ 0"),
+    (dict(auto={"moment_first_above": True}), r"Settings.auto\['moment_first_above'\]"),
+    (dict(auto={"conic_time": (1e-6,)}), r"Settings.auto\['conic_time'\]: expected 2 finite numbers"),
+    (dict(auto={"conic_time": (1e-6, -1.0)}), r"Settings.auto\['conic_time'\]: expected 2 finite numbers \(a, p\) > 0"),
     (dict(memory_fraction=2.0), r"Settings.memory_fraction: expected a fraction in \(0, 1\]"),
-    (dict(state_band=1.0), r"Settings.state_band: expected a finite number > 1"),
-    (dict(feasibility_tol=0.0), r"Settings.feasibility_tol: expected a positive finite number, got 0.0"),
-    (dict(feasibility_tol="1e-9"), r"Settings.feasibility_tol: expected a positive finite number"),
-    (dict(closed_form_rtol=-1e-6), r"Settings.closed_form_rtol: expected a positive finite number"),
-    (dict(closed_form_rtol=float("inf")), r"Settings.closed_form_rtol: expected a positive finite number"),
-    (dict(screen_margin=-1e-9), r"Settings.screen_margin: expected a finite number ≥ 0, got -1e-09"),
-    (dict(screen_margin=float("nan")), r"Settings.screen_margin: expected a finite number ≥ 0"),
-    (dict(stationary_active_tol=0), r"Settings.stationary_active_tol: expected a positive finite number"),
-    (dict(stationary_check_tol=True), r"Settings.stationary_check_tol: expected a positive finite number"),
-    (dict(stationary_lag_tol=float("nan")), r"Settings.stationary_lag_tol: expected a positive finite number"),
-    (dict(stationary_lags=(8,)), r"Settings.stationary_lags: expected a pair \(min, max\) of integers"),
-    (dict(stationary_lags=(0, 16)), r"Settings.stationary_lags: expected a pair \(min, max\) of integers with "
-                                    r"1 ≤ min ≤ max, got \(0, 16\)"),
-    (dict(stationary_lags=(32, 16)), r"Settings.stationary_lags: .*1 ≤ min ≤ max"),
-    (dict(stationary_lags=(8.5, 16)), r"Settings.stationary_lags: expected a pair"),
-    (dict(stationary_lags="8,16"), r"Settings.stationary_lags: expected a pair"),
+    (dict(scaling={"state_band": 1.0}), r"Settings.scaling\['state_band'\]: expected a finite number > 1"),
+    (dict(check={"feasibility_tol": 0.0}), r"Settings.check\['feasibility_tol'\]: expected a positive finite number, got 0.0"),
+    (dict(check={"feasibility_tol": "1e-9"}), r"Settings.check\['feasibility_tol'\]: expected a positive finite number"),
+    (dict(check={"closed_form_rtol": -1e-6}), r"Settings.check\['closed_form_rtol'\]: expected a positive finite number"),
+    (dict(check={"closed_form_rtol": float("inf")}), r"Settings.check\['closed_form_rtol'\]: expected a positive finite"),
+    (dict(mpc={"screen_margin": -1e-9}), r"Settings.mpc\['screen_margin'\]: expected a finite number ≥ 0, got -1e-09"),
+    (dict(mpc={"screen_margin": float("nan")}), r"Settings.mpc\['screen_margin'\]: expected a finite number ≥ 0"),
+    (dict(stationary={"active_tol": 0}), r"Settings.stationary\['active_tol'\]: expected a positive finite number"),
+    (dict(stationary={"check_tol": True}), r"Settings.stationary\['check_tol'\]: expected a positive finite number"),
+    (dict(stationary={"lag_tol": float("nan")}), r"Settings.stationary\['lag_tol'\]: expected a positive finite number"),
+    (dict(stationary={"lags": (8,)}), r"Settings.stationary\['lags'\]: expected a pair \(min, max\) of integers"),
+    (dict(stationary={"lags": (0, 16)}), r"Settings.stationary\['lags'\]: expected a pair \(min, max\) of integers "
+                                         r"with 1 ≤ min ≤ max, got \(0, 16\)"),
+    (dict(stationary={"lags": (32, 16)}), r"Settings.stationary\['lags'\]: .*1 ≤ min ≤ max"),
+    (dict(stationary={"lags": (8.5, 16)}), r"Settings.stationary\['lags'\]: expected a pair"),
+    (dict(stationary={"lags": "8,16"}), r"Settings.stationary\['lags'\]: expected a pair"),
 ])
 def test_bad_fields_are_refused_by_name(fields, message):
     with pytest.raises(st.ProblemError, match=message):
@@ -198,44 +290,43 @@ def test_an_unknown_ipopt_option_is_refused_before_casadi(scalar_noise, method, 
 
     monkeypatch.setattr(pce_module, "nlpsol", refuse)
     monkeypatch.setattr(importlib.import_module("stochtp.transcribe.moment"), "nlpsol", refuse)
-    with pytest.raises(st.ProblemError, match=r"^solver_options: 'print_levl' is not an IPOPT option; "
+    with pytest.raises(st.ProblemError, match=r"^Settings.ipopt: 'print_levl' is not an IPOPT option; "
                                               r"did you mean 'print_level'"):
-        st.solve(fresh(scalar_noise), 6, method=method, solver_options={"print_levl": 3})
+        st.solve(fresh(scalar_noise), 6, method=method, settings={"ipopt": {"print_levl": 3}})
     with pytest.raises(st.ProblemError, match=r"^Settings.ipopt: 'linear_solvr' .*'linear_solver'"):
         st.solve(fresh(scalar_noise), 6, method=method, settings=st.Settings(ipopt={"linear_solvr": "mumps"}))
-    with pytest.raises(st.ProblemError, match=r"^casadi_options: 'expnd' .*'expand'"):
-        st.solve(fresh(scalar_noise), 6, method=method, casadi_options={"expnd": True})
+    with pytest.raises(st.ProblemError, match=r"^Settings.casadi: 'expnd' .*'expand'"):
+        st.solve(fresh(scalar_noise), 6, method=method, settings={"casadi": {"expnd": True}})
 
 
 def test_an_unknown_clarabel_setting_is_refused_before_clarabel(scalar_noise):
-    with pytest.raises(st.ProblemError, match=r"^solver_options: 'max_iters' is not a Clarabel setting; did "
+    with pytest.raises(st.ProblemError, match=r"^Settings.clarabel: 'max_iters' is not a Clarabel setting; did "
                                               r"you mean 'max_iter'"):
-        st.solve(scalar_noise, 6, solver_options={"max_iters": 3})
-    with pytest.raises(st.ProblemError, match=r"^solver_options: 'max_iters' .*Clarabel"):
-        st.stationary(scalar_noise, solver_options={"max_iters": 3})
-    with pytest.raises(st.ProblemError, match=r"^solver_options: 'tol' is not a Clarabel setting"):
-        st.mpc(scalar_noise, 5, 2, solver_options={"tol": 1e-8}, progress=False)
+        st.solve(scalar_noise, 6, settings={"clarabel": {"max_iters": 3}})
+    with pytest.raises(st.ProblemError, match=r"^Settings.stationary\['clarabel'\]: 'max_iters' .*Clarabel"):
+        st.stationary(scalar_noise, settings={"stationary": {"clarabel": {"max_iters": 3}}})
+    with pytest.raises(st.ProblemError, match=r"^Settings.clarabel: 'tol' is not a Clarabel setting"):
+        st.mpc(scalar_noise, 5, 2, settings={"clarabel": {"tol": 1e-8}}, progress=False)
 
 
 def test_a_wrongly_typed_ipopt_value_is_a_problem_error_not_a_solver_failure(scalar_noise):
     with pytest.raises(st.ProblemError, match="CasADi refused the options of the NLP"):
-        st.solve(fresh(scalar_noise), 6, method="pce", solver_options={"tol": "tight"})
+        st.solve(fresh(scalar_noise), 6, method="pce", settings=st.Settings(ipopt={"tol": "tight"}))
 
 
 # --- the settings reach the code that uses them ---------------------------------------------------
 
 def test_nlp_options_are_merged_not_replaced(scalar_noise, captured_nlp_options):
     # with chance constraints: the structure's options, ipopt_chance, then ipopt (the user's keys win)
-    st.solve(fresh(scalar_noise), 6, method="pce", solver_options={"tol": 1e-9, "max_iter": 500})
+    st.solve(fresh(scalar_noise), 6, method="pce", settings=st.Settings(ipopt={"tol": 1e-9, "max_iter": 500}))
     ip = captured_nlp_options[-1]["ipopt"]
     assert ip == {"mumps_pivot_order": 0, "jac_c_constant": "yes", "tol": 1e-9, "constr_viol_tol": 1e-10,
                   "bound_relax_factor": 1e-12, "print_level": 0, "sb": "yes", "max_iter": 500}
-    # the keyword wins over the settings object's same key; the object's other keys stay
-    st.solve(fresh(scalar_noise), 6, method="moment", settings=st.Settings(ipopt={"tol": 1e-7, "max_iter": 400},
-                                                                            ipopt_chance={"constr_viol_tol": 1e-9}),
-             solver_options={"tol": 1e-10})
+    # ipopt wins over ipopt_chance's same key; the other keys of both stay
+    st.solve(fresh(scalar_noise), 6, method="moment", settings=st.Settings(ipopt={"tol": 1e-9, "max_iter": 400},
+                                                                            ipopt_chance={"constr_viol_tol": 1e-9}))
     ip = captured_nlp_options[-1]["ipopt"]
-    assert (ip["tol"], ip["max_iter"], ip["constr_viol_tol"], ip["sb"]) == (1e-10, 400, 1e-9, "yes")
+    assert (ip["tol"], ip["max_iter"], ip["constr_viol_tol"], ip["sb"]) == (1e-9, 400, 1e-9, "yes")
     assert ip["bound_relax_factor"] == 1e-12  # the default of ipopt_chance that was not named
     # CasADi options over stochtp's own
     st.solve(fresh(scalar_noise), 6, method="pce", settings=st.Settings(casadi={"print_time": True}))
@@ -243,14 +334,11 @@ def test_nlp_options_are_merged_not_replaced(scalar_noise, captured_nlp_options)
     assert opts["print_time"] is True and "grad_f" in opts
 
 
-def test_clarabel_settings_are_merged_and_the_keyword_wins(scalar_noise):
-    a = st.solve(fresh(scalar_noise), 8, solver_options={"max_iter": 150})
-    b = st.solve(fresh(scalar_noise), 8, settings=st.Settings(clarabel={"max_iter": 150}))
-    np.testing.assert_array_equal(a.X, b.X)
+def test_clarabel_settings_are_merged_over_the_defaults(scalar_noise):
     p = fresh(scalar_noise)
-    st.solve(p, 8, settings=st.Settings(clarabel={"max_iter": 1, "verbose": False}), solver_options={"max_iter": 150})
+    st.solve(p, 8, settings=st.Settings(clarabel={"max_iter": 150}))
     (socp,) = [v for k, v in importlib.import_module("stochtp.methods")._COMPILED[p].items() if k[0] == "conic"]
-    assert socp.clarabel.max_iter == 150 and socp.clarabel.tol_gap_abs == 1e-9  # the keyword, the defaults
+    assert socp.clarabel.max_iter == 150 and socp.clarabel.tol_gap_abs == 1e-9  # the given key, the defaults
 
 
 def test_the_conic_retry_ladder_is_the_settings_one(scalar_noise):
@@ -281,25 +369,26 @@ def test_auto_reads_its_thresholds_from_the_settings(scalar_noise, monkeypatch):
     # above the time each takes here)
     assert solve_module.structured_seconds(scalar_noise, 30) < solve_module.moment_seconds(scalar_noise, 30)
     monkeypatch.setattr(solve_module, "MIN_BUDGET", 600.0)
-    first = st.solve(scalar_noise, 30, settings=st.Settings(moment_first_above=0.0))
+    first = st.solve(scalar_noise, 30, settings=st.Settings(auto={"moment_first_above": 0.0}))
     assert [(a.method, a.outcome) for a in first.stats["attempts"]] == [("structured", "failed"),
                                                                               ("moment", "accepted")]
     # the conic path predicted at ~0 s: no method is predicted faster, and it runs alone
     monkeypatch.setattr(solve_module, "MIN_BUDGET", 0.0)
-    hurried = st.solve(scalar_noise, 30, settings=st.Settings(moment_first_above=0.0, conic_time=(1e-30, 1.0)))
+    hurried = st.solve(scalar_noise, 30, settings=st.Settings(auto={"moment_first_above": 0.0,
+                                                                    "conic_time": (1e-30, 1.0)}))
     assert [(a.method, a.status, a.outcome) for a in hurried.stats["attempts"]] == [("conic", "Solved", "accepted")]
-    assert solve_module.conic_seconds(scalar_noise, 30, st.Settings(conic_time=(2.0, 1.0))) == pytest.approx(
-        2.0 * solve_module.conic_seconds(scalar_noise, 30, st.Settings(conic_time=(1.0, 1.0))))
+    assert solve_module.conic_seconds(scalar_noise, 30, st.Settings(auto={"conic_time": (2.0, 1.0)})) == \
+        pytest.approx(2.0 * solve_module.conic_seconds(scalar_noise, 30, st.Settings(auto={"conic_time": (1.0, 1.0)})))
 
 
 def test_the_gain_certificate_tolerance_is_the_settings_one(scalar_noise):
     sol = st.solve(scalar_noise, 12, method="moment")
     residual = sol.stats["check"]["gain_residual"]
-    assert 0 < residual <= settings_module.GAIN_TOL
+    assert 0 < residual <= DEFAULT_SETTINGS.check.gain_tol
     with pytest.raises(st.SolveError, match="not the optimal gains") as info:
-        st.solve(scalar_noise, 12, method="moment", settings=st.Settings(gain_tol=residual / 10))
+        st.solve(scalar_noise, 12, method="moment", settings=st.Settings(check={"gain_tol": residual / 10}))
     assert info.value.status == "check_failed"
-    assert settings_module.GAIN_TOL == 1e-6  # the default, not changed
+    assert DEFAULT_SETTINGS.check.gain_tol == 1e-6  # the default, not changed
 
 
 def test_the_check_tolerances_are_the_settings_ones(scalar_noise):
@@ -307,20 +396,20 @@ def test_the_check_tolerances_are_the_settings_ones(scalar_noise):
     dyn = sol.stats["check"]["dynamics_residual"]
     assert 0 < dyn <= 1e-6
     with pytest.raises(st.SolveError, match="dynamics_residual") as info:
-        st.solve(scalar_noise, 8, settings=st.Settings(check_rtol=dyn / 10, conic_retries=()))
+        st.solve(scalar_noise, 8, settings=st.Settings(check={"rtol": dyn / 10}, conic_retries=()))
     assert info.value.status == "check_failed" and info.value.failed == ("dynamics_residual",)
     verify = importlib.import_module("stochtp.checks").verify
     with pytest.raises(st.SolveError, match="dynamics_residual"):
-        verify(sol.problem, sol.lifting, sol.X, sol.U, settings=st.Settings(check_rtol=dyn / 10))
+        verify(sol.problem, sol.lifting, sol.X, sol.U, settings=st.Settings(check={"rtol": dyn / 10}))
     assert verify(sol.problem, sol.lifting, sol.X, sol.U, rtol=dyn * 10,
-                  settings=st.Settings(check_rtol=dyn / 10))["dynamics_residual"] == dyn  # the argument wins
+                  settings=st.Settings(check={"rtol": dyn / 10}))["dynamics_residual"] == dyn  # the argument wins
 
 
 def test_the_scaling_bands_and_the_memory_limit_are_the_settings_ones():
     p = st.StochasticLQ(2.0, 1e-3, x0=[st.Uniform(6e-4, 1.4e-3)], w=[st.Normal(0, 5e-4)], R=1.0,
                         chance=[st.Chance(state=0, lower=-2e-3, upper=2e-3)])
     scaled = st.solve(p, 10)
-    wide = st.solve(p, 10, settings=st.Settings(state_band=1e4, input_band=1e4, row_band=1e4))
+    wide = st.solve(p, 10, settings=st.Settings(scaling={"state_band": 1e4, "input_band": 1e4, "row_band": 1e4}))
     assert scaled.stats["scaling"]["x"] == [2.0 ** -9] and wide.stats["scaling"]["x"] == [1.0]
     assert wide.stats["scaling"]["u"] == [1.0]
     # the same problem, solved in its own units (less accurately: what the scaling is for)
@@ -332,11 +421,9 @@ def test_the_scaling_bands_and_the_memory_limit_are_the_settings_ones():
 def test_stationary_and_mpc_and_sweep_take_the_settings(scalar_noise, tmp_path):
     binding = st.examples.scalar_noise(-1.6, 1.6)
     with pytest.raises(st.SolveError) as info:
-        st.stationary(binding, settings=st.Settings(clarabel_stationary={"max_iter": 1}))
+        st.stationary(binding, settings=st.Settings(stationary={"clarabel": {"max_iter": 1}}))
     assert info.value.status == "MaxIterations"
-    # the keyword wins over the settings object
-    s = st.stationary(binding, settings=st.Settings(clarabel_stationary={"max_iter": 1}),
-                      solver_options={"max_iter": 100})
+    s = st.stationary(binding, settings=st.Settings(stationary={"clarabel": {"max_iter": 100}}))
     assert s.stats["status"] == "Solved"
     # every re-solve of the closed loop with a Clarabel that may not iterate fails, the softened one too
     cl = st.mpc(scalar_noise, 6, 2, runs=2, seed=0, screen=False, progress=False, method="conic",
@@ -347,10 +434,10 @@ def test_stationary_and_mpc_and_sweep_take_the_settings(scalar_noise, tmp_path):
     sw = st.sweep(scalar_noise, [4, 6], method="conic", settings=st.Settings(clarabel={"max_iter": 1}, conic_retries=()),
                   errors="record", progress=False)
     assert set(sw.summary["status"]) == {"MaxIterations"}
-    st.sweep(scalar_noise, [4], store=tmp_path, progress=False, settings=st.Settings(gain_tol=1e-5))
+    st.sweep(scalar_noise, [4], store=tmp_path, progress=False, settings=st.Settings(check={"gain_tol": 1e-5}))
     with pytest.raises(StoreError, match="settings"):
         st.sweep(scalar_noise, [4], store=tmp_path, progress=False)
-    again = st.sweep(scalar_noise, [4], store=tmp_path, progress=False, settings={"gain_tol": 1e-5})
+    again = st.sweep(scalar_noise, [4], store=tmp_path, progress=False, settings={"check": {"gain_tol": 1e-5}})
     assert again.loaded == {4}
 
 
@@ -362,7 +449,7 @@ def test_settings_of_the_wrong_type_are_refused(scalar_noise):
     with pytest.raises(st.ProblemError, match="settings: expected a st.Settings"):
         st.mpc(scalar_noise, 5, 2, settings="fast", progress=False)
     # a dict of fields is a Settings
-    assert resolve_settings({"gain_tol": 1e-5}) == st.Settings(gain_tol=1e-5)
+    assert resolve_settings({"check": {"gain_tol": 1e-5}}) == st.Settings(check={"gain_tol": 1e-5})
 
 
 # --- the tolerances that were module constants ----------------------------------------------------
@@ -373,17 +460,17 @@ def test_the_data_feasibility_tolerance_is_the_settings_one(scalar_noise):
     lifting = lift(p, 4)
     with pytest.raises(st.InfeasibleError, match="at k = 0 by the initial distribution alone"):
         checks_module.check_data_feasibility(p, lifting)
-    checks_module.check_data_feasibility(p, lifting, settings=st.Settings(feasibility_tol=1e-8))
+    checks_module.check_data_feasibility(p, lifting, settings=st.Settings(check={"feasibility_tol": 1e-8}))
     with pytest.raises(st.InfeasibleError) as info:
         st.solve(p, 4)
     assert info.value.status == "infeasible_initial"
     # with a looser tolerance the data check lets it through, and the solver decides
     with pytest.raises(st.SolveError) as info:
-        st.solve(p, 4, settings=st.Settings(feasibility_tol=1e-8))
+        st.solve(p, 4, settings=st.Settings(check={"feasibility_tol": 1e-8}))
     assert info.value.status != "infeasible_initial"
     # the explicit argument wins over the settings
     with pytest.raises(st.InfeasibleError):
-        checks_module.check_data_feasibility(p, lifting, tol=1e-9, settings=st.Settings(feasibility_tol=1e-8))
+        checks_module.check_data_feasibility(p, lifting, tol=1e-9, settings=st.Settings(check={"feasibility_tol": 1e-8}))
 
 
 def test_the_parallel_feasibility_tolerance_is_the_settings_one(scalar_noise):
@@ -397,7 +484,7 @@ def test_the_parallel_feasibility_tolerance_is_the_settings_one(scalar_noise):
     assert info.value.status == "infeasible_constraints"
     with pytest.raises(st.InfeasibleError, match="contradict each other"):
         checks_module.check_data_feasibility(p, lifting)  # which passes its tolerance on
-    loose = st.Settings(feasibility_tol=1e-8)
+    loose = st.Settings(check={"feasibility_tol": 1e-8})
     checks_module.check_parallel_feasibility(p, lifting, settings=loose)
     checks_module.check_data_feasibility(p, lifting, settings=loose)
 
@@ -415,10 +502,10 @@ def test_the_closed_form_tolerance_is_the_settings_one(scalar_noise):
         solve_module._check_against_closed_form(free, 8, sol.lifting, raw, None)
     assert info.value.status == "check_failed"
     got = solve_module._check_against_closed_form(free, 8, sol.lifting, raw, None,
-                                                  st.Settings(closed_form_rtol=2 * gap))
+                                                  st.Settings(check={"closed_form_rtol": 2 * gap}))
     assert got == pytest.approx(ref, rel=1e-12)
     with pytest.raises(st.SolveError):
-        solve_module._check_against_closed_form(free, 8, sol.lifting, raw, None, st.Settings(closed_form_rtol=gap / 2))
+        solve_module._check_against_closed_form(free, 8, sol.lifting, raw, None, st.Settings(check={"closed_form_rtol": gap / 2}))
 
 
 def test_an_acceptable_ipopt_stop_is_held_to_the_settings_tolerance(scalar_noise, monkeypatch):
@@ -439,7 +526,7 @@ def test_an_acceptable_ipopt_stop_is_held_to_the_settings_tolerance(scalar_noise
     sol = st.solve(free, 6, method="pce")
     assert sol.status == "Solved_To_Acceptable_Level" and "closed_form_cost" in sol.stats["check"]
     with pytest.raises(st.SolveError, match="acceptable level") as info:
-        st.solve(free, 6, method="pce", settings=st.Settings(closed_form_rtol=1e-8))
+        st.solve(free, 6, method="pce", settings=st.Settings(check={"closed_form_rtol": 1e-8}))
     assert info.value.status == "check_failed"
 
 
@@ -450,13 +537,13 @@ def test_the_mpc_screen_margin_is_the_settings_one(scalar_noise):
     default = st.mpc(problem, 10, 4, runs=2, seed=0, progress=False)
     assert (default.path == mpc_module.EXPLICIT).all()
     # a margin wider than the band: no explicit input passes the screen, every step is re-solved
-    wide = st.mpc(problem, 10, 4, runs=2, seed=0, progress=False, settings=st.Settings(screen_margin=10.0))
+    wide = st.mpc(problem, 10, 4, runs=2, seed=0, progress=False, settings=st.Settings(mpc={"screen_margin": 10.0}))
     assert (wide.path == mpc_module.RESOLVED).all()
     # the same closed loop: the explicit inputs were the optima
     np.testing.assert_allclose(wide.inputs, default.inputs, rtol=1e-6, atol=1e-8)
     # the screen holds the margin of the settings, relative to max(1, |bound|) = 2
     ctrl = mpc_module._Controller(scalar_noise, 6, method="auto", screen=True, soften=None,
-                                  settings=st.Settings(screen_margin=1e-3))
+                                  settings=st.Settings(mpc={"screen_margin": 1e-3}))
     ctrl.explicit_inputs(np.zeros((1, 1)))
     np.testing.assert_allclose(ctrl.explicit.margin, 2e-3)
 
@@ -466,13 +553,13 @@ def test_the_stationary_active_and_check_tolerances_are_the_settings_ones(scalar
     f = s.constraints
     assert s.active == [] and not f["active"].any()
     slack = float((f["margin"] / 2.0).min())  # relative to the row's scale max(1, |bounds|) = 2
-    near = st.stationary(scalar_noise, settings=st.Settings(stationary_active_tol=2 * slack))
+    near = st.stationary(scalar_noise, settings=st.Settings(stationary={"active_tol": 2 * slack}))
     assert [a.side for a in near.active] == ["lower", "upper"] and near.method == "riccati"
     # a band 1e-8 narrower than the unconstrained pair's 3·std: violated by 5e-9 of the scale
     width = 2.0 - float(f["margin"].min())
     p = scalar_noise.replace(chance=[st.Chance(state="x", lower=-(width - 1e-8), upper=width - 1e-8)])
     assert st.stationary(p).method == "conic"
-    loose = st.stationary(p, settings=st.Settings(stationary_check_tol=1e-8))
+    loose = st.stationary(p, settings=st.Settings(stationary={"check_tol": 1e-8}))
     assert loose.method == "riccati" and 0 < loose.stats["chance_violation"] <= 1e-8
     # the a-posteriori check of the answer reads the same field: a Lyapunov residual of 5e-9 (simulated)
     original = stationary_pair._residuals
@@ -481,18 +568,18 @@ def test_the_stationary_active_and_check_tolerances_are_the_settings_ones(scalar
     with pytest.raises(st.SolveError, match="fails the a-posteriori check: lyapunov_residual = 5e-09") as info:
         st.stationary(p)
     assert info.value.status == "check_failed"
-    assert st.stationary(p, settings=st.Settings(stationary_check_tol=1e-8)).stats["lyapunov_residual"] == 5e-9
+    assert st.stationary(p, settings=st.Settings(stationary={"check_tol": 1e-8})).stats["lyapunov_residual"] == 5e-9
 
 
 def test_the_stationary_lags_are_the_settings_ones(monkeypatch):
     binding = st.examples.scalar_noise(-1.6, 1.6)
     s = st.stationary(binding)
     assert s.method == "conic" and 8 <= s.stats["lags"] < 24
-    more = st.stationary(binding, settings=st.Settings(stationary_lags=(24, 64)))
+    more = st.stationary(binding, settings=st.Settings(stationary={"lags": (24, 64)}))
     assert more.stats["lags"] == 24
     np.testing.assert_allclose(more.gain, s.gain, rtol=1e-9)
-    # without the exact refinement the lags double until the cost settles (stationary_lag_tol) or reach the
-    # largest number (stationary_lags[1]); a cost that keeps moving by 1e-4/T shows which one stops it
+    # without the exact refinement the lags double until the cost settles (stationary.lag_tol) or reach the
+    # largest number (stationary.lags[1]); a cost that keeps moving by 1e-4/T shows which one stops it
     seen = []
     original = stationary_pair._checked_conic
 
@@ -510,11 +597,11 @@ def test_the_stationary_lags_are_the_settings_ones(monkeypatch):
     def lags(**fields):
         seen.clear()
         try:
-            st.stationary(binding, settings=st.Settings(**fields))
+            st.stationary(binding, settings=st.Settings(stationary=fields))
         except st.SolveError:
             pass  # the cone program's own gain may fail the check: only the lags it ran matter here
         return list(seen)
 
-    assert lags(stationary_lags=(24, 192)) == [24, 48, 96, 192]
-    assert lags(stationary_lags=(24, 192), stationary_lag_tol=1e-3) == [24, 48]
-    assert lags(stationary_lags=(24, 60)) == [24, 48, 60]
+    assert lags(lags=(24, 192)) == [24, 48, 96, 192]
+    assert lags(lags=(24, 192), lag_tol=1e-3) == [24, 48]
+    assert lags(lags=(24, 60)) == [24, 48, 60]

@@ -191,7 +191,7 @@ def test_noise_exceeding_a_two_sided_budget_is_infeasible():
 
 def test_ipopt_failure_raises_with_status(scalar_noise):
     with pytest.raises(st.SolveError) as err:
-        st.solve(scalar_noise, 20, method="pce", solver_options={"max_iter": 1})
+        st.solve(scalar_noise, 20, method="pce", settings=st.Settings(ipopt={"max_iter": 1}))
     assert err.value.status == "Maximum_Iterations_Exceeded"
     assert err.value.horizon == 20 and err.value.iterations > 0  # the solver ran and its count is carried
 
@@ -248,7 +248,7 @@ def test_a_wrong_acceptable_stop_is_not_returned_as_success():
     # initial multipliers (stochtp skips it for these QPs) IPOPT stops at its "acceptable" level far from it
     p = st.examples.scalar_noise().replace(chance=())
     with pytest.raises(st.SolveError, match="acceptable level") as err:
-        st.solve(p, 40, method="pce", solver_options={"constr_mult_init_max": 1000.0})
+        st.solve(p, 40, method="pce", settings=st.Settings(ipopt={"constr_mult_init_max": 1000.0}))
     assert err.value.status == "check_failed" and err.value.horizon == 40
     assert st.solve(p, 40, method="pce").cost == pytest.approx(0.0, abs=1e-12)
     assert st.solve(p, 40).cost == pytest.approx(0.0, abs=1e-12)
@@ -259,7 +259,7 @@ def test_an_unavailable_linear_solver_is_a_typed_error_with_zero_iterations(scal
     # MA27 is a valid IPOPT option whose library is absent from the default IPOPT build: IPOPT stops
     # with Invalid_Option before its first iteration (CasADi then reports an uninitialised count)
     try:
-        st.solve(scalar_noise, 6, method=method, solver_options={"linear_solver": "ma27"})
+        st.solve(scalar_noise, 6, method=method, settings=st.Settings(ipopt={"linear_solver": "ma27"}))
     except st.SolveError as err:
         assert err.status == "Invalid_Option" and err.iterations == 0
         assert "after 0 iterations" in str(err)

@@ -229,16 +229,16 @@ def test_the_cone_program_is_silent_and_reports_clarabel_failures(capfd):
     assert out == "" and err == ""
     assert s.stats["status"] == "Solved" and s.stats["polish"]["converged"]
     with pytest.raises(st.SolveError) as info:
-        st.stationary(p, solver_options={"max_iter": 1})
+        st.stationary(p, settings={"stationary": {"clarabel": {"max_iter": 1}}})
     assert info.value.status == "MaxIterations" and info.value.iterations == 1
-    with pytest.raises(st.ProblemError, match="solver_options.*'bogus_option'"):
-        st.stationary(p, solver_options={"bogus_option": 1})
-    with pytest.raises(st.ProblemError, match="solver_options.*max_iter"):
-        st.stationary(p, solver_options={"max_iter": "many"})
-    with pytest.raises(st.ProblemError, match="solver_options"):
-        st.stationary(p, solver_options=["max_iter", 1])
+    with pytest.raises(st.ProblemError, match=r"Settings.stationary\['clarabel'\].*'bogus_option'"):
+        st.stationary(p, settings={"stationary": {"clarabel": {"bogus_option": 1}}})
+    with pytest.raises(st.ProblemError, match=r"Settings.stationary\['clarabel'\].*max_iter"):
+        st.stationary(p, settings={"stationary": {"clarabel": {"max_iter": "many"}}})
+    with pytest.raises(st.ProblemError, match=r"Settings.stationary\['clarabel'\]: expected a dict"):
+        st.stationary(p, settings={"stationary": {"clarabel": ["max_iter", 1]}})
     # the settings reach Clarabel: its own log when asked for
-    st.stationary(p, solver_options={"verbose": True})
+    st.stationary(p, settings={"stationary": {"clarabel": {"verbose": True}}})
     assert "Clarabel" in capfd.readouterr().out
 
 

@@ -86,8 +86,7 @@ def test_half_written_files_are_never_read(tmp_path):
     st.sweep(p, [4, 8], store=good, progress=False)
     # a store killed mid-write: a temp file, and a truncated point file the manifest never listed
     d = tmp_path / "killed"
-    ResultStore(d, {"spec_hash": p.spec_hash(), "make_problem": None, "method": "auto", "grid": [],
-                    "solver_options": {}, "casadi_options": {}}).close()
+    ResultStore(d, {"spec_hash": p.spec_hash(), "make_problem": None, "method": "auto", "grid": []}).close()
     data = (good / "N=4.parquet").read_bytes()
     (d / ".tmp-abc123.parquet").write_bytes(data[: len(data) // 2])
     (d / "N=4.parquet").write_bytes(data[: len(data) // 3])
@@ -154,8 +153,9 @@ def test_other_problem_is_refused(tmp_path):
     assert isinstance(info.value, st.ProblemError) and "refusing to mix" in str(info.value)
     with pytest.raises(StoreError, match="method"):
         st.sweep(st.examples.scalar_noise(), [4], store=tmp_path, progress=False, method="pce")
-    with pytest.raises(StoreError, match="solver_options"):
-        st.sweep(st.examples.scalar_noise(), [4], store=tmp_path, progress=False, solver_options={"tol": 1e-10})
+    with pytest.raises(StoreError, match="settings"):
+        st.sweep(st.examples.scalar_noise(), [4], store=tmp_path, progress=False,
+                 settings=st.Settings(clarabel={"tol_gap_abs": 1e-10}))
 
 
 def test_other_problem_from_the_same_function_is_refused(tmp_path):

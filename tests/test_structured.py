@@ -321,7 +321,7 @@ def test_where_structured_does_not_converge_auto_still_returns_the_optimum():
         st.solve(problem, 24, method="structured")
     assert info.value.status in {"MaxIterations", "InsufficientProgress"}
     ref = st.solve(problem, 24, method="conic")
-    sol = st.solve(problem, 24, settings=st.Settings(structured={"first_above": 0.0, "min_states": 1}))
+    sol = st.solve(problem, 24, settings=st.Settings(auto={"structured_first_above": 0.0, "structured_min_states": 1}))
     assert [a.method for a in sol.stats["attempts"]][0] == "structured"
     # it fails by its own tests, or first runs out of the budget auto gives it (stochtp.solve.MIN_BUDGET here)
     assert sol.stats["attempts"][0].outcome in {"failed", "budget"}
@@ -450,8 +450,8 @@ def test_auto_runs_structured_first_where_the_conic_path_is_slow():
     first = sol.stats["attempts"][0]
     assert first.method == "structured" and first.outcome == "accepted"
     # neither the structured method nor the ipm (predicted slower than the conic path): the conic path alone
-    off = st.solve(problem, 30, settings=st.Settings(structured={"first_above": math.inf,
-                                                                 "ipm_time": (0.0, 0.0, 1e9)}))
+    off = st.solve(problem, 30, settings=st.Settings(auto={"structured_first_above": math.inf,
+                                                           "ipm_time": (0.0, 0.0, 1e9)}))
     assert {a.method for a in off.stats["attempts"]} == {"conic"}
     assert _relerr(sol.cost, off.cost) <= REL
     few = st.examples.four_tank()  # four states: no structured attempt
@@ -460,8 +460,8 @@ def test_auto_runs_structured_first_where_the_conic_path_is_slow():
 
 def test_a_structured_attempt_that_does_not_converge_is_recorded_and_followed():
     problem = msd_problem()
-    cramped = st.Settings(structured={"max_iter": 2, "retry_line_search": False, "first_above": 0.0,
-                                      "min_states": 1})
+    cramped = st.Settings(structured={"max_iter": 2, "retry_line_search": False},
+                          auto={"structured_first_above": 0.0, "structured_min_states": 1})
     with pytest.raises(st.SolveError) as info:
         st.solve(problem, 30, method="structured", settings=cramped)
     assert info.value.status == "MaxIterations"
@@ -474,7 +474,7 @@ def test_a_structured_attempt_that_does_not_converge_is_recorded_and_followed():
 def test_infeasible_problems_are_certified_by_the_conic_path_after_a_structured_attempt(family):
     seed, problem, N, *_ = next(f for f in family if f[4] is None and f[3] == "infeasible")
     with pytest.raises(st.InfeasibleError) as info:
-        st.solve(problem, N, settings=st.Settings(structured={"first_above": 0.0, "min_states": 1}))
+        st.solve(problem, N, settings=st.Settings(auto={"structured_first_above": 0.0, "structured_min_states": 1}))
     methods = [a.method for a in info.value.attempts]
     assert methods[0] == "structured" and methods[-1] == "conic"
 
@@ -515,8 +515,9 @@ def test_auto_stops_a_failing_structured_attempt_at_its_budget():
     stall test: ``auto`` stops it once the call has taken the conic path's predicted time (at least
     ``MIN_BUDGET``), and the conic path answers."""
     problem = st.examples.scalar_noise()
-    options = {"first_above": 0.0, "min_states": 1, "max_iter": 10_000, "stall": 10_000}
-    sol = st.solve(problem, 24, settings=st.Settings(structured=options))
+    sol = st.solve(problem, 24, settings=st.Settings(structured={"max_iter": 10_000, "stall": 10_000},
+                                                     auto={"structured_first_above": 0.0,
+                                                           "structured_min_states": 1}))
     first = sol.stats["attempts"][0]
     assert (first.method, first.status, first.outcome) == ("structured", "TimeLimit", "budget")
     solve_module = importlib.import_module("stochtp.solve")
@@ -526,18 +527,18 @@ def test_auto_stops_a_failing_structured_attempt_at_its_budget():
     assert _relerr(sol.cost, st.solve(problem, 24, method="conic").cost) <= 1e-9
 
 
-@pytest.mark.parametrize("options,match", [
-    ({"tl": 1e-9}, "unknown option 'tl'"),
-    ({"max_iter": 0}, "max_iter"),
-    ({"line_search": "yes"}, "line_search"),
-    ({"gap_tol": -1.0}, "gap_tol"),
-    ({"max_seconds": 0.0}, "max_seconds"),
-    ({"moment_time": 6.3e-6}, r"moment_time.*two numbers \(r, s\)"),
-    ({"moment_time": (6.5e-6, -1.0)}, "moment_time"),
+@pytest.mark.parametrize("fields,match", [
+    ({"structured": {"tl": 1e-9}}, "unknown option 'tl'"),
+    ({"structured": {"max_iter": 0}}, "max_iter"),
+    ({"structured": {"line_search": "yes"}}, "line_search"),
+    ({"structured": {"gap_tol": -1.0}}, "gap_tol"),
+    ({"structured": {"max_seconds": 0.0}}, "max_seconds"),
+    ({"auto": {"moment_time": 6.3e-6}}, r"moment_time.*2 finite numbers \(r, s\)"),
+    ({"auto": {"moment_time": (6.5e-6, -1.0)}}, "moment_time"),
 ])
-def test_structured_options_are_validated(options, match):
+def test_structured_options_are_validated(fields, match):
     with pytest.raises(st.ProblemError, match=match):
-        st.Settings(structured=options)
+        st.Settings(**fields)
 
 
 def test_no_chance_constraints_is_a_problem_error():

@@ -143,7 +143,7 @@ def test_sweep_bad_input():
         (dict(grid={"alpha": [1.0]}), "alpha"),
         (dict(grid={"prob": [1.5]}), "prob"),
         (dict(grid={"prob": []}), "prob"),
-        (dict(solver_options=["tol"]), "solver_options"),
+        (dict(settings={"clarabel": ["tol"]}), "Settings.clarabel"),
         (dict(problem=lambda x: 3, grid={"x": [1]}), "returned int"),
         (dict(problem=lambda x: p, grid={"y": [1]}), "make_problem"),
     ]
@@ -303,9 +303,10 @@ def test_sequential_sweep_reuses_the_compiled_builds(monkeypatch):
 @pytest.mark.parametrize("method,status", [("conic", "MaxIterations"), ("pce", "Maximum_Iterations_Exceeded")])
 def test_a_solver_failure_is_recorded_with_its_status(pool, method, status):
     # an iteration limit of 2 cannot reach the optimum of Example 1 at N = 4 and 6 (with "auto" the
-    # structured conic IPM, which solver_options do not limit, answers after the conic path's ladder)
+    # structured conic IPM, which these options do not limit, answers after the conic path's ladder)
+    options = {"clarabel": {"max_iter": 2}} if method == "conic" else {"ipopt": {"max_iter": 2}}
     for ex in (None, pool):
-        sw = st.sweep(st.examples.scalar_noise(), [4, 6], method=method, solver_options={"max_iter": 2},
+        sw = st.sweep(st.examples.scalar_noise(), [4, 6], method=method, settings=options,
                       errors="record", progress=False, executor=ex)
         s = sw.summary.set_index("N")
         assert set(s["status"]) == {status}

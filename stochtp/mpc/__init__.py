@@ -19,7 +19,7 @@ sparse KKT factorisation per horizon, of the matrices of the transcription the r
 use, so the screen builds nothing of its own).  The full OCP is convex, so when ``z(p)``
 satisfies every tightened chance constraint it *is* the optimum; otherwise the OCP is
 re-solved.  The check is conservative: a state whose ``z(p)`` comes within
-``Settings.screen_margin`` (``1e-9``, relative to ``max(1, |bound|)``) of a tightened bound is
+``Settings.mpc.screen_margin`` (``1e-9``, relative to ``max(1, |bound|)``) of a tightened bound is
 re-solved too.  ``screen=False`` re-solves at every step.  The runs of a chunk advance in
 lockstep, so the explicit check is one batched evaluation per step; only the runs it does
 not serve are re-solved.
@@ -40,7 +40,7 @@ typically from a state on the boundary of the feasible set) is softened too.  Ev
 failure stops the run (recorded in
 :attr:`ClosedLoop.failures`): a solver failure, an infeasibility that no state could avoid
 (the noise alone defeating a two-sided constraint), and any infeasibility with
-``soften=None``.
+``Settings(mpc={"soften": None})``.
 
 Each step's ``path`` is ``0`` explicit solution, ``1`` OCP re-solve, ``2`` softened OCP,
 ``-1`` not reached.

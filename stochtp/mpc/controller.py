@@ -22,9 +22,6 @@ from .screen import _ExplicitMap
 #: a state on the boundary of feasibility, MaxIterations at every tolerance).
 _STALLED = frozenset({"MaxIterations", "AlmostSolved", "InsufficientProgress", "NumericalError", "MaxTime"})
 
-#: Default exact-penalty weight of softened steps (see :func:`mpc`).
-SOFTEN = 1e4
-
 #: Clarabel statuses accepted from a softened solve.  Its optimum at an infeasible state is
 #: degenerate (slacks and cone sides active together), where Clarabel may stop at its reduced
 #: tolerances (``AlmostSolved``); the first input is then as accurate (measured within 1e-10 of
@@ -78,7 +75,7 @@ class _Controller:
         if not self.screen:
             return np.full((X.shape[0], self.ocp.m), np.nan), np.zeros(X.shape[0], dtype=bool)
         if self.explicit is None:
-            self.explicit = _ExplicitMap(*self._transcription(), margin=self.settings.screen_margin)
+            self.explicit = _ExplicitMap(*self._transcription(), margin=self.settings.mpc.screen_margin)
         return self.explicit.first_inputs(X)
 
     def ocp_input(self, x: np.ndarray, run: int) -> tuple[np.ndarray, int]:

@@ -145,8 +145,7 @@ def _runs(P: PolynomialOCP, N: int, settings: Settings, x_start: np.ndarray, the
 
 def polynomial_mpc(problem: PolynomialOCP, N: int, steps: int, *, runs: int = 1, seed: int | None = None,
                    x0=None, executor: Executor | None = None, chunks: int | None = None,
-                   settings: Settings | None = None, solver_options: dict | None = None,
-                   casadi_options: dict | None = None, progress: bool = False) -> PolynomialClosedLoop:
+                   settings: Settings | None = None, progress: bool = False) -> PolynomialClosedLoop:
     """Closed-loop stochastic MPC of a :class:`~stochtp.PolynomialOCP` on the true plant
     (``st.mpc``'s path for it; see the module notes).
 
@@ -167,7 +166,7 @@ def polynomial_mpc(problem: PolynomialOCP, N: int, steps: int, *, runs: int = 1,
         here, so the answer is the same with or without it.
     chunks : int, optional
         How many chunks the runs are split into with an executor (``min(runs, 4)`` by default).
-    settings, solver_options, casadi_options
+    settings
         As in :func:`stochtp.solve`.
 
     Returns
@@ -202,8 +201,7 @@ def polynomial_mpc(problem: PolynomialOCP, N: int, steps: int, *, runs: int = 1,
             raise ProblemError(f"x0: expected a finite initial state of shape ({P.n},), got {x0!r}") from None
         if x0.shape != (P.n,) or not np.all(np.isfinite(x0)):
             raise ProblemError(f"x0: expected a finite initial state of shape ({P.n},), got {x0!r}")
-    settings = resolve_settings(settings, solver="ipopt", solver_options=solver_options,
-                                casadi_options=casadi_options)
+    settings = resolve_settings(settings)
     check_size(P, N, settings.memory_fraction)
     if chunks is not None and (isinstance(chunks, (bool, np.bool_)) or not isinstance(chunks, (int, np.integer))
                                or chunks < 1):

@@ -4,7 +4,6 @@ in lockstep by one controller."""
 from __future__ import annotations
 
 import json
-import numbers
 import time
 from concurrent.futures import Executor, as_completed
 from dataclasses import dataclass
@@ -19,7 +18,7 @@ from ..polynomial import PolynomialOCP
 from ..problem import StochasticLQ, problem_from_dict
 from ..settings import Settings, resolve_settings
 from ..solve import check_horizon
-from .controller import _STALLED, EXPLICIT, NOT_REACHED, RESOLVED, SOFTEN, SOFTENED, _Controller
+from .controller import _STALLED, EXPLICIT, NOT_REACHED, RESOLVED, SOFTENED, _Controller
 from .polynomial import polynomial_mpc
 from .result import ClosedLoop
 from .screen import _rows_times
@@ -29,15 +28,6 @@ def _count(value, argname: str, what: str) -> int:
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < 1:
         raise ProblemError(f"{argname}: expected a positive integer number of {what}, got {value!r}")
     return int(value)
-
-
-def _penalty(value) -> float | None:
-    if value is None:
-        return None
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real) \
-            or not (np.isfinite(value) and value > 0):
-        raise ProblemError(f"soften: expected a positive finite penalty weight or None, got {value!r}")
-    return float(value)
 
 
 @dataclass(frozen=True)
@@ -185,9 +175,8 @@ def _run_chunk(task: _Task, ctrl: _Controller | None = None) -> dict:
 
 def mpc(problem: StochasticLQ, N: int, steps: int, *, runs: int = 1,
         seed: int | np.random.SeedSequence | None = None, x0=None, executor: Executor | None = None,
-        progress: bool = True, method: str = "auto", screen: bool = True, soften: float | None = SOFTEN,
-        chunks: int | None = None, settings: Settings | None = None, solver_options: dict | None = None,
-        casadi_options: dict | None = None) -> ClosedLoop:
+        progress: bool = True, method: str = "auto", screen: bool = True, chunks: int | None = None,
+        settings: Settings | None = None) -> ClosedLoop:
     """Closed-loop stochastic MPC on the PCE OCP, over ``runs`` noise realisations.
 
     At each step the OCP of horizon ``N`` is solved from the measured state (transcribed
@@ -225,33 +214,15 @@ def mpc(problem: StochasticLQ, N: int, steps: int, *, runs: int = 1,
     screen : bool
         Try the explicit (unconstrained-optimiser) solution first; it is the exact optimum
         whenever it satisfies the tightened chance constraints (see the module notes), within
-        the margin ``settings.screen_margin``.
-    soften : float or None
-        The exact-penalty weight ``ρ`` of softened steps, in the cost's units per unit of a
-        constraint's output (the softened SOCP adds ``ρ·Σt`` for the slacks ``t`` of the
-        tightened cones).  A step whose OCP is proved infeasible from the measured state
-        applies the first input of the softened SOCP instead (``path`` 2, a row of
-        :attr:`ClosedLoop.softened`) and the run goes on; ``None`` stops the run there (a row
-        of :attr:`ClosedLoop.failures`).  The penalty is exact (the softened optimum is the
-        hard one wherever that exists) once ``ρ`` exceeds the largest multiplier of the
-        tightened cones, the marginal cost of moving a bound by one unit.  The default
-        ``1e4`` leaves two to three orders of magnitude above the multipliers of problems
-        stated in order-one units (measured at the re-solved steps of closed loops: at most
-        4 for ``examples.scalar_noise``, 43 for ``examples.four_tank`` with a binding level
-        bound, 13 for a mass–spring–damper at its position bound), so that at an infeasible
-        step the violation outweighs the cost and the softened input is close to the
-        least-violation one; larger weights only worsen the conditioning of the softened
-        SOCP.  Scale it with the cost for problems whose costs are far from order one.
+        the margin ``settings.mpc.screen_margin``.
     chunks : int, optional
         Number of chunks for an executor (default: 4 per worker, at most ``runs``).
     settings : Settings or dict, optional
         The settings of every OCP solve, as in :func:`stochtp.solve` (Clarabel's for the conic
         re-solves and the softened SOCP, IPOPT's for the NLPs, the retry ladder, the tolerances of
-        the checks, the scaling bands); the defaults when omitted.
-    solver_options, casadi_options : dict, optional
-        Merged into ``settings`` as in :func:`stochtp.solve` (their keys win): the options of the
-        re-solves' solver (Clarabel settings for ``"conic"`` and ``"auto"`` with chance
-        constraints, IPOPT options for the NLPs) / CasADi's.
+        the checks, the scaling bands) and of the closed loop (``settings.mpc``: the screen's margin,
+        the penalty weight ``soften`` of softened steps, ``None`` to stop a run at an infeasible
+        step instead); the defaults when omitted.
 
     Returns
     -------
@@ -274,15 +245,13 @@ def mpc(problem: StochasticLQ, N: int, steps: int, *, runs: int = 1,
     """
     if isinstance(problem, PolynomialOCP):  # the true nonlinear plant: stochtp.mpc.polynomial
         return polynomial_mpc(problem, N, steps, runs=runs, seed=seed, x0=x0, executor=executor, chunks=chunks,
-                              settings=settings, solver_options=solver_options, casadi_options=casadi_options,
-                              progress=progress)
+                              settings=settings, progress=progress)
     t_start = time.perf_counter()
     if not isinstance(problem, StochasticLQ):
         raise ProblemError(f"problem: expected a st.StochasticLQ, got {type(problem).__name__}")
     N = check_horizon(N)
     steps = _count(steps, "steps", "closed-loop steps")
     runs = _count(runs, "runs", "runs")
-    soften = _penalty(soften)
     if not problem.iid:
         raise ProblemError("problem: closed-loop MPC needs i.i.d. noise (w given as distributions), "
                            "got a callable w")
@@ -301,12 +270,8 @@ def mpc(problem: StochasticLQ, N: int, steps: int, *, runs: int = 1,
         problem = problem.replace(x0=x0)
     if not isinstance(method, str) or (method != "auto" and method not in METHODS):
         raise ProblemError(f"method: expected 'auto' or one of {sorted(METHODS)}, got {method!r}")
-    for name, value in (("solver_options", solver_options), ("casadi_options", casadi_options)):
-        if value is not None and not isinstance(value, dict):
-            raise ProblemError(f"{name}: expected a dict of option name (str) -> value, got {value!r}")
-    kind = method if method != "auto" else ("conic" if problem.chance_rows else "riccati")
-    settings = resolve_settings(settings, solver=METHODS[kind].solver, solver_options=solver_options,
-                                casadi_options=casadi_options)
+    settings = resolve_settings(settings)
+    soften = settings.mpc.soften
     if executor is not None and not isinstance(executor, Executor):
         raise ProblemError(f"executor: expected a concurrent.futures.Executor or None, got {type(executor).__name__}")
     if chunks is not None:

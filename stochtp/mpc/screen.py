@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..problem import StochasticLQ
-from ..settings import SCREEN_MARGIN
+from ..settings import DEFAULT_SETTINGS
 
 
 class _ExplicitMap:
@@ -18,13 +18,13 @@ class _ExplicitMap:
     The screen may be of the transcription of the scaled problem (:mod:`stochtp.scaling`): the
     measured state is then divided by ``x_scale`` and the input multiplied by ``u_scale``
     (powers of two, so exactly).  ``problem`` is the problem of that transcription.  ``margin``
-    (``Settings.screen_margin``, :data:`~stochtp.settings.SCREEN_MARGIN`) makes the screen
+    (``Settings.mpc.screen_margin``) makes the screen
     conservative: a state whose optimiser comes within ``margin·max(1, |bound|)`` of a tightened
     bound goes to the OCP.
     """
 
     def __init__(self, screen, problem: StochasticLQ, x_scale: np.ndarray | None = None,
-                 u_scale: np.ndarray | None = None, margin: float = SCREEN_MARGIN):
+                 u_scale: np.ndarray | None = None, margin: float = DEFAULT_SETTINGS.mpc.screen_margin):
         n, m = problem.n, problem.m
         self.x_scale = np.ones(n) if x_scale is None else np.asarray(x_scale, dtype=float)
         self.u_scale = np.ones(m) if u_scale is None else np.asarray(u_scale, dtype=float)

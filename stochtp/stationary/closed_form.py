@@ -10,7 +10,6 @@ import scipy.linalg as sla
 from ..errors import InfeasibleError, ProblemError, SolveError, UnboundedError
 from ..lq import dare, lyapunov
 from ..problem import StochasticLQ
-from ..settings import STATIONARY_CHECK_TOL
 from .result import joint_covariance
 
 
@@ -127,7 +126,7 @@ def riccati_pair(P: StochasticLQ) -> tuple[np.ndarray, np.ndarray]:
     return K, lyapunov(Acl, P.E @ P.noise(0).covariance @ P.E.T)
 
 
-def _violated(P: StochasticLQ, xbar, ubar, K, Sigma, tol=STATIONARY_CHECK_TOL) -> list[str]:
+def _violated(P: StochasticLQ, xbar, ubar, K, Sigma, tol: float) -> list[str]:
     mean = np.concatenate([xbar, ubar])
     cov = joint_covariance(Sigma, K)
     out = []

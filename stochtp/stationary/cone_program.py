@@ -13,7 +13,6 @@ import scipy.sparse as sp
 from ..errors import InfeasibleError, SolveError, UnboundedError
 from ..lq import solve_clarabel
 from ..problem import StochasticLQ
-from ..settings import STATIONARY_LAGS
 
 
 def _noise_factor(P: StochasticLQ) -> np.ndarray:
@@ -25,9 +24,9 @@ def _noise_factor(P: StochasticLQ) -> np.ndarray:
     return P.E @ (V[:, keep] * np.sqrt(ev[keep]))
 
 
-def _lags(Acl: np.ndarray, rel: float = 1e-10, limits: tuple[int, int] = STATIONARY_LAGS) -> int:
+def _lags(Acl: np.ndarray, limits: tuple[int, int], rel: float = 1e-10) -> int:
     """Free lags of the cone program: the tail of ``A - B K_T`` decays to ``rel`` (in variance),
-    within ``limits = (min, max)`` (``Settings.stationary_lags``)."""
+    within ``limits = (min, max)`` (``Settings.stationary.lags``)."""
     lo, hi = limits
     rho = float(max(abs(np.linalg.eigvals(Acl))))
     if rho < 1e-3:

@@ -27,11 +27,11 @@ def _solve_constrained(P: StochasticLQ, KT: np.ndarray, settings, violated: list
     the lag tolerance and the active tolerance of the answer."""
     t0 = time.perf_counter()
     options = resolve_settings(options)
-    min_lags, max_lags = options.stationary_lags
+    min_lags, max_lags = options.stationary.lags
     EL = _noise_factor(P)
     Wc = P.E @ P.noise(0).covariance @ P.E.T
     T = _lags(P.A - P.B @ KT, limits=(min_lags, max_lags))
-    gap_tol = max(options.stationary_lag_tol, 10.0 * float(settings.tol_gap_rel))
+    gap_tol = max(options.stationary.lag_tol, 10.0 * float(settings.tol_gap_rel))
     previous, polished, failure, solves, iterations = None, None, None, 0, 0
     while True:
         try:
@@ -86,11 +86,11 @@ def _solve_constrained(P: StochasticLQ, KT: np.ndarray, settings, violated: list
         Sigma = lyapunov(Acl, Wc)
         stats["polish"] = {"converged": False, "reason": failure}
     stats["solve_s"] = time.perf_counter() - t0
-    return Stationary(P, xbar, ubar, K, Sigma, method="conic", stats=stats, tol=options.stationary_active_tol)
+    return Stationary(P, xbar, ubar, K, Sigma, method="conic", stats=stats, tol=options.stationary.active_tol)
 
 
 def stationary(problem: StochasticLQ | PolynomialOCP, *, settings: Settings | None = None,
-               solver_options: dict | None = None, period: int | None = None, memory: int | None = None,
+               period: int | None = None, memory: int | None = None,
                degree: int | None = None) -> Stationary | PeriodicStationary | PolynomialStationary:
     """The optimal stationary pair of ``problem``, or its optimal ``period``-periodic orbit.
 
@@ -100,17 +100,11 @@ def stationary(problem: StochasticLQ | PolynomialOCP, *, settings: Settings | No
         With i.i.d. noise, or (with ``period``) noise whose law is periodic in ``k``.  A
         :class:`~stochtp.PolynomialOCP` is solved by
         :func:`~stochtp.stationary.polynomial.stationary_polynomial` (its ``memory`` and
-        ``degree``; ``settings`` and ``solver_options`` are then IPOPT's).
+        ``degree``; its options are then the IPOPT options of ``settings``).
     settings : Settings or dict, optional
-        Its field ``clarabel_stationary`` holds the Clarabel settings of the constrained case (by
-        default Clarabel's own, silent); ``stationary_active_tol``, ``stationary_check_tol``,
-        ``stationary_lag_tol`` and ``stationary_lags`` the tolerances and the lag limits; the
-        defaults when omitted.
-    solver_options : dict, optional
-        Clarabel settings for the constrained case, by name (the attributes of
-        ``clarabel.DefaultSettings()``, e.g. ``{"verbose": True}`` or ``{"max_iter": 50}``), merged
-        into ``settings.clarabel_stationary`` (their keys win).  Unknown names raise a
-        :class:`ProblemError`.
+        Its section ``stationary`` holds the Clarabel settings of the constrained case
+        (``Settings(stationary={"clarabel": {"verbose": True}})``; by default Clarabel's own, silent),
+        the tolerances and the lag limits; the defaults when omitted.
     period : int, optional
         The period ``p`` of the noise ``w(k)``: the answer is then the optimal ``p``-periodic
         orbit, a :class:`PeriodicStationary` (see :func:`periodic_stationary`).  The noise must
@@ -134,7 +128,7 @@ def stationary(problem: StochasticLQ | PolynomialOCP, *, settings: Settings | No
     ProblemError
         Non-i.i.d. noise without ``period`` (or noise that is not ``period``-periodic, or a bad
         ``period``), an unstabilisable ``(A, B)``, fluctuation weights that leave a unit-circle
-        mode unobserved (no optimal gain exists), or bad ``solver_options``.
+        mode unobserved (no optimal gain exists), or bad ``settings``.
     InfeasibleError
         No stationary pair satisfies the tightened chance constraints: decided by the data (no
         steady state, or a band narrower than the noise of one step) or by Clarabel's
@@ -173,18 +167,15 @@ def stationary(problem: StochasticLQ | PolynomialOCP, *, settings: Settings | No
     if isinstance(problem, PolynomialOCP):
         if period is not None:
             raise ProblemError(f"period: a PolynomialOCP has i.i.d. noise, no periodic orbit (got {period!r})")
-        return stationary_polynomial(problem, memory, degree, settings, solver_options=solver_options)
+        return stationary_polynomial(problem, memory, degree, settings)
     if memory is not None or degree is not None:
         raise ProblemError("memory/degree: these caps belong to the chaos basis of a PolynomialOCP; a "
                            "StochasticLQ's stationary pair has none")
     if not isinstance(problem, StochasticLQ):
         raise ProblemError(f"problem: expected a st.StochasticLQ, got {type(problem).__name__}")
-    if solver_options is not None and not isinstance(solver_options, dict):
-        raise ProblemError(f"solver_options: expected a dict of Clarabel settings, got "
-                           f"{type(solver_options).__name__}")
     P = problem
-    options = resolve_settings(settings, solver="clarabel_stationary", solver_options=solver_options)
-    settings = clarabel_settings(options.clarabel_stationary, base=None, argname="Settings.clarabel_stationary")
+    options = resolve_settings(settings)
+    settings = clarabel_settings(options.stationary.clarabel, base=None, argname="Settings.stationary['clarabel']")
     if period is not None:
         return periodic_stationary(P, period, settings=options)
     check_stationary_data(P)
@@ -196,10 +187,10 @@ def stationary(problem: StochasticLQ | PolynomialOCP, *, settings: Settings | No
         xbar = ubar = None  # the chance constraints may bound the mean: the cone program decides
     K, Sigma = riccati_pair(P)
     if xbar is not None:
-        violated = _violated(P, xbar, ubar, K, Sigma, tol=options.stationary_check_tol)
+        violated = _violated(P, xbar, ubar, K, Sigma, tol=options.stationary.check_tol)
         if not violated:
             out = Stationary(P, xbar, ubar, K, Sigma, method="riccati",
-                             stats={"status": "closed_form", "iterations": 0}, tol=options.stationary_active_tol)
+                             stats={"status": "closed_form", "iterations": 0}, tol=options.stationary.active_tol)
             out.stats.update(_residuals(P, out))
             if not out.stats["spectral_radius"] < 1:
                 raise SolveError(f"the stationary Riccati gain does not stabilise A - BK (spectral radius "
@@ -215,7 +206,7 @@ def stationary(problem: StochasticLQ | PolynomialOCP, *, settings: Settings | No
         raise SolveError(f"the stationary gain does not stabilise A - BK (spectral radius "
                          f"{res['spectral_radius']:.6g})", status="check_failed", iterations=iters)
     bad = [k for k in ("lyapunov_residual", "steady_state_residual", "chance_violation")
-           if res[k] > options.stationary_check_tol]
+           if res[k] > options.stationary.check_tol]
     if bad:
         raise SolveError(f"the stationary pair ({out.stats['status']}, polish "
                          f"{'converged' if out.stats['polish']['converged'] else 'failed'}) fails the a-posteriori "

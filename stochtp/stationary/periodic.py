@@ -214,7 +214,7 @@ def periodic_stationary(problem: StochasticLQ, period: int, *, settings: Setting
     period : int
         The period ``p ≥ 1``.
     settings : Settings or dict, optional
-        Its fields ``stationary_active_tol`` and ``stationary_check_tol`` are the tolerances of the
+        Its options ``stationary.active_tol`` and ``stationary.check_tol`` are the tolerances of the
         active sides, of the test for a binding constraint and of the a-posteriori check; the
         defaults when omitted.
 
@@ -274,15 +274,15 @@ def periodic_stationary(problem: StochasticLQ, period: int, *, settings: Setting
     Sigma = periodic_lyapunov(Acl, [P.E @ P.noise(j).covariance @ P.E.T for j in range(p)])
     out = PeriodicStationary(P, p, xbar, ubar, K, Sigma,
                              stats={"status": "closed_form", "iterations": 0, "period": p},
-                             tol=options.stationary_active_tol)
+                             tol=options.stationary.active_tol)
     violated = [f"{label} at phase {j}" for j in range(p)
-                for label in _violated(P, xbar[j], ubar[j], K, Sigma[j], tol=options.stationary_check_tol)]
+                for label in _violated(P, xbar[j], ubar[j], K, Sigma[j], tol=options.stationary.check_tol)]
     if violated:
         raise _binding_unsupported("the unconstrained periodic orbit violates the tightened chance "
                                    "constraint(s) " + ", ".join(violated))
     res = _periodic_residuals(P, out)
     out.stats.update(res)
-    bad = [k for k in ("lyapunov_residual", "steady_state_residual") if res[k] > options.stationary_check_tol]
+    bad = [k for k in ("lyapunov_residual", "steady_state_residual") if res[k] > options.stationary.check_tol]
     if bad:
         raise SolveError("the periodic orbit fails the a-posteriori check: "
                          + ", ".join(f"{k} = {res[k]:.3g}" for k in bad), status="check_failed")

@@ -147,8 +147,7 @@ def _check_size(problem: PolynomialOCP, K: int, fraction: float) -> None:
 
 
 def stationary_polynomial(problem: PolynomialOCP, memory: int | None = None, degree: int | None = None,
-                          settings: Settings | None = None, *,
-                          solver_options: dict | None = None) -> PolynomialStationary:
+                          settings: Settings | None = None) -> PolynomialStationary:
     """The optimal stationary chaos of a :class:`~stochtp.PolynomialOCP` at memory ``K``.
 
     One NLP over the coefficients ``(X, U)`` on the memory-``K`` basis: ``X`` is a fixed point of
@@ -167,8 +166,6 @@ def stationary_polynomial(problem: PolynomialOCP, memory: int | None = None, deg
     settings : Settings, optional
         IPOPT options (``ipopt``, ``ipopt_chance``) and CasADi options; IPOPT's ``print_level``
         is 0 unless given.
-    solver_options : dict, optional
-        IPOPT options by name, merged over ``settings.ipopt``.
 
     Returns
     -------
@@ -202,15 +199,13 @@ def stationary_polynomial(problem: PolynomialOCP, memory: int | None = None, deg
                            "PolynomialOCP with memory=K)")
     K = _cap(memory, problem.memory, "memory")
     d = _cap(degree, problem.degree, "degree", MAX_DEGREE)
-    if solver_options is not None and not isinstance(solver_options, dict):
-        raise ProblemError(f"solver_options: expected a dict of IPOPT options, got {type(solver_options).__name__}")
     P = _with_cap(problem, K, d)
 
     import casadi as ca
 
     from ..transcribe.galerkin import GalerkinTranscription
 
-    settings = resolve_settings(settings, solver="ipopt", solver_options=solver_options)
+    settings = resolve_settings(settings)
     t0 = time.perf_counter()
     _check_size(P, K, settings.memory_fraction)
     # horizon K + 1: step K is the first with the full pattern (K, K), the map onto itself

@@ -15,7 +15,7 @@ from ..density import ScalarChaos
 from ..distributions import VectorChaos
 from ..errors import ProblemError, SolveError
 from ..problem import StochasticLQ
-from ..settings import STATIONARY_ACTIVE_TOL
+from ..settings import DEFAULT_SETTINGS
 
 
 @dataclass(frozen=True)
@@ -36,7 +36,7 @@ class _StationaryLaw:
     and :class:`StationaryPhase`)."""
 
     def __init__(self, problem: StochasticLQ, xbar, ubar, K, Sigma, *, method: str, stats: dict,
-                 tol: float = STATIONARY_ACTIVE_TOL):
+                 tol: float = DEFAULT_SETTINGS.stationary.active_tol):
         self.problem = problem
         self.state_mean = np.asarray(xbar, dtype=float).reshape(problem.n)
         self.input_mean = np.asarray(ubar, dtype=float).reshape(problem.m)
@@ -290,7 +290,7 @@ class StationaryPhase(_StationaryLaw):
         As in :class:`Stationary`, for this phase.
     """
 
-    def __init__(self, orbit: PeriodicStationary, phase: int, xbar, ubar, K, Sigma, *, tol: float = STATIONARY_ACTIVE_TOL):
+    def __init__(self, orbit: PeriodicStationary, phase: int, xbar, ubar, K, Sigma, *, tol: float = DEFAULT_SETTINGS.stationary.active_tol):
         super().__init__(orbit.problem, xbar, ubar, K, Sigma, method=orbit.method,
                          stats={"status": "closed_form", "phase": int(phase), "period": orbit.period}, tol=tol)
         self.orbit = orbit
@@ -342,7 +342,7 @@ class PeriodicStationary:
     """
 
     def __init__(self, problem: StochasticLQ, period: int, xbar, ubar, K, Sigma, *, stats: dict,
-                 tol: float = STATIONARY_ACTIVE_TOL):
+                 tol: float = DEFAULT_SETTINGS.stationary.active_tol):
         p, n, m = int(period), problem.n, problem.m
         self.problem = problem
         self.period = p
@@ -426,7 +426,7 @@ class PeriodicStationary:
     @cached_property
     def active(self) -> list[tuple[int, ActiveConstraint]]:
         """``(phase, side)`` of the chance-constraint sides at their bound (within the
-        tolerance ``Settings.stationary_active_tol``)."""
+        tolerance ``Settings.stationary.active_tol``)."""
         return [(ph.phase, a) for ph in self.phases for a in ph.active]
 
     def __repr__(self) -> str:

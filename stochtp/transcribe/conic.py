@@ -46,13 +46,11 @@ class ConicTranscription(CausalQP):
     problem : StochasticLQ
     N : int
     lifting : Lifting, optional
-    solver_options : dict, optional
-        Clarabel settings, merged over ``settings.clarabel`` (their keys win), e.g. ``{"verbose": True}``.
     soft : float, optional
         Exact-penalty weight of softened chance constraints (see the module notes).
     settings : Settings, optional
-        Where the Clarabel settings come from (``clarabel``, by default
-        :data:`~stochtp.lq.DEFAULT_CLARABEL`); the defaults when omitted.
+        Where the Clarabel settings come from (``clarabel``, e.g. ``Settings(clarabel={"verbose": True})``);
+        the defaults when omitted.
 
     Examples
     --------
@@ -64,10 +62,10 @@ class ConicTranscription(CausalQP):
     """
 
     def __init__(self, problem: StochasticLQ, N: int, *, lifting: Lifting | None = None,
-                 solver_options: dict | None = None, soft: float | None = None, settings: Settings | None = None):
+                 soft: float | None = None, settings: Settings | None = None):
         t0 = time.perf_counter()
         super().__init__(problem, N, lifting=lifting)
-        self.settings = resolve_settings(settings, solver="clarabel", solver_options=solver_options)
+        self.settings = resolve_settings(settings)
         self.clarabel = clarabel_settings(self.settings.clarabel, base=None, argname="Settings.clarabel")
         if soft is not None and not (np.isfinite(soft) and soft > 0):
             raise ProblemError(f"soft: expected a positive penalty weight, got {soft!r}")

@@ -384,7 +384,7 @@ class GalerkinTranscription:
     def __init__(self, problem: PolynomialOCP, N: int, settings: Settings | None = None, *, build: bool = True):
         t0 = time.perf_counter()
         self.problem, self.N = problem, N
-        self.settings = resolve_settings(settings, solver="ipopt")
+        self.settings = resolve_settings(settings)
         P = problem
         fam = {("x0", -1, i): g.family for i, g in enumerate(P.x0.germs)}
         fam.update({("theta", -1, i): g.family for i, g in enumerate(P.theta.germs)})
@@ -860,15 +860,13 @@ def _check_initial(problem: PolynomialOCP):
 
 
 def solve_galerkin(problem: PolynomialOCP, N: int, *, method: str = "auto", settings: Settings | None = None,
-                   solver_options: dict | None = None, casadi_options: dict | None = None,
                    warm_start: dict | None = None, guess_from: PolynomialSolution | None = None) -> PolynomialSolution:
     """Solve a :class:`~stochtp.PolynomialOCP` over horizon ``N`` by Galerkin PCE (``st.solve``'s
     path for this problem type); ``guess_from``: another horizon's solution, the starting point
     (:meth:`GalerkinTranscription.guess_from`)."""
     if method not in ("auto", "galerkin"):
         raise ProblemError(f"method: a PolynomialOCP is solved by 'galerkin' (or 'auto'), got {method!r}")
-    settings = resolve_settings(settings, solver="ipopt", solver_options=solver_options,
-                                casadi_options=casadi_options)
+    settings = resolve_settings(settings)
     check_size(problem, N, settings.memory_fraction)
     _check_initial(problem)
     nlp = GalerkinTranscription(problem, N, settings=settings)

@@ -21,7 +21,7 @@ The variables are stored step by step, ``[ū(k), K(k), x̄(k+1), Σ(k+1)]`` (upp
 so the KKT matrix is banded; one step is a CasADi SX function mapped over the horizon, and so
 are its gradient, Jacobian and Lagrangian Hessian, which are handed to IPOPT written out
 (:meth:`MomentTranscription._derivatives`), so building and every iteration cost little even
-at N = 1000 (``casadi_options={"expand": True}`` instead expands the whole NLP to SX and lets
+at N = 1000 (``Settings(casadi={"expand": True})`` instead expands the whole NLP to SX and lets
 CasADi differentiate it).  The initial guess is the
 unconstrained optimum where it keeps the covariance moderate, else a stabilising DARE gain of
 the fluctuation cost: from ``K = 0`` an unstable ``A`` makes ``Σ`` overflow at long horizons.
@@ -62,14 +62,10 @@ class MomentTranscription:
     problem : StochasticLQ
     N : int
     lifting : Lifting, optional
-    ipopt_options : dict, optional
-        IPOPT options, merged over ``settings.ipopt`` (their keys win).
-    casadi_options : dict, optional
-        CasADi ``nlpsol`` options, merged over ``settings.casadi`` (which is applied over
-        ``print_time=False``, ``expand=False``).
     settings : Settings, optional
         Where the IPOPT options (``ipopt``, and ``ipopt_chance`` with chance constraints or
-        fluctuations) and the CasADi options (``casadi``) come from; the defaults when omitted.
+        fluctuations) and the CasADi options (``casadi``, applied over ``print_time=False``,
+        ``expand=False``) come from; the defaults when omitted.
     std_variables : bool
         Write each chance constraint with a std variable ``σ ≥ 0`` (``V ≤ σ²``,
         ``lower ≤ E y − λσ``, ``E y + λσ ≤ upper``) instead of the squared form
@@ -90,12 +86,10 @@ class MomentTranscription:
     """
 
     def __init__(self, problem: StochasticLQ, N: int, *, lifting: Lifting | None = None,
-                 ipopt_options: dict | None = None, casadi_options: dict | None = None,
                  std_variables: bool = False, settings: Settings | None = None):
         t0 = time.perf_counter()
         self.std_variables = std_variables
-        self.settings = resolve_settings(settings, solver="ipopt", solver_options=ipopt_options,
-                                         casadi_options=casadi_options)
+        self.settings = resolve_settings(settings)
         self._fallback: MomentTranscription | None = None
         self.problem, self.N = problem, N
         self.lifting = lifting if lifting is not None else lift(problem, N)
@@ -569,7 +563,7 @@ class MomentTranscription:
             return out, st, residual
 
         def optimal(residual) -> bool:  # IPOPT's success and the gain check: else the next start
-            return residual is not None and residual <= self.settings.gain_tol
+            return residual is not None and residual <= self.settings.check.gain_tol
 
         t0 = time.perf_counter()
         out, st, residual = run(args, start)

@@ -74,22 +74,16 @@ class PCETranscription(CausalQP):
     ----------
     problem : StochasticLQ
     N : int
-    ipopt_options : dict, optional
-        IPOPT options, merged over ``settings.ipopt`` (their keys win).
-    casadi_options : dict, optional
-        CasADi ``nlpsol`` plugin options, merged over ``settings.casadi``.
     settings : Settings, optional
         Where the IPOPT options (``ipopt``, and ``ipopt_chance`` with chance constraints) and the
         CasADi options (``casadi``) come from; the defaults when omitted.
     """
 
     def __init__(self, problem: StochasticLQ, N: int, *, lifting: Lifting | None = None,
-                 ipopt_options: dict | None = None, casadi_options: dict | None = None,
                  settings: Settings | None = None):
         t0 = time.perf_counter()
         super().__init__(problem, N, lifting=lifting)
-        self.settings = resolve_settings(settings, solver="ipopt", solver_options=ipopt_options,
-                                         casadi_options=casadi_options)
+        self.settings = resolve_settings(settings)
         self._build_solver(self.settings)
         self.build_s = time.perf_counter() - t0
 

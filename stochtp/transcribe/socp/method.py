@@ -42,22 +42,22 @@ def solve_ipm(problem: StochasticLQ, N: int, lifting: Lifting | None = None, *, 
 
     The status is the iteration's (``"Solved"``, ``"PrimalInfeasible"``, ``"MaxIterations"``,
     ``"NumericalError"``, ``"InsufficientProgress"``, ``"TimeLimit"``, or ``"TooLarge"`` where its arrays
-    would take more than ``settings.structured["ipm_max_bytes"]``); a ``"PrimalInfeasible"`` answer
+    would take more than ``settings.ipm.max_bytes``); a ``"PrimalInfeasible"`` answer
     carries the certificate of :meth:`~stochtp.transcribe.conic.ConicTranscription.certificate`, or
     ``None`` when its Farkas vector does not pass that check.
     """
     from ..riccati import cost_magnitude  # (the closed form's cost, O(N·n³))
 
     t0 = time.perf_counter()
-    if ipm_bytes(problem, N) > resolve_settings(settings).structured["ipm_max_bytes"]:
+    options = resolve_settings(settings).ipm
+    if ipm_bytes(problem, N) > options.max_bytes:
         return RawSolution(X=None, U=None, status="TooLarge", iterations=0, solve_s=0.0, build_s=0.0)
     lifting = lifting if lifting is not None else lift(problem, N)
     d = SOCPData(problem, N, lifting, x0_mean=x0_mean, cost_scale=cost_magnitude(problem, N, lifting, x0_mean))
     build_s = time.perf_counter() - t0
-    options = resolve_settings(settings).structured
-    limit = options["max_seconds"]
-    ipm_settings = IPMSettings(max_seconds=float(limit) if np.isfinite(limit) else None,
-                               window_tol=float(options["ipm_window_tol"]))
+    limit = options.max_seconds
+    ipm_settings = IPMSettings(max_iter=options.max_iter, tol_feas=options.tol_feas, tol_gap=options.tol_gap,
+                               max_seconds=limit if np.isfinite(limit) else None, window_tol=options.window_tol)
     from ..structured import _blas_controller
 
     # BLAS on one thread: the Schur complement's factorisation and the Riccati passes' small products,
