@@ -10,9 +10,8 @@ problem once (numba's cache loaded), on fresh problem objects, ``--repeats`` tim
 first run takes over ``--repeat-below`` seconds or does not solve), and the median time is kept.
 
 Every call has a wall-time limit ``--time-limit`` (seconds) through ``st.Settings``: Clarabel's
-``time_limit`` (each run of the conic path's ladder), ``structured["max_seconds"]``, IPOPT's
-``max_wall_time`` (``auto``'s moment attempt) and, where ``st.Settings`` has it, ``time_limit`` for the
-whole call.  The worker itself is stopped when a call overruns its limits (``outcome = timeout``), and a
+``time_limit`` (each run of the conic path's ladder), ``structured.max_seconds``, ``ipm.max_seconds``,
+IPOPT's ``max_wall_time`` (``auto``'s moment attempt) and ``time_limit`` for the whole call.  The worker itself is stopped when a call overruns its limits (``outcome = timeout``), and a
 new one takes the next call.  ``conic`` is ``skipped`` where its predicted time
 (:func:`stochtp.solve.conic_seconds`) exceeds ``--budget``.
 
@@ -57,8 +56,8 @@ sys.path.insert(0, str(ROOT.parent / "tests"))
 
 METHODS = ("conic", "ipm", "structured", "auto", "riccati", "ipm_exact")
 #: Benchmark variants of a method: ``ipm_exact`` is ``ipm`` with exact Newton steps (the whole Schur
-#: complement, ``Settings.structured["ipm_window_tol"] = 0``), against its windowed default.
-VARIANTS = {"ipm_exact": ("ipm", {"ipm_window_tol": 0.0})}
+#: complement, ``Settings.ipm.window_tol = 0``), against its windowed default.
+VARIANTS = {"ipm_exact": ("ipm", {"ipm": {"window_tol": 0.0}})}
 #: Single methods that solve the constrained problem: the fastest of them is what ``auto`` is held to.
 SINGLE = ("conic", "ipm", "structured")
 #: Relative cost difference to conic's above which a solution counts as wrong.
@@ -69,19 +68,17 @@ COST_RTOL = 1e-7
 
 def _settings(st, method: str, limit: float):
     """``st.Settings`` with every wall-time limit the method has set to ``limit`` seconds."""
-    fields = {}
     method, extra = VARIANTS.get(method, (method, {}))
-    if extra:
-        fields["structured"] = dict(extra)
+    fields = {name: dict(options) for name, options in extra.items()}
     if method in ("conic", "auto"):
         fields["clarabel"] = {"time_limit": float(limit)}
-    if method in ("structured", "ipm", "auto"):
-        fields["structured"] = {**fields.get("structured", {}), "max_seconds": float(limit)}
+    for section in ("structured", "ipm"):
+        if method in (section, "auto"):
+            fields[section] = {**fields.get(section, {}), "max_seconds": float(limit)}
     if method == "auto":
         fields["ipopt"] = {"max_wall_time": float(limit)}
-    if "time_limit" in getattr(st.Settings, "__dataclass_fields__", {}):
-        fields["time_limit"] = float(limit)
-    return st.Settings(**fields) if fields else None
+    fields["time_limit"] = float(limit)
+    return st.Settings(**fields)
 
 
 def _attempts(sol_or_exc) -> list[dict]:

@@ -4,7 +4,7 @@ Problems: the CSTR with its variance penalty and a chance constraint on x_B (the
 Example 3 with ``P[x_B ≥ −0.3] ≥ 0.8``), the paper's Example 1 and the mass-spring-damper of
 ``tests/helpers/problems.py``.  Each horizon is solved cold (a fresh problem object) three times per
 method (once where a run takes over 20 s) and the median is kept.  Also fits the conic path's
-time against its number of cone rows, ``a · rows^p`` (``stochtp.solve.CONIC_TIME``).
+time against its number of cone rows, ``a · rows^p`` (``Settings.auto.conic_time``).
 
 Writes ``results/long.csv`` and ``results/long_fit.csv``.
 

@@ -48,10 +48,10 @@ NLP_LIMIT = {"max_wall_time": 60.0}
 
 
 def run(problem, N, method):
-    options = NLP_LIMIT if method in ("pce", "moment") else None
+    settings = st.Settings(ipopt=NLP_LIMIT) if method in ("pce", "moment") else None
     t0 = time.perf_counter()
     try:
-        sol = st.solve(problem.replace(), N, method=method, solver_options=options)
+        sol = st.solve(problem.replace(), N, method=method, settings=settings)
         return "solved", sol.cost, time.perf_counter() - t0, ""
     except st.InfeasibleError as exc:
         return "infeasible", np.nan, time.perf_counter() - t0, exc.status

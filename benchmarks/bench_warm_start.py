@@ -60,7 +60,7 @@ def splice(sol: st.Solution, N: int) -> tuple[np.ndarray, np.ndarray]:
 def warm_start(P: st.StochasticLQ, N: int, X: np.ndarray, U: np.ndarray, options) -> dict:
     """The start as the decision vector of the NLP st.solve runs (on the scaled problem)."""
     sc = problem_scaling(P)
-    nlp, _ = compiled(P if sc.identity else sc.problem, N, options, None, kind="pce")
+    nlp, _ = compiled(P if sc.identity else sc.problem, N, kind="pce", settings=st.Settings(ipopt=options or {}))
     z = nlp.decision_vector(X / sc.x[None, :, None], U / sc.u[None, :, None])
     return {"x": z, "lam_g": np.zeros(nlp.lbg.size), "lam_x": np.zeros(nlp.nz)}
 
@@ -75,7 +75,7 @@ def main() -> None:
                 ws = None if options is None else warm_start(P, N, X, U, options or None)
                 t0 = time.perf_counter()
                 try:
-                    sol = st.solve(P, N, method="pce", solver_options=options or None, warm_start=ws)
+                    sol = st.solve(P, N, method="pce", settings=st.Settings(ipopt=options or {}), warm_start=ws)
                     out = {"iterations": sol.stats["iterations"], "solve_s": sol.stats["solve_s"],
                            "cost": sol.cost, "status": sol.status}
                 except st.SolveError as exc:  # recorded: a start can also mislead IPOPT

@@ -259,7 +259,7 @@ def long_page(results: Path, plots: Plots) -> str:
     if have(results, ["long_fit.csv"]):
         fit = pd.read_csv(results / "long_fit.csv")
         lines += ["## The conic path's time against its size", "",
-                  "A fit `seconds ≈ a · rows^p` over the solved conic runs (`stochtp.solve.CONIC_TIME` holds the "
+                  "A fit `seconds ≈ a · rows^p` over the solved conic runs (`Settings.auto.conic_time` holds the "
                   "constants `auto` uses to predict the conic path's time):", "",
                   table(fit, {"a": lambda v: fmt(v, 3), "p": lambda v: fmt(v, 3)}), ""]
     return "\n".join(lines)
@@ -495,7 +495,7 @@ FASTPATH_INTRO = (
     "*certified* an infeasible one when it raised `InfeasibleError`. Each call has a wall-time limit; the "
     "ratios are to the Riccati solve of the same problem without its chance constraints and to the fastest "
     "single method (`conic`, `ipm` or `structured`, solved) on that member. `ipm_exact` is `ipm` with exact "
-    "Newton steps (its whole Schur complement, `Settings.structured[\"ipm_window_tol\"] = 0`), against the "
+    "Newton steps (its whole Schur complement, `Settings.ipm.window_tol = 0`), against the "
     "windowed default whose dropped terms the refinement makes up for. On the medium members the conic rows "
     "come from a separate run of the same day (60 s limit, a more loaded machine), the others' from one run; on "
     "the n = 10, N = 400 members the conic path is not run (its predicted time is hours) and the cost errors "

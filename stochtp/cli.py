@@ -69,6 +69,7 @@ def _sweep_command(args) -> int:
             executor = ProcessPoolExecutor(args.workers) if args.workers > 1 else None
         try:
             sw = sweep(spec.problem, spec.horizons, method=spec.method, grid=spec.grid or None, store=args.out,
+                       settings=spec.settings,
                        executor=executor, progress=not args.no_progress, errors=args.errors,
                        retry_failed=not args.keep_failed)
         finally:

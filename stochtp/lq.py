@@ -24,7 +24,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from ._kernels import closed_loop_covariances, weighted_riccati
-from .settings import DEFAULT_CLARABEL, check_clarabel_options
+from .settings import DEFAULT_CLARABEL, check_clarabel_settings
 
 if TYPE_CHECKING:
     import clarabel
@@ -214,7 +214,7 @@ def clarabel_settings(options: Mapping[str, Any] | None, *, base: Mapping[str, A
     Raises :class:`~stochtp.ProblemError` naming ``argname`` and an unknown key (with the close
     matches among Clarabel's settings), or a value Clarabel refuses.
     """
-    return check_clarabel_options({**(base or {}), **(options or {})}, argname)
+    return check_clarabel_settings({**(base or {}), **(options or {})}, argname)
 
 
 @dataclass(frozen=True)

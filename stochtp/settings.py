@@ -45,8 +45,8 @@ from .ipopt_options import IPOPT_OPTIONS
 
 __all__ = ["Settings", "DEFAULT_SETTINGS", "METHOD_NAMES", "SECTIONS", "resolve_settings", "IPMOptions",
            "StructuredOptions", "AutoOptions", "CheckOptions", "ScalingOptions", "StationaryOptions",
-           "MPCOptions", "DissipativityOptions", "check_ipopt_options", "check_casadi_options",
-           "check_clarabel_options", "clarabel_names", "DEFAULT_IPOPT", "TIGHT_IPOPT", "DEFAULT_CLARABEL"]
+           "MPCOptions", "DissipativityOptions", "check_ipopt_names", "check_casadi_names",
+           "check_clarabel_settings", "clarabel_names", "DEFAULT_IPOPT", "TIGHT_IPOPT", "DEFAULT_CLARABEL"]
 
 #: IPOPT options every NLP starts from: silent.
 DEFAULT_IPOPT = {"print_level": 0, "sb": "yes"}
@@ -114,16 +114,16 @@ def _quiet_stdout():
         os.close(saved)
 
 
-def check_ipopt_options(options: Mapping[str, Any], argname: str) -> None:
+def check_ipopt_names(options: Mapping[str, Any], argname: str) -> None:
     """Raise :class:`~stochtp.ProblemError` naming ``argname`` and the first name of ``options`` that
     is not an IPOPT option (with the close matches); values are left to IPOPT.
 
     Examples
     --------
-    >>> from stochtp.settings import check_ipopt_options
-    >>> check_ipopt_options({"tol": 1e-8, "print_level": 0}, "Settings.ipopt")
+    >>> from stochtp.settings import check_ipopt_names
+    >>> check_ipopt_names({"tol": 1e-8, "print_level": 0}, "Settings.ipopt")
     >>> try:
-    ...     check_ipopt_options({"linear_solvr": "mumps"}, "Settings.ipopt")
+    ...     check_ipopt_names({"linear_solvr": "mumps"}, "Settings.ipopt")
     ... except ValueError as exc:
     ...     print(str(exc).split(" (")[0])
     Settings.ipopt: 'linear_solvr' is not an IPOPT option; did you mean 'linear_solver'?
@@ -151,7 +151,7 @@ def _casadi_names() -> frozenset[str]:
     return frozenset(re.findall(r'^> "([A-Za-z_][A-Za-z0-9_]*)"', out.getvalue(), flags=re.M))
 
 
-def check_casadi_options(options: Mapping[str, Any], argname: str) -> None:
+def check_casadi_names(options: Mapping[str, Any], argname: str) -> None:
     """Raise :class:`~stochtp.ProblemError` naming ``argname`` and an option that CasADi's ``nlpsol``
     does not have (with the close matches), or ``"ipopt"``, whose options belong in
     :attr:`Settings.ipopt`."""
@@ -176,7 +176,7 @@ def clarabel_names() -> frozenset[str]:
     return frozenset(a for a in dir(clarabel.DefaultSettings()) if not a.startswith("_") and a != "default")
 
 
-def check_clarabel_options(options: Mapping[str, Any], argname: str):
+def check_clarabel_settings(options: Mapping[str, Any], argname: str):
     """``clarabel.DefaultSettings()`` with ``options`` set on it.
 
     Raises :class:`~stochtp.ProblemError` naming ``argname`` and an unknown key (with the close
@@ -278,13 +278,13 @@ def _options(value, name: str) -> dict:
 
 def _ipopt(value, name):
     value = _options(value, name)
-    check_ipopt_options(value, name)
+    check_ipopt_names(value, name)
     return MappingProxyType(value)
 
 
 def _casadi(value, name):
     value = _options(value, name)
-    check_casadi_options(value, name)
+    check_casadi_names(value, name)
     return MappingProxyType(value)
 
 
@@ -296,7 +296,7 @@ def _clarabel(*defaults: Mapping) -> Check:
     def check(value, name):
         value = _options(value, name)
         if _freeze(value) not in known:
-            check_clarabel_options(value, name)
+            check_clarabel_settings(value, name)
         return MappingProxyType(value)
     return check
 

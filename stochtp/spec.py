@@ -35,7 +35,7 @@ import tomllib
 from .distributions import MultivariateNormal
 from .errors import ProblemError
 from .problem import NAME_ALIASES, ROW_KEYS, Chance, StochasticLQ, Variance, distributions_of
-from .settings import METHOD_NAMES
+from .settings import METHOD_NAMES, Settings
 
 __all__ = ["load_spec", "parse_spec", "SweepSpec", "SpecError", "GRID_PARAMETERS",
            "with_parameters", "grid_points"]
@@ -145,6 +145,8 @@ class SweepSpec:
         ``name -> list of values`` (``gamma``, ``prob``), in file order.
     method : str
     path : str
+    settings : Settings
+        The file's ``[settings]`` table (its sections as ``[settings.ipm]``, ...); the defaults without one.
     """
 
     problem: StochasticLQ
@@ -153,6 +155,7 @@ class SweepSpec:
     method: str = "auto"
     path: str = "<spec>"
     lines: dict[str, int] = field(default_factory=dict, repr=False)
+    settings: Settings = field(default_factory=Settings)
 
     def error(self, key: str, message: str) -> SpecError:
         """A :class:`SpecError` at the line of ``key`` (``"sweep.method"``), for checks made later."""
@@ -279,7 +282,7 @@ def parse_spec(text: str, path: str = "<spec>") -> SweepSpec:
         label = label if label is not None else ".".join(p for p in (table, key) if p)
         raise SpecError(message, path=path, line=lines.line(table, index, key), key=label)
 
-    known = {*_SECTIONS, *_ARRAYS}
+    known = {*_SECTIONS, *_ARRAYS, "settings"}
     for name, value in data.items():
         if name not in known:
             fail(f"unknown section or key; expected the sections {sorted(known)}",
@@ -414,7 +417,28 @@ def parse_spec(text: str, path: str = "<spec>") -> SweepSpec:
                 fail(_message_tail(str(exc), name), "sweep", 0, name)
         grid[name] = [float(v) for v in values]
     where = {f"{t}.{k}": line for (t, i, k), line in lines.keys.items() if i == 0 and t in _SECTIONS}
-    return SweepSpec(problem, list(horizons), grid, method, path, where)
+    return SweepSpec(problem, list(horizons), grid, method, path, where, settings=_settings(data, lines, fail))
+
+
+def _settings(data: Mapping, lines: _Lines, fail) -> Settings:
+    """The ``[settings]`` table as a :class:`~stochtp.Settings`: its keys are the fields, a section is a
+    sub-table (``[settings.ipm]``) or an inline table; an error names the line of the key it is about."""
+    table = data.get("settings", {})
+    if not isinstance(table, dict):
+        fail(f"expected a table [settings], got {type(table).__name__}", key="settings", label="settings")
+    try:
+        return Settings(**table)
+    except ProblemError as exc:
+        m = re.match(r"Settings(?:\.(\w+))?(?:\['(\w+)'\])?", str(exc))
+        field_name, option = (m.group(1), m.group(2)) if m else (None, None)
+        if field_name is None:  # an unknown field: the first key of the table that is not one
+            field_name = next((k for k in table if k not in Settings.__dataclass_fields__), None)
+        if option is not None and lines.line(f"settings.{field_name}", 0, option) is not None:
+            table_name, key, label = f"settings.{field_name}", option, f"settings.{field_name}.{option}"
+        else:
+            table_name, key = "settings", field_name
+            label = ".".join(p for p in ("settings", field_name, option) if p)
+        fail(str(exc), table_name, 0, key, label=label)
 
 
 def load_spec(path: str | Path) -> SweepSpec:

@@ -4,6 +4,7 @@ unknown names are refused with the close matches before any solver runs."""
 
 import dataclasses
 import importlib
+import math
 import pickle
 from pathlib import Path
 from types import SimpleNamespace
@@ -86,11 +87,11 @@ def test_every_option_is_declared_once_and_documented_from_its_declaration(cls):
         assert f"   settings.{cls.__name__}\n" in api
 
 
-def test_the_default_solver_options_are_valid_for_the_installed_solvers():
+def test_the_default_solver_settings_are_valid_for_the_installed_solvers():
     # Settings() does not ask Clarabel or IPOPT about its own defaults (nothing is imported for it):
     # they are checked here
     from stochtp.lq import clarabel_settings
-    from stochtp.settings import check_ipopt_options, clarabel_names
+    from stochtp.settings import check_ipopt_names, clarabel_names
 
     s = st.Settings()
     for name, options in (("clarabel", s.clarabel), ("stationary", s.stationary.clarabel)):
@@ -99,8 +100,8 @@ def test_the_default_solver_options_are_valid_for_the_installed_solvers():
     for i, step in enumerate(s.conic_retries):
         clarabel_settings(step, base=None, argname=f"conic_retries[{i}]")
     for name in ("ipopt", "ipopt_chance"):
-        check_ipopt_options(getattr(s, name), name)
-    settings_module.check_casadi_options(s.casadi, "casadi")
+        check_ipopt_names(getattr(s, name), name)
+    settings_module.check_casadi_names(s.casadi, "casadi")
 
 
 def test_a_changed_value_of_a_default_key_is_still_checked():
@@ -605,3 +606,97 @@ def test_the_stationary_lags_are_the_settings_ones(monkeypatch):
     assert lags(lags=(24, 192)) == [24, 48, 96, 192]
     assert lags(lags=(24, 192), lag_tol=1e-3) == [24, 48]
     assert lags(lags=(24, 60)) == [24, 48, 60]
+
+
+# --- the sections reach the code that reads them -------------------------------------------------
+
+def test_the_ipm_options_reach_the_ipm(scalar_noise):
+    with pytest.raises(st.SolveError) as info:
+        st.solve(scalar_noise, 12, method="ipm", settings=st.Settings(ipm={"max_iter": 1}))
+    assert info.value.status == "MaxIterations" and info.value.attempts[-1].iterations == 1
+    assert st.solve(scalar_noise, 12, method="ipm").stats["iterations"] > 1
+
+
+def test_mpc_soften_none_stops_a_run_at_an_infeasible_step():
+    # starts beyond the bound x ≤ 2: softened by default, stopped with Settings(mpc={"soften": None})
+    kw = dict(runs=4, seed=7, x0=[st.Uniform(1.0, 2.6)], progress=False)
+    softened = st.mpc(st.examples.scalar_noise(), 6, 4, **kw)
+    stopped = st.mpc(st.examples.scalar_noise(), 6, 4, settings=st.Settings(mpc={"soften": None}), **kw)
+    assert softened.failures.empty and len(softened.softened) >= 1 and softened.stats["soften"] == 1e4
+    assert len(stopped.failures) >= 1 and stopped.softened.empty and stopped.stats["soften"] is None
+    cheap = st.mpc(st.examples.scalar_noise(), 6, 4, settings=st.Settings(mpc={"soften": 10.0}), **kw)
+    assert cheap.stats["soften"] == 10.0
+
+
+def test_the_dissipativity_options_are_honoured():
+    # the unstable mode λ = 2 is seen only through Q's eigenvalue 1e-3: a tolerance above it hides it
+    p = st.StochasticLQ(np.diag([2.0, 0.5]), np.eye(2), x0=[st.Normal(0, 1)] * 2, w=[st.Normal(0, 0.1)] * 2,
+                        Q=np.diag([1e-3, 1.0]), R=np.eye(2))
+    assert st.dissipativity(p).strict
+    blind = st.dissipativity(p, settings=st.Settings(dissipativity={"tol": 1e-2}))
+    assert not blind.strict and "λ = 2" in blind.reason
+    # the CSTR (Q = 0) is strict through a Lyapunov term keeping alpha_fraction of the largest α
+    cstr = st.examples.cstr()
+    full, third = (st.dissipativity(cstr, settings={"dissipativity": {"alpha_fraction": f}}).alpha for f in (0.9, 0.3))
+    assert full == pytest.approx(st.dissipativity(cstr).alpha) and third < 0.5 * full
+
+
+def _toml(table: dict, prefix: str = "settings") -> str:
+    """``table`` as TOML text: its plain values under ``[prefix]``, its sub-tables as ``[prefix.name]``."""
+    def value(v):
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, str):
+            return f'"{v}"'
+        if isinstance(v, float) and math.isinf(v):
+            return "inf"
+        if isinstance(v, (list, tuple)):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        if isinstance(v, dict):
+            return "{" + ", ".join(f"{k} = {value(x)}" for k, x in v.items()) + "}"
+        return repr(v)
+    plain = {k: v for k, v in table.items() if not (isinstance(v, dict) and k in SECTIONS) and v is not None}
+    out = [f"[{prefix}]", *(f"{k} = {value(v)}" for k, v in plain.items())]
+    for name, sub in table.items():
+        if isinstance(sub, dict) and name in SECTIONS:
+            out += ["", f"[{prefix}.{name}]", *(f"{k} = {value(v)}" for k, v in sub.items() if v is not None)]
+    return "\n".join(out) + "\n"
+
+
+SPEC = """
+[system]
+A = 2.0
+B = 1.0
+x0 = [{ dist = "normal", mean = 0.0, std = 0.5 }]
+w = [{ dist = "normal", mean = 0.0, std = 0.5 }]
+
+[cost]
+R = 1.0
+
+[sweep]
+horizons = [4]
+"""
+
+
+def test_the_settings_tables_of_a_spec_file_round_trip():
+    from stochtp.spec import parse_spec
+
+    assert parse_spec(SPEC).settings == DEFAULT_SETTINGS
+    s = st.Settings(time_limit=60.0, clarabel={"max_iter": 400}, conic_retries=({"tol_feas": 1e-7},),
+                    ipm={"max_iter": 50, "max_seconds": math.inf}, auto={"ipm_time": (1e-7, 1e-6, 0.1)},
+                    stationary={"clarabel": {"max_iter": 5}, "lags": (4, 8)}, structured={"line_search": True})
+    text = SPEC + "\n" + _toml(s.as_dict())
+    assert "[settings.ipm]" in text and "[settings.auto]" in text
+    assert parse_spec(text).settings == s
+    # the changed options alone give the same settings
+    assert parse_spec(SPEC + "\n" + _toml(s.changed())).settings == s
+    # an error names the file's line of the key
+    bad = SPEC + "\n[settings]\ntime_limit = 5.0\n\n[settings.ipm]\nmax_iter = 0\n"
+    line = bad.splitlines().index("max_iter = 0") + 1
+    with pytest.raises(st.ProblemError, match=rf"^<spec>:{line}: settings.ipm.max_iter: Settings.ipm\['max_iter'\]: "
+                                              r"expected an integer ≥ 1, got 0"):
+        parse_spec(bad)
+    with pytest.raises(st.ProblemError, match=r"settings.chek: Settings: unknown field 'chek'; did you mean 'check'"):
+        parse_spec(SPEC + "\n[settings.chek]\nrtol = 1e-6\n")
+    with pytest.raises(st.ProblemError, match=r"Settings.auto: unknown option 'conic'"):
+        parse_spec(SPEC + "\n[settings]\nauto = { conic = 1.0 }\n")

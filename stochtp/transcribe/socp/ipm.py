@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ...settings import DEFAULT_SETTINGS
 from .data import SOCPData
 from .kkt import KKT
 
@@ -27,13 +28,14 @@ __all__ = ["IPMResult", "solve_socp", "IPMSettings"]
 
 @dataclass(frozen=True)
 class IPMSettings:
-    """The knobs of :func:`solve_socp`.
+    """The knobs of :func:`solve_socp`: those a user may tune are :class:`~stochtp.settings.IPMOptions`
+    (``Settings.ipm``, their defaults here), the rest are the iteration's own.
 
     Attributes
     ----------
     max_iter : int
     tol_feas, tol_gap : float
-        Relative primal/dual residual and duality gap of the stopping test (Clarabel's defaults).
+        Relative primal/dual residual and duality gap of the stopping test.
     tol_infeas : float
         ``‖A'z‖ ≤ tol_infeas · (−b'z)`` (normalised) declares primal infeasibility.
     step_fraction : float
@@ -43,25 +45,25 @@ class IPMSettings:
     refine_tol : float
         Refinement stops once the KKT residual is below this fraction of the right-hand side.
     window_tol : float
-        The window of the Schur complement (:class:`~.kkt.KKT`): ``1e-7`` drops the terms of outputs the
-        closed loop has forgotten to that fraction, which the refinement makes up for; ``0`` keeps them all
-        (exact Newton steps, at the cost of a dense Schur complement).
+        The window of the Schur complement (:class:`~.kkt.KKT`): drops the terms of outputs the closed loop
+        has forgotten to that fraction, which the refinement makes up for; ``0`` keeps them all (exact
+        Newton steps, at the cost of a dense Schur complement).
     almost_factor : float
         Where the iteration stops short (a numerical error, no progress, the iteration limit), its best
         iterate is returned as ``"AlmostSolved"`` if it meets the stopping test's tolerances times this.
     max_seconds : float or None
     """
 
-    max_iter: int = 100
-    tol_feas: float = 1e-8
-    tol_gap: float = 1e-8
+    max_iter: int = DEFAULT_SETTINGS.ipm.max_iter
+    tol_feas: float = DEFAULT_SETTINGS.ipm.tol_feas
+    tol_gap: float = DEFAULT_SETTINGS.ipm.tol_gap
     tol_infeas: float = 1e-8
     step_fraction: float = 0.99
     max_seconds: float | None = None
     refine_steps: int = 3
     refine_tol: float = 1e-11
     almost_factor: float = 100.0
-    window_tol: float = 1e-7
+    window_tol: float = DEFAULT_SETTINGS.ipm.window_tol
 
 
 @dataclass
