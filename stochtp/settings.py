@@ -5,18 +5,18 @@
 limit and memory share and the options of the solvers (IPOPT, CasADi's ``nlpsol``, Clarabel and the
 conic path's retry ladder); the rest is in typed sections, one per part of the package:
 
-=================  ==========================  ============================================
-field              section                     what it tunes
-=================  ==========================  ============================================
-``ipm``            :class:`IPMOptions`         ``method="ipm"``, the structured conic IPM
-``structured``     :class:`StructuredOptions`  ``method="structured"``, the reduced IPM
-``auto``           :class:`AutoOptions`        which method ``auto`` tries first, its budgets
-``check``          :class:`CheckOptions`       the a-posteriori check and the data checks
-``scaling``        :class:`ScalingOptions`     the bands of the numerical scaling
-``stationary``     :class:`StationaryOptions`  ``st.stationary``
-``mpc``            :class:`MPCOptions`         ``st.mpc``: its screen, its softened steps
+=================  =============================  ==============================================
+field              section                        what it tunes
+=================  =============================  ==============================================
+``ipm``            :class:`IPMOptions`            ``method="ipm"``, the structured conic IPM
+``structured``     :class:`StructuredOptions`     ``method="structured"``, the reduced IPM
+``auto``           :class:`AutoOptions`           which method ``auto`` tries first, its budgets
+``check``          :class:`CheckOptions`          the a-posteriori check and the data checks
+``scaling``        :class:`ScalingOptions`        the bands of the numerical scaling
+``stationary``     :class:`StationaryOptions`     ``st.stationary``
+``mpc``            :class:`MPCOptions`            ``st.mpc``: its screen, its softened steps
 ``dissipativity``  :class:`DissipativityOptions`  ``st.dissipativity``
-=================  ==========================  ============================================
+=================  =============================  ==============================================
 
 Each option is declared once, as a field of its section (its default, its meaning and its check);
 the sections' docstrings are written from those declarations.  Unknown names and values of the wrong
