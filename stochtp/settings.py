@@ -213,7 +213,6 @@ def _real(value, name: str, what: str, ok) -> float:
 def _number(what: str, ok) -> Check:
     def check(value, name):
         return _real(value, name, what, ok)
-    check.what = what
     return check
 
 
