@@ -13,7 +13,7 @@ enter it as linear terms, so its outputs are ``ȳ = ȳ₀ − G ŝ`` with ``ŝ_i
 
 The Jacobian ``H = ∂v/∂ν`` has the closed form of :func:`variance_jacobian`.  Both ``G`` and ``H`` are
 truncated where the closed loop has forgotten an output (:func:`memory_steps`;
-:attr:`~stochtp.transcribe.structured.StructuredOptions.forgotten`, ``H``'s columns at its square root,
+:attr:`~stochtp.transcribe.structured.StructuredTuning.forgotten`, ``H``'s columns at its square root,
 its terms being products of two propagations), so that they are band matrices
 (:class:`~stochtp.transcribe.structured.linalg.BandMatrix`).  Only the Newton steps use them; the
 residuals, the convergence test and the certificate are exact.  The passes over the steps (Riccati,
@@ -36,12 +36,12 @@ from ...problem import StochasticLQ
 from ...settings import Settings
 from ..feedback import affine_riccati, affine_value, fresh_covariances, mean_pass, stabilising_gains
 from .linalg import BandMatrix
-from .options import StructuredOptions
+from .options import StructuredTuning
 
 __all__ = ["StructuredProblem", "memory_steps", "variance_jacobian", "dual_bound", "primal_dual"]
 
 
-def memory_steps(problem: StochasticLQ, options: StructuredOptions | None = None) -> float:
+def memory_steps(problem: StochasticLQ, options: StructuredTuning | None = None) -> float:
     """The steps after which the stationary unconstrained closed loop ``A − B K∞`` (the DARE gain of
     the fluctuation weights) has forgotten the constrained outputs to ``options.forgotten``, as
     :meth:`StructuredProblem._green` measures it: the first ``j`` at which every output's
@@ -59,7 +59,7 @@ def memory_steps(problem: StochasticLQ, options: StructuredOptions | None = None
     >>> memory_steps(st.examples.scalar_noise())  # x+ = 2x + u under u = -1.5x: 3·2⁻ʲ ≤ 1e-3
     12.0
     """
-    forgotten = (options or StructuredOptions.from_settings()).forgotten
+    forgotten = (options or StructuredTuning.from_settings()).forgotten
     K = stabilising_gains(problem)[0]  # zero where none exists: the open loop's ρ, ≥ 1 then
     Acl = problem.A - problem.B @ K
     rho = float(np.max(np.abs(np.linalg.eigvals(Acl))))
@@ -91,7 +91,7 @@ class StructuredProblem:
     lifting : Lifting, optional
     x0_mean : (n,) array, optional
         Replaces the mean of ``X(0)``.
-    options : StructuredOptions, optional
+    options : StructuredTuning, optional
         The truncation of the Green's matrices (default: those of ``Settings()``).
 
     Attributes
@@ -110,12 +110,12 @@ class StructuredProblem:
     """
 
     def __init__(self, problem: StochasticLQ, N: int, lifting: Lifting | None = None, *,
-                 x0_mean: np.ndarray | None = None, options: StructuredOptions | None = None):
+                 x0_mean: np.ndarray | None = None, options: StructuredTuning | None = None):
         if not problem.chance_rows:
             raise ProblemError("method: 'structured' solves chance-constrained problems; this one has none "
                                "(use method='riccati')")
         self.problem, self.N = problem, N
-        self.options = options if options is not None else StructuredOptions.from_settings()
+        self.options = options if options is not None else StructuredTuning.from_settings()
         self.lifting = lifting if lifting is not None else lift(problem, N)
         P = problem
         self.A, self.B = P.A, P.B

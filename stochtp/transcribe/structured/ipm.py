@@ -28,7 +28,7 @@ import numpy as np
 
 from .data import StructuredProblem, primal_dual
 from .linalg import NewtonSystem
-from .options import StructuredOptions
+from .options import StructuredTuning
 
 __all__ = ["Iterate", "Direction", "Failure", "interior_point"]
 
@@ -82,7 +82,7 @@ def _step_to_boundary(x: np.ndarray, dx: np.ndarray) -> float:
     return min(1.0, float(np.min(-x[neg] / dx[neg]))) if neg.any() else 1.0
 
 
-def interior_point(data: StructuredProblem, options: StructuredOptions, record: list, *,
+def interior_point(data: StructuredProblem, options: StructuredTuning, record: list, *,
                    deadline: float = np.inf, coarse_start: bool = False, start: Iterate | None = None,
                    forced: np.ndarray | None = None, free_curvature: bool = False) -> tuple[Iterate, int]:
     """The primal-dual iteration (module docstring); returns the converged iterate and its iteration, or

@@ -87,7 +87,7 @@ class NewtonSystem:
     ``(dŝ_1, dθ_1, dŝ_2, …)``, the matrix is a band matrix of half-bandwidth ``2·band + 1``, its rows
     equilibrated before LAPACK's ``gbtrf`` factors it (:func:`~stochtp._kernels.newton_band`).  It is
     factored densely instead where that half-bandwidth is not below ``band_fraction`` of its order
-    (:attr:`~stochtp.transcribe.structured.StructuredOptions.band_fraction`)."""
+    (:attr:`~stochtp.transcribe.structured.StructuredTuning.band_fraction`)."""
 
     def __init__(self, G: BandMatrix, H: BandMatrix, J, band, a, r12, r21, r22, b, e2, fixed,
                  buffer: np.ndarray | None = None, *, band_fraction: float):

@@ -28,7 +28,7 @@ from ..base import RawSolution
 from ..feedback import FeedbackLaw
 from .data import StructuredProblem, dual_bound
 from .ipm import Failure, Iterate, interior_point
-from .options import StructuredOptions
+from .options import StructuredTuning
 
 __all__ = ["solve_structured"]
 
@@ -40,8 +40,8 @@ def solve_structured(problem: StochasticLQ, N: int, lifting: Lifting | None = No
     Returns a :class:`~stochtp.transcribe.base.RawSolution` in feedback form (``X``, ``U`` are
     ``None``) with status ``"Solved"``, its ``dual_bound`` set (:func:`dual_bound`); or, where the
     iteration does not converge, status ``"MaxIterations"``, ``"InsufficientProgress"``,
-    ``"NumericalError"``, ``"TimeLimit"`` (after ``settings.structured["max_seconds"]``) or ``"TooLarge"``
-    (more outputs than ``settings.structured["max_outputs"]``) and no feedback law.
+    ``"NumericalError"``, ``"TimeLimit"`` (after ``settings.structured.max_seconds``) or ``"TooLarge"``
+    (more outputs than ``settings.structured.max_outputs``) and no feedback law.
 
     Examples
     --------
@@ -66,7 +66,7 @@ def solve_structured(problem: StochasticLQ, N: int, lifting: Lifting | None = No
 
 def _solve_structured(problem: StochasticLQ, N: int, lifting: Lifting | None, *, x0_mean, settings) -> RawSolution:
     settings = resolve_settings(settings)
-    options = StructuredOptions.from_settings(settings)
+    options = StructuredTuning.from_settings(settings)
     t0 = time.perf_counter()
     lf = lifting if lifting is not None else lift(problem, N)
     outputs = sum(len(r.steps(N)) for r in problem.chance_rows)
@@ -129,7 +129,7 @@ def _solve_structured(problem: StochasticLQ, N: int, lifting: Lifting | None, *,
                        build_s=build, feedback=law, dual_bound=bound)
 
 
-def _apex_rung(data: StructuredProblem, options: StructuredOptions, record: list, forced: np.ndarray | None,
+def _apex_rung(data: StructuredProblem, options: StructuredTuning, record: list, forced: np.ndarray | None,
                deadline: float) -> Iterate | None:
     """The inputs ``forced`` (whose weights ran away) held at the apex of their cones and the rest
     solved again, releasing every held output whose dual pair shows a nonzero optimal spread; the

@@ -1,6 +1,6 @@
 """Every number the structured interior-point method runs on, in one frozen struct.
 
-The user's options come from ``Settings.structured`` (:meth:`StructuredOptions.from_settings` is the
+The user's options come from ``Settings.structured`` (:meth:`StructuredTuning.from_settings` is the
 one place that reads it); the rest are the method's own constants, each named here with what it means.
 """
 
@@ -11,9 +11,9 @@ from dataclasses import dataclass
 
 from ...settings import Settings, resolve_settings
 
-__all__ = ["StructuredOptions"]
+__all__ = ["StructuredTuning"]
 
-#: The fields of :class:`StructuredOptions` read from ``Settings.structured`` (same names there), each
+#: The fields of :class:`StructuredTuning` read from ``Settings.structured`` (same names there), each
 #: with its kind.
 _FROM_SETTINGS = {"tol": float, "gap_tol": float, "max_iter": int, "stall": int, "line_search": bool,
                   "retry_line_search": bool, "backtracks": int, "neighbourhood": float, "apex_switch": float,
@@ -21,7 +21,7 @@ _FROM_SETTINGS = {"tol": float, "gap_tol": float, "max_iter": int, "stall": int,
 
 
 @dataclass(frozen=True)
-class StructuredOptions:
+class StructuredTuning:
     """The options and constants of ``method="structured"``.
 
     The first twelve fields are the user's (``Settings.structured``, documented there); the others are
@@ -128,13 +128,13 @@ class StructuredOptions:
     polish_margin: float = 3e-9
 
     @classmethod
-    def from_settings(cls, settings: Settings | None = None) -> StructuredOptions:
+    def from_settings(cls, settings: Settings | None = None) -> StructuredTuning:
         """The options of ``settings`` (default ``Settings()``) with the method's constants: the one place
         that reads ``settings.structured``."""
         options = resolve_settings(settings).structured
-        return cls(**{key: kind(options[key]) for key, kind in _FROM_SETTINGS.items()})
+        return cls(**{key: kind(getattr(options, key)) for key, kind in _FROM_SETTINGS.items()})
 
-    def replace(self, **changes) -> StructuredOptions:
+    def replace(self, **changes) -> StructuredTuning:
         """A copy with ``changes``."""
         return dataclasses.replace(self, **changes)
 
