@@ -538,6 +538,12 @@ class AutoOptions(_Options):
         "time ``a·W + b·p² + c`` seconds, ``W`` the work of one pass over its coefficients and ``p`` the "
         "constrained outputs (:func:`stochtp.solve.ipm_seconds`, fitted in "
         "``benchmarks/bench_fastpath.py``).", _numbers("abc"))
+    ipm_compile_time: float = option(
+        16.0, "float", "Seconds added to ``ipm``'s predicted time where its kernels are neither compiled in "
+        "this process nor in numba's disk cache (the first solve after installing; "
+        "``benchmarks/bench_startup.py``).", _nonnegative)
+    structured_compile_time: float = option(
+        5.0, "float", "The same for the structured method's kernels.", _nonnegative)
 
 
 @_documented

@@ -67,10 +67,6 @@ class _Step:
 #: ``auto``'s smallest budget, in seconds from its own start, of an attempt before the conic path.
 MIN_BUDGET = 0.5
 
-#: Seconds numba takes to compile the kernels of ``method="ipm"`` and of ``method="structured"`` where
-#: they are neither compiled in this process nor cached on disk (the first solve after installing;
-#: ``benchmarks/bench_startup.py``).  ``auto`` adds them to those methods' predicted times.
-COMPILE_SECONDS = {"ipm": 16.0, "structured": 5.0}
 
 
 def _chain(problem: StochasticLQ, N: int, method: str, settings: Settings) -> tuple[_Step, ...]:
@@ -127,17 +123,18 @@ def structured_seconds(problem: StochasticLQ, N: int, settings: Settings | None 
     constrained outputs (rows × steps), ``w = min(p, R·(memory + 1))`` the band of its Newton systems
     (``R`` distinct constrained outputs per step, the closed loop's memory
     :func:`~stochtp.transcribe.structured.memory_steps`), the Riccati passes and the per-step
-    overhead; ``(a, b, c)`` is ``settings.auto.structured_time``; plus :data:`COMPILE_SECONDS` where its
-    kernels are not compiled yet."""
+    overhead; ``(a, b, c)`` is ``settings.auto.structured_time``; plus ``settings.auto.structured_compile_time``
+    where its kernels are not compiled yet."""
     a, b, c = resolve_settings(settings).auto.structured_time
     p = sum(len(r.steps(N)) for r in problem.chance_rows)
     outputs = len({(tuple(r.c), tuple(r.d)) for r in problem.chance_rows})
     w = min(float(p), outputs * (memory_steps(problem) + 1.0))
-    return float(a * p * w ** 2 + b * N * problem.n ** 3 + c * N) + _compile_seconds("structured")
+    return float(a * p * w ** 2 + b * N * problem.n ** 3 + c * N) + _compile_seconds("structured", settings)
 
 
-def _compile_seconds(method: str) -> float:
-    """:data:`COMPILE_SECONDS` of ``method`` where its first call compiles, else 0."""
+def _compile_seconds(method: str, settings: Settings | None = None) -> float:
+    """``settings.auto``'s compile time of ``method`` (``"ipm"`` or ``"structured"``) where its first call
+    compiles its kernels, else 0."""
     from . import _kernels
 
     if method == "ipm":
@@ -146,19 +143,19 @@ def _compile_seconds(method: str) -> float:
         kernels = _compiled.KERNELS
     else:
         kernels = _kernels.KERNELS
-    return 0.0 if _kernels.ready(kernels) else COMPILE_SECONDS[method]
+    return 0.0 if _kernels.ready(kernels) else getattr(resolve_settings(settings).auto, f"{method}_compile_time")
 
 
 def ipm_seconds(problem: StochasticLQ, N: int, settings: Settings | None = None) -> float:
     """The predicted time of ``method="ipm"``: ``a·W + b·p² + c`` with ``W = n(n + m)·Σ_k L_k`` the work of
     one pass over its coefficients (``L_k`` the basis functions born by step ``k``), ``p`` the constrained
     outputs (rows × steps: its Schur complement is formed and factored in them) and a constant;
-    ``(a, b, c)`` is ``settings.auto.ipm_time``; plus :data:`COMPILE_SECONDS` where its kernels
-    are not compiled yet."""
+    ``(a, b, c)`` is ``settings.auto.ipm_time``; plus ``settings.auto.ipm_compile_time`` where its
+    kernels are not compiled yet."""
     a, b, c = resolve_settings(settings).auto.ipm_time
     work = problem.n * (problem.n + problem.m) * causal_coefficients(problem, N)
     outputs = sum(len(r.steps(N)) for r in problem.chance_rows)
-    return float(a * work + b * outputs ** 2 + c) + _compile_seconds("ipm")
+    return float(a * work + b * outputs ** 2 + c) + _compile_seconds("ipm", settings)
 
 
 def moment_seconds(problem: StochasticLQ, N: int, settings: Settings | None = None) -> float:

@@ -34,9 +34,8 @@ def _bench_scale():
 @pytest.fixture(autouse=True)
 def no_compilation_predicted(monkeypatch):
     """The chains below are ordered by the time models alone, whether or not this machine's numba cache
-    holds the kernels (``COMPILE_SECONDS`` is tested in ``test_startup.py``)."""
-    for name in solve_module.COMPILE_SECONDS:
-        monkeypatch.setitem(solve_module.COMPILE_SECONDS, name, 0.0)
+    holds the kernels (the compile times of ``Settings.auto`` are tested in ``test_startup.py``)."""
+    monkeypatch.setattr(solve_module, "_compile_seconds", lambda method, settings=None: 0.0)
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -89,7 +88,7 @@ def test_the_time_limit_stops_the_structured_method():
                      settings=st.Settings(**ENDLESS, time_limit=0.3))
     _lists_its_attempts(error)
     assert error.attempts[-1].status == "TimeLimit"
-    assert 0 < error.attempts[-1].iterations < ENDLESS["max_iter"]  # stopped by the limit, not its cap
+    assert 0 < error.attempts[-1].iterations < ENDLESS["structured"]["max_iter"]  # stopped by the limit, not its cap
 
 
 @pytest.mark.parametrize("method, status", [("conic", "MaxTime"), ("pce", "User_Requested_Stop")])

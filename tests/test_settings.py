@@ -157,7 +157,7 @@ def test_every_section_and_field_kind_is_validated_by_name():
         ({"ipm": {"max_seconds": 0}}, r"Settings.ipm\['max_seconds'\]: expected a number of seconds > 0"),
         ({"ipm": {"max_iters": 5}}, r"Settings.ipm: unknown option 'max_iters'; did you mean 'max_iter'"),
         ({"ipm": 5}, r"Settings.ipm: expected a dict of its options \(or a st.settings.IPMOptions\), got 5"),
-        ({"ipm": settings_module.StructuredTuning()}, r"Settings.ipm: expected a dict of its options"),
+        ({"ipm": settings_module.StructuredOptions()}, r"Settings.ipm: expected a dict of its options"),
         ({"structured": {"line_search": 1}}, r"Settings.structured\['line_search'\]: expected True or False"),
         ({"structured": {"gap_tol": -1.0}}, r"Settings.structured\['gap_tol'\]: expected a positive finite"),
         ({"structured": {"first_above": 1.0}}, r"Settings.structured: unknown option 'first_above'"),
@@ -623,10 +623,10 @@ def test_mpc_soften_none_stops_a_run_at_an_infeasible_step():
     kw = dict(runs=4, seed=7, x0=[st.Uniform(1.0, 2.6)], progress=False)
     softened = st.mpc(st.examples.scalar_noise(), 6, 4, **kw)
     stopped = st.mpc(st.examples.scalar_noise(), 6, 4, settings=st.Settings(mpc={"soften": None}), **kw)
-    assert softened.failures.empty and len(softened.softened) >= 1 and softened.stats["soften"] == 1e4
-    assert len(stopped.failures) >= 1 and stopped.softened.empty and stopped.stats["soften"] is None
+    assert softened.failures.empty and len(softened.softened) >= 1 and softened.stats.soften == 1e4
+    assert len(stopped.failures) >= 1 and stopped.softened.empty and stopped.stats.soften is None
     cheap = st.mpc(st.examples.scalar_noise(), 6, 4, settings=st.Settings(mpc={"soften": 10.0}), **kw)
-    assert cheap.stats["soften"] == 10.0
+    assert cheap.stats.soften == 10.0
 
 
 def test_the_dissipativity_options_are_honoured():

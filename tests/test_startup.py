@@ -133,10 +133,13 @@ def test_auto_predicts_the_compilation_where_the_kernels_are_not_ready(monkeypat
     monkeypatch.setattr(_kernels.Kernel, "ready", lambda self: True)
     ready = {m: getattr(solve, f"{m}_seconds")(p, 30) for m in ("ipm", "structured")}
     monkeypatch.setattr(_kernels.Kernel, "ready", lambda self: self not in _compiled.KERNELS)
-    assert solve.ipm_seconds(p, 30) == pytest.approx(ready["ipm"] + solve.COMPILE_SECONDS["ipm"])
+    auto = st.Settings().auto
+    assert solve.ipm_seconds(p, 30) == pytest.approx(ready["ipm"] + auto.ipm_compile_time)
     assert solve.structured_seconds(p, 30) == pytest.approx(ready["structured"])
     monkeypatch.setattr(_kernels.Kernel, "ready", lambda self: self in _compiled.KERNELS)
-    assert solve.structured_seconds(p, 30) == pytest.approx(ready["structured"] + solve.COMPILE_SECONDS["structured"])
+    assert solve.structured_seconds(p, 30) == pytest.approx(ready["structured"] + auto.structured_compile_time)
+    slow = st.Settings(auto={"structured_compile_time": 100.0})
+    assert solve.structured_seconds(p, 30, slow) == pytest.approx(ready["structured"] + 100.0)
     # the first solve of a small problem after installing is not held up by a compilation: the conic
     # path, predicted far cheaper than the compilation, goes first
     steps = [s.method for s in solve._chain(p, 30, "auto", st.Settings())]
