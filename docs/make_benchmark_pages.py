@@ -545,7 +545,9 @@ def _fastpath_tables(raw: pd.DataFrame, summary: pd.DataFrame) -> list[str]:
 
 #: The runs of ``bench_fastpath.py``: results name and section title.
 _FASTPATH_RUNS = (("fastpath", "Small members"), ("fastpath_medium", "Medium members"),
-                  ("fastpath_n10_N400", "n = 10, N = 400"), ("fastpath_before", "Before the rewrite"))
+                  ("fastpath_n10_N400", "n = 10, N = 400"),
+                  ("fastpath_order", "auto's chain: its thresholds against the predicted times alone (auto_ordered)"),
+                  ("fastpath_before", "Before the rewrite"))
 
 
 @page("fastpath", "The fast path on the test family", command="python benchmarks/bench_fastpath.py",
