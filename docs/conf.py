@@ -95,14 +95,12 @@ numpydoc_validation_checks = {"GL02", "GL08", "PR01", "PR02", "PR07", "PR08", "R
 # Left out: the plain constants the module pages render (numpydoc validates the docstring of their
 # value's type, a dict's or a tuple's; their own is the ``#:`` comment); and for now, docstrings being
 # rewritten in the same release, the names of PENDING in tests/test_numpydoc.py (which checks that the
-# two agree) and the modules plotting, transcribe.structured and transcribe.galerkin.
+# two agree) and the module transcribe.galerkin (not rendered: the reference does not list it).
 numpydoc_validation_exclude = {
     r"^stochtp\.examples\.(PAPER_HORIZONS|FOUR_TANK_MPC)$",
     r"^stochtp\.paper\.PAPER_FIGURES$",
-    r"^stochtp\.(plotting|transcribe\.structured|transcribe\.galerkin)\.",
-    r"^stochtp\.(Settings|Solution|Attempt|Sweep|sweep|load_sweep|Stationary|PeriodicStationary|StationaryPhase"
-    r"|ActiveConstraint|ClosedLoop|ClosedLoopSummary|StationaryComparison"
-    r"|Normal|Uniform|Beta|Gamma|Deterministic|Chaos|MultivariateNormal)(\.|$)",
+    r"^stochtp\.transcribe\.galerkin\.",
+    r"^stochtp\.Settings(\.|$)",
 }
 
 # -- HTML ---------------------------------------------------------------------------------------

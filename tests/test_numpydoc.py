@@ -32,21 +32,15 @@ CHECKS = frozenset({"GL02", "GL08", "PR01", "PR02", "PR07", "PR08", "RT03", "SS0
 
 #: The submodules whose public objects users call by their module's name: the names of their
 #: ``__all__`` and every function and class they define under a name without a leading underscore.
-#: ``stochtp.plotting`` is left for later (its functions are being split into packages).
-SUBMODULES = ("examples", "checks", "metrics", "turnpike", "dissipativity", "paper", "mpc.polynomial")
+SUBMODULES = ("examples", "checks", "metrics", "turnpike", "dissipativity", "paper", "mpc.polynomial",
+              "plotting", "transcribe.structured")
 
 # docstrings being rewritten in the same release: the public names defined in the files of
 # PENDING_FILES, skipped with their methods and properties for now
 PENDING = {
     "Settings",  # settings.py
-    "Solution", "Attempt",  # solution.py
-    "Sweep", "sweep", "load_sweep",  # sweep.py
-    "Stationary", "PeriodicStationary", "StationaryPhase", "ActiveConstraint",  # stationary/result.py
-    "ClosedLoop", "ClosedLoopSummary", "StationaryComparison",  # mpc/result.py
-    "Normal", "Uniform", "Beta", "Gamma", "Deterministic", "Chaos", "MultivariateNormal",  # distributions.py
 }
-PENDING_FILES = {"settings.py", "solution.py", "sweep.py", "stationary/result.py", "mpc/result.py",
-                 "distributions.py", "plotting.py", "transcribe/structured.py", "transcribe/galerkin.py"}
+PENDING_FILES = {"settings.py"}
 
 
 def _members(qualname: str, cls: type):
