@@ -65,29 +65,58 @@ class Distribution:
 
     @property
     def degree(self) -> int:
+        """The degree of the chaos (``0`` for a deterministic value)."""
         return len(self.coefficients) - 1
 
     @property
     def mean(self) -> float:
+        """The mean, the coefficient ``x_0``."""
         return float(self.coefficients[0])
 
     @property
     def variance(self) -> float:
+        """The variance, ``Σ_{n ≥ 1} x_n²``."""
         return float(np.sum(self.coefficients[1:] ** 2))
 
     @property
     def std(self) -> float:
+        """The standard deviation, the square root of :attr:`variance`."""
         return float(np.sqrt(self.variance))
 
     def from_germ(self, z: ArrayLike) -> np.ndarray:
-        """The value of the random variable at germ value(s) ``z``."""
+        """Evaluate the random variable at germ value(s) ``z``.
+
+        Parameters
+        ----------
+        z : array_like
+            Values of the germ ``ζ``, of any shape.
+
+        Returns
+        -------
+        ndarray
+            The realisations ``Σ_n x_n ψ_n(z)``, of the shape of ``z`` (the mean everywhere for a
+            deterministic value).
+        """
         z = np.asarray(z, dtype=float)
         if self.family is None:
             return np.full(z.shape, self.mean)
         return self.family.evaluate(self.degree, z) @ self.coefficients
 
     def sample(self, size=None, rng: np.random.Generator | int | None = None) -> np.ndarray:
-        """Draw realisations (through the germ, so that they match the chaos exactly)."""
+        """Draw realisations (through the germ, so that they match the chaos exactly).
+
+        Parameters
+        ----------
+        size : int or tuple of int, optional
+            The shape of the sample; ``None`` (the default) draws one value.
+        rng : numpy.random.Generator or int, optional
+            The random generator, or a seed for :func:`numpy.random.default_rng`.
+
+        Returns
+        -------
+        ndarray
+            The realisations, of shape ``size`` (a 0-d array when ``size`` is ``None``).
+        """
         size = _check_size(size)
         rng = np.random.default_rng(rng)
         if self.family is None:
@@ -95,7 +124,23 @@ class Distribution:
         return self.from_germ(self.family.sample(size, rng))
 
     def to_germ(self, value: ArrayLike) -> np.ndarray:
-        """The germ value ``ζ`` whose realisation is ``value`` (the chaos must be invertible)."""
+        """Find the germ value ``ζ`` whose realisation is ``value`` (the chaos must be invertible).
+
+        Parameters
+        ----------
+        value : array_like
+            Realisations of the random variable, of any shape.
+
+        Returns
+        -------
+        ndarray
+            The germ values, of the shape of ``value`` (zeros for a deterministic value).
+
+        Raises
+        ------
+        ProblemError
+            If the chaos is not monotone in its germ.
+        """
         value = np.asarray(value, dtype=float)
         if self.family is None:
             return np.zeros(value.shape)
@@ -129,11 +174,28 @@ class Distribution:
         return np.polynomial.polynomial.polyfit(nodes, vals, d)
 
     def pdf(self, x: ArrayLike) -> np.ndarray:
-        """Density of the random variable (exact for the classical laws)."""
+        """Evaluate the density of the random variable (exact for the classical laws).
+
+        Parameters
+        ----------
+        x : array_like
+            The points, of any shape.
+
+        Returns
+        -------
+        ndarray
+            The density at ``x``.
+        """
         raise NotImplementedError
 
     def to_spec(self) -> dict:
-        """A plain, JSON/TOML-compatible description (``distribution_from_spec`` inverts it)."""
+        """Describe the law in plain, JSON/TOML-compatible values.
+
+        Returns
+        -------
+        dict
+            ``{"dist": ..., <parameters>}``, which :func:`distribution_from_spec` inverts.
+        """
         raise NotImplementedError
 
     def __repr__(self) -> str:
@@ -167,6 +229,23 @@ class _Affine(Distribution):
         return self._frozen()
 
     def pdf(self, x):
+        """Evaluate the density of the law, by :mod:`scipy.stats`.
+
+        Parameters
+        ----------
+        x : array_like
+            The points, of any shape.
+
+        Returns
+        -------
+        ndarray
+            The density at ``x``.
+
+        Raises
+        ------
+        ProblemError
+            If the spread is zero (a deterministic value has no density).
+        """
         if self.family is None:
             raise ProblemError(f"{self!r} is a deterministic value (zero spread): it has no density")
         return self.law.pdf(x)
@@ -178,6 +257,13 @@ class Normal(_Affine):
     Its parameters are its moments: :attr:`mean` and :attr:`std` (as for every
     :class:`Distribution`) return exactly the values given.  ``std = 0`` is the known value
     ``mean``: no germ, exactly as ``Deterministic(mean)`` in every method.
+
+    Parameters
+    ----------
+    mean : float, default 0.0
+        The mean.
+    std : float, default 1.0
+        The standard deviation, ``>= 0``.
 
     Examples
     --------
@@ -210,11 +296,28 @@ class Normal(_Affine):
         return self._std
 
     def to_spec(self):
+        """Describe the law in plain, JSON/TOML-compatible values.
+
+        Returns
+        -------
+        dict
+            ``{"dist": "normal", "mean": ..., "std": ...}``.
+        """
         return {"dist": "normal", "mean": self._mean, "std": self._std}
 
 
 class Uniform(_Affine):
-    """Uniform on ``[low, high]``; germ: Legendre."""
+    """Uniform on ``[low, high]``; germ: Legendre.
+
+    Each parameter is kept as the attribute of the same name.
+
+    Parameters
+    ----------
+    low : float, default 0.0
+        The lower end of the interval.
+    high : float, default 1.0
+        The upper end, ``> low``.
+    """
 
     def __init__(self, low: float = 0.0, high: float = 1.0):
         self.low, self.high = _finite("Uniform low", low), _finite("Uniform high", high)
@@ -229,11 +332,30 @@ class Uniform(_Affine):
         return stats.uniform(self.low, self.high - self.low)
 
     def to_spec(self):
+        """Describe the law in plain, JSON/TOML-compatible values.
+
+        Returns
+        -------
+        dict
+            ``{"dist": "uniform", "low": ..., "high": ...}``.
+        """
         return {"dist": "uniform", "low": self.low, "high": self.high}
 
 
 class Beta(_Affine):
-    """Beta law with shapes ``a, b`` on ``[low, high]``; germ: Jacobi(α = b-1, β = a-1)."""
+    """Beta law with shapes ``a, b`` on ``[low, high]``; germ: Jacobi(α = b-1, β = a-1).
+
+    Each parameter is kept as the attribute of the same name.
+
+    Parameters
+    ----------
+    a, b : float
+        The shapes, ``> 0`` (those of :data:`scipy.stats.beta`).
+    low : float, default 0.0
+        The lower end of the support.
+    high : float, default 1.0
+        The upper end, ``> low``.
+    """
 
     def __init__(self, a: float, b: float, low: float = 0.0, high: float = 1.0):
         self.a, self.b = _finite("Beta a", a), _finite("Beta b", b)
@@ -253,11 +375,30 @@ class Beta(_Affine):
         return stats.beta(self.a, self.b, loc=self.low, scale=self.high - self.low)
 
     def to_spec(self):
+        """Describe the law in plain, JSON/TOML-compatible values.
+
+        Returns
+        -------
+        dict
+            ``{"dist": "beta", "a": ..., "b": ..., "low": ..., "high": ...}``.
+        """
         return {"dist": "beta", "a": self.a, "b": self.b, "low": self.low, "high": self.high}
 
 
 class Gamma(_Affine):
-    """Gamma law ``loc + scale·G`` with ``G ~ Gamma(shape, 1)``; germ: Laguerre(α = shape-1)."""
+    """Gamma law ``loc + scale·G`` with ``G ~ Gamma(shape, 1)``; germ: Laguerre(α = shape-1).
+
+    Each parameter is kept as the attribute of the same name.
+
+    Parameters
+    ----------
+    shape : float
+        The shape of ``G``, ``> 0``.
+    scale : float, default 1.0
+        The scale, ``> 0``.
+    loc : float, default 0.0
+        The shift, the lower end of the support.
+    """
 
     def __init__(self, shape: float, scale: float = 1.0, loc: float = 0.0):
         self.shape = _finite("Gamma shape", shape)
@@ -275,11 +416,24 @@ class Gamma(_Affine):
         return stats.gamma(self.shape, loc=self.loc, scale=self.scale)
 
     def to_spec(self):
+        """Describe the law in plain, JSON/TOML-compatible values.
+
+        Returns
+        -------
+        dict
+            ``{"dist": "gamma", "shape": ..., "scale": ..., "loc": ...}``.
+        """
         return {"dist": "gamma", "shape": self.shape, "scale": self.scale, "loc": self.loc}
 
 
 class Deterministic(Distribution):
-    """A known value: no germ, zero variance."""
+    """A known value: no germ, zero variance.
+
+    Parameters
+    ----------
+    value : float
+        The value, kept as the attribute of the same name.
+    """
 
     def __init__(self, value: float):
         self.value = _finite("Deterministic value", value)
@@ -288,9 +442,33 @@ class Deterministic(Distribution):
         self.coefficients.setflags(write=False)
 
     def pdf(self, x):
+        """Raise: a deterministic value has no density.
+
+        Parameters
+        ----------
+        x : array_like
+            The points (not used).
+
+        Returns
+        -------
+        ndarray
+            Never: the method raises.
+
+        Raises
+        ------
+        ProblemError
+            Always.
+        """
         raise ProblemError("a Deterministic value has no density")
 
     def to_spec(self):
+        """Describe the value in plain, JSON/TOML-compatible values.
+
+        Returns
+        -------
+        dict
+            ``{"dist": "deterministic", "value": ...}``.
+        """
         return {"dist": "deterministic", "value": self.value}
 
 
@@ -342,11 +520,31 @@ class Chaos(Distribution):
         self.coefficients.setflags(write=False)
 
     def pdf(self, x):
+        """Evaluate the density of the chaos, by :func:`stochtp.density.chaos_pdf`.
+
+        Parameters
+        ----------
+        x : array_like
+            The points, of any shape.
+
+        Returns
+        -------
+        ndarray
+            The density at ``x``.
+        """
         from .density import chaos_pdf  # density builds on this module
 
         return chaos_pdf(self, x)
 
     def to_spec(self):
+        """Describe the chaos in plain, JSON/TOML-compatible values.
+
+        Returns
+        -------
+        dict
+            ``{"dist": "chaos", "family": ..., "coefficients": [...]}`` (and the family's ``alpha``,
+            ``beta`` when it has them).
+        """
         return {"dist": "chaos", **self.family.to_spec(), "coefficients": [float(v) for v in self.coefficients]}
 
 
@@ -400,6 +598,14 @@ class MultivariateNormal:
 
     The chaos uses one Hermite germ per nonzero eigenvalue of ``cov``: ``X = mean + L ζ``
     with ``L L' = cov``.
+
+    Parameters
+    ----------
+    mean : array_like
+        The mean, a vector of shape ``(n,)``; kept as the attribute ``mean``.
+    cov : array_like
+        The covariance, a symmetric positive semidefinite matrix of shape ``(n, n)``; kept as the
+        attribute ``cov``.
     """
 
     def __init__(self, mean: ArrayLike, cov: ArrayLike):
@@ -425,17 +631,46 @@ class MultivariateNormal:
 
     @property
     def dimension(self) -> int:
+        """The dimension ``n`` of the vector."""
         return self.mean.shape[0]
 
     def chaos(self) -> VectorChaos:
+        """Build the chaos of the vector, one Hermite germ per nonzero eigenvalue of ``cov``.
+
+        Returns
+        -------
+        VectorChaos
+            ``mean + L ζ`` with ``L L' = cov``, one germ per column of ``L``.
+        """
         h = family("hermite")
         germs = tuple(Germ(h, self.factor[:, [j]], j) for j in range(self.factor.shape[1]))
         return VectorChaos(self.mean.copy(), germs)
 
     def sample(self, size=None, rng=None) -> np.ndarray:
+        """Draw realisations of the vector.
+
+        Parameters
+        ----------
+        size : int or tuple of int, optional
+            The shape of the sample; ``None`` (the default) draws one vector.
+        rng : numpy.random.Generator or int, optional
+            The random generator, or a seed for :func:`numpy.random.default_rng`.
+
+        Returns
+        -------
+        ndarray
+            The realisations, of shape ``(*size, n)``.
+        """
         return np.random.default_rng(rng).multivariate_normal(self.mean, self.cov, size=_check_size(size))
 
     def to_spec(self) -> dict:
+        """Describe the law in plain, JSON/TOML-compatible values.
+
+        Returns
+        -------
+        dict
+            ``{"dist": "mvnormal", "mean": [...], "cov": [[...], ...]}``.
+        """
         return {"dist": "mvnormal", "mean": self.mean.tolist(), "cov": self.cov.tolist()}
 
     def __repr__(self):
