@@ -47,7 +47,9 @@ OUTCOMES = {
 class Attempt:
     """One solver run of a :func:`~stochtp.solve` call.
 
-    Attributes
+    Each parameter is kept as the attribute of the same name.
+
+    Parameters
     ----------
     method : str
         The name of a method of :data:`stochtp.methods.METHODS`.
@@ -55,13 +57,15 @@ class Attempt:
         The solver's raw status (``"closed_form"`` for the Riccati path, stochtp's own
         ``"check_failed"`` when the answer failed the a-posteriori check).
     iterations : int
+        The solver's iterations in this run.
     seconds : float
         Build plus solve time of this attempt.
     outcome : str
         One of :data:`OUTCOMES`: ``"accepted"``, ``"restarted"``, or why the chain moved on or
         stopped.
-    message : str
-    budget : float or None
+    message : str, default ""
+        The solver's or the check's message, empty when there is none.
+    budget : float or None, default None
         The wall time (seconds) the attempt was given, ``None`` for no limit.
 
     Examples
@@ -87,15 +91,35 @@ class Attempt:
             raise ProblemError(f"Attempt: outcome {self.outcome!r} is not one of {sorted(OUTCOMES)}")
 
     def as_dict(self) -> dict:
-        """The attempt as plain data (a JSON object)."""
+        """Return the attempt as plain data (a JSON object).
+
+        Returns
+        -------
+        dict
+            ``field -> value``, every field of the attempt.
+        """
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any] | Attempt) -> Attempt:
-        """An attempt from :meth:`as_dict`'s plain data (an :class:`Attempt` is returned as it is).
+        """Build an attempt from :meth:`as_dict`'s plain data (an :class:`Attempt` is returned as it is).
 
-        Raises :class:`~stochtp.ProblemError` for a mapping without the fields of an attempt, or
-        with others."""
+        Parameters
+        ----------
+        data : Mapping or Attempt
+            The fields of an attempt, as :meth:`as_dict` gives them (``message`` and ``budget`` may
+            be missing).
+
+        Returns
+        -------
+        Attempt
+            The attempt.
+
+        Raises
+        ------
+        ProblemError
+            For a mapping without the fields of an attempt, or with others.
+        """
         if isinstance(data, Attempt):
             return data
         if not isinstance(data, Mapping):
@@ -110,7 +134,18 @@ class Attempt:
 
     @staticmethod
     def frame(attempts) -> pd.DataFrame:
-        """The attempts as a table, one row per attempt, the columns their fields."""
+        """Tabulate attempts, one row per attempt, the columns their fields.
+
+        Parameters
+        ----------
+        attempts : iterable of Attempt or of mappings
+            The attempts (e.g. ``solution.stats.attempts``), or their :meth:`as_dict` data.
+
+        Returns
+        -------
+        DataFrame
+            ``method, status, iterations, seconds, outcome, message, budget``.
+        """
         return pd.DataFrame([Attempt.from_dict(a).as_dict() for a in attempts],
                             columns=[f.name for f in fields(Attempt)])
 
@@ -124,30 +159,32 @@ class SolverStats(Mapping):
     """What the solve of a :class:`Solution` did: a typed, read-only record.
 
     It also reads as a mapping of its fields (``stats["iterations"]``, ``stats.get("check")``,
-    ``dict(stats)``; keys outside the fields come from ``extra``).
+    ``dict(stats)``; keys outside the fields come from ``extra``).  Each parameter is kept as the
+    attribute of the same name.
 
-    Attributes
+    Parameters
     ----------
-    method : str
+    method : str, default ""
         The method whose answer was accepted.
-    status : str
+    status : str, default "optimal"
         One vocabulary for every method: ``"optimal"`` (every returned solution is one).
-    solver_status : str
+    solver_status : str, default ""
         The solver's raw status (``"Solved"`` for Clarabel, ``"Solve_Succeeded"`` for IPOPT,
         ``"closed_form"`` for the Riccati path).
-    iterations : int
-    build_s, solve_s : float
+    iterations : int, default 0
+        The solver's iterations in the accepted run.
+    build_s, solve_s : float, default 0.0
         Seconds spent building the transcription (0 when it was cached) and solving it.
-    attempts : tuple of Attempt
+    attempts : tuple of Attempt, default ()
         Every solver run of the :func:`~stochtp.solve` call, in order (:class:`Attempt`).
-    check : dict or None
+    check : dict or None, default None
         The residuals of the a-posteriori check (:func:`stochtp.checks.verify`).
-    scaling : dict or None
+    scaling : dict or None, default None
         The scaling factors the problem was solved in.
-    warm : dict or None
+    warm : dict or None, default None
         A primal-dual point for a warm start of the same NLP (NLP methods only; never stored).
-    extra : dict
-        Anything else a stored solution carried.
+    extra : dict, optional
+        Anything else a stored solution carried (empty by default).
     """
 
     method: str = ""
@@ -164,7 +201,19 @@ class SolverStats(Mapping):
 
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any] | SolverStats | None) -> SolverStats:
-        """A record from a mapping (a stored solution's stats); unknown keys go to ``extra``."""
+        """Build a record from a mapping (a stored solution's stats); unknown keys go to ``extra``.
+
+        Parameters
+        ----------
+        data : Mapping, SolverStats or None
+            The fields by name (``attempts`` as :class:`Attempt` objects or their plain data); a
+            :class:`SolverStats` is returned as it is, ``None`` gives the defaults.
+
+        Returns
+        -------
+        SolverStats
+            The record.
+        """
         if isinstance(data, SolverStats):
             return data
         data = dict(data or {})
@@ -183,14 +232,33 @@ class SolverStats(Mapping):
         return out
 
     def as_dict(self) -> dict:
-        """The record as plain data, for JSON: its attempts as dicts (:meth:`Attempt.as_dict`), without
-        the warm start (arrays for the NLP of this process only)."""
+        """Return the record as plain data, for JSON.
+
+        Its attempts are dicts (:meth:`Attempt.as_dict`) and the warm start is left out (arrays for
+        the NLP of this process only).
+
+        Returns
+        -------
+        dict
+            ``key -> value``: the fields but ``warm`` and ``extra``, then the keys of ``extra``.
+        """
         out = {k: v for k, v in self._as_dict().items() if k != "warm"}
         out["attempts"] = [a.as_dict() for a in self.attempts]
         return out
 
     def replace(self, **changes) -> SolverStats:
-        """A copy with some fields changed (the record itself is read-only)."""
+        """Return a copy with some fields changed (the record itself is read-only).
+
+        Parameters
+        ----------
+        **changes
+            New values of fields, by name.
+
+        Returns
+        -------
+        SolverStats
+            The copy, the other fields those of this record.
+        """
         return replace(self, **changes)
 
     def __getitem__(self, key: str) -> Any:
@@ -209,26 +277,32 @@ class SolverStats(Mapping):
 class Solution:
     """Optimal solution of one horizon.
 
-    Attributes
+    Made by :func:`~stochtp.solve`.  Each parameter is kept as the attribute of the same name
+    (``stats`` as a :class:`SolverStats`).
+
+    Parameters
     ----------
     problem : StochasticLQ
+        The problem solved.
     N : int
-    cost : float
-        Optimal objective (expected costs plus variance penalties).
-    status : str
-        The solver's return status (``"closed_form"`` for the Riccati path).
-    success : bool
-    stats : SolverStats
-        ``method``, ``iterations``, ``build_s``, ``solve_s``, ``attempts``, the a-posteriori
-        check's residuals (read-only; also readable as a mapping).
+        The horizon.
     lifting : Lifting
         The joint basis.
-    X, U : ndarray
-        Orthonormal coefficients, shapes ``(N+1, n, L)`` and ``(N, m, L)``.  Where the method
-        returns its answer in feedback form (``"riccati"``, ``"moment"``: :attr:`feedback`), they
-        are built on first access, ``O(N · L)`` numbers; the means, variances, covariances, costs
-        and :attr:`moments` are then computed from the gains in ``O(N)`` without them.
-    feedback : FeedbackLaw or None
+    X, U : ndarray or None
+        Orthonormal coefficients, shapes ``(N+1, n, L)`` and ``(N, m, L)``; ``None`` with a
+        ``feedback``.  Where the method returns its answer in feedback form (``"riccati"``,
+        ``"moment"``: :attr:`feedback`), they are built on first access, ``O(N · L)`` numbers; the
+        means, variances, covariances, costs and :attr:`moments` are then computed from the gains
+        in ``O(N)`` without them.
+    status : str
+        The solver's return status (``"closed_form"`` for the Riccati path).
+    stats : mapping
+        ``method``, ``iterations``, ``build_s``, ``solve_s``, ``attempts``, the a-posteriori
+        check's residuals (kept as a read-only :class:`SolverStats`, also readable as a mapping).
+    cost : float, optional
+        Optimal objective (expected costs plus variance penalties); by default the sum of
+        :attr:`stage_costs`.
+    feedback : FeedbackLaw or None, default None
         The policy ``U(k) = ū(k) − K(k)(X(k) − x̄(k))`` where the method returned one.
 
     Examples
@@ -253,6 +327,7 @@ class Solution:
 
     @property
     def success(self) -> bool:
+        """Whether the status is a success (every returned solution's is)."""
         return self.status in SUCCESS_STATUSES or self.status == "closed_form"
 
     # -- coefficients (built on demand from a feedback law) -----------------------------------
@@ -266,8 +341,11 @@ class Solution:
 
     @property
     def X(self) -> np.ndarray:
-        """State coefficients ``(N+1, n, L)`` (built on first access from :attr:`feedback`; a
-        :class:`~stochtp.ProblemError` names the memory they would need when that is too much)."""
+        """State coefficients ``(N+1, n, L)``.
+
+        Built on first access from :attr:`feedback`; a :class:`~stochtp.ProblemError` names the
+        memory they would need when that is too much.
+        """
         if self._X is None:
             self._coefficients()
         return self._X
@@ -304,19 +382,32 @@ class Solution:
 
     @property
     def state_variance(self) -> np.ndarray:
+        """``Var X_i(k)``, shape ``(N+1, n)``."""
         if self.feedback is not None:
             return np.diagonal(self.covariances, axis1=1, axis2=2).copy()
         return np.sum(self.X[:, :, 1:] ** 2, axis=2)
 
     @property
     def input_variance(self) -> np.ndarray:
+        """``Var U_j(k)``, shape ``(N, m)``."""
         if self.feedback is not None:
             K, Sig = self.feedback.K, self.covariances[:-1]
             return np.einsum("kmn,knl,kml->km", K, Sig, K)
         return np.sum(self.U[:, :, 1:] ** 2, axis=2)
 
     def covariance(self, k: int) -> np.ndarray:
-        """Joint covariance of ``(X(k), U(k))`` (states only at ``k = N``)."""
+        """Compute the joint covariance of ``(X(k), U(k))`` (states only at ``k = N``).
+
+        Parameters
+        ----------
+        k : int
+            The step, ``0..N``.
+
+        Returns
+        -------
+        ndarray
+            Shape ``(n+m, n+m)``, or ``(n, n)`` at ``k = N``.
+        """
         k = self._check_k(k, self.N)
         if self.feedback is not None:
             Sig = self.covariances[k]
@@ -367,10 +458,18 @@ class Solution:
         return self.lifting.frame
 
     def coefficient_frame(self, convention: str = "orthonormal") -> pd.DataFrame:
-        """Long frame ``k, variable, basis, value`` of the causal coefficients.
+        """Tabulate the causal coefficients in a long frame ``k, variable, basis, value``.
 
-        ``convention="monic"`` gives the coefficients on the paper's monic polynomials
-        (PolyChaos' default, e.g. ``φ_1 = ξ - 0.5`` for a uniform germ on [0, 1]).
+        Parameters
+        ----------
+        convention : {"orthonormal", "monic"}, default "orthonormal"
+            The basis: ``"monic"`` gives the coefficients on the paper's monic polynomials
+            (PolyChaos' default, e.g. ``φ_1 = ξ - 0.5`` for a uniform germ on [0, 1]).
+
+        Returns
+        -------
+        DataFrame
+            ``k, variable, basis, value``, one row per causal entry.
         """
         if convention not in ("orthonormal", "monic"):
             raise ProblemError(f"convention: expected 'orthonormal' or 'monic', got {convention!r}")
@@ -413,7 +512,22 @@ class Solution:
         return pd.concat(frames, ignore_index=True)
 
     def sample_arrays(self, n: int, seed: int | np.random.Generator | None = None):
-        """Realisations as arrays: states ``(n, N+1, n_x)`` and inputs ``(n, N, n_u)``."""
+        """Draw realisations as arrays: states ``(n, N+1, n_x)`` and inputs ``(n, N, n_u)``.
+
+        Parameters
+        ----------
+        n : int
+            The number of realisations, ``>= 1``.
+        seed : int or numpy.random.Generator, optional
+            The seed of the germs' draws.
+
+        Returns
+        -------
+        states : ndarray
+            Shape ``(n, N+1, n_x)``.
+        inputs : ndarray
+            Shape ``(n, N, n_u)``.
+        """
         if isinstance(n, (bool, np.bool_)) or not isinstance(n, (int, np.integer)) or n < 1:
             raise ProblemError(f"n: expected a positive number of samples, got {n!r}")
         rng = np.random.default_rng(seed)
@@ -421,16 +535,28 @@ class Solution:
         return self._realise(self.lifting.germ_values(germs))
 
     def sample(self, n: int, seed: int | np.random.Generator | None = None) -> pd.DataFrame:
-        """``n`` realisations of the optimal trajectories: frame ``sample, k, variable, value``.
+        """Draw ``n`` realisations of the optimal trajectories.
 
         Germs are drawn from their laws and the chaos is evaluated (vectorised), so the
         samples follow the PCE solution exactly.
+
+        Parameters
+        ----------
+        n : int
+            The number of realisations, ``>= 1``.
+        seed : int or numpy.random.Generator, optional
+            The seed of the germs' draws.
+
+        Returns
+        -------
+        DataFrame
+            ``sample, k, variable, value``.
         """
         Xs, Us = self.sample_arrays(n, seed)
         return self._long(Xs, Us, "sample")
 
     def simulate(self, x0: ArrayLike, w: ArrayLike) -> pd.DataFrame:
-        """The realised trajectory for one initial state and one noise sequence.
+        """Simulate the realised trajectory for one initial state and one noise sequence.
 
         Each realisation is mapped to its germ, the causal policy ``U(k)`` is evaluated
         at those germs, and the real system ``x(k+1) = A x + B u + E w(k)`` is simulated.
@@ -438,11 +564,14 @@ class Solution:
         Parameters
         ----------
         x0 : (n,) array_like
-        w : (N, n_w) array_like (at least ``N`` steps; extra steps are ignored)
+            The realised initial state (inside the support of the problem's ``x0``).
+        w : (N, n_w) array_like
+            The realised noise, one row per step (at least ``N`` steps; extra steps are ignored).
 
         Returns
         -------
-        DataFrame ``k, variable, value``.
+        DataFrame
+            ``k, variable, value``: the states ``k = 0..N`` and the inputs ``k = 0..N-1``.
         """
         P, lf, N = self.problem, self.lifting, self.N
         x0 = np.atleast_1d(np.asarray(x0, dtype=float))
@@ -491,17 +620,44 @@ class Solution:
         return ScalarChaos(float(y[0]), tuple(lf.germs[g].family for g in used), tuple(coefs[g] for g in used))
 
     def chaos(self, variable: str, k: int):
-        """The chaos of one state or input at step ``k`` as a :class:`~stochtp.density.ScalarChaos`
-        (its ``pdf``, ``cdf``, ``probability``, ``method`` and ``exact``)."""
+        """Return the chaos of one state or input at step ``k``.
+
+        Parameters
+        ----------
+        variable : str
+            The name of a state or an input.
+        k : int
+            The step, ``0..N`` for a state, ``0..N-1`` for an input.
+
+        Returns
+        -------
+        ScalarChaos
+            A :class:`~stochtp.density.ScalarChaos`, with its ``pdf``, ``cdf``, ``probability``,
+            ``method`` and ``exact``.
+        """
         c, d, kmax = self._output(variable)
         return self._output_chaos(c, d, self._check_k(k, kmax))
 
     def pdf(self, variable: str, k: int, x: ArrayLike) -> np.ndarray:
-        """Density of ``variable`` at step ``k``, evaluated at ``x``.
+        """Evaluate the density of ``variable`` at step ``k`` at ``x``.
 
         Exact for a degree-one chaos (the product of the germs' characteristic functions,
         inverted, or a closed form); a chaos of degree > 1 in several germs falls back to a
         kernel density estimate and warns (see :mod:`stochtp.density`).
+
+        Parameters
+        ----------
+        variable : str
+            The name of a state or an input.
+        k : int
+            The step.
+        x : array_like
+            The points.
+
+        Returns
+        -------
+        ndarray
+            The density at ``x``.
 
         Examples
         --------
@@ -514,20 +670,59 @@ class Solution:
         return self.chaos(variable, k).pdf(x)
 
     def cdf(self, variable: str, k: int, x: ArrayLike) -> np.ndarray:
-        """Distribution function ``P[variable(k) ≤ x]``."""
+        """Evaluate the distribution function ``P[variable(k) ≤ x]``.
+
+        Parameters
+        ----------
+        variable : str
+            The name of a state or an input.
+        k : int
+            The step.
+        x : array_like
+            The points.
+
+        Returns
+        -------
+        ndarray
+            The probabilities, of the shape of ``x``.
+        """
         return self.chaos(variable, k).cdf(x)
 
     def probability(self, variable: str, k: int, lower: float | None = None,
                     upper: float | None = None) -> float:
-        """Exact ``P[lower ≤ variable(k) ≤ upper]`` (a missing bound is infinite)."""
+        """Compute the exact ``P[lower ≤ variable(k) ≤ upper]`` (a missing bound is infinite).
+
+        Parameters
+        ----------
+        variable : str
+            The name of a state or an input.
+        k : int
+            The step.
+        lower, upper : float or None, default None
+            The bounds; ``None`` for no bound on that side.
+
+        Returns
+        -------
+        float
+            The probability.
+        """
         return self.chaos(variable, k).probability(lower, upper)
 
     def constraint_report(self, n_samples: int = 10_000, seed: int | np.random.Generator | None = 0,
                           confidence: float = 0.95) -> pd.DataFrame:
-        """Real satisfaction of every chance constraint next to its tightened bound.
+        """Audit the real satisfaction of every chance constraint next to its tightened bound.
 
-        A method, as it samples (``n_samples``, ``seed``, ``confidence``); the frame of the
-        argument-free :attr:`stochtp.Stationary.constraints` has the same first columns.
+        A method, as it samples; the frame of the argument-free
+        :attr:`stochtp.Stationary.constraints` has the same first columns.
+
+        Parameters
+        ----------
+        n_samples : int, default 10_000
+            The number of PCE realisations of the Monte Carlo column ``mc``.
+        seed : int or numpy.random.Generator or None, default 0
+            The seed of their draws.
+        confidence : float, default 0.95
+            The level of the Wilson interval ``ci_low, ci_high``, in ``(0, 1)``.
 
         Returns
         -------
@@ -542,9 +737,11 @@ class Solution:
             realisations inside the bounds) and ``ci_low``, ``ci_high`` (its Wilson
             ``confidence`` interval).
 
-        When some ``exact`` values are approximations (a kernel density estimate, or a capped
-        inversion: see :mod:`stochtp.density`), one
-        :class:`~stochtp.DensityApproximationWarning` for the whole report says how many.
+        Warns
+        -----
+        DensityApproximationWarning
+            When some ``exact`` values are approximations (a kernel density estimate, or a capped
+            inversion: see :mod:`stochtp.density`): one for the whole report, saying how many.
 
         Examples
         --------

@@ -65,7 +65,18 @@ class ClosedLoopStats:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
     def replace(self, **changes) -> ClosedLoopStats:
-        """A copy with some fields changed (the record itself is read-only)."""
+        """Return a copy with some fields changed (the record itself is read-only).
+
+        Parameters
+        ----------
+        **changes
+            New values of fields, by name.
+
+        Returns
+        -------
+        ClosedLoopStats
+            The copy, the other fields those of this record.
+        """
         return replace(self, **changes)
 
 
