@@ -47,20 +47,26 @@ _SUMMARY = ["N", "cost", "status", "iterations", "build_s", "solve_s"]
 class Sweep:
     """Solutions of one problem over several horizons (and grid points).
 
-    Attributes
+    Made by :func:`sweep` and :func:`load_sweep`.  Each parameter is kept as the attribute of the
+    same name.
+
+    Parameters
     ----------
     problem : StochasticLQ or None
         The base problem (``None`` when the points came from a function ``make_problem``).
-    solutions : dict
+    solutions : dict, optional
         ``key -> Solution`` of the solved points; the key is ``N`` without a grid and the tuple
         ``(N, *values)`` (values in the order of :attr:`grid`) with one.
-    grid : dict
+    grid : dict, optional
         ``name -> list of values`` of the parameter grid (empty without one).
-    failures : dict
+    failures : dict, optional
         ``key -> SolveError`` of the points that failed (``errors="record"``).
-    loaded : set
+    loaded : set, optional
         Keys of the points read from the store instead of being computed.
-    retried : set
+    order : list, optional
+        The keys of the points in the sweep's order, the order of the rows of its frames (keys not
+        in it come after, by their ``repr``).
+    retried : set, optional
         Keys of the points the store held as failed and that were solved again
         (``retry_failed=True``), whatever the new outcome.
     """
@@ -75,17 +81,30 @@ class Sweep:
 
     @property
     def horizons(self) -> list[int]:
+        """The horizons of the solved points, in increasing order."""
         return sorted({self._N(key) for key in self.solutions})
 
     @property
     def parameters(self) -> list[str]:
+        """The names of the grid parameters (empty without a grid)."""
         return list(self.grid)
 
     def _N(self, key) -> int:
         return key[0] if isinstance(key, tuple) else key
 
     def params(self, key) -> dict[str, Any]:
-        """The grid parameters of a point key (``{}`` without a grid)."""
+        """Return the grid parameters of a point key (``{}`` without a grid).
+
+        Parameters
+        ----------
+        key : int or tuple
+            The key of a point: ``N``, or ``(N, *values)`` with a grid.
+
+        Returns
+        -------
+        dict
+            ``name -> value`` of the point's grid parameters.
+        """
         return dict(zip(self.grid, key[1:], strict=True)) if isinstance(key, tuple) else {}
 
     def _keys(self, which: Iterable) -> list:
@@ -161,12 +180,24 @@ class Sweep:
         return not self.failures
 
     def sample(self, n: int, seed: int | np.random.Generator | None = None) -> pd.DataFrame:
-        """``n`` realisations of every solved point: ``N, <grid parameters>, sample, k, variable, value``.
+        """Draw ``n`` realisations of every solved point.
 
         Each point draws from its own stream ``SeedSequence(seed, spawn_key=(N, crc32(params)))``,
         so the samples depend only on ``seed`` and the point, not on the order or place of solving.
         Without a ``seed`` (as in :meth:`Solution.sample`) the root entropy is fresh, one for the
         whole call; a ``Generator`` gives it by one draw.
+
+        Parameters
+        ----------
+        n : int
+            The number of realisations of each point, ``>= 1``.
+        seed : int or numpy.random.Generator, optional
+            The root seed, a non-negative integer.
+
+        Returns
+        -------
+        DataFrame
+            ``N, <grid parameters>, sample, k, variable, value``.
 
         Examples
         --------
@@ -306,6 +337,7 @@ def sweep(problem: StochasticLQ | Callable[..., StochasticLQ], horizons: Iterabl
         penalty) and ``prob`` (probability of every chance constraint); with a function, any
         keyword parameters it accepts.
     horizons : iterable of int
+        The distinct horizons ``N`` to solve for.
     method, settings, solver_options, casadi_options
         As in :func:`stochtp.solve` (the keywords' keys win over ``settings``).
     executor : concurrent.futures.Executor, optional
@@ -332,6 +364,7 @@ def sweep(problem: StochasticLQ | Callable[..., StochasticLQ], horizons: Iterabl
     Returns
     -------
     Sweep
+        The solutions (and failures) of every point.
 
     Examples
     --------
@@ -526,6 +559,16 @@ def load_sweep(store: str | Path) -> Sweep:
     of a function ``make_problem`` (or a store written before the manifest kept the base problem,
     with a grid).  A store written by another stochtp version is refused with a
     :class:`~stochtp.store.StoreError`.
+
+    Parameters
+    ----------
+    store : str or Path
+        The results directory of a :func:`sweep` with ``store=``.
+
+    Returns
+    -------
+    Sweep
+        The points of the store, solved or failed; :attr:`Sweep.loaded` holds them all.
 
     Examples
     --------
