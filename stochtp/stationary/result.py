@@ -21,11 +21,23 @@ from ..solution import CONSTRAINT_COLUMNS
 
 @dataclass(frozen=True)
 class ActiveConstraint:
-    """One side of a chance constraint that binds at the stationary optimum."""
+    """One side of a chance constraint that binds at the stationary optimum.
 
-    index: int  #: position in ``problem.chance``
-    side: str  #: ``"lower"`` or ``"upper"``
-    label: str  #: e.g. ``"P[-1.6 ≤ x ≤ 1.6] ≥ 0.8"``
+    Each parameter is kept as the attribute of the same name.
+
+    Parameters
+    ----------
+    index : int
+        The constraint's position in ``problem.chance``.
+    side : {"lower", "upper"}
+        The side that binds.
+    label : str
+        The constraint's label, e.g. ``"P[-1.6 ≤ x ≤ 1.6] ≥ 0.8"``.
+    """
+
+    index: int
+    side: str
+    label: str
 
     def __str__(self) -> str:
         return f"{self.label} ({self.side})"
@@ -33,41 +45,43 @@ class ActiveConstraint:
 
 @dataclass(frozen=True)
 class StationaryStats:
-    """What the solve of a stationary law did: a typed, read-only record (as
-    :class:`~stochtp.SolverStats` is a :class:`~stochtp.Solution`'s).
+    """What the solve of a stationary law did: a typed, read-only record.
 
-    Attributes
+    As :class:`~stochtp.SolverStats` is a :class:`~stochtp.Solution`'s.  Each parameter is kept as
+    the attribute of the same name.
+
+    Parameters
     ----------
-    solver_status : str
+    solver_status : str, default ""
         ``"closed_form"`` (the steady-state QP, DARE and Lyapunov equation) or Clarabel's status of
         the last cone program.
-    iterations : int
+    iterations : int, default 0
         Solver iterations (0 in closed form).
-    solve_s : float
+    solve_s : float, default 0.0
         Seconds of the solve (0 where not timed).
-    check : dict or None
+    check : dict or None, default None
         The residuals of the a-posteriori check: ``spectral_radius`` (of ``A - BK``),
         ``lyapunov_residual``, ``steady_state_residual``, ``chance_violation`` and, for a periodic
         orbit, ``monodromy_spectral_radius`` (of ``(A - BK)^period``).
-    lags : int or None
+    lags : int or None, default None
         Free lags of the last cone program (``"conic"`` only, as the five below).
-    solves : int or None
+    solves : int or None, default None
         Cone programs solved.
-    conic_cost : float or None
+    conic_cost : float or None, default None
         The cost of the last cone program (an upper bound).
-    violated_by_unconstrained : list of str
-        The tightened constraints the unconstrained pair violates.
-    polish : dict or None
+    violated_by_unconstrained : list of str, optional
+        The tightened constraints the unconstrained pair violates (empty by default).
+    polish : dict or None, default None
         The exact refinement: ``converged``, its Newton iterations, residual and active-set
         rounds, or the ``reason`` it failed.
-    multipliers : dict
-        ``"label (side)" -> μ`` of the binding sides.
-    variance_weights : dict
-        ``label -> ν`` of the tightened constraints' variance weights.
-    deterministic_outputs : list of str
-        The rows whose output has zero variance at the optimum.
-    period, phase : int or None
-        Of a periodic orbit and of one of its phases.
+    multipliers : dict, optional
+        ``"label (side)" -> μ`` of the binding sides (empty by default).
+    variance_weights : dict, optional
+        ``label -> ν`` of the tightened constraints' variance weights (empty by default).
+    deterministic_outputs : list of str, optional
+        The rows whose output has zero variance at the optimum (empty by default).
+    period, phase : int or None, default None
+        The period of a periodic orbit and the phase of one of its phases.
     """
 
     solver_status: str = ""
@@ -86,7 +100,13 @@ class StationaryStats:
     phase: int | None = None
 
     def as_dict(self) -> dict:
-        """The record as plain data (as :meth:`stochtp.SolverStats.as_dict`)."""
+        """Return the record as plain data (as :meth:`stochtp.SolverStats.as_dict`).
+
+        Returns
+        -------
+        dict
+            ``field -> value``, every field of the record.
+        """
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
     def replace(self, **changes) -> StationaryStats:
@@ -140,8 +160,11 @@ class _StationaryLaw:
 
     @cached_property
     def moments(self) -> pd.DataFrame:
-        """Tidy frame ``variable, mean, variance`` (states then inputs): the columns of
-        :attr:`stochtp.Solution.moments` without ``k``, the law being the same at every step."""
+        """Tidy frame ``variable, mean, variance`` (states then inputs).
+
+        The columns of :attr:`stochtp.Solution.moments` without ``k``, the law being the same at
+        every step.
+        """
         return pd.DataFrame({"variable": list(self.problem.variables), "mean": self.mean,
                              "variance": np.diag(self.covariance).copy()})
 
@@ -154,10 +177,10 @@ class _StationaryLaw:
     # -- constraints -------------------------------------------------------------------------
     @cached_property
     def constraints(self) -> pd.DataFrame:
-        """Per chance constraint and side: ``constraint, label, side, bound, mean, std, tightening,
-        margin, prob, active``.
+        """Frame of the chance constraints, one row per constraint and side.
 
-        The columns of :meth:`stochtp.Solution.constraint_report` (without its ``k`` and sampled
+        Its columns are ``constraint, label, side, bound, mean, std, tightening, margin, prob,
+        active``: the columns of :meth:`stochtp.Solution.constraint_report` (without its ``k`` and sampled
         probabilities, the law being the same at every step): ``margin`` is the distance of
         ``mean ± tightening·std`` inside the side's ``bound``, ``prob`` the probability promised,
         ``active`` whether the side binds (``margin`` within ``Settings.stationary_active_tol`` of
@@ -191,8 +214,10 @@ class _StationaryLaw:
 
     @cached_property
     def truncation(self) -> int:
-        """Number of past noise steps kept: the remainder ``Acl^T Σ Acl'^T`` of the series
-        is below 1e-12 of the variance (trace)."""
+        """Number of past noise steps kept.
+
+        The remainder ``Acl^T Σ Acl'^T`` of the series is below 1e-12 of the variance (trace).
+        """
         return truncation_length(self.closed_loop, self.state_covariance)
 
     def _output_row(self, variable) -> tuple[np.ndarray, np.ndarray, str]:
@@ -201,9 +226,19 @@ class _StationaryLaw:
         return c, d, variable
 
     def chaos(self, variable: str) -> ScalarChaos:
-        """The (truncated) stationary chaos of one state or input, a :class:`ScalarChaos`.
+        """Return the (truncated) stationary chaos of one state or input.
 
         ``c'X̄ + d'Ū = c'x̄ + d'ū + Σ_i (c - K'd)' Acl^i E (W(-1-i) - E W)``.
+
+        Parameters
+        ----------
+        variable : str
+            The name of a state or an input.
+
+        Returns
+        -------
+        ScalarChaos
+            The chaos over the :attr:`truncation` past noise steps.
         """
         c, d, _ = self._output_row(variable)
         return self._output_chaos(c, d)
@@ -223,10 +258,22 @@ class _StationaryLaw:
         return ScalarChaos(mean, tuple(families), tuple(coefs))
 
     def sample(self, n: int, seed: int | np.random.Generator | None = None) -> pd.DataFrame:
-        """``n`` draws of the stationary pair from its PCE: frame ``sample, variable, value``.
+        """Draw ``n`` realisations of the stationary pair from its PCE.
 
         Each draw uses ``truncation`` past noise steps, sampled through their germs (so
         non-Gaussian noise keeps its law).
+
+        Parameters
+        ----------
+        n : int
+            The number of draws, ``>= 1``.
+        seed : int or numpy.random.Generator, optional
+            The seed of the germs' draws.
+
+        Returns
+        -------
+        DataFrame
+            ``sample, variable, value``.
         """
         X, U = self.sample_arrays(n, seed)
         P = self.problem
@@ -236,7 +283,22 @@ class _StationaryLaw:
                              "value": V.ravel()})
 
     def sample_arrays(self, n: int, seed: int | np.random.Generator | None = None):
-        """Draws as arrays: states ``(n, n_x)`` and inputs ``(n, n_u)``."""
+        """Draw realisations as arrays: states ``(n, n_x)`` and inputs ``(n, n_u)``.
+
+        Parameters
+        ----------
+        n : int
+            The number of draws, ``>= 1``.
+        seed : int or numpy.random.Generator, optional
+            The seed of the germs' draws.
+
+        Returns
+        -------
+        states : ndarray
+            Shape ``(n, n_x)``.
+        inputs : ndarray
+            Shape ``(n, n_u)``.
+        """
         if isinstance(n, (bool, np.bool_)) or not isinstance(n, (int, np.integer)) or n < 1:
             raise ProblemError(f"n: expected a positive number of samples, got {n!r}")
         rng = np.random.default_rng(seed)
@@ -256,45 +318,93 @@ class _StationaryLaw:
         return X, U
 
     def pdf(self, variable: str, x: ArrayLike) -> np.ndarray:
-        """Density of one stationary state or input at ``x`` (exact for degree-1 noise; see
-        :mod:`stochtp.density`)."""
+        """Evaluate the density of one stationary state or input at ``x``.
+
+        Exact for degree-1 noise; see :mod:`stochtp.density`.
+
+        Parameters
+        ----------
+        variable : str
+            The name of a state or an input.
+        x : array_like
+            The points.
+
+        Returns
+        -------
+        ndarray
+            The density at ``x``.
+        """
         return self.chaos(variable).pdf(x)
 
     def cdf(self, variable: str, x: ArrayLike) -> np.ndarray:
-        """Distribution function of one stationary state or input at ``x``."""
+        """Evaluate the distribution function of one stationary state or input at ``x``.
+
+        Parameters
+        ----------
+        variable : str
+            The name of a state or an input.
+        x : array_like
+            The points.
+
+        Returns
+        -------
+        ndarray
+            ``P[variable ≤ x]``, of the shape of ``x``.
+        """
         return self.chaos(variable).cdf(x)
 
     def probability(self, variable: str, lower: float | None = None, upper: float | None = None) -> float:
-        """``P[lower ≤ variable ≤ upper]`` under the stationary distribution."""
+        """Compute ``P[lower ≤ variable ≤ upper]`` under the stationary distribution.
+
+        Parameters
+        ----------
+        variable : str
+            The name of a state or an input.
+        lower, upper : float or None, default None
+            The bounds; ``None`` for no bound on that side.
+
+        Returns
+        -------
+        float
+            The probability.
+        """
         return self.chaos(variable).probability(lower, upper)
 
 
 class Stationary(_StationaryLaw):
     """The optimal stationary pair of a problem (see :func:`stationary`).
 
-    Attributes
+    Parameters
     ----------
     problem : StochasticLQ
-    state_mean, input_mean : ndarray
-        ``x̄`` (n,) and ``ū`` (m,).
-    gain : ndarray
-        ``K`` (m, n): ``U - ū = -K (X - x̄)``.
-    state_covariance : ndarray
-        ``Σ`` (n, n).
-    stage_cost : float
-        The optimal stationary stage cost (expected cost plus variance penalties).
-    active : list of ActiveConstraint
-        The chance-constraint sides that bind (empty when none does).
+        The problem, kept as the attribute ``problem``.
+    xbar, ubar : array_like
+        The means ``x̄`` (n,) and ``ū`` (m,), kept as :attr:`state_mean` and :attr:`input_mean`.
+    K : array_like
+        The gain (m, n): ``U - ū = -K (X - x̄)``, kept as :attr:`gain`.
+    Sigma : array_like
+        The state covariance ``Σ`` (n, n), kept (symmetrised) as :attr:`state_covariance`.
     method : str
         ``"riccati"`` (steady-state QP + DARE/Lyapunov: no chance constraint binds) or
-        ``"conic"`` (the cone program and its exact refinement).
-    stats : StationaryStats
+        ``"conic"`` (the cone program and its exact refinement); kept as the attribute ``method``.
+    stats : StationaryStats, optional
+        What the solve did, kept as the attribute ``stats`` (an empty record by default):
         ``solver_status`` (``"closed_form"`` or Clarabel's status of the last cone program),
         ``iterations``, ``solve_s`` and the a-posteriori residuals in ``check``
         (``spectral_radius``, ``lyapunov_residual``, ``steady_state_residual``,
         ``chance_violation``).  For ``"conic"`` also: ``lags``, ``solves``, ``conic_cost``,
         ``polish``, ``multipliers``, ``variance_weights``, ``deterministic_outputs`` and
         ``violated_by_unconstrained`` (see :class:`StationaryStats`).
+    tol : float, default ``STATIONARY_ACTIVE_TOL``
+        The tolerance of :attr:`active` (``Settings.stationary_active_tol``): a side binds when its
+        margin is within ``tol`` of the row's scale.
+
+    Attributes
+    ----------
+    stage_cost : float
+        The optimal stationary stage cost (expected cost plus variance penalties).
+    active : list of ActiveConstraint
+        The chance-constraint sides that bind (empty when none does).
     """
 
     def __repr__(self) -> str:
@@ -360,12 +470,25 @@ class StationaryPhase(_StationaryLaw):
     Σ_i (A-BK)^i E (W(k-1-i) - E W(k-1-i))``.  Its ``stage_cost`` is the expected stage cost at
     this phase.  It is not a :class:`Stationary` (whose consumers assume time-invariant laws).
 
-    Attributes
+    Made by :class:`PeriodicStationary`, which passes its own ``problem``, ``method`` and
+    ``period``; ``state_mean``, ``input_mean``, ``gain``, ``state_covariance`` and ``stats`` are
+    as in :class:`Stationary`, for this phase.
+
+    Parameters
     ----------
-    phase, period : int
     orbit : PeriodicStationary
-    problem, state_mean, input_mean, gain, state_covariance, method, stats
-        As in :class:`Stationary`, for this phase.
+        The orbit, kept as the attribute ``orbit``.
+    phase : int
+        The phase, ``0..period-1``, kept as the attribute ``phase``.
+    xbar, ubar : array_like
+        The means ``x̄(phase)`` (n,) and ``ū(phase)`` (m,), kept as :attr:`state_mean` and
+        :attr:`input_mean`.
+    K : array_like
+        The gain (m, n), kept as :attr:`gain`.
+    Sigma : array_like
+        The state covariance ``Σ(phase)`` (n, n), kept (symmetrised) as :attr:`state_covariance`.
+    tol : float, default ``STATIONARY_ACTIVE_TOL``
+        The tolerance of :attr:`active`, as in :class:`Stationary`.
     """
 
     def __init__(self, orbit: PeriodicStationary, phase: int, xbar, ubar, K, Sigma, *, tol: float = STATIONARY_ACTIVE_TOL):
@@ -381,8 +504,10 @@ class StationaryPhase(_StationaryLaw):
 
     @cached_property
     def truncation(self) -> int:
-        """Number of past noise steps kept (as :attr:`Stationary.truncation`, for the largest
-        covariance of the orbit)."""
+        """Number of past noise steps kept.
+
+        As :attr:`Stationary.truncation`, for the largest covariance of the orbit.
+        """
         return max(truncation_length(self.closed_loop, S) for S in self.orbit.state_covariance)
 
     def __repr__(self) -> str:
@@ -397,27 +522,36 @@ class PeriodicStationary:
     has the mean ``(x̄(j), ū(j))`` and the state covariance ``Σ(j)``, with the time-invariant
     fluctuation gain ``U - ū(j) = -K (X - x̄(j))``.
 
-    Attributes
+    Parameters
     ----------
     problem : StochasticLQ
+        The problem, kept as the attribute ``problem``.
     period : int
+        The period, kept as the attribute ``period``.
+    xbar, ubar : array_like
+        The means ``x̄(j)`` (period, n) and ``ū(j)`` (period, m), kept as :attr:`state_mean` and
+        :attr:`input_mean`.
+    K : array_like
+        The time-invariant gain (m, n), the DARE gain: :attr:`gain` holds it per phase.
+    Sigma : array_like
+        The state covariances ``Σ(j)`` (period, n, n), kept as :attr:`state_covariance`.
+    stats : StationaryStats, optional
+        What the solve did, kept as the attribute ``stats``: ``solver_status``
+        (``"closed_form"``), ``iterations`` (0), ``period`` and in ``check`` the a-posteriori
+        residuals ``spectral_radius`` (of ``A - BK``), ``monodromy_spectral_radius`` (of
+        ``(A - BK)^period``), ``lyapunov_residual``, ``steady_state_residual`` (of the periodic
+        mean dynamics) and ``chance_violation``.  By default a record of the ``period`` only.
+    tol : float, default ``STATIONARY_ACTIVE_TOL``
+        The tolerance of :attr:`active`, as in :class:`Stationary`.
+
+    Attributes
+    ----------
     phases : tuple of StationaryPhase
         One per phase (``at(k)`` picks phase ``k mod period``).
-    state_mean, input_mean : ndarray
-        ``x̄(j)`` (period, n) and ``ū(j)`` (period, m).
-    gain : ndarray
-        ``K`` per phase, (period, m, n) (all equal: the DARE gain).
-    state_covariance : ndarray
-        ``Σ(j)``, (period, n, n).
-    stage_cost : float
-        The average stage cost over one period (expected cost plus variance penalties).
     method : str
         ``"riccati"``: the periodic KKT system, the DARE and the periodic Lyapunov equation.
-    stats : StationaryStats
-        ``solver_status`` (``"closed_form"``), ``iterations`` (0), ``period`` and in ``check`` the
-        a-posteriori residuals ``spectral_radius`` (of ``A - BK``), ``monodromy_spectral_radius``
-        (of ``(A - BK)^period``), ``lyapunov_residual``, ``steady_state_residual`` (of the periodic
-        mean dynamics) and ``chance_violation``.
+    stage_cost : float
+        The average stage cost over one period (expected cost plus variance penalties).
     stage_costs : ndarray
         The expected stage cost of each phase, (period,).
     """
@@ -436,7 +570,18 @@ class PeriodicStationary:
         self.phases = tuple(StationaryPhase(self, j, xbar[j], ubar[j], K, Sigma[j], tol=tol) for j in range(p))
 
     def at(self, k: int) -> StationaryPhase:
-        """The phase of step ``k``: ``phases[k mod period]``."""
+        """Return the phase of step ``k``: ``phases[k mod period]``.
+
+        Parameters
+        ----------
+        k : int
+            A step (any integer).
+
+        Returns
+        -------
+        StationaryPhase
+            The law of ``(X(k), U(k))``.
+        """
         if isinstance(k, (bool, np.bool_)) or not isinstance(k, (int, np.integer)):
             raise ProblemError(f"k: expected an integer step, got {k!r}")
         return self.phases[int(k) % self.period]
@@ -444,18 +589,22 @@ class PeriodicStationary:
     # -- per-phase arrays ---------------------------------------------------------------------
     @property
     def state_mean(self) -> np.ndarray:
+        """``x̄(j)`` per phase, (period, n)."""
         return np.stack([ph.state_mean for ph in self.phases])
 
     @property
     def input_mean(self) -> np.ndarray:
+        """``ū(j)`` per phase, (period, m)."""
         return np.stack([ph.input_mean for ph in self.phases])
 
     @property
     def gain(self) -> np.ndarray:
+        """``K`` per phase, (period, m, n) (all equal: the DARE gain)."""
         return np.stack([ph.gain for ph in self.phases])
 
     @property
     def state_covariance(self) -> np.ndarray:
+        """``Σ(j)`` per phase, (period, n, n)."""
         return np.stack([ph.state_covariance for ph in self.phases])
 
     @property
@@ -481,9 +630,11 @@ class PeriodicStationary:
     # -- frames and costs ---------------------------------------------------------------------
     @cached_property
     def moments(self) -> pd.DataFrame:
-        """Tidy frame ``phase, variable, mean, variance`` (per phase: states then inputs): the
-        columns of :attr:`stochtp.Solution.moments`, with the phase ``k mod period`` in the place of
-        ``k``."""
+        """Tidy frame ``phase, variable, mean, variance`` (per phase: states then inputs).
+
+        The columns of :attr:`stochtp.Solution.moments`, with the phase ``k mod period`` in the
+        place of ``k``.
+        """
         frames = [ph.moments.assign(phase=ph.phase) for ph in self.phases]
         return pd.concat(frames, ignore_index=True)[["phase", "variable", "mean", "variance"]]
 
@@ -506,8 +657,10 @@ class PeriodicStationary:
 
     @cached_property
     def active(self) -> list[tuple[int, ActiveConstraint]]:
-        """``(phase, side)`` of the chance-constraint sides at their bound (within the
-        tolerance ``Settings.stationary_active_tol``)."""
+        """``(phase, side)`` of the chance-constraint sides at their bound.
+
+        Within the tolerance ``Settings.stationary_active_tol``.
+        """
         return [(ph.phase, a) for ph in self.phases for a in ph.active]
 
     def __repr__(self) -> str:
