@@ -1,5 +1,8 @@
 """What ``st.mpc`` returns: :class:`ClosedLoop` (the realised states, inputs and noise, the path of
-every step), its stats (:class:`ClosedLoopStats`), summary and violations frames, its comparison with the optimal stationary pair, and its figure."""
+every step), its stats (:class:`ClosedLoopStats`), summary and violations frames and its comparison
+with the optimal stationary pair (:class:`StationaryComparison`; the figure is
+:func:`stochtp.plotting.closed_loop_trajectories`).
+"""
 
 from __future__ import annotations
 
@@ -34,21 +37,23 @@ def _ensemble_moments(V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 class ClosedLoopStats:
     """What the :func:`~stochtp.mpc` call of a :class:`ClosedLoop` did: a typed, read-only record.
 
-    Attributes
+    Each parameter is kept as the attribute of the same name.
+
+    Parameters
     ----------
-    wall_s : float
+    wall_s : float, default 0.0
         Seconds of the whole call.
-    builds : int
+    builds : int, default 0
         Transcription builds over all workers.
-    chunks : int
+    chunks : int, default 0
         The chunks the runs were split into.
-    method : str
+    method : str, default ""
         The ``method=`` of the OCP solves.
-    screen : bool
+    screen : bool, default False
         Whether the explicit screen was on.
-    soften : float or None
+    soften : float or None, default None
         The penalty weight of the softened OCP (``None`` when off).
-    seed : int or None
+    seed : int or None, default None
         The entropy of the root ``SeedSequence``.
     """
 
@@ -61,7 +66,13 @@ class ClosedLoopStats:
     seed: int | None = None
 
     def as_dict(self) -> dict:
-        """The record as plain data (as :meth:`stochtp.SolverStats.as_dict`)."""
+        """Return the record as plain data (as :meth:`stochtp.SolverStats.as_dict`).
+
+        Returns
+        -------
+        dict
+            ``field -> value``, every field of the record.
+        """
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
     def replace(self, **changes) -> ClosedLoopStats:
@@ -93,7 +104,9 @@ VIOLATION_COLUMNS = ("constraint", "label", "k", "runs", "violations", "frequenc
 class StationaryComparison:
     """The closed loop against the optimal stationary pair.
 
-    Attributes
+    Made by :meth:`ClosedLoop.compare`.  Each parameter is kept as the attribute of the same name.
+
+    Parameters
     ----------
     cost : DataFrame
         One row: ``closed_loop, ci_low, ci_high, stationary, gap, within_ci`` (NaN interval and
@@ -117,14 +130,22 @@ class StationaryComparison:
 class ClosedLoop:
     """Closed-loop trajectories of :func:`mpc` and what they say.
 
-    Attributes
+    Made by :func:`mpc`.  Each parameter is kept as the attribute of the same name (the rows of
+    ``failures``, ``softened`` and ``softening`` as DataFrames, ``stats`` as a
+    :class:`ClosedLoopStats`).
+
+    Parameters
     ----------
     problem : StochasticLQ
         With the law of the runs' initial state as its ``x0``.
-    N, steps, runs : int
+    N : int
+        The horizon of the OCP solved at each step.
+    steps : int
+        The closed-loop steps of each run.
     states : (runs, steps+1, n) array
         NaN after a run's failure.
     inputs : (runs, steps, m) array
+        The applied inputs, NaN after a run's failure.
     noise : (runs, steps, n_w) array
         The realised noise.
     solve_s : (runs, steps) array
@@ -136,11 +157,15 @@ class ClosedLoop:
         proved infeasible from the measured state), ``-1`` not reached.
     iterations : (runs, steps) int array
         Solver iterations of each re-solved (softened: of the softened) step; 0 for explicit steps.
-    failures : DataFrame
+    failures : list of dict
         ``run, k, status, error, message, attempts`` of every run that stopped: its OCP failed and
         was not softened (the run stops there); ``attempts`` the solver runs of that OCP's solve (a
         tuple of :class:`~stochtp.Attempt`).
-    softened : DataFrame
+    stats : ClosedLoopStats or mapping
+        ``wall_s`` (the whole call), ``builds`` (transcription builds over all workers),
+        ``chunks``, ``method``, ``screen``, ``soften`` (the penalty weight, ``None`` when off),
+        ``seed`` (the root SeedSequence's entropy).
+    softened : list of dict, optional
         ``run, k, status, constraint, step, slack, slack_sum, violation`` of every softened step: the
         status of the hard solve (``"PrimalInfeasible"`` with a certificate, ``"infeasible_initial"``
         for a measured state outside a state constraint), the index in ``problem.chance`` of the
@@ -152,15 +177,16 @@ class ClosedLoop:
         constraints, the largest over them (0 inside every one).  The softened SOCP leaves out the
         constraints at ``k = 0`` on the measured state, which no input changes: a measured state
         beyond a bound shows in ``violation``, not in the slacks.
-    softening : DataFrame
+    softening : list of dict, optional
         ``run, k, constraint, label, measured, violation, slack, slack_sum``: one row per softened
         step and chance constraint, its output at the measured state (NaN for a constraint on an
         input), how far that lies outside its bounds (0 inside, NaN for a constraint on an input),
         and the largest slack and the sum of the slacks of its cones in the softened solve.
-    stats : ClosedLoopStats
-        ``wall_s`` (the whole call), ``builds`` (transcription builds over all workers),
-        ``chunks``, ``method``, ``screen``, ``soften`` (the penalty weight, ``None`` when off),
-        ``seed`` (the root SeedSequence's entropy).
+
+    Attributes
+    ----------
+    runs : int
+        The number of runs.
     summary : DataFrame
         :meth:`summarize` with ``burn_in = 0`` and 95 % intervals: one row.
     stage_costs : (runs, steps) array
@@ -197,6 +223,7 @@ class ClosedLoop:
 
     @property
     def runs(self) -> int:
+        """The number of runs."""
         return self.states.shape[0]
 
     @cached_property
@@ -228,9 +255,9 @@ class ClosedLoop:
 
     @cached_property
     def stage_costs(self) -> np.ndarray:
-        """Realised stage costs ``(runs, steps)`` (NaN where a run stopped), a property as
-        :attr:`stochtp.Solution.stage_costs`.
+        """Realised stage costs ``(runs, steps)`` (NaN where a run stopped).
 
+        A property, as :attr:`stochtp.Solution.stage_costs`:
         ``x'Qx + u'Ru + 2x'Su + q'x + r'u``, plus for each variance penalty
         ``weight·(y - ȳ_k)²`` with ``ȳ_k`` the ensemble mean of ``y = c'x + d'u`` at step ``k``,
         so that the mean over runs is the empirical expected stage cost of the problem.
@@ -246,9 +273,10 @@ class ClosedLoop:
 
     @property
     def moments(self) -> pd.DataFrame:
-        """Ensemble moments at each step: ``k, variable, mean, variance, runs`` (unbiased; NaN
-        variance where fewer than two runs are alive; ``runs`` the runs alive at that step).
+        """Ensemble moments at each step: ``k, variable, mean, variance, runs``.
 
+        Unbiased; NaN variance where fewer than two runs are alive; ``runs`` the runs alive at that
+        step.
         The columns of :attr:`Solution.moments` (``k, variable, mean, variance``), in its order, with
         ``runs`` after them.  A property, as :attr:`Solution.moments` (a new frame at each access).
 
@@ -289,7 +317,17 @@ class ClosedLoop:
         return float(level)
 
     def run_costs(self, burn_in: int = 0) -> pd.DataFrame:
-        """``run, steps, average_cost``: each run's steps and its average stage cost over ``k ≥ burn_in``.
+        """Average each run's stage cost over ``k ≥ burn_in``.
+
+        Parameters
+        ----------
+        burn_in : int, default 0
+            The first step averaged, ``0..steps-1``.
+
+        Returns
+        -------
+        DataFrame
+            ``run, steps, average_cost``: each run's steps reached and its average stage cost.
 
         Examples
         --------
@@ -307,7 +345,14 @@ class ClosedLoop:
                              "average_cost": avg})
 
     def summarize(self, burn_in: int = 0, level: float = 0.95) -> pd.DataFrame:
-        """The closed loop in one row, averaging the stage cost over ``k ≥ burn_in``.
+        """Summarize the closed loop in one row, averaging the stage cost over ``k ≥ burn_in``.
+
+        Parameters
+        ----------
+        burn_in : int, default 0
+            The first step of the average stage cost, ``0..steps-1``.
+        level : float, default 0.95
+            The confidence level of the cost's interval, in ``(0, 1)``.
 
         Returns
         -------
@@ -353,7 +398,12 @@ class ClosedLoop:
         return self.summarize()
 
     def violations(self, level: float = 0.95) -> pd.DataFrame:
-        """How often the closed loop violates each chance constraint at each step.
+        """Count how often the closed loop violates each chance constraint at each step.
+
+        Parameters
+        ----------
+        level : float, default 0.95
+            The confidence level of the Clopper–Pearson intervals, in ``(0, 1)``.
 
         Returns
         -------
@@ -414,9 +464,21 @@ class ClosedLoop:
     def compare(self, stationary=None, *, burn_in: int = 0, level: float = 0.95) -> StationaryComparison:
         """Compare with the optimal stationary pair (``st.stationary(problem)`` by default).
 
-        ``stationary`` is any object with ``moments`` (``variable, mean, variance``, as
-        :attr:`stochtp.Stationary.moments`),
-        ``covariance`` (joint, states first) and ``stage_cost``.
+        Parameters
+        ----------
+        stationary : Stationary, optional
+            Any object with ``moments`` (``variable, mean, variance``, as
+            :attr:`stochtp.Stationary.moments`), ``covariance`` (joint, states first) and
+            ``stage_cost``; by default ``st.stationary(problem)``.
+        burn_in : int, default 0
+            The first step of the closed loop's average stage cost, as in :meth:`summarize`.
+        level : float, default 0.95
+            The confidence level of its interval, in ``(0, 1)``.
+
+        Returns
+        -------
+        StationaryComparison
+            The cost, moments and distances of the closed loop beside the stationary pair's.
 
         Examples
         --------
