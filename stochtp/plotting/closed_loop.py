@@ -13,15 +13,35 @@ __all__ = ["closed_loop_trajectories"]
 
 def closed_loop_trajectories(closed_loop, variables: Sequence[str] | None = None, stationary=None,
                      comparison=None, n_trajectories: int = 10, fig=None):
-    """Closed-loop realisations with the ensemble mean ± 2 std and the stationary mean ± 2 std,
-    and (given ``stationary`` or ``comparison``) the Wasserstein-2 distance to the stationary
+    """Plot closed-loop realisations with the ensemble mean ± 2 std and the stationary mean ± 2 std.
+
+    Given ``stationary`` or ``comparison``, also the Wasserstein-2 distance to the stationary
     distribution over ``k``: one panel per variable (and one for the distance), drawn into ``fig``
     (a :class:`~matplotlib.figure.Figure` or :class:`~matplotlib.figure.SubFigure`) or a new figure
-    made without pyplot, as the several-panel figures of :mod:`stochtp.plotting`.
+    made without pyplot, as the several-panel figures of :mod:`stochtp.plotting`.  The bounds of
+    the chance constraints on a single variable are dashed lines.
+
+    Parameters
+    ----------
+    closed_loop : ClosedLoop
+        The result of :func:`stochtp.mpc`.
+    variables : sequence of str, optional
+        The states and inputs to draw, one panel each (all of them by default).
+    stationary : Stationary, optional
+        The stationary pair to compare with (``closed_loop.compare(stationary)``); not needed with
+        a ``comparison``.
+    comparison : StationaryComparison, optional
+        The result of :meth:`stochtp.ClosedLoop.compare`, whose stationary moments and distances
+        are drawn; without it and without ``stationary``, only the closed loop is.
+    n_trajectories : int, default 10
+        The number of runs drawn as thin grey lines.
+    fig : Figure or SubFigure, optional
+        Where to draw; a new figure, 7 in wide, by default.
 
     Returns
     -------
     matplotlib.figure.Figure
+        The figure drawn into; its panels are ``fig.axes``, the variables' then the distance's.
 
     Examples
     --------

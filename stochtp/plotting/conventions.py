@@ -30,8 +30,21 @@ WIDTH = 7.0  # inches: the full width of a two-column paper
 
 # -- helpers ------------------------------------------------------------------------------------
 def symbol(name: str) -> str:
-    """The math-text symbol of a variable name: ``"x"`` → ``$x$``, ``"xA"`` → ``$x_{A}$``.
+    """Return the math-text symbol of a variable name: ``"x"`` → ``$x$``, ``"xA"`` → ``$x_{A}$``.
 
+    Parameters
+    ----------
+    name : str
+        A variable name: a letter, then optionally a subscript of letters and digits (after an
+        optional ``_``).
+
+    Returns
+    -------
+    str
+        The symbol, or ``name`` itself when it is not of that form.
+
+    Examples
+    --------
     >>> symbol("xA"), symbol("u"), symbol("x_1")
     ('$x_{A}$', '$u$', '$x_{1}$')
     """

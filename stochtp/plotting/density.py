@@ -21,7 +21,7 @@ __all__ = ["pdf_histogram", "pdf_ridges"]
 def pdf_histogram(samples: pd.DataFrame, pdf: pd.DataFrame, variable: str, *, k: int | None = None,
                   bins: int = 60, pdf_label: str = "stationary PDF", title: str | None = None,
                   ax: Axes | None = None) -> Axes:
-    """A density against the histogram of samples (Fig. 4).
+    """Plot a density against the histogram of samples (Fig. 4).
 
     Parameters
     ----------
@@ -30,11 +30,15 @@ def pdf_histogram(samples: pd.DataFrame, pdf: pd.DataFrame, variable: str, *, k:
     pdf : DataFrame
         ``[variable,] x, density`` (e.g. from ``Stationary.pdf``).
     variable : str
+        The variable drawn (a name of ``samples``' ``variable`` column).
     k : int, optional
         Restrict the samples to this step (required when they hold several).
-    bins : int
-    pdf_label : str
+    bins : int, default 60
+        The number of bins of the histogram.
+    pdf_label : str, default "stationary PDF"
+        The legend's label of the density.
     title : str, optional
+        The panel's title (none by default).
     ax : Axes, optional
         Draw into it (default: the panel of a new Figure).
 
@@ -88,7 +92,7 @@ def pdf_histogram(samples: pd.DataFrame, pdf: pd.DataFrame, variable: str, *, k:
 def pdf_ridges(samples: pd.DataFrame, pdfs: pd.DataFrame, variables: Sequence[str] | None = None, *,
                steps: Sequence[int] | None = None, bins: int = 50, stationary: pd.DataFrame | None = None,
                title: str | None = None, fig: Figure | SubFigure | None = None) -> Figure | SubFigure:
-    """Exact PDFs against histograms over time, as a ridge plot (Figs. 5, 8, 12).
+    """Plot exact PDFs against histograms over time, as a ridge plot (Figs. 5, 8, 12).
 
     One panel per variable; each ridge is one step ``k`` (histogram of the samples,
     PDF as a line), stacked bottom (``k = 0``) to top; all ridges share one density
@@ -104,7 +108,8 @@ def pdf_ridges(samples: pd.DataFrame, pdfs: pd.DataFrame, variables: Sequence[st
         Default: the variables present in ``pdfs``.
     steps : list of int, optional
         Default: the steps present in ``pdfs``.
-    bins : int
+    bins : int, default 50
+        The number of bins of each histogram (the same edges at every step of a variable).
     stationary : DataFrame, optional
         ``variable, x, density`` of the stationary distribution, drawn dashed on every ridge.
     title : str, optional

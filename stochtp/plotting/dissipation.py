@@ -13,7 +13,7 @@ __all__ = ["dissipation"]
 
 
 def dissipation(d, sol, *, ax: Axes | None = None) -> Axes:
-    """The rotated stage cost and the storage along one solution (:func:`stochtp.dissipativity`).
+    """Plot the rotated stage cost and the storage along one solution (:func:`stochtp.dissipativity`).
 
     Draws the rotated cost ``ℓ - ℓ^s + λ(k) - λ(k+1)`` (k = 0..N-1), the storage ``λ(k)``
     (k = 0..N) and, for a strictly dissipative problem, the augmented rotated cost with its lower
@@ -22,7 +22,9 @@ def dissipation(d, sol, *, ax: Axes | None = None) -> Axes:
     Parameters
     ----------
     d : Dissipativity
+        The result of :func:`stochtp.dissipativity` for the problem of ``sol``.
     sol : Solution
+        A solution of that problem, whose trajectory is drawn.
     ax : Axes, optional
         Draw into it (default: the panel of a new Figure).
 

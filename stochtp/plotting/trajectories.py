@@ -34,7 +34,7 @@ __all__ = ["aggregate_noise", "horizon_trajectories", "sample_trajectories", "co
 
 # -- frames derived for plotting -------------------------------------------------------------------
 def aggregate_noise(coefficients: pd.DataFrame, basis: pd.DataFrame) -> pd.DataFrame:
-    """PCE coefficients with the noise part aggregated as in the paper (Sec. 3.1).
+    """Aggregate the noise part of PCE coefficients as in the paper (Sec. 3.1).
 
     ``z_Σ^w(k) = sqrt(Σ_i z_i^w(k)²)`` over every basis function of the noise; the mean
     and the germs of ``X0`` are kept. Pass the coefficients in the paper's convention,
@@ -53,8 +53,9 @@ def aggregate_noise(coefficients: pd.DataFrame, basis: pd.DataFrame) -> pd.DataF
 
     Returns
     -------
-    DataFrame ``[N,] k, variable, coefficient, value`` with ``coefficient`` in
-    ``"0"`` (the mean), ``"1"``, ``"2"``, … (the germs of ``X0``) and ``"w"`` (``z_Σ^w``).
+    DataFrame
+        ``[N,] k, variable, coefficient, value`` with ``coefficient`` in ``"0"`` (the mean),
+        ``"1"``, ``"2"``, … (the germs of ``X0``) and ``"w"`` (``z_Σ^w``).
 
     Examples
     --------
@@ -91,7 +92,7 @@ def aggregate_noise(coefficients: pd.DataFrame, basis: pd.DataFrame) -> pd.DataF
 # -- Fig. 1 -------------------------------------------------------------------------------------------
 def horizon_trajectories(frame: pd.DataFrame, variables: Sequence[str] | None = None, *, value: str = "mean",
                          fig: Figure | SubFigure | None = None) -> Figure | SubFigure:
-    """Optimal trajectories for a sweep of horizons, one panel per variable (Fig. 1).
+    """Plot the optimal trajectories for a sweep of horizons, one panel per variable (Fig. 1).
 
     Parameters
     ----------
@@ -138,7 +139,7 @@ def horizon_trajectories(frame: pd.DataFrame, variables: Sequence[str] | None = 
 # -- Figs. 2, 6, 10 -------------------------------------------------------------------------------------
 def sample_trajectories(samples: pd.DataFrame, variables: Sequence[str] | None = None, *,
                         n: int | None = 16, fig: Figure | SubFigure | None = None) -> Figure | SubFigure:
-    """Sample realisations of the optimal solutions, per horizon (Figs. 2, 6, 10).
+    """Plot sample realisations of the optimal solutions, per horizon (Figs. 2, 6, 10).
 
     One panel per horizon (columns) and variable (rows); each panel shows ``n``
     realisations (thin lines) and their sample mean (thick).
@@ -148,6 +149,7 @@ def sample_trajectories(samples: pd.DataFrame, variables: Sequence[str] | None =
     samples : DataFrame
         ``[N,] sample, k, variable, value`` (``Solution.sample``, stacked with ``N``).
     variables : list of str, optional
+        Which variables (default: all, states first).
     n : int, optional
         At most this many realisations per horizon (default 16, as in the paper).
     fig : Figure or SubFigure, optional
@@ -221,7 +223,7 @@ def _coefficient_label(var: str, coefficient: str) -> str:
 
 def coefficient_trajectories(frame: pd.DataFrame, variables: Sequence[str] | None = None, *,
                              fig: Figure | SubFigure | None = None) -> Figure | SubFigure:
-    """PCE coefficient trajectories per horizon, noise aggregated (Fig. 3).
+    """Plot the PCE coefficient trajectories per horizon, noise aggregated (Fig. 3).
 
     Rows are variables, columns the coefficients ``z_0`` (the mean), ``z_1`` … (the
     germs of ``X0``) and ``z_Σ^w`` (all noise germs, see :func:`aggregate_noise`).
@@ -231,6 +233,7 @@ def coefficient_trajectories(frame: pd.DataFrame, variables: Sequence[str] | Non
     frame : DataFrame
         ``[N,] k, variable, coefficient, value`` from :func:`aggregate_noise`.
     variables : list of str, optional
+        Which variables (default: all, states first).
     fig : Figure or SubFigure, optional
         Draw the panels into it (default: a new Figure).
 
@@ -276,13 +279,14 @@ def coefficient_trajectories(frame: pd.DataFrame, variables: Sequence[str] | Non
 def moment_trajectories(moments: pd.DataFrame, variables: Sequence[str] | None = None, *,
                         stationary: pd.DataFrame | None = None,
                         fig: Figure | SubFigure | None = None) -> Figure | SubFigure:
-    """Mean (top row) and variance (bottom row) trajectories per horizon (Figs. 7, 11).
+    """Plot the mean (top row) and variance (bottom row) trajectories per horizon (Figs. 7, 11).
 
     Parameters
     ----------
     moments : DataFrame
         ``[N,] k, variable, mean, variance`` (``Sweep.moments``).
     variables : list of str, optional
+        Which variables (default: all, states first).
     stationary : DataFrame, optional
         ``variable, mean, variance`` of the optimal stationary pair
         (``st.stationary(problem).moments``), drawn as dashed lines: the turnpike.
@@ -338,14 +342,16 @@ def moment_trajectories(moments: pd.DataFrame, variables: Sequence[str] | None =
 # -- Fig. 9 ---------------------------------------------------------------------------------------------
 def fixed_noise(frame: pd.DataFrame, variables: Sequence[str] | None = None, *,
                 fig: Figure | SubFigure | None = None) -> Figure | SubFigure:
-    """Trajectories under one fixed noise realisation, for several horizons and initial
-    states (Fig. 9): they all merge into the same noise-driven path.
+    """Plot trajectories under one fixed noise realisation, for several horizons and initial states.
+
+    Fig. 9: they all merge into the same noise-driven path.
 
     Parameters
     ----------
     frame : DataFrame
         ``N, run, k, variable, value`` (``run`` numbers the initial conditions).
     variables : list of str, optional
+        Which variables (default: all, states first).
     fig : Figure or SubFigure, optional
         Draw the panels into it (default: a new Figure).
 

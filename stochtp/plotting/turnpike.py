@@ -17,7 +17,7 @@ __all__ = ["turnpike_distance", "turnpike_count"]
 # -- turnpike measures ---------------------------------------------------------------------------------
 def turnpike_distance(distance: pd.DataFrame, *, eps: float | None = None, ylabel: str | None = None,
                       ax: Axes | None = None) -> Axes:
-    """Distance of each horizon's solution to the stationary pair over ``k``, on a log scale.
+    """Plot the distance of each horizon's solution to the stationary pair over ``k``, on a log scale.
 
     Parameters
     ----------
@@ -26,6 +26,7 @@ def turnpike_distance(distance: pd.DataFrame, *, eps: float | None = None, ylabe
     eps : float, optional
         The turnpike threshold, drawn as a horizontal line.
     ylabel : str, optional
+        The label of the y axis (default: ``"distance to the stationary pair"``).
     ax : Axes, optional
         Draw into it (default: the panel of a new Figure).
 
@@ -63,7 +64,7 @@ def turnpike_distance(distance: pd.DataFrame, *, eps: float | None = None, ylabe
 
 
 def turnpike_count(counts: pd.DataFrame, *, hue: str | None = None, ax: Axes | None = None) -> Axes:
-    """The turnpike measure against the horizon: the number of steps off the turnpike.
+    """Plot the turnpike measure against the horizon: the number of steps off the turnpike.
 
     Bounded independently of ``N`` when there is a turnpike (Grüne & Guglielmi).
 
@@ -73,6 +74,7 @@ def turnpike_count(counts: pd.DataFrame, *, hue: str | None = None, ax: Axes | N
         ``N, count`` (plus the ``hue`` column to draw several series, e.g. ``example``); a column
         ``certified_bound`` (``st.turnpike(..., metric="l2").counts``) is drawn dotted beside its count.
     hue : str, optional
+        A column of ``counts`` whose values are drawn as separate series (one series by default).
     ax : Axes, optional
         Draw into it (default: the panel of a new Figure).
 
