@@ -42,9 +42,11 @@ __all__ = ["StructuredProblem", "memory_steps", "variance_jacobian", "dual_bound
 
 
 def memory_steps(problem: StochasticLQ, options: StructuredOptions | None = None) -> float:
-    """The steps after which the stationary unconstrained closed loop ``A − B K∞`` (the DARE gain of
-    the fluctuation weights) has forgotten the constrained outputs to ``options.forgotten``, as
-    :meth:`StructuredProblem._green` measures it: the first ``j`` at which every output's
+    """Count the steps after which the unconstrained stationary closed loop forgets the outputs.
+
+    The closed loop is ``A − B K∞`` (the DARE gain of the fluctuation weights); it has forgotten the
+    constrained outputs to ``options.forgotten``, as :meth:`StructuredProblem._green` measures it,
+    at the first ``j`` at which every output's
     ``‖β(j)‖ + ‖α(j)‖`` (``β(j) = A_cl'ʲ ĉ``, ``α(j) = B'β(j − 1)``, ``ĉ = c − K∞'d``) is below
     ``forgotten`` of ``‖ĉ‖ + ‖d‖``; ``inf`` where no stabilising gain exists.  About
     ``log(1e-3) / log ρ`` with ``ρ`` the loop's spectral radius, plus its transient.
@@ -52,6 +54,18 @@ def memory_steps(problem: StochasticLQ, options: StructuredOptions | None = None
     It predicts the band of the mean's Green's matrix :attr:`StructuredProblem.G`, and so of the
     Newton systems (the chance constraints' weights only shorten it; the variance Jacobian's
     band, truncated at ``√forgotten``, is about half of it).
+
+    Parameters
+    ----------
+    problem : StochasticLQ
+        The problem (its chance constraints' outputs; without any, the asymptotic count).
+    options : StructuredOptions, optional
+        Whose ``forgotten`` is the truncation (default: the options of ``Settings()``).
+
+    Returns
+    -------
+    float
+        The number of steps, ``inf`` where no stabilising gain exists.
 
     Examples
     --------
@@ -88,7 +102,9 @@ class StructuredProblem:
     problem : StochasticLQ
         With chance constraints.
     N : int
+        The horizon.
     lifting : Lifting, optional
+        The joint basis (default: ``lift(problem, N)``).
     x0_mean : (n,) array, optional
         Replaces the mean of ``X(0)``.
     options : StructuredOptions, optional
@@ -181,34 +197,111 @@ class StructuredProblem:
         return full @ self.c, full[:self.N] @ self.d
 
     def mean_trajectory(self, shat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The mean ``x (N+1, n)``, ``u (N, m)`` minimising the mean cost plus ``Σ ŝ_i ȳ_i``."""
+        """Compute the mean ``x (N+1, n)``, ``u (N, m)`` minimising the mean cost plus ``Σ ŝ_i ȳ_i``.
+
+        Parameters
+        ----------
+        shat : ndarray
+            The linear cost terms ``ŝ`` of the constrained outputs, shape ``(p,)``.
+
+        Returns
+        -------
+        x : ndarray
+            The mean states, shape ``(N+1, n)``.
+        u : ndarray
+            The mean inputs, shape ``(N, m)``.
+        """
         return affine_riccati(self.problem, self.dist, self.x0, self.N, linear=self._linear_terms(shat))
 
     def mean_dual_value(self, shat: np.ndarray) -> float:
-        """``min`` over the mean of its cost plus ``Σ ŝ_i ȳ_i`` (the value function at ``x̄(0)``)."""
+        """Compute the ``min`` over the mean of its cost plus ``Σ ŝ_i ȳ_i`` (the value function at ``x̄(0)``).
+
+        Parameters
+        ----------
+        shat : ndarray
+            The linear cost terms ``ŝ`` of the constrained outputs, shape ``(p,)``.
+
+        Returns
+        -------
+        float
+            The minimum.
+        """
         return affine_value(self.problem, self.dist, self.x0, self.N, linear=self._linear_terms(shat))
 
     def outputs(self, shat: np.ndarray) -> np.ndarray:
-        """The mean's constrained outputs ``ȳ(ŝ)`` from its trajectory (one affine Riccati pass): exact,
-        where ``ȳ₀ − G ŝ`` carries the truncation of ``G`` (entries below ``options.forgotten`` of their column
-        dropped).  The Newton steps use ``G``; every
-        residual, and so the convergence test, uses this."""
+        """Compute the mean's constrained outputs ``ȳ(ŝ)`` from its trajectory (one affine Riccati pass).
+
+        Exact, where ``ȳ₀ − G ŝ`` carries the truncation of ``G`` (entries below
+        ``options.forgotten`` of their column dropped).  The Newton steps use ``G``; every
+        residual, and so the convergence test, uses this.
+
+        Parameters
+        ----------
+        shat : ndarray
+            The linear cost terms ``ŝ`` of the constrained outputs, shape ``(p,)``.
+
+        Returns
+        -------
+        ndarray
+            The outputs ``ȳ``, shape ``(p,)``.
+        """
         return self.mean_outputs(*self.mean_trajectory(shat))
 
     def mean_outputs(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Compute the constrained outputs of a mean trajectory.
+
+        Parameters
+        ----------
+        x : ndarray
+            The mean states, shape ``(N+1, n)``.
+        u : ndarray
+            The mean inputs, shape ``(N, m)``.
+
+        Returns
+        -------
+        ndarray
+            The outputs ``c'x(k) + d'u(k)``, shape ``(p,)``, in the order of the outputs.
+        """
         y = x @ self.c.T
         y[:self.N] += u @ self.d.T
         return y.ravel()[self.index]
 
     def mean_cost(self, x: np.ndarray, u: np.ndarray) -> float:
-        """The mean's part of the cost of the trajectory ``x (N+1, n)``, ``u (N, m)``."""
+        """Compute the mean's part of the cost of a trajectory.
+
+        Parameters
+        ----------
+        x : ndarray
+            The mean states, shape ``(N+1, n)``.
+        u : ndarray
+            The mean inputs, shape ``(N, m)``.
+
+        Returns
+        -------
+        float
+            The sum of the stage costs and the terminal cost of the mean.
+        """
         return float(stage_costs(self.problem, x[:, :, None], u[:, :, None]).sum())
 
     def polish_mean(self, sigma: np.ndarray, settings: Settings) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-        """The mean's convex QP with the stds fixed: ``min`` mean cost subject to
-        ``±ȳ_i + λ_i σ_i ≤ ±b`` (the bounds moved inside by ``options.polish_margin`` of
-        each row's size, more than Clarabel's tolerance), solved by Clarabel.
-        Returns ``(x, u, μ)`` (the sides' multipliers), or ``None`` if Clarabel does not solve it."""
+        """Solve the mean's convex QP with the stds fixed, by Clarabel.
+
+        ``min`` mean cost subject to ``±ȳ_i + λ_i σ_i ≤ ±b`` (the bounds moved inside by
+        ``options.polish_margin`` of each row's size, more than Clarabel's tolerance).
+
+        Parameters
+        ----------
+        sigma : ndarray
+            The stds of the constrained outputs, shape ``(p,)``.
+        settings : Settings
+            Whose ``clarabel`` options the QP is solved with.
+
+        Returns
+        -------
+        tuple of ndarray or None
+            ``(x, u, μ)``: the mean states ``(N+1, n)``, inputs ``(N, m)`` and the sides'
+            multipliers, or ``None`` if Clarabel does not solve it.
+        """
         import scipy.sparse as sp
 
         from ...lq import clarabel_settings, solve_clarabel
@@ -263,12 +356,23 @@ class StructuredProblem:
 
     # -- the fluctuations ---------------------------------------------------------------------
     def fluctuations(self, nu: np.ndarray):
-        """One Riccati pass with the weights ``ν`` and one covariance pass.
+        """Run one Riccati pass with the weights ``ν`` and one covariance pass.
 
-        Returns ``(v, K, A_cl, G, Σ, value)``: the output variances, the gains, the closed loops,
-        the matrices ``R + B'PB`` of each step, the covariances and the optimal weighted cost
-        ``Σ_k tr(P(k) W(k))`` (the fluctuations' cost plus ``Σ ν_i v_i``).  The last result is kept:
-        the residuals, the certificate and the next Newton step of one iterate share its passes."""
+        The last result is kept: the residuals, the certificate and the next Newton step of one
+        iterate share its passes.
+
+        Parameters
+        ----------
+        nu : ndarray
+            The fluctuation weights of the constrained outputs, shape ``(p,)``.
+
+        Returns
+        -------
+        tuple
+            ``(v, K, A_cl, G, Σ, value)``: the output variances, the gains, the closed loops, the
+            matrices ``R + B'PB`` of each step, the covariances and the optimal weighted cost
+            ``Σ_k tr(P(k) W(k))`` (the fluctuations' cost plus ``Σ ν_i v_i``).
+        """
         key = np.asarray(nu, dtype=float).tobytes()
         if self._last_passes is not None and self._last_passes[0] == key:
             return self._last_passes[1]
@@ -338,22 +442,74 @@ class StructuredProblem:
         return BandMatrix(rows)
 
     def variance_jacobian(self, K, Acl, G, Sig, forgotten: float | None = None) -> BandMatrix:
-        """``H = ∂v/∂ν`` (symmetric, negative semidefinite): ``H_ij = −2 Σ_l (α_i'G_l⁻¹α_j)(β_i'Σ_l β_j)``,
-        in band storage (zero beyond ``H.band`` from its diagonal; its columns dropped at
-        ``√forgotten``, by default ``√options.forgotten``: :meth:`_green`)."""
+        """Compute ``H = ∂v/∂ν`` (symmetric, negative semidefinite) in band storage.
+
+        ``H_ij = −2 Σ_l (α_i'G_l⁻¹α_j)(β_i'Σ_l β_j)``, zero beyond ``H.band`` from its diagonal; its
+        columns dropped at ``√forgotten``, by default ``√options.forgotten``: :meth:`_green`.
+
+        Parameters
+        ----------
+        K : ndarray
+            The gains of the fluctuations' Riccati pass, shape ``(N, m, n)``.
+        Acl : ndarray
+            The closed loops ``A − B K(k)``, shape ``(N, n, n)``.
+        G : ndarray
+            The matrices ``R + B'PB`` of each step, shape ``(N, m, m)``.
+        Sig : ndarray
+            The state covariances of the closed loop, shape ``(N+1, n, n)``.
+        forgotten : float, optional
+            The truncation, before its square root (default ``options.forgotten``).
+
+        Returns
+        -------
+        BandMatrix
+            ``H``, shape ``(p, p)``.
+        """
         return self._green(K, Acl, G, Sig, forgotten).scaled(-2.0)
 
 
 def variance_jacobian(data: StructuredProblem, nu: np.ndarray) -> np.ndarray:
-    """``∂v/∂ν`` at the weights ``nu`` as a dense ``(p, p)`` array: the closed form of
-    :meth:`StructuredProblem.variance_jacobian`."""
+    """Compute ``∂v/∂ν`` at the weights ``nu`` as a dense array.
+
+    The closed form of :meth:`StructuredProblem.variance_jacobian`.
+
+    Parameters
+    ----------
+    data : StructuredProblem
+        The problem in the method's variables.
+    nu : ndarray
+        The fluctuation weights of the constrained outputs, shape ``(p,)``.
+
+    Returns
+    -------
+    ndarray
+        The Jacobian of the output variances, shape ``(p, p)``.
+    """
     _, K, Acl, G, Sig, _ = data.fluctuations(nu)
     return data.variance_jacobian(K, Acl, G, Sig).toarray()
 
 
 def primal_dual(data: StructuredProblem, mu: np.ndarray, nu: np.ndarray) -> tuple[float, float]:
-    """The cost of the policy of ``(mu, nu)`` (the mean of the multipliers ``mu``, the gains of the
-    weights ``nu``) and the dual bound :func:`dual_bound` of the same pair."""
+    """Compute the cost of the policy of ``(mu, nu)`` and the dual bound of the same pair.
+
+    The policy is the mean of the multipliers ``mu`` and the gains of the weights ``nu``.
+
+    Parameters
+    ----------
+    data : StructuredProblem
+        The problem in the method's variables.
+    mu : ndarray
+        The multipliers of the sides of the chance constraints, one per side of each output.
+    nu : ndarray
+        The fluctuation weights of the constrained outputs, shape ``(p,)``.
+
+    Returns
+    -------
+    cost : float
+        The cost of the policy.
+    bound : float
+        The dual bound :func:`dual_bound` of ``(mu, nu)``.
+    """
     shat = np.bincount(data.side_out, weights=data.side_sign * mu, minlength=data.p)
     v, *_, value = data.fluctuations(nu)
     mean_cost = data.mean_cost(*data.mean_trajectory(shat))
@@ -361,8 +517,9 @@ def primal_dual(data: StructuredProblem, mu: np.ndarray, nu: np.ndarray) -> tupl
 
 
 def dual_bound(data: StructuredProblem, mu: np.ndarray, nu: np.ndarray) -> float:
-    """A lower bound on the optimal cost from weak duality of the SOCP, at side multipliers ``mu``
-    and fluctuation weights ``nu``.
+    """Compute a lower bound on the optimal cost from weak duality of the SOCP.
+
+    At side multipliers ``mu`` and fluctuation weights ``nu``.
 
     With the cone of output ``i`` written ``‖y_i‖ ≤ t_i`` and its dual pair ``(η_i, ξ_i)``,
     ``‖ξ_i‖ ≤ η_i``, take ``ξ_i = 2 ν_i y_i`` (``y_i`` the fluctuation outputs under the gains of
@@ -371,6 +528,20 @@ def dual_bound(data: StructuredProblem, mu: np.ndarray, nu: np.ndarray) -> float
     the exact minimisers of the Lagrangian's fluctuation part, whose value is the weighted Riccati
     cost ``Σ tr(P W)`` plus ``Σ ν_i v_i``; the mean's part is its LQ value with the linear terms of
     ``μ``.  Their sum minus ``Σ μ_j b_j`` is the dual function: at most the optimal cost.
+
+    Parameters
+    ----------
+    data : StructuredProblem
+        The problem in the method's variables.
+    mu : ndarray
+        The multipliers of the sides of the chance constraints, one per side of each output.
+    nu : ndarray
+        The fluctuation weights of the constrained outputs, shape ``(p,)``.
+
+    Returns
+    -------
+    float
+        The value of the dual function, at most the optimal cost.
     """
     v, *_, value = data.fluctuations(nu)
     sigma = np.sqrt(np.maximum(v, 0.0))

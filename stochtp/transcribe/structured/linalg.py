@@ -20,10 +20,16 @@ __all__ = ["BandMatrix", "NewtonSystem"]
 
 
 class BandMatrix:
-    """A square matrix that vanishes beyond ``band`` from its diagonal, stored by rows:
-    ``rows[i, band + e]`` is its entry ``(i, i + e)`` (zero where ``i + e`` is outside).
+    """A square matrix that vanishes beyond ``band`` from its diagonal, stored by rows.
 
-    Holds ``p·(2·band + 1)`` numbers instead of ``p²``; ``M @ x`` is one pass over them.
+    ``rows[i, band + e]`` is its entry ``(i, i + e)`` (zero where ``i + e`` is outside).  Holds
+    ``p·(2·band + 1)`` numbers instead of ``p²``; ``M @ x`` is one pass over them.
+
+    Parameters
+    ----------
+    rows : ndarray
+        The band by rows, shape ``(p, 2·band + 1)``; kept as the attribute ``rows`` (``p``,
+        ``band`` and ``shape`` follow from its shape).
 
     Examples
     --------
@@ -42,7 +48,20 @@ class BandMatrix:
 
     @classmethod
     def from_dense(cls, X: np.ndarray, band: int) -> BandMatrix:
-        """The band of ``X`` (its entries beyond ``band`` are dropped)."""
+        """Build the band of a dense matrix (its entries beyond ``band`` are dropped).
+
+        Parameters
+        ----------
+        X : ndarray
+            A square matrix, shape ``(p, p)``.
+        band : int
+            The offset from the diagonal beyond which entries are dropped.
+
+        Returns
+        -------
+        BandMatrix
+            The band of ``X``.
+        """
         p = X.shape[0]
         rows = np.zeros((p, 2 * band + 1))
         for e in range(-band, band + 1):
@@ -61,13 +80,43 @@ class BandMatrix:
         return np.einsum("ij,ij->i", self.rows, self._shifted(np.asarray(x, dtype=float)))
 
     def scaled(self, factor: float) -> BandMatrix:
+        """Return ``factor · M``.
+
+        Parameters
+        ----------
+        factor : float
+            The scalar factor.
+
+        Returns
+        -------
+        BandMatrix
+            The scaled matrix, of the same band.
+        """
         return BandMatrix(self.rows * factor)
 
     def scale_columns(self, J: np.ndarray) -> BandMatrix:
-        """``M · diag(J)``."""
+        """Return ``M · diag(J)``.
+
+        Parameters
+        ----------
+        J : ndarray
+            The column factors, shape ``(p,)``.
+
+        Returns
+        -------
+        BandMatrix
+            The matrix with its columns scaled, of the same band.
+        """
         return BandMatrix(self.rows * self._shifted(J))
 
     def toarray(self) -> np.ndarray:
+        """Return the dense matrix.
+
+        Returns
+        -------
+        ndarray
+            Shape ``(p, p)``, zero beyond the band.
+        """
         X = np.zeros((self.p, self.p))
         for e in range(-self.band, self.band + 1):
             i = np.arange(max(0, -e), min(self.p, self.p - e))
@@ -77,9 +126,9 @@ class BandMatrix:
 
 
 class NewtonSystem:
-    """The Newton matrix of one iterate, factored once and solved for several right-hand sides:
+    """The Newton matrix of one iterate, factored once and solved for several right-hand sides.
 
-    ``[[I + diag(a) G, diag(r12) K], [diag(r21) G, diag(r22) K + diag(e2)]]`` with
+    The matrix is ``[[I + diag(a) G, diag(r12) K], [diag(r21) G, diag(r22) K + diag(e2)]]`` with
     ``K = H diag(J) + diag(b)``, the rows ``fixed`` of its second block replaced by identity rows.
 
     ``G`` and ``H`` (symmetric) vanish beyond the offset ``band`` from their diagonals (the closed loop forgets an
@@ -87,7 +136,30 @@ class NewtonSystem:
     ``(dŝ_1, dθ_1, dŝ_2, …)``, the matrix is a band matrix of half-bandwidth ``2·band + 1``, its rows
     equilibrated before LAPACK's ``gbtrf`` factors it (:func:`~stochtp._kernels.newton_band`).  It is
     factored densely instead where that half-bandwidth is not below ``band_fraction`` of its order
-    (:attr:`~stochtp.transcribe.structured.StructuredOptions.band_fraction`)."""
+    (:attr:`~stochtp.transcribe.structured.StructuredOptions.band_fraction`).
+
+    Parameters
+    ----------
+    G, H : BandMatrix
+        The Green's matrices of the means and of the variances (``H`` symmetric), of the same band.
+    J : ndarray
+        The column factors of ``H`` in ``K = H diag(J) + diag(b)``, shape ``(p,)``.
+    band : int
+        The band of ``G`` and ``H``.
+    a, r12, r21, r22 : ndarray
+        The row factors of the blocks, shape ``(p,)`` each.
+    b : ndarray
+        The diagonal of ``K`` added to ``H diag(J)``, shape ``(p,)``.
+    e2 : ndarray
+        The diagonal added to the second block row's second block, shape ``(p,)``.
+    fixed : ndarray of bool
+        The rows of the second block replaced by identity rows, shape ``(p,)``.
+    buffer : ndarray, optional
+        Storage for the band matrix, reused across iterates (the previous system's ``buffer``).
+    band_fraction : float
+        The matrix is factored densely where its half-bandwidth is not below this fraction of its
+        order.
+    """
 
     def __init__(self, G: BandMatrix, H: BandMatrix, J, band, a, r12, r21, r22, b, e2, fixed,
                  buffer: np.ndarray | None = None, *, band_fraction: float):
@@ -126,7 +198,18 @@ class NewtonSystem:
         self.lu, self.piv, self.kl, self.ku = lu, piv, kl, ku
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
-        """The solution ``(dŝ, dθ)`` (stacked, not interleaved) for ``rhs`` stacked the same way."""
+        """Solve the system for one right-hand side.
+
+        Parameters
+        ----------
+        rhs : ndarray
+            The right-hand side, shape ``(2p,)``, its two blocks stacked (not interleaved).
+
+        Returns
+        -------
+        ndarray
+            The solution ``(dŝ, dθ)``, shape ``(2p,)``, stacked the same way.
+        """
         p = self.p
         if not self.banded:
             return lu_solve(self.lu, rhs, check_finite=False)

@@ -37,11 +37,27 @@ def solve_structured(problem: StochasticLQ, N: int, lifting: Lifting | None = No
                      x0_mean: np.ndarray | None = None, settings: Settings | None = None) -> RawSolution:
     """Solve the chance-constrained problem by the structured interior-point method.
 
-    Returns a :class:`~stochtp.transcribe.base.RawSolution` in feedback form (``X``, ``U`` are
-    ``None``) with status ``"Solved"``, its ``dual_bound`` set (:func:`dual_bound`); or, where the
-    iteration does not converge, status ``"MaxIterations"``, ``"InsufficientProgress"``,
-    ``"NumericalError"``, ``"TimeLimit"`` (after ``settings.structured["max_seconds"]``) or ``"TooLarge"``
-    (more outputs than ``settings.structured["max_outputs"]``) and no feedback law.
+    Parameters
+    ----------
+    problem : StochasticLQ
+        A problem with chance constraints.
+    N : int
+        The horizon.
+    lifting : Lifting, optional
+        The joint basis (default: ``lift(problem, N)``).
+    x0_mean : (n,) array, optional
+        Replaces the mean of ``X(0)``.
+    settings : Settings, optional
+        Whose ``structured`` options the method runs on (default ``Settings()``).
+
+    Returns
+    -------
+    RawSolution
+        A :class:`~stochtp.transcribe.base.RawSolution` in feedback form (``X``, ``U`` are ``None``)
+        with status ``"Solved"``, its ``dual_bound`` set (:func:`dual_bound`); or, where the
+        iteration does not converge, status ``"MaxIterations"``, ``"InsufficientProgress"``,
+        ``"NumericalError"``, ``"TimeLimit"`` (after ``settings.structured["max_seconds"]``) or
+        ``"TooLarge"`` (more outputs than ``settings.structured["max_outputs"]``) and no feedback law.
 
     Examples
     --------
