@@ -46,8 +46,9 @@ def closed_loop_trajectories(closed_loop, variables: Sequence[str] | None = None
     Examples
     --------
     >>> import stochtp as st
+    >>> from stochtp import plotting
     >>> cl = st.mpc(st.examples.cstr(), 10, 8, runs=20, seed=0, progress=False)
-    >>> fig = st.plotting.closed_loop_trajectories(cl)
+    >>> fig = plotting.closed_loop_trajectories(cl)
     >>> len(fig.axes)
     3
     """
