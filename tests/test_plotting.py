@@ -232,7 +232,7 @@ def test_figure_saves_as_png_of_the_stated_size(tmp_path, scalar_sweep):
 # -- the convention: one panel → ax=None and the Axes; several panels → fig=None and the figure -------------
 ONE_PANEL = ["pdf_histogram", "turnpike_distance", "turnpike_count", "dissipation"]
 SEVERAL_PANELS = ["horizon_trajectories", "sample_trajectories", "coefficient_trajectories",
-                  "moment_trajectories", "pdf_ridges", "fixed_noise"]
+                  "moment_trajectories", "pdf_ridges", "fixed_noise", "closed_loop_trajectories"]
 
 
 def test_every_drawing_function_follows_the_convention_of_the_module_docstring():
