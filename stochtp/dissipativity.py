@@ -263,6 +263,9 @@ class Dissipativity:
     reference : Stationary
         The pair the storage is built on: :attr:`stationary`, or, when a chance constraint binds
         there, the pair of the problem without chance constraints.
+    settings : Settings, optional
+        Whose ``dissipativity`` section sets the tolerance of the certificate and the share of the
+        largest admissible rate it reports (default ``Settings()``).
 
     Attributes
     ----------

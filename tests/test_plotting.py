@@ -275,6 +275,7 @@ def drawings(scalar_sweep):
         "turnpike_distance": (d,),
         "turnpike_count": (pd.DataFrame({"N": [6, 12], "count": [2, 2]}),),
         "dissipation": (st.dissipativity(p), st.solve(p, 10)),
+        "closed_loop_trajectories": (st.mpc(p, 8, 6, runs=6, seed=0, progress=False),),
     }
 
 

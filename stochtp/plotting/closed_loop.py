@@ -8,6 +8,7 @@ import numpy as np
 from matplotlib.figure import Figure, SubFigure
 
 from ..errors import ProblemError
+from .conventions import WIDTH, figure_target
 
 __all__ = ["closed_loop_trajectories"]
 
@@ -66,8 +67,7 @@ def closed_loop_trajectories(closed_loop, variables: Sequence[str] | None = None
     if comparison is None and stationary is not None:
         comparison = closed_loop.compare(stationary)
     panels = len(names) + (comparison is not None)
-    if fig is None:
-        fig = Figure(figsize=(7, 1.9 * panels), layout="constrained")
+    fig = figure_target(fig, WIDTH, 1.9 * panels)
     axes = fig.subplots(panels, 1, sharex=True, squeeze=False)[:, 0]
     mom = closed_loop.moments
     rows = {r.index: r for r in P.chance_rows}
@@ -94,7 +94,7 @@ def closed_loop_trajectories(closed_loop, variables: Sequence[str] | None = None
                 for _, b in row.sides:
                     ax.axhline(b, color="k", ls="--", lw=0.8)
         ax.set_ylabel(name)
-    axes[0].legend(loc="upper right", fontsize="small")
+    fig.legend(*axes[0].get_legend_handles_labels(), loc="outside upper center", ncol=2, fontsize="small")
     if comparison is not None:
         d = comparison.distance
         axes[-1].semilogy(d["k"], d["wasserstein2"], color="C3", label="W2 (moments) to stationary")
