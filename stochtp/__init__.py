@@ -55,6 +55,7 @@ _EXPORTS = {
     "PolynomialTurnpike": "turnpike",
     "PolynomialClosedLoop": "mpc",
     "examples": None,
+    "plotting": None,  # imports matplotlib: resolved where it is used, and not in ``__all__``
 }
 
 #: Public functions named like the submodule that defines them (``st.solve`` is the function, the

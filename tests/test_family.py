@@ -30,19 +30,19 @@ DATA_STATUSES = ("infeasible_initial", "infeasible_noise", "infeasible_constrain
 #: The methods checked on the selection.
 METHODS = ["conic", "auto", "structured", "ipm"]
 
-_STALLS = ("today's structured method stops with InsufficientProgress short of the optimum "
-           "(issue #24: the rewrite as a conic interior-point method)")
-_NO_CERTIFICATE = ("today's structured method cannot certify infeasibility: it stops with InsufficientProgress "
-                   "(issue #24: the homogeneous self-dual embedding)")
+_STALLS = ("the reduced structured method, which has no convergence guarantee, stops with InsufficientProgress "
+           "short of the optimum (method='ipm', the conic IPM, converges)")
+_NO_CERTIFICATE = ("the reduced structured method cannot certify infeasibility: it stops with InsufficientProgress "
+                   "(method='ipm' certifies it)")
 
-#: (member, method) pairs that fail with today's code, as non-strict expected failures; those of the
+#: (member, method) pairs where a method fails by design, as non-strict expected failures; those of the
 #: structured method run in the slow suite (each takes up to a few seconds to fail).
 KNOWN = {
     ("pinned-900-N12", "structured"): _STALLS,
     ("random-053", "structured"): _STALLS,
     ("tanks3-first-N10", "structured"): _STALLS,
-    ("quadrotor-N12", "structured"): "today's structured method stops at its iteration limit (MaxIterations) "
-                                     "(issue #24: the rewrite as a conic interior-point method)",
+    ("quadrotor-N12", "structured"): "the reduced structured method stops at its iteration limit "
+                                     "(MaxIterations; method='ipm' converges)",
     ("infeasible-delay-707", "structured"): _NO_CERTIFICATE,
     ("infeasible-delay-710", "structured"): _NO_CERTIFICATE,
     ("infeasible-input-limited-702", "structured"): _NO_CERTIFICATE,
