@@ -4,7 +4,7 @@ Read from the documentation that IPOPT 3.14.19 (the one bundled with CasADi 3.8)
 ``print_options_documentation = "yes"`` and ``print_advanced_options = "yes"``, plus ``sb``
 (suppress the banner), which IPOPT registers without documenting.  The reference is IPOPT's
 options page, https://coin-or.github.io/Ipopt/OPTIONS.html.  A name missing here (an option of a
-newer IPOPT) is not refused outright: :func:`stochtp.settings.check_ipopt_names` then asks the
+newer IPOPT) is not refused outright: :func:`stochtp.solver_names.check_ipopt_names` then asks the
 installed CasADi/IPOPT whether it knows it.
 """
 

@@ -24,7 +24,8 @@ import numpy as np
 import scipy.linalg as sla
 
 from ._kernels import closed_loop_covariances, weighted_riccati
-from .settings import DEFAULT_CLARABEL, check_clarabel_settings
+from .settings import DEFAULT_CLARABEL
+from .solver_names import check_clarabel_settings
 
 if TYPE_CHECKING:
     import clarabel

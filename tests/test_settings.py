@@ -15,6 +15,7 @@ import pytest
 
 import stochtp as st
 from stochtp import settings as settings_module
+from stochtp import solver_names
 from stochtp.ipopt_options import IPOPT_OPTIONS
 from stochtp.lifting import lift
 from stochtp.settings import DEFAULT_CLARABEL, DEFAULT_IPOPT, DEFAULT_SETTINGS, SECTIONS, TIGHT_IPOPT, resolve_settings
@@ -92,7 +93,7 @@ def test_the_default_solver_settings_are_valid_for_the_installed_solvers():
     # Settings() does not ask Clarabel or IPOPT about its own defaults (nothing is imported for it):
     # they are checked here
     from stochtp.lq import clarabel_settings
-    from stochtp.settings import check_ipopt_names, clarabel_names
+    from stochtp.solver_names import check_ipopt_names, clarabel_names
 
     s = st.Settings()
     for name, options in (("clarabel", s.clarabel), ("stationary", s.stationary.clarabel)):
@@ -102,7 +103,7 @@ def test_the_default_solver_settings_are_valid_for_the_installed_solvers():
         clarabel_settings(step, base=None, argname=f"conic_retries[{i}]")
     for name in ("ipopt", "ipopt_chance"):
         check_ipopt_names(getattr(s, name), name)
-    settings_module.check_casadi_names(s.casadi, "casadi")
+    solver_names.check_casadi_names(s.casadi, "casadi")
 
 
 def test_a_changed_value_of_a_default_key_is_still_checked():
@@ -269,18 +270,18 @@ def test_bad_fields_are_refused_by_name(fields, message):
 def test_the_ipopt_option_list_is_what_ipopt_knows():
     # a sample of the list (every 10th name) is known to the installed IPOPT, and a made-up name is not
     names = sorted(IPOPT_OPTIONS)[::10]
-    assert all(settings_module._ipopt_knows(name) for name in names)
-    assert not settings_module._ipopt_knows("zzqqxx_not_an_option")
+    assert all(solver_names._ipopt_knows(name) for name in names)
+    assert not solver_names._ipopt_knows("zzqqxx_not_an_option")
     assert {"tol", "max_iter", "print_level", "sb", "linear_solver", "mumps_pivot_order"} <= IPOPT_OPTIONS
 
 
 def test_a_name_missing_from_the_list_is_asked_of_the_installed_ipopt(monkeypatch):
-    monkeypatch.setattr(settings_module, "IPOPT_OPTIONS", IPOPT_OPTIONS - {"acceptable_tol"})
-    settings_module._ipopt_knows.cache_clear()
+    monkeypatch.setattr(solver_names, "IPOPT_OPTIONS", IPOPT_OPTIONS - {"acceptable_tol"})
+    solver_names._ipopt_knows.cache_clear()
     assert st.Settings(ipopt={"acceptable_tol": 1e-7}).ipopt["acceptable_tol"] == 1e-7
     with pytest.raises(st.ProblemError, match="acceptable_tols"):
         st.Settings(ipopt={"acceptable_tols": 1e-7})
-    settings_module._ipopt_knows.cache_clear()
+    solver_names._ipopt_knows.cache_clear()
 
 
 # --- unknown IPOPT options never reach CasADi ---------------------------------------------------
