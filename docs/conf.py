@@ -100,7 +100,6 @@ numpydoc_validation_exclude = {
     r"^stochtp\.examples\.(PAPER_HORIZONS|FOUR_TANK_MPC)$",
     r"^stochtp\.paper\.PAPER_FIGURES$",
     r"^stochtp\.transcribe\.galerkin\.",
-    r"^stochtp\.Settings(\.|$)",
 }
 
 # -- HTML ---------------------------------------------------------------------------------------

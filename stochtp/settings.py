@@ -611,7 +611,7 @@ class Settings:
     mpc: MPCOptions = section(MPCOptions, "Options of ``st.mpc``.")
     dissipativity: DissipativityOptions = section(DissipativityOptions, "Options of ``st.dissipativity``.")
 
-    def __init__(self, **fields: Any):
+    def __init__(self, **fields: Any):  # its signature: the fields, keyword-only (set below the class)
         _check_names(fields, "Settings")
         self._set({name: _default(name) for name in _NAMES}, fields)
 
@@ -640,8 +640,20 @@ class Settings:
         return out
 
     def replace(self, **changes: Any) -> Settings:
-        """A copy with ``changes``: a section or a dictionary field merged over its current value (``None``
-        removes a key of a dictionary), any other field replaced.
+        """Return a copy with some fields changed.
+
+        A section or a dictionary field is merged over its current value (``None`` removes a key of a
+        dictionary); any other field is replaced.
+
+        Parameters
+        ----------
+        **changes
+            New values of fields, by name, as :class:`Settings` takes them.
+
+        Returns
+        -------
+        Settings
+            The copy; the fields not named are this object's.
 
         Examples
         --------
@@ -672,7 +684,18 @@ class Settings:
         return out
 
     def key(self, *names: str) -> tuple:
-        """A hashable key of the fields ``names`` (all by default), for caches."""
+        """Return a hashable key of some fields, for caches.
+
+        Parameters
+        ----------
+        *names : str
+            The fields the key is made of (all of them where none is named).
+
+        Returns
+        -------
+        tuple
+            ``(name, frozen value)`` pairs, equal for settings whose named fields are equal.
+        """
         return tuple((name, _freeze(getattr(self, name))) for name in (names or _NAMES))
 
     def __eq__(self, other) -> bool:
@@ -693,6 +716,11 @@ class Settings:
 
 
 _NAMES = tuple(f.name for f in dataclasses.fields(Settings))
+# what ``Settings(...)`` takes, for help() and the documentation: every field, keyword-only, its default
+Settings.__init__.__signature__ = inspect.Signature(
+    [inspect.Parameter("self", inspect.Parameter.POSITIONAL_OR_KEYWORD)]
+    + [inspect.Parameter(f.name, inspect.Parameter.KEYWORD_ONLY, default=None if "section" in f.metadata
+                         else f.metadata["default"], annotation=f.type) for f in dataclasses.fields(Settings)])
 
 
 def _default(name: str):

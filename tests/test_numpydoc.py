@@ -37,10 +37,8 @@ SUBMODULES = ("examples", "checks", "metrics", "turnpike", "dissipativity", "pap
 
 # docstrings being rewritten in the same release: the public names defined in the files of
 # PENDING_FILES, skipped with their methods and properties for now
-PENDING = {
-    "Settings",  # settings.py
-}
-PENDING_FILES = {"settings.py"}
+PENDING: set[str] = set()
+PENDING_FILES: set[str] = set()
 
 
 def _members(qualname: str, cls: type):
