@@ -44,7 +44,9 @@ __all__ = ["Scaling", "problem_scaling", "run_scaled"]
 
 @dataclass(frozen=True)
 class Scaling:
-    """The factors of one problem and the scaled problem.
+    """The factors of one problem and the scaled problem: one reduction of the solve chain, in the manner
+    of cvxpy's, with :meth:`apply` (problem → scaled problem) and :meth:`invert` (raw solution → original
+    units).
 
     Attributes
     ----------
@@ -69,6 +71,33 @@ class Scaling:
 
     def as_dict(self) -> dict:
         return {"x": self.x.tolist(), "u": self.u.tolist(), "cost": self.cost}
+
+    def apply(self, lifting: Lifting, x0_mean=None) -> tuple[StochasticLQ, Lifting, np.ndarray | None]:
+        """The reduction's forward map: the scaled problem, its lifting and mean of ``X(0)``.
+
+        The scaled lifting is ``lifting`` with its fixed state coefficients divided by ``D_x`` (same
+        basis, same order), so that coefficients map back one to one."""
+        slift = dataclasses.replace(lifting, initial=lifting.initial / self.x[:, None])
+        return self.problem, slift, None if x0_mean is None else x0_mean / self.x
+
+    def invert(self, raw):
+        """The reduction's backward map: a raw solution of the scaled problem in the original units, its
+        coefficients (``X = D_x X̃``, ``U = D_u Ũ``), feedback law, objective and dual bound."""
+        if raw.feedback is not None:
+            raw.feedback = raw.feedback.scaled(self.x, self.u)
+        for name, factor in (("X", self.x), ("U", self.u)):
+            if getattr(raw, name) is None:
+                continue
+            arr = np.asarray(getattr(raw, name), dtype=float)
+            if np.any(factor != 1.0):  # in place: at long horizons these arrays hold tens of MB
+                arr = arr if arr.flags.writeable and arr.flags.owndata else arr.copy()
+                arr *= factor[None, :, None]
+            setattr(raw, name, arr)
+        if getattr(raw, "objective", None) is not None:
+            raw.objective = raw.objective * self.cost
+        if getattr(raw, "dual_bound", None) is not None:
+            raw.dual_bound = raw.dual_bound * self.cost
+        return raw
 
 
 def _pow2(magnitude: np.ndarray, band: float) -> np.ndarray:
@@ -225,32 +254,12 @@ def problem_scaling(problem: StochasticLQ, settings: Settings | None = None, *, 
 
 def run_scaled(method: Callable, problem: StochasticLQ, N: int, lifting: Lifting, *, x0_mean, scaling: bool,
                settings: Settings | None = None, solver: str | None = None, **kwargs):
-    """Run a solution ``method`` on the scaled problem (the bands of ``settings``; ``solver`` as in
-    :func:`problem_scaling`) and map its raw solution back; ``method`` is called with ``settings=``
-    and ``kwargs``.
-
-    The scaled lifting is the original one with its fixed state coefficients divided by
-    ``D_x`` (same basis, same order), so coefficients map back one to one.
-    """
+    """Run a solution ``method`` through the scaling reduction: :meth:`Scaling.apply` to the problem (the
+    bands of ``settings``; ``solver`` as in :func:`problem_scaling`), the method, :meth:`Scaling.invert` of
+    its raw solution; ``method`` is called with ``settings=`` and ``kwargs``."""
     settings = resolve_settings(settings)
     sc = problem_scaling(problem, settings, solver=solver) if scaling else None
     if sc is None or sc.identity:
         return method(problem, N, lifting, x0_mean=x0_mean, settings=settings, **kwargs)
-    slift = dataclasses.replace(lifting, initial=lifting.initial / sc.x[:, None])
-    raw = method(sc.problem, N, slift, x0_mean=None if x0_mean is None else x0_mean / sc.x, settings=settings,
-                 **kwargs)
-    if raw.feedback is not None:
-        raw.feedback = raw.feedback.scaled(sc.x, sc.u)
-    for name, factor in (("X", sc.x), ("U", sc.u)):
-        if getattr(raw, name) is None:
-            continue
-        arr = np.asarray(getattr(raw, name), dtype=float)
-        if np.any(factor != 1.0):  # in place: at long horizons these arrays hold tens of MB
-            arr = arr if arr.flags.writeable and arr.flags.owndata else arr.copy()
-            arr *= factor[None, :, None]
-        setattr(raw, name, arr)
-    if getattr(raw, "objective", None) is not None:
-        raw.objective = raw.objective * sc.cost
-    if getattr(raw, "dual_bound", None) is not None:
-        raw.dual_bound = raw.dual_bound * sc.cost
-    return raw
+    scaled, slift, sx0 = sc.apply(lifting, x0_mean)
+    return sc.invert(method(scaled, N, slift, x0_mean=sx0, settings=settings, **kwargs))
