@@ -20,7 +20,7 @@ from .lq import stage_costs
 from .problem import StochasticLQ
 from .transcribe.feedback import FeedbackLaw
 
-__all__ = ["Solution", "SolverStats", "Attempt", "OUTCOMES", "CONSTRAINT_COLUMNS"]
+__all__ = ["Solution", "SolverStats", "Attempt", "OUTCOMES", "CONSTRAINT_COLUMNS", "Record"]
 
 #: The leading columns of every chance-constraint frame, one row per constraint and side:
 #: :meth:`Solution.constraint_report` (with ``k`` after ``label``), :attr:`stochtp.Stationary.constraints`
@@ -152,6 +152,36 @@ class Attempt:
     def __str__(self) -> str:
         return (f"{self.method} ({self.status}, {self.iterations} iterations, {self.seconds:.3g} s): "
                 f"{self.outcome}")
+
+
+class Record:
+    """What the typed, read-only records of a solve share (:class:`~stochtp.StationaryStats`,
+    :class:`~stochtp.ClosedLoopStats`): plain data and changed copies."""
+
+    def as_dict(self) -> dict:
+        """Return the record as plain data (as :meth:`stochtp.SolverStats.as_dict`).
+
+        Returns
+        -------
+        dict
+            ``field -> value``, every field of the record.
+        """
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    def replace(self, **changes):
+        """Return a copy with some fields changed (the record itself is read-only).
+
+        Parameters
+        ----------
+        **changes
+            New values of fields, by name.
+
+        Returns
+        -------
+        Record
+            The copy, of the same type, the other fields those of this record.
+        """
+        return replace(self, **changes)
 
 
 @dataclass(frozen=True)

@@ -6,7 +6,7 @@ with the optimal stationary pair (:class:`StationaryComparison`; the figure is
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
@@ -14,6 +14,7 @@ import pandas as pd
 
 from ..errors import ProblemError
 from ..metrics import gaussian_w2
+from ..solution import Record
 from ..stationary import stationary as _stationary
 from .controller import EXPLICIT, RESOLVED, SOFTENED
 
@@ -34,7 +35,7 @@ def _ensemble_moments(V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 @dataclass(frozen=True)
-class ClosedLoopStats:
+class ClosedLoopStats(Record):
     """What the :func:`~stochtp.mpc` call of a :class:`ClosedLoop` did: a typed, read-only record.
 
     Each parameter is kept as the attribute of the same name.
@@ -64,31 +65,6 @@ class ClosedLoopStats:
     screen: bool = False
     soften: float | None = None
     seed: int | None = None
-
-    def as_dict(self) -> dict:
-        """Return the record as plain data (as :meth:`stochtp.SolverStats.as_dict`).
-
-        Returns
-        -------
-        dict
-            ``field -> value``, every field of the record.
-        """
-        return {f.name: getattr(self, f.name) for f in fields(self)}
-
-    def replace(self, **changes) -> ClosedLoopStats:
-        """Return a copy with some fields changed (the record itself is read-only).
-
-        Parameters
-        ----------
-        **changes
-            New values of fields, by name.
-
-        Returns
-        -------
-        ClosedLoopStats
-            The copy, the other fields those of this record.
-        """
-        return replace(self, **changes)
 
 
 #: The columns of :meth:`ClosedLoop.summarize` (and :attr:`ClosedLoop.summary`), in order.

@@ -4,7 +4,7 @@ past noise."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
@@ -16,7 +16,7 @@ from ..distributions import VectorChaos
 from ..errors import ProblemError, SolveError
 from ..problem import StochasticLQ
 from ..settings import DEFAULT_SETTINGS
-from ..solution import CONSTRAINT_COLUMNS
+from ..solution import CONSTRAINT_COLUMNS, Record
 
 
 @dataclass(frozen=True)
@@ -44,7 +44,7 @@ class ActiveConstraint:
 
 
 @dataclass(frozen=True)
-class StationaryStats:
+class StationaryStats(Record):
     """What the solve of a stationary law did: a typed, read-only record.
 
     As :class:`~stochtp.SolverStats` is a :class:`~stochtp.Solution`'s.  Each parameter is kept as
@@ -98,31 +98,6 @@ class StationaryStats:
     deterministic_outputs: list = field(default_factory=list)
     period: int | None = None
     phase: int | None = None
-
-    def as_dict(self) -> dict:
-        """Return the record as plain data (as :meth:`stochtp.SolverStats.as_dict`).
-
-        Returns
-        -------
-        dict
-            ``field -> value``, every field of the record.
-        """
-        return {f.name: getattr(self, f.name) for f in fields(self)}
-
-    def replace(self, **changes) -> StationaryStats:
-        """Return a copy with some fields changed (the record itself is read-only).
-
-        Parameters
-        ----------
-        **changes
-            New values of fields, by name.
-
-        Returns
-        -------
-        StationaryStats
-            The copy, the other fields those of this record.
-        """
-        return replace(self, **changes)
 
 
 class _StationaryLaw:
