@@ -133,8 +133,9 @@ def structured_seconds(problem: StochasticLQ, N: int, settings: Settings | None 
 
 
 def _compile_seconds(method: str, settings: Settings | None = None) -> float:
-    """``settings.auto``'s compile time of ``method`` (``"ipm"`` or ``"structured"``) where its first call
-    compiles its kernels, else 0."""
+    """``settings.auto``'s compile time of ``method`` (``"ipm"`` or ``"structured"``), in the share of its
+    kernels that are neither compiled in this process nor cached on disk (0 once all of them are; a kernel
+    the method has not needed yet, such as the band factorisation of a small problem, costs its share)."""
     from . import _kernels
 
     if method == "ipm":
@@ -143,7 +144,8 @@ def _compile_seconds(method: str, settings: Settings | None = None) -> float:
         kernels = _compiled.KERNELS
     else:
         kernels = _kernels.KERNELS
-    return 0.0 if _kernels.ready(kernels) else getattr(resolve_settings(settings).auto, f"{method}_compile_time")
+    missing = sum(not k.ready() for k in kernels)
+    return missing / len(kernels) * getattr(resolve_settings(settings).auto, f"{method}_compile_time")
 
 
 def ipm_seconds(problem: StochasticLQ, N: int, settings: Settings | None = None) -> float:

@@ -7,6 +7,17 @@ import scipy.linalg as sla
 import stochtp as st
 
 
+@pytest.fixture(autouse=True)
+def kernels_ready(monkeypatch):
+    """``auto`` orders its chain by its time models, which add numba's compile time where a kernel is
+    neither compiled nor cached: every kernel counts as ready here, so that the chains the tests check do not
+    depend on what this machine's cache holds (the compile times are tested in ``test_startup.py``, which
+    sets readiness itself, and in fresh processes with empty caches)."""
+    from stochtp import _kernels
+
+    monkeypatch.setattr(_kernels.Kernel, "ready", lambda self: True)
+
+
 @pytest.fixture(scope="session")
 def scalar_noise():
     return st.examples.scalar_noise()

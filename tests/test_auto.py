@@ -31,13 +31,6 @@ def _bench_scale():
     return bench
 
 
-@pytest.fixture(autouse=True)
-def no_compilation_predicted(monkeypatch):
-    """The chains below are ordered by the time models alone, whether or not this machine's numba cache
-    holds the kernels (the compile times of ``Settings.auto`` are tested in ``test_startup.py``)."""
-    monkeypatch.setattr(solve_module, "_compile_seconds", lambda method, settings=None: 0.0)
-
-
 @pytest.fixture(scope="module", autouse=True)
 def compiled_kernels():
     """The structured method's compiled kernels loaded (numba's cache, once per process), so that the

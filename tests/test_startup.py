@@ -140,6 +140,10 @@ def test_auto_predicts_the_compilation_where_the_kernels_are_not_ready(monkeypat
     assert solve.structured_seconds(p, 30) == pytest.approx(ready["structured"] + auto.structured_compile_time)
     slow = st.Settings(auto={"structured_compile_time": 100.0})
     assert solve.structured_seconds(p, 30, slow) == pytest.approx(ready["structured"] + 100.0)
+    # a kernel not compiled yet costs its share of the compile time
+    monkeypatch.setattr(_kernels.Kernel, "ready", lambda self: self is not _kernels.newton_band)
+    share = auto.structured_compile_time / len(_kernels.KERNELS)
+    assert solve.structured_seconds(p, 30) == pytest.approx(ready["structured"] + share)
     # the first solve of a small problem after installing is not held up by a compilation: the conic
     # path, predicted far cheaper than the compilation, goes first
     steps = [s.method for s in solve._chain(p, 30, "auto", st.Settings())]
