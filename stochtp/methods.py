@@ -7,7 +7,7 @@ arrays built only when asked for, so no memory check), whether it takes a warm s
 (``problem, N, lifting`` → a :class:`~stochtp.transcribe.base.RawSolution`) and how to classify the raw
 status it returns: a solution (checked a posteriori next) or a typed error (:class:`~stochtp.InfeasibleError`
 with a certificate, :class:`~stochtp.UnboundedError`, :class:`~stochtp.SolveError`), which the chain records
-as the :class:`~stochtp.Attempt` outcomes of :data:`stochtp.solution.OUTCOMES`.
+as the :class:`~stochtp.Attempt` outcomes of :data:`stochtp.records.OUTCOMES`.
 
 Adding a method is writing its transcription under ``stochtp/transcribe/`` and registering it here
 (:func:`register`); ``docs/architecture.md`` shows how.

@@ -29,7 +29,7 @@ from .errors import ProblemError
 from .problem import Chance, Variance, _names, _row_sequence, chance_rows, variance_rows
 
 if TYPE_CHECKING:
-    from .solution import SolverStats
+    from .records import SolverStats
 
 __all__ = ["PolynomialOCP", "PolynomialSolution", "polynomial_degree"]
 

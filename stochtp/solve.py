@@ -17,9 +17,10 @@ from .lq import stage_costs
 from .methods import METHODS
 from .polynomial import PolynomialOCP
 from .problem import StochasticLQ
+from .records import Attempt, SolverStats
 from .scaling import problem_scaling, run_scaled
 from .settings import Settings, resolve_settings
-from .solution import Attempt, Solution, SolverStats
+from .solution import Solution
 from .transcribe.base import RawSolution
 from .transcribe.riccati import solve_riccati
 from .transcribe.socp.method import causal_coefficients, ipm_bytes

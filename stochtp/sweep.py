@@ -31,8 +31,9 @@ from .lifting import lift
 from .methods import METHODS
 from .polynomial import PolynomialOCP
 from .problem import StochasticLQ, problem_from_dict
+from .records import Attempt, SolverStats
 from .settings import Settings, resolve_settings
-from .solution import Attempt, Solution, SolverStats
+from .solution import Solution
 from .solve import check_horizon, solve
 from .spec import grid_points, with_parameters
 from .store import MANIFEST, ResultStore, StoreError
@@ -153,7 +154,7 @@ class Sweep:
     @cached_property
     def attempts(self) -> pd.DataFrame:
         """``N, <grid parameters>, attempt, <the fields of an Attempt>``: one row per solver run of
-        every point, solved or failed (:attr:`Solution.stats.attempts <stochtp.solution.SolverStats>`,
+        every point, solved or failed (:attr:`Solution.stats.attempts <stochtp.records.SolverStats>`,
         ``SolveError.attempts``), ``attempt`` numbering the runs of a point from 0.
 
         Examples
@@ -298,7 +299,7 @@ def solve_point(spec: dict, N: int, method: str = "auto", settings: Settings | N
     """Solve one point from its plain spec and return plain data (the task an executor runs).
 
     Returns ``{"ok": True, "X", "U", "status", "cost", "stats"}`` (``stats`` as plain data,
-    :meth:`~stochtp.solution.SolverStats.as_dict`) or, for a failed solve,
+    :meth:`~stochtp.records.SolverStats.as_dict`) or, for a failed solve,
     ``{"ok": False, "error", "message", "status", "iterations", "horizon", "runs"}`` (``runs`` the
     solver runs of the call, :meth:`~stochtp.Attempt.as_dict`).
 

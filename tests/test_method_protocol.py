@@ -11,8 +11,8 @@ import pytest
 
 import stochtp as st
 from stochtp import methods
+from stochtp.records import OUTCOMES
 from stochtp.settings import METHOD_NAMES, Settings
-from stochtp.solution import OUTCOMES
 from stochtp.transcribe.riccati import solve_riccati
 
 

@@ -14,7 +14,7 @@ import pandas as pd
 
 from ..errors import ProblemError
 from ..metrics import gaussian_w2
-from ..solution import Record
+from ..records import Record
 from ..stationary import stationary as _stationary
 from .controller import EXPLICIT, RESOLVED, SOFTENED
 

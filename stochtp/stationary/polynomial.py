@@ -30,8 +30,8 @@ import pandas as pd
 
 from ..errors import ProblemError, SolveError, classify_status
 from ..polynomial import MAX_DEGREE, PolynomialOCP
+from ..records import Attempt, SolverStats
 from ..settings import Settings, resolve_settings
-from ..solution import Attempt, SolverStats
 
 __all__ = ["PolynomialStationary", "stationary_polynomial"]
 

@@ -15,8 +15,9 @@ from ..density import ScalarChaos
 from ..distributions import VectorChaos
 from ..errors import ProblemError, SolveError
 from ..problem import StochasticLQ
+from ..records import Record
 from ..settings import DEFAULT_SETTINGS
-from ..solution import CONSTRAINT_COLUMNS, Record
+from ..solution import CONSTRAINT_COLUMNS
 
 
 @dataclass(frozen=True)

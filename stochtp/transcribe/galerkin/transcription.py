@@ -20,8 +20,8 @@ import scipy.sparse as sp
 
 from ...errors import ProblemError, SolveError, classify_status
 from ...polynomial import PolynomialOCP, PolynomialSolution
+from ...records import Attempt, SolverStats
 from ...settings import Settings, resolve_settings
-from ...solution import Attempt, SolverStats
 from ..base import cone_scale, iteration_count
 from ..pce import to_casadi
 from .chaos import Algebra, Expansion, absolute, check_size, interpret, noise_window, numeric_expansion, step_basis
